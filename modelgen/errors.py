@@ -1,0 +1,25 @@
+"""Errors that the CLI turns into one clear line and a non-zero exit (never a traceback)."""
+
+from __future__ import annotations
+
+
+class ModelgenError(Exception):
+    """Base class for every error a user can cause with their input."""
+
+
+class DescriptionError(ModelgenError):
+    """A robot description file is unreadable or invalid.
+
+    The message always names the file, the field (a dotted path such as
+    ``bodies[2].inertia``) and the problem.
+    """
+
+    def __init__(self, file: str, field: str, problem: str):
+        self.file = file
+        self.field = field
+        self.problem = problem
+        super().__init__(f"{file}: {field}: {problem}")
+
+
+class OutOfRangeError(ModelgenError):
+    """A joint, motor or Cartesian value lies outside what the robot can reach."""

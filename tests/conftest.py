@@ -1,0 +1,39 @@
+"""Shared, session-scoped fixtures: derivations are deterministic and take seconds, so each is done once."""
+
+from __future__ import annotations
+
+import pytest
+
+from modelgen.description import load_robot
+from modelgen.dynamics import derive
+from modelgen.reference import ReferenceModel
+
+
+@pytest.fixture(scope="session")
+def sprinta():
+    return load_robot("sprinta")
+
+
+@pytest.fixture(scope="session")
+def planar2():
+    return load_robot("planar2")
+
+
+@pytest.fixture(scope="session")
+def sprinta_model(sprinta):
+    return derive(sprinta)
+
+
+@pytest.fixture(scope="session")
+def planar2_model(planar2):
+    return derive(planar2)
+
+
+@pytest.fixture(scope="session")
+def sprinta_ref(sprinta_model):
+    return ReferenceModel(sprinta_model)
+
+
+@pytest.fixture(scope="session")
+def planar2_ref(planar2_model):
+    return ReferenceModel(planar2_model)

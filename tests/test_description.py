@@ -1,0 +1,169 @@
+"""Robot description validation: every bad input names the file, the field and the problem."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tomllib
+from importlib import resources
+
+import pytest
+import tomli_w
+
+from modelgen.description import load_robot, parse_robot
+from modelgen.errors import DescriptionError
+
+
+def sprinta_dict():
+    return tomllib.loads((resources.files("modelgen") / "robots" / "sprinta.toml").read_text())
+
+
+def body(d, name):
+    return next(b for b in d["bodies"] if b["name"] == name)
+
+
+def trans(d, joint):
+    return next(t for t in d["transmissions"] if t["joint"] == joint)
+
+
+def joint(d, name):
+    return next(j for j in d["joints"] if j["name"] == name)
+
+
+def _set(path, value):
+    def mutate(d):
+        node = d
+        for key in path[:-1]:
+            node = node[key]
+        node[path[-1]] = value
+    return mutate
+
+
+# (case id, mutation of the SPRINTA description, expected field text, expected problem text)
+CASES = [
+    ("missing-field", lambda d: body(d, "humerus").pop("mass"), "bodies[1] (humerus).mass", "missing required field"),
+    ("unknown-field", lambda d: body(d, "torso").update(colour="red"), "bodies[2] (torso).colour", "unknown field"),
+    ("unknown-top-level", lambda d: d.update(extras={"a": 1}), "extras", "unknown field"),
+    ("wrong-type-mass", lambda d: body(d, "torso").update(mass="heavy"), "bodies[2] (torso).mass", "valid number"),
+    ("wrong-type-range", lambda d: joint(d, "shoulder").update(range_deg="0..90"), "joints[1] (shoulder).range_deg",
+     "valid list"),
+    ("mm-instead-of-m", lambda d: d["frames"][2].update(translation=[400.0, 0.0, 0.0]), "frames[2] (forearm).translation",
+     "millimetres"),
+    ("cog-in-mm", lambda d: body(d, "humerus").update(cog=[120.0, 0.0, 0.0]), "bodies[1] (humerus).cog", "millimetres"),
+    ("negative-gravity", _set(["robot", "gravity"], -9.81), "robot.gravity", "[0, 100]"),
+    ("zero-mass", lambda d: body(d, "forearm").update(mass=0.0), "bodies[0] (forearm).mass", "must be positive"),
+    ("negative-mass", lambda d: body(d, "forearm").update(mass=-1.0), "bodies[0] (forearm).mass", "must be positive"),
+    ("inertia-not-symmetric", lambda d: body(d, "humerus").update(
+        inertia=[[0.23, -0.061, 0.0], [0.061, 0.7, 0.0], [0.0, 0.0, 0.66]]), "bodies[1] (humerus).inertia",
+     "not symmetric"),
+    ("inertia-not-pd", lambda d: body(d, "torso").update(
+        inertia=[[0.306, 0.0, 0.0], [0.0, -0.1835, 0.0], [0.0, 0.0, 0.21]]), "bodies[2] (torso).inertia",
+     "not positive definite"),
+    ("inertia-triangle", lambda d: body(d, "forearm").update(
+        inertia=[[0.0007, 0.0, 0.0], [0.0, 0.0074, 0.0], [0.0, 0.0, 0.0200]]), "bodies[0] (forearm).inertia",
+     "triangle inequality"),
+    ("inertia-not-3x3", lambda d: body(d, "forearm").update(inertia=[[0.1, 0.0], [0.0, 0.1]]),
+     "bodies[0] (forearm).inertia", "3x3"),
+    ("cog-not-finite", lambda d: body(d, "humerus").update(cog=[float("nan"), 0.0, 0.0]), "bodies[1] (humerus).cog",
+     "finite"),
+    ("length-not-finite", lambda d: d["frames"][2].update(translation=[float("inf"), 0.0, 0.0]),
+     "frames[2] (forearm).translation", "finite"),
+    ("end-point-not-finite", lambda d: d["end_point"].update(position=[float("nan"), 0.0, 0.0]), "end_point.position",
+     "finite"),
+    ("unknown-transmission", lambda d: trans(d, "shoulder").update(type="harmonic_drive"),
+     "transmissions[1] (shoulder).type", "unknown transmission type 'harmonic_drive'"),
+    ("output-range-vs-joint-range", lambda d: trans(d, "shoulder").update(gradient_deg=40.0),
+     "transmissions[1] (shoulder)", "does not cover the joint range"),
+    ("joint-range-beyond-law", lambda d: joint(d, "elbow").update(range_deg=[-130.0, -10.0]),
+     "transmissions[2] (elbow)", "does not cover the joint range"),
+    ("empty-range", lambda d: joint(d, "shoulder").update(range_deg=[30.0, 30.0]), "joints[1] (shoulder).range_deg",
+     "empty or inverted"),
+    ("inverted-range", lambda d: joint(d, "elbow").update(range_deg=[-10.0, -120.0]), "joints[2] (elbow).range_deg",
+     "empty or inverted"),
+    ("zero-torque-limit", lambda d: d["motors"][2].update(torque_limit=0.0), "motors[2] (q3).torque_limit",
+     "must be positive"),
+    ("negative-torque-limit", lambda d: d["motors"][0].update(torque_limit=-39.0), "motors[0] (q1).torque_limit",
+     "must be positive"),
+    ("bad-branch", lambda d: trans(d, "elbow").update(branch_deg=[-90.0, 90.0]), "transmissions[2] (elbow).branch_deg",
+     "half turn"),
+    ("unknown-frame", lambda d: body(d, "forearm").update(frame="hand"), "bodies[0] (forearm).frame",
+     "unknown frame 'hand'"),
+    ("unknown-coordinate", lambda d: d["frames"][1].update(angle={"knee": 1}), "frames[1] (humerus).angle",
+     "unknown coordinates"),
+    ("bad-variant", lambda d: d["variants"].update(drive_velocity="sideways"), "variants.drive_velocity",
+     "input should be"),
+    ("bad-rotation", lambda d: body(d, "torso").update(rotation=[[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 1.0]]),
+     "bodies[2] (torso).rotation", "not a proper rotation"),
+    ("asymmetric-mass-pattern", lambda d: d["simplified"].update(mass_pattern=[[1, 1], [1, 2], [2, 2], [3, 3]]),
+     "simplified.mass_pattern", "not symmetric"),
+]
+
+
+@pytest.mark.parametrize("case,mutate,field,problem", CASES, ids=[c[0] for c in CASES])
+def test_invalid_description_names_file_field_problem(tmp_path, case, mutate, field, problem):
+    d = sprinta_dict()
+    mutate(d)
+    path = tmp_path / f"{case}.toml"
+    path.write_text(tomli_w.dumps(d))
+    with pytest.raises(DescriptionError) as info:
+        load_robot(path)
+    err = info.value
+    assert err.file == str(path)
+    assert err.field == field, str(err)
+    assert problem.lower() in err.problem.lower(), str(err)
+
+
+def test_not_toml(tmp_path):
+    path = tmp_path / "robot.toml"
+    path.write_text("[robot\nname = ")
+    with pytest.raises(DescriptionError, match="is not valid TOML"):
+        load_robot(path)
+
+
+def test_not_text(tmp_path):
+    path = tmp_path / "robot.toml"
+    path.write_bytes(b"\xff\xfe\x00binary")
+    with pytest.raises(DescriptionError, match="not UTF-8"):
+        load_robot(path)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(DescriptionError, match="no such file"):
+        load_robot(tmp_path / "nope.toml")
+
+
+def test_unreadable_file(tmp_path):
+    path = tmp_path / "dir.toml"
+    path.mkdir()
+    with pytest.raises(DescriptionError, match="cannot be read"):
+        load_robot(path)
+
+
+def test_builtin_robots_load_and_round_trip_through_a_file(tmp_path, sprinta):
+    path = tmp_path / "copy.toml"
+    path.write_bytes((resources.files("modelgen") / "robots" / "sprinta.toml").read_bytes())
+    copy = load_robot(path)
+    assert copy.data == sprinta.data
+    assert copy.hash == sprinta.hash  # the hash is of the file's bytes, wherever it lives
+    assert load_robot("planar2").n == 2
+
+
+def test_integers_are_accepted_where_floats_are_expected():
+    d = sprinta_dict()
+    body(d, "torso")["mass"] = 4
+    robot = parse_robot(tomli_w.dumps(d).encode(), "<test>")
+    assert next(b for b in robot.data.bodies if b.name == "torso").mass == 4.0
+
+
+def test_cli_reports_one_line_and_nonzero_exit(tmp_path):
+    d = sprinta_dict()
+    body(d, "forearm")["mass"] = -0.5
+    path = tmp_path / "bad.toml"
+    path.write_text(tomli_w.dumps(d))
+    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", "derive", str(path)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert str(path) in lines[0] and "bodies[0] (forearm).mass" in lines[0] and "positive" in lines[0]
+    assert proc.stdout == ""
