@@ -1,8 +1,9 @@
 """The model's CasADi functions: the step between the symbolic model and the C generator.
 
-Every function takes and returns motor coordinates in SI units. The transmission primitives
-are computed in closed form from sin/cos of the drive input angles, so no atan or tan is
-evaluated at run time.
+Every function takes and returns motor coordinates in SI units (rad, rad/s, rad/s^2, N m).
+Matrices are returned flat in row-major order. The transmission primitives are computed in
+closed form from sin/cos of the drive input angles, so no atan or tan is evaluated where the
+dynamics are concerned.
 """
 
 from __future__ import annotations
@@ -17,7 +18,26 @@ from .dynamics import Model, primitive_definitions
 from .simplified import SimplifiedModel
 
 
-def ldlt_solve(M: ca.SX, b: ca.SX) -> ca.SX:
+@dataclass(frozen=True)
+class Port:
+    name: str
+    size: int
+    unit: str
+    doc: str
+
+
+@dataclass
+class FunctionSpec:
+    """One generated function: CasADi graph plus what the firmware header says about it."""
+
+    name: str  # without the robot prefix
+    function: ca.Function
+    inputs: list[Port]
+    outputs: list[Port]
+    doc: str
+
+
+def ldlt_solve(M, b):
     """Solve M x = b for a symmetric positive definite M by an unrolled LDL^T factorisation."""
     n = M.shape[0]
     L = [[None] * n for _ in range(n)]
@@ -48,15 +68,11 @@ def ldlt_solve(M: ca.SX, b: ca.SX) -> ca.SX:
     return ca.vertcat(*x)
 
 
-@dataclass
-class ModelFunctions:
-    """CasADi functions of one robot, keyed by their firmware names (without the robot prefix)."""
-
-    functions: dict[str, ca.Function]
-    docs: dict[str, str]
+def _row_major(m) -> ca.SX:
+    return ca.vertcat(*[m[i, j] for i in range(m.shape[0]) for j in range(m.shape[1])])
 
 
-def build_model_functions(model: Model, simplified: dict[str, SimplifiedModel]) -> ModelFunctions:
+def build_model_functions(model: Model, simplified: dict[str, SimplifiedModel]) -> list[FunctionSpec]:
     n = model.n
     mm = model.motor
     q = ca.SX.sym("q", n)
@@ -70,53 +86,65 @@ def build_model_functions(model: Model, simplified: dict[str, SimplifiedModel]) 
     # unused assignments cost nothing: the translator only builds what an output reaches
     prims = [(k, model.numeric(v)) for k, v in primitive_definitions(model, include_all=True)]
 
-    def tr(exprs, defs=None, extra=None):
-        t = Translator({**inputs, **(extra or {})}, prims + (mm.definitions if defs is None else defs))
+    def translator(defs=None):
+        return Translator(inputs, prims + (mm.definitions if defs is None else defs))
+
+    def vec(exprs, defs=None):
+        t = translator(defs)
         return ca.vertcat(*[t(e) for e in exprs])
 
-    def square(v):
-        return ca.reshape(v, n, n).T  # row-major list -> matrix
+    def square(exprs, t):
+        return ca.vertcat(*[t(e) for e in exprs]).reshape((n, n)).T  # row-major list -> matrix
 
-    tau = tr(list(mm.tau))
-    M = square(tr(list(mm.M)))
-    c = tr(list(mm.coriolis))
-    G = tr(list(mm.G))
-    Cm = square(tr(list(mm.C)))
-    # forward dynamics shares M, C q' and G in one graph
-    t = Translator(inputs, prims + mm.definitions)
-    Mf = square(ca.vertcat(*[t(e) for e in mm.M]))
+    P_q = Port("q", n, "rad", "motor shaft angles")
+    P_qd = Port("qd", n, "rad/s", "motor shaft velocities")
+    P_qdd = Port("qdd", n, "rad/s^2", "motor shaft accelerations")
+    P_tau_in = Port("tau", n, "N m", "motor torques")
+    P_tau = Port("tau", n, "N m", "motor torques")
+    nn = n * n
+    specs = []
+
+    def add(name, args, outs, in_ports, out_ports, doc):
+        f = ca.Function(name, args, outs, [p.name for p in in_ports], [p.name for p in out_ports])
+        specs.append(FunctionSpec(name, f, in_ports, out_ports, doc))
+
+    add("inverse_dynamics", [q, qd, qdd], [vec(list(mm.tau))], [P_q, P_qd, P_qdd], [P_tau],
+        "full inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q)")
+    add("mass_matrix", [q], [vec(list(mm.M))], [P_q], [Port("M", nn, "kg m^2", "mass matrix, row-major")],
+        "mass matrix M(q), symmetric positive definite")
+    add("coriolis", [q, qd], [vec(list(mm.coriolis))], [P_q, P_qd],
+        [Port("c", n, "N m", "Coriolis and centripetal torques C(q, qd) qd")],
+        "Coriolis/centripetal vector C(q, qd) qd")
+    add("coriolis_matrix", [q, qd], [vec(list(mm.C))], [P_q, P_qd],
+        [Port("C", nn, "N m s", "Christoffel-symbol C matrix, row-major")],
+        "C(q, qd) from Christoffel symbols, so that dM/dt - 2C is skew-symmetric")
+    add("gravity", [q], [vec(list(mm.G))], [P_q], [Port("g", n, "N m", "gravity torques G(q)")],
+        "gravity torques G(q)")
+    t = translator()
+    Mf = square(list(mm.M), t)
     rhs = tau_in - ca.vertcat(*[t(e) for e in mm.coriolis]) - ca.vertcat(*[t(e) for e in mm.G])
-    qdd_fd = ldlt_solve(Mf, rhs)
-    # transmission: joint angles need atan2 of the closed-form sin/cos (reporting only, not in the dynamics)
-    s_theta = tr(mm.prim.s)
-    c_theta = tr(mm.prim.c)
-    theta = ca.atan2(s_theta, c_theta)
+    add("forward_dynamics", [q, qd, tau_in], [ldlt_solve(Mf, rhs)], [P_q, P_qd, P_tau_in],
+        [Port("qdd", n, "rad/s^2", "motor shaft accelerations")],
+        "forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve")
+    theta = ca.atan2(vec(mm.prim.s), vec(mm.prim.c))
     B = model.chain.transmissions.B
+    r = vec([x for x in mm.prim.r])
     J = ca.SX.zeros(n, n)
-    r = tr(mm.prim.r)
     for i in range(n):
         for j in range(n):
             if B[i, j]:
                 J[i, j] = r[i] * float(B[i, j])
-    # forward kinematics of the end point in the primitives
-    ep = model.chain.end_point
-    p = tr(list(ep), defs=[])
-    fns = {
-        "inverse_dynamics": ca.Function("inverse_dynamics", [q, qd, qdd], [tau], ["q", "qd", "qdd"], ["tau"]),
-        "mass_matrix": ca.Function("mass_matrix", [q], [M], ["q"], ["M"]),
-        "coriolis": ca.Function("coriolis", [q, qd], [c], ["q", "qd"], ["c"]),
-        "coriolis_matrix": ca.Function("coriolis_matrix", [q, qd], [Cm], ["q", "qd"], ["C"]),
-        "gravity": ca.Function("gravity", [q], [G], ["q"], ["g"]),
-        "forward_dynamics": ca.Function("forward_dynamics", [q, qd, tau_in], [qdd_fd], ["q", "qd", "tau"], ["qdd"]),
-        "transmission": ca.Function("transmission", [q], [theta, J], ["q"], ["theta", "J"]),
-        "forward_kinematics": ca.Function("forward_kinematics", [q], [p], ["q"], ["p"]),
-    }
+    add("transmission", [q], [theta, _row_major(J)], [P_q],
+        [Port("theta", n, "rad", "joint angles"), Port("J", nn, "1", "Jacobian dtheta/dq, row-major")],
+        "joint angles (one atan2 each, for reporting; the dynamics never need them) and the transmission Jacobian")
+    add("forward_kinematics", [q], [vec(list(model.chain.end_point), defs=[])], [P_q],
+        [Port("p", 3, "m", "end point in the base frame")], "end point position (eq. 24-26 for the SPRINTA)")
     for name, s in simplified.items():
         if s.mass is None:
             zero_g = model.motor_symbolic.substituted({**model.values, model.g: sp.Integer(0)})
-            out = tr(list(zero_g.tau), defs=zero_g.definitions)
+            out = vec(list(zero_g.tau), defs=zero_g.definitions)
         else:
-            out = tr(list(s.sympy_tau(mm.qd, mm.qdd)), defs=[])
-        fname = f"simplified_{name}_inverse_dynamics"
-        fns[fname] = ca.Function(fname, [q, qd, qdd], [out], ["q", "qd", "qdd"], ["tau"])
-    return ModelFunctions(fns, {})
+            out = vec(list(s.sympy_tau(mm.qd, mm.qdd)), defs=[])
+        add(f"simplified_{name}_inverse_dynamics", [q, qd, qdd], [out], [P_q, P_qd, P_qdd], [P_tau],
+            f"simplified inverse dynamics '{name}': {s.summary}")
+    return specs

@@ -34,6 +34,15 @@ from .sampling import workspace_grid
 
 FAMILY = ("eq96", "constant_m", "constant_mc", "full_m_no_gravity")
 
+# Fitted constants are statistics of a sample; 10 significant digits is far beyond their
+# accuracy, and rounding makes the generated C byte-identical across BLAS and libm builds
+# (whose last bits may differ).
+SIGNIFICANT_DIGITS = 10
+
+
+def _round(x: np.ndarray) -> np.ndarray:
+    return np.array([float(f"{v:.{SIGNIFICANT_DIGITS}g}") for v in np.ravel(x)]).reshape(np.shape(x))
+
 
 @dataclass
 class Sample:
@@ -122,7 +131,8 @@ def _fit_coriolis(ref: ReferenceModel, sample: Sample, monomials):
             continue
         A = np.stack([sample.qd[:, monomials[t][1]] * sample.qd[:, monomials[t][2]] for t in idx], axis=1)
         sol, *_ = np.linalg.lstsq(A, c[:, row], rcond=None)
-        coefs[idx] = sol
+        coefs[idx] = _round(sol)
+        sol = coefs[idx]
         rms[row] = float(np.sqrt(np.mean((A @ sol - c[:, row]) ** 2)))
     return coefs, rms
 
@@ -138,7 +148,7 @@ def fit_family(model: Model, sample: Sample | None = None, mass_pattern=None, co
     mass_pattern = [tuple(x) for x in (mass_pattern or opts.mass_pattern)]
     coriolis_monomials = [tuple(x) for x in (coriolis_monomials or opts.coriolis_monomials)]
     M_avg = ref.mass_matrix(sample.q).mean(axis=0)
-    M_avg = 0.5 * (M_avg + M_avg.T)  # M12 and M21 are evaluated by different expressions: equal to rounding
+    M_avg = _round(0.5 * (M_avg + M_avg.T))  # M12 and M21 come from different expressions: equal to rounding
     mask = np.zeros((n, n))
     for i, j in mass_pattern:
         mask[i - 1, j - 1] = 1.0

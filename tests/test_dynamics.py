@@ -136,7 +136,7 @@ def _symbolic_mdot(d):
 
 def test_energy_is_conserved_along_zero_torque_motion(sprinta, sprinta_model):
     """dH/dt = q'^T tau = 0: RK4 at 1e-5 s for 1 s, H conserved to 1e-8 relative."""
-    F = build_model_functions(sprinta_model, {}).functions
+    F = {spec.name: spec.function for spec in build_model_functions(sprinta_model, {})}
     ref = ReferenceModel(sprinta_model)
     n = sprinta.n
     x = ca.SX.sym("x", 2 * n)

@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 
 from modelgen.sampling import random_motor_states, workspace_grid
-from modelgen.simplified import FAMILY, Sample, default_sample, fit_family
+from modelgen.simplified import FAMILY, SIGNIFICANT_DIGITS, Sample, default_sample, fit_family
+
+# constants are stored rounded to SIGNIFICANT_DIGITS: half a unit in the last kept digit
+ROUNDING = 0.5 * 10.0 ** (1 - SIGNIFICANT_DIGITS)
 
 
 @pytest.fixture(scope="module")
@@ -32,9 +35,9 @@ def test_constant_mass_is_the_average_over_the_stated_sample(sprinta, sprinta_mo
     """Recomputed by the direct motor-coordinate Lagrangian on the same grid (independent route)."""
     q = workspace_grid(sprinta, sprinta.data.simplified.grid_points)
     M_direct = np.mean([np.array(sprinta_direct_free(*qi, 0, 0, 0, 0, 0, 0)[0], float) for qi in q], axis=0)
-    np.testing.assert_allclose(family["constant_m"].mass, M_direct, rtol=1e-12)
+    np.testing.assert_allclose(family["constant_m"].mass, M_direct, rtol=ROUNDING + 1e-13)
     mask = np.array([[1, 1, 0], [1, 1, 0], [0, 0, 1]])
-    np.testing.assert_allclose(family["eq96"].mass, M_direct * mask, rtol=1e-12)
+    np.testing.assert_allclose(family["eq96"].mass, M_direct * mask, rtol=ROUNDING + 1e-13)
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +55,9 @@ def test_coriolis_coefficients_are_least_squares_optimal(sprinta, sprinta_model,
         idx = [t for t, (r, _, _) in enumerate(s.monomials) if r == row]
         A = np.stack([sample.qd[:, s.monomials[t][1]] * sample.qd[:, s.monomials[t][2]] for t in idx], axis=1)
         resid = c[:, row] - A @ s.coefficients[idx]
-        assert np.max(np.abs(A.T @ resid)) < 1e-9 * np.linalg.norm(A) * np.linalg.norm(c[:, row])
+        # stationarity up to the coefficients' rounding: |A^T r| <= |A^T A| |delta c|
+        slack = np.abs(A.T @ A) @ (np.abs(s.coefficients[idx]) * ROUNDING)
+        assert np.all(np.abs(A.T @ resid) <= slack + 1e-9 * np.linalg.norm(A) * np.linalg.norm(c[:, row]))
         # and perturbing any coefficient makes the fit worse
         for t in range(len(idx)):
             for eps in (1e-4, -1e-4):

@@ -1,0 +1,170 @@
+"""C printer for CasADi SX functions: one straight-line C function per CasADi function.
+
+CasADi builds, shares and orders the computation (its SX instruction list, after its own
+common-subexpression elimination); this printer writes that instruction list as C for a
+target configuration. It exists because CasADi's own C generator, even with
+``casadi_real=float``, still calls the double-precision ``sin``/``cos``/``sqrt`` and writes
+double literals, which on a Cortex-M4F means software double arithmetic. Each target is a
+:class:`CTarget` (real type, literal suffix, libm names); the printer is the same for all.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import casadi as ca
+
+ARITHMETIC_OPS = {ca.OP_ADD: "add", ca.OP_SUB: "sub", ca.OP_MUL: "mul", ca.OP_DIV: "div", ca.OP_NEG: "neg",
+                  ca.OP_SQ: "mul", ca.OP_TWICE: "add", ca.OP_INV: "div"}
+TRANSCENDENTAL_OPS = {ca.OP_SIN: "sin", ca.OP_COS: "cos", ca.OP_SQRT: "sqrt", ca.OP_TAN: "tan", ca.OP_ATAN: "atan",
+                      ca.OP_ATAN2: "atan2", ca.OP_EXP: "exp", ca.OP_LOG: "log", ca.OP_TANH: "tanh",
+                      ca.OP_ASIN: "asin", ca.OP_ACOS: "acos", ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow"}
+SELECT_OPS = {ca.OP_LT: "<", ca.OP_LE: "<=", ca.OP_EQ: "==", ca.OP_NE: "!=", ca.OP_AND: "&&", ca.OP_OR: "||"}
+CHEAP_OPS = {ca.OP_FABS: "fabs", ca.OP_FMIN: "fmin", ca.OP_FMAX: "fmax", ca.OP_SIGN: "sign",
+             ca.OP_IF_ELSE_ZERO: "select", ca.OP_NOT: "not", ca.OP_FLOOR: "floor", ca.OP_CEIL: "ceil",
+             ca.OP_COPYSIGN: "copysign", **{k: "compare" for k in SELECT_OPS}}
+
+
+@dataclass(frozen=True)
+class CTarget:
+    """What differs between the double and the single-precision C."""
+
+    precision: str  # "double" or "float"
+    real: str  # C type
+    suffix: str  # API function suffix
+    literal_suffix: str
+    libm_suffix: str  # "" for sin, "f" for sinf
+
+    def literal(self, value: float) -> str:
+        if not math.isfinite(value):
+            raise ValueError(f"non-finite constant {value} in generated code")
+        text = repr(float(value))
+        if "e" not in text and "." not in text:
+            text += ".0"
+        return text + self.literal_suffix
+
+    def fn(self, name: str) -> str:
+        return name + self.libm_suffix
+
+
+DOUBLE = CTarget("double", "double", "", "", "")
+FLOAT = CTarget("float", "float", "_f32", "f", "f")
+TARGETS = {"double": DOUBLE, "float": FLOAT}
+
+
+@dataclass
+class OpCount:
+    arithmetic: int = 0
+    transcendental: dict[str, int] = field(default_factory=dict)
+    other: dict[str, int] = field(default_factory=dict)  # fabs, fmin, selects, comparisons
+
+    def as_dict(self) -> dict:
+        return {"arithmetic": self.arithmetic, "transcendental": dict(sorted(self.transcendental.items())),
+                "other": dict(sorted(self.other.items()))}
+
+    def summary(self) -> str:
+        parts = [f"{self.arithmetic} arithmetic"]
+        parts += [f"{v} {k}" for k, v in sorted(self.transcendental.items())]
+        if self.other:
+            parts.append(f"{sum(self.other.values())} compare/select/abs")
+        return ", ".join(parts)
+
+
+def count_operations(f: ca.Function) -> OpCount:
+    count = OpCount()
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        if op in ARITHMETIC_OPS:
+            count.arithmetic += 1
+        elif op in TRANSCENDENTAL_OPS:
+            name = TRANSCENDENTAL_OPS[op]
+            count.transcendental[name] = count.transcendental.get(name, 0) + 1
+        elif op in CHEAP_OPS:
+            name = CHEAP_OPS[op]
+            count.other[name] = count.other.get(name, 0) + 1
+    return count
+
+
+@dataclass
+class PrintedFunction:
+    name: str
+    signature: str  # C parameter list
+    body: list[str]
+    ops: OpCount
+
+
+def print_function(f: ca.Function, name: str, target: CTarget, arg_names: list[str], res_names: list[str],
+                   indent: str = "  ") -> PrintedFunction:
+    """Print ``f`` as a static C function ``name(const real *arg..., real *res...)``."""
+    real = target.real
+    n_w = f.sz_w()
+    lines = []
+    if n_w:
+        names = [f"w{i}" for i in range(n_w)]
+        for start in range(0, n_w, 12):
+            lines.append(f"{real} {', '.join(names[start:start + 12])};")
+    used_inputs = set()
+    zero, one = target.literal(0.0), target.literal(1.0)
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        i = f.instruction_input(k)
+        o = f.instruction_output(k)
+        if op == ca.OP_INPUT:
+            used_inputs.add(i[0])
+            lines.append(f"w{o[0]} = {arg_names[i[0]]}[{i[1]}];")
+            continue
+        if op == ca.OP_OUTPUT:
+            lines.append(f"{res_names[o[0]]}[{o[1]}] = w{i[0]};")
+            continue
+        w = f"w{o[0]}"
+        a = f"w{i[0]}" if len(i) > 0 else None
+        b = f"w{i[1]}" if len(i) > 1 else None
+        if op == ca.OP_CONST:
+            rhs = target.literal(f.instruction_constant(k))
+        elif op == ca.OP_ASSIGN:
+            rhs = a
+        elif op == ca.OP_ADD:
+            rhs = f"{a} + {b}"
+        elif op == ca.OP_SUB:
+            rhs = f"{a} - {b}"
+        elif op == ca.OP_MUL:
+            rhs = f"{a} * {b}"
+        elif op == ca.OP_DIV:
+            rhs = f"{a} / {b}"
+        elif op == ca.OP_NEG:
+            rhs = f"-{a}"
+        elif op == ca.OP_SQ:
+            rhs = f"{a} * {a}"
+        elif op == ca.OP_TWICE:
+            rhs = f"{a} + {a}"
+        elif op == ca.OP_INV:
+            rhs = f"{one} / {a}"
+        elif op in (ca.OP_SIN, ca.OP_COS, ca.OP_SQRT, ca.OP_TAN, ca.OP_ATAN, ca.OP_EXP, ca.OP_LOG, ca.OP_TANH,
+                    ca.OP_ASIN, ca.OP_ACOS, ca.OP_FABS, ca.OP_FLOOR, ca.OP_CEIL):
+            rhs = f"{target.fn(TRANSCENDENTAL_OPS.get(op) or CHEAP_OPS[op])}({a})"
+        elif op in (ca.OP_ATAN2, ca.OP_FMIN, ca.OP_FMAX, ca.OP_COPYSIGN, ca.OP_POW, ca.OP_CONSTPOW):
+            fname = {ca.OP_ATAN2: "atan2", ca.OP_FMIN: "fmin", ca.OP_FMAX: "fmax", ca.OP_COPYSIGN: "copysign",
+                     ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow"}[op]
+            rhs = f"{target.fn(fname)}({a}, {b})"
+        elif op == ca.OP_SIGN:
+            rhs = f"({a} > {zero}) ? {one} : (({a} < {zero}) ? -{one} : {zero})"
+        elif op == ca.OP_IF_ELSE_ZERO:
+            rhs = f"({a} != {zero}) ? {b} : {zero}"
+        elif op == ca.OP_NOT:
+            rhs = f"({a} == {zero}) ? {one} : {zero}"
+        elif op in SELECT_OPS:
+            if op in (ca.OP_AND, ca.OP_OR):
+                rhs = f"(({a} != {zero}) {SELECT_OPS[op]} ({b} != {zero})) ? {one} : {zero}"
+            else:
+                rhs = f"({a} {SELECT_OPS[op]} {b}) ? {one} : {zero}"
+        else:
+            raise NotImplementedError(f"CasADi operation {op} has no C printing")
+        lines.append(f"{w} = {rhs};")
+    # An input the computation does not read (e.g. q in a constant-inertia model) is still part
+    # of the uniform API; say so to the compiler instead of silencing the warning globally.
+    unused = [arg_names[j] for j in range(f.n_in()) if j not in used_inputs]
+    lines = [f"(void){u};" for u in unused] + lines
+    params = [f"const {real} *{arg_names[j]}" for j in range(f.n_in())]
+    params += [f"{real} *{res_names[j]}" for j in range(f.n_out())]
+    return PrintedFunction(name, ", ".join(params), [indent + ln for ln in lines], count_operations(f))
