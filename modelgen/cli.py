@@ -67,5 +67,26 @@ def derive(robot, as_json):
                f"regressor {t['regressor']} s, total {t['total']} s")
 
 
+@main.command()
+@click.argument("robot", metavar="ROBOT")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="output folder (default: generated/ROBOT)")
+@click.option("--precision", type=click.Choice(["double", "float", "both"]), default="both", show_default=True,
+              help="which C builds to generate")
+def generate(robot, out_dir, precision):
+    """Generate the firmware C package of ROBOT's model.
+
+    Writes ROBOT.h, the double (ROBOT.c) and single-precision (ROBOT_f32.c) sources, a Makefile,
+    a CMakeLists.txt, a README, manifest.json and a bench main. The folder is replaced only when
+    every file is complete; on any error nothing in it changes."""
+    from .codegen import generate as run
+    from .description import load_robot
+
+    r = load_robot(robot)
+    out = run(r, out_dir, precision)
+    files = sorted(p.name for p in out.iterdir())
+    click.echo(f"{r.name}: wrote {len(files)} files to {out}: {', '.join(files)}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -312,6 +313,8 @@ def _check_range(rng, file, field, unit="deg", limit=MAX_ANGLE_DEG):
 
 def _check_semantics(d: DescriptionFile, f: str) -> None:
     r = d.robot
+    if not re.fullmatch(r"[a-z][a-z0-9_]{0,30}", r.name):
+        raise DescriptionError(f, "robot.name", f"must be a lower-case C identifier (it prefixes the generated API), got {r.name!r}")
     if not (math.isfinite(r.gravity) and 0.0 <= r.gravity <= 100.0):
         raise DescriptionError(f, "robot.gravity", f"must be in [0, 100] m/s^2 (got {r.gravity})")
     if not (math.isfinite(r.base_height) and abs(r.base_height) <= MAX_LENGTH_M):

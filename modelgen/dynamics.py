@@ -313,8 +313,15 @@ def primitive_definitions(model: Model, include_all: bool = False) -> list[tuple
         need = [x for x in (mm.prim.s[i], mm.prim.c[i], mm.prim.r[i], mm.prim.dr[i]) if x in used]
         if not need:
             continue
-        u = sp.Float(it.input_offset, 17) * 1 if it.input_offset else sp.Integer(0)
-        u = u + sum(int(b) * q[j] for j, b in enumerate(it.input_coefficients) if b)
+        combo = sum(int(b) * q[j] for j, b in enumerate(it.input_coefficients) if b)
+        if it.input_offset:
+            # Motor angles are combined first and the offset added last: near a dead point
+            # sin(u) is tiny and one rounding of u at |q| magnitude would cost ~1e-11 relative.
+            du = sp.Symbol(f"du_{a.name}", real=True)
+            out.append((du, combo))
+            u = du + sp.Float(it.input_offset, 17)
+        else:
+            u = combo
         su, cu = sp.Symbol(f"su_{a.name}", real=True), sp.Symbol(f"cu_{a.name}", real=True)
         out += [(su, sp.sin(u)), (cu, sp.cos(u))]
         forms = it.law.closed_form(su, cu)

@@ -1,0 +1,208 @@
+"""Render a firmware package (header, double and float sources, build files, README, manifest, bench).
+
+Stages, acados-style: the CasADi function specs come in (``functions``), the printer turns each
+into C per target (``printer``), the Jinja templates in ``templates/c`` wrap them into the API,
+and :func:`write_tree_atomically` puts the folder in place only once every file is rendered.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi
+import jinja2
+import numpy as np
+import sympy
+
+from .. import __version__
+from ..description import BUILTIN_ROBOTS, Robot
+from ..errors import ModelgenError
+from ..functions import FunctionSpec
+from ..transmission import Transmissions
+from .printer import TARGETS, CTarget, OpCount, print_function
+
+TEMPLATE_DIR = Path(__file__).resolve().parents[2] / "templates" / "c"
+
+
+@dataclass(frozen=True)
+class PackageConfig:
+    """What to generate for one robot."""
+
+    precisions: tuple[str, ...] = ("double", "float")
+
+    def targets(self) -> list[CTarget]:
+        return [TARGETS[p] for p in self.precisions]
+
+
+@dataclass
+class RenderedFunction:
+    name: str
+    c_name: str
+    doc: str
+    inputs: list
+    outputs: list
+    params: dict[str, str]
+    kernel_signature: dict[str, str]
+    body: dict[str, str]
+    kernel_call: str
+    op_count: OpCount
+    stack_double: int
+    stack_float: int
+    bench_args_double: str
+    bench_args_float: str
+    has_float: bool
+
+    @property
+    def ops(self) -> str:
+        return self.op_count.summary()
+
+    @property
+    def transcendental_text(self) -> str:
+        t = self.op_count.transcendental
+        return ", ".join(f"{v} {k}" for k, v in sorted(t.items())) or "none"
+
+
+def _environment() -> jinja2.Environment:
+    if not TEMPLATE_DIR.is_dir():
+        raise ModelgenError(f"templates not found at {TEMPLATE_DIR} (install modelgen with `pip install -e .`)")
+    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)), undefined=jinja2.StrictUndefined,
+                              keep_trailing_newline=True, trim_blocks=False, lstrip_blocks=False)
+
+
+def robot_argument(robot: Robot) -> str:
+    """How the README and header tell a user to regenerate (no absolute paths: byte-identical)."""
+    if robot.name in BUILTIN_ROBOTS and robot.source == f"<built-in {robot.name}>":
+        return robot.name
+    return Path(robot.source.split(" [")[0]).name
+
+
+def _render_function(spec: FunctionSpec, prefix: str, targets: list[CTarget]) -> RenderedFunction:
+    f = spec.function
+    arg_names = [p.name for p in spec.inputs]
+    res_names = [f"res_{p.name}" for p in spec.outputs]
+    params, ksig, body = {}, {}, {}
+    ops = None
+    for t in targets:
+        printed = print_function(f, f"kernel_{spec.name}", t, arg_names, res_names)
+        ops = printed.ops
+        ksig[t.precision] = printed.signature
+        body[t.precision] = "\n".join(printed.body)
+        ps = [f"const {t.real} {p.name}[{p.size}]" for p in spec.inputs]
+        ps += [f"{t.real} {p.name}[{p.size}]" for p in spec.outputs]
+        params[t.precision] = ", ".join(ps)
+    n_locals = f.sz_w() + sum(p.size for p in spec.outputs)
+    bench_in_d = [f"in_d[{min(i, 2)}]" for i in range(len(spec.inputs))]
+    bench_in_f = [f"in_f[{min(i, 2)}]" for i in range(len(spec.inputs))]
+    outs_d = ["out_d", "out_d2"][: len(spec.outputs)]
+    outs_f = ["out_f", "out_f2"][: len(spec.outputs)]
+    return RenderedFunction(
+        name=spec.name, c_name=f"{prefix}_{spec.name}", doc=spec.doc, inputs=spec.inputs, outputs=spec.outputs,
+        params=params, kernel_signature=ksig, body=body,
+        kernel_call=", ".join(arg_names + [f"r_{p.name}" for p in spec.outputs]), op_count=ops,
+        stack_double=8 * n_locals, stack_float=4 * n_locals,
+        bench_args_double=", ".join(bench_in_d + outs_d), bench_args_float=", ".join(bench_in_f + outs_f),
+        has_float=any(t.precision == "float" for t in targets))
+
+
+def bench_state(robot: Robot) -> tuple[list[str], list[str], list[str]]:
+    """Mid-range joint angles mapped to motor angles, moderate rates: the bench's input."""
+    theta = robot.joint_ranges.mean(axis=1)
+    q = Transmissions(robot).motor_angles(theta)
+    n = robot.n
+    return ([repr(float(x)) for x in q], [repr(0.5)] * n, [repr(1.0)] * n)
+
+
+def render_package(robot: Robot, specs: list[FunctionSpec], config: PackageConfig) -> dict[str, bytes]:
+    """All files of the firmware package, in memory (name -> bytes)."""
+    env = _environment()
+    prefix = robot.name
+    targets = config.targets()
+    functions = [_render_function(s, prefix, targets) for s in specs]
+    variants = ", ".join(f"{k}={v}" for k, v in robot.data.variants.model_dump().items())
+    joint_note = "Joint angles: " + ", ".join(robot.joint_names) + "."
+    sources = [(f"{prefix}{t.suffix}.c", f"{prefix}{t.suffix}.o") for t in targets]
+    bq, bqd, bqdd = bench_state(robot)
+    ctx = dict(
+        prefix=prefix, PREFIX=prefix.upper(), title=robot.data.robot.title or robot.name, n=robot.n,
+        modelgen_version=__version__, casadi_version=casadi.__version__, sympy_version=sympy.__version__,
+        source=robot_argument(robot) if robot_argument(robot) != robot.name else f"built-in robot '{robot.name}'",
+        robot_arg=robot_argument(robot), description_hash=robot.hash, variants=variants,
+        motor_list=", ".join(robot.motor_names), joint_note=joint_note,
+        motors=[{"name": m.name, "limit": repr(float(m.torque_limit))} for m in robot.data.motors],
+        counts_per_rev=robot.data.robot.encoder_counts_per_rev, command_full_scale=robot.data.robot.command_full_scale,
+        functions=functions, targets=targets, sources=sources, objects=[o for _, o in sources],
+        sources_only=[s for s, _ in sources], bench_q=bq, bench_qd=bqd, bench_qdd=bqdd,
+        max_out=max(p.size for f in functions for p in f.outputs),
+        libm_double="sin, cos, sqrt, atan2", libm_float="sinf, cosf, sqrtf, atan2f")
+    files = {f"{prefix}.h": env.get_template("robot.h.j2").render(ctx)}
+    for t in targets:
+        files[f"{prefix}{t.suffix}.c"] = env.get_template("robot.c.j2").render(ctx, target=t)
+    if "double" in config.precisions:
+        files["bench_main.c"] = env.get_template("bench_main.c.j2").render(ctx)
+    files["Makefile"] = env.get_template("Makefile.j2").render(ctx)
+    files["CMakeLists.txt"] = env.get_template("CMakeLists.txt.j2").render(ctx)
+    files["README.md"] = env.get_template("README.md.j2").render(ctx)
+    manifest = {
+        "robot": robot.name,
+        "description_sha256": robot.hash,
+        "source": ctx["source"],
+        "variants": robot.data.variants.model_dump(),
+        "generator": {"modelgen": __version__, "casadi": casadi.__version__, "sympy": sympy.__version__,
+                      "numpy": np.__version__.split(".")[0] + ".x"},
+        "precisions": list(config.precisions),
+        "units": {"angle": "rad", "velocity": "rad/s", "acceleration": "rad/s^2", "torque": "N m"},
+        "status_codes": {"OK": 0, "ERR_NONFINITE_INPUT": 1, "ERR_NONFINITE_RESULT": 2},
+        "functions": [
+            {"name": f.c_name, "doc": f.doc,
+             "signatures": {t.precision: f"int {f.c_name}{t.suffix}({f.params[t.precision]})" for t in targets},
+             "inputs": [{"name": p.name, "size": p.size, "unit": p.unit} for p in f.inputs],
+             "outputs": [{"name": p.name, "size": p.size, "unit": p.unit} for p in f.outputs],
+             "operations": f.op_count.as_dict(),
+             "stack_bytes": {"double": f.stack_double, "float": f.stack_float}}
+            for f in functions],
+    }
+    files["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
+    return {k: v.encode("utf-8") for k, v in files.items()}
+
+
+def write_tree_atomically(files: dict[str, bytes], out_dir: Path) -> None:
+    """Write ``files`` into ``out_dir``: into a temporary sibling first, then swapped in whole.
+
+    On any error nothing in ``out_dir`` changes.
+    """
+    out_dir = Path(out_dir)
+    parent = out_dir.resolve().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ModelgenError(f"{out_dir}: cannot create the parent folder: {exc.strerror or exc}") from None
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ModelgenError(f"{out_dir}: exists and is not a folder")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=parent))
+    old = None
+    try:
+        for name, data in sorted(files.items()):
+            path = tmp / name
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(data)
+            os.chmod(path, 0o644)
+        os.chmod(tmp, 0o755)
+        if out_dir.exists():
+            old = parent / f".{out_dir.name}.old-{os.getpid()}"
+            os.replace(out_dir, old)
+        os.replace(tmp, out_dir)
+    except OSError as exc:
+        if old is not None and not out_dir.exists():
+            os.replace(old, out_dir)
+            old = None
+        raise ModelgenError(f"{out_dir}: could not write the package: {exc.strerror or exc}") from None
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)

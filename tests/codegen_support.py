@@ -1,0 +1,121 @@
+"""Helpers shared by the generated-code tests: the Python reference of each generated function."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from modelgen.kinematics import KinematicChain
+from modelgen.transmission import Transmissions
+
+ROOT = Path(__file__).resolve().parents[1]
+GENERATED = ROOT / "generated"
+STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wstrict-prototypes",
+          "-Wdouble-promotion"]
+CORTEX_M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2"]
+
+
+def need(tool: str):
+    if shutil.which(tool) is None:
+        pytest.skip(f"{tool} is not installed (.ci/run installs it)")
+    return tool
+
+
+def reference_functions(robot, ref, family):
+    """name -> callable(*batched inputs) -> list of batched outputs, from the Python reference."""
+    tr = Transmissions(robot)
+    chain = KinematicChain(robot)
+    n = robot.n
+
+    def flat(m):
+        return m.reshape(m.shape[0], n * n)
+
+    out = {
+        "inverse_dynamics": lambda q, qd, qdd: [ref.inverse_dynamics(q, qd, qdd)],
+        "mass_matrix": lambda q: [flat(ref.mass_matrix(q))],
+        "coriolis": lambda q, qd: [ref.coriolis(q, qd)],
+        "coriolis_matrix": lambda q, qd: [flat(ref.coriolis_matrix(q, qd))],
+        "gravity": lambda q: [ref.gravity(q)],
+        "forward_dynamics": lambda q, qd, tau: [ref.forward_dynamics(q, qd, tau)],
+        "transmission": lambda q: [tr.joint_angles(q), flat(tr.jacobian(q))],
+        "forward_kinematics": lambda q: [np.array([chain.end_point_from_motors(x) for x in q])],
+    }
+    for name, s in family.items():
+        out[f"simplified_{name}_inverse_dynamics"] = lambda q, qd, qdd, s=s: [s.inverse_dynamics(q, qd, qdd)]
+    return out
+
+
+class ExactReference:
+    """40-digit mpmath evaluation of the model for single states (slow; for the few ill-conditioned ones).
+
+    Uses the same double constants as the generated code (so it defines the same model) and the
+    literal atan laws for the transmissions.
+    """
+
+    def __init__(self, model):
+        import mpmath
+        import sympy as sp
+
+        from modelgen.transmission import GimbalDrive
+
+        self.mp = mpmath
+        mpmath.mp.dps = 40
+        self.model = model
+        self.trans = Transmissions(model.robot)
+        mm = model.motor
+        self.prim_syms = [x for x in mm.prim.s + mm.prim.c] + [x if isinstance(x, sp.Symbol) else sp.Dummy()
+                                                                for x in mm.prim.r + mm.prim.dr]
+        trig = [a.s for a in mm.motor_angles] + [a.c for a in mm.motor_angles]
+        args = self.prim_syms + trig + mm.qd + mm.qdd
+        flat = mm.flatten
+        self.fns = {k: sp.lambdify(args, list(flat(getattr(mm, k))), modules="mpmath", cse=True)
+                    for k in ("M", "C", "coriolis", "G", "tau")}
+        self.GimbalDrive = GimbalDrive
+
+    def _prims(self, q):
+        mp = self.mp
+        q = [mp.mpf(float(x)) for x in q]
+        s, c, r, dr = [], [], [], []
+        for it in self.trans.items:
+            u = mp.fsum(int(b) * q[j] for j, b in enumerate(it.input_coefficients) if b) + mp.mpf(it.input_offset)
+            law = it.law
+            if isinstance(law, self.GimbalDrive):
+                k, sg = mp.mpf(law.k), law.sign
+                th = mp.mpf(law.output_offset) + mp.atan(sg * k * mp.cos(u))
+                d = 1 + k * k * mp.cos(u) ** 2
+                r.append(-sg * k * mp.sin(u) / d)
+                dr.append(-sg * k * mp.cos(u) * (d + 2 * k * k * mp.sin(u) ** 2) / d**2)
+            else:
+                th = mp.mpf(law.output_offset) + u
+                r.append(mp.mpf(1))
+                dr.append(mp.mpf(0))
+            s.append(mp.sin(th))
+            c.append(mp.cos(th))
+        return s + c + r + dr + [mp.sin(x) for x in q] + [mp.cos(x) for x in q]
+
+    def evaluate(self, name, *inputs):
+        """Outputs of the generated function ``name`` (no robot prefix) as float arrays, or None."""
+        mp = self.mp
+        n = self.model.n
+        q = inputs[0]
+        zeros = [mp.mpf(0)] * n
+        qd = [mp.mpf(float(x)) for x in inputs[1]] if len(inputs) > 1 else zeros
+        prims = self._prims(q)
+        if name == "forward_dynamics":
+            M = mp.matrix(n, n)
+            vals = self.fns["M"](*prims, *qd, *zeros)
+            for i in range(n):
+                for j in range(n):
+                    M[i, j] = vals[i * n + j]
+            rhs = mp.matrix([mp.mpf(float(t)) - a - b for t, a, b in zip(inputs[2], self.fns["coriolis"](*prims, *qd, *zeros),
+                                                                       self.fns["G"](*prims, *qd, *zeros))])
+            return [np.array([float(x) for x in mp.lu_solve(M, rhs)])]
+        key = {"mass_matrix": "M", "coriolis": "coriolis", "coriolis_matrix": "C", "gravity": "G",
+               "inverse_dynamics": "tau"}.get(name)
+        if key is None:
+            return None
+        qdd = [mp.mpf(float(x)) for x in inputs[2]] if len(inputs) > 2 else zeros
+        return [np.array([float(x) for x in self.fns[key](*prims, *qd, *qdd)])]
