@@ -88,5 +88,73 @@ def generate(robot, out_dir, precision):
     click.echo(f"{r.name}: wrote {len(files)} files to {out}: {', '.join(files)}")
 
 
+@main.command()
+@click.argument("robot", metavar="ROBOT")
+@click.argument("name", metavar="NAME")
+@click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="CSV file (default: stdout)")
+def trajectory(robot, name, out_file):
+    """Write the demand of test NAME for ROBOT as CSV.
+
+    NAME is straight_line, goalpost or circle (SPRINTA) or chapter5 (planar2). Columns: t (s),
+    motor positions (rad), velocities (rad/s), accelerations (rad/s^2) and the Cartesian point (mm)."""
+    from .description import load_robot
+    from .trajectory import make_trajectory
+
+    text = make_trajectory(load_robot(robot), name).csv()
+    if out_file is None:
+        click.echo(text, nl=False)
+    else:
+        from pathlib import Path
+        path = Path(out_file)
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(text)
+        tmp.replace(path)
+        click.echo(f"wrote {path}")
+
+
+@main.command()
+@click.argument("robot", metavar="ROBOT")
+@click.option("--controller", required=True, help="pid, pd_gravity, computed_torque, vsc_fixed, vsc_indexed, "
+                                                  "vsc_integral, controller1, controller2")
+@click.option("--trajectory", "traj", required=True, help="straight_line, goalpost, circle, chapter5")
+@click.option("--model", type=click.Choice(["simplified", "full"]), default="simplified", show_default=True,
+              help="the controller's feedforward model")
+@click.option("--model-scale", type=float, default=1.0, show_default=True,
+              help="scale of the controller's model parameters (1.2 = the 20 %% error of chapter 5)")
+@click.option("--gains", type=click.Path(dir_okay=False), default=None, help="controller data file (TOML)")
+@click.option("--ideal", is_flag=True, help="no encoder or command quantisation, true velocity")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="folder for metrics.json and timeseries.csv")
+def simulate(robot, controller, traj, model, model_scale, gains, ideal, out_dir):
+    """Simulate ROBOT tracking a test with a controller; print the metrics the thesis reports."""
+    from .description import load_robot
+    from .simulation import SimulationConfig, write_result
+    from .study import Study
+
+    config = SimulationConfig(quantise_encoder=not ideal, quantise_command=not ideal)
+    res = Study(load_robot(robot)).run(controller, traj, model, model_scale, config, gains)
+    m = res.metrics
+    for key in ("abs_error_max_counts", "abs_error_integral_counts_s", "steady_state_error_counts",
+                "cartesian_deviation_max_mm", "peak_torque_Nm", "chattering_Nm_per_s"):
+        click.echo(f"{key:30s} {m[key]}")
+    if out_dir:
+        write_result(res, out_dir)
+        click.echo(f"wrote {out_dir}/metrics.json and {out_dir}/timeseries.csv")
+
+
+@main.command()
+@click.argument("robot", metavar="ROBOT", default="sprinta")
+@click.option("--json", "as_json", is_flag=True, help="print the rows as JSON")
+def tables(robot, as_json):
+    """The thesis's tables 2-4 in simulation (PID, Controller 1 and 2, simplified and full model)
+    beside its real-robot numbers."""
+    from .description import load_robot
+    from .study import Study, format_tables
+
+    rows = Study(load_robot(robot)).thesis_tables(
+        progress=lambda t, c, m: click.echo(f"  simulated {t} / {c} ({m or '-'})", err=True))
+    click.echo(json.dumps(rows, indent=2) if as_json else format_tables(rows))
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

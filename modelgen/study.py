@@ -1,0 +1,96 @@
+"""Running simulations for a robot: one controller on one test, and the thesis's tables 2-4."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+from .controllers import build_controller
+from .description import Robot
+from .dynamics import derive
+from .functions import build_model_functions
+from .simplified import fit_family
+from .simulation import SimulationConfig, simulate
+from .trajectory import make_trajectory
+
+# MODELLING.md section 4: the thesis's real-robot results (counts, counts s, mm)
+THESIS = {
+    "straight_line": {"max": {"pid": [969, 2661, 10053], "controller1": [629, 1936, 5766],
+                              "controller2": [628, 1949, 2301]},
+                      "integral": {"pid": [229, 802, 2708], "controller1": [228, 774, 1506],
+                                   "controller2": [237, 781, 885]},
+                      "cartesian": {"pid": 39, "controller1": 25, "controller2": 10}},
+    "goalpost": {"max": {"pid": [1942, 6826, 10209], "controller1": [1135, 9339, 6020],
+                         "controller2": [1125, 8381, 2122]},
+                 "integral": {"pid": [550, 2110, 2784], "controller1": [352, 1735, 1714],
+                              "controller2": [333, 1491, 693]},
+                 "cartesian": {"pid": 35, "controller1": 25, "controller2": 12}},
+    "circle": {"max": {"pid": [1392, 3792, 3996], "controller1": [668, 3998, 3369],
+                       "controller2": [545, 3567, 1675]},
+               "integral": {"pid": [446, 1047, 1108], "controller1": [228, 1099, 775],
+                            "controller2": [192, 1024, 558]},
+               "cartesian": {"pid": 9, "controller1": 15, "controller2": 7}},
+}
+
+
+@dataclass
+class Study:
+    robot: Robot
+
+    @cached_property
+    def model(self):
+        return derive(self.robot)
+
+    @cached_property
+    def family(self):
+        return fit_family(self.model)
+
+    @cached_property
+    def specs(self):
+        return build_model_functions(self.model, self.family)
+
+    @cached_property
+    def _runs(self) -> dict:
+        return {}
+
+    def run(self, controller: str, trajectory: str, model: str = "simplified", model_scale: float = 1.0,
+            config: SimulationConfig = SimulationConfig(), gains=None):
+        """One closed-loop simulation (memoised: the tables and reports reuse the same runs)."""
+        key = (controller, trajectory, model, model_scale, config, gains)
+        if key not in self._runs:
+            self._runs[key] = self._run(controller, trajectory, model, model_scale, config, gains)
+        return self._runs[key]
+
+    def _run(self, controller, trajectory, model, model_scale, config, gains):
+        ctl = build_controller(self.robot, controller, self.specs, self.family, model=model, model_scale=model_scale,
+                               gains_path=gains)
+        traj = make_trajectory(self.robot, trajectory)
+        return simulate(self.robot, self.specs, ctl, traj, config)
+
+    def thesis_tables(self, progress=None) -> list[dict]:
+        rows = []
+        for test in THESIS:
+            for ctl, model in (("pid", None), ("controller1", "simplified"), ("controller1", "full"),
+                               ("controller2", "simplified"), ("controller2", "full")):
+                res = self.run(ctl, test, model or "simplified")
+                rows.append({"test": test, "controller": ctl, "model": model or "-", "metrics": res.metrics,
+                             "thesis": {k: THESIS[test][k][ctl] for k in ("max", "integral", "cartesian")}})
+                if progress:
+                    progress(test, ctl, model)
+        return rows
+
+
+def format_tables(rows: list[dict]) -> str:
+    out = []
+    for test in THESIS:
+        out.append(f"\n{test}: |E|max (counts) and integral |E| dt (counts s) per motor, max Cartesian deviation (mm)")
+        out.append(f"{'controller':26s} {'|E|max sim':>24s} {'thesis':>20s} {'int|E| sim':>24s} {'thesis':>18s} "
+                   f"{'mm sim':>7s} {'thesis':>6s}")
+        for r in (x for x in rows if x["test"] == test):
+            m, th = r["metrics"], r["thesis"]
+            label = r["controller"] + ("" if r["model"] == "-" else f" ({r['model']})")
+            fmt = lambda v: "/".join(f"{x:.0f}" for x in v)  # noqa: E731
+            out.append(f"{label:26s} {fmt(m['abs_error_max_counts']):>24s} {fmt(th['max']):>20s} "
+                       f"{fmt(m['abs_error_integral_counts_s']):>24s} {fmt(th['integral']):>18s} "
+                       f"{m['cartesian_deviation_max_mm']:7.1f} {th['cartesian']:6.0f}")
+    return "\n".join(out)

@@ -1,0 +1,109 @@
+"""Closed-loop reference simulation: chapter 5 reproduced, every controller on every SPRINTA test,
+the thesis's tables, and the simulate command's outputs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from modelgen.controllers import CONTROLLERS, MODEL_BASED
+from modelgen.simulation import SimulationConfig
+from modelgen.study import THESIS, Study, format_tables
+
+
+@pytest.fixture(scope="module")
+def sprinta_study(sprinta):
+    return Study(sprinta)
+
+
+@pytest.fixture(scope="module")
+def chapter5(planar2):
+    """Chapter 5: 2-DOF arm, full model with all kinetic parameters 20 % off, 0.2 ms torque update."""
+    st = Study(planar2)
+    cfg = SimulationConfig(quantise_encoder=False, quantise_command=False, decimation=20)
+    out = {}
+    for c in ("vsc_fixed", "vsc_indexed", "vsc_integral"):
+        res = st.run(c, "chapter5", "full", 1.2, cfg)
+        hold = res.t > 3.5  # the last 0.5 s: regulation at rest
+        E = res.q_demand - res.q
+        out[c] = {"chatter": np.array(res.metrics["chattering_Nm_per_s"]),
+                  "offset": np.abs(E[hold]).mean(axis=0), "final": np.abs(E[-1])}
+    return out
+
+
+def test_chapter5_fixed_bounds_chatter(chapter5):
+    # measured: fixed 393 613 / 101 877 N m/s against indexed 3 011 / 5 250 N m/s
+    assert np.all(chapter5["vsc_fixed"]["chatter"] > 15 * chapter5["vsc_indexed"]["chatter"])
+
+
+def test_chapter5_indexed_bounds_leave_an_offset(chapter5):
+    # measured: 2.9e-3 / 3.9e-3 rad mean |E| while holding, against 2.4e-5 / 8.0e-5 rad with fixed bounds
+    assert np.all(chapter5["vsc_indexed"]["offset"] > 1e-3)
+    assert np.all(chapter5["vsc_indexed"]["offset"] > 20 * chapter5["vsc_fixed"]["offset"])
+
+
+def test_chapter5_integral_removes_offset_without_chattering(chapter5):
+    # measured: final |E| 6e-7 / 4.6e-6 rad; chattering 6 928 / 5 224 N m/s (fixed: 393 613 / 101 877)
+    assert np.all(chapter5["vsc_integral"]["final"] < 1e-4)
+    assert np.all(chapter5["vsc_integral"]["final"] < chapter5["vsc_indexed"]["offset"] / 50)
+    assert np.all(chapter5["vsc_integral"]["chatter"] < chapter5["vsc_fixed"]["chatter"] / 15)
+
+
+CASES = [(test, c, m) for test in THESIS for c in CONTROLLERS
+         for m in (("simplified", "full") if c in MODEL_BASED else ("simplified",))]
+
+
+@pytest.mark.parametrize("test,controller,model", CASES, ids=[f"{t}-{c}-{m}" for t, c, m in CASES])
+def test_every_controller_tracks_every_sprinta_test(sprinta, sprinta_study, test, controller, model):
+    """Within the torque limits; |E|max < 20 000 counts and < 70 mm off the path.
+
+    Measured worst: vsc_fixed with the simplified model (no gravity, fixed bounds) on the
+    straight line, 16 072 counts and 63.3 mm; every other case stays under 7 100 counts and 26 mm.
+    """
+    m = sprinta_study.run(controller, test, model).metrics
+    assert np.all(np.array(m["peak_torque_Nm"]) <= sprinta.torque_limits + 1e-9)
+    assert max(m["abs_error_max_counts"]) < 20_000
+    assert m["cartesian_deviation_max_mm"] < 70.0
+    assert all(np.isfinite(v) for v in m["abs_error_integral_counts_s"])
+
+
+def test_thesis_tables_in_simulation(sprinta_study, capsys):
+    rows = sprinta_study.thesis_tables()
+    assert len(rows) == 15
+    text = format_tables(rows)
+    for test in THESIS:
+        assert test in text
+    with capsys.disabled():
+        print("\n" + text)
+    # a finding to report, not a condition: with the full model Controller 2 beats PID on |E|max
+    full = {(r["test"], r["controller"]): r for r in rows if r["model"] in ("full", "-")}
+    for test in THESIS:
+        assert max(full[(test, "controller2")]["metrics"]["abs_error_max_counts"]) < \
+            max(full[(test, "pid")]["metrics"]["abs_error_max_counts"])
+
+
+def test_simulate_command_writes_metrics_and_timeseries(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", "simulate", "sprinta", "--controller", "pid",
+                           "--trajectory", "circle", "--out", str(out)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["controller"] == "pid" and len(metrics["abs_error_max_counts"]) == 3
+    assert str(metrics["abs_error_max_counts"]) in proc.stdout
+    with open(out / "timeseries.csv") as f:
+        rows = list(csv.reader(f))
+    assert rows[0][:4] == ["t", "q_d1", "q_d2", "q_d3"] and len(rows[0]) == 1 + 7 * 3
+    assert len(rows) > 1000
+    t = np.array([float(r[0]) for r in rows[1:]])
+    assert np.all(np.diff(t) > 0)
+
+
+def test_simulate_bad_controller_is_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", "simulate", "sprinta", "--controller", "lqr",
+                           "--trajectory", "circle"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "unknown controller 'lqr'" in proc.stderr and "Traceback" not in proc.stderr
