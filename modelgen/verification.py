@@ -79,7 +79,7 @@ def rounding_error_bound(f: ca.Function, unit_roundoff: float = UNIT_ROUNDOFF_F3
     y = ca.vertcat(*[ca.vertcat(*o) for o in outs])
     jac = ca.jacobian(y, e_all)
     jac0 = ca.substitute(jac, e_all, ca.DM.zeros(e_all.shape))
-    bound = unit_roundoff * ca.mtimes(ca.fabs(jac0), ca.DM(weights))
+    bound = ca.densify(unit_roundoff * ca.mtimes(ca.fabs(jac0), ca.DM(weights)))
     return ca.Function(f"{f.name()}_f32_bound", ins, [bound])
 
 

@@ -62,7 +62,8 @@ def test_regeneration_is_independent_of_hash_seed(tmp_path):
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_strict_warnings_clean(robot, tmp_path):
     folder = GENERATED / robot
-    for src, extra in ((f"{robot}.c", []), (f"{robot}_f32.c", ["-Wfloat-conversion"]), ("bench_main.c", [])):
+    for src, extra in ((f"{robot}.c", []), (f"{robot}_f32.c", ["-Wfloat-conversion"]), ("bench_main.c", []),
+                       (f"{robot}_controllers.c", []), (f"{robot}_controllers_f32.c", ["-Wfloat-conversion"])):
         proc = subprocess.run(["gcc", *STRICT, *extra, "-c", str(folder / src), "-o", str(tmp_path / "x.o")],
                               capture_output=True, text=True)
         assert proc.returncode == 0, proc.stderr
@@ -71,7 +72,7 @@ def test_strict_warnings_clean(robot, tmp_path):
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_gcc_analyzer_clean(robot, tmp_path):
     folder = GENERATED / robot
-    for src in (f"{robot}.c", f"{robot}_f32.c"):
+    for src in (f"{robot}.c", f"{robot}_f32.c", f"{robot}_controllers.c", f"{robot}_controllers_f32.c"):
         proc = subprocess.run(["gcc", *STRICT, "-fanalyzer", "-c", str(folder / src), "-o", str(tmp_path / "x.o")],
                               capture_output=True, text=True)
         assert proc.returncode == 0 and "warning" not in proc.stderr, proc.stderr
@@ -112,16 +113,18 @@ def test_cortex_m4f_float_build_is_single_precision(robot, tmp_path):
     nm = need("arm-none-eabi-nm")
     folder = GENERATED / robot
     objs = {}
-    for src, extra in ((f"{robot}_f32.c", ["-Wfloat-conversion"]), (f"{robot}.c", [])):
+    for src, extra in ((f"{robot}_f32.c", ["-Wfloat-conversion"]), (f"{robot}.c", []),
+                       (f"{robot}_controllers_f32.c", ["-Wfloat-conversion"]), (f"{robot}_controllers.c", [])):
         obj = tmp_path / (src + ".o")
         proc = subprocess.run([cc, *STRICT, *CORTEX_M4F, *extra, "-c", str(folder / src), "-o", str(obj)],
                               capture_output=True, text=True)
         assert proc.returncode == 0, proc.stderr
         objs[src] = {line.split()[-1] for line in subprocess.run([nm, str(obj)], capture_output=True,
                                                                   text=True).stdout.splitlines() if " U " in line}
-    undefined = objs[f"{robot}_f32.c"]
-    assert not [s for s in undefined if s.startswith("__aeabi_d")], undefined
-    assert not [s for s in undefined if s in DOUBLE_LIBM], undefined
+    for src in (f"{robot}_f32.c", f"{robot}_controllers_f32.c"):
+        undefined = objs[src]
+        assert not [s for s in undefined if s.startswith("__aeabi_d")], (src, undefined)
+        assert not [s for s in undefined if s in DOUBLE_LIBM + ["round"]], (src, undefined)
     for syms in objs.values():
         assert not syms & {"malloc", "free", "calloc", "realloc"}, syms
 

@@ -2,7 +2,7 @@
 cmake_minimum_required(VERSION 3.13)
 project(planar2 C)
 
-add_library(planar2 STATIC planar2.c planar2_f32.c)
+add_library(planar2 STATIC planar2.c planar2_f32.c planar2_controllers.c planar2_controllers_f32.c)
 target_include_directories(planar2 PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(planar2 PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")

@@ -7,7 +7,7 @@ CC ?= cc
 AR ?= ar
 ARCHFLAGS ?=
 CFLAGS ?= -std=c99 -O2 -Wall -Wextra -Werror -pedantic -Wshadow -Wstrict-prototypes -Wdouble-promotion
-OBJS = planar2.o planar2_f32.o
+OBJS = planar2.o planar2_f32.o planar2_controllers.o planar2_controllers_f32.o
 
 libplanar2.a: $(OBJS)
 	$(AR) rcs $@ $(OBJS)
@@ -17,6 +17,12 @@ planar2.o: planar2.c planar2.h
 
 planar2_f32.o: planar2_f32.c planar2.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -Wfloat-conversion -c planar2_f32.c -o planar2_f32.o
+
+planar2_controllers.o: planar2_controllers.c planar2.h
+	$(CC) $(CFLAGS) $(ARCHFLAGS) -c planar2_controllers.c -o planar2_controllers.o
+
+planar2_controllers_f32.o: planar2_controllers_f32.c planar2.h
+	$(CC) $(CFLAGS) $(ARCHFLAGS) -Wfloat-conversion -c planar2_controllers_f32.c -o planar2_controllers_f32.o
 
 bench: bench_main.c libplanar2.a
 	$(CC) $(CFLAGS) bench_main.c libplanar2.a -lm -o bench

@@ -2,7 +2,7 @@
 cmake_minimum_required(VERSION 3.13)
 project(sprinta C)
 
-add_library(sprinta STATIC sprinta.c sprinta_f32.c)
+add_library(sprinta STATIC sprinta.c sprinta_f32.c sprinta_controllers.c sprinta_controllers_f32.c)
 target_include_directories(sprinta PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(sprinta PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")

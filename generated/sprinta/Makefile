@@ -7,7 +7,7 @@ CC ?= cc
 AR ?= ar
 ARCHFLAGS ?=
 CFLAGS ?= -std=c99 -O2 -Wall -Wextra -Werror -pedantic -Wshadow -Wstrict-prototypes -Wdouble-promotion
-OBJS = sprinta.o sprinta_f32.o
+OBJS = sprinta.o sprinta_f32.o sprinta_controllers.o sprinta_controllers_f32.o
 
 libsprinta.a: $(OBJS)
 	$(AR) rcs $@ $(OBJS)
@@ -17,6 +17,12 @@ sprinta.o: sprinta.c sprinta.h
 
 sprinta_f32.o: sprinta_f32.c sprinta.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -Wfloat-conversion -c sprinta_f32.c -o sprinta_f32.o
+
+sprinta_controllers.o: sprinta_controllers.c sprinta.h
+	$(CC) $(CFLAGS) $(ARCHFLAGS) -c sprinta_controllers.c -o sprinta_controllers.o
+
+sprinta_controllers_f32.o: sprinta_controllers_f32.c sprinta.h
+	$(CC) $(CFLAGS) $(ARCHFLAGS) -Wfloat-conversion -c sprinta_controllers_f32.c -o sprinta_controllers_f32.o
 
 bench: bench_main.c libsprinta.a
 	$(CC) $(CFLAGS) bench_main.c libsprinta.a -lm -o bench

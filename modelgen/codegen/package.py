@@ -117,8 +117,9 @@ def bench_state(robot: Robot) -> tuple[list[str], list[str], list[str]]:
     return ([repr(float(x)) for x in q], [repr(0.5)] * n, [repr(1.0)] * n)
 
 
-def render_package(robot: Robot, specs: list[FunctionSpec], config: PackageConfig) -> dict[str, bytes]:
-    """All files of the firmware package, in memory (name -> bytes)."""
+def render_package(robot: Robot, specs: list[FunctionSpec], config: PackageConfig,
+                   with_controllers: bool = False) -> dict[str, bytes]:
+    """All files of the model part of the firmware package, in memory (name -> bytes)."""
     env = _environment()
     prefix = robot.name
     targets = config.targets()
@@ -126,6 +127,8 @@ def render_package(robot: Robot, specs: list[FunctionSpec], config: PackageConfi
     variants = ", ".join(f"{k}={v}" for k, v in robot.data.variants.model_dump().items())
     joint_note = "Joint angles: " + ", ".join(robot.joint_names) + "."
     sources = [(f"{prefix}{t.suffix}.c", f"{prefix}{t.suffix}.o") for t in targets]
+    if with_controllers:
+        sources += [(f"{prefix}_controllers{t.suffix}.c", f"{prefix}_controllers{t.suffix}.o") for t in targets]
     bq, bqd, bqdd = bench_state(robot)
     ctx = dict(
         prefix=prefix, PREFIX=prefix.upper(), title=robot.data.robot.title or robot.name, n=robot.n,
@@ -168,6 +171,79 @@ def render_package(robot: Robot, specs: list[FunctionSpec], config: PackageConfi
     }
     files["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
     return {k: v.encode("utf-8") for k, v in files.items()}
+
+
+UNITS = {"kp": "N m/rad", "kd": "N m s/rad", "ki": "N m/(rad s)", "windup": "N m (bound on |ki z|)",
+         "lam": "1/s", "k": "N m", "k1": "N m/rad", "k2": "N m s/rad", "gamma": "rad", "delta": "phase-plane distance",
+         "k1_zone2": "factor", "k1_zone1": "factor", "k2_zone3": "factor", "psi_k1_divisor": "divisor",
+         "psi_k2_divisor": "divisor", "band": "fraction of each zone limit", "psi_radius": "counts",
+         "psi_centre_a": "counts (q2 - q1)", "psi_centre_b": "counts (q3 - q1)", "psi_inner": "counts",
+         "psi_outer": "counts"}
+
+
+@dataclass
+class RenderedController:
+    name: str
+    c_name: str
+    doc: str
+    sample_period: str
+    fields: list[dict]
+    n_params: int
+    n_state_c: int
+    kernel_signature: dict[str, str]
+    body: dict[str, str]
+    op_count: OpCount
+
+    @property
+    def ops(self) -> str:
+        return self.op_count.summary()
+
+
+def render_controller(ctl, prefix: str, targets: list[CTarget], n: int) -> RenderedController:
+    from ..controllers import PARAMETERS, SCALARS
+
+    name = ctl.name if ctl.model is None else f"{ctl.name}_{ctl.model}"
+    f = ctl.step
+    args = [f.name_in(j) for j in range(f.n_in())]
+    res = [f"res_{f.name_out(j)}" for j in range(f.n_out())]
+    ksig, body = {}, {}
+    ops = None
+    for t in targets:
+        printed = print_function(f, f"kernel_{name}", t, args, res)
+        ksig[t.precision], body[t.precision] = printed.signature, "\n".join(printed.body)
+        ops = printed.ops
+    fields, offset = [], 0
+    for key in PARAMETERS[ctl.name]:
+        fields.append({"name": key, "size": n, "offset": offset, "unit": UNITS.get(key, ""),
+                       "init": [float(v) for v in ctl.parameters[offset:offset + n]]})
+        offset += n
+    for key in SCALARS.get(ctl.name, ()):
+        fields.append({"name": key, "size": 1, "offset": offset, "unit": UNITS.get(key, ""),
+                       "init": [float(ctl.parameters[offset])]})
+        offset += 1
+    return RenderedController(name, f"{prefix}_{name}", ctl.doc, repr(ctl.sample_period), fields, offset,
+                              max(ctl.n_state, 1), ksig, body, ops)
+
+
+def render_controllers(robot: Robot, controllers, gains_source: str, config: PackageConfig) -> dict[str, bytes]:
+    env = _environment()
+    prefix = robot.name
+    targets = config.targets()
+    rendered = [render_controller(c, prefix, targets, robot.n) for c in controllers]
+    ctx = dict(prefix=prefix, PREFIX=prefix.upper(), title=robot.data.robot.title or robot.name, n=robot.n,
+               modelgen_version=__version__, casadi_version=casadi.__version__, description_hash=robot.hash,
+               gains_source=gains_source, controllers=rendered, targets=targets,
+               rad_per_count=2.0 * np.pi / robot.data.robot.encoder_counts_per_rev,
+               full_scale=float(robot.data.robot.command_full_scale))
+    files = {f"{prefix}_controllers.h": env.get_template("controllers.h.j2").render(ctx)}
+    for t in targets:
+        limits = {t.precision: [t.literal(float(x)) for x in robot.torque_limits]}
+        files[f"{prefix}_controllers{t.suffix}.c"] = env.get_template("controllers.c.j2").render(
+            ctx, target=t, limits=limits)
+    manifest = [{"name": c.c_name, "doc": c.doc, "sample_period_s": float(c.sample_period),
+                 "parameters": [{"name": fl["name"], "size": fl["size"], "unit": fl["unit"]} for fl in c.fields],
+                 "state_size": c.n_state_c, "operations": c.op_count.as_dict()} for c in rendered]
+    return {k: v.encode("utf-8") for k, v in files.items()}, manifest
 
 
 def write_tree_atomically(files: dict[str, bytes], out_dir: Path) -> None:

@@ -1,0 +1,165 @@
+"""Generated controller C against the CasADi controllers it was printed from."""
+
+from __future__ import annotations
+
+import ctypes
+import json
+
+import numpy as np
+import pytest
+
+from codegen_support import GENERATED
+from modelgen.codegen import build_all_controllers
+from modelgen.description import load_robot
+from modelgen.dynamics import derive
+from modelgen.functions import build_model_functions
+from modelgen.sampling import random_motor_states
+from modelgen.simplified import fit_family
+from modelgen.verification import UNIT_ROUNDOFF_F32, compile_shared, rounding_error_bound
+
+
+@pytest.fixture(scope="module", params=["sprinta", "planar2"])
+def setup(request, tmp_path_factory):
+    robot = load_robot(request.param)
+    model = derive(robot)
+    family = fit_family(model)
+    specs = build_model_functions(model, family)
+    _, controllers = build_all_controllers(robot, specs, family)
+    folder = GENERATED / robot.name
+    lib = ctypes.CDLL(str(compile_shared(folder, tmp_path_factory.mktemp("ctl"))))
+    manifest = {c["name"]: c for c in json.loads((folder / "manifest.json").read_text())["controllers"]}
+    return robot, controllers, lib, manifest
+
+
+def _struct(manifest_entry, ctype):
+    fields = [(p["name"], ctype * p["size"] if p["size"] > 1 else ctype) for p in manifest_entry["parameters"]]
+    return type("Params", (ctypes.Structure,), {"_fields_": fields})
+
+
+def _inputs(robot, count, seed):
+    q, qd, qdd = random_motor_states(robot, count, seed=seed)
+    rng = np.random.default_rng(seed)
+    q_d = q + rng.normal(scale=0.01, size=q.shape)
+    qd_d = qd + rng.normal(scale=0.2, size=q.shape)
+    qdd_d = rng.uniform(-20, 20, size=q.shape)
+    z = rng.normal(scale=1e-4, size=q.shape)
+    return q, qd * 0.3, q_d, qd_d * 0.3, qdd_d, z
+
+
+class CController:
+    def __init__(self, lib, name, entry, precision):
+        self.ctype = ctypes.c_double if precision == "double" else ctypes.c_float
+        self.dtype = np.float64 if precision == "double" else np.float32
+        sfx = "" if precision == "double" else "_f32"
+        self.Params = _struct(entry, self.ctype)
+        self.n_state = entry["state_size"]
+        self.State = type("State", (ctypes.Structure,), {"_fields_": [("z", self.ctype * self.n_state)]})
+        self.params = self.Params()
+        getattr(lib, f"{name}_init{sfx}")(ctypes.byref(self.params))
+        self.step_fn = getattr(lib, f"{name}_step{sfx}")
+        self.step_fn.restype = ctypes.c_int
+
+    def step(self, z, *vectors):
+        state = self.State()
+        for i in range(self.n_state):
+            state.z[i] = z[i] if i < len(z) else 0.0
+        arrs = [np.ascontiguousarray(v, dtype=self.dtype) for v in vectors]
+        tau = np.zeros(len(vectors[0]), dtype=self.dtype)
+        ptr = ctypes.POINTER(self.ctype)
+        status = self.step_fn(ctypes.byref(self.params), ctypes.byref(state), *[a.ctypes.data_as(ptr) for a in arrs],
+                              tau.ctypes.data_as(ptr))
+        return status, tau.astype(float), np.array(state.z[:], dtype=float)
+
+
+def _cname(robot, ctl):
+    return f"{robot.name}_{ctl.name}" + ("" if ctl.model is None else f"_{ctl.model}")
+
+
+def test_double_controllers_match_casadi_at_10000_inputs(setup):
+    robot, controllers, lib, manifest = setup
+    q, qd, q_d, qd_d, qdd_d, z = _inputs(robot, 10_000, seed=51)
+    worst = {}
+    for ctl in controllers:
+        name = _cname(robot, ctl)
+        c = CController(lib, name, manifest[name], "double")
+        batch = ctl.step.map(len(q))
+        zz = z if ctl.n_state else np.zeros((len(q), 1))
+        tau_ref, z_ref = (np.array(x).T for x in batch(q.T, qd.T, q_d.T, qd_d.T, qdd_d.T, zz.T, ctl.parameters))
+        err = 0.0
+        for k in range(len(q)):
+            status, tau, zn = c.step(zz[k], q[k], qd[k], q_d[k], qd_d[k], qdd_d[k])
+            assert status == 0
+            scale = max(np.max(np.abs(tau_ref[k])), 1e-300)
+            err = max(err, np.max(np.abs(tau - tau_ref[k])) / scale)
+            if ctl.n_state:
+                np.testing.assert_allclose(zn[:robot.n], z_ref[k], rtol=1e-13, atol=1e-16)
+        worst[name] = err
+    assert max(worst.values()) < 1e-12, worst
+
+
+def test_float_controllers_within_derived_bound(setup):
+    """Away from switching surfaces (sign(S), zone limits, saturation), float32 torque is within the
+    first-order rounding bound. A state within 1e-7 relative (float rounding reach) of a switch or kink (where float
+    rounding may take the other branch) is found by the symmetric second difference
+    f(x + d) + f(x - d) - 2 f(x), which is O(d^2) where f is smooth and O(jump) at a switch;
+    such states are excluded and counted (at most 2 %)."""
+    robot, controllers, lib, manifest = setup
+    count = 1000
+    ins = [x.astype(np.float32).astype(np.float64) for x in _inputs(robot, count, seed=52)]
+    q, qd, q_d, qd_d, qdd_d, z = ins
+    rng = np.random.default_rng(53)
+    for ctl in controllers:
+        name = _cname(robot, ctl)
+        c = CController(lib, name, manifest[name], "float")
+        p32 = np.array(ctl.parameters, dtype=np.float32).astype(np.float64)
+        bound_fn = rounding_error_bound(ctl.step)
+        zz = z if ctl.n_state else np.zeros((count, 1))
+        excluded = 0
+        for k in range(count):
+            args = [q[k], qd[k], q_d[k], qd_d[k], qdd_d[k], zz[k]]
+            ref = np.array(ctl.step(*args, p32)[0]).ravel()
+            # the bound covers (tau, z_next) stacked; tau is the first n entries
+            bound = np.array(bound_fn(*args, p32)).ravel()[:robot.n] + np.abs(ref) * UNIT_ROUNDOFF_F32
+            near_switch = False
+            for _ in range(3):
+                d = [a * 1e-7 * rng.standard_normal(a.shape) for a in args]
+                plus = np.array(ctl.step(*[a + e for a, e in zip(args, d)], p32)[0]).ravel()
+                minus = np.array(ctl.step(*[a - e for a, e in zip(args, d)], p32)[0]).ravel()
+                if np.max(np.abs(plus + minus - 2 * ref)) > 1e-7 * max(1.0, np.max(np.abs(ref))):
+                    near_switch = True
+            status, tau, _ = c.step(zz[k], *args[:5])
+            assert status == 0
+            if near_switch:
+                excluded += 1
+                continue
+            assert np.all(np.abs(tau - ref) <= bound + 1e-30), (name, k, np.max(np.abs(tau - ref) / bound))
+        assert excluded <= 0.02 * count, (name, excluded)
+
+
+def test_nonfinite_inputs_give_error_zero_torque_and_keep_state(setup):
+    robot, controllers, lib, manifest = setup
+    q, qd, q_d, qd_d, qdd_d, z = (x[0] for x in _inputs(robot, 1, seed=54))
+    for ctl in controllers:
+        name = _cname(robot, ctl)
+        for precision in ("double", "float"):
+            c = CController(lib, name, manifest[name], precision)
+            for bad in (np.nan, np.inf, -np.inf):
+                vec = [q.copy(), qd.copy(), q_d.copy(), qd_d.copy(), qdd_d.copy()]
+                vec[2][0] = bad
+                status, tau, zn = c.step(z, *vec)
+                assert status == 1 and np.all(tau == 0.0), name
+                np.testing.assert_allclose(zn[:len(z)], z.astype(c.dtype), rtol=0) if ctl.n_state else None
+
+
+def test_encoder_and_command_helpers(setup):
+    robot, controllers, lib, manifest = setup
+    f = lib[f"{robot.name}_counts_to_rad"]
+    f.restype, f.argtypes = ctypes.c_double, [ctypes.c_long]
+    assert f(robot.data.robot.encoder_counts_per_rev) == pytest.approx(2 * np.pi, rel=1e-15)
+    g = lib[f"{robot.name}_torque_to_command"]
+    n = robot.n
+    tau = np.array([robot.torque_limits[0] * 0.5] + [1e9] * (n - 2) + [np.nan])
+    cmd = (ctypes.c_int * n)()
+    g(np.ascontiguousarray(tau).ctypes.data_as(ctypes.POINTER(ctypes.c_double)), cmd)
+    fs = robot.data.robot.command_full_scale
+    assert cmd[0] == round(fs / 2) and cmd[n - 1] == 0 and all(cmd[i] == fs for i in range(1, n - 1))
