@@ -123,16 +123,36 @@ def trajectory(robot, name, out_file):
               help="scale of the controller's model parameters (1.2 = the 20 %% error of chapter 5)")
 @click.option("--gains", type=click.Path(dir_okay=False), default=None, help="controller data file (TOML)")
 @click.option("--ideal", is_flag=True, help="no encoder or command quantisation, true velocity")
+@click.option("--engine", type=click.Choice(["python", "c"]), default="python", show_default=True,
+              help="the Python reference loop or the C closed loop (generated plant and controller)")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="folder for metrics.json and timeseries.csv")
-def simulate(robot, controller, traj, model, model_scale, gains, ideal, out_dir):
+def simulate(robot, controller, traj, model, model_scale, gains, ideal, engine, out_dir):
     """Simulate ROBOT tracking a test with a controller; print the metrics the thesis reports."""
     from .description import load_robot
     from .simulation import SimulationConfig, write_result
     from .study import Study
 
     config = SimulationConfig(quantise_encoder=not ideal, quantise_command=not ideal)
-    res = Study(load_robot(robot)).run(controller, traj, model, model_scale, config, gains)
+    study = Study(load_robot(robot))
+    if engine == "python":
+        res = study.run(controller, traj, model, model_scale, config, gains)
+    else:
+        import tempfile
+        from pathlib import Path
+
+        from .closed_loop import CClosedLoop
+        from .codegen import generate as generate_package
+        from .controllers import build_controller
+        from .trajectory import make_trajectory
+
+        if model_scale != 1.0 or gains is not None:
+            raise click.UsageError("--engine c runs the generated controllers: their gains and model are built in")
+        ctl = build_controller(study.robot, controller, study.specs, study.family, model=model)
+        with tempfile.TemporaryDirectory() as tmp:
+            package = generate_package(study.robot, Path(tmp) / study.robot.name)
+            res = CClosedLoop(study.robot, package, [ctl], Path(tmp) / "build").simulate(
+                ctl, make_trajectory(study.robot, traj), config)
     m = res.metrics
     for key in ("abs_error_max_counts", "abs_error_integral_counts_s", "steady_state_error_counts",
                 "cartesian_deviation_max_mm", "peak_torque_Nm", "chattering_Nm_per_s"):

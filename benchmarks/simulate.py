@@ -1,0 +1,56 @@
+"""Seconds to simulate 1 s of the circle test with Controller 2: the C closed loop against the
+Python reference loop, in the same run. Target (issue 4): the C loop under 50 ms per simulated second.
+
+Usage: python benchmarks/simulate.py [--model simplified|full] [--repeat N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", default="simplified")
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    from modelgen.closed_loop import CClosedLoop
+    from modelgen.controllers import build_controller
+    from modelgen.description import load_robot
+    from modelgen.simulation import simulate
+    from modelgen.study import Study
+    from modelgen.trajectory import make_trajectory
+
+    robot = load_robot("sprinta")
+    st = Study(robot)
+    ctl = build_controller(robot, "controller2", st.specs, st.family, model=args.model)
+    traj = make_trajectory(robot, "circle")
+    seconds = traj.t[-1]
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        loop = CClosedLoop(robot, root / "generated" / "sprinta", [ctl], Path(tmp))
+        c_times, py_times = [], []
+        for _ in range(args.repeat):
+            loop.simulate(ctl, traj)
+            c_times.append(loop.last_seconds)
+        for _ in range(max(1, args.repeat // 2)):
+            t0 = time.perf_counter()
+            simulate(robot, st.specs, ctl, traj)
+            py_times.append(time.perf_counter() - t0)
+    c = float(np.median(c_times)) / seconds
+    p = float(np.median(py_times)) / seconds
+    print(f"{'loop':28s} {'s per simulated s':>18s}")
+    print(f"{'C (generated plant+ctrl)':28s} {c:18.4f}")
+    print(f"{'Python reference':28s} {p:18.4f}")
+    print(f"ratio Python / C: {p / c:.0f}x; target C < 0.050 s per simulated second "
+          f"({seconds:.2f} s circle test, Controller 2 with the {args.model} model, RK4 1e-5 s, median of "
+          f"{args.repeat})")
+
+
+if __name__ == "__main__":
+    main()
