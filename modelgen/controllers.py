@@ -32,10 +32,13 @@ from .errors import DescriptionError
 from .functions import FunctionSpec
 from .simplified import SimplifiedModel
 
-CONTROLLERS = ("pid", "pd_gravity", "computed_torque", "vsc_fixed", "vsc_indexed", "vsc_integral",
-               "controller1", "controller2")
-MODEL_BASED = {"pd_gravity", "computed_torque", "vsc_fixed", "vsc_indexed", "vsc_integral", "controller1",
-               "controller2"}
+CONTROLLERS = ("pid", "pd_gravity", "computed_torque", "vsc_fixed", "slotine_boundary", "slotine_yeung",
+               "vsc_indexed", "vsc_integral", "controller1", "controller2")
+MODEL_BASED = {"pd_gravity", "computed_torque", "vsc_fixed", "slotine_boundary", "slotine_yeung", "vsc_indexed",
+               "vsc_integral", "controller1", "controller2"}
+# Slotine's controller (eq. 52-57) is eq. 86 with theta_r' = -e (the thesis notes the identity), so
+# "vsc_fixed" is also Slotine's sgn law; the two boundary-layer variants replace sgn(S) by
+# sat(S / Phi) with a fixed layer (eq. 47-48) or Yeung's error-dependent Phi = a + |E| / b (eq. 49).
 
 # parameters each controller reads from its data table, all per motor (arrays of length n)
 PARAMETERS = {
@@ -43,6 +46,8 @@ PARAMETERS = {
     "pd_gravity": ("kp", "kd"),
     "computed_torque": ("kp", "kd", "ki", "windup"),
     "vsc_fixed": ("lam", "k"),
+    "slotine_boundary": ("lam", "k", "phi"),
+    "slotine_yeung": ("lam", "k", "a", "b"),
     "vsc_indexed": ("lam", "k1", "k2"),
     "vsc_integral": ("lam", "k1", "k2", "ki", "windup"),
     "controller1": ("lam", "k1", "k2", "ki", "windup", "gamma", "delta", "k1_zone2", "k1_zone1", "k2_zone3",
@@ -239,9 +244,10 @@ def build_controller(robot: Robot, name: str, specs: list[FunctionSpec], simplif
         e = -qd_d + lam * th  # eq. 69
         edot = -qdd_d + lam * thd  # eq. 70
         base = -ca.mtimes(ff.mass(q), edot) - ca.mtimes(ff.coriolis_matrix(q, qd), e)
-        if ff.name == "full" or name in ("vsc_fixed", "vsc_indexed", "vsc_integral"):
+        if ff.name == "full" or name in ("vsc_fixed", "slotine_boundary", "slotine_yeung", "vsc_indexed",
+                                         "vsc_integral"):
             base = base + ff.gravity(q)  # eq. 86/92/95 have G^; eq. 97 has none (its model has none)
-        if name == "vsc_fixed":
+        if name in ("vsc_fixed", "slotine_boundary", "slotine_yeung"):
             K = P["k"]
         elif name in ("vsc_indexed", "vsc_integral"):
             K = P["k1"] * ca.fabs(th) + P["k2"] * ca.fabs(thd)  # eq. 93
@@ -253,10 +259,19 @@ def build_controller(robot: Robot, name: str, specs: list[FunctionSpec], simplif
             s_dist = ca.fabs(S) / ca.sqrt(1 + lam * lam)  # distance from the line S = 0 in the phase plane
             k1z, k2z = _zone_gains(name, P, None, th, s_dist, q, psi)
             K = k1z * ca.fabs(th) + k2z * ca.fabs(thd)  # eq. 98
-        tau = base - K * ca.sign(S)
+        if name == "slotine_boundary":
+            switch = ca.fmin(1.0, ca.fmax(-1.0, S / P["phi"]))  # eq. 47-48
+        elif name == "slotine_yeung":
+            switch = ca.fmin(1.0, ca.fmax(-1.0, S / (P["a"] + ca.fabs(E) / P["b"])))  # eq. 49
+        else:
+            switch = ca.sign(S)
+        tau = base - K * switch
         if name in ("vsc_integral", "controller1", "controller2"):
             tau = tau + integral  # - K_I int theta~ dt = + K_I int E dt
     tau = ca.fmin(limit, ca.fmax(-limit, tau))
+    # M^, C^ and G^ are three inlined functions that each recompute the transmission primitives;
+    # common-subexpression elimination merges them (sin, cos and sqrt once per drive)
+    tau, z_next = ca.cse([tau, z_next])
     step = ca.Function(f"{name}_step", [q, qd, q_d, qd_d, qdd_d, z, p], [tau, z_next],
                        ["q", "qd", "q_d", "qd_d", "qdd_d", "z", "p"], ["tau", "z_next"])
     doc = table.get("doc", name)

@@ -27,7 +27,7 @@ def chapter5(planar2):
     st = Study(planar2)
     cfg = SimulationConfig(quantise_encoder=False, quantise_command=False, decimation=20)
     out = {}
-    for c in ("vsc_fixed", "vsc_indexed", "vsc_integral"):
+    for c in ("vsc_fixed", "vsc_indexed", "vsc_integral", "slotine_boundary", "slotine_yeung"):
         res = st.run(c, "chapter5", "full", 1.2, cfg)
         hold = res.t > 3.5  # the last 0.5 s: regulation at rest
         E = res.q_demand - res.q
@@ -52,6 +52,13 @@ def test_chapter5_integral_removes_offset_without_chattering(chapter5):
     assert np.all(chapter5["vsc_integral"]["final"] < 1e-4)
     assert np.all(chapter5["vsc_integral"]["final"] < chapter5["vsc_indexed"]["offset"] / 50)
     assert np.all(chapter5["vsc_integral"]["chatter"] < chapter5["vsc_fixed"]["chatter"] / 15)
+
+
+def test_boundary_layers_trade_chattering_for_accuracy(chapter5):
+    # measured: chattering 278 / 59 N m/s (fixed: 393 613 / 101 877); hold error 0.010 / 0.008 rad
+    for c in ("slotine_boundary", "slotine_yeung"):
+        assert np.all(chapter5[c]["chatter"] < chapter5["vsc_fixed"]["chatter"] / 100)
+        assert np.all(chapter5[c]["offset"] > 20 * chapter5["vsc_integral"]["final"])
 
 
 CASES = [(test, c, m) for test in THESIS for c in CONTROLLERS

@@ -31,7 +31,10 @@ def test_every_controller_builds_and_saturates(sprinta, parts):
             q = np.array([0.1, 0.9, -1.2])
             tau, _ = ctl.evaluate(q, np.zeros(3), q + 50.0, np.zeros(3), np.zeros(3), np.zeros(max(ctl.n_state, 1)))
             assert np.all(np.abs(tau) <= sprinta.torque_limits + 1e-12), name
-            assert np.all(np.abs(tau) == sprinta.torque_limits) or name == "vsc_fixed", (name, tau)
+            # a fixed-bound switching term (eq. 86 and its boundary layers) is bounded by k; with zero
+            # velocities the model terms do not grow with the position error, so these need not saturate
+            fixed_bound = name in ("vsc_fixed", "slotine_boundary", "slotine_yeung")
+            assert np.all(np.abs(tau) == sprinta.torque_limits) or fixed_bound, (name, tau)
 
 
 def test_controller1_zones_switch_as_figures_33_36_37(sprinta, parts, centre_q):

@@ -171,7 +171,7 @@ int planar2_computed_torque_simplified_step_f32(const planar2_computed_torque_si
 
 /*
  * planar2_computed_torque_full: computed torque with a PID outer loop (eq. 27, 30); sample period 0.0002 s.
- *   cost of _step: 56 arithmetic, 3 cos, 3 sin, 10 compare/select/abs
+ *   cost of _step: 56 arithmetic, 2 cos, 2 sin, 10 compare/select/abs
  */
 typedef struct {
   double kp[2]; /* N m/rad */
@@ -208,7 +208,7 @@ int planar2_computed_torque_full_step_f32(const planar2_computed_torque_full_par
 
 /*
  * planar2_vsc_fixed_simplified: proposed VSC with fixed bounds (eq. 86); sample period 0.0002 s.
- *   cost of _step: 39 arithmetic, 6 compare/select/abs
+ *   cost of _step: 37 arithmetic, 6 compare/select/abs
  */
 typedef struct {
   double lam[2]; /* 1/s */
@@ -241,7 +241,7 @@ int planar2_vsc_fixed_simplified_step_f32(const planar2_vsc_fixed_simplified_par
 
 /*
  * planar2_vsc_fixed_full: proposed VSC with fixed bounds (eq. 86); sample period 0.0002 s.
- *   cost of _step: 54 arithmetic, 3 cos, 3 sin, 6 compare/select/abs
+ *   cost of _step: 52 arithmetic, 2 cos, 2 sin, 6 compare/select/abs
  */
 typedef struct {
   double lam[2]; /* 1/s */
@@ -273,8 +273,152 @@ int planar2_vsc_fixed_full_step_f32(const planar2_vsc_fixed_full_params_f32 *par
     const float qdd_d[2], float tau[2]);
 
 /*
+ * planar2_slotine_boundary_simplified: Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); sample period 0.0002 s.
+ *   cost of _step: 39 arithmetic, 8 compare/select/abs
+ */
+typedef struct {
+  double lam[2]; /* 1/s */
+  double k[2]; /* N m */
+  double phi[2]; /* rad/s (boundary layer) */
+} planar2_slotine_boundary_simplified_params;
+
+typedef struct {
+  double z[1]; /* integrator of the position error, rad s */
+} planar2_slotine_boundary_simplified_state;
+
+void planar2_slotine_boundary_simplified_init(planar2_slotine_boundary_simplified_params *params);
+void planar2_slotine_boundary_simplified_reset(planar2_slotine_boundary_simplified_state *state);
+int planar2_slotine_boundary_simplified_step(const planar2_slotine_boundary_simplified_params *params, planar2_slotine_boundary_simplified_state *state,
+    const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
+    const double qdd_d[2], double tau[2]);
+typedef struct {
+  float lam[2]; /* 1/s */
+  float k[2]; /* N m */
+  float phi[2]; /* rad/s (boundary layer) */
+} planar2_slotine_boundary_simplified_params_f32;
+
+typedef struct {
+  float z[1]; /* integrator of the position error, rad s */
+} planar2_slotine_boundary_simplified_state_f32;
+
+void planar2_slotine_boundary_simplified_init_f32(planar2_slotine_boundary_simplified_params_f32 *params);
+void planar2_slotine_boundary_simplified_reset_f32(planar2_slotine_boundary_simplified_state_f32 *state);
+int planar2_slotine_boundary_simplified_step_f32(const planar2_slotine_boundary_simplified_params_f32 *params, planar2_slotine_boundary_simplified_state_f32 *state,
+    const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
+    const float qdd_d[2], float tau[2]);
+
+/*
+ * planar2_slotine_boundary_full: Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); sample period 0.0002 s.
+ *   cost of _step: 54 arithmetic, 2 cos, 2 sin, 8 compare/select/abs
+ */
+typedef struct {
+  double lam[2]; /* 1/s */
+  double k[2]; /* N m */
+  double phi[2]; /* rad/s (boundary layer) */
+} planar2_slotine_boundary_full_params;
+
+typedef struct {
+  double z[1]; /* integrator of the position error, rad s */
+} planar2_slotine_boundary_full_state;
+
+void planar2_slotine_boundary_full_init(planar2_slotine_boundary_full_params *params);
+void planar2_slotine_boundary_full_reset(planar2_slotine_boundary_full_state *state);
+int planar2_slotine_boundary_full_step(const planar2_slotine_boundary_full_params *params, planar2_slotine_boundary_full_state *state,
+    const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
+    const double qdd_d[2], double tau[2]);
+typedef struct {
+  float lam[2]; /* 1/s */
+  float k[2]; /* N m */
+  float phi[2]; /* rad/s (boundary layer) */
+} planar2_slotine_boundary_full_params_f32;
+
+typedef struct {
+  float z[1]; /* integrator of the position error, rad s */
+} planar2_slotine_boundary_full_state_f32;
+
+void planar2_slotine_boundary_full_init_f32(planar2_slotine_boundary_full_params_f32 *params);
+void planar2_slotine_boundary_full_reset_f32(planar2_slotine_boundary_full_state_f32 *state);
+int planar2_slotine_boundary_full_step_f32(const planar2_slotine_boundary_full_params_f32 *params, planar2_slotine_boundary_full_state_f32 *state,
+    const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
+    const float qdd_d[2], float tau[2]);
+
+/*
+ * planar2_slotine_yeung_simplified: Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); sample period 0.0002 s.
+ *   cost of _step: 43 arithmetic, 10 compare/select/abs
+ */
+typedef struct {
+  double lam[2]; /* 1/s */
+  double k[2]; /* N m */
+  double a[2]; /* rad/s */
+  double b[2]; /* 1/s */
+} planar2_slotine_yeung_simplified_params;
+
+typedef struct {
+  double z[1]; /* integrator of the position error, rad s */
+} planar2_slotine_yeung_simplified_state;
+
+void planar2_slotine_yeung_simplified_init(planar2_slotine_yeung_simplified_params *params);
+void planar2_slotine_yeung_simplified_reset(planar2_slotine_yeung_simplified_state *state);
+int planar2_slotine_yeung_simplified_step(const planar2_slotine_yeung_simplified_params *params, planar2_slotine_yeung_simplified_state *state,
+    const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
+    const double qdd_d[2], double tau[2]);
+typedef struct {
+  float lam[2]; /* 1/s */
+  float k[2]; /* N m */
+  float a[2]; /* rad/s */
+  float b[2]; /* 1/s */
+} planar2_slotine_yeung_simplified_params_f32;
+
+typedef struct {
+  float z[1]; /* integrator of the position error, rad s */
+} planar2_slotine_yeung_simplified_state_f32;
+
+void planar2_slotine_yeung_simplified_init_f32(planar2_slotine_yeung_simplified_params_f32 *params);
+void planar2_slotine_yeung_simplified_reset_f32(planar2_slotine_yeung_simplified_state_f32 *state);
+int planar2_slotine_yeung_simplified_step_f32(const planar2_slotine_yeung_simplified_params_f32 *params, planar2_slotine_yeung_simplified_state_f32 *state,
+    const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
+    const float qdd_d[2], float tau[2]);
+
+/*
+ * planar2_slotine_yeung_full: Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); sample period 0.0002 s.
+ *   cost of _step: 58 arithmetic, 2 cos, 2 sin, 10 compare/select/abs
+ */
+typedef struct {
+  double lam[2]; /* 1/s */
+  double k[2]; /* N m */
+  double a[2]; /* rad/s */
+  double b[2]; /* 1/s */
+} planar2_slotine_yeung_full_params;
+
+typedef struct {
+  double z[1]; /* integrator of the position error, rad s */
+} planar2_slotine_yeung_full_state;
+
+void planar2_slotine_yeung_full_init(planar2_slotine_yeung_full_params *params);
+void planar2_slotine_yeung_full_reset(planar2_slotine_yeung_full_state *state);
+int planar2_slotine_yeung_full_step(const planar2_slotine_yeung_full_params *params, planar2_slotine_yeung_full_state *state,
+    const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
+    const double qdd_d[2], double tau[2]);
+typedef struct {
+  float lam[2]; /* 1/s */
+  float k[2]; /* N m */
+  float a[2]; /* rad/s */
+  float b[2]; /* 1/s */
+} planar2_slotine_yeung_full_params_f32;
+
+typedef struct {
+  float z[1]; /* integrator of the position error, rad s */
+} planar2_slotine_yeung_full_state_f32;
+
+void planar2_slotine_yeung_full_init_f32(planar2_slotine_yeung_full_params_f32 *params);
+void planar2_slotine_yeung_full_reset_f32(planar2_slotine_yeung_full_state_f32 *state);
+int planar2_slotine_yeung_full_step_f32(const planar2_slotine_yeung_full_params_f32 *params, planar2_slotine_yeung_full_state_f32 *state,
+    const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
+    const float qdd_d[2], float tau[2]);
+
+/*
  * planar2_vsc_indexed_simplified: proposed VSC with error-indexed bounds (eq. 92-93); sample period 0.0002 s.
- *   cost of _step: 45 arithmetic, 10 compare/select/abs
+ *   cost of _step: 43 arithmetic, 10 compare/select/abs
  */
 typedef struct {
   double lam[2]; /* 1/s */
@@ -309,7 +453,7 @@ int planar2_vsc_indexed_simplified_step_f32(const planar2_vsc_indexed_simplified
 
 /*
  * planar2_vsc_indexed_full: proposed VSC with error-indexed bounds (eq. 92-93); sample period 0.0002 s.
- *   cost of _step: 60 arithmetic, 3 cos, 3 sin, 10 compare/select/abs
+ *   cost of _step: 58 arithmetic, 2 cos, 2 sin, 10 compare/select/abs
  */
 typedef struct {
   double lam[2]; /* 1/s */
@@ -344,7 +488,7 @@ int planar2_vsc_indexed_full_step_f32(const planar2_vsc_indexed_full_params_f32 
 
 /*
  * planar2_vsc_integral_simplified: proposed VSC with error-indexed bounds and integral action (eq. 95); sample period 0.0002 s.
- *   cost of _step: 57 arithmetic, 16 compare/select/abs
+ *   cost of _step: 55 arithmetic, 16 compare/select/abs
  */
 typedef struct {
   double lam[2]; /* 1/s */
@@ -383,7 +527,7 @@ int planar2_vsc_integral_simplified_step_f32(const planar2_vsc_integral_simplifi
 
 /*
  * planar2_vsc_integral_full: proposed VSC with error-indexed bounds and integral action (eq. 95); sample period 0.0002 s.
- *   cost of _step: 72 arithmetic, 3 cos, 3 sin, 16 compare/select/abs
+ *   cost of _step: 70 arithmetic, 2 cos, 2 sin, 16 compare/select/abs
  */
 typedef struct {
   double lam[2]; /* 1/s */

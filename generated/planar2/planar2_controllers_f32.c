@@ -520,11 +520,11 @@ int planar2_computed_torque_simplified_step_f32(const planar2_computed_torque_si
   return PLANAR2_OK;
 }
 
-/* computed torque with a PID outer loop (eq. 27, 30); 56 arithmetic, 3 cos, 3 sin, 10 compare/select/abs */
+/* computed torque with a PID outer loop (eq. 27, 30); 56 arithmetic, 2 cos, 2 sin, 10 compare/select/abs */
 static void kernel_computed_torque_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const float *p, float *res_tau, float *res_z_next)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17, w18;
+  float w12, w13, w14, w15, w16, w17, w18, w19;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 18.5f;
@@ -563,76 +563,74 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   w2 = w2 * w3;
   w6 = 2.7f;
   w12 = 5.0f;
-  w5 = w12 * w5;
-  w5 = w6 + w5;
-  w13 = qdd_d[1];
-  w7 = p[3];
-  w15 = qd_d[1];
-  w16 = qd[1];
-  w15 = w15 - w16;
-  w7 = w7 * w15;
-  w13 = w13 + w7;
-  w7 = p[1];
-  w15 = q_d[1];
-  w15 = w15 - w4;
-  w7 = w7 * w15;
-  w13 = w13 + w7;
-  w7 = p[5];
-  w17 = p[7];
-  w11 = fmaxf(w7, w11);
-  w17 = w17 / w11;
-  w11 = -w17;
-  w18 = z[1];
-  w14 = w14 * w15;
-  w18 = w18 + w14;
-  w11 = fmaxf(w11, w18);
-  w17 = fminf(w17, w11);
-  w7 = w7 * w17;
-  w13 = w13 + w7;
-  w7 = w5 * w13;
-  w2 = w2 + w7;
-  w7 = -5.0f;
-  w11 = sinf(w4);
-  w18 = w16 * w11;
-  w18 = w7 * w18;
-  w14 = w18 * w8;
-  w11 = w8 * w11;
-  w7 = w7 * w11;
-  w7 = w7 + w18;
-  w7 = w7 * w16;
-  w14 = w14 + w7;
-  w2 = w2 + w14;
-  w14 = 196.2f;
-  w7 = cosf(w9);
-  w14 = w14 * w7;
-  w16 = -49.05f;
+  w13 = w12 * w5;
+  w13 = w6 + w13;
+  w7 = qdd_d[1];
+  w15 = p[3];
+  w16 = qd_d[1];
+  w17 = qd[1];
+  w16 = w16 - w17;
+  w15 = w15 * w16;
+  w7 = w7 + w15;
+  w15 = p[1];
+  w16 = q_d[1];
+  w16 = w16 - w4;
+  w15 = w15 * w16;
+  w7 = w7 + w15;
+  w15 = p[5];
+  w18 = p[7];
+  w11 = fmaxf(w15, w11);
+  w18 = w18 / w11;
+  w11 = -w18;
+  w19 = z[1];
+  w14 = w14 * w16;
+  w19 = w19 + w14;
+  w11 = fmaxf(w11, w19);
+  w18 = fminf(w18, w11);
+  w15 = w15 * w18;
+  w7 = w7 + w15;
+  w15 = w13 * w7;
+  w2 = w2 + w15;
+  w15 = -5.0f;
+  w4 = sinf(w4);
+  w11 = w17 * w4;
+  w11 = w15 * w11;
+  w19 = w11 * w8;
+  w14 = w8 * w4;
+  w15 = w15 * w14;
+  w15 = w15 + w11;
+  w15 = w15 * w17;
+  w19 = w19 + w15;
+  w2 = w2 + w19;
+  w19 = 196.2f;
+  w15 = cosf(w9);
+  w19 = w19 * w15;
+  w17 = -49.05f;
   w9 = sinf(w9);
-  w18 = sinf(w4);
-  w9 = w9 * w18;
-  w16 = w16 * w9;
-  w14 = w14 + w16;
+  w9 = w9 * w4;
+  w17 = w17 * w9;
+  w19 = w19 + w17;
   w9 = 49.05f;
-  w4 = cosf(w4);
-  w7 = w7 * w4;
-  w9 = w9 * w7;
-  w14 = w14 + w9;
-  w2 = w2 + w14;
+  w15 = w15 * w5;
+  w9 = w9 * w15;
+  w19 = w19 + w9;
+  w2 = w2 + w19;
   w2 = fmaxf(w1, w2);
   w2 = fminf(w0, w2);
   res_tau[0] = w2;
-  w5 = w5 * w3;
-  w6 = w6 * w13;
-  w5 = w5 + w6;
-  w12 = w12 * w11;
+  w13 = w13 * w3;
+  w6 = w6 * w7;
+  w13 = w13 + w6;
+  w12 = w12 * w14;
   w12 = w12 * w8;
-  w5 = w5 + w12;
-  w16 = w16 + w9;
-  w5 = w5 + w16;
-  w1 = fmaxf(w1, w5);
+  w13 = w13 + w12;
+  w17 = w17 + w9;
+  w13 = w13 + w17;
+  w1 = fmaxf(w1, w13);
   w0 = fminf(w0, w1);
   res_tau[1] = w0;
   res_z_next[0] = w10;
-  res_z_next[1] = w17;
+  res_z_next[1] = w18;
 }
 
 void planar2_computed_torque_full_init_f32(planar2_computed_torque_full_params_f32 *params)
@@ -696,7 +694,7 @@ int planar2_computed_torque_full_step_f32(const planar2_computed_torque_full_par
   return PLANAR2_OK;
 }
 
-/* proposed VSC with fixed bounds (eq. 86); 39 arithmetic, 6 compare/select/abs */
+/* proposed VSC with fixed bounds (eq. 86); 37 arithmetic, 6 compare/select/abs */
 static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const float *p, float *res_tau, float *res_z_next)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -727,23 +725,22 @@ static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const f
   w16 = q_d[0];
   w17 = q[0];
   w16 = w16 - w17;
-  w17 = w4 * w16;
-  w5 = w5 + w17;
+  w4 = w4 * w16;
+  w5 = w5 + w4;
   w15 = w15 * w5;
   w14 = w14 * w6;
-  w17 = 0.1891467359f;
-  w17 = w17 * w12;
-  w14 = w14 + w17;
-  w17 = q_d[1];
+  w16 = 0.1891467359f;
+  w16 = w16 * w12;
+  w14 = w14 + w16;
+  w16 = q_d[1];
   w12 = q[1];
-  w17 = w17 - w12;
-  w12 = w10 * w17;
-  w11 = w11 + w12;
+  w16 = w16 - w12;
+  w10 = w10 * w16;
+  w11 = w11 + w10;
   w14 = w14 * w11;
   w15 = w15 + w14;
   w2 = w2 + w15;
   w15 = p[2];
-  w4 = w4 * w16;
   w7 = w7 + w4;
   w7 = -w7;
   w7 = (w7 > 0.0f) ? 1.0f : ((w7 < 0.0f) ? -1.0f : 0.0f);
@@ -761,7 +758,6 @@ static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const f
   w3 = w3 * w5;
   w8 = w8 + w3;
   w3 = p[3];
-  w10 = w10 * w17;
   w13 = w13 + w10;
   w13 = -w13;
   w13 = (w13 > 0.0f) ? 1.0f : ((w13 < 0.0f) ? -1.0f : 0.0f);
@@ -825,7 +821,7 @@ int planar2_vsc_fixed_simplified_step_f32(const planar2_vsc_fixed_simplified_par
   return PLANAR2_OK;
 }
 
-/* proposed VSC with fixed bounds (eq. 86); 54 arithmetic, 3 cos, 3 sin, 6 compare/select/abs */
+/* proposed VSC with fixed bounds (eq. 86); 52 arithmetic, 2 cos, 2 sin, 6 compare/select/abs */
 static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const float *p, float *res_tau, float *res_z_next)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -848,78 +844,74 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   w2 = w2 * w3;
   w10 = 2.7f;
   w11 = 5.0f;
-  w5 = w11 * w5;
-  w5 = w10 + w5;
-  w12 = qdd_d[1];
-  w13 = p[1];
-  w14 = qd_d[1];
-  w15 = qd[1];
-  w16 = w14 - w15;
-  w17 = w13 * w16;
-  w12 = w12 + w17;
-  w17 = w5 * w12;
-  w2 = w2 + w17;
-  w17 = -5.0f;
-  w18 = sinf(w4);
-  w15 = w15 * w18;
-  w15 = w17 * w15;
-  w19 = q_d[0];
-  w20 = q[0];
-  w19 = w19 - w20;
-  w21 = w6 * w19;
-  w7 = w7 + w21;
-  w21 = w15 * w7;
-  w8 = w8 * w18;
-  w17 = w17 * w8;
-  w17 = w17 + w15;
-  w15 = q_d[1];
-  w15 = w15 - w4;
-  w18 = w13 * w15;
-  w14 = w14 + w18;
-  w17 = w17 * w14;
-  w21 = w21 + w17;
-  w2 = w2 + w21;
-  w21 = 196.2f;
-  w17 = cosf(w20);
-  w21 = w21 * w17;
-  w14 = -49.05f;
-  w20 = sinf(w20);
-  w18 = sinf(w4);
+  w12 = w11 * w5;
+  w12 = w10 + w12;
+  w13 = qdd_d[1];
+  w14 = p[1];
+  w15 = qd_d[1];
+  w16 = qd[1];
+  w17 = w15 - w16;
+  w18 = w14 * w17;
+  w13 = w13 + w18;
+  w18 = w12 * w13;
+  w2 = w2 + w18;
+  w18 = -5.0f;
+  w19 = sinf(w4);
+  w16 = w16 * w19;
+  w16 = w18 * w16;
+  w20 = q_d[0];
+  w21 = q[0];
+  w20 = w20 - w21;
+  w6 = w6 * w20;
+  w7 = w7 + w6;
+  w20 = w16 * w7;
+  w8 = w8 * w19;
+  w18 = w18 * w8;
+  w18 = w18 + w16;
+  w16 = q_d[1];
+  w16 = w16 - w4;
+  w14 = w14 * w16;
+  w15 = w15 + w14;
+  w18 = w18 * w15;
+  w20 = w20 + w18;
+  w2 = w2 + w20;
+  w20 = 196.2f;
+  w18 = cosf(w21);
   w20 = w20 * w18;
-  w14 = w14 * w20;
-  w21 = w21 + w14;
-  w20 = 49.05f;
-  w4 = cosf(w4);
-  w17 = w17 * w4;
-  w20 = w20 * w17;
-  w21 = w21 + w20;
-  w2 = w2 + w21;
-  w21 = p[2];
-  w6 = w6 * w19;
+  w15 = -49.05f;
+  w21 = sinf(w21);
+  w21 = w21 * w19;
+  w15 = w15 * w21;
+  w20 = w20 + w15;
+  w21 = 49.05f;
+  w18 = w18 * w5;
+  w21 = w21 * w18;
+  w20 = w20 + w21;
+  w2 = w2 + w20;
+  w20 = p[2];
   w9 = w9 + w6;
   w9 = -w9;
   w9 = (w9 > 0.0f) ? 1.0f : ((w9 < 0.0f) ? -1.0f : 0.0f);
-  w21 = w21 * w9;
-  w2 = w2 - w21;
+  w20 = w20 * w9;
+  w2 = w2 - w20;
   w2 = fmaxf(w1, w2);
   w2 = fminf(w0, w2);
   res_tau[0] = w2;
-  w5 = w5 * w3;
-  w10 = w10 * w12;
-  w5 = w5 + w10;
+  w12 = w12 * w3;
+  w10 = w10 * w13;
+  w12 = w12 + w10;
   w11 = w11 * w8;
   w11 = w11 * w7;
-  w5 = w5 + w11;
-  w14 = w14 + w20;
-  w5 = w5 + w14;
-  w14 = p[3];
-  w13 = w13 * w15;
-  w16 = w16 + w13;
-  w16 = -w16;
-  w16 = (w16 > 0.0f) ? 1.0f : ((w16 < 0.0f) ? -1.0f : 0.0f);
-  w14 = w14 * w16;
-  w5 = w5 - w14;
-  w1 = fmaxf(w1, w5);
+  w12 = w12 + w11;
+  w15 = w15 + w21;
+  w12 = w12 + w15;
+  w15 = p[3];
+  w17 = w17 + w14;
+  w17 = -w17;
+  w17 = (w17 > 0.0f) ? 1.0f : ((w17 < 0.0f) ? -1.0f : 0.0f);
+  w15 = w15 * w17;
+  w12 = w12 - w15;
+  w1 = fmaxf(w1, w12);
   w0 = fminf(w0, w1);
   res_tau[1] = w0;
   w0 = z[0];
@@ -977,7 +969,635 @@ int planar2_vsc_fixed_full_step_f32(const planar2_vsc_fixed_full_params_f32 *par
   return PLANAR2_OK;
 }
 
-/* proposed VSC with error-indexed bounds (eq. 92-93); 45 arithmetic, 10 compare/select/abs */
+/* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 39 arithmetic, 8 compare/select/abs */
+static void kernel_slotine_boundary_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const float *p, float *res_tau, float *res_z_next)
+{
+  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  float w12, w13, w14, w15, w16, w17;
+  w0 = 1000.0f;
+  w1 = -1000.0f;
+  w2 = 17.73076923f;
+  w3 = qdd_d[0];
+  w4 = p[0];
+  w5 = qd_d[0];
+  w6 = qd[0];
+  w7 = w5 - w6;
+  w8 = w4 * w7;
+  w3 = w3 + w8;
+  w2 = w2 * w3;
+  w8 = 2.315384615f;
+  w9 = qdd_d[1];
+  w10 = p[1];
+  w11 = qd_d[1];
+  w12 = qd[1];
+  w13 = w11 - w12;
+  w14 = w10 * w13;
+  w9 = w9 + w14;
+  w14 = w8 * w9;
+  w2 = w2 + w14;
+  w14 = 0.7060809655f;
+  w15 = w14 * w12;
+  w16 = q_d[0];
+  w17 = q[0];
+  w16 = w16 - w17;
+  w4 = w4 * w16;
+  w5 = w5 + w4;
+  w15 = w15 * w5;
+  w14 = w14 * w6;
+  w16 = 0.1891467359f;
+  w16 = w16 * w12;
+  w14 = w14 + w16;
+  w16 = q_d[1];
+  w12 = q[1];
+  w16 = w16 - w12;
+  w10 = w10 * w16;
+  w11 = w11 + w10;
+  w14 = w14 * w11;
+  w15 = w15 + w14;
+  w2 = w2 + w15;
+  w15 = p[2];
+  w14 = 1.0f;
+  w11 = -1.0f;
+  w7 = w7 + w4;
+  w4 = p[4];
+  w7 = w7 / w4;
+  w7 = -w7;
+  w7 = fmaxf(w11, w7);
+  w7 = fminf(w14, w7);
+  w15 = w15 * w7;
+  w2 = w2 - w15;
+  w2 = fmaxf(w1, w2);
+  w2 = fminf(w0, w2);
+  res_tau[0] = w2;
+  w8 = w8 * w3;
+  w3 = 2.7f;
+  w3 = w3 * w9;
+  w8 = w8 + w3;
+  w3 = -0.2734949572f;
+  w3 = w3 * w6;
+  w3 = w3 * w5;
+  w8 = w8 + w3;
+  w3 = p[3];
+  w13 = w13 + w10;
+  w10 = p[5];
+  w13 = w13 / w10;
+  w13 = -w13;
+  w11 = fmaxf(w11, w13);
+  w14 = fminf(w14, w11);
+  w3 = w3 * w14;
+  w8 = w8 - w3;
+  w1 = fmaxf(w1, w8);
+  w0 = fminf(w0, w1);
+  res_tau[1] = w0;
+  w0 = z[0];
+  res_z_next[0] = w0;
+}
+
+void planar2_slotine_boundary_simplified_init_f32(planar2_slotine_boundary_simplified_params_f32 *params)
+{
+  params->lam[0] = 30.0f;
+  params->lam[1] = 30.0f;
+  params->k[0] = 80.0f;
+  params->k[1] = 20.0f;
+  params->phi[0] = 0.5f;
+  params->phi[1] = 0.5f;
+}
+
+void planar2_slotine_boundary_simplified_reset_f32(planar2_slotine_boundary_simplified_state_f32 *state)
+{
+  int i;
+  for (i = 0; i < 1; ++i) {
+    state->z[i] = 0.0f;
+  }
+}
+
+int planar2_slotine_boundary_simplified_step_f32(const planar2_slotine_boundary_simplified_params_f32 *params, planar2_slotine_boundary_simplified_state_f32 *state,
+    const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
+    const real_t qdd_d[2], real_t tau[2])
+{
+  real_t p[6];
+  real_t z_next[1];
+  real_t r_tau[2];
+  int i, ok;
+  for (i = 0; i < 2; ++i) {
+    p[0 + i] = params->lam[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    p[2 + i] = params->k[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    p[4 + i] = params->phi[i];
+  }
+  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+       && all_finite(qdd_d, 2) && all_finite(p, 6) && all_finite(state->z, 1);
+  if (ok) {
+    kernel_slotine_boundary_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  }
+  if (!ok) {
+    for (i = 0; i < 2; ++i) {
+      tau[i] = 0.0f;
+    }
+    return PLANAR2_ERR_NONFINITE_INPUT;
+  }
+  for (i = 0; i < 2; ++i) {
+    tau[i] = r_tau[i];
+  }
+  for (i = 0; i < 1; ++i) {
+    state->z[i] = z_next[i];
+  }
+  return PLANAR2_OK;
+}
+
+/* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 54 arithmetic, 2 cos, 2 sin, 8 compare/select/abs */
+static void kernel_slotine_boundary_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const float *p, float *res_tau, float *res_z_next)
+{
+  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21;
+  w0 = 1000.0f;
+  w1 = -1000.0f;
+  w2 = 18.5f;
+  w3 = 10.0f;
+  w4 = q[1];
+  w5 = cosf(w4);
+  w3 = w3 * w5;
+  w2 = w2 + w3;
+  w3 = qdd_d[0];
+  w6 = p[0];
+  w7 = qd_d[0];
+  w8 = qd[0];
+  w9 = w7 - w8;
+  w10 = w6 * w9;
+  w3 = w3 + w10;
+  w2 = w2 * w3;
+  w10 = 2.7f;
+  w11 = 5.0f;
+  w12 = w11 * w5;
+  w12 = w10 + w12;
+  w13 = qdd_d[1];
+  w14 = p[1];
+  w15 = qd_d[1];
+  w16 = qd[1];
+  w17 = w15 - w16;
+  w18 = w14 * w17;
+  w13 = w13 + w18;
+  w18 = w12 * w13;
+  w2 = w2 + w18;
+  w18 = -5.0f;
+  w19 = sinf(w4);
+  w16 = w16 * w19;
+  w16 = w18 * w16;
+  w20 = q_d[0];
+  w21 = q[0];
+  w20 = w20 - w21;
+  w6 = w6 * w20;
+  w7 = w7 + w6;
+  w20 = w16 * w7;
+  w8 = w8 * w19;
+  w18 = w18 * w8;
+  w18 = w18 + w16;
+  w16 = q_d[1];
+  w16 = w16 - w4;
+  w14 = w14 * w16;
+  w15 = w15 + w14;
+  w18 = w18 * w15;
+  w20 = w20 + w18;
+  w2 = w2 + w20;
+  w20 = 196.2f;
+  w18 = cosf(w21);
+  w20 = w20 * w18;
+  w15 = -49.05f;
+  w21 = sinf(w21);
+  w21 = w21 * w19;
+  w15 = w15 * w21;
+  w20 = w20 + w15;
+  w21 = 49.05f;
+  w18 = w18 * w5;
+  w21 = w21 * w18;
+  w20 = w20 + w21;
+  w2 = w2 + w20;
+  w20 = p[2];
+  w18 = 1.0f;
+  w5 = -1.0f;
+  w9 = w9 + w6;
+  w6 = p[4];
+  w9 = w9 / w6;
+  w9 = -w9;
+  w9 = fmaxf(w5, w9);
+  w9 = fminf(w18, w9);
+  w20 = w20 * w9;
+  w2 = w2 - w20;
+  w2 = fmaxf(w1, w2);
+  w2 = fminf(w0, w2);
+  res_tau[0] = w2;
+  w12 = w12 * w3;
+  w10 = w10 * w13;
+  w12 = w12 + w10;
+  w11 = w11 * w8;
+  w11 = w11 * w7;
+  w12 = w12 + w11;
+  w15 = w15 + w21;
+  w12 = w12 + w15;
+  w15 = p[3];
+  w17 = w17 + w14;
+  w14 = p[5];
+  w17 = w17 / w14;
+  w17 = -w17;
+  w5 = fmaxf(w5, w17);
+  w18 = fminf(w18, w5);
+  w15 = w15 * w18;
+  w12 = w12 - w15;
+  w1 = fmaxf(w1, w12);
+  w0 = fminf(w0, w1);
+  res_tau[1] = w0;
+  w0 = z[0];
+  res_z_next[0] = w0;
+}
+
+void planar2_slotine_boundary_full_init_f32(planar2_slotine_boundary_full_params_f32 *params)
+{
+  params->lam[0] = 30.0f;
+  params->lam[1] = 30.0f;
+  params->k[0] = 80.0f;
+  params->k[1] = 20.0f;
+  params->phi[0] = 0.5f;
+  params->phi[1] = 0.5f;
+}
+
+void planar2_slotine_boundary_full_reset_f32(planar2_slotine_boundary_full_state_f32 *state)
+{
+  int i;
+  for (i = 0; i < 1; ++i) {
+    state->z[i] = 0.0f;
+  }
+}
+
+int planar2_slotine_boundary_full_step_f32(const planar2_slotine_boundary_full_params_f32 *params, planar2_slotine_boundary_full_state_f32 *state,
+    const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
+    const real_t qdd_d[2], real_t tau[2])
+{
+  real_t p[6];
+  real_t z_next[1];
+  real_t r_tau[2];
+  int i, ok;
+  for (i = 0; i < 2; ++i) {
+    p[0 + i] = params->lam[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    p[2 + i] = params->k[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    p[4 + i] = params->phi[i];
+  }
+  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+       && all_finite(qdd_d, 2) && all_finite(p, 6) && all_finite(state->z, 1);
+  if (ok) {
+    kernel_slotine_boundary_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  }
+  if (!ok) {
+    for (i = 0; i < 2; ++i) {
+      tau[i] = 0.0f;
+    }
+    return PLANAR2_ERR_NONFINITE_INPUT;
+  }
+  for (i = 0; i < 2; ++i) {
+    tau[i] = r_tau[i];
+  }
+  for (i = 0; i < 1; ++i) {
+    state->z[i] = z_next[i];
+  }
+  return PLANAR2_OK;
+}
+
+/* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 43 arithmetic, 10 compare/select/abs */
+static void kernel_slotine_yeung_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const float *p, float *res_tau, float *res_z_next)
+{
+  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  float w12, w13, w14, w15, w16, w17;
+  w0 = 1000.0f;
+  w1 = -1000.0f;
+  w2 = 17.73076923f;
+  w3 = qdd_d[0];
+  w4 = p[0];
+  w5 = qd_d[0];
+  w6 = qd[0];
+  w7 = w5 - w6;
+  w8 = w4 * w7;
+  w3 = w3 + w8;
+  w2 = w2 * w3;
+  w8 = 2.315384615f;
+  w9 = qdd_d[1];
+  w10 = p[1];
+  w11 = qd_d[1];
+  w12 = qd[1];
+  w13 = w11 - w12;
+  w14 = w10 * w13;
+  w9 = w9 + w14;
+  w14 = w8 * w9;
+  w2 = w2 + w14;
+  w14 = 0.7060809655f;
+  w15 = w14 * w12;
+  w16 = q_d[0];
+  w17 = q[0];
+  w16 = w16 - w17;
+  w4 = w4 * w16;
+  w5 = w5 + w4;
+  w15 = w15 * w5;
+  w14 = w14 * w6;
+  w17 = 0.1891467359f;
+  w17 = w17 * w12;
+  w14 = w14 + w17;
+  w17 = q_d[1];
+  w12 = q[1];
+  w17 = w17 - w12;
+  w10 = w10 * w17;
+  w11 = w11 + w10;
+  w14 = w14 * w11;
+  w15 = w15 + w14;
+  w2 = w2 + w15;
+  w15 = p[2];
+  w14 = 1.0f;
+  w11 = -1.0f;
+  w7 = w7 + w4;
+  w4 = p[4];
+  w16 = fabsf(w16);
+  w12 = p[6];
+  w16 = w16 / w12;
+  w4 = w4 + w16;
+  w7 = w7 / w4;
+  w7 = -w7;
+  w7 = fmaxf(w11, w7);
+  w7 = fminf(w14, w7);
+  w15 = w15 * w7;
+  w2 = w2 - w15;
+  w2 = fmaxf(w1, w2);
+  w2 = fminf(w0, w2);
+  res_tau[0] = w2;
+  w8 = w8 * w3;
+  w3 = 2.7f;
+  w3 = w3 * w9;
+  w8 = w8 + w3;
+  w3 = -0.2734949572f;
+  w3 = w3 * w6;
+  w3 = w3 * w5;
+  w8 = w8 + w3;
+  w3 = p[3];
+  w13 = w13 + w10;
+  w10 = p[5];
+  w17 = fabsf(w17);
+  w5 = p[7];
+  w17 = w17 / w5;
+  w10 = w10 + w17;
+  w13 = w13 / w10;
+  w13 = -w13;
+  w11 = fmaxf(w11, w13);
+  w14 = fminf(w14, w11);
+  w3 = w3 * w14;
+  w8 = w8 - w3;
+  w1 = fmaxf(w1, w8);
+  w0 = fminf(w0, w1);
+  res_tau[1] = w0;
+  w0 = z[0];
+  res_z_next[0] = w0;
+}
+
+void planar2_slotine_yeung_simplified_init_f32(planar2_slotine_yeung_simplified_params_f32 *params)
+{
+  params->lam[0] = 30.0f;
+  params->lam[1] = 30.0f;
+  params->k[0] = 80.0f;
+  params->k[1] = 20.0f;
+  params->a[0] = 0.5f;
+  params->a[1] = 0.5f;
+  params->b[0] = 1.0f;
+  params->b[1] = 1.0f;
+}
+
+void planar2_slotine_yeung_simplified_reset_f32(planar2_slotine_yeung_simplified_state_f32 *state)
+{
+  int i;
+  for (i = 0; i < 1; ++i) {
+    state->z[i] = 0.0f;
+  }
+}
+
+int planar2_slotine_yeung_simplified_step_f32(const planar2_slotine_yeung_simplified_params_f32 *params, planar2_slotine_yeung_simplified_state_f32 *state,
+    const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
+    const real_t qdd_d[2], real_t tau[2])
+{
+  real_t p[8];
+  real_t z_next[1];
+  real_t r_tau[2];
+  int i, ok;
+  for (i = 0; i < 2; ++i) {
+    p[0 + i] = params->lam[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    p[2 + i] = params->k[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    p[4 + i] = params->a[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    p[6 + i] = params->b[i];
+  }
+  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+       && all_finite(qdd_d, 2) && all_finite(p, 8) && all_finite(state->z, 1);
+  if (ok) {
+    kernel_slotine_yeung_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  }
+  if (!ok) {
+    for (i = 0; i < 2; ++i) {
+      tau[i] = 0.0f;
+    }
+    return PLANAR2_ERR_NONFINITE_INPUT;
+  }
+  for (i = 0; i < 2; ++i) {
+    tau[i] = r_tau[i];
+  }
+  for (i = 0; i < 1; ++i) {
+    state->z[i] = z_next[i];
+  }
+  return PLANAR2_OK;
+}
+
+/* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 58 arithmetic, 2 cos, 2 sin, 10 compare/select/abs */
+static void kernel_slotine_yeung_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const float *p, float *res_tau, float *res_z_next)
+{
+  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
+  w0 = 1000.0f;
+  w1 = -1000.0f;
+  w2 = 18.5f;
+  w3 = 10.0f;
+  w4 = q[1];
+  w5 = cosf(w4);
+  w3 = w3 * w5;
+  w2 = w2 + w3;
+  w3 = qdd_d[0];
+  w6 = p[0];
+  w7 = qd_d[0];
+  w8 = qd[0];
+  w9 = w7 - w8;
+  w10 = w6 * w9;
+  w3 = w3 + w10;
+  w2 = w2 * w3;
+  w10 = 2.7f;
+  w11 = 5.0f;
+  w12 = w11 * w5;
+  w12 = w10 + w12;
+  w13 = qdd_d[1];
+  w14 = p[1];
+  w15 = qd_d[1];
+  w16 = qd[1];
+  w17 = w15 - w16;
+  w18 = w14 * w17;
+  w13 = w13 + w18;
+  w18 = w12 * w13;
+  w2 = w2 + w18;
+  w18 = -5.0f;
+  w19 = sinf(w4);
+  w16 = w16 * w19;
+  w16 = w18 * w16;
+  w20 = q_d[0];
+  w21 = q[0];
+  w20 = w20 - w21;
+  w6 = w6 * w20;
+  w7 = w7 + w6;
+  w22 = w16 * w7;
+  w8 = w8 * w19;
+  w18 = w18 * w8;
+  w18 = w18 + w16;
+  w16 = q_d[1];
+  w16 = w16 - w4;
+  w14 = w14 * w16;
+  w15 = w15 + w14;
+  w18 = w18 * w15;
+  w22 = w22 + w18;
+  w2 = w2 + w22;
+  w22 = 196.2f;
+  w18 = cosf(w21);
+  w22 = w22 * w18;
+  w15 = -49.05f;
+  w21 = sinf(w21);
+  w21 = w21 * w19;
+  w15 = w15 * w21;
+  w22 = w22 + w15;
+  w21 = 49.05f;
+  w18 = w18 * w5;
+  w21 = w21 * w18;
+  w22 = w22 + w21;
+  w2 = w2 + w22;
+  w22 = p[2];
+  w18 = 1.0f;
+  w5 = -1.0f;
+  w9 = w9 + w6;
+  w6 = p[4];
+  w20 = fabsf(w20);
+  w19 = p[6];
+  w20 = w20 / w19;
+  w6 = w6 + w20;
+  w9 = w9 / w6;
+  w9 = -w9;
+  w9 = fmaxf(w5, w9);
+  w9 = fminf(w18, w9);
+  w22 = w22 * w9;
+  w2 = w2 - w22;
+  w2 = fmaxf(w1, w2);
+  w2 = fminf(w0, w2);
+  res_tau[0] = w2;
+  w12 = w12 * w3;
+  w10 = w10 * w13;
+  w12 = w12 + w10;
+  w11 = w11 * w8;
+  w11 = w11 * w7;
+  w12 = w12 + w11;
+  w15 = w15 + w21;
+  w12 = w12 + w15;
+  w15 = p[3];
+  w17 = w17 + w14;
+  w14 = p[5];
+  w16 = fabsf(w16);
+  w21 = p[7];
+  w16 = w16 / w21;
+  w14 = w14 + w16;
+  w17 = w17 / w14;
+  w17 = -w17;
+  w5 = fmaxf(w5, w17);
+  w18 = fminf(w18, w5);
+  w15 = w15 * w18;
+  w12 = w12 - w15;
+  w1 = fmaxf(w1, w12);
+  w0 = fminf(w0, w1);
+  res_tau[1] = w0;
+  w0 = z[0];
+  res_z_next[0] = w0;
+}
+
+void planar2_slotine_yeung_full_init_f32(planar2_slotine_yeung_full_params_f32 *params)
+{
+  params->lam[0] = 30.0f;
+  params->lam[1] = 30.0f;
+  params->k[0] = 80.0f;
+  params->k[1] = 20.0f;
+  params->a[0] = 0.5f;
+  params->a[1] = 0.5f;
+  params->b[0] = 1.0f;
+  params->b[1] = 1.0f;
+}
+
+void planar2_slotine_yeung_full_reset_f32(planar2_slotine_yeung_full_state_f32 *state)
+{
+  int i;
+  for (i = 0; i < 1; ++i) {
+    state->z[i] = 0.0f;
+  }
+}
+
+int planar2_slotine_yeung_full_step_f32(const planar2_slotine_yeung_full_params_f32 *params, planar2_slotine_yeung_full_state_f32 *state,
+    const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
+    const real_t qdd_d[2], real_t tau[2])
+{
+  real_t p[8];
+  real_t z_next[1];
+  real_t r_tau[2];
+  int i, ok;
+  for (i = 0; i < 2; ++i) {
+    p[0 + i] = params->lam[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    p[2 + i] = params->k[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    p[4 + i] = params->a[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    p[6 + i] = params->b[i];
+  }
+  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+       && all_finite(qdd_d, 2) && all_finite(p, 8) && all_finite(state->z, 1);
+  if (ok) {
+    kernel_slotine_yeung_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  }
+  if (!ok) {
+    for (i = 0; i < 2; ++i) {
+      tau[i] = 0.0f;
+    }
+    return PLANAR2_ERR_NONFINITE_INPUT;
+  }
+  for (i = 0; i < 2; ++i) {
+    tau[i] = r_tau[i];
+  }
+  for (i = 0; i < 1; ++i) {
+    state->z[i] = z_next[i];
+  }
+  return PLANAR2_OK;
+}
+
+/* proposed VSC with error-indexed bounds (eq. 92-93); 43 arithmetic, 10 compare/select/abs */
 static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const float *p, float *res_tau, float *res_z_next)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -1008,8 +1628,8 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
   w16 = q_d[0];
   w17 = q[0];
   w16 = w16 - w17;
-  w17 = w4 * w16;
-  w5 = w5 + w17;
+  w4 = w4 * w16;
+  w5 = w5 + w4;
   w15 = w15 * w5;
   w14 = w14 * w6;
   w17 = 0.1891467359f;
@@ -1018,19 +1638,18 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
   w17 = q_d[1];
   w12 = q[1];
   w17 = w17 - w12;
-  w12 = w10 * w17;
-  w11 = w11 + w12;
+  w10 = w10 * w17;
+  w11 = w11 + w10;
   w14 = w14 * w11;
   w15 = w15 + w14;
   w2 = w2 + w15;
   w15 = p[2];
-  w14 = fabsf(w16);
-  w15 = w15 * w14;
-  w14 = p[4];
-  w11 = fabsf(w7);
-  w14 = w14 * w11;
-  w15 = w15 + w14;
-  w4 = w4 * w16;
+  w16 = fabsf(w16);
+  w15 = w15 * w16;
+  w16 = p[4];
+  w14 = fabsf(w7);
+  w16 = w16 * w14;
+  w15 = w15 + w16;
   w7 = w7 + w4;
   w7 = -w7;
   w7 = (w7 > 0.0f) ? 1.0f : ((w7 < 0.0f) ? -1.0f : 0.0f);
@@ -1048,13 +1667,12 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
   w3 = w3 * w5;
   w8 = w8 + w3;
   w3 = p[3];
-  w5 = fabsf(w17);
-  w3 = w3 * w5;
-  w5 = p[5];
-  w6 = fabsf(w13);
-  w5 = w5 * w6;
-  w3 = w3 + w5;
-  w10 = w10 * w17;
+  w17 = fabsf(w17);
+  w3 = w3 * w17;
+  w17 = p[5];
+  w5 = fabsf(w13);
+  w17 = w17 * w5;
+  w3 = w3 + w17;
   w13 = w13 + w10;
   w13 = -w13;
   w13 = (w13 > 0.0f) ? 1.0f : ((w13 < 0.0f) ? -1.0f : 0.0f);
@@ -1123,11 +1741,11 @@ int planar2_vsc_indexed_simplified_step_f32(const planar2_vsc_indexed_simplified
   return PLANAR2_OK;
 }
 
-/* proposed VSC with error-indexed bounds (eq. 92-93); 60 arithmetic, 3 cos, 3 sin, 10 compare/select/abs */
+/* proposed VSC with error-indexed bounds (eq. 92-93); 58 arithmetic, 2 cos, 2 sin, 10 compare/select/abs */
 static void kernel_vsc_indexed_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const float *p, float *res_tau, float *res_z_next)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21;
+  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 18.5f;
@@ -1146,90 +1764,86 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   w2 = w2 * w3;
   w10 = 2.7f;
   w11 = 5.0f;
-  w5 = w11 * w5;
-  w5 = w10 + w5;
-  w12 = qdd_d[1];
-  w13 = p[1];
-  w14 = qd_d[1];
-  w15 = qd[1];
-  w16 = w14 - w15;
-  w17 = w13 * w16;
-  w12 = w12 + w17;
-  w17 = w5 * w12;
-  w2 = w2 + w17;
-  w17 = -5.0f;
-  w18 = sinf(w4);
-  w15 = w15 * w18;
-  w15 = w17 * w15;
-  w19 = q_d[0];
-  w20 = q[0];
-  w19 = w19 - w20;
-  w21 = w6 * w19;
-  w7 = w7 + w21;
-  w21 = w15 * w7;
-  w8 = w8 * w18;
-  w17 = w17 * w8;
-  w17 = w17 + w15;
-  w15 = q_d[1];
-  w15 = w15 - w4;
-  w18 = w13 * w15;
-  w14 = w14 + w18;
-  w17 = w17 * w14;
-  w21 = w21 + w17;
-  w2 = w2 + w21;
-  w21 = 196.2f;
-  w17 = cosf(w20);
-  w21 = w21 * w17;
-  w14 = -49.05f;
-  w20 = sinf(w20);
-  w18 = sinf(w4);
+  w12 = w11 * w5;
+  w12 = w10 + w12;
+  w13 = qdd_d[1];
+  w14 = p[1];
+  w15 = qd_d[1];
+  w16 = qd[1];
+  w17 = w15 - w16;
+  w18 = w14 * w17;
+  w13 = w13 + w18;
+  w18 = w12 * w13;
+  w2 = w2 + w18;
+  w18 = -5.0f;
+  w19 = sinf(w4);
+  w16 = w16 * w19;
+  w16 = w18 * w16;
+  w20 = q_d[0];
+  w21 = q[0];
+  w20 = w20 - w21;
+  w6 = w6 * w20;
+  w7 = w7 + w6;
+  w22 = w16 * w7;
+  w8 = w8 * w19;
+  w18 = w18 * w8;
+  w18 = w18 + w16;
+  w16 = q_d[1];
+  w16 = w16 - w4;
+  w14 = w14 * w16;
+  w15 = w15 + w14;
+  w18 = w18 * w15;
+  w22 = w22 + w18;
+  w2 = w2 + w22;
+  w22 = 196.2f;
+  w18 = cosf(w21);
+  w22 = w22 * w18;
+  w15 = -49.05f;
+  w21 = sinf(w21);
+  w21 = w21 * w19;
+  w15 = w15 * w21;
+  w22 = w22 + w15;
+  w21 = 49.05f;
+  w18 = w18 * w5;
+  w21 = w21 * w18;
+  w22 = w22 + w21;
+  w2 = w2 + w22;
+  w22 = p[2];
+  w20 = fabsf(w20);
+  w22 = w22 * w20;
+  w20 = p[4];
+  w18 = fabsf(w9);
   w20 = w20 * w18;
-  w14 = w14 * w20;
-  w21 = w21 + w14;
-  w20 = 49.05f;
-  w4 = cosf(w4);
-  w17 = w17 * w4;
-  w20 = w20 * w17;
-  w21 = w21 + w20;
-  w2 = w2 + w21;
-  w21 = p[2];
-  w17 = fabsf(w19);
-  w21 = w21 * w17;
-  w17 = p[4];
-  w4 = fabsf(w9);
-  w17 = w17 * w4;
-  w21 = w21 + w17;
-  w6 = w6 * w19;
+  w22 = w22 + w20;
   w9 = w9 + w6;
   w9 = -w9;
   w9 = (w9 > 0.0f) ? 1.0f : ((w9 < 0.0f) ? -1.0f : 0.0f);
-  w21 = w21 * w9;
-  w2 = w2 - w21;
+  w22 = w22 * w9;
+  w2 = w2 - w22;
   w2 = fmaxf(w1, w2);
   w2 = fminf(w0, w2);
   res_tau[0] = w2;
-  w5 = w5 * w3;
-  w10 = w10 * w12;
-  w5 = w5 + w10;
+  w12 = w12 * w3;
+  w10 = w10 * w13;
+  w12 = w12 + w10;
   w11 = w11 * w8;
   w11 = w11 * w7;
-  w5 = w5 + w11;
-  w14 = w14 + w20;
-  w5 = w5 + w14;
-  w14 = p[3];
-  w20 = fabsf(w15);
-  w14 = w14 * w20;
-  w20 = p[5];
-  w11 = fabsf(w16);
-  w20 = w20 * w11;
-  w14 = w14 + w20;
-  w13 = w13 * w15;
-  w16 = w16 + w13;
-  w16 = -w16;
-  w16 = (w16 > 0.0f) ? 1.0f : ((w16 < 0.0f) ? -1.0f : 0.0f);
-  w14 = w14 * w16;
-  w5 = w5 - w14;
-  w1 = fmaxf(w1, w5);
+  w12 = w12 + w11;
+  w15 = w15 + w21;
+  w12 = w12 + w15;
+  w15 = p[3];
+  w16 = fabsf(w16);
+  w15 = w15 * w16;
+  w16 = p[5];
+  w21 = fabsf(w17);
+  w16 = w16 * w21;
+  w15 = w15 + w16;
+  w17 = w17 + w14;
+  w17 = -w17;
+  w17 = (w17 > 0.0f) ? 1.0f : ((w17 < 0.0f) ? -1.0f : 0.0f);
+  w15 = w15 * w17;
+  w12 = w12 - w15;
+  w1 = fmaxf(w1, w12);
   w0 = fminf(w0, w1);
   res_tau[1] = w0;
   w0 = z[0];
@@ -1292,7 +1906,7 @@ int planar2_vsc_indexed_full_step_f32(const planar2_vsc_indexed_full_params_f32 
   return PLANAR2_OK;
 }
 
-/* proposed VSC with error-indexed bounds and integral action (eq. 95); 57 arithmetic, 16 compare/select/abs */
+/* proposed VSC with error-indexed bounds and integral action (eq. 95); 55 arithmetic, 16 compare/select/abs */
 static void kernel_vsc_integral_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const float *p, float *res_tau, float *res_z_next)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -1323,8 +1937,8 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
   w16 = q_d[0];
   w17 = q[0];
   w16 = w16 - w17;
-  w17 = w4 * w16;
-  w5 = w5 + w17;
+  w4 = w4 * w16;
+  w5 = w5 + w4;
   w15 = w15 * w5;
   w14 = w14 * w6;
   w17 = 0.1891467359f;
@@ -1333,8 +1947,8 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
   w17 = q_d[1];
   w12 = q[1];
   w17 = w17 - w12;
-  w12 = w10 * w17;
-  w11 = w11 + w12;
+  w10 = w10 * w17;
+  w11 = w11 + w10;
   w14 = w14 * w11;
   w15 = w15 + w14;
   w2 = w2 + w15;
@@ -1345,7 +1959,6 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
   w11 = fabsf(w7);
   w14 = w14 * w11;
   w15 = w15 + w14;
-  w4 = w4 * w16;
   w7 = w7 + w4;
   w7 = -w7;
   w7 = (w7 > 0.0f) ? 1.0f : ((w7 < 0.0f) ? -1.0f : 0.0f);
@@ -1383,7 +1996,6 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
   w6 = fabsf(w13);
   w5 = w5 * w6;
   w3 = w3 + w5;
-  w10 = w10 * w17;
   w13 = w13 + w10;
   w13 = -w13;
   w13 = (w13 > 0.0f) ? 1.0f : ((w13 < 0.0f) ? -1.0f : 0.0f);
@@ -1474,11 +2086,11 @@ int planar2_vsc_integral_simplified_step_f32(const planar2_vsc_integral_simplifi
   return PLANAR2_OK;
 }
 
-/* proposed VSC with error-indexed bounds and integral action (eq. 95); 72 arithmetic, 3 cos, 3 sin, 16 compare/select/abs */
+/* proposed VSC with error-indexed bounds and integral action (eq. 95); 70 arithmetic, 2 cos, 2 sin, 16 compare/select/abs */
 static void kernel_vsc_integral_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const float *p, float *res_tau, float *res_z_next)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21;
+  float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 18.5f;
@@ -1497,120 +2109,116 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   w2 = w2 * w3;
   w10 = 2.7f;
   w11 = 5.0f;
-  w5 = w11 * w5;
-  w5 = w10 + w5;
-  w12 = qdd_d[1];
-  w13 = p[1];
-  w14 = qd_d[1];
-  w15 = qd[1];
-  w16 = w14 - w15;
-  w17 = w13 * w16;
-  w12 = w12 + w17;
-  w17 = w5 * w12;
-  w2 = w2 + w17;
-  w17 = -5.0f;
-  w18 = sinf(w4);
-  w15 = w15 * w18;
-  w15 = w17 * w15;
-  w19 = q_d[0];
-  w20 = q[0];
-  w19 = w19 - w20;
-  w21 = w6 * w19;
-  w7 = w7 + w21;
-  w21 = w15 * w7;
-  w8 = w8 * w18;
-  w17 = w17 * w8;
-  w17 = w17 + w15;
-  w15 = q_d[1];
-  w15 = w15 - w4;
-  w18 = w13 * w15;
-  w14 = w14 + w18;
-  w17 = w17 * w14;
-  w21 = w21 + w17;
-  w2 = w2 + w21;
-  w21 = 196.2f;
-  w17 = cosf(w20);
-  w21 = w21 * w17;
-  w14 = -49.05f;
-  w20 = sinf(w20);
-  w18 = sinf(w4);
-  w20 = w20 * w18;
-  w14 = w14 * w20;
-  w21 = w21 + w14;
-  w20 = 49.05f;
-  w4 = cosf(w4);
-  w17 = w17 * w4;
-  w20 = w20 * w17;
-  w21 = w21 + w20;
-  w2 = w2 + w21;
-  w21 = p[2];
-  w17 = fabsf(w19);
-  w21 = w21 * w17;
-  w17 = p[4];
-  w4 = fabsf(w9);
-  w17 = w17 * w4;
-  w21 = w21 + w17;
-  w6 = w6 * w19;
+  w12 = w11 * w5;
+  w12 = w10 + w12;
+  w13 = qdd_d[1];
+  w14 = p[1];
+  w15 = qd_d[1];
+  w16 = qd[1];
+  w17 = w15 - w16;
+  w18 = w14 * w17;
+  w13 = w13 + w18;
+  w18 = w12 * w13;
+  w2 = w2 + w18;
+  w18 = -5.0f;
+  w19 = sinf(w4);
+  w16 = w16 * w19;
+  w16 = w18 * w16;
+  w20 = q_d[0];
+  w21 = q[0];
+  w20 = w20 - w21;
+  w6 = w6 * w20;
+  w7 = w7 + w6;
+  w22 = w16 * w7;
+  w8 = w8 * w19;
+  w18 = w18 * w8;
+  w18 = w18 + w16;
+  w16 = q_d[1];
+  w16 = w16 - w4;
+  w14 = w14 * w16;
+  w15 = w15 + w14;
+  w18 = w18 * w15;
+  w22 = w22 + w18;
+  w2 = w2 + w22;
+  w22 = 196.2f;
+  w18 = cosf(w21);
+  w22 = w22 * w18;
+  w15 = -49.05f;
+  w21 = sinf(w21);
+  w21 = w21 * w19;
+  w15 = w15 * w21;
+  w22 = w22 + w15;
+  w21 = 49.05f;
+  w18 = w18 * w5;
+  w21 = w21 * w18;
+  w22 = w22 + w21;
+  w2 = w2 + w22;
+  w22 = p[2];
+  w18 = fabsf(w20);
+  w22 = w22 * w18;
+  w18 = p[4];
+  w5 = fabsf(w9);
+  w18 = w18 * w5;
+  w22 = w22 + w18;
   w9 = w9 + w6;
   w9 = -w9;
   w9 = (w9 > 0.0f) ? 1.0f : ((w9 < 0.0f) ? -1.0f : 0.0f);
-  w21 = w21 * w9;
-  w2 = w2 - w21;
-  w21 = p[6];
+  w22 = w22 * w9;
+  w2 = w2 - w22;
+  w22 = p[6];
   w9 = p[8];
   w6 = 1e-12f;
-  w17 = fmaxf(w21, w6);
-  w9 = w9 / w17;
-  w17 = -w9;
-  w4 = z[0];
-  w18 = 0.0002f;
-  w19 = w18 * w19;
-  w4 = w4 + w19;
-  w17 = fmaxf(w17, w4);
-  w9 = fminf(w9, w17);
-  w21 = w21 * w9;
-  w2 = w2 + w21;
+  w18 = fmaxf(w22, w6);
+  w9 = w9 / w18;
+  w18 = -w9;
+  w5 = z[0];
+  w19 = 0.0002f;
+  w20 = w19 * w20;
+  w5 = w5 + w20;
+  w18 = fmaxf(w18, w5);
+  w9 = fminf(w9, w18);
+  w22 = w22 * w9;
+  w2 = w2 + w22;
   w2 = fmaxf(w1, w2);
   w2 = fminf(w0, w2);
   res_tau[0] = w2;
-  w5 = w5 * w3;
-  w10 = w10 * w12;
-  w5 = w5 + w10;
+  w12 = w12 * w3;
+  w10 = w10 * w13;
+  w12 = w12 + w10;
   w11 = w11 * w8;
   w11 = w11 * w7;
-  w5 = w5 + w11;
-  w14 = w14 + w20;
-  w5 = w5 + w14;
-  w14 = p[3];
-  w20 = fabsf(w15);
-  w14 = w14 * w20;
-  w20 = p[5];
-  w11 = fabsf(w16);
-  w20 = w20 * w11;
-  w14 = w14 + w20;
-  w13 = w13 * w15;
-  w16 = w16 + w13;
-  w16 = -w16;
-  w16 = (w16 > 0.0f) ? 1.0f : ((w16 < 0.0f) ? -1.0f : 0.0f);
-  w14 = w14 * w16;
-  w5 = w5 - w14;
-  w14 = p[7];
-  w16 = p[9];
-  w6 = fmaxf(w14, w6);
-  w16 = w16 / w6;
-  w6 = -w16;
-  w13 = z[1];
-  w18 = w18 * w15;
-  w13 = w13 + w18;
-  w6 = fmaxf(w6, w13);
-  w16 = fminf(w16, w6);
-  w14 = w14 * w16;
-  w5 = w5 + w14;
-  w1 = fmaxf(w1, w5);
+  w12 = w12 + w11;
+  w15 = w15 + w21;
+  w12 = w12 + w15;
+  w15 = p[3];
+  w21 = fabsf(w16);
+  w15 = w15 * w21;
+  w21 = p[5];
+  w11 = fabsf(w17);
+  w21 = w21 * w11;
+  w15 = w15 + w21;
+  w17 = w17 + w14;
+  w17 = -w17;
+  w17 = (w17 > 0.0f) ? 1.0f : ((w17 < 0.0f) ? -1.0f : 0.0f);
+  w15 = w15 * w17;
+  w12 = w12 - w15;
+  w15 = p[7];
+  w17 = p[9];
+  w6 = fmaxf(w15, w6);
+  w17 = w17 / w6;
+  w6 = -w17;
+  w14 = z[1];
+  w19 = w19 * w16;
+  w14 = w14 + w19;
+  w6 = fmaxf(w6, w14);
+  w17 = fminf(w17, w6);
+  w15 = w15 * w17;
+  w12 = w12 + w15;
+  w1 = fmaxf(w1, w12);
   w0 = fminf(w0, w1);
   res_tau[1] = w0;
   res_z_next[0] = w9;
-  res_z_next[1] = w16;
+  res_z_next[1] = w17;
 }
 
 void planar2_vsc_integral_full_init_f32(planar2_vsc_integral_full_params_f32 *params)

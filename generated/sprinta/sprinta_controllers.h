@@ -171,7 +171,7 @@ int sprinta_computed_torque_simplified_step_f32(const sprinta_computed_torque_si
 
 /*
  * sprinta_computed_torque_full: computed torque with a PID outer loop (eq. 27, 30); sample period 0.0015 s.
- *   cost of _step: 414 arithmetic, 6 cos, 6 sin, 6 sqrt, 15 compare/select/abs
+ *   cost of _step: 325 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
  */
 typedef struct {
   double kp[3]; /* N m/rad */
@@ -208,7 +208,7 @@ int sprinta_computed_torque_full_step_f32(const sprinta_computed_torque_full_par
 
 /*
  * sprinta_vsc_fixed_simplified: proposed VSC with fixed bounds (eq. 86); sample period 0.0015 s.
- *   cost of _step: 55 arithmetic, 9 compare/select/abs
+ *   cost of _step: 52 arithmetic, 9 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -241,7 +241,7 @@ int sprinta_vsc_fixed_simplified_step_f32(const sprinta_vsc_fixed_simplified_par
 
 /*
  * sprinta_vsc_fixed_full: proposed VSC with fixed bounds (eq. 86); sample period 0.0015 s.
- *   cost of _step: 411 arithmetic, 6 cos, 6 sin, 6 sqrt, 9 compare/select/abs
+ *   cost of _step: 319 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -273,8 +273,152 @@ int sprinta_vsc_fixed_full_step_f32(const sprinta_vsc_fixed_full_params_f32 *par
     const float qdd_d[3], float tau[3]);
 
 /*
+ * sprinta_slotine_boundary_simplified: Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); sample period 0.0015 s.
+ *   cost of _step: 55 arithmetic, 12 compare/select/abs
+ */
+typedef struct {
+  double lam[3]; /* 1/s */
+  double k[3]; /* N m */
+  double phi[3]; /* rad/s (boundary layer) */
+} sprinta_slotine_boundary_simplified_params;
+
+typedef struct {
+  double z[1]; /* integrator of the position error, rad s */
+} sprinta_slotine_boundary_simplified_state;
+
+void sprinta_slotine_boundary_simplified_init(sprinta_slotine_boundary_simplified_params *params);
+void sprinta_slotine_boundary_simplified_reset(sprinta_slotine_boundary_simplified_state *state);
+int sprinta_slotine_boundary_simplified_step(const sprinta_slotine_boundary_simplified_params *params, sprinta_slotine_boundary_simplified_state *state,
+    const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
+    const double qdd_d[3], double tau[3]);
+typedef struct {
+  float lam[3]; /* 1/s */
+  float k[3]; /* N m */
+  float phi[3]; /* rad/s (boundary layer) */
+} sprinta_slotine_boundary_simplified_params_f32;
+
+typedef struct {
+  float z[1]; /* integrator of the position error, rad s */
+} sprinta_slotine_boundary_simplified_state_f32;
+
+void sprinta_slotine_boundary_simplified_init_f32(sprinta_slotine_boundary_simplified_params_f32 *params);
+void sprinta_slotine_boundary_simplified_reset_f32(sprinta_slotine_boundary_simplified_state_f32 *state);
+int sprinta_slotine_boundary_simplified_step_f32(const sprinta_slotine_boundary_simplified_params_f32 *params, sprinta_slotine_boundary_simplified_state_f32 *state,
+    const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
+    const float qdd_d[3], float tau[3]);
+
+/*
+ * sprinta_slotine_boundary_full: Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); sample period 0.0015 s.
+ *   cost of _step: 322 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs
+ */
+typedef struct {
+  double lam[3]; /* 1/s */
+  double k[3]; /* N m */
+  double phi[3]; /* rad/s (boundary layer) */
+} sprinta_slotine_boundary_full_params;
+
+typedef struct {
+  double z[1]; /* integrator of the position error, rad s */
+} sprinta_slotine_boundary_full_state;
+
+void sprinta_slotine_boundary_full_init(sprinta_slotine_boundary_full_params *params);
+void sprinta_slotine_boundary_full_reset(sprinta_slotine_boundary_full_state *state);
+int sprinta_slotine_boundary_full_step(const sprinta_slotine_boundary_full_params *params, sprinta_slotine_boundary_full_state *state,
+    const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
+    const double qdd_d[3], double tau[3]);
+typedef struct {
+  float lam[3]; /* 1/s */
+  float k[3]; /* N m */
+  float phi[3]; /* rad/s (boundary layer) */
+} sprinta_slotine_boundary_full_params_f32;
+
+typedef struct {
+  float z[1]; /* integrator of the position error, rad s */
+} sprinta_slotine_boundary_full_state_f32;
+
+void sprinta_slotine_boundary_full_init_f32(sprinta_slotine_boundary_full_params_f32 *params);
+void sprinta_slotine_boundary_full_reset_f32(sprinta_slotine_boundary_full_state_f32 *state);
+int sprinta_slotine_boundary_full_step_f32(const sprinta_slotine_boundary_full_params_f32 *params, sprinta_slotine_boundary_full_state_f32 *state,
+    const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
+    const float qdd_d[3], float tau[3]);
+
+/*
+ * sprinta_slotine_yeung_simplified: Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); sample period 0.0015 s.
+ *   cost of _step: 61 arithmetic, 15 compare/select/abs
+ */
+typedef struct {
+  double lam[3]; /* 1/s */
+  double k[3]; /* N m */
+  double a[3]; /* rad/s */
+  double b[3]; /* 1/s */
+} sprinta_slotine_yeung_simplified_params;
+
+typedef struct {
+  double z[1]; /* integrator of the position error, rad s */
+} sprinta_slotine_yeung_simplified_state;
+
+void sprinta_slotine_yeung_simplified_init(sprinta_slotine_yeung_simplified_params *params);
+void sprinta_slotine_yeung_simplified_reset(sprinta_slotine_yeung_simplified_state *state);
+int sprinta_slotine_yeung_simplified_step(const sprinta_slotine_yeung_simplified_params *params, sprinta_slotine_yeung_simplified_state *state,
+    const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
+    const double qdd_d[3], double tau[3]);
+typedef struct {
+  float lam[3]; /* 1/s */
+  float k[3]; /* N m */
+  float a[3]; /* rad/s */
+  float b[3]; /* 1/s */
+} sprinta_slotine_yeung_simplified_params_f32;
+
+typedef struct {
+  float z[1]; /* integrator of the position error, rad s */
+} sprinta_slotine_yeung_simplified_state_f32;
+
+void sprinta_slotine_yeung_simplified_init_f32(sprinta_slotine_yeung_simplified_params_f32 *params);
+void sprinta_slotine_yeung_simplified_reset_f32(sprinta_slotine_yeung_simplified_state_f32 *state);
+int sprinta_slotine_yeung_simplified_step_f32(const sprinta_slotine_yeung_simplified_params_f32 *params, sprinta_slotine_yeung_simplified_state_f32 *state,
+    const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
+    const float qdd_d[3], float tau[3]);
+
+/*
+ * sprinta_slotine_yeung_full: Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); sample period 0.0015 s.
+ *   cost of _step: 328 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ */
+typedef struct {
+  double lam[3]; /* 1/s */
+  double k[3]; /* N m */
+  double a[3]; /* rad/s */
+  double b[3]; /* 1/s */
+} sprinta_slotine_yeung_full_params;
+
+typedef struct {
+  double z[1]; /* integrator of the position error, rad s */
+} sprinta_slotine_yeung_full_state;
+
+void sprinta_slotine_yeung_full_init(sprinta_slotine_yeung_full_params *params);
+void sprinta_slotine_yeung_full_reset(sprinta_slotine_yeung_full_state *state);
+int sprinta_slotine_yeung_full_step(const sprinta_slotine_yeung_full_params *params, sprinta_slotine_yeung_full_state *state,
+    const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
+    const double qdd_d[3], double tau[3]);
+typedef struct {
+  float lam[3]; /* 1/s */
+  float k[3]; /* N m */
+  float a[3]; /* rad/s */
+  float b[3]; /* 1/s */
+} sprinta_slotine_yeung_full_params_f32;
+
+typedef struct {
+  float z[1]; /* integrator of the position error, rad s */
+} sprinta_slotine_yeung_full_state_f32;
+
+void sprinta_slotine_yeung_full_init_f32(sprinta_slotine_yeung_full_params_f32 *params);
+void sprinta_slotine_yeung_full_reset_f32(sprinta_slotine_yeung_full_state_f32 *state);
+int sprinta_slotine_yeung_full_step_f32(const sprinta_slotine_yeung_full_params_f32 *params, sprinta_slotine_yeung_full_state_f32 *state,
+    const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
+    const float qdd_d[3], float tau[3]);
+
+/*
  * sprinta_vsc_indexed_simplified: proposed VSC with error-indexed bounds (eq. 92-93); sample period 0.0015 s.
- *   cost of _step: 64 arithmetic, 15 compare/select/abs
+ *   cost of _step: 61 arithmetic, 15 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -309,7 +453,7 @@ int sprinta_vsc_indexed_simplified_step_f32(const sprinta_vsc_indexed_simplified
 
 /*
  * sprinta_vsc_indexed_full: proposed VSC with error-indexed bounds (eq. 92-93); sample period 0.0015 s.
- *   cost of _step: 420 arithmetic, 6 cos, 6 sin, 6 sqrt, 15 compare/select/abs
+ *   cost of _step: 328 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -344,7 +488,7 @@ int sprinta_vsc_indexed_full_step_f32(const sprinta_vsc_indexed_full_params_f32 
 
 /*
  * sprinta_vsc_integral_simplified: proposed VSC with error-indexed bounds and integral action (eq. 95); sample period 0.0015 s.
- *   cost of _step: 82 arithmetic, 24 compare/select/abs
+ *   cost of _step: 79 arithmetic, 24 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -383,7 +527,7 @@ int sprinta_vsc_integral_simplified_step_f32(const sprinta_vsc_integral_simplifi
 
 /*
  * sprinta_vsc_integral_full: proposed VSC with error-indexed bounds and integral action (eq. 95); sample period 0.0015 s.
- *   cost of _step: 438 arithmetic, 6 cos, 6 sin, 6 sqrt, 24 compare/select/abs
+ *   cost of _step: 346 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -422,7 +566,7 @@ int sprinta_vsc_integral_full_step_f32(const sprinta_vsc_integral_full_params_f3
 
 /*
  * sprinta_controller1_simplified: SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; sample period 0.0015 s.
- *   cost of _step: 133 arithmetic, 4 sqrt, 76 compare/select/abs
+ *   cost of _step: 130 arithmetic, 4 sqrt, 67 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -481,7 +625,7 @@ int sprinta_controller1_simplified_step_f32(const sprinta_controller1_simplified
 
 /*
  * sprinta_controller1_full: SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; sample period 0.0015 s.
- *   cost of _step: 489 arithmetic, 6 cos, 6 sin, 10 sqrt, 76 compare/select/abs
+ *   cost of _step: 395 arithmetic, 2 cos, 2 sin, 6 sqrt, 67 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -540,7 +684,7 @@ int sprinta_controller1_full_step_f32(const sprinta_controller1_full_params_f32 
 
 /*
  * sprinta_controller2_simplified: SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); sample period 0.0015 s.
- *   cost of _step: 196 arithmetic, 4 sqrt, 44 compare/select/abs
+ *   cost of _step: 187 arithmetic, 4 sqrt, 41 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -605,7 +749,7 @@ int sprinta_controller2_simplified_step_f32(const sprinta_controller2_simplified
 
 /*
  * sprinta_controller2_full: SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); sample period 0.0015 s.
- *   cost of _step: 552 arithmetic, 6 cos, 6 sin, 10 sqrt, 44 compare/select/abs
+ *   cost of _step: 452 arithmetic, 2 cos, 2 sin, 6 sqrt, 41 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */

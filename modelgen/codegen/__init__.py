@@ -29,6 +29,30 @@ def build_all_controllers(robot: Robot, specs, family, gains_path=None):
     return source, out
 
 
+def _controllers_readme(robot: Robot, entries: list[dict]) -> str:
+    p = robot.name
+    lines = ["", "## Controllers", "",
+             f"`{p}_controllers.h` declares, per controller, a parameter struct, a state struct and",
+             f"`_init` (the data file's gains), `_reset` and `_step`; `_f32` twins compute in float:", "",
+             "```c",
+             f"{p}_controller2_simplified_params par;",
+             f"{p}_controller2_simplified_state st;",
+             f"{p}_controller2_simplified_init(&par);",
+             f"{p}_controller2_simplified_reset(&st);",
+             "/* every sample period: measured q (rad), qd (rad/s), demand q_d, qd_d, qdd_d */",
+             f"if ({p}_controller2_simplified_step(&par, &st, q, qd, q_d, qd_d, qdd_d, tau) == {p.upper()}_OK)",
+             f"    {p}_torque_to_command(tau, command);   /* +/- {robot.data.robot.command_full_scale} drive commands */",
+             "```", "",
+             "| controller | computes | sample period | cost of `_step` |", "|---|---|---|---|"]
+    for e in entries:
+        ops = e["operations"]
+        tr = ", ".join(f"{v} {k}" for k, v in sorted(ops["transcendental"].items()))
+        other = sum(ops["other"].values())
+        cost = f"{ops['arithmetic']} arithmetic" + (f", {tr}" if tr else "") + (f", {other} compare/select" if other else "")
+        lines.append(f"| `{e['name']}` | {e['doc']} | {e['sample_period_s'] * 1000:g} ms | {cost} |")
+    return "\n".join(lines) + "\n"
+
+
 def model_package_files(robot: Robot, precision: str = "both", gains_path=None) -> dict[str, bytes]:
     """Derive, build the CasADi functions and render every file of the robot's firmware package."""
     import json
@@ -47,6 +71,7 @@ def model_package_files(robot: Robot, precision: str = "both", gains_path=None) 
         manifest = json.loads(files["manifest.json"])
         manifest["controllers"] = ctl_manifest
         files["manifest.json"] = (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode()
+        files["README.md"] += _controllers_readme(robot, ctl_manifest).encode()
     return files
 
 

@@ -178,7 +178,7 @@ UNITS = {"kp": "N m/rad", "kd": "N m s/rad", "ki": "N m/(rad s)", "windup": "N m
          "k1_zone2": "factor", "k1_zone1": "factor", "k2_zone3": "factor", "psi_k1_divisor": "divisor",
          "psi_k2_divisor": "divisor", "band": "fraction of each zone limit", "psi_radius": "counts",
          "psi_centre_a": "counts (q2 - q1)", "psi_centre_b": "counts (q3 - q1)", "psi_inner": "counts",
-         "psi_outer": "counts"}
+         "psi_outer": "counts", "phi": "rad/s (boundary layer)", "a": "rad/s", "b": "1/s"}
 
 
 @dataclass
