@@ -176,5 +176,53 @@ def tables(robot, as_json):
     click.echo(json.dumps(rows, indent=2) if as_json else format_tables(rows))
 
 
+@main.command()
+@click.argument("robot", metavar="ROBOT", default="sprinta")
+@click.option("--controller", "names", multiple=True, help="controller(s) to tune (default: all in the data file)")
+@click.option("--model", "models", multiple=True, type=click.Choice(["simplified", "full"]),
+              help="feedforward model(s) (default: both for model-based controllers)")
+@click.option("--test", "tests", multiple=True, help="tests to tune on (default: the robot's three tests)")
+@click.option("--budget", type=int, default=8, show_default=True,
+              help="closed-loop evaluations per controller (the same for every controller)")
+@click.option("--out", "out_file", type=click.Path(dir_okay=False), required=True, help="TOML file for the tuned gains")
+def tune(robot, names, models, tests, budget, out_file):
+    """Tune controller gains by the same budget-limited search for every controller (see modelgen/tuning.py).
+
+    Minimises the summed integral |E| dt over the tests subject to staying on the workspace
+    (|E| < 20 000 counts) and a chattering limit; writes a controller data file usable with
+    `simulate --gains`."""
+    from pathlib import Path
+
+    import tomli_w
+
+    from .controllers import MODEL_BASED, load_gains
+    from .description import load_robot
+    from .study import Study
+    from .trajectory import PLANAR2_TESTS, SPRINTA_TESTS
+    from .tuning import tune as run_tune
+
+    study = Study(load_robot(robot))
+    _, data = load_gains(study.robot)
+    names = names or [k for k in data if isinstance(data[k], dict)]
+    tests = tests or (SPRINTA_TESTS if study.robot.n == 3 else PLANAR2_TESTS)
+    out = dict(data)
+    for name in names:
+        for model in (models or (("simplified", "full") if name in MODEL_BASED else ("simplified",))):
+            res = run_tune(study, name, model, tests=tests, budget=budget)
+            # one table per controller: the gains tuned with the controller's last listed model win
+            out[name] = res.table
+            if res.feasible:
+                click.echo(f"{name:18s} {model:10s} w = {res.omega:6.2f} rad/s, bound scale {res.scale:5.2f}, "
+                           f"J = {res.cost:10.1f} counts s ({len(res.evaluations)} evaluations)")
+            else:
+                click.echo(f"{name:18s} {model:10s} no candidate met the constraints in {len(res.evaluations)} "
+                           f"evaluations: data-file gains kept")
+    path = Path(out_file)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text("# tuned by `modelgen tune` (modelgen/tuning.py); one table per controller\n" + tomli_w.dumps(out))
+    tmp.replace(path)
+    click.echo(f"wrote {path}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -23,6 +23,19 @@ def centre_q(sprinta):
     return np.array([0.0, 40000.0 / cpr, -100000.0 / cpr])
 
 
+UNIT_GAINS = {"k1": [1015.0, 428.0, 7.25], "k2": [67.7, 28.6, 0.483], "ki": [7610.0, 3210.0, 54.3]}
+
+
+def with_gains(ctl, **arrays):
+    """The controller with some per-motor gains replaced: these unit tests check the zone logic,
+    so they use moderate gains of their own that keep the motors out of saturation."""
+    ctl.parameters = ctl.parameters.copy()
+    for key, values in {**UNIT_GAINS, **arrays}.items():
+        for i, v in enumerate(values):
+            ctl.parameters[ctl.parameter_names.index(f"{key}[{i}]")] = v
+    return ctl
+
+
 def test_every_controller_builds_and_saturates(sprinta, parts):
     family, specs = parts
     for name in CONTROLLERS:
@@ -40,13 +53,12 @@ def test_every_controller_builds_and_saturates(sprinta, parts):
 def test_controller1_zones_switch_as_figures_33_36_37(sprinta, parts, centre_q):
     """Inside the Psi circle, with simplified model and no integral: tau = -M^ e' - C^ e - K sign(S)."""
     family, specs = parts
-    ctl = build_controller(sprinta, "controller1", specs, family, model="simplified")
     # a narrow Delta strip so that zone 2 is reached without saturating the motor
-    ctl.parameters = ctl.parameters.copy()
-    ctl.parameters[ctl.parameter_names.index("delta[1]")] = 0.002
+    ctl = with_gains(build_controller(sprinta, "controller1", specs, family, model="simplified"),
+                     delta=[0.05, 0.002, 0.05])
     P = dict(zip(ctl.parameter_names, ctl.parameters))
     M = family["eq96"].mass
-    lam = 30.0
+    lam = P["lam[1]"]
     g = P["gamma[1]"]
     d = P["delta[1]"]
     k1, k2 = P["k1[1]"], P["k2[1]"]
@@ -69,7 +81,7 @@ def test_controller1_zones_switch_as_figures_33_36_37(sprinta, parts, centre_q):
         for (row, j, k), c in zip(family["eq96"].monomials, family["eq96"].coefficients):
             C[row, j] += c * qd_meas[j]
         model_part = -M @ edot - C @ e
-        integral = P["ki[1]"] * 1.5e-3 * (-th)
+        integral = P["ki[1]"] * ctl.sample_period * (-th)
         f1, f2 = expect[zone]
         K = f1 * k1 * th + f2 * k2 * thd
         assert tau[1] == pytest.approx(model_part[1] - K + integral, rel=1e-9, abs=1e-9), zone
@@ -77,7 +89,7 @@ def test_controller1_zones_switch_as_figures_33_36_37(sprinta, parts, centre_q):
 
 def test_controller1_psi_circle_divides_the_bounds(sprinta, parts, centre_q):
     family, specs = parts
-    ctl = build_controller(sprinta, "controller1", specs, family, model="simplified")
+    ctl = with_gains(build_controller(sprinta, "controller1", specs, family, model="simplified"))
     P = dict(zip(ctl.parameter_names, ctl.parameters))
     cpr = sprinta.counts_per_rad
     th = 3 * P["gamma[0]"]
@@ -90,9 +102,9 @@ def test_controller1_psi_circle_divides_the_bounds(sprinta, parts, centre_q):
     outside_q = centre_q + np.array([0.0, 1.5 * P["psi_radius"] / cpr, 0.0])
     outside = k_term(outside_q)
     # zone 3 on motor 1: K = k1 |th~|; the model part is the same at both places (constant M^, qd = 0)
-    model = inside[0] + P["k1[0]"] * th - P["ki[0]"] * 1.5e-3 * (-th)
-    k_in = model - inside[0] + P["ki[0]"] * 1.5e-3 * (-th)
-    k_out = model - outside[0] + P["ki[0]"] * 1.5e-3 * (-th)
+    model = inside[0] + P["k1[0]"] * th - P["ki[0]"] * ctl.sample_period * (-th)
+    k_in = model - inside[0] + P["ki[0]"] * ctl.sample_period * (-th)
+    k_out = model - outside[0] + P["ki[0]"] * ctl.sample_period * (-th)
     assert k_in == pytest.approx(P["k1[0]"] * th, rel=1e-9)
     assert k_out == pytest.approx(P["k1[0]"] * th / P["psi_k1_divisor[0]"], rel=1e-9)
 
@@ -100,8 +112,8 @@ def test_controller1_psi_circle_divides_the_bounds(sprinta, parts, centre_q):
 def test_controller2_transitions_are_gradual(sprinta, parts, centre_q):
     """Across the Gamma limit Controller 1 jumps; Controller 2 moves in steps no larger than the band allows."""
     family, specs = parts
-    c1 = build_controller(sprinta, "controller1", specs, family)
-    c2 = build_controller(sprinta, "controller2", specs, family)
+    c1 = with_gains(build_controller(sprinta, "controller1", specs, family))
+    c2 = with_gains(build_controller(sprinta, "controller2", specs, family))
     P = dict(zip(c2.parameter_names, c2.parameters))
     g = P["gamma[1]"]
     ths = np.linspace(0.5 * g, 1.5 * g, 201)

@@ -140,15 +140,15 @@ static void kernel_pid(const double *q, const double *qd, const double *q_d, con
 
 void sprinta_pid_init(sprinta_pid_params *params)
 {
-  params->kp[0] = 1015.0;
-  params->kp[1] = 428.0;
-  params->kp[2] = 7.25;
-  params->kd[0] = 67.7;
-  params->kd[1] = 28.6;
-  params->kd[2] = 0.483;
-  params->ki[0] = 7610.0;
-  params->ki[1] = 3210.0;
-  params->ki[2] = 54.3;
+  params->kp[0] = 6605.59244520294;
+  params->kp[1] = 2788.4513548670448;
+  params->kp[2] = 47.14873162738246;
+  params->kd[0] = 172.6136636555904;
+  params->kd[1] = 72.86625814139337;
+  params->kd[2] = 1.2320644015552276;
+  params->ki[0] = 126391.65008160411;
+  params->ki[1] = 53354.33132419096;
+  params->ki[2] = 902.1455742349394;
   params->windup[0] = 7.8;
   params->windup[1] = 7.8;
   params->windup[2] = 2.0;
@@ -260,12 +260,12 @@ static void kernel_pd_gravity_simplified(const double *q, const double *qd, cons
 
 void sprinta_pd_gravity_simplified_init(sprinta_pd_gravity_simplified_params *params)
 {
-  params->kp[0] = 1015.0;
-  params->kp[1] = 428.0;
-  params->kp[2] = 7.25;
-  params->kd[0] = 67.7;
-  params->kd[1] = 28.6;
-  params->kd[2] = 0.483;
+  params->kp[0] = 6605.59244520294;
+  params->kp[1] = 2788.4513548670448;
+  params->kp[2] = 47.14873162738246;
+  params->kd[0] = 172.6136636555904;
+  params->kd[1] = 72.86625814139337;
+  params->kd[2] = 1.2320644015552276;
 }
 
 void sprinta_pd_gravity_simplified_reset(sprinta_pd_gravity_simplified_state *state)
@@ -428,12 +428,12 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
 
 void sprinta_pd_gravity_full_init(sprinta_pd_gravity_full_params *params)
 {
-  params->kp[0] = 1015.0;
-  params->kp[1] = 428.0;
-  params->kp[2] = 7.25;
-  params->kd[0] = 67.7;
-  params->kd[1] = 28.6;
-  params->kd[2] = 0.483;
+  params->kp[0] = 6605.59244520294;
+  params->kp[1] = 2788.4513548670448;
+  params->kp[2] = 47.14873162738246;
+  params->kd[0] = 172.6136636555904;
+  params->kd[1] = 72.86625814139337;
+  params->kd[2] = 1.2320644015552276;
 }
 
 void sprinta_pd_gravity_full_reset(sprinta_pd_gravity_full_state *state)
@@ -612,15 +612,15 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
 
 void sprinta_computed_torque_simplified_init(sprinta_computed_torque_simplified_params *params)
 {
-  params->kp[0] = 900.0;
-  params->kp[1] = 900.0;
-  params->kp[2] = 900.0;
-  params->kd[0] = 60.0;
-  params->kd[1] = 60.0;
-  params->kd[2] = 60.0;
-  params->ki[0] = 3375.0;
-  params->ki[1] = 3375.0;
-  params->ki[2] = 3375.0;
+  params->kp[0] = 5857.781934750596;
+  params->kp[1] = 5857.781934750596;
+  params->kp[2] = 5857.781934750596;
+  params->kd[0] = 153.07229579189823;
+  params->kd[1] = 153.07229579189823;
+  params->kd[2] = 153.07229579189823;
+  params->ki[0] = 56041.50806253632;
+  params->ki[1] = 56041.50806253632;
+  params->ki[2] = 56041.50806253632;
   params->windup[0] = 200.0;
   params->windup[1] = 200.0;
   params->windup[2] = 200.0;
@@ -1130,15 +1130,15 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
 
 void sprinta_computed_torque_full_init(sprinta_computed_torque_full_params *params)
 {
-  params->kp[0] = 900.0;
-  params->kp[1] = 900.0;
-  params->kp[2] = 900.0;
-  params->kd[0] = 60.0;
-  params->kd[1] = 60.0;
-  params->kd[2] = 60.0;
-  params->ki[0] = 3375.0;
-  params->ki[1] = 3375.0;
-  params->ki[2] = 3375.0;
+  params->kp[0] = 5857.781934750596;
+  params->kp[1] = 5857.781934750596;
+  params->kp[2] = 5857.781934750596;
+  params->kd[0] = 153.07229579189823;
+  params->kd[1] = 153.07229579189823;
+  params->kd[2] = 153.07229579189823;
+  params->ki[0] = 56041.50806253632;
+  params->ki[1] = 56041.50806253632;
+  params->ki[2] = 56041.50806253632;
   params->windup[0] = 200.0;
   params->windup[1] = 200.0;
   params->windup[2] = 200.0;
@@ -1302,12 +1302,12 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
 
 void sprinta_vsc_fixed_simplified_init(sprinta_vsc_fixed_simplified_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k[0] = 3.0;
-  params->k[1] = 3.0;
-  params->k[2] = 0.3;
+  params->lam[0] = 59.06509864120674;
+  params->lam[1] = 59.06509864120674;
+  params->lam[2] = 59.06509864120674;
+  params->k[0] = 4.161485054053824;
+  params->k[1] = 4.161485054053824;
+  params->k[2] = 0.41614850540538245;
 }
 
 void sprinta_vsc_fixed_simplified_reset(sprinta_vsc_fixed_simplified_state *state)
@@ -1784,12 +1784,12 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
 
 void sprinta_vsc_fixed_full_init(sprinta_vsc_fixed_full_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k[0] = 3.0;
-  params->k[1] = 3.0;
-  params->k[2] = 0.3;
+  params->lam[0] = 59.06509864120674;
+  params->lam[1] = 59.06509864120674;
+  params->lam[2] = 59.06509864120674;
+  params->k[0] = 4.161485054053824;
+  params->k[1] = 4.161485054053824;
+  params->k[2] = 0.41614850540538245;
 }
 
 void sprinta_vsc_fixed_full_reset(sprinta_vsc_fixed_full_state *state)
@@ -1955,12 +1955,12 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
 
 void sprinta_slotine_boundary_simplified_init(sprinta_slotine_boundary_simplified_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k[0] = 3.0;
-  params->k[1] = 3.0;
-  params->k[2] = 0.3;
+  params->lam[0] = 59.06509864120674;
+  params->lam[1] = 59.06509864120674;
+  params->lam[2] = 59.06509864120674;
+  params->k[0] = 8.007602531198698;
+  params->k[1] = 8.007602531198698;
+  params->k[2] = 0.8007602531198698;
   params->phi[0] = 0.5;
   params->phi[1] = 0.5;
   params->phi[2] = 0.5;
@@ -2453,12 +2453,12 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
 
 void sprinta_slotine_boundary_full_init(sprinta_slotine_boundary_full_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k[0] = 3.0;
-  params->k[1] = 3.0;
-  params->k[2] = 0.3;
+  params->lam[0] = 59.06509864120674;
+  params->lam[1] = 59.06509864120674;
+  params->lam[2] = 59.06509864120674;
+  params->k[0] = 8.007602531198698;
+  params->k[1] = 8.007602531198698;
+  params->k[2] = 0.8007602531198698;
   params->phi[0] = 0.5;
   params->phi[1] = 0.5;
   params->phi[2] = 0.5;
@@ -2642,12 +2642,12 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
 
 void sprinta_slotine_yeung_simplified_init(sprinta_slotine_yeung_simplified_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k[0] = 3.0;
-  params->k[1] = 3.0;
-  params->k[2] = 0.3;
+  params->lam[0] = 59.06509864120674;
+  params->lam[1] = 59.06509864120674;
+  params->lam[2] = 59.06509864120674;
+  params->k[0] = 8.007602531198698;
+  params->k[1] = 8.007602531198698;
+  params->k[2] = 0.8007602531198698;
   params->a[0] = 0.5;
   params->a[1] = 0.5;
   params->a[2] = 0.5;
@@ -3158,12 +3158,12 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
 
 void sprinta_slotine_yeung_full_init(sprinta_slotine_yeung_full_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k[0] = 3.0;
-  params->k[1] = 3.0;
-  params->k[2] = 0.3;
+  params->lam[0] = 59.06509864120674;
+  params->lam[1] = 59.06509864120674;
+  params->lam[2] = 59.06509864120674;
+  params->k[0] = 8.007602531198698;
+  params->k[1] = 8.007602531198698;
+  params->k[2] = 0.8007602531198698;
   params->a[0] = 0.5;
   params->a[1] = 0.5;
   params->a[2] = 0.5;
@@ -3348,15 +3348,15 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
 
 void sprinta_vsc_indexed_simplified_init(sprinta_vsc_indexed_simplified_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k1[0] = 1015.0;
-  params->k1[1] = 428.0;
-  params->k1[2] = 7.25;
-  params->k2[0] = 67.7;
-  params->k2[1] = 28.6;
-  params->k2[2] = 0.483;
+  params->lam[0] = 76.53614789594911;
+  params->lam[1] = 76.53614789594911;
+  params->lam[2] = 76.53614789594911;
+  params->k1[0] = 6605.59244520294;
+  params->k1[1] = 2788.4513548670448;
+  params->k1[2] = 47.14873162738246;
+  params->k2[0] = 172.6136636555904;
+  params->k2[1] = 72.86625814139337;
+  params->k2[2] = 1.2320644015552276;
 }
 
 void sprinta_vsc_indexed_simplified_reset(sprinta_vsc_indexed_simplified_state *state)
@@ -3854,15 +3854,15 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
 
 void sprinta_vsc_indexed_full_init(sprinta_vsc_indexed_full_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k1[0] = 1015.0;
-  params->k1[1] = 428.0;
-  params->k1[2] = 7.25;
-  params->k2[0] = 67.7;
-  params->k2[1] = 28.6;
-  params->k2[2] = 0.483;
+  params->lam[0] = 76.53614789594911;
+  params->lam[1] = 76.53614789594911;
+  params->lam[2] = 76.53614789594911;
+  params->k1[0] = 6605.59244520294;
+  params->k1[1] = 2788.4513548670448;
+  params->k1[2] = 47.14873162738246;
+  params->k2[0] = 172.6136636555904;
+  params->k2[1] = 72.86625814139337;
+  params->k2[2] = 1.2320644015552276;
 }
 
 void sprinta_vsc_indexed_full_reset(sprinta_vsc_indexed_full_state *state)
@@ -4077,18 +4077,18 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
 
 void sprinta_vsc_integral_simplified_init(sprinta_vsc_integral_simplified_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k1[0] = 1015.0;
-  params->k1[1] = 428.0;
-  params->k1[2] = 7.25;
-  params->k2[0] = 67.7;
-  params->k2[1] = 28.6;
-  params->k2[2] = 0.483;
-  params->ki[0] = 7610.0;
-  params->ki[1] = 3210.0;
-  params->ki[2] = 54.3;
+  params->lam[0] = 76.53614789594911;
+  params->lam[1] = 76.53614789594911;
+  params->lam[2] = 76.53614789594911;
+  params->k1[0] = 6605.59244520294;
+  params->k1[1] = 2788.4513548670448;
+  params->k1[2] = 47.14873162738246;
+  params->k2[0] = 172.6136636555904;
+  params->k2[1] = 72.86625814139337;
+  params->k2[2] = 1.2320644015552276;
+  params->ki[0] = 126391.65008160411;
+  params->ki[1] = 53354.33132419096;
+  params->ki[2] = 902.1455742349394;
   params->windup[0] = 7.8;
   params->windup[1] = 7.8;
   params->windup[2] = 2.0;
@@ -4634,18 +4634,18 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
 
 void sprinta_vsc_integral_full_init(sprinta_vsc_integral_full_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k1[0] = 1015.0;
-  params->k1[1] = 428.0;
-  params->k1[2] = 7.25;
-  params->k2[0] = 67.7;
-  params->k2[1] = 28.6;
-  params->k2[2] = 0.483;
-  params->ki[0] = 7610.0;
-  params->ki[1] = 3210.0;
-  params->ki[2] = 54.3;
+  params->lam[0] = 76.53614789594911;
+  params->lam[1] = 76.53614789594911;
+  params->lam[2] = 76.53614789594911;
+  params->k1[0] = 6605.59244520294;
+  params->k1[1] = 2788.4513548670448;
+  params->k1[2] = 47.14873162738246;
+  params->k2[0] = 172.6136636555904;
+  params->k2[1] = 72.86625814139337;
+  params->k2[2] = 1.2320644015552276;
+  params->ki[0] = 126391.65008160411;
+  params->ki[1] = 53354.33132419096;
+  params->ki[2] = 902.1455742349394;
   params->windup[0] = 7.8;
   params->windup[1] = 7.8;
   params->windup[2] = 2.0;
@@ -4994,18 +4994,18 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
 
 void sprinta_controller1_simplified_init(sprinta_controller1_simplified_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k1[0] = 1015.0;
-  params->k1[1] = 428.0;
-  params->k1[2] = 7.25;
-  params->k2[0] = 67.7;
-  params->k2[1] = 28.6;
-  params->k2[2] = 0.483;
-  params->ki[0] = 7610.0;
-  params->ki[1] = 3210.0;
-  params->ki[2] = 54.3;
+  params->lam[0] = 76.53614789594911;
+  params->lam[1] = 76.53614789594911;
+  params->lam[2] = 76.53614789594911;
+  params->k1[0] = 6605.59244520294;
+  params->k1[1] = 2788.4513548670448;
+  params->k1[2] = 47.14873162738246;
+  params->k2[0] = 172.6136636555904;
+  params->k2[1] = 72.86625814139337;
+  params->k2[2] = 1.2320644015552276;
+  params->ki[0] = 126391.65008160411;
+  params->ki[1] = 53354.33132419096;
+  params->ki[2] = 902.1455742349394;
   params->windup[0] = 7.8;
   params->windup[1] = 7.8;
   params->windup[2] = 2.0;
@@ -5720,18 +5720,18 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
 
 void sprinta_controller1_full_init(sprinta_controller1_full_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k1[0] = 1015.0;
-  params->k1[1] = 428.0;
-  params->k1[2] = 7.25;
-  params->k2[0] = 67.7;
-  params->k2[1] = 28.6;
-  params->k2[2] = 0.483;
-  params->ki[0] = 7610.0;
-  params->ki[1] = 3210.0;
-  params->ki[2] = 54.3;
+  params->lam[0] = 76.53614789594911;
+  params->lam[1] = 76.53614789594911;
+  params->lam[2] = 76.53614789594911;
+  params->k1[0] = 6605.59244520294;
+  params->k1[1] = 2788.4513548670448;
+  params->k1[2] = 47.14873162738246;
+  params->k2[0] = 172.6136636555904;
+  params->k2[1] = 72.86625814139337;
+  params->k2[2] = 1.2320644015552276;
+  params->ki[0] = 126391.65008160411;
+  params->ki[1] = 53354.33132419096;
+  params->ki[2] = 902.1455742349394;
   params->windup[0] = 7.8;
   params->windup[1] = 7.8;
   params->windup[2] = 2.0;
@@ -6164,18 +6164,18 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
 
 void sprinta_controller2_simplified_init(sprinta_controller2_simplified_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k1[0] = 1015.0;
-  params->k1[1] = 428.0;
-  params->k1[2] = 7.25;
-  params->k2[0] = 67.7;
-  params->k2[1] = 28.6;
-  params->k2[2] = 0.483;
-  params->ki[0] = 7610.0;
-  params->ki[1] = 3210.0;
-  params->ki[2] = 54.3;
+  params->lam[0] = 76.53614789594911;
+  params->lam[1] = 76.53614789594911;
+  params->lam[2] = 76.53614789594911;
+  params->k1[0] = 6605.59244520294;
+  params->k1[1] = 2788.4513548670448;
+  params->k1[2] = 47.14873162738246;
+  params->k2[0] = 172.6136636555904;
+  params->k2[1] = 72.86625814139337;
+  params->k2[2] = 1.2320644015552276;
+  params->ki[0] = 126391.65008160411;
+  params->ki[1] = 53354.33132419096;
+  params->ki[2] = 902.1455742349394;
   params->windup[0] = 7.8;
   params->windup[1] = 7.8;
   params->windup[2] = 2.0;
@@ -6936,18 +6936,18 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
 
 void sprinta_controller2_full_init(sprinta_controller2_full_params *params)
 {
-  params->lam[0] = 30.0;
-  params->lam[1] = 30.0;
-  params->lam[2] = 30.0;
-  params->k1[0] = 1015.0;
-  params->k1[1] = 428.0;
-  params->k1[2] = 7.25;
-  params->k2[0] = 67.7;
-  params->k2[1] = 28.6;
-  params->k2[2] = 0.483;
-  params->ki[0] = 7610.0;
-  params->ki[1] = 3210.0;
-  params->ki[2] = 54.3;
+  params->lam[0] = 76.53614789594911;
+  params->lam[1] = 76.53614789594911;
+  params->lam[2] = 76.53614789594911;
+  params->k1[0] = 6605.59244520294;
+  params->k1[1] = 2788.4513548670448;
+  params->k1[2] = 47.14873162738246;
+  params->k2[0] = 172.6136636555904;
+  params->k2[1] = 72.86625814139337;
+  params->k2[2] = 1.2320644015552276;
+  params->ki[0] = 126391.65008160411;
+  params->ki[1] = 53354.33132419096;
+  params->ki[2] = 902.1455742349394;
   params->windup[0] = 7.8;
   params->windup[1] = 7.8;
   params->windup[2] = 2.0;

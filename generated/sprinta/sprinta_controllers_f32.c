@@ -140,15 +140,15 @@ static void kernel_pid(const float *q, const float *qd, const float *q_d, const 
 
 void sprinta_pid_init_f32(sprinta_pid_params_f32 *params)
 {
-  params->kp[0] = 1015.0f;
-  params->kp[1] = 428.0f;
-  params->kp[2] = 7.25f;
-  params->kd[0] = 67.7f;
-  params->kd[1] = 28.6f;
-  params->kd[2] = 0.483f;
-  params->ki[0] = 7610.0f;
-  params->ki[1] = 3210.0f;
-  params->ki[2] = 54.3f;
+  params->kp[0] = 6605.59244520294f;
+  params->kp[1] = 2788.4513548670448f;
+  params->kp[2] = 47.14873162738246f;
+  params->kd[0] = 172.6136636555904f;
+  params->kd[1] = 72.86625814139337f;
+  params->kd[2] = 1.2320644015552276f;
+  params->ki[0] = 126391.65008160411f;
+  params->ki[1] = 53354.33132419096f;
+  params->ki[2] = 902.1455742349394f;
   params->windup[0] = 7.8f;
   params->windup[1] = 7.8f;
   params->windup[2] = 2.0f;
@@ -260,12 +260,12 @@ static void kernel_pd_gravity_simplified(const float *q, const float *qd, const 
 
 void sprinta_pd_gravity_simplified_init_f32(sprinta_pd_gravity_simplified_params_f32 *params)
 {
-  params->kp[0] = 1015.0f;
-  params->kp[1] = 428.0f;
-  params->kp[2] = 7.25f;
-  params->kd[0] = 67.7f;
-  params->kd[1] = 28.6f;
-  params->kd[2] = 0.483f;
+  params->kp[0] = 6605.59244520294f;
+  params->kp[1] = 2788.4513548670448f;
+  params->kp[2] = 47.14873162738246f;
+  params->kd[0] = 172.6136636555904f;
+  params->kd[1] = 72.86625814139337f;
+  params->kd[2] = 1.2320644015552276f;
 }
 
 void sprinta_pd_gravity_simplified_reset_f32(sprinta_pd_gravity_simplified_state_f32 *state)
@@ -428,12 +428,12 @@ static void kernel_pd_gravity_full(const float *q, const float *qd, const float 
 
 void sprinta_pd_gravity_full_init_f32(sprinta_pd_gravity_full_params_f32 *params)
 {
-  params->kp[0] = 1015.0f;
-  params->kp[1] = 428.0f;
-  params->kp[2] = 7.25f;
-  params->kd[0] = 67.7f;
-  params->kd[1] = 28.6f;
-  params->kd[2] = 0.483f;
+  params->kp[0] = 6605.59244520294f;
+  params->kp[1] = 2788.4513548670448f;
+  params->kp[2] = 47.14873162738246f;
+  params->kd[0] = 172.6136636555904f;
+  params->kd[1] = 72.86625814139337f;
+  params->kd[2] = 1.2320644015552276f;
 }
 
 void sprinta_pd_gravity_full_reset_f32(sprinta_pd_gravity_full_state_f32 *state)
@@ -612,15 +612,15 @@ static void kernel_computed_torque_simplified(const float *q, const float *qd, c
 
 void sprinta_computed_torque_simplified_init_f32(sprinta_computed_torque_simplified_params_f32 *params)
 {
-  params->kp[0] = 900.0f;
-  params->kp[1] = 900.0f;
-  params->kp[2] = 900.0f;
-  params->kd[0] = 60.0f;
-  params->kd[1] = 60.0f;
-  params->kd[2] = 60.0f;
-  params->ki[0] = 3375.0f;
-  params->ki[1] = 3375.0f;
-  params->ki[2] = 3375.0f;
+  params->kp[0] = 5857.781934750596f;
+  params->kp[1] = 5857.781934750596f;
+  params->kp[2] = 5857.781934750596f;
+  params->kd[0] = 153.07229579189823f;
+  params->kd[1] = 153.07229579189823f;
+  params->kd[2] = 153.07229579189823f;
+  params->ki[0] = 56041.50806253632f;
+  params->ki[1] = 56041.50806253632f;
+  params->ki[2] = 56041.50806253632f;
   params->windup[0] = 200.0f;
   params->windup[1] = 200.0f;
   params->windup[2] = 200.0f;
@@ -1130,15 +1130,15 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
 
 void sprinta_computed_torque_full_init_f32(sprinta_computed_torque_full_params_f32 *params)
 {
-  params->kp[0] = 900.0f;
-  params->kp[1] = 900.0f;
-  params->kp[2] = 900.0f;
-  params->kd[0] = 60.0f;
-  params->kd[1] = 60.0f;
-  params->kd[2] = 60.0f;
-  params->ki[0] = 3375.0f;
-  params->ki[1] = 3375.0f;
-  params->ki[2] = 3375.0f;
+  params->kp[0] = 5857.781934750596f;
+  params->kp[1] = 5857.781934750596f;
+  params->kp[2] = 5857.781934750596f;
+  params->kd[0] = 153.07229579189823f;
+  params->kd[1] = 153.07229579189823f;
+  params->kd[2] = 153.07229579189823f;
+  params->ki[0] = 56041.50806253632f;
+  params->ki[1] = 56041.50806253632f;
+  params->ki[2] = 56041.50806253632f;
   params->windup[0] = 200.0f;
   params->windup[1] = 200.0f;
   params->windup[2] = 200.0f;
@@ -1302,12 +1302,12 @@ static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const f
 
 void sprinta_vsc_fixed_simplified_init_f32(sprinta_vsc_fixed_simplified_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k[0] = 3.0f;
-  params->k[1] = 3.0f;
-  params->k[2] = 0.3f;
+  params->lam[0] = 59.06509864120674f;
+  params->lam[1] = 59.06509864120674f;
+  params->lam[2] = 59.06509864120674f;
+  params->k[0] = 4.161485054053824f;
+  params->k[1] = 4.161485054053824f;
+  params->k[2] = 0.41614850540538245f;
 }
 
 void sprinta_vsc_fixed_simplified_reset_f32(sprinta_vsc_fixed_simplified_state_f32 *state)
@@ -1784,12 +1784,12 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
 
 void sprinta_vsc_fixed_full_init_f32(sprinta_vsc_fixed_full_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k[0] = 3.0f;
-  params->k[1] = 3.0f;
-  params->k[2] = 0.3f;
+  params->lam[0] = 59.06509864120674f;
+  params->lam[1] = 59.06509864120674f;
+  params->lam[2] = 59.06509864120674f;
+  params->k[0] = 4.161485054053824f;
+  params->k[1] = 4.161485054053824f;
+  params->k[2] = 0.41614850540538245f;
 }
 
 void sprinta_vsc_fixed_full_reset_f32(sprinta_vsc_fixed_full_state_f32 *state)
@@ -1955,12 +1955,12 @@ static void kernel_slotine_boundary_simplified(const float *q, const float *qd, 
 
 void sprinta_slotine_boundary_simplified_init_f32(sprinta_slotine_boundary_simplified_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k[0] = 3.0f;
-  params->k[1] = 3.0f;
-  params->k[2] = 0.3f;
+  params->lam[0] = 59.06509864120674f;
+  params->lam[1] = 59.06509864120674f;
+  params->lam[2] = 59.06509864120674f;
+  params->k[0] = 8.007602531198698f;
+  params->k[1] = 8.007602531198698f;
+  params->k[2] = 0.8007602531198698f;
   params->phi[0] = 0.5f;
   params->phi[1] = 0.5f;
   params->phi[2] = 0.5f;
@@ -2453,12 +2453,12 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
 
 void sprinta_slotine_boundary_full_init_f32(sprinta_slotine_boundary_full_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k[0] = 3.0f;
-  params->k[1] = 3.0f;
-  params->k[2] = 0.3f;
+  params->lam[0] = 59.06509864120674f;
+  params->lam[1] = 59.06509864120674f;
+  params->lam[2] = 59.06509864120674f;
+  params->k[0] = 8.007602531198698f;
+  params->k[1] = 8.007602531198698f;
+  params->k[2] = 0.8007602531198698f;
   params->phi[0] = 0.5f;
   params->phi[1] = 0.5f;
   params->phi[2] = 0.5f;
@@ -2642,12 +2642,12 @@ static void kernel_slotine_yeung_simplified(const float *q, const float *qd, con
 
 void sprinta_slotine_yeung_simplified_init_f32(sprinta_slotine_yeung_simplified_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k[0] = 3.0f;
-  params->k[1] = 3.0f;
-  params->k[2] = 0.3f;
+  params->lam[0] = 59.06509864120674f;
+  params->lam[1] = 59.06509864120674f;
+  params->lam[2] = 59.06509864120674f;
+  params->k[0] = 8.007602531198698f;
+  params->k[1] = 8.007602531198698f;
+  params->k[2] = 0.8007602531198698f;
   params->a[0] = 0.5f;
   params->a[1] = 0.5f;
   params->a[2] = 0.5f;
@@ -3158,12 +3158,12 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
 
 void sprinta_slotine_yeung_full_init_f32(sprinta_slotine_yeung_full_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k[0] = 3.0f;
-  params->k[1] = 3.0f;
-  params->k[2] = 0.3f;
+  params->lam[0] = 59.06509864120674f;
+  params->lam[1] = 59.06509864120674f;
+  params->lam[2] = 59.06509864120674f;
+  params->k[0] = 8.007602531198698f;
+  params->k[1] = 8.007602531198698f;
+  params->k[2] = 0.8007602531198698f;
   params->a[0] = 0.5f;
   params->a[1] = 0.5f;
   params->a[2] = 0.5f;
@@ -3348,15 +3348,15 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
 
 void sprinta_vsc_indexed_simplified_init_f32(sprinta_vsc_indexed_simplified_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k1[0] = 1015.0f;
-  params->k1[1] = 428.0f;
-  params->k1[2] = 7.25f;
-  params->k2[0] = 67.7f;
-  params->k2[1] = 28.6f;
-  params->k2[2] = 0.483f;
+  params->lam[0] = 76.53614789594911f;
+  params->lam[1] = 76.53614789594911f;
+  params->lam[2] = 76.53614789594911f;
+  params->k1[0] = 6605.59244520294f;
+  params->k1[1] = 2788.4513548670448f;
+  params->k1[2] = 47.14873162738246f;
+  params->k2[0] = 172.6136636555904f;
+  params->k2[1] = 72.86625814139337f;
+  params->k2[2] = 1.2320644015552276f;
 }
 
 void sprinta_vsc_indexed_simplified_reset_f32(sprinta_vsc_indexed_simplified_state_f32 *state)
@@ -3854,15 +3854,15 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
 
 void sprinta_vsc_indexed_full_init_f32(sprinta_vsc_indexed_full_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k1[0] = 1015.0f;
-  params->k1[1] = 428.0f;
-  params->k1[2] = 7.25f;
-  params->k2[0] = 67.7f;
-  params->k2[1] = 28.6f;
-  params->k2[2] = 0.483f;
+  params->lam[0] = 76.53614789594911f;
+  params->lam[1] = 76.53614789594911f;
+  params->lam[2] = 76.53614789594911f;
+  params->k1[0] = 6605.59244520294f;
+  params->k1[1] = 2788.4513548670448f;
+  params->k1[2] = 47.14873162738246f;
+  params->k2[0] = 172.6136636555904f;
+  params->k2[1] = 72.86625814139337f;
+  params->k2[2] = 1.2320644015552276f;
 }
 
 void sprinta_vsc_indexed_full_reset_f32(sprinta_vsc_indexed_full_state_f32 *state)
@@ -4077,18 +4077,18 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
 
 void sprinta_vsc_integral_simplified_init_f32(sprinta_vsc_integral_simplified_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k1[0] = 1015.0f;
-  params->k1[1] = 428.0f;
-  params->k1[2] = 7.25f;
-  params->k2[0] = 67.7f;
-  params->k2[1] = 28.6f;
-  params->k2[2] = 0.483f;
-  params->ki[0] = 7610.0f;
-  params->ki[1] = 3210.0f;
-  params->ki[2] = 54.3f;
+  params->lam[0] = 76.53614789594911f;
+  params->lam[1] = 76.53614789594911f;
+  params->lam[2] = 76.53614789594911f;
+  params->k1[0] = 6605.59244520294f;
+  params->k1[1] = 2788.4513548670448f;
+  params->k1[2] = 47.14873162738246f;
+  params->k2[0] = 172.6136636555904f;
+  params->k2[1] = 72.86625814139337f;
+  params->k2[2] = 1.2320644015552276f;
+  params->ki[0] = 126391.65008160411f;
+  params->ki[1] = 53354.33132419096f;
+  params->ki[2] = 902.1455742349394f;
   params->windup[0] = 7.8f;
   params->windup[1] = 7.8f;
   params->windup[2] = 2.0f;
@@ -4634,18 +4634,18 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
 
 void sprinta_vsc_integral_full_init_f32(sprinta_vsc_integral_full_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k1[0] = 1015.0f;
-  params->k1[1] = 428.0f;
-  params->k1[2] = 7.25f;
-  params->k2[0] = 67.7f;
-  params->k2[1] = 28.6f;
-  params->k2[2] = 0.483f;
-  params->ki[0] = 7610.0f;
-  params->ki[1] = 3210.0f;
-  params->ki[2] = 54.3f;
+  params->lam[0] = 76.53614789594911f;
+  params->lam[1] = 76.53614789594911f;
+  params->lam[2] = 76.53614789594911f;
+  params->k1[0] = 6605.59244520294f;
+  params->k1[1] = 2788.4513548670448f;
+  params->k1[2] = 47.14873162738246f;
+  params->k2[0] = 172.6136636555904f;
+  params->k2[1] = 72.86625814139337f;
+  params->k2[2] = 1.2320644015552276f;
+  params->ki[0] = 126391.65008160411f;
+  params->ki[1] = 53354.33132419096f;
+  params->ki[2] = 902.1455742349394f;
   params->windup[0] = 7.8f;
   params->windup[1] = 7.8f;
   params->windup[2] = 2.0f;
@@ -4994,18 +4994,18 @@ static void kernel_controller1_simplified(const float *q, const float *qd, const
 
 void sprinta_controller1_simplified_init_f32(sprinta_controller1_simplified_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k1[0] = 1015.0f;
-  params->k1[1] = 428.0f;
-  params->k1[2] = 7.25f;
-  params->k2[0] = 67.7f;
-  params->k2[1] = 28.6f;
-  params->k2[2] = 0.483f;
-  params->ki[0] = 7610.0f;
-  params->ki[1] = 3210.0f;
-  params->ki[2] = 54.3f;
+  params->lam[0] = 76.53614789594911f;
+  params->lam[1] = 76.53614789594911f;
+  params->lam[2] = 76.53614789594911f;
+  params->k1[0] = 6605.59244520294f;
+  params->k1[1] = 2788.4513548670448f;
+  params->k1[2] = 47.14873162738246f;
+  params->k2[0] = 172.6136636555904f;
+  params->k2[1] = 72.86625814139337f;
+  params->k2[2] = 1.2320644015552276f;
+  params->ki[0] = 126391.65008160411f;
+  params->ki[1] = 53354.33132419096f;
+  params->ki[2] = 902.1455742349394f;
   params->windup[0] = 7.8f;
   params->windup[1] = 7.8f;
   params->windup[2] = 2.0f;
@@ -5720,18 +5720,18 @@ static void kernel_controller1_full(const float *q, const float *qd, const float
 
 void sprinta_controller1_full_init_f32(sprinta_controller1_full_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k1[0] = 1015.0f;
-  params->k1[1] = 428.0f;
-  params->k1[2] = 7.25f;
-  params->k2[0] = 67.7f;
-  params->k2[1] = 28.6f;
-  params->k2[2] = 0.483f;
-  params->ki[0] = 7610.0f;
-  params->ki[1] = 3210.0f;
-  params->ki[2] = 54.3f;
+  params->lam[0] = 76.53614789594911f;
+  params->lam[1] = 76.53614789594911f;
+  params->lam[2] = 76.53614789594911f;
+  params->k1[0] = 6605.59244520294f;
+  params->k1[1] = 2788.4513548670448f;
+  params->k1[2] = 47.14873162738246f;
+  params->k2[0] = 172.6136636555904f;
+  params->k2[1] = 72.86625814139337f;
+  params->k2[2] = 1.2320644015552276f;
+  params->ki[0] = 126391.65008160411f;
+  params->ki[1] = 53354.33132419096f;
+  params->ki[2] = 902.1455742349394f;
   params->windup[0] = 7.8f;
   params->windup[1] = 7.8f;
   params->windup[2] = 2.0f;
@@ -6164,18 +6164,18 @@ static void kernel_controller2_simplified(const float *q, const float *qd, const
 
 void sprinta_controller2_simplified_init_f32(sprinta_controller2_simplified_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k1[0] = 1015.0f;
-  params->k1[1] = 428.0f;
-  params->k1[2] = 7.25f;
-  params->k2[0] = 67.7f;
-  params->k2[1] = 28.6f;
-  params->k2[2] = 0.483f;
-  params->ki[0] = 7610.0f;
-  params->ki[1] = 3210.0f;
-  params->ki[2] = 54.3f;
+  params->lam[0] = 76.53614789594911f;
+  params->lam[1] = 76.53614789594911f;
+  params->lam[2] = 76.53614789594911f;
+  params->k1[0] = 6605.59244520294f;
+  params->k1[1] = 2788.4513548670448f;
+  params->k1[2] = 47.14873162738246f;
+  params->k2[0] = 172.6136636555904f;
+  params->k2[1] = 72.86625814139337f;
+  params->k2[2] = 1.2320644015552276f;
+  params->ki[0] = 126391.65008160411f;
+  params->ki[1] = 53354.33132419096f;
+  params->ki[2] = 902.1455742349394f;
   params->windup[0] = 7.8f;
   params->windup[1] = 7.8f;
   params->windup[2] = 2.0f;
@@ -6936,18 +6936,18 @@ static void kernel_controller2_full(const float *q, const float *qd, const float
 
 void sprinta_controller2_full_init_f32(sprinta_controller2_full_params_f32 *params)
 {
-  params->lam[0] = 30.0f;
-  params->lam[1] = 30.0f;
-  params->lam[2] = 30.0f;
-  params->k1[0] = 1015.0f;
-  params->k1[1] = 428.0f;
-  params->k1[2] = 7.25f;
-  params->k2[0] = 67.7f;
-  params->k2[1] = 28.6f;
-  params->k2[2] = 0.483f;
-  params->ki[0] = 7610.0f;
-  params->ki[1] = 3210.0f;
-  params->ki[2] = 54.3f;
+  params->lam[0] = 76.53614789594911f;
+  params->lam[1] = 76.53614789594911f;
+  params->lam[2] = 76.53614789594911f;
+  params->k1[0] = 6605.59244520294f;
+  params->k1[1] = 2788.4513548670448f;
+  params->k1[2] = 47.14873162738246f;
+  params->k2[0] = 172.6136636555904f;
+  params->k2[1] = 72.86625814139337f;
+  params->k2[2] = 1.2320644015552276f;
+  params->ki[0] = 126391.65008160411f;
+  params->ki[1] = 53354.33132419096f;
+  params->ki[2] = 902.1455742349394f;
   params->windup[0] = 7.8f;
   params->windup[1] = 7.8f;
   params->windup[2] = 2.0f;
