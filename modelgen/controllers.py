@@ -33,9 +33,9 @@ from .functions import FunctionSpec
 from .simplified import SimplifiedModel
 
 CONTROLLERS = ("pid", "pd_gravity", "computed_torque", "vsc_fixed", "slotine_boundary", "slotine_yeung",
-               "vsc_indexed", "vsc_integral", "controller1", "controller2")
-MODEL_BASED = {"pd_gravity", "computed_torque", "vsc_fixed", "slotine_boundary", "slotine_yeung", "vsc_indexed",
-               "vsc_integral", "controller1", "controller2"}
+               "adaptive", "vsc_indexed", "vsc_integral", "controller1", "controller2")
+MODEL_BASED = {"pd_gravity", "computed_torque", "vsc_fixed", "slotine_boundary", "slotine_yeung", "adaptive",
+               "vsc_indexed", "vsc_integral", "controller1", "controller2"}
 # Slotine's controller (eq. 52-57) is eq. 86 with theta_r' = -e (the thesis notes the identity), so
 # "vsc_fixed" is also Slotine's sgn law; the two boundary-layer variants replace sgn(S) by
 # sat(S / Phi) with a fixed layer (eq. 47-48) or Yeung's error-dependent Phi = a + |E| / b (eq. 49).
@@ -48,6 +48,7 @@ PARAMETERS = {
     "vsc_fixed": ("lam", "k"),
     "slotine_boundary": ("lam", "k", "phi"),
     "slotine_yeung": ("lam", "k", "a", "b"),
+    "adaptive": ("lam", "kr"),
     "vsc_indexed": ("lam", "k1", "k2"),
     "vsc_integral": ("lam", "k1", "k2", "ki", "windup"),
     "controller1": ("lam", "k1", "k2", "ki", "windup", "gamma", "delta", "k1_zone2", "k1_zone1", "k2_zone3",
@@ -56,7 +57,7 @@ PARAMETERS = {
                     "psi_k1_divisor", "psi_k2_divisor", "band"),
 }
 # scalars (not per motor)
-SCALARS = {"controller1": ("psi_radius", "psi_centre_a", "psi_centre_b"),
+SCALARS = {"adaptive": ("gamma",), "controller1": ("psi_radius", "psi_centre_a", "psi_centre_b"),
            "controller2": ("psi_radius", "psi_centre_a", "psi_centre_b", "psi_inner", "psi_outer")}
 HAS_INTEGRATOR = {"pid", "computed_torque", "vsc_integral", "controller1", "controller2"}
 
@@ -110,6 +111,12 @@ class Controller:
     parameters: np.ndarray
     parameter_names: list[str]
     doc: str
+    state_init: np.ndarray | None = None  # initial state (zeros, or the adaptive law's initial estimates)
+
+    def initial_state(self) -> np.ndarray:
+        if self.state_init is not None:
+            return self.state_init.copy()
+        return np.zeros(max(self.n_state, 1))
 
     def evaluate(self, q, qd, q_d, qd_d, qdd_d, z):
         tau, z_next = self.step(q, qd, q_d, qd_d, qdd_d, z, self.parameters)
@@ -196,8 +203,68 @@ def _zone_gains(name, P, sl, th_err, s_dist, q, psi):
     return k1z / d1, k2z / d2
 
 
+def regressor_full(symbolic_model):
+    """Y(q, qd, v, a) with Y delta = M(q) a + C(q, qd) v + G(q) (eq. 20 with two velocities), from the
+    parameter-symbolic motor model; only the parameters that act on the motors are kept."""
+    import sympy as sp
+
+    from .casadi_export import Translator
+    from .dynamics import primitive_definitions
+    from .trigpoly import exact
+
+    m = symbolic_model
+    mm = m.motor_symbolic
+    n = m.n
+    v = [sp.Symbol(f"v{i}", real=True) for i in range(n)]
+    expr = mm.flatten(mm.M) * sp.Matrix(mm.qdd) + mm.flatten(mm.C) * sp.Matrix(v) + mm.flatten(mm.G)
+    expr = expr.xreplace({m.g: exact(m.robot.data.robot.gravity)}).applyfunc(sp.expand)
+    delta = m.parameter_vector
+    Y = expr.jacobian(delta)
+    keep = [j for j in range(len(delta)) if any(Y[i, j] != 0 for i in range(n))]
+    q_sx, qd_sx, v_sx, a_sx = (ca.SX.sym(x, n) for x in ("q", "qd", "v", "a"))
+    inputs = {sp.Symbol(a.name, real=True): q_sx[i] for i, a in enumerate(mm.motor_angles)}
+    inputs.update({s_: qd_sx[i] for i, s_ in enumerate(mm.qd)})
+    inputs.update({s_: a_sx[i] for i, s_ in enumerate(mm.qdd)})
+    inputs.update({s_: v_sx[i] for i, s_ in enumerate(v)})
+    prims = [(k, m.numeric(val)) for k, val in primitive_definitions(m, include_all=True)]
+    tr = Translator(inputs, prims)
+    Ysx = ca.SX.zeros(n, len(keep))
+    for i in range(n):
+        for c, j in enumerate(keep):
+            if Y[i, j] != 0:
+                Ysx[i, c] = tr(Y[i, j])
+    f = ca.Function("regressor", [q_sx, qd_sx, v_sx, a_sx], [Ysx])
+    delta0 = np.array([float(m.param_values[delta[j]]) for j in keep])
+    return f, delta0, [delta[j].name for j in keep]
+
+
+def regressor_simplified(simplified: SimplifiedModel, n: int):
+    """The eq. 96 structure as a regressor: constant M entries and Coriolis coefficients are the parameters."""
+    q_sx, qd_sx, v_sx, a_sx = (ca.SX.sym(x, n) for x in ("q", "qd", "v", "a"))
+    cols, delta0, names = [], [], []
+    for i in range(n):
+        for j in range(i, n):
+            if simplified.mass[i, j] != 0.0:
+                col = ca.SX.zeros(n, 1)
+                col[i] = a_sx[j]
+                if i != j:
+                    col[j] = a_sx[i]
+                cols.append(col)
+                delta0.append(float(simplified.mass[i, j]))
+                names.append(f"M{i + 1}{j + 1}")
+    for (row, j, k), coef in zip(simplified.monomials, simplified.coefficients):
+        col = ca.SX.zeros(n, 1)
+        col[row] = qd_sx[j] * v_sx[j] if j == k else 0.5 * (qd_sx[k] * v_sx[j] + qd_sx[j] * v_sx[k])
+        cols.append(col)
+        delta0.append(float(coef))
+        names.append(f"C{row + 1}_{j + 1}{k + 1}")
+    f = ca.Function("regressor", [q_sx, qd_sx, v_sx, a_sx], [ca.horzcat(*cols)])
+    return f, np.array(delta0), names
+
+
 def build_controller(robot: Robot, name: str, specs: list[FunctionSpec], simplified: dict[str, SimplifiedModel],
-                     model: str = "simplified", model_scale: float = 1.0, gains_path=None) -> Controller:
+                     model: str = "simplified", model_scale: float = 1.0, gains_path=None,
+                     symbolic_model=None) -> Controller:
     if name not in CONTROLLERS:
         raise DescriptionError("(command line)", "--controller", f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
     source, data = load_gains(robot, gains_path)
@@ -210,6 +277,17 @@ def build_controller(robot: Robot, name: str, specs: list[FunctionSpec], simplif
     ff = feedforward(model, spec_map, simplified["eq96"], n, model_scale) if name in MODEL_BASED else None
     q, qd, q_d, qd_d, qdd_d = (ca.SX.sym(x, n) for x in ("q", "qd", "q_d", "qd_d", "qdd_d"))
     n_state = n if name in HAS_INTEGRATOR else 0
+    state_init = None
+    if name == "adaptive":
+        if model == "full":
+            if symbolic_model is None:
+                from .dynamics import derive
+                symbolic_model = derive(robot)
+            Yf, delta0, _ = regressor_full(symbolic_model)
+        else:
+            Yf, delta0, _ = regressor_simplified(simplified["eq96"], n)
+        n_state = len(delta0)
+        state_init = delta0 * model_scale
     z = ca.SX.sym("z", max(n_state, 1))
     p = ca.SX.sym("p", len(p_values))
     P, idx = {}, 0
@@ -229,7 +307,18 @@ def build_controller(robot: Robot, name: str, specs: list[FunctionSpec], simplif
         cap = P["windup"] / ca.fmax(P["ki"], 1e-12)
         z_next = ca.fmin(cap, ca.fmax(-cap, z + Ts * E))
         integral = P["ki"] * z_next
-    if name == "pid":
+    if name == "adaptive":
+        # Slotine-Li (eq. 35-38): qd_r = qd_d - lam (q - q_d), r = qd - qd_r,
+        # tau = Y(q, qd, qd_r, qdd_r) delta^ - kr r,  delta^' = -Gamma^-1 Y^T r.
+        # Gamma^-1 = gamma diag(delta0^2 + 1e-6): each estimate adapts relative to its own size.
+        qd_r = qd_d + P["lam"] * E
+        qdd_r = qdd_d + P["lam"] * Ed
+        r = qd - qd_r
+        Y = Yf(q, qd, qd_r, qdd_r)
+        tau = ca.mtimes(Y, z) - P["kr"] * r
+        weight = ca.DM(delta0**2 + 1e-6)
+        z_next = z - Ts * P["gamma"] * weight * ca.mtimes(Y.T, r)
+    elif name == "pid":
         tau = P["kp"] * E + P["kd"] * Ed + integral
     elif name == "pd_gravity":
         tau = P["kp"] * E + P["kd"] * Ed + ff.gravity(q)
@@ -275,4 +364,4 @@ def build_controller(robot: Robot, name: str, specs: list[FunctionSpec], simplif
     step = ca.Function(f"{name}_step", [q, qd, q_d, qd_d, qdd_d, z, p], [tau, z_next],
                        ["q", "qd", "q_d", "qd_d", "qdd_d", "z", "p"], ["tau", "z_next"])
     doc = table.get("doc", name)
-    return Controller(name, ff.name if ff else None, n, n_state, Ts, step, p_values, p_names, doc)
+    return Controller(name, ff.name if ff else None, n, n_state, Ts, step, p_values, p_names, doc, state_init)

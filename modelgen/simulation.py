@@ -81,7 +81,7 @@ def simulate(robot: Robot, plant_specs: list[FunctionSpec], controller: Controll
     full_scale = robot.data.robot.command_full_scale
     n_samples = int(np.floor(traj.t[-1] / Ts + 1e-9))
     x = np.concatenate([traj.q[0], traj.qd[0]])
-    z = np.zeros(max(controller.n_state, 1))
+    z = controller.initial_state()
     q_prev_meas = None
     v_est = traj.qd[0].copy()
     out_t, out = [], {k: [] for k in ("qdem", "qddem", "q", "qd", "qm", "qdm", "tau")}

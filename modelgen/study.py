@@ -63,7 +63,7 @@ class Study:
 
     def _run(self, controller, trajectory, model, model_scale, config, gains):
         ctl = build_controller(self.robot, controller, self.specs, self.family, model=model, model_scale=model_scale,
-                               gains_path=gains)
+                               gains_path=gains, symbolic_model=self.model)
         traj = make_trajectory(self.robot, trajectory)
         return simulate(self.robot, self.specs, ctl, traj, config)
 

@@ -71,6 +71,14 @@ class CController:
         return status, tau.astype(float), np.array(state.z[:], dtype=float)
 
 
+def _state(ctl, z):
+    """States of the controller's size: integrators from z; adaptive estimates around the model's."""
+    if ctl.state_init is not None:
+        rng = np.random.default_rng(55)
+        return ctl.state_init * (1 + 0.1 * rng.standard_normal((len(z), len(ctl.state_init))))
+    return z if ctl.n_state else np.zeros((len(z), 1))
+
+
 def _cname(robot, ctl):
     return f"{robot.name}_{ctl.name}" + ("" if ctl.model is None else f"_{ctl.model}")
 
@@ -83,7 +91,7 @@ def test_double_controllers_match_casadi_at_10000_inputs(setup):
         name = _cname(robot, ctl)
         c = CController(lib, name, manifest[name], "double")
         batch = ctl.step.map(len(q))
-        zz = z if ctl.n_state else np.zeros((len(q), 1))
+        zz = _state(ctl, z)
         tau_ref, z_ref = (np.array(x).T for x in batch(q.T, qd.T, q_d.T, qd_d.T, qdd_d.T, zz.T, ctl.parameters))
         err = 0.0
         for k in range(len(q)):
@@ -92,7 +100,7 @@ def test_double_controllers_match_casadi_at_10000_inputs(setup):
             scale = max(np.max(np.abs(tau_ref[k])), 1e-300)
             err = max(err, np.max(np.abs(tau - tau_ref[k])) / scale)
             if ctl.n_state:
-                np.testing.assert_allclose(zn[:robot.n], z_ref[k], rtol=1e-13, atol=1e-16)
+                np.testing.assert_allclose(zn, z_ref[k], rtol=1e-13, atol=1e-16)
         worst[name] = err
     assert max(worst.values()) < 1e-12, worst
 
@@ -113,7 +121,7 @@ def test_float_controllers_within_derived_bound(setup):
         c = CController(lib, name, manifest[name], "float")
         p32 = np.array(ctl.parameters, dtype=np.float32).astype(np.float64)
         bound_fn = rounding_error_bound(ctl.step)
-        zz = z if ctl.n_state else np.zeros((count, 1))
+        zz = _state(ctl, z).astype(np.float32).astype(np.float64)
         excluded = 0
         for k in range(count):
             args = [q[k], qd[k], q_d[k], qd_d[k], qdd_d[k], zz[k]]
@@ -138,8 +146,9 @@ def test_float_controllers_within_derived_bound(setup):
 
 def test_nonfinite_inputs_give_error_zero_torque_and_keep_state(setup):
     robot, controllers, lib, manifest = setup
-    q, qd, q_d, qd_d, qdd_d, z = (x[0] for x in _inputs(robot, 1, seed=54))
+    q, qd, q_d, qd_d, qdd_d, z0 = (x[0] for x in _inputs(robot, 1, seed=54))
     for ctl in controllers:
+        z = _state(ctl, z0[None, :])[0]
         name = _cname(robot, ctl)
         for precision in ("double", "float"):
             c = CController(lib, name, manifest[name], precision)
@@ -148,7 +157,8 @@ def test_nonfinite_inputs_give_error_zero_torque_and_keep_state(setup):
                 vec[2][0] = bad
                 status, tau, zn = c.step(z, *vec)
                 assert status == 1 and np.all(tau == 0.0), name
-                np.testing.assert_allclose(zn[:len(z)], z.astype(c.dtype), rtol=0) if ctl.n_state else None
+                if ctl.n_state:
+                    np.testing.assert_allclose(zn[:len(z)], z.astype(c.dtype), rtol=0)
 
 
 def test_encoder_and_command_helpers(setup):

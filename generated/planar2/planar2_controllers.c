@@ -1597,6 +1597,412 @@ int planar2_slotine_yeung_full_step(const planar2_slotine_yeung_full_params *par
   return PLANAR2_OK;
 }
 
+/* adaptive controller (eq. 35-38, Slotine-Li form); 62 arithmetic, 4 compare/select/abs */
+static void kernel_adaptive_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+{
+  double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  double w12, w13, w14, w15, w16, w17;
+  w0 = 1000.0;
+  w1 = -1000.0;
+  w2 = qdd_d[0];
+  w3 = p[0];
+  w4 = qd_d[0];
+  w5 = qd[0];
+  w6 = w4 - w5;
+  w6 = w3 * w6;
+  w2 = w2 + w6;
+  w6 = z[0];
+  w7 = w2 * w6;
+  w8 = qdd_d[1];
+  w9 = p[1];
+  w10 = qd_d[1];
+  w11 = qd[1];
+  w12 = w10 - w11;
+  w12 = w9 * w12;
+  w8 = w8 + w12;
+  w12 = z[1];
+  w13 = w8 * w12;
+  w7 = w7 + w13;
+  w13 = 0.5;
+  w14 = q_d[0];
+  w15 = q[0];
+  w14 = w14 - w15;
+  w3 = w3 * w14;
+  w4 = w4 + w3;
+  w3 = w11 * w4;
+  w14 = q_d[1];
+  w15 = q[1];
+  w14 = w14 - w15;
+  w9 = w9 * w14;
+  w10 = w10 + w9;
+  w9 = w5 * w10;
+  w3 = w3 + w9;
+  w13 = w13 * w3;
+  w3 = z[3];
+  w9 = w13 * w3;
+  w7 = w7 + w9;
+  w9 = w11 * w10;
+  w14 = z[4];
+  w15 = w9 * w14;
+  w7 = w7 + w15;
+  w15 = p[2];
+  w16 = w5 - w4;
+  w15 = w15 * w16;
+  w7 = w7 - w15;
+  w7 = fmax(w1, w7);
+  w7 = fmin(w0, w7);
+  res_tau[0] = w7;
+  w7 = w2 * w12;
+  w15 = z[2];
+  w17 = w8 * w15;
+  w7 = w7 + w17;
+  w5 = w5 * w4;
+  w4 = z[5];
+  w17 = w5 * w4;
+  w7 = w7 + w17;
+  w17 = p[3];
+  w11 = w11 - w10;
+  w17 = w17 * w11;
+  w7 = w7 - w17;
+  w1 = fmax(w1, w7);
+  w0 = fmin(w0, w1);
+  res_tau[1] = w0;
+  w0 = 0.06287603569750297;
+  w1 = p[4];
+  w0 = w0 * w1;
+  w7 = w2 * w16;
+  w0 = w0 * w7;
+  w6 = w6 - w0;
+  res_z_next[0] = w6;
+  w6 = 0.0010722013830757398;
+  w6 = w6 * w1;
+  w0 = w8 * w16;
+  w2 = w2 * w11;
+  w0 = w0 + w2;
+  w6 = w6 * w0;
+  w12 = w12 - w6;
+  res_z_next[1] = w12;
+  w12 = 0.0014580002000000004;
+  w12 = w12 * w1;
+  w8 = w8 * w11;
+  w12 = w12 * w8;
+  w15 = w15 - w12;
+  res_z_next[2] = w15;
+  w15 = 0.00039884046387312976;
+  w15 = w15 * w1;
+  w13 = w13 * w16;
+  w15 = w15 * w13;
+  w3 = w3 - w15;
+  res_z_next[3] = w3;
+  w3 = 7.1554975403248705e-06;
+  w3 = w3 * w1;
+  w9 = w9 * w16;
+  w3 = w3 * w9;
+  w14 = w14 - w3;
+  res_z_next[4] = w14;
+  w14 = 1.4960098322765967e-05;
+  w14 = w14 * w1;
+  w5 = w5 * w11;
+  w14 = w14 * w5;
+  w4 = w4 - w14;
+  res_z_next[5] = w4;
+}
+
+void planar2_adaptive_simplified_init(planar2_adaptive_simplified_params *params)
+{
+  params->lam[0] = 30.0;
+  params->lam[1] = 30.0;
+  params->kr[0] = 1110.0;
+  params->kr[1] = 162.0;
+  params->gamma = 0.5;
+}
+
+void planar2_adaptive_simplified_reset(planar2_adaptive_simplified_state *state)
+{
+  static const real_t initial[6] = {
+    17.73076923,
+    2.315384615,
+    2.7,
+    1.412161931,
+    0.1891467359,
+    -0.2734949572
+  };
+  int i;
+  for (i = 0; i < 6; ++i) {
+    state->z[i] = initial[i];
+  }
+}
+
+int planar2_adaptive_simplified_step(const planar2_adaptive_simplified_params *params, planar2_adaptive_simplified_state *state,
+    const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
+    const real_t qdd_d[2], real_t tau[2])
+{
+  real_t p[5];
+  real_t z_next[6];
+  real_t r_tau[2];
+  int i, ok;
+  for (i = 0; i < 2; ++i) {
+    p[0 + i] = params->lam[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    p[2 + i] = params->kr[i];
+  }
+  p[4] = params->gamma;
+  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+       && all_finite(qdd_d, 2) && all_finite(p, 5) && all_finite(state->z, 6);
+  if (ok) {
+    kernel_adaptive_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    ok = all_finite(r_tau, 2) && all_finite(z_next, 6);
+  }
+  if (!ok) {
+    for (i = 0; i < 2; ++i) {
+      tau[i] = 0.0;
+    }
+    return PLANAR2_ERR_NONFINITE_INPUT;
+  }
+  for (i = 0; i < 2; ++i) {
+    tau[i] = r_tau[i];
+  }
+  for (i = 0; i < 6; ++i) {
+    state->z[i] = z_next[i];
+  }
+  return PLANAR2_OK;
+}
+
+/* adaptive controller (eq. 35-38, Slotine-Li form); 115 arithmetic, 2 cos, 2 sin, 4 compare/select/abs */
+static void kernel_adaptive_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+{
+  double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
+  double w24, w25, w26, w27, w28, w29, w30;
+  w0 = 1000.0;
+  w1 = -1000.0;
+  w2 = 9.81;
+  w3 = q[0];
+  w4 = cos(w3);
+  w5 = w2 * w4;
+  w6 = z[0];
+  w7 = w5 * w6;
+  w8 = -9.81;
+  w9 = sin(w3);
+  w10 = w8 * w9;
+  w11 = z[1];
+  w12 = w10 * w11;
+  w7 = w7 + w12;
+  w12 = qdd_d[0];
+  w13 = p[0];
+  w14 = qd_d[0];
+  w15 = qd[0];
+  w16 = w14 - w15;
+  w16 = w13 * w16;
+  w12 = w12 + w16;
+  w16 = z[2];
+  w17 = w12 * w16;
+  w7 = w7 + w17;
+  w17 = w12 + w5;
+  w18 = z[3];
+  w19 = w17 * w18;
+  w7 = w7 + w19;
+  w19 = q[1];
+  w20 = cos(w19);
+  w21 = qdd_d[1];
+  w22 = p[1];
+  w23 = qd_d[1];
+  w24 = qd[1];
+  w25 = w23 - w24;
+  w25 = w22 * w25;
+  w21 = w21 + w25;
+  w25 = w20 * w21;
+  w26 = w20 * w12;
+  w27 = w26 + w26;
+  w25 = w25 + w27;
+  w27 = sin(w19);
+  w28 = w9 * w27;
+  w28 = w8 * w28;
+  w25 = w25 + w28;
+  w29 = w4 * w20;
+  w2 = w2 * w29;
+  w25 = w25 + w2;
+  w29 = w15 * w27;
+  w30 = q_d[1];
+  w30 = w30 - w19;
+  w22 = w22 * w30;
+  w23 = w23 + w22;
+  w22 = w29 * w23;
+  w25 = w25 - w22;
+  w22 = w24 * w27;
+  w30 = q_d[0];
+  w30 = w30 - w3;
+  w13 = w13 * w30;
+  w14 = w14 + w13;
+  w13 = w22 * w14;
+  w25 = w25 - w13;
+  w22 = w22 * w23;
+  w25 = w25 - w22;
+  w22 = z[4];
+  w13 = w25 * w22;
+  w7 = w7 + w13;
+  w13 = -2.0;
+  w30 = w12 * w27;
+  w13 = w13 * w30;
+  w3 = w21 * w27;
+  w13 = w13 - w3;
+  w4 = w4 * w27;
+  w4 = w8 * w4;
+  w13 = w13 + w4;
+  w9 = w20 * w9;
+  w8 = w8 * w9;
+  w13 = w13 + w8;
+  w9 = w20 * w15;
+  w27 = w9 * w23;
+  w13 = w13 - w27;
+  w20 = w20 * w24;
+  w27 = w20 * w14;
+  w13 = w13 - w27;
+  w20 = w20 * w23;
+  w13 = w13 - w20;
+  w20 = z[5];
+  w27 = w13 * w20;
+  w7 = w7 + w27;
+  w21 = w12 + w21;
+  w27 = z[6];
+  w3 = w21 * w27;
+  w7 = w7 + w3;
+  w19 = p[2];
+  w15 = w15 - w14;
+  w19 = w19 * w15;
+  w7 = w7 - w19;
+  w7 = fmax(w1, w7);
+  w7 = fmin(w0, w7);
+  res_tau[0] = w7;
+  w26 = w26 + w28;
+  w26 = w26 + w2;
+  w29 = w29 * w14;
+  w26 = w26 + w29;
+  w29 = w26 * w22;
+  w4 = w4 - w30;
+  w4 = w4 + w8;
+  w9 = w9 * w14;
+  w4 = w4 + w9;
+  w9 = w4 * w20;
+  w29 = w29 + w9;
+  w29 = w29 + w3;
+  w3 = p[3];
+  w24 = w24 - w23;
+  w3 = w3 * w24;
+  w29 = w29 - w3;
+  w1 = fmax(w1, w29);
+  w0 = fmin(w0, w1);
+  res_tau[1] = w0;
+  w0 = 0.0200000002;
+  w1 = p[4];
+  w0 = w0 * w1;
+  w5 = w5 * w15;
+  w5 = w0 * w5;
+  w6 = w6 - w5;
+  res_z_next[0] = w6;
+  w6 = 2e-10;
+  w6 = w6 * w1;
+  w10 = w10 * w15;
+  w10 = w6 * w10;
+  w11 = w11 - w10;
+  res_z_next[1] = w11;
+  w11 = 0.0067280002;
+  w11 = w11 * w1;
+  w12 = w12 * w15;
+  w11 = w11 * w12;
+  w16 = w16 - w11;
+  res_z_next[2] = w16;
+  w17 = w17 * w15;
+  w0 = w0 * w17;
+  w18 = w18 - w0;
+  res_z_next[3] = w18;
+  w18 = 0.0050000002;
+  w18 = w18 * w1;
+  w25 = w25 * w15;
+  w26 = w26 * w24;
+  w25 = w25 + w26;
+  w18 = w18 * w25;
+  w22 = w22 - w18;
+  res_z_next[4] = w22;
+  w13 = w13 * w15;
+  w4 = w4 * w24;
+  w13 = w13 + w4;
+  w6 = w6 * w13;
+  w20 = w20 - w6;
+  res_z_next[5] = w20;
+  w20 = 0.0014580002000000004;
+  w20 = w20 * w1;
+  w15 = w21 * w15;
+  w21 = w21 * w24;
+  w15 = w15 + w21;
+  w20 = w20 * w15;
+  w27 = w27 - w20;
+  res_z_next[6] = w27;
+}
+
+void planar2_adaptive_full_init(planar2_adaptive_full_params *params)
+{
+  params->lam[0] = 30.0;
+  params->lam[1] = 30.0;
+  params->kr[0] = 1110.0;
+  params->kr[1] = 162.0;
+  params->gamma = 0.5;
+}
+
+void planar2_adaptive_full_reset(planar2_adaptive_full_state *state)
+{
+  static const real_t initial[7] = {
+    10.0,
+    0.0,
+    5.8,
+    10.0,
+    5.0,
+    0.0,
+    2.7
+  };
+  int i;
+  for (i = 0; i < 7; ++i) {
+    state->z[i] = initial[i];
+  }
+}
+
+int planar2_adaptive_full_step(const planar2_adaptive_full_params *params, planar2_adaptive_full_state *state,
+    const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
+    const real_t qdd_d[2], real_t tau[2])
+{
+  real_t p[5];
+  real_t z_next[7];
+  real_t r_tau[2];
+  int i, ok;
+  for (i = 0; i < 2; ++i) {
+    p[0 + i] = params->lam[i];
+  }
+  for (i = 0; i < 2; ++i) {
+    p[2 + i] = params->kr[i];
+  }
+  p[4] = params->gamma;
+  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+       && all_finite(qdd_d, 2) && all_finite(p, 5) && all_finite(state->z, 7);
+  if (ok) {
+    kernel_adaptive_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    ok = all_finite(r_tau, 2) && all_finite(z_next, 7);
+  }
+  if (!ok) {
+    for (i = 0; i < 2; ++i) {
+      tau[i] = 0.0;
+    }
+    return PLANAR2_ERR_NONFINITE_INPUT;
+  }
+  for (i = 0; i < 2; ++i) {
+    tau[i] = r_tau[i];
+  }
+  for (i = 0; i < 7; ++i) {
+    state->z[i] = z_next[i];
+  }
+  return PLANAR2_OK;
+}
+
 /* proposed VSC with error-indexed bounds (eq. 92-93); 43 arithmetic, 10 compare/select/abs */
 static void kernel_vsc_indexed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
 {

@@ -76,7 +76,7 @@ typedef struct {
 } planar2_pd_gravity_simplified_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } planar2_pd_gravity_simplified_state;
 
 void planar2_pd_gravity_simplified_init(planar2_pd_gravity_simplified_params *params);
@@ -90,7 +90,7 @@ typedef struct {
 } planar2_pd_gravity_simplified_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } planar2_pd_gravity_simplified_state_f32;
 
 void planar2_pd_gravity_simplified_init_f32(planar2_pd_gravity_simplified_params_f32 *params);
@@ -109,7 +109,7 @@ typedef struct {
 } planar2_pd_gravity_full_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } planar2_pd_gravity_full_state;
 
 void planar2_pd_gravity_full_init(planar2_pd_gravity_full_params *params);
@@ -123,7 +123,7 @@ typedef struct {
 } planar2_pd_gravity_full_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } planar2_pd_gravity_full_state_f32;
 
 void planar2_pd_gravity_full_init_f32(planar2_pd_gravity_full_params_f32 *params);
@@ -216,7 +216,7 @@ typedef struct {
 } planar2_vsc_fixed_simplified_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } planar2_vsc_fixed_simplified_state;
 
 void planar2_vsc_fixed_simplified_init(planar2_vsc_fixed_simplified_params *params);
@@ -230,7 +230,7 @@ typedef struct {
 } planar2_vsc_fixed_simplified_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } planar2_vsc_fixed_simplified_state_f32;
 
 void planar2_vsc_fixed_simplified_init_f32(planar2_vsc_fixed_simplified_params_f32 *params);
@@ -249,7 +249,7 @@ typedef struct {
 } planar2_vsc_fixed_full_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } planar2_vsc_fixed_full_state;
 
 void planar2_vsc_fixed_full_init(planar2_vsc_fixed_full_params *params);
@@ -263,7 +263,7 @@ typedef struct {
 } planar2_vsc_fixed_full_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } planar2_vsc_fixed_full_state_f32;
 
 void planar2_vsc_fixed_full_init_f32(planar2_vsc_fixed_full_params_f32 *params);
@@ -283,7 +283,7 @@ typedef struct {
 } planar2_slotine_boundary_simplified_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } planar2_slotine_boundary_simplified_state;
 
 void planar2_slotine_boundary_simplified_init(planar2_slotine_boundary_simplified_params *params);
@@ -298,7 +298,7 @@ typedef struct {
 } planar2_slotine_boundary_simplified_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } planar2_slotine_boundary_simplified_state_f32;
 
 void planar2_slotine_boundary_simplified_init_f32(planar2_slotine_boundary_simplified_params_f32 *params);
@@ -318,7 +318,7 @@ typedef struct {
 } planar2_slotine_boundary_full_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } planar2_slotine_boundary_full_state;
 
 void planar2_slotine_boundary_full_init(planar2_slotine_boundary_full_params *params);
@@ -333,7 +333,7 @@ typedef struct {
 } planar2_slotine_boundary_full_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } planar2_slotine_boundary_full_state_f32;
 
 void planar2_slotine_boundary_full_init_f32(planar2_slotine_boundary_full_params_f32 *params);
@@ -354,7 +354,7 @@ typedef struct {
 } planar2_slotine_yeung_simplified_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } planar2_slotine_yeung_simplified_state;
 
 void planar2_slotine_yeung_simplified_init(planar2_slotine_yeung_simplified_params *params);
@@ -370,7 +370,7 @@ typedef struct {
 } planar2_slotine_yeung_simplified_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } planar2_slotine_yeung_simplified_state_f32;
 
 void planar2_slotine_yeung_simplified_init_f32(planar2_slotine_yeung_simplified_params_f32 *params);
@@ -391,7 +391,7 @@ typedef struct {
 } planar2_slotine_yeung_full_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } planar2_slotine_yeung_full_state;
 
 void planar2_slotine_yeung_full_init(planar2_slotine_yeung_full_params *params);
@@ -407,12 +407,82 @@ typedef struct {
 } planar2_slotine_yeung_full_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } planar2_slotine_yeung_full_state_f32;
 
 void planar2_slotine_yeung_full_init_f32(planar2_slotine_yeung_full_params_f32 *params);
 void planar2_slotine_yeung_full_reset_f32(planar2_slotine_yeung_full_state_f32 *state);
 int planar2_slotine_yeung_full_step_f32(const planar2_slotine_yeung_full_params_f32 *params, planar2_slotine_yeung_full_state_f32 *state,
+    const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
+    const float qdd_d[2], float tau[2]);
+
+/*
+ * planar2_adaptive_simplified: adaptive controller (eq. 35-38, Slotine-Li form); sample period 0.0002 s.
+ *   cost of _step: 62 arithmetic, 4 compare/select/abs
+ */
+typedef struct {
+  double lam[2]; /* 1/s */
+  double kr[2]; /* N m s/rad */
+  double gamma; /* 1/s (relative adaptation rate) */
+} planar2_adaptive_simplified_params;
+
+typedef struct {
+  double z[6]; /* estimates of the regressor's parameters (adaptive law); reset sets the model's values */
+} planar2_adaptive_simplified_state;
+
+void planar2_adaptive_simplified_init(planar2_adaptive_simplified_params *params);
+void planar2_adaptive_simplified_reset(planar2_adaptive_simplified_state *state);
+int planar2_adaptive_simplified_step(const planar2_adaptive_simplified_params *params, planar2_adaptive_simplified_state *state,
+    const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
+    const double qdd_d[2], double tau[2]);
+typedef struct {
+  float lam[2]; /* 1/s */
+  float kr[2]; /* N m s/rad */
+  float gamma; /* 1/s (relative adaptation rate) */
+} planar2_adaptive_simplified_params_f32;
+
+typedef struct {
+  float z[6]; /* estimates of the regressor's parameters (adaptive law); reset sets the model's values */
+} planar2_adaptive_simplified_state_f32;
+
+void planar2_adaptive_simplified_init_f32(planar2_adaptive_simplified_params_f32 *params);
+void planar2_adaptive_simplified_reset_f32(planar2_adaptive_simplified_state_f32 *state);
+int planar2_adaptive_simplified_step_f32(const planar2_adaptive_simplified_params_f32 *params, planar2_adaptive_simplified_state_f32 *state,
+    const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
+    const float qdd_d[2], float tau[2]);
+
+/*
+ * planar2_adaptive_full: adaptive controller (eq. 35-38, Slotine-Li form); sample period 0.0002 s.
+ *   cost of _step: 115 arithmetic, 2 cos, 2 sin, 4 compare/select/abs
+ */
+typedef struct {
+  double lam[2]; /* 1/s */
+  double kr[2]; /* N m s/rad */
+  double gamma; /* 1/s (relative adaptation rate) */
+} planar2_adaptive_full_params;
+
+typedef struct {
+  double z[7]; /* estimates of the regressor's parameters (adaptive law); reset sets the model's values */
+} planar2_adaptive_full_state;
+
+void planar2_adaptive_full_init(planar2_adaptive_full_params *params);
+void planar2_adaptive_full_reset(planar2_adaptive_full_state *state);
+int planar2_adaptive_full_step(const planar2_adaptive_full_params *params, planar2_adaptive_full_state *state,
+    const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
+    const double qdd_d[2], double tau[2]);
+typedef struct {
+  float lam[2]; /* 1/s */
+  float kr[2]; /* N m s/rad */
+  float gamma; /* 1/s (relative adaptation rate) */
+} planar2_adaptive_full_params_f32;
+
+typedef struct {
+  float z[7]; /* estimates of the regressor's parameters (adaptive law); reset sets the model's values */
+} planar2_adaptive_full_state_f32;
+
+void planar2_adaptive_full_init_f32(planar2_adaptive_full_params_f32 *params);
+void planar2_adaptive_full_reset_f32(planar2_adaptive_full_state_f32 *state);
+int planar2_adaptive_full_step_f32(const planar2_adaptive_full_params_f32 *params, planar2_adaptive_full_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
     const float qdd_d[2], float tau[2]);
 
@@ -427,7 +497,7 @@ typedef struct {
 } planar2_vsc_indexed_simplified_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } planar2_vsc_indexed_simplified_state;
 
 void planar2_vsc_indexed_simplified_init(planar2_vsc_indexed_simplified_params *params);
@@ -442,7 +512,7 @@ typedef struct {
 } planar2_vsc_indexed_simplified_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } planar2_vsc_indexed_simplified_state_f32;
 
 void planar2_vsc_indexed_simplified_init_f32(planar2_vsc_indexed_simplified_params_f32 *params);
@@ -462,7 +532,7 @@ typedef struct {
 } planar2_vsc_indexed_full_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } planar2_vsc_indexed_full_state;
 
 void planar2_vsc_indexed_full_init(planar2_vsc_indexed_full_params *params);
@@ -477,7 +547,7 @@ typedef struct {
 } planar2_vsc_indexed_full_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } planar2_vsc_indexed_full_state_f32;
 
 void planar2_vsc_indexed_full_init_f32(planar2_vsc_indexed_full_params_f32 *params);

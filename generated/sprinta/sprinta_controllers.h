@@ -76,7 +76,7 @@ typedef struct {
 } sprinta_pd_gravity_simplified_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } sprinta_pd_gravity_simplified_state;
 
 void sprinta_pd_gravity_simplified_init(sprinta_pd_gravity_simplified_params *params);
@@ -90,7 +90,7 @@ typedef struct {
 } sprinta_pd_gravity_simplified_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } sprinta_pd_gravity_simplified_state_f32;
 
 void sprinta_pd_gravity_simplified_init_f32(sprinta_pd_gravity_simplified_params_f32 *params);
@@ -109,7 +109,7 @@ typedef struct {
 } sprinta_pd_gravity_full_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } sprinta_pd_gravity_full_state;
 
 void sprinta_pd_gravity_full_init(sprinta_pd_gravity_full_params *params);
@@ -123,7 +123,7 @@ typedef struct {
 } sprinta_pd_gravity_full_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } sprinta_pd_gravity_full_state_f32;
 
 void sprinta_pd_gravity_full_init_f32(sprinta_pd_gravity_full_params_f32 *params);
@@ -216,7 +216,7 @@ typedef struct {
 } sprinta_vsc_fixed_simplified_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } sprinta_vsc_fixed_simplified_state;
 
 void sprinta_vsc_fixed_simplified_init(sprinta_vsc_fixed_simplified_params *params);
@@ -230,7 +230,7 @@ typedef struct {
 } sprinta_vsc_fixed_simplified_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } sprinta_vsc_fixed_simplified_state_f32;
 
 void sprinta_vsc_fixed_simplified_init_f32(sprinta_vsc_fixed_simplified_params_f32 *params);
@@ -249,7 +249,7 @@ typedef struct {
 } sprinta_vsc_fixed_full_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } sprinta_vsc_fixed_full_state;
 
 void sprinta_vsc_fixed_full_init(sprinta_vsc_fixed_full_params *params);
@@ -263,7 +263,7 @@ typedef struct {
 } sprinta_vsc_fixed_full_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } sprinta_vsc_fixed_full_state_f32;
 
 void sprinta_vsc_fixed_full_init_f32(sprinta_vsc_fixed_full_params_f32 *params);
@@ -283,7 +283,7 @@ typedef struct {
 } sprinta_slotine_boundary_simplified_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } sprinta_slotine_boundary_simplified_state;
 
 void sprinta_slotine_boundary_simplified_init(sprinta_slotine_boundary_simplified_params *params);
@@ -298,7 +298,7 @@ typedef struct {
 } sprinta_slotine_boundary_simplified_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } sprinta_slotine_boundary_simplified_state_f32;
 
 void sprinta_slotine_boundary_simplified_init_f32(sprinta_slotine_boundary_simplified_params_f32 *params);
@@ -318,7 +318,7 @@ typedef struct {
 } sprinta_slotine_boundary_full_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } sprinta_slotine_boundary_full_state;
 
 void sprinta_slotine_boundary_full_init(sprinta_slotine_boundary_full_params *params);
@@ -333,7 +333,7 @@ typedef struct {
 } sprinta_slotine_boundary_full_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } sprinta_slotine_boundary_full_state_f32;
 
 void sprinta_slotine_boundary_full_init_f32(sprinta_slotine_boundary_full_params_f32 *params);
@@ -354,7 +354,7 @@ typedef struct {
 } sprinta_slotine_yeung_simplified_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } sprinta_slotine_yeung_simplified_state;
 
 void sprinta_slotine_yeung_simplified_init(sprinta_slotine_yeung_simplified_params *params);
@@ -370,7 +370,7 @@ typedef struct {
 } sprinta_slotine_yeung_simplified_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } sprinta_slotine_yeung_simplified_state_f32;
 
 void sprinta_slotine_yeung_simplified_init_f32(sprinta_slotine_yeung_simplified_params_f32 *params);
@@ -391,7 +391,7 @@ typedef struct {
 } sprinta_slotine_yeung_full_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } sprinta_slotine_yeung_full_state;
 
 void sprinta_slotine_yeung_full_init(sprinta_slotine_yeung_full_params *params);
@@ -407,12 +407,82 @@ typedef struct {
 } sprinta_slotine_yeung_full_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } sprinta_slotine_yeung_full_state_f32;
 
 void sprinta_slotine_yeung_full_init_f32(sprinta_slotine_yeung_full_params_f32 *params);
 void sprinta_slotine_yeung_full_reset_f32(sprinta_slotine_yeung_full_state_f32 *state);
 int sprinta_slotine_yeung_full_step_f32(const sprinta_slotine_yeung_full_params_f32 *params, sprinta_slotine_yeung_full_state_f32 *state,
+    const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
+    const float qdd_d[3], float tau[3]);
+
+/*
+ * sprinta_adaptive_simplified: adaptive controller (eq. 35-38, Slotine-Li form); sample period 0.0015 s.
+ *   cost of _step: 85 arithmetic, 6 compare/select/abs
+ */
+typedef struct {
+  double lam[3]; /* 1/s */
+  double kr[3]; /* N m s/rad */
+  double gamma; /* 1/s (relative adaptation rate) */
+} sprinta_adaptive_simplified_params;
+
+typedef struct {
+  double z[9]; /* estimates of the regressor's parameters (adaptive law); reset sets the model's values */
+} sprinta_adaptive_simplified_state;
+
+void sprinta_adaptive_simplified_init(sprinta_adaptive_simplified_params *params);
+void sprinta_adaptive_simplified_reset(sprinta_adaptive_simplified_state *state);
+int sprinta_adaptive_simplified_step(const sprinta_adaptive_simplified_params *params, sprinta_adaptive_simplified_state *state,
+    const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
+    const double qdd_d[3], double tau[3]);
+typedef struct {
+  float lam[3]; /* 1/s */
+  float kr[3]; /* N m s/rad */
+  float gamma; /* 1/s (relative adaptation rate) */
+} sprinta_adaptive_simplified_params_f32;
+
+typedef struct {
+  float z[9]; /* estimates of the regressor's parameters (adaptive law); reset sets the model's values */
+} sprinta_adaptive_simplified_state_f32;
+
+void sprinta_adaptive_simplified_init_f32(sprinta_adaptive_simplified_params_f32 *params);
+void sprinta_adaptive_simplified_reset_f32(sprinta_adaptive_simplified_state_f32 *state);
+int sprinta_adaptive_simplified_step_f32(const sprinta_adaptive_simplified_params_f32 *params, sprinta_adaptive_simplified_state_f32 *state,
+    const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
+    const float qdd_d[3], float tau[3]);
+
+/*
+ * sprinta_adaptive_full: adaptive controller (eq. 35-38, Slotine-Li form); sample period 0.0015 s.
+ *   cost of _step: 1151 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
+ */
+typedef struct {
+  double lam[3]; /* 1/s */
+  double kr[3]; /* N m s/rad */
+  double gamma; /* 1/s (relative adaptation rate) */
+} sprinta_adaptive_full_params;
+
+typedef struct {
+  double z[21]; /* estimates of the regressor's parameters (adaptive law); reset sets the model's values */
+} sprinta_adaptive_full_state;
+
+void sprinta_adaptive_full_init(sprinta_adaptive_full_params *params);
+void sprinta_adaptive_full_reset(sprinta_adaptive_full_state *state);
+int sprinta_adaptive_full_step(const sprinta_adaptive_full_params *params, sprinta_adaptive_full_state *state,
+    const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
+    const double qdd_d[3], double tau[3]);
+typedef struct {
+  float lam[3]; /* 1/s */
+  float kr[3]; /* N m s/rad */
+  float gamma; /* 1/s (relative adaptation rate) */
+} sprinta_adaptive_full_params_f32;
+
+typedef struct {
+  float z[21]; /* estimates of the regressor's parameters (adaptive law); reset sets the model's values */
+} sprinta_adaptive_full_state_f32;
+
+void sprinta_adaptive_full_init_f32(sprinta_adaptive_full_params_f32 *params);
+void sprinta_adaptive_full_reset_f32(sprinta_adaptive_full_state_f32 *state);
+int sprinta_adaptive_full_step_f32(const sprinta_adaptive_full_params_f32 *params, sprinta_adaptive_full_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
     const float qdd_d[3], float tau[3]);
 
@@ -427,7 +497,7 @@ typedef struct {
 } sprinta_vsc_indexed_simplified_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } sprinta_vsc_indexed_simplified_state;
 
 void sprinta_vsc_indexed_simplified_init(sprinta_vsc_indexed_simplified_params *params);
@@ -442,7 +512,7 @@ typedef struct {
 } sprinta_vsc_indexed_simplified_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } sprinta_vsc_indexed_simplified_state_f32;
 
 void sprinta_vsc_indexed_simplified_init_f32(sprinta_vsc_indexed_simplified_params_f32 *params);
@@ -462,7 +532,7 @@ typedef struct {
 } sprinta_vsc_indexed_full_params;
 
 typedef struct {
-  double z[1]; /* integrator of the position error, rad s */
+  double z[1]; /* unused */
 } sprinta_vsc_indexed_full_state;
 
 void sprinta_vsc_indexed_full_init(sprinta_vsc_indexed_full_params *params);
@@ -477,7 +547,7 @@ typedef struct {
 } sprinta_vsc_indexed_full_params_f32;
 
 typedef struct {
-  float z[1]; /* integrator of the position error, rad s */
+  float z[1]; /* unused */
 } sprinta_vsc_indexed_full_state_f32;
 
 void sprinta_vsc_indexed_full_init_f32(sprinta_vsc_indexed_full_params_f32 *params);
@@ -574,7 +644,7 @@ typedef struct {
   double k2[3]; /* N m s/rad */
   double ki[3]; /* N m/(rad s) */
   double windup[3]; /* N m (bound on |ki z|) */
-  double gamma[3]; /* rad */
+  double gamma[3]; /* 1/s (relative adaptation rate) */
   double delta[3]; /* phase-plane distance */
   double k1_zone2[3]; /* factor */
   double k1_zone1[3]; /* factor */
@@ -601,7 +671,7 @@ typedef struct {
   float k2[3]; /* N m s/rad */
   float ki[3]; /* N m/(rad s) */
   float windup[3]; /* N m (bound on |ki z|) */
-  float gamma[3]; /* rad */
+  float gamma[3]; /* 1/s (relative adaptation rate) */
   float delta[3]; /* phase-plane distance */
   float k1_zone2[3]; /* factor */
   float k1_zone1[3]; /* factor */
@@ -633,7 +703,7 @@ typedef struct {
   double k2[3]; /* N m s/rad */
   double ki[3]; /* N m/(rad s) */
   double windup[3]; /* N m (bound on |ki z|) */
-  double gamma[3]; /* rad */
+  double gamma[3]; /* 1/s (relative adaptation rate) */
   double delta[3]; /* phase-plane distance */
   double k1_zone2[3]; /* factor */
   double k1_zone1[3]; /* factor */
@@ -660,7 +730,7 @@ typedef struct {
   float k2[3]; /* N m s/rad */
   float ki[3]; /* N m/(rad s) */
   float windup[3]; /* N m (bound on |ki z|) */
-  float gamma[3]; /* rad */
+  float gamma[3]; /* 1/s (relative adaptation rate) */
   float delta[3]; /* phase-plane distance */
   float k1_zone2[3]; /* factor */
   float k1_zone1[3]; /* factor */
@@ -692,7 +762,7 @@ typedef struct {
   double k2[3]; /* N m s/rad */
   double ki[3]; /* N m/(rad s) */
   double windup[3]; /* N m (bound on |ki z|) */
-  double gamma[3]; /* rad */
+  double gamma[3]; /* 1/s (relative adaptation rate) */
   double delta[3]; /* phase-plane distance */
   double k1_zone2[3]; /* factor */
   double k1_zone1[3]; /* factor */
@@ -722,7 +792,7 @@ typedef struct {
   float k2[3]; /* N m s/rad */
   float ki[3]; /* N m/(rad s) */
   float windup[3]; /* N m (bound on |ki z|) */
-  float gamma[3]; /* rad */
+  float gamma[3]; /* 1/s (relative adaptation rate) */
   float delta[3]; /* phase-plane distance */
   float k1_zone2[3]; /* factor */
   float k1_zone1[3]; /* factor */
@@ -757,7 +827,7 @@ typedef struct {
   double k2[3]; /* N m s/rad */
   double ki[3]; /* N m/(rad s) */
   double windup[3]; /* N m (bound on |ki z|) */
-  double gamma[3]; /* rad */
+  double gamma[3]; /* 1/s (relative adaptation rate) */
   double delta[3]; /* phase-plane distance */
   double k1_zone2[3]; /* factor */
   double k1_zone1[3]; /* factor */
@@ -787,7 +857,7 @@ typedef struct {
   float k2[3]; /* N m s/rad */
   float ki[3]; /* N m/(rad s) */
   float windup[3]; /* N m (bound on |ki z|) */
-  float gamma[3]; /* rad */
+  float gamma[3]; /* 1/s (relative adaptation rate) */
   float delta[3]; /* phase-plane distance */
   float k1_zone2[3]; /* factor */
   float k1_zone1[3]; /* factor */

@@ -13,7 +13,7 @@ from .package import PackageConfig, render_package, write_tree_atomically
 PRECISIONS = {"double": ("double",), "float": ("float",), "both": ("double", "float")}
 
 
-def build_all_controllers(robot: Robot, specs, family, gains_path=None):
+def build_all_controllers(robot: Robot, specs, family, gains_path=None, model_obj=None):
     """Every controller of the robot's data file, with each feedforward model where it has one."""
     from ..controllers import CONTROLLERS, MODEL_BASED, build_controller, load_gains
 
@@ -25,7 +25,8 @@ def build_all_controllers(robot: Robot, specs, family, gains_path=None):
         if name not in data:
             continue
         for model in (("simplified", "full") if name in MODEL_BASED else ("simplified",)):
-            out.append(build_controller(robot, name, specs, family, model=model, gains_path=gains_path))
+            out.append(build_controller(robot, name, specs, family, model=model, gains_path=gains_path,
+                                        symbolic_model=model_obj))
     return source, out
 
 
@@ -63,7 +64,7 @@ def model_package_files(robot: Robot, precision: str = "both", gains_path=None) 
     family = fit_family(model)
     specs = build_model_functions(model, family)
     config = PackageConfig(PRECISIONS[precision])
-    source, controllers = build_all_controllers(robot, specs, family, gains_path)
+    source, controllers = build_all_controllers(robot, specs, family, gains_path, model)
     files = render_package(robot, specs, config, with_controllers=bool(controllers))
     if controllers:
         ctl_files, ctl_manifest = render_controllers(robot, controllers, source, config)

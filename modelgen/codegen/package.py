@@ -178,7 +178,8 @@ UNITS = {"kp": "N m/rad", "kd": "N m s/rad", "ki": "N m/(rad s)", "windup": "N m
          "k1_zone2": "factor", "k1_zone1": "factor", "k2_zone3": "factor", "psi_k1_divisor": "divisor",
          "psi_k2_divisor": "divisor", "band": "fraction of each zone limit", "psi_radius": "counts",
          "psi_centre_a": "counts (q2 - q1)", "psi_centre_b": "counts (q3 - q1)", "psi_inner": "counts",
-         "psi_outer": "counts", "phi": "rad/s (boundary layer)", "a": "rad/s", "b": "1/s"}
+         "psi_outer": "counts", "phi": "rad/s (boundary layer)", "a": "rad/s", "b": "1/s", "kr": "N m s/rad",
+         "gamma": "1/s (relative adaptation rate)"}
 
 
 @dataclass
@@ -193,6 +194,8 @@ class RenderedController:
     kernel_signature: dict[str, str]
     body: dict[str, str]
     op_count: OpCount
+    state_init: list[float]
+    state_doc: str
 
     @property
     def ops(self) -> str:
@@ -221,8 +224,14 @@ def render_controller(ctl, prefix: str, targets: list[CTarget], n: int) -> Rende
         fields.append({"name": key, "size": 1, "offset": offset, "unit": UNITS.get(key, ""),
                        "init": [float(ctl.parameters[offset])]})
         offset += 1
+    if ctl.state_init is not None:
+        state_init = [float(v) for v in ctl.state_init]
+        state_doc = "estimates of the regressor's parameters (adaptive law); reset sets the model's values"
+    else:
+        state_init = []
+        state_doc = "integrator of the position error, rad s" if ctl.n_state else "unused"
     return RenderedController(name, f"{prefix}_{name}", ctl.doc, repr(ctl.sample_period), fields, offset,
-                              max(ctl.n_state, 1), ksig, body, ops)
+                              max(ctl.n_state, 1), ksig, body, ops, state_init, state_doc)
 
 
 def render_controllers(robot: Robot, controllers, gains_source: str, config: PackageConfig) -> dict[str, bytes]:
