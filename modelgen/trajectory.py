@@ -68,10 +68,10 @@ def quintic(tau):
 
 
 def segments_path(points, durations, t):
-    """Piecewise straight path through ``points`` with a quintic scaling per segment."""
+    """Piecewise straight path through ``points`` (any dimension) with a quintic scaling per segment."""
     points = np.asarray(points, dtype=float)
     ends = np.concatenate([[0.0], np.cumsum(durations)])
-    p = np.zeros((len(t), 3))
+    p = np.zeros((len(t), points.shape[1]))
     v = np.zeros_like(p)
     a = np.zeros_like(p)
     for k, tk in enumerate(t):
@@ -207,16 +207,7 @@ def chapter5(robot: Robot, dt: float = 2e-4) -> Trajectory:
     t = _sample_times(4.0, dt)
     start, goal = np.array([0.0, 0.0]), np.array([1.0, -0.8])
     pts = np.array([start, goal, goal, start, start])
-    durations = [1.0, 1.0, 1.0, 1.0]
-    ends = np.concatenate([[0.0], np.cumsum(durations)])
-    q = np.zeros((len(t), 2))
-    qd = np.zeros_like(q)
-    qdd = np.zeros_like(q)
-    for k, tk in enumerate(t):
-        i = int(np.clip(np.searchsorted(ends, tk, side="right") - 1, 0, len(durations) - 1))
-        s, ds, dds = quintic((tk - ends[i]) / durations[i])
-        d = pts[i + 1] - pts[i]
-        q[k], qd[k], qdd[k] = pts[i] + s * d, ds * d / durations[i], dds * d / durations[i] ** 2
+    q, qd, qdd = segments_path(pts, [1.0, 1.0, 1.0, 1.0], t)  # straight segments in joint space
     chain = KinematicChain(robot)
     point = np.array([chain.end_point_from_motors(x) for x in q])
     return Trajectory("chapter5", robot.name, t, q, qd, qdd, point, None, 0.0,

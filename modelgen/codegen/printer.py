@@ -26,6 +26,12 @@ CHEAP_OPS = {ca.OP_FABS: "fabs", ca.OP_FMIN: "fmin", ca.OP_FMAX: "fmax", ca.OP_S
              ca.OP_COPYSIGN: "copysign", **{k: "compare" for k in SELECT_OPS}}
 
 
+# straight-line C for the operations that need no library call
+INFIX = {ca.OP_ASSIGN: "{a}", ca.OP_ADD: "{a} + {b}", ca.OP_SUB: "{a} - {b}", ca.OP_MUL: "{a} * {b}",
+         ca.OP_DIV: "{a} / {b}", ca.OP_NEG: "-{a}", ca.OP_SQ: "{a} * {a}", ca.OP_TWICE: "{a} + {a}",
+         ca.OP_INV: "{one} / {a}"}
+
+
 @dataclass(frozen=True)
 class CTarget:
     """What differs between the double and the single-precision C."""
@@ -122,24 +128,8 @@ def print_function(f: ca.Function, name: str, target: CTarget, arg_names: list[s
         b = f"w{i[1]}" if len(i) > 1 else None
         if op == ca.OP_CONST:
             rhs = target.literal(f.instruction_constant(k))
-        elif op == ca.OP_ASSIGN:
-            rhs = a
-        elif op == ca.OP_ADD:
-            rhs = f"{a} + {b}"
-        elif op == ca.OP_SUB:
-            rhs = f"{a} - {b}"
-        elif op == ca.OP_MUL:
-            rhs = f"{a} * {b}"
-        elif op == ca.OP_DIV:
-            rhs = f"{a} / {b}"
-        elif op == ca.OP_NEG:
-            rhs = f"-{a}"
-        elif op == ca.OP_SQ:
-            rhs = f"{a} * {a}"
-        elif op == ca.OP_TWICE:
-            rhs = f"{a} + {a}"
-        elif op == ca.OP_INV:
-            rhs = f"{one} / {a}"
+        elif op in INFIX:
+            rhs = INFIX[op].format(a=a, b=b, one=one)
         elif op in (ca.OP_SIN, ca.OP_COS, ca.OP_SQRT, ca.OP_TAN, ca.OP_ATAN, ca.OP_EXP, ca.OP_LOG, ca.OP_TANH,
                     ca.OP_ASIN, ca.OP_ACOS, ca.OP_FABS, ca.OP_FLOOR, ca.OP_CEIL):
             rhs = f"{target.fn(TRANSCENDENTAL_OPS.get(op) or CHEAP_OPS[op])}({a})"
