@@ -104,12 +104,10 @@ def trajectory(robot, name, out_file):
     if out_file is None:
         click.echo(text, nl=False)
     else:
-        from pathlib import Path
-        path = Path(out_file)
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(text)
-        tmp.replace(path)
-        click.echo(f"wrote {path}")
+        from .codegen.package import write_file_atomically
+
+        write_file_atomically(text, out_file)
+        click.echo(f"wrote {out_file}")
 
 
 @main.command()
@@ -217,11 +215,11 @@ def tune(robot, names, models, tests, budget, out_file):
             else:
                 click.echo(f"{name:18s} {model:10s} no candidate met the constraints in {len(res.evaluations)} "
                            f"evaluations: data-file gains kept")
-    path = Path(out_file)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text("# tuned by `modelgen tune` (modelgen/tuning.py); one table per controller\n" + tomli_w.dumps(out))
-    tmp.replace(path)
-    click.echo(f"wrote {path}")
+    from .codegen.package import write_file_atomically
+
+    write_file_atomically("# tuned by `modelgen tune` (modelgen/tuning.py); one table per controller\n"
+                          + tomli_w.dumps(out), Path(out_file))
+    click.echo(f"wrote {out_file}")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -167,7 +167,7 @@ def _gain_vector(table: dict, name: str, robot: Robot, source: str) -> tuple[np.
     return np.array(values), names
 
 
-def _zone_gains(name, P, sl, th_err, s_dist, q, psi):
+def _zone_gains(name, P, th_err, s_dist, psi):
     """Controller 1 (switched) and 2 (gradual) bound coefficients K1, K2 per joint (eq. 98)."""
     gamma, delta = P["gamma"], P["delta"]
     k1, k2 = P["k1"], P["k2"]
@@ -346,7 +346,7 @@ def build_controller(robot: Robot, name: str, specs: list[FunctionSpec], simplif
                    "centre_a": P["psi_centre_a"], "centre_b": P["psi_centre_b"], "radius": P["psi_radius"],
                    "inner": P.get("psi_inner"), "outer": P.get("psi_outer")}
             s_dist = ca.fabs(S) / ca.sqrt(1 + lam * lam)  # distance from the line S = 0 in the phase plane
-            k1z, k2z = _zone_gains(name, P, None, th, s_dist, q, psi)
+            k1z, k2z = _zone_gains(name, P, th, s_dist, psi)
             K = k1z * ca.fabs(th) + k2z * ca.fabs(thd)  # eq. 98
         if name == "slotine_boundary":
             switch = ca.fmin(1.0, ca.fmax(-1.0, S / P["phi"]))  # eq. 47-48

@@ -10,7 +10,7 @@ over one sample, optionally low-pass filtered), not the true state.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -95,8 +95,7 @@ def simulate(robot: Robot, plant_specs: list[FunctionSpec], controller: Controll
         elif not config.quantise_encoder:
             v_est = x[n:].copy()
         q_prev_meas = q_meas
-        qd_dem, qdd_dem = traj.at(t)[1:]
-        q_dem = traj.at(t)[0]
+        q_dem, qd_dem, qdd_dem = traj.at(t)
         tau, z = controller.evaluate(q_meas, v_est, q_dem, qd_dem, qdd_dem, z)
         if config.quantise_command:
             cmd = np.clip(np.round(tau / limit * full_scale), -full_scale, full_scale)
@@ -106,10 +105,10 @@ def simulate(robot: Robot, plant_specs: list[FunctionSpec], controller: Controll
         for j in range(0, steps, config.decimation):
             tj = t + j * config.plant_dt
             xj = x if j == 0 else xs[:, j - 1]
-            qdj, qddj = traj.at(tj)[:2]
+            q_dem_j, qd_dem_j = traj.at(tj)[:2]
             out_t.append(tj)
-            out["qdem"].append(qdj)
-            out["qddem"].append(qddj)
+            out["qdem"].append(q_dem_j)
+            out["qddem"].append(qd_dem_j)
             out["q"].append(xj[:n])
             out["qd"].append(xj[n:])
             out["qm"].append(q_meas)
@@ -172,4 +171,4 @@ def write_result(res: SimulationResult, out_dir) -> None:
                            "timeseries.csv": res.csv().encode()}, Path(out_dir))
 
 
-__all__ = ["SimulationConfig", "SimulationResult", "simulate", "write_result", "asdict"]
+__all__ = ["SimulationConfig", "SimulationResult", "simulate", "write_result"]

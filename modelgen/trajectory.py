@@ -219,6 +219,4 @@ def make_trajectory(robot: Robot, name: str) -> Trajectory:
         if robot.n != 2:
             raise OutOfRangeError(f"trajectory {name!r} is for a 2-joint arm")
         return chapter5(robot)
-    if robot.name != "sprinta" and name in SPRINTA_TESTS:
-        pass  # a user description of a SPRINTA-like arm may run them; IK decides reachability
     return sprinta_test(robot, name)

@@ -181,19 +181,11 @@ class Transmissions:
         ud = np.asarray(qd, dtype=float) @ self.B.T
         return self.ratio_derivatives(q) * ud * ud
 
-    def motor_angles(self, theta, waist_motor=None):
+    def motor_angles(self, theta):
         """Motor angles from joint angles on the configured branches (raises OutOfRangeError)."""
         theta = np.asarray(theta, dtype=float)
         u = np.stack([it.law.inverse(theta[..., i], f"{it.joint} angle") for i, it in enumerate(self.items)], axis=-1)
         return (u - self.offsets) @ np.linalg.inv(self.B).T
-
-    def motor_ranges_of_inputs(self):
-        """Input-angle intervals (rad) that map onto the joint ranges, one per joint."""
-        out = []
-        for it, rng in zip(self.items, self.robot.joint_ranges):
-            ends = np.sort(np.array([it.law.inverse(rng[0]), it.law.inverse(rng[1])], dtype=float))
-            out.append(ends)
-        return np.array(out)
 
     # encoder conversions ------------------------------------------------------------------------
     def counts_from_radians(self, q):
@@ -201,7 +193,3 @@ class Transmissions:
 
     def radians_from_counts(self, counts):
         return np.asarray(counts, dtype=float) / self.robot.counts_per_rad
-
-    def dead_points(self):
-        """Input angles (rad) where a gimbal drive's ratio vanishes (the ends of its branch)."""
-        return [(it.joint, it.law.branch) for it in self.items if isinstance(it.law, GimbalDrive)]

@@ -46,12 +46,11 @@ def test_generated_folder_is_up_to_date(robot):
 
 def test_regeneration_is_independent_of_hash_seed(tmp_path):
     """Byte-identical across processes with different string-hash seeds (no set-order leaks)."""
+    import os
+    import sys
     outs = []
     for seed in ("1", "2"):
         out = tmp_path / f"seed{seed}"
-        env = {"PYTHONHASHSEED": seed, "PATH": "/usr/bin:/bin"}
-        import os
-        import sys
         env = {**os.environ, "PYTHONHASHSEED": seed}
         subprocess.run([sys.executable, "-m", "modelgen.cli", "generate", "planar2", "--out", str(out)], check=True,
                        env=env, capture_output=True)

@@ -34,7 +34,7 @@ def _controllers_readme(robot: Robot, entries: list[dict]) -> str:
     p = robot.name
     lines = ["", "## Controllers", "",
              f"`{p}_controllers.h` declares, per controller, a parameter struct, a state struct and",
-             f"`_init` (the data file's gains), `_reset` and `_step`; `_f32` twins compute in float:", "",
+             "`_init` (the data file's gains), `_reset` and `_step`; `_f32` twins compute in float:", "",
              "```c",
              f"{p}_controller2_simplified_params par;",
              f"{p}_controller2_simplified_state st;",

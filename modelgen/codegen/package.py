@@ -255,6 +255,18 @@ def render_controllers(robot: Robot, controllers, gains_source: str, config: Pac
     return {k: v.encode("utf-8") for k, v in files.items()}, manifest
 
 
+def write_file_atomically(text: str, path: Path) -> None:
+    """Write one file through a temporary sibling, so a reader never sees half of it."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        tmp.write_text(text)
+        tmp.replace(path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise ModelgenError(f"{path}: could not write: {exc.strerror or exc}") from None
+
+
 def write_tree_atomically(files: dict[str, bytes], out_dir: Path) -> None:
     """Write ``files`` into ``out_dir``: into a temporary sibling first, then swapped in whole.
 
