@@ -644,7 +644,7 @@ typedef struct {
   double k2[3]; /* N m s/rad */
   double ki[3]; /* N m/(rad s) */
   double windup[3]; /* N m (bound on |ki z|) */
-  double gamma[3]; /* 1/s (relative adaptation rate) */
+  double gamma[3]; /* rad */
   double delta[3]; /* phase-plane distance */
   double k1_zone2[3]; /* factor */
   double k1_zone1[3]; /* factor */
@@ -671,7 +671,7 @@ typedef struct {
   float k2[3]; /* N m s/rad */
   float ki[3]; /* N m/(rad s) */
   float windup[3]; /* N m (bound on |ki z|) */
-  float gamma[3]; /* 1/s (relative adaptation rate) */
+  float gamma[3]; /* rad */
   float delta[3]; /* phase-plane distance */
   float k1_zone2[3]; /* factor */
   float k1_zone1[3]; /* factor */
@@ -703,7 +703,7 @@ typedef struct {
   double k2[3]; /* N m s/rad */
   double ki[3]; /* N m/(rad s) */
   double windup[3]; /* N m (bound on |ki z|) */
-  double gamma[3]; /* 1/s (relative adaptation rate) */
+  double gamma[3]; /* rad */
   double delta[3]; /* phase-plane distance */
   double k1_zone2[3]; /* factor */
   double k1_zone1[3]; /* factor */
@@ -730,7 +730,7 @@ typedef struct {
   float k2[3]; /* N m s/rad */
   float ki[3]; /* N m/(rad s) */
   float windup[3]; /* N m (bound on |ki z|) */
-  float gamma[3]; /* 1/s (relative adaptation rate) */
+  float gamma[3]; /* rad */
   float delta[3]; /* phase-plane distance */
   float k1_zone2[3]; /* factor */
   float k1_zone1[3]; /* factor */
@@ -762,7 +762,7 @@ typedef struct {
   double k2[3]; /* N m s/rad */
   double ki[3]; /* N m/(rad s) */
   double windup[3]; /* N m (bound on |ki z|) */
-  double gamma[3]; /* 1/s (relative adaptation rate) */
+  double gamma[3]; /* rad */
   double delta[3]; /* phase-plane distance */
   double k1_zone2[3]; /* factor */
   double k1_zone1[3]; /* factor */
@@ -792,7 +792,7 @@ typedef struct {
   float k2[3]; /* N m s/rad */
   float ki[3]; /* N m/(rad s) */
   float windup[3]; /* N m (bound on |ki z|) */
-  float gamma[3]; /* 1/s (relative adaptation rate) */
+  float gamma[3]; /* rad */
   float delta[3]; /* phase-plane distance */
   float k1_zone2[3]; /* factor */
   float k1_zone1[3]; /* factor */
@@ -827,7 +827,7 @@ typedef struct {
   double k2[3]; /* N m s/rad */
   double ki[3]; /* N m/(rad s) */
   double windup[3]; /* N m (bound on |ki z|) */
-  double gamma[3]; /* 1/s (relative adaptation rate) */
+  double gamma[3]; /* rad */
   double delta[3]; /* phase-plane distance */
   double k1_zone2[3]; /* factor */
   double k1_zone1[3]; /* factor */
@@ -857,7 +857,7 @@ typedef struct {
   float k2[3]; /* N m s/rad */
   float ki[3]; /* N m/(rad s) */
   float windup[3]; /* N m (bound on |ki z|) */
-  float gamma[3]; /* 1/s (relative adaptation rate) */
+  float gamma[3]; /* rad */
   float delta[3]; /* phase-plane distance */
   float k1_zone2[3]; /* factor */
   float k1_zone1[3]; /* factor */

@@ -178,8 +178,13 @@ UNITS = {"kp": "N m/rad", "kd": "N m s/rad", "ki": "N m/(rad s)", "windup": "N m
          "k1_zone2": "factor", "k1_zone1": "factor", "k2_zone3": "factor", "psi_k1_divisor": "divisor",
          "psi_k2_divisor": "divisor", "band": "fraction of each zone limit", "psi_radius": "counts",
          "psi_centre_a": "counts (q2 - q1)", "psi_centre_b": "counts (q3 - q1)", "psi_inner": "counts",
-         "psi_outer": "counts", "phi": "rad/s (boundary layer)", "a": "rad/s", "b": "1/s", "kr": "N m s/rad",
-         "gamma": "1/s (relative adaptation rate)"}
+         "psi_outer": "counts", "phi": "rad/s (boundary layer)", "a": "rad/s", "b": "1/s", "kr": "N m s/rad"}
+# the same field name meaning something else in one controller
+UNITS_FOR = {("adaptive", "gamma"): "1/s (relative adaptation rate)"}
+
+
+def unit_of(controller: str, key: str) -> str:
+    return UNITS_FOR.get((controller, key), UNITS.get(key, ""))
 
 
 @dataclass
@@ -217,11 +222,11 @@ def render_controller(ctl, prefix: str, targets: list[CTarget], n: int) -> Rende
         ops = printed.ops
     fields, offset = [], 0
     for key in PARAMETERS[ctl.name]:
-        fields.append({"name": key, "size": n, "offset": offset, "unit": UNITS.get(key, ""),
+        fields.append({"name": key, "size": n, "offset": offset, "unit": unit_of(ctl.name, key),
                        "init": [float(v) for v in ctl.parameters[offset:offset + n]]})
         offset += n
     for key in SCALARS.get(ctl.name, ()):
-        fields.append({"name": key, "size": 1, "offset": offset, "unit": UNITS.get(key, ""),
+        fields.append({"name": key, "size": 1, "offset": offset, "unit": unit_of(ctl.name, key),
                        "init": [float(ctl.parameters[offset])]})
         offset += 1
     if ctl.state_init is not None:
