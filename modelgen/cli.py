@@ -161,6 +161,43 @@ def simulate(robot, controller, traj, model, model_scale, gains, ideal, engine, 
 
 
 @main.command()
+@click.argument("robot", metavar="ROBOT")
+@click.option("--package", "package_dir", type=click.Path(file_okay=False, exists=True), default=None,
+              help="a generated package to measure (default: generate ROBOT's package afresh in a temporary folder)")
+@click.option("--budgets", "budgets_file", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="budget data file (default: the robot's built-in one, or DESCRIPTION.budgets.toml beside a file)")
+@click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None,
+              help="JSON file for the table (default: build/ROBOT/budgets.json)")
+def budget(robot, package_dir, budgets_file, out_file):
+    """Measure ROBOT's generated C against its timing budgets and print the table.
+
+    Per function and controller step: arithmetic operations and transcendental calls (static),
+    Cortex-M4F instructions per call of the float32 build under qemu-system-arm (worst case and
+    mean over a sweep of inputs, with microseconds at the stated clock and the share of the
+    sample period), host instructions per call under callgrind, and ns per call from the bench
+    main (reported only). Exits 1 when a budget is exceeded or a measure could not be made."""
+    import tempfile
+    from pathlib import Path
+
+    from .budgets import load_budgets, measure
+    from .codegen import generate as generate_package
+    from .codegen.package import write_file_atomically
+    from .description import load_robot
+
+    r = load_robot(robot)
+    budgets = load_budgets(r, budgets_file)
+    with tempfile.TemporaryDirectory(prefix="modelgen-") as tmp:
+        package = Path(package_dir) if package_dir else generate_package(r, Path(tmp) / r.name)
+        report = measure(r, package, budgets, progress=lambda msg: click.echo(f"  {msg}", err=True))
+    click.echo(report.table())
+    out = Path(out_file) if out_file else Path("build") / r.name / "budgets.json"
+    write_file_atomically(report.to_json(), out)
+    click.echo(f"wrote {out}")
+    if not report.passed:
+        sys.exit(1)
+
+
+@main.command()
 @click.argument("robot", metavar="ROBOT", default="sprinta")
 @click.option("--json", "as_json", is_flag=True, help="print the rows as JSON")
 def tables(robot, as_json):

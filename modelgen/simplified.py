@@ -65,15 +65,26 @@ class SimplifiedModel:
     sample_label: str = ""
     full_reference: ReferenceModel | None = None  # for full_m_no_gravity
 
-    def inverse_dynamics(self, q, qd, qdd):
-        q, qd, qdd = (np.asarray(x, dtype=float) for x in (q, qd, qdd))
+    def inertia_torque(self, q, qdd):
+        """The model's M qdd (constant M, or the full M(q))."""
+        q, qdd = np.asarray(q, dtype=float), np.asarray(qdd, dtype=float)
         if self.mass is None:
-            ref = self.full_reference
-            return np.einsum("...ij,...j->...i", ref.mass_matrix(q), qdd) + ref.coriolis(q, qd)
-        tau = qdd @ self.mass.T
+            return np.einsum("...ij,...j->...i", self.full_reference.mass_matrix(q), qdd)
+        return qdd @ self.mass.T
+
+    def coriolis_torque(self, q, qd):
+        """The model's Coriolis/centripetal torque (constant coefficients, or the full C(q, qd) qd)."""
+        q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+        if self.mass is None:
+            return self.full_reference.coriolis(q, qd)
+        tau = np.zeros(np.broadcast_shapes(q.shape, qd.shape))
         for (row, j, k), coef in zip(self.monomials, self.coefficients):
             tau[..., row] += coef * qd[..., j] * qd[..., k]
         return tau
+
+    def inverse_dynamics(self, q, qd, qdd):
+        """No member has gravity: tau = inertia + Coriolis terms."""
+        return self.inertia_torque(q, qdd) + self.coriolis_torque(q, qd)
 
     def sympy_tau(self, qd_syms, qdd_syms) -> sp.Matrix:
         """Constant-coefficient models as SymPy expressions (the full-M member is generated from the full model)."""

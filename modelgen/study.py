@@ -33,6 +33,11 @@ THESIS = {
 }
 
 
+TABLE_CONTROLLERS = (("pid", None), ("controller1", "simplified"), ("controller1", "full"),
+                     ("controller2", "simplified"), ("controller2", "full"))
+CHAPTER5_CONTROLLERS = ("vsc_fixed", "vsc_indexed", "vsc_integral", "slotine_boundary")
+
+
 @dataclass
 class Study:
     robot: Robot
@@ -67,11 +72,40 @@ class Study:
         traj = make_trajectory(self.robot, trajectory)
         return simulate(self.robot, self.specs, ctl, traj, config)
 
+    def comparison_plan(self) -> list[tuple]:
+        """(test, controller, model, model_scale, config) of the robot's controller comparison: the
+        thesis's tables 2-4 for the SPRINTA, the chapter-5 simulation study (20 % model error, ideal
+        sensing) for the planar arm."""
+        if self.robot.n == 3:
+            return [(t, c, m or "simplified", 1.0, SimulationConfig()) for t in THESIS for c, m in TABLE_CONTROLLERS]
+        cfg = SimulationConfig(quantise_encoder=False, quantise_command=False, decimation=20)
+        return [("chapter5", c, "full", 1.2, cfg) for c in CHAPTER5_CONTROLLERS]
+
+    def comparison(self, progress=None) -> list[dict]:
+        """One row per run of :meth:`comparison_plan`, with its metrics and, for the SPRINTA, the thesis's numbers."""
+        if self.robot.n == 3:
+            return self.thesis_tables(progress)
+        rows = []
+        for test, ctl, model, scale, cfg in self.comparison_plan():
+            res = self.run(ctl, test, model, scale, cfg)
+            rows.append({"test": test, "controller": ctl, "model": model, "model_scale": scale,
+                         "metrics": res.metrics, "thesis": None})
+            if progress:
+                progress(test, ctl, model)
+        return rows
+
+    def result(self, row: dict):
+        """The memoised simulation behind a row of :meth:`comparison`."""
+        for test, ctl, model, scale, cfg in self.comparison_plan():
+            if (test, ctl) == (row["test"], row["controller"]) and model == (row["model"] if row["model"] != "-"
+                                                                             else "simplified"):
+                return self.run(ctl, test, model, scale, cfg)
+        raise KeyError(row)
+
     def thesis_tables(self, progress=None) -> list[dict]:
         rows = []
         for test in THESIS:
-            for ctl, model in (("pid", None), ("controller1", "simplified"), ("controller1", "full"),
-                               ("controller2", "simplified"), ("controller2", "full")):
+            for ctl, model in TABLE_CONTROLLERS:
                 res = self.run(ctl, test, model or "simplified")
                 rows.append({"test": test, "controller": ctl, "model": model or "-", "metrics": res.metrics,
                              "thesis": {k: THESIS[test][k][ctl] for k in ("max", "integral", "cartesian")}})

@@ -9,15 +9,17 @@
 
 typedef double real_t;
 
+/* x * 0 is 0 for every finite x and NaN for +/-Inf and NaN, so one multiply-add per element and
+ * a single test at the end replace a classification and a branch per element (a third of a
+ * controller step's instructions on a Cortex-M4 before this). */
 static int all_finite(const real_t *x, int n)
 {
+  real_t acc = 0;
   int i;
   for (i = 0; i < n; ++i) {
-    if (!isfinite(x[i])) {
-      return 0;
-    }
+    acc += x[i] * 0;
   }
-  return 1;
+  return !isnan(acc);
 }
 
 static void set_zero(real_t *x, int n)

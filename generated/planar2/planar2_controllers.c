@@ -10,15 +10,17 @@ typedef double real_t;
 
 static const real_t torque_limit[2] = { 1000.0, 1000.0 };
 
+/* x * 0 is 0 for every finite x and NaN for +/-Inf and NaN, so one multiply-add per element and
+ * a single test at the end replace a classification and a branch per element (a third of a
+ * controller step's instructions on a Cortex-M4 before this). */
 static int all_finite(const real_t *x, int n)
 {
+  real_t acc = 0;
   int i;
   for (i = 0; i < n; ++i) {
-    if (!isfinite(x[i])) {
-      return 0;
-    }
+    acc += x[i] * 0;
   }
-  return 1;
+  return !isnan(acc);
 }
 
 real_t planar2_counts_to_rad(long counts)
@@ -45,65 +47,65 @@ void planar2_torque_to_command(const real_t tau[2], int command[2])
 }
 
 /* independent-joint PID (eq. 33); 22 arithmetic, 10 compare/select/abs */
-static void kernel_pid(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_pid(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_pid_params *params, double *res_tau, double *res_z_next)
 {
   (void)qdd_d;
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9;
   w0 = 1000.0;
   w1 = -1000.0;
-  w2 = p[0];
+  w2 = params->kp[0];
   w3 = q_d[0];
   w4 = q[0];
   w3 = w3 - w4;
   w2 = w2 * w3;
-  w4 = p[2];
+  w4 = params->kd[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w5 = w5 - w6;
   w4 = w4 * w5;
   w2 = w2 + w4;
-  w4 = p[4];
-  w5 = p[6];
+  w4 = params->ki[0];
+  w5 = params->windup[0];
   w6 = 1e-12;
-  w7 = fmax(w4, w6);
+  w7 = (w4 > w6) ? w4 : w6;
   w5 = w5 / w7;
   w7 = -w5;
   w8 = z[0];
   w9 = 0.0002;
   w3 = w9 * w3;
   w8 = w8 + w3;
-  w7 = fmax(w7, w8);
-  w5 = fmin(w5, w7);
+  w7 = (w7 > w8) ? w7 : w8;
+  w5 = (w5 < w7) ? w5 : w7;
   w4 = w4 * w5;
   w2 = w2 + w4;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
-  w2 = p[1];
+  w2 = params->kp[1];
   w4 = q_d[1];
   w7 = q[1];
   w4 = w4 - w7;
   w2 = w2 * w4;
-  w7 = p[3];
+  w7 = params->kd[1];
   w8 = qd_d[1];
   w3 = qd[1];
   w8 = w8 - w3;
   w7 = w7 * w8;
   w2 = w2 + w7;
-  w7 = p[5];
-  w8 = p[7];
-  w6 = fmax(w7, w6);
+  w7 = params->ki[1];
+  w8 = params->windup[1];
+  w6 = (w7 > w6) ? w7 : w6;
   w8 = w8 / w6;
   w6 = -w8;
   w3 = z[1];
   w9 = w9 * w4;
   w3 = w3 + w9;
-  w6 = fmax(w6, w3);
-  w8 = fmin(w8, w6);
+  w6 = (w6 > w3) ? w6 : w3;
+  w8 = (w8 < w6) ? w8 : w6;
   w7 = w7 * w8;
   w2 = w2 + w7;
-  w1 = fmax(w1, w2);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w2) ? w1 : w2;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   res_z_next[0] = w5;
   res_z_next[1] = w8;
@@ -121,6 +123,16 @@ void planar2_pid_init(planar2_pid_params *params)
   params->windup[1] = 200.0;
 }
 
+int planar2_pid_check(const planar2_pid_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->kp, 2);
+  ok = ok && all_finite(params->kd, 2);
+  ok = ok && all_finite(params->ki, 2);
+  ok = ok && all_finite(params->windup, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
+}
+
 void planar2_pid_reset(planar2_pid_state *state)
 {
   int i;
@@ -133,26 +145,13 @@ int planar2_pid_step(const planar2_pid_params *params, planar2_pid_state *state,
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[8];
   real_t z_next[2];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->kp[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->kd[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[4 + i] = params->ki[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[6 + i] = params->windup[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 8) && all_finite(state->z, 2);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 2);
   if (ok) {
-    kernel_pid(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_pid(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 2);
   }
   if (!ok) {
@@ -171,39 +170,39 @@ int planar2_pid_step(const planar2_pid_params *params, planar2_pid_state *state,
 }
 
 /* PD plus gravity compensation (eq. 34); 10 arithmetic, 4 compare/select/abs */
-static void kernel_pd_gravity_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_pd_gravity_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_pd_gravity_simplified_params *params, double *res_tau, double *res_z_next)
 {
   (void)qdd_d;
   double w0, w1, w2, w3, w4, w5;
   w0 = 1000.0;
   w1 = -1000.0;
-  w2 = p[0];
+  w2 = params->kp[0];
   w3 = q_d[0];
   w4 = q[0];
   w3 = w3 - w4;
   w2 = w2 * w3;
-  w3 = p[2];
+  w3 = params->kd[0];
   w4 = qd_d[0];
   w5 = qd[0];
   w4 = w4 - w5;
   w3 = w3 * w4;
   w2 = w2 + w3;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
-  w2 = p[1];
+  w2 = params->kp[1];
   w3 = q_d[1];
   w4 = q[1];
   w3 = w3 - w4;
   w2 = w2 * w3;
-  w3 = p[3];
+  w3 = params->kd[1];
   w4 = qd_d[1];
   w5 = qd[1];
   w4 = w4 - w5;
   w3 = w3 * w4;
   w2 = w2 + w3;
-  w1 = fmax(w1, w2);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w2) ? w1 : w2;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -215,6 +214,14 @@ void planar2_pd_gravity_simplified_init(planar2_pd_gravity_simplified_params *pa
   params->kp[1] = 2430.0;
   params->kd[0] = 1110.0;
   params->kd[1] = 162.0;
+}
+
+int planar2_pd_gravity_simplified_check(const planar2_pd_gravity_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->kp, 2);
+  ok = ok && all_finite(params->kd, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
 }
 
 void planar2_pd_gravity_simplified_reset(planar2_pd_gravity_simplified_state *state)
@@ -229,20 +236,13 @@ int planar2_pd_gravity_simplified_step(const planar2_pd_gravity_simplified_param
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[4];
   real_t z_next[1];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->kp[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->kd[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 4) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
   if (ok) {
-    kernel_pd_gravity_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_pd_gravity_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -261,18 +261,18 @@ int planar2_pd_gravity_simplified_step(const planar2_pd_gravity_simplified_param
 }
 
 /* PD plus gravity compensation (eq. 34); 20 arithmetic, 2 cos, 2 sin, 4 compare/select/abs */
-static void kernel_pd_gravity_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_pd_gravity_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_pd_gravity_full_params *params, double *res_tau, double *res_z_next)
 {
   (void)qdd_d;
   double w0, w1, w2, w3, w4, w5, w6, w7, w8;
   w0 = 1000.0;
   w1 = -1000.0;
-  w2 = p[0];
+  w2 = params->kp[0];
   w3 = q_d[0];
   w4 = q[0];
   w3 = w3 - w4;
   w2 = w2 * w3;
-  w3 = p[2];
+  w3 = params->kd[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w5 = w5 - w6;
@@ -294,14 +294,14 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
   w4 = w4 * w5;
   w3 = w3 + w4;
   w2 = w2 + w3;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
-  w2 = p[1];
+  w2 = params->kp[1];
   w3 = q_d[1];
   w3 = w3 - w7;
   w2 = w2 * w3;
-  w3 = p[3];
+  w3 = params->kd[1];
   w7 = qd_d[1];
   w5 = qd[1];
   w7 = w7 - w5;
@@ -309,8 +309,8 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
   w2 = w2 + w3;
   w6 = w6 + w4;
   w2 = w2 + w6;
-  w1 = fmax(w1, w2);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w2) ? w1 : w2;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -322,6 +322,14 @@ void planar2_pd_gravity_full_init(planar2_pd_gravity_full_params *params)
   params->kp[1] = 2430.0;
   params->kd[0] = 1110.0;
   params->kd[1] = 162.0;
+}
+
+int planar2_pd_gravity_full_check(const planar2_pd_gravity_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->kp, 2);
+  ok = ok && all_finite(params->kd, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
 }
 
 void planar2_pd_gravity_full_reset(planar2_pd_gravity_full_state *state)
@@ -336,20 +344,13 @@ int planar2_pd_gravity_full_step(const planar2_pd_gravity_full_params *params, p
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[4];
   real_t z_next[1];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->kp[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->kd[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 4) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
   if (ok) {
-    kernel_pd_gravity_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_pd_gravity_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -368,7 +369,7 @@ int planar2_pd_gravity_full_step(const planar2_pd_gravity_full_params *params, p
 }
 
 /* computed torque with a PID outer loop (eq. 27, 30); 41 arithmetic, 10 compare/select/abs */
-static void kernel_computed_torque_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_computed_torque_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_computed_torque_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14;
@@ -376,57 +377,57 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w1 = -1000.0;
   w2 = 17.73076923;
   w3 = qdd_d[0];
-  w4 = p[2];
+  w4 = params->kd[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w5 = w5 - w6;
   w4 = w4 * w5;
   w3 = w3 + w4;
-  w4 = p[0];
+  w4 = params->kp[0];
   w5 = q_d[0];
   w7 = q[0];
   w5 = w5 - w7;
   w4 = w4 * w5;
   w3 = w3 + w4;
-  w4 = p[4];
-  w7 = p[6];
+  w4 = params->ki[0];
+  w7 = params->windup[0];
   w8 = 1e-12;
-  w9 = fmax(w4, w8);
+  w9 = (w4 > w8) ? w4 : w8;
   w7 = w7 / w9;
   w9 = -w7;
   w10 = z[0];
   w11 = 0.0002;
   w5 = w11 * w5;
   w10 = w10 + w5;
-  w9 = fmax(w9, w10);
-  w7 = fmin(w7, w9);
+  w9 = (w9 > w10) ? w9 : w10;
+  w7 = (w7 < w9) ? w7 : w9;
   w4 = w4 * w7;
   w3 = w3 + w4;
   w2 = w2 * w3;
   w4 = 2.315384615;
   w9 = qdd_d[1];
-  w10 = p[3];
+  w10 = params->kd[1];
   w5 = qd_d[1];
   w12 = qd[1];
   w5 = w5 - w12;
   w10 = w10 * w5;
   w9 = w9 + w10;
-  w10 = p[1];
+  w10 = params->kp[1];
   w5 = q_d[1];
   w13 = q[1];
   w5 = w5 - w13;
   w10 = w10 * w5;
   w9 = w9 + w10;
-  w10 = p[5];
-  w13 = p[7];
-  w8 = fmax(w10, w8);
+  w10 = params->ki[1];
+  w13 = params->windup[1];
+  w8 = (w10 > w8) ? w10 : w8;
   w13 = w13 / w8;
   w8 = -w13;
   w14 = z[1];
   w11 = w11 * w5;
   w14 = w14 + w11;
-  w8 = fmax(w8, w14);
-  w13 = fmin(w13, w8);
+  w8 = (w8 > w14) ? w8 : w14;
+  w13 = (w13 < w8) ? w13 : w8;
   w10 = w10 * w13;
   w9 = w9 + w10;
   w10 = w4 * w9;
@@ -441,8 +442,8 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w10 = w10 * w12;
   w8 = w8 + w10;
   w2 = w2 + w8;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w4 = w4 * w3;
   w3 = 2.7;
@@ -452,8 +453,8 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w3 = w3 * w6;
   w3 = w3 * w6;
   w4 = w4 + w3;
-  w1 = fmax(w1, w4);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w4) ? w1 : w4;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   res_z_next[0] = w7;
   res_z_next[1] = w13;
@@ -471,6 +472,16 @@ void planar2_computed_torque_simplified_init(planar2_computed_torque_simplified_
   params->windup[1] = 200.0;
 }
 
+int planar2_computed_torque_simplified_check(const planar2_computed_torque_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->kp, 2);
+  ok = ok && all_finite(params->kd, 2);
+  ok = ok && all_finite(params->ki, 2);
+  ok = ok && all_finite(params->windup, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
+}
+
 void planar2_computed_torque_simplified_reset(planar2_computed_torque_simplified_state *state)
 {
   int i;
@@ -483,26 +494,13 @@ int planar2_computed_torque_simplified_step(const planar2_computed_torque_simpli
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[8];
   real_t z_next[2];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->kp[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->kd[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[4 + i] = params->ki[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[6 + i] = params->windup[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 8) && all_finite(state->z, 2);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 2);
   if (ok) {
-    kernel_computed_torque_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_computed_torque_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 2);
   }
   if (!ok) {
@@ -521,7 +519,7 @@ int planar2_computed_torque_simplified_step(const planar2_computed_torque_simpli
 }
 
 /* computed torque with a PID outer loop (eq. 27, 30); 56 arithmetic, 2 cos, 2 sin, 10 compare/select/abs */
-static void kernel_computed_torque_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_computed_torque_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_computed_torque_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19;
@@ -534,30 +532,30 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
-  w6 = p[2];
+  w6 = params->kd[0];
   w7 = qd_d[0];
   w8 = qd[0];
   w7 = w7 - w8;
   w6 = w6 * w7;
   w3 = w3 + w6;
-  w6 = p[0];
+  w6 = params->kp[0];
   w7 = q_d[0];
   w9 = q[0];
   w7 = w7 - w9;
   w6 = w6 * w7;
   w3 = w3 + w6;
-  w6 = p[4];
-  w10 = p[6];
+  w6 = params->ki[0];
+  w10 = params->windup[0];
   w11 = 1e-12;
-  w12 = fmax(w6, w11);
+  w12 = (w6 > w11) ? w6 : w11;
   w10 = w10 / w12;
   w12 = -w10;
   w13 = z[0];
   w14 = 0.0002;
   w7 = w14 * w7;
   w13 = w13 + w7;
-  w12 = fmax(w12, w13);
-  w10 = fmin(w10, w12);
+  w12 = (w12 > w13) ? w12 : w13;
+  w10 = (w10 < w12) ? w10 : w12;
   w6 = w6 * w10;
   w3 = w3 + w6;
   w2 = w2 * w3;
@@ -566,27 +564,27 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w13 = w12 * w5;
   w13 = w6 + w13;
   w7 = qdd_d[1];
-  w15 = p[3];
+  w15 = params->kd[1];
   w16 = qd_d[1];
   w17 = qd[1];
   w16 = w16 - w17;
   w15 = w15 * w16;
   w7 = w7 + w15;
-  w15 = p[1];
+  w15 = params->kp[1];
   w16 = q_d[1];
   w16 = w16 - w4;
   w15 = w15 * w16;
   w7 = w7 + w15;
-  w15 = p[5];
-  w18 = p[7];
-  w11 = fmax(w15, w11);
+  w15 = params->ki[1];
+  w18 = params->windup[1];
+  w11 = (w15 > w11) ? w15 : w11;
   w18 = w18 / w11;
   w11 = -w18;
   w19 = z[1];
   w14 = w14 * w16;
   w19 = w19 + w14;
-  w11 = fmax(w11, w19);
-  w18 = fmin(w18, w11);
+  w11 = (w11 > w19) ? w11 : w19;
+  w18 = (w18 < w11) ? w18 : w11;
   w15 = w15 * w18;
   w7 = w7 + w15;
   w15 = w13 * w7;
@@ -615,8 +613,8 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w9 = w9 * w15;
   w19 = w19 + w9;
   w2 = w2 + w19;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w13 = w13 * w3;
   w6 = w6 * w7;
@@ -626,8 +624,8 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w13 = w13 + w12;
   w17 = w17 + w9;
   w13 = w13 + w17;
-  w1 = fmax(w1, w13);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w13) ? w1 : w13;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   res_z_next[0] = w10;
   res_z_next[1] = w18;
@@ -645,6 +643,16 @@ void planar2_computed_torque_full_init(planar2_computed_torque_full_params *para
   params->windup[1] = 200.0;
 }
 
+int planar2_computed_torque_full_check(const planar2_computed_torque_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->kp, 2);
+  ok = ok && all_finite(params->kd, 2);
+  ok = ok && all_finite(params->ki, 2);
+  ok = ok && all_finite(params->windup, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
+}
+
 void planar2_computed_torque_full_reset(planar2_computed_torque_full_state *state)
 {
   int i;
@@ -657,26 +665,13 @@ int planar2_computed_torque_full_step(const planar2_computed_torque_full_params 
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[8];
   real_t z_next[2];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->kp[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->kd[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[4 + i] = params->ki[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[6 + i] = params->windup[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 8) && all_finite(state->z, 2);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 2);
   if (ok) {
-    kernel_computed_torque_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_computed_torque_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 2);
   }
   if (!ok) {
@@ -695,7 +690,7 @@ int planar2_computed_torque_full_step(const planar2_computed_torque_full_params 
 }
 
 /* proposed VSC with fixed bounds (eq. 86); 37 arithmetic, 6 compare/select/abs */
-static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_vsc_fixed_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17;
@@ -703,7 +698,7 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w1 = -1000.0;
   w2 = 17.73076923;
   w3 = qdd_d[0];
-  w4 = p[0];
+  w4 = params->lam[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w7 = w5 - w6;
@@ -712,7 +707,7 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w2 = w2 * w3;
   w8 = 2.315384615;
   w9 = qdd_d[1];
-  w10 = p[1];
+  w10 = params->lam[1];
   w11 = qd_d[1];
   w12 = qd[1];
   w13 = w11 - w12;
@@ -740,14 +735,14 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w14 = w14 * w11;
   w15 = w15 + w14;
   w2 = w2 + w15;
-  w15 = p[2];
+  w15 = params->k[0];
   w7 = w7 + w4;
   w7 = -w7;
   w7 = (w7 > 0.0) ? 1.0 : ((w7 < 0.0) ? -1.0 : 0.0);
   w15 = w15 * w7;
   w2 = w2 - w15;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w8 = w8 * w3;
   w3 = 2.7;
@@ -757,14 +752,14 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w3 = w3 * w6;
   w3 = w3 * w5;
   w8 = w8 + w3;
-  w3 = p[3];
+  w3 = params->k[1];
   w13 = w13 + w10;
   w13 = -w13;
   w13 = (w13 > 0.0) ? 1.0 : ((w13 < 0.0) ? -1.0 : 0.0);
   w3 = w3 * w13;
   w8 = w8 - w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -776,6 +771,14 @@ void planar2_vsc_fixed_simplified_init(planar2_vsc_fixed_simplified_params *para
   params->lam[1] = 30.0;
   params->k[0] = 80.0;
   params->k[1] = 20.0;
+}
+
+int planar2_vsc_fixed_simplified_check(const planar2_vsc_fixed_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 2);
+  ok = ok && all_finite(params->k, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
 }
 
 void planar2_vsc_fixed_simplified_reset(planar2_vsc_fixed_simplified_state *state)
@@ -790,20 +793,13 @@ int planar2_vsc_fixed_simplified_step(const planar2_vsc_fixed_simplified_params 
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[4];
   real_t z_next[1];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->k[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 4) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
   if (ok) {
-    kernel_vsc_fixed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_vsc_fixed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -822,7 +818,7 @@ int planar2_vsc_fixed_simplified_step(const planar2_vsc_fixed_simplified_params 
 }
 
 /* proposed VSC with fixed bounds (eq. 86); 52 arithmetic, 2 cos, 2 sin, 6 compare/select/abs */
-static void kernel_vsc_fixed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_vsc_fixed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_vsc_fixed_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21;
@@ -835,7 +831,7 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
-  w6 = p[0];
+  w6 = params->lam[0];
   w7 = qd_d[0];
   w8 = qd[0];
   w9 = w7 - w8;
@@ -847,7 +843,7 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w12 = w11 * w5;
   w12 = w10 + w12;
   w13 = qdd_d[1];
-  w14 = p[1];
+  w14 = params->lam[1];
   w15 = qd_d[1];
   w16 = qd[1];
   w17 = w15 - w16;
@@ -888,14 +884,14 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w21 = w21 * w18;
   w20 = w20 + w21;
   w2 = w2 + w20;
-  w20 = p[2];
+  w20 = params->k[0];
   w9 = w9 + w6;
   w9 = -w9;
   w9 = (w9 > 0.0) ? 1.0 : ((w9 < 0.0) ? -1.0 : 0.0);
   w20 = w20 * w9;
   w2 = w2 - w20;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w12 = w12 * w3;
   w10 = w10 * w13;
@@ -905,14 +901,14 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w12 = w12 + w11;
   w15 = w15 + w21;
   w12 = w12 + w15;
-  w15 = p[3];
+  w15 = params->k[1];
   w17 = w17 + w14;
   w17 = -w17;
   w17 = (w17 > 0.0) ? 1.0 : ((w17 < 0.0) ? -1.0 : 0.0);
   w15 = w15 * w17;
   w12 = w12 - w15;
-  w1 = fmax(w1, w12);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w12) ? w1 : w12;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -924,6 +920,14 @@ void planar2_vsc_fixed_full_init(planar2_vsc_fixed_full_params *params)
   params->lam[1] = 30.0;
   params->k[0] = 80.0;
   params->k[1] = 20.0;
+}
+
+int planar2_vsc_fixed_full_check(const planar2_vsc_fixed_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 2);
+  ok = ok && all_finite(params->k, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
 }
 
 void planar2_vsc_fixed_full_reset(planar2_vsc_fixed_full_state *state)
@@ -938,20 +942,13 @@ int planar2_vsc_fixed_full_step(const planar2_vsc_fixed_full_params *params, pla
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[4];
   real_t z_next[1];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->k[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 4) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
   if (ok) {
-    kernel_vsc_fixed_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_vsc_fixed_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -970,7 +967,7 @@ int planar2_vsc_fixed_full_step(const planar2_vsc_fixed_full_params *params, pla
 }
 
 /* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 39 arithmetic, 8 compare/select/abs */
-static void kernel_slotine_boundary_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_slotine_boundary_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_slotine_boundary_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17;
@@ -978,7 +975,7 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w1 = -1000.0;
   w2 = 17.73076923;
   w3 = qdd_d[0];
-  w4 = p[0];
+  w4 = params->lam[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w7 = w5 - w6;
@@ -987,7 +984,7 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w2 = w2 * w3;
   w8 = 2.315384615;
   w9 = qdd_d[1];
-  w10 = p[1];
+  w10 = params->lam[1];
   w11 = qd_d[1];
   w12 = qd[1];
   w13 = w11 - w12;
@@ -1015,19 +1012,19 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w14 = w14 * w11;
   w15 = w15 + w14;
   w2 = w2 + w15;
-  w15 = p[2];
+  w15 = params->k[0];
   w14 = 1.0;
   w11 = -1.0;
   w7 = w7 + w4;
-  w4 = p[4];
+  w4 = params->phi[0];
   w7 = w7 / w4;
   w7 = -w7;
-  w7 = fmax(w11, w7);
-  w7 = fmin(w14, w7);
+  w7 = (w11 > w7) ? w11 : w7;
+  w7 = (w14 < w7) ? w14 : w7;
   w15 = w15 * w7;
   w2 = w2 - w15;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w8 = w8 * w3;
   w3 = 2.7;
@@ -1037,17 +1034,17 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w3 = w3 * w6;
   w3 = w3 * w5;
   w8 = w8 + w3;
-  w3 = p[3];
+  w3 = params->k[1];
   w13 = w13 + w10;
-  w10 = p[5];
+  w10 = params->phi[1];
   w13 = w13 / w10;
   w13 = -w13;
-  w11 = fmax(w11, w13);
-  w14 = fmin(w14, w11);
+  w11 = (w11 > w13) ? w11 : w13;
+  w14 = (w14 < w11) ? w14 : w11;
   w3 = w3 * w14;
   w8 = w8 - w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -1063,6 +1060,15 @@ void planar2_slotine_boundary_simplified_init(planar2_slotine_boundary_simplifie
   params->phi[1] = 0.5;
 }
 
+int planar2_slotine_boundary_simplified_check(const planar2_slotine_boundary_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 2);
+  ok = ok && all_finite(params->k, 2);
+  ok = ok && all_finite(params->phi, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
+}
+
 void planar2_slotine_boundary_simplified_reset(planar2_slotine_boundary_simplified_state *state)
 {
   int i;
@@ -1075,23 +1081,13 @@ int planar2_slotine_boundary_simplified_step(const planar2_slotine_boundary_simp
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[6];
   real_t z_next[1];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->k[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[4 + i] = params->phi[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 6) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
   if (ok) {
-    kernel_slotine_boundary_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_slotine_boundary_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -1110,7 +1106,7 @@ int planar2_slotine_boundary_simplified_step(const planar2_slotine_boundary_simp
 }
 
 /* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 54 arithmetic, 2 cos, 2 sin, 8 compare/select/abs */
-static void kernel_slotine_boundary_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_slotine_boundary_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_slotine_boundary_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21;
@@ -1123,7 +1119,7 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
-  w6 = p[0];
+  w6 = params->lam[0];
   w7 = qd_d[0];
   w8 = qd[0];
   w9 = w7 - w8;
@@ -1135,7 +1131,7 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w12 = w11 * w5;
   w12 = w10 + w12;
   w13 = qdd_d[1];
-  w14 = p[1];
+  w14 = params->lam[1];
   w15 = qd_d[1];
   w16 = qd[1];
   w17 = w15 - w16;
@@ -1176,19 +1172,19 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w21 = w21 * w18;
   w20 = w20 + w21;
   w2 = w2 + w20;
-  w20 = p[2];
+  w20 = params->k[0];
   w18 = 1.0;
   w5 = -1.0;
   w9 = w9 + w6;
-  w6 = p[4];
+  w6 = params->phi[0];
   w9 = w9 / w6;
   w9 = -w9;
-  w9 = fmax(w5, w9);
-  w9 = fmin(w18, w9);
+  w9 = (w5 > w9) ? w5 : w9;
+  w9 = (w18 < w9) ? w18 : w9;
   w20 = w20 * w9;
   w2 = w2 - w20;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w12 = w12 * w3;
   w10 = w10 * w13;
@@ -1198,17 +1194,17 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w12 = w12 + w11;
   w15 = w15 + w21;
   w12 = w12 + w15;
-  w15 = p[3];
+  w15 = params->k[1];
   w17 = w17 + w14;
-  w14 = p[5];
+  w14 = params->phi[1];
   w17 = w17 / w14;
   w17 = -w17;
-  w5 = fmax(w5, w17);
-  w18 = fmin(w18, w5);
+  w5 = (w5 > w17) ? w5 : w17;
+  w18 = (w18 < w5) ? w18 : w5;
   w15 = w15 * w18;
   w12 = w12 - w15;
-  w1 = fmax(w1, w12);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w12) ? w1 : w12;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -1224,6 +1220,15 @@ void planar2_slotine_boundary_full_init(planar2_slotine_boundary_full_params *pa
   params->phi[1] = 0.5;
 }
 
+int planar2_slotine_boundary_full_check(const planar2_slotine_boundary_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 2);
+  ok = ok && all_finite(params->k, 2);
+  ok = ok && all_finite(params->phi, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
+}
+
 void planar2_slotine_boundary_full_reset(planar2_slotine_boundary_full_state *state)
 {
   int i;
@@ -1236,23 +1241,13 @@ int planar2_slotine_boundary_full_step(const planar2_slotine_boundary_full_param
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[6];
   real_t z_next[1];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->k[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[4 + i] = params->phi[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 6) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
   if (ok) {
-    kernel_slotine_boundary_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_slotine_boundary_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -1271,7 +1266,7 @@ int planar2_slotine_boundary_full_step(const planar2_slotine_boundary_full_param
 }
 
 /* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 43 arithmetic, 10 compare/select/abs */
-static void kernel_slotine_yeung_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_slotine_yeung_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_slotine_yeung_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17;
@@ -1279,7 +1274,7 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w1 = -1000.0;
   w2 = 17.73076923;
   w3 = qdd_d[0];
-  w4 = p[0];
+  w4 = params->lam[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w7 = w5 - w6;
@@ -1288,7 +1283,7 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w2 = w2 * w3;
   w8 = 2.315384615;
   w9 = qdd_d[1];
-  w10 = p[1];
+  w10 = params->lam[1];
   w11 = qd_d[1];
   w12 = qd[1];
   w13 = w11 - w12;
@@ -1316,23 +1311,23 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w14 = w14 * w11;
   w15 = w15 + w14;
   w2 = w2 + w15;
-  w15 = p[2];
+  w15 = params->k[0];
   w14 = 1.0;
   w11 = -1.0;
   w7 = w7 + w4;
-  w4 = p[4];
+  w4 = params->a[0];
   w16 = fabs(w16);
-  w12 = p[6];
+  w12 = params->b[0];
   w16 = w16 / w12;
   w4 = w4 + w16;
   w7 = w7 / w4;
   w7 = -w7;
-  w7 = fmax(w11, w7);
-  w7 = fmin(w14, w7);
+  w7 = (w11 > w7) ? w11 : w7;
+  w7 = (w14 < w7) ? w14 : w7;
   w15 = w15 * w7;
   w2 = w2 - w15;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w8 = w8 * w3;
   w3 = 2.7;
@@ -1342,21 +1337,21 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w3 = w3 * w6;
   w3 = w3 * w5;
   w8 = w8 + w3;
-  w3 = p[3];
+  w3 = params->k[1];
   w13 = w13 + w10;
-  w10 = p[5];
+  w10 = params->a[1];
   w17 = fabs(w17);
-  w5 = p[7];
+  w5 = params->b[1];
   w17 = w17 / w5;
   w10 = w10 + w17;
   w13 = w13 / w10;
   w13 = -w13;
-  w11 = fmax(w11, w13);
-  w14 = fmin(w14, w11);
+  w11 = (w11 > w13) ? w11 : w13;
+  w14 = (w14 < w11) ? w14 : w11;
   w3 = w3 * w14;
   w8 = w8 - w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -1374,6 +1369,16 @@ void planar2_slotine_yeung_simplified_init(planar2_slotine_yeung_simplified_para
   params->b[1] = 1.0;
 }
 
+int planar2_slotine_yeung_simplified_check(const planar2_slotine_yeung_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 2);
+  ok = ok && all_finite(params->k, 2);
+  ok = ok && all_finite(params->a, 2);
+  ok = ok && all_finite(params->b, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
+}
+
 void planar2_slotine_yeung_simplified_reset(planar2_slotine_yeung_simplified_state *state)
 {
   int i;
@@ -1386,26 +1391,13 @@ int planar2_slotine_yeung_simplified_step(const planar2_slotine_yeung_simplified
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[8];
   real_t z_next[1];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->k[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[4 + i] = params->a[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[6 + i] = params->b[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 8) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
   if (ok) {
-    kernel_slotine_yeung_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_slotine_yeung_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -1424,7 +1416,7 @@ int planar2_slotine_yeung_simplified_step(const planar2_slotine_yeung_simplified
 }
 
 /* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 58 arithmetic, 2 cos, 2 sin, 10 compare/select/abs */
-static void kernel_slotine_yeung_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_slotine_yeung_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_slotine_yeung_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
@@ -1437,7 +1429,7 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
-  w6 = p[0];
+  w6 = params->lam[0];
   w7 = qd_d[0];
   w8 = qd[0];
   w9 = w7 - w8;
@@ -1449,7 +1441,7 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w12 = w11 * w5;
   w12 = w10 + w12;
   w13 = qdd_d[1];
-  w14 = p[1];
+  w14 = params->lam[1];
   w15 = qd_d[1];
   w16 = qd[1];
   w17 = w15 - w16;
@@ -1490,23 +1482,23 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w21 = w21 * w18;
   w22 = w22 + w21;
   w2 = w2 + w22;
-  w22 = p[2];
+  w22 = params->k[0];
   w18 = 1.0;
   w5 = -1.0;
   w9 = w9 + w6;
-  w6 = p[4];
+  w6 = params->a[0];
   w20 = fabs(w20);
-  w19 = p[6];
+  w19 = params->b[0];
   w20 = w20 / w19;
   w6 = w6 + w20;
   w9 = w9 / w6;
   w9 = -w9;
-  w9 = fmax(w5, w9);
-  w9 = fmin(w18, w9);
+  w9 = (w5 > w9) ? w5 : w9;
+  w9 = (w18 < w9) ? w18 : w9;
   w22 = w22 * w9;
   w2 = w2 - w22;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w12 = w12 * w3;
   w10 = w10 * w13;
@@ -1516,21 +1508,21 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w12 = w12 + w11;
   w15 = w15 + w21;
   w12 = w12 + w15;
-  w15 = p[3];
+  w15 = params->k[1];
   w17 = w17 + w14;
-  w14 = p[5];
+  w14 = params->a[1];
   w16 = fabs(w16);
-  w21 = p[7];
+  w21 = params->b[1];
   w16 = w16 / w21;
   w14 = w14 + w16;
   w17 = w17 / w14;
   w17 = -w17;
-  w5 = fmax(w5, w17);
-  w18 = fmin(w18, w5);
+  w5 = (w5 > w17) ? w5 : w17;
+  w18 = (w18 < w5) ? w18 : w5;
   w15 = w15 * w18;
   w12 = w12 - w15;
-  w1 = fmax(w1, w12);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w12) ? w1 : w12;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -1548,6 +1540,16 @@ void planar2_slotine_yeung_full_init(planar2_slotine_yeung_full_params *params)
   params->b[1] = 1.0;
 }
 
+int planar2_slotine_yeung_full_check(const planar2_slotine_yeung_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 2);
+  ok = ok && all_finite(params->k, 2);
+  ok = ok && all_finite(params->a, 2);
+  ok = ok && all_finite(params->b, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
+}
+
 void planar2_slotine_yeung_full_reset(planar2_slotine_yeung_full_state *state)
 {
   int i;
@@ -1560,26 +1562,13 @@ int planar2_slotine_yeung_full_step(const planar2_slotine_yeung_full_params *par
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[8];
   real_t z_next[1];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->k[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[4 + i] = params->a[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[6 + i] = params->b[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 8) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
   if (ok) {
-    kernel_slotine_yeung_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_slotine_yeung_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -1598,14 +1587,14 @@ int planar2_slotine_yeung_full_step(const planar2_slotine_yeung_full_params *par
 }
 
 /* adaptive controller (eq. 35-38, Slotine-Li form); 62 arithmetic, 4 compare/select/abs */
-static void kernel_adaptive_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_adaptive_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_adaptive_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = qdd_d[0];
-  w3 = p[0];
+  w3 = params->lam[0];
   w4 = qd_d[0];
   w5 = qd[0];
   w6 = w4 - w5;
@@ -1614,7 +1603,7 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w6 = z[0];
   w7 = w2 * w6;
   w8 = qdd_d[1];
-  w9 = p[1];
+  w9 = params->lam[1];
   w10 = qd_d[1];
   w11 = qd[1];
   w12 = w10 - w11;
@@ -1645,12 +1634,12 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w14 = z[4];
   w15 = w9 * w14;
   w7 = w7 + w15;
-  w15 = p[2];
+  w15 = params->kr[0];
   w16 = w5 - w4;
   w15 = w15 * w16;
   w7 = w7 - w15;
-  w7 = fmax(w1, w7);
-  w7 = fmin(w0, w7);
+  w7 = (w1 > w7) ? w1 : w7;
+  w7 = (w0 < w7) ? w0 : w7;
   res_tau[0] = w7;
   w7 = w2 * w12;
   w15 = z[2];
@@ -1660,15 +1649,15 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w4 = z[5];
   w17 = w5 * w4;
   w7 = w7 + w17;
-  w17 = p[3];
+  w17 = params->kr[1];
   w11 = w11 - w10;
   w17 = w17 * w11;
   w7 = w7 - w17;
-  w1 = fmax(w1, w7);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w7) ? w1 : w7;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 0.06287603569750297;
-  w1 = p[4];
+  w1 = params->gamma;
   w0 = w0 * w1;
   w7 = w2 * w16;
   w0 = w0 * w7;
@@ -1717,6 +1706,15 @@ void planar2_adaptive_simplified_init(planar2_adaptive_simplified_params *params
   params->gamma = 0.5;
 }
 
+int planar2_adaptive_simplified_check(const planar2_adaptive_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 2);
+  ok = ok && all_finite(params->kr, 2);
+  ok = ok && all_finite(&params->gamma, 1);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
+}
+
 void planar2_adaptive_simplified_reset(planar2_adaptive_simplified_state *state)
 {
   static const real_t initial[6] = {
@@ -1737,21 +1735,13 @@ int planar2_adaptive_simplified_step(const planar2_adaptive_simplified_params *p
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[5];
   real_t z_next[6];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->kr[i];
-  }
-  p[4] = params->gamma;
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 5) && all_finite(state->z, 6);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 6);
   if (ok) {
-    kernel_adaptive_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_adaptive_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 6);
   }
   if (!ok) {
@@ -1770,7 +1760,7 @@ int planar2_adaptive_simplified_step(const planar2_adaptive_simplified_params *p
 }
 
 /* adaptive controller (eq. 35-38, Slotine-Li form); 115 arithmetic, 2 cos, 2 sin, 4 compare/select/abs */
-static void kernel_adaptive_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_adaptive_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_adaptive_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -1790,7 +1780,7 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w12 = w10 * w11;
   w7 = w7 + w12;
   w12 = qdd_d[0];
-  w13 = p[0];
+  w13 = params->lam[0];
   w14 = qd_d[0];
   w15 = qd[0];
   w16 = w14 - w15;
@@ -1806,7 +1796,7 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w19 = q[1];
   w20 = cos(w19);
   w21 = qdd_d[1];
-  w22 = p[1];
+  w22 = params->lam[1];
   w23 = qd_d[1];
   w24 = qd[1];
   w25 = w23 - w24;
@@ -1868,12 +1858,12 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w27 = z[6];
   w3 = w21 * w27;
   w7 = w7 + w3;
-  w19 = p[2];
+  w19 = params->kr[0];
   w15 = w15 - w14;
   w19 = w19 * w15;
   w7 = w7 - w19;
-  w7 = fmax(w1, w7);
-  w7 = fmin(w0, w7);
+  w7 = (w1 > w7) ? w1 : w7;
+  w7 = (w0 < w7) ? w0 : w7;
   res_tau[0] = w7;
   w26 = w26 + w28;
   w26 = w26 + w2;
@@ -1887,15 +1877,15 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w9 = w4 * w20;
   w29 = w29 + w9;
   w29 = w29 + w3;
-  w3 = p[3];
+  w3 = params->kr[1];
   w24 = w24 - w23;
   w3 = w3 * w24;
   w29 = w29 - w3;
-  w1 = fmax(w1, w29);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w29) ? w1 : w29;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 0.0200000002;
-  w1 = p[4];
+  w1 = params->gamma;
   w0 = w0 * w1;
   w5 = w5 * w15;
   w5 = w0 * w5;
@@ -1950,6 +1940,15 @@ void planar2_adaptive_full_init(planar2_adaptive_full_params *params)
   params->gamma = 0.5;
 }
 
+int planar2_adaptive_full_check(const planar2_adaptive_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 2);
+  ok = ok && all_finite(params->kr, 2);
+  ok = ok && all_finite(&params->gamma, 1);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
+}
+
 void planar2_adaptive_full_reset(planar2_adaptive_full_state *state)
 {
   static const real_t initial[7] = {
@@ -1971,21 +1970,13 @@ int planar2_adaptive_full_step(const planar2_adaptive_full_params *params, plana
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[5];
   real_t z_next[7];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->kr[i];
-  }
-  p[4] = params->gamma;
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 5) && all_finite(state->z, 7);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 7);
   if (ok) {
-    kernel_adaptive_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_adaptive_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 7);
   }
   if (!ok) {
@@ -2004,7 +1995,7 @@ int planar2_adaptive_full_step(const planar2_adaptive_full_params *params, plana
 }
 
 /* proposed VSC with error-indexed bounds (eq. 92-93); 43 arithmetic, 10 compare/select/abs */
-static void kernel_vsc_indexed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_vsc_indexed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_vsc_indexed_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17;
@@ -2012,7 +2003,7 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w1 = -1000.0;
   w2 = 17.73076923;
   w3 = qdd_d[0];
-  w4 = p[0];
+  w4 = params->lam[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w7 = w5 - w6;
@@ -2021,7 +2012,7 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w2 = w2 * w3;
   w8 = 2.315384615;
   w9 = qdd_d[1];
-  w10 = p[1];
+  w10 = params->lam[1];
   w11 = qd_d[1];
   w12 = qd[1];
   w13 = w11 - w12;
@@ -2049,10 +2040,10 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w14 = w14 * w11;
   w15 = w15 + w14;
   w2 = w2 + w15;
-  w15 = p[2];
+  w15 = params->k1[0];
   w16 = fabs(w16);
   w15 = w15 * w16;
-  w16 = p[4];
+  w16 = params->k2[0];
   w14 = fabs(w7);
   w16 = w16 * w14;
   w15 = w15 + w16;
@@ -2061,8 +2052,8 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w7 = (w7 > 0.0) ? 1.0 : ((w7 < 0.0) ? -1.0 : 0.0);
   w15 = w15 * w7;
   w2 = w2 - w15;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w8 = w8 * w3;
   w3 = 2.7;
@@ -2072,10 +2063,10 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w3 = w3 * w6;
   w3 = w3 * w5;
   w8 = w8 + w3;
-  w3 = p[3];
+  w3 = params->k1[1];
   w17 = fabs(w17);
   w3 = w3 * w17;
-  w17 = p[5];
+  w17 = params->k2[1];
   w5 = fabs(w13);
   w17 = w17 * w5;
   w3 = w3 + w17;
@@ -2084,8 +2075,8 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w13 = (w13 > 0.0) ? 1.0 : ((w13 < 0.0) ? -1.0 : 0.0);
   w3 = w3 * w13;
   w8 = w8 - w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -2101,6 +2092,15 @@ void planar2_vsc_indexed_simplified_init(planar2_vsc_indexed_simplified_params *
   params->k2[1] = 162.0;
 }
 
+int planar2_vsc_indexed_simplified_check(const planar2_vsc_indexed_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 2);
+  ok = ok && all_finite(params->k1, 2);
+  ok = ok && all_finite(params->k2, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
+}
+
 void planar2_vsc_indexed_simplified_reset(planar2_vsc_indexed_simplified_state *state)
 {
   int i;
@@ -2113,23 +2113,13 @@ int planar2_vsc_indexed_simplified_step(const planar2_vsc_indexed_simplified_par
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[6];
   real_t z_next[1];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->k1[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[4 + i] = params->k2[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 6) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
   if (ok) {
-    kernel_vsc_indexed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_vsc_indexed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -2148,7 +2138,7 @@ int planar2_vsc_indexed_simplified_step(const planar2_vsc_indexed_simplified_par
 }
 
 /* proposed VSC with error-indexed bounds (eq. 92-93); 58 arithmetic, 2 cos, 2 sin, 10 compare/select/abs */
-static void kernel_vsc_indexed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_vsc_indexed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_vsc_indexed_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
@@ -2161,7 +2151,7 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
-  w6 = p[0];
+  w6 = params->lam[0];
   w7 = qd_d[0];
   w8 = qd[0];
   w9 = w7 - w8;
@@ -2173,7 +2163,7 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w12 = w11 * w5;
   w12 = w10 + w12;
   w13 = qdd_d[1];
-  w14 = p[1];
+  w14 = params->lam[1];
   w15 = qd_d[1];
   w16 = qd[1];
   w17 = w15 - w16;
@@ -2214,10 +2204,10 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w21 = w21 * w18;
   w22 = w22 + w21;
   w2 = w2 + w22;
-  w22 = p[2];
+  w22 = params->k1[0];
   w20 = fabs(w20);
   w22 = w22 * w20;
-  w20 = p[4];
+  w20 = params->k2[0];
   w18 = fabs(w9);
   w20 = w20 * w18;
   w22 = w22 + w20;
@@ -2226,8 +2216,8 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w9 = (w9 > 0.0) ? 1.0 : ((w9 < 0.0) ? -1.0 : 0.0);
   w22 = w22 * w9;
   w2 = w2 - w22;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w12 = w12 * w3;
   w10 = w10 * w13;
@@ -2237,10 +2227,10 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w12 = w12 + w11;
   w15 = w15 + w21;
   w12 = w12 + w15;
-  w15 = p[3];
+  w15 = params->k1[1];
   w16 = fabs(w16);
   w15 = w15 * w16;
-  w16 = p[5];
+  w16 = params->k2[1];
   w21 = fabs(w17);
   w16 = w16 * w21;
   w15 = w15 + w16;
@@ -2249,8 +2239,8 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w17 = (w17 > 0.0) ? 1.0 : ((w17 < 0.0) ? -1.0 : 0.0);
   w15 = w15 * w17;
   w12 = w12 - w15;
-  w1 = fmax(w1, w12);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w12) ? w1 : w12;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -2266,6 +2256,15 @@ void planar2_vsc_indexed_full_init(planar2_vsc_indexed_full_params *params)
   params->k2[1] = 162.0;
 }
 
+int planar2_vsc_indexed_full_check(const planar2_vsc_indexed_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 2);
+  ok = ok && all_finite(params->k1, 2);
+  ok = ok && all_finite(params->k2, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
+}
+
 void planar2_vsc_indexed_full_reset(planar2_vsc_indexed_full_state *state)
 {
   int i;
@@ -2278,23 +2277,13 @@ int planar2_vsc_indexed_full_step(const planar2_vsc_indexed_full_params *params,
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[6];
   real_t z_next[1];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->k1[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[4 + i] = params->k2[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 6) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
   if (ok) {
-    kernel_vsc_indexed_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_vsc_indexed_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -2313,7 +2302,7 @@ int planar2_vsc_indexed_full_step(const planar2_vsc_indexed_full_params *params,
 }
 
 /* proposed VSC with error-indexed bounds and integral action (eq. 95); 55 arithmetic, 16 compare/select/abs */
-static void kernel_vsc_integral_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_vsc_integral_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_vsc_integral_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17;
@@ -2321,7 +2310,7 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w1 = -1000.0;
   w2 = 17.73076923;
   w3 = qdd_d[0];
-  w4 = p[0];
+  w4 = params->lam[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w7 = w5 - w6;
@@ -2330,7 +2319,7 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w2 = w2 * w3;
   w8 = 2.315384615;
   w9 = qdd_d[1];
-  w10 = p[1];
+  w10 = params->lam[1];
   w11 = qd_d[1];
   w12 = qd[1];
   w13 = w11 - w12;
@@ -2358,10 +2347,10 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w14 = w14 * w11;
   w15 = w15 + w14;
   w2 = w2 + w15;
-  w15 = p[2];
+  w15 = params->k1[0];
   w14 = fabs(w16);
   w15 = w15 * w14;
-  w14 = p[4];
+  w14 = params->k2[0];
   w11 = fabs(w7);
   w14 = w14 * w11;
   w15 = w15 + w14;
@@ -2370,22 +2359,22 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w7 = (w7 > 0.0) ? 1.0 : ((w7 < 0.0) ? -1.0 : 0.0);
   w15 = w15 * w7;
   w2 = w2 - w15;
-  w15 = p[6];
-  w7 = p[8];
+  w15 = params->ki[0];
+  w7 = params->windup[0];
   w4 = 1e-12;
-  w14 = fmax(w15, w4);
+  w14 = (w15 > w4) ? w15 : w4;
   w7 = w7 / w14;
   w14 = -w7;
   w11 = z[0];
   w12 = 0.0002;
   w16 = w12 * w16;
   w11 = w11 + w16;
-  w14 = fmax(w14, w11);
-  w7 = fmin(w7, w14);
+  w14 = (w14 > w11) ? w14 : w11;
+  w7 = (w7 < w14) ? w7 : w14;
   w15 = w15 * w7;
   w2 = w2 + w15;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w8 = w8 * w3;
   w3 = 2.7;
@@ -2395,10 +2384,10 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w3 = w3 * w6;
   w3 = w3 * w5;
   w8 = w8 + w3;
-  w3 = p[3];
+  w3 = params->k1[1];
   w5 = fabs(w17);
   w3 = w3 * w5;
-  w5 = p[5];
+  w5 = params->k2[1];
   w6 = fabs(w13);
   w5 = w5 * w6;
   w3 = w3 + w5;
@@ -2407,20 +2396,20 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w13 = (w13 > 0.0) ? 1.0 : ((w13 < 0.0) ? -1.0 : 0.0);
   w3 = w3 * w13;
   w8 = w8 - w3;
-  w3 = p[7];
-  w13 = p[9];
-  w4 = fmax(w3, w4);
+  w3 = params->ki[1];
+  w13 = params->windup[1];
+  w4 = (w3 > w4) ? w3 : w4;
   w13 = w13 / w4;
   w4 = -w13;
   w10 = z[1];
   w12 = w12 * w17;
   w10 = w10 + w12;
-  w4 = fmax(w4, w10);
-  w13 = fmin(w13, w4);
+  w4 = (w4 > w10) ? w4 : w10;
+  w13 = (w13 < w4) ? w13 : w4;
   w3 = w3 * w13;
   w8 = w8 + w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   res_z_next[0] = w7;
   res_z_next[1] = w13;
@@ -2440,6 +2429,17 @@ void planar2_vsc_integral_simplified_init(planar2_vsc_integral_simplified_params
   params->windup[1] = 200.0;
 }
 
+int planar2_vsc_integral_simplified_check(const planar2_vsc_integral_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 2);
+  ok = ok && all_finite(params->k1, 2);
+  ok = ok && all_finite(params->k2, 2);
+  ok = ok && all_finite(params->ki, 2);
+  ok = ok && all_finite(params->windup, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
+}
+
 void planar2_vsc_integral_simplified_reset(planar2_vsc_integral_simplified_state *state)
 {
   int i;
@@ -2452,29 +2452,13 @@ int planar2_vsc_integral_simplified_step(const planar2_vsc_integral_simplified_p
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[10];
   real_t z_next[2];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->k1[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[4 + i] = params->k2[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[6 + i] = params->ki[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[8 + i] = params->windup[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 10) && all_finite(state->z, 2);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 2);
   if (ok) {
-    kernel_vsc_integral_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_vsc_integral_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 2);
   }
   if (!ok) {
@@ -2493,7 +2477,7 @@ int planar2_vsc_integral_simplified_step(const planar2_vsc_integral_simplified_p
 }
 
 /* proposed VSC with error-indexed bounds and integral action (eq. 95); 70 arithmetic, 2 cos, 2 sin, 16 compare/select/abs */
-static void kernel_vsc_integral_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_vsc_integral_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const planar2_vsc_integral_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
@@ -2506,7 +2490,7 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
-  w6 = p[0];
+  w6 = params->lam[0];
   w7 = qd_d[0];
   w8 = qd[0];
   w9 = w7 - w8;
@@ -2518,7 +2502,7 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w12 = w11 * w5;
   w12 = w10 + w12;
   w13 = qdd_d[1];
-  w14 = p[1];
+  w14 = params->lam[1];
   w15 = qd_d[1];
   w16 = qd[1];
   w17 = w15 - w16;
@@ -2559,10 +2543,10 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w21 = w21 * w18;
   w22 = w22 + w21;
   w2 = w2 + w22;
-  w22 = p[2];
+  w22 = params->k1[0];
   w18 = fabs(w20);
   w22 = w22 * w18;
-  w18 = p[4];
+  w18 = params->k2[0];
   w5 = fabs(w9);
   w18 = w18 * w5;
   w22 = w22 + w18;
@@ -2571,22 +2555,22 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w9 = (w9 > 0.0) ? 1.0 : ((w9 < 0.0) ? -1.0 : 0.0);
   w22 = w22 * w9;
   w2 = w2 - w22;
-  w22 = p[6];
-  w9 = p[8];
+  w22 = params->ki[0];
+  w9 = params->windup[0];
   w6 = 1e-12;
-  w18 = fmax(w22, w6);
+  w18 = (w22 > w6) ? w22 : w6;
   w9 = w9 / w18;
   w18 = -w9;
   w5 = z[0];
   w19 = 0.0002;
   w20 = w19 * w20;
   w5 = w5 + w20;
-  w18 = fmax(w18, w5);
-  w9 = fmin(w9, w18);
+  w18 = (w18 > w5) ? w18 : w5;
+  w9 = (w9 < w18) ? w9 : w18;
   w22 = w22 * w9;
   w2 = w2 + w22;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w12 = w12 * w3;
   w10 = w10 * w13;
@@ -2596,10 +2580,10 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w12 = w12 + w11;
   w15 = w15 + w21;
   w12 = w12 + w15;
-  w15 = p[3];
+  w15 = params->k1[1];
   w21 = fabs(w16);
   w15 = w15 * w21;
-  w21 = p[5];
+  w21 = params->k2[1];
   w11 = fabs(w17);
   w21 = w21 * w11;
   w15 = w15 + w21;
@@ -2608,20 +2592,20 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w17 = (w17 > 0.0) ? 1.0 : ((w17 < 0.0) ? -1.0 : 0.0);
   w15 = w15 * w17;
   w12 = w12 - w15;
-  w15 = p[7];
-  w17 = p[9];
-  w6 = fmax(w15, w6);
+  w15 = params->ki[1];
+  w17 = params->windup[1];
+  w6 = (w15 > w6) ? w15 : w6;
   w17 = w17 / w6;
   w6 = -w17;
   w14 = z[1];
   w19 = w19 * w16;
   w14 = w14 + w19;
-  w6 = fmax(w6, w14);
-  w17 = fmin(w17, w6);
+  w6 = (w6 > w14) ? w6 : w14;
+  w17 = (w17 < w6) ? w17 : w6;
   w15 = w15 * w17;
   w12 = w12 + w15;
-  w1 = fmax(w1, w12);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w12) ? w1 : w12;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   res_z_next[0] = w9;
   res_z_next[1] = w17;
@@ -2641,6 +2625,17 @@ void planar2_vsc_integral_full_init(planar2_vsc_integral_full_params *params)
   params->windup[1] = 200.0;
 }
 
+int planar2_vsc_integral_full_check(const planar2_vsc_integral_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 2);
+  ok = ok && all_finite(params->k1, 2);
+  ok = ok && all_finite(params->k2, 2);
+  ok = ok && all_finite(params->ki, 2);
+  ok = ok && all_finite(params->windup, 2);
+  return ok ? PLANAR2_OK : PLANAR2_ERR_NONFINITE_INPUT;
+}
+
 void planar2_vsc_integral_full_reset(planar2_vsc_integral_full_state *state)
 {
   int i;
@@ -2653,29 +2648,13 @@ int planar2_vsc_integral_full_step(const planar2_vsc_integral_full_params *param
     const real_t q[2], const real_t qd[2], const real_t q_d[2], const real_t qd_d[2],
     const real_t qdd_d[2], real_t tau[2])
 {
-  real_t p[10];
   real_t z_next[2];
   real_t r_tau[2];
   int i, ok;
-  for (i = 0; i < 2; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[2 + i] = params->k1[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[4 + i] = params->k2[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[6 + i] = params->ki[i];
-  }
-  for (i = 0; i < 2; ++i) {
-    p[8 + i] = params->windup[i];
-  }
   ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(p, 10) && all_finite(state->z, 2);
+       && all_finite(qdd_d, 2) && all_finite(state->z, 2);
   if (ok) {
-    kernel_vsc_integral_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_vsc_integral_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 2) && all_finite(z_next, 2);
   }
   if (!ok) {

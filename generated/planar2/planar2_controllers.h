@@ -8,8 +8,11 @@
  * struct (integrators; `_reset` zeroes it) and `_step`, which takes the measured motor positions
  * (rad) and velocities (rad/s) and the demand (position, velocity, acceleration) and returns the
  * motor torques (N m), saturated at the torque limits. Integrators have anti-windup (|ki z| is
- * clamped to `windup`). A non-finite input or parameter makes `_step` return
- * PLANAR2_ERR_NONFINITE_INPUT with zero torque and the state unchanged. Nothing allocates;
+ * clamped to `windup`). A non-finite input makes `_step` return
+ * PLANAR2_ERR_NONFINITE_INPUT with zero torque and the state unchanged, and so does a
+ * non-finite result. Parameters are not re-checked every sample (that was a quarter of a step's
+ * Cortex-M4 instructions): `_init` sets finite values and `_check` returns PLANAR2_OK only
+ * if every parameter is finite; call it after changing a parameter. Nothing allocates;
  * everything is reentrant (all state is in the caller's structs).
  * `_simplified` controllers use the eq. 96 model as feedforward, `_full` ones the full model.
  */
@@ -45,6 +48,7 @@ typedef struct {
 } planar2_pid_state;
 
 void planar2_pid_init(planar2_pid_params *params);
+int planar2_pid_check(const planar2_pid_params *params);
 void planar2_pid_reset(planar2_pid_state *state);
 int planar2_pid_step(const planar2_pid_params *params, planar2_pid_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -61,6 +65,7 @@ typedef struct {
 } planar2_pid_state_f32;
 
 void planar2_pid_init_f32(planar2_pid_params_f32 *params);
+int planar2_pid_check_f32(const planar2_pid_params_f32 *params);
 void planar2_pid_reset_f32(planar2_pid_state_f32 *state);
 int planar2_pid_step_f32(const planar2_pid_params_f32 *params, planar2_pid_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -80,6 +85,7 @@ typedef struct {
 } planar2_pd_gravity_simplified_state;
 
 void planar2_pd_gravity_simplified_init(planar2_pd_gravity_simplified_params *params);
+int planar2_pd_gravity_simplified_check(const planar2_pd_gravity_simplified_params *params);
 void planar2_pd_gravity_simplified_reset(planar2_pd_gravity_simplified_state *state);
 int planar2_pd_gravity_simplified_step(const planar2_pd_gravity_simplified_params *params, planar2_pd_gravity_simplified_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -94,6 +100,7 @@ typedef struct {
 } planar2_pd_gravity_simplified_state_f32;
 
 void planar2_pd_gravity_simplified_init_f32(planar2_pd_gravity_simplified_params_f32 *params);
+int planar2_pd_gravity_simplified_check_f32(const planar2_pd_gravity_simplified_params_f32 *params);
 void planar2_pd_gravity_simplified_reset_f32(planar2_pd_gravity_simplified_state_f32 *state);
 int planar2_pd_gravity_simplified_step_f32(const planar2_pd_gravity_simplified_params_f32 *params, planar2_pd_gravity_simplified_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -113,6 +120,7 @@ typedef struct {
 } planar2_pd_gravity_full_state;
 
 void planar2_pd_gravity_full_init(planar2_pd_gravity_full_params *params);
+int planar2_pd_gravity_full_check(const planar2_pd_gravity_full_params *params);
 void planar2_pd_gravity_full_reset(planar2_pd_gravity_full_state *state);
 int planar2_pd_gravity_full_step(const planar2_pd_gravity_full_params *params, planar2_pd_gravity_full_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -127,6 +135,7 @@ typedef struct {
 } planar2_pd_gravity_full_state_f32;
 
 void planar2_pd_gravity_full_init_f32(planar2_pd_gravity_full_params_f32 *params);
+int planar2_pd_gravity_full_check_f32(const planar2_pd_gravity_full_params_f32 *params);
 void planar2_pd_gravity_full_reset_f32(planar2_pd_gravity_full_state_f32 *state);
 int planar2_pd_gravity_full_step_f32(const planar2_pd_gravity_full_params_f32 *params, planar2_pd_gravity_full_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -148,6 +157,7 @@ typedef struct {
 } planar2_computed_torque_simplified_state;
 
 void planar2_computed_torque_simplified_init(planar2_computed_torque_simplified_params *params);
+int planar2_computed_torque_simplified_check(const planar2_computed_torque_simplified_params *params);
 void planar2_computed_torque_simplified_reset(planar2_computed_torque_simplified_state *state);
 int planar2_computed_torque_simplified_step(const planar2_computed_torque_simplified_params *params, planar2_computed_torque_simplified_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -164,6 +174,7 @@ typedef struct {
 } planar2_computed_torque_simplified_state_f32;
 
 void planar2_computed_torque_simplified_init_f32(planar2_computed_torque_simplified_params_f32 *params);
+int planar2_computed_torque_simplified_check_f32(const planar2_computed_torque_simplified_params_f32 *params);
 void planar2_computed_torque_simplified_reset_f32(planar2_computed_torque_simplified_state_f32 *state);
 int planar2_computed_torque_simplified_step_f32(const planar2_computed_torque_simplified_params_f32 *params, planar2_computed_torque_simplified_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -185,6 +196,7 @@ typedef struct {
 } planar2_computed_torque_full_state;
 
 void planar2_computed_torque_full_init(planar2_computed_torque_full_params *params);
+int planar2_computed_torque_full_check(const planar2_computed_torque_full_params *params);
 void planar2_computed_torque_full_reset(planar2_computed_torque_full_state *state);
 int planar2_computed_torque_full_step(const planar2_computed_torque_full_params *params, planar2_computed_torque_full_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -201,6 +213,7 @@ typedef struct {
 } planar2_computed_torque_full_state_f32;
 
 void planar2_computed_torque_full_init_f32(planar2_computed_torque_full_params_f32 *params);
+int planar2_computed_torque_full_check_f32(const planar2_computed_torque_full_params_f32 *params);
 void planar2_computed_torque_full_reset_f32(planar2_computed_torque_full_state_f32 *state);
 int planar2_computed_torque_full_step_f32(const planar2_computed_torque_full_params_f32 *params, planar2_computed_torque_full_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -220,6 +233,7 @@ typedef struct {
 } planar2_vsc_fixed_simplified_state;
 
 void planar2_vsc_fixed_simplified_init(planar2_vsc_fixed_simplified_params *params);
+int planar2_vsc_fixed_simplified_check(const planar2_vsc_fixed_simplified_params *params);
 void planar2_vsc_fixed_simplified_reset(planar2_vsc_fixed_simplified_state *state);
 int planar2_vsc_fixed_simplified_step(const planar2_vsc_fixed_simplified_params *params, planar2_vsc_fixed_simplified_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -234,6 +248,7 @@ typedef struct {
 } planar2_vsc_fixed_simplified_state_f32;
 
 void planar2_vsc_fixed_simplified_init_f32(planar2_vsc_fixed_simplified_params_f32 *params);
+int planar2_vsc_fixed_simplified_check_f32(const planar2_vsc_fixed_simplified_params_f32 *params);
 void planar2_vsc_fixed_simplified_reset_f32(planar2_vsc_fixed_simplified_state_f32 *state);
 int planar2_vsc_fixed_simplified_step_f32(const planar2_vsc_fixed_simplified_params_f32 *params, planar2_vsc_fixed_simplified_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -253,6 +268,7 @@ typedef struct {
 } planar2_vsc_fixed_full_state;
 
 void planar2_vsc_fixed_full_init(planar2_vsc_fixed_full_params *params);
+int planar2_vsc_fixed_full_check(const planar2_vsc_fixed_full_params *params);
 void planar2_vsc_fixed_full_reset(planar2_vsc_fixed_full_state *state);
 int planar2_vsc_fixed_full_step(const planar2_vsc_fixed_full_params *params, planar2_vsc_fixed_full_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -267,6 +283,7 @@ typedef struct {
 } planar2_vsc_fixed_full_state_f32;
 
 void planar2_vsc_fixed_full_init_f32(planar2_vsc_fixed_full_params_f32 *params);
+int planar2_vsc_fixed_full_check_f32(const planar2_vsc_fixed_full_params_f32 *params);
 void planar2_vsc_fixed_full_reset_f32(planar2_vsc_fixed_full_state_f32 *state);
 int planar2_vsc_fixed_full_step_f32(const planar2_vsc_fixed_full_params_f32 *params, planar2_vsc_fixed_full_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -287,6 +304,7 @@ typedef struct {
 } planar2_slotine_boundary_simplified_state;
 
 void planar2_slotine_boundary_simplified_init(planar2_slotine_boundary_simplified_params *params);
+int planar2_slotine_boundary_simplified_check(const planar2_slotine_boundary_simplified_params *params);
 void planar2_slotine_boundary_simplified_reset(planar2_slotine_boundary_simplified_state *state);
 int planar2_slotine_boundary_simplified_step(const planar2_slotine_boundary_simplified_params *params, planar2_slotine_boundary_simplified_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -302,6 +320,7 @@ typedef struct {
 } planar2_slotine_boundary_simplified_state_f32;
 
 void planar2_slotine_boundary_simplified_init_f32(planar2_slotine_boundary_simplified_params_f32 *params);
+int planar2_slotine_boundary_simplified_check_f32(const planar2_slotine_boundary_simplified_params_f32 *params);
 void planar2_slotine_boundary_simplified_reset_f32(planar2_slotine_boundary_simplified_state_f32 *state);
 int planar2_slotine_boundary_simplified_step_f32(const planar2_slotine_boundary_simplified_params_f32 *params, planar2_slotine_boundary_simplified_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -322,6 +341,7 @@ typedef struct {
 } planar2_slotine_boundary_full_state;
 
 void planar2_slotine_boundary_full_init(planar2_slotine_boundary_full_params *params);
+int planar2_slotine_boundary_full_check(const planar2_slotine_boundary_full_params *params);
 void planar2_slotine_boundary_full_reset(planar2_slotine_boundary_full_state *state);
 int planar2_slotine_boundary_full_step(const planar2_slotine_boundary_full_params *params, planar2_slotine_boundary_full_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -337,6 +357,7 @@ typedef struct {
 } planar2_slotine_boundary_full_state_f32;
 
 void planar2_slotine_boundary_full_init_f32(planar2_slotine_boundary_full_params_f32 *params);
+int planar2_slotine_boundary_full_check_f32(const planar2_slotine_boundary_full_params_f32 *params);
 void planar2_slotine_boundary_full_reset_f32(planar2_slotine_boundary_full_state_f32 *state);
 int planar2_slotine_boundary_full_step_f32(const planar2_slotine_boundary_full_params_f32 *params, planar2_slotine_boundary_full_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -358,6 +379,7 @@ typedef struct {
 } planar2_slotine_yeung_simplified_state;
 
 void planar2_slotine_yeung_simplified_init(planar2_slotine_yeung_simplified_params *params);
+int planar2_slotine_yeung_simplified_check(const planar2_slotine_yeung_simplified_params *params);
 void planar2_slotine_yeung_simplified_reset(planar2_slotine_yeung_simplified_state *state);
 int planar2_slotine_yeung_simplified_step(const planar2_slotine_yeung_simplified_params *params, planar2_slotine_yeung_simplified_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -374,6 +396,7 @@ typedef struct {
 } planar2_slotine_yeung_simplified_state_f32;
 
 void planar2_slotine_yeung_simplified_init_f32(planar2_slotine_yeung_simplified_params_f32 *params);
+int planar2_slotine_yeung_simplified_check_f32(const planar2_slotine_yeung_simplified_params_f32 *params);
 void planar2_slotine_yeung_simplified_reset_f32(planar2_slotine_yeung_simplified_state_f32 *state);
 int planar2_slotine_yeung_simplified_step_f32(const planar2_slotine_yeung_simplified_params_f32 *params, planar2_slotine_yeung_simplified_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -395,6 +418,7 @@ typedef struct {
 } planar2_slotine_yeung_full_state;
 
 void planar2_slotine_yeung_full_init(planar2_slotine_yeung_full_params *params);
+int planar2_slotine_yeung_full_check(const planar2_slotine_yeung_full_params *params);
 void planar2_slotine_yeung_full_reset(planar2_slotine_yeung_full_state *state);
 int planar2_slotine_yeung_full_step(const planar2_slotine_yeung_full_params *params, planar2_slotine_yeung_full_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -411,6 +435,7 @@ typedef struct {
 } planar2_slotine_yeung_full_state_f32;
 
 void planar2_slotine_yeung_full_init_f32(planar2_slotine_yeung_full_params_f32 *params);
+int planar2_slotine_yeung_full_check_f32(const planar2_slotine_yeung_full_params_f32 *params);
 void planar2_slotine_yeung_full_reset_f32(planar2_slotine_yeung_full_state_f32 *state);
 int planar2_slotine_yeung_full_step_f32(const planar2_slotine_yeung_full_params_f32 *params, planar2_slotine_yeung_full_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -431,6 +456,7 @@ typedef struct {
 } planar2_adaptive_simplified_state;
 
 void planar2_adaptive_simplified_init(planar2_adaptive_simplified_params *params);
+int planar2_adaptive_simplified_check(const planar2_adaptive_simplified_params *params);
 void planar2_adaptive_simplified_reset(planar2_adaptive_simplified_state *state);
 int planar2_adaptive_simplified_step(const planar2_adaptive_simplified_params *params, planar2_adaptive_simplified_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -446,6 +472,7 @@ typedef struct {
 } planar2_adaptive_simplified_state_f32;
 
 void planar2_adaptive_simplified_init_f32(planar2_adaptive_simplified_params_f32 *params);
+int planar2_adaptive_simplified_check_f32(const planar2_adaptive_simplified_params_f32 *params);
 void planar2_adaptive_simplified_reset_f32(planar2_adaptive_simplified_state_f32 *state);
 int planar2_adaptive_simplified_step_f32(const planar2_adaptive_simplified_params_f32 *params, planar2_adaptive_simplified_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -466,6 +493,7 @@ typedef struct {
 } planar2_adaptive_full_state;
 
 void planar2_adaptive_full_init(planar2_adaptive_full_params *params);
+int planar2_adaptive_full_check(const planar2_adaptive_full_params *params);
 void planar2_adaptive_full_reset(planar2_adaptive_full_state *state);
 int planar2_adaptive_full_step(const planar2_adaptive_full_params *params, planar2_adaptive_full_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -481,6 +509,7 @@ typedef struct {
 } planar2_adaptive_full_state_f32;
 
 void planar2_adaptive_full_init_f32(planar2_adaptive_full_params_f32 *params);
+int planar2_adaptive_full_check_f32(const planar2_adaptive_full_params_f32 *params);
 void planar2_adaptive_full_reset_f32(planar2_adaptive_full_state_f32 *state);
 int planar2_adaptive_full_step_f32(const planar2_adaptive_full_params_f32 *params, planar2_adaptive_full_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -501,6 +530,7 @@ typedef struct {
 } planar2_vsc_indexed_simplified_state;
 
 void planar2_vsc_indexed_simplified_init(planar2_vsc_indexed_simplified_params *params);
+int planar2_vsc_indexed_simplified_check(const planar2_vsc_indexed_simplified_params *params);
 void planar2_vsc_indexed_simplified_reset(planar2_vsc_indexed_simplified_state *state);
 int planar2_vsc_indexed_simplified_step(const planar2_vsc_indexed_simplified_params *params, planar2_vsc_indexed_simplified_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -516,6 +546,7 @@ typedef struct {
 } planar2_vsc_indexed_simplified_state_f32;
 
 void planar2_vsc_indexed_simplified_init_f32(planar2_vsc_indexed_simplified_params_f32 *params);
+int planar2_vsc_indexed_simplified_check_f32(const planar2_vsc_indexed_simplified_params_f32 *params);
 void planar2_vsc_indexed_simplified_reset_f32(planar2_vsc_indexed_simplified_state_f32 *state);
 int planar2_vsc_indexed_simplified_step_f32(const planar2_vsc_indexed_simplified_params_f32 *params, planar2_vsc_indexed_simplified_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -536,6 +567,7 @@ typedef struct {
 } planar2_vsc_indexed_full_state;
 
 void planar2_vsc_indexed_full_init(planar2_vsc_indexed_full_params *params);
+int planar2_vsc_indexed_full_check(const planar2_vsc_indexed_full_params *params);
 void planar2_vsc_indexed_full_reset(planar2_vsc_indexed_full_state *state);
 int planar2_vsc_indexed_full_step(const planar2_vsc_indexed_full_params *params, planar2_vsc_indexed_full_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -551,6 +583,7 @@ typedef struct {
 } planar2_vsc_indexed_full_state_f32;
 
 void planar2_vsc_indexed_full_init_f32(planar2_vsc_indexed_full_params_f32 *params);
+int planar2_vsc_indexed_full_check_f32(const planar2_vsc_indexed_full_params_f32 *params);
 void planar2_vsc_indexed_full_reset_f32(planar2_vsc_indexed_full_state_f32 *state);
 int planar2_vsc_indexed_full_step_f32(const planar2_vsc_indexed_full_params_f32 *params, planar2_vsc_indexed_full_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -573,6 +606,7 @@ typedef struct {
 } planar2_vsc_integral_simplified_state;
 
 void planar2_vsc_integral_simplified_init(planar2_vsc_integral_simplified_params *params);
+int planar2_vsc_integral_simplified_check(const planar2_vsc_integral_simplified_params *params);
 void planar2_vsc_integral_simplified_reset(planar2_vsc_integral_simplified_state *state);
 int planar2_vsc_integral_simplified_step(const planar2_vsc_integral_simplified_params *params, planar2_vsc_integral_simplified_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -590,6 +624,7 @@ typedef struct {
 } planar2_vsc_integral_simplified_state_f32;
 
 void planar2_vsc_integral_simplified_init_f32(planar2_vsc_integral_simplified_params_f32 *params);
+int planar2_vsc_integral_simplified_check_f32(const planar2_vsc_integral_simplified_params_f32 *params);
 void planar2_vsc_integral_simplified_reset_f32(planar2_vsc_integral_simplified_state_f32 *state);
 int planar2_vsc_integral_simplified_step_f32(const planar2_vsc_integral_simplified_params_f32 *params, planar2_vsc_integral_simplified_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],
@@ -612,6 +647,7 @@ typedef struct {
 } planar2_vsc_integral_full_state;
 
 void planar2_vsc_integral_full_init(planar2_vsc_integral_full_params *params);
+int planar2_vsc_integral_full_check(const planar2_vsc_integral_full_params *params);
 void planar2_vsc_integral_full_reset(planar2_vsc_integral_full_state *state);
 int planar2_vsc_integral_full_step(const planar2_vsc_integral_full_params *params, planar2_vsc_integral_full_state *state,
     const double q[2], const double qd[2], const double q_d[2], const double qd_d[2],
@@ -629,6 +665,7 @@ typedef struct {
 } planar2_vsc_integral_full_state_f32;
 
 void planar2_vsc_integral_full_init_f32(planar2_vsc_integral_full_params_f32 *params);
+int planar2_vsc_integral_full_check_f32(const planar2_vsc_integral_full_params_f32 *params);
 void planar2_vsc_integral_full_reset_f32(planar2_vsc_integral_full_state_f32 *state);
 int planar2_vsc_integral_full_step_f32(const planar2_vsc_integral_full_params_f32 *params, planar2_vsc_integral_full_state_f32 *state,
     const float q[2], const float qd[2], const float q_d[2], const float qd_d[2],

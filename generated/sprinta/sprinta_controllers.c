@@ -10,15 +10,17 @@ typedef double real_t;
 
 static const real_t torque_limit[3] = { 39.0, 39.0, 10.0 };
 
+/* x * 0 is 0 for every finite x and NaN for +/-Inf and NaN, so one multiply-add per element and
+ * a single test at the end replace a classification and a branch per element (a third of a
+ * controller step's instructions on a Cortex-M4 before this). */
 static int all_finite(const real_t *x, int n)
 {
+  real_t acc = 0;
   int i;
   for (i = 0; i < n; ++i) {
-    if (!isfinite(x[i])) {
-      return 0;
-    }
+    acc += x[i] * 0;
   }
-  return 1;
+  return !isnan(acc);
 }
 
 real_t sprinta_counts_to_rad(long counts)
@@ -45,93 +47,93 @@ void sprinta_torque_to_command(const real_t tau[3], int command[3])
 }
 
 /* independent-joint PID (eq. 33), 1 ms sampling; 33 arithmetic, 15 compare/select/abs */
-static void kernel_pid(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_pid(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_pid_params *params, double *res_tau, double *res_z_next)
 {
   (void)qdd_d;
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10;
   w0 = 39.0;
   w1 = -39.0;
-  w2 = p[0];
+  w2 = params->kp[0];
   w3 = q_d[0];
   w4 = q[0];
   w3 = w3 - w4;
   w2 = w2 * w3;
-  w4 = p[3];
+  w4 = params->kd[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w5 = w5 - w6;
   w4 = w4 * w5;
   w2 = w2 + w4;
-  w4 = p[6];
-  w5 = p[9];
+  w4 = params->ki[0];
+  w5 = params->windup[0];
   w6 = 1e-12;
-  w7 = fmax(w4, w6);
+  w7 = (w4 > w6) ? w4 : w6;
   w5 = w5 / w7;
   w7 = -w5;
   w8 = z[0];
   w9 = 0.001;
   w3 = w9 * w3;
   w8 = w8 + w3;
-  w7 = fmax(w7, w8);
-  w5 = fmin(w5, w7);
+  w7 = (w7 > w8) ? w7 : w8;
+  w5 = (w5 < w7) ? w5 : w7;
   w4 = w4 * w5;
   w2 = w2 + w4;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
-  w2 = p[1];
+  w2 = params->kp[1];
   w4 = q_d[1];
   w7 = q[1];
   w4 = w4 - w7;
   w2 = w2 * w4;
-  w7 = p[4];
+  w7 = params->kd[1];
   w8 = qd_d[1];
   w3 = qd[1];
   w8 = w8 - w3;
   w7 = w7 * w8;
   w2 = w2 + w7;
-  w7 = p[7];
-  w8 = p[10];
-  w3 = fmax(w7, w6);
+  w7 = params->ki[1];
+  w8 = params->windup[1];
+  w3 = (w7 > w6) ? w7 : w6;
   w8 = w8 / w3;
   w3 = -w8;
   w10 = z[1];
   w4 = w9 * w4;
   w10 = w10 + w4;
-  w3 = fmax(w3, w10);
-  w8 = fmin(w8, w3);
+  w3 = (w3 > w10) ? w3 : w10;
+  w8 = (w8 < w3) ? w8 : w3;
   w7 = w7 * w8;
   w2 = w2 + w7;
-  w1 = fmax(w1, w2);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w2) ? w1 : w2;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w2 = p[2];
+  w2 = params->kp[2];
   w7 = q_d[2];
   w3 = q[2];
   w7 = w7 - w3;
   w2 = w2 * w7;
-  w3 = p[5];
+  w3 = params->kd[2];
   w10 = qd_d[2];
   w4 = qd[2];
   w10 = w10 - w4;
   w3 = w3 * w10;
   w2 = w2 + w3;
-  w3 = p[8];
-  w10 = p[11];
-  w6 = fmax(w3, w6);
+  w3 = params->ki[2];
+  w10 = params->windup[2];
+  w6 = (w3 > w6) ? w3 : w6;
   w10 = w10 / w6;
   w6 = -w10;
   w4 = z[2];
   w9 = w9 * w7;
   w4 = w4 + w9;
-  w6 = fmax(w6, w4);
-  w10 = fmin(w10, w6);
+  w6 = (w6 > w4) ? w6 : w4;
+  w10 = (w10 < w6) ? w10 : w6;
   w3 = w3 * w10;
   w2 = w2 + w3;
-  w1 = fmax(w1, w2);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w2) ? w1 : w2;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w5;
   res_z_next[1] = w8;
@@ -154,6 +156,16 @@ void sprinta_pid_init(sprinta_pid_params *params)
   params->windup[2] = 2.0;
 }
 
+int sprinta_pid_check(const sprinta_pid_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->kp, 3);
+  ok = ok && all_finite(params->kd, 3);
+  ok = ok && all_finite(params->ki, 3);
+  ok = ok && all_finite(params->windup, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_pid_reset(sprinta_pid_state *state)
 {
   int i;
@@ -166,26 +178,13 @@ int sprinta_pid_step(const sprinta_pid_params *params, sprinta_pid_state *state,
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[12];
   real_t z_next[3];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->kp[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->kd[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->ki[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[9 + i] = params->windup[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 12) && all_finite(state->z, 3);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
   if (ok) {
-    kernel_pid(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_pid(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
   }
   if (!ok) {
@@ -204,55 +203,55 @@ int sprinta_pid_step(const sprinta_pid_params *params, sprinta_pid_state *state,
 }
 
 /* PD plus gravity compensation (eq. 34); 15 arithmetic, 6 compare/select/abs */
-static void kernel_pd_gravity_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_pd_gravity_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_pd_gravity_simplified_params *params, double *res_tau, double *res_z_next)
 {
   (void)qdd_d;
   double w0, w1, w2, w3, w4, w5;
   w0 = 39.0;
   w1 = -39.0;
-  w2 = p[0];
+  w2 = params->kp[0];
   w3 = q_d[0];
   w4 = q[0];
   w3 = w3 - w4;
   w2 = w2 * w3;
-  w3 = p[3];
+  w3 = params->kd[0];
   w4 = qd_d[0];
   w5 = qd[0];
   w4 = w4 - w5;
   w3 = w3 * w4;
   w2 = w2 + w3;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
-  w2 = p[1];
+  w2 = params->kp[1];
   w3 = q_d[1];
   w4 = q[1];
   w3 = w3 - w4;
   w2 = w2 * w3;
-  w3 = p[4];
+  w3 = params->kd[1];
   w4 = qd_d[1];
   w5 = qd[1];
   w4 = w4 - w5;
   w3 = w3 * w4;
   w2 = w2 + w3;
-  w1 = fmax(w1, w2);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w2) ? w1 : w2;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w2 = p[2];
+  w2 = params->kp[2];
   w3 = q_d[2];
   w4 = q[2];
   w3 = w3 - w4;
   w2 = w2 * w3;
-  w3 = p[5];
+  w3 = params->kd[2];
   w4 = qd_d[2];
   w5 = qd[2];
   w4 = w4 - w5;
   w3 = w3 * w4;
   w2 = w2 + w3;
-  w1 = fmax(w1, w2);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w2) ? w1 : w2;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -268,6 +267,14 @@ void sprinta_pd_gravity_simplified_init(sprinta_pd_gravity_simplified_params *pa
   params->kd[2] = 1.2320644015552276;
 }
 
+int sprinta_pd_gravity_simplified_check(const sprinta_pd_gravity_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->kp, 3);
+  ok = ok && all_finite(params->kd, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_pd_gravity_simplified_reset(sprinta_pd_gravity_simplified_state *state)
 {
   int i;
@@ -280,20 +287,13 @@ int sprinta_pd_gravity_simplified_step(const sprinta_pd_gravity_simplified_param
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[6];
   real_t z_next[1];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->kp[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->kd[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 6) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
   if (ok) {
-    kernel_pd_gravity_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_pd_gravity_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -312,19 +312,19 @@ int sprinta_pd_gravity_simplified_step(const sprinta_pd_gravity_simplified_param
 }
 
 /* PD plus gravity compensation (eq. 34); 51 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
-static void kernel_pd_gravity_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_pd_gravity_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_pd_gravity_full_params *params, double *res_tau, double *res_z_next)
 {
   (void)qdd_d;
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12;
   w0 = 39.0;
   w1 = -39.0;
-  w2 = p[0];
+  w2 = params->kp[0];
   w3 = q_d[0];
   w4 = q[0];
   w3 = w3 - w4;
   w2 = w2 * w3;
-  w3 = p[3];
+  w3 = params->kd[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w5 = w5 - w6;
@@ -387,14 +387,14 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
   w12 = w12 * w4;
   w3 = w3 - w12;
   w2 = w2 + w3;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
-  w2 = p[1];
+  w2 = params->kp[1];
   w3 = q_d[1];
   w3 = w3 - w9;
   w2 = w2 * w3;
-  w3 = p[4];
+  w3 = params->kd[1];
   w9 = qd_d[1];
   w4 = qd[1];
   w9 = w9 - w4;
@@ -403,24 +403,24 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
   w3 = 7.950024;
   w3 = w3 * w5;
   w2 = w2 + w3;
-  w1 = fmax(w1, w2);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w2) ? w1 : w2;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w2 = p[2];
+  w2 = params->kp[2];
   w3 = q_d[2];
   w3 = w3 - w7;
   w2 = w2 * w3;
-  w3 = p[5];
+  w3 = params->kd[2];
   w7 = qd_d[2];
   w5 = qd[2];
   w7 = w7 - w5;
   w3 = w3 * w7;
   w2 = w2 + w3;
   w2 = w2 + w12;
-  w1 = fmax(w1, w2);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w2) ? w1 : w2;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -436,6 +436,14 @@ void sprinta_pd_gravity_full_init(sprinta_pd_gravity_full_params *params)
   params->kd[2] = 1.2320644015552276;
 }
 
+int sprinta_pd_gravity_full_check(const sprinta_pd_gravity_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->kp, 3);
+  ok = ok && all_finite(params->kd, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_pd_gravity_full_reset(sprinta_pd_gravity_full_state *state)
 {
   int i;
@@ -448,20 +456,13 @@ int sprinta_pd_gravity_full_step(const sprinta_pd_gravity_full_params *params, s
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[6];
   real_t z_next[1];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->kp[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->kd[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 6) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
   if (ok) {
-    kernel_pd_gravity_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_pd_gravity_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -480,7 +481,7 @@ int sprinta_pd_gravity_full_step(const sprinta_pd_gravity_full_params *params, s
 }
 
 /* computed torque with a PID outer loop (eq. 27, 30); 58 arithmetic, 15 compare/select/abs */
-static void kernel_computed_torque_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_computed_torque_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_computed_torque_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15;
@@ -488,57 +489,57 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w1 = -39.0;
   w2 = 1.127661036;
   w3 = qdd_d[0];
-  w4 = p[3];
+  w4 = params->kd[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w5 = w5 - w6;
   w4 = w4 * w5;
   w3 = w3 + w4;
-  w4 = p[0];
+  w4 = params->kp[0];
   w5 = q_d[0];
   w7 = q[0];
   w5 = w5 - w7;
   w4 = w4 * w5;
   w3 = w3 + w4;
-  w4 = p[6];
-  w7 = p[9];
+  w4 = params->ki[0];
+  w7 = params->windup[0];
   w8 = 1e-12;
-  w9 = fmax(w4, w8);
+  w9 = (w4 > w8) ? w4 : w8;
   w7 = w7 / w9;
   w9 = -w7;
   w10 = z[0];
   w11 = 0.0015;
   w5 = w11 * w5;
   w10 = w10 + w5;
-  w9 = fmax(w9, w10);
-  w7 = fmin(w7, w9);
+  w9 = (w9 > w10) ? w9 : w10;
+  w7 = (w7 < w9) ? w7 : w9;
   w4 = w4 * w7;
   w3 = w3 + w4;
   w2 = w2 * w3;
   w4 = -0.4144789254;
   w9 = qdd_d[1];
-  w10 = p[4];
+  w10 = params->kd[1];
   w5 = qd_d[1];
   w12 = qd[1];
   w5 = w5 - w12;
   w10 = w10 * w5;
   w9 = w9 + w10;
-  w10 = p[1];
+  w10 = params->kp[1];
   w5 = q_d[1];
   w13 = q[1];
   w5 = w5 - w13;
   w10 = w10 * w5;
   w9 = w9 + w10;
-  w10 = p[7];
-  w13 = p[10];
-  w14 = fmax(w10, w8);
+  w10 = params->ki[1];
+  w13 = params->windup[1];
+  w14 = (w10 > w8) ? w10 : w8;
   w13 = w13 / w14;
   w14 = -w13;
   w15 = z[1];
   w5 = w11 * w5;
   w15 = w15 + w5;
-  w14 = fmax(w14, w15);
-  w13 = fmin(w13, w14);
+  w14 = (w14 > w15) ? w14 : w15;
+  w13 = (w13 < w14) ? w13 : w14;
   w10 = w10 * w13;
   w9 = w9 + w10;
   w10 = w4 * w9;
@@ -551,8 +552,8 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w14 = w14 * w12;
   w10 = w10 + w14;
   w2 = w2 + w10;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w4 = w4 * w3;
   w3 = 0.4760251211;
@@ -566,35 +567,35 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w6 = w6 * w12;
   w3 = w3 + w6;
   w4 = w4 + w3;
-  w1 = fmax(w1, w4);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w4) ? w1 : w4;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
   w4 = 0.008048905226;
   w3 = qdd_d[2];
-  w6 = p[5];
+  w6 = params->kd[2];
   w12 = qd_d[2];
   w9 = qd[2];
   w12 = w12 - w9;
   w6 = w6 * w12;
   w3 = w3 + w6;
-  w6 = p[2];
+  w6 = params->kp[2];
   w12 = q_d[2];
   w2 = q[2];
   w12 = w12 - w2;
   w6 = w6 * w12;
   w3 = w3 + w6;
-  w6 = p[8];
-  w2 = p[11];
-  w8 = fmax(w6, w8);
+  w6 = params->ki[2];
+  w2 = params->windup[2];
+  w8 = (w6 > w8) ? w6 : w8;
   w2 = w2 / w8;
   w8 = -w2;
   w10 = z[2];
   w11 = w11 * w12;
   w10 = w10 + w11;
-  w8 = fmax(w8, w10);
-  w2 = fmin(w2, w8);
+  w8 = (w8 > w10) ? w8 : w10;
+  w2 = (w2 < w8) ? w2 : w8;
   w6 = w6 * w2;
   w3 = w3 + w6;
   w4 = w4 * w3;
@@ -602,8 +603,8 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w3 = w3 * w9;
   w3 = w3 * w9;
   w4 = w4 + w3;
-  w1 = fmax(w1, w4);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w4) ? w1 : w4;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w7;
   res_z_next[1] = w13;
@@ -626,6 +627,16 @@ void sprinta_computed_torque_simplified_init(sprinta_computed_torque_simplified_
   params->windup[2] = 200.0;
 }
 
+int sprinta_computed_torque_simplified_check(const sprinta_computed_torque_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->kp, 3);
+  ok = ok && all_finite(params->kd, 3);
+  ok = ok && all_finite(params->ki, 3);
+  ok = ok && all_finite(params->windup, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_computed_torque_simplified_reset(sprinta_computed_torque_simplified_state *state)
 {
   int i;
@@ -638,26 +649,13 @@ int sprinta_computed_torque_simplified_step(const sprinta_computed_torque_simpli
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[12];
   real_t z_next[3];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->kp[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->kd[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->ki[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[9 + i] = params->windup[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 12) && all_finite(state->z, 3);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
   if (ok) {
-    kernel_computed_torque_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_computed_torque_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
   }
   if (!ok) {
@@ -676,7 +674,7 @@ int sprinta_computed_torque_simplified_step(const sprinta_computed_torque_simpli
 }
 
 /* computed torque with a PID outer loop (eq. 27, 30); 325 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
-static void kernel_computed_torque_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_computed_torque_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_computed_torque_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -788,80 +786,80 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w41 = w41 * w33;
   w2 = w2 + w41;
   w41 = qdd_d[0];
-  w42 = p[3];
+  w42 = params->kd[0];
   w43 = qd_d[0];
   w44 = qd[0];
   w43 = w43 - w44;
   w42 = w42 * w43;
   w41 = w41 + w42;
-  w42 = p[0];
+  w42 = params->kp[0];
   w43 = q_d[0];
   w43 = w43 - w9;
   w42 = w42 * w43;
   w41 = w41 + w42;
-  w42 = p[6];
-  w9 = p[9];
+  w42 = params->ki[0];
+  w9 = params->windup[0];
   w45 = 1e-12;
-  w46 = fmax(w42, w45);
+  w46 = (w42 > w45) ? w42 : w45;
   w9 = w9 / w46;
   w46 = -w9;
   w47 = z[0];
   w48 = 0.0015;
   w43 = w48 * w43;
   w47 = w47 + w43;
-  w46 = fmax(w46, w47);
-  w9 = fmin(w9, w46);
+  w46 = (w46 > w47) ? w46 : w47;
+  w9 = (w9 < w46) ? w9 : w46;
   w42 = w42 * w9;
   w41 = w41 + w42;
   w2 = w2 * w41;
   w42 = qdd_d[1];
-  w46 = p[4];
+  w46 = params->kd[1];
   w47 = qd_d[1];
   w43 = qd[1];
   w47 = w47 - w43;
   w46 = w46 * w47;
   w42 = w42 + w46;
-  w46 = p[1];
+  w46 = params->kp[1];
   w47 = q_d[1];
   w47 = w47 - w8;
   w46 = w46 * w47;
   w42 = w42 + w46;
-  w46 = p[7];
-  w8 = p[10];
-  w49 = fmax(w46, w45);
+  w46 = params->ki[1];
+  w8 = params->windup[1];
+  w49 = (w46 > w45) ? w46 : w45;
   w8 = w8 / w49;
   w49 = -w8;
   w50 = z[1];
   w47 = w48 * w47;
   w50 = w50 + w47;
-  w49 = fmax(w49, w50);
-  w8 = fmin(w8, w49);
+  w49 = (w49 > w50) ? w49 : w50;
+  w8 = (w8 < w49) ? w8 : w49;
   w46 = w46 * w8;
   w42 = w42 + w46;
   w6 = w6 * w42;
   w2 = w2 + w6;
   w6 = qdd_d[2];
-  w46 = p[5];
+  w46 = params->kd[2];
   w49 = qd_d[2];
   w50 = qd[2];
   w49 = w49 - w50;
   w46 = w46 * w49;
   w6 = w6 + w46;
-  w46 = p[2];
+  w46 = params->kp[2];
   w49 = q_d[2];
   w49 = w49 - w19;
   w46 = w46 * w49;
   w6 = w6 + w46;
-  w46 = p[8];
-  w19 = p[11];
-  w45 = fmax(w46, w45);
+  w46 = params->ki[2];
+  w19 = params->windup[2];
+  w45 = (w46 > w45) ? w46 : w45;
   w19 = w19 / w45;
   w45 = -w19;
   w47 = z[2];
   w48 = w48 * w49;
   w47 = w47 + w48;
-  w45 = fmax(w45, w47);
-  w19 = fmin(w19, w45);
+  w45 = (w45 > w47) ? w45 : w47;
+  w19 = (w19 < w45) ? w19 : w45;
   w46 = w46 * w19;
   w6 = w6 + w46;
   w35 = w35 * w6;
@@ -1044,8 +1042,8 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w48 = w26 * w48;
   w47 = w47 - w48;
   w2 = w2 + w47;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w2 = -0.823888;
   w47 = w28 * w28;
@@ -1083,8 +1081,8 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w53 = 7.950024;
   w53 = w53 * w4;
   w30 = w30 + w53;
-  w1 = fmax(w1, w30);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w30) ? w1 : w30;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
@@ -1120,8 +1118,8 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w52 = w52 + w42;
   w4 = w4 + w52;
   w4 = w4 + w48;
-  w1 = fmax(w1, w4);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w4) ? w1 : w4;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w9;
   res_z_next[1] = w8;
@@ -1144,6 +1142,16 @@ void sprinta_computed_torque_full_init(sprinta_computed_torque_full_params *para
   params->windup[2] = 200.0;
 }
 
+int sprinta_computed_torque_full_check(const sprinta_computed_torque_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->kp, 3);
+  ok = ok && all_finite(params->kd, 3);
+  ok = ok && all_finite(params->ki, 3);
+  ok = ok && all_finite(params->windup, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_computed_torque_full_reset(sprinta_computed_torque_full_state *state)
 {
   int i;
@@ -1156,26 +1164,13 @@ int sprinta_computed_torque_full_step(const sprinta_computed_torque_full_params 
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[12];
   real_t z_next[3];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->kp[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->kd[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->ki[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[9 + i] = params->windup[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 12) && all_finite(state->z, 3);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
   if (ok) {
-    kernel_computed_torque_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_computed_torque_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
   }
   if (!ok) {
@@ -1194,7 +1189,7 @@ int sprinta_computed_torque_full_step(const sprinta_computed_torque_full_params 
 }
 
 /* proposed VSC with fixed bounds (eq. 86); 52 arithmetic, 9 compare/select/abs */
-static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_fixed_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17;
@@ -1202,7 +1197,7 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w1 = -39.0;
   w2 = 1.127661036;
   w3 = qdd_d[0];
-  w4 = p[0];
+  w4 = params->lam[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w7 = w5 - w6;
@@ -1211,7 +1206,7 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w2 = w2 * w3;
   w8 = -0.4144789254;
   w9 = qdd_d[1];
-  w10 = p[1];
+  w10 = params->lam[1];
   w11 = qd_d[1];
   w12 = qd[1];
   w13 = w11 - w12;
@@ -1237,14 +1232,14 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w15 = w15 * w11;
   w14 = w14 + w15;
   w2 = w2 + w14;
-  w14 = p[3];
+  w14 = params->k[0];
   w7 = w7 + w4;
   w7 = -w7;
   w7 = (w7 > 0.0) ? 1.0 : ((w7 < 0.0) ? -1.0 : 0.0);
   w14 = w14 * w7;
   w2 = w2 - w14;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w8 = w8 * w3;
   w3 = 0.4760251211;
@@ -1258,20 +1253,20 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w5 = w5 * w11;
   w3 = w3 + w5;
   w8 = w8 + w3;
-  w3 = p[4];
+  w3 = params->k[1];
   w13 = w13 + w10;
   w13 = -w13;
   w13 = (w13 > 0.0) ? 1.0 : ((w13 < 0.0) ? -1.0 : 0.0);
   w3 = w3 * w13;
   w8 = w8 - w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
   w8 = 0.008048905226;
   w3 = qdd_d[2];
-  w13 = p[2];
+  w13 = params->lam[2];
   w10 = qd_d[2];
   w5 = qd[2];
   w11 = w10 - w5;
@@ -1287,14 +1282,14 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w10 = w10 + w13;
   w3 = w3 * w10;
   w8 = w8 + w3;
-  w3 = p[5];
+  w3 = params->k[2];
   w11 = w11 + w13;
   w11 = -w11;
   w11 = (w11 > 0.0) ? 1.0 : ((w11 < 0.0) ? -1.0 : 0.0);
   w3 = w3 * w11;
   w8 = w8 - w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -1310,6 +1305,14 @@ void sprinta_vsc_fixed_simplified_init(sprinta_vsc_fixed_simplified_params *para
   params->k[2] = 0.41614850540538245;
 }
 
+int sprinta_vsc_fixed_simplified_check(const sprinta_vsc_fixed_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_vsc_fixed_simplified_reset(sprinta_vsc_fixed_simplified_state *state)
 {
   int i;
@@ -1322,20 +1325,13 @@ int sprinta_vsc_fixed_simplified_step(const sprinta_vsc_fixed_simplified_params 
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[6];
   real_t z_next[1];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 6) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
   if (ok) {
-    kernel_vsc_fixed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_vsc_fixed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -1354,7 +1350,7 @@ int sprinta_vsc_fixed_simplified_step(const sprinta_vsc_fixed_simplified_params 
 }
 
 /* proposed VSC with fixed bounds (eq. 86); 319 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs */
-static void kernel_vsc_fixed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_vsc_fixed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_fixed_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -1466,7 +1462,7 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w41 = w41 * w33;
   w2 = w2 + w41;
   w41 = qdd_d[0];
-  w42 = p[0];
+  w42 = params->lam[0];
   w43 = qd_d[0];
   w44 = qd[0];
   w45 = w43 - w44;
@@ -1474,7 +1470,7 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w41 = w41 + w46;
   w2 = w2 * w41;
   w46 = qdd_d[1];
-  w47 = p[1];
+  w47 = params->lam[1];
   w48 = qd_d[1];
   w49 = qd[1];
   w50 = w48 - w49;
@@ -1483,7 +1479,7 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w6 = w6 * w46;
   w2 = w2 + w6;
   w6 = qdd_d[2];
-  w51 = p[2];
+  w51 = params->lam[2];
   w52 = qd_d[2];
   w53 = qd[2];
   w54 = w52 - w53;
@@ -1681,14 +1677,14 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w57 = w26 * w57;
   w56 = w56 - w57;
   w2 = w2 + w56;
-  w56 = p[3];
+  w56 = params->k[0];
   w45 = w45 + w42;
   w45 = -w45;
   w45 = (w45 > 0.0) ? 1.0 : ((w45 < 0.0) ? -1.0 : 0.0);
   w56 = w56 * w45;
   w2 = w2 - w56;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w2 = -0.823888;
   w56 = w28 * w28;
@@ -1726,14 +1722,14 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w60 = 7.950024;
   w60 = w60 * w4;
   w45 = w45 + w60;
-  w60 = p[4];
+  w60 = params->k[1];
   w50 = w50 + w47;
   w50 = -w50;
   w50 = (w50 > 0.0) ? 1.0 : ((w50 < 0.0) ? -1.0 : 0.0);
   w60 = w60 * w50;
   w45 = w45 - w60;
-  w1 = fmax(w1, w45);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w45) ? w1 : w45;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
@@ -1769,14 +1765,14 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w59 = w59 + w46;
   w50 = w50 + w59;
   w50 = w50 + w57;
-  w57 = p[5];
+  w57 = params->k[2];
   w54 = w54 + w51;
   w54 = -w54;
   w54 = (w54 > 0.0) ? 1.0 : ((w54 < 0.0) ? -1.0 : 0.0);
   w57 = w57 * w54;
   w50 = w50 - w57;
-  w1 = fmax(w1, w50);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w50) ? w1 : w50;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -1792,6 +1788,14 @@ void sprinta_vsc_fixed_full_init(sprinta_vsc_fixed_full_params *params)
   params->k[2] = 0.41614850540538245;
 }
 
+int sprinta_vsc_fixed_full_check(const sprinta_vsc_fixed_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_vsc_fixed_full_reset(sprinta_vsc_fixed_full_state *state)
 {
   int i;
@@ -1804,20 +1808,13 @@ int sprinta_vsc_fixed_full_step(const sprinta_vsc_fixed_full_params *params, spr
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[6];
   real_t z_next[1];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 6) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
   if (ok) {
-    kernel_vsc_fixed_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_vsc_fixed_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -1836,7 +1833,7 @@ int sprinta_vsc_fixed_full_step(const sprinta_vsc_fixed_full_params *params, spr
 }
 
 /* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 55 arithmetic, 12 compare/select/abs */
-static void kernel_slotine_boundary_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_slotine_boundary_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_boundary_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17;
@@ -1844,7 +1841,7 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w1 = -39.0;
   w2 = 1.127661036;
   w3 = qdd_d[0];
-  w4 = p[0];
+  w4 = params->lam[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w7 = w5 - w6;
@@ -1853,7 +1850,7 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w2 = w2 * w3;
   w8 = -0.4144789254;
   w9 = qdd_d[1];
-  w10 = p[1];
+  w10 = params->lam[1];
   w11 = qd_d[1];
   w12 = qd[1];
   w13 = w11 - w12;
@@ -1879,19 +1876,19 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w15 = w15 * w11;
   w14 = w14 + w15;
   w2 = w2 + w14;
-  w14 = p[3];
+  w14 = params->k[0];
   w15 = 1.0;
   w16 = -1.0;
   w7 = w7 + w4;
-  w4 = p[6];
+  w4 = params->phi[0];
   w7 = w7 / w4;
   w7 = -w7;
-  w7 = fmax(w16, w7);
-  w7 = fmin(w15, w7);
+  w7 = (w16 > w7) ? w16 : w7;
+  w7 = (w15 < w7) ? w15 : w7;
   w14 = w14 * w7;
   w2 = w2 - w14;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w8 = w8 * w3;
   w3 = 0.4760251211;
@@ -1905,23 +1902,23 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w5 = w5 * w11;
   w3 = w3 + w5;
   w8 = w8 + w3;
-  w3 = p[4];
+  w3 = params->k[1];
   w13 = w13 + w10;
-  w10 = p[7];
+  w10 = params->phi[1];
   w13 = w13 / w10;
   w13 = -w13;
-  w13 = fmax(w16, w13);
-  w13 = fmin(w15, w13);
+  w13 = (w16 > w13) ? w16 : w13;
+  w13 = (w15 < w13) ? w15 : w13;
   w3 = w3 * w13;
   w8 = w8 - w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
   w8 = 0.008048905226;
   w3 = qdd_d[2];
-  w13 = p[2];
+  w13 = params->lam[2];
   w10 = qd_d[2];
   w5 = qd[2];
   w11 = w10 - w5;
@@ -1937,17 +1934,17 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w10 = w10 + w13;
   w3 = w3 * w10;
   w8 = w8 + w3;
-  w3 = p[5];
+  w3 = params->k[2];
   w11 = w11 + w13;
-  w13 = p[8];
+  w13 = params->phi[2];
   w11 = w11 / w13;
   w11 = -w11;
-  w16 = fmax(w16, w11);
-  w15 = fmin(w15, w16);
+  w16 = (w16 > w11) ? w16 : w11;
+  w15 = (w15 < w16) ? w15 : w16;
   w3 = w3 * w15;
   w8 = w8 - w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -1966,6 +1963,15 @@ void sprinta_slotine_boundary_simplified_init(sprinta_slotine_boundary_simplifie
   params->phi[2] = 0.5;
 }
 
+int sprinta_slotine_boundary_simplified_check(const sprinta_slotine_boundary_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k, 3);
+  ok = ok && all_finite(params->phi, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_slotine_boundary_simplified_reset(sprinta_slotine_boundary_simplified_state *state)
 {
   int i;
@@ -1978,23 +1984,13 @@ int sprinta_slotine_boundary_simplified_step(const sprinta_slotine_boundary_simp
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[9];
   real_t z_next[1];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->phi[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 9) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
   if (ok) {
-    kernel_slotine_boundary_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_slotine_boundary_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -2013,7 +2009,7 @@ int sprinta_slotine_boundary_simplified_step(const sprinta_slotine_boundary_simp
 }
 
 /* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 322 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs */
-static void kernel_slotine_boundary_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_slotine_boundary_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_boundary_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -2125,7 +2121,7 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w41 = w41 * w33;
   w2 = w2 + w41;
   w41 = qdd_d[0];
-  w42 = p[0];
+  w42 = params->lam[0];
   w43 = qd_d[0];
   w44 = qd[0];
   w45 = w43 - w44;
@@ -2133,7 +2129,7 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w41 = w41 + w46;
   w2 = w2 * w41;
   w46 = qdd_d[1];
-  w47 = p[1];
+  w47 = params->lam[1];
   w48 = qd_d[1];
   w49 = qd[1];
   w50 = w48 - w49;
@@ -2142,7 +2138,7 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w6 = w6 * w46;
   w2 = w2 + w6;
   w6 = qdd_d[2];
-  w51 = p[2];
+  w51 = params->lam[2];
   w52 = qd_d[2];
   w53 = qd[2];
   w54 = w52 - w53;
@@ -2340,18 +2336,18 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w57 = w26 * w57;
   w56 = w56 - w57;
   w2 = w2 + w56;
-  w56 = p[3];
+  w56 = params->k[0];
   w30 = -1.0;
   w45 = w45 + w42;
-  w42 = p[6];
+  w42 = params->phi[0];
   w45 = w45 / w42;
   w45 = -w45;
-  w45 = fmax(w30, w45);
-  w45 = fmin(w5, w45);
+  w45 = (w30 > w45) ? w30 : w45;
+  w45 = (w5 < w45) ? w5 : w45;
   w56 = w56 * w45;
   w2 = w2 - w56;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w2 = -0.823888;
   w56 = w28 * w28;
@@ -2389,17 +2385,17 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w60 = 7.950024;
   w60 = w60 * w4;
   w45 = w45 + w60;
-  w60 = p[4];
+  w60 = params->k[1];
   w50 = w50 + w47;
-  w47 = p[7];
+  w47 = params->phi[1];
   w50 = w50 / w47;
   w50 = -w50;
-  w50 = fmax(w30, w50);
-  w50 = fmin(w5, w50);
+  w50 = (w30 > w50) ? w30 : w50;
+  w50 = (w5 < w50) ? w5 : w50;
   w60 = w60 * w50;
   w45 = w45 - w60;
-  w1 = fmax(w1, w45);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w45) ? w1 : w45;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
@@ -2435,17 +2431,17 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w59 = w59 + w46;
   w50 = w50 + w59;
   w50 = w50 + w57;
-  w57 = p[5];
+  w57 = params->k[2];
   w54 = w54 + w51;
-  w51 = p[8];
+  w51 = params->phi[2];
   w54 = w54 / w51;
   w54 = -w54;
-  w30 = fmax(w30, w54);
-  w5 = fmin(w5, w30);
+  w30 = (w30 > w54) ? w30 : w54;
+  w5 = (w5 < w30) ? w5 : w30;
   w57 = w57 * w5;
   w50 = w50 - w57;
-  w1 = fmax(w1, w50);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w50) ? w1 : w50;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -2464,6 +2460,15 @@ void sprinta_slotine_boundary_full_init(sprinta_slotine_boundary_full_params *pa
   params->phi[2] = 0.5;
 }
 
+int sprinta_slotine_boundary_full_check(const sprinta_slotine_boundary_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k, 3);
+  ok = ok && all_finite(params->phi, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_slotine_boundary_full_reset(sprinta_slotine_boundary_full_state *state)
 {
   int i;
@@ -2476,23 +2481,13 @@ int sprinta_slotine_boundary_full_step(const sprinta_slotine_boundary_full_param
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[9];
   real_t z_next[1];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->phi[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 9) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
   if (ok) {
-    kernel_slotine_boundary_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_slotine_boundary_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -2511,7 +2506,7 @@ int sprinta_slotine_boundary_full_step(const sprinta_slotine_boundary_full_param
 }
 
 /* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 61 arithmetic, 15 compare/select/abs */
-static void kernel_slotine_yeung_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_slotine_yeung_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_yeung_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19;
@@ -2519,7 +2514,7 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w1 = -39.0;
   w2 = 1.127661036;
   w3 = qdd_d[0];
-  w4 = p[0];
+  w4 = params->lam[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w7 = w5 - w6;
@@ -2528,7 +2523,7 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w2 = w2 * w3;
   w8 = -0.4144789254;
   w9 = qdd_d[1];
-  w10 = p[1];
+  w10 = params->lam[1];
   w11 = qd_d[1];
   w12 = qd[1];
   w13 = w11 - w12;
@@ -2554,23 +2549,23 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w16 = w16 * w11;
   w14 = w14 + w16;
   w2 = w2 + w14;
-  w14 = p[3];
+  w14 = params->k[0];
   w16 = 1.0;
   w18 = -1.0;
   w7 = w7 + w4;
-  w4 = p[6];
+  w4 = params->a[0];
   w15 = fabs(w15);
-  w19 = p[9];
+  w19 = params->b[0];
   w15 = w15 / w19;
   w4 = w4 + w15;
   w7 = w7 / w4;
   w7 = -w7;
-  w7 = fmax(w18, w7);
-  w7 = fmin(w16, w7);
+  w7 = (w18 > w7) ? w18 : w7;
+  w7 = (w16 < w7) ? w16 : w7;
   w14 = w14 * w7;
   w2 = w2 - w14;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w8 = w8 * w3;
   w3 = 0.4760251211;
@@ -2584,27 +2579,27 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w5 = w5 * w11;
   w3 = w3 + w5;
   w8 = w8 + w3;
-  w3 = p[4];
+  w3 = params->k[1];
   w13 = w13 + w10;
-  w10 = p[7];
+  w10 = params->a[1];
   w17 = fabs(w17);
-  w5 = p[10];
+  w5 = params->b[1];
   w17 = w17 / w5;
   w10 = w10 + w17;
   w13 = w13 / w10;
   w13 = -w13;
-  w13 = fmax(w18, w13);
-  w13 = fmin(w16, w13);
+  w13 = (w18 > w13) ? w18 : w13;
+  w13 = (w16 < w13) ? w16 : w13;
   w3 = w3 * w13;
   w8 = w8 - w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
   w8 = 0.008048905226;
   w3 = qdd_d[2];
-  w13 = p[2];
+  w13 = params->lam[2];
   w10 = qd_d[2];
   w17 = qd[2];
   w5 = w10 - w17;
@@ -2620,21 +2615,21 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w10 = w10 + w13;
   w3 = w3 * w10;
   w8 = w8 + w3;
-  w3 = p[5];
+  w3 = params->k[2];
   w5 = w5 + w13;
-  w13 = p[8];
+  w13 = params->a[2];
   w17 = fabs(w17);
-  w10 = p[11];
+  w10 = params->b[2];
   w17 = w17 / w10;
   w13 = w13 + w17;
   w5 = w5 / w13;
   w5 = -w5;
-  w18 = fmax(w18, w5);
-  w16 = fmin(w16, w18);
+  w18 = (w18 > w5) ? w18 : w5;
+  w16 = (w16 < w18) ? w16 : w18;
   w3 = w3 * w16;
   w8 = w8 - w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -2656,6 +2651,16 @@ void sprinta_slotine_yeung_simplified_init(sprinta_slotine_yeung_simplified_para
   params->b[2] = 1.0;
 }
 
+int sprinta_slotine_yeung_simplified_check(const sprinta_slotine_yeung_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k, 3);
+  ok = ok && all_finite(params->a, 3);
+  ok = ok && all_finite(params->b, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_slotine_yeung_simplified_reset(sprinta_slotine_yeung_simplified_state *state)
 {
   int i;
@@ -2668,26 +2673,13 @@ int sprinta_slotine_yeung_simplified_step(const sprinta_slotine_yeung_simplified
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[12];
   real_t z_next[1];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->a[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[9 + i] = params->b[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 12) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
   if (ok) {
-    kernel_slotine_yeung_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_slotine_yeung_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -2706,7 +2698,7 @@ int sprinta_slotine_yeung_simplified_step(const sprinta_slotine_yeung_simplified
 }
 
 /* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 328 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
-static void kernel_slotine_yeung_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_slotine_yeung_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_yeung_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -2818,7 +2810,7 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w41 = w41 * w33;
   w2 = w2 + w41;
   w41 = qdd_d[0];
-  w42 = p[0];
+  w42 = params->lam[0];
   w43 = qd_d[0];
   w44 = qd[0];
   w45 = w43 - w44;
@@ -2826,7 +2818,7 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w41 = w41 + w46;
   w2 = w2 * w41;
   w46 = qdd_d[1];
-  w47 = p[1];
+  w47 = params->lam[1];
   w48 = qd_d[1];
   w49 = qd[1];
   w50 = w48 - w49;
@@ -2835,7 +2827,7 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w6 = w6 * w46;
   w2 = w2 + w6;
   w6 = qdd_d[2];
-  w51 = p[2];
+  w51 = params->lam[2];
   w52 = qd_d[2];
   w53 = qd[2];
   w54 = w52 - w53;
@@ -3033,22 +3025,22 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w57 = w26 * w57;
   w56 = w56 - w57;
   w2 = w2 + w56;
-  w56 = p[3];
+  w56 = params->k[0];
   w30 = -1.0;
   w45 = w45 + w42;
-  w42 = p[6];
+  w42 = params->a[0];
   w34 = fabs(w34);
-  w16 = p[9];
+  w16 = params->b[0];
   w34 = w34 / w16;
   w42 = w42 + w34;
   w45 = w45 / w42;
   w45 = -w45;
-  w45 = fmax(w30, w45);
-  w45 = fmin(w5, w45);
+  w45 = (w30 > w45) ? w30 : w45;
+  w45 = (w5 < w45) ? w5 : w45;
   w56 = w56 * w45;
   w2 = w2 - w56;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w2 = -0.823888;
   w56 = w28 * w28;
@@ -3086,21 +3078,21 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w60 = 7.950024;
   w60 = w60 * w4;
   w45 = w45 + w60;
-  w60 = p[4];
+  w60 = params->k[1];
   w50 = w50 + w47;
-  w47 = p[7];
+  w47 = params->a[1];
   w17 = fabs(w17);
-  w4 = p[10];
+  w4 = params->b[1];
   w17 = w17 / w4;
   w47 = w47 + w17;
   w50 = w50 / w47;
   w50 = -w50;
-  w50 = fmax(w30, w50);
-  w50 = fmin(w5, w50);
+  w50 = (w30 > w50) ? w30 : w50;
+  w50 = (w5 < w50) ? w5 : w50;
   w60 = w60 * w50;
   w45 = w45 - w60;
-  w1 = fmax(w1, w45);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w45) ? w1 : w45;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
@@ -3136,21 +3128,21 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w59 = w59 + w46;
   w50 = w50 + w59;
   w50 = w50 + w57;
-  w57 = p[5];
+  w57 = params->k[2];
   w54 = w54 + w51;
-  w51 = p[8];
+  w51 = params->a[2];
   w13 = fabs(w13);
-  w59 = p[11];
+  w59 = params->b[2];
   w13 = w13 / w59;
   w51 = w51 + w13;
   w54 = w54 / w51;
   w54 = -w54;
-  w30 = fmax(w30, w54);
-  w5 = fmin(w5, w30);
+  w30 = (w30 > w54) ? w30 : w54;
+  w5 = (w5 < w30) ? w5 : w30;
   w57 = w57 * w5;
   w50 = w50 - w57;
-  w1 = fmax(w1, w50);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w50) ? w1 : w50;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -3172,6 +3164,16 @@ void sprinta_slotine_yeung_full_init(sprinta_slotine_yeung_full_params *params)
   params->b[2] = 1.0;
 }
 
+int sprinta_slotine_yeung_full_check(const sprinta_slotine_yeung_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k, 3);
+  ok = ok && all_finite(params->a, 3);
+  ok = ok && all_finite(params->b, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_slotine_yeung_full_reset(sprinta_slotine_yeung_full_state *state)
 {
   int i;
@@ -3184,26 +3186,13 @@ int sprinta_slotine_yeung_full_step(const sprinta_slotine_yeung_full_params *par
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[12];
   real_t z_next[1];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->a[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[9 + i] = params->b[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 12) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
   if (ok) {
-    kernel_slotine_yeung_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_slotine_yeung_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -3222,14 +3211,14 @@ int sprinta_slotine_yeung_full_step(const sprinta_slotine_yeung_full_params *par
 }
 
 /* adaptive controller (eq. 35-38, Slotine-Li form); 85 arithmetic, 6 compare/select/abs */
-static void kernel_adaptive_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_adaptive_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_adaptive_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
   w0 = 39.0;
   w1 = -39.0;
   w2 = qdd_d[0];
-  w3 = p[0];
+  w3 = params->lam[0];
   w4 = qd_d[0];
   w5 = qd[0];
   w6 = w4 - w5;
@@ -3238,7 +3227,7 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w6 = z[0];
   w7 = w2 * w6;
   w8 = qdd_d[1];
-  w9 = p[1];
+  w9 = params->lam[1];
   w10 = qd_d[1];
   w11 = qd[1];
   w12 = w10 - w11;
@@ -3265,12 +3254,12 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w14 = z[5];
   w15 = w9 * w14;
   w7 = w7 + w15;
-  w15 = p[3];
+  w15 = params->kr[0];
   w5 = w5 - w4;
   w15 = w15 * w5;
   w7 = w7 - w15;
-  w7 = fmax(w1, w7);
-  w7 = fmin(w0, w7);
+  w7 = (w1 > w7) ? w1 : w7;
+  w7 = (w0 < w7) ? w0 : w7;
   res_tau[0] = w7;
   w7 = w2 * w12;
   w15 = z[2];
@@ -3282,17 +3271,17 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w16 = z[7];
   w17 = w9 * w16;
   w7 = w7 + w17;
-  w17 = p[4];
+  w17 = params->kr[1];
   w11 = w11 - w10;
   w17 = w17 * w11;
   w7 = w7 - w17;
-  w1 = fmax(w1, w7);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w7) ? w1 : w7;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
   w7 = qdd_d[2];
-  w17 = p[2];
+  w17 = params->lam[2];
   w10 = qd_d[2];
   w18 = qd[2];
   w19 = w10 - w18;
@@ -3309,15 +3298,15 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w21 = z[8];
   w22 = w17 * w21;
   w20 = w20 + w22;
-  w22 = p[5];
+  w22 = params->kr[2];
   w18 = w18 - w10;
   w22 = w22 * w18;
   w20 = w20 - w22;
-  w1 = fmax(w1, w20);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w20) ? w1 : w20;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = 0.0019074306181688894;
-  w1 = p[6];
+  w1 = params->gamma;
   w0 = w0 * w1;
   w20 = w2 * w5;
   w0 = w0 * w20;
@@ -3386,6 +3375,15 @@ void sprinta_adaptive_simplified_init(sprinta_adaptive_simplified_params *params
   params->gamma = 0.5;
 }
 
+int sprinta_adaptive_simplified_check(const sprinta_adaptive_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->kr, 3);
+  ok = ok && all_finite(&params->gamma, 1);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_adaptive_simplified_reset(sprinta_adaptive_simplified_state *state)
 {
   static const real_t initial[9] = {
@@ -3409,21 +3407,13 @@ int sprinta_adaptive_simplified_step(const sprinta_adaptive_simplified_params *p
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[7];
   real_t z_next[9];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->kr[i];
-  }
-  p[6] = params->gamma;
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 7) && all_finite(state->z, 9);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 9);
   if (ok) {
-    kernel_adaptive_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_adaptive_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 9);
   }
   if (!ok) {
@@ -3442,7 +3432,7 @@ int sprinta_adaptive_simplified_step(const sprinta_adaptive_simplified_params *p
 }
 
 /* adaptive controller (eq. 35-38, Slotine-Li form); 1151 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
-static void kernel_adaptive_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_adaptive_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_adaptive_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -3488,7 +3478,7 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w2 = w2 * w14;
   w15 = -0.16;
   w16 = qdd_d[1];
-  w17 = p[1];
+  w17 = params->lam[1];
   w18 = qd_d[1];
   w19 = qd[1];
   w20 = w18 - w19;
@@ -3500,7 +3490,7 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w2 = w2 + w22;
   w22 = 0.16;
   w23 = qdd_d[0];
-  w24 = p[0];
+  w24 = params->lam[0];
   w25 = qd_d[0];
   w26 = qd[0];
   w27 = w25 - w26;
@@ -3614,7 +3604,7 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w54 = w52 * w53;
   w48 = w48 + w54;
   w54 = qdd_d[2];
-  w55 = p[2];
+  w55 = params->lam[2];
   w56 = qd_d[2];
   w57 = qd[2];
   w58 = w56 - w57;
@@ -4331,12 +4321,12 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w3 = z[18];
   w30 = w23 * w3;
   w37 = w37 + w30;
-  w30 = p[3];
+  w30 = params->kr[0];
   w26 = w26 - w25;
   w30 = w30 * w26;
   w37 = w37 - w30;
-  w37 = fmax(w1, w37);
-  w37 = fmin(w0, w37);
+  w37 = (w1 > w37) ? w1 : w37;
+  w37 = (w0 < w37) ? w0 : w37;
   res_tau[0] = w37;
   w37 = w15 * w29;
   w30 = w22 * w21;
@@ -4468,12 +4458,12 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w6 = z[19];
   w9 = w16 * w6;
   w35 = w35 + w9;
-  w9 = p[4];
+  w9 = params->kr[1];
   w19 = w19 - w18;
   w9 = w9 * w19;
   w35 = w35 - w9;
-  w1 = fmax(w1, w35);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w35) ? w1 : w35;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
@@ -4581,15 +4571,15 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w40 = z[20];
   w126 = w54 * w40;
   w96 = w96 + w126;
-  w126 = p[5];
+  w126 = params->kr[2];
   w57 = w57 - w56;
   w126 = w126 * w57;
   w96 = w96 - w126;
-  w1 = fmax(w1, w96);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w96) ? w1 : w96;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = 0.000531039;
-  w1 = p[6];
+  w1 = params->gamma;
   w0 = w0 * w1;
   w2 = w2 * w26;
   w37 = w37 * w19;
@@ -4756,6 +4746,15 @@ void sprinta_adaptive_full_init(sprinta_adaptive_full_params *params)
   params->gamma = 0.5;
 }
 
+int sprinta_adaptive_full_check(const sprinta_adaptive_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->kr, 3);
+  ok = ok && all_finite(&params->gamma, 1);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_adaptive_full_reset(sprinta_adaptive_full_state *state)
 {
   static const real_t initial[21] = {
@@ -4791,21 +4790,13 @@ int sprinta_adaptive_full_step(const sprinta_adaptive_full_params *params, sprin
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[7];
   real_t z_next[21];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->kr[i];
-  }
-  p[6] = params->gamma;
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 7) && all_finite(state->z, 21);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 21);
   if (ok) {
-    kernel_adaptive_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_adaptive_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 21);
   }
   if (!ok) {
@@ -4824,7 +4815,7 @@ int sprinta_adaptive_full_step(const sprinta_adaptive_full_params *params, sprin
 }
 
 /* proposed VSC with error-indexed bounds (eq. 92-93); 61 arithmetic, 15 compare/select/abs */
-static void kernel_vsc_indexed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_vsc_indexed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_indexed_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18;
@@ -4832,7 +4823,7 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w1 = -39.0;
   w2 = 1.127661036;
   w3 = qdd_d[0];
-  w4 = p[0];
+  w4 = params->lam[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w7 = w5 - w6;
@@ -4841,7 +4832,7 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w2 = w2 * w3;
   w8 = -0.4144789254;
   w9 = qdd_d[1];
-  w10 = p[1];
+  w10 = params->lam[1];
   w11 = qd_d[1];
   w12 = qd[1];
   w13 = w11 - w12;
@@ -4867,10 +4858,10 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w16 = w16 * w11;
   w14 = w14 + w16;
   w2 = w2 + w14;
-  w14 = p[3];
+  w14 = params->k1[0];
   w15 = fabs(w15);
   w14 = w14 * w15;
-  w15 = p[6];
+  w15 = params->k2[0];
   w16 = fabs(w7);
   w15 = w15 * w16;
   w14 = w14 + w15;
@@ -4879,8 +4870,8 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w7 = (w7 > 0.0) ? 1.0 : ((w7 < 0.0) ? -1.0 : 0.0);
   w14 = w14 * w7;
   w2 = w2 - w14;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w8 = w8 * w3;
   w3 = 0.4760251211;
@@ -4894,10 +4885,10 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w5 = w5 * w11;
   w3 = w3 + w5;
   w8 = w8 + w3;
-  w3 = p[4];
+  w3 = params->k1[1];
   w17 = fabs(w17);
   w3 = w3 * w17;
-  w17 = p[7];
+  w17 = params->k2[1];
   w5 = fabs(w13);
   w17 = w17 * w5;
   w3 = w3 + w17;
@@ -4906,14 +4897,14 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w13 = (w13 > 0.0) ? 1.0 : ((w13 < 0.0) ? -1.0 : 0.0);
   w3 = w3 * w13;
   w8 = w8 - w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
   w8 = 0.008048905226;
   w3 = qdd_d[2];
-  w13 = p[2];
+  w13 = params->lam[2];
   w10 = qd_d[2];
   w17 = qd[2];
   w5 = w10 - w17;
@@ -4929,10 +4920,10 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w10 = w10 + w13;
   w3 = w3 * w10;
   w8 = w8 + w3;
-  w3 = p[5];
+  w3 = params->k1[2];
   w17 = fabs(w17);
   w3 = w3 * w17;
-  w17 = p[8];
+  w17 = params->k2[2];
   w10 = fabs(w5);
   w17 = w17 * w10;
   w3 = w3 + w17;
@@ -4941,8 +4932,8 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w5 = (w5 > 0.0) ? 1.0 : ((w5 < 0.0) ? -1.0 : 0.0);
   w3 = w3 * w5;
   w8 = w8 - w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -4961,6 +4952,15 @@ void sprinta_vsc_indexed_simplified_init(sprinta_vsc_indexed_simplified_params *
   params->k2[2] = 1.2320644015552276;
 }
 
+int sprinta_vsc_indexed_simplified_check(const sprinta_vsc_indexed_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k1, 3);
+  ok = ok && all_finite(params->k2, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_vsc_indexed_simplified_reset(sprinta_vsc_indexed_simplified_state *state)
 {
   int i;
@@ -4973,23 +4973,13 @@ int sprinta_vsc_indexed_simplified_step(const sprinta_vsc_indexed_simplified_par
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[9];
   real_t z_next[1];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k1[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->k2[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 9) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
   if (ok) {
-    kernel_vsc_indexed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_vsc_indexed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -5008,7 +4998,7 @@ int sprinta_vsc_indexed_simplified_step(const sprinta_vsc_indexed_simplified_par
 }
 
 /* proposed VSC with error-indexed bounds (eq. 92-93); 328 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
-static void kernel_vsc_indexed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_vsc_indexed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_indexed_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -5120,7 +5110,7 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w41 = w41 * w33;
   w2 = w2 + w41;
   w41 = qdd_d[0];
-  w42 = p[0];
+  w42 = params->lam[0];
   w43 = qd_d[0];
   w44 = qd[0];
   w45 = w43 - w44;
@@ -5128,7 +5118,7 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w41 = w41 + w46;
   w2 = w2 * w41;
   w46 = qdd_d[1];
-  w47 = p[1];
+  w47 = params->lam[1];
   w48 = qd_d[1];
   w49 = qd[1];
   w50 = w48 - w49;
@@ -5137,7 +5127,7 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w6 = w6 * w46;
   w2 = w2 + w6;
   w6 = qdd_d[2];
-  w51 = p[2];
+  w51 = params->lam[2];
   w52 = qd_d[2];
   w53 = qd[2];
   w54 = w52 - w53;
@@ -5335,10 +5325,10 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w57 = w26 * w57;
   w56 = w56 - w57;
   w2 = w2 + w56;
-  w56 = p[3];
+  w56 = params->k1[0];
   w34 = fabs(w34);
   w56 = w56 * w34;
-  w34 = p[6];
+  w34 = params->k2[0];
   w30 = fabs(w45);
   w34 = w34 * w30;
   w56 = w56 + w34;
@@ -5347,8 +5337,8 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w45 = (w45 > 0.0) ? 1.0 : ((w45 < 0.0) ? -1.0 : 0.0);
   w56 = w56 * w45;
   w2 = w2 - w56;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w2 = -0.823888;
   w56 = w28 * w28;
@@ -5386,10 +5376,10 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w60 = 7.950024;
   w60 = w60 * w4;
   w45 = w45 + w60;
-  w60 = p[4];
+  w60 = params->k1[1];
   w17 = fabs(w17);
   w60 = w60 * w17;
-  w17 = p[7];
+  w17 = params->k2[1];
   w4 = fabs(w50);
   w17 = w17 * w4;
   w60 = w60 + w17;
@@ -5398,8 +5388,8 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w50 = (w50 > 0.0) ? 1.0 : ((w50 < 0.0) ? -1.0 : 0.0);
   w60 = w60 * w50;
   w45 = w45 - w60;
-  w1 = fmax(w1, w45);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w45) ? w1 : w45;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
@@ -5435,10 +5425,10 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w59 = w59 + w46;
   w50 = w50 + w59;
   w50 = w50 + w57;
-  w57 = p[5];
+  w57 = params->k1[2];
   w13 = fabs(w13);
   w57 = w57 * w13;
-  w13 = p[8];
+  w13 = params->k2[2];
   w59 = fabs(w54);
   w13 = w13 * w59;
   w57 = w57 + w13;
@@ -5447,8 +5437,8 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w54 = (w54 > 0.0) ? 1.0 : ((w54 < 0.0) ? -1.0 : 0.0);
   w57 = w57 * w54;
   w50 = w50 - w57;
-  w1 = fmax(w1, w50);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w50) ? w1 : w50;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
@@ -5467,6 +5457,15 @@ void sprinta_vsc_indexed_full_init(sprinta_vsc_indexed_full_params *params)
   params->k2[2] = 1.2320644015552276;
 }
 
+int sprinta_vsc_indexed_full_check(const sprinta_vsc_indexed_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k1, 3);
+  ok = ok && all_finite(params->k2, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_vsc_indexed_full_reset(sprinta_vsc_indexed_full_state *state)
 {
   int i;
@@ -5479,23 +5478,13 @@ int sprinta_vsc_indexed_full_step(const sprinta_vsc_indexed_full_params *params,
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[9];
   real_t z_next[1];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k1[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->k2[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 9) && all_finite(state->z, 1);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
   if (ok) {
-    kernel_vsc_indexed_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_vsc_indexed_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
   }
   if (!ok) {
@@ -5514,7 +5503,7 @@ int sprinta_vsc_indexed_full_step(const sprinta_vsc_indexed_full_params *params,
 }
 
 /* proposed VSC with error-indexed bounds and integral action (eq. 95); 79 arithmetic, 24 compare/select/abs */
-static void kernel_vsc_integral_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_vsc_integral_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_integral_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19;
@@ -5522,7 +5511,7 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w1 = -39.0;
   w2 = 1.127661036;
   w3 = qdd_d[0];
-  w4 = p[0];
+  w4 = params->lam[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w7 = w5 - w6;
@@ -5531,7 +5520,7 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w2 = w2 * w3;
   w8 = -0.4144789254;
   w9 = qdd_d[1];
-  w10 = p[1];
+  w10 = params->lam[1];
   w11 = qd_d[1];
   w12 = qd[1];
   w13 = w11 - w12;
@@ -5557,10 +5546,10 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w16 = w16 * w11;
   w14 = w14 + w16;
   w2 = w2 + w14;
-  w14 = p[3];
+  w14 = params->k1[0];
   w16 = fabs(w15);
   w14 = w14 * w16;
-  w16 = p[6];
+  w16 = params->k2[0];
   w18 = fabs(w7);
   w16 = w16 * w18;
   w14 = w14 + w16;
@@ -5569,22 +5558,22 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w7 = (w7 > 0.0) ? 1.0 : ((w7 < 0.0) ? -1.0 : 0.0);
   w14 = w14 * w7;
   w2 = w2 - w14;
-  w14 = p[9];
-  w7 = p[12];
+  w14 = params->ki[0];
+  w7 = params->windup[0];
   w4 = 1e-12;
-  w16 = fmax(w14, w4);
+  w16 = (w14 > w4) ? w14 : w4;
   w7 = w7 / w16;
   w16 = -w7;
   w18 = z[0];
   w19 = 0.0015;
   w15 = w19 * w15;
   w18 = w18 + w15;
-  w16 = fmax(w16, w18);
-  w7 = fmin(w7, w16);
+  w16 = (w16 > w18) ? w16 : w18;
+  w7 = (w7 < w16) ? w7 : w16;
   w14 = w14 * w7;
   w2 = w2 + w14;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w8 = w8 * w3;
   w3 = 0.4760251211;
@@ -5598,10 +5587,10 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w5 = w5 * w11;
   w3 = w3 + w5;
   w8 = w8 + w3;
-  w3 = p[4];
+  w3 = params->k1[1];
   w5 = fabs(w17);
   w3 = w3 * w5;
-  w5 = p[7];
+  w5 = params->k2[1];
   w11 = fabs(w13);
   w5 = w5 * w11;
   w3 = w3 + w5;
@@ -5610,26 +5599,26 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w13 = (w13 > 0.0) ? 1.0 : ((w13 < 0.0) ? -1.0 : 0.0);
   w3 = w3 * w13;
   w8 = w8 - w3;
-  w3 = p[10];
-  w13 = p[13];
-  w10 = fmax(w3, w4);
+  w3 = params->ki[1];
+  w13 = params->windup[1];
+  w10 = (w3 > w4) ? w3 : w4;
   w13 = w13 / w10;
   w10 = -w13;
   w5 = z[1];
   w17 = w19 * w17;
   w5 = w5 + w17;
-  w10 = fmax(w10, w5);
-  w13 = fmin(w13, w10);
+  w10 = (w10 > w5) ? w10 : w5;
+  w13 = (w13 < w10) ? w13 : w10;
   w3 = w3 * w13;
   w8 = w8 + w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
   w8 = 0.008048905226;
   w3 = qdd_d[2];
-  w10 = p[2];
+  w10 = params->lam[2];
   w5 = qd_d[2];
   w17 = qd[2];
   w11 = w5 - w17;
@@ -5645,10 +5634,10 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w5 = w5 + w10;
   w3 = w3 * w5;
   w8 = w8 + w3;
-  w3 = p[5];
+  w3 = params->k1[2];
   w5 = fabs(w17);
   w3 = w3 * w5;
-  w5 = p[8];
+  w5 = params->k2[2];
   w12 = fabs(w11);
   w5 = w5 * w12;
   w3 = w3 + w5;
@@ -5657,20 +5646,20 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w11 = (w11 > 0.0) ? 1.0 : ((w11 < 0.0) ? -1.0 : 0.0);
   w3 = w3 * w11;
   w8 = w8 - w3;
-  w3 = p[11];
-  w11 = p[14];
-  w4 = fmax(w3, w4);
+  w3 = params->ki[2];
+  w11 = params->windup[2];
+  w4 = (w3 > w4) ? w3 : w4;
   w11 = w11 / w4;
   w4 = -w11;
   w10 = z[2];
   w19 = w19 * w17;
   w10 = w10 + w19;
-  w4 = fmax(w4, w10);
-  w11 = fmin(w11, w4);
+  w4 = (w4 > w10) ? w4 : w10;
+  w11 = (w11 < w4) ? w11 : w4;
   w3 = w3 * w11;
   w8 = w8 + w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w7;
   res_z_next[1] = w13;
@@ -5696,6 +5685,17 @@ void sprinta_vsc_integral_simplified_init(sprinta_vsc_integral_simplified_params
   params->windup[2] = 2.0;
 }
 
+int sprinta_vsc_integral_simplified_check(const sprinta_vsc_integral_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k1, 3);
+  ok = ok && all_finite(params->k2, 3);
+  ok = ok && all_finite(params->ki, 3);
+  ok = ok && all_finite(params->windup, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_vsc_integral_simplified_reset(sprinta_vsc_integral_simplified_state *state)
 {
   int i;
@@ -5708,29 +5708,13 @@ int sprinta_vsc_integral_simplified_step(const sprinta_vsc_integral_simplified_p
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[15];
   real_t z_next[3];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k1[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->k2[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[9 + i] = params->ki[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[12 + i] = params->windup[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 15) && all_finite(state->z, 3);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
   if (ok) {
-    kernel_vsc_integral_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_vsc_integral_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
   }
   if (!ok) {
@@ -5749,7 +5733,7 @@ int sprinta_vsc_integral_simplified_step(const sprinta_vsc_integral_simplified_p
 }
 
 /* proposed VSC with error-indexed bounds and integral action (eq. 95); 346 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs */
-static void kernel_vsc_integral_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_vsc_integral_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_integral_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -5861,7 +5845,7 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w41 = w41 * w33;
   w2 = w2 + w41;
   w41 = qdd_d[0];
-  w42 = p[0];
+  w42 = params->lam[0];
   w43 = qd_d[0];
   w44 = qd[0];
   w45 = w43 - w44;
@@ -5869,7 +5853,7 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w41 = w41 + w46;
   w2 = w2 * w41;
   w46 = qdd_d[1];
-  w47 = p[1];
+  w47 = params->lam[1];
   w48 = qd_d[1];
   w49 = qd[1];
   w50 = w48 - w49;
@@ -5878,7 +5862,7 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w6 = w6 * w46;
   w2 = w2 + w6;
   w6 = qdd_d[2];
-  w51 = p[2];
+  w51 = params->lam[2];
   w52 = qd_d[2];
   w53 = qd[2];
   w54 = w52 - w53;
@@ -6076,10 +6060,10 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w57 = w26 * w57;
   w56 = w56 - w57;
   w2 = w2 + w56;
-  w56 = p[3];
+  w56 = params->k1[0];
   w30 = fabs(w34);
   w56 = w56 * w30;
-  w30 = p[6];
+  w30 = params->k2[0];
   w16 = fabs(w45);
   w30 = w30 * w16;
   w56 = w56 + w30;
@@ -6088,22 +6072,22 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w45 = (w45 > 0.0) ? 1.0 : ((w45 < 0.0) ? -1.0 : 0.0);
   w56 = w56 * w45;
   w2 = w2 - w56;
-  w56 = p[9];
-  w45 = p[12];
+  w56 = params->ki[0];
+  w45 = params->windup[0];
   w42 = 1e-12;
-  w30 = fmax(w56, w42);
+  w30 = (w56 > w42) ? w56 : w42;
   w45 = w45 / w30;
   w30 = -w45;
   w16 = z[0];
   w19 = 0.0015;
   w34 = w19 * w34;
   w16 = w16 + w34;
-  w30 = fmax(w30, w16);
-  w45 = fmin(w45, w30);
+  w30 = (w30 > w16) ? w30 : w16;
+  w45 = (w45 < w30) ? w45 : w30;
   w56 = w56 * w45;
   w2 = w2 + w56;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w2 = -0.823888;
   w56 = w28 * w28;
@@ -6141,10 +6125,10 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w60 = 7.950024;
   w60 = w60 * w4;
   w30 = w30 + w60;
-  w60 = p[4];
+  w60 = params->k1[1];
   w4 = fabs(w17);
   w60 = w60 * w4;
-  w4 = p[7];
+  w4 = params->k2[1];
   w68 = fabs(w50);
   w4 = w4 * w68;
   w60 = w60 + w4;
@@ -6153,20 +6137,20 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w50 = (w50 > 0.0) ? 1.0 : ((w50 < 0.0) ? -1.0 : 0.0);
   w60 = w60 * w50;
   w30 = w30 - w60;
-  w60 = p[10];
-  w50 = p[13];
-  w47 = fmax(w60, w42);
+  w60 = params->ki[1];
+  w50 = params->windup[1];
+  w47 = (w60 > w42) ? w60 : w42;
   w50 = w50 / w47;
   w47 = -w50;
   w4 = z[1];
   w17 = w19 * w17;
   w4 = w4 + w17;
-  w47 = fmax(w47, w4);
-  w50 = fmin(w50, w47);
+  w47 = (w47 > w4) ? w47 : w4;
+  w50 = (w50 < w47) ? w50 : w47;
   w60 = w60 * w50;
   w30 = w30 + w60;
-  w1 = fmax(w1, w30);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w30) ? w1 : w30;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
@@ -6202,10 +6186,10 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w59 = w59 + w46;
   w47 = w47 + w59;
   w47 = w47 + w57;
-  w57 = p[5];
+  w57 = params->k1[2];
   w59 = fabs(w13);
   w57 = w57 * w59;
-  w59 = p[8];
+  w59 = params->k2[2];
   w46 = fabs(w54);
   w59 = w59 * w46;
   w57 = w57 + w59;
@@ -6214,20 +6198,20 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w54 = (w54 > 0.0) ? 1.0 : ((w54 < 0.0) ? -1.0 : 0.0);
   w57 = w57 * w54;
   w47 = w47 - w57;
-  w57 = p[11];
-  w54 = p[14];
-  w42 = fmax(w57, w42);
+  w57 = params->ki[2];
+  w54 = params->windup[2];
+  w42 = (w57 > w42) ? w57 : w42;
   w54 = w54 / w42;
   w42 = -w54;
   w51 = z[2];
   w19 = w19 * w13;
   w51 = w51 + w19;
-  w42 = fmax(w42, w51);
-  w54 = fmin(w54, w42);
+  w42 = (w42 > w51) ? w42 : w51;
+  w54 = (w54 < w42) ? w54 : w42;
   w57 = w57 * w54;
   w47 = w47 + w57;
-  w1 = fmax(w1, w47);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w47) ? w1 : w47;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w45;
   res_z_next[1] = w50;
@@ -6253,6 +6237,17 @@ void sprinta_vsc_integral_full_init(sprinta_vsc_integral_full_params *params)
   params->windup[2] = 2.0;
 }
 
+int sprinta_vsc_integral_full_check(const sprinta_vsc_integral_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k1, 3);
+  ok = ok && all_finite(params->k2, 3);
+  ok = ok && all_finite(params->ki, 3);
+  ok = ok && all_finite(params->windup, 3);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_vsc_integral_full_reset(sprinta_vsc_integral_full_state *state)
 {
   int i;
@@ -6265,29 +6260,13 @@ int sprinta_vsc_integral_full_step(const sprinta_vsc_integral_full_params *param
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[15];
   real_t z_next[3];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k1[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->k2[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[9 + i] = params->ki[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[12 + i] = params->windup[i];
-  }
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 15) && all_finite(state->z, 3);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
   if (ok) {
-    kernel_vsc_integral_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_vsc_integral_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
   }
   if (!ok) {
@@ -6306,7 +6285,7 @@ int sprinta_vsc_integral_full_step(const sprinta_vsc_integral_full_params *param
 }
 
 /* SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; 130 arithmetic, 4 sqrt, 67 compare/select/abs */
-static void kernel_controller1_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_controller1_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller1_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -6315,7 +6294,7 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w1 = -39.0;
   w2 = 1.127661036;
   w3 = qdd_d[0];
-  w4 = p[0];
+  w4 = params->lam[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w7 = w5 - w6;
@@ -6324,7 +6303,7 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w2 = w2 * w3;
   w8 = -0.4144789254;
   w9 = qdd_d[1];
-  w10 = p[1];
+  w10 = params->lam[1];
   w11 = qd_d[1];
   w12 = qd[1];
   w13 = w11 - w12;
@@ -6351,7 +6330,7 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w14 = w14 + w18;
   w2 = w2 + w14;
   w14 = fabs(w15);
-  w18 = p[15];
+  w18 = params->gamma[0];
   w18 = (w14 < w18) ? 1.0 : 0.0;
   w17 = w7 + w17;
   w22 = fabs(w17);
@@ -6360,37 +6339,37 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w4 = w23 + w4;
   w4 = sqrt(w4);
   w22 = w22 / w4;
-  w4 = p[18];
+  w4 = params->delta[0];
   w22 = (w22 < w4) ? 1.0 : 0.0;
-  w4 = p[24];
+  w4 = params->k1_zone1[0];
   w4 = (w22 != 0.0) ? w4 : 0.0;
   w22 = (w22 == 0.0) ? 1.0 : 0.0;
-  w24 = p[21];
+  w24 = params->k1_zone2[0];
   w24 = (w22 != 0.0) ? w24 : 0.0;
   w4 = w4 + w24;
   w4 = (w18 != 0.0) ? w4 : 0.0;
   w24 = (w18 == 0.0) ? 1.0 : 0.0;
   w25 = (w24 != 0.0) ? w23 : 0.0;
   w4 = w4 + w25;
-  w25 = p[3];
+  w25 = params->k1[0];
   w4 = w4 * w25;
-  w25 = p[36];
+  w25 = params->psi_radius;
   w26 = 97784.7970356605;
   w20 = w20 - w16;
   w20 = w26 * w20;
-  w27 = p[37];
+  w27 = params->psi_centre_a;
   w20 = w20 - w27;
   w20 = w20 * w20;
   w27 = q[2];
   w16 = w27 - w16;
   w26 = w26 * w16;
-  w16 = p[38];
+  w16 = params->psi_centre_b;
   w26 = w26 - w16;
   w26 = w26 * w26;
   w20 = w20 + w26;
   w20 = sqrt(w20);
   w25 = (w25 < w20) ? 1.0 : 0.0;
-  w20 = p[30];
+  w20 = params->psi_k1_divisor[0];
   w20 = w20 - w23;
   w20 = (w25 != 0.0) ? w20 : 0.0;
   w20 = w23 + w20;
@@ -6398,12 +6377,12 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w4 = w4 * w14;
   w22 = (w22 != 0.0) ? w23 : 0.0;
   w18 = (w18 != 0.0) ? w22 : 0.0;
-  w22 = p[27];
+  w22 = params->k2_zone3[0];
   w24 = (w24 != 0.0) ? w22 : 0.0;
   w18 = w18 + w24;
-  w24 = p[6];
+  w24 = params->k2[0];
   w18 = w18 * w24;
-  w24 = p[33];
+  w24 = params->psi_k2_divisor[0];
   w24 = w24 - w23;
   w24 = (w25 != 0.0) ? w24 : 0.0;
   w24 = w23 + w24;
@@ -6415,22 +6394,22 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w17 = (w17 > 0.0) ? 1.0 : ((w17 < 0.0) ? -1.0 : 0.0);
   w4 = w4 * w17;
   w2 = w2 - w4;
-  w4 = p[9];
-  w17 = p[12];
+  w4 = params->ki[0];
+  w17 = params->windup[0];
   w18 = 1e-12;
-  w7 = fmax(w4, w18);
+  w7 = (w4 > w18) ? w4 : w18;
   w17 = w17 / w7;
   w7 = -w17;
   w24 = z[0];
   w22 = 0.0015;
   w15 = w22 * w15;
   w24 = w24 + w15;
-  w7 = fmax(w7, w24);
-  w17 = fmin(w17, w7);
+  w7 = (w7 > w24) ? w7 : w24;
+  w17 = (w17 < w7) ? w17 : w7;
   w4 = w4 * w17;
   w2 = w2 + w4;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w8 = w8 * w3;
   w3 = 0.4760251211;
@@ -6445,7 +6424,7 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w3 = w3 + w5;
   w8 = w8 + w3;
   w3 = fabs(w19);
-  w5 = p[16];
+  w5 = params->gamma[1];
   w5 = (w3 < w5) ? 1.0 : 0.0;
   w21 = w13 + w21;
   w11 = fabs(w21);
@@ -6453,21 +6432,21 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w10 = w23 + w10;
   w10 = sqrt(w10);
   w11 = w11 / w10;
-  w10 = p[19];
+  w10 = params->delta[1];
   w11 = (w11 < w10) ? 1.0 : 0.0;
-  w10 = p[25];
+  w10 = params->k1_zone1[1];
   w10 = (w11 != 0.0) ? w10 : 0.0;
   w11 = (w11 == 0.0) ? 1.0 : 0.0;
-  w12 = p[22];
+  w12 = params->k1_zone2[1];
   w12 = (w11 != 0.0) ? w12 : 0.0;
   w10 = w10 + w12;
   w10 = (w5 != 0.0) ? w10 : 0.0;
   w12 = (w5 == 0.0) ? 1.0 : 0.0;
   w6 = (w12 != 0.0) ? w23 : 0.0;
   w10 = w10 + w6;
-  w6 = p[4];
+  w6 = params->k1[1];
   w10 = w10 * w6;
-  w6 = p[31];
+  w6 = params->psi_k1_divisor[1];
   w6 = w6 - w23;
   w6 = (w25 != 0.0) ? w6 : 0.0;
   w6 = w23 + w6;
@@ -6475,12 +6454,12 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w10 = w10 * w3;
   w11 = (w11 != 0.0) ? w23 : 0.0;
   w5 = (w5 != 0.0) ? w11 : 0.0;
-  w11 = p[28];
+  w11 = params->k2_zone3[1];
   w12 = (w12 != 0.0) ? w11 : 0.0;
   w5 = w5 + w12;
-  w12 = p[7];
+  w12 = params->k2[1];
   w5 = w5 * w12;
-  w12 = p[34];
+  w12 = params->psi_k2_divisor[1];
   w12 = w12 - w23;
   w12 = (w25 != 0.0) ? w12 : 0.0;
   w12 = w23 + w12;
@@ -6492,26 +6471,26 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w21 = (w21 > 0.0) ? 1.0 : ((w21 < 0.0) ? -1.0 : 0.0);
   w10 = w10 * w21;
   w8 = w8 - w10;
-  w10 = p[10];
-  w21 = p[13];
-  w5 = fmax(w10, w18);
+  w10 = params->ki[1];
+  w21 = params->windup[1];
+  w5 = (w10 > w18) ? w10 : w18;
   w21 = w21 / w5;
   w5 = -w21;
   w13 = z[1];
   w19 = w22 * w19;
   w13 = w13 + w19;
-  w5 = fmax(w5, w13);
-  w21 = fmin(w21, w5);
+  w5 = (w5 > w13) ? w5 : w13;
+  w21 = (w21 < w5) ? w21 : w5;
   w10 = w10 * w21;
   w8 = w8 + w10;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
   w8 = 0.008048905226;
   w10 = qdd_d[2];
-  w5 = p[2];
+  w5 = params->lam[2];
   w13 = qd_d[2];
   w19 = qd[2];
   w12 = w13 - w19;
@@ -6527,7 +6506,7 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w10 = w10 * w13;
   w8 = w8 + w10;
   w10 = fabs(w19);
-  w13 = p[17];
+  w13 = params->gamma[2];
   w13 = (w10 < w13) ? 1.0 : 0.0;
   w27 = w12 + w27;
   w11 = fabs(w27);
@@ -6535,21 +6514,21 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w5 = w23 + w5;
   w5 = sqrt(w5);
   w11 = w11 / w5;
-  w5 = p[20];
+  w5 = params->delta[2];
   w11 = (w11 < w5) ? 1.0 : 0.0;
-  w5 = p[26];
+  w5 = params->k1_zone1[2];
   w5 = (w11 != 0.0) ? w5 : 0.0;
   w11 = (w11 == 0.0) ? 1.0 : 0.0;
-  w3 = p[23];
+  w3 = params->k1_zone2[2];
   w3 = (w11 != 0.0) ? w3 : 0.0;
   w5 = w5 + w3;
   w5 = (w13 != 0.0) ? w5 : 0.0;
   w3 = (w13 == 0.0) ? 1.0 : 0.0;
   w6 = (w3 != 0.0) ? w23 : 0.0;
   w5 = w5 + w6;
-  w6 = p[5];
+  w6 = params->k1[2];
   w5 = w5 * w6;
-  w6 = p[32];
+  w6 = params->psi_k1_divisor[2];
   w6 = w6 - w23;
   w6 = (w25 != 0.0) ? w6 : 0.0;
   w6 = w23 + w6;
@@ -6557,12 +6536,12 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w5 = w5 * w10;
   w11 = (w11 != 0.0) ? w23 : 0.0;
   w13 = (w13 != 0.0) ? w11 : 0.0;
-  w11 = p[29];
+  w11 = params->k2_zone3[2];
   w3 = (w3 != 0.0) ? w11 : 0.0;
   w13 = w13 + w3;
-  w3 = p[8];
+  w3 = params->k2[2];
   w13 = w13 * w3;
-  w3 = p[35];
+  w3 = params->psi_k2_divisor[2];
   w3 = w3 - w23;
   w25 = (w25 != 0.0) ? w3 : 0.0;
   w23 = w23 + w25;
@@ -6574,20 +6553,20 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w27 = (w27 > 0.0) ? 1.0 : ((w27 < 0.0) ? -1.0 : 0.0);
   w5 = w5 * w27;
   w8 = w8 - w5;
-  w5 = p[11];
-  w27 = p[14];
-  w18 = fmax(w5, w18);
+  w5 = params->ki[2];
+  w27 = params->windup[2];
+  w18 = (w5 > w18) ? w5 : w18;
   w27 = w27 / w18;
   w18 = -w27;
   w13 = z[2];
   w22 = w22 * w19;
   w13 = w13 + w22;
-  w18 = fmax(w18, w13);
-  w27 = fmin(w27, w18);
+  w18 = (w18 > w13) ? w18 : w13;
+  w27 = (w27 < w18) ? w27 : w18;
   w5 = w5 * w27;
   w8 = w8 + w5;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w17;
   res_z_next[1] = w21;
@@ -6637,6 +6616,27 @@ void sprinta_controller1_simplified_init(sprinta_controller1_simplified_params *
   params->psi_centre_b = -100000.0;
 }
 
+int sprinta_controller1_simplified_check(const sprinta_controller1_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k1, 3);
+  ok = ok && all_finite(params->k2, 3);
+  ok = ok && all_finite(params->ki, 3);
+  ok = ok && all_finite(params->windup, 3);
+  ok = ok && all_finite(params->gamma, 3);
+  ok = ok && all_finite(params->delta, 3);
+  ok = ok && all_finite(params->k1_zone2, 3);
+  ok = ok && all_finite(params->k1_zone1, 3);
+  ok = ok && all_finite(params->k2_zone3, 3);
+  ok = ok && all_finite(params->psi_k1_divisor, 3);
+  ok = ok && all_finite(params->psi_k2_divisor, 3);
+  ok = ok && all_finite(&params->psi_radius, 1);
+  ok = ok && all_finite(&params->psi_centre_a, 1);
+  ok = ok && all_finite(&params->psi_centre_b, 1);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_controller1_simplified_reset(sprinta_controller1_simplified_state *state)
 {
   int i;
@@ -6649,53 +6649,13 @@ int sprinta_controller1_simplified_step(const sprinta_controller1_simplified_par
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[39];
   real_t z_next[3];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k1[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->k2[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[9 + i] = params->ki[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[12 + i] = params->windup[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[15 + i] = params->gamma[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[18 + i] = params->delta[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[21 + i] = params->k1_zone2[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[24 + i] = params->k1_zone1[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[27 + i] = params->k2_zone3[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[30 + i] = params->psi_k1_divisor[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[33 + i] = params->psi_k2_divisor[i];
-  }
-  p[36] = params->psi_radius;
-  p[37] = params->psi_centre_a;
-  p[38] = params->psi_centre_b;
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 39) && all_finite(state->z, 3);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
   if (ok) {
-    kernel_controller1_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_controller1_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
   }
   if (!ok) {
@@ -6714,7 +6674,7 @@ int sprinta_controller1_simplified_step(const sprinta_controller1_simplified_par
 }
 
 /* SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; 395 arithmetic, 2 cos, 2 sin, 6 sqrt, 67 compare/select/abs */
-static void kernel_controller1_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_controller1_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller1_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -6826,7 +6786,7 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w43 = w43 * w35;
   w2 = w2 + w43;
   w43 = qdd_d[0];
-  w44 = p[0];
+  w44 = params->lam[0];
   w45 = qd_d[0];
   w46 = qd[0];
   w47 = w45 - w46;
@@ -6834,7 +6794,7 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w43 = w43 + w48;
   w2 = w2 * w43;
   w48 = qdd_d[1];
-  w49 = p[1];
+  w49 = params->lam[1];
   w50 = qd_d[1];
   w51 = qd[1];
   w52 = w50 - w51;
@@ -6843,7 +6803,7 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w6 = w6 * w48;
   w2 = w2 + w6;
   w6 = qdd_d[2];
-  w53 = p[2];
+  w53 = params->lam[2];
   w54 = qd_d[2];
   w55 = qd[2];
   w56 = w54 - w55;
@@ -7042,7 +7002,7 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w58 = w58 - w59;
   w2 = w2 + w58;
   w58 = fabs(w36);
-  w32 = p[15];
+  w32 = params->gamma[0];
   w32 = (w58 < w32) ? 1.0 : 0.0;
   w9 = w47 + w9;
   w17 = fabs(w9);
@@ -7050,34 +7010,34 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w44 = w5 + w44;
   w44 = sqrt(w44);
   w17 = w17 / w44;
-  w44 = p[18];
+  w44 = params->delta[0];
   w17 = (w17 < w44) ? 1.0 : 0.0;
-  w44 = p[24];
+  w44 = params->k1_zone1[0];
   w44 = (w17 != 0.0) ? w44 : 0.0;
   w17 = (w17 == 0.0) ? 1.0 : 0.0;
-  w37 = p[21];
+  w37 = params->k1_zone2[0];
   w37 = (w17 != 0.0) ? w37 : 0.0;
   w44 = w44 + w37;
   w44 = (w32 != 0.0) ? w44 : 0.0;
   w37 = (w32 == 0.0) ? 1.0 : 0.0;
   w69 = (w37 != 0.0) ? w5 : 0.0;
   w44 = w44 + w69;
-  w69 = p[3];
+  w69 = params->k1[0];
   w44 = w44 * w69;
-  w69 = p[36];
+  w69 = params->psi_radius;
   w16 = 97784.7970356605;
   w10 = w16 * w10;
-  w42 = p[37];
+  w42 = params->psi_centre_a;
   w10 = w10 - w42;
   w10 = w10 * w10;
   w16 = w16 * w21;
-  w21 = p[38];
+  w21 = params->psi_centre_b;
   w16 = w16 - w21;
   w16 = w16 * w16;
   w10 = w10 + w16;
   w10 = sqrt(w10);
   w69 = (w69 < w10) ? 1.0 : 0.0;
-  w10 = p[30];
+  w10 = params->psi_k1_divisor[0];
   w10 = w10 - w5;
   w10 = (w69 != 0.0) ? w10 : 0.0;
   w10 = w5 + w10;
@@ -7085,12 +7045,12 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w44 = w44 * w58;
   w17 = (w17 != 0.0) ? w5 : 0.0;
   w32 = (w32 != 0.0) ? w17 : 0.0;
-  w17 = p[27];
+  w17 = params->k2_zone3[0];
   w37 = (w37 != 0.0) ? w17 : 0.0;
   w32 = w32 + w37;
-  w37 = p[6];
+  w37 = params->k2[0];
   w32 = w32 * w37;
-  w37 = p[33];
+  w37 = params->psi_k2_divisor[0];
   w37 = w37 - w5;
   w37 = (w69 != 0.0) ? w37 : 0.0;
   w37 = w5 + w37;
@@ -7102,22 +7062,22 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w9 = (w9 > 0.0) ? 1.0 : ((w9 < 0.0) ? -1.0 : 0.0);
   w44 = w44 * w9;
   w2 = w2 - w44;
-  w44 = p[9];
-  w9 = p[12];
+  w44 = params->ki[0];
+  w9 = params->windup[0];
   w32 = 1e-12;
-  w47 = fmax(w44, w32);
+  w47 = (w44 > w32) ? w44 : w32;
   w9 = w9 / w47;
   w47 = -w9;
   w37 = z[0];
   w17 = 0.0015;
   w36 = w17 * w36;
   w37 = w37 + w36;
-  w47 = fmax(w47, w37);
-  w9 = fmin(w9, w47);
+  w47 = (w47 > w37) ? w47 : w37;
+  w9 = (w9 < w47) ? w9 : w47;
   w44 = w44 * w9;
   w2 = w2 + w44;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w2 = -0.823888;
   w44 = w30 * w30;
@@ -7156,7 +7116,7 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w62 = w62 * w4;
   w47 = w47 + w62;
   w62 = fabs(w18);
-  w4 = p[16];
+  w4 = params->gamma[1];
   w4 = (w62 < w4) ? 1.0 : 0.0;
   w8 = w52 + w8;
   w70 = fabs(w8);
@@ -7164,21 +7124,21 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w49 = w5 + w49;
   w49 = sqrt(w49);
   w70 = w70 / w49;
-  w49 = p[19];
+  w49 = params->delta[1];
   w70 = (w70 < w49) ? 1.0 : 0.0;
-  w49 = p[25];
+  w49 = params->k1_zone1[1];
   w49 = (w70 != 0.0) ? w49 : 0.0;
   w70 = (w70 == 0.0) ? 1.0 : 0.0;
-  w30 = p[22];
+  w30 = params->k1_zone2[1];
   w30 = (w70 != 0.0) ? w30 : 0.0;
   w49 = w49 + w30;
   w49 = (w4 != 0.0) ? w49 : 0.0;
   w30 = (w4 == 0.0) ? 1.0 : 0.0;
   w10 = (w30 != 0.0) ? w5 : 0.0;
   w49 = w49 + w10;
-  w10 = p[4];
+  w10 = params->k1[1];
   w49 = w49 * w10;
-  w10 = p[31];
+  w10 = params->psi_k1_divisor[1];
   w10 = w10 - w5;
   w10 = (w69 != 0.0) ? w10 : 0.0;
   w10 = w5 + w10;
@@ -7186,12 +7146,12 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w49 = w49 * w62;
   w70 = (w70 != 0.0) ? w5 : 0.0;
   w4 = (w4 != 0.0) ? w70 : 0.0;
-  w70 = p[28];
+  w70 = params->k2_zone3[1];
   w30 = (w30 != 0.0) ? w70 : 0.0;
   w4 = w4 + w30;
-  w30 = p[7];
+  w30 = params->k2[1];
   w4 = w4 * w30;
-  w30 = p[34];
+  w30 = params->psi_k2_divisor[1];
   w30 = w30 - w5;
   w30 = (w69 != 0.0) ? w30 : 0.0;
   w30 = w5 + w30;
@@ -7203,20 +7163,20 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w8 = (w8 > 0.0) ? 1.0 : ((w8 < 0.0) ? -1.0 : 0.0);
   w49 = w49 * w8;
   w47 = w47 - w49;
-  w49 = p[10];
-  w8 = p[13];
-  w4 = fmax(w49, w32);
+  w49 = params->ki[1];
+  w8 = params->windup[1];
+  w4 = (w49 > w32) ? w49 : w32;
   w8 = w8 / w4;
   w4 = -w8;
   w52 = z[1];
   w18 = w17 * w18;
   w52 = w52 + w18;
-  w4 = fmax(w4, w52);
-  w8 = fmin(w8, w4);
+  w4 = (w4 > w52) ? w4 : w52;
+  w8 = (w8 < w4) ? w8 : w4;
   w49 = w49 * w8;
   w47 = w47 + w49;
-  w1 = fmax(w1, w47);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w47) ? w1 : w47;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
@@ -7253,7 +7213,7 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w4 = w4 + w61;
   w4 = w4 + w59;
   w59 = fabs(w14);
-  w61 = p[17];
+  w61 = params->gamma[2];
   w61 = (w59 < w61) ? 1.0 : 0.0;
   w20 = w56 + w20;
   w48 = fabs(w20);
@@ -7261,21 +7221,21 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w53 = w5 + w53;
   w53 = sqrt(w53);
   w48 = w48 / w53;
-  w53 = p[20];
+  w53 = params->delta[2];
   w48 = (w48 < w53) ? 1.0 : 0.0;
-  w53 = p[26];
+  w53 = params->k1_zone1[2];
   w53 = (w48 != 0.0) ? w53 : 0.0;
   w48 = (w48 == 0.0) ? 1.0 : 0.0;
-  w54 = p[23];
+  w54 = params->k1_zone2[2];
   w54 = (w48 != 0.0) ? w54 : 0.0;
   w53 = w53 + w54;
   w53 = (w61 != 0.0) ? w53 : 0.0;
   w54 = (w61 == 0.0) ? 1.0 : 0.0;
   w27 = (w54 != 0.0) ? w5 : 0.0;
   w53 = w53 + w27;
-  w27 = p[5];
+  w27 = params->k1[2];
   w53 = w53 * w27;
-  w27 = p[32];
+  w27 = params->psi_k1_divisor[2];
   w27 = w27 - w5;
   w27 = (w69 != 0.0) ? w27 : 0.0;
   w27 = w5 + w27;
@@ -7283,12 +7243,12 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w53 = w53 * w59;
   w48 = (w48 != 0.0) ? w5 : 0.0;
   w61 = (w61 != 0.0) ? w48 : 0.0;
-  w48 = p[29];
+  w48 = params->k2_zone3[2];
   w54 = (w54 != 0.0) ? w48 : 0.0;
   w61 = w61 + w54;
-  w54 = p[8];
+  w54 = params->k2[2];
   w61 = w61 * w54;
-  w54 = p[35];
+  w54 = params->psi_k2_divisor[2];
   w54 = w54 - w5;
   w69 = (w69 != 0.0) ? w54 : 0.0;
   w5 = w5 + w69;
@@ -7300,20 +7260,20 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w20 = (w20 > 0.0) ? 1.0 : ((w20 < 0.0) ? -1.0 : 0.0);
   w53 = w53 * w20;
   w4 = w4 - w53;
-  w53 = p[11];
-  w20 = p[14];
-  w32 = fmax(w53, w32);
+  w53 = params->ki[2];
+  w20 = params->windup[2];
+  w32 = (w53 > w32) ? w53 : w32;
   w20 = w20 / w32;
   w32 = -w20;
   w61 = z[2];
   w17 = w17 * w14;
   w61 = w61 + w17;
-  w32 = fmax(w32, w61);
-  w20 = fmin(w20, w32);
+  w32 = (w32 > w61) ? w32 : w61;
+  w20 = (w20 < w32) ? w20 : w32;
   w53 = w53 * w20;
   w4 = w4 + w53;
-  w1 = fmax(w1, w4);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w4) ? w1 : w4;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w9;
   res_z_next[1] = w8;
@@ -7363,6 +7323,27 @@ void sprinta_controller1_full_init(sprinta_controller1_full_params *params)
   params->psi_centre_b = -100000.0;
 }
 
+int sprinta_controller1_full_check(const sprinta_controller1_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k1, 3);
+  ok = ok && all_finite(params->k2, 3);
+  ok = ok && all_finite(params->ki, 3);
+  ok = ok && all_finite(params->windup, 3);
+  ok = ok && all_finite(params->gamma, 3);
+  ok = ok && all_finite(params->delta, 3);
+  ok = ok && all_finite(params->k1_zone2, 3);
+  ok = ok && all_finite(params->k1_zone1, 3);
+  ok = ok && all_finite(params->k2_zone3, 3);
+  ok = ok && all_finite(params->psi_k1_divisor, 3);
+  ok = ok && all_finite(params->psi_k2_divisor, 3);
+  ok = ok && all_finite(&params->psi_radius, 1);
+  ok = ok && all_finite(&params->psi_centre_a, 1);
+  ok = ok && all_finite(&params->psi_centre_b, 1);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_controller1_full_reset(sprinta_controller1_full_state *state)
 {
   int i;
@@ -7375,53 +7356,13 @@ int sprinta_controller1_full_step(const sprinta_controller1_full_params *params,
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[39];
   real_t z_next[3];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k1[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->k2[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[9 + i] = params->ki[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[12 + i] = params->windup[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[15 + i] = params->gamma[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[18 + i] = params->delta[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[21 + i] = params->k1_zone2[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[24 + i] = params->k1_zone1[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[27 + i] = params->k2_zone3[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[30 + i] = params->psi_k1_divisor[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[33 + i] = params->psi_k2_divisor[i];
-  }
-  p[36] = params->psi_radius;
-  p[37] = params->psi_centre_a;
-  p[38] = params->psi_centre_b;
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 39) && all_finite(state->z, 3);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
   if (ok) {
-    kernel_controller1_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_controller1_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
   }
   if (!ok) {
@@ -7440,7 +7381,7 @@ int sprinta_controller1_full_step(const sprinta_controller1_full_params *params,
 }
 
 /* SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); 187 arithmetic, 4 sqrt, 41 compare/select/abs */
-static void kernel_controller2_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_controller2_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller2_simplified_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -7449,7 +7390,7 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
   w1 = -39.0;
   w2 = 1.127661036;
   w3 = qdd_d[0];
-  w4 = p[0];
+  w4 = params->lam[0];
   w5 = qd_d[0];
   w6 = qd[0];
   w7 = w5 - w6;
@@ -7458,7 +7399,7 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
   w2 = w2 * w3;
   w8 = -0.4144789254;
   w9 = qdd_d[1];
-  w10 = p[1];
+  w10 = params->lam[1];
   w11 = qd_d[1];
   w12 = qd[1];
   w13 = w11 - w12;
@@ -7484,8 +7425,8 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
   w18 = w18 * w11;
   w14 = w14 + w18;
   w2 = w2 + w14;
-  w14 = p[24];
-  w18 = p[21];
+  w14 = params->k1_zone1[0];
+  w18 = params->k1_zone2[0];
   w18 = w18 - w14;
   w22 = 1.0;
   w23 = 0.0;
@@ -7495,65 +7436,65 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
   w4 = w22 + w4;
   w4 = sqrt(w4);
   w24 = w24 / w4;
-  w4 = p[18];
-  w25 = p[36];
+  w4 = params->delta[0];
+  w25 = params->band[0];
   w26 = w22 - w25;
   w27 = w4 * w26;
   w24 = w24 - w27;
   w25 = w25 + w25;
   w4 = w25 * w4;
   w24 = w24 / w4;
-  w24 = fmax(w23, w24);
-  w24 = fmin(w22, w24);
+  w24 = (w23 > w24) ? w23 : w24;
+  w24 = (w22 < w24) ? w22 : w24;
   w18 = w18 * w24;
   w14 = w14 + w18;
   w18 = w22 - w14;
   w4 = fabs(w15);
-  w27 = p[15];
+  w27 = params->gamma[0];
   w26 = w27 * w26;
   w26 = w4 - w26;
   w25 = w25 * w27;
   w26 = w26 / w25;
-  w26 = fmax(w23, w26);
-  w26 = fmin(w22, w26);
+  w26 = (w23 > w26) ? w23 : w26;
+  w26 = (w22 < w26) ? w22 : w26;
   w18 = w18 * w26;
   w14 = w14 + w18;
-  w18 = p[3];
+  w18 = params->k1[0];
   w14 = w14 * w18;
-  w18 = p[30];
+  w18 = params->psi_k1_divisor[0];
   w18 = w18 - w22;
   w25 = 97784.7970356605;
   w20 = w20 - w16;
   w20 = w25 * w20;
-  w27 = p[40];
+  w27 = params->psi_centre_a;
   w20 = w20 - w27;
   w20 = w20 * w20;
   w27 = q[2];
   w16 = w27 - w16;
   w25 = w25 * w16;
-  w16 = p[41];
+  w16 = params->psi_centre_b;
   w25 = w25 - w16;
   w25 = w25 * w25;
   w20 = w20 + w25;
   w20 = sqrt(w20);
-  w25 = p[42];
+  w25 = params->psi_inner;
   w20 = w20 - w25;
-  w16 = p[43];
+  w16 = params->psi_outer;
   w16 = w16 - w25;
   w20 = w20 / w16;
-  w20 = fmax(w23, w20);
-  w20 = fmin(w22, w20);
+  w20 = (w23 > w20) ? w23 : w20;
+  w20 = (w22 < w20) ? w22 : w20;
   w18 = w18 * w20;
   w18 = w22 + w18;
   w14 = w14 / w18;
   w14 = w14 * w4;
-  w4 = p[27];
+  w4 = params->k2_zone3[0];
   w4 = w4 - w24;
   w4 = w4 * w26;
   w24 = w24 + w4;
-  w4 = p[6];
+  w4 = params->k2[0];
   w24 = w24 * w4;
-  w4 = p[33];
+  w4 = params->psi_k2_divisor[0];
   w4 = w4 - w22;
   w4 = w4 * w20;
   w4 = w22 + w4;
@@ -7565,22 +7506,22 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
   w17 = (w17 > 0.0) ? 1.0 : ((w17 < 0.0) ? -1.0 : 0.0);
   w14 = w14 * w17;
   w2 = w2 - w14;
-  w14 = p[9];
-  w17 = p[12];
+  w14 = params->ki[0];
+  w17 = params->windup[0];
   w24 = 1e-12;
-  w7 = fmax(w14, w24);
+  w7 = (w14 > w24) ? w14 : w24;
   w17 = w17 / w7;
   w7 = -w17;
   w4 = z[0];
   w26 = 0.0015;
   w15 = w26 * w15;
   w4 = w4 + w15;
-  w7 = fmax(w7, w4);
-  w17 = fmin(w17, w7);
+  w7 = (w7 > w4) ? w7 : w4;
+  w17 = (w17 < w7) ? w17 : w7;
   w14 = w14 * w17;
   w2 = w2 + w14;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w8 = w8 * w3;
   w3 = 0.4760251211;
@@ -7594,8 +7535,8 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
   w5 = w5 * w11;
   w3 = w3 + w5;
   w8 = w8 + w3;
-  w3 = p[25];
-  w5 = p[22];
+  w3 = params->k1_zone1[1];
+  w5 = params->k1_zone2[1];
   w5 = w5 - w3;
   w21 = w13 + w21;
   w11 = fabs(w21);
@@ -7603,44 +7544,44 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
   w10 = w22 + w10;
   w10 = sqrt(w10);
   w11 = w11 / w10;
-  w10 = p[19];
-  w12 = p[37];
+  w10 = params->delta[1];
+  w12 = params->band[1];
   w6 = w22 - w12;
   w9 = w10 * w6;
   w11 = w11 - w9;
   w12 = w12 + w12;
   w10 = w12 * w10;
   w11 = w11 / w10;
-  w11 = fmax(w23, w11);
-  w11 = fmin(w22, w11);
+  w11 = (w23 > w11) ? w23 : w11;
+  w11 = (w22 < w11) ? w22 : w11;
   w5 = w5 * w11;
   w3 = w3 + w5;
   w5 = w22 - w3;
   w10 = fabs(w19);
-  w9 = p[16];
+  w9 = params->gamma[1];
   w6 = w9 * w6;
   w6 = w10 - w6;
   w12 = w12 * w9;
   w6 = w6 / w12;
-  w6 = fmax(w23, w6);
-  w6 = fmin(w22, w6);
+  w6 = (w23 > w6) ? w23 : w6;
+  w6 = (w22 < w6) ? w22 : w6;
   w5 = w5 * w6;
   w3 = w3 + w5;
-  w5 = p[4];
+  w5 = params->k1[1];
   w3 = w3 * w5;
-  w5 = p[31];
+  w5 = params->psi_k1_divisor[1];
   w5 = w5 - w22;
   w5 = w5 * w20;
   w5 = w22 + w5;
   w3 = w3 / w5;
   w3 = w3 * w10;
-  w10 = p[28];
+  w10 = params->k2_zone3[1];
   w10 = w10 - w11;
   w10 = w10 * w6;
   w11 = w11 + w10;
-  w10 = p[7];
+  w10 = params->k2[1];
   w11 = w11 * w10;
-  w10 = p[34];
+  w10 = params->psi_k2_divisor[1];
   w10 = w10 - w22;
   w10 = w10 * w20;
   w10 = w22 + w10;
@@ -7652,26 +7593,26 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
   w21 = (w21 > 0.0) ? 1.0 : ((w21 < 0.0) ? -1.0 : 0.0);
   w3 = w3 * w21;
   w8 = w8 - w3;
-  w3 = p[10];
-  w21 = p[13];
-  w11 = fmax(w3, w24);
+  w3 = params->ki[1];
+  w21 = params->windup[1];
+  w11 = (w3 > w24) ? w3 : w24;
   w21 = w21 / w11;
   w11 = -w21;
   w13 = z[1];
   w19 = w26 * w19;
   w13 = w13 + w19;
-  w11 = fmax(w11, w13);
-  w21 = fmin(w21, w11);
+  w11 = (w11 > w13) ? w11 : w13;
+  w21 = (w21 < w11) ? w21 : w11;
   w3 = w3 * w21;
   w8 = w8 + w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
   w8 = 0.008048905226;
   w3 = qdd_d[2];
-  w11 = p[2];
+  w11 = params->lam[2];
   w13 = qd_d[2];
   w19 = qd[2];
   w10 = w13 - w19;
@@ -7686,8 +7627,8 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
   w13 = w13 + w27;
   w3 = w3 * w13;
   w8 = w8 + w3;
-  w3 = p[26];
-  w13 = p[23];
+  w3 = params->k1_zone1[2];
+  w13 = params->k1_zone2[2];
   w13 = w13 - w3;
   w27 = w10 + w27;
   w6 = fabs(w27);
@@ -7695,44 +7636,44 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
   w11 = w22 + w11;
   w11 = sqrt(w11);
   w6 = w6 / w11;
-  w11 = p[20];
-  w5 = p[38];
+  w11 = params->delta[2];
+  w5 = params->band[2];
   w12 = w22 - w5;
   w9 = w11 * w12;
   w6 = w6 - w9;
   w5 = w5 + w5;
   w11 = w5 * w11;
   w6 = w6 / w11;
-  w6 = fmax(w23, w6);
-  w6 = fmin(w22, w6);
+  w6 = (w23 > w6) ? w23 : w6;
+  w6 = (w22 < w6) ? w22 : w6;
   w13 = w13 * w6;
   w3 = w3 + w13;
   w13 = w22 - w3;
   w11 = fabs(w19);
-  w9 = p[17];
+  w9 = params->gamma[2];
   w12 = w9 * w12;
   w12 = w11 - w12;
   w5 = w5 * w9;
   w12 = w12 / w5;
-  w23 = fmax(w23, w12);
-  w23 = fmin(w22, w23);
+  w23 = (w23 > w12) ? w23 : w12;
+  w23 = (w22 < w23) ? w22 : w23;
   w13 = w13 * w23;
   w3 = w3 + w13;
-  w13 = p[5];
+  w13 = params->k1[2];
   w3 = w3 * w13;
-  w13 = p[32];
+  w13 = params->psi_k1_divisor[2];
   w13 = w13 - w22;
   w13 = w13 * w20;
   w13 = w22 + w13;
   w3 = w3 / w13;
   w3 = w3 * w11;
-  w11 = p[29];
+  w11 = params->k2_zone3[2];
   w11 = w11 - w6;
   w11 = w11 * w23;
   w6 = w6 + w11;
-  w11 = p[8];
+  w11 = params->k2[2];
   w6 = w6 * w11;
-  w11 = p[35];
+  w11 = params->psi_k2_divisor[2];
   w11 = w11 - w22;
   w11 = w11 * w20;
   w22 = w22 + w11;
@@ -7744,20 +7685,20 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
   w27 = (w27 > 0.0) ? 1.0 : ((w27 < 0.0) ? -1.0 : 0.0);
   w3 = w3 * w27;
   w8 = w8 - w3;
-  w3 = p[11];
-  w27 = p[14];
-  w24 = fmax(w3, w24);
+  w3 = params->ki[2];
+  w27 = params->windup[2];
+  w24 = (w3 > w24) ? w3 : w24;
   w27 = w27 / w24;
   w24 = -w27;
   w6 = z[2];
   w26 = w26 * w19;
   w6 = w6 + w26;
-  w24 = fmax(w24, w6);
-  w27 = fmin(w27, w24);
+  w24 = (w24 > w6) ? w24 : w6;
+  w27 = (w27 < w24) ? w27 : w24;
   w3 = w3 * w27;
   w8 = w8 + w3;
-  w1 = fmax(w1, w8);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w8) ? w1 : w8;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w17;
   res_z_next[1] = w21;
@@ -7812,6 +7753,30 @@ void sprinta_controller2_simplified_init(sprinta_controller2_simplified_params *
   params->psi_outer = 72000.0;
 }
 
+int sprinta_controller2_simplified_check(const sprinta_controller2_simplified_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k1, 3);
+  ok = ok && all_finite(params->k2, 3);
+  ok = ok && all_finite(params->ki, 3);
+  ok = ok && all_finite(params->windup, 3);
+  ok = ok && all_finite(params->gamma, 3);
+  ok = ok && all_finite(params->delta, 3);
+  ok = ok && all_finite(params->k1_zone2, 3);
+  ok = ok && all_finite(params->k1_zone1, 3);
+  ok = ok && all_finite(params->k2_zone3, 3);
+  ok = ok && all_finite(params->psi_k1_divisor, 3);
+  ok = ok && all_finite(params->psi_k2_divisor, 3);
+  ok = ok && all_finite(params->band, 3);
+  ok = ok && all_finite(&params->psi_radius, 1);
+  ok = ok && all_finite(&params->psi_centre_a, 1);
+  ok = ok && all_finite(&params->psi_centre_b, 1);
+  ok = ok && all_finite(&params->psi_inner, 1);
+  ok = ok && all_finite(&params->psi_outer, 1);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_controller2_simplified_reset(sprinta_controller2_simplified_state *state)
 {
   int i;
@@ -7824,58 +7789,13 @@ int sprinta_controller2_simplified_step(const sprinta_controller2_simplified_par
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[44];
   real_t z_next[3];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k1[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->k2[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[9 + i] = params->ki[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[12 + i] = params->windup[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[15 + i] = params->gamma[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[18 + i] = params->delta[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[21 + i] = params->k1_zone2[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[24 + i] = params->k1_zone1[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[27 + i] = params->k2_zone3[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[30 + i] = params->psi_k1_divisor[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[33 + i] = params->psi_k2_divisor[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[36 + i] = params->band[i];
-  }
-  p[39] = params->psi_radius;
-  p[40] = params->psi_centre_a;
-  p[41] = params->psi_centre_b;
-  p[42] = params->psi_inner;
-  p[43] = params->psi_outer;
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 44) && all_finite(state->z, 3);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
   if (ok) {
-    kernel_controller2_simplified(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_controller2_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
   }
   if (!ok) {
@@ -7894,7 +7814,7 @@ int sprinta_controller2_simplified_step(const sprinta_controller2_simplified_par
 }
 
 /* SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); 452 arithmetic, 2 cos, 2 sin, 6 sqrt, 41 compare/select/abs */
-static void kernel_controller2_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const double *p, double *res_tau, double *res_z_next)
+static void kernel_controller2_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller2_full_params *params, double *res_tau, double *res_z_next)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -8006,7 +7926,7 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w43 = w43 * w35;
   w2 = w2 + w43;
   w43 = qdd_d[0];
-  w44 = p[0];
+  w44 = params->lam[0];
   w45 = qd_d[0];
   w46 = qd[0];
   w47 = w45 - w46;
@@ -8014,7 +7934,7 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w43 = w43 + w48;
   w2 = w2 * w43;
   w48 = qdd_d[1];
-  w49 = p[1];
+  w49 = params->lam[1];
   w50 = qd_d[1];
   w51 = qd[1];
   w52 = w50 - w51;
@@ -8023,7 +7943,7 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w6 = w6 * w48;
   w2 = w2 + w6;
   w6 = qdd_d[2];
-  w53 = p[2];
+  w53 = params->lam[2];
   w54 = qd_d[2];
   w55 = qd[2];
   w56 = w54 - w55;
@@ -8221,8 +8141,8 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w59 = w28 * w59;
   w58 = w58 - w59;
   w2 = w2 + w58;
-  w58 = p[24];
-  w32 = p[21];
+  w58 = params->k1_zone1[0];
+  w32 = params->k1_zone2[0];
   w32 = w32 - w58;
   w17 = 0.0;
   w9 = w47 + w9;
@@ -8231,62 +8151,62 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w44 = w5 + w44;
   w44 = sqrt(w44);
   w37 = w37 / w44;
-  w44 = p[18];
-  w69 = p[36];
+  w44 = params->delta[0];
+  w69 = params->band[0];
   w16 = w5 - w69;
   w42 = w44 * w16;
   w37 = w37 - w42;
   w69 = w69 + w69;
   w44 = w69 * w44;
   w37 = w37 / w44;
-  w37 = fmax(w17, w37);
-  w37 = fmin(w5, w37);
+  w37 = (w17 > w37) ? w17 : w37;
+  w37 = (w5 < w37) ? w5 : w37;
   w32 = w32 * w37;
   w58 = w58 + w32;
   w32 = w5 - w58;
   w44 = fabs(w36);
-  w42 = p[15];
+  w42 = params->gamma[0];
   w16 = w42 * w16;
   w16 = w44 - w16;
   w69 = w69 * w42;
   w16 = w16 / w69;
-  w16 = fmax(w17, w16);
-  w16 = fmin(w5, w16);
+  w16 = (w17 > w16) ? w17 : w16;
+  w16 = (w5 < w16) ? w5 : w16;
   w32 = w32 * w16;
   w58 = w58 + w32;
-  w32 = p[3];
+  w32 = params->k1[0];
   w58 = w58 * w32;
-  w32 = p[30];
+  w32 = params->psi_k1_divisor[0];
   w32 = w32 - w5;
   w69 = 97784.7970356605;
   w10 = w69 * w10;
-  w42 = p[40];
+  w42 = params->psi_centre_a;
   w10 = w10 - w42;
   w10 = w10 * w10;
   w69 = w69 * w21;
-  w21 = p[41];
+  w21 = params->psi_centre_b;
   w69 = w69 - w21;
   w69 = w69 * w69;
   w10 = w10 + w69;
   w10 = sqrt(w10);
-  w69 = p[42];
+  w69 = params->psi_inner;
   w10 = w10 - w69;
-  w21 = p[43];
+  w21 = params->psi_outer;
   w21 = w21 - w69;
   w10 = w10 / w21;
-  w10 = fmax(w17, w10);
-  w10 = fmin(w5, w10);
+  w10 = (w17 > w10) ? w17 : w10;
+  w10 = (w5 < w10) ? w5 : w10;
   w32 = w32 * w10;
   w32 = w5 + w32;
   w58 = w58 / w32;
   w58 = w58 * w44;
-  w44 = p[27];
+  w44 = params->k2_zone3[0];
   w44 = w44 - w37;
   w44 = w44 * w16;
   w37 = w37 + w44;
-  w44 = p[6];
+  w44 = params->k2[0];
   w37 = w37 * w44;
-  w44 = p[33];
+  w44 = params->psi_k2_divisor[0];
   w44 = w44 - w5;
   w44 = w44 * w10;
   w44 = w5 + w44;
@@ -8298,22 +8218,22 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w9 = (w9 > 0.0) ? 1.0 : ((w9 < 0.0) ? -1.0 : 0.0);
   w58 = w58 * w9;
   w2 = w2 - w58;
-  w58 = p[9];
-  w9 = p[12];
+  w58 = params->ki[0];
+  w9 = params->windup[0];
   w37 = 1e-12;
-  w47 = fmax(w58, w37);
+  w47 = (w58 > w37) ? w58 : w37;
   w9 = w9 / w47;
   w47 = -w9;
   w44 = z[0];
   w16 = 0.0015;
   w36 = w16 * w36;
   w44 = w44 + w36;
-  w47 = fmax(w47, w44);
-  w9 = fmin(w9, w47);
+  w47 = (w47 > w44) ? w47 : w44;
+  w9 = (w9 < w47) ? w9 : w47;
   w58 = w58 * w9;
   w2 = w2 + w58;
-  w2 = fmax(w1, w2);
-  w2 = fmin(w0, w2);
+  w2 = (w1 > w2) ? w1 : w2;
+  w2 = (w0 < w2) ? w0 : w2;
   res_tau[0] = w2;
   w2 = -0.823888;
   w58 = w30 * w30;
@@ -8351,8 +8271,8 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w62 = 7.950024;
   w62 = w62 * w4;
   w47 = w47 + w62;
-  w62 = p[25];
-  w4 = p[22];
+  w62 = params->k1_zone1[1];
+  w4 = params->k1_zone2[1];
   w4 = w4 - w62;
   w8 = w52 + w8;
   w70 = fabs(w8);
@@ -8360,44 +8280,44 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w49 = w5 + w49;
   w49 = sqrt(w49);
   w70 = w70 / w49;
-  w49 = p[19];
-  w30 = p[37];
+  w49 = params->delta[1];
+  w30 = params->band[1];
   w21 = w5 - w30;
   w32 = w49 * w21;
   w70 = w70 - w32;
   w30 = w30 + w30;
   w49 = w30 * w49;
   w70 = w70 / w49;
-  w70 = fmax(w17, w70);
-  w70 = fmin(w5, w70);
+  w70 = (w17 > w70) ? w17 : w70;
+  w70 = (w5 < w70) ? w5 : w70;
   w4 = w4 * w70;
   w62 = w62 + w4;
   w4 = w5 - w62;
   w49 = fabs(w18);
-  w32 = p[16];
+  w32 = params->gamma[1];
   w21 = w32 * w21;
   w21 = w49 - w21;
   w30 = w30 * w32;
   w21 = w21 / w30;
-  w21 = fmax(w17, w21);
-  w21 = fmin(w5, w21);
+  w21 = (w17 > w21) ? w17 : w21;
+  w21 = (w5 < w21) ? w5 : w21;
   w4 = w4 * w21;
   w62 = w62 + w4;
-  w4 = p[4];
+  w4 = params->k1[1];
   w62 = w62 * w4;
-  w4 = p[31];
+  w4 = params->psi_k1_divisor[1];
   w4 = w4 - w5;
   w4 = w4 * w10;
   w4 = w5 + w4;
   w62 = w62 / w4;
   w62 = w62 * w49;
-  w49 = p[28];
+  w49 = params->k2_zone3[1];
   w49 = w49 - w70;
   w49 = w49 * w21;
   w70 = w70 + w49;
-  w49 = p[7];
+  w49 = params->k2[1];
   w70 = w70 * w49;
-  w49 = p[34];
+  w49 = params->psi_k2_divisor[1];
   w49 = w49 - w5;
   w49 = w49 * w10;
   w49 = w5 + w49;
@@ -8409,20 +8329,20 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w8 = (w8 > 0.0) ? 1.0 : ((w8 < 0.0) ? -1.0 : 0.0);
   w62 = w62 * w8;
   w47 = w47 - w62;
-  w62 = p[10];
-  w8 = p[13];
-  w70 = fmax(w62, w37);
+  w62 = params->ki[1];
+  w8 = params->windup[1];
+  w70 = (w62 > w37) ? w62 : w37;
   w8 = w8 / w70;
   w70 = -w8;
   w52 = z[1];
   w18 = w16 * w18;
   w52 = w52 + w18;
-  w70 = fmax(w70, w52);
-  w8 = fmin(w8, w70);
+  w70 = (w70 > w52) ? w70 : w52;
+  w8 = (w8 < w70) ? w8 : w70;
   w62 = w62 * w8;
   w47 = w47 + w62;
-  w1 = fmax(w1, w47);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w47) ? w1 : w47;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
@@ -8458,8 +8378,8 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w61 = w61 + w48;
   w70 = w70 + w61;
   w70 = w70 + w59;
-  w59 = p[26];
-  w61 = p[23];
+  w59 = params->k1_zone1[2];
+  w61 = params->k1_zone2[2];
   w61 = w61 - w59;
   w20 = w56 + w20;
   w48 = fabs(w20);
@@ -8467,44 +8387,44 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w53 = w5 + w53;
   w53 = sqrt(w53);
   w48 = w48 / w53;
-  w53 = p[20];
-  w54 = p[38];
+  w53 = params->delta[2];
+  w54 = params->band[2];
   w27 = w5 - w54;
   w44 = w53 * w27;
   w48 = w48 - w44;
   w54 = w54 + w54;
   w53 = w54 * w53;
   w48 = w48 / w53;
-  w48 = fmax(w17, w48);
-  w48 = fmin(w5, w48);
+  w48 = (w17 > w48) ? w17 : w48;
+  w48 = (w5 < w48) ? w5 : w48;
   w61 = w61 * w48;
   w59 = w59 + w61;
   w61 = w5 - w59;
   w53 = fabs(w14);
-  w44 = p[17];
+  w44 = params->gamma[2];
   w27 = w44 * w27;
   w27 = w53 - w27;
   w54 = w54 * w44;
   w27 = w27 / w54;
-  w17 = fmax(w17, w27);
-  w17 = fmin(w5, w17);
+  w17 = (w17 > w27) ? w17 : w27;
+  w17 = (w5 < w17) ? w5 : w17;
   w61 = w61 * w17;
   w59 = w59 + w61;
-  w61 = p[5];
+  w61 = params->k1[2];
   w59 = w59 * w61;
-  w61 = p[32];
+  w61 = params->psi_k1_divisor[2];
   w61 = w61 - w5;
   w61 = w61 * w10;
   w61 = w5 + w61;
   w59 = w59 / w61;
   w59 = w59 * w53;
-  w53 = p[29];
+  w53 = params->k2_zone3[2];
   w53 = w53 - w48;
   w53 = w53 * w17;
   w48 = w48 + w53;
-  w53 = p[8];
+  w53 = params->k2[2];
   w48 = w48 * w53;
-  w53 = p[35];
+  w53 = params->psi_k2_divisor[2];
   w53 = w53 - w5;
   w53 = w53 * w10;
   w5 = w5 + w53;
@@ -8516,20 +8436,20 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w20 = (w20 > 0.0) ? 1.0 : ((w20 < 0.0) ? -1.0 : 0.0);
   w59 = w59 * w20;
   w70 = w70 - w59;
-  w59 = p[11];
-  w20 = p[14];
-  w37 = fmax(w59, w37);
+  w59 = params->ki[2];
+  w20 = params->windup[2];
+  w37 = (w59 > w37) ? w59 : w37;
   w20 = w20 / w37;
   w37 = -w20;
   w48 = z[2];
   w16 = w16 * w14;
   w48 = w48 + w16;
-  w37 = fmax(w37, w48);
-  w20 = fmin(w20, w37);
+  w37 = (w37 > w48) ? w37 : w48;
+  w20 = (w20 < w37) ? w20 : w37;
   w59 = w59 * w20;
   w70 = w70 + w59;
-  w1 = fmax(w1, w70);
-  w0 = fmin(w0, w1);
+  w1 = (w1 > w70) ? w1 : w70;
+  w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w9;
   res_z_next[1] = w8;
@@ -8584,6 +8504,30 @@ void sprinta_controller2_full_init(sprinta_controller2_full_params *params)
   params->psi_outer = 72000.0;
 }
 
+int sprinta_controller2_full_check(const sprinta_controller2_full_params *params)
+{
+  int ok = 1;
+  ok = ok && all_finite(params->lam, 3);
+  ok = ok && all_finite(params->k1, 3);
+  ok = ok && all_finite(params->k2, 3);
+  ok = ok && all_finite(params->ki, 3);
+  ok = ok && all_finite(params->windup, 3);
+  ok = ok && all_finite(params->gamma, 3);
+  ok = ok && all_finite(params->delta, 3);
+  ok = ok && all_finite(params->k1_zone2, 3);
+  ok = ok && all_finite(params->k1_zone1, 3);
+  ok = ok && all_finite(params->k2_zone3, 3);
+  ok = ok && all_finite(params->psi_k1_divisor, 3);
+  ok = ok && all_finite(params->psi_k2_divisor, 3);
+  ok = ok && all_finite(params->band, 3);
+  ok = ok && all_finite(&params->psi_radius, 1);
+  ok = ok && all_finite(&params->psi_centre_a, 1);
+  ok = ok && all_finite(&params->psi_centre_b, 1);
+  ok = ok && all_finite(&params->psi_inner, 1);
+  ok = ok && all_finite(&params->psi_outer, 1);
+  return ok ? SPRINTA_OK : SPRINTA_ERR_NONFINITE_INPUT;
+}
+
 void sprinta_controller2_full_reset(sprinta_controller2_full_state *state)
 {
   int i;
@@ -8596,58 +8540,13 @@ int sprinta_controller2_full_step(const sprinta_controller2_full_params *params,
     const real_t q[3], const real_t qd[3], const real_t q_d[3], const real_t qd_d[3],
     const real_t qdd_d[3], real_t tau[3])
 {
-  real_t p[44];
   real_t z_next[3];
   real_t r_tau[3];
   int i, ok;
-  for (i = 0; i < 3; ++i) {
-    p[0 + i] = params->lam[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[3 + i] = params->k1[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[6 + i] = params->k2[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[9 + i] = params->ki[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[12 + i] = params->windup[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[15 + i] = params->gamma[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[18 + i] = params->delta[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[21 + i] = params->k1_zone2[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[24 + i] = params->k1_zone1[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[27 + i] = params->k2_zone3[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[30 + i] = params->psi_k1_divisor[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[33 + i] = params->psi_k2_divisor[i];
-  }
-  for (i = 0; i < 3; ++i) {
-    p[36 + i] = params->band[i];
-  }
-  p[39] = params->psi_radius;
-  p[40] = params->psi_centre_a;
-  p[41] = params->psi_centre_b;
-  p[42] = params->psi_inner;
-  p[43] = params->psi_outer;
   ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(p, 44) && all_finite(state->z, 3);
+       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
   if (ok) {
-    kernel_controller2_full(q, qd, q_d, qd_d, qdd_d, state->z, p, r_tau, z_next);
+    kernel_controller2_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
     ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
   }
   if (!ok) {

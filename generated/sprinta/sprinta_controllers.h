@@ -8,8 +8,11 @@
  * struct (integrators; `_reset` zeroes it) and `_step`, which takes the measured motor positions
  * (rad) and velocities (rad/s) and the demand (position, velocity, acceleration) and returns the
  * motor torques (N m), saturated at the torque limits. Integrators have anti-windup (|ki z| is
- * clamped to `windup`). A non-finite input or parameter makes `_step` return
- * SPRINTA_ERR_NONFINITE_INPUT with zero torque and the state unchanged. Nothing allocates;
+ * clamped to `windup`). A non-finite input makes `_step` return
+ * SPRINTA_ERR_NONFINITE_INPUT with zero torque and the state unchanged, and so does a
+ * non-finite result. Parameters are not re-checked every sample (that was a quarter of a step's
+ * Cortex-M4 instructions): `_init` sets finite values and `_check` returns SPRINTA_OK only
+ * if every parameter is finite; call it after changing a parameter. Nothing allocates;
  * everything is reentrant (all state is in the caller's structs).
  * `_simplified` controllers use the eq. 96 model as feedforward, `_full` ones the full model.
  */
@@ -45,6 +48,7 @@ typedef struct {
 } sprinta_pid_state;
 
 void sprinta_pid_init(sprinta_pid_params *params);
+int sprinta_pid_check(const sprinta_pid_params *params);
 void sprinta_pid_reset(sprinta_pid_state *state);
 int sprinta_pid_step(const sprinta_pid_params *params, sprinta_pid_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -61,6 +65,7 @@ typedef struct {
 } sprinta_pid_state_f32;
 
 void sprinta_pid_init_f32(sprinta_pid_params_f32 *params);
+int sprinta_pid_check_f32(const sprinta_pid_params_f32 *params);
 void sprinta_pid_reset_f32(sprinta_pid_state_f32 *state);
 int sprinta_pid_step_f32(const sprinta_pid_params_f32 *params, sprinta_pid_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -80,6 +85,7 @@ typedef struct {
 } sprinta_pd_gravity_simplified_state;
 
 void sprinta_pd_gravity_simplified_init(sprinta_pd_gravity_simplified_params *params);
+int sprinta_pd_gravity_simplified_check(const sprinta_pd_gravity_simplified_params *params);
 void sprinta_pd_gravity_simplified_reset(sprinta_pd_gravity_simplified_state *state);
 int sprinta_pd_gravity_simplified_step(const sprinta_pd_gravity_simplified_params *params, sprinta_pd_gravity_simplified_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -94,6 +100,7 @@ typedef struct {
 } sprinta_pd_gravity_simplified_state_f32;
 
 void sprinta_pd_gravity_simplified_init_f32(sprinta_pd_gravity_simplified_params_f32 *params);
+int sprinta_pd_gravity_simplified_check_f32(const sprinta_pd_gravity_simplified_params_f32 *params);
 void sprinta_pd_gravity_simplified_reset_f32(sprinta_pd_gravity_simplified_state_f32 *state);
 int sprinta_pd_gravity_simplified_step_f32(const sprinta_pd_gravity_simplified_params_f32 *params, sprinta_pd_gravity_simplified_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -113,6 +120,7 @@ typedef struct {
 } sprinta_pd_gravity_full_state;
 
 void sprinta_pd_gravity_full_init(sprinta_pd_gravity_full_params *params);
+int sprinta_pd_gravity_full_check(const sprinta_pd_gravity_full_params *params);
 void sprinta_pd_gravity_full_reset(sprinta_pd_gravity_full_state *state);
 int sprinta_pd_gravity_full_step(const sprinta_pd_gravity_full_params *params, sprinta_pd_gravity_full_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -127,6 +135,7 @@ typedef struct {
 } sprinta_pd_gravity_full_state_f32;
 
 void sprinta_pd_gravity_full_init_f32(sprinta_pd_gravity_full_params_f32 *params);
+int sprinta_pd_gravity_full_check_f32(const sprinta_pd_gravity_full_params_f32 *params);
 void sprinta_pd_gravity_full_reset_f32(sprinta_pd_gravity_full_state_f32 *state);
 int sprinta_pd_gravity_full_step_f32(const sprinta_pd_gravity_full_params_f32 *params, sprinta_pd_gravity_full_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -148,6 +157,7 @@ typedef struct {
 } sprinta_computed_torque_simplified_state;
 
 void sprinta_computed_torque_simplified_init(sprinta_computed_torque_simplified_params *params);
+int sprinta_computed_torque_simplified_check(const sprinta_computed_torque_simplified_params *params);
 void sprinta_computed_torque_simplified_reset(sprinta_computed_torque_simplified_state *state);
 int sprinta_computed_torque_simplified_step(const sprinta_computed_torque_simplified_params *params, sprinta_computed_torque_simplified_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -164,6 +174,7 @@ typedef struct {
 } sprinta_computed_torque_simplified_state_f32;
 
 void sprinta_computed_torque_simplified_init_f32(sprinta_computed_torque_simplified_params_f32 *params);
+int sprinta_computed_torque_simplified_check_f32(const sprinta_computed_torque_simplified_params_f32 *params);
 void sprinta_computed_torque_simplified_reset_f32(sprinta_computed_torque_simplified_state_f32 *state);
 int sprinta_computed_torque_simplified_step_f32(const sprinta_computed_torque_simplified_params_f32 *params, sprinta_computed_torque_simplified_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -185,6 +196,7 @@ typedef struct {
 } sprinta_computed_torque_full_state;
 
 void sprinta_computed_torque_full_init(sprinta_computed_torque_full_params *params);
+int sprinta_computed_torque_full_check(const sprinta_computed_torque_full_params *params);
 void sprinta_computed_torque_full_reset(sprinta_computed_torque_full_state *state);
 int sprinta_computed_torque_full_step(const sprinta_computed_torque_full_params *params, sprinta_computed_torque_full_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -201,6 +213,7 @@ typedef struct {
 } sprinta_computed_torque_full_state_f32;
 
 void sprinta_computed_torque_full_init_f32(sprinta_computed_torque_full_params_f32 *params);
+int sprinta_computed_torque_full_check_f32(const sprinta_computed_torque_full_params_f32 *params);
 void sprinta_computed_torque_full_reset_f32(sprinta_computed_torque_full_state_f32 *state);
 int sprinta_computed_torque_full_step_f32(const sprinta_computed_torque_full_params_f32 *params, sprinta_computed_torque_full_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -220,6 +233,7 @@ typedef struct {
 } sprinta_vsc_fixed_simplified_state;
 
 void sprinta_vsc_fixed_simplified_init(sprinta_vsc_fixed_simplified_params *params);
+int sprinta_vsc_fixed_simplified_check(const sprinta_vsc_fixed_simplified_params *params);
 void sprinta_vsc_fixed_simplified_reset(sprinta_vsc_fixed_simplified_state *state);
 int sprinta_vsc_fixed_simplified_step(const sprinta_vsc_fixed_simplified_params *params, sprinta_vsc_fixed_simplified_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -234,6 +248,7 @@ typedef struct {
 } sprinta_vsc_fixed_simplified_state_f32;
 
 void sprinta_vsc_fixed_simplified_init_f32(sprinta_vsc_fixed_simplified_params_f32 *params);
+int sprinta_vsc_fixed_simplified_check_f32(const sprinta_vsc_fixed_simplified_params_f32 *params);
 void sprinta_vsc_fixed_simplified_reset_f32(sprinta_vsc_fixed_simplified_state_f32 *state);
 int sprinta_vsc_fixed_simplified_step_f32(const sprinta_vsc_fixed_simplified_params_f32 *params, sprinta_vsc_fixed_simplified_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -253,6 +268,7 @@ typedef struct {
 } sprinta_vsc_fixed_full_state;
 
 void sprinta_vsc_fixed_full_init(sprinta_vsc_fixed_full_params *params);
+int sprinta_vsc_fixed_full_check(const sprinta_vsc_fixed_full_params *params);
 void sprinta_vsc_fixed_full_reset(sprinta_vsc_fixed_full_state *state);
 int sprinta_vsc_fixed_full_step(const sprinta_vsc_fixed_full_params *params, sprinta_vsc_fixed_full_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -267,6 +283,7 @@ typedef struct {
 } sprinta_vsc_fixed_full_state_f32;
 
 void sprinta_vsc_fixed_full_init_f32(sprinta_vsc_fixed_full_params_f32 *params);
+int sprinta_vsc_fixed_full_check_f32(const sprinta_vsc_fixed_full_params_f32 *params);
 void sprinta_vsc_fixed_full_reset_f32(sprinta_vsc_fixed_full_state_f32 *state);
 int sprinta_vsc_fixed_full_step_f32(const sprinta_vsc_fixed_full_params_f32 *params, sprinta_vsc_fixed_full_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -287,6 +304,7 @@ typedef struct {
 } sprinta_slotine_boundary_simplified_state;
 
 void sprinta_slotine_boundary_simplified_init(sprinta_slotine_boundary_simplified_params *params);
+int sprinta_slotine_boundary_simplified_check(const sprinta_slotine_boundary_simplified_params *params);
 void sprinta_slotine_boundary_simplified_reset(sprinta_slotine_boundary_simplified_state *state);
 int sprinta_slotine_boundary_simplified_step(const sprinta_slotine_boundary_simplified_params *params, sprinta_slotine_boundary_simplified_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -302,6 +320,7 @@ typedef struct {
 } sprinta_slotine_boundary_simplified_state_f32;
 
 void sprinta_slotine_boundary_simplified_init_f32(sprinta_slotine_boundary_simplified_params_f32 *params);
+int sprinta_slotine_boundary_simplified_check_f32(const sprinta_slotine_boundary_simplified_params_f32 *params);
 void sprinta_slotine_boundary_simplified_reset_f32(sprinta_slotine_boundary_simplified_state_f32 *state);
 int sprinta_slotine_boundary_simplified_step_f32(const sprinta_slotine_boundary_simplified_params_f32 *params, sprinta_slotine_boundary_simplified_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -322,6 +341,7 @@ typedef struct {
 } sprinta_slotine_boundary_full_state;
 
 void sprinta_slotine_boundary_full_init(sprinta_slotine_boundary_full_params *params);
+int sprinta_slotine_boundary_full_check(const sprinta_slotine_boundary_full_params *params);
 void sprinta_slotine_boundary_full_reset(sprinta_slotine_boundary_full_state *state);
 int sprinta_slotine_boundary_full_step(const sprinta_slotine_boundary_full_params *params, sprinta_slotine_boundary_full_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -337,6 +357,7 @@ typedef struct {
 } sprinta_slotine_boundary_full_state_f32;
 
 void sprinta_slotine_boundary_full_init_f32(sprinta_slotine_boundary_full_params_f32 *params);
+int sprinta_slotine_boundary_full_check_f32(const sprinta_slotine_boundary_full_params_f32 *params);
 void sprinta_slotine_boundary_full_reset_f32(sprinta_slotine_boundary_full_state_f32 *state);
 int sprinta_slotine_boundary_full_step_f32(const sprinta_slotine_boundary_full_params_f32 *params, sprinta_slotine_boundary_full_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -358,6 +379,7 @@ typedef struct {
 } sprinta_slotine_yeung_simplified_state;
 
 void sprinta_slotine_yeung_simplified_init(sprinta_slotine_yeung_simplified_params *params);
+int sprinta_slotine_yeung_simplified_check(const sprinta_slotine_yeung_simplified_params *params);
 void sprinta_slotine_yeung_simplified_reset(sprinta_slotine_yeung_simplified_state *state);
 int sprinta_slotine_yeung_simplified_step(const sprinta_slotine_yeung_simplified_params *params, sprinta_slotine_yeung_simplified_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -374,6 +396,7 @@ typedef struct {
 } sprinta_slotine_yeung_simplified_state_f32;
 
 void sprinta_slotine_yeung_simplified_init_f32(sprinta_slotine_yeung_simplified_params_f32 *params);
+int sprinta_slotine_yeung_simplified_check_f32(const sprinta_slotine_yeung_simplified_params_f32 *params);
 void sprinta_slotine_yeung_simplified_reset_f32(sprinta_slotine_yeung_simplified_state_f32 *state);
 int sprinta_slotine_yeung_simplified_step_f32(const sprinta_slotine_yeung_simplified_params_f32 *params, sprinta_slotine_yeung_simplified_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -395,6 +418,7 @@ typedef struct {
 } sprinta_slotine_yeung_full_state;
 
 void sprinta_slotine_yeung_full_init(sprinta_slotine_yeung_full_params *params);
+int sprinta_slotine_yeung_full_check(const sprinta_slotine_yeung_full_params *params);
 void sprinta_slotine_yeung_full_reset(sprinta_slotine_yeung_full_state *state);
 int sprinta_slotine_yeung_full_step(const sprinta_slotine_yeung_full_params *params, sprinta_slotine_yeung_full_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -411,6 +435,7 @@ typedef struct {
 } sprinta_slotine_yeung_full_state_f32;
 
 void sprinta_slotine_yeung_full_init_f32(sprinta_slotine_yeung_full_params_f32 *params);
+int sprinta_slotine_yeung_full_check_f32(const sprinta_slotine_yeung_full_params_f32 *params);
 void sprinta_slotine_yeung_full_reset_f32(sprinta_slotine_yeung_full_state_f32 *state);
 int sprinta_slotine_yeung_full_step_f32(const sprinta_slotine_yeung_full_params_f32 *params, sprinta_slotine_yeung_full_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -431,6 +456,7 @@ typedef struct {
 } sprinta_adaptive_simplified_state;
 
 void sprinta_adaptive_simplified_init(sprinta_adaptive_simplified_params *params);
+int sprinta_adaptive_simplified_check(const sprinta_adaptive_simplified_params *params);
 void sprinta_adaptive_simplified_reset(sprinta_adaptive_simplified_state *state);
 int sprinta_adaptive_simplified_step(const sprinta_adaptive_simplified_params *params, sprinta_adaptive_simplified_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -446,6 +472,7 @@ typedef struct {
 } sprinta_adaptive_simplified_state_f32;
 
 void sprinta_adaptive_simplified_init_f32(sprinta_adaptive_simplified_params_f32 *params);
+int sprinta_adaptive_simplified_check_f32(const sprinta_adaptive_simplified_params_f32 *params);
 void sprinta_adaptive_simplified_reset_f32(sprinta_adaptive_simplified_state_f32 *state);
 int sprinta_adaptive_simplified_step_f32(const sprinta_adaptive_simplified_params_f32 *params, sprinta_adaptive_simplified_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -466,6 +493,7 @@ typedef struct {
 } sprinta_adaptive_full_state;
 
 void sprinta_adaptive_full_init(sprinta_adaptive_full_params *params);
+int sprinta_adaptive_full_check(const sprinta_adaptive_full_params *params);
 void sprinta_adaptive_full_reset(sprinta_adaptive_full_state *state);
 int sprinta_adaptive_full_step(const sprinta_adaptive_full_params *params, sprinta_adaptive_full_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -481,6 +509,7 @@ typedef struct {
 } sprinta_adaptive_full_state_f32;
 
 void sprinta_adaptive_full_init_f32(sprinta_adaptive_full_params_f32 *params);
+int sprinta_adaptive_full_check_f32(const sprinta_adaptive_full_params_f32 *params);
 void sprinta_adaptive_full_reset_f32(sprinta_adaptive_full_state_f32 *state);
 int sprinta_adaptive_full_step_f32(const sprinta_adaptive_full_params_f32 *params, sprinta_adaptive_full_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -501,6 +530,7 @@ typedef struct {
 } sprinta_vsc_indexed_simplified_state;
 
 void sprinta_vsc_indexed_simplified_init(sprinta_vsc_indexed_simplified_params *params);
+int sprinta_vsc_indexed_simplified_check(const sprinta_vsc_indexed_simplified_params *params);
 void sprinta_vsc_indexed_simplified_reset(sprinta_vsc_indexed_simplified_state *state);
 int sprinta_vsc_indexed_simplified_step(const sprinta_vsc_indexed_simplified_params *params, sprinta_vsc_indexed_simplified_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -516,6 +546,7 @@ typedef struct {
 } sprinta_vsc_indexed_simplified_state_f32;
 
 void sprinta_vsc_indexed_simplified_init_f32(sprinta_vsc_indexed_simplified_params_f32 *params);
+int sprinta_vsc_indexed_simplified_check_f32(const sprinta_vsc_indexed_simplified_params_f32 *params);
 void sprinta_vsc_indexed_simplified_reset_f32(sprinta_vsc_indexed_simplified_state_f32 *state);
 int sprinta_vsc_indexed_simplified_step_f32(const sprinta_vsc_indexed_simplified_params_f32 *params, sprinta_vsc_indexed_simplified_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -536,6 +567,7 @@ typedef struct {
 } sprinta_vsc_indexed_full_state;
 
 void sprinta_vsc_indexed_full_init(sprinta_vsc_indexed_full_params *params);
+int sprinta_vsc_indexed_full_check(const sprinta_vsc_indexed_full_params *params);
 void sprinta_vsc_indexed_full_reset(sprinta_vsc_indexed_full_state *state);
 int sprinta_vsc_indexed_full_step(const sprinta_vsc_indexed_full_params *params, sprinta_vsc_indexed_full_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -551,6 +583,7 @@ typedef struct {
 } sprinta_vsc_indexed_full_state_f32;
 
 void sprinta_vsc_indexed_full_init_f32(sprinta_vsc_indexed_full_params_f32 *params);
+int sprinta_vsc_indexed_full_check_f32(const sprinta_vsc_indexed_full_params_f32 *params);
 void sprinta_vsc_indexed_full_reset_f32(sprinta_vsc_indexed_full_state_f32 *state);
 int sprinta_vsc_indexed_full_step_f32(const sprinta_vsc_indexed_full_params_f32 *params, sprinta_vsc_indexed_full_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -573,6 +606,7 @@ typedef struct {
 } sprinta_vsc_integral_simplified_state;
 
 void sprinta_vsc_integral_simplified_init(sprinta_vsc_integral_simplified_params *params);
+int sprinta_vsc_integral_simplified_check(const sprinta_vsc_integral_simplified_params *params);
 void sprinta_vsc_integral_simplified_reset(sprinta_vsc_integral_simplified_state *state);
 int sprinta_vsc_integral_simplified_step(const sprinta_vsc_integral_simplified_params *params, sprinta_vsc_integral_simplified_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -590,6 +624,7 @@ typedef struct {
 } sprinta_vsc_integral_simplified_state_f32;
 
 void sprinta_vsc_integral_simplified_init_f32(sprinta_vsc_integral_simplified_params_f32 *params);
+int sprinta_vsc_integral_simplified_check_f32(const sprinta_vsc_integral_simplified_params_f32 *params);
 void sprinta_vsc_integral_simplified_reset_f32(sprinta_vsc_integral_simplified_state_f32 *state);
 int sprinta_vsc_integral_simplified_step_f32(const sprinta_vsc_integral_simplified_params_f32 *params, sprinta_vsc_integral_simplified_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -612,6 +647,7 @@ typedef struct {
 } sprinta_vsc_integral_full_state;
 
 void sprinta_vsc_integral_full_init(sprinta_vsc_integral_full_params *params);
+int sprinta_vsc_integral_full_check(const sprinta_vsc_integral_full_params *params);
 void sprinta_vsc_integral_full_reset(sprinta_vsc_integral_full_state *state);
 int sprinta_vsc_integral_full_step(const sprinta_vsc_integral_full_params *params, sprinta_vsc_integral_full_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -629,6 +665,7 @@ typedef struct {
 } sprinta_vsc_integral_full_state_f32;
 
 void sprinta_vsc_integral_full_init_f32(sprinta_vsc_integral_full_params_f32 *params);
+int sprinta_vsc_integral_full_check_f32(const sprinta_vsc_integral_full_params_f32 *params);
 void sprinta_vsc_integral_full_reset_f32(sprinta_vsc_integral_full_state_f32 *state);
 int sprinta_vsc_integral_full_step_f32(const sprinta_vsc_integral_full_params_f32 *params, sprinta_vsc_integral_full_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -661,6 +698,7 @@ typedef struct {
 } sprinta_controller1_simplified_state;
 
 void sprinta_controller1_simplified_init(sprinta_controller1_simplified_params *params);
+int sprinta_controller1_simplified_check(const sprinta_controller1_simplified_params *params);
 void sprinta_controller1_simplified_reset(sprinta_controller1_simplified_state *state);
 int sprinta_controller1_simplified_step(const sprinta_controller1_simplified_params *params, sprinta_controller1_simplified_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -688,6 +726,7 @@ typedef struct {
 } sprinta_controller1_simplified_state_f32;
 
 void sprinta_controller1_simplified_init_f32(sprinta_controller1_simplified_params_f32 *params);
+int sprinta_controller1_simplified_check_f32(const sprinta_controller1_simplified_params_f32 *params);
 void sprinta_controller1_simplified_reset_f32(sprinta_controller1_simplified_state_f32 *state);
 int sprinta_controller1_simplified_step_f32(const sprinta_controller1_simplified_params_f32 *params, sprinta_controller1_simplified_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -720,6 +759,7 @@ typedef struct {
 } sprinta_controller1_full_state;
 
 void sprinta_controller1_full_init(sprinta_controller1_full_params *params);
+int sprinta_controller1_full_check(const sprinta_controller1_full_params *params);
 void sprinta_controller1_full_reset(sprinta_controller1_full_state *state);
 int sprinta_controller1_full_step(const sprinta_controller1_full_params *params, sprinta_controller1_full_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -747,6 +787,7 @@ typedef struct {
 } sprinta_controller1_full_state_f32;
 
 void sprinta_controller1_full_init_f32(sprinta_controller1_full_params_f32 *params);
+int sprinta_controller1_full_check_f32(const sprinta_controller1_full_params_f32 *params);
 void sprinta_controller1_full_reset_f32(sprinta_controller1_full_state_f32 *state);
 int sprinta_controller1_full_step_f32(const sprinta_controller1_full_params_f32 *params, sprinta_controller1_full_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -782,6 +823,7 @@ typedef struct {
 } sprinta_controller2_simplified_state;
 
 void sprinta_controller2_simplified_init(sprinta_controller2_simplified_params *params);
+int sprinta_controller2_simplified_check(const sprinta_controller2_simplified_params *params);
 void sprinta_controller2_simplified_reset(sprinta_controller2_simplified_state *state);
 int sprinta_controller2_simplified_step(const sprinta_controller2_simplified_params *params, sprinta_controller2_simplified_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -812,6 +854,7 @@ typedef struct {
 } sprinta_controller2_simplified_state_f32;
 
 void sprinta_controller2_simplified_init_f32(sprinta_controller2_simplified_params_f32 *params);
+int sprinta_controller2_simplified_check_f32(const sprinta_controller2_simplified_params_f32 *params);
 void sprinta_controller2_simplified_reset_f32(sprinta_controller2_simplified_state_f32 *state);
 int sprinta_controller2_simplified_step_f32(const sprinta_controller2_simplified_params_f32 *params, sprinta_controller2_simplified_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],
@@ -847,6 +890,7 @@ typedef struct {
 } sprinta_controller2_full_state;
 
 void sprinta_controller2_full_init(sprinta_controller2_full_params *params);
+int sprinta_controller2_full_check(const sprinta_controller2_full_params *params);
 void sprinta_controller2_full_reset(sprinta_controller2_full_state *state);
 int sprinta_controller2_full_step(const sprinta_controller2_full_params *params, sprinta_controller2_full_state *state,
     const double q[3], const double qd[3], const double q_d[3], const double qd_d[3],
@@ -877,6 +921,7 @@ typedef struct {
 } sprinta_controller2_full_state_f32;
 
 void sprinta_controller2_full_init_f32(sprinta_controller2_full_params_f32 *params);
+int sprinta_controller2_full_check_f32(const sprinta_controller2_full_params_f32 *params);
 void sprinta_controller2_full_reset_f32(sprinta_controller2_full_state_f32 *state);
 int sprinta_controller2_full_step_f32(const sprinta_controller2_full_params_f32 *params, sprinta_controller2_full_state_f32 *state,
     const float q[3], const float qd[3], const float q_d[3], const float qd_d[3],

@@ -214,12 +214,6 @@ def render_controller(ctl, prefix: str, targets: list[CTarget], n: int) -> Rende
     f = ctl.step
     args = [f.name_in(j) for j in range(f.n_in())]
     res = [f"res_{f.name_out(j)}" for j in range(f.n_out())]
-    ksig, body = {}, {}
-    ops = None
-    for t in targets:
-        printed = print_function(f, f"kernel_{name}", t, args, res)
-        ksig[t.precision], body[t.precision] = printed.signature, "\n".join(printed.body)
-        ops = printed.ops
     fields, offset = [], 0
     for key in PARAMETERS[ctl.name]:
         fields.append({"name": key, "size": n, "offset": offset, "unit": unit_of(ctl.name, key),
@@ -229,6 +223,17 @@ def render_controller(ctl, prefix: str, targets: list[CTarget], n: int) -> Rende
         fields.append({"name": key, "size": 1, "offset": offset, "unit": unit_of(ctl.name, key),
                        "init": [float(ctl.parameters[offset])]})
         offset += 1
+    # the kernel reads the parameter struct's fields directly (no per-step copy into an array)
+    p_elements = [f"params->{fl['name']}[{i}]" if fl["size"] > 1 else f"params->{fl['name']}"
+                  for fl in fields for i in range(fl["size"])]
+    p_index = args.index("p")
+    ksig, body = {}, {}
+    ops = None
+    for t in targets:
+        decl = f"const {prefix}_{name}_params{t.suffix} *params"
+        printed = print_function(f, f"kernel_{name}", t, args, res, inputs_as={p_index: (decl, p_elements)})
+        ksig[t.precision], body[t.precision] = printed.signature, "\n".join(printed.body)
+        ops = printed.ops
     if ctl.state_init is not None:
         state_init = [float(v) for v in ctl.state_init]
         state_doc = "estimates of the regressor's parameters (adaptive law); reset sets the model's values"
@@ -265,6 +270,7 @@ def write_file_atomically(text: str, path: Path) -> None:
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         tmp.write_text(text)
         tmp.replace(path)
     except OSError as exc:

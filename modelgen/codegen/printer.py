@@ -101,8 +101,14 @@ class PrintedFunction:
 
 
 def print_function(f: ca.Function, name: str, target: CTarget, arg_names: list[str], res_names: list[str],
-                   indent: str = "  ") -> PrintedFunction:
-    """Print ``f`` as a static C function ``name(const real *arg..., real *res...)``."""
+                   indent: str = "  ", inputs_as: dict[int, tuple[str, list[str]]] | None = None) -> PrintedFunction:
+    """Print ``f`` as a static C function ``name(const real *arg..., real *res...)``.
+
+    ``inputs_as`` maps an input's index to (C parameter declaration, C expression of each element):
+    a controller's parameter vector is read straight from the caller's struct fields instead of
+    being copied into an array first.
+    """
+    inputs_as = inputs_as or {}
     real = target.real
     n_w = f.sz_w()
     lines = []
@@ -118,7 +124,8 @@ def print_function(f: ca.Function, name: str, target: CTarget, arg_names: list[s
         o = f.instruction_output(k)
         if op == ca.OP_INPUT:
             used_inputs.add(i[0])
-            lines.append(f"w{o[0]} = {arg_names[i[0]]}[{i[1]}];")
+            src = inputs_as[i[0]][1][i[1]] if i[0] in inputs_as else f"{arg_names[i[0]]}[{i[1]}]"
+            lines.append(f"w{o[0]} = {src};")
             continue
         if op == ca.OP_OUTPUT:
             lines.append(f"{res_names[o[0]]}[{o[1]}] = w{i[0]};")
@@ -133,9 +140,13 @@ def print_function(f: ca.Function, name: str, target: CTarget, arg_names: list[s
         elif op in (ca.OP_SIN, ca.OP_COS, ca.OP_SQRT, ca.OP_TAN, ca.OP_ATAN, ca.OP_EXP, ca.OP_LOG, ca.OP_TANH,
                     ca.OP_ASIN, ca.OP_ACOS, ca.OP_FABS, ca.OP_FLOOR, ca.OP_CEIL):
             rhs = f"{target.fn(TRANSCENDENTAL_OPS.get(op) or CHEAP_OPS[op])}({a})"
-        elif op in (ca.OP_ATAN2, ca.OP_FMIN, ca.OP_FMAX, ca.OP_COPYSIGN, ca.OP_POW, ca.OP_CONSTPOW):
-            fname = {ca.OP_ATAN2: "atan2", ca.OP_FMIN: "fmin", ca.OP_FMAX: "fmax", ca.OP_COPYSIGN: "copysign",
-                     ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow"}[op]
+        elif op in (ca.OP_FMIN, ca.OP_FMAX):
+            # A select, not the libm call: newlib's fminf/fmaxf classify both operands (about 40
+            # Cortex-M4 instructions a call, 29 calls in Controller 2). Equal to fmin/fmax for every
+            # non-NaN operand; inputs are checked finite and a non-finite result is reported.
+            rhs = f"({a} {'<' if op == ca.OP_FMIN else '>'} {b}) ? {a} : {b}"
+        elif op in (ca.OP_ATAN2, ca.OP_COPYSIGN, ca.OP_POW, ca.OP_CONSTPOW):
+            fname = {ca.OP_ATAN2: "atan2", ca.OP_COPYSIGN: "copysign", ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow"}[op]
             rhs = f"{target.fn(fname)}({a}, {b})"
         elif op == ca.OP_SIGN:
             rhs = f"({a} > {zero}) ? {one} : (({a} < {zero}) ? -{one} : {zero})"
@@ -155,6 +166,6 @@ def print_function(f: ca.Function, name: str, target: CTarget, arg_names: list[s
     # of the uniform API; say so to the compiler instead of silencing the warning globally.
     unused = [arg_names[j] for j in range(f.n_in()) if j not in used_inputs]
     lines = [f"(void){u};" for u in unused] + lines
-    params = [f"const {real} *{arg_names[j]}" for j in range(f.n_in())]
+    params = [inputs_as[j][0] if j in inputs_as else f"const {real} *{arg_names[j]}" for j in range(f.n_in())]
     params += [f"{real} *{res_names[j]}" for j in range(f.n_out())]
     return PrintedFunction(name, ", ".join(params), [indent + ln for ln in lines], count_operations(f))
