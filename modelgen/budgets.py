@@ -86,11 +86,12 @@ def load_budgets(robot: Robot, path: Path | None = None) -> Budgets:
             if not isinstance(table, dict):
                 raise ModelgenError(f"{path}: field '{section}.{name}': expected a table of limits")
             for k, v in table.items():
-                if k not in MEASURES or not isinstance(v, int) or isinstance(v, bool) or v <= 0:
+                if k not in MEASURES or not isinstance(v, int) or isinstance(v, bool) or v < 0:
                     raise ModelgenError(f"{path}: field '{section}.{name}.{k}': expected one of "
-                                        f"{', '.join(MEASURES)} with a positive integer limit")
+                                        f"{', '.join(MEASURES)} with a non-negative integer limit")
             limits[name] = dict(table)
-    return Budgets(str(path), _target(data["target"], path), limits)
+    label = f"<built-in {robot.name}.budgets>" if path.parent == BUILTIN_DIR else str(path)
+    return Budgets(label, _target(data["target"], path), limits)
 
 
 def _target(t: dict, path) -> Target:
@@ -421,4 +422,15 @@ def measure(robot: Robot, package: Path, budgets: Budgets | None = None, with_ns
                     f"-icount shift={ICOUNT_SHIFT}, SysTick at {SYSTICK_HZ / 1e6:g} MHz, each call counted exactly, "
                     f"minus an empty function of the same prototype",
               "host": "gcc -O2 float32 build, valgrind --tool=callgrind inclusive Ir / calls (mean over the sweep)"}
+    method["tools"] = _tool_versions()
     return BudgetReport(robot.name, str(package), budgets.source, asdict(t), method, calibration, rows, problems)
+
+
+def _tool_versions() -> dict[str, str]:
+    out = {}
+    for tool in ("arm-none-eabi-gcc", "qemu-system-arm", "gcc", "valgrind"):
+        path = _tool(tool)
+        if path:
+            first = _run([path, "--version"]).stdout.splitlines()
+            out[tool] = first[0].strip() if first else "?"
+    return out

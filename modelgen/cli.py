@@ -160,6 +160,157 @@ def simulate(robot, controller, traj, model, model_scale, gains, ideal, engine, 
         click.echo(f"wrote {out_dir}/metrics.json and {out_dir}/timeseries.csv")
 
 
+class _RichStages:
+    """Live status per stage on stderr: a spinner and elapsed time, a bar where the stage counts."""
+
+    def __init__(self):
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+        self.console = Console(stderr=True)
+        self.progress = Progress(SpinnerColumn(finished_text="[green]done"), TextColumn("{task.description}"),
+                                 BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=self.console)
+        self._task = None
+
+    def __enter__(self):
+        self.progress.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.progress.stop()
+
+    def stage(self, name, total=None):
+        from contextlib import contextmanager
+
+        @contextmanager
+        def run():
+            self._task = self.progress.add_task(name, total=total)
+            try:
+                yield
+            finally:
+                t = self.progress.tasks[-1]
+                self.progress.update(self._task, total=t.total or 1, completed=t.total or 1)
+        return run()
+
+    def advance(self):
+        self.progress.advance(self._task)
+
+
+@main.command()
+@click.argument("robot", metavar="ROBOT")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="output folder (default: build/ROBOT); replaced only when everything is written")
+@click.option("--gains", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="controller data file (default: the robot's built-in one; a description file without one "
+                   "builds the model only)")
+def build(robot, out_dir, gains):
+    """Run the whole chain for ROBOT and write C, checks, budgets and the report.
+
+    ROBOT is """ + ROBOT_HELP + """. Stages: derive the symbolic model; generate the model and
+    controller C (double and float32); compile it and verify it against CasADi and the SymPy
+    reference; simulate the robot's tests; assess the simplified models; measure the timing
+    budgets (Cortex-M4F under QEMU, callgrind); write the report. OUT gets c/ (the firmware
+    package), simulations/, accuracy.json, budgets.json, report/ (report.html, report.md,
+    figures/) and summary.json. Exits 1 when a check fails, 2 on bad input (nothing written)."""
+    from pathlib import Path
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from .build import build as run_build
+    from .build import write_build
+    from .description import load_robot
+
+    r = load_robot(robot)
+    out = Path(out_dir) if out_dir else Path("build") / r.name
+    with _RichStages() as stages:
+        res = run_build(r, out, gains, stages)
+    write_build(res)
+    con = Console(width=120)
+    table = Table(title=f"modelgen build {r.name}: checks", show_lines=False)
+    table.add_column("check")
+    table.add_column("result")
+    table.add_column("detail")
+    for c in res.checks:
+        table.add_row(c.name, {True: "[green]pass", False: "[red]FAIL", None: "skipped"}[c.passed], c.detail)
+    con.print(table)
+    for k, v in res.headline.items():
+        con.print(f"  {k}: {v}")
+    con.print(f"wrote {out}/: c/ ({sum(1 for k in res.files if k.startswith('c/'))} files), "
+              f"report/report.html, report/report.md, budgets.json, accuracy.json, "
+              f"simulations/ ({sum(1 for k in res.files if k.startswith('simulations/'))} runs), summary.json "
+              f"in {res.timings['total']:.0f} s")
+    if not res.passed:
+        con.print("[red]build FAILED: a check did not pass (see above)")
+        sys.exit(1)
+    con.print("[green]build passed: every check passed")
+
+
+@main.command()
+@click.argument("robot", metavar="ROBOT")
+@click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
+def accuracy(robot, as_json):
+    """Torque error of each simplified model against the full model: per test trajectory and over a
+    workspace sample, split into inertia, Coriolis and gravity terms, and the eq. 96 sparsity-pattern
+    and averaging-sample study (MODELLING.md decision 10)."""
+    from .accuracy import assess
+    from .description import load_robot
+    from .study import Study
+
+    st = Study(load_robot(robot))
+    acc = assess(st.model, st.family)
+    click.echo(json.dumps(acc.to_dict(), indent=2) if as_json else acc.table())
+
+
+@main.command()
+@click.argument("robot", metavar="ROBOT")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="output folder (default: build/ROBOT/report)")
+@click.option("--gains", type=click.Path(dir_okay=False, exists=True), default=None, help="controller data file")
+@click.option("--no-budgets", is_flag=True, help="leave the timing budgets out (no QEMU or valgrind needed)")
+def report(robot, out_dir, gains, no_budgets):
+    """Write ROBOT's model-accuracy and controller report: report.html (self-contained, figures
+    embedded), report.md with figures/*.png, and report.json with every number as data.
+
+    Sections: model accuracy (each simplified model against the full one, per term, with its cost),
+    the simulated tables beside the thesis's numbers with the figures of each test, the transmission
+    (figure 2 and what the tests ask of each motor), the timing budgets and the provenance."""
+    import tempfile
+    from pathlib import Path
+
+    from .accuracy import assess
+    from .budgets import load_budgets, measure
+    from .codegen import generate as generate_package
+    from .codegen.package import write_tree_atomically
+    from .controllers import load_gains
+    from .description import load_robot
+    from .report import build_report
+    from .study import Study
+
+    r = load_robot(robot)
+    out = Path(out_dir) if out_dir else Path("build") / r.name / "report"
+    st = Study(r, gains)
+    with _RichStages() as stages:
+        rows, source = None, None
+        if gains or r.source == f"<built-in {r.name}>":
+            source, _ = load_gains(r, gains)
+            plan = st.comparison_plan()
+            with stages.stage(f"simulate the tests ({len(plan)} runs)", total=len(plan)):
+                rows = st.comparison(progress=lambda *a: stages.advance())
+        with stages.stage("model accuracy"):
+            acc = assess(st.model, st.family)
+        budgets, problem = None, "left out (--no-budgets)"
+        if not no_budgets:
+            with stages.stage("timing budgets"), tempfile.TemporaryDirectory(prefix="modelgen-") as tmp:
+                package = generate_package(r, Path(tmp) / r.name)
+                budgets, problem = measure(r, package, load_budgets(r)), None
+        with stages.stage("figures and pages"):
+            files = build_report(r, st, acc, rows, budgets, problem, source).files()
+    write_tree_atomically(files, out)
+    click.echo(f"wrote {out}/report.html, {out}/report.md, {out}/report.json and "
+               f"{sum(1 for k in files if k.startswith('figures/'))} figures in {out}/figures")
+
+
 @main.command()
 @click.argument("robot", metavar="ROBOT")
 @click.option("--package", "package_dir", type=click.Path(file_okay=False, exists=True), default=None,

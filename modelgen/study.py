@@ -41,6 +41,7 @@ CHAPTER5_CONTROLLERS = ("vsc_fixed", "vsc_indexed", "vsc_integral", "slotine_bou
 @dataclass
 class Study:
     robot: Robot
+    gains: str | None = None  # controller data file (default: the robot's built-in one)
 
     @cached_property
     def model(self):
@@ -61,6 +62,7 @@ class Study:
     def run(self, controller: str, trajectory: str, model: str = "simplified", model_scale: float = 1.0,
             config: SimulationConfig = SimulationConfig(), gains=None):
         """One closed-loop simulation (memoised: the tables and reports reuse the same runs)."""
+        gains = gains or self.gains
         key = (controller, trajectory, model, model_scale, config, gains)
         if key not in self._runs:
             self._runs[key] = self._run(controller, trajectory, model, model_scale, config, gains)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
@@ -19,9 +20,16 @@ CORTEX_M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=ha
 
 
 def need(tool: str):
+    """Skip where a tool is missing on a developer's machine; fail in CI, which must install it."""
     if shutil.which(tool) is None:
+        if os.environ.get("CI"):
+            pytest.fail(f"{tool} is not installed: .ci/run must install it")
         pytest.skip(f"{tool} is not installed (.ci/run installs it)")
     return tool
+
+
+# measured counts reported at the end of the run (conftest's terminal summary)
+MEASURED: list[str] = []
 
 
 def reference_functions(robot, ref, family):

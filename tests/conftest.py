@@ -37,3 +37,12 @@ def sprinta_ref(sprinta_model):
 @pytest.fixture(scope="session")
 def planar2_ref(planar2_model):
     return ReferenceModel(planar2_model)
+
+
+def pytest_terminal_summary(terminalreporter):
+    from codegen_support import MEASURED
+
+    if MEASURED:
+        terminalreporter.section("measured counts (budget tests)")
+        for line in MEASURED:
+            terminalreporter.write_line(line)

@@ -54,17 +54,21 @@ def _controllers_readme(robot: Robot, entries: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def model_package_files(robot: Robot, precision: str = "both", gains_path=None) -> dict[str, bytes]:
-    """Derive, build the CasADi functions and render every file of the robot's firmware package."""
+def model_package_files(robot: Robot, precision: str = "both", gains_path=None, model=None, family=None, specs=None,
+                        controllers=None) -> dict[str, bytes]:
+    """Derive, build the CasADi functions and render every file of the robot's firmware package.
+
+    ``model``, ``family``, ``specs`` and ``controllers`` (gains source, controller list) may be
+    given when an earlier stage has built them already."""
     import json
 
     from .package import render_controllers
 
-    model = derive(robot)
-    family = fit_family(model)
-    specs = build_model_functions(model, family)
+    model = model or derive(robot)
+    family = family or fit_family(model)
+    specs = specs or build_model_functions(model, family)
     config = PackageConfig(PRECISIONS[precision])
-    source, controllers = build_all_controllers(robot, specs, family, gains_path, model)
+    source, controllers = controllers or build_all_controllers(robot, specs, family, gains_path, model)
     files = render_package(robot, specs, config, with_controllers=bool(controllers))
     if controllers:
         ctl_files, ctl_manifest = render_controllers(robot, controllers, source, config)

@@ -1,0 +1,158 @@
+"""Timing budgets: deterministic instruction counts of the generated C, gated against the data file.
+
+The Cortex-M4F counts come from the float32 build under qemu-system-arm (-icount, SysTick); they
+are checked against a second, independent count (QEMU's per-instruction execution log) for a
+branch-free function, against the static operation counts, and for repeatability.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import tomllib
+
+import pytest
+from codegen_support import GENERATED, MEASURED, need
+
+from modelgen.budgets import BUILTIN_DIR, load_budgets, measure, measure_m4, render_harness
+from modelgen.errors import ModelgenError
+
+
+@pytest.fixture(scope="module")
+def tools():
+    for t in ("arm-none-eabi-gcc", "qemu-system-arm", "valgrind"):
+        need(t)
+
+
+@pytest.fixture(scope="module")
+def report(tools, sprinta):
+    return measure(sprinta, GENERATED / "sprinta", with_ns=False)
+
+
+def _limits():
+    data = tomllib.loads((BUILTIN_DIR / "sprinta.budgets.toml").read_text())
+    return [(name, measure_name, limit) for section in ("functions", "controllers")
+            for name, table in data.get(section, {}).items() for measure_name, limit in table.items()]
+
+
+def test_m4_counting_method_measures_a_known_block_exactly(report):
+    assert report.calibration == 1000
+    assert not report.problems, report.problems
+
+
+@pytest.mark.parametrize("name,measure_name,limit", _limits(), ids=[f"{a}-{b}" for a, b, _ in _limits()])
+def test_budget(report, name, measure_name, limit):
+    row = report.row(name)
+    value = {"arithmetic": row.arithmetic, "transcendental": row.transcendental, "m4_instructions": row.m4_max,
+             "host_instructions": row.host_instructions}[measure_name]
+    MEASURED.append(f"sprinta {name}: {measure_name} = {value} (budget {limit})")
+    assert value is not None, f"{name}: {measure_name} was not measured"
+    assert value <= limit, f"{name}: {measure_name} = {value} exceeds its budget {limit}"
+
+
+def test_issue_budgets_are_met(report):
+    """The issue's initial budgets, whatever the data file's tightened ones say."""
+    for name, limit in (("inverse_dynamics", 800), ("controller2_simplified", 600), ("controller2_full", 1500)):
+        value = report.row(name).m4_max
+        MEASURED.append(f"sprinta {name}: Cortex-M4F worst case {value} instructions (issue budget {limit})")
+        assert value < limit
+
+
+def test_every_function_and_step_is_measured_everywhere(report):
+    for r in report.rows:
+        assert r.m4_max is not None and r.m4_min is not None, r.name
+        assert r.host_instructions is not None and r.host_instructions > 0, r.name
+        assert r.m4_flash_bytes and r.m4_flash_bytes > 0, r.name
+        # every arithmetic operation needs at least one instruction
+        assert r.m4_min >= r.arithmetic, (r.name, r.m4_min, r.arithmetic)
+        assert r.m4_min <= r.m4_mean <= r.m4_max
+        if r.kind == "controller":
+            assert 0 < r.period_share < 1
+
+
+def test_branch_free_functions_cost_the_same_for_every_input(report):
+    for name in ("simplified_eq96_inverse_dynamics", "simplified_constant_m_inverse_dynamics",
+                 "simplified_constant_mc_inverse_dynamics"):
+        r = report.row(name)
+        assert r.m4_min == r.m4_max, name
+
+
+def test_microseconds_follow_from_the_stated_clock_and_cpi(report):
+    t = report.target
+    r = report.row("controller2_simplified")
+    assert r.m4_us == pytest.approx(r.m4_max * t["cycles_per_instruction"] / t["clock_hz"] * 1e6, abs=1e-3)
+    assert r.period_share == pytest.approx(r.m4_us * 1e-6 / 0.0015, abs=1e-5)
+
+
+def test_m4_counts_are_repeatable(tools, sprinta, tmp_path):
+    manifest = json.loads((GENERATED / "sprinta" / "manifest.json").read_text())
+    harness = render_harness(sprinta, manifest, 32, 9)
+    a = measure_m4(GENERATED / "sprinta", harness, tmp_path / "a")[0]
+    b = measure_m4(GENERATED / "sprinta", harness, tmp_path / "b")[0]
+    assert a == b and len(a) == len(manifest["functions"]) + len(manifest["controllers"])
+
+
+def test_m4_count_agrees_with_qemus_instruction_log(tools, sprinta, tmp_path):
+    """Independent count: QEMU one instruction per block with -d exec logs every executed PC; the
+    PCs inside a branch-free function, per call, are its instructions. The SysTick method counts
+    them minus the 2 of the empty function it subtracts."""
+    manifest = json.loads((GENERATED / "sprinta" / "manifest.json").read_text())
+    one = {"robot": manifest["robot"],
+           "functions": [f for f in manifest["functions"] if f["name"].endswith("_eq96_inverse_dynamics")]}
+    calls = 3
+    counts, _, _, problems = measure_m4(GENERATED / "sprinta", render_harness(sprinta, one, calls, 4), tmp_path)
+    assert not problems
+    systick = counts[one["functions"][0]["name"]]
+    elf = tmp_path / "budget.elf"
+    nm = subprocess.run(["arm-none-eabi-nm", "-S", str(elf)], capture_output=True, text=True, check=True).stdout
+    sym = one["functions"][0]["name"] + "_f32"
+    addr, size = next((int(p[0], 16), int(p[1], 16)) for p in (ln.split() for ln in nm.splitlines())
+                      if len(p) == 4 and p[3] == sym)
+    log = tmp_path / "exec.log"
+    subprocess.run(["qemu-system-arm", "-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none",
+                    "-serial", "none", "-semihosting-config", "enable=on,target=native", "-singlestep",
+                    "-d", "exec,nochain", "-D", str(log), "-kernel", str(elf)], capture_output=True, check=True,
+                   timeout=120)
+    pcs = [int(m.group(1), 16) for m in re.finditer(r"\[[0-9a-f]+/([0-9a-f]+)/", log.read_text())]
+    inside = sum(1 for pc in pcs if addr <= pc < addr + size)
+    MEASURED.append(f"{sym}: SysTick method {systick['max']} + 2, execution log {inside / calls:g} per call")
+    assert inside == calls * (systick["max"] + 2)
+    assert systick["min"] == systick["max"]
+
+
+def test_a_budget_that_is_exceeded_fails_the_command(tools, tmp_path):
+    text = (BUILTIN_DIR / "sprinta.budgets.toml").read_text()
+    head, tail = text.split("[controllers.controller2_simplified]")
+    text = head + "[controllers.controller2_simplified]" + re.sub(r"m4_instructions = \d+", "m4_instructions = 100",
+                                                                   tail, count=1)
+    assert "m4_instructions = 100" in text
+    path = tmp_path / "tight.budgets.toml"
+    path.write_text(text)
+    out = tmp_path / "b.json"
+    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", "budget", "sprinta", "--package",
+                           str(GENERATED / "sprinta"), "--budgets", str(path), "--out", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 1, proc.stderr
+    assert "FAIL" in proc.stdout and "BUDGET CHECK FAILED" in proc.stdout
+    data = json.loads(out.read_text())
+    assert data["passed"] is False
+    row = next(r for r in data["rows"] if r["name"] == "controller2_simplified")
+    assert row["verdicts"]["m4_instructions"].startswith("FAIL")
+
+
+@pytest.mark.parametrize("text,field", [
+    ("[functions.inverse_dynamics]\narithmetic = 300\n", "target"),
+    ("[target]\nclock_hz = 1\n", "target.cycles_per_instruction"),
+    ((BUILTIN_DIR / "sprinta.budgets.toml").read_text() + "\n[functions.extra]\nm4_cycles = 3\n",
+     "functions.extra.m4_cycles"),
+    ((BUILTIN_DIR / "sprinta.budgets.toml").read_text() + "\n[functions.extra]\narithmetic = -1\n",
+     "functions.extra.arithmetic"),
+], ids=["no-target", "target-incomplete", "unknown-measure", "negative-limit"])
+def test_bad_budget_file_is_a_clear_error(sprinta, tmp_path, text, field):
+    path = tmp_path / "b.toml"
+    path.write_text(text)
+    with pytest.raises(ModelgenError) as info:
+        load_budgets(sprinta, path)
+    assert str(path) in str(info.value) and f"'{field}'" in str(info.value)
