@@ -31,15 +31,14 @@ def main():
     """
 
 
-@main.command()
+@main.command(help=f"""Derive the full and simplified models of ROBOT and print a summary.
+
+    ROBOT is {ROBOT_HELP}. The summary lists each derived term, its size after
+    common-subexpression elimination (arithmetic operations and transcendental calls) and the
+    time taken.""")
 @click.argument("robot", metavar="ROBOT")
 @click.option("--json", "as_json", is_flag=True, help="print the summary as JSON")
 def derive(robot, as_json):
-    """Derive the full and simplified models of ROBOT and print a summary.
-
-    ROBOT is """ + ROBOT_HELP + """. The summary lists each derived term, its size after
-    common-subexpression elimination (arithmetic operations and transcendental calls) and the
-    time taken."""
     from .derivation import summarise
     from .description import load_robot
 
@@ -168,8 +167,11 @@ class _RichStages:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
         self.console = Console(stderr=True)
+        if not self.console.is_terminal:  # a log: the final state of each stage, not truncated
+            self.console = Console(stderr=True, width=120)
         self.progress = Progress(SpinnerColumn(finished_text="[green]done"), TextColumn("{task.description}"),
-                                 BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=self.console)
+                                 BarColumn(bar_width=24), MofNCompleteColumn(), TimeElapsedColumn(),
+                                 console=self.console)
         self._task = None
 
     def __enter__(self):
@@ -196,7 +198,14 @@ class _RichStages:
         self.progress.advance(self._task)
 
 
-@main.command()
+@main.command(help=f"""Run the whole chain for ROBOT and write C, checks, budgets and the report.
+
+    ROBOT is {ROBOT_HELP}. Stages: derive the symbolic model; generate the model and
+    controller C (double and float32); compile it and verify it against CasADi and the SymPy
+    reference; simulate the robot's tests; assess the simplified models; measure the timing
+    budgets (Cortex-M4F under QEMU, callgrind); write the report. OUT gets c/ (the firmware
+    package), simulations/, accuracy.json, budgets.json, report/ (report.html, report.md,
+    figures/) and summary.json. Exits 1 when a check fails, 2 on bad input (nothing written).""")
 @click.argument("robot", metavar="ROBOT")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="output folder (default: build/ROBOT); replaced only when everything is written")
@@ -204,14 +213,6 @@ class _RichStages:
               help="controller data file (default: the robot's built-in one; a description file without one "
                    "builds the model only)")
 def build(robot, out_dir, gains):
-    """Run the whole chain for ROBOT and write C, checks, budgets and the report.
-
-    ROBOT is """ + ROBOT_HELP + """. Stages: derive the symbolic model; generate the model and
-    controller C (double and float32); compile it and verify it against CasADi and the SymPy
-    reference; simulate the robot's tests; assess the simplified models; measure the timing
-    budgets (Cortex-M4F under QEMU, callgrind); write the report. OUT gets c/ (the firmware
-    package), simulations/, accuracy.json, budgets.json, report/ (report.html, report.md,
-    figures/) and summary.json. Exits 1 when a check fails, 2 on bad input (nothing written)."""
     from pathlib import Path
 
     from rich.console import Console

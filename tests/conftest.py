@@ -46,3 +46,19 @@ def pytest_terminal_summary(terminalreporter):
         terminalreporter.section("measured counts (budget tests)")
         for line in MEASURED:
             terminalreporter.write_line(line)
+
+
+@pytest.fixture(scope="session")
+def sprinta_build(tmp_path_factory):
+    """`modelgen build sprinta` run once, as a user runs it (a fresh process in an empty folder)."""
+    import subprocess
+    import sys
+
+    from codegen_support import need
+
+    for tool in ("arm-none-eabi-gcc", "qemu-system-arm", "valgrind"):
+        need(tool)
+    cwd = tmp_path_factory.mktemp("user")
+    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", "build", "sprinta"], cwd=cwd, capture_output=True,
+                          text=True, timeout=1800)
+    return {"proc": proc, "out": cwd / "build" / "sprinta", "cwd": cwd}

@@ -1,0 +1,124 @@
+"""The report: its numbers are the commands' numbers, and every figure is real."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from modelgen.report import _v
+
+
+def _cli(*args, cwd=None):
+    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+@pytest.fixture(scope="module")
+def report(sprinta_build):
+    assert sprinta_build["proc"].returncode == 0, sprinta_build["proc"].stderr
+    folder = sprinta_build["out"] / "report"
+    return {"folder": folder, "md": (folder / "report.md").read_text(), "html": (folder / "report.html").read_text(),
+            "data": json.loads((folder / "report.json").read_text()), "out": sprinta_build["out"]}
+
+
+@pytest.mark.parametrize("controller,model,test", [("pid", "simplified", "circle"),
+                                                   ("controller2", "simplified", "goalpost"),
+                                                   ("controller1", "full", "straight_line")])
+def test_simulation_numbers_are_what_simulate_prints(report, controller, model, test):
+    printed = {}
+    for line in _cli("simulate", "sprinta", "--controller", controller, "--trajectory", test, "--model",
+                     model).splitlines():
+        key, value = line.split(None, 1)
+        printed[key] = json.loads(value)
+    want_model = "-" if controller == "pid" else model
+    row = next(r for r in report["data"]["simulations"]
+               if (r["test"], r["controller"], r["model"]) == (test, controller, want_model))
+    for key, value in printed.items():
+        assert row["metrics"][key] == value, key
+    # and the Markdown table row shows exactly those values
+    label = controller + ("" if controller == "pid" else f" ({model})")
+    section = report["md"].split(f"*{test}*")[1]
+    line = next(ln for ln in section.splitlines() if ln.startswith(f"| {label} |"))
+    for key in ("abs_error_max_counts", "abs_error_integral_counts_s", "cartesian_deviation_max_mm"):
+        assert f"| {_v(printed[key])} |" in line, (key, line)
+    # the build's per-run file holds the same metrics
+    name = f"{test}_{controller}" + ("" if controller == "pid" else f"_{model}")
+    assert json.loads((report["out"] / "simulations" / f"{name}.json").read_text()) == row["metrics"]
+
+
+def test_budget_numbers_are_what_budget_prints(report, tmp_path):
+    out = tmp_path / "b.json"
+    text = _cli("budget", "sprinta", "--package", str(report["out"] / "c"), "--out", str(out))
+    fresh = json.loads(out.read_text())
+    in_report = report["data"]["budgets"]
+    assert in_report == json.loads((report["out"] / "budgets.json").read_text())
+    for a, b in zip(fresh["rows"], in_report["rows"]):
+        assert a["name"] == b["name"]
+        for key in ("arithmetic", "transcendental", "m4_min", "m4_max", "m4_mean", "m4_us", "period_share",
+                    "m4_flash_bytes", "host_instructions", "verdicts"):
+            assert a[key] == b[key], (a["name"], key)
+        # the printed table and the report's table show the same M4 count
+        assert re.search(rf"^{re.escape(a['name'])}\s+\d+\s+\d+\s+{a['m4_max']}\s", text, re.M), a["name"]
+        assert f"| {b['name']} | {b['arithmetic']} | {b['transcendental']} | {b['m4_max']} |" in report["md"]
+
+
+def test_accuracy_numbers_are_what_accuracy_prints(report):
+    printed = json.loads(_cli("accuracy", "sprinta", "--json"))
+    assert printed == report["data"]["accuracy"]
+    eq96 = next(r for r in printed["rows"] if r["model"] == "eq96" and r["case"] == "circle")
+    assert f"| eq96 | circle | {_v(eq96['total']['rms_Nm'])} |" in report["md"]
+
+
+def test_every_figure_exists_and_is_a_real_picture(report):
+    import matplotlib.image as mpimg
+
+    names = re.findall(r"\(figures/([\w.]+\.png)\)", report["md"])
+    assert len(names) >= 20 and len(set(names)) == len(names)
+    for name in names:
+        path = report["folder"] / "figures" / name
+        data = path.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n", name
+        assert len(data) > 10_000, (name, len(data))
+        img = mpimg.imread(path)
+        rgb = img[..., :3].reshape(-1, 3)
+        ink = np.mean(np.any(rgb < 0.9, axis=1))
+        assert ink > 0.02, (name, ink)  # not blank
+        assert len(np.unique((rgb * 255).astype(int), axis=0)) > 50, name  # lines, text, colours
+    # what the report promises for each test
+    for test in ("straight_line", "goalpost", "circle"):
+        for kind in ("motors", "errors", "torques", "phase", "psi", "path"):
+            assert f"{test}_{kind}.png" in names
+    for name in ("accuracy_rms.png", "accuracy_terms.png", "accuracy_cost.png", "accuracy_patterns.png",
+                 "transmission_law.png", "motor_demands.png"):
+        assert name in names
+
+
+def test_html_is_self_contained_with_the_same_figures(report):
+    html = report["html"]
+    srcs = re.findall(r'<img src="([^"]+)"', html)
+    assert len(srcs) == len(re.findall(r"\(figures/[\w.]+\.png\)", report["md"]))
+    files = {p.read_bytes() for p in (report["folder"] / "figures").glob("*.png")}
+    for src in srcs:
+        assert src.startswith("data:image/png;base64,")
+        assert base64.b64decode(src.split(",", 1)[1]) in files
+    assert "http://" not in html and "https://" not in html and "<script" not in html
+
+
+def test_report_states_its_provenance(report, sprinta):
+    prov = report["data"]["provenance"]
+    assert prov["description_sha256"] == sprinta.hash
+    assert prov["variants"] == sprinta.data.variants.model_dump()
+    assert set(prov["dependencies"]) >= {"casadi", "sympy", "numpy", "matplotlib"}
+    assert prov["generator"].startswith("modelgen ")
+    assert re.match(r"\d{4}-\d\d-\d\d \d\d:\d\d:\d\d UTC", prov["date_utc"])
+    assert sprinta.hash[:16] in report["md"] and sprinta.hash[:16] in report["html"]
+    for thesis_value in ("969 / 2661 / 10053", "628 / 1949 / 2301"):  # tables 2-4 beside the simulation
+        assert thesis_value in report["md"]
