@@ -38,8 +38,8 @@ def function_sizes(obj: Path) -> dict[str, int]:
     return sizes
 
 
-def main(argv):
-    robot = argv[0] if argv else "sprinta"
+def measure(robot: str = "sprinta") -> dict:
+    """Everything this benchmark measures, as data (benchmarks/run.py tabulates it)."""
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         t0 = time.perf_counter()
@@ -74,7 +74,14 @@ def main(argv):
     qd, qdd = np.full(r.n, 0.5), np.full(r.n, 1.0)
     calls = 2000
     py_ns = timeit.timeit(lambda: ref.inverse_dynamics(q, qd, qdd), number=calls) / calls * 1e9
+    return {"robot": robot, "manifest": manifest, "ns": ns, "sizes": sizes, "python_ns": py_ns, "t_generate": t_gen,
+            "t_compile": t_cc, "t_cold": cold}
 
+
+def main(argv):
+    m = measure(argv[0] if argv else "sprinta")
+    robot, manifest, ns, sizes, py_ns = m["robot"], m["manifest"], m["ns"], m["sizes"], m["python_ns"]
+    t_gen, t_cc, cold = m["t_generate"], m["t_compile"], m["t_cold"]
     head = (f"{'function':52s} {'arith':>6s} {'transc.':>16s} {'bytes f64':>9s} {'bytes f32':>9s} "
             f"{'ns f64':>7s} {'ns f32':>7s}")
     print(head)

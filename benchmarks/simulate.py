@@ -14,11 +14,8 @@ from pathlib import Path
 import numpy as np
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--model", default="simplified")
-    ap.add_argument("--repeat", type=int, default=5)
-    args = ap.parse_args()
+def measure(model: str = "simplified", repeat: int = 5) -> dict:
+    """Seconds per simulated second, C loop and Python loop, medians (benchmarks/run.py tabulates it)."""
     from modelgen.closed_loop import CClosedLoop
     from modelgen.controllers import build_controller
     from modelgen.description import load_robot
@@ -28,22 +25,31 @@ def main():
 
     robot = load_robot("sprinta")
     st = Study(robot)
-    ctl = build_controller(robot, "controller2", st.specs, st.family, model=args.model)
+    ctl = build_controller(robot, "controller2", st.specs, st.family, model=model)
     traj = make_trajectory(robot, "circle")
     seconds = traj.t[-1]
     root = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as tmp:
         loop = CClosedLoop(robot, root / "generated" / "sprinta", [ctl], Path(tmp))
         c_times, py_times = [], []
-        for _ in range(args.repeat):
+        for _ in range(repeat):
             loop.simulate(ctl, traj)
             c_times.append(loop.last_seconds)
-        for _ in range(max(1, args.repeat // 2)):
+        for _ in range(max(1, repeat // 2)):
             t0 = time.perf_counter()
             simulate(robot, st.specs, ctl, traj)
             py_times.append(time.perf_counter() - t0)
-    c = float(np.median(c_times)) / seconds
-    p = float(np.median(py_times)) / seconds
+    return {"c": float(np.median(c_times)) / seconds, "python": float(np.median(py_times)) / seconds,
+            "seconds": seconds}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", default="simplified")
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    m = measure(args.model, args.repeat)
+    c, p, seconds = m["c"], m["python"], m["seconds"]
     print(f"{'loop':28s} {'s per simulated s':>18s}")
     print(f"{'C (generated plant+ctrl)':28s} {c:18.4f}")
     print(f"{'Python reference':28s} {p:18.4f}")

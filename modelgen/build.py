@@ -74,7 +74,7 @@ def verify_package(package: Path, robot: Robot, study, controllers, count: int =
                         worst, worst_name = err, spec.name
         checks.append(Check("C double = CasADi functions", bool(worst <= 1e-12),
                             f"{len(study.specs)} functions x {count} states: worst relative error {worst:.1e} "
-                            f"({worst_name or '-'}; limit 1e-12)"))
+                            f"({worst_name or 'bit-identical: the C is their instruction list'}; limit 1e-12)"))
         ref_model = ReferenceModel(study.model)
         _, (c_tau,) = lib.call_batch(f"{robot.name}_inverse_dynamics", "double", q, qd, qdd)
         r_tau = ref_model.inverse_dynamics(q, qd, qdd)
@@ -122,7 +122,7 @@ def verify_package(package: Path, robot: Robot, study, controllers, count: int =
                         worst_c, name_c = err, cname
             checks.append(Check("C controller steps = CasADi controllers", bool(worst_c <= 1e-9),
                                 f"{len(controllers)} controllers x 50 inputs: worst relative error {worst_c:.1e} "
-                                f"({name_c}; limit 1e-9)"))
+                                f"({name_c if worst_c else 'bit-identical'}; limit 1e-9)"))
     return checks
 
 

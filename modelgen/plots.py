@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -81,14 +82,16 @@ def cost_tradeoff(points) -> bytes:
     for ax, idx, title in ((axes[0], 3, "along the test trajectories"), (axes[1], 4, "over the workspace sample")):
         for k, p in enumerate(points):
             x = p[2] if p[2] is not None else p[1]
-            ax.scatter([x], [p[idx]], s=60, color=COLOURS[k % len(COLOURS)], zorder=3)
-            ax.annotate(f"{p[0]}\n{p[1]} ops", (x, p[idx]), textcoords="offset points", xytext=(6, 4), fontsize=8)
+            ax.scatter([x], [p[idx]], s=60, color=COLOURS[k % len(COLOURS)], zorder=3, label=f"{p[0]} ({p[1]} ops)")
+        ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.legend(fontsize=7)
         ax.set_xlabel("Cortex-M4 instructions per call (worst case)" if all(p[2] is not None for p in points)
                       else "cost (M4 instructions, or operations where not measured)")
         ax.set_ylabel("RMS torque error, % of limit (RMS over motors)")
         ax.set_title(title)
         ax.grid(alpha=0.3)
-    fig.suptitle("Cost against accuracy of each inverse-dynamics model")
+    fig.suptitle("Cost against accuracy of each inverse-dynamics model", y=1.03)
     return _png(fig)
 
 
@@ -182,6 +185,7 @@ def phase_plane(test, runs, motor_names, zones) -> bytes:
             g, d, lam = zones["gamma"][i], zones["delta"][i], zones["lam"][i]
             ylim = ax.get_ylim()
             xlim = ax.get_xlim()
+            xlim = (min(xlim[0], -1.15 * g), max(xlim[1], 1.15 * g))  # the Gamma zone stays in view
             for s in (-1, 1):
                 ax.axvline(s * g, color="k", ls="--", lw=0.9, label="Gamma" if s == 1 else None)
                 xs = np.array([min(xlim[0], -g), max(xlim[1], g)])

@@ -161,6 +161,26 @@ def test_nonfinite_inputs_give_error_zero_torque_and_keep_state(setup):
                     np.testing.assert_allclose(zn[:len(z)], z.astype(c.dtype), rtol=0)
 
 
+def test_check_rejects_a_nonfinite_parameter_and_accepts_init(setup):
+    robot, controllers, lib, manifest = setup
+    for ctl in controllers:
+        name = _cname(robot, ctl)
+        for precision, sfx in (("double", ""), ("float", "_f32")):
+            c = CController(lib, name, manifest[name], precision)
+            check = getattr(lib, f"{name}_check{sfx}")
+            check.restype = ctypes.c_int
+            assert check(ctypes.byref(c.params)) == 0, name
+            last = manifest[name]["parameters"][-1]
+            for bad in (np.nan, np.inf):
+                broken = c.Params.from_buffer_copy(c.params)
+                field = getattr(broken, last["name"])
+                if last["size"] > 1:
+                    field[last["size"] - 1] = bad
+                else:
+                    setattr(broken, last["name"], bad)
+                assert check(ctypes.byref(broken)) == 1, (name, last["name"])
+
+
 def test_encoder_and_command_helpers(setup):
     robot, controllers, lib, manifest = setup
     f = lib[f"{robot.name}_counts_to_rad"]

@@ -34,7 +34,8 @@ def _controllers_readme(robot: Robot, entries: list[dict]) -> str:
     p = robot.name
     lines = ["", "## Controllers", "",
              f"`{p}_controllers.h` declares, per controller, a parameter struct, a state struct and",
-             "`_init` (the data file's gains), `_reset` and `_step`; `_f32` twins compute in float:", "",
+             "`_init` (the data file's gains), `_check` (every parameter finite: call it after changing one),",
+             "`_reset` and `_step`; `_f32` twins compute in float:", "",
              "```c",
              f"{p}_controller2_simplified_params par;",
              f"{p}_controller2_simplified_state st;",

@@ -1,0 +1,88 @@
+"""Every benchmark, one table: each speed or size measure beside its baseline in the same run.
+
+Usage: python benchmarks/run.py [--quick]
+
+Rows come from benchmarks/derive.py, codegen.py and simulate.py (each also runnable alone for
+its detail), the deterministic counts of `modelgen budget` and a cold `modelgen build sprinta`.
+Wall-clock figures are this machine's and vary from run to run; instruction counts do not.
+--quick leaves out the end-to-end build (about a minute).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+import subprocess
+
+ROOT = Path(__file__).resolve().parent
+sys.path.insert(0, str(ROOT))
+
+import codegen as codegen_bench  # noqa: E402
+import derive as derive_bench  # noqa: E402
+import simulate as simulate_bench  # noqa: E402
+
+
+def rows(quick: bool) -> list[tuple]:
+    """(benchmark, measure, value, unit, baseline or None, target or None)."""
+    out = []
+    for robot in ("sprinta", "planar2"):
+        s = derive_bench.run(robot)
+        t = s["timings_s"]
+        out.append(("derive", f"{robot}: derivation incl. simplified fit and regressor", t["total"], "s", None,
+                    "< 3 s" if robot == "sprinta" else None))
+        out.append(("derive", f"{robot}: cold process (import + derive)", s["wall_s"], "s", None, None))
+    cg = codegen_bench.measure("sprinta")
+    ns_d, ns_f = cg["ns"]["sprinta_inverse_dynamics"]
+    out.append(("codegen", "sprinta inverse dynamics, C double", ns_d, "ns/call",
+                ("Python reference", cg["python_ns"]), "< 100 ns"))
+    out.append(("codegen", "sprinta inverse dynamics, C float32", ns_f, "ns/call",
+                ("Python reference", cg["python_ns"]), "< 100 ns"))
+    out.append(("codegen", "sprinta generate + compile, cold", cg["t_cold"], "s", None, "< 10 s"))
+    sim = simulate_bench.measure("simplified", 3)
+    out.append(("simulate", "circle, Controller 2: C closed loop", sim["c"], "s per simulated s",
+                ("Python loop", sim["python"]), "< 0.05"))
+
+    from modelgen.budgets import measure
+    from modelgen.description import load_robot
+
+    robot = load_robot("sprinta")
+    rep = measure(robot, ROOT.parent / "generated" / "sprinta", with_ns=False)
+    for name, target in (("inverse_dynamics", "< 800"), ("simplified_eq96_inverse_dynamics", None),
+                         ("controller2_simplified", "< 600"), ("controller2_full", "< 1500")):
+        r = rep.row(name)
+        base = ("full inverse dynamics", rep.row("inverse_dynamics").m4_max) if name.startswith("simplified") else None
+        out.append(("budget", f"{name}: Cortex-M4F instructions, worst", r.m4_max, "instructions",
+                    base, target))
+    r = rep.row("inverse_dynamics")
+    out.append(("budget", "inverse_dynamics: host instructions (callgrind)", r.host_instructions,
+                "instructions", None, None))
+    if not quick:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "modelgen.cli", "build", "sprinta", "--out", str(Path(tmp) / "b")],
+                           check=True, capture_output=True)
+            out.append(("build", "modelgen build sprinta, end to end", time.perf_counter() - t0, "s", None, None))
+    return out
+
+
+def main(argv):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="leave out the end-to-end build")
+    args = ap.parse_args(argv)
+    table = rows(args.quick)
+    head = f"| {'benchmark':9s} | {'measure':60s} | {'value':>12s} | {'unit':18s} | {'baseline (same run)':32s} | " \
+           f"{'ratio':>7s} | {'target':8s} |"
+    print(head)
+    print("|" + "|".join("-" * (len(c)) for c in head.split("|")[1:-1]) + "|")
+    for bench, what, value, unit, base, target in table:
+        v = f"{value:,}" if isinstance(value, int) else (f"{value:,.0f}" if value >= 100 else f"{value:.3f}")
+        b = f"{base[0]}: {base[1]:,.0f}" if base and base[1] >= 100 else (f"{base[0]}: {base[1]:.3f}" if base else "")
+        ratio = f"{base[1] / value:,.0f}x" if base else ""
+        print(f"| {bench:9s} | {what:60s} | {v:>12s} | {unit:18s} | {b:32s} | {ratio:>7s} | {target or '':8s} |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
