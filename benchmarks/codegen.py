@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from modelgen.budgets import symbol_sizes
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -26,16 +28,6 @@ def compile_time(folder: Path, src: str, out: Path, extra=()) -> float:
     t0 = time.perf_counter()
     subprocess.run(["gcc", "-std=c99", "-O2", *extra, "-c", str(folder / src), "-o", str(out)], check=True)
     return time.perf_counter() - t0
-
-
-def function_sizes(obj: Path) -> dict[str, int]:
-    out = subprocess.run(["nm", "--size-sort", "-S", str(obj)], capture_output=True, text=True).stdout
-    sizes = {}
-    for line in out.splitlines():
-        parts = line.split()
-        if len(parts) == 4 and parts[2] in "tT":
-            sizes[parts[3]] = int(parts[1], 16)
-    return sizes
 
 
 def measure(robot: str = "sprinta") -> dict:
@@ -50,8 +42,8 @@ def measure(robot: str = "sprinta") -> dict:
         t_cc = {src: compile_time(folder, src, tmp / (src + ".o"), ["-Wfloat-conversion"] if "f32" in src else [])
                 for src in (f"{robot}.c", f"{robot}_f32.c")}
         cold = time.perf_counter() - t0
-        sizes = {**function_sizes(tmp / f"{robot}.c.o"), **{k + "@f32": v for k, v in
-                                                             function_sizes(tmp / f"{robot}_f32.c.o").items()}}
+        sizes = {**symbol_sizes(tmp / f"{robot}.c.o"), **{k + "@f32": v for k, v in
+                                                           symbol_sizes(tmp / f"{robot}_f32.c.o").items()}}
         work = tmp / "bench"
         shutil.copytree(folder, work)
         subprocess.run(["make", "-s", "bench"], cwd=work, check=True, capture_output=True)

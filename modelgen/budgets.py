@@ -19,7 +19,6 @@ description file); a measure without a budget is reported and not gated.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import subprocess
@@ -301,9 +300,12 @@ def measure_m4(package: Path, harness: str, work: Path) -> tuple[dict, int, dict
 
 def _flash_sizes(elf: Path) -> dict[str, int]:
     nm = _tool("arm-none-eabi-nm")
-    if nm is None:
-        return {}
-    out = _run([nm, "-S", str(elf)]).stdout
+    return symbol_sizes(elf, nm) if nm else {}
+
+
+def symbol_sizes(obj: Path, nm: str = "nm") -> dict[str, int]:
+    """Bytes of code of each function symbol of an object or executable."""
+    out = _run([nm, "-S", str(obj)]).stdout
     sizes = {}
     for line in out.splitlines():
         parts = line.split()

@@ -51,7 +51,7 @@ def accuracy_bars(acc, motor_names) -> bytes:
         ax.set_ylabel("RMS torque error, % of limit")
         ax.grid(axis="y", alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle("Simplified models against the full model")
+    fig.suptitle("Simplified models against the full model", y=1.03)
     return _png(fig)
 
 
@@ -72,7 +72,7 @@ def term_contributions(acc) -> bytes:
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel("RMS error per term, % of limit (RMS over motors)")
     axes[0].legend(fontsize=8)
-    fig.suptitle("Which term contributes what: (M_s - M) qdd, c_s - C qd, -G")
+    fig.suptitle("Which term contributes what: (M_s - M) qdd, c_s - C qd, -G", y=1.03)
     return _png(fig)
 
 
@@ -118,7 +118,7 @@ def pattern_study(acc) -> bytes:
         ax.set_title("evaluated " + ("on the test trajectories" if which == "tests" else "on the workspace sample"))
         ax.grid(axis="y", alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle("Eq. 96: sparsity pattern and averaging sample (decision 10)")
+    fig.suptitle("Eq. 96: sparsity pattern and averaging sample (decision 10)", y=1.03)
     return _png(fig)
 
 
@@ -274,7 +274,7 @@ def transmission_law(drives) -> bytes:
         ax.set_xlabel("input angle u (deg)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle("Gimbal drive: output angle and reduction ratio against the input angle (figure 2)")
+    fig.suptitle("Gimbal drive: output angle and reduction ratio against the input angle (figure 2)", y=1.03)
     return _png(fig)
 
 

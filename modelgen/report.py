@@ -15,7 +15,7 @@ import datetime as _dt
 import json
 import platform
 import subprocess
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import jinja2
@@ -344,4 +344,4 @@ def _ops_of(spec) -> int:
     return count_operations(spec.function).arithmetic
 
 
-__all__ = ["Report", "build_report", "provenance", "asdict"]
+__all__ = ["Report", "build_report", "provenance"]
