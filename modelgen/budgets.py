@@ -220,6 +220,40 @@ class BudgetReport:
         return "\n".join(lines)
 
 
+HEADER = """# Timing budgets of the {robot} package (checked by `modelgen budget {robot}`, `modelgen build`
+# and tests/test_budgets.py). Limits are maxima per call: arithmetic operations and transcendental
+# calls of the printed code, Cortex-M4F instructions of the float32 build (worst case over the
+# sweep) and host instructions under callgrind (mean over the sweep, regression tracking).
+#
+# Written by `modelgen budget {robot} --write-budgets FILE`: the measured counts plus {m4:g} % (M4)
+# and {host:g} % (host: glibc picks its libm code path by the CPU, so host counts may differ between
+# machines), so that a regression of the generated code shows. Raise a limit only with a reason.
+"""
+
+
+def tightened_budgets(report: "BudgetReport", m4_margin: float = 0.03, host_margin: float = 0.20,
+                      note: str = "") -> str:
+    """A budget data file from a measurement: every measure of every row, with the margins."""
+    import math
+
+    t = report.target
+    lines = [HEADER.format(robot=report.robot, m4=100 * m4_margin, host=100 * host_margin) + note, "[target]",
+             f"clock_hz = {int(t['clock_hz']):_}  # Hz, the controller board's Cortex-M4F",
+             f"cycles_per_instruction = {t['cycles_per_instruction']}",
+             f"cpi_note = {json.dumps(t['cpi_note'])}",
+             f"sweep_count = {t['sweep_count']}", f"seed = {t['seed']}", ""]
+    for kind, section in (("function", "functions"), ("controller", "controllers")):
+        for r in (x for x in report.rows if x.kind == kind):
+            lines += [f"[{section}.{r.name}]", f"arithmetic = {r.arithmetic}", f"transcendental = {r.transcendental}"]
+            if r.m4_max is not None:
+                lines.append(f"m4_instructions = {math.ceil(r.m4_max * (1 + m4_margin))}  # measured {r.m4_max}")
+            if r.host_instructions is not None:
+                lines.append(f"host_instructions = {math.ceil(r.host_instructions * (1 + host_margin))}  "
+                             f"# measured {r.host_instructions:g}")
+            lines.append("")
+    return "\n".join(lines)
+
+
 def _tool(name: str) -> str | None:
     return shutil.which(name)
 

@@ -320,7 +320,9 @@ def report(robot, out_dir, gains, no_budgets):
               help="budget data file (default: the robot's built-in one, or DESCRIPTION.budgets.toml beside a file)")
 @click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None,
               help="JSON file for the table (default: build/ROBOT/budgets.json)")
-def budget(robot, package_dir, budgets_file, out_file):
+@click.option("--write-budgets", "write_budgets", type=click.Path(dir_okay=False), default=None,
+              help="also write a budget data file tightened to these measurements (+3 %% M4, +20 %% host)")
+def budget(robot, package_dir, budgets_file, out_file, write_budgets):
     """Measure ROBOT's generated C against its timing budgets and print the table.
 
     Per function and controller step: arithmetic operations and transcendental calls (static),
@@ -345,6 +347,14 @@ def budget(robot, package_dir, budgets_file, out_file):
     out = Path(out_file) if out_file else Path("build") / r.name / "budgets.json"
     write_file_atomically(report.to_json(), out)
     click.echo(f"wrote {out}")
+    if write_budgets:
+        from .budgets import tightened_budgets
+
+        note = ("#\n# The issue's initial budgets were: inverse dynamics < 800 M4 instructions, Controller 2 step\n"
+                "# < 600 (simplified model) and < 1500 (full model); tests/test_budgets.py checks them too.\n"
+                if r.name == "sprinta" else "")
+        write_file_atomically(tightened_budgets(report, note=note), Path(write_budgets))
+        click.echo(f"wrote {write_budgets}")
     if not report.passed:
         sys.exit(1)
 

@@ -16,7 +16,7 @@ import tomllib
 import pytest
 from codegen_support import GENERATED, MEASURED, need
 
-from modelgen.budgets import BUILTIN_DIR, load_budgets, measure, measure_m4, render_harness
+from modelgen.budgets import BUILTIN_DIR, load_budgets, measure, measure_m4, render_harness, tightened_budgets
 from modelgen.errors import ModelgenError
 
 
@@ -156,3 +156,15 @@ def test_bad_budget_file_is_a_clear_error(sprinta, tmp_path, text, field):
     with pytest.raises(ModelgenError) as info:
         load_budgets(sprinta, path)
     assert str(path) in str(info.value) and f"'{field}'" in str(info.value)
+
+
+def test_tightened_budget_file_round_trips_and_bounds_the_measurement(report, sprinta, tmp_path):
+    path = tmp_path / "t.budgets.toml"
+    path.write_text(tightened_budgets(report))
+    b = load_budgets(sprinta, path)
+    assert b.target.clock_hz == report.target["clock_hz"]
+    for r in report.rows:
+        lim = b.limits[r.name]
+        assert lim["arithmetic"] == r.arithmetic and lim["transcendental"] == r.transcendental
+        assert r.m4_max <= lim["m4_instructions"] <= r.m4_max * 1.03 + 1
+        assert r.host_instructions <= lim["host_instructions"] <= r.host_instructions * 1.2 + 1

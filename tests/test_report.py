@@ -122,3 +122,22 @@ def test_report_states_its_provenance(report, sprinta):
     assert sprinta.hash[:16] in report["md"] and sprinta.hash[:16] in report["html"]
     for thesis_value in ("969 / 2661 / 10053", "628 / 1949 / 2301"):  # tables 2-4 beside the simulation
         assert thesis_value in report["md"]
+
+
+def test_report_command_for_the_planar_arm_without_budgets(tmp_path):
+    out = tmp_path / "r"
+    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", "report", "planar2", "--no-budgets", "--out",
+                           str(out)], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((out / "report.json").read_text())
+    assert data["budgets"] is None
+    assert {r["controller"] for r in data["simulations"]} == {"vsc_fixed", "vsc_indexed", "vsc_integral",
+                                                              "slotine_boundary"}
+    md = (out / "report.md").read_text()
+    assert "Not measured: left out (--no-budgets)" in md
+    figures = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert "chapter5_phase.png" in figures and "transmission_law.png" not in figures  # no gimbal drives
+    assert all((out / "figures" / f).stat().st_size > 10_000 for f in figures)
+    # the chapter-5 finding the report shows: fixed bounds chatter far more than indexed ones
+    chat = {r["controller"]: max(r["metrics"]["chattering_Nm_per_s"]) for r in data["simulations"]}
+    assert chat["vsc_fixed"] > 15 * chat["vsc_indexed"]
