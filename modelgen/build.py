@@ -141,6 +141,7 @@ def build(robot: Robot, out: Path, gains: str | None = None, progress=None) -> B
 
     p = progress or _Silent()
     res = BuildResult(robot.name, Path(out))
+    _check_writable(res.out)  # fail before a minute of work, not after
     t_all = time.perf_counter()
     budgets_spec = load_budgets(robot)  # a bad budget file fails here, before anything is computed
     study = Study(robot, gains)
@@ -216,6 +217,18 @@ def build(robot: Robot, out: Path, gains: str | None = None, progress=None) -> B
                "timings_s": {k: round(v, 2) for k, v in res.timings.items()}}
     res.files["summary.json"] = (json.dumps(summary, indent=2) + "\n").encode()
     return res
+
+
+def _check_writable(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise ModelgenError(f"{out}: exists and is not a folder")
+    parent = out.resolve().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=parent, prefix=f".{out.name}.probe"):
+            pass
+    except OSError as exc:
+        raise ModelgenError(f"{out}: cannot write there: {exc.strerror or exc}") from None
 
 
 def _headline(robot, manifest, budgets, rows, accuracy) -> dict:

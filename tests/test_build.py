@@ -109,3 +109,13 @@ def test_every_command_explains_itself(command):
     result = CliRunner().invoke(main, [command, "--help"])
     assert result.exit_code == 0
     assert len(result.output.splitlines()) > 5 and "Usage:" in result.output
+
+
+def test_build_refuses_an_output_it_cannot_write_before_working(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    result = CliRunner().invoke(main, ["build", "sprinta", "--out", str(blocker)])
+    assert result.exit_code == 2 and "is a file" in result.stderr  # click's own check of --out
+    result = CliRunner().invoke(main, ["build", "sprinta", "--out", str(blocker / "sub" / "out")])
+    assert result.exit_code == 2 and "cannot write there" in result.stderr
+    assert blocker.read_text() == "not a folder"
