@@ -72,7 +72,8 @@ def load_budgets(robot: Robot, path: Path | None = None) -> Budgets:
     if not path.exists():
         default = BUILTIN_DIR / "sprinta.budgets.toml"
         data = tomllib.loads(default.read_text())
-        return Budgets(f"{path} (absent: nothing gated)", _target(data["target"], default), {})
+        return Budgets(f"{path} (absent: nothing gated; clock, CPI and sweep of the built-in sprinta file)",
+                       _target(data["target"], default), {})
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -123,7 +124,7 @@ def sweep_inputs(robot: Robot, count: int, seed: int) -> dict[str, np.ndarray]:
     err = np.exp(rng.uniform(0, np.log(20000), size=q.shape)) / cpr * rng.choice([-1, 1], size=q.shape)
     derr = np.exp(rng.uniform(np.log(1e-3), np.log(5), size=q.shape)) * rng.choice([-1, 1], size=q.shape)
     inputs = {"q": q, "qd": qd, "qdd": qdd, "tau": tau, "q_d": q_d, "qd_d": qd_d * 0.3, "qdd_d": qdd_d * 0.1}
-    # controller inputs share q, qd with the model sweep in the template; a controller sees q near q_d
+    # a controller is stepped at measured states near its demand, not at the model sweep's states
     inputs["q_ctl"] = q_d + err
     inputs["qd_ctl"] = qd_d * 0.3 + derr
     return {k: v.astype(np.float32) for k, v in inputs.items()}

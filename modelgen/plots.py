@@ -195,6 +195,7 @@ def phase_plane(test, runs, motor_names, zones) -> bytes:
             ax.set_xlim(xlim)
             ax.set_ylim(ylim)
         ax.set_title(motor_names[i])
+        ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))
         ax.set_xlabel("theta~ = q - q_d (rad)")
         ax.set_ylabel("d theta~/dt (rad/s)")
         ax.grid(alpha=0.3)

@@ -298,6 +298,7 @@ class Report:
     def files(self) -> dict[str, bytes]:
         env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)), undefined=jinja2.StrictUndefined,
                                  autoescape=jinja2.select_autoescape(["html"]), keep_trailing_newline=True)
+        env.filters["code"] = _code_spans
         ctx = {"title": self.title, "sections": self.sections, "provenance": self.data["provenance"]}
         out = {"report.md": env.get_template("report.md.j2").render(ctx).encode(),
                "report.html": env.get_template("report.html.j2").render(ctx).encode(),
@@ -306,6 +307,15 @@ class Report:
             for f in s.figures:
                 out[f"figures/{f.name}"] = f.png
         return out
+
+
+def _code_spans(text: str):
+    """HTML of a Markdown line: escaped, with `spans` as <code>."""
+    import re
+
+    from markupsafe import Markup, escape
+
+    return Markup(re.sub(r"`([^`]+)`", r"<code>\1</code>", str(escape(text))))
 
 
 def _json_default(x):
