@@ -9,7 +9,6 @@ no atan/tan, < 100 ns per call; generate-and-compile of all SPRINTA functions < 
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -19,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from modelgen.budgets import symbol_sizes
+from modelgen.budgets import measure_ns, symbol_sizes
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,14 +43,9 @@ def measure(robot: str = "sprinta") -> dict:
         cold = time.perf_counter() - t0
         sizes = {**symbol_sizes(tmp / f"{robot}.c.o"), **{k + "@f32": v for k, v in
                                                            symbol_sizes(tmp / f"{robot}_f32.c.o").items()}}
-        work = tmp / "bench"
-        shutil.copytree(folder, work)
-        subprocess.run(["make", "-s", "bench"], cwd=work, check=True, capture_output=True)
-        bench = subprocess.run(["./bench"], cwd=work, check=True, capture_output=True, text=True).stdout
-        ns = {}
-        for line in bench.splitlines()[1:]:
-            name, d, f = line.split()
-            ns[name] = (float(d), float(f))
+        ns = measure_ns(folder, tmp)
+        if not ns:
+            raise SystemExit("the bench main did not build or run")
         manifest = json.loads((folder / "manifest.json").read_text())
 
     # the Python reference on the same state, in the same run

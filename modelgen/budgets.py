@@ -168,6 +168,24 @@ class Row:
     def passed(self) -> bool:
         return all(v == "pass" for v in self.verdicts.values())
 
+    # one formatting of a row for the printed table and the report's table
+    COLUMNS = ("function / controller step", "arith", "trans", "M4 max", "budget", "M4 mean", "us", "% Ts",
+               "flash B", "host Ir", "ns f64", "ns f32", "verdict")
+
+    def cells(self) -> list[str]:
+        fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
+        if not self.verdicts:
+            verdict = "(no budget)"
+        elif self.passed:
+            verdict = "pass"
+        else:
+            verdict = "; ".join(f"{k} {v}" for k, v in self.verdicts.items() if v != "pass")
+        share = None if self.period_share is None else 100 * self.period_share
+        return [self.name, str(self.arithmetic), str(self.transcendental), fmt(self.m4_max, "d"),
+                fmt(self.limits.get("m4_instructions"), "d"), fmt(self.m4_mean, ".1f"), fmt(self.m4_us, ".2f"),
+                fmt(share, ".2f"), fmt(self.m4_flash_bytes, "d"), fmt(self.host_instructions, ".0f"),
+                fmt(self.ns_double, ".0f"), fmt(self.ns_float, ".0f"), verdict]
+
 
 @dataclass
 class BudgetReport:
@@ -187,27 +205,23 @@ class BudgetReport:
     def row(self, name: str) -> Row:
         return next(r for r in self.rows if r.name == name)
 
+    def find(self, name: str) -> Row | None:
+        return next((r for r in self.rows if r.name == name), None)
+
     def to_json(self) -> str:
         d = asdict(self)
         d["passed"] = self.passed
         return json.dumps(d, indent=2, sort_keys=True) + "\n"
 
     def table(self) -> str:
-        head = (f"{'function / controller step':36s} {'arith':>5s} {'trans':>5s} {'M4 max':>7s} {'budget':>7s} "
-                f"{'M4 mean':>8s} {'us':>6s} {'% Ts':>6s} {'flash B':>7s} {'host Ir':>8s} {'ns f64':>7s} "
-                f"{'ns f32':>7s}  verdict")
+        widths = (36, 5, 5, 7, 7, 8, 6, 6, 7, 8, 7, 7)
+        head = " ".join(f"{c:{w}s}" if k == 0 else f"{c:>{w}s}" for k, (c, w) in enumerate(zip(Row.COLUMNS, widths)))
+        head += "  " + Row.COLUMNS[-1]
         lines = [head, "-" * len(head)]
-        fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
         for r in self.rows:
-            verdict = "pass" if r.passed else "; ".join(f"{k} {v}" for k, v in r.verdicts.items() if v != "pass")
-            if not r.verdicts:
-                verdict = "(no budget)"
-            lines.append(
-                f"{r.name:36s} {r.arithmetic:5d} {r.transcendental:5d} {fmt(r.m4_max, 'd'):>7s} "
-                f"{fmt(r.limits.get('m4_instructions'), 'd'):>7s} {fmt(r.m4_mean, '.1f'):>8s} "
-                f"{fmt(r.m4_us, '.2f'):>6s} {fmt(None if r.period_share is None else 100 * r.period_share, '.2f'):>6s} "
-                f"{fmt(r.m4_flash_bytes, 'd'):>7s} {fmt(r.host_instructions, '.0f'):>8s} "
-                f"{fmt(r.ns_double, '.0f'):>7s} {fmt(r.ns_float, '.0f'):>7s}  {verdict}")
+            c = r.cells()
+            lines.append(" ".join(f"{v:{w}s}" if k == 0 else f"{v:>{w}s}" for k, (v, w) in enumerate(zip(c, widths)))
+                         + "  " + c[-1])
         t = self.target
         lines.append("")
         lines.append(f"M4: worst case over {t['sweep_count']} inputs, float32 build, {self.method['m4']}")

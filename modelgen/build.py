@@ -237,18 +237,14 @@ def _headline(robot, manifest, budgets, rows, accuracy) -> dict:
     idn = fn[f"{robot.name}_inverse_dynamics"]["operations"]
     trans = ", ".join(f"{v} {k}" for k, v in sorted(idn["transcendental"].items()))
     h["inverse dynamics"] = f"{idn['arithmetic']} arithmetic + {trans}"
-    try:
-        r = budgets.row("inverse_dynamics")
+    r = budgets.find("inverse_dynamics")
+    if r is not None and r.m4_max is not None:
         h["inverse dynamics on Cortex-M4F"] = f"{r.m4_max} instructions worst case ({r.m4_us} us)"
-    except StopIteration:
-        pass
     for name in ("controller2_simplified", "controller2_full"):
-        try:
-            r = budgets.row(name)
+        r = budgets.find(name)
+        if r is not None and r.m4_max is not None:
             h[f"{name} step on Cortex-M4F"] = (f"{r.m4_max} instructions worst case, {r.m4_us} us, "
                                                 f"{100 * r.period_share:.2f} % of the sample period")
-        except StopIteration:
-            pass
     eq96 = [r for r in accuracy.rows if r.model == "eq96" and r.case != "workspace"]
     if eq96:
         worst = max(max(r.total["rms_pct_limit"]) for r in eq96)

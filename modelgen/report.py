@@ -113,7 +113,7 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
     tests = [c["name"] for c in acc.cases if c["name"] != WORKSPACE]
     for name in ["full"] + list(acc.models):
         fname = "inverse_dynamics" if name == "full" else f"simplified_{name}_inverse_dynamics"
-        row = budgets.row(fname) if budgets is not None and any(b.name == fname for b in budgets.rows) else None
+        row = budgets.find(fname) if budgets is not None else None
         ops = row.arithmetic if row is not None else specs_ops.get(fname)
         m4 = row.m4_max if row is not None else None
         if name == "full":
@@ -267,17 +267,9 @@ def _budget_section(budgets, problem: str | None) -> Section:
                     f"{budgets.method['m4']}. Microseconds at {t['clock_hz'] / 1e6:g} MHz and "
                     f"{t['cycles_per_instruction']} cycles per instruction ({t['cpi_note']}). Host: "
                     f"{budgets.method['host']}. ns from the bench main (wall clock, not gated).")
-    fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
-    rows = []
-    for r in budgets.rows:
-        verdict = "pass" if r.passed else "; ".join(f"{k} {v}" for k, v in r.verdicts.items() if v != "pass")
-        rows.append([r.name, str(r.arithmetic), str(r.transcendental), fmt(r.m4_max, "d"),
-                     fmt(r.limits.get("m4_instructions"), "d"), fmt(r.m4_mean, ".1f"), fmt(r.m4_us, ".2f"),
-                     fmt(None if r.period_share is None else 100 * r.period_share, ".2f"),
-                     fmt(r.host_instructions, ".0f"), fmt(r.ns_double, ".0f"), fmt(r.ns_float, ".0f"),
-                     verdict if r.verdicts else "(no budget)"])
-    sec.tables.append(Table(["function / step", "arith", "transc.", "M4 max", "M4 budget", "M4 mean", "us",
-                             "% of Ts", "host Ir", "ns f64", "ns f32", "verdict"], rows))
+    from .budgets import Row
+
+    sec.tables.append(Table(list(Row.COLUMNS), [r.cells() for r in budgets.rows]))
     sec.text.append("All budgets met." if budgets.passed else "BUDGET CHECK FAILED: " + "; ".join(budgets.problems))
     return sec
 
