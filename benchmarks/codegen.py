@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from modelgen.budgets import measure_ns, symbol_sizes
+from modelgen.verify.budgets import measure_ns, symbol_sizes
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,9 +50,9 @@ def measure(robot: str = "sprinta") -> dict:
 
     # the Python reference on the same state, in the same run
     from modelgen.description import load_robot
-    from modelgen.dynamics import derive
-    from modelgen.reference import ReferenceModel
-    from modelgen.transmission import Transmissions
+    from modelgen.model.dynamics import derive
+    from modelgen.model.reference import ReferenceModel
+    from modelgen.model.transmission import Transmissions
 
     r = load_robot(robot)
     ref = ReferenceModel(derive(r))

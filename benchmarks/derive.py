@@ -15,7 +15,7 @@ PROBE = r"""
 import json, time
 t0 = time.perf_counter()
 from modelgen.description import load_robot
-from modelgen.derivation import summarise
+from modelgen.model.derivation import summarise
 t_import = time.perf_counter() - t0
 s = summarise(load_robot({robot!r}))
 s["timings_s"]["import"] = round(t_import, 3)

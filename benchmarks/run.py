@@ -45,7 +45,7 @@ def rows(quick: bool) -> list[tuple]:
     out.append(("simulate", "circle, Controller 2: C closed loop", sim["c"], "s per simulated s",
                 ("Python loop", sim["python"]), "< 0.05"))
 
-    from modelgen.budgets import measure
+    from modelgen.verify.budgets import measure
     from modelgen.description import load_robot
 
     robot = load_robot("sprinta")

@@ -16,16 +16,17 @@ import numpy as np
 
 def measure(model: str = "simplified", repeat: int = 5) -> dict:
     """Seconds per simulated second, C loop and Python loop, medians (benchmarks/run.py tabulates it)."""
-    from modelgen.closed_loop import CClosedLoop
-    from modelgen.controllers import build_controller
+    from modelgen.sim.closed_loop import CClosedLoop
+    from modelgen.control import build_controller
+    from modelgen.description import load_gains
     from modelgen.description import load_robot
-    from modelgen.simulation import simulate
-    from modelgen.study import Study
-    from modelgen.trajectory import make_trajectory
+    from modelgen.sim.simulation import simulate
+    from modelgen.analysis.study import Study
+    from modelgen.sim.trajectory import make_trajectory
 
     robot = load_robot("sprinta")
     st = Study(robot)
-    ctl = build_controller(robot, "controller2", st.specs, st.family, model=model)
+    ctl = build_controller(robot, "controller2", st.specs, st.family, load_gains(robot), model=model)
     traj = make_trajectory(robot, "circle")
     seconds = traj.t[-1]
     root = Path(__file__).resolve().parents[1]

@@ -7,8 +7,10 @@ import sys
 
 import click
 
-from . import __version__
-from .errors import ModelgenError
+from modelgen import __version__
+from modelgen.control import help_text, registry
+from modelgen.errors import ModelgenError
+from modelgen.model.ops import format_calls
 
 ROBOT_HELP = "a built-in robot (sprinta, planar2) or the path of a description file (TOML)"
 
@@ -38,9 +40,9 @@ def main():
     time taken.""")
 @click.argument("robot", metavar="ROBOT")
 @click.option("--json", "as_json", is_flag=True, help="print the summary as JSON")
-def derive(robot, as_json):
-    from .derivation import summarise
-    from .description import load_robot
+def derive(robot: str, as_json: bool) -> None:
+    from modelgen.description import load_robot
+    from modelgen.model.derivation import summarise
 
     summary = summarise(load_robot(robot))
     if as_json:
@@ -51,7 +53,7 @@ def derive(robot, as_json):
     click.echo("variants: " + ", ".join(f"{k}={v}" for k, v in summary["variants"].items()))
     click.echo(f"\n{'term (motor coordinates)':34s} {'arith ops':>9s}  transcendental")
     for name, size in summary["terms"].items():
-        trans = ", ".join(f"{v} {k}" for k, v in sorted(size["transcendental"].items())) or "-"
+        trans = format_calls(size["transcendental"], empty="-")
         click.echo(f"{name:34s} {size['arithmetic']:9d}  {trans}")
     click.echo(f"\n{'simplified model':34s} {'arith ops':>9s}  summary")
     for name, s in summary["simplified"].items():
@@ -72,47 +74,53 @@ def derive(robot, as_json):
               help="output folder (default: generated/ROBOT)")
 @click.option("--precision", type=click.Choice(["double", "float", "both"]), default="both", show_default=True,
               help="which C builds to generate")
-def generate(robot, out_dir, precision):
-    """Generate the firmware C package of ROBOT's model.
+@click.option("--gains", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="controller data file (default: the robot's own, if it has one)")
+def generate(robot: str, out_dir: str | None, precision: str, gains: str | None) -> None:
+    """Generate the firmware C package of ROBOT's model (and its controllers, with controller data).
 
     Writes ROBOT.h, the double (ROBOT.c) and single-precision (ROBOT_f32.c) sources, a Makefile,
     a CMakeLists.txt, a README, manifest.json and a bench main. The folder is replaced only when
     every file is complete; on any error nothing in it changes."""
-    from .codegen import generate as run
-    from .description import load_robot
+    from pathlib import Path
 
-    r = load_robot(robot)
-    out = run(r, out_dir, precision)
+    from modelgen import api
+    from modelgen.pipeline import load_inputs
+
+    inputs = load_inputs(api.load_robot(robot), gains)
+    out = api.write_package(api.generate(api.derive(inputs.robot), inputs.gains, precision),
+                            Path(out_dir) if out_dir else Path("generated") / inputs.robot.name)
     files = sorted(p.name for p in out.iterdir())
-    click.echo(f"{r.name}: wrote {len(files)} files to {out}: {', '.join(files)}")
+    click.echo(f"{inputs.robot.name}: wrote {len(files)} files to {out}: {', '.join(files)}")
 
 
 @main.command()
 @click.argument("robot", metavar="ROBOT")
 @click.argument("name", metavar="NAME")
 @click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="CSV file (default: stdout)")
-def trajectory(robot, name, out_file):
+def trajectory(robot: str, name: str, out_file: str | None) -> None:
     """Write the demand of test NAME for ROBOT as CSV.
 
     NAME is straight_line, goalpost or circle (SPRINTA) or chapter5 (planar2). Columns: t (s),
     motor positions (rad), velocities (rad/s), accelerations (rad/s^2) and the Cartesian point (mm)."""
-    from .description import load_robot
-    from .trajectory import make_trajectory
+    from modelgen.description import load_robot
+    from modelgen.sim.trajectory import make_trajectory
 
     text = make_trajectory(load_robot(robot), name).csv()
     if out_file is None:
         click.echo(text, nl=False)
     else:
-        from .codegen.package import write_file_atomically
+        from pathlib import Path
 
-        write_file_atomically(text, out_file)
+        from modelgen.fileio import write_file_atomically
+
+        write_file_atomically(text, Path(out_file))
         click.echo(f"wrote {out_file}")
 
 
 @main.command()
 @click.argument("robot", metavar="ROBOT")
-@click.option("--controller", required=True, help="pid, pd_gravity, computed_torque, vsc_fixed, vsc_indexed, "
-                                                  "vsc_integral, controller1, controller2")
+@click.option("--controller", required=True, help=f"the control law, one of: {help_text()}")
 @click.option("--trajectory", "traj", required=True, help="straight_line, goalpost, circle, chapter5")
 @click.option("--model", type=click.Choice(["simplified", "full"]), default="simplified", show_default=True,
               help="the controller's feedforward model")
@@ -124,32 +132,35 @@ def trajectory(robot, name, out_file):
               help="the Python reference loop or the C closed loop (generated plant and controller)")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="folder for metrics.json and timeseries.csv")
-def simulate(robot, controller, traj, model, model_scale, gains, ideal, engine, out_dir):
+def simulate(robot: str, controller: str, traj: str, model: str, model_scale: float, gains: str | None, ideal: bool,
+             engine: str, out_dir: str | None) -> None:
     """Simulate ROBOT tracking a test with a controller; print the metrics the thesis reports."""
-    from .description import load_robot
-    from .simulation import SimulationConfig, write_result
-    from .study import Study
+    from modelgen.analysis.study import Study
+    from modelgen.description import load_gains, load_robot
+    from modelgen.sim.simulation import SimulationConfig, write_result
 
+    from modelgen.control import spec
+
+    spec(controller)  # an unknown law is one line naming the known ones
     config = SimulationConfig(quantise_encoder=not ideal, quantise_command=not ideal)
-    study = Study(load_robot(robot))
+    r = load_robot(robot)
+    study = Study(r, load_gains(r, gains))
     if engine == "python":
-        res = study.run(controller, traj, model, model_scale, config, gains)
+        res = study.run(controller, traj, model, model_scale, config)
     else:
         import tempfile
         from pathlib import Path
 
-        from .closed_loop import CClosedLoop
-        from .codegen import generate as generate_package
-        from .controllers import build_controller
-        from .trajectory import make_trajectory
+        from modelgen.codegen import package_files, write_package
+        from modelgen.sim.closed_loop import CClosedLoop
 
         if model_scale != 1.0 or gains is not None:
             raise click.UsageError("--engine c runs the generated controllers: their gains and model are built in")
-        ctl = build_controller(study.robot, controller, study.specs, study.family, model=model)
+        ctl = study.controller(controller, model)
         with tempfile.TemporaryDirectory() as tmp:
-            package = generate_package(study.robot, Path(tmp) / study.robot.name)
-            res = CClosedLoop(study.robot, package, [ctl], Path(tmp) / "build").simulate(
-                ctl, make_trajectory(study.robot, traj), config)
+            files = package_files(r, study.specs, [ctl], study.default_gains.source)
+            package = write_package(files, Path(tmp) / r.name)
+            res = CClosedLoop(r, package, [ctl], Path(tmp) / "build").simulate(ctl, study.trajectory(traj), config)
     m = res.metrics
     for key in ("abs_error_max_counts", "abs_error_integral_counts_s", "steady_state_error_counts",
                 "cartesian_deviation_max_mm", "peak_torque_Nm", "chattering_Nm_per_s"):
@@ -212,20 +223,21 @@ class _RichStages:
 @click.option("--gains", type=click.Path(dir_okay=False, exists=True), default=None,
               help="controller data file (default: the robot's built-in one; a description file without one "
                    "builds the model only)")
-def build(robot, out_dir, gains):
+def build(robot: str, out_dir: str | None, gains: str | None) -> None:
     from pathlib import Path
 
     from rich.console import Console
     from rich.table import Table
 
-    from .build import build as run_build
-    from .build import write_build
-    from .description import load_robot
+    from modelgen.description import load_robot
+    from modelgen.pipeline import build as run_build
+    from modelgen.pipeline import load_inputs, write_build
 
-    r = load_robot(robot)
+    inputs = load_inputs(load_robot(robot), gains)  # bad data files fail here, before anything is computed
+    r = inputs.robot
     out = Path(out_dir) if out_dir else Path("build") / r.name
     with _RichStages() as stages:
-        res = run_build(r, out, gains, stages)
+        res = run_build(inputs, out, stages)
     write_build(res)
     con = Console(width=120)
     table = Table(title=f"modelgen build {r.name}: checks", show_lines=False)
@@ -250,16 +262,14 @@ def build(robot, out_dir, gains):
 @main.command()
 @click.argument("robot", metavar="ROBOT")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
-def accuracy(robot, as_json):
+def accuracy(robot: str, as_json: bool) -> None:
     """Torque error of each simplified model against the full model: per test trajectory and over a
     workspace sample, split into inertia, Coriolis and gravity terms, and the eq. 96 sparsity-pattern
     and averaging-sample study (MODELLING.md decision 10)."""
-    from .accuracy import assess
-    from .description import load_robot
-    from .study import Study
+    from modelgen.description import load_robot
+    from modelgen.pipeline import accuracy_stage, load_inputs
 
-    st = Study(load_robot(robot))
-    acc = assess(st.model, st.family)
+    acc = accuracy_stage(load_inputs(load_robot(robot)).study())
     click.echo(json.dumps(acc.to_dict(), indent=2) if as_json else acc.table())
 
 
@@ -269,44 +279,23 @@ def accuracy(robot, as_json):
               help="output folder (default: build/ROBOT/report)")
 @click.option("--gains", type=click.Path(dir_okay=False, exists=True), default=None, help="controller data file")
 @click.option("--no-budgets", is_flag=True, help="leave the timing budgets out (no QEMU or valgrind needed)")
-def report(robot, out_dir, gains, no_budgets):
+def report(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool) -> None:
     """Write ROBOT's model-accuracy and controller report: report.html (self-contained, figures
     embedded), report.md with figures/*.png, and report.json with every number as data.
 
     Sections: model accuracy (each simplified model against the full one, per term, with its cost),
     the simulated tables beside the thesis's numbers with the figures of each test, the transmission
     (figure 2 and what the tests ask of each motor), the timing budgets and the provenance."""
-    import tempfile
     from pathlib import Path
 
-    from .accuracy import assess
-    from .budgets import load_budgets, measure
-    from .codegen import generate as generate_package
-    from .codegen.package import write_tree_atomically
-    from .controllers import load_gains
-    from .description import load_robot
-    from .report import build_report
-    from .study import Study
+    from modelgen.description import load_robot
+    from modelgen.fileio import write_tree_atomically
+    from modelgen.pipeline import load_inputs, report_only
 
-    r = load_robot(robot)
-    out = Path(out_dir) if out_dir else Path("build") / r.name / "report"
-    st = Study(r, gains)
+    inputs = load_inputs(load_robot(robot), gains)
+    out = Path(out_dir) if out_dir else Path("build") / inputs.robot.name / "report"
     with _RichStages() as stages:
-        rows, source = None, None
-        if gains or r.source == f"<built-in {r.name}>":
-            source, _ = load_gains(r, gains)
-            plan = st.comparison_plan()
-            with stages.stage(f"simulate the tests ({len(plan)} runs)", total=len(plan)):
-                rows = st.comparison(progress=lambda *a: stages.advance())
-        with stages.stage("model accuracy"):
-            acc = assess(st.model, st.family)
-        budgets, problem = None, "left out (--no-budgets)"
-        if not no_budgets:
-            with stages.stage("timing budgets"), tempfile.TemporaryDirectory(prefix="modelgen-") as tmp:
-                package = generate_package(r, Path(tmp) / r.name)
-                budgets, problem = measure(r, package, load_budgets(r)), None
-        with stages.stage("figures and pages"):
-            files = build_report(r, st, acc, rows, budgets, problem, source).files()
+        files = report_only(inputs, stages, with_budgets=not no_budgets)
     write_tree_atomically(files, out)
     click.echo(f"wrote {out}/report.html, {out}/report.md, {out}/report.json and "
                f"{sum(1 for k in files if k.startswith('figures/'))} figures in {out}/figures")
@@ -322,7 +311,8 @@ def report(robot, out_dir, gains, no_budgets):
               help="JSON file for the table (default: build/ROBOT/budgets.json)")
 @click.option("--write-budgets", "write_budgets", type=click.Path(dir_okay=False), default=None,
               help="also write a budget data file tightened to these measurements (+3 %% M4, +20 %% host)")
-def budget(robot, package_dir, budgets_file, out_file, write_budgets):
+def budget(robot: str, package_dir: str | None, budgets_file: str | None, out_file: str | None,
+           write_budgets: str | None) -> None:
     """Measure ROBOT's generated C against its timing budgets and print the table.
 
     Per function and controller step: arithmetic operations and transcendental calls (static),
@@ -333,27 +323,27 @@ def budget(robot, package_dir, budgets_file, out_file, write_budgets):
     import tempfile
     from pathlib import Path
 
-    from .budgets import load_budgets, measure
-    from .codegen import generate as generate_package
-    from .codegen.package import write_file_atomically
-    from .description import load_robot
+    from modelgen import api
+    from modelgen.fileio import write_file_atomically
+    from modelgen.pipeline import load_inputs
+    from modelgen.verify.budgets import measure
 
-    r = load_robot(robot)
-    budgets = load_budgets(r, budgets_file)
+    inputs = load_inputs(api.load_robot(robot), budgets_path=budgets_file)
+    r, budgets = inputs.robot, inputs.budgets
     with tempfile.TemporaryDirectory(prefix="modelgen-") as tmp:
-        package = Path(package_dir) if package_dir else generate_package(r, Path(tmp) / r.name)
+        if package_dir:
+            package = Path(package_dir)
+        else:
+            package = api.write_package(api.generate(api.derive(r), inputs.gains), Path(tmp) / r.name)
         report = measure(r, package, budgets, progress=lambda msg: click.echo(f"  {msg}", err=True))
     click.echo(report.table())
     out = Path(out_file) if out_file else Path("build") / r.name / "budgets.json"
     write_file_atomically(report.to_json(), out)
     click.echo(f"wrote {out}")
     if write_budgets:
-        from .budgets import tightened_budgets
+        from modelgen.verify.budgets import tightened_budgets
 
-        note = ("#\n# The issue's initial budgets were: inverse dynamics < 800 M4 instructions, Controller 2 step\n"
-                "# < 600 (simplified model) and < 1500 (full model); tests/test_budgets.py checks them too.\n"
-                if r.name == "sprinta" else "")
-        write_file_atomically(tightened_budgets(report, note=note), Path(write_budgets))
+        write_file_atomically(tightened_budgets(report, note=budgets.note), Path(write_budgets))
         click.echo(f"wrote {write_budgets}")
     if not report.passed:
         sys.exit(1)
@@ -362,11 +352,11 @@ def budget(robot, package_dir, budgets_file, out_file, write_budgets):
 @main.command()
 @click.argument("robot", metavar="ROBOT", default="sprinta")
 @click.option("--json", "as_json", is_flag=True, help="print the rows as JSON")
-def tables(robot, as_json):
+def tables(robot: str, as_json: bool) -> None:
     """The thesis's tables 2-4 in simulation (PID, Controller 1 and 2, simplified and full model)
-    beside its real-robot numbers."""
-    from .description import load_robot
-    from .study import Study, format_tables
+    beside its real-robot numbers (the robot's study file names the runs and the measurements)."""
+    from modelgen.analysis.study import Study, format_tables
+    from modelgen.description import load_robot
 
     rows = Study(load_robot(robot)).thesis_tables(
         progress=lambda t, c, m: click.echo(f"  simulated {t} / {c} ({m or '-'})", err=True))
@@ -382,8 +372,10 @@ def tables(robot, as_json):
 @click.option("--budget", type=int, default=8, show_default=True,
               help="closed-loop evaluations per controller (the same for every controller)")
 @click.option("--out", "out_file", type=click.Path(dir_okay=False), required=True, help="TOML file for the tuned gains")
-def tune(robot, names, models, tests, budget, out_file):
-    """Tune controller gains by the same budget-limited search for every controller (see modelgen/tuning.py).
+def tune(robot: str, names: tuple[str, ...], models: tuple[str, ...], tests: tuple[str, ...], budget: int,
+         out_file: str) -> None:
+    """Tune controller gains by the same budget-limited search for every controller (see
+    modelgen/analysis/tuning.py).
 
     Minimises the summed integral |E| dt over the tests subject to staying on the workspace
     (|E| < 20 000 counts) and a chattering limit; writes a controller data file usable with
@@ -392,19 +384,24 @@ def tune(robot, names, models, tests, budget, out_file):
 
     import tomli_w
 
-    from .controllers import MODEL_BASED, load_gains
-    from .description import load_robot
-    from .study import Study
-    from .trajectory import PLANAR2_TESTS, SPRINTA_TESTS
-    from .tuning import tune as run_tune
+    from modelgen.analysis.study import Study
+    from modelgen.analysis.tuning import tune as run_tune
+    from modelgen.control import spec
+    from modelgen.description import load_robot
+    from modelgen.fileio import write_file_atomically
 
+    if budget < 2:
+        raise click.BadParameter("the search needs at least 2 closed-loop evaluations", param_hint="--budget")
     study = Study(load_robot(robot))
-    _, data = load_gains(study.robot)
-    names = names or [k for k in data if isinstance(data[k], dict)]
-    tests = tests or (SPRINTA_TESTS if study.robot.n == 3 else PLANAR2_TESTS)
-    out = dict(data)
+    gains = study.default_gains
+    names = names or tuple(n for n in gains.controllers if n in registry())
+    tests = tests or study.study_plan.tests
+    if not tests:
+        raise click.UsageError(f"{study.study_plan.source}: no tests to tune on (give --test)")
+    out = dict(gains.tables)
     for name in names:
-        for model in (models or (("simplified", "full") if name in MODEL_BASED else ("simplified",))):
+        law = spec(name)
+        for model in (models or tuple(m or "simplified" for m in law.models)):
             res = run_tune(study, name, model, tests=tests, budget=budget)
             # one table per controller: the gains tuned with the controller's last listed model win
             out[name] = res.table
@@ -414,9 +411,7 @@ def tune(robot, names, models, tests, budget, out_file):
             else:
                 click.echo(f"{name:18s} {model:10s} no candidate met the constraints in {len(res.evaluations)} "
                            f"evaluations: data-file gains kept")
-    from .codegen.package import write_file_atomically
-
-    write_file_atomically("# tuned by `modelgen tune` (modelgen/tuning.py); one table per controller\n"
+    write_file_atomically("# tuned by `modelgen tune` (modelgen/analysis/tuning.py); one table per controller\n"
                           + tomli_w.dumps(out), Path(out_file))
     click.echo(f"wrote {out_file}")
 

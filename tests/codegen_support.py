@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from modelgen.kinematics import KinematicChain
-from modelgen.transmission import Transmissions
+from modelgen.model.kinematics import KinematicChain
+from modelgen.model.transmission import Transmissions
 
 ROOT = Path(__file__).resolve().parents[1]
 GENERATED = ROOT / "generated"
@@ -67,7 +67,7 @@ class ExactReference:
         import mpmath
         import sympy as sp
 
-        from modelgen.transmission import GimbalDrive
+        from modelgen.model.transmission import GimbalDrive
 
         self.mp = mpmath
         mpmath.mp.dps = 40

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from modelgen.description import load_robot
-from modelgen.dynamics import derive
-from modelgen.reference import ReferenceModel
+from modelgen.model.dynamics import derive
+from modelgen.model.reference import ReferenceModel
 
 
 @pytest.fixture(scope="session")

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 import tomli_w
 
-from modelgen.controllers import load_gains, regressor_full, regressor_simplified
-from modelgen.sampling import random_motor_states
-from modelgen.simplified import fit_family
-from modelgen.simulation import SimulationConfig
-from modelgen.study import Study
+from modelgen.control import regressor_full, regressor_simplified
+from modelgen.description import load_gains
+from modelgen.model.sampling import random_motor_states
+from modelgen.model.simplified import fit_family
+from modelgen.sim.simulation import SimulationConfig
+from modelgen.analysis.study import Study
 
 
 def test_full_regressor_is_m_a_plus_c_v_plus_g(sprinta, sprinta_model, sprinta_ref):
@@ -42,14 +43,11 @@ def test_adaptation_removes_most_of_a_20_percent_parameter_error(planar2):
     estimates frozen (gamma = 0) against 21 / 25 with gamma = 0.5."""
     st = Study(planar2)
     cfg = SimulationConfig(quantise_encoder=False, quantise_command=False, decimation=20)
-    _, data = load_gains(planar2)
+    gains = load_gains(planar2)
     out = {}
     for gamma in (0.0, 0.5):
-        d = dict(data)
-        d["adaptive"] = dict(data["adaptive"], gamma=gamma)
-        path = pathlib.Path(tempfile.mkdtemp()) / "gains.toml"
-        path.write_text(tomli_w.dumps(d))
-        out[gamma] = np.array(st._run("adaptive", "chapter5", "full", 1.2, cfg, str(path)).metrics[
+        candidate = gains.with_table("adaptive", dict(gains.table("adaptive"), gamma=gamma))
+        out[gamma] = np.array(st.run("adaptive", "chapter5", "full", 1.2, cfg, candidate).metrics[
             "abs_error_integral_counts_s"])
     assert np.all(out[0.5] < out[0.0] / 10)
 
@@ -57,9 +55,9 @@ def test_adaptation_removes_most_of_a_20_percent_parameter_error(planar2):
 @pytest.mark.parametrize("model", ["simplified", "full"])
 def test_adaptive_state_starts_at_the_scaled_model(sprinta, model):
     st = Study(sprinta)
-    from modelgen.controllers import build_controller
-    c1 = build_controller(sprinta, "adaptive", st.specs, st.family, model=model, symbolic_model=st.model)
-    c2 = build_controller(sprinta, "adaptive", st.specs, st.family, model=model, model_scale=1.2,
+    from modelgen.control import build_controller
+    c1 = build_controller(sprinta, "adaptive", st.specs, st.family, load_gains(sprinta), model=model, symbolic_model=st.model)
+    c2 = build_controller(sprinta, "adaptive", st.specs, st.family, load_gains(sprinta), model=model, model_scale=1.2,
                           symbolic_model=st.model)
     np.testing.assert_allclose(c2.initial_state(), 1.2 * c1.initial_state())
     assert c1.n_state == len(c1.initial_state())

@@ -12,12 +12,18 @@ import re
 import subprocess
 import sys
 import tomllib
+from pathlib import Path
 
 import pytest
+
+import modelgen.description
 from codegen_support import GENERATED, MEASURED, need
 
-from modelgen.budgets import BUILTIN_DIR, load_budgets, measure, measure_m4, render_harness, tightened_budgets
+from modelgen.description import load_budgets
+from modelgen.verify.budgets import measure, measure_m4, render_harness, tightened_budgets
 from modelgen.errors import ModelgenError
+
+BUILTIN_DIR = Path(modelgen.description.__file__).parent / "robots"
 
 
 @pytest.fixture(scope="module")

@@ -11,9 +11,10 @@ import sys
 import numpy as np
 import pytest
 
-from modelgen.controllers import CONTROLLERS, MODEL_BASED
-from modelgen.simulation import SimulationConfig
-from modelgen.study import THESIS, Study, format_tables
+from modelgen.control import registry
+from modelgen.description import load_robot, load_study
+from modelgen.sim.simulation import SimulationConfig
+from modelgen.analysis.study import Study, format_tables
 
 
 @pytest.fixture(scope="module")
@@ -61,8 +62,8 @@ def test_boundary_layers_trade_chattering_for_accuracy(chapter5):
         assert np.all(chapter5[c]["offset"] > 20 * chapter5["vsc_integral"]["final"])
 
 
-CASES = [(test, c, m) for test in THESIS for c in CONTROLLERS
-         for m in (("simplified", "full") if c in MODEL_BASED else ("simplified",))]
+THESIS = load_study(load_robot("sprinta")).measured
+CASES = [(test, name, m or "simplified") for test in THESIS for name, law in registry().items() for m in law.models]
 
 
 @pytest.mark.parametrize("test,controller,model", CASES, ids=[f"{t}-{c}-{m}" for t, c, m in CASES])

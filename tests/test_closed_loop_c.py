@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 from codegen_support import GENERATED
-from modelgen.closed_loop import CClosedLoop
-from modelgen.controllers import build_controller
-from modelgen.simulation import SimulationConfig, simulate
-from modelgen.study import Study
-from modelgen.trajectory import make_trajectory
+from modelgen.sim.closed_loop import CClosedLoop
+from modelgen.control import build_controller
+from modelgen.description import load_gains
+from modelgen.sim.simulation import SimulationConfig, simulate
+from modelgen.analysis.study import Study
+from modelgen.sim.trajectory import make_trajectory
 
 IDEAL = SimulationConfig(quantise_encoder=False, quantise_command=False)
 
@@ -22,7 +23,7 @@ def sprinta_loop(sprinta, tmp_path_factory):
 
 
 def _pair(robot, st, build, controller, model, trajectory, config):
-    ctl = build_controller(robot, controller, st.specs, st.family, model=model)
+    ctl = build_controller(robot, controller, st.specs, st.family, load_gains(robot), model=model)
     loop = CClosedLoop(robot, GENERATED / robot.name, [ctl], build)
     traj = make_trajectory(robot, trajectory)
     return loop.simulate(ctl, traj, config), simulate(robot, st.specs, ctl, traj, config)
@@ -53,7 +54,7 @@ def test_quantised_switching_controller_same_metrics_within_1_percent(sprinta, s
 def test_c_loop_setting_changes_only_the_c_side(sprinta, sprinta_loop):
     """Guards the agreement tests: a different estimator in the C loop alone gives another motion."""
     st, build = sprinta_loop
-    ctl = build_controller(sprinta, "pid", st.specs, st.family)
+    ctl = build_controller(sprinta, "pid", st.specs, st.family, load_gains(sprinta))
     traj = make_trajectory(sprinta, "circle")
     c = CClosedLoop(sprinta, GENERATED / "sprinta", [ctl], build).simulate(ctl, traj, SimulationConfig(velocity_filter=0.5))
     p = simulate(sprinta, st.specs, ctl, traj, SimulationConfig())

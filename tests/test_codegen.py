@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from codegen_support import CORTEX_M4F, GENERATED, STRICT, ExactReference, need, reference_functions
-from modelgen.codegen import model_package_files
+from modelgen import api
 from modelgen.description import load_robot
-from modelgen.dynamics import derive
-from modelgen.functions import build_model_functions
-from modelgen.reference import ReferenceModel
-from modelgen.sampling import random_motor_states
-from modelgen.simplified import fit_family
-from modelgen.verification import UNIT_ROUNDOFF_F64, CLibrary, compile_shared, rounding_error_bound
+from modelgen.model.dynamics import derive
+from modelgen.model.functions import build_model_functions
+from modelgen.model.reference import ReferenceModel
+from modelgen.model.sampling import random_motor_states
+from modelgen.model.simplified import fit_family
+from modelgen.verify.c_library import UNIT_ROUNDOFF_F64, CLibrary, compile_shared, rounding_error_bound
 
 ROBOTS = ["sprinta", "planar2"]
 
@@ -36,7 +36,8 @@ def setup(request, tmp_path_factory):
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_generated_folder_is_up_to_date(robot):
     """Regenerating from the same inputs gives the committed files byte for byte."""
-    files = model_package_files(load_robot(robot))
+    r = load_robot(robot)
+    files = api.generate(api.derive(r), api.load_gains(r))
     folder = GENERATED / robot
     committed = {p.name: p.read_bytes() for p in folder.iterdir()}
     assert sorted(files) == sorted(committed), "file list differs: run `modelgen generate " + robot + "`"

@@ -11,7 +11,7 @@ import pytest
 import c_harness
 from codegen_support import GENERATED
 from modelgen.description import load_robot
-from modelgen.sampling import random_motor_states
+from modelgen.model.sampling import random_motor_states
 
 ROBOTS = ["sprinta", "planar2"]
 

@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 
 from codegen_support import GENERATED
-from modelgen.codegen import build_all_controllers
+from modelgen.control import build_controllers
+from modelgen.description import load_gains
 from modelgen.description import load_robot
-from modelgen.dynamics import derive
-from modelgen.functions import build_model_functions
-from modelgen.sampling import random_motor_states
-from modelgen.simplified import fit_family
-from modelgen.verification import UNIT_ROUNDOFF_F32, compile_shared, rounding_error_bound
+from modelgen.model.dynamics import derive
+from modelgen.model.functions import build_model_functions
+from modelgen.model.sampling import random_motor_states
+from modelgen.model.simplified import fit_family
+from modelgen.verify.c_library import UNIT_ROUNDOFF_F32, compile_shared, rounding_error_bound
 
 
 @pytest.fixture(scope="module", params=["sprinta", "planar2"])
@@ -24,7 +25,7 @@ def setup(request, tmp_path_factory):
     model = derive(robot)
     family = fit_family(model)
     specs = build_model_functions(model, family)
-    _, controllers = build_all_controllers(robot, specs, family)
+    controllers = build_controllers(robot, specs, family, load_gains(robot), model)
     folder = GENERATED / robot.name
     lib = ctypes.CDLL(str(compile_shared(folder, tmp_path_factory.mktemp("ctl"))))
     manifest = {c["name"]: c for c in json.loads((folder / "manifest.json").read_text())["controllers"]}

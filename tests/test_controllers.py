@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from modelgen.controllers import CONTROLLERS, build_controller
-from modelgen.functions import build_model_functions
-from modelgen.simplified import fit_family
+from modelgen.control import build_controller, registry
+from modelgen.description import load_gains
+from modelgen.model.functions import build_model_functions
+from modelgen.model.simplified import fit_family
 
 
 @pytest.fixture(scope="module")
@@ -38,9 +39,9 @@ def with_gains(ctl, **arrays):
 
 def test_every_controller_builds_and_saturates(sprinta, parts):
     family, specs = parts
-    for name in CONTROLLERS:
+    for name in registry():
         for model in ("simplified", "full"):
-            ctl = build_controller(sprinta, name, specs, family, model=model)
+            ctl = build_controller(sprinta, name, specs, family, load_gains(sprinta), model=model)
             q = np.array([0.1, 0.9, -1.2])
             tau, _ = ctl.evaluate(q, np.zeros(3), q + 50.0, np.zeros(3), np.zeros(3), np.zeros(max(ctl.n_state, 1)))
             assert np.all(np.abs(tau) <= sprinta.torque_limits + 1e-12), name
@@ -54,7 +55,7 @@ def test_controller1_zones_switch_as_figures_33_36_37(sprinta, parts, centre_q):
     """Inside the Psi circle, with simplified model and no integral: tau = -M^ e' - C^ e - K sign(S)."""
     family, specs = parts
     # a narrow Delta strip so that zone 2 is reached without saturating the motor
-    ctl = with_gains(build_controller(sprinta, "controller1", specs, family, model="simplified"),
+    ctl = with_gains(build_controller(sprinta, "controller1", specs, family, load_gains(sprinta), model="simplified"),
                      delta=[0.05, 0.002, 0.05])
     P = dict(zip(ctl.parameter_names, ctl.parameters))
     M = family["eq96"].mass
@@ -89,7 +90,7 @@ def test_controller1_zones_switch_as_figures_33_36_37(sprinta, parts, centre_q):
 
 def test_controller1_psi_circle_divides_the_bounds(sprinta, parts, centre_q):
     family, specs = parts
-    ctl = with_gains(build_controller(sprinta, "controller1", specs, family, model="simplified"))
+    ctl = with_gains(build_controller(sprinta, "controller1", specs, family, load_gains(sprinta), model="simplified"))
     P = dict(zip(ctl.parameter_names, ctl.parameters))
     cpr = sprinta.counts_per_rad
     th = 3 * P["gamma[0]"]
@@ -112,8 +113,8 @@ def test_controller1_psi_circle_divides_the_bounds(sprinta, parts, centre_q):
 def test_controller2_transitions_are_gradual(sprinta, parts, centre_q):
     """Across the Gamma limit Controller 1 jumps; Controller 2 moves in steps no larger than the band allows."""
     family, specs = parts
-    c1 = with_gains(build_controller(sprinta, "controller1", specs, family))
-    c2 = with_gains(build_controller(sprinta, "controller2", specs, family))
+    c1 = with_gains(build_controller(sprinta, "controller1", specs, family, load_gains(sprinta)))
+    c2 = with_gains(build_controller(sprinta, "controller2", specs, family, load_gains(sprinta)))
     P = dict(zip(c2.parameter_names, c2.parameters))
     g = P["gamma[1]"]
     ths = np.linspace(0.5 * g, 1.5 * g, 201)
@@ -139,7 +140,7 @@ def test_controller2_transitions_are_gradual(sprinta, parts, centre_q):
 
 def test_integrator_anti_windup(sprinta, parts):
     family, specs = parts
-    ctl = build_controller(sprinta, "pid", specs, family)
+    ctl = build_controller(sprinta, "pid", specs, family, load_gains(sprinta))
     P = dict(zip(ctl.parameter_names, ctl.parameters))
     z = np.zeros(3)
     q = np.array([0.0, 1.0, -1.0])

@@ -15,7 +15,7 @@ from modelgen.errors import DescriptionError
 
 
 def sprinta_dict():
-    return tomllib.loads((resources.files("modelgen") / "robots" / "sprinta.toml").read_text())
+    return tomllib.loads((resources.files("modelgen.description") / "robots" / "sprinta.toml").read_text())
 
 
 def body(d, name):
@@ -141,7 +141,7 @@ def test_unreadable_file(tmp_path):
 
 def test_builtin_robots_load_and_round_trip_through_a_file(tmp_path, sprinta):
     path = tmp_path / "copy.toml"
-    path.write_bytes((resources.files("modelgen") / "robots" / "sprinta.toml").read_bytes())
+    path.write_bytes((resources.files("modelgen.description") / "robots" / "sprinta.toml").read_bytes())
     copy = load_robot(path)
     assert copy.data == sprinta.data
     assert copy.hash == sprinta.hash  # the hash is of the file's bytes, wherever it lives

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from modelgen.dynamics import derive
-from modelgen.dynamics_direct import derive_direct
-from modelgen.functions import build_model_functions
-from modelgen.reference import ReferenceModel
-from modelgen.sampling import random_motor_states
+from modelgen.model.dynamics import derive
+from modelgen.model.dynamics_direct import derive_direct
+from modelgen.model.functions import build_model_functions
+from modelgen.model.reference import ReferenceModel
+from modelgen.model.sampling import random_motor_states
 
 
 # ---------------------------------------------------------------------------------------------

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from modelgen.errors import OutOfRangeError
-from modelgen.kinematics import KinematicChain
+from modelgen.model.kinematics import KinematicChain
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from modelgen.report import _v
+from modelgen.report.document import _v
 
 
 def _cli(*args, cwd=None):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from modelgen.sampling import random_motor_states, workspace_grid
-from modelgen.simplified import FAMILY, SIGNIFICANT_DIGITS, Sample, default_sample, fit_family
+from modelgen.model.sampling import random_motor_states, workspace_grid
+from modelgen.model.simplified import FAMILY, SIGNIFICANT_DIGITS, Sample, default_sample, fit_family
 
 # constants are stored rounded to SIGNIFICANT_DIGITS: half a unit in the last kept digit
 ROUNDING = 0.5 * 10.0 ** (1 - SIGNIFICANT_DIGITS)
@@ -42,7 +42,7 @@ def test_constant_mass_is_the_average_over_the_stated_sample(sprinta, sprinta_mo
 
 @pytest.fixture(scope="module")
 def sprinta_direct_free(sprinta):
-    from modelgen.dynamics_direct import derive_direct
+    from modelgen.model.dynamics_direct import derive_direct
     return derive_direct(sprinta).lambdify()
 
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from modelgen.errors import OutOfRangeError
-from modelgen.kinematics import KinematicChain
-from modelgen.trajectory import CartesianToMotor, make_trajectory
+from modelgen.model.kinematics import KinematicChain
+from modelgen.sim.trajectory import CartesianToMotor, make_trajectory
 
 
 @pytest.fixture(scope="module", params=["straight_line", "goalpost", "circle"])

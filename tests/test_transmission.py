@@ -9,7 +9,7 @@ import pytest
 import sympy as sp
 
 from modelgen.errors import OutOfRangeError
-from modelgen.transmission import GimbalDrive, Transmissions
+from modelgen.model.transmission import GimbalDrive, Transmissions
 
 
 def drives(robot):

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from modelgen.study import Study
-from modelgen.tuning import _golden, rule_table, tune
+from modelgen.analysis.study import Study
+from modelgen.analysis.tuning import _golden, rule_table, tune
 
 
 def test_golden_section_uses_exactly_the_budget_and_finds_the_minimum():
@@ -44,25 +44,25 @@ def test_tuning_is_consistent_and_budget_equal(study):
         assert res.feasible
         assert res.cost == min(j for _, _, j in res.evaluations)
         assert 10.0 <= res.omega <= 80.0
-    # the reported cost is what the returned gains give when simulated again
+    # the reported cost is what the returned gains give when simulated again, from a data file
     import tempfile
     from pathlib import Path
 
     import tomli_w
 
-    from modelgen.controllers import load_gains
-    _, data = load_gains(study.robot)
+    from modelgen.description import load_gains
+    from modelgen.sim.simulation import SimulationConfig
+
     res = results[0]
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "g.toml"
-        path.write_text(tomli_w.dumps({**data, "pid": res.table}))
-        m = study._run("pid", "circle", "simplified", 1.0, __import__("modelgen.simulation").simulation.SimulationConfig(),
-                       str(path)).metrics
+        path.write_text(tomli_w.dumps({**load_gains(study.robot).tables, "pid": res.table}))
+        m = study.run("pid", "circle", "simplified", 1.0, SimulationConfig(), load_gains(study.robot, path)).metrics
     assert float(np.sum(m["abs_error_integral_counts_s"])) == pytest.approx(res.cost, rel=1e-12)
 
 
 def test_infeasible_search_keeps_data_file_gains(study):
-    from modelgen.controllers import load_gains
-    _, data = load_gains(study.robot)
+    from modelgen.description import load_gains
+
     res = tune(study, "pid", "simplified", tests=("circle",), budget=2, chatter_limit=1e-6)
-    assert not res.feasible and res.table == data["pid"]
+    assert not res.feasible and res.table == load_gains(study.robot).table("pid")

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from modelgen.dynamics import derive
-from modelgen.reference import ReferenceModel
-from modelgen.sampling import random_motor_states
+from modelgen.model.dynamics import derive
+from modelgen.model.reference import ReferenceModel
+from modelgen.model.sampling import random_motor_states
 
 HUMERUS_DRIVE = {"mass": 2.31, "axis_moment": 0.06, "offset": 0.035}  # Y-up moment, COG distance from axis
 FOREARM_DRIVE = {"mass": 0.204, "axis_moment": 0.00006, "offset": 0.03}
@@ -62,9 +62,9 @@ def test_branch_choice_is_selectable(sprinta, tmp_path):
     from importlib import resources
 
     from modelgen.description import load_robot
-    from modelgen.transmission import Transmissions
+    from modelgen.model.transmission import Transmissions
 
-    text = (resources.files("modelgen") / "robots" / "sprinta.toml").read_text()
+    text = (resources.files("modelgen.description") / "robots" / "sprinta.toml").read_text()
     path = tmp_path / "other_branch.toml"
     path.write_text(text.replace("branch_deg = [0.0, 180.0]", "branch_deg = [-180.0, 0.0]"))
     other = load_robot(path)
@@ -81,7 +81,7 @@ def test_branch_choice_is_selectable(sprinta, tmp_path):
 def test_translational_energy_is_included(sprinta_ref, sprinta):
     """Decision 2: with translational kinetic energy the humerus adds m * 0.12^2 to M22 at least."""
     q = random_motor_states(sprinta, 1, seed=3)[0]
-    from modelgen.transmission import Transmissions
+    from modelgen.model.transmission import Transmissions
     tr = Transmissions(sprinta)
     J = tr.jacobian(q)[0]
     M = sprinta_ref.mass_matrix(q)[0]

@@ -2,32 +2,16 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
-from ..description import Robot
-from ..dynamics import derive
-from ..functions import build_model_functions
-from ..simplified import fit_family
-from .package import PackageConfig, render_package, write_tree_atomically
+from modelgen.codegen.package import PackageConfig, format_calls, render_controllers, render_package
+from modelgen.control import Controller
+from modelgen.description import Robot
+from modelgen.fileio import write_tree_atomically
+from modelgen.model.functions import FunctionSpec
 
 PRECISIONS = {"double": ("double",), "float": ("float",), "both": ("double", "float")}
-
-
-def build_all_controllers(robot: Robot, specs, family, gains_path=None, model_obj=None):
-    """Every controller of the robot's data file, with each feedforward model where it has one."""
-    from ..controllers import CONTROLLERS, MODEL_BASED, build_controller, load_gains
-
-    if gains_path is None and not robot.source.startswith("<built-in"):
-        return None, []  # a user's description without a controller data file: model only
-    source, data = load_gains(robot, gains_path)
-    out = []
-    for name in CONTROLLERS:
-        if name not in data:
-            continue
-        for model in (("simplified", "full") if name in MODEL_BASED else ("simplified",)):
-            out.append(build_controller(robot, name, specs, family, model=model, gains_path=gains_path,
-                                        symbolic_model=model_obj))
-    return source, out
 
 
 def _controllers_readme(robot: Robot, entries: list[dict]) -> str:
@@ -48,31 +32,21 @@ def _controllers_readme(robot: Robot, entries: list[dict]) -> str:
              "| controller | computes | sample period | cost of `_step` |", "|---|---|---|---|"]
     for e in entries:
         ops = e["operations"]
-        tr = ", ".join(f"{v} {k}" for k, v in sorted(ops["transcendental"].items()))
+        tr = format_calls(ops["transcendental"], empty="")
         other = sum(ops["other"].values())
         cost = f"{ops['arithmetic']} arithmetic" + (f", {tr}" if tr else "") + (f", {other} compare/select" if other else "")
         lines.append(f"| `{e['name']}` | {e['doc']} | {e['sample_period_s'] * 1000:g} ms | {cost} |")
     return "\n".join(lines) + "\n"
 
 
-def model_package_files(robot: Robot, precision: str = "both", gains_path=None, model=None, family=None, specs=None,
-                        controllers=None) -> dict[str, bytes]:
-    """Derive, build the CasADi functions and render every file of the robot's firmware package.
-
-    ``model``, ``family``, ``specs`` and ``controllers`` (gains source, controller list) may be
-    given when an earlier stage has built them already."""
-    import json
-
-    from .package import render_controllers
-
-    model = model or derive(robot)
-    family = family or fit_family(model)
-    specs = specs or build_model_functions(model, family)
+def package_files(robot: Robot, specs: list[FunctionSpec], controllers: list[Controller] | None = None,
+                  gains_source: str | None = None, precision: str = "both") -> dict[str, bytes]:
+    """Every file of the robot's firmware package, in memory (name -> bytes): the model functions
+    ``specs`` and the ``controllers`` (built from the data file ``gains_source``) printed to C."""
     config = PackageConfig(PRECISIONS[precision])
-    source, controllers = controllers or build_all_controllers(robot, specs, family, gains_path, model)
     files = render_package(robot, specs, config, with_controllers=bool(controllers))
     if controllers:
-        ctl_files, ctl_manifest = render_controllers(robot, controllers, source, config)
+        ctl_files, ctl_manifest = render_controllers(robot, controllers, gains_source or "(not stated)", config)
         files.update(ctl_files)
         manifest = json.loads(files["manifest.json"])
         manifest["controllers"] = ctl_manifest
@@ -81,8 +55,7 @@ def model_package_files(robot: Robot, precision: str = "both", gains_path=None, 
     return files
 
 
-def generate(robot: Robot, out_dir: Path | None = None, precision: str = "both") -> Path:
-    out = Path(out_dir) if out_dir is not None else Path("generated") / robot.name
-    files = model_package_files(robot, precision)
+def write_package(files: dict[str, bytes], out_dir: Path) -> Path:
+    out = Path(out_dir)
     write_tree_atomically(files, out)
     return out

@@ -2,32 +2,26 @@
 
 Stages, acados-style: the CasADi function specs come in (``functions``), the printer turns each
 into C per target (``printer``), the Jinja templates in ``templates/c`` wrap them into the API,
-and :func:`write_tree_atomically` puts the folder in place only once every file is rendered.
+and :func:`modelgen.fileio.write_tree_atomically` puts the folder in place once every file is rendered.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 
 import casadi
-import jinja2
 import numpy as np
 import sympy
 
-from .. import __version__
-from ..description import BUILTIN_ROBOTS, Robot
-from ..errors import ModelgenError
-from ..functions import FunctionSpec
-from ..transmission import Transmissions
-from .printer import TARGETS, CTarget, OpCount, print_function
-
-TEMPLATE_DIR = Path(__file__).resolve().parents[2] / "templates" / "c"
-
+from modelgen import __version__
+from modelgen.control import Controller
+from modelgen.description import Robot
+from modelgen.model.functions import FunctionSpec
+from modelgen.model.transmission import Transmissions
+from modelgen.templates import environment
+from modelgen.codegen.printer import TARGETS, CTarget, print_function
+from modelgen.model.ops import OpCount, format_calls
 
 @dataclass(frozen=True)
 class PackageConfig:
@@ -64,21 +58,12 @@ class RenderedFunction:
     @property
     def transcendental_text(self) -> str:
         t = self.op_count.transcendental
-        return ", ".join(f"{v} {k}" for k, v in sorted(t.items())) or "none"
-
-
-def _environment() -> jinja2.Environment:
-    if not TEMPLATE_DIR.is_dir():
-        raise ModelgenError(f"templates not found at {TEMPLATE_DIR} (install modelgen with `pip install -e .`)")
-    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)), undefined=jinja2.StrictUndefined,
-                              keep_trailing_newline=True, trim_blocks=False, lstrip_blocks=False)
+        return format_calls(t)
 
 
 def robot_argument(robot: Robot) -> str:
     """How the README and header tell a user to regenerate (no absolute paths: byte-identical)."""
-    if robot.name in BUILTIN_ROBOTS and robot.source == f"<built-in {robot.name}>":
-        return robot.name
-    return Path(robot.source.split(" [")[0]).name
+    return robot.source.argument
 
 
 def _render_function(spec: FunctionSpec, prefix: str, targets: list[CTarget]) -> RenderedFunction:
@@ -120,7 +105,7 @@ def bench_state(robot: Robot) -> tuple[list[str], list[str], list[str]]:
 def render_package(robot: Robot, specs: list[FunctionSpec], config: PackageConfig,
                    with_controllers: bool = False) -> dict[str, bytes]:
     """All files of the model part of the firmware package, in memory (name -> bytes)."""
-    env = _environment()
+    env = environment("c")
     prefix = robot.name
     targets = config.targets()
     functions = [_render_function(s, prefix, targets) for s in specs]
@@ -173,20 +158,6 @@ def render_package(robot: Robot, specs: list[FunctionSpec], config: PackageConfi
     return {k: v.encode("utf-8") for k, v in files.items()}
 
 
-UNITS = {"kp": "N m/rad", "kd": "N m s/rad", "ki": "N m/(rad s)", "windup": "N m (bound on |ki z|)",
-         "lam": "1/s", "k": "N m", "k1": "N m/rad", "k2": "N m s/rad", "gamma": "rad", "delta": "phase-plane distance",
-         "k1_zone2": "factor", "k1_zone1": "factor", "k2_zone3": "factor", "psi_k1_divisor": "divisor",
-         "psi_k2_divisor": "divisor", "band": "fraction of each zone limit", "psi_radius": "counts",
-         "psi_centre_a": "counts (q2 - q1)", "psi_centre_b": "counts (q3 - q1)", "psi_inner": "counts",
-         "psi_outer": "counts", "phi": "rad/s (boundary layer)", "a": "rad/s", "b": "1/s", "kr": "N m s/rad"}
-# the same field name meaning something else in one controller
-UNITS_FOR = {("adaptive", "gamma"): "1/s (relative adaptation rate)"}
-
-
-def unit_of(controller: str, key: str) -> str:
-    return UNITS_FOR.get((controller, key), UNITS.get(key, ""))
-
-
 @dataclass
 class RenderedController:
     name: str
@@ -207,20 +178,19 @@ class RenderedController:
         return self.op_count.summary()
 
 
-def render_controller(ctl, prefix: str, targets: list[CTarget], n: int) -> RenderedController:
-    from ..controllers import PARAMETERS, SCALARS
-
-    name = ctl.name if ctl.model is None else f"{ctl.name}_{ctl.model}"
+def render_controller(ctl: Controller, prefix: str, targets: list[CTarget], n: int) -> RenderedController:
+    law = ctl.spec
+    name = ctl.c_name
     f = ctl.step
     args = [f.name_in(j) for j in range(f.n_in())]
     res = [f"res_{f.name_out(j)}" for j in range(f.n_out())]
     fields, offset = [], 0
-    for key in PARAMETERS[ctl.name]:
-        fields.append({"name": key, "size": n, "offset": offset, "unit": unit_of(ctl.name, key),
+    for key in law.per_motor:
+        fields.append({"name": key, "size": n, "offset": offset, "unit": law.unit(key),
                        "init": [float(v) for v in ctl.parameters[offset:offset + n]]})
         offset += n
-    for key in SCALARS.get(ctl.name, ()):
-        fields.append({"name": key, "size": 1, "offset": offset, "unit": unit_of(ctl.name, key),
+    for key in law.scalars:
+        fields.append({"name": key, "size": 1, "offset": offset, "unit": law.unit(key),
                        "init": [float(ctl.parameters[offset])]})
         offset += 1
     # the kernel reads the parameter struct's fields directly (no per-step copy into an array)
@@ -234,18 +204,14 @@ def render_controller(ctl, prefix: str, targets: list[CTarget], n: int) -> Rende
         printed = print_function(f, f"kernel_{name}", t, args, res, inputs_as={p_index: (decl, p_elements)})
         ksig[t.precision], body[t.precision] = printed.signature, "\n".join(printed.body)
         ops = printed.ops
-    if ctl.state_init is not None:
-        state_init = [float(v) for v in ctl.state_init]
-        state_doc = "estimates of the regressor's parameters (adaptive law); reset sets the model's values"
-    else:
-        state_init = []
-        state_doc = "integrator of the position error, rad s" if ctl.n_state else "unused"
+    state_init = [float(v) for v in ctl.state_init] if ctl.state_init is not None else []
+    state_doc = law.state.value
     return RenderedController(name, f"{prefix}_{name}", ctl.doc, repr(ctl.sample_period), fields, offset,
                               max(ctl.n_state, 1), ksig, body, ops, state_init, state_doc)
 
 
 def render_controllers(robot: Robot, controllers, gains_source: str, config: PackageConfig) -> dict[str, bytes]:
-    env = _environment()
+    env = environment("c")
     prefix = robot.name
     targets = config.targets()
     rendered = [render_controller(c, prefix, targets, robot.n) for c in controllers]
@@ -263,54 +229,3 @@ def render_controllers(robot: Robot, controllers, gains_source: str, config: Pac
                  "parameters": [{"name": fl["name"], "size": fl["size"], "unit": fl["unit"]} for fl in c.fields],
                  "state_size": c.n_state_c, "operations": c.op_count.as_dict()} for c in rendered]
     return {k: v.encode("utf-8") for k, v in files.items()}, manifest
-
-
-def write_file_atomically(text: str, path: Path) -> None:
-    """Write one file through a temporary sibling, so a reader never sees half of it."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(text)
-        tmp.replace(path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise ModelgenError(f"{path}: could not write: {exc.strerror or exc}") from None
-
-
-def write_tree_atomically(files: dict[str, bytes], out_dir: Path) -> None:
-    """Write ``files`` into ``out_dir``: into a temporary sibling first, then swapped in whole.
-
-    On any error nothing in ``out_dir`` changes.
-    """
-    out_dir = Path(out_dir)
-    parent = out_dir.resolve().parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ModelgenError(f"{out_dir}: cannot create the parent folder: {exc.strerror or exc}") from None
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ModelgenError(f"{out_dir}: exists and is not a folder")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=parent))
-    old = None
-    try:
-        for name, data in sorted(files.items()):
-            path = tmp / name
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_bytes(data)
-            os.chmod(path, 0o644)
-        os.chmod(tmp, 0o755)
-        if out_dir.exists():
-            old = parent / f".{out_dir.name}.old-{os.getpid()}"
-            os.replace(out_dir, old)
-        os.replace(tmp, out_dir)
-    except OSError as exc:
-        if old is not None and not out_dir.exists():
-            os.replace(old, out_dir)
-            old = None
-        raise ModelgenError(f"{out_dir}: could not write the package: {exc.strerror or exc}") from None
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)

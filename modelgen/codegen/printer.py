@@ -11,20 +11,11 @@ double literals, which on a Cortex-M4F means software double arithmetic. Each ta
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import casadi as ca
 
-ARITHMETIC_OPS = {ca.OP_ADD: "add", ca.OP_SUB: "sub", ca.OP_MUL: "mul", ca.OP_DIV: "div", ca.OP_NEG: "neg",
-                  ca.OP_SQ: "mul", ca.OP_TWICE: "add", ca.OP_INV: "div"}
-TRANSCENDENTAL_OPS = {ca.OP_SIN: "sin", ca.OP_COS: "cos", ca.OP_SQRT: "sqrt", ca.OP_TAN: "tan", ca.OP_ATAN: "atan",
-                      ca.OP_ATAN2: "atan2", ca.OP_EXP: "exp", ca.OP_LOG: "log", ca.OP_TANH: "tanh",
-                      ca.OP_ASIN: "asin", ca.OP_ACOS: "acos", ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow"}
-SELECT_OPS = {ca.OP_LT: "<", ca.OP_LE: "<=", ca.OP_EQ: "==", ca.OP_NE: "!=", ca.OP_AND: "&&", ca.OP_OR: "||"}
-CHEAP_OPS = {ca.OP_FABS: "fabs", ca.OP_FMIN: "fmin", ca.OP_FMAX: "fmax", ca.OP_SIGN: "sign",
-             ca.OP_IF_ELSE_ZERO: "select", ca.OP_NOT: "not", ca.OP_FLOOR: "floor", ca.OP_CEIL: "ceil",
-             ca.OP_COPYSIGN: "copysign", **{k: "compare" for k in SELECT_OPS}}
-
+from modelgen.model.ops import CHEAP_OPS, SELECT_OPS, TRANSCENDENTAL_OPS, OpCount, count_casadi_operations
 
 # straight-line C for the operations that need no library call
 INFIX = {ca.OP_ASSIGN: "{a}", ca.OP_ADD: "{a} + {b}", ca.OP_SUB: "{a} - {b}", ca.OP_MUL: "{a} * {b}",
@@ -57,39 +48,6 @@ class CTarget:
 DOUBLE = CTarget("double", "double", "", "", "")
 FLOAT = CTarget("float", "float", "_f32", "f", "f")
 TARGETS = {"double": DOUBLE, "float": FLOAT}
-
-
-@dataclass
-class OpCount:
-    arithmetic: int = 0
-    transcendental: dict[str, int] = field(default_factory=dict)
-    other: dict[str, int] = field(default_factory=dict)  # fabs, fmin, selects, comparisons
-
-    def as_dict(self) -> dict:
-        return {"arithmetic": self.arithmetic, "transcendental": dict(sorted(self.transcendental.items())),
-                "other": dict(sorted(self.other.items()))}
-
-    def summary(self) -> str:
-        parts = [f"{self.arithmetic} arithmetic"]
-        parts += [f"{v} {k}" for k, v in sorted(self.transcendental.items())]
-        if self.other:
-            parts.append(f"{sum(self.other.values())} compare/select/abs")
-        return ", ".join(parts)
-
-
-def count_operations(f: ca.Function) -> OpCount:
-    count = OpCount()
-    for k in range(f.n_instructions()):
-        op = f.instruction_id(k)
-        if op in ARITHMETIC_OPS:
-            count.arithmetic += 1
-        elif op in TRANSCENDENTAL_OPS:
-            name = TRANSCENDENTAL_OPS[op]
-            count.transcendental[name] = count.transcendental.get(name, 0) + 1
-        elif op in CHEAP_OPS:
-            name = CHEAP_OPS[op]
-            count.other[name] = count.other.get(name, 0) + 1
-    return count
 
 
 @dataclass
@@ -168,4 +126,4 @@ def print_function(f: ca.Function, name: str, target: CTarget, arg_names: list[s
     lines = [f"(void){u};" for u in unused] + lines
     params = [inputs_as[j][0] if j in inputs_as else f"const {real} *{arg_names[j]}" for j in range(f.n_in())]
     params += [f"{real} *{res_names[j]}" for j in range(f.n_out())]
-    return PrintedFunction(name, ", ".join(params), [indent + ln for ln in lines], count_operations(f))
+    return PrintedFunction(name, ", ".join(params), [indent + ln for ln in lines], count_casadi_operations(f))

@@ -1,0 +1,1 @@
+"""Studies over many simulations: model accuracy, the controller comparison and the tuning."""

@@ -1,0 +1,168 @@
+"""Running simulations for a robot: one controller on one test, and the comparison its study file
+names (for the SPRINTA, the thesis's tables 2-4 beside the real robot's measurements)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+from modelgen.control import Controller, build_controller
+from modelgen.description import Gains, Robot, StudyPlan, load_gains, load_study
+from modelgen.model.bundle import DerivedModel
+from modelgen.model.dynamics import Model
+from modelgen.model.functions import FunctionSpec
+from modelgen.model.kinematics import KinematicChain
+from modelgen.model.simplified import SimplifiedModel
+from modelgen.sim.simulation import SimulationConfig, SimulationResult, simulate
+from modelgen.sim.trajectory import Trajectory, make_trajectory
+
+Progress = Callable[[str, str, str | None], None]
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    test: str
+    controller: str
+    model: str | None  # the feedforward model; None for a law without one
+    model_scale: float
+    config: SimulationConfig
+
+    @property
+    def feedforward(self) -> str:
+        return self.model or "simplified"
+
+
+@dataclass
+class Study:
+    """A robot with its model stages derived once and its runs memoised.
+
+    ``gains`` and ``plan`` default to the data files that go with the robot's description."""
+
+    robot: Robot
+    gains: Gains | None = None
+    plan: StudyPlan | None = None
+    derived: DerivedModel | None = None  # the model stage's product (derived on first use if not given)
+    _runs: dict[tuple, SimulationResult] = field(default_factory=dict, init=False, repr=False)
+    _trajectories: dict[str, Trajectory] = field(default_factory=dict, init=False, repr=False)
+
+    @property
+    def study_plan(self) -> StudyPlan:
+        if self.plan is None:
+            self.plan = load_study(self.robot)
+        return self.plan
+
+    @property
+    def default_gains(self) -> Gains:
+        """The study's controller data (the robot's own file unless given; an error if it has none)."""
+        if self.gains is None:
+            self.gains = load_gains(self.robot)
+        return self.gains
+
+    def __post_init__(self) -> None:
+        if self.derived is None:
+            self.derived = DerivedModel(self.robot)
+        elif self.derived.robot is not self.robot:
+            raise ValueError("the derived model is of another robot")
+
+    @property
+    def model(self) -> Model:
+        assert self.derived is not None
+        return self.derived.model
+
+    @property
+    def family(self) -> dict[str, SimplifiedModel]:
+        assert self.derived is not None
+        return self.derived.family
+
+    @property
+    def specs(self) -> list[FunctionSpec]:
+        assert self.derived is not None
+        return self.derived.specs
+
+    @cached_property
+    def chain(self) -> KinematicChain:
+        return KinematicChain(self.robot)
+
+    def trajectory(self, name: str) -> Trajectory:
+        if name not in self._trajectories:
+            self._trajectories[name] = make_trajectory(self.robot, name)
+        return self._trajectories[name]
+
+    def controller(self, name: str, model: str = "simplified", model_scale: float = 1.0,
+                   gains: Gains | None = None) -> Controller:
+        return build_controller(self.robot, name, self.specs, self.family, gains or self.default_gains,
+                                model=model, model_scale=model_scale, symbolic_model=self.model)
+
+    def run(self, controller: str, trajectory: str, model: str = "simplified", model_scale: float = 1.0,
+            config: SimulationConfig = SimulationConfig(), gains: Gains | None = None,
+            keep: bool = True) -> SimulationResult:
+        """One closed-loop simulation, memoised unless ``keep`` is false (the tables and reports reuse
+        the same runs; a search's candidates are not kept)."""
+        gains = gains or self.default_gains
+        key = (controller, trajectory, model, model_scale, config, gains.key)
+        if key in self._runs:
+            return self._runs[key]
+        ctl = self.controller(controller, model, model_scale, gains)
+        res = simulate(self.robot, self.specs, ctl, self.trajectory(trajectory), config, self.chain)
+        if keep:
+            self._runs[key] = res
+        return res
+
+    def comparison_plan(self) -> list[PlannedRun]:
+        """The runs of the robot's controller comparison (its study file), test by test."""
+        plan = self.study_plan
+        cfg = SimulationConfig(quantise_encoder=not plan.ideal_sensing, quantise_command=not plan.ideal_sensing,
+                               decimation=plan.decimation)
+        return [PlannedRun(t, r.controller, r.model, plan.model_scale, cfg) for t in plan.tests for r in plan.runs]
+
+    def comparison(self, progress: Progress | None = None) -> list[dict[str, Any]]:
+        """One row per planned run with its metrics and, where the real robot was measured, its numbers."""
+        plan = self.study_plan
+        rows = []
+        for p in self.comparison_plan():
+            res = self.run(p.controller, p.test, p.feedforward, p.model_scale, p.config)
+            if plan.has_measurements:
+                measured = plan.measured[p.test]
+                rows.append({"test": p.test, "controller": p.controller, "model": p.model or "-",
+                             "metrics": res.metrics,
+                             "thesis": {k: measured[k][p.controller] for k in ("max", "integral", "cartesian")}})
+            else:
+                rows.append({"test": p.test, "controller": p.controller, "model": p.feedforward,
+                             "model_scale": p.model_scale, "metrics": res.metrics, "thesis": None})
+            if progress:
+                progress(p.test, p.controller, p.model)
+        return rows
+
+    def result(self, row: dict[str, Any]) -> SimulationResult:
+        """The memoised simulation behind a row of :meth:`comparison`."""
+        for p in self.comparison_plan():
+            if (p.test, p.controller) == (row["test"], row["controller"]) and p.feedforward == (
+                    row["model"] if row["model"] != "-" else "simplified"):
+                return self.run(p.controller, p.test, p.feedforward, p.model_scale, p.config)
+        raise KeyError(row)
+
+    def thesis_tables(self, progress: Progress | None = None) -> list[dict[str, Any]]:
+        """The comparison beside the real robot's measurements (the SPRINTA's tables 2-4)."""
+        if not self.study_plan.has_measurements:
+            from modelgen.errors import ModelgenError
+
+            raise ModelgenError(f"{self.study_plan.source}: no measurements of the real robot to compare with")
+        return self.comparison(progress)
+
+
+def format_tables(rows: list[dict[str, Any]]) -> str:
+    out = []
+    for test in dict.fromkeys(r["test"] for r in rows):
+        out.append(f"\n{test}: |E|max (counts) and integral |E| dt (counts s) per motor, max Cartesian deviation (mm)")
+        out.append(f"{'controller':26s} {'|E|max sim':>24s} {'thesis':>20s} {'int|E| sim':>24s} {'thesis':>18s} "
+                   f"{'mm sim':>7s} {'thesis':>6s}")
+        for r in (x for x in rows if x["test"] == test):
+            m, th = r["metrics"], r["thesis"]
+            label = r["controller"] + ("" if r["model"] == "-" else f" ({r['model']})")
+            fmt = lambda v: "/".join(f"{x:.0f}" for x in v)  # noqa: E731
+            out.append(f"{label:26s} {fmt(m['abs_error_max_counts']):>24s} {fmt(th['max']):>20s} "
+                       f"{fmt(m['abs_error_integral_counts_s']):>24s} {fmt(th['integral']):>18s} "
+                       f"{m['cartesian_deviation_max_mm']:7.1f} {th['cartesian']:6.0f}")
+    return "\n".join(out)

@@ -1,0 +1,72 @@
+"""The Python API, for scripting studies: load a robot, derive its model, generate its C, simulate.
+
+Each function is one stage of the pipeline and takes the objects the earlier ones return::
+
+    from modelgen import api
+
+    robot = api.load_robot("sprinta")              # or the path of a description file
+    derived = api.derive(robot)                     # symbolic model, simplified family, CasADi functions
+    gains = api.load_gains(robot)                   # the controller data file that goes with it
+    files = api.generate(derived, gains)            # the firmware package, file name -> bytes
+    api.write_package(files, "out/sprinta")
+    result = api.simulate(derived, gains, "controller2", "straight_line")
+    print(result.metrics["abs_error_max_counts"])
+
+:class:`~modelgen.analysis.study.Study` memoises runs over many controllers and tests, and
+:mod:`modelgen.pipeline` runs every stage as `modelgen build` does.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from modelgen.analysis.study import Study
+from modelgen.codegen import PRECISIONS, package_files
+from modelgen.codegen import write_package as _write_package
+from modelgen.control import Controller, build_controller, build_controllers, registry
+from modelgen.description import Gains, Robot, load_gains, load_robot, load_study
+from modelgen.model.bundle import DerivedModel
+from modelgen.sim.simulation import SimulationConfig, SimulationResult, simulate as _simulate
+from modelgen.sim.trajectory import make_trajectory
+
+
+def derive(robot: Robot) -> DerivedModel:
+    """The model stage: what it derives is computed on first use and kept (``.model``,
+    ``.family``, ``.specs``)."""
+    return DerivedModel(robot)
+
+
+def controllers(derived: DerivedModel, gains: Gains) -> list[Controller]:
+    """Every controller the data file has gains for, with each of its feedforward models."""
+    return build_controllers(derived.robot, derived.specs, derived.family, gains, derived.model)
+
+
+def generate(derived: DerivedModel, gains: Gains | None = None, precision: str = "both") -> dict[str, bytes]:
+    """The firmware package's files: the model functions and, with ``gains``, the controllers."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
+    ctls = controllers(derived, gains) if gains is not None else []
+    return package_files(derived.robot, derived.specs, ctls, gains.source if gains else None, precision)
+
+
+def write_package(files: dict[str, bytes], out_dir: str | Path) -> Path:
+    """Write a package folder whole (through a temporary sibling)."""
+    return _write_package(files, Path(out_dir))
+
+
+def simulate(derived: DerivedModel, gains: Gains, controller: str, trajectory: str, model: str = "simplified",
+             model_scale: float = 1.0, config: SimulationConfig | None = None) -> SimulationResult:
+    """One closed-loop run of the Python reference loop (full-model plant, what firmware sees)."""
+    robot = derived.robot
+    ctl = build_controller(robot, controller, derived.specs, derived.family, gains, model=model,
+                           model_scale=model_scale, symbolic_model=derived.model)
+    return _simulate(robot, derived.specs, ctl, make_trajectory(robot, trajectory), config or SimulationConfig())
+
+
+def study(robot: Robot, gains: Gains | None = None, derived: DerivedModel | None = None) -> Study:
+    """A :class:`Study` of the robot with its data files (or the given gains)."""
+    return Study(robot, gains, load_study(robot), derived)
+
+
+__all__ = ["DerivedModel", "Gains", "Robot", "SimulationConfig", "SimulationResult", "Study", "controllers", "derive",
+           "generate", "load_gains", "load_robot", "registry", "simulate", "study", "write_package"]

@@ -1,0 +1,538 @@
+"""Controllers of the thesis as CasADi step functions (eq. numbers are the thesis's).
+
+Every controller is one CasADi function
+
+    step(q, qd, q_d, qd_d, qdd_d, z, p) -> (tau, z_next)
+
+of the measured motor positions and velocities, the demand, its state z (integrators) and a
+flat parameter vector p (gains from the controller data file). tau is saturated at the motor
+torque limits. Sign conventions: E = q_d - q (eq. 28-33); theta~ = q - q_d = -E (eq. 63).
+
+Where the thesis's printed sign would destabilise (the integral term of eq. 94-95 and 97 is
+printed as + K_I int theta~ dt, which pushes the error further), the stabilising sign is used:
+- K_I int theta~ dt. Computed torque (eq. 27) is printed with qdd_d - U; the usual + U is used.
+
+Model-based controllers take their feedforward model (M^, C^, G^) as an option: the
+simplified eq. 96 model (constant M and C coefficients, no gravity) or the full model, each
+optionally scaled (a uniform error on the kinetic parameters scales M, C and G alike).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from modelgen.control.registry import ControllerSpec, Parameter, State, TuningRule, register, registry, spec
+from modelgen.description import Gains, Robot
+from modelgen.errors import DescriptionError
+from modelgen.model.functions import FunctionSpec
+from modelgen.model.simplified import SimplifiedModel
+
+@dataclass
+class FeedforwardModel:
+    """M^(q), C^(q, qd) (matrix) and G^(q) as CasADi expressions builders."""
+
+    name: str  # "simplified" or "full"
+    scale: float
+    mass: Callable[[Any], Any]
+    coriolis_matrix: Callable[[Any, Any], Any]
+    gravity: Callable[[Any], Any]
+
+
+def feedforward(kind: str, specs: dict[str, FunctionSpec], simplified: SimplifiedModel, n: int,
+                scale: float = 1.0) -> FeedforwardModel:
+    if kind == "full":
+        fM, fC, fG = (specs[k].function for k in ("mass_matrix", "coriolis_matrix", "gravity"))
+        return FeedforwardModel(
+            "full", scale,
+            lambda q: scale * ca.reshape(fM(q), n, n).T,
+            lambda q, qd: scale * ca.reshape(fC(q, qd), n, n).T,
+            lambda q: scale * fG(q))
+    if kind != "simplified":
+        raise ValueError(f"unknown feedforward model {kind!r}")
+    M = ca.DM(simplified.mass)
+
+    def cmat(q, qd):
+        # C^ as a matrix: the coefficient of qd_j qd_k is split over C^_ij qd_k and C^_ik qd_j (eq. 96 form)
+        C = ca.SX.zeros(n, n)
+        for (row, j, k), coef in zip(simplified.monomials, simplified.coefficients):
+            if j == k:
+                C[row, j] += float(coef) * qd[j]
+            else:
+                C[row, j] += 0.5 * float(coef) * qd[k]
+                C[row, k] += 0.5 * float(coef) * qd[j]
+        return scale * C
+
+    return FeedforwardModel("simplified", scale, lambda q: scale * M, cmat, lambda q: ca.SX.zeros(n, 1))
+
+
+@dataclass
+class Controller:
+    """One law with its gains and feedforward model, as a CasADi step function."""
+
+    name: str
+    model: str | None
+    n: int
+    n_state: int
+    sample_period: float
+    step: ca.Function  # (q, qd, q_d, qd_d, qdd_d, z, p) -> (tau, z_next)
+    parameters: np.ndarray
+    parameter_names: list[str]
+    doc: str
+    state_init: np.ndarray | None = None  # initial state (zeros, or the adaptive law's initial estimates)
+
+    @property
+    def spec(self) -> ControllerSpec:
+        return spec(self.name)
+
+    @property
+    def c_name(self) -> str:
+        return self.spec.c_name(self.model)
+
+    def initial_state(self) -> np.ndarray:
+        if self.state_init is not None:
+            return self.state_init.copy()
+        return np.zeros(max(self.n_state, 1))
+
+    def evaluate(self, q, qd, q_d, qd_d, qdd_d, z):
+        tau, z_next = self.step(q, qd, q_d, qd_d, qdd_d, z, self.parameters)
+        return np.array(tau).ravel(), np.array(z_next).ravel()
+
+
+def _zone_gains(switched: bool, P, th_err, s_dist, psi):
+    """Controller 1 (switched) and 2 (gradual) bound coefficients K1, K2 per joint (eq. 98)."""
+    gamma, delta = P["gamma"], P["delta"]
+    k1, k2 = P["k1"], P["k2"]
+    a = ca.fabs(th_err)
+    s = s_dist
+    if switched:
+        in_g = a < gamma
+        in_d = s < delta
+        k1z = ca.if_else(in_g, ca.if_else(in_d, P["k1_zone1"], P["k1_zone2"]), 1.0) * k1
+        k2z = ca.if_else(in_g, ca.if_else(in_d, 0.0, 1.0), P["k2_zone3"]) * k2
+    else:
+        band = P["band"]  # half-width of each transition, as a fraction of the zone limit
+
+        def ramp(x, edge):  # 0 inside edge (1 - band), 1 outside edge (1 + band), linear between
+            return ca.fmin(1.0, ca.fmax(0.0, (x - edge * (1.0 - band)) / (2.0 * band * edge)))
+        out_g = ramp(a, gamma)  # 1 in zone 3
+        out_d = ramp(s, delta)  # 1 outside the Delta strip (zone 2 when inside Gamma)
+        f1_inside = P["k1_zone1"] + (P["k1_zone2"] - P["k1_zone1"]) * out_d
+        f2_inside = out_d
+        k1z = (f1_inside + (1.0 - f1_inside) * out_g) * k1
+        k2z = (f2_inside + (P["k2_zone3"] - f2_inside) * out_g) * k2
+    # the workspace circle Psi in differential motor coordinates (counts): outside it the
+    # coefficients are divided by per-joint amounts
+    da, db = psi["coords"]
+    radius = ca.sqrt((da - psi["centre_a"]) ** 2 + (db - psi["centre_b"]) ** 2)
+    if switched:
+        outside = radius > psi["radius"]
+        w = ca.if_else(outside, 1.0, 0.0)
+    else:
+        w = ca.fmin(1.0, ca.fmax(0.0, (radius - psi["inner"]) / (psi["outer"] - psi["inner"])))
+    d1 = 1.0 + (P["psi_k1_divisor"] - 1.0) * w
+    d2 = 1.0 + (P["psi_k2_divisor"] - 1.0) * w
+    return k1z / d1, k2z / d2
+
+
+def regressor_full(symbolic_model):
+    """Y(q, qd, v, a) with Y delta = M(q) a + C(q, qd) v + G(q) (eq. 20 with two velocities), from the
+    parameter-symbolic motor model; only the parameters that act on the motors are kept."""
+    import sympy as sp
+
+    from modelgen.model.casadi_export import Translator
+    from modelgen.model.dynamics import primitive_definitions
+    from modelgen.model.trigpoly import exact
+
+    m = symbolic_model
+    mm = m.motor_symbolic
+    n = m.n
+    v = [sp.Symbol(f"v{i}", real=True) for i in range(n)]
+    expr = mm.flatten(mm.M) * sp.Matrix(mm.qdd) + mm.flatten(mm.C) * sp.Matrix(v) + mm.flatten(mm.G)
+    expr = expr.xreplace({m.g: exact(m.robot.data.robot.gravity)}).applyfunc(sp.expand)
+    delta = m.parameter_vector
+    Y = expr.jacobian(delta)
+    keep = [j for j in range(len(delta)) if any(Y[i, j] != 0 for i in range(n))]
+    q_sx, qd_sx, v_sx, a_sx = (ca.SX.sym(x, n) for x in ("q", "qd", "v", "a"))
+    inputs = {sp.Symbol(a.name, real=True): q_sx[i] for i, a in enumerate(mm.motor_angles)}
+    inputs.update({s_: qd_sx[i] for i, s_ in enumerate(mm.qd)})
+    inputs.update({s_: a_sx[i] for i, s_ in enumerate(mm.qdd)})
+    inputs.update({s_: v_sx[i] for i, s_ in enumerate(v)})
+    prims = [(k, m.numeric(val)) for k, val in primitive_definitions(m, include_all=True)]
+    tr = Translator(inputs, prims)
+    Ysx = ca.SX.zeros(n, len(keep))
+    for i in range(n):
+        for c, j in enumerate(keep):
+            if Y[i, j] != 0:
+                Ysx[i, c] = tr(Y[i, j])
+    f = ca.Function("regressor", [q_sx, qd_sx, v_sx, a_sx], [Ysx])
+    delta0 = np.array([float(m.param_values[delta[j]]) for j in keep])
+    return f, delta0, [delta[j].name for j in keep]
+
+
+def regressor_simplified(simplified: SimplifiedModel, n: int):
+    """The eq. 96 structure as a regressor: constant M entries and Coriolis coefficients are the parameters."""
+    q_sx, qd_sx, v_sx, a_sx = (ca.SX.sym(x, n) for x in ("q", "qd", "v", "a"))
+    cols, delta0, names = [], [], []
+    for i in range(n):
+        for j in range(i, n):
+            if simplified.mass[i, j] != 0.0:
+                col = ca.SX.zeros(n, 1)
+                col[i] = a_sx[j]
+                if i != j:
+                    col[j] = a_sx[i]
+                cols.append(col)
+                delta0.append(float(simplified.mass[i, j]))
+                names.append(f"M{i + 1}{j + 1}")
+    for (row, j, k), coef in zip(simplified.monomials, simplified.coefficients):
+        col = ca.SX.zeros(n, 1)
+        col[row] = qd_sx[j] * v_sx[j] if j == k else 0.5 * (qd_sx[k] * v_sx[j] + qd_sx[j] * v_sx[k])
+        cols.append(col)
+        delta0.append(float(coef))
+        names.append(f"C{row + 1}_{j + 1}{k + 1}")
+    f = ca.Function("regressor", [q_sx, qd_sx, v_sx, a_sx], [ca.horzcat(*cols)])
+    return f, np.array(delta0), names
+
+
+# ---------------------------------------------------------------------------------------- laws
+
+
+@dataclass
+class LawContext:
+    """What a law sees: the robot, its parameters, the symbolic inputs and the shared pieces."""
+
+    robot: Robot
+    name: str
+    source: str  # the controller data file
+    table: dict  # the controller's data table (zone coordinates and other non-gain fields)
+    P: dict[str, Any]  # parameter name -> symbolic slice of p (per motor) or element (scalar)
+    q: Any
+    qd: Any
+    q_d: Any
+    qd_d: Any
+    qdd_d: Any
+    z: Any
+    E: Any  # q_d - q
+    Ed: Any
+    integral: Any  # K_I int E dt with anti-windup (zero for a law without an integrator)
+    ff: FeedforwardModel | None
+    Ts: float
+    regressor: Any = None  # adaptive law: Y(q, qd, v, a)
+    delta0: np.ndarray | None = None  # adaptive law: the model's parameter values
+
+
+@dataclass
+class LawOutput:
+    tau: Any  # before saturation
+    z_next: Any = None  # None: the shared integrator update (or z unchanged)
+
+
+def _need_ff(ctx: LawContext) -> FeedforwardModel:
+    assert ctx.ff is not None, "a model-based law is always built with a feedforward model"
+    return ctx.ff
+
+
+def _pid(ctx: LawContext) -> LawOutput:
+    P = ctx.P
+    return LawOutput(P["kp"] * ctx.E + P["kd"] * ctx.Ed + ctx.integral)
+
+
+def _pd_gravity(ctx: LawContext) -> LawOutput:
+    P = ctx.P
+    return LawOutput(P["kp"] * ctx.E + P["kd"] * ctx.Ed + _need_ff(ctx).gravity(ctx.q))
+
+
+def _computed_torque(ctx: LawContext) -> LawOutput:
+    P, ff = ctx.P, _need_ff(ctx)
+    u = ctx.qdd_d + P["kd"] * ctx.Ed + P["kp"] * ctx.E + ctx.integral  # outer loop, eq. 29-30
+    return LawOutput(ca.mtimes(ff.mass(ctx.q), u) + ca.mtimes(ff.coriolis_matrix(ctx.q, ctx.qd), ctx.qd)
+                     + ff.gravity(ctx.q))
+
+
+def _adaptive(ctx: LawContext) -> LawOutput:
+    # Slotine-Li (eq. 35-38): qd_r = qd_d - lam (q - q_d), r = qd - qd_r,
+    # tau = Y(q, qd, qd_r, qdd_r) delta^ - kr r,  delta^' = -Gamma^-1 Y^T r.
+    # Gamma^-1 = gamma diag(delta0^2 + 1e-6): each estimate adapts relative to its own size.
+    P = ctx.P
+    assert ctx.delta0 is not None
+    qd_r = ctx.qd_d + P["lam"] * ctx.E
+    qdd_r = ctx.qdd_d + P["lam"] * ctx.Ed
+    r = ctx.qd - qd_r
+    Y = ctx.regressor(ctx.q, ctx.qd, qd_r, qdd_r)
+    tau = ca.mtimes(Y, ctx.z) - P["kr"] * r
+    weight = ca.DM(ctx.delta0**2 + 1e-6)
+    return LawOutput(tau, ctx.z - ctx.Ts * P["gamma"] * weight * ca.mtimes(Y.T, r))
+
+
+@dataclass(frozen=True)
+class SlidingMode:
+    """The variable-structure family (eq. 86-98): tau = -M^ e' - C^ e [+ G^] - K(theta~) switch(S)."""
+
+    bound: Callable[[LawContext, Any, Any, Any], Any]  # (ctx, theta~, theta~', S) -> K per joint
+    switch: Callable[[LawContext, Any], Any]  # (ctx, S) -> sgn(S) or a boundary-layer saturation
+    gravity_with_simplified: bool = True  # eq. 97 has no G^: its simplified model has none
+    integral: bool = False  # adds the integral action (eq. 94-95, 97)
+
+    def __call__(self, ctx: LawContext) -> LawOutput:
+        ff = _need_ff(ctx)
+        th = -ctx.E  # theta~ = q - q_d
+        thd = -ctx.Ed
+        lam = ctx.P["lam"]
+        S = thd + lam * th  # eq. 63
+        e = -ctx.qd_d + lam * th  # eq. 69
+        edot = -ctx.qdd_d + lam * thd  # eq. 70
+        base = -ca.mtimes(ff.mass(ctx.q), edot) - ca.mtimes(ff.coriolis_matrix(ctx.q, ctx.qd), e)
+        if ff.name == "full" or self.gravity_with_simplified:
+            base = base + ff.gravity(ctx.q)  # eq. 86/92/95 have G^
+        tau = base - self.bound(ctx, th, thd, S) * self.switch(ctx, S)
+        if self.integral:
+            tau = tau + ctx.integral  # - K_I int theta~ dt = + K_I int E dt
+        return LawOutput(tau)
+
+
+def _fixed_bound(ctx: LawContext, th: Any, thd: Any, S: Any) -> Any:
+    return ctx.P["k"]
+
+
+def _error_indexed_bound(ctx: LawContext, th: Any, thd: Any, S: Any) -> Any:
+    return ctx.P["k1"] * ca.fabs(th) + ctx.P["k2"] * ca.fabs(thd)  # eq. 93
+
+
+@dataclass(frozen=True)
+class ZoneCoordinates:
+    """The Psi circle's two coordinates: integer combinations of motor angles, in encoder counts."""
+
+    terms: tuple[tuple[tuple[int, int], ...], tuple[tuple[int, int], ...]]  # ((motor index, coefficient), ...)
+    labels: tuple[str, str]  # "q2 - q1"
+
+    def of(self, q: np.ndarray, counts_per_rad: float) -> tuple[np.ndarray, np.ndarray]:
+        """Both coordinates of motor angles ``q`` (rows of samples), in counts."""
+        a, b = (sum(c * q[..., i] for i, c in combo) * counts_per_rad for combo in self.terms)
+        return a, b
+
+
+def zone_coordinates(robot: Robot, table: dict, source: str, controller: str) -> ZoneCoordinates:
+    """Read a zone controller's ``psi_coordinates`` (e.g. ``[{q2 = 1, q1 = -1}, {q3 = 1, q1 = -1}]``)."""
+    combos = table.get("psi_coordinates")
+    motors = robot.motor_names
+    where = f"{controller}.psi_coordinates"
+    if not (isinstance(combos, list) and len(combos) == 2 and all(isinstance(c, dict) and c for c in combos)):
+        raise DescriptionError(source, where, "must be two tables of integer motor coefficients, "
+                                              "e.g. [{q2 = 1, q1 = -1}, {q3 = 1, q1 = -1}]")
+    terms, labels = [], []
+    for combo in combos:
+        row = []
+        for motor, coef in combo.items():
+            if motor not in motors or not isinstance(coef, int) or isinstance(coef, bool) or coef == 0:
+                raise DescriptionError(source, where, f"{motor!r} = {coef!r}: need a motor name "
+                                                      f"({', '.join(motors)}) and a non-zero integer")
+            row.append((motors.index(motor), coef))
+        terms.append(tuple(row))
+        text = ""
+        for idx, coef in row:
+            mag = "" if abs(coef) == 1 else f"{abs(coef)} "
+            text += (f"{'-' if coef < 0 else ''}{mag}{motors[idx]}" if not text
+                     else f" {'-' if coef < 0 else '+'} {mag}{motors[idx]}")
+        labels.append(text)
+    return ZoneCoordinates((terms[0], terms[1]), (labels[0], labels[1]))
+
+
+def _zone_coordinates(ctx: LawContext) -> tuple[Any, Any]:
+    zc = zone_coordinates(ctx.robot, ctx.table, ctx.source, ctx.name)
+    coords = []
+    for combo in zc.terms:
+        expr = None
+        for i, coef in combo:
+            term = ctx.q[i] if abs(coef) == 1 else abs(coef) * ctx.q[i]
+            if expr is None:
+                expr = term if coef > 0 else -term
+            else:
+                expr = expr + term if coef > 0 else expr - term
+        coords.append(expr * ctx.robot.counts_per_rad)
+    return coords[0], coords[1]
+
+
+def _zone_bound(switched: bool) -> Callable[[LawContext, Any, Any, Any], Any]:
+    def bound(ctx: LawContext, th: Any, thd: Any, S: Any) -> Any:
+        P = ctx.P
+        lam = P["lam"]
+        psi = {"coords": _zone_coordinates(ctx), "centre_a": P["psi_centre_a"], "centre_b": P["psi_centre_b"],
+               "radius": P["psi_radius"], "inner": P.get("psi_inner"), "outer": P.get("psi_outer")}
+        s_dist = ca.fabs(S) / ca.sqrt(1 + lam * lam)  # distance from the line S = 0 in the phase plane
+        k1z, k2z = _zone_gains(switched, P, th, s_dist, psi)
+        return k1z * ca.fabs(th) + k2z * ca.fabs(thd)  # eq. 98
+    return bound
+
+
+def _sign(ctx: LawContext, S: Any) -> Any:
+    return ca.sign(S)
+
+
+def _boundary_layer(ctx: LawContext, S: Any) -> Any:
+    return ca.fmin(1.0, ca.fmax(-1.0, S / ctx.P["phi"]))  # eq. 47-48
+
+
+def _yeung_layer(ctx: LawContext, S: Any) -> Any:
+    return ca.fmin(1.0, ca.fmax(-1.0, S / (ctx.P["a"] + ca.fabs(ctx.E) / ctx.P["b"])))  # eq. 49
+
+
+# ------------------------------------------------------------------------------- registrations
+# Slotine's controller (eq. 52-57) is eq. 86 with theta_r' = -e (the thesis notes the identity), so
+# "vsc_fixed" is also Slotine's sgn law; the two boundary-layer variants replace sgn(S) by
+# sat(S / Phi) with a fixed layer (eq. 47-48) or Yeung's error-dependent Phi = a + |E| / b (eq. 49).
+
+_KP = Parameter("kp", "N m/rad")
+_KD = Parameter("kd", "N m s/rad")
+_KI = Parameter("ki", "N m/(rad s)")
+_WINDUP = Parameter("windup", "N m (bound on |ki z|)")
+_LAM = Parameter("lam", "1/s")
+_K1 = Parameter("k1", "N m/rad")
+_K2 = Parameter("k2", "N m s/rad")
+_ZONES = (Parameter("gamma", "rad"), Parameter("delta", "phase-plane distance"),
+          Parameter("k1_zone2", "factor"), Parameter("k1_zone1", "factor"), Parameter("k2_zone3", "factor"),
+          Parameter("psi_k1_divisor", "divisor"), Parameter("psi_k2_divisor", "divisor"))
+_PSI = (Parameter("psi_radius", "counts", per_motor=False), Parameter("psi_centre_a", "counts (q2 - q1)", False),
+        Parameter("psi_centre_b", "counts (q3 - q1)", False))
+
+register(ControllerSpec("pid", "independent-joint PID (eq. 33)", (_KP, _KD, _KI, _WINDUP), _pid,
+                        State.INTEGRATOR, tuning=TuningRule.JOINT_PD))
+register(ControllerSpec("pd_gravity", "PD with gravity compensation (eq. 34)", (_KP, _KD), _pd_gravity,
+                        feedforward=True, tuning=TuningRule.JOINT_PD))
+register(ControllerSpec("computed_torque", "computed torque with a PID outer loop (eq. 27-30)",
+                        (_KP, _KD, _KI, _WINDUP), _computed_torque, State.INTEGRATOR, feedforward=True,
+                        tuning=TuningRule.OUTER_LOOP))
+register(ControllerSpec("vsc_fixed", "sliding mode with a fixed bound, Slotine's sgn law (eq. 86)",
+                        (_LAM, Parameter("k", "N m")), SlidingMode(_fixed_bound, _sign), feedforward=True))
+register(ControllerSpec("slotine_boundary", "sliding mode with a fixed boundary layer (eq. 47-48)",
+                        (_LAM, Parameter("k", "N m"), Parameter("phi", "rad/s (boundary layer)")),
+                        SlidingMode(_fixed_bound, _boundary_layer), feedforward=True))
+register(ControllerSpec("slotine_yeung", "sliding mode with Yeung's error-dependent layer (eq. 49)",
+                        (_LAM, Parameter("k", "N m"), Parameter("a", "rad/s"), Parameter("b", "1/s")),
+                        SlidingMode(_fixed_bound, _yeung_layer), feedforward=True))
+register(ControllerSpec("adaptive", "Slotine-Li adaptive law (eq. 35-38)",
+                        (_LAM, Parameter("kr", "N m s/rad"),
+                         Parameter("gamma", "1/s (relative adaptation rate)", per_motor=False)),
+                        _adaptive, State.ADAPTIVE, feedforward=True))
+register(ControllerSpec("vsc_indexed", "sliding mode with error-indexed bounds (eq. 92-93)", (_LAM, _K1, _K2),
+                        SlidingMode(_error_indexed_bound, _sign), feedforward=True))
+register(ControllerSpec("vsc_integral", "error-indexed sliding mode with integral action (eq. 94-95)",
+                        (_LAM, _K1, _K2, _KI, _WINDUP), SlidingMode(_error_indexed_bound, _sign, integral=True),
+                        State.INTEGRATOR, feedforward=True))
+register(ControllerSpec("controller1", "SPRINTA Controller 1: zones Delta, Gamma and the circle Psi, switched "
+                        "(eq. 97-98)", (_LAM, _K1, _K2, _KI, _WINDUP, *_ZONES, *_PSI),
+                        SlidingMode(_zone_bound(True), _sign, gravity_with_simplified=False, integral=True),
+                        State.INTEGRATOR, feedforward=True, zones=True))
+register(ControllerSpec("controller2", "SPRINTA Controller 2: the zones of Controller 1 with gradual transitions "
+                        "(eq. 97-98)",
+                        (_LAM, _K1, _K2, _KI, _WINDUP, *_ZONES, Parameter("band", "fraction of each zone limit"),
+                         *_PSI, Parameter("psi_inner", "counts", False), Parameter("psi_outer", "counts", False)),
+                        SlidingMode(_zone_bound(False), _sign, gravity_with_simplified=False, integral=True),
+                        State.INTEGRATOR, feedforward=True, zones=True))
+
+# fields of a data table that are not gains
+_DESCRIPTIVE = ("sample_period", "doc")
+_ZONE_DATA = ("psi_coordinates",)
+
+
+def _gain_vector(table: dict, law: ControllerSpec, robot: Robot, source: str) -> tuple[np.ndarray, list[str]]:
+    n = robot.n
+    name = law.name
+    values: list[float] = []
+    names: list[str] = []
+    for key in law.per_motor:
+        if key not in table:
+            raise DescriptionError(source, f"{name}.{key}", "missing required field")
+        v = table[key]
+        if not (isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) for x in v)):
+            raise DescriptionError(source, f"{name}.{key}", f"must be a list of {n} numbers (one per motor)")
+        if any(not np.isfinite(x) or x < 0 for x in v):
+            raise DescriptionError(source, f"{name}.{key}", "gains must be finite and non-negative")
+        values += [float(x) for x in v]
+        names += [f"{key}[{i}]" for i in range(n)]
+    for key in law.scalars:
+        if key not in table or not isinstance(table[key], (int, float)):
+            raise DescriptionError(source, f"{name}.{key}", "missing or not a number")
+        values.append(float(table[key]))
+        names.append(key)
+    allowed = set(law.field_names) | set(_DESCRIPTIVE) | (set(_ZONE_DATA) if law.zones else set())
+    for key in table:
+        if key not in allowed:
+            raise DescriptionError(source, f"{name}.{key}", "unknown field")
+    return np.array(values), names
+
+
+def build_controller(robot: Robot, name: str, specs: list[FunctionSpec], simplified: dict[str, SimplifiedModel],
+                     gains: Gains, model: str = "simplified", model_scale: float = 1.0,
+                     symbolic_model: Any = None) -> Controller:
+    """The law ``name`` with its gains from ``gains`` and its feedforward model, as a CasADi step."""
+    law = spec(name)
+    table = gains.table(name)
+    p_values, p_names = _gain_vector(table, law, robot, gains.source)
+    n = robot.n
+    spec_map = {s.name: s for s in specs}
+    ff = feedforward(model, spec_map, simplified["eq96"], n, model_scale) if law.feedforward else None
+    q, qd, q_d, qd_d, qdd_d = (ca.SX.sym(x, n) for x in ("q", "qd", "q_d", "qd_d", "qdd_d"))
+    n_state = n if law.state is State.INTEGRATOR else 0
+    state_init = None
+    regressor, delta0 = None, None
+    if law.state is State.ADAPTIVE:
+        if model == "full":
+            if symbolic_model is None:
+                from modelgen.model.dynamics import derive
+
+                symbolic_model = derive(robot)
+            regressor, delta0, _ = regressor_full(symbolic_model)
+        else:
+            regressor, delta0, _ = regressor_simplified(simplified["eq96"], n)
+        n_state = len(delta0)
+        state_init = delta0 * model_scale
+    z = ca.SX.sym("z", max(n_state, 1))
+    p = ca.SX.sym("p", len(p_values))
+    P, idx = {}, 0
+    for key in law.per_motor:
+        P[key] = p[idx:idx + n]
+        idx += n
+    for key in law.scalars:
+        P[key] = p[idx]
+        idx += 1
+    Ts = float(table.get("sample_period", 1.5e-3))
+    limit = ca.DM(robot.torque_limits)
+    E, Ed = q_d - q, qd_d - qd
+    z_next = z
+    integral = ca.SX.zeros(n, 1)
+    if law.state is State.INTEGRATOR:
+        # integrator with anti-windup: |ki * z| is clamped to `windup` (N m) per motor
+        cap = P["windup"] / ca.fmax(P["ki"], 1e-12)
+        z_next = ca.fmin(cap, ca.fmax(-cap, z + Ts * E))
+        integral = P["ki"] * z_next
+    ctx = LawContext(robot, name, gains.source, table, P, q, qd, q_d, qd_d, qdd_d, z, E, Ed, integral, ff, Ts,
+                     regressor, delta0)
+    out = law.law(ctx)
+    tau = ca.fmin(limit, ca.fmax(-limit, out.tau))
+    if out.z_next is not None:
+        z_next = out.z_next
+    # M^, C^ and G^ are three inlined functions that each recompute the transmission primitives;
+    # common-subexpression elimination merges them (sin, cos and sqrt once per drive)
+    tau, z_next = ca.cse([tau, z_next])
+    step = ca.Function(f"{name}_step", [q, qd, q_d, qd_d, qdd_d, z, p], [tau, z_next],
+                       ["q", "qd", "q_d", "qd_d", "qdd_d", "z", "p"], ["tau", "z_next"])
+    doc = table.get("doc", name)
+    return Controller(name, ff.name if ff else None, n, n_state, Ts, step, p_values, p_names, doc, state_init)
+
+
+def build_controllers(robot: Robot, specs: list[FunctionSpec], simplified: dict[str, SimplifiedModel], gains: Gains,
+                      symbolic_model: Any = None) -> list[Controller]:
+    """Every law of the registry that the data file has gains for, with each of its feedforward models
+    (the order of the generated C package)."""
+    out = []
+    for name, law in registry().items():
+        if name not in gains:
+            continue
+        for model in law.models:
+            out.append(build_controller(robot, name, specs, simplified, gains, model=model or "simplified",
+                                        symbolic_model=symbolic_model))
+    return out

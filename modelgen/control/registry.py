@@ -1,0 +1,110 @@
+"""The controller registry: one spec per control law of the thesis.
+
+Everything that depends on which law a controller runs reads its spec: the CasADi step
+(:mod:`modelgen.control.laws`), the parameter and state structs of the C package, the CLI's
+``--controller`` choices and help, and the tuning rule. Nothing dispatches on a law's name.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from modelgen.control.laws import LawContext, LawOutput
+
+
+class State(Enum):
+    """What a controller's state vector z holds between samples."""
+
+    NONE = "unused"
+    INTEGRATOR = "integrator of the position error, rad s"
+    ADAPTIVE = "estimates of the regressor's parameters (adaptive law); reset sets the model's values"
+
+
+class TuningRule(Enum):
+    """Which gain rule of :mod:`modelgen.analysis.tuning` sets the gains from a bandwidth w."""
+
+    JOINT_PD = "kp = M w^2, kd = 2 M w, ki = M w^3 / 4"
+    OUTER_LOOP = "kp = w^2, kd = 2 w, ki = w^3 / 8"
+    SLIDING = "lambda = w, k1 = M w^2, k2 = 2 M w, ki = M w^3 / 4, fixed k scaled by s"
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One field of a controller's data table and of its C parameter struct."""
+
+    name: str
+    unit: str
+    per_motor: bool = True  # a list of one value per motor; otherwise one scalar
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    name: str
+    summary: str  # what the law computes, with the thesis's equation numbers
+    parameters: tuple[Parameter, ...]
+    law: Callable[[LawContext], LawOutput]
+    state: State = State.NONE
+    feedforward: bool = False  # uses a model M^, C^, G^ (then generated with each feedforward model)
+    tuning: TuningRule = TuningRule.SLIDING
+    zones: bool = False  # reads the zone coordinates (the Psi circle) from its data table
+
+    @property
+    def per_motor(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.parameters if p.per_motor)
+
+    @property
+    def scalars(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.parameters if not p.per_motor)
+
+    @property
+    def field_names(self) -> tuple[str, ...]:
+        """Fields in the order of the flat parameter vector p: per-motor ones, then scalars."""
+        return self.per_motor + self.scalars
+
+    @property
+    def models(self) -> tuple[str | None, ...]:
+        """The feedforward models it is generated with (None: it has no model)."""
+        return ("simplified", "full") if self.feedforward else (None,)
+
+    def unit(self, field: str) -> str:
+        return next(p.unit for p in self.parameters if p.name == field)
+
+    def c_name(self, model: str | None) -> str:
+        """The controller's name in the C API (prefixed by the robot's name there)."""
+        return self.name if model is None else f"{self.name}_{model}"
+
+
+_REGISTRY: dict[str, ControllerSpec] = {}
+
+
+def register(spec: ControllerSpec) -> ControllerSpec:
+    if spec.name in _REGISTRY:
+        raise ValueError(f"controller {spec.name!r} registered twice")
+    _REGISTRY[spec.name] = spec
+    return spec
+
+
+def registry() -> dict[str, ControllerSpec]:
+    """Every registered law, in registration order (the order of the C package)."""
+    from modelgen.control import laws  # noqa: F401  (registers the thesis's laws)
+
+    return dict(_REGISTRY)
+
+
+def spec(name: str) -> ControllerSpec:
+    known = registry()
+    if name not in known:
+        from modelgen.errors import DescriptionError
+
+        raise DescriptionError("(command line)", "--controller",
+                               f"unknown controller {name!r} (known: {', '.join(known)})")
+    return known[name]
+
+
+def help_text() -> str:
+    """One line per law for the CLI's --help."""
+    return "; ".join(f"{s.name}: {s.summary}" for s in registry().values())

@@ -1,0 +1,542 @@
+"""Robot description files: TOML in, validated plain typed data out.
+
+This module is the first step of the pipeline. It only reads and checks data; it knows nothing
+of SymPy or CasADi. Every problem is reported as a :class:`DescriptionError` naming the file,
+the field and the problem.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+import tomllib
+from dataclasses import dataclass, replace
+from importlib import resources
+from importlib.resources.abc import Traversable
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from modelgen.errors import DescriptionError
+
+BUILTIN_ROBOTS = ("sprinta", "planar2")
+
+# Plausibility limits: a length of more than this many metres almost always means the value
+# was given in millimetres.
+MAX_LENGTH_M = 20.0
+MAX_ANGLE_DEG = 720.0
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+Vector3 = list[float]
+
+
+class RobotInfo(_Strict):
+    name: str
+    title: str = ""
+    gravity: float
+    base_height: float = 0.0
+    encoder_counts_per_rev: int
+    command_full_scale: int
+
+
+class Joint(_Strict):
+    name: str
+    range_deg: list[float]
+
+
+class Motor(_Strict):
+    name: str
+    description: str = ""
+    torque_limit: float
+    velocity_limit: float
+
+
+class Transmission(_Strict):
+    joint: str
+    type: str
+    input: dict[str, int]
+    input_offset_deg: float = 0.0
+    output_offset_deg: float = 0.0
+    gradient_deg: float | None = None
+    sign: int = 1
+    branch_deg: list[float] | None = None
+
+
+class Frame(_Strict):
+    name: str
+    parent: str
+    translation: Vector3 = [0.0, 0.0, 0.0]
+    fixed_rotation: list[list[str | float]] = []
+    axis: Literal["x", "y", "z"]
+    angle: dict[str, int]
+    thesis_relative_to: str | None = None
+
+
+class EndPoint(_Strict):
+    frame: str
+    position: Vector3
+
+
+class Body(_Strict):
+    name: str
+    frame: str
+    mass: float
+    cog: Vector3
+    inertia: list[list[float]]
+    rotation: list[list[str | float]] | list[list[float]] = []
+    drive: bool = False
+
+
+class Variants(_Strict):
+    drive_velocity: Literal["motor_shaft", "relative_to_waist"] = "motor_shaft"
+    drive_inertia: Literal["rigid_body", "cog_only"] = "rigid_body"
+
+
+class SimplifiedOptions(_Strict):
+    sample: Literal["workspace_grid", "workspace_random"] = "workspace_grid"
+    grid_points: int = 9
+    random_points: int = 2000
+    seed: int = 1
+    mass_pattern: list[list[int]]
+    coriolis_monomials: list[list[int]]
+
+
+class DescriptionFile(_Strict):
+    robot: RobotInfo
+    joints: list[Joint]
+    motors: list[Motor]
+    transmissions: list[Transmission]
+    frames: list[Frame]
+    end_point: EndPoint
+    bodies: list[Body]
+    variants: Variants = Variants()
+    simplified: SimplifiedOptions
+
+
+TRANSMISSION_TYPES = ("direct", "gimbal_drive")
+
+
+@dataclass(frozen=True)
+class RobotSource:
+    """Where a description came from: a built-in robot or a file, and the variants applied to it."""
+
+    builtin: str | None = None
+    path: Path | None = None
+    variants: str = ""  # "drive_inertia=cog_only": a modelling variant of the loaded description
+
+    def __post_init__(self) -> None:
+        if (self.builtin is None) == (self.path is None):
+            raise ValueError("a robot source is a built-in name or a path, not both or neither")
+
+    def __str__(self) -> str:
+        base = f"<built-in {self.builtin}>" if self.builtin is not None else str(self.path)
+        return f"{base} [{self.variants}]" if self.variants else base
+
+    @property
+    def argument(self) -> str:
+        """What to pass to `modelgen` to load it again (no folders: generated files stay byte-identical)."""
+        return self.builtin if self.builtin is not None else Path(str(self.path)).name
+
+    def companion(self, kind: str) -> tuple[str, Path | Traversable]:
+        """The data file of ``kind`` (controllers, budgets, study) that goes with this description:
+        the built-in one, or ``<stem>.<kind>.toml`` beside a description file. Returns its label and
+        its location, which need not exist."""
+        if self.builtin is not None:
+            return f"<built-in {self.builtin}.{kind}>", resources.files("modelgen.description") / "robots" / \
+                f"{self.builtin}.{kind}.toml"
+        path = Path(str(self.path))
+        beside = path.with_name(f"{path.stem}.{kind}.toml")
+        return str(beside), beside
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A validated robot description plus the quantities every later step needs."""
+
+    source: RobotSource
+    data: DescriptionFile
+    hash: str  # sha256 of the file's bytes, printed into generated code and reports
+
+    @property
+    def name(self) -> str:
+        return self.data.robot.name
+
+    @property
+    def joint_names(self) -> list[str]:
+        return [j.name for j in self.data.joints]
+
+    @property
+    def motor_names(self) -> list[str]:
+        return [m.name for m in self.data.motors]
+
+    @property
+    def n(self) -> int:
+        return len(self.data.joints)
+
+    def transmission_for(self, joint: str) -> Transmission:
+        return next(t for t in self.data.transmissions if t.joint == joint)
+
+    @property
+    def joint_ranges(self) -> np.ndarray:
+        """Joint ranges in radians, shape (n, 2)."""
+        return np.radians(np.array([j.range_deg for j in self.data.joints], dtype=float))
+
+    @property
+    def torque_limits(self) -> np.ndarray:
+        return np.array([m.torque_limit for m in self.data.motors], dtype=float)
+
+    @property
+    def velocity_limits(self) -> np.ndarray:
+        return np.array([m.velocity_limit for m in self.data.motors], dtype=float)
+
+    @property
+    def counts_per_rad(self) -> float:
+        return self.data.robot.encoder_counts_per_rev / (2.0 * math.pi)
+
+    def with_variants(self, **changes: str) -> "Robot":
+        """The same robot with some modelling variants changed (for comparisons in reports)."""
+        variants = self.data.variants.model_copy(update=changes)
+        Variants.model_validate(variants.model_dump())
+        data = self.data.model_copy(update={"variants": variants})
+        tag = ",".join(f"{k}={v}" for k, v in sorted(changes.items()))
+        digest = hashlib.sha256((self.hash + tag).encode()).hexdigest()
+        tag = f"{self.source.variants},{tag}" if self.source.variants else tag
+        return Robot(source=replace(self.source, variants=tag), data=data, hash=digest)
+
+
+def elementary_rotation(axis: str, degrees: float) -> np.ndarray:
+    """Rotation matrix about a coordinate axis; exact for multiples of 90 degrees."""
+    quarter = degrees / 90.0
+    if abs(quarter - round(quarter)) < 1e-12:
+        k = int(round(quarter)) % 4
+        c, s = (1.0, 0.0, -1.0, 0.0)[k], (0.0, 1.0, 0.0, -1.0)[k]
+    else:
+        c, s = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
+    i = "xyz".index(axis)
+    j, k_ = (i + 1) % 3, (i + 2) % 3
+    r = np.eye(3)
+    r[j, j], r[j, k_], r[k_, j], r[k_, k_] = c, -s, s, c
+    return r
+
+
+def rotation_matrix(spec, file: str, field: str) -> np.ndarray:
+    """A rotation given either as elementary rotations [["x", 90], ...] or as a 3x3 matrix."""
+    if not spec:
+        return np.eye(3)
+    if all(len(row) == 2 and isinstance(row[0], str) for row in spec):
+        r = np.eye(3)
+        for idx, (axis, deg) in enumerate(spec):
+            if axis not in ("x", "y", "z"):
+                raise DescriptionError(file, f"{field}[{idx}]", f"axis must be x, y or z, not {axis!r}")
+            if isinstance(deg, str) or not math.isfinite(deg):
+                raise DescriptionError(file, f"{field}[{idx}]", "angle must be a finite number of degrees")
+            r = r @ elementary_rotation(axis, float(deg))
+        return r
+    m = np.array(spec, dtype=object)
+    if m.shape != (3, 3) or any(isinstance(v, str) for v in m.flat):
+        raise DescriptionError(file, field, "must be a list of [axis, degrees] pairs or a 3x3 matrix of numbers")
+    m = m.astype(float)
+    if not np.all(np.isfinite(m)) or np.max(np.abs(m @ m.T - np.eye(3))) > 1e-9 or np.linalg.det(m) < 0:
+        raise DescriptionError(file, field, "3x3 matrix is not a proper rotation (orthonormal, det +1)")
+    return m
+
+
+def _format_loc(loc: tuple, raw: dict) -> str:
+    """('bodies', 2, 'inertia') -> 'bodies[2] (torso).inertia' using the item's name if it has one."""
+    out = ""
+    node = raw
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+            try:
+                node = node[part]
+                if isinstance(node, dict) and isinstance(node.get("name") or node.get("joint"), str):
+                    out += f" ({node.get('name') or node.get('joint')})"
+            except (IndexError, KeyError, TypeError):
+                node = None
+        else:
+            out += ("." if out else "") + str(part)
+            try:
+                node = node[part]
+            except (KeyError, TypeError, IndexError):
+                node = None
+    return out or "(top level)"
+
+
+def _pydantic_problem(err: dict) -> str:
+    kind = err["type"]
+    if kind == "missing":
+        return "missing required field"
+    if kind == "extra_forbidden":
+        return "unknown field"
+    if kind.endswith("_type") or kind.startswith("literal") or kind.endswith("_parsing"):
+        got = err.get("input")
+        shown = repr(got) if not isinstance(got, (dict, list)) else type(got).__name__
+        return f"{err['msg'].lower()} (got {shown})"
+    return err["msg"]
+
+
+def resolve_robot_path(name_or_path: str | Path) -> tuple[RobotSource, bytes]:
+    """A built-in robot name or a path to a TOML file -> (its source, file bytes)."""
+    text = str(name_or_path)
+    if text in BUILTIN_ROBOTS:
+        res = resources.files("modelgen.description") / "robots" / f"{text}.toml"
+        return RobotSource(builtin=text), res.read_bytes()
+    path = Path(text)
+    try:
+        return RobotSource(path=path), path.read_bytes()
+    except FileNotFoundError:
+        known = ", ".join(BUILTIN_ROBOTS)
+        raise DescriptionError(str(path), "(file)", f"no such file, and not a built-in robot ({known})") from None
+    except OSError as exc:
+        raise DescriptionError(str(path), "(file)", f"cannot be read: {exc.strerror or exc}") from None
+
+
+def load_robot(name_or_path: str | Path) -> Robot:
+    """Load and validate a robot description (built-in name or file path)."""
+    source, blob = resolve_robot_path(name_or_path)
+    return parse_robot(blob, source)
+
+
+def parse_robot(blob: bytes, source: RobotSource | str) -> Robot:
+    if isinstance(source, str):
+        source = RobotSource(path=Path(source))
+    where = str(source)
+    try:
+        raw = tomllib.loads(blob.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise DescriptionError(where, "(file)", "is not UTF-8 text, so not a TOML file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise DescriptionError(where, "(file)", f"is not valid TOML: {exc}") from None
+    try:
+        data = DescriptionFile.model_validate(raw)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        raise DescriptionError(where, _format_loc(first["loc"], raw), _pydantic_problem(first)) from None
+    _check_semantics(data, where)
+    return Robot(source=source, data=data, hash=hashlib.sha256(blob).hexdigest())
+
+
+def _finite(values, file, field, what="value"):
+    arr = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise DescriptionError(file, field, f"{what} must be finite (got {values})")
+    return arr
+
+
+def _unique(names, file, section):
+    seen = set()
+    for i, name in enumerate(names):
+        if name in seen:
+            raise DescriptionError(file, f"{section}[{i}] ({name}).name", "duplicate name")
+        seen.add(name)
+
+
+def _check_range(rng, file, field, unit="deg", limit=MAX_ANGLE_DEG):
+    if len(rng) != 2:
+        raise DescriptionError(file, field, f"must be [low, high] (got {len(rng)} values)")
+    lo, hi = _finite(rng, file, field, "range ends")
+    if not lo < hi:
+        raise DescriptionError(file, field, f"range is empty or inverted: [{lo}, {hi}] {unit}")
+    if max(abs(lo), abs(hi)) > limit:
+        raise DescriptionError(file, field, f"range [{lo}, {hi}] is not plausible in {unit}")
+
+
+def _check_semantics(d: DescriptionFile, f: str) -> None:
+    r = d.robot
+    if not re.fullmatch(r"[a-z][a-z0-9_]{0,30}", r.name):
+        raise DescriptionError(f, "robot.name", f"must be a lower-case C identifier (it prefixes the generated API), got {r.name!r}")
+    if not (math.isfinite(r.gravity) and 0.0 <= r.gravity <= 100.0):
+        raise DescriptionError(f, "robot.gravity", f"must be in [0, 100] m/s^2 (got {r.gravity})")
+    if not (math.isfinite(r.base_height) and abs(r.base_height) <= MAX_LENGTH_M):
+        raise DescriptionError(f, "robot.base_height", f"not a plausible length in metres (got {r.base_height})")
+    if r.encoder_counts_per_rev <= 0:
+        raise DescriptionError(f, "robot.encoder_counts_per_rev", "must be positive")
+    if r.command_full_scale <= 0:
+        raise DescriptionError(f, "robot.command_full_scale", "must be positive")
+
+    _unique([j.name for j in d.joints], f, "joints")
+    _unique([m.name for m in d.motors], f, "motors")
+    _unique([fr.name for fr in d.frames], f, "frames")
+    _unique([b.name for b in d.bodies], f, "bodies")
+    if not d.joints:
+        raise DescriptionError(f, "joints", "at least one joint is needed")
+    if len(d.motors) != len(d.joints):
+        raise DescriptionError(f, "motors", f"{len(d.motors)} motors for {len(d.joints)} joints; need one each")
+    joints = {j.name for j in d.joints}
+    motors = {m.name for m in d.motors}
+    if joints & motors:
+        raise DescriptionError(f, "motors", f"names shared with joints: {sorted(joints & motors)}")
+
+    for i, j in enumerate(d.joints):
+        _check_range(j.range_deg, f, f"joints[{i}] ({j.name}).range_deg")
+    for i, m in enumerate(d.motors):
+        where = f"motors[{i}] ({m.name})"
+        if not (math.isfinite(m.torque_limit) and m.torque_limit > 0):
+            raise DescriptionError(f, f"{where}.torque_limit", f"must be positive, in N m (got {m.torque_limit})")
+        if not (math.isfinite(m.velocity_limit) and m.velocity_limit > 0):
+            raise DescriptionError(f, f"{where}.velocity_limit", f"must be positive, in rad/s (got {m.velocity_limit})")
+
+    _check_transmissions(d, f, joints, motors)
+    _check_frames(d, f, joints, motors)
+    _check_bodies(d, f)
+    _check_simplified(d, f)
+
+
+def _check_transmissions(d, f, joints, motors):
+    covered = {}
+    for i, t in enumerate(d.transmissions):
+        where = f"transmissions[{i}] ({t.joint})"
+        if t.joint not in joints:
+            raise DescriptionError(f, f"{where}.joint", f"unknown joint {t.joint!r}")
+        if t.joint in covered:
+            raise DescriptionError(f, f"{where}.joint", "joint already has a transmission")
+        covered[t.joint] = t
+        if t.type not in TRANSMISSION_TYPES:
+            raise DescriptionError(f, f"{where}.type", f"unknown transmission type {t.type!r} (known: {', '.join(TRANSMISSION_TYPES)})")
+        if not t.input or any(m not in motors for m in t.input):
+            bad = [m for m in t.input if m not in motors]
+            raise DescriptionError(f, f"{where}.input", f"must combine known motors (unknown: {bad})" if bad else "empty")
+        if any(c == 0 for c in t.input.values()):
+            raise DescriptionError(f, f"{where}.input", "zero coefficient")
+        _finite([t.input_offset_deg, t.output_offset_deg], f, where, "offsets")
+        joint = next(j for j in d.joints if j.name == t.joint)
+        lo, hi = joint.range_deg
+        if t.type == "gimbal_drive":
+            if t.gradient_deg is None:
+                raise DescriptionError(f, f"{where}.gradient_deg", "missing required field for a gimbal_drive")
+            if not (math.isfinite(t.gradient_deg) and 0.0 < t.gradient_deg < 90.0):
+                raise DescriptionError(f, f"{where}.gradient_deg", f"must be in (0, 90) degrees (got {t.gradient_deg})")
+            if t.sign not in (-1, 1):
+                raise DescriptionError(f, f"{where}.sign", f"must be -1 or 1 (got {t.sign})")
+            if t.branch_deg is None:
+                raise DescriptionError(f, f"{where}.branch_deg", "missing required field for a gimbal_drive")
+            _check_range(t.branch_deg, f, f"{where}.branch_deg")
+            b0, b1 = t.branch_deg
+            n = b0 / 180.0
+            if abs(b1 - b0 - 180.0) > 1e-9 or abs(n - round(n)) > 1e-9:
+                raise DescriptionError(
+                    f, f"{where}.branch_deg",
+                    f"must be a half turn [k*180, (k+1)*180] on which the law is monotonic (got [{b0}, {b1}])")
+            # output range of the law over the branch: offset +/- gradient
+            out_lo, out_hi = t.output_offset_deg - t.gradient_deg, t.output_offset_deg + t.gradient_deg
+            if lo < out_lo - 1e-6 or hi > out_hi + 1e-6:
+                raise DescriptionError(
+                    f, f"{where}",
+                    f"output range [{out_lo:g}, {out_hi:g}] deg does not cover the joint range [{lo:g}, {hi:g}] deg")
+        else:
+            for key in ("gradient_deg", "branch_deg"):
+                if getattr(t, key) is not None:
+                    raise DescriptionError(f, f"{where}.{key}", "not used by a direct transmission")
+            if t.sign != 1 or t.input_offset_deg != 0.0:
+                raise DescriptionError(f, f"{where}", "a direct transmission takes only input and output_offset_deg")
+    for j in d.joints:
+        if j.name not in covered:
+            raise DescriptionError(f, "transmissions", f"joint {j.name!r} has no transmission")
+    # every motor must drive something, or the motor-coordinate model is singular
+    used = {m for t in d.transmissions for m in t.input}
+    for m in d.motors:
+        if m.name not in used:
+            raise DescriptionError(f, "transmissions", f"motor {m.name!r} drives no joint")
+
+
+def _check_frames(d, f, joints, motors):
+    known = {"base"}
+    frames = {fr.name: fr for fr in d.frames}
+    for i, fr in enumerate(d.frames):
+        where = f"frames[{i}] ({fr.name})"
+        if fr.name == "base":
+            raise DescriptionError(f, f"{where}.name", "'base' is the fixed frame and cannot be redefined")
+        if fr.parent not in known:
+            problem = "is defined after this frame" if fr.parent in frames else "is not a known frame"
+            raise DescriptionError(f, f"{where}.parent", f"{fr.parent!r} {problem} (frames must be listed parents first)")
+        known.add(fr.name)
+        t = _finite(fr.translation, f, f"{where}.translation", "translation")
+        if t.shape != (3,):
+            raise DescriptionError(f, f"{where}.translation", "must have 3 components (m)")
+        if np.max(np.abs(t)) > MAX_LENGTH_M:
+            raise DescriptionError(f, f"{where}.translation", f"not plausible in metres (got {fr.translation}; millimetres?)")
+        rotation_matrix(fr.fixed_rotation, f, f"{where}.fixed_rotation")
+        if not fr.angle:
+            raise DescriptionError(f, f"{where}.angle", "empty: a fixed frame needs no entry, fold it into its child")
+        unknown = [k for k in fr.angle if k not in joints and k not in motors]
+        if unknown:
+            raise DescriptionError(f, f"{where}.angle", f"unknown coordinates {unknown}")
+        kinds = {k in joints for k in fr.angle}
+        if len(kinds) > 1:
+            raise DescriptionError(f, f"{where}.angle", "mixes joint and motor coordinates")
+        if fr.thesis_relative_to is not None and fr.thesis_relative_to not in motors:
+            raise DescriptionError(f, f"{where}.thesis_relative_to", f"not a motor: {fr.thesis_relative_to!r}")
+        if any(k in motors for k in fr.angle) and fr.parent != "base":
+            raise DescriptionError(f, f"{where}.parent", "a motor-shaft frame must hang from 'base'")
+    if d.end_point.frame not in frames:
+        raise DescriptionError(f, "end_point.frame", f"unknown frame {d.end_point.frame!r}")
+    e = _finite(d.end_point.position, f, "end_point.position", "position")
+    if e.shape != (3,) or np.max(np.abs(e)) > MAX_LENGTH_M:
+        raise DescriptionError(f, "end_point.position", "must be 3 plausible lengths in metres")
+
+
+def _check_bodies(d, f):
+    frames = {fr.name: fr for fr in d.frames}
+    if not d.bodies:
+        raise DescriptionError(f, "bodies", "at least one body is needed")
+    for i, b in enumerate(d.bodies):
+        where = f"bodies[{i}] ({b.name})"
+        if b.frame not in frames:
+            raise DescriptionError(f, f"{where}.frame", f"unknown frame {b.frame!r}")
+        if not (math.isfinite(b.mass) and b.mass > 0):
+            raise DescriptionError(f, f"{where}.mass", f"must be positive, in kg (got {b.mass})")
+        c = _finite(b.cog, f, f"{where}.cog", "COG")
+        if c.shape != (3,):
+            raise DescriptionError(f, f"{where}.cog", "must have 3 components (m)")
+        if np.max(np.abs(c)) > MAX_LENGTH_M:
+            raise DescriptionError(f, f"{where}.cog", f"not plausible in metres (got {b.cog}; millimetres?)")
+        inertia = np.array(b.inertia, dtype=float) if all(len(r) == 3 for r in b.inertia) else None
+        if inertia is None or inertia.shape != (3, 3):
+            raise DescriptionError(f, f"{where}.inertia", "must be a 3x3 matrix (kg m^2)")
+        _finite(inertia, f, f"{where}.inertia", "inertia entries")
+        if np.max(np.abs(inertia - inertia.T)) > 1e-12 * max(1.0, np.max(np.abs(inertia))):
+            raise DescriptionError(f, f"{where}.inertia", "not symmetric")
+        eig = np.linalg.eigvalsh(inertia)
+        if eig[0] <= 0:
+            raise DescriptionError(f, f"{where}.inertia", f"not positive definite (principal moments {np.round(eig, 9).tolist()})")
+        tol = 1e-9 * eig[-1]
+        if eig[0] + eig[1] < eig[2] - tol:
+            raise DescriptionError(
+                f, f"{where}.inertia",
+                f"violates the triangle inequality: principal moments {np.round(eig, 9).tolist()} (no rigid body has them)")
+        if max(eig) > 1e4:
+            raise DescriptionError(f, f"{where}.inertia", f"not plausible in kg m^2 (largest moment {max(eig):g})")
+        rotation_matrix(b.rotation, f, f"{where}.rotation")
+        drives = any(k not in {j.name for j in d.joints} for k in frames[b.frame].angle)
+        if b.drive and not drives:
+            raise DescriptionError(f, f"{where}.drive", "a drive body must move with a motor-shaft frame")
+
+
+def _check_simplified(d, f):
+    s = d.simplified
+    n = len(d.joints)
+    if s.grid_points < 2:
+        raise DescriptionError(f, "simplified.grid_points", "must be at least 2")
+    if s.random_points < 10:
+        raise DescriptionError(f, "simplified.random_points", "must be at least 10")
+    for i, e in enumerate(s.mass_pattern):
+        if len(e) != 2 or not all(1 <= v <= n for v in e):
+            raise DescriptionError(f, f"simplified.mass_pattern[{i}]", f"must be [row, col] with 1 <= index <= {n}")
+    pattern = {tuple(e) for e in s.mass_pattern}
+    for (a, b) in pattern:
+        if (b, a) not in pattern:
+            raise DescriptionError(f, "simplified.mass_pattern", f"not symmetric: has [{a}, {b}] but not [{b}, {a}]")
+    for i in range(1, n + 1):
+        if (i, i) not in pattern:
+            raise DescriptionError(f, "simplified.mass_pattern", f"diagonal entry [{i}, {i}] missing (M would be singular)")
+    for i, e in enumerate(s.coriolis_monomials):
+        if len(e) != 3 or not all(1 <= v <= n for v in e):
+            raise DescriptionError(f, f"simplified.coriolis_monomials[{i}]", f"must be [row, j, k] with 1 <= index <= {n}")

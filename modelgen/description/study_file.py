@@ -1,0 +1,108 @@
+"""Study data files: which tests a robot runs, which runs compare its controllers, and the
+measurements of the real robot those runs are compared with (``<robot>.study.toml``)."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from modelgen.description.robot import Robot
+from modelgen.errors import DescriptionError
+
+
+@dataclass(frozen=True)
+class ComparisonRun:
+    controller: str
+    model: str | None  # the feedforward model; None for a law without one
+
+
+@dataclass(frozen=True)
+class StudyPlan:
+    """What a robot is tested on; empty (no tests, no runs) when it has no study file."""
+
+    source: str
+    tests: tuple[str, ...] = ()
+    runs: tuple[ComparisonRun, ...] = ()
+    model_scale: float = 1.0  # error on the controllers' model parameters (1.2: 20 % too large)
+    ideal_sensing: bool = False  # no encoder or command quantisation, true velocity
+    decimation: int = 10  # plant steps per stored sample
+    description: str = ""
+    end_point_figures: bool = False  # the tests are end-point paths worth drawing
+    # measured on the real robot, per test: "max" and "integral" per controller and motor, "cartesian" per controller
+    measured: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def has_measurements(self) -> bool:
+        return bool(self.measured)
+
+
+def _fail(source: str, fld: str, problem: str) -> DescriptionError:
+    return DescriptionError(source, fld, problem)
+
+
+def parse_study(text: str, source: str) -> StudyPlan:
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise _fail(source, "(file)", f"is not valid TOML: {exc}") from None
+    known = {"tests", "comparison", "measured", "end_point_figures"}
+    for key in raw:
+        if key not in known:
+            raise _fail(source, key, f"unknown field (known: {', '.join(sorted(known))})")
+    tests = raw.get("tests", [])
+    if not (isinstance(tests, list) and all(isinstance(t, str) for t in tests)):
+        raise _fail(source, "tests", "must be a list of test names")
+    comp = raw.get("comparison", {})
+    if not isinstance(comp, dict):
+        raise _fail(source, "comparison", "must be a table")
+    runs = []
+    for i, r in enumerate(comp.get("runs", [])):
+        if not (isinstance(r, dict) and isinstance(r.get("controller"), str)
+                and isinstance(r.get("model", ""), str) and set(r) <= {"controller", "model"}):
+            raise _fail(source, f"comparison.runs[{i}]", "must be {controller = NAME, model = \"simplified\"|\"full\"}")
+        model = r.get("model") or None
+        if model not in (None, "simplified", "full"):
+            raise _fail(source, f"comparison.runs[{i}].model", f"must be simplified or full (got {model!r})")
+        runs.append(ComparisonRun(r["controller"], model))
+    for key in comp:
+        if key not in {"runs", "model_scale", "ideal_sensing", "decimation", "description"}:
+            raise _fail(source, f"comparison.{key}", "unknown field")
+    scale = comp.get("model_scale", 1.0)
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.0 < scale < 10.0:
+        raise _fail(source, "comparison.model_scale", f"must be a number in (0, 10) (got {scale!r})")
+    decimation = comp.get("decimation", 10)
+    if isinstance(decimation, bool) or not isinstance(decimation, int) or not 1 <= decimation <= 10_000:
+        raise _fail(source, "comparison.decimation", f"must be an integer in [1, 10000] (got {decimation!r})")
+    ideal = comp.get("ideal_sensing", False)
+    if not isinstance(ideal, bool):
+        raise _fail(source, "comparison.ideal_sensing", "must be true or false")
+    measured = raw.get("measured", {})
+    for test, table in measured.items():
+        if test not in tests:
+            raise _fail(source, f"measured.{test}", "not one of the tests")
+        if not isinstance(table, dict) or set(table) != {"max", "integral", "cartesian"}:
+            raise _fail(source, f"measured.{test}", "must have exactly max, integral and cartesian")
+    figures = raw.get("end_point_figures", False)
+    if not isinstance(figures, bool):
+        raise _fail(source, "end_point_figures", "must be true or false")
+    return StudyPlan(source, tuple(tests), tuple(runs), float(scale), ideal, decimation,
+                     str(comp.get("description", "")), figures, measured)
+
+
+def load_study(robot: Robot, path: str | Path | None = None) -> StudyPlan:
+    """The study file ``path``, or the one that goes with the robot's description (none: no tests)."""
+    if path is None:
+        source, where = robot.source.companion("study")
+        if not where.is_file():
+            return StudyPlan(f"{source} (absent: no tests)")
+    else:
+        source, where = str(path), Path(path)
+    try:
+        text = where.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise _fail(source, "(file)", f"cannot be read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise _fail(source, "(file)", "is not UTF-8 text, so not a TOML file") from None
+    return parse_study(text, source)

@@ -1,0 +1,197 @@
+"""Frame chain of a robot description: symbolic frames, forward and inverse kinematics.
+
+Frames are built as polynomials in sin/cos of the joint angles (link frames) or of the motor
+angles (drive-shaft frames). Angular and linear velocities are propagated along the chain:
+
+    R_child     = R_parent . R_fixed . Rot_axis(phi)
+    p_child     = p_parent + R_parent t
+    omega_child = omega_parent + R_parent R_fixed e_axis phi'
+    v_child     = v_parent + omega_parent x (R_parent t)
+
+all in base-frame coordinates (Z up, origin on the shoulder axis for the SPRINTA).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import sympy as sp
+
+from modelgen.description import Robot, rotation_matrix
+from modelgen.errors import OutOfRangeError
+from modelgen.model.transmission import Transmissions
+from modelgen.model.trigpoly import AngleSymbols, d_dangle, exact, sin_cos_combination
+
+AXES = {"x": sp.Matrix([1, 0, 0]), "y": sp.Matrix([0, 1, 0]), "z": sp.Matrix([0, 0, 1])}
+
+
+def exact_matrix(m: np.ndarray) -> sp.Matrix:
+    return sp.Matrix(m.shape[0], m.shape[1], [exact(float(v)) for v in m.flat])
+
+
+def axis_rotation(axis: str, s: sp.Expr, c: sp.Expr) -> sp.Matrix:
+    i = "xyz".index(axis)
+    j, k = (i + 1) % 3, (i + 2) % 3
+    r = sp.eye(3)
+    r[j, j], r[j, k], r[k, j], r[k, k] = c, -s, s, c
+    return r
+
+
+@dataclass(frozen=True)
+class FrameKinematics:
+    name: str
+    R: sp.Matrix  # orientation in the base frame
+    p: sp.Matrix  # origin in the base frame (m)
+    omega: sp.Matrix  # angular velocity in the base frame
+    v: sp.Matrix  # origin velocity in the base frame
+    moved_by: str  # "joints" or "motors"
+
+
+class KinematicChain:
+    def __init__(self, robot: Robot):
+        self.robot = robot
+        d = robot.data
+        self.joints = {j: AngleSymbols.make(j, "th") for j in robot.joint_names}
+        self.motors = {m: AngleSymbols.make(m, "q") for m in robot.motor_names}
+        zero = sp.zeros(3, 1)
+        frames = {"base": FrameKinematics("base", sp.eye(3), zero, zero, zero, "fixed")}
+        for fr in d.frames:
+            parent = frames[fr.parent]
+            coeffs = dict(fr.angle)
+            moved_by = "joints" if all(k in self.joints for k in coeffs) else "motors"
+            if (moved_by == "motors" and fr.thesis_relative_to
+                    and d.variants.drive_velocity == "relative_to_waist"):
+                coeffs[fr.thesis_relative_to] = coeffs.get(fr.thesis_relative_to, 0) - 1
+                coeffs = {k: v for k, v in coeffs.items() if v}
+            angles = self.joints if moved_by == "joints" else self.motors
+            s, c = sin_cos_combination(coeffs, angles)
+            rate = sum(n * angles[k].rate for k, n in coeffs.items())
+            r_fixed = exact_matrix(rotation_matrix(fr.fixed_rotation, str(robot.source), fr.name))
+            t = sp.Matrix([exact(x) for x in fr.translation])
+            rp_t = (parent.R * t).applyfunc(sp.expand)
+            R = (parent.R * r_fixed * axis_rotation(fr.axis, s, c)).applyfunc(sp.expand)
+            p = (parent.p + rp_t).applyfunc(sp.expand)
+            omega = (parent.omega + parent.R * r_fixed * AXES[fr.axis] * rate).applyfunc(sp.expand)
+            v = (parent.v + parent.omega.cross(rp_t)).applyfunc(sp.expand)
+            frames[fr.name] = FrameKinematics(fr.name, R, p, omega, v, moved_by)
+        self.frames = frames
+        ep = d.end_point
+        f = frames[ep.frame]
+        self.end_point = (f.p + f.R * sp.Matrix([exact(x) for x in ep.position])).applyfunc(sp.expand)
+        self.transmissions = Transmissions(robot)
+
+    # numeric helpers ----------------------------------------------------------------------------
+    def _trig_args(self):
+        return [a.s for a in self.joints.values()] + [a.c for a in self.joints.values()]
+
+    @cached_property
+    def _end_point_fn(self):
+        jac = sp.Matrix.hstack(*[self.end_point.applyfunc(lambda e, a=a: d_dangle(e, a)) for a in self.joints.values()])
+        return sp.lambdify(self._trig_args(), [self.end_point, jac], modules="numpy", cse=True)
+
+    def _call_trig(self, fn, theta):
+        theta = np.asarray(theta, dtype=float)
+        return fn(*np.sin(theta), *np.cos(theta))
+
+    def end_point_position(self, theta) -> np.ndarray:
+        """Forward kinematics (m) of the end point from joint angles (rad)."""
+        p, _ = self._call_trig(self._end_point_fn, theta)
+        return np.array(p, dtype=float).reshape(3)
+
+    def end_point_jacobian(self, theta) -> np.ndarray:
+        _, j = self._call_trig(self._end_point_fn, theta)
+        return np.array(j, dtype=float).reshape(3, len(self.joints))
+
+    def end_point_from_motors(self, q) -> np.ndarray:
+        return self.end_point_position(self.transmissions.joint_angles(q))
+
+    @cached_property
+    def _frame_fns(self):
+        out = {}
+        for name, f in self.frames.items():
+            if name == "base" or f.moved_by != "joints":
+                continue
+            out[name] = sp.lambdify(self._trig_args(), [f.R, f.p], modules="numpy")
+        return out
+
+    def frame_transforms(self, theta) -> dict[str, np.ndarray]:
+        """Homogeneous 4x4 transform of each link frame in the base frame (appendix A frames)."""
+        out = {}
+        for name, fn in self._frame_fns.items():
+            R, p = self._call_trig(fn, theta)
+            T = np.eye(4)
+            T[:3, :3] = np.array(R, dtype=float)
+            T[:3, 3] = np.array(p, dtype=float).reshape(3)
+            out[name] = T
+        return out
+
+    # inverse kinematics ---------------------------------------------------------------------------
+    def _in_range(self, theta, tol=1e-9):
+        rng = self.robot.joint_ranges
+        return bool(np.all(theta >= rng[:, 0] - tol) and np.all(theta <= rng[:, 1] + tol))
+
+    def _wrap_into_range(self, theta):
+        rng = self.robot.joint_ranges
+        out = theta.copy()
+        for i in range(len(out)):
+            if rng[i, 1] - rng[i, 0] >= 2 * math.pi - 1e-12:
+                lo = rng[i, 0]
+                out[i] = lo + (out[i] - lo) % (2 * math.pi)
+        return out
+
+    def _newton(self, target, theta0, iterations=60):
+        theta = np.array(theta0, dtype=float)
+        for _ in range(iterations):
+            p, j = self._call_trig(self._end_point_fn, theta)
+            err = np.array(p, dtype=float).reshape(3) - target
+            if np.linalg.norm(err) < 1e-13:
+                return theta, np.linalg.norm(err)
+            jm = np.array(j, dtype=float).reshape(3, len(theta))
+            # damped least squares: robust near the workspace boundary and for planar arms
+            lam = 1e-12 + 1e-3 * min(1.0, np.linalg.norm(err))
+            step = np.linalg.solve(jm.T @ jm + lam * np.eye(len(theta)), jm.T @ err)
+            theta = theta - step
+        p = self.end_point_position(theta)
+        return theta, float(np.linalg.norm(p - target))
+
+    def inverse_kinematics(self, point, near=None, tol=1e-10) -> np.ndarray:
+        """Joint angles (rad) placing the end point at ``point`` (m), inside the joint ranges.
+
+        Tries ``near`` first (trajectory continuity), then a grid of seeds over the joint
+        ranges; of the in-range solutions the one closest to ``near`` is returned.
+        Raises OutOfRangeError when no solution exists or none is inside the limits.
+        """
+        target = np.asarray(point, dtype=float).reshape(3)
+        if near is not None:
+            th, res = self._newton(target, near)
+            th = self._wrap_into_range(th)
+            if res < tol and self._in_range(th) and np.linalg.norm(th - near) < 0.5:
+                return th
+        rng = self.robot.joint_ranges
+        axes = [np.linspace(lo + 0.05 * (hi - lo), hi - 0.05 * (hi - lo), 5) for lo, hi in rng]
+        seeds = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(rng))
+        found, reached = [], []
+        for seed in seeds:
+            th, res = self._newton(target, seed)
+            if res < tol:
+                th = self._wrap_into_range(th)
+                reached.append(th)
+                if self._in_range(th):
+                    found.append(np.clip(th, rng[:, 0], rng[:, 1]))
+        mm = np.round(target * 1000, 3).tolist()
+        if not found:
+            if reached:
+                deg = np.round(np.degrees(reached[0]), 3).tolist()
+                raise OutOfRangeError(
+                    f"point {mm} mm is reachable only outside the joint ranges (e.g. joint angles {deg} deg)")
+            raise OutOfRangeError(f"point {mm} mm is not reachable by the arm")
+        ref = np.asarray(near, dtype=float) if near is not None else np.mean(rng, axis=1)
+        return min(found, key=lambda t: float(np.linalg.norm(t - ref)))
+
+    def motor_angles_for_point(self, point, near_motor=None) -> np.ndarray:
+        near = None if near_motor is None else self.transmissions.joint_angles(near_motor)
+        theta = self.inverse_kinematics(point, near=near)
+        return self.transmissions.motor_angles(theta)

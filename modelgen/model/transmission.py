@@ -1,0 +1,195 @@
+"""Transmission laws between motor shafts and joints (thesis eq. 21, 118-119).
+
+Each joint angle is ``theta = law(u)`` of one input angle ``u = input_offset + sum_j b_j q_j``,
+a fixed integer combination of motor angles (the SPRINTA's drives turn with q2 - q1 and
+q3 - q1). A law gives, for an input angle, the output, the reduction ratio ``r = dtheta/du``
+and its derivative ``r' = d2theta/du2``, in three forms:
+
+* numeric (numpy, vectorised) for the reference simulation and the tests,
+* closed form in sin(u), cos(u) and one square root, with no atan or tan, which is what the
+  generated C evaluates, and
+* the literal atan law as a SymPy expression, for the independent direct derivation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import sympy as sp
+
+from modelgen.description import Robot, Transmission
+from modelgen.errors import OutOfRangeError
+
+
+@dataclass(frozen=True)
+class GimbalDrive:
+    """theta = output_offset + atan(sign * tan(gradient) * cos(u)), u restricted to a branch."""
+
+    output_offset: float  # rad
+    gradient: float  # rad
+    sign: int
+    branch: tuple[float, float]  # rad, a half turn [k pi, (k+1) pi]
+
+    @property
+    def k(self) -> float:
+        return math.tan(self.gradient)
+
+    @property
+    def output_range(self) -> tuple[float, float]:
+        return (self.output_offset - self.gradient, self.output_offset + self.gradient)
+
+    def output(self, u):
+        return self.output_offset + np.arctan(self.sign * self.k * np.cos(u))
+
+    def ratio(self, u):
+        k, c = self.k, np.cos(u)
+        return -self.sign * k * np.sin(u) / (1.0 + k * k * c * c)
+
+    def ratio_derivative(self, u):
+        k, s, c = self.k, np.sin(u), np.cos(u)
+        d = 1.0 + k * k * c * c
+        return -self.sign * k * c * (d + 2.0 * k * k * s * s) / (d * d)
+
+    def inverse(self, theta, what="joint angle"):
+        """Input angle on the configured branch giving output ``theta``; rejects angles outside the output range."""
+        theta = np.asarray(theta, dtype=float)
+        lo, hi = self.output_range
+        bad = ~((theta >= lo - 1e-12) & (theta <= hi + 1e-12))
+        if np.any(bad):
+            t = float(np.atleast_1d(theta)[np.atleast_1d(bad)][0])
+            raise OutOfRangeError(
+                f"{what} {math.degrees(t):.6g} deg is outside the gimbal drive's output range "
+                f"[{math.degrees(lo):.6g}, {math.degrees(hi):.6g}] deg")
+        cos_u = np.clip(np.tan(theta - self.output_offset) / (self.sign * self.k), -1.0, 1.0)
+        base = np.arccos(cos_u)  # in [0, pi]
+        k_turn = round(self.branch[0] / math.pi)
+        # cos is even and 2 pi periodic: on [k pi, (k+1) pi] the solution is k pi + acos or its mirror
+        if k_turn % 2 == 0:
+            return k_turn * math.pi + base
+        return (k_turn + 1) * math.pi - base
+
+    # symbolic forms ---------------------------------------------------------------------------
+    def closed_form(self, su, cu):
+        """(sin theta, cos theta, r, r') from sin(u), cos(u) with one sqrt and no atan/tan.
+
+        With a = atan(sign k cos u): cos a = 1/sqrt(1 + k^2 cos^2 u) and sin a = sign k cos u cos a.
+        """
+        k = sp.Float(self.k, 17)
+        so, co = sp.Float(math.sin(self.output_offset), 17), sp.Float(math.cos(self.output_offset), 17)
+        d = 1 + k**2 * cu**2
+        ca = 1 / sp.sqrt(d)
+        sa = self.sign * k * cu * ca
+        s_theta = so * ca + co * sa
+        c_theta = co * ca - so * sa
+        r = -self.sign * k * su / d
+        dr = -self.sign * k * cu * (d + 2 * k**2 * su**2) / d**2
+        return s_theta, c_theta, r, dr
+
+    def sympy_law(self, u):
+        return sp.Float(self.output_offset, 17) + sp.atan(self.sign * sp.tan(sp.Float(self.gradient, 17)) * sp.cos(u))
+
+
+@dataclass(frozen=True)
+class DirectDrive:
+    """theta = output_offset + u (waist, planar arm)."""
+
+    output_offset: float = 0.0
+
+    output_range = (-math.inf, math.inf)
+
+    def output(self, u):
+        return self.output_offset + np.asarray(u, dtype=float)
+
+    def ratio(self, u):
+        return np.ones_like(np.asarray(u, dtype=float))
+
+    def ratio_derivative(self, u):
+        return np.zeros_like(np.asarray(u, dtype=float))
+
+    def inverse(self, theta, what="joint angle"):
+        return np.asarray(theta, dtype=float) - self.output_offset
+
+    def closed_form(self, su, cu):
+        so, co = math.sin(self.output_offset), math.cos(self.output_offset)
+        if self.output_offset == 0.0:
+            return su, cu, sp.Integer(1), sp.Integer(0)
+        return so * cu + co * su, co * cu - so * su, sp.Integer(1), sp.Integer(0)
+
+    def sympy_law(self, u):
+        return sp.Float(self.output_offset, 17) + u if self.output_offset else u
+
+
+def make_law(t: Transmission):
+    if t.type == "gimbal_drive":
+        return GimbalDrive(math.radians(t.output_offset_deg), math.radians(t.gradient_deg), t.sign,
+                           (math.radians(t.branch_deg[0]), math.radians(t.branch_deg[1])))
+    return DirectDrive(math.radians(t.output_offset_deg))
+
+
+@dataclass(frozen=True)
+class JointTransmission:
+    joint: str
+    law: GimbalDrive | DirectDrive
+    input_coefficients: np.ndarray  # over motors
+    input_offset: float  # rad
+
+
+class Transmissions:
+    """All of a robot's transmissions: motor angles <-> joint angles, Jacobian and its derivative."""
+
+    def __init__(self, robot: Robot):
+        self.robot = robot
+        motors = robot.motor_names
+        self.items: list[JointTransmission] = []
+        for joint in robot.joint_names:
+            t = robot.transmission_for(joint)
+            b = np.array([float(t.input.get(m, 0)) for m in motors])
+            self.items.append(JointTransmission(joint, make_law(t), b, math.radians(t.input_offset_deg)))
+        self.B = np.array([it.input_coefficients for it in self.items])  # u = B q + offsets
+        if abs(np.linalg.det(self.B)) < 1e-12:
+            raise OutOfRangeError(f"{robot.source}: transmissions: the input combinations are not independent")
+        self.offsets = np.array([it.input_offset for it in self.items])
+
+    @property
+    def n(self) -> int:
+        return len(self.items)
+
+    def inputs(self, q):
+        """Input angles u (..., n) of the laws from motor angles q (..., n)."""
+        return np.asarray(q, dtype=float) @ self.B.T + self.offsets
+
+    def joint_angles(self, q):
+        u = self.inputs(q)
+        return np.stack([it.law.output(u[..., i]) for i, it in enumerate(self.items)], axis=-1)
+
+    def ratios(self, q):
+        u = self.inputs(q)
+        return np.stack([it.law.ratio(u[..., i]) for i, it in enumerate(self.items)], axis=-1)
+
+    def ratio_derivatives(self, q):
+        u = self.inputs(q)
+        return np.stack([it.law.ratio_derivative(u[..., i]) for i, it in enumerate(self.items)], axis=-1)
+
+    def jacobian(self, q):
+        """J = dtheta/dq, shape (..., n, n): row i is r_i(u_i) * b_i."""
+        return self.ratios(q)[..., :, None] * self.B
+
+    def jacobian_dot_qd(self, q, qd):
+        """J' q' = r'(u) * (u')^2 with u' = B q'."""
+        ud = np.asarray(qd, dtype=float) @ self.B.T
+        return self.ratio_derivatives(q) * ud * ud
+
+    def motor_angles(self, theta):
+        """Motor angles from joint angles on the configured branches (raises OutOfRangeError)."""
+        theta = np.asarray(theta, dtype=float)
+        u = np.stack([it.law.inverse(theta[..., i], f"{it.joint} angle") for i, it in enumerate(self.items)], axis=-1)
+        return (u - self.offsets) @ np.linalg.inv(self.B).T
+
+    # encoder conversions ------------------------------------------------------------------------
+    def counts_from_radians(self, q):
+        return np.asarray(q, dtype=float) * self.robot.counts_per_rad
+
+    def radians_from_counts(self, counts):
+        return np.asarray(counts, dtype=float) / self.robot.counts_per_rad

@@ -1,0 +1,280 @@
+"""The stages of `modelgen build` (and of `modelgen report`, which runs a subset), wired in order.
+
+description -> symbolic model (model) -> controllers (control) -> C package (codegen)
+-> verification (verify) -> reference simulations (sim, analysis) -> model accuracy (analysis)
+-> timing budgets (verify) -> report (report). Each stage is a function of the objects the
+earlier ones made; files are read by :func:`load_inputs` and written by :func:`write_build` only.
+Everything is written to a temporary folder and moved into place only when complete; a failed
+check still writes its results (so they can be read) but makes the exit status non-zero.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from modelgen import __version__
+from modelgen.analysis.accuracy import AccuracyReport, assess
+from modelgen.analysis.study import Study
+from modelgen.codegen import package_files
+from modelgen.control import Controller, build_controllers
+from modelgen.description import Budgets, Gains, Robot, StudyPlan, has_gains, load_budgets, load_gains, load_study
+from modelgen.errors import ModelgenError
+from modelgen.model.ops import format_calls
+from modelgen.report import Report, build_report
+from modelgen.verify.budgets import BudgetReport, measure
+from modelgen.verify.package import Check, verify_package
+
+
+class Progress(Protocol):
+    """What the stages tell a user: a stage starts (with a count of steps, if it has one), a step ends."""
+
+    def stage(self, name: str, total: int | None = None) -> Any: ...
+
+    def advance(self) -> None: ...
+
+
+class Silent:
+    @contextmanager
+    def stage(self, name: str, total: int | None = None) -> Iterator[None]:
+        yield
+
+    def advance(self) -> None:
+        pass
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """A robot and its data files, read once at the edge."""
+
+    robot: Robot
+    gains: Gains | None  # None: the description has no controller data (the model only)
+    budgets: Budgets
+    plan: StudyPlan
+
+    def study(self) -> Study:
+        return Study(self.robot, self.gains, self.plan)
+
+
+def load_inputs(robot: Robot, gains_path: str | Path | None = None, budgets_path: str | Path | None = None,
+                study_path: str | Path | None = None) -> Inputs:
+    """The data files that go with ``robot`` (or the given ones); bad files fail here, before any work."""
+    gains = load_gains(robot, gains_path) if gains_path is not None or has_gains(robot) else None
+    return Inputs(robot, gains, load_budgets(robot, budgets_path), load_study(robot, study_path))
+
+
+@dataclass
+class BuildResult:
+    robot: str
+    out: Path
+    checks: list[Check] = field(default_factory=list)
+    headline: dict[str, str] = field(default_factory=dict)
+    files: dict[str, bytes] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def passed(self) -> bool:
+        return all(c.passed is not False for c in self.checks)
+
+
+# ------------------------------------------------------------------------------------ stages
+
+
+def controllers_stage(inputs: Inputs, study: Study) -> list[Controller]:
+    """Every controller of the data file, with each feedforward model where it has one."""
+    if inputs.gains is None:
+        return []
+    return build_controllers(inputs.robot, study.specs, study.family, inputs.gains, study.model)
+
+
+def generate_stage(inputs: Inputs, study: Study, controllers: list[Controller]) -> dict[str, bytes]:
+    return package_files(inputs.robot, study.specs, controllers, inputs.gains.source if inputs.gains else None)
+
+
+def simulate_stage(study: Study, progress: Progress) -> list[dict[str, Any]] | None:
+    """The study file's comparison runs, or None when there is nothing to run."""
+    plan = study.comparison_plan()
+    if not plan or study.gains is None:
+        return None
+    with progress.stage(f"simulate the tests ({len(plan)} closed-loop runs)", total=len(plan)):
+        return study.comparison(progress=lambda *a: progress.advance())
+
+
+def accuracy_stage(study: Study) -> AccuracyReport:
+    return assess(study.model, study.family, study.study_plan.tests)
+
+
+def budget_stage(inputs: Inputs, files: dict[str, bytes]) -> BudgetReport:
+    with tempfile.TemporaryDirectory(prefix="modelgen-budget-") as tmp:
+        return measure(inputs.robot, _materialise(files, Path(tmp) / inputs.robot.name), inputs.budgets)
+
+
+def report_stage(inputs: Inputs, study: Study, accuracy: AccuracyReport, rows: list[dict[str, Any]] | None,
+                 budgets: BudgetReport | None, budget_problem: str | None = None) -> Report:
+    return build_report(inputs.robot, study, accuracy, rows, budgets, budget_problem,
+                        inputs.gains.source if inputs.gains else None)
+
+
+def _materialise(files: dict[str, bytes], folder: Path) -> Path:
+    folder.mkdir(parents=True)
+    for k, v in files.items():
+        (folder / k).write_bytes(v)
+    return folder
+
+
+# ---------------------------------------------------------------------------- the chain
+
+
+def build(inputs: Inputs, out: Path, progress: Progress | None = None) -> BuildResult:
+    """Run every stage and collect what `modelgen build` writes (nothing is written here)."""
+    robot = inputs.robot
+    p = progress or Silent()
+    res = BuildResult(robot.name, Path(out))
+    check_writable(res.out)  # fail before a minute of work, not after
+    t_all = time.perf_counter()
+    study = inputs.study()
+
+    with p.stage("derive the symbolic model"):
+        t0 = time.perf_counter()
+        _ = study.model, study.family, study.specs
+        res.timings["derive"] = time.perf_counter() - t0
+
+    with p.stage("build controllers and generate C (double and float32)"):
+        t0 = time.perf_counter()
+        controllers = controllers_stage(inputs, study)
+        files = generate_stage(inputs, study, controllers)
+        res.timings["generate"] = time.perf_counter() - t0
+    manifest = json.loads(files["manifest.json"])
+    res.files.update({f"c/{k}": v for k, v in files.items()})
+
+    with tempfile.TemporaryDirectory(prefix="modelgen-build-") as tmp:
+        package = _materialise(files, Path(tmp) / robot.name)
+
+        with p.stage("compile and verify the C against the reference"):
+            t0 = time.perf_counter()
+            res.checks += verify_package(package, robot, study.specs, study.model, controllers)
+            res.timings["verify"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        rows = simulate_stage(study, p) if controllers else None
+        if rows is not None:
+            res.timings["simulate"] = time.perf_counter() - t0
+            for r in rows:
+                key = f"{r['test']}_{r['controller']}" + ("" if r["model"] == "-" else f"_{r['model']}")
+                res.files[f"simulations/{key}.json"] = (json.dumps(r["metrics"], indent=2) + "\n").encode()
+            limits = robot.torque_limits
+            over = [r for r in rows if np.any(np.array(r["metrics"]["peak_torque_Nm"]) > limits + 1e-9)]
+            res.checks.append(Check("simulated runs stay within the torque limits", not over,
+                                    f"{len(rows)} runs" + (f"; over: {[r['controller'] for r in over]}" if over else "")))
+        else:
+            why = "no controller data file (--gains)" if not controllers else f"no tests in {inputs.plan.source}"
+            res.checks.append(Check("reference simulations", None, f"skipped: {why}"))
+
+        with p.stage("model accuracy of the simplified models"):
+            t0 = time.perf_counter()
+            accuracy = accuracy_stage(study)
+            res.timings["accuracy"] = time.perf_counter() - t0
+        res.files["accuracy.json"] = (json.dumps(accuracy.to_dict(), indent=2) + "\n").encode()
+
+        with p.stage("timing budgets (Cortex-M4 under QEMU, callgrind, bench)"):
+            t0 = time.perf_counter()
+            budgets = measure(robot, package, inputs.budgets)
+            res.timings["budgets"] = time.perf_counter() - t0
+        res.files["budgets.json"] = budgets.to_json().encode()
+        failed = [f"{r.name}: {v}" for r in budgets.rows for v in r.verdicts.values() if v != "pass"]
+        res.checks.append(Check("timing budgets", budgets.passed,
+                                f"{sum(len(r.verdicts) for r in budgets.rows)} limits from {budgets.budgets_source}"
+                                + (f"; {'; '.join(failed + budgets.problems)}" if not budgets.passed else "")))
+
+    with p.stage("write the report (HTML, Markdown, figures)"):
+        t0 = time.perf_counter()
+        report = report_stage(inputs, study, accuracy, rows, budgets)
+        res.files.update({f"report/{k}": v for k, v in report.files().items()})
+        res.timings["report"] = time.perf_counter() - t0
+
+    res.headline = _headline(robot, manifest, budgets, rows, accuracy)
+    res.timings["total"] = time.perf_counter() - t_all
+    summary = {"robot": robot.name, "generator": f"modelgen {__version__}", "passed": res.passed,
+               "checks": [c.__dict__ for c in res.checks], "headline": res.headline,
+               "timings_s": {k: round(v, 2) for k, v in res.timings.items()}}
+    res.files["summary.json"] = (json.dumps(summary, indent=2) + "\n").encode()
+    return res
+
+
+def report_only(inputs: Inputs, progress: Progress | None = None, with_budgets: bool = True) -> dict[str, bytes]:
+    """The files of the report alone (`modelgen report`): the same stages as :func:`build`, unverified."""
+    p = progress or Silent()
+    study = inputs.study()
+    controllers = controllers_stage(inputs, study)
+    rows = simulate_stage(study, p) if controllers else None
+    with p.stage("model accuracy"):
+        accuracy = accuracy_stage(study)
+    budgets, problem = None, "left out (--no-budgets)"
+    if with_budgets:
+        with p.stage("timing budgets"):
+            budgets, problem = budget_stage(inputs, generate_stage(inputs, study, controllers)), None
+    with p.stage("figures and pages"):
+        return report_stage(inputs, study, accuracy, rows, budgets, problem).files()
+
+
+def check_writable(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise ModelgenError(f"{out}: exists and is not a folder")
+    parent = out.resolve().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=parent, prefix=f".{out.name}.probe"):
+            pass
+    except OSError as exc:
+        raise ModelgenError(f"{out}: cannot write there: {exc.strerror or exc}") from None
+
+
+def _headline(robot: Robot, manifest: dict[str, Any], budgets: BudgetReport, rows: list[dict[str, Any]] | None,
+              accuracy: AccuracyReport) -> dict[str, str]:
+    h = {}
+    fn = {f["name"]: f for f in manifest["functions"]}
+    idn = fn[f"{robot.name}_inverse_dynamics"]["operations"]
+    trans = format_calls(idn["transcendental"], empty="")
+    h["inverse dynamics"] = f"{idn['arithmetic']} arithmetic + {trans}"
+    r = budgets.find("inverse_dynamics")
+    if r is not None and r.m4_max is not None:
+        h["inverse dynamics on Cortex-M4F"] = f"{r.m4_max} instructions worst case ({r.m4_us} us)"
+    for name in ("controller2_simplified", "controller2_full"):
+        r = budgets.find(name)
+        if r is not None and r.m4_max is not None:
+            h[f"{name} step on Cortex-M4F"] = (f"{r.m4_max} instructions worst case, {r.m4_us} us, "
+                                                f"{100 * r.period_share:.2f} % of the sample period")
+    eq96 = [r for r in accuracy.rows if r.model == "eq96" and r.case != "workspace"]
+    if eq96:
+        worst = max(max(r.total["rms_pct_limit"]) for r in eq96)
+        h["eq. 96 model error on the tests"] = f"up to {worst:.1f} % of the torque limit (RMS)"
+    # the last measured test: PID against the last comparison controller with the full model
+    measured = [r for r in rows or [] if r["thesis"] is not None]
+    if measured:
+        test = measured[-1]["test"]
+        by = {(r["controller"], r["model"]): r["metrics"] for r in measured if r["test"] == test}
+        pid = by.get(("pid", "-"))
+        full = [k for k in by if k[1] == "full"]
+        if pid and full:
+            best = full[-1]
+            h[f"{test} |E|max, PID vs {best[0]} (full model)"] = (
+                f"{'/'.join(f'{v:.0f}' for v in pid['abs_error_max_counts'])} vs "
+                f"{'/'.join(f'{v:.0f}' for v in by[best]['abs_error_max_counts'])} counts")
+    return h
+
+
+def write_build(res: BuildResult) -> None:
+    from modelgen.fileio import write_tree_atomically
+
+    write_tree_atomically(res.files, res.out)
+
+
+__all__ = ["BuildResult", "Check", "Inputs", "build", "check_writable", "load_inputs", "report_only", "write_build"]

@@ -1,0 +1,301 @@
+"""Figures of the report (matplotlib, Agg): each function takes computed results and returns PNG bytes.
+
+Nothing here computes a number that the report states: the figures draw the simulation results,
+the accuracy report and the budget report they are given.
+"""
+
+from __future__ import annotations
+
+import io
+
+import matplotlib
+import matplotlib.ticker
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+DPI = 90
+COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight", metadata={"Software": None})
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def pct_norm(stats: dict, key: str = "rms_pct_limit") -> float:
+    """One number per model and case: the RMS over motors of each motor's % of its limit."""
+    v = np.asarray(stats[key])
+    return float(np.sqrt(np.mean(v ** 2)))
+
+
+# ---------------------------------------------------------------------------- model accuracy
+
+def accuracy_bars(acc, motor_names) -> bytes:
+    cases = [c["name"] for c in acc.cases]
+    models = list(acc.models)
+    fig, axes = plt.subplots(1, len(cases), figsize=(4.2 * len(cases), 3.6), sharey=False)
+    axes = np.atleast_1d(axes)
+    width = 0.8 / len(models)
+    for ax, case in zip(axes, cases):
+        x = np.arange(len(motor_names))
+        for m, model in enumerate(models):
+            r = acc.row(model, case)
+            ax.bar(x + (m - (len(models) - 1) / 2) * width, r.total["rms_pct_limit"], width, label=model,
+                   color=COLOURS[m % len(COLOURS)])
+        ax.set_xticks(x, motor_names)
+        ax.set_title(case)
+        ax.set_ylabel("RMS torque error, % of limit")
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Simplified models against the full model", y=1.03)
+    return _png(fig)
+
+
+def term_contributions(acc) -> bytes:
+    cases = [c["name"] for c in acc.cases]
+    models = list(acc.models)
+    fig, axes = plt.subplots(1, len(models), figsize=(4 * len(models), 3.6), sharey=True)
+    axes = np.atleast_1d(axes)
+    terms = ("inertia", "coriolis", "gravity")
+    width = 0.8 / len(terms)
+    for ax, model in zip(axes, models):
+        x = np.arange(len(cases))
+        for t, term in enumerate(terms):
+            vals = [pct_norm(getattr(acc.row(model, c), term)) for c in cases]
+            ax.bar(x + (t - 1) * width, vals, width, label=term, color=COLOURS[t])
+        ax.set_xticks(x, cases, rotation=20)
+        ax.set_title(model)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylabel("RMS error per term, % of limit (RMS over motors)")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Which term contributes what: (M_s - M) qdd, c_s - C qd, -G", y=1.03)
+    return _png(fig)
+
+
+def cost_tradeoff(points) -> bytes:
+    """points: (label, arithmetic ops, M4 instructions or None, error on tests %, error on workspace %)."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, idx, title in ((axes[0], 3, "along the test trajectories"), (axes[1], 4, "over the workspace sample")):
+        for k, p in enumerate(points):
+            x = p[2] if p[2] is not None else p[1]
+            ax.scatter([x], [p[idx]], s=60, color=COLOURS[k % len(COLOURS)], zorder=3, label=f"{p[0]} ({p[1]} ops)")
+        ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.legend(fontsize=7)
+        ax.set_xlabel("Cortex-M4 instructions per call (worst case)" if all(p[2] is not None for p in points)
+                      else "cost (M4 instructions, or operations where not measured)")
+        ax.set_ylabel("RMS torque error, % of limit (RMS over motors)")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+    fig.suptitle("Cost against accuracy of each inverse-dynamics model", y=1.03)
+    return _png(fig)
+
+
+def pattern_study(acc) -> bytes:
+    patterns = list(dict.fromkeys(s.pattern for s in acc.study))
+    samples = list(dict.fromkeys(s.sample for s in acc.study))
+    tests = [c["name"] for c in acc.cases if c["name"] != "workspace"]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    width = 0.8 / len(samples)
+    for ax, which in ((axes[0], "tests"), (axes[1], "workspace")):
+        x = np.arange(len(patterns))
+        for k, sample in enumerate(samples):
+            vals = []
+            for p in patterns:
+                row = next(s for s in acc.study if s.pattern == p and s.sample == sample)
+                if which == "tests":
+                    vals.append(float(np.sqrt(np.mean([pct_norm(row.errors[t]) ** 2 for t in tests]))))
+                else:
+                    vals.append(pct_norm(row.errors["workspace"]))
+            ax.bar(x + (k - (len(samples) - 1) / 2) * width, vals, width, label=f"fitted on {sample}",
+                   color=COLOURS[k])
+        ax.set_xticks(x, patterns, rotation=15, fontsize=8)
+        ax.set_ylabel("RMS torque error, % of limit")
+        ax.set_title("evaluated " + ("on the test trajectories" if which == "tests" else "on the workspace sample"))
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Eq. 96: sparsity pattern and averaging sample (decision 10)", y=1.03)
+    return _png(fig)
+
+
+# ---------------------------------------------------------------------------- controllers
+
+def _runs_axes(n, title, ylabel, height=2.2):
+    fig, axes = plt.subplots(n, 1, figsize=(9, height * n), sharex=True)
+    axes = np.atleast_1d(axes)
+    fig.suptitle(title)
+    for ax, lab in zip(axes, ylabel):
+        ax.set_ylabel(lab)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t (s)")
+    return fig, axes
+
+
+def motor_tracking(test, runs, motor_names) -> bytes:
+    n = len(motor_names)
+    fig, axes = _runs_axes(n, f"{test}: demand and response in motor coordinates", [f"{m} (rad)" for m in motor_names])
+    first = runs[0][1]
+    for i, ax in enumerate(axes):
+        ax.plot(first.t, first.q_demand[:, i], "k--", lw=1.2, label="demand")
+        for k, (label, res) in enumerate(runs):
+            ax.plot(res.t, res.q[:, i], color=COLOURS[k], lw=0.9, label=label)
+    axes[0].legend(fontsize=7, ncol=len(runs) + 1)
+    return _png(fig)
+
+
+def position_errors(test, runs, motor_names, cpr) -> bytes:
+    n = len(motor_names)
+    fig, axes = _runs_axes(n, f"{test}: position error E = q_d - q", [f"{m} (counts)" for m in motor_names])
+    for i, ax in enumerate(axes):
+        for k, (label, res) in enumerate(runs):
+            ax.plot(res.t, (res.q_demand[:, i] - res.q[:, i]) * cpr, color=COLOURS[k], lw=0.8, label=label)
+    axes[0].legend(fontsize=7, ncol=len(runs))
+    return _png(fig)
+
+
+def torque_demands(test, runs, motor_names, limits) -> bytes:
+    n = len(motor_names)
+    fig, axes = _runs_axes(n, f"{test}: torque demands (applied, after quantisation and saturation)",
+                           [f"{m} (N m)" for m in motor_names])
+    for i, ax in enumerate(axes):
+        for k, (label, res) in enumerate(runs):
+            ax.plot(res.t, res.tau[:, i], color=COLOURS[k], lw=0.7, label=label)
+        for s in (-1, 1):
+            ax.axhline(s * limits[i], color="grey", ls=":", lw=1)
+    axes[0].legend(fontsize=7, ncol=len(runs))
+    return _png(fig)
+
+
+def phase_plane(test, runs, motor_names, zones) -> bytes:
+    """Tracking error theta~ = q - q_d against its rate, with the Gamma and Delta zones of `zones`
+    (per motor: gamma (rad), delta (phase-plane distance), lambda (1/s)) when given."""
+    n = len(motor_names)
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.8))
+    axes = np.atleast_1d(axes)
+    for i, ax in enumerate(axes):
+        for k, (label, res) in enumerate(runs):
+            e = res.q[:, i] - res.q_demand[:, i]
+            ed = res.qd[:, i] - res.qd_demand[:, i]
+            ax.plot(e, ed, color=COLOURS[k], lw=0.6, label=label)
+        if zones:
+            g, d, lam = zones["gamma"][i], zones["delta"][i], zones["lam"][i]
+            ylim = ax.get_ylim()
+            xlim = ax.get_xlim()
+            xlim = (min(xlim[0], -1.15 * g), max(xlim[1], 1.15 * g))  # the Gamma zone stays in view
+            for s in (-1, 1):
+                ax.axvline(s * g, color="k", ls="--", lw=0.9, label="Gamma" if s == 1 else None)
+                xs = np.array([min(xlim[0], -g), max(xlim[1], g)])
+                ax.plot(xs, -lam * xs + s * d * np.sqrt(1 + lam * lam), color="k", ls=":", lw=0.9,
+                        label="Delta strip" if s == 1 else None)
+            ax.plot(xs, -lam * xs, color="grey", lw=0.6, label="S = 0")
+            ax.set_xlim(xlim)
+            ax.set_ylim(ylim)
+        ax.set_title(motor_names[i])
+        ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))
+        ax.set_xlabel("theta~ = q - q_d (rad)")
+        ax.set_ylabel("d theta~/dt (rad/s)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"{test}: phase plane of the tracking error" + (" with the Gamma/Delta zones of Controller 2"
+                                                                  if zones else ""))
+    return _png(fig)
+
+
+def psi_circle(test, runs, cpr, psi, coords) -> bytes:
+    """``coords``: the zone coordinates (:class:`modelgen.control.laws.ZoneCoordinates`)."""
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    first = runs[0][1]
+    da, db = coords.of(first.q_demand, cpr)
+    ax.plot(da, db, "k--", lw=1.2, label="demand")
+    for k, (label, res) in enumerate(runs):
+        ax.plot(*coords.of(res.q, cpr), color=COLOURS[k], lw=0.8, label=label)
+    if psi:
+        th = np.linspace(0, 2 * np.pi, 200)
+        for r, style, lab in ((psi["radius"], "-", "Psi"), (psi.get("inner"), ":", "Psi inner"),
+                              (psi.get("outer"), ":", "Psi outer")):
+            if r:
+                ax.plot(psi["centre_a"] + r * np.cos(th), psi["centre_b"] + r * np.sin(th), color="grey", ls=style,
+                        lw=1, label=lab)
+        ax.plot([psi["centre_a"]], [psi["centre_b"]], "k+")
+    ax.set_xlabel(f"{coords.labels[0]} (counts)")
+    ax.set_ylabel(f"{coords.labels[1]} (counts)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"{test}: differential motor coordinates and the workspace circle Psi")
+    return _png(fig)
+
+
+def end_point_path(test, demand_mm, paths_mm) -> bytes:
+    fig = plt.figure(figsize=(13, 4.2))
+    views = ((0, 1, "top view (X-Y)"), (0, 2, "front view (X-Z)"))
+    for k, (a, b, title) in enumerate(views):
+        ax = fig.add_subplot(1, 3, k + 1)
+        ax.plot(demand_mm[:, a], demand_mm[:, b], "k--", lw=1.2, label="demand")
+        for j, (label, p) in enumerate(paths_mm):
+            ax.plot(p[:, a], p[:, b], color=COLOURS[j], lw=0.8, label=label)
+        ax.set_xlabel("XYZ"[a] + " (mm)")
+        ax.set_ylabel("XYZ"[b] + " (mm)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+        ax.set_title(title)
+    ax = fig.add_subplot(1, 3, 3, projection="3d")
+    ax.plot(demand_mm[:, 0], demand_mm[:, 1], demand_mm[:, 2], "k--", lw=1.2, label="demand")
+    for j, (label, p) in enumerate(paths_mm):
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=COLOURS[j], lw=0.8, label=label)
+    ax.set_xlabel("X (mm)")
+    ax.set_ylabel("Y (mm)")
+    ax.set_zlabel("Z (mm)")
+    ax.set_title("3D")
+    fig.axes[0].legend(fontsize=7)
+    fig.suptitle(f"{test}: end point path against the demand")
+    return _png(fig)
+
+
+# ---------------------------------------------------------------------------- transmission
+
+def transmission_law(drives) -> bytes:
+    """drives: (name, law) pairs of gimbal drives; figure 2: output angle and reduction ratio."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    u = np.linspace(-np.pi, np.pi, 721)
+    for k, (name, law) in enumerate(drives):
+        lo, hi = law.branch
+        on = (u >= lo) & (u <= hi)
+        for ax, y in ((axes[0], np.degrees(law.output(u))), (axes[1], law.ratio(u))):
+            ax.plot(np.degrees(u), y, color=COLOURS[k], lw=0.8, alpha=0.35)
+            ax.plot(np.degrees(u[on]), y[on], color=COLOURS[k], lw=2, label=f"{name} (branch used)")
+    axes[0].set_ylabel("output angle (deg)")
+    axes[1].set_ylabel("reduction ratio d theta / du")
+    for ax in axes:
+        ax.set_xlabel("input angle u (deg)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Gimbal drive: output angle and reduction ratio against the input angle (figure 2)", y=1.03)
+    return _png(fig)
+
+
+def motor_demands(tests, motor_names, limits, velocity_limits) -> bytes:
+    """tests: (name, t, tau (k, n), qd (k, n)) along each test's demand."""
+    n = len(motor_names)
+    fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 6), sharex=False)
+    for i in range(n):
+        for k, (name, t, tau, qd) in enumerate(tests):
+            axes[0, i].plot(t, tau[:, i], color=COLOURS[k], lw=0.9, label=name)
+            axes[1, i].plot(t, qd[:, i], color=COLOURS[k], lw=0.9, label=name)
+        for s in (-1, 1):
+            axes[0, i].axhline(s * limits[i], color="grey", ls=":", lw=1)
+            axes[1, i].axhline(s * velocity_limits[i], color="grey", ls=":", lw=1)
+        axes[0, i].set_title(motor_names[i])
+        axes[0, i].set_ylabel("torque (N m)")
+        axes[1, i].set_ylabel("speed (rad/s)")
+        axes[1, i].set_xlabel("t (s)")
+        for ax in axes[:, i]:
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle("What the tests ask of each motor: full-model torque and motor speed along the demand "
+                 "(dotted: limits)")
+    return _png(fig)

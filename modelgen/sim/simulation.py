@@ -1,0 +1,177 @@
+"""Closed-loop reference simulation (Python): full-model plant, sampled controller, what firmware sees.
+
+Plant: the full motor-coordinate model (or a description variant) integrated with RK4 at
+``plant_dt`` (1e-5 s). Controller: evaluated every sample period with the torque held between
+samples, quantised to the +/-2047 drive command and saturated. It sees encoder positions
+quantised to the encoder resolution and a velocity estimated from them (backward difference
+over one sample, optionally low-pass filtered), not the true state.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from modelgen.control import Controller
+from modelgen.description import Robot
+from modelgen.model.functions import FunctionSpec
+from modelgen.model.kinematics import KinematicChain
+from modelgen.sim.trajectory import Trajectory
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    plant_dt: float = 1e-5
+    quantise_encoder: bool = True
+    quantise_command: bool = True
+    velocity_filter: float = 0.0  # 0: plain backward difference; a in (0, 1): v = a v_prev + (1 - a) v_new
+    decimation: int = 10  # time-series rows: one every `decimation` plant steps
+
+
+@dataclass
+class SimulationResult:
+    t: np.ndarray
+    q_demand: np.ndarray
+    qd_demand: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    q_measured: np.ndarray
+    qd_measured: np.ndarray
+    tau: np.ndarray
+    metrics: dict = field(default_factory=dict)
+
+    def csv(self) -> str:
+        n = self.q.shape[1]
+        cols = ["t"] + [f"{k}{i + 1}" for k in ("q_d", "qd_d", "q", "qd", "q_meas", "qd_meas", "tau")
+                         for i in range(n)]
+        rows = [",".join(cols)]
+        data = np.hstack([self.t[:, None], self.q_demand, self.qd_demand, self.q, self.qd, self.q_measured,
+                          self.qd_measured, self.tau])
+        rows += [",".join(f"{v:.10g}" for v in row) for row in data]
+        return "\n".join(rows) + "\n"
+
+
+def plant_segment(specs: list[FunctionSpec], n: int, dt: float, steps: int) -> ca.Function:
+    """x_next trajectory over `steps` RK4 steps of the full model with the torque held."""
+    fd = {s.name: s for s in specs}["forward_dynamics"].function
+    x = ca.SX.sym("x", 2 * n)
+    tau = ca.SX.sym("tau", n)
+
+    def f(s):
+        return ca.vertcat(s[n:], fd(s[:n], s[n:], tau))
+    k1 = f(x)
+    k2 = f(x + dt / 2 * k1)
+    k3 = f(x + dt / 2 * k2)
+    k4 = f(x + dt * k3)
+    step = ca.Function("rk4", [x, tau], [x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+    return step.mapaccum("segment", steps)
+
+
+def simulate(robot: Robot, plant_specs: list[FunctionSpec], controller: Controller, traj: Trajectory,
+             config: SimulationConfig = SimulationConfig(), chain: KinematicChain | None = None) -> SimulationResult:
+    """One closed-loop run of ``controller`` tracking ``traj`` on the plant ``plant_specs``; ``chain``
+    (the robot's kinematic chain, for the Cartesian metrics) may be passed to spare rebuilding it."""
+    n = robot.n
+    Ts = controller.sample_period
+    steps = int(round(Ts / config.plant_dt))
+    seg = plant_segment(plant_specs, n, config.plant_dt, steps)
+    cpr = robot.counts_per_rad
+    limit = robot.torque_limits
+    full_scale = robot.data.robot.command_full_scale
+    n_samples = int(np.floor(traj.t[-1] / Ts + 1e-9))
+    x = np.concatenate([traj.q[0], traj.qd[0]])
+    z = controller.initial_state()
+    q_prev_meas = None
+    v_est = traj.qd[0].copy()
+    out_t, out = [], {k: [] for k in ("qdem", "qddem", "q", "qd", "qm", "qdm", "tau")}
+    for k in range(n_samples):
+        t = k * Ts
+        q_true = x[:n]
+        q_meas = np.round(q_true * cpr) / cpr if config.quantise_encoder else q_true.copy()
+        if q_prev_meas is not None:
+            v_new = (q_meas - q_prev_meas) / Ts if config.quantise_encoder else x[n:].copy()
+            v_est = config.velocity_filter * v_est + (1 - config.velocity_filter) * v_new
+        elif not config.quantise_encoder:
+            v_est = x[n:].copy()
+        q_prev_meas = q_meas
+        q_dem, qd_dem, qdd_dem = traj.at(t)
+        tau, z = controller.evaluate(q_meas, v_est, q_dem, qd_dem, qdd_dem, z)
+        if config.quantise_command:
+            cmd = np.clip(np.round(tau / limit * full_scale), -full_scale, full_scale)
+            tau = cmd * limit / full_scale
+        tau = np.clip(tau, -limit, limit)
+        xs = np.array(seg(x, np.tile(tau[:, None], (1, steps))))  # (2n, steps)
+        for j in range(0, steps, config.decimation):
+            tj = t + j * config.plant_dt
+            xj = x if j == 0 else xs[:, j - 1]
+            q_dem_j, qd_dem_j = traj.at(tj)[:2]
+            out_t.append(tj)
+            out["qdem"].append(q_dem_j)
+            out["qddem"].append(qd_dem_j)
+            out["q"].append(xj[:n])
+            out["qd"].append(xj[n:])
+            out["qm"].append(q_meas)
+            out["qdm"].append(v_est)
+            out["tau"].append(tau)
+        x = xs[:, -1]
+    res = SimulationResult(np.array(out_t), *(np.array(out[k]) for k in ("qdem", "qddem", "q", "qd", "qm", "qdm",
+                                                                           "tau")))
+    res.metrics = compute_metrics(robot, traj, res, controller, chain)
+    return res
+
+
+def chattering(tau: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Total variation of the applied torque per second, per motor (N m/s).
+
+    A smooth torque that follows the demand has a small total variation; a switching torque
+    adds twice its switching amplitude at every switch.
+    """
+    return np.sum(np.abs(np.diff(tau, axis=0)), axis=0) / max(t[-1] - t[0], 1e-12)
+
+
+def compute_metrics(robot: Robot, traj: Trajectory, res: SimulationResult, controller: Controller,
+                    chain: KinematicChain | None = None) -> dict:
+    """The thesis's measures of a run (|E|max, integral |E| dt, Cartesian deviation) and ours."""
+    cpr = robot.counts_per_rad
+    E = (res.q_demand - res.q) * cpr  # counts
+    t = res.t
+    if traj.cycle is not None:
+        window = (t >= traj.settle - 1e-12) & (t <= traj.settle + traj.cycle + 1e-12)
+    else:
+        window = np.ones_like(t, dtype=bool)
+    tw = t[window]
+    Ew = np.abs(E[window])
+    integral = np.trapezoid(Ew, tw, axis=0)
+    chain = chain or KinematicChain(robot)
+    stride = max(1, len(t) // 1500)
+    actual = np.array([chain.end_point_from_motors(x) for x in res.q[window][::stride]])
+    path = traj.point[(traj.t >= tw[0] - traj.cycle if traj.cycle else traj.t >= 0)]
+    d = np.sqrt(((actual[:, None, :] - path[None, ::2, :]) ** 2).sum(axis=2)).min(axis=1)
+    steady = np.abs(E[-1])
+    return {
+        "controller": controller.name,
+        "model": controller.model,
+        "trajectory": traj.name,
+        "window_s": [float(tw[0]), float(tw[-1])],
+        "abs_error_max_counts": np.max(Ew, axis=0).round(1).tolist(),
+        "abs_error_integral_counts_s": integral.round(2).tolist(),
+        "steady_state_error_counts": steady.round(1).tolist(),
+        "cartesian_deviation_max_mm": round(float(np.max(d) * 1000), 3),
+        "peak_torque_Nm": np.max(np.abs(res.tau), axis=0).round(3).tolist(),
+        "chattering_Nm_per_s": chattering(res.tau[window], tw).round(2).tolist(),
+        "chattering_definition": "total variation of the applied torque per second over the window",
+    }
+
+
+def write_result(res: SimulationResult, out_dir: str | Path) -> None:
+    from modelgen.fileio import write_tree_atomically
+
+    write_tree_atomically({"metrics.json": (json.dumps(res.metrics, indent=2) + "\n").encode(),
+                           "timeseries.csv": res.csv().encode()}, Path(out_dir))
+
+
+__all__ = ["SimulationConfig", "SimulationResult", "simulate", "write_result"]

@@ -1,0 +1,422 @@
+"""Timing budgets of a generated package: deterministic counts, gated against data.
+
+Three measures per function and controller step, all from the package folder (its manifest and
+sources), never from the model:
+
+* static: arithmetic operations and transcendental calls of the printed straight-line code
+  (the manifest's counts, made by the printer);
+* Cortex-M4F: instructions per call of the float32 build, cross-compiled with arm-none-eabi-gcc
+  and run bare-metal on qemu-system-arm's mps2-an386 with ``-icount``: each call of a sweep of
+  inputs is counted exactly (templates/m4/budget_main.c.j2 says how); the worst case is gated and
+  converted to microseconds at the stated clock and cycles-per-instruction factor;
+* host: instructions per call under ``valgrind --tool=callgrind`` (regression tracking) and
+  nanoseconds per call from the package's bench main (reported, never gated: wall-clock).
+
+Budgets live in ``robots/<robot>.budgets.toml`` (or ``<description>.budgets.toml`` beside a
+description file); a measure without a budget is reported and not gated.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from modelgen.description import Budgets, Robot, load_budgets
+from modelgen.errors import ModelgenError
+from modelgen.templates import environment, resource
+
+M4_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16", "-O2", "-std=c99",
+            "-ffunction-sections", "-fdata-sections")
+ICOUNT_SHIFT = 10  # 1024 ns of virtual time per instruction: 25.6 SysTick ticks, so rounding is exact
+SYSTICK_HZ = 25_000_000  # mps2-an386 processor clock in QEMU
+
+
+# --------------------------------------------------------------------------------------------
+# input sweep
+
+
+def sweep_inputs(robot: Robot, count: int, seed: int) -> dict[str, np.ndarray]:
+    """Inputs of every function and controller step, as float32 rows.
+
+    Model functions: joint angles uniform in their ranges (a tenth within 0.01 rad of a gimbal
+    drive's dead point), rates up to the velocity limits. Controllers: demands on the robot's
+    workspace, measured states off them by errors spread log-uniformly from 1 count to 20,000
+    counts, so every zone of the switching controllers is visited.
+    """
+    from modelgen.model.sampling import random_motor_states
+
+    q, qd, qdd = random_motor_states(robot, count, seed=seed, near_dead_points=0.1)
+    rng = np.random.default_rng(seed + 1)
+    tau = rng.uniform(-1, 1, size=q.shape) * robot.torque_limits
+    q_d, qd_d, qdd_d = random_motor_states(robot, count, seed=seed + 2)
+    cpr = robot.counts_per_rad
+    err = np.exp(rng.uniform(0, np.log(20000), size=q.shape)) / cpr * rng.choice([-1, 1], size=q.shape)
+    derr = np.exp(rng.uniform(np.log(1e-3), np.log(5), size=q.shape)) * rng.choice([-1, 1], size=q.shape)
+    inputs = {"q": q, "qd": qd, "qdd": qdd, "tau": tau, "q_d": q_d, "qd_d": qd_d * 0.3, "qdd_d": qdd_d * 0.1}
+    # a controller is stepped at measured states near its demand, not at the model sweep's states
+    inputs["q_ctl"] = q_d + err
+    inputs["qd_ctl"] = qd_d * 0.3 + derr
+    return {k: v.astype(np.float32) for k, v in inputs.items()}
+
+
+def _literal(x: np.float32) -> str:
+    s = f"{float(x):.9g}"
+    if "e" not in s and "." not in s:
+        s += ".0"
+    return s + "f"
+
+
+# --------------------------------------------------------------------------------------------
+# measurement
+
+
+@dataclass
+class Row:
+    kind: str  # function | controller
+    name: str  # short name: inverse_dynamics, controller2_simplified
+    c_name: str
+    arithmetic: int
+    transcendental: int
+    transcendental_calls: dict
+    other: int
+    m4_min: int | None = None
+    m4_max: int | None = None
+    m4_mean: float | None = None
+    m4_worst_input: int | None = None
+    m4_flash_bytes: int | None = None
+    host_instructions: float | None = None
+    ns_double: float | None = None
+    ns_float: float | None = None
+    m4_us: float | None = None
+    period_s: float | None = None
+    period_share: float | None = None
+    limits: dict = field(default_factory=dict)
+    verdicts: dict = field(default_factory=dict)  # measure -> "pass" | "FAIL" | reason not measured
+
+    @property
+    def passed(self) -> bool:
+        return all(v == "pass" for v in self.verdicts.values())
+
+    # one formatting of a row for the printed table and the report's table
+    COLUMNS = ("function / controller step", "arith", "trans", "M4 max", "budget", "M4 mean", "us", "% Ts",
+               "flash B", "host Ir", "ns f64", "ns f32", "verdict")
+
+    def cells(self) -> list[str]:
+        fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
+        if not self.verdicts:
+            verdict = "(no budget)"
+        elif self.passed:
+            verdict = "pass"
+        else:
+            verdict = "; ".join(f"{k} {v}" for k, v in self.verdicts.items() if v != "pass")
+        share = None if self.period_share is None else 100 * self.period_share
+        return [self.name, str(self.arithmetic), str(self.transcendental), fmt(self.m4_max, "d"),
+                fmt(self.limits.get("m4_instructions"), "d"), fmt(self.m4_mean, ".1f"), fmt(self.m4_us, ".2f"),
+                fmt(share, ".2f"), fmt(self.m4_flash_bytes, "d"), fmt(self.host_instructions, ".0f"),
+                fmt(self.ns_double, ".0f"), fmt(self.ns_float, ".0f"), verdict]
+
+
+@dataclass
+class BudgetReport:
+    robot: str
+    package: str
+    budgets_source: str
+    target: dict
+    method: dict
+    calibration: int | None
+    rows: list[Row]
+    problems: list[str]
+
+    @property
+    def passed(self) -> bool:
+        return not self.problems and all(r.passed for r in self.rows)
+
+    def row(self, name: str) -> Row:
+        return next(r for r in self.rows if r.name == name)
+
+    def find(self, name: str) -> Row | None:
+        return next((r for r in self.rows if r.name == name), None)
+
+    def to_json(self) -> str:
+        d = asdict(self)
+        d["passed"] = self.passed
+        return json.dumps(d, indent=2, sort_keys=True) + "\n"
+
+    def table(self) -> str:
+        widths = (36, 5, 5, 7, 7, 8, 6, 6, 7, 8, 7, 7)
+        head = " ".join(f"{c:{w}s}" if k == 0 else f"{c:>{w}s}" for k, (c, w) in enumerate(zip(Row.COLUMNS, widths)))
+        head += "  " + Row.COLUMNS[-1]
+        lines = [head, "-" * len(head)]
+        for r in self.rows:
+            c = r.cells()
+            lines.append(" ".join(f"{v:{w}s}" if k == 0 else f"{v:>{w}s}" for k, (v, w) in enumerate(zip(c, widths)))
+                         + "  " + c[-1])
+        t = self.target
+        lines.append("")
+        lines.append(f"M4: worst case over {t['sweep_count']} inputs, float32 build, {self.method['m4']}")
+        lines.append(f"us = M4 max x {t['cycles_per_instruction']} cycles/instruction / {t['clock_hz'] / 1e6:g} MHz "
+                     f"({t['cpi_note']}); % Ts = share of the sample period")
+        lines.append(f"host Ir: {self.method['host']}; ns: bench main, reported, not gated")
+        lines.append(f"budgets: {self.budgets_source}")
+        for p in self.problems:
+            lines.append(f"problem: {p}")
+        lines.append("all budgets met" if self.passed else "BUDGET CHECK FAILED")
+        return "\n".join(lines)
+
+
+HEADER = """# Timing budgets of the {robot} package (checked by `modelgen budget {robot}`, `modelgen build`
+# and tests/test_budgets.py). Limits are maxima per call: arithmetic operations and transcendental
+# calls of the printed code, Cortex-M4F instructions of the float32 build (worst case over the
+# sweep) and host instructions under callgrind (mean over the sweep, regression tracking).
+#
+# Written by `modelgen budget {robot} --write-budgets FILE`: the measured counts plus {m4:g} % (M4)
+# and {host:g} % (host: glibc picks its libm code path by the CPU, so host counts may differ between
+# machines), so that a regression of the generated code shows. Raise a limit only with a reason.
+"""
+
+
+def tightened_budgets(report: "BudgetReport", m4_margin: float = 0.03, host_margin: float = 0.20,
+                      note: str = "") -> str:
+    """A budget data file from a measurement: every measure of every row, with the margins."""
+    import math
+
+    t = report.target
+    lines = [HEADER.format(robot=report.robot, m4=100 * m4_margin, host=100 * host_margin) + note, "[target]",
+             f"clock_hz = {int(t['clock_hz']):_}  # Hz, the controller board's Cortex-M4F",
+             f"cycles_per_instruction = {t['cycles_per_instruction']}",
+             f"cpi_note = {json.dumps(t['cpi_note'])}",
+             f"sweep_count = {t['sweep_count']}", f"seed = {t['seed']}", ""]
+    for kind, section in (("function", "functions"), ("controller", "controllers")):
+        for r in (x for x in report.rows if x.kind == kind):
+            lines += [f"[{section}.{r.name}]", f"arithmetic = {r.arithmetic}", f"transcendental = {r.transcendental}"]
+            if r.m4_max is not None:
+                lines.append(f"m4_instructions = {math.ceil(r.m4_max * (1 + m4_margin))}  # measured {r.m4_max}")
+            if r.host_instructions is not None:
+                lines.append(f"host_instructions = {math.ceil(r.host_instructions * (1 + host_margin))}  "
+                             f"# measured {r.host_instructions:g}")
+            lines.append("")
+    return "\n".join(lines)
+
+
+def _tool(name: str) -> str | None:
+    return shutil.which(name)
+
+
+def _run(cmd, cwd=None, timeout=600) -> subprocess.CompletedProcess:
+    return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout)
+
+
+def render_harness(robot: Robot, manifest: dict, count: int, seed: int) -> str:
+    env = environment("m4")
+    sw = sweep_inputs(robot, count, seed)
+    functions = [{"c_name": f["name"], "inputs": [p["name"] for p in f["inputs"]],
+                  "outputs": [p["size"] for p in f["outputs"]]} for f in manifest["functions"]]
+    used = {a for f in functions for a in f["inputs"]}
+    controllers = [c["name"] for c in manifest.get("controllers", [])]
+    sweep = {k: sw[k] for k in ("q", "qd", "qdd", "tau") if k in used}
+    if controllers:
+        sweep.update({"q_d": sw["q_d"], "qd_d": sw["qd_d"], "qdd_d": sw["qdd_d"],
+                      "q_ctl": sw["q_ctl"], "qd_ctl": sw["qd_ctl"]})
+    from modelgen import __version__
+
+    # controllers are stepped at measured states near the demand (sweep_q_ctl), not the model sweep
+    text = env.get_template("budget_main.c.j2").render(
+        header=f"{robot.name}.h", controllers_header=f"{robot.name}_controllers.h", version=__version__,
+        count=count, shift=ICOUNT_SHIFT, systick_hz=SYSTICK_HZ, ns_per_tick=10**9 // SYSTICK_HZ,
+        ns_per_insn=2**ICOUNT_SHIFT, functions=functions, controllers=controllers,
+        sweep={k: [[_literal(x) for x in row] for row in v] for k, v in sweep.items()},
+        n_outputs=max(len(f["outputs"]) for f in functions), max_output=max(max(f["outputs"]) for f in functions))
+    return text
+
+
+_RESULT = re.compile(r"^(function|controller) (\S+) (\d+) (\d+) (\d+) (\d+) (\d+)$")
+
+
+def measure_m4(package: Path, harness: str, work: Path) -> tuple[dict, int, dict, list[str]]:
+    """Cross-compile the float32 sources with the harness and count instructions under QEMU."""
+    problems = []
+    cc, qemu = _tool("arm-none-eabi-gcc"), _tool("qemu-system-arm")
+    if cc is None:
+        return {}, None, {}, ["arm-none-eabi-gcc not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)"]
+    if qemu is None:
+        return {}, None, {}, ["qemu-system-arm not found (Debian: qemu-system-arm)"]
+    work.mkdir(parents=True, exist_ok=True)
+    (work / "budget_main.c").write_text(harness)
+    for f in ("startup.c", "link.ld"):
+        (work / f).write_bytes(resource("m4", f).read_bytes())
+    sources = sorted(str(p) for p in Path(package).glob("*_f32.c"))
+    elf = work / "budget.elf"
+    cmd = [cc, *M4_FLAGS, "-DMODELGEN_M4", f"-I{package}", str(work / "startup.c"), str(work / "budget_main.c"),
+           *sources, "-T", str(work / "link.ld"), "-nostartfiles", "--specs=nano.specs", "--specs=nosys.specs",
+           "-Wl,--gc-sections", "-lm", "-o", str(elf)]
+    proc = _run(cmd)
+    if proc.returncode != 0:
+        return {}, None, {}, [f"cross-compiling the M4 harness failed: {proc.stderr.strip()[:2000]}"]
+    # semihosting output through a file chardev: on stdio QEMU drops what is still buffered at exit
+    log = work / "semihosting.txt"
+    proc = _run([qemu, "-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none", "-serial", "none",
+                 "-chardev", f"file,id=semihosting,path={log}", "-semihosting-config",
+                 "enable=on,target=native,chardev=semihosting", "-icount", f"shift={ICOUNT_SHIFT}",
+                 "-kernel", str(elf)], timeout=600)
+    out = log.read_text() if log.exists() else ""
+    if "done" not in out.split():
+        return {}, None, {}, [f"the M4 harness did not finish under QEMU (exit {proc.returncode}): "
+                              f"{(proc.stderr or out).strip()[:500]}"]
+    results, calibration = {}, None
+    for line in out.splitlines():
+        m = _RESULT.match(line.strip())
+        if m:
+            n, lo, hi, total, arg = map(int, m.groups()[2:])
+            results[m.group(2)] = {"min": lo, "max": hi, "mean": total / n, "worst_input": arg}
+        elif line.startswith("calibration "):
+            calibration = int(line.split()[1])
+    if calibration != 1000:
+        problems.append(f"M4 counting self-check: a 1000-instruction block measured {calibration}")
+    return results, calibration, _flash_sizes(elf), problems
+
+
+def _flash_sizes(elf: Path) -> dict[str, int]:
+    nm = _tool("arm-none-eabi-nm")
+    return symbol_sizes(elf, nm) if nm else {}
+
+
+def symbol_sizes(obj: Path, nm: str = "nm") -> dict[str, int]:
+    """Bytes of code of each function symbol of an object or executable."""
+    out = _run([nm, "-S", str(obj)]).stdout
+    sizes = {}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 4 and parts[2] in "tT":
+            sizes[parts[3]] = int(parts[1], 16)
+    return sizes
+
+
+def measure_host(package: Path, harness: str, work: Path, names: list[str], count: int) -> tuple[dict, list[str]]:
+    """Instructions per call on this machine's CPU, counted by callgrind (inclusive of libm)."""
+    valgrind = _tool("valgrind")
+    if valgrind is None:
+        return {}, ["valgrind not found (Debian: valgrind)"]
+    work.mkdir(parents=True, exist_ok=True)
+    (work / "host_main.c").write_text(harness)
+    sources = sorted(str(p) for p in Path(package).glob("*_f32.c"))
+    exe = work / "host_budget"
+    proc = _run(["gcc", "-std=c99", "-O2", "-DMODELGEN_HOST", f"-I{package}", str(work / "host_main.c"), *sources,
+                 "-o", str(exe), "-lm"])
+    if proc.returncode != 0:
+        return {}, [f"compiling the host harness failed: {proc.stderr.strip()[:2000]}"]
+    out_file = work / "callgrind.out"
+    proc = _run([valgrind, "--tool=callgrind", f"--callgrind-out-file={out_file}", str(exe)], timeout=600)
+    if proc.returncode != 0:
+        return {}, [f"callgrind failed: {proc.stderr.strip()[-500:]}"]
+    ann = _run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", str(out_file)]).stdout
+    totals = {}
+    for line in ann.splitlines():
+        m = re.match(r"^\s*([\d,]+)\s+\([^)]*\)\s+\S*:(\w+)", line) or re.match(r"^\s*([\d,]+)\s+\S*:(\w+)", line)
+        if m:
+            totals.setdefault(m.group(2), int(m.group(1).replace(",", "")))
+    res = {}
+    for n in names:
+        key = n + "_f32" if n + "_f32" in totals else n + "_step_f32"
+        if key in totals:
+            res[n] = totals[key] / count
+    return res, []
+
+
+def measure_ns(package: Path, work: Path) -> dict[str, tuple[float, float]]:
+    """The package's own bench main (wall-clock: reported, never gated)."""
+    dst = work / "bench"
+    shutil.copytree(package, dst)
+    proc = _run(["make", "-s", "bench"], cwd=dst)
+    if proc.returncode != 0:
+        return {}
+    proc = _run(["./bench"], cwd=dst)
+    ns = {}
+    for line in proc.stdout.splitlines()[1:]:
+        parts = line.split()
+        if len(parts) == 3:
+            try:
+                ns[parts[0]] = (float(parts[1]), float(parts[2]))
+            except ValueError:
+                pass
+    return ns
+
+
+def measure(robot: Robot, package: Path, budgets: Budgets | None = None, with_ns: bool = True,
+            progress=None) -> BudgetReport:
+    """Every measure of every function and controller step of the package, checked against the budgets."""
+    budgets = budgets or load_budgets(robot)
+    package = Path(package)
+    manifest_path = package / "manifest.json"
+    if not manifest_path.exists():
+        raise ModelgenError(f"{package}: not a generated package (no manifest.json)")
+    manifest = json.loads(manifest_path.read_text())
+    t = budgets.target
+    prefix = manifest["robot"] + "_"
+    entries = [("function", f) for f in manifest["functions"]] + [("controller", c) for c in
+                                                                  manifest.get("controllers", [])]
+    say = progress or (lambda msg: None)
+    with tempfile.TemporaryDirectory(prefix="modelgen-budget-") as tmp:
+        tmp = Path(tmp)
+        say("rendering the measurement harness")
+        harness = render_harness(robot, manifest, t.sweep_count, t.seed)
+        say("counting Cortex-M4 instructions under qemu-system-arm")
+        m4, calibration, flash, problems = measure_m4(package, harness, tmp / "m4")
+        say("counting host instructions under callgrind")
+        host, host_problems = measure_host(package, harness, tmp / "host", [e[1]["name"] for e in entries],
+                                           t.sweep_count)
+        problems += host_problems
+        ns = {}
+        if with_ns:
+            say("timing the bench main")
+            ns = measure_ns(package, tmp)
+    rows = []
+    for kind, e in entries:
+        ops = e["operations"]
+        short = e["name"][len(prefix):]
+        r = Row(kind, short, e["name"], ops["arithmetic"], sum(ops["transcendental"].values()),
+                dict(ops["transcendental"]), sum(ops.get("other", {}).values()))
+        if e["name"] in m4:
+            mm = m4[e["name"]]
+            r.m4_min, r.m4_max, r.m4_mean, r.m4_worst_input = mm["min"], mm["max"], round(mm["mean"], 2), mm["worst_input"]
+            r.m4_us = round(r.m4_max * t.cycles_per_instruction / t.clock_hz * 1e6, 3)
+            if kind == "controller":
+                r.period_s = e["sample_period_s"]
+                r.period_share = round(r.m4_us * 1e-6 / r.period_s, 5)
+        sym = e["name"] + ("_f32" if kind == "function" else "_step_f32")
+        r.m4_flash_bytes = flash.get(sym)
+        if e["name"] in host:
+            r.host_instructions = round(host[e["name"]], 1)
+        if e["name"] in ns:
+            r.ns_double, r.ns_float = ns[e["name"]]
+        r.limits = dict(budgets.limits.get(short, {}))
+        measured = {"arithmetic": r.arithmetic, "transcendental": r.transcendental, "m4_instructions": r.m4_max,
+                    "host_instructions": r.host_instructions}
+        for k, limit in r.limits.items():
+            v = measured[k]
+            r.verdicts[k] = "not measured" if v is None else ("pass" if v <= limit else f"FAIL ({v:g} > {limit})")
+        rows.append(r)
+    unknown = set(budgets.limits) - {r.name for r in rows}
+    problems += [f"{budgets.source}: budget for '{u}', which the package does not have" for u in sorted(unknown)]
+    method = {"m4": f"arm-none-eabi-gcc {' '.join(M4_FLAGS)}, newlib libm; qemu-system-arm -M mps2-an386 "
+                    f"-icount shift={ICOUNT_SHIFT}, SysTick at {SYSTICK_HZ / 1e6:g} MHz, each call counted exactly, "
+                    f"minus an empty function of the same prototype",
+              "host": "gcc -O2 float32 build, valgrind --tool=callgrind inclusive Ir / calls (mean over the sweep)"}
+    method["tools"] = _tool_versions()
+    return BudgetReport(robot.name, str(package), budgets.source, asdict(t), method, calibration, rows, problems)
+
+
+def _tool_versions() -> dict[str, str]:
+    out = {}
+    for tool in ("arm-none-eabi-gcc", "qemu-system-arm", "gcc", "valgrind"):
+        path = _tool(tool)
+        if path:
+            first = _run([path, "--version"]).stdout.splitlines()
+            out[tool] = first[0].strip() if first else "?"
+    return out

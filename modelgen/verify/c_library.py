@@ -1,0 +1,139 @@
+"""Verification of generated C: build it, call it from Python, bound its float32 rounding error.
+
+The float32 bound is derived, not tuned: the printed C is exactly CasADi's instruction list, so
+that list is replayed symbolically with every result w_k replaced by w_k (1 + e_k). To first
+order the float32 error of output i is then
+
+    |y_i(float) - y_i| <= sum_k c_k u |dy_i/de_k|,      u = 2^-24 (unit roundoff of float32),
+
+with c_k = 1 for + - * / and constants (correctly rounded in IEEE-754) and c_k = 2 for libm
+calls (sinf, cosf, sqrtf, atan2f: within 1 ulp in glibc and newlib; sqrtf is exact-rounded, the
+factor 2 covers the others). Inputs are given to both sides already rounded to float.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from modelgen.errors import ModelgenError
+
+UNIT_ROUNDOFF_F32 = 2.0 ** -24
+UNIT_ROUNDOFF_F64 = 2.0 ** -53
+LIBM_OPS = {ca.OP_SIN, ca.OP_COS, ca.OP_SQRT, ca.OP_ATAN2, ca.OP_TAN, ca.OP_ATAN, ca.OP_EXP, ca.OP_LOG,
+            ca.OP_TANH, ca.OP_ASIN, ca.OP_ACOS, ca.OP_POW, ca.OP_CONSTPOW}
+EXACT_OPS = {ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_ASSIGN, ca.OP_NEG, ca.OP_FABS, ca.OP_FMIN, ca.OP_FMAX,
+             ca.OP_SIGN, ca.OP_IF_ELSE_ZERO, ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_NOT, ca.OP_AND, ca.OP_OR,
+             ca.OP_FLOOR, ca.OP_CEIL, ca.OP_COPYSIGN}
+
+_UNARY = {ca.OP_SIN: ca.sin, ca.OP_COS: ca.cos, ca.OP_SQRT: ca.sqrt, ca.OP_TAN: ca.tan, ca.OP_ATAN: ca.atan,
+          ca.OP_EXP: ca.exp, ca.OP_LOG: ca.log, ca.OP_TANH: ca.tanh, ca.OP_ASIN: ca.asin, ca.OP_ACOS: ca.acos,
+          ca.OP_FABS: ca.fabs, ca.OP_NEG: lambda a: -a, ca.OP_SQ: lambda a: a * a, ca.OP_TWICE: lambda a: 2 * a,
+          ca.OP_INV: lambda a: 1 / a, ca.OP_SIGN: ca.sign, ca.OP_FLOOR: ca.floor, ca.OP_CEIL: ca.ceil,
+          ca.OP_NOT: ca.logic_not, ca.OP_ASSIGN: lambda a: a}
+_BINARY = {ca.OP_ADD: lambda a, b: a + b, ca.OP_SUB: lambda a, b: a - b, ca.OP_MUL: lambda a, b: a * b,
+           ca.OP_DIV: lambda a, b: a / b, ca.OP_ATAN2: ca.atan2, ca.OP_FMIN: ca.fmin, ca.OP_FMAX: ca.fmax,
+           ca.OP_POW: lambda a, b: a ** b, ca.OP_CONSTPOW: lambda a, b: a ** b,
+           ca.OP_IF_ELSE_ZERO: lambda c, x: ca.if_else(c, x, 0), ca.OP_LT: lambda a, b: a < b, ca.OP_LE: lambda a, b: a <= b,
+           ca.OP_EQ: lambda a, b: a == b, ca.OP_NE: lambda a, b: a != b, ca.OP_AND: ca.logic_and,
+           ca.OP_OR: ca.logic_or, ca.OP_COPYSIGN: ca.copysign}
+
+
+def rounding_error_bound(f: ca.Function, unit_roundoff: float = UNIT_ROUNDOFF_F32) -> ca.Function:
+    """A function of f's inputs returning the first-order rounding error bound of each output."""
+    ins = [ca.SX.sym(f.name_in(j), f.size1_in(j)) for j in range(f.n_in())]
+    w = [None] * f.sz_w()
+    eps, weights = [], []
+    outs = [[None] * f.nnz_out(j) for j in range(f.n_out())]
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        i = f.instruction_input(k)
+        o = f.instruction_output(k)
+        if op == ca.OP_INPUT:
+            w[o[0]] = ins[i[0]][i[1]]
+            continue
+        if op == ca.OP_OUTPUT:
+            outs[o[0]][o[1]] = w[i[0]]
+            continue
+        if op == ca.OP_CONST:
+            val = ca.SX(f.instruction_constant(k))
+        elif op in _UNARY:
+            val = _UNARY[op](w[i[0]])
+        elif op in _BINARY:
+            val = _BINARY[op](w[i[0]], w[i[1]])
+        else:
+            raise NotImplementedError(f"operation {op}")
+        if op not in EXACT_OPS and not (op == ca.OP_CONST and float(f.instruction_constant(k)).is_integer()):
+            e = ca.SX.sym(f"e{k}")
+            eps.append(e)
+            weights.append(2.0 if op in LIBM_OPS else 1.0)
+            val = val * (1 + e)
+        w[o[0]] = val
+    e_all = ca.vertcat(*eps)
+    y = ca.vertcat(*[ca.vertcat(*o) for o in outs])
+    jac = ca.jacobian(y, e_all)
+    jac0 = ca.substitute(jac, e_all, ca.DM.zeros(e_all.shape))
+    bound = ca.densify(unit_roundoff * ca.mtimes(ca.fabs(jac0), ca.DM(weights)))
+    return ca.Function(f"{f.name()}_f32_bound", ins, [bound])
+
+
+def compile_shared(folder: Path, build_dir: Path, cc: str = "gcc", extra: tuple[str, ...] = ()) -> Path:
+    """Build the package's sources into one shared library for ctypes."""
+    folder, build_dir = Path(folder), Path(build_dir)
+    build_dir.mkdir(parents=True, exist_ok=True)
+    sources = sorted(str(p) for p in folder.glob("*.c") if p.name != "bench_main.c")
+    out = build_dir / f"lib{folder.name}_{abs(hash(extra)) % 10**8}.so"
+    cmd = [cc, "-std=c99", "-O2", "-shared", "-fPIC", *extra, *sources, "-o", str(out), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise ModelgenError(f"compiling {folder} failed: {proc.stderr.strip()}")
+    return out
+
+
+@dataclass
+class CFunction:
+    name: str
+    inputs: list[dict]
+    outputs: list[dict]
+
+
+class CLibrary:
+    """Calls the generated API of a package through ctypes, looked up from its manifest.json."""
+
+    def __init__(self, lib_path: Path, manifest_path: Path):
+        self.lib = ctypes.CDLL(str(lib_path))
+        manifest = json.loads(Path(manifest_path).read_text())
+        self.manifest = manifest
+        self.functions = {f["name"]: CFunction(f["name"], f["inputs"], f["outputs"]) for f in manifest["functions"]}
+
+    def call(self, name: str, precision: str, *inputs):
+        """One call: returns (status, [outputs as float64 arrays])."""
+        f = self.functions[name]
+        dtype, ctype = (np.float64, ctypes.c_double) if precision == "double" else (np.float32, ctypes.c_float)
+        suffix = "" if precision == "double" else "_f32"
+        fn = getattr(self.lib, name + suffix)
+        args_in = [np.ascontiguousarray(x, dtype=dtype) for x in inputs]
+        outs = [np.full(p["size"], np.nan, dtype=dtype) for p in f.outputs]
+        ptr = ctypes.POINTER(ctype)
+        fn.restype = ctypes.c_int
+        status = fn(*[a.ctypes.data_as(ptr) for a in args_in + outs])
+        return status, [o.astype(np.float64) for o in outs]
+
+    def call_batch(self, name: str, precision: str, *inputs):
+        """Many calls: inputs of shape (count, size); returns (statuses, [outputs (count, size)])."""
+        count = len(inputs[0])
+        f = self.functions[name]
+        statuses = np.zeros(count, dtype=int)
+        outs = [np.zeros((count, p["size"])) for p in f.outputs]
+        for k in range(count):
+            s, o = self.call(name, precision, *[x[k] for x in inputs])
+            statuses[k] = s
+            for j, v in enumerate(o):
+                outs[j][k] = v
+        return statuses, outs

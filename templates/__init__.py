@@ -1,0 +1,29 @@
+"""The Jinja2 templates modelgen renders, shipped inside the package as ``modelgen.templates``.
+
+``c/``: the firmware package and the C closed loop; ``m4/``: the Cortex-M4F budget harness (with
+its start-up code and linker script); ``report/``: the report pages.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from importlib import resources
+from importlib.resources.abc import Traversable
+
+import jinja2
+
+KINDS = ("c", "m4", "report")
+
+
+def environment(kind: str, autoescape: bool | Callable[[str | None], bool] = False) -> jinja2.Environment:
+    """The one Jinja environment factory: strict undefined names, trailing newlines kept."""
+    if kind not in KINDS:
+        raise ValueError(f"unknown template folder {kind!r} (known: {', '.join(KINDS)})")
+    return jinja2.Environment(loader=jinja2.PackageLoader("modelgen.templates", kind),
+                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True, trim_blocks=False,
+                              lstrip_blocks=False, autoescape=autoescape)
+
+
+def resource(kind: str, name: str) -> Traversable:
+    """A file shipped beside the templates (the M4 harness's start-up code and linker script)."""
+    return resources.files("modelgen.templates") / kind / name
