@@ -26,7 +26,8 @@ from modelgen.codegen import write_package as _write_package
 from modelgen.control import Controller, build_controller, build_controllers, registry
 from modelgen.description import Gains, Robot, load_gains, load_robot, load_study
 from modelgen.model.bundle import DerivedModel
-from modelgen.sim.simulation import SimulationConfig, SimulationResult, simulate as _simulate
+from modelgen.sim.simulation import SimulationConfig, SimulationResult
+from modelgen.sim.simulation import simulate as _simulate
 from modelgen.sim.trajectory import make_trajectory
 
 
@@ -54,12 +55,27 @@ def write_package(files: dict[str, bytes], out_dir: str | Path) -> Path:
     return _write_package(files, Path(out_dir))
 
 
-def simulate(derived: DerivedModel, gains: Gains, controller: str, trajectory: str, model: str = "simplified",
-             model_scale: float = 1.0, config: SimulationConfig | None = None) -> SimulationResult:
+def simulate(
+    derived: DerivedModel,
+    gains: Gains,
+    controller: str,
+    trajectory: str,
+    model: str = "simplified",
+    model_scale: float = 1.0,
+    config: SimulationConfig | None = None,
+) -> SimulationResult:
     """One closed-loop run of the Python reference loop (full-model plant, what firmware sees)."""
     robot = derived.robot
-    ctl = build_controller(robot, controller, derived.specs, derived.family, gains, model=model,
-                           model_scale=model_scale, symbolic_model=derived.model)
+    ctl = build_controller(
+        robot,
+        controller,
+        derived.specs,
+        derived.family,
+        gains,
+        model=model,
+        model_scale=model_scale,
+        symbolic_model=derived.model,
+    )
     return _simulate(robot, derived.specs, ctl, make_trajectory(robot, trajectory), config or SimulationConfig())
 
 
@@ -68,5 +84,20 @@ def study(robot: Robot, gains: Gains | None = None, derived: DerivedModel | None
     return Study(robot, gains, load_study(robot), derived)
 
 
-__all__ = ["DerivedModel", "Gains", "Robot", "SimulationConfig", "SimulationResult", "Study", "controllers", "derive",
-           "generate", "load_gains", "load_robot", "registry", "simulate", "study", "write_package"]
+__all__ = [
+    "DerivedModel",
+    "Gains",
+    "Robot",
+    "SimulationConfig",
+    "SimulationResult",
+    "Study",
+    "controllers",
+    "derive",
+    "generate",
+    "load_gains",
+    "load_robot",
+    "registry",
+    "simulate",
+    "study",
+    "write_package",
+]

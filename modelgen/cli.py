@@ -26,18 +26,20 @@ class _Group(click.Group):
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="modelgen")
-def main():
+def main() -> None:
     """modelgen: robot description -> symbolic model -> verified, firmware-ready C.
 
     Start with `modelgen derive sprinta`.
     """
 
 
-@main.command(help=f"""Derive the full and simplified models of ROBOT and print a summary.
+@main.command(
+    help=f"""Derive the full and simplified models of ROBOT and print a summary.
 
     ROBOT is {ROBOT_HELP}. The summary lists each derived term, its size after
     common-subexpression elimination (arithmetic operations and transcendental calls) and the
-    time taken.""")
+    time taken."""
+)
 @click.argument("robot", metavar="ROBOT")
 @click.option("--json", "as_json", is_flag=True, help="print the summary as JSON")
 def derive(robot: str, as_json: bool) -> None:
@@ -61,21 +63,34 @@ def derive(robot: str, as_json: bool) -> None:
     const = summary["simplified"]["eq96"]["constants"]
     click.echo("\neq. 96 constants: " + ", ".join(f"{k}={v:.5g}" for k, v in const.items()))
     click.echo(f"  fitted on: {summary['simplified']['eq96']['sample']}")
-    click.echo(f"\nregressor Y: {summary['regressor_shape'][0]} x {summary['regressor_shape'][1]} "
-               f"(tau = Y delta, eq. 20)")
+    click.echo(
+        f"\nregressor Y: {summary['regressor_shape'][0]} x {summary['regressor_shape'][1]} (tau = Y delta, eq. 20)"
+    )
     t = summary["timings_s"]
-    click.echo(f"time: full model {t['full_model']} s, simplified fit {t['simplified_fit']} s, "
-               f"regressor {t['regressor']} s, total {t['total']} s")
+    click.echo(
+        f"time: full model {t['full_model']} s, simplified fit {t['simplified_fit']} s, "
+        f"regressor {t['regressor']} s, total {t['total']} s"
+    )
 
 
 @main.command()
 @click.argument("robot", metavar="ROBOT")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
-              help="output folder (default: generated/ROBOT)")
-@click.option("--precision", type=click.Choice(["double", "float", "both"]), default="both", show_default=True,
-              help="which C builds to generate")
-@click.option("--gains", type=click.Path(dir_okay=False, exists=True), default=None,
-              help="controller data file (default: the robot's own, if it has one)")
+@click.option(
+    "--out", "out_dir", type=click.Path(file_okay=False), default=None, help="output folder (default: generated/ROBOT)"
+)
+@click.option(
+    "--precision",
+    type=click.Choice(["double", "float", "both"]),
+    default="both",
+    show_default=True,
+    help="which C builds to generate",
+)
+@click.option(
+    "--gains",
+    type=click.Path(dir_okay=False, exists=True),
+    default=None,
+    help="controller data file (default: the robot's own, if it has one)",
+)
 def generate(robot: str, out_dir: str | None, precision: str, gains: str | None) -> None:
     """Generate the firmware C package of ROBOT's model (and its controllers, with controller data).
 
@@ -88,8 +103,10 @@ def generate(robot: str, out_dir: str | None, precision: str, gains: str | None)
     from modelgen.pipeline import load_inputs
 
     inputs = load_inputs(api.load_robot(robot), gains)
-    out = api.write_package(api.generate(api.derive(inputs.robot), inputs.gains, precision),
-                            Path(out_dir) if out_dir else Path("generated") / inputs.robot.name)
+    out = api.write_package(
+        api.generate(api.derive(inputs.robot), inputs.gains, precision),
+        Path(out_dir) if out_dir else Path("generated") / inputs.robot.name,
+    )
     files = sorted(p.name for p in out.iterdir())
     click.echo(f"{inputs.robot.name}: wrote {len(files)} files to {out}: {', '.join(files)}")
 
@@ -122,24 +139,52 @@ def trajectory(robot: str, name: str, out_file: str | None) -> None:
 @click.argument("robot", metavar="ROBOT")
 @click.option("--controller", required=True, help=f"the control law, one of: {help_text()}")
 @click.option("--trajectory", "traj", required=True, help="straight_line, goalpost, circle, chapter5")
-@click.option("--model", type=click.Choice(["simplified", "full"]), default="simplified", show_default=True,
-              help="the controller's feedforward model")
-@click.option("--model-scale", type=float, default=1.0, show_default=True,
-              help="scale of the controller's model parameters (1.2 = the 20 %% error of chapter 5)")
+@click.option(
+    "--model",
+    type=click.Choice(["simplified", "full"]),
+    default="simplified",
+    show_default=True,
+    help="the controller's feedforward model",
+)
+@click.option(
+    "--model-scale",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="scale of the controller's model parameters (1.2 = the 20 %% error of chapter 5)",
+)
 @click.option("--gains", type=click.Path(dir_okay=False), default=None, help="controller data file (TOML)")
 @click.option("--ideal", is_flag=True, help="no encoder or command quantisation, true velocity")
-@click.option("--engine", type=click.Choice(["python", "c"]), default="python", show_default=True,
-              help="the Python reference loop or the C closed loop (generated plant and controller)")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
-              help="folder for metrics.json and timeseries.csv")
-def simulate(robot: str, controller: str, traj: str, model: str, model_scale: float, gains: str | None, ideal: bool,
-             engine: str, out_dir: str | None) -> None:
+@click.option(
+    "--engine",
+    type=click.Choice(["python", "c"]),
+    default="python",
+    show_default=True,
+    help="the Python reference loop or the C closed loop (generated plant and controller)",
+)
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="folder for metrics.json and timeseries.csv",
+)
+def simulate(
+    robot: str,
+    controller: str,
+    traj: str,
+    model: str,
+    model_scale: float,
+    gains: str | None,
+    ideal: bool,
+    engine: str,
+    out_dir: str | None,
+) -> None:
     """Simulate ROBOT tracking a test with a controller; print the metrics the thesis reports."""
     from modelgen.analysis.study import Study
+    from modelgen.control import spec
     from modelgen.description import load_gains, load_robot
     from modelgen.sim.simulation import SimulationConfig, write_result
-
-    from modelgen.control import spec
 
     spec(controller)  # an unknown law is one line naming the known ones
     config = SimulationConfig(quantise_encoder=not ideal, quantise_command=not ideal)
@@ -162,8 +207,14 @@ def simulate(robot: str, controller: str, traj: str, model: str, model_scale: fl
             package = write_package(files, Path(tmp) / r.name)
             res = CClosedLoop(r, package, [ctl], Path(tmp) / "build").simulate(ctl, study.trajectory(traj), config)
     m = res.metrics
-    for key in ("abs_error_max_counts", "abs_error_integral_counts_s", "steady_state_error_counts",
-                "cartesian_deviation_max_mm", "peak_torque_Nm", "chattering_Nm_per_s"):
+    for key in (
+        "abs_error_max_counts",
+        "abs_error_integral_counts_s",
+        "steady_state_error_counts",
+        "cartesian_deviation_max_mm",
+        "peak_torque_Nm",
+        "chattering_Nm_per_s",
+    ):
         click.echo(f"{key:30s} {m[key]}")
     if out_dir:
         write_result(res, out_dir)
@@ -180,9 +231,14 @@ class _RichStages:
         self.console = Console(stderr=True)
         if not self.console.is_terminal:  # a log: the final state of each stage, not truncated
             self.console = Console(stderr=True, width=120)
-        self.progress = Progress(SpinnerColumn(finished_text="[green]done"), TextColumn("{task.description}"),
-                                 BarColumn(bar_width=24), MofNCompleteColumn(), TimeElapsedColumn(),
-                                 console=self.console)
+        self.progress = Progress(
+            SpinnerColumn(finished_text="[green]done"),
+            TextColumn("{task.description}"),
+            BarColumn(bar_width=24),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=self.console,
+        )
         self._task = None
 
     def __enter__(self):
@@ -203,26 +259,38 @@ class _RichStages:
             finally:
                 t = self.progress.tasks[-1]
                 self.progress.update(self._task, total=t.total or 1, completed=t.total or 1)
+
         return run()
 
     def advance(self):
         self.progress.advance(self._task)
 
 
-@main.command(help=f"""Run the whole chain for ROBOT and write C, checks, budgets and the report.
+@main.command(
+    help=f"""Run the whole chain for ROBOT and write C, checks, budgets and the report.
 
     ROBOT is {ROBOT_HELP}. Stages: derive the symbolic model; generate the model and
     controller C (double and float32); compile it and verify it against CasADi and the SymPy
     reference; simulate the robot's tests; assess the simplified models; measure the timing
     budgets (Cortex-M4F under QEMU, callgrind); write the report. OUT gets c/ (the firmware
     package), simulations/, accuracy.json, budgets.json, report/ (report.html, report.md,
-    figures/) and summary.json. Exits 1 when a check fails, 2 on bad input (nothing written).""")
+    figures/) and summary.json. Exits 1 when a check fails, 2 on bad input (nothing written)."""
+)
 @click.argument("robot", metavar="ROBOT")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
-              help="output folder (default: build/ROBOT); replaced only when everything is written")
-@click.option("--gains", type=click.Path(dir_okay=False, exists=True), default=None,
-              help="controller data file (default: the robot's built-in one; a description file without one "
-                   "builds the model only)")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="output folder (default: build/ROBOT); replaced only when everything is written",
+)
+@click.option(
+    "--gains",
+    type=click.Path(dir_okay=False, exists=True),
+    default=None,
+    help="controller data file (default: the robot's built-in one; a description file without one "
+    "builds the model only)",
+)
 def build(robot: str, out_dir: str | None, gains: str | None) -> None:
     from pathlib import Path
 
@@ -249,10 +317,12 @@ def build(robot: str, out_dir: str | None, gains: str | None) -> None:
     con.print(table)
     for k, v in res.headline.items():
         con.print(f"  {k}: {v}")
-    con.print(f"wrote {out}/: c/ ({sum(1 for k in res.files if k.startswith('c/'))} files), "
-              f"report/report.html, report/report.md, budgets.json, accuracy.json, "
-              f"simulations/ ({sum(1 for k in res.files if k.startswith('simulations/'))} runs), summary.json "
-              f"in {res.timings['total']:.0f} s")
+    con.print(
+        f"wrote {out}/: c/ ({sum(1 for k in res.files if k.startswith('c/'))} files), "
+        f"report/report.html, report/report.md, budgets.json, accuracy.json, "
+        f"simulations/ ({sum(1 for k in res.files if k.startswith('simulations/'))} runs), summary.json "
+        f"in {res.timings['total']:.0f} s"
+    )
     if not res.passed:
         con.print("[red]build FAILED: a check did not pass (see above)")
         sys.exit(1)
@@ -275,8 +345,13 @@ def accuracy(robot: str, as_json: bool) -> None:
 
 @main.command()
 @click.argument("robot", metavar="ROBOT")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
-              help="output folder (default: build/ROBOT/report)")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="output folder (default: build/ROBOT/report)",
+)
 @click.option("--gains", type=click.Path(dir_okay=False, exists=True), default=None, help="controller data file")
 @click.option("--no-budgets", is_flag=True, help="leave the timing budgets out (no QEMU or valgrind needed)")
 def report(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool) -> None:
@@ -297,22 +372,45 @@ def report(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool)
     with _RichStages() as stages:
         files = report_only(inputs, stages, with_budgets=not no_budgets)
     write_tree_atomically(files, out)
-    click.echo(f"wrote {out}/report.html, {out}/report.md, {out}/report.json and "
-               f"{sum(1 for k in files if k.startswith('figures/'))} figures in {out}/figures")
+    click.echo(
+        f"wrote {out}/report.html, {out}/report.md, {out}/report.json and "
+        f"{sum(1 for k in files if k.startswith('figures/'))} figures in {out}/figures"
+    )
 
 
 @main.command()
 @click.argument("robot", metavar="ROBOT")
-@click.option("--package", "package_dir", type=click.Path(file_okay=False, exists=True), default=None,
-              help="a generated package to measure (default: generate ROBOT's package afresh in a temporary folder)")
-@click.option("--budgets", "budgets_file", type=click.Path(dir_okay=False, exists=True), default=None,
-              help="budget data file (default: the robot's built-in one, or DESCRIPTION.budgets.toml beside a file)")
-@click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None,
-              help="JSON file for the table (default: build/ROBOT/budgets.json)")
-@click.option("--write-budgets", "write_budgets", type=click.Path(dir_okay=False), default=None,
-              help="also write a budget data file tightened to these measurements (+3 %% M4, +20 %% host)")
-def budget(robot: str, package_dir: str | None, budgets_file: str | None, out_file: str | None,
-           write_budgets: str | None) -> None:
+@click.option(
+    "--package",
+    "package_dir",
+    type=click.Path(file_okay=False, exists=True),
+    default=None,
+    help="a generated package to measure (default: generate ROBOT's package afresh in a temporary folder)",
+)
+@click.option(
+    "--budgets",
+    "budgets_file",
+    type=click.Path(dir_okay=False, exists=True),
+    default=None,
+    help="budget data file (default: the robot's built-in one, or DESCRIPTION.budgets.toml beside a file)",
+)
+@click.option(
+    "--out",
+    "out_file",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="JSON file for the table (default: build/ROBOT/budgets.json)",
+)
+@click.option(
+    "--write-budgets",
+    "write_budgets",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="also write a budget data file tightened to these measurements (+3 %% M4, +20 %% host)",
+)
+def budget(
+    robot: str, package_dir: str | None, budgets_file: str | None, out_file: str | None, write_budgets: str | None
+) -> None:
     """Measure ROBOT's generated C against its timing budgets and print the table.
 
     Per function and controller step: arithmetic operations and transcendental calls (static),
@@ -359,21 +457,33 @@ def tables(robot: str, as_json: bool) -> None:
     from modelgen.description import load_robot
 
     rows = Study(load_robot(robot)).thesis_tables(
-        progress=lambda t, c, m: click.echo(f"  simulated {t} / {c} ({m or '-'})", err=True))
+        progress=lambda t, c, m: click.echo(f"  simulated {t} / {c} ({m or '-'})", err=True)
+    )
     click.echo(json.dumps(rows, indent=2) if as_json else format_tables(rows))
 
 
 @main.command()
 @click.argument("robot", metavar="ROBOT", default="sprinta")
 @click.option("--controller", "names", multiple=True, help="controller(s) to tune (default: all in the data file)")
-@click.option("--model", "models", multiple=True, type=click.Choice(["simplified", "full"]),
-              help="feedforward model(s) (default: both for model-based controllers)")
+@click.option(
+    "--model",
+    "models",
+    multiple=True,
+    type=click.Choice(["simplified", "full"]),
+    help="feedforward model(s) (default: both for model-based controllers)",
+)
 @click.option("--test", "tests", multiple=True, help="tests to tune on (default: the robot's three tests)")
-@click.option("--budget", type=int, default=8, show_default=True,
-              help="closed-loop evaluations per controller (the same for every controller)")
+@click.option(
+    "--budget",
+    type=int,
+    default=8,
+    show_default=True,
+    help="closed-loop evaluations per controller (the same for every controller)",
+)
 @click.option("--out", "out_file", type=click.Path(dir_okay=False), required=True, help="TOML file for the tuned gains")
-def tune(robot: str, names: tuple[str, ...], models: tuple[str, ...], tests: tuple[str, ...], budget: int,
-         out_file: str) -> None:
+def tune(
+    robot: str, names: tuple[str, ...], models: tuple[str, ...], tests: tuple[str, ...], budget: int, out_file: str
+) -> None:
     """Tune controller gains by the same budget-limited search for every controller (see
     modelgen/analysis/tuning.py).
 
@@ -401,18 +511,24 @@ def tune(robot: str, names: tuple[str, ...], models: tuple[str, ...], tests: tup
     out = dict(gains.tables)
     for name in names:
         law = spec(name)
-        for model in (models or tuple(m or "simplified" for m in law.models)):
+        for model in models or tuple(m or "simplified" for m in law.models):
             res = run_tune(study, name, model, tests=tests, budget=budget)
             # one table per controller: the gains tuned with the controller's last listed model win
             out[name] = res.table
             if res.feasible:
-                click.echo(f"{name:18s} {model:10s} w = {res.omega:6.2f} rad/s, bound scale {res.scale:5.2f}, "
-                           f"J = {res.cost:10.1f} counts s ({len(res.evaluations)} evaluations)")
+                click.echo(
+                    f"{name:18s} {model:10s} w = {res.omega:6.2f} rad/s, bound scale {res.scale:5.2f}, "
+                    f"J = {res.cost:10.1f} counts s ({len(res.evaluations)} evaluations)"
+                )
             else:
-                click.echo(f"{name:18s} {model:10s} no candidate met the constraints in {len(res.evaluations)} "
-                           f"evaluations: data-file gains kept")
-    write_file_atomically("# tuned by `modelgen tune` (modelgen/analysis/tuning.py); one table per controller\n"
-                          + tomli_w.dumps(out), Path(out_file))
+                click.echo(
+                    f"{name:18s} {model:10s} no candidate met the constraints in {len(res.evaluations)} "
+                    f"evaluations: data-file gains kept"
+                )
+    write_file_atomically(
+        "# tuned by `modelgen tune` (modelgen/analysis/tuning.py); one table per controller\n" + tomli_w.dumps(out),
+        Path(out_file),
+    )
     click.echo(f"wrote {out_file}")
 
 

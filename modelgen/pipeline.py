@@ -64,8 +64,12 @@ class Inputs:
         return Study(self.robot, self.gains, self.plan)
 
 
-def load_inputs(robot: Robot, gains_path: str | Path | None = None, budgets_path: str | Path | None = None,
-                study_path: str | Path | None = None) -> Inputs:
+def load_inputs(
+    robot: Robot,
+    gains_path: str | Path | None = None,
+    budgets_path: str | Path | None = None,
+    study_path: str | Path | None = None,
+) -> Inputs:
     """The data files that go with ``robot`` (or the given ones); bad files fail here, before any work."""
     gains = load_gains(robot, gains_path) if gains_path is not None or has_gains(robot) else None
     return Inputs(robot, gains, load_budgets(robot, budgets_path), load_study(robot, study_path))
@@ -117,10 +121,17 @@ def budget_stage(inputs: Inputs, files: dict[str, bytes]) -> BudgetReport:
         return measure(inputs.robot, _materialise(files, Path(tmp) / inputs.robot.name), inputs.budgets)
 
 
-def report_stage(inputs: Inputs, study: Study, accuracy: AccuracyReport, rows: list[dict[str, Any]] | None,
-                 budgets: BudgetReport | None, budget_problem: str | None = None) -> Report:
-    return build_report(inputs.robot, study, accuracy, rows, budgets, budget_problem,
-                        inputs.gains.source if inputs.gains else None)
+def report_stage(
+    inputs: Inputs,
+    study: Study,
+    accuracy: AccuracyReport,
+    rows: list[dict[str, Any]] | None,
+    budgets: BudgetReport | None,
+    budget_problem: str | None = None,
+) -> Report:
+    return build_report(
+        inputs.robot, study, accuracy, rows, budgets, budget_problem, inputs.gains.source if inputs.gains else None
+    )
 
 
 def _materialise(files: dict[str, bytes], folder: Path) -> Path:
@@ -172,8 +183,13 @@ def build(inputs: Inputs, out: Path, progress: Progress | None = None) -> BuildR
                 res.files[f"simulations/{key}.json"] = (json.dumps(r["metrics"], indent=2) + "\n").encode()
             limits = robot.torque_limits
             over = [r for r in rows if np.any(np.array(r["metrics"]["peak_torque_Nm"]) > limits + 1e-9)]
-            res.checks.append(Check("simulated runs stay within the torque limits", not over,
-                                    f"{len(rows)} runs" + (f"; over: {[r['controller'] for r in over]}" if over else "")))
+            res.checks.append(
+                Check(
+                    "simulated runs stay within the torque limits",
+                    not over,
+                    f"{len(rows)} runs" + (f"; over: {[r['controller'] for r in over]}" if over else ""),
+                )
+            )
         else:
             why = "no controller data file (--gains)" if not controllers else f"no tests in {inputs.plan.source}"
             res.checks.append(Check("reference simulations", None, f"skipped: {why}"))
@@ -190,9 +206,14 @@ def build(inputs: Inputs, out: Path, progress: Progress | None = None) -> BuildR
             res.timings["budgets"] = time.perf_counter() - t0
         res.files["budgets.json"] = budgets.to_json().encode()
         failed = [f"{r.name}: {v}" for r in budgets.rows for v in r.verdicts.values() if v != "pass"]
-        res.checks.append(Check("timing budgets", budgets.passed,
-                                f"{sum(len(r.verdicts) for r in budgets.rows)} limits from {budgets.budgets_source}"
-                                + (f"; {'; '.join(failed + budgets.problems)}" if not budgets.passed else "")))
+        res.checks.append(
+            Check(
+                "timing budgets",
+                budgets.passed,
+                f"{sum(len(r.verdicts) for r in budgets.rows)} limits from {budgets.budgets_source}"
+                + (f"; {'; '.join(failed + budgets.problems)}" if not budgets.passed else ""),
+            )
+        )
 
     with p.stage("write the report (HTML, Markdown, figures)"):
         t0 = time.perf_counter()
@@ -202,9 +223,14 @@ def build(inputs: Inputs, out: Path, progress: Progress | None = None) -> BuildR
 
     res.headline = _headline(robot, manifest, budgets, rows, accuracy)
     res.timings["total"] = time.perf_counter() - t_all
-    summary = {"robot": robot.name, "generator": f"modelgen {__version__}", "passed": res.passed,
-               "checks": [c.__dict__ for c in res.checks], "headline": res.headline,
-               "timings_s": {k: round(v, 2) for k, v in res.timings.items()}}
+    summary = {
+        "robot": robot.name,
+        "generator": f"modelgen {__version__}",
+        "passed": res.passed,
+        "checks": [c.__dict__ for c in res.checks],
+        "headline": res.headline,
+        "timings_s": {k: round(v, 2) for k, v in res.timings.items()},
+    }
     res.files["summary.json"] = (json.dumps(summary, indent=2) + "\n").encode()
     return res
 
@@ -217,7 +243,8 @@ def report_only(inputs: Inputs, progress: Progress | None = None, with_budgets: 
     rows = simulate_stage(study, p) if controllers else None
     with p.stage("model accuracy"):
         accuracy = accuracy_stage(study)
-    budgets, problem = None, "left out (--no-budgets)"
+    budgets: BudgetReport | None = None
+    problem: str | None = "left out (--no-budgets)"
     if with_budgets:
         with p.stage("timing budgets"):
             budgets, problem = budget_stage(inputs, generate_stage(inputs, study, controllers)), None
@@ -237,8 +264,13 @@ def check_writable(out: Path) -> None:
         raise ModelgenError(f"{out}: cannot write there: {exc.strerror or exc}") from None
 
 
-def _headline(robot: Robot, manifest: dict[str, Any], budgets: BudgetReport, rows: list[dict[str, Any]] | None,
-              accuracy: AccuracyReport) -> dict[str, str]:
+def _headline(
+    robot: Robot,
+    manifest: dict[str, Any],
+    budgets: BudgetReport,
+    rows: list[dict[str, Any]] | None,
+    accuracy: AccuracyReport,
+) -> dict[str, str]:
     h = {}
     fn = {f["name"]: f for f in manifest["functions"]}
     idn = fn[f"{robot.name}_inverse_dynamics"]["operations"]
@@ -249,9 +281,10 @@ def _headline(robot: Robot, manifest: dict[str, Any], budgets: BudgetReport, row
         h["inverse dynamics on Cortex-M4F"] = f"{r.m4_max} instructions worst case ({r.m4_us} us)"
     for name in ("controller2_simplified", "controller2_full"):
         r = budgets.find(name)
-        if r is not None and r.m4_max is not None:
-            h[f"{name} step on Cortex-M4F"] = (f"{r.m4_max} instructions worst case, {r.m4_us} us, "
-                                                f"{100 * r.period_share:.2f} % of the sample period")
+        if r is not None and r.m4_max is not None and r.period_share is not None:
+            h[f"{name} step on Cortex-M4F"] = (
+                f"{r.m4_max} instructions worst case, {r.m4_us} us, {100 * r.period_share:.2f} % of the sample period"
+            )
     eq96 = [r for r in accuracy.rows if r.model == "eq96" and r.case != "workspace"]
     if eq96:
         worst = max(max(r.total["rms_pct_limit"]) for r in eq96)
@@ -267,7 +300,8 @@ def _headline(robot: Robot, manifest: dict[str, Any], budgets: BudgetReport, row
             best = full[-1]
             h[f"{test} |E|max, PID vs {best[0]} (full model)"] = (
                 f"{'/'.join(f'{v:.0f}' for v in pid['abs_error_max_counts'])} vs "
-                f"{'/'.join(f'{v:.0f}' for v in by[best]['abs_error_max_counts'])} counts")
+                f"{'/'.join(f'{v:.0f}' for v in by[best]['abs_error_max_counts'])} counts"
+            )
     return h
 
 

@@ -19,9 +19,14 @@ def environment(kind: str, autoescape: bool | Callable[[str | None], bool] = Fal
     """The one Jinja environment factory: strict undefined names, trailing newlines kept."""
     if kind not in KINDS:
         raise ValueError(f"unknown template folder {kind!r} (known: {', '.join(KINDS)})")
-    return jinja2.Environment(loader=jinja2.PackageLoader("modelgen.templates", kind),
-                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True, trim_blocks=False,
-                              lstrip_blocks=False, autoescape=autoescape)
+    return jinja2.Environment(
+        loader=jinja2.PackageLoader("modelgen.templates", kind),
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+        trim_blocks=False,
+        lstrip_blocks=False,
+        autoescape=autoescape,
+    )
 
 
 def resource(kind: str, name: str) -> Traversable:

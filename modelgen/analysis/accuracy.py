@@ -21,11 +21,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from modelgen.description import Robot
 from modelgen.model.dynamics import Model
 from modelgen.model.reference import ReferenceModel
 from modelgen.model.sampling import random_motor_states
 from modelgen.model.simplified import Sample, SimplifiedModel, default_sample, fit_family
-from modelgen.description import Robot
 from modelgen.sim.trajectory import make_trajectory
 
 WORKSPACE = "workspace"
@@ -40,24 +40,35 @@ class Case:
     description: str
 
 
-def evaluation_cases(robot: Robot, tests: tuple[str, ...], workspace_states: int = 2000,
-                     seed: int = 11) -> list[Case]:
+def evaluation_cases(robot: Robot, tests: tuple[str, ...], workspace_states: int = 2000, seed: int = 11) -> list[Case]:
     """The demands of the robot's ``tests`` and a random workspace sample."""
     cases = []
     for name in tests:
         tr = make_trajectory(robot, name)
         cases.append(Case(name, tr.q, tr.qd, tr.qdd, f"demand of the {name} test, {len(tr.t)} samples"))
     q, qd, qdd = random_motor_states(robot, workspace_states, seed=seed)
-    cases.append(Case(WORKSPACE, q, qd, qdd, f"{workspace_states} random states: joint angles uniform in range, "
-                                             f"|qd| <= velocity limit, |qdd| <= 10 x velocity limit (seed {seed})"))
+    cases.append(
+        Case(
+            WORKSPACE,
+            q,
+            qd,
+            qdd,
+            f"{workspace_states} random states: joint angles uniform in range, "
+            f"|qd| <= velocity limit, |qdd| <= 10 x velocity limit (seed {seed})",
+        )
+    )
     return cases
 
 
 def _stats(err: np.ndarray, limits: np.ndarray) -> dict:
-    rms = np.sqrt(np.mean(err ** 2, axis=0))
+    rms = np.sqrt(np.mean(err**2, axis=0))
     mx = np.max(np.abs(err), axis=0)
-    return {"rms_Nm": rms.round(4).tolist(), "max_Nm": mx.round(4).tolist(),
-            "rms_pct_limit": (100 * rms / limits).round(3).tolist(), "max_pct_limit": (100 * mx / limits).round(3).tolist()}
+    return {
+        "rms_Nm": rms.round(4).tolist(),
+        "max_Nm": mx.round(4).tolist(),
+        "rms_pct_limit": (100 * rms / limits).round(3).tolist(),
+        "max_pct_limit": (100 * mx / limits).round(3).tolist(),
+    }
 
 
 @dataclass
@@ -76,8 +87,14 @@ def model_errors(ref: ReferenceModel, simp: SimplifiedModel, case: Case, limits:
     e_coriolis = simp.coriolis_torque(case.q, case.qd) - ref.coriolis(case.q, case.qd)
     e_gravity = -ref.gravity(case.q)
     total = e_inertia + e_coriolis + e_gravity
-    return AccuracyRow(simp.name, case.name, _stats(total, limits), _stats(e_inertia, limits),
-                       _stats(e_coriolis, limits), _stats(e_gravity, limits))
+    return AccuracyRow(
+        simp.name,
+        case.name,
+        _stats(total, limits),
+        _stats(e_inertia, limits),
+        _stats(e_coriolis, limits),
+        _stats(e_gravity, limits),
+    )
 
 
 @dataclass
@@ -104,21 +121,28 @@ class AccuracyReport:
 
     def table(self) -> str:
         fmt = lambda v: "/".join(f"{x:.2f}" for x in v)  # noqa: E731
-        out = ["torque error of each simplified model against the full model, per motor (N m; % of limit)",
-               f"{'model':20s} {'case':14s} {'RMS':>22s} {'max':>22s} {'RMS % lim':>18s} "
-               f"{'RMS inertia':>20s} {'RMS Coriolis':>20s} {'RMS gravity':>20s}"]
+        out = [
+            "torque error of each simplified model against the full model, per motor (N m; % of limit)",
+            f"{'model':20s} {'case':14s} {'RMS':>22s} {'max':>22s} {'RMS % lim':>18s} "
+            f"{'RMS inertia':>20s} {'RMS Coriolis':>20s} {'RMS gravity':>20s}",
+        ]
         for r in self.rows:
-            out.append(f"{r.model:20s} {r.case:14s} {fmt(r.total['rms_Nm']):>22s} {fmt(r.total['max_Nm']):>22s} "
-                       f"{fmt(r.total['rms_pct_limit']):>18s} {fmt(r.inertia['rms_Nm']):>20s} "
-                       f"{fmt(r.coriolis['rms_Nm']):>20s} {fmt(r.gravity['rms_Nm']):>20s}")
+            out.append(
+                f"{r.model:20s} {r.case:14s} {fmt(r.total['rms_Nm']):>22s} {fmt(r.total['max_Nm']):>22s} "
+                f"{fmt(r.total['rms_pct_limit']):>18s} {fmt(r.inertia['rms_Nm']):>20s} "
+                f"{fmt(r.coriolis['rms_Nm']):>20s} {fmt(r.gravity['rms_Nm']):>20s}"
+            )
         out.append("")
-        out.append("eq. 96 refitted per sparsity pattern and averaging sample (MODELLING.md decision 10): "
-                   "RMS torque error per motor (N m)")
+        out.append(
+            "eq. 96 refitted per sparsity pattern and averaging sample (MODELLING.md decision 10): "
+            "RMS torque error per motor (N m)"
+        )
         cases = [c["name"] for c in self.cases]
         out.append(f"{'pattern':28s} {'fitted on':22s} " + " ".join(f"{c:>20s}" for c in cases))
         for s in self.study:
-            out.append(f"{s.pattern:28s} {s.sample:22s} " + " ".join(f"{fmt(s.errors[c]['rms_Nm']):>20s}"
-                                                                     for c in cases))
+            out.append(
+                f"{s.pattern:28s} {s.sample:22s} " + " ".join(f"{fmt(s.errors[c]['rms_Nm']):>20s}" for c in cases)
+            )
         return "\n".join(out)
 
 
@@ -129,19 +153,22 @@ def _patterns(model: Model) -> list[tuple[str, list, list]]:
     dense_m = [[i, j] for i in range(1, n + 1) for j in range(1, n + 1)]
     diag_c = [[i, i, i] for i in range(1, n + 1)]
     all_c = [[r, j, k] for r in range(1, n + 1) for j in range(1, n + 1) for k in range(j, n + 1)]
-    return [("description (eq. 96)", opts.mass_pattern, opts.coriolis_monomials),
-            ("diagonal M and C", diag_m, diag_c),
-            ("dense M, eq. 96 C", dense_m, opts.coriolis_monomials),
-            ("eq. 96 M, all products", opts.mass_pattern, all_c)]
+    return [
+        ("description (eq. 96)", opts.mass_pattern, opts.coriolis_monomials),
+        ("diagonal M and C", diag_m, diag_c),
+        ("dense M, eq. 96 C", dense_m, opts.coriolis_monomials),
+        ("eq. 96 M, all products", opts.mass_pattern, all_c),
+    ]
 
 
 def _samples(model: Model, cases: list[Case]) -> list[tuple[str, Sample]]:
     tests = [c for c in cases if c.name != WORKSPACE]
     q = np.concatenate([c.q for c in tests])
     qd = np.concatenate([c.qd for c in tests])
-    return [("workspace (default)", default_sample(model)),
-            ("test trajectories", Sample(q, qd, f"the demands of {', '.join(c.name for c in tests)} "
-                                                f"({len(q)} states)"))]
+    return [
+        ("workspace (default)", default_sample(model)),
+        ("test trajectories", Sample(q, qd, f"the demands of {', '.join(c.name for c in tests)} ({len(q)} states)")),
+    ]
 
 
 def pattern_sample_study(model: Model, cases: list[Case], ref: ReferenceModel) -> list[StudyRow]:
@@ -150,13 +177,24 @@ def pattern_sample_study(model: Model, cases: list[Case], ref: ReferenceModel) -
     for p_label, mass_pattern, monomials in _patterns(model):
         for s_label, sample in _samples(model, cases):
             eq96 = fit_family(model, sample, mass_pattern=mass_pattern, coriolis_monomials=monomials, ref=ref)["eq96"]
-            rows.append(StudyRow(p_label, s_label, eq96.thesis_constants(),
-                                 {c.name: model_errors(ref, eq96, c, limits).total for c in cases}))
+            rows.append(
+                StudyRow(
+                    p_label,
+                    s_label,
+                    eq96.thesis_constants(),
+                    {c.name: model_errors(ref, eq96, c, limits).total for c in cases},
+                )
+            )
     return rows
 
 
-def assess(model: Model, family: dict[str, SimplifiedModel], tests: tuple[str, ...] = (),
-           cases: list[Case] | None = None, with_study: bool = True) -> AccuracyReport:
+def assess(
+    model: Model,
+    family: dict[str, SimplifiedModel],
+    tests: tuple[str, ...] = (),
+    cases: list[Case] | None = None,
+    with_study: bool = True,
+) -> AccuracyReport:
     """Each simplified model of ``family`` against the full ``model`` along the ``tests`` and over
     the workspace (or on the given ``cases``)."""
     robot = model.robot
@@ -165,7 +203,10 @@ def assess(model: Model, family: dict[str, SimplifiedModel], tests: tuple[str, .
     limits = robot.torque_limits
     rows = [model_errors(ref, simp, c, limits) for simp in family.values() for c in cases]
     study = pattern_sample_study(model, cases, ref) if with_study else []
-    return AccuracyReport(robot.name, [{"name": c.name, "description": c.description, "states": len(c.q)}
-                                       for c in cases],
-                          {k: {"summary": v.summary, "fitted_on": v.sample_label} for k, v in family.items()},
-                          rows, study)
+    return AccuracyReport(
+        robot.name,
+        [{"name": c.name, "description": c.description, "states": len(c.q)} for c in cases],
+        {k: {"summary": v.summary, "fitted_on": v.sample_label} for k, v in family.items()},
+        rows,
+        study,
+    )

@@ -90,14 +90,30 @@ class Study:
             self._trajectories[name] = make_trajectory(self.robot, name)
         return self._trajectories[name]
 
-    def controller(self, name: str, model: str = "simplified", model_scale: float = 1.0,
-                   gains: Gains | None = None) -> Controller:
-        return build_controller(self.robot, name, self.specs, self.family, gains or self.default_gains,
-                                model=model, model_scale=model_scale, symbolic_model=self.model)
+    def controller(
+        self, name: str, model: str = "simplified", model_scale: float = 1.0, gains: Gains | None = None
+    ) -> Controller:
+        return build_controller(
+            self.robot,
+            name,
+            self.specs,
+            self.family,
+            gains or self.default_gains,
+            model=model,
+            model_scale=model_scale,
+            symbolic_model=self.model,
+        )
 
-    def run(self, controller: str, trajectory: str, model: str = "simplified", model_scale: float = 1.0,
-            config: SimulationConfig = SimulationConfig(), gains: Gains | None = None,
-            keep: bool = True) -> SimulationResult:
+    def run(
+        self,
+        controller: str,
+        trajectory: str,
+        model: str = "simplified",
+        model_scale: float = 1.0,
+        config: SimulationConfig = SimulationConfig(),
+        gains: Gains | None = None,
+        keep: bool = True,
+    ) -> SimulationResult:
         """One closed-loop simulation, memoised unless ``keep`` is false (the tables and reports reuse
         the same runs; a search's candidates are not kept)."""
         gains = gains or self.default_gains
@@ -113,24 +129,39 @@ class Study:
     def comparison_plan(self) -> list[PlannedRun]:
         """The runs of the robot's controller comparison (its study file), test by test."""
         plan = self.study_plan
-        cfg = SimulationConfig(quantise_encoder=not plan.ideal_sensing, quantise_command=not plan.ideal_sensing,
-                               decimation=plan.decimation)
+        cfg = SimulationConfig(
+            quantise_encoder=not plan.ideal_sensing, quantise_command=not plan.ideal_sensing, decimation=plan.decimation
+        )
         return [PlannedRun(t, r.controller, r.model, plan.model_scale, cfg) for t in plan.tests for r in plan.runs]
 
     def comparison(self, progress: Progress | None = None) -> list[dict[str, Any]]:
         """One row per planned run with its metrics and, where the real robot was measured, its numbers."""
         plan = self.study_plan
-        rows = []
+        rows: list[dict[str, Any]] = []
         for p in self.comparison_plan():
             res = self.run(p.controller, p.test, p.feedforward, p.model_scale, p.config)
             if plan.has_measurements:
                 measured = plan.measured[p.test]
-                rows.append({"test": p.test, "controller": p.controller, "model": p.model or "-",
-                             "metrics": res.metrics,
-                             "thesis": {k: measured[k][p.controller] for k in ("max", "integral", "cartesian")}})
+                rows.append(
+                    {
+                        "test": p.test,
+                        "controller": p.controller,
+                        "model": p.model or "-",
+                        "metrics": res.metrics,
+                        "thesis": {k: measured[k][p.controller] for k in ("max", "integral", "cartesian")},
+                    }
+                )
             else:
-                rows.append({"test": p.test, "controller": p.controller, "model": p.feedforward,
-                             "model_scale": p.model_scale, "metrics": res.metrics, "thesis": None})
+                rows.append(
+                    {
+                        "test": p.test,
+                        "controller": p.controller,
+                        "model": p.feedforward,
+                        "model_scale": p.model_scale,
+                        "metrics": res.metrics,
+                        "thesis": None,
+                    }
+                )
             if progress:
                 progress(p.test, p.controller, p.model)
         return rows
@@ -139,7 +170,8 @@ class Study:
         """The memoised simulation behind a row of :meth:`comparison`."""
         for p in self.comparison_plan():
             if (p.test, p.controller) == (row["test"], row["controller"]) and p.feedforward == (
-                    row["model"] if row["model"] != "-" else "simplified"):
+                row["model"] if row["model"] != "-" else "simplified"
+            ):
                 return self.run(p.controller, p.test, p.feedforward, p.model_scale, p.config)
         raise KeyError(row)
 
@@ -156,13 +188,17 @@ def format_tables(rows: list[dict[str, Any]]) -> str:
     out = []
     for test in dict.fromkeys(r["test"] for r in rows):
         out.append(f"\n{test}: |E|max (counts) and integral |E| dt (counts s) per motor, max Cartesian deviation (mm)")
-        out.append(f"{'controller':26s} {'|E|max sim':>24s} {'thesis':>20s} {'int|E| sim':>24s} {'thesis':>18s} "
-                   f"{'mm sim':>7s} {'thesis':>6s}")
+        out.append(
+            f"{'controller':26s} {'|E|max sim':>24s} {'thesis':>20s} {'int|E| sim':>24s} {'thesis':>18s} "
+            f"{'mm sim':>7s} {'thesis':>6s}"
+        )
         for r in (x for x in rows if x["test"] == test):
             m, th = r["metrics"], r["thesis"]
             label = r["controller"] + ("" if r["model"] == "-" else f" ({r['model']})")
             fmt = lambda v: "/".join(f"{x:.0f}" for x in v)  # noqa: E731
-            out.append(f"{label:26s} {fmt(m['abs_error_max_counts']):>24s} {fmt(th['max']):>20s} "
-                       f"{fmt(m['abs_error_integral_counts_s']):>24s} {fmt(th['integral']):>18s} "
-                       f"{m['cartesian_deviation_max_mm']:7.1f} {th['cartesian']:6.0f}")
+            out.append(
+                f"{label:26s} {fmt(m['abs_error_max_counts']):>24s} {fmt(th['max']):>20s} "
+                f"{fmt(m['abs_error_integral_counts_s']):>24s} {fmt(th['integral']):>18s} "
+                f"{m['cartesian_deviation_max_mm']:7.1f} {th['cartesian']:6.0f}"
+            )
     return "\n".join(out)

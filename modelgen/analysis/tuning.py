@@ -48,7 +48,9 @@ class TuningResult:
 def rule_table(study: Study, name: str, omega: float, scale: float, base: dict) -> dict:
     """The data table of controller ``name`` at bandwidth ``omega`` and bound scale ``scale``, by its
     law's tuning rule; fields the rule does not set are kept from ``base``."""
-    M = np.diag(study.family["eq96"].mass)
+    mass = study.family["eq96"].mass
+    assert mass is not None, "eq. 96 has a constant M"
+    M = np.diag(mass)
     w = omega
     t = dict(base)
     rule = spec(name).tuning
@@ -67,8 +69,10 @@ def rule_table(study: Study, name: str, omega: float, scale: float, base: dict) 
             t["ki"] = list(M * w**3 / 4)
         if "k" in base:
             t["k"] = [float(x) * scale for x in base["k"]]
-    return {k: ([float(x) if isinstance(x, (int, float)) else x for x in v] if isinstance(v, list) else v)
-            for k, v in t.items()}
+    return {
+        k: ([float(x) if isinstance(x, (int, float)) else x for x in v] if isinstance(v, list) else v)
+        for k, v in t.items()
+    }
 
 
 def _golden(f: Callable[[float], float], lo: float, hi: float, budget: int) -> tuple[float, float]:
@@ -90,10 +94,17 @@ def _golden(f: Callable[[float], float], lo: float, hi: float, budget: int) -> t
     return (math.exp(c), fc) if fc <= fd else (math.exp(d), fd)
 
 
-def tune(study: Study, name: str, model: str = "simplified", tests: tuple[str, ...] | None = None,
-         budget: int = 8, omega_range: tuple[float, float] = (10.0, 80.0),
-         scale_range: tuple[float, float] = (0.25, 4.0), chatter_limit: float = 50.0,
-         config: SimulationConfig = SimulationConfig()) -> TuningResult:
+def tune(
+    study: Study,
+    name: str,
+    model: str = "simplified",
+    tests: tuple[str, ...] | None = None,
+    budget: int = 8,
+    omega_range: tuple[float, float] = (10.0, 80.0),
+    scale_range: tuple[float, float] = (0.25, 4.0),
+    chatter_limit: float = 50.0,
+    config: SimulationConfig = SimulationConfig(),
+) -> TuningResult:
     """Search the gains of controller ``name`` on the study's gains (see the module's doc); ``tests``
     default to the robot's own."""
     if budget < 2:
@@ -109,8 +120,9 @@ def tune(study: Study, name: str, model: str = "simplified", tests: tuple[str, .
         J = 0.0
         for test in tests:
             m = study.run(name, test, model, 1.0, config, candidate, keep=False).metrics
-            if (max(m["abs_error_max_counts"]) > 20_000
-                    or np.any(np.array(m["chattering_Nm_per_s"]) > chatter_limit * limits)):
+            if max(m["abs_error_max_counts"]) > 20_000 or np.any(
+                np.array(m["chattering_Nm_per_s"]) > chatter_limit * limits
+            ):
                 J = math.inf
                 break
             J += float(np.sum(m["abs_error_integral_counts_s"]))

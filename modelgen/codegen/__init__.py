@@ -16,31 +16,47 @@ PRECISIONS = {"double": ("double",), "float": ("float",), "both": ("double", "fl
 
 def _controllers_readme(robot: Robot, entries: list[dict]) -> str:
     p = robot.name
-    lines = ["", "## Controllers", "",
-             f"`{p}_controllers.h` declares, per controller, a parameter struct, a state struct and",
-             "`_init` (the data file's gains), `_check` (every parameter finite: call it after changing one),",
-             "`_reset` and `_step`; `_f32` twins compute in float:", "",
-             "```c",
-             f"{p}_controller2_simplified_params par;",
-             f"{p}_controller2_simplified_state st;",
-             f"{p}_controller2_simplified_init(&par);",
-             f"{p}_controller2_simplified_reset(&st);",
-             "/* every sample period: measured q (rad), qd (rad/s), demand q_d, qd_d, qdd_d */",
-             f"if ({p}_controller2_simplified_step(&par, &st, q, qd, q_d, qd_d, qdd_d, tau) == {p.upper()}_OK)",
-             f"    {p}_torque_to_command(tau, command);   /* +/- {robot.data.robot.command_full_scale} drive commands */",
-             "```", "",
-             "| controller | computes | sample period | cost of `_step` |", "|---|---|---|---|"]
+    lines = [
+        "",
+        "## Controllers",
+        "",
+        f"`{p}_controllers.h` declares, per controller, a parameter struct, a state struct and",
+        "`_init` (the data file's gains), `_check` (every parameter finite: call it after changing one),",
+        "`_reset` and `_step`; `_f32` twins compute in float:",
+        "",
+        "```c",
+        f"{p}_controller2_simplified_params par;",
+        f"{p}_controller2_simplified_state st;",
+        f"{p}_controller2_simplified_init(&par);",
+        f"{p}_controller2_simplified_reset(&st);",
+        "/* every sample period: measured q (rad), qd (rad/s), demand q_d, qd_d, qdd_d */",
+        f"if ({p}_controller2_simplified_step(&par, &st, q, qd, q_d, qd_d, qdd_d, tau) == {p.upper()}_OK)",
+        f"    {p}_torque_to_command(tau, command);   /* +/- {robot.data.robot.command_full_scale} drive commands */",
+        "```",
+        "",
+        "| controller | computes | sample period | cost of `_step` |",
+        "|---|---|---|---|",
+    ]
     for e in entries:
         ops = e["operations"]
         tr = format_calls(ops["transcendental"], empty="")
         other = sum(ops["other"].values())
-        cost = f"{ops['arithmetic']} arithmetic" + (f", {tr}" if tr else "") + (f", {other} compare/select" if other else "")
+        cost = (
+            f"{ops['arithmetic']} arithmetic"
+            + (f", {tr}" if tr else "")
+            + (f", {other} compare/select" if other else "")
+        )
         lines.append(f"| `{e['name']}` | {e['doc']} | {e['sample_period_s'] * 1000:g} ms | {cost} |")
     return "\n".join(lines) + "\n"
 
 
-def package_files(robot: Robot, specs: list[FunctionSpec], controllers: list[Controller] | None = None,
-                  gains_source: str | None = None, precision: str = "both") -> dict[str, bytes]:
+def package_files(
+    robot: Robot,
+    specs: list[FunctionSpec],
+    controllers: list[Controller] | None = None,
+    gains_source: str | None = None,
+    precision: str = "both",
+) -> dict[str, bytes]:
     """Every file of the robot's firmware package, in memory (name -> bytes): the model functions
     ``specs`` and the ``controllers`` (built from the data file ``gains_source``) printed to C."""
     config = PackageConfig(PRECISIONS[precision])

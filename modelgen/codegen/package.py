@@ -9,19 +9,21 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from typing import Any
 
 import casadi
 import numpy as np
 import sympy
 
 from modelgen import __version__
+from modelgen.codegen.printer import TARGETS, CTarget, print_function
 from modelgen.control import Controller
 from modelgen.description import Robot
 from modelgen.model.functions import FunctionSpec
+from modelgen.model.ops import OpCount, format_calls
 from modelgen.model.transmission import Transmissions
 from modelgen.templates import environment
-from modelgen.codegen.printer import TARGETS, CTarget, print_function
-from modelgen.model.ops import OpCount, format_calls
+
 
 @dataclass(frozen=True)
 class PackageConfig:
@@ -85,13 +87,24 @@ def _render_function(spec: FunctionSpec, prefix: str, targets: list[CTarget]) ->
     bench_in_f = [f"in_f[{min(i, 2)}]" for i in range(len(spec.inputs))]
     outs_d = ["out_d", "out_d2"][: len(spec.outputs)]
     outs_f = ["out_f", "out_f2"][: len(spec.outputs)]
+    assert ops is not None, "a package has at least one target"
     return RenderedFunction(
-        name=spec.name, c_name=f"{prefix}_{spec.name}", doc=spec.doc, inputs=spec.inputs, outputs=spec.outputs,
-        params=params, kernel_signature=ksig, body=body,
-        kernel_call=", ".join(arg_names + [f"r_{p.name}" for p in spec.outputs]), op_count=ops,
-        stack_double=8 * n_locals, stack_float=4 * n_locals,
-        bench_args_double=", ".join(bench_in_d + outs_d), bench_args_float=", ".join(bench_in_f + outs_f),
-        has_float=any(t.precision == "float" for t in targets))
+        name=spec.name,
+        c_name=f"{prefix}_{spec.name}",
+        doc=spec.doc,
+        inputs=spec.inputs,
+        outputs=spec.outputs,
+        params=params,
+        kernel_signature=ksig,
+        body=body,
+        kernel_call=", ".join(arg_names + [f"r_{p.name}" for p in spec.outputs]),
+        op_count=ops,
+        stack_double=8 * n_locals,
+        stack_float=4 * n_locals,
+        bench_args_double=", ".join(bench_in_d + outs_d),
+        bench_args_float=", ".join(bench_in_f + outs_f),
+        has_float=any(t.precision == "float" for t in targets),
+    )
 
 
 def bench_state(robot: Robot) -> tuple[list[str], list[str], list[str]]:
@@ -102,8 +115,9 @@ def bench_state(robot: Robot) -> tuple[list[str], list[str], list[str]]:
     return ([repr(float(x)) for x in q], [repr(0.5)] * n, [repr(1.0)] * n)
 
 
-def render_package(robot: Robot, specs: list[FunctionSpec], config: PackageConfig,
-                   with_controllers: bool = False) -> dict[str, bytes]:
+def render_package(
+    robot: Robot, specs: list[FunctionSpec], config: PackageConfig, with_controllers: bool = False
+) -> dict[str, bytes]:
     """All files of the model part of the firmware package, in memory (name -> bytes)."""
     env = environment("c")
     prefix = robot.name
@@ -116,17 +130,34 @@ def render_package(robot: Robot, specs: list[FunctionSpec], config: PackageConfi
         sources += [(f"{prefix}_controllers{t.suffix}.c", f"{prefix}_controllers{t.suffix}.o") for t in targets]
     bq, bqd, bqdd = bench_state(robot)
     ctx = dict(
-        prefix=prefix, PREFIX=prefix.upper(), title=robot.data.robot.title or robot.name, n=robot.n,
-        modelgen_version=__version__, casadi_version=casadi.__version__, sympy_version=sympy.__version__,
+        prefix=prefix,
+        PREFIX=prefix.upper(),
+        title=robot.data.robot.title or robot.name,
+        n=robot.n,
+        modelgen_version=__version__,
+        casadi_version=casadi.__version__,  # type: ignore[attr-defined]
+        sympy_version=sympy.__version__,
         source=robot_argument(robot) if robot_argument(robot) != robot.name else f"built-in robot '{robot.name}'",
-        robot_arg=robot_argument(robot), description_hash=robot.hash, variants=variants,
-        motor_list=", ".join(robot.motor_names), joint_note=joint_note,
+        robot_arg=robot_argument(robot),
+        description_hash=robot.hash,
+        variants=variants,
+        motor_list=", ".join(robot.motor_names),
+        joint_note=joint_note,
         motors=[{"name": m.name, "limit": repr(float(m.torque_limit))} for m in robot.data.motors],
-        counts_per_rev=robot.data.robot.encoder_counts_per_rev, command_full_scale=robot.data.robot.command_full_scale,
-        functions=functions, targets=targets, sources=sources, objects=[o for _, o in sources],
-        sources_only=[s for s, _ in sources], bench_q=bq, bench_qd=bqd, bench_qdd=bqdd,
+        counts_per_rev=robot.data.robot.encoder_counts_per_rev,
+        command_full_scale=robot.data.robot.command_full_scale,
+        functions=functions,
+        targets=targets,
+        sources=sources,
+        objects=[o for _, o in sources],
+        sources_only=[s for s, _ in sources],
+        bench_q=bq,
+        bench_qd=bqd,
+        bench_qdd=bqdd,
         max_out=max(p.size for f in functions for p in f.outputs),
-        libm_double="sin, cos, sqrt, atan2", libm_float="sinf, cosf, sqrtf, atan2f")
+        libm_double="sin, cos, sqrt, atan2",
+        libm_float="sinf, cosf, sqrtf, atan2f",
+    )
     files = {f"{prefix}.h": env.get_template("robot.h.j2").render(ctx)}
     for t in targets:
         files[f"{prefix}{t.suffix}.c"] = env.get_template("robot.c.j2").render(ctx, target=t)
@@ -140,19 +171,27 @@ def render_package(robot: Robot, specs: list[FunctionSpec], config: PackageConfi
         "description_sha256": robot.hash,
         "source": ctx["source"],
         "variants": robot.data.variants.model_dump(),
-        "generator": {"modelgen": __version__, "casadi": casadi.__version__, "sympy": sympy.__version__,
-                      "numpy": np.__version__.split(".")[0] + ".x"},
+        "generator": {
+            "modelgen": __version__,
+            "casadi": casadi.__version__,  # type: ignore[attr-defined]
+            "sympy": sympy.__version__,
+            "numpy": np.__version__.split(".")[0] + ".x",
+        },
         "precisions": list(config.precisions),
         "units": {"angle": "rad", "velocity": "rad/s", "acceleration": "rad/s^2", "torque": "N m"},
         "status_codes": {"OK": 0, "ERR_NONFINITE_INPUT": 1, "ERR_NONFINITE_RESULT": 2},
         "functions": [
-            {"name": f.c_name, "doc": f.doc,
-             "signatures": {t.precision: f"int {f.c_name}{t.suffix}({f.params[t.precision]})" for t in targets},
-             "inputs": [{"name": p.name, "size": p.size, "unit": p.unit} for p in f.inputs],
-             "outputs": [{"name": p.name, "size": p.size, "unit": p.unit} for p in f.outputs],
-             "operations": f.op_count.as_dict(),
-             "stack_bytes": {"double": f.stack_double, "float": f.stack_float}}
-            for f in functions],
+            {
+                "name": f.c_name,
+                "doc": f.doc,
+                "signatures": {t.precision: f"int {f.c_name}{t.suffix}({f.params[t.precision]})" for t in targets},
+                "inputs": [{"name": p.name, "size": p.size, "unit": p.unit} for p in f.inputs],
+                "outputs": [{"name": p.name, "size": p.size, "unit": p.unit} for p in f.outputs],
+                "operations": f.op_count.as_dict(),
+                "stack_bytes": {"double": f.stack_double, "float": f.stack_float},
+            }
+            for f in functions
+        ],
     }
     files["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
     return {k: v.encode("utf-8") for k, v in files.items()}
@@ -184,18 +223,30 @@ def render_controller(ctl: Controller, prefix: str, targets: list[CTarget], n: i
     f = ctl.step
     args = [f.name_in(j) for j in range(f.n_in())]
     res = [f"res_{f.name_out(j)}" for j in range(f.n_out())]
-    fields, offset = [], 0
+    fields: list[dict[str, Any]] = []
+    offset = 0
     for key in law.per_motor:
-        fields.append({"name": key, "size": n, "offset": offset, "unit": law.unit(key),
-                       "init": [float(v) for v in ctl.parameters[offset:offset + n]]})
+        fields.append(
+            {
+                "name": key,
+                "size": n,
+                "offset": offset,
+                "unit": law.unit(key),
+                "init": [float(v) for v in ctl.parameters[offset : offset + n]],
+            }
+        )
         offset += n
     for key in law.scalars:
-        fields.append({"name": key, "size": 1, "offset": offset, "unit": law.unit(key),
-                       "init": [float(ctl.parameters[offset])]})
+        fields.append(
+            {"name": key, "size": 1, "offset": offset, "unit": law.unit(key), "init": [float(ctl.parameters[offset])]}
+        )
         offset += 1
     # the kernel reads the parameter struct's fields directly (no per-step copy into an array)
-    p_elements = [f"params->{fl['name']}[{i}]" if fl["size"] > 1 else f"params->{fl['name']}"
-                  for fl in fields for i in range(fl["size"])]
+    p_elements = [
+        f"params->{fl['name']}[{i}]" if fl["size"] > 1 else f"params->{fl['name']}"
+        for fl in fields
+        for i in range(int(fl["size"]))
+    ]
     p_index = args.index("p")
     ksig, body = {}, {}
     ops = None
@@ -206,26 +257,59 @@ def render_controller(ctl: Controller, prefix: str, targets: list[CTarget], n: i
         ops = printed.ops
     state_init = [float(v) for v in ctl.state_init] if ctl.state_init is not None else []
     state_doc = law.state.value
-    return RenderedController(name, f"{prefix}_{name}", ctl.doc, repr(ctl.sample_period), fields, offset,
-                              max(ctl.n_state, 1), ksig, body, ops, state_init, state_doc)
+    assert ops is not None, "a package has at least one target"
+    return RenderedController(
+        name,
+        f"{prefix}_{name}",
+        ctl.doc,
+        repr(ctl.sample_period),
+        fields,
+        offset,
+        max(ctl.n_state, 1),
+        ksig,
+        body,
+        ops,
+        state_init,
+        state_doc,
+    )
 
 
-def render_controllers(robot: Robot, controllers, gains_source: str, config: PackageConfig) -> dict[str, bytes]:
+def render_controllers(
+    robot: Robot, controllers: list[Controller], gains_source: str, config: PackageConfig
+) -> tuple[dict[str, bytes], list[dict]]:
     env = environment("c")
     prefix = robot.name
     targets = config.targets()
     rendered = [render_controller(c, prefix, targets, robot.n) for c in controllers]
-    ctx = dict(prefix=prefix, PREFIX=prefix.upper(), title=robot.data.robot.title or robot.name, n=robot.n,
-               modelgen_version=__version__, casadi_version=casadi.__version__, description_hash=robot.hash,
-               gains_source=gains_source, controllers=rendered, targets=targets,
-               rad_per_count=2.0 * np.pi / robot.data.robot.encoder_counts_per_rev,
-               full_scale=float(robot.data.robot.command_full_scale))
+    ctx = dict(
+        prefix=prefix,
+        PREFIX=prefix.upper(),
+        title=robot.data.robot.title or robot.name,
+        n=robot.n,
+        modelgen_version=__version__,
+        casadi_version=casadi.__version__,  # type: ignore[attr-defined]
+        description_hash=robot.hash,
+        gains_source=gains_source,
+        controllers=rendered,
+        targets=targets,
+        rad_per_count=2.0 * np.pi / robot.data.robot.encoder_counts_per_rev,
+        full_scale=float(robot.data.robot.command_full_scale),
+    )
     files = {f"{prefix}_controllers.h": env.get_template("controllers.h.j2").render(ctx)}
     for t in targets:
         limits = {t.precision: [t.literal(float(x)) for x in robot.torque_limits]}
         files[f"{prefix}_controllers{t.suffix}.c"] = env.get_template("controllers.c.j2").render(
-            ctx, target=t, limits=limits)
-    manifest = [{"name": c.c_name, "doc": c.doc, "sample_period_s": float(c.sample_period),
-                 "parameters": [{"name": fl["name"], "size": fl["size"], "unit": fl["unit"]} for fl in c.fields],
-                 "state_size": c.n_state_c, "operations": c.op_count.as_dict()} for c in rendered]
+            ctx, target=t, limits=limits
+        )
+    manifest = [
+        {
+            "name": c.c_name,
+            "doc": c.doc,
+            "sample_period_s": float(c.sample_period),
+            "parameters": [{"name": fl["name"], "size": fl["size"], "unit": fl["unit"]} for fl in c.fields],
+            "state_size": c.n_state_c,
+            "operations": c.op_count.as_dict(),
+        }
+        for c in rendered
+    ]
     return {k: v.encode("utf-8") for k, v in files.items()}, manifest

@@ -18,9 +18,17 @@ import casadi as ca
 from modelgen.model.ops import CHEAP_OPS, SELECT_OPS, TRANSCENDENTAL_OPS, OpCount, count_casadi_operations
 
 # straight-line C for the operations that need no library call
-INFIX = {ca.OP_ASSIGN: "{a}", ca.OP_ADD: "{a} + {b}", ca.OP_SUB: "{a} - {b}", ca.OP_MUL: "{a} * {b}",
-         ca.OP_DIV: "{a} / {b}", ca.OP_NEG: "-{a}", ca.OP_SQ: "{a} * {a}", ca.OP_TWICE: "{a} + {a}",
-         ca.OP_INV: "{one} / {a}"}
+INFIX = {
+    ca.OP_ASSIGN: "{a}",
+    ca.OP_ADD: "{a} + {b}",
+    ca.OP_SUB: "{a} - {b}",
+    ca.OP_MUL: "{a} * {b}",
+    ca.OP_DIV: "{a} / {b}",
+    ca.OP_NEG: "-{a}",
+    ca.OP_SQ: "{a} * {a}",
+    ca.OP_TWICE: "{a} + {a}",
+    ca.OP_INV: "{one} / {a}",
+}
 
 
 @dataclass(frozen=True)
@@ -58,8 +66,15 @@ class PrintedFunction:
     ops: OpCount
 
 
-def print_function(f: ca.Function, name: str, target: CTarget, arg_names: list[str], res_names: list[str],
-                   indent: str = "  ", inputs_as: dict[int, tuple[str, list[str]]] | None = None) -> PrintedFunction:
+def print_function(
+    f: ca.Function,
+    name: str,
+    target: CTarget,
+    arg_names: list[str],
+    res_names: list[str],
+    indent: str = "  ",
+    inputs_as: dict[int, tuple[str, list[str]]] | None = None,
+) -> PrintedFunction:
     """Print ``f`` as a static C function ``name(const real *arg..., real *res...)``.
 
     ``inputs_as`` maps an input's index to (C parameter declaration, C expression of each element):
@@ -73,7 +88,7 @@ def print_function(f: ca.Function, name: str, target: CTarget, arg_names: list[s
     if n_w:
         names = [f"w{i}" for i in range(n_w)]
         for start in range(0, n_w, 12):
-            lines.append(f"{real} {', '.join(names[start:start + 12])};")
+            lines.append(f"{real} {', '.join(names[start : start + 12])};")
     used_inputs = set()
     zero, one = target.literal(0.0), target.literal(1.0)
     for k in range(f.n_instructions()):
@@ -95,8 +110,21 @@ def print_function(f: ca.Function, name: str, target: CTarget, arg_names: list[s
             rhs = target.literal(f.instruction_constant(k))
         elif op in INFIX:
             rhs = INFIX[op].format(a=a, b=b, one=one)
-        elif op in (ca.OP_SIN, ca.OP_COS, ca.OP_SQRT, ca.OP_TAN, ca.OP_ATAN, ca.OP_EXP, ca.OP_LOG, ca.OP_TANH,
-                    ca.OP_ASIN, ca.OP_ACOS, ca.OP_FABS, ca.OP_FLOOR, ca.OP_CEIL):
+        elif op in (
+            ca.OP_SIN,
+            ca.OP_COS,
+            ca.OP_SQRT,
+            ca.OP_TAN,
+            ca.OP_ATAN,
+            ca.OP_EXP,
+            ca.OP_LOG,
+            ca.OP_TANH,
+            ca.OP_ASIN,
+            ca.OP_ACOS,
+            ca.OP_FABS,
+            ca.OP_FLOOR,
+            ca.OP_CEIL,
+        ):
             rhs = f"{target.fn(TRANSCENDENTAL_OPS.get(op) or CHEAP_OPS[op])}({a})"
         elif op in (ca.OP_FMIN, ca.OP_FMAX):
             # A select, not the libm call: newlib's fminf/fmaxf classify both operands (about 40

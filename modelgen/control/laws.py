@@ -29,8 +29,10 @@ import numpy as np
 from modelgen.control.registry import ControllerSpec, Parameter, State, TuningRule, register, registry, spec
 from modelgen.description import Gains, Robot
 from modelgen.errors import DescriptionError
+from modelgen.model.dynamics import Model
 from modelgen.model.functions import FunctionSpec
 from modelgen.model.simplified import SimplifiedModel
+
 
 @dataclass
 class FeedforwardModel:
@@ -43,17 +45,21 @@ class FeedforwardModel:
     gravity: Callable[[Any], Any]
 
 
-def feedforward(kind: str, specs: dict[str, FunctionSpec], simplified: SimplifiedModel, n: int,
-                scale: float = 1.0) -> FeedforwardModel:
+def feedforward(
+    kind: str, specs: dict[str, FunctionSpec], simplified: SimplifiedModel, n: int, scale: float = 1.0
+) -> FeedforwardModel:
     if kind == "full":
         fM, fC, fG = (specs[k].function for k in ("mass_matrix", "coriolis_matrix", "gravity"))
         return FeedforwardModel(
-            "full", scale,
+            "full",
+            scale,
             lambda q: scale * ca.reshape(fM(q), n, n).T,
             lambda q, qd: scale * ca.reshape(fC(q, qd), n, n).T,
-            lambda q: scale * fG(q))
+            lambda q: scale * fG(q),
+        )
     if kind != "simplified":
         raise ValueError(f"unknown feedforward model {kind!r}")
+    assert simplified.mass is not None, "the simplified feedforward model has a constant M"
     M = ca.DM(simplified.mass)
 
     def cmat(q, qd):
@@ -98,7 +104,8 @@ class Controller:
             return self.state_init.copy()
         return np.zeros(max(self.n_state, 1))
 
-    def evaluate(self, q, qd, q_d, qd_d, qdd_d, z):
+    def evaluate(self, q: Any, qd: Any, q_d: Any, qd_d: Any, qdd_d: Any, z: Any) -> tuple[np.ndarray, np.ndarray]:
+        """One step at numeric inputs: (tau, z_next)."""
         tau, z_next = self.step(q, qd, q_d, qd_d, qdd_d, z, self.parameters)
         return np.array(tau).ravel(), np.array(z_next).ravel()
 
@@ -119,6 +126,7 @@ def _zone_gains(switched: bool, P, th_err, s_dist, psi):
 
         def ramp(x, edge):  # 0 inside edge (1 - band), 1 outside edge (1 + band), linear between
             return ca.fmin(1.0, ca.fmax(0.0, (x - edge * (1.0 - band)) / (2.0 * band * edge)))
+
         out_g = ramp(a, gamma)  # 1 in zone 3
         out_d = ramp(s, delta)  # 1 outside the Delta strip (zone 2 when inside Gamma)
         f1_inside = P["k1_zone1"] + (P["k1_zone2"] - P["k1_zone1"]) * out_d
@@ -139,7 +147,7 @@ def _zone_gains(switched: bool, P, th_err, s_dist, psi):
     return k1z / d1, k2z / d2
 
 
-def regressor_full(symbolic_model):
+def regressor_full(symbolic_model: Model) -> tuple[ca.Function, np.ndarray, list[str]]:
     """Y(q, qd, v, a) with Y delta = M(q) a + C(q, qd) v + G(q) (eq. 20 with two velocities), from the
     parameter-symbolic motor model; only the parameters that act on the motors are kept."""
     import sympy as sp
@@ -174,10 +182,11 @@ def regressor_full(symbolic_model):
     return f, delta0, [delta[j].name for j in keep]
 
 
-def regressor_simplified(simplified: SimplifiedModel, n: int):
+def regressor_simplified(simplified: SimplifiedModel, n: int) -> tuple[ca.Function, np.ndarray, list[str]]:
     """The eq. 96 structure as a regressor: constant M entries and Coriolis coefficients are the parameters."""
     q_sx, qd_sx, v_sx, a_sx = (ca.SX.sym(x, n) for x in ("q", "qd", "v", "a"))
     cols, delta0, names = [], [], []
+    assert simplified.mass is not None, "eq. 96 has a constant M"
     for i in range(n):
         for j in range(i, n):
             if simplified.mass[i, j] != 0.0:
@@ -249,8 +258,9 @@ def _pd_gravity(ctx: LawContext) -> LawOutput:
 def _computed_torque(ctx: LawContext) -> LawOutput:
     P, ff = ctx.P, _need_ff(ctx)
     u = ctx.qdd_d + P["kd"] * ctx.Ed + P["kp"] * ctx.E + ctx.integral  # outer loop, eq. 29-30
-    return LawOutput(ca.mtimes(ff.mass(ctx.q), u) + ca.mtimes(ff.coriolis_matrix(ctx.q, ctx.qd), ctx.qd)
-                     + ff.gravity(ctx.q))
+    return LawOutput(
+        ca.mtimes(ff.mass(ctx.q), u) + ca.mtimes(ff.coriolis_matrix(ctx.q, ctx.qd), ctx.qd) + ff.gravity(ctx.q)
+    )
 
 
 def _adaptive(ctx: LawContext) -> LawOutput:
@@ -311,7 +321,7 @@ class ZoneCoordinates:
 
     def of(self, q: np.ndarray, counts_per_rad: float) -> tuple[np.ndarray, np.ndarray]:
         """Both coordinates of motor angles ``q`` (rows of samples), in counts."""
-        a, b = (sum(c * q[..., i] for i, c in combo) * counts_per_rad for combo in self.terms)
+        a, b = (np.asarray(sum(c * q[..., i] for i, c in combo)) * counts_per_rad for combo in self.terms)
         return a, b
 
 
@@ -321,22 +331,31 @@ def zone_coordinates(robot: Robot, table: dict, source: str, controller: str) ->
     motors = robot.motor_names
     where = f"{controller}.psi_coordinates"
     if not (isinstance(combos, list) and len(combos) == 2 and all(isinstance(c, dict) and c for c in combos)):
-        raise DescriptionError(source, where, "must be two tables of integer motor coefficients, "
-                                              "e.g. [{q2 = 1, q1 = -1}, {q3 = 1, q1 = -1}]")
+        raise DescriptionError(
+            source,
+            where,
+            "must be two tables of integer motor coefficients, e.g. [{q2 = 1, q1 = -1}, {q3 = 1, q1 = -1}]",
+        )
     terms, labels = [], []
     for combo in combos:
         row = []
         for motor, coef in combo.items():
             if motor not in motors or not isinstance(coef, int) or isinstance(coef, bool) or coef == 0:
-                raise DescriptionError(source, where, f"{motor!r} = {coef!r}: need a motor name "
-                                                      f"({', '.join(motors)}) and a non-zero integer")
+                raise DescriptionError(
+                    source,
+                    where,
+                    f"{motor!r} = {coef!r}: need a motor name ({', '.join(motors)}) and a non-zero integer",
+                )
             row.append((motors.index(motor), coef))
         terms.append(tuple(row))
         text = ""
         for idx, coef in row:
             mag = "" if abs(coef) == 1 else f"{abs(coef)} "
-            text += (f"{'-' if coef < 0 else ''}{mag}{motors[idx]}" if not text
-                     else f" {'-' if coef < 0 else '+'} {mag}{motors[idx]}")
+            text += (
+                f"{'-' if coef < 0 else ''}{mag}{motors[idx]}"
+                if not text
+                else f" {'-' if coef < 0 else '+'} {mag}{motors[idx]}"
+            )
         labels.append(text)
     return ZoneCoordinates((terms[0], terms[1]), (labels[0], labels[1]))
 
@@ -345,7 +364,7 @@ def _zone_coordinates(ctx: LawContext) -> tuple[Any, Any]:
     zc = zone_coordinates(ctx.robot, ctx.table, ctx.source, ctx.name)
     coords = []
     for combo in zc.terms:
-        expr = None
+        expr: Any = None
         for i, coef in combo:
             term = ctx.q[i] if abs(coef) == 1 else abs(coef) * ctx.q[i]
             if expr is None:
@@ -360,11 +379,18 @@ def _zone_bound(switched: bool) -> Callable[[LawContext, Any, Any, Any], Any]:
     def bound(ctx: LawContext, th: Any, thd: Any, S: Any) -> Any:
         P = ctx.P
         lam = P["lam"]
-        psi = {"coords": _zone_coordinates(ctx), "centre_a": P["psi_centre_a"], "centre_b": P["psi_centre_b"],
-               "radius": P["psi_radius"], "inner": P.get("psi_inner"), "outer": P.get("psi_outer")}
+        psi = {
+            "coords": _zone_coordinates(ctx),
+            "centre_a": P["psi_centre_a"],
+            "centre_b": P["psi_centre_b"],
+            "radius": P["psi_radius"],
+            "inner": P.get("psi_inner"),
+            "outer": P.get("psi_outer"),
+        }
         s_dist = ca.fabs(S) / ca.sqrt(1 + lam * lam)  # distance from the line S = 0 in the phase plane
         k1z, k2z = _zone_gains(switched, P, th, s_dist, psi)
         return k1z * ca.fabs(th) + k2z * ca.fabs(thd)  # eq. 98
+
     return bound
 
 
@@ -392,46 +418,141 @@ _WINDUP = Parameter("windup", "N m (bound on |ki z|)")
 _LAM = Parameter("lam", "1/s")
 _K1 = Parameter("k1", "N m/rad")
 _K2 = Parameter("k2", "N m s/rad")
-_ZONES = (Parameter("gamma", "rad"), Parameter("delta", "phase-plane distance"),
-          Parameter("k1_zone2", "factor"), Parameter("k1_zone1", "factor"), Parameter("k2_zone3", "factor"),
-          Parameter("psi_k1_divisor", "divisor"), Parameter("psi_k2_divisor", "divisor"))
-_PSI = (Parameter("psi_radius", "counts", per_motor=False), Parameter("psi_centre_a", "counts (q2 - q1)", False),
-        Parameter("psi_centre_b", "counts (q3 - q1)", False))
+_ZONES = (
+    Parameter("gamma", "rad"),
+    Parameter("delta", "phase-plane distance"),
+    Parameter("k1_zone2", "factor"),
+    Parameter("k1_zone1", "factor"),
+    Parameter("k2_zone3", "factor"),
+    Parameter("psi_k1_divisor", "divisor"),
+    Parameter("psi_k2_divisor", "divisor"),
+)
+_PSI = (
+    Parameter("psi_radius", "counts", per_motor=False),
+    Parameter("psi_centre_a", "counts (q2 - q1)", False),
+    Parameter("psi_centre_b", "counts (q3 - q1)", False),
+)
 
-register(ControllerSpec("pid", "independent-joint PID (eq. 33)", (_KP, _KD, _KI, _WINDUP), _pid,
-                        State.INTEGRATOR, tuning=TuningRule.JOINT_PD))
-register(ControllerSpec("pd_gravity", "PD with gravity compensation (eq. 34)", (_KP, _KD), _pd_gravity,
-                        feedforward=True, tuning=TuningRule.JOINT_PD))
-register(ControllerSpec("computed_torque", "computed torque with a PID outer loop (eq. 27-30)",
-                        (_KP, _KD, _KI, _WINDUP), _computed_torque, State.INTEGRATOR, feedforward=True,
-                        tuning=TuningRule.OUTER_LOOP))
-register(ControllerSpec("vsc_fixed", "sliding mode with a fixed bound, Slotine's sgn law (eq. 86)",
-                        (_LAM, Parameter("k", "N m")), SlidingMode(_fixed_bound, _sign), feedforward=True))
-register(ControllerSpec("slotine_boundary", "sliding mode with a fixed boundary layer (eq. 47-48)",
-                        (_LAM, Parameter("k", "N m"), Parameter("phi", "rad/s (boundary layer)")),
-                        SlidingMode(_fixed_bound, _boundary_layer), feedforward=True))
-register(ControllerSpec("slotine_yeung", "sliding mode with Yeung's error-dependent layer (eq. 49)",
-                        (_LAM, Parameter("k", "N m"), Parameter("a", "rad/s"), Parameter("b", "1/s")),
-                        SlidingMode(_fixed_bound, _yeung_layer), feedforward=True))
-register(ControllerSpec("adaptive", "Slotine-Li adaptive law (eq. 35-38)",
-                        (_LAM, Parameter("kr", "N m s/rad"),
-                         Parameter("gamma", "1/s (relative adaptation rate)", per_motor=False)),
-                        _adaptive, State.ADAPTIVE, feedforward=True))
-register(ControllerSpec("vsc_indexed", "sliding mode with error-indexed bounds (eq. 92-93)", (_LAM, _K1, _K2),
-                        SlidingMode(_error_indexed_bound, _sign), feedforward=True))
-register(ControllerSpec("vsc_integral", "error-indexed sliding mode with integral action (eq. 94-95)",
-                        (_LAM, _K1, _K2, _KI, _WINDUP), SlidingMode(_error_indexed_bound, _sign, integral=True),
-                        State.INTEGRATOR, feedforward=True))
-register(ControllerSpec("controller1", "SPRINTA Controller 1: zones Delta, Gamma and the circle Psi, switched "
-                        "(eq. 97-98)", (_LAM, _K1, _K2, _KI, _WINDUP, *_ZONES, *_PSI),
-                        SlidingMode(_zone_bound(True), _sign, gravity_with_simplified=False, integral=True),
-                        State.INTEGRATOR, feedforward=True, zones=True))
-register(ControllerSpec("controller2", "SPRINTA Controller 2: the zones of Controller 1 with gradual transitions "
-                        "(eq. 97-98)",
-                        (_LAM, _K1, _K2, _KI, _WINDUP, *_ZONES, Parameter("band", "fraction of each zone limit"),
-                         *_PSI, Parameter("psi_inner", "counts", False), Parameter("psi_outer", "counts", False)),
-                        SlidingMode(_zone_bound(False), _sign, gravity_with_simplified=False, integral=True),
-                        State.INTEGRATOR, feedforward=True, zones=True))
+register(
+    ControllerSpec(
+        "pid",
+        "independent-joint PID (eq. 33)",
+        (_KP, _KD, _KI, _WINDUP),
+        _pid,
+        State.INTEGRATOR,
+        tuning=TuningRule.JOINT_PD,
+    )
+)
+register(
+    ControllerSpec(
+        "pd_gravity",
+        "PD with gravity compensation (eq. 34)",
+        (_KP, _KD),
+        _pd_gravity,
+        feedforward=True,
+        tuning=TuningRule.JOINT_PD,
+    )
+)
+register(
+    ControllerSpec(
+        "computed_torque",
+        "computed torque with a PID outer loop (eq. 27-30)",
+        (_KP, _KD, _KI, _WINDUP),
+        _computed_torque,
+        State.INTEGRATOR,
+        feedforward=True,
+        tuning=TuningRule.OUTER_LOOP,
+    )
+)
+register(
+    ControllerSpec(
+        "vsc_fixed",
+        "sliding mode with a fixed bound, Slotine's sgn law (eq. 86)",
+        (_LAM, Parameter("k", "N m")),
+        SlidingMode(_fixed_bound, _sign),
+        feedforward=True,
+    )
+)
+register(
+    ControllerSpec(
+        "slotine_boundary",
+        "sliding mode with a fixed boundary layer (eq. 47-48)",
+        (_LAM, Parameter("k", "N m"), Parameter("phi", "rad/s (boundary layer)")),
+        SlidingMode(_fixed_bound, _boundary_layer),
+        feedforward=True,
+    )
+)
+register(
+    ControllerSpec(
+        "slotine_yeung",
+        "sliding mode with Yeung's error-dependent layer (eq. 49)",
+        (_LAM, Parameter("k", "N m"), Parameter("a", "rad/s"), Parameter("b", "1/s")),
+        SlidingMode(_fixed_bound, _yeung_layer),
+        feedforward=True,
+    )
+)
+register(
+    ControllerSpec(
+        "adaptive",
+        "Slotine-Li adaptive law (eq. 35-38)",
+        (_LAM, Parameter("kr", "N m s/rad"), Parameter("gamma", "1/s (relative adaptation rate)", per_motor=False)),
+        _adaptive,
+        State.ADAPTIVE,
+        feedforward=True,
+    )
+)
+register(
+    ControllerSpec(
+        "vsc_indexed",
+        "sliding mode with error-indexed bounds (eq. 92-93)",
+        (_LAM, _K1, _K2),
+        SlidingMode(_error_indexed_bound, _sign),
+        feedforward=True,
+    )
+)
+register(
+    ControllerSpec(
+        "vsc_integral",
+        "error-indexed sliding mode with integral action (eq. 94-95)",
+        (_LAM, _K1, _K2, _KI, _WINDUP),
+        SlidingMode(_error_indexed_bound, _sign, integral=True),
+        State.INTEGRATOR,
+        feedforward=True,
+    )
+)
+register(
+    ControllerSpec(
+        "controller1",
+        "SPRINTA Controller 1: zones Delta, Gamma and the circle Psi, switched (eq. 97-98)",
+        (_LAM, _K1, _K2, _KI, _WINDUP, *_ZONES, *_PSI),
+        SlidingMode(_zone_bound(True), _sign, gravity_with_simplified=False, integral=True),
+        State.INTEGRATOR,
+        feedforward=True,
+        zones=True,
+    )
+)
+register(
+    ControllerSpec(
+        "controller2",
+        "SPRINTA Controller 2: the zones of Controller 1 with gradual transitions (eq. 97-98)",
+        (
+            _LAM,
+            _K1,
+            _K2,
+            _KI,
+            _WINDUP,
+            *_ZONES,
+            Parameter("band", "fraction of each zone limit"),
+            *_PSI,
+            Parameter("psi_inner", "counts", False),
+            Parameter("psi_outer", "counts", False),
+        ),
+        SlidingMode(_zone_bound(False), _sign, gravity_with_simplified=False, integral=True),
+        State.INTEGRATOR,
+        feedforward=True,
+        zones=True,
+    )
+)
 
 # fields of a data table that are not gains
 _DESCRIPTIVE = ("sample_period", "doc")
@@ -465,9 +586,16 @@ def _gain_vector(table: dict, law: ControllerSpec, robot: Robot, source: str) ->
     return np.array(values), names
 
 
-def build_controller(robot: Robot, name: str, specs: list[FunctionSpec], simplified: dict[str, SimplifiedModel],
-                     gains: Gains, model: str = "simplified", model_scale: float = 1.0,
-                     symbolic_model: Any = None) -> Controller:
+def build_controller(
+    robot: Robot,
+    name: str,
+    specs: list[FunctionSpec],
+    simplified: dict[str, SimplifiedModel],
+    gains: Gains,
+    model: str = "simplified",
+    model_scale: float = 1.0,
+    symbolic_model: Any = None,
+) -> Controller:
     """The law ``name`` with its gains from ``gains`` and its feedforward model, as a CasADi step."""
     law = spec(name)
     table = gains.table(name)
@@ -494,7 +622,7 @@ def build_controller(robot: Robot, name: str, specs: list[FunctionSpec], simplif
     p = ca.SX.sym("p", len(p_values))
     P, idx = {}, 0
     for key in law.per_motor:
-        P[key] = p[idx:idx + n]
+        P[key] = p[idx : idx + n]
         idx += n
     for key in law.scalars:
         P[key] = p[idx]
@@ -509,8 +637,9 @@ def build_controller(robot: Robot, name: str, specs: list[FunctionSpec], simplif
         cap = P["windup"] / ca.fmax(P["ki"], 1e-12)
         z_next = ca.fmin(cap, ca.fmax(-cap, z + Ts * E))
         integral = P["ki"] * z_next
-    ctx = LawContext(robot, name, gains.source, table, P, q, qd, q_d, qd_d, qdd_d, z, E, Ed, integral, ff, Ts,
-                     regressor, delta0)
+    ctx = LawContext(
+        robot, name, gains.source, table, P, q, qd, q_d, qd_d, qdd_d, z, E, Ed, integral, ff, Ts, regressor, delta0
+    )
     out = law.law(ctx)
     tau = ca.fmin(limit, ca.fmax(-limit, out.tau))
     if out.z_next is not None:
@@ -518,14 +647,24 @@ def build_controller(robot: Robot, name: str, specs: list[FunctionSpec], simplif
     # M^, C^ and G^ are three inlined functions that each recompute the transmission primitives;
     # common-subexpression elimination merges them (sin, cos and sqrt once per drive)
     tau, z_next = ca.cse([tau, z_next])
-    step = ca.Function(f"{name}_step", [q, qd, q_d, qd_d, qdd_d, z, p], [tau, z_next],
-                       ["q", "qd", "q_d", "qd_d", "qdd_d", "z", "p"], ["tau", "z_next"])
+    step = ca.Function(
+        f"{name}_step",
+        [q, qd, q_d, qd_d, qdd_d, z, p],
+        [tau, z_next],
+        ["q", "qd", "q_d", "qd_d", "qdd_d", "z", "p"],
+        ["tau", "z_next"],
+    )
     doc = table.get("doc", name)
     return Controller(name, ff.name if ff else None, n, n_state, Ts, step, p_values, p_names, doc, state_init)
 
 
-def build_controllers(robot: Robot, specs: list[FunctionSpec], simplified: dict[str, SimplifiedModel], gains: Gains,
-                      symbolic_model: Any = None) -> list[Controller]:
+def build_controllers(
+    robot: Robot,
+    specs: list[FunctionSpec],
+    simplified: dict[str, SimplifiedModel],
+    gains: Gains,
+    symbolic_model: Any = None,
+) -> list[Controller]:
     """Every law of the registry that the data file has gains for, with each of its feedforward models
     (the order of the generated C package)."""
     out = []
@@ -533,6 +672,9 @@ def build_controllers(robot: Robot, specs: list[FunctionSpec], simplified: dict[
         if name not in gains:
             continue
         for model in law.models:
-            out.append(build_controller(robot, name, specs, simplified, gains, model=model or "simplified",
-                                        symbolic_model=symbolic_model))
+            out.append(
+                build_controller(
+                    robot, name, specs, simplified, gains, model=model or "simplified", symbolic_model=symbolic_model
+                )
+            )
     return out

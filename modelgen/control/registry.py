@@ -100,8 +100,9 @@ def spec(name: str) -> ControllerSpec:
     if name not in known:
         from modelgen.errors import DescriptionError
 
-        raise DescriptionError("(command line)", "--controller",
-                               f"unknown controller {name!r} (known: {', '.join(known)})")
+        raise DescriptionError(
+            "(command line)", "--controller", f"unknown controller {name!r} (known: {', '.join(known)})"
+        )
     return known[name]
 
 

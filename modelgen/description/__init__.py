@@ -8,10 +8,39 @@ CasADi. A description (``<robot>.toml``) may come with a controller data file
 
 from modelgen.description.budget_file import MEASURES, Budgets, Target, load_budgets
 from modelgen.description.gains import Gains, has_gains, load_gains, parse_gains
-from modelgen.description.robot import (BUILTIN_ROBOTS, Body, DescriptionFile, Robot, RobotSource, Transmission,
-                                        load_robot, parse_robot, rotation_matrix)
+from modelgen.description.robot import (
+    BUILTIN_ROBOTS,
+    Body,
+    DescriptionFile,
+    Robot,
+    RobotSource,
+    Transmission,
+    load_robot,
+    parse_robot,
+    rotation_matrix,
+)
 from modelgen.description.study_file import ComparisonRun, StudyPlan, load_study, parse_study
 
-__all__ = ["BUILTIN_ROBOTS", "MEASURES", "Body", "Budgets", "ComparisonRun", "DescriptionFile", "Gains", "Robot",
-           "RobotSource", "StudyPlan", "Target", "Transmission", "has_gains", "load_budgets", "load_gains",
-           "load_robot", "load_study", "parse_gains", "parse_robot", "parse_study", "rotation_matrix"]
+__all__ = [
+    "BUILTIN_ROBOTS",
+    "MEASURES",
+    "Body",
+    "Budgets",
+    "ComparisonRun",
+    "DescriptionFile",
+    "Gains",
+    "Robot",
+    "RobotSource",
+    "StudyPlan",
+    "Target",
+    "Transmission",
+    "has_gains",
+    "load_budgets",
+    "load_gains",
+    "load_robot",
+    "load_study",
+    "parse_gains",
+    "parse_robot",
+    "parse_study",
+    "rotation_matrix",
+]

@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -149,8 +149,9 @@ class RobotSource:
         the built-in one, or ``<stem>.<kind>.toml`` beside a description file. Returns its label and
         its location, which need not exist."""
         if self.builtin is not None:
-            return f"<built-in {self.builtin}.{kind}>", resources.files("modelgen.description") / "robots" / \
-                f"{self.builtin}.{kind}.toml"
+            return f"<built-in {self.builtin}.{kind}>", resources.files(
+                "modelgen.description"
+            ) / "robots" / f"{self.builtin}.{kind}.toml"
         path = Path(str(self.path))
         beside = path.with_name(f"{path.stem}.{kind}.toml")
         return str(beside), beside
@@ -200,7 +201,7 @@ class Robot:
     def counts_per_rad(self) -> float:
         return self.data.robot.encoder_counts_per_rev / (2.0 * math.pi)
 
-    def with_variants(self, **changes: str) -> "Robot":
+    def with_variants(self, **changes: str) -> Robot:
         """The same robot with some modelling variants changed (for comparisons in reports)."""
         variants = self.data.variants.model_copy(update=changes)
         Variants.model_validate(variants.model_dump())
@@ -226,7 +227,7 @@ def elementary_rotation(axis: str, degrees: float) -> np.ndarray:
     return r
 
 
-def rotation_matrix(spec, file: str, field: str) -> np.ndarray:
+def rotation_matrix(spec: Any, file: str, field: str) -> np.ndarray:
     """A rotation given either as elementary rotations [["x", 90], ...] or as a 3x3 matrix."""
     if not spec:
         return np.eye(3)
@@ -251,7 +252,7 @@ def rotation_matrix(spec, file: str, field: str) -> np.ndarray:
 def _format_loc(loc: tuple, raw: dict) -> str:
     """('bodies', 2, 'inertia') -> 'bodies[2] (torso).inertia' using the item's name if it has one."""
     out = ""
-    node = raw
+    node: Any = raw
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
@@ -270,7 +271,7 @@ def _format_loc(loc: tuple, raw: dict) -> str:
     return out or "(top level)"
 
 
-def _pydantic_problem(err: dict) -> str:
+def _pydantic_problem(err: Any) -> str:
     kind = err["type"]
     if kind == "missing":
         return "missing required field"
@@ -352,7 +353,9 @@ def _check_range(rng, file, field, unit="deg", limit=MAX_ANGLE_DEG):
 def _check_semantics(d: DescriptionFile, f: str) -> None:
     r = d.robot
     if not re.fullmatch(r"[a-z][a-z0-9_]{0,30}", r.name):
-        raise DescriptionError(f, "robot.name", f"must be a lower-case C identifier (it prefixes the generated API), got {r.name!r}")
+        raise DescriptionError(
+            f, "robot.name", f"must be a lower-case C identifier (it prefixes the generated API), got {r.name!r}"
+        )
     if not (math.isfinite(r.gravity) and 0.0 <= r.gravity <= 100.0):
         raise DescriptionError(f, "robot.gravity", f"must be in [0, 100] m/s^2 (got {r.gravity})")
     if not (math.isfinite(r.base_height) and abs(r.base_height) <= MAX_LENGTH_M):
@@ -400,10 +403,14 @@ def _check_transmissions(d, f, joints, motors):
             raise DescriptionError(f, f"{where}.joint", "joint already has a transmission")
         covered[t.joint] = t
         if t.type not in TRANSMISSION_TYPES:
-            raise DescriptionError(f, f"{where}.type", f"unknown transmission type {t.type!r} (known: {', '.join(TRANSMISSION_TYPES)})")
+            raise DescriptionError(
+                f, f"{where}.type", f"unknown transmission type {t.type!r} (known: {', '.join(TRANSMISSION_TYPES)})"
+            )
         if not t.input or any(m not in motors for m in t.input):
             bad = [m for m in t.input if m not in motors]
-            raise DescriptionError(f, f"{where}.input", f"must combine known motors (unknown: {bad})" if bad else "empty")
+            raise DescriptionError(
+                f, f"{where}.input", f"must combine known motors (unknown: {bad})" if bad else "empty"
+            )
         if any(c == 0 for c in t.input.values()):
             raise DescriptionError(f, f"{where}.input", "zero coefficient")
         _finite([t.input_offset_deg, t.output_offset_deg], f, where, "offsets")
@@ -423,14 +430,18 @@ def _check_transmissions(d, f, joints, motors):
             n = b0 / 180.0
             if abs(b1 - b0 - 180.0) > 1e-9 or abs(n - round(n)) > 1e-9:
                 raise DescriptionError(
-                    f, f"{where}.branch_deg",
-                    f"must be a half turn [k*180, (k+1)*180] on which the law is monotonic (got [{b0}, {b1}])")
+                    f,
+                    f"{where}.branch_deg",
+                    f"must be a half turn [k*180, (k+1)*180] on which the law is monotonic (got [{b0}, {b1}])",
+                )
             # output range of the law over the branch: offset +/- gradient
             out_lo, out_hi = t.output_offset_deg - t.gradient_deg, t.output_offset_deg + t.gradient_deg
             if lo < out_lo - 1e-6 or hi > out_hi + 1e-6:
                 raise DescriptionError(
-                    f, f"{where}",
-                    f"output range [{out_lo:g}, {out_hi:g}] deg does not cover the joint range [{lo:g}, {hi:g}] deg")
+                    f,
+                    f"{where}",
+                    f"output range [{out_lo:g}, {out_hi:g}] deg does not cover the joint range [{lo:g}, {hi:g}] deg",
+                )
         else:
             for key in ("gradient_deg", "branch_deg"):
                 if getattr(t, key) is not None:
@@ -456,13 +467,17 @@ def _check_frames(d, f, joints, motors):
             raise DescriptionError(f, f"{where}.name", "'base' is the fixed frame and cannot be redefined")
         if fr.parent not in known:
             problem = "is defined after this frame" if fr.parent in frames else "is not a known frame"
-            raise DescriptionError(f, f"{where}.parent", f"{fr.parent!r} {problem} (frames must be listed parents first)")
+            raise DescriptionError(
+                f, f"{where}.parent", f"{fr.parent!r} {problem} (frames must be listed parents first)"
+            )
         known.add(fr.name)
         t = _finite(fr.translation, f, f"{where}.translation", "translation")
         if t.shape != (3,):
             raise DescriptionError(f, f"{where}.translation", "must have 3 components (m)")
         if np.max(np.abs(t)) > MAX_LENGTH_M:
-            raise DescriptionError(f, f"{where}.translation", f"not plausible in metres (got {fr.translation}; millimetres?)")
+            raise DescriptionError(
+                f, f"{where}.translation", f"not plausible in metres (got {fr.translation}; millimetres?)"
+            )
         rotation_matrix(fr.fixed_rotation, f, f"{where}.fixed_rotation")
         if not fr.angle:
             raise DescriptionError(f, f"{where}.angle", "empty: a fixed frame needs no entry, fold it into its child")
@@ -506,12 +521,17 @@ def _check_bodies(d, f):
             raise DescriptionError(f, f"{where}.inertia", "not symmetric")
         eig = np.linalg.eigvalsh(inertia)
         if eig[0] <= 0:
-            raise DescriptionError(f, f"{where}.inertia", f"not positive definite (principal moments {np.round(eig, 9).tolist()})")
+            raise DescriptionError(
+                f, f"{where}.inertia", f"not positive definite (principal moments {np.round(eig, 9).tolist()})"
+            )
         tol = 1e-9 * eig[-1]
         if eig[0] + eig[1] < eig[2] - tol:
             raise DescriptionError(
-                f, f"{where}.inertia",
-                f"violates the triangle inequality: principal moments {np.round(eig, 9).tolist()} (no rigid body has them)")
+                f,
+                f"{where}.inertia",
+                f"violates the triangle inequality: principal moments {np.round(eig, 9).tolist()} "
+                "(no rigid body has them)",
+            )
         if max(eig) > 1e4:
             raise DescriptionError(f, f"{where}.inertia", f"not plausible in kg m^2 (largest moment {max(eig):g})")
         rotation_matrix(b.rotation, f, f"{where}.rotation")
@@ -531,12 +551,16 @@ def _check_simplified(d, f):
         if len(e) != 2 or not all(1 <= v <= n for v in e):
             raise DescriptionError(f, f"simplified.mass_pattern[{i}]", f"must be [row, col] with 1 <= index <= {n}")
     pattern = {tuple(e) for e in s.mass_pattern}
-    for (a, b) in pattern:
+    for a, b in pattern:
         if (b, a) not in pattern:
             raise DescriptionError(f, "simplified.mass_pattern", f"not symmetric: has [{a}, {b}] but not [{b}, {a}]")
     for i in range(1, n + 1):
         if (i, i) not in pattern:
-            raise DescriptionError(f, "simplified.mass_pattern", f"diagonal entry [{i}, {i}] missing (M would be singular)")
+            raise DescriptionError(
+                f, "simplified.mass_pattern", f"diagonal entry [{i}, {i}] missing (M would be singular)"
+            )
     for i, e in enumerate(s.coriolis_monomials):
         if len(e) != 3 or not all(1 <= v <= n for v in e):
-            raise DescriptionError(f, f"simplified.coriolis_monomials[{i}]", f"must be [row, j, k] with 1 <= index <= {n}")
+            raise DescriptionError(
+                f, f"simplified.coriolis_monomials[{i}]", f"must be [row, j, k] with 1 <= index <= {n}"
+            )

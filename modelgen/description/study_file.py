@@ -59,9 +59,13 @@ def parse_study(text: str, source: str) -> StudyPlan:
         raise _fail(source, "comparison", "must be a table")
     runs = []
     for i, r in enumerate(comp.get("runs", [])):
-        if not (isinstance(r, dict) and isinstance(r.get("controller"), str)
-                and isinstance(r.get("model", ""), str) and set(r) <= {"controller", "model"}):
-            raise _fail(source, f"comparison.runs[{i}]", "must be {controller = NAME, model = \"simplified\"|\"full\"}")
+        if not (
+            isinstance(r, dict)
+            and isinstance(r.get("controller"), str)
+            and isinstance(r.get("model", ""), str)
+            and set(r) <= {"controller", "model"}
+        ):
+            raise _fail(source, f"comparison.runs[{i}]", 'must be {controller = NAME, model = "simplified"|"full"}')
         model = r.get("model") or None
         if model not in (None, "simplified", "full"):
             raise _fail(source, f"comparison.runs[{i}].model", f"must be simplified or full (got {model!r})")
@@ -87,8 +91,17 @@ def parse_study(text: str, source: str) -> StudyPlan:
     figures = raw.get("end_point_figures", False)
     if not isinstance(figures, bool):
         raise _fail(source, "end_point_figures", "must be true or false")
-    return StudyPlan(source, tuple(tests), tuple(runs), float(scale), ideal, decimation,
-                     str(comp.get("description", "")), figures, measured)
+    return StudyPlan(
+        source,
+        tuple(tests),
+        tuple(runs),
+        float(scale),
+        ideal,
+        decimation,
+        str(comp.get("description", "")),
+        figures,
+        measured,
+    )
 
 
 def load_study(robot: Robot, path: str | Path | None = None) -> StudyPlan:

@@ -9,6 +9,7 @@ runs last.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -16,7 +17,7 @@ import sympy as sp
 
 
 class Translator:
-    def __init__(self, inputs: dict[sp.Symbol, ca.SX], assignments: list[tuple[sp.Symbol, sp.Expr]] = ()):
+    def __init__(self, inputs: dict[sp.Symbol, ca.SX], assignments: Sequence[tuple[sp.Symbol, sp.Expr]] = ()):
         self.memo: dict[sp.Basic, ca.SX] = dict(inputs)
         self.pending = dict(assignments)
 
@@ -64,8 +65,17 @@ class Translator:
                 acc = root if k == 1 else root * self._power(base, (k - 1) // 2)
                 return 1.0 / acc if p < 0 else acc
             return b ** float(p)
-        fn = {sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.atan: ca.atan, sp.sqrt: ca.sqrt,
-              sp.exp: ca.exp, sp.log: ca.log, sp.Abs: ca.fabs, sp.sign: ca.sign}.get(type(e))
+        fn = {
+            sp.sin: ca.sin,
+            sp.cos: ca.cos,
+            sp.tan: ca.tan,
+            sp.atan: ca.atan,
+            sp.sqrt: ca.sqrt,
+            sp.exp: ca.exp,
+            sp.log: ca.log,
+            sp.Abs: ca.fabs,
+            sp.sign: ca.sign,
+        }.get(type(e))
         if fn is not None:
             return fn(self(e.args[0]))
         if isinstance(e, sp.Max):
@@ -93,11 +103,17 @@ class SXFunction:
     outputs: list[tuple[str, ca.SX]]
 
     def function(self) -> ca.Function:
-        return ca.Function(self.name, [x for _, x in self.inputs], [y for _, y in self.outputs],
-                           [n for n, _ in self.inputs], [n for n, _ in self.outputs])
+        return ca.Function(
+            self.name,
+            [x for _, x in self.inputs],
+            [y for _, y in self.outputs],
+            [n for n, _ in self.inputs],
+            [n for n, _ in self.outputs],
+        )
 
 
-def translate(outputs: list[sp.Expr], inputs: dict[sp.Symbol, ca.SX],
-              assignments: list[tuple[sp.Symbol, sp.Expr]] = ()) -> list[ca.SX]:
+def translate(
+    outputs: list[sp.Expr], inputs: dict[sp.Symbol, ca.SX], assignments: Sequence[tuple[sp.Symbol, sp.Expr]] = ()
+) -> list[ca.SX]:
     tr = Translator(inputs, assignments)
     return [tr(e) for e in outputs]

@@ -11,7 +11,6 @@ from modelgen.model.dynamics import Model, derive, primitive_definitions
 from modelgen.model.ops import count_sympy_operations
 from modelgen.model.simplified import fit_family
 
-
 ARITHMETIC = ("add", "mul", "div", "neg")
 
 
@@ -35,8 +34,12 @@ def cse_size(assignments: list[tuple[sp.Symbol, sp.Expr]], outputs: list[sp.Expr
         count_sympy_operations(e, counts)
     arith = sum(v for k, v in counts.items() if k in ARITHMETIC)
     trans = {k: v for k, v in counts.items() if k not in ARITHMETIC}
-    return {"arithmetic": arith, "transcendental": trans, "total": arith + sum(trans.values()),
-            "cse_temporaries": len(replacements)}
+    return {
+        "arithmetic": arith,
+        "transcendental": trans,
+        "total": arith + sum(trans.values()),
+        "cse_temporaries": len(replacements),
+    }
 
 
 def model_terms(model: Model) -> dict[str, list[sp.Expr]]:
@@ -64,8 +67,9 @@ def summarise(robot: Robot) -> dict:
     mm = model.motor
     assignments = prims + mm.definitions
     terms = {name: cse_size(assignments, exprs) for name, exprs in model_terms(model).items()}
-    terms["joint_space_inverse_dynamics"] = cse_size(mm.definitions, [v for k, v in mm.definitions
-                                                                      if k.name.startswith("x_")])
+    terms["joint_space_inverse_dynamics"] = cse_size(
+        mm.definitions, [v for k, v in mm.definitions if k.name.startswith("x_")]
+    )
     simplified = {}
     for name, s in family.items():
         if s.mass is None:
@@ -73,8 +77,12 @@ def summarise(robot: Robot) -> dict:
             size = cse_size(prims + zero_g.definitions, list(zero_g.tau))
         else:
             size = cse_size([], list(s.sympy_tau(mm.qd, mm.qdd)))
-        simplified[name] = {"summary": s.summary, "size": size, "sample": s.sample_label,
-                            "constants": s.thesis_constants() if s.mass is not None else {}}
+        simplified[name] = {
+            "summary": s.summary,
+            "size": size,
+            "sample": s.sample_label,
+            "constants": s.thesis_constants() if s.mass is not None else {},
+        }
     return {
         "robot": robot.name,
         "source": str(robot.source),
@@ -85,7 +93,11 @@ def summarise(robot: Robot) -> dict:
         "regressor_shape": list(regressor.shape),
         "terms": terms,
         "simplified": simplified,
-        "timings_s": {"full_model": round(t_full, 3), **{k: round(v, 3) for k, v in model.timings.items()},
-                      "simplified_fit": round(t_simplified, 3), "regressor": round(t_regressor, 3),
-                      "total": round(time.perf_counter() - t_start, 3)},
+        "timings_s": {
+            "full_model": round(t_full, 3),
+            **{k: round(v, 3) for k, v in model.timings.items()},
+            "simplified_fit": round(t_simplified, 3),
+            "regressor": round(t_regressor, 3),
+            "total": round(time.perf_counter() - t_start, 3),
+        },
     }

@@ -26,6 +26,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 import sympy as sp
@@ -79,7 +80,7 @@ def _body_energy(frame, params, g):
     return sp.expand(T), sp.expand(V)
 
 
-def lagrangian_part(frames, bodies, angles: list[AngleSymbols], g, param_symbols) -> LagrangianPart:
+def lagrangian_part(frames: Any, bodies: Any, angles: list[AngleSymbols], g: Any, param_symbols: Any) -> LagrangianPart:
     T, V = sp.Integer(0), sp.Integer(0)
     for body in bodies:
         t, v = _body_energy(frames[body.frame], param_symbols[body.name], g)
@@ -93,8 +94,9 @@ def lagrangian_part(frames, bodies, angles: list[AngleSymbols], g, param_symbols
     C = sp.zeros(n, n)
     for i in range(n):
         for j in range(n):
-            C[i, j] = sp.expand(sum(
-                sp.Rational(1, 2) * (dM[k][i, j] + dM[j][i, k] - dM[i][j, k]) * rates[k] for k in range(n)))
+            C[i, j] = sp.expand(
+                sum(sp.Rational(1, 2) * (dM[k][i, j] + dM[j][i, k] - dM[i][j, k]) * rates[k] for k in range(n))
+            )
     C = reduce_matrix(C, angles)
     G = reduce_matrix(sp.Matrix([d_dangle(V, a) for a in angles]), angles)
     params = sorted({s for b in bodies for s in param_symbols[b.name]}, key=lambda s: s.name)
@@ -137,21 +139,32 @@ class MotorModel:
     tau: sp.Matrix  # inverse dynamics
     joint_mass: sp.Matrix  # M_j(theta) in the joint primitives
 
-    def flatten(self, expr):
+    def flatten(self, expr: Any) -> Any:
         """Substitute the definitions (last first) so only inputs and primitives remain."""
         for sym, value in reversed(self.definitions):
             expr = expr.xreplace({sym: value})
         return expr
 
-    def substituted(self, values: dict) -> "MotorModel":
+    def substituted(self, values: dict) -> MotorModel:
         def num(e):
             return e.xreplace(values)
-        return MotorModel(self.qd, self.qdd, self.motor_angles, self.prim,
-                          [(k, num(v)) for k, v in self.definitions], num(self.M), num(self.C), num(self.G),
-                          num(self.coriolis), num(self.tau), num(self.joint_mass))
+
+        return MotorModel(
+            self.qd,
+            self.qdd,
+            self.motor_angles,
+            self.prim,
+            [(k, num(v)) for k, v in self.definitions],
+            num(self.M),
+            num(self.C),
+            num(self.G),
+            num(self.coriolis),
+            num(self.tau),
+            num(self.joint_mass),
+        )
 
 
-def collect_rates(expr: sp.Expr, rates) -> sp.Expr:
+def collect_rates(expr: sp.Expr, rates: Any) -> sp.Expr:
     """sum_{j<=k} coeff_jk(s, c) rate_j rate_k, each coefficient a polynomial in the trig symbols."""
     poly = sp.Poly(sp.expand(expr), *rates)
     out = sp.Integer(0)
@@ -175,9 +188,11 @@ def _motor_model(chain: KinematicChain, jp: LagrangianPart, dp: LagrangianPart |
     qdd = sp.Matrix([a.accel for a in motors])
     direct = [isinstance(it.law, DirectDrive) for it in chain.transmissions.items]
     prim = Primitives(
-        s=[a.s for a in joints], c=[a.c for a in joints],
+        s=[a.s for a in joints],
+        c=[a.c for a in joints],
         r=[sp.Integer(1) if d else sp.Symbol(f"r_{a.name}", real=True) for a, d in zip(joints, direct)],
-        dr=[sp.Integer(0) if d else sp.Symbol(f"dr_{a.name}", real=True) for a, d in zip(joints, direct)])
+        dr=[sp.Integer(0) if d else sp.Symbol(f"dr_{a.name}", real=True) for a, d in zip(joints, direct)],
+    )
     Bm = sp.Matrix(n, n, lambda i, j: sp.Integer(int(B[i, j])))
     definitions = []
     ud, udd, thd, thdd = [], [], [], []
@@ -243,7 +258,7 @@ class Model:
         v[self.g] = exact(self.robot.data.robot.gravity)
         return v
 
-    def numeric(self, expr):
+    def numeric(self, expr: Any) -> Any:
         """Substitute the description's parameter values and gravity."""
         if isinstance(expr, sp.MatrixBase):
             return expr.xreplace(self.values).applyfunc(sp.expand)
@@ -285,8 +300,11 @@ def derive(robot: Robot) -> Model:
     drive_bodies = [b for b in robot.data.bodies if chain.frames[b.frame].moved_by == "motors"]
     t0 = time.perf_counter()
     jp = lagrangian_part(chain.frames, link_bodies, list(chain.joints.values()), g, param_symbols)
-    dp = (lagrangian_part(chain.frames, drive_bodies, list(chain.motors.values()), g, param_symbols)
-          if drive_bodies else None)
+    dp = (
+        lagrangian_part(chain.frames, drive_bodies, list(chain.motors.values()), g, param_symbols)
+        if drive_bodies
+        else None
+    )
     timings["lagrangian"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     mm = _motor_model(chain, jp, dp)

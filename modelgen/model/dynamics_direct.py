@@ -17,6 +17,7 @@ It is far too slow and large to generate code from; it is for tests.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import sympy as sp
@@ -38,7 +39,7 @@ class DirectModel:
     T: sp.Expr
     V: sp.Expr
 
-    def lambdify(self):
+    def lambdify(self) -> Any:
         args = self.q + self.qd + self.qdd
         return sp.lambdify(args, [self.M, self.coriolis, self.G, self.T, self.V], modules="numpy", cse=True)
 
@@ -51,7 +52,7 @@ def derive_direct(robot: Robot) -> DirectModel:
     qd = [sp.Symbol(f"qd{i}", real=True) for i in range(n)]
     qdd = [sp.Symbol(f"qdd{i}", real=True) for i in range(n)]
     sub = {}
-    for i, (it, a) in enumerate(zip(trans.items, chain.joints.values())):
+    for it, a in zip(trans.items, chain.joints.values()):
         u = sp.Float(it.input_offset, 17) + sum(int(b) * q[j] for j, b in enumerate(it.input_coefficients) if b)
         theta = it.law.sympy_law(u)
         sub[a.s], sub[a.c] = sp.sin(theta), sp.cos(theta)

@@ -9,6 +9,7 @@ dynamics are concerned.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import sympy as sp
@@ -37,11 +38,11 @@ class FunctionSpec:
     doc: str
 
 
-def ldlt_solve(M, b):
+def ldlt_solve(M: Any, b: Any) -> Any:
     """Solve M x = b for a symmetric positive definite M by an unrolled LDL^T factorisation."""
     n = M.shape[0]
-    L = [[None] * n for _ in range(n)]
-    D = [None] * n
+    L: list[list[Any]] = [[None] * n for _ in range(n)]
+    D: list[Any] = [None] * n
     for j in range(n):
         d = M[j, j]
         for k in range(j):
@@ -53,13 +54,13 @@ def ldlt_solve(M, b):
             for k in range(j):
                 v = v - L[i][k] * L[j][k] * D[k]
             L[i][j] = v * inv
-    y = [None] * n
+    y: list[Any] = [None] * n
     for i in range(n):
         v = b[i]
         for k in range(i):
             v = v - L[i][k] * y[k]
         y[i] = v
-    x = [None] * n
+    x: list[Any] = [None] * n
     for i in reversed(range(n)):
         v = y[i] / D[i]
         for k in range(i + 1, n):
@@ -108,24 +109,50 @@ def build_model_functions(model: Model, simplified: dict[str, SimplifiedModel]) 
         f = ca.Function(name, args, outs, [p.name for p in in_ports], [p.name for p in out_ports])
         specs.append(FunctionSpec(name, f, in_ports, out_ports, doc))
 
-    add("inverse_dynamics", [q, qd, qdd], [vec(list(mm.tau))], [P_q, P_qd, P_qdd], [P_tau],
-        "full inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q)")
-    add("mass_matrix", [q], [vec(list(mm.M))], [P_q], [Port("M", nn, "kg m^2", "mass matrix, row-major")],
-        "mass matrix M(q), symmetric positive definite")
-    add("coriolis", [q, qd], [vec(list(mm.coriolis))], [P_q, P_qd],
+    add(
+        "inverse_dynamics",
+        [q, qd, qdd],
+        [vec(list(mm.tau))],
+        [P_q, P_qd, P_qdd],
+        [P_tau],
+        "full inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q)",
+    )
+    add(
+        "mass_matrix",
+        [q],
+        [vec(list(mm.M))],
+        [P_q],
+        [Port("M", nn, "kg m^2", "mass matrix, row-major")],
+        "mass matrix M(q), symmetric positive definite",
+    )
+    add(
+        "coriolis",
+        [q, qd],
+        [vec(list(mm.coriolis))],
+        [P_q, P_qd],
         [Port("c", n, "N m", "Coriolis and centripetal torques C(q, qd) qd")],
-        "Coriolis/centripetal vector C(q, qd) qd")
-    add("coriolis_matrix", [q, qd], [vec(list(mm.C))], [P_q, P_qd],
+        "Coriolis/centripetal vector C(q, qd) qd",
+    )
+    add(
+        "coriolis_matrix",
+        [q, qd],
+        [vec(list(mm.C))],
+        [P_q, P_qd],
         [Port("C", nn, "N m s", "Christoffel-symbol C matrix, row-major")],
-        "C(q, qd) from Christoffel symbols, so that dM/dt - 2C is skew-symmetric")
-    add("gravity", [q], [vec(list(mm.G))], [P_q], [Port("g", n, "N m", "gravity torques G(q)")],
-        "gravity torques G(q)")
+        "C(q, qd) from Christoffel symbols, so that dM/dt - 2C is skew-symmetric",
+    )
+    add("gravity", [q], [vec(list(mm.G))], [P_q], [Port("g", n, "N m", "gravity torques G(q)")], "gravity torques G(q)")
     t = translator()
     Mf = square(list(mm.M), t)
     rhs = tau_in - ca.vertcat(*[t(e) for e in mm.coriolis]) - ca.vertcat(*[t(e) for e in mm.G])
-    add("forward_dynamics", [q, qd, tau_in], [ldlt_solve(Mf, rhs)], [P_q, P_qd, P_tau_in],
+    add(
+        "forward_dynamics",
+        [q, qd, tau_in],
+        [ldlt_solve(Mf, rhs)],
+        [P_q, P_qd, P_tau_in],
         [Port("qdd", n, "rad/s^2", "motor shaft accelerations")],
-        "forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve")
+        "forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve",
+    )
     theta = ca.atan2(vec(mm.prim.s), vec(mm.prim.c))
     B = model.chain.transmissions.B
     r = vec([x for x in mm.prim.r])
@@ -134,17 +161,34 @@ def build_model_functions(model: Model, simplified: dict[str, SimplifiedModel]) 
         for j in range(n):
             if B[i, j]:
                 J[i, j] = r[i] * float(B[i, j])
-    add("transmission", [q], [theta, _row_major(J)], [P_q],
+    add(
+        "transmission",
+        [q],
+        [theta, _row_major(J)],
+        [P_q],
         [Port("theta", n, "rad", "joint angles"), Port("J", nn, "1", "Jacobian dtheta/dq, row-major")],
-        "joint angles (one atan2 each, for reporting; the dynamics never need them) and the transmission Jacobian")
-    add("forward_kinematics", [q], [vec(list(model.chain.end_point), defs=[])], [P_q],
-        [Port("p", 3, "m", "end point in the base frame")], "end point position (eq. 24-26 for the SPRINTA)")
+        "joint angles (one atan2 each, for reporting; the dynamics never need them) and the transmission Jacobian",
+    )
+    add(
+        "forward_kinematics",
+        [q],
+        [vec(list(model.chain.end_point), defs=[])],
+        [P_q],
+        [Port("p", 3, "m", "end point in the base frame")],
+        "end point position (eq. 24-26 for the SPRINTA)",
+    )
     for name, s in simplified.items():
         if s.mass is None:
             zero_g = model.motor_symbolic.substituted({**model.values, model.g: sp.Integer(0)})
             out = vec(list(zero_g.tau), defs=zero_g.definitions)
         else:
             out = vec(list(s.sympy_tau(mm.qd, mm.qdd)), defs=[])
-        add(f"simplified_{name}_inverse_dynamics", [q, qd, qdd], [out], [P_q, P_qd, P_qdd], [P_tau],
-            f"simplified inverse dynamics '{name}': {s.summary}")
+        add(
+            f"simplified_{name}_inverse_dynamics",
+            [q, qd, qdd],
+            [out],
+            [P_q, P_qd, P_qdd],
+            [P_tau],
+            f"simplified inverse dynamics '{name}': {s.summary}",
+        )
     return specs

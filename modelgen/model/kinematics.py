@@ -19,6 +19,7 @@ from functools import cached_property
 
 import numpy as np
 import sympy as sp
+from numpy.typing import ArrayLike
 
 from modelgen.description import Robot, rotation_matrix
 from modelgen.errors import OutOfRangeError
@@ -62,8 +63,7 @@ class KinematicChain:
             parent = frames[fr.parent]
             coeffs = dict(fr.angle)
             moved_by = "joints" if all(k in self.joints for k in coeffs) else "motors"
-            if (moved_by == "motors" and fr.thesis_relative_to
-                    and d.variants.drive_velocity == "relative_to_waist"):
+            if moved_by == "motors" and fr.thesis_relative_to and d.variants.drive_velocity == "relative_to_waist":
                 coeffs[fr.thesis_relative_to] = coeffs.get(fr.thesis_relative_to, 0) - 1
                 coeffs = {k: v for k, v in coeffs.items() if v}
             angles = self.joints if moved_by == "joints" else self.motors
@@ -96,16 +96,16 @@ class KinematicChain:
         theta = np.asarray(theta, dtype=float)
         return fn(*np.sin(theta), *np.cos(theta))
 
-    def end_point_position(self, theta) -> np.ndarray:
+    def end_point_position(self, theta: ArrayLike) -> np.ndarray:
         """Forward kinematics (m) of the end point from joint angles (rad)."""
         p, _ = self._call_trig(self._end_point_fn, theta)
         return np.array(p, dtype=float).reshape(3)
 
-    def end_point_jacobian(self, theta) -> np.ndarray:
+    def end_point_jacobian(self, theta: ArrayLike) -> np.ndarray:
         _, j = self._call_trig(self._end_point_fn, theta)
         return np.array(j, dtype=float).reshape(3, len(self.joints))
 
-    def end_point_from_motors(self, q) -> np.ndarray:
+    def end_point_from_motors(self, q: ArrayLike) -> np.ndarray:
         return self.end_point_position(self.transmissions.joint_angles(q))
 
     @cached_property
@@ -117,7 +117,7 @@ class KinematicChain:
             out[name] = sp.lambdify(self._trig_args(), [f.R, f.p], modules="numpy")
         return out
 
-    def frame_transforms(self, theta) -> dict[str, np.ndarray]:
+    def frame_transforms(self, theta: ArrayLike) -> dict[str, np.ndarray]:
         """Homogeneous 4x4 transform of each link frame in the base frame (appendix A frames)."""
         out = {}
         for name, fn in self._frame_fns.items():
@@ -157,7 +157,7 @@ class KinematicChain:
         p = self.end_point_position(theta)
         return theta, float(np.linalg.norm(p - target))
 
-    def inverse_kinematics(self, point, near=None, tol=1e-10) -> np.ndarray:
+    def inverse_kinematics(self, point: ArrayLike, near: ArrayLike | None = None, tol: float = 1e-10) -> np.ndarray:
         """Joint angles (rad) placing the end point at ``point`` (m), inside the joint ranges.
 
         Tries ``near`` first (trajectory continuity), then a grid of seeds over the joint
@@ -186,12 +186,13 @@ class KinematicChain:
             if reached:
                 deg = np.round(np.degrees(reached[0]), 3).tolist()
                 raise OutOfRangeError(
-                    f"point {mm} mm is reachable only outside the joint ranges (e.g. joint angles {deg} deg)")
+                    f"point {mm} mm is reachable only outside the joint ranges (e.g. joint angles {deg} deg)"
+                )
             raise OutOfRangeError(f"point {mm} mm is not reachable by the arm")
         ref = np.asarray(near, dtype=float) if near is not None else np.mean(rng, axis=1)
         return min(found, key=lambda t: float(np.linalg.norm(t - ref)))
 
-    def motor_angles_for_point(self, point, near_motor=None) -> np.ndarray:
+    def motor_angles_for_point(self, point: ArrayLike, near_motor: ArrayLike | None = None) -> np.ndarray:
         near = None if near_motor is None else self.transmissions.joint_angles(near_motor)
         theta = self.inverse_kinematics(point, near=near)
         return self.transmissions.motor_angles(theta)

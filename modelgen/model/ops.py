@@ -8,16 +8,44 @@ from dataclasses import dataclass, field
 import casadi as ca
 import sympy as sp
 
-ARITHMETIC_OPS = {ca.OP_ADD: "add", ca.OP_SUB: "sub", ca.OP_MUL: "mul", ca.OP_DIV: "div", ca.OP_NEG: "neg",
-                  ca.OP_SQ: "mul", ca.OP_TWICE: "add", ca.OP_INV: "div"}
-TRANSCENDENTAL_OPS = {ca.OP_SIN: "sin", ca.OP_COS: "cos", ca.OP_SQRT: "sqrt", ca.OP_TAN: "tan", ca.OP_ATAN: "atan",
-                      ca.OP_ATAN2: "atan2", ca.OP_EXP: "exp", ca.OP_LOG: "log", ca.OP_TANH: "tanh",
-                      ca.OP_ASIN: "asin", ca.OP_ACOS: "acos", ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow"}
+ARITHMETIC_OPS = {
+    ca.OP_ADD: "add",
+    ca.OP_SUB: "sub",
+    ca.OP_MUL: "mul",
+    ca.OP_DIV: "div",
+    ca.OP_NEG: "neg",
+    ca.OP_SQ: "mul",
+    ca.OP_TWICE: "add",
+    ca.OP_INV: "div",
+}
+TRANSCENDENTAL_OPS = {
+    ca.OP_SIN: "sin",
+    ca.OP_COS: "cos",
+    ca.OP_SQRT: "sqrt",
+    ca.OP_TAN: "tan",
+    ca.OP_ATAN: "atan",
+    ca.OP_ATAN2: "atan2",
+    ca.OP_EXP: "exp",
+    ca.OP_LOG: "log",
+    ca.OP_TANH: "tanh",
+    ca.OP_ASIN: "asin",
+    ca.OP_ACOS: "acos",
+    ca.OP_POW: "pow",
+    ca.OP_CONSTPOW: "pow",
+}
 SELECT_OPS = {ca.OP_LT: "<", ca.OP_LE: "<=", ca.OP_EQ: "==", ca.OP_NE: "!=", ca.OP_AND: "&&", ca.OP_OR: "||"}
-CHEAP_OPS = {ca.OP_FABS: "fabs", ca.OP_FMIN: "fmin", ca.OP_FMAX: "fmax", ca.OP_SIGN: "sign",
-             ca.OP_IF_ELSE_ZERO: "select", ca.OP_NOT: "not", ca.OP_FLOOR: "floor", ca.OP_CEIL: "ceil",
-             ca.OP_COPYSIGN: "copysign", **{k: "compare" for k in SELECT_OPS}}
-
+CHEAP_OPS = {
+    ca.OP_FABS: "fabs",
+    ca.OP_FMIN: "fmin",
+    ca.OP_FMAX: "fmax",
+    ca.OP_SIGN: "sign",
+    ca.OP_IF_ELSE_ZERO: "select",
+    ca.OP_NOT: "not",
+    ca.OP_FLOOR: "floor",
+    ca.OP_CEIL: "ceil",
+    ca.OP_COPYSIGN: "copysign",
+    **{k: "compare" for k in SELECT_OPS},
+}
 
 
 def format_calls(counts: dict[str, int], empty: str = "none") -> str:
@@ -32,8 +60,11 @@ class OpCount:
     other: dict[str, int] = field(default_factory=dict)  # fabs, fmin, selects, comparisons
 
     def as_dict(self) -> dict:
-        return {"arithmetic": self.arithmetic, "transcendental": dict(sorted(self.transcendental.items())),
-                "other": dict(sorted(self.other.items()))}
+        return {
+            "arithmetic": self.arithmetic,
+            "transcendental": dict(sorted(self.transcendental.items())),
+            "other": dict(sorted(self.other.items())),
+        }
 
     def summary(self) -> str:
         parts = [f"{self.arithmetic} arithmetic"]

@@ -10,6 +10,7 @@ from functools import cached_property
 
 import numpy as np
 import sympy as sp
+from numpy.typing import ArrayLike
 
 from modelgen.model.dynamics import Model
 from modelgen.model.transmission import Transmissions
@@ -33,17 +34,25 @@ class ReferenceModel:
         self.n = model.n
         self.trans = Transmissions(model.robot)
         mm = model.motor
-        self._prim_syms = mm.prim.s + mm.prim.c + [x if isinstance(x, sp.Symbol) else sp.Dummy() for x in mm.prim.r + mm.prim.dr]
+        self._prim_syms = (
+            mm.prim.s + mm.prim.c + [x if isinstance(x, sp.Symbol) else sp.Dummy() for x in mm.prim.r + mm.prim.dr]
+        )
         self._motor_trig = [a.s for a in mm.motor_angles] + [a.c for a in mm.motor_angles]
         self._args = self._prim_syms + self._motor_trig + mm.qd + mm.qdd
 
-    def primitives(self, q):
+    def primitives(self, q: ArrayLike) -> list[np.ndarray]:
         q = np.asarray(q, dtype=float)
         th = self.trans.joint_angles(q)
         r = self.trans.ratios(q)
         dr = self.trans.ratio_derivatives(q)
-        return [*np.moveaxis(np.sin(th), -1, 0), *np.moveaxis(np.cos(th), -1, 0), *np.moveaxis(r, -1, 0),
-                *np.moveaxis(dr, -1, 0), *np.moveaxis(np.sin(q), -1, 0), *np.moveaxis(np.cos(q), -1, 0)]
+        return [
+            *np.moveaxis(np.sin(th), -1, 0),
+            *np.moveaxis(np.cos(th), -1, 0),
+            *np.moveaxis(r, -1, 0),
+            *np.moveaxis(dr, -1, 0),
+            *np.moveaxis(np.sin(q), -1, 0),
+            *np.moveaxis(np.cos(q), -1, 0),
+        ]
 
     def _eval(self, fn, q, qd=None, qdd=None):
         q = np.asarray(q, dtype=float)
@@ -70,39 +79,39 @@ class ReferenceModel:
             "n": n,
         }
 
-    def mass_matrix(self, q):
+    def mass_matrix(self, q: ArrayLike) -> np.ndarray:
         out = self._eval(self._fns["M"], q)
         return out.reshape(out.shape[:-1] + (self.n, self.n))
 
-    def coriolis_matrix(self, q, qd):
+    def coriolis_matrix(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
         out = self._eval(self._fns["C"], q, qd)
         return out.reshape(out.shape[:-1] + (self.n, self.n))
 
-    def coriolis(self, q, qd):
+    def coriolis(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
         return self._eval(self._fns["c"], q, qd)
 
-    def gravity(self, q):
+    def gravity(self, q: ArrayLike) -> np.ndarray:
         return self._eval(self._fns["G"], q)
 
-    def inverse_dynamics(self, q, qd, qdd):
+    def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike) -> np.ndarray:
         return self._eval(self._fns["tau"], q, qd, qdd)
 
-    def forward_dynamics(self, q, qd, tau):
+    def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> np.ndarray:
         M = self.mass_matrix(q)
         rhs = np.asarray(tau, dtype=float) - self.coriolis(q, qd) - self.gravity(q)
         return np.linalg.solve(M, rhs[..., None])[..., 0]
 
-    def potential_energy(self, q):
+    def potential_energy(self, q: ArrayLike) -> np.ndarray:
         return self._eval(self._fns["V"], q)[..., 0]
 
-    def kinetic_energy(self, q, qd):
+    def kinetic_energy(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
         qd = np.asarray(qd, dtype=float)
         return 0.5 * np.einsum("...i,...ij,...j->...", qd, self.mass_matrix(q), qd)
 
-    def energy(self, q, qd):
+    def energy(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
         return self.kinetic_energy(q, qd) + self.potential_energy(q)
 
-    def mass_matrix_dot(self, q, qd, h=1e-6):
+    def mass_matrix_dot(self, q: ArrayLike, qd: ArrayLike, h: float = 1e-6) -> np.ndarray:
         """dM/dt = sum_k dM/dq_k q'_k by central differences (for the skew-symmetry check)."""
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)

@@ -8,7 +8,9 @@ from modelgen.description import Robot
 from modelgen.model.transmission import GimbalDrive, Transmissions
 
 
-def random_motor_states(robot: Robot, count: int, seed: int = 0, near_dead_points: float = 0.0):
+def random_motor_states(
+    robot: Robot, count: int, seed: int = 0, near_dead_points: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(q, qd, qdd) arrays of shape (count, n) with joint angles uniform inside the joint ranges.
 
     ``near_dead_points`` is the fraction of samples whose gimbal-drive inputs are put within

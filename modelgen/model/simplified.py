@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import sympy as sp
+from numpy.typing import ArrayLike
 
 from modelgen.model.dynamics import Model
 from modelgen.model.reference import ReferenceModel
@@ -65,28 +66,30 @@ class SimplifiedModel:
     sample_label: str = ""
     full_reference: ReferenceModel | None = None  # for full_m_no_gravity
 
-    def inertia_torque(self, q, qdd):
+    def inertia_torque(self, q: ArrayLike, qdd: ArrayLike) -> np.ndarray:
         """The model's M qdd (constant M, or the full M(q))."""
         q, qdd = np.asarray(q, dtype=float), np.asarray(qdd, dtype=float)
         if self.mass is None:
+            assert self.full_reference is not None, "a full-M member carries its reference model"
             return np.einsum("...ij,...j->...i", self.full_reference.mass_matrix(q), qdd)
         return qdd @ self.mass.T
 
-    def coriolis_torque(self, q, qd):
+    def coriolis_torque(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
         """The model's Coriolis/centripetal torque (constant coefficients, or the full C(q, qd) qd)."""
         q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
         if self.mass is None:
+            assert self.full_reference is not None, "a full-M member carries its reference model"
             return self.full_reference.coriolis(q, qd)
         tau = np.zeros(np.broadcast_shapes(q.shape, qd.shape))
         for (row, j, k), coef in zip(self.monomials, self.coefficients):
             tau[..., row] += coef * qd[..., j] * qd[..., k]
         return tau
 
-    def inverse_dynamics(self, q, qd, qdd):
+    def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike) -> np.ndarray:
         """No member has gravity: tau = inertia + Coriolis terms."""
         return self.inertia_torque(q, qdd) + self.coriolis_torque(q, qd)
 
-    def sympy_tau(self, qd_syms, qdd_syms) -> sp.Matrix:
+    def sympy_tau(self, qd_syms: list[sp.Symbol], qdd_syms: list[sp.Symbol]) -> sp.Matrix:
         """Constant-coefficient models as SymPy expressions (the full-M member is generated from the full model)."""
         if self.mass is None:
             raise ValueError("full_m_no_gravity is generated from the full model with gravity set to zero")
@@ -124,6 +127,7 @@ def default_sample(model: Model) -> Sample:
         label = f"joint-angle grid, {opts.grid_points} points per joint ({len(q)} states)"
     else:
         from modelgen.model.sampling import random_motor_states
+
         q, _, _ = random_motor_states(robot, opts.random_points, seed=opts.seed)
         label = f"{len(q)} uniform random joint-angle states (seed {opts.seed})"
     vmax = robot.velocity_limits
@@ -148,33 +152,61 @@ def _fit_coriolis(ref: ReferenceModel, sample: Sample, monomials):
     return coefs, rms
 
 
-def fit_family(model: Model, sample: Sample | None = None, mass_pattern=None, coriolis_monomials=None,
-               ref: ReferenceModel | None = None) -> dict[str, SimplifiedModel]:
+def fit_family(
+    model: Model,
+    sample: Sample | None = None,
+    mass_pattern: list[list[int]] | None = None,
+    coriolis_monomials: list[list[int]] | None = None,
+    ref: ReferenceModel | None = None,
+) -> dict[str, SimplifiedModel]:
     """Fit every member of the family on one sample. Patterns default to the description's."""
     robot = model.robot
     n = robot.n
     ref = ref or ReferenceModel(model)
     sample = sample or default_sample(model)
     opts = robot.data.simplified
-    mass_pattern = [tuple(x) for x in (mass_pattern or opts.mass_pattern)]
-    coriolis_monomials = [tuple(x) for x in (coriolis_monomials or opts.coriolis_monomials)]
+    pattern = [tuple(x) for x in (mass_pattern or opts.mass_pattern)]
+    monomials = [tuple(x) for x in (coriolis_monomials or opts.coriolis_monomials)]
     M_avg = ref.mass_matrix(sample.q).mean(axis=0)
     M_avg = _round(0.5 * (M_avg + M_avg.T))  # M12 and M21 come from different expressions: equal to rounding
     mask = np.zeros((n, n))
-    for i, j in mass_pattern:
+    for i, j in pattern:
         mask[i - 1, j - 1] = 1.0
-    mons96 = [(r - 1, j - 1, k - 1) for r, j, k in coriolis_monomials]
+    mons96 = [(r - 1, j - 1, k - 1) for r, j, k in monomials]
     c96, rms96 = _fit_coriolis(ref, sample, mons96)
     all_mons = [(r, j, k) for r in range(n) for j in range(n) for k in range(j, n)]
     call, rmsall = _fit_coriolis(ref, sample, all_mons)
     zero_rms = _fit_coriolis(ref, sample, [])[1]
     return {
-        "eq96": SimplifiedModel("eq96", "thesis eq. 96: sparse constant M and C coefficients, no gravity", n,
-                                M_avg * mask, mons96, c96, rms96, sample.label),
-        "constant_m": SimplifiedModel("constant_m", "dense average M only", n, M_avg, [], np.zeros(0), zero_rms,
-                                      sample.label),
-        "constant_mc": SimplifiedModel("constant_mc", "dense average M and all velocity products, no gravity", n,
-                                       M_avg, all_mons, call, rmsall, sample.label),
-        "full_m_no_gravity": SimplifiedModel("full_m_no_gravity", "full M(q) and C(q, q') q', no gravity", n, None,
-                                             sample_label=sample.label, full_reference=ref),
+        "eq96": SimplifiedModel(
+            "eq96",
+            "thesis eq. 96: sparse constant M and C coefficients, no gravity",
+            n,
+            M_avg * mask,
+            mons96,
+            c96,
+            rms96,
+            sample.label,
+        ),
+        "constant_m": SimplifiedModel(
+            "constant_m", "dense average M only", n, M_avg, [], np.zeros(0), zero_rms, sample.label
+        ),
+        "constant_mc": SimplifiedModel(
+            "constant_mc",
+            "dense average M and all velocity products, no gravity",
+            n,
+            M_avg,
+            all_mons,
+            call,
+            rmsall,
+            sample.label,
+        ),
+        "full_m_no_gravity": SimplifiedModel(
+            "full_m_no_gravity",
+            "full M(q) and C(q, q') q', no gravity",
+            n,
+            None,
+            sample_label=sample.label,
+            full_reference=ref,
+        ),
     }

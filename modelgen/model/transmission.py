@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import sympy as sp
+from numpy.typing import ArrayLike
 
 from modelgen.description import Robot, Transmission
 from modelgen.errors import OutOfRangeError
@@ -40,19 +42,19 @@ class GimbalDrive:
     def output_range(self) -> tuple[float, float]:
         return (self.output_offset - self.gradient, self.output_offset + self.gradient)
 
-    def output(self, u):
+    def output(self, u: ArrayLike) -> Any:
         return self.output_offset + np.arctan(self.sign * self.k * np.cos(u))
 
-    def ratio(self, u):
+    def ratio(self, u: ArrayLike) -> Any:
         k, c = self.k, np.cos(u)
         return -self.sign * k * np.sin(u) / (1.0 + k * k * c * c)
 
-    def ratio_derivative(self, u):
+    def ratio_derivative(self, u: ArrayLike) -> Any:
         k, s, c = self.k, np.sin(u), np.cos(u)
         d = 1.0 + k * k * c * c
         return -self.sign * k * c * (d + 2.0 * k * k * s * s) / (d * d)
 
-    def inverse(self, theta, what="joint angle"):
+    def inverse(self, theta: ArrayLike, what: str = "joint angle") -> Any:
         """Input angle on the configured branch giving output ``theta``; rejects angles outside the output range."""
         theta = np.asarray(theta, dtype=float)
         lo, hi = self.output_range
@@ -61,7 +63,8 @@ class GimbalDrive:
             t = float(np.atleast_1d(theta)[np.atleast_1d(bad)][0])
             raise OutOfRangeError(
                 f"{what} {math.degrees(t):.6g} deg is outside the gimbal drive's output range "
-                f"[{math.degrees(lo):.6g}, {math.degrees(hi):.6g}] deg")
+                f"[{math.degrees(lo):.6g}, {math.degrees(hi):.6g}] deg"
+            )
         cos_u = np.clip(np.tan(theta - self.output_offset) / (self.sign * self.k), -1.0, 1.0)
         base = np.arccos(cos_u)  # in [0, pi]
         k_turn = round(self.branch[0] / math.pi)
@@ -71,7 +74,7 @@ class GimbalDrive:
         return (k_turn + 1) * math.pi - base
 
     # symbolic forms ---------------------------------------------------------------------------
-    def closed_form(self, su, cu):
+    def closed_form(self, su: Any, cu: Any) -> Any:
         """(sin theta, cos theta, r, r') from sin(u), cos(u) with one sqrt and no atan/tan.
 
         With a = atan(sign k cos u): cos a = 1/sqrt(1 + k^2 cos^2 u) and sin a = sign k cos u cos a.
@@ -87,7 +90,7 @@ class GimbalDrive:
         dr = -self.sign * k * cu * (d + 2 * k**2 * su**2) / d**2
         return s_theta, c_theta, r, dr
 
-    def sympy_law(self, u):
+    def sympy_law(self, u: Any) -> Any:
         return sp.Float(self.output_offset, 17) + sp.atan(self.sign * sp.tan(sp.Float(self.gradient, 17)) * sp.cos(u))
 
 
@@ -99,32 +102,38 @@ class DirectDrive:
 
     output_range = (-math.inf, math.inf)
 
-    def output(self, u):
+    def output(self, u: ArrayLike) -> Any:
         return self.output_offset + np.asarray(u, dtype=float)
 
-    def ratio(self, u):
+    def ratio(self, u: ArrayLike) -> Any:
         return np.ones_like(np.asarray(u, dtype=float))
 
-    def ratio_derivative(self, u):
+    def ratio_derivative(self, u: ArrayLike) -> Any:
         return np.zeros_like(np.asarray(u, dtype=float))
 
-    def inverse(self, theta, what="joint angle"):
+    def inverse(self, theta: ArrayLike, what: str = "joint angle") -> Any:
         return np.asarray(theta, dtype=float) - self.output_offset
 
-    def closed_form(self, su, cu):
+    def closed_form(self, su: Any, cu: Any) -> Any:
         so, co = math.sin(self.output_offset), math.cos(self.output_offset)
         if self.output_offset == 0.0:
             return su, cu, sp.Integer(1), sp.Integer(0)
         return so * cu + co * su, co * cu - so * su, sp.Integer(1), sp.Integer(0)
 
-    def sympy_law(self, u):
+    def sympy_law(self, u: Any) -> Any:
         return sp.Float(self.output_offset, 17) + u if self.output_offset else u
 
 
-def make_law(t: Transmission):
+def make_law(t: Transmission) -> GimbalDrive | DirectDrive:
     if t.type == "gimbal_drive":
-        return GimbalDrive(math.radians(t.output_offset_deg), math.radians(t.gradient_deg), t.sign,
-                           (math.radians(t.branch_deg[0]), math.radians(t.branch_deg[1])))
+        # validation guarantees both for a gimbal drive
+        assert t.gradient_deg is not None and t.branch_deg is not None
+        return GimbalDrive(
+            math.radians(t.output_offset_deg),
+            math.radians(t.gradient_deg),
+            t.sign,
+            (math.radians(t.branch_deg[0]), math.radians(t.branch_deg[1])),
+        )
     return DirectDrive(math.radians(t.output_offset_deg))
 
 
@@ -156,40 +165,40 @@ class Transmissions:
     def n(self) -> int:
         return len(self.items)
 
-    def inputs(self, q):
+    def inputs(self, q: ArrayLike) -> np.ndarray:
         """Input angles u (..., n) of the laws from motor angles q (..., n)."""
         return np.asarray(q, dtype=float) @ self.B.T + self.offsets
 
-    def joint_angles(self, q):
+    def joint_angles(self, q: ArrayLike) -> np.ndarray:
         u = self.inputs(q)
         return np.stack([it.law.output(u[..., i]) for i, it in enumerate(self.items)], axis=-1)
 
-    def ratios(self, q):
+    def ratios(self, q: ArrayLike) -> np.ndarray:
         u = self.inputs(q)
         return np.stack([it.law.ratio(u[..., i]) for i, it in enumerate(self.items)], axis=-1)
 
-    def ratio_derivatives(self, q):
+    def ratio_derivatives(self, q: ArrayLike) -> np.ndarray:
         u = self.inputs(q)
         return np.stack([it.law.ratio_derivative(u[..., i]) for i, it in enumerate(self.items)], axis=-1)
 
-    def jacobian(self, q):
+    def jacobian(self, q: ArrayLike) -> np.ndarray:
         """J = dtheta/dq, shape (..., n, n): row i is r_i(u_i) * b_i."""
         return self.ratios(q)[..., :, None] * self.B
 
-    def jacobian_dot_qd(self, q, qd):
+    def jacobian_dot_qd(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
         """J' q' = r'(u) * (u')^2 with u' = B q'."""
         ud = np.asarray(qd, dtype=float) @ self.B.T
         return self.ratio_derivatives(q) * ud * ud
 
-    def motor_angles(self, theta):
+    def motor_angles(self, theta: ArrayLike) -> np.ndarray:
         """Motor angles from joint angles on the configured branches (raises OutOfRangeError)."""
         theta = np.asarray(theta, dtype=float)
         u = np.stack([it.law.inverse(theta[..., i], f"{it.joint} angle") for i, it in enumerate(self.items)], axis=-1)
         return (u - self.offsets) @ np.linalg.inv(self.B).T
 
     # encoder conversions ------------------------------------------------------------------------
-    def counts_from_radians(self, q):
+    def counts_from_radians(self, q: ArrayLike) -> np.ndarray:
         return np.asarray(q, dtype=float) * self.robot.counts_per_rad
 
-    def radians_from_counts(self, counts):
+    def radians_from_counts(self, counts: ArrayLike) -> np.ndarray:
         return np.asarray(counts, dtype=float) / self.robot.counts_per_rad

@@ -39,9 +39,14 @@ class AngleSymbols:
     accel: sp.Symbol
 
     @classmethod
-    def make(cls, name: str, rate_prefix: str) -> "AngleSymbols":
-        return cls(name, sp.Symbol(f"s_{name}", real=True), sp.Symbol(f"c_{name}", real=True),
-                   sp.Symbol(f"{rate_prefix}d_{name}", real=True), sp.Symbol(f"{rate_prefix}dd_{name}", real=True))
+    def make(cls, name: str, rate_prefix: str) -> AngleSymbols:
+        return cls(
+            name,
+            sp.Symbol(f"s_{name}", real=True),
+            sp.Symbol(f"c_{name}", real=True),
+            sp.Symbol(f"{rate_prefix}d_{name}", real=True),
+            sp.Symbol(f"{rate_prefix}dd_{name}", real=True),
+        )
 
 
 def sin_cos_multiple(n: int, a: AngleSymbols) -> tuple[sp.Expr, sp.Expr]:
@@ -68,7 +73,7 @@ def d_dangle(expr: sp.Expr, a: AngleSymbols) -> sp.Expr:
     return sp.expand(a.c * sp.diff(expr, a.s) - a.s * sp.diff(expr, a.c))
 
 
-def reduce_pythagoras(expr: sp.Expr, angles) -> sp.Expr:
+def reduce_pythagoras(expr: sp.Expr, angles: list[AngleSymbols]) -> sp.Expr:
     """Rewrite so no sin symbol appears with a power above 1 (s^2 -> 1 - c^2)."""
     expr = sp.expand(expr)
     for a in angles:
@@ -82,5 +87,5 @@ def reduce_pythagoras(expr: sp.Expr, angles) -> sp.Expr:
     return expr
 
 
-def reduce_matrix(m: sp.Matrix, angles) -> sp.Matrix:
+def reduce_matrix(m: sp.Matrix, angles: list[AngleSymbols]) -> sp.Matrix:
     return m.applyfunc(lambda e: reduce_pythagoras(e, angles))

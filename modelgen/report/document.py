@@ -15,19 +15,20 @@ import datetime as _dt
 import json
 import platform
 import subprocess
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import jinja2
-
-from modelgen.templates import environment
 import numpy as np
 
 from modelgen import __version__
 from modelgen.analysis.accuracy import WORKSPACE, AccuracyReport
+from modelgen.analysis.study import Study
 from modelgen.control import registry
 from modelgen.description import Robot
-
+from modelgen.templates import environment
+from modelgen.verify.budgets import BudgetReport
 
 
 @dataclass
@@ -70,19 +71,36 @@ def provenance(robot: Robot, gains_source: str | None, budgets_source: str | Non
     import sympy
 
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).resolve().parent, timeout=10).stdout.strip() or None
+        commit = (
+            subprocess.run(
+                ["git", "rev-parse", "--short", "HEAD"],
+                capture_output=True,
+                text=True,
+                cwd=Path(__file__).resolve().parent,
+                timeout=10,
+            ).stdout.strip()
+            or None
+        )
     except (OSError, subprocess.SubprocessError):
         commit = None
     return {
-        "robot": robot.name, "description": str(robot.source), "description_sha256": robot.hash,
-        "variants": robot.data.variants.model_dump(), "controller_data": gains_source, "budgets": budgets_source,
+        "robot": robot.name,
+        "description": str(robot.source),
+        "description_sha256": robot.hash,
+        "variants": robot.data.variants.model_dump(),
+        "controller_data": gains_source,
+        "budgets": budgets_source,
         "generator": f"modelgen {__version__}" + (f" (git {commit})" if commit else ""),
-        "dependencies": {"casadi": casadi.__version__, "sympy": sympy.__version__, "numpy": np.__version__,
-                         "matplotlib": matplotlib.__version__, "jinja2": jinja2.__version__,
-                         "python": platform.python_version()},
+        "dependencies": {
+            "casadi": casadi.__version__,  # type: ignore[attr-defined]
+            "sympy": sympy.__version__,
+            "numpy": np.__version__,
+            "matplotlib": matplotlib.__version__,
+            "jinja2": jinja2.__version__,
+            "python": platform.python_version(),
+        },
         "machine": f"{platform.system()} {platform.machine()}",
-        "date_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
+        "date_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S UTC"),
     }
 
 
@@ -93,23 +111,52 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
     from modelgen.report import plots
 
     sec = Section("Model accuracy: what the simplified models cost")
-    sec.text.append("Each simplified model (thesis eq. 96 and the rigid-average family) against the full "
-                    "motor-coordinate model, on the demand of each test and on a random workspace sample. "
-                    "The error is split exactly into its inertia, Coriolis and gravity terms (no simplified "
-                    "model has gravity). Torques are per motor (" + ", ".join(robot.motor_names) + "), limits "
-                    + " / ".join(f"{x:g}" for x in robot.torque_limits) + " N m.")
+    sec.text.append(
+        "Each simplified model (thesis eq. 96 and the rigid-average family) against the full "
+        "motor-coordinate model, on the demand of each test and on a random workspace sample. "
+        "The error is split exactly into its inertia, Coriolis and gravity terms (no simplified "
+        "model has gravity). Torques are per motor ("
+        + ", ".join(robot.motor_names)
+        + "), limits "
+        + " / ".join(f"{x:g}" for x in robot.torque_limits)
+        + " N m."
+    )
     for c in acc.cases:
         sec.text.append(f"`{c['name']}`: {c['description']}.")
     for name, m in acc.models.items():
         sec.text.append(f"`{name}`: {m['summary']}; fitted on {m['fitted_on']}.")
     rows = []
     for r in acc.rows:
-        rows.append([r.model, r.case, _v(r.total["rms_Nm"]), _v(r.total["max_Nm"]), _v(r.total["rms_pct_limit"]),
-                     _v(r.total["max_pct_limit"]), _v(r.inertia["rms_Nm"]), _v(r.coriolis["rms_Nm"]),
-                     _v(r.gravity["rms_Nm"])])
-    sec.tables.append(Table(["model", "case", "RMS (N m)", "max (N m)", "RMS % of limit", "max % of limit",
-                             "RMS inertia", "RMS Coriolis", "RMS gravity"], rows,
-                            "torque error per motor, simplified minus full"))
+        rows.append(
+            [
+                r.model,
+                r.case,
+                _v(r.total["rms_Nm"]),
+                _v(r.total["max_Nm"]),
+                _v(r.total["rms_pct_limit"]),
+                _v(r.total["max_pct_limit"]),
+                _v(r.inertia["rms_Nm"]),
+                _v(r.coriolis["rms_Nm"]),
+                _v(r.gravity["rms_Nm"]),
+            ]
+        )
+    sec.tables.append(
+        Table(
+            [
+                "model",
+                "case",
+                "RMS (N m)",
+                "max (N m)",
+                "RMS % of limit",
+                "max % of limit",
+                "RMS inertia",
+                "RMS Coriolis",
+                "RMS gravity",
+            ],
+            rows,
+            "torque error per motor, simplified minus full",
+        )
+    )
     # cost of each model: operations and M4 instructions of its generated inverse dynamics
     cost_rows, points = [], []
     tests = [c["name"] for c in acc.cases if c["name"] != WORKSPACE]
@@ -124,28 +171,56 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
             err_t = float(np.sqrt(np.mean([plots.pct_norm(acc.row(name, t).total) ** 2 for t in tests])))
             err_w = plots.pct_norm(acc.row(name, WORKSPACE).total)
         points.append((name, ops, m4, err_t, err_w))
-        cost_rows.append([name, str(ops), "-" if m4 is None else str(m4),
-                          "-" if row is None or row.m4_us is None else f"{row.m4_us:.2f}", f"{err_t:.2f}",
-                          f"{err_w:.2f}"])
-    sec.tables.append(Table(["model", "arithmetic ops", "M4 instructions (worst)", "M4 us", "error on tests (%)",
-                             "error on workspace (%)"], cost_rows,
-                            "cost against accuracy; errors are the RMS over motors of each motor's RMS % of limit"))
+        cost_rows.append(
+            [
+                name,
+                str(ops),
+                "-" if m4 is None else str(m4),
+                "-" if row is None or row.m4_us is None else f"{row.m4_us:.2f}",
+                f"{err_t:.2f}",
+                f"{err_w:.2f}",
+            ]
+        )
+    sec.tables.append(
+        Table(
+            [
+                "model",
+                "arithmetic ops",
+                "M4 instructions (worst)",
+                "M4 us",
+                "error on tests (%)",
+                "error on workspace (%)",
+            ],
+            cost_rows,
+            "cost against accuracy; errors are the RMS over motors of each motor's RMS % of limit",
+        )
+    )
     sec.figures += [
-        Figure("accuracy_rms.png", "RMS torque error of each simplified model per motor and case (% of the limit)",
-               plots.accuracy_bars(acc, robot.motor_names)),
-        Figure("accuracy_terms.png", "Which term contributes what, per model and case",
-               plots.term_contributions(acc)),
-        Figure("accuracy_cost.png", "Cost (Cortex-M4 instructions of the generated inverse dynamics) against "
-                                    "accuracy: the trade-off in one plot", plots.cost_tradeoff(points)),
+        Figure(
+            "accuracy_rms.png",
+            "RMS torque error of each simplified model per motor and case (% of the limit)",
+            plots.accuracy_bars(acc, robot.motor_names),
+        ),
+        Figure("accuracy_terms.png", "Which term contributes what, per model and case", plots.term_contributions(acc)),
+        Figure(
+            "accuracy_cost.png",
+            "Cost (Cortex-M4 instructions of the generated inverse dynamics) against "
+            "accuracy: the trade-off in one plot",
+            plots.cost_tradeoff(points),
+        ),
     ]
     if acc.study:
-        study_rows = [[s.pattern, s.sample] + [_v(s.errors[c["name"]]["rms_Nm"]) for c in acc.cases]
-                      for s in acc.study]
-        sec.tables.append(Table(["sparsity pattern", "fitted on"] + [f"RMS {c['name']} (N m)" for c in acc.cases],
-                                study_rows, "eq. 96 refitted for each sparsity pattern and averaging sample "
-                                            "(MODELLING.md decision 10)"))
-        sec.figures.append(Figure("accuracy_patterns.png", "Sparsity pattern and averaging sample of eq. 96",
-                                  plots.pattern_study(acc)))
+        study_rows = [[s.pattern, s.sample] + [_v(s.errors[c["name"]]["rms_Nm"]) for c in acc.cases] for s in acc.study]
+        sec.tables.append(
+            Table(
+                ["sparsity pattern", "fitted on"] + [f"RMS {c['name']} (N m)" for c in acc.cases],
+                study_rows,
+                "eq. 96 refitted for each sparsity pattern and averaging sample (MODELLING.md decision 10)",
+            )
+        )
+        sec.figures.append(
+            Figure("accuracy_patterns.png", "Sparsity pattern and averaging sample of eq. 96", plots.pattern_study(acc))
+        )
     return sec
 
 
@@ -154,8 +229,8 @@ def _label(row) -> str:
 
 
 def _controller_sections(robot, study, rows) -> list[Section]:
-    from modelgen.report import plots
     from modelgen.control.laws import zone_coordinates
+    from modelgen.report import plots
 
     plan = study.study_plan
     secs = []
@@ -167,13 +242,38 @@ def _controller_sections(robot, study, rows) -> list[Section]:
         trs = []
         for r in (x for x in rows if x["test"] == test):
             m, th = r["metrics"], r["thesis"]
-            trs.append([_label(r), _v(m["abs_error_max_counts"]), _v(th["max"]) if th else "-",
-                        _v(m["abs_error_integral_counts_s"]), _v(th["integral"]) if th else "-",
-                        _v(m["cartesian_deviation_max_mm"]), _v(th["cartesian"]) if th else "-",
-                        _v(m["steady_state_error_counts"]), _v(m["peak_torque_Nm"]), _v(m["chattering_Nm_per_s"])])
-        sec.tables.append(Table(["controller", "|E|max sim", "|E|max thesis", "int |E| sim", "int |E| thesis",
-                                 "mm sim", "mm thesis", "final |E|", "peak torque (N m)", "chattering (N m/s)"],
-                                trs, test))
+            trs.append(
+                [
+                    _label(r),
+                    _v(m["abs_error_max_counts"]),
+                    _v(th["max"]) if th else "-",
+                    _v(m["abs_error_integral_counts_s"]),
+                    _v(th["integral"]) if th else "-",
+                    _v(m["cartesian_deviation_max_mm"]),
+                    _v(th["cartesian"]) if th else "-",
+                    _v(m["steady_state_error_counts"]),
+                    _v(m["peak_torque_Nm"]),
+                    _v(m["chattering_Nm_per_s"]),
+                ]
+            )
+        sec.tables.append(
+            Table(
+                [
+                    "controller",
+                    "|E|max sim",
+                    "|E|max thesis",
+                    "int |E| sim",
+                    "int |E| thesis",
+                    "mm sim",
+                    "mm thesis",
+                    "final |E|",
+                    "peak torque (N m)",
+                    "chattering (N m/s)",
+                ],
+                trs,
+                test,
+            )
+        )
     secs.append(sec)
 
     gains = study.default_gains
@@ -185,8 +285,13 @@ def _controller_sections(robot, study, rows) -> list[Section]:
     if zoned:
         g = gains.table(zoned[-1])
         zones = {k: g[k] for k in ("gamma", "delta", "lam")}
-        psi = {"radius": g["psi_radius"], "centre_a": g["psi_centre_a"], "centre_b": g["psi_centre_b"],
-               "inner": g.get("psi_inner"), "outer": g.get("psi_outer")}
+        psi = {
+            "radius": g["psi_radius"],
+            "centre_a": g["psi_centre_a"],
+            "centre_b": g["psi_centre_b"],
+            "inner": g.get("psi_inner"),
+            "outer": g.get("psi_outer"),
+        }
         coords = zone_coordinates(robot, g, gains.source, zoned[-1])
     chain = study.chain
     cpr = robot.counts_per_rad
@@ -197,24 +302,48 @@ def _controller_sections(robot, study, rows) -> list[Section]:
         tr = study.trajectory(test)
         s = Section(f"Test `{test}`", level=3)
         s.text.append(tr.description)
-        figs = [Figure(f"{test}_motors.png", "Demands and responses in motor coordinates",
-                       plots.motor_tracking(test, runs, robot.motor_names)),
-                Figure(f"{test}_errors.png", "Position errors (encoder counts)",
-                       plots.position_errors(test, runs, robot.motor_names, cpr)),
-                Figure(f"{test}_torques.png", "Torque demands",
-                       plots.torque_demands(test, runs, robot.motor_names, robot.torque_limits)),
-                Figure(f"{test}_phase.png", "Phase plane of the tracking error" +
-                       (f" with {zoned[-1]}'s Delta and Gamma zones" if zones else ""),
-                       plots.phase_plane(test, runs, robot.motor_names, zones))]
+        figs = [
+            Figure(
+                f"{test}_motors.png",
+                "Demands and responses in motor coordinates",
+                plots.motor_tracking(test, runs, robot.motor_names),
+            ),
+            Figure(
+                f"{test}_errors.png",
+                "Position errors (encoder counts)",
+                plots.position_errors(test, runs, robot.motor_names, cpr),
+            ),
+            Figure(
+                f"{test}_torques.png",
+                "Torque demands",
+                plots.torque_demands(test, runs, robot.motor_names, robot.torque_limits),
+            ),
+            Figure(
+                f"{test}_phase.png",
+                "Phase plane of the tracking error" + (f" with {zoned[-1]}'s Delta and Gamma zones" if zones else ""),
+                plots.phase_plane(test, runs, robot.motor_names, zones),
+            ),
+        ]
         if coords is not None:
-            figs.append(Figure(f"{test}_psi.png", "The Psi circle in differential motor coordinates",
-                               plots.psi_circle(test, runs, cpr, psi, coords)))
+            figs.append(
+                Figure(
+                    f"{test}_psi.png",
+                    "The Psi circle in differential motor coordinates",
+                    plots.psi_circle(test, runs, cpr, psi, coords),
+                )
+            )
         if plan.end_point_figures:
             stride = max(1, len(runs[0][1].t) // 1500)
-            paths = [(lab, np.array([chain.end_point_from_motors(q) for q in res.q[::stride]]) * 1000)
-                     for lab, res in runs]
-            figs.append(Figure(f"{test}_path.png", "End point path: top, front and 3D views against the demand",
-                               plots.end_point_path(test, tr.point * 1000, paths)))
+            paths = [
+                (lab, np.array([chain.end_point_from_motors(q) for q in res.q[::stride]]) * 1000) for lab, res in runs
+            ]
+            figs.append(
+                Figure(
+                    f"{test}_path.png",
+                    "End point path: top, front and 3D views against the demand",
+                    plots.end_point_path(test, tr.point * 1000, paths),
+                )
+            )
         s.figures = figs
         secs.append(s)
     return secs
@@ -237,21 +366,42 @@ def _transmission_section(robot, study) -> Section:
         tr = study.trajectory(name)
         tau = ref.inverse_dynamics(tr.q, tr.qd, tr.qdd)
         tests.append((name, tr.t, tau, tr.qd))
-        rows.append([name, _v(np.abs(tau).max(axis=0).round(2).tolist()),
-                     _v((100 * np.abs(tau).max(axis=0) / robot.torque_limits).round(1).tolist()),
-                     _v(np.abs(tr.qd).max(axis=0).round(3).tolist())])
+        rows.append(
+            [
+                name,
+                _v(np.abs(tau).max(axis=0).round(2).tolist()),
+                _v((100 * np.abs(tau).max(axis=0) / robot.torque_limits).round(1).tolist()),
+                _v(np.abs(tr.qd).max(axis=0).round(3).tolist()),
+            ]
+        )
     if drives:
-        sec.text.append("Gimbal drives: theta = offset + atan(sign tan(gradient) cos u); the bold part of each "
-                        "curve is the branch the model uses (MODELLING.md decision 8).")
-        sec.figures.append(Figure("transmission_law.png", "Output angle and reduction ratio against the input "
-                                                          "angle (thesis figure 2)", plots.transmission_law(drives)))
+        sec.text.append(
+            "Gimbal drives: theta = offset + atan(sign tan(gradient) cos u); the bold part of each "
+            "curve is the branch the model uses (MODELLING.md decision 8)."
+        )
+        sec.figures.append(
+            Figure(
+                "transmission_law.png",
+                "Output angle and reduction ratio against the input angle (thesis figure 2)",
+                plots.transmission_law(drives),
+            )
+        )
     else:
         sec.text.append("No gimbal drives: every joint is driven directly.")
-    sec.tables.append(Table(["test", "peak |torque| (N m)", "% of limit", "peak |speed| (rad/s)"], rows,
-                            "full-model inverse dynamics along each test's demand, per motor"))
-    sec.figures.append(Figure("motor_demands.png", "Torque and speed each test asks of each motor",
-                              plots.motor_demands(tests, robot.motor_names, robot.torque_limits,
-                                                  robot.velocity_limits)))
+    sec.tables.append(
+        Table(
+            ["test", "peak |torque| (N m)", "% of limit", "peak |speed| (rad/s)"],
+            rows,
+            "full-model inverse dynamics along each test's demand, per motor",
+        )
+    )
+    sec.figures.append(
+        Figure(
+            "motor_demands.png",
+            "Torque and speed each test asks of each motor",
+            plots.motor_demands(tests, robot.motor_names, robot.torque_limits, robot.velocity_limits),
+        )
+    )
     return sec
 
 
@@ -261,10 +411,12 @@ def _budget_section(budgets, problem: str | None) -> Section:
         sec.text.append(f"Not measured: {problem}")
         return sec
     t = budgets.target
-    sec.text.append(f"Budgets from {budgets.budgets_source}. M4: worst case over {t['sweep_count']} inputs, "
-                    f"{budgets.method['m4']}. Microseconds at {t['clock_hz'] / 1e6:g} MHz and "
-                    f"{t['cycles_per_instruction']} cycles per instruction ({t['cpi_note']}). Host: "
-                    f"{budgets.method['host']}. ns from the bench main (wall clock, not gated).")
+    sec.text.append(
+        f"Budgets from {budgets.budgets_source}. M4: worst case over {t['sweep_count']} inputs, "
+        f"{budgets.method['m4']}. Microseconds at {t['clock_hz'] / 1e6:g} MHz and "
+        f"{t['cycles_per_instruction']} cycles per instruction ({t['cpi_note']}). Host: "
+        f"{budgets.method['host']}. ns from the bench main (wall clock, not gated)."
+    )
     from modelgen.verify.budgets import Row
 
     sec.tables.append(Table(list(Row.COLUMNS), [r.cells() for r in budgets.rows]))
@@ -289,9 +441,11 @@ class Report:
         env = environment("report", autoescape=jinja2.select_autoescape(["html"]))
         env.filters["code"] = _code_spans
         ctx = {"title": self.title, "sections": self.sections, "provenance": self.data["provenance"]}
-        out = {"report.md": env.get_template("report.md.j2").render(ctx).encode(),
-               "report.html": env.get_template("report.html.j2").render(ctx).encode(),
-               "report.json": (json.dumps(self.data, indent=2, sort_keys=True, default=_json_default) + "\n").encode()}
+        out = {
+            "report.md": env.get_template("report.md.j2").render(ctx).encode(),
+            "report.html": env.get_template("report.html.j2").render(ctx).encode(),
+            "report.json": (json.dumps(self.data, indent=2, sort_keys=True, default=_json_default) + "\n").encode(),
+        }
         for s in self.sections:
             for f in s.figures:
                 out[f"figures/{f.name}"] = f.png
@@ -315,8 +469,16 @@ def _json_default(x):
     raise TypeError(type(x))
 
 
-def build_report(robot: Robot, study, accuracy: AccuracyReport, rows: list[dict] | None, budgets=None,
-                 budget_problem: str | None = None, gains_source: str | None = None, progress=None) -> Report:
+def build_report(
+    robot: Robot,
+    study: Study,
+    accuracy: AccuracyReport,
+    rows: list[dict] | None,
+    budgets: BudgetReport | None = None,
+    budget_problem: str | None = None,
+    gains_source: str | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Report:
     """Sections from the given results; figures drawn from them (``progress`` is told each section)."""
     say = progress or (lambda msg: None)
     specs_ops = {s.name: _ops_of(s) for s in study.specs}
@@ -330,9 +492,12 @@ def build_report(robot: Robot, study, accuracy: AccuracyReport, rows: list[dict]
     sections.append(_transmission_section(robot, study))
     sections.append(_budget_section(budgets, budget_problem))
     sections.append(_provenance_section(prov))
-    data = {"provenance": prov, "accuracy": accuracy.to_dict(),
-            "simulations": [{k: r[k] for k in ("test", "controller", "model", "metrics", "thesis")} for r in rows or []],
-            "budgets": None if budgets is None else json.loads(budgets.to_json())}
+    data = {
+        "provenance": prov,
+        "accuracy": accuracy.to_dict(),
+        "simulations": [{k: r[k] for k in ("test", "controller", "model", "metrics", "thesis")} for r in rows or []],
+        "budgets": None if budgets is None else json.loads(budgets.to_json()),
+    }
     title = f"modelgen report: {robot.data.robot.title or robot.name}"
     return Report(title, sections, data)
 

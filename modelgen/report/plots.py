@@ -7,13 +7,21 @@ the accuracy report and the budget report they are given.
 from __future__ import annotations
 
 import io
+from typing import Any
 
 import matplotlib
 import matplotlib.ticker
 
+from modelgen.analysis.accuracy import AccuracyReport
+from modelgen.control import ZoneCoordinates
+from modelgen.sim.simulation import SimulationResult
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+Runs = list[tuple[str, SimulationResult]]  # (label, simulation) per controller
+
 
 DPI = 90
 COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]
@@ -29,12 +37,13 @@ def _png(fig) -> bytes:
 def pct_norm(stats: dict, key: str = "rms_pct_limit") -> float:
     """One number per model and case: the RMS over motors of each motor's % of its limit."""
     v = np.asarray(stats[key])
-    return float(np.sqrt(np.mean(v ** 2)))
+    return float(np.sqrt(np.mean(v**2)))
 
 
 # ---------------------------------------------------------------------------- model accuracy
 
-def accuracy_bars(acc, motor_names) -> bytes:
+
+def accuracy_bars(acc: AccuracyReport, motor_names: list[str]) -> bytes:
     cases = [c["name"] for c in acc.cases]
     models = list(acc.models)
     fig, axes = plt.subplots(1, len(cases), figsize=(4.2 * len(cases), 3.6), sharey=False)
@@ -44,8 +53,13 @@ def accuracy_bars(acc, motor_names) -> bytes:
         x = np.arange(len(motor_names))
         for m, model in enumerate(models):
             r = acc.row(model, case)
-            ax.bar(x + (m - (len(models) - 1) / 2) * width, r.total["rms_pct_limit"], width, label=model,
-                   color=COLOURS[m % len(COLOURS)])
+            ax.bar(
+                x + (m - (len(models) - 1) / 2) * width,
+                r.total["rms_pct_limit"],
+                width,
+                label=model,
+                color=COLOURS[m % len(COLOURS)],
+            )
         ax.set_xticks(x, motor_names)
         ax.set_title(case)
         ax.set_ylabel("RMS torque error, % of limit")
@@ -55,7 +69,7 @@ def accuracy_bars(acc, motor_names) -> bytes:
     return _png(fig)
 
 
-def term_contributions(acc) -> bytes:
+def term_contributions(acc: AccuracyReport) -> bytes:
     cases = [c["name"] for c in acc.cases]
     models = list(acc.models)
     fig, axes = plt.subplots(1, len(models), figsize=(4 * len(models), 3.6), sharey=True)
@@ -76,7 +90,7 @@ def term_contributions(acc) -> bytes:
     return _png(fig)
 
 
-def cost_tradeoff(points) -> bytes:
+def cost_tradeoff(points: list[tuple]) -> bytes:
     """points: (label, arithmetic ops, M4 instructions or None, error on tests %, error on workspace %)."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for ax, idx, title in ((axes[0], 3, "along the test trajectories"), (axes[1], 4, "over the workspace sample")):
@@ -86,8 +100,11 @@ def cost_tradeoff(points) -> bytes:
         ax.set_xscale("log")
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.legend(fontsize=7)
-        ax.set_xlabel("Cortex-M4 instructions per call (worst case)" if all(p[2] is not None for p in points)
-                      else "cost (M4 instructions, or operations where not measured)")
+        ax.set_xlabel(
+            "Cortex-M4 instructions per call (worst case)"
+            if all(p[2] is not None for p in points)
+            else "cost (M4 instructions, or operations where not measured)"
+        )
         ax.set_ylabel("RMS torque error, % of limit (RMS over motors)")
         ax.set_title(title)
         ax.grid(alpha=0.3)
@@ -95,7 +112,7 @@ def cost_tradeoff(points) -> bytes:
     return _png(fig)
 
 
-def pattern_study(acc) -> bytes:
+def pattern_study(acc: AccuracyReport) -> bytes:
     patterns = list(dict.fromkeys(s.pattern for s in acc.study))
     samples = list(dict.fromkeys(s.sample for s in acc.study))
     tests = [c["name"] for c in acc.cases if c["name"] != "workspace"]
@@ -111,8 +128,7 @@ def pattern_study(acc) -> bytes:
                     vals.append(float(np.sqrt(np.mean([pct_norm(row.errors[t]) ** 2 for t in tests]))))
                 else:
                     vals.append(pct_norm(row.errors["workspace"]))
-            ax.bar(x + (k - (len(samples) - 1) / 2) * width, vals, width, label=f"fitted on {sample}",
-                   color=COLOURS[k])
+            ax.bar(x + (k - (len(samples) - 1) / 2) * width, vals, width, label=f"fitted on {sample}", color=COLOURS[k])
         ax.set_xticks(x, patterns, rotation=15, fontsize=8)
         ax.set_ylabel("RMS torque error, % of limit")
         ax.set_title("evaluated " + ("on the test trajectories" if which == "tests" else "on the workspace sample"))
@@ -123,6 +139,7 @@ def pattern_study(acc) -> bytes:
 
 
 # ---------------------------------------------------------------------------- controllers
+
 
 def _runs_axes(n, title, ylabel, height=2.2):
     fig, axes = plt.subplots(n, 1, figsize=(9, height * n), sharex=True)
@@ -135,7 +152,7 @@ def _runs_axes(n, title, ylabel, height=2.2):
     return fig, axes
 
 
-def motor_tracking(test, runs, motor_names) -> bytes:
+def motor_tracking(test: str, runs: Runs, motor_names: list[str]) -> bytes:
     n = len(motor_names)
     fig, axes = _runs_axes(n, f"{test}: demand and response in motor coordinates", [f"{m} (rad)" for m in motor_names])
     first = runs[0][1]
@@ -147,7 +164,7 @@ def motor_tracking(test, runs, motor_names) -> bytes:
     return _png(fig)
 
 
-def position_errors(test, runs, motor_names, cpr) -> bytes:
+def position_errors(test: str, runs: Runs, motor_names: list[str], cpr: float) -> bytes:
     n = len(motor_names)
     fig, axes = _runs_axes(n, f"{test}: position error E = q_d - q", [f"{m} (counts)" for m in motor_names])
     for i, ax in enumerate(axes):
@@ -157,10 +174,11 @@ def position_errors(test, runs, motor_names, cpr) -> bytes:
     return _png(fig)
 
 
-def torque_demands(test, runs, motor_names, limits) -> bytes:
+def torque_demands(test: str, runs: Runs, motor_names: list[str], limits: np.ndarray) -> bytes:
     n = len(motor_names)
-    fig, axes = _runs_axes(n, f"{test}: torque demands (applied, after quantisation and saturation)",
-                           [f"{m} (N m)" for m in motor_names])
+    fig, axes = _runs_axes(
+        n, f"{test}: torque demands (applied, after quantisation and saturation)", [f"{m} (N m)" for m in motor_names]
+    )
     for i, ax in enumerate(axes):
         for k, (label, res) in enumerate(runs):
             ax.plot(res.t, res.tau[:, i], color=COLOURS[k], lw=0.7, label=label)
@@ -170,7 +188,7 @@ def torque_demands(test, runs, motor_names, limits) -> bytes:
     return _png(fig)
 
 
-def phase_plane(test, runs, motor_names, zones) -> bytes:
+def phase_plane(test: str, runs: Runs, motor_names: list[str], zones: dict | None) -> bytes:
     """Tracking error theta~ = q - q_d against its rate, with the Gamma and Delta zones of `zones`
     (per motor: gamma (rad), delta (phase-plane distance), lambda (1/s)) when given."""
     n = len(motor_names)
@@ -189,8 +207,14 @@ def phase_plane(test, runs, motor_names, zones) -> bytes:
             for s in (-1, 1):
                 ax.axvline(s * g, color="k", ls="--", lw=0.9, label="Gamma" if s == 1 else None)
                 xs = np.array([min(xlim[0], -g), max(xlim[1], g)])
-                ax.plot(xs, -lam * xs + s * d * np.sqrt(1 + lam * lam), color="k", ls=":", lw=0.9,
-                        label="Delta strip" if s == 1 else None)
+                ax.plot(
+                    xs,
+                    -lam * xs + s * d * np.sqrt(1 + lam * lam),
+                    color="k",
+                    ls=":",
+                    lw=0.9,
+                    label="Delta strip" if s == 1 else None,
+                )
             ax.plot(xs, -lam * xs, color="grey", lw=0.6, label="S = 0")
             ax.set_xlim(xlim)
             ax.set_ylim(ylim)
@@ -200,12 +224,13 @@ def phase_plane(test, runs, motor_names, zones) -> bytes:
         ax.set_ylabel("d theta~/dt (rad/s)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    fig.suptitle(f"{test}: phase plane of the tracking error" + (" with the Gamma/Delta zones of Controller 2"
-                                                                  if zones else ""))
+    fig.suptitle(
+        f"{test}: phase plane of the tracking error" + (" with the Gamma/Delta zones of Controller 2" if zones else "")
+    )
     return _png(fig)
 
 
-def psi_circle(test, runs, cpr, psi, coords) -> bytes:
+def psi_circle(test: str, runs: Runs, cpr: float, psi: dict | None, coords: ZoneCoordinates) -> bytes:
     """``coords``: the zone coordinates (:class:`modelgen.control.laws.ZoneCoordinates`)."""
     fig, ax = plt.subplots(figsize=(5.5, 5))
     first = runs[0][1]
@@ -215,11 +240,20 @@ def psi_circle(test, runs, cpr, psi, coords) -> bytes:
         ax.plot(*coords.of(res.q, cpr), color=COLOURS[k], lw=0.8, label=label)
     if psi:
         th = np.linspace(0, 2 * np.pi, 200)
-        for r, style, lab in ((psi["radius"], "-", "Psi"), (psi.get("inner"), ":", "Psi inner"),
-                              (psi.get("outer"), ":", "Psi outer")):
+        for r, style, lab in (
+            (psi["radius"], "-", "Psi"),
+            (psi.get("inner"), ":", "Psi inner"),
+            (psi.get("outer"), ":", "Psi outer"),
+        ):
             if r:
-                ax.plot(psi["centre_a"] + r * np.cos(th), psi["centre_b"] + r * np.sin(th), color="grey", ls=style,
-                        lw=1, label=lab)
+                ax.plot(
+                    psi["centre_a"] + r * np.cos(th),
+                    psi["centre_b"] + r * np.sin(th),
+                    color="grey",
+                    ls=style,
+                    lw=1,
+                    label=lab,
+                )
         ax.plot([psi["centre_a"]], [psi["centre_b"]], "k+")
     ax.set_xlabel(f"{coords.labels[0]} (counts)")
     ax.set_ylabel(f"{coords.labels[1]} (counts)")
@@ -230,7 +264,7 @@ def psi_circle(test, runs, cpr, psi, coords) -> bytes:
     return _png(fig)
 
 
-def end_point_path(test, demand_mm, paths_mm) -> bytes:
+def end_point_path(test: str, demand_mm: np.ndarray, paths_mm: list[tuple[str, np.ndarray]]) -> bytes:
     fig = plt.figure(figsize=(13, 4.2))
     views = ((0, 1, "top view (X-Y)"), (0, 2, "front view (X-Z)"))
     for k, (a, b, title) in enumerate(views):
@@ -258,7 +292,8 @@ def end_point_path(test, demand_mm, paths_mm) -> bytes:
 
 # ---------------------------------------------------------------------------- transmission
 
-def transmission_law(drives) -> bytes:
+
+def transmission_law(drives: list[tuple[str, Any]]) -> bytes:
     """drives: (name, law) pairs of gimbal drives; figure 2: output angle and reduction ratio."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     u = np.linspace(-np.pi, np.pi, 721)
@@ -278,7 +313,7 @@ def transmission_law(drives) -> bytes:
     return _png(fig)
 
 
-def motor_demands(tests, motor_names, limits, velocity_limits) -> bytes:
+def motor_demands(tests: list[tuple], motor_names: list[str], limits: np.ndarray, velocity_limits: np.ndarray) -> bytes:
     """tests: (name, t, tau (k, n), qd (k, n)) along each test's demand."""
     n = len(motor_names)
     fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 6), sharex=False)
@@ -296,6 +331,7 @@ def motor_demands(tests, motor_names, limits, velocity_limits) -> bytes:
         for ax in axes[:, i]:
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle("What the tests ask of each motor: full-model torque and motor speed along the demand "
-                 "(dotted: limits)")
+    fig.suptitle(
+        "What the tests ask of each motor: full-model torque and motor speed along the demand (dotted: limits)"
+    )
     return _png(fig)

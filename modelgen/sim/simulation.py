@@ -46,11 +46,20 @@ class SimulationResult:
 
     def csv(self) -> str:
         n = self.q.shape[1]
-        cols = ["t"] + [f"{k}{i + 1}" for k in ("q_d", "qd_d", "q", "qd", "q_meas", "qd_meas", "tau")
-                         for i in range(n)]
+        cols = ["t"] + [f"{k}{i + 1}" for k in ("q_d", "qd_d", "q", "qd", "q_meas", "qd_meas", "tau") for i in range(n)]
         rows = [",".join(cols)]
-        data = np.hstack([self.t[:, None], self.q_demand, self.qd_demand, self.q, self.qd, self.q_measured,
-                          self.qd_measured, self.tau])
+        data = np.hstack(
+            [
+                self.t[:, None],
+                self.q_demand,
+                self.qd_demand,
+                self.q,
+                self.qd,
+                self.q_measured,
+                self.qd_measured,
+                self.tau,
+            ]
+        )
         rows += [",".join(f"{v:.10g}" for v in row) for row in data]
         return "\n".join(rows) + "\n"
 
@@ -63,6 +72,7 @@ def plant_segment(specs: list[FunctionSpec], n: int, dt: float, steps: int) -> c
 
     def f(s):
         return ca.vertcat(s[n:], fd(s[:n], s[n:], tau))
+
     k1 = f(x)
     k2 = f(x + dt / 2 * k1)
     k3 = f(x + dt / 2 * k2)
@@ -71,8 +81,14 @@ def plant_segment(specs: list[FunctionSpec], n: int, dt: float, steps: int) -> c
     return step.mapaccum("segment", steps)
 
 
-def simulate(robot: Robot, plant_specs: list[FunctionSpec], controller: Controller, traj: Trajectory,
-             config: SimulationConfig = SimulationConfig(), chain: KinematicChain | None = None) -> SimulationResult:
+def simulate(
+    robot: Robot,
+    plant_specs: list[FunctionSpec],
+    controller: Controller,
+    traj: Trajectory,
+    config: SimulationConfig = SimulationConfig(),
+    chain: KinematicChain | None = None,
+) -> SimulationResult:
     """One closed-loop run of ``controller`` tracking ``traj`` on the plant ``plant_specs``; ``chain``
     (the robot's kinematic chain, for the Cartesian metrics) may be passed to spare rebuilding it."""
     n = robot.n
@@ -87,7 +103,8 @@ def simulate(robot: Robot, plant_specs: list[FunctionSpec], controller: Controll
     z = controller.initial_state()
     q_prev_meas = None
     v_est = traj.qd[0].copy()
-    out_t, out = [], {k: [] for k in ("qdem", "qddem", "q", "qd", "qm", "qdm", "tau")}
+    out_t: list[float] = []
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("qdem", "qddem", "q", "qd", "qm", "qdm", "tau")}
     for k in range(n_samples):
         t = k * Ts
         q_true = x[:n]
@@ -118,8 +135,16 @@ def simulate(robot: Robot, plant_specs: list[FunctionSpec], controller: Controll
             out["qdm"].append(v_est)
             out["tau"].append(tau)
         x = xs[:, -1]
-    res = SimulationResult(np.array(out_t), *(np.array(out[k]) for k in ("qdem", "qddem", "q", "qd", "qm", "qdm",
-                                                                           "tau")))
+    res = SimulationResult(
+        np.array(out_t),
+        np.array(out["qdem"]),
+        np.array(out["qddem"]),
+        np.array(out["q"]),
+        np.array(out["qd"]),
+        np.array(out["qm"]),
+        np.array(out["qdm"]),
+        np.array(out["tau"]),
+    )
     res.metrics = compute_metrics(robot, traj, res, controller, chain)
     return res
 
@@ -133,8 +158,9 @@ def chattering(tau: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.sum(np.abs(np.diff(tau, axis=0)), axis=0) / max(t[-1] - t[0], 1e-12)
 
 
-def compute_metrics(robot: Robot, traj: Trajectory, res: SimulationResult, controller: Controller,
-                    chain: KinematicChain | None = None) -> dict:
+def compute_metrics(
+    robot: Robot, traj: Trajectory, res: SimulationResult, controller: Controller, chain: KinematicChain | None = None
+) -> dict:
     """The thesis's measures of a run (|E|max, integral |E| dt, Cartesian deviation) and ours."""
     cpr = robot.counts_per_rad
     E = (res.q_demand - res.q) * cpr  # counts
@@ -170,8 +196,10 @@ def compute_metrics(robot: Robot, traj: Trajectory, res: SimulationResult, contr
 def write_result(res: SimulationResult, out_dir: str | Path) -> None:
     from modelgen.fileio import write_tree_atomically
 
-    write_tree_atomically({"metrics.json": (json.dumps(res.metrics, indent=2) + "\n").encode(),
-                           "timeseries.csv": res.csv().encode()}, Path(out_dir))
+    write_tree_atomically(
+        {"metrics.json": (json.dumps(res.metrics, indent=2) + "\n").encode(), "timeseries.csv": res.csv().encode()},
+        Path(out_dir),
+    )
 
 
 __all__ = ["SimulationConfig", "SimulationResult", "simulate", "write_result"]

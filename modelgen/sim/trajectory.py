@@ -16,6 +16,7 @@ from functools import cached_property
 
 import numpy as np
 import sympy as sp
+from numpy.typing import ArrayLike
 
 from modelgen.description import Robot
 from modelgen.errors import OutOfRangeError
@@ -42,15 +43,20 @@ class Trajectory:
 
     def csv(self) -> str:
         n = self.q.shape[1]
-        head = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + \
-               [f"qdd{i + 1}" for i in range(n)] + ["x_mm", "y_mm", "z_mm"]
+        head = (
+            ["t"]
+            + [f"q{i + 1}" for i in range(n)]
+            + [f"qd{i + 1}" for i in range(n)]
+            + [f"qdd{i + 1}" for i in range(n)]
+            + ["x_mm", "y_mm", "z_mm"]
+        )
         rows = [",".join(head)]
         for k in range(len(self.t)):
             vals = [self.t[k], *self.q[k], *self.qd[k], *self.qdd[k], *(self.point[k] * 1000.0)]
             rows.append(",".join(f"{v:.12g}" for v in vals))
         return "\n".join(rows) + "\n"
 
-    def at(self, t: float):
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Demand (q, qd, qdd) at time t by linear interpolation of the sampled demand."""
         k = np.clip(np.searchsorted(self.t, t) - 1, 0, len(self.t) - 2)
         a = (t - self.t[k]) / (self.t[k + 1] - self.t[k])
@@ -59,7 +65,7 @@ class Trajectory:
         return mix(self.q), mix(self.qd), mix(self.qdd)
 
 
-def quintic(tau):
+def quintic(tau: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     tau = np.clip(tau, 0.0, 1.0)
     s = tau**3 * (10 - 15 * tau + 6 * tau**2)
     ds = 30 * tau**2 * (1 - tau) ** 2
@@ -67,7 +73,9 @@ def quintic(tau):
     return s, ds, dds
 
 
-def segments_path(points, durations, t):
+def segments_path(
+    points: np.ndarray, durations: list[float], t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Piecewise straight path through ``points`` (any dimension) with a quintic scaling per segment."""
     points = np.asarray(points, dtype=float)
     ends = np.concatenate([[0.0], np.cumsum(durations)])
@@ -101,13 +109,15 @@ class CartesianToMotor:
         thd = [a.rate for a in joints]
         jac = [p.applyfunc(lambda e, a=a: d_dangle(e, a)) for a in joints]
         acc = sp.zeros(3, 1)
-        for j, a in enumerate(joints):
+        for j in range(len(joints)):
             for k, b in enumerate(joints):
                 acc += jac[j].applyfunc(lambda e, b=b: d_dangle(e, b)) * thd[j] * thd[k]
         args = [a.s for a in joints] + [a.c for a in joints] + thd
         return sp.lambdify(args, acc, "numpy")
 
-    def convert(self, t, p, v, a):
+    def convert(
+        self, t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = self.robot.n
         q = np.zeros((len(t), n))
         qd = np.zeros_like(q)
@@ -137,8 +147,10 @@ class CartesianToMotor:
         over = np.flatnonzero(np.any(np.abs(qd) > limits, axis=1))
         if len(over):
             k = over[0]
-            raise OutOfRangeError(f"demand at t = {t[k]:.4f} s needs motor velocities {np.round(qd[k], 2).tolist()} "
-                                  f"rad/s, beyond the motors' {limits.tolist()}")
+            raise OutOfRangeError(
+                f"demand at t = {t[k]:.4f} s needs motor velocities {np.round(qd[k], 2).tolist()} "
+                f"rad/s, beyond the motors' {limits.tolist()}"
+            )
         return q, qd, qdd
 
 
@@ -176,9 +188,11 @@ def sprinta_test(robot: Robot, name: str, dt: float = 5e-4, cycles: int = 2) -> 
         v = np.stack([ds / half * dx, np.zeros_like(t), vz], axis=1)
         a = np.stack([dds / half**2 * dx, np.zeros_like(t), az], axis=1)
         cycle, settle = period, period
-        desc = (f"goalpost between [150 600 -100] and [-150 600 -100] mm, 25 mm high, {period} s per "
-                f"forward-and-return cycle, {cycles} cycles; quintic strokes, lift and lowering blended "
-                f"over the first and last {int(ramp * 100)} % of each stroke")
+        desc = (
+            f"goalpost between [150 600 -100] and [-150 600 -100] mm, 25 mm high, {period} s per "
+            f"forward-and-return cycle, {cycles} cycles; quintic strokes, lift and lowering blended "
+            f"over the first and last {int(ramp * 100)} % of each stroke"
+        )
     elif name == "circle":
         period, radius = 0.8, 100 * mm
         centre = np.array([0, 550, -100]) * mm
@@ -210,8 +224,18 @@ def chapter5(robot: Robot, dt: float = 2e-4) -> Trajectory:
     q, qd, qdd = segments_path(pts, [1.0, 1.0, 1.0, 1.0], t)  # straight segments in joint space
     chain = KinematicChain(robot)
     point = np.array([chain.end_point_from_motors(x) for x in q])
-    return Trajectory("chapter5", robot.name, t, q, qd, qdd, point, None, 0.0,
-                      "joint 1: 0 -> 1 rad, joint 2: 0 -> -0.8 rad (quintic, 1 s), hold 1 s, back in 1 s, hold 1 s")
+    return Trajectory(
+        "chapter5",
+        robot.name,
+        t,
+        q,
+        qd,
+        qdd,
+        point,
+        None,
+        0.0,
+        "joint 1: 0 -> 1 rad, joint 2: 0 -> -0.8 rad (quintic, 1 s), hold 1 s, back in 1 s, hold 1 s",
+    )
 
 
 def make_trajectory(robot: Robot, name: str) -> Trajectory:

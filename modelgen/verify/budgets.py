@@ -23,8 +23,10 @@ import re
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -32,8 +34,16 @@ from modelgen.description import Budgets, Robot, load_budgets
 from modelgen.errors import ModelgenError
 from modelgen.templates import environment, resource
 
-M4_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16", "-O2", "-std=c99",
-            "-ffunction-sections", "-fdata-sections")
+M4_FLAGS = (
+    "-mcpu=cortex-m4",
+    "-mthumb",
+    "-mfloat-abi=hard",
+    "-mfpu=fpv4-sp-d16",
+    "-O2",
+    "-std=c99",
+    "-ffunction-sections",
+    "-fdata-sections",
+)
 ICOUNT_SHIFT = 10  # 1024 ns of virtual time per instruction: 25.6 SysTick ticks, so rounding is exact
 SYSTICK_HZ = 25_000_000  # mps2-an386 processor clock in QEMU
 
@@ -105,8 +115,21 @@ class Row:
         return all(v == "pass" for v in self.verdicts.values())
 
     # one formatting of a row for the printed table and the report's table
-    COLUMNS = ("function / controller step", "arith", "trans", "M4 max", "budget", "M4 mean", "us", "% Ts",
-               "flash B", "host Ir", "ns f64", "ns f32", "verdict")
+    COLUMNS = (
+        "function / controller step",
+        "arith",
+        "trans",
+        "M4 max",
+        "budget",
+        "M4 mean",
+        "us",
+        "% Ts",
+        "flash B",
+        "host Ir",
+        "ns f64",
+        "ns f32",
+        "verdict",
+    )
 
     def cells(self) -> list[str]:
         fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
@@ -117,10 +140,21 @@ class Row:
         else:
             verdict = "; ".join(f"{k} {v}" for k, v in self.verdicts.items() if v != "pass")
         share = None if self.period_share is None else 100 * self.period_share
-        return [self.name, str(self.arithmetic), str(self.transcendental), fmt(self.m4_max, "d"),
-                fmt(self.limits.get("m4_instructions"), "d"), fmt(self.m4_mean, ".1f"), fmt(self.m4_us, ".2f"),
-                fmt(share, ".2f"), fmt(self.m4_flash_bytes, "d"), fmt(self.host_instructions, ".0f"),
-                fmt(self.ns_double, ".0f"), fmt(self.ns_float, ".0f"), verdict]
+        return [
+            self.name,
+            str(self.arithmetic),
+            str(self.transcendental),
+            fmt(self.m4_max, "d"),
+            fmt(self.limits.get("m4_instructions"), "d"),
+            fmt(self.m4_mean, ".1f"),
+            fmt(self.m4_us, ".2f"),
+            fmt(share, ".2f"),
+            fmt(self.m4_flash_bytes, "d"),
+            fmt(self.host_instructions, ".0f"),
+            fmt(self.ns_double, ".0f"),
+            fmt(self.ns_float, ".0f"),
+            verdict,
+        ]
 
 
 @dataclass
@@ -156,13 +190,18 @@ class BudgetReport:
         lines = [head, "-" * len(head)]
         for r in self.rows:
             c = r.cells()
-            lines.append(" ".join(f"{v:{w}s}" if k == 0 else f"{v:>{w}s}" for k, (v, w) in enumerate(zip(c, widths)))
-                         + "  " + c[-1])
+            lines.append(
+                " ".join(f"{v:{w}s}" if k == 0 else f"{v:>{w}s}" for k, (v, w) in enumerate(zip(c, widths)))
+                + "  "
+                + c[-1]
+            )
         t = self.target
         lines.append("")
         lines.append(f"M4: worst case over {t['sweep_count']} inputs, float32 build, {self.method['m4']}")
-        lines.append(f"us = M4 max x {t['cycles_per_instruction']} cycles/instruction / {t['clock_hz'] / 1e6:g} MHz "
-                     f"({t['cpi_note']}); % Ts = share of the sample period")
+        lines.append(
+            f"us = M4 max x {t['cycles_per_instruction']} cycles/instruction / {t['clock_hz'] / 1e6:g} MHz "
+            f"({t['cpi_note']}); % Ts = share of the sample period"
+        )
         lines.append(f"host Ir: {self.method['host']}; ns: bench main, reported, not gated")
         lines.append(f"budgets: {self.budgets_source}")
         for p in self.problems:
@@ -182,25 +221,31 @@ HEADER = """# Timing budgets of the {robot} package (checked by `modelgen budget
 """
 
 
-def tightened_budgets(report: "BudgetReport", m4_margin: float = 0.03, host_margin: float = 0.20,
-                      note: str = "") -> str:
+def tightened_budgets(report: BudgetReport, m4_margin: float = 0.03, host_margin: float = 0.20, note: str = "") -> str:
     """A budget data file from a measurement: every measure of every row, with the margins."""
     import math
 
     t = report.target
-    lines = [HEADER.format(robot=report.robot, m4=100 * m4_margin, host=100 * host_margin) + note, "[target]",
-             f"clock_hz = {int(t['clock_hz']):_}  # Hz, the controller board's Cortex-M4F",
-             f"cycles_per_instruction = {t['cycles_per_instruction']}",
-             f"cpi_note = {json.dumps(t['cpi_note'])}",
-             f"sweep_count = {t['sweep_count']}", f"seed = {t['seed']}", ""]
+    lines = [
+        HEADER.format(robot=report.robot, m4=100 * m4_margin, host=100 * host_margin) + note,
+        "[target]",
+        f"clock_hz = {int(t['clock_hz']):_}  # Hz, the controller board's Cortex-M4F",
+        f"cycles_per_instruction = {t['cycles_per_instruction']}",
+        f"cpi_note = {json.dumps(t['cpi_note'])}",
+        f"sweep_count = {t['sweep_count']}",
+        f"seed = {t['seed']}",
+        "",
+    ]
     for kind, section in (("function", "functions"), ("controller", "controllers")):
         for r in (x for x in report.rows if x.kind == kind):
             lines += [f"[{section}.{r.name}]", f"arithmetic = {r.arithmetic}", f"transcendental = {r.transcendental}"]
             if r.m4_max is not None:
                 lines.append(f"m4_instructions = {math.ceil(r.m4_max * (1 + m4_margin))}  # measured {r.m4_max}")
             if r.host_instructions is not None:
-                lines.append(f"host_instructions = {math.ceil(r.host_instructions * (1 + host_margin))}  "
-                             f"# measured {r.host_instructions:g}")
+                lines.append(
+                    f"host_instructions = {math.ceil(r.host_instructions * (1 + host_margin))}  "
+                    f"# measured {r.host_instructions:g}"
+                )
             lines.append("")
     return "\n".join(lines)
 
@@ -216,30 +261,42 @@ def _run(cmd, cwd=None, timeout=600) -> subprocess.CompletedProcess:
 def render_harness(robot: Robot, manifest: dict, count: int, seed: int) -> str:
     env = environment("m4")
     sw = sweep_inputs(robot, count, seed)
-    functions = [{"c_name": f["name"], "inputs": [p["name"] for p in f["inputs"]],
-                  "outputs": [p["size"] for p in f["outputs"]]} for f in manifest["functions"]]
+    functions = [
+        {"c_name": f["name"], "inputs": [p["name"] for p in f["inputs"]], "outputs": [p["size"] for p in f["outputs"]]}
+        for f in manifest["functions"]
+    ]
     used = {a for f in functions for a in f["inputs"]}
     controllers = [c["name"] for c in manifest.get("controllers", [])]
     sweep = {k: sw[k] for k in ("q", "qd", "qdd", "tau") if k in used}
     if controllers:
-        sweep.update({"q_d": sw["q_d"], "qd_d": sw["qd_d"], "qdd_d": sw["qdd_d"],
-                      "q_ctl": sw["q_ctl"], "qd_ctl": sw["qd_ctl"]})
+        sweep.update(
+            {"q_d": sw["q_d"], "qd_d": sw["qd_d"], "qdd_d": sw["qdd_d"], "q_ctl": sw["q_ctl"], "qd_ctl": sw["qd_ctl"]}
+        )
     from modelgen import __version__
 
     # controllers are stepped at measured states near the demand (sweep_q_ctl), not the model sweep
     text = env.get_template("budget_main.c.j2").render(
-        header=f"{robot.name}.h", controllers_header=f"{robot.name}_controllers.h", version=__version__,
-        count=count, shift=ICOUNT_SHIFT, systick_hz=SYSTICK_HZ, ns_per_tick=10**9 // SYSTICK_HZ,
-        ns_per_insn=2**ICOUNT_SHIFT, functions=functions, controllers=controllers,
+        header=f"{robot.name}.h",
+        controllers_header=f"{robot.name}_controllers.h",
+        version=__version__,
+        count=count,
+        shift=ICOUNT_SHIFT,
+        systick_hz=SYSTICK_HZ,
+        ns_per_tick=10**9 // SYSTICK_HZ,
+        ns_per_insn=2**ICOUNT_SHIFT,
+        functions=functions,
+        controllers=controllers,
         sweep={k: [[_literal(x) for x in row] for row in v] for k, v in sweep.items()},
-        n_outputs=max(len(f["outputs"]) for f in functions), max_output=max(max(f["outputs"]) for f in functions))
+        n_outputs=max(len(f["outputs"]) for f in functions),
+        max_output=max(max(f["outputs"]) for f in functions),
+    )
     return text
 
 
 _RESULT = re.compile(r"^(function|controller) (\S+) (\d+) (\d+) (\d+) (\d+) (\d+)$")
 
 
-def measure_m4(package: Path, harness: str, work: Path) -> tuple[dict, int, dict, list[str]]:
+def measure_m4(package: Path, harness: str, work: Path) -> tuple[dict, int | None, dict, list[str]]:
     """Cross-compile the float32 sources with the harness and count instructions under QEMU."""
     problems = []
     cc, qemu = _tool("arm-none-eabi-gcc"), _tool("qemu-system-arm")
@@ -253,22 +310,63 @@ def measure_m4(package: Path, harness: str, work: Path) -> tuple[dict, int, dict
         (work / f).write_bytes(resource("m4", f).read_bytes())
     sources = sorted(str(p) for p in Path(package).glob("*_f32.c"))
     elf = work / "budget.elf"
-    cmd = [cc, *M4_FLAGS, "-DMODELGEN_M4", f"-I{package}", str(work / "startup.c"), str(work / "budget_main.c"),
-           *sources, "-T", str(work / "link.ld"), "-nostartfiles", "--specs=nano.specs", "--specs=nosys.specs",
-           "-Wl,--gc-sections", "-lm", "-o", str(elf)]
+    cmd = [
+        cc,
+        *M4_FLAGS,
+        "-DMODELGEN_M4",
+        f"-I{package}",
+        str(work / "startup.c"),
+        str(work / "budget_main.c"),
+        *sources,
+        "-T",
+        str(work / "link.ld"),
+        "-nostartfiles",
+        "--specs=nano.specs",
+        "--specs=nosys.specs",
+        "-Wl,--gc-sections",
+        "-lm",
+        "-o",
+        str(elf),
+    ]
     proc = _run(cmd)
     if proc.returncode != 0:
         return {}, None, {}, [f"cross-compiling the M4 harness failed: {proc.stderr.strip()[:2000]}"]
     # semihosting output through a file chardev: on stdio QEMU drops what is still buffered at exit
     log = work / "semihosting.txt"
-    proc = _run([qemu, "-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none", "-serial", "none",
-                 "-chardev", f"file,id=semihosting,path={log}", "-semihosting-config",
-                 "enable=on,target=native,chardev=semihosting", "-icount", f"shift={ICOUNT_SHIFT}",
-                 "-kernel", str(elf)], timeout=600)
+    proc = _run(
+        [
+            qemu,
+            "-M",
+            "mps2-an386",
+            "-cpu",
+            "cortex-m4",
+            "-nographic",
+            "-monitor",
+            "none",
+            "-serial",
+            "none",
+            "-chardev",
+            f"file,id=semihosting,path={log}",
+            "-semihosting-config",
+            "enable=on,target=native,chardev=semihosting",
+            "-icount",
+            f"shift={ICOUNT_SHIFT}",
+            "-kernel",
+            str(elf),
+        ],
+        timeout=600,
+    )
     out = log.read_text() if log.exists() else ""
     if "done" not in out.split():
-        return {}, None, {}, [f"the M4 harness did not finish under QEMU (exit {proc.returncode}): "
-                              f"{(proc.stderr or out).strip()[:500]}"]
+        return (
+            {},
+            None,
+            {},
+            [
+                f"the M4 harness did not finish under QEMU (exit {proc.returncode}): "
+                f"{(proc.stderr or out).strip()[:500]}"
+            ],
+        )
     results, calibration = {}, None
     for line in out.splitlines():
         m = _RESULT.match(line.strip())
@@ -307,8 +405,20 @@ def measure_host(package: Path, harness: str, work: Path, names: list[str], coun
     (work / "host_main.c").write_text(harness)
     sources = sorted(str(p) for p in Path(package).glob("*_f32.c"))
     exe = work / "host_budget"
-    proc = _run(["gcc", "-std=c99", "-O2", "-DMODELGEN_HOST", f"-I{package}", str(work / "host_main.c"), *sources,
-                 "-o", str(exe), "-lm"])
+    proc = _run(
+        [
+            "gcc",
+            "-std=c99",
+            "-O2",
+            "-DMODELGEN_HOST",
+            f"-I{package}",
+            str(work / "host_main.c"),
+            *sources,
+            "-o",
+            str(exe),
+            "-lm",
+        ]
+    )
     if proc.returncode != 0:
         return {}, [f"compiling the host harness failed: {proc.stderr.strip()[:2000]}"]
     out_file = work / "callgrind.out"
@@ -316,7 +426,7 @@ def measure_host(package: Path, harness: str, work: Path, names: list[str], coun
     if proc.returncode != 0:
         return {}, [f"callgrind failed: {proc.stderr.strip()[-500:]}"]
     ann = _run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", str(out_file)]).stdout
-    totals = {}
+    totals: dict[str, float] = {}
     for line in ann.splitlines():
         m = re.match(r"^\s*([\d,]+)\s+\([^)]*\)\s+\S*:(\w+)", line) or re.match(r"^\s*([\d,]+)\s+\S*:(\w+)", line)
         if m:
@@ -348,8 +458,13 @@ def measure_ns(package: Path, work: Path) -> dict[str, tuple[float, float]]:
     return ns
 
 
-def measure(robot: Robot, package: Path, budgets: Budgets | None = None, with_ns: bool = True,
-            progress=None) -> BudgetReport:
+def measure(
+    robot: Robot,
+    package: Path,
+    budgets: Budgets | None = None,
+    with_ns: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> BudgetReport:
     """Every measure of every function and controller step of the package, checked against the budgets."""
     budgets = budgets or load_budgets(robot)
     package = Path(package)
@@ -359,18 +474,20 @@ def measure(robot: Robot, package: Path, budgets: Budgets | None = None, with_ns
     manifest = json.loads(manifest_path.read_text())
     t = budgets.target
     prefix = manifest["robot"] + "_"
-    entries = [("function", f) for f in manifest["functions"]] + [("controller", c) for c in
-                                                                  manifest.get("controllers", [])]
+    entries = [("function", f) for f in manifest["functions"]] + [
+        ("controller", c) for c in manifest.get("controllers", [])
+    ]
     say = progress or (lambda msg: None)
-    with tempfile.TemporaryDirectory(prefix="modelgen-budget-") as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory(prefix="modelgen-budget-") as tmp_name:
+        tmp = Path(tmp_name)
         say("rendering the measurement harness")
         harness = render_harness(robot, manifest, t.sweep_count, t.seed)
         say("counting Cortex-M4 instructions under qemu-system-arm")
         m4, calibration, flash, problems = measure_m4(package, harness, tmp / "m4")
         say("counting host instructions under callgrind")
-        host, host_problems = measure_host(package, harness, tmp / "host", [e[1]["name"] for e in entries],
-                                           t.sweep_count)
+        host, host_problems = measure_host(
+            package, harness, tmp / "host", [e[1]["name"] for e in entries], t.sweep_count
+        )
         problems += host_problems
         ns = {}
         if with_ns:
@@ -379,12 +496,24 @@ def measure(robot: Robot, package: Path, budgets: Budgets | None = None, with_ns
     rows = []
     for kind, e in entries:
         ops = e["operations"]
-        short = e["name"][len(prefix):]
-        r = Row(kind, short, e["name"], ops["arithmetic"], sum(ops["transcendental"].values()),
-                dict(ops["transcendental"]), sum(ops.get("other", {}).values()))
+        short = e["name"][len(prefix) :]
+        r = Row(
+            kind,
+            short,
+            e["name"],
+            ops["arithmetic"],
+            sum(ops["transcendental"].values()),
+            dict(ops["transcendental"]),
+            sum(ops.get("other", {}).values()),
+        )
         if e["name"] in m4:
             mm = m4[e["name"]]
-            r.m4_min, r.m4_max, r.m4_mean, r.m4_worst_input = mm["min"], mm["max"], round(mm["mean"], 2), mm["worst_input"]
+            r.m4_min, r.m4_max, r.m4_mean, r.m4_worst_input = (
+                mm["min"],
+                mm["max"],
+                round(mm["mean"], 2),
+                mm["worst_input"],
+            )
             r.m4_us = round(r.m4_max * t.cycles_per_instruction / t.clock_hz * 1e6, 3)
             if kind == "controller":
                 r.period_s = e["sample_period_s"]
@@ -396,18 +525,24 @@ def measure(robot: Robot, package: Path, budgets: Budgets | None = None, with_ns
         if e["name"] in ns:
             r.ns_double, r.ns_float = ns[e["name"]]
         r.limits = dict(budgets.limits.get(short, {}))
-        measured = {"arithmetic": r.arithmetic, "transcendental": r.transcendental, "m4_instructions": r.m4_max,
-                    "host_instructions": r.host_instructions}
+        measured = {
+            "arithmetic": r.arithmetic,
+            "transcendental": r.transcendental,
+            "m4_instructions": r.m4_max,
+            "host_instructions": r.host_instructions,
+        }
         for k, limit in r.limits.items():
             v = measured[k]
             r.verdicts[k] = "not measured" if v is None else ("pass" if v <= limit else f"FAIL ({v:g} > {limit})")
         rows.append(r)
     unknown = set(budgets.limits) - {r.name for r in rows}
     problems += [f"{budgets.source}: budget for '{u}', which the package does not have" for u in sorted(unknown)]
-    method = {"m4": f"arm-none-eabi-gcc {' '.join(M4_FLAGS)}, newlib libm; qemu-system-arm -M mps2-an386 "
-                    f"-icount shift={ICOUNT_SHIFT}, SysTick at {SYSTICK_HZ / 1e6:g} MHz, each call counted exactly, "
-                    f"minus an empty function of the same prototype",
-              "host": "gcc -O2 float32 build, valgrind --tool=callgrind inclusive Ir / calls (mean over the sweep)"}
+    method: dict[str, Any] = {
+        "m4": f"arm-none-eabi-gcc {' '.join(M4_FLAGS)}, newlib libm; qemu-system-arm -M mps2-an386 "
+        f"-icount shift={ICOUNT_SHIFT}, SysTick at {SYSTICK_HZ / 1e6:g} MHz, each call counted exactly, "
+        f"minus an empty function of the same prototype",
+        "host": "gcc -O2 float32 build, valgrind --tool=callgrind inclusive Ir / calls (mean over the sweep)",
+    }
     method["tools"] = _tool_versions()
     return BudgetReport(robot.name, str(package), budgets.source, asdict(t), method, calibration, rows, problems)
 

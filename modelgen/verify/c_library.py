@@ -16,41 +16,105 @@ from __future__ import annotations
 import ctypes
 import json
 import subprocess
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from modelgen.errors import ModelgenError
 
-UNIT_ROUNDOFF_F32 = 2.0 ** -24
-UNIT_ROUNDOFF_F64 = 2.0 ** -53
-LIBM_OPS = {ca.OP_SIN, ca.OP_COS, ca.OP_SQRT, ca.OP_ATAN2, ca.OP_TAN, ca.OP_ATAN, ca.OP_EXP, ca.OP_LOG,
-            ca.OP_TANH, ca.OP_ASIN, ca.OP_ACOS, ca.OP_POW, ca.OP_CONSTPOW}
-EXACT_OPS = {ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_ASSIGN, ca.OP_NEG, ca.OP_FABS, ca.OP_FMIN, ca.OP_FMAX,
-             ca.OP_SIGN, ca.OP_IF_ELSE_ZERO, ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_NOT, ca.OP_AND, ca.OP_OR,
-             ca.OP_FLOOR, ca.OP_CEIL, ca.OP_COPYSIGN}
+UNIT_ROUNDOFF_F32 = 2.0**-24
+UNIT_ROUNDOFF_F64 = 2.0**-53
+LIBM_OPS = {
+    ca.OP_SIN,
+    ca.OP_COS,
+    ca.OP_SQRT,
+    ca.OP_ATAN2,
+    ca.OP_TAN,
+    ca.OP_ATAN,
+    ca.OP_EXP,
+    ca.OP_LOG,
+    ca.OP_TANH,
+    ca.OP_ASIN,
+    ca.OP_ACOS,
+    ca.OP_POW,
+    ca.OP_CONSTPOW,
+}
+EXACT_OPS = {
+    ca.OP_INPUT,
+    ca.OP_OUTPUT,
+    ca.OP_ASSIGN,
+    ca.OP_NEG,
+    ca.OP_FABS,
+    ca.OP_FMIN,
+    ca.OP_FMAX,
+    ca.OP_SIGN,
+    ca.OP_IF_ELSE_ZERO,
+    ca.OP_LT,
+    ca.OP_LE,
+    ca.OP_EQ,
+    ca.OP_NE,
+    ca.OP_NOT,
+    ca.OP_AND,
+    ca.OP_OR,
+    ca.OP_FLOOR,
+    ca.OP_CEIL,
+    ca.OP_COPYSIGN,
+}
 
-_UNARY = {ca.OP_SIN: ca.sin, ca.OP_COS: ca.cos, ca.OP_SQRT: ca.sqrt, ca.OP_TAN: ca.tan, ca.OP_ATAN: ca.atan,
-          ca.OP_EXP: ca.exp, ca.OP_LOG: ca.log, ca.OP_TANH: ca.tanh, ca.OP_ASIN: ca.asin, ca.OP_ACOS: ca.acos,
-          ca.OP_FABS: ca.fabs, ca.OP_NEG: lambda a: -a, ca.OP_SQ: lambda a: a * a, ca.OP_TWICE: lambda a: 2 * a,
-          ca.OP_INV: lambda a: 1 / a, ca.OP_SIGN: ca.sign, ca.OP_FLOOR: ca.floor, ca.OP_CEIL: ca.ceil,
-          ca.OP_NOT: ca.logic_not, ca.OP_ASSIGN: lambda a: a}
-_BINARY = {ca.OP_ADD: lambda a, b: a + b, ca.OP_SUB: lambda a, b: a - b, ca.OP_MUL: lambda a, b: a * b,
-           ca.OP_DIV: lambda a, b: a / b, ca.OP_ATAN2: ca.atan2, ca.OP_FMIN: ca.fmin, ca.OP_FMAX: ca.fmax,
-           ca.OP_POW: lambda a, b: a ** b, ca.OP_CONSTPOW: lambda a, b: a ** b,
-           ca.OP_IF_ELSE_ZERO: lambda c, x: ca.if_else(c, x, 0), ca.OP_LT: lambda a, b: a < b, ca.OP_LE: lambda a, b: a <= b,
-           ca.OP_EQ: lambda a, b: a == b, ca.OP_NE: lambda a, b: a != b, ca.OP_AND: ca.logic_and,
-           ca.OP_OR: ca.logic_or, ca.OP_COPYSIGN: ca.copysign}
+_UNARY: dict[int, Callable[[Any], Any]] = {
+    ca.OP_SIN: ca.sin,
+    ca.OP_COS: ca.cos,
+    ca.OP_SQRT: ca.sqrt,
+    ca.OP_TAN: ca.tan,
+    ca.OP_ATAN: ca.atan,
+    ca.OP_EXP: ca.exp,
+    ca.OP_LOG: ca.log,
+    ca.OP_TANH: ca.tanh,
+    ca.OP_ASIN: ca.asin,
+    ca.OP_ACOS: ca.acos,
+    ca.OP_FABS: ca.fabs,
+    ca.OP_NEG: lambda a: -a,
+    ca.OP_SQ: lambda a: a * a,
+    ca.OP_TWICE: lambda a: 2 * a,
+    ca.OP_INV: lambda a: 1 / a,
+    ca.OP_SIGN: ca.sign,
+    ca.OP_FLOOR: ca.floor,
+    ca.OP_CEIL: ca.ceil,
+    ca.OP_NOT: ca.logic_not,
+    ca.OP_ASSIGN: lambda a: a,
+}
+_BINARY: dict[int, Callable[[Any, Any], Any]] = {
+    ca.OP_ADD: lambda a, b: a + b,
+    ca.OP_SUB: lambda a, b: a - b,
+    ca.OP_MUL: lambda a, b: a * b,
+    ca.OP_DIV: lambda a, b: a / b,
+    ca.OP_ATAN2: ca.atan2,
+    ca.OP_FMIN: ca.fmin,
+    ca.OP_FMAX: ca.fmax,
+    ca.OP_POW: lambda a, b: a**b,
+    ca.OP_CONSTPOW: lambda a, b: a**b,
+    ca.OP_IF_ELSE_ZERO: lambda c, x: ca.if_else(c, x, 0),
+    ca.OP_LT: lambda a, b: a < b,
+    ca.OP_LE: lambda a, b: a <= b,
+    ca.OP_EQ: lambda a, b: a == b,
+    ca.OP_NE: lambda a, b: a != b,
+    ca.OP_AND: ca.logic_and,
+    ca.OP_OR: ca.logic_or,
+    ca.OP_COPYSIGN: ca.copysign,
+}
 
 
 def rounding_error_bound(f: ca.Function, unit_roundoff: float = UNIT_ROUNDOFF_F32) -> ca.Function:
     """A function of f's inputs returning the first-order rounding error bound of each output."""
     ins = [ca.SX.sym(f.name_in(j), f.size1_in(j)) for j in range(f.n_in())]
-    w = [None] * f.sz_w()
+    w: list[Any] = [None] * f.sz_w()
     eps, weights = [], []
-    outs = [[None] * f.nnz_out(j) for j in range(f.n_out())]
+    outs: list[list[Any]] = [[None] * f.nnz_out(j) for j in range(f.n_out())]
     for k in range(f.n_instructions()):
         op = f.instruction_id(k)
         i = f.instruction_input(k)
@@ -112,7 +176,7 @@ class CLibrary:
         self.manifest = manifest
         self.functions = {f["name"]: CFunction(f["name"], f["inputs"], f["outputs"]) for f in manifest["functions"]}
 
-    def call(self, name: str, precision: str, *inputs):
+    def call(self, name: str, precision: str, *inputs: ArrayLike) -> tuple[int, list[np.ndarray]]:
         """One call: returns (status, [outputs as float64 arrays])."""
         f = self.functions[name]
         dtype, ctype = (np.float64, ctypes.c_double) if precision == "double" else (np.float32, ctypes.c_float)
@@ -125,7 +189,7 @@ class CLibrary:
         status = fn(*[a.ctypes.data_as(ptr) for a in args_in + outs])
         return status, [o.astype(np.float64) for o in outs]
 
-    def call_batch(self, name: str, precision: str, *inputs):
+    def call_batch(self, name: str, precision: str, *inputs: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
         """Many calls: inputs of shape (count, size); returns (statuses, [outputs (count, size)])."""
         count = len(inputs[0])
         f = self.functions[name]

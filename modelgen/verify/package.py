@@ -25,8 +25,15 @@ class Check:
     detail: str
 
 
-def verify_package(package: Path, robot: Robot, specs: list[FunctionSpec], model: Model, controllers: list[Controller],
-                   count: int = 500, seed: int = 3) -> list[Check]:
+def verify_package(
+    package: Path,
+    robot: Robot,
+    specs: list[FunctionSpec],
+    model: Model,
+    controllers: list[Controller],
+    count: int = 500,
+    seed: int = 3,
+) -> list[Check]:
     """The compiled package against CasADi (the functions it was printed from) and the independent
     SymPy-lambdified reference model, at random states inside the ranges."""
     checks = []
@@ -49,15 +56,25 @@ def verify_package(package: Path, robot: Robot, specs: list[FunctionSpec], model
                     err = np.max(np.abs(outs[j][k] - r)) / max(1.0, np.max(np.abs(r)))
                     if err > worst:
                         worst, worst_name = err, spec.name
-        checks.append(Check("C double = CasADi functions", bool(worst <= 1e-12),
-                            f"{len(specs)} functions x {count} states: worst relative error {worst:.1e} "
-                            f"({worst_name or 'bit-identical: the C is their instruction list'}; limit 1e-12)"))
+        checks.append(
+            Check(
+                "C double = CasADi functions",
+                bool(worst <= 1e-12),
+                f"{len(specs)} functions x {count} states: worst relative error {worst:.1e} "
+                f"({worst_name or 'bit-identical: the C is their instruction list'}; limit 1e-12)",
+            )
+        )
         ref_model = ReferenceModel(model)
         _, (c_tau,) = lib.call_batch(f"{robot.name}_inverse_dynamics", "double", q, qd, qdd)
         r_tau = ref_model.inverse_dynamics(q, qd, qdd)
         rel = float(np.max(np.abs(c_tau - r_tau) / np.maximum(1.0, np.abs(r_tau))))
-        checks.append(Check("C inverse dynamics = SymPy reference", bool(rel <= 1e-10),
-                            f"{count} states: worst relative error {rel:.1e} (limit 1e-10)"))
+        checks.append(
+            Check(
+                "C inverse dynamics = SymPy reference",
+                bool(rel <= 1e-10),
+                f"{count} states: worst relative error {rel:.1e} (limit 1e-10)",
+            )
+        )
         spec = next(s for s in specs if s.name == "inverse_dynamics")
         bound_fn = rounding_error_bound(spec.function)
         qf, qdf, qddf = (x.astype(np.float32).astype(float) for x in (q, qd, qdd))
@@ -67,8 +84,13 @@ def verify_package(package: Path, robot: Robot, specs: list[FunctionSpec], model
             exact = np.array(spec.function(qf[k], qdf[k], qddf[k])).ravel()
             bound = np.array(bound_fn(qf[k], qdf[k], qddf[k])).ravel()
             ratio = max(ratio, float(np.max(np.abs(f_tau[k] - exact) / np.maximum(bound, 1e-300))))
-        checks.append(Check("C float32 inverse dynamics within its rounding bound", bool(ratio <= 1.0),
-                            f"{count} states: worst error / derived first-order bound = {ratio:.3f} (limit 1)"))
+        checks.append(
+            Check(
+                "C float32 inverse dynamics within its rounding bound",
+                bool(ratio <= 1.0),
+                f"{count} states: worst error / derived first-order bound = {ratio:.3f} (limit 1)",
+            )
+        )
         if controllers:
             worst_c, name_c = 0.0, "-"
             rng = np.random.default_rng(seed + 1)
@@ -95,7 +117,12 @@ def verify_package(package: Path, robot: Robot, specs: list[FunctionSpec], model
                     err = float(np.max(np.abs(out - ref_tau)) / max(1.0, np.max(np.abs(ref_tau))))
                     if err > worst_c:
                         worst_c, name_c = err, cname
-            checks.append(Check("C controller steps = CasADi controllers", bool(worst_c <= 1e-9),
-                                f"{len(controllers)} controllers x 50 inputs: worst relative error {worst_c:.1e} "
-                                f"({name_c if worst_c else 'bit-identical'}; limit 1e-9)"))
+            checks.append(
+                Check(
+                    "C controller steps = CasADi controllers",
+                    bool(worst_c <= 1e-9),
+                    f"{len(controllers)} controllers x 50 inputs: worst relative error {worst_c:.1e} "
+                    f"({name_c if worst_c else 'bit-identical'}; limit 1e-9)",
+                )
+            )
     return checks
