@@ -16,21 +16,39 @@ ROBOT_HELP = "a built-in robot (sprinta, planar2) or the path of a description f
 
 
 class _Group(click.Group):
-    def invoke(self, ctx):
+    """Bad input is one line and exit 2; anything unexpected one line with a pointer to --debug and exit 3."""
+
+    def invoke(self, ctx: click.Context) -> object:
         try:
             return super().invoke(ctx)
         except ModelgenError as exc:
             click.echo(f"modelgen: error: {exc}", err=True)
             sys.exit(2)
+        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit, KeyboardInterrupt):
+            raise
+        except Exception as exc:  # noqa: BLE001  (the one place that turns a bug into a clean exit)
+            if ctx.params.get("debug"):
+                raise
+            first = str(exc).splitlines()[0] if str(exc) else ""
+            click.echo(
+                f"modelgen: internal error: {type(exc).__name__}: {first} (run `modelgen --debug ...` for "
+                "the traceback)",
+                err=True,
+            )
+            sys.exit(3)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="modelgen")
-def main() -> None:
+@click.option("--debug", is_flag=True, help="show the traceback of an unexpected error")
+def main(debug: bool) -> None:
     """modelgen: robot description -> symbolic model -> verified, firmware-ready C.
 
     Start with `modelgen derive sprinta`.
     """
+    from modelgen.fileio import clean_stale_temporaries
+
+    clean_stale_temporaries()  # folders of earlier runs that were killed (modelgen-*, older than a day)
 
 
 @main.command(

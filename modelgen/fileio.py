@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 from modelgen.errors import ModelgenError
@@ -23,37 +25,105 @@ def write_file_atomically(text: str, path: Path) -> None:
         raise ModelgenError(f"{path}: could not write: {exc.strerror or exc}") from None
 
 
+MARKER = ".modelgen-output"
+MARKER_TEXT = b"This folder was written by modelgen, which may replace it whole; nothing else in it is kept.\n"
+STALE_AFTER_S = 3600.0  # a temporary sibling this old belongs to a run that was killed
+
+
+def written_by_modelgen(folder: Path) -> bool:
+    """Whether modelgen may replace ``folder``: it is empty, carries modelgen's marker, or is a
+    package modelgen generated (its manifest names modelgen as the generator)."""
+    try:
+        entries = list(folder.iterdir())
+    except OSError:
+        return False
+    if not entries or (folder / MARKER).is_file():
+        return True
+    try:
+        manifest = json.loads((folder / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return (
+        isinstance(manifest, dict)
+        and isinstance(manifest.get("generator"), dict)
+        and ("modelgen" in manifest["generator"])
+    )
+
+
+def clean_stale_siblings(target: Path, age_s: float = STALE_AFTER_S) -> list[Path]:
+    """Remove modelgen's own temporary siblings of ``target`` left by a killed run (by name and age)."""
+    removed = []
+    now = time.time()
+    try:
+        siblings = list(target.parent.glob(f".{target.name}.modelgen-*"))
+    except OSError:
+        return removed
+    for s in siblings:
+        try:
+            if s.is_dir() and not s.is_symlink() and now - s.stat().st_mtime > age_s:
+                shutil.rmtree(s)
+                removed.append(s)
+        except OSError:
+            pass
+    return removed
+
+
+def clean_stale_temporaries(age_s: float = 24 * 3600.0) -> list[Path]:
+    """Remove modelgen's own folders in the system temporary folder (``modelgen-*``) older than a day."""
+    removed = []
+    now = time.time()
+    for s in Path(tempfile.gettempdir()).glob("modelgen-*"):
+        try:
+            if s.is_dir() and not s.is_symlink() and s.stat().st_uid == os.getuid() and now - s.stat().st_mtime > age_s:
+                shutil.rmtree(s)
+                removed.append(s)
+        except OSError:
+            pass
+    return removed
+
+
 def write_tree_atomically(files: dict[str, bytes], out_dir: Path) -> None:
     """Write ``files`` into ``out_dir``: into a temporary sibling first, then swapped in whole.
 
-    On any error nothing in ``out_dir`` changes.
+    ``out_dir`` is replaced only if modelgen wrote it (:func:`written_by_modelgen`); a symbolic
+    link is followed, not replaced. On any error nothing in ``out_dir`` changes.
     """
-    out_dir = Path(out_dir)
-    parent = out_dir.resolve().parent
+    given = Path(out_dir)
     try:
+        target = given.resolve() if given.is_symlink() else given.absolute()
+        parent = target.parent
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ModelgenError(f"{out_dir}: cannot create the parent folder: {exc.strerror or exc}") from None
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ModelgenError(f"{out_dir}: exists and is not a folder")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=parent))
+        raise ModelgenError(f"{given}: cannot create the folder: {exc.strerror or exc}") from None
+    if target.exists() and not target.is_dir():
+        raise ModelgenError(f"{given}: exists and is not a folder")
+    if target.exists() and not written_by_modelgen(target):
+        raise ModelgenError(
+            f"{given}: is a folder modelgen did not write (no {MARKER} marker); refusing to "
+            f"replace it: give a new or empty folder"
+        )
+    clean_stale_siblings(target)
     old = None
     try:
-        for name, data in sorted(files.items()):
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.modelgen-new-", dir=parent))
+    except OSError as exc:
+        raise ModelgenError(f"{given}: cannot write there: {exc.strerror or exc}") from None
+    try:
+        for name, data in sorted({**files, MARKER: MARKER_TEXT}.items()):
             path = tmp / name
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_bytes(data)
             os.chmod(path, 0o644)
         os.chmod(tmp, 0o755)
-        if out_dir.exists():
-            old = parent / f".{out_dir.name}.old-{os.getpid()}"
-            os.replace(out_dir, old)
-        os.replace(tmp, out_dir)
+        if target.exists():
+            old = parent / f".{target.name}.modelgen-old-{os.getpid()}"
+            os.replace(target, old)
+        os.replace(tmp, target)
     except OSError as exc:
-        if old is not None and not out_dir.exists():
-            os.replace(old, out_dir)
+        if old is not None and not target.exists():
+            os.replace(old, target)
             old = None
-        raise ModelgenError(f"{out_dir}: could not write the package: {exc.strerror or exc}") from None
+        raise ModelgenError(f"{given}: could not write: {exc.strerror or exc}") from None
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)

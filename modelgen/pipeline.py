@@ -28,6 +28,7 @@ from modelgen.codegen import package_files
 from modelgen.control import Controller, build_controllers
 from modelgen.description import Budgets, Gains, Robot, StudyPlan, has_gains, load_budgets, load_gains, load_study
 from modelgen.errors import ModelgenError
+from modelgen.fileio import written_by_modelgen
 from modelgen.model.ops import format_calls
 from modelgen.report import Report, build_report
 from modelgen.verify.budgets import BudgetReport, measure
@@ -253,8 +254,13 @@ def report_only(inputs: Inputs, progress: Progress | None = None, with_budgets: 
 
 
 def check_writable(out: Path) -> None:
+    """Refuse an output folder that cannot be written or that modelgen did not write, before any work."""
     if out.exists() and not out.is_dir():
         raise ModelgenError(f"{out}: exists and is not a folder")
+    if out.is_dir() and not written_by_modelgen(out):
+        raise ModelgenError(
+            f"{out}: is a folder modelgen did not write; refusing to replace it: give a new or empty folder"
+        )
     parent = out.resolve().parent
     try:
         parent.mkdir(parents=True, exist_ok=True)

@@ -13,6 +13,7 @@ from codegen_support import GENERATED
 from test_description import CASES, sprinta_dict
 
 from modelgen.cli import main
+from modelgen.fileio import MARKER
 
 STAGES = ("derive the symbolic model", "generate C", "verify the C", "simulate the tests", "model accuracy",
           "timing budgets", "write the report")
@@ -50,7 +51,7 @@ def test_build_shows_each_stage_and_a_summary(sprinta_build):
 
 def test_build_package_is_the_committed_generated_one(sprinta_build):
     c = sprinta_build["out"] / "c"
-    committed = sorted(p.name for p in (GENERATED / "sprinta").iterdir())
+    committed = sorted(p.name for p in (GENERATED / "sprinta").iterdir() if p.name != MARKER)
     assert sorted(p.name for p in c.iterdir()) == committed
     for name in committed:
         assert (c / name).read_bytes() == (GENERATED / "sprinta" / name).read_bytes(), name

@@ -10,6 +10,7 @@ import pytest
 
 from codegen_support import CORTEX_M4F, GENERATED, STRICT, ExactReference, need, reference_functions
 from modelgen import api
+from modelgen.fileio import MARKER
 from modelgen.description import load_robot
 from modelgen.model.dynamics import derive
 from modelgen.model.functions import build_model_functions
@@ -39,7 +40,7 @@ def test_generated_folder_is_up_to_date(robot):
     r = load_robot(robot)
     files = api.generate(api.derive(r), api.load_gains(r))
     folder = GENERATED / robot
-    committed = {p.name: p.read_bytes() for p in folder.iterdir()}
+    committed = {p.name: p.read_bytes() for p in folder.iterdir() if p.name != MARKER}
     assert sorted(files) == sorted(committed), "file list differs: run `modelgen generate " + robot + "`"
     stale = [name for name in files if files[name] != committed[name]]
     assert not stale, f"generated/{robot} is stale in {stale}: run `modelgen generate {robot}` and commit"

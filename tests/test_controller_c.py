@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from codegen_support import GENERATED
+from codegen_support import MEASURED, GENERATED
 from modelgen.control import build_controllers
 from modelgen.description import load_gains
 from modelgen.description import load_robot
@@ -93,7 +93,7 @@ def test_double_controllers_match_casadi_at_10000_inputs(setup):
         c = CController(lib, name, manifest[name], "double")
         batch = ctl.step.map(len(q))
         zz = _state(ctl, z)
-        tau_ref, z_ref = (np.array(x).T for x in batch(q.T, qd.T, q_d.T, qd_d.T, qdd_d.T, zz.T, ctl.parameters))
+        tau_ref, z_ref = (np.array(x).T for x in batch(q.T, qd.T, q_d.T, qd_d.T, qdd_d.T, zz.T, ctl.parameters)[:2])
         err = 0.0
         for k in range(len(q)):
             status, tau, zn = c.step(zz[k], q[k], qd[k], q_d[k], qd_d[k], qdd_d[k])
@@ -194,3 +194,38 @@ def test_encoder_and_command_helpers(setup):
     g(np.ascontiguousarray(tau).ctypes.data_as(ctypes.POINTER(ctypes.c_double)), cmd)
     fs = robot.data.robot.command_full_scale
     assert cmd[0] == round(fs / 2) and cmd[n - 1] == 0 and all(cmd[i] == fs for i in range(1, n - 1))
+
+
+@pytest.mark.parametrize("precision,huge", [("double", 1e200), ("float", 1e20)])
+def test_an_overflow_from_huge_finite_inputs_is_reported_not_saturated(setup, precision, huge):
+    """A finite but huge measured velocity overflows inside the step: status ERR_NONFINITE_RESULT
+    (2, as the model functions report it), zero torque and the state untouched, for every controller
+    whose torque depends on the velocity; never a saturated torque with status OK."""
+    robot, controllers, lib, manifest = setup
+    q, qd, q_d, qd_d, qdd_d, z0 = (x[0] for x in _inputs(robot, 1, seed=57))
+    reported = []
+    for ctl in controllers:
+        z = _state(ctl, z0[None, :])[0]
+        name = _cname(robot, ctl)
+        c = CController(lib, name, manifest[name], precision)
+        vec = [q.copy(), qd.copy(), q_d.copy(), qd_d.copy(), qdd_d.copy()]
+        vec[1][:] = huge
+        status, tau, zn = c.step(z, *vec)
+        # what the step computes, in the double arithmetic of its CasADi function
+        outs = [np.array(x).ravel() for x in ctl.step(*[v.astype(float) for v in vec], z, ctl.parameters)]
+        finite = all(np.all(np.isfinite(x)) for x in outs)
+        if precision == "double":
+            assert (status == 2) == (not finite), (name, status, outs[2])
+        if status == 0:
+            # no silent saturation of an overflow: the unsaturated torque is representable
+            assert finite and np.max(np.abs(outs[2])) < np.finfo(c.dtype).max / 4, (name, outs[2])
+            continue
+        assert status == 2 and np.all(tau == 0.0), (name, status, tau)
+        if ctl.n_state:
+            np.testing.assert_array_equal(zn[: len(z)], z.astype(c.dtype))
+        reported.append(name)
+    MEASURED.append(f"{robot.name} {precision}: qd = {huge:g} overflows {len(reported)} of {len(controllers)} "
+                    "controller steps, each reported (status 2, zero torque, state kept)")
+    # computed torque feeds C(q, qd) qd forward, quadratic in the velocity: it overflows and must say so
+    # (before the unsaturated torque was checked, saturation turned its inf into the limit, status OK)
+    assert f"{robot.name}_computed_torque_full" in reported and f"{robot.name}_computed_torque_simplified" in reported

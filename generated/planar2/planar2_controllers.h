@@ -9,8 +9,10 @@
  * (rad) and velocities (rad/s) and the demand (position, velocity, acceleration) and returns the
  * motor torques (N m), saturated at the torque limits. Integrators have anti-windup (|ki z| is
  * clamped to `windup`). A non-finite input makes `_step` return
- * PLANAR2_ERR_NONFINITE_INPUT with zero torque and the state unchanged, and so does a
- * non-finite result. Parameters are not re-checked every sample (that was a quarter of a step's
+ * PLANAR2_ERR_NONFINITE_INPUT, and a non-finite result (the torque before saturation, the
+ * saturated torque or the next state: an overflow from finite but huge inputs) makes it return
+ * PLANAR2_ERR_NONFINITE_RESULT, as the model functions do; either way with zero torque and
+ * the state unchanged. Parameters are not re-checked every sample (that was a quarter of a step's
  * Cortex-M4 instructions): `_init` sets finite values and `_check` returns PLANAR2_OK only
  * if every parameter is finite; call it after changing a parameter. Nothing allocates;
  * everything is reentrant (all state is in the caller's structs).

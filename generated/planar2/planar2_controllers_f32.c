@@ -47,10 +47,10 @@ void planar2_torque_to_command_f32(const real_t tau[2], int command[2])
 }
 
 /* independent-joint PID (eq. 33); 22 arithmetic, 10 compare/select/abs */
-static void kernel_pid(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_pid_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_pid(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_pid_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   (void)qdd_d;
-  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9;
+  float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = params->kp[0];
@@ -78,37 +78,39 @@ static void kernel_pid(const float *q, const float *qd, const float *q_d, const 
   w5 = (w5 < w7) ? w5 : w7;
   w4 = w4 * w5;
   w2 = w2 + w4;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = params->kp[1];
-  w4 = q_d[1];
-  w7 = q[1];
-  w4 = w4 - w7;
-  w2 = w2 * w4;
-  w7 = params->kd[1];
-  w8 = qd_d[1];
-  w3 = qd[1];
-  w8 = w8 - w3;
-  w7 = w7 * w8;
-  w2 = w2 + w7;
-  w7 = params->ki[1];
-  w8 = params->windup[1];
-  w6 = (w7 > w6) ? w7 : w6;
-  w8 = w8 / w6;
-  w6 = -w8;
-  w3 = z[1];
-  w9 = w9 * w4;
-  w3 = w3 + w9;
-  w6 = (w6 > w3) ? w6 : w3;
-  w8 = (w8 < w6) ? w8 : w6;
-  w7 = w7 * w8;
-  w2 = w2 + w7;
-  w1 = (w1 > w2) ? w1 : w2;
+  w4 = (w1 > w2) ? w1 : w2;
+  w4 = (w0 < w4) ? w0 : w4;
+  res_tau[0] = w4;
+  w4 = params->kp[1];
+  w7 = q_d[1];
+  w8 = q[1];
+  w7 = w7 - w8;
+  w4 = w4 * w7;
+  w8 = params->kd[1];
+  w3 = qd_d[1];
+  w10 = qd[1];
+  w3 = w3 - w10;
+  w8 = w8 * w3;
+  w4 = w4 + w8;
+  w8 = params->ki[1];
+  w3 = params->windup[1];
+  w6 = (w8 > w6) ? w8 : w6;
+  w3 = w3 / w6;
+  w6 = -w3;
+  w10 = z[1];
+  w9 = w9 * w7;
+  w10 = w10 + w9;
+  w6 = (w6 > w10) ? w6 : w10;
+  w3 = (w3 < w6) ? w3 : w6;
+  w8 = w8 * w3;
+  w4 = w4 + w8;
+  w1 = (w1 > w4) ? w1 : w4;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   res_z_next[0] = w5;
-  res_z_next[1] = w8;
+  res_z_next[1] = w3;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w4;
 }
 
 void planar2_pid_init_f32(planar2_pid_params_f32 *params)
@@ -147,18 +149,23 @@ int planar2_pid_step_f32(const planar2_pid_params_f32 *params, planar2_pid_state
 {
   real_t z_next[2];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 2);
-  if (ok) {
-    kernel_pid(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 2);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 2))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_pid(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 2))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -170,10 +177,10 @@ int planar2_pid_step_f32(const planar2_pid_params_f32 *params, planar2_pid_state
 }
 
 /* PD plus gravity compensation (eq. 34); 10 arithmetic, 4 compare/select/abs */
-static void kernel_pd_gravity_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_pd_gravity_simplified_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_pd_gravity_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_pd_gravity_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   (void)qdd_d;
-  float w0, w1, w2, w3, w4, w5;
+  float w0, w1, w2, w3, w4, w5, w6;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = params->kp[0];
@@ -187,25 +194,27 @@ static void kernel_pd_gravity_simplified(const float *q, const float *qd, const 
   w4 = w4 - w5;
   w3 = w3 * w4;
   w2 = w2 + w3;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = params->kp[1];
-  w3 = q_d[1];
-  w4 = q[1];
-  w3 = w3 - w4;
-  w2 = w2 * w3;
-  w3 = params->kd[1];
-  w4 = qd_d[1];
-  w5 = qd[1];
+  w3 = (w1 > w2) ? w1 : w2;
+  w3 = (w0 < w3) ? w0 : w3;
+  res_tau[0] = w3;
+  w3 = params->kp[1];
+  w4 = q_d[1];
+  w5 = q[1];
   w4 = w4 - w5;
   w3 = w3 * w4;
-  w2 = w2 + w3;
-  w1 = (w1 > w2) ? w1 : w2;
+  w4 = params->kd[1];
+  w5 = qd_d[1];
+  w6 = qd[1];
+  w5 = w5 - w6;
+  w4 = w4 * w5;
+  w3 = w3 + w4;
+  w1 = (w1 > w3) ? w1 : w3;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w3;
 }
 
 void planar2_pd_gravity_simplified_init_f32(planar2_pd_gravity_simplified_params_f32 *params)
@@ -238,18 +247,23 @@ int planar2_pd_gravity_simplified_step_f32(const planar2_pd_gravity_simplified_p
 {
   real_t z_next[1];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_pd_gravity_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 1))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_pd_gravity_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 1))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -261,7 +275,7 @@ int planar2_pd_gravity_simplified_step_f32(const planar2_pd_gravity_simplified_p
 }
 
 /* PD plus gravity compensation (eq. 34); 20 arithmetic, 2 cos, 2 sin, 4 compare/select/abs */
-static void kernel_pd_gravity_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_pd_gravity_full_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_pd_gravity_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_pd_gravity_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   (void)qdd_d;
   float w0, w1, w2, w3, w4, w5, w6, w7, w8;
@@ -294,26 +308,28 @@ static void kernel_pd_gravity_full(const float *q, const float *qd, const float 
   w4 = w4 * w5;
   w3 = w3 + w4;
   w2 = w2 + w3;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = params->kp[1];
-  w3 = q_d[1];
-  w3 = w3 - w7;
-  w2 = w2 * w3;
-  w3 = params->kd[1];
+  w3 = (w1 > w2) ? w1 : w2;
+  w3 = (w0 < w3) ? w0 : w3;
+  res_tau[0] = w3;
+  w3 = params->kp[1];
+  w5 = q_d[1];
+  w5 = w5 - w7;
+  w3 = w3 * w5;
+  w5 = params->kd[1];
   w7 = qd_d[1];
-  w5 = qd[1];
-  w7 = w7 - w5;
-  w3 = w3 * w7;
-  w2 = w2 + w3;
+  w8 = qd[1];
+  w7 = w7 - w8;
+  w5 = w5 * w7;
+  w3 = w3 + w5;
   w6 = w6 + w4;
-  w2 = w2 + w6;
-  w1 = (w1 > w2) ? w1 : w2;
+  w3 = w3 + w6;
+  w1 = (w1 > w3) ? w1 : w3;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w3;
 }
 
 void planar2_pd_gravity_full_init_f32(planar2_pd_gravity_full_params_f32 *params)
@@ -346,18 +362,23 @@ int planar2_pd_gravity_full_step_f32(const planar2_pd_gravity_full_params_f32 *p
 {
   real_t z_next[1];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_pd_gravity_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 1))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_pd_gravity_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 1))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -369,7 +390,7 @@ int planar2_pd_gravity_full_step_f32(const planar2_pd_gravity_full_params_f32 *p
 }
 
 /* computed torque with a PID outer loop (eq. 27, 30); 41 arithmetic, 10 compare/select/abs */
-static void kernel_computed_torque_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_computed_torque_simplified_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_computed_torque_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_computed_torque_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14;
@@ -442,9 +463,9 @@ static void kernel_computed_torque_simplified(const float *q, const float *qd, c
   w10 = w10 * w12;
   w8 = w8 + w10;
   w2 = w2 + w8;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w8 = (w1 > w2) ? w1 : w2;
+  w8 = (w0 < w8) ? w0 : w8;
+  res_tau[0] = w8;
   w4 = w4 * w3;
   w3 = 2.7f;
   w3 = w3 * w9;
@@ -458,6 +479,8 @@ static void kernel_computed_torque_simplified(const float *q, const float *qd, c
   res_tau[1] = w0;
   res_z_next[0] = w7;
   res_z_next[1] = w13;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w4;
 }
 
 void planar2_computed_torque_simplified_init_f32(planar2_computed_torque_simplified_params_f32 *params)
@@ -496,18 +519,23 @@ int planar2_computed_torque_simplified_step_f32(const planar2_computed_torque_si
 {
   real_t z_next[2];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 2);
-  if (ok) {
-    kernel_computed_torque_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 2);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 2))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_computed_torque_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 2))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -519,7 +547,7 @@ int planar2_computed_torque_simplified_step_f32(const planar2_computed_torque_si
 }
 
 /* computed torque with a PID outer loop (eq. 27, 30); 56 arithmetic, 2 cos, 2 sin, 10 compare/select/abs */
-static void kernel_computed_torque_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_computed_torque_full_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_computed_torque_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_computed_torque_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19;
@@ -613,9 +641,9 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   w9 = w9 * w15;
   w19 = w19 + w9;
   w2 = w2 + w19;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w19 = (w1 > w2) ? w1 : w2;
+  w19 = (w0 < w19) ? w0 : w19;
+  res_tau[0] = w19;
   w13 = w13 * w3;
   w6 = w6 * w7;
   w13 = w13 + w6;
@@ -629,6 +657,8 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   res_tau[1] = w0;
   res_z_next[0] = w10;
   res_z_next[1] = w18;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w13;
 }
 
 void planar2_computed_torque_full_init_f32(planar2_computed_torque_full_params_f32 *params)
@@ -667,18 +697,23 @@ int planar2_computed_torque_full_step_f32(const planar2_computed_torque_full_par
 {
   real_t z_next[2];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 2);
-  if (ok) {
-    kernel_computed_torque_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 2);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 2))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_computed_torque_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 2))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -690,7 +725,7 @@ int planar2_computed_torque_full_step_f32(const planar2_computed_torque_full_par
 }
 
 /* proposed VSC with fixed bounds (eq. 86); 37 arithmetic, 6 compare/select/abs */
-static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_vsc_fixed_simplified_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_vsc_fixed_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17;
@@ -741,9 +776,9 @@ static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const f
   w7 = (w7 > 0.0f) ? 1.0f : ((w7 < 0.0f) ? -1.0f : 0.0f);
   w15 = w15 * w7;
   w2 = w2 - w15;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w15 = (w1 > w2) ? w1 : w2;
+  w15 = (w0 < w15) ? w0 : w15;
+  res_tau[0] = w15;
   w8 = w8 * w3;
   w3 = 2.7f;
   w3 = w3 * w9;
@@ -763,6 +798,8 @@ static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const f
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w8;
 }
 
 void planar2_vsc_fixed_simplified_init_f32(planar2_vsc_fixed_simplified_params_f32 *params)
@@ -795,18 +832,23 @@ int planar2_vsc_fixed_simplified_step_f32(const planar2_vsc_fixed_simplified_par
 {
   real_t z_next[1];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_vsc_fixed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 1))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_vsc_fixed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 1))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -818,7 +860,7 @@ int planar2_vsc_fixed_simplified_step_f32(const planar2_vsc_fixed_simplified_par
 }
 
 /* proposed VSC with fixed bounds (eq. 86); 52 arithmetic, 2 cos, 2 sin, 6 compare/select/abs */
-static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_vsc_fixed_full_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_vsc_fixed_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21;
@@ -890,9 +932,9 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   w9 = (w9 > 0.0f) ? 1.0f : ((w9 < 0.0f) ? -1.0f : 0.0f);
   w20 = w20 * w9;
   w2 = w2 - w20;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w20 = (w1 > w2) ? w1 : w2;
+  w20 = (w0 < w20) ? w0 : w20;
+  res_tau[0] = w20;
   w12 = w12 * w3;
   w10 = w10 * w13;
   w12 = w12 + w10;
@@ -912,6 +954,8 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w12;
 }
 
 void planar2_vsc_fixed_full_init_f32(planar2_vsc_fixed_full_params_f32 *params)
@@ -944,18 +988,23 @@ int planar2_vsc_fixed_full_step_f32(const planar2_vsc_fixed_full_params_f32 *par
 {
   real_t z_next[1];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_vsc_fixed_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 1))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_vsc_fixed_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 1))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -967,7 +1016,7 @@ int planar2_vsc_fixed_full_step_f32(const planar2_vsc_fixed_full_params_f32 *par
 }
 
 /* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 39 arithmetic, 8 compare/select/abs */
-static void kernel_slotine_boundary_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_slotine_boundary_simplified_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_slotine_boundary_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_slotine_boundary_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17;
@@ -1023,9 +1072,9 @@ static void kernel_slotine_boundary_simplified(const float *q, const float *qd, 
   w7 = (w14 < w7) ? w14 : w7;
   w15 = w15 * w7;
   w2 = w2 - w15;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w15 = (w1 > w2) ? w1 : w2;
+  w15 = (w0 < w15) ? w0 : w15;
+  res_tau[0] = w15;
   w8 = w8 * w3;
   w3 = 2.7f;
   w3 = w3 * w9;
@@ -1048,6 +1097,8 @@ static void kernel_slotine_boundary_simplified(const float *q, const float *qd, 
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w8;
 }
 
 void planar2_slotine_boundary_simplified_init_f32(planar2_slotine_boundary_simplified_params_f32 *params)
@@ -1083,18 +1134,23 @@ int planar2_slotine_boundary_simplified_step_f32(const planar2_slotine_boundary_
 {
   real_t z_next[1];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_slotine_boundary_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 1))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_slotine_boundary_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 1))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -1106,7 +1162,7 @@ int planar2_slotine_boundary_simplified_step_f32(const planar2_slotine_boundary_
 }
 
 /* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 54 arithmetic, 2 cos, 2 sin, 8 compare/select/abs */
-static void kernel_slotine_boundary_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_slotine_boundary_full_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_slotine_boundary_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_slotine_boundary_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21;
@@ -1183,9 +1239,9 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   w9 = (w18 < w9) ? w18 : w9;
   w20 = w20 * w9;
   w2 = w2 - w20;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w20 = (w1 > w2) ? w1 : w2;
+  w20 = (w0 < w20) ? w0 : w20;
+  res_tau[0] = w20;
   w12 = w12 * w3;
   w10 = w10 * w13;
   w12 = w12 + w10;
@@ -1208,6 +1264,8 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w12;
 }
 
 void planar2_slotine_boundary_full_init_f32(planar2_slotine_boundary_full_params_f32 *params)
@@ -1243,18 +1301,23 @@ int planar2_slotine_boundary_full_step_f32(const planar2_slotine_boundary_full_p
 {
   real_t z_next[1];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_slotine_boundary_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 1))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_slotine_boundary_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 1))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -1266,7 +1329,7 @@ int planar2_slotine_boundary_full_step_f32(const planar2_slotine_boundary_full_p
 }
 
 /* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 43 arithmetic, 10 compare/select/abs */
-static void kernel_slotine_yeung_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_slotine_yeung_simplified_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_slotine_yeung_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_slotine_yeung_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17;
@@ -1326,9 +1389,9 @@ static void kernel_slotine_yeung_simplified(const float *q, const float *qd, con
   w7 = (w14 < w7) ? w14 : w7;
   w15 = w15 * w7;
   w2 = w2 - w15;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w15 = (w1 > w2) ? w1 : w2;
+  w15 = (w0 < w15) ? w0 : w15;
+  res_tau[0] = w15;
   w8 = w8 * w3;
   w3 = 2.7f;
   w3 = w3 * w9;
@@ -1355,6 +1418,8 @@ static void kernel_slotine_yeung_simplified(const float *q, const float *qd, con
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w8;
 }
 
 void planar2_slotine_yeung_simplified_init_f32(planar2_slotine_yeung_simplified_params_f32 *params)
@@ -1393,18 +1458,23 @@ int planar2_slotine_yeung_simplified_step_f32(const planar2_slotine_yeung_simpli
 {
   real_t z_next[1];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_slotine_yeung_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 1))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_slotine_yeung_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 1))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -1416,7 +1486,7 @@ int planar2_slotine_yeung_simplified_step_f32(const planar2_slotine_yeung_simpli
 }
 
 /* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 58 arithmetic, 2 cos, 2 sin, 10 compare/select/abs */
-static void kernel_slotine_yeung_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_slotine_yeung_full_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_slotine_yeung_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_slotine_yeung_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
@@ -1497,9 +1567,9 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   w9 = (w18 < w9) ? w18 : w9;
   w22 = w22 * w9;
   w2 = w2 - w22;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w22 = (w1 > w2) ? w1 : w2;
+  w22 = (w0 < w22) ? w0 : w22;
+  res_tau[0] = w22;
   w12 = w12 * w3;
   w10 = w10 * w13;
   w12 = w12 + w10;
@@ -1526,6 +1596,8 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w12;
 }
 
 void planar2_slotine_yeung_full_init_f32(planar2_slotine_yeung_full_params_f32 *params)
@@ -1564,18 +1636,23 @@ int planar2_slotine_yeung_full_step_f32(const planar2_slotine_yeung_full_params_
 {
   real_t z_next[1];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_slotine_yeung_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 1))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_slotine_yeung_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 1))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -1587,10 +1664,10 @@ int planar2_slotine_yeung_full_step_f32(const planar2_slotine_yeung_full_params_
 }
 
 /* adaptive controller (eq. 35-38, Slotine-Li form); 62 arithmetic, 4 compare/select/abs */
-static void kernel_adaptive_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_adaptive_simplified_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_adaptive_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_adaptive_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  float w12, w13, w14, w15, w16, w17;
+  float w12, w13, w14, w15, w16, w17, w18;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = qdd_d[0];
@@ -1638,29 +1715,29 @@ static void kernel_adaptive_simplified(const float *q, const float *qd, const fl
   w16 = w5 - w4;
   w15 = w15 * w16;
   w7 = w7 - w15;
-  w7 = (w1 > w7) ? w1 : w7;
-  w7 = (w0 < w7) ? w0 : w7;
-  res_tau[0] = w7;
-  w7 = w2 * w12;
-  w15 = z[2];
-  w17 = w8 * w15;
-  w7 = w7 + w17;
+  w15 = (w1 > w7) ? w1 : w7;
+  w15 = (w0 < w15) ? w0 : w15;
+  res_tau[0] = w15;
+  w15 = w2 * w12;
+  w17 = z[2];
+  w18 = w8 * w17;
+  w15 = w15 + w18;
   w5 = w5 * w4;
   w4 = z[5];
-  w17 = w5 * w4;
-  w7 = w7 + w17;
-  w17 = params->kr[1];
+  w18 = w5 * w4;
+  w15 = w15 + w18;
+  w18 = params->kr[1];
   w11 = w11 - w10;
-  w17 = w17 * w11;
-  w7 = w7 - w17;
-  w1 = (w1 > w7) ? w1 : w7;
+  w18 = w18 * w11;
+  w15 = w15 - w18;
+  w1 = (w1 > w15) ? w1 : w15;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 0.06287603569750297f;
   w1 = params->gamma;
   w0 = w0 * w1;
-  w7 = w2 * w16;
-  w0 = w0 * w7;
+  w18 = w2 * w16;
+  w0 = w0 * w18;
   w6 = w6 - w0;
   res_z_next[0] = w6;
   w6 = 0.0010722013830757398f;
@@ -1675,13 +1752,13 @@ static void kernel_adaptive_simplified(const float *q, const float *qd, const fl
   w12 = w12 * w1;
   w8 = w8 * w11;
   w12 = w12 * w8;
-  w15 = w15 - w12;
-  res_z_next[2] = w15;
-  w15 = 0.00039884046387312976f;
-  w15 = w15 * w1;
+  w17 = w17 - w12;
+  res_z_next[2] = w17;
+  w17 = 0.00039884046387312976f;
+  w17 = w17 * w1;
   w13 = w13 * w16;
-  w15 = w15 * w13;
-  w3 = w3 - w15;
+  w17 = w17 * w13;
+  w3 = w3 - w17;
   res_z_next[3] = w3;
   w3 = 7.1554975403248705e-06f;
   w3 = w3 * w1;
@@ -1695,6 +1772,8 @@ static void kernel_adaptive_simplified(const float *q, const float *qd, const fl
   w14 = w14 * w5;
   w4 = w4 - w14;
   res_z_next[5] = w4;
+  res_tau_unsaturated[0] = w7;
+  res_tau_unsaturated[1] = w15;
 }
 
 void planar2_adaptive_simplified_init_f32(planar2_adaptive_simplified_params_f32 *params)
@@ -1737,18 +1816,23 @@ int planar2_adaptive_simplified_step_f32(const planar2_adaptive_simplified_param
 {
   real_t z_next[6];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 6);
-  if (ok) {
-    kernel_adaptive_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 6);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 6))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_adaptive_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 6))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -1760,7 +1844,7 @@ int planar2_adaptive_simplified_step_f32(const planar2_adaptive_simplified_param
 }
 
 /* adaptive controller (eq. 35-38, Slotine-Li form); 115 arithmetic, 2 cos, 2 sin, 4 compare/select/abs */
-static void kernel_adaptive_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_adaptive_full_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_adaptive_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_adaptive_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -1862,9 +1946,9 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w15 = w15 - w14;
   w19 = w19 * w15;
   w7 = w7 - w19;
-  w7 = (w1 > w7) ? w1 : w7;
-  w7 = (w0 < w7) ? w0 : w7;
-  res_tau[0] = w7;
+  w19 = (w1 > w7) ? w1 : w7;
+  w19 = (w0 < w19) ? w0 : w19;
+  res_tau[0] = w19;
   w26 = w26 + w28;
   w26 = w26 + w2;
   w29 = w29 * w14;
@@ -1929,6 +2013,8 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w20 = w20 * w15;
   w27 = w27 - w20;
   res_z_next[6] = w27;
+  res_tau_unsaturated[0] = w7;
+  res_tau_unsaturated[1] = w29;
 }
 
 void planar2_adaptive_full_init_f32(planar2_adaptive_full_params_f32 *params)
@@ -1972,18 +2058,23 @@ int planar2_adaptive_full_step_f32(const planar2_adaptive_full_params_f32 *param
 {
   real_t z_next[7];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 7);
-  if (ok) {
-    kernel_adaptive_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 7);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 7))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_adaptive_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 7))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -1995,7 +2086,7 @@ int planar2_adaptive_full_step_f32(const planar2_adaptive_full_params_f32 *param
 }
 
 /* proposed VSC with error-indexed bounds (eq. 92-93); 43 arithmetic, 10 compare/select/abs */
-static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_vsc_indexed_simplified_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_vsc_indexed_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17;
@@ -2052,9 +2143,9 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
   w7 = (w7 > 0.0f) ? 1.0f : ((w7 < 0.0f) ? -1.0f : 0.0f);
   w15 = w15 * w7;
   w2 = w2 - w15;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w15 = (w1 > w2) ? w1 : w2;
+  w15 = (w0 < w15) ? w0 : w15;
+  res_tau[0] = w15;
   w8 = w8 * w3;
   w3 = 2.7f;
   w3 = w3 * w9;
@@ -2080,6 +2171,8 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w8;
 }
 
 void planar2_vsc_indexed_simplified_init_f32(planar2_vsc_indexed_simplified_params_f32 *params)
@@ -2115,18 +2208,23 @@ int planar2_vsc_indexed_simplified_step_f32(const planar2_vsc_indexed_simplified
 {
   real_t z_next[1];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_vsc_indexed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 1))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_vsc_indexed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 1))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -2138,7 +2236,7 @@ int planar2_vsc_indexed_simplified_step_f32(const planar2_vsc_indexed_simplified
 }
 
 /* proposed VSC with error-indexed bounds (eq. 92-93); 58 arithmetic, 2 cos, 2 sin, 10 compare/select/abs */
-static void kernel_vsc_indexed_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_vsc_indexed_full_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_vsc_indexed_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_vsc_indexed_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
@@ -2216,9 +2314,9 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   w9 = (w9 > 0.0f) ? 1.0f : ((w9 < 0.0f) ? -1.0f : 0.0f);
   w22 = w22 * w9;
   w2 = w2 - w22;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w22 = (w1 > w2) ? w1 : w2;
+  w22 = (w0 < w22) ? w0 : w22;
+  res_tau[0] = w22;
   w12 = w12 * w3;
   w10 = w10 * w13;
   w12 = w12 + w10;
@@ -2244,6 +2342,8 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   res_tau[1] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w12;
 }
 
 void planar2_vsc_indexed_full_init_f32(planar2_vsc_indexed_full_params_f32 *params)
@@ -2279,18 +2379,23 @@ int planar2_vsc_indexed_full_step_f32(const planar2_vsc_indexed_full_params_f32 
 {
   real_t z_next[1];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_vsc_indexed_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 1);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 1))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_vsc_indexed_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 1))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -2302,7 +2407,7 @@ int planar2_vsc_indexed_full_step_f32(const planar2_vsc_indexed_full_params_f32 
 }
 
 /* proposed VSC with error-indexed bounds and integral action (eq. 95); 55 arithmetic, 16 compare/select/abs */
-static void kernel_vsc_integral_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_vsc_integral_simplified_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_vsc_integral_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_vsc_integral_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17;
@@ -2373,9 +2478,9 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
   w7 = (w7 < w14) ? w7 : w14;
   w15 = w15 * w7;
   w2 = w2 + w15;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w15 = (w1 > w2) ? w1 : w2;
+  w15 = (w0 < w15) ? w0 : w15;
+  res_tau[0] = w15;
   w8 = w8 * w3;
   w3 = 2.7f;
   w3 = w3 * w9;
@@ -2413,6 +2518,8 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
   res_tau[1] = w0;
   res_z_next[0] = w7;
   res_z_next[1] = w13;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w8;
 }
 
 void planar2_vsc_integral_simplified_init_f32(planar2_vsc_integral_simplified_params_f32 *params)
@@ -2454,18 +2561,23 @@ int planar2_vsc_integral_simplified_step_f32(const planar2_vsc_integral_simplifi
 {
   real_t z_next[2];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 2);
-  if (ok) {
-    kernel_vsc_integral_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 2);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 2))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_vsc_integral_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 2))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];
@@ -2477,7 +2589,7 @@ int planar2_vsc_integral_simplified_step_f32(const planar2_vsc_integral_simplifi
 }
 
 /* proposed VSC with error-indexed bounds and integral action (eq. 95); 70 arithmetic, 2 cos, 2 sin, 16 compare/select/abs */
-static void kernel_vsc_integral_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_vsc_integral_full_params_f32 *params, float *res_tau, float *res_z_next)
+static void kernel_vsc_integral_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const planar2_vsc_integral_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
@@ -2569,9 +2681,9 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   w9 = (w9 < w18) ? w9 : w18;
   w22 = w22 * w9;
   w2 = w2 + w22;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w22 = (w1 > w2) ? w1 : w2;
+  w22 = (w0 < w22) ? w0 : w22;
+  res_tau[0] = w22;
   w12 = w12 * w3;
   w10 = w10 * w13;
   w12 = w12 + w10;
@@ -2609,6 +2721,8 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   res_tau[1] = w0;
   res_z_next[0] = w9;
   res_z_next[1] = w17;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w12;
 }
 
 void planar2_vsc_integral_full_init_f32(planar2_vsc_integral_full_params_f32 *params)
@@ -2650,18 +2764,23 @@ int planar2_vsc_integral_full_step_f32(const planar2_vsc_integral_full_params_f3
 {
   real_t z_next[2];
   real_t r_tau[2];
-  int i, ok;
-  ok = all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
-       && all_finite(qdd_d, 2) && all_finite(state->z, 2);
-  if (ok) {
-    kernel_vsc_integral_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 2) && all_finite(z_next, 2);
+  real_t r_demand[2];
+  int i, status = PLANAR2_OK;
+  if (!(all_finite(q, 2) && all_finite(qd, 2) && all_finite(q_d, 2) && all_finite(qd_d, 2)
+        && all_finite(qdd_d, 2) && all_finite(state->z, 2))) {
+    status = PLANAR2_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_vsc_integral_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 2) && all_finite(r_tau, 2) && all_finite(z_next, 2))) {
+      status = PLANAR2_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != PLANAR2_OK) {
     for (i = 0; i < 2; ++i) {
       tau[i] = 0.0f;
     }
-    return PLANAR2_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 2; ++i) {
     tau[i] = r_tau[i];

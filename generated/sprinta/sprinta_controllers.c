@@ -47,10 +47,11 @@ void sprinta_torque_to_command(const real_t tau[3], int command[3])
 }
 
 /* independent-joint PID (eq. 33), 1 ms sampling; 33 arithmetic, 15 compare/select/abs */
-static void kernel_pid(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_pid_params *params, double *res_tau, double *res_z_next)
+static void kernel_pid(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_pid_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   (void)qdd_d;
-  double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10;
+  double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  double w12;
   w0 = 39.0;
   w1 = -39.0;
   w2 = params->kp[0];
@@ -78,66 +79,69 @@ static void kernel_pid(const double *q, const double *qd, const double *q_d, con
   w5 = (w5 < w7) ? w5 : w7;
   w4 = w4 * w5;
   w2 = w2 + w4;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = params->kp[1];
-  w4 = q_d[1];
-  w7 = q[1];
-  w4 = w4 - w7;
-  w2 = w2 * w4;
-  w7 = params->kd[1];
-  w8 = qd_d[1];
-  w3 = qd[1];
-  w8 = w8 - w3;
-  w7 = w7 * w8;
-  w2 = w2 + w7;
-  w7 = params->ki[1];
-  w8 = params->windup[1];
-  w3 = (w7 > w6) ? w7 : w6;
-  w8 = w8 / w3;
-  w3 = -w8;
-  w10 = z[1];
-  w4 = w9 * w4;
-  w10 = w10 + w4;
-  w3 = (w3 > w10) ? w3 : w10;
-  w8 = (w8 < w3) ? w8 : w3;
-  w7 = w7 * w8;
-  w2 = w2 + w7;
-  w1 = (w1 > w2) ? w1 : w2;
+  w4 = (w1 > w2) ? w1 : w2;
+  w4 = (w0 < w4) ? w0 : w4;
+  res_tau[0] = w4;
+  w4 = params->kp[1];
+  w7 = q_d[1];
+  w8 = q[1];
+  w7 = w7 - w8;
+  w4 = w4 * w7;
+  w8 = params->kd[1];
+  w3 = qd_d[1];
+  w10 = qd[1];
+  w3 = w3 - w10;
+  w8 = w8 * w3;
+  w4 = w4 + w8;
+  w8 = params->ki[1];
+  w3 = params->windup[1];
+  w10 = (w8 > w6) ? w8 : w6;
+  w3 = w3 / w10;
+  w10 = -w3;
+  w11 = z[1];
+  w7 = w9 * w7;
+  w11 = w11 + w7;
+  w10 = (w10 > w11) ? w10 : w11;
+  w3 = (w3 < w10) ? w3 : w10;
+  w8 = w8 * w3;
+  w4 = w4 + w8;
+  w1 = (w1 > w4) ? w1 : w4;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w2 = params->kp[2];
-  w7 = q_d[2];
-  w3 = q[2];
-  w7 = w7 - w3;
-  w2 = w2 * w7;
-  w3 = params->kd[2];
-  w10 = qd_d[2];
-  w4 = qd[2];
-  w10 = w10 - w4;
-  w3 = w3 * w10;
-  w2 = w2 + w3;
-  w3 = params->ki[2];
-  w10 = params->windup[2];
-  w6 = (w3 > w6) ? w3 : w6;
-  w10 = w10 / w6;
-  w6 = -w10;
-  w4 = z[2];
-  w9 = w9 * w7;
-  w4 = w4 + w9;
-  w6 = (w6 > w4) ? w6 : w4;
-  w10 = (w10 < w6) ? w10 : w6;
-  w3 = w3 * w10;
-  w2 = w2 + w3;
-  w1 = (w1 > w2) ? w1 : w2;
+  w8 = params->kp[2];
+  w10 = q_d[2];
+  w11 = q[2];
+  w10 = w10 - w11;
+  w8 = w8 * w10;
+  w11 = params->kd[2];
+  w7 = qd_d[2];
+  w12 = qd[2];
+  w7 = w7 - w12;
+  w11 = w11 * w7;
+  w8 = w8 + w11;
+  w11 = params->ki[2];
+  w7 = params->windup[2];
+  w6 = (w11 > w6) ? w11 : w6;
+  w7 = w7 / w6;
+  w6 = -w7;
+  w12 = z[2];
+  w9 = w9 * w10;
+  w12 = w12 + w9;
+  w6 = (w6 > w12) ? w6 : w12;
+  w7 = (w7 < w6) ? w7 : w6;
+  w11 = w11 * w7;
+  w8 = w8 + w11;
+  w1 = (w1 > w8) ? w1 : w8;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w5;
-  res_z_next[1] = w8;
-  res_z_next[2] = w10;
+  res_z_next[1] = w3;
+  res_z_next[2] = w7;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w4;
+  res_tau_unsaturated[2] = w8;
 }
 
 void sprinta_pid_init(sprinta_pid_params *params)
@@ -180,18 +184,23 @@ int sprinta_pid_step(const sprinta_pid_params *params, sprinta_pid_state *state,
 {
   real_t z_next[3];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
-  if (ok) {
-    kernel_pid(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 3))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_pid(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 3))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -203,10 +212,10 @@ int sprinta_pid_step(const sprinta_pid_params *params, sprinta_pid_state *state,
 }
 
 /* PD plus gravity compensation (eq. 34); 15 arithmetic, 6 compare/select/abs */
-static void kernel_pd_gravity_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_pd_gravity_simplified_params *params, double *res_tau, double *res_z_next)
+static void kernel_pd_gravity_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_pd_gravity_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   (void)qdd_d;
-  double w0, w1, w2, w3, w4, w5;
+  double w0, w1, w2, w3, w4, w5, w6, w7;
   w0 = 39.0;
   w1 = -39.0;
   w2 = params->kp[0];
@@ -220,41 +229,44 @@ static void kernel_pd_gravity_simplified(const double *q, const double *qd, cons
   w4 = w4 - w5;
   w3 = w3 * w4;
   w2 = w2 + w3;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = params->kp[1];
-  w3 = q_d[1];
-  w4 = q[1];
-  w3 = w3 - w4;
-  w2 = w2 * w3;
-  w3 = params->kd[1];
-  w4 = qd_d[1];
-  w5 = qd[1];
+  w3 = (w1 > w2) ? w1 : w2;
+  w3 = (w0 < w3) ? w0 : w3;
+  res_tau[0] = w3;
+  w3 = params->kp[1];
+  w4 = q_d[1];
+  w5 = q[1];
   w4 = w4 - w5;
   w3 = w3 * w4;
-  w2 = w2 + w3;
-  w1 = (w1 > w2) ? w1 : w2;
+  w4 = params->kd[1];
+  w5 = qd_d[1];
+  w6 = qd[1];
+  w5 = w5 - w6;
+  w4 = w4 * w5;
+  w3 = w3 + w4;
+  w1 = (w1 > w3) ? w1 : w3;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w2 = params->kp[2];
-  w3 = q_d[2];
-  w4 = q[2];
-  w3 = w3 - w4;
-  w2 = w2 * w3;
-  w3 = params->kd[2];
-  w4 = qd_d[2];
-  w5 = qd[2];
-  w4 = w4 - w5;
-  w3 = w3 * w4;
-  w2 = w2 + w3;
-  w1 = (w1 > w2) ? w1 : w2;
+  w4 = params->kp[2];
+  w5 = q_d[2];
+  w6 = q[2];
+  w5 = w5 - w6;
+  w4 = w4 * w5;
+  w5 = params->kd[2];
+  w6 = qd_d[2];
+  w7 = qd[2];
+  w6 = w6 - w7;
+  w5 = w5 * w6;
+  w4 = w4 + w5;
+  w1 = (w1 > w4) ? w1 : w4;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w3;
+  res_tau_unsaturated[2] = w4;
 }
 
 void sprinta_pd_gravity_simplified_init(sprinta_pd_gravity_simplified_params *params)
@@ -289,18 +301,23 @@ int sprinta_pd_gravity_simplified_step(const sprinta_pd_gravity_simplified_param
 {
   real_t z_next[1];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_pd_gravity_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 1))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_pd_gravity_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 1))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -312,7 +329,7 @@ int sprinta_pd_gravity_simplified_step(const sprinta_pd_gravity_simplified_param
 }
 
 /* PD plus gravity compensation (eq. 34); 51 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
-static void kernel_pd_gravity_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_pd_gravity_full_params *params, double *res_tau, double *res_z_next)
+static void kernel_pd_gravity_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_pd_gravity_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   (void)qdd_d;
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -387,43 +404,46 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
   w12 = w12 * w4;
   w3 = w3 - w12;
   w2 = w2 + w3;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = params->kp[1];
-  w3 = q_d[1];
-  w3 = w3 - w9;
-  w2 = w2 * w3;
-  w3 = params->kd[1];
+  w3 = (w1 > w2) ? w1 : w2;
+  w3 = (w0 < w3) ? w0 : w3;
+  res_tau[0] = w3;
+  w3 = params->kp[1];
+  w4 = q_d[1];
+  w4 = w4 - w9;
+  w3 = w3 * w4;
+  w4 = params->kd[1];
   w9 = qd_d[1];
-  w4 = qd[1];
-  w9 = w9 - w4;
-  w3 = w3 * w9;
-  w2 = w2 + w3;
-  w3 = 7.950024;
-  w3 = w3 * w5;
-  w2 = w2 + w3;
-  w1 = (w1 > w2) ? w1 : w2;
+  w10 = qd[1];
+  w9 = w9 - w10;
+  w4 = w4 * w9;
+  w3 = w3 + w4;
+  w4 = 7.950024;
+  w4 = w4 * w5;
+  w3 = w3 + w4;
+  w1 = (w1 > w3) ? w1 : w3;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w2 = params->kp[2];
-  w3 = q_d[2];
-  w3 = w3 - w7;
-  w2 = w2 * w3;
-  w3 = params->kd[2];
+  w4 = params->kp[2];
+  w5 = q_d[2];
+  w5 = w5 - w7;
+  w4 = w4 * w5;
+  w5 = params->kd[2];
   w7 = qd_d[2];
-  w5 = qd[2];
-  w7 = w7 - w5;
-  w3 = w3 * w7;
-  w2 = w2 + w3;
-  w2 = w2 + w12;
-  w1 = (w1 > w2) ? w1 : w2;
+  w9 = qd[2];
+  w7 = w7 - w9;
+  w5 = w5 * w7;
+  w4 = w4 + w5;
+  w4 = w4 + w12;
+  w1 = (w1 > w4) ? w1 : w4;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w3;
+  res_tau_unsaturated[2] = w4;
 }
 
 void sprinta_pd_gravity_full_init(sprinta_pd_gravity_full_params *params)
@@ -458,18 +478,23 @@ int sprinta_pd_gravity_full_step(const sprinta_pd_gravity_full_params *params, s
 {
   real_t z_next[1];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_pd_gravity_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 1))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_pd_gravity_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 1))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -481,7 +506,7 @@ int sprinta_pd_gravity_full_step(const sprinta_pd_gravity_full_params *params, s
 }
 
 /* computed torque with a PID outer loop (eq. 27, 30); 58 arithmetic, 15 compare/select/abs */
-static void kernel_computed_torque_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_computed_torque_simplified_params *params, double *res_tau, double *res_z_next)
+static void kernel_computed_torque_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_computed_torque_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15;
@@ -552,9 +577,9 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w14 = w14 * w12;
   w10 = w10 + w14;
   w2 = w2 + w10;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w10 = (w1 > w2) ? w1 : w2;
+  w10 = (w0 < w10) ? w0 : w10;
+  res_tau[0] = w10;
   w4 = w4 * w3;
   w3 = 0.4760251211;
   w3 = w3 * w9;
@@ -572,43 +597,46 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w4 = 0.008048905226;
-  w3 = qdd_d[2];
-  w6 = params->kd[2];
-  w12 = qd_d[2];
-  w9 = qd[2];
-  w12 = w12 - w9;
-  w6 = w6 * w12;
+  w3 = 0.008048905226;
+  w6 = qdd_d[2];
+  w12 = params->kd[2];
+  w9 = qd_d[2];
+  w10 = qd[2];
+  w9 = w9 - w10;
+  w12 = w12 * w9;
+  w6 = w6 + w12;
+  w12 = params->kp[2];
+  w9 = q_d[2];
+  w14 = q[2];
+  w9 = w9 - w14;
+  w12 = w12 * w9;
+  w6 = w6 + w12;
+  w12 = params->ki[2];
+  w14 = params->windup[2];
+  w8 = (w12 > w8) ? w12 : w8;
+  w14 = w14 / w8;
+  w8 = -w14;
+  w15 = z[2];
+  w11 = w11 * w9;
+  w15 = w15 + w11;
+  w8 = (w8 > w15) ? w8 : w15;
+  w14 = (w14 < w8) ? w14 : w8;
+  w12 = w12 * w14;
+  w6 = w6 + w12;
+  w3 = w3 * w6;
+  w6 = 0.004315558296;
+  w6 = w6 * w10;
+  w6 = w6 * w10;
   w3 = w3 + w6;
-  w6 = params->kp[2];
-  w12 = q_d[2];
-  w2 = q[2];
-  w12 = w12 - w2;
-  w6 = w6 * w12;
-  w3 = w3 + w6;
-  w6 = params->ki[2];
-  w2 = params->windup[2];
-  w8 = (w6 > w8) ? w6 : w8;
-  w2 = w2 / w8;
-  w8 = -w2;
-  w10 = z[2];
-  w11 = w11 * w12;
-  w10 = w10 + w11;
-  w8 = (w8 > w10) ? w8 : w10;
-  w2 = (w2 < w8) ? w2 : w8;
-  w6 = w6 * w2;
-  w3 = w3 + w6;
-  w4 = w4 * w3;
-  w3 = 0.004315558296;
-  w3 = w3 * w9;
-  w3 = w3 * w9;
-  w4 = w4 + w3;
-  w1 = (w1 > w4) ? w1 : w4;
+  w1 = (w1 > w3) ? w1 : w3;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w7;
   res_z_next[1] = w13;
-  res_z_next[2] = w2;
+  res_z_next[2] = w14;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w4;
+  res_tau_unsaturated[2] = w3;
 }
 
 void sprinta_computed_torque_simplified_init(sprinta_computed_torque_simplified_params *params)
@@ -651,18 +679,23 @@ int sprinta_computed_torque_simplified_step(const sprinta_computed_torque_simpli
 {
   real_t z_next[3];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
-  if (ok) {
-    kernel_computed_torque_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 3))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_computed_torque_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 3))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -674,7 +707,7 @@ int sprinta_computed_torque_simplified_step(const sprinta_computed_torque_simpli
 }
 
 /* computed torque with a PID outer loop (eq. 27, 30); 325 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
-static void kernel_computed_torque_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_computed_torque_full_params *params, double *res_tau, double *res_z_next)
+static void kernel_computed_torque_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_computed_torque_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -1042,88 +1075,91 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w48 = w26 * w48;
   w47 = w47 - w48;
   w2 = w2 + w47;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = -0.823888;
-  w47 = w28 * w28;
-  w30 = w2 * w47;
-  w16 = w26 * w28;
-  w13 = w16 * w24;
-  w30 = w30 - w13;
-  w30 = w30 * w41;
-  w35 = 0.06282975;
-  w17 = 0.823888;
-  w47 = w17 * w47;
-  w35 = w35 + w47;
-  w35 = w35 * w42;
-  w30 = w30 + w35;
-  w35 = w13 * w6;
-  w30 = w30 + w35;
-  w61 = w16 * w61;
+  w47 = (w1 > w2) ? w1 : w2;
+  w47 = (w0 < w47) ? w0 : w47;
+  res_tau[0] = w47;
+  w47 = -0.823888;
+  w30 = w28 * w28;
+  w16 = w47 * w30;
+  w13 = w26 * w28;
+  w35 = w13 * w24;
+  w16 = w16 - w35;
+  w16 = w16 * w41;
+  w17 = 0.06282975;
+  w34 = 0.823888;
+  w30 = w34 * w30;
+  w17 = w17 + w30;
+  w17 = w17 * w42;
+  w16 = w16 + w17;
+  w17 = w35 * w6;
+  w16 = w16 + w17;
+  w61 = w13 * w61;
   w53 = w53 - w61;
-  w35 = w27 * w28;
-  w35 = w35 * w46;
-  w2 = w2 * w35;
-  w53 = w53 + w2;
+  w17 = w27 * w28;
+  w17 = w17 * w46;
+  w47 = w47 * w17;
+  w53 = w53 + w47;
   w28 = w25 * w28;
   w28 = w28 * w49;
   w28 = w28 * w24;
   w53 = w53 - w28;
   w53 = w53 * w44;
-  w17 = w17 * w35;
-  w17 = w17 * w43;
-  w53 = w53 + w17;
+  w34 = w34 * w17;
+  w34 = w34 * w43;
+  w53 = w53 + w34;
   w61 = w61 + w28;
   w61 = w61 * w50;
   w53 = w53 + w61;
-  w30 = w30 + w53;
+  w16 = w16 + w53;
   w53 = 7.950024;
   w53 = w53 * w4;
-  w30 = w30 + w53;
-  w1 = (w1 > w30) ? w1 : w30;
+  w16 = w16 + w53;
+  w1 = (w1 > w16) ? w1 : w16;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w30 = -0.0082008419;
-  w53 = w26 * w26;
-  w4 = w30 * w53;
-  w4 = w4 - w13;
-  w4 = w4 * w41;
-  w13 = w13 * w42;
-  w4 = w4 + w13;
-  w13 = 0.0002436;
+  w53 = -0.0082008419;
+  w4 = w26 * w26;
+  w61 = w53 * w4;
+  w61 = w61 - w35;
+  w61 = w61 * w41;
+  w35 = w35 * w42;
+  w61 = w61 + w35;
+  w35 = 0.0002436;
   w42 = 0.0082008419;
-  w53 = w42 * w53;
-  w13 = w13 + w53;
-  w13 = w13 * w6;
-  w4 = w4 + w13;
-  w16 = w16 * w33;
-  w52 = w52 - w16;
+  w4 = w42 * w4;
+  w35 = w35 + w4;
+  w35 = w35 * w6;
+  w61 = w61 + w35;
+  w13 = w13 * w33;
+  w52 = w52 - w13;
   w25 = w25 * w26;
   w25 = w25 * w49;
-  w30 = w30 * w25;
-  w52 = w52 + w30;
+  w53 = w53 * w25;
+  w52 = w52 + w53;
   w27 = w27 * w26;
   w27 = w27 * w46;
   w27 = w27 * w24;
   w52 = w52 - w27;
   w52 = w52 * w44;
-  w16 = w16 + w27;
-  w16 = w16 * w43;
-  w52 = w52 + w16;
+  w13 = w13 + w27;
+  w13 = w13 * w43;
+  w52 = w52 + w13;
   w42 = w42 * w25;
   w42 = w42 * w50;
   w52 = w52 + w42;
-  w4 = w4 + w52;
-  w4 = w4 + w48;
-  w1 = (w1 > w4) ? w1 : w4;
+  w61 = w61 + w52;
+  w61 = w61 + w48;
+  w1 = (w1 > w61) ? w1 : w61;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w9;
   res_z_next[1] = w8;
   res_z_next[2] = w19;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w16;
+  res_tau_unsaturated[2] = w61;
 }
 
 void sprinta_computed_torque_full_init(sprinta_computed_torque_full_params *params)
@@ -1166,18 +1202,23 @@ int sprinta_computed_torque_full_step(const sprinta_computed_torque_full_params 
 {
   real_t z_next[3];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
-  if (ok) {
-    kernel_computed_torque_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 3))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_computed_torque_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 3))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -1189,7 +1230,7 @@ int sprinta_computed_torque_full_step(const sprinta_computed_torque_full_params 
 }
 
 /* proposed VSC with fixed bounds (eq. 86); 52 arithmetic, 9 compare/select/abs */
-static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_fixed_simplified_params *params, double *res_tau, double *res_z_next)
+static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_fixed_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17;
@@ -1238,9 +1279,9 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w7 = (w7 > 0.0) ? 1.0 : ((w7 < 0.0) ? -1.0 : 0.0);
   w14 = w14 * w7;
   w2 = w2 - w14;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w14 = (w1 > w2) ? w1 : w2;
+  w14 = (w0 < w14) ? w0 : w14;
+  res_tau[0] = w14;
   w8 = w8 * w3;
   w3 = 0.4760251211;
   w3 = w3 * w9;
@@ -1264,35 +1305,38 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w8 = 0.008048905226;
-  w3 = qdd_d[2];
-  w13 = params->lam[2];
-  w10 = qd_d[2];
-  w5 = qd[2];
-  w11 = w10 - w5;
-  w12 = w13 * w11;
-  w3 = w3 + w12;
-  w8 = w8 * w3;
-  w3 = 0.004315558296;
-  w3 = w3 * w5;
-  w5 = q_d[2];
-  w12 = q[2];
-  w5 = w5 - w12;
+  w3 = 0.008048905226;
+  w13 = qdd_d[2];
+  w10 = params->lam[2];
+  w5 = qd_d[2];
+  w11 = qd[2];
+  w12 = w5 - w11;
+  w6 = w10 * w12;
+  w13 = w13 + w6;
+  w3 = w3 * w13;
+  w13 = 0.004315558296;
+  w13 = w13 * w11;
+  w11 = q_d[2];
+  w6 = q[2];
+  w11 = w11 - w6;
+  w10 = w10 * w11;
+  w5 = w5 + w10;
   w13 = w13 * w5;
-  w10 = w10 + w13;
-  w3 = w3 * w10;
-  w8 = w8 + w3;
-  w3 = params->k[2];
-  w11 = w11 + w13;
-  w11 = -w11;
-  w11 = (w11 > 0.0) ? 1.0 : ((w11 < 0.0) ? -1.0 : 0.0);
-  w3 = w3 * w11;
-  w8 = w8 - w3;
-  w1 = (w1 > w8) ? w1 : w8;
+  w3 = w3 + w13;
+  w13 = params->k[2];
+  w12 = w12 + w10;
+  w12 = -w12;
+  w12 = (w12 > 0.0) ? 1.0 : ((w12 < 0.0) ? -1.0 : 0.0);
+  w13 = w13 * w12;
+  w3 = w3 - w13;
+  w1 = (w1 > w3) ? w1 : w3;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w8;
+  res_tau_unsaturated[2] = w3;
 }
 
 void sprinta_vsc_fixed_simplified_init(sprinta_vsc_fixed_simplified_params *params)
@@ -1327,18 +1371,23 @@ int sprinta_vsc_fixed_simplified_step(const sprinta_vsc_fixed_simplified_params 
 {
   real_t z_next[1];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_vsc_fixed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 1))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_vsc_fixed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 1))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -1350,7 +1399,7 @@ int sprinta_vsc_fixed_simplified_step(const sprinta_vsc_fixed_simplified_params 
 }
 
 /* proposed VSC with fixed bounds (eq. 86); 319 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs */
-static void kernel_vsc_fixed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_fixed_full_params *params, double *res_tau, double *res_z_next)
+static void kernel_vsc_fixed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_fixed_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -1683,99 +1732,102 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w45 = (w45 > 0.0) ? 1.0 : ((w45 < 0.0) ? -1.0 : 0.0);
   w56 = w56 * w45;
   w2 = w2 - w56;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = -0.823888;
-  w56 = w28 * w28;
-  w45 = w2 * w56;
-  w42 = w26 * w28;
-  w30 = w42 * w24;
-  w45 = w45 - w30;
-  w45 = w45 * w41;
-  w16 = 0.06282975;
-  w13 = 0.823888;
-  w56 = w13 * w56;
-  w16 = w16 + w56;
-  w16 = w16 * w46;
-  w45 = w45 + w16;
-  w16 = w30 * w6;
-  w45 = w45 + w16;
-  w68 = w42 * w68;
+  w56 = (w1 > w2) ? w1 : w2;
+  w56 = (w0 < w56) ? w0 : w56;
+  res_tau[0] = w56;
+  w56 = -0.823888;
+  w45 = w28 * w28;
+  w42 = w56 * w45;
+  w30 = w26 * w28;
+  w16 = w30 * w24;
+  w42 = w42 - w16;
+  w42 = w42 * w41;
+  w13 = 0.06282975;
+  w19 = 0.823888;
+  w45 = w19 * w45;
+  w13 = w13 + w45;
+  w13 = w13 * w46;
+  w42 = w42 + w13;
+  w13 = w16 * w6;
+  w42 = w42 + w13;
+  w68 = w30 * w68;
   w60 = w60 - w68;
-  w16 = w27 * w28;
-  w16 = w16 * w49;
-  w2 = w2 * w16;
-  w60 = w60 + w2;
+  w13 = w27 * w28;
+  w13 = w13 * w49;
+  w56 = w56 * w13;
+  w60 = w60 + w56;
   w28 = w25 * w28;
   w28 = w28 * w53;
   w28 = w28 * w24;
   w60 = w60 - w28;
   w60 = w60 * w43;
-  w13 = w13 * w16;
-  w13 = w13 * w48;
-  w60 = w60 + w13;
+  w19 = w19 * w13;
+  w19 = w19 * w48;
+  w60 = w60 + w19;
   w68 = w68 + w28;
   w68 = w68 * w52;
   w60 = w60 + w68;
-  w45 = w45 + w60;
+  w42 = w42 + w60;
   w60 = 7.950024;
   w60 = w60 * w4;
-  w45 = w45 + w60;
+  w42 = w42 + w60;
   w60 = params->k[1];
   w50 = w50 + w47;
   w50 = -w50;
   w50 = (w50 > 0.0) ? 1.0 : ((w50 < 0.0) ? -1.0 : 0.0);
   w60 = w60 * w50;
-  w45 = w45 - w60;
-  w1 = (w1 > w45) ? w1 : w45;
+  w42 = w42 - w60;
+  w1 = (w1 > w42) ? w1 : w42;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w45 = -0.0082008419;
-  w60 = w26 * w26;
-  w50 = w45 * w60;
-  w50 = w50 - w30;
-  w50 = w50 * w41;
-  w30 = w30 * w46;
-  w50 = w50 + w30;
-  w30 = 0.0002436;
+  w60 = -0.0082008419;
+  w50 = w26 * w26;
+  w47 = w60 * w50;
+  w47 = w47 - w16;
+  w47 = w47 * w41;
+  w16 = w16 * w46;
+  w47 = w47 + w16;
+  w16 = 0.0002436;
   w46 = 0.0082008419;
-  w60 = w46 * w60;
-  w30 = w30 + w60;
-  w30 = w30 * w6;
-  w50 = w50 + w30;
-  w42 = w42 * w33;
-  w59 = w59 - w42;
+  w50 = w46 * w50;
+  w16 = w16 + w50;
+  w16 = w16 * w6;
+  w47 = w47 + w16;
+  w30 = w30 * w33;
+  w59 = w59 - w30;
   w25 = w25 * w26;
   w25 = w25 * w53;
-  w45 = w45 * w25;
-  w59 = w59 + w45;
+  w60 = w60 * w25;
+  w59 = w59 + w60;
   w27 = w27 * w26;
   w27 = w27 * w49;
   w27 = w27 * w24;
   w59 = w59 - w27;
   w59 = w59 * w43;
-  w42 = w42 + w27;
-  w42 = w42 * w48;
-  w59 = w59 + w42;
+  w30 = w30 + w27;
+  w30 = w30 * w48;
+  w59 = w59 + w30;
   w46 = w46 * w25;
   w46 = w46 * w52;
   w59 = w59 + w46;
-  w50 = w50 + w59;
-  w50 = w50 + w57;
+  w47 = w47 + w59;
+  w47 = w47 + w57;
   w57 = params->k[2];
   w54 = w54 + w51;
   w54 = -w54;
   w54 = (w54 > 0.0) ? 1.0 : ((w54 < 0.0) ? -1.0 : 0.0);
   w57 = w57 * w54;
-  w50 = w50 - w57;
-  w1 = (w1 > w50) ? w1 : w50;
+  w47 = w47 - w57;
+  w1 = (w1 > w47) ? w1 : w47;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w42;
+  res_tau_unsaturated[2] = w47;
 }
 
 void sprinta_vsc_fixed_full_init(sprinta_vsc_fixed_full_params *params)
@@ -1810,18 +1862,23 @@ int sprinta_vsc_fixed_full_step(const sprinta_vsc_fixed_full_params *params, spr
 {
   real_t z_next[1];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_vsc_fixed_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 1))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_vsc_fixed_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 1))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -1833,7 +1890,7 @@ int sprinta_vsc_fixed_full_step(const sprinta_vsc_fixed_full_params *params, spr
 }
 
 /* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 55 arithmetic, 12 compare/select/abs */
-static void kernel_slotine_boundary_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_boundary_simplified_params *params, double *res_tau, double *res_z_next)
+static void kernel_slotine_boundary_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_boundary_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17;
@@ -1887,9 +1944,9 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w7 = (w15 < w7) ? w15 : w7;
   w14 = w14 * w7;
   w2 = w2 - w14;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w14 = (w1 > w2) ? w1 : w2;
+  w14 = (w0 < w14) ? w0 : w14;
+  res_tau[0] = w14;
   w8 = w8 * w3;
   w3 = 0.4760251211;
   w3 = w3 * w9;
@@ -1916,38 +1973,41 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w8 = 0.008048905226;
-  w3 = qdd_d[2];
-  w13 = params->lam[2];
-  w10 = qd_d[2];
-  w5 = qd[2];
-  w11 = w10 - w5;
-  w12 = w13 * w11;
-  w3 = w3 + w12;
-  w8 = w8 * w3;
-  w3 = 0.004315558296;
-  w3 = w3 * w5;
-  w5 = q_d[2];
-  w12 = q[2];
-  w5 = w5 - w12;
+  w3 = 0.008048905226;
+  w13 = qdd_d[2];
+  w10 = params->lam[2];
+  w5 = qd_d[2];
+  w11 = qd[2];
+  w12 = w5 - w11;
+  w6 = w10 * w12;
+  w13 = w13 + w6;
+  w3 = w3 * w13;
+  w13 = 0.004315558296;
+  w13 = w13 * w11;
+  w11 = q_d[2];
+  w6 = q[2];
+  w11 = w11 - w6;
+  w10 = w10 * w11;
+  w5 = w5 + w10;
   w13 = w13 * w5;
-  w10 = w10 + w13;
-  w3 = w3 * w10;
-  w8 = w8 + w3;
-  w3 = params->k[2];
-  w11 = w11 + w13;
-  w13 = params->phi[2];
-  w11 = w11 / w13;
-  w11 = -w11;
-  w16 = (w16 > w11) ? w16 : w11;
+  w3 = w3 + w13;
+  w13 = params->k[2];
+  w12 = w12 + w10;
+  w10 = params->phi[2];
+  w12 = w12 / w10;
+  w12 = -w12;
+  w16 = (w16 > w12) ? w16 : w12;
   w15 = (w15 < w16) ? w15 : w16;
-  w3 = w3 * w15;
-  w8 = w8 - w3;
-  w1 = (w1 > w8) ? w1 : w8;
+  w13 = w13 * w15;
+  w3 = w3 - w13;
+  w1 = (w1 > w3) ? w1 : w3;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w8;
+  res_tau_unsaturated[2] = w3;
 }
 
 void sprinta_slotine_boundary_simplified_init(sprinta_slotine_boundary_simplified_params *params)
@@ -1986,18 +2046,23 @@ int sprinta_slotine_boundary_simplified_step(const sprinta_slotine_boundary_simp
 {
   real_t z_next[1];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_slotine_boundary_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 1))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_slotine_boundary_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 1))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -2009,7 +2074,7 @@ int sprinta_slotine_boundary_simplified_step(const sprinta_slotine_boundary_simp
 }
 
 /* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 322 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs */
-static void kernel_slotine_boundary_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_boundary_full_params *params, double *res_tau, double *res_z_next)
+static void kernel_slotine_boundary_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_boundary_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -2346,45 +2411,45 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w45 = (w5 < w45) ? w5 : w45;
   w56 = w56 * w45;
   w2 = w2 - w56;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = -0.823888;
-  w56 = w28 * w28;
-  w45 = w2 * w56;
-  w42 = w26 * w28;
-  w16 = w42 * w24;
-  w45 = w45 - w16;
-  w45 = w45 * w41;
-  w13 = 0.06282975;
-  w19 = 0.823888;
-  w56 = w19 * w56;
-  w13 = w13 + w56;
-  w13 = w13 * w46;
-  w45 = w45 + w13;
-  w13 = w16 * w6;
-  w45 = w45 + w13;
-  w68 = w42 * w68;
+  w56 = (w1 > w2) ? w1 : w2;
+  w56 = (w0 < w56) ? w0 : w56;
+  res_tau[0] = w56;
+  w56 = -0.823888;
+  w45 = w28 * w28;
+  w42 = w56 * w45;
+  w16 = w26 * w28;
+  w13 = w16 * w24;
+  w42 = w42 - w13;
+  w42 = w42 * w41;
+  w19 = 0.06282975;
+  w35 = 0.823888;
+  w45 = w35 * w45;
+  w19 = w19 + w45;
+  w19 = w19 * w46;
+  w42 = w42 + w19;
+  w19 = w13 * w6;
+  w42 = w42 + w19;
+  w68 = w16 * w68;
   w60 = w60 - w68;
-  w13 = w27 * w28;
-  w13 = w13 * w49;
-  w2 = w2 * w13;
-  w60 = w60 + w2;
+  w19 = w27 * w28;
+  w19 = w19 * w49;
+  w56 = w56 * w19;
+  w60 = w60 + w56;
   w28 = w25 * w28;
   w28 = w28 * w53;
   w28 = w28 * w24;
   w60 = w60 - w28;
   w60 = w60 * w43;
-  w19 = w19 * w13;
-  w19 = w19 * w48;
-  w60 = w60 + w19;
+  w35 = w35 * w19;
+  w35 = w35 * w48;
+  w60 = w60 + w35;
   w68 = w68 + w28;
   w68 = w68 * w52;
   w60 = w60 + w68;
-  w45 = w45 + w60;
+  w42 = w42 + w60;
   w60 = 7.950024;
   w60 = w60 * w4;
-  w45 = w45 + w60;
+  w42 = w42 + w60;
   w60 = params->k[1];
   w50 = w50 + w47;
   w47 = params->phi[1];
@@ -2393,44 +2458,44 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w50 = (w30 > w50) ? w30 : w50;
   w50 = (w5 < w50) ? w5 : w50;
   w60 = w60 * w50;
-  w45 = w45 - w60;
-  w1 = (w1 > w45) ? w1 : w45;
+  w42 = w42 - w60;
+  w1 = (w1 > w42) ? w1 : w42;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w45 = -0.0082008419;
-  w60 = w26 * w26;
-  w50 = w45 * w60;
-  w50 = w50 - w16;
-  w50 = w50 * w41;
-  w16 = w16 * w46;
-  w50 = w50 + w16;
-  w16 = 0.0002436;
+  w60 = -0.0082008419;
+  w50 = w26 * w26;
+  w47 = w60 * w50;
+  w47 = w47 - w13;
+  w47 = w47 * w41;
+  w13 = w13 * w46;
+  w47 = w47 + w13;
+  w13 = 0.0002436;
   w46 = 0.0082008419;
-  w60 = w46 * w60;
-  w16 = w16 + w60;
-  w16 = w16 * w6;
-  w50 = w50 + w16;
-  w42 = w42 * w33;
-  w59 = w59 - w42;
+  w50 = w46 * w50;
+  w13 = w13 + w50;
+  w13 = w13 * w6;
+  w47 = w47 + w13;
+  w16 = w16 * w33;
+  w59 = w59 - w16;
   w25 = w25 * w26;
   w25 = w25 * w53;
-  w45 = w45 * w25;
-  w59 = w59 + w45;
+  w60 = w60 * w25;
+  w59 = w59 + w60;
   w27 = w27 * w26;
   w27 = w27 * w49;
   w27 = w27 * w24;
   w59 = w59 - w27;
   w59 = w59 * w43;
-  w42 = w42 + w27;
-  w42 = w42 * w48;
-  w59 = w59 + w42;
+  w16 = w16 + w27;
+  w16 = w16 * w48;
+  w59 = w59 + w16;
   w46 = w46 * w25;
   w46 = w46 * w52;
   w59 = w59 + w46;
-  w50 = w50 + w59;
-  w50 = w50 + w57;
+  w47 = w47 + w59;
+  w47 = w47 + w57;
   w57 = params->k[2];
   w54 = w54 + w51;
   w51 = params->phi[2];
@@ -2439,12 +2504,15 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w30 = (w30 > w54) ? w30 : w54;
   w5 = (w5 < w30) ? w5 : w30;
   w57 = w57 * w5;
-  w50 = w50 - w57;
-  w1 = (w1 > w50) ? w1 : w50;
+  w47 = w47 - w57;
+  w1 = (w1 > w47) ? w1 : w47;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w42;
+  res_tau_unsaturated[2] = w47;
 }
 
 void sprinta_slotine_boundary_full_init(sprinta_slotine_boundary_full_params *params)
@@ -2483,18 +2551,23 @@ int sprinta_slotine_boundary_full_step(const sprinta_slotine_boundary_full_param
 {
   real_t z_next[1];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_slotine_boundary_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 1))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_slotine_boundary_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 1))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -2506,7 +2579,7 @@ int sprinta_slotine_boundary_full_step(const sprinta_slotine_boundary_full_param
 }
 
 /* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 61 arithmetic, 15 compare/select/abs */
-static void kernel_slotine_yeung_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_yeung_simplified_params *params, double *res_tau, double *res_z_next)
+static void kernel_slotine_yeung_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_yeung_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19;
@@ -2564,9 +2637,9 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w7 = (w16 < w7) ? w16 : w7;
   w14 = w14 * w7;
   w2 = w2 - w14;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w14 = (w1 > w2) ? w1 : w2;
+  w14 = (w0 < w14) ? w0 : w14;
+  res_tau[0] = w14;
   w8 = w8 * w3;
   w3 = 0.4760251211;
   w3 = w3 * w9;
@@ -2597,42 +2670,45 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w8 = 0.008048905226;
-  w3 = qdd_d[2];
-  w13 = params->lam[2];
-  w10 = qd_d[2];
-  w17 = qd[2];
-  w5 = w10 - w17;
-  w11 = w13 * w5;
-  w3 = w3 + w11;
-  w8 = w8 * w3;
-  w3 = 0.004315558296;
-  w3 = w3 * w17;
-  w17 = q_d[2];
-  w11 = q[2];
-  w17 = w17 - w11;
+  w3 = 0.008048905226;
+  w13 = qdd_d[2];
+  w10 = params->lam[2];
+  w17 = qd_d[2];
+  w5 = qd[2];
+  w11 = w17 - w5;
+  w12 = w10 * w11;
+  w13 = w13 + w12;
+  w3 = w3 * w13;
+  w13 = 0.004315558296;
+  w13 = w13 * w5;
+  w5 = q_d[2];
+  w12 = q[2];
+  w5 = w5 - w12;
+  w10 = w10 * w5;
+  w17 = w17 + w10;
   w13 = w13 * w17;
-  w10 = w10 + w13;
-  w3 = w3 * w10;
-  w8 = w8 + w3;
-  w3 = params->k[2];
-  w5 = w5 + w13;
-  w13 = params->a[2];
-  w17 = fabs(w17);
-  w10 = params->b[2];
-  w17 = w17 / w10;
-  w13 = w13 + w17;
-  w5 = w5 / w13;
-  w5 = -w5;
-  w18 = (w18 > w5) ? w18 : w5;
+  w3 = w3 + w13;
+  w13 = params->k[2];
+  w11 = w11 + w10;
+  w10 = params->a[2];
+  w5 = fabs(w5);
+  w17 = params->b[2];
+  w5 = w5 / w17;
+  w10 = w10 + w5;
+  w11 = w11 / w10;
+  w11 = -w11;
+  w18 = (w18 > w11) ? w18 : w11;
   w16 = (w16 < w18) ? w16 : w18;
-  w3 = w3 * w16;
-  w8 = w8 - w3;
-  w1 = (w1 > w8) ? w1 : w8;
+  w13 = w13 * w16;
+  w3 = w3 - w13;
+  w1 = (w1 > w3) ? w1 : w3;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w8;
+  res_tau_unsaturated[2] = w3;
 }
 
 void sprinta_slotine_yeung_simplified_init(sprinta_slotine_yeung_simplified_params *params)
@@ -2675,18 +2751,23 @@ int sprinta_slotine_yeung_simplified_step(const sprinta_slotine_yeung_simplified
 {
   real_t z_next[1];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_slotine_yeung_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 1))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_slotine_yeung_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 1))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -2698,7 +2779,7 @@ int sprinta_slotine_yeung_simplified_step(const sprinta_slotine_yeung_simplified
 }
 
 /* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 328 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
-static void kernel_slotine_yeung_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_yeung_full_params *params, double *res_tau, double *res_z_next)
+static void kernel_slotine_yeung_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_yeung_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -3039,45 +3120,45 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w45 = (w5 < w45) ? w5 : w45;
   w56 = w56 * w45;
   w2 = w2 - w56;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = -0.823888;
-  w56 = w28 * w28;
-  w45 = w2 * w56;
-  w42 = w26 * w28;
-  w34 = w42 * w24;
-  w45 = w45 - w34;
-  w45 = w45 * w41;
-  w16 = 0.06282975;
-  w19 = 0.823888;
-  w56 = w19 * w56;
-  w16 = w16 + w56;
-  w16 = w16 * w46;
-  w45 = w45 + w16;
-  w16 = w34 * w6;
-  w45 = w45 + w16;
-  w68 = w42 * w68;
+  w56 = (w1 > w2) ? w1 : w2;
+  w56 = (w0 < w56) ? w0 : w56;
+  res_tau[0] = w56;
+  w56 = -0.823888;
+  w45 = w28 * w28;
+  w42 = w56 * w45;
+  w34 = w26 * w28;
+  w16 = w34 * w24;
+  w42 = w42 - w16;
+  w42 = w42 * w41;
+  w19 = 0.06282975;
+  w35 = 0.823888;
+  w45 = w35 * w45;
+  w19 = w19 + w45;
+  w19 = w19 * w46;
+  w42 = w42 + w19;
+  w19 = w16 * w6;
+  w42 = w42 + w19;
+  w68 = w34 * w68;
   w60 = w60 - w68;
-  w16 = w27 * w28;
-  w16 = w16 * w49;
-  w2 = w2 * w16;
-  w60 = w60 + w2;
+  w19 = w27 * w28;
+  w19 = w19 * w49;
+  w56 = w56 * w19;
+  w60 = w60 + w56;
   w28 = w25 * w28;
   w28 = w28 * w53;
   w28 = w28 * w24;
   w60 = w60 - w28;
   w60 = w60 * w43;
-  w19 = w19 * w16;
-  w19 = w19 * w48;
-  w60 = w60 + w19;
+  w35 = w35 * w19;
+  w35 = w35 * w48;
+  w60 = w60 + w35;
   w68 = w68 + w28;
   w68 = w68 * w52;
   w60 = w60 + w68;
-  w45 = w45 + w60;
+  w42 = w42 + w60;
   w60 = 7.950024;
   w60 = w60 * w4;
-  w45 = w45 + w60;
+  w42 = w42 + w60;
   w60 = params->k[1];
   w50 = w50 + w47;
   w47 = params->a[1];
@@ -3090,44 +3171,44 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w50 = (w30 > w50) ? w30 : w50;
   w50 = (w5 < w50) ? w5 : w50;
   w60 = w60 * w50;
-  w45 = w45 - w60;
-  w1 = (w1 > w45) ? w1 : w45;
+  w42 = w42 - w60;
+  w1 = (w1 > w42) ? w1 : w42;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w45 = -0.0082008419;
-  w60 = w26 * w26;
-  w50 = w45 * w60;
-  w50 = w50 - w34;
-  w50 = w50 * w41;
-  w34 = w34 * w46;
-  w50 = w50 + w34;
-  w34 = 0.0002436;
+  w60 = -0.0082008419;
+  w50 = w26 * w26;
+  w47 = w60 * w50;
+  w47 = w47 - w16;
+  w47 = w47 * w41;
+  w16 = w16 * w46;
+  w47 = w47 + w16;
+  w16 = 0.0002436;
   w46 = 0.0082008419;
-  w60 = w46 * w60;
-  w34 = w34 + w60;
-  w34 = w34 * w6;
-  w50 = w50 + w34;
-  w42 = w42 * w33;
-  w59 = w59 - w42;
+  w50 = w46 * w50;
+  w16 = w16 + w50;
+  w16 = w16 * w6;
+  w47 = w47 + w16;
+  w34 = w34 * w33;
+  w59 = w59 - w34;
   w25 = w25 * w26;
   w25 = w25 * w53;
-  w45 = w45 * w25;
-  w59 = w59 + w45;
+  w60 = w60 * w25;
+  w59 = w59 + w60;
   w27 = w27 * w26;
   w27 = w27 * w49;
   w27 = w27 * w24;
   w59 = w59 - w27;
   w59 = w59 * w43;
-  w42 = w42 + w27;
-  w42 = w42 * w48;
-  w59 = w59 + w42;
+  w34 = w34 + w27;
+  w34 = w34 * w48;
+  w59 = w59 + w34;
   w46 = w46 * w25;
   w46 = w46 * w52;
   w59 = w59 + w46;
-  w50 = w50 + w59;
-  w50 = w50 + w57;
+  w47 = w47 + w59;
+  w47 = w47 + w57;
   w57 = params->k[2];
   w54 = w54 + w51;
   w51 = params->a[2];
@@ -3140,12 +3221,15 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w30 = (w30 > w54) ? w30 : w54;
   w5 = (w5 < w30) ? w5 : w30;
   w57 = w57 * w5;
-  w50 = w50 - w57;
-  w1 = (w1 > w50) ? w1 : w50;
+  w47 = w47 - w57;
+  w1 = (w1 > w47) ? w1 : w47;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w42;
+  res_tau_unsaturated[2] = w47;
 }
 
 void sprinta_slotine_yeung_full_init(sprinta_slotine_yeung_full_params *params)
@@ -3188,18 +3272,23 @@ int sprinta_slotine_yeung_full_step(const sprinta_slotine_yeung_full_params *par
 {
   real_t z_next[1];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_slotine_yeung_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 1))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_slotine_yeung_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 1))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -3211,10 +3300,11 @@ int sprinta_slotine_yeung_full_step(const sprinta_slotine_yeung_full_params *par
 }
 
 /* adaptive controller (eq. 35-38, Slotine-Li form); 85 arithmetic, 6 compare/select/abs */
-static void kernel_adaptive_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_adaptive_simplified_params *params, double *res_tau, double *res_z_next)
+static void kernel_adaptive_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_adaptive_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
-  double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
+  double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
+  double w24;
   w0 = 39.0;
   w1 = -39.0;
   w2 = qdd_d[0];
@@ -3258,58 +3348,58 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w5 = w5 - w4;
   w15 = w15 * w5;
   w7 = w7 - w15;
-  w7 = (w1 > w7) ? w1 : w7;
-  w7 = (w0 < w7) ? w0 : w7;
-  res_tau[0] = w7;
-  w7 = w2 * w12;
-  w15 = z[2];
-  w4 = w8 * w15;
-  w7 = w7 + w4;
-  w4 = z[6];
-  w16 = w3 * w4;
-  w7 = w7 + w16;
-  w16 = z[7];
-  w17 = w9 * w16;
-  w7 = w7 + w17;
-  w17 = params->kr[1];
+  w15 = (w1 > w7) ? w1 : w7;
+  w15 = (w0 < w15) ? w0 : w15;
+  res_tau[0] = w15;
+  w15 = w2 * w12;
+  w4 = z[2];
+  w16 = w8 * w4;
+  w15 = w15 + w16;
+  w16 = z[6];
+  w17 = w3 * w16;
+  w15 = w15 + w17;
+  w17 = z[7];
+  w18 = w9 * w17;
+  w15 = w15 + w18;
+  w18 = params->kr[1];
   w11 = w11 - w10;
-  w17 = w17 * w11;
-  w7 = w7 - w17;
-  w1 = (w1 > w7) ? w1 : w7;
+  w18 = w18 * w11;
+  w15 = w15 - w18;
+  w1 = (w1 > w15) ? w1 : w15;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w7 = qdd_d[2];
-  w17 = params->lam[2];
-  w10 = qd_d[2];
-  w18 = qd[2];
-  w19 = w10 - w18;
-  w19 = w17 * w19;
-  w7 = w7 + w19;
-  w19 = z[3];
-  w20 = w7 * w19;
-  w21 = q_d[2];
-  w22 = q[2];
-  w21 = w21 - w22;
-  w17 = w17 * w21;
-  w10 = w10 + w17;
-  w17 = w18 * w10;
-  w21 = z[8];
-  w22 = w17 * w21;
-  w20 = w20 + w22;
-  w22 = params->kr[2];
-  w18 = w18 - w10;
-  w22 = w22 * w18;
-  w20 = w20 - w22;
-  w1 = (w1 > w20) ? w1 : w20;
+  w18 = qdd_d[2];
+  w10 = params->lam[2];
+  w19 = qd_d[2];
+  w20 = qd[2];
+  w21 = w19 - w20;
+  w21 = w10 * w21;
+  w18 = w18 + w21;
+  w21 = z[3];
+  w22 = w18 * w21;
+  w23 = q_d[2];
+  w24 = q[2];
+  w23 = w23 - w24;
+  w10 = w10 * w23;
+  w19 = w19 + w10;
+  w10 = w20 * w19;
+  w23 = z[8];
+  w24 = w10 * w23;
+  w22 = w22 + w24;
+  w24 = params->kr[2];
+  w20 = w20 - w19;
+  w24 = w24 * w20;
+  w22 = w22 - w24;
+  w1 = (w1 > w22) ? w1 : w22;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = 0.0019074306181688894;
   w1 = params->gamma;
   w0 = w0 * w1;
-  w20 = w2 * w5;
-  w0 = w0 * w20;
+  w24 = w2 * w5;
+  w0 = w0 * w24;
   w6 = w6 - w0;
   res_z_next[0] = w6;
   w6 = 0.00025769066940110815;
@@ -3324,19 +3414,19 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w12 = w12 * w1;
   w8 = w8 * w11;
   w12 = w12 * w8;
-  w15 = w15 - w12;
-  res_z_next[2] = w15;
-  w15 = 9.867731300569517e-08;
-  w15 = w15 * w1;
-  w7 = w7 * w18;
-  w15 = w15 * w7;
-  w19 = w19 - w15;
-  res_z_next[3] = w19;
-  w19 = 2.7039399502224508e-05;
-  w19 = w19 * w1;
-  w15 = w3 * w5;
-  w19 = w19 * w15;
-  w13 = w13 - w19;
+  w4 = w4 - w12;
+  res_z_next[2] = w4;
+  w4 = 9.867731300569517e-08;
+  w4 = w4 * w1;
+  w18 = w18 * w20;
+  w4 = w4 * w18;
+  w21 = w21 - w4;
+  res_z_next[3] = w21;
+  w21 = 2.7039399502224508e-05;
+  w21 = w21 * w1;
+  w4 = w3 * w5;
+  w21 = w21 * w4;
+  w13 = w13 - w21;
   res_z_next[4] = w13;
   w13 = 1.1147001353271763e-06;
   w13 = w13 * w1;
@@ -3348,20 +3438,23 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w14 = w14 * w1;
   w3 = w3 * w11;
   w14 = w14 * w3;
-  w4 = w4 - w14;
-  res_z_next[6] = w4;
-  w4 = 6.281433122542329e-08;
-  w4 = w4 * w1;
-  w9 = w9 * w11;
-  w4 = w4 * w9;
-  w16 = w16 - w4;
-  res_z_next[7] = w16;
-  w16 = 2.9436065109261642e-08;
+  w16 = w16 - w14;
+  res_z_next[6] = w16;
+  w16 = 6.281433122542329e-08;
   w16 = w16 * w1;
-  w17 = w17 * w18;
-  w16 = w16 * w17;
-  w21 = w21 - w16;
-  res_z_next[8] = w21;
+  w9 = w9 * w11;
+  w16 = w16 * w9;
+  w17 = w17 - w16;
+  res_z_next[7] = w17;
+  w17 = 2.9436065109261642e-08;
+  w17 = w17 * w1;
+  w10 = w10 * w20;
+  w17 = w17 * w10;
+  w23 = w23 - w17;
+  res_z_next[8] = w23;
+  res_tau_unsaturated[0] = w7;
+  res_tau_unsaturated[1] = w15;
+  res_tau_unsaturated[2] = w22;
 }
 
 void sprinta_adaptive_simplified_init(sprinta_adaptive_simplified_params *params)
@@ -3409,18 +3502,23 @@ int sprinta_adaptive_simplified_step(const sprinta_adaptive_simplified_params *p
 {
   real_t z_next[9];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 9);
-  if (ok) {
-    kernel_adaptive_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 9);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 9))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_adaptive_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 9))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -3432,7 +3530,7 @@ int sprinta_adaptive_simplified_step(const sprinta_adaptive_simplified_params *p
 }
 
 /* adaptive controller (eq. 35-38, Slotine-Li form); 1151 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
-static void kernel_adaptive_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_adaptive_full_params *params, double *res_tau, double *res_z_next)
+static void kernel_adaptive_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_adaptive_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -4325,25 +4423,25 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w26 = w26 - w25;
   w30 = w30 * w26;
   w37 = w37 - w30;
-  w37 = (w1 > w37) ? w1 : w37;
-  w37 = (w0 < w37) ? w0 : w37;
-  res_tau[0] = w37;
-  w37 = w15 * w29;
-  w30 = w22 * w21;
-  w37 = w37 + w30;
-  w30 = 3.924;
-  w30 = w30 * w14;
-  w37 = w37 + w30;
-  w30 = w15 * w9;
-  w37 = w37 + w30;
+  w30 = (w1 > w37) ? w1 : w37;
+  w30 = (w0 < w30) ? w0 : w30;
+  res_tau[0] = w30;
+  w30 = w15 * w29;
+  w25 = w22 * w21;
+  w30 = w30 + w25;
+  w25 = 3.924;
+  w25 = w25 * w14;
+  w30 = w30 + w25;
+  w25 = w15 * w9;
+  w30 = w30 + w25;
   w15 = w15 * w6;
-  w37 = w37 + w15;
+  w30 = w30 + w15;
   w15 = w22 * w24;
-  w37 = w37 + w15;
+  w30 = w30 + w15;
   w22 = w22 * w17;
-  w37 = w37 + w22;
-  w37 = w37 + w35;
-  w35 = w37 * w36;
+  w30 = w30 + w22;
+  w30 = w30 + w35;
+  w35 = w30 * w36;
   w51 = w52 * w51;
   w70 = w52 * w70;
   w22 = w51 + w70;
@@ -4582,8 +4680,8 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w1 = params->gamma;
   w0 = w0 * w1;
   w2 = w2 * w26;
-  w37 = w37 * w19;
-  w2 = w2 + w37;
+  w30 = w30 * w19;
+  w2 = w2 + w30;
   w0 = w0 * w2;
   w36 = w36 - w0;
   res_z_next[0] = w36;
@@ -4733,6 +4831,9 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w6 = w6 * w54;
   w40 = w40 - w6;
   res_z_next[20] = w40;
+  res_tau_unsaturated[0] = w37;
+  res_tau_unsaturated[1] = w35;
+  res_tau_unsaturated[2] = w96;
 }
 
 void sprinta_adaptive_full_init(sprinta_adaptive_full_params *params)
@@ -4792,18 +4893,23 @@ int sprinta_adaptive_full_step(const sprinta_adaptive_full_params *params, sprin
 {
   real_t z_next[21];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 21);
-  if (ok) {
-    kernel_adaptive_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 21);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 21))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_adaptive_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 21))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -4815,7 +4921,7 @@ int sprinta_adaptive_full_step(const sprinta_adaptive_full_params *params, sprin
 }
 
 /* proposed VSC with error-indexed bounds (eq. 92-93); 61 arithmetic, 15 compare/select/abs */
-static void kernel_vsc_indexed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_indexed_simplified_params *params, double *res_tau, double *res_z_next)
+static void kernel_vsc_indexed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_indexed_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18;
@@ -4870,9 +4976,9 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w7 = (w7 > 0.0) ? 1.0 : ((w7 < 0.0) ? -1.0 : 0.0);
   w14 = w14 * w7;
   w2 = w2 - w14;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w14 = (w1 > w2) ? w1 : w2;
+  w14 = (w0 < w14) ? w0 : w14;
+  res_tau[0] = w14;
   w8 = w8 * w3;
   w3 = 0.4760251211;
   w3 = w3 * w9;
@@ -4902,41 +5008,44 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w8 = 0.008048905226;
-  w3 = qdd_d[2];
-  w13 = params->lam[2];
-  w10 = qd_d[2];
-  w17 = qd[2];
-  w5 = w10 - w17;
-  w11 = w13 * w5;
-  w3 = w3 + w11;
-  w8 = w8 * w3;
-  w3 = 0.004315558296;
-  w3 = w3 * w17;
-  w17 = q_d[2];
-  w11 = q[2];
-  w17 = w17 - w11;
+  w3 = 0.008048905226;
+  w13 = qdd_d[2];
+  w10 = params->lam[2];
+  w17 = qd_d[2];
+  w5 = qd[2];
+  w11 = w17 - w5;
+  w12 = w10 * w11;
+  w13 = w13 + w12;
+  w3 = w3 * w13;
+  w13 = 0.004315558296;
+  w13 = w13 * w5;
+  w5 = q_d[2];
+  w12 = q[2];
+  w5 = w5 - w12;
+  w10 = w10 * w5;
+  w17 = w17 + w10;
   w13 = w13 * w17;
-  w10 = w10 + w13;
-  w3 = w3 * w10;
-  w8 = w8 + w3;
-  w3 = params->k1[2];
-  w17 = fabs(w17);
-  w3 = w3 * w17;
-  w17 = params->k2[2];
-  w10 = fabs(w5);
-  w17 = w17 * w10;
-  w3 = w3 + w17;
-  w5 = w5 + w13;
-  w5 = -w5;
-  w5 = (w5 > 0.0) ? 1.0 : ((w5 < 0.0) ? -1.0 : 0.0);
-  w3 = w3 * w5;
-  w8 = w8 - w3;
-  w1 = (w1 > w8) ? w1 : w8;
+  w3 = w3 + w13;
+  w13 = params->k1[2];
+  w5 = fabs(w5);
+  w13 = w13 * w5;
+  w5 = params->k2[2];
+  w17 = fabs(w11);
+  w5 = w5 * w17;
+  w13 = w13 + w5;
+  w11 = w11 + w10;
+  w11 = -w11;
+  w11 = (w11 > 0.0) ? 1.0 : ((w11 < 0.0) ? -1.0 : 0.0);
+  w13 = w13 * w11;
+  w3 = w3 - w13;
+  w1 = (w1 > w3) ? w1 : w3;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w8;
+  res_tau_unsaturated[2] = w3;
 }
 
 void sprinta_vsc_indexed_simplified_init(sprinta_vsc_indexed_simplified_params *params)
@@ -4975,18 +5084,23 @@ int sprinta_vsc_indexed_simplified_step(const sprinta_vsc_indexed_simplified_par
 {
   real_t z_next[1];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_vsc_indexed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 1))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_vsc_indexed_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 1))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -4998,7 +5112,7 @@ int sprinta_vsc_indexed_simplified_step(const sprinta_vsc_indexed_simplified_par
 }
 
 /* proposed VSC with error-indexed bounds (eq. 92-93); 328 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
-static void kernel_vsc_indexed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_indexed_full_params *params, double *res_tau, double *res_z_next)
+static void kernel_vsc_indexed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_indexed_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -5337,45 +5451,45 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w45 = (w45 > 0.0) ? 1.0 : ((w45 < 0.0) ? -1.0 : 0.0);
   w56 = w56 * w45;
   w2 = w2 - w56;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = -0.823888;
-  w56 = w28 * w28;
-  w45 = w2 * w56;
-  w42 = w26 * w28;
-  w34 = w42 * w24;
-  w45 = w45 - w34;
-  w45 = w45 * w41;
-  w30 = 0.06282975;
-  w16 = 0.823888;
-  w56 = w16 * w56;
-  w30 = w30 + w56;
-  w30 = w30 * w46;
-  w45 = w45 + w30;
-  w30 = w34 * w6;
-  w45 = w45 + w30;
-  w68 = w42 * w68;
+  w56 = (w1 > w2) ? w1 : w2;
+  w56 = (w0 < w56) ? w0 : w56;
+  res_tau[0] = w56;
+  w56 = -0.823888;
+  w45 = w28 * w28;
+  w42 = w56 * w45;
+  w34 = w26 * w28;
+  w30 = w34 * w24;
+  w42 = w42 - w30;
+  w42 = w42 * w41;
+  w16 = 0.06282975;
+  w19 = 0.823888;
+  w45 = w19 * w45;
+  w16 = w16 + w45;
+  w16 = w16 * w46;
+  w42 = w42 + w16;
+  w16 = w30 * w6;
+  w42 = w42 + w16;
+  w68 = w34 * w68;
   w60 = w60 - w68;
-  w30 = w27 * w28;
-  w30 = w30 * w49;
-  w2 = w2 * w30;
-  w60 = w60 + w2;
+  w16 = w27 * w28;
+  w16 = w16 * w49;
+  w56 = w56 * w16;
+  w60 = w60 + w56;
   w28 = w25 * w28;
   w28 = w28 * w53;
   w28 = w28 * w24;
   w60 = w60 - w28;
   w60 = w60 * w43;
-  w16 = w16 * w30;
-  w16 = w16 * w48;
-  w60 = w60 + w16;
+  w19 = w19 * w16;
+  w19 = w19 * w48;
+  w60 = w60 + w19;
   w68 = w68 + w28;
   w68 = w68 * w52;
   w60 = w60 + w68;
-  w45 = w45 + w60;
+  w42 = w42 + w60;
   w60 = 7.950024;
   w60 = w60 * w4;
-  w45 = w45 + w60;
+  w42 = w42 + w60;
   w60 = params->k1[1];
   w17 = fabs(w17);
   w60 = w60 * w17;
@@ -5387,44 +5501,44 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w50 = -w50;
   w50 = (w50 > 0.0) ? 1.0 : ((w50 < 0.0) ? -1.0 : 0.0);
   w60 = w60 * w50;
-  w45 = w45 - w60;
-  w1 = (w1 > w45) ? w1 : w45;
+  w42 = w42 - w60;
+  w1 = (w1 > w42) ? w1 : w42;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w45 = -0.0082008419;
-  w60 = w26 * w26;
-  w50 = w45 * w60;
-  w50 = w50 - w34;
-  w50 = w50 * w41;
-  w34 = w34 * w46;
-  w50 = w50 + w34;
-  w34 = 0.0002436;
+  w60 = -0.0082008419;
+  w50 = w26 * w26;
+  w47 = w60 * w50;
+  w47 = w47 - w30;
+  w47 = w47 * w41;
+  w30 = w30 * w46;
+  w47 = w47 + w30;
+  w30 = 0.0002436;
   w46 = 0.0082008419;
-  w60 = w46 * w60;
-  w34 = w34 + w60;
-  w34 = w34 * w6;
-  w50 = w50 + w34;
-  w42 = w42 * w33;
-  w59 = w59 - w42;
+  w50 = w46 * w50;
+  w30 = w30 + w50;
+  w30 = w30 * w6;
+  w47 = w47 + w30;
+  w34 = w34 * w33;
+  w59 = w59 - w34;
   w25 = w25 * w26;
   w25 = w25 * w53;
-  w45 = w45 * w25;
-  w59 = w59 + w45;
+  w60 = w60 * w25;
+  w59 = w59 + w60;
   w27 = w27 * w26;
   w27 = w27 * w49;
   w27 = w27 * w24;
   w59 = w59 - w27;
   w59 = w59 * w43;
-  w42 = w42 + w27;
-  w42 = w42 * w48;
-  w59 = w59 + w42;
+  w34 = w34 + w27;
+  w34 = w34 * w48;
+  w59 = w59 + w34;
   w46 = w46 * w25;
   w46 = w46 * w52;
   w59 = w59 + w46;
-  w50 = w50 + w59;
-  w50 = w50 + w57;
+  w47 = w47 + w59;
+  w47 = w47 + w57;
   w57 = params->k1[2];
   w13 = fabs(w13);
   w57 = w57 * w13;
@@ -5436,12 +5550,15 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w54 = -w54;
   w54 = (w54 > 0.0) ? 1.0 : ((w54 < 0.0) ? -1.0 : 0.0);
   w57 = w57 * w54;
-  w50 = w50 - w57;
-  w1 = (w1 > w50) ? w1 : w50;
+  w47 = w47 - w57;
+  w1 = (w1 > w47) ? w1 : w47;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   w0 = z[0];
   res_z_next[0] = w0;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w42;
+  res_tau_unsaturated[2] = w47;
 }
 
 void sprinta_vsc_indexed_full_init(sprinta_vsc_indexed_full_params *params)
@@ -5480,18 +5597,23 @@ int sprinta_vsc_indexed_full_step(const sprinta_vsc_indexed_full_params *params,
 {
   real_t z_next[1];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 1);
-  if (ok) {
-    kernel_vsc_indexed_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 1);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 1))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_vsc_indexed_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 1))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -5503,7 +5625,7 @@ int sprinta_vsc_indexed_full_step(const sprinta_vsc_indexed_full_params *params,
 }
 
 /* proposed VSC with error-indexed bounds and integral action (eq. 95); 79 arithmetic, 24 compare/select/abs */
-static void kernel_vsc_integral_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_integral_simplified_params *params, double *res_tau, double *res_z_next)
+static void kernel_vsc_integral_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_integral_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19;
@@ -5572,9 +5694,9 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w7 = (w7 < w16) ? w7 : w16;
   w14 = w14 * w7;
   w2 = w2 + w14;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w14 = (w1 > w2) ? w1 : w2;
+  w14 = (w0 < w14) ? w0 : w14;
+  res_tau[0] = w14;
   w8 = w8 * w3;
   w3 = 0.4760251211;
   w3 = w3 * w9;
@@ -5616,54 +5738,57 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w8 = 0.008048905226;
-  w3 = qdd_d[2];
-  w10 = params->lam[2];
-  w5 = qd_d[2];
-  w17 = qd[2];
-  w11 = w5 - w17;
-  w12 = w10 * w11;
-  w3 = w3 + w12;
-  w8 = w8 * w3;
-  w3 = 0.004315558296;
-  w3 = w3 * w17;
-  w17 = q_d[2];
-  w12 = q[2];
-  w17 = w17 - w12;
+  w3 = 0.008048905226;
+  w10 = qdd_d[2];
+  w5 = params->lam[2];
+  w17 = qd_d[2];
+  w11 = qd[2];
+  w12 = w17 - w11;
+  w6 = w5 * w12;
+  w10 = w10 + w6;
+  w3 = w3 * w10;
+  w10 = 0.004315558296;
+  w10 = w10 * w11;
+  w11 = q_d[2];
+  w6 = q[2];
+  w11 = w11 - w6;
+  w5 = w5 * w11;
+  w17 = w17 + w5;
   w10 = w10 * w17;
-  w5 = w5 + w10;
-  w3 = w3 * w5;
-  w8 = w8 + w3;
-  w3 = params->k1[2];
-  w5 = fabs(w17);
-  w3 = w3 * w5;
-  w5 = params->k2[2];
-  w12 = fabs(w11);
-  w5 = w5 * w12;
-  w3 = w3 + w5;
-  w11 = w11 + w10;
-  w11 = -w11;
-  w11 = (w11 > 0.0) ? 1.0 : ((w11 < 0.0) ? -1.0 : 0.0);
-  w3 = w3 * w11;
-  w8 = w8 - w3;
-  w3 = params->ki[2];
-  w11 = params->windup[2];
-  w4 = (w3 > w4) ? w3 : w4;
-  w11 = w11 / w4;
-  w4 = -w11;
-  w10 = z[2];
-  w19 = w19 * w17;
-  w10 = w10 + w19;
-  w4 = (w4 > w10) ? w4 : w10;
-  w11 = (w11 < w4) ? w11 : w4;
-  w3 = w3 * w11;
-  w8 = w8 + w3;
-  w1 = (w1 > w8) ? w1 : w8;
+  w3 = w3 + w10;
+  w10 = params->k1[2];
+  w17 = fabs(w11);
+  w10 = w10 * w17;
+  w17 = params->k2[2];
+  w6 = fabs(w12);
+  w17 = w17 * w6;
+  w10 = w10 + w17;
+  w12 = w12 + w5;
+  w12 = -w12;
+  w12 = (w12 > 0.0) ? 1.0 : ((w12 < 0.0) ? -1.0 : 0.0);
+  w10 = w10 * w12;
+  w3 = w3 - w10;
+  w10 = params->ki[2];
+  w12 = params->windup[2];
+  w4 = (w10 > w4) ? w10 : w4;
+  w12 = w12 / w4;
+  w4 = -w12;
+  w5 = z[2];
+  w19 = w19 * w11;
+  w5 = w5 + w19;
+  w4 = (w4 > w5) ? w4 : w5;
+  w12 = (w12 < w4) ? w12 : w4;
+  w10 = w10 * w12;
+  w3 = w3 + w10;
+  w1 = (w1 > w3) ? w1 : w3;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w7;
   res_z_next[1] = w13;
-  res_z_next[2] = w11;
+  res_z_next[2] = w12;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w8;
+  res_tau_unsaturated[2] = w3;
 }
 
 void sprinta_vsc_integral_simplified_init(sprinta_vsc_integral_simplified_params *params)
@@ -5710,18 +5835,23 @@ int sprinta_vsc_integral_simplified_step(const sprinta_vsc_integral_simplified_p
 {
   real_t z_next[3];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
-  if (ok) {
-    kernel_vsc_integral_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 3))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_vsc_integral_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 3))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -5733,7 +5863,7 @@ int sprinta_vsc_integral_simplified_step(const sprinta_vsc_integral_simplified_p
 }
 
 /* proposed VSC with error-indexed bounds and integral action (eq. 95); 346 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs */
-static void kernel_vsc_integral_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_integral_full_params *params, double *res_tau, double *res_z_next)
+static void kernel_vsc_integral_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_integral_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -6086,45 +6216,45 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w45 = (w45 < w30) ? w45 : w30;
   w56 = w56 * w45;
   w2 = w2 + w56;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = -0.823888;
-  w56 = w28 * w28;
-  w30 = w2 * w56;
-  w16 = w26 * w28;
-  w34 = w16 * w24;
-  w30 = w30 - w34;
-  w30 = w30 * w41;
-  w35 = 0.06282975;
-  w8 = 0.823888;
-  w56 = w8 * w56;
-  w35 = w35 + w56;
-  w35 = w35 * w46;
-  w30 = w30 + w35;
-  w35 = w34 * w6;
-  w30 = w30 + w35;
-  w68 = w16 * w68;
+  w56 = (w1 > w2) ? w1 : w2;
+  w56 = (w0 < w56) ? w0 : w56;
+  res_tau[0] = w56;
+  w56 = -0.823888;
+  w30 = w28 * w28;
+  w16 = w56 * w30;
+  w34 = w26 * w28;
+  w35 = w34 * w24;
+  w16 = w16 - w35;
+  w16 = w16 * w41;
+  w8 = 0.06282975;
+  w9 = 0.823888;
+  w30 = w9 * w30;
+  w8 = w8 + w30;
+  w8 = w8 * w46;
+  w16 = w16 + w8;
+  w8 = w35 * w6;
+  w16 = w16 + w8;
+  w68 = w34 * w68;
   w60 = w60 - w68;
-  w35 = w27 * w28;
-  w35 = w35 * w49;
-  w2 = w2 * w35;
-  w60 = w60 + w2;
+  w8 = w27 * w28;
+  w8 = w8 * w49;
+  w56 = w56 * w8;
+  w60 = w60 + w56;
   w28 = w25 * w28;
   w28 = w28 * w53;
   w28 = w28 * w24;
   w60 = w60 - w28;
   w60 = w60 * w43;
-  w8 = w8 * w35;
-  w8 = w8 * w48;
-  w60 = w60 + w8;
+  w9 = w9 * w8;
+  w9 = w9 * w48;
+  w60 = w60 + w9;
   w68 = w68 + w28;
   w68 = w68 * w52;
   w60 = w60 + w68;
-  w30 = w30 + w60;
+  w16 = w16 + w60;
   w60 = 7.950024;
   w60 = w60 * w4;
-  w30 = w30 + w60;
+  w16 = w16 + w60;
   w60 = params->k1[1];
   w4 = fabs(w17);
   w60 = w60 * w4;
@@ -6136,7 +6266,7 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w50 = -w50;
   w50 = (w50 > 0.0) ? 1.0 : ((w50 < 0.0) ? -1.0 : 0.0);
   w60 = w60 * w50;
-  w30 = w30 - w60;
+  w16 = w16 - w60;
   w60 = params->ki[1];
   w50 = params->windup[1];
   w47 = (w60 > w42) ? w60 : w42;
@@ -6148,44 +6278,44 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w47 = (w47 > w4) ? w47 : w4;
   w50 = (w50 < w47) ? w50 : w47;
   w60 = w60 * w50;
-  w30 = w30 + w60;
-  w1 = (w1 > w30) ? w1 : w30;
+  w16 = w16 + w60;
+  w1 = (w1 > w16) ? w1 : w16;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w30 = -0.0082008419;
-  w60 = w26 * w26;
-  w47 = w30 * w60;
-  w47 = w47 - w34;
-  w47 = w47 * w41;
-  w34 = w34 * w46;
-  w47 = w47 + w34;
-  w34 = 0.0002436;
+  w60 = -0.0082008419;
+  w47 = w26 * w26;
+  w4 = w60 * w47;
+  w4 = w4 - w35;
+  w4 = w4 * w41;
+  w35 = w35 * w46;
+  w4 = w4 + w35;
+  w35 = 0.0002436;
   w46 = 0.0082008419;
-  w60 = w46 * w60;
-  w34 = w34 + w60;
-  w34 = w34 * w6;
-  w47 = w47 + w34;
-  w16 = w16 * w33;
-  w59 = w59 - w16;
+  w47 = w46 * w47;
+  w35 = w35 + w47;
+  w35 = w35 * w6;
+  w4 = w4 + w35;
+  w34 = w34 * w33;
+  w59 = w59 - w34;
   w25 = w25 * w26;
   w25 = w25 * w53;
-  w30 = w30 * w25;
-  w59 = w59 + w30;
+  w60 = w60 * w25;
+  w59 = w59 + w60;
   w27 = w27 * w26;
   w27 = w27 * w49;
   w27 = w27 * w24;
   w59 = w59 - w27;
   w59 = w59 * w43;
-  w16 = w16 + w27;
-  w16 = w16 * w48;
-  w59 = w59 + w16;
+  w34 = w34 + w27;
+  w34 = w34 * w48;
+  w59 = w59 + w34;
   w46 = w46 * w25;
   w46 = w46 * w52;
   w59 = w59 + w46;
-  w47 = w47 + w59;
-  w47 = w47 + w57;
+  w4 = w4 + w59;
+  w4 = w4 + w57;
   w57 = params->k1[2];
   w59 = fabs(w13);
   w57 = w57 * w59;
@@ -6197,7 +6327,7 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w54 = -w54;
   w54 = (w54 > 0.0) ? 1.0 : ((w54 < 0.0) ? -1.0 : 0.0);
   w57 = w57 * w54;
-  w47 = w47 - w57;
+  w4 = w4 - w57;
   w57 = params->ki[2];
   w54 = params->windup[2];
   w42 = (w57 > w42) ? w57 : w42;
@@ -6209,13 +6339,16 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w42 = (w42 > w51) ? w42 : w51;
   w54 = (w54 < w42) ? w54 : w42;
   w57 = w57 * w54;
-  w47 = w47 + w57;
-  w1 = (w1 > w47) ? w1 : w47;
+  w4 = w4 + w57;
+  w1 = (w1 > w4) ? w1 : w4;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w45;
   res_z_next[1] = w50;
   res_z_next[2] = w54;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w16;
+  res_tau_unsaturated[2] = w4;
 }
 
 void sprinta_vsc_integral_full_init(sprinta_vsc_integral_full_params *params)
@@ -6262,18 +6395,23 @@ int sprinta_vsc_integral_full_step(const sprinta_vsc_integral_full_params *param
 {
   real_t z_next[3];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
-  if (ok) {
-    kernel_vsc_integral_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 3))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_vsc_integral_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 3))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -6285,7 +6423,7 @@ int sprinta_vsc_integral_full_step(const sprinta_vsc_integral_full_params *param
 }
 
 /* SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; 130 arithmetic, 4 sqrt, 67 compare/select/abs */
-static void kernel_controller1_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller1_simplified_params *params, double *res_tau, double *res_z_next)
+static void kernel_controller1_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller1_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -6408,9 +6546,9 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   w17 = (w17 < w7) ? w17 : w7;
   w4 = w4 * w17;
   w2 = w2 + w4;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w4 = (w1 > w2) ? w1 : w2;
+  w4 = (w0 < w4) ? w0 : w4;
+  res_tau[0] = w4;
   w8 = w8 * w3;
   w3 = 0.4760251211;
   w3 = w3 * w9;
@@ -6488,89 +6626,92 @@ static void kernel_controller1_simplified(const double *q, const double *qd, con
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w8 = 0.008048905226;
-  w10 = qdd_d[2];
-  w5 = params->lam[2];
-  w13 = qd_d[2];
-  w19 = qd[2];
-  w12 = w13 - w19;
-  w11 = w5 * w12;
-  w10 = w10 + w11;
-  w8 = w8 * w10;
-  w10 = 0.004315558296;
-  w10 = w10 * w19;
-  w19 = q_d[2];
-  w19 = w19 - w27;
-  w27 = w5 * w19;
-  w13 = w13 + w27;
-  w10 = w10 * w13;
-  w8 = w8 + w10;
-  w10 = fabs(w19);
-  w13 = params->gamma[2];
-  w13 = (w10 < w13) ? 1.0 : 0.0;
-  w27 = w12 + w27;
-  w11 = fabs(w27);
-  w5 = w5 * w5;
-  w5 = w23 + w5;
-  w5 = sqrt(w5);
-  w11 = w11 / w5;
-  w5 = params->delta[2];
-  w11 = (w11 < w5) ? 1.0 : 0.0;
-  w5 = params->k1_zone1[2];
-  w5 = (w11 != 0.0) ? w5 : 0.0;
-  w11 = (w11 == 0.0) ? 1.0 : 0.0;
-  w3 = params->k1_zone2[2];
-  w3 = (w11 != 0.0) ? w3 : 0.0;
+  w10 = 0.008048905226;
+  w5 = qdd_d[2];
+  w13 = params->lam[2];
+  w19 = qd_d[2];
+  w12 = qd[2];
+  w11 = w19 - w12;
+  w3 = w13 * w11;
   w5 = w5 + w3;
-  w5 = (w13 != 0.0) ? w5 : 0.0;
-  w3 = (w13 == 0.0) ? 1.0 : 0.0;
-  w6 = (w3 != 0.0) ? w23 : 0.0;
-  w5 = w5 + w6;
-  w6 = params->k1[2];
-  w5 = w5 * w6;
-  w6 = params->psi_k1_divisor[2];
+  w10 = w10 * w5;
+  w5 = 0.004315558296;
+  w5 = w5 * w12;
+  w12 = q_d[2];
+  w12 = w12 - w27;
+  w27 = w13 * w12;
+  w19 = w19 + w27;
+  w5 = w5 * w19;
+  w10 = w10 + w5;
+  w5 = fabs(w12);
+  w19 = params->gamma[2];
+  w19 = (w5 < w19) ? 1.0 : 0.0;
+  w27 = w11 + w27;
+  w3 = fabs(w27);
+  w13 = w13 * w13;
+  w13 = w23 + w13;
+  w13 = sqrt(w13);
+  w3 = w3 / w13;
+  w13 = params->delta[2];
+  w3 = (w3 < w13) ? 1.0 : 0.0;
+  w13 = params->k1_zone1[2];
+  w13 = (w3 != 0.0) ? w13 : 0.0;
+  w3 = (w3 == 0.0) ? 1.0 : 0.0;
+  w6 = params->k1_zone2[2];
+  w6 = (w3 != 0.0) ? w6 : 0.0;
+  w13 = w13 + w6;
+  w13 = (w19 != 0.0) ? w13 : 0.0;
+  w6 = (w19 == 0.0) ? 1.0 : 0.0;
+  w9 = (w6 != 0.0) ? w23 : 0.0;
+  w13 = w13 + w9;
+  w9 = params->k1[2];
+  w13 = w13 * w9;
+  w9 = params->psi_k1_divisor[2];
+  w9 = w9 - w23;
+  w9 = (w25 != 0.0) ? w9 : 0.0;
+  w9 = w23 + w9;
+  w13 = w13 / w9;
+  w13 = w13 * w5;
+  w3 = (w3 != 0.0) ? w23 : 0.0;
+  w19 = (w19 != 0.0) ? w3 : 0.0;
+  w3 = params->k2_zone3[2];
+  w6 = (w6 != 0.0) ? w3 : 0.0;
+  w19 = w19 + w6;
+  w6 = params->k2[2];
+  w19 = w19 * w6;
+  w6 = params->psi_k2_divisor[2];
   w6 = w6 - w23;
-  w6 = (w25 != 0.0) ? w6 : 0.0;
-  w6 = w23 + w6;
-  w5 = w5 / w6;
-  w5 = w5 * w10;
-  w11 = (w11 != 0.0) ? w23 : 0.0;
-  w13 = (w13 != 0.0) ? w11 : 0.0;
-  w11 = params->k2_zone3[2];
-  w3 = (w3 != 0.0) ? w11 : 0.0;
-  w13 = w13 + w3;
-  w3 = params->k2[2];
-  w13 = w13 * w3;
-  w3 = params->psi_k2_divisor[2];
-  w3 = w3 - w23;
-  w25 = (w25 != 0.0) ? w3 : 0.0;
+  w25 = (w25 != 0.0) ? w6 : 0.0;
   w23 = w23 + w25;
-  w13 = w13 / w23;
-  w12 = fabs(w12);
-  w13 = w13 * w12;
-  w5 = w5 + w13;
+  w19 = w19 / w23;
+  w11 = fabs(w11);
+  w19 = w19 * w11;
+  w13 = w13 + w19;
   w27 = -w27;
   w27 = (w27 > 0.0) ? 1.0 : ((w27 < 0.0) ? -1.0 : 0.0);
-  w5 = w5 * w27;
-  w8 = w8 - w5;
-  w5 = params->ki[2];
+  w13 = w13 * w27;
+  w10 = w10 - w13;
+  w13 = params->ki[2];
   w27 = params->windup[2];
-  w18 = (w5 > w18) ? w5 : w18;
+  w18 = (w13 > w18) ? w13 : w18;
   w27 = w27 / w18;
   w18 = -w27;
-  w13 = z[2];
-  w22 = w22 * w19;
-  w13 = w13 + w22;
-  w18 = (w18 > w13) ? w18 : w13;
+  w19 = z[2];
+  w22 = w22 * w12;
+  w19 = w19 + w22;
+  w18 = (w18 > w19) ? w18 : w19;
   w27 = (w27 < w18) ? w27 : w18;
-  w5 = w5 * w27;
-  w8 = w8 + w5;
-  w1 = (w1 > w8) ? w1 : w8;
+  w13 = w13 * w27;
+  w10 = w10 + w13;
+  w1 = (w1 > w10) ? w1 : w10;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w17;
   res_z_next[1] = w21;
   res_z_next[2] = w27;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w8;
+  res_tau_unsaturated[2] = w10;
 }
 
 void sprinta_controller1_simplified_init(sprinta_controller1_simplified_params *params)
@@ -6651,18 +6792,23 @@ int sprinta_controller1_simplified_step(const sprinta_controller1_simplified_par
 {
   real_t z_next[3];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
-  if (ok) {
-    kernel_controller1_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 3))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_controller1_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 3))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -6674,7 +6820,7 @@ int sprinta_controller1_simplified_step(const sprinta_controller1_simplified_par
 }
 
 /* SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; 395 arithmetic, 2 cos, 2 sin, 6 sqrt, 67 compare/select/abs */
-static void kernel_controller1_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller1_full_params *params, double *res_tau, double *res_z_next)
+static void kernel_controller1_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller1_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -7076,45 +7222,45 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w9 = (w9 < w47) ? w9 : w47;
   w44 = w44 * w9;
   w2 = w2 + w44;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = -0.823888;
-  w44 = w30 * w30;
-  w47 = w2 * w44;
-  w37 = w28 * w30;
-  w36 = w37 * w26;
-  w47 = w47 - w36;
-  w47 = w47 * w43;
-  w58 = 0.06282975;
-  w10 = 0.823888;
-  w44 = w10 * w44;
-  w58 = w58 + w44;
-  w58 = w58 * w48;
-  w47 = w47 + w58;
-  w58 = w36 * w6;
-  w47 = w47 + w58;
-  w70 = w37 * w70;
+  w44 = (w1 > w2) ? w1 : w2;
+  w44 = (w0 < w44) ? w0 : w44;
+  res_tau[0] = w44;
+  w44 = -0.823888;
+  w47 = w30 * w30;
+  w37 = w44 * w47;
+  w36 = w28 * w30;
+  w58 = w36 * w26;
+  w37 = w37 - w58;
+  w37 = w37 * w43;
+  w10 = 0.06282975;
+  w16 = 0.823888;
+  w47 = w16 * w47;
+  w10 = w10 + w47;
+  w10 = w10 * w48;
+  w37 = w37 + w10;
+  w10 = w58 * w6;
+  w37 = w37 + w10;
+  w70 = w36 * w70;
   w62 = w62 - w70;
-  w58 = w29 * w30;
-  w58 = w58 * w51;
-  w2 = w2 * w58;
-  w62 = w62 + w2;
+  w10 = w29 * w30;
+  w10 = w10 * w51;
+  w44 = w44 * w10;
+  w62 = w62 + w44;
   w30 = w27 * w30;
   w30 = w30 * w55;
   w30 = w30 * w26;
   w62 = w62 - w30;
   w62 = w62 * w45;
-  w10 = w10 * w58;
-  w10 = w10 * w50;
-  w62 = w62 + w10;
+  w16 = w16 * w10;
+  w16 = w16 * w50;
+  w62 = w62 + w16;
   w70 = w70 + w30;
   w70 = w70 * w54;
   w62 = w62 + w70;
-  w47 = w47 + w62;
+  w37 = w37 + w62;
   w62 = 7.950024;
   w62 = w62 * w4;
-  w47 = w47 + w62;
+  w37 = w37 + w62;
   w62 = fabs(w18);
   w4 = params->gamma[1];
   w4 = (w62 < w4) ? 1.0 : 0.0;
@@ -7134,15 +7280,15 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w49 = w49 + w30;
   w49 = (w4 != 0.0) ? w49 : 0.0;
   w30 = (w4 == 0.0) ? 1.0 : 0.0;
-  w10 = (w30 != 0.0) ? w5 : 0.0;
-  w49 = w49 + w10;
-  w10 = params->k1[1];
-  w49 = w49 * w10;
-  w10 = params->psi_k1_divisor[1];
-  w10 = w10 - w5;
-  w10 = (w69 != 0.0) ? w10 : 0.0;
-  w10 = w5 + w10;
-  w49 = w49 / w10;
+  w16 = (w30 != 0.0) ? w5 : 0.0;
+  w49 = w49 + w16;
+  w16 = params->k1[1];
+  w49 = w49 * w16;
+  w16 = params->psi_k1_divisor[1];
+  w16 = w16 - w5;
+  w16 = (w69 != 0.0) ? w16 : 0.0;
+  w16 = w5 + w16;
+  w49 = w49 / w16;
   w49 = w49 * w62;
   w70 = (w70 != 0.0) ? w5 : 0.0;
   w4 = (w4 != 0.0) ? w70 : 0.0;
@@ -7162,7 +7308,7 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w8 = -w8;
   w8 = (w8 > 0.0) ? 1.0 : ((w8 < 0.0) ? -1.0 : 0.0);
   w49 = w49 * w8;
-  w47 = w47 - w49;
+  w37 = w37 - w49;
   w49 = params->ki[1];
   w8 = params->windup[1];
   w4 = (w49 > w32) ? w49 : w32;
@@ -7174,44 +7320,44 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w4 = (w4 > w52) ? w4 : w52;
   w8 = (w8 < w4) ? w8 : w4;
   w49 = w49 * w8;
-  w47 = w47 + w49;
-  w1 = (w1 > w47) ? w1 : w47;
+  w37 = w37 + w49;
+  w1 = (w1 > w37) ? w1 : w37;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w47 = -0.0082008419;
-  w49 = w28 * w28;
-  w4 = w47 * w49;
-  w4 = w4 - w36;
-  w4 = w4 * w43;
-  w36 = w36 * w48;
-  w4 = w4 + w36;
-  w36 = 0.0002436;
+  w49 = -0.0082008419;
+  w4 = w28 * w28;
+  w52 = w49 * w4;
+  w52 = w52 - w58;
+  w52 = w52 * w43;
+  w58 = w58 * w48;
+  w52 = w52 + w58;
+  w58 = 0.0002436;
   w48 = 0.0082008419;
-  w49 = w48 * w49;
-  w36 = w36 + w49;
-  w36 = w36 * w6;
-  w4 = w4 + w36;
-  w37 = w37 * w35;
-  w61 = w61 - w37;
+  w4 = w48 * w4;
+  w58 = w58 + w4;
+  w58 = w58 * w6;
+  w52 = w52 + w58;
+  w36 = w36 * w35;
+  w61 = w61 - w36;
   w27 = w27 * w28;
   w27 = w27 * w55;
-  w47 = w47 * w27;
-  w61 = w61 + w47;
+  w49 = w49 * w27;
+  w61 = w61 + w49;
   w29 = w29 * w28;
   w29 = w29 * w51;
   w29 = w29 * w26;
   w61 = w61 - w29;
   w61 = w61 * w45;
-  w37 = w37 + w29;
-  w37 = w37 * w50;
-  w61 = w61 + w37;
+  w36 = w36 + w29;
+  w36 = w36 * w50;
+  w61 = w61 + w36;
   w48 = w48 * w27;
   w48 = w48 * w54;
   w61 = w61 + w48;
-  w4 = w4 + w61;
-  w4 = w4 + w59;
+  w52 = w52 + w61;
+  w52 = w52 + w59;
   w59 = fabs(w14);
   w61 = params->gamma[2];
   w61 = (w59 < w61) ? 1.0 : 0.0;
@@ -7259,7 +7405,7 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w20 = -w20;
   w20 = (w20 > 0.0) ? 1.0 : ((w20 < 0.0) ? -1.0 : 0.0);
   w53 = w53 * w20;
-  w4 = w4 - w53;
+  w52 = w52 - w53;
   w53 = params->ki[2];
   w20 = params->windup[2];
   w32 = (w53 > w32) ? w53 : w32;
@@ -7271,13 +7417,16 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w32 = (w32 > w61) ? w32 : w61;
   w20 = (w20 < w32) ? w20 : w32;
   w53 = w53 * w20;
-  w4 = w4 + w53;
-  w1 = (w1 > w4) ? w1 : w4;
+  w52 = w52 + w53;
+  w1 = (w1 > w52) ? w1 : w52;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w9;
   res_z_next[1] = w8;
   res_z_next[2] = w20;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w37;
+  res_tau_unsaturated[2] = w52;
 }
 
 void sprinta_controller1_full_init(sprinta_controller1_full_params *params)
@@ -7358,18 +7507,23 @@ int sprinta_controller1_full_step(const sprinta_controller1_full_params *params,
 {
   real_t z_next[3];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
-  if (ok) {
-    kernel_controller1_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 3))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_controller1_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 3))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -7381,7 +7535,7 @@ int sprinta_controller1_full_step(const sprinta_controller1_full_params *params,
 }
 
 /* SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); 187 arithmetic, 4 sqrt, 41 compare/select/abs */
-static void kernel_controller2_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller2_simplified_params *params, double *res_tau, double *res_z_next)
+static void kernel_controller2_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller2_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -7520,9 +7674,9 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
   w17 = (w17 < w7) ? w17 : w7;
   w14 = w14 * w17;
   w2 = w2 + w14;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
+  w14 = (w1 > w2) ? w1 : w2;
+  w14 = (w0 < w14) ? w0 : w14;
+  res_tau[0] = w14;
   w8 = w8 * w3;
   w3 = 0.4760251211;
   w3 = w3 * w9;
@@ -7610,99 +7764,102 @@ static void kernel_controller2_simplified(const double *q, const double *qd, con
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w8 = 0.008048905226;
-  w3 = qdd_d[2];
-  w11 = params->lam[2];
-  w13 = qd_d[2];
-  w19 = qd[2];
-  w10 = w13 - w19;
-  w6 = w11 * w10;
-  w3 = w3 + w6;
-  w8 = w8 * w3;
-  w3 = 0.004315558296;
-  w3 = w3 * w19;
-  w19 = q_d[2];
-  w19 = w19 - w27;
-  w27 = w11 * w19;
-  w13 = w13 + w27;
-  w3 = w3 * w13;
-  w8 = w8 + w3;
-  w3 = params->k1_zone1[2];
-  w13 = params->k1_zone2[2];
-  w13 = w13 - w3;
-  w27 = w10 + w27;
-  w6 = fabs(w27);
-  w11 = w11 * w11;
-  w11 = w22 + w11;
-  w11 = sqrt(w11);
-  w6 = w6 / w11;
-  w11 = params->delta[2];
-  w5 = params->band[2];
-  w12 = w22 - w5;
-  w9 = w11 * w12;
-  w6 = w6 - w9;
-  w5 = w5 + w5;
-  w11 = w5 * w11;
-  w6 = w6 / w11;
-  w6 = (w23 > w6) ? w23 : w6;
-  w6 = (w22 < w6) ? w22 : w6;
-  w13 = w13 * w6;
-  w3 = w3 + w13;
-  w13 = w22 - w3;
-  w11 = fabs(w19);
-  w9 = params->gamma[2];
-  w12 = w9 * w12;
-  w12 = w11 - w12;
-  w5 = w5 * w9;
-  w12 = w12 / w5;
-  w23 = (w23 > w12) ? w23 : w12;
+  w3 = 0.008048905226;
+  w11 = qdd_d[2];
+  w13 = params->lam[2];
+  w19 = qd_d[2];
+  w10 = qd[2];
+  w6 = w19 - w10;
+  w5 = w13 * w6;
+  w11 = w11 + w5;
+  w3 = w3 * w11;
+  w11 = 0.004315558296;
+  w11 = w11 * w10;
+  w10 = q_d[2];
+  w10 = w10 - w27;
+  w27 = w13 * w10;
+  w19 = w19 + w27;
+  w11 = w11 * w19;
+  w3 = w3 + w11;
+  w11 = params->k1_zone1[2];
+  w19 = params->k1_zone2[2];
+  w19 = w19 - w11;
+  w27 = w6 + w27;
+  w5 = fabs(w27);
+  w13 = w13 * w13;
+  w13 = w22 + w13;
+  w13 = sqrt(w13);
+  w5 = w5 / w13;
+  w13 = params->delta[2];
+  w12 = params->band[2];
+  w9 = w22 - w12;
+  w14 = w13 * w9;
+  w5 = w5 - w14;
+  w12 = w12 + w12;
+  w13 = w12 * w13;
+  w5 = w5 / w13;
+  w5 = (w23 > w5) ? w23 : w5;
+  w5 = (w22 < w5) ? w22 : w5;
+  w19 = w19 * w5;
+  w11 = w11 + w19;
+  w19 = w22 - w11;
+  w13 = fabs(w10);
+  w14 = params->gamma[2];
+  w9 = w14 * w9;
+  w9 = w13 - w9;
+  w12 = w12 * w14;
+  w9 = w9 / w12;
+  w23 = (w23 > w9) ? w23 : w9;
   w23 = (w22 < w23) ? w22 : w23;
+  w19 = w19 * w23;
+  w11 = w11 + w19;
+  w19 = params->k1[2];
+  w11 = w11 * w19;
+  w19 = params->psi_k1_divisor[2];
+  w19 = w19 - w22;
+  w19 = w19 * w20;
+  w19 = w22 + w19;
+  w11 = w11 / w19;
+  w11 = w11 * w13;
+  w13 = params->k2_zone3[2];
+  w13 = w13 - w5;
   w13 = w13 * w23;
-  w3 = w3 + w13;
-  w13 = params->k1[2];
-  w3 = w3 * w13;
-  w13 = params->psi_k1_divisor[2];
+  w5 = w5 + w13;
+  w13 = params->k2[2];
+  w5 = w5 * w13;
+  w13 = params->psi_k2_divisor[2];
   w13 = w13 - w22;
   w13 = w13 * w20;
-  w13 = w22 + w13;
-  w3 = w3 / w13;
-  w3 = w3 * w11;
-  w11 = params->k2_zone3[2];
-  w11 = w11 - w6;
-  w11 = w11 * w23;
-  w6 = w6 + w11;
-  w11 = params->k2[2];
-  w6 = w6 * w11;
-  w11 = params->psi_k2_divisor[2];
-  w11 = w11 - w22;
-  w11 = w11 * w20;
-  w22 = w22 + w11;
-  w6 = w6 / w22;
-  w10 = fabs(w10);
-  w6 = w6 * w10;
-  w3 = w3 + w6;
+  w22 = w22 + w13;
+  w5 = w5 / w22;
+  w6 = fabs(w6);
+  w5 = w5 * w6;
+  w11 = w11 + w5;
   w27 = -w27;
   w27 = (w27 > 0.0) ? 1.0 : ((w27 < 0.0) ? -1.0 : 0.0);
-  w3 = w3 * w27;
-  w8 = w8 - w3;
-  w3 = params->ki[2];
+  w11 = w11 * w27;
+  w3 = w3 - w11;
+  w11 = params->ki[2];
   w27 = params->windup[2];
-  w24 = (w3 > w24) ? w3 : w24;
+  w24 = (w11 > w24) ? w11 : w24;
   w27 = w27 / w24;
   w24 = -w27;
-  w6 = z[2];
-  w26 = w26 * w19;
-  w6 = w6 + w26;
-  w24 = (w24 > w6) ? w24 : w6;
+  w5 = z[2];
+  w26 = w26 * w10;
+  w5 = w5 + w26;
+  w24 = (w24 > w5) ? w24 : w5;
   w27 = (w27 < w24) ? w27 : w24;
-  w3 = w3 * w27;
-  w8 = w8 + w3;
-  w1 = (w1 > w8) ? w1 : w8;
+  w11 = w11 * w27;
+  w3 = w3 + w11;
+  w1 = (w1 > w3) ? w1 : w3;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w17;
   res_z_next[1] = w21;
   res_z_next[2] = w27;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w8;
+  res_tau_unsaturated[2] = w3;
 }
 
 void sprinta_controller2_simplified_init(sprinta_controller2_simplified_params *params)
@@ -7791,18 +7948,23 @@ int sprinta_controller2_simplified_step(const sprinta_controller2_simplified_par
 {
   real_t z_next[3];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
-  if (ok) {
-    kernel_controller2_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 3))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_controller2_simplified(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 3))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];
@@ -7814,7 +7976,7 @@ int sprinta_controller2_simplified_step(const sprinta_controller2_simplified_par
 }
 
 /* SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); 452 arithmetic, 2 cos, 2 sin, 6 sqrt, 41 compare/select/abs */
-static void kernel_controller2_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller2_full_params *params, double *res_tau, double *res_z_next)
+static void kernel_controller2_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller2_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
@@ -8232,45 +8394,45 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w9 = (w9 < w47) ? w9 : w47;
   w58 = w58 * w9;
   w2 = w2 + w58;
-  w2 = (w1 > w2) ? w1 : w2;
-  w2 = (w0 < w2) ? w0 : w2;
-  res_tau[0] = w2;
-  w2 = -0.823888;
-  w58 = w30 * w30;
-  w47 = w2 * w58;
-  w44 = w28 * w30;
-  w36 = w44 * w26;
-  w47 = w47 - w36;
-  w47 = w47 * w43;
-  w32 = 0.06282975;
-  w21 = 0.823888;
-  w58 = w21 * w58;
-  w32 = w32 + w58;
-  w32 = w32 * w48;
-  w47 = w47 + w32;
-  w32 = w36 * w6;
-  w47 = w47 + w32;
-  w70 = w44 * w70;
+  w58 = (w1 > w2) ? w1 : w2;
+  w58 = (w0 < w58) ? w0 : w58;
+  res_tau[0] = w58;
+  w58 = -0.823888;
+  w47 = w30 * w30;
+  w44 = w58 * w47;
+  w36 = w28 * w30;
+  w32 = w36 * w26;
+  w44 = w44 - w32;
+  w44 = w44 * w43;
+  w21 = 0.06282975;
+  w69 = 0.823888;
+  w47 = w69 * w47;
+  w21 = w21 + w47;
+  w21 = w21 * w48;
+  w44 = w44 + w21;
+  w21 = w32 * w6;
+  w44 = w44 + w21;
+  w70 = w36 * w70;
   w62 = w62 - w70;
-  w32 = w29 * w30;
-  w32 = w32 * w51;
-  w2 = w2 * w32;
-  w62 = w62 + w2;
+  w21 = w29 * w30;
+  w21 = w21 * w51;
+  w58 = w58 * w21;
+  w62 = w62 + w58;
   w30 = w27 * w30;
   w30 = w30 * w55;
   w30 = w30 * w26;
   w62 = w62 - w30;
   w62 = w62 * w45;
-  w21 = w21 * w32;
-  w21 = w21 * w50;
-  w62 = w62 + w21;
+  w69 = w69 * w21;
+  w69 = w69 * w50;
+  w62 = w62 + w69;
   w70 = w70 + w30;
   w70 = w70 * w54;
   w62 = w62 + w70;
-  w47 = w47 + w62;
+  w44 = w44 + w62;
   w62 = 7.950024;
   w62 = w62 * w4;
-  w47 = w47 + w62;
+  w44 = w44 + w62;
   w62 = params->k1_zone1[1];
   w4 = params->k1_zone2[1];
   w4 = w4 - w62;
@@ -8282,9 +8444,9 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w70 = w70 / w49;
   w49 = params->delta[1];
   w30 = params->band[1];
-  w21 = w5 - w30;
-  w32 = w49 * w21;
-  w70 = w70 - w32;
+  w69 = w5 - w30;
+  w21 = w49 * w69;
+  w70 = w70 - w21;
   w30 = w30 + w30;
   w49 = w30 * w49;
   w70 = w70 / w49;
@@ -8294,14 +8456,14 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w62 = w62 + w4;
   w4 = w5 - w62;
   w49 = fabs(w18);
-  w32 = params->gamma[1];
-  w21 = w32 * w21;
-  w21 = w49 - w21;
-  w30 = w30 * w32;
-  w21 = w21 / w30;
-  w21 = (w17 > w21) ? w17 : w21;
-  w21 = (w5 < w21) ? w5 : w21;
-  w4 = w4 * w21;
+  w21 = params->gamma[1];
+  w69 = w21 * w69;
+  w69 = w49 - w69;
+  w30 = w30 * w21;
+  w69 = w69 / w30;
+  w69 = (w17 > w69) ? w17 : w69;
+  w69 = (w5 < w69) ? w5 : w69;
+  w4 = w4 * w69;
   w62 = w62 + w4;
   w4 = params->k1[1];
   w62 = w62 * w4;
@@ -8313,7 +8475,7 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w62 = w62 * w49;
   w49 = params->k2_zone3[1];
   w49 = w49 - w70;
-  w49 = w49 * w21;
+  w49 = w49 * w69;
   w70 = w70 + w49;
   w49 = params->k2[1];
   w70 = w70 * w49;
@@ -8328,7 +8490,7 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w8 = -w8;
   w8 = (w8 > 0.0) ? 1.0 : ((w8 < 0.0) ? -1.0 : 0.0);
   w62 = w62 * w8;
-  w47 = w47 - w62;
+  w44 = w44 - w62;
   w62 = params->ki[1];
   w8 = params->windup[1];
   w70 = (w62 > w37) ? w62 : w37;
@@ -8340,44 +8502,44 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w70 = (w70 > w52) ? w70 : w52;
   w8 = (w8 < w70) ? w8 : w70;
   w62 = w62 * w8;
-  w47 = w47 + w62;
-  w1 = (w1 > w47) ? w1 : w47;
+  w44 = w44 + w62;
+  w1 = (w1 > w44) ? w1 : w44;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[1] = w0;
   w0 = 10.0;
   w1 = -10.0;
-  w47 = -0.0082008419;
-  w62 = w28 * w28;
-  w70 = w47 * w62;
-  w70 = w70 - w36;
-  w70 = w70 * w43;
-  w36 = w36 * w48;
-  w70 = w70 + w36;
-  w36 = 0.0002436;
+  w62 = -0.0082008419;
+  w70 = w28 * w28;
+  w52 = w62 * w70;
+  w52 = w52 - w32;
+  w52 = w52 * w43;
+  w32 = w32 * w48;
+  w52 = w52 + w32;
+  w32 = 0.0002436;
   w48 = 0.0082008419;
-  w62 = w48 * w62;
-  w36 = w36 + w62;
-  w36 = w36 * w6;
-  w70 = w70 + w36;
-  w44 = w44 * w35;
-  w61 = w61 - w44;
+  w70 = w48 * w70;
+  w32 = w32 + w70;
+  w32 = w32 * w6;
+  w52 = w52 + w32;
+  w36 = w36 * w35;
+  w61 = w61 - w36;
   w27 = w27 * w28;
   w27 = w27 * w55;
-  w47 = w47 * w27;
-  w61 = w61 + w47;
+  w62 = w62 * w27;
+  w61 = w61 + w62;
   w29 = w29 * w28;
   w29 = w29 * w51;
   w29 = w29 * w26;
   w61 = w61 - w29;
   w61 = w61 * w45;
-  w44 = w44 + w29;
-  w44 = w44 * w50;
-  w61 = w61 + w44;
+  w36 = w36 + w29;
+  w36 = w36 * w50;
+  w61 = w61 + w36;
   w48 = w48 * w27;
   w48 = w48 * w54;
   w61 = w61 + w48;
-  w70 = w70 + w61;
-  w70 = w70 + w59;
+  w52 = w52 + w61;
+  w52 = w52 + w59;
   w59 = params->k1_zone1[2];
   w61 = params->k1_zone2[2];
   w61 = w61 - w59;
@@ -8390,8 +8552,8 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w53 = params->delta[2];
   w54 = params->band[2];
   w27 = w5 - w54;
-  w44 = w53 * w27;
-  w48 = w48 - w44;
+  w36 = w53 * w27;
+  w48 = w48 - w36;
   w54 = w54 + w54;
   w53 = w54 * w53;
   w48 = w48 / w53;
@@ -8401,10 +8563,10 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w59 = w59 + w61;
   w61 = w5 - w59;
   w53 = fabs(w14);
-  w44 = params->gamma[2];
-  w27 = w44 * w27;
+  w36 = params->gamma[2];
+  w27 = w36 * w27;
   w27 = w53 - w27;
-  w54 = w54 * w44;
+  w54 = w54 * w36;
   w27 = w27 / w54;
   w17 = (w17 > w27) ? w17 : w27;
   w17 = (w5 < w17) ? w5 : w17;
@@ -8435,7 +8597,7 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w20 = -w20;
   w20 = (w20 > 0.0) ? 1.0 : ((w20 < 0.0) ? -1.0 : 0.0);
   w59 = w59 * w20;
-  w70 = w70 - w59;
+  w52 = w52 - w59;
   w59 = params->ki[2];
   w20 = params->windup[2];
   w37 = (w59 > w37) ? w59 : w37;
@@ -8447,13 +8609,16 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w37 = (w37 > w48) ? w37 : w48;
   w20 = (w20 < w37) ? w20 : w37;
   w59 = w59 * w20;
-  w70 = w70 + w59;
-  w1 = (w1 > w70) ? w1 : w70;
+  w52 = w52 + w59;
+  w1 = (w1 > w52) ? w1 : w52;
   w0 = (w0 < w1) ? w0 : w1;
   res_tau[2] = w0;
   res_z_next[0] = w9;
   res_z_next[1] = w8;
   res_z_next[2] = w20;
+  res_tau_unsaturated[0] = w2;
+  res_tau_unsaturated[1] = w44;
+  res_tau_unsaturated[2] = w52;
 }
 
 void sprinta_controller2_full_init(sprinta_controller2_full_params *params)
@@ -8542,18 +8707,23 @@ int sprinta_controller2_full_step(const sprinta_controller2_full_params *params,
 {
   real_t z_next[3];
   real_t r_tau[3];
-  int i, ok;
-  ok = all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
-       && all_finite(qdd_d, 3) && all_finite(state->z, 3);
-  if (ok) {
-    kernel_controller2_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next);
-    ok = all_finite(r_tau, 3) && all_finite(z_next, 3);
+  real_t r_demand[3];
+  int i, status = SPRINTA_OK;
+  if (!(all_finite(q, 3) && all_finite(qd, 3) && all_finite(q_d, 3) && all_finite(qd_d, 3)
+        && all_finite(qdd_d, 3) && all_finite(state->z, 3))) {
+    status = SPRINTA_ERR_NONFINITE_INPUT;
+  } else {
+    kernel_controller2_full(q, qd, q_d, qd_d, qdd_d, state->z, params, r_tau, z_next, r_demand);
+    /* the torque before saturation too: saturation would hide an overflow */
+    if (!(all_finite(r_demand, 3) && all_finite(r_tau, 3) && all_finite(z_next, 3))) {
+      status = SPRINTA_ERR_NONFINITE_RESULT;
+    }
   }
-  if (!ok) {
+  if (status != SPRINTA_OK) {
     for (i = 0; i < 3; ++i) {
       tau[i] = 0.0;
     }
-    return SPRINTA_ERR_NONFINITE_INPUT;
+    return status;
   }
   for (i = 0; i < 3; ++i) {
     tau[i] = r_tau[i];

@@ -85,7 +85,7 @@ class Controller:
     n: int
     n_state: int
     sample_period: float
-    step: ca.Function  # (q, qd, q_d, qd_d, qdd_d, z, p) -> (tau, z_next)
+    step: ca.Function  # (q, qd, q_d, qd_d, qdd_d, z, p) -> (tau, z_next, tau_unsaturated)
     parameters: np.ndarray
     parameter_names: list[str]
     doc: str
@@ -106,7 +106,7 @@ class Controller:
 
     def evaluate(self, q: Any, qd: Any, q_d: Any, qd_d: Any, qdd_d: Any, z: Any) -> tuple[np.ndarray, np.ndarray]:
         """One step at numeric inputs: (tau, z_next)."""
-        tau, z_next = self.step(q, qd, q_d, qd_d, qdd_d, z, self.parameters)
+        tau, z_next, _ = self.step(q, qd, q_d, qd_d, qdd_d, z, self.parameters)
         return np.array(tau).ravel(), np.array(z_next).ravel()
 
 
@@ -645,14 +645,16 @@ def build_controller(
     if out.z_next is not None:
         z_next = out.z_next
     # M^, C^ and G^ are three inlined functions that each recompute the transmission primitives;
-    # common-subexpression elimination merges them (sin, cos and sqrt once per drive)
-    tau, z_next = ca.cse([tau, z_next])
+    # common-subexpression elimination merges them (sin, cos and sqrt once per drive).
+    # The torque before saturation is an output too: saturation would hide an overflow (inf is
+    # clipped to the limit, NaN passes a select), so the C step checks it and reports the fault.
+    tau, z_next, tau_demand = ca.cse([tau, z_next, out.tau])
     step = ca.Function(
         f"{name}_step",
         [q, qd, q_d, qd_d, qdd_d, z, p],
-        [tau, z_next],
+        [tau, z_next, tau_demand],
         ["q", "qd", "q_d", "qd_d", "qdd_d", "z", "p"],
-        ["tau", "z_next"],
+        ["tau", "z_next", "tau_unsaturated"],
     )
     doc = table.get("doc", name)
     return Controller(name, ff.name if ff else None, n, n_state, Ts, step, p_values, p_names, doc, state_init)

@@ -350,6 +350,25 @@ def _check_range(rng, file, field, unit="deg", limit=MAX_ANGLE_DEG):
         raise DescriptionError(file, field, f"range [{lo}, {hi}] is not plausible in {unit}")
 
 
+C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if inline int long "
+    "register restrict return short signed sizeof static struct switch typedef union unsigned void volatile while "
+    "_Alignas _Alignof _Atomic _Bool _Complex _Generic _Imaginary _Noreturn _Static_assert _Thread_local".split()
+)
+
+
+def c_identifier_problem(name: str) -> str | None:
+    """Why ``name`` cannot be (part of) a C identifier, or None: letters, digits and underscores,
+    not a keyword, not reserved to the implementation (a leading "__" or "_" and a capital)."""
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,30}", name):
+        return f"{name!r} is not a C identifier (letters, digits, '_'; at most 31 characters)"
+    if name in C_KEYWORDS:
+        return f"{name!r} is a C keyword"
+    if name.startswith("__") or re.match(r"_[A-Z]", name):
+        return f"{name!r} is reserved in C (a leading '__' or '_' and a capital)"
+    return None
+
+
 def _check_semantics(d: DescriptionFile, f: str) -> None:
     r = d.robot
     if not re.fullmatch(r"[a-z][a-z0-9_]{0,30}", r.name):
@@ -365,6 +384,11 @@ def _check_semantics(d: DescriptionFile, f: str) -> None:
     if r.command_full_scale <= 0:
         raise DescriptionError(f, "robot.command_full_scale", "must be positive")
 
+    for section, items in (("joints", d.joints), ("motors", d.motors)):
+        for i, item in enumerate(items):
+            problem = c_identifier_problem(item.name)
+            if problem:
+                raise DescriptionError(f, f"{section}[{i}].name", f"{problem}: it names C symbols and comments")
     _unique([j.name for j in d.joints], f, "joints")
     _unique([m.name for m in d.motors], f, "motors")
     _unique([fr.name for fr in d.frames], f, "frames")

@@ -112,7 +112,7 @@ def verify_package(
                     out = np.zeros(robot.n)
                     ptr = ctypes.POINTER(ctypes.c_double)
                     step(params, state, *[v.ctypes.data_as(ptr) for v in vec], out.ctypes.data_as(ptr))
-                    ref_tau, _ = ctl.step(*vec, z, ctl.parameters)
+                    ref_tau = ctl.step(*vec, z, ctl.parameters)[0]
                     ref_tau = np.array(ref_tau).ravel()
                     err = float(np.max(np.abs(out - ref_tau)) / max(1.0, np.max(np.abs(ref_tau))))
                     if err > worst_c:

@@ -1,0 +1,132 @@
+"""`--out` never destroys what modelgen did not write: a user's folder, a folder of other packages, a
+symbolic link, an unwritable or over-long path; modelgen's own stale temporaries are cleaned."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+from click.testing import CliRunner
+
+from modelgen.cli import main
+from modelgen.fileio import MARKER, clean_stale_siblings, written_by_modelgen
+
+
+def _generate(out) -> object:
+    return CliRunner().invoke(main, ["generate", "planar2", "--out", str(out)])
+
+
+def _one_line_error(result, *words):
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.output, lines
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+
+
+def test_a_folder_with_a_users_file_is_refused_and_kept(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("my notes")
+    _one_line_error(_generate(out), str(out), "did not write")
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    assert (out / "notes.txt").read_text() == "my notes"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]
+
+
+def test_a_folder_holding_other_packages_is_refused(tmp_path):
+    parent = tmp_path / "generated"
+    assert _generate(parent / "planar2").exit_code == 0
+    assert _generate(parent / "other").exit_code == 0
+    before = {p.relative_to(parent): p.read_bytes() for p in parent.rglob("*") if p.is_file()}
+    _one_line_error(_generate(parent), str(parent))
+    after = {p.relative_to(parent): p.read_bytes() for p in parent.rglob("*") if p.is_file()}
+    assert after == before
+
+
+def test_modelgen_replaces_what_it_wrote(tmp_path):
+    out = tmp_path / "pkg"
+    assert _generate(out).exit_code == 0
+    assert (out / MARKER).is_file() and written_by_modelgen(out)
+    (out / "planar2.c").write_text("stale")
+    assert _generate(out).exit_code == 0
+    assert (out / "planar2.c").read_text() != "stale"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pkg"]
+
+
+def test_a_symbolic_link_is_followed_not_replaced(tmp_path):
+    real = tmp_path / "real"
+    real.mkdir()
+    link = tmp_path / "link"
+    link.symlink_to(real, target_is_directory=True)
+    assert _generate(link).exit_code == 0
+    assert link.is_symlink() and (real / "planar2.h").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real"]
+    # a link to a user's folder is refused like the folder itself
+    (tmp_path / "users").mkdir()
+    (tmp_path / "users" / "keep.txt").write_text("x")
+    link2 = tmp_path / "link2"
+    link2.symlink_to(tmp_path / "users", target_is_directory=True)
+    _one_line_error(_generate(link2), "did not write")
+    assert sorted(p.name for p in (tmp_path / "users").iterdir()) == ["keep.txt"]
+
+
+def test_an_unwritable_place_is_one_line(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    _one_line_error(_generate(blocker / "pkg"), str(blocker / "pkg"))
+    assert blocker.read_text() == "not a folder"
+    if os.geteuid() != 0:  # root writes through permission bits
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o555)
+        try:
+            _one_line_error(_generate(ro / "pkg"), str(ro / "pkg"))
+            assert list(ro.iterdir()) == []
+        finally:
+            ro.chmod(0o755)
+
+
+def test_an_over_long_path_is_one_line(tmp_path):
+    out = tmp_path / ("x" * 300)
+    _one_line_error(_generate(out), "x" * 20)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_build_into_a_users_folder_is_refused_before_any_work(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.pdf").write_bytes(b"%PDF")
+    t0 = time.perf_counter()
+    result = CliRunner().invoke(main, ["build", "planar2", "--out", str(out)])
+    _one_line_error(result, str(out), "did not write")
+    assert time.perf_counter() - t0 < 10, "refused only after doing the work"
+    assert sorted(p.name for p in out.iterdir()) == ["thesis.pdf"]
+
+
+def test_stale_temporaries_of_a_killed_run_are_removed(tmp_path):
+    target = tmp_path / "pkg"
+    stale = tmp_path / ".pkg.modelgen-old-12345"
+    fresh = tmp_path / ".pkg.modelgen-new-abcd"
+    users = tmp_path / ".pkg.backup"
+    for d in (stale, fresh, users):
+        d.mkdir()
+        (d / "f").write_text("x")
+    old = time.time() - 7200
+    os.utime(stale, (old, old))
+    os.utime(users, (old, old))
+    assert clean_stale_siblings(target) == [stale]
+    assert not stale.exists() and fresh.exists() and users.exists()
+    # and a write cleans them too
+    os.utime(fresh, (old, old))
+    assert _generate(target).exit_code == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".pkg.backup", "pkg"]
+
+
+@pytest.mark.parametrize("command", [["trajectory", "planar2", "chapter5"], ["accuracy", "planar2"]])
+def test_read_only_commands_write_nothing(tmp_path, command, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(main, command)
+    assert result.exit_code == 0, result.output
+    assert list(tmp_path.iterdir()) == []
