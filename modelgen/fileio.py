@@ -52,7 +52,7 @@ def written_by_modelgen(folder: Path) -> bool:
 
 def clean_stale_siblings(target: Path, age_s: float = STALE_AFTER_S) -> list[Path]:
     """Remove modelgen's own temporary siblings of ``target`` left by a killed run (by name and age)."""
-    removed = []
+    removed: list[Path] = []
     now = time.time()
     try:
         siblings = list(target.parent.glob(f".{target.name}.modelgen-*"))
@@ -70,7 +70,7 @@ def clean_stale_siblings(target: Path, age_s: float = STALE_AFTER_S) -> list[Pat
 
 def clean_stale_temporaries(age_s: float = 24 * 3600.0) -> list[Path]:
     """Remove modelgen's own folders in the system temporary folder (``modelgen-*``) older than a day."""
-    removed = []
+    removed: list[Path] = []
     now = time.time()
     for s in Path(tempfile.gettempdir()).glob("modelgen-*"):
         try:

@@ -384,9 +384,13 @@ def _check_semantics(d: DescriptionFile, f: str) -> None:
     if r.command_full_scale <= 0:
         raise DescriptionError(f, "robot.command_full_scale", "must be positive")
 
-    for section, items in (("joints", d.joints), ("motors", d.motors)):
-        for i, item in enumerate(items):
-            problem = c_identifier_problem(item.name)
+    named: list[tuple[str, list[str]]] = [
+        ("joints", [j.name for j in d.joints]),
+        ("motors", [m.name for m in d.motors]),
+    ]
+    for section, names in named:
+        for i, name in enumerate(names):
+            problem = c_identifier_problem(name)
             if problem:
                 raise DescriptionError(f, f"{section}[{i}].name", f"{problem}: it names C symbols and comments")
     _unique([j.name for j in d.joints], f, "joints")
