@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 
 import click
@@ -205,6 +206,8 @@ def simulate(
     from modelgen.sim.simulation import SimulationConfig, write_result
 
     spec(controller)  # an unknown law is one line naming the known ones
+    if not (math.isfinite(model_scale) and 0.0 < model_scale <= 10.0):
+        raise ModelgenError(f"--model-scale: must be a finite number in (0, 10] (got {model_scale})")
     config = SimulationConfig(quantise_encoder=not ideal, quantise_command=not ideal)
     r = load_robot(robot)
     study = Study(r, load_gains(r, gains))
@@ -518,8 +521,10 @@ def tune(
     from modelgen.description import load_robot
     from modelgen.fileio import write_file_atomically
 
-    if budget < 2:
-        raise click.BadParameter("the search needs at least 2 closed-loop evaluations", param_hint="--budget")
+    if not 2 <= budget <= 1000:
+        raise ModelgenError(f"--budget: the search needs 2 to 1000 closed-loop evaluations (got {budget})")
+    for name in names:
+        spec(name)  # an unknown controller is one line naming the known ones
     study = Study(load_robot(robot))
     gains = study.default_gains
     names = names or tuple(n for n in gains.controllers if n in registry())

@@ -19,6 +19,8 @@ optionally scaled (a uniform error on the kinetic parameters scales M, C and G a
 
 from __future__ import annotations
 
+import difflib
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -568,22 +570,39 @@ def _gain_vector(table: dict, law: ControllerSpec, robot: Robot, source: str) ->
         if key not in table:
             raise DescriptionError(source, f"{name}.{key}", "missing required field")
         v = table[key]
-        if not (isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) for x in v)):
+        if not (isinstance(v, list) and len(v) == n and all(_is_number(x) for x in v)):
             raise DescriptionError(source, f"{name}.{key}", f"must be a list of {n} numbers (one per motor)")
         if any(not np.isfinite(x) or x < 0 for x in v):
             raise DescriptionError(source, f"{name}.{key}", "gains must be finite and non-negative")
         values += [float(x) for x in v]
         names += [f"{key}[{i}]" for i in range(n)]
     for key in law.scalars:
-        if key not in table or not isinstance(table[key], (int, float)):
-            raise DescriptionError(source, f"{name}.{key}", "missing or not a number")
+        if key not in table or not _is_number(table[key]) or not math.isfinite(table[key]):
+            raise DescriptionError(source, f"{name}.{key}", f"missing or not a finite number (got {table.get(key)!r})")
         values.append(float(table[key]))
         names.append(key)
     allowed = set(law.field_names) | set(_DESCRIPTIVE) | (set(_ZONE_DATA) if law.zones else set())
     for key in table:
         if key not in allowed:
-            raise DescriptionError(source, f"{name}.{key}", "unknown field")
+            close = difflib.get_close_matches(key, sorted(allowed), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else f" (known: {', '.join(sorted(allowed))})"
+            raise DescriptionError(source, f"{name}.{key}", "unknown field" + hint)
+    if "doc" in table and not isinstance(table["doc"], str):
+        raise DescriptionError(source, f"{name}.doc", "must be text")
+    period = table.get("sample_period", DEFAULT_SAMPLE_PERIOD)
+    if not _is_number(period) or not (math.isfinite(period) and 1e-6 <= period <= 1.0):
+        raise DescriptionError(
+            source, f"{name}.sample_period", f"must be a number of seconds in [1e-6, 1] (got {period!r})"
+        )
     return np.array(values), names
+
+
+DEFAULT_SAMPLE_PERIOD = 1.5e-3  # s, the SPRINTA controller board's
+
+
+def _is_number(x: object) -> bool:
+    """An int or float, not a bool (TOML's true is not a gain)."""
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 def build_controller(
@@ -627,7 +646,7 @@ def build_controller(
     for key in law.scalars:
         P[key] = p[idx]
         idx += 1
-    Ts = float(table.get("sample_period", 1.5e-3))
+    Ts = float(table.get("sample_period", DEFAULT_SAMPLE_PERIOD))
     limit = ca.DM(robot.torque_limits)
     E, Ed = q_d - q, qd_d - qd
     z_next = z

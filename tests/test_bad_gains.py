@@ -1,0 +1,61 @@
+"""Controller data and command-line values that would give silent wrong results are one-line errors."""
+
+from __future__ import annotations
+
+import pytest
+from click.testing import CliRunner
+
+from modelgen import api
+from modelgen.cli import main
+from modelgen.description import Gains, load_gains
+from modelgen.errors import DescriptionError
+
+
+@pytest.fixture(scope="module")
+def planar2():
+    robot = api.load_robot("planar2")
+    return robot, api.derive(robot), load_gains(robot)
+
+
+@pytest.mark.parametrize(
+    "controller,key,value,words",
+    [
+        ("pid", "kp", [True, 1.0], "list of 2 numbers"),
+        ("pid", "kp", [float("nan"), 1.0], "finite and non-negative"),
+        ("pid", "sample_period", "fast", "sample_period"),
+        ("pid", "sample_period", 0, "sample_period"),
+        ("pid", "sample_period", float("nan"), "sample_period"),
+        ("pid", "sample_period", True, "sample_period"),
+        ("pid", "doc", 3, "must be text"),
+        ("pid", "kpp", [1.0, 1.0], "did you mean 'kp'"),
+        ("adaptive", "gamma", float("inf"), "finite number"),
+        ("adaptive", "gamma", True, "finite number"),
+    ],
+)
+def test_bad_gain_values_are_one_line_errors(planar2, controller, key, value, words):
+    robot, derived, gains = planar2
+    table = dict(gains.table(controller), **{key: value})
+    bad = Gains("bad.controllers.toml", {**gains.tables, controller: table})
+    with pytest.raises(DescriptionError) as info:
+        api.controllers(derived, bad)
+    msg = str(info.value)
+    assert msg.startswith("bad.controllers.toml: ") and f"{controller}.{key}" in msg and words in msg, msg
+    assert "\n" not in msg
+
+
+@pytest.mark.parametrize("scale", ["nan", "inf", "-1", "0"])
+def test_model_scale_must_be_a_plausible_factor(scale):
+    result = CliRunner().invoke(main, ["simulate", "planar2", "--controller", "pid", "--trajectory", "chapter5",
+                                       "--model-scale", scale])
+    assert result.exit_code == 2
+    assert result.stderr.strip().splitlines() == [
+        f"modelgen: error: --model-scale: must be a finite number in (0, 10] (got {float(scale)})"]
+
+
+@pytest.mark.parametrize("args,words", [(["--budget", "0"], "--budget"), (["--controller", "lqr"], "lqr")])
+def test_tune_arguments_are_one_line_errors(tmp_path, args, words):
+    result = CliRunner().invoke(main, ["tune", "planar2", *args, "--out", str(tmp_path / "g.toml")])
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0], lines
+    assert list(tmp_path.iterdir()) == []
