@@ -2,9 +2,19 @@
 
 from __future__ import annotations
 
+import re
+
+
+def one_line(text: str) -> str:
+    """White space (newlines of an array's repr, say) folded so that a message stays one line."""
+    return re.sub(r"\s+", " ", str(text)).strip()
+
 
 class ModelgenError(Exception):
-    """Base class for every error a user can cause with their input."""
+    """Base class for every error a user can cause with their input; its message is one line."""
+
+    def __init__(self, message: str = "") -> None:
+        super().__init__(one_line(message))
 
 
 class DescriptionError(ModelgenError):

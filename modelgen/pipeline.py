@@ -25,7 +25,7 @@ from modelgen import __version__
 from modelgen.analysis.accuracy import AccuracyReport, assess
 from modelgen.analysis.study import Study
 from modelgen.codegen import package_files
-from modelgen.control import Controller, build_controllers
+from modelgen.control import Controller, build_controllers, check_gains
 from modelgen.description import Budgets, Gains, Robot, StudyPlan, has_gains, load_budgets, load_gains, load_study
 from modelgen.errors import ModelgenError
 from modelgen.fileio import written_by_modelgen
@@ -73,6 +73,8 @@ def load_inputs(
 ) -> Inputs:
     """The data files that go with ``robot`` (or the given ones); bad files fail here, before any work."""
     gains = load_gains(robot, gains_path) if gains_path is not None or has_gains(robot) else None
+    if gains is not None:
+        check_gains(robot, gains)
     return Inputs(robot, gains, load_budgets(robot, budgets_path), load_study(robot, study_path))
 
 

@@ -37,7 +37,7 @@ def _raw(robot: str) -> dict:
     return tomllib.loads((resources.files("modelgen.description") / "robots" / f"{robot}.toml").read_text())
 
 
-@settings(max_examples=2000, deadline=None)
+@settings(max_examples=2000, deadline=None, derandomize=True)
 @given(st.text())
 def test_comment_text_cannot_leave_a_comment(text):
     safe = c_comment_text(text)
@@ -46,7 +46,7 @@ def test_comment_text_cannot_leave_a_comment(text):
     HELD.append("comment text")
 
 
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=400, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(name=st.text(min_size=0, max_size=40))
 def test_a_motor_name_is_refused_or_an_identifier(name):
     raw = _raw("planar2")
@@ -126,7 +126,7 @@ def test_hostile_text_compiles_and_exports_exactly_the_api(planar2_parts, clean_
     HELD.append("hostile text in the package")
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+@settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                  HealthCheck.too_slow])
 @given(text=st.text(alphabet=st.sampled_from(list("*/\\#\n\r\t\"' ;{}()ab01_") + ["\x00", "\u2028"]), max_size=30))
 def test_random_text_compiles_and_exports_exactly_the_api(planar2_parts, clean_symbols, tmp_path_factory, text):

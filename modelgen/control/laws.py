@@ -699,3 +699,19 @@ def build_controllers(
                 )
             )
     return out
+
+
+def check_gains(robot: Robot, gains: Gains) -> None:
+    """Validate every controller table of ``gains`` that names a registered law, without building it:
+    a bad data file fails when it is read, before any derivation."""
+    known = registry()
+    for name in gains.controllers:
+        law = known.get(name)
+        if law is None:
+            close = difflib.get_close_matches(name, list(known), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else f" (known: {', '.join(known)})"
+            raise DescriptionError(gains.source, name, "not a controller" + hint)
+        table = gains.table(name)
+        _gain_vector(table, law, robot, gains.source)
+        if law.zones:
+            zone_coordinates(robot, table, gains.source, name)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import difflib
+import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -67,9 +69,17 @@ def load_budgets(robot: Robot, path: str | Path | None = None) -> Budgets:
         raise ModelgenError(f"{label}: not valid TOML: {exc}") from None
     if "target" not in data:
         raise ModelgenError(f"{label}: field 'target': missing")
+    for key in data:
+        if key not in ("target", "functions", "controllers"):
+            close = difflib.get_close_matches(key, ["target", "functions", "controllers"], n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else " (known: target, functions, controllers)"
+            raise ModelgenError(f"{label}: field '{key}': unknown section{hint}: its limits would gate nothing")
     limits = {}
     for section in ("functions", "controllers"):
-        for name, table in data.get(section, {}).items():
+        tables = data.get(section, {})
+        if not isinstance(tables, dict):
+            raise ModelgenError(f"{label}: field '{section}': expected tables of limits, one per {section[:-1]}")
+        for name, table in tables.items():
             if not isinstance(table, dict):
                 raise ModelgenError(f"{label}: field '{section}.{name}': expected a table of limits")
             for k, v in table.items():
@@ -82,14 +92,42 @@ def load_budgets(robot: Robot, path: str | Path | None = None) -> Budgets:
     return Budgets(label, _target(data["target"], label), limits, _own_note(text))
 
 
-def _target(t: dict, path: str) -> Target:
-    try:
-        return Target(
-            float(t["clock_hz"]),
-            float(t["cycles_per_instruction"]),
-            str(t.get("cpi_note", "")),
-            int(t["sweep_count"]),
-            int(t["seed"]),
-        )
-    except KeyError as exc:
-        raise ModelgenError(f"{path}: field 'target.{exc.args[0]}': missing") from None
+_TARGET_RANGES = {  # field -> (type, low, high, unit)
+    "clock_hz": (float, 1e6, 1e10, "Hz"),
+    "cycles_per_instruction": (float, 0.1, 100.0, "cycles per instruction"),
+    "sweep_count": (int, 1, 100_000, "inputs"),
+    "seed": (int, 0, 2**32 - 1, ""),
+}
+
+
+def _target(t: object, path: str) -> Target:
+    if not isinstance(t, dict):
+        raise ModelgenError(f"{path}: field 'target': expected a table")
+    for key in t:
+        if key not in _TARGET_RANGES and key != "cpi_note":
+            raise ModelgenError(
+                f"{path}: field 'target.{key}': unknown field (known: {', '.join(_TARGET_RANGES)}, cpi_note)"
+            )
+    for key in _TARGET_RANGES:
+        if key not in t:
+            raise ModelgenError(f"{path}: field 'target.{key}': missing")
+    values: dict[str, float] = {}
+    for key, (kind, lo, hi, unit) in _TARGET_RANGES.items():
+        v = t[key]
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and (kind is float or isinstance(v, int))
+        if not ok or not math.isfinite(v) or not lo <= v <= hi:
+            raise ModelgenError(
+                f"{path}: field 'target.{key}': must be {'an integer' if kind is int else 'a number'}"
+                f" in [{lo:g}, {hi:g}] {unit} (got {v!r})".rstrip()
+            )
+        values[key] = v
+    note = t.get("cpi_note", "")
+    if not isinstance(note, str):
+        raise ModelgenError(f"{path}: field 'target.cpi_note': must be text")
+    return Target(
+        float(values["clock_hz"]),
+        float(values["cycles_per_instruction"]),
+        note,
+        int(values["sweep_count"]),
+        int(values["seed"]),
+    )

@@ -3,6 +3,7 @@ measurements of the real robot those runs are compared with (``<robot>.study.tom
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,12 +53,14 @@ def parse_study(text: str, source: str) -> StudyPlan:
         if key not in known:
             raise _fail(source, key, f"unknown field (known: {', '.join(sorted(known))})")
     tests = raw.get("tests", [])
-    if not (isinstance(tests, list) and all(isinstance(t, str) for t in tests)):
-        raise _fail(source, "tests", "must be a list of test names")
+    if not (isinstance(tests, list) and all(isinstance(t, str) for t in tests) and len(set(tests)) == len(tests)):
+        raise _fail(source, "tests", "must be a list of distinct test names")
     comp = raw.get("comparison", {})
     if not isinstance(comp, dict):
         raise _fail(source, "comparison", "must be a table")
     runs = []
+    if not isinstance(comp.get("runs", []), list):
+        raise _fail(source, "comparison.runs", "must be a list of {controller = NAME, model = ...} tables")
     for i, r in enumerate(comp.get("runs", [])):
         if not (
             isinstance(r, dict)
@@ -83,11 +86,35 @@ def parse_study(text: str, source: str) -> StudyPlan:
     if not isinstance(ideal, bool):
         raise _fail(source, "comparison.ideal_sensing", "must be true or false")
     measured = raw.get("measured", {})
+    if not isinstance(measured, dict):
+        raise _fail(source, "measured", "must be a table of tests")
+    controllers = {r.controller for r in runs}
     for test, table in measured.items():
         if test not in tests:
             raise _fail(source, f"measured.{test}", "not one of the tests")
         if not isinstance(table, dict) or set(table) != {"max", "integral", "cartesian"}:
             raise _fail(source, f"measured.{test}", "must have exactly max, integral and cartesian")
+        for kind, per_controller in table.items():
+            where = f"measured.{test}.{kind}"
+            if not isinstance(per_controller, dict) or not controllers <= set(per_controller):
+                raise _fail(
+                    source, where, f"must give a value for each compared controller ({', '.join(sorted(controllers))})"
+                )
+            for ctl, v in per_controller.items():
+                values = v if kind != "cartesian" else [v]
+                if not (
+                    isinstance(values, list)
+                    and values
+                    and all(
+                        isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x >= 0
+                        for x in values
+                    )
+                ):
+                    raise _fail(
+                        source,
+                        f"{where}.{ctl}",
+                        "must be finite non-negative numbers" + (" (one per motor)" if kind != "cartesian" else ""),
+                    )
     figures = raw.get("end_point_figures", False)
     if not isinstance(figures, bool):
         raise _fail(source, "end_point_figures", "must be true or false")
