@@ -10,6 +10,7 @@ import click
 
 from modelgen import __version__
 from modelgen.control import help_text, registry
+from modelgen.description import Robot
 from modelgen.errors import ModelgenError
 from modelgen.model.ops import format_calls
 
@@ -42,7 +43,9 @@ class _Group(click.Group):
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="modelgen")
 @click.option("--debug", is_flag=True, help="show the traceback of an unexpected error")
-def main(debug: bool) -> None:
+@click.option("--strict", is_flag=True, help="treat plausibility warnings (likely unit mistakes) as errors")
+@click.pass_context
+def main(ctx: click.Context, debug: bool, strict: bool) -> None:
     """modelgen: robot description -> symbolic model -> verified, firmware-ready C.
 
     Start with `modelgen derive sprinta`.
@@ -50,6 +53,20 @@ def main(debug: bool) -> None:
     from modelgen.fileio import clean_stale_temporaries
 
     clean_stale_temporaries()  # folders of earlier runs that were killed (modelgen-*, older than a day)
+    ctx.obj = {"strict": strict}
+
+
+def _robot(name: str) -> Robot:
+    """Load a description at the edge: warn about likely unit mistakes (errors with --strict)."""
+    from modelgen.description import load_robot, plausibility_warnings
+
+    robot = load_robot(name)
+    strict = bool((click.get_current_context().find_root().obj or {}).get("strict"))
+    for warning in plausibility_warnings(robot):
+        if strict:
+            raise ModelgenError(f"{warning} (--strict)")
+        click.echo(f"modelgen: warning: {warning}", err=True)
+    return robot
 
 
 @main.command(
@@ -62,10 +79,9 @@ def main(debug: bool) -> None:
 @click.argument("robot", metavar="ROBOT")
 @click.option("--json", "as_json", is_flag=True, help="print the summary as JSON")
 def derive(robot: str, as_json: bool) -> None:
-    from modelgen.description import load_robot
     from modelgen.model.derivation import summarise
 
-    summary = summarise(load_robot(robot))
+    summary = summarise(_robot(robot))
     if as_json:
         click.echo(json.dumps(summary, indent=2, sort_keys=True))
         return
@@ -121,7 +137,7 @@ def generate(robot: str, out_dir: str | None, precision: str, gains: str | None)
     from modelgen import api
     from modelgen.pipeline import load_inputs
 
-    inputs = load_inputs(api.load_robot(robot), gains)
+    inputs = load_inputs(_robot(robot), gains)
     out = api.write_package(
         api.generate(api.derive(inputs.robot), inputs.gains, precision),
         Path(out_dir) if out_dir else Path("generated") / inputs.robot.name,
@@ -139,10 +155,9 @@ def trajectory(robot: str, name: str, out_file: str | None) -> None:
 
     NAME is straight_line, goalpost or circle (SPRINTA) or chapter5 (planar2). Columns: t (s),
     motor positions (rad), velocities (rad/s), accelerations (rad/s^2) and the Cartesian point (mm)."""
-    from modelgen.description import load_robot
     from modelgen.sim.trajectory import make_trajectory
 
-    text = make_trajectory(load_robot(robot), name).csv()
+    text = make_trajectory(_robot(robot), name).csv()
     if out_file is None:
         click.echo(text, nl=False)
     else:
@@ -202,14 +217,14 @@ def simulate(
     """Simulate ROBOT tracking a test with a controller; print the metrics the thesis reports."""
     from modelgen.analysis.study import Study
     from modelgen.control import spec
-    from modelgen.description import load_gains, load_robot
+    from modelgen.description import load_gains
     from modelgen.sim.simulation import SimulationConfig, write_result
 
     spec(controller)  # an unknown law is one line naming the known ones
     if not (math.isfinite(model_scale) and 0.0 < model_scale <= 10.0):
         raise ModelgenError(f"--model-scale: must be a finite number in (0, 10] (got {model_scale})")
     config = SimulationConfig(quantise_encoder=not ideal, quantise_command=not ideal)
-    r = load_robot(robot)
+    r = _robot(robot)
     study = Study(r, load_gains(r, gains))
     if engine == "python":
         res = study.run(controller, traj, model, model_scale, config)
@@ -318,11 +333,10 @@ def build(robot: str, out_dir: str | None, gains: str | None) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from modelgen.description import load_robot
     from modelgen.pipeline import build as run_build
     from modelgen.pipeline import load_inputs, write_build
 
-    inputs = load_inputs(load_robot(robot), gains)  # bad data files fail here, before anything is computed
+    inputs = load_inputs(_robot(robot), gains)  # bad data files fail here, before anything is computed
     r = inputs.robot
     out = Path(out_dir) if out_dir else Path("build") / r.name
     with _RichStages() as stages:
@@ -357,10 +371,9 @@ def accuracy(robot: str, as_json: bool) -> None:
     """Torque error of each simplified model against the full model: per test trajectory and over a
     workspace sample, split into inertia, Coriolis and gravity terms, and the eq. 96 sparsity-pattern
     and averaging-sample study (MODELLING.md decision 10)."""
-    from modelgen.description import load_robot
     from modelgen.pipeline import accuracy_stage, load_inputs
 
-    acc = accuracy_stage(load_inputs(load_robot(robot)).study())
+    acc = accuracy_stage(load_inputs(_robot(robot)).study())
     click.echo(json.dumps(acc.to_dict(), indent=2) if as_json else acc.table())
 
 
@@ -384,11 +397,10 @@ def report(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool)
     (figure 2 and what the tests ask of each motor), the timing budgets and the provenance."""
     from pathlib import Path
 
-    from modelgen.description import load_robot
     from modelgen.fileio import write_tree_atomically
     from modelgen.pipeline import load_inputs, report_only
 
-    inputs = load_inputs(load_robot(robot), gains)
+    inputs = load_inputs(_robot(robot), gains)
     out = Path(out_dir) if out_dir else Path("build") / inputs.robot.name / "report"
     with _RichStages() as stages:
         files = report_only(inputs, stages, with_budgets=not no_budgets)
@@ -447,7 +459,7 @@ def budget(
     from modelgen.pipeline import load_inputs
     from modelgen.verify.budgets import measure
 
-    inputs = load_inputs(api.load_robot(robot), budgets_path=budgets_file)
+    inputs = load_inputs(_robot(robot), budgets_path=budgets_file)
     r, budgets = inputs.robot, inputs.budgets
     with tempfile.TemporaryDirectory(prefix="modelgen-") as tmp:
         if package_dir:
@@ -475,9 +487,8 @@ def tables(robot: str, as_json: bool) -> None:
     """The thesis's tables 2-4 in simulation (PID, Controller 1 and 2, simplified and full model)
     beside its real-robot numbers (the robot's study file names the runs and the measurements)."""
     from modelgen.analysis.study import Study, format_tables
-    from modelgen.description import load_robot
 
-    rows = Study(load_robot(robot)).thesis_tables(
+    rows = Study(_robot(robot)).thesis_tables(
         progress=lambda t, c, m: click.echo(f"  simulated {t} / {c} ({m or '-'})", err=True)
     )
     click.echo(json.dumps(rows, indent=2) if as_json else format_tables(rows))
@@ -518,14 +529,13 @@ def tune(
     from modelgen.analysis.study import Study
     from modelgen.analysis.tuning import tune as run_tune
     from modelgen.control import spec
-    from modelgen.description import load_robot
     from modelgen.fileio import write_file_atomically
 
     if not 2 <= budget <= 1000:
         raise ModelgenError(f"--budget: the search needs 2 to 1000 closed-loop evaluations (got {budget})")
     for name in names:
         spec(name)  # an unknown controller is one line naming the known ones
-    study = Study(load_robot(robot))
+    study = Study(_robot(robot))
     gains = study.default_gains
     names = names or tuple(n for n in gains.controllers if n in registry())
     tests = tests or study.study_plan.tests

@@ -17,6 +17,7 @@ from modelgen.description.robot import (
     Transmission,
     load_robot,
     parse_robot,
+    plausibility_warnings,
     rotation_matrix,
 )
 from modelgen.description.study_file import ComparisonRun, StudyPlan, load_study, parse_study
@@ -42,5 +43,6 @@ __all__ = [
     "parse_gains",
     "parse_robot",
     "parse_study",
+    "plausibility_warnings",
     "rotation_matrix",
 ]

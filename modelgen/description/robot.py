@@ -592,3 +592,43 @@ def _check_simplified(d, f):
             raise DescriptionError(
                 f, f"simplified.coriolis_monomials[{i}]", f"must be [row, j, k] with 1 <= index <= {n}"
             )
+
+
+# Plausibility: values a robot arm's description can have but almost never does. Each is a warning
+# naming the field and the likely unit mistake; `modelgen --strict` makes them errors.
+MAX_PLAUSIBLE_MASS_KG = 500.0
+MAX_PLAUSIBLE_TORQUE_NM = 1e5
+MAX_PLAUSIBLE_SPEED_RAD_S = 500.0
+
+
+def plausibility_warnings(robot: Robot) -> list[str]:
+    """Likely unit mistakes in a valid description, one line each (file: field: problem)."""
+    d, f = robot.data, str(robot.source)
+    out = []
+    reach = sum(float(np.linalg.norm(fr.translation)) for fr in d.frames) + float(np.linalg.norm(d.end_point.position))
+    for i, b in enumerate(d.bodies):
+        where = f"bodies[{i}] ({b.name})"
+        if b.mass > MAX_PLAUSIBLE_MASS_KG:
+            out.append(f"{f}: {where}.mass: {b.mass:g} kg is implausible for a link (grams entered as kg?)")
+        cog = float(np.linalg.norm(b.cog))
+        if cog > 2.0 * reach + 0.1:
+            out.append(
+                f"{f}: {where}.cog: {cog:g} m from its frame, the arm reaches {reach:.3g} m "
+                "(millimetres entered as metres?)"
+            )
+        moment = float(np.max(np.linalg.eigvalsh(np.array(b.inertia, dtype=float))))
+        if moment > 10.0 * b.mass * max(reach, 0.1) ** 2:
+            out.append(
+                f"{f}: {where}.inertia: a principal moment of {moment:g} kg m^2 exceeds mass x reach^2 "
+                "tenfold (kg mm^2 or g cm^2 entered as kg m^2?)"
+            )
+    for i, m in enumerate(d.motors):
+        where = f"motors[{i}] ({m.name})"
+        if m.torque_limit > MAX_PLAUSIBLE_TORQUE_NM:
+            out.append(f"{f}: {where}.torque_limit: {m.torque_limit:g} N m is implausible (N mm entered as N m?)")
+        if m.velocity_limit > MAX_PLAUSIBLE_SPEED_RAD_S:
+            out.append(
+                f"{f}: {where}.velocity_limit: {m.velocity_limit:g} rad/s is implausible "
+                "(rpm or deg/s entered as rad/s?)"
+            )
+    return out
