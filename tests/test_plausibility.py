@@ -27,7 +27,7 @@ CASES = [
     ("cog", lambda d: _humerus(d).update(cog=[15.0, 0.0, 0.0]), "bodies[1] (humerus).cog", "millimetres"),
     ("inertia", lambda d: _humerus(d).update(inertia=[[500.0, 0, 0], [0, 500.0, 0], [0, 0, 500.0]]),
      "bodies[1] (humerus).inertia", "kg mm^2"),
-    ("torque", lambda d: d["motors"][0].update(torque_limit=39_000_000.0), "motors[0] (q1).torque_limit", "N mm"),
+    ("torque", lambda d: d["motors"][0].update(torque_limit=390_000.0), "motors[0] (q1).torque_limit", "N mm"),
     ("speed", lambda d: d["motors"][0].update(velocity_limit=3000.0), "motors[0] (q1).velocity_limit", "rpm"),
 ]
 

@@ -7,10 +7,12 @@ the field and the problem.
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import math
 import re
 import tomllib
+import typing
 from dataclasses import dataclass, replace
 from importlib import resources
 from importlib.resources.abc import Traversable
@@ -271,12 +273,31 @@ def _format_loc(loc: tuple, raw: dict) -> str:
     return out or "(top level)"
 
 
+def _model_at(loc: tuple) -> type[BaseModel] | None:
+    """The schema class that holds the last field of a validation error's location."""
+    cls: type[BaseModel] = DescriptionFile
+    for part in loc[:-1]:
+        if isinstance(part, int):
+            continue
+        field = cls.model_fields.get(str(part))
+        if field is None:
+            return None
+        candidates = [field.annotation, *typing.get_args(field.annotation)]
+        found = [c for c in candidates if isinstance(c, type) and issubclass(c, BaseModel)]
+        if not found:
+            return None
+        cls = found[0]
+    return cls
+
+
 def _pydantic_problem(err: Any) -> str:
     kind = err["type"]
     if kind == "missing":
         return "missing required field"
     if kind == "extra_forbidden":
-        return "unknown field"
+        model = _model_at(tuple(err.get("loc", ())))
+        close = difflib.get_close_matches(str(err["loc"][-1]), list(model.model_fields), n=1) if model else []
+        return "unknown field" + (f" (did you mean {close[0]!r}?)" if close else "")
     if kind.endswith("_type") or kind.startswith("literal") or kind.endswith("_parsing"):
         got = err.get("input")
         shown = repr(got) if not isinstance(got, (dict, list)) else type(got).__name__
@@ -316,8 +337,12 @@ def parse_robot(blob: bytes, source: RobotSource | str) -> Robot:
         raise DescriptionError(where, "(file)", "is not UTF-8 text, so not a TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise DescriptionError(where, "(file)", f"is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise DescriptionError(where, "(file)", "nests arrays or tables too deeply to be a description") from None
     try:
         data = DescriptionFile.model_validate(raw)
+    except RecursionError:
+        raise DescriptionError(where, "(file)", "nests arrays or tables too deeply to be a description") from None
     except ValidationError as exc:
         first = exc.errors()[0]
         raise DescriptionError(where, _format_loc(first["loc"], raw), _pydantic_problem(first)) from None
@@ -410,10 +435,14 @@ def _check_semantics(d: DescriptionFile, f: str) -> None:
         _check_range(j.range_deg, f, f"joints[{i}] ({j.name}).range_deg")
     for i, m in enumerate(d.motors):
         where = f"motors[{i}] ({m.name})"
-        if not (math.isfinite(m.torque_limit) and m.torque_limit > 0):
-            raise DescriptionError(f, f"{where}.torque_limit", f"must be positive, in N m (got {m.torque_limit})")
-        if not (math.isfinite(m.velocity_limit) and m.velocity_limit > 0):
-            raise DescriptionError(f, f"{where}.velocity_limit", f"must be positive, in rad/s (got {m.velocity_limit})")
+        if not (math.isfinite(m.torque_limit) and 0 < m.torque_limit <= 1e7):
+            raise DescriptionError(
+                f, f"{where}.torque_limit", f"must be positive, in N m, at most 1e7 (got {m.torque_limit})"
+            )
+        if not (math.isfinite(m.velocity_limit) and 0 < m.velocity_limit <= 1e5):
+            raise DescriptionError(
+                f, f"{where}.velocity_limit", f"must be positive, in rad/s, at most 1e5 (got {m.velocity_limit})"
+            )
 
     _check_transmissions(d, f, joints, motors)
     _check_frames(d, f, joints, motors)
@@ -534,8 +563,8 @@ def _check_bodies(d, f):
         where = f"bodies[{i}] ({b.name})"
         if b.frame not in frames:
             raise DescriptionError(f, f"{where}.frame", f"unknown frame {b.frame!r}")
-        if not (math.isfinite(b.mass) and b.mass > 0):
-            raise DescriptionError(f, f"{where}.mass", f"must be positive, in kg (got {b.mass})")
+        if not (math.isfinite(b.mass) and 0 < b.mass <= 1e6):
+            raise DescriptionError(f, f"{where}.mass", f"must be positive, in kg, at most 1e6 (got {b.mass})")
         c = _finite(b.cog, f, f"{where}.cog", "COG")
         if c.shape != (3,):
             raise DescriptionError(f, f"{where}.cog", "must have 3 components (m)")
@@ -568,13 +597,24 @@ def _check_bodies(d, f):
             raise DescriptionError(f, f"{where}.drive", "a drive body must move with a motor-shaft frame")
 
 
+MAX_SAMPLE_STATES = 1_000_000  # states the simplified models are averaged over (memory and time)
+
+
 def _check_simplified(d, f):
     s = d.simplified
     n = len(d.joints)
-    if s.grid_points < 2:
-        raise DescriptionError(f, "simplified.grid_points", "must be at least 2")
-    if s.random_points < 10:
-        raise DescriptionError(f, "simplified.random_points", "must be at least 10")
+    if not 2 <= s.grid_points <= 50 or s.grid_points**n > MAX_SAMPLE_STATES:
+        raise DescriptionError(
+            f,
+            "simplified.grid_points",
+            f"must be at least 2 with grid_points^{n} <= {MAX_SAMPLE_STATES:,} states (got {s.grid_points})",
+        )
+    if not 10 <= s.random_points <= MAX_SAMPLE_STATES:
+        raise DescriptionError(
+            f, "simplified.random_points", f"must be in [10, {MAX_SAMPLE_STATES:,}] (got {s.random_points})"
+        )
+    if not 0 <= s.seed < 2**32:
+        raise DescriptionError(f, "simplified.seed", f"must be an integer in [0, 2^32) (got {s.seed})")
     for i, e in enumerate(s.mass_pattern):
         if len(e) != 2 or not all(1 <= v <= n for v in e):
             raise DescriptionError(f, f"simplified.mass_pattern[{i}]", f"must be [row, col] with 1 <= index <= {n}")
