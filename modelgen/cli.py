@@ -13,6 +13,7 @@ from modelgen.control import help_text, registry
 from modelgen.description import Robot
 from modelgen.errors import ModelgenError
 from modelgen.model.ops import format_calls
+from modelgen.model.plausibility import gravity_warnings
 
 ROBOT_HELP = "a built-in robot (sprinta, planar2) or the path of a description file (TOML)"
 
@@ -56,16 +57,20 @@ def main(ctx: click.Context, debug: bool, strict: bool) -> None:
     ctx.obj = {"strict": strict}
 
 
+def _warn(warnings: list[str]) -> None:
+    strict = bool((click.get_current_context().find_root().obj or {}).get("strict"))
+    for warning in warnings:
+        if strict:
+            raise ModelgenError(f"{warning} (--strict)")
+        click.echo(f"modelgen: warning: {warning}", err=True)
+
+
 def _robot(name: str) -> Robot:
     """Load a description at the edge: warn about likely unit mistakes (errors with --strict)."""
     from modelgen.description import load_robot, plausibility_warnings
 
     robot = load_robot(name)
-    strict = bool((click.get_current_context().find_root().obj or {}).get("strict"))
-    for warning in plausibility_warnings(robot):
-        if strict:
-            raise ModelgenError(f"{warning} (--strict)")
-        click.echo(f"modelgen: warning: {warning}", err=True)
+    _warn(plausibility_warnings(robot))
     return robot
 
 
@@ -138,8 +143,10 @@ def generate(robot: str, out_dir: str | None, precision: str, gains: str | None)
     from modelgen.pipeline import load_inputs
 
     inputs = load_inputs(_robot(robot), gains)
+    derived = api.derive(inputs.robot)
+    _warn(gravity_warnings(derived.model))
     out = api.write_package(
-        api.generate(api.derive(inputs.robot), inputs.gains, precision),
+        api.generate(derived, inputs.gains, precision),
         Path(out_dir) if out_dir else Path("generated") / inputs.robot.name,
     )
     files = sorted(p.name for p in out.iterdir())

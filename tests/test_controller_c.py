@@ -229,3 +229,28 @@ def test_an_overflow_from_huge_finite_inputs_is_reported_not_saturated(setup, pr
     # computed torque feeds C(q, qd) qd forward, quadratic in the velocity: it overflows and must say so
     # (before the unsaturated torque was checked, saturation turned its inf into the limit, status OK)
     assert f"{robot.name}_computed_torque_full" in reported and f"{robot.name}_computed_torque_simplified" in reported
+
+
+@pytest.mark.parametrize("precision,huge", [("double", 1e200), ("float", 1e20)])
+def test_model_functions_report_an_overflow_the_same_way(setup, tmp_path, precision, huge):
+    """Every model function at finite but huge velocities and accelerations: status 0 with finite
+    outputs, or ERR_NONFINITE_RESULT (2) with every output zero; never a non-finite output."""
+    from modelgen.verify.c_library import CLibrary
+
+    robot, controllers, _, _ = setup
+    folder = GENERATED / robot.name
+    lib = CLibrary(compile_shared(folder, tmp_path), folder / "manifest.json")
+    q, qd, qdd = (x[0] for x in random_motor_states(robot, 1, seed=58))
+    values = {"q": q, "qd": np.full(robot.n, huge), "qdd": np.full(robot.n, huge),
+              "tau": np.full(robot.n, huge)}
+    statuses = {}
+    for name, f in lib.functions.items():
+        status, outs = lib.call(name, precision, *[values[p["name"]] for p in f.inputs])
+        statuses[name] = status
+        assert status in (0, 2), (name, status)
+        if status == 2:
+            assert all(np.all(o == 0.0) for o in outs), name
+        else:
+            assert all(np.all(np.isfinite(o)) for o in outs), name
+    # C(q, qd) qd is quadratic in the velocity: it overflows in both precisions and says so
+    assert statuses[f"{robot.name}_coriolis"] == 2 and statuses[f"{robot.name}_inverse_dynamics"] == 2

@@ -54,3 +54,17 @@ def test_a_likely_unit_mistake_is_a_warning_and_with_strict_an_error(tmp_path, c
     lines = strict.stderr.strip().splitlines()
     assert len(lines) == 1 and field in lines[0] and "(--strict)" in lines[0], lines
     assert not (tmp_path / "s.csv").exists()
+
+
+def test_an_arm_the_motors_cannot_hold_is_a_warning(tmp_path):
+    d = tomllib.loads((resources.files("modelgen.description") / "robots" / "planar2.toml").read_text())
+    for b in d["bodies"]:
+        b["mass"] *= 20.0  # under the per-body warning (500 kg), over what the motors hold
+        b["inertia"] = [[v * 20.0 for v in row] for row in b["inertia"]]
+    path = tmp_path / "heavy.toml"
+    path.write_text(tomli_w.dumps(d))
+    result = CliRunner().invoke(main, ["generate", str(path), "--out", str(tmp_path / "pkg")])
+    assert result.exit_code == 0, result.output
+    assert "modelgen: warning:" in result.stderr and "against gravity" in result.stderr
+    strict = CliRunner().invoke(main, ["--strict", "generate", str(path), "--out", str(tmp_path / "pkg2")])
+    assert strict.exit_code == 2 and "against gravity" in strict.stderr and not (tmp_path / "pkg2").exists()

@@ -538,6 +538,8 @@ def _check_frames(d, f, joints, motors):
         rotation_matrix(fr.fixed_rotation, f, f"{where}.fixed_rotation")
         if not fr.angle:
             raise DescriptionError(f, f"{where}.angle", "empty: a fixed frame needs no entry, fold it into its child")
+        if any(c == 0 for c in fr.angle.values()):
+            raise DescriptionError(f, f"{where}.angle", "zero coefficient: every listed coordinate must turn the frame")
         unknown = [k for k in fr.angle if k not in joints and k not in motors]
         if unknown:
             raise DescriptionError(f, f"{where}.angle", f"unknown coordinates {unknown}")
