@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import ctypes
 import json
+import subprocess
 
 import numpy as np
 import pytest
 
-from codegen_support import MEASURED, GENERATED
+from codegen_support import GENERATED, MEASURED, need
 from modelgen.control import build_controllers
 from modelgen.description import load_gains
 from modelgen.description import load_robot
@@ -254,3 +255,61 @@ def test_model_functions_report_an_overflow_the_same_way(setup, tmp_path, precis
             assert all(np.all(np.isfinite(o)) for o in outs), name
     # C(q, qd) qd is quadratic in the velocity: it overflows in both precisions and says so
     assert statuses[f"{robot.name}_coriolis"] == 2 and statuses[f"{robot.name}_inverse_dynamics"] == 2
+
+
+def _overflow_program(robot, manifest: dict, q: np.ndarray, huge: dict) -> str:
+    """A C main that calls every model function and controller step, double and float, at finite but
+    huge velocities and prints each status, for a run under ASan and UBSan."""
+    n = robot.n
+    lines = [f'#include "{robot.name}.h"', f'#include "{robot.name}_controllers.h"', "#include <stdio.h>",
+             "#include <string.h>", "int main(void) {"]
+    for real, sfx in (("double", ""), ("float", "_f32")):
+        big = huge[real]
+        lines.append(f"  {{ const {real} q[{n}] = {{{', '.join(repr(float(x)) for x in q)}}};")
+        lines.append(f"    const {real} big[{n}] = {{{', '.join([repr(big)] * n)}}};")
+        lines.append(f"    const {real} zero[{n}] = {{0}};")
+        for f in manifest["functions"]:
+            args = []
+            for p in f["inputs"]:
+                args.append("q" if p["name"] == "q" else "big")
+            outs = [f"o{k}" for k in range(len(f["outputs"]))]
+            decl = " ".join(f"{real} o{k}[{p['size']}];" for k, p in enumerate(f["outputs"]))
+            lines.append(f"    {{ {decl} int s = {f['name']}{sfx}({', '.join(args + outs)});")
+            lines.append(f'      printf("{f["name"]}{sfx} %d\\n", s); }}')
+        for c in manifest["controllers"]:
+            name = c["name"]
+            lines.append(f"    {{ {name}_params{sfx} p; {name}_state{sfx} st; {real} tau[{n}]; int s;")
+            lines.append(f"      {name}_init{sfx}(&p); {name}_reset{sfx}(&st);")
+            lines.append(f"      s = {name}_step{sfx}(&p, &st, q, big, q, zero, zero, tau);")
+            lines.append(f'      printf("{name}{sfx} %d\\n", s); }}')
+        lines.append("  }")
+    lines += ["  return 0;", "}"]
+    return "\n".join(lines) + "\n"
+
+
+def test_every_function_and_step_at_huge_inputs_under_asan_and_ubsan(setup, tmp_path):
+    """The statuses the ctypes tests check, from a sanitized build: no undefined behaviour (UBSan,
+    which includes float-cast overflow) and no invalid access (ASan) on the overflow paths."""
+    need("gcc")
+    robot, controllers, lib, manifest = setup
+    folder = GENERATED / robot.name
+    full = json.loads((folder / "manifest.json").read_text())
+    q = random_motor_states(robot, 1, seed=58)[0][0]
+    src = tmp_path / "overflow_main.c"
+    src.write_text(_overflow_program(robot, full, q, {"double": 1e200, "float": 1e20}))
+    exe = tmp_path / "overflow"
+    sources = [str(p) for p in sorted(folder.glob("*.c")) if p.name != "bench_main.c"]
+    flags = ["-std=c99", "-O1", "-g", "-fsanitize=address,undefined", "-fsanitize=float-cast-overflow",
+             "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", f"-I{folder}"]
+    proc = subprocess.run(["gcc", *flags, str(src), *sources, "-o", str(exe), "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "runtime error" not in run.stderr and "AddressSanitizer" not in run.stderr, run.stderr[-3000:]
+    statuses = dict(line.split() for line in run.stdout.splitlines())
+    expected = len(full["functions"]) * 2 + len(full["controllers"]) * 2
+    assert len(statuses) == expected
+    assert all(s in ("0", "2") for s in statuses.values()), statuses
+    assert statuses[f"{robot.name}_coriolis"] == "2" and statuses[f"{robot.name}_computed_torque_full"] == "2"
+    MEASURED.append(f"{robot.name}: {expected} functions and steps at huge inputs under ASan+UBSan: "
+                    f"{sum(s == '2' for s in statuses.values())} report an overflow, none misbehave")
