@@ -32,22 +32,27 @@ STALE_AFTER_S = 3600.0  # a temporary sibling this old belongs to a run that was
 
 def written_by_modelgen(folder: Path) -> bool:
     """Whether modelgen may replace ``folder``: it is empty, carries modelgen's marker, or is a
-    package modelgen generated (its manifest names modelgen as the generator)."""
+    package, build or report an earlier modelgen wrote (its manifest, summary or report names
+    modelgen as the generator)."""
     try:
         entries = list(folder.iterdir())
     except OSError:
         return False
     if not entries or (folder / MARKER).is_file():
         return True
-    try:
-        manifest = json.loads((folder / "manifest.json").read_text())
-    except (OSError, ValueError):
-        return False
-    return (
-        isinstance(manifest, dict)
-        and isinstance(manifest.get("generator"), dict)
-        and ("modelgen" in manifest["generator"])
-    )
+    # folders written before the marker existed: a package, a build and a report name their generator
+    for name, generator in (
+        ("manifest.json", lambda d: d.get("generator", {})),
+        ("summary.json", lambda d: d.get("generator", "")),
+        ("report.json", lambda d: d.get("provenance", {}).get("generator", "")),
+    ):
+        try:
+            data = json.loads((folder / name).read_text())
+            if isinstance(data, dict) and "modelgen" in generator(data):
+                return True
+        except (OSError, ValueError, AttributeError, TypeError):
+            continue
+    return False
 
 
 def clean_stale_siblings(target: Path, age_s: float = STALE_AFTER_S) -> list[Path]:

@@ -130,3 +130,19 @@ def test_read_only_commands_write_nothing(tmp_path, command, monkeypatch):
     result = CliRunner().invoke(main, command)
     assert result.exit_code == 0, result.output
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_build_or_report_of_an_earlier_modelgen_is_recognised(tmp_path):
+    """Folders written before the marker existed name modelgen in their summary or report."""
+    import json
+
+    build = tmp_path / "build"
+    build.mkdir()
+    (build / "summary.json").write_text(json.dumps({"generator": "modelgen 0.1.0", "passed": True}))
+    report = tmp_path / "report"
+    report.mkdir()
+    (report / "report.json").write_text(json.dumps({"provenance": {"generator": "modelgen 0.1.0"}}))
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "summary.json").write_text(json.dumps({"generator": "someone else"}))
+    assert written_by_modelgen(build) and written_by_modelgen(report) and not written_by_modelgen(other)
