@@ -11,6 +11,8 @@ import subprocess
 import sys
 import time
 
+from modelgen.model.ops import format_calls
+
 PROBE = r"""
 import json, time
 t0 = time.perf_counter()
@@ -38,7 +40,7 @@ def main(argv):
         s = run(robot)
         t = s["timings_s"]
         idyn = s["terms"]["inverse_dynamics"]
-        trans = ", ".join(f"{v} {k}" for k, v in sorted(idyn["transcendental"].items()))
+        trans = format_calls(idyn["transcendental"], empty="")
         rows.append((robot, t["full_model"], t["simplified_fit"], t["regressor"], t["total"], t["import"],
                      s["wall_s"], idyn["arithmetic"], trans, s["simplified"]["eq96"]["size"]["arithmetic"]))
     head = ("robot", "full s", "simpl s", "regr s", "derive s", "import s", "process s", "ID ops", "ID transc.",

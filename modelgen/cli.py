@@ -5,17 +5,30 @@ from __future__ import annotations
 import json
 import math
 import sys
+from typing import TYPE_CHECKING
 
 import click
 
 from modelgen import __version__
-from modelgen.control import help_text, registry
-from modelgen.description import Robot
 from modelgen.errors import ModelgenError
-from modelgen.model.ops import format_calls
-from modelgen.model.plausibility import gravity_warnings
+
+if TYPE_CHECKING:
+    from modelgen.description import Robot
+
+# Every stage is imported inside the command that needs it: `modelgen --help` and a one-line error
+# must not pay for SymPy and CasADi.
 
 ROBOT_HELP = "a built-in robot (sprinta, planar2) or the path of a description file (TOML)"
+
+
+class _ControllerOption(click.Option):
+    """--controller: its help lists the registered laws, read only when help is shown."""
+
+    def get_help_record(self, ctx: click.Context) -> tuple[str, str] | None:
+        from modelgen.control import help_text
+
+        self.help = f"the control law, one of: {help_text()}"
+        return super().get_help_record(ctx)
 
 
 class _Group(click.Group):
@@ -85,6 +98,7 @@ def _robot(name: str) -> Robot:
 @click.option("--json", "as_json", is_flag=True, help="print the summary as JSON")
 def derive(robot: str, as_json: bool) -> None:
     from modelgen.model.derivation import summarise
+    from modelgen.model.ops import format_calls
 
     summary = summarise(_robot(robot))
     if as_json:
@@ -144,6 +158,8 @@ def generate(robot: str, out_dir: str | None, precision: str, gains: str | None)
 
     inputs = load_inputs(_robot(robot), gains)
     derived = api.derive(inputs.robot)
+    from modelgen.model.plausibility import gravity_warnings
+
     _warn(gravity_warnings(derived.model))
     out = api.write_package(
         api.generate(derived, inputs.gains, precision),
@@ -178,7 +194,7 @@ def trajectory(robot: str, name: str, out_file: str | None) -> None:
 
 @main.command()
 @click.argument("robot", metavar="ROBOT")
-@click.option("--controller", required=True, help=f"the control law, one of: {help_text()}")
+@click.option("--controller", required=True, cls=_ControllerOption)
 @click.option("--trajectory", "traj", required=True, help="straight_line, goalpost, circle, chapter5")
 @click.option(
     "--model",
@@ -535,7 +551,7 @@ def tune(
 
     from modelgen.analysis.study import Study
     from modelgen.analysis.tuning import tune as run_tune
-    from modelgen.control import spec
+    from modelgen.control import registry, spec
     from modelgen.fileio import write_file_atomically
 
     if not 2 <= budget <= 1000:

@@ -82,7 +82,7 @@ def _state(ctl, z):
 
 
 def _cname(robot, ctl):
-    return f"{robot.name}_{ctl.name}" + ("" if ctl.model is None else f"_{ctl.model}")
+    return f"{robot.name}_{ctl.c_name}"
 
 
 def test_double_controllers_match_casadi_at_10000_inputs(setup):

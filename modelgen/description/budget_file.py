@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from modelgen.description.robot import Robot
+from modelgen.description.robot import Robot, data_file, read_data_file
 from modelgen.errors import ModelgenError
 
 MEASURES = ("arithmetic", "transcendental", "m4_instructions", "host_instructions")
@@ -50,10 +50,7 @@ def _own_note(text: str) -> str:
 
 def load_budgets(robot: Robot, path: str | Path | None = None) -> Budgets:
     """The robot's budget data file: given, built-in, or beside the description file."""
-    if path is None:
-        label, where = robot.source.companion("budgets")
-    else:
-        label, where = str(path), Path(path)
+    label, where = data_file(robot, "budgets", path)
     if not where.is_file():
         default = resources.files("modelgen.description") / "robots" / "sprinta.budgets.toml"
         data = tomllib.loads(default.read_text())
@@ -62,10 +59,10 @@ def load_budgets(robot: Robot, path: str | Path | None = None) -> Budgets:
             _target(data["target"], "<built-in sprinta.budgets>"),
             {},
         )
+    text = read_data_file(label, where)
     try:
-        text = where.read_text(encoding="utf-8")
         data = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except tomllib.TOMLDecodeError as exc:
         raise ModelgenError(f"{label}: not valid TOML: {exc}") from None
     if "target" not in data:
         raise ModelgenError(f"{label}: field 'target': missing")

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from modelgen.description.robot import Robot
+from modelgen.description.robot import Robot, data_file, read_data_file
 from modelgen.errors import DescriptionError
 
 
@@ -58,21 +58,10 @@ def parse_gains(text: str, source: str) -> Gains:
 
 def load_gains(robot: Robot, path: str | Path | None = None) -> Gains:
     """The controller data file ``path``, or the one that goes with the robot's description."""
-    if path is None:
-        source, where = robot.source.companion("controllers")
-        if not where.is_file():
-            raise DescriptionError(source, "(file)", f"no controller data for robot {robot.name!r}")
-    else:
-        source, where = str(path), Path(path)
-    try:
-        blob = where.read_bytes()
-    except OSError as exc:
-        raise DescriptionError(source, "(file)", f"cannot be read: {exc.strerror or exc}") from None
-    try:
-        text = blob.decode("utf-8")
-    except UnicodeDecodeError:
-        raise DescriptionError(source, "(file)", "is not UTF-8 text, so not a TOML file") from None
-    return parse_gains(text, source)
+    source, where = data_file(robot, "controllers", path)
+    if path is None and not where.is_file():
+        raise DescriptionError(source, "(file)", f"no controller data for robot {robot.name!r}")
+    return parse_gains(read_data_file(source, where), source)
 
 
 def has_gains(robot: Robot) -> bool:

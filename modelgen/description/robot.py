@@ -321,6 +321,26 @@ def resolve_robot_path(name_or_path: str | Path) -> tuple[RobotSource, bytes]:
         raise DescriptionError(str(path), "(file)", f"cannot be read: {exc.strerror or exc}") from None
 
 
+def data_file(robot: Robot, kind: str, path: str | Path | None) -> tuple[str, Path | Traversable]:
+    """Label and location of the robot's ``kind`` data file: ``path`` if given, else the one that
+    goes with its description (:meth:`RobotSource.companion`); it need not exist."""
+    if path is None:
+        return robot.source.companion(kind)
+    return str(path), Path(path)
+
+
+def read_data_file(label: str, where: Path | Traversable) -> str:
+    """A data file's text; an unreadable or non-UTF-8 file is a one-line error naming it."""
+    try:
+        blob = where.read_bytes()
+    except OSError as exc:
+        raise DescriptionError(label, "(file)", f"cannot be read: {exc.strerror or exc}") from None
+    try:
+        return blob.decode("utf-8")
+    except UnicodeDecodeError:
+        raise DescriptionError(label, "(file)", "is not UTF-8 text, so not a TOML file") from None
+
+
 def load_robot(name_or_path: str | Path) -> Robot:
     """Load and validate a robot description (built-in name or file path)."""
     source, blob = resolve_robot_path(name_or_path)

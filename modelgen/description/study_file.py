@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from modelgen.description.robot import Robot
+from modelgen.description.robot import Robot, data_file, read_data_file
 from modelgen.errors import DescriptionError
 
 
@@ -133,16 +133,7 @@ def parse_study(text: str, source: str) -> StudyPlan:
 
 def load_study(robot: Robot, path: str | Path | None = None) -> StudyPlan:
     """The study file ``path``, or the one that goes with the robot's description (none: no tests)."""
-    if path is None:
-        source, where = robot.source.companion("study")
-        if not where.is_file():
-            return StudyPlan(f"{source} (absent: no tests)")
-    else:
-        source, where = str(path), Path(path)
-    try:
-        text = where.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise _fail(source, "(file)", f"cannot be read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise _fail(source, "(file)", "is not UTF-8 text, so not a TOML file") from None
-    return parse_study(text, source)
+    source, where = data_file(robot, "study", path)
+    if path is None and not where.is_file():
+        return StudyPlan(f"{source} (absent: no tests)")
+    return parse_study(read_data_file(source, where), source)

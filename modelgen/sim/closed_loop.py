@@ -23,14 +23,10 @@ from modelgen.sim.trajectory import Trajectory
 from modelgen.templates import environment
 
 
-def c_name(controller: Controller) -> str:
-    return controller.name if controller.model is None else f"{controller.name}_{controller.model}"
-
-
 class CClosedLoop:
     def __init__(self, robot: Robot, package: Path, controllers, build_dir: Path, opt: str = "-O2"):
         self.robot = robot
-        names = sorted({c_name(c) for c in controllers})
+        names = sorted({c.c_name for c in controllers})
         src = (
             environment("c")
             .get_template("closed_loop.c.j2")
@@ -81,7 +77,7 @@ class CClosedLoop:
         out = np.zeros((rows_max, 5 * n))
         x0 = np.ascontiguousarray(np.concatenate([traj.q[0], traj.qd[0]]))
         v0 = np.ascontiguousarray(traj.qd[0].copy())
-        fn = getattr(self.lib, f"sim_{c_name(controller)}")
+        fn = getattr(self.lib, f"sim_{controller.c_name}")
         fn.restype = ctypes.c_long
         dp = ctypes.POINTER(ctypes.c_double)
         import time
