@@ -39,6 +39,14 @@ def planar2_ref(planar2_model):
     return ReferenceModel(planar2_model)
 
 
+@pytest.fixture(scope="session")
+def sprinta_study(sprinta):
+    """The SPRINTA's study: its model stages derived once, its runs memoised, shared by every module."""
+    from modelgen.analysis.study import Study
+
+    return Study(sprinta)
+
+
 def pytest_terminal_summary(terminalreporter):
     from codegen_support import MEASURED
 

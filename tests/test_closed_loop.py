@@ -18,11 +18,6 @@ from modelgen.analysis.study import Study, format_tables
 
 
 @pytest.fixture(scope="module")
-def sprinta_study(sprinta):
-    return Study(sprinta)
-
-
-@pytest.fixture(scope="module")
 def chapter5(planar2):
     """Chapter 5: 2-DOF arm, full model with all kinetic parameters 20 % off, 0.2 ms torque update."""
     st = Study(planar2)

@@ -7,7 +7,7 @@ torque error tau_simplified - tau_full is split exactly into
 
     inertia   (M_s - M(q)) qdd
     Coriolis  c_s(q, qd) - C(q, qd) qd
-    gravity   0 - G(q)            (no simplified model has gravity)
+    gravity   G_s(q) - G(q)       (G_s = 0 for the members without gravity)
 
 and summarised per motor as RMS and max, in N m and as % of the motor's torque limit.
 
@@ -85,7 +85,7 @@ def model_errors(ref: ReferenceModel, simp: SimplifiedModel, case: Case, limits:
     M = ref.mass_matrix(case.q)
     e_inertia = simp.inertia_torque(case.q, case.qdd) - np.einsum("kij,kj->ki", M, case.qdd)
     e_coriolis = simp.coriolis_torque(case.q, case.qd) - ref.coriolis(case.q, case.qd)
-    e_gravity = -ref.gravity(case.q)
+    e_gravity = simp.gravity_torque(case.q) - ref.gravity(case.q)
     total = e_inertia + e_coriolis + e_gravity
     return AccuracyRow(
         simp.name,

@@ -50,6 +50,8 @@ class FeedforwardModel:
 def feedforward(
     kind: str, specs: dict[str, FunctionSpec], simplified: SimplifiedModel, n: int, scale: float = 1.0
 ) -> FeedforwardModel:
+    """The full model, or the ``simplified`` member (constant M and C coefficients, with its gravity:
+    none for eq. 96 as printed, the exact G(q) or the fitted trig polynomial)."""
     if kind == "full":
         fM, fC, fG = (specs[k].function for k in ("mass_matrix", "coriolis_matrix", "gravity"))
         return FeedforwardModel(
@@ -75,7 +77,15 @@ def feedforward(
                 C[row, k] += 0.5 * float(coef) * qd[j]
         return scale * C
 
-    return FeedforwardModel("simplified", scale, lambda q: scale * M, cmat, lambda q: ca.SX.zeros(n, 1))
+    def gravity(q):
+        if simplified.gravity == "exact":
+            return scale * specs["gravity"].function(q)
+        if simplified.gravity == "fit":
+            assert simplified.gravity_fit is not None
+            return scale * simplified.gravity_fit.casadi(q)
+        return ca.SX.zeros(n, 1)
+
+    return FeedforwardModel("simplified", scale, lambda q: scale * M, cmat, gravity)
 
 
 @dataclass
@@ -276,6 +286,8 @@ def _adaptive(ctx: LawContext) -> LawOutput:
     r = ctx.qd - qd_r
     Y = ctx.regressor(ctx.q, ctx.qd, qd_r, qdd_r)
     tau = ca.mtimes(Y, ctx.z) - P["kr"] * r
+    if _need_ff(ctx).name == "simplified":
+        tau = tau + _need_ff(ctx).gravity(ctx.q)  # the eq. 96 regressor has no gravity: the model's G^, not adapted
     weight = ca.DM(ctx.delta0**2 + 1e-6)
     return LawOutput(tau, ctx.z - ctx.Ts * P["gamma"] * weight * ca.mtimes(Y.T, r))
 
@@ -621,7 +633,8 @@ def build_controller(
     p_values, p_names = _gain_vector(table, law, robot, gains.source)
     n = robot.n
     spec_map = {s.name: s for s in specs}
-    ff = feedforward(model, spec_map, simplified["eq96"], n, model_scale) if law.feedforward else None
+    member = simplified[robot.data.simplified.controller_model]
+    ff = feedforward(model, spec_map, member, n, model_scale) if law.feedforward else None
     q, qd, q_d, qd_d, qdd_d = (ca.SX.sym(x, n) for x in ("q", "qd", "q_d", "qd_d", "qdd_d"))
     n_state = n if law.state is State.INTEGRATOR else 0
     state_init = None
@@ -634,7 +647,7 @@ def build_controller(
                 symbolic_model = derive(robot)
             regressor, delta0, _ = regressor_full(symbolic_model)
         else:
-            regressor, delta0, _ = regressor_simplified(simplified["eq96"], n)
+            regressor, delta0, _ = regressor_simplified(member, n)
         n_state = len(delta0)
         state_init = delta0 * model_scale
     z = ca.SX.sym("z", max(n_state, 1))

@@ -108,6 +108,14 @@ class SimplifiedOptions(_Strict):
     seed: int = 1
     mass_pattern: list[list[int]]
     coriolis_monomials: list[list[int]]
+    # the gravity fit (a trig polynomial in the transmission inputs, fitted on uniform random joint
+    # angles): harmonics of each input, and whether first-harmonic products of two inputs are terms
+    gravity_harmonics: int = 3
+    gravity_cross_terms: bool = False
+    gravity_fit_points: int = 4000
+    # the family member whose M, C (and G, for the laws that have one) the "simplified"
+    # feedforward model of the controllers uses
+    controller_model: str = "eq96_gravity_fit"
 
 
 class DescriptionFile(_Strict):
@@ -620,6 +628,9 @@ def _check_bodies(d, f):
 
 
 MAX_SAMPLE_STATES = 1_000_000  # states the simplified models are averaged over (memory and time)
+MAX_GRAVITY_HARMONICS = 8
+# members of the simplified family with a constant M and constant Coriolis coefficients (model/simplified.py)
+CONTROLLER_MODELS = ("eq96", "eq96_gravity", "eq96_gravity_fit")
 
 
 def _check_simplified(d, f):
@@ -654,6 +665,20 @@ def _check_simplified(d, f):
             raise DescriptionError(
                 f, f"simplified.coriolis_monomials[{i}]", f"must be [row, j, k] with 1 <= index <= {n}"
             )
+    if not 1 <= s.gravity_harmonics <= MAX_GRAVITY_HARMONICS:
+        raise DescriptionError(
+            f, "simplified.gravity_harmonics", f"must be in [1, {MAX_GRAVITY_HARMONICS}] (got {s.gravity_harmonics})"
+        )
+    if not 10 <= s.gravity_fit_points <= MAX_SAMPLE_STATES:
+        raise DescriptionError(
+            f, "simplified.gravity_fit_points", f"must be in [10, {MAX_SAMPLE_STATES:,}] (got {s.gravity_fit_points})"
+        )
+    if s.controller_model not in CONTROLLER_MODELS:
+        raise DescriptionError(
+            f,
+            "simplified.controller_model",
+            f"must be a constant-M simplified model: {', '.join(CONTROLLER_MODELS)} (got {s.controller_model!r})",
+        )
 
 
 # Plausibility: values a robot arm's description can have but almost never does. Each is a warning

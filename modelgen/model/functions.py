@@ -183,6 +183,11 @@ def build_model_functions(model: Model, simplified: dict[str, SimplifiedModel]) 
             out = vec(list(zero_g.tau), defs=zero_g.definitions)
         else:
             out = vec(list(s.sympy_tau(mm.qd, mm.qdd)), defs=[])
+        if s.gravity == "exact":
+            out = out + vec(list(mm.G))
+        elif s.gravity == "fit":
+            assert s.gravity_fit is not None
+            out = out + s.gravity_fit.casadi(q)
         add(
             f"simplified_{name}_inverse_dynamics",
             [q, qd, qdd],

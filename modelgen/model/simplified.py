@@ -9,12 +9,18 @@ constants. They are computed here from the full model over a stated sample:
   chosen velocity products (eq. 96: row 1 C11 q1'^2 - C12 q2'^2, row 2 -C21 q1'^2 + C22 q2'^2,
   row 3 C33 q3'^2). Coefficients are stored as the signed multiplier of each product; the
   thesis's C12 and C21 are minus the stored ones;
-* no gravity.
+* no gravity (eq. 96 has none); the gravity variants add either the exact G(q) or a least-squares
+  fit of it as a trig polynomial in the transmission input angles (the description states the
+  harmonics, whether products of two inputs are terms, and the random sample it is fitted on;
+  terms the fit gives no weight are dropped and the rest refitted).
 
 The family a report compares:
 
 =====================  =========================================================
 ``eq96``               thesis sparsity, constant M and C coefficients, no gravity
+``eq96_gravity``       eq. 96 plus the exact G(q)
+``eq96_gravity_fit``   eq. 96 plus the fitted trig-polynomial G
+``gravity_fit``        the fitted G alone (no inertia or Coriolis terms)
 ``constant_m``         dense average M only
 ``constant_mc``        dense average M and every velocity product, no gravity
 ``full_m_no_gravity``  the full M(q) and C(q, q') q', gravity dropped
@@ -24,16 +30,27 @@ The family a report compares:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
+import casadi as ca
 import numpy as np
 import sympy as sp
 from numpy.typing import ArrayLike
 
 from modelgen.model.dynamics import Model
 from modelgen.model.reference import ReferenceModel
-from modelgen.model.sampling import workspace_grid
+from modelgen.model.sampling import random_motor_states, workspace_grid
+from modelgen.model.transmission import Transmissions
 
-FAMILY = ("eq96", "constant_m", "constant_mc", "full_m_no_gravity")
+FAMILY = (
+    "eq96",
+    "eq96_gravity",
+    "eq96_gravity_fit",
+    "gravity_fit",
+    "constant_m",
+    "constant_mc",
+    "full_m_no_gravity",
+)
 
 # Fitted constants are statistics of a sample; 10 significant digits is far beyond their
 # accuracy, and rounding makes the generated C byte-identical across BLAS and libm builds
@@ -54,6 +71,128 @@ class Sample:
     label: str
 
 
+# A gravity term is ("1",) (constant), ("cos" | "sin", input, harmonic) or a first-harmonic product
+# ("cc" | "cs" | "sc" | "ss", input_j, input_k) of two transmission inputs (0-based).
+GravityTerm = tuple
+
+
+@dataclass(frozen=True)
+class GravityFit:
+    """G(q) ~ sum_t coefficient[t] * basis_t(u), u = B q + offsets the transmission input angles."""
+
+    B: np.ndarray
+    offsets: np.ndarray
+    terms: tuple[GravityTerm, ...]
+    coefficients: np.ndarray  # (terms, n)
+    rms: np.ndarray  # per-motor RMS residual on the fit sample (N m)
+    label: str
+
+    def _parts(self, u: Any, cos: Any, sin: Any) -> list[Any]:
+        """Every term from cos and sin of each input (higher harmonics by the angle-sum recurrence,
+        so a harmonic costs multiplications, not another transcendental call)."""
+        n_in = len(self.offsets)
+        used = {t[1] for t in self.terms if len(t) == 3 and t[0] in ("cos", "sin")}
+        used |= {t[i] for t in self.terms if t[0] in ("cc", "cs", "sc", "ss") for i in (1, 2)}
+        top = max([t[2] for t in self.terms if t[0] in ("cos", "sin")], default=1)
+        harm: dict[tuple[str, int, int], Any] = {}
+        for k in range(n_in):
+            if k not in used:
+                continue
+            c1, s1 = cos(u[k]), sin(u[k])
+            c, sn = c1, s1
+            harm[("cos", k, 1)], harm[("sin", k, 1)] = c1, s1
+            for h in range(2, top + 1):
+                c, sn = c * c1 - sn * s1, sn * c1 + c * s1
+                harm[("cos", k, h)], harm[("sin", k, h)] = c, sn
+        out = []
+        for t in self.terms:
+            if t[0] == "1":
+                out.append(None)
+            elif t[0] in ("cos", "sin"):
+                out.append(harm[t])
+            else:
+                a = harm[("cos" if t[0][0] == "c" else "sin", t[1], 1)]
+                b = harm[("cos" if t[0][1] == "c" else "sin", t[2], 1)]
+                out.append(a * b)
+        return out
+
+    def torque(self, q: ArrayLike) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        u = np.moveaxis(q @ self.B.T + self.offsets, -1, 0)
+        parts = self._parts(u, np.cos, np.sin)
+        cols = [np.ones(q.shape[:-1]) if x is None else x for x in parts]
+        return np.stack(cols, axis=-1) @ self.coefficients
+
+    def casadi(self, q: Any) -> Any:
+        """The fitted G as a CasADi column of the motor angles ``q``."""
+        n = self.coefficients.shape[1]
+        u = [
+            sum((float(self.B[k, j]) * q[j] for j in range(n) if self.B[k, j]), start=ca.SX(0)) + float(self.offsets[k])
+            for k in range(len(self.offsets))
+        ]
+        parts = self._parts(u, ca.cos, ca.sin)
+        rows = []
+        for i in range(n):
+            acc: Any = ca.SX(0)
+            for x, c in zip(parts, self.coefficients[:, i]):
+                if c != 0.0:
+                    acc = acc + (float(c) if x is None else float(c) * x)
+            rows.append(acc)
+        return ca.vertcat(*rows)
+
+
+def gravity_terms(n_inputs: int, harmonics: int, cross_terms: bool) -> list[GravityTerm]:
+    terms: list[GravityTerm] = [("1",)]
+    for k in range(n_inputs):
+        for h in range(1, harmonics + 1):
+            terms += [("cos", k, h), ("sin", k, h)]
+    if cross_terms:
+        for j in range(n_inputs):
+            for k in range(j + 1, n_inputs):
+                terms += [(kind, j, k) for kind in ("cc", "cs", "sc", "ss")]
+    return terms
+
+
+def fit_gravity(model: Model, ref: ReferenceModel) -> GravityFit:
+    """Least squares of the full G(q) on the description's trig-polynomial basis (module docstring)."""
+    robot = model.robot
+    opts = robot.data.simplified
+    trans = Transmissions(robot)
+    q, _, _ = random_motor_states(robot, opts.gravity_fit_points, seed=opts.seed)
+    G = ref.gravity(q)
+    label = (
+        f"{len(q)} uniform random joint-angle states (seed {opts.seed}); {opts.gravity_harmonics} harmonics "
+        f"of each transmission input{', with first-harmonic products' if opts.gravity_cross_terms else ''}"
+    )
+    # an input gravity does not depend on (the waist's, on a vertical waist axis) gets no terms:
+    # moving that input alone leaves G unchanged at every sample
+    scale = max(float(np.max(np.abs(G))), 1e-12)
+    B_inv = np.linalg.inv(trans.B)
+    used = [
+        k for k in range(len(trans.offsets)) if np.max(np.abs(ref.gravity(q + 1e-3 * B_inv[:, k]) - G)) > 1e-9 * scale
+    ]
+    terms = [
+        t
+        for t in gravity_terms(len(trans.offsets), opts.gravity_harmonics, opts.gravity_cross_terms)
+        if all(k in used for k in t[1 : 2 if t[0] in ("cos", "sin") else 3])
+    ]
+
+    def solve(terms: list[GravityTerm]) -> tuple[np.ndarray, np.ndarray]:
+        probe = GravityFit(trans.B, trans.offsets, tuple(terms), np.eye(len(terms), robot.n), np.zeros(robot.n), label)
+        parts = probe._parts(np.moveaxis(trans.inputs(q), -1, 0), np.cos, np.sin)
+        A = np.stack([np.ones(len(q)) if x is None else x for x in parts], axis=1)
+        return A, np.linalg.lstsq(A, G, rcond=None)[0]
+
+    A, coef = solve(terms)
+    # a term the fit gives a weight at rounding level (cos u1 sin u2 in an exact cos(u1 + u2)) is dropped
+    contribution = np.max(np.abs(A[:, :, None] * coef[None, :, :]), axis=(0, 2))
+    terms = [t for t, c in zip(terms, contribution) if c > 1e-9 * scale]
+    A, coef = solve(terms)
+    coef = _round(coef)
+    rms = np.sqrt(np.mean((A @ coef - G) ** 2, axis=0))
+    return GravityFit(trans.B, trans.offsets, tuple(terms), coef, rms, label)
+
+
 @dataclass
 class SimplifiedModel:
     name: str
@@ -64,7 +203,19 @@ class SimplifiedModel:
     coefficients: np.ndarray = field(default_factory=lambda: np.zeros(0))
     fit_rms: np.ndarray | None = None  # per-row RMS residual of the Coriolis fit (N m)
     sample_label: str = ""
-    full_reference: ReferenceModel | None = None  # for full_m_no_gravity
+    full_reference: ReferenceModel | None = None  # for full_m_no_gravity and the exact gravity
+    gravity: str = "none"  # "none", "exact" (the full G(q)) or "fit" (gravity_fit)
+    gravity_fit: GravityFit | None = None
+
+    def gravity_torque(self, q: ArrayLike) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if self.gravity == "exact":
+            assert self.full_reference is not None, "the exact gravity comes from the reference model"
+            return self.full_reference.gravity(q)
+        if self.gravity == "fit":
+            assert self.gravity_fit is not None
+            return self.gravity_fit.torque(q)
+        return np.zeros(q.shape)
 
     def inertia_torque(self, q: ArrayLike, qdd: ArrayLike) -> np.ndarray:
         """The model's M qdd (constant M, or the full M(q))."""
@@ -86,11 +237,12 @@ class SimplifiedModel:
         return tau
 
     def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike) -> np.ndarray:
-        """No member has gravity: tau = inertia + Coriolis terms."""
-        return self.inertia_torque(q, qdd) + self.coriolis_torque(q, qd)
+        """tau = inertia + Coriolis + gravity terms of the member."""
+        return self.inertia_torque(q, qdd) + self.coriolis_torque(q, qd) + self.gravity_torque(q)
 
     def sympy_tau(self, qd_syms: list[sp.Symbol], qdd_syms: list[sp.Symbol]) -> sp.Matrix:
-        """Constant-coefficient models as SymPy expressions (the full-M member is generated from the full model)."""
+        """The inertia and Coriolis terms of a constant-coefficient member as SymPy expressions (the full-M
+        member is generated from the full model; gravity is added by the function builder)."""
         if self.mass is None:
             raise ValueError("full_m_no_gravity is generated from the full model with gravity set to zero")
         M = sp.Matrix(self.n, self.n, lambda i, j: sp.Float(float(self.mass[i, j]), 17))
@@ -177,16 +329,39 @@ def fit_family(
     all_mons = [(r, j, k) for r in range(n) for j in range(n) for k in range(j, n)]
     call, rmsall = _fit_coriolis(ref, sample, all_mons)
     zero_rms = _fit_coriolis(ref, sample, [])[1]
-    return {
-        "eq96": SimplifiedModel(
-            "eq96",
-            "thesis eq. 96: sparse constant M and C coefficients, no gravity",
+    gfit = fit_gravity(model, ref)
+
+    def eq96(name: str, summary: str, gravity: str = "none") -> SimplifiedModel:
+        return SimplifiedModel(
+            name,
+            summary,
             n,
             M_avg * mask,
             mons96,
             c96,
             rms96,
             sample.label,
+            full_reference=ref,
+            gravity=gravity,
+            gravity_fit=gfit if gravity == "fit" else None,
+        )
+
+    return {
+        "eq96": eq96("eq96", "thesis eq. 96: sparse constant M and C coefficients, no gravity"),
+        "eq96_gravity": eq96("eq96_gravity", "eq. 96 plus the exact gravity G(q)", "exact"),
+        "eq96_gravity_fit": eq96("eq96_gravity_fit", f"eq. 96 plus G fitted with {len(gfit.terms)} trig terms", "fit"),
+        "gravity_fit": SimplifiedModel(
+            "gravity_fit",
+            f"gravity only: G fitted with {len(gfit.terms)} trig terms, no inertia or Coriolis terms",
+            n,
+            np.zeros((n, n)),
+            [],
+            np.zeros(0),
+            zero_rms,
+            gfit.label,
+            full_reference=ref,
+            gravity="fit",
+            gravity_fit=gfit,
         ),
         "constant_m": SimplifiedModel(
             "constant_m", "dense average M only", n, M_avg, [], np.zeros(0), zero_rms, sample.label
