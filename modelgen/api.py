@@ -76,7 +76,10 @@ def simulate(
         model_scale=model_scale,
         symbolic_model=derived.model,
     )
-    return _simulate(robot, derived.specs, ctl, make_trajectory(robot, trajectory), config or SimulationConfig())
+    options = load_study(robot).trajectory  # the time scaling of the robot's study file
+    return _simulate(
+        robot, derived.specs, ctl, make_trajectory(robot, trajectory, options), config or SimulationConfig()
+    )
 
 
 def study(robot: Robot, gains: Gains | None = None, derived: DerivedModel | None = None) -> Study:

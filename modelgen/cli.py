@@ -12,6 +12,10 @@ import click
 from modelgen import __version__
 from modelgen.errors import ModelgenError
 
+# modelgen.description.TIME_SCALINGS, restated so that --help imports no stage (tests/test_cli_errors.py checks)
+_TIME_SCALINGS = ("constant_speed", "trapezoidal", "quintic")
+_SCALING_HELP = "the demand's time scaling (default: the study file's, constant_speed for the SPRINTA)"
+
 if TYPE_CHECKING:
     from modelgen.description import Robot
 
@@ -173,14 +177,18 @@ def generate(robot: str, out_dir: str | None, precision: str, gains: str | None)
 @click.argument("robot", metavar="ROBOT")
 @click.argument("name", metavar="NAME")
 @click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="CSV file (default: stdout)")
-def trajectory(robot: str, name: str, out_file: str | None) -> None:
+@click.option("--time-scaling", type=click.Choice(_TIME_SCALINGS), default=None, help=_SCALING_HELP)
+def trajectory(robot: str, name: str, out_file: str | None, time_scaling: str | None) -> None:
     """Write the demand of test NAME for ROBOT as CSV.
 
     NAME is straight_line, goalpost or circle (SPRINTA) or chapter5 (planar2). Columns: t (s),
     motor positions (rad), velocities (rad/s), accelerations (rad/s^2) and the Cartesian point (mm)."""
+    from modelgen.description import load_study
     from modelgen.sim.trajectory import make_trajectory
 
-    text = make_trajectory(_robot(robot), name).csv()
+    r = _robot(robot)
+    options = load_study(r).trajectory
+    text = make_trajectory(r, name, options.with_scaling(time_scaling) if time_scaling else options).csv()
     if out_file is None:
         click.echo(text, nl=False)
     else:
@@ -212,6 +220,7 @@ def trajectory(robot: str, name: str, out_file: str | None) -> None:
 )
 @click.option("--gains", type=click.Path(dir_okay=False), default=None, help="controller data file (TOML)")
 @click.option("--ideal", is_flag=True, help="no encoder or command quantisation, true velocity")
+@click.option("--time-scaling", type=click.Choice(_TIME_SCALINGS), default=None, help=_SCALING_HELP)
 @click.option(
     "--engine",
     type=click.Choice(["python", "c"]),
@@ -234,6 +243,7 @@ def simulate(
     model_scale: float,
     gains: str | None,
     ideal: bool,
+    time_scaling: str | None,
     engine: str,
     out_dir: str | None,
 ) -> None:
@@ -250,7 +260,7 @@ def simulate(
     r = _robot(robot)
     study = Study(r, load_gains(r, gains))
     if engine == "python":
-        res = study.run(controller, traj, model, model_scale, config)
+        res = study.run(controller, traj, model, model_scale, config, time_scaling=time_scaling)
     else:
         import tempfile
         from pathlib import Path
@@ -264,17 +274,33 @@ def simulate(
         with tempfile.TemporaryDirectory() as tmp:
             files = package_files(r, study.specs, [ctl], study.default_gains.source)
             package = write_package(files, Path(tmp) / r.name)
-            res = CClosedLoop(r, package, [ctl], Path(tmp) / "build").simulate(ctl, study.trajectory(traj), config)
+            res = CClosedLoop(r, package, [ctl], Path(tmp) / "build").simulate(
+                ctl, study.trajectory(traj, time_scaling), config
+            )
     m = res.metrics
     for key in (
         "abs_error_max_counts",
         "abs_error_integral_counts_s",
         "steady_state_error_counts",
+        "end_of_motion_error_counts",
         "cartesian_deviation_max_mm",
         "peak_torque_Nm",
+        "torque_saturation_pct",
         "chattering_Nm_per_s",
     ):
-        click.echo(f"{key:30s} {m[key]}")
+        if m.get(key) is not None:
+            click.echo(f"{key:30s} {m[key]}")
+    occ = m.get("zone_occupancy")
+    if occ:
+        zones = "; ".join(
+            f"{name} " + "/".join(f"{x:g}" for x in row) for name, row in zip(r.motor_names, occ["zone_pct"])
+        )
+        click.echo(f"{'zone occupancy % (1/2/3)':30s} {zones}  [{occ['zone_measure']}]")
+        inside, between, outside = occ["psi_region_pct"]
+        click.echo(
+            f"{'Psi region % in/trans/out':30s} {inside:g}/{between:g}/{outside:g}; inside the Psi radius "
+            f"{occ['inside_psi_pct']:g} %  [{occ['psi_placement']}, centre {occ['psi_centre_counts']} counts]"
+        )
     if out_dir:
         write_result(res, out_dir)
         click.echo(f"wrote {out_dir}/metrics.json and {out_dir}/timeseries.csv")

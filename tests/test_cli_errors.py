@@ -25,3 +25,10 @@ def test_debug_shows_the_exception(monkeypatch):
     monkeypatch.setattr(modelgen.model.derivation, "summarise", _boom)
     result = CliRunner().invoke(main, ["--debug", "derive", "planar2"])
     assert result.exit_code != 0 and isinstance(result.exception, RuntimeError)
+
+
+def test_cli_time_scalings_are_the_study_files():
+    from modelgen import cli
+    from modelgen.description import TIME_SCALINGS
+
+    assert cli._TIME_SCALINGS == TIME_SCALINGS

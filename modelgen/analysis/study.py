@@ -45,7 +45,7 @@ class Study:
     plan: StudyPlan | None = None
     derived: DerivedModel | None = None  # the model stage's product (derived on first use if not given)
     _runs: dict[tuple, SimulationResult] = field(default_factory=dict, init=False, repr=False)
-    _trajectories: dict[str, Trajectory] = field(default_factory=dict, init=False, repr=False)
+    _trajectories: dict[tuple[str, str], Trajectory] = field(default_factory=dict, init=False, repr=False)
 
     @property
     def study_plan(self) -> StudyPlan:
@@ -85,10 +85,15 @@ class Study:
     def chain(self) -> KinematicChain:
         return KinematicChain(self.robot)
 
-    def trajectory(self, name: str) -> Trajectory:
-        if name not in self._trajectories:
-            self._trajectories[name] = make_trajectory(self.robot, name)
-        return self._trajectories[name]
+    def trajectory(self, name: str, time_scaling: str | None = None) -> Trajectory:
+        """The test ``name`` timed as the study file says (or with another ``time_scaling``)."""
+        options = self.study_plan.trajectory
+        if time_scaling is not None:
+            options = options.with_scaling(time_scaling)
+        key = (name, options.time_scaling)
+        if key not in self._trajectories:
+            self._trajectories[key] = make_trajectory(self.robot, name, options)
+        return self._trajectories[key]
 
     def controller(
         self, name: str, model: str = "simplified", model_scale: float = 1.0, gains: Gains | None = None
@@ -113,15 +118,17 @@ class Study:
         config: SimulationConfig = SimulationConfig(),
         gains: Gains | None = None,
         keep: bool = True,
+        time_scaling: str | None = None,
     ) -> SimulationResult:
         """One closed-loop simulation, memoised unless ``keep`` is false (the tables and reports reuse
         the same runs; a search's candidates are not kept)."""
         gains = gains or self.default_gains
-        key = (controller, trajectory, model, model_scale, config, gains.key)
+        traj = self.trajectory(trajectory, time_scaling)
+        key = (controller, trajectory, model, model_scale, config, gains.key, traj.time_scaling)
         if key in self._runs:
             return self._runs[key]
         ctl = self.controller(controller, model, model_scale, gains)
-        res = simulate(self.robot, self.specs, ctl, self.trajectory(trajectory), config, self.chain)
+        res = simulate(self.robot, self.specs, ctl, traj, config, self.chain)
         if keep:
             self._runs[key] = res
         return res
@@ -164,6 +171,33 @@ class Study:
                 )
             if progress:
                 progress(p.test, p.controller, p.model)
+        return rows
+
+    def scaling_comparison(self, progress: Progress | None = None) -> list[dict[str, Any]]:
+        """The study file's controller on every test under each time scaling (none: no rows)."""
+        plan = self.study_plan
+        sc = plan.scaling_comparison
+        if sc is None:
+            return []
+        config = self.comparison_plan()[0].config if plan.runs else SimulationConfig()
+        rows = []
+        for scaling in sc.scalings:
+            for test in plan.tests:
+                res = self.run(
+                    sc.controller, test, sc.model or "simplified", plan.model_scale, config, time_scaling=scaling
+                )
+                rows.append(
+                    {
+                        "time_scaling": scaling,
+                        "test": test,
+                        "controller": sc.controller,
+                        "model": sc.model or "-",
+                        "metrics": res.metrics,
+                        "trajectory": self.trajectory(test, scaling).description,
+                    }
+                )
+                if progress:
+                    progress(test, sc.controller, scaling)
         return rows
 
     def result(self, row: dict[str, Any]) -> SimulationResult:

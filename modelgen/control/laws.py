@@ -102,6 +102,9 @@ class Controller:
     parameter_names: list[str]
     doc: str
     state_init: np.ndarray | None = None  # initial state (zeros, or the adaptive law's initial estimates)
+    # zone controllers: (q, qd, q_d, qd_d, p) -> (zone per motor, Psi region), and the options read
+    zone_map: ca.Function | None = None
+    zone_options: ZoneOptions | None = None
 
     @property
     def spec(self) -> ControllerSpec:
@@ -122,12 +125,14 @@ class Controller:
         return np.array(tau).ravel(), np.array(z_next).ravel()
 
 
-def _zone_gains(switched: bool, P, th_err, s_dist, psi):
-    """Controller 1 (switched) and 2 (gradual) bound coefficients K1, K2 per joint (eq. 98)."""
+def _zone_gains(switched: bool, P, th_err, s_val, psi):
+    """Controller 1 (switched) and 2 (gradual) bound coefficients K1, K2 per joint (eq. 98).
+
+    ``s_val`` is the zone measure of S compared with Delta (|S| by default, see ZONE_MEASURES)."""
     gamma, delta = P["gamma"], P["delta"]
     k1, k2 = P["k1"], P["k2"]
     a = ca.fabs(th_err)
-    s = s_dist
+    s = s_val
     if switched:
         in_g = a < gamma
         in_d = s < delta
@@ -147,16 +152,23 @@ def _zone_gains(switched: bool, P, th_err, s_dist, psi):
         k2z = (f2_inside + (P["k2_zone3"] - f2_inside) * out_g) * k2
     # the workspace circle Psi in differential motor coordinates (counts): outside it the
     # coefficients are divided by per-joint amounts
-    da, db = psi["coords"]
-    radius = ca.sqrt((da - psi["centre_a"]) ** 2 + (db - psi["centre_b"]) ** 2)
-    if switched:
-        outside = radius > psi["radius"]
-        w = ca.if_else(outside, 1.0, 0.0)
-    else:
-        w = ca.fmin(1.0, ca.fmax(0.0, (radius - psi["inner"]) / (psi["outer"] - psi["inner"])))
+    w = _psi_weight(switched, psi)
     d1 = 1.0 + (P["psi_k1_divisor"] - 1.0) * w
     d2 = 1.0 + (P["psi_k2_divisor"] - 1.0) * w
     return k1z / d1, k2z / d2
+
+
+def _psi_radius(psi: dict) -> Any:
+    da, db = psi["coords"]
+    return ca.sqrt((da - psi["centre_a"]) ** 2 + (db - psi["centre_b"]) ** 2)
+
+
+def _psi_weight(switched: bool, psi: dict) -> Any:
+    """0 inside Psi, 1 outside (Controller 1); a linear ramp between Circle 1 and Circle 2 (Controller 2)."""
+    radius = _psi_radius(psi)
+    if switched:
+        return ca.if_else(radius > psi["radius"], 1.0, 0.0)
+    return ca.fmin(1.0, ca.fmax(0.0, (radius - psi["inner"]) / (psi["outer"] - psi["inner"])))
 
 
 def regressor_full(symbolic_model: Model) -> tuple[ca.Function, np.ndarray, list[str]]:
@@ -374,6 +386,79 @@ def zone_coordinates(robot: Robot, table: dict, source: str, controller: str) ->
     return ZoneCoordinates((terms[0], terms[1]), (labels[0], labels[1]))
 
 
+# How S is compared with Delta (MODELLING.md section 6): the thesis explains eq. 98 with
+# "zone2, i.e. |theta~_i| < Gamma_i and |S_i| > Delta_i"; its figure 33 speaks of lines "distant
+# from the sliding surface by the length Delta", a phase-plane distance.
+ZONE_MEASURES = {
+    "sliding_variable": "|S_i| against Delta_i (the thesis's statement of the zones under eq. 98)",
+    "phase_plane_distance": "|S_i| / sqrt(1 + lambda_i^2) against Delta_i (figure 33's distance from S = 0)",
+}
+# Where the Psi circle's centre is (MODELLING.md section 6): figure 35's counts are read in the
+# thesis's resolver zero, which need not be this model's motor-angle zero.
+PSI_PLACEMENTS = {
+    "drive_mid_travel": "centre at the gimbal inputs' mid-travel (the middle of each drive's branch), "
+    "from the description's input offsets",
+    "literal": "centre at figure 35's counts (psi_centre_a, psi_centre_b) in this model's motor coordinates",
+}
+_ZONE_DEFAULTS = {"zone_measure": "sliding_variable", "psi_placement": "drive_mid_travel"}
+
+
+@dataclass(frozen=True)
+class ZoneOptions:
+    """A zone controller's choices, read from its data table and checked against the description."""
+
+    measure: str
+    placement: str
+    coordinates: ZoneCoordinates
+    literal_centre: tuple[float, float]  # counts, figure 35
+    mid_travel_centre: tuple[float, float] | None  # counts; None if a coordinate is not a drive's input
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        if self.placement == "literal":
+            return self.literal_centre
+        assert self.mid_travel_centre is not None
+        return self.mid_travel_centre
+
+
+def drive_mid_travel(robot: Robot, coords: ZoneCoordinates) -> tuple[float, float] | None:
+    """The Psi coordinates at the mid-travel of the gimbal drives whose inputs they are (counts)."""
+    motors = robot.motor_names
+    centre = []
+    for combo in coords.terms:
+        wanted = {motors[i]: c for i, c in combo}
+        drive = next(
+            (t for t in robot.data.transmissions if t.type == "gimbal_drive" and dict(t.input) == wanted), None
+        )
+        if drive is None or drive.branch_deg is None:
+            return None
+        mid = 0.5 * (drive.branch_deg[0] + drive.branch_deg[1]) - drive.input_offset_deg
+        centre.append(math.radians(mid) * robot.counts_per_rad)
+    return centre[0], centre[1]
+
+
+def zone_options(robot: Robot, table: dict, source: str, controller: str) -> ZoneOptions:
+    coords = zone_coordinates(robot, table, source, controller)
+    chosen = {}
+    for key, allowed in (("zone_measure", ZONE_MEASURES), ("psi_placement", PSI_PLACEMENTS)):
+        value = table.get(key, _ZONE_DEFAULTS[key])
+        if value not in allowed:
+            raise DescriptionError(
+                source, f"{controller}.{key}", f"must be one of {', '.join(allowed)} (got {value!r})"
+            )
+        chosen[key] = value
+    mid = drive_mid_travel(robot, coords)
+    if chosen["psi_placement"] == "drive_mid_travel" and mid is None:
+        raise DescriptionError(
+            source,
+            f"{controller}.psi_placement",
+            "drive_mid_travel needs each psi coordinate to be the input of a gimbal_drive transmission "
+            f"({' and '.join(coords.labels)} are not); use literal",
+        )
+    literal = (float(table.get("psi_centre_a", 0.0)), float(table.get("psi_centre_b", 0.0)))
+    return ZoneOptions(chosen["zone_measure"], chosen["psi_placement"], coords, literal, mid)
+
+
 def _zone_coordinates(ctx: LawContext) -> tuple[Any, Any]:
     zc = zone_coordinates(ctx.robot, ctx.table, ctx.source, ctx.name)
     coords = []
@@ -389,23 +474,48 @@ def _zone_coordinates(ctx: LawContext) -> tuple[Any, Any]:
     return coords[0], coords[1]
 
 
+def _zone_inputs(ctx: LawContext, switched: bool) -> tuple[Any, Any, Any, dict]:
+    """theta~, theta~', the zone measure of S and the Psi circle of a zone law."""
+    P = ctx.P
+    th, thd = -ctx.E, -ctx.Ed
+    S = thd + P["lam"] * th  # eq. 63
+    measure = ctx.table.get("zone_measure", _ZONE_DEFAULTS["zone_measure"])
+    s_val = ca.fabs(S) if measure == "sliding_variable" else ca.fabs(S) / ca.sqrt(1 + P["lam"] * P["lam"])
+    psi = {
+        "coords": _zone_coordinates(ctx),
+        "centre_a": P["psi_centre_a"],
+        "centre_b": P["psi_centre_b"],
+        "radius": P["psi_radius"],
+        "inner": P["psi_inner"] if not switched else P["psi_radius"],
+        "outer": P["psi_outer"] if not switched else P["psi_radius"],
+    }
+    return th, thd, s_val, psi
+
+
 def _zone_bound(switched: bool) -> Callable[[LawContext, Any, Any, Any], Any]:
     def bound(ctx: LawContext, th: Any, thd: Any, S: Any) -> Any:
-        P = ctx.P
-        lam = P["lam"]
-        psi = {
-            "coords": _zone_coordinates(ctx),
-            "centre_a": P["psi_centre_a"],
-            "centre_b": P["psi_centre_b"],
-            "radius": P["psi_radius"],
-            "inner": P.get("psi_inner"),
-            "outer": P.get("psi_outer"),
-        }
-        s_dist = ca.fabs(S) / ca.sqrt(1 + lam * lam)  # distance from the line S = 0 in the phase plane
-        k1z, k2z = _zone_gains(switched, P, th, s_dist, psi)
+        _, _, s_val, psi = _zone_inputs(ctx, switched)
+        k1z, k2z = _zone_gains(switched, ctx.P, th, s_val, psi)
         return k1z * ca.fabs(th) + k2z * ca.fabs(thd)  # eq. 98
 
     return bound
+
+
+def _zone_regions(switched: bool) -> Callable[[LawContext], tuple[Any, Any, Any, Any]]:
+    """Zone 3 where |theta~| >= Gamma, else zone 2 where the measure of S >= Delta, else zone 1; the
+    Psi region 0 inside the circle (Circle 1 for Controller 2), 2 outside it (Circle 2), 1 between;
+    and the bound coefficients K1, K2 of eq. 98 there (the ones the step uses)."""
+
+    def regions(ctx: LawContext) -> tuple[Any, Any, Any, Any]:
+        th, _, s_val, psi = _zone_inputs(ctx, switched)
+        P = ctx.P
+        zone = ca.if_else(ca.fabs(th) < P["gamma"], ca.if_else(s_val < P["delta"], 1.0, 2.0), 3.0)
+        radius = _psi_radius(psi)
+        region = ca.if_else(radius <= psi["inner"], 0.0, ca.if_else(radius > psi["outer"], 2.0, 1.0))
+        k1z, k2z = _zone_gains(switched, P, th, s_val, psi)
+        return zone, region, k1z, k2z
+
+    return regions
 
 
 def _sign(ctx: LawContext, S: Any) -> Any:
@@ -434,7 +544,7 @@ _K1 = Parameter("k1", "N m/rad")
 _K2 = Parameter("k2", "N m s/rad")
 _ZONES = (
     Parameter("gamma", "rad"),
-    Parameter("delta", "phase-plane distance"),
+    Parameter("delta", "rad/s (the zone measure of S)"),
     Parameter("k1_zone2", "factor"),
     Parameter("k1_zone1", "factor"),
     Parameter("k2_zone3", "factor"),
@@ -443,8 +553,10 @@ _ZONES = (
 )
 _PSI = (
     Parameter("psi_radius", "counts", per_motor=False),
-    Parameter("psi_centre_a", "counts (q2 - q1)", False),
-    Parameter("psi_centre_b", "counts (q3 - q1)", False),
+    Parameter(
+        "psi_centre_a", "counts, first Psi coordinate (the data file's literal value; the placement decides)", False
+    ),
+    Parameter("psi_centre_b", "counts, second Psi coordinate", False),
 )
 
 register(
@@ -542,7 +654,7 @@ register(
         SlidingMode(_zone_bound(True), _sign, gravity_with_simplified=False, integral=True),
         State.INTEGRATOR,
         feedforward=True,
-        zones=True,
+        zone_regions=_zone_regions(True),
     )
 )
 register(
@@ -564,13 +676,13 @@ register(
         SlidingMode(_zone_bound(False), _sign, gravity_with_simplified=False, integral=True),
         State.INTEGRATOR,
         feedforward=True,
-        zones=True,
+        zone_regions=_zone_regions(False),
     )
 )
 
 # fields of a data table that are not gains
 _DESCRIPTIVE = ("sample_period", "doc")
-_ZONE_DATA = ("psi_coordinates",)
+_ZONE_DATA = ("psi_coordinates", "zone_measure", "psi_placement")
 
 
 def _gain_vector(table: dict, law: ControllerSpec, robot: Robot, source: str) -> tuple[np.ndarray, list[str]]:
@@ -659,6 +771,11 @@ def build_controller(
     for key in law.scalars:
         P[key] = p[idx]
         idx += 1
+    zopts = zone_options(robot, table, gains.source, name) if law.zones else None
+    if zopts is not None:
+        # the parameter vector carries the centre the placement chose
+        for key, value in zip(("psi_centre_a", "psi_centre_b"), zopts.centre):
+            p_values[p_names.index(key)] = value
     Ts = float(table.get("sample_period", DEFAULT_SAMPLE_PERIOD))
     limit = ca.DM(robot.torque_limits)
     E, Ed = q_d - q, qd_d - qd
@@ -688,8 +805,20 @@ def build_controller(
         ["q", "qd", "q_d", "qd_d", "qdd_d", "z", "p"],
         ["tau", "z_next", "tau_unsaturated"],
     )
+    zone_map = None
+    if law.zone_regions is not None:
+        zone, region, k1z, k2z = law.zone_regions(ctx)
+        zone_map = ca.Function(
+            "zones",
+            [q, qd, q_d, qd_d, p],
+            [zone, region, k1z, k2z],
+            ["q", "qd", "q_d", "qd_d", "p"],
+            ["zone", "psi_region", "k1", "k2"],
+        )
     doc = table.get("doc", name)
-    return Controller(name, ff.name if ff else None, n, n_state, Ts, step, p_values, p_names, doc, state_init)
+    return Controller(
+        name, ff.name if ff else None, n, n_state, Ts, step, p_values, p_names, doc, state_init, zone_map, zopts
+    )
 
 
 def build_controllers(
@@ -727,4 +856,4 @@ def check_gains(robot: Robot, gains: Gains) -> None:
         table = gains.table(name)
         _gain_vector(table, law, robot, gains.source)
         if law.zones:
-            zone_coordinates(robot, table, gains.source, name)
+            zone_options(robot, table, gains.source, name)

@@ -50,7 +50,14 @@ class ControllerSpec:
     state: State = State.NONE
     feedforward: bool = False  # uses a model M^, C^, G^ (then generated with each feedforward model)
     tuning: TuningRule = TuningRule.SLIDING
-    zones: bool = False  # reads the zone coordinates (the Psi circle) from its data table
+    # zone controllers (eq. 98): (ctx) -> (zone 1/2/3 per motor, Psi region 0 inside / 1 between the
+    # transition circles / 2 outside), the classification the law's gains follow
+    zone_regions: Callable[[LawContext], tuple] | None = None
+
+    @property
+    def zones(self) -> bool:
+        """It reads zone options and the Psi circle's coordinates from its data table."""
+        return self.zone_regions is not None
 
     @property
     def per_motor(self) -> tuple[str, ...]:

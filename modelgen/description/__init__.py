@@ -20,10 +20,19 @@ from modelgen.description.robot import (
     plausibility_warnings,
     rotation_matrix,
 )
-from modelgen.description.study_file import ComparisonRun, StudyPlan, load_study, parse_study
+from modelgen.description.study_file import (
+    TIME_SCALINGS,
+    ComparisonRun,
+    ScalingComparison,
+    StudyPlan,
+    TrajectoryOptions,
+    load_study,
+    parse_study,
+)
 
 __all__ = [
     "BUILTIN_ROBOTS",
+    "TIME_SCALINGS",
     "MEASURES",
     "Body",
     "Budgets",
@@ -32,8 +41,10 @@ __all__ = [
     "Gains",
     "Robot",
     "RobotSource",
+    "ScalingComparison",
     "StudyPlan",
     "Target",
+    "TrajectoryOptions",
     "Transmission",
     "has_gains",
     "load_budgets",

@@ -19,6 +19,32 @@ class ComparisonRun:
     model: str | None  # the feedforward model; None for a law without one
 
 
+TIME_SCALINGS = ("constant_speed", "trapezoidal", "quintic")
+
+
+@dataclass(frozen=True)
+class TrajectoryOptions:
+    """How a Cartesian test's moves are timed (sim/trajectory.py explains each choice)."""
+
+    time_scaling: str = "constant_speed"  # the thesis's "rectilinear interpolation", read literally
+    acceleration: float = 20.0  # m/s^2 along the path (trapezoidal only)
+    blend_corners: bool = False  # round the goalpost's corners (not in the thesis)
+    blend_time: float = 0.05  # s, the moving-average window of the blend
+    hold: float = 1.0  # s held after a point-to-point move (the thesis's "within 1 s" steady state)
+
+    def with_scaling(self, time_scaling: str) -> TrajectoryOptions:
+        return TrajectoryOptions(time_scaling, self.acceleration, self.blend_corners, self.blend_time, self.hold)
+
+
+@dataclass(frozen=True)
+class ScalingComparison:
+    """One controller run on every test under each time scaling (how much the choice matters)."""
+
+    controller: str
+    model: str | None
+    scalings: tuple[str, ...]
+
+
 @dataclass(frozen=True)
 class StudyPlan:
     """What a robot is tested on; empty (no tests, no runs) when it has no study file."""
@@ -33,6 +59,8 @@ class StudyPlan:
     end_point_figures: bool = False  # the tests are end-point paths worth drawing
     # measured on the real robot, per test: "max" and "integral" per controller and motor, "cartesian" per controller
     measured: dict[str, dict[str, Any]] = field(default_factory=dict)
+    trajectory: TrajectoryOptions = TrajectoryOptions()
+    scaling_comparison: ScalingComparison | None = None
 
     @property
     def has_measurements(self) -> bool:
@@ -48,7 +76,7 @@ def parse_study(text: str, source: str) -> StudyPlan:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise _fail(source, "(file)", f"is not valid TOML: {exc}") from None
-    known = {"tests", "comparison", "measured", "end_point_figures"}
+    known = {"tests", "comparison", "measured", "end_point_figures", "trajectory", "time_scaling_comparison"}
     for key in raw:
         if key not in known:
             raise _fail(source, key, f"unknown field (known: {', '.join(sorted(known))})")
@@ -115,6 +143,8 @@ def parse_study(text: str, source: str) -> StudyPlan:
                         f"{where}.{ctl}",
                         "must be finite non-negative numbers" + (" (one per motor)" if kind != "cartesian" else ""),
                     )
+    options = _trajectory_options(source, raw.get("trajectory", {}))
+    scaling = _scaling_comparison(source, raw.get("time_scaling_comparison"))
     figures = raw.get("end_point_figures", False)
     if not isinstance(figures, bool):
         raise _fail(source, "end_point_figures", "must be true or false")
@@ -128,7 +158,61 @@ def parse_study(text: str, source: str) -> StudyPlan:
         str(comp.get("description", "")),
         figures,
         measured,
+        options,
+        scaling,
     )
+
+
+def _number(source: str, where: str, value: Any, lo: float, hi: float, unit: str) -> float:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not (math.isfinite(value) and lo <= value <= hi)
+    ):
+        raise _fail(source, where, f"must be a number of {unit} in [{lo:g}, {hi:g}] (got {value!r})")
+    return float(value)
+
+
+def _trajectory_options(source: str, table: Any) -> TrajectoryOptions:
+    if not isinstance(table, dict):
+        raise _fail(source, "trajectory", "must be a table")
+    default = TrajectoryOptions()
+    known = {"time_scaling", "acceleration", "blend_corners", "blend_time", "hold"}
+    for key in table:
+        if key not in known:
+            raise _fail(source, f"trajectory.{key}", f"unknown field (known: {', '.join(sorted(known))})")
+    scaling = table.get("time_scaling", default.time_scaling)
+    if scaling not in TIME_SCALINGS:
+        raise _fail(source, "trajectory.time_scaling", f"must be one of {', '.join(TIME_SCALINGS)} (got {scaling!r})")
+    blend = table.get("blend_corners", default.blend_corners)
+    if not isinstance(blend, bool):
+        raise _fail(source, "trajectory.blend_corners", "must be true or false")
+    return TrajectoryOptions(
+        scaling,
+        _number(
+            source, "trajectory.acceleration", table.get("acceleration", default.acceleration), 0.1, 1000.0, "m/s^2"
+        ),
+        blend,
+        _number(source, "trajectory.blend_time", table.get("blend_time", default.blend_time), 0.001, 0.3, "seconds"),
+        _number(source, "trajectory.hold", table.get("hold", default.hold), 0.0, 10.0, "seconds"),
+    )
+
+
+def _scaling_comparison(source: str, table: Any) -> ScalingComparison | None:
+    if table is None:
+        return None
+    where = "time_scaling_comparison"
+    if not isinstance(table, dict) or not set(table) <= {"controller", "model", "scalings"}:
+        raise _fail(source, where, 'must be {controller = NAME, model = "simplified"|"full", scalings = [...]}')
+    controller, model = table.get("controller"), table.get("model") or None
+    if not isinstance(controller, str):
+        raise _fail(source, f"{where}.controller", "must be a controller name")
+    if model not in (None, "simplified", "full"):
+        raise _fail(source, f"{where}.model", f"must be simplified or full (got {model!r})")
+    scalings = table.get("scalings", list(TIME_SCALINGS))
+    if not (isinstance(scalings, list) and scalings and all(x in TIME_SCALINGS for x in scalings)):
+        raise _fail(source, f"{where}.scalings", f"must be a list of {', '.join(TIME_SCALINGS)}")
+    return ScalingComparison(controller, model, tuple(dict.fromkeys(scalings)))
 
 
 def load_study(robot: Robot, path: str | Path | None = None) -> StudyPlan:

@@ -75,8 +75,8 @@ class CClosedLoop:
         demand = np.ascontiguousarray(np.array([np.concatenate(traj.at(k * Ts)) for k in range(n_samples)]))
         rows_max = n_samples * ((steps + config.decimation - 1) // config.decimation)
         out = np.zeros((rows_max, 5 * n))
-        x0 = np.ascontiguousarray(np.concatenate([traj.q[0], traj.qd[0]]))
-        v0 = np.ascontiguousarray(traj.qd[0].copy())
+        x0 = np.ascontiguousarray(np.concatenate([traj.q[0], np.zeros_like(traj.q[0])]))  # at rest
+        v0 = np.ascontiguousarray(np.zeros_like(traj.q[0]))
         fn = getattr(self.lib, f"sim_{controller.c_name}")
         fn.restype = ctypes.c_long
         dp = ctypes.POINTER(ctypes.c_double)

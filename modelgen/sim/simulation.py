@@ -1,5 +1,7 @@
 """Closed-loop reference simulation (Python): full-model plant, sampled controller, what firmware sees.
 
+The arm starts at rest on the demand's first point.
+
 Plant: the full motor-coordinate model (or a description variant) integrated with RK4 at
 ``plant_dt`` (1e-5 s). Controller: evaluated every sample period with the torque held between
 samples, quantised to the +/-2047 drive command and saturated. It sees encoder positions
@@ -99,12 +101,15 @@ def simulate(
     limit = robot.torque_limits
     full_scale = robot.data.robot.command_full_scale
     n_samples = int(np.floor(traj.t[-1] / Ts + 1e-9))
-    x = np.concatenate([traj.q[0], traj.qd[0]])
+    # the arm starts at rest on the first demand point; a demand that starts moving at once (constant
+    # speed, the circle) is a velocity step, as on the real robot
+    x = np.concatenate([traj.q[0], np.zeros(n)])
     z = controller.initial_state()
     q_prev_meas = None
-    v_est = traj.qd[0].copy()
+    v_est = np.zeros(n)
     out_t: list[float] = []
     out: dict[str, list[np.ndarray]] = {k: [] for k in ("qdem", "qddem", "q", "qd", "qm", "qdm", "tau")}
+    ticks = np.zeros((n_samples, 5, n))  # what the controller saw and commanded at each sample
     for k in range(n_samples):
         t = k * Ts
         q_true = x[:n]
@@ -121,6 +126,7 @@ def simulate(
             cmd = np.clip(np.round(tau / limit * full_scale), -full_scale, full_scale)
             tau = cmd * limit / full_scale
         tau = np.clip(tau, -limit, limit)
+        ticks[k] = (q_meas, v_est, q_dem, qd_dem, tau)
         xs = np.array(seg(x, np.tile(tau[:, None], (1, steps))))  # (2n, steps)
         for j in range(0, steps, config.decimation):
             tj = t + j * config.plant_dt
@@ -146,6 +152,7 @@ def simulate(
         np.array(out["tau"]),
     )
     res.metrics = compute_metrics(robot, traj, res, controller, chain)
+    res.metrics.update(tick_metrics(robot, controller, ticks))
     return res
 
 
@@ -156,6 +163,40 @@ def chattering(tau: np.ndarray, t: np.ndarray) -> np.ndarray:
     adds twice its switching amplitude at every switch.
     """
     return np.sum(np.abs(np.diff(tau, axis=0)), axis=0) / max(t[-1] - t[0], 1e-12)
+
+
+def tick_metrics(robot: Robot, controller: Controller, ticks: np.ndarray) -> dict:
+    """Measures of what the controller saw and commanded at its samples (rows of ``ticks``: measured
+    q, estimated qd, demanded q and qd, applied torque): torque saturation and, for a zone law, the
+    share of samples in each zone and Psi region (the whole run)."""
+    limit = robot.torque_limits
+    tau = ticks[:, 4]
+    out: dict = {
+        "torque_saturation_pct": (100 * np.mean(np.abs(tau) >= limit * (1 - 1e-9), axis=0)).round(1).tolist(),
+        "torque_saturation_definition": "share of controller samples at which the applied torque is at its limit",
+    }
+    if controller.zone_map is not None and controller.zone_options is not None:
+        zmap = controller.zone_map.map(len(ticks))
+        zone, region, _, _ = zmap(ticks[:, 0].T, ticks[:, 1].T, ticks[:, 2].T, ticks[:, 3].T, controller.parameters)
+        zone, region = np.array(zone), np.array(region).ravel()
+        opts = controller.zone_options
+        coords = np.stack(opts.coordinates.of(ticks[:, 0], robot.counts_per_rad), axis=1)
+        radius = np.hypot(coords[:, 0] - opts.centre[0], coords[:, 1] - opts.centre[1])
+        p = dict(zip(controller.parameter_names, controller.parameters))
+        pct = lambda mask: round(float(100 * np.mean(mask)), 1)  # noqa: E731
+        out["zone_occupancy"] = {
+            "zone_pct": [[pct(zone[i] == z) for z in (1, 2, 3)] for i in range(robot.n)],
+            "zone_pct_columns": ["zone 1", "zone 2", "zone 3"],
+            "psi_region_pct": [pct(region == r) for r in (0, 1, 2)],
+            "psi_region_columns": ["inside", "transition", "outside"],
+            "inside_psi_pct": pct(radius < p["psi_radius"]),
+            "psi_distance_counts": [round(float(radius.min())), round(float(radius.max()))],
+            "zone_measure": opts.measure,
+            "psi_placement": opts.placement,
+            "psi_centre_counts": [round(c) for c in opts.centre],
+            "samples": len(ticks),
+        }
+    return out
 
 
 def compute_metrics(
@@ -177,7 +218,13 @@ def compute_metrics(
     actual = np.array([chain.end_point_from_motors(x) for x in res.q[window][::stride]])
     path = traj.point[(traj.t >= tw[0] - traj.cycle if traj.cycle else traj.t >= 0)]
     d = np.sqrt(((actual[:, None, :] - path[None, ::2, :]) ** 2).sum(axis=2)).min(axis=1)
-    steady = np.abs(E[-1])
+    if traj.motion_end is not None:
+        # the thesis's straight-line measures: the error when the demand stops, and what it has
+        # settled to by the end of the hold (the largest |E| over its last 0.1 s)
+        at_end = np.abs(E[min(np.searchsorted(t, traj.motion_end - 1e-12), len(t) - 1)])
+        steady = np.max(np.abs(E[t >= t[-1] - 0.1 - 1e-12]), axis=0)
+    else:
+        at_end, steady = None, np.abs(E[-1])
     return {
         "controller": controller.name,
         "model": controller.model,
@@ -186,6 +233,7 @@ def compute_metrics(
         "abs_error_max_counts": np.max(Ew, axis=0).round(1).tolist(),
         "abs_error_integral_counts_s": integral.round(2).tolist(),
         "steady_state_error_counts": steady.round(1).tolist(),
+        "end_of_motion_error_counts": None if at_end is None else at_end.round(1).tolist(),
         "cartesian_deviation_max_mm": round(float(np.max(d) * 1000), 3),
         "peak_torque_Nm": np.max(np.abs(res.tau), axis=0).round(3).tolist(),
         "chattering_Nm_per_s": chattering(res.tau[window], tw).round(2).tolist(),

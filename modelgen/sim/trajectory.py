@@ -1,24 +1,38 @@
 """Demand trajectories: the thesis's SPRINTA tests (section 6.2) and the chapter 5 joint demand.
 
-Cartesian tests are straight segments ("rectilinear interpolation") with a quintic
-(minimum-jerk) time scaling per segment, s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5, so position,
-velocity and acceleration are continuous (zero velocity and acceleration at every corner). The
-circle is traversed at constant angular rate, which is smooth and periodic. Points are mapped
-to motor coordinates by inverse kinematics and the inverse transmissions; velocities and
-accelerations through the end-point and transmission Jacobians (exact, not differenced).
+The thesis moves the end point by "rectilinear interpolation" at the controller's sample rate
+and prints no time scaling. A Cartesian test is a sequence of moves (the straight line; each
+goalpost stroke), each a polyline travelled from rest to rest in its stated duration; the time
+scaling (``TrajectoryOptions``, from the study file) is the speed profile along the move's arc
+length:
+
+* ``constant_speed`` (the literal reading, the default): the same speed on every segment of a
+  move, starting and stopping with a step in velocity; each corner turns the velocity at once.
+* ``trapezoidal``: constant acceleration (stated, m/s^2 along the path) to a cruise speed and back.
+* ``quintic``: s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 along the path, zero velocity and
+  acceleration at both ends of the move (the corners inside a move still turn at once).
+
+``blend_corners`` rounds every corner of a cyclic polyline (the goalpost) by a moving average of
+the periodic path over ``blend_time``: the velocity then changes linearly through a corner (a
+parabolic blend) and the path cuts it. The circle runs at a constant angular rate under every
+scaling (it starts at full speed, as the thesis's continuous circle does). Points are mapped to
+motor coordinates by inverse kinematics and the inverse transmissions; velocities and
+accelerations through the end-point and transmission Jacobians (exact, not differenced). The
+demand is sampled every 0.5 ms, a divisor of both controller periods (1 ms, 1.5 ms), so every
+controller tick reads a sample computed at its own time.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 import sympy as sp
 from numpy.typing import ArrayLike
 
-from modelgen.description import Robot
+from modelgen.description import Robot, TrajectoryOptions
 from modelgen.errors import OutOfRangeError
 from modelgen.model.kinematics import KinematicChain
 from modelgen.model.transmission import Transmissions
@@ -26,6 +40,7 @@ from modelgen.model.trigpoly import d_dangle
 
 SPRINTA_TESTS = ("straight_line", "goalpost", "circle")
 PLANAR2_TESTS = ("chapter5",)
+DEMAND_PERIOD = 5e-4  # s
 
 
 @dataclass
@@ -40,6 +55,9 @@ class Trajectory:
     cycle: float | None  # period of a cyclic test (s), None for a point-to-point one
     settle: float  # time after which the test is judged (one settling cycle for cyclic tests)
     description: str
+    motion_end: float | None = None  # end of a point-to-point move (s): the end-of-motion error is taken there
+    corners: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))  # (time s, x, y, z m) of every vertex
+    time_scaling: str = ""
 
     def csv(self) -> str:
         n = self.q.shape[1]
@@ -57,7 +75,7 @@ class Trajectory:
         return "\n".join(rows) + "\n"
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Demand (q, qd, qdd) at time t by linear interpolation of the sampled demand."""
+        """Demand (q, qd, qdd) at time t by linear interpolation of the sampled demand (exact at a sample)."""
         k = np.clip(np.searchsorted(self.t, t) - 1, 0, len(self.t) - 2)
         a = (t - self.t[k]) / (self.t[k + 1] - self.t[k])
         a = min(max(a, 0.0), 1.0)
@@ -73,10 +91,60 @@ def quintic(tau: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return s, ds, dds
 
 
+def speed_profile(
+    length: float, duration: float, t: np.ndarray, options: TrajectoryOptions, where: str = "move"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distance along a move, its rate and acceleration at times ``t`` (0 <= t <= duration)."""
+    tau = np.clip(t / duration, 0.0, 1.0)
+    if options.time_scaling == "constant_speed":
+        inside = (t >= 0.0) & (t < duration)
+        return length * tau, np.where(inside, length / duration, 0.0), np.zeros_like(t)
+    if options.time_scaling == "quintic":
+        s, ds, dds = quintic(tau)
+        return length * s, length * ds / duration, length * dds / duration**2
+    acc = options.acceleration
+    disc = (acc * duration) ** 2 - 4.0 * acc * length
+    if disc < 0.0:
+        raise OutOfRangeError(
+            f"trapezoidal {where}: {length * 1000:.1f} mm in {duration} s needs an acceleration of at least "
+            f"{4 * length / duration**2:.2f} m/s^2 (trajectory.acceleration is {acc})"
+        )
+    v = 0.5 * (acc * duration - math.sqrt(disc))
+    ta = v / acc
+    tc = np.clip(t, 0.0, duration)
+    rise, fall = tc < ta, tc > duration - ta
+    tf = duration - tc
+    s = np.where(rise, 0.5 * acc * tc**2, np.where(fall, length - 0.5 * acc * tf**2, 0.5 * acc * ta**2 + v * (tc - ta)))
+    ds = np.where(rise, acc * tc, np.where(fall, acc * tf, v))
+    dds = np.where(rise, acc, np.where(fall, -acc, 0.0))
+    return s, ds, dds
+
+
+def polyline_path(
+    points: np.ndarray, duration: float, t: np.ndarray, options: TrajectoryOptions, where: str = "move"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One move along the polyline ``points`` in ``duration``: (p, v, a) at ``t`` and the vertex times."""
+    points = np.asarray(points, dtype=float)
+    d = np.diff(points, axis=0)
+    lengths = np.linalg.norm(d, axis=1)
+    direction = d / lengths[:, None]
+    ends = np.concatenate([[0.0], np.cumsum(lengths)])
+    s, ds, dds = speed_profile(float(ends[-1]), duration, t, options, where)
+    i = np.clip(np.searchsorted(ends, s, side="right") - 1, 0, len(lengths) - 1)
+    p = points[i] + (s - ends[i])[:, None] * direction[i]
+    v = ds[:, None] * direction[i]
+    a = dds[:, None] * direction[i]
+    fine = np.linspace(0.0, duration, 20001)
+    s_fine = speed_profile(float(ends[-1]), duration, fine, options, where)[0]
+    vertex_times = np.interp(ends, s_fine, fine)
+    vertex_times[0], vertex_times[-1] = 0.0, duration
+    return p, v, a, vertex_times
+
+
 def segments_path(
     points: np.ndarray, durations: list[float], t: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Piecewise straight path through ``points`` (any dimension) with a quintic scaling per segment."""
+    """Rest-to-rest quintic moves between consecutive ``points`` (any dimension), one per duration."""
     points = np.asarray(points, dtype=float)
     ends = np.concatenate([[0.0], np.cumsum(durations)])
     p = np.zeros((len(t), points.shape[1]))
@@ -90,6 +158,27 @@ def segments_path(
         p[k] = points[i] + s * d
         v[k] = ds / T * d
         a[k] = dds / T**2 * d
+    return p, v, a
+
+
+def blended(
+    path: callable,
+    period: float,
+    window: float,
+    t: np.ndarray,  # type: ignore[valid-type]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The periodic path ``path(t) -> (p, v)`` averaged over a moving ``window``: p_b(t) is the mean of
+    p over [t - w/2, t + w/2], so v_b(t) = (p(t + w/2) - p(t - w/2)) / w and a_b = the same of v."""
+    h = 0.5 * window
+    plus, minus = path(np.mod(t + h, period)), path(np.mod(t - h, period))
+    v = (plus[0] - minus[0]) / window
+    a = (plus[1] - minus[1]) / window
+    # the mean position by quadrature on a fine grid over one window (Simpson, 64 panels)
+    nodes = np.linspace(-h, h, 129)
+    weights = np.ones(129)
+    weights[1:-1:2], weights[2:-1:2] = 4.0, 2.0
+    weights *= (nodes[1] - nodes[0]) / 3.0 / window
+    p = sum(w * path(np.mod(t + x, period))[0] for x, w in zip(nodes, weights))
     return p, v, a
 
 
@@ -158,57 +247,87 @@ def _sample_times(duration: float, dt: float) -> np.ndarray:
     return np.round(np.arange(0.0, duration + 0.5 * dt, dt), 12)
 
 
-def sprinta_test(robot: Robot, name: str, dt: float = 5e-4, cycles: int = 2) -> Trajectory:
+MM = 1e-3
+STRAIGHT_LINE = np.array([[650, 0, -100], [0, 550, -100]]) * MM  # section 6.2, in 1 s
+GOALPOST_STROKE = np.array([[150, 600, -100], [150, 600, -75], [-150, 600, -75], [-150, 600, -100]]) * MM
+GOALPOST_PERIOD = 0.7  # s per forward-and-return cycle (two strokes)
+CIRCLE_CENTRE, CIRCLE_RADIUS, CIRCLE_PERIOD = np.array([0, 550, -100]) * MM, 100 * MM, 0.8
+
+
+def _goalpost(options: TrajectoryOptions, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    half = GOALPOST_PERIOD / 2
+    strokes = (GOALPOST_STROKE, GOALPOST_STROKE[::-1])
+
+    def cycle(tc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        p, v, a = (np.zeros((len(tc), 3)) for _ in range(3))
+        for i, stroke in enumerate(strokes):
+            sel = (tc >= i * half) & (tc < (i + 1) * half) if i == 0 else tc >= half
+            if np.any(sel):
+                p[sel], v[sel], a[sel], _ = polyline_path(stroke, half, tc[sel] - i * half, options, "goalpost stroke")
+        return p, v, a
+
+    vertex_times = polyline_path(strokes[0], half, np.zeros(1), options, "goalpost stroke")[3]
+    times = np.concatenate([vertex_times, half + vertex_times[1:]])
+    vertices = np.concatenate([strokes[0], strokes[1][1:]])
+    corners = np.column_stack([times, vertices])
+    if options.blend_corners:
+        p, v, a = blended(lambda x: cycle(x)[:2], GOALPOST_PERIOD, options.blend_time, t)
+    else:
+        p, v, a = cycle(np.mod(t, GOALPOST_PERIOD))
+    return p, v, a, corners
+
+
+def _scaling_text(options: TrajectoryOptions) -> str:
+    if options.time_scaling == "trapezoidal":
+        return f"trapezoidal speed at {options.acceleration:g} m/s^2"
+    return options.time_scaling.replace("_", " ")
+
+
+def sprinta_test(
+    robot: Robot, name: str, options: TrajectoryOptions | None = None, dt: float = DEMAND_PERIOD, cycles: int = 2
+) -> Trajectory:
     """One of the three SPRINTA tests of MODELLING.md section 3 (coordinates in mm there)."""
-    mm = 1e-3
+    options = options or TrajectoryOptions()
+    scaling = _scaling_text(options)
+    motion_end = None
     if name == "straight_line":
-        hold = 0.5
-        t = _sample_times(1.0 + hold, dt)
-        pts = np.array([[650, 0, -100], [0, 550, -100]]) * mm
-        p, v, a = segments_path(pts, [1.0], t)
-        cycle, settle, desc = None, 0.0, "[650 0 -100] -> [0 550 -100] mm in 1 s (quintic), then 0.5 s hold"
+        t = _sample_times(1.0 + options.hold, dt)
+        p, v, a, times = polyline_path(STRAIGHT_LINE, 1.0, t, options, "straight line")
+        corners = np.column_stack([times, STRAIGHT_LINE])
+        cycle, settle, motion_end = None, 0.0, 1.0
+        desc = f"[650 0 -100] -> [0 550 -100] mm in 1 s ({scaling}), then {options.hold:g} s hold"
     elif name == "goalpost":
-        period, lift, ramp = 0.7, 25 * mm, 0.25
-        half = period / 2
-        t = _sample_times(cycles * period, dt)
-        tc = np.mod(t, period)
-        forward = tc < half
-        tau_h = np.where(forward, tc, tc - half) / half
-        s, ds, dds = quintic(tau_h)
-        x0 = np.where(forward, 150 * mm, -150 * mm)
-        dx = np.where(forward, -300 * mm, 300 * mm)
-        # lift over the first quarter of each stroke, lower over the last: the corners are blended
-        # (rest-to-rest at every corner would ask 68 N m of the 39 N m waist motor in 0.7 s)
-        up, dup, ddup = quintic(tau_h / ramp)
-        dn, ddn, dddn = quintic((tau_h - (1 - ramp)) / ramp)
-        z = -100 * mm + lift * (up - dn)
-        vz = lift * (dup - ddn) / (ramp * half)
-        az = lift * (ddup - dddn) / (ramp * half) ** 2
-        p = np.stack([x0 + s * dx, np.full_like(t, 600 * mm), z], axis=1)
-        v = np.stack([ds / half * dx, np.zeros_like(t), vz], axis=1)
-        a = np.stack([dds / half**2 * dx, np.zeros_like(t), az], axis=1)
-        cycle, settle = period, period
+        t = _sample_times(cycles * GOALPOST_PERIOD, dt)
+        p, v, a, corners = _goalpost(options, t)
+        cycle, settle = GOALPOST_PERIOD, GOALPOST_PERIOD
+        blend = (
+            f", corners blended over {options.blend_time * 1000:g} ms" if options.blend_corners else ", sharp corners"
+        )
         desc = (
-            f"goalpost between [150 600 -100] and [-150 600 -100] mm, 25 mm high, {period} s per "
-            f"forward-and-return cycle, {cycles} cycles; quintic strokes, lift and lowering blended "
-            f"over the first and last {int(ramp * 100)} % of each stroke"
+            f"goalpost between [150 600 -100] and [-150 600 -100] mm, 25 mm high, {GOALPOST_PERIOD} s per "
+            f"forward-and-return cycle ({scaling} along each stroke{blend}), {cycles} cycles"
         )
     elif name == "circle":
-        period, radius = 0.8, 100 * mm
-        centre = np.array([0, 550, -100]) * mm
-        t = _sample_times(cycles * period, dt)
-        w = 2 * math.pi / period
+        t = _sample_times(cycles * CIRCLE_PERIOD, dt)
+        w = 2 * math.pi / CIRCLE_PERIOD
         ph = w * t
+        r = CIRCLE_RADIUS
         # vertical plane X-Z at Y = 550 mm ("front view")
-        p = centre + radius * np.stack([np.cos(ph), np.zeros_like(ph), np.sin(ph)], axis=1)
-        v = radius * w * np.stack([-np.sin(ph), np.zeros_like(ph), np.cos(ph)], axis=1)
-        a = -radius * w**2 * np.stack([np.cos(ph), np.zeros_like(ph), np.sin(ph)], axis=1)
-        cycle, settle = period, period
-        desc = f"circle, centre [0 550 -100] mm, radius 100 mm, X-Z plane, {period} s per turn, {cycles} turns"
+        p = CIRCLE_CENTRE + r * np.stack([np.cos(ph), np.zeros_like(ph), np.sin(ph)], axis=1)
+        v = r * w * np.stack([-np.sin(ph), np.zeros_like(ph), np.cos(ph)], axis=1)
+        a = -r * w**2 * np.stack([np.cos(ph), np.zeros_like(ph), np.sin(ph)], axis=1)
+        corners = np.zeros((0, 4))
+        cycle, settle = CIRCLE_PERIOD, CIRCLE_PERIOD
+        desc = (
+            f"circle, centre [0 550 -100] mm, radius 100 mm, X-Z plane, {CIRCLE_PERIOD} s per turn at a constant "
+            f"rate from the start, {cycles} turns"
+        )
     else:
         raise OutOfRangeError(f"unknown SPRINTA test {name!r} (known: {', '.join(SPRINTA_TESTS)})")
     q, qd, qdd = CartesianToMotor(robot).convert(t, p, v, a)
-    return Trajectory(name, robot.name, t, q, qd, qdd, p, cycle, settle, desc)
+    return Trajectory(
+        name, robot.name, t, q, qd, qdd, p, cycle, settle, desc, motion_end, corners, options.time_scaling
+    )
 
 
 def chapter5(robot: Robot, dt: float = 2e-4) -> Trajectory:
@@ -238,9 +357,10 @@ def chapter5(robot: Robot, dt: float = 2e-4) -> Trajectory:
     )
 
 
-def make_trajectory(robot: Robot, name: str) -> Trajectory:
+def make_trajectory(robot: Robot, name: str, options: TrajectoryOptions | None = None) -> Trajectory:
+    """The test ``name`` with the time scaling of ``options`` (the study file's; default: constant speed)."""
     if name in PLANAR2_TESTS:
         if robot.n != 2:
             raise OutOfRangeError(f"trajectory {name!r} is for a 2-joint arm")
         return chapter5(robot)
-    return sprinta_test(robot, name)
+    return sprinta_test(robot, name, options)
