@@ -201,6 +201,57 @@ int main(void)
     t0 = now_ns();
     for (i = 0; i < CALLS; ++i) {
       in_d[0][0] = q0[0] + 1e-9 * (double)(i & 7);
+      planar2_simplified_eq96_gravity_inverse_dynamics(in_d[0], in_d[1], in_d[2], out_d);
+      sink += out_d[0];
+    }
+    t1 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_f[0][0] = qf[0] + 1e-6f * (float)(i & 7);
+      planar2_simplified_eq96_gravity_inverse_dynamics_f32(in_f[0], in_f[1], in_f[2], out_f);
+      sink += (double)out_f[0];
+    }
+    t2 = now_ns();
+    printf("%-48s %12.1f %12.1f\n", "planar2_simplified_eq96_gravity_inverse_dynamics", (t1 - t0) / CALLS, (t2 - t1) / CALLS);
+  }
+  {
+    double t0, t1, t2;
+    t0 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_d[0][0] = q0[0] + 1e-9 * (double)(i & 7);
+      planar2_simplified_eq96_gravity_fit_inverse_dynamics(in_d[0], in_d[1], in_d[2], out_d);
+      sink += out_d[0];
+    }
+    t1 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_f[0][0] = qf[0] + 1e-6f * (float)(i & 7);
+      planar2_simplified_eq96_gravity_fit_inverse_dynamics_f32(in_f[0], in_f[1], in_f[2], out_f);
+      sink += (double)out_f[0];
+    }
+    t2 = now_ns();
+    printf("%-48s %12.1f %12.1f\n", "planar2_simplified_eq96_gravity_fit_inverse_dynamics", (t1 - t0) / CALLS, (t2 - t1) / CALLS);
+  }
+  {
+    double t0, t1, t2;
+    t0 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_d[0][0] = q0[0] + 1e-9 * (double)(i & 7);
+      planar2_simplified_gravity_fit_inverse_dynamics(in_d[0], in_d[1], in_d[2], out_d);
+      sink += out_d[0];
+    }
+    t1 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_f[0][0] = qf[0] + 1e-6f * (float)(i & 7);
+      planar2_simplified_gravity_fit_inverse_dynamics_f32(in_f[0], in_f[1], in_f[2], out_f);
+      sink += (double)out_f[0];
+    }
+    t2 = now_ns();
+    printf("%-48s %12.1f %12.1f\n", "planar2_simplified_gravity_fit_inverse_dynamics", (t1 - t0) / CALLS, (t2 - t1) / CALLS);
+  }
+  {
+    double t0, t1, t2;
+    t0 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_d[0][0] = q0[0] + 1e-9 * (double)(i & 7);
       planar2_simplified_constant_m_inverse_dynamics(in_d[0], in_d[1], in_d[2], out_d);
       sink += out_d[0];
     }

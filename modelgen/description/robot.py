@@ -115,7 +115,7 @@ class SimplifiedOptions(_Strict):
     gravity_fit_points: int = 4000
     # the family member whose M, C (and G, for the laws that have one) the "simplified"
     # feedforward model of the controllers uses
-    controller_model: str = "eq96_gravity_fit"
+    controller_model: str = "eq96_gravity"
 
 
 class DescriptionFile(_Strict):
