@@ -111,12 +111,17 @@ def simulate_stage(study: Study, progress: Progress) -> list[dict[str, Any]] | N
     plan = study.comparison_plan()
     if not plan or study.gains is None:
         return None
-    with progress.stage(f"simulate the tests ({len(plan)} closed-loop runs)", total=len(plan)):
-        return study.comparison(progress=lambda *a: progress.advance())
+    sc = study.study_plan.scaling_comparison
+    extra = len(sc.scalings) * len(study.study_plan.tests) if sc else 0
+    total = len(plan) + extra
+    with progress.stage(f"simulate the tests ({total} closed-loop runs)", total=total):
+        rows = study.comparison(progress=lambda *a: progress.advance())
+        study.scaling_comparison(progress=lambda *a: progress.advance())  # memoised for the report
+        return rows
 
 
 def accuracy_stage(study: Study) -> AccuracyReport:
-    return assess(study.model, study.family, study.study_plan.tests)
+    return assess(study.model, study.family, study.study_plan.tests, options=study.study_plan.trajectory)
 
 
 def budget_stage(inputs: Inputs, files: dict[str, bytes]) -> BudgetReport:

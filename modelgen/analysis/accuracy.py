@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from modelgen.description import Robot
+from modelgen.description import Robot, TrajectoryOptions
 from modelgen.model.dynamics import Model
 from modelgen.model.reference import ReferenceModel
 from modelgen.model.sampling import random_motor_states
@@ -40,11 +40,17 @@ class Case:
     description: str
 
 
-def evaluation_cases(robot: Robot, tests: tuple[str, ...], workspace_states: int = 2000, seed: int = 11) -> list[Case]:
-    """The demands of the robot's ``tests`` and a random workspace sample."""
+def evaluation_cases(
+    robot: Robot,
+    tests: tuple[str, ...],
+    workspace_states: int = 2000,
+    seed: int = 11,
+    options: TrajectoryOptions | None = None,
+) -> list[Case]:
+    """The demands of the robot's ``tests`` (timed by ``options``, the study file's) and a random workspace sample."""
     cases = []
     for name in tests:
-        tr = make_trajectory(robot, name)
+        tr = make_trajectory(robot, name, options)
         cases.append(Case(name, tr.q, tr.qd, tr.qdd, f"demand of the {name} test, {len(tr.t)} samples"))
     q, qd, qdd = random_motor_states(robot, workspace_states, seed=seed)
     cases.append(
@@ -194,11 +200,12 @@ def assess(
     tests: tuple[str, ...] = (),
     cases: list[Case] | None = None,
     with_study: bool = True,
+    options: TrajectoryOptions | None = None,
 ) -> AccuracyReport:
     """Each simplified model of ``family`` against the full ``model`` along the ``tests`` and over
     the workspace (or on the given ``cases``)."""
     robot = model.robot
-    cases = cases or evaluation_cases(robot, tests)
+    cases = cases or evaluation_cases(robot, tests, options=options)
     ref = ReferenceModel(model)
     limits = robot.torque_limits
     rows = [model_errors(ref, simp, c, limits) for simp in family.values() for c in cases]
@@ -210,3 +217,13 @@ def assess(
         rows,
         study,
     )
+
+
+def pareto_front(points: list[tuple[float, float]]) -> list[int]:
+    """Indices of the (cost, error) points no other point beats on both (ties kept), cheapest first."""
+    front = [
+        i
+        for i, (c, e) in enumerate(points)
+        if not any((c2 <= c and e2 <= e) and (c2 < c or e2 < e) for c2, e2 in points)
+    ]
+    return sorted(front, key=lambda i: points[i][0])

@@ -65,6 +65,18 @@ def _v(x) -> str:
     return str(x)
 
 
+def _counts(x) -> str:
+    return f"{x:.0f}"
+
+
+def _nm(x) -> str:
+    return f"{x:.2f}"
+
+
+def _per_motor(values, fmt=_counts) -> list[str]:
+    return [fmt(v) for v in values]
+
+
 def provenance(robot: Robot, gains_source: str | None, budgets_source: str | None) -> dict:
     import casadi
     import matplotlib
@@ -114,8 +126,8 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
     sec.text.append(
         "Each simplified model (thesis eq. 96 and the rigid-average family) against the full "
         "motor-coordinate model, on the demand of each test and on a random workspace sample. "
-        "The error is split exactly into its inertia, Coriolis and gravity terms (no simplified "
-        "model has gravity). Torques are per motor ("
+        "The error is split exactly into its inertia, Coriolis and gravity terms (eq. 96 has no "
+        "gravity; its gravity variants add the exact G(q) or a fitted trig polynomial). Torques are per motor ("
         + ", ".join(robot.motor_names)
         + "), limits "
         + " / ".join(f"{x:g}" for x in robot.torque_limits)
@@ -125,36 +137,30 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
         sec.text.append(f"`{c['name']}`: {c['description']}.")
     for name, m in acc.models.items():
         sec.text.append(f"`{name}`: {m['summary']}; fitted on {m['fitted_on']}.")
-    rows = []
-    for r in acc.rows:
-        rows.append(
-            [
-                r.model,
-                r.case,
-                _v(r.total["rms_Nm"]),
-                _v(r.total["max_Nm"]),
-                _v(r.total["rms_pct_limit"]),
-                _v(r.total["max_pct_limit"]),
-                _v(r.inertia["rms_Nm"]),
-                _v(r.coriolis["rms_Nm"]),
-                _v(r.gravity["rms_Nm"]),
-            ]
-        )
+    motors = robot.motor_names
+    rows = [
+        [
+            r.model,
+            r.case,
+            *_per_motor(r.total["rms_Nm"], _nm),
+            *_per_motor(r.total["max_Nm"], _nm),
+            f"{max(r.total['rms_pct_limit']):.1f}",
+            *_per_motor(r.gravity["rms_Nm"], _nm),
+        ]
+        for r in acc.rows
+    ]
     sec.tables.append(
         Table(
             [
                 "model",
                 "case",
-                "RMS (N m)",
-                "max (N m)",
-                "RMS % of limit",
-                "max % of limit",
-                "RMS inertia",
-                "RMS Coriolis",
-                "RMS gravity",
+                *[f"RMS {m} (N m)" for m in motors],
+                *[f"max {m} (N m)" for m in motors],
+                "worst RMS (% of limit)",
+                *[f"gravity part RMS {m}" for m in motors],
             ],
             rows,
-            "torque error per motor, simplified minus full",
+            "torque error per motor, simplified minus full (the inertia and Coriolis parts are in the figure)",
         )
     )
     # cost of each model: operations and M4 instructions of its generated inverse dynamics
@@ -171,6 +177,13 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
             err_t = float(np.sqrt(np.mean([plots.pct_norm(acc.row(name, t).total) ** 2 for t in tests])))
             err_w = plots.pct_norm(acc.row(name, WORKSPACE).total)
         points.append((name, ops, m4, err_t, err_w))
+    front = _fronts(points)
+    for k, (name, ops, m4, err_t, err_w) in enumerate(points):
+        row = (
+            budgets.find("inverse_dynamics" if name == "full" else f"simplified_{name}_inverse_dynamics")
+            if (budgets is not None)
+            else None
+        )
         cost_rows.append(
             [
                 name,
@@ -179,6 +192,8 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
                 "-" if row is None or row.m4_us is None else f"{row.m4_us:.2f}",
                 f"{err_t:.2f}",
                 f"{err_w:.2f}",
+                "yes" if k in front[0] else "",
+                "yes" if k in front[1] else "",
             ]
         )
     sec.tables.append(
@@ -190,9 +205,12 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
                 "M4 us",
                 "error on tests (%)",
                 "error on workspace (%)",
+                "Pareto (tests)",
+                "Pareto (workspace)",
             ],
             cost_rows,
-            "cost against accuracy; errors are the RMS over motors of each motor's RMS % of limit",
+            "cost against accuracy; errors are the RMS over motors of each motor's RMS % of limit; Pareto: no "
+            "other model is both cheaper and more accurate",
         )
     )
     sec.figures += [
@@ -206,14 +224,16 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
             "accuracy_cost.png",
             "Cost (Cortex-M4 instructions of the generated inverse dynamics) against "
             "accuracy: the trade-off in one plot",
-            plots.cost_tradeoff(points),
+            plots.cost_tradeoff(points, front),
         ),
     ]
     if acc.study:
-        study_rows = [[s.pattern, s.sample] + [_v(s.errors[c["name"]]["rms_Nm"]) for c in acc.cases] for s in acc.study]
+        study_rows = [
+            [s.pattern, s.sample] + [_nm(max(s.errors[c["name"]]["rms_Nm"])) for c in acc.cases] for s in acc.study
+        ]
         sec.tables.append(
             Table(
-                ["sparsity pattern", "fitted on"] + [f"RMS {c['name']} (N m)" for c in acc.cases],
+                ["sparsity pattern", "fitted on"] + [f"RMS {c['name']} (N m, worst motor)" for c in acc.cases],
                 study_rows,
                 "eq. 96 refitted for each sparsity pattern and averaging sample (MODELLING.md decision 10)",
             )
@@ -224,12 +244,126 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
     return sec
 
 
+def _fronts(points: list[tuple]) -> tuple[list[int], list[int]]:
+    """The Pareto fronts (M4 instructions, or operations where not measured, against error) of the
+    cost table's points, on the tests and on the workspace."""
+    from modelgen.analysis.accuracy import pareto_front
+
+    cost = [float(p[2] if p[2] is not None else p[1]) for p in points]
+    return pareto_front(list(zip(cost, [p[3] for p in points]))), pareto_front(list(zip(cost, [p[4] for p in points])))
+
+
+def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows) -> Section:
+    """One screen of findings, each computed from the same objects as the detailed sections below."""
+    from modelgen.report import plots
+
+    sec = Section("Summary")
+    tests = [c["name"] for c in acc.cases if c["name"] != WORKSPACE]
+    points = []
+    for name in ["full"] + list(acc.models):
+        fname = "inverse_dynamics" if name == "full" else f"simplified_{name}_inverse_dynamics"
+        row = budgets.find(fname) if budgets is not None else None
+        cost = row.m4_max if row is not None and row.m4_max is not None else specs_ops.get(fname, 0)
+        err = (
+            0.0
+            if name == "full" or not tests
+            else float(np.sqrt(np.mean([plots.pct_norm(acc.row(name, t).total) ** 2 for t in tests])))
+        )
+        points.append((name, cost, err))
+    if tests:
+        front = _fronts([(n, c, c, e, e) for n, c, e in points])[0]
+        unit = "Cortex-M4 instructions" if budgets is not None else "operations"
+        sec.text.append(
+            f"**Models.** Cheapest to most accurate, the Pareto front on the tests ({unit} per inverse-dynamics "
+            "call against the RMS torque error in % of the limit): "
+            + "; ".join(f"`{points[k][0]}` {points[k][1]} / {points[k][2]:.1f} %" for k in front)
+            + ". Every other model costs more for a larger error."
+        )
+    if rows:
+        by_test: dict[str, list[tuple[float, str]]] = {}
+        for r in rows:
+            by_test.setdefault(r["test"], []).append(
+                (float(np.sum(r["metrics"]["abs_error_integral_counts_s"])), _label(r))
+            )
+        table = []
+        for test, scores in by_test.items():
+            ranked = sorted(scores)
+            thesis = sorted(
+                (
+                    (float(np.sum(r["thesis"]["integral"])), r["controller"])
+                    for r in rows
+                    if r["test"] == test and r["thesis"] and r["model"] in ("-", "simplified")
+                ),
+            )
+            table.append(
+                [
+                    test,
+                    ranked[0][1],
+                    " < ".join(lab for _, lab in ranked),
+                    " < ".join(c for _, c in thesis) if thesis else "-",
+                ]
+            )
+        sec.tables.append(
+            Table(
+                [
+                    "test",
+                    "smallest error in simulation",
+                    "simulation, by summed int |E| dt",
+                    "the thesis's robot (its tables)",
+                ],
+                table,
+                "which controller wins where: ranked by the integral of |E| summed over the motors",
+            )
+        )
+        measured = [r for r in rows if r["thesis"]]
+        if measured:
+            ratios = [
+                s_ / t_
+                for r in measured
+                for s_, t_ in zip(r["metrics"]["abs_error_max_counts"], r["thesis"]["max"])
+                if t_ > 0
+            ]
+            sec.text.append(
+                "**Simulation against the thesis's robot.** The simulated |E|max is "
+                f"{np.median(ratios):.2f} times the measured one (median over {len(ratios)} controller, test and "
+                f"motor cells; range {min(ratios):.2f} to {max(ratios):.2f}). The plant is the full rigid model "
+                "without friction, drive flexibility or noise, and the gains and zone values are ours, not the "
+                "thesis's: compare orderings, not magnitudes."
+            )
+        occ = [r["metrics"]["zone_occupancy"] for r in rows if r["metrics"].get("zone_occupancy")]
+        if occ:
+            z3 = [row[2] for o in occ for row in o["zone_pct"]]
+            inside = [o["inside_psi_pct"] for o in occ]
+            sec.text.append(
+                f"**Zones.** With the {occ[0]['zone_measure']} measure and the {occ[0]['psi_placement']} placement "
+                f"every Controller 1/2 run visits the zones: zone 3 takes {min(z3):.1f} to {max(z3):.1f} % of a "
+                f"motor's samples; the end point is inside Psi for {min(inside):.1f} to {max(inside):.1f} % of a run."
+            )
+    scaling = study.scaling_comparison() if rows else []
+    if scaling:
+        totals: dict[str, float] = {}
+        for r in scaling:
+            totals[r["time_scaling"]] = totals.get(r["time_scaling"], 0.0) + float(
+                np.sum(r["metrics"]["abs_error_integral_counts_s"])
+            )
+        sec.text.append(
+            f"**Time scaling.** {_label(scaling[0])}'s integral |E| summed over the tests and motors: "
+            + "; ".join(f"{k} {v:.0f} counts s" for k, v in totals.items())
+            + " (the default is the first)."
+        )
+    if budgets is not None:
+        sec.text.append(
+            "**Budgets.** "
+            + ("All timing budgets met." if budgets.passed else "BUDGET CHECK FAILED: " + "; ".join(budgets.problems))
+        )
+    return sec
+
+
 def _label(row) -> str:
     return row["controller"] + ("" if row["model"] in ("-", None) else f" ({row['model']})")
 
 
 def _controller_sections(robot, study, rows) -> list[Section]:
-    from modelgen.control.laws import zone_coordinates
     from modelgen.report import plots
 
     plan = study.study_plan
@@ -238,40 +372,110 @@ def _controller_sections(robot, study, rows) -> list[Section]:
     if plan.description:
         sec.text.append(plan.description)
     tests = list(dict.fromkeys(r["test"] for r in rows))
+    motors = robot.motor_names
     for test in tests:
-        trs = []
-        for r in (x for x in rows if x["test"] == test):
-            m, th = r["metrics"], r["thesis"]
-            trs.append(
-                [
-                    _label(r),
-                    _v(m["abs_error_max_counts"]),
-                    _v(th["max"]) if th else "-",
-                    _v(m["abs_error_integral_counts_s"]),
-                    _v(th["integral"]) if th else "-",
-                    _v(m["cartesian_deviation_max_mm"]),
-                    _v(th["cartesian"]) if th else "-",
-                    _v(m["steady_state_error_counts"]),
-                    _v(m["peak_torque_Nm"]),
-                    _v(m["chattering_Nm_per_s"]),
-                ]
-            )
+        runs = [r for r in rows if r["test"] == test]
+        measured = all(r["thesis"] for r in runs)
         sec.tables.append(
             Table(
+                ["controller", *[f"sim {m}" for m in motors]]
+                + ([f"thesis {m}" for m in motors] if measured else [])
+                + ["sim mm"]
+                + (["thesis mm"] if measured else []),
                 [
-                    "controller",
-                    "|E|max sim",
-                    "|E|max thesis",
-                    "int |E| sim",
-                    "int |E| thesis",
-                    "mm sim",
-                    "mm thesis",
-                    "final |E|",
-                    "peak torque (N m)",
-                    "chattering (N m/s)",
+                    [_label(r), *_per_motor(r["metrics"]["abs_error_max_counts"])]
+                    + (_per_motor(r["thesis"]["max"]) if measured else [])
+                    + [f"{r['metrics']['cartesian_deviation_max_mm']:.1f}"]
+                    + ([_counts(r["thesis"]["cartesian"])] if measured else [])
+                    for r in runs
                 ],
-                trs,
-                test,
+                f"{test}: |E|max (encoder counts) per motor and the largest Cartesian deviation (mm)",
+            )
+        )
+        sec.tables.append(
+            Table(
+                ["controller", *[f"sim {m}" for m in motors]] + ([f"thesis {m}" for m in motors] if measured else []),
+                [
+                    [_label(r), *_per_motor(r["metrics"]["abs_error_integral_counts_s"])]
+                    + (_per_motor(r["thesis"]["integral"]) if measured else [])
+                    for r in runs
+                ],
+                f"{test}: integral of |E| dt (counts s) per motor"
+                + (" over the second cycle" if study.trajectory(test).cycle else ""),
+            )
+        )
+        end = runs[0]["metrics"].get("end_of_motion_error_counts") is not None
+        sec.tables.append(
+            Table(
+                ["controller"]
+                + (["|E| at the end of motion (max over motors)"] if end else [])
+                + ["final |E| (max over motors)"]
+                + [f"peak torque {m} (N m)" for m in motors]
+                + [f"saturated {m} (%)" for m in motors]
+                + [f"chattering {m} (N m/s)" for m in motors],
+                [
+                    [_label(r)]
+                    + ([_counts(max(r["metrics"]["end_of_motion_error_counts"]))] if end else [])
+                    + [_counts(max(r["metrics"]["steady_state_error_counts"]))]
+                    + _per_motor(r["metrics"]["peak_torque_Nm"], _nm)
+                    + _per_motor(r["metrics"]["torque_saturation_pct"], lambda x: f"{x:.1f}")
+                    + _per_motor(r["metrics"]["chattering_Nm_per_s"])
+                    for r in runs
+                ],
+                f"{test}: "
+                + (
+                    "end-of-motion error, the error after the 1 s hold (largest |E| over its last 0.1 s), "
+                    if end
+                    else "final error, "
+                )
+                + "peak torque, share of samples at the torque limit and torque total variation per second",
+            )
+        )
+        zoned_rows = [r for r in runs if r["metrics"].get("zone_occupancy")]
+        if zoned_rows:
+            sec.tables.append(
+                Table(
+                    [
+                        "controller",
+                        "motor",
+                        "zone 1 (%)",
+                        "zone 2 (%)",
+                        "zone 3 (%)",
+                        "Psi: inside (%)",
+                        "transition (%)",
+                        "outside (%)",
+                    ],
+                    [
+                        [_label(r), m, *(f"{x:.1f}" for x in zs)]
+                        + [f"{x:.1f}" for x in r["metrics"]["zone_occupancy"]["psi_region_pct"]]
+                        for r in zoned_rows
+                        for m, zs in zip(motors, r["metrics"]["zone_occupancy"]["zone_pct"])
+                    ],
+                    f"{test}: share of controller samples in each zone of eq. 98 and each Psi region "
+                    f"({zoned_rows[0]['metrics']['zone_occupancy']['zone_measure']} measure, "
+                    f"{zoned_rows[0]['metrics']['zone_occupancy']['psi_placement']} placement)",
+                )
+            )
+    scaling = study.scaling_comparison()
+    if scaling:
+        sec.text.append(
+            "How much the time scaling matters (MODELLING.md section 3): the same controller on every test "
+            "under each time scaling of the straight segments; the circle runs at a constant rate under all three."
+        )
+        sec.tables.append(
+            Table(
+                ["time scaling", "test"]
+                + [f"|E|max {m}" for m in motors]
+                + [f"int |E| {m}" for m in motors]
+                + [f"saturated {m} (%)" for m in motors],
+                [
+                    [r["time_scaling"], r["test"]]
+                    + _per_motor(r["metrics"]["abs_error_max_counts"])
+                    + _per_motor(r["metrics"]["abs_error_integral_counts_s"])
+                    + _per_motor(r["metrics"]["torque_saturation_pct"], lambda x: f"{x:.1f}")
+                    for r in scaling
+                ],
+                f"{_label(scaling[0])} under each time scaling (counts, counts s)",
             )
         )
     secs.append(sec)
@@ -283,16 +487,34 @@ def _controller_sections(robot, study, rows) -> list[Section]:
     # the zones drawn are those of the last zone controller in the data file (Controller 2 for the SPRINTA)
     zoned = [name for name, law in registry().items() if law.zones and name in gains]
     if zoned:
+        from modelgen.control.laws import zone_options
+
         g = gains.table(zoned[-1])
         zones = {k: g[k] for k in ("gamma", "delta", "lam")}
-        psi = {
-            "radius": g["psi_radius"],
-            "centre_a": g["psi_centre_a"],
-            "centre_b": g["psi_centre_b"],
-            "inner": g.get("psi_inner"),
-            "outer": g.get("psi_outer"),
-        }
-        coords = zone_coordinates(robot, g, gains.source, zoned[-1])
+        zopts = zone_options(robot, g, gains.source, zoned[-1])
+        coords = zopts.coordinates
+        psi = []
+        centres = [(zopts.placement, zopts.centre)]
+        other = (
+            ("literal", zopts.literal_centre)
+            if zopts.placement != "literal"
+            else ("drive_mid_travel", zopts.mid_travel_centre)
+        )
+        if other[1] is not None:
+            centres.append(other)
+        for placement, (a, b) in centres:
+            psi.append(
+                (
+                    placement + (" (used)" if placement == zopts.placement else ""),
+                    {
+                        "radius": g["psi_radius"],
+                        "centre_a": a,
+                        "centre_b": b,
+                        "inner": g.get("psi_inner"),
+                        "outer": g.get("psi_outer"),
+                    },
+                )
+            )
     chain = study.chain
     cpr = robot.counts_per_rad
     for test in tests:
@@ -328,8 +550,22 @@ def _controller_sections(robot, study, rows) -> list[Section]:
             figs.append(
                 Figure(
                     f"{test}_psi.png",
-                    "The Psi circle in differential motor coordinates",
-                    plots.psi_circle(test, runs, cpr, psi, coords),
+                    "The Psi circle in differential motor coordinates, under both placements (the one the "
+                    "controllers use is marked)",
+                    plots.psi_circle(test, runs, cpr, psi or [], coords),
+                )
+            )
+        occupancy = [
+            (_label(r), r["metrics"]["zone_occupancy"])
+            for r in rows
+            if r["test"] == test and r["metrics"].get("zone_occupancy")
+        ]
+        if occupancy:
+            figs.append(
+                Figure(
+                    f"{test}_zones.png",
+                    "Zone occupancy: share of controller samples in each zone per motor, and in each Psi region",
+                    plots.zone_occupancy(test, occupancy, robot.motor_names),
                 )
             )
         if plan.end_point_figures:
@@ -458,7 +694,8 @@ def _code_spans(text: str):
 
     from markupsafe import Markup, escape
 
-    return Markup(re.sub(r"`([^`]+)`", r"<code>\1</code>", str(escape(text))))
+    html = re.sub(r"`([^`]+)`", r"<code>\1</code>", str(escape(text)))
+    return Markup(re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", html))
 
 
 def _json_default(x):
@@ -484,7 +721,10 @@ def build_report(
     specs_ops = {s.name: _ops_of(s) for s in study.specs}
     prov = provenance(robot, gains_source, budgets.budgets_source if budgets else None)
     say("model accuracy figures")
-    sections = [_accuracy_section(robot, accuracy, budgets, specs_ops)]
+    sections = [
+        _summary_section(robot, accuracy, budgets, specs_ops, study, rows),
+        _accuracy_section(robot, accuracy, budgets, specs_ops),
+    ]
     if rows:
         say("controller figures")
         sections += _controller_sections(robot, study, rows)
@@ -496,6 +736,7 @@ def build_report(
         "provenance": prov,
         "accuracy": accuracy.to_dict(),
         "simulations": [{k: r[k] for k in ("test", "controller", "model", "metrics", "thesis")} for r in rows or []],
+        "time_scaling_comparison": study.scaling_comparison() if rows else [],
         "budgets": None if budgets is None else json.loads(budgets.to_json()),
     }
     title = f"modelgen report: {robot.data.robot.title or robot.name}"

@@ -90,13 +90,36 @@ def term_contributions(acc: AccuracyReport) -> bytes:
     return _png(fig)
 
 
-def cost_tradeoff(points: list[tuple]) -> bytes:
-    """points: (label, arithmetic ops, M4 instructions or None, error on tests %, error on workspace %)."""
+def cost_tradeoff(points: list[tuple], front: tuple[list[int], list[int]] = ([], [])) -> bytes:
+    """points: (label, arithmetic ops, M4 instructions or None, error on tests %, error on workspace %);
+    ``front``: the indices on the Pareto front of each panel, joined by a line."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for ax, idx, title in ((axes[0], 3, "along the test trajectories"), (axes[1], 4, "over the workspace sample")):
+    for ax, idx, title, on in (
+        (axes[0], 3, "along the test trajectories", front[0]),
+        (axes[1], 4, "over the workspace sample", front[1]),
+    ):
+        xs = [p[2] if p[2] is not None else p[1] for p in points]
         for k, p in enumerate(points):
-            x = p[2] if p[2] is not None else p[1]
-            ax.scatter([x], [p[idx]], s=60, color=COLOURS[k % len(COLOURS)], zorder=3, label=f"{p[0]} ({p[1]} ops)")
+            mark = "*" if k in on else "o"
+            ax.scatter(
+                [xs[k]],
+                [p[idx]],
+                s=110 if k in on else 50,
+                marker=mark,
+                color=COLOURS[k % len(COLOURS)],
+                zorder=3,
+                label=f"{p[0]} ({p[1]} ops)",
+            )
+        if on:
+            ax.plot(
+                [xs[k] for k in on],
+                [points[k][idx] for k in on],
+                "k-",
+                lw=0.8,
+                alpha=0.6,
+                zorder=2,
+                label="Pareto front",
+            )
         ax.set_xscale("log")
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.legend(fontsize=7)
@@ -108,7 +131,42 @@ def cost_tradeoff(points: list[tuple]) -> bytes:
         ax.set_ylabel("RMS torque error, % of limit (RMS over motors)")
         ax.set_title(title)
         ax.grid(alpha=0.3)
-    fig.suptitle("Cost against accuracy of each inverse-dynamics model", y=1.03)
+    fig.suptitle("Cost against accuracy of each inverse-dynamics model (stars: the Pareto front)", y=1.03)
+    return _png(fig)
+
+
+def zone_occupancy(test: str, rows: list[tuple[str, dict]], motor_names: list[str]) -> bytes:
+    """Stacked shares of controller samples in zones 1/2/3 per motor, and in each Psi region, per run."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.2), gridspec_kw={"width_ratios": [3, 1]})
+    colours = ("#4c72b0", "#dd8452", "#c44e52")
+    labels, bottoms = [], []
+    for label, occ in rows:
+        for m, shares in zip(motor_names, occ["zone_pct"]):
+            labels.append(f"{label}\n{m}")
+            bottoms.append(shares)
+    y = np.arange(len(labels))
+    left = np.zeros(len(labels))
+    for z in range(3):
+        width = np.array([b[z] for b in bottoms])
+        axes[0].barh(y, width, left=left, color=colours[z], label=f"zone {z + 1}")
+        left += width
+    axes[0].set_yticks(y, labels, fontsize=6)
+    axes[0].invert_yaxis()
+    axes[0].set_xlabel("% of controller samples")
+    axes[0].legend(fontsize=7, ncol=3, loc="lower right")
+    axes[0].set_title(f"{test}: zones of the phase plane (eq. 98)")
+    y2 = np.arange(len(rows))
+    left = np.zeros(len(rows))
+    for r, (name, colour) in enumerate((("inside", "#55a868"), ("transition", "#ccb974"), ("outside", "#8172b3"))):
+        width = np.array([occ["psi_region_pct"][r] for _, occ in rows])
+        axes[1].barh(y2, width, left=left, color=colour, label=name)
+        left += width
+    axes[1].set_yticks(y2, [lab for lab, _ in rows], fontsize=6)
+    axes[1].invert_yaxis()
+    axes[1].set_xlabel("% of samples")
+    axes[1].legend(fontsize=6, loc="lower right")
+    axes[1].set_title("Psi")
+    fig.tight_layout()
     return _png(fig)
 
 
@@ -230,31 +288,33 @@ def phase_plane(test: str, runs: Runs, motor_names: list[str], zones: dict | Non
     return _png(fig)
 
 
-def psi_circle(test: str, runs: Runs, cpr: float, psi: dict | None, coords: ZoneCoordinates) -> bytes:
-    """``coords``: the zone coordinates (:class:`modelgen.control.laws.ZoneCoordinates`)."""
-    fig, ax = plt.subplots(figsize=(5.5, 5))
+def psi_circle(test: str, runs: Runs, cpr: float, circles: list[tuple[str, dict]], coords: ZoneCoordinates) -> bytes:
+    """``circles``: (placement label, {radius, centre_a, centre_b[, inner, outer]}) for each placement
+    drawn; ``coords``: the zone coordinates (:class:`modelgen.control.laws.ZoneCoordinates`)."""
+    fig, ax = plt.subplots(figsize=(6, 5))
     first = runs[0][1]
     da, db = coords.of(first.q_demand, cpr)
     ax.plot(da, db, "k--", lw=1.2, label="demand")
     for k, (label, res) in enumerate(runs):
         ax.plot(*coords.of(res.q, cpr), color=COLOURS[k], lw=0.8, label=label)
-    if psi:
-        th = np.linspace(0, 2 * np.pi, 200)
+    th = np.linspace(0, 2 * np.pi, 200)
+    for j, (placement, psi) in enumerate(circles):
+        colour = ("#444444", "#bb5500")[j % 2]
         for r, style, lab in (
-            (psi["radius"], "-", "Psi"),
-            (psi.get("inner"), ":", "Psi inner"),
-            (psi.get("outer"), ":", "Psi outer"),
+            (psi["radius"], "-", f"Psi ({placement})"),
+            (psi.get("inner"), ":", f"Circles 1 and 2 ({placement})"),
+            (psi.get("outer"), ":", None),
         ):
             if r:
                 ax.plot(
                     psi["centre_a"] + r * np.cos(th),
                     psi["centre_b"] + r * np.sin(th),
-                    color="grey",
+                    color=colour,
                     ls=style,
                     lw=1,
                     label=lab,
                 )
-        ax.plot([psi["centre_a"]], [psi["centre_b"]], "k+")
+        ax.plot([psi["centre_a"]], [psi["centre_b"]], "+", color=colour)
     ax.set_xlabel(f"{coords.labels[0]} (counts)")
     ax.set_ylabel(f"{coords.labels[1]} (counts)")
     ax.set_aspect("equal", adjustable="datalim")
