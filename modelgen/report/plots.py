@@ -137,12 +137,13 @@ def cost_tradeoff(points: list[tuple], front: tuple[list[int], list[int]] = ([],
 
 def zone_occupancy(test: str, rows: list[tuple[str, dict]], motor_names: list[str]) -> bytes:
     """Stacked shares of controller samples in zones 1/2/3 per motor, and in each Psi region, per run."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.2), gridspec_kw={"width_ratios": [3, 1]})
+    bars = len(rows) * len(motor_names)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 1.0 + 0.22 * bars), gridspec_kw={"width_ratios": [3, 1]})
     colours = ("#4c72b0", "#dd8452", "#c44e52")
     labels, bottoms = [], []
     for label, occ in rows:
         for m, shares in zip(motor_names, occ["zone_pct"]):
-            labels.append(f"{label}\n{m}")
+            labels.append(f"{label} {m}")
             bottoms.append(shares)
     y = np.arange(len(labels))
     left = np.zeros(len(labels))
