@@ -19,9 +19,9 @@ def parts(sprinta, sprinta_model, sprinta_ref):
 
 @pytest.fixture(scope="module")
 def centre_q(sprinta):
-    """Motor angles on the Psi circle's centre (40 000; -100 000) counts in differential coordinates."""
-    cpr = sprinta.counts_per_rad
-    return np.array([0.0, 40000.0 / cpr, -100000.0 / cpr])
+    """Motor angles on the Psi circle's centre in differential coordinates: the default placement,
+    the gimbal inputs' mid-travel (q2 - q1 = 90 - 2 deg, q3 - q1 = -90 - 8 deg)."""
+    return np.radians([0.0, 88.0, -98.0])
 
 
 UNIT_GAINS = {"k1": [1015.0, 428.0, 7.25], "k2": [67.7, 28.6, 0.483], "ki": [7610.0, 3210.0, 54.3]}
@@ -66,7 +66,7 @@ def test_controller1_zones_switch_as_figures_33_36_37(sprinta, parts, centre_q):
     cases = {  # (theta~, theta~') for motor 2, chosen well inside each zone
         "zone3": (3 * g, 0.0),
         "zone2": (0.5 * g, 3 * d * np.sqrt(1 + lam**2)),
-        "zone1": (0.2 * g, 0.0),
+        "zone1": (0.2 * g, -lam * 0.2 * g + 0.5 * d),  # S = Delta / 2: inside the strip, sgn(S) = 1
     }
     expect = {"zone3": (1.0, P["k2_zone3[1]"]), "zone2": (P["k1_zone2[1]"], 1.0), "zone1": (P["k1_zone1[1]"], 0.0)}
     for zone, (th, thd) in cases.items():

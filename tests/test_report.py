@@ -11,7 +11,6 @@ import sys
 import numpy as np
 import pytest
 
-from modelgen.report.document import _v
 
 
 def _cli(*args, cwd=None):
@@ -37,18 +36,26 @@ def test_simulation_numbers_are_what_simulate_prints(report, controller, model, 
     for line in _cli("simulate", "sprinta", "--controller", controller, "--trajectory", test, "--model",
                      model).splitlines():
         key, value = line.split(None, 1)
-        printed[key] = json.loads(value)
+        try:
+            printed[key] = json.loads(value)
+        except json.JSONDecodeError:  # the zone-occupancy lines are for reading, not metrics
+            assert controller.startswith("controller"), line
     want_model = "-" if controller == "pid" else model
     row = next(r for r in report["data"]["simulations"]
                if (r["test"], r["controller"], r["model"]) == (test, controller, want_model))
     for key, value in printed.items():
         assert row["metrics"][key] == value, key
-    # and the Markdown table row shows exactly those values
+    # and the Markdown table rows show exactly those values (counts as integers, mm to 0.1)
     label = controller + ("" if controller == "pid" else f" ({model})")
-    section = report["md"].split(f"*{test}*")[1]
-    line = next(ln for ln in section.splitlines() if ln.startswith(f"| {label} |"))
-    for key in ("abs_error_max_counts", "abs_error_integral_counts_s", "cartesian_deviation_max_mm"):
-        assert f"| {_v(printed[key])} |" in line, (key, line)
+
+    def line_of(caption: str) -> str:
+        section = report["md"].split(f"*{test}: {caption}")[1]
+        return next(ln for ln in section.splitlines() if ln.startswith(f"| {label} |"))
+
+    cells = lambda values: "| " + " | ".join(f"{x:.0f}" for x in values) + " |"  # noqa: E731
+    assert cells(printed["abs_error_max_counts"]) in line_of("|E|max")
+    assert f"| {printed['cartesian_deviation_max_mm']:.1f} |" in line_of("|E|max")
+    assert cells(printed["abs_error_integral_counts_s"]) in line_of("integral of |E|")
     # the build's per-run file holds the same metrics
     name = f"{test}_{controller}" + ("" if controller == "pid" else f"_{model}")
     assert json.loads((report["out"] / "simulations" / f"{name}.json").read_text()) == row["metrics"]
@@ -74,7 +81,8 @@ def test_accuracy_numbers_are_what_accuracy_prints(report):
     printed = json.loads(_cli("accuracy", "sprinta", "--json"))
     assert printed == report["data"]["accuracy"]
     eq96 = next(r for r in printed["rows"] if r["model"] == "eq96" and r["case"] == "circle")
-    assert f"| eq96 | circle | {_v(eq96['total']['rms_Nm'])} |" in report["md"]
+    rms = " | ".join(f"{x:.2f}" for x in eq96["total"]["rms_Nm"])
+    assert f"| eq96 | circle | {rms} |" in report["md"]
 
 
 def test_every_figure_exists_and_is_a_real_picture(report):
@@ -120,7 +128,7 @@ def test_report_states_its_provenance(report, sprinta):
     assert prov["generator"].startswith("modelgen ")
     assert re.match(r"\d{4}-\d\d-\d\d \d\d:\d\d:\d\d UTC", prov["date_utc"])
     assert sprinta.hash[:16] in report["md"] and sprinta.hash[:16] in report["html"]
-    for thesis_value in ("969 / 2661 / 10053", "628 / 1949 / 2301"):  # tables 2-4 beside the simulation
+    for thesis_value in ("| 969 | 2661 | 10053 |", "| 628 | 1949 | 2301 |"):  # tables 2-4 beside the simulation
         assert thesis_value in report["md"]
 
 

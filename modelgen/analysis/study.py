@@ -10,11 +10,13 @@ from typing import Any
 
 from modelgen.control import Controller, build_controller
 from modelgen.description import Gains, Robot, StudyPlan, load_gains, load_study
+from modelgen.description.plant_file import PlantFile, PlantProfile, load_plant
 from modelgen.model.bundle import DerivedModel
 from modelgen.model.dynamics import Model
 from modelgen.model.functions import FunctionSpec
 from modelgen.model.kinematics import KinematicChain
 from modelgen.model.simplified import SimplifiedModel
+from modelgen.sim.plant import Plant
 from modelgen.sim.simulation import SimulationConfig, SimulationResult, simulate
 from modelgen.sim.trajectory import Trajectory, make_trajectory
 
@@ -44,7 +46,9 @@ class Study:
     gains: Gains | None = None
     plan: StudyPlan | None = None
     derived: DerivedModel | None = None  # the model stage's product (derived on first use if not given)
+    plants: PlantFile | None = None  # the plant profiles (default: the file beside the description)
     _runs: dict[tuple, SimulationResult] = field(default_factory=dict, init=False, repr=False)
+    _plants: dict[tuple, Plant] = field(default_factory=dict, init=False, repr=False)
     _trajectories: dict[tuple[str, str], Trajectory] = field(default_factory=dict, init=False, repr=False)
 
     @property
@@ -52,6 +56,29 @@ class Study:
         if self.plan is None:
             self.plan = load_study(self.robot)
         return self.plan
+
+    @property
+    def plant_file(self) -> PlantFile:
+        if self.plants is None:
+            self.plants = load_plant(self.robot)
+        return self.plants
+
+    @property
+    def study_plant(self) -> PlantProfile:
+        """The plant the controller comparison runs on (the plant file's ``study_profile``)."""
+        return self.plant_file.profile()
+
+    def plant(self, profile: PlantProfile, plant_dt: float = 1e-5) -> Plant | None:
+        """The plant of a profile (None for the ideal one: the generated forward dynamics)."""
+        if profile.is_ideal:
+            return None
+        key = (profile, plant_dt)
+        if key not in self._plants:
+            sibling = next((pl for (_, dt), pl in self._plants.items() if dt == plant_dt), None)
+            self._plants[key] = (
+                sibling.variant(profile) if sibling is not None else Plant(self.robot, self.model, profile, plant_dt)
+            )
+        return self._plants[key]
 
     @property
     def default_gains(self) -> Gains:
@@ -119,16 +146,25 @@ class Study:
         gains: Gains | None = None,
         keep: bool = True,
         time_scaling: str | None = None,
+        plant: PlantProfile | None = None,
+        theta: Any = None,
+        seed: int = 0,
     ) -> SimulationResult:
         """One closed-loop simulation, memoised unless ``keep`` is false (the tables and reports reuse
-        the same runs; a search's candidates are not kept)."""
+        the same runs; a search's candidates are not kept). ``plant``: a plant profile (default the
+        ideal, rigid plant), ``theta`` its parameters if not the profile's, ``seed`` its noise."""
         gains = gains or self.default_gains
+        if plant is not None and plant.is_ideal and theta is None:
+            plant = None  # the rigid plant: the generated forward dynamics
         traj = self.trajectory(trajectory, time_scaling)
-        key = (controller, trajectory, model, model_scale, config, gains.key, traj.time_scaling)
+        th = None if theta is None else tuple(float(v) for v in theta)
+        key = (controller, trajectory, model, model_scale, config, gains.key, traj.time_scaling, plant, th, seed)
         if key in self._runs:
             return self._runs[key]
         ctl = self.controller(controller, model, model_scale, gains)
-        res = simulate(self.robot, self.specs, ctl, traj, config, self.chain)
+        sim_plant = self.plant(plant, config.plant_dt) if plant is not None else None
+        res = simulate(self.robot, self.specs, ctl, traj, config, self.chain, sim_plant, theta, seed)
+        res.metrics["plant"] = plant.name if plant is not None else "ideal"
         if keep:
             self._runs[key] = res
         return res
@@ -146,7 +182,7 @@ class Study:
         plan = self.study_plan
         rows: list[dict[str, Any]] = []
         for p in self.comparison_plan():
-            res = self.run(p.controller, p.test, p.feedforward, p.model_scale, p.config)
+            res = self.run(p.controller, p.test, p.feedforward, p.model_scale, p.config, plant=self.study_plant)
             if plan.has_measurements:
                 measured = plan.measured[p.test]
                 rows.append(
@@ -206,7 +242,7 @@ class Study:
             if (p.test, p.controller) == (row["test"], row["controller"]) and p.feedforward == (
                 row["model"] if row["model"] != "-" else "simplified"
             ):
-                return self.run(p.controller, p.test, p.feedforward, p.model_scale, p.config)
+                return self.run(p.controller, p.test, p.feedforward, p.model_scale, p.config, plant=self.study_plant)
         raise KeyError(row)
 
     def thesis_tables(self, progress: Progress | None = None) -> list[dict[str, Any]]:

@@ -442,7 +442,7 @@ def zone_options(robot: Robot, table: dict, source: str, controller: str) -> Zon
     chosen = {}
     for key, allowed in (("zone_measure", ZONE_MEASURES), ("psi_placement", PSI_PLACEMENTS)):
         value = table.get(key, _ZONE_DEFAULTS[key])
-        if value not in allowed:
+        if not isinstance(value, str) or value not in allowed:
             raise DescriptionError(
                 source, f"{controller}.{key}", f"must be one of {', '.join(allowed)} (got {value!r})"
             )

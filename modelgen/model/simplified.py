@@ -104,7 +104,7 @@ class GravityFit:
             for h in range(2, top + 1):
                 c, sn = c * c1 - sn * s1, sn * c1 + c * s1
                 harm[("cos", k, h)], harm[("sin", k, h)] = c, sn
-        out = []
+        out: list[Any] = []
         for t in self.terms:
             if t[0] == "1":
                 out.append(None)

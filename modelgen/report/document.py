@@ -494,7 +494,7 @@ def _controller_sections(robot, study, rows) -> list[Section]:
         zopts = zone_options(robot, g, gains.source, zoned[-1])
         coords = zopts.coordinates
         psi = []
-        centres = [(zopts.placement, zopts.centre)]
+        centres: list[tuple[str, tuple[float, float] | None]] = [(zopts.placement, zopts.centre)]
         other = (
             ("literal", zopts.literal_centre)
             if zopts.placement != "literal"
@@ -502,7 +502,9 @@ def _controller_sections(robot, study, rows) -> list[Section]:
         )
         if other[1] is not None:
             centres.append(other)
-        for placement, (a, b) in centres:
+        for placement, centre in centres:
+            assert centre is not None
+            a, b = centre
             psi.append(
                 (
                     placement + (" (used)" if placement == zopts.placement else ""),

@@ -22,6 +22,7 @@ from modelgen.control import Controller
 from modelgen.description import Robot
 from modelgen.model.functions import FunctionSpec
 from modelgen.model.kinematics import KinematicChain
+from modelgen.sim.plant import Plant
 from modelgen.sim.trajectory import Trajectory
 
 
@@ -45,6 +46,7 @@ class SimulationResult:
     qd_measured: np.ndarray
     tau: np.ndarray
     metrics: dict = field(default_factory=dict)
+    q_arm: np.ndarray | None = None  # the arm side's motor-coordinate angles where a torsional mode parts them
 
     def csv(self) -> str:
         n = self.q.shape[1]
@@ -90,35 +92,59 @@ def simulate(
     traj: Trajectory,
     config: SimulationConfig = SimulationConfig(),
     chain: KinematicChain | None = None,
+    plant: Plant | None = None,
+    theta: np.ndarray | None = None,
+    seed: int = 0,
 ) -> SimulationResult:
-    """One closed-loop run of ``controller`` tracking ``traj`` on the plant ``plant_specs``; ``chain``
-    (the robot's kinematic chain, for the Cartesian metrics) may be passed to spare rebuilding it."""
+    """One closed-loop run of ``controller`` tracking ``traj``; ``chain`` (the robot's kinematic chain,
+    for the Cartesian metrics) may be passed to spare rebuilding it.
+
+    The plant is the rigid model of ``plant_specs`` (its generated forward dynamics), or ``plant``
+    (a :class:`~modelgen.sim.plant.Plant` profile) with parameters ``theta`` (default: the
+    profile's) and encoder noise drawn from ``seed``."""
     n = robot.n
     Ts = controller.sample_period
     steps = int(round(Ts / config.plant_dt))
-    seg = plant_segment(plant_specs, n, config.plant_dt, steps)
     cpr = robot.counts_per_rad
     limit = robot.torque_limits
     full_scale = robot.data.robot.command_full_scale
     n_samples = int(np.floor(traj.t[-1] / Ts + 1e-9))
     # the arm starts at rest on the first demand point; a demand that starts moving at once (constant
     # speed, the circle) is a velocity step, as on the real robot
-    x = np.concatenate([traj.q[0], np.zeros(n)])
+    if plant is None:
+        seg = plant_segment(plant_specs, n, config.plant_dt, steps)
+        x = np.concatenate([traj.q[0], np.zeros(n)])
+        delay, noise, th = 0, 0.0, None
+        motor_q, motor_qd, arm_q = (lambda s: s[:n]), (lambda s: s[n : 2 * n]), None
+    else:
+        if abs(plant.plant_dt - config.plant_dt) > 1e-15:
+            raise ValueError("the plant was built for another plant step")
+        seg = plant.compiled_segment(steps)
+        th = plant.parameters() if theta is None else np.asarray(theta, dtype=float)
+        x = plant.static_deflection(plant.initial_state(traj.q[0]))
+        delay = int(round(plant.profile.delay_fraction * steps))
+        noise = plant.profile.encoder_noise_counts / cpr
+        lay = plant.layout
+        motor_q, motor_qd = lay.motor_q, lay.motor_qd
+        arm_q = lay.arm_q if lay.torsion else None
+    rng = np.random.default_rng(seed)
     z = controller.initial_state()
     q_prev_meas = None
     v_est = np.zeros(n)
+    tau_prev = np.zeros(n)
     out_t: list[float] = []
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("qdem", "qddem", "q", "qd", "qm", "qdm", "tau")}
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("qdem", "qddem", "q", "qd", "qm", "qdm", "tau", "qa")}
     ticks = np.zeros((n_samples, 5, n))  # what the controller saw and commanded at each sample
     for k in range(n_samples):
         t = k * Ts
-        q_true = x[:n]
-        q_meas = np.round(q_true * cpr) / cpr if config.quantise_encoder else q_true.copy()
+        q_true = motor_q(x)
+        q_sensed = q_true + rng.normal(0.0, noise, n) if noise else q_true
+        q_meas = np.round(q_sensed * cpr) / cpr if config.quantise_encoder else q_sensed.copy()
         if q_prev_meas is not None:
-            v_new = (q_meas - q_prev_meas) / Ts if config.quantise_encoder else x[n:].copy()
+            v_new = (q_meas - q_prev_meas) / Ts if config.quantise_encoder else motor_qd(x).copy()
             v_est = config.velocity_filter * v_est + (1 - config.velocity_filter) * v_new
         elif not config.quantise_encoder:
-            v_est = x[n:].copy()
+            v_est = motor_qd(x).copy()
         q_prev_meas = q_meas
         q_dem, qd_dem, qdd_dem = traj.at(t)
         tau, z = controller.evaluate(q_meas, v_est, q_dem, qd_dem, qdd_dem, z)
@@ -127,7 +153,11 @@ def simulate(
             tau = cmd * limit / full_scale
         tau = np.clip(tau, -limit, limit)
         ticks[k] = (q_meas, v_est, q_dem, qd_dem, tau)
-        xs = np.array(seg(x, np.tile(tau[:, None], (1, steps))))  # (2n, steps)
+        # a delayed command: the previous one acts for the first `delay` plant steps of the sample
+        tau_steps = np.tile(tau[:, None], (1, steps))
+        if delay:
+            tau_steps[:, :delay] = tau_prev[:, None]
+        xs = np.array(seg(x, tau_steps) if th is None else seg(x, tau_steps, th))
         for j in range(0, steps, config.decimation):
             tj = t + j * config.plant_dt
             xj = x if j == 0 else xs[:, j - 1]
@@ -135,12 +165,15 @@ def simulate(
             out_t.append(tj)
             out["qdem"].append(q_dem_j)
             out["qddem"].append(qd_dem_j)
-            out["q"].append(xj[:n])
-            out["qd"].append(xj[n:])
+            out["q"].append(motor_q(xj))
+            out["qd"].append(motor_qd(xj))
             out["qm"].append(q_meas)
             out["qdm"].append(v_est)
-            out["tau"].append(tau)
+            out["tau"].append(tau_steps[:, min(j, steps - 1)])
+            if arm_q is not None:
+                out["qa"].append(arm_q(xj))
         x = xs[:, -1]
+        tau_prev = tau
     res = SimulationResult(
         np.array(out_t),
         np.array(out["qdem"]),
@@ -150,6 +183,7 @@ def simulate(
         np.array(out["qm"]),
         np.array(out["qdm"]),
         np.array(out["tau"]),
+        q_arm=np.array(out["qa"]) if arm_q is not None else None,
     )
     res.metrics = compute_metrics(robot, traj, res, controller, chain)
     res.metrics.update(tick_metrics(robot, controller, ticks))
@@ -215,7 +249,8 @@ def compute_metrics(
     integral = np.trapezoid(Ew, tw, axis=0)
     chain = chain or KinematicChain(robot)
     stride = max(1, len(t) // 1500)
-    actual = np.array([chain.end_point_from_motors(x) for x in res.q[window][::stride]])
+    arm = res.q if res.q_arm is None else res.q_arm  # the end point moves with the arm side
+    actual = np.array([chain.end_point_from_motors(x) for x in arm[window][::stride]])
     path = traj.point[(traj.t >= tw[0] - traj.cycle if traj.cycle else traj.t >= 0)]
     d = np.sqrt(((actual[:, None, :] - path[None, ::2, :]) ** 2).sum(axis=2)).min(axis=1)
     if traj.motion_end is not None:

@@ -25,6 +25,7 @@ controller tick reads a sample computed at its own time.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -162,10 +163,7 @@ def segments_path(
 
 
 def blended(
-    path: callable,
-    period: float,
-    window: float,
-    t: np.ndarray,  # type: ignore[valid-type]
+    path: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], period: float, window: float, t: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The periodic path ``path(t) -> (p, v)`` averaged over a moving ``window``: p_b(t) is the mean of
     p over [t - w/2, t + w/2], so v_b(t) = (p(t + w/2) - p(t - w/2)) / w and a_b = the same of v."""
@@ -178,7 +176,9 @@ def blended(
     weights = np.ones(129)
     weights[1:-1:2], weights[2:-1:2] = 4.0, 2.0
     weights *= (nodes[1] - nodes[0]) / 3.0 / window
-    p = sum(w * path(np.mod(t + x, period))[0] for x, w in zip(nodes, weights))
+    p = np.zeros_like(v)
+    for x, w in zip(nodes, weights):
+        p += w * path(np.mod(t + x, period))[0]
     return p, v, a
 
 

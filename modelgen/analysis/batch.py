@@ -1,0 +1,221 @@
+"""Batches of independent closed-loop runs, serial or on a Dask cluster, stored on disk by content.
+
+A :class:`RunSpec` says everything that determines a run: the robot description (its hash), the
+controller table (its content), the plant profile and parameters, the test and its time
+scaling, the feedforward model, the simulation settings and the noise seed. Its key is the
+SHA-256 of that content, and its result (the run's metrics) is stored as ``<key>.json`` in a
+:class:`ResultStore`, written atomically by whoever ran it. A batch runs only the specs whose
+key is not yet stored, so a re-run or an interrupted study resumes without repeating work, and
+a worker that dies mid-task loses nothing stored: Dask reruns its task elsewhere, and a second
+write of a key replaces a file with identical content (one file per key, never two results).
+
+Workers build their own model stages (once per process) and compile the plant's C themselves
+(cached on disk by the hash of its source), so only the specs travel.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import tempfile
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from modelgen.description import Gains
+from modelgen.description.plant_file import PlantProfile, profile_table
+from modelgen.sim.simulation import SimulationConfig
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    robot: str  # a built-in name or a description path the workers can read
+    robot_hash: str
+    controller: str
+    model: str  # feedforward model ("simplified" for a law without one)
+    test: str
+    time_scaling: str
+    gains_source: str
+    gains_table: str  # the controller's table as canonical JSON
+    plant: PlantProfile
+    seed: int = 0
+    model_scale: float = 1.0
+    config: SimulationConfig = SimulationConfig()
+
+    @property
+    def key(self) -> str:
+        content = {
+            "robot_hash": self.robot_hash,
+            "controller": self.controller,
+            "model": self.model,
+            "test": self.test,
+            "time_scaling": self.time_scaling,
+            "gains": self.gains_table,
+            "plant": profile_table(self.plant),
+            "seed": self.seed,
+            "model_scale": self.model_scale,
+            "config": dataclasses.asdict(self.config),
+            "version": 1,  # bump when what a run computes changes
+        }
+        return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def run_spec(
+    study: Any,
+    controller: str,
+    test: str,
+    plant: PlantProfile,
+    *,
+    model: str = "simplified",
+    time_scaling: str | None = None,
+    gains: Gains | None = None,
+    seed: int = 0,
+    config: SimulationConfig | None = None,
+) -> RunSpec:
+    """A spec from a :class:`~modelgen.analysis.study.Study`'s robot and data files."""
+    gains = gains or study.default_gains
+    source = study.robot.source
+    robot = source.builtin if source.builtin is not None else str(source.path)
+    return RunSpec(
+        robot,
+        study.robot.hash,
+        controller,
+        model,
+        test,
+        time_scaling or study.study_plan.trajectory.time_scaling,
+        gains.source,
+        json.dumps(gains.table(controller), sort_keys=True),
+        plant,
+        seed,
+        study.study_plan.model_scale,
+        config or (study.comparison_plan()[0].config if study.study_plan.runs else SimulationConfig()),
+    )
+
+
+class ResultStore:
+    """One JSON file of metrics per run key in ``folder``."""
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+
+    def path(self, key: str) -> Path:
+        return self.folder / f"{key}.json"
+
+    def has(self, key: str) -> bool:
+        return self.path(key).is_file()
+
+    def get(self, key: str) -> dict[str, Any]:
+        return json.loads(self.path(key).read_text())
+
+    def put(self, key: str, metrics: dict[str, Any]) -> None:
+        fd, tmp = tempfile.mkstemp(dir=self.folder, prefix=".tmp-", suffix=".json")
+        with os.fdopen(fd, "w") as f:
+            json.dump(metrics, f, sort_keys=True)
+        os.replace(tmp, self.path(key))  # atomic: a reader sees a whole result or none
+
+    def keys(self) -> set[str]:
+        return {p.stem for p in self.folder.glob("*.json")}
+
+
+_STUDIES: dict[tuple[str, str], Any] = {}  # per process: the model stages of each robot, built once
+
+
+def _study(spec: RunSpec):
+    from modelgen.analysis.study import Study
+    from modelgen.description import load_robot
+
+    key = (spec.robot, spec.robot_hash)
+    if key not in _STUDIES:
+        robot = load_robot(spec.robot)
+        if robot.hash != spec.robot_hash:
+            raise RuntimeError(f"{spec.robot}: the description changed since the batch was planned")
+        _STUDIES[key] = Study(robot)
+    return _STUDIES[key]
+
+
+def execute(spec: RunSpec) -> dict[str, Any]:
+    """One run, on whichever process calls it (the function a Dask worker runs)."""
+    study = _study(spec)
+    gains = Gains(spec.gains_source, {spec.controller: json.loads(spec.gains_table)})
+    res = study.run(
+        spec.controller,
+        spec.test,
+        spec.model,
+        spec.model_scale,
+        spec.config,
+        gains,
+        keep=False,
+        time_scaling=spec.time_scaling,
+        plant=spec.plant,
+        seed=spec.seed,
+    )
+    return json.loads(json.dumps(res.metrics))  # plain JSON types
+
+
+def execute_and_store(spec: RunSpec, folder: str) -> str:
+    store = ResultStore(folder)
+    if not store.has(spec.key):
+        store.put(spec.key, execute(spec))
+    return spec.key
+
+
+@dataclass
+class BatchReport:
+    results: list[dict[str, Any]]  # in the order of the specs
+    ran: int  # runs computed now
+    reused: int  # runs found in the store
+
+
+def run_batch(
+    specs: Iterable[RunSpec],
+    store: ResultStore,
+    client: Any = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> BatchReport:
+    """Every spec's metrics: from the store, or run serially (no ``client``) or on a Dask client."""
+    specs = list(specs)
+    todo: dict[str, RunSpec] = {}
+    for s in specs:
+        if not store.has(s.key):
+            todo.setdefault(s.key, s)
+    reused = len({s.key for s in specs}) - len(todo)
+    done = 0
+    if progress:
+        progress(done, len(todo))
+    if client is None:
+        for spec in todo.values():
+            execute_and_store(spec, str(store.folder))
+            done += 1
+            if progress:
+                progress(done, len(todo))
+    else:
+        from distributed import as_completed
+
+        futures = [
+            client.submit(execute_and_store, s, str(store.folder), key=f"run-{k}", pure=True) for k, s in todo.items()
+        ]
+        for fut in as_completed(futures):
+            fut.result()
+            done += 1
+            if progress:
+                progress(done, len(todo))
+    return BatchReport([store.get(s.key) for s in specs], len(todo), reused)
+
+
+def local_client(workers: int | None = None, scheduler: str | None = None) -> Any:
+    """A client of the cluster at ``scheduler``, or of an in-process LocalCluster of ``workers``
+    processes (default: one per core), one thread each (a run is single-threaded)."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler)
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+    return Client(cluster)
+
+
+__all__ = ["BatchReport", "ResultStore", "RunSpec", "execute", "local_client", "run_batch", "run_spec"]

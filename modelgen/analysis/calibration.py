@@ -1,0 +1,327 @@
+"""Calibrating the reference plant on the real robot's PID column, and predicting the other controllers.
+
+The thesis measured each controller on its robot (tables 2-4: |E|max and integral |E| dt per
+motor, the Cartesian deviation, per test). The plant's unknowns (friction, the current loop,
+the delay, ...; the plant file's ``[calibration]`` table lists which, with bounds) are fitted so
+that the simulated column of one controller (PID) matches the thesis's, entry by entry:
+
+    J = mean over entries of log(simulated / measured)^2
+
+a scale-free misfit (the entries span 7 mm to 10 000 counts). The search is Nelder-Mead in the
+unit box (log-spaced between positive bounds) from the start profile's values, with a stated
+budget of closed-loop evaluations of the whole column, once per candidate time scaling; the time
+scaling with the smallest J on the PID column is kept. The other controllers are then run on
+the calibrated plant *without refitting*: a prediction, reported entry by entry as simulated /
+measured, with the orderings the thesis's numbers show and whether the prediction keeps them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from modelgen.analysis.study import Study
+from modelgen.analysis.tuning import rule_table
+from modelgen.description import Gains
+from modelgen.description.plant_file import CalibrationPlan, FitParameter, Friction, PlantProfile
+from modelgen.errors import ModelgenError
+
+
+@dataclass
+class Entry:
+    test: str
+    metric: str  # "max", "integral" or "cartesian"
+    motor: int | None
+    simulated: float
+    measured: float
+
+    @property
+    def ratio(self) -> float:
+        return self.simulated / self.measured if self.measured else math.inf
+
+    @property
+    def label(self) -> str:
+        return f"{self.test} {self.metric}" + ("" if self.motor is None else f" q{self.motor + 1}")
+
+
+@dataclass
+class Fit:
+    time_scaling: str
+    values: dict[str, float]
+    cost: float
+    entries: list[Entry]
+    evaluations: list[tuple[list[float], float]] = field(default_factory=list)
+
+
+@dataclass
+class Calibration:
+    plan: CalibrationPlan
+    fits: list[Fit]
+    best: Fit
+    profile: PlantProfile  # the calibrated plant
+    gains: Gains  # the data file's gains with the calibrated controller's, if its gains were fitted
+    numbers: int  # fitted numbers (entries)
+
+    def to_dict(self) -> dict[str, Any]:
+        def fit(f: Fit) -> dict[str, Any]:
+            return {
+                "time_scaling": f.time_scaling,
+                "values": f.values,
+                "cost": f.cost,
+                "evaluations": len(f.evaluations),
+                "entries": [e.__dict__ | {"ratio": e.ratio} for e in f.entries],
+            }
+
+        return {
+            "controller": self.plan.controller,
+            "parameters": [p.label for p in self.plan.parameters],
+            "numbers": self.numbers,
+            "budget": self.plan.budget,
+            "fits": [fit(f) for f in self.fits],
+            "chosen_time_scaling": self.best.time_scaling,
+        }
+
+
+def apply(
+    study: Study,
+    start: PlantProfile,
+    gains: Gains,
+    controller: str,
+    params: tuple[FitParameter, ...],
+    values: list[float],
+) -> tuple[PlantProfile, Gains]:
+    """The start profile and gains with the fitted parameters set to ``values``."""
+    profile, table = start, None
+    for p, v in zip(params, values):
+        if p.kind == "coulomb":
+            f = profile.friction or Friction(tuple([0.0] * study.robot.n), tuple([0.0] * study.robot.n))
+            c = list(f.coulomb)
+            assert p.motor is not None, "a coulomb parameter names its motor (checked when read)"
+            c[p.motor] = float(v)
+            profile = profile.with_values(friction=Friction(tuple(c), f.viscous, f.smoothing))
+        elif p.kind == "viscous_scale":
+            f0 = start.friction
+            if f0 is None:
+                raise ModelgenError(f"calibration: {p.label} needs friction in the start profile")
+            f = profile.friction or f0
+            profile = profile.with_values(
+                friction=Friction(f.coulomb, tuple(float(v) * x for x in f0.viscous), f.smoothing)
+            )
+        elif p.kind == "amplifier_bandwidth_hz":
+            if start.amplifier_bandwidth_hz is None:
+                raise ModelgenError(f"calibration: {p.label} needs an amplifier in the start profile")
+            profile = profile.with_values(amplifier_bandwidth_hz=float(v))
+        elif p.kind == "delay_fraction":
+            profile = profile.with_values(delay_fraction=float(v))
+        elif p.kind == "torque_drop":
+            profile = profile.with_values(torque_drop_at_velocity_limit=float(v))
+        elif p.kind == "pid_bandwidth":
+            table = rule_table(study, controller, float(v), 1.0, gains.table(controller))
+    if table is not None:
+        gains = gains.with_table(controller, table, note="calibrated")
+    return profile, gains
+
+
+def _start_value(p: FitParameter, start: PlantProfile, study: Study, controller: str) -> float:
+    if p.kind == "coulomb":
+        return start.friction.coulomb[p.motor] if start.friction and p.motor is not None else p.lower
+    if p.kind == "viscous_scale":
+        return 1.0
+    if p.kind == "amplifier_bandwidth_hz":
+        return start.amplifier_bandwidth_hz or p.upper
+    if p.kind == "delay_fraction":
+        return start.delay_fraction
+    if p.kind == "torque_drop":
+        return start.torque_drop_at_velocity_limit
+    # pid_bandwidth: the data file's gains read back through the rule (kp = M w^2)
+    mass = study.family["eq96"].mass
+    assert mass is not None
+    kp = np.array(study.default_gains.table(controller)["kp"], dtype=float)
+    return float(np.sqrt(kp[0] / mass[0, 0]))
+
+
+class _Box:
+    """The unit box of the search: log-spaced between positive bounds, linear from zero."""
+
+    def __init__(self, params):
+        self.params = params
+
+    def to_value(self, u: np.ndarray) -> list[float]:
+        out = []
+        for p, x in zip(self.params, np.clip(u, 0.0, 1.0)):
+            if p.lower > 0:
+                out.append(float(math.exp(math.log(p.lower) + x * (math.log(p.upper) - math.log(p.lower)))))
+            else:
+                out.append(float(p.lower + x * (p.upper - p.lower)))
+        return out
+
+    def to_unit(self, values) -> np.ndarray:
+        out = []
+        for p, v in zip(self.params, values):
+            v = min(max(v, p.lower), p.upper)
+            if p.lower > 0:
+                out.append((math.log(v) - math.log(p.lower)) / (math.log(p.upper) - math.log(p.lower)))
+            else:
+                out.append((v - p.lower) / (p.upper - p.lower))
+        return np.array(out)
+
+
+def column(
+    study: Study,
+    controller: str,
+    profile: PlantProfile,
+    gains: Gains,
+    time_scaling: str,
+    model: str | None,
+    tests: tuple[str, ...] | None = None,
+) -> list[Entry]:
+    """The controller's simulated entries beside the measured ones, test by test."""
+    plan = study.study_plan
+    config = study.comparison_plan()[0].config
+    entries = []
+    for test in tests or plan.tests:
+        measured = plan.measured[test]
+        m = study.run(
+            controller,
+            test,
+            model or "simplified",
+            plan.model_scale,
+            config,
+            gains,
+            keep=False,
+            time_scaling=time_scaling,
+            plant=profile,
+        ).metrics
+        for i, (s, t) in enumerate(zip(m["abs_error_max_counts"], measured["max"][controller])):
+            entries.append(Entry(test, "max", i, float(s), float(t)))
+        for i, (s, t) in enumerate(zip(m["abs_error_integral_counts_s"], measured["integral"][controller])):
+            entries.append(Entry(test, "integral", i, float(s), float(t)))
+        entries.append(
+            Entry(
+                test,
+                "cartesian",
+                None,
+                float(m["cartesian_deviation_max_mm"]),
+                float(measured["cartesian"][controller]),
+            )
+        )
+    return entries
+
+
+def misfit(entries: list[Entry]) -> float:
+    return float(np.mean([math.log(max(e.simulated, 1e-9) / e.measured) ** 2 for e in entries]))
+
+
+def calibrate(
+    study: Study,
+    plan: CalibrationPlan | None = None,
+    progress: Callable[[str, int, float], None] | None = None,
+    tests: tuple[str, ...] | None = None,
+) -> Calibration:
+    """Fit the plan's parameters on its controller's column for each time scaling; keep the best."""
+    from scipy.optimize import minimize
+
+    plan = plan or study.plant_file.calibration
+    if plan is None:
+        raise ModelgenError(f"{study.plant_file.source}: no [calibration] table")
+    if not study.study_plan.has_measurements:
+        raise ModelgenError(f"{study.study_plan.source}: no measurements of the real robot to calibrate on")
+    start = study.plant_file.profile(plan.start_profile)
+    gains0 = study.default_gains
+    params = plan.parameters
+    numbers = len(tests or study.study_plan.tests) * (2 * study.robot.n + 1)
+    if 3 * len(params) > numbers:
+        raise ModelgenError(
+            f"calibration: {len(params)} parameters for {numbers} numbers (at most one third as many parameters)"
+        )
+    box = _Box(params)
+    fits = []
+    for scaling in plan.time_scalings:
+        evaluations: list[tuple[list[float], float]] = []
+
+        def cost(u: np.ndarray, scaling: str = scaling, evaluations=evaluations) -> float:
+            values = box.to_value(u)
+            profile, gains = apply(study, start, gains0, plan.controller, params, values)
+            J = misfit(column(study, plan.controller, profile, gains, scaling, None, tests))
+            evaluations.append((values, J))
+            if progress:
+                progress(scaling, len(evaluations), J)
+            return J
+
+        u0 = box.to_unit([_start_value(p, start, study, plan.controller) for p in params])
+        simplex = [u0] + [
+            np.clip(u0 + 0.25 * np.eye(len(params))[i] * (1 if u0[i] < 0.75 else -1), 0, 1) for i in range(len(params))
+        ]
+        minimize(
+            cost,
+            u0,
+            method="Nelder-Mead",
+            options={"maxfev": plan.budget - 0, "initial_simplex": np.array(simplex), "xatol": 1e-3, "fatol": 1e-5},
+        )
+        best_values, best_J = min(evaluations, key=lambda e: e[1])
+        profile, gains = apply(study, start, gains0, plan.controller, params, best_values)
+        entries = column(study, plan.controller, profile, gains, scaling, None, tests)
+        fits.append(Fit(scaling, {p.label: v for p, v in zip(params, best_values)}, best_J, entries, evaluations))
+    best = min(fits, key=lambda f: f.cost)
+    profile, gains = apply(study, start, gains0, plan.controller, params, list(best.values.values()))
+    profile = profile.with_values(
+        name="calibrated",
+        note=f"fitted on the {plan.controller} column of the thesis's tables ({best.time_scaling} demands), "
+        f"J = {best.cost:.4f}",
+    )
+    return Calibration(plan, fits, best, profile, gains, numbers)
+
+
+@dataclass
+class Prediction:
+    time_scaling: str
+    entries: dict[str, list[Entry]]  # controller -> entries (the calibrated controller's included)
+    orderings: list[tuple[str, bool, bool]]  # (claim, holds in the thesis, holds in the prediction)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "time_scaling": self.time_scaling,
+            "entries": {c: [e.__dict__ | {"ratio": e.ratio} for e in es] for c, es in self.entries.items()},
+            "orderings": [{"claim": c, "thesis": t, "prediction": p} for c, t, p in self.orderings],
+        }
+
+
+def _claims(study: Study, entries: dict[str, list[Entry]], reference: str) -> list[tuple[str, bool, bool]]:
+    """Pairwise orderings of every measured number: "A below B" per test, metric and motor."""
+    names = list(entries)
+    out = []
+    by = {c: {(e.test, e.metric, e.motor): e for e in es} for c, es in entries.items()}
+    keys = list(by[reference])
+    for a in names:
+        for b in names:
+            if a >= b:
+                continue
+            for key in keys:
+                ea, eb = by[a][key], by[b][key]
+                label = f"{key[0]} {key[1]}" + ("" if key[2] is None else f" q{key[2] + 1}") + f": {a} < {b}"
+                out.append((label, ea.measured < eb.measured, ea.simulated < eb.simulated))
+    return out
+
+
+def predict(
+    study: Study,
+    calibration: Calibration,
+    controllers: tuple[str, ...] | None = None,
+    tests: tuple[str, ...] | None = None,
+) -> Prediction:
+    """Run the plan's other controllers (simplified model, data-file gains) on the calibrated plant."""
+    plan = calibration.plan
+    names = controllers or plan.predict
+    entries = {plan.controller: calibration.best.entries}
+    for c in names:
+        entries[c] = column(
+            study, c, calibration.profile, calibration.gains, calibration.best.time_scaling, "simplified", tests
+        )
+    return Prediction(calibration.best.time_scaling, entries, _claims(study, entries, plan.controller))
+
+
+__all__ = ["Calibration", "Entry", "Fit", "Prediction", "apply", "calibrate", "column", "misfit", "predict"]

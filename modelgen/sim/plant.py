@@ -1,0 +1,275 @@
+"""The reference plant: the rigid motor-coordinate model plus the elements of a plant profile.
+
+One CasADi function advances the plant over a controller sample,
+
+    segment(x, tau_steps, theta) -> x after each plant step (RK4 at plant_dt),
+
+with the torque command per plant step (a delayed command changes part-way through a sample)
+and a parameter vector theta (friction, amplifier, torque-speed, torsion and the inertial
+parameters delta of eq. 20), so that calibration and Monte Carlo studies vary the plant without
+rebuilding it. The rigid dynamics come from the parameter-linear regressor of the symbolic model
+(tau = Y(q, qd, v, a) delta): M(q) columns are Y(q, 0, 0, e_j) delta - G(q), the bias C(q, qd) qd
++ G(q) is Y(q, qd, qd, 0) delta, so scaled masses and a payload are a different delta, not a new
+derivation. Tests check this route against the generated forward dynamics.
+
+State x: motor angles and velocities; with ``torsion`` the arm side's angles and velocities
+follow (each motor rotor is joined to the arm through a spring and damper); with an
+``amplifier`` the lagged torques come last.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from modelgen.control.laws import regressor_full
+from modelgen.description import Robot
+from modelgen.description.plant_file import PlantProfile
+from modelgen.errors import ModelgenError
+from modelgen.model.dynamics import PARAMETER_NAMES, Model
+from modelgen.model.functions import ldlt_solve
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    n: int
+    torsion: bool
+    amplifier: bool
+
+    @property
+    def size(self) -> int:
+        return self.n * (2 + (2 if self.torsion else 0) + (1 if self.amplifier else 0))
+
+    def motor_q(self, x: np.ndarray) -> np.ndarray:
+        return x[..., : self.n]
+
+    def motor_qd(self, x: np.ndarray) -> np.ndarray:
+        return x[..., self.n : 2 * self.n]
+
+    def arm_q(self, x: np.ndarray) -> np.ndarray:
+        """The arm side's motor-coordinate angles (the motor's own without a torsional mode)."""
+        return x[..., 2 * self.n : 3 * self.n] if self.torsion else x[..., : self.n]
+
+
+def plant_cache() -> Path:
+    """Where compiled plants are kept: $MODELGEN_CACHE/plants, else ~/.cache/modelgen/plants."""
+    root = os.environ.get("MODELGEN_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "modelgen")
+    return Path(root) / "plants"
+
+
+class Plant:
+    """A robot's plant under one profile (see the module docstring)."""
+
+    def __init__(self, robot: Robot, model: Model, profile: PlantProfile, plant_dt: float = 1e-5):
+        self.robot, self.model, self.profile, self.plant_dt = robot, model, profile, plant_dt
+        self.layout = StateLayout(robot.n, profile.torsion is not None, profile.amplifier_bandwidth_hz is not None)
+        self._compiled: dict[tuple, ca.Function] = {}
+
+    def variant(self, profile: PlantProfile) -> Plant:
+        """The plant under another profile, sharing what does not depend on its numbers (the regressor
+        and, when the state layout is the same, the compiled step)."""
+        other = Plant(self.robot, self.model, profile, self.plant_dt)
+        if "_regressor" in self.__dict__:
+            other.__dict__["_regressor"] = self.__dict__["_regressor"]
+        if other.layout == self.layout:
+            if "_step" in self.__dict__:
+                other.__dict__["_step"] = self.__dict__["_step"]
+            other._compiled = self._compiled
+        return other
+
+    # --- parameters --------------------------------------------------------------------------
+    @cached_property
+    def _regressor(self) -> tuple[ca.Function, np.ndarray, list[str]]:
+        return regressor_full(self.model)
+
+    def inertial_parameters(self, profile: PlantProfile | None = None) -> np.ndarray:
+        """delta (the regressor's parameters) of the profile: every body scaled, plus the payload."""
+        profile = profile or self.profile
+        _, delta0, names = self._regressor
+        delta = delta0 * profile.inertia_scale
+        if profile.payload_kg:
+            delta = delta + self._payload(profile.payload_kg, names)
+        return delta
+
+    def _payload(self, mass: float, names: list[str]) -> np.ndarray:
+        """A point mass at the end point, added to the first body in the end point's frame."""
+        end = self.robot.data.end_point
+        body = next((b for b in self.robot.data.bodies if b.frame == end.frame), None)
+        if body is None:
+            from modelgen.errors import DescriptionError
+
+            raise DescriptionError(
+                str(self.robot.source), "end_point.frame", "no body moves with it to carry a payload"
+            )
+        r = np.array(end.position, dtype=float)
+        inertia = mass * (float(r @ r) * np.eye(3) - np.outer(r, r))
+        values = [
+            mass,
+            *(mass * r),
+            inertia[0, 0],
+            inertia[0, 1],
+            inertia[0, 2],
+            inertia[1, 1],
+            inertia[1, 2],
+            inertia[2, 2],
+        ]
+        extra = dict(zip((f"{p}_{body.name}" for p in PARAMETER_NAMES), values))
+        return np.array([extra.get(name, 0.0) for name in names])
+
+    def parameters(self, profile: PlantProfile | None = None) -> np.ndarray:
+        """theta: the profile's numbers in the order :meth:`segment` reads them."""
+        p = profile or self.profile
+        n = self.robot.n
+        f = p.friction
+        t = p.torsion
+        return np.concatenate(
+            [
+                f.coulomb if f else np.zeros(n),
+                f.viscous if f else np.zeros(n),
+                [f.smoothing if f else 1.0],
+                [2 * math.pi * p.amplifier_bandwidth_hz if p.amplifier_bandwidth_hz else 0.0],
+                [p.torque_drop_at_velocity_limit],
+                t.stiffness if t else np.zeros(n),
+                t.damping if t else np.zeros(n),
+                t.motor_inertia if t else np.ones(n),
+                self.inertial_parameters(p),
+            ]
+        ).astype(float)
+
+    # --- dynamics ----------------------------------------------------------------------------
+    def _rigid(self, q, qd, tau, delta):
+        """qdd of the rigid arm under motor-coordinate torques tau (regressor route)."""
+        Y = self._regressor[0]
+        n = self.robot.n
+        zero = ca.SX.zeros(n, 1)
+        G = ca.mtimes(Y(q, zero, zero, zero), delta)
+        cols = []
+        for j in range(n):
+            e = ca.DM.zeros(n, 1)
+            e[j] = 1.0
+            cols.append(ca.mtimes(Y(q, zero, zero, e), delta) - G)
+        M = ca.horzcat(*cols)
+        bias = ca.mtimes(Y(q, qd, qd, zero), delta)
+        return ldlt_solve(M, tau - bias)
+
+    def _derivative(self, x, tau_cmd, theta):
+        n, lay = self.robot.n, self.layout
+        k = 0
+
+        def take(size):
+            nonlocal k
+            out = theta[k : k + size]
+            k += size
+            return out
+
+        coulomb, viscous, smoothing = take(n), take(n), take(1)
+        w_amp, drop = take(1), take(1)
+        stiffness, damping, rotor = take(n), take(n), take(n)
+        delta = theta[k:]
+        q, qd = x[:n], x[n : 2 * n]
+        tau_in = x[lay.size - n :] if lay.amplifier else tau_cmd
+        vmax = ca.DM(self.robot.velocity_limits)
+        tau = tau_in * (1.0 - drop * ca.fabs(qd) / vmax)  # the drive's torque at this speed
+        friction = coulomb * ca.tanh(qd / smoothing) + viscous * qd
+        parts = [qd]
+        if lay.torsion:
+            ql, qdl = x[2 * n : 3 * n], x[3 * n : 4 * n]
+            spring = stiffness * (q - ql) + damping * (qd - qdl)
+            parts.append((tau - friction - spring) / rotor)
+            parts += [qdl, self._rigid(ql, qdl, spring, delta)]
+        else:
+            parts.append(self._rigid(q, qd, tau - friction, delta))
+        if lay.amplifier:
+            parts.append(w_amp * (tau_cmd - tau_in))
+        return ca.vertcat(*parts)
+
+    @cached_property
+    def _step(self) -> ca.Function:
+        lay, n, h = self.layout, self.robot.n, self.plant_dt
+        x = ca.SX.sym("x", lay.size)
+        tau = ca.SX.sym("tau", n)
+        theta = ca.SX.sym("theta", len(self.parameters()))
+
+        def f(s):
+            return self._derivative(s, tau, theta)
+
+        k1 = f(x)
+        k2 = f(x + h / 2 * k1)
+        k3 = f(x + h / 2 * k2)
+        k4 = f(x + h * k3)
+        return ca.Function("plant_step", [x, tau, theta], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+
+    def segment(self, steps: int) -> ca.Function:
+        """(x, tau per plant step (n x steps), theta) -> the state after each step (size x steps)."""
+        return self._step.mapaccum("plant_segment", steps, [0], [0])
+
+    def compiled_segment(self, steps: int, cache: Path | None = None) -> ca.Function:
+        """:meth:`segment` as C compiled once per content (CasADi's code generator, gcc -O2) and
+        loaded; the build is cached on disk by the hash of its source, so workers and later runs
+        reuse it. Falls back to the interpreted function where no C compiler is found."""
+        key = (steps, str(cache))
+        if key in self._compiled:
+            return self._compiled[key]
+        seg = self.segment(steps)
+        if shutil.which("gcc") is None:
+            self._compiled[key] = seg
+            return seg
+        cg = ca.CodeGenerator(f"{seg.name()}.c", {"with_header": False})
+        cg.add(seg)
+        src = cg.dump()
+        digest = hashlib.sha256(src.encode()).hexdigest()[:16]
+        folder = cache or plant_cache()
+        folder.mkdir(parents=True, exist_ok=True)
+        lib = folder / f"plant_{digest}.so"
+        if not lib.exists():
+            with tempfile.TemporaryDirectory(dir=folder) as tmp:
+                c_file = Path(tmp) / "plant.c"
+                c_file.write_text(src)
+                built = Path(tmp) / lib.name
+                proc = subprocess.run(
+                    ["gcc", "-O2", "-shared", "-fPIC", str(c_file), "-o", str(built), "-lm"],
+                    capture_output=True,
+                    text=True,
+                )
+                if proc.returncode:
+                    raise ModelgenError(f"compiling the plant failed: {proc.stderr.strip()[:500]}")
+                os.replace(built, lib)  # atomic: a concurrent worker sees the whole library or none
+        self._compiled[key] = ca.external(seg.name(), str(lib))
+        return self._compiled[key]
+
+    def initial_state(self, q0: np.ndarray) -> np.ndarray:
+        """At rest at motor angles q0 (the arm side aligned, no torque)."""
+        n, lay = self.robot.n, self.layout
+        x = np.zeros(lay.size)
+        x[:n] = q0
+        if lay.torsion:
+            x[2 * n : 3 * n] = q0
+        return x
+
+    def static_deflection(self, x: np.ndarray) -> np.ndarray:
+        """With torsion, shift the arm side so the spring holds gravity at rest (a start without a jolt)."""
+        if not self.layout.torsion:
+            return x
+        n = self.robot.n
+        t = self.profile.torsion
+        assert t is not None
+        ref = self.model
+        from modelgen.model.reference import ReferenceModel
+
+        g = ReferenceModel(ref).gravity(x[:n]) * self.profile.inertia_scale
+        x = x.copy()
+        x[2 * n : 3 * n] = x[:n] - g / np.array(t.stiffness)
+        return x
+
+
+__all__ = ["Plant", "StateLayout"]

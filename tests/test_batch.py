@@ -1,0 +1,76 @@
+"""Batches of closed-loop runs: serial and on a Dask LocalCluster give the same results; a worker
+killed mid-study loses and duplicates nothing; an interrupted study resumes from its store."""
+
+import json
+import os
+
+import pytest
+
+from modelgen.analysis.batch import ResultStore, run_batch, run_spec
+from modelgen.description.plant_file import PlantProfile
+
+distributed = pytest.importorskip("distributed")
+
+PLANT = PlantProfile("noisy", encoder_noise_counts=2.0, delay_fraction=0.5)
+
+
+def _specs(study, seeds):
+    return [run_spec(study, "pid", "circle", PLANT, seed=s) for s in seeds]
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as c:
+        with Client(c) as client:
+            yield client
+
+
+@pytest.fixture(scope="module")
+def serial(sprinta_study, tmp_path_factory):
+    store = ResultStore(tmp_path_factory.mktemp("serial"))
+    report = run_batch(_specs(sprinta_study, range(4)), store)
+    assert (report.ran, report.reused) == (4, 0)
+    return report.results
+
+
+def test_cluster_gives_the_serial_results(sprinta_study, serial, cluster, tmp_path):
+    report = run_batch(_specs(sprinta_study, range(4)), ResultStore(tmp_path), cluster)
+    assert report.ran == 4
+    assert json.dumps(report.results, sort_keys=True) == json.dumps(serial, sort_keys=True)
+    # the seed matters: different noise, different errors
+    assert len({json.dumps(r["abs_error_integral_counts_s"]) for r in serial}) == 4
+
+
+def test_interrupted_study_resumes_from_its_store(sprinta_study, serial, tmp_path):
+    store = ResultStore(tmp_path)
+    first = run_batch(_specs(sprinta_study, range(2)), store)  # "interrupted" after two runs
+    assert (first.ran, first.reused) == (2, 0)
+    again = run_batch(_specs(sprinta_study, range(4)), store)
+    assert (again.ran, again.reused) == (2, 2)
+    assert json.dumps(again.results, sort_keys=True) == json.dumps(serial, sort_keys=True)
+    assert len(store.keys()) == 4
+
+
+def test_killed_worker_loses_and_duplicates_nothing(sprinta_study, serial, cluster, tmp_path):
+    from distributed import as_completed
+
+    from modelgen.analysis.batch import execute_and_store
+
+    store = ResultStore(tmp_path)
+    specs = _specs(sprinta_study, range(4))
+    futures = [cluster.submit(execute_and_store, s, str(store.folder), key=f"kill-{s.key}", pure=False) for s in specs]
+    done = as_completed(futures)
+    next(done).result()  # one run is stored; kill a worker while the others run
+    victim = next(iter(cluster.scheduler_info()["workers"]))
+    try:
+        cluster.run(os._exit, 1, workers=[victim])
+    except Exception:  # noqa: BLE001 - the worker dies before it can answer
+        pass
+    for fut in done:
+        fut.result()
+    assert store.keys() == {s.key for s in specs}  # one file per run: none lost, none twice
+    report = run_batch(specs, store)
+    assert report.ran == 0
+    assert json.dumps(report.results, sort_keys=True) == json.dumps(serial, sort_keys=True)
