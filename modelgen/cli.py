@@ -222,6 +222,12 @@ def trajectory(robot: str, name: str, out_file: str | None, time_scaling: str | 
 @click.option("--ideal", is_flag=True, help="no encoder or command quantisation, true velocity")
 @click.option("--time-scaling", type=click.Choice(_TIME_SCALINGS), default=None, help=_SCALING_HELP)
 @click.option(
+    "--plant",
+    "plant_name",
+    default=None,
+    help="plant profile of the robot's plant file (default: its study profile; 'ideal' is the rigid model)",
+)
+@click.option(
     "--engine",
     type=click.Choice(["python", "c"]),
     default="python",
@@ -244,6 +250,7 @@ def simulate(
     gains: str | None,
     ideal: bool,
     time_scaling: str | None,
+    plant_name: str | None,
     engine: str,
     out_dir: str | None,
 ) -> None:
@@ -259,9 +266,14 @@ def simulate(
     config = SimulationConfig(quantise_encoder=not ideal, quantise_command=not ideal)
     r = _robot(robot)
     study = Study(r, load_gains(r, gains))
+    plant = study.plant_file.profile(plant_name)
     if engine == "python":
-        res = study.run(controller, traj, model, model_scale, config, time_scaling=time_scaling)
+        run_gains = study.experiment_gains(plant) if gains is None else study.default_gains
+        scaling = time_scaling or study.experiment_scaling(plant)
+        res = study.run(controller, traj, model, model_scale, config, run_gains, time_scaling=scaling, plant=plant)
     else:
+        if not plant.is_ideal:
+            raise click.UsageError("--engine c runs the ideal plant (the generated model); add --plant ideal")
         import tempfile
         from pathlib import Path
 
@@ -612,6 +624,158 @@ def tune(
         Path(out_file),
     )
     click.echo(f"wrote {out_file}")
+
+
+@main.command()
+@click.argument("robot", metavar="ROBOT", default="sprinta")
+@click.option("--budget", type=int, default=None, help="evaluations per time scaling (default: the plant file's)")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="write the results as JSON")
+def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
+    """Fit ROBOT's plant (its plant file's [calibration]) on the thesis's PID column, then predict
+    Controllers 1 and 2 on the fitted plant without refitting. Prints the fit per time scaling, every
+    entry as simulated / measured, the prediction and which of the thesis's orderings it keeps, and
+    the TOML of the calibrated profile and the fitted gains to put in the plant and study files."""
+    import dataclasses
+
+    import tomli_w
+
+    from modelgen.analysis.calibration import calibrate as run_calibration
+    from modelgen.analysis.calibration import predict
+    from modelgen.analysis.study import Study
+    from modelgen.description.plant_file import profile_table
+
+    study = Study(_robot(robot))
+    plan = study.plant_file.calibration
+    if plan is None:
+        raise ModelgenError(f"{study.plant_file.source}: no [calibration] table to run")
+    if budget is not None:
+        if not len(plan.parameters) + 1 <= budget <= 10_000:
+            raise ModelgenError(f"--budget: must be in [{len(plan.parameters) + 1}, 10000] (got {budget})")
+        plan = dataclasses.replace(plan, budget=budget)
+    cal = run_calibration(
+        study, plan, progress=lambda sc, k, J: click.echo(f"  {sc}: evaluation {k}, J = {J:.4f}", err=True)
+    )
+    pred = predict(study, cal)
+    click.echo(f"fitted {len(plan.parameters)} parameters on {cal.numbers} numbers ({plan.controller} column)")
+    for f in cal.fits:
+        values = ", ".join(f"{k} = {v:.4g}" for k, v in f.values.items())
+        click.echo(f"  {f.time_scaling:15s} J = {f.cost:.4f} ({len(f.evaluations)} evaluations): {values}")
+    click.echo(f"chosen: {cal.best.time_scaling}")
+    for name, entries in pred.entries.items():
+        click.echo(f"{name}: simulated / measured")
+        for e in entries:
+            click.echo(f"  {e.label:28s} {e.simulated:10.1f} / {e.measured:8.0f} = {e.ratio:5.2f}")
+    kept = sum(t == p for _, t, p in pred.orderings)
+    click.echo(f"orderings of the thesis's numbers the prediction keeps: {kept} of {len(pred.orderings)}")
+    table = {"profiles": {"calibrated": profile_table(cal.profile)}}
+    click.echo("\n# plant file:\n" + tomli_w.dumps(table))
+    if plan.controller in {p for p in ("pid",)} and any(p.kind == "pid_bandwidth" for p in plan.parameters):
+        click.echo(
+            "# study file:\n" + tomli_w.dumps({"experiment_gains": {plan.controller: cal.gains.table(plan.controller)}})
+        )
+    if json_out:
+        from pathlib import Path
+
+        from modelgen.fileio import write_file_atomically
+
+        data = {"calibration": cal.to_dict(), "prediction": pred.to_dict(), "profile": profile_table(cal.profile)}
+        write_file_atomically(json.dumps(data, indent=2) + "\n", Path(json_out))
+        click.echo(f"wrote {json_out}")
+
+
+@main.command()
+@click.argument("robot", metavar="ROBOT", default="sprinta")
+@click.option("--runs", type=int, default=100, show_default=True, help="plants drawn per controller")
+@click.option(
+    "--controller",
+    "names",
+    multiple=True,
+    help="NAME or NAME:MODEL (default: pid, controller1:simplified, controller2:simplified)",
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option(
+    "--workers", type=int, default=None, help="LocalCluster worker processes (default: one per core; 0: serial)"
+)
+@click.option("--scheduler", default=None, help="address of an existing Dask scheduler (instead of a LocalCluster)")
+@click.option(
+    "--store",
+    "store_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="folder of stored runs (default: ~/.cache/modelgen/runs); a re-run resumes from it",
+)
+@click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="write the summary as JSON")
+def montecarlo(
+    robot: str,
+    runs: int,
+    names: tuple[str, ...],
+    seed: int,
+    workers: int | None,
+    scheduler: str | None,
+    store_dir: str | None,
+    out_file: str | None,
+) -> None:
+    """Monte Carlo robustness of controllers on plants drawn around ROBOT's study plant (masses and
+    inertias +/-10 %, payload 0-1 kg, friction +/-50 %): |E|max and integral |E| percentiles per test
+    and motor, and the share of runs at the torque limit or beyond 20 000 counts."""
+    import os
+    from pathlib import Path
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
+
+    from modelgen.analysis.batch import ResultStore, local_client
+    from modelgen.analysis.montecarlo import Draws, monte_carlo
+    from modelgen.analysis.study import Study
+
+    if not 1 <= runs <= 1_000_000:
+        raise ModelgenError(f"--runs: must be in [1, 1000000] (got {runs})")
+    controllers = []
+    for item in names or ("pid", "controller1:simplified", "controller2:simplified"):
+        name, _, model = item.partition(":")
+        if model not in ("", "simplified", "full"):
+            raise ModelgenError(f"--controller {item}: the model must be simplified or full")
+        controllers.append((name, model or "simplified"))
+    study = Study(_robot(robot))
+    for name, _ in controllers:
+        study.default_gains.table(name)
+    root = os.environ.get("MODELGEN_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "modelgen")
+    store = ResultStore(Path(store_dir) if store_dir else Path(root) / "runs")
+    client = None if workers == 0 and not scheduler else local_client(workers, scheduler)
+    with Progress(
+        "{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        transient=False,
+    ) as bar:
+        task = bar.add_task("runs", total=None)
+        summary = monte_carlo(
+            study,
+            controllers,
+            Draws(runs, seed),
+            store,
+            client,
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
+        )
+    if client is not None:
+        client.close()
+    click.echo(f"{summary['ran']} runs computed, {summary['reused']} reused from {store.folder}")
+    for row in summary["rows"]:
+        med = row["max_percentiles"]["50"]
+        p95 = row["max_percentiles"]["95"]
+        click.echo(
+            f"{row['test']:14s} {row['controller']:12s} {row['model']:10s} |E|max median "
+            + "/".join(f"{x:.0f}" for x in med)
+            + " p95 "
+            + "/".join(f"{x:.0f}" for x in p95)
+            + f"  at limit {row['at_torque_limit_pct']:.0f} %  beyond bound {row['beyond_error_bound_pct']:.0f} %"
+        )
+    if out_file:
+        from modelgen.fileio import write_file_atomically
+
+        write_file_atomically(json.dumps(summary, indent=2) + "\n", Path(out_file))
+        click.echo(f"wrote {out_file}")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -63,6 +63,22 @@ class Study:
             self.plants = load_plant(self.robot)
         return self.plants
 
+    def experiment_gains(self, plant: PlantProfile | None) -> Gains:
+        """The gains a comparison on ``plant`` runs: the data file's, with the study file's experiment
+        gains (fitted by the calibration) on a plant that is not the ideal one."""
+        gains = self.default_gains
+        if plant is None or plant.is_ideal:
+            return gains
+        for name, table in self.study_plan.experiment.gains.items():
+            gains = gains.with_table(name, {**gains.table(name), **table}, note="experiment")
+        return gains
+
+    def experiment_scaling(self, plant: PlantProfile | None) -> str | None:
+        """The time scaling a comparison on ``plant`` runs (the calibration's choice on a non-ideal plant)."""
+        if plant is None or plant.is_ideal:
+            return None
+        return self.study_plan.experiment.time_scaling
+
     @property
     def study_plant(self) -> PlantProfile:
         """The plant the controller comparison runs on (the plant file's ``study_profile``)."""
@@ -182,7 +198,16 @@ class Study:
         plan = self.study_plan
         rows: list[dict[str, Any]] = []
         for p in self.comparison_plan():
-            res = self.run(p.controller, p.test, p.feedforward, p.model_scale, p.config, plant=self.study_plant)
+            res = self.run(
+                p.controller,
+                p.test,
+                p.feedforward,
+                p.model_scale,
+                p.config,
+                self.experiment_gains(self.study_plant),
+                time_scaling=self.experiment_scaling(self.study_plant),
+                plant=self.study_plant,
+            )
             if plan.has_measurements:
                 measured = plan.measured[p.test]
                 rows.append(
@@ -220,7 +245,14 @@ class Study:
         for scaling in sc.scalings:
             for test in plan.tests:
                 res = self.run(
-                    sc.controller, test, sc.model or "simplified", plan.model_scale, config, time_scaling=scaling
+                    sc.controller,
+                    test,
+                    sc.model or "simplified",
+                    plan.model_scale,
+                    config,
+                    self.experiment_gains(self.study_plant),
+                    time_scaling=scaling,
+                    plant=self.study_plant,
                 )
                 rows.append(
                     {
@@ -242,7 +274,16 @@ class Study:
             if (p.test, p.controller) == (row["test"], row["controller"]) and p.feedforward == (
                 row["model"] if row["model"] != "-" else "simplified"
             ):
-                return self.run(p.controller, p.test, p.feedforward, p.model_scale, p.config, plant=self.study_plant)
+                return self.run(
+                    p.controller,
+                    p.test,
+                    p.feedforward,
+                    p.model_scale,
+                    p.config,
+                    self.experiment_gains(self.study_plant),
+                    time_scaling=self.experiment_scaling(self.study_plant),
+                    plant=self.study_plant,
+                )
         raise KeyError(row)
 
     def thesis_tables(self, progress: Progress | None = None) -> list[dict[str, Any]]:

@@ -46,6 +46,12 @@ class ScalingComparison:
 
 
 @dataclass(frozen=True)
+class Experiment:
+    time_scaling: str | None = None  # None: the [trajectory] table's
+    gains: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class StudyPlan:
     """What a robot is tested on; empty (no tests, no runs) when it has no study file."""
 
@@ -61,6 +67,9 @@ class StudyPlan:
     measured: dict[str, dict[str, Any]] = field(default_factory=dict)
     trajectory: TrajectoryOptions = TrajectoryOptions()
     scaling_comparison: ScalingComparison | None = None
+    # how the real robot's experiments are reproduced on a calibrated plant, where the calibration
+    # chose it: the demands' time scaling and controller tables (the thesis prints neither)
+    experiment: Experiment = Experiment()
 
     @property
     def has_measurements(self) -> bool:
@@ -76,7 +85,15 @@ def parse_study(text: str, source: str) -> StudyPlan:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise _fail(source, "(file)", f"is not valid TOML: {exc}") from None
-    known = {"tests", "comparison", "measured", "end_point_figures", "trajectory", "time_scaling_comparison"}
+    known = {
+        "tests",
+        "comparison",
+        "measured",
+        "end_point_figures",
+        "trajectory",
+        "time_scaling_comparison",
+        "experiment",
+    }
     for key in raw:
         if key not in known:
             raise _fail(source, key, f"unknown field (known: {', '.join(sorted(known))})")
@@ -144,6 +161,7 @@ def parse_study(text: str, source: str) -> StudyPlan:
                         "must be finite non-negative numbers" + (" (one per motor)" if kind != "cartesian" else ""),
                     )
     options = _trajectory_options(source, raw.get("trajectory", {}))
+    experiment = _experiment(source, raw.get("experiment", {}))
     scaling = _scaling_comparison(source, raw.get("time_scaling_comparison"))
     figures = raw.get("end_point_figures", False)
     if not isinstance(figures, bool):
@@ -160,6 +178,7 @@ def parse_study(text: str, source: str) -> StudyPlan:
         measured,
         options,
         scaling,
+        experiment,
     )
 
 
@@ -196,6 +215,18 @@ def _trajectory_options(source: str, table: Any) -> TrajectoryOptions:
         _number(source, "trajectory.blend_time", table.get("blend_time", default.blend_time), 0.001, 0.3, "seconds"),
         _number(source, "trajectory.hold", table.get("hold", default.hold), 0.0, 10.0, "seconds"),
     )
+
+
+def _experiment(source: str, table: Any) -> Experiment:
+    if not isinstance(table, dict) or not set(table) <= {"time_scaling", "gains", "note"}:
+        raise _fail(source, "experiment", "must be a table of time_scaling, gains and note")
+    scaling = table.get("time_scaling")
+    if scaling is not None and scaling not in TIME_SCALINGS:
+        raise _fail(source, "experiment.time_scaling", f"must be one of {', '.join(TIME_SCALINGS)} (got {scaling!r})")
+    gains = table.get("gains", {})
+    if not (isinstance(gains, dict) and all(isinstance(v, dict) for v in gains.values())):
+        raise _fail(source, "experiment.gains", "must be a table of controller tables")
+    return Experiment(scaling, gains)
 
 
 def _scaling_comparison(source: str, table: Any) -> ScalingComparison | None:

@@ -359,6 +359,95 @@ def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows
     return sec
 
 
+def _calibration_section(robot, study, rows) -> Section | None:
+    """The calibrated plant: the fitted controller's entries and the others' (a prediction) as
+    simulated / measured, and which of the thesis's pairwise orderings the simulation keeps."""
+    plant = study.study_plant
+    measured = [r for r in rows if r["thesis"] and r["model"] in ("-", "simplified")]
+    if plant.is_ideal or not measured:
+        return None
+    calib = study.plant_file.calibration
+    fitted = calib.controller if calib else None
+    sec = Section("Calibrated plant: the fit and the prediction")
+    sec.text.append(
+        f"Plant profile `{plant.name}` ({plant.note}) from {study.plant_file.source}; demands "
+        f"{study.experiment_scaling(plant) or study.study_plan.trajectory.time_scaling}. "
+        + (
+            f"The `{fitted}` column was fitted; every other column is a prediction, run without refitting. "
+            if fitted
+            else ""
+        )
+        + "Each entry is simulated / measured (1 = the real robot's number)."
+    )
+    motors = robot.motor_names
+    names = list(dict.fromkeys(r["controller"] for r in measured))
+    by = {(r["test"], r["controller"]): r for r in measured}
+    table = []
+    for test in dict.fromkeys(r["test"] for r in measured):
+        for metric, key in (("|E|max", "abs_error_max_counts"), ("int |E|", "abs_error_integral_counts_s")):
+            for i, m in enumerate(motors):
+                cells = []
+                for c in names:
+                    r = by.get((test, c))
+                    cells.append(
+                        "-"
+                        if r is None
+                        else f"{r['metrics'][key][i] / r['thesis'][metric == '|E|max' and 'max' or 'integral'][i]:.2f}"
+                    )
+                table.append([test, metric, m, *cells])
+        cells = []
+        for c in names:
+            r = by.get((test, c))
+            cells.append(
+                "-" if r is None else f"{r['metrics']['cartesian_deviation_max_mm'] / r['thesis']['cartesian']:.2f}"
+            )
+        table.append([test, "mm", "-", *cells])
+    sec.tables.append(
+        Table(
+            ["test", "measure", "motor", *[c + (" (fitted)" if c == fitted else "") for c in names]],
+            table,
+            "simulated / measured, per entry",
+        )
+    )
+    kept, total, claims = 0, 0, []
+    for test in dict.fromkeys(r["test"] for r in measured):
+        for a in names:
+            for b in names:
+                if a >= b or (test, a) not in by or (test, b) not in by:
+                    continue
+                ra, rb = by[(test, a)], by[(test, b)]
+                pairs = [
+                    (
+                        ra["thesis"]["max"][i],
+                        rb["thesis"]["max"][i],
+                        ra["metrics"]["abs_error_max_counts"][i],
+                        rb["metrics"]["abs_error_max_counts"][i],
+                    )
+                    for i in range(len(motors))
+                ]
+                pairs.append(
+                    (
+                        ra["thesis"]["cartesian"],
+                        rb["thesis"]["cartesian"],
+                        ra["metrics"]["cartesian_deviation_max_mm"],
+                        rb["metrics"]["cartesian_deviation_max_mm"],
+                    )
+                )
+                for k, (ta, tb, sa, sb) in enumerate(pairs):
+                    total += 1
+                    same = (ta < tb) == (sa < sb)
+                    kept += same
+                    if not same:
+                        what = motors[k] if k < len(motors) else "mm"
+                        claims.append(f"{test} {what}: the thesis has {a} {'<' if ta < tb else '>'} {b}")
+    sec.text.append(
+        f"Orderings (|E|max per motor and the Cartesian deviation, each pair of controllers per test): the "
+        f"simulation keeps {kept} of the thesis's {total}."
+        + (" Reversed: " + "; ".join(claims) + "." if claims else "")
+    )
+    return sec
+
+
 def _label(row) -> str:
     return row["controller"] + ("" if row["model"] in ("-", None) else f" ({row['model']})")
 
@@ -523,7 +612,7 @@ def _controller_sections(robot, study, rows) -> list[Section]:
         runs = [(_label(r), study.result(r)) for r in rows if r["test"] == test]
         # the thesis's figures show the simplified-model controllers; the full-model runs are in the table
         runs = [(lab, res) for lab, res in runs if "(full)" not in lab] or runs
-        tr = study.trajectory(test)
+        tr = study.trajectory(test, study.experiment_scaling(study.study_plant))
         s = Section(f"Test `{test}`", level=3)
         s.text.append(tr.description)
         figs = [
@@ -729,6 +818,9 @@ def build_report(
     ]
     if rows:
         say("controller figures")
+        calibrated = _calibration_section(robot, study, rows)
+        if calibrated is not None:
+            sections.append(calibrated)
         sections += _controller_sections(robot, study, rows)
     say("transmission figures")
     sections.append(_transmission_section(robot, study))
