@@ -544,14 +544,15 @@ def budget(
 @main.command()
 @click.argument("robot", metavar="ROBOT", default="sprinta")
 @click.option("--json", "as_json", is_flag=True, help="print the rows as JSON")
-def tables(robot: str, as_json: bool) -> None:
+@click.option("--plant", "plant_name", default=None, help="plant profile (default: the plant file's study profile)")
+def tables(robot: str, as_json: bool, plant_name: str | None) -> None:
     """The thesis's tables 2-4 in simulation (PID, Controller 1 and 2, simplified and full model)
     beside its real-robot numbers (the robot's study file names the runs and the measurements)."""
     from modelgen.analysis.study import Study, format_tables
 
-    rows = Study(_robot(robot)).thesis_tables(
-        progress=lambda t, c, m: click.echo(f"  simulated {t} / {c} ({m or '-'})", err=True)
-    )
+    study = Study(_robot(robot), plant_profile=plant_name)
+    _ = study.study_plant  # an unknown profile is one line naming the known ones
+    rows = study.thesis_tables(progress=lambda t, c, m: click.echo(f"  simulated {t} / {c} ({m or '-'})", err=True))
     click.echo(json.dumps(rows, indent=2) if as_json else format_tables(rows))
 
 

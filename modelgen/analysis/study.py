@@ -47,6 +47,7 @@ class Study:
     plan: StudyPlan | None = None
     derived: DerivedModel | None = None  # the model stage's product (derived on first use if not given)
     plants: PlantFile | None = None  # the plant profiles (default: the file beside the description)
+    plant_profile: str | None = None  # the comparison's plant (default: the plant file's study profile)
     _runs: dict[tuple, SimulationResult] = field(default_factory=dict, init=False, repr=False)
     _plants: dict[tuple, Plant] = field(default_factory=dict, init=False, repr=False)
     _trajectories: dict[tuple[str, str], Trajectory] = field(default_factory=dict, init=False, repr=False)
@@ -81,8 +82,8 @@ class Study:
 
     @property
     def study_plant(self) -> PlantProfile:
-        """The plant the controller comparison runs on (the plant file's ``study_profile``)."""
-        return self.plant_file.profile()
+        """The plant the controller comparison runs on (the plant file's ``study_profile`` unless named)."""
+        return self.plant_file.profile(self.plant_profile)
 
     def plant(self, profile: PlantProfile, plant_dt: float = 1e-5) -> Plant | None:
         """The plant of a profile (None for the ideal one: the generated forward dynamics)."""
