@@ -302,6 +302,8 @@ def _headline(
     if eq96:
         worst = max(max(r.total["rms_pct_limit"]) for r in eq96)
         h["eq. 96 model error on the tests"] = f"up to {worst:.1f} % of the torque limit (RMS)"
+    if rows:
+        h["simulated plant"] = str(rows[0]["metrics"].get("plant", "ideal"))
     # the last measured test: PID against the last comparison controller with the full model
     measured = [r for r in rows or [] if r["thesis"] is not None]
     if measured:
