@@ -13,7 +13,9 @@ import pytest
 
 from modelgen.control import registry
 from modelgen.description import load_robot, load_study
-from modelgen.sim.simulation import SimulationConfig
+from modelgen.description import TrajectoryOptions
+from modelgen.sim.simulation import SimulationConfig, simulate
+from modelgen.sim.trajectory import make_trajectory
 from modelgen.analysis.study import Study, format_tables
 
 
@@ -61,17 +63,24 @@ THESIS = load_study(load_robot("sprinta")).measured
 CASES = [(test, name, m or "simplified") for test in THESIS for name, law in registry().items() for m in law.models]
 
 
+_SMOOTH: dict = {}
+
+
 @pytest.mark.parametrize("test,controller,model", CASES, ids=[f"{t}-{c}-{m}" for t, c, m in CASES])
 def test_every_controller_tracks_every_sprinta_test(sprinta, sprinta_study, test, controller, model):
-    """Within the torque limits; |E|max < 20 000 counts and < 70 mm off the path, on the quintic
-    demand (smooth along each move: a controller that tracks at all tracks it).
+    """Within the torque limits; |E|max < 20 000 counts and < 70 mm off the path, on the smooth
+    demand (quintic moves, the goalpost's corners blended over 50 ms): a controller that tracks at
+    all tracks it.
 
     Under the default constant-speed demand five runs leave the 20 000 counts on the goalpost
     (computed_torque simplified 28 230 and full 22 142, vsc_fixed 24 799, slotine_boundary 23 665,
     slotine_yeung 23 668, all simplified): the velocity steps of the literal reading, a finding the
     README reports, not a condition of this test.
     """
-    m = sprinta_study.run(controller, test, model, time_scaling="quintic").metrics
+    smooth = TrajectoryOptions(time_scaling="quintic", blend_corners=True)
+    traj = _SMOOTH.setdefault(test, make_trajectory(sprinta, test, smooth))
+    ctl = sprinta_study.controller(controller, model)
+    m = simulate(sprinta, sprinta_study.specs, ctl, traj, SimulationConfig(), sprinta_study.chain).metrics
     assert np.all(np.array(m["peak_torque_Nm"]) <= sprinta.torque_limits + 1e-9)
     assert max(m["abs_error_max_counts"]) < 20_000
     assert m["cartesian_deviation_max_mm"] < 70.0
