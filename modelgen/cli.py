@@ -770,7 +770,9 @@ def montecarlo(
             + "/".join(f"{x:.0f}" for x in med)
             + " p95 "
             + "/".join(f"{x:.0f}" for x in p95)
-            + f"  at limit {row['at_torque_limit_pct']:.0f} %  beyond bound {row['beyond_error_bound_pct']:.0f} %"
+            + f"  runs at the limit {row['at_torque_limit_pct']:.0f} %"
+            + f" (median {row['saturated_samples_pct_median']:.1f} % of samples)"
+            + f"  beyond bound {row['beyond_error_bound_pct']:.0f} %"
         )
     if out_file:
         from modelgen.fileio import write_file_atomically

@@ -75,8 +75,10 @@ def run_spec(
     seed: int = 0,
     config: SimulationConfig | None = None,
 ) -> RunSpec:
-    """A spec from a :class:`~modelgen.analysis.study.Study`'s robot and data files."""
-    gains = gains or study.default_gains
+    """A spec from a :class:`~modelgen.analysis.study.Study`'s robot and data files; the gains and the
+    time scaling default to the experiment's on a calibrated plant (as the study's comparison runs)."""
+    gains = gains or study.experiment_gains(plant)
+    time_scaling = time_scaling or study.experiment_scaling(plant)
     source = study.robot.source
     robot = source.builtin if source.builtin is not None else str(source.path)
     return RunSpec(

@@ -94,6 +94,9 @@ def summarise(planned: list[tuple[int, RunSpec]], results: list[dict[str, Any]],
                 "integral_percentiles": {str(p): np.percentile(eint, p, axis=0).round(2).tolist() for p in (5, 50, 95)},
                 "max_samples": emax.round(1).tolist(),
                 "at_torque_limit_pct": round(100 * float(np.mean(sat)), 1),
+                "saturated_samples_pct_median": round(
+                    float(np.median([max(m["torque_saturation_pct"]) for m in ms])), 1
+                ),
                 "beyond_error_bound_pct": round(100 * float(np.mean(out)), 1),
             }
         )
