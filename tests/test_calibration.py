@@ -1,0 +1,48 @@
+"""The calibration recovers a plant it is given: parameters drawn at random, the PID column of the
+circle simulated on that plant and taken as the "measurement", the fit started elsewhere."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from modelgen.analysis.calibration import calibrate, column, misfit
+from modelgen.analysis.study import Study
+from modelgen.description.plant_file import CalibrationPlan, FitParameter
+
+
+def test_calibration_recovers_a_given_plant(sprinta, sprinta_study):
+    rng = np.random.default_rng(12)
+    start = sprinta_study.plant_file.profile("realistic")
+    truth = {"coulomb": float(rng.uniform(0.2, 2.0)), "delay": float(rng.uniform(0.1, 0.9))}
+    c = list(start.friction.coulomb)
+    c[1] = truth["coulomb"]
+    given = start.with_values(friction=dataclasses.replace(start.friction, coulomb=tuple(c)),
+                              delay_fraction=truth["delay"])
+    gains = sprinta_study.default_gains
+    entries = column(sprinta_study, "pid", given, gains, "constant_speed", None, ("circle",))
+    measured = {
+        "circle": {
+            "max": {"pid": [e.simulated for e in entries if e.metric == "max"]},
+            "integral": {"pid": [e.simulated for e in entries if e.metric == "integral"]},
+            "cartesian": {"pid": next(e.simulated for e in entries if e.metric == "cartesian")},
+        }
+    }
+    plan = dataclasses.replace(sprinta_study.study_plan, tests=("circle",), measured=measured)
+    study = Study(sprinta, plan=plan, derived=sprinta_study.derived)
+    fit_plan = CalibrationPlan(
+        "realistic",
+        (FitParameter("coulomb", 0.05, 5.0, motor=1), FitParameter("delay_fraction", 0.0, 1.0)),
+        budget=30,
+        controller="pid",
+        time_scalings=("constant_speed",),
+    )
+    cal = calibrate(study, fit_plan, tests=("circle",))
+    assert cal.numbers == 7
+    got = cal.best.values
+    # stated tolerance: 10 % on the friction, 0.05 of a sample on the delay (from a start of 1.0 N m, 0.5);
+    # measured: 0.644 for 0.651 N m, 0.846 for 0.857 (the delay acts in whole plant steps, 0.01 of a sample)
+    assert got["coulomb[1]"] == pytest.approx(truth["coulomb"], rel=0.1), (got, truth)
+    assert got["delay_fraction"] == pytest.approx(truth["delay"], abs=0.05), (got, truth)
+    assert cal.best.cost < 1e-3
+    assert misfit(cal.best.entries) == pytest.approx(cal.best.cost)
