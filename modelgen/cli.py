@@ -781,5 +781,63 @@ def montecarlo(
         click.echo(f"wrote {out_file}")
 
 
+@main.command()
+@click.argument("robot", metavar="ROBOT", default="sprinta")
+@click.option("--controller", default="controller2", show_default=True, help="a zone controller")
+@click.option("--factors", default="0.25,0.5,1,2,4", show_default=True, help="scales of each parameter")
+@click.option(
+    "--workers", type=int, default=None, help="LocalCluster worker processes (default: one per core; 0: serial)"
+)
+@click.option("--scheduler", default=None, help="address of an existing Dask scheduler")
+@click.option("--store", "store_dir", type=click.Path(file_okay=False), default=None, help="folder of stored runs")
+@click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="write the rows as JSON")
+def sensitivity(
+    robot: str,
+    controller: str,
+    factors: str,
+    workers: int | None,
+    scheduler: str | None,
+    store_dir: str | None,
+    out_file: str | None,
+) -> None:
+    """How a zone controller's errors change with Delta, Gamma and the Psi radius, each scaled alone."""
+    import os
+    from pathlib import Path
+
+    from modelgen.analysis.batch import ResultStore, local_client
+    from modelgen.analysis.sensitivity import sensitivity as run_sensitivity
+    from modelgen.analysis.study import Study
+    from modelgen.control import spec
+
+    if not spec(controller).zones:
+        raise ModelgenError(f"--controller {controller}: not a zone controller (controller1, controller2)")
+    try:
+        scales = tuple(float(x) for x in factors.split(","))
+    except ValueError:
+        raise ModelgenError(f"--factors: must be numbers separated by commas (got {factors!r})") from None
+    if not scales or not all(math.isfinite(x) and 0.01 <= x <= 100 for x in scales):
+        raise ModelgenError(f"--factors: each must be in [0.01, 100] (got {factors!r})")
+    study = Study(_robot(robot))
+    root = os.environ.get("MODELGEN_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "modelgen")
+    store = ResultStore(Path(store_dir) if store_dir else Path(root) / "runs")
+    client = None if workers == 0 and not scheduler else local_client(workers, scheduler)
+    try:
+        rows = run_sensitivity(study, controller, scales, store, client)
+    finally:
+        if client is not None:
+            client.close()
+    tests = study.study_plan.tests
+    click.echo(f"{controller}: summed integral |E| (counts s) per test; largest |E|max (counts)")
+    click.echo(f"{'parameter':12s} {'factor':>7s} " + " ".join(f"{t:>26s}" for t in tests))
+    for r in rows:
+        cells = " ".join(f"{r['tests'][t]['integral_sum']:>12.0f} {r['tests'][t]['max']:>13.0f}" for t in tests)
+        click.echo(f"{r['parameter']:12s} {r['factor']:>7g} {cells}")
+    if out_file:
+        from modelgen.fileio import write_file_atomically
+
+        write_file_atomically(json.dumps(rows, indent=2) + "\n", Path(out_file))
+        click.echo(f"wrote {out_file}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

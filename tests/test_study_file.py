@@ -42,3 +42,13 @@ def test_bad_trajectory_options_name_the_field(text, field):
 def test_pareto_front():
     points = [(100, 5.0), (50, 10.0), (200, 1.0), (150, 6.0), (50, 12.0), (300, 1.0)]
     assert pareto_front(points) == [1, 0, 2]  # (150, 6) and (50, 12) are beaten; (300, 1) ties worse
+
+
+def test_sensitivity_scales_the_psi_circles_together():
+    from modelgen.analysis.sensitivity import PARAMETERS, _scaled
+
+    table = {"psi_radius": 60000.0, "psi_inner": 48000.0, "psi_outer": 72000.0, "delta": [0.05, 0.05, 0.05]}
+    out = _scaled(table, PARAMETERS["psi_radius"], 2.0)
+    assert (out["psi_radius"], out["psi_inner"], out["psi_outer"]) == (120000.0, 96000.0, 144000.0)
+    assert out["delta"] == table["delta"]
+    assert _scaled(table, PARAMETERS["delta"], 0.5)["delta"] == [0.025, 0.025, 0.025]

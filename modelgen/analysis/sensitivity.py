@@ -1,0 +1,65 @@
+"""Sensitivity of a zone controller to Delta, Gamma and the Psi radius (the thesis's further work).
+
+Each parameter is scaled by each factor, one at a time (the others at the data file's values;
+for Controller 2 Circles 1 and 2 scale with the Psi radius), and the controller runs every test
+on the study plant with the experiment's time scaling: a batch of independent runs
+(:mod:`modelgen.analysis.batch`, serial or on Dask, stored and resumable).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from modelgen.analysis.batch import ResultStore, run_batch, run_spec
+from modelgen.analysis.study import Study
+
+PARAMETERS = {
+    "delta": ("delta",),
+    "gamma": ("gamma",),
+    "psi_radius": ("psi_radius", "psi_inner", "psi_outer"),
+}
+
+
+def _scaled(table: dict[str, Any], fields: tuple[str, ...], factor: float) -> dict[str, Any]:
+    out = dict(table)
+    for f in fields:
+        if f in out:
+            v = out[f]
+            out[f] = [float(x) * factor for x in v] if isinstance(v, list) else float(v) * factor
+    return out
+
+
+def sensitivity(
+    study: Study,
+    controller: str,
+    factors: tuple[float, ...],
+    store: ResultStore,
+    client: Any = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """One row per (parameter, factor): the summed integral |E| and the largest |E|max per test."""
+    plant = study.study_plant
+    base = study.experiment_gains(plant)
+    planned = []
+    for name, fields in PARAMETERS.items():
+        for factor in factors:
+            table = _scaled(base.table(controller), fields, factor)
+            gains = base.with_table(controller, table, note=f"{name} x{factor}")
+            for test in study.study_plan.tests:
+                planned.append(((name, factor, test), run_spec(study, controller, test, plant, gains=gains)))
+    report = run_batch([s for _, s in planned], store, client, progress)
+    rows: dict[tuple[str, float], dict[str, Any]] = {}
+    for ((name, factor, test), _), m in zip(planned, report.results):
+        row = rows.setdefault((name, factor), {"parameter": name, "factor": factor, "tests": {}})
+        row["tests"][test] = {
+            "integral_sum": round(float(np.sum(m["abs_error_integral_counts_s"])), 1),
+            "max": round(float(max(m["abs_error_max_counts"])), 1),
+            "chattering_max": round(float(max(m["chattering_Nm_per_s"])), 1),
+        }
+    return list(rows.values())
+
+
+__all__ = ["PARAMETERS", "sensitivity"]
