@@ -839,5 +839,59 @@ def sensitivity(
         click.echo(f"wrote {out_file}")
 
 
+@main.command()
+@click.argument("robot", metavar="ROBOT", default="sprinta")
+@click.option("--plant", "plant_name", default=None, help="plant profile (default: the plant file's study profile)")
+@click.option(
+    "--workers", type=int, default=None, help="LocalCluster worker processes (default: one per core; 0: serial)"
+)
+@click.option("--scheduler", default=None, help="address of an existing Dask scheduler")
+@click.option("--store", "store_dir", type=click.Path(file_okay=False), default=None, help="folder of stored runs")
+@click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="write the rows as JSON")
+def fairtune(
+    robot: str,
+    plant_name: str | None,
+    workers: int | None,
+    scheduler: str | None,
+    store_dir: str | None,
+    out_file: str | None,
+) -> None:
+    """Every law with each feedforward model, tuned the same way on the study plant: its rule's gains
+    at 8 bandwidths up to the data file's w, the best feasible by summed integral |E| (a Dask batch)."""
+    import os
+    from pathlib import Path
+
+    from modelgen.analysis.batch import ResultStore, local_client
+    from modelgen.analysis.study import Study
+    from modelgen.analysis.tuning import fair_tuning
+    from modelgen.control import registry
+
+    study = Study(_robot(robot), plant_profile=plant_name)
+    plant = study.study_plant
+    gains = study.default_gains
+    laws = [(n, m or "simplified") for n, law in registry().items() if n in gains for m in law.models]
+    root = os.environ.get("MODELGEN_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "modelgen")
+    store = ResultStore(Path(store_dir) if store_dir else Path(root) / "runs")
+    client = None if workers == 0 and not scheduler else local_client(workers, scheduler)
+    try:
+        rows = fair_tuning(study, laws, plant, store, client)
+    finally:
+        if client is not None:
+            client.close()
+    tests = study.study_plan.tests
+    click.echo(f"plant {plant.name}; J = summed integral |E| (counts s); |E|max per test (largest motor)")
+    for r in sorted(rows, key=lambda r: (r["J"] is None, r["J"] or 0.0)):
+        if r["omega"] is None:
+            click.echo(f"{r['controller']:18s} {r['model']:10s} no bandwidth met the constraints")
+            continue
+        worst = " ".join(f"{max(r['tests'][t]['max']):>8.0f}" for t in tests)
+        click.echo(f"{r['controller']:18s} {r['model']:10s} w = {r['omega']:6.2f}  J = {r['J']:9.1f}  {worst}")
+    if out_file:
+        from modelgen.fileio import write_file_atomically
+
+        write_file_atomically(json.dumps(rows, indent=2) + "\n", Path(out_file))
+        click.echo(f"wrote {out_file}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

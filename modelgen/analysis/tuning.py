@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -144,3 +145,59 @@ def tune(
         # no candidate met the constraints: keep the data file's gains and say so
         return TuningResult(name, model, math.nan, math.nan, J, evaluations, dict(base), feasible=False)
     return TuningResult(name, model, omega, scale, J, evaluations, rule_table(study, name, omega, scale, base))
+
+
+def fair_tuning(
+    study: Study,
+    laws: list[tuple[str, str]],
+    plant: Any,
+    store: Any,
+    client: Any = None,
+    grid: tuple[float, ...] = (10.0, 13.6, 18.4, 25.0, 33.9, 46.0, 62.5, 76.54),
+    chatter_limit: float = 50.0,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Every (law, feedforward model) on ``plant`` with the same budget: its gains by its law's rule at
+    each bandwidth of ``grid`` (log-spaced up to the cap, the data file's w), every test, one batch of
+    independent runs; the best w is the one with the smallest summed integral |E| dt among those
+    that keep |E| < 20 000 counts and the chattering limit. A grid, not a golden-section search, so
+    that an infeasible start cannot send the search the wrong way; zone values, fixed-bound scales
+    and the adaptive law's kr and gamma keep the data file's values."""
+    from modelgen.analysis.batch import run_batch, run_spec
+
+    gains = study.default_gains
+    planned = []
+    for name, model in laws:
+        base = gains.table(name)
+        for w in grid:
+            candidate = gains.with_table(name, rule_table(study, name, w, 1.0, base), note=f"w = {w}")
+            for test in study.study_plan.tests:
+                planned.append(
+                    ((name, model, w, test), run_spec(study, name, test, plant, model=model, gains=candidate))
+                )
+    report = run_batch([s for _, s in planned], store, client, progress)
+    limits = study.robot.torque_limits
+    scores: dict[tuple[str, str], dict[float, dict[str, Any]]] = {}
+    for ((name, model, w, test), _), m in zip(planned, report.results):
+        cell = scores.setdefault((name, model), {}).setdefault(w, {"J": 0.0, "feasible": True, "tests": {}})
+        if max(m["abs_error_max_counts"]) > 20_000 or np.any(
+            np.array(m["chattering_Nm_per_s"]) > chatter_limit * limits
+        ):
+            cell["feasible"] = False
+        cell["J"] += float(np.sum(m["abs_error_integral_counts_s"]))
+        cell["tests"][test] = {"max": m["abs_error_max_counts"], "integral": m["abs_error_integral_counts_s"]}
+    rows = []
+    for (name, model), by_w in scores.items():
+        feasible = {w: c for w, c in by_w.items() if c["feasible"]}
+        best = min(feasible, key=lambda w: feasible[w]["J"]) if feasible else None
+        rows.append(
+            {
+                "controller": name,
+                "model": model,
+                "omega": best,
+                "J": None if best is None else round(feasible[best]["J"], 1),
+                "feasible_omegas": sorted(feasible),
+                "tests": None if best is None else feasible[best]["tests"],
+            }
+        )
+    return rows
