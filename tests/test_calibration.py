@@ -46,3 +46,28 @@ def test_calibration_recovers_a_given_plant(sprinta, sprinta_study):
     assert got["delay_fraction"] == pytest.approx(truth["delay"], abs=0.05), (got, truth)
     assert cal.best.cost < 1e-3
     assert misfit(cal.best.entries) == pytest.approx(cal.best.cost)
+
+
+def test_fair_tuning_picks_the_best_feasible_bandwidth(sprinta, sprinta_study, tmp_path):
+    """The grid's choice against runs made directly with the same gains, plant and time scaling: the
+    feasible bandwidth with the smallest summed integral |E|; an excluded one truly breaks a limit."""
+    from modelgen.analysis.batch import ResultStore
+    from modelgen.analysis.tuning import fair_tuning, rule_table
+
+    plant = sprinta_study.plant_file.profile("realistic")
+    grid = (20.0, 76.54)
+    (row,) = fair_tuning(sprinta_study, [("pid", "simplified")], plant, ResultStore(tmp_path), grid=grid)
+    scaling = sprinta_study.experiment_scaling(plant)
+    J, feasible = {}, {}
+    limits = sprinta.torque_limits
+    for w in grid:
+        gains = sprinta_study.default_gains
+        g = gains.with_table("pid", rule_table(sprinta_study, "pid", w, 1.0, gains.table("pid")))
+        ms = [sprinta_study.run("pid", t, gains=g, keep=False, plant=plant, time_scaling=scaling).metrics
+              for t in sprinta_study.study_plan.tests]
+        J[w] = sum(sum(m["abs_error_integral_counts_s"]) for m in ms)
+        feasible[w] = all(max(m["abs_error_max_counts"]) <= 20_000
+                          and np.all(np.array(m["chattering_Nm_per_s"]) <= 50.0 * limits) for m in ms)
+    assert row["feasible_omegas"] == [w for w in grid if feasible[w]]
+    assert row["omega"] == min((w for w in grid if feasible[w]), key=J.get)
+    assert row["J"] == pytest.approx(J[row["omega"]], abs=0.5)
