@@ -181,7 +181,7 @@ def column(
 ) -> list[Entry]:
     """The controller's simulated entries beside the measured ones, test by test."""
     plan = study.study_plan
-    config = study.comparison_plan()[0].config
+    config = study.comparison_config
     entries = []
     for test in tests or plan.tests:
         measured = plan.measured[test]

@@ -186,29 +186,40 @@ class Study:
             self._runs[key] = res
         return res
 
+    @property
+    def comparison_config(self) -> SimulationConfig:
+        """The simulation settings of the study file's runs (sensing, stored samples)."""
+        plan = self.study_plan
+        return SimulationConfig(
+            quantise_encoder=not plan.ideal_sensing, quantise_command=not plan.ideal_sensing, decimation=plan.decimation
+        )
+
     def comparison_plan(self) -> list[PlannedRun]:
         """The runs of the robot's controller comparison (its study file), test by test."""
         plan = self.study_plan
-        cfg = SimulationConfig(
-            quantise_encoder=not plan.ideal_sensing, quantise_command=not plan.ideal_sensing, decimation=plan.decimation
-        )
+        cfg = self.comparison_config
         return [PlannedRun(t, r.controller, r.model, plan.model_scale, cfg) for t in plan.tests for r in plan.runs]
+
+    def _planned_run(self, p: PlannedRun) -> SimulationResult:
+        """A comparison run on the study plant, with the experiment's gains and time scaling there."""
+        plant = self.study_plant
+        return self.run(
+            p.controller,
+            p.test,
+            p.feedforward,
+            p.model_scale,
+            p.config,
+            self.experiment_gains(plant),
+            time_scaling=self.experiment_scaling(plant),
+            plant=plant,
+        )
 
     def comparison(self, progress: Progress | None = None) -> list[dict[str, Any]]:
         """One row per planned run with its metrics and, where the real robot was measured, its numbers."""
         plan = self.study_plan
         rows: list[dict[str, Any]] = []
         for p in self.comparison_plan():
-            res = self.run(
-                p.controller,
-                p.test,
-                p.feedforward,
-                p.model_scale,
-                p.config,
-                self.experiment_gains(self.study_plant),
-                time_scaling=self.experiment_scaling(self.study_plant),
-                plant=self.study_plant,
-            )
+            res = self._planned_run(p)
             if plan.has_measurements:
                 measured = plan.measured[p.test]
                 rows.append(
@@ -241,7 +252,7 @@ class Study:
         sc = plan.scaling_comparison
         if sc is None:
             return []
-        config = self.comparison_plan()[0].config if plan.runs else SimulationConfig()
+        config = self.comparison_config
         rows = []
         for scaling in sc.scalings:
             for test in plan.tests:
@@ -275,16 +286,7 @@ class Study:
             if (p.test, p.controller) == (row["test"], row["controller"]) and p.feedforward == (
                 row["model"] if row["model"] != "-" else "simplified"
             ):
-                return self.run(
-                    p.controller,
-                    p.test,
-                    p.feedforward,
-                    p.model_scale,
-                    p.config,
-                    self.experiment_gains(self.study_plant),
-                    time_scaling=self.experiment_scaling(self.study_plant),
-                    plant=self.study_plant,
-                )
+                return self._planned_run(p)
         raise KeyError(row)
 
     def thesis_tables(self, progress: Progress | None = None) -> list[dict[str, Any]]:
