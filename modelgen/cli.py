@@ -719,12 +719,11 @@ def montecarlo(
     """Monte Carlo robustness of controllers on plants drawn around ROBOT's study plant (masses and
     inertias +/-10 %, payload 0-1 kg, friction +/-50 %): |E|max and integral |E| percentiles per test
     and motor, and the share of runs at the torque limit or beyond 20 000 counts."""
-    import os
     from pathlib import Path
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
 
-    from modelgen.analysis.batch import ResultStore, local_client
+    from modelgen.analysis.batch import batch_session
     from modelgen.analysis.montecarlo import Draws, monte_carlo
     from modelgen.analysis.study import Study
 
@@ -739,17 +738,17 @@ def montecarlo(
     study = Study(_robot(robot))
     for name, _ in controllers:
         study.default_gains.table(name)
-    root = os.environ.get("MODELGEN_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "modelgen")
-    store = ResultStore(Path(store_dir) if store_dir else Path(root) / "runs")
-    client = None if workers == 0 and not scheduler else local_client(workers, scheduler)
-    with Progress(
-        "{task.description}",
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        transient=False,
-    ) as bar:
+    with (
+        batch_session(workers, scheduler, store_dir) as (store, client),
+        Progress(
+            "{task.description}",
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            transient=False,
+        ) as bar,
+    ):
         task = bar.add_task("runs", total=None)
         summary = monte_carlo(
             study,
@@ -759,8 +758,6 @@ def montecarlo(
             client,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
-    if client is not None:
-        client.close()
     click.echo(f"{summary['ran']} runs computed, {summary['reused']} reused from {store.folder}")
     for row in summary["rows"]:
         med = row["max_percentiles"]["50"]
@@ -801,10 +798,9 @@ def sensitivity(
     out_file: str | None,
 ) -> None:
     """How a zone controller's errors change with Delta, Gamma and the Psi radius, each scaled alone."""
-    import os
     from pathlib import Path
 
-    from modelgen.analysis.batch import ResultStore, local_client
+    from modelgen.analysis.batch import batch_session
     from modelgen.analysis.sensitivity import sensitivity as run_sensitivity
     from modelgen.analysis.study import Study
     from modelgen.control import spec
@@ -818,14 +814,8 @@ def sensitivity(
     if not scales or not all(math.isfinite(x) and 0.01 <= x <= 100 for x in scales):
         raise ModelgenError(f"--factors: each must be in [0.01, 100] (got {factors!r})")
     study = Study(_robot(robot))
-    root = os.environ.get("MODELGEN_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "modelgen")
-    store = ResultStore(Path(store_dir) if store_dir else Path(root) / "runs")
-    client = None if workers == 0 and not scheduler else local_client(workers, scheduler)
-    try:
+    with batch_session(workers, scheduler, store_dir) as (store, client):
         rows = run_sensitivity(study, controller, scales, store, client)
-    finally:
-        if client is not None:
-            client.close()
     tests = study.study_plan.tests
     click.echo(f"{controller}: summed integral |E| (counts s) per test; largest |E|max (counts)")
     click.echo(f"{'parameter':12s} {'factor':>7s} " + " ".join(f"{t:>26s}" for t in tests))
@@ -858,10 +848,9 @@ def fairtune(
 ) -> None:
     """Every law with each feedforward model, tuned the same way on the study plant: its rule's gains
     at 8 bandwidths up to the data file's w, the best feasible by summed integral |E| (a Dask batch)."""
-    import os
     from pathlib import Path
 
-    from modelgen.analysis.batch import ResultStore, local_client
+    from modelgen.analysis.batch import batch_session
     from modelgen.analysis.study import Study
     from modelgen.analysis.tuning import fair_tuning
     from modelgen.control import registry
@@ -870,14 +859,8 @@ def fairtune(
     plant = study.study_plant
     gains = study.default_gains
     laws = [(n, m or "simplified") for n, law in registry().items() if n in gains for m in law.models]
-    root = os.environ.get("MODELGEN_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "modelgen")
-    store = ResultStore(Path(store_dir) if store_dir else Path(root) / "runs")
-    client = None if workers == 0 and not scheduler else local_client(workers, scheduler)
-    try:
+    with batch_session(workers, scheduler, store_dir) as (store, client):
         rows = fair_tuning(study, laws, plant, store, client)
-    finally:
-        if client is not None:
-            client.close()
     tests = study.study_plan.tests
     click.echo(f"plant {plant.name}; J = summed integral |E| (counts s); |E|max per test (largest motor)")
     for r in sorted(rows, key=lambda r: (r["J"] is None, r["J"] or 0.0)):

@@ -12,6 +12,12 @@ from pathlib import Path
 from modelgen.errors import ModelgenError
 
 
+def cache_root() -> Path:
+    """Where modelgen keeps what it can rebuild (compiled plants, stored runs): $MODELGEN_CACHE, else
+    ~/.cache/modelgen."""
+    return Path(os.environ.get("MODELGEN_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "modelgen"))
+
+
 def write_file_atomically(text: str, path: Path) -> None:
     """Write one file through a temporary sibling, so a reader never sees half of it."""
     path = Path(path)

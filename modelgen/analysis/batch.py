@@ -15,18 +15,20 @@ Workers build their own model stages (once per process) and compile the plant's 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import os
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from modelgen.description import Gains
 from modelgen.description.plant_file import PlantProfile, profile_table
+from modelgen.fileio import cache_root
 from modelgen.sim.simulation import SimulationConfig
 
 
@@ -93,7 +95,7 @@ def run_spec(
         plant,
         seed,
         study.study_plan.model_scale,
-        config or (study.comparison_plan()[0].config if study.study_plan.runs else SimulationConfig()),
+        config or study.comparison_config,
     )
 
 
@@ -208,6 +210,22 @@ def run_batch(
     return BatchReport([store.get(s.key) for s in specs], len(todo), reused)
 
 
+@contextlib.contextmanager
+def batch_session(
+    workers: int | None = None, scheduler: str | None = None, store_dir: str | Path | None = None
+) -> Iterator[tuple[ResultStore, Any]]:
+    """The store (``store_dir``, default ``runs`` in the cache root) and the client a batch command
+    runs on: serial for ``workers == 0`` without a scheduler, else :func:`local_client`; the client
+    is closed on the way out."""
+    store = ResultStore(Path(store_dir) if store_dir else cache_root() / "runs")
+    client = None if workers == 0 and not scheduler else local_client(workers, scheduler)
+    try:
+        yield store, client
+    finally:
+        if client is not None:
+            client.close()
+
+
 def local_client(workers: int | None = None, scheduler: str | None = None) -> Any:
     """A client of the cluster at ``scheduler``, or of an in-process LocalCluster of ``workers``
     processes (default: one per core), one thread each (a run is single-threaded)."""
@@ -220,4 +238,13 @@ def local_client(workers: int | None = None, scheduler: str | None = None) -> An
     return Client(cluster)
 
 
-__all__ = ["BatchReport", "ResultStore", "RunSpec", "execute", "local_client", "run_batch", "run_spec"]
+__all__ = [
+    "BatchReport",
+    "ResultStore",
+    "RunSpec",
+    "batch_session",
+    "execute",
+    "local_client",
+    "run_batch",
+    "run_spec",
+]

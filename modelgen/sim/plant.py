@@ -36,6 +36,7 @@ from modelgen.control.laws import regressor_full
 from modelgen.description import Robot
 from modelgen.description.plant_file import PlantProfile
 from modelgen.errors import ModelgenError
+from modelgen.fileio import cache_root
 from modelgen.model.dynamics import PARAMETER_NAMES, Model
 from modelgen.model.functions import ldlt_solve
 
@@ -62,9 +63,8 @@ class StateLayout:
 
 
 def plant_cache() -> Path:
-    """Where compiled plants are kept: $MODELGEN_CACHE/plants, else ~/.cache/modelgen/plants."""
-    root = os.environ.get("MODELGEN_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "modelgen")
-    return Path(root) / "plants"
+    """Where compiled plants are kept: ``plants`` in the cache root (:func:`modelgen.fileio.cache_root`)."""
+    return cache_root() / "plants"
 
 
 class Plant:
