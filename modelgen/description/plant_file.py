@@ -23,13 +23,12 @@ the one controller studies use. The elements and what they model:
 from __future__ import annotations
 
 import difflib
-import math
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from modelgen.description.robot import Robot, data_file, read_data_file
+from modelgen.description.robot import Robot, data_file, number_field, read_data_file
 from modelgen.errors import DescriptionError
 
 
@@ -123,20 +122,10 @@ class PlantFile:
 IDEAL = PlantProfile("ideal", note="the rigid model: no friction, lag, delay, flexibility or noise")
 
 
-def _number(source: str, where: str, value: Any, lo: float, hi: float) -> float:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not (math.isfinite(value) and lo <= value <= hi)
-    ):
-        raise DescriptionError(source, where, f"must be a number in [{lo:g}, {hi:g}] (got {value!r})")
-    return float(value)
-
-
 def _per_motor(source: str, where: str, value: Any, n: int, lo: float, hi: float) -> tuple[float, ...]:
     if not (isinstance(value, list) and len(value) == n):
         raise DescriptionError(source, where, f"must be a list of {n} numbers (one per motor)")
-    return tuple(_number(source, f"{where}[{i}]", v, lo, hi) for i, v in enumerate(value))
+    return tuple(number_field(source, f"{where}[{i}]", v, lo, hi) for i, v in enumerate(value))
 
 
 def _table(source: str, where: str, value: Any, keys: set[str]) -> dict:
@@ -166,24 +155,24 @@ def parse_profile(source: str, name: str, raw: Any, n: int) -> PlantProfile:
             friction=Friction(
                 _per_motor(source, f"{w}.friction.coulomb", f["coulomb"], n, 0.0, 1e3),
                 _per_motor(source, f"{w}.friction.viscous", f["viscous"], n, 0.0, 1e3),
-                _number(source, f"{w}.friction.smoothing", f.get("smoothing", 0.01), 1e-4, 10.0),
+                number_field(source, f"{w}.friction.smoothing", f.get("smoothing", 0.01), 1e-4, 10.0),
             )
         )
     if "amplifier" in raw:
         a = _table(source, f"{w}.amplifier", raw["amplifier"], {"bandwidth_hz"})
         out = out.with_values(
-            amplifier_bandwidth_hz=_number(source, f"{w}.amplifier.bandwidth_hz", a.get("bandwidth_hz"), 1.0, 1e5)
+            amplifier_bandwidth_hz=number_field(source, f"{w}.amplifier.bandwidth_hz", a.get("bandwidth_hz"), 1.0, 1e5)
         )
     if "torque_speed" in raw:
         t = _table(source, f"{w}.torque_speed", raw["torque_speed"], {"drop_at_velocity_limit"})
         out = out.with_values(
-            torque_drop_at_velocity_limit=_number(
+            torque_drop_at_velocity_limit=number_field(
                 source, f"{w}.torque_speed.drop_at_velocity_limit", t.get("drop_at_velocity_limit"), 0.0, 0.9
             )
         )
     if "delay" in raw:
         d = _table(source, f"{w}.delay", raw["delay"], {"fraction"})
-        out = out.with_values(delay_fraction=_number(source, f"{w}.delay.fraction", d.get("fraction"), 0.0, 1.0))
+        out = out.with_values(delay_fraction=number_field(source, f"{w}.delay.fraction", d.get("fraction"), 0.0, 1.0))
     if "torsion" in raw:
         t = _table(source, f"{w}.torsion", raw["torsion"], {"stiffness", "damping", "motor_inertia"})
         for key in ("stiffness", "damping", "motor_inertia"):
@@ -199,13 +188,13 @@ def parse_profile(source: str, name: str, raw: Any, n: int) -> PlantProfile:
     if "noise" in raw:
         s = _table(source, f"{w}.noise", raw["noise"], {"encoder_counts"})
         out = out.with_values(
-            encoder_noise_counts=_number(source, f"{w}.noise.encoder_counts", s.get("encoder_counts"), 0.0, 1e4)
+            encoder_noise_counts=number_field(source, f"{w}.noise.encoder_counts", s.get("encoder_counts"), 0.0, 1e4)
         )
     if "inertia" in raw:
         i = _table(source, f"{w}.inertia", raw["inertia"], {"scale", "payload_kg"})
         out = out.with_values(
-            inertia_scale=_number(source, f"{w}.inertia.scale", i.get("scale", 1.0), 0.1, 10.0),
-            payload_kg=_number(source, f"{w}.inertia.payload_kg", i.get("payload_kg", 0.0), 0.0, 100.0),
+            inertia_scale=number_field(source, f"{w}.inertia.scale", i.get("scale", 1.0), 0.1, 10.0),
+            payload_kg=number_field(source, f"{w}.inertia.payload_kg", i.get("payload_kg", 0.0), 0.0, 100.0),
         )
     return out
 
@@ -243,8 +232,8 @@ def _calibration(source: str, raw: Any, profiles: dict[str, PlantProfile], n: in
         kind = p.get("kind")
         if kind not in FIT_KINDS:
             raise DescriptionError(source, f"{where}.kind", f"must be one of {', '.join(FIT_KINDS)} (got {kind!r})")
-        lower = _number(source, f"{where}.lower", p.get("lower"), 0.0, 1e6)
-        upper = _number(source, f"{where}.upper", p.get("upper"), 0.0, 1e6)
+        lower = number_field(source, f"{where}.lower", p.get("lower"), 0.0, 1e6)
+        upper = number_field(source, f"{where}.upper", p.get("upper"), 0.0, 1e6)
         if not upper > lower:
             raise DescriptionError(source, f"{where}.upper", f"must be above lower ({lower:g})")
         motor = p.get("motor")

@@ -337,6 +337,18 @@ def data_file(robot: Robot, kind: str, path: str | Path | None) -> tuple[str, Pa
     return str(path), Path(path)
 
 
+def number_field(source: str, where: str, value: Any, lo: float, hi: float, unit: str = "") -> float:
+    """A data file's number in [lo, hi] (not a bool, finite), or a one-line error naming the field."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not (math.isfinite(value) and lo <= value <= hi)
+    ):
+        of = f" of {unit}" if unit else ""
+        raise DescriptionError(source, where, f"must be a number{of} in [{lo:g}, {hi:g}] (got {value!r})")
+    return float(value)
+
+
 def read_data_file(label: str, where: Path | Traversable) -> str:
     """A data file's text; an unreadable or non-UTF-8 file is a one-line error naming it."""
     try:

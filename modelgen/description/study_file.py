@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from modelgen.description.robot import Robot, data_file, read_data_file
+from modelgen.description.robot import Robot, data_file, number_field, read_data_file
 from modelgen.errors import DescriptionError
 
 
@@ -182,16 +182,6 @@ def parse_study(text: str, source: str) -> StudyPlan:
     )
 
 
-def _number(source: str, where: str, value: Any, lo: float, hi: float, unit: str) -> float:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not (math.isfinite(value) and lo <= value <= hi)
-    ):
-        raise _fail(source, where, f"must be a number of {unit} in [{lo:g}, {hi:g}] (got {value!r})")
-    return float(value)
-
-
 def _trajectory_options(source: str, table: Any) -> TrajectoryOptions:
     if not isinstance(table, dict):
         raise _fail(source, "trajectory", "must be a table")
@@ -208,12 +198,14 @@ def _trajectory_options(source: str, table: Any) -> TrajectoryOptions:
         raise _fail(source, "trajectory.blend_corners", "must be true or false")
     return TrajectoryOptions(
         scaling,
-        _number(
+        number_field(
             source, "trajectory.acceleration", table.get("acceleration", default.acceleration), 0.1, 1000.0, "m/s^2"
         ),
         blend,
-        _number(source, "trajectory.blend_time", table.get("blend_time", default.blend_time), 0.001, 0.3, "seconds"),
-        _number(source, "trajectory.hold", table.get("hold", default.hold), 0.0, 10.0, "seconds"),
+        number_field(
+            source, "trajectory.blend_time", table.get("blend_time", default.blend_time), 0.001, 0.3, "seconds"
+        ),
+        number_field(source, "trajectory.hold", table.get("hold", default.hold), 0.0, 10.0, "seconds"),
     )
 
 
