@@ -121,25 +121,35 @@ def speed_profile(
     return s, ds, dds
 
 
-def polyline_path(
-    points: np.ndarray, duration: float, t: np.ndarray, options: TrajectoryOptions, where: str = "move"
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """One move along the polyline ``points`` in ``duration``: (p, v, a) at ``t`` and the vertex times."""
+def _arc_lengths(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The polyline's points (float), its unit directions and the arc length at each vertex."""
     points = np.asarray(points, dtype=float)
     d = np.diff(points, axis=0)
     lengths = np.linalg.norm(d, axis=1)
-    direction = d / lengths[:, None]
-    ends = np.concatenate([[0.0], np.cumsum(lengths)])
+    return points, d / lengths[:, None], np.concatenate([[0.0], np.cumsum(lengths)])
+
+
+def polyline_path(
+    points: np.ndarray, duration: float, t: np.ndarray, options: TrajectoryOptions, where: str = "move"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One move along the polyline ``points`` in ``duration``: (p, v, a) at ``t``."""
+    points, direction, ends = _arc_lengths(points)
     s, ds, dds = speed_profile(float(ends[-1]), duration, t, options, where)
-    i = np.clip(np.searchsorted(ends, s, side="right") - 1, 0, len(lengths) - 1)
+    i = np.clip(np.searchsorted(ends, s, side="right") - 1, 0, len(direction) - 1)
     p = points[i] + (s - ends[i])[:, None] * direction[i]
     v = ds[:, None] * direction[i]
     a = dds[:, None] * direction[i]
+    return p, v, a
+
+
+def vertex_times(points: np.ndarray, duration: float, options: TrajectoryOptions, where: str = "move") -> np.ndarray:
+    """When the move of :func:`polyline_path` passes each vertex (the speed profile inverted on a fine grid)."""
+    _, _, ends = _arc_lengths(points)
     fine = np.linspace(0.0, duration, 20001)
     s_fine = speed_profile(float(ends[-1]), duration, fine, options, where)[0]
-    vertex_times = np.interp(ends, s_fine, fine)
-    vertex_times[0], vertex_times[-1] = 0.0, duration
-    return p, v, a, vertex_times
+    times = np.interp(ends, s_fine, fine)
+    times[0], times[-1] = 0.0, duration
+    return times
 
 
 def segments_path(
@@ -263,11 +273,11 @@ def _goalpost(options: TrajectoryOptions, t: np.ndarray) -> tuple[np.ndarray, np
         for i, stroke in enumerate(strokes):
             sel = (tc >= i * half) & (tc < (i + 1) * half) if i == 0 else tc >= half
             if np.any(sel):
-                p[sel], v[sel], a[sel], _ = polyline_path(stroke, half, tc[sel] - i * half, options, "goalpost stroke")
+                p[sel], v[sel], a[sel] = polyline_path(stroke, half, tc[sel] - i * half, options, "goalpost stroke")
         return p, v, a
 
-    vertex_times = polyline_path(strokes[0], half, np.zeros(1), options, "goalpost stroke")[3]
-    times = np.concatenate([vertex_times, half + vertex_times[1:]])
+    stroke_times = vertex_times(strokes[0], half, options, "goalpost stroke")
+    times = np.concatenate([stroke_times, half + stroke_times[1:]])
     vertices = np.concatenate([strokes[0], strokes[1][1:]])
     corners = np.column_stack([times, vertices])
     if options.blend_corners:
@@ -292,7 +302,8 @@ def sprinta_test(
     motion_end = None
     if name == "straight_line":
         t = _sample_times(1.0 + options.hold, dt)
-        p, v, a, times = polyline_path(STRAIGHT_LINE, 1.0, t, options, "straight line")
+        p, v, a = polyline_path(STRAIGHT_LINE, 1.0, t, options, "straight line")
+        times = vertex_times(STRAIGHT_LINE, 1.0, options, "straight line")
         corners = np.column_stack([times, STRAIGHT_LINE])
         cycle, settle, motion_end = None, 0.0, 1.0
         desc = f"[650 0 -100] -> [0 550 -100] mm in 1 s ({scaling}), then {options.hold:g} s hold"
