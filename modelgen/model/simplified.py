@@ -87,41 +87,9 @@ class GravityFit:
     rms: np.ndarray  # per-motor RMS residual on the fit sample (N m)
     label: str
 
-    def _parts(self, u: Any, cos: Any, sin: Any) -> list[Any]:
-        """Every term from cos and sin of each input (higher harmonics by the angle-sum recurrence,
-        so a harmonic costs multiplications, not another transcendental call)."""
-        n_in = len(self.offsets)
-        used = {t[1] for t in self.terms if len(t) == 3 and t[0] in ("cos", "sin")}
-        used |= {t[i] for t in self.terms if t[0] in ("cc", "cs", "sc", "ss") for i in (1, 2)}
-        top = max([t[2] for t in self.terms if t[0] in ("cos", "sin")], default=1)
-        harm: dict[tuple[str, int, int], Any] = {}
-        for k in range(n_in):
-            if k not in used:
-                continue
-            c1, s1 = cos(u[k]), sin(u[k])
-            c, sn = c1, s1
-            harm[("cos", k, 1)], harm[("sin", k, 1)] = c1, s1
-            for h in range(2, top + 1):
-                c, sn = c * c1 - sn * s1, sn * c1 + c * s1
-                harm[("cos", k, h)], harm[("sin", k, h)] = c, sn
-        out: list[Any] = []
-        for t in self.terms:
-            if t[0] == "1":
-                out.append(None)
-            elif t[0] in ("cos", "sin"):
-                out.append(harm[t])
-            else:
-                a = harm[("cos" if t[0][0] == "c" else "sin", t[1], 1)]
-                b = harm[("cos" if t[0][1] == "c" else "sin", t[2], 1)]
-                out.append(a * b)
-        return out
-
     def torque(self, q: ArrayLike) -> np.ndarray:
         q = np.asarray(q, dtype=float)
-        u = np.moveaxis(q @ self.B.T + self.offsets, -1, 0)
-        parts = self._parts(u, np.cos, np.sin)
-        cols = [np.ones(q.shape[:-1]) if x is None else x for x in parts]
-        return np.stack(cols, axis=-1) @ self.coefficients
+        return basis_matrix(self.terms, q @ self.B.T + self.offsets) @ self.coefficients
 
     def casadi(self, q: Any) -> Any:
         """The fitted G as a CasADi column of the motor angles ``q``."""
@@ -130,7 +98,7 @@ class GravityFit:
             sum((float(self.B[k, j]) * q[j] for j in range(n) if self.B[k, j]), start=ca.SX(0)) + float(self.offsets[k])
             for k in range(len(self.offsets))
         ]
-        parts = self._parts(u, ca.cos, ca.sin)
+        parts = gravity_basis(self.terms, u, ca.cos, ca.sin)
         rows = []
         for i in range(n):
             acc: Any = ca.SX(0)
@@ -139,6 +107,41 @@ class GravityFit:
                     acc = acc + (float(c) if x is None else float(c) * x)
             rows.append(acc)
         return ca.vertcat(*rows)
+
+
+def gravity_basis(terms: tuple[GravityTerm, ...] | list[GravityTerm], u: Any, cos: Any, sin: Any) -> list[Any]:
+    """Every term from cos and sin of each input ``u[k]`` (None for the constant). Higher harmonics
+    come by the angle-sum recurrence, so a harmonic costs multiplications, not another
+    transcendental call; ``cos``/``sin`` are NumPy's or CasADi's."""
+    used = {t[1] for t in terms if t[0] in ("cos", "sin")}
+    used |= {t[i] for t in terms if t[0] in ("cc", "cs", "sc", "ss") for i in (1, 2)}
+    top = max([t[2] for t in terms if t[0] in ("cos", "sin")], default=1)
+    harm: dict[tuple[str, int, int], Any] = {}
+    for k in sorted(used):
+        c1, s1 = cos(u[k]), sin(u[k])
+        c, sn = c1, s1
+        harm[("cos", k, 1)], harm[("sin", k, 1)] = c1, s1
+        for h in range(2, top + 1):
+            c, sn = c * c1 - sn * s1, sn * c1 + c * s1
+            harm[("cos", k, h)], harm[("sin", k, h)] = c, sn
+    out: list[Any] = []
+    for t in terms:
+        if t[0] == "1":
+            out.append(None)
+        elif t[0] in ("cos", "sin"):
+            out.append(harm[t])
+        else:
+            a = harm[("cos" if t[0][0] == "c" else "sin", t[1], 1)]
+            b = harm[("cos" if t[0][1] == "c" else "sin", t[2], 1)]
+            out.append(a * b)
+    return out
+
+
+def basis_matrix(terms: tuple[GravityTerm, ...] | list[GravityTerm], u: np.ndarray) -> np.ndarray:
+    """The terms at input angles ``u`` (..., inputs), stacked in the last axis (..., terms)."""
+    u = np.asarray(u, dtype=float)
+    parts = gravity_basis(terms, np.moveaxis(u, -1, 0), np.cos, np.sin)
+    return np.stack([np.ones(u.shape[:-1]) if x is None else x for x in parts], axis=-1)
 
 
 def gravity_terms(n_inputs: int, harmonics: int, cross_terms: bool) -> list[GravityTerm]:
@@ -177,10 +180,10 @@ def fit_gravity(model: Model, ref: ReferenceModel) -> GravityFit:
         if all(k in used for k in t[1 : 2 if t[0] in ("cos", "sin") else 3])
     ]
 
+    u = trans.inputs(q)
+
     def solve(terms: list[GravityTerm]) -> tuple[np.ndarray, np.ndarray]:
-        probe = GravityFit(trans.B, trans.offsets, tuple(terms), np.eye(len(terms), robot.n), np.zeros(robot.n), label)
-        parts = probe._parts(np.moveaxis(trans.inputs(q), -1, 0), np.cos, np.sin)
-        A = np.stack([np.ones(len(q)) if x is None else x for x in parts], axis=1)
+        A = basis_matrix(terms, u)
         return A, np.linalg.lstsq(A, G, rcond=None)[0]
 
     A, coef = solve(terms)
