@@ -666,7 +666,7 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
         click.echo(f"{name}: simulated / measured")
         for e in entries:
             click.echo(f"  {e.label:28s} {e.simulated:10.1f} / {e.measured:8.0f} = {e.ratio:5.2f}")
-    kept = sum(t == p for _, t, p in pred.orderings)
+    kept = sum(o.kept for o in pred.orderings)
     click.echo(f"orderings of the thesis's numbers the prediction keeps: {kept} of {len(pred.orderings)}")
     table = {"profiles": {"calibrated": profile_table(cal.profile)}}
     click.echo("\n# plant file:\n" + tomli_w.dumps(table))

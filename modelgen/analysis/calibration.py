@@ -280,30 +280,78 @@ def calibrate(
 class Prediction:
     time_scaling: str
     entries: dict[str, list[Entry]]  # controller -> entries (the calibrated controller's included)
-    orderings: list[tuple[str, bool, bool]]  # (claim, holds in the thesis, holds in the prediction)
+    orderings: list[Ordering]  # of every measured number, on the robot and in the prediction
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "time_scaling": self.time_scaling,
             "entries": {c: [e.__dict__ | {"ratio": e.ratio} for e in es] for c, es in self.entries.items()},
-            "orderings": [{"claim": c, "thesis": t, "prediction": p} for c, t, p in self.orderings],
+            "orderings": [
+                {"claim": o.label, "thesis": o.thesis_below, "prediction": o.simulated_below} for o in self.orderings
+            ],
         }
 
 
-def _claims(study: Study, entries: dict[str, list[Entry]], reference: str) -> list[tuple[str, bool, bool]]:
-    """Pairwise orderings of every measured number: "A below B" per test, metric and motor."""
-    names = list(entries)
-    out = []
+@dataclass(frozen=True)
+class Ordering:
+    """Whether controller ``a`` is below ``b`` on one measured number, on the robot and in simulation."""
+
+    test: str
+    metric: str
+    motor: int | None
+    a: str
+    b: str
+    thesis_below: bool
+    simulated_below: bool
+
+    @property
+    def kept(self) -> bool:
+        return self.thesis_below == self.simulated_below
+
+    @property
+    def label(self) -> str:
+        return (
+            f"{self.test} {self.metric}"
+            + ("" if self.motor is None else f" q{self.motor + 1}")
+            + f": {self.a} < {self.b}"
+        )
+
+
+def orderings(
+    entries: dict[str, list[Entry]], metrics: tuple[str, ...] = ("max", "integral", "cartesian")
+) -> list[Ordering]:
+    """Every pair of controllers on every entry of ``metrics`` both have, test by test."""
     by = {c: {(e.test, e.metric, e.motor): e for e in es} for c, es in entries.items()}
-    keys = list(by[reference])
-    for a in names:
-        for b in names:
-            if a >= b:
-                continue
-            for key in keys:
-                ea, eb = by[a][key], by[b][key]
-                label = f"{key[0]} {key[1]}" + ("" if key[2] is None else f" q{key[2] + 1}") + f": {a} < {b}"
-                out.append((label, ea.measured < eb.measured, ea.simulated < eb.simulated))
+    keys = list(dict.fromkeys(k for es in by.values() for k in es if k[1] in metrics))
+    out = []
+    for test in dict.fromkeys(k[0] for k in keys):
+        for a in entries:
+            for b in entries:
+                if a >= b:
+                    continue
+                for key in (k for k in keys if k[0] == test and k in by[a] and k in by[b]):
+                    ea, eb = by[a][key], by[b][key]
+                    out.append(Ordering(*key, a, b, ea.measured < eb.measured, ea.simulated < eb.simulated))
+    return out
+
+
+def entries_from_rows(rows: list[dict[str, Any]]) -> dict[str, list[Entry]]:
+    """A comparison's measured rows (:meth:`Study.comparison`) as entries per controller."""
+    out: dict[str, list[Entry]] = {}
+    for r in rows:
+        if not r["thesis"]:
+            continue
+        m, t = r["metrics"], r["thesis"]
+        es = out.setdefault(r["controller"], [])
+        es += [
+            Entry(r["test"], "max", i, float(s), float(x))
+            for i, (s, x) in enumerate(zip(m["abs_error_max_counts"], t["max"]))
+        ]
+        es += [
+            Entry(r["test"], "integral", i, float(s), float(x))
+            for i, (s, x) in enumerate(zip(m["abs_error_integral_counts_s"], t["integral"]))
+        ]
+        es.append(Entry(r["test"], "cartesian", None, float(m["cartesian_deviation_max_mm"]), float(t["cartesian"])))
     return out
 
 
@@ -321,7 +369,20 @@ def predict(
         entries[c] = column(
             study, c, calibration.profile, calibration.gains, calibration.best.time_scaling, "simplified", tests
         )
-    return Prediction(calibration.best.time_scaling, entries, _claims(study, entries, plan.controller))
+    return Prediction(calibration.best.time_scaling, entries, orderings(entries))
 
 
-__all__ = ["Calibration", "Entry", "Fit", "Prediction", "apply", "calibrate", "column", "misfit", "predict"]
+__all__ = [
+    "Calibration",
+    "Entry",
+    "Fit",
+    "Ordering",
+    "Prediction",
+    "apply",
+    "calibrate",
+    "column",
+    "entries_from_rows",
+    "misfit",
+    "orderings",
+    "predict",
+]

@@ -362,6 +362,8 @@ def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows
 def _calibration_section(robot, study, rows) -> Section | None:
     """The calibrated plant: the fitted controller's entries and the others' (a prediction) as
     simulated / measured, and which of the thesis's pairwise orderings the simulation keeps."""
+    from modelgen.analysis.calibration import entries_from_rows, orderings
+
     plant = study.study_plant
     measured = [r for r in rows if r["thesis"] and r["model"] in ("-", "simplified")]
     if plant.is_ideal or not measured:
@@ -380,28 +382,19 @@ def _calibration_section(robot, study, rows) -> Section | None:
         + "Each entry is simulated / measured (1 = the real robot's number)."
     )
     motors = robot.motor_names
-    names = list(dict.fromkeys(r["controller"] for r in measured))
-    by = {(r["test"], r["controller"]): r for r in measured}
+    entries = entries_from_rows(measured)
+    names = list(entries)
+    by = {c: {(e.test, e.metric, e.motor): e for e in es} for c, es in entries.items()}
     table = []
     for test in dict.fromkeys(r["test"] for r in measured):
-        for metric, key in (("|E|max", "abs_error_max_counts"), ("int |E|", "abs_error_integral_counts_s")):
-            for i, m in enumerate(motors):
-                cells = []
-                for c in names:
-                    r = by.get((test, c))
-                    cells.append(
-                        "-"
-                        if r is None
-                        else f"{r['metrics'][key][i] / r['thesis'][metric == '|E|max' and 'max' or 'integral'][i]:.2f}"
-                    )
-                table.append([test, metric, m, *cells])
-        cells = []
-        for c in names:
-            r = by.get((test, c))
-            cells.append(
-                "-" if r is None else f"{r['metrics']['cartesian_deviation_max_mm'] / r['thesis']['cartesian']:.2f}"
-            )
-        table.append([test, "mm", "-", *cells])
+        keys = [
+            (label, (test, metric, i), m)
+            for label, metric in (("|E|max", "max"), ("int |E|", "integral"))
+            for i, m in enumerate(motors)
+        ]
+        for label, key, m in keys + [("mm", (test, "cartesian", None), "-")]:
+            cells = [f"{by[c][key].ratio:.2f}" if key in by[c] else "-" for c in names]
+            table.append([test, label, m, *cells])
     sec.tables.append(
         Table(
             ["test", "measure", "motor", *[c + (" (fitted)" if c == fitted else "") for c in names]],
@@ -409,40 +402,16 @@ def _calibration_section(robot, study, rows) -> Section | None:
             "simulated / measured, per entry",
         )
     )
-    kept, total, claims = 0, 0, []
-    for test in dict.fromkeys(r["test"] for r in measured):
-        for a in names:
-            for b in names:
-                if a >= b or (test, a) not in by or (test, b) not in by:
-                    continue
-                ra, rb = by[(test, a)], by[(test, b)]
-                pairs = [
-                    (
-                        ra["thesis"]["max"][i],
-                        rb["thesis"]["max"][i],
-                        ra["metrics"]["abs_error_max_counts"][i],
-                        rb["metrics"]["abs_error_max_counts"][i],
-                    )
-                    for i in range(len(motors))
-                ]
-                pairs.append(
-                    (
-                        ra["thesis"]["cartesian"],
-                        rb["thesis"]["cartesian"],
-                        ra["metrics"]["cartesian_deviation_max_mm"],
-                        rb["metrics"]["cartesian_deviation_max_mm"],
-                    )
-                )
-                for k, (ta, tb, sa, sb) in enumerate(pairs):
-                    total += 1
-                    same = (ta < tb) == (sa < sb)
-                    kept += same
-                    if not same:
-                        what = motors[k] if k < len(motors) else "mm"
-                        claims.append(f"{test} {what}: the thesis has {a} {'<' if ta < tb else '>'} {b}")
+    pairs = orderings(entries, ("max", "cartesian"))
+    claims = [
+        f"{o.test} {motors[o.motor] if o.motor is not None else 'mm'}: the thesis has {o.a} "
+        f"{'<' if o.thesis_below else '>'} {o.b}"
+        for o in pairs
+        if not o.kept
+    ]
     sec.text.append(
         f"Orderings (|E|max per motor and the Cartesian deviation, each pair of controllers per test): the "
-        f"simulation keeps {kept} of the thesis's {total}."
+        f"simulation keeps {sum(o.kept for o in pairs)} of the thesis's {len(pairs)}."
         + (" Reversed: " + "; ".join(claims) + "." if claims else "")
     )
     return sec
