@@ -115,6 +115,19 @@ def bench_state(robot: Robot) -> tuple[list[str], list[str], list[str]]:
     return ([repr(float(x)) for x in q], [repr(0.5)] * n, [repr(1.0)] * n)
 
 
+def _header_context(robot: Robot) -> dict[str, Any]:
+    """What every generated file's header says of its robot and generator (model and controller files)."""
+    return dict(
+        prefix=robot.name,
+        PREFIX=robot.name.upper(),
+        title=robot.data.robot.title or robot.name,
+        n=robot.n,
+        modelgen_version=__version__,
+        casadi_version=casadi.__version__,  # type: ignore[attr-defined]
+        description_hash=robot.hash,
+    )
+
+
 def render_package(
     robot: Robot, specs: list[FunctionSpec], config: PackageConfig, with_controllers: bool = False
 ) -> dict[str, bytes]:
@@ -130,16 +143,10 @@ def render_package(
         sources += [(f"{prefix}_controllers{t.suffix}.c", f"{prefix}_controllers{t.suffix}.o") for t in targets]
     bq, bqd, bqdd = bench_state(robot)
     ctx = dict(
-        prefix=prefix,
-        PREFIX=prefix.upper(),
-        title=robot.data.robot.title or robot.name,
-        n=robot.n,
-        modelgen_version=__version__,
-        casadi_version=casadi.__version__,  # type: ignore[attr-defined]
+        **_header_context(robot),
         sympy_version=sympy.__version__,
         source=robot_argument(robot) if robot_argument(robot) != robot.name else f"built-in robot '{robot.name}'",
         robot_arg=robot_argument(robot),
-        description_hash=robot.hash,
         variants=variants,
         motor_list=", ".join(robot.motor_names),
         joint_note=joint_note,
@@ -282,13 +289,7 @@ def render_controllers(
     targets = config.targets()
     rendered = [render_controller(c, prefix, targets, robot.n) for c in controllers]
     ctx = dict(
-        prefix=prefix,
-        PREFIX=prefix.upper(),
-        title=robot.data.robot.title or robot.name,
-        n=robot.n,
-        modelgen_version=__version__,
-        casadi_version=casadi.__version__,  # type: ignore[attr-defined]
-        description_hash=robot.hash,
+        **_header_context(robot),
         gains_source=gains_source,
         controllers=rendered,
         targets=targets,
