@@ -128,7 +128,8 @@ def _per_motor(source: str, where: str, value: Any, n: int, lo: float, hi: float
     return tuple(number_field(source, f"{where}[{i}]", v, lo, hi) for i, v in enumerate(value))
 
 
-def _table(source: str, where: str, value: Any, keys: set[str]) -> dict:
+def _table(source: str, where: str, value: Any, keys: set[str], required: tuple[str, ...] = ()) -> dict:
+    """A table whose fields are among ``keys`` and include ``required``."""
     if not isinstance(value, dict):
         raise DescriptionError(source, where, "must be a table")
     for key in value:
@@ -136,6 +137,9 @@ def _table(source: str, where: str, value: Any, keys: set[str]) -> dict:
             close = difflib.get_close_matches(key, sorted(keys), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else f" (known: {', '.join(sorted(keys))})"
             raise DescriptionError(source, f"{where}.{key}", "unknown field" + hint)
+    for key in required:
+        if key not in value:
+            raise DescriptionError(source, f"{where}.{key}", "missing required field")
     return value
 
 
@@ -147,10 +151,9 @@ def parse_profile(source: str, name: str, raw: Any, n: int) -> PlantProfile:
     raw = _table(source, w, raw, ELEMENTS)
     out = PlantProfile(name, note=str(raw.get("note", "")))
     if "friction" in raw:
-        f = _table(source, f"{w}.friction", raw["friction"], {"coulomb", "viscous", "smoothing"})
-        for key in ("coulomb", "viscous"):
-            if key not in f:
-                raise DescriptionError(source, f"{w}.friction.{key}", "missing required field")
+        f = _table(
+            source, f"{w}.friction", raw["friction"], {"coulomb", "viscous", "smoothing"}, ("coulomb", "viscous")
+        )
         out = out.with_values(
             friction=Friction(
                 _per_motor(source, f"{w}.friction.coulomb", f["coulomb"], n, 0.0, 1e3),
@@ -174,10 +177,8 @@ def parse_profile(source: str, name: str, raw: Any, n: int) -> PlantProfile:
         d = _table(source, f"{w}.delay", raw["delay"], {"fraction"})
         out = out.with_values(delay_fraction=number_field(source, f"{w}.delay.fraction", d.get("fraction"), 0.0, 1.0))
     if "torsion" in raw:
-        t = _table(source, f"{w}.torsion", raw["torsion"], {"stiffness", "damping", "motor_inertia"})
-        for key in ("stiffness", "damping", "motor_inertia"):
-            if key not in t:
-                raise DescriptionError(source, f"{w}.torsion.{key}", "missing required field")
+        keys = ("stiffness", "damping", "motor_inertia")
+        t = _table(source, f"{w}.torsion", raw["torsion"], set(keys), keys)
         out = out.with_values(
             torsion=Torsion(
                 _per_motor(source, f"{w}.torsion.stiffness", t["stiffness"], n, 1.0, 1e8),
