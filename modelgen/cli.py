@@ -717,8 +717,9 @@ def montecarlo(
     out_file: str | None,
 ) -> None:
     """Monte Carlo robustness of controllers on plants drawn around ROBOT's study plant (masses and
-    inertias +/-10 %, payload 0-1 kg, friction +/-50 %): |E|max and integral |E| percentiles per test
-    and motor, and the share of runs at the torque limit or beyond 20 000 counts."""
+    inertias +/-10 %, COG +/-5 mm per axis, payload 0-1 kg, friction +/-50 %): |E|max and integral
+    |E| percentiles per test and motor, and the share of runs at the torque limit or beyond 20 000
+    counts."""
     from pathlib import Path
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn

@@ -200,3 +200,38 @@ def test_sprinta_plant_file(sprinta):
     assert pf.profile("ideal").is_ideal
     assert not pf.profile("realistic").is_ideal
     assert pf.calibration is not None and 3 * len(pf.calibration.parameters) <= 21
+
+
+def test_cog_shift_is_the_description_with_the_cog_moved(planar2, planar2_model):
+    """A profile's COG shift gives the inertial parameters of a description whose bodies' COGs are
+    moved by the same vectors (derived afresh), and the same forward dynamics."""
+    import tomllib
+
+    import tomli_w
+
+    shifts = ((0.03, -0.02, 0.0), (-0.05, 0.04, 0.0))
+    from importlib import resources
+
+    raw = tomllib.loads((resources.files("modelgen.description") / "robots" / "planar2.toml").read_text())
+    for body, d in zip(raw["bodies"], shifts):
+        body["cog"] = [c + x for c, x in zip(body["cog"], d)]
+    moved = parse_robot(tomli_w.dumps(raw).encode(), "moved.toml")
+    moved_plant = Plant(moved, derive(moved), PlantProfile("rigid"))
+    shifted = Plant(planar2, planar2_model, PlantProfile("shifted", cog_shift_m=shifts))
+    np.testing.assert_allclose(shifted.inertial_parameters(), moved_plant.inertial_parameters(), atol=1e-12)
+    unshifted = Plant(planar2, planar2_model, PlantProfile("r")).inertial_parameters()
+    assert not np.allclose(shifted.inertial_parameters(), unshifted)
+    f, g = _derivative(shifted), _derivative(moved_plant)
+    rng = np.random.default_rng(6)
+    for _ in range(5):
+        x, u = rng.uniform(-1, 1, 4), rng.uniform(-20, 20, 2)
+        np.testing.assert_allclose(f(x, u), g(x, u), rtol=1e-9, atol=1e-9)
+
+
+def test_cog_shift_needs_one_vector_per_body(planar2):
+    text = '[profiles.p.inertia]\ncog_shift_m = [[0.0, 0.0, 0.0]]\n'
+    with pytest.raises(DescriptionError, match=r"profiles\.p\.inertia\.cog_shift_m: must be a list of 2"):
+        parse_plant(text, "my.plant.toml", 2, 2)
+    text = '[profiles.p.inertia]\ncog_shift_m = [[0.0, 0.0, 0.0], [0.0, 0.9, 0.0]]\n'
+    with pytest.raises(DescriptionError, match=r"cog_shift_m\[1\]\[1\]"):
+        parse_plant(text, "my.plant.toml", 2, 2)

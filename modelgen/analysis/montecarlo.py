@@ -2,9 +2,8 @@
 
 Draws (seeded, stated): every body's masses and inertias scaled together by U(1 - s, 1 + s),
 a payload at the end point U(0, payload) kg, each motor's friction (Coulomb and viscous) scaled
-by U(1 - f, 1 + f), and a fresh encoder-noise seed. The COG positions are not drawn (the
-plant's inertial parameters are scaled as a whole; a COG shift would need a body-by-body
-parameter change). Each draw runs every controller on every test, as a batch
+by U(1 - f, 1 + f), every body's COG moved by U(-c, c) m per axis in its own frame (its inertia
+about the COG kept), and a fresh encoder-noise seed. Each draw runs every controller on every test, as a batch
 (:mod:`modelgen.analysis.batch`: serial or on Dask, stored and resumable).
 """
 
@@ -28,9 +27,10 @@ class Draws:
     inertia_spread: float = 0.1  # +/- fraction
     payload_kg: float = 1.0  # upper bound
     friction_spread: float = 0.5  # +/- fraction
+    cog_spread_m: float = 0.005  # +/- per axis and body
     error_bound_counts: float = 20_000.0  # a run beyond it has left the workspace
 
-    def profiles(self, base: PlantProfile, n: int) -> list[PlantProfile]:
+    def profiles(self, base: PlantProfile, n: int, bodies: int) -> list[PlantProfile]:
         rng = np.random.default_rng(self.seed)
         out = []
         for k in range(self.runs):
@@ -44,10 +44,14 @@ class Draws:
                     tuple(float(v * x) for v, x in zip(f.viscous, s)),
                     f.smoothing,
                 )
+            cog = rng.uniform(-self.cog_spread_m, self.cog_spread_m, size=(bodies, 3))
+            if base.cog_shift_m:
+                cog = cog + np.array(base.cog_shift_m)
             out.append(
                 base.with_values(
                     name=f"{base.name}-draw{k}",
                     friction=f,
+                    cog_shift_m=tuple((float(x), float(y), float(z)) for x, y, z in cog),
                     inertia_scale=scale * base.inertia_scale,
                     payload_kg=payload + base.payload_kg,
                 )
@@ -65,7 +69,7 @@ def plan_runs(
     """(draw index, spec) for every draw, controller (name, feedforward model) and test."""
     base = base or study.study_plant
     out = []
-    for k, profile in enumerate(draws.profiles(base, study.robot.n)):
+    for k, profile in enumerate(draws.profiles(base, study.robot.n, len(study.robot.data.bodies))):
         for name, model in controllers:
             for test in tests or study.study_plan.tests:
                 out.append((k, run_spec(study, name, test, profile, model=model, seed=draws.seed * 100_003 + k)))

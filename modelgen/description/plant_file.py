@@ -57,6 +57,9 @@ class PlantProfile:
     encoder_noise_counts: float = 0.0
     inertia_scale: float = 1.0
     payload_kg: float = 0.0
+    # per body of the description, in its order: the COG moved by this vector (m) in the frame the
+    # body moves with, its inertia about the COG kept (a mass distribution error, not a new body)
+    cog_shift_m: tuple[tuple[float, float, float], ...] = ()
     note: str = ""
 
     @property
@@ -146,7 +149,21 @@ def _table(source: str, where: str, value: Any, keys: set[str], required: tuple[
 ELEMENTS = {"note", "friction", "amplifier", "torque_speed", "delay", "torsion", "noise", "inertia"}
 
 
-def parse_profile(source: str, name: str, raw: Any, n: int) -> PlantProfile:
+def _cog_shifts(source: str, where: str, value: Any, bodies: int | None) -> tuple[tuple[float, float, float], ...]:
+    if value == []:
+        return ()
+    if bodies is None or not (isinstance(value, list) and len(value) == bodies):
+        raise DescriptionError(source, where, f"must be a list of {bodies} [x, y, z] shifts (one per body)")
+    out = []
+    for i, v in enumerate(value):
+        if not (isinstance(v, list) and len(v) == 3):
+            raise DescriptionError(source, f"{where}[{i}]", "must be [x, y, z] in metres")
+        x, y, z = (number_field(source, f"{where}[{i}][{k}]", c, -0.5, 0.5) for k, c in enumerate(v))
+        out.append((x, y, z))
+    return tuple(out)
+
+
+def parse_profile(source: str, name: str, raw: Any, n: int, bodies: int | None = None) -> PlantProfile:
     w = f"profiles.{name}"
     raw = _table(source, w, raw, ELEMENTS)
     out = PlantProfile(name, note=str(raw.get("note", "")))
@@ -192,15 +209,16 @@ def parse_profile(source: str, name: str, raw: Any, n: int) -> PlantProfile:
             encoder_noise_counts=number_field(source, f"{w}.noise.encoder_counts", s.get("encoder_counts"), 0.0, 1e4)
         )
     if "inertia" in raw:
-        i = _table(source, f"{w}.inertia", raw["inertia"], {"scale", "payload_kg"})
+        i = _table(source, f"{w}.inertia", raw["inertia"], {"scale", "payload_kg", "cog_shift_m"})
         out = out.with_values(
             inertia_scale=number_field(source, f"{w}.inertia.scale", i.get("scale", 1.0), 0.1, 10.0),
             payload_kg=number_field(source, f"{w}.inertia.payload_kg", i.get("payload_kg", 0.0), 0.0, 100.0),
+            cog_shift_m=_cog_shifts(source, f"{w}.inertia.cog_shift_m", i.get("cog_shift_m", []), bodies),
         )
     return out
 
 
-def parse_plant(text: str, source: str, n: int) -> PlantFile:
+def parse_plant(text: str, source: str, n: int, bodies: int | None = None) -> PlantFile:
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -210,7 +228,7 @@ def parse_plant(text: str, source: str, n: int) -> PlantFile:
     for name, table in _table(source, "profiles", raw.get("profiles", {}), set(raw.get("profiles", {}))).items():
         if name == "ideal":
             raise DescriptionError(source, "profiles.ideal", "is built in (every element off) and cannot be redefined")
-        profiles[name] = parse_profile(source, name, table, n)
+        profiles[name] = parse_profile(source, name, table, n, bodies)
     study = raw.get("study_profile", "ideal")
     if study not in profiles:
         raise DescriptionError(source, "study_profile", f"names no profile (known: {', '.join(profiles)})")
@@ -287,8 +305,10 @@ def profile_table(p: PlantProfile) -> dict[str, Any]:
         }
     if p.encoder_noise_counts:
         out["noise"] = {"encoder_counts": p.encoder_noise_counts}
-    if p.inertia_scale != 1.0 or p.payload_kg:
+    if p.inertia_scale != 1.0 or p.payload_kg or p.cog_shift_m:
         out["inertia"] = {"scale": p.inertia_scale, "payload_kg": p.payload_kg}
+        if p.cog_shift_m:
+            out["inertia"]["cog_shift_m"] = [list(v) for v in p.cog_shift_m]
     return out
 
 
@@ -297,4 +317,4 @@ def load_plant(robot: Robot, path: str | Path | None = None) -> PlantFile:
     source, where = data_file(robot, "plant", path)
     if path is None and not where.is_file():
         return PlantFile(f"{source} (absent: the ideal plant only)", {"ideal": IDEAL}, "ideal")
-    return parse_plant(read_data_file(source, where), source, robot.n)
+    return parse_plant(read_data_file(source, where), source, robot.n, len(robot.data.bodies))

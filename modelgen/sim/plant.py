@@ -37,7 +37,7 @@ from modelgen.description import Robot
 from modelgen.description.plant_file import PlantProfile
 from modelgen.errors import ModelgenError
 from modelgen.fileio import cache_root
-from modelgen.model.dynamics import PARAMETER_NAMES, Model
+from modelgen.model.dynamics import PARAMETER_NAMES, Model, body_parameters
 from modelgen.model.functions import ldlt_solve
 
 
@@ -97,9 +97,34 @@ class Plant:
         profile = profile or self.profile
         _, delta0, names = self._regressor
         delta = delta0 * profile.inertia_scale
+        if profile.cog_shift_m:
+            delta = self._shift_cogs(delta, profile.cog_shift_m, profile.inertia_scale, names)
         if profile.payload_kg:
             delta = delta + self._payload(profile.payload_kg, names)
         return delta
+
+    def _shift_cogs(
+        self, delta: np.ndarray, shifts: tuple[tuple[float, float, float], ...], scale: float, names: list[str]
+    ) -> np.ndarray:
+        """delta with each body's COG moved by its shift and its inertia about the COG kept: m c gains
+        m d and the inertia about the frame origin the parallel-axis change. The body's full ten
+        parameters come from the description (the regressor keeps only those that act)."""
+        out = delta.copy()
+        index = {name: i for i, name in enumerate(names)}
+        for body, d in zip(self.robot.data.bodies, shifts):
+            full = np.array([float(v) for v in body_parameters(body, self.robot)]) * scale
+            m, c = full[0], full[1:4] / full[0]
+
+            def parallel(v: np.ndarray) -> np.ndarray:
+                return m * (float(v @ v) * np.eye(3) - np.outer(v, v))
+
+            dI = parallel(c + np.array(d)) - parallel(c)
+            change = [0.0, *(m * np.array(d)), dI[0, 0], dI[0, 1], dI[0, 2], dI[1, 1], dI[1, 2], dI[2, 2]]
+            for p, v in zip(PARAMETER_NAMES, change):
+                i = index.get(f"{p}_{body.name}")
+                if i is not None:
+                    out[i] += v
+        return out
 
     def _payload(self, mass: float, names: list[str]) -> np.ndarray:
         """A point mass at the end point, added to the first body in the end point's frame."""
