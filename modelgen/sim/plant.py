@@ -115,10 +115,8 @@ class Plant:
             full = np.array([float(v) for v in body_parameters(body, self.robot)]) * scale
             m, c = full[0], full[1:4] / full[0]
 
-            def parallel(v: np.ndarray) -> np.ndarray:
-                return m * (float(v @ v) * np.eye(3) - np.outer(v, v))
-
-            dI = parallel(c + np.array(d)) - parallel(c)
+            c2 = c + np.array(d)
+            dI = m * ((float(c2 @ c2) - float(c @ c)) * np.eye(3) - np.outer(c2, c2) + np.outer(c, c))
             change = [0.0, *(m * np.array(d)), dI[0, 0], dI[0, 1], dI[0, 2], dI[1, 1], dI[1, 2], dI[2, 2]]
             for p, v in zip(PARAMETER_NAMES, change):
                 i = index.get(f"{p}_{body.name}")
