@@ -847,8 +847,11 @@ def fairtune(
     store_dir: str | None,
     out_file: str | None,
 ) -> None:
-    """Every law with each feedforward model, tuned the same way on the study plant: its rule's gains
-    at 8 bandwidths up to the data file's w, the best feasible by summed integral |E| (a Dask batch)."""
+    """Every law with each feedforward model, tuned the same way on the study plant with 12 candidates
+    each: its rule's gains at 8 bandwidths up to the data file's w, then 4 scales of its second axis
+    (fixed bounds, adaptation rate, or the zone sizes Gamma, Delta and Psi) at the best one, or 4
+    bandwidths around it for a law without one; the best feasible by summed integral |E| (two Dask
+    batches)."""
     from pathlib import Path
 
     from modelgen.analysis.batch import batch_session
@@ -869,7 +872,11 @@ def fairtune(
             click.echo(f"{r['controller']:18s} {r['model']:10s} no bandwidth met the constraints")
             continue
         worst = " ".join(f"{max(r['tests'][t]['max']):>8.0f}" for t in tests)
-        click.echo(f"{r['controller']:18s} {r['model']:10s} w = {r['omega']:6.2f}  J = {r['J']:9.1f}  {worst}")
+        axis = f"x{r['factor']:<4g} {'/'.join(r['second_axis'][:3]) or '(w refined)':22s}"
+        click.echo(
+            f"{r['controller']:18s} {r['model']:10s} w = {r['omega']:6.2f} {axis} J = {r['J']:9.1f}  {worst}"
+            f"  ({r['feasible_candidates']}/{r['candidates']} feasible)"
+        )
     if out_file:
         from modelgen.fileio import write_file_atomically
 

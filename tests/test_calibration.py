@@ -56,7 +56,9 @@ def test_fair_tuning_picks_the_best_feasible_bandwidth(sprinta, sprinta_study, t
 
     plant = sprinta_study.plant_file.profile("realistic")
     grid = (20.0, 76.54)
-    (row,) = fair_tuning(sprinta_study, [("pid", "simplified")], plant, ResultStore(tmp_path), grid=grid)
+    (row,) = fair_tuning(
+        sprinta_study, [("pid", "simplified")], plant, ResultStore(tmp_path), grid=grid, second_factors=()
+    )
     scaling = sprinta_study.experiment_scaling(plant)
     J, feasible = {}, {}
     limits = sprinta.torque_limits
@@ -71,3 +73,39 @@ def test_fair_tuning_picks_the_best_feasible_bandwidth(sprinta, sprinta_study, t
     assert row["feasible_omegas"] == [w for w in grid if feasible[w]]
     assert row["omega"] == min((w for w in grid if feasible[w]), key=J.get)
     assert row["J"] == pytest.approx(J[row["omega"]], abs=0.5)
+
+
+def test_fair_tuning_refines_between_grid_neighbours():
+    from modelgen.analysis.tuning import _refined
+
+    grid = (10.0, 20.0, 40.0, 80.0)
+    inner = _refined(grid, 20.0, 4)
+    assert all(10.0 < w < 40.0 and w not in grid for w in inner) and len(set(inner)) == 4
+    top = _refined(grid, 80.0, 4)  # the cap: every candidate below it, above its lower neighbour
+    assert all(40.0 < w < 80.0 for w in top) and len(set(top)) == 4
+
+
+def test_fair_tuning_searches_the_zone_sizes(sprinta, sprinta_study, tmp_path):
+    """Controller 2's second axis scales Gamma, Delta and the Psi circles together; the chosen
+    candidate's J is that of a run made directly with its table."""
+    from modelgen.analysis.batch import ResultStore
+    from modelgen.analysis.tuning import fair_tuning
+
+    plant = sprinta_study.plant_file.profile("realistic")
+    (row,) = fair_tuning(
+        sprinta_study, [("controller2", "simplified")], plant, ResultStore(tmp_path), grid=(62.5,),
+        second_factors=(0.5, 2.0),
+    )
+    assert row["candidates"] == 3 and row["second_axis"][:3] == ["gamma", "delta", "psi_radius"]
+    base = sprinta_study.default_gains.table("controller2")
+    table = row["table"]
+    for field in row["second_axis"]:
+        np.testing.assert_allclose(np.ravel(table[field]), np.ravel(base[field]) * row["factor"])
+    gains = sprinta_study.default_gains.with_table("controller2", table)
+    scaling = sprinta_study.experiment_scaling(plant)
+    J = sum(
+        sum(sprinta_study.run("controller2", t, gains=gains, keep=False, plant=plant, time_scaling=scaling)
+            .metrics["abs_error_integral_counts_s"])
+        for t in sprinta_study.study_plan.tests
+    )
+    assert row["J"] == pytest.approx(J, abs=0.5)

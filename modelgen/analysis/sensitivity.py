@@ -15,21 +15,13 @@ import numpy as np
 
 from modelgen.analysis.batch import ResultStore, run_batch, run_spec
 from modelgen.analysis.study import Study
+from modelgen.analysis.tuning import scaled_fields
 
 PARAMETERS = {
     "delta": ("delta",),
     "gamma": ("gamma",),
     "psi_radius": ("psi_radius", "psi_inner", "psi_outer"),
 }
-
-
-def _scaled(table: dict[str, Any], fields: tuple[str, ...], factor: float) -> dict[str, Any]:
-    out = dict(table)
-    for f in fields:
-        if f in out:
-            v = out[f]
-            out[f] = [float(x) * factor for x in v] if isinstance(v, list) else float(v) * factor
-    return out
 
 
 def sensitivity(
@@ -46,7 +38,7 @@ def sensitivity(
     planned = []
     for name, fields in PARAMETERS.items():
         for factor in factors:
-            table = _scaled(base.table(controller), fields, factor)
+            table = scaled_fields(base.table(controller), fields, factor)
             gains = base.with_table(controller, table, note=f"{name} x{factor}")
             for test in study.study_plan.tests:
                 planned.append(((name, factor, test), run_spec(study, controller, test, plant, gains=gains)))

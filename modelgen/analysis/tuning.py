@@ -15,7 +15,8 @@ J = infinity. The rule (per motor, with the eq. 96 average inertia M_ii):
     pid, pd_gravity:            kp = M w^2, kd = 2 M w, ki = kp w / 4
     computed_torque (outer):    kp = w^2, kd = 2 w, ki = w^3 / 8
     sliding controllers:        lambda = w, k1 = M w^2, k2 = 2 M w, ki = k1 w / 4; fixed k scaled by s
-Zone values (Gamma, Delta, Psi, factors) are kept from the data file.
+Zone values (Gamma, Delta, Psi, factors) are kept from the data file by this search;
+:func:`fair_tuning` (`modelgen fairtune`) searches them as a second axis.
 """
 
 from __future__ import annotations
@@ -70,6 +71,8 @@ def rule_table(study: Study, name: str, omega: float, scale: float, base: dict) 
             t["ki"] = list(M * w**3 / 4)
         if "k" in base:
             t["k"] = [float(x) * scale for x in base["k"]]
+        if "kr" in base:
+            t["kr"] = list(2 * M * w)
     return {
         k: ([float(x) if isinstance(x, (int, float)) else x for x in v] if isinstance(v, list) else v)
         for k, v in t.items()
@@ -147,6 +150,36 @@ def tune(
     return TuningResult(name, model, omega, scale, J, evaluations, rule_table(study, name, omega, scale, base))
 
 
+def scaled_fields(table: dict[str, Any], fields: tuple[str, ...], factor: float) -> dict[str, Any]:
+    """``table`` with each of ``fields`` it has (a number or a list of numbers) multiplied by ``factor``."""
+    out = dict(table)
+    for f in fields:
+        if f in out:
+            v = out[f]
+            out[f] = [float(x) * factor for x in v] if isinstance(v, list) else float(v) * factor
+    return out
+
+
+# the second stage's budget: its factors on the law's second axis, or as many bandwidths between the
+# best one's grid neighbours (offsets in grid steps; mirrored below when the best is the cap)
+SECOND_FACTORS = (0.5, 0.71, 1.41, 2.0)
+_REFINE_OFFSETS = (-0.375, -0.125, 0.125, 0.375)
+
+
+def _refined(grid: tuple[float, ...], w: float, count: int) -> list[float]:
+    i = grid.index(w)
+    step = math.log(grid[min(i + 1, len(grid) - 1)] / grid[max(i - 1, 0)]) / (2 if 0 < i < len(grid) - 1 else 1)
+    offsets = _REFINE_OFFSETS[:count] if i < len(grid) - 1 else tuple(o - 0.5 for o in _REFINE_OFFSETS[:count])
+    return [w * math.exp(o * step) for o in offsets]
+
+
+def _score(m: dict[str, Any], limits: np.ndarray, chatter_limit: float) -> tuple[float, bool]:
+    feasible = max(m["abs_error_max_counts"]) <= 20_000 and not np.any(
+        np.array(m["chattering_Nm_per_s"]) > chatter_limit * limits
+    )
+    return float(np.sum(m["abs_error_integral_counts_s"])), feasible
+
+
 def fair_tuning(
     study: Study,
     laws: list[tuple[str, str]],
@@ -156,48 +189,81 @@ def fair_tuning(
     grid: tuple[float, ...] = (10.0, 13.6, 18.4, 25.0, 33.9, 46.0, 62.5, 76.54),
     chatter_limit: float = 50.0,
     progress: Callable[[int, int], None] | None = None,
+    second_factors: tuple[float, ...] = SECOND_FACTORS,
 ) -> list[dict[str, Any]]:
-    """Every (law, feedforward model) on ``plant`` with the same budget: its gains by its law's rule at
-    each bandwidth of ``grid`` (log-spaced up to the cap, the data file's w), every test, one batch of
-    independent runs; the best w is the one with the smallest summed integral |E| dt among those
-    that keep |E| < 20 000 counts and the chattering limit. A grid, not a golden-section search, so
-    that an infeasible start cannot send the search the wrong way; zone values, fixed-bound scales
-    and the adaptive law's kr and gamma keep the data file's values."""
+    """Every (law, feedforward model) on ``plant`` with the same budget of len(grid) +
+    len(second_factors) candidates, each run on every test, in two batches of independent runs.
+
+    1. Its gains by its law's rule at each bandwidth of ``grid`` (log-spaced up to the cap, the
+       data file's w); a grid, not a golden-section search, so that an infeasible start cannot send
+       the search the wrong way.
+    2. At the best bandwidth of stage 1 (the smallest J if none is feasible), the law's
+       ``second_axis`` fields (fixed bounds k, the adaptation rate, or the zone sizes Gamma, Delta and
+       the Psi circles together) scaled by each of ``second_factors``; a law without one refines
+       the bandwidth with as many candidates between the best one's grid neighbours.
+
+    The choice is the candidate with the smallest summed integral |E| dt among those that keep |E|
+    below 20 000 counts and every motor's chattering below ``chatter_limit`` torque limits per
+    second."""
     from modelgen.analysis.batch import run_batch, run_spec
+    from modelgen.control import spec
 
     gains = study.default_gains
-    planned = []
-    for name, model in laws:
-        base = gains.table(name)
-        for w in grid:
-            candidate = gains.with_table(name, rule_table(study, name, w, 1.0, base), note=f"w = {w}")
-            for test in study.study_plan.tests:
-                planned.append(
-                    ((name, model, w, test), run_spec(study, name, test, plant, model=model, gains=candidate))
-                )
-    report = run_batch([s for _, s in planned], store, client, progress)
+    tests = study.study_plan.tests
     limits = study.robot.torque_limits
-    scores: dict[tuple[str, str], dict[float, dict[str, Any]]] = {}
-    for ((name, model, w, test), _), m in zip(planned, report.results):
-        cell = scores.setdefault((name, model), {}).setdefault(w, {"J": 0.0, "feasible": True, "tests": {}})
-        if max(m["abs_error_max_counts"]) > 20_000 or np.any(
-            np.array(m["chattering_Nm_per_s"]) > chatter_limit * limits
-        ):
-            cell["feasible"] = False
-        cell["J"] += float(np.sum(m["abs_error_integral_counts_s"]))
-        cell["tests"][test] = {"max": m["abs_error_max_counts"], "integral": m["abs_error_integral_counts_s"]}
+    # (law, model) -> candidate label -> {"omega", "factor", "table"}
+    candidates: dict[tuple[str, str], dict[tuple[float, float], dict[str, Any]]] = {}
+
+    def evaluate(batch: list[tuple[tuple[str, str], float, float]]) -> None:
+        planned = []
+        for (name, model), w, factor in batch:
+            base = gains.table(name)
+            table = scaled_fields(rule_table(study, name, w, 1.0, base), spec(name).second_axis, factor)
+            candidate = gains.with_table(name, table, note=f"w = {w:.4g}, x{factor:g}")
+            for test in tests:
+                run = run_spec(study, name, test, plant, model=model, gains=candidate)
+                planned.append((((name, model), w, factor, table, test), run))
+        report = run_batch([s for _, s in planned], store, client, progress)
+        for (key, w, factor, table, test), m in zip((p for p, _ in planned), report.results):
+            cell = candidates.setdefault(key, {}).setdefault(
+                (w, factor), {"omega": w, "factor": factor, "table": table, "J": 0.0, "feasible": True, "tests": {}}
+            )
+            J, ok = _score(m, limits, chatter_limit)
+            cell["J"] += J
+            cell["feasible"] = cell["feasible"] and ok
+            cell["tests"][test] = {"max": m["abs_error_max_counts"], "integral": m["abs_error_integral_counts_s"]}
+
+    evaluate([(law, w, 1.0) for law in laws for w in grid])
+    second = []
+    for law in laws:
+        if not second_factors:
+            break
+        cells = candidates[law]
+        feasible = [c for c in cells.values() if c["feasible"]]
+        start = min(feasible or cells.values(), key=lambda c: c["J"])
+        if spec(law[0]).second_axis:
+            second += [(law, start["omega"], f) for f in second_factors]
+        else:
+            second += [(law, w, 1.0) for w in _refined(grid, start["omega"], len(second_factors))]
+    if second:
+        evaluate(second)
     rows = []
-    for (name, model), by_w in scores.items():
-        feasible = {w: c for w, c in by_w.items() if c["feasible"]}
-        best = min(feasible, key=lambda w: feasible[w]["J"]) if feasible else None
+    for (name, model), cells in candidates.items():
+        feasible = [c for c in cells.values() if c["feasible"]]
+        best = min(feasible, key=lambda c: c["J"]) if feasible else None
         rows.append(
             {
                 "controller": name,
                 "model": model,
-                "omega": best,
-                "J": None if best is None else round(feasible[best]["J"], 1),
-                "feasible_omegas": sorted(feasible),
-                "tests": None if best is None else feasible[best]["tests"],
+                "candidates": len(cells),
+                "second_axis": list(spec(name).second_axis),
+                "omega": None if best is None else best["omega"],
+                "factor": None if best is None else best["factor"],
+                "J": None if best is None else round(best["J"], 1),
+                "feasible_omegas": sorted({c["omega"] for c in feasible if c["factor"] == 1.0}),
+                "feasible_candidates": len(feasible),
+                "table": None if best is None else best["table"],
+                "tests": None if best is None else best["tests"],
             }
         )
     return rows

@@ -597,6 +597,7 @@ register(
         (_LAM, Parameter("k", "N m")),
         SlidingMode(_fixed_bound, _sign),
         feedforward=True,
+        second_axis=("k",),
     )
 )
 register(
@@ -606,6 +607,7 @@ register(
         (_LAM, Parameter("k", "N m"), Parameter("phi", "rad/s (boundary layer)")),
         SlidingMode(_fixed_bound, _boundary_layer),
         feedforward=True,
+        second_axis=("k",),
     )
 )
 register(
@@ -615,6 +617,7 @@ register(
         (_LAM, Parameter("k", "N m"), Parameter("a", "rad/s"), Parameter("b", "1/s")),
         SlidingMode(_fixed_bound, _yeung_layer),
         feedforward=True,
+        second_axis=("k",),
     )
 )
 register(
@@ -625,6 +628,7 @@ register(
         _adaptive,
         State.ADAPTIVE,
         feedforward=True,
+        second_axis=("gamma",),
     )
 )
 register(
@@ -655,6 +659,7 @@ register(
         State.INTEGRATOR,
         feedforward=True,
         zone_regions=_zone_regions(True),
+        second_axis=("gamma", "delta", "psi_radius"),
     )
 )
 register(
@@ -677,6 +682,7 @@ register(
         State.INTEGRATOR,
         feedforward=True,
         zone_regions=_zone_regions(False),
+        second_axis=("gamma", "delta", "psi_radius", "psi_inner", "psi_outer"),
     )
 )
 

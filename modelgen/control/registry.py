@@ -53,6 +53,9 @@ class ControllerSpec:
     # zone controllers (eq. 98): (ctx) -> (zone 1/2/3 per motor, Psi region 0 inside / 1 between the
     # transition circles / 2 outside), the classification the law's gains follow
     zone_regions: Callable[[LawContext], tuple] | None = None
+    # data-table fields a fair tuning scales together after the bandwidth (its second search axis:
+    # bounds, zone sizes, adaptation rate); empty: that budget refines the bandwidth instead
+    second_axis: tuple[str, ...] = ()
 
     @property
     def zones(self) -> bool:
