@@ -449,19 +449,29 @@ def accuracy(robot: str, as_json: bool) -> None:
 )
 @click.option("--gains", type=click.Path(dir_okay=False, exists=True), default=None, help="controller data file")
 @click.option("--no-budgets", is_flag=True, help="leave the timing budgets out (no QEMU or valgrind needed)")
-def report(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool) -> None:
+@click.option(
+    "--studies",
+    "studies_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="folder of stored study records (default: build/ROBOT/studies, where fairtune, montecarlo and "
+    "sensitivity write them)",
+)
+def report(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool, studies_dir: str | None) -> None:
     """Write ROBOT's model-accuracy and controller report: report.html (self-contained, figures
     embedded), report.md with figures/*.png, and report.json with every number as data.
 
     Sections: model accuracy (each simplified model against the full one, per term, with its cost),
-    the simulated tables beside the thesis's numbers with the figures of each test, the transmission
-    (figure 2 and what the tests ask of each motor), the timing budgets and the provenance."""
+    the simulated tables beside the thesis's numbers with the figures of each test, the stored
+    studies (fair tuning, Monte Carlo box plots, sensitivity; read from their records, never re-run),
+    the transmission (figure 2 and what the tests ask of each motor), the timing budgets and the
+    provenance."""
     from pathlib import Path
 
     from modelgen.fileio import write_tree_atomically
     from modelgen.pipeline import load_inputs, report_only
 
-    inputs = load_inputs(_robot(robot), gains)
+    inputs = load_inputs(_robot(robot), gains, studies_path=studies_dir)
     out = Path(out_dir) if out_dir else Path("build") / inputs.robot.name / "report"
     with _RichStages() as stages:
         files = report_only(inputs, stages, with_budgets=not no_budgets)
@@ -705,7 +715,13 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
     default=None,
     help="folder of stored runs (default: ~/.cache/modelgen/runs); a re-run resumes from it",
 )
-@click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="write the summary as JSON")
+@click.option(
+    "--out",
+    "out_file",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="the summary's JSON record (default: build/ROBOT/studies/montecarlo.json, read by modelgen report)",
+)
 def montecarlo(
     robot: str,
     runs: int,
@@ -720,12 +736,12 @@ def montecarlo(
     inertias +/-10 %, COG +/-5 mm per axis, payload 0-1 kg, friction +/-50 %): |E|max and integral
     |E| percentiles per test and motor, and the share of runs at the torque limit or beyond 20 000
     counts."""
-    from pathlib import Path
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
 
     from modelgen.analysis.batch import batch_session
     from modelgen.analysis.montecarlo import Draws, monte_carlo
+    from modelgen.analysis.records import record, write_record
     from modelgen.analysis.study import Study
 
     if not 1 <= runs <= 1_000_000:
@@ -772,11 +788,7 @@ def montecarlo(
             + f" (median {row['saturated_samples_pct_median']:.1f} % of samples)"
             + f"  beyond bound {row['beyond_error_bound_pct']:.0f} %"
         )
-    if out_file:
-        from modelgen.fileio import write_file_atomically
-
-        write_file_atomically(json.dumps(summary, indent=2) + "\n", Path(out_file))
-        click.echo(f"wrote {out_file}")
+    click.echo(f"wrote {write_record(record('montecarlo', study, study.study_plant.name, summary), out_file)}")
 
 
 @main.command()
@@ -788,7 +800,13 @@ def montecarlo(
 )
 @click.option("--scheduler", default=None, help="address of an existing Dask scheduler")
 @click.option("--store", "store_dir", type=click.Path(file_okay=False), default=None, help="folder of stored runs")
-@click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="write the rows as JSON")
+@click.option(
+    "--out",
+    "out_file",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="the rows' JSON record (default: build/ROBOT/studies/COMMAND.json, read by modelgen report)",
+)
 def sensitivity(
     robot: str,
     controller: str,
@@ -799,9 +817,9 @@ def sensitivity(
     out_file: str | None,
 ) -> None:
     """How a zone controller's errors change with Delta, Gamma and the Psi radius, each scaled alone."""
-    from pathlib import Path
 
     from modelgen.analysis.batch import batch_session
+    from modelgen.analysis.records import record, write_record
     from modelgen.analysis.sensitivity import sensitivity as run_sensitivity
     from modelgen.analysis.study import Study
     from modelgen.control import spec
@@ -823,11 +841,8 @@ def sensitivity(
     for r in rows:
         cells = " ".join(f"{r['tests'][t]['integral_sum']:>12.0f} {r['tests'][t]['max']:>13.0f}" for t in tests)
         click.echo(f"{r['parameter']:12s} {r['factor']:>7g} {cells}")
-    if out_file:
-        from modelgen.fileio import write_file_atomically
-
-        write_file_atomically(json.dumps(rows, indent=2) + "\n", Path(out_file))
-        click.echo(f"wrote {out_file}")
+    body = {"controller": controller, "factors": list(scales), "rows": rows}
+    click.echo(f"wrote {write_record(record('sensitivity', study, study.study_plant.name, body), out_file)}")
 
 
 @main.command()
@@ -838,7 +853,13 @@ def sensitivity(
 )
 @click.option("--scheduler", default=None, help="address of an existing Dask scheduler")
 @click.option("--store", "store_dir", type=click.Path(file_okay=False), default=None, help="folder of stored runs")
-@click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="write the rows as JSON")
+@click.option(
+    "--out",
+    "out_file",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="the rows' JSON record (default: build/ROBOT/studies/COMMAND.json, read by modelgen report)",
+)
 def fairtune(
     robot: str,
     plant_name: str | None,
@@ -852,9 +873,9 @@ def fairtune(
     (fixed bounds, adaptation rate, or the zone sizes Gamma, Delta and Psi) at the best one, or 4
     bandwidths around it for a law without one; the best feasible by summed integral |E| (two Dask
     batches)."""
-    from pathlib import Path
 
     from modelgen.analysis.batch import batch_session
+    from modelgen.analysis.records import record, write_record
     from modelgen.analysis.study import Study
     from modelgen.analysis.tuning import fair_tuning
     from modelgen.control import registry
@@ -877,11 +898,8 @@ def fairtune(
             f"{r['controller']:18s} {r['model']:10s} w = {r['omega']:6.2f} {axis} J = {r['J']:9.1f}  {worst}"
             f"  ({r['feasible_candidates']}/{r['candidates']} feasible)"
         )
-    if out_file:
-        from modelgen.fileio import write_file_atomically
-
-        write_file_atomically(json.dumps(rows, indent=2) + "\n", Path(out_file))
-        click.echo(f"wrote {out_file}")
+    body = {"tests": list(tests), "rows": rows}
+    click.echo(f"wrote {write_record(record('fairtune', study, plant.name, body), out_file)}")
 
 
 if __name__ == "__main__":  # pragma: no cover

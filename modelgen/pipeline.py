@@ -60,6 +60,8 @@ class Inputs:
     gains: Gains | None  # None: the description has no controller data (the model only)
     budgets: Budgets
     plan: StudyPlan
+    # stored study records by kind, and notes on those left out (analysis/records.py)
+    studies: tuple[dict[str, dict[str, Any]], list[str]] = ({}, [])
 
     def study(self) -> Study:
         return Study(self.robot, self.gains, self.plan)
@@ -70,12 +72,20 @@ def load_inputs(
     gains_path: str | Path | None = None,
     budgets_path: str | Path | None = None,
     study_path: str | Path | None = None,
+    studies_path: str | Path | None = None,
 ) -> Inputs:
-    """The data files that go with ``robot`` (or the given ones); bad files fail here, before any work."""
+    """The data files that go with ``robot`` (or the given ones) and the stored study records (in
+    ``studies_path``, default build/ROBOT/studies); bad files fail here, before any work."""
+    from modelgen.analysis.records import default_folder, read_records
+
     gains = load_gains(robot, gains_path) if gains_path is not None or has_gains(robot) else None
     if gains is not None:
         check_gains(robot, gains)
-    return Inputs(robot, gains, load_budgets(robot, budgets_path), load_study(robot, study_path))
+    folder = Path(studies_path) if studies_path is not None else default_folder(robot.name)
+    if studies_path is not None and not folder.is_dir():
+        raise ModelgenError(f"{folder}: --studies: is not a folder")
+    studies = read_records(folder, robot.hash)
+    return Inputs(robot, gains, load_budgets(robot, budgets_path), load_study(robot, study_path), studies)
 
 
 @dataclass
@@ -138,7 +148,14 @@ def report_stage(
     budget_problem: str | None = None,
 ) -> Report:
     return build_report(
-        inputs.robot, study, accuracy, rows, budgets, budget_problem, inputs.gains.source if inputs.gains else None
+        inputs.robot,
+        study,
+        accuracy,
+        rows,
+        budgets,
+        budget_problem,
+        inputs.gains.source if inputs.gains else None,
+        studies=inputs.studies,
     )
 
 

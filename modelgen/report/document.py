@@ -645,6 +645,146 @@ def _controller_sections(robot, study, rows) -> list[Section]:
     return secs
 
 
+def _fairtune_section(robot, rec) -> Section:
+    sec = Section("Fair tuning on the study plant")
+    tests = rec["tests"]
+    sec.text.append(
+        f"From {rec['path']} (`modelgen fairtune`, plant `{rec['plant']}`). Every law and feedforward model "
+        "had the same 12 candidates: its tuning rule's gains at 8 bandwidths up to the vibration-limited cap, "
+        "then 4 scales of its second axis at the best one (fixed bounds k, the adaptation rate, or Gamma, Delta "
+        "and the Psi circles together), or 4 bandwidths around it for a law without one. J is the summed "
+        "integral |E| dt over the tests and motors; a candidate that reaches 20 000 counts or the chattering "
+        "limit is infeasible."
+    )
+    table = []
+    for r in sorted(rec["rows"], key=lambda r: (r["J"] is None, r["J"] or 0.0)):
+        head = [r["controller"], r["model"]]
+        if r["omega"] is None:
+            table.append([*head, "-", "-", "none feasible", f"0/{r['candidates']}", *["-"] * len(tests)])
+            continue
+        axis = "/".join(r["second_axis"]) or "w refined"
+        table.append(
+            [
+                *head,
+                f"{r['omega']:.1f}",
+                f"{axis} x{r['factor']:g}",
+                f"{r['J']:.0f}",
+                f"{r['feasible_candidates']}/{r['candidates']}",
+                *[_counts(max(r["tests"][t]["max"])) for t in tests],
+            ]
+        )
+    sec.tables.append(
+        Table(
+            ["controller", "model", "w (rad/s)", "second axis", "J (counts s)", "feasible"]
+            + [f"{t} |E|max" for t in tests],
+            table,
+            "best feasible candidate per law; |E|max is the largest motor's, counts",
+        )
+    )
+    return sec
+
+
+def _montecarlo_section(robot, rec) -> Section:
+    from modelgen.report import plots
+
+    sec = Section("Monte Carlo robustness")
+    d = rec["draws"]
+    sec.text.append(
+        f"From {rec['path']} (`modelgen montecarlo`): {d['runs']} draws (seed {d['seed']}) around plant "
+        f"`{rec['plant']}`: masses and inertias x U({1 - d['inertia_spread']:g}, {1 + d['inertia_spread']:g}), "
+        f"payload U(0, {d['payload_kg']:g}) kg, friction x U({1 - d['friction_spread']:g}, "
+        f"{1 + d['friction_spread']:g}) per motor, COG U(-{1000 * d.get('cog_spread_m', 0.0):g}, "
+        f"{1000 * d.get('cog_spread_m', 0.0):g}) mm per axis and body, an encoder-noise seed per draw. "
+        f"Runs beyond {d['error_bound_counts']:.0f} counts have left the workspace."
+    )
+    table = []
+    for r in rec["rows"]:
+        table.append(
+            [
+                r["test"],
+                f"{r['controller']} ({r['model']})",
+                str(r["runs"]),
+                "/".join(_counts(x) for x in r["max_percentiles"]["50"]),
+                "/".join(_counts(x) for x in r["max_percentiles"]["95"]),
+                "/".join(f"{x:.2f}" for x in r["integral_percentiles"]["50"]),
+                f"{r['at_torque_limit_pct']:.0f} %",
+                f"{r['saturated_samples_pct_median']:.1f} %",
+                f"{r['beyond_error_bound_pct']:.0f} %",
+            ]
+        )
+    sec.tables.append(
+        Table(
+            ["test", "controller", "runs", "|E|max median", "|E|max 95th pct", "int |E| median"]
+            + ["runs at a torque limit", "median share of samples saturated", "beyond the bound"],
+            table,
+            "per motor, counts and counts s",
+        )
+    )
+    sec.figures.append(
+        Figure(
+            "montecarlo_boxes.png",
+            "|E|max per motor over the draws (box: quartiles; whiskers 1.5 IQR; dashed: the bound)",
+            plots.monte_carlo_boxes(rec["rows"], robot.motor_names, d["error_bound_counts"]),
+        )
+    )
+    return sec
+
+
+def _sensitivity_section(robot, rec) -> Section:
+    from modelgen.report import plots
+
+    sec = Section(f"Sensitivity of {rec['controller']} to Delta, Gamma and the Psi radius")
+    tests = list(rec["rows"][0]["tests"]) if rec["rows"] else []
+    sec.text.append(
+        f"From {rec['path']} (`modelgen sensitivity`, plant `{rec['plant']}`): each parameter scaled alone by "
+        + ", ".join(f"{f:g}" for f in rec["factors"])
+        + " (the Psi circles scale with the radius), every test run on the study plant."
+    )
+    sec.tables.append(
+        Table(
+            ["parameter", "scale", *[f"{t} int |E| / |E|max" for t in tests]],
+            [
+                [r["parameter"], f"{r['factor']:g}"]
+                + [f"{r['tests'][t]['integral_sum']:.0f} / {_counts(r['tests'][t]['max'])}" for t in tests]
+                for r in rec["rows"]
+            ],
+            "summed integral |E| (counts s) / largest |E|max (counts), per test",
+        )
+    )
+    sec.figures.append(
+        Figure("sensitivity.png", "Errors against each parameter's scale", plots.sensitivity_lines(rec["rows"], tests))
+    )
+    return sec
+
+
+STUDY_SECTIONS = {"fairtune": _fairtune_section, "montecarlo": _montecarlo_section, "sensitivity": _sensitivity_section}
+
+
+def _study_sections(robot, records: dict, notes: list[str]) -> list[Section]:
+    """The stored studies' sections; a record whose rows lack or mistype a field is a one-line error."""
+    from modelgen.errors import ModelgenError
+
+    out = []
+    for kind, build in STUDY_SECTIONS.items():
+        if kind not in records:
+            continue
+        try:
+            out.append(build(robot, records[kind]))
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+            raise ModelgenError(
+                f"{records[kind]['path']}: rows: a row lacks or mistypes a field ({type(exc).__name__}: {exc}); "
+                f"re-run modelgen {kind}"
+            ) from None
+    if notes or not out:
+        sec = Section("Stored studies")
+        sec.text += notes or [
+            "No stored studies: `modelgen fairtune`, `modelgen montecarlo` and `modelgen sensitivity` write "
+            "their records to build/ROBOT/studies, and the report shows them."
+        ]
+        out.append(sec)
+    return out
+
+
 def _transmission_section(robot, study) -> Section:
     from modelgen.model.reference import ReferenceModel
     from modelgen.model.transmission import GimbalDrive, Transmissions
@@ -775,6 +915,7 @@ def build_report(
     budget_problem: str | None = None,
     gains_source: str | None = None,
     progress: Callable[[str], None] | None = None,
+    studies: tuple[dict, list[str]] = ({}, []),
 ) -> Report:
     """Sections from the given results; figures drawn from them (``progress`` is told each section)."""
     say = progress or (lambda msg: None)
@@ -791,6 +932,8 @@ def build_report(
         if calibrated is not None:
             sections.append(calibrated)
         sections += _controller_sections(robot, study, rows)
+    say("stored studies")
+    sections += _study_sections(robot, *studies)
     say("transmission figures")
     sections.append(_transmission_section(robot, study))
     sections.append(_budget_section(budgets, budget_problem))
@@ -801,6 +944,7 @@ def build_report(
         "simulations": [{k: r[k] for k in ("test", "controller", "model", "metrics", "thesis")} for r in rows or []],
         "time_scaling_comparison": study.scaling_comparison() if rows else [],
         "budgets": None if budgets is None else json.loads(budgets.to_json()),
+        "studies": {k: {"path": r["path"], "plant": r["plant"]} for k, r in studies[0].items()},
     }
     title = f"modelgen report: {robot.data.robot.title or robot.name}"
     return Report(title, sections, data)

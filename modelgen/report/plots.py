@@ -396,3 +396,58 @@ def motor_demands(tests: list[tuple], motor_names: list[str], limits: np.ndarray
         "What the tests ask of each motor: full-model torque and motor speed along the demand (dotted: limits)"
     )
     return _png(fig)
+
+
+# ---------------------------------------------------------------------------- stored studies
+
+
+def monte_carlo_boxes(rows: list[dict[str, Any]], motor_names: list[str], bound: float) -> bytes:
+    """Box plots of |E|max per motor over the draws, one panel per test, one box per controller."""
+    tests = list(dict.fromkeys(r["test"] for r in rows))
+    fig, axes = plt.subplots(1, len(tests), figsize=(3.6 * len(tests), 3.2), squeeze=False)
+    for ax, test in zip(axes[0], tests):
+        mine = [r for r in rows if r["test"] == test]
+        width = 0.8 / max(1, len(mine))
+        for k, r in enumerate(mine):
+            samples = np.asarray(r["max_samples"], dtype=float)
+            pos = np.arange(len(motor_names)) + (k - (len(mine) - 1) / 2) * width
+            ax.boxplot(
+                [samples[:, i] for i in range(len(motor_names))],
+                positions=pos,
+                widths=width * 0.9,
+                patch_artist=True,
+                boxprops={"facecolor": COLOURS[k % len(COLOURS)], "alpha": 0.6},
+                medianprops={"color": "black"},
+                flierprops={"markersize": 2},
+                manage_ticks=False,
+            )
+            ax.plot([], [], color=COLOURS[k % len(COLOURS)], lw=6, alpha=0.6, label=f"{r['controller']} ({r['model']})")
+        ax.axhline(bound, color="grey", lw=0.8, ls="--")
+        ax.set_xticks(range(len(motor_names)), motor_names)
+        ax.set_yscale("log")
+        ax.set_title(test, fontsize=9)
+        ax.set_ylabel("|E|max (counts)")
+    axes[0][0].legend(fontsize=6, loc="lower left")
+    fig.tight_layout()
+    return _png(fig)
+
+
+def sensitivity_lines(rows: list[dict[str, Any]], tests: list[str]) -> bytes:
+    """Summed integral |E| and the largest |E|max against each parameter's scale (log-log)."""
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.0))
+    for k, name in enumerate(dict.fromkeys(r["parameter"] for r in rows)):
+        mine = sorted((r for r in rows if r["parameter"] == name), key=lambda r: r["factor"])
+        x = [r["factor"] for r in mine]
+        axes[0].plot(
+            x, [sum(r["tests"][t]["integral_sum"] for t in tests) for r in mine], "o-", color=COLOURS[k], label=name
+        )
+        axes[1].plot(x, [max(r["tests"][t]["max"] for t in tests) for r in mine], "o-", color=COLOURS[k], label=name)
+    for ax, label in zip(axes, ("summed integral |E| (counts s)", "largest |E|max (counts)")):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("scale of the data file's value")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", lw=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return _png(fig)

@@ -1,0 +1,107 @@
+"""Stored study results: what `modelgen fairtune`, `montecarlo` and `sensitivity` write, and what the
+report reads back.
+
+Each is one JSON record naming its kind, the description (by hash) and the plant profile it ran on,
+so that the report never shows a study of another description as this one's. The studies take
+minutes to hours; the report only reads their records (it never re-runs one), from the folder
+the commands write to by default (``build/ROBOT/studies``) or one given with ``--studies``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from modelgen.errors import ModelgenError
+
+KINDS = ("fairtune", "montecarlo", "sensitivity")
+FORMAT = 1
+
+
+def default_folder(robot_name: str) -> Path:
+    return Path("build") / robot_name / "studies"
+
+
+def record(kind: str, study: Any, plant: str, body: dict[str, Any]) -> dict[str, Any]:
+    """A study's result as stored: its kind, the description and plant it ran on, and ``body``."""
+    assert kind in KINDS, kind
+    return {
+        "format": FORMAT,
+        "kind": kind,
+        "robot": study.robot.name,
+        "description_hash": study.robot.hash,
+        "plant": plant,
+        **body,
+    }
+
+
+def write_record(rec: dict[str, Any], path: Path | str | None = None) -> Path:
+    """Store ``rec`` at ``path`` (default: its kind's file in :func:`default_folder`), replacing only a
+    file that is itself a modelgen record of the same kind."""
+    from modelgen.fileio import write_file_atomically
+
+    path = Path(path) if path is not None else default_folder(rec["robot"]) / f"{rec['kind']}.json"
+    if path.exists():
+        try:
+            old = json.loads(path.read_bytes())
+            ours = isinstance(old, dict) and old.get("kind") == rec["kind"] and "description_hash" in old
+        except (OSError, ValueError):
+            ours = False
+        if not ours:
+            raise ModelgenError(f"{path}: exists and is not a modelgen {rec['kind']} record; refusing to replace it")
+    write_file_atomically(json.dumps(rec, indent=2) + "\n", path)
+    return path
+
+
+def _check(path: Path, raw: Any, kind: str) -> dict[str, Any]:
+    """The record's own fields, checked; the report reads the rest and turns a missing or mistyped
+    one into the same one-line error (see :func:`field`)."""
+    if not isinstance(raw, dict):
+        raise ModelgenError(f"{path}: (file): must be a JSON object (a modelgen {kind} record)")
+    if raw.get("format") != FORMAT:
+        raise ModelgenError(f"{path}: format: must be {FORMAT} (got {raw.get('format')!r}); re-run modelgen {kind}")
+    if raw.get("kind") != kind:
+        raise ModelgenError(f"{path}: kind: must be {kind!r} (got {raw.get('kind')!r})")
+    for name in ("robot", "description_hash", "plant"):
+        if not isinstance(raw.get(name), str):
+            raise ModelgenError(f"{path}: {name}: must be a string")
+    if not isinstance(raw.get("rows"), list):
+        raise ModelgenError(f"{path}: rows: must be a list")
+    return raw
+
+
+def field(path: Path | str, where: str, value: Any, kind: type | tuple[type, ...]) -> Any:
+    """``value`` if it has type ``kind`` (numbers finite), else the one-line error for ``where``."""
+    ok = isinstance(value, kind) and not isinstance(value, bool)
+    if ok and isinstance(value, float):
+        ok = math.isfinite(value)
+    if not ok:
+        raise ModelgenError(f"{path}: {where}: must be {getattr(kind, '__name__', kind)} (got {value!r:.40})")
+    return value
+
+
+def read_records(folder: Path, description_hash: str) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    """The records in ``folder`` of this description, by kind, and a note for each one left out (of
+    another description). A missing folder or file is no record; a malformed one is an error."""
+    found: dict[str, dict[str, Any]] = {}
+    notes: list[str] = []
+    for kind in KINDS:
+        path = folder / f"{kind}.json"
+        if not path.is_file():
+            continue
+        try:
+            raw = json.loads(path.read_bytes())
+        except (OSError, ValueError) as exc:
+            raise ModelgenError(f"{path}: (file): is not readable JSON: {exc}") from None
+        rec = _check(path, raw, kind)
+        if rec["description_hash"] != description_hash:
+            notes.append(f"{path}: left out: it ran on another description (sha256 {rec['description_hash'][:12]})")
+            continue
+        rec["path"] = str(path)
+        found[kind] = rec
+    return found, notes
+
+
+__all__ = ["KINDS", "default_folder", "field", "read_records", "record", "write_record"]
