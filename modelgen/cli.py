@@ -173,6 +173,69 @@ def generate(robot: str, out_dir: str | None, precision: str, gains: str | None)
     click.echo(f"{inputs.robot.name}: wrote {len(files)} files to {out}: {', '.join(files)}")
 
 
+@main.command("urdf")
+@click.argument("urdf_file", metavar="FILE.urdf", type=click.Path(dir_okay=False))
+@click.option("--base", default=None, help="the chain's base link (default: the URDF's root)")
+@click.option("--tip", default=None, help="the chain's tip link (default: the only leaf below the base)")
+@click.option(
+    "--name", "prefix", default=None, help="C prefix of the package (default: the URDF's name made an identifier)"
+)
+@click.option(
+    "--out", "out_dir", type=click.Path(file_okay=False), default=None, help="package folder (default: generated/NAME)"
+)
+@click.option(
+    "--precision",
+    type=click.Choice(["double", "float", "both"]),
+    default="both",
+    show_default=True,
+    help="which C builds to generate",
+)
+@click.option("--no-snap", is_flag=True, help="keep rpy angles near a quarter turn as written")
+def urdf(
+    urdf_file: str,
+    base: str | None,
+    tip: str | None,
+    prefix: str | None,
+    out_dir: str | None,
+    precision: str,
+    no_snap: bool,
+) -> None:
+    """Generate the joint-space model package of a serial chain in a URDF: inverse dynamics, mass
+    matrix, Coriolis matrix and gravity by the recursive Newton-Euler route (no motors, no
+    transmissions). Fixed joints are merged, links off the chain are merged at their joints' zero,
+    and near-quarter-turn rpy angles are snapped exactly; each is reported."""
+    import shlex
+    from pathlib import Path
+
+    from modelgen.codegen import PRECISIONS, write_package
+    from modelgen.codegen.package import PackageConfig, chain_subject, render_model_package
+    from modelgen.description.urdf import SNAP_RAD, c_identifier, load_chain
+    from modelgen.model.rnea import chain_functions
+
+    if prefix is not None and c_identifier(prefix) != prefix:
+        raise ModelgenError(f"--name: must be a C identifier (letters, digits, _; got {prefix!r})")
+    chain = load_chain(urdf_file, base, tip, 0.0 if no_snap else SNAP_RAD)
+    for note in chain.notes:
+        click.echo(f"note: {note}", err=True)
+    args = [Path(urdf_file).name] + [f"--{k}={v}" for k, v in (("base", chain.base), ("tip", chain.tip)) if v]
+    if prefix:
+        args.append(f"--name={prefix}")
+    if no_snap:
+        args.append("--no-snap")
+    subject = chain_subject(chain, "modelgen urdf " + " ".join(shlex.quote(a) for a in args), prefix)
+    specs = chain_functions(chain)
+    files = render_model_package(subject, specs, PackageConfig(PRECISIONS[precision]))
+    out = write_package(files, Path(out_dir) if out_dir else Path("generated") / subject.prefix)
+    ops = {
+        s.name: json.loads(files["manifest.json"])["functions"][k]["operations"]["arithmetic"]
+        for k, s in enumerate(specs)
+    }
+    click.echo(
+        f"{subject.prefix}: {chain.n} joints ({', '.join(chain.joint_names)}) from {chain.base} to {chain.tip}; "
+        f"wrote {len(files)} files to {out}; arithmetic ops " + ", ".join(f"{k} {v}" for k, v in ops.items())
+    )
+
+
 @main.command()
 @click.argument("robot", metavar="ROBOT")
 @click.argument("name", metavar="NAME")

@@ -19,8 +19,10 @@ from modelgen import __version__
 from modelgen.codegen.printer import TARGETS, CTarget, print_function
 from modelgen.control import Controller
 from modelgen.description import Robot
+from modelgen.description.urdf import Chain, c_identifier
 from modelgen.model.functions import FunctionSpec
 from modelgen.model.ops import OpCount, format_calls
+from modelgen.model.rnea import ROUTE
 from modelgen.model.transmission import Transmissions
 from modelgen.templates import environment
 
@@ -128,31 +130,132 @@ def _header_context(robot: Robot) -> dict[str, Any]:
     )
 
 
+@dataclass(frozen=True)
+class PackageSubject:
+    """What a model package's files say of what it models: a description's robot (motor
+    coordinates through its transmissions) or a URDF chain (joint coordinates)."""
+
+    prefix: str  # a C identifier
+    title: str
+    n: int
+    description_hash: str
+    source: str
+    regenerate: str  # the command that regenerates the package
+    variants: dict[str, Any]
+    coordinates: str  # "the motor shaft angles (...)"
+    readme_coordinates: str
+    joint_note: str
+    motors: list[dict[str, str]]  # name (a C identifier), limit, unit
+    counts_per_rev: int | None
+    command_full_scale: int | None
+    bench: tuple[list[str], list[str], list[str]]
+    units: dict[str, str]
+    route: str  # which derivation produced the functions
+
+
+def robot_subject(robot: Robot) -> PackageSubject:
+    motor_list = ", ".join(robot.motor_names)
+    return PackageSubject(
+        prefix=robot.name,
+        title=robot.data.robot.title or robot.name,
+        n=robot.n,
+        description_hash=robot.hash,
+        source=robot_argument(robot) if robot_argument(robot) != robot.name else f"built-in robot '{robot.name}'",
+        regenerate=f"modelgen generate {robot_argument(robot)}",
+        variants=robot.data.variants.model_dump(),
+        coordinates=f"the motor shaft angles ({motor_list})",
+        readme_coordinates=f"motor shaft coordinates {motor_list}",
+        joint_note="Joint angles: " + ", ".join(robot.joint_names) + ".",
+        motors=[{"name": m.name, "limit": repr(float(m.torque_limit)), "unit": "N m"} for m in robot.data.motors],
+        counts_per_rev=robot.data.robot.encoder_counts_per_rev,
+        command_full_scale=robot.data.robot.command_full_scale,
+        bench=bench_state(robot),
+        units={"angle": "rad", "velocity": "rad/s", "acceleration": "rad/s^2", "torque": "N m"},
+        route="Lagrange in SymPy, motor coordinates through the transmissions (model/dynamics.py)",
+    )
+
+
+def chain_subject(chain: Chain, regenerate: str, prefix: str | None = None) -> PackageSubject:
+    """A URDF chain's package: joint coordinates, the joints' effort limits as the torque limits."""
+    names: list[str] = []
+    for j in chain.joints:
+        name = c_identifier(j.name, "joint")
+        names.append(name if name not in names else f"{name}_{len(names)}")
+    kinds = {j.kind for j in chain.joints}
+    motors = [
+        {"name": nm, "limit": repr(float(j.effort)), "unit": "N m" if j.kind == "revolute" else "N"}
+        for nm, j in zip(names, chain.joints)
+        if j.effort is not None
+    ]
+    mid = [0.5 * (j.lower + j.upper) if j.lower is not None and j.upper is not None else 0.3 for j in chain.joints]
+    return PackageSubject(
+        prefix=prefix or c_identifier(chain.name),
+        title=f"{chain.name} chain {chain.base} to {chain.tip} (URDF)",
+        n=chain.n,
+        description_hash=chain.hash,
+        source=chain.source,
+        regenerate=regenerate,
+        variants={},
+        coordinates=f"the joint positions ({', '.join(chain.joint_names)})",
+        readme_coordinates=f"joint coordinates {', '.join(chain.joint_names)}",
+        joint_note=("Prismatic joints are in m, m/s, m/s^2 and N. " if "prismatic" in kinds else "")
+        + f"Route: {ROUTE}.",
+        motors=motors,
+        counts_per_rev=None,
+        command_full_scale=None,
+        bench=([repr(float(x)) for x in mid], [repr(0.5)] * chain.n, [repr(1.0)] * chain.n),
+        units={
+            "angle": "rad (m for prismatic joints)",
+            "velocity": "rad/s",
+            "acceleration": "rad/s^2",
+            "torque": "N m",
+        },
+        route=ROUTE,
+    )
+
+
 def render_package(
     robot: Robot, specs: list[FunctionSpec], config: PackageConfig, with_controllers: bool = False
 ) -> dict[str, bytes]:
-    """All files of the model part of the firmware package, in memory (name -> bytes)."""
+    """All files of the model part of a robot's firmware package, in memory (name -> bytes)."""
+    return render_model_package(robot_subject(robot), specs, config, with_controllers)
+
+
+def render_model_package(
+    subject: PackageSubject,
+    specs: list[FunctionSpec],
+    config: PackageConfig,
+    with_controllers: bool = False,
+    generator: dict[str, str] | None = None,
+) -> dict[str, bytes]:
+    """All files of a model package, in memory (name -> bytes)."""
     env = environment("c")
-    prefix = robot.name
+    prefix = subject.prefix
     targets = config.targets()
     functions = [_render_function(s, prefix, targets) for s in specs]
-    variants = ", ".join(f"{k}={v}" for k, v in robot.data.variants.model_dump().items())
-    joint_note = "Joint angles: " + ", ".join(robot.joint_names) + "."
+    variants = ", ".join(f"{k}={v}" for k, v in subject.variants.items()) or "none"
     sources = [(f"{prefix}{t.suffix}.c", f"{prefix}{t.suffix}.o") for t in targets]
     if with_controllers:
         sources += [(f"{prefix}_controllers{t.suffix}.c", f"{prefix}_controllers{t.suffix}.o") for t in targets]
-    bq, bqd, bqdd = bench_state(robot)
+    bq, bqd, bqdd = subject.bench
     ctx = dict(
-        **_header_context(robot),
+        prefix=prefix,
+        PREFIX=prefix.upper(),
+        title=subject.title,
+        n=subject.n,
+        modelgen_version=__version__,
+        casadi_version=casadi.__version__,  # type: ignore[attr-defined]
+        description_hash=subject.description_hash,
         sympy_version=sympy.__version__,
-        source=robot_argument(robot) if robot_argument(robot) != robot.name else f"built-in robot '{robot.name}'",
-        robot_arg=robot_argument(robot),
+        source=subject.source,
+        regenerate=subject.regenerate,
         variants=variants,
-        motor_list=", ".join(robot.motor_names),
-        joint_note=joint_note,
-        motors=[{"name": m.name, "limit": repr(float(m.torque_limit))} for m in robot.data.motors],
-        counts_per_rev=robot.data.robot.encoder_counts_per_rev,
-        command_full_scale=robot.data.robot.command_full_scale,
+        coordinates=subject.coordinates,
+        readme_coordinates=subject.readme_coordinates,
+        joint_note=subject.joint_note,
+        motors=subject.motors,
+        counts_per_rev=subject.counts_per_rev,
+        command_full_scale=subject.command_full_scale,
         functions=functions,
         targets=targets,
         sources=sources,
@@ -174,18 +277,20 @@ def render_package(
     files["CMakeLists.txt"] = env.get_template("CMakeLists.txt.j2").render(ctx)
     files["README.md"] = env.get_template("README.md.j2").render(ctx)
     manifest = {
-        "robot": robot.name,
-        "description_sha256": robot.hash,
+        "robot": prefix,
+        "description_sha256": subject.description_hash,
         "source": ctx["source"],
-        "variants": robot.data.variants.model_dump(),
-        "generator": {
+        "variants": subject.variants,
+        "generator": generator
+        or {
             "modelgen": __version__,
             "casadi": casadi.__version__,  # type: ignore[attr-defined]
             "sympy": sympy.__version__,
             "numpy": np.__version__.split(".")[0] + ".x",
         },
         "precisions": list(config.precisions),
-        "units": {"angle": "rad", "velocity": "rad/s", "acceleration": "rad/s^2", "torque": "N m"},
+        "route": subject.route,
+        "units": subject.units,
         "status_codes": {"OK": 0, "ERR_NONFINITE_INPUT": 1, "ERR_NONFINITE_RESULT": 2},
         "functions": [
             {

@@ -1,0 +1,157 @@
+"""Joint-space inverse dynamics of a serial chain by the recursive Newton-Euler algorithm, in CasADi SX.
+
+The Lagrangian route (model/dynamics.py) expands the kinetic energy into polynomials, whose size
+grows 5-12x per joint; this route never expands: each quantity is a few products of the previous
+link's, and CasADi's SX graph shares every intermediate, so the cost grows about as n^2 (the mass
+matrix's n columns) and the code stays small. Outputs, all from one recursion:
+
+- ``inverse_dynamics(q, qd, qdd)``: tau = M qdd + C qd + G;
+- ``mass_matrix(q)``: column j is the recursion with qdd = e_j, no velocity, no gravity;
+- ``gravity(q)``: the recursion at rest;
+- ``coriolis_matrix(q, qd)``: the Christoffel form C_ij = sum_k (dM_ij/dq_k + dM_ik/dq_j -
+  dM_jk/dq_i) qd_k / 2 from the symbolic derivative of M, the one choice with C qd the velocity
+  terms and Mdot - 2C skew-symmetric by construction.
+
+Frames (URDF): joint i's frame is the previous one's times its origin (R_i, p_i), then the rotation
+about (revolute) or the translation along (prismatic) its unit axis a_i. Gravity enters as the
+base's upward acceleration.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from modelgen.description.urdf import Chain
+from modelgen.model.functions import FunctionSpec, Port
+
+ROUTE = "recursive Newton-Euler (model/rnea.py)"
+
+
+def _rotation(axis: np.ndarray, angle: ca.SX) -> ca.SX:
+    """Rodrigues' formula; exact zeros for the coordinate axes (CasADi drops them)."""
+    c, s = ca.cos(angle), ca.sin(angle)
+    x, y, z = (float(v) for v in axis)
+    K = ca.SX(np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]], dtype=float))
+    K2 = ca.SX(np.outer(axis, axis) - np.eye(3))  # K K for a unit axis
+    return ca.SX.eye(3) + s * K + (1 - c) * K2
+
+
+def _numeric(m: tuple) -> ca.SX:
+    return ca.SX(np.array(m, dtype=float))
+
+
+def newton_euler(chain: Chain, q: ca.SX, qd: ca.SX, qdd: ca.SX, gravity: bool = True) -> ca.SX:
+    """tau(q, qd, qdd) of ``chain`` as one SX expression (gravity optional)."""
+    n = chain.n
+    w = ca.SX.zeros(3)
+    dw = ca.SX.zeros(3)
+    g = np.array(chain.gravity, dtype=float)
+    a = ca.SX(-g if gravity else np.zeros(3))  # the base accelerates upwards: gravity on every link
+    rots, offsets, forces, moments = [], [], [], []
+    for i, (joint, body) in enumerate(zip(chain.joints, chain.bodies)):
+        axis = np.array(joint.axis, dtype=float)
+        A = ca.SX(axis)
+        R0 = _numeric(joint.rotation)
+        p = ca.SX(np.array(joint.translation, dtype=float))
+        if joint.kind == "revolute":
+            R = ca.mtimes(R0, _rotation(axis, q[i]))
+        else:
+            R = R0
+            p = p + ca.mtimes(R0, A) * q[i]
+        Rt = R.T
+        # acceleration of this frame's origin, from the previous frame's motion
+        a = ca.mtimes(Rt, a + ca.cross(dw, p) + ca.cross(w, ca.cross(w, p)))
+        w_prev = ca.mtimes(Rt, w)
+        if joint.kind == "revolute":
+            w = w_prev + A * qd[i]
+            dw = ca.mtimes(Rt, dw) + ca.cross(w_prev, A * qd[i]) + A * qdd[i]
+        else:
+            w, dw = w_prev, ca.mtimes(Rt, dw)
+            a = a + 2 * ca.cross(w, A * qd[i]) + A * qdd[i]
+        c = ca.SX(np.array(body.com, dtype=float))
+        Ic = _numeric(body.inertia)
+        ac = a + ca.cross(dw, c) + ca.cross(w, ca.cross(w, c))
+        F = body.mass * ac
+        N = ca.mtimes(Ic, dw) + ca.cross(w, ca.mtimes(Ic, w))
+        rots.append(R)
+        offsets.append(p)
+        forces.append(F)
+        moments.append(N + ca.cross(c, F))
+    tau = [ca.SX(0)] * n
+    f = ca.SX.zeros(3)
+    m = ca.SX.zeros(3)
+    for i in reversed(range(n)):
+        if i + 1 < n:
+            fc = ca.mtimes(rots[i + 1], f)  # the child's force in this frame
+            m = moments[i] + ca.mtimes(rots[i + 1], m) + ca.cross(offsets[i + 1], fc)
+            f = forces[i] + fc
+        else:
+            f, m = forces[i], moments[i]
+        A = ca.SX(np.array(chain.joints[i].axis, dtype=float))
+        tau[i] = ca.dot(A, m if chain.joints[i].kind == "revolute" else f)
+    return ca.vertcat(*tau)
+
+
+def _row_major(M: ca.SX) -> ca.SX:
+    return ca.reshape(M.T, M.numel(), 1)
+
+
+def chain_functions(chain: Chain, prefix_doc: str = "") -> list[FunctionSpec]:
+    """The joint-space functions of ``chain`` as generated-function specs (see the module doc)."""
+    n = chain.n
+    q, qd, qdd = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("qdd", n)
+    zero = ca.SX.zeros(n)
+    tau = newton_euler(chain, q, qd, qdd)
+    G = newton_euler(chain, q, zero, zero)
+    cols = [newton_euler(chain, q, zero, ca.SX(np.eye(n)[:, j]), gravity=False) for j in range(n)]
+    M = ca.horzcat(*cols)
+    M = (M + M.T) / 2 if n > 1 else M  # exactly symmetric in floating point
+    dM = ca.jacobian(ca.vec(M), q)  # (n*n) x n, column-major vec
+
+    def d(i: int, j: int, k: int) -> ca.SX:  # dM_ij / dq_k
+        return dM[j * n + i, k]
+
+    C = ca.SX.zeros(n, n)
+    for i in range(n):
+        for j in range(n):
+            C[i, j] = sum((d(i, j, k) + d(i, k, j) - d(j, k, i)) * qd[k] for k in range(n)) / 2
+    unit_q = "rad or m (prismatic)"
+    joints = ", ".join(f"{j.name} ({j.kind})" for j in chain.joints)
+    P = lambda name, size, unit, doc: Port(name, size, unit, doc)  # noqa: E731
+    qp = P("q", n, unit_q, f"joint positions: {joints}")
+    qdp = P("qd", n, "rad/s or m/s", "joint velocities")
+    qddp = P("qdd", n, "rad/s^2 or m/s^2", "joint accelerations")
+    return [
+        FunctionSpec(
+            "inverse_dynamics",
+            ca.Function("inverse_dynamics", [q, qd, qdd], [tau]),
+            [qp, qdp, qddp],
+            [P("tau", n, "N m or N", "joint torques (forces for prismatic joints)")],
+            "joint-space inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q) (recursive Newton-Euler)",
+        ),
+        FunctionSpec(
+            "mass_matrix",
+            ca.Function("mass_matrix", [q], [_row_major(M)]),
+            [qp],
+            [P("M", n * n, "kg m^2, kg m or kg", "joint-space mass matrix, row-major")],
+            "joint-space mass matrix M(q) (Newton-Euler columns, symmetrised)",
+        ),
+        FunctionSpec(
+            "coriolis_matrix",
+            ca.Function("coriolis_matrix", [q, qd], [_row_major(C)]),
+            [qp, qdp],
+            [P("C", n * n, "kg m^2/s (per joint unit)", "Coriolis and centrifugal matrix, row-major")],
+            "Coriolis matrix C(q, qd) in the Christoffel form (Mdot - 2C skew-symmetric)",
+        ),
+        FunctionSpec(
+            "gravity",
+            ca.Function("gravity", [q], [G]),
+            [qp],
+            [P("G", n, "N m or N", "gravity torques")],
+            "gravity torques G(q) (Newton-Euler at rest)",
+        ),
+    ]
+
+
+__all__ = ["ROUTE", "chain_functions", "newton_euler"]
