@@ -259,8 +259,12 @@ def _run(cmd, cwd=None, timeout=600) -> subprocess.CompletedProcess:
 
 
 def render_harness(robot: Robot, manifest: dict, count: int, seed: int) -> str:
+    return harness_source(robot.name, manifest, sweep_inputs(robot, count, seed), count)
+
+
+def harness_source(prefix: str, manifest: dict, sw: dict[str, np.ndarray], count: int) -> str:
+    """The Cortex-M4F budget main of the package ``prefix`` over the float32 input rows ``sw``."""
     env = environment("m4")
-    sw = sweep_inputs(robot, count, seed)
     functions = [
         {"c_name": f["name"], "inputs": [p["name"] for p in f["inputs"]], "outputs": [p["size"] for p in f["outputs"]]}
         for f in manifest["functions"]
@@ -276,8 +280,8 @@ def render_harness(robot: Robot, manifest: dict, count: int, seed: int) -> str:
 
     # controllers are stepped at measured states near the demand (sweep_q_ctl), not the model sweep
     text = env.get_template("budget_main.c.j2").render(
-        header=f"{robot.name}.h",
-        controllers_header=f"{robot.name}_controllers.h",
+        header=f"{prefix}.h",
+        controllers_header=f"{prefix}_controllers.h",
         version=__version__,
         count=count,
         shift=ICOUNT_SHIFT,

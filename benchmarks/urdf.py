@@ -1,0 +1,233 @@
+"""URDF chains of 2 to 7 joints through the recursive Newton-Euler route: cold derive, operation
+counts, cold generate + compile, and ns per call of the generated inverse dynamics beside
+Pinocchio's C++ RNEA on the same chain, in one run.
+
+The chains: the double pendulum (2), the UR5 cut after its 3rd, 4th and 5th joint (the links below
+merged at the zero of their joints, as `modelgen urdf --tip` does) and whole (6), and the Panda (7),
+all from example-robot-data. Pinocchio's model is built in C++ from the chain's own numbers (joint
+placements, axes, merged inertias: the pin wheel ships no URDF parser headers), aligned axes as
+Pinocchio's own RX/RY/RZ joints; the bench checks that it computes the same torques as the
+generated C before timing either. Needs the pin, example-robot-data and cmeel-eigen wheels.
+
+Usage: python benchmarks/urdf.py
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+CHAINS = [
+    ("double pendulum", "double_pendulum_description/urdf/double_pendulum.urdf", None),
+    ("UR5 to joint 3", "ur_description/urdf/ur5_robot.urdf", "forearm_link"),
+    ("UR5 to joint 4", "ur_description/urdf/ur5_robot.urdf", "wrist_1_link"),
+    ("UR5 to joint 5", "ur_description/urdf/ur5_robot.urdf", "wrist_2_link"),
+    ("UR5", "ur_description/urdf/ur5_robot.urdf", "tool0"),
+    ("Panda", "panda_description/urdf/panda.urdf", "panda_hand"),
+]
+
+
+def _prefix() -> Path:
+    dist = importlib.metadata.distribution("example-robot-data")
+    return Path(str(dist.locate_file("cmeel.prefix")))
+
+
+def _joint_model(j) -> str:
+    axes = {(1.0, 0.0, 0.0): "X", (0.0, 1.0, 0.0): "Y", (0.0, 0.0, 1.0): "Z"}
+    letter = axes.get(tuple(j.axis))
+    kind = "R" if j.kind == "revolute" else "P"
+    if letter:
+        return f"pinocchio::JointModel{kind}{letter}()"
+    ax = ", ".join(repr(x) for x in j.axis)
+    name = "RevoluteUnaligned" if j.kind == "revolute" else "PrismaticUnaligned"
+    return f"pinocchio::JointModel{name}(Eigen::Vector3d({ax}))"
+
+
+def cpp_source(chain, q, qd, qdd) -> str:
+    """A C++ main building Pinocchio's model of ``chain`` and timing rnea; prints tau at (q, qd, qdd)."""
+    lines = []
+    for i, (j, b) in enumerate(zip(chain.joints, chain.bodies)):
+        R = ", ".join(repr(x) for row in j.rotation for x in row)
+        p = ", ".join(repr(x) for x in j.translation)
+        c = ", ".join(repr(x) for x in b.com)
+        inertia = ", ".join(repr(x) for row in b.inertia for x in row)
+        lines.append(
+            f"  {{ Eigen::Matrix3d R; R << {R}; Eigen::Matrix3d I; I << {inertia};\n"
+            f"    parent = model.addJoint(parent, {_joint_model(j)}, pinocchio::SE3(R, Eigen::Vector3d({p})), \"j{i}\");\n"
+            f"    model.appendBodyToJoint(parent, pinocchio::Inertia({b.mass!r}, Eigen::Vector3d({c}), "
+            "pinocchio::Symmetric3(I)), pinocchio::SE3::Identity()); }"
+        )
+    vec = lambda v: ", ".join(repr(float(x)) for x in v)  # noqa: E731
+    return f"""#include <pinocchio/multibody.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+#include <chrono>
+#include <cstdio>
+#include <vector>
+int main() {{
+  pinocchio::Model model;
+  pinocchio::JointIndex parent = 0;
+{chr(10).join(lines)}
+  model.gravity.linear(Eigen::Vector3d(0, 0, -9.81));
+  pinocchio::Data data(model);
+  const int n = model.nv;
+  Eigen::VectorXd q0(n), v0(n), a0(n);
+  q0 << {vec(q)}; v0 << {vec(qd)}; a0 << {vec(qdd)};
+  pinocchio::rnea(model, data, q0, v0, a0);
+  for (int i = 0; i < n; ++i) std::printf("%.17g ", data.tau[i]);
+  std::printf("\\n");
+  const int N = 256;
+  std::vector<Eigen::VectorXd> q(N), v(N), a(N);
+  for (int k = 0; k < N; ++k) {{ q[k] = Eigen::VectorXd::Random(n); v[k] = Eigen::VectorXd::Random(n); a[k] = Eigen::VectorXd::Random(n); }}
+  double best = 1e30; volatile double sink = 0;
+  for (int rep = 0; rep < 200; ++rep) {{
+    auto t0 = std::chrono::steady_clock::now();
+    for (int k = 0; k < N; ++k) {{ pinocchio::rnea(model, data, q[k], v[k], a[k]); sink = sink + data.tau[0]; }}
+    double ns = std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - t0).count() / N;
+    if (ns < best) best = ns;
+  }}
+  std::printf("%.1f\\n", best);
+  return 0;
+}}
+"""
+
+
+def pinocchio_ns(chain, q, qd, qdd, cache: Path) -> tuple[list[float], float]:
+    src = cpp_source(chain, q, qd, qdd)
+    key = hashlib.sha256(src.encode()).hexdigest()[:16]
+    exe = cache / f"pin_{key}"
+    if not exe.exists():
+        P = _prefix()
+        (cache / f"pin_{key}.cpp").write_text(src)
+        # the defines Pinocchio's own CMake config exports (its joint variant exceeds Boost's default)
+        defines = ["-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_MPL_LIMIT_LIST_SIZE=30",
+                   "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12"]
+        cmd = ["g++", "-O3", "-DNDEBUG", "-march=native", "-std=c++17", *defines, str(cache / f"pin_{key}.cpp"),
+               f"-I{P / 'include'}", f"-I{P / 'include' / 'eigen3'}", "-o", str(exe)]
+        subprocess.run(cmd, check=True, capture_output=True)
+    out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split("\n")
+    return [float(x) for x in out[0].split()], float(out[1])
+
+
+def generated_ns(pkg: Path) -> float:
+    """The package's own bench main: best ns per call of the double inverse dynamics."""
+    subprocess.run(["make", "-s", "-C", str(pkg), "bench"], check=True, capture_output=True)
+    text = subprocess.run([str(pkg / "bench")], check=True, capture_output=True, text=True).stdout
+    m = re.search(r"_inverse_dynamics\s+([0-9.]+)", text)
+    assert m, text
+    return float(m.group(1))
+
+
+def m4_instructions(chain, pkg: Path, files: dict, count: int = 64) -> dict:
+    """Cortex-M4F float32 instructions per call (worst and mean over random states within the
+    joint limits), under QEMU with the budget harness of `modelgen budget`."""
+    import numpy as np
+
+    from modelgen.verify.budgets import harness_source, measure_m4
+
+    rng = np.random.default_rng(5)
+    lo = np.array([j.lower if j.lower is not None else -np.pi for j in chain.joints])
+    hi = np.array([j.upper if j.upper is not None else np.pi for j in chain.joints])
+    sweep = {
+        "q": rng.uniform(lo, hi, (count, chain.n)),
+        "qd": rng.uniform(-2, 2, (count, chain.n)),
+        "qdd": rng.uniform(-5, 5, (count, chain.n)),
+    }
+    manifest = json.loads(files["manifest.json"])
+    harness = harness_source(manifest["robot"], manifest, {k: v.astype(np.float32) for k, v in sweep.items()}, count)
+    results, _, _, problems = measure_m4(pkg, harness, pkg / "m4")
+    assert not problems, problems
+    return results
+
+
+def measure() -> list[dict]:
+    import ctypes
+
+    import numpy as np
+
+    from modelgen.codegen import PRECISIONS
+    from modelgen.codegen.package import PackageConfig, chain_subject, render_model_package
+    from modelgen.description.urdf import load_chain
+    from modelgen.model.rnea import chain_functions
+
+    robots = _prefix() / "share" / "example-robot-data" / "robots"
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "modelgen" / "pinocchio-bench"
+    cache.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for label, path, tip in CHAINS:
+        t0 = time.perf_counter()
+        chain = load_chain(robots / path, tip=tip)
+        specs = chain_functions(chain)
+        t_derive = time.perf_counter() - t0
+        with tempfile.TemporaryDirectory() as tmp:
+            pkg = Path(tmp) / "pkg"
+            t0 = time.perf_counter()
+            files = render_model_package(chain_subject(chain, "benchmark"), specs, PackageConfig(PRECISIONS["both"]))
+            pkg.mkdir()
+            for name, data in files.items():
+                (pkg / name).write_bytes(data)
+            subprocess.run(["make", "-s", "-C", str(pkg)], check=True, capture_output=True)
+            t_generate = time.perf_counter() - t0
+            ns = generated_ns(pkg)
+            # the peer must compute the same torques: one state through both
+            rng = np.random.default_rng(0)
+            q, qd, qdd = rng.uniform(-1, 1, (3, chain.n))
+            tau = np.array(specs[0].function(q, qd, qdd)).ravel()
+            prefix = json.loads(files["manifest.json"])["robot"]
+            so = pkg / "lib.so"
+            subprocess.run(["cc", "-O2", "-shared", "-fPIC", "-o", str(so), str(pkg / f"{prefix}.c"), "-lm"],
+                           check=True, capture_output=True)
+            lib = ctypes.CDLL(str(so))
+            out = np.zeros(chain.n)
+            arrays = [np.ascontiguousarray(x, dtype=float) for x in (q, qd, qdd, out)]
+            ptr = ctypes.POINTER(ctypes.c_double)
+            status = getattr(lib, f"{prefix}_inverse_dynamics")(*[a.ctypes.data_as(ptr) for a in arrays])
+            out = arrays[3]
+            assert status == 0
+            pin_tau, pin_ns = pinocchio_ns(chain, q, qd, qdd, cache)
+            agree = float(np.max(np.abs(np.array(pin_tau) - out)) / np.max(np.abs(out)))
+            assert agree < 1e-12 and np.allclose(out, tau, rtol=1e-12), (label, agree)
+            m4 = m4_instructions(chain, pkg, files) if chain.n >= 6 else None
+        ops = {f["name"]: f["operations"]["arithmetic"] for f in json.loads(files["manifest.json"])["functions"]}
+        rows.append(
+            {
+                "chain": label,
+                "joints": chain.n,
+                "derive_s": t_derive,
+                "generate_compile_s": t_generate,
+                "ops": ops,
+                "c_ns": ns,
+                "pinocchio_ns": pin_ns,
+                "ratio": ns / pin_ns,
+                "agreement": agree,
+                "m4": m4,
+            }
+        )
+    return rows
+
+
+def main() -> None:
+    rows = measure()
+    print("| chain | joints | derive (s) | generate + compile (s) | ops: inverse dynamics / M / C / G | C ns | Pinocchio C++ ns | ratio |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        ops = " / ".join(str(v) for v in r["ops"].values())
+        print(f"| {r['chain']} | {r['joints']} | {r['derive_s']:.2f} | {r['generate_compile_s']:.2f} | {ops} | "
+              f"{r['c_ns']:.0f} | {r['pinocchio_ns']:.0f} | {r['ratio']:.2f} |")
+    for r in rows:
+        if r["m4"]:
+            print(f"{r['chain']}: Cortex-M4F float32 instructions per call, worst / mean: "
+                  + "; ".join(f"{k.split('_', 1)[1]} {v['max']} / {v['mean']:.0f}" for k, v in r["m4"].items()))
+    print("agreement with Pinocchio at one state (largest relative difference):",
+          ", ".join(f"{r['chain']} {r['agreement']:.1e}" for r in rows))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
