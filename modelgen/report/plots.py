@@ -427,7 +427,8 @@ def monte_carlo_boxes(rows: list[dict[str, Any]], motor_names: list[str], bound:
         ax.set_yscale("log")
         ax.set_title(test, fontsize=9)
         ax.set_ylabel("|E|max (counts)")
-    axes[0][0].legend(fontsize=6, loc="lower left")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=len(labels), bbox_to_anchor=(0.5, -0.06))
     fig.tight_layout()
     return _png(fig)
 
@@ -442,9 +443,12 @@ def sensitivity_lines(rows: list[dict[str, Any]], tests: list[str]) -> bytes:
             x, [sum(r["tests"][t]["integral_sum"] for t in tests) for r in mine], "o-", color=COLOURS[k], label=name
         )
         axes[1].plot(x, [max(r["tests"][t]["max"] for t in tests) for r in mine], "o-", color=COLOURS[k], label=name)
+    factors = sorted({r["factor"] for r in rows})
     for ax, label in zip(axes, ("summed integral |E| (counts s)", "largest |E|max (counts)")):
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.set_xticks(factors, [f"{f:g}" for f in factors])
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("scale of the data file's value")
         ax.set_ylabel(label)
         ax.grid(True, which="both", lw=0.3)
