@@ -6,7 +6,9 @@ add_library(planar2 STATIC planar2.c planar2_f32.c planar2_controllers.c planar2
 target_include_directories(planar2 PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(planar2 PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
-  target_compile_options(planar2 PRIVATE -Wall -Wextra -pedantic -Wshadow -Wstrict-prototypes -Wdouble-promotion)
+  # -fno-math-errno: sqrtf is one vsqrt.f32 on a Cortex-M4F (results are checked finite instead)
+  target_compile_options(planar2 PRIVATE -fno-math-errno -Wall -Wextra -pedantic -Wshadow -Wstrict-prototypes
+                         -Wdouble-promotion)
 endif()
 find_library(M_LIBRARY m)
 if(M_LIBRARY)

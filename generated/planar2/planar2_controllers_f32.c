@@ -8,6 +8,84 @@
 
 typedef float real_t;
 
+/* sin and cos in single precision for |x| <= 256.0 rad, the range of every angle a
+ * description bounds, without libm's general argument reduction: x less the nearest multiple k of
+ * pi/2 in three parts (Cody-Waite: k * 1.5703125f is exact for |k| < 2^16), then Cephes' minimax
+ * polynomials on [-pi/4, pi/4]. Absolute error at most 1.5e-07 over the range (a dense
+ * sweep in the tests). Beyond it, and for NaN, libm's sinf and cosf. */
+static inline float trig_reduce(float x, int *quadrant)
+{
+  float k = x * 0.636619772f;
+  k = (k >= 0.0f) ? (float)(int)(k + 0.5f) : -(float)(int)(0.5f - k);
+  *quadrant = (int)k & 3;
+  return ((x - k * 1.5703125f) - k * 4.837512969970703125e-4f) - k * 7.54978995489188216e-8f;
+}
+
+static inline float trig_sin_poly(float r)
+{
+  float z = r * r;
+  return r + r * z * (-1.6666654611e-1f + z * (8.3321608736e-3f + z * -1.9515295891e-4f));
+}
+
+static inline float trig_cos_poly(float r)
+{
+  float z = r * r;
+  return 1.0f - 0.5f * z + z * z * (4.166664568298827e-2f + z * (-1.388731625493765e-3f + z * 2.443315711809948e-5f));
+}
+
+static inline float modelgen_sinf(float x)
+{
+  int q;
+  float r;
+  if (!(fabsf(x) <= 256.0f)) {
+    return sinf(x);
+  }
+  r = trig_reduce(x, &q);
+  switch (q) {
+  case 0: return trig_sin_poly(r);
+  case 1: return trig_cos_poly(r);
+  case 2: return -trig_sin_poly(r);
+  default: return -trig_cos_poly(r);
+  }
+}
+
+static inline float modelgen_cosf(float x)
+{
+  int q;
+  float r;
+  if (!(fabsf(x) <= 256.0f)) {
+    return cosf(x);
+  }
+  r = trig_reduce(x, &q);
+  switch (q) {
+  case 0: return trig_cos_poly(r);
+  case 1: return -trig_sin_poly(r);
+  case 2: return -trig_cos_poly(r);
+  default: return trig_sin_poly(r);
+  }
+}
+
+/* Both of one argument with one reduction (the generated code pairs sin and cos of one value). */
+static inline void modelgen_sincosf(float x, float *s, float *c)
+{
+  int q;
+  float r, ps, pc;
+  if (!(fabsf(x) <= 256.0f)) {
+    *s = sinf(x);
+    *c = cosf(x);
+    return;
+  }
+  r = trig_reduce(x, &q);
+  ps = trig_sin_poly(r);
+  pc = trig_cos_poly(r);
+  switch (q) {
+  case 0: *s = ps; *c = pc; break;
+  case 1: *s = pc; *c = -ps; break;
+  case 2: *s = -ps; *c = -pc; break;
+  default: *s = -pc; *c = ps; break;
+  }
+}
+
 static const real_t torque_limit[2] = { 1000.0f, 1000.0f };
 
 /* x * 0 is 0 for every finite x and NaN for +/-Inf and NaN, so one multiply-add per element and
@@ -181,6 +259,7 @@ static void kernel_pd_gravity_simplified(const float *q, const float *qd, const 
 {
   (void)qdd_d;
   float w0, w1, w2, w3, w4, w5, w6, w7, w8;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = params->kp[0];
@@ -195,17 +274,19 @@ static void kernel_pd_gravity_simplified(const float *q, const float *qd, const 
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = 196.2f;
-  w5 = cosf(w4);
+  modelgen_sincosf(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w6 = -49.05f;
-  w4 = sinf(w4);
+  w4 = sc0_s;
   w7 = q[1];
-  w8 = sinf(w7);
+  modelgen_sincosf(w7, &sc1_s, &sc1_c);
+  w8 = sc1_s;
   w4 = w4 * w8;
   w6 = w6 * w4;
   w3 = w3 + w6;
   w4 = 49.05f;
-  w8 = cosf(w7);
+  w8 = sc1_c;
   w5 = w5 * w8;
   w4 = w4 * w5;
   w3 = w3 + w4;
@@ -296,6 +377,7 @@ static void kernel_pd_gravity_full(const float *q, const float *qd, const float 
 {
   (void)qdd_d;
   float w0, w1, w2, w3, w4, w5, w6, w7, w8;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = params->kp[0];
@@ -310,17 +392,19 @@ static void kernel_pd_gravity_full(const float *q, const float *qd, const float 
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = 196.2f;
-  w5 = cosf(w4);
+  modelgen_sincosf(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w6 = -49.05f;
-  w4 = sinf(w4);
+  w4 = sc0_s;
   w7 = q[1];
-  w8 = sinf(w7);
+  modelgen_sincosf(w7, &sc1_s, &sc1_c);
+  w8 = sc1_s;
   w4 = w4 * w8;
   w6 = w6 * w4;
   w3 = w3 + w6;
   w4 = 49.05f;
-  w8 = cosf(w7);
+  w8 = sc1_c;
   w5 = w5 * w8;
   w4 = w4 * w5;
   w3 = w3 + w4;
@@ -411,6 +495,7 @@ static void kernel_computed_torque_simplified(const float *q, const float *qd, c
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 17.73076923f;
@@ -481,16 +566,18 @@ static void kernel_computed_torque_simplified(const float *q, const float *qd, c
   w9 = w9 + w11;
   w2 = w2 + w9;
   w9 = 196.2f;
-  w11 = cosf(w7);
+  modelgen_sincosf(w7, &sc0_s, &sc0_c);
+  w11 = sc0_c;
   w9 = w9 * w11;
   w13 = -49.05f;
-  w7 = sinf(w7);
-  w16 = sinf(w14);
+  w7 = sc0_s;
+  modelgen_sincosf(w14, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w7 = w7 * w16;
   w13 = w13 * w7;
   w9 = w9 + w13;
   w7 = 49.05f;
-  w14 = cosf(w14);
+  w14 = sc1_c;
   w11 = w11 * w14;
   w7 = w7 * w11;
   w9 = w9 + w7;
@@ -585,12 +672,14 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 18.5f;
   w3 = 10.0f;
   w4 = q[1];
-  w5 = cosf(w4);
+  modelgen_sincosf(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
@@ -652,7 +741,7 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   w15 = w13 * w7;
   w2 = w2 + w15;
   w15 = -5.0f;
-  w4 = sinf(w4);
+  w4 = sc0_s;
   w11 = w17 * w4;
   w11 = w15 * w11;
   w19 = w11 * w8;
@@ -663,10 +752,11 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   w19 = w19 + w15;
   w2 = w2 + w19;
   w19 = 196.2f;
-  w15 = cosf(w9);
+  modelgen_sincosf(w9, &sc1_s, &sc1_c);
+  w15 = sc1_c;
   w19 = w19 * w15;
   w17 = -49.05f;
-  w9 = sinf(w9);
+  w9 = sc1_s;
   w9 = w9 * w4;
   w17 = w17 * w9;
   w19 = w19 + w17;
@@ -763,6 +853,7 @@ static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const f
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 17.73076923f;
@@ -805,16 +896,18 @@ static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const f
   w15 = w15 + w14;
   w2 = w2 + w15;
   w15 = 196.2f;
-  w14 = cosf(w17);
+  modelgen_sincosf(w17, &sc0_s, &sc0_c);
+  w14 = sc0_c;
   w15 = w15 * w14;
   w11 = -49.05f;
-  w17 = sinf(w17);
-  w16 = sinf(w12);
+  w17 = sc0_s;
+  modelgen_sincosf(w12, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w17 = w17 * w16;
   w11 = w11 * w17;
   w15 = w15 + w11;
   w17 = 49.05f;
-  w12 = cosf(w12);
+  w12 = sc1_c;
   w14 = w14 * w12;
   w17 = w17 * w14;
   w15 = w15 + w17;
@@ -915,12 +1008,14 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 18.5f;
   w3 = 10.0f;
   w4 = q[1];
-  w5 = cosf(w4);
+  modelgen_sincosf(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
@@ -945,7 +1040,7 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   w18 = w12 * w13;
   w2 = w2 + w18;
   w18 = -5.0f;
-  w19 = sinf(w4);
+  w19 = sc0_s;
   w16 = w16 * w19;
   w16 = w18 * w16;
   w20 = q_d[0];
@@ -965,10 +1060,11 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   w20 = w20 + w18;
   w2 = w2 + w20;
   w20 = 196.2f;
-  w18 = cosf(w21);
+  modelgen_sincosf(w21, &sc1_s, &sc1_c);
+  w18 = sc1_c;
   w20 = w20 * w18;
   w15 = -49.05f;
-  w21 = sinf(w21);
+  w21 = sc1_s;
   w21 = w21 * w19;
   w15 = w15 * w21;
   w20 = w20 + w15;
@@ -1071,6 +1167,7 @@ static void kernel_slotine_boundary_simplified(const float *q, const float *qd, 
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 17.73076923f;
@@ -1113,16 +1210,18 @@ static void kernel_slotine_boundary_simplified(const float *q, const float *qd, 
   w15 = w15 + w14;
   w2 = w2 + w15;
   w15 = 196.2f;
-  w14 = cosf(w17);
+  modelgen_sincosf(w17, &sc0_s, &sc0_c);
+  w14 = sc0_c;
   w15 = w15 * w14;
   w11 = -49.05f;
-  w17 = sinf(w17);
-  w16 = sinf(w12);
+  w17 = sc0_s;
+  modelgen_sincosf(w12, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w17 = w17 * w16;
   w11 = w11 * w17;
   w15 = w15 + w11;
   w17 = 49.05f;
-  w12 = cosf(w12);
+  w12 = sc1_c;
   w14 = w14 * w12;
   w17 = w17 * w14;
   w15 = w15 + w17;
@@ -1234,12 +1333,14 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 18.5f;
   w3 = 10.0f;
   w4 = q[1];
-  w5 = cosf(w4);
+  modelgen_sincosf(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
@@ -1264,7 +1365,7 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   w18 = w12 * w13;
   w2 = w2 + w18;
   w18 = -5.0f;
-  w19 = sinf(w4);
+  w19 = sc0_s;
   w16 = w16 * w19;
   w16 = w18 * w16;
   w20 = q_d[0];
@@ -1284,10 +1385,11 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   w20 = w20 + w18;
   w2 = w2 + w20;
   w20 = 196.2f;
-  w18 = cosf(w21);
+  modelgen_sincosf(w21, &sc1_s, &sc1_c);
+  w18 = sc1_c;
   w20 = w20 * w18;
   w15 = -49.05f;
-  w21 = sinf(w21);
+  w21 = sc1_s;
   w21 = w21 * w19;
   w15 = w15 * w21;
   w20 = w20 + w15;
@@ -1401,6 +1503,7 @@ static void kernel_slotine_yeung_simplified(const float *q, const float *qd, con
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 17.73076923f;
@@ -1443,16 +1546,18 @@ static void kernel_slotine_yeung_simplified(const float *q, const float *qd, con
   w15 = w15 + w14;
   w2 = w2 + w15;
   w15 = 196.2f;
-  w14 = cosf(w17);
+  modelgen_sincosf(w17, &sc0_s, &sc0_c);
+  w14 = sc0_c;
   w15 = w15 * w14;
   w11 = -49.05f;
-  w17 = sinf(w17);
-  w19 = sinf(w12);
+  w17 = sc0_s;
+  modelgen_sincosf(w12, &sc1_s, &sc1_c);
+  w19 = sc1_s;
   w17 = w17 * w19;
   w11 = w11 * w17;
   w15 = w15 + w11;
   w17 = 49.05f;
-  w12 = cosf(w12);
+  w12 = sc1_c;
   w14 = w14 * w12;
   w17 = w17 * w14;
   w15 = w15 + w17;
@@ -1575,12 +1680,14 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 18.5f;
   w3 = 10.0f;
   w4 = q[1];
-  w5 = cosf(w4);
+  modelgen_sincosf(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
@@ -1605,7 +1712,7 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   w18 = w12 * w13;
   w2 = w2 + w18;
   w18 = -5.0f;
-  w19 = sinf(w4);
+  w19 = sc0_s;
   w16 = w16 * w19;
   w16 = w18 * w16;
   w20 = q_d[0];
@@ -1625,10 +1732,11 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   w22 = w22 + w18;
   w2 = w2 + w22;
   w22 = 196.2f;
-  w18 = cosf(w21);
+  modelgen_sincosf(w21, &sc1_s, &sc1_c);
+  w18 = sc1_c;
   w22 = w22 * w18;
   w15 = -49.05f;
-  w21 = sinf(w21);
+  w21 = sc1_s;
   w21 = w21 * w19;
   w15 = w15 * w21;
   w22 = w22 + w15;
@@ -1753,6 +1861,7 @@ static void kernel_adaptive_simplified(const float *q, const float *qd, const fl
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = qdd_d[0];
@@ -1801,16 +1910,18 @@ static void kernel_adaptive_simplified(const float *q, const float *qd, const fl
   w17 = w17 * w18;
   w7 = w7 - w17;
   w17 = 196.2f;
-  w19 = cosf(w15);
+  modelgen_sincosf(w15, &sc0_s, &sc0_c);
+  w19 = sc0_c;
   w17 = w17 * w19;
   w20 = -49.05f;
-  w15 = sinf(w15);
-  w21 = sinf(w16);
+  w15 = sc0_s;
+  modelgen_sincosf(w16, &sc1_s, &sc1_c);
+  w21 = sc1_s;
   w15 = w15 * w21;
   w20 = w20 * w15;
   w17 = w17 + w20;
   w15 = 49.05f;
-  w16 = cosf(w16);
+  w16 = sc1_c;
   w19 = w19 * w16;
   w15 = w15 * w19;
   w17 = w17 + w15;
@@ -1951,16 +2062,18 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24, w25, w26, w27, w28, w29, w30;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 9.81f;
   w3 = q[0];
-  w4 = cosf(w3);
+  modelgen_sincosf(w3, &sc0_s, &sc0_c);
+  w4 = sc0_c;
   w5 = w2 * w4;
   w6 = z[0];
   w7 = w5 * w6;
   w8 = -9.81f;
-  w9 = sinf(w3);
+  w9 = sc0_s;
   w10 = w8 * w9;
   w11 = z[1];
   w12 = w10 * w11;
@@ -1980,7 +2093,8 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w19 = w17 * w18;
   w7 = w7 + w19;
   w19 = q[1];
-  w20 = cosf(w19);
+  modelgen_sincosf(w19, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = qdd_d[1];
   w22 = params->lam[1];
   w23 = qd_d[1];
@@ -1992,7 +2106,7 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w26 = w20 * w12;
   w27 = w26 + w26;
   w25 = w25 + w27;
-  w27 = sinf(w19);
+  w27 = sc1_s;
   w28 = w9 * w27;
   w28 = w8 * w28;
   w25 = w25 + w28;
@@ -2192,6 +2306,7 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 17.73076923f;
@@ -2234,16 +2349,18 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
   w15 = w15 + w14;
   w2 = w2 + w15;
   w15 = 196.2f;
-  w14 = cosf(w17);
+  modelgen_sincosf(w17, &sc0_s, &sc0_c);
+  w14 = sc0_c;
   w15 = w15 * w14;
   w11 = -49.05f;
-  w17 = sinf(w17);
-  w19 = sinf(w12);
+  w17 = sc0_s;
+  modelgen_sincosf(w12, &sc1_s, &sc1_c);
+  w19 = sc1_s;
   w17 = w17 * w19;
   w11 = w11 * w17;
   w15 = w15 + w11;
   w17 = 49.05f;
-  w12 = cosf(w12);
+  w12 = sc1_c;
   w14 = w14 * w12;
   w17 = w17 * w14;
   w15 = w15 + w17;
@@ -2359,12 +2476,14 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 18.5f;
   w3 = 10.0f;
   w4 = q[1];
-  w5 = cosf(w4);
+  modelgen_sincosf(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
@@ -2389,7 +2508,7 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   w18 = w12 * w13;
   w2 = w2 + w18;
   w18 = -5.0f;
-  w19 = sinf(w4);
+  w19 = sc0_s;
   w16 = w16 * w19;
   w16 = w18 * w16;
   w20 = q_d[0];
@@ -2409,10 +2528,11 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   w22 = w22 + w18;
   w2 = w2 + w22;
   w22 = 196.2f;
-  w18 = cosf(w21);
+  modelgen_sincosf(w21, &sc1_s, &sc1_c);
+  w18 = sc1_c;
   w22 = w22 * w18;
   w15 = -49.05f;
-  w21 = sinf(w21);
+  w21 = sc1_s;
   w21 = w21 * w19;
   w15 = w15 * w21;
   w22 = w22 + w15;
@@ -2530,6 +2650,7 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 17.73076923f;
@@ -2572,16 +2693,18 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
   w15 = w15 + w14;
   w2 = w2 + w15;
   w15 = 196.2f;
-  w14 = cosf(w17);
+  modelgen_sincosf(w17, &sc0_s, &sc0_c);
+  w14 = sc0_c;
   w15 = w15 * w14;
   w11 = -49.05f;
-  w17 = sinf(w17);
-  w19 = sinf(w12);
+  w17 = sc0_s;
+  modelgen_sincosf(w12, &sc1_s, &sc1_c);
+  w19 = sc1_s;
   w17 = w17 * w19;
   w11 = w11 * w17;
   w15 = w15 + w11;
   w17 = 49.05f;
-  w12 = cosf(w12);
+  w12 = sc1_c;
   w14 = w14 * w12;
   w17 = w17 * w14;
   w15 = w15 + w17;
@@ -2729,12 +2852,14 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0f;
   w1 = -1000.0f;
   w2 = 18.5f;
   w3 = 10.0f;
   w4 = q[1];
-  w5 = cosf(w4);
+  modelgen_sincosf(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
@@ -2759,7 +2884,7 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   w18 = w12 * w13;
   w2 = w2 + w18;
   w18 = -5.0f;
-  w19 = sinf(w4);
+  w19 = sc0_s;
   w16 = w16 * w19;
   w16 = w18 * w16;
   w20 = q_d[0];
@@ -2779,10 +2904,11 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   w22 = w22 + w18;
   w2 = w2 + w22;
   w22 = 196.2f;
-  w18 = cosf(w21);
+  modelgen_sincosf(w21, &sc1_s, &sc1_c);
+  w18 = sc1_c;
   w22 = w22 * w18;
   w15 = -49.05f;
-  w21 = sinf(w21);
+  w21 = sc1_s;
   w21 = w21 * w19;
   w15 = w15 * w21;
   w22 = w22 + w15;

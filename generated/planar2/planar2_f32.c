@@ -9,6 +9,84 @@
 
 typedef float real_t;
 
+/* sin and cos in single precision for |x| <= 256.0 rad, the range of every angle a
+ * description bounds, without libm's general argument reduction: x less the nearest multiple k of
+ * pi/2 in three parts (Cody-Waite: k * 1.5703125f is exact for |k| < 2^16), then Cephes' minimax
+ * polynomials on [-pi/4, pi/4]. Absolute error at most 1.5e-07 over the range (a dense
+ * sweep in the tests). Beyond it, and for NaN, libm's sinf and cosf. */
+static inline float trig_reduce(float x, int *quadrant)
+{
+  float k = x * 0.636619772f;
+  k = (k >= 0.0f) ? (float)(int)(k + 0.5f) : -(float)(int)(0.5f - k);
+  *quadrant = (int)k & 3;
+  return ((x - k * 1.5703125f) - k * 4.837512969970703125e-4f) - k * 7.54978995489188216e-8f;
+}
+
+static inline float trig_sin_poly(float r)
+{
+  float z = r * r;
+  return r + r * z * (-1.6666654611e-1f + z * (8.3321608736e-3f + z * -1.9515295891e-4f));
+}
+
+static inline float trig_cos_poly(float r)
+{
+  float z = r * r;
+  return 1.0f - 0.5f * z + z * z * (4.166664568298827e-2f + z * (-1.388731625493765e-3f + z * 2.443315711809948e-5f));
+}
+
+static inline float modelgen_sinf(float x)
+{
+  int q;
+  float r;
+  if (!(fabsf(x) <= 256.0f)) {
+    return sinf(x);
+  }
+  r = trig_reduce(x, &q);
+  switch (q) {
+  case 0: return trig_sin_poly(r);
+  case 1: return trig_cos_poly(r);
+  case 2: return -trig_sin_poly(r);
+  default: return -trig_cos_poly(r);
+  }
+}
+
+static inline float modelgen_cosf(float x)
+{
+  int q;
+  float r;
+  if (!(fabsf(x) <= 256.0f)) {
+    return cosf(x);
+  }
+  r = trig_reduce(x, &q);
+  switch (q) {
+  case 0: return trig_cos_poly(r);
+  case 1: return -trig_sin_poly(r);
+  case 2: return -trig_cos_poly(r);
+  default: return trig_sin_poly(r);
+  }
+}
+
+/* Both of one argument with one reduction (the generated code pairs sin and cos of one value). */
+static inline void modelgen_sincosf(float x, float *s, float *c)
+{
+  int q;
+  float r, ps, pc;
+  if (!(fabsf(x) <= 256.0f)) {
+    *s = sinf(x);
+    *c = cosf(x);
+    return;
+  }
+  r = trig_reduce(x, &q);
+  ps = trig_sin_poly(r);
+  pc = trig_cos_poly(r);
+  switch (q) {
+  case 0: *s = ps; *c = pc; break;
+  case 1: *s = pc; *c = -ps; break;
+  case 2: *s = -ps; *c = -pc; break;
+  default: *s = -pc; *c = ps; break;
+  }
+}
+
 /* x * 0 is 0 for every finite x and NaN for +/-Inf and NaN, so one multiply-add per element and
  * a single test at the end replace a classification and a branch per element (a third of a
  * controller step's instructions on a Cortex-M4 before this). */
@@ -35,15 +113,18 @@ static void kernel_inverse_dynamics(const float *q, const float *qd, const float
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 196.2f;
   w1 = q[0];
-  w2 = cosf(w1);
+  modelgen_sincosf(w1, &sc0_s, &sc0_c);
+  w2 = sc0_c;
   w0 = w0 * w2;
   w3 = qdd[0];
   w4 = 18.5f;
   w5 = 10.0f;
   w6 = q[1];
-  w7 = cosf(w6);
+  modelgen_sincosf(w6, &sc1_s, &sc1_c);
+  w7 = sc1_c;
   w5 = w5 * w7;
   w4 = w4 + w5;
   w4 = w3 * w4;
@@ -56,14 +137,14 @@ static void kernel_inverse_dynamics(const float *q, const float *qd, const float
   w10 = w4 * w9;
   w0 = w0 + w10;
   w10 = -5.0f;
-  w6 = sinf(w6);
+  w6 = sc1_s;
   w11 = qd[1];
   w12 = w11 * w11;
   w12 = w6 * w12;
   w10 = w10 * w12;
   w0 = w0 + w10;
   w10 = -49.05f;
-  w1 = sinf(w1);
+  w1 = sc0_s;
   w1 = w1 * w6;
   w10 = w10 * w1;
   w0 = w0 + w10;
@@ -123,7 +204,7 @@ static void kernel_mass_matrix(const float *q, float *res_M)
   w0 = 18.5f;
   w1 = 10.0f;
   w2 = q[1];
-  w2 = cosf(w2);
+  w2 = modelgen_cosf(w2);
   w1 = w1 * w2;
   w0 = w0 + w1;
   res_M[0] = w0;
@@ -166,7 +247,7 @@ static void kernel_coriolis(const float *q, const float *qd, float *res_c)
   float w0, w1, w2, w3, w4;
   w0 = -5.0f;
   w1 = q[1];
-  w1 = sinf(w1);
+  w1 = modelgen_sinf(w1);
   w2 = qd[1];
   w3 = w2 * w2;
   w3 = w1 * w3;
@@ -217,7 +298,7 @@ static void kernel_coriolis_matrix(const float *q, const float *qd, float *res_C
   w0 = -5.0f;
   w1 = qd[1];
   w2 = q[1];
-  w2 = sinf(w2);
+  w2 = modelgen_sinf(w2);
   w1 = w1 * w2;
   w1 = w0 * w1;
   res_C[0] = w1;
@@ -262,19 +343,22 @@ int planar2_coriolis_matrix_f32(const float q[2], const float qd[2], float C[4])
 static void kernel_gravity(const float *q, float *res_g)
 {
   float w0, w1, w2, w3, w4, w5;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 196.2f;
   w1 = q[0];
-  w2 = cosf(w1);
+  modelgen_sincosf(w1, &sc0_s, &sc0_c);
+  w2 = sc0_c;
   w0 = w0 * w2;
   w3 = -49.05f;
-  w1 = sinf(w1);
+  w1 = sc0_s;
   w4 = q[1];
-  w5 = sinf(w4);
+  modelgen_sincosf(w4, &sc1_s, &sc1_c);
+  w5 = sc1_s;
   w1 = w1 * w5;
   w3 = w3 * w1;
   w0 = w0 + w3;
   w1 = 49.05f;
-  w4 = cosf(w4);
+  w4 = sc1_c;
   w2 = w2 * w4;
   w1 = w1 * w2;
   w0 = w0 + w1;
@@ -311,10 +395,12 @@ int planar2_gravity_f32(const float q[2], float g[2])
 static void kernel_forward_dynamics(const float *q, const float *qd, const float *tau, float *res_qdd)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = tau[0];
   w1 = -5.0f;
   w2 = q[1];
-  w3 = sinf(w2);
+  modelgen_sincosf(w2, &sc0_s, &sc0_c);
+  w3 = sc0_s;
   w4 = qd[1];
   w5 = w4 * w4;
   w5 = w3 * w5;
@@ -328,15 +414,16 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   w0 = w0 - w1;
   w1 = 196.2f;
   w5 = q[0];
-  w4 = cosf(w5);
+  modelgen_sincosf(w5, &sc1_s, &sc1_c);
+  w4 = sc1_c;
   w1 = w1 * w4;
   w7 = -49.05f;
-  w5 = sinf(w5);
+  w5 = sc1_s;
   w5 = w5 * w3;
   w7 = w7 * w5;
   w1 = w1 + w7;
   w5 = 49.05f;
-  w2 = cosf(w2);
+  w2 = sc0_c;
   w4 = w4 * w2;
   w5 = w5 * w4;
   w1 = w1 + w5;
@@ -400,14 +487,17 @@ int planar2_forward_dynamics_f32(const float q[2], const float qd[2], const floa
 static void kernel_transmission(const float *q, float *res_theta, float *res_J)
 {
   float w0, w1;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = q[0];
-  w1 = sinf(w0);
-  w0 = cosf(w0);
+  modelgen_sincosf(w0, &sc0_s, &sc0_c);
+  w1 = sc0_s;
+  w0 = sc0_c;
   w1 = atan2f(w1, w0);
   res_theta[0] = w1;
   w1 = q[1];
-  w0 = sinf(w1);
-  w1 = cosf(w1);
+  modelgen_sincosf(w1, &sc1_s, &sc1_c);
+  w0 = sc1_s;
+  w1 = sc1_c;
   w0 = atan2f(w0, w1);
   res_theta[1] = w0;
   w0 = 1.0f;
@@ -456,14 +546,17 @@ int planar2_transmission_f32(const float q[2], float theta[2], float J[4])
 static void kernel_forward_kinematics(const float *q, float *res_p)
 {
   float w0, w1, w2, w3, w4, w5;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = q[0];
-  w1 = cosf(w0);
+  modelgen_sincosf(w0, &sc0_s, &sc0_c);
+  w1 = sc0_c;
   w2 = q[1];
-  w3 = cosf(w2);
+  modelgen_sincosf(w2, &sc1_s, &sc1_c);
+  w3 = sc1_c;
   w4 = w1 * w3;
   w4 = w1 + w4;
-  w0 = sinf(w0);
-  w2 = sinf(w2);
+  w0 = sc0_s;
+  w2 = sc1_s;
   w5 = w0 * w2;
   w4 = w4 - w5;
   res_p[0] = w4;
@@ -564,6 +657,7 @@ int planar2_simplified_eq96_inverse_dynamics_f32(const float q[2], const float q
 static void kernel_simplified_eq96_gravity_inverse_dynamics(const float *q, const float *qd, const float *qdd, float *res_tau)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 17.73076923f;
   w1 = qdd[0];
   w0 = w0 * w1;
@@ -583,17 +677,19 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const float *q, cons
   w0 = w0 + w4;
   w4 = 196.2f;
   w5 = q[0];
-  w7 = cosf(w5);
+  modelgen_sincosf(w5, &sc0_s, &sc0_c);
+  w7 = sc0_c;
   w4 = w4 * w7;
   w8 = -49.05f;
-  w5 = sinf(w5);
+  w5 = sc0_s;
   w9 = q[1];
-  w10 = sinf(w9);
+  modelgen_sincosf(w9, &sc1_s, &sc1_c);
+  w10 = sc1_s;
   w5 = w5 * w10;
   w8 = w8 * w5;
   w4 = w4 + w8;
   w5 = 49.05f;
-  w9 = cosf(w9);
+  w9 = sc1_c;
   w7 = w7 * w9;
   w5 = w5 * w7;
   w4 = w4 + w5;
@@ -642,6 +738,7 @@ int planar2_simplified_eq96_gravity_inverse_dynamics_f32(const float q[2], const
 static void kernel_simplified_eq96_gravity_fit_inverse_dynamics(const float *q, const float *qd, const float *qdd, float *res_tau)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 17.73076923f;
   w1 = qdd[0];
   w0 = w0 * w1;
@@ -661,17 +758,19 @@ static void kernel_simplified_eq96_gravity_fit_inverse_dynamics(const float *q, 
   w0 = w0 + w4;
   w4 = 196.2f;
   w5 = q[0];
-  w7 = cosf(w5);
+  modelgen_sincosf(w5, &sc0_s, &sc0_c);
+  w7 = sc0_c;
   w4 = w4 * w7;
   w8 = 49.05f;
   w9 = q[1];
-  w10 = cosf(w9);
+  modelgen_sincosf(w9, &sc1_s, &sc1_c);
+  w10 = sc1_c;
   w10 = w7 * w10;
   w11 = w8 * w10;
   w4 = w4 + w11;
   w11 = -49.05f;
-  w5 = sinf(w5);
-  w9 = sinf(w9);
+  w5 = sc0_s;
+  w9 = sc1_s;
   w5 = w5 * w9;
   w9 = w11 * w5;
   w4 = w4 + w9;
@@ -727,19 +826,22 @@ static void kernel_simplified_gravity_fit_inverse_dynamics(const float *q, const
   (void)qd;
   (void)qdd;
   float w0, w1, w2, w3, w4, w5, w6;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 196.2f;
   w1 = q[0];
-  w2 = cosf(w1);
+  modelgen_sincosf(w1, &sc0_s, &sc0_c);
+  w2 = sc0_c;
   w0 = w0 * w2;
   w3 = 49.05f;
   w4 = q[1];
-  w5 = cosf(w4);
+  modelgen_sincosf(w4, &sc1_s, &sc1_c);
+  w5 = sc1_c;
   w5 = w2 * w5;
   w6 = w3 * w5;
   w0 = w0 + w6;
   w6 = -49.05f;
-  w1 = sinf(w1);
-  w4 = sinf(w4);
+  w1 = sc0_s;
+  w4 = sc1_s;
   w1 = w1 * w4;
   w4 = w6 * w1;
   w0 = w0 + w4;
@@ -899,11 +1001,13 @@ int planar2_simplified_constant_mc_inverse_dynamics_f32(const float q[2], const 
 static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q, const float *qd, const float *qdd, float *res_tau)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9;
+  float sc0_s, sc0_c;
   w0 = qdd[0];
   w1 = 18.5f;
   w2 = 10.0f;
   w3 = q[1];
-  w4 = cosf(w3);
+  modelgen_sincosf(w3, &sc0_s, &sc0_c);
+  w4 = sc0_c;
   w2 = w2 * w4;
   w1 = w1 + w2;
   w1 = w0 * w1;
@@ -915,7 +1019,7 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q,
   w7 = w2 * w4;
   w1 = w1 + w7;
   w7 = -5.0f;
-  w3 = sinf(w3);
+  w3 = sc0_s;
   w8 = qd[1];
   w9 = w8 * w8;
   w9 = w3 * w9;

@@ -6,7 +6,9 @@ add_library(sprinta STATIC sprinta.c sprinta_f32.c sprinta_controllers.c sprinta
 target_include_directories(sprinta PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(sprinta PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
-  target_compile_options(sprinta PRIVATE -Wall -Wextra -pedantic -Wshadow -Wstrict-prototypes -Wdouble-promotion)
+  # -fno-math-errno: sqrtf is one vsqrt.f32 on a Cortex-M4F (results are checked finite instead)
+  target_compile_options(sprinta PRIVATE -fno-math-errno -Wall -Wextra -pedantic -Wshadow -Wstrict-prototypes
+                         -Wdouble-promotion)
 endif()
 find_library(M_LIBRARY m)
 if(M_LIBRARY)

@@ -6,7 +6,9 @@
 CC ?= cc
 AR ?= ar
 ARCHFLAGS ?=
-CFLAGS ?= -std=c99 -O2 -Wall -Wextra -Werror -pedantic -Wshadow -Wstrict-prototypes -Wdouble-promotion
+# -fno-math-errno: sqrtf is one vsqrt.f32 on a Cortex-M4F, not a vsqrt, a NaN test and a libm call for
+# errno (every result is checked finite and a non-finite one reported instead)
+CFLAGS ?= -std=c99 -O2 -fno-math-errno -Wall -Wextra -Werror -pedantic -Wshadow -Wstrict-prototypes -Wdouble-promotion
 OBJS = sprinta.o sprinta_f32.o sprinta_controllers.o sprinta_controllers_f32.o
 
 libsprinta.a: $(OBJS)

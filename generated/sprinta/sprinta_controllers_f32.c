@@ -8,6 +8,84 @@
 
 typedef float real_t;
 
+/* sin and cos in single precision for |x| <= 256.0 rad, the range of every angle a
+ * description bounds, without libm's general argument reduction: x less the nearest multiple k of
+ * pi/2 in three parts (Cody-Waite: k * 1.5703125f is exact for |k| < 2^16), then Cephes' minimax
+ * polynomials on [-pi/4, pi/4]. Absolute error at most 1.5e-07 over the range (a dense
+ * sweep in the tests). Beyond it, and for NaN, libm's sinf and cosf. */
+static inline float trig_reduce(float x, int *quadrant)
+{
+  float k = x * 0.636619772f;
+  k = (k >= 0.0f) ? (float)(int)(k + 0.5f) : -(float)(int)(0.5f - k);
+  *quadrant = (int)k & 3;
+  return ((x - k * 1.5703125f) - k * 4.837512969970703125e-4f) - k * 7.54978995489188216e-8f;
+}
+
+static inline float trig_sin_poly(float r)
+{
+  float z = r * r;
+  return r + r * z * (-1.6666654611e-1f + z * (8.3321608736e-3f + z * -1.9515295891e-4f));
+}
+
+static inline float trig_cos_poly(float r)
+{
+  float z = r * r;
+  return 1.0f - 0.5f * z + z * z * (4.166664568298827e-2f + z * (-1.388731625493765e-3f + z * 2.443315711809948e-5f));
+}
+
+static inline float modelgen_sinf(float x)
+{
+  int q;
+  float r;
+  if (!(fabsf(x) <= 256.0f)) {
+    return sinf(x);
+  }
+  r = trig_reduce(x, &q);
+  switch (q) {
+  case 0: return trig_sin_poly(r);
+  case 1: return trig_cos_poly(r);
+  case 2: return -trig_sin_poly(r);
+  default: return -trig_cos_poly(r);
+  }
+}
+
+static inline float modelgen_cosf(float x)
+{
+  int q;
+  float r;
+  if (!(fabsf(x) <= 256.0f)) {
+    return cosf(x);
+  }
+  r = trig_reduce(x, &q);
+  switch (q) {
+  case 0: return trig_cos_poly(r);
+  case 1: return -trig_sin_poly(r);
+  case 2: return -trig_cos_poly(r);
+  default: return trig_sin_poly(r);
+  }
+}
+
+/* Both of one argument with one reduction (the generated code pairs sin and cos of one value). */
+static inline void modelgen_sincosf(float x, float *s, float *c)
+{
+  int q;
+  float r, ps, pc;
+  if (!(fabsf(x) <= 256.0f)) {
+    *s = sinf(x);
+    *c = cosf(x);
+    return;
+  }
+  r = trig_reduce(x, &q);
+  ps = trig_sin_poly(r);
+  pc = trig_cos_poly(r);
+  switch (q) {
+  case 0: *s = ps; *c = pc; break;
+  case 1: *s = pc; *c = -ps; break;
+  case 2: *s = -ps; *c = -pc; break;
+  default: *s = -pc; *c = ps; break;
+  }
+}
+
 static const real_t torque_limit[3] = { 39.0f, 39.0f, 10.0f };
 
 /* x * 0 is 0 for every finite x and NaN for +/-Inf and NaN, so one multiply-add per element and
@@ -217,6 +295,7 @@ static void kernel_pd_gravity_simplified(const float *q, const float *qd, const 
   (void)qdd_d;
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = params->kp[0];
@@ -238,7 +317,8 @@ static void kernel_pd_gravity_simplified(const float *q, const float *qd, const 
   w9 = q[1];
   w10 = w9 - w4;
   w8 = w8 + w10;
-  w10 = cosf(w8);
+  modelgen_sincosf(w8, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w7 = w7 * w11;
   w7 = w6 + w7;
@@ -249,7 +329,7 @@ static void kernel_pd_gravity_simplified(const float *q, const float *qd, const 
   w12 = w12 * w10;
   w5 = w5 + w12;
   w12 = 0.9999999999999999f;
-  w8 = sinf(w8);
+  w8 = sc0_s;
   w8 = w8 / w7;
   w12 = w12 * w8;
   w5 = w5 * w12;
@@ -259,9 +339,10 @@ static void kernel_pd_gravity_simplified(const float *q, const float *qd, const 
   w7 = q[2];
   w4 = w7 - w4;
   w8 = w8 + w4;
-  w4 = sinf(w8);
+  modelgen_sincosf(w8, &sc1_s, &sc1_c);
+  w4 = sc1_s;
   w10 = 2.0396067291614743f;
-  w8 = cosf(w8);
+  w8 = sc1_c;
   w11 = w8 * w8;
   w10 = w10 * w11;
   w6 = w6 + w10;
@@ -394,6 +475,7 @@ static void kernel_pd_gravity_full(const float *q, const float *qd, const float 
   (void)qdd_d;
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = params->kp[0];
@@ -415,7 +497,8 @@ static void kernel_pd_gravity_full(const float *q, const float *qd, const float 
   w9 = q[1];
   w10 = w9 - w4;
   w8 = w8 + w10;
-  w10 = cosf(w8);
+  modelgen_sincosf(w8, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w7 = w7 * w11;
   w7 = w6 + w7;
@@ -426,7 +509,7 @@ static void kernel_pd_gravity_full(const float *q, const float *qd, const float 
   w12 = w12 * w10;
   w5 = w5 + w12;
   w12 = 0.9999999999999999f;
-  w8 = sinf(w8);
+  w8 = sc0_s;
   w8 = w8 / w7;
   w12 = w12 * w8;
   w5 = w5 * w12;
@@ -436,9 +519,10 @@ static void kernel_pd_gravity_full(const float *q, const float *qd, const float 
   w7 = q[2];
   w4 = w7 - w4;
   w8 = w8 + w4;
-  w4 = sinf(w8);
+  modelgen_sincosf(w8, &sc1_s, &sc1_c);
+  w4 = sc1_s;
   w10 = 2.0396067291614743f;
-  w8 = cosf(w8);
+  w8 = sc1_c;
   w11 = w8 * w8;
   w10 = w10 * w11;
   w6 = w6 + w10;
@@ -570,6 +654,7 @@ static void kernel_computed_torque_simplified(const float *q, const float *qd, c
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 1.127661036f;
@@ -644,7 +729,8 @@ static void kernel_computed_torque_simplified(const float *q, const float *qd, c
   w18 = 0.03490658503988659f;
   w14 = w14 - w7;
   w18 = w18 + w14;
-  w14 = cosf(w18);
+  modelgen_sincosf(w18, &sc0_s, &sc0_c);
+  w14 = sc0_c;
   w19 = w14 * w14;
   w5 = w5 * w19;
   w5 = w17 + w5;
@@ -655,7 +741,7 @@ static void kernel_computed_torque_simplified(const float *q, const float *qd, c
   w20 = w20 * w14;
   w16 = w16 + w20;
   w20 = 0.9999999999999999f;
-  w18 = sinf(w18);
+  w18 = sc0_s;
   w18 = w18 / w5;
   w20 = w20 * w18;
   w16 = w16 * w20;
@@ -665,9 +751,10 @@ static void kernel_computed_torque_simplified(const float *q, const float *qd, c
   w5 = q[2];
   w7 = w5 - w7;
   w18 = w18 + w7;
-  w7 = sinf(w18);
+  modelgen_sincosf(w18, &sc1_s, &sc1_c);
+  w7 = sc1_s;
   w14 = 2.0396067291614743f;
-  w18 = cosf(w18);
+  w18 = sc1_c;
   w19 = w18 * w18;
   w14 = w14 * w19;
   w17 = w17 + w14;
@@ -834,6 +921,7 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   float w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -846,7 +934,8 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w10 = cosf(w7);
+  modelgen_sincosf(w7, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w6 = w6 * w11;
   w6 = w5 + w6;
@@ -866,7 +955,8 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   w19 = q[2];
   w20 = w19 - w9;
   w18 = w18 + w20;
-  w20 = cosf(w18);
+  modelgen_sincosf(w18, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w17 = w17 * w21;
   w17 = w5 + w17;
@@ -880,13 +970,13 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   w25 = w15 * w23;
   w2 = w2 + w25;
   w25 = 1.4281480067421144f;
-  w18 = sinf(w18);
+  w18 = sc1_s;
   w17 = w18 / w17;
   w26 = w25 * w17;
   w27 = -0.011712016013092215f;
   w27 = w27 * w17;
   w17 = 0.9999999999999999f;
-  w7 = sinf(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w28 = w17 * w6;
   w29 = -0.0002142f;
@@ -1353,6 +1443,7 @@ static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const f
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 1.127661036f;
@@ -1399,7 +1490,8 @@ static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const f
   w20 = 0.03490658503988659f;
   w18 = w18 - w16;
   w20 = w20 + w18;
-  w18 = cosf(w20);
+  modelgen_sincosf(w20, &sc0_s, &sc0_c);
+  w18 = sc0_c;
   w21 = w18 * w18;
   w19 = w19 * w21;
   w19 = w17 + w19;
@@ -1410,7 +1502,7 @@ static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const f
   w22 = w22 * w18;
   w15 = w15 + w22;
   w22 = 0.9999999999999999f;
-  w20 = sinf(w20);
+  w20 = sc0_s;
   w20 = w20 / w19;
   w22 = w22 * w20;
   w15 = w15 * w22;
@@ -1420,9 +1512,10 @@ static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const f
   w19 = q[2];
   w16 = w19 - w16;
   w20 = w20 + w16;
-  w16 = sinf(w20);
+  modelgen_sincosf(w20, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w18 = 2.0396067291614743f;
-  w20 = cosf(w20);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w18 = w18 * w21;
   w17 = w17 + w18;
@@ -1585,6 +1678,7 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   float w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -1597,7 +1691,8 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w10 = cosf(w7);
+  modelgen_sincosf(w7, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w6 = w6 * w11;
   w6 = w5 + w6;
@@ -1617,7 +1712,8 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   w19 = q[2];
   w20 = w19 - w9;
   w18 = w18 + w20;
-  w20 = cosf(w18);
+  modelgen_sincosf(w18, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w17 = w17 * w21;
   w17 = w5 + w17;
@@ -1631,13 +1727,13 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   w25 = w15 * w23;
   w2 = w2 + w25;
   w25 = 1.4281480067421144f;
-  w18 = sinf(w18);
+  w18 = sc1_s;
   w17 = w18 / w17;
   w26 = w25 * w17;
   w27 = -0.011712016013092215f;
   w27 = w27 * w17;
   w17 = 0.9999999999999999f;
-  w7 = sinf(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w28 = w17 * w6;
   w29 = -0.0002142f;
@@ -2072,6 +2168,7 @@ static void kernel_slotine_boundary_simplified(const float *q, const float *qd, 
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 1.127661036f;
@@ -2118,7 +2215,8 @@ static void kernel_slotine_boundary_simplified(const float *q, const float *qd, 
   w20 = 0.03490658503988659f;
   w18 = w18 - w16;
   w20 = w20 + w18;
-  w18 = cosf(w20);
+  modelgen_sincosf(w20, &sc0_s, &sc0_c);
+  w18 = sc0_c;
   w21 = w18 * w18;
   w19 = w19 * w21;
   w19 = w17 + w19;
@@ -2129,7 +2227,7 @@ static void kernel_slotine_boundary_simplified(const float *q, const float *qd, 
   w22 = w22 * w18;
   w15 = w15 + w22;
   w22 = 0.9999999999999999f;
-  w20 = sinf(w20);
+  w20 = sc0_s;
   w20 = w20 / w19;
   w22 = w22 * w20;
   w15 = w15 * w22;
@@ -2139,9 +2237,10 @@ static void kernel_slotine_boundary_simplified(const float *q, const float *qd, 
   w19 = q[2];
   w16 = w19 - w16;
   w20 = w20 + w16;
-  w16 = sinf(w20);
+  modelgen_sincosf(w20, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w18 = 2.0396067291614743f;
-  w20 = cosf(w20);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w18 = w18 * w21;
   w18 = w17 + w18;
@@ -2318,6 +2417,7 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   float w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -2330,7 +2430,8 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w10 = cosf(w7);
+  modelgen_sincosf(w7, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w6 = w6 * w11;
   w6 = w5 + w6;
@@ -2350,7 +2451,8 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   w19 = q[2];
   w20 = w19 - w9;
   w18 = w18 + w20;
-  w20 = cosf(w18);
+  modelgen_sincosf(w18, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w17 = w17 * w21;
   w17 = w5 + w17;
@@ -2364,13 +2466,13 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   w25 = w15 * w23;
   w2 = w2 + w25;
   w25 = 1.4281480067421144f;
-  w18 = sinf(w18);
+  w18 = sc1_s;
   w17 = w18 / w17;
   w26 = w25 * w17;
   w27 = -0.011712016013092215f;
   w27 = w27 * w17;
   w17 = 0.9999999999999999f;
-  w7 = sinf(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w28 = w17 * w6;
   w29 = -0.0002142f;
@@ -2820,6 +2922,7 @@ static void kernel_slotine_yeung_simplified(const float *q, const float *qd, con
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24, w25;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 1.127661036f;
@@ -2866,7 +2969,8 @@ static void kernel_slotine_yeung_simplified(const float *q, const float *qd, con
   w22 = 0.03490658503988659f;
   w19 = w19 - w16;
   w22 = w22 + w19;
-  w19 = cosf(w22);
+  modelgen_sincosf(w22, &sc0_s, &sc0_c);
+  w19 = sc0_c;
   w23 = w19 * w19;
   w21 = w21 * w23;
   w21 = w20 + w21;
@@ -2877,7 +2981,7 @@ static void kernel_slotine_yeung_simplified(const float *q, const float *qd, con
   w24 = w24 * w19;
   w17 = w17 + w24;
   w24 = 0.9999999999999999f;
-  w22 = sinf(w22);
+  w22 = sc0_s;
   w22 = w22 / w21;
   w24 = w24 * w22;
   w17 = w17 * w24;
@@ -2887,9 +2991,10 @@ static void kernel_slotine_yeung_simplified(const float *q, const float *qd, con
   w21 = q[2];
   w16 = w21 - w16;
   w22 = w22 + w16;
-  w16 = sinf(w22);
+  modelgen_sincosf(w22, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w19 = 2.0396067291614743f;
-  w22 = cosf(w22);
+  w22 = sc1_c;
   w23 = w22 * w22;
   w19 = w19 * w23;
   w19 = w20 + w19;
@@ -3082,6 +3187,7 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   float w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -3094,7 +3200,8 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w10 = cosf(w7);
+  modelgen_sincosf(w7, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w6 = w6 * w11;
   w6 = w5 + w6;
@@ -3114,7 +3221,8 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   w19 = q[2];
   w20 = w19 - w9;
   w18 = w18 + w20;
-  w20 = cosf(w18);
+  modelgen_sincosf(w18, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w17 = w17 * w21;
   w17 = w5 + w17;
@@ -3128,13 +3236,13 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   w25 = w15 * w23;
   w2 = w2 + w25;
   w25 = 1.4281480067421144f;
-  w18 = sinf(w18);
+  w18 = sc1_s;
   w17 = w18 / w17;
   w26 = w25 * w17;
   w27 = -0.011712016013092215f;
   w27 = w27 * w17;
   w17 = 0.9999999999999999f;
-  w7 = sinf(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w28 = w17 * w6;
   w29 = -0.0002142f;
@@ -3600,6 +3708,7 @@ static void kernel_adaptive_simplified(const float *q, const float *qd, const fl
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24, w25;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = qdd_d[0];
@@ -3650,7 +3759,8 @@ static void kernel_adaptive_simplified(const float *q, const float *qd, const fl
   w20 = 0.03490658503988659f;
   w16 = w16 - w14;
   w20 = w20 + w16;
-  w16 = cosf(w20);
+  modelgen_sincosf(w20, &sc0_s, &sc0_c);
+  w16 = sc0_c;
   w21 = w16 * w16;
   w19 = w19 * w21;
   w19 = w18 + w19;
@@ -3661,7 +3771,7 @@ static void kernel_adaptive_simplified(const float *q, const float *qd, const fl
   w22 = w22 * w16;
   w4 = w4 + w22;
   w22 = 0.9999999999999999f;
-  w20 = sinf(w20);
+  w20 = sc0_s;
   w20 = w20 / w19;
   w22 = w22 * w20;
   w4 = w4 * w22;
@@ -3671,9 +3781,10 @@ static void kernel_adaptive_simplified(const float *q, const float *qd, const fl
   w19 = q[2];
   w14 = w19 - w14;
   w20 = w20 + w14;
-  w14 = sinf(w20);
+  modelgen_sincosf(w20, &sc1_s, &sc1_c);
+  w14 = sc1_s;
   w16 = 2.0396067291614743f;
-  w20 = cosf(w20);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w16 = w16 * w21;
   w18 = w18 + w16;
@@ -3901,6 +4012,7 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   float w144, w145, w146, w147, w148, w149, w150, w151, w152, w153, w154, w155;
   float w156, w157, w158, w159, w160, w161, w162, w163, w164, w165, w166, w167;
   float w168, w169, w170, w171, w172, w173;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = -3.924f;
@@ -3912,7 +4024,8 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w8 = q[0];
   w9 = w7 - w8;
   w6 = w6 + w9;
-  w9 = cosf(w6);
+  modelgen_sincosf(w6, &sc0_s, &sc0_c);
+  w9 = sc0_c;
   w10 = w9 * w9;
   w5 = w5 * w10;
   w5 = w4 + w5;
@@ -3923,7 +4036,7 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w12 = w12 * w13;
   w3 = w3 + w12;
   w12 = 0.9999999999999999f;
-  w6 = sinf(w6);
+  w6 = sc0_s;
   w5 = w6 / w5;
   w5 = w12 * w5;
   w14 = w3 * w5;
@@ -4028,7 +4141,8 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w42 = q[2];
   w8 = w42 - w8;
   w41 = w41 + w8;
-  w8 = cosf(w41);
+  modelgen_sincosf(w41, &sc1_s, &sc1_c);
+  w8 = sc1_c;
   w43 = w8 * w8;
   w40 = w40 * w43;
   w40 = w4 + w40;
@@ -4039,7 +4153,7 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w45 = w45 * w46;
   w39 = w39 + w45;
   w45 = 1.4281480067421144f;
-  w41 = sinf(w41);
+  w41 = sc1_s;
   w40 = w41 / w40;
   w40 = w45 * w40;
   w47 = w39 * w40;
@@ -5280,6 +5394,7 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 1.127661036f;
@@ -5326,7 +5441,8 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
   w22 = 0.03490658503988659f;
   w19 = w19 - w16;
   w22 = w22 + w19;
-  w19 = cosf(w22);
+  modelgen_sincosf(w22, &sc0_s, &sc0_c);
+  w19 = sc0_c;
   w23 = w19 * w19;
   w21 = w21 * w23;
   w21 = w20 + w21;
@@ -5337,7 +5453,7 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
   w24 = w24 * w19;
   w17 = w17 + w24;
   w24 = 0.9999999999999999f;
-  w22 = sinf(w22);
+  w22 = sc0_s;
   w22 = w22 / w21;
   w24 = w24 * w22;
   w17 = w17 * w24;
@@ -5347,9 +5463,10 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
   w21 = q[2];
   w16 = w21 - w16;
   w22 = w22 + w16;
-  w16 = sinf(w22);
+  modelgen_sincosf(w22, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w19 = 2.0396067291614743f;
-  w22 = cosf(w22);
+  w22 = sc1_c;
   w23 = w22 * w22;
   w19 = w19 * w23;
   w20 = w20 + w19;
@@ -5534,6 +5651,7 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   float w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -5546,7 +5664,8 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w10 = cosf(w7);
+  modelgen_sincosf(w7, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w6 = w6 * w11;
   w6 = w5 + w6;
@@ -5566,7 +5685,8 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   w19 = q[2];
   w20 = w19 - w9;
   w18 = w18 + w20;
-  w20 = cosf(w18);
+  modelgen_sincosf(w18, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w17 = w17 * w21;
   w17 = w5 + w17;
@@ -5580,13 +5700,13 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   w25 = w15 * w23;
   w2 = w2 + w25;
   w25 = 1.4281480067421144f;
-  w18 = sinf(w18);
+  w18 = sc1_s;
   w17 = w18 / w17;
   w26 = w25 * w17;
   w27 = -0.011712016013092215f;
   w27 = w27 * w17;
   w17 = 0.9999999999999999f;
-  w7 = sinf(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w28 = w17 * w6;
   w29 = -0.0002142f;
@@ -6044,6 +6164,7 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 1.127661036f;
@@ -6090,7 +6211,8 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
   w22 = 0.03490658503988659f;
   w19 = w19 - w16;
   w22 = w22 + w19;
-  w19 = cosf(w22);
+  modelgen_sincosf(w22, &sc0_s, &sc0_c);
+  w19 = sc0_c;
   w23 = w19 * w19;
   w21 = w21 * w23;
   w21 = w20 + w21;
@@ -6101,7 +6223,7 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
   w24 = w24 * w19;
   w17 = w17 + w24;
   w24 = 0.9999999999999999f;
-  w22 = sinf(w22);
+  w22 = sc0_s;
   w22 = w22 / w21;
   w24 = w24 * w22;
   w17 = w17 * w24;
@@ -6111,9 +6233,10 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
   w21 = q[2];
   w16 = w21 - w16;
   w22 = w22 + w16;
-  w16 = sinf(w22);
+  modelgen_sincosf(w22, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w19 = 2.0396067291614743f;
-  w22 = cosf(w22);
+  w22 = sc1_c;
   w23 = w22 * w22;
   w19 = w19 * w23;
   w20 = w20 + w19;
@@ -6345,6 +6468,7 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   float w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -6357,7 +6481,8 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w10 = cosf(w7);
+  modelgen_sincosf(w7, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w6 = w6 * w11;
   w6 = w5 + w6;
@@ -6377,7 +6502,8 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   w19 = q[2];
   w20 = w19 - w9;
   w18 = w18 + w20;
-  w20 = cosf(w18);
+  modelgen_sincosf(w18, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w17 = w17 * w21;
   w17 = w5 + w17;
@@ -6391,13 +6517,13 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   w25 = w15 * w23;
   w2 = w2 + w25;
   w25 = 1.4281480067421144f;
-  w18 = sinf(w18);
+  w18 = sc1_s;
   w17 = w18 / w17;
   w26 = w25 * w17;
   w27 = -0.011712016013092215f;
   w27 = w27 * w17;
   w17 = 0.9999999999999999f;
-  w7 = sinf(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w28 = w17 * w6;
   w29 = -0.0002142f;
@@ -7290,6 +7416,7 @@ static void kernel_controller1_full(const float *q, const float *qd, const float
   float w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69, w70, w71;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -7302,7 +7429,8 @@ static void kernel_controller1_full(const float *q, const float *qd, const float
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w11 = cosf(w7);
+  modelgen_sincosf(w7, &sc0_s, &sc0_c);
+  w11 = sc0_c;
   w12 = w11 * w11;
   w6 = w6 * w12;
   w6 = w5 + w6;
@@ -7322,7 +7450,8 @@ static void kernel_controller1_full(const float *q, const float *qd, const float
   w20 = q[2];
   w21 = w20 - w9;
   w19 = w19 + w21;
-  w22 = cosf(w19);
+  modelgen_sincosf(w19, &sc1_s, &sc1_c);
+  w22 = sc1_c;
   w23 = w22 * w22;
   w18 = w18 * w23;
   w18 = w5 + w18;
@@ -7336,13 +7465,13 @@ static void kernel_controller1_full(const float *q, const float *qd, const float
   w27 = w16 * w25;
   w2 = w2 + w27;
   w27 = 1.4281480067421144f;
-  w19 = sinf(w19);
+  w19 = sc1_s;
   w18 = w19 / w18;
   w28 = w27 * w18;
   w29 = -0.011712016013092215f;
   w29 = w29 * w18;
   w18 = 0.9999999999999999f;
-  w7 = sinf(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w30 = w18 * w6;
   w31 = -0.0002142f;
@@ -8422,6 +8551,7 @@ static void kernel_controller2_full(const float *q, const float *qd, const float
   float w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69, w70, w71;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -8434,7 +8564,8 @@ static void kernel_controller2_full(const float *q, const float *qd, const float
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w11 = cosf(w7);
+  modelgen_sincosf(w7, &sc0_s, &sc0_c);
+  w11 = sc0_c;
   w12 = w11 * w11;
   w6 = w6 * w12;
   w6 = w5 + w6;
@@ -8454,7 +8585,8 @@ static void kernel_controller2_full(const float *q, const float *qd, const float
   w20 = q[2];
   w21 = w20 - w9;
   w19 = w19 + w21;
-  w22 = cosf(w19);
+  modelgen_sincosf(w19, &sc1_s, &sc1_c);
+  w22 = sc1_c;
   w23 = w22 * w22;
   w18 = w18 * w23;
   w18 = w5 + w18;
@@ -8468,13 +8600,13 @@ static void kernel_controller2_full(const float *q, const float *qd, const float
   w27 = w16 * w25;
   w2 = w2 + w27;
   w27 = 1.4281480067421144f;
-  w19 = sinf(w19);
+  w19 = sc1_s;
   w18 = w19 / w18;
   w28 = w27 * w18;
   w29 = -0.011712016013092215f;
   w29 = w29 * w18;
   w18 = 0.9999999999999999f;
-  w7 = sinf(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w30 = w18 * w6;
   w31 = -0.0002142f;

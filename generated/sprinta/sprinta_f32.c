@@ -9,6 +9,84 @@
 
 typedef float real_t;
 
+/* sin and cos in single precision for |x| <= 256.0 rad, the range of every angle a
+ * description bounds, without libm's general argument reduction: x less the nearest multiple k of
+ * pi/2 in three parts (Cody-Waite: k * 1.5703125f is exact for |k| < 2^16), then Cephes' minimax
+ * polynomials on [-pi/4, pi/4]. Absolute error at most 1.5e-07 over the range (a dense
+ * sweep in the tests). Beyond it, and for NaN, libm's sinf and cosf. */
+static inline float trig_reduce(float x, int *quadrant)
+{
+  float k = x * 0.636619772f;
+  k = (k >= 0.0f) ? (float)(int)(k + 0.5f) : -(float)(int)(0.5f - k);
+  *quadrant = (int)k & 3;
+  return ((x - k * 1.5703125f) - k * 4.837512969970703125e-4f) - k * 7.54978995489188216e-8f;
+}
+
+static inline float trig_sin_poly(float r)
+{
+  float z = r * r;
+  return r + r * z * (-1.6666654611e-1f + z * (8.3321608736e-3f + z * -1.9515295891e-4f));
+}
+
+static inline float trig_cos_poly(float r)
+{
+  float z = r * r;
+  return 1.0f - 0.5f * z + z * z * (4.166664568298827e-2f + z * (-1.388731625493765e-3f + z * 2.443315711809948e-5f));
+}
+
+static inline float modelgen_sinf(float x)
+{
+  int q;
+  float r;
+  if (!(fabsf(x) <= 256.0f)) {
+    return sinf(x);
+  }
+  r = trig_reduce(x, &q);
+  switch (q) {
+  case 0: return trig_sin_poly(r);
+  case 1: return trig_cos_poly(r);
+  case 2: return -trig_sin_poly(r);
+  default: return -trig_cos_poly(r);
+  }
+}
+
+static inline float modelgen_cosf(float x)
+{
+  int q;
+  float r;
+  if (!(fabsf(x) <= 256.0f)) {
+    return cosf(x);
+  }
+  r = trig_reduce(x, &q);
+  switch (q) {
+  case 0: return trig_cos_poly(r);
+  case 1: return -trig_sin_poly(r);
+  case 2: return -trig_cos_poly(r);
+  default: return trig_sin_poly(r);
+  }
+}
+
+/* Both of one argument with one reduction (the generated code pairs sin and cos of one value). */
+static inline void modelgen_sincosf(float x, float *s, float *c)
+{
+  int q;
+  float r, ps, pc;
+  if (!(fabsf(x) <= 256.0f)) {
+    *s = sinf(x);
+    *c = cosf(x);
+    return;
+  }
+  r = trig_reduce(x, &q);
+  ps = trig_sin_poly(r);
+  pc = trig_cos_poly(r);
+  switch (q) {
+  case 0: *s = ps; *c = pc; break;
+  case 1: *s = pc; *c = -ps; break;
+  case 2: *s = -ps; *c = -pc; break;
+  default: *s = -pc; *c = ps; break;
+  }
+}
+
 /* x * 0 is 0 for every finite x and NaN for +/-Inf and NaN, so one multiply-add per element and
  * a single test at the end replace a classification and a branch per element (a third of a
  * controller step's instructions on a Cortex-M4 before this). */
@@ -36,6 +114,7 @@ static void kernel_inverse_dynamics(const float *q, const float *qd, const float
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = qdd[0];
   w1 = 0.41420048195f;
   w2 = 0.633888f;
@@ -47,7 +126,8 @@ static void kernel_inverse_dynamics(const float *q, const float *qd, const float
   w8 = q[0];
   w7 = w7 - w8;
   w6 = w6 + w7;
-  w7 = cosf(w6);
+  modelgen_sincosf(w6, &sc0_s, &sc0_c);
+  w7 = sc0_c;
   w9 = w7 * w7;
   w5 = w5 * w9;
   w5 = w4 + w5;
@@ -67,7 +147,8 @@ static void kernel_inverse_dynamics(const float *q, const float *qd, const float
   w17 = q[2];
   w17 = w17 - w8;
   w16 = w16 + w17;
-  w17 = cosf(w16);
+  modelgen_sincosf(w16, &sc1_s, &sc1_c);
+  w17 = sc1_c;
   w8 = w17 * w17;
   w15 = w15 * w8;
   w15 = w4 + w15;
@@ -109,7 +190,7 @@ static void kernel_inverse_dynamics(const float *q, const float *qd, const float
   w1 = w0 * w1;
   w23 = qd[0];
   w25 = 1.4281480067421144f;
-  w16 = sinf(w16);
+  w16 = sc1_s;
   w15 = w16 / w15;
   w15 = w25 * w15;
   w26 = qd[2];
@@ -131,7 +212,7 @@ static void kernel_inverse_dynamics(const float *q, const float *qd, const float
   w28 = w28 * w30;
   w1 = w1 + w28;
   w28 = 0.9999999999999999f;
-  w6 = sinf(w6);
+  w6 = sc0_s;
   w5 = w6 / w5;
   w5 = w28 * w5;
   w30 = qd[1];
@@ -321,6 +402,7 @@ static void kernel_mass_matrix(const float *q, float *res_M)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 0.41420048195f;
   w1 = 0.633888f;
   w2 = 0.7071067811865476f;
@@ -331,7 +413,8 @@ static void kernel_mass_matrix(const float *q, float *res_M)
   w7 = q[0];
   w6 = w6 - w7;
   w5 = w5 + w6;
-  w6 = cosf(w5);
+  modelgen_sincosf(w5, &sc0_s, &sc0_c);
+  w6 = sc0_c;
   w8 = w6 * w6;
   w4 = w4 * w8;
   w4 = w3 + w4;
@@ -351,7 +434,8 @@ static void kernel_mass_matrix(const float *q, float *res_M)
   w12 = q[2];
   w12 = w12 - w7;
   w11 = w11 + w12;
-  w12 = cosf(w11);
+  modelgen_sincosf(w11, &sc1_s, &sc1_c);
+  w12 = sc1_c;
   w7 = w12 * w12;
   w10 = w10 * w7;
   w3 = w3 + w10;
@@ -365,13 +449,13 @@ static void kernel_mass_matrix(const float *q, float *res_M)
   w1 = w1 * w7;
   w0 = w0 + w1;
   w1 = 1.4281480067421144f;
-  w11 = sinf(w11);
+  w11 = sc1_s;
   w11 = w11 / w3;
   w1 = w1 * w11;
   w3 = -0.011712016013092215f;
   w3 = w3 * w11;
   w11 = 0.9999999999999999f;
-  w5 = sinf(w5);
+  w5 = sc0_s;
   w5 = w5 / w4;
   w11 = w11 * w5;
   w4 = -0.0002142f;
@@ -481,6 +565,7 @@ static void kernel_coriolis(const float *q, const float *qd, float *res_c)
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = qd[0];
   w1 = 1.4281480067421144f;
   w2 = 0.13962634015954636f;
@@ -488,10 +573,11 @@ static void kernel_coriolis(const float *q, const float *qd, float *res_c)
   w4 = q[0];
   w3 = w3 - w4;
   w2 = w2 + w3;
-  w3 = sinf(w2);
+  modelgen_sincosf(w2, &sc0_s, &sc0_c);
+  w3 = sc0_s;
   w5 = 1.0f;
   w6 = 2.0396067291614743f;
-  w2 = cosf(w2);
+  w2 = sc0_c;
   w7 = w2 * w2;
   w6 = w6 * w7;
   w6 = w5 + w6;
@@ -529,7 +615,8 @@ static void kernel_coriolis(const float *q, const float *qd, float *res_c)
   w21 = q[1];
   w21 = w21 - w4;
   w20 = w20 + w21;
-  w21 = cosf(w20);
+  modelgen_sincosf(w20, &sc1_s, &sc1_c);
+  w21 = sc1_c;
   w4 = w21 * w21;
   w19 = w19 * w4;
   w19 = w5 + w19;
@@ -562,7 +649,7 @@ static void kernel_coriolis(const float *q, const float *qd, float *res_c)
   w25 = w25 + w29;
   w25 = w13 * w25;
   w29 = 0.9999999999999999f;
-  w20 = sinf(w20);
+  w20 = sc1_s;
   w19 = w20 / w19;
   w19 = w29 * w19;
   w6 = qd[1];
@@ -727,6 +814,7 @@ static void kernel_coriolis_matrix(const float *q, const float *qd, float *res_C
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
   float w36, w37, w38, w39, w40, w41, w42, w43, w44;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 0.061f;
   w1 = 0.9999999999999999f;
   w2 = 0.03490658503988659f;
@@ -734,10 +822,11 @@ static void kernel_coriolis_matrix(const float *q, const float *qd, float *res_C
   w4 = q[0];
   w3 = w3 - w4;
   w2 = w2 + w3;
-  w3 = sinf(w2);
+  modelgen_sincosf(w2, &sc0_s, &sc0_c);
+  w3 = sc0_s;
   w5 = 1.0f;
   w6 = 0.9999999999999998f;
-  w2 = cosf(w2);
+  w2 = sc0_c;
   w7 = w2 * w2;
   w6 = w6 * w7;
   w6 = w5 + w6;
@@ -754,9 +843,10 @@ static void kernel_coriolis_matrix(const float *q, const float *qd, float *res_C
   w17 = q[2];
   w17 = w17 - w4;
   w16 = w16 + w17;
-  w17 = sinf(w16);
+  modelgen_sincosf(w16, &sc1_s, &sc1_c);
+  w17 = sc1_s;
   w4 = 2.0396067291614743f;
-  w16 = cosf(w16);
+  w16 = sc1_c;
   w18 = w16 * w16;
   w4 = w4 * w18;
   w4 = w5 + w4;
@@ -1056,6 +1146,7 @@ int sprinta_coriolis_matrix_f32(const float q[3], const float qd[3], float C[9])
 static void kernel_gravity(const float *q, float *res_g)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = -7.950024f;
   w1 = 0.7071067811865476f;
   w2 = 1.0f;
@@ -1065,7 +1156,8 @@ static void kernel_gravity(const float *q, float *res_g)
   w6 = q[0];
   w5 = w5 - w6;
   w4 = w4 + w5;
-  w5 = cosf(w4);
+  modelgen_sincosf(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w7 = w5 * w5;
   w3 = w3 * w7;
   w3 = w2 + w3;
@@ -1076,7 +1168,7 @@ static void kernel_gravity(const float *q, float *res_g)
   w8 = w8 * w5;
   w1 = w1 + w8;
   w8 = 0.9999999999999999f;
-  w4 = sinf(w4);
+  w4 = sc0_s;
   w4 = w4 / w3;
   w8 = w8 * w4;
   w1 = w1 * w8;
@@ -1086,9 +1178,10 @@ static void kernel_gravity(const float *q, float *res_g)
   w3 = q[2];
   w3 = w3 - w6;
   w4 = w4 + w3;
-  w3 = sinf(w4);
+  modelgen_sincosf(w4, &sc1_s, &sc1_c);
+  w3 = sc1_s;
   w6 = 2.0396067291614743f;
-  w4 = cosf(w4);
+  w4 = sc1_c;
   w5 = w4 * w4;
   w6 = w6 * w5;
   w2 = w2 + w6;
@@ -1151,6 +1244,7 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
   float w36, w37, w38, w39, w40, w41;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = tau[0];
   w1 = qd[0];
   w2 = 1.4281480067421144f;
@@ -1159,10 +1253,11 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   w5 = q[0];
   w4 = w4 - w5;
   w3 = w3 + w4;
-  w4 = sinf(w3);
+  modelgen_sincosf(w3, &sc0_s, &sc0_c);
+  w4 = sc0_s;
   w6 = 1.0f;
   w7 = 2.0396067291614743f;
-  w3 = cosf(w3);
+  w3 = sc0_c;
   w8 = w3 * w3;
   w7 = w7 * w8;
   w7 = w6 + w7;
@@ -1200,7 +1295,8 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   w23 = q[1];
   w23 = w23 - w5;
   w22 = w22 + w23;
-  w23 = cosf(w22);
+  modelgen_sincosf(w22, &sc1_s, &sc1_c);
+  w23 = sc1_c;
   w5 = w23 * w23;
   w21 = w21 * w5;
   w21 = w6 + w21;
@@ -1233,7 +1329,7 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   w29 = w29 + w34;
   w29 = w15 * w29;
   w34 = 0.9999999999999999f;
-  w22 = sinf(w22);
+  w22 = sc1_s;
   w21 = w22 / w21;
   w35 = w34 * w21;
   w36 = qd[1];
@@ -1491,9 +1587,11 @@ static void kernel_transmission(const float *q, float *res_theta, float *res_J)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12;
+  float sc0_s, sc0_c, sc1_s, sc1_c, sc2_s, sc2_c;
   w0 = q[0];
-  w1 = sinf(w0);
-  w2 = cosf(w0);
+  modelgen_sincosf(w0, &sc0_s, &sc0_c);
+  w1 = sc0_s;
+  w2 = sc0_c;
   w1 = atan2f(w1, w2);
   res_theta[0] = w1;
   w1 = 0.7071067811865475f;
@@ -1503,7 +1601,7 @@ static void kernel_transmission(const float *q, float *res_theta, float *res_J)
   w5 = q[1];
   w6 = w5 - w0;
   w6 = w4 + w6;
-  w6 = cosf(w6);
+  w6 = modelgen_cosf(w6);
   w7 = w6 * w6;
   w7 = w3 * w7;
   w7 = w2 + w7;
@@ -1516,7 +1614,7 @@ static void kernel_transmission(const float *q, float *res_theta, float *res_J)
   w8 = 0.7071067811865476f;
   w6 = w5 - w0;
   w6 = w4 + w6;
-  w6 = cosf(w6);
+  w6 = modelgen_cosf(w6);
   w7 = w6 * w6;
   w7 = w3 * w7;
   w7 = w2 + w7;
@@ -1534,7 +1632,7 @@ static void kernel_transmission(const float *q, float *res_theta, float *res_J)
   w6 = q[2];
   w7 = w6 - w0;
   w7 = w9 + w7;
-  w7 = cosf(w7);
+  w7 = modelgen_cosf(w7);
   w10 = w7 * w7;
   w10 = w8 * w10;
   w10 = w2 + w10;
@@ -1547,7 +1645,7 @@ static void kernel_transmission(const float *q, float *res_theta, float *res_J)
   w11 = 0.42261826174069944f;
   w7 = w6 - w0;
   w7 = w9 + w7;
-  w7 = cosf(w7);
+  w7 = modelgen_cosf(w7);
   w10 = w7 * w7;
   w10 = w8 * w10;
   w10 = w2 + w10;
@@ -1566,8 +1664,9 @@ static void kernel_transmission(const float *q, float *res_theta, float *res_J)
   w11 = 0.9999999999999999f;
   w5 = w5 - w0;
   w4 = w4 + w5;
-  w5 = sinf(w4);
-  w4 = cosf(w4);
+  modelgen_sincosf(w4, &sc1_s, &sc1_c);
+  w5 = sc1_s;
+  w4 = sc1_c;
   w4 = w4 * w4;
   w3 = w3 * w4;
   w3 = w2 + w3;
@@ -1580,8 +1679,9 @@ static void kernel_transmission(const float *q, float *res_theta, float *res_J)
   w11 = 1.4281480067421144f;
   w6 = w6 - w0;
   w9 = w9 + w6;
-  w6 = sinf(w9);
-  w9 = cosf(w9);
+  modelgen_sincosf(w9, &sc2_s, &sc2_c);
+  w6 = sc2_s;
+  w9 = sc2_c;
   w9 = w9 * w9;
   w8 = w8 * w9;
   w2 = w2 + w8;
@@ -1632,6 +1732,7 @@ static void kernel_forward_kinematics(const float *q, float *res_p)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12;
+  float sc0_s, sc0_c;
   w0 = 0.4f;
   w1 = 0.7071067811865476f;
   w2 = 1.0f;
@@ -1641,7 +1742,7 @@ static void kernel_forward_kinematics(const float *q, float *res_p)
   w6 = q[0];
   w5 = w5 - w6;
   w4 = w4 + w5;
-  w4 = cosf(w4);
+  w4 = modelgen_cosf(w4);
   w5 = w4 * w4;
   w3 = w3 * w5;
   w3 = w2 + w3;
@@ -1651,7 +1752,8 @@ static void kernel_forward_kinematics(const float *q, float *res_p)
   w4 = w4 / w3;
   w5 = w5 * w4;
   w1 = w1 + w5;
-  w5 = cosf(w6);
+  modelgen_sincosf(w6, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w7 = w1 * w5;
   w7 = w0 * w7;
   w8 = 0.3f;
@@ -1661,7 +1763,7 @@ static void kernel_forward_kinematics(const float *q, float *res_p)
   w12 = q[2];
   w12 = w12 - w6;
   w11 = w11 + w12;
-  w11 = cosf(w11);
+  w11 = modelgen_cosf(w11);
   w12 = w11 * w11;
   w10 = w10 * w12;
   w2 = w2 + w10;
@@ -1687,7 +1789,7 @@ static void kernel_forward_kinematics(const float *q, float *res_p)
   w5 = w8 * w5;
   w7 = w7 + w5;
   res_p[0] = w7;
-  w6 = sinf(w6);
+  w6 = sc0_s;
   w1 = w1 * w6;
   w1 = w0 * w1;
   w7 = w9 * w6;
@@ -1814,6 +1916,7 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const float *q, cons
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 0.1342582077f;
   w1 = qd[0];
   w1 = w1 * w1;
@@ -1840,7 +1943,8 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const float *q, cons
   w12 = q[0];
   w11 = w11 - w12;
   w10 = w10 + w11;
-  w11 = cosf(w10);
+  modelgen_sincosf(w10, &sc0_s, &sc0_c);
+  w11 = sc0_c;
   w13 = w11 * w11;
   w9 = w9 * w13;
   w9 = w8 + w9;
@@ -1851,7 +1955,7 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const float *q, cons
   w14 = w14 * w11;
   w7 = w7 + w14;
   w14 = 0.9999999999999999f;
-  w10 = sinf(w10);
+  w10 = sc0_s;
   w10 = w10 / w9;
   w14 = w14 * w10;
   w7 = w7 * w14;
@@ -1861,9 +1965,10 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const float *q, cons
   w9 = q[2];
   w9 = w9 - w12;
   w10 = w10 + w9;
-  w9 = sinf(w10);
+  modelgen_sincosf(w10, &sc1_s, &sc1_c);
+  w9 = sc1_s;
   w12 = 2.0396067291614743f;
-  w10 = cosf(w10);
+  w10 = sc1_c;
   w11 = w10 * w10;
   w12 = w12 * w11;
   w8 = w8 + w12;
@@ -1947,6 +2052,7 @@ static void kernel_simplified_eq96_gravity_fit_inverse_dynamics(const float *q, 
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 0.1342582077f;
   w1 = qd[0];
   w1 = w1 * w1;
@@ -1971,11 +2077,12 @@ static void kernel_simplified_eq96_gravity_fit_inverse_dynamics(const float *q, 
   w8 = w8 - w9;
   w10 = 0.03490658503988659f;
   w8 = w8 + w10;
-  w10 = cosf(w8);
+  modelgen_sincosf(w8, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w7 = w7 * w10;
   w5 = w5 + w7;
   w7 = -19.95592272f;
-  w8 = sinf(w8);
+  w8 = sc0_s;
   w7 = w7 * w8;
   w5 = w5 + w7;
   w7 = -8.656089989f;
@@ -2006,11 +2113,12 @@ static void kernel_simplified_eq96_gravity_fit_inverse_dynamics(const float *q, 
   w15 = w15 - w9;
   w9 = 0.13962634015954636f;
   w15 = w15 + w9;
-  w9 = cosf(w15);
+  modelgen_sincosf(w15, &sc1_s, &sc1_c);
+  w9 = sc1_c;
   w7 = w7 * w9;
   w5 = w5 + w7;
   w7 = -0.9578796741f;
-  w15 = sinf(w15);
+  w15 = sc1_s;
   w7 = w7 * w15;
   w5 = w5 + w7;
   w7 = 0.4876527237f;
@@ -2169,6 +2277,7 @@ static void kernel_simplified_gravity_fit_inverse_dynamics(const float *q, const
   (void)qdd;
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 8.905646057f;
   w1 = -2.560776442f;
   w2 = q[1];
@@ -2176,11 +2285,12 @@ static void kernel_simplified_gravity_fit_inverse_dynamics(const float *q, const
   w2 = w2 - w3;
   w4 = 0.03490658503988659f;
   w2 = w2 + w4;
-  w4 = cosf(w2);
+  modelgen_sincosf(w2, &sc0_s, &sc0_c);
+  w4 = sc0_c;
   w1 = w1 * w4;
   w0 = w0 + w1;
   w1 = -19.95592272f;
-  w2 = sinf(w2);
+  w2 = sc0_s;
   w1 = w1 * w2;
   w0 = w0 + w1;
   w1 = -8.656089989f;
@@ -2211,11 +2321,12 @@ static void kernel_simplified_gravity_fit_inverse_dynamics(const float *q, const
   w9 = w9 - w3;
   w3 = 0.13962634015954636f;
   w9 = w9 + w3;
-  w3 = cosf(w9);
+  modelgen_sincosf(w9, &sc1_s, &sc1_c);
+  w3 = sc1_c;
   w1 = w1 * w3;
   w0 = w0 + w1;
   w1 = -0.9578796741f;
-  w9 = sinf(w9);
+  w9 = sc1_s;
   w1 = w1 * w9;
   w0 = w0 + w1;
   w1 = 0.4876527237f;
@@ -2537,6 +2648,7 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q,
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33;
+  float sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = qdd[0];
   w1 = 0.41420048195f;
   w2 = 0.633888f;
@@ -2548,7 +2660,8 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q,
   w8 = q[0];
   w7 = w7 - w8;
   w6 = w6 + w7;
-  w7 = cosf(w6);
+  modelgen_sincosf(w6, &sc0_s, &sc0_c);
+  w7 = sc0_c;
   w9 = w7 * w7;
   w5 = w5 * w9;
   w5 = w4 + w5;
@@ -2568,7 +2681,8 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q,
   w17 = q[2];
   w17 = w17 - w8;
   w16 = w16 + w17;
-  w17 = cosf(w16);
+  modelgen_sincosf(w16, &sc1_s, &sc1_c);
+  w17 = sc1_c;
   w8 = w17 * w17;
   w15 = w15 * w8;
   w15 = w4 + w15;
@@ -2610,7 +2724,7 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q,
   w1 = w0 * w1;
   w23 = qd[0];
   w12 = 1.4281480067421144f;
-  w16 = sinf(w16);
+  w16 = sc1_s;
   w15 = w16 / w15;
   w15 = w12 * w15;
   w25 = qd[2];
@@ -2632,7 +2746,7 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q,
   w27 = w27 * w29;
   w1 = w1 + w27;
   w27 = 0.9999999999999999f;
-  w6 = sinf(w6);
+  w6 = sc0_s;
   w5 = w6 / w5;
   w5 = w27 * w5;
   w29 = qd[1];

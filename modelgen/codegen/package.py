@@ -16,7 +16,7 @@ import numpy as np
 import sympy
 
 from modelgen import __version__
-from modelgen.codegen.printer import TARGETS, CTarget, print_function
+from modelgen.codegen.printer import FLOAT_LIBM, TARGETS, TRIG_ABS_ERROR_F32, TRIG_RANGE_F32, CTarget, print_function
 from modelgen.control import Controller
 from modelgen.description import Robot
 from modelgen.description.urdf import Chain, c_identifier
@@ -27,14 +27,23 @@ from modelgen.model.transmission import Transmissions
 from modelgen.templates import environment
 
 
+def _environment():
+    """The C templates, with the float trig kernel's stated range and error bound."""
+    env = environment("c")
+    env.globals.update(trig_range=repr(TRIG_RANGE_F32), trig_error=f"{TRIG_ABS_ERROR_F32:g}")
+    return env
+
+
 @dataclass(frozen=True)
 class PackageConfig:
     """What to generate for one robot."""
 
     precisions: tuple[str, ...] = ("double", "float")
+    trig: str = "kernel"  # the float build's sin and cos: "kernel" (bounded range) or "libm"
 
     def targets(self) -> list[CTarget]:
-        return [TARGETS[p] for p in self.precisions]
+        float_target = FLOAT_LIBM if self.trig == "libm" else TARGETS["float"]
+        return [float_target if p == "float" else TARGETS[p] for p in self.precisions]
 
 
 @dataclass
@@ -229,7 +238,7 @@ def render_model_package(
     generator: dict[str, str] | None = None,
 ) -> dict[str, bytes]:
     """All files of a model package, in memory (name -> bytes)."""
-    env = environment("c")
+    env = _environment()
     prefix = subject.prefix
     targets = config.targets()
     functions = [_render_function(s, prefix, targets) for s in specs]
@@ -267,6 +276,7 @@ def render_model_package(
         max_out=max(p.size for f in functions for p in f.outputs),
         libm_double="sin, cos, sqrt, atan2",
         libm_float="sinf, cosf, sqrtf, atan2f",
+        trig_float_kernel=any(t.trig_kernel for t in targets),
     )
     files = {f"{prefix}.h": env.get_template("robot.h.j2").render(ctx)}
     for t in targets:
@@ -389,7 +399,7 @@ def render_controller(ctl: Controller, prefix: str, targets: list[CTarget], n: i
 def render_controllers(
     robot: Robot, controllers: list[Controller], gains_source: str, config: PackageConfig
 ) -> tuple[dict[str, bytes], list[dict]]:
-    env = environment("c")
+    env = _environment()
     prefix = robot.name
     targets = config.targets()
     rendered = [render_controller(c, prefix, targets, robot.n) for c in controllers]

@@ -40,6 +40,8 @@ class CTarget:
     suffix: str  # API function suffix
     literal_suffix: str
     libm_suffix: str  # "" for sin, "f" for sinf
+    # sin and cos by the package's bounded-range kernel (templates/c/trig_f32.c.j2) instead of libm
+    trig_kernel: bool = False
 
     def literal(self, value: float) -> str:
         if not math.isfinite(value):
@@ -50,11 +52,19 @@ class CTarget:
         return text + self.literal_suffix
 
     def fn(self, name: str) -> str:
+        if self.trig_kernel and name in ("sin", "cos"):
+            return f"modelgen_{name}f"
         return name + self.libm_suffix
 
 
+# The float kernel's stated range and absolute error bound (tests/test_trig.py sweeps the range;
+# measured worst 9.3e-8). Arguments beyond the range, and NaN, go to libm's sinf/cosf.
+TRIG_RANGE_F32 = 256.0
+TRIG_ABS_ERROR_F32 = 1.5e-7
+
 DOUBLE = CTarget("double", "double", "", "", "")
-FLOAT = CTarget("float", "float", "_f32", "f", "f")
+FLOAT = CTarget("float", "float", "_f32", "f", "f", trig_kernel=True)
+FLOAT_LIBM = CTarget("float", "float", "_f32", "f", "f")
 TARGETS = {"double": DOUBLE, "float": FLOAT}
 
 
@@ -64,6 +74,28 @@ class PrintedFunction:
     signature: str  # C parameter list
     body: list[str]
     ops: OpCount
+
+
+def _sin_cos_pairs(f: ca.Function) -> dict[int, int]:
+    """Instruction index -> pair number, for each sin and cos of the same value (the same work slot
+    between two writes to it: CasADi reuses slots, so the slot alone does not name a value)."""
+    version: dict[int, int] = {}
+    seen: dict[tuple[int, int], dict[int, int]] = {}  # (slot, version) -> op -> instruction
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        if op in (ca.OP_SIN, ca.OP_COS):
+            a = f.instruction_input(k)[0]
+            seen.setdefault((a, version.get(a, 0)), {}).setdefault(op, k)
+        if op != ca.OP_OUTPUT:
+            for o in f.instruction_output(k)[:1]:
+                version[o] = version.get(o, 0) + 1
+    out: dict[int, int] = {}
+    for ops in seen.values():
+        if ca.OP_SIN in ops and ca.OP_COS in ops:
+            j = len(out) // 2
+            out[ops[ca.OP_SIN]] = j
+            out[ops[ca.OP_COS]] = j
+    return out
 
 
 def print_function(
@@ -91,10 +123,22 @@ def print_function(
             lines.append(f"{real} {', '.join(names[start : start + 12])};")
     used_inputs = set()
     zero, one = target.literal(0.0), target.literal(1.0)
+    pairs = _sin_cos_pairs(f) if target.trig_kernel else {}
+    if pairs:
+        lines.append(f"{real} {', '.join(f'sc{j}_s, sc{j}_c' for j in sorted(set(pairs.values())))};")
+    paired_done: set[int] = set()
     for k in range(f.n_instructions()):
         op = f.instruction_id(k)
         i = f.instruction_input(k)
         o = f.instruction_output(k)
+        if k in pairs:
+            # sin and cos of one value: one argument reduction for both (the kernel's sincos)
+            j = pairs[k]
+            if j not in paired_done:
+                paired_done.add(j)
+                lines.append(f"modelgen_sincosf(w{i[0]}, &sc{j}_s, &sc{j}_c);")
+            lines.append(f"w{o[0]} = sc{j}_{'s' if op == ca.OP_SIN else 'c'};")
+            continue
         if op == ca.OP_INPUT:
             used_inputs.add(i[0])
             src = inputs_as[i[0]][1][i[1]] if i[0] in inputs_as else f"{arg_names[i[0]]}[{i[1]}]"

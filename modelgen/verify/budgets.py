@@ -41,6 +41,7 @@ M4_FLAGS = (
     "-mfpu=fpv4-sp-d16",
     "-O2",
     "-std=c99",
+    "-fno-math-errno",  # as the package's Makefile and CMake build it
     "-ffunction-sections",
     "-fdata-sections",
 )

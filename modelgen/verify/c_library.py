@@ -109,8 +109,18 @@ _BINARY: dict[int, Callable[[Any, Any], Any]] = {
 }
 
 
-def rounding_error_bound(f: ca.Function, unit_roundoff: float = UNIT_ROUNDOFF_F32) -> ca.Function:
-    """A function of f's inputs returning the first-order rounding error bound of each output."""
+def rounding_error_bound(
+    f: ca.Function, unit_roundoff: float = UNIT_ROUNDOFF_F32, trig_abs_error: float | None = None
+) -> ca.Function:
+    """A function of f's inputs returning the first-order rounding error bound of each output.
+
+    Each rounded operation is perturbed by (1 + e), |e| <= u (libm calls 2u); with
+    ``trig_abs_error`` set (default for float32: the package's sin/cos kernel, whose error bound is
+    absolute), sin and cos are perturbed by + e instead, |e| <= that bound."""
+    if trig_abs_error is None and unit_roundoff == UNIT_ROUNDOFF_F32:
+        from modelgen.codegen.printer import TRIG_ABS_ERROR_F32
+
+        trig_abs_error = TRIG_ABS_ERROR_F32
     ins = [ca.SX.sym(f.name_in(j), f.size1_in(j)) for j in range(f.n_in())]
     w: list[Any] = [None] * f.sz_w()
     eps, weights = [], []
@@ -133,7 +143,12 @@ def rounding_error_bound(f: ca.Function, unit_roundoff: float = UNIT_ROUNDOFF_F3
             val = _BINARY[op](w[i[0]], w[i[1]])
         else:
             raise NotImplementedError(f"operation {op}")
-        if op not in EXACT_OPS and not (op == ca.OP_CONST and float(f.instruction_constant(k)).is_integer()):
+        if trig_abs_error is not None and op in (ca.OP_SIN, ca.OP_COS):
+            e = ca.SX.sym(f"e{k}")
+            eps.append(e)
+            weights.append(trig_abs_error / unit_roundoff)
+            val = val + e
+        elif op not in EXACT_OPS and not (op == ca.OP_CONST and float(f.instruction_constant(k)).is_integer()):
             e = ca.SX.sym(f"e{k}")
             eps.append(e)
             weights.append(2.0 if op in LIBM_OPS else 1.0)

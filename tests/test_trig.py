@@ -1,0 +1,96 @@
+"""The float32 sin/cos kernel of the generated packages: its stated absolute error bound over its
+whole range (a dense sweep, the range ends, multiples of pi/4), libm beyond the range and for NaN,
+and sqrtf as one vsqrt.f32 on the Cortex-M4F."""
+
+from __future__ import annotations
+
+import ctypes
+import re
+import subprocess
+
+import numpy as np
+import pytest
+from codegen_support import CORTEX_M4F, GENERATED, STRICT, need
+
+from modelgen.codegen.package import _environment
+from modelgen.codegen.printer import TRIG_ABS_ERROR_F32, TRIG_RANGE_F32
+
+SWEEP = """#include <math.h>
+{kernel}
+void sweep(const float *x, float *s, float *c, float *s2, float *c2, float *ls, float *lc, long n)
+{{
+  long i;
+  for (i = 0; i < n; ++i) {{
+    s[i] = modelgen_sinf(x[i]);
+    c[i] = modelgen_cosf(x[i]);
+    modelgen_sincosf(x[i], &s2[i], &c2[i]);
+    ls[i] = sinf(x[i]);
+    lc[i] = cosf(x[i]);
+  }}
+}}
+"""
+
+
+@pytest.fixture(scope="module")
+def kernel(tmp_path_factory):
+    """The kernel exactly as the packages include it, compiled with the packages' strict flags."""
+    folder = tmp_path_factory.mktemp("trig")
+    text = _environment().get_template("trig_f32.c.j2").render()
+    (folder / "sweep.c").write_text(SWEEP.format(kernel=text))
+    cmd = ["gcc", *STRICT, "-Wfloat-conversion", "-fno-math-errno", "-shared", "-fPIC",
+           str(folder / "sweep.c"), "-o", str(folder / "libsweep.so"), "-lm"]
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    lib = ctypes.CDLL(str(folder / "libsweep.so"))
+
+    def run(x: np.ndarray) -> list[np.ndarray]:
+        x = np.ascontiguousarray(x, dtype=np.float32)
+        outs = [np.empty_like(x) for _ in range(6)]
+        ptr = ctypes.POINTER(ctypes.c_float)
+        lib.sweep(x.ctypes.data_as(ptr), *[o.ctypes.data_as(ptr) for o in outs], ctypes.c_long(len(x)))
+        return outs
+
+    return run
+
+
+def test_error_bound_over_the_whole_range(kernel):
+    R = TRIG_RANGE_F32
+    rng = np.random.default_rng(0)
+    k = np.arange(-int(R / (np.pi / 4)), int(R / (np.pi / 4)) + 1)
+    near = ((k * np.pi / 4)[:, None] + np.linspace(-1e-4, 1e-4, 41)[None, :]).ravel()
+    x = np.concatenate([
+        rng.uniform(-R, R, 1 << 22),
+        np.linspace(-R, R, 1 << 21),
+        near[np.abs(near) <= R],
+        [-R, R, np.nextafter(np.float32(R), np.float32(0)), 0.0, -0.0, 1e-30, -1e-30],
+    ]).astype(np.float32)
+    s, c, s2, c2, _, _ = kernel(x)
+    xd = x.astype(float)
+    err_s, err_c = np.abs(s - np.sin(xd)), np.abs(c - np.cos(xd))
+    assert err_s.max() <= TRIG_ABS_ERROR_F32, (err_s.max(), xd[err_s.argmax()])
+    assert err_c.max() <= TRIG_ABS_ERROR_F32, (err_c.max(), xd[err_c.argmax()])
+    np.testing.assert_array_equal(s2, s)  # the paired kernel is the same computation
+    np.testing.assert_array_equal(c2, c)
+
+
+def test_beyond_the_range_and_nan_is_libm(kernel):
+    R = np.float32(TRIG_RANGE_F32)
+    x = np.array([np.nextafter(R, np.float32(np.inf)), -np.nextafter(R, np.float32(np.inf)), 1e4, -3e7, np.nan,
+                  np.inf], dtype=np.float32)
+    s, c, s2, c2, ls, lc = kernel(x)
+    for got, want in ((s, ls), (c, lc), (s2, ls), (c2, lc)):
+        np.testing.assert_array_equal(got, want)  # NaN == NaN here: a non-finite input stays non-finite
+
+
+def test_sqrtf_is_one_vsqrt_on_the_cortex_m4f(tmp_path):
+    """With the package's -fno-math-errno the float build calls no libm sqrtf (and its sin/cos calls
+    are only the out-of-range fallbacks)."""
+    cc, objdump = need("arm-none-eabi-gcc"), need("arm-none-eabi-objdump")
+    src = GENERATED / "sprinta" / "sprinta_f32.c"
+    obj = tmp_path / "f32.o"
+    subprocess.run([cc, *CORTEX_M4F, "-std=c99", "-fno-math-errno", f"-I{src.parent}", "-c", str(src), "-o", str(obj)],
+                   check=True, capture_output=True)
+    text = subprocess.run([objdump, "-d", str(obj)], check=True, capture_output=True, text=True).stdout
+    calls = re.findall(r"\bbl\s+[0-9a-f]+ <(\w+)>", text)
+    assert "vsqrt.f32" in text
+    assert "sqrtf" not in calls and "__errno" not in calls, sorted(set(calls))
+    assert text.count("vsqrt.f32") >= 1
