@@ -42,12 +42,17 @@ def controllers(derived: DerivedModel, gains: Gains) -> list[Controller]:
     return build_controllers(derived.robot, derived.specs, derived.family, gains, derived.model)
 
 
-def generate(derived: DerivedModel, gains: Gains | None = None, precision: str = "both") -> dict[str, bytes]:
-    """The firmware package's files: the model functions and, with ``gains``, the controllers."""
+def generate(
+    derived: DerivedModel, gains: Gains | None = None, precision: str = "both", trig: str = "kernel"
+) -> dict[str, bytes]:
+    """The firmware package's files: the model functions and, with ``gains``, the controllers
+    (``trig``: the float build's sin and cos, "kernel" or "libm")."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
+    if trig not in ("kernel", "libm"):
+        raise ValueError("trig must be kernel or libm")
     ctls = controllers(derived, gains) if gains is not None else []
-    return package_files(derived.robot, derived.specs, ctls, gains.source if gains else None, precision)
+    return package_files(derived.robot, derived.specs, ctls, gains.source if gains else None, precision, trig)
 
 
 def write_package(files: dict[str, bytes], out_dir: str | Path) -> Path:

@@ -149,7 +149,14 @@ def derive(robot: str, as_json: bool) -> None:
     default=None,
     help="controller data file (default: the robot's own, if it has one)",
 )
-def generate(robot: str, out_dir: str | None, precision: str, gains: str | None) -> None:
+@click.option(
+    "--trig",
+    type=click.Choice(["kernel", "libm"]),
+    default="kernel",
+    show_default=True,
+    help="the float build's sin and cos: the bounded-range kernel or libm's sinf/cosf",
+)
+def generate(robot: str, out_dir: str | None, precision: str, gains: str | None, trig: str) -> None:
     """Generate the firmware C package of ROBOT's model (and its controllers, with controller data).
 
     Writes ROBOT.h, the double (ROBOT.c) and single-precision (ROBOT_f32.c) sources, a Makefile,
@@ -166,7 +173,7 @@ def generate(robot: str, out_dir: str | None, precision: str, gains: str | None)
 
     _warn(gravity_warnings(derived.model))
     out = api.write_package(
-        api.generate(derived, inputs.gains, precision),
+        api.generate(derived, inputs.gains, precision, trig),
         Path(out_dir) if out_dir else Path("generated") / inputs.robot.name,
     )
     files = sorted(p.name for p in out.iterdir())

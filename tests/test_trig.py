@@ -94,3 +94,15 @@ def test_sqrtf_is_one_vsqrt_on_the_cortex_m4f(tmp_path):
     assert "vsqrt.f32" in text
     assert "sqrtf" not in calls and "__errno" not in calls, sorted(set(calls))
     assert text.count("vsqrt.f32") >= 1
+
+
+def test_the_libm_path_stays_selectable(sprinta_study, tmp_path):
+    from modelgen.codegen import package_files
+
+    files = package_files(sprinta_study.robot, sprinta_study.specs[:2], trig="libm")
+    f32 = files["sprinta_f32.c"].decode()
+    assert "modelgen_sinf" not in f32 and "modelgen_sincosf" not in f32 and "sinf(" in f32
+    assert "libm's sinf/cosf" in files["sprinta.h"].decode()
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    subprocess.run(["make", "-s", "-C", str(tmp_path)], check=True, capture_output=True)

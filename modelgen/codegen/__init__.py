@@ -56,10 +56,12 @@ def package_files(
     controllers: list[Controller] | None = None,
     gains_source: str | None = None,
     precision: str = "both",
+    trig: str = "kernel",
 ) -> dict[str, bytes]:
     """Every file of the robot's firmware package, in memory (name -> bytes): the model functions
-    ``specs`` and the ``controllers`` (built from the data file ``gains_source``) printed to C."""
-    config = PackageConfig(PRECISIONS[precision])
+    ``specs`` and the ``controllers`` (built from the data file ``gains_source``) printed to C; the
+    float build's sin and cos by the bounded-range kernel or (``trig="libm"``) libm's."""
+    config = PackageConfig(PRECISIONS[precision], trig)
     files = render_package(robot, specs, config, with_controllers=bool(controllers))
     if controllers:
         ctl_files, ctl_manifest = render_controllers(robot, controllers, gains_source or "(not stated)", config)
