@@ -162,6 +162,7 @@ def report_stage(
 def _materialise(files: dict[str, bytes], folder: Path) -> Path:
     folder.mkdir(parents=True)
     for k, v in files.items():
+        (folder / k).parent.mkdir(parents=True, exist_ok=True)
         (folder / k).write_bytes(v)
     return folder
 

@@ -19,6 +19,14 @@ STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshad
 CORTEX_M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2"]
 
 
+def tree(folder: Path) -> dict[str, bytes]:
+    """Every file below ``folder`` (relative POSIX path -> bytes), without modelgen's marker."""
+    from modelgen.fileio import MARKER
+
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name != MARKER}
+
+
 def need(tool: str):
     """Skip where a tool is missing on a developer's machine; fail in CI, which must install it."""
     if shutil.which(tool) is None:

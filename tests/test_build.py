@@ -9,7 +9,7 @@ import sys
 import pytest
 import tomli_w
 from click.testing import CliRunner
-from codegen_support import GENERATED
+from codegen_support import GENERATED, tree
 from test_description import CASES, sprinta_dict
 
 from modelgen.cli import main
@@ -51,10 +51,9 @@ def test_build_shows_each_stage_and_a_summary(sprinta_build):
 
 def test_build_package_is_the_committed_generated_one(sprinta_build):
     c = sprinta_build["out"] / "c"
-    committed = sorted(p.name for p in (GENERATED / "sprinta").iterdir() if p.name != MARKER)
-    assert sorted(p.name for p in c.iterdir()) == committed
-    for name in committed:
-        assert (c / name).read_bytes() == (GENERATED / "sprinta" / name).read_bytes(), name
+    committed, built = tree(GENERATED / "sprinta"), tree(c)
+    assert sorted(built) == sorted(committed)
+    assert [name for name in committed if built[name] != committed[name]] == []
 
 
 def _bad_file(tmp_path, case, mutate):

@@ -40,7 +40,9 @@ def test_generated_folder_is_up_to_date(robot):
     r = load_robot(robot)
     files = api.generate(api.derive(r), api.load_gains(r))
     folder = GENERATED / robot
-    committed = {p.name: p.read_bytes() for p in folder.iterdir() if p.name != MARKER}
+    committed = {
+        p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file() and p.name != MARKER
+    }
     assert sorted(files) == sorted(committed), "file list differs: run `modelgen generate " + robot + "`"
     stale = [name for name in files if files[name] != committed[name]]
     assert not stale, f"generated/{robot} is stale in {stale}: run `modelgen generate {robot}` and commit"
@@ -56,7 +58,7 @@ def test_regeneration_is_independent_of_hash_seed(tmp_path):
         env = {**os.environ, "PYTHONHASHSEED": seed}
         subprocess.run([sys.executable, "-m", "modelgen.cli", "generate", "planar2", "--out", str(out)], check=True,
                        env=env, capture_output=True)
-        outs.append({p.name: p.read_bytes() for p in out.iterdir()})
+        outs.append({p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()})
     assert outs[0] == outs[1]
 
 

@@ -86,9 +86,16 @@ def planar2_parts():
 
 def _symbols(files: dict[str, bytes], tmp_path) -> set[str]:
     for name, data in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_bytes(data)
     symbols = set()
-    for src in sorted(n for n in files if n.endswith(".c") and n != "bench_main.c"):
+    # the firmware example (main, SysTick handler, weak board hooks) is not the library's API: it
+    # must still parse as the C it was generated as, with the hostile text only in its comments
+    for src in sorted(n for n in files if n.startswith("firmware/") and n.endswith(".c")):
+        proc = subprocess.run(["gcc", *STRICT, "-fsyntax-only", f"-I{tmp_path}", str(tmp_path / src)],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+    for src in sorted(n for n in files if n.endswith(".c") and n != "bench_main.c" and not n.startswith("firmware/")):
         obj = tmp_path / (src + ".o")
         proc = subprocess.run(["gcc", *STRICT, "-c", str(tmp_path / src), "-o", str(obj)], capture_output=True,
                               text=True)

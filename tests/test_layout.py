@@ -12,7 +12,7 @@ import venv
 from pathlib import Path
 
 import pytest
-from codegen_support import GENERATED, need
+from codegen_support import GENERATED, need, tree
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "modelgen"
@@ -30,7 +30,7 @@ def test_every_stage_is_a_package():
     for stage in STAGES:
         assert (PACKAGE / stage / "__init__.py").is_file(), stage
     flat = sorted(p.name for p in PACKAGE.glob("*.py"))
-    assert flat == ["__init__.py", "api.py", "cli.py", "errors.py", "fileio.py", "pipeline.py"], flat
+    assert flat == ["__init__.py", "__main__.py", "api.py", "cli.py", "errors.py", "fileio.py", "pipeline.py"], flat
 
 
 def test_import_contracts_hold():
@@ -134,8 +134,8 @@ def test_wheel_generates_the_committed_package_outside_the_repository(installed_
     proc = subprocess.run([str(env_dir / "bin" / "modelgen"), "generate", "sprinta", "--out", "pkg"], cwd=outside,
                           env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    made = {p.name: p.read_bytes() for p in (outside / "pkg").iterdir()}
-    committed = {p.name: p.read_bytes() for p in (GENERATED / "sprinta").iterdir()}
+    made = tree(outside / "pkg")
+    committed = tree(GENERATED / "sprinta")
     assert sorted(made) == sorted(committed)
     assert [k for k in made if made[k] != committed[k]] == []
 

@@ -104,5 +104,6 @@ def test_the_libm_path_stays_selectable(sprinta_study, tmp_path):
     assert "modelgen_sinf" not in f32 and "modelgen_sincosf" not in f32 and "sinf(" in f32
     assert "libm's sinf/cosf" in files["sprinta.h"].decode()
     for name, data in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_bytes(data)
     subprocess.run(["make", "-s", "-C", str(tmp_path)], check=True, capture_output=True)

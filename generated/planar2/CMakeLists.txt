@@ -20,3 +20,22 @@ if(PLANAR2_BENCH)
   add_executable(planar2_bench bench_main.c)
   target_link_libraries(planar2_bench PRIVATE planar2)
 endif()
+
+# The bare-metal Cortex-M4F example (firmware/): configure with a cross compiler, e.g.
+#   cmake -S . -B fw -DCMAKE_SYSTEM_NAME=Generic -DCMAKE_C_COMPILER=arm-none-eabi-gcc \
+#         -DCMAKE_TRY_COMPILE_TARGET_TYPE=STATIC_LIBRARY -DPLANAR2_FIRMWARE=ON && cmake --build fw
+option(PLANAR2_FIRMWARE "build the bare-metal Cortex-M4F firmware example" OFF)
+set(PLANAR2_FIRMWARE_CONTROLLER "planar2_pid" CACHE STRING "the controller the firmware runs")
+set(PLANAR2_CORE_HZ "168000000" CACHE STRING "core clock (SysTick), Hz")
+if(PLANAR2_FIRMWARE)
+  set(FIRMWARE_ARCH -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard)
+  add_executable(planar2_firmware firmware/main.c firmware/startup.c planar2_f32.c planar2_controllers_f32.c)
+  target_include_directories(planar2_firmware PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_compile_definitions(planar2_firmware PRIVATE FIRMWARE_CONTROLLER=${PLANAR2_FIRMWARE_CONTROLLER}
+                             CORE_HZ=${PLANAR2_CORE_HZ}u)
+  target_compile_options(planar2_firmware PRIVATE ${FIRMWARE_ARCH} -O2 -fno-math-errno -Wall -Wextra -pedantic
+                         -ffunction-sections -fdata-sections)
+  target_link_options(planar2_firmware PRIVATE ${FIRMWARE_ARCH} -T ${CMAKE_CURRENT_SOURCE_DIR}/firmware/mps2_an386.ld
+                      -nostartfiles --specs=nano.specs --specs=nosys.specs -Wl,--gc-sections)
+  target_link_libraries(planar2_firmware PRIVATE m)
+endif()

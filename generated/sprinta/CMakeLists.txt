@@ -20,3 +20,22 @@ if(SPRINTA_BENCH)
   add_executable(sprinta_bench bench_main.c)
   target_link_libraries(sprinta_bench PRIVATE sprinta)
 endif()
+
+# The bare-metal Cortex-M4F example (firmware/): configure with a cross compiler, e.g.
+#   cmake -S . -B fw -DCMAKE_SYSTEM_NAME=Generic -DCMAKE_C_COMPILER=arm-none-eabi-gcc \
+#         -DCMAKE_TRY_COMPILE_TARGET_TYPE=STATIC_LIBRARY -DSPRINTA_FIRMWARE=ON && cmake --build fw
+option(SPRINTA_FIRMWARE "build the bare-metal Cortex-M4F firmware example" OFF)
+set(SPRINTA_FIRMWARE_CONTROLLER "sprinta_controller1_simplified" CACHE STRING "the controller the firmware runs")
+set(SPRINTA_CORE_HZ "168000000" CACHE STRING "core clock (SysTick), Hz")
+if(SPRINTA_FIRMWARE)
+  set(FIRMWARE_ARCH -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard)
+  add_executable(sprinta_firmware firmware/main.c firmware/startup.c sprinta_f32.c sprinta_controllers_f32.c)
+  target_include_directories(sprinta_firmware PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_compile_definitions(sprinta_firmware PRIVATE FIRMWARE_CONTROLLER=${SPRINTA_FIRMWARE_CONTROLLER}
+                             CORE_HZ=${SPRINTA_CORE_HZ}u)
+  target_compile_options(sprinta_firmware PRIVATE ${FIRMWARE_ARCH} -O2 -fno-math-errno -Wall -Wextra -pedantic
+                         -ffunction-sections -fdata-sections)
+  target_link_options(sprinta_firmware PRIVATE ${FIRMWARE_ARCH} -T ${CMAKE_CURRENT_SOURCE_DIR}/firmware/mps2_an386.ld
+                      -nostartfiles --specs=nano.specs --specs=nosys.specs -Wl,--gc-sections)
+  target_link_libraries(sprinta_firmware PRIVATE m)
+endif()

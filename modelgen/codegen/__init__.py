@@ -5,7 +5,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from modelgen.codegen.package import PackageConfig, format_calls, render_controllers, render_package
+from modelgen.codegen.package import (
+    PackageConfig,
+    firmware_example,
+    format_calls,
+    render_controllers,
+    render_firmware,
+    render_package,
+)
 from modelgen.control import Controller
 from modelgen.description import Robot
 from modelgen.fileio import write_tree_atomically
@@ -62,7 +69,10 @@ def package_files(
     ``specs`` and the ``controllers`` (built from the data file ``gains_source``) printed to C; the
     float build's sin and cos by the bounded-range kernel or (``trig="libm"``) libm's."""
     config = PackageConfig(PRECISIONS[precision], trig)
-    files = render_package(robot, specs, config, with_controllers=bool(controllers))
+    firmware = firmware_example(robot, controllers or [], config)
+    files = render_package(robot, specs, config, with_controllers=bool(controllers), firmware=firmware)
+    if firmware:
+        files.update(render_firmware(robot, firmware))
     if controllers:
         ctl_files, ctl_manifest = render_controllers(robot, controllers, gains_source or "(not stated)", config)
         files.update(ctl_files)

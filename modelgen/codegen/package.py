@@ -224,10 +224,48 @@ def chain_subject(chain: Chain, regenerate: str, prefix: str | None = None) -> P
 
 
 def render_package(
-    robot: Robot, specs: list[FunctionSpec], config: PackageConfig, with_controllers: bool = False
+    robot: Robot,
+    specs: list[FunctionSpec],
+    config: PackageConfig,
+    with_controllers: bool = False,
+    firmware: dict[str, Any] | None = None,
 ) -> dict[str, bytes]:
     """All files of the model part of a robot's firmware package, in memory (name -> bytes)."""
-    return render_model_package(robot_subject(robot), specs, config, with_controllers)
+    return render_model_package(robot_subject(robot), specs, config, with_controllers, firmware=firmware)
+
+
+def firmware_example(robot: Robot, controllers: list[Controller], config: PackageConfig) -> dict[str, Any] | None:
+    """What the package's bare-metal example runs: every float32 controller step with its sample
+    period, by default the first zone controller with the simplified model (else the first)."""
+    if not controllers or "float" not in config.precisions:
+        return None
+    default = next((c for c in controllers if c.spec.zones and c.model == "simplified"), controllers[0])
+    return {
+        "default": f"{robot.name}_{default.c_name}",
+        "controllers": [
+            {"c_name": f"{robot.name}_{c.c_name}", "period_us": int(round(c.sample_period * 1e6))} for c in controllers
+        ],
+        "sources": [f"{robot.name}_f32.c", f"{robot.name}_controllers_f32.c"],
+    }
+
+
+def render_firmware(robot: Robot, firmware: dict[str, Any]) -> dict[str, bytes]:
+    env = _environment()
+    sub = robot_subject(robot)
+    ctx = dict(
+        prefix=sub.prefix,
+        PREFIX=sub.prefix.upper(),
+        title=sub.title,
+        modelgen_version=__version__,
+        command_full_scale=sub.command_full_scale,
+        controllers=firmware["controllers"],
+        default_controller=firmware["default"],
+    )
+    return {
+        "firmware/main.c": env.get_template("firmware_main.c.j2").render(ctx).encode(),
+        "firmware/startup.c": env.get_template("firmware_startup.c.j2").render(ctx).encode(),
+        "firmware/mps2_an386.ld": env.get_template("firmware_mps2_an386.ld.j2").render(ctx).encode(),
+    }
 
 
 def render_model_package(
@@ -236,6 +274,7 @@ def render_model_package(
     config: PackageConfig,
     with_controllers: bool = False,
     generator: dict[str, str] | None = None,
+    firmware: dict[str, Any] | None = None,
 ) -> dict[str, bytes]:
     """All files of a model package, in memory (name -> bytes)."""
     env = _environment()
@@ -277,6 +316,7 @@ def render_model_package(
         libm_double="sin, cos, sqrt, atan2",
         libm_float="sinf, cosf, sqrtf, atan2f",
         trig_float_kernel=any(t.trig_kernel for t in targets),
+        firmware=firmware,
     )
     files = {f"{prefix}.h": env.get_template("robot.h.j2").render(ctx)}
     for t in targets:
