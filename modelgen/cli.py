@@ -299,10 +299,11 @@ def trajectory(robot: str, name: str, out_file: str | None, time_scaling: str | 
 )
 @click.option(
     "--engine",
-    type=click.Choice(["python", "c"]),
+    type=click.Choice(["python", "c", "host-f32", "pil"]),
     default="python",
     show_default=True,
-    help="the Python reference loop or the C closed loop (generated plant and controller)",
+    help="the Python reference loop; the C closed loop (generated plant and controller); the Python loop's "
+    "plant with the generated float32 step on the host (host-f32) or on a Cortex-M4F under QEMU (pil)",
 )
 @click.option(
     "--out",
@@ -341,6 +342,13 @@ def simulate(
         run_gains = study.experiment_gains(plant) if gains is None else study.default_gains
         scaling = time_scaling or study.experiment_scaling(plant)
         res = study.run(controller, traj, model, model_scale, config, run_gains, time_scaling=scaling, plant=plant)
+    elif engine in ("pil", "host-f32"):
+        from modelgen.analysis.pil import generated_step_run
+
+        if model_scale != 1.0 or gains is not None:
+            raise click.UsageError(f"--engine {engine} runs the generated controllers: their gains are built in")
+        scaling = time_scaling or study.experiment_scaling(plant)
+        res = generated_step_run(study, controller, traj, engine, model, config, plant, scaling)
     else:
         if not plant.is_ideal:
             raise click.UsageError("--engine c runs the ideal plant (the generated model); add --plant ideal")
@@ -360,6 +368,9 @@ def simulate(
                 ctl, study.trajectory(traj, time_scaling), config
             )
     m = res.metrics
+    if "pil_step_instructions" in m:
+        p = m["pil_step_instructions"]
+        click.echo(f"{'Cortex-M4F step instructions':30s} max {p['max']}, mean {p['mean']} over {p['samples']} samples")
     for key in (
         "abs_error_max_counts",
         "abs_error_integral_counts_s",

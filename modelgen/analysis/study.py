@@ -166,23 +166,25 @@ class Study:
         plant: PlantProfile | None = None,
         theta: Any = None,
         seed: int = 0,
+        stepper: Any = None,
     ) -> SimulationResult:
         """One closed-loop simulation, memoised unless ``keep`` is false (the tables and reports reuse
         the same runs; a search's candidates are not kept). ``plant``: a plant profile (default the
-        ideal, rigid plant), ``theta`` its parameters if not the profile's, ``seed`` its noise."""
+        ideal, rigid plant), ``theta`` its parameters if not the profile's, ``seed`` its noise;
+        ``stepper``: the generated C step that computes the torques (never memoised)."""
         gains = gains or self.default_gains
         if plant is not None and plant.is_ideal and theta is None:
             plant = None  # the rigid plant: the generated forward dynamics
         traj = self.trajectory(trajectory, time_scaling)
         th = None if theta is None else tuple(float(v) for v in theta)
         key = (controller, trajectory, model, model_scale, config, gains.key, traj.time_scaling, plant, th, seed)
-        if key in self._runs:
+        if key in self._runs and stepper is None:
             return self._runs[key]
         ctl = self.controller(controller, model, model_scale, gains)
         sim_plant = self.plant(plant, config.plant_dt) if plant is not None else None
-        res = simulate(self.robot, self.specs, ctl, traj, config, self.chain, sim_plant, theta, seed)
+        res = simulate(self.robot, self.specs, ctl, traj, config, self.chain, sim_plant, theta, seed, stepper)
         res.metrics["plant"] = plant.name if plant is not None else "ideal"
-        if keep:
+        if keep and stepper is None:
             self._runs[key] = res
         return res
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -95,13 +96,17 @@ def simulate(
     plant: Plant | None = None,
     theta: np.ndarray | None = None,
     seed: int = 0,
+    stepper: Any = None,
 ) -> SimulationResult:
     """One closed-loop run of ``controller`` tracking ``traj``; ``chain`` (the robot's kinematic chain,
     for the Cartesian metrics) may be passed to spare rebuilding it.
 
     The plant is the rigid model of ``plant_specs`` (its generated forward dynamics), or ``plant``
     (a :class:`~modelgen.sim.plant.Plant` profile) with parameters ``theta`` (default: the
-    profile's) and encoder noise drawn from ``seed``."""
+    profile's) and encoder noise drawn from ``seed``. ``stepper`` (an object with the controller's
+    ``evaluate``) computes each sample's torque instead of ``controller``: the generated float32 C on
+    the host or on the target (:mod:`modelgen.verify.pil`); ``controller`` still names the law and
+    its sample period for the metrics."""
     n = robot.n
     Ts = controller.sample_period
     steps = int(round(Ts / config.plant_dt))
@@ -147,7 +152,7 @@ def simulate(
             v_est = motor_qd(x).copy()
         q_prev_meas = q_meas
         q_dem, qd_dem, qdd_dem = traj.at(t)
-        tau, z = controller.evaluate(q_meas, v_est, q_dem, qd_dem, qdd_dem, z)
+        tau, z = (stepper or controller).evaluate(q_meas, v_est, q_dem, qd_dem, qdd_dem, z)
         if config.quantise_command:
             cmd = np.clip(np.round(tau / limit * full_scale), -full_scale, full_scale)
             tau = cmd * limit / full_scale

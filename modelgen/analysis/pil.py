@@ -1,0 +1,73 @@
+"""Closed-loop runs whose torques come from the generated float32 C step, on the host
+(``host-f32``) or on a Cortex-M4F under QEMU (``pil``), with the study's plant in Python
+(:mod:`modelgen.verify.pil` has the two engines). The controller runs with the gains built into
+the package (the data file's), as firmware would."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from modelgen.analysis.study import Study
+from modelgen.codegen import package_files, write_package
+from modelgen.sim.simulation import SimulationConfig, SimulationResult
+from modelgen.verify.pil import HostStep, PilStep, build_pil
+
+ENGINES = ("host-f32", "pil")
+
+
+def generated_step_run(
+    study: Study,
+    controller: str,
+    trajectory: str,
+    engine: str,
+    model: str = "simplified",
+    config: SimulationConfig = SimulationConfig(),
+    plant: Any = None,
+    time_scaling: str | None = None,
+) -> SimulationResult:
+    """One run; with ``engine="pil"`` its metrics gain ``pil_step_instructions`` (max, mean, min and
+    the count of every sample's step, Cortex-M4F instructions)."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}")
+    robot = study.robot
+    ctl = study.controller(controller, model)
+    with tempfile.TemporaryDirectory() as tmp:
+        files = package_files(robot, study.specs, [ctl], study.default_gains.source)
+        package = write_package(files, Path(tmp) / robot.name)
+
+        def run(stepper: Any) -> SimulationResult:
+            return study.run(
+                controller,
+                trajectory,
+                model,
+                1.0,
+                config,
+                study.default_gains,
+                keep=False,
+                time_scaling=time_scaling,
+                plant=plant,
+                stepper=stepper,
+            )
+
+        if engine == "host-f32":
+            host = HostStep(package, robot.name, ctl.c_name, robot.n, len(ctl.parameters), ctl.n_state, Path(tmp) / "h")
+            return run(host)
+        elf = build_pil(package, robot.name, ctl.c_name, robot.n, Path(tmp) / "pil")
+        with PilStep(elf, robot.n) as target:
+            res = run(target)
+        counts = np.array(target.instructions)
+        res.metrics["pil_step_instructions"] = {
+            "max": int(counts.max()),
+            "mean": round(float(counts.mean()), 1),
+            "min": int(counts.min()),
+            "samples": len(counts),
+            "per_sample": counts.tolist(),
+        }
+        return res
+
+
+__all__ = ["ENGINES", "generated_step_run"]

@@ -1,0 +1,175 @@
+"""Processor-in-the-loop: a generated float32 controller step, cross-compiled for the Cortex-M4F, run
+bare-metal under ``qemu-system-arm -M mps2-an386`` in closed loop with the host's plant.
+
+Each sample the host writes the measured positions and velocities and the demand to the target's
+UART0 (QEMU's ``-serial stdio``, a pipe here) as the bits of float32 values; the target runs
+``<prefix>_<controller>_step_f32`` and answers with its status, the torques' bits and the step's
+instruction count (SysTick under ``-icount``, as in the budget harness). :class:`HostStep` calls the
+same float32 source compiled for the host, through ctypes, for the comparison: both are IEEE single
+precision throughout (``-std=c99`` turns floating-point contraction off, so neither fuses a multiply
+and an add), so the two agree bit for bit and so do the closed loops built on them.
+
+Both have ``evaluate(q, qd, q_d, qd_d, qdd_d, z) -> (tau, z)``, what
+:func:`modelgen.sim.simulation.simulate` calls each sample.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from modelgen.errors import ModelgenError
+from modelgen.templates import environment, resource
+from modelgen.verify.budgets import ICOUNT_SHIFT, M4_FLAGS, SYSTICK_HZ, _tool
+from modelgen.verify.c_library import compile_shared
+
+
+def _bits(x: np.ndarray) -> list[str]:
+    return [f"{b:08x}" for b in np.asarray(x, dtype=np.float32).view(np.uint32)]
+
+
+def build_pil(package: Path, prefix: str, c_name: str, n: int, work: Path) -> Path:
+    """The PIL harness of controller ``c_name`` linked with the package's float32 sources."""
+    cc = _tool("arm-none-eabi-gcc")
+    if cc is None:
+        raise ModelgenError("arm-none-eabi-gcc not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)")
+    from modelgen import __version__
+
+    work.mkdir(parents=True, exist_ok=True)
+    text = (
+        environment("m4")
+        .get_template("pil_main.c.j2")
+        .render(
+            prefix=prefix,
+            c_name=f"{prefix}_{c_name}",
+            n=n,
+            version=__version__,
+            shift=ICOUNT_SHIFT,
+            ns_per_tick=10**9 // SYSTICK_HZ,
+            ns_per_insn=2**ICOUNT_SHIFT,
+        )
+    )
+    (work / "pil_main.c").write_text(text)
+    for f in ("startup.c", "link.ld"):
+        (work / f).write_bytes(resource("m4", f).read_bytes())
+    elf = work / "pil.elf"
+    sources = sorted(str(p) for p in Path(package).glob("*_f32.c"))
+    cmd = [
+        cc,
+        *M4_FLAGS,
+        f"-I{package}",
+        str(work / "startup.c"),
+        str(work / "pil_main.c"),
+        *sources,
+        "-T",
+        str(work / "link.ld"),
+        "-nostartfiles",
+        "--specs=nano.specs",
+        "--specs=nosys.specs",
+        "-Wl,--gc-sections",
+        "-lm",
+        "-o",
+        str(elf),
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise ModelgenError(f"cross-compiling the PIL harness failed: {proc.stderr.strip()[:2000]}")
+    return elf
+
+
+class PilStep:
+    """The target in the loop (a context manager: it starts and stops QEMU)."""
+
+    def __init__(self, elf: Path, n: int):
+        self.elf, self.n = elf, n
+        self.instructions: list[int] = []
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def __enter__(self) -> PilStep:
+        qemu = _tool("qemu-system-arm")
+        if qemu is None:
+            raise ModelgenError("qemu-system-arm not found (Debian: qemu-system-arm)")
+        self.proc = subprocess.Popen(
+            [
+                qemu,
+                "-M",
+                "mps2-an386",
+                "-cpu",
+                "cortex-m4",
+                "-display",
+                "none",
+                "-monitor",
+                "none",
+                "-serial",
+                "stdio",
+                "-icount",
+                f"shift={ICOUNT_SHIFT}",
+                "-kernel",
+                str(self.elf),
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            bufsize=0,
+        )
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.proc is not None:
+            try:
+                assert self.proc.stdin is not None
+                self.proc.stdin.write(b"q")
+                self.proc.wait(timeout=10)
+            except (OSError, subprocess.TimeoutExpired):
+                self.proc.kill()
+                self.proc.wait()
+            self.proc = None
+
+    def step(self, *inputs: np.ndarray) -> tuple[int, np.ndarray, int]:
+        assert self.proc is not None and self.proc.stdin is not None and self.proc.stdout is not None
+        words = [w for x in inputs for w in _bits(x)]
+        self.proc.stdin.write(("s " + " ".join(words) + "\n").encode())
+        line = self.proc.stdout.readline().decode().split()
+        if len(line) != self.n + 2:
+            err = self.proc.stderr.read().decode() if self.proc.poll() is not None and self.proc.stderr else ""
+            raise ModelgenError(f"the PIL target answered {line!r} {err[:300]}")
+        tau = np.array([int(w, 16) for w in line[1 : 1 + self.n]], dtype=np.uint32).view(np.float32)
+        return int(line[0]), tau.astype(float), int(line[-1])
+
+    def evaluate(self, q, qd, q_d, qd_d, qdd_d, z):  # noqa: ANN001, ANN201 - simulate's controller protocol
+        status, tau, count = self.step(q, qd, q_d, qd_d, qdd_d)
+        self.instructions.append(count)
+        if status != 0:
+            raise ModelgenError(f"the PIL step returned status {status} at sample {len(self.instructions) - 1}")
+        return tau, z
+
+
+class HostStep:
+    """The same float32 step compiled for the host (the comparison for :class:`PilStep`)."""
+
+    def __init__(self, package: Path, prefix: str, c_name: str, n: int, n_params: int, n_state: int, work: Path):
+        lib = ctypes.CDLL(str(compile_shared(package, work)))
+        name = f"{prefix}_{c_name}"
+        self._step = getattr(lib, f"{name}_step_f32")
+        self._step.restype = ctypes.c_int
+        self.params = (ctypes.c_float * n_params)()
+        self.state = (ctypes.c_float * max(n_state, 1))()
+        getattr(lib, f"{name}_init_f32")(self.params)
+        getattr(lib, f"{name}_reset_f32")(self.state)
+        self.n = n
+
+    def evaluate(self, q, qd, q_d, qd_d, qdd_d, z):  # noqa: ANN001, ANN201 - simulate's controller protocol
+        arrays = [np.ascontiguousarray(x, dtype=np.float32) for x in (q, qd, q_d, qd_d, qdd_d)]
+        tau = np.zeros(self.n, dtype=np.float32)
+        ptr = ctypes.POINTER(ctypes.c_float)
+        status = self._step(self.params, self.state, *[a.ctypes.data_as(ptr) for a in arrays], tau.ctypes.data_as(ptr))
+        if status != 0:
+            raise ModelgenError(f"the host float32 step returned status {status}")
+        return tau.astype(float), z
+
+
+__all__ = ["HostStep", "PilStep", "build_pil"]
