@@ -301,27 +301,25 @@ def harness_source(prefix: str, manifest: dict, sw: dict[str, np.ndarray], count
 _RESULT = re.compile(r"^(function|controller) (\S+) (\d+) (\d+) (\d+) (\d+) (\d+)$")
 
 
-def measure_m4(package: Path, harness: str, work: Path) -> tuple[dict, int | None, dict, list[str]]:
-    """Cross-compile the float32 sources with the harness and count instructions under QEMU."""
-    problems = []
-    cc, qemu = _tool("arm-none-eabi-gcc"), _tool("qemu-system-arm")
-    if cc is None:
-        return {}, None, {}, ["arm-none-eabi-gcc not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)"]
-    if qemu is None:
-        return {}, None, {}, ["qemu-system-arm not found (Debian: qemu-system-arm)"]
+def cross_compile_harness(
+    cc: str, package: Path, harness: str, name: str, work: Path, defines: tuple[str, ...] = ()
+) -> tuple[Path, str | None]:
+    """A bare-metal mps2-an386 ELF of the harness source ``harness`` (written to ``work/name``) with
+    the package's float32 sources, the start-up code and linker script of ``templates/m4``; the
+    compiler's message when it fails."""
     work.mkdir(parents=True, exist_ok=True)
-    (work / "budget_main.c").write_text(harness)
+    (work / name).write_text(harness)
     for f in ("startup.c", "link.ld"):
         (work / f).write_bytes(resource("m4", f).read_bytes())
     sources = sorted(str(p) for p in Path(package).glob("*_f32.c"))
-    elf = work / "budget.elf"
+    elf = work / (Path(name).stem.removesuffix("_main") + ".elf")  # budget.elf, pil.elf
     cmd = [
         cc,
         *M4_FLAGS,
-        "-DMODELGEN_M4",
+        *defines,
         f"-I{package}",
         str(work / "startup.c"),
-        str(work / "budget_main.c"),
+        str(work / name),
         *sources,
         "-T",
         str(work / "link.ld"),
@@ -334,8 +332,20 @@ def measure_m4(package: Path, harness: str, work: Path) -> tuple[dict, int | Non
         str(elf),
     ]
     proc = _run(cmd)
-    if proc.returncode != 0:
-        return {}, None, {}, [f"cross-compiling the M4 harness failed: {proc.stderr.strip()[:2000]}"]
+    return elf, (proc.stderr.strip()[:2000] if proc.returncode != 0 else None)
+
+
+def measure_m4(package: Path, harness: str, work: Path) -> tuple[dict, int | None, dict, list[str]]:
+    """Cross-compile the float32 sources with the harness and count instructions under QEMU."""
+    problems = []
+    cc, qemu = _tool("arm-none-eabi-gcc"), _tool("qemu-system-arm")
+    if cc is None:
+        return {}, None, {}, ["arm-none-eabi-gcc not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)"]
+    if qemu is None:
+        return {}, None, {}, ["qemu-system-arm not found (Debian: qemu-system-arm)"]
+    elf, error = cross_compile_harness(cc, package, harness, "budget_main.c", work, ("-DMODELGEN_M4",))
+    if error:
+        return {}, None, {}, [f"cross-compiling the M4 harness failed: {error}"]
     # semihosting output through a file chardev: on stdio QEMU drops what is still buffered at exit
     log = work / "semihosting.txt"
     proc = _run(

@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 
 from modelgen.errors import ModelgenError
-from modelgen.templates import environment, resource
-from modelgen.verify.budgets import ICOUNT_SHIFT, M4_FLAGS, SYSTICK_HZ, _tool
+from modelgen.templates import environment
+from modelgen.verify.budgets import ICOUNT_SHIFT, SYSTICK_HZ, _tool, cross_compile_harness
 from modelgen.verify.c_library import compile_shared
 
 
@@ -39,7 +39,6 @@ def build_pil(package: Path, prefix: str, c_name: str, n: int, work: Path) -> Pa
         raise ModelgenError("arm-none-eabi-gcc not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)")
     from modelgen import __version__
 
-    work.mkdir(parents=True, exist_ok=True)
     text = (
         environment("m4")
         .get_template("pil_main.c.j2")
@@ -53,31 +52,9 @@ def build_pil(package: Path, prefix: str, c_name: str, n: int, work: Path) -> Pa
             ns_per_insn=2**ICOUNT_SHIFT,
         )
     )
-    (work / "pil_main.c").write_text(text)
-    for f in ("startup.c", "link.ld"):
-        (work / f).write_bytes(resource("m4", f).read_bytes())
-    elf = work / "pil.elf"
-    sources = sorted(str(p) for p in Path(package).glob("*_f32.c"))
-    cmd = [
-        cc,
-        *M4_FLAGS,
-        f"-I{package}",
-        str(work / "startup.c"),
-        str(work / "pil_main.c"),
-        *sources,
-        "-T",
-        str(work / "link.ld"),
-        "-nostartfiles",
-        "--specs=nano.specs",
-        "--specs=nosys.specs",
-        "-Wl,--gc-sections",
-        "-lm",
-        "-o",
-        str(elf),
-    ]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise ModelgenError(f"cross-compiling the PIL harness failed: {proc.stderr.strip()[:2000]}")
+    elf, error = cross_compile_harness(cc, package, text, "pil_main.c", work)
+    if error:
+        raise ModelgenError(f"cross-compiling the PIL harness failed: {error}")
     return elf
 
 
