@@ -19,13 +19,13 @@ libplanar2.a: $(OBJS)
 planar2.o: planar2.c planar2.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -c planar2.c -o planar2.o
 
-planar2_f32.o: planar2_f32.c planar2.h
+planar2_f32.o: planar2_f32.c planar2.h planar2_trig_f32.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -Wfloat-conversion -c planar2_f32.c -o planar2_f32.o
 
 planar2_controllers.o: planar2_controllers.c planar2.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -c planar2_controllers.c -o planar2_controllers.o
 
-planar2_controllers_f32.o: planar2_controllers_f32.c planar2.h
+planar2_controllers_f32.o: planar2_controllers_f32.c planar2.h planar2_trig_f32.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -Wfloat-conversion -c planar2_controllers_f32.c -o planar2_controllers_f32.o
 
 bench: bench_main.c libplanar2.a

@@ -17,7 +17,7 @@
  * variables are fixed-size locals (stack use is stated per function). Inputs and outputs may alias.
  * The _f32 functions compute in single precision throughout (sqrtf, float literals). Their sin
  * and cos are a bounded-range kernel: absolute error <= 1.5e-07 for |x| <= 256.0 rad,
- * libm's sinf/cosf beyond (see planar2_f32.c).
+ * libm's sinf/cosf beyond (see planar2_trig_f32.h).
  *
  * Cost is stated per call as operations of the straight-line code: arithmetic (+ - * / and
  * negation) and calls to transcendental functions; it is the same for double and float.

@@ -19,13 +19,13 @@ libsprinta.a: $(OBJS)
 sprinta.o: sprinta.c sprinta.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -c sprinta.c -o sprinta.o
 
-sprinta_f32.o: sprinta_f32.c sprinta.h
+sprinta_f32.o: sprinta_f32.c sprinta.h sprinta_trig_f32.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -Wfloat-conversion -c sprinta_f32.c -o sprinta_f32.o
 
 sprinta_controllers.o: sprinta_controllers.c sprinta.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -c sprinta_controllers.c -o sprinta_controllers.o
 
-sprinta_controllers_f32.o: sprinta_controllers_f32.c sprinta.h
+sprinta_controllers_f32.o: sprinta_controllers_f32.c sprinta.h sprinta_trig_f32.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -Wfloat-conversion -c sprinta_controllers_f32.c -o sprinta_controllers_f32.o
 
 bench: bench_main.c libsprinta.a

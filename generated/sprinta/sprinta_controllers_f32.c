@@ -5,86 +5,9 @@
 #include <math.h>
 
 #include "sprinta_controllers.h"
+#include "sprinta_trig_f32.h"
 
 typedef float real_t;
-
-/* sin and cos in single precision for |x| <= 256.0 rad, the range of every angle a
- * description bounds, without libm's general argument reduction: x less the nearest multiple k of
- * pi/2 in three parts (Cody-Waite: k * 1.5703125f is exact for |k| < 2^16), then Cephes' minimax
- * polynomials on [-pi/4, pi/4]. Absolute error at most 1.5e-07 over the range (a dense
- * sweep in the tests). Beyond it, and for NaN, libm's sinf and cosf. */
-static inline float trig_reduce(float x, int *quadrant)
-{
-  float k = x * 0.636619772f;
-  k = (k >= 0.0f) ? (float)(int)(k + 0.5f) : -(float)(int)(0.5f - k);
-  *quadrant = (int)k & 3;
-  return ((x - k * 1.5703125f) - k * 4.837512969970703125e-4f) - k * 7.54978995489188216e-8f;
-}
-
-static inline float trig_sin_poly(float r)
-{
-  float z = r * r;
-  return r + r * z * (-1.6666654611e-1f + z * (8.3321608736e-3f + z * -1.9515295891e-4f));
-}
-
-static inline float trig_cos_poly(float r)
-{
-  float z = r * r;
-  return 1.0f - 0.5f * z + z * z * (4.166664568298827e-2f + z * (-1.388731625493765e-3f + z * 2.443315711809948e-5f));
-}
-
-static inline float modelgen_sinf(float x)
-{
-  int q;
-  float r;
-  if (!(fabsf(x) <= 256.0f)) {
-    return sinf(x);
-  }
-  r = trig_reduce(x, &q);
-  switch (q) {
-  case 0: return trig_sin_poly(r);
-  case 1: return trig_cos_poly(r);
-  case 2: return -trig_sin_poly(r);
-  default: return -trig_cos_poly(r);
-  }
-}
-
-static inline float modelgen_cosf(float x)
-{
-  int q;
-  float r;
-  if (!(fabsf(x) <= 256.0f)) {
-    return cosf(x);
-  }
-  r = trig_reduce(x, &q);
-  switch (q) {
-  case 0: return trig_cos_poly(r);
-  case 1: return -trig_sin_poly(r);
-  case 2: return -trig_cos_poly(r);
-  default: return trig_sin_poly(r);
-  }
-}
-
-/* Both of one argument with one reduction (the generated code pairs sin and cos of one value). */
-static inline void modelgen_sincosf(float x, float *s, float *c)
-{
-  int q;
-  float r, ps, pc;
-  if (!(fabsf(x) <= 256.0f)) {
-    *s = sinf(x);
-    *c = cosf(x);
-    return;
-  }
-  r = trig_reduce(x, &q);
-  ps = trig_sin_poly(r);
-  pc = trig_cos_poly(r);
-  switch (q) {
-  case 0: *s = ps; *c = pc; break;
-  case 1: *s = pc; *c = -ps; break;
-  case 2: *s = -ps; *c = -pc; break;
-  default: *s = -pc; *c = ps; break;
-  }
-}
 
 static const real_t torque_limit[3] = { 39.0f, 39.0f, 10.0f };
 

@@ -319,6 +319,8 @@ def render_model_package(
         firmware=firmware,
     )
     files = {f"{prefix}.h": env.get_template("robot.h.j2").render(ctx)}
+    if ctx["trig_float_kernel"]:
+        files[f"{prefix}_trig_f32.h"] = env.get_template("trig_f32.h.j2").render(ctx)
     for t in targets:
         files[f"{prefix}{t.suffix}.c"] = env.get_template("robot.c.j2").render(ctx, target=t)
     if "double" in config.precisions:
