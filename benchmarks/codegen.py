@@ -29,6 +29,59 @@ def compile_time(folder: Path, src: str, out: Path, extra=()) -> float:
     return time.perf_counter() - t0
 
 
+CASADI_BENCH = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <time.h>
+#include "casadi_id.h"
+#define CALLS 200000
+static double now_ns(void) { struct timespec ts; clock_gettime(CLOCK_MONOTONIC, &ts); return ts.tv_sec * 1e9 + ts.tv_nsec; }
+int main(void)
+{
+  static double q[%(n)d] = {%(q)s}, qd[%(n)d] = {%(qd)s}, qdd[%(n)d] = {%(qdd)s}, tau[%(n)d];
+  static casadi_real w[100000];
+  static casadi_int iw[1000];
+  const casadi_real *arg[3] = {q, qd, qdd};
+  casadi_real *res[1] = {tau};
+  volatile double sink = 0.0;
+  double t0, t1;
+  int i;
+  t0 = now_ns();
+  for (i = 0; i < CALLS; ++i) {
+    q[0] = %(q0)s + 1e-9 * (double)(i & 7);
+    inverse_dynamics(arg, res, iw, w, 0);
+    sink += tau[0];
+  }
+  t1 = now_ns();
+  printf("%%.1f\n", (t1 - t0) / CALLS);
+  return sink == 12345.0;
+}
+"""
+
+
+def casadi_own_ns(robot: str, tmp: Path) -> float:
+    """ns per call of CasADi's own C generator for the same inverse-dynamics function, built and
+    timed like the package's bench main (-O2, the bench's state, 200 000 calls)."""
+    import casadi as ca
+
+    from modelgen import api
+    from modelgen.codegen.package import bench_state
+
+    r = api.load_robot(robot)
+    spec = next(s for s in api.derive(r).specs if s.name == "inverse_dynamics")
+    f = ca.Function("inverse_dynamics", spec.function.sx_in(), spec.function.call(spec.function.sx_in()))
+    gen = ca.CodeGenerator("casadi_id.c", {"with_header": True})
+    gen.add(f)
+    gen.generate(str(tmp) + "/")
+    q, qd, qdd = bench_state(r)
+    (tmp / "casadi_bench.c").write_text(CASADI_BENCH % {"n": r.n, "q": ", ".join(q), "qd": ", ".join(qd),
+                                                        "qdd": ", ".join(qdd), "q0": q[0]})
+    subprocess.run(["gcc", "-std=c99", "-O2", "-I", str(tmp), str(tmp / "casadi_id.c"), str(tmp / "casadi_bench.c"),
+                    "-lm", "-o", str(tmp / "casadi_bench")], check=True, capture_output=True)
+    return min(float(subprocess.run([str(tmp / "casadi_bench")], check=True, capture_output=True,
+                                    text=True).stdout) for _ in range(3))
+
+
 def measure(robot: str = "sprinta") -> dict:
     """Everything this benchmark measures, as data (benchmarks/run.py tabulates it)."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -46,6 +99,7 @@ def measure(robot: str = "sprinta") -> dict:
         ns = measure_ns(folder, tmp)
         if not ns:
             raise SystemExit("the bench main did not build or run")
+        casadi_ns = casadi_own_ns(robot, tmp)
         manifest = json.loads((folder / "manifest.json").read_text())
 
     # the Python reference on the same state, in the same run
@@ -60,7 +114,7 @@ def measure(robot: str = "sprinta") -> dict:
     qd, qdd = np.full(r.n, 0.5), np.full(r.n, 1.0)
     calls = 2000
     py_ns = timeit.timeit(lambda: ref.inverse_dynamics(q, qd, qdd), number=calls) / calls * 1e9
-    return {"robot": robot, "manifest": manifest, "ns": ns, "sizes": sizes, "python_ns": py_ns, "t_generate": t_gen,
+    return {"robot": robot, "manifest": manifest, "ns": ns, "sizes": sizes, "python_ns": py_ns, "casadi_ns": casadi_ns, "t_generate": t_gen,
             "t_compile": t_cc, "t_cold": cold}
 
 
@@ -82,6 +136,8 @@ def main(argv):
     c_ns = ns[f"{robot}_inverse_dynamics"][0]
     print(f"\nPython reference inverse dynamics (numpy, one state): {py_ns:,.0f} ns per call; "
           f"generated C is {py_ns / c_ns:,.0f}x faster")
+    print(f"CasADi's own C generator, same function: {m['casadi_ns']:.1f} ns per call; ours is "
+          f"{c_ns / m['casadi_ns']:.2f}x its time")
     print(f"generate: {t_gen:.2f} s; compile {', '.join(f'{k} {v:.2f} s' for k, v in t_cc.items())}; "
           f"generate-and-compile cold: {cold:.2f} s")
 

@@ -40,6 +40,8 @@ def rows(quick: bool) -> list[tuple]:
                 ("Python reference", cg["python_ns"]), "< 100 ns"))
     out.append(("codegen", "sprinta inverse dynamics, C float32", ns_f, "ns/call",
                 ("Python reference", cg["python_ns"]), "< 100 ns"))
+    out.append(("codegen", "sprinta inverse dynamics, CasADi's own C generator (peer)", cg["casadi_ns"], "ns/call",
+                ("ours, C double", ns_d), None))
     out.append(("codegen", "sprinta generate + compile, cold", cg["t_cold"], "s", None, "< 10 s"))
     sim = simulate_bench.measure("simplified", 3)
     out.append(("simulate", "circle, Controller 2: C closed loop", sim["c"], "s per simulated s",
