@@ -42,7 +42,8 @@ def rows(quick: bool) -> list[tuple]:
                 ("Python reference", cg["python_ns"]), "< 100 ns"))
     out.append(("codegen", "sprinta inverse dynamics, CasADi's own C generator (peer)", cg["casadi_ns"], "ns/call",
                 ("ours, C double", ns_d), None))
-    out.append(("codegen", "sprinta generate + compile, cold", cg["t_cold"], "s", None, "< 10 s"))
+    out.append(("codegen", "sprinta generate (a cold process: derive, controllers) + compile", cg["t_cold"], "s", None,
+                "<= 5 s"))
     sim = simulate_bench.measure("simplified", 3)
     out.append(("simulate", "circle, Controller 2: C closed loop", sim["c"], "s per simulated s",
                 ("Python loop", sim["python"]), "< 0.05"))
@@ -52,8 +53,8 @@ def rows(quick: bool) -> list[tuple]:
 
     robot = load_robot("sprinta")
     rep = measure(robot, ROOT.parent / "generated" / "sprinta", with_ns=False)
-    for name, target in (("inverse_dynamics", "< 800"), ("simplified_eq96_inverse_dynamics", None),
-                         ("controller2_simplified", "< 600"), ("controller2_full", "< 1500")):
+    for name, target in (("inverse_dynamics", "<= 450"), ("simplified_eq96_inverse_dynamics", None),
+                         ("controller2_simplified", "< 600"), ("controller2_full", "<= 1000")):
         r = rep.row(name)
         base = ("full inverse dynamics", rep.row("inverse_dynamics").m4_max) if name.startswith("simplified") else None
         out.append(("budget", f"{name}: Cortex-M4F instructions, worst", r.m4_max, "instructions",

@@ -874,6 +874,49 @@ def montecarlo(
 
 @main.command()
 @click.argument("robot", metavar="ROBOT", default="sprinta")
+@click.option(
+    "--controller",
+    "names",
+    multiple=True,
+    help="NAME[:MODEL], repeatable (default: controller2:simplified, controller2:full, pid)",
+)
+@click.option("--test", "tests", multiple=True, help="a test of the study file, repeatable (default: all)")
+@click.option(
+    "--out",
+    "out_file",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="the record (default: build/ROBOT/studies/pil.json, read by modelgen report)",
+)
+def pil(robot: str, names: tuple[str, ...], tests: tuple[str, ...], out_file: str | None) -> None:
+    """Processor in the loop on every test: each controller's float32 step on a Cortex-M4F under QEMU
+    against the study plant, and the instructions of each sample's step along the real motion."""
+    from modelgen.analysis.pil import pil_study
+    from modelgen.analysis.records import record, write_record
+    from modelgen.analysis.study import Study
+
+    study = Study(_robot(robot))
+    controllers = []
+    for item in names or ("controller2:simplified", "controller2:full", "pid"):
+        name, _, model = item.partition(":")
+        if model not in ("", "simplified", "full"):
+            raise ModelgenError(f"--controller {item}: the model must be simplified or full")
+        study.default_gains.table(name)
+        controllers.append((name, model or "simplified"))
+    for t in tests:
+        if t not in study.study_plan.tests:
+            raise ModelgenError(f"--test {t}: not a test of the study file ({', '.join(study.study_plan.tests)})")
+    body = pil_study(study, controllers, tuple(tests) or None)
+    for r in body["rows"]:
+        click.echo(
+            f"{r['test']:14s} {r['controller']:12s} {r['model']:10s} step instructions max {r['max']}, "
+            f"mean {r['mean']}, min {r['min']} over {r['samples']} samples"
+        )
+    click.echo(f"wrote {write_record(record('pil', study, study.study_plant.name, body), out_file)}")
+
+
+@main.command()
+@click.argument("robot", metavar="ROBOT", default="sprinta")
 @click.option("--controller", default="controller2", show_default=True, help="a zone controller")
 @click.option("--factors", default="0.25,0.5,1,2,4", show_default=True, help="scales of each parameter")
 @click.option(

@@ -67,3 +67,23 @@ def test_a_file_that_is_not_a_record_is_never_replaced(mc_record, tmp_path):
     with pytest.raises(ModelgenError, match="is not a modelgen montecarlo record; refusing to replace it"):
         write_record(mc_record, mine)
     assert mine.read_text() == '{"my": "notes"}'
+
+
+def test_report_shows_the_pil_instruction_counts(sprinta, sprinta_study, tmp_path):
+    """A real PIL record (PID on the straight line, the target under QEMU) and its report section."""
+    from codegen_support import need
+
+    from modelgen.analysis.pil import pil_study
+
+    need("arm-none-eabi-gcc")
+    need("qemu-system-arm")
+    body = pil_study(sprinta_study, [("pid", "simplified")], ("straight_line",))
+    write_record(record("pil", sprinta_study, sprinta_study.study_plant.name, body), tmp_path / "pil.json")
+    records, notes = read_records(tmp_path, sprinta.hash)
+    (sec,) = _study_sections(sprinta, records, notes)
+    (row,) = body["rows"]
+    assert row["samples"] == len(row["per_sample"]) > 1000
+    assert max(row["per_sample"]) == row["max"] and min(row["per_sample"]) == row["min"]
+    (cells,) = sec.tables[0].rows
+    assert cells[5] == str(row["max"]) and cells[6] == "-"  # no budget sweep given
+    assert sec.figures[0].png.startswith(b"\x89PNG")

@@ -45,7 +45,8 @@ def test_pareto_front():
 
 
 def test_sensitivity_scales_the_psi_circles_together():
-    from modelgen.analysis.sensitivity import PARAMETERS, _scaled
+    from modelgen.analysis.sensitivity import PARAMETERS
+    from modelgen.analysis.tuning import scaled_fields as _scaled
 
     table = {"psi_radius": 60000.0, "psi_inner": 48000.0, "psi_outer": 72000.0, "delta": [0.05, 0.05, 0.05]}
     out = _scaled(table, PARAMETERS["psi_radius"], 2.0)

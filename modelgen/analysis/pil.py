@@ -70,4 +70,31 @@ def generated_step_run(
         return res
 
 
-__all__ = ["ENGINES", "generated_step_run"]
+def pil_study(
+    study: Study, controllers: list[tuple[str, str]], tests: tuple[str, ...] | None = None, plant: Any = None
+) -> dict[str, Any]:
+    """Every controller on every test in the loop with the target: each sample's step instructions
+    along the real motion (the body of a ``pil`` study record)."""
+    plant = plant if plant is not None else study.study_plant
+    rows = []
+    for test in tests or study.study_plan.tests:
+        for name, model in controllers:
+            res = generated_step_run(
+                study, name, test, "pil", model, study.comparison_config, plant, study.experiment_scaling(plant)
+            )
+            counts = res.metrics["pil_step_instructions"]
+            ctl = study.controller(name, model)
+            rows.append(
+                {
+                    "test": test,
+                    "controller": name,
+                    "model": model,
+                    "c_name": ctl.c_name,
+                    "sample_period": ctl.sample_period,
+                    **counts,
+                }
+            )
+    return {"rows": rows}
+
+
+__all__ = ["ENGINES", "generated_step_run", "pil_study"]

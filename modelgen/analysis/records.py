@@ -1,5 +1,5 @@
-"""Stored study results: what `modelgen fairtune`, `montecarlo` and `sensitivity` write, and what the
-report reads back.
+"""Stored study results: what `modelgen fairtune`, `montecarlo`, `sensitivity` and `pil` write, and
+what the report reads back.
 
 Each is one JSON record naming its kind, the description (by hash) and the plant profile it ran on,
 so that the report never shows a study of another description as this one's. The studies take
@@ -16,7 +16,7 @@ from typing import Any
 
 from modelgen.errors import ModelgenError
 
-KINDS = ("fairtune", "montecarlo", "sensitivity")
+KINDS = ("fairtune", "montecarlo", "sensitivity", "pil")
 FORMAT = 1
 
 

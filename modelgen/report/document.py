@@ -323,12 +323,17 @@ def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows
                 for s_, t_ in zip(r["metrics"]["abs_error_max_counts"], r["thesis"]["max"])
                 if t_ > 0
             ]
+            plant = study.study_plant
+            described = (
+                "the full rigid model without friction, drive flexibility or noise"
+                if plant.is_ideal
+                else f"the `{plant.name}` plant profile ({plant.note or 'see the plant file'})"
+            )
             sec.text.append(
                 "**Simulation against the thesis's robot.** The simulated |E|max is "
                 f"{np.median(ratios):.2f} times the measured one (median over {len(ratios)} controller, test and "
-                f"motor cells; range {min(ratios):.2f} to {max(ratios):.2f}). The plant is the full rigid model "
-                "without friction, drive flexibility or noise, and the gains and zone values are ours, not the "
-                "thesis's: compare orderings, not magnitudes."
+                f"motor cells; range {min(ratios):.2f} to {max(ratios):.2f}). The plant is {described}, and the "
+                "gains and zone values are ours, not the thesis's."
             )
         occ = [r["metrics"]["zone_occupancy"] for r in rows if r["metrics"].get("zone_occupancy")]
         if occ:
@@ -645,7 +650,7 @@ def _controller_sections(robot, study, rows) -> list[Section]:
     return secs
 
 
-def _fairtune_section(robot, rec) -> Section:
+def _fairtune_section(robot, rec, budgets=None) -> Section:
     sec = Section("Fair tuning on the study plant")
     tests = rec["tests"]
     sec.text.append(
@@ -684,7 +689,7 @@ def _fairtune_section(robot, rec) -> Section:
     return sec
 
 
-def _montecarlo_section(robot, rec) -> Section:
+def _montecarlo_section(robot, rec, budgets=None) -> Section:
     from modelgen.report import plots
 
     sec = Section("Monte Carlo robustness")
@@ -730,7 +735,7 @@ def _montecarlo_section(robot, rec) -> Section:
     return sec
 
 
-def _sensitivity_section(robot, rec) -> Section:
+def _sensitivity_section(robot, rec, budgets=None) -> Section:
     from modelgen.report import plots
 
     sec = Section(f"Sensitivity of {rec['controller']} to Delta, Gamma and the Psi radius")
@@ -757,10 +762,49 @@ def _sensitivity_section(robot, rec) -> Section:
     return sec
 
 
-STUDY_SECTIONS = {"fairtune": _fairtune_section, "montecarlo": _montecarlo_section, "sensitivity": _sensitivity_section}
+def _pil_section(robot, rec, budgets=None) -> Section:
+    from modelgen.report import plots
+
+    sec = Section("Processor in the loop: instructions per step along each test")
+    sweep = {} if budgets is None else {r.name: r.m4_max for r in budgets.rows if r.m4_max is not None}
+    sec.text.append(
+        f"From {rec['path']} (`modelgen pil`, plant `{rec['plant']}`): the float32 step on a Cortex-M4F under "
+        "QEMU in closed loop with the plant, each sample's instructions counted on the target. "
+        + ("Dashed: the budget sweep's worst case of the same step." if sweep else "The budget sweep was not measured.")
+    )
+    sec.tables.append(
+        Table(
+            ["test", "controller", "samples", "min", "mean", "max along the motion", "sweep's worst"],
+            [
+                [
+                    r["test"],
+                    f"{r['controller']} ({r['model']})",
+                    str(r["samples"]),
+                    str(r["min"]),
+                    f"{r['mean']:.1f}",
+                    str(r["max"]),
+                    str(sweep.get(r["c_name"], "-")),
+                ]
+                for r in rec["rows"]
+            ],
+            "Cortex-M4F instructions per controller step",
+        )
+    )
+    sec.figures.append(
+        Figure("pil_instructions.png", "Instructions of each sample's step", plots.pil_instructions(rec["rows"], sweep))
+    )
+    return sec
 
 
-def _study_sections(robot, records: dict, notes: list[str]) -> list[Section]:
+STUDY_SECTIONS = {
+    "fairtune": _fairtune_section,
+    "montecarlo": _montecarlo_section,
+    "sensitivity": _sensitivity_section,
+    "pil": _pil_section,
+}
+
+
+def _study_sections(robot, records: dict, notes: list[str], budgets=None) -> list[Section]:
     """The stored studies' sections; a record whose rows lack or mistype a field is a one-line error."""
     from modelgen.errors import ModelgenError
 
@@ -769,7 +813,7 @@ def _study_sections(robot, records: dict, notes: list[str]) -> list[Section]:
         if kind not in records:
             continue
         try:
-            out.append(build(robot, records[kind]))
+            out.append(build(robot, records[kind], budgets))
         except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
             raise ModelgenError(
                 f"{records[kind]['path']}: rows: a row lacks or mistypes a field ({type(exc).__name__}: {exc}); "
@@ -778,8 +822,8 @@ def _study_sections(robot, records: dict, notes: list[str]) -> list[Section]:
     if notes or not out:
         sec = Section("Stored studies")
         sec.text += notes or [
-            "No stored studies: `modelgen fairtune`, `modelgen montecarlo` and `modelgen sensitivity` write "
-            "their records to build/ROBOT/studies, and the report shows them."
+            "No stored studies: `modelgen fairtune`, `montecarlo`, `sensitivity` and `pil` write their records "
+            "to build/ROBOT/studies, and the report shows them."
         ]
         out.append(sec)
     return out
@@ -933,7 +977,7 @@ def build_report(
             sections.append(calibrated)
         sections += _controller_sections(robot, study, rows)
     say("stored studies")
-    sections += _study_sections(robot, *studies)
+    sections += _study_sections(robot, *studies, budgets=budgets)
     say("transmission figures")
     sections.append(_transmission_section(robot, study))
     sections.append(_budget_section(budgets, budget_problem))

@@ -455,3 +455,24 @@ def sensitivity_lines(rows: list[dict[str, Any]], tests: list[str]) -> bytes:
     axes[0].legend(fontsize=7)
     fig.tight_layout()
     return _png(fig)
+
+
+def pil_instructions(rows: list[dict[str, Any]], sweep_worst: dict[str, int]) -> bytes:
+    """Each sample's step instructions on the Cortex-M4F along each test, with the budget sweep's
+    worst case of the same step (dashed) where it was measured."""
+    tests = list(dict.fromkeys(r["test"] for r in rows))
+    fig, axes = plt.subplots(len(tests), 1, figsize=(9, 2.2 * len(tests)), squeeze=False)
+    for ax, test in zip(axes[:, 0], tests):
+        for k, r in enumerate(r for r in rows if r["test"] == test):
+            counts = np.asarray(r["per_sample"], dtype=float)
+            t = np.arange(len(counts)) * float(r["sample_period"])
+            colour = COLOURS[k % len(COLOURS)]
+            ax.plot(t, counts, lw=0.6, color=colour, label=f"{r['controller']} ({r['model']})")
+            if r["c_name"] in sweep_worst:
+                ax.axhline(sweep_worst[r["c_name"]], color=colour, lw=0.8, ls="--")
+        ax.set_title(test, fontsize=9)
+        ax.set_ylabel("instructions")
+    axes[-1, 0].set_xlabel("t (s)")
+    axes[0, 0].legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    return _png(fig)

@@ -117,7 +117,10 @@ class PilStep:
         tau = np.array([int(w, 16) for w in line[1 : 1 + self.n]], dtype=np.uint32).view(np.float32)
         return int(line[0]), tau.astype(float), int(line[-1])
 
-    def evaluate(self, q, qd, q_d, qd_d, qdd_d, z):  # noqa: ANN001, ANN201 - simulate's controller protocol
+    def evaluate(
+        self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray, qdd_d: np.ndarray, z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """simulate's controller protocol: the torques, and the state (kept on the target) unchanged."""
         status, tau, count = self.step(q, qd, q_d, qd_d, qdd_d)
         self.instructions.append(count)
         if status != 0:
@@ -139,7 +142,10 @@ class HostStep:
         getattr(lib, f"{name}_reset_f32")(self.state)
         self.n = n
 
-    def evaluate(self, q, qd, q_d, qd_d, qdd_d, z):  # noqa: ANN001, ANN201 - simulate's controller protocol
+    def evaluate(
+        self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray, qdd_d: np.ndarray, z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """simulate's controller protocol: the torques, and the state (kept in the C struct) unchanged."""
         arrays = [np.ascontiguousarray(x, dtype=np.float32) for x in (q, qd, q_d, qd_d, qdd_d)]
         tau = np.zeros(self.n, dtype=np.float32)
         ptr = ctypes.POINTER(ctypes.c_float)
