@@ -209,7 +209,7 @@ def test_random_chains_equal_pinocchio(n, tmp_path):
     text = random_urdf(rng, n)
     chain = parse_chain(text, "random.urdf", snap_rad=0.0)
     assert chain.n == n
-    worst = compare(chain, pinocchio_chain(text, chain, from_text=True), generated_library(chain, tmp_path), 300, n)
+    worst = compare(chain, pinocchio_chain(text, chain, from_text=True), generated_library(chain, tmp_path), 1000, n)
     skew = worst.pop("skew")
     assert max(worst.values()) < 1e-12, worst
     assert skew < 1e-6
