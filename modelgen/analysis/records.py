@@ -10,7 +10,6 @@ the commands write to by default (``build/ROBOT/studies``) or one given with ``-
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -57,7 +56,7 @@ def write_record(rec: dict[str, Any], path: Path | str | None = None) -> Path:
 
 def _check(path: Path, raw: Any, kind: str) -> dict[str, Any]:
     """The record's own fields, checked; the report reads the rest and turns a missing or mistyped
-    one into the same one-line error (see :func:`field`)."""
+    one into a one-line error naming the file."""
     if not isinstance(raw, dict):
         raise ModelgenError(f"{path}: (file): must be a JSON object (a modelgen {kind} record)")
     if raw.get("format") != FORMAT:
@@ -70,16 +69,6 @@ def _check(path: Path, raw: Any, kind: str) -> dict[str, Any]:
     if not isinstance(raw.get("rows"), list):
         raise ModelgenError(f"{path}: rows: must be a list")
     return raw
-
-
-def field(path: Path | str, where: str, value: Any, kind: type | tuple[type, ...]) -> Any:
-    """``value`` if it has type ``kind`` (numbers finite), else the one-line error for ``where``."""
-    ok = isinstance(value, kind) and not isinstance(value, bool)
-    if ok and isinstance(value, float):
-        ok = math.isfinite(value)
-    if not ok:
-        raise ModelgenError(f"{path}: {where}: must be {getattr(kind, '__name__', kind)} (got {value!r:.40})")
-    return value
 
 
 def read_records(folder: Path, description_hash: str) -> tuple[dict[str, dict[str, Any]], list[str]]:
@@ -104,4 +93,4 @@ def read_records(folder: Path, description_hash: str) -> tuple[dict[str, dict[st
     return found, notes
 
 
-__all__ = ["KINDS", "default_folder", "field", "read_records", "record", "write_record"]
+__all__ = ["KINDS", "default_folder", "read_records", "record", "write_record"]

@@ -323,9 +323,6 @@ def parse_chain(
     joints: list[ChainJoint] = []
     bodies: list[ChainBody] = []
     R_acc, p_acc = np.eye(3), np.zeros(3)  # pose of the current link in the last moving frame
-    parts: list[tuple[str, _Inertial | None]] = []
-    dropped: list[str] = []
-    base_parts: list[tuple[str, _Inertial | None]] = []
     subtree_of_chain_link = {}
     for j in path_joints:
         # links fixed to the previous frame along the way, with their off-chain subtrees
@@ -357,26 +354,19 @@ def parse_chain(
         R_acc, p_acc = np.eye(3), np.zeros(3)
     subtree_of_chain_link[path_joints[-1].child] = (R_acc, p_acc)
     # bodies: each moving joint's frame carries the chain links up to the next moving joint
-    index = -1
+    dropped: list[str] = []  # links before the first moving joint: fixed to the base
+    groups: list[list[tuple[str, _Inertial | None]]] = []
     for link_name in [base] + [j.child for j in path_joints]:
         jt = parent_joint.get(link_name)
         if link_name != base and jt is not None and jt.type in MOVING:
-            index += 1
-            parts.append(("#", None))  # marks the start of body `index`
+            groups.append([])
         R, p = subtree_of_chain_link.get(link_name, (np.eye(3), np.zeros(3)))
         found: list[tuple[str, _Inertial | None]] = []
-        subtree(link_name, R, p, found, read=index >= 0)
-        if index < 0:
-            base_parts += found
+        subtree(link_name, R, p, found, read=bool(groups))
+        if groups:
+            groups[-1] += found
         else:
-            parts += [(name, part) for name, part in found]
-    dropped = [name for name, _ in base_parts]
-    groups: list[list[tuple[str, _Inertial | None]]] = []
-    for name, part in parts:
-        if name == "#":
-            groups.append([])
-        else:
-            groups[-1].append((name, part))
+            dropped += [name for name, _ in found]
     for j, group in zip(joints, groups):
         inertials = [part for _, part in group if part is not None]
         if not inertials:

@@ -97,7 +97,7 @@ def _row_major(M: ca.SX) -> ca.SX:
     return ca.reshape(M.T, M.numel(), 1)
 
 
-def chain_functions(chain: Chain, prefix_doc: str = "") -> list[FunctionSpec]:
+def chain_functions(chain: Chain) -> list[FunctionSpec]:
     """The joint-space functions of ``chain`` as generated-function specs (see the module doc)."""
     n = chain.n
     q, qd, qdd = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("qdd", n)
