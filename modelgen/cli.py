@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 import math
 import sys
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -17,6 +18,7 @@ _TIME_SCALINGS = ("constant_speed", "trapezoidal", "quintic")
 _SCALING_HELP = "the demand's time scaling (default: the study file's, constant_speed for the SPRINTA)"
 
 if TYPE_CHECKING:
+    from modelgen.analysis.study import Study
     from modelgen.description import Robot
 
 # Every stage is imported inside the command that needs it: `modelgen --help` and a one-line error
@@ -80,6 +82,30 @@ def _warn(warnings: list[str]) -> None:
         if strict:
             raise ModelgenError(f"{warning} (--strict)")
         click.echo(f"modelgen: warning: {warning}", err=True)
+
+
+def _record_option(kind: str) -> Callable[[Any], Any]:
+    """--out of a study command: where its record goes instead of build/ROBOT/studies/KIND.json."""
+    return click.option(
+        "--out",
+        "out_file",
+        type=click.Path(dir_okay=False),
+        default=None,
+        help=f"the study's JSON record (default: build/ROBOT/studies/{kind}.json, read by modelgen report)",
+    )
+
+
+def _controller_models(study: Study, items: tuple[str, ...]) -> list[tuple[str, str]]:
+    """(law, feedforward model) of each --controller NAME[:MODEL], the law checked against the study's
+    controller data (an unknown one is a one-line error)."""
+    out = []
+    for item in items:
+        name, _, model = item.partition(":")
+        if model not in ("", "simplified", "full"):
+            raise ModelgenError(f"--controller {item}: the model must be simplified or full")
+        study.default_gains.table(name)
+        out.append((name, model or "simplified"))
+    return out
 
 
 def _robot(name: str) -> Robot:
@@ -796,13 +822,7 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
     default=None,
     help="folder of stored runs (default: ~/.cache/modelgen/runs); a re-run resumes from it",
 )
-@click.option(
-    "--out",
-    "out_file",
-    type=click.Path(dir_okay=False),
-    default=None,
-    help="the summary's JSON record (default: build/ROBOT/studies/montecarlo.json, read by modelgen report)",
-)
+@_record_option("montecarlo")
 def montecarlo(
     robot: str,
     runs: int,
@@ -827,15 +847,8 @@ def montecarlo(
 
     if not 1 <= runs <= 1_000_000:
         raise ModelgenError(f"--runs: must be in [1, 1000000] (got {runs})")
-    controllers = []
-    for item in names or ("pid", "controller1:simplified", "controller2:simplified"):
-        name, _, model = item.partition(":")
-        if model not in ("", "simplified", "full"):
-            raise ModelgenError(f"--controller {item}: the model must be simplified or full")
-        controllers.append((name, model or "simplified"))
     study = Study(_robot(robot))
-    for name, _ in controllers:
-        study.default_gains.table(name)
+    controllers = _controller_models(study, names or ("pid", "controller1:simplified", "controller2:simplified"))
     with (
         batch_session(workers, scheduler, store_dir) as (store, client),
         Progress(
@@ -881,13 +894,7 @@ def montecarlo(
     help="NAME[:MODEL], repeatable (default: controller2:simplified, controller2:full, pid)",
 )
 @click.option("--test", "tests", multiple=True, help="a test of the study file, repeatable (default: all)")
-@click.option(
-    "--out",
-    "out_file",
-    type=click.Path(dir_okay=False),
-    default=None,
-    help="the record (default: build/ROBOT/studies/pil.json, read by modelgen report)",
-)
+@_record_option("pil")
 def pil(robot: str, names: tuple[str, ...], tests: tuple[str, ...], out_file: str | None) -> None:
     """Processor in the loop on every test: each controller's float32 step on a Cortex-M4F under QEMU
     against the study plant, and the instructions of each sample's step along the real motion."""
@@ -896,13 +903,7 @@ def pil(robot: str, names: tuple[str, ...], tests: tuple[str, ...], out_file: st
     from modelgen.analysis.study import Study
 
     study = Study(_robot(robot))
-    controllers = []
-    for item in names or ("controller2:simplified", "controller2:full", "pid"):
-        name, _, model = item.partition(":")
-        if model not in ("", "simplified", "full"):
-            raise ModelgenError(f"--controller {item}: the model must be simplified or full")
-        study.default_gains.table(name)
-        controllers.append((name, model or "simplified"))
+    controllers = _controller_models(study, names or ("controller2:simplified", "controller2:full", "pid"))
     for t in tests:
         if t not in study.study_plan.tests:
             raise ModelgenError(f"--test {t}: not a test of the study file ({', '.join(study.study_plan.tests)})")
@@ -924,13 +925,7 @@ def pil(robot: str, names: tuple[str, ...], tests: tuple[str, ...], out_file: st
 )
 @click.option("--scheduler", default=None, help="address of an existing Dask scheduler")
 @click.option("--store", "store_dir", type=click.Path(file_okay=False), default=None, help="folder of stored runs")
-@click.option(
-    "--out",
-    "out_file",
-    type=click.Path(dir_okay=False),
-    default=None,
-    help="the rows' JSON record (default: build/ROBOT/studies/COMMAND.json, read by modelgen report)",
-)
+@_record_option("sensitivity")
 def sensitivity(
     robot: str,
     controller: str,
@@ -977,13 +972,7 @@ def sensitivity(
 )
 @click.option("--scheduler", default=None, help="address of an existing Dask scheduler")
 @click.option("--store", "store_dir", type=click.Path(file_okay=False), default=None, help="folder of stored runs")
-@click.option(
-    "--out",
-    "out_file",
-    type=click.Path(dir_okay=False),
-    default=None,
-    help="the rows' JSON record (default: build/ROBOT/studies/COMMAND.json, read by modelgen report)",
-)
+@_record_option("fairtune")
 def fairtune(
     robot: str,
     plant_name: str | None,

@@ -124,12 +124,11 @@ def tune(
         J = 0.0
         for test in tests:
             m = study.run(name, test, model, 1.0, config, candidate, keep=False).metrics
-            if max(m["abs_error_max_counts"]) > 20_000 or np.any(
-                np.array(m["chattering_Nm_per_s"]) > chatter_limit * limits
-            ):
+            J_test, feasible = _score(m, limits, chatter_limit)
+            if not feasible:
                 J = math.inf
                 break
-            J += float(np.sum(m["abs_error_integral_counts_s"]))
+            J += J_test
         evaluations.append((omega, scale, J))
         return J
 
@@ -174,6 +173,8 @@ def _refined(grid: tuple[float, ...], w: float, count: int) -> list[float]:
 
 
 def _score(m: dict[str, Any], limits: np.ndarray, chatter_limit: float) -> tuple[float, bool]:
+    """A run's summed integral |E| and whether it is usable: |E| within 20 000 counts and every
+    motor's chattering within ``chatter_limit`` torque limits per second (both searches' test)."""
     feasible = max(m["abs_error_max_counts"]) <= 20_000 and not np.any(
         np.array(m["chattering_Nm_per_s"]) > chatter_limit * limits
     )
