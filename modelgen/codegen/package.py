@@ -24,7 +24,7 @@ from modelgen.model.functions import FunctionSpec
 from modelgen.model.ops import OpCount, format_calls
 from modelgen.model.rnea import ROUTE
 from modelgen.model.transmission import Transmissions
-from modelgen.templates import environment
+from modelgen.templates import environment, resource
 
 
 def _environment():
@@ -263,8 +263,9 @@ def render_firmware(robot: Robot, firmware: dict[str, Any]) -> dict[str, bytes]:
     )
     return {
         "firmware/main.c": env.get_template("firmware_main.c.j2").render(ctx).encode(),
-        "firmware/startup.c": env.get_template("firmware_startup.c.j2").render(ctx).encode(),
-        "firmware/mps2_an386.ld": env.get_template("firmware_mps2_an386.ld.j2").render(ctx).encode(),
+        # the start-up code and memory map the budget and PIL harnesses link, shipped as they are
+        "firmware/startup.c": resource("m4", "startup.c").read_bytes(),
+        "firmware/mps2_an386.ld": resource("m4", "link.ld").read_bytes(),
     }
 
 

@@ -62,6 +62,11 @@ class StateLayout:
         return x[..., 2 * self.n : 3 * self.n] if self.torsion else x[..., : self.n]
 
 
+def _point_inertia(mass: float, r: np.ndarray) -> np.ndarray:
+    """Inertia about the origin of a point mass at r: m (|r|^2 E - r r^T), the parallel-axis term."""
+    return mass * (float(r @ r) * np.eye(3) - np.outer(r, r))
+
+
 def plant_cache() -> Path:
     """Where compiled plants are kept: ``plants`` in the cache root (:func:`modelgen.fileio.cache_root`)."""
     return cache_root() / "plants"
@@ -116,7 +121,7 @@ class Plant:
             m, c = full[0], full[1:4] / full[0]
 
             c2 = c + np.array(d)
-            dI = m * ((float(c2 @ c2) - float(c @ c)) * np.eye(3) - np.outer(c2, c2) + np.outer(c, c))
+            dI = _point_inertia(m, c2) - _point_inertia(m, c)
             change = [0.0, *(m * np.array(d)), dI[0, 0], dI[0, 1], dI[0, 2], dI[1, 1], dI[1, 2], dI[2, 2]]
             for p, v in zip(PARAMETER_NAMES, change):
                 i = index.get(f"{p}_{body.name}")
@@ -135,7 +140,7 @@ class Plant:
                 str(self.robot.source), "end_point.frame", "no body moves with it to carry a payload"
             )
         r = np.array(end.position, dtype=float)
-        inertia = mass * (float(r @ r) * np.eye(3) - np.outer(r, r))
+        inertia = _point_inertia(mass, r)
         values = [
             mass,
             *(mass * r),

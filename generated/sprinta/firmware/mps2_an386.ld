@@ -1,4 +1,4 @@
-/* firmware/mps2_an386.ld - memory map of the mps2-an386 (QEMU): 4 MB SSRAM1 at 0 (code), 4 MB at 0x20000000 (data). */
+/* mps2-an386 memory map: 4 MB SSRAM1 at 0 (code), 4 MB SSRAM2/3 at 0x20000000 (data). */
 MEMORY { FLASH (rx) : ORIGIN = 0x00000000, LENGTH = 4M
          RAM (rwx) : ORIGIN = 0x20000000, LENGTH = 4M }
 _estack = ORIGIN(RAM) + LENGTH(RAM);
