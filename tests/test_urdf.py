@@ -76,7 +76,7 @@ def compare(chain, model, lib: CLibrary, states: int, seed: int, per_state: bool
     C qd is compared with Pinocchio's nonlinear effects without gravity, and Mdot - 2C is checked
     skew with Mdot from central differences of Pinocchio's mass matrix along qd (relative to the
     size of Mdot, at least max|M| max|qd|, as a constant M has Mdot = 0)."""
-    n, p = chain.n, chain.joint_names and lib.manifest["robot"]
+    n, p = chain.n, lib.manifest["robot"]
     data = model.createData()
     still = model.copy()
     still.gravity.linear[:] = 0.0

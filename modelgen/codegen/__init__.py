@@ -11,7 +11,8 @@ from modelgen.codegen.package import (
     format_calls,
     render_controllers,
     render_firmware,
-    render_package,
+    render_model_package,
+    robot_subject,
 )
 from modelgen.control import Controller
 from modelgen.description import Robot
@@ -70,9 +71,10 @@ def package_files(
     float build's sin and cos by the bounded-range kernel or (``trig="libm"``) libm's."""
     config = PackageConfig(PRECISIONS[precision], trig)
     firmware = firmware_example(robot, controllers or [], config)
-    files = render_package(robot, specs, config, with_controllers=bool(controllers), firmware=firmware)
+    subject = robot_subject(robot)
+    files = render_model_package(subject, specs, config, with_controllers=bool(controllers), firmware=firmware)
     if firmware:
-        files.update(render_firmware(robot, firmware))
+        files.update(render_firmware(subject, firmware))
     if controllers:
         ctl_files, ctl_manifest = render_controllers(robot, controllers, gains_source or "(not stated)", config)
         files.update(ctl_files)

@@ -223,17 +223,6 @@ def chain_subject(chain: Chain, regenerate: str, prefix: str | None = None) -> P
     )
 
 
-def render_package(
-    robot: Robot,
-    specs: list[FunctionSpec],
-    config: PackageConfig,
-    with_controllers: bool = False,
-    firmware: dict[str, Any] | None = None,
-) -> dict[str, bytes]:
-    """All files of the model part of a robot's firmware package, in memory (name -> bytes)."""
-    return render_model_package(robot_subject(robot), specs, config, with_controllers, firmware=firmware)
-
-
 def firmware_example(robot: Robot, controllers: list[Controller], config: PackageConfig) -> dict[str, Any] | None:
     """What the package's bare-metal example runs: every float32 controller step with its sample
     period, by default the first zone controller with the simplified model (else the first)."""
@@ -249,9 +238,9 @@ def firmware_example(robot: Robot, controllers: list[Controller], config: Packag
     }
 
 
-def render_firmware(robot: Robot, firmware: dict[str, Any]) -> dict[str, bytes]:
+def render_firmware(sub: PackageSubject, firmware: dict[str, Any]) -> dict[str, bytes]:
+    """The firmware example's files (firmware/...) of the package of ``sub``."""
     env = _environment()
-    sub = robot_subject(robot)
     ctx = dict(
         prefix=sub.prefix,
         PREFIX=sub.prefix.upper(),
