@@ -85,11 +85,21 @@ def test_branch_free_functions_cost_the_same_for_every_input(report):
         assert r.m4_min == r.m4_max, name
 
 
-def test_microseconds_follow_from_the_stated_clock_and_cpi(report):
+def test_microseconds_follow_from_the_estimated_cycles_and_the_clock(report):
     t = report.target
+    for r in report.rows:
+        assert r.m4_us == pytest.approx(r.m4_cycles / t["clock_hz"] * 1e6, abs=1e-3)
+        assert r.m4_us_wait == pytest.approx(r.m4_cycles_wait / t["clock_hz"] * 1e6, abs=1e-3)
+        # every instruction takes at least a cycle, and wait states only add
+        assert r.m4_max <= r.m4_cycles < r.m4_cycles_wait, r.name
     r = report.row("controller2_simplified")
-    assert r.m4_us == pytest.approx(r.m4_max * t["cycles_per_instruction"] / t["clock_hz"] * 1e6, abs=1e-3)
     assert r.period_share == pytest.approx(r.m4_us * 1e-6 / 0.0015, abs=1e-5)
+    MEASURED.append(
+        "sprinta: estimated Cortex-M4 cycles (zero wait / %d wait states) and us at %g MHz: %s"
+        % (t["flash_wait_states"], t["clock_hz"] / 1e6, "; ".join(
+            f"{n} {report.row(n).m4_cycles} / {report.row(n).m4_cycles_wait}, {report.row(n).m4_us:.2f} us"
+            for n in ("inverse_dynamics", "controller2_simplified", "controller2_full", "pid")))
+    )
 
 
 def test_m4_counts_are_repeatable(tools, sprinta, tmp_path):
@@ -150,12 +160,13 @@ def test_a_budget_that_is_exceeded_fails_the_command(tools, tmp_path):
 
 @pytest.mark.parametrize("text,field", [
     ("[functions.inverse_dynamics]\narithmetic = 300\n", "target"),
-    ("[target]\nclock_hz = 1\n", "target.cycles_per_instruction"),
+    ("[target]\nclock_hz = 1\n", "target.flash_wait_states"),
+    ("[target]\nclock_hz = 1\ncycles_per_instruction = 1.3\n", "target.cycles_per_instruction"),
     ((BUILTIN_DIR / "sprinta.budgets.toml").read_text() + "\n[functions.extra]\nm4_cycles = 3\n",
      "functions.extra.m4_cycles"),
     ((BUILTIN_DIR / "sprinta.budgets.toml").read_text() + "\n[functions.extra]\narithmetic = -1\n",
      "functions.extra.arithmetic"),
-], ids=["no-target", "target-incomplete", "unknown-measure", "negative-limit"])
+], ids=["no-target", "target-incomplete", "old-cpi-field", "unknown-measure", "negative-limit"])
 def test_bad_budget_file_is_a_clear_error(sprinta, tmp_path, text, field):
     path = tmp_path / "b.toml"
     path.write_text(text)

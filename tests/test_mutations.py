@@ -125,7 +125,7 @@ def test_mutated_budget_files_are_accepted_or_one_line_errors(sprinta, tmp_path_
     path.write_text(tomli_w.dumps(doc))
     try:
         b = load_budgets(sprinta, path)
-        assert b.target.clock_hz > 0 and b.target.cycles_per_instruction > 0 and b.target.sweep_count > 0
+        assert b.target.clock_hz > 0 and b.target.flash_wait_states >= 0 and b.target.sweep_count > 0
     except ModelgenError as exc:
         _one_line(exc, str(path))
 

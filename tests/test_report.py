@@ -69,7 +69,7 @@ def test_budget_numbers_are_what_budget_prints(report, tmp_path):
     assert in_report == json.loads((report["out"] / "budgets.json").read_text())
     for a, b in zip(fresh["rows"], in_report["rows"]):
         assert a["name"] == b["name"]
-        for key in ("arithmetic", "transcendental", "m4_min", "m4_max", "m4_mean", "m4_us", "period_share",
+        for key in ("arithmetic", "transcendental", "m4_min", "m4_max", "m4_mean", "m4_cycles", "m4_cycles_wait", "m4_us", "period_share",
                     "m4_flash_bytes", "host_instructions", "verdicts"):
             assert a[key] == b[key], (a["name"], key)
         # the printed table and the report's table show the same M4 count

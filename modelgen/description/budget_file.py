@@ -17,11 +17,11 @@ MEASURES = ("arithmetic", "transcendental", "m4_instructions", "host_instruction
 
 @dataclass(frozen=True)
 class Target:
-    """The stated conversion of instruction counts to time on the firmware's MCU."""
+    """The firmware's MCU: its clock, and the flash wait states of the estimate beside the
+    zero-wait-state one (cycles are estimated from the executed instructions, modelgen.verify.cycles)."""
 
     clock_hz: float
-    cycles_per_instruction: float
-    cpi_note: str
+    flash_wait_states: int
     sweep_count: int
     seed: int
 
@@ -55,7 +55,7 @@ def load_budgets(robot: Robot, path: str | Path | None = None) -> Budgets:
         default = resources.files("modelgen.description") / "robots" / "sprinta.budgets.toml"
         data = tomllib.loads(default.read_text())
         return Budgets(
-            f"{label} (absent: nothing gated; clock, CPI and sweep of the built-in sprinta file)",
+            f"{label} (absent: nothing gated; clock, wait states and sweep of the built-in sprinta file)",
             _target(data["target"], "<built-in sprinta.budgets>"),
             {},
         )
@@ -91,7 +91,7 @@ def load_budgets(robot: Robot, path: str | Path | None = None) -> Budgets:
 
 _TARGET_RANGES = {  # field -> (type, low, high, unit)
     "clock_hz": (float, 1e6, 1e10, "Hz"),
-    "cycles_per_instruction": (float, 0.1, 100.0, "cycles per instruction"),
+    "flash_wait_states": (int, 0, 15, "wait states"),
     "sweep_count": (int, 1, 100_000, "inputs"),
     "seed": (int, 0, 2**32 - 1, ""),
 }
@@ -101,10 +101,13 @@ def _target(t: object, path: str) -> Target:
     if not isinstance(t, dict):
         raise ModelgenError(f"{path}: field 'target': expected a table")
     for key in t:
-        if key not in _TARGET_RANGES and key != "cpi_note":
+        if key in ("cycles_per_instruction", "cpi_note"):
             raise ModelgenError(
-                f"{path}: field 'target.{key}': unknown field (known: {', '.join(_TARGET_RANGES)}, cpi_note)"
+                f"{path}: field 'target.{key}': no longer used: cycles are estimated from the executed "
+                "instructions; give target.flash_wait_states instead"
             )
+        if key not in _TARGET_RANGES:
+            raise ModelgenError(f"{path}: field 'target.{key}': unknown field (known: {', '.join(_TARGET_RANGES)})")
     for key in _TARGET_RANGES:
         if key not in t:
             raise ModelgenError(f"{path}: field 'target.{key}': missing")
@@ -118,13 +121,9 @@ def _target(t: object, path: str) -> Target:
                 f" in [{lo:g}, {hi:g}] {unit} (got {v!r})".rstrip()
             )
         values[key] = v
-    note = t.get("cpi_note", "")
-    if not isinstance(note, str):
-        raise ModelgenError(f"{path}: field 'target.cpi_note': must be text")
     return Target(
         float(values["clock_hz"]),
-        float(values["cycles_per_instruction"]),
-        note,
+        int(values["flash_wait_states"]),
         int(values["sweep_count"]),
         int(values["seed"]),
     )

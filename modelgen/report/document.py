@@ -893,8 +893,9 @@ def _budget_section(budgets, problem: str | None) -> Section:
     t = budgets.target
     sec.text.append(
         f"Budgets from {budgets.budgets_source}. M4: worst case over {t['sweep_count']} inputs, "
-        f"{budgets.method['m4']}. Microseconds at {t['clock_hz'] / 1e6:g} MHz and "
-        f"{t['cycles_per_instruction']} cycles per instruction ({t['cpi_note']}). Host: "
+        f"{budgets.method['m4']}. Cycles {budgets.method['cycles']}; beside them (cyc WS) with "
+        f"{t['flash_wait_states']} flash wait states charged to every pipeline refill and literal load; "
+        f"microseconds are the zero-wait-state cycles at {t['clock_hz'] / 1e6:g} MHz. Host: "
         f"{budgets.method['host']}. ns from the bench main (wall clock, not gated)."
     )
     from modelgen.verify.budgets import Row

@@ -7,8 +7,11 @@ sources), never from the model:
   (the manifest's counts, made by the printer);
 * Cortex-M4F: instructions per call of the float32 build, cross-compiled with arm-none-eabi-gcc
   and run bare-metal on qemu-system-arm's mps2-an386 with ``-icount``: each call of a sweep of
-  inputs is counted exactly (templates/m4/budget_main.c.j2 says how); the worst case is gated and
-  converted to microseconds at the stated clock and cycles-per-instruction factor;
+  inputs is counted exactly (templates/m4/budget_main.c.j2 says how); the worst case is gated;
+* Cortex-M4 cycles: the same harness re-run on each function's worst input (and the sweep's first
+  few) with every executed instruction logged, the trace priced with the Technical Reference
+  Manual's timings (modelgen.verify.cycles), at zero wait states and at the stated flash wait
+  states, and converted to microseconds at the stated clock;
 * host: instructions per call under ``valgrind --tool=callgrind`` (regression tracking) and
   nanoseconds per call from the package's bench main (reported, never gated: wall-clock).
 
@@ -33,6 +36,7 @@ import numpy as np
 from modelgen.description import Budgets, Robot, load_budgets
 from modelgen.errors import ModelgenError
 from modelgen.templates import environment, resource
+from modelgen.verify.cycles import run_semihosting
 
 M4_FLAGS = (
     "-mcpu=cortex-m4",
@@ -105,7 +109,10 @@ class Row:
     host_instructions: float | None = None
     ns_double: float | None = None
     ns_float: float | None = None
-    m4_us: float | None = None
+    m4_cycles: int | None = None  # estimated, zero-wait-state memory, worst over the traced inputs
+    m4_cycles_wait: int | None = None  # the same with target.flash_wait_states
+    m4_us: float | None = None  # m4_cycles at the clock
+    m4_us_wait: float | None = None
     period_s: float | None = None
     period_share: float | None = None
     limits: dict = field(default_factory=dict)
@@ -123,6 +130,8 @@ class Row:
         "M4 max",
         "budget",
         "M4 mean",
+        "cycles",
+        "cyc WS",
         "us",
         "% Ts",
         "flash B",
@@ -148,6 +157,8 @@ class Row:
             fmt(self.m4_max, "d"),
             fmt(self.limits.get("m4_instructions"), "d"),
             fmt(self.m4_mean, ".1f"),
+            fmt(self.m4_cycles, "d"),
+            fmt(self.m4_cycles_wait, "d"),
             fmt(self.m4_us, ".2f"),
             fmt(share, ".2f"),
             fmt(self.m4_flash_bytes, "d"),
@@ -185,7 +196,7 @@ class BudgetReport:
         return json.dumps(d, indent=2, sort_keys=True) + "\n"
 
     def table(self) -> str:
-        widths = (36, 5, 5, 7, 7, 8, 6, 6, 7, 8, 7, 7)
+        widths = (36, 5, 5, 7, 7, 8, 6, 6, 6, 6, 7, 8, 7, 7)
         head = " ".join(f"{c:{w}s}" if k == 0 else f"{c:>{w}s}" for k, (c, w) in enumerate(zip(Row.COLUMNS, widths)))
         head += "  " + Row.COLUMNS[-1]
         lines = [head, "-" * len(head)]
@@ -200,8 +211,8 @@ class BudgetReport:
         lines.append("")
         lines.append(f"M4: worst case over {t['sweep_count']} inputs, float32 build, {self.method['m4']}")
         lines.append(
-            f"us = M4 max x {t['cycles_per_instruction']} cycles/instruction / {t['clock_hz'] / 1e6:g} MHz "
-            f"({t['cpi_note']}); % Ts = share of the sample period"
+            f"cycles: {self.method['cycles']}; cyc WS: with {t['flash_wait_states']} flash wait states; "
+            f"us = cycles / {t['clock_hz'] / 1e6:g} MHz; % Ts = share of the sample period"
         )
         lines.append(f"host Ir: {self.method['host']}; ns: bench main, reported, not gated")
         lines.append(f"budgets: {self.budgets_source}")
@@ -231,8 +242,7 @@ def tightened_budgets(report: BudgetReport, m4_margin: float = 0.03, host_margin
         HEADER.format(robot=report.robot, m4=100 * m4_margin, host=100 * host_margin) + note,
         "[target]",
         f"clock_hz = {int(t['clock_hz']):_}  # Hz, the controller board's Cortex-M4F",
-        f"cycles_per_instruction = {t['cycles_per_instruction']}",
-        f"cpi_note = {json.dumps(t['cpi_note'])}",
+        f"flash_wait_states = {t['flash_wait_states']}  # beside the zero-wait-state estimate",
         f"sweep_count = {t['sweep_count']}",
         f"seed = {t['seed']}",
         "",
@@ -346,32 +356,7 @@ def measure_m4(package: Path, harness: str, work: Path) -> tuple[dict, int | Non
     elf, error = cross_compile_harness(cc, package, harness, "budget_main.c", work, ("-DMODELGEN_M4",))
     if error:
         return {}, None, {}, [f"cross-compiling the M4 harness failed: {error}"]
-    # semihosting output through a file chardev: on stdio QEMU drops what is still buffered at exit
-    log = work / "semihosting.txt"
-    proc = _run(
-        [
-            qemu,
-            "-M",
-            "mps2-an386",
-            "-cpu",
-            "cortex-m4",
-            "-nographic",
-            "-monitor",
-            "none",
-            "-serial",
-            "none",
-            "-chardev",
-            f"file,id=semihosting,path={log}",
-            "-semihosting-config",
-            "enable=on,target=native,chardev=semihosting",
-            "-icount",
-            f"shift={ICOUNT_SHIFT}",
-            "-kernel",
-            str(elf),
-        ],
-        timeout=600,
-    )
-    out = log.read_text() if log.exists() else ""
+    proc, out = run_semihosting(qemu, elf, work / "semihosting.txt", ("-icount", f"shift={ICOUNT_SHIFT}"))
     if "done" not in out.split():
         return (
             {},
@@ -393,6 +378,54 @@ def measure_m4(package: Path, harness: str, work: Path) -> tuple[dict, int | Non
     if calibration != 1000:
         problems.append(f"M4 counting self-check: a 1000-instruction block measured {calibration}")
     return results, calibration, _flash_sizes(elf), problems
+
+
+TRACED_FIRST = 8  # the sweep's first inputs, traced beside each function's instruction-worst one
+
+
+def traced_rows(m4: dict) -> list[int]:
+    """The sweep rows whose calls are traced for cycles: each entry's worst, and the first few."""
+    return sorted({r["worst_input"] for r in m4.values()} | set(range(TRACED_FIRST)))
+
+
+def measure_cycles(
+    package: Path, manifest: dict, sweep: dict[str, np.ndarray], rows: list[int], work: Path, wait_states: int
+) -> tuple[dict[str, list], list[str]]:
+    """Estimated Cortex-M4 cycles of every call of the budget harness run on the sweep rows
+    ``rows``: entry C name -> one Estimate per row, in order (modelgen.verify.cycles)."""
+    from modelgen.verify import cycles
+
+    cc, qemu = _tool("arm-none-eabi-gcc"), _tool("qemu-system-arm")
+    if cc is None or qemu is None:
+        return {}, []  # measure_m4 has said so
+    sub = {k: v[rows] for k, v in sweep.items()}
+    harness = harness_source(manifest["robot"], manifest, sub, len(rows))
+    elf, error = cross_compile_harness(cc, package, harness, "budget_main.c", work, ("-DMODELGEN_M4",))
+    if error:
+        return {}, [f"cross-compiling the cycle-trace harness failed: {error}"]
+    log = work / "trace.log"
+    if "done" not in cycles.qemu_trace(elf, log, qemu).split():
+        return {}, ["the cycle-trace harness did not finish under QEMU"]
+    names = {f["name"]: f["name"] + "_f32" for f in manifest["functions"]}
+    names.update({c["name"]: c["name"] + "_step_f32" for c in manifest.get("controllers", [])})
+    wrappers = ["main"] + [f"{w}_{k}" for w in ("call", "step") for k in range(1, len(names) + 1)]
+    try:
+        trace = cycles.CallTrace(elf, names.values(), wrappers, cc.replace("gcc", "objdump"))
+        calls = trace.calls(cycles.trace_addresses(log), wait_states)
+    except cycles.TraceError as exc:
+        return {}, [f"cycle estimate: {exc}"]
+    finally:
+        log.unlink(missing_ok=True)  # tens of MB
+    by_entry: dict[str, list] = {}
+    symbol_of = {v: k for k, v in names.items()}
+    for call in calls:
+        by_entry.setdefault(symbol_of[call.entry], []).append(call.estimate)
+    problems = [
+        f"cycle trace: {name} called {len(v)} times, expected {len(rows)}"
+        for name, v in by_entry.items()
+        if len(v) != len(rows)
+    ]
+    return by_entry, problems
 
 
 def _flash_sizes(elf: Path) -> dict[str, int]:
@@ -496,9 +529,19 @@ def measure(
     with tempfile.TemporaryDirectory(prefix="modelgen-budget-") as tmp_name:
         tmp = Path(tmp_name)
         say("rendering the measurement harness")
-        harness = render_harness(robot, manifest, t.sweep_count, t.seed)
+        sweep = sweep_inputs(robot, t.sweep_count, t.seed)
+        harness = harness_source(robot.name, manifest, sweep, t.sweep_count)
         say("counting Cortex-M4 instructions under qemu-system-arm")
         m4, calibration, flash, problems = measure_m4(package, harness, tmp / "m4")
+        estimates: dict[str, list] = {}
+        rows_traced: list[int] = []
+        if m4:
+            say("estimating Cortex-M4 cycles from instruction traces")
+            rows_traced = traced_rows(m4)
+            estimates, cycle_problems = measure_cycles(
+                package, manifest, sweep, rows_traced, tmp / "cycles", t.flash_wait_states
+            )
+            problems += cycle_problems
         say("counting host instructions under callgrind")
         host, host_problems = measure_host(
             package, harness, tmp / "host", [e[1]["name"] for e in entries], t.sweep_count
@@ -529,10 +572,24 @@ def measure(
                 round(mm["mean"], 2),
                 mm["worst_input"],
             )
-            r.m4_us = round(r.m4_max * t.cycles_per_instruction / t.clock_hz * 1e6, 3)
+        if e["name"] in estimates:
+            est = estimates[e["name"]]
+            r.m4_cycles = max(x.cycles for x in est)
+            r.m4_cycles_wait = max(x.cycles_wait for x in est)
+            r.m4_us = round(r.m4_cycles / t.clock_hz * 1e6, 3)
+            r.m4_us_wait = round(r.m4_cycles_wait / t.clock_hz * 1e6, 3)
             if kind == "controller":
                 r.period_s = e["sample_period_s"]
                 r.period_share = round(r.m4_us * 1e-6 / r.period_s, 5)
+            elif r.m4_max is not None and r.m4_worst_input is not None:
+                # a function has no state: its worst input, traced, must execute what -icount counted
+                # (the call beyond an empty function, whose two instructions the trace includes)
+                traced = est[rows_traced.index(r.m4_worst_input)].instructions - 2
+                if traced != r.m4_max:
+                    problems.append(
+                        f"{short}: the cycle trace executed {traced} instructions at the worst input, "
+                        f"-icount counted {r.m4_max}"
+                    )
         sym = e["name"] + ("_f32" if kind == "function" else "_step_f32")
         r.m4_flash_bytes = flash.get(sym)
         if e["name"] in host:
@@ -557,6 +614,9 @@ def measure(
         f"-icount shift={ICOUNT_SHIFT}, SysTick at {SYSTICK_HZ / 1e6:g} MHz, each call counted exactly, "
         f"minus an empty function of the same prototype",
         "host": "gcc -O2 float32 build, valgrind --tool=callgrind inclusive Ir / calls (mean over the sweep)",
+        "cycles": f"estimated from QEMU's executed-instruction trace with the Cortex-M4 TRM's timings "
+        f"(modelgen.verify.cycles), zero-wait-state memory, worst over {len(rows_traced)} traced inputs "
+        f"(each function's instruction-worst and the sweep's first {TRACED_FIRST})",
     }
     method["tools"] = _tool_versions()
     return BudgetReport(robot.name, str(package), budgets.source, asdict(t), method, calibration, rows, problems)
