@@ -82,6 +82,27 @@ def casadi_own_ns(robot: str, tmp: Path) -> float:
                                     text=True).stdout) for _ in range(3))
 
 
+def pinocchio_peer(robot: str) -> dict:
+    """Pinocchio's C++ RNEA and ABA on the robot's joint-space link chain (no transmissions, no
+    drive bodies: less than the generated motor-space functions compute). The peer is checked to
+    compute the chain's torques (the RNEA route's CasADi function of the same chain) first."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from pinocchio_peer import pinocchio_ns
+
+    from modelgen.description import load_robot
+    from modelgen.description.link_chain import link_chain
+    from modelgen.model.rnea import chain_functions
+
+    links = link_chain(load_robot(robot))
+    rng = np.random.default_rng(0)
+    q, qd, qdd = rng.uniform(-1, 1, (3, links.chain.n))
+    tau, rnea_ns, aba_ns = pinocchio_ns(links.chain, q, qd, qdd)
+    ours = np.array(chain_functions(links.chain)[0].function(q, qd, qdd)).ravel()
+    agree = float(np.max(np.abs(np.array(tau) - ours)) / np.max(np.abs(ours)))
+    assert agree < 1e-12, agree
+    return {"rnea_ns": rnea_ns, "aba_ns": aba_ns, "agreement": agree}
+
+
 def measure(robot: str = "sprinta") -> dict:
     """Everything this benchmark measures, as data (benchmarks/run.py tabulates it)."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -100,6 +121,10 @@ def measure(robot: str = "sprinta") -> dict:
         if not ns:
             raise SystemExit("the bench main did not build or run")
         casadi_ns = casadi_own_ns(robot, tmp)
+        try:
+            peer = pinocchio_peer(robot)
+        except (ImportError, SystemExit, subprocess.CalledProcessError) as exc:  # pin or Eigen headers absent
+            peer = {"error": str(exc) or type(exc).__name__}
         manifest = json.loads((folder / "manifest.json").read_text())
 
     # the Python reference on the same state, in the same run
@@ -114,7 +139,7 @@ def measure(robot: str = "sprinta") -> dict:
     qd, qdd = np.full(r.n, 0.5), np.full(r.n, 1.0)
     calls = 2000
     py_ns = timeit.timeit(lambda: ref.inverse_dynamics(q, qd, qdd), number=calls) / calls * 1e9
-    return {"robot": robot, "manifest": manifest, "ns": ns, "sizes": sizes, "python_ns": py_ns, "casadi_ns": casadi_ns, "t_generate": t_gen,
+    return {"robot": robot, "manifest": manifest, "ns": ns, "sizes": sizes, "python_ns": py_ns, "casadi_ns": casadi_ns, "pinocchio": peer, "t_generate": t_gen,
             "t_compile": t_cc, "t_cold": cold}
 
 
@@ -138,6 +163,15 @@ def main(argv):
           f"generated C is {py_ns / c_ns:,.0f}x faster")
     print(f"CasADi's own C generator, same function: {m['casadi_ns']:.1f} ns per call; ours is "
           f"{c_ns / m['casadi_ns']:.2f}x its time")
+    peer = m["pinocchio"]
+    if "error" in peer:
+        print(f"Pinocchio peer not run: {peer['error']}")
+    else:
+        fd = ns[f"{robot}_forward_dynamics"][0]
+        print(f"Pinocchio 4 C++ on the joint-space link chain (no transmissions, no drives): RNEA "
+              f"{peer['rnea_ns']:.1f} ns, ABA {peer['aba_ns']:.1f} ns; generated motor-space inverse dynamics "
+              f"{c_ns / peer['rnea_ns']:.2f}x RNEA's time, forward dynamics {fd / peer['aba_ns']:.2f}x ABA's "
+              f"(agreement with the chain's RNEA route {peer['agreement']:.1e})")
     print(f"generate: {t_gen:.2f} s; compile {', '.join(f'{k} {v:.2f} s' for k, v in t_cc.items())}; "
           f"generate-and-compile cold: {cold:.2f} s")
 

@@ -14,16 +14,16 @@ Usage: python benchmarks/urdf.py
 
 from __future__ import annotations
 
-import hashlib
-import importlib.metadata
 import json
-import os
 import re
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from pinocchio_peer import pinocchio_ns, robot_data  # noqa: E402
 
 CHAINS = [
     ("double pendulum", "double_pendulum_description/urdf/double_pendulum.urdf", None),
@@ -33,87 +33,6 @@ CHAINS = [
     ("UR5", "ur_description/urdf/ur5_robot.urdf", "tool0"),
     ("Panda", "panda_description/urdf/panda.urdf", "panda_hand"),
 ]
-
-
-def _prefix() -> Path:
-    dist = importlib.metadata.distribution("example-robot-data")
-    return Path(str(dist.locate_file("cmeel.prefix")))
-
-
-def _joint_model(j) -> str:
-    axes = {(1.0, 0.0, 0.0): "X", (0.0, 1.0, 0.0): "Y", (0.0, 0.0, 1.0): "Z"}
-    letter = axes.get(tuple(j.axis))
-    kind = "R" if j.kind == "revolute" else "P"
-    if letter:
-        return f"pinocchio::JointModel{kind}{letter}()"
-    ax = ", ".join(repr(x) for x in j.axis)
-    name = "RevoluteUnaligned" if j.kind == "revolute" else "PrismaticUnaligned"
-    return f"pinocchio::JointModel{name}(Eigen::Vector3d({ax}))"
-
-
-def cpp_source(chain, q, qd, qdd) -> str:
-    """A C++ main building Pinocchio's model of ``chain`` and timing rnea; prints tau at (q, qd, qdd)."""
-    lines = []
-    for i, (j, b) in enumerate(zip(chain.joints, chain.bodies)):
-        R = ", ".join(repr(x) for row in j.rotation for x in row)
-        p = ", ".join(repr(x) for x in j.translation)
-        c = ", ".join(repr(x) for x in b.com)
-        inertia = ", ".join(repr(x) for row in b.inertia for x in row)
-        lines.append(
-            f"  {{ Eigen::Matrix3d R; R << {R}; Eigen::Matrix3d I; I << {inertia};\n"
-            f"    parent = model.addJoint(parent, {_joint_model(j)}, pinocchio::SE3(R, Eigen::Vector3d({p})), \"j{i}\");\n"
-            f"    model.appendBodyToJoint(parent, pinocchio::Inertia({b.mass!r}, Eigen::Vector3d({c}), "
-            "pinocchio::Symmetric3(I)), pinocchio::SE3::Identity()); }"
-        )
-    vec = lambda v: ", ".join(repr(float(x)) for x in v)  # noqa: E731
-    return f"""#include <pinocchio/multibody.hpp>
-#include <pinocchio/algorithm/rnea.hpp>
-#include <chrono>
-#include <cstdio>
-#include <vector>
-int main() {{
-  pinocchio::Model model;
-  pinocchio::JointIndex parent = 0;
-{chr(10).join(lines)}
-  model.gravity.linear(Eigen::Vector3d(0, 0, -9.81));
-  pinocchio::Data data(model);
-  const int n = model.nv;
-  Eigen::VectorXd q0(n), v0(n), a0(n);
-  q0 << {vec(q)}; v0 << {vec(qd)}; a0 << {vec(qdd)};
-  pinocchio::rnea(model, data, q0, v0, a0);
-  for (int i = 0; i < n; ++i) std::printf("%.17g ", data.tau[i]);
-  std::printf("\\n");
-  const int N = 256;
-  std::vector<Eigen::VectorXd> q(N), v(N), a(N);
-  for (int k = 0; k < N; ++k) {{ q[k] = Eigen::VectorXd::Random(n); v[k] = Eigen::VectorXd::Random(n); a[k] = Eigen::VectorXd::Random(n); }}
-  double best = 1e30; volatile double sink = 0;
-  for (int rep = 0; rep < 200; ++rep) {{
-    auto t0 = std::chrono::steady_clock::now();
-    for (int k = 0; k < N; ++k) {{ pinocchio::rnea(model, data, q[k], v[k], a[k]); sink = sink + data.tau[0]; }}
-    double ns = std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - t0).count() / N;
-    if (ns < best) best = ns;
-  }}
-  std::printf("%.1f\\n", best);
-  return 0;
-}}
-"""
-
-
-def pinocchio_ns(chain, q, qd, qdd, cache: Path) -> tuple[list[float], float]:
-    src = cpp_source(chain, q, qd, qdd)
-    key = hashlib.sha256(src.encode()).hexdigest()[:16]
-    exe = cache / f"pin_{key}"
-    if not exe.exists():
-        P = _prefix()
-        (cache / f"pin_{key}.cpp").write_text(src)
-        # the defines Pinocchio's own CMake config exports (its joint variant exceeds Boost's default)
-        defines = ["-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_MPL_LIMIT_LIST_SIZE=30",
-                   "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12"]
-        cmd = ["g++", "-O3", "-DNDEBUG", "-march=native", "-std=c++17", *defines, str(cache / f"pin_{key}.cpp"),
-               f"-I{P / 'include'}", f"-I{P / 'include' / 'eigen3'}", "-o", str(exe)]
-        subprocess.run(cmd, check=True, capture_output=True)
-    out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split("\n")
-    return [float(x) for x in out[0].split()], float(out[1])
 
 
 def generated_ns(pkg: Path) -> float:
@@ -157,9 +76,7 @@ def measure() -> list[dict]:
     from modelgen.description.urdf import load_chain
     from modelgen.model.rnea import chain_functions
 
-    robots = _prefix() / "share" / "example-robot-data" / "robots"
-    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "modelgen" / "pinocchio-bench"
-    cache.mkdir(parents=True, exist_ok=True)
+    robots = robot_data() / "share" / "example-robot-data" / "robots"
     rows = []
     for label, path, tip in CHAINS:
         t0 = time.perf_counter()
@@ -191,7 +108,7 @@ def measure() -> list[dict]:
             status = getattr(lib, f"{prefix}_inverse_dynamics")(*[a.ctypes.data_as(ptr) for a in arrays])
             out = arrays[3]
             assert status == 0
-            pin_tau, pin_ns = pinocchio_ns(chain, q, qd, qdd, cache)
+            pin_tau, pin_ns, _ = pinocchio_ns(chain, q, qd, qdd)
             agree = float(np.max(np.abs(np.array(pin_tau) - out)) / np.max(np.abs(out)))
             assert agree < 1e-12 and np.allclose(out, tau, rtol=1e-12), (label, agree)
             m4 = m4_instructions(chain, pkg, files) if chain.n >= 6 else None

@@ -85,6 +85,15 @@ class Chain:
 # ---------------------------------------------------------------------------- geometry
 
 
+def vector3(v: Any) -> tuple[float, float, float]:
+    x, y, z = (float(a) for a in v)
+    return (x, y, z)
+
+
+def matrix3(m: Any) -> tuple[tuple[float, float, float], ...]:
+    return tuple(vector3(row) for row in m)
+
+
 def _snap(angle: float, tol: float) -> tuple[float, bool]:
     k = round(angle / (math.pi / 2))
     if tol > 0 and abs(angle - k * math.pi / 2) <= tol and angle != k * math.pi / 2:
@@ -110,26 +119,26 @@ def rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
 
 
 @dataclass
-class _Inertial:
+class Inertial:
     mass: float
     com: np.ndarray
     inertia: np.ndarray  # about the com, in the frame com is expressed in
 
-    def moved(self, R: np.ndarray, p: np.ndarray) -> _Inertial:
+    def moved(self, R: np.ndarray, p: np.ndarray) -> Inertial:
         """The same inertial expressed in a frame where this one's frame is at (R, p)."""
-        return _Inertial(self.mass, R @ self.com + p, R @ self.inertia @ R.T)
+        return Inertial(self.mass, R @ self.com + p, R @ self.inertia @ R.T)
 
-    def __add__(self, other: _Inertial) -> _Inertial:
+    def __add__(self, other: Inertial) -> Inertial:
         m = self.mass + other.mass
         if m == 0:
-            return _Inertial(0.0, np.zeros(3), np.zeros((3, 3)))
+            return Inertial(0.0, np.zeros(3), np.zeros((3, 3)))
         c = (self.mass * self.com + other.mass * other.com) / m
 
-        def about(part: _Inertial) -> np.ndarray:
+        def about(part: Inertial) -> np.ndarray:
             d = part.com - c
             return part.inertia + part.mass * (float(d @ d) * np.eye(3) - np.outer(d, d))
 
-        return _Inertial(m, c, about(self) + about(other))
+        return Inertial(m, c, about(self) + about(other))
 
 
 # ---------------------------------------------------------------------------- reading
@@ -169,7 +178,7 @@ class _Reader:
             self.notes.append(f"{where}.rpy: snapped to a quarter turn: {', '.join(snapped)}")
         return rpy_matrix((rpy[0], rpy[1], rpy[2])), xyz
 
-    def inertial(self, link: Any) -> _Inertial | None:
+    def inertial(self, link: Any) -> Inertial | None:
         where = f"link[{link.name}].inertial"
         i = link.inertial
         if i is None:
@@ -206,7 +215,7 @@ class _Reader:
                 raise self.error(f"{where}.mass", "must be > 0 kg: the link has inertia but no mass")
             return None
         R, p = self.pose(f"{where}.origin", i.origin)
-        return _Inertial(m, p, R @ inertia @ R.T)
+        return Inertial(m, p, R @ inertia @ R.T)
 
 
 def _parse(text: str, source: str) -> Any:
@@ -306,7 +315,7 @@ def parse_chain(
             )
 
     def subtree(
-        link: str, R: np.ndarray, p: np.ndarray, out: list[tuple[str, _Inertial | None]], read: bool = True
+        link: str, R: np.ndarray, p: np.ndarray, out: list[tuple[str, Inertial | None]], read: bool = True
     ) -> None:
         """Every link hanging from ``link`` off the chain, at the zero position of its joints (their
         inertials read only where they move: links fixed to the base are dropped unread)."""
@@ -342,9 +351,9 @@ def parse_chain(
             ChainJoint(
                 j.name,
                 MOVING[j.type],
-                tuple(tuple(float(x) for x in row) for row in R_acc @ Rj),  # type: ignore[misc]
-                tuple(float(x) for x in R_acc @ pj + p_acc),  # type: ignore[arg-type]
-                tuple(float(x) for x in axis / norm),  # type: ignore[arg-type]
+                matrix3(R_acc @ Rj),
+                vector3(R_acc @ pj + p_acc),
+                vector3(axis / norm),
                 None if lim is None or j.type == "continuous" or lim.lower is None else float(lim.lower),
                 None if lim is None or j.type == "continuous" or lim.upper is None else float(lim.upper),
                 None if lim is None or lim.effort is None else float(lim.effort),
@@ -355,13 +364,13 @@ def parse_chain(
     subtree_of_chain_link[path_joints[-1].child] = (R_acc, p_acc)
     # bodies: each moving joint's frame carries the chain links up to the next moving joint
     dropped: list[str] = []  # links before the first moving joint: fixed to the base
-    groups: list[list[tuple[str, _Inertial | None]]] = []
+    groups: list[list[tuple[str, Inertial | None]]] = []
     for link_name in [base] + [j.child for j in path_joints]:
         jt = parent_joint.get(link_name)
         if link_name != base and jt is not None and jt.type in MOVING:
             groups.append([])
         R, p = subtree_of_chain_link.get(link_name, (np.eye(3), np.zeros(3)))
-        found: list[tuple[str, _Inertial | None]] = []
+        found: list[tuple[str, Inertial | None]] = []
         subtree(link_name, R, p, found, read=bool(groups))
         if groups:
             groups[-1] += found
@@ -380,8 +389,8 @@ def parse_chain(
         bodies.append(
             ChainBody(
                 total.mass,
-                tuple(float(x) for x in total.com),  # type: ignore[arg-type]
-                tuple(tuple(float(x) for x in row) for row in total.inertia),  # type: ignore[misc]
+                vector3(total.com),
+                matrix3(total.inertia),
                 tuple(name for name, _ in group),
             )
         )
