@@ -307,10 +307,11 @@ int planar2_gravity(const double q[2], double g[2])
   return PLANAR2_OK;
 }
 
-/* forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve; 36 arithmetic, 2 cos, 2 sin */
+/* forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve; 37 arithmetic, 2 cos, 2 sin */
 static void kernel_forward_dynamics(const double *q, const double *qd, const double *tau, double *res_qdd)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10;
+  double r0;
   w0 = tau[0];
   w1 = -5.0;
   w2 = q[1];
@@ -345,12 +346,13 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   w4 = 10.0;
   w4 = w4 * w2;
   w1 = w1 + w4;
-  w4 = w0 / w1;
+  r0 = 1.0 / w1;
+  w4 = w0 * r0;
   w8 = 2.7;
   w9 = 5.0;
   w2 = w9 * w2;
   w2 = w8 + w2;
-  w2 = w2 / w1;
+  w2 = w2 * r0;
   w10 = tau[1];
   w6 = w6 * w6;
   w3 = w3 * w6;

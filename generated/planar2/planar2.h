@@ -94,7 +94,7 @@ int planar2_gravity_f32(const float q[2], float g[2]);
  *   in  qd   [2] rad/s: motor shaft velocities
  *   in  tau  [2] N m: motor torques
  *   out qdd  [2] rad/s^2: motor shaft accelerations
- *   cost: 36 arithmetic, 2 cos, 2 sin; stack 104 B (double), 52 B (float)
+ *   cost: 37 arithmetic, 2 cos, 2 sin; stack 104 B (double), 52 B (float)
  */
 int planar2_forward_dynamics(const double q[2], const double qd[2], const double tau[2], double qdd[2]);
 int planar2_forward_dynamics_f32(const float q[2], const float qd[2], const float tau[2], float qdd[2]);

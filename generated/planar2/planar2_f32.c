@@ -314,11 +314,12 @@ int planar2_gravity_f32(const float q[2], float g[2])
   return PLANAR2_OK;
 }
 
-/* forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve; 36 arithmetic, 2 cos, 2 sin */
+/* forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve; 37 arithmetic, 2 cos, 2 sin */
 static void kernel_forward_dynamics(const float *q, const float *qd, const float *tau, float *res_qdd)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0;
   w0 = tau[0];
   w1 = -5.0f;
   w2 = q[1];
@@ -355,12 +356,13 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   w4 = 10.0f;
   w4 = w4 * w2;
   w1 = w1 + w4;
-  w4 = w0 / w1;
+  r0 = 1.0f / w1;
+  w4 = w0 * r0;
   w8 = 2.7f;
   w9 = 5.0f;
   w2 = w9 * w2;
   w2 = w8 + w2;
-  w2 = w2 / w1;
+  w2 = w2 * r0;
   w10 = tau[1];
   w6 = w6 * w6;
   w3 = w3 * w6;

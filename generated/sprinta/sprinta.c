@@ -30,12 +30,13 @@ static void set_zero(real_t *x, int n)
   }
 }
 
-/* full inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q); 183 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* full inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q); 187 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_inverse_dynamics(const double *q, const double *qd, const double *qdd, double *res_tau)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
+  double r0, r1, r2, r3;
   w0 = qdd[0];
   w1 = 0.41420048195;
   w2 = 0.633888;
@@ -52,9 +53,10 @@ static void kernel_inverse_dynamics(const double *q, const double *qd, const dou
   w5 = w5 * w9;
   w5 = w4 + w5;
   w10 = sqrt(w5);
-  w3 = w3 / w10;
+  r0 = 1.0 / w10;
+  w3 = w3 * r0;
   w11 = 0.7071067811865474;
-  w12 = w7 / w10;
+  w12 = w7 * r0;
   w11 = w11 * w12;
   w3 = w3 + w11;
   w11 = w3 * w3;
@@ -72,9 +74,10 @@ static void kernel_inverse_dynamics(const double *q, const double *qd, const dou
   w15 = w15 * w8;
   w15 = w4 + w15;
   w18 = sqrt(w15);
-  w14 = w14 / w18;
+  r1 = 1.0 / w18;
+  w14 = w14 * r1;
   w19 = -1.2943416595512482;
-  w20 = w17 / w18;
+  w20 = w17 * r1;
   w19 = w19 * w20;
   w14 = w14 + w19;
   w19 = w14 * w14;
@@ -82,7 +85,7 @@ static void kernel_inverse_dynamics(const double *q, const double *qd, const dou
   w1 = w1 + w21;
   w21 = -4.16619e-05;
   w22 = -0.9063077870366499;
-  w22 = w22 / w18;
+  w22 = w22 * r1;
   w18 = -0.6035614281177971;
   w18 = w18 * w20;
   w22 = w22 + w18;
@@ -95,7 +98,7 @@ static void kernel_inverse_dynamics(const double *q, const double *qd, const dou
   w1 = w1 + w23;
   w23 = -0.122;
   w24 = 0.7071067811865475;
-  w24 = w24 / w10;
+  w24 = w24 * r0;
   w10 = -0.7071067811865475;
   w10 = w10 * w12;
   w24 = w24 + w10;
@@ -167,18 +170,19 @@ static void kernel_inverse_dynamics(const double *q, const double *qd, const dou
   w34 = 4.079213458322949;
   w34 = w34 * w8;
   w14 = w14 + w34;
-  w34 = w17 / w14;
+  r2 = 1.0 / w14;
+  w34 = w17 * r2;
   w25 = w25 * w34;
   w34 = 2.912860284789763;
   w8 = w17 * w17;
   w8 = w8 * w17;
-  w8 = w8 / w14;
+  w8 = w8 * r2;
   w34 = w34 * w8;
   w25 = w25 + w34;
   w34 = 5.825720569579526;
   w16 = w16 * w16;
   w17 = w17 * w16;
-  w17 = w17 / w14;
+  w17 = w17 * r2;
   w34 = w34 * w17;
   w25 = w25 + w34;
   w26 = w26 * w26;
@@ -199,15 +203,16 @@ static void kernel_inverse_dynamics(const double *q, const double *qd, const dou
   w17 = 1.9999999999999996;
   w17 = w17 * w9;
   w4 = w4 + w17;
-  w34 = w34 / w4;
+  r3 = 1.0 / w4;
+  w34 = w34 * r3;
   w22 = w22 * w34;
-  w34 = w7 / w4;
+  w34 = w7 * r3;
   w28 = w28 * w34;
   w22 = w22 + w28;
   w28 = 1.9999999999999993;
   w6 = w6 * w6;
   w7 = w7 * w6;
-  w7 = w7 / w4;
+  w7 = w7 * r3;
   w28 = w28 * w7;
   w22 = w22 + w28;
   w30 = w30 * w30;
@@ -316,11 +321,12 @@ int sprinta_inverse_dynamics(const double q[3], const double qd[3], const double
   return SPRINTA_OK;
 }
 
-/* mass matrix M(q), symmetric positive definite; 77 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* mass matrix M(q), symmetric positive definite; 79 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_mass_matrix(const double *q, double *res_M)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13;
+  double r0, r1;
   w0 = 0.41420048195;
   w1 = 0.633888;
   w2 = 0.7071067811865476;
@@ -336,9 +342,10 @@ static void kernel_mass_matrix(const double *q, double *res_M)
   w4 = w4 * w8;
   w4 = w3 + w4;
   w8 = sqrt(w4);
-  w2 = w2 / w8;
+  r0 = 1.0 / w8;
+  w2 = w2 * r0;
   w9 = 0.7071067811865474;
-  w6 = w6 / w8;
+  w6 = w6 * r0;
   w9 = w9 * w6;
   w2 = w2 + w9;
   w9 = w2 * w2;
@@ -356,9 +363,10 @@ static void kernel_mass_matrix(const double *q, double *res_M)
   w10 = w10 * w7;
   w3 = w3 + w10;
   w10 = sqrt(w3);
-  w9 = w9 / w10;
+  r1 = 1.0 / w10;
+  w9 = w9 * r1;
   w7 = -1.2943416595512482;
-  w12 = w12 / w10;
+  w12 = w12 * r1;
   w7 = w7 * w12;
   w9 = w9 + w7;
   w7 = w9 * w9;
@@ -376,7 +384,7 @@ static void kernel_mass_matrix(const double *q, double *res_M)
   w11 = w11 * w5;
   w4 = -0.0002142;
   w7 = -0.9063077870366499;
-  w7 = w7 / w10;
+  w7 = w7 * r1;
   w10 = -0.6035614281177971;
   w10 = w10 * w12;
   w7 = w7 + w10;
@@ -384,7 +392,7 @@ static void kernel_mass_matrix(const double *q, double *res_M)
   w4 = w4 * w10;
   w12 = 0.0002142;
   w13 = 0.7071067811865475;
-  w13 = w13 / w8;
+  w13 = w13 * r0;
   w8 = -0.7071067811865475;
   w8 = w8 * w6;
   w13 = w13 + w8;
@@ -475,12 +483,13 @@ int sprinta_mass_matrix(const double q[3], double M[9])
   return SPRINTA_OK;
 }
 
-/* Coriolis/centripetal vector C(q, qd) qd; 155 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* Coriolis/centripetal vector C(q, qd) qd; 159 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_coriolis(const double *q, const double *qd, double *res_c)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33;
+  double r0, r1, r2, r3;
   w0 = qd[0];
   w1 = 1.4281480067421144;
   w2 = 0.13962634015954636;
@@ -505,9 +514,10 @@ static void kernel_coriolis(const double *q, const double *qd, double *res_c)
   w13 = -8.33238e-05;
   w14 = 0.42261826174069944;
   w6 = sqrt(w6);
-  w14 = w14 / w6;
+  r0 = 1.0 / w6;
+  w14 = w14 * r0;
   w15 = -1.2943416595512482;
-  w16 = w2 / w6;
+  w16 = w2 * r0;
   w15 = w15 * w16;
   w14 = w14 + w15;
   w15 = w14 * w14;
@@ -515,7 +525,7 @@ static void kernel_coriolis(const double *q, const double *qd, double *res_c)
   w13 = w12 + w13;
   w17 = -0.015199756;
   w18 = -0.9063077870366499;
-  w18 = w18 / w6;
+  w18 = w18 * r0;
   w6 = -0.6035614281177971;
   w6 = w6 * w16;
   w18 = w18 + w6;
@@ -534,9 +544,10 @@ static void kernel_coriolis(const double *q, const double *qd, double *res_c)
   w19 = w19 * w4;
   w19 = w5 + w19;
   w22 = sqrt(w19);
-  w16 = w16 / w22;
+  r1 = 1.0 / w22;
+  w16 = w16 * r1;
   w23 = 0.7071067811865474;
-  w24 = w21 / w22;
+  w24 = w21 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w18;
@@ -571,7 +582,7 @@ static void kernel_coriolis(const double *q, const double *qd, double *res_c)
   w31 = w30 * w30;
   w32 = -0.0092582;
   w33 = 0.7071067811865475;
-  w33 = w33 / w22;
+  w33 = w33 * r1;
   w22 = -0.7071067811865475;
   w22 = w22 * w24;
   w33 = w33 + w22;
@@ -592,18 +603,19 @@ static void kernel_coriolis(const double *q, const double *qd, double *res_c)
   w28 = 4.079213458322949;
   w28 = w28 * w7;
   w22 = w22 + w28;
-  w28 = w2 / w22;
+  r2 = 1.0 / w22;
+  w28 = w2 * r2;
   w1 = w1 * w28;
   w28 = 2.912860284789763;
   w7 = w2 * w2;
   w7 = w7 * w2;
-  w7 = w7 / w22;
+  w7 = w7 * r2;
   w28 = w28 * w7;
   w1 = w1 + w28;
   w28 = 5.825720569579526;
   w3 = w3 * w3;
   w2 = w2 * w3;
-  w2 = w2 / w22;
+  w2 = w2 * r2;
   w28 = w28 * w2;
   w1 = w1 + w28;
   w9 = w9 * w9;
@@ -620,15 +632,16 @@ static void kernel_coriolis(const double *q, const double *qd, double *res_c)
   w2 = 1.9999999999999996;
   w2 = w2 * w4;
   w5 = w5 + w2;
-  w28 = w28 / w5;
+  r3 = 1.0 / w5;
+  w28 = w28 * r3;
   w31 = w31 * w28;
-  w28 = w21 / w5;
+  w28 = w21 * r3;
   w29 = w29 * w28;
   w31 = w31 + w29;
   w29 = 1.9999999999999993;
   w20 = w20 * w20;
   w21 = w21 * w20;
-  w21 = w21 / w5;
+  w21 = w21 * r3;
   w29 = w29 * w21;
   w31 = w31 + w29;
   w6 = w6 * w6;
@@ -720,13 +733,14 @@ int sprinta_coriolis(const double q[3], const double qd[3], double c[3])
   return SPRINTA_OK;
 }
 
-/* C(q, qd) from Christoffel symbols, so that dM/dt - 2C is skew-symmetric; 232 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* C(q, qd) from Christoffel symbols, so that dM/dt - 2C is skew-symmetric; 236 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_coriolis_matrix(const double *q, const double *qd, double *res_C)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
   double w36, w37, w38, w39, w40, w41, w42, w43, w44;
+  double r0, r1, r2, r3;
   w0 = 0.061;
   w1 = 0.9999999999999999;
   w2 = 0.03490658503988659;
@@ -772,9 +786,10 @@ static void kernel_coriolis_matrix(const double *q, const double *qd, double *re
   w24 = 4.16619e-05;
   w25 = 0.42261826174069944;
   w4 = sqrt(w4);
-  w25 = w25 / w4;
+  r0 = 1.0 / w4;
+  w25 = w25 * r0;
   w26 = -1.2943416595512482;
-  w27 = w16 / w4;
+  w27 = w16 * r0;
   w26 = w26 * w27;
   w25 = w25 + w26;
   w26 = w25 * w25;
@@ -784,9 +799,10 @@ static void kernel_coriolis_matrix(const double *q, const double *qd, double *re
   w24 = 0.0002142;
   w29 = 0.7071067811865476;
   w6 = sqrt(w6);
-  w29 = w29 / w6;
+  r1 = 1.0 / w6;
+  w29 = w29 * r1;
   w30 = 0.7071067811865474;
-  w31 = w2 / w6;
+  w31 = w2 * r1;
   w30 = w30 * w31;
   w29 = w29 + w30;
   w30 = w25 * w29;
@@ -796,7 +812,7 @@ static void kernel_coriolis_matrix(const double *q, const double *qd, double *re
   w32 = 0.0092582;
   w33 = w29 * w11;
   w34 = -0.9063077870366499;
-  w34 = w34 / w4;
+  w34 = w34 * r0;
   w4 = -0.6035614281177971;
   w4 = w4 * w27;
   w34 = w34 + w4;
@@ -821,7 +837,7 @@ static void kernel_coriolis_matrix(const double *q, const double *qd, double *re
   w37 = w36 * w37;
   w38 = w35 + w37;
   w39 = 0.7071067811865475;
-  w39 = w39 / w6;
+  w39 = w39 * r1;
   w6 = -0.7071067811865475;
   w6 = w6 * w31;
   w39 = w39 + w6;
@@ -912,18 +928,19 @@ static void kernel_coriolis_matrix(const double *q, const double *qd, double *re
   w27 = 4.079213458322949;
   w27 = w27 * w18;
   w44 = w44 + w27;
-  w27 = w16 / w44;
+  r2 = 1.0 / w44;
+  w27 = w16 * r2;
   w15 = w15 * w27;
   w27 = 2.912860284789763;
   w18 = w16 * w16;
   w18 = w18 * w16;
-  w18 = w18 / w44;
+  w18 = w18 * r2;
   w27 = w27 * w18;
   w15 = w15 + w27;
   w27 = 5.825720569579526;
   w17 = w17 * w17;
   w16 = w16 * w17;
-  w16 = w16 / w44;
+  w16 = w16 * r2;
   w27 = w27 * w16;
   w15 = w15 + w27;
   w27 = w15 * w21;
@@ -954,15 +971,16 @@ static void kernel_coriolis_matrix(const double *q, const double *qd, double *re
   w24 = 1.9999999999999996;
   w24 = w24 * w7;
   w5 = w5 + w24;
-  w32 = w32 / w5;
+  r3 = 1.0 / w5;
+  w32 = w32 * r3;
   w16 = w16 * w32;
-  w32 = w2 / w5;
+  w32 = w2 * r3;
   w1 = w1 * w32;
   w16 = w16 + w1;
   w1 = 1.9999999999999993;
   w3 = w3 * w3;
   w2 = w2 * w3;
-  w2 = w2 / w5;
+  w2 = w2 * r3;
   w1 = w1 * w2;
   w16 = w16 + w1;
   w1 = w16 * w10;
@@ -1052,10 +1070,11 @@ int sprinta_coriolis_matrix(const double q[3], const double qd[3], double C[9])
   return SPRINTA_OK;
 }
 
-/* gravity torques G(q); 33 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* gravity torques G(q); 35 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_gravity(const double *q, double *res_g)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8;
+  double r0, r1;
   w0 = -7.950024;
   w1 = 0.7071067811865476;
   w2 = 1.0;
@@ -1070,9 +1089,10 @@ static void kernel_gravity(const double *q, double *res_g)
   w3 = w3 * w7;
   w3 = w2 + w3;
   w7 = sqrt(w3);
-  w1 = w1 / w7;
+  r0 = 1.0 / w7;
+  w1 = w1 * r0;
   w8 = 0.7071067811865474;
-  w5 = w5 / w7;
+  w5 = w5 * r0;
   w8 = w8 * w5;
   w1 = w1 + w8;
   w8 = 0.9999999999999999;
@@ -1097,15 +1117,16 @@ static void kernel_gravity(const double *q, double *res_g)
   w3 = -0.005253255;
   w6 = -0.9063077870366499;
   w2 = sqrt(w2);
-  w6 = w6 / w2;
+  r1 = 1.0 / w2;
+  w6 = w6 * r1;
   w5 = -0.6035614281177971;
-  w4 = w4 / w2;
+  w4 = w4 * r1;
   w5 = w5 * w4;
   w6 = w6 + w5;
   w3 = w3 * w6;
   w6 = 0.227057355;
   w5 = 0.42261826174069944;
-  w5 = w5 / w2;
+  w5 = w5 * r1;
   w2 = -1.2943416595512482;
   w2 = w2 * w4;
   w5 = w5 + w2;
@@ -1144,13 +1165,14 @@ int sprinta_gravity(const double q[3], double g[3])
   return SPRINTA_OK;
 }
 
-/* forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve; 233 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve; 239 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_forward_dynamics(const double *q, const double *qd, const double *tau, double *res_qdd)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
   double w36, w37, w38, w39, w40, w41;
+  double r0, r1, r2, r3, r4, r5;
   w0 = tau[0];
   w1 = qd[0];
   w2 = 1.4281480067421144;
@@ -1176,9 +1198,10 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   w15 = -8.33238e-05;
   w16 = 0.42261826174069944;
   w7 = sqrt(w7);
-  w16 = w16 / w7;
+  r0 = 1.0 / w7;
+  w16 = w16 * r0;
   w17 = -1.2943416595512482;
-  w18 = w3 / w7;
+  w18 = w3 * r0;
   w17 = w17 * w18;
   w16 = w16 + w17;
   w17 = w16 * w16;
@@ -1186,7 +1209,7 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   w15 = w14 + w15;
   w19 = -0.015199756;
   w20 = -0.9063077870366499;
-  w20 = w20 / w7;
+  w20 = w20 * r0;
   w7 = -0.6035614281177971;
   w7 = w7 * w18;
   w20 = w20 + w7;
@@ -1205,9 +1228,10 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   w21 = w21 * w5;
   w21 = w6 + w21;
   w24 = sqrt(w21);
-  w18 = w18 / w24;
+  r1 = 1.0 / w24;
+  w18 = w18 * r1;
   w25 = 0.7071067811865474;
-  w26 = w23 / w24;
+  w26 = w23 * r1;
   w25 = w25 * w26;
   w18 = w18 + w25;
   w25 = w18 * w20;
@@ -1242,7 +1266,7 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   w38 = w37 * w37;
   w39 = -0.0092582;
   w40 = 0.7071067811865475;
-  w40 = w40 / w24;
+  w40 = w40 * r1;
   w24 = -0.7071067811865475;
   w24 = w24 * w26;
   w40 = w40 + w24;
@@ -1263,18 +1287,19 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   w32 = 4.079213458322949;
   w32 = w32 * w8;
   w26 = w26 + w32;
-  w32 = w3 / w26;
+  r2 = 1.0 / w26;
+  w32 = w3 * r2;
   w2 = w2 * w32;
   w32 = 2.912860284789763;
   w8 = w3 * w3;
   w8 = w8 * w3;
-  w8 = w8 / w26;
+  w8 = w8 * r2;
   w32 = w32 * w8;
   w2 = w2 + w32;
   w32 = 5.825720569579526;
   w4 = w4 * w4;
   w3 = w3 * w4;
-  w3 = w3 / w26;
+  w3 = w3 * r2;
   w32 = w32 * w3;
   w2 = w2 + w32;
   w11 = w11 * w11;
@@ -1291,15 +1316,16 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   w26 = 1.9999999999999996;
   w26 = w26 * w5;
   w6 = w6 + w26;
-  w3 = w3 / w6;
+  r3 = 1.0 / w6;
+  w3 = w3 * r3;
   w32 = w32 * w3;
-  w3 = w23 / w6;
+  w3 = w23 * r3;
   w34 = w34 * w3;
   w32 = w32 + w34;
   w34 = 1.9999999999999993;
   w22 = w22 * w22;
   w23 = w23 * w22;
-  w23 = w23 / w6;
+  w23 = w23 * r3;
   w34 = w34 * w23;
   w32 = w32 + w34;
   w36 = w36 * w36;
@@ -1401,14 +1427,15 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   w27 = 0.0185164;
   w27 = w27 * w28;
   w13 = w13 + w27;
-  w27 = w0 / w13;
+  r4 = 1.0 / w13;
+  w27 = w0 * r4;
   w28 = -0.823888;
   w40 = w35 * w35;
   w28 = w28 * w40;
   w35 = w10 * w35;
   w35 = w35 * w6;
   w28 = w28 - w35;
-  w28 = w28 / w13;
+  w28 = w28 * r4;
   w6 = tau[1];
   w6 = w6 - w15;
   w15 = 7.950024;
@@ -1422,16 +1449,17 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   w12 = w28 * w28;
   w12 = w12 * w13;
   w15 = w15 - w12;
-  w12 = w6 / w15;
+  r5 = 1.0 / w15;
+  w12 = w6 * r5;
   w40 = -0.0082008419;
   w10 = w10 * w10;
   w40 = w40 * w10;
   w40 = w40 - w35;
-  w40 = w40 / w13;
+  w40 = w40 * r4;
   w18 = w40 * w28;
   w18 = w18 * w13;
   w35 = w35 - w18;
-  w35 = w35 / w15;
+  w35 = w35 * r5;
   w18 = tau[2];
   w18 = w18 - w29;
   w18 = w18 - w1;
@@ -1486,11 +1514,12 @@ int sprinta_forward_dynamics(const double q[3], const double qd[3], const double
   return SPRINTA_OK;
 }
 
-/* joint angles (one atan2 each, for reporting; the dynamics never need them) and the transmission Jacobian; 52 arithmetic, 3 atan2, 7 cos, 3 sin, 4 sqrt */
+/* joint angles (one atan2 each, for reporting; the dynamics never need them) and the transmission Jacobian; 56 arithmetic, 3 atan2, 7 cos, 3 sin, 4 sqrt */
 static void kernel_transmission(const double *q, double *res_theta, double *res_J)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12;
+  double r0, r1, r2, r3;
   w0 = q[0];
   w1 = sin(w0);
   w2 = cos(w0);
@@ -1508,9 +1537,10 @@ static void kernel_transmission(const double *q, double *res_theta, double *res_
   w7 = w3 * w7;
   w7 = w2 + w7;
   w7 = sqrt(w7);
-  w1 = w1 / w7;
+  r0 = 1.0 / w7;
+  w1 = w1 * r0;
   w8 = -0.7071067811865475;
-  w6 = w6 / w7;
+  w6 = w6 * r0;
   w8 = w8 * w6;
   w1 = w1 + w8;
   w8 = 0.7071067811865476;
@@ -1521,9 +1551,10 @@ static void kernel_transmission(const double *q, double *res_theta, double *res_
   w7 = w3 * w7;
   w7 = w2 + w7;
   w7 = sqrt(w7);
-  w8 = w8 / w7;
+  r1 = 1.0 / w7;
+  w8 = w8 * r1;
   w9 = 0.7071067811865474;
-  w6 = w6 / w7;
+  w6 = w6 * r1;
   w9 = w9 * w6;
   w8 = w8 + w9;
   w1 = atan2(w1, w8);
@@ -1539,9 +1570,10 @@ static void kernel_transmission(const double *q, double *res_theta, double *res_
   w10 = w8 * w10;
   w10 = w2 + w10;
   w10 = sqrt(w10);
-  w1 = w1 / w10;
+  r2 = 1.0 / w10;
+  w1 = w1 * r2;
   w11 = -0.6035614281177971;
-  w7 = w7 / w10;
+  w7 = w7 * r2;
   w11 = w11 * w7;
   w1 = w1 + w11;
   w11 = 0.42261826174069944;
@@ -1552,9 +1584,10 @@ static void kernel_transmission(const double *q, double *res_theta, double *res_
   w10 = w8 * w10;
   w10 = w2 + w10;
   w10 = sqrt(w10);
-  w11 = w11 / w10;
+  r3 = 1.0 / w10;
+  w11 = w11 * r3;
   w12 = -1.2943416595512482;
-  w7 = w7 / w10;
+  w7 = w7 * r3;
   w12 = w12 * w7;
   w11 = w11 + w12;
   w1 = atan2(w1, w11);
@@ -1627,11 +1660,12 @@ int sprinta_transmission(const double q[3], double theta[3], double J[9])
   return SPRINTA_OK;
 }
 
-/* end point position (eq. 24-26 for the SPRINTA); 53 arithmetic, 3 cos, 1 sin, 2 sqrt */
+/* end point position (eq. 24-26 for the SPRINTA); 55 arithmetic, 3 cos, 1 sin, 2 sqrt */
 static void kernel_forward_kinematics(const double *q, double *res_p)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12;
+  double r0, r1;
   w0 = 0.4;
   w1 = 0.7071067811865476;
   w2 = 1.0;
@@ -1646,9 +1680,10 @@ static void kernel_forward_kinematics(const double *q, double *res_p)
   w3 = w3 * w5;
   w3 = w2 + w3;
   w3 = sqrt(w3);
-  w1 = w1 / w3;
+  r0 = 1.0 / w3;
+  w1 = w1 * r0;
   w5 = 0.7071067811865474;
-  w4 = w4 / w3;
+  w4 = w4 * r0;
   w5 = w5 * w4;
   w1 = w1 + w5;
   w5 = cos(w6);
@@ -1666,9 +1701,10 @@ static void kernel_forward_kinematics(const double *q, double *res_p)
   w10 = w10 * w12;
   w2 = w2 + w10;
   w2 = sqrt(w2);
-  w9 = w9 / w2;
+  r1 = 1.0 / w2;
+  w9 = w9 * r1;
   w10 = -1.2943416595512482;
-  w11 = w11 / w2;
+  w11 = w11 * r1;
   w10 = w10 * w11;
   w9 = w9 + w10;
   w10 = w9 * w5;
@@ -1678,7 +1714,7 @@ static void kernel_forward_kinematics(const double *q, double *res_p)
   w7 = w7 + w10;
   w5 = w9 * w5;
   w10 = 0.7071067811865475;
-  w10 = w10 / w3;
+  w10 = w10 * r0;
   w3 = -0.7071067811865475;
   w3 = w3 * w4;
   w10 = w10 + w3;
@@ -1701,7 +1737,7 @@ static void kernel_forward_kinematics(const double *q, double *res_p)
   res_p[1] = w1;
   w0 = w0 * w10;
   w10 = -0.9063077870366499;
-  w10 = w10 / w2;
+  w10 = w10 * r1;
   w2 = -0.6035614281177971;
   w2 = w2 * w11;
   w10 = w10 + w2;
@@ -1809,11 +1845,12 @@ int sprinta_simplified_eq96_inverse_dynamics(const double q[3], const double qd[
   return SPRINTA_OK;
 }
 
-/* simplified inverse dynamics 'eq96_gravity': eq. 96 plus the exact gravity G(q); 56 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* simplified inverse dynamics 'eq96_gravity': eq. 96 plus the exact gravity G(q); 58 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_simplified_eq96_gravity_inverse_dynamics(const double *q, const double *qd, const double *qdd, double *res_tau)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14;
+  double r0, r1;
   w0 = 0.1342582077;
   w1 = qd[0];
   w1 = w1 * w1;
@@ -1845,9 +1882,10 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const double *q, con
   w9 = w9 * w13;
   w9 = w8 + w9;
   w13 = sqrt(w9);
-  w7 = w7 / w13;
+  r0 = 1.0 / w13;
+  w7 = w7 * r0;
   w14 = 0.7071067811865474;
-  w11 = w11 / w13;
+  w11 = w11 * r0;
   w14 = w14 * w11;
   w7 = w7 + w14;
   w14 = 0.9999999999999999;
@@ -1872,15 +1910,16 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const double *q, con
   w9 = -0.005253255;
   w12 = -0.9063077870366499;
   w8 = sqrt(w8);
-  w12 = w12 / w8;
+  r1 = 1.0 / w8;
+  w12 = w12 * r1;
   w11 = -0.6035614281177971;
-  w10 = w10 / w8;
+  w10 = w10 * r1;
   w11 = w11 * w10;
   w12 = w12 + w11;
   w9 = w9 * w12;
   w12 = 0.227057355;
   w11 = 0.42261826174069944;
-  w11 = w11 / w8;
+  w11 = w11 * r1;
   w8 = -1.2943416595512482;
   w8 = w8 * w10;
   w11 = w11 + w8;
@@ -2531,12 +2570,13 @@ int sprinta_simplified_constant_mc_inverse_dynamics(const double q[3], const dou
   return SPRINTA_OK;
 }
 
-/* simplified inverse dynamics 'full_m_no_gravity': full M(q) and C(q, q') q', no gravity; 177 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* simplified inverse dynamics 'full_m_no_gravity': full M(q) and C(q, q') q', no gravity; 181 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q, const double *qd, const double *qdd, double *res_tau)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33;
+  double r0, r1, r2, r3;
   w0 = qdd[0];
   w1 = 0.41420048195;
   w2 = 0.633888;
@@ -2553,9 +2593,10 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q
   w5 = w5 * w9;
   w5 = w4 + w5;
   w10 = sqrt(w5);
-  w3 = w3 / w10;
+  r0 = 1.0 / w10;
+  w3 = w3 * r0;
   w11 = 0.7071067811865474;
-  w12 = w7 / w10;
+  w12 = w7 * r0;
   w11 = w11 * w12;
   w3 = w3 + w11;
   w11 = w3 * w3;
@@ -2573,9 +2614,10 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q
   w15 = w15 * w8;
   w15 = w4 + w15;
   w18 = sqrt(w15);
-  w14 = w14 / w18;
+  r1 = 1.0 / w18;
+  w14 = w14 * r1;
   w19 = -1.2943416595512482;
-  w20 = w17 / w18;
+  w20 = w17 * r1;
   w19 = w19 * w20;
   w14 = w14 + w19;
   w19 = w14 * w14;
@@ -2583,7 +2625,7 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q
   w1 = w1 + w21;
   w21 = -4.16619e-05;
   w22 = -0.9063077870366499;
-  w22 = w22 / w18;
+  w22 = w22 * r1;
   w18 = -0.6035614281177971;
   w18 = w18 * w20;
   w22 = w22 + w18;
@@ -2596,7 +2638,7 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q
   w1 = w1 + w23;
   w23 = -0.122;
   w24 = 0.7071067811865475;
-  w24 = w24 / w10;
+  w24 = w24 * r0;
   w10 = -0.7071067811865475;
   w10 = w10 * w12;
   w24 = w24 + w10;
@@ -2663,18 +2705,19 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q
   w30 = 4.079213458322949;
   w30 = w30 * w8;
   w33 = w33 + w30;
-  w30 = w17 / w33;
+  r2 = 1.0 / w33;
+  w30 = w17 * r2;
   w12 = w12 * w30;
   w30 = 2.912860284789763;
   w8 = w17 * w17;
   w8 = w8 * w17;
-  w8 = w8 / w33;
+  w8 = w8 * r2;
   w30 = w30 * w8;
   w12 = w12 + w30;
   w30 = 5.825720569579526;
   w16 = w16 * w16;
   w17 = w17 * w16;
-  w17 = w17 / w33;
+  w17 = w17 * r2;
   w30 = w30 * w17;
   w12 = w12 + w30;
   w25 = w25 * w25;
@@ -2694,15 +2737,16 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q
   w33 = 1.9999999999999996;
   w33 = w33 * w9;
   w4 = w4 + w33;
-  w17 = w17 / w4;
+  r3 = 1.0 / w4;
+  w17 = w17 * r3;
   w30 = w30 * w17;
-  w17 = w7 / w4;
+  w17 = w7 * r3;
   w27 = w27 * w17;
   w30 = w30 + w27;
   w27 = 1.9999999999999993;
   w6 = w6 * w6;
   w7 = w7 * w6;
-  w7 = w7 / w4;
+  w7 = w7 * r3;
   w27 = w27 * w7;
   w30 = w30 + w27;
   w29 = w29 * w29;

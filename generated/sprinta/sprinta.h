@@ -46,7 +46,7 @@ extern "C" {
  *   in  qd   [3] rad/s: motor shaft velocities
  *   in  qdd  [3] rad/s^2: motor shaft accelerations
  *   out tau  [3] N m: motor torques
- *   cost: 183 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 312 B (double), 156 B (float)
+ *   cost: 187 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 312 B (double), 156 B (float)
  */
 int sprinta_inverse_dynamics(const double q[3], const double qd[3], const double qdd[3], double tau[3]);
 int sprinta_inverse_dynamics_f32(const float q[3], const float qd[3], const float qdd[3], float tau[3]);
@@ -55,7 +55,7 @@ int sprinta_inverse_dynamics_f32(const float q[3], const float qd[3], const floa
  * sprinta_mass_matrix: mass matrix M(q), symmetric positive definite.
  *   in  q    [3] rad: motor shaft angles
  *   out M    [9] kg m^2: mass matrix, row-major
- *   cost: 77 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 184 B (double), 92 B (float)
+ *   cost: 79 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 184 B (double), 92 B (float)
  */
 int sprinta_mass_matrix(const double q[3], double M[9]);
 int sprinta_mass_matrix_f32(const float q[3], float M[9]);
@@ -65,7 +65,7 @@ int sprinta_mass_matrix_f32(const float q[3], float M[9]);
  *   in  q    [3] rad: motor shaft angles
  *   in  qd   [3] rad/s: motor shaft velocities
  *   out c    [3] N m: Coriolis and centripetal torques C(q, qd) qd
- *   cost: 155 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 296 B (double), 148 B (float)
+ *   cost: 159 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 296 B (double), 148 B (float)
  */
 int sprinta_coriolis(const double q[3], const double qd[3], double c[3]);
 int sprinta_coriolis_f32(const float q[3], const float qd[3], float c[3]);
@@ -75,7 +75,7 @@ int sprinta_coriolis_f32(const float q[3], const float qd[3], float c[3]);
  *   in  q    [3] rad: motor shaft angles
  *   in  qd   [3] rad/s: motor shaft velocities
  *   out C    [9] N m s: Christoffel-symbol C matrix, row-major
- *   cost: 232 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 432 B (double), 216 B (float)
+ *   cost: 236 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 432 B (double), 216 B (float)
  */
 int sprinta_coriolis_matrix(const double q[3], const double qd[3], double C[9]);
 int sprinta_coriolis_matrix_f32(const float q[3], const float qd[3], float C[9]);
@@ -84,7 +84,7 @@ int sprinta_coriolis_matrix_f32(const float q[3], const float qd[3], float C[9])
  * sprinta_gravity: gravity torques G(q).
  *   in  q    [3] rad: motor shaft angles
  *   out g    [3] N m: gravity torques G(q)
- *   cost: 33 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 96 B (double), 48 B (float)
+ *   cost: 35 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 96 B (double), 48 B (float)
  */
 int sprinta_gravity(const double q[3], double g[3]);
 int sprinta_gravity_f32(const float q[3], float g[3]);
@@ -95,7 +95,7 @@ int sprinta_gravity_f32(const float q[3], float g[3]);
  *   in  qd   [3] rad/s: motor shaft velocities
  *   in  tau  [3] N m: motor torques
  *   out qdd  [3] rad/s^2: motor shaft accelerations
- *   cost: 233 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 360 B (double), 180 B (float)
+ *   cost: 239 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 360 B (double), 180 B (float)
  */
 int sprinta_forward_dynamics(const double q[3], const double qd[3], const double tau[3], double qdd[3]);
 int sprinta_forward_dynamics_f32(const float q[3], const float qd[3], const float tau[3], float qdd[3]);
@@ -105,7 +105,7 @@ int sprinta_forward_dynamics_f32(const float q[3], const float qd[3], const floa
  *   in  q    [3] rad: motor shaft angles
  *   out theta [3] rad: joint angles
  *   out J    [9] 1: Jacobian dtheta/dq, row-major
- *   cost: 52 arithmetic, 3 atan2, 7 cos, 3 sin, 4 sqrt; stack 200 B (double), 100 B (float)
+ *   cost: 56 arithmetic, 3 atan2, 7 cos, 3 sin, 4 sqrt; stack 200 B (double), 100 B (float)
  */
 int sprinta_transmission(const double q[3], double theta[3], double J[9]);
 int sprinta_transmission_f32(const float q[3], float theta[3], float J[9]);
@@ -114,7 +114,7 @@ int sprinta_transmission_f32(const float q[3], float theta[3], float J[9]);
  * sprinta_forward_kinematics: end point position (eq. 24-26 for the SPRINTA).
  *   in  q    [3] rad: motor shaft angles
  *   out p    [3] m: end point in the base frame
- *   cost: 53 arithmetic, 3 cos, 1 sin, 2 sqrt; stack 128 B (double), 64 B (float)
+ *   cost: 55 arithmetic, 3 cos, 1 sin, 2 sqrt; stack 128 B (double), 64 B (float)
  */
 int sprinta_forward_kinematics(const double q[3], double p[3]);
 int sprinta_forward_kinematics_f32(const float q[3], float p[3]);
@@ -136,7 +136,7 @@ int sprinta_simplified_eq96_inverse_dynamics_f32(const float q[3], const float q
  *   in  qd   [3] rad/s: motor shaft velocities
  *   in  qdd  [3] rad/s^2: motor shaft accelerations
  *   out tau  [3] N m: motor torques
- *   cost: 56 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 144 B (double), 72 B (float)
+ *   cost: 58 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 144 B (double), 72 B (float)
  */
 int sprinta_simplified_eq96_gravity_inverse_dynamics(const double q[3], const double qd[3], const double qdd[3], double tau[3]);
 int sprinta_simplified_eq96_gravity_inverse_dynamics_f32(const float q[3], const float qd[3], const float qdd[3], float tau[3]);
@@ -191,7 +191,7 @@ int sprinta_simplified_constant_mc_inverse_dynamics_f32(const float q[3], const 
  *   in  qd   [3] rad/s: motor shaft velocities
  *   in  qdd  [3] rad/s^2: motor shaft accelerations
  *   out tau  [3] N m: motor torques
- *   cost: 177 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 296 B (double), 148 B (float)
+ *   cost: 181 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 296 B (double), 148 B (float)
  */
 int sprinta_simplified_full_m_no_gravity_inverse_dynamics(const double q[3], const double qd[3], const double qdd[3], double tau[3]);
 int sprinta_simplified_full_m_no_gravity_inverse_dynamics_f32(const float q[3], const float qd[3], const float qdd[3], float tau[3]);

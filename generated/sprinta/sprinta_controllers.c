@@ -211,12 +211,13 @@ int sprinta_pid_step(const sprinta_pid_params *params, sprinta_pid_state *state,
   return SPRINTA_OK;
 }
 
-/* PD plus gravity compensation (eq. 34); 51 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
+/* PD plus gravity compensation (eq. 34); 53 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
 static void kernel_pd_gravity_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_pd_gravity_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   (void)qdd_d;
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12;
+  double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
   w2 = params->kp[0];
@@ -243,9 +244,10 @@ static void kernel_pd_gravity_simplified(const double *q, const double *qd, cons
   w7 = w7 * w11;
   w7 = w6 + w7;
   w11 = sqrt(w7);
-  w5 = w5 / w11;
+  r0 = 1.0 / w11;
+  w5 = w5 * r0;
   w12 = 0.7071067811865474;
-  w10 = w10 / w11;
+  w10 = w10 * r0;
   w12 = w12 * w10;
   w5 = w5 + w12;
   w12 = 0.9999999999999999;
@@ -270,15 +272,16 @@ static void kernel_pd_gravity_simplified(const double *q, const double *qd, cons
   w4 = -0.005253255;
   w10 = -0.9063077870366499;
   w6 = sqrt(w6);
-  w10 = w10 / w6;
+  r1 = 1.0 / w6;
+  w10 = w10 * r1;
   w11 = -0.6035614281177971;
-  w8 = w8 / w6;
+  w8 = w8 * r1;
   w11 = w11 * w8;
   w10 = w10 + w11;
   w4 = w4 * w10;
   w10 = 0.227057355;
   w11 = 0.42261826174069944;
-  w11 = w11 / w6;
+  w11 = w11 * r1;
   w6 = -1.2943416595512482;
   w6 = w6 * w8;
   w11 = w11 + w6;
@@ -388,12 +391,13 @@ int sprinta_pd_gravity_simplified_step(const sprinta_pd_gravity_simplified_param
   return SPRINTA_OK;
 }
 
-/* PD plus gravity compensation (eq. 34); 51 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
+/* PD plus gravity compensation (eq. 34); 53 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
 static void kernel_pd_gravity_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_pd_gravity_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   (void)qdd_d;
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12;
+  double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
   w2 = params->kp[0];
@@ -420,9 +424,10 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
   w7 = w7 * w11;
   w7 = w6 + w7;
   w11 = sqrt(w7);
-  w5 = w5 / w11;
+  r0 = 1.0 / w11;
+  w5 = w5 * r0;
   w12 = 0.7071067811865474;
-  w10 = w10 / w11;
+  w10 = w10 * r0;
   w12 = w12 * w10;
   w5 = w5 + w12;
   w12 = 0.9999999999999999;
@@ -447,15 +452,16 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
   w4 = -0.005253255;
   w10 = -0.9063077870366499;
   w6 = sqrt(w6);
-  w10 = w10 / w6;
+  r1 = 1.0 / w6;
+  w10 = w10 * r1;
   w11 = -0.6035614281177971;
-  w8 = w8 / w6;
+  w8 = w8 * r1;
   w11 = w11 * w8;
   w10 = w10 + w11;
   w4 = w4 * w10;
   w10 = 0.227057355;
   w11 = 0.42261826174069944;
-  w11 = w11 / w6;
+  w11 = w11 * r1;
   w6 = -1.2943416595512482;
   w6 = w6 * w8;
   w11 = w11 + w6;
@@ -565,11 +571,12 @@ int sprinta_pd_gravity_full_step(const sprinta_pd_gravity_full_params *params, s
   return SPRINTA_OK;
 }
 
-/* computed torque with a PID outer loop (eq. 27, 30); 94 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
+/* computed torque with a PID outer loop (eq. 27, 30); 96 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
 static void kernel_computed_torque_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_computed_torque_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20;
+  double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 1.127661036;
@@ -649,9 +656,10 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w5 = w5 * w19;
   w5 = w17 + w5;
   w19 = sqrt(w5);
-  w16 = w16 / w19;
+  r0 = 1.0 / w19;
+  w16 = w16 * r0;
   w20 = 0.7071067811865474;
-  w14 = w14 / w19;
+  w14 = w14 * r0;
   w20 = w20 * w14;
   w16 = w16 + w20;
   w20 = 0.9999999999999999;
@@ -676,15 +684,16 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w7 = -0.005253255;
   w14 = -0.9063077870366499;
   w17 = sqrt(w17);
-  w14 = w14 / w17;
+  r1 = 1.0 / w17;
+  w14 = w14 * r1;
   w19 = -0.6035614281177971;
-  w18 = w18 / w17;
+  w18 = w18 * r1;
   w19 = w19 * w18;
   w14 = w14 + w19;
   w7 = w7 * w14;
   w14 = 0.227057355;
   w19 = 0.42261826174069944;
-  w19 = w19 / w17;
+  w19 = w19 * r1;
   w17 = -1.2943416595512482;
   w17 = w17 * w18;
   w19 = w19 + w17;
@@ -825,7 +834,7 @@ int sprinta_computed_torque_simplified_step(const sprinta_computed_torque_simpli
   return SPRINTA_OK;
 }
 
-/* computed torque with a PID outer loop (eq. 27, 30); 325 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
+/* computed torque with a PID outer loop (eq. 27, 30); 329 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
 static void kernel_computed_torque_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_computed_torque_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -834,6 +843,7 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62;
+  double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 0.41420048195;
@@ -851,9 +861,10 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w6 = w6 * w11;
   w6 = w5 + w6;
   w12 = sqrt(w6);
-  w4 = w4 / w12;
+  r0 = 1.0 / w12;
+  w4 = w4 * r0;
   w13 = 0.7071067811865474;
-  w14 = w10 / w12;
+  w14 = w10 * r0;
   w13 = w13 * w14;
   w4 = w4 + w13;
   w13 = w4 * w4;
@@ -871,9 +882,10 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w17 = w17 * w21;
   w17 = w5 + w17;
   w22 = sqrt(w17);
-  w16 = w16 / w22;
+  r1 = 1.0 / w22;
+  w16 = w16 * r1;
   w23 = -1.2943416595512482;
-  w24 = w20 / w22;
+  w24 = w20 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w16;
@@ -891,7 +903,7 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w28 = w17 * w6;
   w29 = -0.0002142;
   w30 = -0.9063077870366499;
-  w30 = w30 / w22;
+  w30 = w30 * r1;
   w22 = -0.6035614281177971;
   w22 = w22 * w24;
   w30 = w30 + w22;
@@ -899,7 +911,7 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w24 = w29 * w22;
   w31 = 0.0002142;
   w32 = 0.7071067811865475;
-  w32 = w32 / w12;
+  w32 = w32 * r0;
   w12 = -0.7071067811865475;
   w12 = w12 * w14;
   w32 = w32 + w12;
@@ -1126,17 +1138,18 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w13 = 4.079213458322949;
   w13 = w13 * w21;
   w39 = w39 + w13;
-  w13 = w20 / w39;
+  r2 = 1.0 / w39;
+  w13 = w20 * r2;
   w25 = w25 * w13;
   w13 = 2.912860284789763;
   w21 = w21 * w20;
-  w21 = w21 / w39;
+  w21 = w21 * r2;
   w13 = w13 * w21;
   w25 = w25 + w13;
   w13 = 5.825720569579526;
   w18 = w18 * w18;
   w20 = w20 * w18;
-  w20 = w20 / w39;
+  w20 = w20 * r2;
   w13 = w13 * w20;
   w25 = w25 + w13;
   w13 = w25 * w49;
@@ -1151,15 +1164,16 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w39 = 1.9999999999999996;
   w39 = w39 * w11;
   w5 = w5 + w39;
-  w20 = w20 / w5;
+  r3 = 1.0 / w5;
+  w20 = w20 * r3;
   w27 = w27 * w20;
-  w20 = w10 / w5;
+  w20 = w10 * r3;
   w17 = w17 * w20;
   w27 = w27 + w17;
   w17 = 1.9999999999999993;
   w7 = w7 * w7;
   w10 = w10 * w7;
-  w10 = w10 / w5;
+  w10 = w10 * r3;
   w17 = w17 * w10;
   w27 = w27 + w17;
   w17 = w27 * w46;
@@ -1348,11 +1362,12 @@ int sprinta_computed_torque_full_step(const sprinta_computed_torque_full_params 
   return SPRINTA_OK;
 }
 
-/* proposed VSC with fixed bounds (eq. 86); 88 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs */
+/* proposed VSC with fixed bounds (eq. 86); 90 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs */
 static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_fixed_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
+  double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 1.127661036;
@@ -1404,9 +1419,10 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w19 = w19 * w21;
   w19 = w17 + w19;
   w21 = sqrt(w19);
-  w15 = w15 / w21;
+  r0 = 1.0 / w21;
+  w15 = w15 * r0;
   w22 = 0.7071067811865474;
-  w18 = w18 / w21;
+  w18 = w18 * r0;
   w22 = w22 * w18;
   w15 = w15 + w22;
   w22 = 0.9999999999999999;
@@ -1431,15 +1447,16 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w16 = -0.005253255;
   w18 = -0.9063077870366499;
   w17 = sqrt(w17);
-  w18 = w18 / w17;
+  r1 = 1.0 / w17;
+  w18 = w18 * r1;
   w21 = -0.6035614281177971;
-  w20 = w20 / w17;
+  w20 = w20 * r1;
   w21 = w21 * w20;
   w18 = w18 + w21;
   w16 = w16 * w18;
   w18 = 0.227057355;
   w21 = 0.42261826174069944;
-  w21 = w21 / w17;
+  w21 = w21 * r1;
   w17 = -1.2943416595512482;
   w17 = w17 * w20;
   w21 = w21 + w17;
@@ -1576,7 +1593,7 @@ int sprinta_vsc_fixed_simplified_step(const sprinta_vsc_fixed_simplified_params 
   return SPRINTA_OK;
 }
 
-/* proposed VSC with fixed bounds (eq. 86); 319 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs */
+/* proposed VSC with fixed bounds (eq. 86); 323 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs */
 static void kernel_vsc_fixed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_fixed_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -1585,6 +1602,7 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 0.41420048195;
@@ -1602,9 +1620,10 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w6 = w6 * w11;
   w6 = w5 + w6;
   w12 = sqrt(w6);
-  w4 = w4 / w12;
+  r0 = 1.0 / w12;
+  w4 = w4 * r0;
   w13 = 0.7071067811865474;
-  w14 = w10 / w12;
+  w14 = w10 * r0;
   w13 = w13 * w14;
   w4 = w4 + w13;
   w13 = w4 * w4;
@@ -1622,9 +1641,10 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w17 = w17 * w21;
   w17 = w5 + w17;
   w22 = sqrt(w17);
-  w16 = w16 / w22;
+  r1 = 1.0 / w22;
+  w16 = w16 * r1;
   w23 = -1.2943416595512482;
-  w24 = w20 / w22;
+  w24 = w20 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w16;
@@ -1642,7 +1662,7 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w28 = w17 * w6;
   w29 = -0.0002142;
   w30 = -0.9063077870366499;
-  w30 = w30 / w22;
+  w30 = w30 * r1;
   w22 = -0.6035614281177971;
   w22 = w22 * w24;
   w30 = w30 + w22;
@@ -1650,7 +1670,7 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w24 = w29 * w22;
   w31 = 0.0002142;
   w32 = 0.7071067811865475;
-  w32 = w32 / w12;
+  w32 = w32 * r0;
   w12 = -0.7071067811865475;
   w12 = w12 * w14;
   w32 = w32 + w12;
@@ -1824,17 +1844,18 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w13 = 4.079213458322949;
   w13 = w13 * w21;
   w39 = w39 + w13;
-  w13 = w20 / w39;
+  r2 = 1.0 / w39;
+  w13 = w20 * r2;
   w25 = w25 * w13;
   w13 = 2.912860284789763;
   w21 = w21 * w20;
-  w21 = w21 / w39;
+  w21 = w21 * r2;
   w13 = w13 * w21;
   w25 = w25 + w13;
   w13 = 5.825720569579526;
   w18 = w18 * w18;
   w20 = w20 * w18;
-  w20 = w20 / w39;
+  w20 = w20 * r2;
   w13 = w13 * w20;
   w25 = w25 + w13;
   w13 = w25 * w53;
@@ -1849,15 +1870,16 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w39 = 1.9999999999999996;
   w39 = w39 * w11;
   w5 = w5 + w39;
-  w20 = w20 / w5;
+  r3 = 1.0 / w5;
+  w20 = w20 * r3;
   w27 = w27 * w20;
-  w20 = w10 / w5;
+  w20 = w10 * r3;
   w17 = w17 * w20;
   w27 = w27 + w17;
   w17 = 1.9999999999999993;
   w7 = w7 * w7;
   w10 = w10 * w7;
-  w10 = w10 / w5;
+  w10 = w10 * r3;
   w17 = w17 * w10;
   w27 = w27 + w17;
   w17 = w27 * w49;
@@ -2067,11 +2089,12 @@ int sprinta_vsc_fixed_full_step(const sprinta_vsc_fixed_full_params *params, spr
   return SPRINTA_OK;
 }
 
-/* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 91 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs */
+/* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 93 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs */
 static void kernel_slotine_boundary_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_boundary_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
+  double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 1.127661036;
@@ -2123,9 +2146,10 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w19 = w19 * w21;
   w19 = w17 + w19;
   w21 = sqrt(w19);
-  w15 = w15 / w21;
+  r0 = 1.0 / w21;
+  w15 = w15 * r0;
   w22 = 0.7071067811865474;
-  w18 = w18 / w21;
+  w18 = w18 * r0;
   w22 = w22 * w18;
   w15 = w15 + w22;
   w22 = 0.9999999999999999;
@@ -2150,15 +2174,16 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w16 = -0.005253255;
   w21 = -0.9063077870366499;
   w18 = sqrt(w18);
-  w21 = w21 / w18;
+  r1 = 1.0 / w18;
+  w21 = w21 * r1;
   w23 = -0.6035614281177971;
-  w20 = w20 / w18;
+  w20 = w20 * r1;
   w23 = w23 * w20;
   w21 = w21 + w23;
   w16 = w16 * w21;
   w21 = 0.227057355;
   w23 = 0.42261826174069944;
-  w23 = w23 / w18;
+  w23 = w23 * r1;
   w18 = -1.2943416595512482;
   w18 = w18 * w20;
   w23 = w23 + w18;
@@ -2309,7 +2334,7 @@ int sprinta_slotine_boundary_simplified_step(const sprinta_slotine_boundary_simp
   return SPRINTA_OK;
 }
 
-/* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 322 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs */
+/* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 326 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs */
 static void kernel_slotine_boundary_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_boundary_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -2318,6 +2343,7 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 0.41420048195;
@@ -2335,9 +2361,10 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w6 = w6 * w11;
   w6 = w5 + w6;
   w12 = sqrt(w6);
-  w4 = w4 / w12;
+  r0 = 1.0 / w12;
+  w4 = w4 * r0;
   w13 = 0.7071067811865474;
-  w14 = w10 / w12;
+  w14 = w10 * r0;
   w13 = w13 * w14;
   w4 = w4 + w13;
   w13 = w4 * w4;
@@ -2355,9 +2382,10 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w17 = w17 * w21;
   w17 = w5 + w17;
   w22 = sqrt(w17);
-  w16 = w16 / w22;
+  r1 = 1.0 / w22;
+  w16 = w16 * r1;
   w23 = -1.2943416595512482;
-  w24 = w20 / w22;
+  w24 = w20 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w16;
@@ -2375,7 +2403,7 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w28 = w17 * w6;
   w29 = -0.0002142;
   w30 = -0.9063077870366499;
-  w30 = w30 / w22;
+  w30 = w30 * r1;
   w22 = -0.6035614281177971;
   w22 = w22 * w24;
   w30 = w30 + w22;
@@ -2383,7 +2411,7 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w24 = w29 * w22;
   w31 = 0.0002142;
   w32 = 0.7071067811865475;
-  w32 = w32 / w12;
+  w32 = w32 * r0;
   w12 = -0.7071067811865475;
   w12 = w12 * w14;
   w32 = w32 + w12;
@@ -2557,17 +2585,18 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w13 = 4.079213458322949;
   w13 = w13 * w21;
   w39 = w39 + w13;
-  w13 = w20 / w39;
+  r2 = 1.0 / w39;
+  w13 = w20 * r2;
   w25 = w25 * w13;
   w13 = 2.912860284789763;
   w21 = w21 * w20;
-  w21 = w21 / w39;
+  w21 = w21 * r2;
   w13 = w13 * w21;
   w25 = w25 + w13;
   w13 = 5.825720569579526;
   w18 = w18 * w18;
   w20 = w20 * w18;
-  w20 = w20 / w39;
+  w20 = w20 * r2;
   w13 = w13 * w20;
   w25 = w25 + w13;
   w13 = w25 * w53;
@@ -2582,15 +2611,16 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w18 = 1.9999999999999996;
   w18 = w18 * w11;
   w39 = w39 + w18;
-  w20 = w20 / w39;
+  r3 = 1.0 / w39;
+  w20 = w20 * r3;
   w27 = w27 * w20;
-  w20 = w10 / w39;
+  w20 = w10 * r3;
   w17 = w17 * w20;
   w27 = w27 + w17;
   w17 = 1.9999999999999993;
   w7 = w7 * w7;
   w10 = w10 * w7;
-  w10 = w10 / w39;
+  w10 = w10 * r3;
   w17 = w17 * w10;
   w27 = w27 + w17;
   w17 = w27 * w49;
@@ -2814,12 +2844,13 @@ int sprinta_slotine_boundary_full_step(const sprinta_slotine_boundary_full_param
   return SPRINTA_OK;
 }
 
-/* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 97 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
+/* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 99 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
 static void kernel_slotine_yeung_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_yeung_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25;
+  double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 1.127661036;
@@ -2871,9 +2902,10 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w21 = w21 * w23;
   w21 = w20 + w21;
   w23 = sqrt(w21);
-  w17 = w17 / w23;
+  r0 = 1.0 / w23;
+  w17 = w17 * r0;
   w24 = 0.7071067811865474;
-  w19 = w19 / w23;
+  w19 = w19 * r0;
   w24 = w24 * w19;
   w17 = w17 + w24;
   w24 = 0.9999999999999999;
@@ -2898,15 +2930,16 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w16 = -0.005253255;
   w23 = -0.9063077870366499;
   w19 = sqrt(w19);
-  w23 = w23 / w19;
+  r1 = 1.0 / w19;
+  w23 = w23 * r1;
   w25 = -0.6035614281177971;
-  w22 = w22 / w19;
+  w22 = w22 * r1;
   w25 = w25 * w22;
   w23 = w23 + w25;
   w16 = w16 * w23;
   w23 = 0.227057355;
   w25 = 0.42261826174069944;
-  w25 = w25 / w19;
+  w25 = w25 * r1;
   w19 = -1.2943416595512482;
   w19 = w19 * w22;
   w25 = w25 + w19;
@@ -3073,7 +3106,7 @@ int sprinta_slotine_yeung_simplified_step(const sprinta_slotine_yeung_simplified
   return SPRINTA_OK;
 }
 
-/* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 328 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
+/* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 332 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
 static void kernel_slotine_yeung_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_slotine_yeung_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -3082,6 +3115,7 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 0.41420048195;
@@ -3099,9 +3133,10 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w6 = w6 * w11;
   w6 = w5 + w6;
   w12 = sqrt(w6);
-  w4 = w4 / w12;
+  r0 = 1.0 / w12;
+  w4 = w4 * r0;
   w13 = 0.7071067811865474;
-  w14 = w10 / w12;
+  w14 = w10 * r0;
   w13 = w13 * w14;
   w4 = w4 + w13;
   w13 = w4 * w4;
@@ -3119,9 +3154,10 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w17 = w17 * w21;
   w17 = w5 + w17;
   w22 = sqrt(w17);
-  w16 = w16 / w22;
+  r1 = 1.0 / w22;
+  w16 = w16 * r1;
   w23 = -1.2943416595512482;
-  w24 = w20 / w22;
+  w24 = w20 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w16;
@@ -3139,7 +3175,7 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w28 = w17 * w6;
   w29 = -0.0002142;
   w30 = -0.9063077870366499;
-  w30 = w30 / w22;
+  w30 = w30 * r1;
   w22 = -0.6035614281177971;
   w22 = w22 * w24;
   w30 = w30 + w22;
@@ -3147,7 +3183,7 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w24 = w29 * w22;
   w31 = 0.0002142;
   w32 = 0.7071067811865475;
-  w32 = w32 / w12;
+  w32 = w32 * r0;
   w12 = -0.7071067811865475;
   w12 = w12 * w14;
   w32 = w32 + w12;
@@ -3321,17 +3357,18 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w13 = 4.079213458322949;
   w13 = w13 * w21;
   w39 = w39 + w13;
-  w13 = w20 / w39;
+  r2 = 1.0 / w39;
+  w13 = w20 * r2;
   w25 = w25 * w13;
   w13 = 2.912860284789763;
   w21 = w21 * w20;
-  w21 = w21 / w39;
+  w21 = w21 * r2;
   w13 = w13 * w21;
   w25 = w25 + w13;
   w13 = 5.825720569579526;
   w18 = w18 * w18;
   w20 = w20 * w18;
-  w20 = w20 / w39;
+  w20 = w20 * r2;
   w13 = w13 * w20;
   w25 = w25 + w13;
   w13 = w25 * w53;
@@ -3346,15 +3383,16 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w18 = 1.9999999999999996;
   w18 = w18 * w11;
   w39 = w39 + w18;
-  w20 = w20 / w39;
+  r3 = 1.0 / w39;
+  w20 = w20 * r3;
   w27 = w27 * w20;
-  w20 = w10 / w39;
+  w20 = w10 * r3;
   w17 = w17 * w20;
   w27 = w27 + w17;
   w17 = 1.9999999999999993;
   w7 = w7 * w7;
   w10 = w10 * w7;
-  w10 = w10 / w39;
+  w10 = w10 * r3;
   w17 = w17 * w10;
   w27 = w27 + w17;
   w17 = w27 * w49;
@@ -3594,12 +3632,13 @@ int sprinta_slotine_yeung_full_step(const sprinta_slotine_yeung_full_params *par
   return SPRINTA_OK;
 }
 
-/* adaptive controller (eq. 35-38, Slotine-Li form); 121 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
+/* adaptive controller (eq. 35-38, Slotine-Li form); 123 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
 static void kernel_adaptive_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_adaptive_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25;
+  double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
   w2 = qdd_d[0];
@@ -3655,9 +3694,10 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w19 = w19 * w21;
   w19 = w18 + w19;
   w21 = sqrt(w19);
-  w4 = w4 / w21;
+  r0 = 1.0 / w21;
+  w4 = w4 * r0;
   w22 = 0.7071067811865474;
-  w16 = w16 / w21;
+  w16 = w16 * r0;
   w22 = w22 * w16;
   w4 = w4 + w22;
   w22 = 0.9999999999999999;
@@ -3682,15 +3722,16 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w14 = -0.005253255;
   w16 = -0.9063077870366499;
   w18 = sqrt(w18);
-  w16 = w16 / w18;
+  r1 = 1.0 / w18;
+  w16 = w16 * r1;
   w21 = -0.6035614281177971;
-  w20 = w20 / w18;
+  w20 = w20 * r1;
   w21 = w21 * w20;
   w16 = w16 + w21;
   w14 = w14 * w16;
   w16 = 0.227057355;
   w21 = 0.42261826174069944;
-  w21 = w21 / w18;
+  w21 = w21 * r1;
   w18 = -1.2943416595512482;
   w18 = w18 * w20;
   w21 = w21 + w18;
@@ -3883,7 +3924,7 @@ int sprinta_adaptive_simplified_step(const sprinta_adaptive_simplified_params *p
   return SPRINTA_OK;
 }
 
-/* adaptive controller (eq. 35-38, Slotine-Li form); 1151 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
+/* adaptive controller (eq. 35-38, Slotine-Li form); 1155 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
 static void kernel_adaptive_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_adaptive_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -3901,6 +3942,7 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   double w144, w145, w146, w147, w148, w149, w150, w151, w152, w153, w154, w155;
   double w156, w157, w158, w159, w160, w161, w162, w163, w164, w165, w166, w167;
   double w168, w169, w170, w171, w172, w173;
+  double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
   w2 = -3.924;
@@ -3917,9 +3959,10 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w5 = w5 * w10;
   w5 = w4 + w5;
   w11 = sqrt(w5);
-  w3 = w3 / w11;
+  r0 = 1.0 / w11;
+  w3 = w3 * r0;
   w12 = 0.7071067811865474;
-  w13 = w9 / w11;
+  w13 = w9 * r0;
   w12 = w12 * w13;
   w3 = w3 + w12;
   w12 = 0.9999999999999999;
@@ -3964,15 +4007,16 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w33 = 1.9999999999999996;
   w33 = w33 * w10;
   w32 = w32 + w33;
-  w31 = w31 / w32;
+  r1 = 1.0 / w32;
+  w31 = w31 * r1;
   w30 = w30 * w31;
-  w31 = w9 / w32;
+  w31 = w9 * r1;
   w12 = w12 * w31;
   w30 = w30 + w12;
   w12 = 1.9999999999999993;
   w6 = w6 * w6;
   w9 = w9 * w6;
-  w9 = w9 / w32;
+  w9 = w9 * r1;
   w12 = w12 * w9;
   w30 = w30 + w12;
   w12 = w30 * w26;
@@ -4002,7 +4046,7 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w31 = w3 * w26;
   w7 = w31 * w5;
   w33 = 0.7071067811865475;
-  w33 = w33 / w11;
+  w33 = w33 * r0;
   w11 = -0.7071067811865475;
   w11 = w11 * w13;
   w33 = w33 + w11;
@@ -4033,9 +4077,10 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w40 = w40 * w43;
   w40 = w4 + w40;
   w44 = sqrt(w40);
-  w39 = w39 / w44;
+  r2 = 1.0 / w44;
+  w39 = w39 * r2;
   w45 = -1.2943416595512482;
-  w46 = w8 / w44;
+  w46 = w8 * r2;
   w45 = w45 * w46;
   w39 = w39 + w45;
   w45 = 1.4281480067421144;
@@ -4081,7 +4126,7 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w48 = w48 + w62;
   w62 = w31 * w40;
   w63 = -0.9063077870366499;
-  w63 = w63 / w44;
+  w63 = w63 * r2;
   w44 = -0.6035614281177971;
   w44 = w44 * w46;
   w63 = w63 + w44;
@@ -4135,17 +4180,18 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w71 = 4.079213458322949;
   w71 = w71 * w43;
   w4 = w4 + w71;
-  w71 = w8 / w4;
+  r3 = 1.0 / w4;
+  w71 = w8 * r3;
   w45 = w45 * w71;
   w71 = 2.912860284789763;
   w43 = w43 * w8;
-  w43 = w43 / w4;
+  w43 = w43 * r3;
   w71 = w71 * w43;
   w45 = w45 + w71;
   w71 = 5.825720569579526;
   w41 = w41 * w41;
   w8 = w8 * w41;
-  w8 = w8 / w4;
+  w8 = w8 * r3;
   w71 = w71 * w8;
   w45 = w45 + w71;
   w71 = w50 * w45;
@@ -5274,12 +5320,13 @@ int sprinta_adaptive_full_step(const sprinta_adaptive_full_params *params, sprin
   return SPRINTA_OK;
 }
 
-/* proposed VSC with error-indexed bounds (eq. 92-93); 97 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
+/* proposed VSC with error-indexed bounds (eq. 92-93); 99 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
 static void kernel_vsc_indexed_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_indexed_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24;
+  double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 1.127661036;
@@ -5331,9 +5378,10 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w21 = w21 * w23;
   w21 = w20 + w21;
   w23 = sqrt(w21);
-  w17 = w17 / w23;
+  r0 = 1.0 / w23;
+  w17 = w17 * r0;
   w24 = 0.7071067811865474;
-  w19 = w19 / w23;
+  w19 = w19 * r0;
   w24 = w24 * w19;
   w17 = w17 + w24;
   w24 = 0.9999999999999999;
@@ -5358,15 +5406,16 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w16 = -0.005253255;
   w19 = -0.9063077870366499;
   w20 = sqrt(w20);
-  w19 = w19 / w20;
+  r1 = 1.0 / w20;
+  w19 = w19 * r1;
   w23 = -0.6035614281177971;
-  w22 = w22 / w20;
+  w22 = w22 * r1;
   w23 = w23 * w22;
   w19 = w19 + w23;
   w16 = w16 * w19;
   w19 = 0.227057355;
   w23 = 0.42261826174069944;
-  w23 = w23 / w20;
+  w23 = w23 * r1;
   w20 = -1.2943416595512482;
   w20 = w20 * w22;
   w23 = w23 + w20;
@@ -5525,7 +5574,7 @@ int sprinta_vsc_indexed_simplified_step(const sprinta_vsc_indexed_simplified_par
   return SPRINTA_OK;
 }
 
-/* proposed VSC with error-indexed bounds (eq. 92-93); 328 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
+/* proposed VSC with error-indexed bounds (eq. 92-93); 332 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
 static void kernel_vsc_indexed_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_indexed_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -5534,6 +5583,7 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 0.41420048195;
@@ -5551,9 +5601,10 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w6 = w6 * w11;
   w6 = w5 + w6;
   w12 = sqrt(w6);
-  w4 = w4 / w12;
+  r0 = 1.0 / w12;
+  w4 = w4 * r0;
   w13 = 0.7071067811865474;
-  w14 = w10 / w12;
+  w14 = w10 * r0;
   w13 = w13 * w14;
   w4 = w4 + w13;
   w13 = w4 * w4;
@@ -5571,9 +5622,10 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w17 = w17 * w21;
   w17 = w5 + w17;
   w22 = sqrt(w17);
-  w16 = w16 / w22;
+  r1 = 1.0 / w22;
+  w16 = w16 * r1;
   w23 = -1.2943416595512482;
-  w24 = w20 / w22;
+  w24 = w20 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w16;
@@ -5591,7 +5643,7 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w28 = w17 * w6;
   w29 = -0.0002142;
   w30 = -0.9063077870366499;
-  w30 = w30 / w22;
+  w30 = w30 * r1;
   w22 = -0.6035614281177971;
   w22 = w22 * w24;
   w30 = w30 + w22;
@@ -5599,7 +5651,7 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w24 = w29 * w22;
   w31 = 0.0002142;
   w32 = 0.7071067811865475;
-  w32 = w32 / w12;
+  w32 = w32 * r0;
   w12 = -0.7071067811865475;
   w12 = w12 * w14;
   w32 = w32 + w12;
@@ -5773,17 +5825,18 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w13 = 4.079213458322949;
   w13 = w13 * w21;
   w39 = w39 + w13;
-  w13 = w20 / w39;
+  r2 = 1.0 / w39;
+  w13 = w20 * r2;
   w25 = w25 * w13;
   w13 = 2.912860284789763;
   w21 = w21 * w20;
-  w21 = w21 / w39;
+  w21 = w21 * r2;
   w13 = w13 * w21;
   w25 = w25 + w13;
   w13 = 5.825720569579526;
   w18 = w18 * w18;
   w20 = w20 * w18;
-  w20 = w20 / w39;
+  w20 = w20 * r2;
   w13 = w13 * w20;
   w25 = w25 + w13;
   w13 = w25 * w53;
@@ -5798,15 +5851,16 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w39 = 1.9999999999999996;
   w39 = w39 * w11;
   w5 = w5 + w39;
-  w20 = w20 / w5;
+  r3 = 1.0 / w5;
+  w20 = w20 * r3;
   w27 = w27 * w20;
-  w20 = w10 / w5;
+  w20 = w10 * r3;
   w17 = w17 * w20;
   w27 = w27 + w17;
   w17 = 1.9999999999999993;
   w7 = w7 * w7;
   w10 = w10 * w7;
-  w10 = w10 / w5;
+  w10 = w10 * r3;
   w17 = w17 * w10;
   w27 = w27 + w17;
   w17 = w27 * w49;
@@ -6038,12 +6092,13 @@ int sprinta_vsc_indexed_full_step(const sprinta_vsc_indexed_full_params *params,
   return SPRINTA_OK;
 }
 
-/* proposed VSC with error-indexed bounds and integral action (eq. 95); 115 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs */
+/* proposed VSC with error-indexed bounds and integral action (eq. 95); 117 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs */
 static void kernel_vsc_integral_simplified(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_integral_simplified_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24;
+  double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 1.127661036;
@@ -6095,9 +6150,10 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w21 = w21 * w23;
   w21 = w20 + w21;
   w23 = sqrt(w21);
-  w17 = w17 / w23;
+  r0 = 1.0 / w23;
+  w17 = w17 * r0;
   w24 = 0.7071067811865474;
-  w19 = w19 / w23;
+  w19 = w19 * r0;
   w24 = w24 * w19;
   w17 = w17 + w24;
   w24 = 0.9999999999999999;
@@ -6122,15 +6178,16 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w16 = -0.005253255;
   w19 = -0.9063077870366499;
   w20 = sqrt(w20);
-  w19 = w19 / w20;
+  r1 = 1.0 / w20;
+  w19 = w19 * r1;
   w23 = -0.6035614281177971;
-  w22 = w22 / w20;
+  w22 = w22 * r1;
   w23 = w23 * w22;
   w19 = w19 + w23;
   w16 = w16 * w19;
   w19 = 0.227057355;
   w23 = 0.42261826174069944;
-  w23 = w23 / w20;
+  w23 = w23 * r1;
   w20 = -1.2943416595512482;
   w20 = w20 * w22;
   w23 = w23 + w20;
@@ -6336,7 +6393,7 @@ int sprinta_vsc_integral_simplified_step(const sprinta_vsc_integral_simplified_p
   return SPRINTA_OK;
 }
 
-/* proposed VSC with error-indexed bounds and integral action (eq. 95); 346 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs */
+/* proposed VSC with error-indexed bounds and integral action (eq. 95); 350 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs */
 static void kernel_vsc_integral_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_vsc_integral_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -6345,6 +6402,7 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 0.41420048195;
@@ -6362,9 +6420,10 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w6 = w6 * w11;
   w6 = w5 + w6;
   w12 = sqrt(w6);
-  w4 = w4 / w12;
+  r0 = 1.0 / w12;
+  w4 = w4 * r0;
   w13 = 0.7071067811865474;
-  w14 = w10 / w12;
+  w14 = w10 * r0;
   w13 = w13 * w14;
   w4 = w4 + w13;
   w13 = w4 * w4;
@@ -6382,9 +6441,10 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w17 = w17 * w21;
   w17 = w5 + w17;
   w22 = sqrt(w17);
-  w16 = w16 / w22;
+  r1 = 1.0 / w22;
+  w16 = w16 * r1;
   w23 = -1.2943416595512482;
-  w24 = w20 / w22;
+  w24 = w20 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w16;
@@ -6402,7 +6462,7 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w28 = w17 * w6;
   w29 = -0.0002142;
   w30 = -0.9063077870366499;
-  w30 = w30 / w22;
+  w30 = w30 * r1;
   w22 = -0.6035614281177971;
   w22 = w22 * w24;
   w30 = w30 + w22;
@@ -6410,7 +6470,7 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w24 = w29 * w22;
   w31 = 0.0002142;
   w32 = 0.7071067811865475;
-  w32 = w32 / w12;
+  w32 = w32 * r0;
   w12 = -0.7071067811865475;
   w12 = w12 * w14;
   w32 = w32 + w12;
@@ -6584,17 +6644,18 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w13 = 4.079213458322949;
   w13 = w13 * w21;
   w39 = w39 + w13;
-  w13 = w20 / w39;
+  r2 = 1.0 / w39;
+  w13 = w20 * r2;
   w25 = w25 * w13;
   w13 = 2.912860284789763;
   w21 = w21 * w20;
-  w21 = w21 / w39;
+  w21 = w21 * r2;
   w13 = w13 * w21;
   w25 = w25 + w13;
   w13 = 5.825720569579526;
   w18 = w18 * w18;
   w20 = w20 * w18;
-  w20 = w20 / w39;
+  w20 = w20 * r2;
   w13 = w13 * w20;
   w25 = w25 + w13;
   w13 = w25 * w53;
@@ -6609,15 +6670,16 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w39 = 1.9999999999999996;
   w39 = w39 * w11;
   w5 = w5 + w39;
-  w20 = w20 / w5;
+  r3 = 1.0 / w5;
+  w20 = w20 * r3;
   w27 = w27 * w20;
-  w20 = w10 / w5;
+  w20 = w10 * r3;
   w17 = w17 * w20;
   w27 = w27 + w17;
   w17 = 1.9999999999999993;
   w7 = w7 * w7;
   w10 = w10 * w7;
-  w10 = w10 / w5;
+  w10 = w10 * r3;
   w17 = w17 * w10;
   w27 = w27 + w17;
   w17 = w27 * w49;
@@ -7281,7 +7343,7 @@ int sprinta_controller1_simplified_step(const sprinta_controller1_simplified_par
   return SPRINTA_OK;
 }
 
-/* SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; 386 arithmetic, 2 cos, 2 sin, 3 sqrt, 67 compare/select/abs */
+/* SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; 390 arithmetic, 2 cos, 2 sin, 3 sqrt, 67 compare/select/abs */
 static void kernel_controller1_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller1_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -7290,6 +7352,7 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69, w70, w71;
+  double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 0.41420048195;
@@ -7307,9 +7370,10 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w6 = w6 * w12;
   w6 = w5 + w6;
   w13 = sqrt(w6);
-  w4 = w4 / w13;
+  r0 = 1.0 / w13;
+  w4 = w4 * r0;
   w14 = 0.7071067811865474;
-  w15 = w11 / w13;
+  w15 = w11 * r0;
   w14 = w14 * w15;
   w4 = w4 + w14;
   w14 = w4 * w4;
@@ -7327,9 +7391,10 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w18 = w18 * w23;
   w18 = w5 + w18;
   w24 = sqrt(w18);
-  w17 = w17 / w24;
+  r1 = 1.0 / w24;
+  w17 = w17 * r1;
   w25 = -1.2943416595512482;
-  w26 = w22 / w24;
+  w26 = w22 * r1;
   w25 = w25 * w26;
   w17 = w17 + w25;
   w25 = w17 * w17;
@@ -7347,7 +7412,7 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w30 = w18 * w6;
   w31 = -0.0002142;
   w32 = -0.9063077870366499;
-  w32 = w32 / w24;
+  w32 = w32 * r1;
   w24 = -0.6035614281177971;
   w24 = w24 * w26;
   w32 = w32 + w24;
@@ -7355,7 +7420,7 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w26 = w31 * w24;
   w33 = 0.0002142;
   w34 = 0.7071067811865475;
-  w34 = w34 / w13;
+  w34 = w34 * r0;
   w13 = -0.7071067811865475;
   w13 = w13 * w15;
   w34 = w34 + w13;
@@ -7529,17 +7594,18 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w14 = 4.079213458322949;
   w14 = w14 * w23;
   w41 = w41 + w14;
-  w14 = w22 / w41;
+  r2 = 1.0 / w41;
+  w14 = w22 * r2;
   w27 = w27 * w14;
   w14 = 2.912860284789763;
   w23 = w23 * w22;
-  w23 = w23 / w41;
+  w23 = w23 * r2;
   w14 = w14 * w23;
   w27 = w27 + w14;
   w14 = 5.825720569579526;
   w19 = w19 * w19;
   w22 = w22 * w19;
-  w22 = w22 / w41;
+  w22 = w22 * r2;
   w14 = w14 * w22;
   w27 = w27 + w14;
   w14 = w27 * w55;
@@ -7554,15 +7620,16 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w19 = 1.9999999999999996;
   w19 = w19 * w12;
   w41 = w41 + w19;
-  w22 = w22 / w41;
+  r3 = 1.0 / w41;
+  w22 = w22 * r3;
   w29 = w29 * w22;
-  w22 = w11 / w41;
+  w22 = w11 * r3;
   w18 = w18 * w22;
   w29 = w29 + w18;
   w18 = 1.9999999999999993;
   w7 = w7 * w7;
   w11 = w11 * w7;
-  w11 = w11 / w41;
+  w11 = w11 * r3;
   w18 = w18 * w11;
   w29 = w29 + w18;
   w18 = w29 * w51;
@@ -8413,7 +8480,7 @@ int sprinta_controller2_simplified_step(const sprinta_controller2_simplified_par
   return SPRINTA_OK;
 }
 
-/* SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); 443 arithmetic, 2 cos, 2 sin, 3 sqrt, 41 compare/select/abs */
+/* SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); 447 arithmetic, 2 cos, 2 sin, 3 sqrt, 41 compare/select/abs */
 static void kernel_controller2_full(const double *q, const double *qd, const double *q_d, const double *qd_d, const double *qdd_d, const double *z, const sprinta_controller2_full_params *params, double *res_tau, double *res_z_next, double *res_tau_unsaturated)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -8422,6 +8489,7 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69, w70, w71;
+  double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
   w2 = 0.41420048195;
@@ -8439,9 +8507,10 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w6 = w6 * w12;
   w6 = w5 + w6;
   w13 = sqrt(w6);
-  w4 = w4 / w13;
+  r0 = 1.0 / w13;
+  w4 = w4 * r0;
   w14 = 0.7071067811865474;
-  w15 = w11 / w13;
+  w15 = w11 * r0;
   w14 = w14 * w15;
   w4 = w4 + w14;
   w14 = w4 * w4;
@@ -8459,9 +8528,10 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w18 = w18 * w23;
   w18 = w5 + w18;
   w24 = sqrt(w18);
-  w17 = w17 / w24;
+  r1 = 1.0 / w24;
+  w17 = w17 * r1;
   w25 = -1.2943416595512482;
-  w26 = w22 / w24;
+  w26 = w22 * r1;
   w25 = w25 * w26;
   w17 = w17 + w25;
   w25 = w17 * w17;
@@ -8479,7 +8549,7 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w30 = w18 * w6;
   w31 = -0.0002142;
   w32 = -0.9063077870366499;
-  w32 = w32 / w24;
+  w32 = w32 * r1;
   w24 = -0.6035614281177971;
   w24 = w24 * w26;
   w32 = w32 + w24;
@@ -8487,7 +8557,7 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w26 = w31 * w24;
   w33 = 0.0002142;
   w34 = 0.7071067811865475;
-  w34 = w34 / w13;
+  w34 = w34 * r0;
   w13 = -0.7071067811865475;
   w13 = w13 * w15;
   w34 = w34 + w13;
@@ -8661,17 +8731,18 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w14 = 4.079213458322949;
   w14 = w14 * w23;
   w41 = w41 + w14;
-  w14 = w22 / w41;
+  r2 = 1.0 / w41;
+  w14 = w22 * r2;
   w27 = w27 * w14;
   w14 = 2.912860284789763;
   w23 = w23 * w22;
-  w23 = w23 / w41;
+  w23 = w23 * r2;
   w14 = w14 * w23;
   w27 = w27 + w14;
   w14 = 5.825720569579526;
   w19 = w19 * w19;
   w22 = w22 * w19;
-  w22 = w22 / w41;
+  w22 = w22 * r2;
   w14 = w14 * w22;
   w27 = w27 + w14;
   w14 = w27 * w55;
@@ -8686,15 +8757,16 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w19 = 1.9999999999999996;
   w19 = w19 * w12;
   w41 = w41 + w19;
-  w22 = w22 / w41;
+  r3 = 1.0 / w41;
+  w22 = w22 * r3;
   w29 = w29 * w22;
-  w22 = w11 / w41;
+  w22 = w11 * r3;
   w18 = w18 * w22;
   w29 = w29 + w18;
   w18 = 1.9999999999999993;
   w7 = w7 * w7;
   w11 = w11 * w7;
-  w11 = w11 / w41;
+  w11 = w11 * r3;
   w18 = w18 * w11;
   w29 = w29 + w18;
   w18 = w29 * w51;

@@ -75,7 +75,7 @@ int sprinta_pid_step_f32(const sprinta_pid_params_f32 *params, sprinta_pid_state
 
 /*
  * sprinta_pd_gravity_simplified: PD plus gravity compensation (eq. 34); sample period 0.001 s.
- *   cost of _step: 51 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
+ *   cost of _step: 53 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
  */
 typedef struct {
   double kp[3]; /* N m/rad */
@@ -110,7 +110,7 @@ int sprinta_pd_gravity_simplified_step_f32(const sprinta_pd_gravity_simplified_p
 
 /*
  * sprinta_pd_gravity_full: PD plus gravity compensation (eq. 34); sample period 0.001 s.
- *   cost of _step: 51 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
+ *   cost of _step: 53 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
  */
 typedef struct {
   double kp[3]; /* N m/rad */
@@ -145,7 +145,7 @@ int sprinta_pd_gravity_full_step_f32(const sprinta_pd_gravity_full_params_f32 *p
 
 /*
  * sprinta_computed_torque_simplified: computed torque with a PID outer loop (eq. 27, 30); sample period 0.0015 s.
- *   cost of _step: 94 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _step: 96 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
  */
 typedef struct {
   double kp[3]; /* N m/rad */
@@ -184,7 +184,7 @@ int sprinta_computed_torque_simplified_step_f32(const sprinta_computed_torque_si
 
 /*
  * sprinta_computed_torque_full: computed torque with a PID outer loop (eq. 27, 30); sample period 0.0015 s.
- *   cost of _step: 325 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _step: 329 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
  */
 typedef struct {
   double kp[3]; /* N m/rad */
@@ -223,7 +223,7 @@ int sprinta_computed_torque_full_step_f32(const sprinta_computed_torque_full_par
 
 /*
  * sprinta_vsc_fixed_simplified: proposed VSC with fixed bounds (eq. 86); sample period 0.0015 s.
- *   cost of _step: 88 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs
+ *   cost of _step: 90 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -258,7 +258,7 @@ int sprinta_vsc_fixed_simplified_step_f32(const sprinta_vsc_fixed_simplified_par
 
 /*
  * sprinta_vsc_fixed_full: proposed VSC with fixed bounds (eq. 86); sample period 0.0015 s.
- *   cost of _step: 319 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs
+ *   cost of _step: 323 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -293,7 +293,7 @@ int sprinta_vsc_fixed_full_step_f32(const sprinta_vsc_fixed_full_params_f32 *par
 
 /*
  * sprinta_slotine_boundary_simplified: Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); sample period 0.0015 s.
- *   cost of _step: 91 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs
+ *   cost of _step: 93 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -330,7 +330,7 @@ int sprinta_slotine_boundary_simplified_step_f32(const sprinta_slotine_boundary_
 
 /*
  * sprinta_slotine_boundary_full: Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); sample period 0.0015 s.
- *   cost of _step: 322 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs
+ *   cost of _step: 326 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -367,7 +367,7 @@ int sprinta_slotine_boundary_full_step_f32(const sprinta_slotine_boundary_full_p
 
 /*
  * sprinta_slotine_yeung_simplified: Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); sample period 0.0015 s.
- *   cost of _step: 97 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _step: 99 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -406,7 +406,7 @@ int sprinta_slotine_yeung_simplified_step_f32(const sprinta_slotine_yeung_simpli
 
 /*
  * sprinta_slotine_yeung_full: Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); sample period 0.0015 s.
- *   cost of _step: 328 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _step: 332 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -445,7 +445,7 @@ int sprinta_slotine_yeung_full_step_f32(const sprinta_slotine_yeung_full_params_
 
 /*
  * sprinta_adaptive_simplified: adaptive controller (eq. 35-38, Slotine-Li form); sample period 0.0015 s.
- *   cost of _step: 121 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
+ *   cost of _step: 123 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -482,7 +482,7 @@ int sprinta_adaptive_simplified_step_f32(const sprinta_adaptive_simplified_param
 
 /*
  * sprinta_adaptive_full: adaptive controller (eq. 35-38, Slotine-Li form); sample period 0.0015 s.
- *   cost of _step: 1151 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
+ *   cost of _step: 1155 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -519,7 +519,7 @@ int sprinta_adaptive_full_step_f32(const sprinta_adaptive_full_params_f32 *param
 
 /*
  * sprinta_vsc_indexed_simplified: proposed VSC with error-indexed bounds (eq. 92-93); sample period 0.0015 s.
- *   cost of _step: 97 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _step: 99 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -556,7 +556,7 @@ int sprinta_vsc_indexed_simplified_step_f32(const sprinta_vsc_indexed_simplified
 
 /*
  * sprinta_vsc_indexed_full: proposed VSC with error-indexed bounds (eq. 92-93); sample period 0.0015 s.
- *   cost of _step: 328 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _step: 332 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -593,7 +593,7 @@ int sprinta_vsc_indexed_full_step_f32(const sprinta_vsc_indexed_full_params_f32 
 
 /*
  * sprinta_vsc_integral_simplified: proposed VSC with error-indexed bounds and integral action (eq. 95); sample period 0.0015 s.
- *   cost of _step: 115 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs
+ *   cost of _step: 117 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -634,7 +634,7 @@ int sprinta_vsc_integral_simplified_step_f32(const sprinta_vsc_integral_simplifi
 
 /*
  * sprinta_vsc_integral_full: proposed VSC with error-indexed bounds and integral action (eq. 95); sample period 0.0015 s.
- *   cost of _step: 346 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs
+ *   cost of _step: 350 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -736,7 +736,7 @@ int sprinta_controller1_simplified_step_f32(const sprinta_controller1_simplified
 
 /*
  * sprinta_controller1_full: SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; sample period 0.0015 s.
- *   cost of _step: 386 arithmetic, 2 cos, 2 sin, 3 sqrt, 67 compare/select/abs
+ *   cost of _step: 390 arithmetic, 2 cos, 2 sin, 3 sqrt, 67 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -864,7 +864,7 @@ int sprinta_controller2_simplified_step_f32(const sprinta_controller2_simplified
 
 /*
  * sprinta_controller2_full: SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); sample period 0.0015 s.
- *   cost of _step: 443 arithmetic, 2 cos, 2 sin, 3 sqrt, 41 compare/select/abs
+ *   cost of _step: 447 arithmetic, 2 cos, 2 sin, 3 sqrt, 41 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */

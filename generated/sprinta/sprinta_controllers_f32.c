@@ -212,13 +212,14 @@ int sprinta_pid_step_f32(const sprinta_pid_params_f32 *params, sprinta_pid_state
   return SPRINTA_OK;
 }
 
-/* PD plus gravity compensation (eq. 34); 51 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
+/* PD plus gravity compensation (eq. 34); 53 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
 static void kernel_pd_gravity_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_pd_gravity_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   (void)qdd_d;
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = params->kp[0];
@@ -246,9 +247,10 @@ static void kernel_pd_gravity_simplified(const float *q, const float *qd, const 
   w7 = w7 * w11;
   w7 = w6 + w7;
   w11 = sqrtf(w7);
-  w5 = w5 / w11;
+  r0 = 1.0f / w11;
+  w5 = w5 * r0;
   w12 = 0.7071067811865474f;
-  w10 = w10 / w11;
+  w10 = w10 * r0;
   w12 = w12 * w10;
   w5 = w5 + w12;
   w12 = 0.9999999999999999f;
@@ -274,15 +276,16 @@ static void kernel_pd_gravity_simplified(const float *q, const float *qd, const 
   w4 = -0.005253255f;
   w10 = -0.9063077870366499f;
   w6 = sqrtf(w6);
-  w10 = w10 / w6;
+  r1 = 1.0f / w6;
+  w10 = w10 * r1;
   w11 = -0.6035614281177971f;
-  w8 = w8 / w6;
+  w8 = w8 * r1;
   w11 = w11 * w8;
   w10 = w10 + w11;
   w4 = w4 * w10;
   w10 = 0.227057355f;
   w11 = 0.42261826174069944f;
-  w11 = w11 / w6;
+  w11 = w11 * r1;
   w6 = -1.2943416595512482f;
   w6 = w6 * w8;
   w11 = w11 + w6;
@@ -392,13 +395,14 @@ int sprinta_pd_gravity_simplified_step_f32(const sprinta_pd_gravity_simplified_p
   return SPRINTA_OK;
 }
 
-/* PD plus gravity compensation (eq. 34); 51 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
+/* PD plus gravity compensation (eq. 34); 53 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
 static void kernel_pd_gravity_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_pd_gravity_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   (void)qdd_d;
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = params->kp[0];
@@ -426,9 +430,10 @@ static void kernel_pd_gravity_full(const float *q, const float *qd, const float 
   w7 = w7 * w11;
   w7 = w6 + w7;
   w11 = sqrtf(w7);
-  w5 = w5 / w11;
+  r0 = 1.0f / w11;
+  w5 = w5 * r0;
   w12 = 0.7071067811865474f;
-  w10 = w10 / w11;
+  w10 = w10 * r0;
   w12 = w12 * w10;
   w5 = w5 + w12;
   w12 = 0.9999999999999999f;
@@ -454,15 +459,16 @@ static void kernel_pd_gravity_full(const float *q, const float *qd, const float 
   w4 = -0.005253255f;
   w10 = -0.9063077870366499f;
   w6 = sqrtf(w6);
-  w10 = w10 / w6;
+  r1 = 1.0f / w6;
+  w10 = w10 * r1;
   w11 = -0.6035614281177971f;
-  w8 = w8 / w6;
+  w8 = w8 * r1;
   w11 = w11 * w8;
   w10 = w10 + w11;
   w4 = w4 * w10;
   w10 = 0.227057355f;
   w11 = 0.42261826174069944f;
-  w11 = w11 / w6;
+  w11 = w11 * r1;
   w6 = -1.2943416595512482f;
   w6 = w6 * w8;
   w11 = w11 + w6;
@@ -572,12 +578,13 @@ int sprinta_pd_gravity_full_step_f32(const sprinta_pd_gravity_full_params_f32 *p
   return SPRINTA_OK;
 }
 
-/* computed torque with a PID outer loop (eq. 27, 30); 94 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
+/* computed torque with a PID outer loop (eq. 27, 30); 96 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
 static void kernel_computed_torque_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_computed_torque_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 1.127661036f;
@@ -658,9 +665,10 @@ static void kernel_computed_torque_simplified(const float *q, const float *qd, c
   w5 = w5 * w19;
   w5 = w17 + w5;
   w19 = sqrtf(w5);
-  w16 = w16 / w19;
+  r0 = 1.0f / w19;
+  w16 = w16 * r0;
   w20 = 0.7071067811865474f;
-  w14 = w14 / w19;
+  w14 = w14 * r0;
   w20 = w20 * w14;
   w16 = w16 + w20;
   w20 = 0.9999999999999999f;
@@ -686,15 +694,16 @@ static void kernel_computed_torque_simplified(const float *q, const float *qd, c
   w7 = -0.005253255f;
   w14 = -0.9063077870366499f;
   w17 = sqrtf(w17);
-  w14 = w14 / w17;
+  r1 = 1.0f / w17;
+  w14 = w14 * r1;
   w19 = -0.6035614281177971f;
-  w18 = w18 / w17;
+  w18 = w18 * r1;
   w19 = w19 * w18;
   w14 = w14 + w19;
   w7 = w7 * w14;
   w14 = 0.227057355f;
   w19 = 0.42261826174069944f;
-  w19 = w19 / w17;
+  w19 = w19 * r1;
   w17 = -1.2943416595512482f;
   w17 = w17 * w18;
   w19 = w19 + w17;
@@ -835,7 +844,7 @@ int sprinta_computed_torque_simplified_step_f32(const sprinta_computed_torque_si
   return SPRINTA_OK;
 }
 
-/* computed torque with a PID outer loop (eq. 27, 30); 325 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
+/* computed torque with a PID outer loop (eq. 27, 30); 329 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
 static void kernel_computed_torque_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_computed_torque_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -845,6 +854,7 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -863,9 +873,10 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   w6 = w6 * w11;
   w6 = w5 + w6;
   w12 = sqrtf(w6);
-  w4 = w4 / w12;
+  r0 = 1.0f / w12;
+  w4 = w4 * r0;
   w13 = 0.7071067811865474f;
-  w14 = w10 / w12;
+  w14 = w10 * r0;
   w13 = w13 * w14;
   w4 = w4 + w13;
   w13 = w4 * w4;
@@ -884,9 +895,10 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   w17 = w17 * w21;
   w17 = w5 + w17;
   w22 = sqrtf(w17);
-  w16 = w16 / w22;
+  r1 = 1.0f / w22;
+  w16 = w16 * r1;
   w23 = -1.2943416595512482f;
-  w24 = w20 / w22;
+  w24 = w20 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w16;
@@ -904,7 +916,7 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   w28 = w17 * w6;
   w29 = -0.0002142f;
   w30 = -0.9063077870366499f;
-  w30 = w30 / w22;
+  w30 = w30 * r1;
   w22 = -0.6035614281177971f;
   w22 = w22 * w24;
   w30 = w30 + w22;
@@ -912,7 +924,7 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   w24 = w29 * w22;
   w31 = 0.0002142f;
   w32 = 0.7071067811865475f;
-  w32 = w32 / w12;
+  w32 = w32 * r0;
   w12 = -0.7071067811865475f;
   w12 = w12 * w14;
   w32 = w32 + w12;
@@ -1139,17 +1151,18 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   w13 = 4.079213458322949f;
   w13 = w13 * w21;
   w39 = w39 + w13;
-  w13 = w20 / w39;
+  r2 = 1.0f / w39;
+  w13 = w20 * r2;
   w25 = w25 * w13;
   w13 = 2.912860284789763f;
   w21 = w21 * w20;
-  w21 = w21 / w39;
+  w21 = w21 * r2;
   w13 = w13 * w21;
   w25 = w25 + w13;
   w13 = 5.825720569579526f;
   w18 = w18 * w18;
   w20 = w20 * w18;
-  w20 = w20 / w39;
+  w20 = w20 * r2;
   w13 = w13 * w20;
   w25 = w25 + w13;
   w13 = w25 * w49;
@@ -1164,15 +1177,16 @@ static void kernel_computed_torque_full(const float *q, const float *qd, const f
   w39 = 1.9999999999999996f;
   w39 = w39 * w11;
   w5 = w5 + w39;
-  w20 = w20 / w5;
+  r3 = 1.0f / w5;
+  w20 = w20 * r3;
   w27 = w27 * w20;
-  w20 = w10 / w5;
+  w20 = w10 * r3;
   w17 = w17 * w20;
   w27 = w27 + w17;
   w17 = 1.9999999999999993f;
   w7 = w7 * w7;
   w10 = w10 * w7;
-  w10 = w10 / w5;
+  w10 = w10 * r3;
   w17 = w17 * w10;
   w27 = w27 + w17;
   w17 = w27 * w46;
@@ -1361,12 +1375,13 @@ int sprinta_computed_torque_full_step_f32(const sprinta_computed_torque_full_par
   return SPRINTA_OK;
 }
 
-/* proposed VSC with fixed bounds (eq. 86); 88 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs */
+/* proposed VSC with fixed bounds (eq. 86); 90 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs */
 static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_vsc_fixed_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 1.127661036f;
@@ -1419,9 +1434,10 @@ static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const f
   w19 = w19 * w21;
   w19 = w17 + w19;
   w21 = sqrtf(w19);
-  w15 = w15 / w21;
+  r0 = 1.0f / w21;
+  w15 = w15 * r0;
   w22 = 0.7071067811865474f;
-  w18 = w18 / w21;
+  w18 = w18 * r0;
   w22 = w22 * w18;
   w15 = w15 + w22;
   w22 = 0.9999999999999999f;
@@ -1447,15 +1463,16 @@ static void kernel_vsc_fixed_simplified(const float *q, const float *qd, const f
   w16 = -0.005253255f;
   w18 = -0.9063077870366499f;
   w17 = sqrtf(w17);
-  w18 = w18 / w17;
+  r1 = 1.0f / w17;
+  w18 = w18 * r1;
   w21 = -0.6035614281177971f;
-  w20 = w20 / w17;
+  w20 = w20 * r1;
   w21 = w21 * w20;
   w18 = w18 + w21;
   w16 = w16 * w18;
   w18 = 0.227057355f;
   w21 = 0.42261826174069944f;
-  w21 = w21 / w17;
+  w21 = w21 * r1;
   w17 = -1.2943416595512482f;
   w17 = w17 * w20;
   w21 = w21 + w17;
@@ -1592,7 +1609,7 @@ int sprinta_vsc_fixed_simplified_step_f32(const sprinta_vsc_fixed_simplified_par
   return SPRINTA_OK;
 }
 
-/* proposed VSC with fixed bounds (eq. 86); 319 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs */
+/* proposed VSC with fixed bounds (eq. 86); 323 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs */
 static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_vsc_fixed_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -1602,6 +1619,7 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -1620,9 +1638,10 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   w6 = w6 * w11;
   w6 = w5 + w6;
   w12 = sqrtf(w6);
-  w4 = w4 / w12;
+  r0 = 1.0f / w12;
+  w4 = w4 * r0;
   w13 = 0.7071067811865474f;
-  w14 = w10 / w12;
+  w14 = w10 * r0;
   w13 = w13 * w14;
   w4 = w4 + w13;
   w13 = w4 * w4;
@@ -1641,9 +1660,10 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   w17 = w17 * w21;
   w17 = w5 + w17;
   w22 = sqrtf(w17);
-  w16 = w16 / w22;
+  r1 = 1.0f / w22;
+  w16 = w16 * r1;
   w23 = -1.2943416595512482f;
-  w24 = w20 / w22;
+  w24 = w20 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w16;
@@ -1661,7 +1681,7 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   w28 = w17 * w6;
   w29 = -0.0002142f;
   w30 = -0.9063077870366499f;
-  w30 = w30 / w22;
+  w30 = w30 * r1;
   w22 = -0.6035614281177971f;
   w22 = w22 * w24;
   w30 = w30 + w22;
@@ -1669,7 +1689,7 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   w24 = w29 * w22;
   w31 = 0.0002142f;
   w32 = 0.7071067811865475f;
-  w32 = w32 / w12;
+  w32 = w32 * r0;
   w12 = -0.7071067811865475f;
   w12 = w12 * w14;
   w32 = w32 + w12;
@@ -1843,17 +1863,18 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   w13 = 4.079213458322949f;
   w13 = w13 * w21;
   w39 = w39 + w13;
-  w13 = w20 / w39;
+  r2 = 1.0f / w39;
+  w13 = w20 * r2;
   w25 = w25 * w13;
   w13 = 2.912860284789763f;
   w21 = w21 * w20;
-  w21 = w21 / w39;
+  w21 = w21 * r2;
   w13 = w13 * w21;
   w25 = w25 + w13;
   w13 = 5.825720569579526f;
   w18 = w18 * w18;
   w20 = w20 * w18;
-  w20 = w20 / w39;
+  w20 = w20 * r2;
   w13 = w13 * w20;
   w25 = w25 + w13;
   w13 = w25 * w53;
@@ -1868,15 +1889,16 @@ static void kernel_vsc_fixed_full(const float *q, const float *qd, const float *
   w39 = 1.9999999999999996f;
   w39 = w39 * w11;
   w5 = w5 + w39;
-  w20 = w20 / w5;
+  r3 = 1.0f / w5;
+  w20 = w20 * r3;
   w27 = w27 * w20;
-  w20 = w10 / w5;
+  w20 = w10 * r3;
   w17 = w17 * w20;
   w27 = w27 + w17;
   w17 = 1.9999999999999993f;
   w7 = w7 * w7;
   w10 = w10 * w7;
-  w10 = w10 / w5;
+  w10 = w10 * r3;
   w17 = w17 * w10;
   w27 = w27 + w17;
   w17 = w27 * w49;
@@ -2086,12 +2108,13 @@ int sprinta_vsc_fixed_full_step_f32(const sprinta_vsc_fixed_full_params_f32 *par
   return SPRINTA_OK;
 }
 
-/* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 91 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs */
+/* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 93 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs */
 static void kernel_slotine_boundary_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_slotine_boundary_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 1.127661036f;
@@ -2144,9 +2167,10 @@ static void kernel_slotine_boundary_simplified(const float *q, const float *qd, 
   w19 = w19 * w21;
   w19 = w17 + w19;
   w21 = sqrtf(w19);
-  w15 = w15 / w21;
+  r0 = 1.0f / w21;
+  w15 = w15 * r0;
   w22 = 0.7071067811865474f;
-  w18 = w18 / w21;
+  w18 = w18 * r0;
   w22 = w22 * w18;
   w15 = w15 + w22;
   w22 = 0.9999999999999999f;
@@ -2172,15 +2196,16 @@ static void kernel_slotine_boundary_simplified(const float *q, const float *qd, 
   w16 = -0.005253255f;
   w21 = -0.9063077870366499f;
   w18 = sqrtf(w18);
-  w21 = w21 / w18;
+  r1 = 1.0f / w18;
+  w21 = w21 * r1;
   w23 = -0.6035614281177971f;
-  w20 = w20 / w18;
+  w20 = w20 * r1;
   w23 = w23 * w20;
   w21 = w21 + w23;
   w16 = w16 * w21;
   w21 = 0.227057355f;
   w23 = 0.42261826174069944f;
-  w23 = w23 / w18;
+  w23 = w23 * r1;
   w18 = -1.2943416595512482f;
   w18 = w18 * w20;
   w23 = w23 + w18;
@@ -2331,7 +2356,7 @@ int sprinta_slotine_boundary_simplified_step_f32(const sprinta_slotine_boundary_
   return SPRINTA_OK;
 }
 
-/* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 322 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs */
+/* Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); 326 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs */
 static void kernel_slotine_boundary_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_slotine_boundary_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -2341,6 +2366,7 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -2359,9 +2385,10 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   w6 = w6 * w11;
   w6 = w5 + w6;
   w12 = sqrtf(w6);
-  w4 = w4 / w12;
+  r0 = 1.0f / w12;
+  w4 = w4 * r0;
   w13 = 0.7071067811865474f;
-  w14 = w10 / w12;
+  w14 = w10 * r0;
   w13 = w13 * w14;
   w4 = w4 + w13;
   w13 = w4 * w4;
@@ -2380,9 +2407,10 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   w17 = w17 * w21;
   w17 = w5 + w17;
   w22 = sqrtf(w17);
-  w16 = w16 / w22;
+  r1 = 1.0f / w22;
+  w16 = w16 * r1;
   w23 = -1.2943416595512482f;
-  w24 = w20 / w22;
+  w24 = w20 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w16;
@@ -2400,7 +2428,7 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   w28 = w17 * w6;
   w29 = -0.0002142f;
   w30 = -0.9063077870366499f;
-  w30 = w30 / w22;
+  w30 = w30 * r1;
   w22 = -0.6035614281177971f;
   w22 = w22 * w24;
   w30 = w30 + w22;
@@ -2408,7 +2436,7 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   w24 = w29 * w22;
   w31 = 0.0002142f;
   w32 = 0.7071067811865475f;
-  w32 = w32 / w12;
+  w32 = w32 * r0;
   w12 = -0.7071067811865475f;
   w12 = w12 * w14;
   w32 = w32 + w12;
@@ -2582,17 +2610,18 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   w13 = 4.079213458322949f;
   w13 = w13 * w21;
   w39 = w39 + w13;
-  w13 = w20 / w39;
+  r2 = 1.0f / w39;
+  w13 = w20 * r2;
   w25 = w25 * w13;
   w13 = 2.912860284789763f;
   w21 = w21 * w20;
-  w21 = w21 / w39;
+  w21 = w21 * r2;
   w13 = w13 * w21;
   w25 = w25 + w13;
   w13 = 5.825720569579526f;
   w18 = w18 * w18;
   w20 = w20 * w18;
-  w20 = w20 / w39;
+  w20 = w20 * r2;
   w13 = w13 * w20;
   w25 = w25 + w13;
   w13 = w25 * w53;
@@ -2607,15 +2636,16 @@ static void kernel_slotine_boundary_full(const float *q, const float *qd, const 
   w18 = 1.9999999999999996f;
   w18 = w18 * w11;
   w39 = w39 + w18;
-  w20 = w20 / w39;
+  r3 = 1.0f / w39;
+  w20 = w20 * r3;
   w27 = w27 * w20;
-  w20 = w10 / w39;
+  w20 = w10 * r3;
   w17 = w17 * w20;
   w27 = w27 + w17;
   w17 = 1.9999999999999993f;
   w7 = w7 * w7;
   w10 = w10 * w7;
-  w10 = w10 / w39;
+  w10 = w10 * r3;
   w17 = w17 * w10;
   w27 = w27 + w17;
   w17 = w27 * w49;
@@ -2839,13 +2869,14 @@ int sprinta_slotine_boundary_full_step_f32(const sprinta_slotine_boundary_full_p
   return SPRINTA_OK;
 }
 
-/* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 97 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
+/* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 99 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
 static void kernel_slotine_yeung_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_slotine_yeung_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24, w25;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 1.127661036f;
@@ -2898,9 +2929,10 @@ static void kernel_slotine_yeung_simplified(const float *q, const float *qd, con
   w21 = w21 * w23;
   w21 = w20 + w21;
   w23 = sqrtf(w21);
-  w17 = w17 / w23;
+  r0 = 1.0f / w23;
+  w17 = w17 * r0;
   w24 = 0.7071067811865474f;
-  w19 = w19 / w23;
+  w19 = w19 * r0;
   w24 = w24 * w19;
   w17 = w17 + w24;
   w24 = 0.9999999999999999f;
@@ -2926,15 +2958,16 @@ static void kernel_slotine_yeung_simplified(const float *q, const float *qd, con
   w16 = -0.005253255f;
   w23 = -0.9063077870366499f;
   w19 = sqrtf(w19);
-  w23 = w23 / w19;
+  r1 = 1.0f / w19;
+  w23 = w23 * r1;
   w25 = -0.6035614281177971f;
-  w22 = w22 / w19;
+  w22 = w22 * r1;
   w25 = w25 * w22;
   w23 = w23 + w25;
   w16 = w16 * w23;
   w23 = 0.227057355f;
   w25 = 0.42261826174069944f;
-  w25 = w25 / w19;
+  w25 = w25 * r1;
   w19 = -1.2943416595512482f;
   w19 = w19 * w22;
   w25 = w25 + w19;
@@ -3101,7 +3134,7 @@ int sprinta_slotine_yeung_simplified_step_f32(const sprinta_slotine_yeung_simpli
   return SPRINTA_OK;
 }
 
-/* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 328 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
+/* Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); 332 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
 static void kernel_slotine_yeung_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_slotine_yeung_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -3111,6 +3144,7 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -3129,9 +3163,10 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   w6 = w6 * w11;
   w6 = w5 + w6;
   w12 = sqrtf(w6);
-  w4 = w4 / w12;
+  r0 = 1.0f / w12;
+  w4 = w4 * r0;
   w13 = 0.7071067811865474f;
-  w14 = w10 / w12;
+  w14 = w10 * r0;
   w13 = w13 * w14;
   w4 = w4 + w13;
   w13 = w4 * w4;
@@ -3150,9 +3185,10 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   w17 = w17 * w21;
   w17 = w5 + w17;
   w22 = sqrtf(w17);
-  w16 = w16 / w22;
+  r1 = 1.0f / w22;
+  w16 = w16 * r1;
   w23 = -1.2943416595512482f;
-  w24 = w20 / w22;
+  w24 = w20 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w16;
@@ -3170,7 +3206,7 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   w28 = w17 * w6;
   w29 = -0.0002142f;
   w30 = -0.9063077870366499f;
-  w30 = w30 / w22;
+  w30 = w30 * r1;
   w22 = -0.6035614281177971f;
   w22 = w22 * w24;
   w30 = w30 + w22;
@@ -3178,7 +3214,7 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   w24 = w29 * w22;
   w31 = 0.0002142f;
   w32 = 0.7071067811865475f;
-  w32 = w32 / w12;
+  w32 = w32 * r0;
   w12 = -0.7071067811865475f;
   w12 = w12 * w14;
   w32 = w32 + w12;
@@ -3352,17 +3388,18 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   w13 = 4.079213458322949f;
   w13 = w13 * w21;
   w39 = w39 + w13;
-  w13 = w20 / w39;
+  r2 = 1.0f / w39;
+  w13 = w20 * r2;
   w25 = w25 * w13;
   w13 = 2.912860284789763f;
   w21 = w21 * w20;
-  w21 = w21 / w39;
+  w21 = w21 * r2;
   w13 = w13 * w21;
   w25 = w25 + w13;
   w13 = 5.825720569579526f;
   w18 = w18 * w18;
   w20 = w20 * w18;
-  w20 = w20 / w39;
+  w20 = w20 * r2;
   w13 = w13 * w20;
   w25 = w25 + w13;
   w13 = w25 * w53;
@@ -3377,15 +3414,16 @@ static void kernel_slotine_yeung_full(const float *q, const float *qd, const flo
   w18 = 1.9999999999999996f;
   w18 = w18 * w11;
   w39 = w39 + w18;
-  w20 = w20 / w39;
+  r3 = 1.0f / w39;
+  w20 = w20 * r3;
   w27 = w27 * w20;
-  w20 = w10 / w39;
+  w20 = w10 * r3;
   w17 = w17 * w20;
   w27 = w27 + w17;
   w17 = 1.9999999999999993f;
   w7 = w7 * w7;
   w10 = w10 * w7;
-  w10 = w10 / w39;
+  w10 = w10 * r3;
   w17 = w17 * w10;
   w27 = w27 + w17;
   w17 = w27 * w49;
@@ -3625,13 +3663,14 @@ int sprinta_slotine_yeung_full_step_f32(const sprinta_slotine_yeung_full_params_
   return SPRINTA_OK;
 }
 
-/* adaptive controller (eq. 35-38, Slotine-Li form); 121 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
+/* adaptive controller (eq. 35-38, Slotine-Li form); 123 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
 static void kernel_adaptive_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_adaptive_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24, w25;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = qdd_d[0];
@@ -3688,9 +3727,10 @@ static void kernel_adaptive_simplified(const float *q, const float *qd, const fl
   w19 = w19 * w21;
   w19 = w18 + w19;
   w21 = sqrtf(w19);
-  w4 = w4 / w21;
+  r0 = 1.0f / w21;
+  w4 = w4 * r0;
   w22 = 0.7071067811865474f;
-  w16 = w16 / w21;
+  w16 = w16 * r0;
   w22 = w22 * w16;
   w4 = w4 + w22;
   w22 = 0.9999999999999999f;
@@ -3716,15 +3756,16 @@ static void kernel_adaptive_simplified(const float *q, const float *qd, const fl
   w14 = -0.005253255f;
   w16 = -0.9063077870366499f;
   w18 = sqrtf(w18);
-  w16 = w16 / w18;
+  r1 = 1.0f / w18;
+  w16 = w16 * r1;
   w21 = -0.6035614281177971f;
-  w20 = w20 / w18;
+  w20 = w20 * r1;
   w21 = w21 * w20;
   w16 = w16 + w21;
   w14 = w14 * w16;
   w16 = 0.227057355f;
   w21 = 0.42261826174069944f;
-  w21 = w21 / w18;
+  w21 = w21 * r1;
   w18 = -1.2943416595512482f;
   w18 = w18 * w20;
   w21 = w21 + w18;
@@ -3917,7 +3958,7 @@ int sprinta_adaptive_simplified_step_f32(const sprinta_adaptive_simplified_param
   return SPRINTA_OK;
 }
 
-/* adaptive controller (eq. 35-38, Slotine-Li form); 1151 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
+/* adaptive controller (eq. 35-38, Slotine-Li form); 1155 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs */
 static void kernel_adaptive_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_adaptive_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -3936,6 +3977,7 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   float w156, w157, w158, w159, w160, w161, w162, w163, w164, w165, w166, w167;
   float w168, w169, w170, w171, w172, w173;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = -3.924f;
@@ -3953,9 +3995,10 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w5 = w5 * w10;
   w5 = w4 + w5;
   w11 = sqrtf(w5);
-  w3 = w3 / w11;
+  r0 = 1.0f / w11;
+  w3 = w3 * r0;
   w12 = 0.7071067811865474f;
-  w13 = w9 / w11;
+  w13 = w9 * r0;
   w12 = w12 * w13;
   w3 = w3 + w12;
   w12 = 0.9999999999999999f;
@@ -4000,15 +4043,16 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w33 = 1.9999999999999996f;
   w33 = w33 * w10;
   w32 = w32 + w33;
-  w31 = w31 / w32;
+  r1 = 1.0f / w32;
+  w31 = w31 * r1;
   w30 = w30 * w31;
-  w31 = w9 / w32;
+  w31 = w9 * r1;
   w12 = w12 * w31;
   w30 = w30 + w12;
   w12 = 1.9999999999999993f;
   w6 = w6 * w6;
   w9 = w9 * w6;
-  w9 = w9 / w32;
+  w9 = w9 * r1;
   w12 = w12 * w9;
   w30 = w30 + w12;
   w12 = w30 * w26;
@@ -4038,7 +4082,7 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w31 = w3 * w26;
   w7 = w31 * w5;
   w33 = 0.7071067811865475f;
-  w33 = w33 / w11;
+  w33 = w33 * r0;
   w11 = -0.7071067811865475f;
   w11 = w11 * w13;
   w33 = w33 + w11;
@@ -4070,9 +4114,10 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w40 = w40 * w43;
   w40 = w4 + w40;
   w44 = sqrtf(w40);
-  w39 = w39 / w44;
+  r2 = 1.0f / w44;
+  w39 = w39 * r2;
   w45 = -1.2943416595512482f;
-  w46 = w8 / w44;
+  w46 = w8 * r2;
   w45 = w45 * w46;
   w39 = w39 + w45;
   w45 = 1.4281480067421144f;
@@ -4118,7 +4163,7 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w48 = w48 + w62;
   w62 = w31 * w40;
   w63 = -0.9063077870366499f;
-  w63 = w63 / w44;
+  w63 = w63 * r2;
   w44 = -0.6035614281177971f;
   w44 = w44 * w46;
   w63 = w63 + w44;
@@ -4172,17 +4217,18 @@ static void kernel_adaptive_full(const float *q, const float *qd, const float *q
   w71 = 4.079213458322949f;
   w71 = w71 * w43;
   w4 = w4 + w71;
-  w71 = w8 / w4;
+  r3 = 1.0f / w4;
+  w71 = w8 * r3;
   w45 = w45 * w71;
   w71 = 2.912860284789763f;
   w43 = w43 * w8;
-  w43 = w43 / w4;
+  w43 = w43 * r3;
   w71 = w71 * w43;
   w45 = w45 + w71;
   w71 = 5.825720569579526f;
   w41 = w41 * w41;
   w8 = w8 * w41;
-  w8 = w8 / w4;
+  w8 = w8 * r3;
   w71 = w71 * w8;
   w45 = w45 + w71;
   w71 = w50 * w45;
@@ -5311,13 +5357,14 @@ int sprinta_adaptive_full_step_f32(const sprinta_adaptive_full_params_f32 *param
   return SPRINTA_OK;
 }
 
-/* proposed VSC with error-indexed bounds (eq. 92-93); 97 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
+/* proposed VSC with error-indexed bounds (eq. 92-93); 99 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
 static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_vsc_indexed_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 1.127661036f;
@@ -5370,9 +5417,10 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
   w21 = w21 * w23;
   w21 = w20 + w21;
   w23 = sqrtf(w21);
-  w17 = w17 / w23;
+  r0 = 1.0f / w23;
+  w17 = w17 * r0;
   w24 = 0.7071067811865474f;
-  w19 = w19 / w23;
+  w19 = w19 * r0;
   w24 = w24 * w19;
   w17 = w17 + w24;
   w24 = 0.9999999999999999f;
@@ -5398,15 +5446,16 @@ static void kernel_vsc_indexed_simplified(const float *q, const float *qd, const
   w16 = -0.005253255f;
   w19 = -0.9063077870366499f;
   w20 = sqrtf(w20);
-  w19 = w19 / w20;
+  r1 = 1.0f / w20;
+  w19 = w19 * r1;
   w23 = -0.6035614281177971f;
-  w22 = w22 / w20;
+  w22 = w22 * r1;
   w23 = w23 * w22;
   w19 = w19 + w23;
   w16 = w16 * w19;
   w19 = 0.227057355f;
   w23 = 0.42261826174069944f;
-  w23 = w23 / w20;
+  w23 = w23 * r1;
   w20 = -1.2943416595512482f;
   w20 = w20 * w22;
   w23 = w23 + w20;
@@ -5565,7 +5614,7 @@ int sprinta_vsc_indexed_simplified_step_f32(const sprinta_vsc_indexed_simplified
   return SPRINTA_OK;
 }
 
-/* proposed VSC with error-indexed bounds (eq. 92-93); 328 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
+/* proposed VSC with error-indexed bounds (eq. 92-93); 332 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs */
 static void kernel_vsc_indexed_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_vsc_indexed_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -5575,6 +5624,7 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -5593,9 +5643,10 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   w6 = w6 * w11;
   w6 = w5 + w6;
   w12 = sqrtf(w6);
-  w4 = w4 / w12;
+  r0 = 1.0f / w12;
+  w4 = w4 * r0;
   w13 = 0.7071067811865474f;
-  w14 = w10 / w12;
+  w14 = w10 * r0;
   w13 = w13 * w14;
   w4 = w4 + w13;
   w13 = w4 * w4;
@@ -5614,9 +5665,10 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   w17 = w17 * w21;
   w17 = w5 + w17;
   w22 = sqrtf(w17);
-  w16 = w16 / w22;
+  r1 = 1.0f / w22;
+  w16 = w16 * r1;
   w23 = -1.2943416595512482f;
-  w24 = w20 / w22;
+  w24 = w20 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w16;
@@ -5634,7 +5686,7 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   w28 = w17 * w6;
   w29 = -0.0002142f;
   w30 = -0.9063077870366499f;
-  w30 = w30 / w22;
+  w30 = w30 * r1;
   w22 = -0.6035614281177971f;
   w22 = w22 * w24;
   w30 = w30 + w22;
@@ -5642,7 +5694,7 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   w24 = w29 * w22;
   w31 = 0.0002142f;
   w32 = 0.7071067811865475f;
-  w32 = w32 / w12;
+  w32 = w32 * r0;
   w12 = -0.7071067811865475f;
   w12 = w12 * w14;
   w32 = w32 + w12;
@@ -5816,17 +5868,18 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   w13 = 4.079213458322949f;
   w13 = w13 * w21;
   w39 = w39 + w13;
-  w13 = w20 / w39;
+  r2 = 1.0f / w39;
+  w13 = w20 * r2;
   w25 = w25 * w13;
   w13 = 2.912860284789763f;
   w21 = w21 * w20;
-  w21 = w21 / w39;
+  w21 = w21 * r2;
   w13 = w13 * w21;
   w25 = w25 + w13;
   w13 = 5.825720569579526f;
   w18 = w18 * w18;
   w20 = w20 * w18;
-  w20 = w20 / w39;
+  w20 = w20 * r2;
   w13 = w13 * w20;
   w25 = w25 + w13;
   w13 = w25 * w53;
@@ -5841,15 +5894,16 @@ static void kernel_vsc_indexed_full(const float *q, const float *qd, const float
   w39 = 1.9999999999999996f;
   w39 = w39 * w11;
   w5 = w5 + w39;
-  w20 = w20 / w5;
+  r3 = 1.0f / w5;
+  w20 = w20 * r3;
   w27 = w27 * w20;
-  w20 = w10 / w5;
+  w20 = w10 * r3;
   w17 = w17 * w20;
   w27 = w27 + w17;
   w17 = 1.9999999999999993f;
   w7 = w7 * w7;
   w10 = w10 * w7;
-  w10 = w10 / w5;
+  w10 = w10 * r3;
   w17 = w17 * w10;
   w27 = w27 + w17;
   w17 = w27 * w49;
@@ -6081,13 +6135,14 @@ int sprinta_vsc_indexed_full_step_f32(const sprinta_vsc_indexed_full_params_f32 
   return SPRINTA_OK;
 }
 
-/* proposed VSC with error-indexed bounds and integral action (eq. 95); 115 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs */
+/* proposed VSC with error-indexed bounds and integral action (eq. 95); 117 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs */
 static void kernel_vsc_integral_simplified(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_vsc_integral_simplified_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 1.127661036f;
@@ -6140,9 +6195,10 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
   w21 = w21 * w23;
   w21 = w20 + w21;
   w23 = sqrtf(w21);
-  w17 = w17 / w23;
+  r0 = 1.0f / w23;
+  w17 = w17 * r0;
   w24 = 0.7071067811865474f;
-  w19 = w19 / w23;
+  w19 = w19 * r0;
   w24 = w24 * w19;
   w17 = w17 + w24;
   w24 = 0.9999999999999999f;
@@ -6168,15 +6224,16 @@ static void kernel_vsc_integral_simplified(const float *q, const float *qd, cons
   w16 = -0.005253255f;
   w19 = -0.9063077870366499f;
   w20 = sqrtf(w20);
-  w19 = w19 / w20;
+  r1 = 1.0f / w20;
+  w19 = w19 * r1;
   w23 = -0.6035614281177971f;
-  w22 = w22 / w20;
+  w22 = w22 * r1;
   w23 = w23 * w22;
   w19 = w19 + w23;
   w16 = w16 * w19;
   w19 = 0.227057355f;
   w23 = 0.42261826174069944f;
-  w23 = w23 / w20;
+  w23 = w23 * r1;
   w20 = -1.2943416595512482f;
   w20 = w20 * w22;
   w23 = w23 + w20;
@@ -6382,7 +6439,7 @@ int sprinta_vsc_integral_simplified_step_f32(const sprinta_vsc_integral_simplifi
   return SPRINTA_OK;
 }
 
-/* proposed VSC with error-indexed bounds and integral action (eq. 95); 346 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs */
+/* proposed VSC with error-indexed bounds and integral action (eq. 95); 350 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs */
 static void kernel_vsc_integral_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_vsc_integral_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -6392,6 +6449,7 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -6410,9 +6468,10 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   w6 = w6 * w11;
   w6 = w5 + w6;
   w12 = sqrtf(w6);
-  w4 = w4 / w12;
+  r0 = 1.0f / w12;
+  w4 = w4 * r0;
   w13 = 0.7071067811865474f;
-  w14 = w10 / w12;
+  w14 = w10 * r0;
   w13 = w13 * w14;
   w4 = w4 + w13;
   w13 = w4 * w4;
@@ -6431,9 +6490,10 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   w17 = w17 * w21;
   w17 = w5 + w17;
   w22 = sqrtf(w17);
-  w16 = w16 / w22;
+  r1 = 1.0f / w22;
+  w16 = w16 * r1;
   w23 = -1.2943416595512482f;
-  w24 = w20 / w22;
+  w24 = w20 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w16;
@@ -6451,7 +6511,7 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   w28 = w17 * w6;
   w29 = -0.0002142f;
   w30 = -0.9063077870366499f;
-  w30 = w30 / w22;
+  w30 = w30 * r1;
   w22 = -0.6035614281177971f;
   w22 = w22 * w24;
   w30 = w30 + w22;
@@ -6459,7 +6519,7 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   w24 = w29 * w22;
   w31 = 0.0002142f;
   w32 = 0.7071067811865475f;
-  w32 = w32 / w12;
+  w32 = w32 * r0;
   w12 = -0.7071067811865475f;
   w12 = w12 * w14;
   w32 = w32 + w12;
@@ -6633,17 +6693,18 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   w13 = 4.079213458322949f;
   w13 = w13 * w21;
   w39 = w39 + w13;
-  w13 = w20 / w39;
+  r2 = 1.0f / w39;
+  w13 = w20 * r2;
   w25 = w25 * w13;
   w13 = 2.912860284789763f;
   w21 = w21 * w20;
-  w21 = w21 / w39;
+  w21 = w21 * r2;
   w13 = w13 * w21;
   w25 = w25 + w13;
   w13 = 5.825720569579526f;
   w18 = w18 * w18;
   w20 = w20 * w18;
-  w20 = w20 / w39;
+  w20 = w20 * r2;
   w13 = w13 * w20;
   w25 = w25 + w13;
   w13 = w25 * w53;
@@ -6658,15 +6719,16 @@ static void kernel_vsc_integral_full(const float *q, const float *qd, const floa
   w39 = 1.9999999999999996f;
   w39 = w39 * w11;
   w5 = w5 + w39;
-  w20 = w20 / w5;
+  r3 = 1.0f / w5;
+  w20 = w20 * r3;
   w27 = w27 * w20;
-  w20 = w10 / w5;
+  w20 = w10 * r3;
   w17 = w17 * w20;
   w27 = w27 + w17;
   w17 = 1.9999999999999993f;
   w7 = w7 * w7;
   w10 = w10 * w7;
-  w10 = w10 / w5;
+  w10 = w10 * r3;
   w17 = w17 * w10;
   w27 = w27 + w17;
   w17 = w27 * w49;
@@ -7330,7 +7392,7 @@ int sprinta_controller1_simplified_step_f32(const sprinta_controller1_simplified
   return SPRINTA_OK;
 }
 
-/* SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; 386 arithmetic, 2 cos, 2 sin, 3 sqrt, 67 compare/select/abs */
+/* SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; 390 arithmetic, 2 cos, 2 sin, 3 sqrt, 67 compare/select/abs */
 static void kernel_controller1_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_controller1_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -7340,6 +7402,7 @@ static void kernel_controller1_full(const float *q, const float *qd, const float
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69, w70, w71;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -7358,9 +7421,10 @@ static void kernel_controller1_full(const float *q, const float *qd, const float
   w6 = w6 * w12;
   w6 = w5 + w6;
   w13 = sqrtf(w6);
-  w4 = w4 / w13;
+  r0 = 1.0f / w13;
+  w4 = w4 * r0;
   w14 = 0.7071067811865474f;
-  w15 = w11 / w13;
+  w15 = w11 * r0;
   w14 = w14 * w15;
   w4 = w4 + w14;
   w14 = w4 * w4;
@@ -7379,9 +7443,10 @@ static void kernel_controller1_full(const float *q, const float *qd, const float
   w18 = w18 * w23;
   w18 = w5 + w18;
   w24 = sqrtf(w18);
-  w17 = w17 / w24;
+  r1 = 1.0f / w24;
+  w17 = w17 * r1;
   w25 = -1.2943416595512482f;
-  w26 = w22 / w24;
+  w26 = w22 * r1;
   w25 = w25 * w26;
   w17 = w17 + w25;
   w25 = w17 * w17;
@@ -7399,7 +7464,7 @@ static void kernel_controller1_full(const float *q, const float *qd, const float
   w30 = w18 * w6;
   w31 = -0.0002142f;
   w32 = -0.9063077870366499f;
-  w32 = w32 / w24;
+  w32 = w32 * r1;
   w24 = -0.6035614281177971f;
   w24 = w24 * w26;
   w32 = w32 + w24;
@@ -7407,7 +7472,7 @@ static void kernel_controller1_full(const float *q, const float *qd, const float
   w26 = w31 * w24;
   w33 = 0.0002142f;
   w34 = 0.7071067811865475f;
-  w34 = w34 / w13;
+  w34 = w34 * r0;
   w13 = -0.7071067811865475f;
   w13 = w13 * w15;
   w34 = w34 + w13;
@@ -7581,17 +7646,18 @@ static void kernel_controller1_full(const float *q, const float *qd, const float
   w14 = 4.079213458322949f;
   w14 = w14 * w23;
   w41 = w41 + w14;
-  w14 = w22 / w41;
+  r2 = 1.0f / w41;
+  w14 = w22 * r2;
   w27 = w27 * w14;
   w14 = 2.912860284789763f;
   w23 = w23 * w22;
-  w23 = w23 / w41;
+  w23 = w23 * r2;
   w14 = w14 * w23;
   w27 = w27 + w14;
   w14 = 5.825720569579526f;
   w19 = w19 * w19;
   w22 = w22 * w19;
-  w22 = w22 / w41;
+  w22 = w22 * r2;
   w14 = w14 * w22;
   w27 = w27 + w14;
   w14 = w27 * w55;
@@ -7606,15 +7672,16 @@ static void kernel_controller1_full(const float *q, const float *qd, const float
   w19 = 1.9999999999999996f;
   w19 = w19 * w12;
   w41 = w41 + w19;
-  w22 = w22 / w41;
+  r3 = 1.0f / w41;
+  w22 = w22 * r3;
   w29 = w29 * w22;
-  w22 = w11 / w41;
+  w22 = w11 * r3;
   w18 = w18 * w22;
   w29 = w29 + w18;
   w18 = 1.9999999999999993f;
   w7 = w7 * w7;
   w11 = w11 * w7;
-  w11 = w11 / w41;
+  w11 = w11 * r3;
   w18 = w18 * w11;
   w29 = w29 + w18;
   w18 = w29 * w51;
@@ -8465,7 +8532,7 @@ int sprinta_controller2_simplified_step_f32(const sprinta_controller2_simplified
   return SPRINTA_OK;
 }
 
-/* SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); 443 arithmetic, 2 cos, 2 sin, 3 sqrt, 41 compare/select/abs */
+/* SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); 447 arithmetic, 2 cos, 2 sin, 3 sqrt, 41 compare/select/abs */
 static void kernel_controller2_full(const float *q, const float *qd, const float *q_d, const float *qd_d, const float *qdd_d, const float *z, const sprinta_controller2_full_params_f32 *params, float *res_tau, float *res_z_next, float *res_tau_unsaturated)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -8475,6 +8542,7 @@ static void kernel_controller2_full(const float *q, const float *qd, const float
   float w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   float w60, w61, w62, w63, w64, w65, w66, w67, w68, w69, w70, w71;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3;
   w0 = 39.0f;
   w1 = -39.0f;
   w2 = 0.41420048195f;
@@ -8493,9 +8561,10 @@ static void kernel_controller2_full(const float *q, const float *qd, const float
   w6 = w6 * w12;
   w6 = w5 + w6;
   w13 = sqrtf(w6);
-  w4 = w4 / w13;
+  r0 = 1.0f / w13;
+  w4 = w4 * r0;
   w14 = 0.7071067811865474f;
-  w15 = w11 / w13;
+  w15 = w11 * r0;
   w14 = w14 * w15;
   w4 = w4 + w14;
   w14 = w4 * w4;
@@ -8514,9 +8583,10 @@ static void kernel_controller2_full(const float *q, const float *qd, const float
   w18 = w18 * w23;
   w18 = w5 + w18;
   w24 = sqrtf(w18);
-  w17 = w17 / w24;
+  r1 = 1.0f / w24;
+  w17 = w17 * r1;
   w25 = -1.2943416595512482f;
-  w26 = w22 / w24;
+  w26 = w22 * r1;
   w25 = w25 * w26;
   w17 = w17 + w25;
   w25 = w17 * w17;
@@ -8534,7 +8604,7 @@ static void kernel_controller2_full(const float *q, const float *qd, const float
   w30 = w18 * w6;
   w31 = -0.0002142f;
   w32 = -0.9063077870366499f;
-  w32 = w32 / w24;
+  w32 = w32 * r1;
   w24 = -0.6035614281177971f;
   w24 = w24 * w26;
   w32 = w32 + w24;
@@ -8542,7 +8612,7 @@ static void kernel_controller2_full(const float *q, const float *qd, const float
   w26 = w31 * w24;
   w33 = 0.0002142f;
   w34 = 0.7071067811865475f;
-  w34 = w34 / w13;
+  w34 = w34 * r0;
   w13 = -0.7071067811865475f;
   w13 = w13 * w15;
   w34 = w34 + w13;
@@ -8716,17 +8786,18 @@ static void kernel_controller2_full(const float *q, const float *qd, const float
   w14 = 4.079213458322949f;
   w14 = w14 * w23;
   w41 = w41 + w14;
-  w14 = w22 / w41;
+  r2 = 1.0f / w41;
+  w14 = w22 * r2;
   w27 = w27 * w14;
   w14 = 2.912860284789763f;
   w23 = w23 * w22;
-  w23 = w23 / w41;
+  w23 = w23 * r2;
   w14 = w14 * w23;
   w27 = w27 + w14;
   w14 = 5.825720569579526f;
   w19 = w19 * w19;
   w22 = w22 * w19;
-  w22 = w22 / w41;
+  w22 = w22 * r2;
   w14 = w14 * w22;
   w27 = w27 + w14;
   w14 = w27 * w55;
@@ -8741,15 +8812,16 @@ static void kernel_controller2_full(const float *q, const float *qd, const float
   w19 = 1.9999999999999996f;
   w19 = w19 * w12;
   w41 = w41 + w19;
-  w22 = w22 / w41;
+  r3 = 1.0f / w41;
+  w22 = w22 * r3;
   w29 = w29 * w22;
-  w22 = w11 / w41;
+  w22 = w11 * r3;
   w18 = w18 * w22;
   w29 = w29 + w18;
   w18 = 1.9999999999999993f;
   w7 = w7 * w7;
   w11 = w11 * w7;
-  w11 = w11 / w41;
+  w11 = w11 * r3;
   w18 = w18 * w11;
   w29 = w29 + w18;
   w18 = w29 * w51;

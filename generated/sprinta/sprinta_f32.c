@@ -31,13 +31,14 @@ static void set_zero(real_t *x, int n)
   }
 }
 
-/* full inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q); 183 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* full inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q); 187 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_inverse_dynamics(const float *q, const float *qd, const float *qdd, float *res_tau)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3;
   w0 = qdd[0];
   w1 = 0.41420048195f;
   w2 = 0.633888f;
@@ -55,9 +56,10 @@ static void kernel_inverse_dynamics(const float *q, const float *qd, const float
   w5 = w5 * w9;
   w5 = w4 + w5;
   w10 = sqrtf(w5);
-  w3 = w3 / w10;
+  r0 = 1.0f / w10;
+  w3 = w3 * r0;
   w11 = 0.7071067811865474f;
-  w12 = w7 / w10;
+  w12 = w7 * r0;
   w11 = w11 * w12;
   w3 = w3 + w11;
   w11 = w3 * w3;
@@ -76,9 +78,10 @@ static void kernel_inverse_dynamics(const float *q, const float *qd, const float
   w15 = w15 * w8;
   w15 = w4 + w15;
   w18 = sqrtf(w15);
-  w14 = w14 / w18;
+  r1 = 1.0f / w18;
+  w14 = w14 * r1;
   w19 = -1.2943416595512482f;
-  w20 = w17 / w18;
+  w20 = w17 * r1;
   w19 = w19 * w20;
   w14 = w14 + w19;
   w19 = w14 * w14;
@@ -86,7 +89,7 @@ static void kernel_inverse_dynamics(const float *q, const float *qd, const float
   w1 = w1 + w21;
   w21 = -4.16619e-05f;
   w22 = -0.9063077870366499f;
-  w22 = w22 / w18;
+  w22 = w22 * r1;
   w18 = -0.6035614281177971f;
   w18 = w18 * w20;
   w22 = w22 + w18;
@@ -99,7 +102,7 @@ static void kernel_inverse_dynamics(const float *q, const float *qd, const float
   w1 = w1 + w23;
   w23 = -0.122f;
   w24 = 0.7071067811865475f;
-  w24 = w24 / w10;
+  w24 = w24 * r0;
   w10 = -0.7071067811865475f;
   w10 = w10 * w12;
   w24 = w24 + w10;
@@ -171,18 +174,19 @@ static void kernel_inverse_dynamics(const float *q, const float *qd, const float
   w34 = 4.079213458322949f;
   w34 = w34 * w8;
   w14 = w14 + w34;
-  w34 = w17 / w14;
+  r2 = 1.0f / w14;
+  w34 = w17 * r2;
   w25 = w25 * w34;
   w34 = 2.912860284789763f;
   w8 = w17 * w17;
   w8 = w8 * w17;
-  w8 = w8 / w14;
+  w8 = w8 * r2;
   w34 = w34 * w8;
   w25 = w25 + w34;
   w34 = 5.825720569579526f;
   w16 = w16 * w16;
   w17 = w17 * w16;
-  w17 = w17 / w14;
+  w17 = w17 * r2;
   w34 = w34 * w17;
   w25 = w25 + w34;
   w26 = w26 * w26;
@@ -203,15 +207,16 @@ static void kernel_inverse_dynamics(const float *q, const float *qd, const float
   w17 = 1.9999999999999996f;
   w17 = w17 * w9;
   w4 = w4 + w17;
-  w34 = w34 / w4;
+  r3 = 1.0f / w4;
+  w34 = w34 * r3;
   w22 = w22 * w34;
-  w34 = w7 / w4;
+  w34 = w7 * r3;
   w28 = w28 * w34;
   w22 = w22 + w28;
   w28 = 1.9999999999999993f;
   w6 = w6 * w6;
   w7 = w7 * w6;
-  w7 = w7 / w4;
+  w7 = w7 * r3;
   w28 = w28 * w7;
   w22 = w22 + w28;
   w30 = w30 * w30;
@@ -320,12 +325,13 @@ int sprinta_inverse_dynamics_f32(const float q[3], const float qd[3], const floa
   return SPRINTA_OK;
 }
 
-/* mass matrix M(q), symmetric positive definite; 77 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* mass matrix M(q), symmetric positive definite; 79 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_mass_matrix(const float *q, float *res_M)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1;
   w0 = 0.41420048195f;
   w1 = 0.633888f;
   w2 = 0.7071067811865476f;
@@ -342,9 +348,10 @@ static void kernel_mass_matrix(const float *q, float *res_M)
   w4 = w4 * w8;
   w4 = w3 + w4;
   w8 = sqrtf(w4);
-  w2 = w2 / w8;
+  r0 = 1.0f / w8;
+  w2 = w2 * r0;
   w9 = 0.7071067811865474f;
-  w6 = w6 / w8;
+  w6 = w6 * r0;
   w9 = w9 * w6;
   w2 = w2 + w9;
   w9 = w2 * w2;
@@ -363,9 +370,10 @@ static void kernel_mass_matrix(const float *q, float *res_M)
   w10 = w10 * w7;
   w3 = w3 + w10;
   w10 = sqrtf(w3);
-  w9 = w9 / w10;
+  r1 = 1.0f / w10;
+  w9 = w9 * r1;
   w7 = -1.2943416595512482f;
-  w12 = w12 / w10;
+  w12 = w12 * r1;
   w7 = w7 * w12;
   w9 = w9 + w7;
   w7 = w9 * w9;
@@ -383,7 +391,7 @@ static void kernel_mass_matrix(const float *q, float *res_M)
   w11 = w11 * w5;
   w4 = -0.0002142f;
   w7 = -0.9063077870366499f;
-  w7 = w7 / w10;
+  w7 = w7 * r1;
   w10 = -0.6035614281177971f;
   w10 = w10 * w12;
   w7 = w7 + w10;
@@ -391,7 +399,7 @@ static void kernel_mass_matrix(const float *q, float *res_M)
   w4 = w4 * w10;
   w12 = 0.0002142f;
   w13 = 0.7071067811865475f;
-  w13 = w13 / w8;
+  w13 = w13 * r0;
   w8 = -0.7071067811865475f;
   w8 = w8 * w6;
   w13 = w13 + w8;
@@ -482,13 +490,14 @@ int sprinta_mass_matrix_f32(const float q[3], float M[9])
   return SPRINTA_OK;
 }
 
-/* Coriolis/centripetal vector C(q, qd) qd; 155 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* Coriolis/centripetal vector C(q, qd) qd; 159 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_coriolis(const float *q, const float *qd, float *res_c)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3;
   w0 = qd[0];
   w1 = 1.4281480067421144f;
   w2 = 0.13962634015954636f;
@@ -514,9 +523,10 @@ static void kernel_coriolis(const float *q, const float *qd, float *res_c)
   w13 = -8.33238e-05f;
   w14 = 0.42261826174069944f;
   w6 = sqrtf(w6);
-  w14 = w14 / w6;
+  r0 = 1.0f / w6;
+  w14 = w14 * r0;
   w15 = -1.2943416595512482f;
-  w16 = w2 / w6;
+  w16 = w2 * r0;
   w15 = w15 * w16;
   w14 = w14 + w15;
   w15 = w14 * w14;
@@ -524,7 +534,7 @@ static void kernel_coriolis(const float *q, const float *qd, float *res_c)
   w13 = w12 + w13;
   w17 = -0.015199756f;
   w18 = -0.9063077870366499f;
-  w18 = w18 / w6;
+  w18 = w18 * r0;
   w6 = -0.6035614281177971f;
   w6 = w6 * w16;
   w18 = w18 + w6;
@@ -544,9 +554,10 @@ static void kernel_coriolis(const float *q, const float *qd, float *res_c)
   w19 = w19 * w4;
   w19 = w5 + w19;
   w22 = sqrtf(w19);
-  w16 = w16 / w22;
+  r1 = 1.0f / w22;
+  w16 = w16 * r1;
   w23 = 0.7071067811865474f;
-  w24 = w21 / w22;
+  w24 = w21 * r1;
   w23 = w23 * w24;
   w16 = w16 + w23;
   w23 = w16 * w18;
@@ -581,7 +592,7 @@ static void kernel_coriolis(const float *q, const float *qd, float *res_c)
   w31 = w30 * w30;
   w32 = -0.0092582f;
   w33 = 0.7071067811865475f;
-  w33 = w33 / w22;
+  w33 = w33 * r1;
   w22 = -0.7071067811865475f;
   w22 = w22 * w24;
   w33 = w33 + w22;
@@ -602,18 +613,19 @@ static void kernel_coriolis(const float *q, const float *qd, float *res_c)
   w28 = 4.079213458322949f;
   w28 = w28 * w7;
   w22 = w22 + w28;
-  w28 = w2 / w22;
+  r2 = 1.0f / w22;
+  w28 = w2 * r2;
   w1 = w1 * w28;
   w28 = 2.912860284789763f;
   w7 = w2 * w2;
   w7 = w7 * w2;
-  w7 = w7 / w22;
+  w7 = w7 * r2;
   w28 = w28 * w7;
   w1 = w1 + w28;
   w28 = 5.825720569579526f;
   w3 = w3 * w3;
   w2 = w2 * w3;
-  w2 = w2 / w22;
+  w2 = w2 * r2;
   w28 = w28 * w2;
   w1 = w1 + w28;
   w9 = w9 * w9;
@@ -630,15 +642,16 @@ static void kernel_coriolis(const float *q, const float *qd, float *res_c)
   w2 = 1.9999999999999996f;
   w2 = w2 * w4;
   w5 = w5 + w2;
-  w28 = w28 / w5;
+  r3 = 1.0f / w5;
+  w28 = w28 * r3;
   w31 = w31 * w28;
-  w28 = w21 / w5;
+  w28 = w21 * r3;
   w29 = w29 * w28;
   w31 = w31 + w29;
   w29 = 1.9999999999999993f;
   w20 = w20 * w20;
   w21 = w21 * w20;
-  w21 = w21 / w5;
+  w21 = w21 * r3;
   w29 = w29 * w21;
   w31 = w31 + w29;
   w6 = w6 * w6;
@@ -730,7 +743,7 @@ int sprinta_coriolis_f32(const float q[3], const float qd[3], float c[3])
   return SPRINTA_OK;
 }
 
-/* C(q, qd) from Christoffel symbols, so that dM/dt - 2C is skew-symmetric; 232 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* C(q, qd) from Christoffel symbols, so that dM/dt - 2C is skew-symmetric; 236 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_coriolis_matrix(const float *q, const float *qd, float *res_C)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -738,6 +751,7 @@ static void kernel_coriolis_matrix(const float *q, const float *qd, float *res_C
   float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
   float w36, w37, w38, w39, w40, w41, w42, w43, w44;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3;
   w0 = 0.061f;
   w1 = 0.9999999999999999f;
   w2 = 0.03490658503988659f;
@@ -785,9 +799,10 @@ static void kernel_coriolis_matrix(const float *q, const float *qd, float *res_C
   w24 = 4.16619e-05f;
   w25 = 0.42261826174069944f;
   w4 = sqrtf(w4);
-  w25 = w25 / w4;
+  r0 = 1.0f / w4;
+  w25 = w25 * r0;
   w26 = -1.2943416595512482f;
-  w27 = w16 / w4;
+  w27 = w16 * r0;
   w26 = w26 * w27;
   w25 = w25 + w26;
   w26 = w25 * w25;
@@ -797,9 +812,10 @@ static void kernel_coriolis_matrix(const float *q, const float *qd, float *res_C
   w24 = 0.0002142f;
   w29 = 0.7071067811865476f;
   w6 = sqrtf(w6);
-  w29 = w29 / w6;
+  r1 = 1.0f / w6;
+  w29 = w29 * r1;
   w30 = 0.7071067811865474f;
-  w31 = w2 / w6;
+  w31 = w2 * r1;
   w30 = w30 * w31;
   w29 = w29 + w30;
   w30 = w25 * w29;
@@ -809,7 +825,7 @@ static void kernel_coriolis_matrix(const float *q, const float *qd, float *res_C
   w32 = 0.0092582f;
   w33 = w29 * w11;
   w34 = -0.9063077870366499f;
-  w34 = w34 / w4;
+  w34 = w34 * r0;
   w4 = -0.6035614281177971f;
   w4 = w4 * w27;
   w34 = w34 + w4;
@@ -834,7 +850,7 @@ static void kernel_coriolis_matrix(const float *q, const float *qd, float *res_C
   w37 = w36 * w37;
   w38 = w35 + w37;
   w39 = 0.7071067811865475f;
-  w39 = w39 / w6;
+  w39 = w39 * r1;
   w6 = -0.7071067811865475f;
   w6 = w6 * w31;
   w39 = w39 + w6;
@@ -925,18 +941,19 @@ static void kernel_coriolis_matrix(const float *q, const float *qd, float *res_C
   w27 = 4.079213458322949f;
   w27 = w27 * w18;
   w44 = w44 + w27;
-  w27 = w16 / w44;
+  r2 = 1.0f / w44;
+  w27 = w16 * r2;
   w15 = w15 * w27;
   w27 = 2.912860284789763f;
   w18 = w16 * w16;
   w18 = w18 * w16;
-  w18 = w18 / w44;
+  w18 = w18 * r2;
   w27 = w27 * w18;
   w15 = w15 + w27;
   w27 = 5.825720569579526f;
   w17 = w17 * w17;
   w16 = w16 * w17;
-  w16 = w16 / w44;
+  w16 = w16 * r2;
   w27 = w27 * w16;
   w15 = w15 + w27;
   w27 = w15 * w21;
@@ -967,15 +984,16 @@ static void kernel_coriolis_matrix(const float *q, const float *qd, float *res_C
   w24 = 1.9999999999999996f;
   w24 = w24 * w7;
   w5 = w5 + w24;
-  w32 = w32 / w5;
+  r3 = 1.0f / w5;
+  w32 = w32 * r3;
   w16 = w16 * w32;
-  w32 = w2 / w5;
+  w32 = w2 * r3;
   w1 = w1 * w32;
   w16 = w16 + w1;
   w1 = 1.9999999999999993f;
   w3 = w3 * w3;
   w2 = w2 * w3;
-  w2 = w2 / w5;
+  w2 = w2 * r3;
   w1 = w1 * w2;
   w16 = w16 + w1;
   w1 = w16 * w10;
@@ -1065,11 +1083,12 @@ int sprinta_coriolis_matrix_f32(const float q[3], const float qd[3], float C[9])
   return SPRINTA_OK;
 }
 
-/* gravity torques G(q); 33 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* gravity torques G(q); 35 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_gravity(const float *q, float *res_g)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1;
   w0 = -7.950024f;
   w1 = 0.7071067811865476f;
   w2 = 1.0f;
@@ -1085,9 +1104,10 @@ static void kernel_gravity(const float *q, float *res_g)
   w3 = w3 * w7;
   w3 = w2 + w3;
   w7 = sqrtf(w3);
-  w1 = w1 / w7;
+  r0 = 1.0f / w7;
+  w1 = w1 * r0;
   w8 = 0.7071067811865474f;
-  w5 = w5 / w7;
+  w5 = w5 * r0;
   w8 = w8 * w5;
   w1 = w1 + w8;
   w8 = 0.9999999999999999f;
@@ -1113,15 +1133,16 @@ static void kernel_gravity(const float *q, float *res_g)
   w3 = -0.005253255f;
   w6 = -0.9063077870366499f;
   w2 = sqrtf(w2);
-  w6 = w6 / w2;
+  r1 = 1.0f / w2;
+  w6 = w6 * r1;
   w5 = -0.6035614281177971f;
-  w4 = w4 / w2;
+  w4 = w4 * r1;
   w5 = w5 * w4;
   w6 = w6 + w5;
   w3 = w3 * w6;
   w6 = 0.227057355f;
   w5 = 0.42261826174069944f;
-  w5 = w5 / w2;
+  w5 = w5 * r1;
   w2 = -1.2943416595512482f;
   w2 = w2 * w4;
   w5 = w5 + w2;
@@ -1160,7 +1181,7 @@ int sprinta_gravity_f32(const float q[3], float g[3])
   return SPRINTA_OK;
 }
 
-/* forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve; 233 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve; 239 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_forward_dynamics(const float *q, const float *qd, const float *tau, float *res_qdd)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
@@ -1168,6 +1189,7 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
   float w36, w37, w38, w39, w40, w41;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3, r4, r5;
   w0 = tau[0];
   w1 = qd[0];
   w2 = 1.4281480067421144f;
@@ -1194,9 +1216,10 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   w15 = -8.33238e-05f;
   w16 = 0.42261826174069944f;
   w7 = sqrtf(w7);
-  w16 = w16 / w7;
+  r0 = 1.0f / w7;
+  w16 = w16 * r0;
   w17 = -1.2943416595512482f;
-  w18 = w3 / w7;
+  w18 = w3 * r0;
   w17 = w17 * w18;
   w16 = w16 + w17;
   w17 = w16 * w16;
@@ -1204,7 +1227,7 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   w15 = w14 + w15;
   w19 = -0.015199756f;
   w20 = -0.9063077870366499f;
-  w20 = w20 / w7;
+  w20 = w20 * r0;
   w7 = -0.6035614281177971f;
   w7 = w7 * w18;
   w20 = w20 + w7;
@@ -1224,9 +1247,10 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   w21 = w21 * w5;
   w21 = w6 + w21;
   w24 = sqrtf(w21);
-  w18 = w18 / w24;
+  r1 = 1.0f / w24;
+  w18 = w18 * r1;
   w25 = 0.7071067811865474f;
-  w26 = w23 / w24;
+  w26 = w23 * r1;
   w25 = w25 * w26;
   w18 = w18 + w25;
   w25 = w18 * w20;
@@ -1261,7 +1285,7 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   w38 = w37 * w37;
   w39 = -0.0092582f;
   w40 = 0.7071067811865475f;
-  w40 = w40 / w24;
+  w40 = w40 * r1;
   w24 = -0.7071067811865475f;
   w24 = w24 * w26;
   w40 = w40 + w24;
@@ -1282,18 +1306,19 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   w32 = 4.079213458322949f;
   w32 = w32 * w8;
   w26 = w26 + w32;
-  w32 = w3 / w26;
+  r2 = 1.0f / w26;
+  w32 = w3 * r2;
   w2 = w2 * w32;
   w32 = 2.912860284789763f;
   w8 = w3 * w3;
   w8 = w8 * w3;
-  w8 = w8 / w26;
+  w8 = w8 * r2;
   w32 = w32 * w8;
   w2 = w2 + w32;
   w32 = 5.825720569579526f;
   w4 = w4 * w4;
   w3 = w3 * w4;
-  w3 = w3 / w26;
+  w3 = w3 * r2;
   w32 = w32 * w3;
   w2 = w2 + w32;
   w11 = w11 * w11;
@@ -1310,15 +1335,16 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   w26 = 1.9999999999999996f;
   w26 = w26 * w5;
   w6 = w6 + w26;
-  w3 = w3 / w6;
+  r3 = 1.0f / w6;
+  w3 = w3 * r3;
   w32 = w32 * w3;
-  w3 = w23 / w6;
+  w3 = w23 * r3;
   w34 = w34 * w3;
   w32 = w32 + w34;
   w34 = 1.9999999999999993f;
   w22 = w22 * w22;
   w23 = w23 * w22;
-  w23 = w23 / w6;
+  w23 = w23 * r3;
   w34 = w34 * w23;
   w32 = w32 + w34;
   w36 = w36 * w36;
@@ -1420,14 +1446,15 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   w27 = 0.0185164f;
   w27 = w27 * w28;
   w13 = w13 + w27;
-  w27 = w0 / w13;
+  r4 = 1.0f / w13;
+  w27 = w0 * r4;
   w28 = -0.823888f;
   w40 = w35 * w35;
   w28 = w28 * w40;
   w35 = w10 * w35;
   w35 = w35 * w6;
   w28 = w28 - w35;
-  w28 = w28 / w13;
+  w28 = w28 * r4;
   w6 = tau[1];
   w6 = w6 - w15;
   w15 = 7.950024f;
@@ -1441,16 +1468,17 @@ static void kernel_forward_dynamics(const float *q, const float *qd, const float
   w12 = w28 * w28;
   w12 = w12 * w13;
   w15 = w15 - w12;
-  w12 = w6 / w15;
+  r5 = 1.0f / w15;
+  w12 = w6 * r5;
   w40 = -0.0082008419f;
   w10 = w10 * w10;
   w40 = w40 * w10;
   w40 = w40 - w35;
-  w40 = w40 / w13;
+  w40 = w40 * r4;
   w18 = w40 * w28;
   w18 = w18 * w13;
   w35 = w35 - w18;
-  w35 = w35 / w15;
+  w35 = w35 * r5;
   w18 = tau[2];
   w18 = w18 - w29;
   w18 = w18 - w1;
@@ -1505,12 +1533,13 @@ int sprinta_forward_dynamics_f32(const float q[3], const float qd[3], const floa
   return SPRINTA_OK;
 }
 
-/* joint angles (one atan2 each, for reporting; the dynamics never need them) and the transmission Jacobian; 52 arithmetic, 3 atan2, 7 cos, 3 sin, 4 sqrt */
+/* joint angles (one atan2 each, for reporting; the dynamics never need them) and the transmission Jacobian; 56 arithmetic, 3 atan2, 7 cos, 3 sin, 4 sqrt */
 static void kernel_transmission(const float *q, float *res_theta, float *res_J)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12;
   float sc0_s, sc0_c, sc1_s, sc1_c, sc2_s, sc2_c;
+  float r0, r1, r2, r3;
   w0 = q[0];
   modelgen_sincosf(w0, &sc0_s, &sc0_c);
   w1 = sc0_s;
@@ -1529,9 +1558,10 @@ static void kernel_transmission(const float *q, float *res_theta, float *res_J)
   w7 = w3 * w7;
   w7 = w2 + w7;
   w7 = sqrtf(w7);
-  w1 = w1 / w7;
+  r0 = 1.0f / w7;
+  w1 = w1 * r0;
   w8 = -0.7071067811865475f;
-  w6 = w6 / w7;
+  w6 = w6 * r0;
   w8 = w8 * w6;
   w1 = w1 + w8;
   w8 = 0.7071067811865476f;
@@ -1542,9 +1572,10 @@ static void kernel_transmission(const float *q, float *res_theta, float *res_J)
   w7 = w3 * w7;
   w7 = w2 + w7;
   w7 = sqrtf(w7);
-  w8 = w8 / w7;
+  r1 = 1.0f / w7;
+  w8 = w8 * r1;
   w9 = 0.7071067811865474f;
-  w6 = w6 / w7;
+  w6 = w6 * r1;
   w9 = w9 * w6;
   w8 = w8 + w9;
   w1 = atan2f(w1, w8);
@@ -1560,9 +1591,10 @@ static void kernel_transmission(const float *q, float *res_theta, float *res_J)
   w10 = w8 * w10;
   w10 = w2 + w10;
   w10 = sqrtf(w10);
-  w1 = w1 / w10;
+  r2 = 1.0f / w10;
+  w1 = w1 * r2;
   w11 = -0.6035614281177971f;
-  w7 = w7 / w10;
+  w7 = w7 * r2;
   w11 = w11 * w7;
   w1 = w1 + w11;
   w11 = 0.42261826174069944f;
@@ -1573,9 +1605,10 @@ static void kernel_transmission(const float *q, float *res_theta, float *res_J)
   w10 = w8 * w10;
   w10 = w2 + w10;
   w10 = sqrtf(w10);
-  w11 = w11 / w10;
+  r3 = 1.0f / w10;
+  w11 = w11 * r3;
   w12 = -1.2943416595512482f;
-  w7 = w7 / w10;
+  w7 = w7 * r3;
   w12 = w12 * w7;
   w11 = w11 + w12;
   w1 = atan2f(w1, w11);
@@ -1650,12 +1683,13 @@ int sprinta_transmission_f32(const float q[3], float theta[3], float J[9])
   return SPRINTA_OK;
 }
 
-/* end point position (eq. 24-26 for the SPRINTA); 53 arithmetic, 3 cos, 1 sin, 2 sqrt */
+/* end point position (eq. 24-26 for the SPRINTA); 55 arithmetic, 3 cos, 1 sin, 2 sqrt */
 static void kernel_forward_kinematics(const float *q, float *res_p)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12;
   float sc0_s, sc0_c;
+  float r0, r1;
   w0 = 0.4f;
   w1 = 0.7071067811865476f;
   w2 = 1.0f;
@@ -1670,9 +1704,10 @@ static void kernel_forward_kinematics(const float *q, float *res_p)
   w3 = w3 * w5;
   w3 = w2 + w3;
   w3 = sqrtf(w3);
-  w1 = w1 / w3;
+  r0 = 1.0f / w3;
+  w1 = w1 * r0;
   w5 = 0.7071067811865474f;
-  w4 = w4 / w3;
+  w4 = w4 * r0;
   w5 = w5 * w4;
   w1 = w1 + w5;
   modelgen_sincosf(w6, &sc0_s, &sc0_c);
@@ -1691,9 +1726,10 @@ static void kernel_forward_kinematics(const float *q, float *res_p)
   w10 = w10 * w12;
   w2 = w2 + w10;
   w2 = sqrtf(w2);
-  w9 = w9 / w2;
+  r1 = 1.0f / w2;
+  w9 = w9 * r1;
   w10 = -1.2943416595512482f;
-  w11 = w11 / w2;
+  w11 = w11 * r1;
   w10 = w10 * w11;
   w9 = w9 + w10;
   w10 = w9 * w5;
@@ -1703,7 +1739,7 @@ static void kernel_forward_kinematics(const float *q, float *res_p)
   w7 = w7 + w10;
   w5 = w9 * w5;
   w10 = 0.7071067811865475f;
-  w10 = w10 / w3;
+  w10 = w10 * r0;
   w3 = -0.7071067811865475f;
   w3 = w3 * w4;
   w10 = w10 + w3;
@@ -1726,7 +1762,7 @@ static void kernel_forward_kinematics(const float *q, float *res_p)
   res_p[1] = w1;
   w0 = w0 * w10;
   w10 = -0.9063077870366499f;
-  w10 = w10 / w2;
+  w10 = w10 * r1;
   w2 = -0.6035614281177971f;
   w2 = w2 * w11;
   w10 = w10 + w2;
@@ -1834,12 +1870,13 @@ int sprinta_simplified_eq96_inverse_dynamics_f32(const float q[3], const float q
   return SPRINTA_OK;
 }
 
-/* simplified inverse dynamics 'eq96_gravity': eq. 96 plus the exact gravity G(q); 56 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* simplified inverse dynamics 'eq96_gravity': eq. 96 plus the exact gravity G(q); 58 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_simplified_eq96_gravity_inverse_dynamics(const float *q, const float *qd, const float *qdd, float *res_tau)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1;
   w0 = 0.1342582077f;
   w1 = qd[0];
   w1 = w1 * w1;
@@ -1872,9 +1909,10 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const float *q, cons
   w9 = w9 * w13;
   w9 = w8 + w9;
   w13 = sqrtf(w9);
-  w7 = w7 / w13;
+  r0 = 1.0f / w13;
+  w7 = w7 * r0;
   w14 = 0.7071067811865474f;
-  w11 = w11 / w13;
+  w11 = w11 * r0;
   w14 = w14 * w11;
   w7 = w7 + w14;
   w14 = 0.9999999999999999f;
@@ -1900,15 +1938,16 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const float *q, cons
   w9 = -0.005253255f;
   w12 = -0.9063077870366499f;
   w8 = sqrtf(w8);
-  w12 = w12 / w8;
+  r1 = 1.0f / w8;
+  w12 = w12 * r1;
   w11 = -0.6035614281177971f;
-  w10 = w10 / w8;
+  w10 = w10 * r1;
   w11 = w11 * w10;
   w12 = w12 + w11;
   w9 = w9 * w12;
   w12 = 0.227057355f;
   w11 = 0.42261826174069944f;
-  w11 = w11 / w8;
+  w11 = w11 * r1;
   w8 = -1.2943416595512482f;
   w8 = w8 * w10;
   w11 = w11 + w8;
@@ -2565,13 +2604,14 @@ int sprinta_simplified_constant_mc_inverse_dynamics_f32(const float q[3], const 
   return SPRINTA_OK;
 }
 
-/* simplified inverse dynamics 'full_m_no_gravity': full M(q) and C(q, q') q', no gravity; 177 arithmetic, 2 cos, 2 sin, 2 sqrt */
+/* simplified inverse dynamics 'full_m_no_gravity': full M(q) and C(q, q') q', no gravity; 181 arithmetic, 2 cos, 2 sin, 2 sqrt */
 static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q, const float *qd, const float *qdd, float *res_tau)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   float w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   float w24, w25, w26, w27, w28, w29, w30, w31, w32, w33;
   float sc0_s, sc0_c, sc1_s, sc1_c;
+  float r0, r1, r2, r3;
   w0 = qdd[0];
   w1 = 0.41420048195f;
   w2 = 0.633888f;
@@ -2589,9 +2629,10 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q,
   w5 = w5 * w9;
   w5 = w4 + w5;
   w10 = sqrtf(w5);
-  w3 = w3 / w10;
+  r0 = 1.0f / w10;
+  w3 = w3 * r0;
   w11 = 0.7071067811865474f;
-  w12 = w7 / w10;
+  w12 = w7 * r0;
   w11 = w11 * w12;
   w3 = w3 + w11;
   w11 = w3 * w3;
@@ -2610,9 +2651,10 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q,
   w15 = w15 * w8;
   w15 = w4 + w15;
   w18 = sqrtf(w15);
-  w14 = w14 / w18;
+  r1 = 1.0f / w18;
+  w14 = w14 * r1;
   w19 = -1.2943416595512482f;
-  w20 = w17 / w18;
+  w20 = w17 * r1;
   w19 = w19 * w20;
   w14 = w14 + w19;
   w19 = w14 * w14;
@@ -2620,7 +2662,7 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q,
   w1 = w1 + w21;
   w21 = -4.16619e-05f;
   w22 = -0.9063077870366499f;
-  w22 = w22 / w18;
+  w22 = w22 * r1;
   w18 = -0.6035614281177971f;
   w18 = w18 * w20;
   w22 = w22 + w18;
@@ -2633,7 +2675,7 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q,
   w1 = w1 + w23;
   w23 = -0.122f;
   w24 = 0.7071067811865475f;
-  w24 = w24 / w10;
+  w24 = w24 * r0;
   w10 = -0.7071067811865475f;
   w10 = w10 * w12;
   w24 = w24 + w10;
@@ -2700,18 +2742,19 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q,
   w30 = 4.079213458322949f;
   w30 = w30 * w8;
   w33 = w33 + w30;
-  w30 = w17 / w33;
+  r2 = 1.0f / w33;
+  w30 = w17 * r2;
   w12 = w12 * w30;
   w30 = 2.912860284789763f;
   w8 = w17 * w17;
   w8 = w8 * w17;
-  w8 = w8 / w33;
+  w8 = w8 * r2;
   w30 = w30 * w8;
   w12 = w12 + w30;
   w30 = 5.825720569579526f;
   w16 = w16 * w16;
   w17 = w17 * w16;
-  w17 = w17 / w33;
+  w17 = w17 * r2;
   w30 = w30 * w17;
   w12 = w12 + w30;
   w25 = w25 * w25;
@@ -2731,15 +2774,16 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const float *q,
   w33 = 1.9999999999999996f;
   w33 = w33 * w9;
   w4 = w4 + w33;
-  w17 = w17 / w4;
+  r3 = 1.0f / w4;
+  w17 = w17 * r3;
   w30 = w30 * w17;
-  w17 = w7 / w4;
+  w17 = w7 * r3;
   w27 = w27 * w17;
   w30 = w30 + w27;
   w27 = 1.9999999999999993f;
   w6 = w6 * w6;
   w7 = w7 * w6;
-  w7 = w7 / w4;
+  w7 = w7 * r3;
   w27 = w27 * w7;
   w30 = w30 + w27;
   w29 = w29 * w29;

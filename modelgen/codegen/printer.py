@@ -98,6 +98,38 @@ def _sin_cos_pairs(f: ca.Function) -> dict[int, int]:
     return out
 
 
+def shared_reciprocals(f: ca.Function) -> dict[int, int]:
+    """Instruction index -> group number, for each division (or reciprocal) by a value that two or
+    more of them divide by. The printed code computes that reciprocal once and multiplies: CasADi
+    folds x * (1/y) back into x / y, and a division costs 14 cycles on a Cortex-M4F, a multiply 1.
+    (The same value is the same work slot between two writes to it, as in _sin_cos_pairs.)"""
+    version: dict[int, int] = {}
+    uses: dict[tuple[int, int], list[int]] = {}
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        if op in (ca.OP_DIV, ca.OP_INV):
+            i = f.instruction_input(k)
+            den = i[1] if op == ca.OP_DIV else i[0]
+            uses.setdefault((den, version.get(den, 0)), []).append(k)
+        if op != ca.OP_OUTPUT:
+            for o in f.instruction_output(k)[:1]:
+                version[o] = version.get(o, 0) + 1
+    out: dict[int, int] = {}
+    for ks in uses.values():
+        if len(ks) > 1:
+            j = len({g for g in out.values()})
+            out.update({k: j for k in ks})
+    return out
+
+
+def shared_reciprocal_count(f: ca.Function, shared: dict[int, int]) -> OpCount:
+    """The operations of ``f`` as printed with ``shared``: one reciprocal per group; each division
+    becomes a multiply, each plain reciprocal a copy."""
+    count = count_casadi_operations(f)
+    count.arithmetic += len(set(shared.values())) - sum(f.instruction_id(k) == ca.OP_INV for k in shared)
+    return count
+
+
 def print_function(
     f: ca.Function,
     name: str,
@@ -127,6 +159,10 @@ def print_function(
     if pairs:
         lines.append(f"{real} {', '.join(f'sc{j}_s, sc{j}_c' for j in sorted(set(pairs.values())))};")
     paired_done: set[int] = set()
+    recips = shared_reciprocals(f)
+    if recips:
+        lines.append(f"{real} {', '.join(f'r{j}' for j in sorted(set(recips.values())))};")
+    recip_done: set[int] = set()
     for k in range(f.n_instructions()):
         op = f.instruction_id(k)
         i = f.instruction_input(k)
@@ -138,6 +174,14 @@ def print_function(
                 paired_done.add(j)
                 lines.append(f"modelgen_sincosf(w{i[0]}, &sc{j}_s, &sc{j}_c);")
             lines.append(f"w{o[0]} = sc{j}_{'s' if op == ca.OP_SIN else 'c'};")
+            continue
+        if k in recips:
+            j = recips[k]
+            den = i[1] if op == ca.OP_DIV else i[0]
+            if j not in recip_done:
+                recip_done.add(j)
+                lines.append(f"r{j} = {one} / w{den};")
+            lines.append(f"w{o[0]} = w{i[0]} * r{j};" if op == ca.OP_DIV else f"w{o[0]} = r{j};")
             continue
         if op == ca.OP_INPUT:
             used_inputs.add(i[0])
@@ -198,4 +242,4 @@ def print_function(
     lines = [f"(void){u};" for u in unused] + lines
     params = [inputs_as[j][0] if j in inputs_as else f"const {real} *{arg_names[j]}" for j in range(f.n_in())]
     params += [f"{real} *{res_names[j]}" for j in range(f.n_out())]
-    return PrintedFunction(name, ", ".join(params), [indent + ln for ln in lines], count_casadi_operations(f))
+    return PrintedFunction(name, ", ".join(params), [indent + ln for ln in lines], shared_reciprocal_count(f, recips))

@@ -121,6 +121,10 @@ def rounding_error_bound(
         from modelgen.codegen.printer import TRIG_ABS_ERROR_F32
 
         trig_abs_error = TRIG_ABS_ERROR_F32
+    from modelgen.codegen.printer import shared_reciprocals
+
+    recips = shared_reciprocals(f)  # printed as one rounded reciprocal and a rounded multiply each
+    recip_values: dict[int, Any] = {}
     ins = [ca.SX.sym(f.name_in(j), f.size1_in(j)) for j in range(f.n_in())]
     w: list[Any] = [None] * f.sz_w()
     eps, weights = [], []
@@ -135,7 +139,18 @@ def rounding_error_bound(
         if op == ca.OP_OUTPUT:
             outs[o[0]][o[1]] = w[i[0]]
             continue
-        if op == ca.OP_CONST:
+        if k in recips:
+            j = recips[k]
+            if j not in recip_values:
+                e = ca.SX.sym(f"r{k}")
+                eps.append(e)
+                weights.append(1.0)
+                recip_values[j] = (1.0 / w[i[1] if op == ca.OP_DIV else i[0]]) * (1 + e)
+            if op == ca.OP_INV:
+                w[o[0]] = recip_values[j]
+                continue
+            val = w[i[0]] * recip_values[j]
+        elif op == ca.OP_CONST:
             val = ca.SX(f.instruction_constant(k))
         elif op in _UNARY:
             val = _UNARY[op](w[i[0]])
