@@ -3,12 +3,14 @@ reference in the same run; plus cold generate-and-compile time.
 
 Usage: python benchmarks/codegen.py [ROBOT]     (default: sprinta)
 Targets (issue 3), full SPRINTA inverse dynamics: <= 300 arithmetic ops, <= 2 sin + 2 cos + 2 sqrt,
-no atan/tan, < 100 ns per call; generate-and-compile of all SPRINTA functions < 10 s cold.
+no atan/tan, < 100 ns per call; (issue 14) cold derive + generate + compile of the whole package
+<= 5 s, inverse dynamics <= 0.15 x Pinocchio's C++ RNEA on the joint-space chain.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -112,9 +114,15 @@ def measure(robot: str = "sprinta") -> dict:
                        capture_output=True)
         t_gen = time.perf_counter() - t0
         folder = tmp / robot
+        # the package's own build of its whole library (model and controllers, both precisions),
+        # with one job per core as a firmware engineer would run it
+        jobs = os.cpu_count() or 1
+        t1 = time.perf_counter()
+        subprocess.run(["make", "-s", f"-j{jobs}", f"lib{robot}.a"], cwd=folder, check=True, capture_output=True)
+        t_make = time.perf_counter() - t1
+        cold = time.perf_counter() - t0
         t_cc = {src: compile_time(folder, src, tmp / (src + ".o"), ["-Wfloat-conversion"] if "f32" in src else [])
                 for src in (f"{robot}.c", f"{robot}_f32.c")}
-        cold = time.perf_counter() - t0
         sizes = {**symbol_sizes(tmp / f"{robot}.c.o"), **{k + "@f32": v for k, v in
                                                            symbol_sizes(tmp / f"{robot}_f32.c.o").items()}}
         ns = measure_ns(folder, tmp)
@@ -140,7 +148,7 @@ def measure(robot: str = "sprinta") -> dict:
     calls = 2000
     py_ns = timeit.timeit(lambda: ref.inverse_dynamics(q, qd, qdd), number=calls) / calls * 1e9
     return {"robot": robot, "manifest": manifest, "ns": ns, "sizes": sizes, "python_ns": py_ns, "casadi_ns": casadi_ns, "pinocchio": peer, "t_generate": t_gen,
-            "t_compile": t_cc, "t_cold": cold}
+            "t_compile": t_cc, "t_make": t_make, "jobs": jobs, "t_cold": cold}
 
 
 def main(argv):
@@ -172,8 +180,9 @@ def main(argv):
               f"{peer['rnea_ns']:.1f} ns, ABA {peer['aba_ns']:.1f} ns; generated motor-space inverse dynamics "
               f"{c_ns / peer['rnea_ns']:.2f}x RNEA's time, forward dynamics {fd / peer['aba_ns']:.2f}x ABA's "
               f"(agreement with the chain's RNEA route {peer['agreement']:.1e})")
-    print(f"generate: {t_gen:.2f} s; compile {', '.join(f'{k} {v:.2f} s' for k, v in t_cc.items())}; "
-          f"generate-and-compile cold: {cold:.2f} s")
+    print(f"cold derive + generate (a fresh `modelgen generate` process): {t_gen:.2f} s; `make -j{m['jobs']}` of the "
+          f"library (model and controllers, double and float32): {m['t_make']:.2f} s; total {cold:.2f} s "
+          f"(each model source alone: {', '.join(f'{k} {v:.2f} s' for k, v in t_cc.items())})")
 
 
 if __name__ == "__main__":

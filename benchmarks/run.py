@@ -42,8 +42,15 @@ def rows(quick: bool) -> list[tuple]:
                 ("Python reference", cg["python_ns"]), "< 100 ns"))
     out.append(("codegen", "sprinta inverse dynamics, CasADi's own C generator (peer)", cg["casadi_ns"], "ns/call",
                 ("ours, C double", ns_d), None))
-    out.append(("codegen", "sprinta generate (a cold process: derive, controllers) + compile", cg["t_cold"], "s", None,
-                "<= 5 s"))
+    peer = cg["pinocchio"]
+    if "error" not in peer:
+        out.append(("codegen", "sprinta inverse dynamics, C double, vs Pinocchio C++ RNEA", ns_d, "ns/call",
+                    ("RNEA, joint-space chain", peer["rnea_ns"]), ">= 6.7x"))
+        out.append(("codegen", "sprinta forward dynamics, C double, vs Pinocchio C++ ABA",
+                    cg["ns"]["sprinta_forward_dynamics"][0], "ns/call", ("ABA, joint-space chain", peer["aba_ns"]),
+                    None))
+    out.append(("codegen", f"sprinta generate (a cold process: derive, controllers) + make -j{cg['jobs']}",
+                cg["t_cold"], "s", None, "<= 5 s"))
     sim = simulate_bench.measure("simplified", 3)
     out.append(("simulate", "circle, Controller 2: C closed loop", sim["c"], "s per simulated s",
                 ("Python loop", sim["python"]), "< 0.05"))
@@ -83,7 +90,7 @@ def main(argv):
     for bench, what, value, unit, base, target in table:
         v = f"{value:,}" if isinstance(value, int) else (f"{value:,.0f}" if value >= 100 else f"{value:.3f}")
         b = f"{base[0]}: {base[1]:,.0f}" if base and base[1] >= 100 else (f"{base[0]}: {base[1]:.3f}" if base else "")
-        ratio = f"{base[1] / value:,.0f}x" if base else ""
+        ratio = (f"{base[1] / value:,.0f}x" if base[1] / value >= 100 else f"{base[1] / value:.2f}x") if base else ""
         print(f"| {bench:9s} | {what:60s} | {v:>12s} | {unit:18s} | {b:32s} | {ratio:>7s} | {target or '':8s} |")
 
 

@@ -177,7 +177,7 @@ def regressor_full(symbolic_model: Model) -> tuple[ca.Function, np.ndarray, list
     import sympy as sp
 
     from modelgen.model.casadi_export import Translator
-    from modelgen.model.dynamics import primitive_definitions
+    from modelgen.model.dynamics import linear_jacobian, primitive_definitions
     from modelgen.model.trigpoly import exact
 
     m = symbolic_model
@@ -187,7 +187,7 @@ def regressor_full(symbolic_model: Model) -> tuple[ca.Function, np.ndarray, list
     expr = mm.flatten(mm.M) * sp.Matrix(mm.qdd) + mm.flatten(mm.C) * sp.Matrix(v) + mm.flatten(mm.G)
     expr = expr.xreplace({m.g: exact(m.robot.data.robot.gravity)}).applyfunc(sp.expand)
     delta = m.parameter_vector
-    Y = expr.jacobian(delta)
+    Y = linear_jacobian(expr, delta)
     keep = [j for j in range(len(delta)) if any(Y[i, j] != 0 for i in range(n))]
     q_sx, qd_sx, v_sx, a_sx = (ca.SX.sym(x, n) for x in ("q", "qd", "v", "a"))
     inputs = {sp.Symbol(a.name, real=True): q_sx[i] for i, a in enumerate(mm.motor_angles)}
