@@ -315,3 +315,31 @@ def test_printer_matches_casadi_own_code_generator(setup, tmp_path):
             _, mine = lib.call(f"{robot.name}_{name}", "double", *args)
             for a, b in zip(outs, mine):
                 np.testing.assert_allclose(b, a, rtol=1e-14, atol=1e-14 * max(1.0, np.max(np.abs(a))))
+
+
+def test_divisions_by_one_value_share_one_reciprocal(tmp_path):
+    """x/y + z/y - 1/y + w/v: y is inverted once and multiplied, v (one use) stays a division; the
+    stated operation count is that of the printed code, and the C computes the same value."""
+    import casadi as ca
+
+    from modelgen.codegen.printer import DOUBLE, print_function, shared_reciprocals
+
+    x, y, z, w, v = (ca.SX.sym(s) for s in "xyzwv")
+    f = ca.Function("f", [ca.vertcat(x, y, z, w, v)], [x / y + z / y - 1 / y + w / v])
+    groups = shared_reciprocals(f)
+    assert len(groups) == 3 and len(set(groups.values())) == 1
+    printed = print_function(f, "f", DOUBLE, ["in"], ["out"])
+    body = "\n".join(printed.body)
+    assert body.count(" / ") == 2, body  # 1.0 / y once, w / v
+    # printed: 1/y, x*r, z*r, w/v, then the adds and the negation or subtraction CasADi chose
+    ops_printed = sum(body.count(op) for op in (" + ", " - ", " * ", " / ", "= -"))
+    assert printed.ops.arithmetic == ops_printed, (printed.ops, body)
+    src = tmp_path / "f.c"
+    src.write_text(f"double f(const double *in) {{ double out[1];\n{body}\n  return out[0]; }}\n")
+    so = tmp_path / "f.so"
+    subprocess.run(["cc", "-O2", "-shared", "-fPIC", str(src), "-o", str(so)], check=True)
+    lib = ctypes.CDLL(str(so))
+    lib.f.restype = ctypes.c_double
+    vals = np.array([1.5, 3.0, -2.0, 7.0, 0.25])
+    got = lib.f(vals.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+    assert got == pytest.approx(float(f(vals)), rel=1e-15)
