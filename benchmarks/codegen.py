@@ -23,6 +23,8 @@ import numpy as np
 from modelgen.verify.budgets import measure_ns, symbol_sizes
 
 ROOT = Path(__file__).resolve().parents[1]
+# the flags the Pinocchio peer is built with, for a same-flags comparison beside the package's own -O2
+PEER_CFLAGS = "-std=c99 -O3 -march=native -fno-math-errno"
 
 
 def compile_time(folder: Path, src: str, out: Path, extra=()) -> float:
@@ -95,14 +97,21 @@ def pinocchio_peer(robot: str) -> dict:
     from modelgen.description.link_chain import link_chain
     from modelgen.model.rnea import chain_functions
 
-    links = link_chain(load_robot(robot))
-    rng = np.random.default_rng(0)
-    q, qd, qdd = rng.uniform(-1, 1, (3, links.chain.n))
-    tau, rnea_ns, aba_ns = pinocchio_ns(links.chain, q, qd, qdd)
+    from modelgen.codegen.package import bench_state
+    from modelgen.model.transmission import Transmissions
+
+    r = load_robot(robot)
+    links = link_chain(r)
+    # the generated bench main's state, in joint space (mid-range angles; its motor rates and
+    # accelerations taken as joint ones: the timing hardly depends on them)
+    qm, qdm, qddm = (np.array([float(x) for x in v]) for v in bench_state(r))
+    q, qd, qdd = links.chain_state(Transmissions(r).joint_angles(qm), qdm, qddm)
+    tau, rnea_ns, aba_ns, (rnea_same, aba_same) = pinocchio_ns(links.chain, q, qd, qdd)
     ours = np.array(chain_functions(links.chain)[0].function(q, qd, qdd)).ravel()
     agree = float(np.max(np.abs(np.array(tau) - ours)) / np.max(np.abs(ours)))
     assert agree < 1e-12, agree
-    return {"rnea_ns": rnea_ns, "aba_ns": aba_ns, "agreement": agree}
+    return {"rnea_best_ns": rnea_ns, "aba_best_ns": aba_ns, "rnea_ns": rnea_same, "aba_ns": aba_same,
+            "agreement": agree}
 
 
 def measure(robot: str = "sprinta") -> dict:
@@ -126,7 +135,8 @@ def measure(robot: str = "sprinta") -> dict:
         sizes = {**symbol_sizes(tmp / f"{robot}.c.o"), **{k + "@f32": v for k, v in
                                                            symbol_sizes(tmp / f"{robot}_f32.c.o").items()}}
         ns = measure_ns(folder, tmp)
-        if not ns:
+        ns_native = measure_ns(folder, tmp, PEER_CFLAGS)
+        if not ns or not ns_native:
             raise SystemExit("the bench main did not build or run")
         casadi_ns = casadi_own_ns(robot, tmp)
         try:
@@ -147,7 +157,7 @@ def measure(robot: str = "sprinta") -> dict:
     qd, qdd = np.full(r.n, 0.5), np.full(r.n, 1.0)
     calls = 2000
     py_ns = timeit.timeit(lambda: ref.inverse_dynamics(q, qd, qdd), number=calls) / calls * 1e9
-    return {"robot": robot, "manifest": manifest, "ns": ns, "sizes": sizes, "python_ns": py_ns, "casadi_ns": casadi_ns, "pinocchio": peer, "t_generate": t_gen,
+    return {"robot": robot, "manifest": manifest, "ns": ns, "sizes": sizes, "python_ns": py_ns, "casadi_ns": casadi_ns, "pinocchio": peer, "ns_native": ns_native, "t_generate": t_gen,
             "t_compile": t_cc, "t_make": t_make, "jobs": jobs, "t_cold": cold}
 
 
@@ -176,10 +186,17 @@ def main(argv):
         print(f"Pinocchio peer not run: {peer['error']}")
     else:
         fd = ns[f"{robot}_forward_dynamics"][0]
-        print(f"Pinocchio 4 C++ on the joint-space link chain (no transmissions, no drives): RNEA "
-              f"{peer['rnea_ns']:.1f} ns, ABA {peer['aba_ns']:.1f} ns; generated motor-space inverse dynamics "
-              f"{c_ns / peer['rnea_ns']:.2f}x RNEA's time, forward dynamics {fd / peer['aba_ns']:.2f}x ABA's "
-              f"(agreement with the chain's RNEA route {peer['agreement']:.1e})")
+        print(f"Pinocchio 4 C++ (-O3 -march=native) on the joint-space link chain (no transmissions, no drives), "
+              f"the bench main's protocol (one state, mean of 200,000 calls): RNEA {peer['rnea_ns']:.1f} ns, ABA "
+              f"{peer['aba_ns']:.1f} ns; best of 200 passes over 256 random states: RNEA {peer['rnea_best_ns']:.1f} ns,"
+              f" ABA {peer['aba_best_ns']:.1f} ns. Generated motor-space inverse dynamics (-O2): "
+              f"{c_ns / peer['rnea_ns']:.3f}x RNEA's time ({c_ns / peer['rnea_best_ns']:.3f}x the best-of), forward "
+              f"dynamics {fd / peer['aba_ns']:.3f}x ABA's ({fd / peer['aba_best_ns']:.3f}x); agreement with the "
+              f"chain's RNEA route {peer['agreement']:.1e}")
+        nat_id, nat_fd = (m["ns_native"][f"{robot}_{k}"][0] for k in ("inverse_dynamics", "forward_dynamics"))
+        print(f"the same with the peer's flags ({PEER_CFLAGS}): inverse dynamics {nat_id:.1f} ns, "
+              f"{nat_id / peer['rnea_ns']:.3f}x RNEA's time; forward dynamics {nat_fd:.1f} ns, "
+              f"{nat_fd / peer['aba_ns']:.3f}x ABA's")
     print(f"cold derive + generate (a fresh `modelgen generate` process): {t_gen:.2f} s; `make -j{m['jobs']}` of the "
           f"library (model and controllers, double and float32): {m['t_make']:.2f} s; total {cold:.2f} s "
           f"(each model source alone: {', '.join(f'{k} {v:.2f} s' for k, v in t_cc.items())})")

@@ -93,6 +93,16 @@ int main() {{
   volatile double sink = 0;
   std::printf("%.1f\\n", best_ns(N, [&](int k) {{ pinocchio::rnea(model, data, q[k], v[k], a[k]); sink = sink + data.tau[0]; }}));
   std::printf("%.1f\\n", best_ns(N, [&](int k) {{ pinocchio::aba(model, data, q[k], v[k], a[k]); sink = sink + data.ddq[0]; }}));
+  /* the generated bench main's protocol: one state nudged by 1e-9 (i & 7), 200000 calls, the mean */
+  const int CALLS = 200000;
+  Eigen::VectorXd qs = q0;
+  auto t0 = std::chrono::steady_clock::now();
+  for (int i = 0; i < CALLS; ++i) {{ qs[0] = q0[0] + 1e-9 * (i & 7); pinocchio::rnea(model, data, qs, v0, a0); sink = sink + data.tau[0]; }}
+  auto t1 = std::chrono::steady_clock::now();
+  for (int i = 0; i < CALLS; ++i) {{ qs[0] = q0[0] + 1e-9 * (i & 7); pinocchio::aba(model, data, qs, v0, tau0); sink = sink + data.ddq[0]; }}
+  auto t2 = std::chrono::steady_clock::now();
+  std::printf("%.1f %.1f\\n", std::chrono::duration<double, std::nano>(t1 - t0).count() / CALLS,
+              std::chrono::duration<double, std::nano>(t2 - t1).count() / CALLS);
   pinocchio::aba(model, data, q0, v0, tau0);
   for (int i = 0; i < n; ++i) std::printf("%.17g ", data.ddq[i]);
   std::printf("\\n");
@@ -101,9 +111,10 @@ int main() {{
 """
 
 
-def pinocchio_ns(chain, q, qd, qdd) -> tuple[list[float], float, float]:
-    """(rnea(q, qd, qdd), ns per rnea, ns per aba) of Pinocchio's C++ on ``chain``; checks that aba
-    inverts rnea at that state."""
+def pinocchio_ns(chain, q, qd, qdd) -> tuple[list[float], float, float, tuple[float, float]]:
+    """(rnea(q, qd, qdd), ns per rnea, ns per aba, (rnea, aba) ns under the generated bench main's
+    protocol) of Pinocchio's C++ on ``chain``: the best of 200 passes over 256 random states, and
+    the mean of 200 000 calls at (q, qd, qdd). Checks that aba inverts rnea at that state."""
     src = cpp_source(chain, q, qd, qdd)
     cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "modelgen" / "pinocchio-bench"
     cache.mkdir(parents=True, exist_ok=True)
@@ -117,7 +128,8 @@ def pinocchio_ns(chain, q, qd, qdd) -> tuple[list[float], float, float]:
         subprocess.run(cmd, check=True, capture_output=True)
     out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split("\n")
     tau = [float(x) for x in out[0].split()]
-    back = [float(x) for x in out[3].split()]
+    same = tuple(float(x) for x in out[3].split())
+    back = [float(x) for x in out[4].split()]
     scale = max(max(abs(float(x)) for x in qdd), 1e-300)
     assert max(abs(a - float(b)) for a, b in zip(back, qdd)) / scale < 1e-9, (back, list(qdd))
-    return tau, float(out[1]), float(out[2])
+    return tau, float(out[1]), float(out[2]), (same[0], same[1])

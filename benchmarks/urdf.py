@@ -108,7 +108,7 @@ def measure() -> list[dict]:
             status = getattr(lib, f"{prefix}_inverse_dynamics")(*[a.ctypes.data_as(ptr) for a in arrays])
             out = arrays[3]
             assert status == 0
-            pin_tau, pin_ns, _ = pinocchio_ns(chain, q, qd, qdd)
+            pin_tau, pin_ns, _, _ = pinocchio_ns(chain, q, qd, qdd)
             agree = float(np.max(np.abs(np.array(pin_tau) - out)) / np.max(np.abs(out)))
             assert agree < 1e-12 and np.allclose(out, tau, rtol=1e-12), (label, agree)
             m4 = m4_instructions(chain, pkg, files) if chain.n >= 6 else None

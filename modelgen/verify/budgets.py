@@ -487,11 +487,12 @@ def measure_host(package: Path, harness: str, work: Path, names: list[str], coun
     return res, []
 
 
-def measure_ns(package: Path, work: Path) -> dict[str, tuple[float, float]]:
-    """The package's own bench main (wall-clock: reported, never gated)."""
-    dst = work / "bench"
+def measure_ns(package: Path, work: Path, cflags: str | None = None) -> dict[str, tuple[float, float]]:
+    """The package's own bench main (wall-clock: reported, never gated), built with the package's
+    CFLAGS or ``cflags``."""
+    dst = work / ("bench" if cflags is None else f"bench_{abs(hash(cflags)) % 10**6}")
     shutil.copytree(package, dst)
-    proc = _run(["make", "-s", "bench"], cwd=dst)
+    proc = _run(["make", "-s", "bench", *([] if cflags is None else [f"CFLAGS={cflags}"])], cwd=dst)
     if proc.returncode != 0:
         return {}
     proc = _run(["./bench"], cwd=dst)
