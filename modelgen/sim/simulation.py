@@ -138,7 +138,7 @@ def simulate(
     v_est = np.zeros(n)
     tau_prev = np.zeros(n)
     out_t: list[float] = []
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("qdem", "qddem", "q", "qd", "qm", "qdm", "tau", "qa")}
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("q", "qd", "qm", "qdm", "tau", "qa")}
     ticks = np.zeros((n_samples, 5, n))  # what the controller saw and commanded at each sample
     for k in range(n_samples):
         t = k * Ts
@@ -166,10 +166,7 @@ def simulate(
         for j in range(0, steps, config.decimation):
             tj = t + j * config.plant_dt
             xj = x if j == 0 else xs[:, j - 1]
-            q_dem_j, qd_dem_j = traj.at(tj)[:2]
             out_t.append(tj)
-            out["qdem"].append(q_dem_j)
-            out["qddem"].append(qd_dem_j)
             out["q"].append(motor_q(xj))
             out["qd"].append(motor_qd(xj))
             out["qm"].append(q_meas)
@@ -179,10 +176,12 @@ def simulate(
                 out["qa"].append(arm_q(xj))
         x = xs[:, -1]
         tau_prev = tau
+    t_out = np.array(out_t)
+    q_dem_out, qd_dem_out = traj.at_times(t_out)[:2]  # the demand at the recorded times, in one go
     res = SimulationResult(
-        np.array(out_t),
-        np.array(out["qdem"]),
-        np.array(out["qddem"]),
+        t_out,
+        q_dem_out,
+        qd_dem_out,
         np.array(out["q"]),
         np.array(out["qd"]),
         np.array(out["qm"]),

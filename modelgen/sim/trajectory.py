@@ -83,6 +83,14 @@ class Trajectory:
         mix = lambda x: (1 - a) * x[k] + a * x[k + 1]  # noqa: E731
         return mix(self.q), mix(self.qd), mix(self.qdd)
 
+    def at_times(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`at` at many times at once (rows), with the same arithmetic element by element."""
+        t = np.asarray(t, dtype=float)
+        k = np.clip(np.searchsorted(self.t, t) - 1, 0, len(self.t) - 2)
+        a = np.clip((t - self.t[k]) / (self.t[k + 1] - self.t[k]), 0.0, 1.0)[:, None]
+        mix = lambda x: (1 - a) * x[k] + a * x[k + 1]  # noqa: E731
+        return mix(self.q), mix(self.qd), mix(self.qdd)
+
 
 def quintic(tau: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     tau = np.clip(tau, 0.0, 1.0)
