@@ -13,7 +13,7 @@ import tempfile
 import time
 
 
-def measure(runs: int = 12) -> dict:
+def measure(runs: int = 12, engine: str = "c") -> dict:
     from modelgen.analysis.batch import ResultStore, local_client, run_batch
     from modelgen.analysis.montecarlo import Draws, plan_runs
     from modelgen.analysis.study import Study
@@ -21,24 +21,29 @@ def measure(runs: int = 12) -> dict:
 
     study = Study(load_robot("sprinta"))
     controllers = [("pid", "simplified"), ("controller1", "simplified"), ("controller2", "simplified")]
-    out: dict = {"runs": runs}
+    out: dict = {"engine": engine}
     # every measurement has fresh draws (new keys: nothing reused); the first warms the compiled plant
     seeds = iter(range(1000, 2000))
 
     def specs():
-        draws = Draws(max(1, runs // 9), seed=next(seeds))
-        return [s for _, s in plan_runs(study, controllers, draws)][:runs]
+        draws = Draws(max(1, -(-runs // 9)), seed=next(seeds))  # whole draws of 3 controllers x 3 tests
+        return [s for _, s in plan_runs(study, controllers, draws, engine=engine)][:runs]
+
+    def one_per_controller():  # warms the compiled plant and, for the C engine, each law's package
+        return list({s.controller: s for s in specs()}.values())
 
     with tempfile.TemporaryDirectory() as tmp:
-        run_batch(specs()[:1], ResultStore(f"{tmp}/warm"))
+        run_batch(one_per_controller(), ResultStore(f"{tmp}/warm"))
         batch = specs()
+        out["runs"] = runs = len(batch)
         t0 = time.perf_counter()
         run_batch(batch, ResultStore(f"{tmp}/serial"))
         out["serial_s"] = time.perf_counter() - t0
         for workers in (1, 2):
             client = local_client(workers)
             try:
-                run_batch(specs()[:workers], ResultStore(f"{tmp}/warm{workers}"), client)  # workers derive once
+                # the workers derive once (the compiled plant and packages are on disk since the serial run)
+                run_batch(one_per_controller(), ResultStore(f"{tmp}/warm{workers}"), client)
                 batch = specs()
                 t0 = time.perf_counter()
                 run_batch(batch, ResultStore(f"{tmp}/w{workers}"), client)
@@ -57,9 +62,16 @@ def measure(runs: int = 12) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=12)
-    r = measure(ap.parse_args().runs)
+    ap.add_argument("--engine", choices=["c", "casadi", "both"], default="both",
+                    help="the controller step: the generated C, the CasADi function, or each in turn")
+    args = ap.parse_args()
+    for engine in (("c", "casadi") if args.engine == "both" else (args.engine,)):
+        report(measure(args.runs, engine))
+
+
+def report(r: dict) -> None:
     n = r["runs"]
-    print(f"{n} runs: serial {r['serial_s']:.1f} s ({n / r['serial_s']:.2f} runs/s), LocalCluster 1 worker "
+    print(f"engine {r['engine']}: {n} runs: serial {r['serial_s']:.1f} s ({n / r['serial_s']:.2f} runs/s), LocalCluster 1 worker "
           f"{r['cluster1_s']:.1f} s ({n / r['cluster1_s']:.2f} runs/s), 2 workers {r['cluster2_s']:.1f} s "
           f"({n / r['cluster2_s']:.2f} runs/s)")
     print(f"per run {r['per_run_s']:.2f} s, cluster overhead per task {r['overhead_per_task_s']:.3f} s")

@@ -822,6 +822,14 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
     default=None,
     help="folder of stored runs (default: ~/.cache/modelgen/runs); a re-run resumes from it",
 )
+@click.option(
+    "--engine",
+    type=click.Choice(["casadi", "c"]),
+    default="c",
+    show_default=True,
+    help="the controller step: the generated C (each worker compiles the shipped package once) or the "
+    "CasADi function in Python",
+)
 @_record_option("montecarlo")
 def montecarlo(
     robot: str,
@@ -831,6 +839,7 @@ def montecarlo(
     workers: int | None,
     scheduler: str | None,
     store_dir: str | None,
+    engine: str,
     out_file: str | None,
 ) -> None:
     """Monte Carlo robustness of controllers on plants drawn around ROBOT's study plant (masses and
@@ -868,6 +877,7 @@ def montecarlo(
             store,
             client,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
+            engine=engine,
         )
     click.echo(f"{summary['ran']} runs computed, {summary['reused']} reused from {store.folder}")
     for row in summary["rows"]:

@@ -74,3 +74,28 @@ def test_killed_worker_loses_and_duplicates_nothing(sprinta_study, serial, clust
     report = run_batch(specs, store)
     assert report.ran == 0
     assert json.dumps(report.results, sort_keys=True) == json.dumps(serial, sort_keys=True)
+
+
+def _c_specs(study, seeds, engine):
+    return [run_spec(study, c, "circle", PLANT, seed=s, engine=engine) for c in ("pid", "controller2") for s in seeds]
+
+
+def test_generated_c_engine_runs_as_the_casadi_engine_and_ships_to_workers(sprinta_study, cluster, tmp_path,
+                                                                        monkeypatch):
+    """The generated C step (compiled by each worker from the shipped source, cached by content hash)
+    gives the CasADi step's metrics: both are the same law in double precision, so the two loops
+    differ only by rounding, which could flip one command count and is not seen at the metrics'
+    printed precision; and the cluster gives the serial C-engine results."""
+    monkeypatch.setenv("MODELGEN_CACHE", str(tmp_path / "cache"))  # a cold package cache
+    casadi = run_batch(_c_specs(sprinta_study, (0, 1), "casadi"), ResultStore(tmp_path / "a")).results
+    serial = run_batch(_c_specs(sprinta_study, (0, 1), "c"), ResultStore(tmp_path / "b"))
+    on_cluster = run_batch(_c_specs(sprinta_study, (0, 1), "c"), ResultStore(tmp_path / "c"), cluster)
+    assert serial.ran == on_cluster.ran == 4
+    assert json.dumps(on_cluster.results, sort_keys=True) == json.dumps(serial.results, sort_keys=True)
+    for a, b in zip(casadi, serial.results):
+        for key in ("abs_error_max_counts", "abs_error_integral_counts_s"):
+            assert b[key] == pytest.approx(a[key], rel=1e-9), key
+    # the keys differ by engine, and the CasADi engine's keys are those of specs without one
+    assert {s.key for s in _c_specs(sprinta_study, (0,), "c")}.isdisjoint(
+        {s.key for s in _c_specs(sprinta_study, (0,), "casadi")})
+    assert _specs(sprinta_study, [0])[0].key == run_spec(sprinta_study, "pid", "circle", PLANT, seed=0).key

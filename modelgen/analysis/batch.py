@@ -46,6 +46,7 @@ class RunSpec:
     seed: int = 0
     model_scale: float = 1.0
     config: SimulationConfig = SimulationConfig()
+    engine: str = "casadi"  # the controller step: the CasADi function, or "c": the generated C (c_engine)
 
     @property
     def key(self) -> str:
@@ -62,6 +63,8 @@ class RunSpec:
             "config": dataclasses.asdict(self.config),
             "version": 1,  # bump when what a run computes changes
         }
+        if self.engine != "casadi":  # keys of CasADi-engine runs stay those stored before engines existed
+            content["engine"] = self.engine
         return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:24]
 
 
@@ -76,6 +79,7 @@ def run_spec(
     gains: Gains | None = None,
     seed: int = 0,
     config: SimulationConfig | None = None,
+    engine: str = "casadi",
 ) -> RunSpec:
     """A spec from a :class:`~modelgen.analysis.study.Study`'s robot and data files; the gains and the
     time scaling default to the experiment's on a calibrated plant (as the study's comparison runs)."""
@@ -96,6 +100,7 @@ def run_spec(
         seed,
         study.study_plan.model_scale,
         config or study.comparison_config,
+        engine,
     )
 
 
@@ -141,10 +146,37 @@ def _study(spec: RunSpec):
     return _STUDIES[key]
 
 
-def execute(spec: RunSpec) -> dict[str, Any]:
-    """One run, on whichever process calls it (the function a Dask worker runs)."""
+def _gains(spec: RunSpec) -> Gains:
+    return Gains(spec.gains_source, {spec.controller: json.loads(spec.gains_table)})
+
+
+def step_package(spec: RunSpec) -> dict[str, bytes]:
+    """The generated package a C-engine run steps (built where the batch is planned, shipped with it)."""
+    from modelgen.analysis.c_engine import step_package as render
+
     study = _study(spec)
-    gains = Gains(spec.gains_source, {spec.controller: json.loads(spec.gains_table)})
+    return render(study, study.controller(spec.controller, spec.model, spec.model_scale, _gains(spec)))
+
+
+def package_key(spec: RunSpec) -> tuple:
+    return (spec.robot_hash, spec.controller, spec.model, spec.model_scale, spec.gains_table)
+
+
+def execute(spec: RunSpec, package: dict[str, bytes] | None = None) -> dict[str, Any]:
+    """One run, on whichever process calls it (the function a Dask worker runs); ``package``: the
+    source of the generated step a C-engine run compiles (once per content) and steps."""
+    study = _study(spec)
+    gains = _gains(spec)
+    stepper = None
+    if spec.engine == "c":
+        from modelgen.analysis.c_engine import CStep, load_package
+
+        if package is None:
+            raise ValueError("a C-engine run needs its package's source")
+        ctl = study.controller(spec.controller, spec.model, spec.model_scale, gains)
+        stepper = CStep(load_package(package), study.robot.name, ctl)
+    elif spec.engine != "casadi":
+        raise ValueError(f"unknown engine {spec.engine!r}")
     res = study.run(
         spec.controller,
         spec.test,
@@ -156,14 +188,15 @@ def execute(spec: RunSpec) -> dict[str, Any]:
         time_scaling=spec.time_scaling,
         plant=spec.plant,
         seed=spec.seed,
+        stepper=stepper,
     )
     return json.loads(json.dumps(res.metrics))  # plain JSON types
 
 
-def execute_and_store(spec: RunSpec, folder: str) -> str:
+def execute_and_store(spec: RunSpec, folder: str, package: dict[str, bytes] | None = None) -> str:
     store = ResultStore(folder)
     if not store.has(spec.key):
-        store.put(spec.key, execute(spec))
+        store.put(spec.key, execute(spec, package))
     return spec.key
 
 
@@ -187,20 +220,26 @@ def run_batch(
         if not store.has(s.key):
             todo.setdefault(s.key, s)
     reused = len({s.key for s in specs}) - len(todo)
+    # the C engine's packages: rendered here once each, shipped to the workers with the runs
+    packages = {package_key(s): step_package(s) for s in todo.values() if s.engine == "c"}
     done = 0
     if progress:
         progress(done, len(todo))
     if client is None:
         for spec in todo.values():
-            execute_and_store(spec, str(store.folder))
+            execute_and_store(spec, str(store.folder), packages.get(package_key(spec)))
             done += 1
             if progress:
                 progress(done, len(todo))
     else:
         from distributed import as_completed
 
+        shipped = {key: client.scatter([files], broadcast=True)[0] for key, files in packages.items()}
         futures = [
-            client.submit(execute_and_store, s, str(store.folder), key=f"run-{k}", pure=True) for k, s in todo.items()
+            client.submit(
+                execute_and_store, s, str(store.folder), shipped.get(package_key(s)), key=f"run-{k}", pure=True
+            )
+            for k, s in todo.items()
         ]
         for fut in as_completed(futures):
             fut.result()

@@ -65,14 +65,17 @@ def plan_runs(
     draws: Draws,
     base: PlantProfile | None = None,
     tests: tuple[str, ...] | None = None,
+    engine: str = "casadi",
 ) -> list[tuple[int, RunSpec]]:
-    """(draw index, spec) for every draw, controller (name, feedforward model) and test."""
+    """(draw index, spec) for every draw, controller (name, feedforward model) and test; ``engine``:
+    the controller step as the CasADi function or the generated C (modelgen.analysis.c_engine)."""
     base = base or study.study_plant
     out = []
     for k, profile in enumerate(draws.profiles(base, study.robot.n, len(study.robot.data.bodies))):
         for name, model in controllers:
             for test in tests or study.study_plan.tests:
-                out.append((k, run_spec(study, name, test, profile, model=model, seed=draws.seed * 100_003 + k)))
+                seed = draws.seed * 100_003 + k
+                out.append((k, run_spec(study, name, test, profile, model=model, seed=seed, engine=engine)))
     return out
 
 
@@ -115,13 +118,15 @@ def monte_carlo(
     client: Any = None,
     progress: Callable[[int, int], None] | None = None,
     tests: tuple[str, ...] | None = None,
+    engine: str = "casadi",
 ) -> dict[str, Any]:
     """Every controller on every draw and test (a resumable batch), summarised."""
-    planned = plan_runs(study, controllers, draws, tests=tests)
+    planned = plan_runs(study, controllers, draws, tests=tests, engine=engine)
     report = run_batch([s for _, s in planned], store, client, progress)
     return {
         "draws": draws.__dict__,
         "base_profile": study.study_plant.name,
+        "engine": engine,
         "ran": report.ran,
         "reused": report.reused,
         "rows": summarise(planned, report.results, draws),
