@@ -26,7 +26,8 @@ def pinocchio_model(chain):
                    (0.0, 0.0, 1.0): pin.JointModelRZ}
     for j, b in zip(chain.joints, chain.bodies):
         placement = pin.SE3(np.array(j.rotation), np.array(j.translation))
-        parent = model.addJoint(parent, joint_types[j.axis](), placement, j.name)
+        joint = joint_types[j.axis]() if j.axis in joint_types else pin.JointModelRevoluteUnaligned(np.array(j.axis))
+        parent = model.addJoint(parent, joint, placement, j.name)
         model.appendBodyToJoint(parent, pin.Inertia(b.mass, np.array(b.com), np.array(b.inertia)), pin.SE3.Identity())
     model.gravity.linear = np.array(chain.gravity)
     return model
@@ -43,9 +44,25 @@ def joint_space_torque(robot):
     return lambda th, thd, thdd: np.array(fn(*np.sin(th), *np.cos(th), *thd, *thdd), dtype=float)
 
 
-@pytest.mark.parametrize("name", ["sprinta", "planar2"])
-def test_link_part_of_the_derivation_equals_pinocchio_rnea_and_aba(name):
-    robot = load_robot(name)
+def _planar2_with_axes(tmp_path, first: str, second: str) -> str:
+    from importlib import resources
+
+    text = (resources.files("modelgen.description") / "robots" / "planar2.toml").read_text()
+    one = 'fixed_rotation = [["x", 90.0]]\naxis = "z"'
+    two = 'translation = [1.0, 0.0, 0.0]\naxis = "z"'
+    assert one in text and two in text
+    text = text.replace(one, f'fixed_rotation = [["x", 90.0]]\naxis = {first}')
+    text = text.replace(two, f"translation = [1.0, 0.0, 0.0]\naxis = {second}")
+    path = tmp_path / "tilted.toml"
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize("name", ["sprinta", "planar2", "vector-axes"])
+def test_link_part_of_the_derivation_equals_pinocchio_rnea_and_aba(name, tmp_path):
+    # vector axes: a negative coordinate axis and a tilted one (TOML axis = [x, y, z])
+    path = _planar2_with_axes(tmp_path, "[0.0, 0.0, -1.0]", "[0.0, 0.6, 0.8]") if name == "vector-axes" else name
+    robot = load_robot(path)
     links = link_chain(robot)
     model = pinocchio_model(links.chain)
     data = model.createData()
@@ -66,6 +83,17 @@ def test_link_part_of_the_derivation_equals_pinocchio_rnea_and_aba(name):
                                    / np.max(np.abs(ac))))
     print(f"{name}: Lagrangian link part vs Pinocchio at 200 states: RNEA {worst_rnea:.1e}, ABA {worst_aba:.1e}")
     assert worst_rnea < 1e-12 and worst_aba < 1e-10, (worst_rnea, worst_aba)
+
+
+def test_a_coordinate_axis_written_as_a_vector_derives_the_same_model(tmp_path):
+    as_vectors = derive(load_robot(_planar2_with_axes(tmp_path, "[0, 0, 1]", "[0.0, 0.0, 1.0]")))
+    as_letters = derive(load_robot("planar2"))
+    assert as_vectors.joint_part.M == as_letters.joint_part.M and as_vectors.joint_part.G == as_letters.joint_part.G
+
+
+def test_an_axis_that_is_not_a_unit_vector_is_a_clear_error(tmp_path):
+    with pytest.raises(ModelgenError, match=r"frames\[1\] \(link2\)\.axis: must be x, y, z or a unit vector"):
+        load_robot(_planar2_with_axes(tmp_path, '"z"', "[1.0, 1.0, 0.0]"))
 
 
 def test_sprinta_forearm_turns_by_elbow_minus_shoulder():

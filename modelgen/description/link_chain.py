@@ -15,11 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from modelgen.description.robot import Robot, rotation_matrix
+from modelgen.description.robot import Robot, frame_axis, rotation_matrix
 from modelgen.description.urdf import Chain, ChainBody, ChainJoint, Inertial, matrix3, vector3
 from modelgen.errors import ModelgenError
-
-AXIS = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
 
 @dataclass(frozen=True)
@@ -68,7 +66,7 @@ def link_chain(robot: Robot) -> LinkChain:
                 "revolute",
                 matrix3(R),
                 vector3(f.translation),
-                AXIS[f.axis],
+                vector3(frame_axis(f)),
                 None,
                 None,
                 None,

@@ -76,7 +76,7 @@ class Frame(_Strict):
     parent: str
     translation: Vector3 = [0.0, 0.0, 0.0]
     fixed_rotation: list[list[str | float]] = []
-    axis: Literal["x", "y", "z"]
+    axis: Literal["x", "y", "z"] | list[float]  # a coordinate axis, or a unit vector [x, y, z]
     angle: dict[str, int]
     thesis_relative_to: str | None = None
 
@@ -264,6 +264,8 @@ def _format_loc(loc: tuple, raw: dict) -> str:
     out = ""
     node: Any = raw
     for part in loc:
+        if isinstance(part, str) and (part.startswith("literal[") or "[" in part and part.endswith("]")):
+            continue  # the member of a union that failed (literal['x','y','z'], list[float]): not a field
         if isinstance(part, int):
             out += f"[{part}]"
             try:
@@ -555,6 +557,22 @@ def _check_transmissions(d, f, joints, motors):
             raise DescriptionError(f, "transmissions", f"motor {m.name!r} drives no joint")
 
 
+AXIS_UNIT_TOLERANCE = 1e-9  # |length - 1| of a vector axis; rounding in a written unit vector is allowed
+
+
+def frame_axis(fr: Frame, file: str = "", where: str = "") -> np.ndarray:
+    """A frame's rotation axis as a unit vector (a coordinate axis's exactly)."""
+    if isinstance(fr.axis, str):
+        return np.eye(3)["xyz".index(fr.axis)]
+    a = _finite(fr.axis, file, f"{where}.axis", "axis")
+    norm = float(np.linalg.norm(a)) if a.shape == (3,) else 0.0
+    if a.shape != (3,) or abs(norm - 1.0) > AXIS_UNIT_TOLERANCE:
+        raise DescriptionError(
+            file, f"{where}.axis", f"must be x, y, z or a unit vector of 3 numbers (got {fr.axis}, length {norm:.9g})"
+        )
+    return a / norm
+
+
 def _check_frames(d, f, joints, motors):
     known = {"base"}
     frames = {fr.name: fr for fr in d.frames}
@@ -576,6 +594,7 @@ def _check_frames(d, f, joints, motors):
                 f, f"{where}.translation", f"not plausible in metres (got {fr.translation}; millimetres?)"
             )
         rotation_matrix(fr.fixed_rotation, f, f"{where}.fixed_rotation")
+        frame_axis(fr, f, where)
         if not fr.angle:
             raise DescriptionError(f, f"{where}.angle", "empty: a fixed frame needs no entry, fold it into its child")
         if any(c == 0 for c in fr.angle.values()):

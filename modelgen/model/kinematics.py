@@ -22,6 +22,7 @@ import sympy as sp
 from numpy.typing import ArrayLike
 
 from modelgen.description import Robot, rotation_matrix
+from modelgen.description.robot import frame_axis
 from modelgen.errors import OutOfRangeError
 from modelgen.model.transmission import Transmissions
 from modelgen.model.trigpoly import AngleSymbols, d_dangle, exact, sin_cos_combination
@@ -39,6 +40,22 @@ def axis_rotation(axis: str, s: sp.Expr, c: sp.Expr) -> sp.Matrix:
     r = sp.eye(3)
     r[j, j], r[j, k], r[k, j], r[k, k] = c, -s, s, c
     return r
+
+
+def vector_axis_rotation(u: sp.Matrix, s: sp.Expr, c: sp.Expr) -> sp.Matrix:
+    """Rotation about the unit vector u by the angle whose sine and cosine are s, c (Rodrigues:
+    I + s K + (1 - c) K^2, K the cross-product matrix of u)."""
+    K = sp.Matrix([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
+    return sp.eye(3) + s * K + (1 - c) * K * K
+
+
+def frame_rotation(axis, s: sp.Expr, c: sp.Expr) -> tuple[sp.Matrix, sp.Matrix]:
+    """(rotation, unit axis) of a description frame's axis: a coordinate axis as before, a vector
+    axis by Rodrigues' formula with its components as exact numbers."""
+    if isinstance(axis, str):
+        return axis_rotation(axis, s, c), AXES[axis]
+    u = sp.Matrix([exact(float(x)) for x in axis])
+    return vector_axis_rotation(u, s, c), u
 
 
 @dataclass(frozen=True)
@@ -72,9 +89,10 @@ class KinematicChain:
             r_fixed = exact_matrix(rotation_matrix(fr.fixed_rotation, str(robot.source), fr.name))
             t = sp.Matrix([exact(x) for x in fr.translation])
             rp_t = (parent.R * t).applyfunc(sp.expand)
-            R = (parent.R * r_fixed * axis_rotation(fr.axis, s, c)).applyfunc(sp.expand)
+            rot, unit = frame_rotation(fr.axis if isinstance(fr.axis, str) else frame_axis(fr), s, c)
+            R = (parent.R * r_fixed * rot).applyfunc(sp.expand)
             p = (parent.p + rp_t).applyfunc(sp.expand)
-            omega = (parent.omega + parent.R * r_fixed * AXES[fr.axis] * rate).applyfunc(sp.expand)
+            omega = (parent.omega + parent.R * r_fixed * unit * rate).applyfunc(sp.expand)
             v = (parent.v + parent.omega.cross(rp_t)).applyfunc(sp.expand)
             frames[fr.name] = FrameKinematics(fr.name, R, p, omega, v, moved_by)
         self.frames = frames
