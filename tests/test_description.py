@@ -167,3 +167,16 @@ def test_cli_reports_one_line_and_nonzero_exit(tmp_path):
     assert len(lines) == 1
     assert str(path) in lines[0] and "bodies[0] (forearm).mass" in lines[0] and "positive" in lines[0]
     assert proc.stdout == ""
+
+
+def test_the_default_sample_does_not_grow_as_nine_to_the_n():
+    """sample = "auto" (the default): the 9-point grid up to 4 joints (6,561 states), random points
+    beyond (9^7 would be 4.8 million states for a 7-joint arm); a stated sample is kept."""
+    from modelgen.description.robot import GRID_AUTO_MAX_STATES, SimplifiedOptions, sample_kind
+
+    auto = SimplifiedOptions(mass_pattern=[[1, 1]], coriolis_monomials=[[1, 1, 1]])
+    assert auto.sample == "auto"
+    assert [sample_kind(auto, n) for n in (2, 3, 4, 5, 7)] == ["workspace_grid"] * 3 + ["workspace_random"] * 2
+    assert 9**4 <= GRID_AUTO_MAX_STATES < 9**5
+    grid = SimplifiedOptions(sample="workspace_grid", mass_pattern=[[1, 1]], coriolis_monomials=[[1, 1, 1]])
+    assert sample_kind(grid, 5) == "workspace_grid"

@@ -102,7 +102,9 @@ class Variants(_Strict):
 
 
 class SimplifiedOptions(_Strict):
-    sample: Literal["workspace_grid", "workspace_random"] = "workspace_grid"
+    # "auto": the grid while it has at most GRID_AUTO_MAX_STATES states (9 points per joint up to
+    # 4 joints), random points beyond, so that the default does not grow as 9^n
+    sample: Literal["auto", "workspace_grid", "workspace_random"] = "auto"
     grid_points: int = 9
     random_points: int = 2000
     seed: int = 1
@@ -659,6 +661,15 @@ def _check_bodies(d, f):
 
 
 MAX_SAMPLE_STATES = 1_000_000  # states the simplified models are averaged over (memory and time)
+GRID_AUTO_MAX_STATES = 10_000  # the largest grid sample = "auto" takes
+
+
+def sample_kind(options: SimplifiedOptions, n: int) -> str:
+    """The sample a description's simplified models are averaged over: its stated one, or for
+    "auto" the grid while it is small enough."""
+    if options.sample != "auto":
+        return options.sample
+    return "workspace_grid" if options.grid_points**n <= GRID_AUTO_MAX_STATES else "workspace_random"
 MAX_GRAVITY_HARMONICS = 8
 # members of the simplified family with a constant M and constant Coriolis coefficients (model/simplified.py)
 CONTROLLER_MODELS = ("eq96", "eq96_gravity", "eq96_gravity_fit")
@@ -667,7 +678,7 @@ CONTROLLER_MODELS = ("eq96", "eq96_gravity", "eq96_gravity_fit")
 def _check_simplified(d, f):
     s = d.simplified
     n = len(d.joints)
-    if not 2 <= s.grid_points <= 50 or s.grid_points**n > MAX_SAMPLE_STATES:
+    if not 2 <= s.grid_points <= 50 or (s.sample == "workspace_grid" and s.grid_points**n > MAX_SAMPLE_STATES):
         raise DescriptionError(
             f,
             "simplified.grid_points",

@@ -37,6 +37,7 @@ import numpy as np
 import sympy as sp
 from numpy.typing import ArrayLike
 
+from modelgen.description.robot import sample_kind
 from modelgen.model.dynamics import Model
 from modelgen.model.reference import ReferenceModel
 from modelgen.model.sampling import random_motor_states, workspace_grid
@@ -277,7 +278,7 @@ def default_sample(model: Model) -> Sample:
     robot = model.robot
     opts = robot.data.simplified
     rng = np.random.default_rng(opts.seed)
-    if opts.sample == "workspace_grid":
+    if sample_kind(opts, robot.n) == "workspace_grid":
         q = workspace_grid(robot, opts.grid_points)
         label = f"joint-angle grid, {opts.grid_points} points per joint ({len(q)} states)"
     else:
