@@ -206,6 +206,50 @@ def generate(robot: str, out_dir: str | None, precision: str, gains: str | None,
     click.echo(f"{inputs.robot.name}: wrote {len(files)} files to {out}: {', '.join(files)}")
 
 
+@main.command("import-urdf")
+@click.argument("urdf_file", metavar="FILE.urdf", type=click.Path(dir_okay=False))
+@click.option("--base", default=None, help="the chain's base link (default: the URDF's root)")
+@click.option("--tip", default=None, help="the chain's tip link (default: the only leaf below the base)")
+@click.option("--name", "name", default=None, help="robot.name of the description (default: from the URDF)")
+@click.option("--out", "out_file", type=click.Path(dir_okay=False), required=True, help="the TOML file to write")
+@click.option("--no-snap", is_flag=True, help="keep rpy angles near a quarter turn as written")
+def import_urdf(
+    urdf_file: str, base: str | None, tip: str | None, name: str | None, out_file: str, no_snap: bool
+) -> None:
+    """Write a full TOML description of a serial revolute chain in a URDF: frames, bodies and joint
+    limits from the URDF; motors as direct drives with its effort and velocity limits; encoder,
+    command scale and simplified-model section as flagged placeholders to edit. Then every modelgen
+    command takes the TOML file (the Lagrangian derivation: practical up to 3-4 joints)."""
+    import shlex
+    from pathlib import Path
+
+    from modelgen.description import load_robot
+    from modelgen.description.urdf import SNAP_RAD, c_identifier, load_chain
+    from modelgen.description.urdf_toml import description_toml, written_by_import
+    from modelgen.fileio import write_file_atomically
+
+    chain = load_chain(urdf_file, base, tip, 0.0 if no_snap else SNAP_RAD)
+    for note in chain.notes:
+        click.echo(f"note: {note}", err=True)
+    name = name or c_identifier(chain.name).lower()
+    args = [Path(urdf_file).name] + [f"--{k}={v}" for k, v in (("base", chain.base), ("tip", chain.tip)) if v]
+    text = description_toml(chain, name, "modelgen import-urdf " + " ".join(shlex.quote(a) for a in args))
+    out = Path(out_file)
+    if out.exists() and not (out.is_file() and written_by_import(out.read_text(errors="replace"))):
+        raise ModelgenError(f"{out}: exists and was not written by modelgen import-urdf; not overwritten")
+    # checked as a description before it takes the file's place: nothing invalid is left behind
+    probe = out.with_name(f".{out.stem}.import.toml")
+    write_file_atomically(text, probe)
+    try:
+        robot = load_robot(str(probe))
+    finally:
+        probe.unlink(missing_ok=True)
+    write_file_atomically(text, out)
+    click.echo(
+        f"{robot.name}: {robot.n} joints ({', '.join(robot.joint_names)}) from {chain.base} to {chain.tip}; wrote {out}"
+    )
+
+
 @main.command("urdf")
 @click.argument("urdf_file", metavar="FILE.urdf", type=click.Path(dir_okay=False))
 @click.option("--base", default=None, help="the chain's base link (default: the URDF's root)")

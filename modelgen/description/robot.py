@@ -670,6 +670,8 @@ def sample_kind(options: SimplifiedOptions, n: int) -> str:
     if options.sample != "auto":
         return options.sample
     return "workspace_grid" if options.grid_points**n <= GRID_AUTO_MAX_STATES else "workspace_random"
+
+
 MAX_GRAVITY_HARMONICS = 8
 # members of the simplified family with a constant M and constant Coriolis coefficients (model/simplified.py)
 CONTROLLER_MODELS = ("eq96", "eq96_gravity", "eq96_gravity_fit")

@@ -1,0 +1,145 @@
+"""A full TOML description from a URDF chain (``modelgen import-urdf``), for users who prefer one
+file: the chain's joints become frames (their origin as a translation and a 3x3 fixed rotation,
+their axis as a coordinate axis or a unit vector), its merged bodies become bodies, and what a
+URDF does not hold gets a stated default the file's comments flag for editing: each motor a direct
+drive of its joint with the URDF's effort and velocity limits, the encoder resolution and drive
+command scale, and a generic simplified-model section (the dense constant M, squared rates per row).
+
+Only revolute chains map: a description's joints are angles (a prismatic joint is refused).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import PurePath
+
+import tomli_w
+
+from modelgen.description.urdf import Chain, c_identifier
+from modelgen.errors import ModelgenError
+
+HEADER = "# Written by modelgen import-urdf"
+DEFAULT_EFFORT = 100.0  # N m, when the URDF states none
+DEFAULT_VELOCITY = 3.0  # rad/s
+ENCODER_COUNTS = 4096
+COMMAND_FULL_SCALE = 2047
+
+
+def _unique(names: list[str]) -> list[str]:
+    out: list[str] = []
+    for n in names:
+        k, name = 2, n
+        while name in out:
+            name, k = f"{n}_{k}", k + 1
+        out.append(name)
+    return out
+
+
+def _axis(a: tuple[float, float, float]) -> str | list[float]:
+    for letter, unit in zip("xyz", ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))):
+        if tuple(a) == unit:
+            return letter
+    return [float(x) for x in a]
+
+
+def description_toml(chain: Chain, name: str, command: str) -> str:
+    """The TOML text of a description of ``chain`` named ``name`` (a lower-case C identifier)."""
+    if c_identifier(name) != name or name != name.lower():
+        raise ModelgenError(f"--name: must be a lower-case C identifier (got {name!r})")
+    prismatic = [j.name for j in chain.joints if j.kind != "revolute"]
+    if prismatic:
+        raise ModelgenError(
+            f"{chain.source}: joint {prismatic[0]}: prismatic joints have no TOML description (its joints are "
+            "angles); use `modelgen urdf` for the joint-space model of this chain"
+        )
+    joints = _unique([c_identifier(j.name, "joint").lower() for j in chain.joints])
+    frames = _unique([f"{j}_link" for j in joints])
+    bodies = _unique([c_identifier(b.links[0] if b.links else f, "body").lower() + "_body" for b, f in
+                      zip(chain.bodies, frames)])  # fmt: skip
+    g = -chain.gravity[2]
+    if chain.gravity[0] or chain.gravity[1] or g <= 0:
+        raise ModelgenError(f"{chain.source}: gravity must point along -z of the base (got {chain.gravity})")
+    flagged: list[str] = []
+    unbounded: list[str] = []
+    data: dict = {
+        "robot": {
+            "name": name,
+            "title": f"{chain.name}, {chain.base} to {chain.tip} (from {PurePath(chain.source).name})",
+            "gravity": g,
+            "encoder_counts_per_rev": ENCODER_COUNTS,
+            "command_full_scale": COMMAND_FULL_SCALE,
+        },
+        "joints": [],
+        "motors": [],
+        "transmissions": [],
+        "frames": [],
+        "end_point": {"frame": frames[-1], "position": [0.0, 0.0, 0.0]},
+        "bodies": [],
+        "simplified": {
+            "mass_pattern": [[i, j] for i in range(1, chain.n + 1) for j in range(1, chain.n + 1)],
+            "coriolis_monomials": [[r, j, j] for r in range(1, chain.n + 1) for j in range(1, chain.n + 1)],
+        },
+    }
+    for k, j in enumerate(chain.joints):
+        # to a micro-degree: a URDF's 6.28318530718 is 360 degrees, not 360.0000000000237; a
+        # continuous joint, or limits that bound nothing (lower >= upper), get one turn
+        if j.lower is None or j.upper is None or j.lower >= j.upper:
+            lo, hi = -180.0, 180.0
+            unbounded.append(joints[k])
+        else:
+            lo, hi = round(math.degrees(j.lower), 6), round(math.degrees(j.upper), 6)
+        data["joints"].append({"name": joints[k], "range_deg": [lo, hi]})
+        if j.effort is None or j.velocity is None:
+            flagged.append(joints[k])
+        data["motors"].append(
+            {
+                "name": f"{joints[k]}_motor",
+                "description": f"direct drive of URDF joint {j.name}",
+                "torque_limit": float(j.effort or DEFAULT_EFFORT),
+                "velocity_limit": float(j.velocity or DEFAULT_VELOCITY),
+            }
+        )
+        data["transmissions"].append({"joint": joints[k], "type": "direct", "input": {f"{joints[k]}_motor": 1}})
+        data["frames"].append(
+            {
+                "name": frames[k],
+                "parent": "base" if k == 0 else frames[k - 1],
+                "translation": [float(x) for x in j.translation],
+                "fixed_rotation": [[float(x) for x in row] for row in j.rotation],
+                "axis": _axis(j.axis),
+                "angle": {joints[k]: 1},
+            }
+        )
+    for k, b in enumerate(chain.bodies):
+        data["bodies"].append(
+            {
+                "name": bodies[k],
+                "frame": frames[k],
+                "mass": float(b.mass),
+                "cog": [float(x) for x in b.com],
+                "inertia": [[float(x) for x in row] for row in b.inertia],
+            }
+        )
+    notes = [
+        HEADER + f": {command}",
+        "# A URDF holds no motors, transmissions, encoders or controller-board model: each motor is a",
+        "# direct drive of its joint with the URDF's effort and velocity limits"
+        + (
+            f" (none stated for {', '.join(flagged)}: {DEFAULT_EFFORT:g} N m and {DEFAULT_VELOCITY:g} rad/s)"
+            if flagged
+            else ""
+        )
+        + ",",  # fmt: skip
+        f"# {ENCODER_COUNTS} encoder counts per revolution and a drive command full scale of {COMMAND_FULL_SCALE}",
+        "# are placeholders, and [simplified] is a generic start (the dense constant M, squared rates per",
+        "# row): edit them for your robot. Bodies are the URDF's links with fixed children merged; the",
+        "# end point is the last joint's origin."
+        + (f" No range in the URDF for {', '.join(unbounded)}: +/-180 degrees." if unbounded else ""),
+        *(f"# note: {n}" for n in chain.notes),
+        "",
+    ]
+    return "\n".join(notes) + tomli_w.dumps(data)
+
+
+def written_by_import(text: str) -> bool:
+    return text.startswith(HEADER)

@@ -1,0 +1,92 @@
+"""`modelgen import-urdf`: a URDF chain written as a full TOML description, then the TOML route
+(Lagrangian derivation, motor space through direct drives, the whole package) checked against
+Pinocchio reading the URDF itself; its refusals leave nothing behind."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from modelgen.description import load_robot
+from modelgen.description.urdf import load_chain
+from modelgen.verify.c_library import CLibrary, compile_shared
+
+pin = pytest.importorskip("pinocchio")
+from test_urdf import REAL, compare, pinocchio_chain, robots_folder  # noqa: E402
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.parametrize("robot,tip,joints", [("double_pendulum", None, 2), ("ur5", "forearm_link", 3)])
+def test_imported_description_generates_c_equal_to_pinocchio(robot, tip, joints, tmp_path):
+    """Without snapping (Pinocchio reads the URDF's 1.57079632679 as written) the TOML route equals
+    Pinocchio to 1e-12 at every state; snapped to exact quarter turns (the default), the model moves
+    by the 4.9e-12 rad of the snap (1.1e-10 relative at the worst of the UR5's states)."""
+    urdf = robots_folder() / REAL[robot][0]
+    chain = load_chain(urdf, tip=tip, snap_rad=0.0)
+    model = pinocchio_chain(urdf, chain)
+    for snap in (False, True):
+        toml = tmp_path / f"{robot}_{snap}.toml"
+        args = ["import-urdf", str(urdf), "--out", str(toml), "--name", robot] + (["--tip", tip] if tip else [])
+        proc = _cli(*args, *([] if snap else ["--no-snap"]))
+        assert proc.returncode == 0, proc.stderr
+        assert load_robot(str(toml)).n == joints
+        pkg = tmp_path / f"pkg_{snap}"
+        proc = _cli("generate", str(toml), "--out", str(pkg), "--precision", "double")
+        assert proc.returncode == 0, proc.stderr
+        lib = CLibrary(compile_shared(pkg, tmp_path / f"build_{snap}"), pkg / "manifest.json")
+        worst = compare(chain, model, lib, 200, seed=joints)
+        print(f"{robot} through import-urdf ({'snapped' if snap else 'not snapped'}) and the TOML route vs Pinocchio, "
+              f"worst relative error at 200 states: {({k: f'{v:.1e}' for k, v in worst.items()})}")
+        assert all(v < (1e-9 if snap else 1e-12) for k, v in worst.items() if k != "skew"), worst
+        assert worst["skew"] < 1e-6, worst  # Mdot from central differences of Pinocchio's M
+
+
+PRISMATIC = """<robot name="slider">
+  <link name="base"/>
+  <link name="carriage"><inertial><mass value="1.0"/><origin xyz="0 0 0"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="slide" type="prismatic"><parent link="base"/><child link="carriage"/>
+    <axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="10" velocity="1"/></joint>
+</robot>
+"""
+
+
+def test_a_prismatic_chain_is_refused_and_nothing_is_written(tmp_path):
+    urdf = tmp_path / "slider.urdf"
+    urdf.write_text(PRISMATIC)
+    out = tmp_path / "slider.toml"
+    proc = _cli("import-urdf", str(urdf), "--out", str(out))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr  # 2: modelgen's input errors
+    assert "prismatic joints have no TOML description" in proc.stderr and "modelgen urdf" in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["slider.urdf"]
+
+
+def test_a_file_it_did_not_write_is_not_overwritten(tmp_path):
+    out = tmp_path / "mine.toml"
+    out.write_text("# my own description\n")
+    proc = _cli("import-urdf", str(robots_folder() / REAL["double_pendulum"][0]), "--out", str(out))
+    assert proc.returncode == 2 and "not written by modelgen import-urdf; not overwritten" in proc.stderr
+    assert out.read_text() == "# my own description\n"
+    # its own output it replaces
+    again = tmp_path / "dp.toml"
+    for _ in range(2):
+        assert _cli("import-urdf", str(robots_folder() / REAL["double_pendulum"][0]), "--out", str(again)).returncode == 0
+
+
+def test_the_written_description_flags_what_a_urdf_does_not_hold(tmp_path):
+    out = tmp_path / "dp.toml"
+    assert _cli("import-urdf", str(robots_folder() / REAL["double_pendulum"][0]), "--out", str(out)).returncode == 0
+    text = out.read_text()
+    assert text.startswith("# Written by modelgen import-urdf")
+    for flag in ("placeholders", "No range in the URDF for joint1, joint2", "direct drive"):
+        assert flag in text
+    r = load_robot(str(out))
+    np.testing.assert_allclose(np.degrees(r.joint_ranges), [[-180, 180], [-180, 180]])
+    assert Path(str(r.source)).name == "dp.toml"
