@@ -49,7 +49,7 @@ def vector_axis_rotation(u: sp.Matrix, s: sp.Expr, c: sp.Expr) -> sp.Matrix:
     return sp.eye(3) + s * K + (1 - c) * K * K
 
 
-def frame_rotation(axis, s: sp.Expr, c: sp.Expr) -> tuple[sp.Matrix, sp.Matrix]:
+def frame_rotation(axis: str | np.ndarray, s: sp.Expr, c: sp.Expr) -> tuple[sp.Matrix, sp.Matrix]:
     """(rotation, unit axis) of a description frame's axis: a coordinate axis as before, a vector
     axis by Rodrigues' formula with its components as exact numbers."""
     if isinstance(axis, str):
