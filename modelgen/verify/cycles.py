@@ -42,58 +42,28 @@ REFILL_SPLIT = 3  # a 32-bit target that straddles a word boundary
 
 CONDITIONS = ("eq", "ne", "cs", "hs", "cc", "lo", "mi", "pl", "vs", "vc", "hi", "ls", "ge", "lt", "gt", "le", "al")
 
-# base mnemonic -> timing class. Order does not matter: parsing tries the longest base first.
-CLASSES: dict[str, str] = {}
-for _m in (
-    "add adc sub sbc rsb rsc mov mvn cmp cmn and orr orn eor bic tst teq lsl lsr asr ror rrx neg "
+# timing class -> its base mnemonics (parsing tries the longest base first)
+MNEMONICS = {
+    "alu": "add adc sub sbc rsb rsc mov mvn cmp cmn and orr orn eor bic tst teq lsl lsr asr ror rrx neg "
     "sxtb sxth uxtb uxth sxtab sxtah uxtab uxtah bfc bfi ubfx sbfx clz rbit rev rev16 revsh movw movt "
     "adr addw subw nop ssat usat qadd qsub qdadd qdsub sel mul mla mls umull smull umlal smlal "
     "smulbb smulbt smultb smultt smlabb smlabt smlatb smlatt smmul smmla smuad smlad pkhbt pkhtb "
-    "uadd8 usub8 sadd8 ssub8 uqadd8 uqsub8 cpsid cpsie mrs msr dmb dsb isb wfi wfe sev yield"
-).split():
-    CLASSES[_m] = "alu"
-CLASSES["it"] = "it"  # with its then/else pattern (itete) parsed below
-CLASSES.update({"sdiv": "div", "udiv": "div"})
-for _m in "ldr ldrb ldrh ldrsb ldrsh ldrex ldrexb ldrexh ldrt ldrbt ldrht".split():
-    CLASSES[_m] = "load"
-for _m in "str strb strh strex strexb strexh strt strbt strht".split():
-    CLASSES[_m] = "store"
-CLASSES.update(
-    {
-        "ldrd": "pair",
-        "strd": "pair",
-        "ldm": "multiple",
-        "stm": "multiple",
-        "push": "multiple",
-        "pop": "multiple",
-        "b": "branch",
-        "bl": "branch",
-        "bx": "branch",
-        "blx": "branch",
-        "cbz": "branch",
-        "cbnz": "branch",
-        "tbb": "table",
-        "tbh": "table",
-        "bkpt": "alu",
-        "svc": "alu",
-    }
-)
-for _m in "vmov vadd vsub vmul vnmul vneg vabs vcmp vcmpe vcvt vcvtr vmrs vmsr vsel vmaxnm vminnm".split():
-    CLASSES[_m] = "fpu"
-for _m in "vmla vmls vnmla vnmls vfma vfms vfnma vfnms".split():
-    CLASSES[_m] = "fpu_mac"
-CLASSES.update(
-    {
-        "vdiv": "fpu_long",
-        "vsqrt": "fpu_long",
-        "vldr": "fpu_load",
-        "vstr": "fpu_load",
-        "vldm": "fpu_multiple",
-        "vstm": "fpu_multiple",
-        "vpush": "fpu_multiple",
-        "vpop": "fpu_multiple",
-    }
-)
+    "uadd8 usub8 sadd8 ssub8 uqadd8 uqsub8 cpsid cpsie mrs msr dmb dsb isb wfi wfe sev yield bkpt svc",
+    "it": "it",  # with its then/else pattern (itete), parsed below
+    "div": "sdiv udiv",
+    "load": "ldr ldrb ldrh ldrsb ldrsh ldrex ldrexb ldrexh ldrt ldrbt ldrht",
+    "store": "str strb strh strex strexb strexh strt strbt strht",
+    "pair": "ldrd strd",
+    "multiple": "ldm stm push pop",
+    "branch": "b bl bx blx cbz cbnz",
+    "table": "tbb tbh",
+    "fpu": "vmov vadd vsub vmul vnmul vneg vabs vcmp vcmpe vcvt vcvtr vmrs vmsr vsel vmaxnm vminnm",
+    "fpu_mac": "vmla vmls vnmla vnmls vfma vfms vfnma vfnms",
+    "fpu_long": "vdiv vsqrt",
+    "fpu_load": "vldr vstr",
+    "fpu_multiple": "vldm vstm vpush vpop",
+}
+CLASSES = {m: kind for kind, names in MNEMONICS.items() for m in names.split()}
 
 FIXED = {"alu": 1, "it": 1, "div": 12, "fpu": 1, "fpu_mac": 3, "fpu_long": 14, "fpu_load": 2, "pair": 3}
 MULTIPLE_SUFFIXES = ("ia", "db", "fd", "ea")
