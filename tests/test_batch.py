@@ -7,7 +7,7 @@ import os
 import pytest
 
 from modelgen.analysis.batch import ResultStore, run_batch, run_spec
-from modelgen.description.plant_file import PlantProfile
+from modelgen.description.plant_file import PlantProfile, Torsion
 
 distributed = pytest.importorskip("distributed")
 
@@ -99,3 +99,31 @@ def test_generated_c_engine_runs_as_the_casadi_engine_and_ships_to_workers(sprin
     assert {s.key for s in _c_specs(sprinta_study, (0,), "c")}.isdisjoint(
         {s.key for s in _c_specs(sprinta_study, (0,), "casadi")})
     assert _specs(sprinta_study, [0])[0].key == run_spec(sprinta_study, "pid", "circle", PLANT, seed=0).key
+
+
+TORSION = PlantProfile("flexible", torsion=Torsion((2.0e4, 2.0e4, 2.0e3), (5.0, 5.0, 0.5), (0.01, 0.01, 0.001)),
+                       delay_fraction=0.3, encoder_noise_counts=1.0)
+
+
+@pytest.mark.parametrize("profile", ["calibrated", "noisy", "flexible"])
+def test_the_loop_in_c_computes_what_the_python_loop_computes(sprinta_study, profile, tmp_path, monkeypatch):
+    """On a plant profile the C engine runs the whole loop in C (modelgen.sim.profile_loop); its
+    metrics are those of the Python loop stepping the same generated C, to the last digit: the same
+    noise stream, demand interpolation, rounding (half to even) and plant arithmetic. Covers
+    friction and the current loop (calibrated), noise and delay (noisy), a torsional mode (flexible)."""
+    from modelgen.analysis.batch import _gains, execute, step_package
+    from modelgen.analysis.c_engine import CStep, load_package
+
+    monkeypatch.setenv("MODELGEN_CACHE", str(tmp_path / "cache"))
+    plant = {"calibrated": sprinta_study.study_plant, "noisy": PLANT, "flexible": TORSION}[profile]
+    for controller, test in (("pid", "straight_line"), ("controller2", "circle")):
+        spec = run_spec(sprinta_study, controller, test, plant, seed=5, engine="c")
+        package = step_package(spec)
+        in_c = execute(spec, package)
+        ctl = sprinta_study.controller(spec.controller, spec.model, spec.model_scale, _gains(spec))
+        python = sprinta_study.run(
+            spec.controller, spec.test, spec.model, spec.model_scale, spec.config, _gains(spec), keep=False,
+            time_scaling=spec.time_scaling, plant=plant, seed=spec.seed,
+            stepper=CStep(load_package(package), sprinta_study.robot.name, ctl),
+        )
+        assert json.dumps(in_c, sort_keys=True) == json.dumps(json.loads(json.dumps(python.metrics)), sort_keys=True)

@@ -239,6 +239,14 @@ class Plant:
         # columns of M and the four stages): 29 % fewer operations for the SPRINTA's calibrated plant
         return ca.Function("plant_step", [x, tau, theta], [ca.cse(x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))])
 
+    def step_source(self, name: str = "plant_step") -> str:
+        """One RK4 plant step, (x, tau, theta) -> x after one plant_dt, as CasADi's C function ``name``
+        (for loops written in C: modelgen.sim.profile_loop)."""
+        f = ca.Function(name, self._step.sx_in(), self._step.call(self._step.sx_in()))
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        cg.add(f)
+        return cg.dump()
+
     def segment(self, steps: int) -> ca.Function:
         """(x, tau per plant step (n x steps), theta) -> the state after each step (size x steps)."""
         return self._step.mapaccum("plant_segment", steps, [0], [0])
