@@ -13,7 +13,7 @@ import tempfile
 import time
 
 
-def measure(runs: int = 12, engine: str = "c") -> dict:
+def measure(runs: int = 12, engine: str = "c", plant_dt: float | None = None) -> dict:
     from modelgen.analysis.batch import ResultStore, local_client, run_batch
     from modelgen.analysis.montecarlo import Draws, plan_runs
     from modelgen.analysis.study import Study
@@ -21,13 +21,13 @@ def measure(runs: int = 12, engine: str = "c") -> dict:
 
     study = Study(load_robot("sprinta"))
     controllers = [("pid", "simplified"), ("controller1", "simplified"), ("controller2", "simplified")]
-    out: dict = {"engine": engine}
+    out: dict = {"engine": engine, "plant_dt": plant_dt or 1e-5}
     # every measurement has fresh draws (new keys: nothing reused); the first warms the compiled plant
     seeds = iter(range(1000, 2000))
 
     def specs():
         draws = Draws(max(1, -(-runs // 9)), seed=next(seeds))  # whole draws of 3 controllers x 3 tests
-        return [s for _, s in plan_runs(study, controllers, draws, engine=engine)][:runs]
+        return [s for _, s in plan_runs(study, controllers, draws, engine=engine, plant_dt=plant_dt)][:runs]
 
     def one_per_controller():  # warms the compiled plant and, for the C engine, each law's package
         return list({s.controller: s for s in specs()}.values())
@@ -64,14 +64,18 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=12)
     ap.add_argument("--engine", choices=["c", "casadi", "both"], default="both",
                     help="the controller step: the generated C, the CasADi function, or each in turn")
+    ap.add_argument("--plant-dt", type=float, default=None,
+                    help="also measure the C engine with this plant step (modelgen montecarlo --plant-dt)")
     args = ap.parse_args()
     for engine in (("c", "casadi") if args.engine == "both" else (args.engine,)):
         report(measure(args.runs, engine))
+    if args.plant_dt:
+        report(measure(args.runs, "c", args.plant_dt))
 
 
 def report(r: dict) -> None:
     n = r["runs"]
-    print(f"engine {r['engine']}: {n} runs: serial {r['serial_s']:.1f} s ({n / r['serial_s']:.2f} runs/s), LocalCluster 1 worker "
+    print(f"engine {r['engine']}, plant step {r['plant_dt']:g} s: {n} runs: serial {r['serial_s']:.1f} s ({n / r['serial_s']:.2f} runs/s), LocalCluster 1 worker "
           f"{r['cluster1_s']:.1f} s ({n / r['cluster1_s']:.2f} runs/s), 2 workers {r['cluster2_s']:.1f} s "
           f"({n / r['cluster2_s']:.2f} runs/s)")
     print(f"per run {r['per_run_s']:.2f} s, cluster overhead per task {r['overhead_per_task_s']:.3f} s")

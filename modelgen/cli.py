@@ -874,6 +874,13 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
     help="the controller step: the generated C (each worker compiles the shipped package once) or the "
     "CasADi function in Python",
 )
+@click.option(
+    "--plant-dt",
+    type=float,
+    default=None,
+    help="the plant's RK4 step (s; default the study's 1e-5): checked first against the study's step on "
+    "the study plant and the stiffest draw, refused if it changes a metric by more than 1 %",
+)
 @_record_option("montecarlo")
 def montecarlo(
     robot: str,
@@ -884,6 +891,7 @@ def montecarlo(
     scheduler: str | None,
     store_dir: str | None,
     engine: str,
+    plant_dt: float | None,
     out_file: str | None,
 ) -> None:
     """Monte Carlo robustness of controllers on plants drawn around ROBOT's study plant (masses and
@@ -900,6 +908,8 @@ def montecarlo(
 
     if not 1 <= runs <= 1_000_000:
         raise ModelgenError(f"--runs: must be in [1, 1000000] (got {runs})")
+    if plant_dt is not None and not 1e-7 <= plant_dt <= 1e-3:
+        raise ModelgenError(f"--plant-dt: must be in [1e-7, 1e-3] s (got {plant_dt})")
     study = Study(_robot(robot))
     controllers = _controller_models(study, names or ("pid", "controller1:simplified", "controller2:simplified"))
     with (
@@ -922,6 +932,14 @@ def montecarlo(
             client,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
             engine=engine,
+            plant_dt=plant_dt,
+        )
+    check = summary.get("step_check")
+    if check:
+        click.echo(
+            f"plant step {check['plant_dt_s']:g} s: changes no metric by more than "
+            f"{100 * check['largest_relative_change']:.3f} % against {check['reference_dt_s']:g} s "
+            f"({check['where']}; {check['runs']} check runs)"
         )
     click.echo(f"{summary['ran']} runs computed, {summary['reused']} reused from {store.folder}")
     for row in summary["rows"]:

@@ -9,6 +9,7 @@ about the COG kept), and a fresh encoder-noise seed. Each draw runs every contro
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -18,6 +19,9 @@ import numpy as np
 from modelgen.analysis.batch import ResultStore, RunSpec, run_batch, run_spec
 from modelgen.analysis.study import Study
 from modelgen.description.plant_file import Friction, PlantProfile
+from modelgen.sim.simulation import SimulationConfig
+
+STEP_TOLERANCE = 0.01  # the largest relative change of a metric a coarser plant step may make
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,14 @@ class Draws:
         return out
 
 
+def with_plant_step(config: SimulationConfig, plant_dt: float | None) -> SimulationConfig:
+    """``config`` with another plant step, recording at the same times (the decimation scaled)."""
+    if plant_dt is None or plant_dt == config.plant_dt:
+        return config
+    decimation = max(1, int(round(config.decimation * config.plant_dt / plant_dt)))
+    return dataclasses.replace(config, plant_dt=plant_dt, decimation=decimation)
+
+
 def plan_runs(
     study: Study,
     controllers: list[tuple[str, str]],
@@ -66,17 +78,76 @@ def plan_runs(
     base: PlantProfile | None = None,
     tests: tuple[str, ...] | None = None,
     engine: str = "casadi",
+    plant_dt: float | None = None,
 ) -> list[tuple[int, RunSpec]]:
     """(draw index, spec) for every draw, controller (name, feedforward model) and test; ``engine``:
-    the controller step as the CasADi function or the generated C (modelgen.analysis.c_engine)."""
+    the controller step as the CasADi function or the generated C (modelgen.analysis.c_engine);
+    ``plant_dt``: the plant's RK4 step if not the study's (see :func:`step_check`)."""
     base = base or study.study_plant
+    config = with_plant_step(study.comparison_config, plant_dt)
     out = []
     for k, profile in enumerate(draws.profiles(base, study.robot.n, len(study.robot.data.bodies))):
         for name, model in controllers:
             for test in tests or study.study_plan.tests:
                 seed = draws.seed * 100_003 + k
-                out.append((k, run_spec(study, name, test, profile, model=model, seed=seed, engine=engine)))
+                spec = run_spec(study, name, test, profile, model=model, seed=seed, engine=engine, config=config)
+                out.append((k, spec))
     return out
+
+
+def stiffest(draws: Draws, base: PlantProfile) -> PlantProfile:
+    """The draw at the edge that asks most of an integrator: every friction at its top, the lightest
+    inertias, no payload."""
+    f = base.friction
+    if f is not None:
+        top = 1 + draws.friction_spread
+        f = Friction(tuple(c * top for c in f.coulomb), tuple(v * top for v in f.viscous), f.smoothing)
+    return base.with_values(
+        name=f"{base.name}-stiffest", friction=f, inertia_scale=base.inertia_scale * (1 - draws.inertia_spread)
+    )
+
+
+def step_check(
+    study: Study,
+    controllers: list[tuple[str, str]],
+    draws: Draws,
+    plant_dt: float,
+    store: ResultStore,
+    client: Any = None,
+    tests: tuple[str, ...] | None = None,
+    engine: str = "casadi",
+) -> dict[str, Any]:
+    """What a coarser plant step changes: every controller and test on the study plant and on the
+    stiffest draw, at the study's step and at ``plant_dt``; the largest relative change of |E|max
+    and integral |E| per motor (relative to max(|value|, 1 count)). A Monte Carlo study with the
+    coarser step is only as good as this number, which its record carries."""
+    fine = study.comparison_config
+    coarse = with_plant_step(fine, plant_dt)
+    pairs = []
+    for profile in (study.study_plant, stiffest(draws, study.study_plant)):
+        for name, model in controllers:
+            for test in tests or study.study_plan.tests:
+                a, b = (
+                    run_spec(study, name, test, profile, model=model, engine=engine, config=c) for c in (fine, coarse)
+                )
+                pairs.append((profile.name, name, model, test, a, b))
+    results = run_batch([s for p in pairs for s in p[4:]], store, client).results
+    worst, where = 0.0, ""
+    for k, (label, name, model, test, _, _) in enumerate(pairs):
+        ra, rb = results[2 * k], results[2 * k + 1]
+        for key in ("abs_error_max_counts", "abs_error_integral_counts_s"):
+            for x, y in zip(ra[key], rb[key]):
+                change = abs(y - x) / max(abs(x), 1.0)
+                if change > worst:
+                    worst, where = change, f"{label} {name} {model} {test} {key}"
+    return {
+        "plant_dt_s": plant_dt,
+        "reference_dt_s": fine.plant_dt,
+        "largest_relative_change": worst,
+        "where": where,
+        "tolerance": STEP_TOLERANCE,
+        "runs": len(pairs) * 2,
+    }
 
 
 def summarise(planned: list[tuple[int, RunSpec]], results: list[dict[str, Any]], draws: Draws) -> list[dict]:
@@ -119,18 +190,33 @@ def monte_carlo(
     progress: Callable[[int, int], None] | None = None,
     tests: tuple[str, ...] | None = None,
     engine: str = "casadi",
+    plant_dt: float | None = None,
 ) -> dict[str, Any]:
-    """Every controller on every draw and test (a resumable batch), summarised."""
-    planned = plan_runs(study, controllers, draws, tests=tests, engine=engine)
+    """Every controller on every draw and test (a resumable batch), summarised. With ``plant_dt``
+    the runs use that plant step, after :func:`step_check` has shown it changes no metric by more
+    than STEP_TOLERANCE (else an error); the record carries the check."""
+    check = None
+    if plant_dt is not None and plant_dt != study.comparison_config.plant_dt:
+        check = step_check(study, controllers, draws, plant_dt, store, client, tests, engine)
+        if check["largest_relative_change"] > STEP_TOLERANCE:
+            from modelgen.errors import ModelgenError
+
+            raise ModelgenError(
+                f"--plant-dt {plant_dt:g}: changes {check['where']} by {100 * check['largest_relative_change']:.2f} % "
+                f"against {check['reference_dt_s']:g} s (tolerance {100 * STEP_TOLERANCE:g} %); use a smaller step"
+            )
+    planned = plan_runs(study, controllers, draws, tests=tests, engine=engine, plant_dt=plant_dt)
     report = run_batch([s for _, s in planned], store, client, progress)
     return {
         "draws": draws.__dict__,
         "base_profile": study.study_plant.name,
         "engine": engine,
+        "plant_dt_s": planned[0][1].config.plant_dt if planned else study.comparison_config.plant_dt,
+        "step_check": check,
         "ran": report.ran,
         "reused": report.reused,
         "rows": summarise(planned, report.results, draws),
     }
 
 
-__all__ = ["Draws", "monte_carlo", "plan_runs", "summarise"]
+__all__ = ["Draws", "monte_carlo", "plan_runs", "step_check", "summarise", "with_plant_step"]

@@ -116,7 +116,7 @@ class KinematicChain:
 
     def end_point_position(self, theta: ArrayLike) -> np.ndarray:
         """Forward kinematics (m) of the end point from joint angles (rad)."""
-        p, _ = self._call_trig(self._end_point_fn, theta)
+        p = self._call_trig(self._end_points_fn, theta)
         return np.array(p, dtype=float).reshape(3)
 
     def end_point_jacobian(self, theta: ArrayLike) -> np.ndarray:
@@ -125,6 +125,17 @@ class KinematicChain:
 
     def end_point_from_motors(self, q: ArrayLike) -> np.ndarray:
         return self.end_point_position(self.transmissions.joint_angles(q))
+
+    def end_points_from_motors(self, q: ArrayLike) -> np.ndarray:
+        """:meth:`end_point_from_motors` of many motor-angle rows at once, (m, 3); the same arithmetic
+        element by element."""
+        theta = np.asarray(self.transmissions.joint_angles(q), dtype=float)
+        p = self._end_points_fn(*np.sin(theta.T), *np.cos(theta.T))
+        return np.stack([np.broadcast_to(np.asarray(c, dtype=float), len(theta)) for c in p], axis=1)
+
+    @cached_property
+    def _end_points_fn(self):
+        return sp.lambdify(self._trig_args(), list(self.end_point), modules="numpy", cse=True)
 
     @cached_property
     def _frame_fns(self):

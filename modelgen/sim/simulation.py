@@ -237,6 +237,18 @@ def tick_metrics(robot: Robot, controller: Controller, ticks: np.ndarray) -> dic
     return out
 
 
+def nearest_distances(points: np.ndarray, path: np.ndarray, candidates: int = 4) -> np.ndarray:
+    """Each point's distance to the nearest path point: the path points a k-d tree finds nearest,
+    measured as sqrt(sum of squared differences), the least kept (what the all-pairs minimum gives,
+    without its m x n array: a few candidates cover ties within rounding)."""
+    from scipy.spatial import cKDTree
+
+    k = min(candidates, len(path))
+    _, idx = cKDTree(path).query(points, k=k)
+    idx = np.asarray(idx).reshape(len(points), k)
+    return np.sqrt(((points[:, None, :] - path[idx]) ** 2).sum(axis=2)).min(axis=1)
+
+
 def compute_metrics(
     robot: Robot, traj: Trajectory, res: SimulationResult, controller: Controller, chain: KinematicChain | None = None
 ) -> dict:
@@ -254,9 +266,9 @@ def compute_metrics(
     chain = chain or KinematicChain(robot)
     stride = max(1, len(t) // 1500)
     arm = res.q if res.q_arm is None else res.q_arm  # the end point moves with the arm side
-    actual = np.array([chain.end_point_from_motors(x) for x in arm[window][::stride]])
-    path = traj.point[(traj.t >= tw[0] - traj.cycle if traj.cycle else traj.t >= 0)]
-    d = np.sqrt(((actual[:, None, :] - path[None, ::2, :]) ** 2).sum(axis=2)).min(axis=1)
+    actual = chain.end_points_from_motors(arm[window][::stride])
+    path = traj.point[(traj.t >= tw[0] - traj.cycle if traj.cycle else traj.t >= 0)][::2]
+    d = nearest_distances(actual, path)
     if traj.motion_end is not None:
         # the thesis's straight-line measures: the error when the demand stops, and what it has
         # settled to by the end of the hold (the largest |E| over its last 0.1 s)
