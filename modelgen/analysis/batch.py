@@ -230,7 +230,10 @@ def run_batch(
             todo.setdefault(s.key, s)
     reused = len({s.key for s in specs}) - len(todo)
     # the C engine's packages: rendered here once each, shipped to the workers with the runs
-    packages = {package_key(s): step_package(s) for s in todo.values() if s.engine == "c"}
+    packages: dict[tuple, dict[str, bytes]] = {}
+    for s in todo.values():
+        if s.engine == "c" and package_key(s) not in packages:
+            packages[package_key(s)] = step_package(s)
     done = 0
     if progress:
         progress(done, len(todo))

@@ -30,7 +30,7 @@ from modelgen.sim.trajectory import Trajectory
 from modelgen.templates import environment
 from modelgen.verify.c_library import compile_shared
 
-_LOADED: dict[str, Any] = {}  # per process: library hash -> its run function
+_LOADED: dict[Any, Any] = {}  # per process: library hash (and what determines it) -> its run function
 
 _DOUBLE_P = ctypes.POINTER(ctypes.c_double)
 
@@ -39,6 +39,10 @@ def loop_library(package: dict[str, bytes], prefix: str, controller: Controller,
     """The compiled loop of ``controller`` (its package's source) on ``plant``'s step, cached on
     disk by the hash of everything compiled into it and loaded once per process."""
     robot = plant.robot
+    # the plant step depends on the layout and the step, not on the profile's numbers (inputs)
+    quick = (_sources_hash(package), controller.c_name, plant.layout, plant.plant_dt, robot.hash)
+    if quick in _LOADED:
+        return _LOADED[quick]
     loop = (
         environment("c")
         .get_template("profile_loop.c.j2")
@@ -55,11 +59,9 @@ def loop_library(package: dict[str, bytes], prefix: str, controller: Controller,
     sources = {name: data for name, data in package.items() if "/" not in name and name != "bench_main.c"}
     sources["profile_loop.c"] = loop.encode()
     sources["plant_step.c"] = plant.step_source().encode()
-    h = hashlib.sha256()
-    for name in sorted(sources):
-        h.update(name.encode() + b"\0" + sources[name] + b"\0")
-    key = h.hexdigest()[:20]
+    key = _sources_hash(sources)[:20]
     if key in _LOADED:
+        _LOADED[quick] = _LOADED[key]
         return _LOADED[key]
     lib = cache_root() / "profile-loops" / key / "loop.so"
     if not lib.exists():
@@ -74,8 +76,15 @@ def loop_library(package: dict[str, bytes], prefix: str, controller: Controller,
             os.replace(built, lib)  # atomic: a concurrent worker sees the whole library or none
     run = ctypes.CDLL(str(lib)).run
     run.restype = ctypes.c_long
-    _LOADED[key] = run
+    _LOADED[key] = _LOADED[quick] = run
     return run
+
+
+def _sources_hash(files: dict[str, bytes]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(files):
+        h.update(name.encode() + b"\0" + files[name] + b"\0")
+    return h.hexdigest()
 
 
 def run_profile_loop(
