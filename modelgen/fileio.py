@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -16,6 +17,14 @@ def cache_root() -> Path:
     """Where modelgen keeps what it can rebuild (compiled plants, stored runs): $MODELGEN_CACHE, else
     ~/.cache/modelgen."""
     return Path(os.environ.get("MODELGEN_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "modelgen"))
+
+
+def content_hash(files: dict[str, bytes]) -> str:
+    """SHA-256 of a set of named files (names and bytes, in name order)."""
+    h = hashlib.sha256()
+    for name in sorted(files):
+        h.update(name.encode() + b"\0" + files[name] + b"\0")
+    return h.hexdigest()
 
 
 def write_file_atomically(text: str, path: Path) -> None:

@@ -2,8 +2,8 @@
 
 The client renders one package per law and feedforward model (:func:`step_package`) and ships its
 source with the runs; each worker compiles it once per content (:func:`load_package`: a shared
-library in the cache root's ``c-packages/<hash>/``, built in a temporary sibling and renamed into
-place, so concurrent workers on one host see a whole build or none) and keeps it loaded. A run's
+library in the cache root's ``c-packages/<hash>/``, see ``cached_shared_library``) and keeps it
+loaded. A run's
 gains go into the step's parameter struct at run time (:class:`CStep`), so one build serves every
 gain set of a tuning or Monte Carlo study.
 """
@@ -11,9 +11,6 @@ gain set of a tuning or Monte Carlo study.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -22,19 +19,11 @@ import numpy as np
 from modelgen.codegen import package_files
 from modelgen.control import Controller
 from modelgen.errors import ModelgenError
-from modelgen.fileio import cache_root
-from modelgen.verify.c_library import compile_shared
+from modelgen.verify.c_library import cached_shared_library
 
 ENGINES = ("casadi", "c")  # the controller step as the CasADi function in Python, or the generated C
 
-_LOADED: dict[str, ctypes.CDLL] = {}  # per process: package hash -> loaded library
-
-
-def package_hash(files: dict[str, bytes]) -> str:
-    h = hashlib.sha256()
-    for name in sorted(files):
-        h.update(name.encode() + b"\0" + files[name] + b"\0")
-    return h.hexdigest()[:20]
+_LOADED: dict[Path, ctypes.CDLL] = {}  # per process: library -> loaded
 
 
 def step_package(study: Any, controller: Controller) -> dict[str, bytes]:
@@ -43,27 +32,13 @@ def step_package(study: Any, controller: Controller) -> dict[str, bytes]:
     return package_files(study.robot, study.specs, [controller], study.default_gains.source, "double")
 
 
-def load_package(files: dict[str, bytes], cache: Path | None = None) -> ctypes.CDLL:
+def load_package(files: dict[str, bytes]) -> ctypes.CDLL:
     """The package's shared library, compiled once per content and host, loaded once per process."""
-    key = package_hash(files)
-    if key in _LOADED:
-        return _LOADED[key]
-    folder = (cache or cache_root() / "c-packages") / key
-    lib = folder / "package.so"
-    if not lib.exists():
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=folder.parent, prefix=f".{key}-") as tmp:
-            src = Path(tmp) / "src"
-            src.mkdir()
-            for name, data in files.items():
-                if "/" in name:  # the firmware example's subfolder: not part of the library
-                    continue
-                (src / name).write_bytes(data)
-            built = compile_shared(src, Path(tmp) / "build")
-            folder.mkdir(exist_ok=True)
-            os.replace(built, lib)  # atomic
-    _LOADED[key] = ctypes.CDLL(str(lib))
-    return _LOADED[key]
+    sources = {name: data for name, data in files.items() if "/" not in name}  # not the firmware example
+    lib = cached_shared_library(sources, "c-packages")
+    if lib not in _LOADED:
+        _LOADED[lib] = ctypes.CDLL(str(lib))
+    return _LOADED[lib]
 
 
 class CStep:

@@ -19,15 +19,10 @@ follow (each motor rotor is joined to the arm through a spring and damper); with
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
 import shutil
-import subprocess
-import tempfile
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -35,10 +30,9 @@ import numpy as np
 from modelgen.control.laws import regressor_full
 from modelgen.description import Robot
 from modelgen.description.plant_file import PlantProfile
-from modelgen.errors import ModelgenError
-from modelgen.fileio import cache_root
 from modelgen.model.dynamics import PARAMETER_NAMES, Model, body_parameters
 from modelgen.model.functions import ldlt_solve
+from modelgen.verify.c_library import cached_shared_library
 
 
 @dataclass(frozen=True)
@@ -67,18 +61,13 @@ def _point_inertia(mass: float, r: np.ndarray) -> np.ndarray:
     return mass * (float(r @ r) * np.eye(3) - np.outer(r, r))
 
 
-def plant_cache() -> Path:
-    """Where compiled plants are kept: ``plants`` in the cache root (:func:`modelgen.fileio.cache_root`)."""
-    return cache_root() / "plants"
-
-
 class Plant:
     """A robot's plant under one profile (see the module docstring)."""
 
     def __init__(self, robot: Robot, model: Model, profile: PlantProfile, plant_dt: float = 1e-5):
         self.robot, self.model, self.profile, self.plant_dt = robot, model, profile, plant_dt
         self.layout = StateLayout(robot.n, profile.torsion is not None, profile.amplifier_bandwidth_hz is not None)
-        self._compiled: dict[tuple, ca.Function] = {}
+        self._compiled: dict[int, ca.Function] = {}  # plant steps per segment -> compiled segment
 
     def variant(self, profile: PlantProfile) -> Plant:
         """The plant under another profile, sharing what does not depend on its numbers (the regressor
@@ -251,39 +240,22 @@ class Plant:
         """(x, tau per plant step (n x steps), theta) -> the state after each step (size x steps)."""
         return self._step.mapaccum("plant_segment", steps, [0], [0])
 
-    def compiled_segment(self, steps: int, cache: Path | None = None) -> ca.Function:
+    def compiled_segment(self, steps: int) -> ca.Function:
         """:meth:`segment` as C compiled once per content (CasADi's code generator, gcc -O2) and
-        loaded; the build is cached on disk by the hash of its source, so workers and later runs
-        reuse it. Falls back to the interpreted function where no C compiler is found."""
-        key = (steps, str(cache))
-        if key in self._compiled:
-            return self._compiled[key]
+        loaded; the build is cached on disk by the hash of its source (``plants`` in the cache root),
+        so workers and later runs reuse it. Falls back to the interpreted function where no C
+        compiler is found."""
+        if steps in self._compiled:
+            return self._compiled[steps]
         seg = self.segment(steps)
         if shutil.which("gcc") is None:
-            self._compiled[key] = seg
+            self._compiled[steps] = seg
             return seg
         cg = ca.CodeGenerator(f"{seg.name()}.c", {"with_header": False})
         cg.add(seg)
-        src = cg.dump()
-        digest = hashlib.sha256(src.encode()).hexdigest()[:16]
-        folder = cache or plant_cache()
-        folder.mkdir(parents=True, exist_ok=True)
-        lib = folder / f"plant_{digest}.so"
-        if not lib.exists():
-            with tempfile.TemporaryDirectory(dir=folder) as tmp:
-                c_file = Path(tmp) / "plant.c"
-                c_file.write_text(src)
-                built = Path(tmp) / lib.name
-                proc = subprocess.run(
-                    ["gcc", "-O2", "-shared", "-fPIC", str(c_file), "-o", str(built), "-lm"],
-                    capture_output=True,
-                    text=True,
-                )
-                if proc.returncode:
-                    raise ModelgenError(f"compiling the plant failed: {proc.stderr.strip()[:500]}")
-                os.replace(built, lib)  # atomic: a concurrent worker sees the whole library or none
-        self._compiled[key] = ca.external(seg.name(), str(lib))
-        return self._compiled[key]
+        lib = cached_shared_library({"plant.c": cg.dump().encode()}, "plants")
+        self._compiled[steps] = ca.external(seg.name(), str(lib))
+        return self._compiled[steps]
 
     def initial_state(self, q0: np.ndarray) -> np.ndarray:
         """At rest at motor angles q0 (the arm side aligned, no torque)."""

@@ -12,10 +12,6 @@ is the Python work of every sample: a run is the plant's RK4 and little else.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import tempfile
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,14 +19,14 @@ import numpy as np
 from modelgen import __version__
 from modelgen.control import Controller
 from modelgen.errors import ModelgenError
-from modelgen.fileio import cache_root
+from modelgen.fileio import content_hash
 from modelgen.sim.plant import Plant
 from modelgen.sim.simulation import SimulationConfig, SimulationResult, compute_metrics, tick_metrics
 from modelgen.sim.trajectory import Trajectory
 from modelgen.templates import environment
-from modelgen.verify.c_library import compile_shared
+from modelgen.verify.c_library import cached_shared_library
 
-_LOADED: dict[Any, Any] = {}  # per process: library hash (and what determines it) -> its run function
+_LOADED: dict[tuple, Any] = {}  # per process: what determines a loop library -> its run function
 
 _DOUBLE_P = ctypes.POINTER(ctypes.c_double)
 
@@ -40,7 +36,7 @@ def loop_library(package: dict[str, bytes], prefix: str, controller: Controller,
     disk by the hash of everything compiled into it and loaded once per process."""
     robot = plant.robot
     # the plant step depends on the layout and the step, not on the profile's numbers (inputs)
-    quick = (_sources_hash(package), controller.c_name, plant.layout, plant.plant_dt, robot.hash)
+    quick = (content_hash(package), controller.c_name, plant.layout, plant.plant_dt, robot.hash)
     if quick in _LOADED:
         return _LOADED[quick]
     loop = (
@@ -59,32 +55,11 @@ def loop_library(package: dict[str, bytes], prefix: str, controller: Controller,
     sources = {name: data for name, data in package.items() if "/" not in name and name != "bench_main.c"}
     sources["profile_loop.c"] = loop.encode()
     sources["plant_step.c"] = plant.step_source().encode()
-    key = _sources_hash(sources)[:20]
-    if key in _LOADED:
-        _LOADED[quick] = _LOADED[key]
-        return _LOADED[key]
-    lib = cache_root() / "profile-loops" / key / "loop.so"
-    if not lib.exists():
-        lib.parent.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=lib.parent.parent, prefix=f".{key}-") as tmp:
-            src = Path(tmp) / "src"
-            src.mkdir()
-            for name, data in sources.items():
-                (src / name).write_bytes(data)
-            built = compile_shared(src, Path(tmp) / "build")
-            lib.parent.mkdir(exist_ok=True)
-            os.replace(built, lib)  # atomic: a concurrent worker sees the whole library or none
+    lib = cached_shared_library(sources, "profile-loops")
     run = ctypes.CDLL(str(lib)).run
     run.restype = ctypes.c_long
-    _LOADED[key] = _LOADED[quick] = run
+    _LOADED[quick] = run
     return run
-
-
-def _sources_hash(files: dict[str, bytes]) -> str:
-    h = hashlib.sha256()
-    for name in sorted(files):
-        h.update(name.encode() + b"\0" + files[name] + b"\0")
-    return h.hexdigest()
 
 
 def run_profile_loop(

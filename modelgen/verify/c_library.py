@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import ctypes
 import json
+import os
 import subprocess
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from modelgen.errors import ModelgenError
+from modelgen.fileio import cache_root, content_hash
 
 UNIT_ROUNDOFF_F32 = 2.0**-24
 UNIT_ROUNDOFF_F64 = 2.0**-53
@@ -175,6 +178,25 @@ def rounding_error_bound(
     jac0 = ca.substitute(jac, e_all, ca.DM.zeros(e_all.shape))
     bound = ca.densify(unit_roundoff * ca.mtimes(ca.fabs(jac0), ca.DM(weights)))
     return ca.Function(f"{f.name()}_f32_bound", ins, [bound])
+
+
+def cached_shared_library(sources: dict[str, bytes], kind: str) -> Path:
+    """The shared library of these C sources (file name -> bytes), compiled once per content and
+    host into ``cache_root()/kind/<hash>/lib.so``: built in a temporary sibling and renamed into
+    place, so a concurrent process sees a whole build or none."""
+    key = content_hash(sources)[:20]
+    lib = cache_root() / kind / key / "lib.so"
+    if not lib.exists():
+        lib.parent.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=lib.parent.parent, prefix=f".{key}-") as tmp:
+            src = Path(tmp) / "src"
+            src.mkdir()
+            for name, data in sources.items():
+                (src / name).write_bytes(data)
+            built = compile_shared(src, Path(tmp) / "build")
+            lib.parent.mkdir(exist_ok=True)
+            os.replace(built, lib)
+    return lib
 
 
 def compile_shared(folder: Path, build_dir: Path, cc: str = "gcc", extra: tuple[str, ...] = ()) -> Path:
