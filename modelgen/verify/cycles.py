@@ -88,7 +88,7 @@ class Instruction:
         ops = self.operands.replace(" ", "")
         if self.kind in ("branch", "table"):
             return True
-        if self.kind == "multiple" or self.base in ("ldm", "pop"):
+        if self.kind == "multiple":
             return "pc" in _register_list(ops)
         first = ops.split(",", 1)[0]
         return first == "pc" and self.kind in ("alu", "load")
