@@ -113,6 +113,8 @@ def _robot(name: str) -> Robot:
     from modelgen.description import load_robot, plausibility_warnings
 
     robot = load_robot(name)
+    for note in robot.notes:  # what a model-only description left to defaults
+        click.echo(f"note: {robot.source}: {note}", err=True)
     _warn(plausibility_warnings(robot))
     return robot
 
@@ -137,6 +139,7 @@ def derive(robot: str, as_json: bool) -> None:
     click.echo(f"{summary['robot']}: {summary['source']}  (sha256 {summary['description_sha256'][:12]})")
     click.echo(f"motor coordinates {summary['coordinates']['motors']}, joints {summary['coordinates']['joints']}")
     click.echo("variants: " + ", ".join(f"{k}={v}" for k, v in summary["variants"].items()))
+    click.echo(f"route: {summary['route']}")
     click.echo(f"\n{'term (motor coordinates)':34s} {'arith ops':>9s}  transcendental")
     for name, size in summary["terms"].items():
         trans = format_calls(size["transcendental"], empty="-")
@@ -144,12 +147,15 @@ def derive(robot: str, as_json: bool) -> None:
     click.echo(f"\n{'simplified model':34s} {'arith ops':>9s}  summary")
     for name, s in summary["simplified"].items():
         click.echo(f"{name:34s} {s['size']['arithmetic']:9d}  {s['summary']}")
-    const = summary["simplified"]["eq96"]["constants"]
-    click.echo("\neq. 96 constants: " + ", ".join(f"{k}={v:.5g}" for k, v in const.items()))
-    click.echo(f"  fitted on: {summary['simplified']['eq96']['sample']}")
-    click.echo(
-        f"\nregressor Y: {summary['regressor_shape'][0]} x {summary['regressor_shape'][1]} (tau = Y delta, eq. 20)"
-    )
+    if "eq96" in summary["simplified"]:
+        const = summary["simplified"]["eq96"]["constants"]
+        click.echo("\neq. 96 constants: " + ", ".join(f"{k}={v:.5g}" for k, v in const.items()))
+        click.echo(f"  fitted on: {summary['simplified']['eq96']['sample']}")
+    if summary["regressor_shape"] is not None:
+        rows, cols = summary["regressor_shape"]
+        click.echo(f"\nregressor Y: {rows} x {cols} (tau = Y delta, eq. 20)")
+    else:
+        click.echo("\nregressor Y: none on this route (the Lagrangian route has it)")
     t = summary["timings_s"]
     click.echo(
         f"time: full model {t['full_model']} s, simplified fit {t['simplified_fit']} s, "
@@ -213,13 +219,23 @@ def generate(robot: str, out_dir: str | None, precision: str, gains: str | None,
 @click.option("--name", "name", default=None, help="robot.name of the description (default: from the URDF)")
 @click.option("--out", "out_file", type=click.Path(dir_okay=False), required=True, help="the TOML file to write")
 @click.option("--no-snap", is_flag=True, help="keep rpy angles near a quarter turn as written")
+@click.option(
+    "--model-only", is_flag=True, help="write only what the model needs (no motors, encoder or simplified section)"
+)
 def import_urdf(
-    urdf_file: str, base: str | None, tip: str | None, name: str | None, out_file: str, no_snap: bool
+    urdf_file: str,
+    base: str | None,
+    tip: str | None,
+    name: str | None,
+    out_file: str,
+    no_snap: bool,
+    model_only: bool,
 ) -> None:
-    """Write a full TOML description of a serial revolute chain in a URDF: frames, bodies and joint
-    limits from the URDF; motors as direct drives with its effort and velocity limits; encoder,
-    command scale and simplified-model section as flagged placeholders to edit. Then every modelgen
-    command takes the TOML file (the Lagrangian derivation: practical up to 3-4 joints)."""
+    """Write a TOML description of a serial revolute chain in a URDF: frames, bodies and joint
+    limits from the URDF; motors as direct drives, or linear transmissions of its SimpleTransmission
+    reductions, with its effort and velocity limits; encoder, command scale and simplified-model
+    section as flagged placeholders to edit (left out with --model-only). Then every modelgen
+    command takes the TOML file (Lagrange up to 3 joints, Newton-Euler beyond)."""
     import shlex
     from pathlib import Path
 
@@ -233,7 +249,9 @@ def import_urdf(
         click.echo(f"note: {note}", err=True)
     name = name or c_identifier(chain.name).lower()
     args = [Path(urdf_file).name] + [f"--{k}={v}" for k, v in (("base", chain.base), ("tip", chain.tip)) if v]
-    text = description_toml(chain, name, "modelgen import-urdf " + " ".join(shlex.quote(a) for a in args))
+    args += [f"--name={name}"] + ["--no-snap"] * no_snap + ["--model-only"] * model_only
+    command = "modelgen import-urdf " + " ".join(shlex.quote(a) for a in args)
+    text = description_toml(chain, name, command, model_only)
     out = Path(out_file)
     if out.exists() and not (out.is_file() and written_by_import(out.read_text(errors="replace"))):
         raise ModelgenError(f"{out}: exists and was not written by modelgen import-urdf; not overwritten")

@@ -42,8 +42,10 @@ def test_imported_description_generates_c_equal_to_pinocchio(robot, tip, joints,
         assert proc.returncode == 0, proc.stderr
         lib = CLibrary(compile_shared(pkg, tmp_path / f"build_{snap}"), pkg / "manifest.json")
         worst = compare(chain, model, lib, 200, seed=joints)
-        print(f"{robot} through import-urdf ({'snapped' if snap else 'not snapped'}) and the TOML route vs Pinocchio, "
-              f"worst relative error at 200 states: {({k: f'{v:.1e}' for k, v in worst.items()})}")
+        print(
+            f"{robot} through import-urdf ({'snapped' if snap else 'not snapped'}) and the TOML route vs Pinocchio, "
+            f"worst relative error at 200 states: { ({k: f'{v:.1e}' for k, v in worst.items()}) }"
+        )
         assert all(v < (1e-9 if snap else 1e-12) for k, v in worst.items() if k != "skew"), worst
         assert worst["skew"] < 1e-6, worst  # Mdot from central differences of Pinocchio's M
 
@@ -77,7 +79,9 @@ def test_a_file_it_did_not_write_is_not_overwritten(tmp_path):
     # its own output it replaces
     again = tmp_path / "dp.toml"
     for _ in range(2):
-        assert _cli("import-urdf", str(robots_folder() / REAL["double_pendulum"][0]), "--out", str(again)).returncode == 0
+        assert (
+            _cli("import-urdf", str(robots_folder() / REAL["double_pendulum"][0]), "--out", str(again)).returncode == 0
+        )
 
 
 def test_the_written_description_flags_what_a_urdf_does_not_hold(tmp_path):
@@ -90,3 +94,87 @@ def test_the_written_description_flags_what_a_urdf_does_not_hold(tmp_path):
     r = load_robot(str(out))
     np.testing.assert_allclose(np.degrees(r.joint_ranges), [[-180, 180], [-180, 180]])
     assert Path(str(r.source)).name == "dp.toml"
+
+
+GEARS = (100.0, -50.0, 80.5)  # the UR5's first three SimpleTransmissions, one reversed
+
+
+def test_simple_transmission_reductions_become_linear_transmissions_in_motor_space(tmp_path):
+    """A URDF's SimpleTransmission reductions N become linear transmissions theta = q / N: the
+    generated motor-space C equals Pinocchio's joint-space dynamics carried through J = diag(1/N)
+    (tau_m = tau / N, M_m = J M J, G_m = G / N, C_m qd_m = h / N with h the velocity terms), and the
+    motors' limits are the joints' carried through the gears."""
+    text = (robots_folder() / REAL["ur5"][0]).read_text()
+    for k, n in enumerate(GEARS):  # the transmissions are in joint order
+        text = text.replace(
+            "<mechanicalReduction>1</mechanicalReduction>", f"<mechanicalReduction>{n}</mechanicalReduction>", 1
+        )
+    urdf = tmp_path / "ur5_geared.urdf"
+    urdf.write_text(text)
+    toml = tmp_path / "ur5g.toml"
+    proc = _cli("import-urdf", str(urdf), "--out", str(toml), "--name", "ur5g", "--tip", "forearm_link", "--no-snap")
+    assert proc.returncode == 0, proc.stderr
+    robot = load_robot(str(toml))
+    assert [t.type for t in robot.data.transmissions] == ["linear"] * 3
+    assert [t.reduction for t in robot.data.transmissions] == list(GEARS)
+    chain = load_chain(urdf, tip="forearm_link", snap_rad=0.0)
+    N = np.array(GEARS)
+    np.testing.assert_allclose(robot.torque_limits, [j.effort for j in chain.joints] / np.abs(N))
+    np.testing.assert_allclose(robot.velocity_limits, [j.velocity for j in chain.joints] * np.abs(N))
+    pkg = tmp_path / "pkg"
+    proc = _cli("generate", str(toml), "--out", str(pkg), "--precision", "double")
+    assert proc.returncode == 0, proc.stderr
+    lib = CLibrary(compile_shared(pkg, tmp_path / "build"), pkg / "manifest.json")
+    model = pinocchio_chain(urdf, chain)
+    data = model.createData()
+    still = model.copy()
+    still.gravity.linear[:] = 0.0
+    still_data = still.createData()
+    rng = np.random.default_rng(7)
+    worst = dict.fromkeys(("inverse_dynamics", "mass_matrix", "coriolis_qd", "gravity"), 0.0)
+    J = np.diag(1.0 / N)
+    for _ in range(200):
+        theta = rng.uniform([j.lower for j in chain.joints], [j.upper for j in chain.joints])
+        thd, thdd = rng.uniform(-2, 2, 3), rng.uniform(-5, 5, 3)
+        q, qd, qdd = N * theta, N * thd, N * thdd
+        call = lambda name, *x: lib.call(f"ur5g_{name}", "double", *x)[1][0]  # noqa: E731
+        expected = {
+            "inverse_dynamics": pin.rnea(model, data, theta, thd, thdd) / N,
+            "mass_matrix": J @ pin.crba(model, data, theta) @ J,
+            "gravity": pin.computeGeneralizedGravity(model, data, theta) / N,
+            "coriolis_qd": pin.nonLinearEffects(still, still_data, theta, thd) / N,
+        }
+        expected["mass_matrix"] = np.triu(expected["mass_matrix"]) + np.triu(expected["mass_matrix"], 1).T
+        got = {
+            "inverse_dynamics": call("inverse_dynamics", q, qd, qdd),
+            "mass_matrix": call("mass_matrix", q).reshape(3, 3),
+            "gravity": call("gravity", q),
+            "coriolis_qd": call("coriolis_matrix", q, qd).reshape(3, 3) @ qd,
+        }
+        for k in worst:
+            scale = max(float(np.max(np.abs(expected[k]))), 1e-300)
+            worst[k] = max(worst[k], float(np.max(np.abs(got[k] - expected[k]))) / scale)
+    print(
+        f"UR5 to joint 3 through reductions {GEARS}, motor-space C vs Pinocchio through the gears, "
+        f"worst relative error at 200 states: { ({k: f'{v:.1e}' for k, v in worst.items()}) }"
+    )
+    assert all(v < 1e-12 for v in worst.values()), worst
+
+
+def test_other_urdf_transmissions_are_reported_not_imported(tmp_path):
+    text = (robots_folder() / REAL["double_pendulum"][0]).read_text()
+    tail = """<transmission name="pair"><type>transmission_interface/DifferentialTransmission</type>
+      <joint name="joint1"><hardwareInterface>EffortJointInterface</hardwareInterface></joint>
+      <joint name="joint2"><hardwareInterface>EffortJointInterface</hardwareInterface></joint>
+      <actuator name="a1"><mechanicalReduction>2</mechanicalReduction></actuator>
+      <actuator name="a2"><mechanicalReduction>2</mechanicalReduction></actuator></transmission></robot>"""
+    urdf = tmp_path / "dp.urdf"
+    urdf.write_text(text.replace("</robot>", tail))
+    out = tmp_path / "dp.toml"
+    proc = _cli("import-urdf", str(urdf), "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert (
+        "transmission[pair] (transmission_interface/DifferentialTransmission) of joint1, joint2: not imported"
+        in proc.stderr
+    )
+    assert [t.type for t in load_robot(str(out)).data.transmissions] == ["direct", "direct"]

@@ -107,3 +107,69 @@ def test_encoder_conversions(sprinta):
     for i, it in enumerate(tr.items):
         if isinstance(it.law, GimbalDrive):
             assert it.law.branch[0] <= u[i] <= it.law.branch[1]
+
+
+GEARED = {"theta1": (50.0, 0.0), "theta2": (-20.5, 10.0)}  # reduction, output offset (deg)
+
+
+def geared_planar2():
+    """planar2 with both joints behind constant-ratio gears (one reversed, one with an offset)."""
+    import tomllib
+    from importlib import resources
+
+    import tomli_w
+
+    from modelgen.description import parse_robot
+
+    d = tomllib.loads((resources.files("modelgen.description") / "robots" / "planar2.toml").read_text())
+    d["robot"]["name"] = "geared2"
+    for t in d["transmissions"]:
+        reduction, offset = GEARED[t["joint"]]
+        t.update(type="linear", reduction=reduction, output_offset_deg=offset)
+    return parse_robot(tomli_w.dumps(d).encode(), "geared2.toml")
+
+
+def test_linear_law_inverse_ratio_and_closed_form():
+    from modelgen.model.transmission import LinearDrive
+
+    law = LinearDrive(-20.5, math.radians(10.0))
+    u = np.linspace(-60.0, 60.0, 41)
+    np.testing.assert_allclose(law.inverse(law.output(u)), u, rtol=0, atol=1e-12)
+    h = 1e-6
+    np.testing.assert_allclose(law.ratio(u), (law.output(u + h) - law.output(u - h)) / (2 * h), rtol=1e-8)
+    np.testing.assert_array_equal(law.ratio_derivative(u), 0.0)
+    x = sp.Symbol("u", real=True)
+    v = law.trig_argument(x)
+    s, c, r, dr = law.closed_form(sp.sin(v), sp.cos(v))
+    f = sp.lambdify(x, [s, c, r, dr])
+    for uk in u:
+        sk, ck, rk, drk = f(uk)
+        assert abs(sk - math.sin(law.output(uk))) < 1e-13 and abs(ck - math.cos(law.output(uk))) < 1e-13
+        assert rk == pytest.approx(-1 / 20.5, rel=1e-15) and drk == 0
+
+
+def test_geared_motor_model_is_the_joint_model_through_the_gears(planar2_ref):
+    """Motor-space dynamics through linear transmissions: tau_m = J^T tau(theta) with theta = offset +
+    q / N and J = diag(1/N), against the planar2 reference (itself checked against eq. 151-153),
+    and the efficient route against the direct Lagrangian in motor coordinates."""
+    from modelgen.model.dynamics import derive
+    from modelgen.model.dynamics_direct import derive_direct
+    from modelgen.model.reference import ReferenceModel
+
+    robot = geared_planar2()
+    model = derive(robot)
+    ref = ReferenceModel(model)
+    direct = derive_direct(robot).lambdify()
+    N = np.array([GEARED[j][0] for j in robot.joint_names])
+    off = np.radians([GEARED[j][1] for j in robot.joint_names])
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q, qd, qdd = rng.uniform(-100, 100, 2), rng.uniform(-50, 50, 2), rng.uniform(-200, 200, 2)
+        theta, thd, thdd = off + q / N, qd / N, qdd / N
+        tau = planar2_ref.inverse_dynamics(theta, thd, thdd) / N
+        np.testing.assert_allclose(ref.inverse_dynamics(q, qd, qdd), tau, rtol=1e-12, atol=1e-12 * np.max(np.abs(tau)))
+        M, h, G, _, _ = direct(*q, *qd, *qdd)
+        Mm = np.diag(1 / N) @ planar2_ref.mass_matrix(theta) @ np.diag(1 / N)
+        np.testing.assert_allclose(np.array(M, dtype=float), Mm, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(ref.mass_matrix(q), Mm, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(np.ravel(np.array(G, dtype=float)), ref.gravity(q), rtol=1e-12, atol=1e-12)

@@ -162,9 +162,10 @@ def _random_inertia(rng) -> np.ndarray:
     return Q @ np.diag([a, b, c]) @ Q.T
 
 
-def random_urdf(rng, n: int) -> str:
-    """A serial chain of n moving joints (revolute, continuous, prismatic; random unit axes,
-    negative components included), with a fixed joint and a massless frame link here and there."""
+def random_urdf(rng, n: int, prismatic: bool = True) -> str:
+    """A serial chain of n moving joints (revolute, continuous, prismatic unless not wanted; random
+    unit axes, negative components included), with a fixed joint and a massless frame link here and
+    there."""
 
     def origin() -> str:
         xyz = " ".join(f"{x:.17g}" for x in rng.uniform(-0.4, 0.4, 3))
@@ -182,7 +183,7 @@ def random_urdf(rng, n: int) -> str:
     parts = ['<robot name="random">', '<link name="l0"/>']
     parent = "l0"
     for i in range(n):
-        kind = rng.choice(["revolute", "continuous", "prismatic"], p=[0.6, 0.2, 0.2])
+        kind = rng.choice(["revolute", "continuous", "prismatic"], p=[0.6, 0.2, 0.2] if prismatic else [0.75, 0.25, 0])
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
         limit = '<limit lower="-2" upper="2" effort="50" velocity="3"/>' if kind != "continuous" else ""

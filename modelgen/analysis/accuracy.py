@@ -22,8 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from modelgen.description import Robot, TrajectoryOptions
-from modelgen.model.dynamics import Model
-from modelgen.model.reference import ReferenceModel
+from modelgen.model.routes import DynamicsModel, Reference
 from modelgen.model.sampling import random_motor_states
 from modelgen.model.simplified import Sample, SimplifiedModel, default_sample, fit_family
 from modelgen.sim.trajectory import make_trajectory
@@ -87,7 +86,7 @@ class AccuracyRow:
     gravity: dict
 
 
-def model_errors(ref: ReferenceModel, simp: SimplifiedModel, case: Case, limits: np.ndarray) -> AccuracyRow:
+def model_errors(ref: Reference, simp: SimplifiedModel, case: Case, limits: np.ndarray) -> AccuracyRow:
     M = ref.mass_matrix(case.q)
     e_inertia = simp.inertia_torque(case.q, case.qdd) - np.einsum("kij,kj->ki", M, case.qdd)
     e_coriolis = simp.coriolis_torque(case.q, case.qd) - ref.coriolis(case.q, case.qd)
@@ -152,9 +151,9 @@ class AccuracyReport:
         return "\n".join(out)
 
 
-def _patterns(model: Model) -> list[tuple[str, list, list]]:
+def _patterns(model: DynamicsModel) -> list[tuple[str, list, list]]:
     n = model.n
-    opts = model.robot.data.simplified
+    opts = model.robot.simplified
     diag_m = [[i, i] for i in range(1, n + 1)]
     dense_m = [[i, j] for i in range(1, n + 1) for j in range(1, n + 1)]
     diag_c = [[i, i, i] for i in range(1, n + 1)]
@@ -167,17 +166,18 @@ def _patterns(model: Model) -> list[tuple[str, list, list]]:
     ]
 
 
-def _samples(model: Model, cases: list[Case]) -> list[tuple[str, Sample]]:
+def _samples(model: DynamicsModel, cases: list[Case]) -> list[tuple[str, Sample]]:
+    samples = [("workspace (default)", default_sample(model))]
     tests = [c for c in cases if c.name != WORKSPACE]
-    q = np.concatenate([c.q for c in tests])
-    qd = np.concatenate([c.qd for c in tests])
-    return [
-        ("workspace (default)", default_sample(model)),
-        ("test trajectories", Sample(q, qd, f"the demands of {', '.join(c.name for c in tests)} ({len(q)} states)")),
-    ]
+    if tests:  # a description without a study file has no test demands to fit on
+        q = np.concatenate([c.q for c in tests])
+        qd = np.concatenate([c.qd for c in tests])
+        label = f"the demands of {', '.join(c.name for c in tests)} ({len(q)} states)"
+        samples.append(("test trajectories", Sample(q, qd, label)))
+    return samples
 
 
-def pattern_sample_study(model: Model, cases: list[Case], ref: ReferenceModel) -> list[StudyRow]:
+def pattern_sample_study(model: DynamicsModel, cases: list[Case], ref: Reference) -> list[StudyRow]:
     limits = model.robot.torque_limits
     rows = []
     for p_label, mass_pattern, monomials in _patterns(model):
@@ -195,7 +195,7 @@ def pattern_sample_study(model: Model, cases: list[Case], ref: ReferenceModel) -
 
 
 def assess(
-    model: Model,
+    model: DynamicsModel,
     family: dict[str, SimplifiedModel],
     tests: tuple[str, ...] = (),
     cases: list[Case] | None = None,
@@ -206,10 +206,10 @@ def assess(
     the workspace (or on the given ``cases``)."""
     robot = model.robot
     cases = cases or evaluation_cases(robot, tests, options=options)
-    ref = ReferenceModel(model)
+    ref = model.reference
     limits = robot.torque_limits
     rows = [model_errors(ref, simp, c, limits) for simp in family.values() for c in cases]
-    study = pattern_sample_study(model, cases, ref) if with_study else []
+    study = pattern_sample_study(model, cases, ref) if with_study and family else []
     return AccuracyReport(
         robot.name,
         [{"name": c.name, "description": c.description, "states": len(c.q)} for c in cases],

@@ -39,7 +39,7 @@ def _controllers_readme(robot: Robot, entries: list[dict]) -> str:
         f"{p}_controller2_simplified_reset(&st);",
         "/* every sample period: measured q (rad), qd (rad/s), demand q_d, qd_d, qdd_d */",
         f"if ({p}_controller2_simplified_step(&par, &st, q, qd, q_d, qd_d, qdd_d, tau) == {p.upper()}_OK)",
-        f"    {p}_torque_to_command(tau, command);   /* +/- {robot.data.robot.command_full_scale} drive commands */",
+        f"    {p}_torque_to_command(tau, command);   /* +/- {robot.command_full_scale} drive commands */",
         "```",
         "",
         "| controller | computes | sample period | cost of `_step` |",
@@ -71,7 +71,7 @@ def package_files(
     float build's sin and cos by the bounded-range kernel or (``trig="libm"``) libm's."""
     config = PackageConfig(PRECISIONS[precision], trig)
     firmware = firmware_example(robot, controllers or [], config)
-    subject = robot_subject(robot)
+    subject = robot_subject(robot, next((s.route for s in specs if s.name == "inverse_dynamics"), ""))
     files = render_model_package(subject, specs, config, with_controllers=bool(controllers), firmware=firmware)
     if firmware:
         files.update(render_firmware(subject, firmware))

@@ -63,6 +63,7 @@ class RenderedFunction:
     bench_args_double: str
     bench_args_float: str
     has_float: bool
+    route: str
 
     @property
     def ops(self) -> str:
@@ -115,6 +116,7 @@ def _render_function(spec: FunctionSpec, prefix: str, targets: list[CTarget]) ->
         bench_args_double=", ".join(bench_in_d + outs_d),
         bench_args_float=", ".join(bench_in_f + outs_f),
         has_float=any(t.precision == "float" for t in targets),
+        route=spec.route,
     )
 
 
@@ -162,7 +164,7 @@ class PackageSubject:
     route: str  # which derivation produced the functions
 
 
-def robot_subject(robot: Robot) -> PackageSubject:
+def robot_subject(robot: Robot, route: str) -> PackageSubject:
     motor_list = ", ".join(robot.motor_names)
     return PackageSubject(
         prefix=robot.name,
@@ -180,7 +182,7 @@ def robot_subject(robot: Robot) -> PackageSubject:
         command_full_scale=robot.data.robot.command_full_scale,
         bench=bench_state(robot),
         units={"angle": "rad", "velocity": "rad/s", "acceleration": "rad/s^2", "torque": "N m"},
-        route="Lagrange in SymPy, motor coordinates through the transmissions (model/dynamics.py)",
+        route=route,
     )
 
 
@@ -342,6 +344,7 @@ def render_model_package(
                 "inputs": [{"name": p.name, "size": p.size, "unit": p.unit} for p in f.inputs],
                 "outputs": [{"name": p.name, "size": p.size, "unit": p.unit} for p in f.outputs],
                 "operations": f.op_count.as_dict(),
+                **({"route": f.route} if f.route else {}),
                 "stack_bytes": {"double": f.stack_double, "float": f.stack_float},
             }
             for f in functions
@@ -440,8 +443,8 @@ def render_controllers(
         gains_source=gains_source,
         controllers=rendered,
         targets=targets,
-        rad_per_count=2.0 * np.pi / robot.data.robot.encoder_counts_per_rev,
-        full_scale=float(robot.data.robot.command_full_scale),
+        rad_per_count=2.0 * np.pi / robot.encoder_counts_per_rev,
+        full_scale=float(robot.command_full_scale),
     )
     files = {f"{prefix}_controllers.h": env.get_template("controllers.h.j2").render(ctx)}
     for t in targets:

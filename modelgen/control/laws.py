@@ -31,7 +31,6 @@ import numpy as np
 from modelgen.control.registry import ControllerSpec, Parameter, State, TuningRule, register, registry, spec
 from modelgen.description import Gains, Robot
 from modelgen.errors import DescriptionError
-from modelgen.model.dynamics import Model
 from modelgen.model.functions import FunctionSpec
 from modelgen.model.simplified import SimplifiedModel
 
@@ -171,16 +170,18 @@ def _psi_weight(switched: bool, psi: dict) -> Any:
     return ca.fmin(1.0, ca.fmax(0.0, (radius - psi["inner"]) / (psi["outer"] - psi["inner"])))
 
 
-def regressor_full(symbolic_model: Model) -> tuple[ca.Function, np.ndarray, list[str]]:
+def regressor_full(symbolic_model: Any) -> tuple[ca.Function, np.ndarray, list[str]]:
     """Y(q, qd, v, a) with Y delta = M(q) a + C(q, qd) v + G(q) (eq. 20 with two velocities), from the
-    parameter-symbolic motor model; only the parameters that act on the motors are kept."""
+    parameter-symbolic motor model (the Lagrangian route's); only the parameters that act on the
+    motors are kept."""
     import sympy as sp
 
     from modelgen.model.casadi_export import Translator
     from modelgen.model.dynamics import linear_jacobian, primitive_definitions
+    from modelgen.model.routes import lagrangian
     from modelgen.model.trigpoly import exact
 
-    m = symbolic_model
+    m = lagrangian(symbolic_model, "the full model's regressor (adaptive laws, reference plant)")
     mm = m.motor_symbolic
     n = m.n
     v = [sp.Symbol(f"v{i}", real=True) for i in range(n)]
@@ -751,7 +752,7 @@ def build_controller(
     p_values, p_names = _gain_vector(table, law, robot, gains.source)
     n = robot.n
     spec_map = {s.name: s for s in specs}
-    member = simplified[robot.data.simplified.controller_model]
+    member = simplified[robot.simplified.controller_model]
     ff = feedforward(model, spec_map, member, n, model_scale) if law.feedforward else None
     q, qd, q_d, qd_d, qdd_d = (ca.SX.sym(x, n) for x in ("q", "qd", "q_d", "qd_d", "qdd_d"))
     n_state = n if law.state is State.INTEGRATOR else 0
@@ -760,9 +761,9 @@ def build_controller(
     if law.state is State.ADAPTIVE:
         if model == "full":
             if symbolic_model is None:
-                from modelgen.model.dynamics import derive
+                from modelgen.model.routes import derive_model
 
-                symbolic_model = derive(robot)
+                symbolic_model = derive_model(robot)
             regressor, delta0, _ = regressor_full(symbolic_model)
         else:
             regressor, delta0, _ = regressor_simplified(member, n)
@@ -851,8 +852,13 @@ def build_controllers(
 
 def check_gains(robot: Robot, gains: Gains) -> None:
     """Validate every controller table of ``gains`` that names a registered law, without building it:
-    a bad data file fails when it is read, before any derivation."""
+    a bad data file fails when it is read, before any derivation. Controllers need the drive
+    interface (encoder counts, command scale) and the simplified models, which a model-only
+    description may leave out: that fails here too."""
     known = registry()
+    if gains.controllers:
+        for needed in ("encoder_counts_per_rev", "command_full_scale", "simplified"):
+            getattr(robot, needed)  # the description's one-line error where it is missing
     for name in gains.controllers:
         law = known.get(name)
         if law is None:

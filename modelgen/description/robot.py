@@ -44,13 +44,19 @@ class RobotInfo(_Strict):
     title: str = ""
     gravity: float
     base_height: float = 0.0
-    encoder_counts_per_rev: int
-    command_full_scale: int
+    # the drive interface: needed by controllers and simulations, not by the model
+    encoder_counts_per_rev: int | None = None
+    command_full_scale: int | None = None
+    # the derivation route (model/routes.py): Lagrange up to 3 joints, Newton-Euler beyond
+    derivation: Literal["auto", "lagrange", "newton_euler"] = "auto"
 
 
 class Joint(_Strict):
     name: str
     range_deg: list[float]
+    # only without [[motors]]: the limits of the direct drive the joint then gets
+    torque_limit: float | None = None
+    velocity_limit: float | None = None
 
 
 class Motor(_Strict):
@@ -69,6 +75,7 @@ class Transmission(_Strict):
     gradient_deg: float | None = None
     sign: int = 1
     branch_deg: list[float] | None = None
+    reduction: float | None = None  # linear: motor turns per joint turn (theta = output_offset + u / reduction)
 
 
 class Frame(_Strict):
@@ -123,16 +130,20 @@ class SimplifiedOptions(_Strict):
 class DescriptionFile(_Strict):
     robot: RobotInfo
     joints: list[Joint]
-    motors: list[Motor]
-    transmissions: list[Transmission]
+    # A model needs only the joints, frames and bodies: without [[motors]] each joint is driven
+    # directly by a motor of its own (``model_only_defaults``), a joint without a transmission then
+    # gets a direct one, the end point defaults to the last frame's origin, and without
+    # [simplified] there are no simplified models.
+    motors: list[Motor] = []
+    transmissions: list[Transmission] = []
     frames: list[Frame]
-    end_point: EndPoint
+    end_point: EndPoint | None = None
     bodies: list[Body]
     variants: Variants = Variants()
-    simplified: SimplifiedOptions
+    simplified: SimplifiedOptions | None = None
 
 
-TRANSMISSION_TYPES = ("direct", "gimbal_drive")
+TRANSMISSION_TYPES = ("direct", "linear", "gimbal_drive")
 
 
 @dataclass(frozen=True)
@@ -176,6 +187,28 @@ class Robot:
     source: RobotSource
     data: DescriptionFile
     hash: str  # sha256 of the file's bytes, printed into generated code and reports
+    notes: tuple[str, ...] = ()  # what a model-only description left to defaults
+
+    def _missing(self, field: str, needed_by: str) -> DescriptionError:
+        return DescriptionError(str(self.source), field, f"missing; needed by {needed_by}")
+
+    @property
+    def end_point(self) -> EndPoint:
+        assert self.data.end_point is not None  # parse_robot fills in the default
+        return self.data.end_point
+
+    @property
+    def simplified(self) -> SimplifiedOptions:
+        """The [simplified] section; an error where something needs the simplified models and there is none."""
+        if self.data.simplified is None:
+            raise self._missing("simplified", "the simplified models (the controllers' simplified feedforward)")
+        return self.data.simplified
+
+    @property
+    def command_full_scale(self) -> int:
+        if self.data.robot.command_full_scale is None:
+            raise self._missing("robot.command_full_scale", "the controllers (their drive commands)")
+        return self.data.robot.command_full_scale
 
     @property
     def name(self) -> str:
@@ -210,8 +243,14 @@ class Robot:
         return np.array([m.velocity_limit for m in self.data.motors], dtype=float)
 
     @property
+    def encoder_counts_per_rev(self) -> int:
+        if self.data.robot.encoder_counts_per_rev is None:
+            raise self._missing("robot.encoder_counts_per_rev", "the controllers and simulations (errors in counts)")
+        return self.data.robot.encoder_counts_per_rev
+
+    @property
     def counts_per_rad(self) -> float:
-        return self.data.robot.encoder_counts_per_rev / (2.0 * math.pi)
+        return self.encoder_counts_per_rev / (2.0 * math.pi)
 
     def with_variants(self, **changes: str) -> Robot:
         """The same robot with some modelling variants changed (for comparisons in reports)."""
@@ -221,7 +260,7 @@ class Robot:
         tag = ",".join(f"{k}={v}" for k, v in sorted(changes.items()))
         digest = hashlib.sha256((self.hash + tag).encode()).hexdigest()
         tag = f"{self.source.variants},{tag}" if self.source.variants else tag
-        return Robot(source=replace(self.source, variants=tag), data=data, hash=digest)
+        return Robot(source=replace(self.source, variants=tag), data=data, hash=digest, notes=self.notes)
 
 
 def elementary_rotation(axis: str, degrees: float) -> np.ndarray:
@@ -390,8 +429,72 @@ def parse_robot(blob: bytes, source: RobotSource | str) -> Robot:
     except ValidationError as exc:
         first = exc.errors()[0]
         raise DescriptionError(where, _format_loc(first["loc"], raw), _pydantic_problem(first)) from None
+    data, notes = model_only_defaults(data, where)
     _check_semantics(data, where)
-    return Robot(source=source, data=data, hash=hashlib.sha256(blob).hexdigest())
+    return Robot(source=source, data=data, hash=hashlib.sha256(blob).hexdigest(), notes=notes)
+
+
+# a model-only description's motors: placeholders, reported, and used only for sampling states and
+# for the torque-error percentages (the model itself does not depend on them)
+DEFAULT_TORQUE_LIMIT = 100.0  # N m
+DEFAULT_VELOCITY_LIMIT = 3.0  # rad/s
+
+
+def model_only_defaults(d: DescriptionFile, f: str) -> tuple[DescriptionFile, tuple[str, ...]]:
+    """The description with what a model-only description may leave out filled in, and a note for each."""
+    notes: list[str] = []
+    update: dict[str, Any] = {}
+    if not d.motors:
+        motors, placeholder = [], []
+        for j in d.joints:
+            for key in ("torque_limit", "velocity_limit"):
+                value = getattr(j, key)
+                if value is None:
+                    placeholder.append(f"{j.name}.{key}")
+            motors.append(
+                Motor(
+                    name=f"{j.name}_motor",
+                    description=f"direct drive of joint {j.name} (no [[motors]] in the description)",
+                    torque_limit=DEFAULT_TORQUE_LIMIT if j.torque_limit is None else j.torque_limit,
+                    velocity_limit=DEFAULT_VELOCITY_LIMIT if j.velocity_limit is None else j.velocity_limit,
+                )
+            )
+        update["motors"] = motors
+        notes.append(
+            "no [[motors]]: each joint is driven directly by a motor named JOINT_motor"
+            + (
+                f"; placeholder limits {DEFAULT_TORQUE_LIMIT:g} N m and {DEFAULT_VELOCITY_LIMIT:g} rad/s "
+                f"for {', '.join(placeholder)} (a joint's torque_limit and velocity_limit set them)"
+                if placeholder
+                else ""
+            )
+        )
+        covered = {t.joint for t in d.transmissions}
+        missing = [j.name for j in d.joints if j.name not in covered]
+        if missing:
+            extra = [Transmission(joint=n, type="direct", input={f"{n}_motor": 1}) for n in missing]
+            update["transmissions"] = list(d.transmissions) + extra
+            if d.transmissions:
+                notes.append(f"no transmission for {', '.join(missing)}: driven directly")
+    else:
+        for i, j in enumerate(d.joints):
+            for key in ("torque_limit", "velocity_limit"):
+                if getattr(j, key) is not None:
+                    raise DescriptionError(
+                        f, f"joints[{i}] ({j.name}).{key}", "a limit of the motors: with [[motors]] it goes there"
+                    )
+    if d.end_point is None:
+        parents = {fr.parent for fr in d.frames}
+        leaves = [fr.name for fr in d.frames if fr.name not in parents]
+        if len(leaves) != 1:
+            raise DescriptionError(
+                f, "end_point", f"missing, and no single last frame to default to (frames ending a chain: {leaves})"
+            )
+        update["end_point"] = EndPoint(frame=leaves[0], position=[0.0, 0.0, 0.0])
+        notes.append(f"no [end_point]: the origin of frame {leaves[0]}")
+    if d.simplified is None:
+        notes.append("no [simplified]: the full model only (no simplified models)")
+    return (d.model_copy(update=update) if update else d), tuple(notes)
 
 
 def _finite(values, file, field, what="value"):
@@ -448,9 +551,9 @@ def _check_semantics(d: DescriptionFile, f: str) -> None:
         raise DescriptionError(f, "robot.gravity", f"must be in [0, 100] m/s^2 (got {r.gravity})")
     if not (math.isfinite(r.base_height) and abs(r.base_height) <= MAX_LENGTH_M):
         raise DescriptionError(f, "robot.base_height", f"not a plausible length in metres (got {r.base_height})")
-    if r.encoder_counts_per_rev <= 0:
+    if r.encoder_counts_per_rev is not None and r.encoder_counts_per_rev <= 0:
         raise DescriptionError(f, "robot.encoder_counts_per_rev", "must be positive")
-    if r.command_full_scale <= 0:
+    if r.command_full_scale is not None and r.command_full_scale <= 0:
         raise DescriptionError(f, "robot.command_full_scale", "must be positive")
 
     named: list[tuple[str, list[str]]] = [
@@ -546,9 +649,23 @@ def _check_transmissions(d, f, joints, motors):
         else:
             for key in ("gradient_deg", "branch_deg"):
                 if getattr(t, key) is not None:
-                    raise DescriptionError(f, f"{where}.{key}", "not used by a direct transmission")
+                    raise DescriptionError(f, f"{where}.{key}", f"not used by a {t.type} transmission")
             if t.sign != 1 or t.input_offset_deg != 0.0:
-                raise DescriptionError(f, f"{where}", "a direct transmission takes only input and output_offset_deg")
+                takes = "input, reduction" if t.type == "linear" else "input"
+                raise DescriptionError(
+                    f, f"{where}", f"a {t.type} transmission takes only {takes} and output_offset_deg"
+                )
+        if t.type == "linear":
+            if t.reduction is None:
+                raise DescriptionError(f, f"{where}.reduction", "missing required field for a linear transmission")
+            if not math.isfinite(t.reduction) or not 1e-3 <= abs(t.reduction) <= 1e5:
+                raise DescriptionError(
+                    f,
+                    f"{where}.reduction",
+                    f"must be a motor-turns-per-joint-turn ratio with 1e-3 <= |reduction| <= 1e5 (got {t.reduction})",
+                )
+        elif t.reduction is not None:
+            raise DescriptionError(f, f"{where}.reduction", f"not used by a {t.type} transmission")
     for j in d.joints:
         if j.name not in covered:
             raise DescriptionError(f, "transmissions", f"joint {j.name!r} has no transmission")
@@ -679,6 +796,8 @@ CONTROLLER_MODELS = ("eq96", "eq96_gravity", "eq96_gravity_fit")
 
 def _check_simplified(d, f):
     s = d.simplified
+    if s is None:
+        return
     n = len(d.joints)
     if not 2 <= s.grid_points <= 50 or (s.sample == "workspace_grid" and s.grid_points**n > MAX_SAMPLE_STATES):
         raise DescriptionError(
@@ -736,7 +855,8 @@ def plausibility_warnings(robot: Robot) -> list[str]:
     """Likely unit mistakes in a valid description, one line each (file: field: problem)."""
     d, f = robot.data, str(robot.source)
     out = []
-    reach = sum(float(np.linalg.norm(fr.translation)) for fr in d.frames) + float(np.linalg.norm(d.end_point.position))
+    reach = sum(float(np.linalg.norm(fr.translation)) for fr in d.frames)
+    reach += float(np.linalg.norm(robot.end_point.position))
     for i, b in enumerate(d.bodies):
         where = f"bodies[{i}] ({b.name})"
         if b.mass > MAX_PLAUSIBLE_MASS_KG:

@@ -71,6 +71,9 @@ class Chain:
     bodies: tuple[ChainBody, ...]
     hash: str = ""  # sha256 of the URDF's bytes and the chain's options
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)  # in the base frame, m/s^2
+    # per joint, a SimpleTransmission's mechanicalReduction (actuator turns per joint turn), or
+    # None where the URDF states none; empty for a chain that is not from a URDF
+    reductions: tuple[float | None, ...] = ()
     notes: tuple[str, ...] = field(default=(), compare=False)  # snaps, merges, dropped links
 
     @property
@@ -396,10 +399,49 @@ def parse_chain(
         )
     if dropped:
         r.notes.append(f"fixed to the base (no dynamics): {', '.join(dropped)}")
+    reductions = _reductions(urdf, [j.name for j in moving], r)
     digest = hashlib.sha256(f"{text}\0base={base}\0tip={tip}\0snap={snap_rad!r}".encode()).hexdigest()
     return Chain(
-        urdf.name or "robot", source, base, tip, tuple(joints), tuple(bodies), hash=digest, notes=tuple(r.notes)
+        urdf.name or "robot",
+        source,
+        base,
+        tip,
+        tuple(joints),
+        tuple(bodies),
+        hash=digest,
+        reductions=reductions,
+        notes=tuple(r.notes),
     )
+
+
+def _reductions(urdf: Any, chain_joints: list[str], r: _Reader) -> tuple[float | None, ...]:
+    """Each chain joint's SimpleTransmission reduction; other transmission types on the chain (a
+    differential couples two joints) are reported and not imported."""
+    found: dict[str, float] = {}
+    for t in getattr(urdf, "transmissions", None) or []:
+        names = [j.name for j in (getattr(t, "joints", None) or [])]
+        on_chain = [n for n in names if n in chain_joints]
+        if not on_chain:
+            continue
+        kind = str(getattr(t, "type", "") or "")
+        actuators = getattr(t, "actuators", None) or []
+        where = f"transmission[{t.name}]"
+        if not kind.endswith("SimpleTransmission") or len(names) != 1 or len(actuators) != 1:
+            r.notes.append(
+                f"{where} ({kind or 'no type'}) of {', '.join(on_chain)}: not imported "
+                "(only a SimpleTransmission maps to a description's linear transmission)"
+            )
+            continue
+        value = getattr(actuators[0], "mechanicalReduction", None)
+        if value is None:
+            continue
+        reduction = r.number(f"{where}.actuator[{actuators[0].name}].mechanicalReduction", value)
+        if reduction == 0.0:
+            raise r.error(f"{where}.actuator[{actuators[0].name}].mechanicalReduction", "must not be zero")
+        if on_chain[0] in found:
+            raise r.error(f"{where}.joint", f"joint {on_chain[0]!r} already has a transmission")
+        found[on_chain[0]] = reduction
+    return tuple(found.get(n) for n in chain_joints)
 
 
 def c_identifier(text: str, fallback: str = "robot") -> str:

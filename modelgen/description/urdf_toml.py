@@ -2,7 +2,8 @@
 file: the chain's joints become frames (their origin as a translation and a 3x3 fixed rotation,
 their axis as a coordinate axis or a unit vector), its merged bodies become bodies, and what a
 URDF does not hold gets a stated default the file's comments flag for editing: each motor a direct
-drive of its joint with the URDF's effort and velocity limits, the encoder resolution and drive
+drive of its joint (or a linear transmission of the joint's SimpleTransmission reduction) with the
+URDF's effort and velocity limits, the encoder resolution and drive
 command scale, and a generic simplified-model section (the dense constant M, squared rates per row).
 
 Only revolute chains map: a description's joints are angles (a prismatic joint is refused).
@@ -42,8 +43,11 @@ def _axis(a: tuple[float, float, float]) -> str | list[float]:
     return [float(x) for x in a]
 
 
-def description_toml(chain: Chain, name: str, command: str) -> str:
-    """The TOML text of a description of ``chain`` named ``name`` (a lower-case C identifier)."""
+def description_toml(chain: Chain, name: str, command: str, model_only: bool = False) -> str:
+    """The TOML text of a description of ``chain`` named ``name`` (a lower-case C identifier);
+    ``model_only``: only what the model needs (no motors, encoder, command scale or simplified
+    section: the joints carry the URDF's limits and are driven directly or through their
+    SimpleTransmission)."""
     if c_identifier(name) != name or name != name.lower():
         raise ModelgenError(f"--name: must be a lower-case C identifier (got {name!r})")
     prismatic = [j.name for j in chain.joints if j.kind != "revolute"]
@@ -91,15 +95,28 @@ def description_toml(chain: Chain, name: str, command: str) -> str:
         data["joints"].append({"name": joints[k], "range_deg": [lo, hi]})
         if j.effort is None or j.velocity is None:
             flagged.append(joints[k])
+        # the URDF's limits are the joint's; through a reduction N the motor turns N times as fast
+        # and needs 1/N of the torque
+        reduction = chain.reductions[k] if chain.reductions else None
+        if reduction == 1.0:
+            reduction = None
+        scale = 1.0 if reduction is None else abs(reduction)
         data["motors"].append(
             {
                 "name": f"{joints[k]}_motor",
-                "description": f"direct drive of URDF joint {j.name}",
-                "torque_limit": float(j.effort or DEFAULT_EFFORT),
-                "velocity_limit": float(j.velocity or DEFAULT_VELOCITY),
+                "description": (
+                    f"drives URDF joint {j.name} through its SimpleTransmission (reduction {reduction:g})"
+                    if reduction is not None
+                    else f"direct drive of URDF joint {j.name}"
+                ),
+                "torque_limit": float(j.effort or DEFAULT_EFFORT) / scale,
+                "velocity_limit": float(j.velocity or DEFAULT_VELOCITY) * scale,
             }
         )
-        data["transmissions"].append({"joint": joints[k], "type": "direct", "input": {f"{joints[k]}_motor": 1}})
+        transmission: dict = {"joint": joints[k], "type": "direct", "input": {f"{joints[k]}_motor": 1}}
+        if reduction is not None:
+            transmission.update(type="linear", reduction=float(reduction))
+        data["transmissions"].append(transmission)
         data["frames"].append(
             {
                 "name": frames[k],
@@ -120,10 +137,13 @@ def description_toml(chain: Chain, name: str, command: str) -> str:
                 "inertia": [[float(x) for x in row] for row in b.inertia],
             }
         )
+    if model_only:
+        return _model_only(data, chain, command, unbounded)
     notes = [
         HEADER + f": {command}",
-        "# A URDF holds no motors, transmissions, encoders or controller-board model: each motor is a",
-        "# direct drive of its joint with the URDF's effort and velocity limits"
+        "# A URDF holds no motors, encoders or controller-board model: each motor drives its joint",
+        "# directly, or through the joint's SimpleTransmission reduction as a linear transmission, with",
+        "# the URDF's effort and velocity limits carried to the motor"
         + (
             f" (none stated for {', '.join(flagged)}: {DEFAULT_EFFORT:g} N m and {DEFAULT_VELOCITY:g} rad/s)"
             if flagged
@@ -134,6 +154,29 @@ def description_toml(chain: Chain, name: str, command: str) -> str:
         "# are placeholders, and [simplified] is a generic start (the dense constant M, squared rates per",
         "# row): edit them for your robot. Bodies are the URDF's links with fixed children merged; the",
         "# end point is the last joint's origin."
+        + (f" No range in the URDF for {', '.join(unbounded)}: +/-180 degrees." if unbounded else ""),
+        *(f"# note: {n}" for n in chain.notes),
+        "",
+    ]
+    return "\n".join(notes) + tomli_w.dumps(data)
+
+
+def _model_only(data: dict, chain: Chain, command: str, unbounded: list[str]) -> str:
+    """The full description's data cut to what a model needs (robot/robot.py fills in the rest)."""
+    for joint, motor in zip(data["joints"], data.pop("motors")):
+        joint.update(torque_limit=motor["torque_limit"], velocity_limit=motor["velocity_limit"])
+    data["transmissions"] = [t for t in data["transmissions"] if t["type"] != "direct"]
+    if not data["transmissions"]:
+        del data["transmissions"]
+    for key in ("encoder_counts_per_rev", "command_full_scale"):
+        del data["robot"][key]
+    del data["simplified"]
+    notes = [
+        HEADER + f": {command}",
+        "# The model only: each joint is driven directly by a motor named JOINT_motor (or through its",
+        "# SimpleTransmission reduction), with the URDF's limits carried to the motor; no encoder, drive",
+        "# command scale or simplified models (add them, and [[motors]], for controllers). Bodies are the",
+        "# URDF's links with fixed children merged; the end point is the last joint's origin."
         + (f" No range in the URDF for {', '.join(unbounded)}: +/-180 degrees." if unbounded else ""),
         *(f"# note: {n}" for n in chain.notes),
         "",

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 from functools import cached_property
 
 from modelgen.description import Robot
-from modelgen.model.dynamics import Model, derive
-from modelgen.model.functions import FunctionSpec, build_model_functions
+from modelgen.model.functions import FunctionSpec
+from modelgen.model.routes import DynamicsModel, derive_model
 from modelgen.model.simplified import SimplifiedModel, fit_family
 
 
@@ -17,9 +17,9 @@ class DerivedModel:
     robot: Robot
 
     @cached_property
-    def model(self) -> Model:
-        """The full symbolic model in motor coordinates (Euler-Lagrange through the transmissions)."""
-        return derive(self.robot)
+    def model(self) -> DynamicsModel:
+        """The full model in motor coordinates, by the description's derivation route (model/routes.py)."""
+        return derive_model(self.robot)
 
     @cached_property
     def family(self) -> dict[str, SimplifiedModel]:
@@ -29,4 +29,4 @@ class DerivedModel:
     @cached_property
     def specs(self) -> list[FunctionSpec]:
         """Every model function as a CasADi function: what the C is printed from."""
-        return build_model_functions(self.model, self.family)
+        return self.model.functions(self.family)

@@ -7,8 +7,9 @@ import time
 import sympy as sp
 
 from modelgen.description import Robot
-from modelgen.model.dynamics import Model, derive, primitive_definitions
-from modelgen.model.ops import count_sympy_operations
+from modelgen.model.dynamics import Model, primitive_definitions
+from modelgen.model.ops import count_casadi_operations, count_sympy_operations
+from modelgen.model.routes import DynamicsModel, derive_model
 from modelgen.model.simplified import fit_family
 
 ARITHMETIC = ("add", "mul", "div", "neg")
@@ -53,16 +54,8 @@ def model_terms(model: Model) -> dict[str, list[sp.Expr]]:
     }
 
 
-def summarise(robot: Robot) -> dict:
-    t_start = time.perf_counter()
-    model = derive(robot)
-    t_full = time.perf_counter() - t_start
-    t0 = time.perf_counter()
-    family = fit_family(model)
-    t_simplified = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    regressor = model.regressor
-    t_regressor = time.perf_counter() - t0
+def _lagrangian_terms(model: Model, family: dict) -> tuple[dict, dict]:
+    """Term sizes after SymPy CSE of the staged Lagrangian model, and of each simplified model."""
     prims = [(k, model.numeric(v)) for k, v in primitive_definitions(model)]
     mm = model.motor
     assignments = prims + mm.definitions
@@ -70,27 +63,56 @@ def summarise(robot: Robot) -> dict:
     terms["joint_space_inverse_dynamics"] = cse_size(
         mm.definitions, [v for k, v in mm.definitions if k.name.startswith("x_")]
     )
-    simplified = {}
+    sizes = {}
     for name, s in family.items():
         if s.mass is None:
             zero_g = model.motor_symbolic.substituted({**model.values, model.g: sp.Integer(0)})
-            size = cse_size(prims + zero_g.definitions, list(zero_g.tau))
+            sizes[name] = cse_size(prims + zero_g.definitions, list(zero_g.tau))
         else:
-            size = cse_size([], list(s.sympy_tau(mm.qd, mm.qdd)))
-        simplified[name] = {
+            sizes[name] = cse_size([], list(s.sympy_tau(mm.qd, mm.qdd)))
+    return terms, sizes
+
+
+def _function_terms(model: DynamicsModel, family: dict) -> tuple[dict, dict]:
+    """Term sizes of a route without SymPy expressions: its CasADi functions' operations."""
+    specs = {s.name: s for s in model.functions(family)}
+    size = {k: count_casadi_operations(s.function).as_dict() for k, s in specs.items()}
+    for v in size.values():
+        v["total"] = v["arithmetic"] + sum(v["transcendental"].values())
+        v.pop("other")
+    terms = {k: size[k] for k in ("inverse_dynamics", "mass_matrix", "coriolis", "coriolis_matrix", "gravity")}
+    return terms, {name: size[f"simplified_{name}_inverse_dynamics"] for name in family}
+
+
+def summarise(robot: Robot) -> dict:
+    t_start = time.perf_counter()
+    model = derive_model(robot)
+    t_full = time.perf_counter() - t_start
+    t0 = time.perf_counter()
+    family = fit_family(model)
+    t_simplified = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    regressor = model.regressor if isinstance(model, Model) else None
+    t_regressor = time.perf_counter() - t0
+    terms, sizes = _lagrangian_terms(model, family) if isinstance(model, Model) else _function_terms(model, family)
+    simplified = {
+        name: {
             "summary": s.summary,
-            "size": size,
+            "size": sizes[name],
             "sample": s.sample_label,
             "constants": s.thesis_constants() if s.mass is not None else {},
         }
+        for name, s in family.items()
+    }
     return {
         "robot": robot.name,
         "source": str(robot.source),
         "description_sha256": robot.hash,
         "variants": robot.data.variants.model_dump(),
+        "route": model.route,
         "coordinates": {"motors": robot.motor_names, "joints": robot.joint_names},
-        "parameters": len(model.parameter_vector),
-        "regressor_shape": list(regressor.shape),
+        "parameters": len(model.parameter_vector) if isinstance(model, Model) else None,
+        "regressor_shape": list(regressor.shape) if regressor is not None else None,
         "terms": terms,
         "simplified": simplified,
         "timings_s": {

@@ -177,8 +177,6 @@ def collect_rates(expr: sp.Expr, rates: Any) -> sp.Expr:
 
 
 def _motor_model(chain: KinematicChain, jp: LagrangianPart, dp: LagrangianPart | None) -> MotorModel:
-    from modelgen.model.transmission import DirectDrive
-
     robot = chain.robot
     n = robot.n
     B = chain.transmissions.B
@@ -186,12 +184,15 @@ def _motor_model(chain: KinematicChain, jp: LagrangianPart, dp: LagrangianPart |
     motors = list(chain.motors.values())
     qd = sp.Matrix([a.rate for a in motors])
     qdd = sp.Matrix([a.accel for a in motors])
-    direct = [isinstance(it.law, DirectDrive) for it in chain.transmissions.items]
+    # a law of constant ratio (direct, linear) has r a number and r' = 0; only the unit ratio
+    # lets the joint rates be the input rates themselves
+    constant = [it.law.constant_ratio for it in chain.transmissions.items]
+    direct = [r is not None and r == 1 for r in constant]
     prim = Primitives(
         s=[a.s for a in joints],
         c=[a.c for a in joints],
-        r=[sp.Integer(1) if d else sp.Symbol(f"r_{a.name}", real=True) for a, d in zip(joints, direct)],
-        dr=[sp.Integer(0) if d else sp.Symbol(f"dr_{a.name}", real=True) for a, d in zip(joints, direct)],
+        r=[sp.Symbol(f"r_{a.name}", real=True) if r is None else r for a, r in zip(joints, constant)],
+        dr=[sp.Symbol(f"dr_{a.name}", real=True) if r is None else sp.Integer(0) for a, r in zip(joints, constant)],
     )
     Bm = sp.Matrix(n, n, lambda i, j: sp.Integer(int(B[i, j])))
     definitions = []
@@ -236,8 +237,14 @@ def _motor_model(chain: KinematicChain, jp: LagrangianPart, dp: LagrangianPart |
     return MotorModel(list(qd), list(qdd), motors, prim, definitions, M, C, G, coriolis, tau, Mj)
 
 
+ROUTE = "Lagrange in SymPy, motor coordinates through the transmissions (model/dynamics.py)"
+
+
 @dataclass
 class Model:
+    """The Lagrangian route's model (the other route, model/newton_euler_model.py, offers the same
+    ``robot``, ``n``, ``route``, ``reference`` and ``functions``)."""
+
     robot: Robot
     chain: KinematicChain
     g: sp.Symbol
@@ -247,10 +254,25 @@ class Model:
     drive_part: LagrangianPart | None
     motor_symbolic: MotorModel  # parameters as symbols
     timings: dict[str, float] = field(default_factory=dict)
+    route = ROUTE
+    reference_label = "SymPy reference"
 
     @property
     def n(self) -> int:
         return self.robot.n
+
+    @cached_property
+    def reference(self) -> Any:
+        """The numeric reference (the motor model lambdified, model/reference.py), built once."""
+        from modelgen.model.reference import ReferenceModel
+
+        return ReferenceModel(self)
+
+    def functions(self, simplified: dict[str, Any]) -> list[Any]:
+        """Every model function as a CasADi function spec (model/functions.py)."""
+        from modelgen.model.functions import build_model_functions
+
+        return build_model_functions(self, simplified)
 
     @cached_property
     def values(self) -> dict[sp.Symbol, sp.Expr]:
@@ -355,7 +377,8 @@ def primitive_definitions(model: Model, include_all: bool = False) -> list[tuple
         else:
             u = combo
         su, cu = sp.Symbol(f"su_{a.name}", real=True), sp.Symbol(f"cu_{a.name}", real=True)
-        out += [(su, sp.sin(u)), (cu, sp.cos(u))]
+        v = it.law.trig_argument(u)
+        out += [(su, sp.sin(v)), (cu, sp.cos(v))]
         forms = it.law.closed_form(su, cu)
         for sym, val in zip((mm.prim.s[i], mm.prim.c[i], mm.prim.r[i], mm.prim.dr[i]), forms):
             if isinstance(sym, sp.Symbol) and sym in used:

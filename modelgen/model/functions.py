@@ -15,8 +15,11 @@ import casadi as ca
 import sympy as sp
 
 from modelgen.model.casadi_export import Translator
-from modelgen.model.dynamics import Model, primitive_definitions
+from modelgen.model.dynamics import ROUTE, Model, primitive_definitions
 from modelgen.model.simplified import SimplifiedModel
+
+# the simplified models' constants are fitted to the full model's numeric reference
+SIMPLIFIED_ROUTE = "constants fitted to the full model (model/simplified.py)"
 
 
 @dataclass(frozen=True)
@@ -36,6 +39,7 @@ class FunctionSpec:
     inputs: list[Port]
     outputs: list[Port]
     doc: str
+    route: str = ""  # the derivation that produced it (the package manifest states it per function)
 
 
 def ldlt_solve(M: Any, b: Any) -> Any:
@@ -107,7 +111,8 @@ def build_model_functions(model: Model, simplified: dict[str, SimplifiedModel]) 
 
     def add(name, args, outs, in_ports, out_ports, doc):
         f = ca.Function(name, args, outs, [p.name for p in in_ports], [p.name for p in out_ports])
-        specs.append(FunctionSpec(name, f, in_ports, out_ports, doc))
+        route = SIMPLIFIED_ROUTE if name.startswith("simplified_") else ROUTE
+        specs.append(FunctionSpec(name, f, in_ports, out_ports, doc, route))
 
     add(
         "inverse_dynamics",

@@ -96,7 +96,7 @@ class KinematicChain:
             v = (parent.v + parent.omega.cross(rp_t)).applyfunc(sp.expand)
             frames[fr.name] = FrameKinematics(fr.name, R, p, omega, v, moved_by)
         self.frames = frames
-        ep = d.end_point
+        ep = robot.end_point
         f = frames[ep.frame]
         self.end_point = (f.p + f.R * sp.Matrix([exact(x) for x in ep.position])).applyfunc(sp.expand)
         self.transmissions = Transmissions(robot)

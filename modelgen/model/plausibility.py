@@ -5,16 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from modelgen.model.dynamics import Model
-from modelgen.model.reference import ReferenceModel
+from modelgen.model.routes import DynamicsModel
 from modelgen.model.transmission import Transmissions
 
 
-def gravity_warnings(model: Model) -> list[str]:
+def gravity_warnings(model: DynamicsModel) -> list[str]:
     """A warning when holding the arm still at mid-range needs more than a motor's torque limit."""
     robot = model.robot
     q = Transmissions(robot).motor_angles(robot.joint_ranges.mean(axis=1))
-    g = np.abs(ReferenceModel(model).gravity(q))
+    g = np.abs(model.reference.gravity(q))
     limits = robot.torque_limits
     over = [(n, v, lim) for n, v, lim in zip(robot.motor_names, g, limits) if v > lim]
     if over:

@@ -28,21 +28,30 @@ from modelgen.model.functions import FunctionSpec, Port
 ROUTE = "recursive Newton-Euler (model/rnea.py)"
 
 
-def _rotation(axis: np.ndarray, angle: ca.SX) -> ca.SX:
-    """Rodrigues' formula; exact zeros for the coordinate axes (CasADi drops them)."""
-    c, s = ca.cos(angle), ca.sin(angle)
+def axis_rotation(axis: np.ndarray, s: ca.SX, c: ca.SX) -> ca.SX:
+    """Rodrigues' formula for the angle of sine s and cosine c; exact zeros for the coordinate axes
+    (CasADi drops them)."""
     x, y, z = (float(v) for v in axis)
     K = ca.SX(np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]], dtype=float))
     K2 = ca.SX(np.outer(axis, axis) - np.eye(3))  # K K for a unit axis
     return ca.SX.eye(3) + s * K + (1 - c) * K2
 
 
-def _numeric(m: tuple) -> ca.SX:
+def numeric_matrix(m: tuple) -> ca.SX:
     return ca.SX(np.array(m, dtype=float))
 
 
-def newton_euler(chain: Chain, q: ca.SX, qd: ca.SX, qdd: ca.SX, gravity: bool = True) -> ca.SX:
-    """tau(q, qd, qdd) of ``chain`` as one SX expression (gravity optional)."""
+def newton_euler(
+    chain: Chain,
+    q: ca.SX,
+    qd: ca.SX,
+    qdd: ca.SX,
+    gravity: bool = True,
+    trig: list[tuple[ca.SX, ca.SX]] | None = None,
+) -> ca.SX:
+    """tau(q, qd, qdd) of ``chain`` as one SX expression (gravity optional). ``trig`` gives each
+    revolute joint's (sin, cos) instead of sin(q_i), cos(q_i): the motor-space route computes them
+    from the transmissions' closed forms, without the joint angle."""
     n = chain.n
     w = ca.SX.zeros(3)
     dw = ca.SX.zeros(3)
@@ -52,10 +61,14 @@ def newton_euler(chain: Chain, q: ca.SX, qd: ca.SX, qdd: ca.SX, gravity: bool = 
     for i, (joint, body) in enumerate(zip(chain.joints, chain.bodies)):
         axis = np.array(joint.axis, dtype=float)
         A = ca.SX(axis)
-        R0 = _numeric(joint.rotation)
+        R0 = numeric_matrix(joint.rotation)
         p = ca.SX(np.array(joint.translation, dtype=float))
         if joint.kind == "revolute":
-            R = ca.mtimes(R0, _rotation(axis, q[i]))
+            if trig is None:
+                c, s = ca.cos(q[i]), ca.sin(q[i])
+            else:
+                s, c = trig[i]
+            R = ca.mtimes(R0, axis_rotation(axis, s, c))
         else:
             R = R0
             p = p + ca.mtimes(R0, A) * q[i]
@@ -70,7 +83,7 @@ def newton_euler(chain: Chain, q: ca.SX, qd: ca.SX, qdd: ca.SX, gravity: bool = 
             w, dw = w_prev, ca.mtimes(Rt, dw)
             a = a + 2 * ca.cross(w, A * qd[i]) + A * qdd[i]
         c = ca.SX(np.array(body.com, dtype=float))
-        Ic = _numeric(body.inertia)
+        Ic = numeric_matrix(body.inertia)
         ac = a + ca.cross(dw, c) + ca.cross(w, ca.cross(w, c))
         F = body.mass * ac
         N = ca.mtimes(Ic, dw) + ca.cross(w, ca.mtimes(Ic, w))
@@ -129,6 +142,7 @@ def chain_functions(chain: Chain) -> list[FunctionSpec]:
             [qp, qdp, qddp],
             [P("tau", n, "N m or N", "joint torques (forces for prismatic joints)")],
             "joint-space inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q) (recursive Newton-Euler)",
+            ROUTE,
         ),
         FunctionSpec(
             "mass_matrix",
@@ -136,6 +150,7 @@ def chain_functions(chain: Chain) -> list[FunctionSpec]:
             [qp],
             [P("M", n * n, "kg m^2, kg m or kg", "joint-space mass matrix, row-major")],
             "joint-space mass matrix M(q) (Newton-Euler columns, symmetrised)",
+            ROUTE,
         ),
         FunctionSpec(
             "coriolis_matrix",
@@ -143,6 +158,7 @@ def chain_functions(chain: Chain) -> list[FunctionSpec]:
             [qp, qdp],
             [P("C", n * n, "kg m^2/s (per joint unit)", "Coriolis and centrifugal matrix, row-major")],
             "Coriolis matrix C(q, qd) in the Christoffel form (Mdot - 2C skew-symmetric)",
+            ROUTE,
         ),
         FunctionSpec(
             "gravity",
@@ -150,8 +166,9 @@ def chain_functions(chain: Chain) -> list[FunctionSpec]:
             [qp],
             [P("G", n, "N m or N", "gravity torques")],
             "gravity torques G(q) (Newton-Euler at rest)",
+            ROUTE,
         ),
     ]
 
 
-__all__ = ["ROUTE", "chain_functions", "newton_euler"]
+__all__ = ["ROUTE", "axis_rotation", "chain_functions", "newton_euler", "numeric_matrix"]

@@ -30,7 +30,7 @@ The family a report compares:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -38,8 +38,9 @@ import sympy as sp
 from numpy.typing import ArrayLike
 
 from modelgen.description.robot import sample_kind
-from modelgen.model.dynamics import Model
-from modelgen.model.reference import ReferenceModel
+
+if TYPE_CHECKING:
+    from modelgen.model.routes import DynamicsModel, Reference
 from modelgen.model.sampling import random_motor_states, workspace_grid
 from modelgen.model.transmission import Transmissions
 
@@ -157,10 +158,10 @@ def gravity_terms(n_inputs: int, harmonics: int, cross_terms: bool) -> list[Grav
     return terms
 
 
-def fit_gravity(model: Model, ref: ReferenceModel) -> GravityFit:
+def fit_gravity(model: DynamicsModel, ref: Reference) -> GravityFit:
     """Least squares of the full G(q) on the description's trig-polynomial basis (module docstring)."""
     robot = model.robot
-    opts = robot.data.simplified
+    opts = robot.simplified
     trans = Transmissions(robot)
     q, _, _ = random_motor_states(robot, opts.gravity_fit_points, seed=opts.seed)
     G = ref.gravity(q)
@@ -207,7 +208,7 @@ class SimplifiedModel:
     coefficients: np.ndarray = field(default_factory=lambda: np.zeros(0))
     fit_rms: np.ndarray | None = None  # per-row RMS residual of the Coriolis fit (N m)
     sample_label: str = ""
-    full_reference: ReferenceModel | None = None  # for full_m_no_gravity and the exact gravity
+    full_reference: Reference | None = None  # for full_m_no_gravity and the exact gravity
     gravity: str = "none"  # "none", "exact" (the full G(q)) or "fit" (gravity_fit)
     gravity_fit: GravityFit | None = None
 
@@ -272,11 +273,11 @@ class SimplifiedModel:
         return out
 
 
-def default_sample(model: Model) -> Sample:
+def default_sample(model: DynamicsModel) -> Sample:
     """The description's stated sample: a joint-angle grid or uniform random points, velocities
     uniform within the motors' velocity limits (seeded, so the constants are reproducible)."""
     robot = model.robot
-    opts = robot.data.simplified
+    opts = robot.simplified
     rng = np.random.default_rng(opts.seed)
     if sample_kind(opts, robot.n) == "workspace_grid":
         q = workspace_grid(robot, opts.grid_points)
@@ -291,7 +292,7 @@ def default_sample(model: Model) -> Sample:
     return Sample(q, qd, label + f"; velocities uniform in +/-{vmax.tolist()} rad/s")
 
 
-def _fit_coriolis(ref: ReferenceModel, sample: Sample, monomials):
+def _fit_coriolis(ref: Reference, sample: Sample, monomials):
     c = ref.coriolis(sample.q, sample.qd)
     coefs = np.zeros(len(monomials))
     rms = np.zeros(ref.n)
@@ -309,18 +310,21 @@ def _fit_coriolis(ref: ReferenceModel, sample: Sample, monomials):
 
 
 def fit_family(
-    model: Model,
+    model: DynamicsModel,
     sample: Sample | None = None,
     mass_pattern: list[list[int]] | None = None,
     coriolis_monomials: list[list[int]] | None = None,
-    ref: ReferenceModel | None = None,
+    ref: Reference | None = None,
 ) -> dict[str, SimplifiedModel]:
-    """Fit every member of the family on one sample. Patterns default to the description's."""
+    """Fit every member of the family on one sample. Patterns default to the description's; a
+    description without a [simplified] section has no family."""
     robot = model.robot
+    if robot.data.simplified is None:
+        return {}
     n = robot.n
-    ref = ref or ReferenceModel(model)
+    ref = ref if ref is not None else model.reference
     sample = sample or default_sample(model)
-    opts = robot.data.simplified
+    opts = robot.simplified
     pattern = [tuple(x) for x in (mass_pattern or opts.mass_pattern)]
     monomials = [tuple(x) for x in (coriolis_monomials or opts.coriolis_monomials)]
     M_avg = ref.mass_matrix(sample.q).mean(axis=0)

@@ -34,6 +34,9 @@ class GimbalDrive:
     sign: int
     branch: tuple[float, float]  # rad, a half turn [k pi, (k+1) pi]
 
+    constant_ratio = None  # the ratio varies with the input angle
+    input_scale = 1.0  # the closed form takes sin and cos of input_scale * u
+
     @property
     def k(self) -> float:
         return math.tan(self.gradient)
@@ -90,6 +93,9 @@ class GimbalDrive:
         dr = -self.sign * k * cu * (d + 2 * k**2 * su**2) / d**2
         return s_theta, c_theta, r, dr
 
+    def trig_argument(self, u: Any) -> Any:
+        return u
+
     def sympy_law(self, u: Any) -> Any:
         return sp.Float(self.output_offset, 17) + sp.atan(self.sign * sp.tan(sp.Float(self.gradient, 17)) * sp.cos(u))
 
@@ -101,6 +107,8 @@ class DirectDrive:
     output_offset: float = 0.0
 
     output_range = (-math.inf, math.inf)
+    constant_ratio = sp.Integer(1)
+    input_scale = 1.0
 
     def output(self, u: ArrayLike) -> Any:
         return self.output_offset + np.asarray(u, dtype=float)
@@ -120,11 +128,59 @@ class DirectDrive:
             return su, cu, sp.Integer(1), sp.Integer(0)
         return so * cu + co * su, co * cu - so * su, sp.Integer(1), sp.Integer(0)
 
+    def trig_argument(self, u: Any) -> Any:
+        return u
+
     def sympy_law(self, u: Any) -> Any:
         return sp.Float(self.output_offset, 17) + u if self.output_offset else u
 
 
-def make_law(t: Transmission) -> GimbalDrive | DirectDrive:
+@dataclass(frozen=True)
+class LinearDrive:
+    """theta = output_offset + u / reduction: a gear or belt of constant ratio (a URDF
+    SimpleTransmission's mechanicalReduction, motor turns per joint turn; negative reverses)."""
+
+    reduction: float
+    output_offset: float = 0.0
+
+    output_range = (-math.inf, math.inf)
+
+    @property
+    def constant_ratio(self) -> sp.Expr:
+        return sp.Float(1.0 / self.reduction, 17)
+
+    @property
+    def input_scale(self) -> float:
+        return 1.0 / self.reduction
+
+    def trig_argument(self, u: Any) -> Any:
+        return u * sp.Float(self.input_scale, 17)
+
+    def output(self, u: ArrayLike) -> Any:
+        return self.output_offset + np.asarray(u, dtype=float) / self.reduction
+
+    def ratio(self, u: ArrayLike) -> Any:
+        return np.full_like(np.asarray(u, dtype=float), 1.0 / self.reduction)
+
+    def ratio_derivative(self, u: ArrayLike) -> Any:
+        return np.zeros_like(np.asarray(u, dtype=float))
+
+    def inverse(self, theta: ArrayLike, what: str = "joint angle") -> Any:
+        return (np.asarray(theta, dtype=float) - self.output_offset) * self.reduction
+
+    def closed_form(self, su: Any, cu: Any) -> Any:
+        """(sin theta, cos theta, r, r') from the sin and cos of ``trig_argument(u)`` = u / reduction."""
+        s, c, _, _ = DirectDrive(self.output_offset).closed_form(su, cu)
+        return s, c, self.constant_ratio, sp.Integer(0)
+
+    def sympy_law(self, u: Any) -> Any:
+        return sp.Float(self.output_offset, 17) + u / sp.Float(self.reduction, 17)
+
+
+Law = GimbalDrive | DirectDrive | LinearDrive
+
+
+def make_law(t: Transmission) -> Law:
     if t.type == "gimbal_drive":
         # validation guarantees both for a gimbal drive
         assert t.gradient_deg is not None and t.branch_deg is not None
@@ -134,13 +190,16 @@ def make_law(t: Transmission) -> GimbalDrive | DirectDrive:
             t.sign,
             (math.radians(t.branch_deg[0]), math.radians(t.branch_deg[1])),
         )
+    if t.type == "linear":
+        assert t.reduction is not None
+        return LinearDrive(t.reduction, math.radians(t.output_offset_deg))
     return DirectDrive(math.radians(t.output_offset_deg))
 
 
 @dataclass(frozen=True)
 class JointTransmission:
     joint: str
-    law: GimbalDrive | DirectDrive
+    law: Law
     input_coefficients: np.ndarray  # over motors
     input_offset: float  # rad
 

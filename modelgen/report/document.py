@@ -13,6 +13,7 @@ from __future__ import annotations
 import base64
 import datetime as _dt
 import json
+import math
 import platform
 import subprocess
 from collections.abc import Callable
@@ -123,6 +124,9 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
     from modelgen.report import plots
 
     sec = Section("Model accuracy: what the simplified models cost")
+    if not acc.models:
+        sec.text.append("The description has no [simplified] section: there are no simplified models to assess.")
+        return sec
     sec.text.append(
         "Each simplified model (thesis eq. 96 and the rigid-average family) against the full "
         "motor-coordinate model, on the demand of each test and on a random workspace sample. "
@@ -174,7 +178,12 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
         if name == "full":
             err_t, err_w = 0.0, 0.0
         else:
-            err_t = float(np.sqrt(np.mean([plots.pct_norm(acc.row(name, t).total) ** 2 for t in tests])))
+            # no tests (no study file): the tests' error column is NaN and shown as "-"
+            err_t = (
+                float(np.sqrt(np.mean([plots.pct_norm(acc.row(name, t).total) ** 2 for t in tests])))
+                if tests
+                else math.nan
+            )
             err_w = plots.pct_norm(acc.row(name, WORKSPACE).total)
         points.append((name, ops, m4, err_t, err_w))
     front = _fronts(points)
@@ -190,9 +199,9 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
                 str(ops),
                 "-" if m4 is None else str(m4),
                 "-" if row is None or row.m4_us is None else f"{row.m4_us:.2f}",
-                f"{err_t:.2f}",
+                f"{err_t:.2f}" if tests else "-",
                 f"{err_w:.2f}",
-                "yes" if k in front[0] else "",
+                "yes" if tests and k in front[0] else "",
                 "yes" if k in front[1] else "",
             ]
         )
@@ -830,8 +839,7 @@ def _study_sections(robot, records: dict, notes: list[str], budgets=None) -> lis
 
 
 def _transmission_section(robot, study) -> Section:
-    from modelgen.model.reference import ReferenceModel
-    from modelgen.model.transmission import GimbalDrive, Transmissions
+    from modelgen.model.transmission import DirectDrive, GimbalDrive, LinearDrive, Transmissions
     from modelgen.report import plots
 
     model = study.model
@@ -839,7 +847,7 @@ def _transmission_section(robot, study) -> Section:
     trans = Transmissions(robot)
     sec = Section("Transmission")
     drives = [(it.joint, it.law) for it in trans.items if isinstance(it.law, GimbalDrive)]
-    ref = ReferenceModel(model)
+    ref = model.reference
     tests = []
     rows = []
     for name in study.study_plan.tests:
@@ -867,7 +875,15 @@ def _transmission_section(robot, study) -> Section:
             )
         )
     else:
-        sec.text.append("No gimbal drives: every joint is driven directly.")
+        sec.text.append("No gimbal drives.")
+    geared = [(it.joint, it.law.reduction) for it in trans.items if isinstance(it.law, LinearDrive)]
+    if geared:
+        sec.text.append(
+            "Constant-ratio gears (motor turns per joint turn): " + ", ".join(f"{j} {r:g}" for j, r in geared) + "."
+        )
+    direct = [it.joint for it in trans.items if isinstance(it.law, DirectDrive)]
+    if direct:
+        sec.text.append("Driven directly: " + ", ".join(direct) + ".")
     sec.tables.append(
         Table(
             ["test", "peak |torque| (N m)", "% of limit", "peak |speed| (rad/s)"],
@@ -875,13 +891,14 @@ def _transmission_section(robot, study) -> Section:
             "full-model inverse dynamics along each test's demand, per motor",
         )
     )
-    sec.figures.append(
-        Figure(
-            "motor_demands.png",
-            "Torque and speed each test asks of each motor",
-            plots.motor_demands(tests, robot.motor_names, robot.torque_limits, robot.velocity_limits),
+    if tests:
+        sec.figures.append(
+            Figure(
+                "motor_demands.png",
+                "Torque and speed each test asks of each motor",
+                plots.motor_demands(tests, robot.motor_names, robot.torque_limits, robot.velocity_limits),
+            )
         )
-    )
     return sec
 
 

@@ -175,9 +175,11 @@ def pattern_study(acc: AccuracyReport) -> bytes:
     patterns = list(dict.fromkeys(s.pattern for s in acc.study))
     samples = list(dict.fromkeys(s.sample for s in acc.study))
     tests = [c["name"] for c in acc.cases if c["name"] != "workspace"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    panels = ("tests", "workspace") if tests else ("workspace",)  # no study file: no tests
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 3.8), squeeze=False)
+    axes = axes[0]
     width = 0.8 / len(samples)
-    for ax, which in ((axes[0], "tests"), (axes[1], "workspace")):
+    for ax, which in zip(axes, panels):
         x = np.arange(len(patterns))
         for k, sample in enumerate(samples):
             vals = []

@@ -36,7 +36,7 @@ class CClosedLoop:
                 modelgen_version=__version__,
                 controllers=names,
                 limits=[repr(float(x)) for x in robot.torque_limits],
-                full_scale=repr(float(robot.data.robot.command_full_scale)),
+                full_scale=repr(float(robot.command_full_scale)),
             )
         )
         build_dir = Path(build_dir)

@@ -120,7 +120,7 @@ class Plant:
 
     def _payload(self, mass: float, names: list[str]) -> np.ndarray:
         """A point mass at the end point, added to the first body in the end point's frame."""
-        end = self.robot.data.end_point
+        end = self.robot.end_point
         body = next((b for b in self.robot.data.bodies if b.frame == end.frame), None)
         if body is None:
             from modelgen.errors import DescriptionError

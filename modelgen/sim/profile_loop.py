@@ -49,7 +49,7 @@ def loop_library(package: dict[str, bytes], prefix: str, controller: Controller,
             nx=plant.layout.size,
             modelgen_version=__version__,
             limits=[repr(float(x)) for x in robot.torque_limits],
-            full_scale=repr(float(robot.data.robot.command_full_scale)),
+            full_scale=repr(float(robot.command_full_scale)),
         )
     )
     sources = {name: data for name, data in package.items() if "/" not in name and name != "bench_main.c"}

@@ -112,7 +112,7 @@ def simulate(
     steps = int(round(Ts / config.plant_dt))
     cpr = robot.counts_per_rad
     limit = robot.torque_limits
-    full_scale = robot.data.robot.command_full_scale
+    full_scale = robot.command_full_scale
     n_samples = int(np.floor(traj.t[-1] / Ts + 1e-9))
     # the arm starts at rest on the first demand point; a demand that starts moving at once (constant
     # speed, the circle) is a velocity step, as on the real robot

@@ -11,9 +11,8 @@ import numpy as np
 
 from modelgen.control import Controller
 from modelgen.description import Robot
-from modelgen.model.dynamics import Model
 from modelgen.model.functions import FunctionSpec
-from modelgen.model.reference import ReferenceModel
+from modelgen.model.routes import DynamicsModel
 from modelgen.model.sampling import random_motor_states
 from modelgen.verify.c_library import CLibrary, compile_shared, rounding_error_bound
 
@@ -29,7 +28,7 @@ def verify_package(
     package: Path,
     robot: Robot,
     specs: list[FunctionSpec],
-    model: Model,
+    model: DynamicsModel,
     controllers: list[Controller],
     count: int = 500,
     seed: int = 3,
@@ -64,13 +63,13 @@ def verify_package(
                 f"({worst_name or 'bit-identical: the C is their instruction list'}; limit 1e-12)",
             )
         )
-        ref_model = ReferenceModel(model)
+        ref_model = model.reference
         _, (c_tau,) = lib.call_batch(f"{robot.name}_inverse_dynamics", "double", q, qd, qdd)
         r_tau = ref_model.inverse_dynamics(q, qd, qdd)
         rel = float(np.max(np.abs(c_tau - r_tau) / np.maximum(1.0, np.abs(r_tau))))
         checks.append(
             Check(
-                "C inverse dynamics = SymPy reference",
+                f"C inverse dynamics = {model.reference_label}",
                 bool(rel <= 1e-10),
                 f"{count} states: worst relative error {rel:.1e} (limit 1e-10)",
             )

@@ -1,0 +1,244 @@
+"""The motor-coordinate model of a description by the recursive Newton-Euler route, in CasADi SX.
+
+The Lagrangian route (model/dynamics.py) expands the kinetic energy into trig polynomials, whose
+size grows 5-12x per joint; past a few joints it does not finish. This route runs the chain's
+recursion (model/rnea.py) on the description's link chain (description/link_chain.py) and maps it
+through the transmissions as the Lagrangian route does, so nothing is ever expanded:
+
+    u = B q + offsets                          the transmissions' input angles
+    s, c, r, r' of each joint angle            closed forms in sin u, cos u (no atan, as there)
+    theta' = r u',  theta'' = r u'' + r' u'^2   joint rates (J = diag(r) B, Jdot q' = r' u'^2)
+    chain coordinates = A theta                (a description frame may turn by a combination)
+    tau_m = B^T (r * A^T tau_chain)            = J^T tau_joint
+
+- inverse dynamics: one recursion with gravity at the mapped accelerations;
+- gravity: the recursion at rest; Coriolis vector: with velocity, Jdot q' as the acceleration and
+  no gravity;
+- mass matrix: column j is the recursion at q'' = e_j, no velocity, no gravity (J^T M_j J);
+- Coriolis matrix: the Christoffel form of the motor-space M (symbolic derivative), so that
+  C q' is the velocity terms and Mdot - 2C is skew-symmetric by construction.
+
+Drive bodies (turning with a motor shaft, the SPRINTA's gimbal drives) are not a serial chain of
+one-axis joints: a description with them stays on the Lagrangian route.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import sympy as sp
+
+from modelgen.description import Robot
+from modelgen.description.link_chain import LinkChain, link_chain
+from modelgen.errors import ModelgenError
+from modelgen.model.casadi_export import Translator
+from modelgen.model.chain_reference import ChainReference
+from modelgen.model.functions import SIMPLIFIED_ROUTE, FunctionSpec, Port, ldlt_solve
+from modelgen.model.rnea import axis_rotation, newton_euler, numeric_matrix
+from modelgen.model.transmission import Transmissions
+
+ROUTE = "recursive Newton-Euler in motor coordinates through the transmissions (model/newton_euler_model.py)"
+
+
+def newton_euler_problem(robot: Robot) -> str | None:
+    """Why ``robot`` cannot take this route, or None."""
+    moved = {f.name for f in robot.data.frames if set(f.angle) <= set(robot.joint_names)}
+    drive = [b.name for b in robot.data.bodies if b.frame not in moved]
+    if drive:
+        return f"bodies {', '.join(drive)} turn with motor shafts (drive bodies), not with the link chain"
+    try:
+        link_chain(robot)
+    except ModelgenError as exc:
+        return str(exc)
+    return None
+
+
+def _row_major(m: ca.SX) -> ca.SX:
+    return ca.reshape(m.T, m.numel(), 1)
+
+
+def _sin_cos_sum(terms: list[tuple[int, tuple[ca.SX, ca.SX]]]) -> tuple[ca.SX, ca.SX]:
+    """sin and cos of sum_i k_i x_i from each (sin x_i, cos x_i), k_i integers (angle addition)."""
+    s: Any = None
+    c: Any = None
+    for k, (si, ci) in terms:
+        si = si if k > 0 else -si
+        for _ in range(abs(k)):
+            s, c = (si, ci) if s is None else (s * ci + c * si, c * ci - s * si)
+    return (ca.SX(0.0), ca.SX(1.0)) if s is None else (s, c)
+
+
+@dataclass
+class NewtonEulerModel:
+    """The full motor-coordinate model of ``robot`` as CasADi functions (see the module doc)."""
+
+    robot: Robot
+    timings: dict[str, float] = field(default_factory=dict)
+    route = ROUTE
+    reference_label = "spatial-algebra reference"
+
+    @property
+    def n(self) -> int:
+        return self.robot.n
+
+    @cached_property
+    def links(self) -> LinkChain:
+        return link_chain(self.robot)
+
+    @cached_property
+    def transmissions(self) -> Transmissions:
+        return Transmissions(self.robot)
+
+    @cached_property
+    def expressions(self) -> dict[str, Any]:
+        """The shared SX graph: inputs, the primitives and every output expression."""
+        n, trans, links = self.n, self.transmissions, self.links
+        q, qd, qdd = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("qdd", n)
+        B = trans.B
+        A = links.coordinates
+
+        def combine(v: ca.SX, i: int) -> ca.SX:
+            terms = [float(b) * v[j] for j, b in enumerate(B[i]) if b]
+            out = terms[0]
+            for t in terms[1:]:
+                out = out + t
+            return out
+
+        s, c, r, dr, ud, udd = [], [], [], [], [], []
+        for i, it in enumerate(trans.items):
+            law = it.law
+            u = combine(q, i)
+            if it.input_offset:  # offset added last, as on the Lagrangian route (rounding near dead points)
+                u = u + it.input_offset
+            if law.input_scale != 1.0:
+                u = u * law.input_scale
+            su_sym, cu_sym = sp.Symbol("su", real=True), sp.Symbol("cu", real=True)
+            tr = Translator({su_sym: ca.sin(u), cu_sym: ca.cos(u)})
+            forms = law.closed_form(su_sym, cu_sym)
+            si, ci, ri, dri = (tr(sp.sympify(e)) for e in forms)
+            s.append(si)
+            c.append(ci)
+            r.append(ri)
+            dr.append(dri)
+            ud.append(combine(qd, i))
+            udd.append(combine(qdd, i))
+        theta_d = [r[i] * ud[i] for i in range(n)]
+        theta_dd = [r[i] * udd[i] + dr[i] * ud[i] * ud[i] for i in range(n)]
+        jdot_qd = [dr[i] * ud[i] * ud[i] for i in range(n)]
+        chain_trig = [_sin_cos_sum([(int(a), (s[j], c[j])) for j, a in enumerate(row) if a]) for row in A]
+
+        def to_chain(v: list[ca.SX]) -> ca.SX:
+            return ca.vertcat(*[sum(float(a) * v[j] for j, a in enumerate(row) if a) for row in A])
+
+        def to_motors(tau_chain: ca.SX) -> ca.SX:
+            tau_joint = [sum(float(A[k, i]) * tau_chain[k] for k in range(n) if A[k, i]) for i in range(n)]
+            x = [r[i] * tau_joint[i] for i in range(n)]
+            return ca.vertcat(*[sum(float(B[i, j]) * x[i] for i in range(n) if B[i, j]) for j in range(n)])
+
+        chain = links.chain
+        zero = ca.SX.zeros(n)
+        ne = lambda v, a, g: newton_euler(chain, zero, v, a, gravity=g, trig=chain_trig)  # noqa: E731
+        rates = to_chain(theta_d)
+        tau = to_motors(ne(rates, to_chain(theta_dd), True))
+        tau_no_gravity = to_motors(ne(rates, to_chain(theta_dd), False))
+        G = to_motors(ne(zero, zero, True))
+        coriolis = to_motors(ne(rates, to_chain(jdot_qd), False))
+        cols = []
+        for j in range(n):
+            acc = [r[i] * float(B[i, j]) if B[i, j] else ca.SX(0.0) for i in range(n)]
+            cols.append(to_motors(ne(zero, to_chain(acc), False)))
+        M = ca.horzcat(*cols)
+        M = (M + M.T) / 2 if n > 1 else M
+        dM = ca.jacobian(ca.vec(M), q)
+        C = ca.SX.zeros(n, n)
+        for i in range(n):
+            for j in range(n):
+                C[i, j] = sum((dM[j * n + i, k] + dM[k * n + i, j] - dM[k * n + j, i]) * qd[k] for k in range(n)) / 2
+        theta = ca.vertcat(*[ca.atan2(s[i], c[i]) for i in range(n)])
+        J = ca.SX.zeros(n, n)
+        for i in range(n):
+            for j in range(n):
+                if B[i, j]:
+                    J[i, j] = r[i] * float(B[i, j])
+        return {
+            **dict(q=q, qd=qd, qdd=qdd, tau=tau, tau_no_gravity=tau_no_gravity, G=G, coriolis=coriolis),
+            **dict(M=M, C=C, theta=theta, J=J, end_point=self._end_point(chain_trig)),
+        }
+
+    def _end_point(self, chain_trig: list[tuple[ca.SX, ca.SX]]) -> ca.SX:
+        """The description's end point in the base frame, along the chain's frames."""
+        ep = self.robot.end_point
+        R, p = ca.SX.eye(3), ca.SX.zeros(3)
+        for joint, (s, c) in zip(self.links.chain.joints, chain_trig):
+            p = p + ca.mtimes(R, ca.SX(np.array(joint.translation, dtype=float)))
+            R = ca.mtimes(ca.mtimes(R, numeric_matrix(joint.rotation)), axis_rotation(np.array(joint.axis), s, c))
+            if joint.name == ep.frame:
+                return p + ca.mtimes(R, ca.SX(np.array(ep.position, dtype=float)))
+        raise ModelgenError(f"{self.robot.source}: field 'end_point.frame': {ep.frame!r} is not a link frame")
+
+    @cached_property
+    def reference(self) -> ChainReference:
+        """The numeric reference: spatial-vector recursions in numpy (model/chain_reference.py)."""
+        return ChainReference(self.robot, self.links)
+
+    def functions(self, simplified: dict[str, Any]) -> list[FunctionSpec]:
+        """The same functions, names, ports and order as the Lagrangian route's (model/functions.py)."""
+        g = self.expressions
+        n = self.n
+        q, qd, qdd = g["q"], g["qd"], g["qdd"]
+        tau_in = ca.SX.sym("tau", n)
+        P_q = Port("q", n, "rad", "motor shaft angles")
+        P_qd = Port("qd", n, "rad/s", "motor shaft velocities")
+        P_qdd = Port("qdd", n, "rad/s^2", "motor shaft accelerations")
+        P_tau = Port("tau", n, "N m", "motor torques")
+        nn = n * n
+        specs: list[FunctionSpec] = []
+
+        def add(name, args, outs, in_ports, out_ports, doc):
+            f = ca.Function(name, args, outs, [p.name for p in in_ports], [p.name for p in out_ports])
+            route = SIMPLIFIED_ROUTE if name.startswith("simplified_") else ROUTE
+            specs.append(FunctionSpec(name, f, in_ports, out_ports, doc, route))
+
+        add("inverse_dynamics", [q, qd, qdd], [g["tau"]], [P_q, P_qd, P_qdd], [P_tau],
+            "full inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q)")  # fmt: skip
+        add("mass_matrix", [q], [_row_major(g["M"])], [P_q], [Port("M", nn, "kg m^2", "mass matrix, row-major")],
+            "mass matrix M(q), symmetric positive definite")  # fmt: skip
+        add("coriolis", [q, qd], [g["coriolis"]], [P_q, P_qd],
+            [Port("c", n, "N m", "Coriolis and centripetal torques C(q, qd) qd")],
+            "Coriolis/centripetal vector C(q, qd) qd")  # fmt: skip
+        add("coriolis_matrix", [q, qd], [_row_major(g["C"])], [P_q, P_qd],
+            [Port("C", nn, "N m s", "Christoffel-symbol C matrix, row-major")],
+            "C(q, qd) from Christoffel symbols, so that dM/dt - 2C is skew-symmetric")  # fmt: skip
+        add("gravity", [q], [g["G"]], [P_q], [Port("g", n, "N m", "gravity torques G(q)")], "gravity torques G(q)")
+        rhs = tau_in - g["coriolis"] - g["G"]
+        add("forward_dynamics", [q, qd, tau_in], [ldlt_solve(g["M"], rhs)], [P_q, P_qd, Port("tau", n, "N m",
+            "motor torques")], [Port("qdd", n, "rad/s^2", "motor shaft accelerations")],
+            "forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve")  # fmt: skip
+        add("transmission", [q], [g["theta"], _row_major(g["J"])], [P_q],
+            [Port("theta", n, "rad", "joint angles"), Port("J", nn, "1", "Jacobian dtheta/dq, row-major")],
+            "joint angles (one atan2 each, for reporting; the dynamics never need them) and the transmission "
+            "Jacobian")  # fmt: skip
+        add("forward_kinematics", [q], [g["end_point"]], [P_q], [Port("p", 3, "m", "end point in the base frame")],
+            "end point position")  # fmt: skip
+        qd_syms = [sp.Symbol(f"qd_{i}", real=True) for i in range(n)]
+        qdd_syms = [sp.Symbol(f"qdd_{i}", real=True) for i in range(n)]
+        tr = Translator({**{x: qd[i] for i, x in enumerate(qd_syms)}, **{x: qdd[i] for i, x in enumerate(qdd_syms)}})
+        for name, sm in simplified.items():
+            if sm.mass is None:
+                out = g["tau_no_gravity"]
+            else:
+                out = ca.vertcat(*[tr(e) for e in sm.sympy_tau(qd_syms, qdd_syms)])
+            if sm.gravity == "exact":
+                out = out + g["G"]
+            elif sm.gravity == "fit":
+                out = out + sm.gravity_fit.casadi(q)
+            add(f"simplified_{name}_inverse_dynamics", [q, qd, qdd], [out], [P_q, P_qd, P_qdd], [P_tau],
+                f"simplified inverse dynamics '{name}': {sm.summary}")  # fmt: skip
+        return specs
+
+
+__all__ = ["NewtonEulerModel", "ROUTE", "newton_euler_problem"]

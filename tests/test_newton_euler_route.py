@@ -1,0 +1,149 @@
+"""The Newton-Euler route behind a TOML description (model/newton_euler_model.py): motor
+coordinates through the transmissions without expanding anything. Checked three ways: against the
+Lagrangian route on the descriptions where both go (planar2, planar2 behind gears, the SPRINTA's
+link chain with its gimbal drives), its numeric reference (spatial algebra) against the Lagrangian
+reference, and real and random arms imported from URDF against Pinocchio through `modelgen
+generate` and the compiled C."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tomllib
+from importlib import resources
+
+import numpy as np
+import pytest
+import tomli_w
+
+from modelgen.description import load_robot, parse_robot
+from modelgen.description.urdf import load_chain, parse_chain
+from modelgen.errors import DescriptionError
+from modelgen.model.bundle import DerivedModel
+from modelgen.model.dynamics import Model
+from modelgen.model.newton_euler_model import NewtonEulerModel
+from modelgen.model.routes import derive_model, route_name
+from modelgen.model.sampling import random_motor_states
+from modelgen.verify.c_library import CLibrary, compile_shared
+
+pin = pytest.importorskip("pinocchio")
+from test_transmission import geared_planar2  # noqa: E402
+from test_urdf import REAL, compare, pinocchio_chain, random_urdf, robots_folder  # noqa: E402
+
+
+def builtin(name: str) -> dict:
+    return tomllib.loads((resources.files("modelgen.description") / "robots" / f"{name}.toml").read_text())
+
+
+def sprinta_links() -> dict:
+    """The SPRINTA without its drive bodies: its link chain (forearm by elbow - shoulder) behind
+    the two gimbal drives, which the Newton-Euler route can take."""
+    d = builtin("sprinta")
+    d["bodies"] = [b for b in d["bodies"] if not b.get("drive")]
+    used = {b["frame"] for b in d["bodies"]} | {d["end_point"]["frame"]}
+    d["frames"] = [f for f in d["frames"] if f["name"] in used]
+    return d
+
+
+def with_route(d: dict, route: str, name: str):
+    d = {**d, "robot": {**d["robot"], "derivation": route}}
+    return parse_robot(tomli_w.dumps(d).encode(), f"{name}.toml")
+
+
+def _descriptions():
+    geared = tomllib.loads(tomli_w.dumps(geared_planar2().data.model_dump(exclude_none=True)))
+    return {"planar2": builtin("planar2"), "geared2": geared, "sprinta_links": sprinta_links()}
+
+
+@pytest.mark.parametrize("name", ["planar2", "geared2", "sprinta_links"])
+def test_newton_euler_route_equals_the_lagrangian_route(name):
+    d = _descriptions()[name]
+    lag, ne = derive_model(with_route(d, "lagrange", name)), derive_model(with_route(d, "newton_euler", name))
+    assert isinstance(lag, Model) and isinstance(ne, NewtonEulerModel)
+    robot = lag.robot
+    q, qd, qdd = random_motor_states(robot, 300, seed=5, near_dead_points=0.1)
+    tau = np.random.default_rng(6).uniform(-1, 1, q.shape) * robot.torque_limits
+    lag_f = {s.name: s.function for s in lag.functions({})}
+    ne_f = {s.name: s.function for s in ne.functions({})}
+    assert list(lag_f) == list(ne_f)
+    args = {"inverse_dynamics": (q, qd, qdd), "mass_matrix": (q,), "coriolis": (q, qd), "coriolis_matrix": (q, qd),
+            "gravity": (q,), "forward_dynamics": (q, qd, tau), "transmission": (q,), "forward_kinematics": (q,)}
+    worst = {}
+    for fn, a in args.items():
+        for k in range(len(q)):
+            x = [v[k] for v in a]
+            got, want = ne_f[fn](*x), lag_f[fn](*x)
+            got, want = (got, want) if isinstance(got, tuple) else ((got,), (want,))
+            for g, w in zip(got, want):
+                g, w = np.array(g).ravel(), np.array(w).ravel()
+                worst[fn] = max(worst.get(fn, 0.0), float(np.max(np.abs(g - w)) / max(np.max(np.abs(w)), 1e-300)))
+    print(f"{name}: Newton-Euler vs Lagrange at 300 states: {({k: f'{v:.1e}' for k, v in worst.items()})}")
+    assert all(v < 1e-12 for v in worst.values()), worst
+    # the numeric references, one lambdified SymPy, one spatial algebra in numpy
+    for fn in ("inverse_dynamics", "mass_matrix", "coriolis", "gravity", "potential_energy", "forward_dynamics"):
+        a = args.get(fn, (q,))
+        ref_l, ref_n = getattr(lag.reference, fn)(*a), getattr(ne.reference, fn)(*a)
+        assert float(np.max(np.abs(ref_n - ref_l)) / np.max(np.abs(ref_l))) < 1e-12, fn
+
+
+def test_the_newton_euler_route_refuses_drive_bodies():
+    with pytest.raises(DescriptionError) as info:
+        derive_model(with_route(builtin("sprinta"), "newton_euler", "sprinta"))
+    assert info.value.field == "robot.derivation"
+    assert "humerus_gimbal_drive" in info.value.problem and "drive bodies" in info.value.problem
+    assert route_name(load_robot("sprinta")) == "lagrange"  # auto: the drive bodies keep it there
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, timeout=900)
+
+
+def _import_and_generate(urdf, tmp_path, name: str, *extra: str) -> CLibrary:
+    toml = tmp_path / f"{name}.toml"
+    proc = _cli("import-urdf", str(urdf), "--out", str(toml), "--name", name, "--no-snap", *extra)
+    assert proc.returncode == 0, proc.stderr
+    pkg = tmp_path / f"{name}_pkg"
+    proc = _cli("generate", str(toml), "--out", str(pkg), "--precision", "double")
+    assert proc.returncode == 0, proc.stderr
+    return CLibrary(compile_shared(pkg, tmp_path / f"{name}_build"), pkg / "manifest.json")
+
+
+@pytest.mark.parametrize("robot", ["ur5", "panda"])
+def test_imported_arms_through_the_toml_route_equal_pinocchio(robot, tmp_path):
+    """A 6- and a 7-joint arm written by import-urdf, derived by the TOML route (auto: Newton-Euler),
+    generated and compiled: M, C q', G, the inverse dynamics and Mdot - 2C skew against Pinocchio."""
+    path, base, tip, joints = REAL[robot]
+    urdf = robots_folder() / path
+    chain = load_chain(urdf, base, tip, snap_rad=0.0)
+    lib = _import_and_generate(urdf, tmp_path, robot, *(["--tip", tip] if tip else []))
+    assert lib.manifest["route"].startswith("recursive Newton-Euler in motor coordinates")
+    assert all(f["route"] for f in lib.manifest["functions"])
+    worst = compare(chain, pinocchio_chain(urdf, chain), lib, 1000, seed=joints)
+    print(f"{robot} ({joints} joints) through import-urdf and the TOML route vs Pinocchio at 1,000 states: "
+          f"{({k: f'{v:.1e}' for k, v in worst.items()})}")
+    skew = worst.pop("skew")
+    assert max(worst.values()) < 1e-12, worst
+    assert skew < 1e-6
+
+
+@pytest.mark.parametrize("n", [4, 5, 6, 7])
+def test_random_revolute_chains_through_the_toml_route_equal_pinocchio(n, tmp_path):
+    text = random_urdf(np.random.default_rng(200 + n), n, prismatic=False)
+    urdf = tmp_path / "random.urdf"
+    urdf.write_text(text)
+    chain = parse_chain(text, "random.urdf", snap_rad=0.0)
+    lib = _import_and_generate(urdf, tmp_path, "random")
+    worst = compare(chain, pinocchio_chain(text, chain, from_text=True), lib, 1000, n)
+    skew = worst.pop("skew")
+    assert max(worst.values()) < 1e-12, worst
+    assert skew < 1e-6
+
+
+def test_auto_takes_lagrange_up_to_three_joints_and_newton_euler_beyond(tmp_path):
+    urdf = robots_folder() / REAL["ur5"][0]
+    for tip, route in (("forearm_link", "lagrange"), ("wrist_1_link", "newton_euler")):
+        toml = tmp_path / f"{tip}.toml"
+        assert _cli("import-urdf", str(urdf), "--out", str(toml), "--tip", tip, "--name", "ur").returncode == 0
+        robot = load_robot(str(toml))
+        assert route_name(robot) == route
+        assert DerivedModel(robot).model.route.startswith("Lagrange" if route == "lagrange" else "recursive")
