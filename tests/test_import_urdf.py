@@ -96,29 +96,31 @@ def test_the_written_description_flags_what_a_urdf_does_not_hold(tmp_path):
     assert Path(str(r.source)).name == "dp.toml"
 
 
-GEARS = (100.0, -50.0, 80.5)  # the UR5's first three SimpleTransmissions, one reversed
+GEARS = (100.0, -50.0, 80.5, 30.0, -30.0, 10.0)  # the UR5's SimpleTransmissions, some reversed
 
 
-def test_simple_transmission_reductions_become_linear_transmissions_in_motor_space(tmp_path):
+@pytest.mark.parametrize("tip,joints", [("forearm_link", 3), ("wrist_3_link", 6)], ids=["lagrange", "newton_euler"])
+def test_simple_transmission_reductions_become_linear_transmissions_in_motor_space(tip, joints, tmp_path):
     """A URDF's SimpleTransmission reductions N become linear transmissions theta = q / N: the
-    generated motor-space C equals Pinocchio's joint-space dynamics carried through J = diag(1/N)
-    (tau_m = tau / N, M_m = J M J, G_m = G / N, C_m qd_m = h / N with h the velocity terms), and the
-    motors' limits are the joints' carried through the gears."""
+    generated motor-space C (3 joints: the Lagrangian route; 6: Newton-Euler) equals Pinocchio's
+    joint-space dynamics carried through J = diag(1/N) (tau_m = tau / N, M_m = J M J, G_m = G / N,
+    C_m qd_m = h / N with h the velocity terms), and the motors' limits are the joints' carried
+    through the gears."""
     text = (robots_folder() / REAL["ur5"][0]).read_text()
-    for k, n in enumerate(GEARS):  # the transmissions are in joint order
+    for n in GEARS:  # the transmissions are in joint order
         text = text.replace(
             "<mechanicalReduction>1</mechanicalReduction>", f"<mechanicalReduction>{n}</mechanicalReduction>", 1
         )
     urdf = tmp_path / "ur5_geared.urdf"
     urdf.write_text(text)
     toml = tmp_path / "ur5g.toml"
-    proc = _cli("import-urdf", str(urdf), "--out", str(toml), "--name", "ur5g", "--tip", "forearm_link", "--no-snap")
+    proc = _cli("import-urdf", str(urdf), "--out", str(toml), "--name", "ur5g", "--tip", tip, "--no-snap")
     assert proc.returncode == 0, proc.stderr
     robot = load_robot(str(toml))
-    assert [t.type for t in robot.data.transmissions] == ["linear"] * 3
-    assert [t.reduction for t in robot.data.transmissions] == list(GEARS)
-    chain = load_chain(urdf, tip="forearm_link", snap_rad=0.0)
-    N = np.array(GEARS)
+    assert [t.type for t in robot.data.transmissions] == ["linear"] * joints
+    assert [t.reduction for t in robot.data.transmissions] == list(GEARS[:joints])
+    chain = load_chain(urdf, tip=tip, snap_rad=0.0)
+    N = np.array(GEARS[:joints])
     np.testing.assert_allclose(robot.torque_limits, [j.effort for j in chain.joints] / np.abs(N))
     np.testing.assert_allclose(robot.velocity_limits, [j.velocity for j in chain.joints] * np.abs(N))
     pkg = tmp_path / "pkg"
@@ -135,7 +137,7 @@ def test_simple_transmission_reductions_become_linear_transmissions_in_motor_spa
     J = np.diag(1.0 / N)
     for _ in range(200):
         theta = rng.uniform([j.lower for j in chain.joints], [j.upper for j in chain.joints])
-        thd, thdd = rng.uniform(-2, 2, 3), rng.uniform(-5, 5, 3)
+        thd, thdd = rng.uniform(-2, 2, joints), rng.uniform(-5, 5, joints)
         q, qd, qdd = N * theta, N * thd, N * thdd
         call = lambda name, *x: lib.call(f"ur5g_{name}", "double", *x)[1][0]  # noqa: E731
         expected = {
@@ -147,15 +149,15 @@ def test_simple_transmission_reductions_become_linear_transmissions_in_motor_spa
         expected["mass_matrix"] = np.triu(expected["mass_matrix"]) + np.triu(expected["mass_matrix"], 1).T
         got = {
             "inverse_dynamics": call("inverse_dynamics", q, qd, qdd),
-            "mass_matrix": call("mass_matrix", q).reshape(3, 3),
+            "mass_matrix": call("mass_matrix", q).reshape(joints, joints),
             "gravity": call("gravity", q),
-            "coriolis_qd": call("coriolis_matrix", q, qd).reshape(3, 3) @ qd,
+            "coriolis_qd": call("coriolis_matrix", q, qd).reshape(joints, joints) @ qd,
         }
         for k in worst:
             scale = max(float(np.max(np.abs(expected[k]))), 1e-300)
             worst[k] = max(worst[k], float(np.max(np.abs(got[k] - expected[k]))) / scale)
     print(
-        f"UR5 to joint 3 through reductions {GEARS}, motor-space C vs Pinocchio through the gears, "
+        f"UR5 to joint {joints} through reductions {GEARS[:joints]}, motor-space C vs Pinocchio through the gears, "
         f"worst relative error at 200 states: { ({k: f'{v:.1e}' for k, v in worst.items()}) }"
     )
     assert all(v < 1e-12 for v in worst.values()), worst
@@ -178,3 +180,16 @@ def test_other_urdf_transmissions_are_reported_not_imported(tmp_path):
         in proc.stderr
     )
     assert [t.type for t in load_robot(str(out)).data.transmissions] == ["direct", "direct"]
+
+
+def test_model_only_import_writes_what_the_model_needs(tmp_path):
+    out = tmp_path / "ur5.toml"
+    proc = _cli("import-urdf", str(robots_folder() / REAL["ur5"][0]), "--out", str(out), "--model-only")
+    assert proc.returncode == 0, proc.stderr
+    text = out.read_text()
+    assert "\n[[motors]]" not in text and "\n[simplified]" not in text and "encoder_counts_per_rev" not in text
+    robot = load_robot(str(out))
+    chain = load_chain(robots_folder() / REAL["ur5"][0])
+    assert robot.n == chain.n == 6
+    np.testing.assert_array_equal(robot.torque_limits, [j.effort for j in chain.joints])
+    assert robot.data.simplified is None and robot.data.robot.encoder_counts_per_rev is None
