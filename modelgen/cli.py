@@ -361,7 +361,12 @@ def trajectory(robot: str, name: str, out_file: str | None, time_scaling: str | 
 @main.command()
 @click.argument("robot", metavar="ROBOT")
 @click.option("--controller", required=True, cls=_ControllerOption)
-@click.option("--trajectory", "traj", required=True, help="straight_line, goalpost, circle, chapter5")
+@click.option(
+    "--trajectory",
+    "traj",
+    required=True,
+    help="straight_line, goalpost, circle (SPRINTA), chapter5 (2 joints), joint_sweep (any arm)",
+)
 @click.option(
     "--model",
     type=click.Choice(["simplified", "full"]),
@@ -557,7 +562,8 @@ class _RichStages:
     help="controller data file (default: the robot's built-in one; a description file without one "
     "builds the model only)",
 )
-def build(robot: str, out_dir: str | None, gains: str | None) -> None:
+@click.option("--no-budgets", is_flag=True, help="leave the timing budgets out (no QEMU or valgrind needed)")
+def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool) -> None:
     from pathlib import Path
 
     from rich.console import Console
@@ -570,7 +576,7 @@ def build(robot: str, out_dir: str | None, gains: str | None) -> None:
     r = inputs.robot
     out = Path(out_dir) if out_dir else Path("build") / r.name
     with _RichStages() as stages:
-        res = run_build(inputs, out, stages)
+        res = run_build(inputs, out, stages, budgets=not no_budgets)
     write_build(res)
     con = Console(width=120)
     table = Table(title=f"modelgen build {r.name}: checks", show_lines=False)
@@ -584,7 +590,7 @@ def build(robot: str, out_dir: str | None, gains: str | None) -> None:
         con.print(f"  {k}: {v}")
     con.print(
         f"wrote {out}/: c/ ({sum(1 for k in res.files if k.startswith('c/'))} files), "
-        f"report/report.html, report/report.md, budgets.json, accuracy.json, "
+        f"report/report.html, report/report.md, {'budgets.json, ' if 'budgets.json' in res.files else ''}accuracy.json, "
         f"simulations/ ({sum(1 for k in res.files if k.startswith('simulations/'))} runs), summary.json "
         f"in {res.timings['total']:.0f} s"
     )

@@ -170,8 +170,9 @@ def _materialise(files: dict[str, bytes], folder: Path) -> Path:
 # ---------------------------------------------------------------------------- the chain
 
 
-def build(inputs: Inputs, out: Path, progress: Progress | None = None) -> BuildResult:
-    """Run every stage and collect what `modelgen build` writes (nothing is written here)."""
+def build(inputs: Inputs, out: Path, progress: Progress | None = None, budgets: bool = True) -> BuildResult:
+    """Run every stage and collect what `modelgen build` writes (nothing is written here);
+    ``budgets=False`` leaves the timing budgets out."""
     robot = inputs.robot
     p = progress or Silent()
     res = BuildResult(robot.name, Path(out))
@@ -226,28 +227,32 @@ def build(inputs: Inputs, out: Path, progress: Progress | None = None) -> BuildR
             res.timings["accuracy"] = time.perf_counter() - t0
         res.files["accuracy.json"] = (json.dumps(accuracy.to_dict(), indent=2) + "\n").encode()
 
-        with p.stage("timing budgets (Cortex-M4 under QEMU, callgrind, bench)"):
-            t0 = time.perf_counter()
-            budgets = measure(robot, package, inputs.budgets)
-            res.timings["budgets"] = time.perf_counter() - t0
-        res.files["budgets.json"] = budgets.to_json().encode()
-        failed = [f"{r.name}: {v}" for r in budgets.rows for v in r.verdicts.values() if v != "pass"]
-        res.checks.append(
-            Check(
-                "timing budgets",
-                budgets.passed,
-                f"{sum(len(r.verdicts) for r in budgets.rows)} limits from {budgets.budgets_source}"
-                + (f"; {'; '.join(failed + budgets.problems)}" if not budgets.passed else ""),
+        report_budgets = None
+        if budgets:
+            with p.stage("timing budgets (Cortex-M4 under QEMU, callgrind, bench)"):
+                t0 = time.perf_counter()
+                report_budgets = measure(robot, package, inputs.budgets)
+                res.timings["budgets"] = time.perf_counter() - t0
+            res.files["budgets.json"] = report_budgets.to_json().encode()
+            failed = [f"{r.name}: {v}" for r in report_budgets.rows for v in r.verdicts.values() if v != "pass"]
+            res.checks.append(
+                Check(
+                    "timing budgets",
+                    report_budgets.passed,
+                    f"{sum(len(r.verdicts) for r in report_budgets.rows)} limits from {report_budgets.budgets_source}"
+                    + (f"; {'; '.join(failed + report_budgets.problems)}" if not report_budgets.passed else ""),
+                )
             )
-        )
+        else:
+            res.checks.append(Check("timing budgets", None, "skipped: --no-budgets"))
 
     with p.stage("write the report (HTML, Markdown, figures)"):
         t0 = time.perf_counter()
-        report = report_stage(inputs, study, accuracy, rows, budgets)
+        report = report_stage(inputs, study, accuracy, rows, report_budgets)
         res.files.update({f"report/{k}": v for k, v in report.files().items()})
         res.timings["report"] = time.perf_counter() - t0
 
-    res.headline = _headline(robot, manifest, budgets, rows, accuracy)
+    res.headline = _headline(robot, manifest, report_budgets, rows, accuracy)
     res.timings["total"] = time.perf_counter() - t_all
     summary = {
         "robot": robot.name,
@@ -298,7 +303,7 @@ def check_writable(out: Path) -> None:
 def _headline(
     robot: Robot,
     manifest: dict[str, Any],
-    budgets: BudgetReport,
+    budgets: BudgetReport | None,
     rows: list[dict[str, Any]] | None,
     accuracy: AccuracyReport,
 ) -> dict[str, str]:
@@ -307,11 +312,11 @@ def _headline(
     idn = fn[f"{robot.name}_inverse_dynamics"]["operations"]
     trans = format_calls(idn["transcendental"], empty="")
     h["inverse dynamics"] = f"{idn['arithmetic']} arithmetic + {trans}"
-    r = budgets.find("inverse_dynamics")
+    r = budgets.find("inverse_dynamics") if budgets is not None else None
     if r is not None and r.m4_max is not None:
         h["inverse dynamics on Cortex-M4F"] = f"{r.m4_max} instructions worst case ({r.m4_us} us)"
     for name in ("controller2_simplified", "controller2_full"):
-        r = budgets.find(name)
+        r = budgets.find(name) if budgets is not None else None
         if r is not None and r.m4_max is not None and r.period_share is not None:
             h[f"{name} step on Cortex-M4F"] = (
                 f"{r.m4_max} instructions worst case, {r.m4_us} us, {100 * r.period_share:.2f} % of the sample period"

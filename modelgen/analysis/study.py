@@ -14,7 +14,7 @@ from modelgen.description.plant_file import PlantFile, PlantProfile, load_plant
 from modelgen.model.bundle import DerivedModel
 from modelgen.model.functions import FunctionSpec
 from modelgen.model.kinematics import KinematicChain
-from modelgen.model.routes import DynamicsModel, lagrangian
+from modelgen.model.routes import DynamicsModel
 from modelgen.model.simplified import SimplifiedModel
 from modelgen.sim.plant import Plant
 from modelgen.sim.simulation import SimulationConfig, SimulationResult, simulate
@@ -93,9 +93,7 @@ class Study:
         if key not in self._plants:
             sibling = next((pl for (_, dt), pl in self._plants.items() if dt == plant_dt), None)
             self._plants[key] = (
-                sibling.variant(profile)
-                if sibling is not None
-                else Plant(self.robot, lagrangian(self.model, "the reference plant"), profile, plant_dt)
+                sibling.variant(profile) if sibling is not None else Plant(self.robot, self.model, profile, plant_dt)
             )
         return self._plants[key]
 

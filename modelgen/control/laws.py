@@ -170,41 +170,10 @@ def _psi_weight(switched: bool, psi: dict) -> Any:
     return ca.fmin(1.0, ca.fmax(0.0, (radius - psi["inner"]) / (psi["outer"] - psi["inner"])))
 
 
-def regressor_full(symbolic_model: Any) -> tuple[ca.Function, np.ndarray, list[str]]:
-    """Y(q, qd, v, a) with Y delta = M(q) a + C(q, qd) v + G(q) (eq. 20 with two velocities), from the
-    parameter-symbolic motor model (the Lagrangian route's); only the parameters that act on the
-    motors are kept."""
-    import sympy as sp
-
-    from modelgen.model.casadi_export import Translator
-    from modelgen.model.dynamics import linear_jacobian, primitive_definitions
-    from modelgen.model.routes import lagrangian
-    from modelgen.model.trigpoly import exact
-
-    m = lagrangian(symbolic_model, "the full model's regressor (adaptive laws, reference plant)")
-    mm = m.motor_symbolic
-    n = m.n
-    v = [sp.Symbol(f"v{i}", real=True) for i in range(n)]
-    expr = mm.flatten(mm.M) * sp.Matrix(mm.qdd) + mm.flatten(mm.C) * sp.Matrix(v) + mm.flatten(mm.G)
-    expr = expr.xreplace({m.g: exact(m.robot.data.robot.gravity)}).applyfunc(sp.expand)
-    delta = m.parameter_vector
-    Y = linear_jacobian(expr, delta)
-    keep = [j for j in range(len(delta)) if any(Y[i, j] != 0 for i in range(n))]
-    q_sx, qd_sx, v_sx, a_sx = (ca.SX.sym(x, n) for x in ("q", "qd", "v", "a"))
-    inputs = {sp.Symbol(a.name, real=True): q_sx[i] for i, a in enumerate(mm.motor_angles)}
-    inputs.update({s_: qd_sx[i] for i, s_ in enumerate(mm.qd)})
-    inputs.update({s_: a_sx[i] for i, s_ in enumerate(mm.qdd)})
-    inputs.update({s_: v_sx[i] for i, s_ in enumerate(v)})
-    prims = [(k, m.numeric(val)) for k, val in primitive_definitions(m, include_all=True)]
-    tr = Translator(inputs, prims)
-    Ysx = ca.SX.zeros(n, len(keep))
-    for i in range(n):
-        for c, j in enumerate(keep):
-            if Y[i, j] != 0:
-                Ysx[i, c] = tr(Y[i, j])
-    f = ca.Function("regressor", [q_sx, qd_sx, v_sx, a_sx], [Ysx])
-    delta0 = np.array([float(m.param_values[delta[j]]) for j in keep])
-    return f, delta0, [delta[j].name for j in keep]
+def regressor_full(model: Any) -> tuple[ca.Function, np.ndarray, list[str]]:
+    """Y(q, qd, v, a) with Y delta = M(q) a + C(q, qd) v + G(q) (eq. 20 with two velocities), by the
+    model's derivation route; only the parameters that act on the motors are kept."""
+    return model.parameter_regressor()
 
 
 def regressor_simplified(simplified: SimplifiedModel, n: int) -> tuple[ca.Function, np.ndarray, list[str]]:

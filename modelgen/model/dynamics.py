@@ -274,6 +274,12 @@ class Model:
 
         return build_model_functions(self, simplified)
 
+    def parameter_regressor(self) -> tuple[Any, np.ndarray, list[str]]:
+        """Y(q, qd, v, a) with Y delta = M a + C(q, qd) v + G from the parameter-symbolic motor model."""
+        from modelgen.model.functions import lagrangian_regressor
+
+        return lagrangian_regressor(self)
+
     @cached_property
     def values(self) -> dict[sp.Symbol, sp.Expr]:
         v = dict(self.param_values)

@@ -94,12 +94,12 @@ class NewtonEulerModel:
         return Transmissions(self.robot)
 
     @cached_property
-    def expressions(self) -> dict[str, Any]:
-        """The shared SX graph: inputs, the primitives and every output expression."""
-        n, trans, links = self.n, self.transmissions, self.links
+    def mapping(self) -> dict[str, Any]:
+        """The motor-side inputs and the transmissions' primitives: per joint s, c, r, r' from the
+        closed forms, the input rates u', u'', and the chain angles' (sin, cos)."""
+        n, trans, A = self.n, self.transmissions, self.links.coordinates
         q, qd, qdd = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("qdd", n)
         B = trans.B
-        A = links.coordinates
 
         def combine(v: ca.SX, i: int) -> ca.SX:
             terms = [float(b) * v[j] for j, b in enumerate(B[i]) if b]
@@ -118,47 +118,66 @@ class NewtonEulerModel:
                 u = u * law.input_scale
             su_sym, cu_sym = sp.Symbol("su", real=True), sp.Symbol("cu", real=True)
             tr = Translator({su_sym: ca.sin(u), cu_sym: ca.cos(u)})
-            forms = law.closed_form(su_sym, cu_sym)
-            si, ci, ri, dri = (tr(sp.sympify(e)) for e in forms)
+            si, ci, ri, dri = (tr(sp.sympify(e)) for e in law.closed_form(su_sym, cu_sym))
             s.append(si)
             c.append(ci)
             r.append(ri)
             dr.append(dri)
             ud.append(combine(qd, i))
             udd.append(combine(qdd, i))
-        theta_d = [r[i] * ud[i] for i in range(n)]
-        theta_dd = [r[i] * udd[i] + dr[i] * ud[i] * ud[i] for i in range(n)]
-        jdot_qd = [dr[i] * ud[i] * ud[i] for i in range(n)]
         chain_trig = [_sin_cos_sum([(int(a), (s[j], c[j])) for j, a in enumerate(row) if a]) for row in A]
+        return dict(q=q, qd=qd, qdd=qdd, s=s, c=c, r=r, dr=dr, ud=ud, udd=udd, chain_trig=chain_trig)
 
-        def to_chain(v: list[ca.SX]) -> ca.SX:
-            return ca.vertcat(*[sum(float(a) * v[j] for j, a in enumerate(row) if a) for row in A])
+    def _to_chain(self, v: list[Any]) -> ca.SX:
+        return ca.vertcat(*[sum(float(a) * v[j] for j, a in enumerate(row) if a) for row in self.links.coordinates])
 
-        def to_motors(tau_chain: ca.SX) -> ca.SX:
-            tau_joint = [sum(float(A[k, i]) * tau_chain[k] for k in range(n) if A[k, i]) for i in range(n)]
-            x = [r[i] * tau_joint[i] for i in range(n)]
-            return ca.vertcat(*[sum(float(B[i, j]) * x[i] for i in range(n) if B[i, j]) for j in range(n)])
+    def _to_motors(self, tau_chain: ca.SX) -> ca.SX:
+        """J^T A^T tau_chain: chain torques to motor torques."""
+        n, A, B, r = self.n, self.links.coordinates, self.transmissions.B, self.mapping["r"]
+        tau_joint = [sum(float(A[k, i]) * tau_chain[k] for k in range(n) if A[k, i]) for i in range(n)]
+        x = [r[i] * tau_joint[i] for i in range(n)]
+        return ca.vertcat(*[sum(float(B[i, j]) * x[i] for i in range(n) if B[i, j]) for j in range(n)])
 
-        chain = links.chain
-        zero = ca.SX.zeros(n)
-        ne = lambda v, a, g: newton_euler(chain, zero, v, a, gravity=g, trig=chain_trig)  # noqa: E731
-        rates = to_chain(theta_d)
-        tau = to_motors(ne(rates, to_chain(theta_dd), True))
-        tau_no_gravity = to_motors(ne(rates, to_chain(theta_dd), False))
-        G = to_motors(ne(zero, zero, True))
-        coriolis = to_motors(ne(rates, to_chain(jdot_qd), False))
+    def _recursion(self, rates: list[Any], accel: list[Any], gravity: bool, inertial: list[ca.SX] | None) -> ca.SX:
+        """Motor torques of the chain moving with joint rates and accelerations ``rates``, ``accel``."""
+        zero = ca.SX.zeros(self.n)
+        chain_rates = self._to_chain(rates) if rates else zero
+        chain_accel = self._to_chain(accel) if accel else zero
+        tau = newton_euler(
+            self.links.chain, zero, chain_rates, chain_accel, gravity, self.mapping["chain_trig"], inertial
+        )
+        return self._to_motors(tau)
+
+    def _mass_matrix(self, inertial: list[ca.SX] | None = None) -> ca.SX:
+        """Column j: the recursion at q'' = e_j without velocity or gravity (J^T M_j J)."""
+        n, B, r = self.n, self.transmissions.B, self.mapping["r"]
         cols = []
         for j in range(n):
             acc = [r[i] * float(B[i, j]) if B[i, j] else ca.SX(0.0) for i in range(n)]
-            cols.append(to_motors(ne(zero, to_chain(acc), False)))
+            cols.append(self._recursion([], acc, False, inertial))
         M = ca.horzcat(*cols)
-        M = (M + M.T) / 2 if n > 1 else M
+        return (M + M.T) / 2 if n > 1 else M
+
+    @cached_property
+    def expressions(self) -> dict[str, Any]:
+        """The shared SX graph: inputs, the primitives and every output expression."""
+        m = self.mapping
+        n, q, qd, qdd = self.n, m["q"], m["qd"], m["qdd"]
+        ud, udd, r, dr, B = m["ud"], m["udd"], m["r"], m["dr"], self.transmissions.B
+        theta_d = [r[i] * ud[i] for i in range(n)]
+        theta_dd = [r[i] * udd[i] + dr[i] * ud[i] * ud[i] for i in range(n)]
+        jdot_qd = [dr[i] * ud[i] * ud[i] for i in range(n)]
+        tau = self._recursion(theta_d, theta_dd, True, None)
+        tau_no_gravity = self._recursion(theta_d, theta_dd, False, None)
+        G = self._recursion([], [], True, None)
+        coriolis = self._recursion(theta_d, jdot_qd, False, None)
+        M = self._mass_matrix()
         dM = ca.jacobian(ca.vec(M), q)
         C = ca.SX.zeros(n, n)
         for i in range(n):
             for j in range(n):
                 C[i, j] = sum((dM[j * n + i, k] + dM[k * n + i, j] - dM[k * n + j, i]) * qd[k] for k in range(n)) / 2
-        theta = ca.vertcat(*[ca.atan2(s[i], c[i]) for i in range(n)])
+        theta = ca.vertcat(*[ca.atan2(m["s"][i], m["c"][i]) for i in range(n)])
         J = ca.SX.zeros(n, n)
         for i in range(n):
             for j in range(n):
@@ -166,8 +185,45 @@ class NewtonEulerModel:
                     J[i, j] = r[i] * float(B[i, j])
         return {
             **dict(q=q, qd=qd, qdd=qdd, tau=tau, tau_no_gravity=tau_no_gravity, G=G, coriolis=coriolis),
-            **dict(M=M, C=C, theta=theta, J=J, end_point=self._end_point(chain_trig)),
+            **dict(M=M, C=C, theta=theta, J=J, end_point=self._end_point(m["chain_trig"])),
         }
+
+    def parameter_regressor(self) -> tuple[ca.Function, np.ndarray, list[str]]:
+        """Y(q, qd, v, a) with Y delta = M(q) a + C(q, qd) v + G(q), delta each description body's
+        ten standard parameters (model/dynamics.py's order and names), from the recursion in its
+        parameter-linear form; C v by the Christoffel identity C v = (Mdot v + d/dt along v of M qd
+        - grad_q(v^T M qd)) / 2 with directional derivatives, so no tensor dM/dq is formed. Columns
+        that vanish at every one of 32 random states are dropped (they do not act on the motors)."""
+        from modelgen.model.dynamics import PARAMETER_NAMES, body_parameters
+
+        n, q, qd = self.n, self.mapping["q"], self.mapping["qd"]
+        v, a = ca.SX.sym("v", n), ca.SX.sym("a", n)
+        deltas = [ca.SX.sym(f"delta{k}", 10) for k in range(n)]
+        M = self._mass_matrix(deltas)
+        G = self._recursion([], [], True, deltas)
+        Mv, Mqd = ca.mtimes(M, v), ca.mtimes(M, qd)
+        Cv = (ca.jtimes(Mv, q, qd) + ca.jtimes(Mqd, q, v) - ca.gradient(ca.dot(v, Mqd), q)) / 2
+        expr = ca.mtimes(M, a) + Cv + G
+        frame_index = {j.name: k for k, j in enumerate(self.links.chain.joints)}
+        cols, names, delta0 = [], [], []
+        blocks = [ca.jacobian(expr, d) for d in deltas]
+        for body in self.robot.data.bodies:
+            k = frame_index[body.frame]
+            values = [float(x) for x in body_parameters(body, self.robot)]
+            for p, (name, value) in enumerate(zip(PARAMETER_NAMES, values)):
+                cols.append(blocks[k][:, p])
+                names.append(f"{name}_{body.name}")
+                delta0.append(value)
+        Y = ca.horzcat(*cols)
+        probe = ca.Function("probe", [q, qd, v, a], [Y])
+        rng = np.random.default_rng(0)
+        size = np.zeros(Y.shape[1])
+        for _ in range(32):
+            x = [rng.uniform(-2, 2, n) for _ in range(4)]
+            size = np.maximum(size, np.max(np.abs(np.array(probe(*x))), axis=0))
+        keep = [j for j in range(Y.shape[1]) if size[j] > 1e-12 * max(float(size.max()), 1.0)]
+        f = ca.Function("regressor", [q, qd, v, a], [ca.horzcat(*[cols[j] for j in keep])])
+        return f, np.array([delta0[j] for j in keep]), [names[j] for j in keep]
 
     def _end_point(self, chain_trig: list[tuple[ca.SX, ca.SX]]) -> ca.SX:
         """The description's end point in the base frame, along the chain's frames."""

@@ -48,10 +48,13 @@ def newton_euler(
     qdd: ca.SX,
     gravity: bool = True,
     trig: list[tuple[ca.SX, ca.SX]] | None = None,
+    inertial: list[ca.SX] | None = None,
 ) -> ca.SX:
     """tau(q, qd, qdd) of ``chain`` as one SX expression (gravity optional). ``trig`` gives each
     revolute joint's (sin, cos) instead of sin(q_i), cos(q_i): the motor-space route computes them
-    from the transmissions' closed forms, without the joint angle."""
+    from the transmissions' closed forms, without the joint angle. ``inertial`` replaces the bodies'
+    numbers by each body's ten standard parameters (m, m c, the inertia about the frame origin, in
+    its frame: m, mx, my, mz, Ixx, Ixy, Ixz, Iyy, Iyz, Izz), in which tau is linear."""
     n = chain.n
     w = ca.SX.zeros(3)
     dw = ca.SX.zeros(3)
@@ -82,15 +85,22 @@ def newton_euler(
         else:
             w, dw = w_prev, ca.mtimes(Rt, dw)
             a = a + 2 * ca.cross(w, A * qd[i]) + A * qdd[i]
-        c = ca.SX(np.array(body.com, dtype=float))
-        Ic = numeric_matrix(body.inertia)
-        ac = a + ca.cross(dw, c) + ca.cross(w, ca.cross(w, c))
-        F = body.mass * ac
-        N = ca.mtimes(Ic, dw) + ca.cross(w, ca.mtimes(Ic, w))
+        if inertial is None:
+            c = ca.SX(np.array(body.com, dtype=float))
+            Ic = numeric_matrix(body.inertia)
+            ac = a + ca.cross(dw, c) + ca.cross(w, ca.cross(w, c))
+            F = body.mass * ac
+            moment = ca.mtimes(Ic, dw) + ca.cross(w, ca.mtimes(Ic, w)) + ca.cross(c, F)
+        else:  # about the frame origin: F = m a + dw x h + w x (w x h), N = I_O dw + w x I_O w + h x a
+            d = inertial[i]
+            h = d[1:4]
+            I_O = ca.vertcat(ca.horzcat(d[4], d[5], d[6]), ca.horzcat(d[5], d[7], d[8]), ca.horzcat(d[6], d[8], d[9]))
+            F = d[0] * a + ca.cross(dw, h) + ca.cross(w, ca.cross(w, h))
+            moment = ca.mtimes(I_O, dw) + ca.cross(w, ca.mtimes(I_O, w)) + ca.cross(h, a)
         rots.append(R)
         offsets.append(p)
         forces.append(F)
-        moments.append(N + ca.cross(c, F))
+        moments.append(moment)
     tau = [ca.SX(0)] * n
     f = ca.SX.zeros(3)
     m = ca.SX.zeros(3)

@@ -18,7 +18,7 @@ from collections.abc import Callable
 from typing import Any
 
 from modelgen.description import Robot
-from modelgen.errors import DescriptionError, ModelgenError
+from modelgen.errors import DescriptionError
 from modelgen.model.chain_reference import ChainReference
 from modelgen.model.dynamics import Model, derive
 from modelgen.model.newton_euler_model import NewtonEulerModel, newton_euler_problem
@@ -60,14 +60,4 @@ def derive_model(robot: Robot) -> DynamicsModel:
     return ROUTES[route_name(robot)](robot)
 
 
-def lagrangian(model: Any, needed_by: str) -> Model:
-    """``model`` where only the Lagrangian route's symbolic model will do (the regressor)."""
-    if not isinstance(model, Model):
-        raise ModelgenError(
-            f"{model.robot.source}: {needed_by} needs the Lagrangian route's symbolic regressor; this description "
-            f'is derived by {model.route} (set [robot] derivation = "lagrange" for up to a few joints)'
-        )
-    return model
-
-
-__all__ = ["DynamicsModel", "Reference", "LAGRANGE_MAX_JOINTS", "ROUTES", "derive_model", "lagrangian", "route_name"]
+__all__ = ["DynamicsModel", "Reference", "LAGRANGE_MAX_JOINTS", "ROUTES", "derive_model", "route_name"]

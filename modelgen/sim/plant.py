@@ -30,8 +30,9 @@ import numpy as np
 from modelgen.control.laws import regressor_full
 from modelgen.description import Robot
 from modelgen.description.plant_file import PlantProfile
-from modelgen.model.dynamics import PARAMETER_NAMES, Model, body_parameters
+from modelgen.model.dynamics import PARAMETER_NAMES, body_parameters
 from modelgen.model.functions import ldlt_solve
+from modelgen.model.routes import DynamicsModel
 from modelgen.verify.c_library import cached_shared_library
 
 
@@ -64,7 +65,7 @@ def _point_inertia(mass: float, r: np.ndarray) -> np.ndarray:
 class Plant:
     """A robot's plant under one profile (see the module docstring)."""
 
-    def __init__(self, robot: Robot, model: Model, profile: PlantProfile, plant_dt: float = 1e-5):
+    def __init__(self, robot: Robot, model: DynamicsModel, profile: PlantProfile, plant_dt: float = 1e-5):
         self.robot, self.model, self.profile, self.plant_dt = robot, model, profile, plant_dt
         self.layout = StateLayout(robot.n, profile.torsion is not None, profile.amplifier_bandwidth_hz is not None)
         self._compiled: dict[int, ca.Function] = {}  # plant steps per segment -> compiled segment
@@ -273,10 +274,7 @@ class Plant:
         n = self.robot.n
         t = self.profile.torsion
         assert t is not None
-        ref = self.model
-        from modelgen.model.reference import ReferenceModel
-
-        g = ReferenceModel(ref).gravity(x[:n]) * self.profile.inertia_scale
+        g = self.model.reference.gravity(x[:n]) * self.profile.inertia_scale
         x = x.copy()
         x[2 * n : 3 * n] = x[:n] - g / np.array(t.stiffness)
         return x

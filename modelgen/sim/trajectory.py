@@ -376,10 +376,71 @@ def chapter5(robot: Robot, dt: float = 2e-4) -> Trajectory:
     )
 
 
+SWEEP_FRACTION = 0.25  # of each joint's range, at most SWEEP_MAX_RAD
+SWEEP_MAX_RAD = 0.6
+
+
+def joint_sweep(robot: Robot, dt: float = 1e-4) -> Trajectory:
+    """A test for any arm: from the middle of every joint's range, all joints move together by a
+    quarter of their range (at most 0.6 rad) with a quintic from rest to rest in 1.5 s, hold 0.5 s,
+    return in 1.5 s and hold 0.5 s. Planned in joint space and mapped to the motors through the
+    transmissions (q = f^-1(theta), qd = J^-1 theta', qdd = J^-1 (theta'' - Jdot qd))."""
+    trans = Transmissions(robot)
+    lo, hi = robot.joint_ranges[:, 0], robot.joint_ranges[:, 1]
+    home = 0.5 * (lo + hi)
+    goal = home + np.minimum(SWEEP_FRACTION * (hi - lo), SWEEP_MAX_RAD)
+    t = _sample_times(4.0, dt)
+    th, thd, thdd = segments_path(np.array([home, goal, goal, home, home]), [1.5, 0.5, 1.5, 0.5], t)
+    q = trans.motor_angles(th)
+    J = trans.jacobian(q)
+    qd = np.linalg.solve(J, thd[..., None])[..., 0]
+    qdd = np.linalg.solve(J, (thdd - trans.jacobian_dot_qd(q, qd))[..., None])[..., 0]
+    point = KinematicChain(robot).end_points_from_motors(q)
+    moved = ", ".join(f"{j} {d:+.3g}" for j, d in zip(robot.joint_names, goal - home))
+    return Trajectory(
+        "joint_sweep",
+        robot.name,
+        t,
+        q,
+        qd,
+        qdd,
+        point,
+        None,
+        0.0,
+        f"from mid-range, every joint by ({moved}) rad with a quintic in 1.5 s, hold 0.5 s, back in 1.5 s, hold 0.5 s",
+        motion_end=3.5,
+    )
+
+
+@dataclass(frozen=True)
+class DemandSpec:
+    """A named test: its demand, and why a robot cannot run it (None: it can)."""
+
+    build: Callable[[Robot, TrajectoryOptions | None], Trajectory]
+    problem: Callable[[Robot], str | None]
+
+
+def _needs_joints(n: int, what: str) -> Callable[[Robot], str | None]:
+    return lambda robot: None if robot.n == n else f"is {what} (this robot has {robot.n} joints)"
+
+
+def _sprinta_builder(name: str) -> Callable[[Robot, TrajectoryOptions | None], Trajectory]:
+    return lambda robot, options: sprinta_test(robot, name, options)
+
+
+TESTS: dict[str, DemandSpec] = {
+    **{name: DemandSpec(_sprinta_builder(name), _needs_joints(3, "a SPRINTA test")) for name in SPRINTA_TESTS},
+    "chapter5": DemandSpec(lambda r, o: chapter5(r), _needs_joints(2, "for a 2-joint arm")),
+    "joint_sweep": DemandSpec(lambda r, o: joint_sweep(r), lambda r: None),
+}
+
+
 def make_trajectory(robot: Robot, name: str, options: TrajectoryOptions | None = None) -> Trajectory:
     """The test ``name`` with the time scaling of ``options`` (the study file's; default: constant speed)."""
-    if name in PLANAR2_TESTS:
-        if robot.n != 2:
-            raise OutOfRangeError(f"trajectory {name!r} is for a 2-joint arm")
-        return chapter5(robot)
-    return sprinta_test(robot, name, options)
+    spec = TESTS.get(name)
+    if spec is None:
+        raise OutOfRangeError(f"unknown test {name!r} (known: {', '.join(TESTS)})")
+    problem = spec.problem(robot)
+    if problem is not None:
+        raise OutOfRangeError(f"trajectory {name!r} {problem}")
+    return spec.build(robot, options)
