@@ -588,9 +588,10 @@ def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool) 
     con.print(table)
     for k, v in res.headline.items():
         con.print(f"  {k}: {v}")
+    budgets_json = "budgets.json, " if "budgets.json" in res.files else ""
     con.print(
         f"wrote {out}/: c/ ({sum(1 for k in res.files if k.startswith('c/'))} files), "
-        f"report/report.html, report/report.md, {'budgets.json, ' if 'budgets.json' in res.files else ''}accuracy.json, "
+        f"report/report.html, report/report.md, {budgets_json}accuracy.json, "
         f"simulations/ ({sum(1 for k in res.files if k.startswith('simulations/'))} runs), summary.json "
         f"in {res.timings['total']:.0f} s"
     )
