@@ -38,7 +38,7 @@ from modelgen.errors import ModelgenError
 from modelgen.model.casadi_export import Translator
 from modelgen.model.chain_reference import ChainReference
 from modelgen.model.functions import SIMPLIFIED_ROUTE, FunctionSpec, Port, ldlt_solve
-from modelgen.model.rnea import axis_rotation, newton_euler, numeric_matrix
+from modelgen.model.rnea import axis_rotation, composite_recursions, newton_euler, numeric_matrix, smallest
 from modelgen.model.transmission import Transmissions
 
 ROUTE = "recursive Newton-Euler in motor coordinates through the transmissions (model/newton_euler_model.py)"
@@ -171,21 +171,38 @@ class NewtonEulerModel:
         tau_no_gravity = self._recursion(theta_d, theta_dd, False, None)
         G = self._recursion([], [], True, None)
         coriolis = self._recursion(theta_d, jdot_qd, False, None)
-        M = self._mass_matrix()
-        dM = ca.jacobian(ca.vec(M), q)
-        C = ca.SX.zeros(n, n)
+        M_columns = self._mass_matrix()
+        dM = ca.jacobian(ca.vec(M_columns), q)
+        C_christoffel = ca.SX.zeros(n, n)
         for i in range(n):
             for j in range(n):
-                C[i, j] = sum((dM[j * n + i, k] + dM[k * n + i, j] - dM[k * n + j, i]) * qd[k] for k in range(n)) / 2
-        theta = ca.vertcat(*[ca.atan2(m["s"][i], m["c"][i]) for i in range(n)])
+                C_christoffel[i, j] = (
+                    sum((dM[j * n + i, k] + dM[k * n + i, j] - dM[k * n + j, i]) * qd[k] for k in range(n)) / 2
+                )
         J = ca.SX.zeros(n, n)
+        Jdot = ca.SX.zeros(n, n)
         for i in range(n):
             for j in range(n):
                 if B[i, j]:
                     J[i, j] = r[i] * float(B[i, j])
+                    Jdot[i, j] = dr[i] * ud[i] * float(B[i, j])
+        # the world-frame recursions on the chain, carried to the motors as the Lagrangian route
+        # carries its joint-space terms: M = Jt^T M_x Jt, C = Jt^T C_x Jt + Jt^T M_x Jtdot (Jt = A J)
+        A = ca.SX(self.links.coordinates)
+        Jt, Jtdot = ca.mtimes(A, J), ca.mtimes(A, Jdot)
+        M_x, C_x = composite_recursions(self.links.chain, ca.SX.zeros(n), self._to_chain(theta_d), m["chain_trig"])
+        M_crb = ca.mtimes(ca.mtimes(Jt.T, M_x), Jt)
+        C_rec = ca.mtimes(ca.mtimes(Jt.T, C_x), Jt) + ca.mtimes(ca.mtimes(Jt.T, M_x), Jtdot)
+        M, m_alg = smallest([q], M_columns, M_crb)
+        C, c_alg = smallest([q, qd], C_christoffel, C_rec)
+        theta = ca.vertcat(*[ca.atan2(m["s"][i], m["c"][i]) for i in range(n)])
         return {
             **dict(q=q, qd=qd, qdd=qdd, tau=tau, tau_no_gravity=tau_no_gravity, G=G, coriolis=coriolis),
             **dict(M=M, C=C, theta=theta, J=J, end_point=self._end_point(m["chain_trig"])),
+            "algorithms": {
+                "mass_matrix": ("Newton-Euler columns", "composite-rigid-body recursion")[m_alg],
+                "coriolis_matrix": ("Christoffel symbols of dM/dq", "Echeandia-Wensing recursion")[c_alg],
+            },
         }
 
     def parameter_regressor(self) -> tuple[ca.Function, np.ndarray, list[str]]:
@@ -261,14 +278,15 @@ class NewtonEulerModel:
 
         add("inverse_dynamics", [q, qd, qdd], [g["tau"]], [P_q, P_qd, P_qdd], [P_tau],
             "full inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q)")  # fmt: skip
+        alg = g["algorithms"]
         add("mass_matrix", [q], [_row_major(g["M"])], [P_q], [Port("M", nn, "kg m^2", "mass matrix, row-major")],
-            "mass matrix M(q), symmetric positive definite")  # fmt: skip
+            f"mass matrix M(q), symmetric positive definite ({alg['mass_matrix']})")  # fmt: skip
         add("coriolis", [q, qd], [g["coriolis"]], [P_q, P_qd],
             [Port("c", n, "N m", "Coriolis and centripetal torques C(q, qd) qd")],
             "Coriolis/centripetal vector C(q, qd) qd")  # fmt: skip
         add("coriolis_matrix", [q, qd], [_row_major(g["C"])], [P_q, P_qd],
             [Port("C", nn, "N m s", "Christoffel-symbol C matrix, row-major")],
-            "C(q, qd) from Christoffel symbols, so that dM/dt - 2C is skew-symmetric")  # fmt: skip
+            f"C(q, qd) of the Christoffel symbols, dM/dt - 2C skew-symmetric ({alg['coriolis_matrix']})")  # fmt: skip
         add("gravity", [q], [g["G"]], [P_q], [Port("g", n, "N m", "gravity torques G(q)")], "gravity torques G(q)")
         rhs = tau_in - g["coriolis"] - g["G"]
         add("forward_dynamics", [q, qd, tau_in], [ldlt_solve(g["M"], rhs)], [P_q, P_qd, Port("tau", n, "N m",

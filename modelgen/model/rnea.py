@@ -6,11 +6,13 @@ link's, and CasADi's SX graph shares every intermediate, so the cost grows about
 matrix's n columns) and the code stays small. Outputs, all from one recursion:
 
 - ``inverse_dynamics(q, qd, qdd)``: tau = M qdd + C qd + G;
-- ``mass_matrix(q)``: column j is the recursion with qdd = e_j, no velocity, no gravity;
+- ``mass_matrix(q)``: column j is the recursion with qdd = e_j, no velocity, no gravity, or the
+  composite-rigid-body recursion, whichever has fewer operations after CSE on the chain;
 - ``gravity(q)``: the recursion at rest;
 - ``coriolis_matrix(q, qd)``: the Christoffel form C_ij = sum_k (dM_ij/dq_k + dM_ik/dq_j -
-  dM_jk/dq_i) qd_k / 2 from the symbolic derivative of M, the one choice with C qd the velocity
-  terms and Mdot - 2C skew-symmetric by construction.
+  dM_jk/dq_i) qd_k / 2, the one choice with C qd the velocity terms and Mdot - 2C skew-symmetric:
+  from the symbolic derivative of M, or by the Echeandia-Wensing recursion (``composite_recursions``),
+  whichever is smaller (the recursion halves the Panda's: 4264 operations instead of 8402).
 
 Frames (URDF): joint i's frame is the previous one's times its origin (R_i, p_i), then the rotation
 about (revolute) or the translation along (prismatic) its unit axis a_i. Gravity enters as the
@@ -116,6 +118,97 @@ def newton_euler(
     return ca.vertcat(*tau)
 
 
+def _skew(v: ca.SX) -> ca.SX:
+    return ca.vertcat(ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]), ca.horzcat(-v[1], v[0], 0))
+
+
+def _motion_cross(v: ca.SX) -> ca.SX:
+    """v x (.) for spatial motion vectors (angular; linear)."""
+    Z = ca.SX.zeros(3, 3)
+    return ca.vertcat(ca.horzcat(_skew(v[:3]), Z), ca.horzcat(_skew(v[3:]), _skew(v[:3])))
+
+
+def _force_bar(f: ca.SX) -> ca.SX:
+    """The matrix F with F m = m x* f: a force f = (moment; force) crossed by a motion m."""
+    Z = ca.SX.zeros(3, 3)
+    return ca.vertcat(ca.horzcat(-_skew(f[:3]), -_skew(f[3:])), ca.horzcat(-_skew(f[3:]), Z))
+
+
+def composite_recursions(
+    chain: Chain, q: ca.SX, rates: ca.SX, trig: list[tuple[ca.SX, ca.SX]] | None = None
+) -> tuple[ca.SX, ca.SX]:
+    """(M, C) of the chain by recursions in the world frame: the composite-rigid-body algorithm
+    (M_ij = J_i^T IC_i J_j, j <= i) and the Coriolis-matrix recursion of Echeandia and Wensing (2021,
+    the algorithm of Pinocchio's computeCoriolisMatrix): with B_k = (v_k x* Y_k - Y_k v_k x + (Y_k
+    v_k) x-bar) / 2 and composites IC, BC over each subtree,
+
+        C_ik = J_i^T (IC_k dJ_k + BC_k J_k)  (k >= i),   C_ij = (IC_i J_i)^T dJ_j + J_i^T BC_i J_j  (j < i),
+
+    J_i the joint's world motion subspace, dJ_i = v_i x J_i. It is the Christoffel C (so Mdot - 2C
+    is skew) at O(n^2) cost instead of the derivative tensor of M."""
+    n = chain.n
+    R, p = ca.SX.eye(3), ca.SX.zeros(3)
+    v = ca.SX.zeros(6)
+    J, dJ, Y, B = [], [], [], []
+    for i, (joint, body) in enumerate(zip(chain.joints, chain.bodies)):
+        axis = np.array(joint.axis, dtype=float)
+        A = ca.SX(axis)
+        R0 = numeric_matrix(joint.rotation)
+        t = ca.SX(np.array(joint.translation, dtype=float))
+        if joint.kind == "revolute":
+            if trig is None:
+                c, s = ca.cos(q[i]), ca.sin(q[i])
+            else:
+                s, c = trig[i]
+            p = p + ca.mtimes(R, t)
+            R = ca.mtimes(ca.mtimes(R, R0), axis_rotation(axis, s, c))
+            z = ca.mtimes(R, A)
+            Ji = ca.vertcat(z, ca.cross(p, z))
+        else:
+            p = p + ca.mtimes(R, t + ca.mtimes(R0, A) * q[i])
+            R = ca.mtimes(R, R0)
+            Ji = ca.vertcat(ca.SX.zeros(3), ca.mtimes(R, A))
+        v = v + Ji * rates[i]
+        c_world = p + ca.mtimes(R, ca.SX(np.array(body.com, dtype=float)))
+        I_world = ca.mtimes(ca.mtimes(R, numeric_matrix(body.inertia)), R.T)
+        mc = body.mass * _skew(c_world)
+        Yi = ca.vertcat(
+            ca.horzcat(I_world + ca.mtimes(mc, _skew(c_world).T), mc), ca.horzcat(mc.T, body.mass * ca.SX.eye(3))
+        )
+        cross = _motion_cross(v)
+        Bi = (ca.mtimes(-cross.T, Yi) - ca.mtimes(Yi, cross) + _force_bar(ca.mtimes(Yi, v))) / 2
+        J.append(Ji)
+        dJ.append(ca.mtimes(cross, Ji))
+        Y.append(Yi)
+        B.append(Bi)
+    M, C = ca.SX.zeros(n, n), ca.SX.zeros(n, n)
+    IC, BC = ca.SX.zeros(6, 6), ca.SX.zeros(6, 6)
+    dF: list[ca.SX] = [ca.SX.zeros(6)] * n
+    for i in reversed(range(n)):
+        IC, BC = IC + Y[i], BC + B[i]
+        dF[i] = ca.mtimes(IC, dJ[i]) + ca.mtimes(BC, J[i])
+        for k in range(i, n):
+            C[i, k] = ca.dot(J[i], dF[k])
+        Ag = ca.mtimes(IC, J[i])
+        JB = ca.mtimes(J[i].T, BC)
+        for j in range(i):
+            C[i, j] = ca.dot(Ag, dJ[j]) + ca.mtimes(JB, J[j])
+        for j in range(i + 1):
+            M[i, j] = M[j, i] = ca.dot(Ag, J[j])
+    return M, C
+
+
+def smallest(inputs: list[ca.SX], *candidates: ca.SX) -> tuple[ca.SX, int]:
+    """The candidate expression (after CSE) with the fewest arithmetic operations, and its index:
+    two algorithms for one quantity, keep the one whose code is smaller on this robot."""
+    from modelgen.model.ops import count_casadi_operations
+
+    reduced = [ca.cse(c) for c in candidates]
+    ops = [count_casadi_operations(ca.Function("candidate", inputs, [c])).arithmetic for c in reduced]
+    best = int(np.argmin(ops))
+    return reduced[best], best
+
+
 def _row_major(M: ca.SX) -> ca.SX:
     return ca.reshape(M.T, M.numel(), 1)
 
@@ -139,6 +232,11 @@ def chain_functions(chain: Chain) -> list[FunctionSpec]:
     for i in range(n):
         for j in range(n):
             C[i, j] = sum((d(i, j, k) + d(i, k, j) - d(j, k, i)) * qd[k] for k in range(n)) / 2
+    M_crb, C_rec = composite_recursions(chain, q, qd)
+    M, m_alg = smallest([q], M, M_crb)
+    C, c_alg = smallest([q, qd], C, C_rec)
+    m_doc = ("Newton-Euler columns, symmetrised", "composite-rigid-body recursion")[m_alg]
+    c_doc = ("Christoffel symbols of dM/dq", "Echeandia-Wensing recursion")[c_alg]
     unit_q = "rad or m (prismatic)"
     joints = ", ".join(f"{j.name} ({j.kind})" for j in chain.joints)
     P = lambda name, size, unit, doc: Port(name, size, unit, doc)  # noqa: E731
@@ -159,7 +257,7 @@ def chain_functions(chain: Chain) -> list[FunctionSpec]:
             ca.Function("mass_matrix", [q], [_row_major(M)]),
             [qp],
             [P("M", n * n, "kg m^2, kg m or kg", "joint-space mass matrix, row-major")],
-            "joint-space mass matrix M(q) (Newton-Euler columns, symmetrised)",
+            f"joint-space mass matrix M(q) ({m_doc})",
             ROUTE,
         ),
         FunctionSpec(
@@ -167,7 +265,7 @@ def chain_functions(chain: Chain) -> list[FunctionSpec]:
             ca.Function("coriolis_matrix", [q, qd], [_row_major(C)]),
             [qp, qdp],
             [P("C", n * n, "kg m^2/s (per joint unit)", "Coriolis and centrifugal matrix, row-major")],
-            "Coriolis matrix C(q, qd) in the Christoffel form (Mdot - 2C skew-symmetric)",
+            f"Coriolis matrix C(q, qd) in the Christoffel form, Mdot - 2C skew-symmetric ({c_doc})",
             ROUTE,
         ),
         FunctionSpec(
