@@ -130,7 +130,61 @@ def measure() -> list[dict]:
     return rows
 
 
+def measure_toml() -> list[dict]:
+    """The same chains as TOML descriptions (modelgen import-urdf), through `modelgen generate`'s
+    route in motor coordinates: the description's route (auto: Lagrange up to 3 joints,
+    Newton-Euler beyond; the UR5 to joint 4 also forced through Lagrange), cold derive (model,
+    simplified family, CasADi functions) and cold generate + compile of the whole package."""
+    import tomllib
+
+    import tomli_w
+
+    from modelgen.codegen import package_files
+    from modelgen.description import parse_robot
+    from modelgen.description.urdf import load_chain
+    from modelgen.description.urdf_toml import description_toml
+    from modelgen.model.bundle import DerivedModel
+    from modelgen.model.routes import route_name
+
+    robots = robot_data() / "share" / "example-robot-data" / "robots"
+    cases = [(label, path, tip, None) for label, path, tip in CHAINS]
+    cases.insert(3, ("UR5 to joint 4", CHAINS[2][1], CHAINS[2][2], "lagrange"))
+    rows = []
+    for label, path, tip, forced in cases:
+        chain = load_chain(robots / path, tip=tip)
+        data = tomllib.loads(description_toml(chain, "arm", "benchmark"))
+        if forced:
+            data["robot"]["derivation"] = forced
+        robot = parse_robot(tomli_w.dumps(data).encode(), "arm.toml")
+        t0 = time.perf_counter()
+        derived = DerivedModel(robot)
+        specs = derived.specs
+        t_derive = time.perf_counter() - t0
+        with tempfile.TemporaryDirectory() as tmp:
+            pkg = Path(tmp) / "pkg"
+            t0 = time.perf_counter()
+            files = package_files(robot, specs)
+            pkg.mkdir()
+            for name, blob in files.items():
+                (pkg / name).write_bytes(blob)
+            subprocess.run(["make", "-s", "-j2", "-C", str(pkg)], check=True, capture_output=True)
+            t_generate = time.perf_counter() - t0
+        ops = {f["name"]: f["operations"]["arithmetic"] for f in json.loads(files["manifest.json"])["functions"]}
+        rows.append(
+            {
+                "chain": label,
+                "joints": chain.n,
+                "route": route_name(robot),
+                "derive_s": t_derive,
+                "generate_compile_s": t_generate,
+                "ops": {k: ops[f"arm_{k}"] for k in ("inverse_dynamics", "mass_matrix", "coriolis_matrix", "gravity")},
+            }
+        )
+    return rows
+
+
 def main() -> None:
+    toml_rows = measure_toml()
     rows = measure()
     print("| chain | joints | derive (s) | generate + compile (s) | ops: inverse dynamics / M / C / G | C ns | Pinocchio C++ ns | ratio |")
     print("|---|---|---|---|---|---|---|---|")
@@ -144,6 +198,13 @@ def main() -> None:
                   + "; ".join(f"{k.split('_', 1)[1]} {v['max']} / {v['mean']:.0f}" for k, v in r["m4"].items()))
     print("agreement with Pinocchio at one state (largest relative difference):",
           ", ".join(f"{r['chain']} {r['agreement']:.1e}" for r in rows))
+    print("\nThe TOML route (import-urdf, motor coordinates, the whole package with the simplified models):")
+    print("| chain | joints | route | derive (s) | generate + compile (s) | ops: inverse dynamics / M / C / G |")
+    print("|---|---|---|---|---|---|")
+    for r in toml_rows:
+        ops = " / ".join(str(v) for v in r["ops"].values())
+        print(f"| {r['chain']} | {r['joints']} | {r['route']} | {r['derive_s']:.2f} | {r['generate_compile_s']:.2f} | "
+              f"{ops} |")
 
 
 if __name__ == "__main__":
