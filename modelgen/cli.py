@@ -24,7 +24,7 @@ if TYPE_CHECKING:
 # Every stage is imported inside the command that needs it: `modelgen --help` and a one-line error
 # must not pay for SymPy and CasADi.
 
-ROBOT_HELP = "a built-in robot (sprinta, planar2) or the path of a description file (TOML)"
+ROBOT_HELP = "a built-in robot (sprinta, planar2), the path of a description file (TOML) or of a URDF"
 
 
 class _ControllerOption(click.Option):

@@ -22,7 +22,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from modelgen.errors import DescriptionError
+from modelgen.errors import DescriptionError, ModelgenError
 
 BUILTIN_ROBOTS = ("sprinta", "planar2")
 
@@ -405,9 +405,77 @@ def read_data_file(label: str, where: Path | Traversable) -> str:
 
 
 def load_robot(name_or_path: str | Path) -> Robot:
-    """Load and validate a robot description (built-in name or file path)."""
+    """Load and validate a robot description (built-in name, TOML file, or a URDF file: its chain as
+    a model-only description, the data files beside it as for a TOML file)."""
     source, blob = resolve_robot_path(name_or_path)
+    if source.path is not None and source.path.suffix.lower() == ".urdf":
+        name = (re.sub(r"[^a-z0-9_]", "_", source.path.stem.lower()).strip("_") or "robot")[:31]
+        name = name if name[0].isalpha() else f"robot_{name}"[:31]
+        raw = {"robot": {"name": name, "gravity": 9.81}, "urdf": {"file": source.path.name}}
+        return _parse_raw(raw, source, blob)
     return parse_robot(blob, source)
+
+
+URDF_KEYS = {"file", "base", "tip", "snap"}
+
+
+def resolve_urdf_path(file: str, source: RobotSource, where: str) -> Path:
+    """``urdf.file``: relative to the description's folder, or ``package://NAME/...`` found in a
+    folder of ROS_PACKAGE_PATH."""
+    import os
+
+    if file.startswith("package://"):
+        package, _, rest = file[len("package://") :].partition("/")
+        roots = [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+        for root in roots:
+            for candidate in (root / package / rest, root / rest) if root.name == package else (root / package / rest,):
+                if candidate.is_file():
+                    return candidate
+        raise DescriptionError(
+            where, "urdf.file", f"package {package!r} not found in ROS_PACKAGE_PATH ({len(roots)} folders)"
+        )
+    base = source.path.parent if source.path is not None else Path.cwd()
+    return base / file
+
+
+def with_urdf_chain(raw: dict, source: RobotSource, where: str) -> tuple[dict, str, list[str]]:
+    """The description ``raw`` with its ``[urdf]`` chain's joints, frames, bodies and end point
+    (and, without [[motors]], the joints' limits and SimpleTransmission gears) filled in, and the
+    chain's hash and notes (snaps, merges). What the TOML states (motors, transmissions, the end
+    point) wins."""
+    from modelgen.description.urdf import SNAP_RAD, load_chain
+    from modelgen.description.urdf_toml import description_data, model_only_data
+
+    spec = raw["urdf"]
+    if not isinstance(spec, dict) or not isinstance(spec.get("file"), str):
+        raise DescriptionError(where, "urdf", 'must be a table with file = "arm.urdf" (and optional base, tip, snap)')
+    unknown = sorted(set(spec) - URDF_KEYS)
+    if unknown:
+        raise DescriptionError(where, f"urdf.{unknown[0]}", f"unknown field (known: {', '.join(sorted(URDF_KEYS))})")
+    for key in ("base", "tip"):
+        if spec.get(key) is not None and not isinstance(spec[key], str):
+            raise DescriptionError(where, f"urdf.{key}", "must be a link name")
+    if not isinstance(spec.get("snap", True), bool):
+        raise DescriptionError(where, "urdf.snap", "must be true or false")
+    for key in ("joints", "frames", "bodies"):
+        if key in raw:
+            raise DescriptionError(where, key, "given by the URDF of [urdf]: leave it out of the description")
+    path = resolve_urdf_path(spec["file"], source, where)
+    chain = load_chain(path, spec.get("base"), spec.get("tip"), SNAP_RAD if spec.get("snap", True) else 0.0)
+    robot: dict = raw["robot"] if isinstance(raw.get("robot"), dict) else {}
+    try:  # the name is the TOML's (checked as any robot.name); "robot" only fills the data
+        data = model_only_data(description_data(chain, "robot")[0])
+    except ModelgenError as exc:  # a prismatic joint, gravity not along -z
+        raise DescriptionError(where, "urdf", str(exc)) from None
+    merged = {**data, **{k: v for k, v in raw.items() if k != "urdf"}}
+    merged["robot"] = {**{k: v for k, v in data["robot"].items() if k in ("title",)}, **robot}
+    if "motors" in raw:  # the TOML describes the drives: the URDF's limits and gears are not used
+        for joint in merged["joints"]:
+            joint.pop("torque_limit", None)
+            joint.pop("velocity_limit", None)
+        if "transmissions" not in raw:
+            merged.pop("transmissions", None)
+    return merged, chain.hash, [f"{path.name}: {note}" for note in chain.notes]
 
 
 def parse_robot(blob: bytes, source: RobotSource | str) -> Robot:
@@ -422,6 +490,16 @@ def parse_robot(blob: bytes, source: RobotSource | str) -> Robot:
         raise DescriptionError(where, "(file)", f"is not valid TOML: {exc}") from None
     except RecursionError:
         raise DescriptionError(where, "(file)", "nests arrays or tables too deeply to be a description") from None
+    return _parse_raw(raw, source, blob)
+
+
+def _parse_raw(raw: dict, source: RobotSource, blob: bytes) -> Robot:
+    where = str(source)
+    digest = hashlib.sha256(blob).hexdigest()
+    chain_notes: list[str] = []
+    if "urdf" in raw:
+        raw, chain_hash, chain_notes = with_urdf_chain(raw, source, where)
+        digest = hashlib.sha256((digest + chain_hash).encode()).hexdigest()
     try:
         data = DescriptionFile.model_validate(raw)
     except RecursionError:
@@ -431,7 +509,7 @@ def parse_robot(blob: bytes, source: RobotSource | str) -> Robot:
         raise DescriptionError(where, _format_loc(first["loc"], raw), _pydantic_problem(first)) from None
     data, notes = model_only_defaults(data, where)
     _check_semantics(data, where)
-    return Robot(source=source, data=data, hash=hashlib.sha256(blob).hexdigest(), notes=notes)
+    return Robot(source=source, data=data, hash=digest, notes=tuple(chain_notes) + notes)
 
 
 # a model-only description's motors: placeholders, reported, and used only for sampling states and

@@ -43,11 +43,9 @@ def _axis(a: tuple[float, float, float]) -> str | list[float]:
     return [float(x) for x in a]
 
 
-def description_toml(chain: Chain, name: str, command: str, model_only: bool = False) -> str:
-    """The TOML text of a description of ``chain`` named ``name`` (a lower-case C identifier);
-    ``model_only``: only what the model needs (no motors, encoder, command scale or simplified
-    section: the joints carry the URDF's limits and are driven directly or through their
-    SimpleTransmission)."""
+def description_data(chain: Chain, name: str) -> tuple[dict, list[str], list[str]]:
+    """A full description of ``chain`` named ``name`` (a lower-case C identifier) as data, with the
+    joints whose limits were not stated and those without a range."""
     if c_identifier(name) != name or name != name.lower():
         raise ModelgenError(f"--name: must be a lower-case C identifier (got {name!r})")
     prismatic = [j.name for j in chain.joints if j.kind != "revolute"]
@@ -137,8 +135,16 @@ def description_toml(chain: Chain, name: str, command: str, model_only: bool = F
                 "inertia": [[float(x) for x in row] for row in b.inertia],
             }
         )
+    return data, flagged, unbounded
+
+
+def description_toml(chain: Chain, name: str, command: str, model_only: bool = False) -> str:
+    """The TOML text of a description of ``chain``; ``model_only``: only what the model needs (no
+    motors, encoder, command scale or simplified section: the joints carry the URDF's limits and
+    are driven directly or through their SimpleTransmission)."""
+    data, flagged, unbounded = description_data(chain, name)
     if model_only:
-        return _model_only(data, chain, command, unbounded)
+        return _model_only(model_only_data(data), chain, command, unbounded)
     notes = [
         HEADER + f": {command}",
         "# A URDF holds no motors, encoders or controller-board model: each motor drives its joint",
@@ -161,8 +167,9 @@ def description_toml(chain: Chain, name: str, command: str, model_only: bool = F
     return "\n".join(notes) + tomli_w.dumps(data)
 
 
-def _model_only(data: dict, chain: Chain, command: str, unbounded: list[str]) -> str:
-    """The full description's data cut to what a model needs (robot/robot.py fills in the rest)."""
+def model_only_data(data: dict) -> dict:
+    """A full description's data cut to what a model needs (robot.py fills in the rest): the motors'
+    limits go to their joints, only the geared transmissions stay."""
     for joint, motor in zip(data["joints"], data.pop("motors")):
         joint.update(torque_limit=motor["torque_limit"], velocity_limit=motor["velocity_limit"])
     data["transmissions"] = [t for t in data["transmissions"] if t["type"] != "direct"]
@@ -171,6 +178,10 @@ def _model_only(data: dict, chain: Chain, command: str, unbounded: list[str]) ->
     for key in ("encoder_counts_per_rev", "command_full_scale"):
         del data["robot"][key]
     del data["simplified"]
+    return data
+
+
+def _model_only(data: dict, chain: Chain, command: str, unbounded: list[str]) -> str:
     notes = [
         HEADER + f": {command}",
         "# The model only: each joint is driven directly by a motor named JOINT_motor (or through its",
