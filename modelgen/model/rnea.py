@@ -43,6 +43,14 @@ def numeric_matrix(m: tuple) -> ca.SX:
     return ca.SX(np.array(m, dtype=float))
 
 
+def _sin_cos(q: ca.SX, i: int, trig: list[tuple[ca.SX, ca.SX]] | None) -> tuple[ca.SX, ca.SX]:
+    """Joint i's (sin, cos): given, or of q_i (cos built first, as the generated code always was)."""
+    if trig is not None:
+        return trig[i]
+    c = ca.cos(q[i])
+    return ca.sin(q[i]), c
+
+
 def newton_euler(
     chain: Chain,
     q: ca.SX,
@@ -69,11 +77,7 @@ def newton_euler(
         R0 = numeric_matrix(joint.rotation)
         p = ca.SX(np.array(joint.translation, dtype=float))
         if joint.kind == "revolute":
-            if trig is None:
-                c, s = ca.cos(q[i]), ca.sin(q[i])
-            else:
-                s, c = trig[i]
-            R = ca.mtimes(R0, axis_rotation(axis, s, c))
+            R = ca.mtimes(R0, axis_rotation(axis, *_sin_cos(q, i, trig)))
         else:
             R = R0
             p = p + ca.mtimes(R0, A) * q[i]
@@ -156,12 +160,8 @@ def composite_recursions(
         R0 = numeric_matrix(joint.rotation)
         t = ca.SX(np.array(joint.translation, dtype=float))
         if joint.kind == "revolute":
-            if trig is None:
-                c, s = ca.cos(q[i]), ca.sin(q[i])
-            else:
-                s, c = trig[i]
             p = p + ca.mtimes(R, t)
-            R = ca.mtimes(ca.mtimes(R, R0), axis_rotation(axis, s, c))
+            R = ca.mtimes(ca.mtimes(R, R0), axis_rotation(axis, *_sin_cos(q, i, trig)))
             z = ca.mtimes(R, A)
             Ji = ca.vertcat(z, ca.cross(p, z))
         else:
