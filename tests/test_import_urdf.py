@@ -25,9 +25,10 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
 
 @pytest.mark.parametrize("robot,tip,joints", [("double_pendulum", None, 2), ("ur5", "forearm_link", 3)])
 def test_imported_description_generates_c_equal_to_pinocchio(robot, tip, joints, tmp_path):
-    """Without snapping (Pinocchio reads the URDF's 1.57079632679 as written) the TOML route equals
-    Pinocchio to 1e-12 at every state; snapped to exact quarter turns (the default), the model moves
-    by the 4.9e-12 rad of the snap (1.1e-10 relative at the worst of the UR5's states)."""
+    """Without snapping (Pinocchio reads the URDF's 1.57079632679 as written; the frames are then not
+    quarter turns, so auto takes the Newton-Euler route) the TOML route equals Pinocchio to 1e-12
+    at every state; snapped to exact quarter turns (the default: the Lagrangian route), the model
+    moves by the 4.9e-12 rad of the snap (1.1e-10 relative at the worst of the UR5's states)."""
     urdf = robots_folder() / REAL[robot][0]
     chain = load_chain(urdf, tip=tip, snap_rad=0.0)
     model = pinocchio_chain(urdf, chain)
@@ -41,6 +42,8 @@ def test_imported_description_generates_c_equal_to_pinocchio(robot, tip, joints,
         proc = _cli("generate", str(toml), "--out", str(pkg), "--precision", "double")
         assert proc.returncode == 0, proc.stderr
         lib = CLibrary(compile_shared(pkg, tmp_path / f"build_{snap}"), pkg / "manifest.json")
+        quarter_turns = snap or robot == "double_pendulum"  # its origins have no rotation at all
+        assert lib.manifest["route"].startswith("Lagrange" if quarter_turns else "recursive Newton-Euler")
         worst = compare(chain, model, lib, 200, seed=joints)
         print(
             f"{robot} through import-urdf ({'snapped' if snap else 'not snapped'}) and the TOML route vs Pinocchio, "
@@ -60,14 +63,23 @@ PRISMATIC = """<robot name="slider">
 """
 
 
-def test_a_prismatic_chain_is_refused_and_nothing_is_written(tmp_path):
+def test_a_prismatic_joint_imports_in_metres_and_takes_the_newton_euler_route(tmp_path):
     urdf = tmp_path / "slider.urdf"
     urdf.write_text(PRISMATIC)
     out = tmp_path / "slider.toml"
     proc = _cli("import-urdf", str(urdf), "--out", str(out))
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr  # 2: modelgen's input errors
-    assert "prismatic joints have no TOML description" in proc.stderr and "modelgen urdf" in proc.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["slider.urdf"]
+    assert proc.returncode == 0, proc.stderr
+    robot = load_robot(str(out))
+    joint = robot.data.joints[0]
+    assert joint.kind == "prismatic" and joint.range_m == [-1.0, 1.0] and joint.range_deg is None
+    np.testing.assert_array_equal(robot.joint_ranges, [[-1.0, 1.0]])
+    from modelgen.model.routes import derive_model
+
+    model = derive_model(robot)
+    assert model.route.startswith("recursive Newton-Euler")
+    # a 1 kg carriage sliding along x: M = 1 kg, no gravity along x, tau = m a
+    assert model.reference.mass_matrix(np.array([0.3]))[0, 0] == pytest.approx(1.0, rel=1e-15)
+    assert model.reference.inverse_dynamics(np.array([0.3]), np.array([0.5]), np.array([2.0]))[0] == pytest.approx(2.0)
 
 
 def test_a_file_it_did_not_write_is_not_overwritten(tmp_path):

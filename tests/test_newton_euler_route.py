@@ -126,15 +126,27 @@ def test_imported_arms_through_the_toml_route_equal_pinocchio(robot, tmp_path):
     assert skew < 1e-6
 
 
-@pytest.mark.parametrize("n", [4, 5, 6, 7])
-def test_random_revolute_chains_through_the_toml_route_equal_pinocchio(n, tmp_path):
-    text = random_urdf(np.random.default_rng(200 + n), n, prismatic=False)
+@pytest.mark.parametrize(
+    "n,prismatic", [(n, False) for n in (4, 5, 6, 7)] + [(n, True) for n in range(1, 8)], ids=lambda x: str(x)
+)
+def test_random_chains_through_the_toml_route_equal_pinocchio(n, prismatic, tmp_path):
+    """Revolute chains of 4-7 joints, and chains of 1-7 joints with prismatic ones (a description
+    with a prismatic joint takes the Newton-Euler route at any size)."""
+    text = random_urdf(np.random.default_rng((300 if prismatic else 200) + n), n, prismatic=prismatic)
     urdf = tmp_path / "random.urdf"
     urdf.write_text(text)
     chain = parse_chain(text, "random.urdf", snap_rad=0.0)
     lib = _import_and_generate(urdf, tmp_path, "random")
-    worst = compare(chain, pinocchio_chain(text, chain, from_text=True), lib, 1000, n)
+    # random rotations are not quarter turns: auto takes Newton-Euler at every size
+    assert lib.manifest["route"].startswith("recursive Newton-Euler")
+    # one joint: C is zero and G may vanish at a state (a near-vertical axis), where a per-state
+    # relative error measures rounding; judge it on the largest value over all states instead
+    worst = compare(chain, pinocchio_chain(text, chain, from_text=True), lib, 1000, n, per_state=n > 1)
     skew = worst.pop("skew")
+    if n == 1:
+        _, (C,) = lib.call("random_coriolis_matrix", "double", np.array([0.3]), np.array([1.0]))
+        assert C[0] == 0.0
+        worst.pop("coriolis_qd")
     assert max(worst.values()) < 1e-12, worst
     assert skew < 1e-6
 
@@ -147,3 +159,27 @@ def test_auto_takes_lagrange_up_to_three_joints_and_newton_euler_beyond(tmp_path
         robot = load_robot(str(toml))
         assert route_name(robot) == route
         assert DerivedModel(robot).model.route.startswith("Lagrange" if route == "lagrange" else "recursive")
+
+
+def test_a_prismatic_joint_takes_the_newton_euler_route_and_lagrange_refuses_it():
+    """planar2 with its elbow a slide along the upper arm: auto takes Newton-Euler; forcing
+    Lagrange is a one-line error; the model holds the slide's gravity and the arm's inertia as a
+    closed form says (M11 = I1 + I2 + m1 lc1^2 + m2 (d + lc2)^2 with the slide at d)."""
+    d = builtin("planar2")
+    d["joints"][1] = {"name": "theta2", "kind": "prismatic", "range_m": [-0.3, 0.3]}
+    d["frames"][1]["axis"] = "x"
+    d["robot"]["name"] = "slide2"
+    robot = with_route(d, "auto", "slide2")
+    assert route_name(robot) == "newton_euler"
+    with pytest.raises(DescriptionError) as info:
+        route_name(with_route(d, "lagrange", "slide2"))
+    assert info.value.field == "robot.derivation" and "prismatic joints (theta2)" in info.value.problem
+    ref = derive_model(robot).reference
+    for x in (-0.2, 0.0, 0.25):
+        q = np.array([0.4, x])
+        M = ref.mass_matrix(q)
+        # link 2's COG is 0.5 m beyond its frame, which sits 1 m + x along link 1
+        want = 0.8 + 0.2 + 20 * 0.5**2 + 10 * (1.0 + x + 0.5) ** 2
+        assert abs(M[0, 0] - want) < 1e-12 * want and abs(M[1, 1] - 10.0) < 1e-12
+        G = ref.gravity(q)
+        assert abs(G[1] - 10 * 9.81 * np.sin(0.4)) < 1e-12 * 100  # the slide holds m2 g sin(theta1)

@@ -176,7 +176,16 @@ def robot_subject(robot: Robot, route: str) -> PackageSubject:
         variants=robot.data.variants.model_dump(),
         coordinates=f"the motor shaft angles ({motor_list})",
         readme_coordinates=f"motor shaft coordinates {motor_list}",
-        joint_note="Joint angles: " + ", ".join(robot.joint_names) + ".",
+        joint_note="Joint angles: "
+        + ", ".join(robot.joint_names)
+        + "."
+        + (
+            " Prismatic joints ("
+            + ", ".join(j for j, p in zip(robot.joint_names, robot.prismatic) if p)
+            + ") are positions in m; a motor driving one directly is in m, m/s and N."
+            if any(robot.prismatic)
+            else ""
+        ),
         motors=[{"name": m.name, "limit": repr(float(m.torque_limit)), "unit": "N m"} for m in robot.data.motors],
         counts_per_rev=robot.data.robot.encoder_counts_per_rev,
         command_full_scale=robot.data.robot.command_full_scale,

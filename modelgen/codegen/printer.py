@@ -146,6 +146,9 @@ def print_function(
     being copied into an array first.
     """
     inputs_as = inputs_as or {}
+    sparse = [j for j in range(f.n_out()) if not f.sparsity_out(j).is_dense()]
+    if sparse:  # the C writes output elements by position: a sparse output would be misplaced
+        raise ValueError(f"{name}: output {sparse[0]} is sparse; make it dense before printing")
     real = target.real
     n_w = f.sz_w()
     lines = []

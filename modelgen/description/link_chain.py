@@ -57,13 +57,14 @@ def link_chain(robot: Robot) -> LinkChain:
             f"{source}: field 'frames': the link frames' angles are not one new joint coordinate each "
             f"({A.shape[0]} link frames for {len(joints)} joints)"
         )
+    sliding = {j.name for j in d.joints if j.kind == "prismatic"}
     chain_joints, bodies = [], []
     for f in order:
         R = rotation_matrix(f.fixed_rotation, source, f"frames ({f.name}).fixed_rotation")
         chain_joints.append(
             ChainJoint(
                 f.name,
-                "revolute",
+                "prismatic" if set(f.angle) & sliding else "revolute",
                 matrix3(R),
                 vector3(f.translation),
                 vector3(frame_axis(f)),

@@ -53,7 +53,11 @@ class RobotInfo(_Strict):
 
 class Joint(_Strict):
     name: str
-    range_deg: list[float]
+    # a revolute joint turns its frame (range in degrees); a prismatic one slides it along the
+    # frame's axis (range in metres; the Newton-Euler route only)
+    kind: Literal["revolute", "prismatic"] = "revolute"
+    range_deg: list[float] | None = None
+    range_m: list[float] | None = None
     # only without [[motors]]: the limits of the direct drive the joint then gets
     torque_limit: float | None = None
     velocity_limit: float | None = None
@@ -231,8 +235,14 @@ class Robot:
 
     @property
     def joint_ranges(self) -> np.ndarray:
-        """Joint ranges in radians, shape (n, 2)."""
-        return np.radians(np.array([j.range_deg for j in self.data.joints], dtype=float))
+        """Joint ranges in SI units, shape (n, 2): radians, metres for a prismatic joint."""
+        return np.array(
+            [np.radians(j.range_deg) if j.range_deg is not None else j.range_m for j in self.data.joints], dtype=float
+        )
+
+    @property
+    def prismatic(self) -> list[bool]:
+        return [j.kind == "prismatic" for j in self.data.joints]
 
     @property
     def torque_limits(self) -> np.ndarray:
@@ -657,7 +667,16 @@ def _check_semantics(d: DescriptionFile, f: str) -> None:
         raise DescriptionError(f, "motors", f"names shared with joints: {sorted(joints & motors)}")
 
     for i, j in enumerate(d.joints):
-        _check_range(j.range_deg, f, f"joints[{i}] ({j.name}).range_deg")
+        where = f"joints[{i}] ({j.name})"
+        used, unused = ("range_m", "range_deg") if j.kind == "prismatic" else ("range_deg", "range_m")
+        if getattr(j, unused) is not None:
+            raise DescriptionError(f, f"{where}.{unused}", f"not the range of a {j.kind} joint (use {used})")
+        if getattr(j, used) is None:
+            raise DescriptionError(f, f"{where}.{used}", "missing required field")
+        if j.kind == "prismatic":
+            _check_range(j.range_m, f, f"{where}.range_m", "m", MAX_LENGTH_M)
+        else:
+            _check_range(j.range_deg, f, f"{where}.range_deg")
     for i, m in enumerate(d.motors):
         where = f"motors[{i}] ({m.name})"
         if not (math.isfinite(m.torque_limit) and 0 < m.torque_limit <= 1e7):
@@ -697,7 +716,12 @@ def _check_transmissions(d, f, joints, motors):
             raise DescriptionError(f, f"{where}.input", "zero coefficient")
         _finite([t.input_offset_deg, t.output_offset_deg], f, where, "offsets")
         joint = next(j for j in d.joints if j.name == t.joint)
-        lo, hi = joint.range_deg
+        if joint.kind == "prismatic":
+            if t.type == "gimbal_drive":
+                raise DescriptionError(f, f"{where}.type", "a gimbal_drive turns a revolute joint, not a prismatic one")
+            if t.output_offset_deg != 0.0:
+                raise DescriptionError(f, f"{where}.output_offset_deg", "must be 0 for a prismatic joint")
+        lo, hi = joint.range_deg if joint.range_deg is not None else (0.0, 0.0)
         if t.type == "gimbal_drive":
             if t.gradient_deg is None:
                 raise DescriptionError(f, f"{where}.gradient_deg", "missing required field for a gimbal_drive")
@@ -772,6 +796,7 @@ def frame_axis(fr: Frame, file: str = "", where: str = "") -> np.ndarray:
 
 def _check_frames(d, f, joints, motors):
     known = {"base"}
+    prismatic = {j.name for j in d.joints if j.kind == "prismatic"}
     frames = {fr.name: fr for fr in d.frames}
     for i, fr in enumerate(d.frames):
         where = f"frames[{i}] ({fr.name})"
@@ -802,6 +827,11 @@ def _check_frames(d, f, joints, motors):
         kinds = {k in joints for k in fr.angle}
         if len(kinds) > 1:
             raise DescriptionError(f, f"{where}.angle", "mixes joint and motor coordinates")
+        sliding = [k for k in fr.angle if k in prismatic]
+        if sliding and (len(fr.angle) != 1 or fr.angle[sliding[0]] != 1):
+            raise DescriptionError(
+                f, f"{where}.angle", f"a prismatic joint ({sliding[0]}) slides its frame alone, with coefficient 1"
+            )
         if fr.thesis_relative_to is not None and fr.thesis_relative_to not in motors:
             raise DescriptionError(f, f"{where}.thesis_relative_to", f"not a motor: {fr.thesis_relative_to!r}")
         if any(k in motors for k in fr.angle) and fr.parent != "base":
@@ -837,14 +867,14 @@ def _check_bodies(d, f):
         eig = np.linalg.eigvalsh(inertia)
         if eig[0] <= 0:
             raise DescriptionError(
-                f, f"{where}.inertia", f"not positive definite (principal moments {np.round(eig, 9).tolist()})"
+                f, f"{where}.inertia", f"not positive definite (principal moments {[float(f'{e:.9g}') for e in eig]})"
             )
         tol = 1e-9 * eig[-1]
         if eig[0] + eig[1] < eig[2] - tol:
             raise DescriptionError(
                 f,
                 f"{where}.inertia",
-                f"violates the triangle inequality: principal moments {np.round(eig, 9).tolist()} "
+                f"violates the triangle inequality: principal moments {[float(f'{e:.9g}') for e in eig]} "
                 "(no rigid body has them)",
             )
         if max(eig) > 1e4:

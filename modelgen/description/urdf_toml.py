@@ -6,7 +6,7 @@ drive of its joint (or a linear transmission of the joint's SimpleTransmission r
 URDF's effort and velocity limits, the encoder resolution and drive
 command scale, and a generic simplified-model section (the dense constant M, squared rates per row).
 
-Only revolute chains map: a description's joints are angles (a prismatic joint is refused).
+Revolute and prismatic joints map (a description with prismatic joints takes the Newton-Euler route).
 """
 
 from __future__ import annotations
@@ -48,12 +48,6 @@ def description_data(chain: Chain, name: str) -> tuple[dict, list[str], list[str
     joints whose limits were not stated and those without a range."""
     if c_identifier(name) != name or name != name.lower():
         raise ModelgenError(f"--name: must be a lower-case C identifier (got {name!r})")
-    prismatic = [j.name for j in chain.joints if j.kind != "revolute"]
-    if prismatic:
-        raise ModelgenError(
-            f"{chain.source}: joint {prismatic[0]}: prismatic joints have no TOML description (its joints are "
-            "angles); use `modelgen urdf` for the joint-space model of this chain"
-        )
     joints = _unique([c_identifier(j.name, "joint").lower() for j in chain.joints])
     frames = _unique([f"{j}_link" for j in joints])
     bodies = _unique([c_identifier(b.links[0] if b.links else f, "body").lower() + "_body" for b, f in
@@ -85,12 +79,20 @@ def description_data(chain: Chain, name: str) -> tuple[dict, list[str], list[str
     for k, j in enumerate(chain.joints):
         # to a micro-degree: a URDF's 6.28318530718 is 360 degrees, not 360.0000000000237; a
         # continuous joint, or limits that bound nothing (lower >= upper), get one turn
-        if j.lower is None or j.upper is None or j.lower >= j.upper:
-            lo, hi = -180.0, 180.0
-            unbounded.append(joints[k])
+        if j.kind == "prismatic":  # in metres; a limit that bounds nothing gets +/-1 m
+            if j.lower is not None and j.upper is not None and j.lower < j.upper:
+                lo, hi = float(j.lower), float(j.upper)
+            else:
+                lo, hi = -1.0, 1.0
+                unbounded.append(joints[k])
+            data["joints"].append({"name": joints[k], "kind": "prismatic", "range_m": [lo, hi]})
         else:
-            lo, hi = round(math.degrees(j.lower), 6), round(math.degrees(j.upper), 6)
-        data["joints"].append({"name": joints[k], "range_deg": [lo, hi]})
+            if j.lower is None or j.upper is None or j.lower >= j.upper:
+                lo, hi = -180.0, 180.0
+                unbounded.append(joints[k])
+            else:
+                lo, hi = round(math.degrees(j.lower), 6), round(math.degrees(j.upper), 6)
+            data["joints"].append({"name": joints[k], "range_deg": [lo, hi]})
         if j.effort is None or j.velocity is None:
             flagged.append(joints[k])
         # the URDF's limits are the joint's; through a reduction N the motor turns N times as fast
@@ -160,7 +162,7 @@ def description_toml(chain: Chain, name: str, command: str, model_only: bool = F
         "# are placeholders, and [simplified] is a generic start (the dense constant M, squared rates per",
         "# row): edit them for your robot. Bodies are the URDF's links with fixed children merged; the",
         "# end point is the last joint's origin."
-        + (f" No range in the URDF for {', '.join(unbounded)}: +/-180 degrees." if unbounded else ""),
+        + (f" No range in the URDF for {', '.join(unbounded)}: +/-180 degrees (+/-1 m)." if unbounded else ""),
         *(f"# note: {n}" for n in chain.notes),
         "",
     ]
@@ -188,7 +190,7 @@ def _model_only(data: dict, chain: Chain, command: str, unbounded: list[str]) ->
         "# SimpleTransmission reduction), with the URDF's limits carried to the motor; no encoder, drive",
         "# command scale or simplified models (add them, and [[motors]], for controllers). Bodies are the",
         "# URDF's links with fixed children merged; the end point is the last joint's origin."
-        + (f" No range in the URDF for {', '.join(unbounded)}: +/-180 degrees." if unbounded else ""),
+        + (f" No range in the URDF for {', '.join(unbounded)}: +/-180 degrees (+/-1 m)." if unbounded else ""),
         *(f"# note: {n}" for n in chain.notes),
         "",
     ]

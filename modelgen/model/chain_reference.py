@@ -64,19 +64,34 @@ class ChainReference:
             out.append(np.block([[Ic + m * C @ C.T, m * C], [m * C.T, m * np.eye(3)]]))
         return out
 
+    def _pose(self, i: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Joint i's frame in its parent's: (child axes in parent coordinates, origin), at chain coordinates x."""
+        j = self.links.chain.joints[i]
+        R0, axis, t = np.array(j.rotation), np.array(j.axis, dtype=float), np.array(j.translation, dtype=float)
+        if j.kind == "prismatic":
+            E = np.broadcast_to(R0, x.shape[:-1] + (3, 3))
+            return E, t + (R0 @ axis) * x[..., i, None]
+        E = R0 @ _axis_rotation(axis, x[..., i])
+        return E, np.broadcast_to(t, E.shape[:-1])
+
     def _transforms(self, x: np.ndarray) -> list[np.ndarray]:
-        """Plücker transforms (..., 6, 6) from each joint's parent frame to its frame, at chain angles x."""
+        """Plücker transforms (..., 6, 6) from each joint's parent frame to its frame, at chain coordinates x."""
         out = []
-        for i, j in enumerate(self.links.chain.joints):
-            E = np.array(j.rotation) @ _axis_rotation(np.array(j.axis), x[..., i])  # child axes in parent
+        for i in range(self.n):
+            E, origin = self._pose(i, x)
             Et = np.swapaxes(E, -1, -2)
-            rx = _skew(np.broadcast_to(np.array(j.translation, dtype=float), E.shape[:-1]))
+            rx = _skew(origin)
             zero = np.zeros_like(E)
             out.append(np.concatenate([np.concatenate([Et, zero], -1), np.concatenate([-Et @ rx, Et], -1)], -2))
         return out
 
     def _subspaces(self) -> list[np.ndarray]:
-        return [np.concatenate([np.array(j.axis, dtype=float), np.zeros(3)]) for j in self.links.chain.joints]
+        """Each joint's motion subspace: a rotation about, or a translation along, its axis."""
+        out = []
+        for j in self.links.chain.joints:
+            axis, zero = np.array(j.axis, dtype=float), np.zeros(3)
+            out.append(np.concatenate([zero, axis] if j.kind == "prismatic" else [axis, zero]))
+        return out
 
     def _chain_rnea(self, x, xd, xdd, gravity: bool) -> np.ndarray:
         X, S, inertia = self._transforms(x), self._subspaces(), self._inertias
@@ -171,9 +186,10 @@ class ChainReference:
         R = np.broadcast_to(np.eye(3), x.shape[:-1] + (3, 3))
         p = np.zeros(x.shape[:-1] + (3,))
         V = np.zeros(x.shape[:-1])
-        for i, (j, body) in enumerate(zip(self.links.chain.joints, self.links.chain.bodies)):
-            p = p + R @ np.array(j.translation, dtype=float)
-            R = R @ np.array(j.rotation) @ _axis_rotation(np.array(j.axis), x[..., i])
+        for i, body in enumerate(self.links.chain.bodies):
+            E, origin = self._pose(i, x)
+            p = p + np.einsum("...ij,...j->...i", R, origin)
+            R = R @ E
             V = V - body.mass * ((p + R @ np.array(body.com, dtype=float)) @ g)
         return V
 

@@ -42,6 +42,17 @@ class FunctionSpec:
     doc: str
     route: str = ""  # the derivation that produced it (the package manifest states it per function)
 
+    def __post_init__(self) -> None:
+        # The printed C writes every element of an output; an output with structural zeros (an
+        # entry no path reaches, e.g. a Coriolis term two prismatic joints cancel) is made dense
+        # with explicit zeros, or its nonzeros would land on the wrong elements.
+        f = self.function
+        if all(f.sparsity_out(j).is_dense() for j in range(f.n_out())):
+            return
+        ins = [ca.SX.sym(f.name_in(j), f.sparsity_in(j)) for j in range(f.n_in())]
+        outs = f.call(ins)
+        self.function = ca.Function(f.name(), ins, [ca.densify(o) for o in outs], f.name_in(), f.name_out())
+
 
 def ldlt_solve(M: Any, b: Any) -> Any:
     """Solve M x = b for a symmetric positive definite M by an unrolled LDL^T factorisation."""

@@ -73,6 +73,7 @@ class KinematicChain:
         self.robot = robot
         d = robot.data
         self.joints = {j: AngleSymbols.make(j, "th") for j in robot.joint_names}
+        self.sliding = {j for j, p in zip(robot.joint_names, robot.prismatic) if p}
         self.motors = {m: AngleSymbols.make(m, "q") for m in robot.motor_names}
         zero = sp.zeros(3, 1)
         frames = {"base": FrameKinematics("base", sp.eye(3), zero, zero, zero, "fixed")}
@@ -90,6 +91,16 @@ class KinematicChain:
             t = sp.Matrix([exact(x) for x in fr.translation])
             rp_t = (parent.R * t).applyfunc(sp.expand)
             rot, unit = frame_rotation(fr.axis if isinstance(fr.axis, str) else frame_axis(fr), s, c)
+            slide = [k for k in coeffs if k in self.sliding]
+            if slide:  # a prismatic joint: its "s" symbol stands for the position (m); see _trig_args
+                slider = self.joints[slide[0]]
+                along = (parent.R * r_fixed * unit).applyfunc(sp.expand)
+                R = (parent.R * r_fixed).applyfunc(sp.expand)
+                p = (parent.p + rp_t + along * slider.s).applyfunc(sp.expand)
+                omega = parent.omega
+                v = (parent.v + parent.omega.cross(rp_t + along * slider.s) + along * slider.rate).applyfunc(sp.expand)
+                frames[fr.name] = FrameKinematics(fr.name, R, p, omega, v, moved_by)
+                continue
             R = (parent.R * r_fixed * rot).applyfunc(sp.expand)
             p = (parent.p + rp_t).applyfunc(sp.expand)
             omega = (parent.omega + parent.R * r_fixed * unit * rate).applyfunc(sp.expand)
@@ -110,9 +121,16 @@ class KinematicChain:
         jac = sp.Matrix.hstack(*[self.end_point.applyfunc(lambda e, a=a: d_dangle(e, a)) for a in self.joints.values()])
         return sp.lambdify(self._trig_args(), [self.end_point, jac], modules="numpy", cse=True)
 
+    def _trig_values(self, theta: np.ndarray) -> list:
+        """The arguments of the lambdified functions: sin and cos of each joint angle, a prismatic
+        joint's position in place of its sine and 1 for its cosine (so d_dangle is d/dposition)."""
+        sliding = np.array(self.robot.prismatic)
+        s = np.where(sliding, theta, np.sin(theta))
+        c = np.where(sliding, 1.0, np.cos(theta))
+        return [*np.moveaxis(s, -1, 0), *np.moveaxis(c, -1, 0)]
+
     def _call_trig(self, fn, theta):
-        theta = np.asarray(theta, dtype=float)
-        return fn(*np.sin(theta), *np.cos(theta))
+        return fn(*self._trig_values(np.asarray(theta, dtype=float)))
 
     def end_point_position(self, theta: ArrayLike) -> np.ndarray:
         """Forward kinematics (m) of the end point from joint angles (rad)."""
@@ -130,7 +148,7 @@ class KinematicChain:
         """:meth:`end_point_from_motors` of many motor-angle rows at once, (m, 3); the same arithmetic
         element by element."""
         theta = np.asarray(self.transmissions.joint_angles(q), dtype=float)
-        p = self._end_points_fn(*np.sin(theta.T), *np.cos(theta.T))
+        p = self._end_points_fn(*self._trig_values(theta))
         return np.stack([np.broadcast_to(np.asarray(c, dtype=float), len(theta)) for c in p], axis=1)
 
     @cached_property
@@ -166,7 +184,7 @@ class KinematicChain:
         rng = self.robot.joint_ranges
         out = theta.copy()
         for i in range(len(out)):
-            if rng[i, 1] - rng[i, 0] >= 2 * math.pi - 1e-12:
+            if not self.robot.prismatic[i] and rng[i, 1] - rng[i, 0] >= 2 * math.pi - 1e-12:
                 lo = rng[i, 0]
                 out[i] = lo + (out[i] - lo) % (2 * math.pi)
         return out

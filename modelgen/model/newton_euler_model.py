@@ -108,7 +108,7 @@ class NewtonEulerModel:
                 out = out + t
             return out
 
-        s, c, r, dr, ud, udd = [], [], [], [], [], []
+        s, c, r, dr, ud, udd, slide = [], [], [], [], [], [], []
         for i, it in enumerate(trans.items):
             law = it.law
             u = combine(q, i)
@@ -119,6 +119,7 @@ class NewtonEulerModel:
             su_sym, cu_sym = sp.Symbol("su", real=True), sp.Symbol("cu", real=True)
             tr = Translator({su_sym: ca.sin(u), cu_sym: ca.cos(u)})
             si, ci, ri, dri = (tr(sp.sympify(e)) for e in law.closed_form(su_sym, cu_sym))
+            slide.append(u if self.robot.prismatic[i] else ca.SX(0.0))  # a prismatic joint's position (m)
             s.append(si)
             c.append(ci)
             r.append(ri)
@@ -126,7 +127,10 @@ class NewtonEulerModel:
             ud.append(combine(qd, i))
             udd.append(combine(qdd, i))
         chain_trig = [_sin_cos_sum([(int(a), (s[j], c[j])) for j, a in enumerate(row) if a]) for row in A]
-        return dict(q=q, qd=qd, qdd=qdd, s=s, c=c, r=r, dr=dr, ud=ud, udd=udd, chain_trig=chain_trig)
+        positions = self._to_chain(slide)  # prismatic chain joints' positions (revolute ones: unused)
+        return dict(
+            q=q, qd=qd, qdd=qdd, s=s, c=c, r=r, dr=dr, ud=ud, udd=udd, chain_trig=chain_trig, positions=positions
+        )
 
     def _to_chain(self, v: list[Any]) -> ca.SX:
         return ca.vertcat(*[sum(float(a) * v[j] for j, a in enumerate(row) if a) for row in self.links.coordinates])
@@ -143,8 +147,9 @@ class NewtonEulerModel:
         zero = ca.SX.zeros(self.n)
         chain_rates = self._to_chain(rates) if rates else zero
         chain_accel = self._to_chain(accel) if accel else zero
+        m = self.mapping
         tau = newton_euler(
-            self.links.chain, zero, chain_rates, chain_accel, gravity, self.mapping["chain_trig"], inertial
+            self.links.chain, m["positions"], chain_rates, chain_accel, gravity, m["chain_trig"], inertial
         )
         return self._to_motors(tau)
 
@@ -190,7 +195,7 @@ class NewtonEulerModel:
         # carries its joint-space terms: M = Jt^T M_x Jt, C = Jt^T C_x Jt + Jt^T M_x Jtdot (Jt = A J)
         A = ca.SX(self.links.coordinates)
         Jt, Jtdot = ca.mtimes(A, J), ca.mtimes(A, Jdot)
-        M_x, C_x = composite_recursions(self.links.chain, ca.SX.zeros(n), self._to_chain(theta_d), m["chain_trig"])
+        M_x, C_x = composite_recursions(self.links.chain, m["positions"], self._to_chain(theta_d), m["chain_trig"])
         M_crb = ca.mtimes(ca.mtimes(Jt.T, M_x), Jt)
         C_rec = ca.mtimes(ca.mtimes(Jt.T, C_x), Jt) + ca.mtimes(ca.mtimes(Jt.T, M_x), Jtdot)
         M, m_alg = smallest([q], M_columns, M_crb)
@@ -198,7 +203,7 @@ class NewtonEulerModel:
         theta = ca.vertcat(*[ca.atan2(m["s"][i], m["c"][i]) for i in range(n)])
         return {
             **dict(q=q, qd=qd, qdd=qdd, tau=tau, tau_no_gravity=tau_no_gravity, G=G, coriolis=coriolis),
-            **dict(M=M, C=C, theta=theta, J=J, end_point=self._end_point(m["chain_trig"])),
+            **dict(M=M, C=C, theta=theta, J=J, end_point=self._end_point(m["chain_trig"], m["positions"])),
             "algorithms": {
                 "mass_matrix": ("Newton-Euler columns", "composite-rigid-body recursion")[m_alg],
                 "coriolis_matrix": ("Christoffel symbols of dM/dq", "Echeandia-Wensing recursion")[c_alg],
@@ -242,13 +247,19 @@ class NewtonEulerModel:
         f = ca.Function("regressor", [q, qd, v, a], [ca.horzcat(*[cols[j] for j in keep])])
         return f, np.array([delta0[j] for j in keep]), [names[j] for j in keep]
 
-    def _end_point(self, chain_trig: list[tuple[ca.SX, ca.SX]]) -> ca.SX:
+    def _end_point(self, chain_trig: list[tuple[ca.SX, ca.SX]], positions: ca.SX) -> ca.SX:
         """The description's end point in the base frame, along the chain's frames."""
         ep = self.robot.end_point
         R, p = ca.SX.eye(3), ca.SX.zeros(3)
-        for joint, (s, c) in zip(self.links.chain.joints, chain_trig):
-            p = p + ca.mtimes(R, ca.SX(np.array(joint.translation, dtype=float)))
-            R = ca.mtimes(ca.mtimes(R, numeric_matrix(joint.rotation)), axis_rotation(np.array(joint.axis), s, c))
+        for k, (joint, (s, c)) in enumerate(zip(self.links.chain.joints, chain_trig)):
+            R0, axis = numeric_matrix(joint.rotation), np.array(joint.axis, dtype=float)
+            t = ca.SX(np.array(joint.translation, dtype=float))
+            if joint.kind == "prismatic":
+                p = p + ca.mtimes(R, t + ca.mtimes(R0, ca.SX(axis)) * positions[k])
+                R = ca.mtimes(R, R0)
+            else:
+                p = p + ca.mtimes(R, t)
+                R = ca.mtimes(ca.mtimes(R, R0), axis_rotation(axis, s, c))
             if joint.name == ep.frame:
                 return p + ca.mtimes(R, ca.SX(np.array(ep.position, dtype=float)))
         raise ModelgenError(f"{self.robot.source}: field 'end_point.frame': {ep.frame!r} is not a link frame")

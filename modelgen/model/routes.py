@@ -6,9 +6,11 @@
 - ``newton_euler`` (model/newton_euler_model.py): the recursive Newton-Euler algorithm in CasADi on
   the link chain, through the same transmissions; cost about n^2, no regressor, no drive bodies.
 
-``auto`` (the default) takes the Lagrangian route up to LAGRANGE_MAX_JOINTS joints, where it is
-affordable and serves as the independent check of the other route, and wherever the other route
-cannot go (drive bodies); Newton-Euler beyond.
+``auto`` (the default) takes the Lagrangian route up to LAGRANGE_MAX_JOINTS joints when every link
+frame is turned by quarter turns about coordinate axes (the SPRINTA, planar2: there it is
+affordable, exact and the independent check of the other route), and wherever the other route
+cannot go (drive bodies); Newton-Euler otherwise. Arbitrary rotations make the Lagrangian
+polynomials dense: a random three-joint chain had not finished after 11 minutes.
 """
 
 from __future__ import annotations
@@ -17,7 +19,10 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from modelgen.description import Robot
+from modelgen.description.robot import frame_axis, rotation_matrix
 from modelgen.errors import DescriptionError
 from modelgen.model.chain_reference import ChainReference
 from modelgen.model.dynamics import Model, derive
@@ -44,14 +49,41 @@ def _newton_euler(robot: Robot) -> NewtonEulerModel:
 ROUTES: dict[str, Callable[[Robot], Any]] = {"lagrange": derive, "newton_euler": _newton_euler}
 
 
+def lagrange_problem(robot: Robot) -> str | None:
+    """Why the Lagrangian route cannot take ``robot`` (its trig polynomials know only angles), or None."""
+    sliding = [j.name for j, p in zip(robot.data.joints, robot.prismatic) if p]
+    return f"prismatic joints ({', '.join(sliding)})" if sliding else None
+
+
+def quarter_turn_frames(robot: Robot) -> bool:
+    """Whether every frame's fixed rotation has entries 0 and +/-1 and every axis is a coordinate axis."""
+    for fr in robot.data.frames:
+        R = rotation_matrix(fr.fixed_rotation, str(robot.source), fr.name)
+        axis = frame_axis(fr)
+        for values in (R.ravel(), axis):
+            if np.any(np.min(np.abs(np.abs(values)[:, None] - np.array([0.0, 1.0])), axis=1) > 1e-12):
+                return False
+    return True
+
+
 def route_name(robot: Robot) -> str:
-    """The route ``robot`` takes: its ``robot.derivation``, or for ``auto`` the rule above."""
+    """The route ``robot`` takes: its ``robot.derivation``, or for ``auto`` the rule above
+    (prismatic joints: Newton-Euler at any size)."""
     choice = robot.data.robot.derivation
-    problem = newton_euler_problem(robot)
-    if choice == "newton_euler" and problem is not None:
-        raise DescriptionError(str(robot.source), "robot.derivation", f"newton_euler is not possible here: {problem}")
+    problems = {"newton_euler": newton_euler_problem(robot), "lagrange": lagrange_problem(robot)}
+    if choice != "auto" and problems[choice] is not None:
+        raise DescriptionError(
+            str(robot.source), "robot.derivation", f"{choice} is not possible here: {problems[choice]}"
+        )
     if choice == "auto":
-        return "lagrange" if robot.n <= LAGRANGE_MAX_JOINTS or problem is not None else "newton_euler"
+        if problems["lagrange"] is not None:
+            choice = "newton_euler"
+        else:
+            small = robot.n <= LAGRANGE_MAX_JOINTS and quarter_turn_frames(robot)
+            choice = "lagrange" if small or problems["newton_euler"] else "newton_euler"
+        if problems[choice] is not None:
+            raise DescriptionError(str(robot.source), "joints", f"no derivation route: {problems[choice]} and "
+                                   f"{problems['newton_euler' if choice == 'lagrange' else 'lagrange']}")  # fmt: skip
     return choice
 
 
