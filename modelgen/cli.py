@@ -231,7 +231,7 @@ def import_urdf(
     no_snap: bool,
     model_only: bool,
 ) -> None:
-    """Write a TOML description of a serial revolute chain in a URDF: frames, bodies and joint
+    """Write a TOML description of a serial chain in a URDF (revolute and prismatic joints): frames, bodies and joint
     limits from the URDF; motors as direct drives, or linear transmissions of its SimpleTransmission
     reductions, with its effort and velocity limits; encoder, command scale and simplified-model
     section as flagged placeholders to edit (left out with --model-only). Then every modelgen
