@@ -14,9 +14,12 @@ through the transmissions as the Lagrangian route does, so nothing is ever expan
 - inverse dynamics: one recursion with gravity at the mapped accelerations;
 - gravity: the recursion at rest; Coriolis vector: with velocity, Jdot q' as the acceleration and
   no gravity;
-- mass matrix: column j is the recursion at q'' = e_j, no velocity, no gravity (J^T M_j J);
-- Coriolis matrix: the Christoffel form of the motor-space M (symbolic derivative), so that
-  C q' is the velocity terms and Mdot - 2C is skew-symmetric by construction.
+- mass matrix: column j is the recursion at q'' = e_j, no velocity, no gravity (J^T M_j J), or the
+  composite-rigid-body recursion on the chain carried to the motors, whichever is smaller;
+- Coriolis matrix: the Christoffel form, so that C q' is the velocity terms and Mdot - 2C is
+  skew-symmetric: from the symbolic derivative of the motor-space M, or the Echeandia-Wensing
+  recursion carried as C = Jt^T C_x Jt + Jt^T M_x Jtdot, whichever is smaller;
+- the regressor from the recursion's parameter-linear form.
 
 Drive bodies (turning with a motor shaft, the SPRINTA's gimbal drives) are not a serial chain of
 one-axis joints: a description with them stays on the Lagrangian route.
@@ -38,7 +41,14 @@ from modelgen.errors import ModelgenError
 from modelgen.model.casadi_export import Translator
 from modelgen.model.chain_reference import ChainReference
 from modelgen.model.functions import SIMPLIFIED_ROUTE, FunctionSpec, Port, ldlt_solve
-from modelgen.model.rnea import axis_rotation, composite_recursions, newton_euler, numeric_matrix, smallest
+from modelgen.model.rnea import (
+    axis_rotation,
+    composite_recursions,
+    mass_and_coriolis,
+    newton_euler,
+    numeric_matrix,
+    row_major,
+)
 from modelgen.model.transmission import Transmissions
 
 ROUTE = "recursive Newton-Euler in motor coordinates through the transmissions (model/newton_euler_model.py)"
@@ -55,10 +65,6 @@ def newton_euler_problem(robot: Robot) -> str | None:
     except ModelgenError as exc:
         return str(exc)
     return None
-
-
-def _row_major(m: ca.SX) -> ca.SX:
-    return ca.reshape(m.T, m.numel(), 1)
 
 
 def _sin_cos_sum(terms: list[tuple[int, tuple[ca.SX, ca.SX]]]) -> tuple[ca.SX, ca.SX]:
@@ -176,14 +182,6 @@ class NewtonEulerModel:
         tau_no_gravity = self._recursion(theta_d, theta_dd, False, None)
         G = self._recursion([], [], True, None)
         coriolis = self._recursion(theta_d, jdot_qd, False, None)
-        M_columns = self._mass_matrix()
-        dM = ca.jacobian(ca.vec(M_columns), q)
-        C_christoffel = ca.SX.zeros(n, n)
-        for i in range(n):
-            for j in range(n):
-                C_christoffel[i, j] = (
-                    sum((dM[j * n + i, k] + dM[k * n + i, j] - dM[k * n + j, i]) * qd[k] for k in range(n)) / 2
-                )
         J = ca.SX.zeros(n, n)
         Jdot = ca.SX.zeros(n, n)
         for i in range(n):
@@ -198,16 +196,12 @@ class NewtonEulerModel:
         M_x, C_x = composite_recursions(self.links.chain, m["positions"], self._to_chain(theta_d), m["chain_trig"])
         M_crb = ca.mtimes(ca.mtimes(Jt.T, M_x), Jt)
         C_rec = ca.mtimes(ca.mtimes(Jt.T, C_x), Jt) + ca.mtimes(ca.mtimes(Jt.T, M_x), Jtdot)
-        M, m_alg = smallest([q], M_columns, M_crb)
-        C, c_alg = smallest([q, qd], C_christoffel, C_rec)
+        M, C, algorithms = mass_and_coriolis(q, qd, self._mass_matrix(), M_crb, C_rec)
         theta = ca.vertcat(*[ca.atan2(m["s"][i], m["c"][i]) for i in range(n)])
         return {
             **dict(q=q, qd=qd, qdd=qdd, tau=tau, tau_no_gravity=tau_no_gravity, G=G, coriolis=coriolis),
             **dict(M=M, C=C, theta=theta, J=J, end_point=self._end_point(m["chain_trig"], m["positions"])),
-            "algorithms": {
-                "mass_matrix": ("Newton-Euler columns", "composite-rigid-body recursion")[m_alg],
-                "coriolis_matrix": ("Christoffel symbols of dM/dq", "Echeandia-Wensing recursion")[c_alg],
-            },
+            "algorithms": algorithms,
         }
 
     def parameter_regressor(self) -> tuple[ca.Function, np.ndarray, list[str]]:
@@ -290,12 +284,12 @@ class NewtonEulerModel:
         add("inverse_dynamics", [q, qd, qdd], [g["tau"]], [P_q, P_qd, P_qdd], [P_tau],
             "full inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q)")  # fmt: skip
         alg = g["algorithms"]
-        add("mass_matrix", [q], [_row_major(g["M"])], [P_q], [Port("M", nn, "kg m^2", "mass matrix, row-major")],
+        add("mass_matrix", [q], [row_major(g["M"])], [P_q], [Port("M", nn, "kg m^2", "mass matrix, row-major")],
             f"mass matrix M(q), symmetric positive definite ({alg['mass_matrix']})")  # fmt: skip
         add("coriolis", [q, qd], [g["coriolis"]], [P_q, P_qd],
             [Port("c", n, "N m", "Coriolis and centripetal torques C(q, qd) qd")],
             "Coriolis/centripetal vector C(q, qd) qd")  # fmt: skip
-        add("coriolis_matrix", [q, qd], [_row_major(g["C"])], [P_q, P_qd],
+        add("coriolis_matrix", [q, qd], [row_major(g["C"])], [P_q, P_qd],
             [Port("C", nn, "N m s", "Christoffel-symbol C matrix, row-major")],
             f"C(q, qd) of the Christoffel symbols, dM/dt - 2C skew-symmetric ({alg['coriolis_matrix']})")  # fmt: skip
         add("gravity", [q], [g["G"]], [P_q], [Port("g", n, "N m", "gravity torques G(q)")], "gravity torques G(q)")
@@ -303,7 +297,7 @@ class NewtonEulerModel:
         add("forward_dynamics", [q, qd, tau_in], [ldlt_solve(g["M"], rhs)], [P_q, P_qd, Port("tau", n, "N m",
             "motor torques")], [Port("qdd", n, "rad/s^2", "motor shaft accelerations")],
             "forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve")  # fmt: skip
-        add("transmission", [q], [g["theta"], _row_major(g["J"])], [P_q],
+        add("transmission", [q], [g["theta"], row_major(g["J"])], [P_q],
             [Port("theta", n, "rad", "joint angles"), Port("J", nn, "1", "Jacobian dtheta/dq, row-major")],
             "joint angles (one atan2 each, for reporting; the dynamics never need them) and the transmission "
             "Jacobian")  # fmt: skip

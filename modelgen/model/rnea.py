@@ -209,7 +209,32 @@ def smallest(inputs: list[ca.SX], *candidates: ca.SX) -> tuple[ca.SX, int]:
     return reduced[best], best
 
 
-def _row_major(M: ca.SX) -> ca.SX:
+def christoffel_matrix(M: ca.SX, q: ca.SX, qd: ca.SX) -> ca.SX:
+    """C_ij = sum_k (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k / 2 from the symbolic derivative of M."""
+    n = M.shape[0]
+    dM = ca.jacobian(ca.vec(M), q)  # (n*n) x n, column-major vec: dM_ij/dq_k = dM[j*n + i, k]
+    C = ca.SX.zeros(n, n)
+    for i in range(n):
+        for j in range(n):
+            C[i, j] = sum((dM[j * n + i, k] + dM[k * n + i, j] - dM[k * n + j, i]) * qd[k] for k in range(n)) / 2
+    return C
+
+
+MASS_ALGORITHMS = ("Newton-Euler columns", "composite-rigid-body recursion")
+CORIOLIS_ALGORITHMS = ("Christoffel symbols of dM/dq", "Echeandia-Wensing recursion")
+
+
+def mass_and_coriolis(
+    q: ca.SX, qd: ca.SX, M_columns: ca.SX, M_crb: ca.SX, C_recursion: ca.SX
+) -> tuple[ca.SX, ca.SX, dict[str, str]]:
+    """M and C, each the smaller after CSE of its two algorithms (the Christoffel C is derived from
+    ``M_columns``), and which algorithm each is, for the functions' docs."""
+    M, m_alg = smallest([q], M_columns, M_crb)
+    C, c_alg = smallest([q, qd], christoffel_matrix(M_columns, q, qd), C_recursion)
+    return M, C, {"mass_matrix": MASS_ALGORITHMS[m_alg], "coriolis_matrix": CORIOLIS_ALGORITHMS[c_alg]}
+
+
+def row_major(M: ca.SX) -> ca.SX:
     return ca.reshape(M.T, M.numel(), 1)
 
 
@@ -223,20 +248,7 @@ def chain_functions(chain: Chain) -> list[FunctionSpec]:
     cols = [newton_euler(chain, q, zero, ca.SX(np.eye(n)[:, j]), gravity=False) for j in range(n)]
     M = ca.horzcat(*cols)
     M = (M + M.T) / 2 if n > 1 else M  # exactly symmetric in floating point
-    dM = ca.jacobian(ca.vec(M), q)  # (n*n) x n, column-major vec
-
-    def d(i: int, j: int, k: int) -> ca.SX:  # dM_ij / dq_k
-        return dM[j * n + i, k]
-
-    C = ca.SX.zeros(n, n)
-    for i in range(n):
-        for j in range(n):
-            C[i, j] = sum((d(i, j, k) + d(i, k, j) - d(j, k, i)) * qd[k] for k in range(n)) / 2
-    M_crb, C_rec = composite_recursions(chain, q, qd)
-    M, m_alg = smallest([q], M, M_crb)
-    C, c_alg = smallest([q, qd], C, C_rec)
-    m_doc = ("Newton-Euler columns, symmetrised", "composite-rigid-body recursion")[m_alg]
-    c_doc = ("Christoffel symbols of dM/dq", "Echeandia-Wensing recursion")[c_alg]
+    M, C, algorithms = mass_and_coriolis(q, qd, M, *composite_recursions(chain, q, qd))
     unit_q = "rad or m (prismatic)"
     joints = ", ".join(f"{j.name} ({j.kind})" for j in chain.joints)
     P = lambda name, size, unit, doc: Port(name, size, unit, doc)  # noqa: E731
@@ -254,18 +266,19 @@ def chain_functions(chain: Chain) -> list[FunctionSpec]:
         ),
         FunctionSpec(
             "mass_matrix",
-            ca.Function("mass_matrix", [q], [_row_major(M)]),
+            ca.Function("mass_matrix", [q], [row_major(M)]),
             [qp],
             [P("M", n * n, "kg m^2, kg m or kg", "joint-space mass matrix, row-major")],
-            f"joint-space mass matrix M(q) ({m_doc})",
+            f"joint-space mass matrix M(q) ({algorithms['mass_matrix']})",
             ROUTE,
         ),
         FunctionSpec(
             "coriolis_matrix",
-            ca.Function("coriolis_matrix", [q, qd], [_row_major(C)]),
+            ca.Function("coriolis_matrix", [q, qd], [row_major(C)]),
             [qp, qdp],
             [P("C", n * n, "kg m^2/s (per joint unit)", "Coriolis and centrifugal matrix, row-major")],
-            f"Coriolis matrix C(q, qd) in the Christoffel form, Mdot - 2C skew-symmetric ({c_doc})",
+            "Coriolis matrix C(q, qd) in the Christoffel form, Mdot - 2C skew-symmetric "
+            f"({algorithms['coriolis_matrix']})",
             ROUTE,
         ),
         FunctionSpec(
@@ -279,4 +292,15 @@ def chain_functions(chain: Chain) -> list[FunctionSpec]:
     ]
 
 
-__all__ = ["ROUTE", "axis_rotation", "chain_functions", "newton_euler", "numeric_matrix"]
+__all__ = [
+    "ROUTE",
+    "axis_rotation",
+    "chain_functions",
+    "christoffel_matrix",
+    "composite_recursions",
+    "mass_and_coriolis",
+    "newton_euler",
+    "numeric_matrix",
+    "row_major",
+    "smallest",
+]

@@ -4,7 +4,8 @@
   symbolic regressor, drive bodies; exact and small for a few joints, but its cost grows 5-12x per
   joint.
 - ``newton_euler`` (model/newton_euler_model.py): the recursive Newton-Euler algorithm in CasADi on
-  the link chain, through the same transmissions; cost about n^2, no regressor, no drive bodies.
+  the link chain, through the same transmissions; cost about n^2, the regressor from the
+  recursion's parameter-linear form, prismatic joints, no drive bodies.
 
 ``auto`` (the default) takes the Lagrangian route up to LAGRANGE_MAX_JOINTS joints when every link
 frame is turned by quarter turns about coordinate axes (the SPRINTA, planar2: there it is
