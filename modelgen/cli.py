@@ -151,11 +151,8 @@ def derive(robot: str, as_json: bool) -> None:
         const = summary["simplified"]["eq96"]["constants"]
         click.echo("\neq. 96 constants: " + ", ".join(f"{k}={v:.5g}" for k, v in const.items()))
         click.echo(f"  fitted on: {summary['simplified']['eq96']['sample']}")
-    if summary["regressor_shape"] is not None:
-        rows, cols = summary["regressor_shape"]
-        click.echo(f"\nregressor Y: {rows} x {cols} (tau = Y delta, eq. 20)")
-    else:
-        click.echo("\nregressor Y: none on this route (the Lagrangian route has it)")
+    rows, cols = summary["regressor_shape"]
+    click.echo(f"\nregressor Y: {rows} x {cols} (tau = Y delta, eq. 20)")
     t = summary["timings_s"]
     click.echo(
         f"time: full model {t['full_model']} s, simplified fit {t['simplified_fit']} s, "
@@ -212,6 +209,17 @@ def generate(robot: str, out_dir: str | None, precision: str, gains: str | None,
     click.echo(f"{inputs.robot.name}: wrote {len(files)} files to {out}: {', '.join(files)}")
 
 
+def _urdf_command(command: str, urdf_file: str, chain: Any, name: str | None, **flags: bool) -> str:
+    """The command line that writes the same output again (the URDF by its file name only)."""
+    import shlex
+    from pathlib import Path
+
+    args = [Path(urdf_file).name] + [f"--{k}={v}" for k, v in (("base", chain.base), ("tip", chain.tip)) if v]
+    args += [f"--name={name}"] if name else []
+    args += [f"--{flag.replace('_', '-')}" for flag, on in flags.items() if on]
+    return f"modelgen {command} " + " ".join(shlex.quote(a) for a in args)
+
+
 @main.command("import-urdf")
 @click.argument("urdf_file", metavar="FILE.urdf", type=click.Path(dir_okay=False))
 @click.option("--base", default=None, help="the chain's base link (default: the URDF's root)")
@@ -235,8 +243,8 @@ def import_urdf(
     limits from the URDF; motors as direct drives, or linear transmissions of its SimpleTransmission
     reductions, with its effort and velocity limits; encoder, command scale and simplified-model
     section as flagged placeholders to edit (left out with --model-only). Then every modelgen
-    command takes the TOML file (Lagrange up to 3 joints, Newton-Euler beyond)."""
-    import shlex
+    command takes the TOML file, by the route [robot] derivation picks (auto: Lagrange up to 3
+    joints of quarter-turn frames, Newton-Euler otherwise)."""
     from pathlib import Path
 
     from modelgen.description import load_robot
@@ -248,9 +256,7 @@ def import_urdf(
     for note in chain.notes:
         click.echo(f"note: {note}", err=True)
     name = name or c_identifier(chain.name).lower()
-    args = [Path(urdf_file).name] + [f"--{k}={v}" for k, v in (("base", chain.base), ("tip", chain.tip)) if v]
-    args += [f"--name={name}"] + ["--no-snap"] * no_snap + ["--model-only"] * model_only
-    command = "modelgen import-urdf " + " ".join(shlex.quote(a) for a in args)
+    command = _urdf_command("import-urdf", urdf_file, chain, name=name, no_snap=no_snap, model_only=model_only)
     text = description_toml(chain, name, command, model_only)
     out = Path(out_file)
     if out.exists() and not (out.is_file() and written_by_import(out.read_text(errors="replace"))):
@@ -299,7 +305,6 @@ def urdf(
     matrix, Coriolis matrix and gravity by the recursive Newton-Euler route (no motors, no
     transmissions). Fixed joints are merged, links off the chain are merged at their joints' zero,
     and near-quarter-turn rpy angles are snapped exactly; each is reported."""
-    import shlex
     from pathlib import Path
 
     from modelgen.codegen import PRECISIONS, write_package
@@ -312,12 +317,7 @@ def urdf(
     chain = load_chain(urdf_file, base, tip, 0.0 if no_snap else SNAP_RAD)
     for note in chain.notes:
         click.echo(f"note: {note}", err=True)
-    args = [Path(urdf_file).name] + [f"--{k}={v}" for k, v in (("base", chain.base), ("tip", chain.tip)) if v]
-    if prefix:
-        args.append(f"--name={prefix}")
-    if no_snap:
-        args.append("--no-snap")
-    subject = chain_subject(chain, "modelgen urdf " + " ".join(shlex.quote(a) for a in args), prefix)
+    subject = chain_subject(chain, _urdf_command("urdf", urdf_file, chain, name=prefix, no_snap=no_snap), prefix)
     specs = chain_functions(chain)
     files = render_model_package(subject, specs, PackageConfig(PRECISIONS[precision]))
     out = write_package(files, Path(out_dir) if out_dir else Path("generated") / subject.prefix)

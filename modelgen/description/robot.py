@@ -47,7 +47,7 @@ class RobotInfo(_Strict):
     # the drive interface: needed by controllers and simulations, not by the model
     encoder_counts_per_rev: int | None = None
     command_full_scale: int | None = None
-    # the derivation route (model/routes.py): Lagrange up to 3 joints, Newton-Euler beyond
+    # the derivation route (model/routes.py): auto, or a forced lagrange or newton_euler
     derivation: Literal["auto", "lagrange", "newton_euler"] = "auto"
 
 
@@ -419,8 +419,9 @@ def load_robot(name_or_path: str | Path) -> Robot:
     a model-only description, the data files beside it as for a TOML file)."""
     source, blob = resolve_robot_path(name_or_path)
     if source.path is not None and source.path.suffix.lower() == ".urdf":
-        name = (re.sub(r"[^a-z0-9_]", "_", source.path.stem.lower()).strip("_") or "robot")[:31]
-        name = name if name[0].isalpha() else f"robot_{name}"[:31]
+        from modelgen.description.urdf import c_identifier
+
+        name = c_identifier(source.path.stem.lower())[:31]  # as import-urdf names it, within robot.name's length
         raw = {"robot": {"name": name, "gravity": 9.81}, "urdf": {"file": source.path.name}}
         return _parse_raw(raw, source, blob)
     return parse_robot(blob, source)
@@ -721,7 +722,6 @@ def _check_transmissions(d, f, joints, motors):
                 raise DescriptionError(f, f"{where}.type", "a gimbal_drive turns a revolute joint, not a prismatic one")
             if t.output_offset_deg != 0.0:
                 raise DescriptionError(f, f"{where}.output_offset_deg", "must be 0 for a prismatic joint")
-        lo, hi = joint.range_deg if joint.range_deg is not None else (0.0, 0.0)
         if t.type == "gimbal_drive":
             if t.gradient_deg is None:
                 raise DescriptionError(f, f"{where}.gradient_deg", "missing required field for a gimbal_drive")
@@ -740,7 +740,9 @@ def _check_transmissions(d, f, joints, motors):
                     f"{where}.branch_deg",
                     f"must be a half turn [k*180, (k+1)*180] on which the law is monotonic (got [{b0}, {b1}])",
                 )
-            # output range of the law over the branch: offset +/- gradient
+            # output range of the law over the branch: offset +/- gradient (a revolute joint's range)
+            assert joint.range_deg is not None
+            lo, hi = joint.range_deg
             out_lo, out_hi = t.output_offset_deg - t.gradient_deg, t.output_offset_deg + t.gradient_deg
             if lo < out_lo - 1e-6 or hi > out_hi + 1e-6:
                 raise DescriptionError(

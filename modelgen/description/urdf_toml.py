@@ -147,8 +147,7 @@ def description_toml(chain: Chain, name: str, command: str, model_only: bool = F
     data, flagged, unbounded = description_data(chain, name)
     if model_only:
         return _model_only(model_only_data(data), chain, command, unbounded)
-    notes = [
-        HEADER + f": {command}",
+    intro = [
         "# A URDF holds no motors, encoders or controller-board model: each motor drives its joint",
         "# directly, or through the joint's SimpleTransmission reduction as a linear transmission, with",
         "# the URDF's effort and velocity limits carried to the motor"
@@ -160,13 +159,9 @@ def description_toml(chain: Chain, name: str, command: str, model_only: bool = F
         + ",",  # fmt: skip
         f"# {ENCODER_COUNTS} encoder counts per revolution and a drive command full scale of {COMMAND_FULL_SCALE}",
         "# are placeholders, and [simplified] is a generic start (the dense constant M, squared rates per",
-        "# row): edit them for your robot. Bodies are the URDF's links with fixed children merged; the",
-        "# end point is the last joint's origin."
-        + (f" No range in the URDF for {', '.join(unbounded)}: +/-180 degrees (+/-1 m)." if unbounded else ""),
-        *(f"# note: {n}" for n in chain.notes),
-        "",
+        "# row): edit them for your robot.",
     ]
-    return "\n".join(notes) + tomli_w.dumps(data)
+    return _file_text(command, intro, chain, unbounded, data)
 
 
 def model_only_data(data: dict) -> dict:
@@ -184,17 +179,26 @@ def model_only_data(data: dict) -> dict:
 
 
 def _model_only(data: dict, chain: Chain, command: str, unbounded: list[str]) -> str:
-    notes = [
-        HEADER + f": {command}",
+    intro = [
         "# The model only: each joint is driven directly by a motor named JOINT_motor (or through its",
         "# SimpleTransmission reduction), with the URDF's limits carried to the motor; no encoder, drive",
-        "# command scale or simplified models (add them, and [[motors]], for controllers). Bodies are the",
-        "# URDF's links with fixed children merged; the end point is the last joint's origin."
+        "# command scale or simplified models (add them, and [[motors]], for controllers).",
+    ]
+    return _file_text(command, intro, chain, unbounded, data)
+
+
+def _file_text(command: str, intro: list[str], chain: Chain, unbounded: list[str], data: dict) -> str:
+    """The written file: the header naming the command, ``intro``, what holds for every import
+    (merged bodies, the end point, joints without a range), the chain's notes, then the TOML."""
+    lines = [
+        HEADER + f": {command}",
+        *intro,
+        "# Bodies are the URDF's links with fixed children merged; the end point is the last joint's origin."
         + (f" No range in the URDF for {', '.join(unbounded)}: +/-180 degrees (+/-1 m)." if unbounded else ""),
         *(f"# note: {n}" for n in chain.notes),
         "",
     ]
-    return "\n".join(notes) + tomli_w.dumps(data)
+    return "\n".join(lines) + tomli_w.dumps(data)
 
 
 def written_by_import(text: str) -> bool:
