@@ -92,7 +92,11 @@ def summarise(robot: Robot) -> dict:
     family = fit_family(model)
     t_simplified = time.perf_counter() - t0
     t0 = time.perf_counter()
-    regressor = model.regressor if isinstance(model, Model) else None
+    # the Lagrangian route's symbolic Y has a column per parameter; the Newton-Euler route's keeps
+    # those that act on the motors
+    regressor_shape = (
+        list(model.regressor.shape) if isinstance(model, Model) else list(model.parameter_regressor()[0].size_out(0))
+    )
     t_regressor = time.perf_counter() - t0
     terms, sizes = _lagrangian_terms(model, family) if isinstance(model, Model) else _function_terms(model, family)
     simplified = {
@@ -111,8 +115,8 @@ def summarise(robot: Robot) -> dict:
         "variants": robot.data.variants.model_dump(),
         "route": model.route,
         "coordinates": {"motors": robot.motor_names, "joints": robot.joint_names},
-        "parameters": len(model.parameter_vector) if isinstance(model, Model) else None,
-        "regressor_shape": list(regressor.shape) if regressor is not None else None,
+        "parameters": 10 * len(robot.data.bodies),
+        "regressor_shape": regressor_shape,
         "terms": terms,
         "simplified": simplified,
         "timings_s": {
