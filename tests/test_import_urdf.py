@@ -108,6 +108,42 @@ def test_the_written_description_flags_what_a_urdf_does_not_hold(tmp_path):
     assert Path(str(r.source)).name == "dp.toml"
 
 
+def compare_through_gears(chain, model, lib: CLibrary, prefix: str, N: np.ndarray, states: int, seed: int) -> dict:
+    """Largest relative error (per state) of the generated motor-space C of ``chain`` behind gears
+    theta = q / N against Pinocchio's joint-space ``model`` carried through J = diag(1/N):
+    tau_m = tau / N, M_m = J M J, G_m = G / N, C_m qd_m = h / N (h the velocity terms)."""
+    n = chain.n
+    data = model.createData()
+    still = model.copy()
+    still.gravity.linear[:] = 0.0
+    still_data = still.createData()
+    rng = np.random.default_rng(seed)
+    worst = dict.fromkeys(("inverse_dynamics", "mass_matrix", "coriolis_qd", "gravity"), 0.0)
+    J = np.diag(1.0 / N)
+    for _ in range(states):
+        theta = rng.uniform([j.lower for j in chain.joints], [j.upper for j in chain.joints])
+        thd, thdd = rng.uniform(-2, 2, n), rng.uniform(-5, 5, n)
+        q, qd, qdd = N * theta, N * thd, N * thdd
+        call = lambda name, *x: lib.call(f"{prefix}_{name}", "double", *x)[1][0]  # noqa: E731
+        M = J @ pin.crba(model, data, theta) @ J
+        expected = {
+            "inverse_dynamics": pin.rnea(model, data, theta, thd, thdd) / N,
+            "mass_matrix": np.triu(M) + np.triu(M, 1).T,
+            "gravity": pin.computeGeneralizedGravity(model, data, theta) / N,
+            "coriolis_qd": pin.nonLinearEffects(still, still_data, theta, thd) / N,
+        }
+        got = {
+            "inverse_dynamics": call("inverse_dynamics", q, qd, qdd),
+            "mass_matrix": call("mass_matrix", q).reshape(n, n),
+            "gravity": call("gravity", q),
+            "coriolis_qd": call("coriolis_matrix", q, qd).reshape(n, n) @ qd,
+        }
+        for k in worst:
+            scale = max(float(np.max(np.abs(expected[k]))), 1e-300)
+            worst[k] = max(worst[k], float(np.max(np.abs(got[k] - expected[k]))) / scale)
+    return worst
+
+
 GEARS = (100.0, -50.0, 80.5, 30.0, -30.0, 10.0)  # the UR5's SimpleTransmissions, some reversed
 
 
@@ -139,35 +175,7 @@ def test_simple_transmission_reductions_become_linear_transmissions_in_motor_spa
     proc = _cli("generate", str(toml), "--out", str(pkg), "--precision", "double")
     assert proc.returncode == 0, proc.stderr
     lib = CLibrary(compile_shared(pkg, tmp_path / "build"), pkg / "manifest.json")
-    model = pinocchio_chain(urdf, chain)
-    data = model.createData()
-    still = model.copy()
-    still.gravity.linear[:] = 0.0
-    still_data = still.createData()
-    rng = np.random.default_rng(7)
-    worst = dict.fromkeys(("inverse_dynamics", "mass_matrix", "coriolis_qd", "gravity"), 0.0)
-    J = np.diag(1.0 / N)
-    for _ in range(200):
-        theta = rng.uniform([j.lower for j in chain.joints], [j.upper for j in chain.joints])
-        thd, thdd = rng.uniform(-2, 2, joints), rng.uniform(-5, 5, joints)
-        q, qd, qdd = N * theta, N * thd, N * thdd
-        call = lambda name, *x: lib.call(f"ur5g_{name}", "double", *x)[1][0]  # noqa: E731
-        expected = {
-            "inverse_dynamics": pin.rnea(model, data, theta, thd, thdd) / N,
-            "mass_matrix": J @ pin.crba(model, data, theta) @ J,
-            "gravity": pin.computeGeneralizedGravity(model, data, theta) / N,
-            "coriolis_qd": pin.nonLinearEffects(still, still_data, theta, thd) / N,
-        }
-        expected["mass_matrix"] = np.triu(expected["mass_matrix"]) + np.triu(expected["mass_matrix"], 1).T
-        got = {
-            "inverse_dynamics": call("inverse_dynamics", q, qd, qdd),
-            "mass_matrix": call("mass_matrix", q).reshape(joints, joints),
-            "gravity": call("gravity", q),
-            "coriolis_qd": call("coriolis_matrix", q, qd).reshape(joints, joints) @ qd,
-        }
-        for k in worst:
-            scale = max(float(np.max(np.abs(expected[k]))), 1e-300)
-            worst[k] = max(worst[k], float(np.max(np.abs(got[k] - expected[k]))) / scale)
+    worst = compare_through_gears(chain, pinocchio_chain(urdf, chain), lib, "ur5g", N, 200, seed=7)
     print(
         f"UR5 to joint {joints} through reductions {GEARS[:joints]}, motor-space C vs Pinocchio through the gears, "
         f"worst relative error at 200 states: { ({k: f'{v:.1e}' for k, v in worst.items()}) }"

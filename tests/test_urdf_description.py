@@ -19,6 +19,7 @@ from modelgen.errors import DescriptionError
 from modelgen.verify.c_library import CLibrary, compile_shared
 
 pin = pytest.importorskip("pinocchio")
+from test_import_urdf import compare_through_gears  # noqa: E402
 from test_urdf import REAL, pinocchio_chain, robots_folder  # noqa: E402
 
 UR5 = REAL["ur5"][0]
@@ -76,23 +77,10 @@ def test_motors_and_gears_beside_the_urdf_equal_pinocchio_through_the_gears(tmp_
     proc = _cli("generate", str(toml), "--out", str(pkg), "--precision", "double")
     assert proc.returncode == 0, proc.stderr
     lib = CLibrary(compile_shared(pkg, tmp_path / "build"), pkg / "manifest.json")
-    model = pinocchio_chain(robots_folder() / UR5, chain)
-    data = model.createData()
-    N = np.array(GEARS)
-    rng = np.random.default_rng(11)
-    worst = 0.0
-    for _ in range(300):
-        theta = rng.uniform([j.lower for j in chain.joints], [j.upper for j in chain.joints])
-        thd, thdd = rng.uniform(-2, 2, 6), rng.uniform(-5, 5, 6)
-        _, (tau,) = lib.call("arm_inverse_dynamics", "double", N * theta, N * thd, N * thdd)
-        _, (M,) = lib.call("arm_mass_matrix", "double", N * theta)
-        want_tau = pin.rnea(model, data, theta, thd, thdd) / N
-        Mp = pin.crba(model, data, theta)
-        want_M = (np.triu(Mp) + np.triu(Mp, 1).T) / np.outer(N, N)
-        worst = max(worst, float(np.max(np.abs(tau - want_tau)) / np.max(np.abs(want_tau))))
-        worst = max(worst, float(np.max(np.abs(M.reshape(6, 6) - want_M)) / np.max(np.abs(want_M))))
-    print(f"UR5 URDF with gears declared beside it vs Pinocchio through the gears: {worst:.1e} at 300 states")
-    assert worst < 1e-12
+    worst = compare_through_gears(chain, pinocchio_chain(robots_folder() / UR5, chain), lib, "arm", np.array(GEARS),
+                                  300, seed=11)  # fmt: skip
+    print(f"UR5 URDF with gears declared beside it vs Pinocchio through the gears at 300 states: {worst}")
+    assert all(v < 1e-12 for v in worst.values()), worst
 
 
 @pytest.mark.parametrize(
