@@ -18,8 +18,9 @@ def gravity_warnings(model: DynamicsModel) -> list[str]:
     over = [(n, v, lim) for n, v, lim in zip(robot.motor_names, g, limits) if v > lim]
     if over:
         sliding = {j.name for j in robot.data.joints if j.kind == "prismatic"}
-        linear = {m for t in robot.data.transmissions if t.joint in sliding and t.type == "direct" for m in t.input}
-        held = ", ".join(f"{n} {v:.3g} {'N' if n in linear else 'N m'} (limit {lim:g})" for n, v, lim in over)
+        # a motor driving a prismatic joint directly pushes (N); through a gear it turns (N m)
+        pushing = {m for t in robot.data.transmissions if t.joint in sliding and t.type == "direct" for m in t.input}
+        held = ", ".join(f"{n} {v:.3g} {'N' if n in pushing else 'N m'} (limit {lim:g})" for n, v, lim in over)
         return [
             f"{robot.source}: bodies: holding the arm at the mid-range pose needs {held}: the motors cannot "
             "hold it against gravity (masses in g or lengths in mm entered as kg and m?)"

@@ -40,7 +40,6 @@ from modelgen.model.transmission import Transmissions
 from modelgen.model.trigpoly import d_dangle
 
 SPRINTA_TESTS = ("straight_line", "goalpost", "circle")
-PLANAR2_TESTS = ("chapter5",)
 DEMAND_PERIOD = 5e-4  # s
 
 
