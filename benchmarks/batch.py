@@ -62,12 +62,20 @@ def measure(runs: int = 12, engine: str = "c", plant_dt: float | None = None) ->
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=12)
-    ap.add_argument("--engine", choices=["c", "casadi", "both"], default="both",
-                    help="the controller step: the generated C, the CasADi function, or each in turn")
-    ap.add_argument("--plant-dt", type=float, default=None,
-                    help="also measure the C engine with this plant step (modelgen montecarlo --plant-dt)")
+    ap.add_argument(
+        "--engine",
+        choices=["c", "casadi", "both"],
+        default="both",
+        help="the controller step: the generated C, the CasADi function, or each in turn",
+    )
+    ap.add_argument(
+        "--plant-dt",
+        type=float,
+        default=None,
+        help="also measure the C engine with this plant step (modelgen montecarlo --plant-dt)",
+    )
     args = ap.parse_args()
-    for engine in (("c", "casadi") if args.engine == "both" else (args.engine,)):
+    for engine in ("c", "casadi") if args.engine == "both" else (args.engine,):
         report(measure(args.runs, engine))
     if args.plant_dt:
         report(measure(args.runs, "c", args.plant_dt))
@@ -75,9 +83,11 @@ def main() -> None:
 
 def report(r: dict) -> None:
     n = r["runs"]
-    print(f"engine {r['engine']}, plant step {r['plant_dt']:g} s: {n} runs: serial {r['serial_s']:.1f} s ({n / r['serial_s']:.2f} runs/s), LocalCluster 1 worker "
-          f"{r['cluster1_s']:.1f} s ({n / r['cluster1_s']:.2f} runs/s), 2 workers {r['cluster2_s']:.1f} s "
-          f"({n / r['cluster2_s']:.2f} runs/s)")
+    print(
+        f"engine {r['engine']}, plant step {r['plant_dt']:g} s: {n} runs: serial {r['serial_s']:.1f} s ({n / r['serial_s']:.2f} runs/s), LocalCluster 1 worker "
+        f"{r['cluster1_s']:.1f} s ({n / r['cluster1_s']:.2f} runs/s), 2 workers {r['cluster2_s']:.1f} s "
+        f"({n / r['cluster2_s']:.2f} runs/s)"
+    )
     print(f"per run {r['per_run_s']:.2f} s, cluster overhead per task {r['overhead_per_task_s']:.3f} s")
     for w, s in r["projected_s"].items():
         print(f"Monte Carlo 1,000 draws x 3 controllers x 3 tests on {w} workers: {s / 60:.1f} min (projected)")

@@ -78,12 +78,29 @@ def casadi_own_ns(robot: str, tmp: Path) -> float:
     gen.add(f)
     gen.generate(str(tmp) + "/")
     q, qd, qdd = bench_state(r)
-    (tmp / "casadi_bench.c").write_text(CASADI_BENCH % {"n": r.n, "q": ", ".join(q), "qd": ", ".join(qd),
-                                                        "qdd": ", ".join(qdd), "q0": q[0]})
-    subprocess.run(["gcc", "-std=c99", "-O2", "-I", str(tmp), str(tmp / "casadi_id.c"), str(tmp / "casadi_bench.c"),
-                    "-lm", "-o", str(tmp / "casadi_bench")], check=True, capture_output=True)
-    return min(float(subprocess.run([str(tmp / "casadi_bench")], check=True, capture_output=True,
-                                    text=True).stdout) for _ in range(3))
+    (tmp / "casadi_bench.c").write_text(
+        CASADI_BENCH % {"n": r.n, "q": ", ".join(q), "qd": ", ".join(qd), "qdd": ", ".join(qdd), "q0": q[0]}
+    )
+    subprocess.run(
+        [
+            "gcc",
+            "-std=c99",
+            "-O2",
+            "-I",
+            str(tmp),
+            str(tmp / "casadi_id.c"),
+            str(tmp / "casadi_bench.c"),
+            "-lm",
+            "-o",
+            str(tmp / "casadi_bench"),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    return min(
+        float(subprocess.run([str(tmp / "casadi_bench")], check=True, capture_output=True, text=True).stdout)
+        for _ in range(3)
+    )
 
 
 def pinocchio_peer(robot: str) -> dict:
@@ -93,11 +110,10 @@ def pinocchio_peer(robot: str) -> dict:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from pinocchio_peer import pinocchio_ns
 
+    from modelgen.codegen.package import bench_state
     from modelgen.description import load_robot
     from modelgen.description.link_chain import link_chain
     from modelgen.model.rnea import chain_functions
-
-    from modelgen.codegen.package import bench_state
     from modelgen.model.transmission import Transmissions
 
     r = load_robot(robot)
@@ -110,8 +126,13 @@ def pinocchio_peer(robot: str) -> dict:
     ours = np.array(chain_functions(links.chain)[0].function(q, qd, qdd)).ravel()
     agree = float(np.max(np.abs(np.array(tau) - ours)) / np.max(np.abs(ours)))
     assert agree < 1e-12, agree
-    return {"rnea_best_ns": rnea_ns, "aba_best_ns": aba_ns, "rnea_ns": rnea_same, "aba_ns": aba_same,
-            "agreement": agree}
+    return {
+        "rnea_best_ns": rnea_ns,
+        "aba_best_ns": aba_ns,
+        "rnea_ns": rnea_same,
+        "aba_ns": aba_same,
+        "agreement": agree,
+    }
 
 
 def measure(robot: str = "sprinta") -> dict:
@@ -119,8 +140,11 @@ def measure(robot: str = "sprinta") -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "modelgen.cli", "generate", robot, "--out", str(tmp / robot)], check=True,
-                       capture_output=True)
+        subprocess.run(
+            [sys.executable, "-m", "modelgen.cli", "generate", robot, "--out", str(tmp / robot)],
+            check=True,
+            capture_output=True,
+        )
         t_gen = time.perf_counter() - t0
         folder = tmp / robot
         # the package's own build of its whole library (model and controllers, both precisions),
@@ -130,10 +154,14 @@ def measure(robot: str = "sprinta") -> dict:
         subprocess.run(["make", "-s", f"-j{jobs}", f"lib{robot}.a"], cwd=folder, check=True, capture_output=True)
         t_make = time.perf_counter() - t1
         cold = time.perf_counter() - t0
-        t_cc = {src: compile_time(folder, src, tmp / (src + ".o"), ["-Wfloat-conversion"] if "f32" in src else [])
-                for src in (f"{robot}.c", f"{robot}_f32.c")}
-        sizes = {**symbol_sizes(tmp / f"{robot}.c.o"), **{k + "@f32": v for k, v in
-                                                           symbol_sizes(tmp / f"{robot}_f32.c.o").items()}}
+        t_cc = {
+            src: compile_time(folder, src, tmp / (src + ".o"), ["-Wfloat-conversion"] if "f32" in src else [])
+            for src in (f"{robot}.c", f"{robot}_f32.c")
+        }
+        sizes = {
+            **symbol_sizes(tmp / f"{robot}.c.o"),
+            **{k + "@f32": v for k, v in symbol_sizes(tmp / f"{robot}_f32.c.o").items()},
+        }
         ns = measure_ns(folder, tmp)
         ns_native = measure_ns(folder, tmp, PEER_CFLAGS)
         if not ns or not ns_native:
@@ -147,7 +175,7 @@ def measure(robot: str = "sprinta") -> dict:
 
     # the Python reference on the same state, in the same run
     from modelgen.description import load_robot
-    from modelgen.model.dynamics import derive
+    from modelgen.model.lagrange import derive
     from modelgen.model.reference import ReferenceModel
     from modelgen.model.transmission import Transmissions
 
@@ -157,16 +185,31 @@ def measure(robot: str = "sprinta") -> dict:
     qd, qdd = np.full(r.n, 0.5), np.full(r.n, 1.0)
     calls = 2000
     py_ns = timeit.timeit(lambda: ref.inverse_dynamics(q, qd, qdd), number=calls) / calls * 1e9
-    return {"robot": robot, "manifest": manifest, "ns": ns, "sizes": sizes, "python_ns": py_ns, "casadi_ns": casadi_ns, "pinocchio": peer, "ns_native": ns_native, "t_generate": t_gen,
-            "t_compile": t_cc, "t_make": t_make, "jobs": jobs, "t_cold": cold}
+    return {
+        "robot": robot,
+        "manifest": manifest,
+        "ns": ns,
+        "sizes": sizes,
+        "python_ns": py_ns,
+        "casadi_ns": casadi_ns,
+        "pinocchio": peer,
+        "ns_native": ns_native,
+        "t_generate": t_gen,
+        "t_compile": t_cc,
+        "t_make": t_make,
+        "jobs": jobs,
+        "t_cold": cold,
+    }
 
 
 def main(argv):
     m = measure(argv[0] if argv else "sprinta")
     robot, manifest, ns, sizes, py_ns = m["robot"], m["manifest"], m["ns"], m["sizes"], m["python_ns"]
     t_gen, t_cc, cold = m["t_generate"], m["t_compile"], m["t_cold"]
-    head = (f"{'function':52s} {'arith':>6s} {'transc.':>16s} {'bytes f64':>9s} {'bytes f32':>9s} "
-            f"{'ns f64':>7s} {'ns f32':>7s}")
+    head = (
+        f"{'function':52s} {'arith':>6s} {'transc.':>16s} {'bytes f64':>9s} {'bytes f32':>9s} "
+        f"{'ns f64':>7s} {'ns f32':>7s}"
+    )
     print(head)
     print("-" * len(head))
     for f in manifest["functions"]:
@@ -174,32 +217,44 @@ def main(argv):
         tr = ",".join(f"{v}{k}" for k, v in sorted(ops["transcendental"].items())) or "-"
         d, fl = ns.get(f["name"], (float("nan"),) * 2)
         # -O2 inlines each static kernel into its API function: the API symbol holds the code
-        print(f"{f['name']:52s} {ops['arithmetic']:6d} {tr:>16s} {sizes.get(f['name'], 0):9d} "
-              f"{sizes.get(f['name'] + '_f32@f32', 0):9d} {d:7.1f} {fl:7.1f}")
+        print(
+            f"{f['name']:52s} {ops['arithmetic']:6d} {tr:>16s} {sizes.get(f['name'], 0):9d} "
+            f"{sizes.get(f['name'] + '_f32@f32', 0):9d} {d:7.1f} {fl:7.1f}"
+        )
     c_ns = ns[f"{robot}_inverse_dynamics"][0]
-    print(f"\nPython reference inverse dynamics (numpy, one state): {py_ns:,.0f} ns per call; "
-          f"generated C is {py_ns / c_ns:,.0f}x faster")
-    print(f"CasADi's own C generator, same function: {m['casadi_ns']:.1f} ns per call; ours is "
-          f"{c_ns / m['casadi_ns']:.2f}x its time")
+    print(
+        f"\nPython reference inverse dynamics (numpy, one state): {py_ns:,.0f} ns per call; "
+        f"generated C is {py_ns / c_ns:,.0f}x faster"
+    )
+    print(
+        f"CasADi's own C generator, same function: {m['casadi_ns']:.1f} ns per call; ours is "
+        f"{c_ns / m['casadi_ns']:.2f}x its time"
+    )
     peer = m["pinocchio"]
     if "error" in peer:
         print(f"Pinocchio peer not run: {peer['error']}")
     else:
         fd = ns[f"{robot}_forward_dynamics"][0]
-        print(f"Pinocchio 4 C++ (-O3 -march=native) on the joint-space link chain (no transmissions, no drives), "
-              f"the bench main's protocol (one state, mean of 200,000 calls): RNEA {peer['rnea_ns']:.1f} ns, ABA "
-              f"{peer['aba_ns']:.1f} ns; best of 200 passes over 256 random states: RNEA {peer['rnea_best_ns']:.1f} ns,"
-              f" ABA {peer['aba_best_ns']:.1f} ns. Generated motor-space inverse dynamics (-O2): "
-              f"{c_ns / peer['rnea_ns']:.3f}x RNEA's time ({c_ns / peer['rnea_best_ns']:.3f}x the best-of), forward "
-              f"dynamics {fd / peer['aba_ns']:.3f}x ABA's ({fd / peer['aba_best_ns']:.3f}x); agreement with the "
-              f"chain's RNEA route {peer['agreement']:.1e}")
+        print(
+            f"Pinocchio 4 C++ (-O3 -march=native) on the joint-space link chain (no transmissions, no drives), "
+            f"the bench main's protocol (one state, mean of 200,000 calls): RNEA {peer['rnea_ns']:.1f} ns, ABA "
+            f"{peer['aba_ns']:.1f} ns; best of 200 passes over 256 random states: RNEA {peer['rnea_best_ns']:.1f} ns,"
+            f" ABA {peer['aba_best_ns']:.1f} ns. Generated motor-space inverse dynamics (-O2): "
+            f"{c_ns / peer['rnea_ns']:.3f}x RNEA's time ({c_ns / peer['rnea_best_ns']:.3f}x the best-of), forward "
+            f"dynamics {fd / peer['aba_ns']:.3f}x ABA's ({fd / peer['aba_best_ns']:.3f}x); agreement with the "
+            f"chain's RNEA route {peer['agreement']:.1e}"
+        )
         nat_id, nat_fd = (m["ns_native"][f"{robot}_{k}"][0] for k in ("inverse_dynamics", "forward_dynamics"))
-        print(f"the same with the peer's flags ({PEER_CFLAGS}): inverse dynamics {nat_id:.1f} ns, "
-              f"{nat_id / peer['rnea_ns']:.3f}x RNEA's time; forward dynamics {nat_fd:.1f} ns, "
-              f"{nat_fd / peer['aba_ns']:.3f}x ABA's")
-    print(f"cold derive + generate (a fresh `modelgen generate` process): {t_gen:.2f} s; `make -j{m['jobs']}` of the "
-          f"library (model and controllers, double and float32): {m['t_make']:.2f} s; total {cold:.2f} s "
-          f"(each model source alone: {', '.join(f'{k} {v:.2f} s' for k, v in t_cc.items())})")
+        print(
+            f"the same with the peer's flags ({PEER_CFLAGS}): inverse dynamics {nat_id:.1f} ns, "
+            f"{nat_id / peer['rnea_ns']:.3f}x RNEA's time; forward dynamics {nat_fd:.1f} ns, "
+            f"{nat_fd / peer['aba_ns']:.3f}x ABA's"
+        )
+    print(
+        f"cold derive + generate (a fresh `modelgen generate` process): {t_gen:.2f} s; `make -j{m['jobs']}` of the "
+        f"library (model and controllers, double and float32): {m['t_make']:.2f} s; total {cold:.2f} s "
+        f"(each model source alone: {', '.join(f'{k} {v:.2f} s' for k, v in t_cc.items())})"
+    )
 
 
 if __name__ == "__main__":

@@ -41,10 +41,32 @@ def main(argv):
         t = s["timings_s"]
         idyn = s["terms"]["inverse_dynamics"]
         trans = format_calls(idyn["transcendental"], empty="")
-        rows.append((robot, t["full_model"], t["simplified_fit"], t["regressor"], t["total"], t["import"],
-                     s["wall_s"], idyn["arithmetic"], trans, s["simplified"]["eq96"]["size"]["arithmetic"]))
-    head = ("robot", "full s", "simpl s", "regr s", "derive s", "import s", "process s", "ID ops", "ID transc.",
-            "eq96 ops")
+        rows.append(
+            (
+                robot,
+                t["full_model"],
+                t["simplified_fit"],
+                t["regressor"],
+                t["total"],
+                t["import"],
+                s["wall_s"],
+                idyn["arithmetic"],
+                trans,
+                s["simplified"]["eq96"]["size"]["arithmetic"],
+            )
+        )
+    head = (
+        "robot",
+        "full s",
+        "simpl s",
+        "regr s",
+        "derive s",
+        "import s",
+        "process s",
+        "ID ops",
+        "ID transc.",
+        "eq96 ops",
+    )
     print(" | ".join(f"{h:>10s}" for h in head))
     for r in rows:
         print(" | ".join(f"{v:>10.3f}" if isinstance(v, float) else f"{v!s:>10s}" for v in r))

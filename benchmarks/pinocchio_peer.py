@@ -16,8 +16,12 @@ import subprocess
 from pathlib import Path
 
 # the defines Pinocchio's own CMake config exports (its joint variant exceeds Boost's default)
-DEFINES = ["-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_MPL_LIMIT_LIST_SIZE=30",
-           "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12"]
+DEFINES = [
+    "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS",
+    "-DBOOST_MPL_LIMIT_LIST_SIZE=30",
+    "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
+    "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
+]
 
 
 def robot_data() -> Path:
@@ -52,7 +56,7 @@ def cpp_source(chain, q, qd, qdd) -> str:
         inertia = ", ".join(repr(x) for row in b.inertia for x in row)
         lines.append(
             f"  {{ Eigen::Matrix3d R; R << {R}; Eigen::Matrix3d I; I << {inertia};\n"
-            f"    parent = model.addJoint(parent, {_joint_model(j)}, pinocchio::SE3(R, Eigen::Vector3d({p})), \"j{i}\");\n"
+            f'    parent = model.addJoint(parent, {_joint_model(j)}, pinocchio::SE3(R, Eigen::Vector3d({p})), "j{i}");\n'
             f"    model.appendBodyToJoint(parent, pinocchio::Inertia({b.mass!r}, Eigen::Vector3d({c}), "
             "pinocchio::Symmetric3(I)), pinocchio::SE3::Identity()); }"
         )
@@ -123,8 +127,19 @@ def pinocchio_ns(chain, q, qd, qdd) -> tuple[list[float], float, float, tuple[fl
     if not exe.exists():
         P = robot_data()
         (cache / f"pin_{key}.cpp").write_text(src)
-        cmd = ["g++", "-O3", "-DNDEBUG", "-march=native", "-std=c++17", *DEFINES, str(cache / f"pin_{key}.cpp"),
-               f"-I{P / 'include'}", f"-I{P / 'include' / 'eigen3'}", "-o", str(exe)]
+        cmd = [
+            "g++",
+            "-O3",
+            "-DNDEBUG",
+            "-march=native",
+            "-std=c++17",
+            *DEFINES,
+            str(cache / f"pin_{key}.cpp"),
+            f"-I{P / 'include'}",
+            f"-I{P / 'include' / 'eigen3'}",
+            "-o",
+            str(exe),
+        ]
         subprocess.run(cmd, check=True, capture_output=True)
     out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split("\n")
     tau = [float(x) for x in out[0].split()]

@@ -11,11 +11,11 @@ Wall-clock figures are this machine's and vary from run to run; instruction coun
 from __future__ import annotations
 
 import argparse
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
-import subprocess
 
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
@@ -31,49 +31,119 @@ def rows(quick: bool) -> list[tuple]:
     for robot in ("sprinta", "planar2"):
         s = derive_bench.run(robot)
         t = s["timings_s"]
-        out.append(("derive", f"{robot}: derivation incl. simplified fit and regressor", t["total"], "s", None,
-                    "< 3 s" if robot == "sprinta" else None))
+        out.append(
+            (
+                "derive",
+                f"{robot}: derivation incl. simplified fit and regressor",
+                t["total"],
+                "s",
+                None,
+                "< 3 s" if robot == "sprinta" else None,
+            )
+        )
         out.append(("derive", f"{robot}: cold process (import + derive)", s["wall_s"], "s", None, None))
     cg = codegen_bench.measure("sprinta")
     ns_d, ns_f = cg["ns"]["sprinta_inverse_dynamics"]
-    out.append(("codegen", "sprinta inverse dynamics, C double", ns_d, "ns/call",
-                ("Python reference", cg["python_ns"]), "< 100 ns"))
-    out.append(("codegen", "sprinta inverse dynamics, C float32", ns_f, "ns/call",
-                ("Python reference", cg["python_ns"]), "< 100 ns"))
-    out.append(("codegen", "sprinta inverse dynamics, CasADi's own C generator (peer)", cg["casadi_ns"], "ns/call",
-                ("ours, C double", ns_d), None))
+    out.append(
+        (
+            "codegen",
+            "sprinta inverse dynamics, C double",
+            ns_d,
+            "ns/call",
+            ("Python reference", cg["python_ns"]),
+            "< 100 ns",
+        )
+    )
+    out.append(
+        (
+            "codegen",
+            "sprinta inverse dynamics, C float32",
+            ns_f,
+            "ns/call",
+            ("Python reference", cg["python_ns"]),
+            "< 100 ns",
+        )
+    )
+    out.append(
+        (
+            "codegen",
+            "sprinta inverse dynamics, CasADi's own C generator (peer)",
+            cg["casadi_ns"],
+            "ns/call",
+            ("ours, C double", ns_d),
+            None,
+        )
+    )
     peer = cg["pinocchio"]
     if "error" not in peer:
-        out.append(("codegen", "sprinta inverse dynamics, C double, vs Pinocchio C++ RNEA", ns_d, "ns/call",
-                    ("RNEA, joint-space chain", peer["rnea_ns"]), ">= 6.7x"))
-        out.append(("codegen", "sprinta forward dynamics, C double, vs Pinocchio C++ ABA",
-                    cg["ns"]["sprinta_forward_dynamics"][0], "ns/call", ("ABA, joint-space chain", peer["aba_ns"]),
-                    None))
-    out.append(("codegen", f"sprinta generate (a cold process: derive, controllers) + make -j{cg['jobs']}",
-                cg["t_cold"], "s", None, "<= 5 s"))
+        out.append(
+            (
+                "codegen",
+                "sprinta inverse dynamics, C double, vs Pinocchio C++ RNEA",
+                ns_d,
+                "ns/call",
+                ("RNEA, joint-space chain", peer["rnea_ns"]),
+                ">= 6.7x",
+            )
+        )
+        out.append(
+            (
+                "codegen",
+                "sprinta forward dynamics, C double, vs Pinocchio C++ ABA",
+                cg["ns"]["sprinta_forward_dynamics"][0],
+                "ns/call",
+                ("ABA, joint-space chain", peer["aba_ns"]),
+                None,
+            )
+        )
+    out.append(
+        (
+            "codegen",
+            f"sprinta generate (a cold process: derive, controllers) + make -j{cg['jobs']}",
+            cg["t_cold"],
+            "s",
+            None,
+            "<= 5 s",
+        )
+    )
     sim = simulate_bench.measure("simplified", 3)
-    out.append(("simulate", "circle, Controller 2: C closed loop", sim["c"], "s per simulated s",
-                ("Python loop", sim["python"]), "< 0.05"))
+    out.append(
+        (
+            "simulate",
+            "circle, Controller 2: C closed loop",
+            sim["c"],
+            "s per simulated s",
+            ("Python loop", sim["python"]),
+            "< 0.05",
+        )
+    )
 
-    from modelgen.verify.budgets import measure
     from modelgen.description import load_robot
+    from modelgen.verify.budgets import measure
 
     robot = load_robot("sprinta")
     rep = measure(robot, ROOT.parent / "generated" / "sprinta", with_ns=False)
-    for name, target in (("inverse_dynamics", "<= 450"), ("simplified_eq96_inverse_dynamics", None),
-                         ("controller2_simplified", "< 600"), ("controller2_full", "<= 1000")):
+    for name, target in (
+        ("inverse_dynamics", "<= 450"),
+        ("simplified_eq96_inverse_dynamics", None),
+        ("controller2_simplified", "< 600"),
+        ("controller2_full", "<= 1000"),
+    ):
         r = rep.row(name)
         base = ("full inverse dynamics", rep.row("inverse_dynamics").m4_max) if name.startswith("simplified") else None
-        out.append(("budget", f"{name}: Cortex-M4F instructions, worst", r.m4_max, "instructions",
-                    base, target))
+        out.append(("budget", f"{name}: Cortex-M4F instructions, worst", r.m4_max, "instructions", base, target))
     r = rep.row("inverse_dynamics")
-    out.append(("budget", "inverse_dynamics: host instructions (callgrind)", r.host_instructions,
-                "instructions", None, None))
+    out.append(
+        ("budget", "inverse_dynamics: host instructions (callgrind)", r.host_instructions, "instructions", None, None)
+    )
     if not quick:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "modelgen.cli", "build", "sprinta", "--out", str(Path(tmp) / "b")],
-                           check=True, capture_output=True)
+            subprocess.run(
+                [sys.executable, "-m", "modelgen.cli", "build", "sprinta", "--out", str(Path(tmp) / "b")],
+                check=True,
+                capture_output=True,
+            )
             out.append(("build", "modelgen build sprinta, end to end", time.perf_counter() - t0, "s", None, None))
     return out
 
@@ -83,8 +153,10 @@ def main(argv):
     ap.add_argument("--quick", action="store_true", help="leave out the end-to-end build")
     args = ap.parse_args(argv)
     table = rows(args.quick)
-    head = f"| {'benchmark':9s} | {'measure':60s} | {'value':>12s} | {'unit':18s} | {'baseline (same run)':32s} | " \
-           f"{'ratio':>7s} | {'target':8s} |"
+    head = (
+        f"| {'benchmark':9s} | {'measure':60s} | {'value':>12s} | {'unit':18s} | {'baseline (same run)':32s} | "
+        f"{'ratio':>7s} | {'target':8s} |"
+    )
     print(head)
     print("|" + "|".join("-" * (len(c)) for c in head.split("|")[1:-1]) + "|")
     for bench, what, value, unit, base, target in table:

@@ -16,12 +16,11 @@ import numpy as np
 
 def measure(model: str = "simplified", repeat: int = 5) -> dict:
     """Seconds per simulated second, C loop and Python loop, medians (benchmarks/run.py tabulates it)."""
-    from modelgen.sim.closed_loop import CClosedLoop
-    from modelgen.control import build_controller
-    from modelgen.description import load_gains
-    from modelgen.description import load_robot
-    from modelgen.sim.simulation import simulate
     from modelgen.analysis.study import Study
+    from modelgen.control import build_controller
+    from modelgen.description import load_gains, load_robot
+    from modelgen.sim.closed_loop import CClosedLoop
+    from modelgen.sim.simulation import simulate
     from modelgen.sim.trajectory import make_trajectory
 
     robot = load_robot("sprinta")
@@ -40,8 +39,11 @@ def measure(model: str = "simplified", repeat: int = 5) -> dict:
             t0 = time.perf_counter()
             simulate(robot, st.specs, ctl, traj)
             py_times.append(time.perf_counter() - t0)
-    return {"c": float(np.median(c_times)) / seconds, "python": float(np.median(py_times)) / seconds,
-            "seconds": seconds}
+    return {
+        "c": float(np.median(c_times)) / seconds,
+        "python": float(np.median(py_times)) / seconds,
+        "seconds": seconds,
+    }
 
 
 def main():
@@ -54,9 +56,11 @@ def main():
     print(f"{'loop':28s} {'s per simulated s':>18s}")
     print(f"{'C (generated plant+ctrl)':28s} {c:18.4f}")
     print(f"{'Python reference':28s} {p:18.4f}")
-    print(f"ratio Python / C: {p / c:.0f}x; target C < 0.050 s per simulated second "
-          f"({seconds:.2f} s circle test, Controller 2 with the {args.model} model, RK4 1e-5 s, median of "
-          f"{args.repeat})")
+    print(
+        f"ratio Python / C: {p / c:.0f}x; target C < 0.050 s per simulated second "
+        f"({seconds:.2f} s circle test, Controller 2 with the {args.model} model, RK4 1e-5 s, median of "
+        f"{args.repeat})"
+    )
 
 
 if __name__ == "__main__":

@@ -99,8 +99,11 @@ def measure() -> list[dict]:
             tau = np.array(specs[0].function(q, qd, qdd)).ravel()
             prefix = json.loads(files["manifest.json"])["robot"]
             so = pkg / "lib.so"
-            subprocess.run(["cc", "-O2", "-shared", "-fPIC", "-o", str(so), str(pkg / f"{prefix}.c"), "-lm"],
-                           check=True, capture_output=True)
+            subprocess.run(
+                ["cc", "-O2", "-shared", "-fPIC", "-o", str(so), str(pkg / f"{prefix}.c"), "-lm"],
+                check=True,
+                capture_output=True,
+            )
             lib = ctypes.CDLL(str(so))
             out = np.zeros(chain.n)
             arrays = [np.ascontiguousarray(x, dtype=float) for x in (q, qd, qdd, out)]
@@ -186,25 +189,35 @@ def measure_toml() -> list[dict]:
 def main() -> None:
     toml_rows = measure_toml()
     rows = measure()
-    print("| chain | joints | derive (s) | generate + compile (s) | ops: inverse dynamics / M / C / G | C ns | Pinocchio C++ ns | ratio |")
+    print(
+        "| chain | joints | derive (s) | generate + compile (s) | ops: inverse dynamics / M / C / G | C ns | Pinocchio C++ ns | ratio |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         ops = " / ".join(str(v) for v in r["ops"].values())
-        print(f"| {r['chain']} | {r['joints']} | {r['derive_s']:.2f} | {r['generate_compile_s']:.2f} | {ops} | "
-              f"{r['c_ns']:.0f} | {r['pinocchio_ns']:.0f} | {r['ratio']:.2f} |")
+        print(
+            f"| {r['chain']} | {r['joints']} | {r['derive_s']:.2f} | {r['generate_compile_s']:.2f} | {ops} | "
+            f"{r['c_ns']:.0f} | {r['pinocchio_ns']:.0f} | {r['ratio']:.2f} |"
+        )
     for r in rows:
         if r["m4"]:
-            print(f"{r['chain']}: Cortex-M4F float32 instructions per call, worst / mean: "
-                  + "; ".join(f"{k.split('_', 1)[1]} {v['max']} / {v['mean']:.0f}" for k, v in r["m4"].items()))
-    print("agreement with Pinocchio at one state (largest relative difference):",
-          ", ".join(f"{r['chain']} {r['agreement']:.1e}" for r in rows))
+            print(
+                f"{r['chain']}: Cortex-M4F float32 instructions per call, worst / mean: "
+                + "; ".join(f"{k.split('_', 1)[1]} {v['max']} / {v['mean']:.0f}" for k, v in r["m4"].items())
+            )
+    print(
+        "agreement with Pinocchio at one state (largest relative difference):",
+        ", ".join(f"{r['chain']} {r['agreement']:.1e}" for r in rows),
+    )
     print("\nThe TOML route (import-urdf, motor coordinates, the whole package with the simplified models):")
     print("| chain | joints | route | derive (s) | generate + compile (s) | ops: inverse dynamics / M / C / G |")
     print("|---|---|---|---|---|---|")
     for r in toml_rows:
         ops = " / ".join(str(v) for v in r["ops"].values())
-        print(f"| {r['chain']} | {r['joints']} | {r['route']} | {r['derive_s']:.2f} | {r['generate_compile_s']:.2f} | "
-              f"{ops} |")
+        print(
+            f"| {r['chain']} | {r['joints']} | {r['route']} | {r['derive_s']:.2f} | {r['generate_compile_s']:.2f} | "
+            f"{ops} |"
+        )
 
 
 if __name__ == "__main__":

@@ -534,7 +534,8 @@ class _RichStages:
         return run()
 
     def advance(self):
-        self.progress.advance(self._task)
+        if self._task is not None:  # advance outside a stage: nothing to move
+            self.progress.advance(self._task)
 
 
 @main.command(

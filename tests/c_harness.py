@@ -96,7 +96,7 @@ def write_harness(folder: Path, path: Path) -> tuple[int, int]:
     n, slots, n_in, n_out = layout(manifest)
     lines = []
     for f in manifest["functions"]:
-        for prec, real, suffix in (("double", "double", ""), ("float", "float", "_f32")):
+        for _prec, real, suffix in (("double", "double", ""), ("float", "float", "_f32")):
             lines.append("  {")
             args = []
             for p in f["inputs"]:
@@ -107,7 +107,9 @@ def write_harness(folder: Path, path: Path) -> tuple[int, int]:
                 args.append(f"out_{p['name']}")
             lines.append("    int i;")
             for p in f["inputs"]:
-                lines.append(f"    for (i = 0; i < {p['size']}; ++i) in_{p['name']}[i] = ({real})x[{slots[p['name']]} + i];")
+                lines.append(
+                    f"    for (i = 0; i < {p['size']}; ++i) in_{p['name']}[i] = ({real})x[{slots[p['name']]} + i];"
+                )
             lines.append(f"    status |= {f['name']}{suffix}({', '.join(args)});")
             for p in f["outputs"]:
                 lines.append(f"    for (i = 0; i < {p['size']}; ++i) out[pos++] = (double)out_{p['name']}[i];")

@@ -14,8 +14,17 @@ from modelgen.model.transmission import Transmissions
 
 ROOT = Path(__file__).resolve().parents[1]
 GENERATED = ROOT / "generated"
-STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wstrict-prototypes",
-          "-Wdouble-promotion"]
+STRICT = [
+    "-std=c99",
+    "-O2",
+    "-Wall",
+    "-Wextra",
+    "-Werror",
+    "-pedantic",
+    "-Wshadow",
+    "-Wstrict-prototypes",
+    "-Wdouble-promotion",
+]
 CORTEX_M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2"]
 
 
@@ -23,8 +32,11 @@ def tree(folder: Path) -> dict[str, bytes]:
     """Every file below ``folder`` (relative POSIX path -> bytes), without modelgen's marker."""
     from modelgen.fileio import MARKER
 
-    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*"))
-            if p.is_file() and p.name != MARKER}
+    return {
+        p.relative_to(folder).as_posix(): p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and p.name != MARKER
+    }
 
 
 def need(tool: str):
@@ -82,13 +94,16 @@ class ExactReference:
         self.model = model
         self.trans = Transmissions(model.robot)
         mm = model.motor
-        self.prim_syms = [x for x in mm.prim.s + mm.prim.c] + [x if isinstance(x, sp.Symbol) else sp.Dummy()
-                                                                for x in mm.prim.r + mm.prim.dr]
+        self.prim_syms = [x for x in mm.prim.s + mm.prim.c] + [
+            x if isinstance(x, sp.Symbol) else sp.Dummy() for x in mm.prim.r + mm.prim.dr
+        ]
         trig = [a.s for a in mm.motor_angles] + [a.c for a in mm.motor_angles]
         args = self.prim_syms + trig + mm.qd + mm.qdd
         flat = mm.flatten
-        self.fns = {k: sp.lambdify(args, list(flat(getattr(mm, k))), modules="mpmath", cse=True)
-                    for k in ("M", "C", "coriolis", "G", "tau")}
+        self.fns = {
+            k: sp.lambdify(args, list(flat(getattr(mm, k))), modules="mpmath", cse=True)
+            for k in ("M", "C", "coriolis", "G", "tau")
+        }
         self.GimbalDrive = GimbalDrive
 
     def _prims(self, q):
@@ -126,11 +141,22 @@ class ExactReference:
             for i in range(n):
                 for j in range(n):
                     M[i, j] = vals[i * n + j]
-            rhs = mp.matrix([mp.mpf(float(t)) - a - b for t, a, b in zip(inputs[2], self.fns["coriolis"](*prims, *qd, *zeros),
-                                                                       self.fns["G"](*prims, *qd, *zeros))])
+            rhs = mp.matrix(
+                [
+                    mp.mpf(float(t)) - a - b
+                    for t, a, b in zip(
+                        inputs[2], self.fns["coriolis"](*prims, *qd, *zeros), self.fns["G"](*prims, *qd, *zeros)
+                    )
+                ]
+            )
             return [np.array([float(x) for x in mp.lu_solve(M, rhs)])]
-        key = {"mass_matrix": "M", "coriolis": "coriolis", "coriolis_matrix": "C", "gravity": "G",
-               "inverse_dynamics": "tau"}.get(name)
+        key = {
+            "mass_matrix": "M",
+            "coriolis": "coriolis",
+            "coriolis_matrix": "C",
+            "gravity": "G",
+            "inverse_dynamics": "tau",
+        }.get(name)
         if key is None:
             return None
         qdd = [mp.mpf(float(x)) for x in inputs[2]] if len(inputs) > 2 else zeros

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from modelgen.description import load_robot
-from modelgen.model.dynamics import derive
+from modelgen.model.lagrange import derive
 from modelgen.model.reference import ReferenceModel
 
 
@@ -47,12 +47,41 @@ def sprinta_study(sprinta):
     return Study(sprinta)
 
 
-def pytest_terminal_summary(terminalreporter):
+def measured_lines() -> list[str]:
+    """What this process's tests measured (budget counts, attack and mutation counts)."""
+    import sys
+
     from codegen_support import MEASURED
 
-    if MEASURED:
+    lines = list(MEASURED)
+    tried = getattr(sys.modules.get("test_mutations"), "TRIED", None)
+    if tried:
+        lines.append(
+            "mutation tests: "
+            + ", ".join(f"{v} {k}" for k, v in sorted(tried.items()))
+            + " mutated files tried; every one accepted or refused in one line (the tests fail otherwise)"
+        )
+    return lines
+
+
+def pytest_sessionfinish(session):
+    # an xdist worker hands its lines to the controller through a file beside its own temporary folder
+    if hasattr(session.config, "workerinput"):
+        lines = measured_lines()
+        if lines:
+            base = session.config._tmp_path_factory.getbasetemp()
+            (base / "measured.txt").write_text("\n".join(lines) + "\n")
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    lines = measured_lines()
+    if not hasattr(config, "workerinput"):
+        base = config._tmp_path_factory.getbasetemp()
+        for f in sorted(base.glob("*/measured.txt")):
+            lines += f.read_text().splitlines()
+    if lines:
         terminalreporter.section("measured counts (budget tests)")
-        for line in MEASURED:
+        for line in lines:
             terminalreporter.write_line(line)
 
 
@@ -67,6 +96,11 @@ def sprinta_build(tmp_path_factory):
     for tool in ("arm-none-eabi-gcc", "qemu-system-arm", "valgrind"):
         need(tool)
     cwd = tmp_path_factory.mktemp("user")
-    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", "build", "sprinta"], cwd=cwd, capture_output=True,
-                          text=True, timeout=1800)
+    proc = subprocess.run(
+        [sys.executable, "-m", "modelgen.cli", "build", "sprinta"],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
     return {"proc": proc, "out": cwd / "build" / "sprinta", "cwd": cwd}

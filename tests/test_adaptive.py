@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-import pathlib
-import tempfile
-
 import numpy as np
 import pytest
-import tomli_w
 
+from modelgen.analysis.study import Study
 from modelgen.control import regressor_full, regressor_simplified
 from modelgen.description import load_gains
 from modelgen.model.sampling import random_motor_states
 from modelgen.model.simplified import fit_family
 from modelgen.sim.simulation import SimulationConfig
-from modelgen.analysis.study import Study
 
 
 def test_full_regressor_is_m_a_plus_c_v_plus_g(sprinta, sprinta_model, sprinta_ref):
@@ -34,8 +30,12 @@ def test_simplified_regressor_is_the_eq96_model(sprinta, sprinta_model, sprinta_
     Yf, delta0, _ = regressor_simplified(fam["eq96"], 3)
     q, qd, a = random_motor_states(sprinta, 50, seed=63)
     for k in range(len(q)):
-        np.testing.assert_allclose(np.array(Yf(q[k], qd[k], qd[k], a[k])) @ delta0,
-                                   fam["eq96"].inverse_dynamics(q[k], qd[k], a[k]), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            np.array(Yf(q[k], qd[k], qd[k], a[k])) @ delta0,
+            fam["eq96"].inverse_dynamics(q[k], qd[k], a[k]),
+            rtol=1e-12,
+            atol=1e-12,
+        )
 
 
 def test_adaptation_removes_most_of_a_20_percent_parameter_error(planar2):
@@ -47,8 +47,9 @@ def test_adaptation_removes_most_of_a_20_percent_parameter_error(planar2):
     out = {}
     for gamma in (0.0, 0.5):
         candidate = gains.with_table("adaptive", dict(gains.table("adaptive"), gamma=gamma))
-        out[gamma] = np.array(st.run("adaptive", "chapter5", "full", 1.2, cfg, candidate).metrics[
-            "abs_error_integral_counts_s"])
+        out[gamma] = np.array(
+            st.run("adaptive", "chapter5", "full", 1.2, cfg, candidate).metrics["abs_error_integral_counts_s"]
+        )
     assert np.all(out[0.5] < out[0.0] / 10)
 
 
@@ -56,8 +57,19 @@ def test_adaptation_removes_most_of_a_20_percent_parameter_error(planar2):
 def test_adaptive_state_starts_at_the_scaled_model(sprinta, model):
     st = Study(sprinta)
     from modelgen.control import build_controller
-    c1 = build_controller(sprinta, "adaptive", st.specs, st.family, load_gains(sprinta), model=model, symbolic_model=st.model)
-    c2 = build_controller(sprinta, "adaptive", st.specs, st.family, load_gains(sprinta), model=model, model_scale=1.2,
-                          symbolic_model=st.model)
+
+    c1 = build_controller(
+        sprinta, "adaptive", st.specs, st.family, load_gains(sprinta), model=model, symbolic_model=st.model
+    )
+    c2 = build_controller(
+        sprinta,
+        "adaptive",
+        st.specs,
+        st.family,
+        load_gains(sprinta),
+        model=model,
+        model_scale=1.2,
+        symbolic_model=st.model,
+    )
     np.testing.assert_allclose(c2.initial_state(), 1.2 * c1.initial_state())
     assert c1.n_state == len(c1.initial_state())

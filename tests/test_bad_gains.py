@@ -45,11 +45,13 @@ def test_bad_gain_values_are_one_line_errors(planar2, controller, key, value, wo
 
 @pytest.mark.parametrize("scale", ["nan", "inf", "-1", "0"])
 def test_model_scale_must_be_a_plausible_factor(scale):
-    result = CliRunner().invoke(main, ["simulate", "planar2", "--controller", "pid", "--trajectory", "chapter5",
-                                       "--model-scale", scale])
+    result = CliRunner().invoke(
+        main, ["simulate", "planar2", "--controller", "pid", "--trajectory", "chapter5", "--model-scale", scale]
+    )
     assert result.exit_code == 2
     assert result.stderr.strip().splitlines() == [
-        f"modelgen: error: --model-scale: must be a finite number in (0, 10] (got {float(scale)})"]
+        f"modelgen: error: --model-scale: must be a finite number in (0, 10] (got {float(scale)})"
+    ]
 
 
 @pytest.mark.parametrize("args,words", [(["--budget", "0"], "--budget"), (["--controller", "lqr"], "lqr")])

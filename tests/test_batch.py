@@ -80,8 +80,9 @@ def _c_specs(study, seeds, engine):
     return [run_spec(study, c, "circle", PLANT, seed=s, engine=engine) for c in ("pid", "controller2") for s in seeds]
 
 
-def test_generated_c_engine_runs_as_the_casadi_engine_and_ships_to_workers(sprinta_study, cluster, tmp_path,
-                                                                        monkeypatch):
+def test_generated_c_engine_runs_as_the_casadi_engine_and_ships_to_workers(
+    sprinta_study, cluster, tmp_path, monkeypatch
+):
     """The generated C step (compiled by each worker from the shipped source, cached by content hash)
     gives the CasADi step's metrics: both are the same law in double precision, so the two loops
     differ only by rounding, which could flip one command count and is not seen at the metrics'
@@ -97,12 +98,17 @@ def test_generated_c_engine_runs_as_the_casadi_engine_and_ships_to_workers(sprin
             assert b[key] == pytest.approx(a[key], rel=1e-9), key
     # the keys differ by engine, and the CasADi engine's keys are those of specs without one
     assert {s.key for s in _c_specs(sprinta_study, (0,), "c")}.isdisjoint(
-        {s.key for s in _c_specs(sprinta_study, (0,), "casadi")})
+        {s.key for s in _c_specs(sprinta_study, (0,), "casadi")}
+    )
     assert _specs(sprinta_study, [0])[0].key == run_spec(sprinta_study, "pid", "circle", PLANT, seed=0).key
 
 
-TORSION = PlantProfile("flexible", torsion=Torsion((2.0e4, 2.0e4, 2.0e3), (5.0, 5.0, 0.5), (0.01, 0.01, 0.001)),
-                       delay_fraction=0.3, encoder_noise_counts=1.0)
+TORSION = PlantProfile(
+    "flexible",
+    torsion=Torsion((2.0e4, 2.0e4, 2.0e3), (5.0, 5.0, 0.5), (0.01, 0.01, 0.001)),
+    delay_fraction=0.3,
+    encoder_noise_counts=1.0,
+)
 
 
 @pytest.mark.parametrize("profile", ["calibrated", "noisy", "flexible"])
@@ -122,8 +128,16 @@ def test_the_loop_in_c_computes_what_the_python_loop_computes(sprinta_study, pro
         in_c = execute(spec, package)
         ctl = sprinta_study.controller(spec.controller, spec.model, spec.model_scale, _gains(spec))
         python = sprinta_study.run(
-            spec.controller, spec.test, spec.model, spec.model_scale, spec.config, _gains(spec), keep=False,
-            time_scaling=spec.time_scaling, plant=plant, seed=spec.seed,
+            spec.controller,
+            spec.test,
+            spec.model,
+            spec.model_scale,
+            spec.config,
+            _gains(spec),
+            keep=False,
+            time_scaling=spec.time_scaling,
+            plant=plant,
+            seed=spec.seed,
             stepper=CStep(load_package(package), sprinta_study.robot.name, ctl),
         )
         assert json.dumps(in_c, sort_keys=True) == json.dumps(json.loads(json.dumps(python.metrics)), sort_keys=True)

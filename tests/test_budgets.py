@@ -15,13 +15,12 @@ import tomllib
 from pathlib import Path
 
 import pytest
-
-import modelgen.description
 from codegen_support import GENERATED, MEASURED, need
 
+import modelgen.description
 from modelgen.description import load_budgets
-from modelgen.verify.budgets import measure, measure_m4, render_harness, tightened_budgets
 from modelgen.errors import ModelgenError
+from modelgen.verify.budgets import measure, measure_m4, render_harness, tightened_budgets
 
 BUILTIN_DIR = Path(modelgen.description.__file__).parent / "robots"
 
@@ -39,8 +38,12 @@ def report(tools, sprinta):
 
 def _limits():
     data = tomllib.loads((BUILTIN_DIR / "sprinta.budgets.toml").read_text())
-    return [(name, measure_name, limit) for section in ("functions", "controllers")
-            for name, table in data.get(section, {}).items() for measure_name, limit in table.items()]
+    return [
+        (name, measure_name, limit)
+        for section in ("functions", "controllers")
+        for name, table in data.get(section, {}).items()
+        for measure_name, limit in table.items()
+    ]
 
 
 def test_m4_counting_method_measures_a_known_block_exactly(report):
@@ -51,8 +54,12 @@ def test_m4_counting_method_measures_a_known_block_exactly(report):
 @pytest.mark.parametrize("name,measure_name,limit", _limits(), ids=[f"{a}-{b}" for a, b, _ in _limits()])
 def test_budget(report, name, measure_name, limit):
     row = report.row(name)
-    value = {"arithmetic": row.arithmetic, "transcendental": row.transcendental, "m4_instructions": row.m4_max,
-             "host_instructions": row.host_instructions}[measure_name]
+    value = {
+        "arithmetic": row.arithmetic,
+        "transcendental": row.transcendental,
+        "m4_instructions": row.m4_max,
+        "host_instructions": row.host_instructions,
+    }[measure_name]
     MEASURED.append(f"sprinta {name}: {measure_name} = {value} (budget {limit})")
     assert value is not None, f"{name}: {measure_name} was not measured"
     assert value <= limit, f"{name}: {measure_name} = {value} exceeds its budget {limit}"
@@ -79,8 +86,11 @@ def test_every_function_and_step_is_measured_everywhere(report):
 
 
 def test_branch_free_functions_cost_the_same_for_every_input(report):
-    for name in ("simplified_eq96_inverse_dynamics", "simplified_constant_m_inverse_dynamics",
-                 "simplified_constant_mc_inverse_dynamics"):
+    for name in (
+        "simplified_eq96_inverse_dynamics",
+        "simplified_constant_m_inverse_dynamics",
+        "simplified_constant_mc_inverse_dynamics",
+    ):
         r = report.row(name)
         assert r.m4_min == r.m4_max, name
 
@@ -95,10 +105,12 @@ def test_microseconds_follow_from_the_estimated_cycles_and_the_clock(report):
     r = report.row("controller2_simplified")
     assert r.period_share == pytest.approx(r.m4_us * 1e-6 / 0.0015, abs=1e-5)
     MEASURED.append(
-        "sprinta: estimated Cortex-M4 cycles (zero wait / %d wait states) and us at %g MHz: %s"
-        % (t["flash_wait_states"], t["clock_hz"] / 1e6, "; ".join(
+        f"sprinta: estimated Cortex-M4 cycles (zero wait / {t['flash_wait_states']} wait states) and us at "
+        f"{t['clock_hz'] / 1e6:g} MHz: "
+        + "; ".join(
             f"{n} {report.row(n).m4_cycles} / {report.row(n).m4_cycles_wait}, {report.row(n).m4_us:.2f} us"
-            for n in ("inverse_dynamics", "controller2_simplified", "controller2_full", "pid")))
+            for n in ("inverse_dynamics", "controller2_simplified", "controller2_full", "pid")
+        )
     )
 
 
@@ -115,8 +127,10 @@ def test_m4_count_agrees_with_qemus_instruction_log(tools, sprinta, tmp_path):
     PCs inside a branch-free function, per call, are its instructions. The SysTick method counts
     them minus the 2 of the empty function it subtracts."""
     manifest = json.loads((GENERATED / "sprinta" / "manifest.json").read_text())
-    one = {"robot": manifest["robot"],
-           "functions": [f for f in manifest["functions"] if f["name"].endswith("_eq96_inverse_dynamics")]}
+    one = {
+        "robot": manifest["robot"],
+        "functions": [f for f in manifest["functions"] if f["name"].endswith("_eq96_inverse_dynamics")],
+    }
     calls = 3
     counts, _, _, problems = measure_m4(GENERATED / "sprinta", render_harness(sprinta, one, calls, 4), tmp_path)
     assert not problems
@@ -124,13 +138,36 @@ def test_m4_count_agrees_with_qemus_instruction_log(tools, sprinta, tmp_path):
     elf = tmp_path / "budget.elf"
     nm = subprocess.run(["arm-none-eabi-nm", "-S", str(elf)], capture_output=True, text=True, check=True).stdout
     sym = one["functions"][0]["name"] + "_f32"
-    addr, size = next((int(p[0], 16), int(p[1], 16)) for p in (ln.split() for ln in nm.splitlines())
-                      if len(p) == 4 and p[3] == sym)
+    addr, size = next(
+        (int(p[0], 16), int(p[1], 16)) for p in (ln.split() for ln in nm.splitlines()) if len(p) == 4 and p[3] == sym
+    )
     log = tmp_path / "exec.log"
-    subprocess.run(["qemu-system-arm", "-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none",
-                    "-serial", "none", "-semihosting-config", "enable=on,target=native", "-singlestep",
-                    "-d", "exec,nochain", "-D", str(log), "-kernel", str(elf)], capture_output=True, check=True,
-                   timeout=120)
+    subprocess.run(
+        [
+            "qemu-system-arm",
+            "-M",
+            "mps2-an386",
+            "-cpu",
+            "cortex-m4",
+            "-nographic",
+            "-monitor",
+            "none",
+            "-serial",
+            "none",
+            "-semihosting-config",
+            "enable=on,target=native",
+            "-singlestep",
+            "-d",
+            "exec,nochain",
+            "-D",
+            str(log),
+            "-kernel",
+            str(elf),
+        ],
+        capture_output=True,
+        check=True,
+        timeout=120,
+    )
     pcs = [int(m.group(1), 16) for m in re.finditer(r"\[[0-9a-f]+/([0-9a-f]+)/", log.read_text())]
     inside = sum(1 for pc in pcs if addr <= pc < addr + size)
     MEASURED.append(f"{sym}: SysTick method {systick['max']} + 2, execution log {inside / calls:g} per call")
@@ -141,15 +178,33 @@ def test_m4_count_agrees_with_qemus_instruction_log(tools, sprinta, tmp_path):
 def test_a_budget_that_is_exceeded_fails_the_command(tools, tmp_path):
     text = (BUILTIN_DIR / "sprinta.budgets.toml").read_text()
     head, tail = text.split("[controllers.controller2_simplified]")
-    text = head + "[controllers.controller2_simplified]" + re.sub(r"m4_instructions = \d+", "m4_instructions = 100",
-                                                                   tail, count=1)
+    text = (
+        head
+        + "[controllers.controller2_simplified]"
+        + re.sub(r"m4_instructions = \d+", "m4_instructions = 100", tail, count=1)
+    )
     assert "m4_instructions = 100" in text
     path = tmp_path / "tight.budgets.toml"
     path.write_text(text)
     out = tmp_path / "b.json"
-    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", "budget", "sprinta", "--package",
-                           str(GENERATED / "sprinta"), "--budgets", str(path), "--out", str(out)],
-                          capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "modelgen.cli",
+            "budget",
+            "sprinta",
+            "--package",
+            str(GENERATED / "sprinta"),
+            "--budgets",
+            str(path),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 1, proc.stderr
     assert "FAIL" in proc.stdout and "BUDGET CHECK FAILED" in proc.stdout
     data = json.loads(out.read_text())
@@ -158,15 +213,23 @@ def test_a_budget_that_is_exceeded_fails_the_command(tools, tmp_path):
     assert row["verdicts"]["m4_instructions"].startswith("FAIL")
 
 
-@pytest.mark.parametrize("text,field", [
-    ("[functions.inverse_dynamics]\narithmetic = 300\n", "target"),
-    ("[target]\nclock_hz = 1\n", "target.flash_wait_states"),
-    ("[target]\nclock_hz = 1\ncycles_per_instruction = 1.3\n", "target.cycles_per_instruction"),
-    ((BUILTIN_DIR / "sprinta.budgets.toml").read_text() + "\n[functions.extra]\nm4_cycles = 3\n",
-     "functions.extra.m4_cycles"),
-    ((BUILTIN_DIR / "sprinta.budgets.toml").read_text() + "\n[functions.extra]\narithmetic = -1\n",
-     "functions.extra.arithmetic"),
-], ids=["no-target", "target-incomplete", "old-cpi-field", "unknown-measure", "negative-limit"])
+@pytest.mark.parametrize(
+    "text,field",
+    [
+        ("[functions.inverse_dynamics]\narithmetic = 300\n", "target"),
+        ("[target]\nclock_hz = 1\n", "target.flash_wait_states"),
+        ("[target]\nclock_hz = 1\ncycles_per_instruction = 1.3\n", "target.cycles_per_instruction"),
+        (
+            (BUILTIN_DIR / "sprinta.budgets.toml").read_text() + "\n[functions.extra]\nm4_cycles = 3\n",
+            "functions.extra.m4_cycles",
+        ),
+        (
+            (BUILTIN_DIR / "sprinta.budgets.toml").read_text() + "\n[functions.extra]\narithmetic = -1\n",
+            "functions.extra.arithmetic",
+        ),
+    ],
+    ids=["no-target", "target-incomplete", "old-cpi-field", "unknown-measure", "negative-limit"],
+)
 def test_bad_budget_file_is_a_clear_error(sprinta, tmp_path, text, field):
     path = tmp_path / "b.toml"
     path.write_text(text)

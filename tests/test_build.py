@@ -13,19 +13,36 @@ from codegen_support import GENERATED, tree
 from test_description import CASES, sprinta_dict
 
 from modelgen.cli import main
-from modelgen.fileio import MARKER
 
-STAGES = ("derive the symbolic model", "generate C", "verify the C", "simulate the tests", "model accuracy",
-          "timing budgets", "write the report")
+STAGES = (
+    "derive the symbolic model",
+    "generate C",
+    "verify the C",
+    "simulate the tests",
+    "model accuracy",
+    "timing budgets",
+    "write the report",
+)
 
 
 def test_build_sprinta_succeeds_and_writes_c_budgets_and_report(sprinta_build):
     proc, out = sprinta_build["proc"], sprinta_build["out"]
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stderr
-    for rel in ("c/sprinta.h", "c/sprinta.c", "c/sprinta_f32.c", "c/sprinta_controllers.h", "c/manifest.json",
-                "c/Makefile", "budgets.json", "accuracy.json", "summary.json", "report/report.html",
-                "report/report.md", "report/report.json"):
+    for rel in (
+        "c/sprinta.h",
+        "c/sprinta.c",
+        "c/sprinta_f32.c",
+        "c/sprinta_controllers.h",
+        "c/manifest.json",
+        "c/Makefile",
+        "budgets.json",
+        "accuracy.json",
+        "summary.json",
+        "report/report.html",
+        "report/report.md",
+        "report/report.json",
+    ):
         assert (out / rel).is_file() and (out / rel).stat().st_size > 0, rel
     assert len(list((out / "simulations").glob("*.json"))) == 15
     assert len(list((out / "report" / "figures").glob("*.png"))) >= 20
@@ -95,16 +112,23 @@ def test_build_in_a_fresh_process_is_one_line_no_traceback(tmp_path):
     next(b for b in d["bodies"] if b["name"] == "forearm")["mass"] = -0.5
     path = tmp_path / "bad.toml"
     path.write_text(tomli_w.dumps(d))
-    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", "build", str(path)], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "modelgen.cli", "build", str(path)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     assert "bodies[0] (forearm).mass" in proc.stderr
     assert not (tmp_path / "build").exists()
 
 
-@pytest.mark.parametrize("command", ["build", "budget", "report", "accuracy", "generate", "derive", "simulate",
-                                     "tables", "tune", "trajectory"])
+@pytest.mark.parametrize(
+    "command",
+    ["build", "budget", "report", "accuracy", "generate", "derive", "simulate", "tables", "tune", "trajectory"],
+)
 def test_every_command_explains_itself(command):
     result = CliRunner().invoke(main, [command, "--help"])
     assert result.exit_code == 0

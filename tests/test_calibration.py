@@ -17,8 +17,9 @@ def test_calibration_recovers_a_given_plant(sprinta, sprinta_study):
     truth = {"coulomb": float(rng.uniform(0.2, 2.0)), "delay": float(rng.uniform(0.1, 0.9))}
     c = list(start.friction.coulomb)
     c[1] = truth["coulomb"]
-    given = start.with_values(friction=dataclasses.replace(start.friction, coulomb=tuple(c)),
-                              delay_fraction=truth["delay"])
+    given = start.with_values(
+        friction=dataclasses.replace(start.friction, coulomb=tuple(c)), delay_fraction=truth["delay"]
+    )
     gains = sprinta_study.default_gains
     entries = column(sprinta_study, "pid", given, gains, "constant_speed", None, ("circle",))
     measured = {
@@ -65,11 +66,15 @@ def test_fair_tuning_picks_the_best_feasible_bandwidth(sprinta, sprinta_study, t
     for w in grid:
         gains = sprinta_study.default_gains
         g = gains.with_table("pid", rule_table(sprinta_study, "pid", w, 1.0, gains.table("pid")))
-        ms = [sprinta_study.run("pid", t, gains=g, keep=False, plant=plant, time_scaling=scaling).metrics
-              for t in sprinta_study.study_plan.tests]
+        ms = [
+            sprinta_study.run("pid", t, gains=g, keep=False, plant=plant, time_scaling=scaling).metrics
+            for t in sprinta_study.study_plan.tests
+        ]
         J[w] = sum(sum(m["abs_error_integral_counts_s"]) for m in ms)
-        feasible[w] = all(max(m["abs_error_max_counts"]) <= 20_000
-                          and np.all(np.array(m["chattering_Nm_per_s"]) <= 50.0 * limits) for m in ms)
+        feasible[w] = all(
+            max(m["abs_error_max_counts"]) <= 20_000 and np.all(np.array(m["chattering_Nm_per_s"]) <= 50.0 * limits)
+            for m in ms
+        )
     assert row["feasible_omegas"] == [w for w in grid if feasible[w]]
     assert row["omega"] == min((w for w in grid if feasible[w]), key=J.get)
     assert row["J"] == pytest.approx(J[row["omega"]], abs=0.5)
@@ -93,7 +98,11 @@ def test_fair_tuning_searches_the_zone_sizes(sprinta, sprinta_study, tmp_path):
 
     plant = sprinta_study.plant_file.profile("realistic")
     (row,) = fair_tuning(
-        sprinta_study, [("controller2", "simplified")], plant, ResultStore(tmp_path), grid=(62.5,),
+        sprinta_study,
+        [("controller2", "simplified")],
+        plant,
+        ResultStore(tmp_path),
+        grid=(62.5,),
         second_factors=(0.5, 2.0),
     )
     assert row["candidates"] == 3 and row["second_axis"][:3] == ["gamma", "delta", "psi_radius"]
@@ -104,8 +113,11 @@ def test_fair_tuning_searches_the_zone_sizes(sprinta, sprinta_study, tmp_path):
     gains = sprinta_study.default_gains.with_table("controller2", table)
     scaling = sprinta_study.experiment_scaling(plant)
     J = sum(
-        sum(sprinta_study.run("controller2", t, gains=gains, keep=False, plant=plant, time_scaling=scaling)
-            .metrics["abs_error_integral_counts_s"])
+        sum(
+            sprinta_study.run("controller2", t, gains=gains, keep=False, plant=plant, time_scaling=scaling).metrics[
+                "abs_error_integral_counts_s"
+            ]
+        )
         for t in sprinta_study.study_plan.tests
     )
     assert row["J"] == pytest.approx(J, abs=0.5)

@@ -22,7 +22,13 @@ def test_derive_json_summary():
     # the dynamics need only sin/cos of the two drive inputs and one sqrt per drive; no atan/tan
     assert terms["inverse_dynamics"]["transcendental"] == {"sin": 2, "cos": 2, "sqrt": 2}
     assert set(s["simplified"]) == {
-        "eq96", "eq96_gravity", "eq96_gravity_fit", "gravity_fit", "constant_m", "constant_mc", "full_m_no_gravity"
+        "eq96",
+        "eq96_gravity",
+        "eq96_gravity_fit",
+        "gravity_fit",
+        "constant_m",
+        "constant_mc",
+        "full_m_no_gravity",
     }
     assert s["timings_s"]["total"] > 0
     assert s["regressor_shape"] == [3, 50]

@@ -11,12 +11,11 @@ import sys
 import numpy as np
 import pytest
 
+from modelgen.analysis.study import Study, format_tables
 from modelgen.control import registry
-from modelgen.description import load_robot, load_study
-from modelgen.description import TrajectoryOptions
+from modelgen.description import TrajectoryOptions, load_robot, load_study
 from modelgen.sim.simulation import SimulationConfig, simulate
 from modelgen.sim.trajectory import make_trajectory
-from modelgen.analysis.study import Study, format_tables
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +28,11 @@ def chapter5(planar2):
         res = st.run(c, "chapter5", "full", 1.2, cfg)
         hold = res.t > 3.5  # the last 0.5 s: regulation at rest
         E = res.q_demand - res.q
-        out[c] = {"chatter": np.array(res.metrics["chattering_Nm_per_s"]),
-                  "offset": np.abs(E[hold]).mean(axis=0), "final": np.abs(E[-1])}
+        out[c] = {
+            "chatter": np.array(res.metrics["chattering_Nm_per_s"]),
+            "offset": np.abs(E[hold]).mean(axis=0),
+            "final": np.abs(E[-1]),
+        }
     return out
 
 
@@ -105,8 +107,23 @@ def test_thesis_tables_in_simulation(sprinta_study, capsys):
 
 def test_simulate_command_writes_metrics_and_timeseries(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", "simulate", "sprinta", "--controller", "pid",
-                           "--trajectory", "circle", "--out", str(out)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "modelgen.cli",
+            "simulate",
+            "sprinta",
+            "--controller",
+            "pid",
+            "--trajectory",
+            "circle",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["controller"] == "pid" and len(metrics["abs_error_max_counts"]) == 3
@@ -120,6 +137,9 @@ def test_simulate_command_writes_metrics_and_timeseries(tmp_path):
 
 
 def test_simulate_bad_controller_is_one_line(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", "simulate", "sprinta", "--controller", "lqr",
-                           "--trajectory", "circle"], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "modelgen.cli", "simulate", "sprinta", "--controller", "lqr", "--trajectory", "circle"],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and "unknown controller 'lqr'" in proc.stderr and "Traceback" not in proc.stderr

@@ -7,13 +7,13 @@ import subprocess
 
 import numpy as np
 import pytest
-
 from codegen_support import CORTEX_M4F, GENERATED, STRICT, ExactReference, need, reference_functions
+
 from modelgen import api
-from modelgen.fileio import MARKER
 from modelgen.description import load_robot
-from modelgen.model.dynamics import derive
-from modelgen.model.functions import build_model_functions
+from modelgen.fileio import MARKER
+from modelgen.model.catalogue import model_functions
+from modelgen.model.lagrange import derive
 from modelgen.model.reference import ReferenceModel
 from modelgen.model.sampling import random_motor_states
 from modelgen.model.simplified import fit_family
@@ -30,7 +30,7 @@ def setup(request, tmp_path_factory):
     family = fit_family(model, ref=ref)
     folder = GENERATED / robot.name
     lib = CLibrary(compile_shared(folder, tmp_path_factory.mktemp(robot.name)), folder / "manifest.json")
-    specs = {s.name: s for s in build_model_functions(model, family)}
+    specs = {s.name: s for s in model_functions(model.expressions, family)}
     return robot, model, ref, family, folder, lib, specs
 
 
@@ -52,12 +52,17 @@ def test_regeneration_is_independent_of_hash_seed(tmp_path):
     """Byte-identical across processes with different string-hash seeds (no set-order leaks)."""
     import os
     import sys
+
     outs = []
     for seed in ("1", "2"):
         out = tmp_path / f"seed{seed}"
         env = {**os.environ, "PYTHONHASHSEED": seed}
-        subprocess.run([sys.executable, "-m", "modelgen.cli", "generate", "planar2", "--out", str(out)], check=True,
-                       env=env, capture_output=True)
+        subprocess.run(
+            [sys.executable, "-m", "modelgen.cli", "generate", "planar2", "--out", str(out)],
+            check=True,
+            env=env,
+            capture_output=True,
+        )
         outs.append({p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()})
     assert outs[0] == outs[1]
 
@@ -65,10 +70,18 @@ def test_regeneration_is_independent_of_hash_seed(tmp_path):
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_strict_warnings_clean(robot, tmp_path):
     folder = GENERATED / robot
-    for src, extra in ((f"{robot}.c", []), (f"{robot}_f32.c", ["-Wfloat-conversion"]), ("bench_main.c", []),
-                       (f"{robot}_controllers.c", []), (f"{robot}_controllers_f32.c", ["-Wfloat-conversion"])):
-        proc = subprocess.run(["gcc", *STRICT, *extra, "-c", str(folder / src), "-o", str(tmp_path / "x.o")],
-                              capture_output=True, text=True)
+    for src, extra in (
+        (f"{robot}.c", []),
+        (f"{robot}_f32.c", ["-Wfloat-conversion"]),
+        ("bench_main.c", []),
+        (f"{robot}_controllers.c", []),
+        (f"{robot}_controllers_f32.c", ["-Wfloat-conversion"]),
+    ):
+        proc = subprocess.run(
+            ["gcc", *STRICT, *extra, "-c", str(folder / src), "-o", str(tmp_path / "x.o")],
+            capture_output=True,
+            text=True,
+        )
         assert proc.returncode == 0, proc.stderr
 
 
@@ -76,22 +89,29 @@ def test_strict_warnings_clean(robot, tmp_path):
 def test_gcc_analyzer_clean(robot, tmp_path):
     folder = GENERATED / robot
     for src in (f"{robot}.c", f"{robot}_f32.c", f"{robot}_controllers.c", f"{robot}_controllers_f32.c"):
-        proc = subprocess.run(["gcc", *STRICT, "-fanalyzer", "-c", str(folder / src), "-o", str(tmp_path / "x.o")],
-                              capture_output=True, text=True)
+        proc = subprocess.run(
+            ["gcc", *STRICT, "-fanalyzer", "-c", str(folder / src), "-o", str(tmp_path / "x.o")],
+            capture_output=True,
+            text=True,
+        )
         assert proc.returncode == 0 and "warning" not in proc.stderr, proc.stderr
 
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_cppcheck_clean(robot):
     need("cppcheck")
-    proc = subprocess.run(["cppcheck", "--enable=warning", "--std=c99", "--error-exitcode=1", "-q",
-                           str(GENERATED / robot)], capture_output=True, text=True)
+    proc = subprocess.run(
+        ["cppcheck", "--enable=warning", "--std=c99", "--error-exitcode=1", "-q", str(GENERATED / robot)],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0 and proc.stderr.strip() == "", proc.stderr
 
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_make_and_cmake_build(robot, tmp_path):
     import shutil
+
     work = tmp_path / robot
     shutil.copytree(GENERATED / robot, work)
     proc = subprocess.run(["make", "-s", "bench"], cwd=work, capture_output=True, text=True)
@@ -100,8 +120,9 @@ def test_make_and_cmake_build(robot, tmp_path):
     assert run.returncode == 0 and f"{robot}_inverse_dynamics" in run.stdout
     if shutil.which("cmake"):
         b = tmp_path / "cmake-build"
-        proc = subprocess.run(["cmake", "-S", str(work), "-B", str(b), f"-D{robot.upper()}_BENCH=ON"],
-                              capture_output=True, text=True)
+        proc = subprocess.run(
+            ["cmake", "-S", str(work), "-B", str(b), f"-D{robot.upper()}_BENCH=ON"], capture_output=True, text=True
+        )
         assert proc.returncode == 0, proc.stderr
         proc = subprocess.run(["cmake", "--build", str(b)], capture_output=True, text=True)
         assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -116,14 +137,22 @@ def test_cortex_m4f_float_build_is_single_precision(robot, tmp_path):
     nm = need("arm-none-eabi-nm")
     folder = GENERATED / robot
     objs = {}
-    for src, extra in ((f"{robot}_f32.c", ["-Wfloat-conversion"]), (f"{robot}.c", []),
-                       (f"{robot}_controllers_f32.c", ["-Wfloat-conversion"]), (f"{robot}_controllers.c", [])):
+    for src, extra in (
+        (f"{robot}_f32.c", ["-Wfloat-conversion"]),
+        (f"{robot}.c", []),
+        (f"{robot}_controllers_f32.c", ["-Wfloat-conversion"]),
+        (f"{robot}_controllers.c", []),
+    ):
         obj = tmp_path / (src + ".o")
-        proc = subprocess.run([cc, *STRICT, *CORTEX_M4F, *extra, "-c", str(folder / src), "-o", str(obj)],
-                              capture_output=True, text=True)
+        proc = subprocess.run(
+            [cc, *STRICT, *CORTEX_M4F, *extra, "-c", str(folder / src), "-o", str(obj)], capture_output=True, text=True
+        )
         assert proc.returncode == 0, proc.stderr
-        objs[src] = {line.split()[-1] for line in subprocess.run([nm, str(obj)], capture_output=True,
-                                                                  text=True).stdout.splitlines() if " U " in line}
+        objs[src] = {
+            line.split()[-1]
+            for line in subprocess.run([nm, str(obj)], capture_output=True, text=True).stdout.splitlines()
+            if " U " in line
+        }
     for src in (f"{robot}_f32.c", f"{robot}_controllers_f32.c"):
         undefined = objs[src]
         assert not [s for s in undefined if s.startswith("__aeabi_d")], (src, undefined)
@@ -219,7 +248,7 @@ def test_float_within_derived_bound(setup):
         bound_fn = rounding_error_bound(spec.function)
         bound = np.array([np.array(bound_fn(*[x[k] for x in ins])).ravel() for k in range(count)])
         # float32 output rounding of the result itself: half an ulp of float
-        bound = bound + np.abs(expected) * 2.0 ** -24 + 1e-30
+        bound = bound + np.abs(expected) * 2.0**-24 + 1e-30
         err = np.abs(got - expected)
         assert np.all(err <= bound), (name, float(np.max(err / bound)))
         report[name] = float(np.median(_relative(got, expected)))
@@ -287,6 +316,7 @@ def test_outputs_may_alias_inputs(setup):
 def test_printer_matches_casadi_own_code_generator(setup, tmp_path):
     """Independent backend: CasADi's own C generator for the same functions, compiled and compared."""
     import casadi as ca
+
     robot, model, ref, family, folder, lib, specs = setup
     cg = ca.CodeGenerator("casadi_ref.c", {"with_header": False, "prefix": "cref_"})
     names = ["inverse_dynamics", "mass_matrix", "forward_dynamics", "coriolis_matrix"]

@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 import shutil
 
+import c_harness
 import numpy as np
 import pytest
-
-import c_harness
 from codegen_support import GENERATED
+
 from modelgen.description import load_robot
 from modelgen.model.sampling import random_motor_states
 
@@ -30,8 +30,9 @@ def builds(request, tmp_path_factory):
     folder = GENERATED / request.param
     n_in, n_out = c_harness.write_harness(folder, work / "harness.c")
     plain = c_harness.build(folder, work, ["-O2"])
-    san = c_harness.build(folder, work, ["-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
-                                         "-fno-omit-frame-pointer"])
+    san = c_harness.build(
+        folder, work, ["-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"]
+    )
     return request.param, work, plain, san, n_out
 
 
@@ -50,8 +51,9 @@ def test_valgrind_memcheck_clean(builds):
         pytest.skip("valgrind is not installed")
     name, work, plain, san, n_out = builds
     states = _states(name, 40, seed=42)
-    _, stderr = c_harness.run(plain, states, work, n_out,
-                              wrapper=["valgrind", "--error-exitcode=9", "--leak-check=full", "-q"])
+    _, stderr = c_harness.run(
+        plain, states, work, n_out, wrapper=["valgrind", "--error-exitcode=9", "--leak-check=full", "-q"]
+    )
     assert "Invalid" not in stderr and "uninitialised" not in stderr, stderr
 
 

@@ -8,13 +8,12 @@ import subprocess
 
 import numpy as np
 import pytest
-
 from codegen_support import GENERATED, MEASURED, need
+
 from modelgen.control import build_controllers
-from modelgen.description import load_gains
-from modelgen.description import load_robot
-from modelgen.model.dynamics import derive
-from modelgen.model.functions import build_model_functions
+from modelgen.description import load_gains, load_robot
+from modelgen.model.catalogue import model_functions
+from modelgen.model.lagrange import derive
 from modelgen.model.sampling import random_motor_states
 from modelgen.model.simplified import fit_family
 from modelgen.verify.c_library import UNIT_ROUNDOFF_F32, compile_shared, rounding_error_bound
@@ -25,7 +24,7 @@ def setup(request, tmp_path_factory):
     robot = load_robot(request.param)
     model = derive(robot)
     family = fit_family(model)
-    specs = build_model_functions(model, family)
+    specs = model_functions(model.expressions, family)
     controllers = build_controllers(robot, specs, family, load_gains(robot), model)
     folder = GENERATED / robot.name
     lib = ctypes.CDLL(str(compile_shared(folder, tmp_path_factory.mktemp("ctl"))))
@@ -68,8 +67,12 @@ class CController:
         arrs = [np.ascontiguousarray(v, dtype=self.dtype) for v in vectors]
         tau = np.zeros(len(vectors[0]), dtype=self.dtype)
         ptr = ctypes.POINTER(self.ctype)
-        status = self.step_fn(ctypes.byref(self.params), ctypes.byref(state), *[a.ctypes.data_as(ptr) for a in arrs],
-                              tau.ctypes.data_as(ptr))
+        status = self.step_fn(
+            ctypes.byref(self.params),
+            ctypes.byref(state),
+            *[a.ctypes.data_as(ptr) for a in arrs],
+            tau.ctypes.data_as(ptr),
+        )
         return status, tau.astype(float), np.array(state.z[:], dtype=float)
 
 
@@ -129,7 +132,7 @@ def test_float_controllers_within_derived_bound(setup):
             args = [q[k], qd[k], q_d[k], qd_d[k], qdd_d[k], zz[k]]
             ref = np.array(ctl.step(*args, p32)[0]).ravel()
             # the bound covers (tau, z_next) stacked; tau is the first n entries
-            bound = np.array(bound_fn(*args, p32)).ravel()[:robot.n] + np.abs(ref) * UNIT_ROUNDOFF_F32
+            bound = np.array(bound_fn(*args, p32)).ravel()[: robot.n] + np.abs(ref) * UNIT_ROUNDOFF_F32
             near_switch = False
             for _ in range(3):
                 d = [a * 1e-7 * rng.standard_normal(a.shape) for a in args]
@@ -160,7 +163,7 @@ def test_nonfinite_inputs_give_error_zero_torque_and_keep_state(setup):
                 status, tau, zn = c.step(z, *vec)
                 assert status == 1 and np.all(tau == 0.0), name
                 if ctl.n_state:
-                    np.testing.assert_allclose(zn[:len(z)], z.astype(c.dtype), rtol=0)
+                    np.testing.assert_allclose(zn[: len(z)], z.astype(c.dtype), rtol=0)
 
 
 def test_check_rejects_a_nonfinite_parameter_and_accepts_init(setup):
@@ -225,8 +228,10 @@ def test_an_overflow_from_huge_finite_inputs_is_reported_not_saturated(setup, pr
         if ctl.n_state:
             np.testing.assert_array_equal(zn[: len(z)], z.astype(c.dtype))
         reported.append(name)
-    MEASURED.append(f"{robot.name} {precision}: qd = {huge:g} overflows {len(reported)} of {len(controllers)} "
-                    "controller steps, each reported (status 2, zero torque, state kept)")
+    MEASURED.append(
+        f"{robot.name} {precision}: qd = {huge:g} overflows {len(reported)} of {len(controllers)} "
+        "controller steps, each reported (status 2, zero torque, state kept)"
+    )
     # computed torque feeds C(q, qd) qd forward, quadratic in the velocity: it overflows and must say so
     # (before the unsaturated torque was checked, saturation turned its inf into the limit, status OK)
     assert f"{robot.name}_computed_torque_full" in reported and f"{robot.name}_computed_torque_simplified" in reported
@@ -242,8 +247,7 @@ def test_model_functions_report_an_overflow_the_same_way(setup, tmp_path, precis
     folder = GENERATED / robot.name
     lib = CLibrary(compile_shared(folder, tmp_path), folder / "manifest.json")
     q, qd, qdd = (x[0] for x in random_motor_states(robot, 1, seed=58))
-    values = {"q": q, "qd": np.full(robot.n, huge), "qdd": np.full(robot.n, huge),
-              "tau": np.full(robot.n, huge)}
+    values = {"q": q, "qd": np.full(robot.n, huge), "qdd": np.full(robot.n, huge), "tau": np.full(robot.n, huge)}
     statuses = {}
     for name, f in lib.functions.items():
         status, outs = lib.call(name, precision, *[values[p["name"]] for p in f.inputs])
@@ -261,8 +265,13 @@ def _overflow_program(robot, manifest: dict, q: np.ndarray, huge: dict) -> str:
     """A C main that calls every model function and controller step, double and float, at finite but
     huge velocities and prints each status, for a run under ASan and UBSan."""
     n = robot.n
-    lines = [f'#include "{robot.name}.h"', f'#include "{robot.name}_controllers.h"', "#include <stdio.h>",
-             "#include <string.h>", "int main(void) {"]
+    lines = [
+        f'#include "{robot.name}.h"',
+        f'#include "{robot.name}_controllers.h"',
+        "#include <stdio.h>",
+        "#include <string.h>",
+        "int main(void) {",
+    ]
     for real, sfx in (("double", ""), ("float", "_f32")):
         big = huge[real]
         lines.append(f"  {{ const {real} q[{n}] = {{{', '.join(repr(float(x)) for x in q)}}};")
@@ -299,8 +308,16 @@ def test_every_function_and_step_at_huge_inputs_under_asan_and_ubsan(setup, tmp_
     src.write_text(_overflow_program(robot, full, q, {"double": 1e200, "float": 1e20}))
     exe = tmp_path / "overflow"
     sources = [str(p) for p in sorted(folder.glob("*.c")) if p.name != "bench_main.c"]
-    flags = ["-std=c99", "-O1", "-g", "-fsanitize=address,undefined", "-fsanitize=float-cast-overflow",
-             "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", f"-I{folder}"]
+    flags = [
+        "-std=c99",
+        "-O1",
+        "-g",
+        "-fsanitize=address,undefined",
+        "-fsanitize=float-cast-overflow",
+        "-fno-sanitize-recover=all",
+        "-fno-omit-frame-pointer",
+        f"-I{folder}",
+    ]
     proc = subprocess.run(["gcc", *flags, str(src), *sources, "-o", str(exe), "-lm"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
     run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=300)
@@ -311,5 +328,7 @@ def test_every_function_and_step_at_huge_inputs_under_asan_and_ubsan(setup, tmp_
     assert len(statuses) == expected
     assert all(s in ("0", "2") for s in statuses.values()), statuses
     assert statuses[f"{robot.name}_coriolis"] == "2" and statuses[f"{robot.name}_computed_torque_full"] == "2"
-    MEASURED.append(f"{robot.name}: {expected} functions and steps at huge inputs under ASan+UBSan: "
-                    f"{sum(s == '2' for s in statuses.values())} report an overflow, none misbehave")
+    MEASURED.append(
+        f"{robot.name}: {expected} functions and steps at huge inputs under ASan+UBSan: "
+        f"{sum(s == '2' for s in statuses.values())} report an overflow, none misbehave"
+    )

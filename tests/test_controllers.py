@@ -7,14 +7,14 @@ import pytest
 
 from modelgen.control import build_controller, registry
 from modelgen.description import load_gains
-from modelgen.model.functions import build_model_functions
+from modelgen.model.catalogue import model_functions
 from modelgen.model.simplified import fit_family
 
 
 @pytest.fixture(scope="module")
 def parts(sprinta, sprinta_model, sprinta_ref):
     family = fit_family(sprinta_model, ref=sprinta_ref)
-    return family, build_model_functions(sprinta_model, family)
+    return family, model_functions(sprinta_model.expressions, family)
 
 
 @pytest.fixture(scope="module")
@@ -37,11 +37,13 @@ def with_gains(ctl, **arrays):
     return ctl
 
 
-def test_every_controller_builds_and_saturates(sprinta, parts):
+def test_every_controller_builds_and_saturates(sprinta, sprinta_model, parts):
     family, specs = parts
     for name in registry():
         for model in ("simplified", "full"):
-            ctl = build_controller(sprinta, name, specs, family, load_gains(sprinta), model=model)
+            ctl = build_controller(
+                sprinta, name, specs, family, load_gains(sprinta), model=model, symbolic_model=sprinta_model
+            )
             q = np.array([0.1, 0.9, -1.2])
             tau, _ = ctl.evaluate(q, np.zeros(3), q + 50.0, np.zeros(3), np.zeros(3), np.zeros(max(ctl.n_state, 1)))
             assert np.all(np.abs(tau) <= sprinta.torque_limits + 1e-12), name
@@ -55,8 +57,10 @@ def test_controller1_zones_switch_as_figures_33_36_37(sprinta, parts, centre_q):
     """Inside the Psi circle, with simplified model and no integral: tau = -M^ e' - C^ e - K sign(S)."""
     family, specs = parts
     # a narrow Delta strip so that zone 2 is reached without saturating the motor
-    ctl = with_gains(build_controller(sprinta, "controller1", specs, family, load_gains(sprinta), model="simplified"),
-                     delta=[0.05, 0.002, 0.05])
+    ctl = with_gains(
+        build_controller(sprinta, "controller1", specs, family, load_gains(sprinta), model="simplified"),
+        delta=[0.05, 0.002, 0.05],
+    )
     P = dict(zip(ctl.parameter_names, ctl.parameters))
     M = family["eq96"].mass
     lam = P["lam[1]"]
@@ -79,7 +83,7 @@ def test_controller1_zones_switch_as_figures_33_36_37(sprinta, parts, centre_q):
         e = np.array([0.0, lam * th, 0.0])
         edot = np.array([0.0, lam * thd, 0.0])
         C = np.zeros((3, 3))
-        for (row, j, k), c in zip(family["eq96"].monomials, family["eq96"].coefficients):
+        for (row, j, _k), c in zip(family["eq96"].monomials, family["eq96"].coefficients):
             C[row, j] += c * qd_meas[j]
         model_part = -M @ edot - C @ e
         integral = P["ki[1]"] * ctl.sample_period * (-th)
@@ -90,24 +94,30 @@ def test_controller1_zones_switch_as_figures_33_36_37(sprinta, parts, centre_q):
 
 def test_controller1_psi_circle_divides_the_bounds(sprinta, parts, centre_q):
     family, specs = parts
-    ctl = with_gains(build_controller(sprinta, "controller1", specs, family, load_gains(sprinta), model="simplified"))
+    gains = load_gains(sprinta)
+    ctl = with_gains(build_controller(sprinta, "controller1", specs, family, gains, model="simplified"))
+    no_k1 = with_gains(
+        build_controller(sprinta, "controller1", specs, family, gains, model="simplified"),
+        k1=[0.0] + UNIT_GAINS["k1"][1:],
+    )
     P = dict(zip(ctl.parameter_names, ctl.parameters))
     cpr = sprinta.counts_per_rad
     th = 3 * P["gamma[0]"]
+
     def k_term(q):
+        """Motor 1's torque from its K1 bound alone: the same step with k1[0] = 0 subtracted (the model,
+        K2 and integral parts are the same in both)."""
         qm = q + np.array([th, 0.0, 0.0])
-        t1, _ = ctl.evaluate(qm, np.zeros(3), q, np.zeros(3), np.zeros(3), np.zeros(3))
-        return t1
+        args = (qm, np.zeros(3), q, np.zeros(3), np.zeros(3), np.zeros(3))
+        return ctl.evaluate(*args)[0][0] - no_k1.evaluate(*args)[0][0]
+
     inside = k_term(centre_q)
     # move 1.5 radii away along the shoulder differential coordinate (the waist turns with it)
-    outside_q = centre_q + np.array([0.0, 1.5 * P["psi_radius"] / cpr, 0.0])
-    outside = k_term(outside_q)
-    # zone 3 on motor 1: K = k1 |th~|; the model part is the same at both places (constant M^, qd = 0)
-    model = inside[0] + P["k1[0]"] * th - P["ki[0]"] * ctl.sample_period * (-th)
-    k_in = model - inside[0] + P["ki[0]"] * ctl.sample_period * (-th)
-    k_out = model - outside[0] + P["ki[0]"] * ctl.sample_period * (-th)
-    assert k_in == pytest.approx(P["k1[0]"] * th, rel=1e-9)
-    assert k_out == pytest.approx(P["k1[0]"] * th / P["psi_k1_divisor[0]"], rel=1e-9)
+    outside = k_term(centre_q + np.array([0.0, 1.5 * P["psi_radius"] / cpr, 0.0]))
+    # zone 3 on motor 1: K = k1 |th~| inside Psi, divided by the divisor outside it
+    assert abs(inside) == pytest.approx(P["k1[0]"] * th, rel=1e-9)
+    assert abs(outside) == pytest.approx(P["k1[0]"] * th / P["psi_k1_divisor[0]"], rel=1e-9)
+    assert P["psi_k1_divisor[0]"] != 1.0  # or the two places would not be told apart
 
 
 def test_controller2_transitions_are_gradual(sprinta, parts, centre_q):
@@ -127,6 +137,7 @@ def test_controller2_transitions_are_gradual(sprinta, parts, centre_q):
             tau, _ = ctl.evaluate(qm, qdm, centre_q, np.zeros(3), np.zeros(3), np.zeros(3))
             out.append(tau[1])
         return np.array(out)
+
     j1 = np.max(np.abs(np.diff(k_over_th(c1))))
     j2 = np.max(np.abs(np.diff(k_over_th(c2))))
     assert j1 > 10 * j2  # the switched controller has a jump, the gradual one a ramp
@@ -146,5 +157,7 @@ def test_integrator_anti_windup(sprinta, parts):
     q = np.array([0.0, 1.0, -1.0])
     for _ in range(10_000):
         _, z = ctl.evaluate(q, np.zeros(3), q + 0.1, np.zeros(3), np.zeros(3), z)
-    assert np.all(np.abs(np.array([P[f"ki[{i}]"] for i in range(3)]) * z) <= np.array(
-        [P[f"windup[{i}]"] for i in range(3)]) + 1e-9)
+    assert np.all(
+        np.abs(np.array([P[f"ki[{i}]"] for i in range(3)]) * z)
+        <= np.array([P[f"windup[{i}]"] for i in range(3)]) + 1e-9
+    )

@@ -8,8 +8,8 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
 from modelgen.templates import resource
+
 from modelgen.verify import cycles
 from modelgen.verify.budgets import M4_FLAGS
 
@@ -62,14 +62,29 @@ def kernel_calls(tmp_path_factory):
     for f in ("startup.c", "link.ld"):
         (work / f).write_bytes(resource("m4", f).read_bytes())
     elf = work / "kernels.elf"
-    subprocess.run([cc, *M4_FLAGS, str(work / "startup.c"), str(work / "main.c"), str(DATA / "cycle_kernels.S"),
-                    "-T", str(work / "link.ld"), "-nostartfiles", "--specs=nosys.specs", "-o", str(elf)],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [
+            cc,
+            *M4_FLAGS,
+            str(work / "startup.c"),
+            str(work / "main.c"),
+            str(DATA / "cycle_kernels.S"),
+            "-T",
+            str(work / "link.ld"),
+            "-nostartfiles",
+            "--specs=nosys.specs",
+            "-o",
+            str(elf),
+        ],
+        check=True,
+        capture_output=True,
+    )
     out = cycles.qemu_trace(elf, work / "trace.log", qemu)
     assert "done" in out.split()
     trace = cycles.CallTrace(elf, HAND, ["run_kernels"])
-    return {w: {c.entry: c.estimate for c in trace.calls(cycles.trace_addresses(work / "trace.log"), w)}
-            for w in (0, 5)}
+    return {
+        w: {c.entry: c.estimate for c in trace.calls(cycles.trace_addresses(work / "trace.log"), w)} for w in (0, 5)
+    }
 
 
 @pytest.mark.parametrize("kernel", sorted(HAND))
@@ -86,12 +101,31 @@ def test_wait_states_charge_every_refill_and_literal_load(kernel_calls, kernel):
     assert kernel_calls[5][kernel].cycles_wait == cyc + 5 * (refills + literals)
 
 
-@pytest.mark.parametrize("mnemonic,base", [
-    ("bls.w", "b"), ("ble.n", "b"), ("bl", "bl"), ("blx", "blx"), ("bx", "bx"), ("vmovgt.f32", "vmov"),
-    ("ldmia.w", "ldm"), ("vldmdb", "vldm"), ("adds", "add"), ("strbne.w", "strb"), ("itett", "it"),
-    ("vcvtge.f32.s32", "vcvt"), ("ldrsh.w", "ldrsh"), ("movseq", "mov"), ("vnmla.f32", "vnmla"),
-    ("vldreq", "vldr"), ("ands.w", "and"), ("bics.w", "bic"), ("vcmpe.f32", "vcmpe"), ("umull", "umull"),
-])
+@pytest.mark.parametrize(
+    "mnemonic,base",
+    [
+        ("bls.w", "b"),
+        ("ble.n", "b"),
+        ("bl", "bl"),
+        ("blx", "blx"),
+        ("bx", "bx"),
+        ("vmovgt.f32", "vmov"),
+        ("ldmia.w", "ldm"),
+        ("vldmdb", "vldm"),
+        ("adds", "add"),
+        ("strbne.w", "strb"),
+        ("itett", "it"),
+        ("vcvtge.f32.s32", "vcvt"),
+        ("ldrsh.w", "ldrsh"),
+        ("movseq", "mov"),
+        ("vnmla.f32", "vnmla"),
+        ("vldreq", "vldr"),
+        ("ands.w", "and"),
+        ("bics.w", "bic"),
+        ("vcmpe.f32", "vcmpe"),
+        ("umull", "umull"),
+    ],
+)
 def test_mnemonics_parse_to_their_base(mnemonic, base):
     assert cycles.parse_mnemonic(mnemonic)[0] == base
 

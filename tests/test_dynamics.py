@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from modelgen.model.dynamics import derive
+from modelgen.model.catalogue import model_functions
 from modelgen.model.dynamics_direct import derive_direct
-from modelgen.model.functions import build_model_functions
+from modelgen.model.lagrange import derive
 from modelgen.model.reference import ReferenceModel
 from modelgen.model.sampling import random_motor_states
 
@@ -32,9 +32,12 @@ def test_planar2_matches_eq_151_153_symbolically(planar2_model):
     M = jp.M.xreplace(sub)
     th = list(m.chain.joints.values())
     s1, c1, s2, c2 = th[0].s, th[0].c, th[1].s, th[1].c
-    M_ref = sp.Matrix([
-        [M1 * Lc1**2 + I1 + M2 * (L1**2 + Lc2**2 + 2 * L1 * Lc2 * c2) + I2, M2 * L1 * Lc2 * c2 + M2 * Lc2**2 + I2],
-        [M2 * L1 * Lc2 * c2 + M2 * Lc2**2 + I2, M2 * Lc2**2 + I2]])
+    M_ref = sp.Matrix(
+        [
+            [M1 * Lc1**2 + I1 + M2 * (L1**2 + Lc2**2 + 2 * L1 * Lc2 * c2) + I2, M2 * L1 * Lc2 * c2 + M2 * Lc2**2 + I2],
+            [M2 * L1 * Lc2 * c2 + M2 * Lc2**2 + I2, M2 * Lc2**2 + I2],
+        ]
+    )
     d1, d2 = th[0].rate, th[1].rate
     h = M2 * L1 * Lc2 * s2
     c_ref = sp.Matrix([-h * d2**2 - 2 * h * d1 * d2, h * d1**2])  # eq. 152
@@ -54,8 +57,13 @@ def test_planar2_matches_closed_form_numerically(planar2, planar2_ref):
     M22 = np.full_like(c2, m2 * lc2**2 + i2)
     h = m2 * l1 * lc2 * s2
     c = np.stack([-h * qd[:, 1] ** 2 - 2 * h * qd[:, 0] * qd[:, 1], h * qd[:, 0] ** 2], axis=1)
-    G = np.stack([m1 * g * lc1 * np.cos(q[:, 0]) + m2 * g * (lc2 * np.cos(q[:, 0] + q[:, 1]) + l1 * np.cos(q[:, 0])),
-                  m2 * g * lc2 * np.cos(q[:, 0] + q[:, 1])], axis=1)
+    G = np.stack(
+        [
+            m1 * g * lc1 * np.cos(q[:, 0]) + m2 * g * (lc2 * np.cos(q[:, 0] + q[:, 1]) + l1 * np.cos(q[:, 0])),
+            m2 * g * lc2 * np.cos(q[:, 0] + q[:, 1]),
+        ],
+        axis=1,
+    )
     Mq = np.stack([np.stack([M11, M12], -1), np.stack([M12, M22], -1)], -2)
     tau = np.einsum("nij,nj->ni", Mq, qdd) + c + G
     np.testing.assert_allclose(planar2_ref.mass_matrix(q), Mq, rtol=1e-13, atol=1e-13)
@@ -131,12 +139,13 @@ def _symbolic_mdot(d):
 
     def call(q, qd):
         return np.stack([np.array(fn(*q[i], *qd[i]), float) for i in range(len(q))])
+
     return call
 
 
 def test_energy_is_conserved_along_zero_torque_motion(sprinta, sprinta_model):
     """dH/dt = q'^T tau = 0: RK4 at 1e-5 s for 1 s, H conserved to 1e-8 relative."""
-    F = {spec.name: spec.function for spec in build_model_functions(sprinta_model, {})}
+    F = {spec.name: spec.function for spec in model_functions(sprinta_model.expressions, {})}
     ref = ReferenceModel(sprinta_model)
     n = sprinta.n
     x = ca.SX.sym("x", 2 * n)
@@ -145,6 +154,7 @@ def test_energy_is_conserved_along_zero_torque_motion(sprinta, sprinta_model):
 
     def f(s):
         return ca.vertcat(s[n:], fd(s[:n], s[n:], ca.DM.zeros(n)))
+
     k1 = f(x)
     k2 = f(x + h / 2 * k1)
     k3 = f(x + h / 2 * k2)
@@ -196,8 +206,9 @@ def test_model_does_not_depend_on_waist_angle(sprinta, sprinta_ref):
     """Rotating the whole arm and its drives about the vertical axis changes nothing."""
     q, qd, qdd = random_motor_states(sprinta, 100, seed=10)
     shifted = q + 0.7  # all three motor shafts turned together: same gimbal inputs, new waist angle
-    np.testing.assert_allclose(sprinta_ref.inverse_dynamics(shifted, qd, qdd),
-                               sprinta_ref.inverse_dynamics(q, qd, qdd), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        sprinta_ref.inverse_dynamics(shifted, qd, qdd), sprinta_ref.inverse_dynamics(q, qd, qdd), rtol=1e-12, atol=1e-12
+    )
 
 
 def test_derivation_is_deterministic(sprinta, sprinta_model):

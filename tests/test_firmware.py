@@ -26,17 +26,43 @@ def _package(tmp_path: Path) -> Path:
 def _run(pkg: Path, defines: str = "", controller: str | None = None) -> str:
     need("arm-none-eabi-gcc")
     qemu = need("qemu-system-arm")
-    args = ["make", "-s", "-B", "-C", str(pkg), "firmware", f"FIRMWARE_EXTRA={HOOKS}", f"CORE_HZ={QEMU_HZ}",
-            f"FIRMWARE_DEFINES={defines}"]
+    args = [
+        "make",
+        "-s",
+        "-B",
+        "-C",
+        str(pkg),
+        "firmware",
+        f"FIRMWARE_EXTRA={HOOKS}",
+        f"CORE_HZ={QEMU_HZ}",
+        f"FIRMWARE_DEFINES={defines}",
+    ]
     if controller:
         args.append(f"FIRMWARE_CONTROLLER={controller}")
     subprocess.run(args, check=True, capture_output=True, text=True)
     # 8 ns of virtual time per instruction (125 MIPS, near a 168 MHz part at 1.3 cycles each)
     proc = subprocess.run(
-        [qemu, "-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none", "-serial", "none",
-         "-semihosting-config", "enable=on,target=native", "-icount", "shift=3", "-kernel",
-         str(pkg / "firmware" / "firmware.elf")],
-        capture_output=True, text=True, timeout=120,
+        [
+            qemu,
+            "-M",
+            "mps2-an386",
+            "-cpu",
+            "cortex-m4",
+            "-nographic",
+            "-monitor",
+            "none",
+            "-serial",
+            "none",
+            "-semihosting-config",
+            "enable=on,target=native",
+            "-icount",
+            "shift=3",
+            "-kernel",
+            str(pkg / "firmware" / "firmware.elf"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     return proc.stdout + proc.stderr
 
@@ -67,8 +93,20 @@ def test_cmake_builds_the_example(tmp_path):
     cmake = need("cmake")
     pkg = _package(tmp_path)
     build = tmp_path / "fw"
-    subprocess.run([cmake, "-S", str(pkg), "-B", str(build), "-DCMAKE_SYSTEM_NAME=Generic", f"-DCMAKE_C_COMPILER={cc}",
-                    "-DCMAKE_TRY_COMPILE_TARGET_TYPE=STATIC_LIBRARY", "-DSPRINTA_FIRMWARE=ON"],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [
+            cmake,
+            "-S",
+            str(pkg),
+            "-B",
+            str(build),
+            "-DCMAKE_SYSTEM_NAME=Generic",
+            f"-DCMAKE_C_COMPILER={cc}",
+            "-DCMAKE_TRY_COMPILE_TARGET_TYPE=STATIC_LIBRARY",
+            "-DSPRINTA_FIRMWARE=ON",
+        ],
+        check=True,
+        capture_output=True,
+    )
     subprocess.run([cmake, "--build", str(build)], check=True, capture_output=True)
     assert (build / "sprinta_firmware").is_file()

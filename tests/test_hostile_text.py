@@ -13,19 +13,19 @@ import tomli_w
 from codegen_support import MEASURED, need
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from modelgen.templates import c_comment_text
 
 from modelgen import api
 from modelgen.codegen import package_files
 from modelgen.description import Gains, load_gains, parse_robot
 from modelgen.description.robot import c_identifier_problem
 from modelgen.errors import DescriptionError
-from modelgen.templates import c_comment_text
 
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O1"]
 NASTY = [
     "evil */\n#error injected\n/*",
     "q3 */ int evil; /*",
-    "*/ __attribute__((visibility(\"default\"))) int exported = 1; /*",
+    '*/ __attribute__((visibility("default"))) int exported = 1; /*',
     "line one\\\n#define X 1",
     "// trailing\n#include <stdio.h>",
     "\x00\x1b[31m\u2028\u2029 */",
@@ -92,13 +92,15 @@ def _symbols(files: dict[str, bytes], tmp_path) -> set[str]:
     # the firmware example (main, SysTick handler, weak board hooks) is not the library's API: it
     # must still parse as the C it was generated as, with the hostile text only in its comments
     for src in sorted(n for n in files if n.startswith("firmware/") and n.endswith(".c")):
-        proc = subprocess.run(["gcc", *STRICT, "-fsyntax-only", f"-I{tmp_path}", str(tmp_path / src)],
-                              capture_output=True, text=True)
+        proc = subprocess.run(
+            ["gcc", *STRICT, "-fsyntax-only", f"-I{tmp_path}", str(tmp_path / src)], capture_output=True, text=True
+        )
         assert proc.returncode == 0, proc.stderr[-3000:]
     for src in sorted(n for n in files if n.endswith(".c") and n != "bench_main.c" and not n.startswith("firmware/")):
         obj = tmp_path / (src + ".o")
-        proc = subprocess.run(["gcc", *STRICT, "-c", str(tmp_path / src), "-o", str(obj)], capture_output=True,
-                              text=True)
+        proc = subprocess.run(
+            ["gcc", *STRICT, "-c", str(tmp_path / src), "-o", str(obj)], capture_output=True, text=True
+        )
         assert proc.returncode == 0, proc.stderr[-3000:]
         out = subprocess.run(["nm", "-g", "--defined-only", str(obj)], capture_output=True, text=True, check=True)
         symbols |= {line.split()[-1] for line in out.stdout.splitlines() if line.strip()}
@@ -133,8 +135,12 @@ def test_hostile_text_compiles_and_exports_exactly_the_api(planar2_parts, clean_
     HELD.append("hostile text in the package")
 
 
-@settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                 HealthCheck.too_slow])
+@settings(
+    max_examples=25,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(text=st.text(alphabet=st.sampled_from(list("*/\\#\n\r\t\"' ;{}()ab01_") + ["\x00", "\u2028"]), max_size=30))
 def test_random_text_compiles_and_exports_exactly_the_api(planar2_parts, clean_symbols, tmp_path_factory, text):
     files = _hostile_package(planar2_parts, text)

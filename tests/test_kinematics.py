@@ -34,13 +34,21 @@ def test_frames_are_eq_121_122_and_absolute_forearm(chain, sprinta):
         T = chain.frame_transforms([wa, sh, el])
         c1, s1 = math.cos(wa), math.sin(wa)
         R1 = np.array([[c1, 0, s1], [s1, 0, -c1], [0, 1, 0]])  # eq. 122 (0R1 = torso . fixed)
-        R2 = np.array([[c1 * math.cos(sh), -c1 * math.sin(sh), s1],
-                       [s1 * math.cos(sh), -s1 * math.sin(sh), -c1],
-                       [math.sin(sh), math.cos(sh), 0]])  # eq. 121
+        R2 = np.array(
+            [
+                [c1 * math.cos(sh), -c1 * math.sin(sh), s1],
+                [s1 * math.cos(sh), -s1 * math.sin(sh), -c1],
+                [math.sin(sh), math.cos(sh), 0],
+            ]
+        )  # eq. 121
         # eq. 120 with the forearm angle absolute (decision 1): th_out-hum + th_out-for -> th_f
-        R3 = np.array([[c1 * math.cos(el), -c1 * math.sin(el), s1],
-                       [s1 * math.cos(el), -s1 * math.sin(el), -c1],
-                       [math.sin(el), math.cos(el), 0]])
+        R3 = np.array(
+            [
+                [c1 * math.cos(el), -c1 * math.sin(el), s1],
+                [s1 * math.cos(el), -s1 * math.sin(el), -c1],
+                [math.sin(el), math.cos(el), 0],
+            ]
+        )
         np.testing.assert_allclose(T["humerus"][:3, :3], R2, atol=1e-15)
         np.testing.assert_allclose(T["forearm"][:3, :3], R3, atol=1e-15)
         np.testing.assert_allclose(T["torso"][:3, :3] @ np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]]), R1, atol=1e-15)

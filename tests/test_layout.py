@@ -34,10 +34,11 @@ def test_every_stage_is_a_package():
 
 
 def test_import_contracts_hold():
-    """import-linter's layers contract (pyproject.toml): a stage imports only from stages upstream."""
+    """import-linter's layers contracts (pyproject.toml): a stage imports only from stages upstream, and
+    inside the model stage the routes sit above the catalogue above the typed interfaces (no cycles)."""
     proc = subprocess.run([_tool("lint-imports"), "--no-cache"], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "1 kept, 0 broken" in proc.stdout, proc.stdout
+    assert "2 kept, 0 broken" in proc.stdout, proc.stdout
 
 
 def _owner(module: str) -> str:
@@ -64,18 +65,21 @@ def test_no_private_name_crosses_a_package():
     assert not offences, offences
 
 
+LINTED = ("modelgen", "templates", "tests", "benchmarks")
+
+
 def test_ruff_lint_and_format_are_clean():
     ruff = _tool("ruff")
-    lint = subprocess.run([ruff, "check", "modelgen", "templates"], cwd=ROOT, capture_output=True, text=True)
+    lint = subprocess.run([ruff, "check", *LINTED], cwd=ROOT, capture_output=True, text=True)
     assert lint.returncode == 0, lint.stdout + lint.stderr
-    fmt = subprocess.run([ruff, "format", "--check", "modelgen", "templates"], cwd=ROOT, capture_output=True,
-                         text=True)
+    fmt = subprocess.run([ruff, "format", "--check", *LINTED], cwd=ROOT, capture_output=True, text=True)
     assert fmt.returncode == 0, fmt.stdout + fmt.stderr
 
 
 def test_mypy_is_clean():
-    proc = subprocess.run([sys.executable, "-m", "mypy", "--no-incremental"], cwd=ROOT, capture_output=True,
-                          text=True, timeout=900)
+    proc = subprocess.run(
+        [sys.executable, "-m", "mypy", "--no-incremental"], cwd=ROOT, capture_output=True, text=True, timeout=900
+    )
     assert proc.returncode == 0, proc.stdout[-6000:] + proc.stderr[-2000:]
 
 
@@ -105,24 +109,47 @@ def installed_wheel(tmp_path_factory):
     wheel is installed without dependencies and every command runs from a folder outside it."""
     tmp = tmp_path_factory.mktemp("wheel")
     dist = tmp / "dist"
-    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-w", str(dist),
-                           str(ROOT)], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-w", str(dist), str(ROOT)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     wheels = list(dist.glob("modelgen-*.whl"))
     assert len(wheels) == 1, wheels
     env_dir = tmp / "venv"
     venv.EnvBuilder(system_site_packages=True, with_pip=False).create(env_dir)
     python = env_dir / "bin" / "python"
-    proc = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "--ignore-installed",
-                           "--disable-pip-version-check", str(wheels[0])], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            str(python),
+            "install",
+            "--no-deps",
+            "--ignore-installed",
+            "--disable-pip-version-check",
+            str(wheels[0]),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     outside = tmp / "elsewhere"
     outside.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["PATH"] = f"{env_dir / 'bin'}{os.pathsep}{env.get('PATH', '')}"
-    where = subprocess.run([str(python), "-c", "import modelgen, modelgen.templates as t; "
-                            "print(modelgen.__file__); print(t.__file__)"], cwd=outside, env=env,
-                           capture_output=True, text=True)
+    where = subprocess.run(
+        [str(python), "-c", "import modelgen, modelgen.templates as t; print(modelgen.__file__); print(t.__file__)"],
+        cwd=outside,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     assert where.returncode == 0, where.stderr
     for line in where.stdout.split():
         assert Path(line).is_relative_to(env_dir), f"imported from outside the fresh environment: {line}"
@@ -131,8 +158,14 @@ def installed_wheel(tmp_path_factory):
 
 def test_wheel_generates_the_committed_package_outside_the_repository(installed_wheel):
     env_dir, outside, env = installed_wheel
-    proc = subprocess.run([str(env_dir / "bin" / "modelgen"), "generate", "sprinta", "--out", "pkg"], cwd=outside,
-                          env=env, capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [str(env_dir / "bin" / "modelgen"), "generate", "sprinta", "--out", "pkg"],
+        cwd=outside,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     made = tree(outside / "pkg")
     committed = tree(GENERATED / "sprinta")
@@ -144,8 +177,14 @@ def test_wheel_measures_the_budgets_outside_the_repository(installed_wheel):
     for t in ("arm-none-eabi-gcc", "qemu-system-arm", "valgrind"):
         need(t)
     env_dir, outside, env = installed_wheel
-    proc = subprocess.run([str(env_dir / "bin" / "modelgen"), "budget", "sprinta", "--out", "budgets.json"],
-                          cwd=outside, env=env, capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(
+        [str(env_dir / "bin" / "modelgen"), "budget", "sprinta", "--out", "budgets.json"],
+        cwd=outside,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "all budgets met" in proc.stdout
     assert "Traceback" not in proc.stderr
@@ -155,7 +194,7 @@ def test_readme_api_example_runs(tmp_path):
     """The README's Python example, as a newcomer would paste it."""
     text = (ROOT / "README.md").read_text()
     start = text.index("```python\n", text.index("## Python API")) + len("```python\n")
-    code = text[start:text.index("```", start)]
+    code = text[start : text.index("```", start)]
     proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (tmp_path / "out" / "sprinta" / "sprinta.h").is_file()

@@ -14,7 +14,7 @@ import sympy as sp
 from modelgen.description import load_robot
 from modelgen.description.link_chain import link_chain
 from modelgen.errors import ModelgenError
-from modelgen.model.dynamics import derive
+from modelgen.model.lagrange import derive
 
 pin = pytest.importorskip("pinocchio")
 
@@ -22,8 +22,11 @@ pin = pytest.importorskip("pinocchio")
 def pinocchio_model(chain):
     model = pin.Model()
     parent = 0
-    joint_types = {(1.0, 0.0, 0.0): pin.JointModelRX, (0.0, 1.0, 0.0): pin.JointModelRY,
-                   (0.0, 0.0, 1.0): pin.JointModelRZ}
+    joint_types = {
+        (1.0, 0.0, 0.0): pin.JointModelRX,
+        (0.0, 1.0, 0.0): pin.JointModelRY,
+        (0.0, 0.0, 1.0): pin.JointModelRZ,
+    }
     for j, b in zip(chain.joints, chain.bodies):
         placement = pin.SE3(np.array(j.rotation), np.array(j.translation))
         joint = joint_types[j.axis]() if j.axis in joint_types else pin.JointModelRevoluteUnaligned(np.array(j.axis))
@@ -37,9 +40,12 @@ def joint_space_torque(robot):
     """tau = M(theta) theta'' + C(theta, theta') theta' + G(theta) of the derivation's link part."""
     m = derive(robot)
     jp = m.joint_part
-    tau = m.numeric(jp.M * sp.Matrix([a.accel for a in jp.angles]) + jp.C * sp.Matrix([a.rate for a in jp.angles])
-                    + jp.G)
-    args = [a.s for a in jp.angles] + [a.c for a in jp.angles] + [a.rate for a in jp.angles] + [a.accel for a in jp.angles]
+    tau = m.numeric(
+        jp.M * sp.Matrix([a.accel for a in jp.angles]) + jp.C * sp.Matrix([a.rate for a in jp.angles]) + jp.G
+    )
+    args = (
+        [a.s for a in jp.angles] + [a.c for a in jp.angles] + [a.rate for a in jp.angles] + [a.accel for a in jp.angles]
+    )
     fn = sp.lambdify(args, list(tau), modules="numpy")
     return lambda th, thd, thdd: np.array(fn(*np.sin(th), *np.cos(th), *thd, *thdd), dtype=float)
 
@@ -79,8 +85,9 @@ def test_link_part_of_the_derivation_equals_pinocchio_rnea_and_aba(name, tmp_pat
         worst_rnea = max(worst_rnea, float(np.max(np.abs(tau_pin - tau)) / np.max(np.abs(tau))))
         # ABA in chain coordinates from the chain torques A^-T tau gives A theta''
         tau_chain = np.linalg.solve(links.coordinates.T, tau)
-        worst_aba = max(worst_aba, float(np.max(np.abs(pin.aba(model, data, qc, vc, tau_chain) - ac))
-                                   / np.max(np.abs(ac))))
+        worst_aba = max(
+            worst_aba, float(np.max(np.abs(pin.aba(model, data, qc, vc, tau_chain) - ac)) / np.max(np.abs(ac)))
+        )
     print(f"{name}: Lagrangian link part vs Pinocchio at 200 states: RNEA {worst_rnea:.1e}, ABA {worst_aba:.1e}")
     assert worst_rnea < 1e-12 and worst_aba < 1e-10, (worst_rnea, worst_aba)
 

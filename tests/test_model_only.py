@@ -17,7 +17,7 @@ import tomli_w
 
 from modelgen.description import parse_robot
 from modelgen.errors import DescriptionError
-from modelgen.model.dynamics import derive
+from modelgen.model.lagrange import derive
 from modelgen.model.reference import ReferenceModel
 
 

@@ -14,7 +14,6 @@ from typing import Any
 import pytest
 import tomli_w
 from click.testing import CliRunner
-from codegen_support import MEASURED
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -24,9 +23,24 @@ from modelgen.description import load_budgets, load_robot, parse_gains, parse_ro
 from modelgen.errors import ModelgenError
 from modelgen.model.transmission import Transmissions
 
-TRIED: dict[str, int] = {}
-MUTATIONS = ("drop", "string", "bool", "list", "table", "scale_up", "scale_down", "nan", "inf", "-inf", "huge",
-             "negative", "zero", "rename", "nest")
+TRIED: dict[str, int] = {}  # reported at the session's end (conftest.measured_lines), not by a test
+MUTATIONS = (
+    "drop",
+    "string",
+    "bool",
+    "list",
+    "table",
+    "scale_up",
+    "scale_down",
+    "nan",
+    "inf",
+    "-inf",
+    "huge",
+    "negative",
+    "zero",
+    "rename",
+    "nest",
+)
 
 
 def _raw(name: str) -> dict:
@@ -63,9 +77,18 @@ def _mutate(raw: dict, path: tuple, how: str) -> dict:
     elif how in ("string", "bool", "list", "table"):
         parent[key] = {"string": "fast", "bool": True, "list": [1, 2], "table": {"a": 1}}[how]
     elif numeric:
-        parent[key] = {"scale_up": value * 1000, "scale_down": value / 1000, "nan": math.nan, "inf": math.inf,
-                       "-inf": -math.inf, "huge": 1e300, "negative": -abs(value) - 1, "zero": 0,
-                       "rename": value, "nest": value}.get(how, value)
+        parent[key] = {
+            "scale_up": value * 1000,
+            "scale_down": value / 1000,
+            "nan": math.nan,
+            "inf": math.inf,
+            "-inf": -math.inf,
+            "huge": 1e300,
+            "negative": -abs(value) - 1,
+            "zero": 0,
+            "rename": value,
+            "nest": value,
+        }.get(how, value)
         if isinstance(value, int) and how in ("scale_up", "negative", "zero"):
             parent[key] = int(parent[key])
     else:
@@ -140,8 +163,12 @@ def test_mutated_study_files_are_accepted_or_one_line_errors(doc):
         _one_line(exc, "mutant.study.toml")
 
 
-@settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow,
-                                                                 HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=25,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 @given(doc=_mutants("planar2.toml"))
 def test_the_cli_on_a_mutated_description_exits_0_or_2_with_one_line(tmp_path_factory, doc):
     _count("description through the CLI")
@@ -152,8 +179,3 @@ def test_the_cli_on_a_mutated_description_exits_0_or_2_with_one_line(tmp_path_fa
     if result.exit_code == 2:
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and str(path) in lines[0], lines
-
-
-def test_zz_report_the_count():
-    MEASURED.append("mutation tests: " + ", ".join(f"{v} {k}" for k, v in sorted(TRIED.items()))
-                    + " mutated files tried; every one accepted or refused in one line")

@@ -20,6 +20,7 @@ from modelgen.description import load_robot, parse_robot
 from modelgen.description.urdf import load_chain, parse_chain
 from modelgen.errors import DescriptionError
 from modelgen.model.bundle import DerivedModel
+from modelgen.model.catalogue import model_functions
 from modelgen.model.dynamics import Model
 from modelgen.model.newton_euler_model import NewtonEulerModel
 from modelgen.model.routes import derive_model, route_name
@@ -63,11 +64,19 @@ def test_newton_euler_route_equals_the_lagrangian_route(name):
     robot = lag.robot
     q, qd, qdd = random_motor_states(robot, 300, seed=5, near_dead_points=0.1)
     tau = np.random.default_rng(6).uniform(-1, 1, q.shape) * robot.torque_limits
-    lag_f = {s.name: s.function for s in lag.functions({})}
-    ne_f = {s.name: s.function for s in ne.functions({})}
+    lag_f = {s.name: s.function for s in model_functions(lag.expressions)}
+    ne_f = {s.name: s.function for s in model_functions(ne.expressions)}
     assert list(lag_f) == list(ne_f)
-    args = {"inverse_dynamics": (q, qd, qdd), "mass_matrix": (q,), "coriolis": (q, qd), "coriolis_matrix": (q, qd),
-            "gravity": (q,), "forward_dynamics": (q, qd, tau), "transmission": (q,), "forward_kinematics": (q,)}
+    args = {
+        "inverse_dynamics": (q, qd, qdd),
+        "mass_matrix": (q,),
+        "coriolis": (q, qd),
+        "coriolis_matrix": (q, qd),
+        "gravity": (q,),
+        "forward_dynamics": (q, qd, tau),
+        "transmission": (q,),
+        "forward_kinematics": (q,),
+    }
     worst = {}
     for fn, a in args.items():
         for k in range(len(q)):
@@ -77,7 +86,7 @@ def test_newton_euler_route_equals_the_lagrangian_route(name):
             for g, w in zip(got, want):
                 g, w = np.array(g).ravel(), np.array(w).ravel()
                 worst[fn] = max(worst.get(fn, 0.0), float(np.max(np.abs(g - w)) / max(np.max(np.abs(w)), 1e-300)))
-    print(f"{name}: Newton-Euler vs Lagrange at 300 states: {({k: f'{v:.1e}' for k, v in worst.items()})}")
+    print(f"{name}: Newton-Euler vs Lagrange at 300 states: { ({k: f'{v:.1e}' for k, v in worst.items()}) }")
     assert all(v < 1e-12 for v in worst.values()), worst
     # the numeric references, one lambdified SymPy, one spatial algebra in numpy
     for fn in ("inverse_dynamics", "mass_matrix", "coriolis", "gravity", "potential_energy", "forward_dynamics"):
@@ -119,8 +128,10 @@ def test_imported_arms_through_the_toml_route_equal_pinocchio(robot, tmp_path):
     assert lib.manifest["route"].startswith("recursive Newton-Euler in motor coordinates")
     assert all(f["route"] for f in lib.manifest["functions"])
     worst = compare(chain, pinocchio_chain(urdf, chain), lib, 1000, seed=joints)
-    print(f"{robot} ({joints} joints) through import-urdf and the TOML route vs Pinocchio at 1,000 states: "
-          f"{({k: f'{v:.1e}' for k, v in worst.items()})}")
+    print(
+        f"{robot} ({joints} joints) through import-urdf and the TOML route vs Pinocchio at 1,000 states: "
+        f"{ ({k: f'{v:.1e}' for k, v in worst.items()}) }"
+    )
     skew = worst.pop("skew")
     assert max(worst.values()) < 1e-12, worst
     assert skew < 1e-6

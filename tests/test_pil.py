@@ -13,8 +13,9 @@ from modelgen.analysis.pil import generated_step_run
 from modelgen.description.budget_file import load_budgets
 
 
-@pytest.mark.parametrize("controller, model", [("controller2", "simplified"), ("controller2", "full"),
-                                               ("pid", "simplified")])
+@pytest.mark.parametrize(
+    "controller, model", [("controller2", "simplified"), ("controller2", "full"), ("pid", "simplified")]
+)
 def test_pil_equals_the_host_float32_loop(sprinta, sprinta_study, controller, model):
     need("arm-none-eabi-gcc")
     need("qemu-system-arm")

@@ -10,7 +10,7 @@ import pytest
 from modelgen.description import load_robot, parse_robot
 from modelgen.description.plant_file import IDEAL, Friction, PlantProfile, Torsion, load_plant, parse_plant
 from modelgen.errors import DescriptionError
-from modelgen.model.dynamics import derive
+from modelgen.model.lagrange import derive
 from modelgen.model.reference import ReferenceModel
 from modelgen.model.sampling import random_motor_states
 from modelgen.sim.plant import Plant
@@ -184,10 +184,14 @@ def test_plant_file_errors_name_the_field():
         ("[profiles.x]\nspring = 3", "profiles.x.spring"),
         ("[profiles.ideal]\nnote = 'mine'", "profiles.ideal"),
         ('study_profile = "realistik"', "study_profile"),
-        ('[calibration]\nstart_profile = "ideal"\nparameters = [{ kind = "cogging", lower = 0, upper = 1 }]',
-         "calibration.parameters[0].kind"),
-        ('[calibration]\nstart_profile = "ideal"\nparameters = [{ kind = "coulomb", lower = 0, upper = 1 }]',
-         "calibration.parameters[0].motor"),
+        (
+            '[calibration]\nstart_profile = "ideal"\nparameters = [{ kind = "cogging", lower = 0, upper = 1 }]',
+            "calibration.parameters[0].kind",
+        ),
+        (
+            '[calibration]\nstart_profile = "ideal"\nparameters = [{ kind = "coulomb", lower = 0, upper = 1 }]',
+            "calibration.parameters[0].motor",
+        ),
     ]
     for text, field in bad:
         with pytest.raises(DescriptionError) as info:
@@ -229,9 +233,9 @@ def test_cog_shift_is_the_description_with_the_cog_moved(planar2, planar2_model)
 
 
 def test_cog_shift_needs_one_vector_per_body(planar2):
-    text = '[profiles.p.inertia]\ncog_shift_m = [[0.0, 0.0, 0.0]]\n'
+    text = "[profiles.p.inertia]\ncog_shift_m = [[0.0, 0.0, 0.0]]\n"
     with pytest.raises(DescriptionError, match=r"profiles\.p\.inertia\.cog_shift_m: must be a list of 2"):
         parse_plant(text, "my.plant.toml", 2, 2)
-    text = '[profiles.p.inertia]\ncog_shift_m = [[0.0, 0.0, 0.0], [0.0, 0.9, 0.0]]\n'
+    text = "[profiles.p.inertia]\ncog_shift_m = [[0.0, 0.0, 0.0], [0.0, 0.9, 0.0]]\n"
     with pytest.raises(DescriptionError, match=r"cog_shift_m\[1\]\[1\]"):
         parse_plant(text, "my.plant.toml", 2, 2)

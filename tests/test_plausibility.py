@@ -25,8 +25,12 @@ def _humerus(d):
 CASES = [
     ("grams", lambda d: _humerus(d).update(mass=4770.0), "bodies[1] (humerus).mass", "grams entered as kg"),
     ("cog", lambda d: _humerus(d).update(cog=[15.0, 0.0, 0.0]), "bodies[1] (humerus).cog", "millimetres"),
-    ("inertia", lambda d: _humerus(d).update(inertia=[[500.0, 0, 0], [0, 500.0, 0], [0, 0, 500.0]]),
-     "bodies[1] (humerus).inertia", "kg mm^2"),
+    (
+        "inertia",
+        lambda d: _humerus(d).update(inertia=[[500.0, 0, 0], [0, 500.0, 0], [0, 0, 500.0]]),
+        "bodies[1] (humerus).inertia",
+        "kg mm^2",
+    ),
     ("torque", lambda d: d["motors"][0].update(torque_limit=390_000.0), "motors[0] (q1).torque_limit", "N mm"),
     ("speed", lambda d: d["motors"][0].update(velocity_limit=3000.0), "motors[0] (q1).velocity_limit", "rpm"),
 ]
@@ -48,8 +52,9 @@ def test_a_likely_unit_mistake_is_a_warning_and_with_strict_an_error(tmp_path, c
     assert len(warnings) == 1 and f"{path}: {field}:" in warnings[0] and hint in warnings[0], warnings
     result = CliRunner().invoke(main, ["trajectory", str(path), "straight_line", "--out", str(tmp_path / "t.csv")])
     assert result.exit_code == 0 and f"modelgen: warning: {path}: {field}" in result.stderr
-    strict = CliRunner().invoke(main, ["--strict", "trajectory", str(path), "straight_line", "--out",
-                                       str(tmp_path / "s.csv")])
+    strict = CliRunner().invoke(
+        main, ["--strict", "trajectory", str(path), "straight_line", "--out", str(tmp_path / "s.csv")]
+    )
     assert strict.exit_code == 2
     lines = strict.stderr.strip().splitlines()
     assert len(lines) == 1 and field in lines[0] and "(--strict)" in lines[0], lines

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 
-
 def _cli(*args, cwd=None):
-    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, cwd=cwd,
-                          timeout=900)
+    proc = subprocess.run(
+        [sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=900
+    )
     assert proc.returncode == 0, proc.stderr
     return proc.stdout
 
@@ -24,25 +24,39 @@ def _cli(*args, cwd=None):
 def report(sprinta_build):
     assert sprinta_build["proc"].returncode == 0, sprinta_build["proc"].stderr
     folder = sprinta_build["out"] / "report"
-    return {"folder": folder, "md": (folder / "report.md").read_text(), "html": (folder / "report.html").read_text(),
-            "data": json.loads((folder / "report.json").read_text()), "out": sprinta_build["out"]}
+    return {
+        "folder": folder,
+        "md": (folder / "report.md").read_text(),
+        "html": (folder / "report.html").read_text(),
+        "data": json.loads((folder / "report.json").read_text()),
+        "out": sprinta_build["out"],
+    }
 
 
-@pytest.mark.parametrize("controller,model,test", [("pid", "simplified", "circle"),
-                                                   ("controller2", "simplified", "goalpost"),
-                                                   ("controller1", "full", "straight_line")])
+@pytest.mark.parametrize(
+    "controller,model,test",
+    [
+        ("pid", "simplified", "circle"),
+        ("controller2", "simplified", "goalpost"),
+        ("controller1", "full", "straight_line"),
+    ],
+)
 def test_simulation_numbers_are_what_simulate_prints(report, controller, model, test):
     printed = {}
-    for line in _cli("simulate", "sprinta", "--controller", controller, "--trajectory", test, "--model",
-                     model).splitlines():
+    for line in _cli(
+        "simulate", "sprinta", "--controller", controller, "--trajectory", test, "--model", model
+    ).splitlines():
         key, value = line.split(None, 1)
         try:
             printed[key] = json.loads(value)
         except json.JSONDecodeError:  # the zone-occupancy lines are for reading, not metrics
             assert controller.startswith("controller"), line
     want_model = "-" if controller == "pid" else model
-    row = next(r for r in report["data"]["simulations"]
-               if (r["test"], r["controller"], r["model"]) == (test, controller, want_model))
+    row = next(
+        r
+        for r in report["data"]["simulations"]
+        if (r["test"], r["controller"], r["model"]) == (test, controller, want_model)
+    )
     for key, value in printed.items():
         assert row["metrics"][key] == value, key
     # and the Markdown table rows show exactly those values (counts as integers, mm to 0.1)
@@ -69,8 +83,20 @@ def test_budget_numbers_are_what_budget_prints(report, tmp_path):
     assert in_report == json.loads((report["out"] / "budgets.json").read_text())
     for a, b in zip(fresh["rows"], in_report["rows"]):
         assert a["name"] == b["name"]
-        for key in ("arithmetic", "transcendental", "m4_min", "m4_max", "m4_mean", "m4_cycles", "m4_cycles_wait", "m4_us", "period_share",
-                    "m4_flash_bytes", "host_instructions", "verdicts"):
+        for key in (
+            "arithmetic",
+            "transcendental",
+            "m4_min",
+            "m4_max",
+            "m4_mean",
+            "m4_cycles",
+            "m4_cycles_wait",
+            "m4_us",
+            "period_share",
+            "m4_flash_bytes",
+            "host_instructions",
+            "verdicts",
+        ):
             assert a[key] == b[key], (a["name"], key)
         # the printed table and the report's table show the same M4 count
         assert re.search(rf"^{re.escape(a['name'])}\s+\d+\s+\d+\s+{a['m4_max']}\s", text, re.M), a["name"]
@@ -104,8 +130,14 @@ def test_every_figure_exists_and_is_a_real_picture(report):
     for test in ("straight_line", "goalpost", "circle"):
         for kind in ("motors", "errors", "torques", "phase", "psi", "path"):
             assert f"{test}_{kind}.png" in names
-    for name in ("accuracy_rms.png", "accuracy_terms.png", "accuracy_cost.png", "accuracy_patterns.png",
-                 "transmission_law.png", "motor_demands.png"):
+    for name in (
+        "accuracy_rms.png",
+        "accuracy_terms.png",
+        "accuracy_cost.png",
+        "accuracy_patterns.png",
+        "transmission_law.png",
+        "motor_demands.png",
+    ):
         assert name in names
 
 
@@ -134,13 +166,21 @@ def test_report_states_its_provenance(report, sprinta):
 
 def test_report_command_for_the_planar_arm_without_budgets(tmp_path):
     out = tmp_path / "r"
-    proc = subprocess.run([sys.executable, "-m", "modelgen.cli", "report", "planar2", "--no-budgets", "--out",
-                           str(out)], capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(
+        [sys.executable, "-m", "modelgen.cli", "report", "planar2", "--no-budgets", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert proc.returncode == 0, proc.stderr
     data = json.loads((out / "report.json").read_text())
     assert data["budgets"] is None
-    assert {r["controller"] for r in data["simulations"]} == {"vsc_fixed", "vsc_indexed", "vsc_integral",
-                                                              "slotine_boundary"}
+    assert {r["controller"] for r in data["simulations"]} == {
+        "vsc_fixed",
+        "vsc_indexed",
+        "vsc_integral",
+        "slotine_boundary",
+    }
     md = (out / "report.md").read_text()
     assert "Not measured: left out (--no-budgets)" in md
     figures = sorted(p.name for p in (out / "figures").glob("*.png"))

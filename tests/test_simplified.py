@@ -43,6 +43,7 @@ def test_constant_mass_is_the_average_over_the_stated_sample(sprinta, sprinta_mo
 @pytest.fixture(scope="module")
 def sprinta_direct_free(sprinta):
     from modelgen.model.dynamics_direct import derive_direct
+
     return derive_direct(sprinta).lambdify()
 
 
@@ -74,15 +75,23 @@ def test_richer_models_fit_better_on_the_sample(sprinta_model, family):
 
 def test_full_m_no_gravity_is_full_model_minus_gravity(sprinta, sprinta_ref, family):
     q, qd, qdd = random_motor_states(sprinta, 100, seed=12)
-    np.testing.assert_allclose(family["full_m_no_gravity"].inverse_dynamics(q, qd, qdd),
-                               sprinta_ref.inverse_dynamics(q, qd, qdd) - sprinta_ref.gravity(q), rtol=1e-11,
-                               atol=1e-11)
+    np.testing.assert_allclose(
+        family["full_m_no_gravity"].inverse_dynamics(q, qd, qdd),
+        sprinta_ref.inverse_dynamics(q, qd, qdd) - sprinta_ref.gravity(q),
+        rtol=1e-11,
+        atol=1e-11,
+    )
 
 
 def test_sample_and_pattern_are_selectable(sprinta, sprinta_model, sprinta_ref, family):
     q, qd, _ = random_motor_states(sprinta, 300, seed=13)
-    custom = fit_family(sprinta_model, Sample(q, qd, "custom"), mass_pattern=[[1, 1], [2, 2], [3, 3]],
-                        coriolis_monomials=[[1, 1, 2], [2, 1, 1]], ref=sprinta_ref)
+    custom = fit_family(
+        sprinta_model,
+        Sample(q, qd, "custom"),
+        mass_pattern=[[1, 1], [2, 2], [3, 3]],
+        coriolis_monomials=[[1, 1, 2], [2, 1, 1]],
+        ref=sprinta_ref,
+    )
     M = custom["eq96"].mass
     assert np.count_nonzero(M - np.diag(np.diag(M))) == 0
     assert not np.allclose(np.diag(M), np.diag(family["eq96"].mass))

@@ -28,7 +28,7 @@ def test_sprinta_study_defaults_are_the_literal_reading():
         ("[trajectory]\nspeed = 1.0", "trajectory.speed"),
         ("trajectory = 3", "trajectory"),
         ('[time_scaling_comparison]\ncontroller = "pid"\nscalings = ["cubic"]', "time_scaling_comparison.scalings"),
-        ('[time_scaling_comparison]\ncontroller = 3', "time_scaling_comparison.controller"),
+        ("[time_scaling_comparison]\ncontroller = 3", "time_scaling_comparison.controller"),
         ('[time_scaling_comparison]\ncontroller = "pid"\nmodel = "exact"', "time_scaling_comparison.model"),
     ],
 )

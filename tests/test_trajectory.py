@@ -10,7 +10,6 @@ from modelgen.errors import OutOfRangeError
 from modelgen.model.kinematics import KinematicChain
 from modelgen.sim.trajectory import CartesianToMotor, make_trajectory
 
-
 COMBOS = [(t, s) for s in TIME_SCALINGS for t in ("straight_line", "goalpost", "circle")]
 
 
@@ -22,8 +21,10 @@ def sprinta_traj(request, sprinta):
 
 def test_motor_demand_reproduces_the_cartesian_path(sprinta, sprinta_traj):
     chain = KinematicChain(sprinta)
-    err = max(np.linalg.norm(chain.end_point_from_motors(sprinta_traj.q[k]) - sprinta_traj.point[k])
-              for k in range(0, len(sprinta_traj.t), 20))
+    err = max(
+        np.linalg.norm(chain.end_point_from_motors(sprinta_traj.q[k]) - sprinta_traj.point[k])
+        for k in range(0, len(sprinta_traj.t), 20)
+    )
     assert err < 1e-9
 
 
@@ -111,18 +112,22 @@ def test_trapezoidal_speed_reaches_its_cruise_at_the_stated_acceleration(sprinta
     assert abs(speed.max() - cruise) < 1e-6
     accel = np.diff(speed) / dt
     assert np.max(np.abs(accel)) < 20.0 + 1e-6
-    np.testing.assert_allclose(tr.point[tr.t >= 1.0 - 1e-12], np.tile([0.0, 0.55, -0.1], (int(np.sum(tr.t >= 1.0 - 1e-12)), 1)), atol=1e-12)
+    np.testing.assert_allclose(
+        tr.point[tr.t >= 1.0 - 1e-12], np.tile([0.0, 0.55, -0.1], (int(np.sum(tr.t >= 1.0 - 1e-12)), 1)), atol=1e-12
+    )
 
 
 def test_trapezoidal_acceleration_too_low_is_a_clear_error(sprinta):
-    with pytest.raises(OutOfRangeError, match=r"needs an acceleration of at least 3\.41 m/s\^2 \(trajectory\.acceleration"):
+    with pytest.raises(
+        OutOfRangeError, match=r"needs an acceleration of at least 3\.41 m/s\^2 \(trajectory\.acceleration"
+    ):
         make_trajectory(sprinta, "straight_line", TrajectoryOptions(time_scaling="trapezoidal", acceleration=1.0))
 
 
 def test_blended_goalpost_is_periodic_with_continuous_velocity(sprinta):
     tr = make_trajectory(sprinta, "goalpost", TrajectoryOptions(blend_corners=True, blend_time=0.05))
     k = int(round(0.7 / (tr.t[1] - tr.t[0])))
-    np.testing.assert_allclose(tr.q[k:2 * k], tr.q[:k], atol=1e-9)
+    np.testing.assert_allclose(tr.q[k : 2 * k], tr.q[:k], atol=1e-9)
     dt = tr.t[1] - tr.t[0]
     # the velocity changes by at most (1 m/s turned through 90 deg) / 50 ms per second: no step
     assert np.max(np.abs(np.diff(tr.point, n=2, axis=0))) / dt**2 < 1.5 * np.sqrt(2) / 0.05
@@ -139,7 +144,7 @@ def test_cyclic_tests_repeat(sprinta):
     for name, period in (("goalpost", 0.7), ("circle", 0.8)):
         tr = make_trajectory(sprinta, name)
         k = int(round(period / (tr.t[1] - tr.t[0])))
-        np.testing.assert_allclose(tr.q[k:2 * k], tr.q[:k], atol=1e-9)
+        np.testing.assert_allclose(tr.q[k : 2 * k], tr.q[:k], atol=1e-9)
 
 
 def test_unreachable_demand_names_time_and_point(sprinta):

@@ -37,8 +37,18 @@ def kernel(tmp_path_factory):
     folder = tmp_path_factory.mktemp("trig")
     text = _environment().get_template("trig_f32.c.j2").render()
     (folder / "sweep.c").write_text(SWEEP.format(kernel=text))
-    cmd = ["gcc", *STRICT, "-Wfloat-conversion", "-fno-math-errno", "-shared", "-fPIC",
-           str(folder / "sweep.c"), "-o", str(folder / "libsweep.so"), "-lm"]
+    cmd = [
+        "gcc",
+        *STRICT,
+        "-Wfloat-conversion",
+        "-fno-math-errno",
+        "-shared",
+        "-fPIC",
+        str(folder / "sweep.c"),
+        "-o",
+        str(folder / "libsweep.so"),
+        "-lm",
+    ]
     subprocess.run(cmd, check=True, capture_output=True, text=True)
     lib = ctypes.CDLL(str(folder / "libsweep.so"))
 
@@ -57,12 +67,14 @@ def test_error_bound_over_the_whole_range(kernel):
     rng = np.random.default_rng(0)
     k = np.arange(-int(R / (np.pi / 4)), int(R / (np.pi / 4)) + 1)
     near = ((k * np.pi / 4)[:, None] + np.linspace(-1e-4, 1e-4, 41)[None, :]).ravel()
-    x = np.concatenate([
-        rng.uniform(-R, R, 1 << 22),
-        np.linspace(-R, R, 1 << 21),
-        near[np.abs(near) <= R],
-        [-R, R, np.nextafter(np.float32(R), np.float32(0)), 0.0, -0.0, 1e-30, -1e-30],
-    ]).astype(np.float32)
+    x = np.concatenate(
+        [
+            rng.uniform(-R, R, 1 << 22),
+            np.linspace(-R, R, 1 << 21),
+            near[np.abs(near) <= R],
+            [-R, R, np.nextafter(np.float32(R), np.float32(0)), 0.0, -0.0, 1e-30, -1e-30],
+        ]
+    ).astype(np.float32)
     s, c, s2, c2, _, _ = kernel(x)
     xd = x.astype(float)
     err_s, err_c = np.abs(s - np.sin(xd)), np.abs(c - np.cos(xd))
@@ -74,8 +86,10 @@ def test_error_bound_over_the_whole_range(kernel):
 
 def test_beyond_the_range_and_nan_is_libm(kernel):
     R = np.float32(TRIG_RANGE_F32)
-    x = np.array([np.nextafter(R, np.float32(np.inf)), -np.nextafter(R, np.float32(np.inf)), 1e4, -3e7, np.nan,
-                  np.inf], dtype=np.float32)
+    x = np.array(
+        [np.nextafter(R, np.float32(np.inf)), -np.nextafter(R, np.float32(np.inf)), 1e4, -3e7, np.nan, np.inf],
+        dtype=np.float32,
+    )
     s, c, s2, c2, ls, lc = kernel(x)
     for got, want in ((s, ls), (c, lc), (s2, ls), (c2, lc)):
         np.testing.assert_array_equal(got, want)  # NaN == NaN here: a non-finite input stays non-finite
@@ -87,8 +101,11 @@ def test_sqrtf_is_one_vsqrt_on_the_cortex_m4f(tmp_path):
     cc, objdump = need("arm-none-eabi-gcc"), need("arm-none-eabi-objdump")
     src = GENERATED / "sprinta" / "sprinta_f32.c"
     obj = tmp_path / "f32.o"
-    subprocess.run([cc, *CORTEX_M4F, "-std=c99", "-fno-math-errno", f"-I{src.parent}", "-c", str(src), "-o", str(obj)],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [cc, *CORTEX_M4F, "-std=c99", "-fno-math-errno", f"-I{src.parent}", "-c", str(src), "-o", str(obj)],
+        check=True,
+        capture_output=True,
+    )
     text = subprocess.run([objdump, "-d", str(obj)], check=True, capture_output=True, text=True).stdout
     calls = re.findall(r"\bbl\s+[0-9a-f]+ <(\w+)>", text)
     assert "vsqrt.f32" in text

@@ -17,6 +17,7 @@ def test_golden_section_uses_exactly_the_budget_and_finds_the_minimum():
     def f(x):
         calls.append(x)
         return (math.log(x) - math.log(23.0)) ** 2
+
     x, fx = _golden(f, 10.0, 80.0, 20)
     assert len(calls) == 20
     assert x == pytest.approx(23.0, rel=1e-3)

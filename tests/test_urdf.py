@@ -173,11 +173,12 @@ def random_urdf(rng, n: int, prismatic: bool = True) -> str:
         return f'<origin xyz="{xyz}" rpy="{rpy}"/>'
 
     def inertial() -> str:
-        I = _random_inertia(rng)
+        inertia = _random_inertia(rng)
         return (
             f'<inertial>{origin()}<mass value="{rng.uniform(0.2, 5):.17g}"/>'
-            f'<inertia ixx="{I[0, 0]:.17g}" ixy="{I[0, 1]:.17g}" ixz="{I[0, 2]:.17g}" iyy="{I[1, 1]:.17g}" '
-            f'iyz="{I[1, 2]:.17g}" izz="{I[2, 2]:.17g}"/></inertial>'
+            f'<inertia ixx="{inertia[0, 0]:.17g}" ixy="{inertia[0, 1]:.17g}" ixz="{inertia[0, 2]:.17g}" '
+            f'iyy="{inertia[1, 1]:.17g}" '
+            f'iyz="{inertia[1, 2]:.17g}" izz="{inertia[2, 2]:.17g}"/></inertial>'
         )
 
     parts = ['<robot name="random">', '<link name="l0"/>']
@@ -218,7 +219,7 @@ def test_random_chains_equal_pinocchio(n, tmp_path):
 
 # ---------------------------------------------------------------------------- bad files
 
-LINK = '<link name="{0}"><inertial><mass value="{1}"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+LINK = '<link name="{0}"><inertial><mass value="{1}"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>'  # noqa: E501
 
 
 def _robot(*body: str) -> str:
@@ -226,7 +227,7 @@ def _robot(*body: str) -> str:
 
 
 def _joint(name, parent, child, kind="revolute", extra="") -> str:
-    return f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/><axis xyz="0 0 1"/>{extra}</joint>'
+    return f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/><axis xyz="0 0 1"/>{extra}</joint>'  # noqa: E501
 
 
 @pytest.mark.parametrize(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from modelgen.model.dynamics import derive
+from modelgen.model.lagrange import derive
 from modelgen.model.reference import ReferenceModel
 from modelgen.model.sampling import random_motor_states
 
@@ -74,14 +74,16 @@ def test_branch_choice_is_selectable(sprinta, tmp_path):
     assert u_other[1] == pytest.approx(-u_default[1], abs=1e-12)
     assert u_other[2] == pytest.approx(u_default[2], abs=1e-12)
     # same joint-space configuration, so the same end point
-    np.testing.assert_allclose(Transmissions(other).joint_angles(Transmissions(other).motor_angles(theta)), theta,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        Transmissions(other).joint_angles(Transmissions(other).motor_angles(theta)), theta, atol=1e-12
+    )
 
 
 def test_translational_energy_is_included(sprinta_ref, sprinta):
     """Decision 2: with translational kinetic energy the humerus adds m * 0.12^2 to M22 at least."""
     q = random_motor_states(sprinta, 1, seed=3)[0]
     from modelgen.model.transmission import Transmissions
+
     tr = Transmissions(sprinta)
     J = tr.jacobian(q)[0]
     M = sprinta_ref.mass_matrix(q)[0]

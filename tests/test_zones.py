@@ -34,8 +34,11 @@ def _gains_at(ctl, robot, th, thd, psi_offset=0.0):
 @pytest.mark.parametrize("measure", ["sliding_variable", "phase_plane_distance"])
 def test_controller1_gains_follow_the_zone_rule(sprinta, sprinta_study, measure):
     ctl = _controller(sprinta_study, "controller1", zone_measure=measure)
-    P = {k: np.array(v) for k, v in sprinta_study.default_gains.table("controller1").items() if isinstance(v, list)
-         and all(isinstance(x, (int, float)) for x in v)}
+    P = {
+        k: np.array(v)
+        for k, v in sprinta_study.default_gains.table("controller1").items()
+        if isinstance(v, list) and all(isinstance(x, (int, float)) for x in v)
+    }
     lam, gamma, delta = P["lam"], P["gamma"], P["delta"]
     k1, k2 = P["k1"], P["k2"]
     scale = np.sqrt(1 + lam**2) if measure == "phase_plane_distance" else np.ones(3)

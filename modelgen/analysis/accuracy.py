@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from modelgen.description import Robot, TrajectoryOptions
-from modelgen.model.routes import DynamicsModel, Reference
+from modelgen.model.interfaces import DynamicsModel, Reference
 from modelgen.model.sampling import random_motor_states
 from modelgen.model.simplified import Sample, SimplifiedModel, default_sample, fit_family
 from modelgen.sim.trajectory import make_trajectory

@@ -12,10 +12,10 @@ from modelgen.control import Controller, build_controller
 from modelgen.description import Gains, Robot, StudyPlan, load_gains, load_study
 from modelgen.description.plant_file import PlantFile, PlantProfile, load_plant
 from modelgen.model.bundle import DerivedModel
-from modelgen.model.functions import FunctionSpec
+from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.kinematics import KinematicChain
-from modelgen.model.routes import DynamicsModel
 from modelgen.model.simplified import SimplifiedModel
+from modelgen.model.spec import FunctionSpec
 from modelgen.sim.plant import Plant
 from modelgen.sim.simulation import SimulationConfig, SimulationResult, simulate
 from modelgen.sim.trajectory import Trajectory, make_trajectory

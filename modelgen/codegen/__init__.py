@@ -17,7 +17,7 @@ from modelgen.codegen.package import (
 from modelgen.control import Controller
 from modelgen.description import Robot
 from modelgen.fileio import write_tree_atomically
-from modelgen.model.functions import FunctionSpec
+from modelgen.model.spec import FunctionSpec
 
 PRECISIONS = {"double": ("double",), "float": ("float",), "both": ("double", "float")}
 

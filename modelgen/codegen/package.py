@@ -20,9 +20,9 @@ from modelgen.codegen.printer import FLOAT_LIBM, TARGETS, TRIG_ABS_ERROR_F32, TR
 from modelgen.control import Controller
 from modelgen.description import Robot
 from modelgen.description.urdf import Chain, c_identifier
-from modelgen.model.functions import FunctionSpec
 from modelgen.model.ops import OpCount, format_calls
 from modelgen.model.rnea import ROUTE
+from modelgen.model.spec import FunctionSpec
 from modelgen.model.transmission import Transmissions
 from modelgen.templates import environment, resource
 

@@ -31,8 +31,9 @@ import numpy as np
 from modelgen.control.registry import ControllerSpec, Parameter, State, TuningRule, register, registry, spec
 from modelgen.description import Gains, Robot
 from modelgen.errors import DescriptionError
-from modelgen.model.functions import FunctionSpec
+from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.simplified import SimplifiedModel
+from modelgen.model.spec import FunctionSpec
 
 
 @dataclass
@@ -170,7 +171,7 @@ def _psi_weight(switched: bool, psi: dict) -> Any:
     return ca.fmin(1.0, ca.fmax(0.0, (radius - psi["inner"]) / (psi["outer"] - psi["inner"])))
 
 
-def regressor_full(model: Any) -> tuple[ca.Function, np.ndarray, list[str]]:
+def regressor_full(model: DynamicsModel) -> tuple[ca.Function, np.ndarray, list[str]]:
     """Y(q, qd, v, a) with Y delta = M(q) a + C(q, qd) v + G(q) (eq. 20 with two velocities), by the
     model's derivation route; only the parameters that act on the motors are kept."""
     return model.parameter_regressor()
@@ -713,7 +714,7 @@ def build_controller(
     gains: Gains,
     model: str = "simplified",
     model_scale: float = 1.0,
-    symbolic_model: Any = None,
+    symbolic_model: DynamicsModel | None = None,
 ) -> Controller:
     """The law ``name`` with its gains from ``gains`` and its feedforward model, as a CasADi step."""
     law = spec(name)
@@ -729,10 +730,8 @@ def build_controller(
     regressor, delta0 = None, None
     if law.state is State.ADAPTIVE:
         if model == "full":
-            if symbolic_model is None:
-                from modelgen.model.routes import derive_model
-
-                symbolic_model = derive_model(robot)
+            if symbolic_model is None:  # the caller derives; a law never derives behind its back
+                raise ValueError("the adaptive law on the full model needs the derived model (symbolic_model)")
             regressor, delta0, _ = regressor_full(symbolic_model)
         else:
             regressor, delta0, _ = regressor_simplified(member, n)
@@ -802,7 +801,7 @@ def build_controllers(
     specs: list[FunctionSpec],
     simplified: dict[str, SimplifiedModel],
     gains: Gains,
-    symbolic_model: Any = None,
+    symbolic_model: DynamicsModel | None = None,
 ) -> list[Controller]:
     """Every law of the registry that the data file has gains for, with each of its feedforward models
     (the order of the generated C package)."""

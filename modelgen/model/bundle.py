@@ -7,9 +7,11 @@ from dataclasses import dataclass
 from functools import cached_property
 
 from modelgen.description import Robot
-from modelgen.model.functions import FunctionSpec
-from modelgen.model.routes import DynamicsModel, derive_model
+from modelgen.model.catalogue import model_functions
+from modelgen.model.interfaces import DynamicsModel
+from modelgen.model.routes import derive_model
 from modelgen.model.simplified import SimplifiedModel, fit_family
+from modelgen.model.spec import FunctionSpec
 
 
 @dataclass
@@ -29,4 +31,4 @@ class DerivedModel:
     @cached_property
     def specs(self) -> list[FunctionSpec]:
         """Every model function as a CasADi function: what the C is printed from."""
-        return self.model.functions(self.family)
+        return model_functions(self.model.expressions, self.family)

@@ -7,9 +7,11 @@ import time
 import sympy as sp
 
 from modelgen.description import Robot
+from modelgen.model.catalogue import model_functions
 from modelgen.model.dynamics import Model, primitive_definitions
+from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.ops import count_casadi_operations, count_sympy_operations
-from modelgen.model.routes import DynamicsModel, derive_model
+from modelgen.model.routes import derive_model
 from modelgen.model.simplified import fit_family
 
 ARITHMETIC = ("add", "mul", "div", "neg")
@@ -75,7 +77,7 @@ def _lagrangian_terms(model: Model, family: dict) -> tuple[dict, dict]:
 
 def _function_terms(model: DynamicsModel, family: dict) -> tuple[dict, dict]:
     """Term sizes of a route without SymPy expressions: its CasADi functions' operations."""
-    specs = {s.name: s for s in model.functions(family)}
+    specs = {s.name: s for s in model_functions(model.expressions, family)}
     size = {k: count_casadi_operations(s.function).as_dict() for k, s in specs.items()}
     for v in size.values():
         v["total"] = v["arithmetic"] + sum(v["transcendental"].values())

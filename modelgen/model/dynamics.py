@@ -32,7 +32,7 @@ import numpy as np
 import sympy as sp
 
 from modelgen.description import Body, Robot, rotation_matrix
-from modelgen.model.kinematics import KinematicChain
+from modelgen.model.kinematics import KinematicChain, exact_matrix
 from modelgen.model.trigpoly import AngleSymbols, d_dangle, exact, reduce_matrix, reduce_pythagoras
 
 PARAMETER_NAMES = ("m", "mx", "my", "mz", "Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz")
@@ -44,8 +44,6 @@ def body_parameters(body: Body, robot: Robot) -> list[sp.Expr]:
     I_O = R I_cog R^T + m (|c|^2 E - c c^T), c = R cog (parallel axes). With the "cog_only"
     variant a drive body keeps only its inertia at the COG (the thesis's choice, decision 4).
     """
-    from modelgen.model.kinematics import exact_matrix
-
     R = exact_matrix(rotation_matrix(body.rotation, str(robot.source), body.name))
     I_cog = exact_matrix(np.array(body.inertia, dtype=float))
     m = exact(body.mass)
@@ -242,8 +240,8 @@ ROUTE = "Lagrange in SymPy, motor coordinates through the transmissions (model/d
 
 @dataclass
 class Model:
-    """The Lagrangian route's model (the other route, model/newton_euler_model.py, offers the same
-    ``robot``, ``n``, ``route``, ``reference`` and ``functions``)."""
+    """The Lagrangian route's symbolic model (model/lagrange.py makes it a derived model, with the
+    CasADi expressions, reference and regressor every route offers)."""
 
     robot: Robot
     chain: KinematicChain
@@ -255,30 +253,10 @@ class Model:
     motor_symbolic: MotorModel  # parameters as symbols
     timings: dict[str, float] = field(default_factory=dict)
     route = ROUTE
-    reference_label = "SymPy reference"
 
     @property
     def n(self) -> int:
         return self.robot.n
-
-    @cached_property
-    def reference(self) -> Any:
-        """The numeric reference (the motor model lambdified, model/reference.py), built once."""
-        from modelgen.model.reference import ReferenceModel
-
-        return ReferenceModel(self)
-
-    def functions(self, simplified: dict[str, Any]) -> list[Any]:
-        """Every model function as a CasADi function spec (model/functions.py)."""
-        from modelgen.model.functions import build_model_functions
-
-        return build_model_functions(self, simplified)
-
-    def parameter_regressor(self) -> tuple[Any, np.ndarray, list[str]]:
-        """Y(q, qd, v, a) with Y delta = M a + C(q, qd) v + G from the parameter-symbolic motor model."""
-        from modelgen.model.functions import lagrangian_regressor
-
-        return lagrangian_regressor(self)
 
     @cached_property
     def values(self) -> dict[sp.Symbol, sp.Expr]:
@@ -326,8 +304,9 @@ def linear_jacobian(expr: sp.Matrix, params: list[sp.Symbol]) -> sp.Matrix:
     return sp.Matrix(expr.rows, len(params), lambda i, j: sp.Add(*cols[i][j]))
 
 
-def derive(robot: Robot) -> Model:
-    """Derive the full model of a robot description (efficient route)."""
+def derive_symbolic(robot: Robot) -> Model:
+    """The full symbolic model of a robot description (efficient route); model/lagrange.py's
+    ``derive`` makes it a derived model."""
     timings = {}
     t0 = time.perf_counter()
     chain = KinematicChain(robot)

@@ -198,7 +198,7 @@ class KinematicChain:
                 return theta, np.linalg.norm(err)
             jm = np.array(j, dtype=float).reshape(3, len(theta))
             # damped least squares: robust near the workspace boundary and for planar arms
-            lam = 1e-12 + 1e-3 * min(1.0, np.linalg.norm(err))
+            lam = 1e-12 + 1e-3 * min(1.0, float(np.linalg.norm(err)))
             step = np.linalg.solve(jm.T @ jm + lam * np.eye(len(theta)), jm.T @ err)
             theta = theta - step
         p = self.end_point_position(theta)

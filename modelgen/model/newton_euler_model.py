@@ -40,15 +40,9 @@ from modelgen.description.link_chain import LinkChain, link_chain
 from modelgen.errors import ModelgenError
 from modelgen.model.casadi_export import Translator
 from modelgen.model.chain_reference import ChainReference
-from modelgen.model.functions import SIMPLIFIED_ROUTE, FunctionSpec, Port, ldlt_solve
-from modelgen.model.rnea import (
-    axis_rotation,
-    composite_recursions,
-    mass_and_coriolis,
-    newton_euler,
-    numeric_matrix,
-    row_major,
-)
+from modelgen.model.dynamics import PARAMETER_NAMES, body_parameters
+from modelgen.model.interfaces import ModelExpressions
+from modelgen.model.rnea import axis_rotation, composite_recursions, mass_and_coriolis, newton_euler, numeric_matrix
 from modelgen.model.transmission import Transmissions
 
 ROUTE = "recursive Newton-Euler in motor coordinates through the transmissions (model/newton_euler_model.py)"
@@ -170,7 +164,7 @@ class NewtonEulerModel:
         return (M + M.T) / 2 if n > 1 else M
 
     @cached_property
-    def expressions(self) -> dict[str, Any]:
+    def expressions(self) -> ModelExpressions:
         """The shared SX graph: inputs, the primitives and every output expression."""
         m = self.mapping
         n, q, qd, qdd = self.n, m["q"], m["qd"], m["qdd"]
@@ -198,11 +192,31 @@ class NewtonEulerModel:
         C_rec = ca.mtimes(ca.mtimes(Jt.T, C_x), Jt) + ca.mtimes(ca.mtimes(Jt.T, M_x), Jtdot)
         M, C, algorithms = mass_and_coriolis(q, qd, self._mass_matrix(), M_crb, C_rec)
         theta = ca.vertcat(*[ca.atan2(m["s"][i], m["c"][i]) for i in range(n)])
-        return {
-            **dict(q=q, qd=qd, qdd=qdd, tau=tau, tau_no_gravity=tau_no_gravity, G=G, coriolis=coriolis),
-            **dict(M=M, C=C, theta=theta, J=J, end_point=self._end_point(m["chain_trig"], m["positions"])),
-            "algorithms": algorithms,
-        }
+        qd_syms = [sp.Symbol(f"qd_{i}", real=True) for i in range(n)]
+        qdd_syms = [sp.Symbol(f"qdd_{i}", real=True) for i in range(n)]
+        tr = Translator({**{x: qd[i] for i, x in enumerate(qd_syms)}, **{x: qdd[i] for i, x in enumerate(qdd_syms)}})
+
+        def velocity_terms(sm: Any) -> ca.SX:
+            if sm.mass is None:  # the full model without gravity
+                return tau_no_gravity
+            return ca.vertcat(*[tr(e) for e in sm.sympy_tau(qd_syms, qdd_syms)])
+
+        return ModelExpressions(
+            route=ROUTE,
+            q=q,
+            qd=qd,
+            qdd=qdd,
+            tau=tau,
+            M=M,
+            C=C,
+            G=G,
+            velocity_terms=velocity_terms,
+            coriolis=coriolis,
+            theta=theta,
+            J=J,
+            end_point=self._end_point(m["chain_trig"], m["positions"]),
+            notes=algorithms,
+        )
 
     def parameter_regressor(self) -> tuple[ca.Function, np.ndarray, list[str]]:
         """Y(q, qd, v, a) with Y delta = M(q) a + C(q, qd) v + G(q), delta each description body's
@@ -210,8 +224,6 @@ class NewtonEulerModel:
         parameter-linear form; C v by the Christoffel identity C v = (Mdot v + d/dt along v of M qd
         - grad_q(v^T M qd)) / 2 with directional derivatives, so no tensor dM/dq is formed. Columns
         that vanish at every one of 32 random states are dropped (they do not act on the motors)."""
-        from modelgen.model.dynamics import PARAMETER_NAMES, body_parameters
-
         n, q, qd = self.n, self.mapping["q"], self.mapping["qd"]
         v, a = ca.SX.sym("v", n), ca.SX.sym("a", n)
         deltas = [ca.SX.sym(f"delta{k}", 10) for k in range(n)]
@@ -262,62 +274,6 @@ class NewtonEulerModel:
     def reference(self) -> ChainReference:
         """The numeric reference: spatial-vector recursions in numpy (model/chain_reference.py)."""
         return ChainReference(self.robot, self.links)
-
-    def functions(self, simplified: dict[str, Any]) -> list[FunctionSpec]:
-        """The same functions, names, ports and order as the Lagrangian route's (model/functions.py)."""
-        g = self.expressions
-        n = self.n
-        q, qd, qdd = g["q"], g["qd"], g["qdd"]
-        tau_in = ca.SX.sym("tau", n)
-        P_q = Port("q", n, "rad", "motor shaft angles")
-        P_qd = Port("qd", n, "rad/s", "motor shaft velocities")
-        P_qdd = Port("qdd", n, "rad/s^2", "motor shaft accelerations")
-        P_tau = Port("tau", n, "N m", "motor torques")
-        nn = n * n
-        specs: list[FunctionSpec] = []
-
-        def add(name, args, outs, in_ports, out_ports, doc):
-            f = ca.Function(name, args, outs, [p.name for p in in_ports], [p.name for p in out_ports])
-            route = SIMPLIFIED_ROUTE if name.startswith("simplified_") else ROUTE
-            specs.append(FunctionSpec(name, f, in_ports, out_ports, doc, route))
-
-        add("inverse_dynamics", [q, qd, qdd], [g["tau"]], [P_q, P_qd, P_qdd], [P_tau],
-            "full inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q)")  # fmt: skip
-        alg = g["algorithms"]
-        add("mass_matrix", [q], [row_major(g["M"])], [P_q], [Port("M", nn, "kg m^2", "mass matrix, row-major")],
-            f"mass matrix M(q), symmetric positive definite ({alg['mass_matrix']})")  # fmt: skip
-        add("coriolis", [q, qd], [g["coriolis"]], [P_q, P_qd],
-            [Port("c", n, "N m", "Coriolis and centripetal torques C(q, qd) qd")],
-            "Coriolis/centripetal vector C(q, qd) qd")  # fmt: skip
-        add("coriolis_matrix", [q, qd], [row_major(g["C"])], [P_q, P_qd],
-            [Port("C", nn, "N m s", "Christoffel-symbol C matrix, row-major")],
-            f"C(q, qd) of the Christoffel symbols, dM/dt - 2C skew-symmetric ({alg['coriolis_matrix']})")  # fmt: skip
-        add("gravity", [q], [g["G"]], [P_q], [Port("g", n, "N m", "gravity torques G(q)")], "gravity torques G(q)")
-        rhs = tau_in - g["coriolis"] - g["G"]
-        add("forward_dynamics", [q, qd, tau_in], [ldlt_solve(g["M"], rhs)], [P_q, P_qd, Port("tau", n, "N m",
-            "motor torques")], [Port("qdd", n, "rad/s^2", "motor shaft accelerations")],
-            "forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve")  # fmt: skip
-        add("transmission", [q], [g["theta"], row_major(g["J"])], [P_q],
-            [Port("theta", n, "rad", "joint angles"), Port("J", nn, "1", "Jacobian dtheta/dq, row-major")],
-            "joint angles (one atan2 each, for reporting; the dynamics never need them) and the transmission "
-            "Jacobian")  # fmt: skip
-        add("forward_kinematics", [q], [g["end_point"]], [P_q], [Port("p", 3, "m", "end point in the base frame")],
-            "end point position")  # fmt: skip
-        qd_syms = [sp.Symbol(f"qd_{i}", real=True) for i in range(n)]
-        qdd_syms = [sp.Symbol(f"qdd_{i}", real=True) for i in range(n)]
-        tr = Translator({**{x: qd[i] for i, x in enumerate(qd_syms)}, **{x: qdd[i] for i, x in enumerate(qdd_syms)}})
-        for name, sm in simplified.items():
-            if sm.mass is None:
-                out = g["tau_no_gravity"]
-            else:
-                out = ca.vertcat(*[tr(e) for e in sm.sympy_tau(qd_syms, qdd_syms)])
-            if sm.gravity == "exact":
-                out = out + g["G"]
-            elif sm.gravity == "fit":
-                out = out + sm.gravity_fit.casadi(q)
-            add(f"simplified_{name}_inverse_dynamics", [q, qd, qdd], [out], [P_q, P_qd, P_qdd], [P_tau],
-                f"simplified inverse dynamics '{name}': {sm.summary}")  # fmt: skip
-        return specs
 
 
 __all__ = ["NewtonEulerModel", "ROUTE", "newton_euler_problem"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from modelgen.model.routes import DynamicsModel
+from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.transmission import Transmissions
 
 

@@ -25,7 +25,10 @@ import casadi as ca
 import numpy as np
 
 from modelgen.description.urdf import Chain
-from modelgen.model.functions import FunctionSpec, Port
+from modelgen.model.catalogue import joint_space, model_functions
+from modelgen.model.interfaces import ModelExpressions
+from modelgen.model.ops import count_casadi_operations
+from modelgen.model.spec import FunctionSpec
 
 ROUTE = "recursive Newton-Euler (model/rnea.py)"
 
@@ -201,8 +204,6 @@ def composite_recursions(
 def smallest(inputs: list[ca.SX], *candidates: ca.SX) -> tuple[ca.SX, int]:
     """The candidate expression (after CSE) with the fewest arithmetic operations, and its index:
     two algorithms for one quantity, keep the one whose code is smaller on this robot."""
-    from modelgen.model.ops import count_casadi_operations
-
     reduced = [ca.cse(c) for c in candidates]
     ops = [count_casadi_operations(ca.Function("candidate", inputs, [c])).arithmetic for c in reduced]
     best = int(np.argmin(ops))
@@ -234,12 +235,9 @@ def mass_and_coriolis(
     return M, C, {"mass_matrix": MASS_ALGORITHMS[m_alg], "coriolis_matrix": CORIOLIS_ALGORITHMS[c_alg]}
 
 
-def row_major(M: ca.SX) -> ca.SX:
-    return ca.reshape(M.T, M.numel(), 1)
-
-
-def chain_functions(chain: Chain) -> list[FunctionSpec]:
-    """The joint-space functions of ``chain`` as generated-function specs (see the module doc)."""
+def chain_expressions(chain: Chain) -> ModelExpressions:
+    """The joint-space model of ``chain`` (see the module doc) as an expression set for the
+    catalogue; a joint-space chain has no transmission, Coriolis vector or end point function."""
     n = chain.n
     q, qd, qdd = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("qdd", n)
     zero = ca.SX.zeros(n)
@@ -249,58 +247,30 @@ def chain_functions(chain: Chain) -> list[FunctionSpec]:
     M = ca.horzcat(*cols)
     M = (M + M.T) / 2 if n > 1 else M  # exactly symmetric in floating point
     M, C, algorithms = mass_and_coriolis(q, qd, M, *composite_recursions(chain, q, qd))
-    unit_q = "rad or m (prismatic)"
+
+    def no_simplified(_: object) -> ca.SX:
+        raise ValueError("a joint-space chain has no simplified models")
+
+    return ModelExpressions(ROUTE, q, qd, qdd, tau, M, C, G, no_simplified,
+                            notes={"inverse_dynamics": "recursive Newton-Euler", "gravity": "Newton-Euler at rest",
+                                   **algorithms})  # fmt: skip
+
+
+def chain_functions(chain: Chain) -> list[FunctionSpec]:
+    """The joint-space functions of ``chain`` from the model catalogue, in joint-space units."""
     joints = ", ".join(f"{j.name} ({j.kind})" for j in chain.joints)
-    P = lambda name, size, unit, doc: Port(name, size, unit, doc)  # noqa: E731
-    qp = P("q", n, unit_q, f"joint positions: {joints}")
-    qdp = P("qd", n, "rad/s or m/s", "joint velocities")
-    qddp = P("qdd", n, "rad/s^2 or m/s^2", "joint accelerations")
-    return [
-        FunctionSpec(
-            "inverse_dynamics",
-            ca.Function("inverse_dynamics", [q, qd, qdd], [tau]),
-            [qp, qdp, qddp],
-            [P("tau", n, "N m or N", "joint torques (forces for prismatic joints)")],
-            "joint-space inverse dynamics tau = M(q) qdd + C(q, qd) qd + G(q) (recursive Newton-Euler)",
-            ROUTE,
-        ),
-        FunctionSpec(
-            "mass_matrix",
-            ca.Function("mass_matrix", [q], [row_major(M)]),
-            [qp],
-            [P("M", n * n, "kg m^2, kg m or kg", "joint-space mass matrix, row-major")],
-            f"joint-space mass matrix M(q) ({algorithms['mass_matrix']})",
-            ROUTE,
-        ),
-        FunctionSpec(
-            "coriolis_matrix",
-            ca.Function("coriolis_matrix", [q, qd], [row_major(C)]),
-            [qp, qdp],
-            [P("C", n * n, "kg m^2/s (per joint unit)", "Coriolis and centrifugal matrix, row-major")],
-            "Coriolis matrix C(q, qd) in the Christoffel form, Mdot - 2C skew-symmetric "
-            f"({algorithms['coriolis_matrix']})",
-            ROUTE,
-        ),
-        FunctionSpec(
-            "gravity",
-            ca.Function("gravity", [q], [G]),
-            [qp],
-            [P("G", n, "N m or N", "gravity torques")],
-            "gravity torques G(q) (Newton-Euler at rest)",
-            ROUTE,
-        ),
-    ]
+    return model_functions(chain_expressions(chain), None, joint_space(joints))
 
 
 __all__ = [
     "ROUTE",
     "axis_rotation",
+    "chain_expressions",
     "chain_functions",
     "christoffel_matrix",
     "composite_recursions",
     "mass_and_coriolis",
     "newton_euler",
     "numeric_matrix",
-    "row_major",
     "smallest",
 ]

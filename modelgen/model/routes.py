@@ -1,6 +1,6 @@
 """Which derivation route a description takes: the registry of routes and the choice.
 
-- ``lagrange`` (model/dynamics.py): Euler-Lagrange in SymPy, expanded trig polynomials, the
+- ``lagrange`` (model/dynamics.py, model/lagrange.py): Euler-Lagrange in SymPy, expanded trig polynomials, the
   symbolic regressor, drive bodies; exact and small for a few joints, but its cost grows 5-12x per
   joint.
 - ``newton_euler`` (model/newton_euler_model.py): the recursive Newton-Euler algorithm in CasADi on
@@ -18,22 +18,17 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
 from modelgen.description import Robot
 from modelgen.description.robot import frame_axis, rotation_matrix
 from modelgen.errors import DescriptionError
-from modelgen.model.chain_reference import ChainReference
-from modelgen.model.dynamics import Model, derive
+from modelgen.model.interfaces import DynamicsModel, Reference
+from modelgen.model.lagrange import derive
 from modelgen.model.newton_euler_model import NewtonEulerModel, newton_euler_problem
-from modelgen.model.reference import ReferenceModel
 
 LAGRANGE_MAX_JOINTS = 3  # UR5: 3 joints 1.8 s, 4 joints 12.7 s, 5 joints 647 s through the TOML route
-
-DynamicsModel = Model | NewtonEulerModel
-Reference = ReferenceModel | ChainReference  # a route's numeric model (``model.reference``)
 
 
 def _newton_euler(robot: Robot) -> NewtonEulerModel:
@@ -47,7 +42,7 @@ def _newton_euler(robot: Robot) -> NewtonEulerModel:
     return model
 
 
-ROUTES: dict[str, Callable[[Robot], Any]] = {"lagrange": derive, "newton_euler": _newton_euler}
+ROUTES: dict[str, Callable[[Robot], DynamicsModel]] = {"lagrange": derive, "newton_euler": _newton_euler}
 
 
 def lagrange_problem(robot: Robot) -> str | None:

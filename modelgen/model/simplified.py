@@ -30,7 +30,7 @@ The family a report compares:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -38,9 +38,7 @@ import sympy as sp
 from numpy.typing import ArrayLike
 
 from modelgen.description.robot import sample_kind
-
-if TYPE_CHECKING:
-    from modelgen.model.routes import DynamicsModel, Reference
+from modelgen.model.interfaces import DynamicsModel, Reference
 from modelgen.model.sampling import random_motor_states, workspace_grid
 from modelgen.model.transmission import Transmissions
 
@@ -283,8 +281,6 @@ def default_sample(model: DynamicsModel) -> Sample:
         q = workspace_grid(robot, opts.grid_points)
         label = f"joint-angle grid, {opts.grid_points} points per joint ({len(q)} states)"
     else:
-        from modelgen.model.sampling import random_motor_states
-
         q, _, _ = random_motor_states(robot, opts.random_points, seed=opts.seed)
         label = f"{len(q)} uniform random joint-angle states (seed {opts.seed})"
     vmax = robot.velocity_limits

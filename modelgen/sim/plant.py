@@ -31,8 +31,8 @@ from modelgen.control.laws import regressor_full
 from modelgen.description import Robot
 from modelgen.description.plant_file import PlantProfile
 from modelgen.model.dynamics import PARAMETER_NAMES, body_parameters
-from modelgen.model.functions import ldlt_solve
-from modelgen.model.routes import DynamicsModel
+from modelgen.model.interfaces import DynamicsModel
+from modelgen.model.spec import ldlt_solve
 from modelgen.verify.c_library import cached_shared_library
 
 

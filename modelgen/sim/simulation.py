@@ -21,8 +21,8 @@ import numpy as np
 
 from modelgen.control import Controller
 from modelgen.description import Robot
-from modelgen.model.functions import FunctionSpec
 from modelgen.model.kinematics import KinematicChain
+from modelgen.model.spec import FunctionSpec
 from modelgen.sim.plant import Plant
 from modelgen.sim.trajectory import Trajectory
 

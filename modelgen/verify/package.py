@@ -11,9 +11,9 @@ import numpy as np
 
 from modelgen.control import Controller
 from modelgen.description import Robot
-from modelgen.model.functions import FunctionSpec
-from modelgen.model.routes import DynamicsModel
+from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.sampling import random_motor_states
+from modelgen.model.spec import FunctionSpec
 from modelgen.verify.c_library import CLibrary, compile_shared, rounding_error_bound
 
 
