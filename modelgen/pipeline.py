@@ -26,7 +26,17 @@ from modelgen.analysis.accuracy import AccuracyReport, assess
 from modelgen.analysis.study import Study
 from modelgen.codegen import package_files
 from modelgen.control import Controller, build_controllers, check_gains
-from modelgen.description import Budgets, Gains, Robot, StudyPlan, has_gains, load_budgets, load_gains, load_study
+from modelgen.description import (
+    Budgets,
+    Feedforward,
+    Gains,
+    Robot,
+    StudyPlan,
+    has_gains,
+    load_budgets,
+    load_gains,
+    load_study,
+)
 from modelgen.errors import ModelgenError
 from modelgen.fileio import written_by_modelgen
 from modelgen.model.ops import format_calls
@@ -206,7 +216,8 @@ def build(inputs: Inputs, out: Path, progress: Progress | None = None, budgets: 
         if rows is not None:
             res.timings["simulate"] = time.perf_counter() - t0
             for r in rows:
-                key = f"{r['test']}_{r['controller']}" + ("" if r["model"] == "-" else f"_{r['model']}")
+                ff = Feedforward.parse(r["model"])
+                key = f"{r['test']}_{r['controller']}" + ("" if ff is Feedforward.NONE else f"_{ff.value}")
                 res.files[f"simulations/{key}.json"] = (json.dumps(r["metrics"], indent=2) + "\n").encode()
             limits = robot.torque_limits
             over = [r for r in rows if np.any(np.array(r["metrics"]["peak_torque_Nm"]) > limits + 1e-9)]
@@ -331,9 +342,9 @@ def _headline(
     measured = [r for r in rows or [] if r["thesis"] is not None]
     if measured:
         test = measured[-1]["test"]
-        by = {(r["controller"], r["model"]): r["metrics"] for r in measured if r["test"] == test}
-        pid = by.get(("pid", "-"))
-        full = [k for k in by if k[1] == "full"]
+        by = {(r["controller"], Feedforward.parse(r["model"])): r["metrics"] for r in measured if r["test"] == test}
+        pid = by.get(("pid", Feedforward.NONE))
+        full = [k for k in by if k[1] == Feedforward.FULL]
         if pid and full:
             best = full[-1]
             h[f"{test} |E|max, PID vs {best[0]} (full model)"] = (

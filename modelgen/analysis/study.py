@@ -9,7 +9,7 @@ from functools import cached_property
 from typing import Any
 
 from modelgen.control import Controller, build_controller
-from modelgen.description import Gains, Robot, StudyPlan, load_gains, load_study
+from modelgen.description import Feedforward, Gains, Robot, StudyPlan, load_gains, load_study
 from modelgen.description.plant_file import PlantFile, PlantProfile, load_plant
 from modelgen.model.bundle import DerivedModel
 from modelgen.model.interfaces import DynamicsModel
@@ -27,13 +27,14 @@ Progress = Callable[[str, str, str | None], None]
 class PlannedRun:
     test: str
     controller: str
-    model: str | None  # the feedforward model; None for a law without one
+    model: Feedforward  # NONE for a law without one
     model_scale: float
     config: SimulationConfig
 
     @property
     def feedforward(self) -> str:
-        return self.model or "simplified"
+        """The model the law's step is built with."""
+        return self.model.build_model
 
 
 @dataclass
@@ -228,7 +229,7 @@ class Study:
                     {
                         "test": p.test,
                         "controller": p.controller,
-                        "model": p.model or "-",
+                        "model": p.model,
                         "metrics": res.metrics,
                         "thesis": {k: measured[k][p.controller] for k in ("max", "integral", "cartesian")},
                     }
@@ -238,7 +239,7 @@ class Study:
                     {
                         "test": p.test,
                         "controller": p.controller,
-                        "model": p.feedforward,
+                        "model": p.model,
                         "model_scale": p.model_scale,
                         "metrics": res.metrics,
                         "thesis": None,
@@ -261,7 +262,7 @@ class Study:
                 res = self.run(
                     sc.controller,
                     test,
-                    sc.model or "simplified",
+                    sc.model.build_model,
                     plan.model_scale,
                     config,
                     self.experiment_gains(self.study_plant),
@@ -273,7 +274,7 @@ class Study:
                         "time_scaling": scaling,
                         "test": test,
                         "controller": sc.controller,
-                        "model": sc.model or "-",
+                        "model": sc.model,
                         "metrics": res.metrics,
                         "trajectory": self.trajectory(test, scaling).description,
                     }
@@ -285,9 +286,7 @@ class Study:
     def result(self, row: dict[str, Any]) -> SimulationResult:
         """The memoised simulation behind a row of :meth:`comparison`."""
         for p in self.comparison_plan():
-            if (p.test, p.controller) == (row["test"], row["controller"]) and p.feedforward == (
-                row["model"] if row["model"] != "-" else "simplified"
-            ):
+            if (p.test, p.controller, p.model) == (row["test"], row["controller"], Feedforward.parse(row["model"])):
                 return self._planned_run(p)
         raise KeyError(row)
 
@@ -310,7 +309,7 @@ def format_tables(rows: list[dict[str, Any]]) -> str:
         )
         for r in (x for x in rows if x["test"] == test):
             m, th = r["metrics"], r["thesis"]
-            label = r["controller"] + ("" if r["model"] == "-" else f" ({r['model']})")
+            label = Feedforward.parse(r["model"]).label(r["controller"])
             fmt = lambda v: "/".join(f"{x:.0f}" for x in v)  # noqa: E731
             out.append(
                 f"{label:26s} {fmt(m['abs_error_max_counts']):>24s} {fmt(th['max']):>20s} "

@@ -7,6 +7,7 @@ CasADi. A description (``<robot>.toml``) may come with a controller data file
 """
 
 from modelgen.description.budget_file import MEASURES, Budgets, Target, load_budgets
+from modelgen.description.feedforward import Feedforward
 from modelgen.description.gains import Gains, has_gains, load_gains, parse_gains
 from modelgen.description.robot import (
     BUILTIN_ROBOTS,
@@ -38,6 +39,7 @@ __all__ = [
     "Budgets",
     "ComparisonRun",
     "DescriptionFile",
+    "Feedforward",
     "Gains",
     "Robot",
     "RobotSource",

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from modelgen.description.feedforward import Feedforward
 from modelgen.description.robot import Robot, data_file, number_field, read_data_file
 from modelgen.errors import DescriptionError
 
@@ -16,7 +17,7 @@ from modelgen.errors import DescriptionError
 @dataclass(frozen=True)
 class ComparisonRun:
     controller: str
-    model: str | None  # the feedforward model; None for a law without one
+    model: Feedforward  # NONE for a law without one
 
 
 TIME_SCALINGS = ("constant_speed", "trapezoidal", "quintic")
@@ -41,7 +42,7 @@ class ScalingComparison:
     """One controller run on every test under each time scaling (how much the choice matters)."""
 
     controller: str
-    model: str | None
+    model: Feedforward
     scalings: tuple[str, ...]
 
 
@@ -117,7 +118,7 @@ def parse_study(text: str, source: str) -> StudyPlan:
         model = r.get("model") or None
         if model not in (None, "simplified", "full"):
             raise _fail(source, f"comparison.runs[{i}].model", f"must be simplified or full (got {model!r})")
-        runs.append(ComparisonRun(r["controller"], model))
+        runs.append(ComparisonRun(r["controller"], Feedforward.parse(model)))
     for key in comp:
         if key not in {"runs", "model_scale", "ideal_sensing", "decimation", "description"}:
             raise _fail(source, f"comparison.{key}", "unknown field")
@@ -235,7 +236,7 @@ def _scaling_comparison(source: str, table: Any) -> ScalingComparison | None:
     scalings = table.get("scalings", list(TIME_SCALINGS))
     if not (isinstance(scalings, list) and scalings and all(x in TIME_SCALINGS for x in scalings)):
         raise _fail(source, f"{where}.scalings", f"must be a list of {', '.join(TIME_SCALINGS)}")
-    return ScalingComparison(controller, model, tuple(dict.fromkeys(scalings)))
+    return ScalingComparison(controller, Feedforward.parse(model), tuple(dict.fromkeys(scalings)))
 
 
 def load_study(robot: Robot, path: str | Path | None = None) -> StudyPlan:

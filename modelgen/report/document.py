@@ -27,7 +27,7 @@ from modelgen import __version__
 from modelgen.analysis.accuracy import WORKSPACE, AccuracyReport
 from modelgen.analysis.study import Study
 from modelgen.control import registry
-from modelgen.description import Robot
+from modelgen.description import Feedforward, Robot
 from modelgen.templates import environment
 from modelgen.verify.budgets import BudgetReport
 
@@ -301,7 +301,7 @@ def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows
                 (
                     (float(np.sum(r["thesis"]["integral"])), r["controller"])
                     for r in rows
-                    if r["test"] == test and r["thesis"] and r["model"] in ("-", "simplified")
+                    if r["test"] == test and r["thesis"] and Feedforward.parse(r["model"]) is not Feedforward.FULL
                 ),
             )
             table.append(
@@ -379,7 +379,7 @@ def _calibration_section(robot, study, rows) -> Section | None:
     from modelgen.analysis.calibration import entries_from_rows, orderings
 
     plant = study.study_plant
-    measured = [r for r in rows if r["thesis"] and r["model"] in ("-", "simplified")]
+    measured = [r for r in rows if r["thesis"] and Feedforward.parse(r["model"]) is not Feedforward.FULL]
     if plant.is_ideal or not measured:
         return None
     calib = study.plant_file.calibration
@@ -432,7 +432,7 @@ def _calibration_section(robot, study, rows) -> Section | None:
 
 
 def _label(row) -> str:
-    return row["controller"] + ("" if row["model"] in ("-", None) else f" ({row['model']})")
+    return Feedforward.parse(row["model"]).label(row["controller"])
 
 
 def _controller_sections(robot, study, rows) -> list[Section]:
