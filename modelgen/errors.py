@@ -2,7 +2,18 @@
 
 from __future__ import annotations
 
+import difflib
 import re
+from collections.abc import Iterable
+
+
+def did_you_mean(name: str, known: Iterable[str], list_known: bool = True) -> str:
+    """The hint after an unknown name: the closest known one, else (``list_known``) every known one."""
+    known = list(known)
+    close = difflib.get_close_matches(name, known, n=1)
+    if close:
+        return f" (did you mean {close[0]!r}?)"
+    return f" (known: {', '.join(known)})" if list_known else ""
 
 
 def one_line(text: str) -> str:

@@ -19,7 +19,6 @@ optionally scaled (a uniform error on the kinetic parameters scales M, C and G a
 
 from __future__ import annotations
 
-import difflib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,7 +29,7 @@ import numpy as np
 
 from modelgen.control.registry import ControllerSpec, Parameter, State, TuningRule, register, registry, spec
 from modelgen.description import Gains, Robot
-from modelgen.errors import DescriptionError
+from modelgen.errors import DescriptionError, did_you_mean
 from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.simplified import SimplifiedModel
 from modelgen.model.spec import FunctionSpec
@@ -685,8 +684,7 @@ def _gain_vector(table: dict, law: ControllerSpec, robot: Robot, source: str) ->
     allowed = set(law.field_names) | set(_DESCRIPTIVE) | (set(_ZONE_DATA) if law.zones else set())
     for key in table:
         if key not in allowed:
-            close = difflib.get_close_matches(key, sorted(allowed), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else f" (known: {', '.join(sorted(allowed))})"
+            hint = did_you_mean(key, sorted(allowed))
             raise DescriptionError(source, f"{name}.{key}", "unknown field" + hint)
     if "doc" in table and not isinstance(table["doc"], str):
         raise DescriptionError(source, f"{name}.doc", "must be text")
@@ -830,8 +828,7 @@ def check_gains(robot: Robot, gains: Gains) -> None:
     for name in gains.controllers:
         law = known.get(name)
         if law is None:
-            close = difflib.get_close_matches(name, list(known), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else f" (known: {', '.join(known)})"
+            hint = did_you_mean(name, known)
             raise DescriptionError(gains.source, name, "not a controller" + hint)
         table = gains.table(name)
         _gain_vector(table, law, robot, gains.source)

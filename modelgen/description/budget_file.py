@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import difflib
 import math
 import tomllib
 from dataclasses import dataclass
@@ -10,7 +9,7 @@ from importlib import resources
 from pathlib import Path
 
 from modelgen.description.robot import Robot, data_file, read_data_file
-from modelgen.errors import ModelgenError
+from modelgen.errors import ModelgenError, did_you_mean
 
 MEASURES = ("arithmetic", "transcendental", "m4_instructions", "host_instructions")
 
@@ -68,8 +67,7 @@ def load_budgets(robot: Robot, path: str | Path | None = None) -> Budgets:
         raise ModelgenError(f"{label}: field 'target': missing")
     for key in data:
         if key not in ("target", "functions", "controllers"):
-            close = difflib.get_close_matches(key, ["target", "functions", "controllers"], n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else " (known: target, functions, controllers)"
+            hint = did_you_mean(key, ["target", "functions", "controllers"])
             raise ModelgenError(f"{label}: field '{key}': unknown section{hint}: its limits would gate nothing")
     limits = {}
     for section in ("functions", "controllers"):

@@ -22,14 +22,13 @@ the one controller studies use. The elements and what they model:
 
 from __future__ import annotations
 
-import difflib
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from modelgen.description.robot import Robot, data_file, number_field, read_data_file
-from modelgen.errors import DescriptionError
+from modelgen.errors import DescriptionError, did_you_mean
 
 
 @dataclass(frozen=True)
@@ -116,8 +115,7 @@ class PlantFile:
         """The named profile (default: the one controller studies use); an unknown name is an error."""
         key = name or self.study_profile
         if key not in self.profiles:
-            close = difflib.get_close_matches(key, list(self.profiles), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else f" (known: {', '.join(self.profiles)})"
+            hint = did_you_mean(key, self.profiles)
             raise DescriptionError(self.source, f"profiles.{key}", "no such plant profile" + hint)
         return self.profiles[key]
 
@@ -137,8 +135,7 @@ def _table(source: str, where: str, value: Any, keys: set[str], required: tuple[
         raise DescriptionError(source, where, "must be a table")
     for key in value:
         if key not in keys:
-            close = difflib.get_close_matches(key, sorted(keys), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else f" (known: {', '.join(sorted(keys))})"
+            hint = did_you_mean(key, sorted(keys))
             raise DescriptionError(source, f"{where}.{key}", "unknown field" + hint)
     for key in required:
         if key not in value:

@@ -7,7 +7,6 @@ the field and the problem.
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import math
 import re
@@ -22,7 +21,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from modelgen.errors import DescriptionError, ModelgenError
+from modelgen.errors import DescriptionError, ModelgenError, did_you_mean
 
 BUILTIN_ROBOTS = ("sprinta", "planar2")
 
@@ -357,8 +356,9 @@ def _pydantic_problem(err: Any) -> str:
         return "missing required field"
     if kind == "extra_forbidden":
         model = _model_at(tuple(err.get("loc", ())))
-        close = difflib.get_close_matches(str(err["loc"][-1]), list(model.model_fields), n=1) if model else []
-        return "unknown field" + (f" (did you mean {close[0]!r}?)" if close else "")
+        return "unknown field" + (
+            did_you_mean(str(err["loc"][-1]), model.model_fields, list_known=False) if model else ""
+        )
     if kind.endswith("_type") or kind.startswith("literal") or kind.endswith("_parsing"):
         got = err.get("input")
         shown = repr(got) if not isinstance(got, (dict, list)) else type(got).__name__
