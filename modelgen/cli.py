@@ -95,6 +95,16 @@ def _record_option(kind: str) -> Callable[[Any], Any]:
     )
 
 
+def _law(name: str):
+    """The law of a --controller value; an unknown one is a one-line error naming the option."""
+    from modelgen.control import spec
+
+    try:
+        return spec(name)
+    except ModelgenError as exc:
+        raise ModelgenError(f"--controller: {exc}") from None
+
+
 def _controller_models(study: Study, items: tuple[str, ...]) -> list[tuple[str, str]]:
     """(law, feedforward model) of each --controller NAME[:MODEL], the law checked against the study's
     controller data (an unknown one is a one-line error)."""
@@ -420,11 +430,10 @@ def simulate(
 ) -> None:
     """Simulate ROBOT tracking a test with a controller; print the metrics the thesis reports."""
     from modelgen.analysis.study import Study
-    from modelgen.control import spec
     from modelgen.description import load_gains
     from modelgen.sim.simulation import SimulationConfig, write_result
 
-    spec(controller)  # an unknown law is one line naming the known ones
+    _law(controller)
     if not (math.isfinite(model_scale) and 0.0 < model_scale <= 10.0):
         raise ModelgenError(f"--model-scale: must be a finite number in (0, 10] (got {model_scale})")
     config = SimulationConfig(quantise_encoder=not ideal, quantise_command=not ideal)
@@ -783,7 +792,7 @@ def tune(
     if not 2 <= budget <= 1000:
         raise ModelgenError(f"--budget: the search needs 2 to 1000 closed-loop evaluations (got {budget})")
     for name in names:
-        spec(name)  # an unknown controller is one line naming the known ones
+        _law(name)
     study = Study(_robot(robot))
     gains = study.default_gains
     names = names or tuple(n for n in gains.controllers if n in registry())
@@ -1039,9 +1048,8 @@ def sensitivity(
     from modelgen.analysis.records import record, write_record
     from modelgen.analysis.sensitivity import sensitivity as run_sensitivity
     from modelgen.analysis.study import Study
-    from modelgen.control import spec
 
-    if not spec(controller).zones:
+    if not _law(controller).zones:
         raise ModelgenError(f"--controller {controller}: not a zone controller (controller1, controller2)")
     try:
         scales = tuple(float(x) for x in factors.split(","))

@@ -6,9 +6,9 @@ import casadi as ca
 import numpy as np
 import pytest
 import sympy as sp
+from dynamics_direct import derive_direct
 
 from modelgen.model.catalogue import model_functions
-from modelgen.model.dynamics_direct import derive_direct
 from modelgen.model.lagrange import derive
 from modelgen.model.reference import ReferenceModel
 from modelgen.model.sampling import random_motor_states

@@ -42,7 +42,7 @@ def test_constant_mass_is_the_average_over_the_stated_sample(sprinta, sprinta_mo
 
 @pytest.fixture(scope="module")
 def sprinta_direct_free(sprinta):
-    from modelgen.model.dynamics_direct import derive_direct
+    from dynamics_direct import derive_direct
 
     return derive_direct(sprinta).lambdify()
 

@@ -152,7 +152,8 @@ def test_geared_motor_model_is_the_joint_model_through_the_gears(planar2_ref):
     """Motor-space dynamics through linear transmissions: tau_m = J^T tau(theta) with theta = offset +
     q / N and J = diag(1/N), against the planar2 reference (itself checked against eq. 151-153),
     and the efficient route against the direct Lagrangian in motor coordinates."""
-    from modelgen.model.dynamics_direct import derive_direct
+    from dynamics_direct import derive_direct
+
     from modelgen.model.lagrange import derive
     from modelgen.model.reference import ReferenceModel
 

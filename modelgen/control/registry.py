@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING
 
+from modelgen.errors import ModelgenError, did_you_mean
+
 if TYPE_CHECKING:
     from modelgen.control.laws import LawContext, LawOutput
 
@@ -106,13 +108,11 @@ def registry() -> dict[str, ControllerSpec]:
 
 
 def spec(name: str) -> ControllerSpec:
+    """The law ``name``; an unknown name is a one-line error naming the known ones (the caller, not
+    the registry, knows whether it came from a command line or a file)."""
     known = registry()
     if name not in known:
-        from modelgen.errors import DescriptionError
-
-        raise DescriptionError(
-            "(command line)", "--controller", f"unknown controller {name!r} (known: {', '.join(known)})"
-        )
+        raise ModelgenError(f"unknown controller {name!r}" + did_you_mean(name, known))
     return known[name]
 
 

@@ -10,7 +10,6 @@ runs last.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import casadi as ca
 import sympy as sp
@@ -94,26 +93,3 @@ class Translator:
         out = half * half if k % 2 == 0 else half * half * self(base)
         self.memo[key] = out
         return out
-
-
-@dataclass
-class SXFunction:
-    name: str
-    inputs: list[tuple[str, ca.SX]]
-    outputs: list[tuple[str, ca.SX]]
-
-    def function(self) -> ca.Function:
-        return ca.Function(
-            self.name,
-            [x for _, x in self.inputs],
-            [y for _, y in self.outputs],
-            [n for n, _ in self.inputs],
-            [n for n, _ in self.outputs],
-        )
-
-
-def translate(
-    outputs: list[sp.Expr], inputs: dict[sp.Symbol, ca.SX], assignments: Sequence[tuple[sp.Symbol, sp.Expr]] = ()
-) -> list[ca.SX]:
-    tr = Translator(inputs, assignments)
-    return [tr(e) for e in outputs]

@@ -18,7 +18,7 @@ Route used for everything that is generated (the "efficient route"):
 The motor-space expressions are in terms of "transmission primitives" per joint: s_j, c_j
 (sin/cos of the joint angle), r_j = dtheta_j/du_j and dr_j = d2theta_j/du_j2. The C generator
 evaluates those in closed form (no atan); the numeric reference evaluates them with numpy.
-The direct Lagrangian in motor coordinates (``dynamics_direct``) checks this route.
+The direct Lagrangian in motor coordinates (tests/dynamics_direct.py) checks this route.
 """
 
 from __future__ import annotations

@@ -34,7 +34,7 @@ import sympy as sp
 from numpy.typing import ArrayLike
 
 from modelgen.description import Robot, TrajectoryOptions
-from modelgen.errors import OutOfRangeError
+from modelgen.errors import ModelgenError, OutOfRangeError, did_you_mean
 from modelgen.model.kinematics import KinematicChain
 from modelgen.model.transmission import Transmissions
 from modelgen.model.trigpoly import d_dangle
@@ -341,7 +341,7 @@ def sprinta_test(
             f"rate from the start, {cycles} turns"
         )
     else:
-        raise OutOfRangeError(f"unknown SPRINTA test {name!r} (known: {', '.join(SPRINTA_TESTS)})")
+        raise ModelgenError(f"unknown SPRINTA test {name!r}" + did_you_mean(name, SPRINTA_TESTS))
     q, qd, qdd = CartesianToMotor(robot).convert(t, p, v, a)
     return Trajectory(
         name, robot.name, t, q, qd, qdd, p, cycle, settle, desc, motion_end, corners, options.time_scaling
@@ -438,8 +438,8 @@ def make_trajectory(robot: Robot, name: str, options: TrajectoryOptions | None =
     """The test ``name`` with the time scaling of ``options`` (the study file's; default: constant speed)."""
     spec = TESTS.get(name)
     if spec is None:
-        raise OutOfRangeError(f"unknown test {name!r} (known: {', '.join(TESTS)})")
+        raise ModelgenError(f"unknown test {name!r}" + did_you_mean(name, TESTS))
     problem = spec.problem(robot)
     if problem is not None:
-        raise OutOfRangeError(f"trajectory {name!r} {problem}")
+        raise ModelgenError(f"trajectory {name!r} {problem}")
     return spec.build(robot, options)
