@@ -405,8 +405,9 @@ def trajectory(robot: str, name: str, out_file: str | None, time_scaling: str | 
     type=click.Choice(["python", "c", "host-f32", "pil"]),
     default="python",
     show_default=True,
-    help="the Python reference loop; the C closed loop (generated plant and controller); the Python loop's "
-    "plant with the generated float32 step on the host (host-f32) or on a Cortex-M4F under QEMU (pil)",
+    help="the Python reference loop (the CasADi step); the whole loop in C (the generated double step, the same "
+    "sample loop and plant); the Python loop with the generated float32 step on the host (host-f32) or on a "
+    "Cortex-M4F under QEMU (pil)",
 )
 @click.option(
     "--out",
@@ -451,24 +452,18 @@ def simulate(
             raise click.UsageError(f"--engine {engine} runs the generated controllers: their gains are built in")
         scaling = time_scaling or study.experiment_scaling(plant)
         res = generated_step_run(study, controller, traj, engine, model, config, plant, scaling)
-    else:
-        if not plant.is_ideal:
-            raise click.UsageError("--engine c runs the ideal plant (the generated model); add --plant ideal")
-        import tempfile
-        from pathlib import Path
-
-        from modelgen.codegen import package_files, write_package
-        from modelgen.sim.closed_loop import CClosedLoop
+    else:  # the whole loop in C with the generated double step, on the plant profile
+        from modelgen.analysis.c_engine import step_package
+        from modelgen.sim.profile_loop import loop_library, run_profile_loop
 
         if model_scale != 1.0 or gains is not None:
             raise click.UsageError("--engine c runs the generated controllers: their gains and model are built in")
-        ctl = study.controller(controller, model)
-        with tempfile.TemporaryDirectory() as tmp:
-            files = package_files(r, study.specs, [ctl], study.default_gains.source)
-            package = write_package(files, Path(tmp) / r.name)
-            res = CClosedLoop(r, package, [ctl], Path(tmp) / "build").simulate(
-                ctl, study.trajectory(traj, time_scaling), config
-            )
+        ctl = study.controller(controller, model, gains=study.experiment_gains(plant))
+        sim_plant = study.plant(plant, config.plant_dt)
+        scaling = time_scaling or study.experiment_scaling(plant)
+        run = loop_library(step_package(study, ctl), r.name, ctl, sim_plant)
+        res = run_profile_loop(run, r, ctl, study.trajectory(traj, scaling), config, sim_plant, None, 0, study.chain)
+        res.metrics["plant"] = plant.name
     m = res.metrics
     if "pil_step_instructions" in m:
         p = m["pil_step_instructions"]

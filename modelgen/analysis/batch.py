@@ -169,21 +169,19 @@ def execute(spec: RunSpec, package: dict[str, bytes] | None = None) -> dict[str,
     gains = _gains(spec)
     stepper = None
     if spec.engine == "c":
-        from modelgen.analysis.c_engine import CStep, load_package
-
         if package is None:
             raise ValueError("a C-engine run needs its package's source")
         ctl = study.controller(spec.controller, spec.model, spec.model_scale, gains)
-        if not spec.plant.is_ideal:  # the whole loop in C: the same numbers, without Python per sample
-            from modelgen.sim.profile_loop import loop_library, run_profile_loop
+        # the whole loop in C (one sample loop, sim/profile_loop.py): the numbers of the Python loop
+        # with this generated step, without Python's work per sample
+        from modelgen.sim.profile_loop import loop_library, run_profile_loop
 
-            plant = study.plant(spec.plant, spec.config.plant_dt)
-            run = loop_library(package, study.robot.name, ctl, plant)
-            traj = study.trajectory(spec.test, spec.time_scaling)
-            res = run_profile_loop(run, study.robot, ctl, traj, spec.config, plant, None, spec.seed, study.chain)
-            res.metrics["plant"] = spec.plant.name
-            return json.loads(json.dumps(res.metrics))
-        stepper = CStep(load_package(package), study.robot.name, ctl)
+        plant = study.plant(spec.plant, spec.config.plant_dt)
+        run = loop_library(package, study.robot.name, ctl, plant)
+        traj = study.trajectory(spec.test, spec.time_scaling)
+        res = run_profile_loop(run, study.robot, ctl, traj, spec.config, plant, None, spec.seed, study.chain)
+        res.metrics["plant"] = spec.plant.name
+        return json.loads(json.dumps(res.metrics))
     elif spec.engine != "casadi":
         raise ValueError(f"unknown engine {spec.engine!r}")
     res = study.run(

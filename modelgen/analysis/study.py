@@ -16,7 +16,7 @@ from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.kinematics import KinematicChain
 from modelgen.model.simplified import SimplifiedModel
 from modelgen.model.spec import FunctionSpec
-from modelgen.sim.plant import Plant
+from modelgen.sim.plant import Plant, RigidPlant, SimulatedPlant
 from modelgen.sim.simulation import SimulationConfig, SimulationResult, simulate
 from modelgen.sim.trajectory import Trajectory, make_trajectory
 
@@ -51,6 +51,7 @@ class Study:
     plant_profile: str | None = None  # the comparison's plant (default: the plant file's study profile)
     _runs: dict[tuple, SimulationResult] = field(default_factory=dict, init=False, repr=False)
     _plants: dict[tuple, Plant] = field(default_factory=dict, init=False, repr=False)
+    _rigid: dict[float, RigidPlant] = field(default_factory=dict, init=False, repr=False)
     _trajectories: dict[tuple[str, str], Trajectory] = field(default_factory=dict, init=False, repr=False)
 
     @property
@@ -86,10 +87,13 @@ class Study:
         """The plant the controller comparison runs on (the plant file's ``study_profile`` unless named)."""
         return self.plant_file.profile(self.plant_profile)
 
-    def plant(self, profile: PlantProfile, plant_dt: float = 1e-5) -> Plant | None:
-        """The plant of a profile (None for the ideal one: the generated forward dynamics)."""
-        if profile.is_ideal:
-            return None
+    def plant(self, profile: PlantProfile | None, plant_dt: float = 1e-5) -> SimulatedPlant:
+        """The plant of a profile; for the ideal one (or None), the rigid model: the generated forward
+        dynamics (:class:`RigidPlant`)."""
+        if profile is None or profile.is_ideal:
+            if plant_dt not in self._rigid:
+                self._rigid[plant_dt] = RigidPlant(self.robot, self.specs, plant_dt)
+            return self._rigid[plant_dt]
         key = (profile, plant_dt)
         if key not in self._plants:
             sibling = next((pl for (_, dt), pl in self._plants.items() if dt == plant_dt), None)
@@ -182,7 +186,7 @@ class Study:
         if key in self._runs and stepper is None:
             return self._runs[key]
         ctl = self.controller(controller, model, model_scale, gains)
-        sim_plant = self.plant(plant, config.plant_dt) if plant is not None else None
+        sim_plant = self.plant(plant, config.plant_dt)
         res = simulate(self.robot, self.specs, ctl, traj, config, self.chain, sim_plant, theta, seed, stepper)
         res.metrics["plant"] = plant.name if plant is not None else "ideal"
         if keep and stepper is None:

@@ -32,7 +32,7 @@ from modelgen.description import Robot
 from modelgen.description.plant_file import PlantProfile
 from modelgen.model.dynamics import PARAMETER_NAMES, body_parameters
 from modelgen.model.interfaces import DynamicsModel
-from modelgen.model.spec import ldlt_solve
+from modelgen.model.spec import FunctionSpec, ldlt_solve
 from modelgen.verify.c_library import cached_shared_library
 
 
@@ -62,7 +62,48 @@ def _point_inertia(mass: float, r: np.ndarray) -> np.ndarray:
     return mass * (float(r @ r) * np.eye(3) - np.outer(r, r))
 
 
-class Plant:
+class SteppedPlant:
+    """What every plant offers the sample loops: one RK4 step ``_step`` (x, tau, theta) -> x, as
+    CasADi's C for a loop written in C, and as a segment of steps, compiled."""
+
+    plant_dt: float
+    _compiled: dict[int, ca.Function]
+
+    @property
+    def _step(self) -> ca.Function:
+        raise NotImplementedError
+
+    def step_source(self, name: str = "plant_step") -> str:
+        """One RK4 plant step, (x, tau, theta) -> x after one plant_dt, as CasADi's C function ``name``
+        (for loops written in C: modelgen.sim.profile_loop)."""
+        f = ca.Function(name, self._step.sx_in(), self._step.call(self._step.sx_in()))
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        cg.add(f)
+        return cg.dump()
+
+    def segment(self, steps: int) -> ca.Function:
+        """(x, tau per plant step (n x steps), theta) -> the state after each step (size x steps)."""
+        return self._step.mapaccum("plant_segment", steps, [0], [0])
+
+    def compiled_segment(self, steps: int) -> ca.Function:
+        """:meth:`segment` as C compiled once per content (CasADi's code generator, gcc -O2) and
+        loaded; the build is cached on disk by the hash of its source (``plants`` in the cache root),
+        so workers and later runs reuse it. Falls back to the interpreted function where no C
+        compiler is found."""
+        if steps in self._compiled:
+            return self._compiled[steps]
+        seg = self.segment(steps)
+        if shutil.which("gcc") is None:
+            self._compiled[steps] = seg
+            return seg
+        cg = ca.CodeGenerator(f"{seg.name()}.c", {"with_header": False})
+        cg.add(seg)
+        lib = cached_shared_library({"plant.c": cg.dump().encode()}, "plants")
+        self._compiled[steps] = ca.external(seg.name(), str(lib))
+        return self._compiled[steps]
+
+
+class Plant(SteppedPlant):
     """A robot's plant under one profile (see the module docstring)."""
 
     def __init__(self, robot: Robot, model: DynamicsModel, profile: PlantProfile, plant_dt: float = 1e-5):
@@ -229,35 +270,6 @@ class Plant:
         # columns of M and the four stages): 29 % fewer operations for the SPRINTA's calibrated plant
         return ca.Function("plant_step", [x, tau, theta], [ca.cse(x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))])
 
-    def step_source(self, name: str = "plant_step") -> str:
-        """One RK4 plant step, (x, tau, theta) -> x after one plant_dt, as CasADi's C function ``name``
-        (for loops written in C: modelgen.sim.profile_loop)."""
-        f = ca.Function(name, self._step.sx_in(), self._step.call(self._step.sx_in()))
-        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        cg.add(f)
-        return cg.dump()
-
-    def segment(self, steps: int) -> ca.Function:
-        """(x, tau per plant step (n x steps), theta) -> the state after each step (size x steps)."""
-        return self._step.mapaccum("plant_segment", steps, [0], [0])
-
-    def compiled_segment(self, steps: int) -> ca.Function:
-        """:meth:`segment` as C compiled once per content (CasADi's code generator, gcc -O2) and
-        loaded; the build is cached on disk by the hash of its source (``plants`` in the cache root),
-        so workers and later runs reuse it. Falls back to the interpreted function where no C
-        compiler is found."""
-        if steps in self._compiled:
-            return self._compiled[steps]
-        seg = self.segment(steps)
-        if shutil.which("gcc") is None:
-            self._compiled[steps] = seg
-            return seg
-        cg = ca.CodeGenerator(f"{seg.name()}.c", {"with_header": False})
-        cg.add(seg)
-        lib = cached_shared_library({"plant.c": cg.dump().encode()}, "plants")
-        self._compiled[steps] = ca.external(seg.name(), str(lib))
-        return self._compiled[steps]
-
     def initial_state(self, q0: np.ndarray) -> np.ndarray:
         """At rest at motor angles q0 (the arm side aligned, no torque)."""
         n, lay = self.robot.n, self.layout
@@ -280,4 +292,44 @@ class Plant:
         return x
 
 
-__all__ = ["Plant", "StateLayout"]
+class RigidPlant(SteppedPlant):
+    """The description's rigid model as a plant: the generated forward dynamics (the model catalogue's
+    ``forward_dynamics``) under RK4, with ideal actuation and sensing (the ideal profile: no delay,
+    no noise) and no parameters. It offers what the sample loops use of :class:`Plant`, so the Python
+    loop and the C loop run it as they run a profile."""
+
+    def __init__(self, robot: Robot, specs: list[FunctionSpec], plant_dt: float = 1e-5):
+        self.robot, self.plant_dt = robot, plant_dt
+        self.profile = PlantProfile("rigid", note="the description's rigid model, ideal actuation and sensing")
+        self.layout = StateLayout(robot.n, False, False)
+        self._forward_dynamics = {s.name: s for s in specs}["forward_dynamics"].function
+        self._compiled: dict[int, ca.Function] = {}
+
+    def parameters(self, profile: PlantProfile | None = None) -> np.ndarray:
+        return np.zeros(0)
+
+    @cached_property
+    def _step(self) -> ca.Function:
+        n, h, fd = self.robot.n, self.plant_dt, self._forward_dynamics
+        x, tau, theta = ca.SX.sym("x", 2 * n), ca.SX.sym("tau", n), ca.SX.sym("theta", 0)
+
+        def f(s: ca.SX) -> ca.SX:
+            return ca.vertcat(s[n:], fd(s[:n], s[n:], tau))
+
+        k1 = f(x)
+        k2 = f(x + h / 2 * k1)
+        k3 = f(x + h / 2 * k2)
+        k4 = f(x + h * k3)
+        return ca.Function("plant_step", [x, tau, theta], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+
+    def initial_state(self, q0: np.ndarray) -> np.ndarray:
+        return np.concatenate([q0, np.zeros_like(q0)])
+
+    def static_deflection(self, x: np.ndarray) -> np.ndarray:
+        return x
+
+
+SimulatedPlant = Plant | RigidPlant
+
+
+__all__ = ["Plant", "RigidPlant", "SimulatedPlant", "StateLayout", "SteppedPlant"]

@@ -1,6 +1,8 @@
-"""The whole closed loop in C on a plant profile: the generated controller step, the profile's RK4
-step (CasADi's C of :meth:`Plant._step`) and the sample loop of :func:`simulate`, compiled into one
-shared library per content and run in one call (``templates/c/profile_loop.c.j2``).
+"""The whole closed loop in C: the generated controller step, the plant's RK4 step (CasADi's C of a
+plant profile's step or of the rigid model's, :class:`~modelgen.sim.plant.SteppedPlant`) and the
+sample loop of :func:`simulate`, compiled into one shared library per content and run in one call
+(``templates/c/sample_loop.c.j2``, the one sample loop in C: the C engine of ``modelgen simulate``
+and of the batches).
 
 It computes what :func:`~modelgen.sim.simulation.simulate` computes with the same generated step
 as its stepper, number for number: the noise is drawn here from the same generator in the same
@@ -20,7 +22,7 @@ from modelgen import __version__
 from modelgen.control import Controller
 from modelgen.errors import ModelgenError
 from modelgen.fileio import content_hash
-from modelgen.sim.plant import Plant
+from modelgen.sim.plant import SimulatedPlant
 from modelgen.sim.simulation import SimulationConfig, SimulationResult, compute_metrics, tick_metrics
 from modelgen.sim.trajectory import Trajectory
 from modelgen.templates import environment
@@ -31,17 +33,17 @@ _LOADED: dict[tuple, Any] = {}  # per process: what determines a loop library ->
 _DOUBLE_P = ctypes.POINTER(ctypes.c_double)
 
 
-def loop_library(package: dict[str, bytes], prefix: str, controller: Controller, plant: Plant) -> Any:
+def loop_library(package: dict[str, bytes], prefix: str, controller: Controller, plant: SimulatedPlant) -> Any:
     """The compiled loop of ``controller`` (its package's source) on ``plant``'s step, cached on
     disk by the hash of everything compiled into it and loaded once per process."""
     robot = plant.robot
     # the plant step depends on the layout and the step, not on the profile's numbers (inputs)
-    quick = (content_hash(package), controller.c_name, plant.layout, plant.plant_dt, robot.hash)
+    quick = (content_hash(package), controller.c_name, type(plant).__name__, plant.layout, plant.plant_dt, robot.hash)
     if quick in _LOADED:
         return _LOADED[quick]
     loop = (
         environment("c")
-        .get_template("profile_loop.c.j2")
+        .get_template("sample_loop.c.j2")
         .render(
             prefix=prefix,
             controller=controller.c_name,
@@ -68,7 +70,7 @@ def run_profile_loop(
     controller: Controller,
     traj: Trajectory,
     config: SimulationConfig,
-    plant: Plant,
+    plant: SimulatedPlant,
     theta: np.ndarray | None,
     seed: int,
     chain: Any = None,

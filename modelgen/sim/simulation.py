@@ -16,14 +16,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from modelgen.control import Controller
 from modelgen.description import Robot
 from modelgen.model.kinematics import KinematicChain
 from modelgen.model.spec import FunctionSpec
-from modelgen.sim.plant import Plant
+from modelgen.sim.plant import RigidPlant, SimulatedPlant
 from modelgen.sim.trajectory import Trajectory
 
 
@@ -69,23 +68,6 @@ class SimulationResult:
         return "\n".join(rows) + "\n"
 
 
-def plant_segment(specs: list[FunctionSpec], n: int, dt: float, steps: int) -> ca.Function:
-    """x_next trajectory over `steps` RK4 steps of the full model with the torque held."""
-    fd = {s.name: s for s in specs}["forward_dynamics"].function
-    x = ca.SX.sym("x", 2 * n)
-    tau = ca.SX.sym("tau", n)
-
-    def f(s):
-        return ca.vertcat(s[n:], fd(s[:n], s[n:], tau))
-
-    k1 = f(x)
-    k2 = f(x + dt / 2 * k1)
-    k3 = f(x + dt / 2 * k2)
-    k4 = f(x + dt * k3)
-    step = ca.Function("rk4", [x, tau], [x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
-    return step.mapaccum("segment", steps)
-
-
 def simulate(
     robot: Robot,
     plant_specs: list[FunctionSpec],
@@ -93,7 +75,7 @@ def simulate(
     traj: Trajectory,
     config: SimulationConfig = SimulationConfig(),
     chain: KinematicChain | None = None,
-    plant: Plant | None = None,
+    plant: SimulatedPlant | None = None,
     theta: np.ndarray | None = None,
     seed: int = 0,
     stepper: Any = None,
@@ -101,12 +83,12 @@ def simulate(
     """One closed-loop run of ``controller`` tracking ``traj``; ``chain`` (the robot's kinematic chain,
     for the Cartesian metrics) may be passed to spare rebuilding it.
 
-    The plant is the rigid model of ``plant_specs`` (its generated forward dynamics), or ``plant``
-    (a :class:`~modelgen.sim.plant.Plant` profile) with parameters ``theta`` (default: the
-    profile's) and encoder noise drawn from ``seed``. ``stepper`` (an object with the controller's
-    ``evaluate``) computes each sample's torque instead of ``controller``: the generated float32 C on
-    the host or on the target (:mod:`modelgen.verify.pil`); ``controller`` still names the law and
-    its sample period for the metrics."""
+    The plant is ``plant`` (a :class:`~modelgen.sim.plant.Plant` profile or the rigid model) or, by
+    default, the rigid model of ``plant_specs`` (their forward dynamics, :class:`RigidPlant`), with
+    parameters ``theta`` (default: the profile's) and encoder noise drawn from ``seed``. ``stepper``
+    (an object with the controller's ``evaluate``) computes each sample's torque instead of
+    ``controller``: the generated C on the host or on the target (:mod:`modelgen.verify.pil`);
+    ``controller`` still names the law and its sample period for the metrics."""
     n = robot.n
     Ts = controller.sample_period
     steps = int(round(Ts / config.plant_dt))
@@ -116,22 +98,17 @@ def simulate(
     n_samples = int(np.floor(traj.t[-1] / Ts + 1e-9))
     # the arm starts at rest on the first demand point; a demand that starts moving at once (constant
     # speed, the circle) is a velocity step, as on the real robot
-    if plant is None:
-        seg = plant_segment(plant_specs, n, config.plant_dt, steps)
-        x = np.concatenate([traj.q[0], np.zeros(n)])
-        delay, noise, th = 0, 0.0, None
-        motor_q, motor_qd, arm_q = (lambda s: s[:n]), (lambda s: s[n : 2 * n]), None
-    else:
-        if abs(plant.plant_dt - config.plant_dt) > 1e-15:
-            raise ValueError("the plant was built for another plant step")
-        seg = plant.compiled_segment(steps)
-        th = plant.parameters() if theta is None else np.asarray(theta, dtype=float)
-        x = plant.static_deflection(plant.initial_state(traj.q[0]))
-        delay = int(round(plant.profile.delay_fraction * steps))
-        noise = plant.profile.encoder_noise_counts / cpr
-        lay = plant.layout
-        motor_q, motor_qd = lay.motor_q, lay.motor_qd
-        arm_q = lay.arm_q if lay.torsion else None
+    plant = plant if plant is not None else RigidPlant(robot, plant_specs, config.plant_dt)
+    if abs(plant.plant_dt - config.plant_dt) > 1e-15:
+        raise ValueError("the plant was built for another plant step")
+    seg = plant.compiled_segment(steps)
+    th = plant.parameters() if theta is None else np.asarray(theta, dtype=float)
+    x = plant.static_deflection(plant.initial_state(traj.q[0]))
+    delay = int(round(plant.profile.delay_fraction * steps))
+    noise = plant.profile.encoder_noise_counts / cpr
+    lay = plant.layout
+    motor_q, motor_qd = lay.motor_q, lay.motor_qd
+    arm_q = lay.arm_q if lay.torsion else None
     rng = np.random.default_rng(seed)
     z = controller.initial_state()
     q_prev_meas = None
@@ -162,7 +139,7 @@ def simulate(
         tau_steps = np.tile(tau[:, None], (1, steps))
         if delay:
             tau_steps[:, :delay] = tau_prev[:, None]
-        xs = np.array(seg(x, tau_steps) if th is None else seg(x, tau_steps, th))
+        xs = np.array(seg(x, tau_steps, th))
         for j in range(0, steps, config.decimation):
             tj = t + j * config.plant_dt
             xj = x if j == 0 else xs[:, j - 1]
