@@ -64,7 +64,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=12)
     ap.add_argument(
         "--engine",
-        choices=["c", "casadi", "both"],
+        choices=["c", "python", "both"],
         default="both",
         help="the controller step: the generated C, the CasADi function, or each in turn",
     )
@@ -75,7 +75,7 @@ def main() -> None:
         help="also measure the C engine with this plant step (modelgen montecarlo --plant-dt)",
     )
     args = ap.parse_args()
-    for engine in ("c", "casadi") if args.engine == "both" else (args.engine,):
+    for engine in ("c", "python") if args.engine == "both" else (args.engine,):
         report(measure(args.runs, engine))
     if args.plant_dt:
         report(measure(args.runs, "c", args.plant_dt))

@@ -12,6 +12,7 @@ import click
 
 from modelgen import __version__
 from modelgen.errors import ModelgenError
+from modelgen.sim.engines import BATCH_ENGINES, GENERATED_F32, Engine
 
 # modelgen.description.TIME_SCALINGS, restated so that --help imports no stage (tests/test_cli_errors.py checks)
 _TIME_SCALINGS = ("constant_speed", "trapezoidal", "quintic")
@@ -402,7 +403,7 @@ def trajectory(robot: str, name: str, out_file: str | None, time_scaling: str | 
 )
 @click.option(
     "--engine",
-    type=click.Choice(["python", "c", "host-f32", "pil"]),
+    type=click.Choice([e.value for e in Engine]),
     default="python",
     show_default=True,
     help="the Python reference loop (the CasADi step); the whole loop in C (the generated double step, the same "
@@ -441,11 +442,12 @@ def simulate(
     r = _robot(robot)
     study = Study(r, load_gains(r, gains))
     plant = study.plant_file.profile(plant_name)
-    if engine == "python":
+    engine = Engine(engine)
+    if engine is Engine.PYTHON:
         run_gains = study.experiment_gains(plant) if gains is None else study.default_gains
         scaling = time_scaling or study.experiment_scaling(plant)
         res = study.run(controller, traj, model, model_scale, config, run_gains, time_scaling=scaling, plant=plant)
-    elif engine in ("pil", "host-f32"):
+    elif engine in GENERATED_F32:
         from modelgen.analysis.pil import generated_step_run
 
         if model_scale != 1.0 or gains is not None:
@@ -898,11 +900,11 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
 )
 @click.option(
     "--engine",
-    type=click.Choice(["casadi", "c"]),
-    default="c",
+    type=click.Choice([e.value for e in BATCH_ENGINES]),
+    default=Engine.C.value,
     show_default=True,
-    help="the controller step: the generated C (each worker compiles the shipped package once) or the "
-    "CasADi function in Python",
+    help="c: the whole loop in C with the generated double step (each worker compiles the shipped package "
+    "once); python: the Python loop with the CasADi step (the same sample loop and plant)",
 )
 @click.option(
     "--plant-dt",
@@ -961,7 +963,7 @@ def montecarlo(
             store,
             client,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
-            engine=engine,
+            engine=Engine(engine),
             plant_dt=plant_dt,
         )
     check = summary.get("step_check")

@@ -88,7 +88,7 @@ def test_generated_c_engine_runs_as_the_casadi_engine_and_ships_to_workers(
     differ only by rounding, which could flip one command count and is not seen at the metrics'
     printed precision; and the cluster gives the serial C-engine results."""
     monkeypatch.setenv("MODELGEN_CACHE", str(tmp_path / "cache"))  # a cold package cache
-    casadi = run_batch(_c_specs(sprinta_study, (0, 1), "casadi"), ResultStore(tmp_path / "a")).results
+    casadi = run_batch(_c_specs(sprinta_study, (0, 1), "python"), ResultStore(tmp_path / "a")).results
     serial = run_batch(_c_specs(sprinta_study, (0, 1), "c"), ResultStore(tmp_path / "b"))
     on_cluster = run_batch(_c_specs(sprinta_study, (0, 1), "c"), ResultStore(tmp_path / "c"), cluster)
     assert serial.ran == on_cluster.ran == 4
@@ -98,7 +98,7 @@ def test_generated_c_engine_runs_as_the_casadi_engine_and_ships_to_workers(
             assert b[key] == pytest.approx(a[key], rel=1e-9), key
     # the keys differ by engine, and the CasADi engine's keys are those of specs without one
     assert {s.key for s in _c_specs(sprinta_study, (0,), "c")}.isdisjoint(
-        {s.key for s in _c_specs(sprinta_study, (0,), "casadi")}
+        {s.key for s in _c_specs(sprinta_study, (0,), "python")}
     )
     assert _specs(sprinta_study, [0])[0].key == run_spec(sprinta_study, "pid", "circle", PLANT, seed=0).key
 

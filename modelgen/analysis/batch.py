@@ -29,6 +29,7 @@ from typing import Any
 from modelgen.description import Gains
 from modelgen.description.plant_file import PlantProfile, profile_table
 from modelgen.fileio import cache_root
+from modelgen.sim.engines import BATCH_ENGINES, Engine
 from modelgen.sim.simulation import SimulationConfig
 
 
@@ -46,7 +47,7 @@ class RunSpec:
     seed: int = 0
     model_scale: float = 1.0
     config: SimulationConfig = SimulationConfig()
-    engine: str = "casadi"  # the controller step: the CasADi function, or "c": the generated C (c_engine)
+    engine: Engine = Engine.PYTHON  # BATCH_ENGINES: the CasADi step in Python, or the whole loop in C
 
     @property
     def key(self) -> str:
@@ -63,8 +64,8 @@ class RunSpec:
             "config": dataclasses.asdict(self.config),
             "version": 1,  # bump when what a run computes changes
         }
-        if self.engine != "casadi":  # keys of CasADi-engine runs stay those stored before engines existed
-            content["engine"] = self.engine
+        if self.engine is not Engine.PYTHON:  # keys of Python-engine runs stay those stored before engines
+            content["engine"] = self.engine.value
         return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:24]
 
 
@@ -79,7 +80,7 @@ def run_spec(
     gains: Gains | None = None,
     seed: int = 0,
     config: SimulationConfig | None = None,
-    engine: str = "casadi",
+    engine: Engine = Engine.PYTHON,
 ) -> RunSpec:
     """A spec from a :class:`~modelgen.analysis.study.Study`'s robot and data files; the gains and the
     time scaling default to the experiment's on a calibrated plant (as the study's comparison runs)."""
@@ -87,6 +88,7 @@ def run_spec(
     time_scaling = time_scaling or study.experiment_scaling(plant)
     source = study.robot.source
     robot = source.builtin if source.builtin is not None else str(source.path)
+    engine = Engine.parse(engine)
     return RunSpec(
         robot,
         study.robot.hash,
@@ -168,7 +170,7 @@ def execute(spec: RunSpec, package: dict[str, bytes] | None = None) -> dict[str,
     study = _study(spec)
     gains = _gains(spec)
     stepper = None
-    if spec.engine == "c":
+    if spec.engine is Engine.C:
         if package is None:
             raise ValueError("a C-engine run needs its package's source")
         ctl = study.controller(spec.controller, spec.model, spec.model_scale, gains)
@@ -182,8 +184,8 @@ def execute(spec: RunSpec, package: dict[str, bytes] | None = None) -> dict[str,
         res = run_profile_loop(run, study.robot, ctl, traj, spec.config, plant, None, spec.seed, study.chain)
         res.metrics["plant"] = spec.plant.name
         return json.loads(json.dumps(res.metrics))
-    elif spec.engine != "casadi":
-        raise ValueError(f"unknown engine {spec.engine!r}")
+    elif spec.engine is not Engine.PYTHON:
+        raise ValueError(f"a batch runs {', '.join(BATCH_ENGINES)}, not {spec.engine!r}")
     res = study.run(
         spec.controller,
         spec.test,

@@ -21,8 +21,6 @@ from modelgen.control import Controller
 from modelgen.errors import ModelgenError
 from modelgen.verify.c_library import cached_shared_library
 
-ENGINES = ("casadi", "c")  # the controller step as the CasADi function in Python, or the generated C
-
 _LOADED: dict[Path, ctypes.CDLL] = {}  # per process: library -> loaded
 
 

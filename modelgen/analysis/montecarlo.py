@@ -19,6 +19,7 @@ import numpy as np
 from modelgen.analysis.batch import ResultStore, RunSpec, run_batch, run_spec
 from modelgen.analysis.study import Study
 from modelgen.description.plant_file import Friction, PlantProfile
+from modelgen.sim.engines import Engine
 from modelgen.sim.simulation import SimulationConfig
 
 STEP_TOLERANCE = 0.01  # the largest relative change of a metric a coarser plant step may make
@@ -77,7 +78,7 @@ def plan_runs(
     draws: Draws,
     base: PlantProfile | None = None,
     tests: tuple[str, ...] | None = None,
-    engine: str = "casadi",
+    engine: Engine = Engine.PYTHON,
     plant_dt: float | None = None,
 ) -> list[tuple[int, RunSpec]]:
     """(draw index, spec) for every draw, controller (name, feedforward model) and test; ``engine``:
@@ -115,7 +116,7 @@ def step_check(
     store: ResultStore,
     client: Any = None,
     tests: tuple[str, ...] | None = None,
-    engine: str = "casadi",
+    engine: Engine = Engine.PYTHON,
 ) -> dict[str, Any]:
     """What a coarser plant step changes: every controller and test on the study plant and on the
     stiffest draw, at the study's step and at ``plant_dt``; the largest relative change of |E|max
@@ -189,7 +190,7 @@ def monte_carlo(
     client: Any = None,
     progress: Callable[[int, int], None] | None = None,
     tests: tuple[str, ...] | None = None,
-    engine: str = "casadi",
+    engine: Engine = Engine.PYTHON,
     plant_dt: float | None = None,
 ) -> dict[str, Any]:
     """Every controller on every draw and test (a resumable batch), summarised. With ``plant_dt``
@@ -210,7 +211,7 @@ def monte_carlo(
     return {
         "draws": draws.__dict__,
         "base_profile": study.study_plant.name,
-        "engine": engine,
+        "engine": Engine.parse(engine).value,
         "plant_dt_s": planned[0][1].config.plant_dt if planned else study.comparison_config.plant_dt,
         "step_check": check,
         "ran": report.ran,

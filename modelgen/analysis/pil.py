@@ -13,17 +13,16 @@ import numpy as np
 
 from modelgen.analysis.study import Study
 from modelgen.codegen import package_files, write_package
+from modelgen.sim.engines import GENERATED_F32, Engine
 from modelgen.sim.simulation import SimulationConfig, SimulationResult
 from modelgen.verify.pil import HostStep, PilStep, build_pil
-
-ENGINES = ("host-f32", "pil")
 
 
 def generated_step_run(
     study: Study,
     controller: str,
     trajectory: str,
-    engine: str,
+    engine: Engine,
     model: str = "simplified",
     config: SimulationConfig = SimulationConfig(),
     plant: Any = None,
@@ -31,8 +30,8 @@ def generated_step_run(
 ) -> SimulationResult:
     """One run; with ``engine="pil"`` its metrics gain ``pil_step_instructions`` (max, mean, min and
     the count of every sample's step, Cortex-M4F instructions)."""
-    if engine not in ENGINES:
-        raise ValueError(f"engine must be one of {', '.join(ENGINES)}")
+    if engine not in GENERATED_F32:
+        raise ValueError(f"engine must be one of {', '.join(GENERATED_F32)}")
     robot = study.robot
     ctl = study.controller(controller, model)
     with tempfile.TemporaryDirectory() as tmp:
@@ -53,7 +52,7 @@ def generated_step_run(
                 stepper=stepper,
             )
 
-        if engine == "host-f32":
+        if engine is Engine.HOST_F32:
             host = HostStep(package, robot.name, ctl.c_name, robot.n, len(ctl.parameters), ctl.n_state, Path(tmp) / "h")
             return run(host)
         elf = build_pil(package, robot.name, ctl.c_name, robot.n, Path(tmp) / "pil")
@@ -80,7 +79,7 @@ def pil_study(
     for test in tests or study.study_plan.tests:
         for name, model in controllers:
             res = generated_step_run(
-                study, name, test, "pil", model, study.comparison_config, plant, study.experiment_scaling(plant)
+                study, name, test, Engine.PIL, model, study.comparison_config, plant, study.experiment_scaling(plant)
             )
             counts = res.metrics["pil_step_instructions"]
             ctl = study.controller(name, model)
@@ -97,4 +96,4 @@ def pil_study(
     return {"rows": rows}
 
 
-__all__ = ["ENGINES", "generated_step_run", "pil_study"]
+__all__ = ["generated_step_run", "pil_study"]
