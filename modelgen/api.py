@@ -25,7 +25,10 @@ from modelgen.codegen import PRECISIONS, package_files
 from modelgen.codegen import write_package as _write_package
 from modelgen.control import Controller, build_controller, build_controllers, registry
 from modelgen.description import Gains, Robot, load_gains, load_robot, load_study
+from modelgen.description.plant_file import PlantProfile
+from modelgen.errors import ModelgenError
 from modelgen.model.bundle import DerivedModel
+from modelgen.sim.engines import GENERATED_F32, Engine
 from modelgen.sim.simulation import SimulationConfig, SimulationResult
 from modelgen.sim.simulation import simulate as _simulate
 from modelgen.sim.trajectory import make_trajectory
@@ -87,6 +90,49 @@ def simulate(
     )
 
 
+def run_engine(
+    study: Study,
+    controller: str,
+    trajectory: str,
+    engine: Engine,
+    model: str = "simplified",
+    model_scale: float = 1.0,
+    config: SimulationConfig | None = None,
+    plant: PlantProfile | None = None,
+    time_scaling: str | None = None,
+    gains_given: bool = False,
+) -> SimulationResult:
+    """One run of ``modelgen simulate``: ``controller`` on ``trajectory`` on ``plant`` (default the
+    study's plant profile) by ``engine``, with the experiment's gains and time scaling on a calibrated
+    plant unless the caller gave its own gains (``gains_given``: the study's data file is the user's)."""
+    config = config or SimulationConfig()
+    plant = plant or study.plant_file.profile(None)
+    scaling = time_scaling or study.experiment_scaling(plant)
+    if engine is not Engine.PYTHON and (model_scale != 1.0 or gains_given):
+        raise ModelgenError(
+            f"--engine {engine}: runs the generated controllers, whose gains and model are built in "
+            "(no --gains, no --model-scale)"
+        )
+    if engine is Engine.PYTHON:
+        gains = study.experiment_gains(plant) if not gains_given else study.default_gains
+        return study.run(controller, trajectory, model, model_scale, config, gains, time_scaling=scaling, plant=plant)
+    if engine in GENERATED_F32:
+        from modelgen.analysis.pil import generated_step_run
+
+        return generated_step_run(study, controller, trajectory, engine, model, config, plant, scaling)
+    # the whole loop in C with the generated double step, on the same plant
+    from modelgen.analysis.c_engine import step_package
+    from modelgen.sim.profile_loop import loop_library, run_profile_loop
+
+    ctl = study.controller(controller, model, gains=study.experiment_gains(plant))
+    sim_plant = study.plant(plant, config.plant_dt)
+    run = loop_library(step_package(study, ctl), study.robot.name, ctl, sim_plant)
+    traj = study.trajectory(trajectory, scaling)
+    res = run_profile_loop(run, study.robot, ctl, traj, config, sim_plant, None, 0, study.chain)
+    res.metrics["plant"] = plant.name
+    return res
+
+
 def study(robot: Robot, gains: Gains | None = None, derived: DerivedModel | None = None) -> Study:
     """A :class:`Study` of the robot with its data files (or the given gains)."""
     return Study(robot, gains, load_study(robot), derived)
@@ -105,6 +151,7 @@ __all__ = [
     "load_gains",
     "load_robot",
     "registry",
+    "run_engine",
     "simulate",
     "study",
     "write_package",

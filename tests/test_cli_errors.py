@@ -28,7 +28,7 @@ def test_debug_shows_the_exception(monkeypatch):
 
 
 def test_cli_time_scalings_are_the_study_files():
-    from modelgen import cli
+    from modelgen.cli import common
     from modelgen.description import TIME_SCALINGS
 
-    assert cli._TIME_SCALINGS == TIME_SCALINGS
+    assert common._TIME_SCALINGS == TIME_SCALINGS

@@ -1,0 +1,251 @@
+"""The main job and its stages run alone: build, accuracy, report, budget."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+from modelgen.cli.common import (
+    ROBOT_HELP,
+    _robot,
+    main,
+    robot_argument,
+)
+
+
+class _RichStages:
+    """Live status per stage on stderr: a spinner and elapsed time, a bar where the stage counts."""
+
+    def __init__(self):
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+        self.console = Console(stderr=True)
+        if not self.console.is_terminal:  # a log: the final state of each stage, not truncated
+            self.console = Console(stderr=True, width=120)
+        self.progress = Progress(
+            SpinnerColumn(finished_text="[green]done"),
+            TextColumn("{task.description}"),
+            BarColumn(bar_width=24),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=self.console,
+        )
+        self._task = None
+
+    def __enter__(self):
+        self.progress.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.progress.stop()
+
+    def stage(self, name, total=None):
+        from contextlib import contextmanager
+
+        @contextmanager
+        def run():
+            self._task = self.progress.add_task(name, total=total)
+            try:
+                yield
+            finally:
+                t = self.progress.tasks[-1]
+                self.progress.update(self._task, total=t.total or 1, completed=t.total or 1)
+
+        return run()
+
+    def advance(self):
+        if self._task is not None:  # advance outside a stage: nothing to move
+            self.progress.advance(self._task)
+
+
+@main.command(
+    help=f"""Run the whole chain for ROBOT and write C, checks, budgets and the report.
+
+    ROBOT is {ROBOT_HELP}. Stages: derive the symbolic model; generate the model and
+    controller C (double and float32); compile it and verify it against CasADi and the SymPy
+    reference; simulate the robot's tests; assess the simplified models; measure the timing
+    budgets (Cortex-M4F under QEMU, callgrind); write the report. OUT gets c/ (the firmware
+    package), simulations/, accuracy.json, budgets.json, report/ (report.html, report.md,
+    figures/) and summary.json. Exits 1 when a check fails, 2 on bad input (nothing written)."""
+)
+@robot_argument
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="output folder (default: build/ROBOT); replaced only when everything is written",
+)
+@click.option(
+    "--gains",
+    type=click.Path(dir_okay=False, exists=True),
+    default=None,
+    help="controller data file (default: the robot's built-in one; a description file without one "
+    "builds the model only)",
+)
+@click.option("--no-budgets", is_flag=True, help="leave the timing budgets out (no QEMU or valgrind needed)")
+def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool) -> None:
+    from pathlib import Path
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from modelgen.pipeline import build as run_build
+    from modelgen.pipeline import load_inputs, write_build
+
+    inputs = load_inputs(_robot(robot), gains)  # bad data files fail here, before anything is computed
+    r = inputs.robot
+    out = Path(out_dir) if out_dir else Path("build") / r.name
+    with _RichStages() as stages:
+        res = run_build(inputs, out, stages, budgets=not no_budgets)
+    write_build(res)
+    con = Console(width=120)
+    table = Table(title=f"modelgen build {r.name}: checks", show_lines=False)
+    table.add_column("check")
+    table.add_column("result")
+    table.add_column("detail")
+    for c in res.checks:
+        table.add_row(c.name, {True: "[green]pass", False: "[red]FAIL", None: "skipped"}[c.passed], c.detail)
+    con.print(table)
+    for k, v in res.headline.items():
+        con.print(f"  {k}: {v}")
+    budgets_json = "budgets.json, " if "budgets.json" in res.files else ""
+    con.print(
+        f"wrote {out}/: c/ ({sum(1 for k in res.files if k.startswith('c/'))} files), "
+        f"report/report.html, report/report.md, {budgets_json}accuracy.json, "
+        f"simulations/ ({sum(1 for k in res.files if k.startswith('simulations/'))} runs), summary.json "
+        f"in {res.timings['total']:.0f} s"
+    )
+    if not res.passed:
+        con.print("[red]build FAILED: a check did not pass (see above)")
+        sys.exit(1)
+    con.print("[green]build passed: every check passed")
+
+
+@main.command()
+@robot_argument
+@click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
+def accuracy(robot: str, as_json: bool) -> None:
+    """Torque error of each simplified model against the full model: per test trajectory and over a
+    workspace sample, split into inertia, Coriolis and gravity terms, and the eq. 96 sparsity-pattern
+    and averaging-sample study (MODELLING.md decision 10)."""
+    from modelgen.pipeline import accuracy_stage, load_inputs
+
+    acc = accuracy_stage(load_inputs(_robot(robot)).study())
+    click.echo(json.dumps(acc.to_dict(), indent=2) if as_json else acc.table())
+
+
+@main.command()
+@robot_argument
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="output folder (default: build/ROBOT/report)",
+)
+@click.option("--gains", type=click.Path(dir_okay=False, exists=True), default=None, help="controller data file")
+@click.option("--no-budgets", is_flag=True, help="leave the timing budgets out (no QEMU or valgrind needed)")
+@click.option(
+    "--studies",
+    "studies_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="folder of stored study records (default: build/ROBOT/studies, where fairtune, montecarlo and "
+    "sensitivity write them)",
+)
+def report(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool, studies_dir: str | None) -> None:
+    """Write ROBOT's model-accuracy and controller report: report.html (self-contained, figures
+    embedded), report.md with figures/*.png, and report.json with every number as data.
+
+    Sections: model accuracy (each simplified model against the full one, per term, with its cost),
+    the simulated tables beside the thesis's numbers with the figures of each test, the stored
+    studies (fair tuning, Monte Carlo box plots, sensitivity; read from their records, never re-run),
+    the transmission (figure 2 and what the tests ask of each motor), the timing budgets and the
+    provenance."""
+    from pathlib import Path
+
+    from modelgen.fileio import write_tree_atomically
+    from modelgen.pipeline import load_inputs, report_only
+
+    inputs = load_inputs(_robot(robot), gains, studies_path=studies_dir)
+    out = Path(out_dir) if out_dir else Path("build") / inputs.robot.name / "report"
+    with _RichStages() as stages:
+        files = report_only(inputs, stages, with_budgets=not no_budgets)
+    write_tree_atomically(files, out)
+    click.echo(
+        f"wrote {out}/report.html, {out}/report.md, {out}/report.json and "
+        f"{sum(1 for k in files if k.startswith('figures/'))} figures in {out}/figures"
+    )
+
+
+@main.command()
+@robot_argument
+@click.option(
+    "--package",
+    "package_dir",
+    type=click.Path(file_okay=False, exists=True),
+    default=None,
+    help="a generated package to measure (default: generate ROBOT's package afresh in a temporary folder)",
+)
+@click.option(
+    "--budgets",
+    "budgets_file",
+    type=click.Path(dir_okay=False, exists=True),
+    default=None,
+    help="budget data file (default: the robot's built-in one, or DESCRIPTION.budgets.toml beside a file)",
+)
+@click.option(
+    "--out",
+    "out_file",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="JSON file for the table (default: build/ROBOT/budgets.json)",
+)
+@click.option(
+    "--write-budgets",
+    "write_budgets",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="also write a budget data file tightened to these measurements (+3 %% M4, +20 %% host)",
+)
+def budget(
+    robot: str, package_dir: str | None, budgets_file: str | None, out_file: str | None, write_budgets: str | None
+) -> None:
+    """Measure ROBOT's generated C against its timing budgets and print the table.
+
+    Per function and controller step: arithmetic operations and transcendental calls (static),
+    Cortex-M4F instructions per call of the float32 build under qemu-system-arm (worst case and
+    mean over a sweep of inputs, with microseconds at the stated clock and the share of the
+    sample period), host instructions per call under callgrind, and ns per call from the bench
+    main (reported only). Exits 1 when a budget is exceeded or a measure could not be made."""
+    import tempfile
+    from pathlib import Path
+
+    from modelgen import api
+    from modelgen.fileio import write_file_atomically
+    from modelgen.pipeline import load_inputs
+    from modelgen.verify.budgets import measure
+
+    inputs = load_inputs(_robot(robot), budgets_path=budgets_file)
+    r, budgets = inputs.robot, inputs.budgets
+    with tempfile.TemporaryDirectory(prefix="modelgen-") as tmp:
+        if package_dir:
+            package = Path(package_dir)
+        else:
+            package = api.write_package(api.generate(api.derive(r), inputs.gains), Path(tmp) / r.name)
+        report = measure(r, package, budgets, progress=lambda msg: click.echo(f"  {msg}", err=True))
+    click.echo(report.table())
+    out = Path(out_file) if out_file else Path("build") / r.name / "budgets.json"
+    write_file_atomically(report.to_json(), out)
+    click.echo(f"wrote {out}")
+    if write_budgets:
+        from modelgen.verify.budgets import tightened_budgets
+
+        write_file_atomically(tightened_budgets(report, note=budgets.note), Path(write_budgets))
+        click.echo(f"wrote {write_budgets}")
+    if not report.passed:
+        sys.exit(1)

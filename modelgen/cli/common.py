@@ -1,0 +1,152 @@
+"""What every command shares: the group and its error handling, the ROBOT argument, the options
+several commands take, and loading a description at the edge. Errors are one line on stderr and a
+non-zero exit, never a traceback."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import click
+
+from modelgen import __version__
+from modelgen.errors import ModelgenError
+
+# modelgen.description.TIME_SCALINGS, restated so that --help imports no stage (tests/test_cli_errors.py checks)
+_TIME_SCALINGS = ("constant_speed", "trapezoidal", "quintic")
+_SCALING_HELP = "the demand's time scaling (default: the study file's, constant_speed for the SPRINTA)"
+
+if TYPE_CHECKING:
+    from modelgen.analysis.study import Study
+    from modelgen.description import Robot
+
+# Every stage is imported inside the command that needs it: `modelgen --help` and a one-line error
+# must not pay for SymPy and CasADi.
+
+ROBOT_HELP = "a built-in robot (sprinta, planar2), the path of a description file (TOML) or of a URDF"
+
+
+class _ControllerOption(click.Option):
+    """--controller: its help lists the registered laws, read only when help is shown."""
+
+    def get_help_record(self, ctx: click.Context) -> tuple[str, str] | None:
+        from modelgen.control import help_text
+
+        self.help = f"the control law, one of: {help_text()}"
+        return super().get_help_record(ctx)
+
+
+class _Group(click.Group):
+    """Bad input is one line and exit 2; anything unexpected one line with a pointer to --debug and exit 3."""
+
+    def invoke(self, ctx: click.Context) -> object:
+        try:
+            return super().invoke(ctx)
+        except ModelgenError as exc:
+            click.echo(f"modelgen: error: {exc}", err=True)
+            sys.exit(2)
+        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit, KeyboardInterrupt):
+            raise
+        except Exception as exc:  # noqa: BLE001  (the one place that turns a bug into a clean exit)
+            if ctx.params.get("debug"):
+                raise
+            first = str(exc).splitlines()[0] if str(exc) else ""
+            click.echo(
+                f"modelgen: internal error: {type(exc).__name__}: {first} (run `modelgen --debug ...` for "
+                "the traceback)",
+                err=True,
+            )
+            sys.exit(3)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="modelgen")
+@click.option("--debug", is_flag=True, help="show the traceback of an unexpected error")
+@click.option("--strict", is_flag=True, help="treat plausibility warnings (likely unit mistakes) as errors")
+@click.pass_context
+def main(ctx: click.Context, debug: bool, strict: bool) -> None:
+    """modelgen: robot description -> symbolic model -> verified, firmware-ready C.
+
+    Start with `modelgen build sprinta` (every stage on the built-in SPRINTA); `modelgen COMMAND --help`
+    says what each command does.
+    """
+    from modelgen.fileio import clean_stale_temporaries
+
+    clean_stale_temporaries()  # folders of earlier runs that were killed (modelgen-*, older than a day)
+    ctx.obj = {"strict": strict}
+
+
+def _warn(warnings: list[str]) -> None:
+    strict = bool((click.get_current_context().find_root().obj or {}).get("strict"))
+    for warning in warnings:
+        if strict:
+            raise ModelgenError(f"{warning} (--strict)")
+        click.echo(f"modelgen: warning: {warning}", err=True)
+
+
+def _record_option(kind: str) -> Callable[[Any], Any]:
+    """--out of a study command: where its record goes instead of build/ROBOT/studies/KIND.json."""
+    return click.option(
+        "--out",
+        "out_file",
+        type=click.Path(dir_okay=False),
+        default=None,
+        help=f"the study's JSON record (default: build/ROBOT/studies/{kind}.json, read by modelgen report)",
+    )
+
+
+def _law(name: str):
+    """The law of a --controller value; an unknown one is a one-line error naming the option."""
+    from modelgen.control import spec
+
+    try:
+        return spec(name)
+    except ModelgenError as exc:
+        raise ModelgenError(f"--controller: {exc}") from None
+
+
+def _controller_models(study: Study, items: tuple[str, ...]) -> list[tuple[str, str]]:
+    """(law, feedforward model) of each --controller NAME[:MODEL], the law checked against the study's
+    controller data (an unknown one is a one-line error)."""
+    out = []
+    for item in items:
+        name, _, model = item.partition(":")
+        if model not in ("", "simplified", "full"):
+            raise ModelgenError(f"--controller {item}: the model must be simplified or full")
+        study.default_gains.table(name)
+        out.append((name, model or "simplified"))
+    return out
+
+
+def _robot(name: str) -> Robot:
+    """Load a description at the edge: warn about likely unit mistakes (errors with --strict)."""
+    from modelgen.description import load_robot, plausibility_warnings
+
+    robot = load_robot(name)
+    for note in robot.notes:  # what a model-only description left to defaults
+        click.echo(f"note: {robot.source}: {note}", err=True)
+    _warn(plausibility_warnings(robot))
+    return robot
+
+
+def robot_argument(f: Callable[..., Any]) -> Callable[..., Any]:
+    """ROBOT, required by every command that takes one (no command defaults to a built-in robot)."""
+    return click.argument("robot", metavar="ROBOT")(f)
+
+
+def batch_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    """--workers, --scheduler and --store of a command that runs a batch of closed-loop runs."""
+    f = click.option(
+        "--store",
+        "store_dir",
+        type=click.Path(file_okay=False),
+        default=None,
+        help="folder of stored runs (default: ~/.cache/modelgen/runs); a re-run resumes from it",
+    )(f)
+    f = click.option(
+        "--scheduler", default=None, help="address of an existing Dask scheduler (instead of a LocalCluster)"
+    )(f)
+    return click.option(
+        "--workers", type=int, default=None, help="LocalCluster worker processes (default: one per core; 0: serial)"
+    )(f)

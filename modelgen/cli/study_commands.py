@@ -1,0 +1,386 @@
+"""Studies over many runs: tables, tune, calibrate, montecarlo, pil, sensitivity, fairtune."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import click
+
+from modelgen.cli.common import (
+    _controller_models,
+    _law,
+    _record_option,
+    _robot,
+    batch_options,
+    main,
+    robot_argument,
+)
+from modelgen.errors import ModelgenError
+from modelgen.sim.engines import BATCH_ENGINES, Engine
+
+
+@main.command()
+@robot_argument
+@click.option("--json", "as_json", is_flag=True, help="print the rows as JSON")
+@click.option("--plant", "plant_name", default=None, help="plant profile (default: the plant file's study profile)")
+def tables(robot: str, as_json: bool, plant_name: str | None) -> None:
+    """The thesis's tables 2-4 in simulation (PID, Controller 1 and 2, simplified and full model)
+    beside its real-robot numbers (the robot's study file names the runs and the measurements)."""
+    from modelgen.analysis.study import Study, format_tables
+
+    study = Study(_robot(robot), plant_profile=plant_name)
+    _ = study.study_plant  # an unknown profile is one line naming the known ones
+    rows = study.thesis_tables(progress=lambda t, c, m: click.echo(f"  simulated {t} / {c} ({m or '-'})", err=True))
+    click.echo(json.dumps(rows, indent=2) if as_json else format_tables(rows))
+
+
+@main.command()
+@robot_argument
+@click.option("--controller", "names", multiple=True, help="controller(s) to tune (default: all in the data file)")
+@click.option(
+    "--model",
+    "models",
+    multiple=True,
+    type=click.Choice(["simplified", "full"]),
+    help="feedforward model(s) (default: both for model-based controllers)",
+)
+@click.option("--test", "tests", multiple=True, help="tests to tune on (default: the robot's three tests)")
+@click.option(
+    "--budget",
+    type=int,
+    default=8,
+    show_default=True,
+    help="closed-loop evaluations per controller (the same for every controller)",
+)
+@click.option("--out", "out_file", type=click.Path(dir_okay=False), required=True, help="TOML file for the tuned gains")
+def tune(
+    robot: str, names: tuple[str, ...], models: tuple[str, ...], tests: tuple[str, ...], budget: int, out_file: str
+) -> None:
+    """Tune controller gains by the same budget-limited search for every controller (see
+    modelgen/analysis/tuning.py).
+
+    Minimises the summed integral |E| dt over the tests subject to staying on the workspace
+    (|E| < 20 000 counts) and a chattering limit; writes a controller data file usable with
+    `simulate --gains`."""
+    from pathlib import Path
+
+    import tomli_w
+
+    from modelgen.analysis.study import Study
+    from modelgen.analysis.tuning import tune as run_tune
+    from modelgen.control import registry, spec
+    from modelgen.fileio import write_file_atomically
+
+    if not 2 <= budget <= 1000:
+        raise ModelgenError(f"--budget: the search needs 2 to 1000 closed-loop evaluations (got {budget})")
+    for name in names:
+        _law(name)
+    study = Study(_robot(robot))
+    gains = study.default_gains
+    names = names or tuple(n for n in gains.controllers if n in registry())
+    tests = tests or study.study_plan.tests
+    if not tests:
+        raise click.UsageError(f"{study.study_plan.source}: no tests to tune on (give --test)")
+    out = dict(gains.tables)
+    for name in names:
+        law = spec(name)
+        for model in models or tuple(m or "simplified" for m in law.models):
+            res = run_tune(study, name, model, tests=tests, budget=budget)
+            # one table per controller: the gains tuned with the controller's last listed model win
+            out[name] = res.table
+            if res.feasible:
+                click.echo(
+                    f"{name:18s} {model:10s} w = {res.omega:6.2f} rad/s, bound scale {res.scale:5.2f}, "
+                    f"J = {res.cost:10.1f} counts s ({len(res.evaluations)} evaluations)"
+                )
+            else:
+                click.echo(
+                    f"{name:18s} {model:10s} no candidate met the constraints in {len(res.evaluations)} "
+                    f"evaluations: data-file gains kept"
+                )
+    write_file_atomically(
+        "# tuned by `modelgen tune` (modelgen/analysis/tuning.py); one table per controller\n" + tomli_w.dumps(out),
+        Path(out_file),
+    )
+    click.echo(f"wrote {out_file}")
+
+
+@main.command()
+@robot_argument
+@click.option("--budget", type=int, default=None, help="evaluations per time scaling (default: the plant file's)")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="write the results as JSON")
+def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
+    """Fit ROBOT's plant (its plant file's [calibration]) on the thesis's PID column, then predict
+    Controllers 1 and 2 on the fitted plant without refitting. Prints the fit per time scaling, every
+    entry as simulated / measured, the prediction and which of the thesis's orderings it keeps, and
+    the TOML of the calibrated profile and the fitted gains to put in the plant and study files."""
+    import dataclasses
+
+    import tomli_w
+
+    from modelgen.analysis.calibration import calibrate as run_calibration
+    from modelgen.analysis.calibration import predict
+    from modelgen.analysis.study import Study
+    from modelgen.description.plant_file import profile_table
+
+    study = Study(_robot(robot))
+    plan = study.plant_file.calibration
+    if plan is None:
+        raise ModelgenError(f"{study.plant_file.source}: no [calibration] table to run")
+    if budget is not None:
+        if not len(plan.parameters) + 1 <= budget <= 10_000:
+            raise ModelgenError(f"--budget: must be in [{len(plan.parameters) + 1}, 10000] (got {budget})")
+        plan = dataclasses.replace(plan, budget=budget)
+    cal = run_calibration(
+        study, plan, progress=lambda sc, k, J: click.echo(f"  {sc}: evaluation {k}, J = {J:.4f}", err=True)
+    )
+    pred = predict(study, cal)
+    click.echo(f"fitted {len(plan.parameters)} parameters on {cal.numbers} numbers ({plan.controller} column)")
+    for f in cal.fits:
+        values = ", ".join(f"{k} = {v:.4g}" for k, v in f.values.items())
+        click.echo(f"  {f.time_scaling:15s} J = {f.cost:.4f} ({len(f.evaluations)} evaluations): {values}")
+    click.echo(f"chosen: {cal.best.time_scaling}")
+    for name, entries in pred.entries.items():
+        click.echo(f"{name}: simulated / measured")
+        for e in entries:
+            click.echo(f"  {e.label:28s} {e.simulated:10.1f} / {e.measured:8.0f} = {e.ratio:5.2f}")
+    kept = sum(o.kept for o in pred.orderings)
+    click.echo(f"orderings of the thesis's numbers the prediction keeps: {kept} of {len(pred.orderings)}")
+    table = {"profiles": {"calibrated": profile_table(cal.profile)}}
+    click.echo("\n# plant file:\n" + tomli_w.dumps(table))
+    if plan.controller in {p for p in ("pid",)} and any(p.kind == "pid_bandwidth" for p in plan.parameters):
+        click.echo(
+            "# study file:\n" + tomli_w.dumps({"experiment_gains": {plan.controller: cal.gains.table(plan.controller)}})
+        )
+    if json_out:
+        from pathlib import Path
+
+        from modelgen.fileio import write_file_atomically
+
+        data = {"calibration": cal.to_dict(), "prediction": pred.to_dict(), "profile": profile_table(cal.profile)}
+        write_file_atomically(json.dumps(data, indent=2) + "\n", Path(json_out))
+        click.echo(f"wrote {json_out}")
+
+
+@main.command()
+@robot_argument
+@click.option("--runs", type=int, default=100, show_default=True, help="plants drawn per controller")
+@click.option(
+    "--controller",
+    "names",
+    multiple=True,
+    help="NAME or NAME:MODEL (default: pid, controller1:simplified, controller2:simplified)",
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@batch_options
+@click.option(
+    "--engine",
+    type=click.Choice([e.value for e in BATCH_ENGINES]),
+    default=Engine.C.value,
+    show_default=True,
+    help="c: the whole loop in C with the generated double step (each worker compiles the shipped package "
+    "once); python: the Python loop with the CasADi step (the same sample loop and plant)",
+)
+@click.option(
+    "--plant-dt",
+    type=float,
+    default=None,
+    help="the plant's RK4 step (s; default the study's 1e-5): checked first against the study's step on "
+    "the study plant and the stiffest draw, refused if it changes a metric by more than 1 %",
+)
+@_record_option("montecarlo")
+def montecarlo(
+    robot: str,
+    runs: int,
+    names: tuple[str, ...],
+    seed: int,
+    workers: int | None,
+    scheduler: str | None,
+    store_dir: str | None,
+    engine: str,
+    plant_dt: float | None,
+    out_file: str | None,
+) -> None:
+    """Monte Carlo robustness of controllers on plants drawn around ROBOT's study plant (masses and
+    inertias +/-10 %, COG +/-5 mm per axis, payload 0-1 kg, friction +/-50 %): |E|max and integral
+    |E| percentiles per test and motor, and the share of runs at the torque limit or beyond 20 000
+    counts."""
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
+
+    from modelgen.analysis.batch import batch_session
+    from modelgen.analysis.montecarlo import Draws, monte_carlo
+    from modelgen.analysis.records import record, write_record
+    from modelgen.analysis.study import Study
+
+    if not 1 <= runs <= 1_000_000:
+        raise ModelgenError(f"--runs: must be in [1, 1000000] (got {runs})")
+    if plant_dt is not None and not 1e-7 <= plant_dt <= 1e-3:
+        raise ModelgenError(f"--plant-dt: must be in [1e-7, 1e-3] s (got {plant_dt})")
+    study = Study(_robot(robot))
+    controllers = _controller_models(study, names or ("pid", "controller1:simplified", "controller2:simplified"))
+    with (
+        batch_session(workers, scheduler, store_dir) as (store, client),
+        Progress(
+            "{task.description}",
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            transient=False,
+        ) as bar,
+    ):
+        task = bar.add_task("runs", total=None)
+        summary = monte_carlo(
+            study,
+            controllers,
+            Draws(runs, seed),
+            store,
+            client,
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
+            engine=Engine(engine),
+            plant_dt=plant_dt,
+        )
+    check = summary.get("step_check")
+    if check:
+        click.echo(
+            f"plant step {check['plant_dt_s']:g} s: changes no metric by more than "
+            f"{100 * check['largest_relative_change']:.3f} % against {check['reference_dt_s']:g} s "
+            f"({check['where']}; {check['runs']} check runs)"
+        )
+    click.echo(f"{summary['ran']} runs computed, {summary['reused']} reused from {store.folder}")
+    for row in summary["rows"]:
+        med = row["max_percentiles"]["50"]
+        p95 = row["max_percentiles"]["95"]
+        click.echo(
+            f"{row['test']:14s} {row['controller']:12s} {row['model']:10s} |E|max median "
+            + "/".join(f"{x:.0f}" for x in med)
+            + " p95 "
+            + "/".join(f"{x:.0f}" for x in p95)
+            + f"  runs at the limit {row['at_torque_limit_pct']:.0f} %"
+            + f" (median {row['saturated_samples_pct_median']:.1f} % of samples)"
+            + f"  beyond bound {row['beyond_error_bound_pct']:.0f} %"
+        )
+    click.echo(f"wrote {write_record(record('montecarlo', study, study.study_plant.name, summary), out_file)}")
+
+
+@main.command()
+@robot_argument
+@click.option(
+    "--controller",
+    "names",
+    multiple=True,
+    help="NAME[:MODEL], repeatable (default: controller2:simplified, controller2:full, pid)",
+)
+@click.option("--test", "tests", multiple=True, help="a test of the study file, repeatable (default: all)")
+@_record_option("pil")
+def pil(robot: str, names: tuple[str, ...], tests: tuple[str, ...], out_file: str | None) -> None:
+    """Processor in the loop on every test: each controller's float32 step on a Cortex-M4F under QEMU
+    against the study plant, and the instructions of each sample's step along the real motion."""
+    from modelgen.analysis.pil import pil_study
+    from modelgen.analysis.records import record, write_record
+    from modelgen.analysis.study import Study
+
+    study = Study(_robot(robot))
+    controllers = _controller_models(study, names or ("controller2:simplified", "controller2:full", "pid"))
+    for t in tests:
+        if t not in study.study_plan.tests:
+            raise ModelgenError(f"--test {t}: not a test of the study file ({', '.join(study.study_plan.tests)})")
+    body = pil_study(study, controllers, tuple(tests) or None)
+    for r in body["rows"]:
+        click.echo(
+            f"{r['test']:14s} {r['controller']:12s} {r['model']:10s} step instructions max {r['max']}, "
+            f"mean {r['mean']}, min {r['min']} over {r['samples']} samples"
+        )
+    click.echo(f"wrote {write_record(record('pil', study, study.study_plant.name, body), out_file)}")
+
+
+@main.command()
+@robot_argument
+@click.option("--controller", default="controller2", show_default=True, help="a zone controller")
+@click.option("--factors", default="0.25,0.5,1,2,4", show_default=True, help="scales of each parameter")
+@batch_options
+@_record_option("sensitivity")
+def sensitivity(
+    robot: str,
+    controller: str,
+    factors: str,
+    workers: int | None,
+    scheduler: str | None,
+    store_dir: str | None,
+    out_file: str | None,
+) -> None:
+    """How a zone controller's errors change with Delta, Gamma and the Psi radius, each scaled alone."""
+
+    from modelgen.analysis.batch import batch_session
+    from modelgen.analysis.records import record, write_record
+    from modelgen.analysis.sensitivity import sensitivity as run_sensitivity
+    from modelgen.analysis.study import Study
+
+    if not _law(controller).zones:
+        raise ModelgenError(f"--controller {controller}: not a zone controller (controller1, controller2)")
+    try:
+        scales = tuple(float(x) for x in factors.split(","))
+    except ValueError:
+        raise ModelgenError(f"--factors: must be numbers separated by commas (got {factors!r})") from None
+    if not scales or not all(math.isfinite(x) and 0.01 <= x <= 100 for x in scales):
+        raise ModelgenError(f"--factors: each must be in [0.01, 100] (got {factors!r})")
+    study = Study(_robot(robot))
+    with batch_session(workers, scheduler, store_dir) as (store, client):
+        rows = run_sensitivity(study, controller, scales, store, client)
+    tests = study.study_plan.tests
+    click.echo(f"{controller}: summed integral |E| (counts s) per test; largest |E|max (counts)")
+    click.echo(f"{'parameter':12s} {'factor':>7s} " + " ".join(f"{t:>26s}" for t in tests))
+    for r in rows:
+        cells = " ".join(f"{r['tests'][t]['integral_sum']:>12.0f} {r['tests'][t]['max']:>13.0f}" for t in tests)
+        click.echo(f"{r['parameter']:12s} {r['factor']:>7g} {cells}")
+    body = {"controller": controller, "factors": list(scales), "rows": rows}
+    click.echo(f"wrote {write_record(record('sensitivity', study, study.study_plant.name, body), out_file)}")
+
+
+@main.command()
+@robot_argument
+@click.option("--plant", "plant_name", default=None, help="plant profile (default: the plant file's study profile)")
+@batch_options
+@_record_option("fairtune")
+def fairtune(
+    robot: str,
+    plant_name: str | None,
+    workers: int | None,
+    scheduler: str | None,
+    store_dir: str | None,
+    out_file: str | None,
+) -> None:
+    """Every law with each feedforward model, tuned the same way on the study plant with 12 candidates
+    each: its rule's gains at 8 bandwidths up to the data file's w, then 4 scales of its second axis
+    (fixed bounds, adaptation rate, or the zone sizes Gamma, Delta and Psi) at the best one, or 4
+    bandwidths around it for a law without one; the best feasible by summed integral |E| (two Dask
+    batches)."""
+
+    from modelgen.analysis.batch import batch_session
+    from modelgen.analysis.records import record, write_record
+    from modelgen.analysis.study import Study
+    from modelgen.analysis.tuning import fair_tuning
+    from modelgen.control import registry
+
+    study = Study(_robot(robot), plant_profile=plant_name)
+    plant = study.study_plant
+    gains = study.default_gains
+    laws = [(n, m or "simplified") for n, law in registry().items() if n in gains for m in law.models]
+    with batch_session(workers, scheduler, store_dir) as (store, client):
+        rows = fair_tuning(study, laws, plant, store, client)
+    tests = study.study_plan.tests
+    click.echo(f"plant {plant.name}; J = summed integral |E| (counts s); |E|max per test (largest motor)")
+    for r in sorted(rows, key=lambda r: (r["J"] is None, r["J"] or 0.0)):
+        if r["omega"] is None:
+            click.echo(f"{r['controller']:18s} {r['model']:10s} no bandwidth met the constraints")
+            continue
+        worst = " ".join(f"{max(r['tests'][t]['max']):>8.0f}" for t in tests)
+        axis = f"x{r['factor']:<4g} {'/'.join(r['second_axis'][:3]) or '(w refined)':22s}"
+        click.echo(
+            f"{r['controller']:18s} {r['model']:10s} w = {r['omega']:6.2f} {axis} J = {r['J']:9.1f}  {worst}"
+            f"  ({r['feasible_candidates']}/{r['candidates']} feasible)"
+        )
+    body = {"tests": list(tests), "rows": rows}
+    click.echo(f"wrote {write_record(record('fairtune', study, plant.name, body), out_file)}")
