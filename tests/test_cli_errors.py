@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from click.testing import CliRunner
 
 import modelgen.model.derivation
@@ -32,3 +33,24 @@ def test_cli_time_scalings_are_the_study_files():
     from modelgen.description import TIME_SCALINGS
 
     assert common._TIME_SCALINGS == TIME_SCALINGS
+
+
+@pytest.mark.parametrize(
+    "args,words",
+    [
+        (["simulate", "sprinta", "--controller", "pid", "--trajectory", "circle", "--engine", "warp"], "'--engine'"),
+        (
+            ["simulate", "sprinta", "--controller", "pid", "--trajectory", "circle", "--gains", "/no/such.toml"],
+            "'--gains'",
+        ),
+        (["simulate"], "Missing argument 'ROBOT'"),
+        (["generate", "planar2", "--precision", "quad"], "'--precision'"),
+        (["tables"], "Missing argument 'ROBOT'"),  # ROBOT is required by every command that takes one
+        (["no-such-command"], "No such command"),
+    ],
+)
+def test_click_usage_errors_are_one_line(args, words):
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("modelgen") and ": error: " in lines[0] and words in lines[0], lines

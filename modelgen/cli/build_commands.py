@@ -10,6 +10,7 @@ import click
 from modelgen.cli.common import (
     ROBOT_HELP,
     _robot,
+    gains_option,
     main,
     robot_argument,
 )
@@ -79,13 +80,7 @@ class _RichStages:
     default=None,
     help="output folder (default: build/ROBOT); replaced only when everything is written",
 )
-@click.option(
-    "--gains",
-    type=click.Path(dir_okay=False, exists=True),
-    default=None,
-    help="controller data file (default: the robot's built-in one; a description file without one "
-    "builds the model only)",
-)
+@gains_option("the robot's own; a description file without one builds the model only")
 @click.option("--no-budgets", is_flag=True, help="leave the timing budgets out (no QEMU or valgrind needed)")
 def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool) -> None:
     from pathlib import Path
@@ -147,7 +142,7 @@ def accuracy(robot: str, as_json: bool) -> None:
     default=None,
     help="output folder (default: build/ROBOT/report)",
 )
-@click.option("--gains", type=click.Path(dir_okay=False, exists=True), default=None, help="controller data file")
+@gains_option()
 @click.option("--no-budgets", is_flag=True, help="leave the timing budgets out (no QEMU or valgrind needed)")
 @click.option(
     "--studies",

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from modelgen import __version__
-from modelgen.errors import ModelgenError
+from modelgen.errors import ModelgenError, one_line
 
 # modelgen.description.TIME_SCALINGS, restated so that --help imports no stage (tests/test_cli_errors.py checks)
 _TIME_SCALINGS = ("constant_speed", "trapezoidal", "quintic")
@@ -45,6 +45,10 @@ class _Group(click.Group):
             return super().invoke(ctx)
         except ModelgenError as exc:
             click.echo(f"modelgen: error: {exc}", err=True)
+            sys.exit(2)
+        except click.UsageError as exc:  # click's own checks of an option or argument: one line too
+            where = f"modelgen {exc.ctx.info_name}" if exc.ctx is not None and exc.ctx.parent else "modelgen"
+            click.echo(f"{where}: error: {one_line(exc.format_message())} (see --help)", err=True)
             sys.exit(2)
         except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit, KeyboardInterrupt):
             raise
@@ -133,6 +137,16 @@ def _robot(name: str) -> Robot:
 def robot_argument(f: Callable[..., Any]) -> Callable[..., Any]:
     """ROBOT, required by every command that takes one (no command defaults to a built-in robot)."""
     return click.argument("robot", metavar="ROBOT")(f)
+
+
+def gains_option(default: str = "the robot's own, if it has one") -> Callable[[Any], Any]:
+    """--gains of every command that takes a controller data file: it must exist."""
+    return click.option(
+        "--gains",
+        type=click.Path(dir_okay=False, exists=True),
+        default=None,
+        help=f"controller data file (default: {default})",
+    )
 
 
 def batch_options(f: Callable[..., Any]) -> Callable[..., Any]:

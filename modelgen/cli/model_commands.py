@@ -11,6 +11,7 @@ from modelgen.cli.common import (
     ROBOT_HELP,
     _robot,
     _warn,
+    gains_option,
     main,
     robot_argument,
 )
@@ -70,12 +71,7 @@ def derive(robot: str, as_json: bool) -> None:
     show_default=True,
     help="which C builds to generate",
 )
-@click.option(
-    "--gains",
-    type=click.Path(dir_okay=False, exists=True),
-    default=None,
-    help="controller data file (default: the robot's own, if it has one)",
-)
+@gains_option()
 @click.option(
     "--trig",
     type=click.Choice(["kernel", "libm"]),

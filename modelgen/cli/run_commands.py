@@ -12,6 +12,7 @@ from modelgen.cli.common import (
     _ControllerOption,
     _law,
     _robot,
+    gains_option,
     main,
     robot_argument,
 )
@@ -69,7 +70,7 @@ def trajectory(robot: str, name: str, out_file: str | None, time_scaling: str | 
     show_default=True,
     help="scale of the controller's model parameters (1.2 = the 20 %% error of chapter 5)",
 )
-@click.option("--gains", type=click.Path(dir_okay=False), default=None, help="controller data file (TOML)")
+@gains_option()
 @click.option("--ideal", is_flag=True, help="no encoder or command quantisation, true velocity")
 @click.option("--time-scaling", type=click.Choice(_TIME_SCALINGS), default=None, help=_SCALING_HELP)
 @click.option(
