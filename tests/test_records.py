@@ -56,9 +56,13 @@ def test_rows_with_a_missing_field_are_a_one_line_error(sprinta, mc_record, tmp_
     broken = json.loads(json.dumps(mc_record))
     del broken["rows"][0]["max_percentiles"]
     write_record(broken, tmp_path / "montecarlo.json")
-    records, notes = read_records(tmp_path, sprinta.hash)
-    with pytest.raises(ModelgenError, match=r"montecarlo\.json: rows: a row lacks or mistypes a field"):
-        _study_sections(sprinta, records, notes)
+    with pytest.raises(ModelgenError, match=r"montecarlo\.json: rows\.0\.max_percentiles: Field required; re-run"):
+        read_records(tmp_path, sprinta.hash)
+    broken = json.loads(json.dumps(mc_record))
+    broken["rows"][0]["runs"] = "many"
+    write_record(broken, tmp_path / "montecarlo.json")
+    with pytest.raises(ModelgenError, match=r"montecarlo\.json: rows\.0\.runs: Input should be a valid integer"):
+        read_records(tmp_path, sprinta.hash)
 
 
 def test_a_file_that_is_not_a_record_is_never_replaced(mc_record, tmp_path):

@@ -13,9 +13,120 @@ import json
 from pathlib import Path
 from typing import Any
 
+from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
+
 from modelgen.errors import ModelgenError
 
 KINDS = ("fairtune", "montecarlo", "sensitivity", "pil")
+
+
+class _Fields(BaseModel):
+    # a record carries more than the report reads (tables, samples): those are kept, not checked
+    model_config = ConfigDict(extra="allow")
+
+
+class ErrorsPerTest(_Fields):
+    max: list[float]
+
+
+class FairtuneRow(_Fields):
+    controller: str
+    model: str
+    candidates: int
+    omega: float | None
+    second_axis: list[str] = []
+    factor: float | None = None
+    J: float | None = None
+    feasible_candidates: int = 0
+    tests: dict[str, ErrorsPerTest] | None = None
+
+    @model_validator(mode="after")
+    def _best_is_whole(self) -> FairtuneRow:
+        if self.omega is not None and (self.factor is None or self.J is None or self.tests is None):
+            raise ValueError("a row with a best candidate needs its factor, J and tests")
+        return self
+
+
+class FairtuneBody(_Fields):
+    tests: list[str]
+    rows: list[FairtuneRow]
+
+
+class MonteCarloDraws(_Fields):
+    runs: int
+    seed: int
+    inertia_spread: float
+    payload_kg: float
+    friction_spread: float
+    cog_spread_m: float = 0.0
+    error_bound_counts: float
+
+
+class MonteCarloRow(_Fields):
+    test: str
+    controller: str
+    model: str
+    runs: int
+    max_percentiles: dict[str, list[float]]
+    integral_percentiles: dict[str, list[float]]
+    max_samples: list[list[float]]
+    at_torque_limit_pct: float
+    saturated_samples_pct_median: float
+    beyond_error_bound_pct: float
+
+    @model_validator(mode="after")
+    def _median_and_95th(self) -> MonteCarloRow:
+        for name in ("max_percentiles", "integral_percentiles"):
+            if not {"50", "95"} <= set(getattr(self, name)):
+                raise ValueError(f"{name} needs the 50th and 95th percentiles")
+        return self
+
+
+class MonteCarloBody(_Fields):
+    draws: MonteCarloDraws
+    rows: list[MonteCarloRow]
+
+
+class SensitivityTest(_Fields):
+    integral_sum: float
+    max: float
+
+
+class SensitivityRow(_Fields):
+    parameter: str
+    factor: float
+    tests: dict[str, SensitivityTest]
+
+
+class SensitivityBody(_Fields):
+    controller: str
+    factors: list[float]
+    rows: list[SensitivityRow]
+
+
+class PilRow(_Fields):
+    test: str
+    controller: str
+    model: str
+    c_name: str
+    samples: int
+    min: int
+    mean: float
+    max: int
+
+
+class PilBody(_Fields):
+    rows: list[PilRow]
+
+
+# what the report reads of each kind's record, checked when it is read (so a section never meets a
+# missing or mistyped field: the report catches no error of its own)
+BODIES: dict[str, type[_Fields]] = {
+    "fairtune": FairtuneBody,
+    "montecarlo": MonteCarloBody,
+    "sensitivity": SensitivityBody,
+    "pil": PilBody,
+}
 FORMAT = 1
 
 
@@ -68,6 +179,12 @@ def _check(path: Path, raw: Any, kind: str) -> dict[str, Any]:
             raise ModelgenError(f"{path}: {name}: must be a string")
     if not isinstance(raw.get("rows"), list):
         raise ModelgenError(f"{path}: rows: must be a list")
+    try:
+        BODIES[kind].model_validate(raw)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(x) for x in err["loc"]) or "(record)"
+        raise ModelgenError(f"{path}: {where}: {err['msg']}; re-run modelgen {kind}") from None
     return raw
 
 

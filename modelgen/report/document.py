@@ -814,20 +814,12 @@ STUDY_SECTIONS = {
 
 
 def _study_sections(robot, records: dict, notes: list[str], budgets=None) -> list[Section]:
-    """The stored studies' sections; a record whose rows lack or mistype a field is a one-line error."""
-    from modelgen.errors import ModelgenError
-
+    """The stored studies' sections, from records checked when they were read (analysis/records.py:
+    a record that lacks or mistypes a field the sections read is a one-line error there)."""
     out = []
     for kind, build in STUDY_SECTIONS.items():
-        if kind not in records:
-            continue
-        try:
+        if kind in records:
             out.append(build(robot, records[kind], budgets))
-        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
-            raise ModelgenError(
-                f"{records[kind]['path']}: rows: a row lacks or mistypes a field ({type(exc).__name__}: {exc}); "
-                f"re-run modelgen {kind}"
-            ) from None
     if notes or not out:
         sec = Section("Stored studies")
         sec.text += notes or [
