@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from modelgen.analysis.study import Study
+from modelgen.analysis.study import RunRequest, Study
 from modelgen.codegen import PRECISIONS, package_files
 from modelgen.codegen import write_package as _write_package
 from modelgen.control import Controller, build_controller, build_controllers, registry
@@ -105,6 +105,7 @@ def run_engine(
     """One run of ``modelgen simulate``: ``controller`` on ``trajectory`` on ``plant`` (default the
     study's plant profile) by ``engine``, with the experiment's gains and time scaling on a calibrated
     plant unless the caller gave its own gains (``gains_given``: the study's data file is the user's)."""
+    engine = Engine.parse(engine)
     config = config or SimulationConfig()
     plant = plant or study.plant_file.profile(None)
     scaling = time_scaling or study.experiment_scaling(plant)
@@ -115,7 +116,7 @@ def run_engine(
         )
     if engine is Engine.PYTHON:
         gains = study.experiment_gains(plant) if not gains_given else study.default_gains
-        return study.run(controller, trajectory, model, model_scale, config, gains, time_scaling=scaling, plant=plant)
+        return study.run(RunRequest(controller, trajectory, model, model_scale, config, gains, scaling, plant))
     if engine in GENERATED_F32:
         from modelgen.analysis.pil import generated_step_run
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from modelgen.analysis.study import Study
+from modelgen.analysis.study import RunRequest, Study
 from modelgen.control import regressor_full, regressor_simplified
 from modelgen.description import load_gains
 from modelgen.model.sampling import random_motor_states
@@ -48,7 +48,9 @@ def test_adaptation_removes_most_of_a_20_percent_parameter_error(planar2):
     for gamma in (0.0, 0.5):
         candidate = gains.with_table("adaptive", dict(gains.table("adaptive"), gamma=gamma))
         out[gamma] = np.array(
-            st.run("adaptive", "chapter5", "full", 1.2, cfg, candidate).metrics["abs_error_integral_counts_s"]
+            st.run(RunRequest("adaptive", "chapter5", "full", 1.2, cfg, candidate)).metrics[
+                "abs_error_integral_counts_s"
+            ]
         )
     assert np.all(out[0.5] < out[0.0] / 10)
 

@@ -128,17 +128,7 @@ def test_the_loop_in_c_computes_what_the_python_loop_computes(sprinta_study, pro
         in_c = execute(spec, package)
         ctl = sprinta_study.controller(spec.controller, spec.model, spec.model_scale, _gains(spec))
         python = sprinta_study.run(
-            spec.controller,
-            spec.test,
-            spec.model,
-            spec.model_scale,
-            spec.config,
-            _gains(spec),
-            keep=False,
-            time_scaling=spec.time_scaling,
-            plant=plant,
-            seed=spec.seed,
-            stepper=CStep(load_package(package), sprinta_study.robot.name, ctl),
+            spec.request(_gains(spec)), keep=False, stepper=CStep(load_package(package), "sprinta", ctl)
         )
         assert json.dumps(in_c, sort_keys=True) == json.dumps(json.loads(json.dumps(python.metrics)), sort_keys=True)
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from modelgen.analysis.calibration import calibrate, column, misfit
-from modelgen.analysis.study import Study
+from modelgen.analysis.study import RunRequest, Study
 from modelgen.description.plant_file import CalibrationPlan, FitParameter
 
 
@@ -67,7 +67,7 @@ def test_fair_tuning_picks_the_best_feasible_bandwidth(sprinta, sprinta_study, t
         gains = sprinta_study.default_gains
         g = gains.with_table("pid", rule_table(sprinta_study, "pid", w, 1.0, gains.table("pid")))
         ms = [
-            sprinta_study.run("pid", t, gains=g, keep=False, plant=plant, time_scaling=scaling).metrics
+            sprinta_study.run(RunRequest("pid", t, gains=g, plant=plant, time_scaling=scaling), keep=False).metrics
             for t in sprinta_study.study_plan.tests
         ]
         J[w] = sum(sum(m["abs_error_integral_counts_s"]) for m in ms)
@@ -114,9 +114,9 @@ def test_fair_tuning_searches_the_zone_sizes(sprinta, sprinta_study, tmp_path):
     scaling = sprinta_study.experiment_scaling(plant)
     J = sum(
         sum(
-            sprinta_study.run("controller2", t, gains=gains, keep=False, plant=plant, time_scaling=scaling).metrics[
-                "abs_error_integral_counts_s"
-            ]
+            sprinta_study.run(
+                RunRequest("controller2", t, gains=gains, plant=plant, time_scaling=scaling), keep=False
+            ).metrics["abs_error_integral_counts_s"]
         )
         for t in sprinta_study.study_plan.tests
     )

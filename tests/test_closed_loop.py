@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from modelgen.analysis.study import Study, format_tables
+from modelgen.analysis.study import RunRequest, Study, format_tables
 from modelgen.control import registry
 from modelgen.description import TrajectoryOptions, load_robot, load_study
 from modelgen.sim.simulation import SimulationConfig, simulate
@@ -25,7 +25,7 @@ def chapter5(planar2):
     cfg = SimulationConfig(quantise_encoder=False, quantise_command=False, decimation=20)
     out = {}
     for c in ("vsc_fixed", "vsc_indexed", "vsc_integral", "slotine_boundary", "slotine_yeung"):
-        res = st.run(c, "chapter5", "full", 1.2, cfg)
+        res = st.run(RunRequest(c, "chapter5", "full", 1.2, cfg))
         hold = res.t > 3.5  # the last 0.5 s: regulation at rest
         E = res.q_demand - res.q
         out[c] = {

@@ -7,6 +7,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from modelgen.analysis.study import RunRequest
 from modelgen.description import load_robot, parse_robot
 from modelgen.description.plant_file import IDEAL, Friction, PlantProfile, Torsion, load_plant, parse_plant
 from modelgen.errors import DescriptionError
@@ -157,7 +158,7 @@ def test_delay_holds_the_previous_command(sprinta, sprinta_study):
 
     profile = PlantProfile("delay", delay_fraction=0.5)
     cfg = SimulationConfig(decimation=1)
-    res = sprinta_study.run("pid", "circle", config=cfg, plant=profile, keep=False)
+    res = sprinta_study.run(RunRequest("pid", "circle", config=cfg, plant=profile), keep=False)
     steps = 100  # PID: 1 ms at 1e-5 s
     tau = res.tau[: 40 * steps]
     changes = np.flatnonzero(np.any(np.diff(tau, axis=0) != 0, axis=1)) + 1
@@ -167,7 +168,7 @@ def test_delay_holds_the_previous_command(sprinta, sprinta_study):
 
 def test_encoder_noise_has_its_spread(sprinta, sprinta_study):
     profile = PlantProfile("noise", encoder_noise_counts=20.0)
-    res = sprinta_study.run("pid", "circle", plant=profile, keep=False, seed=3)
+    res = sprinta_study.run(RunRequest("pid", "circle", plant=profile, seed=3), keep=False)
     cpr = sprinta.counts_per_rad
     at_sample = slice(None, None, 10)  # PID 1 ms = 10 stored rows: the first is at the sample instant
     seen = (res.q_measured[at_sample] - res.q[at_sample]) * cpr

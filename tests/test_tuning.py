@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from modelgen.analysis.study import Study
+from modelgen.analysis.study import RunRequest, Study
 from modelgen.analysis.tuning import _golden, rule_table, tune
 
 
@@ -58,7 +58,9 @@ def test_tuning_is_consistent_and_budget_equal(study):
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "g.toml"
         path.write_text(tomli_w.dumps({**load_gains(study.robot).tables, "pid": res.table}))
-        m = study.run("pid", "circle", "simplified", 1.0, SimulationConfig(), load_gains(study.robot, path)).metrics
+        m = study.run(
+            RunRequest("pid", "circle", "simplified", 1.0, SimulationConfig(), load_gains(study.robot, path))
+        ).metrics
     assert float(np.sum(m["abs_error_integral_counts_s"])) == pytest.approx(res.cost, rel=1e-12)
 
 

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from modelgen.analysis.study import RunRequest
 from modelgen.control import build_controller
 from modelgen.errors import DescriptionError
 
@@ -128,7 +129,7 @@ def test_bad_zone_options_name_the_field(sprinta_study):
 def test_defaults_visit_every_zone_and_both_sides_of_psi(sprinta_study, test, controller):
     """With the data file's defaults every test puts every motor in zones 1, 2 and 3 and the end
     point inside and outside Psi (simplified feedforward, as the thesis ran them)."""
-    occ = sprinta_study.run(controller, test, "simplified").metrics["zone_occupancy"]
+    occ = sprinta_study.run(RunRequest(controller, test, "simplified")).metrics["zone_occupancy"]
     assert occ["zone_measure"] == "sliding_variable" and occ["psi_placement"] == "drive_mid_travel"
     for motor in occ["zone_pct"]:
         assert all(share > 0 for share in motor), occ["zone_pct"]

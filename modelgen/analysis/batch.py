@@ -49,6 +49,16 @@ class RunSpec:
     config: SimulationConfig = SimulationConfig()
     engine: Engine = Engine.PYTHON  # BATCH_ENGINES: the CasADi step in Python, or the whole loop in C
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "engine", Engine.parse(self.engine))  # a name as written or stored
+
+    def request(self, gains: Gains) -> Any:
+        """The in-process run of this spec (an analysis.study.RunRequest) with its gains loaded."""
+        from modelgen.analysis.study import RunRequest
+
+        return RunRequest(self.controller, self.test, self.model, self.model_scale, self.config, gains,
+                          self.time_scaling, self.plant, None, self.seed)  # fmt: skip
+
     @property
     def key(self) -> str:
         content = {
@@ -186,19 +196,7 @@ def execute(spec: RunSpec, package: dict[str, bytes] | None = None) -> dict[str,
         return json.loads(json.dumps(res.metrics))
     elif spec.engine is not Engine.PYTHON:
         raise ValueError(f"a batch runs {', '.join(BATCH_ENGINES)}, not {spec.engine!r}")
-    res = study.run(
-        spec.controller,
-        spec.test,
-        spec.model,
-        spec.model_scale,
-        spec.config,
-        gains,
-        keep=False,
-        time_scaling=spec.time_scaling,
-        plant=spec.plant,
-        seed=spec.seed,
-        stepper=stepper,
-    )
+    res = study.run(spec.request(gains), keep=False, stepper=stepper)
     return json.loads(json.dumps(res.metrics))  # plain JSON types
 
 

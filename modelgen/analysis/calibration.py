@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from modelgen.analysis.study import Study
+from modelgen.analysis.study import RunRequest, Study
 from modelgen.analysis.tuning import rule_table
 from modelgen.description import Gains
 from modelgen.description.plant_file import CalibrationPlan, FitParameter, Friction, PlantProfile
@@ -185,17 +185,9 @@ def column(
     entries = []
     for test in tests or plan.tests:
         measured = plan.measured[test]
-        m = study.run(
-            controller,
-            test,
-            model or "simplified",
-            plan.model_scale,
-            config,
-            gains,
-            keep=False,
-            time_scaling=time_scaling,
-            plant=profile,
-        ).metrics
+        request = RunRequest(controller, test, model or "simplified", plan.model_scale, config, gains, time_scaling,
+                             profile)  # fmt: skip
+        m = study.run(request, keep=False).metrics
         for i, (s, t) in enumerate(zip(m["abs_error_max_counts"], measured["max"][controller])):
             entries.append(Entry(test, "max", i, float(s), float(t)))
         for i, (s, t) in enumerate(zip(m["abs_error_integral_counts_s"], measured["integral"][controller])):

@@ -196,6 +196,7 @@ def monte_carlo(
     """Every controller on every draw and test (a resumable batch), summarised. With ``plant_dt``
     the runs use that plant step, after :func:`step_check` has shown it changes no metric by more
     than STEP_TOLERANCE (else an error); the record carries the check."""
+    engine = Engine.parse(engine)
     check = None
     if plant_dt is not None and plant_dt != study.comparison_config.plant_dt:
         check = step_check(study, controllers, draws, plant_dt, store, client, tests, engine)
@@ -211,7 +212,7 @@ def monte_carlo(
     return {
         "draws": draws.__dict__,
         "base_profile": study.study_plant.name,
-        "engine": Engine.parse(engine).value,
+        "engine": engine.value,
         "plant_dt_s": planned[0][1].config.plant_dt if planned else study.comparison_config.plant_dt,
         "step_check": check,
         "ran": report.ran,

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from modelgen.analysis.study import Study
+from modelgen.analysis.study import RunRequest, Study
 from modelgen.codegen import package_files, write_package
 from modelgen.sim.engines import GENERATED_F32, Engine
 from modelgen.sim.simulation import SimulationConfig, SimulationResult
@@ -30,6 +30,7 @@ def generated_step_run(
 ) -> SimulationResult:
     """One run; with ``engine="pil"`` its metrics gain ``pil_step_instructions`` (max, mean, min and
     the count of every sample's step, Cortex-M4F instructions)."""
+    engine = Engine.parse(engine)
     if engine not in GENERATED_F32:
         raise ValueError(f"engine must be one of {', '.join(GENERATED_F32)}")
     robot = study.robot
@@ -39,18 +40,8 @@ def generated_step_run(
         package = write_package(files, Path(tmp) / robot.name)
 
         def run(stepper: Any) -> SimulationResult:
-            return study.run(
-                controller,
-                trajectory,
-                model,
-                1.0,
-                config,
-                study.default_gains,
-                keep=False,
-                time_scaling=time_scaling,
-                plant=plant,
-                stepper=stepper,
-            )
+            request = RunRequest(controller, trajectory, model, 1.0, config, study.default_gains, time_scaling, plant)
+            return study.run(request, keep=False, stepper=stepper)
 
         if engine is Engine.HOST_F32:
             host = HostStep(package, robot.name, ctl.c_name, robot.n, len(ctl.parameters), ctl.n_state, Path(tmp) / "h")

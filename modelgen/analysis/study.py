@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
 
+import numpy as np
+
 from modelgen.control import Controller, build_controller
 from modelgen.description import Feedforward, Gains, Robot, StudyPlan, load_gains, load_study
 from modelgen.description.plant_file import PlantFile, PlantProfile, load_plant
@@ -35,6 +37,22 @@ class PlannedRun:
     def feedforward(self) -> str:
         """The model the law's step is built with."""
         return self.model.build_model
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """One closed-loop run of a study: everything that determines it (and so its memo key)."""
+
+    controller: str
+    test: str
+    model: str = "simplified"  # the model the law's step is built with (a law without feedforward ignores it)
+    model_scale: float = 1.0
+    config: SimulationConfig = SimulationConfig()
+    gains: Gains | None = None  # default: the study's controller data
+    time_scaling: str | None = None  # default: the study file's
+    plant: PlantProfile | None = None  # default: the ideal, rigid plant
+    theta: tuple[float, ...] | None = None  # the plant's parameters, if not the profile's
+    seed: int = 0  # the plant's encoder noise
 
 
 @dataclass
@@ -158,36 +176,24 @@ class Study:
             symbolic_model=self.model,
         )
 
-    def run(
-        self,
-        controller: str,
-        trajectory: str,
-        model: str = "simplified",
-        model_scale: float = 1.0,
-        config: SimulationConfig = SimulationConfig(),
-        gains: Gains | None = None,
-        keep: bool = True,
-        time_scaling: str | None = None,
-        plant: PlantProfile | None = None,
-        theta: Any = None,
-        seed: int = 0,
-        stepper: Any = None,
-    ) -> SimulationResult:
+    def run(self, request: RunRequest, keep: bool = True, stepper: Any = None) -> SimulationResult:
         """One closed-loop simulation, memoised unless ``keep`` is false (the tables and reports reuse
-        the same runs; a search's candidates are not kept). ``plant``: a plant profile (default the
-        ideal, rigid plant), ``theta`` its parameters if not the profile's, ``seed`` its noise;
-        ``stepper``: the generated C step that computes the torques (never memoised)."""
-        gains = gains or self.default_gains
-        if plant is not None and plant.is_ideal and theta is None:
+        the same runs; a search's candidates are not kept). ``stepper``: the generated C step that
+        computes the torques (never memoised)."""
+        r = request
+        gains = r.gains or self.default_gains
+        plant = r.plant
+        if plant is not None and plant.is_ideal and r.theta is None:
             plant = None  # the rigid plant: the generated forward dynamics
-        traj = self.trajectory(trajectory, time_scaling)
-        th = None if theta is None else tuple(float(v) for v in theta)
-        key = (controller, trajectory, model, model_scale, config, gains.key, traj.time_scaling, plant, th, seed)
+        traj = self.trajectory(r.test, r.time_scaling)
+        key = (r.controller, r.test, r.model, r.model_scale, r.config, gains.key, traj.time_scaling, plant, r.theta,
+               r.seed)  # fmt: skip
         if key in self._runs and stepper is None:
             return self._runs[key]
-        ctl = self.controller(controller, model, model_scale, gains)
-        sim_plant = self.plant(plant, config.plant_dt)
-        res = simulate(self.robot, self.specs, ctl, traj, config, self.chain, sim_plant, theta, seed, stepper)
+        ctl = self.controller(r.controller, r.model, r.model_scale, gains)
+        sim_plant = self.plant(plant, r.config.plant_dt)
+        theta = None if r.theta is None else np.array(r.theta)
+        res = simulate(self.robot, self.specs, ctl, traj, r.config, self.chain, sim_plant, theta, r.seed, stepper)
         res.metrics["plant"] = plant.name if plant is not None else "ideal"
         if keep and stepper is None:
             self._runs[key] = res
@@ -211,14 +217,16 @@ class Study:
         """A comparison run on the study plant, with the experiment's gains and time scaling there."""
         plant = self.study_plant
         return self.run(
-            p.controller,
-            p.test,
-            p.feedforward,
-            p.model_scale,
-            p.config,
-            self.experiment_gains(plant),
-            time_scaling=self.experiment_scaling(plant),
-            plant=plant,
+            RunRequest(
+                p.controller,
+                p.test,
+                p.feedforward,
+                p.model_scale,
+                p.config,
+                self.experiment_gains(plant),
+                self.experiment_scaling(plant),
+                plant,
+            )  # fmt: skip
         )
 
     def comparison(self, progress: Progress | None = None) -> list[dict[str, Any]]:
@@ -264,14 +272,16 @@ class Study:
         for scaling in sc.scalings:
             for test in plan.tests:
                 res = self.run(
-                    sc.controller,
-                    test,
-                    sc.model.build_model,
-                    plan.model_scale,
-                    config,
-                    self.experiment_gains(self.study_plant),
-                    time_scaling=scaling,
-                    plant=self.study_plant,
+                    RunRequest(
+                        sc.controller,
+                        test,
+                        sc.model.build_model,
+                        plan.model_scale,
+                        config,
+                        self.experiment_gains(self.study_plant),
+                        scaling,
+                        self.study_plant,
+                    )  # fmt: skip
                 )
                 rows.append(
                     {

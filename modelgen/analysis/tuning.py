@@ -22,13 +22,13 @@ Zone values (Gamma, Delta, Psi, factors) are kept from the data file by this sea
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from modelgen.analysis.study import Study
+from modelgen.analysis.study import RunRequest, Study
 from modelgen.control import TuningRule, spec
 from modelgen.sim.simulation import SimulationConfig
 
@@ -123,7 +123,7 @@ def tune(
         candidate = gains.with_table(name, rule_table(study, name, omega, scale, base), note="tuning")
         J = 0.0
         for test in tests:
-            m = study.run(name, test, model, 1.0, config, candidate, keep=False).metrics
+            m = study.run(RunRequest(name, test, model, 1.0, config, candidate), keep=False).metrics
             J_test, feasible = _score(m, limits, chatter_limit)
             if not feasible:
                 J = math.inf
@@ -172,7 +172,7 @@ def _refined(grid: tuple[float, ...], w: float, count: int) -> list[float]:
     return [w * math.exp(o * step) for o in offsets]
 
 
-def _score(m: dict[str, Any], limits: np.ndarray, chatter_limit: float) -> tuple[float, bool]:
+def _score(m: Mapping[str, Any], limits: np.ndarray, chatter_limit: float) -> tuple[float, bool]:
     """A run's summed integral |E| and whether it is usable: |E| within 20 000 counts and every
     motor's chattering within ``chatter_limit`` torque limits per second (both searches' test)."""
     feasible = max(m["abs_error_max_counts"]) <= 20_000 and not np.any(

@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -35,6 +35,29 @@ class SimulationConfig:
     decimation: int = 10  # time-series rows: one every `decimation` plant steps
 
 
+class RunMetrics(TypedDict, total=False):
+    """What a run measured, as stored in metrics.json and in every study record (the keys are this
+    type's, checked by mypy wherever a run's metrics are read or written)."""
+
+    controller: str
+    model: str | None  # the feedforward model the step was built with (None: a law without one)
+    trajectory: str
+    plant: str  # the plant profile's name ("ideal": the rigid model)
+    window_s: list[float]  # the window the error measures are taken over (s)
+    abs_error_max_counts: list[float]  # |E|max per motor (counts)
+    abs_error_integral_counts_s: list[float]  # integral |E| dt per motor (counts s)
+    steady_state_error_counts: list[float]
+    end_of_motion_error_counts: list[float] | None
+    cartesian_deviation_max_mm: float
+    peak_torque_Nm: list[float]
+    chattering_Nm_per_s: list[float]
+    chattering_definition: str
+    torque_saturation_pct: list[float]
+    torque_saturation_definition: str
+    zone_occupancy: dict[str, Any]  # zone laws only
+    pil_step_instructions: dict[str, Any]  # the pil engine only
+
+
 @dataclass
 class SimulationResult:
     t: np.ndarray
@@ -45,7 +68,7 @@ class SimulationResult:
     q_measured: np.ndarray
     qd_measured: np.ndarray
     tau: np.ndarray
-    metrics: dict = field(default_factory=dict)
+    metrics: RunMetrics = field(default_factory=lambda: RunMetrics())
     q_arm: np.ndarray | None = None  # the arm side's motor-coordinate angles where a torsional mode parts them
 
     def csv(self) -> str:
@@ -180,13 +203,13 @@ def chattering(tau: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.sum(np.abs(np.diff(tau, axis=0)), axis=0) / max(t[-1] - t[0], 1e-12)
 
 
-def tick_metrics(robot: Robot, controller: Controller, ticks: np.ndarray) -> dict:
+def tick_metrics(robot: Robot, controller: Controller, ticks: np.ndarray) -> RunMetrics:
     """Measures of what the controller saw and commanded at its samples (rows of ``ticks``: measured
     q, estimated qd, demanded q and qd, applied torque): torque saturation and, for a zone law, the
     share of samples in each zone and Psi region (the whole run)."""
     limit = robot.torque_limits
     tau = ticks[:, 4]
-    out: dict = {
+    out: RunMetrics = {
         "torque_saturation_pct": (100 * np.mean(np.abs(tau) >= limit * (1 - 1e-9), axis=0)).round(1).tolist(),
         "torque_saturation_definition": "share of controller samples at which the applied torque is at its limit",
     }
@@ -228,7 +251,7 @@ def nearest_distances(points: np.ndarray, path: np.ndarray, candidates: int = 4)
 
 def compute_metrics(
     robot: Robot, traj: Trajectory, res: SimulationResult, controller: Controller, chain: KinematicChain | None = None
-) -> dict:
+) -> RunMetrics:
     """The thesis's measures of a run (|E|max, integral |E| dt, Cartesian deviation) and ours."""
     cpr = robot.counts_per_rad
     E = (res.q_demand - res.q) * cpr  # counts
@@ -278,4 +301,4 @@ def write_result(res: SimulationResult, out_dir: str | Path) -> None:
     )
 
 
-__all__ = ["SimulationConfig", "SimulationResult", "simulate", "write_result"]
+__all__ = ["RunMetrics", "SimulationConfig", "SimulationResult", "simulate", "write_result"]
