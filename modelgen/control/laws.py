@@ -29,6 +29,7 @@ import numpy as np
 
 from modelgen.control.registry import ControllerSpec, Parameter, State, TuningRule, register, registry, spec
 from modelgen.description import Gains, Robot
+from modelgen.description.robot import GimbalDriveTransmission
 from modelgen.errors import DescriptionError, did_you_mean
 from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.simplified import SimplifiedModel
@@ -398,9 +399,10 @@ def drive_mid_travel(robot: Robot, coords: ZoneCoordinates) -> tuple[float, floa
     for combo in coords.terms:
         wanted = {motors[i]: c for i, c in combo}
         drive = next(
-            (t for t in robot.data.transmissions if t.type == "gimbal_drive" and dict(t.input) == wanted), None
+            (t for t in robot.data.transmissions if isinstance(t, GimbalDriveTransmission) and dict(t.input) == wanted),
+            None,
         )
-        if drive is None or drive.branch_deg is None:
+        if drive is None:
             return None
         mid = 0.5 * (drive.branch_deg[0] + drive.branch_deg[1]) - drive.input_offset_deg
         centre.append(math.radians(mid) * robot.counts_per_rad)

@@ -16,10 +16,10 @@ from dataclasses import dataclass, replace
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from modelgen.errors import DescriptionError, ModelgenError, did_you_mean
 
@@ -69,16 +69,38 @@ class Motor(_Strict):
     velocity_limit: float
 
 
-class Transmission(_Strict):
+class _TransmissionBase(_Strict):
     joint: str
-    type: str
-    input: dict[str, int]
-    input_offset_deg: float = 0.0
+    input: dict[str, int]  # u = sum of coefficient * motor angle (+ the law's input offset)
     output_offset_deg: float = 0.0
-    gradient_deg: float | None = None
+
+
+class DirectTransmission(_TransmissionBase):
+    """theta = output_offset + u: the joint turns (or slides) with its motor combination."""
+
+    type: Literal["direct"]
+
+
+class LinearTransmission(_TransmissionBase):
+    """theta = output_offset + u / reduction (a gear, a belt, a lead screw)."""
+
+    type: Literal["linear"]
+    reduction: float  # motor turns per joint turn
+
+
+class GimbalDriveTransmission(_TransmissionBase):
+    """theta = output_offset + atan(sign tan(gradient) cos(u + input_offset)) on one half turn of u
+    (the SPRINTA's shoulder and elbow, thesis eq. 118-119)."""
+
+    type: Literal["gimbal_drive"]
+    gradient_deg: float
+    branch_deg: list[float]
     sign: int = 1
-    branch_deg: list[float] | None = None
-    reduction: float | None = None  # linear: motor turns per joint turn (theta = output_offset + u / reduction)
+    input_offset_deg: float = 0.0
+
+
+# one schema per transmission type, chosen by its ``type`` field
+Transmission = Annotated[DirectTransmission | LinearTransmission | GimbalDriveTransmission, Field(discriminator="type")]
 
 
 class Frame(_Strict):
@@ -146,7 +168,7 @@ class DescriptionFile(_Strict):
     simplified: SimplifiedOptions | None = None
 
 
-TRANSMISSION_TYPES = ("direct", "linear", "gimbal_drive")
+TRANSMISSION_TYPES = ("direct", "linear", "gimbal_drive")  # the ``type`` tags of Transmission
 
 
 @dataclass(frozen=True)
@@ -316,6 +338,8 @@ def _format_loc(loc: tuple, raw: dict) -> str:
     for part in loc:
         if isinstance(part, str) and (part.startswith("literal[") or "[" in part and part.endswith("]")):
             continue  # the member of a union that failed (literal['x','y','z'], list[float]): not a field
+        if isinstance(part, str) and isinstance(node, dict) and node.get("type") == part:
+            continue  # the tag of a discriminated union's member (a transmission's type): not a field
         if isinstance(part, int):
             out += f"[{part}]"
             try:
@@ -333,29 +357,76 @@ def _format_loc(loc: tuple, raw: dict) -> str:
     return out or "(top level)"
 
 
+def _members(annotation: Any) -> list[type[BaseModel]]:
+    """The schema classes an annotation holds (through list[...], X | None, Annotated[Union, ...])."""
+    out: list[type[BaseModel]] = []
+    stack = [annotation]
+    while stack:
+        a = stack.pop()
+        if isinstance(a, type) and issubclass(a, BaseModel):
+            out.append(a)
+        else:
+            stack.extend(typing.get_args(a))
+    return out
+
+
+def _tag(cls: type[BaseModel]) -> str | None:
+    """A discriminated union member's tag (its ``type`` literal), or None."""
+    field = cls.model_fields.get("type")
+    args = typing.get_args(field.annotation) if field is not None else ()
+    return str(args[0]) if typing.get_origin(field.annotation if field else None) is Literal and args else None
+
+
 def _model_at(loc: tuple) -> type[BaseModel] | None:
-    """The schema class that holds the last field of a validation error's location."""
+    """The schema class that holds the last field of a validation error's location (following a
+    discriminated union by the tag in the location)."""
     cls: type[BaseModel] = DescriptionFile
+    members: list[type[BaseModel]] = []
     for part in loc[:-1]:
         if isinstance(part, int):
+            continue
+        tagged = [m for m in members if _tag(m) == part]
+        if tagged:
+            cls, members = tagged[0], []
             continue
         field = cls.model_fields.get(str(part))
         if field is None:
             return None
-        candidates = [field.annotation, *typing.get_args(field.annotation)]
-        found = [c for c in candidates if isinstance(c, type) and issubclass(c, BaseModel)]
-        if not found:
+        members = _members(field.annotation)
+        if not members:
             return None
-        cls = found[0]
-    return cls
+        cls = members[0]
+    tagged = [m for m in members if _tag(m) == loc[-1]] if loc else []
+    return tagged[0] if tagged else cls
+
+
+def _noun(loc: tuple) -> str:
+    """What the list at the start of a location holds: 'transmissions' -> 'transmission'."""
+    first = next((str(p) for p in loc if isinstance(p, str)), "item")
+    return first[:-1] if first.endswith("s") else first
+
+
+def _member_tag(loc: tuple) -> str | None:
+    """The discriminated-union member in a location, as 'linear transmission', or None."""
+    cls = _model_at(loc)
+    tag = _tag(cls) if cls is not None else None
+    return f"{tag} {_noun(loc)}" if tag is not None and tag in loc else None
 
 
 def _pydantic_problem(err: Any) -> str:
     kind = err["type"]
+    loc = tuple(err.get("loc", ()))
+    if kind in ("union_tag_invalid", "union_tag_not_found"):
+        ctx = err.get("ctx", {})
+        known = str(ctx.get("expected_tags", "")).replace("'", "")
+        return f"unknown {_noun(loc)} type {ctx.get('tag')!r} (known: {known})"
+    tag = _member_tag(loc)
     if kind == "missing":
-        return "missing required field"
+        return "missing required field" + (f" for a {tag}" if tag else "")
+    if kind == "extra_forbidden" and tag:
+        return f"not used by a {tag}"
     if kind == "extra_forbidden":
-        model = _model_at(tuple(err.get("loc", ())))
+        model = _model_at(loc)
         return "unknown field" + (
             did_you_mean(str(err["loc"][-1]), model.model_fields, list_known=False) if model else ""
         )
@@ -517,7 +588,8 @@ def _parse_raw(raw: dict, source: RobotSource, blob: bytes) -> Robot:
         raise DescriptionError(where, "(file)", "nests arrays or tables too deeply to be a description") from None
     except ValidationError as exc:
         first = exc.errors()[0]
-        raise DescriptionError(where, _format_loc(first["loc"], raw), _pydantic_problem(first)) from None
+        loc = tuple(first["loc"]) + (("type",) if first["type"].startswith("union_tag") else ())
+        raise DescriptionError(where, _format_loc(loc, raw), _pydantic_problem(first)) from None
     data, notes = model_only_defaults(data, where)
     _check_semantics(data, where)
     return Robot(source=source, data=data, hash=digest, notes=tuple(chain_notes) + notes)
@@ -561,7 +633,7 @@ def model_only_defaults(d: DescriptionFile, f: str) -> tuple[DescriptionFile, tu
         covered = {t.joint for t in d.transmissions}
         missing = [j.name for j in d.joints if j.name not in covered]
         if missing:
-            extra = [Transmission(joint=n, type="direct", input={f"{n}_motor": 1}) for n in missing]
+            extra = [DirectTransmission(joint=n, type="direct", input={f"{n}_motor": 1}) for n in missing]
             update["transmissions"] = list(d.transmissions) + extra
             if d.transmissions:
                 notes.append(f"no transmission for {', '.join(missing)}: driven directly")
@@ -695,6 +767,51 @@ def _check_semantics(d: DescriptionFile, f: str) -> None:
     _check_simplified(d, f)
 
 
+def _check_gimbal_drive(t: GimbalDriveTransmission, joint: Joint, f: str, where: str) -> None:
+    if joint.kind == "prismatic":
+        raise DescriptionError(f, f"{where}.type", "a gimbal_drive turns a revolute joint, not a prismatic one")
+    if not (math.isfinite(t.gradient_deg) and 0.0 < t.gradient_deg < 90.0):
+        raise DescriptionError(f, f"{where}.gradient_deg", f"must be in (0, 90) degrees (got {t.gradient_deg})")
+    if t.sign not in (-1, 1):
+        raise DescriptionError(f, f"{where}.sign", f"must be -1 or 1 (got {t.sign})")
+    _finite([t.input_offset_deg], f, where, "offsets")
+    _check_range(t.branch_deg, f, f"{where}.branch_deg")
+    b0, b1 = t.branch_deg
+    n = b0 / 180.0
+    if abs(b1 - b0 - 180.0) > 1e-9 or abs(n - round(n)) > 1e-9:
+        raise DescriptionError(
+            f,
+            f"{where}.branch_deg",
+            f"must be a half turn [k*180, (k+1)*180] on which the law is monotonic (got [{b0}, {b1}])",
+        )
+    # output range of the law over the branch: offset +/- gradient (a revolute joint's range)
+    assert joint.range_deg is not None
+    lo, hi = joint.range_deg
+    out_lo, out_hi = t.output_offset_deg - t.gradient_deg, t.output_offset_deg + t.gradient_deg
+    if lo < out_lo - 1e-6 or hi > out_hi + 1e-6:
+        raise DescriptionError(
+            f,
+            f"{where}",
+            f"output range [{out_lo:g}, {out_hi:g}] deg does not cover the joint range [{lo:g}, {hi:g}] deg",
+        )
+
+
+def _check_linear(t: LinearTransmission, joint: Joint, f: str, where: str) -> None:
+    if not math.isfinite(t.reduction) or not 1e-3 <= abs(t.reduction) <= 1e5:
+        raise DescriptionError(
+            f,
+            f"{where}.reduction",
+            f"must be a motor-turns-per-joint-turn ratio with 1e-3 <= |reduction| <= 1e5 (got {t.reduction})",
+        )
+
+
+# what each transmission type checks beyond its schema
+_TRANSMISSION_CHECKS: dict[type, Any] = {
+    GimbalDriveTransmission: _check_gimbal_drive,
+    LinearTransmission: _check_linear,
+}
+
+
 def _check_transmissions(d, f, joints, motors):
     covered = {}
     for i, t in enumerate(d.transmissions):
@@ -704,10 +821,6 @@ def _check_transmissions(d, f, joints, motors):
         if t.joint in covered:
             raise DescriptionError(f, f"{where}.joint", "joint already has a transmission")
         covered[t.joint] = t
-        if t.type not in TRANSMISSION_TYPES:
-            raise DescriptionError(
-                f, f"{where}.type", f"unknown transmission type {t.type!r} (known: {', '.join(TRANSMISSION_TYPES)})"
-            )
         if not t.input or any(m not in motors for m in t.input):
             bad = [m for m in t.input if m not in motors]
             raise DescriptionError(
@@ -715,61 +828,13 @@ def _check_transmissions(d, f, joints, motors):
             )
         if any(c == 0 for c in t.input.values()):
             raise DescriptionError(f, f"{where}.input", "zero coefficient")
-        _finite([t.input_offset_deg, t.output_offset_deg], f, where, "offsets")
+        _finite([t.output_offset_deg], f, where, "offsets")
         joint = next(j for j in d.joints if j.name == t.joint)
-        if joint.kind == "prismatic":
-            if t.type == "gimbal_drive":
-                raise DescriptionError(f, f"{where}.type", "a gimbal_drive turns a revolute joint, not a prismatic one")
-            if t.output_offset_deg != 0.0:
-                raise DescriptionError(f, f"{where}.output_offset_deg", "must be 0 for a prismatic joint")
-        if t.type == "gimbal_drive":
-            if t.gradient_deg is None:
-                raise DescriptionError(f, f"{where}.gradient_deg", "missing required field for a gimbal_drive")
-            if not (math.isfinite(t.gradient_deg) and 0.0 < t.gradient_deg < 90.0):
-                raise DescriptionError(f, f"{where}.gradient_deg", f"must be in (0, 90) degrees (got {t.gradient_deg})")
-            if t.sign not in (-1, 1):
-                raise DescriptionError(f, f"{where}.sign", f"must be -1 or 1 (got {t.sign})")
-            if t.branch_deg is None:
-                raise DescriptionError(f, f"{where}.branch_deg", "missing required field for a gimbal_drive")
-            _check_range(t.branch_deg, f, f"{where}.branch_deg")
-            b0, b1 = t.branch_deg
-            n = b0 / 180.0
-            if abs(b1 - b0 - 180.0) > 1e-9 or abs(n - round(n)) > 1e-9:
-                raise DescriptionError(
-                    f,
-                    f"{where}.branch_deg",
-                    f"must be a half turn [k*180, (k+1)*180] on which the law is monotonic (got [{b0}, {b1}])",
-                )
-            # output range of the law over the branch: offset +/- gradient (a revolute joint's range)
-            assert joint.range_deg is not None
-            lo, hi = joint.range_deg
-            out_lo, out_hi = t.output_offset_deg - t.gradient_deg, t.output_offset_deg + t.gradient_deg
-            if lo < out_lo - 1e-6 or hi > out_hi + 1e-6:
-                raise DescriptionError(
-                    f,
-                    f"{where}",
-                    f"output range [{out_lo:g}, {out_hi:g}] deg does not cover the joint range [{lo:g}, {hi:g}] deg",
-                )
-        else:
-            for key in ("gradient_deg", "branch_deg"):
-                if getattr(t, key) is not None:
-                    raise DescriptionError(f, f"{where}.{key}", f"not used by a {t.type} transmission")
-            if t.sign != 1 or t.input_offset_deg != 0.0:
-                takes = "input, reduction" if t.type == "linear" else "input"
-                raise DescriptionError(
-                    f, f"{where}", f"a {t.type} transmission takes only {takes} and output_offset_deg"
-                )
-        if t.type == "linear":
-            if t.reduction is None:
-                raise DescriptionError(f, f"{where}.reduction", "missing required field for a linear transmission")
-            if not math.isfinite(t.reduction) or not 1e-3 <= abs(t.reduction) <= 1e5:
-                raise DescriptionError(
-                    f,
-                    f"{where}.reduction",
-                    f"must be a motor-turns-per-joint-turn ratio with 1e-3 <= |reduction| <= 1e5 (got {t.reduction})",
-                )
-        elif t.reduction is not None:
-            raise DescriptionError(f, f"{where}.reduction", f"not used by a {t.type} transmission")
+        check = _TRANSMISSION_CHECKS.get(type(t))
+        if check is not None:
+            check(t, joint, f, where)
+        if joint.kind == "prismatic" and t.output_offset_deg != 0.0:
+            raise DescriptionError(f, f"{where}.output_offset_deg", "must be 0 for a prismatic joint")
     for j in d.joints:
         if j.name not in covered:
             raise DescriptionError(f, "transmissions", f"joint {j.name!r} has no transmission")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from modelgen.description.robot import DirectTransmission
 from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.transmission import Transmissions
 
@@ -19,7 +20,12 @@ def gravity_warnings(model: DynamicsModel) -> list[str]:
     if over:
         sliding = {j.name for j in robot.data.joints if j.kind == "prismatic"}
         # a motor driving a prismatic joint directly pushes (N); through a gear it turns (N m)
-        pushing = {m for t in robot.data.transmissions if t.joint in sliding and t.type == "direct" for m in t.input}
+        pushing = {
+            m
+            for t in robot.data.transmissions
+            if t.joint in sliding and isinstance(t, DirectTransmission)
+            for m in t.input
+        }
         held = ", ".join(f"{n} {v:.3g} {'N' if n in pushing else 'N m'} (limit {lim:g})" for n, v, lim in over)
         return [
             f"{robot.source}: bodies: holding the arm at the mid-range pose needs {held}: the motors cannot "

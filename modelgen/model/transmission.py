@@ -14,6 +14,7 @@ and its derivative ``r' = d2theta/du2``, in three forms:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +23,7 @@ import sympy as sp
 from numpy.typing import ArrayLike
 
 from modelgen.description import Robot, Transmission
+from modelgen.description.robot import DirectTransmission, GimbalDriveTransmission, LinearTransmission
 from modelgen.errors import OutOfRangeError
 
 
@@ -180,20 +182,28 @@ class LinearDrive:
 Law = GimbalDrive | DirectDrive | LinearDrive
 
 
-def make_law(t: Transmission) -> Law:
-    if t.type == "gimbal_drive":
-        # validation guarantees both for a gimbal drive
-        assert t.gradient_deg is not None and t.branch_deg is not None
-        return GimbalDrive(
-            math.radians(t.output_offset_deg),
-            math.radians(t.gradient_deg),
-            t.sign,
-            (math.radians(t.branch_deg[0]), math.radians(t.branch_deg[1])),
-        )
-    if t.type == "linear":
-        assert t.reduction is not None
-        return LinearDrive(t.reduction, math.radians(t.output_offset_deg))
-    return DirectDrive(math.radians(t.output_offset_deg))
+def _gimbal_drive(t: GimbalDriveTransmission) -> tuple[Law, float]:
+    law = GimbalDrive(
+        math.radians(t.output_offset_deg),
+        math.radians(t.gradient_deg),
+        t.sign,
+        (math.radians(t.branch_deg[0]), math.radians(t.branch_deg[1])),
+    )
+    return law, math.radians(t.input_offset_deg)
+
+
+# each transmission schema's law and input offset (rad): a new type adds its schema
+# (description/robot.py) and one entry here
+LAWS: dict[type, Callable[[Any], tuple[Law, float]]] = {
+    DirectTransmission: lambda t: (DirectDrive(math.radians(t.output_offset_deg)), 0.0),
+    LinearTransmission: lambda t: (LinearDrive(t.reduction, math.radians(t.output_offset_deg)), 0.0),
+    GimbalDriveTransmission: _gimbal_drive,
+}
+
+
+def make_law(t: Transmission) -> tuple[Law, float]:
+    """The law of a transmission and its input offset (rad)."""
+    return LAWS[type(t)](t)
 
 
 @dataclass(frozen=True)
@@ -214,7 +224,8 @@ class Transmissions:
         for joint in robot.joint_names:
             t = robot.transmission_for(joint)
             b = np.array([float(t.input.get(m, 0)) for m in motors])
-            self.items.append(JointTransmission(joint, make_law(t), b, math.radians(t.input_offset_deg)))
+            law, input_offset = make_law(t)
+            self.items.append(JointTransmission(joint, law, b, input_offset))
         self.B = np.array([it.input_coefficients for it in self.items])  # u = B q + offsets
         if abs(np.linalg.det(self.B)) < 1e-12:
             raise OutOfRangeError(f"{robot.source}: transmissions: the input combinations are not independent")
