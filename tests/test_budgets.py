@@ -235,7 +235,7 @@ def test_bad_budget_file_is_a_clear_error(sprinta, tmp_path, text, field):
     path.write_text(text)
     with pytest.raises(ModelgenError) as info:
         load_budgets(sprinta, path)
-    assert str(path) in str(info.value) and f"'{field}'" in str(info.value)
+    assert str(info.value).startswith(f"{path}: {field}: "), str(info.value)
 
 
 def test_tightened_budget_file_round_trips_and_bounds_the_measurement(report, sprinta, tmp_path):

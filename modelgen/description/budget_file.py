@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
-import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Annotated, Any
+
+from pydantic import Field, ValidationError
 
 from modelgen.description.robot import Robot, data_file, read_data_file
-from modelgen.errors import ModelgenError, did_you_mean
+from modelgen.description.schema import StrictModel, validation_error
+from modelgen.errors import DescriptionError, did_you_mean
 
 MEASURES = ("arithmetic", "transcendental", "m4_instructions", "host_instructions")
 
@@ -47,81 +50,76 @@ def _own_note(text: str) -> str:
     return "\n".join(note) + "\n" if note else ""
 
 
+class TargetTable(StrictModel):
+    clock_hz: Annotated[float, Field(ge=1e6, le=1e10, strict=False, allow_inf_nan=False)]  # Hz
+    flash_wait_states: Annotated[int, Field(ge=0, le=15)]
+    sweep_count: Annotated[int, Field(ge=1, le=100_000)]  # inputs per function of the budget sweep
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)]
+
+
+RETIRED_TARGET_FIELDS = ("cycles_per_instruction", "cpi_note")
+NonNegative = Annotated[int, Field(ge=0)]
+
+
+class Limits(StrictModel):
+    """The largest value each measure may take (one limit per measure the budget gates)."""
+
+    arithmetic: NonNegative | None = None
+    transcendental: NonNegative | None = None
+    m4_instructions: NonNegative | None = None
+    host_instructions: NonNegative | None = None
+
+
+class BudgetFile(StrictModel):
+    target: TargetTable
+    functions: dict[str, Limits] = {}
+    controllers: dict[str, Limits] = {}
+
+
+def _limits(table: Limits) -> dict[str, int]:
+    return {k: v for k, v in table.model_dump().items() if v is not None}
+
+
+def _parsed(data: Any, label: str) -> BudgetFile:
+    if isinstance(data, dict):
+        for key in data:
+            if key not in BudgetFile.model_fields:
+                hint = did_you_mean(key, list(BudgetFile.model_fields))
+                raise DescriptionError(label, key, f"unknown section{hint}: its limits would gate nothing")
+        for key in RETIRED_TARGET_FIELDS:
+            if isinstance(data.get("target"), dict) and key in data["target"]:
+                raise DescriptionError(
+                    label,
+                    f"target.{key}",
+                    "no longer used: cycles are estimated from the executed instructions; give "
+                    "target.flash_wait_states instead",
+                )
+    try:
+        return BudgetFile.model_validate(data)
+    except ValidationError as exc:
+        raise validation_error(label, data, exc, BudgetFile) from None
+
+
 def load_budgets(robot: Robot, path: str | Path | None = None) -> Budgets:
     """The robot's budget data file: given, built-in, or beside the description file."""
     label, where = data_file(robot, "budgets", path)
     if not where.is_file():
         default = resources.files("modelgen.description") / "robots" / "sprinta.budgets.toml"
-        data = tomllib.loads(default.read_text())
+        parsed = _parsed(tomllib.loads(default.read_text()), "<built-in sprinta.budgets>")
         return Budgets(
             f"{label} (absent: nothing gated; clock, wait states and sweep of the built-in sprinta file)",
-            _target(data["target"], "<built-in sprinta.budgets>"),
+            _target(parsed.target),
             {},
         )
     text = read_data_file(label, where)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ModelgenError(f"{label}: not valid TOML: {exc}") from None
-    if "target" not in data:
-        raise ModelgenError(f"{label}: field 'target': missing")
-    for key in data:
-        if key not in ("target", "functions", "controllers"):
-            hint = did_you_mean(key, ["target", "functions", "controllers"])
-            raise ModelgenError(f"{label}: field '{key}': unknown section{hint}: its limits would gate nothing")
-    limits = {}
-    for section in ("functions", "controllers"):
-        tables = data.get(section, {})
-        if not isinstance(tables, dict):
-            raise ModelgenError(f"{label}: field '{section}': expected tables of limits, one per {section[:-1]}")
-        for name, table in tables.items():
-            if not isinstance(table, dict):
-                raise ModelgenError(f"{label}: field '{section}.{name}': expected a table of limits")
-            for k, v in table.items():
-                if k not in MEASURES or not isinstance(v, int) or isinstance(v, bool) or v < 0:
-                    raise ModelgenError(
-                        f"{label}: field '{section}.{name}.{k}': expected one of "
-                        f"{', '.join(MEASURES)} with a non-negative integer limit"
-                    )
-            limits[name] = dict(table)
-    return Budgets(label, _target(data["target"], label), limits, _own_note(text))
+        raise DescriptionError(label, "(file)", f"not valid TOML: {exc}") from None
+    parsed = _parsed(data, label)
+    limits = {name: _limits(t) for section in (parsed.functions, parsed.controllers) for name, t in section.items()}
+    return Budgets(label, _target(parsed.target), limits, _own_note(text))
 
 
-_TARGET_RANGES = {  # field -> (type, low, high, unit)
-    "clock_hz": (float, 1e6, 1e10, "Hz"),
-    "flash_wait_states": (int, 0, 15, "wait states"),
-    "sweep_count": (int, 1, 100_000, "inputs"),
-    "seed": (int, 0, 2**32 - 1, ""),
-}
-
-
-def _target(t: object, path: str) -> Target:
-    if not isinstance(t, dict):
-        raise ModelgenError(f"{path}: field 'target': expected a table")
-    for key in t:
-        if key in ("cycles_per_instruction", "cpi_note"):
-            raise ModelgenError(
-                f"{path}: field 'target.{key}': no longer used: cycles are estimated from the executed "
-                "instructions; give target.flash_wait_states instead"
-            )
-        if key not in _TARGET_RANGES:
-            raise ModelgenError(f"{path}: field 'target.{key}': unknown field (known: {', '.join(_TARGET_RANGES)})")
-    for key in _TARGET_RANGES:
-        if key not in t:
-            raise ModelgenError(f"{path}: field 'target.{key}': missing")
-    values: dict[str, float] = {}
-    for key, (kind, lo, hi, unit) in _TARGET_RANGES.items():
-        v = t[key]
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and (kind is float or isinstance(v, int))
-        if not ok or not math.isfinite(v) or not lo <= v <= hi:
-            raise ModelgenError(
-                f"{path}: field 'target.{key}': must be {'an integer' if kind is int else 'a number'}"
-                f" in [{lo:g}, {hi:g}] {unit} (got {v!r})".rstrip()
-            )
-        values[key] = v
-    return Target(
-        float(values["clock_hz"]),
-        int(values["flash_wait_states"]),
-        int(values["sweep_count"]),
-        int(values["seed"]),
-    )
+def _target(t: TargetTable) -> Target:
+    return Target(float(t.clock_hz), t.flash_wait_states, t.sweep_count, t.seed)

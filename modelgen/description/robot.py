@@ -11,7 +11,6 @@ import hashlib
 import math
 import re
 import tomllib
-import typing
 from dataclasses import dataclass, replace
 from importlib import resources
 from importlib.resources.abc import Traversable
@@ -19,9 +18,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError
 
-from modelgen.errors import DescriptionError, ModelgenError, did_you_mean
+from modelgen.description.schema import StrictModel, validation_error
+from modelgen.errors import DescriptionError, ModelgenError
 
 BUILTIN_ROBOTS = ("sprinta", "planar2")
 
@@ -31,8 +31,7 @@ MAX_LENGTH_M = 20.0
 MAX_ANGLE_DEG = 720.0
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+_Strict = StrictModel
 
 
 Vector3 = list[float]
@@ -331,112 +330,6 @@ def rotation_matrix(spec: Any, file: str, field: str) -> np.ndarray:
     return m
 
 
-def _format_loc(loc: tuple, raw: dict) -> str:
-    """('bodies', 2, 'inertia') -> 'bodies[2] (torso).inertia' using the item's name if it has one."""
-    out = ""
-    node: Any = raw
-    for part in loc:
-        if isinstance(part, str) and (part.startswith("literal[") or "[" in part and part.endswith("]")):
-            continue  # the member of a union that failed (literal['x','y','z'], list[float]): not a field
-        if isinstance(part, str) and isinstance(node, dict) and node.get("type") == part:
-            continue  # the tag of a discriminated union's member (a transmission's type): not a field
-        if isinstance(part, int):
-            out += f"[{part}]"
-            try:
-                node = node[part]
-                if isinstance(node, dict) and isinstance(node.get("name") or node.get("joint"), str):
-                    out += f" ({node.get('name') or node.get('joint')})"
-            except (IndexError, KeyError, TypeError):
-                node = None
-        else:
-            out += ("." if out else "") + str(part)
-            try:
-                node = node[part]
-            except (KeyError, TypeError, IndexError):
-                node = None
-    return out or "(top level)"
-
-
-def _members(annotation: Any) -> list[type[BaseModel]]:
-    """The schema classes an annotation holds (through list[...], X | None, Annotated[Union, ...])."""
-    out: list[type[BaseModel]] = []
-    stack = [annotation]
-    while stack:
-        a = stack.pop()
-        if isinstance(a, type) and issubclass(a, BaseModel):
-            out.append(a)
-        else:
-            stack.extend(typing.get_args(a))
-    return out
-
-
-def _tag(cls: type[BaseModel]) -> str | None:
-    """A discriminated union member's tag (its ``type`` literal), or None."""
-    field = cls.model_fields.get("type")
-    args = typing.get_args(field.annotation) if field is not None else ()
-    return str(args[0]) if typing.get_origin(field.annotation if field else None) is Literal and args else None
-
-
-def _model_at(loc: tuple) -> type[BaseModel] | None:
-    """The schema class that holds the last field of a validation error's location (following a
-    discriminated union by the tag in the location)."""
-    cls: type[BaseModel] = DescriptionFile
-    members: list[type[BaseModel]] = []
-    for part in loc[:-1]:
-        if isinstance(part, int):
-            continue
-        tagged = [m for m in members if _tag(m) == part]
-        if tagged:
-            cls, members = tagged[0], []
-            continue
-        field = cls.model_fields.get(str(part))
-        if field is None:
-            return None
-        members = _members(field.annotation)
-        if not members:
-            return None
-        cls = members[0]
-    tagged = [m for m in members if _tag(m) == loc[-1]] if loc else []
-    return tagged[0] if tagged else cls
-
-
-def _noun(loc: tuple) -> str:
-    """What the list at the start of a location holds: 'transmissions' -> 'transmission'."""
-    first = next((str(p) for p in loc if isinstance(p, str)), "item")
-    return first[:-1] if first.endswith("s") else first
-
-
-def _member_tag(loc: tuple) -> str | None:
-    """The discriminated-union member in a location, as 'linear transmission', or None."""
-    cls = _model_at(loc)
-    tag = _tag(cls) if cls is not None else None
-    return f"{tag} {_noun(loc)}" if tag is not None and tag in loc else None
-
-
-def _pydantic_problem(err: Any) -> str:
-    kind = err["type"]
-    loc = tuple(err.get("loc", ()))
-    if kind in ("union_tag_invalid", "union_tag_not_found"):
-        ctx = err.get("ctx", {})
-        known = str(ctx.get("expected_tags", "")).replace("'", "")
-        return f"unknown {_noun(loc)} type {ctx.get('tag')!r} (known: {known})"
-    tag = _member_tag(loc)
-    if kind == "missing":
-        return "missing required field" + (f" for a {tag}" if tag else "")
-    if kind == "extra_forbidden" and tag:
-        return f"not used by a {tag}"
-    if kind == "extra_forbidden":
-        model = _model_at(loc)
-        return "unknown field" + (
-            did_you_mean(str(err["loc"][-1]), model.model_fields, list_known=False) if model else ""
-        )
-    if kind.endswith("_type") or kind.startswith("literal") or kind.endswith("_parsing"):
-        got = err.get("input")
-        shown = repr(got) if not isinstance(got, (dict, list)) else type(got).__name__
-        return f"{err['msg'].lower()} (got {shown})"
-    return err["msg"]
-
-
 def resolve_robot_path(name_or_path: str | Path) -> tuple[RobotSource, bytes]:
     """A built-in robot name or a path to a TOML file -> (its source, file bytes)."""
     text = str(name_or_path)
@@ -587,9 +480,7 @@ def _parse_raw(raw: dict, source: RobotSource, blob: bytes) -> Robot:
     except RecursionError:
         raise DescriptionError(where, "(file)", "nests arrays or tables too deeply to be a description") from None
     except ValidationError as exc:
-        first = exc.errors()[0]
-        loc = tuple(first["loc"]) + (("type",) if first["type"].startswith("union_tag") else ())
-        raise DescriptionError(where, _format_loc(loc, raw), _pydantic_problem(first)) from None
+        raise validation_error(where, raw, exc, DescriptionFile) from None
     data, notes = model_only_defaults(data, where)
     _check_semantics(data, where)
     return Robot(source=source, data=data, hash=digest, notes=tuple(chain_notes) + notes)
