@@ -3,14 +3,17 @@ measurements of the real robot those runs are compared with (``<robot>.study.tom
 
 from __future__ import annotations
 
-import math
 import tomllib
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, ValidationError
 
 from modelgen.description.feedforward import Feedforward
-from modelgen.description.robot import Robot, data_file, number_field, read_data_file
+from modelgen.description.robot import Robot, data_file, read_data_file
+from modelgen.description.schema import StrictModel, validation_error
 from modelgen.errors import DescriptionError
 
 
@@ -20,7 +23,8 @@ class ComparisonRun:
     model: Feedforward  # NONE for a law without one
 
 
-TIME_SCALINGS = ("constant_speed", "trapezoidal", "quintic")
+TimeScaling = Literal["constant_speed", "trapezoidal", "quintic"]
+TIME_SCALINGS: tuple[TimeScaling, ...] = typing.get_args(TimeScaling)
 
 
 @dataclass(frozen=True)
@@ -77,166 +81,105 @@ class StudyPlan:
         return bool(self.measured)
 
 
-def _fail(source: str, fld: str, problem: str) -> DescriptionError:
-    return DescriptionError(source, fld, problem)
+ModelName = Literal["simplified", "full", ""]  # "" or left out: a law without feedforward
+Measure = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+class RunTable(StrictModel):
+    controller: str
+    model: ModelName | None = None
+
+
+class ComparisonTable(StrictModel):
+    runs: list[RunTable] = []
+    model_scale: Annotated[float, Field(gt=0.0, lt=10.0)] = 1.0
+    ideal_sensing: bool = False
+    decimation: Annotated[int, Field(ge=1, le=10_000)] = 10
+    description: str = ""
+
+
+class MeasuredTest(StrictModel):
+    """The real robot's numbers of one test: per compared controller, per motor (the Cartesian
+    deviation once)."""
+
+    max: dict[str, Annotated[list[Measure], Field(min_length=1)]]
+    integral: dict[str, Annotated[list[Measure], Field(min_length=1)]]
+    cartesian: dict[str, Measure]
+
+
+class TrajectoryTable(StrictModel):
+    time_scaling: TimeScaling = "constant_speed"
+    acceleration: Annotated[float, Field(ge=0.1, le=1000.0, allow_inf_nan=False)] = 20.0  # m/s^2
+    blend_corners: bool = False
+    blend_time: Annotated[float, Field(ge=0.001, le=0.3, allow_inf_nan=False)] = 0.05  # s
+    hold: Annotated[float, Field(ge=0.0, le=10.0, allow_inf_nan=False)] = 1.0  # s
+
+
+class ExperimentTable(StrictModel):
+    time_scaling: TimeScaling | None = None
+    gains: dict[str, dict[str, Any]] = {}
+    note: Any = None
+
+
+class ScalingComparisonTable(StrictModel):
+    controller: str
+    model: ModelName | None = None
+    scalings: Annotated[list[TimeScaling], Field(min_length=1)] = list(TIME_SCALINGS)
+
+
+class StudyFile(StrictModel):
+    """A study file (``NAME.study.toml``), as written."""
+
+    tests: list[str] = []
+    comparison: ComparisonTable = ComparisonTable()
+    measured: dict[str, MeasuredTest] = {}
+    end_point_figures: bool = False
+    trajectory: TrajectoryTable = TrajectoryTable()
+    time_scaling_comparison: ScalingComparisonTable | None = None
+    experiment: ExperimentTable = ExperimentTable()
 
 
 def parse_study(text: str, source: str) -> StudyPlan:
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise _fail(source, "(file)", f"is not valid TOML: {exc}") from None
-    known = {
-        "tests",
-        "comparison",
-        "measured",
-        "end_point_figures",
-        "trajectory",
-        "time_scaling_comparison",
-        "experiment",
-    }
-    for key in raw:
-        if key not in known:
-            raise _fail(source, key, f"unknown field (known: {', '.join(sorted(known))})")
-    tests = raw.get("tests", [])
-    if not (isinstance(tests, list) and all(isinstance(t, str) for t in tests) and len(set(tests)) == len(tests)):
-        raise _fail(source, "tests", "must be a list of distinct test names")
-    comp = raw.get("comparison", {})
-    if not isinstance(comp, dict):
-        raise _fail(source, "comparison", "must be a table")
-    runs = []
-    if not isinstance(comp.get("runs", []), list):
-        raise _fail(source, "comparison.runs", "must be a list of {controller = NAME, model = ...} tables")
-    for i, r in enumerate(comp.get("runs", [])):
-        if not (
-            isinstance(r, dict)
-            and isinstance(r.get("controller"), str)
-            and isinstance(r.get("model", ""), str)
-            and set(r) <= {"controller", "model"}
-        ):
-            raise _fail(source, f"comparison.runs[{i}]", 'must be {controller = NAME, model = "simplified"|"full"}')
-        model = r.get("model") or None
-        if model not in (None, "simplified", "full"):
-            raise _fail(source, f"comparison.runs[{i}].model", f"must be simplified or full (got {model!r})")
-        runs.append(ComparisonRun(r["controller"], Feedforward.parse(model)))
-    for key in comp:
-        if key not in {"runs", "model_scale", "ideal_sensing", "decimation", "description"}:
-            raise _fail(source, f"comparison.{key}", "unknown field")
-    scale = comp.get("model_scale", 1.0)
-    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.0 < scale < 10.0:
-        raise _fail(source, "comparison.model_scale", f"must be a number in (0, 10) (got {scale!r})")
-    decimation = comp.get("decimation", 10)
-    if isinstance(decimation, bool) or not isinstance(decimation, int) or not 1 <= decimation <= 10_000:
-        raise _fail(source, "comparison.decimation", f"must be an integer in [1, 10000] (got {decimation!r})")
-    ideal = comp.get("ideal_sensing", False)
-    if not isinstance(ideal, bool):
-        raise _fail(source, "comparison.ideal_sensing", "must be true or false")
-    measured = raw.get("measured", {})
-    if not isinstance(measured, dict):
-        raise _fail(source, "measured", "must be a table of tests")
+        raise DescriptionError(source, "(file)", f"is not valid TOML: {exc}") from None
+    try:
+        f = StudyFile.model_validate(raw)
+    except ValidationError as exc:
+        raise validation_error(source, raw, exc, StudyFile) from None
+    if len(set(f.tests)) != len(f.tests):
+        raise DescriptionError(source, "tests", "must be a list of distinct test names")
+    runs = tuple(ComparisonRun(r.controller, Feedforward.parse(r.model or None)) for r in f.comparison.runs)
     controllers = {r.controller for r in runs}
-    for test, table in measured.items():
-        if test not in tests:
-            raise _fail(source, f"measured.{test}", "not one of the tests")
-        if not isinstance(table, dict) or set(table) != {"max", "integral", "cartesian"}:
-            raise _fail(source, f"measured.{test}", "must have exactly max, integral and cartesian")
-        for kind, per_controller in table.items():
-            where = f"measured.{test}.{kind}"
-            if not isinstance(per_controller, dict) or not controllers <= set(per_controller):
-                raise _fail(
-                    source, where, f"must give a value for each compared controller ({', '.join(sorted(controllers))})"
+    for test, table in f.measured.items():
+        if test not in f.tests:
+            raise DescriptionError(source, f"measured.{test}", "not one of the tests")
+        for kind in ("max", "integral", "cartesian"):
+            if not controllers <= set(getattr(table, kind)):
+                raise DescriptionError(
+                    source,
+                    f"measured.{test}.{kind}",
+                    f"must give a value for each compared controller ({', '.join(sorted(controllers))})",
                 )
-            for ctl, v in per_controller.items():
-                values = v if kind != "cartesian" else [v]
-                if not (
-                    isinstance(values, list)
-                    and values
-                    and all(
-                        isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x >= 0
-                        for x in values
-                    )
-                ):
-                    raise _fail(
-                        source,
-                        f"{where}.{ctl}",
-                        "must be finite non-negative numbers" + (" (one per motor)" if kind != "cartesian" else ""),
-                    )
-    options = _trajectory_options(source, raw.get("trajectory", {}))
-    experiment = _experiment(source, raw.get("experiment", {}))
-    scaling = _scaling_comparison(source, raw.get("time_scaling_comparison"))
-    figures = raw.get("end_point_figures", False)
-    if not isinstance(figures, bool):
-        raise _fail(source, "end_point_figures", "must be true or false")
+    t = f.trajectory
+    sc = f.time_scaling_comparison
     return StudyPlan(
         source,
-        tuple(tests),
-        tuple(runs),
-        float(scale),
-        ideal,
-        decimation,
-        str(comp.get("description", "")),
-        figures,
-        measured,
-        options,
-        scaling,
-        experiment,
+        tuple(f.tests),
+        runs,
+        float(f.comparison.model_scale),
+        f.comparison.ideal_sensing,
+        f.comparison.decimation,
+        f.comparison.description,
+        f.end_point_figures,
+        raw.get("measured", {}),
+        TrajectoryOptions(t.time_scaling, float(t.acceleration), t.blend_corners, float(t.blend_time), float(t.hold)),
+        None
+        if sc is None
+        else ScalingComparison(sc.controller, Feedforward.parse(sc.model or None), tuple(dict.fromkeys(sc.scalings))),
+        Experiment(f.experiment.time_scaling, dict(f.experiment.gains)),
     )
-
-
-def _trajectory_options(source: str, table: Any) -> TrajectoryOptions:
-    if not isinstance(table, dict):
-        raise _fail(source, "trajectory", "must be a table")
-    default = TrajectoryOptions()
-    known = {"time_scaling", "acceleration", "blend_corners", "blend_time", "hold"}
-    for key in table:
-        if key not in known:
-            raise _fail(source, f"trajectory.{key}", f"unknown field (known: {', '.join(sorted(known))})")
-    scaling = table.get("time_scaling", default.time_scaling)
-    if scaling not in TIME_SCALINGS:
-        raise _fail(source, "trajectory.time_scaling", f"must be one of {', '.join(TIME_SCALINGS)} (got {scaling!r})")
-    blend = table.get("blend_corners", default.blend_corners)
-    if not isinstance(blend, bool):
-        raise _fail(source, "trajectory.blend_corners", "must be true or false")
-    return TrajectoryOptions(
-        scaling,
-        number_field(
-            source, "trajectory.acceleration", table.get("acceleration", default.acceleration), 0.1, 1000.0, "m/s^2"
-        ),
-        blend,
-        number_field(
-            source, "trajectory.blend_time", table.get("blend_time", default.blend_time), 0.001, 0.3, "seconds"
-        ),
-        number_field(source, "trajectory.hold", table.get("hold", default.hold), 0.0, 10.0, "seconds"),
-    )
-
-
-def _experiment(source: str, table: Any) -> Experiment:
-    if not isinstance(table, dict) or not set(table) <= {"time_scaling", "gains", "note"}:
-        raise _fail(source, "experiment", "must be a table of time_scaling, gains and note")
-    scaling = table.get("time_scaling")
-    if scaling is not None and scaling not in TIME_SCALINGS:
-        raise _fail(source, "experiment.time_scaling", f"must be one of {', '.join(TIME_SCALINGS)} (got {scaling!r})")
-    gains = table.get("gains", {})
-    if not (isinstance(gains, dict) and all(isinstance(v, dict) for v in gains.values())):
-        raise _fail(source, "experiment.gains", "must be a table of controller tables")
-    return Experiment(scaling, gains)
-
-
-def _scaling_comparison(source: str, table: Any) -> ScalingComparison | None:
-    if table is None:
-        return None
-    where = "time_scaling_comparison"
-    if not isinstance(table, dict) or not set(table) <= {"controller", "model", "scalings"}:
-        raise _fail(source, where, 'must be {controller = NAME, model = "simplified"|"full", scalings = [...]}')
-    controller, model = table.get("controller"), table.get("model") or None
-    if not isinstance(controller, str):
-        raise _fail(source, f"{where}.controller", "must be a controller name")
-    if model not in (None, "simplified", "full"):
-        raise _fail(source, f"{where}.model", f"must be simplified or full (got {model!r})")
-    scalings = table.get("scalings", list(TIME_SCALINGS))
-    if not (isinstance(scalings, list) and scalings and all(x in TIME_SCALINGS for x in scalings)):
-        raise _fail(source, f"{where}.scalings", f"must be a list of {', '.join(TIME_SCALINGS)}")
-    return ScalingComparison(controller, Feedforward.parse(model), tuple(dict.fromkeys(scalings)))
 
 
 def load_study(robot: Robot, path: str | Path | None = None) -> StudyPlan:
