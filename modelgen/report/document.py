@@ -592,9 +592,10 @@ def _controller_sections(robot, study, rows) -> list[Section]:
     chain = study.chain
     cpr = robot.counts_per_rad
     for test in tests:
-        runs = [(_label(r), study.result(r)) for r in rows if r["test"] == test]
         # the thesis's figures show the simplified-model controllers; the full-model runs are in the table
-        runs = [(lab, res) for lab, res in runs if "(full)" not in lab] or runs
+        of_test = [r for r in rows if r["test"] == test]
+        shown = [r for r in of_test if Feedforward.parse(r["model"]) is not Feedforward.FULL] or of_test
+        runs = [(_label(r), study.result(r)) for r in shown]
         tr = study.trajectory(test, study.experiment_scaling(study.study_plant))
         s = Section(f"Test `{test}`", level=3)
         s.text.append(tr.description)
