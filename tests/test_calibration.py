@@ -121,3 +121,12 @@ def test_fair_tuning_searches_the_zone_sizes(sprinta, sprinta_study, tmp_path):
         for t in sprinta_study.study_plan.tests
     )
     assert row["J"] == pytest.approx(J, abs=0.5)
+
+
+def test_every_fit_kind_of_the_plant_file_has_one_fitter():
+    """The calibration dispatches by a registry: a kind the plant file accepts and no fitter applies
+    (or the reverse) would be a parameter the search moves without effect."""
+    from modelgen.analysis.calibration import FITTERS
+    from modelgen.description.plant_file import FIT_KINDS
+
+    assert set(FITTERS) == set(FIT_KINDS)

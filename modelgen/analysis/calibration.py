@@ -97,51 +97,86 @@ def apply(
     """The start profile and gains with the fitted parameters set to ``values``."""
     profile, table = start, None
     for p, v in zip(params, values):
-        if p.kind == "coulomb":
-            f = profile.friction or Friction(tuple([0.0] * study.robot.n), tuple([0.0] * study.robot.n))
-            c = list(f.coulomb)
-            assert p.motor is not None, "a coulomb parameter names its motor (checked when read)"
-            c[p.motor] = float(v)
-            profile = profile.with_values(friction=Friction(tuple(c), f.viscous, f.smoothing))
-        elif p.kind == "viscous_scale":
-            f0 = start.friction
-            if f0 is None:
-                raise ModelgenError(f"calibration: {p.label} needs friction in the start profile")
-            f = profile.friction or f0
-            profile = profile.with_values(
-                friction=Friction(f.coulomb, tuple(float(v) * x for x in f0.viscous), f.smoothing)
-            )
-        elif p.kind == "amplifier_bandwidth_hz":
-            if start.amplifier_bandwidth_hz is None:
-                raise ModelgenError(f"calibration: {p.label} needs an amplifier in the start profile")
-            profile = profile.with_values(amplifier_bandwidth_hz=float(v))
-        elif p.kind == "delay_fraction":
-            profile = profile.with_values(delay_fraction=float(v))
-        elif p.kind == "torque_drop":
-            profile = profile.with_values(torque_drop_at_velocity_limit=float(v))
-        elif p.kind == "pid_bandwidth":
-            table = rule_table(study, controller, float(v), 1.0, gains.table(controller))
+        fit = FITTERS[p.kind]
+        if fit.needs is not None and fit.needs(start) is None:
+            raise ModelgenError(f"calibration: {p.label} needs {fit.needs_what} in the start profile")
+        if fit.apply_profile is not None:
+            profile = fit.apply_profile(profile, start, p, float(v), study.robot.n)
+        if fit.apply_gains is not None:
+            table = fit.apply_gains(study, controller, float(v), gains)
     if table is not None:
         gains = gains.with_table(controller, table, note="calibrated")
     return profile, gains
 
 
 def _start_value(p: FitParameter, start: PlantProfile, study: Study, controller: str) -> float:
-    if p.kind == "coulomb":
-        return start.friction.coulomb[p.motor] if start.friction and p.motor is not None else p.lower
-    if p.kind == "viscous_scale":
-        return 1.0
-    if p.kind == "amplifier_bandwidth_hz":
-        return start.amplifier_bandwidth_hz or p.upper
-    if p.kind == "delay_fraction":
-        return start.delay_fraction
-    if p.kind == "torque_drop":
-        return start.torque_drop_at_velocity_limit
-    # pid_bandwidth: the data file's gains read back through the rule (kp = M w^2)
+    return FITTERS[p.kind].start_value(p, start, study, controller)
+
+
+def _set_coulomb(profile: PlantProfile, start: PlantProfile, p: FitParameter, v: float, n: int) -> PlantProfile:
+    f = profile.friction or Friction(tuple([0.0] * n), tuple([0.0] * n))
+    c = list(f.coulomb)
+    assert p.motor is not None, "a coulomb parameter names its motor (checked when read)"
+    c[p.motor] = v
+    return profile.with_values(friction=Friction(tuple(c), f.viscous, f.smoothing))
+
+
+def _set_viscous_scale(profile: PlantProfile, start: PlantProfile, p: FitParameter, v: float, n: int) -> PlantProfile:
+    f0 = start.friction
+    assert f0 is not None  # Fitter.needs
+    f = profile.friction or f0
+    return profile.with_values(friction=Friction(f.coulomb, tuple(v * x for x in f0.viscous), f.smoothing))
+
+
+def _pid_bandwidth_start(p: FitParameter, start: PlantProfile, study: Study, controller: str) -> float:
+    """The data file's gains read back through the rule (kp = M w^2)."""
     mass = study.family["eq96"].mass
     assert mass is not None
     kp = np.array(study.default_gains.table(controller)["kp"], dtype=float)
     return float(np.sqrt(kp[0] / mass[0, 0]))
+
+
+@dataclass(frozen=True)
+class Fitter:
+    """How a calibration parameter kind (plant_file.FIT_KINDS) sets its value and where it starts."""
+
+    start_value: Callable[[FitParameter, PlantProfile, Study, str], float]
+    apply_profile: Callable[[PlantProfile, PlantProfile, FitParameter, float, int], PlantProfile] | None = None
+    apply_gains: Callable[[Study, str, float, Gains], dict] | None = None
+    needs: Callable[[PlantProfile], Any] | None = None  # the start profile's element it scales
+    needs_what: str = ""
+
+
+# one entry per kind the plant file may name (the keys are plant_file.FIT_KINDS', tested)
+FITTERS: dict[str, Fitter] = {
+    "coulomb": Fitter(
+        lambda p, start, study, ctl: (
+            start.friction.coulomb[p.motor] if start.friction and p.motor is not None else p.lower
+        ),
+        _set_coulomb,
+    ),
+    "viscous_scale": Fitter(
+        lambda p, start, study, ctl: 1.0, _set_viscous_scale, needs=lambda s: s.friction, needs_what="friction"
+    ),
+    "amplifier_bandwidth_hz": Fitter(
+        lambda p, start, study, ctl: start.amplifier_bandwidth_hz or p.upper,
+        lambda profile, start, p, v, n: profile.with_values(amplifier_bandwidth_hz=v),
+        needs=lambda s: s.amplifier_bandwidth_hz,
+        needs_what="an amplifier",
+    ),
+    "delay_fraction": Fitter(
+        lambda p, start, study, ctl: start.delay_fraction,
+        lambda profile, start, p, v, n: profile.with_values(delay_fraction=v),
+    ),
+    "torque_drop": Fitter(
+        lambda p, start, study, ctl: start.torque_drop_at_velocity_limit,
+        lambda profile, start, p, v, n: profile.with_values(torque_drop_at_velocity_limit=v),
+    ),
+    "pid_bandwidth": Fitter(
+        _pid_bandwidth_start,
+        apply_gains=lambda study, ctl, v, gains: rule_table(study, ctl, v, 1.0, gains.table(ctl)),
+    ),
+}
 
 
 class _Box:

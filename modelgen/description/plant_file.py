@@ -25,9 +25,13 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
-from modelgen.description.robot import Robot, data_file, number_field, read_data_file
+from pydantic import Field, ValidationError
+
+from modelgen.description.robot import Robot, data_file, read_data_file
+from modelgen.description.schema import StrictModel, validation_error
+from modelgen.description.study_file import TimeScaling
 from modelgen.errors import DescriptionError, did_you_mean
 
 
@@ -123,96 +127,151 @@ class PlantFile:
 IDEAL = PlantProfile("ideal", note="the rigid model: no friction, lag, delay, flexibility or noise")
 
 
-def _per_motor(source: str, where: str, value: Any, n: int, lo: float, hi: float) -> tuple[float, ...]:
-    if not (isinstance(value, list) and len(value) == n):
+FitKind = Literal[
+    "coulomb", "viscous_scale", "amplifier_bandwidth_hz", "delay_fraction", "torque_drop", "pid_bandwidth"
+]
+
+# the plant file's numbers and their ranges
+Torque = Annotated[float, Field(ge=0.0, le=1e3, allow_inf_nan=False)]  # N m, or N m s/rad
+Smoothing = Annotated[float, Field(ge=1e-4, le=10.0, allow_inf_nan=False)]  # rad/s
+Bandwidth = Annotated[float, Field(ge=1.0, le=1e5, allow_inf_nan=False)]  # Hz
+Drop = Annotated[float, Field(ge=0.0, le=0.9, allow_inf_nan=False)]  # fraction
+Fraction = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
+Stiffness = Annotated[float, Field(ge=1.0, le=1e8, allow_inf_nan=False)]  # N m/rad
+Damping = Annotated[float, Field(ge=0.0, le=1e5, allow_inf_nan=False)]  # N m s/rad
+RotorInertia = Annotated[float, Field(ge=1e-6, le=10.0, allow_inf_nan=False)]  # kg m^2
+Counts = Annotated[float, Field(ge=0.0, le=1e4, allow_inf_nan=False)]
+Scale = Annotated[float, Field(ge=0.1, le=10.0, allow_inf_nan=False)]
+Payload = Annotated[float, Field(ge=0.0, le=100.0, allow_inf_nan=False)]  # kg
+Shift = Annotated[float, Field(ge=-0.5, le=0.5, allow_inf_nan=False)]  # m
+Bound = Annotated[float, Field(ge=0.0, le=1e6, allow_inf_nan=False)]
+
+
+class FrictionTable(StrictModel):
+    coulomb: list[Torque]  # N m per motor
+    viscous: list[Torque]  # N m s/rad per motor
+    smoothing: Smoothing = 0.01  # rad/s
+
+
+class AmplifierTable(StrictModel):
+    bandwidth_hz: Bandwidth
+
+
+class TorqueSpeedTable(StrictModel):
+    drop_at_velocity_limit: Drop
+
+
+class DelayTable(StrictModel):
+    fraction: Fraction  # of a sample
+
+
+class TorsionTable(StrictModel):
+    stiffness: list[Stiffness]  # N m/rad per motor
+    damping: list[Damping]  # N m s/rad per motor
+    motor_inertia: list[RotorInertia]  # kg m^2 per motor rotor
+
+
+class NoiseTable(StrictModel):
+    encoder_counts: Counts  # standard deviation
+
+
+class InertiaTable(StrictModel):
+    scale: Scale = 1.0
+    payload_kg: Payload = 0.0
+    cog_shift_m: list[tuple[Shift, Shift, Shift]] = []
+
+
+class ProfileTable(StrictModel):
+    """One plant profile: each element present is on, with its numbers (the module doc)."""
+
+    note: Any = ""
+    friction: FrictionTable | None = None
+    amplifier: AmplifierTable | None = None
+    torque_speed: TorqueSpeedTable | None = None
+    delay: DelayTable | None = None
+    torsion: TorsionTable | None = None
+    noise: NoiseTable | None = None
+    inertia: InertiaTable | None = None
+
+
+class FitParameterTable(StrictModel):
+    kind: FitKind
+    lower: Bound
+    upper: Bound
+    motor: int | None = None  # 1-based, for coulomb
+
+
+class CalibrationTable(StrictModel):
+    start_profile: str
+    parameters: Annotated[list[FitParameterTable], Field(min_length=1)]
+    budget: int = 60
+    controller: str = "pid"
+    time_scalings: Annotated[list[TimeScaling], Field(min_length=1)] = ["constant_speed"]
+    predict: list[str] = []
+
+
+class PlantFileTable(StrictModel):
+    """A plant file (``NAME.plant.toml``), as written."""
+
+    profiles: dict[str, ProfileTable] = {}
+    study_profile: str = "ideal"
+    calibration: CalibrationTable | None = None
+
+
+def _per_motor(source: str, where: str, values: list[float], n: int) -> tuple[float, ...]:
+    if len(values) != n:
         raise DescriptionError(source, where, f"must be a list of {n} numbers (one per motor)")
-    return tuple(number_field(source, f"{where}[{i}]", v, lo, hi) for i, v in enumerate(value))
+    return tuple(float(v) for v in values)
 
 
-def _table(source: str, where: str, value: Any, keys: set[str], required: tuple[str, ...] = ()) -> dict:
-    """A table whose fields are among ``keys`` and include ``required``."""
-    if not isinstance(value, dict):
-        raise DescriptionError(source, where, "must be a table")
-    for key in value:
-        if key not in keys:
-            hint = did_you_mean(key, sorted(keys))
-            raise DescriptionError(source, f"{where}.{key}", "unknown field" + hint)
-    for key in required:
-        if key not in value:
-            raise DescriptionError(source, f"{where}.{key}", "missing required field")
-    return value
-
-
-ELEMENTS = {"note", "friction", "amplifier", "torque_speed", "delay", "torsion", "noise", "inertia"}
-
-
-def _cog_shifts(source: str, where: str, value: Any, bodies: int | None) -> tuple[tuple[float, float, float], ...]:
-    if value == []:
-        return ()
-    if bodies is None or not (isinstance(value, list) and len(value) == bodies):
-        raise DescriptionError(source, where, f"must be a list of {bodies} [x, y, z] shifts (one per body)")
-    out = []
-    for i, v in enumerate(value):
-        if not (isinstance(v, list) and len(v) == 3):
-            raise DescriptionError(source, f"{where}[{i}]", "must be [x, y, z] in metres")
-        x, y, z = (number_field(source, f"{where}[{i}][{k}]", c, -0.5, 0.5) for k, c in enumerate(v))
-        out.append((x, y, z))
-    return tuple(out)
+def _profile(source: str, name: str, t: ProfileTable, n: int, bodies: int | None) -> PlantProfile:
+    w = f"profiles.{name}"
+    out = PlantProfile(name, note=str(t.note))
+    if t.friction is not None:
+        f = t.friction
+        out = out.with_values(
+            friction=Friction(
+                _per_motor(source, f"{w}.friction.coulomb", f.coulomb, n),
+                _per_motor(source, f"{w}.friction.viscous", f.viscous, n),
+                float(f.smoothing),
+            )
+        )
+    if t.amplifier is not None:
+        out = out.with_values(amplifier_bandwidth_hz=float(t.amplifier.bandwidth_hz))
+    if t.torque_speed is not None:
+        out = out.with_values(torque_drop_at_velocity_limit=float(t.torque_speed.drop_at_velocity_limit))
+    if t.delay is not None:
+        out = out.with_values(delay_fraction=float(t.delay.fraction))
+    if t.torsion is not None:
+        tt = t.torsion
+        out = out.with_values(
+            torsion=Torsion(
+                _per_motor(source, f"{w}.torsion.stiffness", tt.stiffness, n),
+                _per_motor(source, f"{w}.torsion.damping", tt.damping, n),
+                _per_motor(source, f"{w}.torsion.motor_inertia", tt.motor_inertia, n),
+            )
+        )
+    if t.noise is not None:
+        out = out.with_values(encoder_noise_counts=float(t.noise.encoder_counts))
+    if t.inertia is not None:
+        i = t.inertia
+        shifts = tuple((float(x), float(y), float(z)) for x, y, z in i.cog_shift_m)
+        if shifts and (bodies is None or len(shifts) != bodies):
+            raise DescriptionError(
+                source, f"{w}.inertia.cog_shift_m", f"must be a list of {bodies} [x, y, z] shifts (one per body)"
+            )
+        out = out.with_values(inertia_scale=float(i.scale), payload_kg=float(i.payload_kg), cog_shift_m=shifts)
+    return out
 
 
 def parse_profile(source: str, name: str, raw: Any, n: int, bodies: int | None = None) -> PlantProfile:
-    w = f"profiles.{name}"
-    raw = _table(source, w, raw, ELEMENTS)
-    out = PlantProfile(name, note=str(raw.get("note", "")))
-    if "friction" in raw:
-        f = _table(
-            source, f"{w}.friction", raw["friction"], {"coulomb", "viscous", "smoothing"}, ("coulomb", "viscous")
-        )
-        out = out.with_values(
-            friction=Friction(
-                _per_motor(source, f"{w}.friction.coulomb", f["coulomb"], n, 0.0, 1e3),
-                _per_motor(source, f"{w}.friction.viscous", f["viscous"], n, 0.0, 1e3),
-                number_field(source, f"{w}.friction.smoothing", f.get("smoothing", 0.01), 1e-4, 10.0),
-            )
-        )
-    if "amplifier" in raw:
-        a = _table(source, f"{w}.amplifier", raw["amplifier"], {"bandwidth_hz"})
-        out = out.with_values(
-            amplifier_bandwidth_hz=number_field(source, f"{w}.amplifier.bandwidth_hz", a.get("bandwidth_hz"), 1.0, 1e5)
-        )
-    if "torque_speed" in raw:
-        t = _table(source, f"{w}.torque_speed", raw["torque_speed"], {"drop_at_velocity_limit"})
-        out = out.with_values(
-            torque_drop_at_velocity_limit=number_field(
-                source, f"{w}.torque_speed.drop_at_velocity_limit", t.get("drop_at_velocity_limit"), 0.0, 0.9
-            )
-        )
-    if "delay" in raw:
-        d = _table(source, f"{w}.delay", raw["delay"], {"fraction"})
-        out = out.with_values(delay_fraction=number_field(source, f"{w}.delay.fraction", d.get("fraction"), 0.0, 1.0))
-    if "torsion" in raw:
-        keys = ("stiffness", "damping", "motor_inertia")
-        t = _table(source, f"{w}.torsion", raw["torsion"], set(keys), keys)
-        out = out.with_values(
-            torsion=Torsion(
-                _per_motor(source, f"{w}.torsion.stiffness", t["stiffness"], n, 1.0, 1e8),
-                _per_motor(source, f"{w}.torsion.damping", t["damping"], n, 0.0, 1e5),
-                _per_motor(source, f"{w}.torsion.motor_inertia", t["motor_inertia"], n, 1e-6, 10.0),
-            )
-        )
-    if "noise" in raw:
-        s = _table(source, f"{w}.noise", raw["noise"], {"encoder_counts"})
-        out = out.with_values(
-            encoder_noise_counts=number_field(source, f"{w}.noise.encoder_counts", s.get("encoder_counts"), 0.0, 1e4)
-        )
-    if "inertia" in raw:
-        i = _table(source, f"{w}.inertia", raw["inertia"], {"scale", "payload_kg", "cog_shift_m"})
-        out = out.with_values(
-            inertia_scale=number_field(source, f"{w}.inertia.scale", i.get("scale", 1.0), 0.1, 10.0),
-            payload_kg=number_field(source, f"{w}.inertia.payload_kg", i.get("payload_kg", 0.0), 0.0, 100.0),
-            cog_shift_m=_cog_shifts(source, f"{w}.inertia.cog_shift_m", i.get("cog_shift_m", []), bodies),
-        )
-    return out
+    """One profile table (as a plant file or a calibration writes it)."""
+    wrapped = {"profiles": {name: raw}}  # validated where it sits in a file, so errors name its path
+    try:
+        t = PlantFileTable.model_validate(wrapped).profiles[name]
+    except ValidationError as exc:
+        raise validation_error(source, wrapped, exc, PlantFileTable) from None
+    return _profile(source, name, t, n, bodies)
 
 
 def parse_plant(text: str, source: str, n: int, bodies: int | None = None) -> PlantFile:
@@ -220,61 +279,42 @@ def parse_plant(text: str, source: str, n: int, bodies: int | None = None) -> Pl
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise DescriptionError(source, "(file)", f"is not valid TOML: {exc}") from None
-    _table(source, "(file)", raw, {"profiles", "study_profile", "calibration"})
+    if "ideal" in raw.get("profiles", {}) if isinstance(raw.get("profiles"), dict) else False:
+        raise DescriptionError(source, "profiles.ideal", "is built in (every element off) and cannot be redefined")
+    try:
+        f = PlantFileTable.model_validate(raw)
+    except ValidationError as exc:
+        raise validation_error(source, raw, exc, PlantFileTable) from None
     profiles = {"ideal": IDEAL}
-    for name, table in _table(source, "profiles", raw.get("profiles", {}), set(raw.get("profiles", {}))).items():
-        if name == "ideal":
-            raise DescriptionError(source, "profiles.ideal", "is built in (every element off) and cannot be redefined")
-        profiles[name] = parse_profile(source, name, table, n, bodies)
-    study = raw.get("study_profile", "ideal")
-    if study not in profiles:
+    for name, table in f.profiles.items():
+        profiles[name] = _profile(source, name, table, n, bodies)
+    if f.study_profile not in profiles:
         raise DescriptionError(source, "study_profile", f"names no profile (known: {', '.join(profiles)})")
-    plan = _calibration(source, raw["calibration"], profiles, n) if "calibration" in raw else None
-    return PlantFile(source, profiles, study, plan)
+    plan = _calibration(source, f.calibration, profiles, n) if f.calibration is not None else None
+    return PlantFile(source, profiles, f.study_profile, plan)
 
 
-def _calibration(source: str, raw: Any, profiles: dict[str, PlantProfile], n: int) -> CalibrationPlan:
-    from modelgen.description.study_file import TIME_SCALINGS
-
+def _calibration(source: str, c: CalibrationTable, profiles: dict[str, PlantProfile], n: int) -> CalibrationPlan:
     w = "calibration"
-    raw = _table(source, w, raw, {"start_profile", "parameters", "budget", "controller", "time_scalings", "predict"})
-    start = raw.get("start_profile")
-    if start not in profiles:
+    if c.start_profile not in profiles:
         raise DescriptionError(source, f"{w}.start_profile", f"names no profile (known: {', '.join(profiles)})")
     params = []
-    for i, p in enumerate(raw.get("parameters", [])):
+    for i, p in enumerate(c.parameters):
         where = f"{w}.parameters[{i}]"
-        p = _table(source, where, p, {"kind", "lower", "upper", "motor"})
-        kind = p.get("kind")
-        if kind not in FIT_KINDS:
-            raise DescriptionError(source, f"{where}.kind", f"must be one of {', '.join(FIT_KINDS)} (got {kind!r})")
-        lower = number_field(source, f"{where}.lower", p.get("lower"), 0.0, 1e6)
-        upper = number_field(source, f"{where}.upper", p.get("upper"), 0.0, 1e6)
-        if not upper > lower:
-            raise DescriptionError(source, f"{where}.upper", f"must be above lower ({lower:g})")
-        motor = p.get("motor")
-        if (kind == "coulomb") != (motor is not None):
+        if not p.upper > p.lower:
+            raise DescriptionError(source, f"{where}.upper", f"must be above lower ({p.lower:g})")
+        if (p.kind == "coulomb") != (p.motor is not None):
             raise DescriptionError(source, f"{where}.motor", "a motor index (1-based) for coulomb, none otherwise")
-        if motor is not None and (isinstance(motor, bool) or not isinstance(motor, int) or not 1 <= motor <= n):
-            raise DescriptionError(source, f"{where}.motor", f"must be a motor number in [1, {n}] (got {motor!r})")
-        params.append(FitParameter(kind, lower, upper, None if motor is None else motor - 1))
-    if not params:
-        raise DescriptionError(source, f"{w}.parameters", "must list at least one parameter to fit")
-    budget = raw.get("budget", 60)
-    if isinstance(budget, bool) or not isinstance(budget, int) or not len(params) + 1 <= budget <= 10_000:
+        if p.motor is not None and not 1 <= p.motor <= n:
+            raise DescriptionError(source, f"{where}.motor", f"must be a motor number in [1, {n}] (got {p.motor!r})")
+        params.append(FitParameter(p.kind, float(p.lower), float(p.upper), None if p.motor is None else p.motor - 1))
+    if not len(params) + 1 <= c.budget <= 10_000:
         raise DescriptionError(
-            source, f"{w}.budget", f"must be an integer in [{len(params) + 1}, 10000] (got {budget!r})"
+            source, f"{w}.budget", f"must be an integer in [{len(params) + 1}, 10000] (got {c.budget!r})"
         )
-    scalings = raw.get("time_scalings", ["constant_speed"])
-    if not (isinstance(scalings, list) and scalings and all(x in TIME_SCALINGS for x in scalings)):
-        raise DescriptionError(source, f"{w}.time_scalings", f"must be a list of {', '.join(TIME_SCALINGS)}")
-    predict = raw.get("predict", [])
-    if not (isinstance(predict, list) and all(isinstance(x, str) for x in predict)):
-        raise DescriptionError(source, f"{w}.predict", "must be a list of controller names")
-    controller = raw.get("controller", "pid")
-    if not isinstance(controller, str):
-        raise DescriptionError(source, f"{w}.controller", "must be a controller name")
-    return CalibrationPlan(start, tuple(params), budget, controller, tuple(dict.fromkeys(scalings)), tuple(predict))
+    return CalibrationPlan(
+        c.start_profile, tuple(params), c.budget, c.controller, tuple(dict.fromkeys(c.time_scalings)), tuple(c.predict)
+    )
 
 
 def profile_table(p: PlantProfile) -> dict[str, Any]:

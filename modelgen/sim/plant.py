@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import math
 import shutil
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -55,6 +57,20 @@ class StateLayout:
     def arm_q(self, x: np.ndarray) -> np.ndarray:
         """The arm side's motor-coordinate angles (the motor's own without a torsional mode)."""
         return x[..., 2 * self.n : 3 * self.n] if self.torsion else x[..., : self.n]
+
+
+# The plant elements' numbers in theta, by name: (name, size, the profile's value; an element a profile
+# leaves out takes the value that switches it off). The inertial parameters follow them.
+PLANT_PARAMETERS: tuple[tuple[str, str, Callable[[PlantProfile], Any]], ...] = (
+    ("coulomb", "per motor", lambda p: p.friction.coulomb if p.friction else 0.0),  # N m
+    ("viscous", "per motor", lambda p: p.friction.viscous if p.friction else 0.0),  # N m s/rad
+    ("smoothing", "one", lambda p: p.friction.smoothing if p.friction else 1.0),  # rad/s
+    ("amplifier_rad_s", "one", lambda p: 2 * math.pi * p.amplifier_bandwidth_hz if p.amplifier_bandwidth_hz else 0.0),
+    ("torque_drop", "one", lambda p: p.torque_drop_at_velocity_limit),  # fraction at the velocity limit
+    ("stiffness", "per motor", lambda p: p.torsion.stiffness if p.torsion else 0.0),  # N m/rad
+    ("damping", "per motor", lambda p: p.torsion.damping if p.torsion else 0.0),  # N m s/rad
+    ("rotor_inertia", "per motor", lambda p: p.torsion.motor_inertia if p.torsion else 1.0),  # kg m^2
+)
 
 
 def _point_inertia(mass: float, r: np.ndarray) -> np.ndarray:
@@ -185,25 +201,32 @@ class Plant(SteppedPlant):
         extra = dict(zip((f"{p}_{body.name}" for p in PARAMETER_NAMES), values))
         return np.array([extra.get(name, 0.0) for name in names])
 
+    @property
+    def parameter_layout(self) -> tuple[tuple[str, int], ...]:
+        """The names and sizes of theta's parts, in the order they are packed (PLANT_PARAMETERS, then
+        the inertial parameters of the regressor)."""
+        n = self.robot.n
+        sizes = {"per motor": n, "one": 1}
+        return tuple((name, sizes[size]) for name, size, _ in PLANT_PARAMETERS) + (
+            ("inertial", len(self._regressor[1])),
+        )
+
     def parameters(self, profile: PlantProfile | None = None) -> np.ndarray:
-        """theta: the profile's numbers in the order :meth:`segment` reads them."""
+        """theta: the profile's numbers, each part by its name, packed in :attr:`parameter_layout`'s order."""
         p = profile or self.profile
         n = self.robot.n
-        f = p.friction
-        t = p.torsion
-        return np.concatenate(
-            [
-                f.coulomb if f else np.zeros(n),
-                f.viscous if f else np.zeros(n),
-                [f.smoothing if f else 1.0],
-                [2 * math.pi * p.amplifier_bandwidth_hz if p.amplifier_bandwidth_hz else 0.0],
-                [p.torque_drop_at_velocity_limit],
-                t.stiffness if t else np.zeros(n),
-                t.damping if t else np.zeros(n),
-                t.motor_inertia if t else np.ones(n),
-                self.inertial_parameters(p),
-            ]
-        ).astype(float)
+        values = {name: np.broadcast_to(np.asarray(of(p), dtype=float), (n,) if size == "per motor" else (1,))
+                  for name, size, of in PLANT_PARAMETERS}  # fmt: skip
+        values["inertial"] = self.inertial_parameters(p)
+        return np.concatenate([values[name] for name, _ in self.parameter_layout]).astype(float)
+
+    def named(self, theta: Any) -> dict[str, Any]:
+        """theta's parts by name (the inverse of :meth:`parameters`)."""
+        out, k = {}, 0
+        for name, size in self.parameter_layout:
+            out[name] = theta[k : k + size]
+            k += size
+        return out
 
     # --- dynamics ----------------------------------------------------------------------------
     def _rigid(self, q, qd, tau, delta):
@@ -223,18 +246,11 @@ class Plant(SteppedPlant):
 
     def _derivative(self, x, tau_cmd, theta):
         n, lay = self.robot.n, self.layout
-        k = 0
-
-        def take(size):
-            nonlocal k
-            out = theta[k : k + size]
-            k += size
-            return out
-
-        coulomb, viscous, smoothing = take(n), take(n), take(1)
-        w_amp, drop = take(1), take(1)
-        stiffness, damping, rotor = take(n), take(n), take(n)
-        delta = theta[k:]
+        p = self.named(theta)
+        coulomb, viscous, smoothing = p["coulomb"], p["viscous"], p["smoothing"]
+        w_amp, drop = p["amplifier_rad_s"], p["torque_drop"]
+        stiffness, damping, rotor = p["stiffness"], p["damping"], p["rotor_inertia"]
+        delta = p["inertial"]
         q, qd = x[:n], x[n : 2 * n]
         tau_in = x[lay.size - n :] if lay.amplifier else tau_cmd
         vmax = ca.DM(self.robot.velocity_limits)
