@@ -14,7 +14,7 @@ import numpy as np
 from modelgen.analysis.study import RunRequest, Study
 from modelgen.codegen import package_files, write_package
 from modelgen.sim.engines import GENERATED_F32, Engine
-from modelgen.sim.simulation import SimulationConfig, SimulationResult
+from modelgen.sim.simulation import SimulationConfig, SimulationResult, Stepper
 from modelgen.verify.pil import HostStep, PilStep, build_pil
 
 
@@ -39,7 +39,7 @@ def generated_step_run(
         files = package_files(robot, study.specs, [ctl], study.default_gains.source)
         package = write_package(files, Path(tmp) / robot.name)
 
-        def run(stepper: Any) -> SimulationResult:
+        def run(stepper: Stepper) -> SimulationResult:
             request = RunRequest(controller, trajectory, model, 1.0, config, study.default_gains, time_scaling, plant)
             return study.run(request, keep=False, stepper=stepper)
 

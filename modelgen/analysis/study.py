@@ -19,7 +19,7 @@ from modelgen.model.kinematics import KinematicChain
 from modelgen.model.simplified import SimplifiedModel
 from modelgen.model.spec import FunctionSpec
 from modelgen.sim.plant import Plant, RigidPlant, SimulatedPlant
-from modelgen.sim.simulation import SimulationConfig, SimulationResult, simulate
+from modelgen.sim.simulation import SimulationConfig, SimulationResult, Stepper, simulate
 from modelgen.sim.trajectory import Trajectory, make_trajectory
 
 Progress = Callable[[str, str, str | None], None]
@@ -176,7 +176,7 @@ class Study:
             symbolic_model=self.model,
         )
 
-    def run(self, request: RunRequest, keep: bool = True, stepper: Any = None) -> SimulationResult:
+    def run(self, request: RunRequest, keep: bool = True, stepper: Stepper | None = None) -> SimulationResult:
         """One closed-loop simulation, memoised unless ``keep`` is false (the tables and reports reuse
         the same runs; a search's candidates are not kept). ``stepper``: the generated C step that
         computes the torques (never memoised)."""

@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypedDict
+from typing import Any, Protocol, TypedDict
 
 import numpy as np
 
@@ -33,6 +33,16 @@ class SimulationConfig:
     quantise_command: bool = True
     velocity_filter: float = 0.0  # 0: plain backward difference; a in (0, 1): v = a v_prev + (1 - a) v_new
     decimation: int = 10  # time-series rows: one every `decimation` plant steps
+
+
+class Stepper(Protocol):
+    """What computes a sample's torques: a controller's CasADi step (control.Controller), or the
+    generated C step on the host (analysis.c_engine.CStep, verify.pil.HostStep) or on the target
+    (verify.pil.PilStep). ``z`` is the law's state (a C step keeps its own and returns z unchanged)."""
+
+    def evaluate(
+        self, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray, qdd_d: np.ndarray, z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 class RunMetrics(TypedDict, total=False):
@@ -101,7 +111,7 @@ def simulate(
     plant: SimulatedPlant | None = None,
     theta: np.ndarray | None = None,
     seed: int = 0,
-    stepper: Any = None,
+    stepper: Stepper | None = None,
 ) -> SimulationResult:
     """One closed-loop run of ``controller`` tracking ``traj``; ``chain`` (the robot's kinematic chain,
     for the Cartesian metrics) may be passed to spare rebuilding it.
@@ -301,4 +311,4 @@ def write_result(res: SimulationResult, out_dir: str | Path) -> None:
     )
 
 
-__all__ = ["RunMetrics", "SimulationConfig", "SimulationResult", "simulate", "write_result"]
+__all__ = ["RunMetrics", "SimulationConfig", "SimulationResult", "Stepper", "simulate", "write_result"]
