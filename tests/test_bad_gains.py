@@ -20,16 +20,19 @@ def planar2():
 @pytest.mark.parametrize(
     "controller,key,value,words",
     [
-        ("pid", "kp", [True, 1.0], "list of 2 numbers"),
-        ("pid", "kp", [float("nan"), 1.0], "finite and non-negative"),
+        ("pid", "kp", [True, 1.0], "valid number (got True)"),
+        ("pid", "kp", [float("nan"), 1.0], "finite number"),
+        ("pid", "kp", [1.0], "at least 2 items"),  # one per motor
+        ("pid", "kp", [-1.0, 1.0], "must be >= 0 (got -1.0)"),
+        ("pid", "kp", [1e300, 1.0], "must be <= 1e+30 (got 1e+300)"),  # beyond what the float build holds
         ("pid", "sample_period", "fast", "sample_period"),
         ("pid", "sample_period", 0, "sample_period"),
         ("pid", "sample_period", float("nan"), "sample_period"),
         ("pid", "sample_period", True, "sample_period"),
-        ("pid", "doc", 3, "must be text"),
+        ("pid", "doc", 3, "valid string"),
         ("pid", "kpp", [1.0, 1.0], "did you mean 'kp'"),
         ("adaptive", "gamma", float("inf"), "finite number"),
-        ("adaptive", "gamma", True, "finite number"),
+        ("adaptive", "gamma", True, "valid number"),
     ],
 )
 def test_bad_gain_values_are_one_line_errors(planar2, controller, key, value, words):

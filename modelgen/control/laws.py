@@ -19,17 +19,20 @@ optionally scaled (a uniform error on the kinetic parameters scales M, C and G a
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import casadi as ca
 import numpy as np
+from pydantic import Field, ValidationError, create_model
 
 from modelgen.control.registry import ControllerSpec, Parameter, State, TuningRule, register, registry, spec
 from modelgen.description import Gains, Robot
 from modelgen.description.robot import GimbalDriveTransmission
+from modelgen.description.schema import StrictModel, validation_error
 from modelgen.errors import DescriptionError, did_you_mean
 from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.simplified import SimplifiedModel
@@ -659,51 +662,54 @@ register(
 )
 
 # fields of a data table that are not gains
-_DESCRIPTIVE = ("sample_period", "doc")
 _ZONE_DATA = ("psi_coordinates", "zone_measure", "psi_placement")
+
+
+# a gain the float32 build can hold with room to spare (float's largest is 3.4e38)
+GAIN_MAX = 1e30
+Gain = Annotated[float, Field(ge=0.0, le=GAIN_MAX, allow_inf_nan=False)]
+Scalar = Annotated[float, Field(ge=-GAIN_MAX, le=GAIN_MAX, allow_inf_nan=False)]
+Period = Annotated[float, Field(ge=1e-6, le=1.0, allow_inf_nan=False)]  # s
+
+
+@functools.cache
+def gains_table_schema(law_name: str, n: int) -> type[StrictModel]:
+    """The schema of one law's table in a controller data file for ``n`` motors, from the law's
+    registered parameters: a file validated by it (wrapped by the law's name, so errors read
+    ``pid.kp``), through the description's one error formatter."""
+    law = spec(law_name)
+    fields: dict[str, Any] = {
+        key: (Annotated[list[Gain], Field(min_length=n, max_length=n)], ...) for key in law.per_motor
+    }
+    fields |= {key: (Scalar, ...) for key in law.scalars}
+    fields |= {"sample_period": (Period, DEFAULT_SAMPLE_PERIOD), "doc": (str, "")}
+    if law.zones:  # read by zone_options, which checks them
+        fields |= {key: (Any, None) for key in _ZONE_DATA}
+    table = create_model(f"{law_name}_gains", __base__=StrictModel, **fields)
+    wrapper: dict[str, Any] = {law_name: (table, ...)}
+    return create_model(f"{law_name}_gains_file", __base__=StrictModel, **wrapper)
 
 
 def _gain_vector(table: dict, law: ControllerSpec, robot: Robot, source: str) -> tuple[np.ndarray, list[str]]:
     n = robot.n
     name = law.name
+    schema = gains_table_schema(name, n)
+    try:
+        schema.model_validate({name: table})
+    except ValidationError as exc:
+        raise validation_error(source, {name: table}, exc, schema) from None
     values: list[float] = []
     names: list[str] = []
     for key in law.per_motor:
-        if key not in table:
-            raise DescriptionError(source, f"{name}.{key}", "missing required field")
-        v = table[key]
-        if not (isinstance(v, list) and len(v) == n and all(_is_number(x) for x in v)):
-            raise DescriptionError(source, f"{name}.{key}", f"must be a list of {n} numbers (one per motor)")
-        if any(not np.isfinite(x) or x < 0 for x in v):
-            raise DescriptionError(source, f"{name}.{key}", "gains must be finite and non-negative")
-        values += [float(x) for x in v]
+        values += [float(x) for x in table[key]]
         names += [f"{key}[{i}]" for i in range(n)]
     for key in law.scalars:
-        if key not in table or not _is_number(table[key]) or not math.isfinite(table[key]):
-            raise DescriptionError(source, f"{name}.{key}", f"missing or not a finite number (got {table.get(key)!r})")
         values.append(float(table[key]))
         names.append(key)
-    allowed = set(law.field_names) | set(_DESCRIPTIVE) | (set(_ZONE_DATA) if law.zones else set())
-    for key in table:
-        if key not in allowed:
-            hint = did_you_mean(key, sorted(allowed))
-            raise DescriptionError(source, f"{name}.{key}", "unknown field" + hint)
-    if "doc" in table and not isinstance(table["doc"], str):
-        raise DescriptionError(source, f"{name}.doc", "must be text")
-    period = table.get("sample_period", DEFAULT_SAMPLE_PERIOD)
-    if not _is_number(period) or not (math.isfinite(period) and 1e-6 <= period <= 1.0):
-        raise DescriptionError(
-            source, f"{name}.sample_period", f"must be a number of seconds in [1e-6, 1] (got {period!r})"
-        )
     return np.array(values), names
 
 
 DEFAULT_SAMPLE_PERIOD = 1.5e-3  # s, the SPRINTA controller board's
-
-
-def _is_number(x: object) -> bool:
-    """An int or float, not a bool (TOML's true is not a gain)."""
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 def build_controller(

@@ -178,7 +178,7 @@ class NoiseTable(StrictModel):
 class InertiaTable(StrictModel):
     scale: Scale = 1.0
     payload_kg: Payload = 0.0
-    cog_shift_m: list[tuple[Shift, Shift, Shift]] = []
+    cog_shift_m: list[Annotated[list[Shift], Field(min_length=3, max_length=3)]] = []  # [x, y, z] per body
 
 
 class ProfileTable(StrictModel):

@@ -107,6 +107,11 @@ def _pydantic_problem(err: Any, root: type[BaseModel]) -> str:
         ctx = err.get("ctx", {})
         known = str(ctx.get("expected_tags", "")).replace("'", "")
         return f"unknown {_noun(loc)} type {ctx.get('tag')!r} (known: {known})"
+    bounds = {"greater_than_equal": ("ge", ">="), "less_than_equal": ("le", "<="), "greater_than": ("gt", ">"),
+              "less_than": ("lt", "<")}  # fmt: skip
+    if kind in bounds:
+        key, op = bounds[kind]
+        return f"must be {op} {float(err.get('ctx', {}).get(key, 0.0)):g} (got {err.get('input')!r})"
     tag = _member_tag(loc, root)
     if kind == "missing":
         return "missing required field" + (f" for a {tag}" if tag else "")
