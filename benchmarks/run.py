@@ -110,8 +110,8 @@ def rows(quick: bool) -> list[tuple]:
     out.append(
         (
             "simulate",
-            "circle, Controller 2: C closed loop",
-            sim["c"],
+            "circle, Controller 2: the C loop's call (one sample loop, rigid plant)",
+            sim["c_loop"],
             "s per simulated s",
             ("Python loop", sim["python"]),
             "< 0.05",

@@ -141,7 +141,7 @@ def test_every_law_for_a_six_joint_arm_builds_verifies_and_tracks(tmp_path):
         assert f"ur5_{law}" in steps, steps
     sims = tmp_path / "out" / "simulations"
     ct = json.loads((sims / "joint_sweep_computed_torque_full.json").read_text())
-    pid = json.loads((sims / "joint_sweep_pid_simplified.json").read_text())
+    pid = json.loads((sims / "joint_sweep_pid.json").read_text())
     print(
         "joint sweep |E|max (counts): computed torque", ct["abs_error_max_counts"], "PID", pid["abs_error_max_counts"]
     )
