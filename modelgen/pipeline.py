@@ -23,7 +23,7 @@ import numpy as np
 
 from modelgen import __version__
 from modelgen.analysis.accuracy import AccuracyReport, assess
-from modelgen.analysis.study import Study
+from modelgen.analysis.study import ComparisonRow, Study
 from modelgen.codegen import package_files
 from modelgen.control import Controller, build_controllers, check_gains
 from modelgen.description import (
@@ -126,7 +126,7 @@ def generate_stage(inputs: Inputs, study: Study, controllers: list[Controller]) 
     return package_files(inputs.robot, study.specs, controllers, inputs.gains.source if inputs.gains else None)
 
 
-def simulate_stage(study: Study, progress: Progress) -> list[dict[str, Any]] | None:
+def simulate_stage(study: Study, progress: Progress) -> list[ComparisonRow] | None:
     """The study file's comparison runs, or None when there is nothing to run."""
     plan = study.comparison_plan()
     if not plan or study.gains is None:
@@ -153,7 +153,7 @@ def report_stage(
     inputs: Inputs,
     study: Study,
     accuracy: AccuracyReport,
-    rows: list[dict[str, Any]] | None,
+    rows: list[ComparisonRow] | None,
     budgets: BudgetReport | None,
     budget_problem: str | None = None,
 ) -> Report:
@@ -315,7 +315,7 @@ def _headline(
     robot: Robot,
     manifest: dict[str, Any],
     budgets: BudgetReport | None,
-    rows: list[dict[str, Any]] | None,
+    rows: list[ComparisonRow] | None,
     accuracy: AccuracyReport,
 ) -> dict[str, str]:
     h = {}

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any
+from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 
@@ -19,7 +19,7 @@ from modelgen.model.kinematics import KinematicChain
 from modelgen.model.simplified import SimplifiedModel
 from modelgen.model.spec import FunctionSpec
 from modelgen.sim.plant import Plant, RigidPlant, SimulatedPlant
-from modelgen.sim.simulation import SimulationConfig, SimulationResult, Stepper, simulate
+from modelgen.sim.simulation import RunMetrics, SimulationConfig, SimulationResult, Stepper, simulate
 from modelgen.sim.trajectory import Trajectory, make_trajectory
 
 Progress = Callable[[str, str, str | None], None]
@@ -37,6 +37,17 @@ class PlannedRun:
     def feedforward(self) -> str:
         """The model the law's step is built with."""
         return self.model.build_model
+
+
+class ComparisonRow(TypedDict):
+    """One run of a controller comparison as tables and records hold it (the same JSON as stored)."""
+
+    test: str
+    controller: str
+    model: Feedforward
+    metrics: RunMetrics
+    thesis: dict[str, Any] | None  # the real robot's numbers for this run, where the study file has them
+    model_scale: NotRequired[float]  # recorded for a robot without measurements
 
 
 @dataclass(frozen=True)
@@ -229,10 +240,10 @@ class Study:
             )  # fmt: skip
         )
 
-    def comparison(self, progress: Progress | None = None) -> list[dict[str, Any]]:
+    def comparison(self, progress: Progress | None = None) -> list[ComparisonRow]:
         """One row per planned run with its metrics and, where the real robot was measured, its numbers."""
         plan = self.study_plan
-        rows: list[dict[str, Any]] = []
+        rows: list[ComparisonRow] = []
         for p in self.comparison_plan():
             res = self._planned_run(p)
             if plan.has_measurements:
@@ -304,7 +315,7 @@ class Study:
                 return self._planned_run(p)
         raise KeyError(row)
 
-    def thesis_tables(self, progress: Progress | None = None) -> list[dict[str, Any]]:
+    def thesis_tables(self, progress: Progress | None = None) -> list[ComparisonRow]:
         """The comparison beside the real robot's measurements (the SPRINTA's tables 2-4)."""
         if not self.study_plan.has_measurements:
             from modelgen.errors import ModelgenError
@@ -313,7 +324,7 @@ class Study:
         return self.comparison(progress)
 
 
-def format_tables(rows: list[dict[str, Any]]) -> str:
+def format_tables(rows: list[ComparisonRow]) -> str:
     out = []
     for test in dict.fromkeys(r["test"] for r in rows):
         out.append(f"\n{test}: |E|max (counts) and integral |E| dt (counts s) per motor, max Cartesian deviation (mm)")
@@ -323,6 +334,7 @@ def format_tables(rows: list[dict[str, Any]]) -> str:
         )
         for r in (x for x in rows if x["test"] == test):
             m, th = r["metrics"], r["thesis"]
+            assert th is not None, "format_tables formats the thesis tables: every row has its measurements"
             label = Feedforward.parse(r["model"]).label(r["controller"])
             fmt = lambda v: "/".join(f"{x:.0f}" for x in v)  # noqa: E731
             out.append(

@@ -25,7 +25,7 @@ import numpy as np
 
 from modelgen import __version__
 from modelgen.analysis.accuracy import WORKSPACE, AccuracyReport
-from modelgen.analysis.study import Study
+from modelgen.analysis.study import ComparisonRow, Study
 from modelgen.control import registry
 from modelgen.description import Feedforward, Robot
 from modelgen.templates import environment
@@ -435,123 +435,139 @@ def _label(row) -> str:
     return Feedforward.parse(row["model"]).label(row["controller"])
 
 
-def _controller_sections(robot, study, rows) -> list[Section]:
-    from modelgen.report import plots
-
+def _controller_sections(robot, study, rows: list[ComparisonRow]) -> list[Section]:
+    """The simulated tables, then one section of figures per test."""
     plan = study.study_plan
-    secs = []
     sec = Section("Controllers: simulated tables")
     if plan.description:
         sec.text.append(plan.description)
     tests = list(dict.fromkeys(r["test"] for r in rows))
-    motors = robot.motor_names
     for test in tests:
-        runs = [r for r in rows if r["test"] == test]
-        measured = all(r["thesis"] for r in runs)
-        sec.tables.append(
-            Table(
-                ["controller", *[f"sim {m}" for m in motors]]
-                + ([f"thesis {m}" for m in motors] if measured else [])
-                + ["sim mm"]
-                + (["thesis mm"] if measured else []),
-                [
-                    [_label(r), *_per_motor(r["metrics"]["abs_error_max_counts"])]
-                    + (_per_motor(r["thesis"]["max"]) if measured else [])
-                    + [f"{r['metrics']['cartesian_deviation_max_mm']:.1f}"]
-                    + ([_counts(r["thesis"]["cartesian"])] if measured else [])
-                    for r in runs
-                ],
-                f"{test}: |E|max (encoder counts) per motor and the largest Cartesian deviation (mm)",
-            )
-        )
-        sec.tables.append(
-            Table(
-                ["controller", *[f"sim {m}" for m in motors]] + ([f"thesis {m}" for m in motors] if measured else []),
-                [
-                    [_label(r), *_per_motor(r["metrics"]["abs_error_integral_counts_s"])]
-                    + (_per_motor(r["thesis"]["integral"]) if measured else [])
-                    for r in runs
-                ],
-                f"{test}: integral of |E| dt (counts s) per motor"
-                + (" over the second cycle" if study.trajectory(test).cycle else ""),
-            )
-        )
-        end = runs[0]["metrics"].get("end_of_motion_error_counts") is not None
-        sec.tables.append(
-            Table(
-                ["controller"]
-                + (["|E| at the end of motion (max over motors)"] if end else [])
-                + ["final |E| (max over motors)"]
-                + [f"peak torque {m} (N m)" for m in motors]
-                + [f"saturated {m} (%)" for m in motors]
-                + [f"chattering {m} (N m/s)" for m in motors],
-                [
-                    [_label(r)]
-                    + ([_counts(max(r["metrics"]["end_of_motion_error_counts"]))] if end else [])
-                    + [_counts(max(r["metrics"]["steady_state_error_counts"]))]
-                    + _per_motor(r["metrics"]["peak_torque_Nm"], _nm)
-                    + _per_motor(r["metrics"]["torque_saturation_pct"], lambda x: f"{x:.1f}")
-                    + _per_motor(r["metrics"]["chattering_Nm_per_s"])
-                    for r in runs
-                ],
-                f"{test}: "
-                + (
-                    "end-of-motion error, the error after the 1 s hold (largest |E| over its last 0.1 s), "
-                    if end
-                    else "final error, "
-                )
-                + "peak torque, share of samples at the torque limit and torque total variation per second",
-            )
-        )
-        zoned_rows = [r for r in runs if r["metrics"].get("zone_occupancy")]
-        if zoned_rows:
-            sec.tables.append(
-                Table(
-                    [
-                        "controller",
-                        "motor",
-                        "zone 1 (%)",
-                        "zone 2 (%)",
-                        "zone 3 (%)",
-                        "Psi: inside (%)",
-                        "transition (%)",
-                        "outside (%)",
-                    ],
-                    [
-                        [_label(r), m, *(f"{x:.1f}" for x in zs)]
-                        + [f"{x:.1f}" for x in r["metrics"]["zone_occupancy"]["psi_region_pct"]]
-                        for r in zoned_rows
-                        for m, zs in zip(motors, r["metrics"]["zone_occupancy"]["zone_pct"])
-                    ],
-                    f"{test}: share of controller samples in each zone of eq. 98 and each Psi region "
-                    f"({zoned_rows[0]['metrics']['zone_occupancy']['zone_measure']} measure, "
-                    f"{zoned_rows[0]['metrics']['zone_occupancy']['psi_placement']} placement)",
-                )
-            )
+        sec.tables += _test_tables(robot, study, test, [r for r in rows if r["test"] == test])
     scaling = study.scaling_comparison()
     if scaling:
-        sec.text.append(
-            "How much the time scaling matters (MODELLING.md section 3): the same controller on every test "
-            "under each time scaling of the straight segments; the circle runs at a constant rate under all three."
+        _scaling_table(sec, robot, scaling)
+    zoned, zones, psi, coords = _zone_drawing(robot, study)
+    return [sec] + [_test_figures(robot, study, rows, test, zoned, zones, psi, coords) for test in tests]
+
+
+def _test_tables(robot, study, test: str, runs: list[ComparisonRow]) -> list[Table]:
+    """One test's tables: |E|max and the Cartesian deviation, integral |E|, the end errors and torques,
+    and the zone occupancy of the zone laws."""
+    motors = robot.motor_names
+    out: list[Table] = []
+    measured = all(r["thesis"] for r in runs)
+    out.append(
+        Table(
+            ["controller", *[f"sim {m}" for m in motors]]
+            + ([f"thesis {m}" for m in motors] if measured else [])
+            + ["sim mm"]
+            + (["thesis mm"] if measured else []),
+            [
+                [_label(r), *_per_motor(r["metrics"]["abs_error_max_counts"])]
+                + (_per_motor((r["thesis"] or {})["max"]) if measured else [])
+                + [f"{r['metrics']['cartesian_deviation_max_mm']:.1f}"]
+                + ([_counts((r["thesis"] or {})["cartesian"])] if measured else [])
+                for r in runs
+            ],
+            f"{test}: |E|max (encoder counts) per motor and the largest Cartesian deviation (mm)",
         )
-        sec.tables.append(
+    )
+    out.append(
+        Table(
+            ["controller", *[f"sim {m}" for m in motors]] + ([f"thesis {m}" for m in motors] if measured else []),
+            [
+                [_label(r), *_per_motor(r["metrics"]["abs_error_integral_counts_s"])]
+                + (_per_motor((r["thesis"] or {})["integral"]) if measured else [])
+                for r in runs
+            ],
+            f"{test}: integral of |E| dt (counts s) per motor"
+            + (" over the second cycle" if study.trajectory(test).cycle else ""),
+        )
+    )
+    end = runs[0]["metrics"].get("end_of_motion_error_counts") is not None
+    out.append(
+        Table(
+            ["controller"]
+            + (["|E| at the end of motion (max over motors)"] if end else [])
+            + ["final |E| (max over motors)"]
+            + [f"peak torque {m} (N m)" for m in motors]
+            + [f"saturated {m} (%)" for m in motors]
+            + [f"chattering {m} (N m/s)" for m in motors],
+            [
+                [_label(r)]
+                + ([_counts(max(r["metrics"]["end_of_motion_error_counts"] or [0.0]))] if end else [])
+                + [_counts(max(r["metrics"]["steady_state_error_counts"]))]
+                + _per_motor(r["metrics"]["peak_torque_Nm"], _nm)
+                + _per_motor(r["metrics"]["torque_saturation_pct"], lambda x: f"{x:.1f}")
+                + _per_motor(r["metrics"]["chattering_Nm_per_s"])
+                for r in runs
+            ],
+            f"{test}: "
+            + (
+                "end-of-motion error, the error after the 1 s hold (largest |E| over its last 0.1 s), "
+                if end
+                else "final error, "
+            )
+            + "peak torque, share of samples at the torque limit and torque total variation per second",
+        )
+    )
+    zoned_rows = [r for r in runs if r["metrics"].get("zone_occupancy")]
+    if zoned_rows:
+        out.append(
             Table(
-                ["time scaling", "test"]
-                + [f"|E|max {m}" for m in motors]
-                + [f"int |E| {m}" for m in motors]
-                + [f"saturated {m} (%)" for m in motors],
                 [
-                    [r["time_scaling"], r["test"]]
-                    + _per_motor(r["metrics"]["abs_error_max_counts"])
-                    + _per_motor(r["metrics"]["abs_error_integral_counts_s"])
-                    + _per_motor(r["metrics"]["torque_saturation_pct"], lambda x: f"{x:.1f}")
-                    for r in scaling
+                    "controller",
+                    "motor",
+                    "zone 1 (%)",
+                    "zone 2 (%)",
+                    "zone 3 (%)",
+                    "Psi: inside (%)",
+                    "transition (%)",
+                    "outside (%)",
                 ],
-                f"{_label(scaling[0])} under each time scaling (counts, counts s)",
+                [
+                    [_label(r), m, *(f"{x:.1f}" for x in zs)]
+                    + [f"{x:.1f}" for x in r["metrics"]["zone_occupancy"]["psi_region_pct"]]
+                    for r in zoned_rows
+                    for m, zs in zip(motors, r["metrics"]["zone_occupancy"]["zone_pct"])
+                ],
+                f"{test}: share of controller samples in each zone of eq. 98 and each Psi region "
+                f"({zoned_rows[0]['metrics']['zone_occupancy']['zone_measure']} measure, "
+                f"{zoned_rows[0]['metrics']['zone_occupancy']['psi_placement']} placement)",
             )
         )
-    secs.append(sec)
+    return out
 
+
+def _scaling_table(sec: Section, robot, scaling: list[dict]) -> None:
+    """How much the time scaling matters: the study file's controller under each scaling."""
+    motors = robot.motor_names
+    sec.text.append(
+        "How much the time scaling matters (MODELLING.md section 3): the same controller on every test "
+        "under each time scaling of the straight segments; the circle runs at a constant rate under all three."
+    )
+    sec.tables.append(
+        Table(
+            ["time scaling", "test"]
+            + [f"|E|max {m}" for m in motors]
+            + [f"int |E| {m}" for m in motors]
+            + [f"saturated {m} (%)" for m in motors],
+            [
+                [r["time_scaling"], r["test"]]
+                + _per_motor(r["metrics"]["abs_error_max_counts"])
+                + _per_motor(r["metrics"]["abs_error_integral_counts_s"])
+                + _per_motor(r["metrics"]["torque_saturation_pct"], lambda x: f"{x:.1f}")
+                for r in scaling
+            ],
+            f"{_label(scaling[0])} under each time scaling (counts, counts s)",
+        )
+    )
+
+
+def _zone_drawing(robot, study):
+    """What the phase-plane and Psi figures draw: the last zone law of the data file (Controller 2 for
+    the SPRINTA), its Delta/Gamma zones, its Psi circles under both placements and the coordinates."""
     gains = study.default_gains
     zones = None
     psi = None
@@ -589,75 +605,79 @@ def _controller_sections(robot, study, rows) -> list[Section]:
                     },
                 )
             )
+    return zoned, zones, psi, coords
+
+
+def _test_figures(robot, study, rows: list[ComparisonRow], test: str, zoned, zones, psi, coords) -> Section:
+    """One test's figures: motor tracking, errors, torques, the phase plane, Psi, zones, the path."""
+    from modelgen.report import plots
+
+    plan = study.study_plan
     chain = study.chain
     cpr = robot.counts_per_rad
-    for test in tests:
-        # the thesis's figures show the simplified-model controllers; the full-model runs are in the table
-        of_test = [r for r in rows if r["test"] == test]
-        shown = [r for r in of_test if Feedforward.parse(r["model"]) is not Feedforward.FULL] or of_test
-        runs = [(_label(r), study.result(r)) for r in shown]
-        tr = study.trajectory(test, study.experiment_scaling(study.study_plant))
-        s = Section(f"Test `{test}`", level=3)
-        s.text.append(tr.description)
-        figs = [
+    # the thesis's figures show the simplified-model controllers; the full-model runs are in the table
+    of_test = [r for r in rows if r["test"] == test]
+    shown = [r for r in of_test if Feedforward.parse(r["model"]) is not Feedforward.FULL] or of_test
+    runs = [(_label(r), study.result(r)) for r in shown]
+    tr = study.trajectory(test, study.experiment_scaling(study.study_plant))
+    s = Section(f"Test `{test}`", level=3)
+    s.text.append(tr.description)
+    figs = [
+        Figure(
+            f"{test}_motors.png",
+            "Demands and responses in motor coordinates",
+            plots.motor_tracking(test, runs, robot.motor_names),
+        ),
+        Figure(
+            f"{test}_errors.png",
+            "Position errors (encoder counts)",
+            plots.position_errors(test, runs, robot.motor_names, cpr),
+        ),
+        Figure(
+            f"{test}_torques.png",
+            "Torque demands",
+            plots.torque_demands(test, runs, robot.motor_names, robot.torque_limits),
+        ),
+        Figure(
+            f"{test}_phase.png",
+            "Phase plane of the tracking error" + (f" with {zoned[-1]}'s Delta and Gamma zones" if zones else ""),
+            plots.phase_plane(test, runs, robot.motor_names, zones),
+        ),
+    ]
+    if coords is not None:
+        figs.append(
             Figure(
-                f"{test}_motors.png",
-                "Demands and responses in motor coordinates",
-                plots.motor_tracking(test, runs, robot.motor_names),
-            ),
-            Figure(
-                f"{test}_errors.png",
-                "Position errors (encoder counts)",
-                plots.position_errors(test, runs, robot.motor_names, cpr),
-            ),
-            Figure(
-                f"{test}_torques.png",
-                "Torque demands",
-                plots.torque_demands(test, runs, robot.motor_names, robot.torque_limits),
-            ),
-            Figure(
-                f"{test}_phase.png",
-                "Phase plane of the tracking error" + (f" with {zoned[-1]}'s Delta and Gamma zones" if zones else ""),
-                plots.phase_plane(test, runs, robot.motor_names, zones),
-            ),
-        ]
-        if coords is not None:
-            figs.append(
-                Figure(
-                    f"{test}_psi.png",
-                    "The Psi circle in differential motor coordinates, under both placements (the one the "
-                    "controllers use is marked)",
-                    plots.psi_circle(test, runs, cpr, psi or [], coords),
-                )
+                f"{test}_psi.png",
+                "The Psi circle in differential motor coordinates, under both placements (the one the "
+                "controllers use is marked)",
+                plots.psi_circle(test, runs, cpr, psi or [], coords),
             )
-        occupancy = [
-            (_label(r), r["metrics"]["zone_occupancy"])
-            for r in rows
-            if r["test"] == test and r["metrics"].get("zone_occupancy")
-        ]
-        if occupancy:
-            figs.append(
-                Figure(
-                    f"{test}_zones.png",
-                    "Zone occupancy: share of controller samples in each zone per motor, and in each Psi region",
-                    plots.zone_occupancy(test, occupancy, robot.motor_names),
-                )
+        )
+    occupancy = [
+        (_label(r), r["metrics"]["zone_occupancy"])
+        for r in rows
+        if r["test"] == test and r["metrics"].get("zone_occupancy")
+    ]
+    if occupancy:
+        figs.append(
+            Figure(
+                f"{test}_zones.png",
+                "Zone occupancy: share of controller samples in each zone per motor, and in each Psi region",
+                plots.zone_occupancy(test, occupancy, robot.motor_names),
             )
-        if plan.end_point_figures:
-            stride = max(1, len(runs[0][1].t) // 1500)
-            paths = [
-                (lab, np.array([chain.end_point_from_motors(q) for q in res.q[::stride]]) * 1000) for lab, res in runs
-            ]
-            figs.append(
-                Figure(
-                    f"{test}_path.png",
-                    "End point path: top, front and 3D views against the demand",
-                    plots.end_point_path(test, tr.point * 1000, paths),
-                )
+        )
+    if plan.end_point_figures:
+        stride = max(1, len(runs[0][1].t) // 1500)
+        paths = [(lab, np.array([chain.end_point_from_motors(q) for q in res.q[::stride]]) * 1000) for lab, res in runs]
+        figs.append(
+            Figure(
+                f"{test}_path.png",
+                "End point path: top, front and 3D views against the demand",
+                plots.end_point_path(test, tr.point * 1000, paths),
             )
-        s.figures = figs
-        secs.append(s)
-    return secs
+        )
+    s.figures = figs
+    return s
 
 
 def _fairtune_section(robot, rec, budgets=None) -> Section:
@@ -965,7 +985,7 @@ def build_report(
     robot: Robot,
     study: Study,
     accuracy: AccuracyReport,
-    rows: list[dict] | None,
+    rows: list[ComparisonRow] | None,
     budgets: BudgetReport | None = None,
     budget_problem: str | None = None,
     gains_source: str | None = None,
