@@ -126,6 +126,10 @@ def generate_stage(inputs: Inputs, study: Study, controllers: list[Controller]) 
     return package_files(inputs.robot, study.specs, controllers, inputs.gains.source if inputs.gains else None)
 
 
+def _row_label(row: ComparisonRow) -> str:
+    return Feedforward.parse(row["model"]).label(row["controller"])
+
+
 def simulate_stage(study: Study, progress: Progress) -> list[ComparisonRow] | None:
     """The study file's comparison runs, or None when there is nothing to run."""
     plan = study.comparison_plan()
@@ -221,11 +225,16 @@ def build(inputs: Inputs, out: Path, progress: Progress | None = None, budgets: 
                 res.files[f"simulations/{key}.json"] = (json.dumps(r["metrics"], indent=2) + "\n").encode()
             limits = robot.torque_limits
             over = [r for r in rows if np.any(np.array(r["metrics"]["peak_torque_Nm"]) > limits + 1e-9)]
+            share, where = max(
+                (max(r["metrics"]["torque_saturation_pct"]), f"{r['test']} {_row_label(r)}") for r in rows
+            )
             res.checks.append(
                 Check(
                     "simulated runs stay within the torque limits",
                     not over,
-                    f"{len(rows)} runs" + (f"; over: {[r['controller'] for r in over]}" if over else ""),
+                    f"{len(rows)} runs, peak torque <= limit + 1e-9 N m (the loop saturates the command)"
+                    + (f"; over: {[r['controller'] for r in over]}" if over else "")
+                    + f"; at the limit: up to {share:g} % of samples ({where})",
                 )
             )
         else:
@@ -246,14 +255,17 @@ def build(inputs: Inputs, out: Path, progress: Progress | None = None, budgets: 
                 res.timings["budgets"] = time.perf_counter() - t0
             res.files["budgets.json"] = report_budgets.to_json().encode()
             failed = [f"{r.name}: {v}" for r in report_budgets.rows for v in r.verdicts.values() if v != "pass"]
+            checked = report_budgets.limits_checked
             res.checks.append(
                 Check(
                     "timing budgets",
-                    report_budgets.passed,
-                    f"{sum(len(r.verdicts) for r in report_budgets.rows)} limits from {report_budgets.budgets_source}"
+                    report_budgets.passed if checked or not report_budgets.passed else None,
+                    (f"{checked} limits from {report_budgets.budgets_source}" if checked else
+                     f"not gated: no limits in {report_budgets.budgets_source}; measured and reported only")
                     + (f"; {'; '.join(failed + report_budgets.problems)}" if not report_budgets.passed else ""),
+                    gated=bool(checked) or not report_budgets.passed,
                 )
-            )
+            )  # fmt: skip
         else:
             res.checks.append(Check("timing budgets", None, "skipped: --no-budgets"))
 

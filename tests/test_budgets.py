@@ -248,3 +248,22 @@ def test_tightened_budget_file_round_trips_and_bounds_the_measurement(report, sp
         assert lim["arithmetic"] == r.arithmetic and lim["transcendental"] == r.transcendental
         assert r.m4_max <= lim["m4_instructions"] <= r.m4_max * 1.03 + 1
         assert r.host_instructions <= lim["host_instructions"] <= r.host_instructions * 1.2 + 1
+
+
+def test_a_budget_check_without_limits_says_not_gated():
+    """Nothing to compare with is reported as such, never as a pass (issue 22: "timing budgets: pass,
+    0 limits" and "All budgets met" for a robot without a budget file)."""
+    from modelgen.verify.budgets import BudgetReport, Row
+
+    def report(verdicts):
+        row = Row("function", "inverse_dynamics", "x_inverse_dynamics", 10, 0, {}, 0, verdicts=verdicts)
+        return BudgetReport("x", "pkg", "x.budgets.toml (absent)", {}, {}, None, [row], [])
+
+    empty = report({})
+    assert empty.passed and empty.limits_checked == 0
+    assert empty.verdict_text().startswith("Not gated: x.budgets.toml (absent) gives no limit")
+    gated = report({"m4_instructions": "pass", "arithmetic": "pass"})
+    assert gated.limits_checked == 2 and gated.verdict_text() == "All 2 timing budgets met (x.budgets.toml (absent))."
+    failed = report({"m4_instructions": "FAIL (700 > 600)"})
+    failed.problems.append("inverse_dynamics: m4_instructions over")
+    assert not failed.passed and failed.verdict_text().startswith("BUDGET CHECK FAILED")

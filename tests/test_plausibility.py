@@ -73,3 +73,6 @@ def test_an_arm_the_motors_cannot_hold_is_a_warning(tmp_path):
     assert "modelgen: warning:" in result.stderr and "against gravity" in result.stderr
     strict = CliRunner().invoke(main, ["--strict", "generate", str(path), "--out", str(tmp_path / "pkg2")])
     assert strict.exit_code == 2 and "against gravity" in strict.stderr and not (tmp_path / "pkg2").exists()
+    # derive is the first command that can see it (issue 22)
+    derived = CliRunner().invoke(main, ["derive", str(path)])
+    assert derived.exit_code == 0 and "against gravity" in derived.stderr, derived.output

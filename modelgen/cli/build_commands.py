@@ -103,7 +103,8 @@ def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool) 
     table.add_column("result")
     table.add_column("detail")
     for c in res.checks:
-        table.add_row(c.name, {True: "[green]pass", False: "[red]FAIL", None: "skipped"}[c.passed], c.detail)
+        unchecked = "skipped" if c.gated else "not gated"
+        table.add_row(c.name, {True: "[green]pass", False: "[red]FAIL", None: unchecked}[c.passed], c.detail)
     con.print(table)
     for k, v in res.headline.items():
         con.print(f"  {k}: {v}")
@@ -117,7 +118,11 @@ def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool) 
     if not res.passed:
         con.print("[red]build FAILED: a check did not pass (see above)")
         sys.exit(1)
-    con.print("[green]build passed: every check passed")
+    passed = sum(c.passed is True for c in res.checks)
+    ungated = sum(c.passed is None and not c.gated for c in res.checks)
+    skipped = sum(c.passed is None and c.gated for c in res.checks)
+    rest = "".join(f", {k} {w}" for k, w in ((ungated, "not gated"), (skipped, "skipped")) if k)
+    con.print(f"[green]build passed: {passed} of {len(res.checks)} checks passed, none failed{rest}")
 
 
 @main.command()

@@ -28,10 +28,19 @@ from modelgen.errors import ModelgenError
 @robot_argument
 @click.option("--json", "as_json", is_flag=True, help="print the summary as JSON")
 def derive(robot: str, as_json: bool) -> None:
+    import time
+
     from modelgen.model.derivation import summarise
     from modelgen.model.ops import format_calls
+    from modelgen.model.plausibility import gravity_warnings
+    from modelgen.model.routes import derive_model
 
-    summary = summarise(_robot(robot))
+    r = _robot(robot)
+    t0 = time.perf_counter()
+    model = derive_model(r)
+    t_full = time.perf_counter() - t0
+    _warn(gravity_warnings(model))  # at the first command that can see it, as generate and build do
+    summary = summarise(r, model, t_full)
     if as_json:
         click.echo(json.dumps(summary, indent=2, sort_keys=True))
         return

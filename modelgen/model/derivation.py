@@ -86,10 +86,14 @@ def _function_terms(model: DynamicsModel, family: dict) -> tuple[dict, dict]:
     return terms, {name: size[f"simplified_{name}_inverse_dynamics"] for name in family}
 
 
-def summarise(robot: Robot) -> dict:
+def summarise(robot: Robot, model: DynamicsModel | None = None, t_full: float | None = None) -> dict:
+    """The derivation's summary; ``model`` (derived by the caller in ``t_full`` s) is derived here if
+    not given."""
     t_start = time.perf_counter()
-    model = derive_model(robot)
-    t_full = time.perf_counter() - t_start
+    if model is None:
+        model = derive_model(robot)
+        t_full = time.perf_counter() - t_start
+    t_full = t_full or 0.0
     t0 = time.perf_counter()
     family = fit_family(model)
     t_simplified = time.perf_counter() - t0

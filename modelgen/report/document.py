@@ -366,10 +366,7 @@ def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows
             + " (the default is the first)."
         )
     if budgets is not None:
-        sec.text.append(
-            "**Budgets.** "
-            + ("All timing budgets met." if budgets.passed else "BUDGET CHECK FAILED: " + "; ".join(budgets.problems))
-        )
+        sec.text.append("**Budgets.** " + budgets.verdict_text())
     return sec
 
 
@@ -931,7 +928,7 @@ def _budget_section(budgets, problem: str | None) -> Section:
     from modelgen.verify.budgets import Row
 
     sec.tables.append(Table(list(Row.COLUMNS), [r.cells() for r in budgets.rows]))
-    sec.text.append("All budgets met." if budgets.passed else "BUDGET CHECK FAILED: " + "; ".join(budgets.problems))
+    sec.text.append(budgets.verdict_text())
     return sec
 
 

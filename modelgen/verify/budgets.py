@@ -185,6 +185,19 @@ class BudgetReport:
     def passed(self) -> bool:
         return not self.problems and all(r.passed for r in self.rows)
 
+    @property
+    def limits_checked(self) -> int:
+        """How many limits were compared with a measurement (0: nothing was gated)."""
+        return sum(len(r.verdicts) for r in self.rows)
+
+    def verdict_text(self) -> str:
+        """One sentence on what the budget check found, "not gated" when there were no limits."""
+        if not self.passed:
+            return "BUDGET CHECK FAILED: " + "; ".join(self.problems)
+        if self.limits_checked == 0:
+            return f"Not gated: {self.budgets_source} gives no limit; the measurements are reported only."
+        return f"All {self.limits_checked} timing budgets met ({self.budgets_source})."
+
     def row(self, name: str) -> Row:
         return next(r for r in self.rows if r.name == name)
 

@@ -20,8 +20,9 @@ from modelgen.verify.c_library import CLibrary, compile_shared, rounding_error_b
 @dataclass
 class Check:
     name: str
-    passed: bool | None  # None: skipped
+    passed: bool | None  # None: skipped, or nothing to gate (gated False)
     detail: str
+    gated: bool = True  # False: it ran but had nothing to compare with (reported, never "pass")
 
 
 def verify_package(
