@@ -373,3 +373,20 @@ def test_divisions_by_one_value_share_one_reciprocal(tmp_path):
     vals = np.array([1.5, 3.0, -2.0, 7.0, 0.25])
     got = lib.f(vals.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
     assert got == pytest.approx(float(f(vals)), rel=1e-15)
+
+
+@pytest.mark.parametrize("robot", ["sprinta", "planar2"])
+def test_every_name_the_generated_readme_documents_exists_in_its_headers(robot):
+    """The package README names only the API that exists (issue 22: planar2's README showed a
+    planar2_controller2_simplified_* API the package does not have)."""
+    import re
+
+    folder = GENERATED / robot
+    readme = (folder / "README.md").read_text()
+    headers = "".join(p.read_text() for p in folder.glob("*.h"))
+    declared = set(re.findall(rf"\b({robot}_\w+)\b", headers)) | set(re.findall(rf"\b({robot.upper()}_\w+)\b", headers))
+    named = set(re.findall(rf"\b({robot}_\w+|{robot.upper()}_\w+)\b", readme))
+    # file names the README lists are not identifiers of the API
+    named = {n for n in named if not re.search(r"_(f32|controllers|trig_f32)$", n) or n in declared}
+    missing = sorted(n for n in named if n not in declared)
+    assert named and not missing, missing

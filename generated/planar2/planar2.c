@@ -454,7 +454,7 @@ int planar2_transmission(const double q[2], double theta[2], double J[4])
   return PLANAR2_OK;
 }
 
-/* end point position (eq. 24-26 for the SPRINTA); 8 arithmetic, 2 cos, 2 sin */
+/* end point position; 8 arithmetic, 2 cos, 2 sin */
 static void kernel_forward_kinematics(const double *q, double *res_p)
 {
   double w0, w1, w2, w3, w4, w5;

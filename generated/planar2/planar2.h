@@ -110,7 +110,7 @@ int planar2_transmission(const double q[2], double theta[2], double J[4]);
 int planar2_transmission_f32(const float q[2], float theta[2], float J[4]);
 
 /*
- * planar2_forward_kinematics: end point position (eq. 24-26 for the SPRINTA).
+ * planar2_forward_kinematics: end point position.
  *   in  q    [2] rad: motor shaft angles
  *   out p    [3] m: end point in the base frame
  *   cost: 8 arithmetic, 2 cos, 2 sin; stack 72 B (double), 36 B (float)

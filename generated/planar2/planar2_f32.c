@@ -467,7 +467,7 @@ int planar2_transmission_f32(const float q[2], float theta[2], float J[4])
   return PLANAR2_OK;
 }
 
-/* end point position (eq. 24-26 for the SPRINTA); 8 arithmetic, 2 cos, 2 sin */
+/* end point position; 8 arithmetic, 2 cos, 2 sin */
 static void kernel_forward_kinematics(const float *q, float *res_p)
 {
   float w0, w1, w2, w3, w4, w5;

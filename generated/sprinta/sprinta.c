@@ -1660,7 +1660,7 @@ int sprinta_transmission(const double q[3], double theta[3], double J[9])
   return SPRINTA_OK;
 }
 
-/* end point position (eq. 24-26 for the SPRINTA); 55 arithmetic, 3 cos, 1 sin, 2 sqrt */
+/* end point position; 55 arithmetic, 3 cos, 1 sin, 2 sqrt */
 static void kernel_forward_kinematics(const double *q, double *res_p)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;

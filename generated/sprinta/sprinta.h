@@ -111,7 +111,7 @@ int sprinta_transmission(const double q[3], double theta[3], double J[9]);
 int sprinta_transmission_f32(const float q[3], float theta[3], float J[9]);
 
 /*
- * sprinta_forward_kinematics: end point position (eq. 24-26 for the SPRINTA).
+ * sprinta_forward_kinematics: end point position.
  *   in  q    [3] rad: motor shaft angles
  *   out p    [3] m: end point in the base frame
  *   cost: 55 arithmetic, 3 cos, 1 sin, 2 sqrt; stack 128 B (double), 64 B (float)

@@ -1683,7 +1683,7 @@ int sprinta_transmission_f32(const float q[3], float theta[3], float J[9])
   return SPRINTA_OK;
 }
 
-/* end point position (eq. 24-26 for the SPRINTA); 55 arithmetic, 3 cos, 1 sin, 2 sqrt */
+/* end point position; 55 arithmetic, 3 cos, 1 sin, 2 sqrt */
 static void kernel_forward_kinematics(const float *q, float *res_p)
 {
   float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;

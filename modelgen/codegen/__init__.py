@@ -24,6 +24,7 @@ PRECISIONS = {"double": ("double",), "float": ("float",), "both": ("double", "fl
 
 def _controllers_readme(robot: Robot, entries: list[dict]) -> str:
     p = robot.name
+    example = entries[0]["name"]  # a step this package has (the README names only what exists)
     lines = [
         "",
         "## Controllers",
@@ -33,12 +34,12 @@ def _controllers_readme(robot: Robot, entries: list[dict]) -> str:
         "`_reset` and `_step`; `_f32` twins compute in float:",
         "",
         "```c",
-        f"{p}_controller2_simplified_params par;",
-        f"{p}_controller2_simplified_state st;",
-        f"{p}_controller2_simplified_init(&par);",
-        f"{p}_controller2_simplified_reset(&st);",
+        f"{example}_params par;",
+        f"{example}_state st;",
+        f"{example}_init(&par);",
+        f"{example}_reset(&st);",
         "/* every sample period: measured q (rad), qd (rad/s), demand q_d, qd_d, qdd_d */",
-        f"if ({p}_controller2_simplified_step(&par, &st, q, qd, q_d, qd_d, qdd_d, tau) == {p.upper()}_OK)",
+        f"if ({example}_step(&par, &st, q, qd, q_d, qd_d, qdd_d, tau) == {p.upper()}_OK)",
         f"    {p}_torque_to_command(tau, command);   /* +/- {robot.command_full_scale} drive commands */",
         "```",
         "",

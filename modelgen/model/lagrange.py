@@ -109,7 +109,6 @@ def lagrangian_expressions(model: Model) -> ModelExpressions:
         theta=theta,
         J=J,
         end_point=vec(list(model.chain.end_point), defs=[]),
-        notes={"forward_kinematics": "eq. 24-26 for the SPRINTA"},
     )
 
 
