@@ -117,3 +117,29 @@ def test_no_end_point_default_where_the_frames_end_in_several_places():
     with pytest.raises(DescriptionError) as info:
         parse_robot(tomli_w.dumps(d).encode(), "s.toml")
     assert info.value.field == "end_point" and "no single last frame" in info.value.problem
+
+
+def test_a_model_free_law_needs_no_simplified_section(tmp_path):
+    """PID uses no model: a description without [simplified] generates and simulates it; a law with a
+    feedforward model on the same description is a one-line error naming the section (issue 22)."""
+    from click.testing import CliRunner
+
+    from modelgen.cli import main
+
+    d = planar2_dict()
+    d.pop("simplified")
+    (tmp_path / "arm.toml").write_text(tomli_w.dumps(d))
+    robots = resources.files("modelgen.description") / "robots"
+    gains = tomllib.loads((robots / "planar2.controllers.toml").read_text())
+    (tmp_path / "arm.controllers.toml").write_text(tomli_w.dumps({"pid": gains["pid"]}))
+    arm = str(tmp_path / "arm.toml")
+    run = CliRunner().invoke(main, ["simulate", arm, "--controller", "pid", "--trajectory", "joint_sweep"])
+    assert run.exit_code == 0, run.output
+    assert "abs_error_max_counts" in run.stdout
+    gen = CliRunner().invoke(main, ["generate", arm, "--out", str(tmp_path / "pkg")])
+    assert gen.exit_code == 0 and (tmp_path / "pkg" / "planar2_controllers.h").is_file(), gen.output
+    both = {"pid": gains["pid"], "computed_torque": gains["computed_torque"]}
+    (tmp_path / "arm.controllers.toml").write_text(tomli_w.dumps(both))
+    bad = CliRunner().invoke(main, ["generate", arm, "--out", str(tmp_path / "pkg2")])
+    errors = [line for line in bad.stderr.splitlines() if ": error: " in line]
+    assert bad.exit_code == 2 and len(errors) == 1 and "simplified: missing" in errors[0], bad.output

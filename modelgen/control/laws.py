@@ -728,8 +728,10 @@ def build_controller(
     p_values, p_names = _gain_vector(table, law, robot, gains.source)
     n = robot.n
     spec_map = {s.name: s for s in specs}
-    member = simplified[robot.simplified.controller_model]
-    ff = feedforward(model, spec_map, member, n, model_scale) if law.feedforward else None
+    # only a law with a model reads the description's [simplified] (PID and PD need none)
+    uses_simplified = law.feedforward or (law.state is State.ADAPTIVE and model != "full")
+    member = simplified[robot.simplified.controller_model] if uses_simplified else None
+    ff = feedforward(model, spec_map, member, n, model_scale) if law.feedforward and member is not None else None
     q, qd, q_d, qd_d, qdd_d = (ca.SX.sym(x, n) for x in ("q", "qd", "q_d", "qd_d", "qdd_d"))
     n_state = n if law.state is State.INTEGRATOR else 0
     state_init = None
@@ -740,6 +742,7 @@ def build_controller(
                 raise ValueError("the adaptive law on the full model needs the derived model (symbolic_model)")
             regressor, delta0, _ = regressor_full(symbolic_model)
         else:
+            assert member is not None
             regressor, delta0, _ = regressor_simplified(member, n)
         n_state = len(delta0)
         state_init = delta0 * model_scale
@@ -831,8 +834,12 @@ def check_gains(robot: Robot, gains: Gains) -> None:
     description may leave out: that fails here too."""
     known = registry()
     if gains.controllers:
-        for needed in ("encoder_counts_per_rev", "command_full_scale", "simplified"):
-            getattr(robot, needed)  # the description's one-line error where it is missing
+        needed = ["encoder_counts_per_rev", "command_full_scale"]
+        laws = [known[name] for name in gains.controllers if name in known]
+        if any(law.feedforward or law.state is State.ADAPTIVE for law in laws):
+            needed.append("simplified")  # a model-free law (PID, PD) needs no simplified models
+        for field in needed:
+            getattr(robot, field)  # the description's one-line error where it is missing
     for name in gains.controllers:
         law = known.get(name)
         if law is None:
