@@ -183,6 +183,8 @@ def test_report_command_for_the_planar_arm_without_budgets(tmp_path):
     }
     md = (out / "report.md").read_text()
     assert "Not measured: left out (--no-budgets)" in md
+    # no measured robot: no column of the thesis's robot (issue 22: a column full of "-")
+    assert "the thesis's robot" not in md
     figures = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert "chapter5_phase.png" in figures and "transmission_law.png" not in figures  # no gimbal drives
     assert all((out / "figures" / f).stat().st_size > 10_000 for f in figures)

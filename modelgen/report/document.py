@@ -295,6 +295,7 @@ def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows
                 (float(np.sum(r["metrics"]["abs_error_integral_counts_s"])), _label(r))
             )
         table = []
+        has_measured = any(r["thesis"] for r in rows)
         for test, scores in by_test.items():
             ranked = sorted(scores)
             thesis = sorted(
@@ -305,21 +306,14 @@ def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows
                 ),
             )
             table.append(
-                [
-                    test,
-                    ranked[0][1],
-                    " < ".join(lab for _, lab in ranked),
-                    " < ".join(c for _, c in thesis) if thesis else "-",
-                ]
+                [test, ranked[0][1], " < ".join(lab for _, lab in ranked)]
+                + ([" < ".join(c for _, c in thesis) if thesis else "-"] if has_measured else [])
             )
         sec.tables.append(
             Table(
-                [
-                    "test",
-                    "smallest error in simulation",
-                    "simulation, by summed int |E| dt",
-                    "the thesis's robot (its tables)",
-                ],
+                ["test", "smallest error in simulation", "simulation, by summed int |E| dt"]
+                # the measured robot's column only where the study file has its numbers
+                + (["the thesis's robot (its tables)"] if has_measured else []),
                 table,
                 "which controller wins where: ranked by the integral of |E| summed over the motors",
             )
