@@ -9,7 +9,7 @@ import modelgen.model.derivation
 from modelgen.cli import main
 
 
-def _boom(robot):
+def _boom(*args, **kwargs):
     raise RuntimeError("a bug\nwith a second line")
 
 
