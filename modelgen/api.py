@@ -121,17 +121,10 @@ def run_engine(
         from modelgen.analysis.pil import generated_step_run
 
         return generated_step_run(study, controller, trajectory, engine, model, config, plant, scaling)
-    # the whole loop in C with the generated double step, on the same plant
-    from modelgen.analysis.c_engine import step_package
-    from modelgen.sim.profile_loop import loop_library, run_profile_loop
+    from modelgen.analysis.c_engine import run_in_c, step_package
 
     ctl = study.controller(controller, model, gains=study.experiment_gains(plant))
-    sim_plant = study.plant(plant, config.plant_dt)
-    run = loop_library(step_package(study, ctl), study.robot.name, ctl, sim_plant)
-    traj = study.trajectory(trajectory, scaling)
-    res = run_profile_loop(run, study.robot, ctl, traj, config, sim_plant, None, 0, study.chain)
-    res.metrics["plant"] = plant.name
-    return res
+    return run_in_c(study, ctl, step_package(study, ctl), trajectory, scaling, config, plant)
 
 
 def study(robot: Robot, gains: Gains | None = None, derived: DerivedModel | None = None) -> Study:

@@ -179,24 +179,17 @@ def execute(spec: RunSpec, package: dict[str, bytes] | None = None) -> dict[str,
     source of the generated step a C-engine run compiles (once per content) and steps."""
     study = _study(spec)
     gains = _gains(spec)
-    stepper = None
     if spec.engine is Engine.C:
+        from modelgen.analysis.c_engine import run_in_c
+
         if package is None:
             raise ValueError("a C-engine run needs its package's source")
         ctl = study.controller(spec.controller, spec.model, spec.model_scale, gains)
-        # the whole loop in C (one sample loop, sim/profile_loop.py): the numbers of the Python loop
-        # with this generated step, without Python's work per sample
-        from modelgen.sim.profile_loop import loop_library, run_profile_loop
-
-        plant = study.plant(spec.plant, spec.config.plant_dt)
-        run = loop_library(package, study.robot.name, ctl, plant)
-        traj = study.trajectory(spec.test, spec.time_scaling)
-        res = run_profile_loop(run, study.robot, ctl, traj, spec.config, plant, None, spec.seed, study.chain)
-        res.metrics["plant"] = spec.plant.name
-        return json.loads(json.dumps(res.metrics))
-    elif spec.engine is not Engine.PYTHON:
+        res = run_in_c(study, ctl, package, spec.test, spec.time_scaling, spec.config, spec.plant, spec.seed)
+    elif spec.engine is Engine.PYTHON:
+        res = study.run(spec.request(gains), keep=False)
+    else:
         raise ValueError(f"a batch runs {', '.join(BATCH_ENGINES)}, not {spec.engine!r}")
-    res = study.run(spec.request(gains), keep=False, stepper=stepper)
     return json.loads(json.dumps(res.metrics))  # plain JSON types
 
 

@@ -67,3 +67,26 @@ class CStep:
         if status != 0:
             raise ModelgenError(f"the generated step returned status {status}")
         return tau, z
+
+
+def run_in_c(
+    study: Any,
+    controller: Controller,
+    package: dict[str, bytes],
+    test: str,
+    time_scaling: str | None,
+    config: Any,
+    plant_profile: Any,
+    seed: int = 0,
+) -> Any:
+    """One run with the whole loop in C (the one sample loop, sim/profile_loop.py): ``controller``'s
+    generated double step from ``package`` on the study's plant of ``plant_profile`` (the rigid one
+    when ideal); the numbers of the Python loop stepping the same C, without Python per sample."""
+    from modelgen.sim.profile_loop import loop_library, run_profile_loop
+
+    plant = study.plant(plant_profile, config.plant_dt)
+    run = loop_library(package, study.robot.name, controller, plant)
+    traj = study.trajectory(test, time_scaling)
+    res = run_profile_loop(run, study.robot, controller, traj, config, plant, None, seed, study.chain)
+    res.metrics["plant"] = plant_profile.name
+    return res

@@ -149,6 +149,17 @@ def gains_option(default: str = "the robot's own, if it has one") -> Callable[[A
     )
 
 
+def precision_option(f: Callable[..., Any]) -> Callable[..., Any]:
+    """--precision of a command that generates a package."""
+    return click.option(
+        "--precision",
+        type=click.Choice(["double", "float", "both"]),
+        default="both",
+        show_default=True,
+        help="which C builds to generate",
+    )(f)
+
+
 def batch_options(f: Callable[..., Any]) -> Callable[..., Any]:
     """--workers, --scheduler and --store of a command that runs a batch of closed-loop runs."""
     f = click.option(

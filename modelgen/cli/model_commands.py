@@ -13,6 +13,7 @@ from modelgen.cli.common import (
     _warn,
     gains_option,
     main,
+    precision_option,
     robot_argument,
 )
 from modelgen.errors import ModelgenError
@@ -73,13 +74,7 @@ def derive(robot: str, as_json: bool) -> None:
 @click.option(
     "--out", "out_dir", type=click.Path(file_okay=False), default=None, help="output folder (default: generated/ROBOT)"
 )
-@click.option(
-    "--precision",
-    type=click.Choice(["double", "float", "both"]),
-    default="both",
-    show_default=True,
-    help="which C builds to generate",
-)
+@precision_option
 @gains_option()
 @click.option(
     "--trig",
@@ -187,13 +182,7 @@ def import_urdf(
 @click.option(
     "--out", "out_dir", type=click.Path(file_okay=False), default=None, help="package folder (default: generated/NAME)"
 )
-@click.option(
-    "--precision",
-    type=click.Choice(["double", "float", "both"]),
-    default="both",
-    show_default=True,
-    help="which C builds to generate",
-)
+@precision_option
 @click.option("--no-snap", is_flag=True, help="keep rpy angles near a quarter turn as written")
 def urdf(
     urdf_file: str,
