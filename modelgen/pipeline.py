@@ -25,7 +25,7 @@ from modelgen import __version__
 from modelgen.analysis.accuracy import AccuracyReport, assess
 from modelgen.analysis.study import ComparisonRow, Study
 from modelgen.codegen import package_files
-from modelgen.control import Controller, build_controllers, check_gains
+from modelgen.control import Controller, build_controllers, check_gains, run_label
 from modelgen.description import (
     Budgets,
     Feedforward,
@@ -127,7 +127,7 @@ def generate_stage(inputs: Inputs, study: Study, controllers: list[Controller]) 
 
 
 def _row_label(row: ComparisonRow) -> str:
-    return Feedforward.parse(row["model"]).label(row["controller"])
+    return run_label(row["controller"], row["model"])
 
 
 def simulate_stage(study: Study, progress: Progress) -> list[ComparisonRow] | None:
@@ -347,11 +347,18 @@ def _headline(
     eq96 = [r for r in accuracy.rows if r.model == "eq96" and r.case != "workspace"]
     if eq96:
         worst = max(max(r.total["rms_pct_limit"]) for r in eq96)
-        h["eq. 96 model error on the tests"] = f"up to {worst:.1f} % of the torque limit (RMS)"
+        h["eq96 model error on the tests"] = f"up to {worst:.1f} % of the torque limit (RMS)"
     if rows:
         h["simulated plant"] = str(rows[0]["metrics"].get("plant", "ideal"))
     # the last measured test: PID against the last comparison controller with the full model
     measured = [r for r in rows or [] if r["thesis"] is not None]
+    if rows and not measured:  # the robot's own tests: every compared run's largest error on the last
+        test = rows[-1]["test"]
+        h[f"{test} |E|max (counts)"] = "; ".join(
+            f"{_row_label(r)} {'/'.join(f'{v:.0f}' for v in r['metrics']['abs_error_max_counts'])}"
+            for r in rows
+            if r["test"] == test
+        )
     if measured:
         test = measured[-1]["test"]
         by = {(r["controller"], Feedforward.parse(r["model"])): r["metrics"] for r in measured if r["test"] == test}

@@ -30,7 +30,7 @@ def test_every_stage_is_a_package():
     for stage in STAGES:
         assert (PACKAGE / stage / "__init__.py").is_file(), stage
     flat = sorted(p.name for p in PACKAGE.glob("*.py"))
-    assert flat == ["__init__.py", "__main__.py", "api.py", "errors.py", "fileio.py", "pipeline.py"], flat
+    assert flat == ["__init__.py", "__main__.py", "api.py", "errors.py", "fileio.py", "pipeline.py", "starter.py"], flat
 
 
 def test_import_contracts_hold():

@@ -249,3 +249,47 @@ def budget(
         click.echo(f"wrote {write_budgets}")
     if not report.passed:
         sys.exit(1)
+
+
+@main.command()
+@robot_argument
+@click.option(
+    "--bandwidth",
+    type=float,
+    default=20.0,
+    show_default=True,
+    help="closed-loop bandwidth w of every tuning rule, rad/s",
+)
+@click.option("--sample-period", type=float, default=1e-3, show_default=True, help="the controllers' sample period, s")
+@click.option(
+    "--trajectory",
+    "trajectories",
+    multiple=True,
+    type=click.Path(dir_okay=False, exists=True),
+    help="a CSV trajectory the study runs beside joint_sweep (repeatable)",
+)
+@click.option("--no-budgets", is_flag=True, help="write no budget file (it measures the generated code under QEMU)")
+@click.option("--force", is_flag=True, help="replace the files an earlier `modelgen init` wrote (never others)")
+def init(
+    robot: str, bandwidth: float, sample_period: float, trajectories: tuple[str, ...], no_budgets: bool, force: bool
+) -> None:
+    """Write the starter data files beside ROBOT's description: controller gains for every law it can
+    build (each by its tuning rule at one bandwidth on this robot's own inertias), a study on
+    joint_sweep, an ideal and a realistic plant, and a budget file from its measured code. A file
+    that exists is kept; each written file says how its numbers were chosen."""
+    import os
+
+    from modelgen.starter import StarterOptions
+    from modelgen.starter import init as run_init
+
+    r = _robot(robot)
+    base = os.path.dirname(os.path.abspath(robot))
+    rel = tuple(os.path.relpath(os.path.abspath(t), base) for t in trajectories)
+    options = StarterOptions(bandwidth, sample_period, rel, not no_budgets, force)
+    result = run_init(r, options, progress=lambda s: click.echo(f"init: {s}", err=True))
+    for path in result.written:
+        click.echo(f"wrote {path}")
+    for path, why in result.kept:
+        click.echo(f"kept {path}: {why}")
+    for note in result.notes:
+        click.echo(f"note: {note}", err=True)

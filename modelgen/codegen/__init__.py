@@ -16,6 +16,7 @@ from modelgen.codegen.package import (
 )
 from modelgen.control import Controller
 from modelgen.description import Robot
+from modelgen.description.citations import without_citations
 from modelgen.fileio import write_tree_atomically
 from modelgen.model.spec import FunctionSpec
 
@@ -83,7 +84,19 @@ def package_files(
         manifest["controllers"] = ctl_manifest
         files["manifest.json"] = (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode()
         files["README.md"] += _controllers_readme(robot, ctl_manifest).encode()
-    return files
+    return files if robot.cites_thesis else uncited_files(files)
+
+
+def uncited_files(files: dict[str, bytes]) -> dict[str, bytes]:
+    """A package's files with the thesis's citations taken out of every text (its comments, docs
+    and manifest: no C token has the form of a citation)."""
+    out = {}
+    for name, blob in files.items():
+        try:
+            out[name] = without_citations(blob.decode("utf-8")).encode()
+        except UnicodeDecodeError:
+            out[name] = blob
+    return out
 
 
 def write_package(files: dict[str, bytes], out_dir: Path) -> Path:

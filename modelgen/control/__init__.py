@@ -14,7 +14,7 @@ from modelgen.control.laws import (
     regressor_simplified,
     zone_coordinates,
 )
-from modelgen.control.registry import ControllerSpec, Parameter, State, TuningRule, help_text, registry, spec
+from modelgen.control.registry import ControllerSpec, Parameter, State, TuningRule, help_text, registry, run_label, spec
 
 __all__ = [
     "Controller",
@@ -34,6 +34,7 @@ __all__ = [
     "regressor_full",
     "regressor_simplified",
     "registry",
+    "run_label",
     "spec",
     "zone_coordinates",
 ]

@@ -628,7 +628,7 @@ register(
 register(
     ControllerSpec(
         "controller1",
-        "SPRINTA Controller 1: zones Delta, Gamma and the circle Psi, switched (eq. 97-98)",
+        "zones Delta, Gamma and the circle Psi, switched (the SPRINTA's Controller 1, eq. 97-98)",
         (_LAM, _K1, _K2, _KI, _WINDUP, *_ZONES, *_PSI),
         SlidingMode(_zone_bound(True), _sign, gravity_with_simplified=False, integral=True),
         State.INTEGRATOR,
@@ -640,7 +640,7 @@ register(
 register(
     ControllerSpec(
         "controller2",
-        "SPRINTA Controller 2: the zones of Controller 1 with gradual transitions (eq. 97-98)",
+        "the zones of controller1 with gradual transitions (the SPRINTA's Controller 2, eq. 97-98)",
         (
             _LAM,
             _K1,

@@ -116,6 +116,17 @@ def spec(name: str) -> ControllerSpec:
     return known[name]
 
 
+def run_label(controller: str, model: str | None) -> str:
+    """How tables name a run: the law, and its feedforward model where the law has one (a record
+    of PID may carry the default "simplified" it was built with and does not use)."""
+    from modelgen.description.feedforward import Feedforward
+
+    law = registry().get(controller)
+    if law is not None and not law.feedforward:
+        return controller
+    return Feedforward.parse(model).label(controller)
+
+
 def help_text() -> str:
     """One line per law for the CLI's --help."""
     return "; ".join(f"{s.name}: {s.summary}" for s in registry().values())

@@ -104,11 +104,11 @@ def load_budgets(robot: Robot, path: str | Path | None = None) -> Budgets:
     """The robot's budget data file: given, built-in, or beside the description file."""
     label, where = data_file(robot, "budgets", path)
     if not where.is_file():
-        default = resources.files("modelgen.description") / "robots" / "sprinta.budgets.toml"
-        parsed = _parsed(tomllib.loads(default.read_text()), "<built-in sprinta.budgets>")
+        target = generic_target()
         return Budgets(
-            f"{label} (absent: nothing gated; clock, wait states and sweep of the built-in sprinta file)",
-            _target(parsed.target),
+            f"{label} (absent: nothing gated; {GENERIC_TARGET_NAME}: {target.clock_hz / 1e6:g} MHz, "
+            f"{target.flash_wait_states} flash wait states, {target.sweep_count} inputs)",
+            target,
             {},
         )
     text = read_data_file(label, where)
@@ -119,6 +119,16 @@ def load_budgets(robot: Robot, path: str | Path | None = None) -> Budgets:
     parsed = _parsed(data, label)
     limits = {name: _limits(t) for section in (parsed.functions, parsed.controllers) for name, t in section.items()}
     return Budgets(label, _target(parsed.target), limits, _own_note(text))
+
+
+GENERIC_TARGET_NAME = "modelgen's generic Cortex-M4F target"
+
+
+def generic_target() -> Target:
+    """The target of a robot without a budget file: a generic Cortex-M4F shipped with modelgen
+    (``targets/generic_cortex_m4f.toml``), never another robot's board."""
+    where = resources.files("modelgen.description") / "targets" / "generic_cortex_m4f.toml"
+    return _target(_parsed(tomllib.loads(where.read_text()), "<generic_cortex_m4f.toml>").target)
 
 
 def _target(t: TargetTable) -> Target:

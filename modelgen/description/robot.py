@@ -217,6 +217,11 @@ class Robot:
         return DescriptionError(str(self.source), field, f"missing; needed by {needed_by}")
 
     @property
+    def cites_thesis(self) -> bool:
+        """Its outputs may cite the thesis's equations: it is one of the thesis's robots (built in)."""
+        return self.source.builtin is not None
+
+    @property
     def end_point(self) -> EndPoint:
         assert self.data.end_point is not None  # parse_robot fills in the default
         return self.data.end_point

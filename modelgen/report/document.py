@@ -26,8 +26,9 @@ import numpy as np
 from modelgen import __version__
 from modelgen.analysis.accuracy import WORKSPACE, AccuracyReport
 from modelgen.analysis.study import ComparisonRow, Study
-from modelgen.control import registry
+from modelgen.control import registry, run_label
 from modelgen.description import Feedforward, Robot
+from modelgen.description.citations import cited
 from modelgen.templates import environment
 from modelgen.verify.budgets import BudgetReport
 
@@ -423,7 +424,7 @@ def _calibration_section(robot, study, rows) -> Section | None:
 
 
 def _label(row) -> str:
-    return Feedforward.parse(row["model"]).label(row["controller"])
+    return run_label(row["controller"], row["model"])
 
 
 def _controller_sections(robot, study, rows: list[ComparisonRow]) -> list[Section]:
@@ -938,16 +939,18 @@ class Report:
     title: str
     sections: list[Section]
     data: dict
+    cites_thesis: bool = True  # False: every text without the thesis's citations (another robot's report)
 
     def files(self) -> dict[str, bytes]:
         env = environment("report", autoescape=jinja2.select_autoescape(["html"]))
         env.filters["code"] = _code_spans
         ctx = {"title": self.title, "sections": self.sections, "provenance": self.data["provenance"]}
-        out = {
-            "report.md": env.get_template("report.md.j2").render(ctx).encode(),
-            "report.html": env.get_template("report.html.j2").render(ctx).encode(),
-            "report.json": (json.dumps(self.data, indent=2, sort_keys=True, default=_json_default) + "\n").encode(),
+        texts = {
+            "report.md": env.get_template("report.md.j2").render(ctx),
+            "report.html": env.get_template("report.html.j2").render(ctx),
+            "report.json": json.dumps(self.data, indent=2, sort_keys=True, default=_json_default) + "\n",
         }
+        out = {name: cited(text, self.cites_thesis).encode() for name, text in texts.items()}
         for s in self.sections:
             for f in s.figures:
                 out[f"figures/{f.name}"] = f.png
@@ -1013,7 +1016,7 @@ def build_report(
         "studies": {k: {"path": r["path"], "plant": r["plant"]} for k, r in studies[0].items()},
     }
     title = f"modelgen report: {robot.data.robot.title or robot.name}"
-    return Report(title, sections, data)
+    return Report(title, sections, data, robot.cites_thesis)
 
 
 def _ops_of(spec) -> int:

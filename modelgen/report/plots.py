@@ -155,7 +155,7 @@ def zone_occupancy(test: str, rows: list[tuple[str, dict]], motor_names: list[st
     axes[0].invert_yaxis()
     axes[0].set_xlabel("% of controller samples")
     axes[0].legend(fontsize=7, ncol=3, loc="lower right")
-    axes[0].set_title(f"{test}: zones of the phase plane (eq. 98)")
+    axes[0].set_title(f"{test}: zones of the phase plane")
     y2 = np.arange(len(rows))
     left = np.zeros(len(rows))
     for r, (name, colour) in enumerate((("inside", "#55a868"), ("transition", "#ccb974"), ("outside", "#8172b3"))):
@@ -195,7 +195,7 @@ def pattern_study(acc: AccuracyReport) -> bytes:
         ax.set_title("evaluated " + ("on the test trajectories" if which == "tests" else "on the workspace sample"))
         ax.grid(axis="y", alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle("Eq. 96: sparsity pattern and averaging sample (decision 10)", y=1.03)
+    fig.suptitle("eq96: sparsity pattern and averaging sample", y=1.03)
     return _png(fig)
 
 
