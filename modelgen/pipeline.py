@@ -41,6 +41,7 @@ from modelgen.errors import ModelgenError
 from modelgen.fileio import written_by_modelgen
 from modelgen.model.ops import format_calls
 from modelgen.report import Report, build_report
+from modelgen.sim.trajectory import check_tests
 from modelgen.verify.budgets import BudgetReport, measure
 from modelgen.verify.package import Check, verify_package
 
@@ -95,7 +96,9 @@ def load_inputs(
     if studies_path is not None and not folder.is_dir():
         raise ModelgenError(f"{folder}: --studies: is not a folder")
     studies = read_records(folder, robot.hash)
-    return Inputs(robot, gains, load_budgets(robot, budgets_path), load_study(robot, study_path), studies)
+    study = load_study(robot, study_path)
+    check_tests(robot, study.tests, study.source)
+    return Inputs(robot, gains, load_budgets(robot, budgets_path), study, studies)
 
 
 @dataclass

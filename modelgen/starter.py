@@ -98,9 +98,9 @@ def law_table(robot: Robot, law_name: str, inertia: np.ndarray, options: Starter
             "ki": inertia * w**3 / 4,
             "kr": 2 * inertia * w,
         }
-    counts = robot.counts_per_rad
+    counts = robot.counts_per_unit
     lo, hi = motor_position_range(robot)
-    psi_span = float(np.min((hi - lo)[:2])) * counts if n >= 2 else 0.0
+    psi_span = float(np.min(((hi - lo) * counts)[:2])) if n >= 2 else 0.0
     defaults: dict[str, Any] = {
         "windup": WINDUP_SHARE * limits,
         "k": BOUND_SHARE * limits,
@@ -116,8 +116,8 @@ def law_table(robot: Robot, law_name: str, inertia: np.ndarray, options: Starter
         "psi_k2_divisor": [2.0] * n,
         "band": [0.3] * n,
         "psi_radius": 0.25 * psi_span,
-        "psi_centre_a": float((lo[0] + hi[0]) / 2 * counts) if n >= 1 else 0.0,
-        "psi_centre_b": float((lo[1] + hi[1]) / 2 * counts) if n >= 2 else 0.0,
+        "psi_centre_a": float((lo[0] + hi[0]) / 2 * counts[0]) if n >= 1 else 0.0,
+        "psi_centre_b": float((lo[1] + hi[1]) / 2 * counts[1]) if n >= 2 else 0.0,
         "psi_inner": 0.2 * psi_span,
         "psi_outer": 0.3 * psi_span,
     }
@@ -277,7 +277,7 @@ def init(robot: Robot, options: StarterOptions, progress: Callable[[str], None] 
             f"--bandwidth {options.bandwidth:g} rad/s with a sample period of {options.sample_period:g} s: "
             "w Ts must be in (0, 0.2] for a sampled loop to follow the continuous-time rules"
         )
-    _ = robot.encoder_counts_per_rev, robot.command_full_scale  # controllers need both: one line now if missing
+    _ = robot.counts_per_unit, robot.command_full_scale  # controllers need both: one line now if missing
     result = StarterResult()
     paths = {k: _kind_path(robot, k) for k in ("controllers", "study", "plant", "budgets")}
     todo = {}

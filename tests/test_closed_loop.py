@@ -130,7 +130,8 @@ def test_simulate_command_writes_metrics_and_timeseries(tmp_path):
     assert str(metrics["abs_error_max_counts"]) in proc.stdout
     with open(out / "timeseries.csv") as f:
         rows = list(csv.reader(f))
-    assert rows[0][:4] == ["t", "q_d1", "q_d2", "q_d3"] and len(rows[0]) == 1 + 7 * 3
+    assert rows[0][:4] == ["t[s]", "q_d1[rad]", "q_d2[rad]", "q_d3[rad]"] and len(rows[0]) == 1 + 7 * 3
+    assert rows[0][-1] == "tau3[N m]"
     assert len(rows) > 1000
     t = np.array([float(r[0]) for r in rows[1:]])
     assert np.all(np.diff(t) > 0)

@@ -188,9 +188,12 @@ def test_check_rejects_a_nonfinite_parameter_and_accepts_init(setup):
 
 def test_encoder_and_command_helpers(setup):
     robot, controllers, lib, manifest = setup
-    f = lib[f"{robot.name}_counts_to_rad"]
-    f.restype, f.argtypes = ctypes.c_double, [ctypes.c_long]
-    assert f(robot.data.robot.encoder_counts_per_rev) == pytest.approx(2 * np.pi, rel=1e-15)
+    f = lib[f"{robot.name}_counts_to_position"]
+    f.restype = None
+    counts = (ctypes.c_long * robot.n)(*([robot.data.robot.encoder_counts_per_rev] * robot.n))
+    q = (ctypes.c_double * robot.n)()
+    f(counts, q)
+    assert list(q) == pytest.approx([2 * np.pi] * robot.n, rel=1e-15)  # one revolution of every motor
     g = lib[f"{robot.name}_torque_to_command"]
     n = robot.n
     tau = np.array([robot.torque_limits[0] * 0.5] + [1e9] * (n - 2) + [np.nan])

@@ -101,7 +101,7 @@ def test_controller1_psi_circle_divides_the_bounds(sprinta, parts, centre_q):
         k1=[0.0] + UNIT_GAINS["k1"][1:],
     )
     P = dict(zip(ctl.parameter_names, ctl.parameters))
-    cpr = sprinta.counts_per_rad
+    cpr = sprinta.counts_per_unit[0]  # one resolution for every SPRINTA motor
     th = 3 * P["gamma[0]"]
 
     def k_term(q):

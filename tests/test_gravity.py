@@ -70,7 +70,7 @@ def test_pd_gravity_holds_the_arm_against_gravity(sprinta, sprinta_study, model)
         ctl = build_controller(sprinta, name, sprinta_study.specs, sprinta_study.family, g, model=model)
         res = simulate(sprinta, sprinta_study.specs, ctl, traj, cfg, sprinta_study.chain)
         last = res.t >= 0.8
-        runs[name] = np.max(np.abs(res.q[last] - pose), axis=0) * sprinta.counts_per_rad
+        runs[name] = np.max(np.abs(res.q[last] - pose), axis=0) * sprinta.counts_per_unit
     ref = ReferenceModel(sprinta_study.model)
     loaded = np.abs(ref.gravity(pose)) > 0.1  # N m: the shoulder and elbow motors
     assert loaded.sum() >= 2

@@ -169,7 +169,7 @@ def test_delay_holds_the_previous_command(sprinta, sprinta_study):
 def test_encoder_noise_has_its_spread(sprinta, sprinta_study):
     profile = PlantProfile("noise", encoder_noise_counts=20.0)
     res = sprinta_study.run(RunRequest("pid", "circle", plant=profile, seed=3), keep=False)
-    cpr = sprinta.counts_per_rad
+    cpr = sprinta.counts_per_unit[0]  # one resolution for every SPRINTA motor
     at_sample = slice(None, None, 10)  # PID 1 ms = 10 stored rows: the first is at the sample instant
     seen = (res.q_measured[at_sample] - res.q[at_sample]) * cpr
     # per sample: round(q + noise) - q, noise ~ N(0, 20 counts) (quantisation adds 1/12 count^2)

@@ -20,7 +20,7 @@ def _controller(study, name, **changes):
 def _state(robot, ctl, th, thd, psi_offset):
     """Motor angles whose Psi coordinates sit ``psi_offset`` counts (along the first axis) from the
     controller's centre, and a demand giving the tracking error theta~ = q - q_d = th, theta~' = thd."""
-    cpr = robot.counts_per_rad
+    cpr = robot.counts_per_unit[0]  # one resolution for every motor here
     a, b = ctl.zone_options.centre
     q = np.array([0.0, (a + psi_offset) / cpr, b / cpr])
     qd = np.zeros(3)
@@ -108,7 +108,7 @@ def test_psi_placements(sprinta, sprinta_study):
     figure 35's (40 000; -100 000) counts."""
     mid = _controller(sprinta_study, "controller1")
     lit = _controller(sprinta_study, "controller1", psi_placement="literal")
-    cpr = sprinta.counts_per_rad
+    cpr = sprinta.counts_per_unit[0]  # one resolution for every SPRINTA motor
     np.testing.assert_allclose(mid.zone_options.centre, [math.radians(88) * cpr, math.radians(-98) * cpr])
     assert lit.zone_options.centre == (40000.0, -100000.0)
     p = dict(zip(mid.parameter_names, mid.parameters))

@@ -24,8 +24,8 @@ static const double qdd0[2] = { 1.0, 1.0 };
 
 int main(void)
 {
-  static double out_d[4], out_d2[4];
-  static float out_f[4], out_f2[4];
+  static double out_d[12], out_d2[12];
+  static float out_f[12], out_f2[12];
   float qf[2], qdf[2], qddf[2];
   double in_d[3][2];
   float in_f[3][2];
@@ -178,6 +178,57 @@ int main(void)
     }
     t2 = now_ns();
     printf("%-48s %12.1f %12.1f\n", "planar2_forward_kinematics", (t1 - t0) / CALLS, (t2 - t1) / CALLS);
+  }
+  {
+    double t0, t1, t2;
+    t0 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_d[0][0] = q0[0] + 1e-9 * (double)(i & 7);
+      planar2_end_pose(in_d[0], out_d, out_d2);
+      sink += out_d[0];
+    }
+    t1 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_f[0][0] = qf[0] + 1e-6f * (float)(i & 7);
+      planar2_end_pose_f32(in_f[0], out_f, out_f2);
+      sink += (double)out_f[0];
+    }
+    t2 = now_ns();
+    printf("%-48s %12.1f %12.1f\n", "planar2_end_pose", (t1 - t0) / CALLS, (t2 - t1) / CALLS);
+  }
+  {
+    double t0, t1, t2;
+    t0 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_d[0][0] = q0[0] + 1e-9 * (double)(i & 7);
+      planar2_end_jacobian(in_d[0], out_d);
+      sink += out_d[0];
+    }
+    t1 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_f[0][0] = qf[0] + 1e-6f * (float)(i & 7);
+      planar2_end_jacobian_f32(in_f[0], out_f);
+      sink += (double)out_f[0];
+    }
+    t2 = now_ns();
+    printf("%-48s %12.1f %12.1f\n", "planar2_end_jacobian", (t1 - t0) / CALLS, (t2 - t1) / CALLS);
+  }
+  {
+    double t0, t1, t2;
+    t0 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_d[0][0] = q0[0] + 1e-9 * (double)(i & 7);
+      planar2_end_jacobian_dot_qd(in_d[0], in_d[1], out_d);
+      sink += out_d[0];
+    }
+    t1 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_f[0][0] = qf[0] + 1e-6f * (float)(i & 7);
+      planar2_end_jacobian_dot_qd_f32(in_f[0], in_f[1], out_f);
+      sink += (double)out_f[0];
+    }
+    t2 = now_ns();
+    printf("%-48s %12.1f %12.1f\n", "planar2_end_jacobian_dot_qd", (t1 - t0) / CALLS, (t2 - t1) / CALLS);
   }
   {
     double t0, t1, t2;

@@ -502,6 +502,396 @@ int planar2_forward_kinematics(const double q[2], double p[3])
   return PLANAR2_OK;
 }
 
+/* the end frame's pose: rotation R and end point p in the base frame; 16 arithmetic, 4 cos, 4 sin */
+static void kernel_end_pose(const double *q, double *res_R, double *res_p)
+{
+  double w0, w1, w2, w3, w4, w5, w6, w7;
+  w0 = q[0];
+  w1 = cos(w0);
+  w2 = q[1];
+  w3 = cos(w2);
+  w4 = w1 * w3;
+  w5 = sin(w0);
+  w6 = sin(w2);
+  w7 = w5 * w6;
+  w4 = w4 - w7;
+  res_R[0] = w4;
+  w1 = w1 * w6;
+  w3 = w3 * w5;
+  w5 = w1 + w3;
+  w5 = -w5;
+  res_R[1] = w5;
+  w5 = 0.0;
+  res_R[2] = w5;
+  res_R[3] = w5;
+  res_R[4] = w5;
+  w6 = -1.0;
+  res_R[5] = w6;
+  w1 = w1 + w3;
+  res_R[6] = w1;
+  res_R[7] = w4;
+  res_R[8] = w5;
+  w4 = cos(w0);
+  w1 = cos(w2);
+  w3 = w4 * w1;
+  w3 = w4 + w3;
+  w0 = sin(w0);
+  w2 = sin(w2);
+  w6 = w0 * w2;
+  w3 = w3 - w6;
+  res_p[0] = w3;
+  res_p[1] = w5;
+  w4 = w4 * w2;
+  w4 = w0 + w4;
+  w1 = w1 * w0;
+  w4 = w4 + w1;
+  res_p[2] = w4;
+}
+
+int planar2_end_pose(const double q[2], double R[9], double p[3])
+{
+  real_t r_R[9];
+  real_t r_p[3];
+  int ok = 1;
+  ok = ok && all_finite(q, 2);
+  if (!ok) {
+    set_zero(R, 9);
+    set_zero(p, 3);
+    return PLANAR2_ERR_NONFINITE_INPUT;
+  }
+  kernel_end_pose(q, r_R, r_p);
+  ok = ok && all_finite(r_R, 9);
+  ok = ok && all_finite(r_p, 3);
+  if (!ok) {
+    set_zero(R, 9);
+    set_zero(p, 3);
+    return PLANAR2_ERR_NONFINITE_RESULT;
+  }
+  {
+    int i;
+    for (i = 0; i < 9; ++i) {
+      R[i] = r_R[i];
+    }
+  }
+  {
+    int i;
+    for (i = 0; i < 3; ++i) {
+      p[i] = r_p[i];
+    }
+  }
+  return PLANAR2_OK;
+}
+
+/* the end frame's geometric Jacobian in the base frame (linear velocity of the end point, angular velocity of the frame); 42 arithmetic, 8 cos, 8 sin */
+static void kernel_end_jacobian(const double *q, double *res_J)
+{
+  double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  w0 = q[0];
+  w1 = sin(w0);
+  w2 = q[1];
+  w3 = cos(w2);
+  w4 = w3 * w1;
+  w4 = w1 + w4;
+  w5 = sin(w2);
+  w6 = cos(w0);
+  w7 = w5 * w6;
+  w4 = w4 + w7;
+  w4 = -w4;
+  res_J[0] = w4;
+  w4 = cos(w0);
+  w7 = sin(w2);
+  w8 = w4 * w7;
+  w9 = sin(w0);
+  w10 = cos(w2);
+  w11 = w9 * w10;
+  w8 = w8 + w11;
+  w8 = -w8;
+  res_J[1] = w8;
+  w8 = 0.0;
+  res_J[2] = w8;
+  res_J[3] = w8;
+  w5 = w5 * w1;
+  w5 = w6 - w5;
+  w3 = w3 * w6;
+  w5 = w5 + w3;
+  res_J[4] = w5;
+  w4 = w4 * w10;
+  w9 = w9 * w7;
+  w4 = w4 - w9;
+  res_J[5] = w4;
+  res_J[6] = w8;
+  res_J[7] = w8;
+  w4 = cos(w2);
+  w9 = sin(w0);
+  w7 = w4 * w9;
+  w10 = sin(w2);
+  w5 = cos(w0);
+  w3 = w10 * w5;
+  w7 = w7 + w3;
+  w3 = cos(w0);
+  w6 = w3 * w10;
+  w0 = sin(w0);
+  w1 = w4 * w0;
+  w6 = w6 + w1;
+  w7 = w7 * w6;
+  w5 = w4 * w5;
+  w9 = w10 * w9;
+  w5 = w5 - w9;
+  w4 = w3 * w4;
+  w10 = w0 * w10;
+  w4 = w4 - w10;
+  w5 = w5 * w4;
+  w7 = w7 + w5;
+  w7 = -w7;
+  res_J[8] = w7;
+  w7 = sin(w2);
+  w5 = w3 * w7;
+  w2 = cos(w2);
+  w10 = w0 * w2;
+  w5 = w5 + w10;
+  w5 = w5 * w6;
+  w3 = w3 * w2;
+  w0 = w0 * w7;
+  w3 = w3 - w0;
+  w3 = w3 * w4;
+  w5 = w5 + w3;
+  w5 = -w5;
+  res_J[9] = w5;
+  res_J[10] = w8;
+  res_J[11] = w8;
+}
+
+int planar2_end_jacobian(const double q[2], double J[12])
+{
+  real_t r_J[12];
+  int ok = 1;
+  ok = ok && all_finite(q, 2);
+  if (!ok) {
+    set_zero(J, 12);
+    return PLANAR2_ERR_NONFINITE_INPUT;
+  }
+  kernel_end_jacobian(q, r_J);
+  ok = ok && all_finite(r_J, 12);
+  if (!ok) {
+    set_zero(J, 12);
+    return PLANAR2_ERR_NONFINITE_RESULT;
+  }
+  {
+    int i;
+    for (i = 0; i < 12; ++i) {
+      J[i] = r_J[i];
+    }
+  }
+  return PLANAR2_OK;
+}
+
+/* the end frame's classical acceleration at zero motor acceleration, J'(q, qd) qd (the bias of [a; alpha] = J qdd + J' qd); 132 arithmetic, 16 cos, 16 sin */
+static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double *res_a)
+{
+  double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
+  w0 = qd[0];
+  w1 = q[0];
+  w2 = cos(w1);
+  w2 = w2 * w0;
+  w3 = q[1];
+  w4 = cos(w3);
+  w5 = w4 * w2;
+  w6 = sin(w1);
+  w7 = sin(w3);
+  w8 = qd[1];
+  w7 = w7 * w8;
+  w9 = w6 * w7;
+  w5 = w5 - w9;
+  w5 = w2 + w5;
+  w9 = cos(w1);
+  w10 = cos(w3);
+  w10 = w10 * w8;
+  w11 = w9 * w10;
+  w12 = sin(w3);
+  w13 = sin(w1);
+  w13 = w13 * w0;
+  w14 = w12 * w13;
+  w11 = w11 - w14;
+  w5 = w5 + w11;
+  w5 = w0 * w5;
+  w11 = cos(w1);
+  w14 = cos(w3);
+  w14 = w14 * w8;
+  w15 = w11 * w14;
+  w16 = sin(w3);
+  w17 = sin(w1);
+  w17 = w17 * w0;
+  w18 = w16 * w17;
+  w15 = w15 - w18;
+  w18 = cos(w3);
+  w19 = cos(w1);
+  w19 = w19 * w0;
+  w20 = w18 * w19;
+  w21 = sin(w1);
+  w22 = sin(w3);
+  w22 = w22 * w8;
+  w23 = w21 * w22;
+  w20 = w20 - w23;
+  w15 = w15 + w20;
+  w15 = w8 * w15;
+  w5 = w5 + w15;
+  w5 = -w5;
+  res_a[0] = w5;
+  w5 = 0.0;
+  res_a[1] = w5;
+  w6 = w6 * w10;
+  w12 = w12 * w2;
+  w6 = w6 + w12;
+  w6 = w13 + w6;
+  w9 = w9 * w7;
+  w4 = w4 * w13;
+  w9 = w9 + w4;
+  w6 = w6 + w9;
+  w6 = w0 * w6;
+  w18 = w18 * w17;
+  w11 = w11 * w22;
+  w18 = w18 + w11;
+  w16 = w16 * w19;
+  w21 = w21 * w14;
+  w16 = w16 + w21;
+  w18 = w18 + w16;
+  w18 = w8 * w18;
+  w6 = w6 + w18;
+  w6 = -w6;
+  res_a[2] = w6;
+  res_a[3] = w5;
+  w6 = cos(w1);
+  w18 = sin(w3);
+  w16 = w6 * w18;
+  w21 = cos(w3);
+  w14 = sin(w1);
+  w19 = w21 * w14;
+  w16 = w16 + w19;
+  w19 = cos(w1);
+  w19 = w19 * w0;
+  w11 = w21 * w19;
+  w22 = sin(w1);
+  w17 = sin(w3);
+  w17 = w17 * w8;
+  w9 = w22 * w17;
+  w11 = w11 - w9;
+  w9 = cos(w1);
+  w4 = cos(w3);
+  w4 = w4 * w8;
+  w13 = w9 * w4;
+  w7 = sin(w1);
+  w7 = w7 * w0;
+  w12 = w18 * w7;
+  w13 = w13 - w12;
+  w11 = w11 + w13;
+  w11 = w16 * w11;
+  w13 = w21 * w22;
+  w12 = w18 * w9;
+  w13 = w13 + w12;
+  w12 = w6 * w4;
+  w2 = sin(w1);
+  w2 = w2 * w0;
+  w10 = w18 * w2;
+  w12 = w12 - w10;
+  w1 = cos(w1);
+  w1 = w1 * w0;
+  w10 = w21 * w1;
+  w15 = w14 * w17;
+  w10 = w10 - w15;
+  w12 = w12 + w10;
+  w13 = w13 * w12;
+  w11 = w11 + w13;
+  w13 = w6 * w21;
+  w10 = w14 * w18;
+  w13 = w13 - w10;
+  w10 = w9 * w17;
+  w7 = w21 * w7;
+  w10 = w10 + w7;
+  w7 = w22 * w4;
+  w19 = w18 * w19;
+  w7 = w7 + w19;
+  w10 = w10 + w7;
+  w10 = w13 * w10;
+  w9 = w21 * w9;
+  w22 = w18 * w22;
+  w9 = w9 - w22;
+  w21 = w21 * w2;
+  w17 = w6 * w17;
+  w21 = w21 + w17;
+  w18 = w18 * w1;
+  w4 = w14 * w4;
+  w18 = w18 + w4;
+  w21 = w21 + w18;
+  w9 = w9 * w21;
+  w10 = w10 + w9;
+  w11 = w11 - w10;
+  w0 = w0 * w11;
+  w11 = cos(w3);
+  w11 = w11 * w8;
+  w10 = w6 * w11;
+  w9 = sin(w3);
+  w18 = w9 * w2;
+  w10 = w10 - w18;
+  w18 = cos(w3);
+  w4 = w18 * w1;
+  w3 = sin(w3);
+  w3 = w3 * w8;
+  w17 = w14 * w3;
+  w4 = w4 - w17;
+  w10 = w10 + w4;
+  w16 = w16 * w10;
+  w10 = w6 * w9;
+  w4 = w14 * w18;
+  w10 = w10 + w4;
+  w10 = w10 * w12;
+  w16 = w16 + w10;
+  w2 = w18 * w2;
+  w3 = w6 * w3;
+  w2 = w2 + w3;
+  w1 = w9 * w1;
+  w11 = w14 * w11;
+  w1 = w1 + w11;
+  w2 = w2 + w1;
+  w13 = w13 * w2;
+  w6 = w6 * w18;
+  w14 = w14 * w9;
+  w6 = w6 - w14;
+  w6 = w6 * w21;
+  w13 = w13 + w6;
+  w16 = w16 - w13;
+  w8 = w8 * w16;
+  w0 = w0 + w8;
+  w0 = -w0;
+  res_a[4] = w0;
+  res_a[5] = w5;
+}
+
+int planar2_end_jacobian_dot_qd(const double q[2], const double qd[2], double a[6])
+{
+  real_t r_a[6];
+  int ok = 1;
+  ok = ok && all_finite(q, 2);
+  ok = ok && all_finite(qd, 2);
+  if (!ok) {
+    set_zero(a, 6);
+    return PLANAR2_ERR_NONFINITE_INPUT;
+  }
+  kernel_end_jacobian_dot_qd(q, qd, r_a);
+  ok = ok && all_finite(r_a, 6);
+  if (!ok) {
+    set_zero(a, 6);
+    return PLANAR2_ERR_NONFINITE_RESULT;
+  }
+  {
+    int i;
+    for (i = 0; i < 6; ++i) {
+      a[i] = r_a[i];
+    }
+  }
+  return PLANAR2_OK;
+}
+
 /* simplified inverse dynamics 'eq96': thesis eq. 96: sparse constant M and C coefficients, no gravity; 15 arithmetic */
 static void kernel_simplified_eq96_inverse_dynamics(const double *q, const double *qd, const double *qdd, double *res_tau)
 {

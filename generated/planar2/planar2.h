@@ -119,6 +119,35 @@ int planar2_forward_kinematics(const double q[2], double p[3]);
 int planar2_forward_kinematics_f32(const float q[2], float p[3]);
 
 /*
+ * planar2_end_pose: the end frame's pose: rotation R and end point p in the base frame.
+ *   in  q    [2] rad: motor shaft angles
+ *   out R    [9] 1: the end frame's rotation in the base frame, row-major
+ *   out p    [3] m: end point in the base frame
+ *   cost: 16 arithmetic, 4 cos, 4 sin; stack 160 B (double), 80 B (float)
+ */
+int planar2_end_pose(const double q[2], double R[9], double p[3]);
+int planar2_end_pose_f32(const float q[2], float R[9], float p[3]);
+
+/*
+ * planar2_end_jacobian: the end frame's geometric Jacobian in the base frame (linear velocity of the end point, angular velocity of the frame).
+ *   in  q    [2] rad: motor shaft angles
+ *   out J    [12] m or rad per motor unit: geometric Jacobian [v; omega] = J qd in the base frame, row-major (rows: vx, vy, vz, wx, wy, wz)
+ *   cost: 42 arithmetic, 8 cos, 8 sin; stack 192 B (double), 96 B (float)
+ */
+int planar2_end_jacobian(const double q[2], double J[12]);
+int planar2_end_jacobian_f32(const float q[2], float J[12]);
+
+/*
+ * planar2_end_jacobian_dot_qd: the end frame's classical acceleration at zero motor acceleration, J'(q, qd) qd (the bias of [a; alpha] = J qdd + J' qd).
+ *   in  q    [2] rad: motor shaft angles
+ *   in  qd   [2] rad/s: motor shaft velocities
+ *   out a    [6] m/s^2, rad/s^2: J'(q, qd) qd: [a; alpha] of the end frame at qdd = 0
+ *   cost: 132 arithmetic, 16 cos, 16 sin; stack 240 B (double), 120 B (float)
+ */
+int planar2_end_jacobian_dot_qd(const double q[2], const double qd[2], double a[6]);
+int planar2_end_jacobian_dot_qd_f32(const float q[2], const float qd[2], float a[6]);
+
+/*
  * planar2_simplified_eq96_inverse_dynamics: simplified inverse dynamics 'eq96': thesis eq. 96: sparse constant M and C coefficients, no gravity.
  *   in  q    [2] rad: motor shaft angles
  *   in  qd   [2] rad/s: motor shaft velocities

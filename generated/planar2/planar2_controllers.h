@@ -27,9 +27,9 @@
 extern "C" {
 #endif
 
-/* encoder counts (614400 per revolution for the SPRINTA) to motor angle in rad */
-double planar2_counts_to_rad(long counts);
-float planar2_counts_to_rad_f32(long counts);
+/* encoder counts to motor positions, each in its motor's unit (rad, rad) */
+void planar2_counts_to_position(const long counts[2], double q[2]);
+void planar2_counts_to_position_f32(const long counts[2], float q[2]);
 /* torques (N m) to drive commands: round(tau / limit * full scale), clamped to +/- full scale */
 void planar2_torque_to_command(const double tau[2], int command[2]);
 void planar2_torque_to_command_f32(const float tau[2], int command[2]);

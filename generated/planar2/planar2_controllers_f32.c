@@ -24,9 +24,14 @@ static int all_finite(const real_t *x, int n)
   return !isnan(acc);
 }
 
-real_t planar2_counts_to_rad_f32(long counts)
+void planar2_counts_to_position_f32(const long counts[2], real_t q[2])
 {
-  return (float)counts * 1.0226538585904274e-05f;
+  /* one count of each motor's encoder, in its unit: rad, rad */
+  static const real_t per_count[2] = { 1.0226538585904274e-05f, 1.0226538585904274e-05f };
+  int i;
+  for (i = 0; i < 2; ++i) {
+    q[i] = (real_t)counts[i] * per_count[i];
+  }
 }
 
 void planar2_torque_to_command_f32(const real_t tau[2], int command[2])

@@ -24,8 +24,8 @@ static const double qdd0[3] = { 1.0, 1.0, 1.0 };
 
 int main(void)
 {
-  static double out_d[9], out_d2[9];
-  static float out_f[9], out_f2[9];
+  static double out_d[18], out_d2[18];
+  static float out_f[18], out_f2[18];
   float qf[3], qdf[3], qddf[3];
   double in_d[3][3];
   float in_f[3][3];
@@ -178,6 +178,57 @@ int main(void)
     }
     t2 = now_ns();
     printf("%-48s %12.1f %12.1f\n", "sprinta_forward_kinematics", (t1 - t0) / CALLS, (t2 - t1) / CALLS);
+  }
+  {
+    double t0, t1, t2;
+    t0 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_d[0][0] = q0[0] + 1e-9 * (double)(i & 7);
+      sprinta_end_pose(in_d[0], out_d, out_d2);
+      sink += out_d[0];
+    }
+    t1 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_f[0][0] = qf[0] + 1e-6f * (float)(i & 7);
+      sprinta_end_pose_f32(in_f[0], out_f, out_f2);
+      sink += (double)out_f[0];
+    }
+    t2 = now_ns();
+    printf("%-48s %12.1f %12.1f\n", "sprinta_end_pose", (t1 - t0) / CALLS, (t2 - t1) / CALLS);
+  }
+  {
+    double t0, t1, t2;
+    t0 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_d[0][0] = q0[0] + 1e-9 * (double)(i & 7);
+      sprinta_end_jacobian(in_d[0], out_d);
+      sink += out_d[0];
+    }
+    t1 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_f[0][0] = qf[0] + 1e-6f * (float)(i & 7);
+      sprinta_end_jacobian_f32(in_f[0], out_f);
+      sink += (double)out_f[0];
+    }
+    t2 = now_ns();
+    printf("%-48s %12.1f %12.1f\n", "sprinta_end_jacobian", (t1 - t0) / CALLS, (t2 - t1) / CALLS);
+  }
+  {
+    double t0, t1, t2;
+    t0 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_d[0][0] = q0[0] + 1e-9 * (double)(i & 7);
+      sprinta_end_jacobian_dot_qd(in_d[0], in_d[1], out_d);
+      sink += out_d[0];
+    }
+    t1 = now_ns();
+    for (i = 0; i < CALLS; ++i) {
+      in_f[0][0] = qf[0] + 1e-6f * (float)(i & 7);
+      sprinta_end_jacobian_dot_qd_f32(in_f[0], in_f[1], out_f);
+      sink += (double)out_f[0];
+    }
+    t2 = now_ns();
+    printf("%-48s %12.1f %12.1f\n", "sprinta_end_jacobian_dot_qd", (t1 - t0) / CALLS, (t2 - t1) / CALLS);
   }
   {
     double t0, t1, t2;

@@ -120,6 +120,35 @@ int sprinta_forward_kinematics(const double q[3], double p[3]);
 int sprinta_forward_kinematics_f32(const float q[3], float p[3]);
 
 /*
+ * sprinta_end_pose: the end frame's pose: rotation R and end point p in the base frame.
+ *   in  q    [3] rad: motor shaft angles
+ *   out R    [9] 1: the end frame's rotation in the base frame, row-major
+ *   out p    [3] m: end point in the base frame
+ *   cost: 112 arithmetic, 6 cos, 2 sin, 4 sqrt; stack 288 B (double), 144 B (float)
+ */
+int sprinta_end_pose(const double q[3], double R[9], double p[3]);
+int sprinta_end_pose_f32(const float q[3], float R[9], float p[3]);
+
+/*
+ * sprinta_end_jacobian: the end frame's geometric Jacobian in the base frame (linear velocity of the end point, angular velocity of the frame).
+ *   in  q    [3] rad: motor shaft angles
+ *   out J    [18] m or rad per motor unit: geometric Jacobian [v; omega] = J qd in the base frame, row-major (rows: vx, vy, vz, wx, wy, wz)
+ *   cost: 450 arithmetic, 8 cos, 8 sin, 4 sqrt; stack 536 B (double), 268 B (float)
+ */
+int sprinta_end_jacobian(const double q[3], double J[18]);
+int sprinta_end_jacobian_f32(const float q[3], float J[18]);
+
+/*
+ * sprinta_end_jacobian_dot_qd: the end frame's classical acceleration at zero motor acceleration, J'(q, qd) qd (the bias of [a; alpha] = J qdd + J' qd).
+ *   in  q    [3] rad: motor shaft angles
+ *   in  qd   [3] rad/s: motor shaft velocities
+ *   out a    [6] m/s^2, rad/s^2: J'(q, qd) qd: [a; alpha] of the end frame at qdd = 0
+ *   cost: 1345 arithmetic, 16 cos, 16 sin, 4 sqrt; stack 720 B (double), 360 B (float)
+ */
+int sprinta_end_jacobian_dot_qd(const double q[3], const double qd[3], double a[6]);
+int sprinta_end_jacobian_dot_qd_f32(const float q[3], const float qd[3], float a[6]);
+
+/*
  * sprinta_simplified_eq96_inverse_dynamics: simplified inverse dynamics 'eq96': thesis eq. 96: sparse constant M and C coefficients, no gravity.
  *   in  q    [3] rad: motor shaft angles
  *   in  qd   [3] rad/s: motor shaft velocities

@@ -23,9 +23,14 @@ static int all_finite(const real_t *x, int n)
   return !isnan(acc);
 }
 
-real_t sprinta_counts_to_rad(long counts)
+void sprinta_counts_to_position(const long counts[3], real_t q[3])
 {
-  return (double)counts * 1.0226538585904274e-05;
+  /* one count of each motor's encoder, in its unit: rad, rad, rad */
+  static const real_t per_count[3] = { 1.0226538585904274e-05, 1.0226538585904274e-05, 1.0226538585904274e-05 };
+  int i;
+  for (i = 0; i < 3; ++i) {
+    q[i] = (real_t)counts[i] * per_count[i];
+  }
 }
 
 void sprinta_torque_to_command(const real_t tau[3], int command[3])

@@ -27,9 +27,9 @@
 extern "C" {
 #endif
 
-/* encoder counts (614400 per revolution for the SPRINTA) to motor angle in rad */
-double sprinta_counts_to_rad(long counts);
-float sprinta_counts_to_rad_f32(long counts);
+/* encoder counts to motor positions, each in its motor's unit (rad, rad, rad) */
+void sprinta_counts_to_position(const long counts[3], double q[3]);
+void sprinta_counts_to_position_f32(const long counts[3], float q[3]);
 /* torques (N m) to drive commands: round(tau / limit * full scale), clamped to +/- full scale */
 void sprinta_torque_to_command(const double tau[3], int command[3]);
 void sprinta_torque_to_command_f32(const float tau[3], int command[3]);

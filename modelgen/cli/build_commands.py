@@ -210,7 +210,7 @@ def report(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool,
     "write_budgets",
     type=click.Path(dir_okay=False),
     default=None,
-    help="also write a budget data file tightened to these measurements (+3 %% M4, +20 %% host)",
+    help="also write a budget data file tightened to these measurements (+3 % M4, +20 % host)",
 )
 def budget(
     robot: str, package_dir: str | None, budgets_file: str | None, out_file: str | None, write_budgets: str | None
@@ -293,3 +293,17 @@ def init(
         click.echo(f"kept {path}: {why}")
     for note in result.notes:
         click.echo(f"note: {note}", err=True)
+
+
+FORMAT_NAMES = ("description", "controllers", "study", "plant", "budgets")  # description.formats, restated for --help
+
+
+@main.command()
+@click.argument("kind", type=click.Choice(FORMAT_NAMES))
+def schema(kind: str) -> None:
+    """Print the JSON Schema of an input file KIND (the one modelgen validates with; its reference
+    page is docs/formats/KIND.md)."""
+    import modelgen.control  # noqa: F401  (registers the controller data file's format)
+    from modelgen.description.formats import formats, schema_text
+
+    click.echo(schema_text(formats()[kind]), nl=False)

@@ -54,7 +54,7 @@ def trajectory(robot: str, name: str, out_file: str | None, time_scaling: str | 
     "--trajectory",
     "traj",
     required=True,
-    help="straight_line, goalpost, circle (SPRINTA), chapter5 (2 joints), joint_sweep (any arm)",
+    help="straight_line, goalpost, circle (SPRINTA), chapter5 (2 joints), joint_sweep (any arm), or a CSV file",
 )
 @click.option(
     "--model",
@@ -68,7 +68,7 @@ def trajectory(robot: str, name: str, out_file: str | None, time_scaling: str | 
     type=float,
     default=1.0,
     show_default=True,
-    help="scale of the controller's model parameters (1.2 = the 20 %% error of chapter 5)",
+    help="scale of the controller's model parameters (1.2 = the 20 % error of chapter 5)",
 )
 @gains_option()
 @click.option("--ideal", is_flag=True, help="no encoder or command quantisation, true velocity")
@@ -140,6 +140,9 @@ def simulate(
     ):
         if m.get(key) is not None:
             click.echo(f"{key:30s} {m[key]}")
+        if key == "abs_error_max_counts" and m.get("abs_error_max") is not None:
+            si = ", ".join(f"{v:g} {u}" for v, u in zip(m["abs_error_max"], m["position_units"]))
+            click.echo(f"{'abs_error_max (SI)':30s} {si}")
     occ = m.get("zone_occupancy")
     if occ:
         zones = "; ".join(

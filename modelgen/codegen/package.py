@@ -186,7 +186,10 @@ def robot_subject(robot: Robot, route: str) -> PackageSubject:
             if any(robot.prismatic)
             else ""
         ),
-        motors=[{"name": m.name, "limit": repr(float(m.torque_limit)), "unit": "N m"} for m in robot.data.motors],
+        motors=[
+            {"name": m.name, "limit": repr(float(m.torque_limit)), "unit": robot.motor_units(i).torque}
+            for i, m in enumerate(robot.data.motors)
+        ],
         counts_per_rev=robot.data.robot.encoder_counts_per_rev,
         command_full_scale=robot.data.robot.command_full_scale,
         bench=bench_state(robot),
@@ -452,7 +455,8 @@ def render_controllers(
         gains_source=gains_source,
         controllers=rendered,
         targets=targets,
-        rad_per_count=2.0 * np.pi / robot.encoder_counts_per_rev,
+        units_per_count=[float(u) for u in robot.units_per_count],
+        position_units=[robot.motor_units(i).position for i in range(robot.n)],
         full_scale=float(robot.command_full_scale),
     )
     files = {f"{prefix}_controllers.h": env.get_template("controllers.h.j2").render(ctx)}

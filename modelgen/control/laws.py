@@ -23,7 +23,7 @@ import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import casadi as ca
 import numpy as np
@@ -31,6 +31,7 @@ from pydantic import Field, ValidationError, create_model
 
 from modelgen.control.registry import ControllerSpec, Parameter, State, TuningRule, register, registry, spec
 from modelgen.description import Gains, Robot
+from modelgen.description.formats import Format, register_format
 from modelgen.description.robot import GimbalDriveTransmission
 from modelgen.description.schema import StrictModel, validation_error
 from modelgen.errors import DescriptionError, did_you_mean
@@ -319,9 +320,9 @@ class ZoneCoordinates:
     terms: tuple[tuple[tuple[int, int], ...], tuple[tuple[int, int], ...]]  # ((motor index, coefficient), ...)
     labels: tuple[str, str]  # "q2 - q1"
 
-    def of(self, q: np.ndarray, counts_per_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    def of(self, q: np.ndarray, counts_per_unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Both coordinates of motor angles ``q`` (rows of samples), in counts."""
-        a, b = (np.asarray(sum(c * q[..., i] for i, c in combo)) * counts_per_rad for combo in self.terms)
+        a, b = (np.asarray(sum(c * q[..., i] for i, c in combo)) * counts_per_unit[combo[0][0]] for combo in self.terms)
         return a, b
 
 
@@ -348,6 +349,9 @@ def zone_coordinates(robot: Robot, table: dict, source: str, controller: str) ->
                 )
             row.append((motors.index(motor), coef))
         terms.append(tuple(row))
+        resolutions = {float(robot.counts_per_unit[i]) for i, _ in row}
+        if len(resolutions) > 1:
+            raise DescriptionError(source, where, "a coordinate combines motors of different encoder resolutions")
         text = ""
         for idx, coef in row:
             mag = "" if abs(coef) == 1 else f"{abs(coef)} "
@@ -408,7 +412,7 @@ def drive_mid_travel(robot: Robot, coords: ZoneCoordinates) -> tuple[float, floa
         if drive is None:
             return None
         mid = 0.5 * (drive.branch_deg[0] + drive.branch_deg[1]) - drive.input_offset_deg
-        centre.append(math.radians(mid) * robot.counts_per_rad)
+        centre.append(math.radians(mid) * float(robot.counts_per_unit[combo[0][0]]))
     return centre[0], centre[1]
 
 
@@ -445,7 +449,7 @@ def _zone_coordinates(ctx: LawContext) -> tuple[Any, Any]:
                 expr = term if coef > 0 else -term
             else:
                 expr = expr + term if coef > 0 else expr - term
-        coords.append(expr * ctx.robot.counts_per_rad)
+        coords.append(expr * float(ctx.robot.counts_per_unit[combo[0][0]]))  # one resolution per combination
     return coords[0], coords[1]
 
 
@@ -672,22 +676,62 @@ Scalar = Annotated[float, Field(ge=-GAIN_MAX, le=GAIN_MAX, allow_inf_nan=False)]
 Period = Annotated[float, Field(ge=1e-6, le=1.0, allow_inf_nan=False)]  # s
 
 
+def _law_table(law: ControllerSpec, n: int | None, documented: bool = False) -> type[StrictModel]:
+    """One law's table for ``n`` motors (None: any number, for the format's documentation, where the
+    zone data is typed too; validation leaves it to zone_options, whose errors name the motors)."""
+    length = Field(min_length=n, max_length=n) if n is not None else Field(min_length=1)
+    fields: dict[str, Any] = {
+        p.name: (Annotated[list[Gain], length], Field(description=f"{p.unit}, one per motor"))
+        for p in law.parameters
+        if p.per_motor
+    }
+    fields |= {p.name: (Scalar, Field(description=p.unit)) for p in law.parameters if not p.per_motor}
+    fields |= {
+        "sample_period": (Period, Field(DEFAULT_SAMPLE_PERIOD, description="The step's sample period, s.")),
+        "doc": (str, Field("", description="Free text for the generated header (filtered into a comment).")),
+    }
+    if law.zones and documented:
+        fields |= {
+            "psi_coordinates": (
+                Annotated[list[dict[str, int]], Field(min_length=2, max_length=2)],
+                Field(None, description="The Psi circle's two coordinates as integer motor combinations, in counts."),
+            ),
+            "zone_measure": (
+                Literal[tuple(ZONE_MEASURES)],
+                Field("sliding_variable", description="; ".join(f"{k}: {v}" for k, v in ZONE_MEASURES.items())),
+            ),
+            "psi_placement": (
+                Literal[tuple(PSI_PLACEMENTS)],
+                Field("drive_mid_travel", description="; ".join(f"{k}: {v}" for k, v in PSI_PLACEMENTS.items())),
+            ),
+        }
+    elif law.zones:  # read by zone_options, which checks them
+        fields |= {key: (Any, None) for key in _ZONE_DATA}
+    return create_model(f"{law.name}_gains", __base__=StrictModel, __doc__=f"[{law.name}]: {law.summary}.", **fields)
+
+
 @functools.cache
 def gains_table_schema(law_name: str, n: int) -> type[StrictModel]:
     """The schema of one law's table in a controller data file for ``n`` motors, from the law's
     registered parameters: a file validated by it (wrapped by the law's name, so errors read
     ``pid.kp``), through the description's one error formatter."""
     law = spec(law_name)
-    fields: dict[str, Any] = {
-        key: (Annotated[list[Gain], Field(min_length=n, max_length=n)], ...) for key in law.per_motor
-    }
-    fields |= {key: (Scalar, ...) for key in law.scalars}
-    fields |= {"sample_period": (Period, DEFAULT_SAMPLE_PERIOD), "doc": (str, "")}
-    if law.zones:  # read by zone_options, which checks them
-        fields |= {key: (Any, None) for key in _ZONE_DATA}
-    table = create_model(f"{law_name}_gains", __base__=StrictModel, **fields)
-    wrapper: dict[str, Any] = {law_name: (table, ...)}
+    wrapper: dict[str, Any] = {law_name: (_law_table(law, n), ...)}
     return create_model(f"{law_name}_gains_file", __base__=StrictModel, **wrapper)
+
+
+def controllers_file_schema() -> type[StrictModel]:
+    """A whole controller data file, for any number of motors: one optional table per registered law."""
+    fields: dict[str, Any] = {
+        name: (_law_table(law, None, documented=True) | None, Field(None, description=law.summary))
+        for name, law in registry().items()
+    }
+    return create_model(
+        "ControllersFile",
+        __base__=StrictModel,
+        __doc__="A controller data file (``ROBOT.controllers.toml``): one table per law, SI units.",
+        **fields,
+    )
 
 
 def _gain_vector(table: dict, law: ControllerSpec, robot: Robot, source: str) -> tuple[np.ndarray, list[str]]:
@@ -834,7 +878,7 @@ def check_gains(robot: Robot, gains: Gains) -> None:
     description may leave out: that fails here too."""
     known = registry()
     if gains.controllers:
-        needed = ["encoder_counts_per_rev", "command_full_scale"]
+        needed = ["counts_per_unit", "command_full_scale"]
         laws = [known[name] for name in gains.controllers if name in known]
         if any(law.feedforward or law.state is State.ADAPTIVE for law in laws):
             needed.append("simplified")  # a model-free law (PID, PD) needs no simplified models
@@ -849,3 +893,15 @@ def check_gains(robot: Robot, gains: Gains) -> None:
         _gain_vector(table, law, robot, gains.source)
         if law.zones:
             zone_options(robot, table, gains.source, name)
+
+
+register_format(
+    Format(
+        "controllers",
+        "ROBOT.controllers.toml",
+        controllers_file_schema(),
+        "Controller data: one table per law, its gains (one per motor unless a field says otherwise) and "
+        "sample period. The build generates a step for every table, with each feedforward model where "
+        "the law has one. `modelgen init ROBOT` writes a first file by the laws' tuning rules.",
+    )
+)

@@ -10,6 +10,7 @@ from typing import Annotated, Any
 
 from pydantic import Field, ValidationError
 
+from modelgen.description.formats import Format, register_format
 from modelgen.description.robot import Robot, data_file, read_data_file
 from modelgen.description.schema import StrictModel, validation_error
 from modelgen.errors import DescriptionError, did_you_mean
@@ -51,10 +52,16 @@ def _own_note(text: str) -> str:
 
 
 class TargetTable(StrictModel):
-    clock_hz: Annotated[float, Field(ge=1e6, le=1e10, strict=False, allow_inf_nan=False)]  # Hz
+    """[target]: the controller board's processor."""
+
+    clock_hz: Annotated[float, Field(ge=1e6, le=1e10, strict=False, allow_inf_nan=False)]
+    """Core clock, Hz."""
     flash_wait_states: Annotated[int, Field(ge=0, le=15)]
-    sweep_count: Annotated[int, Field(ge=1, le=100_000)]  # inputs per function of the budget sweep
+    """Flash wait states of the estimate beside the zero-wait-state one."""
+    sweep_count: Annotated[int, Field(ge=1, le=100_000)]
+    """Inputs per function of the budget sweep."""
     seed: Annotated[int, Field(ge=0, le=2**32 - 1)]
+    """Seed of the sweep."""
 
 
 RETIRED_TARGET_FIELDS = ("cycles_per_instruction", "cpi_note")
@@ -65,15 +72,23 @@ class Limits(StrictModel):
     """The largest value each measure may take (one limit per measure the budget gates)."""
 
     arithmetic: NonNegative | None = None
+    """Arithmetic operations of the printed code."""
     transcendental: NonNegative | None = None
+    """Transcendental calls (sin, cos, sqrt, ...) of the printed code."""
     m4_instructions: NonNegative | None = None
+    """Cortex-M4F instructions of the float32 build, worst case over the sweep."""
     host_instructions: NonNegative | None = None
+    """Host instructions under callgrind, mean over the sweep (regression tracking)."""
 
 
 class BudgetFile(StrictModel):
+    """A budget file (``ROBOT.budgets.toml``): the target and the limits per generated function."""
+
     target: TargetTable
     functions: dict[str, Limits] = {}
+    """[functions.NAME]: limits of a model function (inverse_dynamics, mass_matrix, ...)."""
     controllers: dict[str, Limits] = {}
+    """[controllers.NAME]: limits of a controller step (pid, controller2_simplified, ...)."""
 
 
 def _limits(table: Limits) -> dict[str, int]:
@@ -133,3 +148,14 @@ def generic_target() -> Target:
 
 def _target(t: TargetTable) -> Target:
     return Target(float(t.clock_hz), t.flash_wait_states, t.sweep_count, t.seed)
+
+
+register_format(
+    Format(
+        "budgets",
+        "ROBOT.budgets.toml",
+        BudgetFile,
+        "Timing budgets: the controller board's processor and the largest count each generated function "
+        "and controller step may take (`modelgen budget ROBOT --write-budgets FILE` writes one).",
+    )
+)

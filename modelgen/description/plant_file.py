@@ -29,6 +29,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, ValidationError
 
+from modelgen.description.formats import Format, register_format
 from modelgen.description.robot import Robot, data_file, read_data_file
 from modelgen.description.schema import StrictModel, validation_error
 from modelgen.description.study_file import TimeScaling
@@ -148,43 +149,71 @@ Bound = Annotated[float, Field(ge=0.0, le=1e6, allow_inf_nan=False)]
 
 
 class FrictionTable(StrictModel):
-    coulomb: list[Torque]  # N m per motor
-    viscous: list[Torque]  # N m s/rad per motor
-    smoothing: Smoothing = 0.01  # rad/s
+    """friction: Coulomb and viscous friction per motor, beyond the description's own."""
+
+    coulomb: list[Torque]
+    """Coulomb friction per motor, N m (N for a linear motor)."""
+    viscous: list[Torque]
+    """Viscous friction per motor, N m s/rad (N s/m)."""
+    smoothing: Smoothing = 0.01
+    """The speed at which the Coulomb part reaches tanh(1), rad/s."""
 
 
 class AmplifierTable(StrictModel):
+    """amplifier: the current loop as a first-order lag of the torque."""
+
     bandwidth_hz: Bandwidth
+    """Its bandwidth, Hz."""
 
 
 class TorqueSpeedTable(StrictModel):
+    """torque_speed: the available torque falls linearly with speed."""
+
     drop_at_velocity_limit: Drop
+    """The fraction it has fallen by at the motor's velocity limit."""
 
 
 class DelayTable(StrictModel):
-    fraction: Fraction  # of a sample
+    """delay: the new command takes effect this long after the sample."""
+
+    fraction: Fraction
+    """Of a sample period."""
 
 
 class TorsionTable(StrictModel):
-    stiffness: list[Stiffness]  # N m/rad per motor
-    damping: list[Damping]  # N m s/rad per motor
-    motor_inertia: list[RotorInertia]  # kg m^2 per motor rotor
+    """torsion: a spring and damper between each motor rotor and the arm."""
+
+    stiffness: list[Stiffness]
+    """Per motor, N m/rad."""
+    damping: list[Damping]
+    """Per motor, N m s/rad."""
+    motor_inertia: list[RotorInertia]
+    """Per motor rotor, kg m^2."""
 
 
 class NoiseTable(StrictModel):
-    encoder_counts: Counts  # standard deviation
+    """noise: Gaussian encoder noise before quantisation."""
+
+    encoder_counts: Counts
+    """Standard deviation, counts."""
 
 
 class InertiaTable(StrictModel):
+    """inertia: the plant's bodies differ from the description's."""
+
     scale: Scale = 1.0
+    """A uniform scale of every body's mass and inertia."""
     payload_kg: Payload = 0.0
-    cog_shift_m: list[Annotated[list[Shift], Field(min_length=3, max_length=3)]] = []  # [x, y, z] per body
+    """A point mass at the end point, kg."""
+    cog_shift_m: list[Annotated[list[Shift], Field(min_length=3, max_length=3)]] = []
+    """[x, y, z] shift of each body's COG, m (one per body)."""
 
 
 class ProfileTable(StrictModel):
-    """One plant profile: each element present is on, with its numbers (the module doc)."""
+    """[profiles.NAME]: one plant profile: each element present is on, with its numbers."""
 
     note: Any = ""
+    """Free text: where the numbers come from."""
     friction: FrictionTable | None = None
     amplifier: AmplifierTable | None = None
     torque_speed: TorqueSpeedTable | None = None
@@ -195,26 +224,43 @@ class ProfileTable(StrictModel):
 
 
 class FitParameterTable(StrictModel):
+    """One fitted unknown of a calibration."""
+
     kind: FitKind
+    """What is fitted."""
     lower: Bound
+    """Its lower bound."""
     upper: Bound
-    motor: int | None = None  # 1-based, for coulomb
+    """Its upper bound."""
+    motor: int | None = None
+    """The motor, 1-based (coulomb only)."""
 
 
 class CalibrationTable(StrictModel):
+    """[calibration]: fit a profile on measured runs, then predict others without refitting."""
+
     start_profile: str
+    """The profile the fit starts from."""
     parameters: Annotated[list[FitParameterTable], Field(min_length=1)]
+    """The fitted unknowns."""
     budget: int = 60
+    """Closed-loop evaluations per time scaling."""
     controller: str = "pid"
+    """The law whose measured column is fitted."""
     time_scalings: Annotated[list[TimeScaling], Field(min_length=1)] = ["constant_speed"]
+    """The time scalings fitted (the best is kept)."""
     predict: list[str] = []
+    """Laws predicted on the fitted plant."""
 
 
 class PlantFileTable(StrictModel):
-    """A plant file (``NAME.plant.toml``), as written."""
+    """A plant file (``ROBOT.plant.toml``): the plants controllers are simulated on. ``ideal`` (the
+    rigid model) is built in."""
 
     profiles: dict[str, ProfileTable] = {}
+    """Named profiles."""
     study_profile: str = "ideal"
+    """The profile controller studies and `modelgen build` use."""
     calibration: CalibrationTable | None = None
 
 
@@ -355,3 +401,14 @@ def load_plant(robot: Robot, path: str | Path | None = None) -> PlantFile:
     if path is None and not where.is_file():
         return PlantFile(f"{source} (absent: the ideal plant only)", {"ideal": IDEAL}, "ideal")
     return parse_plant(read_data_file(source, where), source, robot.n, len(robot.data.bodies))
+
+
+register_format(
+    Format(
+        "plant",
+        "ROBOT.plant.toml",
+        PlantFileTable,
+        "The plants controllers are simulated on: named profiles of plant elements beyond the rigid "
+        "model, the study profile, and a calibration plan.",
+    )
+)

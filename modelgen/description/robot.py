@@ -20,6 +20,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field, ValidationError
 
+from modelgen.description.formats import Format, register_format
 from modelgen.description.schema import StrictModel, validation_error
 from modelgen.errors import DescriptionError, ModelgenError
 
@@ -38,53 +39,91 @@ Vector3 = list[float]
 
 
 class RobotInfo(_Strict):
+    """[robot]: the arm as a whole and its drive interface."""
+
     name: str
+    """The robot's name: a C identifier, the prefix of every generated symbol."""
     title: str = ""
+    """Free text for headers and reports (printed only into comments, filtered)."""
     gravity: float
+    """Gravitational acceleration along the base's -Z, m/s^2 (0: a horizontal arm)."""
     base_height: float = 0.0
-    # the drive interface: needed by controllers and simulations, not by the model
+    """Height of the base frame above the floor, m (reports only)."""
     encoder_counts_per_rev: int | None = None
+    """Encoder counts per revolution of a rotary motor; needed by controllers and simulations."""
+    encoder_counts_per_m: int | None = None
+    """Encoder counts per metre of a linear motor (one that drives a prismatic joint directly)."""
     command_full_scale: int | None = None
-    # the derivation route (model/routes.py): auto, or a forced lagrange or newton_euler
+    """Drive command at the torque limit (commands are round(tau / limit * full scale))."""
     derivation: Literal["auto", "lagrange", "newton_euler"] = "auto"
+    """The derivation route: auto (README, "What a model needs"), or a forced one."""
 
 
 class Joint(_Strict):
+    """[[joints]]: one joint of the chain, in order from the base."""
+
     name: str
-    # a revolute joint turns its frame (range in degrees); a prismatic one slides it along the
-    # frame's axis (range in metres; the Newton-Euler route only)
+    """A C identifier."""
     kind: Literal["revolute", "prismatic"] = "revolute"
+    """revolute: turns its frame about the frame's axis; prismatic: slides it along the axis."""
     range_deg: list[float] | None = None
+    """[lower, upper] of a revolute joint, deg."""
     range_m: list[float] | None = None
-    # only without [[motors]]: the limits of the direct drive the joint then gets
+    """[lower, upper] of a prismatic joint, m."""
     torque_limit: float | None = None
+    """Only without [[motors]]: the limit of the direct drive the joint then gets, N m (N prismatic)."""
     velocity_limit: float | None = None
+    """Only without [[motors]]: the drive's speed limit, rad/s (m/s prismatic)."""
 
 
 class Motor(_Strict):
+    """[[motors]]: one actuator. A linear motor (driving a prismatic joint directly) is in m, m/s, N."""
+
     name: str
+    """A C identifier."""
     description: str = ""
+    """Free text."""
     torque_limit: float
+    """The largest torque the drive gives, N m (N for a linear motor)."""
     velocity_limit: float
+    """The motor's speed limit, rad/s (m/s for a linear motor)."""
+    encoder_counts_per_rev: int | None = None
+    """This motor's encoder counts per revolution, overriding [robot]'s (rotary motors)."""
+    encoder_counts_per_m: int | None = None
+    """This motor's encoder counts per metre, overriding [robot]'s (linear motors)."""
+    rotor_inertia: float = 0.0
+    """Rotor inertia about the motor shaft, kg m^2 (moving mass, kg, for a linear motor): enters M."""
+    viscous_friction: float = 0.0
+    """Viscous friction at the motor, N m s/rad (N s/m): enters the inverse dynamics."""
+    coulomb_friction: float = 0.0
+    """Coulomb friction at the motor, N m (N), as coulomb * tanh(velocity / friction_smoothing)."""
+    friction_smoothing: float = 0.01
+    """The speed at which the Coulomb term reaches tanh(1) = 76 % of its value, rad/s (m/s)."""
 
 
 class _TransmissionBase(_Strict):
     joint: str
-    input: dict[str, int]  # u = sum of coefficient * motor angle (+ the law's input offset)
+    """The joint it drives."""
+    input: dict[str, int]
+    """The input u as an integer combination of motor positions, e.g. { q2 = 1, q1 = -1 }."""
     output_offset_deg: float = 0.0
+    """The joint's angle at u = 0, deg (must be 0 for a prismatic joint)."""
 
 
 class DirectTransmission(_TransmissionBase):
     """theta = output_offset + u: the joint turns (or slides) with its motor combination."""
 
     type: Literal["direct"]
+    """The transmission's law."""
 
 
 class LinearTransmission(_TransmissionBase):
     """theta = output_offset + u / reduction (a gear, a belt, a lead screw)."""
 
     type: Literal["linear"]
-    reduction: float  # motor turns per joint turn
+    """The transmission's law."""
+    reduction: float
+    """Motor turns per joint turn (rad per m for a lead screw on a prismatic joint)."""
 
 
 class GimbalDriveTransmission(_TransmissionBase):
@@ -92,10 +131,15 @@ class GimbalDriveTransmission(_TransmissionBase):
     (the SPRINTA's shoulder and elbow, thesis eq. 118-119)."""
 
     type: Literal["gimbal_drive"]
+    """The transmission's law."""
     gradient_deg: float
+    """The drive's gradient angle, deg."""
     branch_deg: list[float]
+    """[lower, upper] of the input angle u on which the law is inverted, deg (half a turn at most)."""
     sign: int = 1
+    """+1 or -1: the law's sign."""
     input_offset_deg: float = 0.0
+    """Added to u inside the law, deg."""
 
 
 # one schema per transmission type, chosen by its ``type`` field
@@ -103,71 +147,134 @@ Transmission = Annotated[DirectTransmission | LinearTransmission | GimbalDriveTr
 
 
 class Frame(_Strict):
+    """[[frames]]: a frame of the chain, moving with a joint (or fixed when ``angle`` is empty)."""
+
     name: str
+    """Its name (bodies and the end point name frames)."""
     parent: str
+    """The frame it is placed in ("base" or an earlier frame)."""
     translation: Vector3 = [0.0, 0.0, 0.0]
+    """Its origin in the parent frame, m."""
     fixed_rotation: list[list[str | float]] = []
-    axis: Literal["x", "y", "z"] | list[float]  # a coordinate axis, or a unit vector [x, y, z]
+    """Fixed rotations before the joint, [[axis, deg], ...] in order, or a 3x3 rotation matrix."""
+    axis: Literal["x", "y", "z"] | list[float]
+    """The joint axis in this frame: a coordinate axis or a unit vector [x, y, z]."""
     angle: dict[str, int]
+    """Its joint angle as an integer combination of joint (or, for a drive shaft, motor) angles."""
     thesis_relative_to: str | None = None
+    """A motor the thesis measures this drive's velocity relative to (variants.drive_velocity)."""
 
 
 class EndPoint(_Strict):
+    """[end_point]: the tool point forward kinematics reports."""
+
     frame: str
+    """The frame it is fixed in."""
     position: Vector3
+    """Its position in that frame, m."""
 
 
 class Body(_Strict):
+    """[[bodies]]: a rigid body moving with a frame."""
+
     name: str
+    """Its name."""
     frame: str
+    """The frame it moves with."""
     mass: float
+    """kg."""
     cog: Vector3
+    """Centre of gravity in the frame, m."""
     inertia: list[list[float]]
+    """3x3 inertia tensor at the COG in the body's own axes, kg m^2."""
     rotation: list[list[str | float]] | list[list[float]] = []
+    """The body's axes in the frame: [[axis, deg], ...] or a 3x3 matrix (default: the frame's)."""
     drive: bool = False
+    """A drive body: it turns with motor angles (its frame's angle names motors), Lagrangian route."""
 
 
 class Variants(_Strict):
+    """[variants]: modelling choices where the thesis is ambiguous (MODELLING.md section 2)."""
+
     drive_velocity: Literal["motor_shaft", "relative_to_waist"] = "motor_shaft"
+    """How a drive body's angular velocity is taken."""
     drive_inertia: Literal["rigid_body", "cog_only"] = "rigid_body"
+    """rigid_body includes m d^2 of an off-axis drive COG; cog_only leaves it out."""
 
 
 class SimplifiedOptions(_Strict):
-    # "auto": the grid while it has at most GRID_AUTO_MAX_STATES states (9 points per joint up to
-    # 4 joints), random points beyond, so that the default does not grow as 9^n
+    """[simplified]: the simplified models' sample, sparsity and gravity fit."""
+
     sample: Literal["auto", "workspace_grid", "workspace_random"] = "auto"
+    """Where the constants are averaged: auto is the grid up to 4 joints, random points beyond."""
     grid_points: int = 9
+    """Grid points per joint (workspace_grid)."""
     random_points: int = 2000
+    """Random states (workspace_random)."""
     seed: int = 1
+    """Seed of the random sample."""
     mass_pattern: list[list[int]]
+    """The constant M's nonzero entries, [[row, column], ...], 1-based."""
     coriolis_monomials: list[list[int]]
-    # the gravity fit (a trig polynomial in the transmission inputs, fitted on uniform random joint
-    # angles): harmonics of each input, and whether first-harmonic products of two inputs are terms
+    """The Coriolis terms kept, [[row, j, k], ...]: a coefficient times q_j' q_k' in that row, 1-based."""
     gravity_harmonics: int = 3
+    """Harmonics of each transmission input in the fitted gravity."""
     gravity_cross_terms: bool = False
+    """Whether first-harmonic products of two inputs are terms of the fitted gravity."""
     gravity_fit_points: int = 4000
-    # the family member whose M, C (and G, for the laws that have one) the "simplified"
-    # feedforward model of the controllers uses
+    """Random joint states the gravity is fitted on."""
     controller_model: str = "eq96_gravity"
+    """The family member the controllers' "simplified" feedforward uses."""
+
+
+class UrdfTable(_Strict):
+    """[urdf]: a serial chain of a URDF as the description's joints, frames and bodies."""
+
+    file: str
+    """The URDF: a path relative to the description, or package://NAME/... (ROS_PACKAGE_PATH)."""
+    base: str | None = None
+    """The chain's first link (default: the URDF's root)."""
+    tip: str | None = None
+    """The chain's last link (default: the one leaf of the chain)."""
+    snap: bool = True
+    """Snap rpy angles within 1e-6 rad of a quarter turn to it exactly."""
 
 
 class DescriptionFile(_Strict):
+    """A robot description (``ROBOT.toml``). Only [robot], the joints, frames and bodies are required:
+    without [[motors]] each joint gets a direct motor of its own, the end point defaults to the last
+    frame's origin, and without [simplified] there are no simplified models."""
+
     robot: RobotInfo
     joints: list[Joint]
-    # A model needs only the joints, frames and bodies: without [[motors]] each joint is driven
-    # directly by a motor of its own (``model_only_defaults``), a joint without a transmission then
-    # gets a direct one, the end point defaults to the last frame's origin, and without
-    # [simplified] there are no simplified models.
     motors: list[Motor] = []
     transmissions: list[Transmission] = []
+    """[[transmissions]]: how each joint follows its motors, one per joint: direct, linear or gimbal_drive."""
     frames: list[Frame]
     end_point: EndPoint | None = None
     bodies: list[Body]
     variants: Variants = Variants()
     simplified: SimplifiedOptions | None = None
+    urdf: UrdfTable | None = None
+    """Take the chain from a URDF instead of listing joints, frames and bodies."""
 
 
 TRANSMISSION_TYPES = ("direct", "linear", "gimbal_drive")  # the ``type`` tags of Transmission
+
+
+@dataclass(frozen=True)
+class MotorUnits:
+    """The units of one motor's coordinate, by whether it turns or slides."""
+
+    position: str
+    velocity: str
+    acceleration: str
+    torque: str
+    counts: str  # the encoder's resolution unit
+
+
+ROTARY_UNITS = MotorUnits("rad", "rad/s", "rad/s^2", "N m", "counts/rev")
+LINEAR_UNITS = MotorUnits("m", "m/s", "m/s^2", "N", "counts/m")
 
 
 @dataclass(frozen=True)
@@ -278,14 +385,50 @@ class Robot:
         return np.array([m.velocity_limit for m in self.data.motors], dtype=float)
 
     @property
-    def encoder_counts_per_rev(self) -> int:
-        if self.data.robot.encoder_counts_per_rev is None:
-            raise self._missing("robot.encoder_counts_per_rev", "the controllers and simulations (errors in counts)")
-        return self.data.robot.encoder_counts_per_rev
+    def linear_motors(self) -> list[bool]:
+        """Which motors are linear: each drives a prismatic joint directly (its position is in m, its
+        force in N). A motor behind a linear gear (a lead screw) turns: rad and N m."""
+        linear = set()
+        kinds = {j.name: j.kind for j in self.data.joints}
+        for t in self.data.transmissions:
+            if kinds.get(t.joint) == "prismatic" and t.type == "direct" and len(t.input) == 1:
+                linear |= set(t.input)
+        return [m.name in linear for m in self.data.motors]
+
+    def motor_units(self, i: int) -> MotorUnits:
+        return LINEAR_UNITS if self.linear_motors[i] else ROTARY_UNITS
+
+    def _resolutions(self) -> list[tuple[float, bool]]:
+        """(encoder counts per revolution or per metre, linear) of each motor; a one-line error naming
+        the missing field where a motor has none."""
+        out = []
+        robot = self.data.robot
+        for m, linear in zip(self.data.motors, self.linear_motors):
+            if linear:
+                counts = m.encoder_counts_per_m or robot.encoder_counts_per_m
+                if counts is None:
+                    raise self._missing(
+                        "robot.encoder_counts_per_m", f"the controllers and simulations (motor {m.name} is linear)"
+                    )
+            else:
+                counts = m.encoder_counts_per_rev or robot.encoder_counts_per_rev
+                if counts is None:
+                    raise self._missing(
+                        "robot.encoder_counts_per_rev", "the controllers and simulations (errors in counts)"
+                    )
+            out.append((float(counts), linear))
+        return out
 
     @property
-    def counts_per_rad(self) -> float:
-        return self.encoder_counts_per_rev / (2.0 * math.pi)
+    def counts_per_unit(self) -> np.ndarray:
+        """Encoder counts per motor position unit, per motor: per rad for a rotary motor (its own
+        encoder_counts_per_rev, else [robot]'s, / 2 pi), per m for a linear one (encoder_counts_per_m)."""
+        return np.array([c if linear else c / (2.0 * math.pi) for c, linear in self._resolutions()])
+
+    @property
+    def units_per_count(self) -> np.ndarray:
+        """One encoder count in each motor's unit (rad or m): the firmware's conversion."""
+        return np.array([1.0 / c if linear else 2.0 * math.pi / c for c, linear in self._resolutions()])
 
     def with_variants(self, **changes: str) -> Robot:
         """The same robot with some modelling variants changed (for comparisons in reports)."""
@@ -612,6 +755,8 @@ def _check_semantics(d: DescriptionFile, f: str) -> None:
         raise DescriptionError(f, "robot.encoder_counts_per_rev", "must be positive")
     if r.command_full_scale is not None and r.command_full_scale <= 0:
         raise DescriptionError(f, "robot.command_full_scale", "must be positive")
+    if r.encoder_counts_per_m is not None and r.encoder_counts_per_m <= 0:
+        raise DescriptionError(f, "robot.encoder_counts_per_m", "must be positive")
 
     named: list[tuple[str, list[str]]] = [
         ("joints", [j.name for j in d.joints]),
@@ -655,6 +800,18 @@ def _check_semantics(d: DescriptionFile, f: str) -> None:
         if not (math.isfinite(m.velocity_limit) and 0 < m.velocity_limit <= 1e5):
             raise DescriptionError(
                 f, f"{where}.velocity_limit", f"must be positive, in rad/s, at most 1e5 (got {m.velocity_limit})"
+            )
+        for key in ("encoder_counts_per_rev", "encoder_counts_per_m"):
+            value = getattr(m, key)
+            if value is not None and value <= 0:
+                raise DescriptionError(f, f"{where}.{key}", f"must be positive (got {value})")
+        for key, hi in (("rotor_inertia", 1e3), ("viscous_friction", 1e6), ("coulomb_friction", 1e7)):
+            value = getattr(m, key)
+            if not (math.isfinite(value) and 0.0 <= value <= hi):
+                raise DescriptionError(f, f"{where}.{key}", f"must be in [0, {hi:g}] (got {value})")
+        if not (math.isfinite(m.friction_smoothing) and 1e-6 <= m.friction_smoothing <= 1e3):
+            raise DescriptionError(
+                f, f"{where}.friction_smoothing", f"must be in [1e-06, 1000] (got {m.friction_smoothing})"
             )
 
     _check_transmissions(d, f, joints, motors)
@@ -954,3 +1111,29 @@ def plausibility_warnings(robot: Robot) -> list[str]:
                 "(rpm or deg/s entered as rad/s?)"
             )
     return out
+
+
+def _description_as_written(schema: dict[str, Any]) -> dict[str, Any]:
+    """A description lists its chain (joints, frames, bodies) or takes it from [urdf]: not both."""
+    chain = ["joints", "frames", "bodies"]
+    out = dict(schema)
+    out["required"] = [k for k in schema["required"] if k not in chain]
+    out["oneOf"] = [
+        {"required": chain, "not": {"required": ["urdf"]}},
+        {"required": ["urdf"], "not": {"anyOf": [{"required": [k]} for k in chain]}},
+    ]
+    return out
+
+
+register_format(
+    Format(
+        "description",
+        "ROBOT.toml",
+        DescriptionFile,
+        "A robot: its joints, motors, transmissions, frames, bodies, the end point and the simplified "
+        "models' options. SI units, angles in degrees where a field says `_deg`. Every command takes its "
+        "path as ROBOT; its data files sit beside it as `ROBOT.controllers.toml`, `ROBOT.study.toml`, "
+        "`ROBOT.plant.toml` and `ROBOT.budgets.toml` (`modelgen init ROBOT` writes them).",
+        _description_as_written,
+    )
+)

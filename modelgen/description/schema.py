@@ -15,7 +15,7 @@ from modelgen.errors import DescriptionError, did_you_mean
 class StrictModel(BaseModel):
     """A table of an input file: no unknown fields, no coercion, immutable."""
 
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, use_attribute_docstrings=True)
 
 
 def _format_loc(loc: tuple, raw: dict) -> str:

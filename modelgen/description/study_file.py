@@ -12,6 +12,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, ValidationError
 
 from modelgen.description.feedforward import Feedforward
+from modelgen.description.formats import Format, register_format
 from modelgen.description.robot import Robot, data_file, read_data_file
 from modelgen.description.schema import StrictModel, validation_error
 from modelgen.errors import DescriptionError
@@ -86,16 +87,27 @@ Measure = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 
 
 class RunTable(StrictModel):
+    """One compared run: a law and the feedforward model it uses."""
+
     controller: str
+    """A registered law (`modelgen simulate --help` lists them)."""
     model: ModelName | None = None
+    """simplified or full; leave out for a law without a model (PID)."""
 
 
 class ComparisonTable(StrictModel):
+    """[comparison]: the runs `modelgen build` simulates on every test, and how."""
+
     runs: list[RunTable] = []
+    """The compared runs."""
     model_scale: Annotated[float, Field(gt=0.0, lt=10.0)] = 1.0
+    """Error on the controllers' model parameters (1.2: every mass and inertia 20 % too large)."""
     ideal_sensing: bool = False
+    """No encoder or command quantisation, the true velocity."""
     decimation: Annotated[int, Field(ge=1, le=10_000)] = 10
+    """Plant steps per stored sample."""
     description: str = ""
+    """Free text for the report."""
 
 
 class MeasuredTest(StrictModel):
@@ -103,37 +115,60 @@ class MeasuredTest(StrictModel):
     deviation once)."""
 
     max: dict[str, Annotated[list[Measure], Field(min_length=1)]]
+    """Largest |E| per motor, counts, by controller label."""
     integral: dict[str, Annotated[list[Measure], Field(min_length=1)]]
+    """Integral of |E| per motor, counts s, by controller label."""
     cartesian: dict[str, Measure]
+    """Largest Cartesian deviation of the end point, mm, by controller label."""
 
 
 class TrajectoryTable(StrictModel):
+    """[trajectory]: how a Cartesian test's moves are timed."""
+
     time_scaling: TimeScaling = "constant_speed"
-    acceleration: Annotated[float, Field(ge=0.1, le=1000.0, allow_inf_nan=False)] = 20.0  # m/s^2
+    """constant_speed, trapezoidal or quintic."""
+    acceleration: Annotated[float, Field(ge=0.1, le=1000.0, allow_inf_nan=False)] = 20.0
+    """Acceleration along the path, m/s^2 (trapezoidal)."""
     blend_corners: bool = False
-    blend_time: Annotated[float, Field(ge=0.001, le=0.3, allow_inf_nan=False)] = 0.05  # s
-    hold: Annotated[float, Field(ge=0.0, le=10.0, allow_inf_nan=False)] = 1.0  # s
+    """Round a path's corners by a moving average."""
+    blend_time: Annotated[float, Field(ge=0.001, le=0.3, allow_inf_nan=False)] = 0.05
+    """The blend's window, s."""
+    hold: Annotated[float, Field(ge=0.0, le=10.0, allow_inf_nan=False)] = 1.0
+    """Time held after a point-to-point move, s."""
 
 
 class ExperimentTable(StrictModel):
+    """[experiment]: how the real robot's experiments are reproduced, where a calibration chose it."""
+
     time_scaling: TimeScaling | None = None
+    """The demands' time scaling (default: [trajectory]'s)."""
     gains: dict[str, dict[str, Any]] = {}
+    """Controller tables that replace the data file's in these runs."""
     note: Any = None
+    """Free text."""
 
 
 class ScalingComparisonTable(StrictModel):
+    """[time_scaling_comparison]: one run on every test under each time scaling."""
+
     controller: str
+    """A registered law."""
     model: ModelName | None = None
+    """simplified or full; leave out for a law without a model."""
     scalings: Annotated[list[TimeScaling], Field(min_length=1)] = list(TIME_SCALINGS)
+    """The time scalings compared."""
 
 
 class StudyFile(StrictModel):
-    """A study file (``NAME.study.toml``), as written."""
+    """A study file (``ROBOT.study.toml``): what `modelgen build` simulates and compares."""
 
     tests: list[str] = []
+    """Built-in tests (joint_sweep for any arm) or CSV trajectory files, relative to this file."""
     comparison: ComparisonTable = ComparisonTable()
     measured: dict[str, MeasuredTest] = {}
+    """The real robot's numbers, per test: the report compares the simulation with them."""
     end_point_figures: bool = False
+    """Draw the end point's path for each test (Cartesian tests)."""
     trajectory: TrajectoryTable = TrajectoryTable()
     time_scaling_comparison: ScalingComparisonTable | None = None
     experiment: ExperimentTable = ExperimentTable()
@@ -188,3 +223,14 @@ def load_study(robot: Robot, path: str | Path | None = None) -> StudyPlan:
     if path is None and not where.is_file():
         return StudyPlan(f"{source} (absent: no tests)")
     return parse_study(read_data_file(source, where), source)
+
+
+register_format(
+    Format(
+        "study",
+        "ROBOT.study.toml",
+        StudyFile,
+        "What `modelgen build` simulates: the tests (built-in or CSV trajectories), the compared runs, "
+        "and the real robot's measurements where there are some.",
+    )
+)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 from modelgen.description import Robot
-from modelgen.model.catalogue import model_functions
+from modelgen.model.catalogue import model_functions, motor_space
 from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.routes import derive_model
 from modelgen.model.simplified import SimplifiedModel, fit_family
@@ -31,4 +31,5 @@ class DerivedModel:
     @cached_property
     def specs(self) -> list[FunctionSpec]:
         """Every model function as a CasADi function: what the C is printed from."""
-        return model_functions(self.model.expressions, self.family)
+        linear = [m for m, lin in zip(self.robot.motor_names, self.robot.linear_motors) if lin]
+        return model_functions(self.model.expressions, self.family, motor_space(linear))

@@ -46,6 +46,22 @@ MOTOR = Coordinates(
 )
 
 
+def motor_space(linear: list[str]) -> Coordinates:
+    """Motor coordinates; with linear motors (named), their positions in m and forces in N."""
+    if not linear:
+        return MOTOR
+    which = ", ".join(linear)
+    return Coordinates(
+        q=(f"rad or m ({which})", "motor positions"),
+        qd=("rad/s or m/s", "motor velocities"),
+        qdd=("rad/s^2 or m/s^2", "motor accelerations"),
+        tau=("N m or N", f"motor torques (forces for {which})"),
+        mass_unit="kg m^2, kg m or kg",
+        coriolis_unit="kg m^2/s (per motor unit)",
+        prefix="",
+    )
+
+
 def joint_space(joints: str) -> Coordinates:
     """A joint-space chain (``modelgen urdf``): revolute and prismatic joints mixed."""
     return Coordinates(
@@ -79,7 +95,26 @@ class Entry:
 
 def _forward_dynamics(e: ModelExpressions, sym: dict[str, ca.SX]) -> Any:
     assert e.coriolis is not None  # the entry needs it
-    return ldlt_solve(e.M, sym["tau"] - e.coriolis - e.G)
+    rhs = sym["tau"] - e.coriolis - e.G
+    return ldlt_solve(e.M, rhs if e.friction is None else rhs - e.friction)
+
+
+def end_jacobian(e: ModelExpressions) -> Any:
+    """The end frame's geometric Jacobian in the base frame, 6 x n: rows 0-2 the end point's linear
+    velocity, rows 3-5 the frame's angular velocity (omega = vee(dR/dt R^T)), per motor velocity."""
+    assert e.end_point is not None and e.end_rotation is not None
+    R = e.end_rotation
+    dR = ca.jacobian(ca.vec(R), e.q)  # column-major vec, as reshape reads it back
+    omega = []
+    for i in range(e.n):
+        W = ca.mtimes(ca.reshape(dR[:, i], 3, 3), R.T)
+        omega.append(ca.vertcat(W[2, 1], W[0, 2], W[1, 0]))
+    return ca.vertcat(ca.jacobian(e.end_point, e.q), ca.horzcat(*omega))
+
+
+def _jacobian_dot_qd(e: ModelExpressions, sym: dict[str, ca.SX]) -> Any:
+    """J'(q, qd) qd = d(J qd)/dq qd: the end frame's classical acceleration at zero motor acceleration."""
+    return ca.jtimes(ca.mtimes(end_jacobian(e), e.qd), e.q, e.qd)
 
 
 CATALOGUE: tuple[Entry, ...] = (
@@ -95,6 +130,8 @@ CATALOGUE: tuple[Entry, ...] = (
           "{space}C(q, qd) from Christoffel symbols, so that dM/dt - 2C is skew-symmetric"),
     Entry("gravity", ("q",), (Output("g", "n", "{tau}", "gravity torques G(q)", lambda e, s: e.G),),
           "{space}gravity torques G(q)"),
+    Entry("friction", ("qd",), (Output("f", "n", "{tau}", "motor friction torques F(qd)", lambda e, s: e.friction),),
+          "the motors' friction F(qd) = b qd + f_c tanh(qd / s), part of the inverse dynamics", needs=("friction",)),
     Entry("forward_dynamics", ("q", "qd", "tau"),
           (Output("qdd", "n", "{qdd}", "{qdd}", _forward_dynamics),),
           "forward dynamics qdd = M(q)^-1 (tau - C(q, qd) qd - G(q)), by an unrolled LDL^T solve",
@@ -107,11 +144,26 @@ CATALOGUE: tuple[Entry, ...] = (
     Entry("forward_kinematics", ("q",),
           (Output("p", "3", "m", "end point in the base frame", lambda e, s: e.end_point),),
           "end point position", needs=("end_point",)),
+    Entry("end_pose", ("q",),
+          (Output("R", "9", "1", "the end frame's rotation in the base frame, row-major",
+                  lambda e, s: row_major(e.end_rotation)),
+           Output("p", "3", "m", "end point in the base frame", lambda e, s: e.end_point)),
+          "the end frame's pose: rotation R and end point p in the base frame", needs=("end_point", "end_rotation")),
+    Entry("end_jacobian", ("q",),
+          (Output("J", "6n", "m or rad per motor unit", "geometric Jacobian [v; omega] = J qd in the base frame, "
+                  "row-major (rows: vx, vy, vz, wx, wy, wz)", lambda e, s: row_major(end_jacobian(e))),),
+          "the end frame's geometric Jacobian in the base frame (linear velocity of the end point, angular "
+          "velocity of the frame)", needs=("end_point", "end_rotation")),
+    Entry("end_jacobian_dot_qd", ("q", "qd"),
+          (Output("a", "6", "m/s^2, rad/s^2", "J'(q, qd) qd: [a; alpha] of the end frame at qdd = 0",
+                  _jacobian_dot_qd),),
+          "the end frame's classical acceleration at zero motor acceleration, J'(q, qd) qd (the bias of "
+          "[a; alpha] = J qdd + J' qd)", needs=("end_point", "end_rotation")),
 )  # fmt: skip
 
 
 def _size(size: str, n: int) -> int:
-    return {"n": n, "nn": n * n}.get(size) or int(size)
+    return {"n": n, "nn": n * n, "6n": 6 * n}.get(size) or int(size)
 
 
 def _port_text(text: str, coords: Coordinates, which: int) -> str:
@@ -160,9 +212,20 @@ def model_functions(
             out = out + e.G
         elif sm.gravity == "fit":
             out = out + sm.gravity_fit.casadi(e.q)
+        if e.friction is not None:  # known exactly: every member keeps it
+            out = out + e.friction
         add(f"simplified_{name}_inverse_dynamics", ("q", "qd", "qdd"), [out], [ports["tau"]],
             f"simplified inverse dynamics '{name}': {sm.summary}", SIMPLIFIED_ROUTE)  # fmt: skip
     return specs
 
 
-__all__ = ["CATALOGUE", "MOTOR", "SIMPLIFIED_ROUTE", "Coordinates", "Entry", "joint_space", "model_functions"]
+__all__ = [
+    "CATALOGUE",
+    "MOTOR",
+    "motor_space",
+    "SIMPLIFIED_ROUTE",
+    "Coordinates",
+    "Entry",
+    "joint_space",
+    "model_functions",
+]

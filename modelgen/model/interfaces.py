@@ -39,6 +39,8 @@ class ModelExpressions:
     theta: ca.SX | None = None
     J: ca.SX | None = None
     end_point: ca.SX | None = None
+    end_rotation: ca.SX | None = None  # 3x3: the end point frame's orientation in the base frame
+    friction: ca.SX | None = None  # the motors' friction torque F(qd), part of tau (model/actuators.py)
     notes: dict[str, str] = field(default_factory=dict)
 
     @property

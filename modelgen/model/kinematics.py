@@ -110,6 +110,7 @@ class KinematicChain:
         ep = robot.end_point
         f = frames[ep.frame]
         self.end_point = (f.p + f.R * sp.Matrix([exact(x) for x in ep.position])).applyfunc(sp.expand)
+        self.end_rotation = f.R
         self.transmissions = Transmissions(robot)
 
     # numeric helpers ----------------------------------------------------------------------------

@@ -109,6 +109,7 @@ def lagrangian_expressions(model: Model) -> ModelExpressions:
         theta=theta,
         J=J,
         end_point=vec(list(model.chain.end_point), defs=[]),
+        end_rotation=ca.reshape(vec(list(model.chain.end_rotation), defs=[]), 3, 3).T,  # sympy lists row-major
     )
 
 

@@ -214,7 +214,8 @@ class NewtonEulerModel:
             coriolis=coriolis,
             theta=theta,
             J=J,
-            end_point=self._end_point(m["chain_trig"], m["positions"]),
+            end_point=self._end_frame(m["chain_trig"], m["positions"])[1],
+            end_rotation=self._end_frame(m["chain_trig"], m["positions"])[0],
             notes=algorithms,
         )
 
@@ -253,8 +254,9 @@ class NewtonEulerModel:
         f = ca.Function("regressor", [q, qd, v, a], [ca.horzcat(*[cols[j] for j in keep])])
         return f, np.array([delta0[j] for j in keep]), [names[j] for j in keep]
 
-    def _end_point(self, chain_trig: list[tuple[ca.SX, ca.SX]], positions: ca.SX) -> ca.SX:
-        """The description's end point in the base frame, along the chain's frames."""
+    def _end_frame(self, chain_trig: list[tuple[ca.SX, ca.SX]], positions: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """The end point frame's rotation and the description's end point in the base frame, along
+        the chain's frames."""
         ep = self.robot.end_point
         R, p = ca.SX.eye(3), ca.SX.zeros(3)
         for k, (joint, (s, c)) in enumerate(zip(self.links.chain.joints, chain_trig)):
@@ -267,7 +269,7 @@ class NewtonEulerModel:
                 p = p + ca.mtimes(R, t)
                 R = ca.mtimes(ca.mtimes(R, R0), axis_rotation(axis, s, c))
             if joint.name == ep.frame:
-                return p + ca.mtimes(R, ca.SX(np.array(ep.position, dtype=float)))
+                return R, p + ca.mtimes(R, ca.SX(np.array(ep.position, dtype=float)))
         raise ModelgenError(f"{self.robot.source}: field 'end_point.frame': {ep.frame!r} is not a link frame")
 
     @cached_property

@@ -24,6 +24,7 @@ import numpy as np
 from modelgen.description import Robot
 from modelgen.description.robot import frame_axis, rotation_matrix
 from modelgen.errors import DescriptionError
+from modelgen.model.actuators import actuated
 from modelgen.model.interfaces import DynamicsModel, Reference
 from modelgen.model.lagrange import derive
 from modelgen.model.newton_euler_model import NewtonEulerModel, newton_euler_problem
@@ -84,8 +85,9 @@ def route_name(robot: Robot) -> str:
 
 
 def derive_model(robot: Robot) -> DynamicsModel:
-    """The full motor-coordinate model of ``robot`` by its route."""
-    return ROUTES[route_name(robot)](robot)
+    """The full motor-coordinate model of ``robot`` by its route, with its motors' rotor inertia
+    and friction where the description gives them (model/actuators.py)."""
+    return actuated(ROUTES[route_name(robot)](robot))
 
 
 __all__ = ["DynamicsModel", "Reference", "LAGRANGE_MAX_JOINTS", "ROUTES", "derive_model", "route_name"]

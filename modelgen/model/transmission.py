@@ -268,7 +268,7 @@ class Transmissions:
 
     # encoder conversions ------------------------------------------------------------------------
     def counts_from_radians(self, q: ArrayLike) -> np.ndarray:
-        return np.asarray(q, dtype=float) * self.robot.counts_per_rad
+        return np.asarray(q, dtype=float) * self.robot.counts_per_unit
 
     def radians_from_counts(self, counts: ArrayLike) -> np.ndarray:
-        return np.asarray(counts, dtype=float) / self.robot.counts_per_rad
+        return np.asarray(counts, dtype=float) / self.robot.counts_per_unit

@@ -159,8 +159,8 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
             [
                 "model",
                 "case",
-                *[f"RMS {m} (N m)" for m in motors],
-                *[f"max {m} (N m)" for m in motors],
+                *[f"RMS {m} ({u.torque})" for m, u in zip(motors, _units(robot))],
+                *[f"max {m} ({u.torque})" for m, u in zip(motors, _units(robot))],
                 "worst RMS (% of limit)",
                 *[f"gravity part RMS {m}" for m in motors],
             ],
@@ -423,6 +423,10 @@ def _calibration_section(robot, study, rows) -> Section | None:
     return sec
 
 
+def _units(robot: Robot) -> list:
+    return [robot.motor_units(i) for i in range(robot.n)]
+
+
 def _label(row) -> str:
     return run_label(row["controller"], row["model"])
 
@@ -483,9 +487,9 @@ def _test_tables(robot, study, test: str, runs: list[ComparisonRow]) -> list[Tab
             ["controller"]
             + (["|E| at the end of motion (max over motors)"] if end else [])
             + ["final |E| (max over motors)"]
-            + [f"peak torque {m} (N m)" for m in motors]
+            + [f"peak torque {m} ({u.torque})" for m, u in zip(motors, _units(robot))]
             + [f"saturated {m} (%)" for m in motors]
-            + [f"chattering {m} (N m/s)" for m in motors],
+            + [f"chattering {m} ({u.torque}/s)" for m, u in zip(motors, _units(robot))],
             [
                 [_label(r)]
                 + ([_counts(max(r["metrics"]["end_of_motion_error_counts"] or [0.0]))] if end else [])
@@ -606,7 +610,7 @@ def _test_figures(robot, study, rows: list[ComparisonRow], test: str, zoned, zon
 
     plan = study.study_plan
     chain = study.chain
-    cpr = robot.counts_per_rad
+    cpr = robot.counts_per_unit
     # the thesis's figures show the simplified-model controllers; the full-model runs are in the table
     of_test = [r for r in rows if r["test"] == test]
     shown = [r for r in of_test if Feedforward.parse(r["model"]) is not Feedforward.FULL] or of_test
@@ -618,7 +622,7 @@ def _test_figures(robot, study, rows: list[ComparisonRow], test: str, zoned, zon
         Figure(
             f"{test}_motors.png",
             "Demands and responses in motor coordinates",
-            plots.motor_tracking(test, runs, robot.motor_names),
+            plots.motor_tracking(test, runs, robot.motor_names, [u.position for u in _units(robot)]),
         ),
         Figure(
             f"{test}_errors.png",
@@ -628,7 +632,7 @@ def _test_figures(robot, study, rows: list[ComparisonRow], test: str, zoned, zon
         Figure(
             f"{test}_torques.png",
             "Torque demands",
-            plots.torque_demands(test, runs, robot.motor_names, robot.torque_limits),
+            plots.torque_demands(test, runs, robot.motor_names, robot.torque_limits, [u.torque for u in _units(robot)]),
         ),
         Figure(
             f"{test}_phase.png",

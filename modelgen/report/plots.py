@@ -213,9 +213,12 @@ def _runs_axes(n, title, ylabel, height=2.2):
     return fig, axes
 
 
-def motor_tracking(test: str, runs: Runs, motor_names: list[str]) -> bytes:
+def motor_tracking(test: str, runs: Runs, motor_names: list[str], units: list[str]) -> bytes:
+    """``units``: each motor's position unit (rad, or m for a linear motor)."""
     n = len(motor_names)
-    fig, axes = _runs_axes(n, f"{test}: demand and response in motor coordinates", [f"{m} (rad)" for m in motor_names])
+    fig, axes = _runs_axes(
+        n, f"{test}: demand and response in motor coordinates", [f"{m} ({u})" for m, u in zip(motor_names, units)]
+    )
     first = runs[0][1]
     for i, ax in enumerate(axes):
         ax.plot(first.t, first.q_demand[:, i], "k--", lw=1.2, label="demand")
@@ -225,20 +228,23 @@ def motor_tracking(test: str, runs: Runs, motor_names: list[str]) -> bytes:
     return _png(fig)
 
 
-def position_errors(test: str, runs: Runs, motor_names: list[str], cpr: float) -> bytes:
+def position_errors(test: str, runs: Runs, motor_names: list[str], cpr: np.ndarray) -> bytes:
     n = len(motor_names)
     fig, axes = _runs_axes(n, f"{test}: position error E = q_d - q", [f"{m} (counts)" for m in motor_names])
     for i, ax in enumerate(axes):
         for k, (label, res) in enumerate(runs):
-            ax.plot(res.t, (res.q_demand[:, i] - res.q[:, i]) * cpr, color=COLOURS[k], lw=0.8, label=label)
+            ax.plot(res.t, (res.q_demand[:, i] - res.q[:, i]) * cpr[i], color=COLOURS[k], lw=0.8, label=label)
     axes[0].legend(fontsize=7, ncol=len(runs))
     return _png(fig)
 
 
-def torque_demands(test: str, runs: Runs, motor_names: list[str], limits: np.ndarray) -> bytes:
+def torque_demands(test: str, runs: Runs, motor_names: list[str], limits: np.ndarray, units: list[str]) -> bytes:
+    """``units``: each motor's torque unit (N m, or N for a linear motor)."""
     n = len(motor_names)
     fig, axes = _runs_axes(
-        n, f"{test}: torque demands (applied, after quantisation and saturation)", [f"{m} (N m)" for m in motor_names]
+        n,
+        f"{test}: torque demands (applied, after quantisation and saturation)",
+        [f"{m} ({u})" for m, u in zip(motor_names, units)],
     )
     for i, ax in enumerate(axes):
         for k, (label, res) in enumerate(runs):
@@ -291,7 +297,9 @@ def phase_plane(test: str, runs: Runs, motor_names: list[str], zones: dict | Non
     return _png(fig)
 
 
-def psi_circle(test: str, runs: Runs, cpr: float, circles: list[tuple[str, dict]], coords: ZoneCoordinates) -> bytes:
+def psi_circle(
+    test: str, runs: Runs, cpr: np.ndarray, circles: list[tuple[str, dict]], coords: ZoneCoordinates
+) -> bytes:
     """``circles``: (placement label, {radius, centre_a, centre_b[, inner, outer]}) for each placement
     drawn; ``coords``: the zone coordinates (:class:`modelgen.control.laws.ZoneCoordinates`)."""
     fig, ax = plt.subplots(figsize=(6, 5))

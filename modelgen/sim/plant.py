@@ -32,6 +32,7 @@ import numpy as np
 from modelgen.control.laws import regressor_full
 from modelgen.description import Robot
 from modelgen.description.plant_file import PlantProfile
+from modelgen.model.actuators import ACTUATOR_PARAMETERS
 from modelgen.model.dynamics import PARAMETER_NAMES, body_parameters
 from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.spec import FunctionSpec, ldlt_solve
@@ -148,7 +149,9 @@ class Plant(SteppedPlant):
         """delta (the regressor's parameters) of the profile: every body scaled, plus the payload."""
         profile = profile or self.profile
         _, delta0, names = self._regressor
-        delta = delta0 * profile.inertia_scale
+        # the bodies scale; the motors' rotor inertia and friction (model/actuators.py) do not
+        body = np.array([not n.startswith(ACTUATOR_PARAMETERS) for n in names])
+        delta = np.where(body, delta0 * profile.inertia_scale, delta0)
         if profile.cog_shift_m:
             delta = self._shift_cogs(delta, profile.cog_shift_m, profile.inertia_scale, names)
         if profile.payload_kg:

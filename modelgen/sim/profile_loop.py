@@ -79,7 +79,7 @@ def run_profile_loop(
     n = robot.n
     Ts = controller.sample_period
     steps = int(round(Ts / config.plant_dt))
-    cpr = robot.counts_per_rad
+    cpr = robot.counts_per_unit
     n_samples = int(np.floor(traj.t[-1] / Ts + 1e-9))
     th = plant.parameters() if theta is None else np.asarray(theta, dtype=float)
     x0 = plant.static_deflection(plant.initial_state(traj.q[0]))
@@ -87,7 +87,7 @@ def run_profile_loop(
     noise_sd = plant.profile.encoder_noise_counts / cpr
     rng = np.random.default_rng(seed)
     # simulate draws n values a sample, in order: the same stream, drawn at once
-    noise = rng.normal(0.0, noise_sd, (n_samples, n)) if noise_sd else np.zeros((n_samples, n))
+    noise = rng.normal(0.0, noise_sd, (n_samples, n)) if np.any(noise_sd) else np.zeros((n_samples, n))
     t_samples = np.arange(n_samples) * Ts
     demand = np.ascontiguousarray(np.stack(traj.at_times(t_samples), axis=1).reshape(n_samples, 3 * n))
     arm = plant.layout.torsion
@@ -96,7 +96,7 @@ def run_profile_loop(
     ticks = np.zeros((n_samples, 5, n))
     out = np.zeros((rows_max, width))
     params = np.ascontiguousarray(np.asarray(controller.parameters, dtype=float).ravel())
-    arrays = [np.ascontiguousarray(a, dtype=float) for a in (th, noise, x0)]
+    arrays = [np.ascontiguousarray(a, dtype=float) for a in (th, noise, x0, cpr)]
     rows = run(
         params.ctypes.data_as(_DOUBLE_P),
         arrays[0].ctypes.data_as(_DOUBLE_P),
@@ -110,7 +110,7 @@ def run_profile_loop(
         ctypes.c_int(int(config.quantise_encoder)),
         ctypes.c_int(int(config.quantise_command)),
         ctypes.c_double(config.velocity_filter),
-        ctypes.c_double(cpr),
+        arrays[3].ctypes.data_as(_DOUBLE_P),
         arrays[2].ctypes.data_as(_DOUBLE_P),
         ctypes.c_int(int(arm)),
         ticks.ctypes.data_as(_DOUBLE_P),

@@ -55,6 +55,8 @@ class RunMetrics(TypedDict, total=False):
     plant: str  # the plant profile's name ("ideal": the rigid model)
     window_s: list[float]  # the window the error measures are taken over (s)
     abs_error_max_counts: list[float]  # |E|max per motor (counts)
+    abs_error_max: list[float]  # |E|max per motor in its unit (position_units)
+    position_units: list[str]  # each motor's: rad, or m for a linear motor
     abs_error_integral_counts_s: list[float]  # integral |E| dt per motor (counts s)
     steady_state_error_counts: list[float]
     end_of_motion_error_counts: list[float] | None
@@ -82,8 +84,16 @@ class SimulationResult:
     q_arm: np.ndarray | None = None  # the arm side's motor-coordinate angles where a torsional mode parts them
 
     def csv(self) -> str:
+        """The time series, each column named with its unit: t[s], q_d1[rad] (m for a linear motor), ..."""
         n = self.q.shape[1]
-        cols = ["t"] + [f"{k}{i + 1}" for k in ("q_d", "qd_d", "q", "qd", "q_meas", "qd_meas", "tau") for i in range(n)]
+        pos = self.metrics.get("position_units") or ["rad"] * n
+        torque = ["N" if u == "m" else "N m" for u in pos]
+        unit = {"q_d": pos, "q": pos, "q_meas": pos, "tau": torque}
+        cols = ["t[s]"] + [
+            f"{k}{i + 1}[{unit[k][i] if k in unit else pos[i] + '/s'}]"
+            for k in ("q_d", "qd_d", "q", "qd", "q_meas", "qd_meas", "tau")
+            for i in range(n)
+        ]
         rows = [",".join(cols)]
         data = np.hstack(
             [
@@ -125,7 +135,7 @@ def simulate(
     n = robot.n
     Ts = controller.sample_period
     steps = int(round(Ts / config.plant_dt))
-    cpr = robot.counts_per_rad
+    cpr = robot.counts_per_unit
     limit = robot.torque_limits
     full_scale = robot.command_full_scale
     n_samples = int(np.floor(traj.t[-1] / Ts + 1e-9))
@@ -153,7 +163,7 @@ def simulate(
     for k in range(n_samples):
         t = k * Ts
         q_true = motor_q(x)
-        q_sensed = q_true + rng.normal(0.0, noise, n) if noise else q_true
+        q_sensed = q_true + rng.normal(0.0, noise, n) if np.any(noise) else q_true
         q_meas = np.round(q_sensed * cpr) / cpr if config.quantise_encoder else q_sensed.copy()
         if q_prev_meas is not None:
             v_new = (q_meas - q_prev_meas) / Ts if config.quantise_encoder else motor_qd(x).copy()
@@ -228,7 +238,7 @@ def tick_metrics(robot: Robot, controller: Controller, ticks: np.ndarray) -> Run
         zone, region, _, _ = zmap(ticks[:, 0].T, ticks[:, 1].T, ticks[:, 2].T, ticks[:, 3].T, controller.parameters)
         zone, region = np.array(zone), np.array(region).ravel()
         opts = controller.zone_options
-        coords = np.stack(opts.coordinates.of(ticks[:, 0], robot.counts_per_rad), axis=1)
+        coords = np.stack(opts.coordinates.of(ticks[:, 0], robot.counts_per_unit), axis=1)
         radius = np.hypot(coords[:, 0] - opts.centre[0], coords[:, 1] - opts.centre[1])
         p = dict(zip(controller.parameter_names, controller.parameters))
         pct = lambda mask: round(float(100 * np.mean(mask)), 1)  # noqa: E731
@@ -263,7 +273,7 @@ def compute_metrics(
     robot: Robot, traj: Trajectory, res: SimulationResult, controller: Controller, chain: KinematicChain | None = None
 ) -> RunMetrics:
     """The thesis's measures of a run (|E|max, integral |E| dt, Cartesian deviation) and ours."""
-    cpr = robot.counts_per_rad
+    cpr = robot.counts_per_unit
     E = (res.q_demand - res.q) * cpr  # counts
     t = res.t
     if traj.cycle is not None:
@@ -292,6 +302,8 @@ def compute_metrics(
         "trajectory": traj.name,
         "window_s": [float(tw[0]), float(tw[-1])],
         "abs_error_max_counts": np.max(Ew, axis=0).round(1).tolist(),
+        "abs_error_max": [float(f"{v:.6g}") for v in np.max(Ew, axis=0) / cpr],
+        "position_units": [robot.motor_units(i).position for i in range(robot.n)],
         "abs_error_integral_counts_s": integral.round(2).tolist(),
         "steady_state_error_counts": steady.round(1).tolist(),
         "end_of_motion_error_counts": None if at_end is None else at_end.round(1).tolist(),

@@ -34,7 +34,7 @@ import sympy as sp
 from numpy.typing import ArrayLike
 
 from modelgen.description import Robot, TrajectoryOptions
-from modelgen.errors import ModelgenError, OutOfRangeError, did_you_mean
+from modelgen.errors import DescriptionError, ModelgenError, OutOfRangeError, did_you_mean
 from modelgen.model.kinematics import KinematicChain
 from modelgen.model.transmission import Transmissions
 from modelgen.model.trigpoly import d_dangle
@@ -434,11 +434,33 @@ TESTS: dict[str, DemandSpec] = {
 }
 
 
+def check_tests(robot: Robot, names: tuple[str, ...], source: str) -> None:
+    """Every test of a study file can run on ``robot`` (a CSV is read and checked): a one-line
+    error naming the study file and the test otherwise, before any work."""
+    from modelgen.sim.user_trajectory import is_file_test
+
+    for name in names:
+        if is_file_test(name):
+            make_trajectory(robot, name)
+            continue
+        spec = TESTS.get(name)
+        problem = "is not a built-in test" + did_you_mean(name, TESTS) if spec is None else spec.problem(robot)
+        if problem is not None:
+            raise DescriptionError(source, "tests", f"{name!r} {problem} (built in: {', '.join(TESTS)}; or NAME.csv)")
+
+
 def make_trajectory(robot: Robot, name: str, options: TrajectoryOptions | None = None) -> Trajectory:
-    """The test ``name`` with the time scaling of ``options`` (the study file's; default: constant speed)."""
+    """The test ``name`` with the time scaling of ``options`` (the study file's; default: constant speed);
+    a name ending in .csv is a user's trajectory file (:mod:`modelgen.sim.user_trajectory`)."""
+    from modelgen.sim.user_trajectory import is_file_test, read_csv_trajectory, resolve
+
+    if is_file_test(name):
+        return read_csv_trajectory(robot, resolve(robot, name), name)
     spec = TESTS.get(name)
     if spec is None:
-        raise ModelgenError(f"unknown test {name!r}" + did_you_mean(name, TESTS))
+        raise ModelgenError(
+            f"unknown test {name!r}{did_you_mean(name, TESTS)} (built in: {', '.join(TESTS)}; or a CSV file, NAME.csv)"
+        )
     problem = spec.problem(robot)
     if problem is not None:
         raise ModelgenError(f"trajectory {name!r} {problem}")

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from modelgen.description import Budgets, Robot, load_budgets
-from modelgen.errors import ModelgenError
+from modelgen.errors import DescriptionError, ModelgenError
 from modelgen.templates import environment, resource
 from modelgen.verify.cycles import run_semihosting
 
@@ -72,7 +72,10 @@ def sweep_inputs(robot: Robot, count: int, seed: int) -> dict[str, np.ndarray]:
     tau = rng.uniform(-1, 1, size=q.shape) * robot.torque_limits
     q_d, qd_d, qdd_d = random_motor_states(robot, count, seed=seed + 2)
     # without an encoder there are no controllers: the rows are drawn all the same (one stream)
-    cpr = robot.counts_per_rad if robot.data.robot.encoder_counts_per_rev is not None else 1.0
+    try:
+        cpr = robot.counts_per_unit
+    except DescriptionError:  # a model-only description: errors of 1 to 20 000 rad or m
+        cpr = np.ones(robot.n)
     err = np.exp(rng.uniform(0, np.log(20000), size=q.shape)) / cpr * rng.choice([-1, 1], size=q.shape)
     derr = np.exp(rng.uniform(np.log(1e-3), np.log(5), size=q.shape)) * rng.choice([-1, 1], size=q.shape)
     inputs = {"q": q, "qd": qd, "qdd": qdd, "tau": tau, "q_d": q_d, "qd_d": qd_d * 0.3, "qdd_d": qdd_d * 0.1}

@@ -141,8 +141,9 @@ int main(void)
     return 1;
   }
   planar2_read_encoders(counts);
+  planar2_counts_to_position_f32(counts, q0);
   for (i = 0; i < N; ++i) {
-    q0[i] = q_prev[i] = planar2_counts_to_rad_f32(counts[i]);
+    q_prev[i] = q0[i];
   }
   SYST_RVR = (uint32_t)((unsigned long long)CORE_HZ * PERIOD_US / 1000000u) - 1u;
   SYST_CVR = 0u;
@@ -153,8 +154,8 @@ int main(void)
     }
     tick_pending = 0u;
     planar2_read_encoders(counts);
+    planar2_counts_to_position_f32(counts, q);
     for (i = 0; i < N; ++i) {
-      q[i] = planar2_counts_to_rad_f32(counts[i]);
       qd[i] = (q[i] - q_prev[i]) / period;
       q_prev[i] = q[i];
     }
