@@ -65,6 +65,7 @@ def cpp_source(chain, q, qd, qdd) -> str:
     return f"""#include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
 #include <chrono>
 #include <cstdio>
 #include <vector>
@@ -110,15 +111,21 @@ int main() {{
   pinocchio::aba(model, data, q0, v0, tau0);
   for (int i = 0; i < n; ++i) std::printf("%.17g ", data.ddq[i]);
   std::printf("\\n");
+  /* the last joint's Jacobian (forward kinematics included), as the generated end_jacobian */
+  pinocchio::Data::Matrix6x J = pinocchio::Data::Matrix6x::Zero(6, n);
+  std::printf("%.1f\\n", best_ns(N, [&](int k) {{ J.setZero(); pinocchio::computeJointJacobian(model, data, q[k], model.njoints - 1, J); sink = sink + J(0, 0); }}));
   return 0;
 }}
 """
 
 
-def pinocchio_ns(chain, q, qd, qdd) -> tuple[list[float], float, float, tuple[float, float]]:
-    """(rnea(q, qd, qdd), ns per rnea, ns per aba, (rnea, aba) ns under the generated bench main's
-    protocol) of Pinocchio's C++ on ``chain``: the best of 200 passes over 256 random states, and
-    the mean of 200 000 calls at (q, qd, qdd). Checks that aba inverts rnea at that state."""
+def pinocchio_jacobian_ns(chain, q, qd, qdd) -> float:
+    """ns per computeJointJacobian of the chain's last joint (its forward kinematics included), the
+    best of 200 passes over 256 random states, in the same compiled main as :func:`pinocchio_ns`."""
+    return float(_run(chain, q, qd, qdd)[5])
+
+
+def _run(chain, q, qd, qdd) -> list[str]:
     src = cpp_source(chain, q, qd, qdd)
     cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "modelgen" / "pinocchio-bench"
     cache.mkdir(parents=True, exist_ok=True)
@@ -127,21 +134,17 @@ def pinocchio_ns(chain, q, qd, qdd) -> tuple[list[float], float, float, tuple[fl
     if not exe.exists():
         P = robot_data()
         (cache / f"pin_{key}.cpp").write_text(src)
-        cmd = [
-            "g++",
-            "-O3",
-            "-DNDEBUG",
-            "-march=native",
-            "-std=c++17",
-            *DEFINES,
-            str(cache / f"pin_{key}.cpp"),
-            f"-I{P / 'include'}",
-            f"-I{P / 'include' / 'eigen3'}",
-            "-o",
-            str(exe),
-        ]
+        cmd = ["g++", "-O3", "-DNDEBUG", "-march=native", "-std=c++17", *DEFINES, str(cache / f"pin_{key}.cpp"),
+               f"-I{P / 'include'}", f"-I{P / 'include' / 'eigen3'}", "-o", str(exe)]  # fmt: skip
         subprocess.run(cmd, check=True, capture_output=True)
-    out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split("\n")
+    return subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split("\n")
+
+
+def pinocchio_ns(chain, q, qd, qdd) -> tuple[list[float], float, float, tuple[float, float]]:
+    """(rnea(q, qd, qdd), ns per rnea, ns per aba, (rnea, aba) ns under the generated bench main's
+    protocol) of Pinocchio's C++ on ``chain``: the best of 200 passes over 256 random states, and
+    the mean of 200 000 calls at (q, qd, qdd). Checks that aba inverts rnea at that state."""
+    out = _run(chain, q, qd, qdd)
     tau = [float(x) for x in out[0].split()]
     same = tuple(float(x) for x in out[3].split())
     back = [float(x) for x in out[4].split()]

@@ -277,7 +277,15 @@ def init(robot: Robot, options: StarterOptions, progress: Callable[[str], None] 
             f"--bandwidth {options.bandwidth:g} rad/s with a sample period of {options.sample_period:g} s: "
             "w Ts must be in (0, 0.2] for a sampled loop to follow the continuous-time rules"
         )
-    _ = robot.counts_per_unit, robot.command_full_scale  # controllers need both: one line now if missing
+    try:  # controllers need both: one line now if missing
+        _ = robot.counts_per_unit, robot.command_full_scale
+    except ModelgenError as exc:
+        if robot.source.path is not None and str(robot.source.path).endswith(".urdf"):
+            raise ModelgenError(
+                f"{exc} (a URDF holds no encoders: `modelgen import-urdf {robot.source.path.name} --out "
+                f"{robot.source.path.stem}.toml` writes a description with placeholders to edit, then init that)"
+            ) from None
+        raise
     result = StarterResult()
     paths = {k: _kind_path(robot, k) for k in ("controllers", "study", "plant", "budgets")}
     todo = {}

@@ -52,6 +52,19 @@ def need(tool: str):
 MEASURED: list[str] = []
 
 
+def _end(chain, tr, q, qd=None):
+    """The end frame through the transmissions, per state: R, p, J_motor = J_theta dtheta/dq and
+    J_motor' qd = J_theta' theta_rate + J_theta (Jt' qd), from the sympy chain's velocity expressions."""
+    out = []
+    for k in range(len(q)):
+        Jt = tr.jacobian(q[k])
+        rate = Jt @ qd[k] if qd is not None else np.zeros(len(q[k]))
+        R, p, J, bias = chain.end_frame(tr.joint_angles(q[k]), rate)
+        acc = bias + J @ tr.jacobian_dot_qd(q[k], qd[k]) if qd is not None else bias
+        out.append((R, p, J @ Jt, acc))
+    return out
+
+
 def reference_functions(robot, ref, family):
     """name -> callable(*batched inputs) -> list of batched outputs, from the Python reference."""
     tr = Transmissions(robot)
@@ -70,7 +83,11 @@ def reference_functions(robot, ref, family):
         "forward_dynamics": lambda q, qd, tau: [ref.forward_dynamics(q, qd, tau)],
         "transmission": lambda q: [tr.joint_angles(q), flat(tr.jacobian(q))],
         "forward_kinematics": lambda q: [np.array([chain.end_point_from_motors(x) for x in q])],
-    }
+        "end_pose": lambda q: [np.array([c[0].ravel() for c in _end(chain, tr, q)]),
+                               np.array([c[1] for c in _end(chain, tr, q)])],
+        "end_jacobian": lambda q: [np.array([c[2].ravel() for c in _end(chain, tr, q)])],
+        "end_jacobian_dot_qd": lambda q, qd: [np.array([c[3] for c in _end(chain, tr, q, qd)])],
+    }  # fmt: skip
     for name, s in family.items():
         out[f"simplified_{name}_inverse_dynamics"] = lambda q, qd, qdd, s=s: [s.inverse_dynamics(q, qd, qdd)]
     return out

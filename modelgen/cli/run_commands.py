@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import click
@@ -130,6 +131,8 @@ def simulate(
         click.echo(f"{'Cortex-M4F step instructions':30s} max {p['max']}, mean {p['mean']} over {p['samples']} samples")
     for key in (
         "abs_error_max_counts",
+        "abs_error_max",  # in each motor's unit:
+        "position_units",
         "abs_error_integral_counts_s",
         "steady_state_error_counts",
         "end_of_motion_error_counts",
@@ -139,10 +142,8 @@ def simulate(
         "chattering_Nm_per_s",
     ):
         if m.get(key) is not None:
-            click.echo(f"{key:30s} {m[key]}")
-        if key == "abs_error_max_counts" and m.get("abs_error_max") is not None:
-            si = ", ".join(f"{v:g} {u}" for v, u in zip(m["abs_error_max"], m["position_units"]))
-            click.echo(f"{'abs_error_max (SI)':30s} {si}")
+            value = m[key]
+            click.echo(f"{key:30s} {json.dumps(value) if key == 'position_units' else value}")
     occ = m.get("zone_occupancy")
     if occ:
         zones = "; ".join(

@@ -153,6 +153,30 @@ class KinematicChain:
         return np.stack([np.broadcast_to(np.asarray(c, dtype=float), len(theta)) for c in p], axis=1)
 
     @cached_property
+    def _end_frame_fn(self):
+        """The end frame's R, p, its Jacobian in joint rates (from the frames' velocity expressions,
+        not from differentiating the pose) and the classical acceleration at zero joint acceleration
+        (the time derivative of those velocities along the rates), lambdified."""
+        ep = self.robot.end_point
+        f = self.frames[ep.frame]
+        arm = f.R * sp.Matrix([exact(x) for x in ep.position])
+        twist = sp.Matrix.vstack((f.v + f.omega.cross(arm)).applyfunc(sp.expand), f.omega)
+        rates = [a.rate for a in self.joints.values()]
+        J = twist.jacobian(rates)
+        bias = sum(
+            (twist.applyfunc(lambda e, a=a: d_dangle(e, a)) * a.rate for a in self.joints.values()), sp.zeros(6, 1)
+        )
+        return sp.lambdify([*self._trig_args(), *rates], [f.R, self.end_point, J, bias], modules="numpy", cse=True)
+
+    def end_frame(self, theta: ArrayLike, theta_rate: ArrayLike) -> tuple[np.ndarray, ...]:
+        """(R, p, J (6 x n, [v; omega] per joint rate, base frame), J' theta_rate) at one state: the
+        reference the generated end_pose, end_jacobian and end_jacobian_dot_qd are checked against
+        (through the transmissions: J_motor = J dtheta/dq)."""
+        out = self._end_frame_fn(*self._trig_values(np.asarray(theta, dtype=float)), *np.asarray(theta_rate, float))
+        R, p, J, bias = (np.array(x, dtype=float) for x in out)
+        return R, p.reshape(3), J.reshape(6, len(self.joints)), bias.reshape(6)
+
+    @cached_property
     def _end_points_fn(self):
         return sp.lambdify(self._trig_args(), list(self.end_point), modules="numpy", cse=True)
 
