@@ -81,16 +81,16 @@ def ur5_end_kinematics() -> dict[str, float]:
 
 def main() -> None:
     t = starter_and_build()
-    k = ur5_end_kinematics()
     total = t["init"] + t["build"]
     print("| measure | value |")
-    print("|---|---|")
+    print("|---|---|", flush=True)
     print(f"| SCARA (4 joints): `modelgen init` | {t['init']:.1f} s |")
     print(f"| SCARA: `modelgen build` (derive, C, verify, 6 runs, accuracy, budgets, report) | {t['build']:.1f} s |")
     print(f"| SCARA: init + build (goal 90 s) | {total:.1f} s |")
     print(
         f"| peer, same run: `modelgen build planar2` | {t['planar2_build']:.1f} s (ratio {total / t['planar2_build']:.2f}) |"
     )
+    k = ur5_end_kinematics()
     print(
         f"| UR5 end_pose + end_jacobian, Cortex-M4F float32 instructions (worst of 256) | {k['pose_m4']} + {k['jacobian_m4']} |"
     )
