@@ -123,8 +123,9 @@ def run_engine(
         return generated_step_run(study, controller, trajectory, engine, model, config, plant, scaling)
     from modelgen.analysis.c_engine import run_in_c, step_package
 
-    ctl = study.controller(controller, model, gains=study.experiment_gains(plant))
-    return run_in_c(study, ctl, step_package(study, ctl), trajectory, scaling, config, plant)
+    gains = study.experiment_gains(plant)
+    ctl = study.controller(controller, model, gains=gains)
+    return run_in_c(study, ctl, step_package(study, ctl), trajectory, scaling, config, plant, gains=gains)
 
 
 def study(robot: Robot, gains: Gains | None = None, derived: DerivedModel | None = None) -> Study:

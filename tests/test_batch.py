@@ -130,7 +130,10 @@ def test_the_loop_in_c_computes_what_the_python_loop_computes(sprinta_study, pro
         python = sprinta_study.run(
             spec.request(_gains(spec)), keep=False, stepper=CStep(load_package(package), "sprinta", ctl)
         )
-        assert json.dumps(in_c, sort_keys=True) == json.dumps(json.loads(json.dumps(python.metrics)), sort_keys=True)
+        assert in_c.pop("provenance")["engine"] == "c"
+        py = json.loads(json.dumps(python.metrics))
+        assert py.pop("provenance")["engine"] == "python loop, generated double step"
+        assert json.dumps(in_c, sort_keys=True) == json.dumps(py, sort_keys=True)
 
 
 def test_a_coarser_plant_step_is_checked_before_a_monte_carlo_uses_it(sprinta_study, tmp_path):

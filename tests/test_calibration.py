@@ -1,6 +1,7 @@
 """The calibration recovers a plant it is given: parameters drawn at random, the PID column of the
 circle simulated on that plant and taken as the "measurement", the fit started elsewhere."""
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -130,3 +131,54 @@ def test_every_fit_kind_of_the_plant_file_has_one_fitter():
     from modelgen.description.plant_file import FIT_KINDS
 
     assert set(FITTERS) == set(FIT_KINDS)
+
+
+def test_held_out_measurements_change_nothing_the_calibration_chooses(sprinta, sprinta_study):
+    """Issue 23: the calibration fits the PID column and predicts Controllers 1 and 2; their measured
+    numbers are held out. With every one of them perturbed (x1.7, +500) in a copy of the study file,
+    the fitted values, each evaluation, the chosen time scaling, the calibrated profile and gains come
+    out identical."""
+    plan = sprinta_study.study_plan
+    perturbed = copy.deepcopy(plan.measured)
+    changed = 0
+    for table in perturbed.values():
+        for kind in ("max", "integral"):
+            for name in ("controller1", "controller2"):
+                table[kind][name] = [1.7 * v + 500.0 for v in table[kind][name]]
+                changed += len(table[kind][name])
+        for name in ("controller1", "controller2"):
+            table["cartesian"][name] = 1.7 * table["cartesian"][name] + 5.0
+            changed += 1
+    assert changed > 30
+    fit_plan = CalibrationPlan(
+        "realistic",
+        (FitParameter("coulomb", 0.05, 5.0, motor=1), FitParameter("delay_fraction", 0.0, 1.0)),
+        budget=5,
+        controller="pid",
+        time_scalings=("constant_speed", "trapezoidal"),
+    )
+    runs = []
+    for measured in (plan.measured, perturbed):
+        study = Study(sprinta, plan=dataclasses.replace(plan, measured=measured), derived=sprinta_study.derived)
+        runs.append(calibrate(study, fit_plan, tests=("circle",)))
+    a, b = runs
+    assert a.best.time_scaling == b.best.time_scaling
+    assert a.best.values == b.best.values and a.best.cost == b.best.cost
+    assert [f.evaluations for f in a.fits] == [f.evaluations for f in b.fits]
+    assert a.profile == b.profile and a.gains == b.gains
+    assert a.to_dict() == b.to_dict()
+
+
+def test_every_ordering_is_counted_per_measure():
+    """|E|max, integral |E| and the Cartesian deviation each counted, kept and compared (issue 23)."""
+    from modelgen.analysis.calibration import Entry, ordering_counts, ordering_text, orderings
+
+    # (simulated, measured): a < b measured everywhere; simulated keeps max q1, reverses max q2,
+    # keeps both integrals, reverses the Cartesian deviation
+    a = [Entry("t", "max", 0, 1.0, 1.0), Entry("t", "max", 1, 5.0, 1.0), Entry("t", "integral", 0, 1.0, 1.0),
+         Entry("t", "integral", 1, 1.0, 1.0), Entry("t", "cartesian", None, 9.0, 1.0)]  # fmt: skip
+    b = [Entry("t", "max", 0, 2.0, 2.0), Entry("t", "max", 1, 2.0, 2.0), Entry("t", "integral", 0, 2.0, 2.0),
+         Entry("t", "integral", 1, 2.0, 2.0), Entry("t", "cartesian", None, 2.0, 2.0)]  # fmt: skip
+    pairs = orderings({"a": a, "b": b})
+    assert ordering_counts(pairs) == {"|E|max": (1, 2), "integral |E|": (2, 2), "Cartesian deviation": (0, 1)}
+    assert ordering_text(pairs) == "|E|max 1 of 2, integral |E| 2 of 2, Cartesian deviation 0 of 1"

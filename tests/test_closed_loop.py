@@ -128,6 +128,17 @@ def test_simulate_command_writes_metrics_and_timeseries(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["controller"] == "pid" and len(metrics["abs_error_max_counts"]) == 3
     assert str(metrics["abs_error_max_counts"]) in proc.stdout
+    # what ran, recorded and printed (issue 23): the study's calibrated plant, its chosen scaling, the gains
+    from modelgen.analysis.study import Study
+    from modelgen.description import load_robot
+
+    study = Study(load_robot("sprinta"))
+    plant = study.plant_file.profile(None)
+    p = metrics["provenance"]
+    assert p["plant"] == plant.name == "calibrated" and p["engine"] == "python"
+    assert p["time_scaling"] == study.experiment_scaling(plant)
+    assert p["gains_sha256"] == study.experiment_gains(plant).key and p["model_scale"] == 1.0
+    assert f"plant {p['plant']}, time scaling {p['time_scaling']}, engine python" in proc.stdout
     with open(out / "timeseries.csv") as f:
         rows = list(csv.reader(f))
     assert rows[0][:4] == ["t[s]", "q_d1[rad]", "q_d2[rad]", "q_d3[rad]"] and len(rows[0]) == 1 + 7 * 3

@@ -44,7 +44,9 @@ def _engines(st, controller, model, trajectory, config, profile=None):
 def _identical(a, b):
     for field in ("t", "q", "qd", "q_measured", "qd_measured", "tau"):
         assert np.array_equal(getattr(a, field), getattr(b, field)), field
-    assert a.metrics == b.metrics
+    # the same numbers; the provenance names each run's own engine
+    strip = lambda m: {k: v for k, v in m.items() if k != "provenance"}  # noqa: E731
+    assert strip(a.metrics) == strip(b.metrics)
 
 
 @pytest.mark.parametrize(

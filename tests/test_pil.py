@@ -25,6 +25,7 @@ def test_pil_equals_the_host_float32_loop(sprinta, sprinta_study, controller, mo
     np.testing.assert_array_equal(pil.tau, host.tau)
     np.testing.assert_array_equal(pil.q, host.q)
     counts = pil.metrics.pop("pil_step_instructions")
+    assert pil.metrics.pop("provenance")["engine"] == "pil" and host.metrics.pop("provenance")["engine"] == "host-f32"
     assert pil.metrics == host.metrics
     # the target counted every sample's step; the worst along the motion is within the step's budget
     assert counts["samples"] == len(counts["per_sample"]) > 1000

@@ -47,6 +47,9 @@ def test_simulation_numbers_are_what_simulate_prints(report, controller, model, 
         "simulate", "sprinta", "--controller", controller, "--trajectory", test, "--model", model
     ).splitlines():
         key, value = line.split(None, 1)
+        if key == "ran":  # what ran, stated before the numbers
+            assert "plant calibrated" in value and "engine python" in value, value
+            continue
         try:
             printed[key] = json.loads(value)
         except json.JSONDecodeError:  # the zone-occupancy lines are for reading, not metrics

@@ -43,6 +43,8 @@ class CStep:
     """simulate's controller protocol over the generated double step of ``controller``, with the
     controller's own parameter values (its gains) in the parameter struct."""
 
+    engine = "python loop, generated double step"  # what a run's provenance names
+
     def __init__(self, lib: ctypes.CDLL, prefix: str, controller: Controller):
         name = f"{prefix}_{controller.c_name}"
         self._step = getattr(lib, f"{name}_step")
@@ -78,6 +80,7 @@ def run_in_c(
     config: Any,
     plant_profile: Any,
     seed: int = 0,
+    gains: Any = None,
 ) -> Any:
     """One run with the whole loop in C (the one sample loop, sim/profile_loop.py): ``controller``'s
     generated double step from ``package`` on the study's plant of ``plant_profile`` (the rigid one
@@ -89,4 +92,10 @@ def run_in_c(
     traj = study.trajectory(test, time_scaling)
     res = run_profile_loop(run, study.robot, controller, traj, config, plant, None, seed, study.chain)
     res.metrics["plant"] = plant_profile.name
+    from modelgen.analysis.study import RunRequest, run_provenance
+
+    request = RunRequest(controller.name, test, controller.model or "simplified", 1.0, config, seed=seed)
+    res.metrics["provenance"] = run_provenance(
+        request, gains or study.default_gains, traj.time_scaling, plant_profile.name, "c"
+    )
     return res

@@ -316,6 +316,9 @@ class Prediction:
             "orderings": [
                 {"claim": o.label, "thesis": o.thesis_below, "prediction": o.simulated_below} for o in self.orderings
             ],
+            "ordering_counts": {
+                label: {"kept": k, "compared": n} for label, (k, n) in ordering_counts(self.orderings).items()
+            },
         }
 
 
@@ -360,6 +363,24 @@ def orderings(
                     ea, eb = by[a][key], by[b][key]
                     out.append(Ordering(*key, a, b, ea.measured < eb.measured, ea.simulated < eb.simulated))
     return out
+
+
+ORDERING_METRICS = {"max": "|E|max", "integral": "integral |E|", "cartesian": "Cartesian deviation"}
+
+
+def ordering_counts(pairs: list[Ordering]) -> dict[str, tuple[int, int]]:
+    """Per measure (|E|max, integral |E|, Cartesian): (orderings kept, orderings compared)."""
+    out = {}
+    for metric, label in ORDERING_METRICS.items():
+        of = [o for o in pairs if o.metric == metric]
+        if of:
+            out[label] = (sum(o.kept for o in of), len(of))
+    return out
+
+
+def ordering_text(pairs: list[Ordering]) -> str:
+    """ "|E|max 22 of 27, integral |E| 20 of 27, Cartesian deviation 8 of 9" (kept of compared)."""
+    return ", ".join(f"{label} {k} of {n}" for label, (k, n) in ordering_counts(pairs).items())
 
 
 def entries_from_rows(rows: list[dict[str, Any]]) -> dict[str, list[Entry]]:
@@ -410,6 +431,8 @@ __all__ = [
     "column",
     "entries_from_rows",
     "misfit",
+    "ordering_counts",
+    "ordering_text",
     "orderings",
     "predict",
 ]

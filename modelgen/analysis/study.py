@@ -66,6 +66,21 @@ class RunRequest:
     seed: int = 0  # the plant's encoder noise
 
 
+def run_provenance(request: RunRequest, gains: Gains, time_scaling: str, plant: str, engine: str) -> dict[str, Any]:
+    """What a run ran, as every record states it: the plant profile, the demand's time scaling, the
+    gains file and its content hash, the model scale, the plant step, the noise seed, the engine."""
+    return {
+        "plant": plant,
+        "time_scaling": time_scaling or "(the test's own)",
+        "gains": gains.source,
+        "gains_sha256": gains.key,
+        "model_scale": request.model_scale,
+        "plant_dt_s": request.config.plant_dt,
+        "seed": request.seed,
+        "engine": engine,
+    }
+
+
 @dataclass
 class Study:
     """A robot with its model stages derived once and its runs memoised.
@@ -206,6 +221,8 @@ class Study:
         theta = None if r.theta is None else np.array(r.theta)
         res = simulate(self.robot, self.specs, ctl, traj, r.config, self.chain, sim_plant, theta, r.seed, stepper)
         res.metrics["plant"] = plant.name if plant is not None else "ideal"
+        engine = "python" if stepper is None else str(getattr(stepper, "engine", type(stepper).__name__))
+        res.metrics["provenance"] = run_provenance(r, gains, traj.time_scaling, res.metrics["plant"], engine)
         if keep and stepper is None:
             self._runs[key] = res
         return res

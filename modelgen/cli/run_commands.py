@@ -126,6 +126,11 @@ def simulate(
         study, controller, traj, Engine(engine), model, model_scale, config, plant, time_scaling, gains is not None
     )
     m = res.metrics
+    p = m.get("provenance", {})
+    click.echo(
+        f"{'ran':30s} plant {p.get('plant')}, time scaling {p.get('time_scaling')}, engine {p.get('engine')}, "
+        f"gains {p.get('gains')} (sha256 {str(p.get('gains_sha256'))[:12]}), model scale {p.get('model_scale')}"
+    )
     if "pil_step_instructions" in m:
         p = m["pil_step_instructions"]
         click.echo(f"{'Cortex-M4F step instructions':30s} max {p['max']}, mean {p['mean']} over {p['samples']} samples")

@@ -120,7 +120,7 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
     import tomli_w
 
     from modelgen.analysis.calibration import calibrate as run_calibration
-    from modelgen.analysis.calibration import predict
+    from modelgen.analysis.calibration import ordering_text, predict
     from modelgen.analysis.study import Study
     from modelgen.description.plant_file import profile_table
 
@@ -146,7 +146,10 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
         for e in entries:
             click.echo(f"  {e.label:28s} {e.simulated:10.1f} / {e.measured:8.0f} = {e.ratio:5.2f}")
     kept = sum(o.kept for o in pred.orderings)
-    click.echo(f"orderings of the thesis's numbers the prediction keeps: {kept} of {len(pred.orderings)}")
+    click.echo(
+        f"orderings of the thesis's numbers the prediction keeps: {kept} of {len(pred.orderings)} "
+        f"({ordering_text(pred.orderings)})"
+    )
     table = {"profiles": {"calibrated": profile_table(cal.profile)}}
     click.echo("\n# plant file:\n" + tomli_w.dumps(table))
     if plan.controller in {p for p in ("pid",)} and any(p.kind == "pid_bandwidth" for p in plan.parameters):

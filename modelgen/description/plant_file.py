@@ -81,7 +81,8 @@ FIT_KINDS = {
     "amplifier_bandwidth_hz": "current-loop bandwidth (Hz)",
     "delay_fraction": "command delay (fraction of a sample)",
     "torque_drop": "torque lost at the velocity limit (fraction)",
-    "pid_bandwidth": "the PID gains by their tuning rule from a bandwidth w (rad/s), capped by the vibration limit",
+    "pid_bandwidth": "the PID gains by their tuning rule from a bandwidth w (rad/s), capped by the data "
+    "file's w (where the tuning search stopped on the rigid plant)",
 }
 
 

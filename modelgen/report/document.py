@@ -368,7 +368,7 @@ def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows
 def _calibration_section(robot, study, rows) -> Section | None:
     """The calibrated plant: the fitted controller's entries and the others' (a prediction) as
     simulated / measured, and which of the thesis's pairwise orderings the simulation keeps."""
-    from modelgen.analysis.calibration import entries_from_rows, orderings
+    from modelgen.analysis.calibration import ORDERING_METRICS, entries_from_rows, ordering_text, orderings
 
     plant = study.study_plant
     measured = [r for r in rows if r["thesis"] and Feedforward.parse(r["model"]) is not Feedforward.FULL]
@@ -408,16 +408,16 @@ def _calibration_section(robot, study, rows) -> Section | None:
             "simulated / measured, per entry",
         )
     )
-    pairs = orderings(entries, ("max", "cartesian"))
+    pairs = orderings(entries)
     claims = [
-        f"{o.test} {motors[o.motor] if o.motor is not None else 'mm'}: the thesis has {o.a} "
-        f"{'<' if o.thesis_below else '>'} {o.b}"
+        f"{o.test} {ORDERING_METRICS[o.metric]} {motors[o.motor] if o.motor is not None else 'mm'}: the thesis "
+        f"has {o.a} {'<' if o.thesis_below else '>'} {o.b}"
         for o in pairs
         if not o.kept
     ]
     sec.text.append(
-        f"Orderings (|E|max per motor and the Cartesian deviation, each pair of controllers per test): the "
-        f"simulation keeps {sum(o.kept for o in pairs)} of the thesis's {len(pairs)}."
+        f"Orderings (each pair of controllers per test, per motor and the Cartesian deviation): the "
+        f"simulation keeps {sum(o.kept for o in pairs)} of the thesis's {len(pairs)}: {ordering_text(pairs)}."
         + (" Reversed: " + "; ".join(claims) + "." if claims else "")
     )
     return sec
@@ -681,7 +681,8 @@ def _fairtune_section(robot, rec, budgets=None) -> Section:
     tests = rec["tests"]
     sec.text.append(
         f"From {rec['path']} (`modelgen fairtune`, plant `{rec['plant']}`). Every law and feedforward model "
-        "had the same 12 candidates: its tuning rule's gains at 8 bandwidths up to the vibration-limited cap, "
+        "had the same 12 candidates: its tuning rule's gains at 8 bandwidths up to the data file's w (where "
+        "the tuning search stopped on the rigid plant), "
         "then 4 scales of its second axis at the best one (fixed bounds k, the adaptation rate, or Gamma, Delta "
         "and the Psi circles together), or 4 bandwidths around it for a law without one. J is the summed "
         "integral |E| dt over the tests and motors; a candidate that reaches 20 000 counts or the chattering "

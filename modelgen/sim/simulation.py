@@ -67,6 +67,8 @@ class RunMetrics(TypedDict, total=False):
     torque_saturation_pct: list[float]
     torque_saturation_definition: str
     zone_occupancy: dict[str, Any]  # zone laws only
+    # what ran: plant, time scaling, gains file and its hash, model scale, plant step, seed and engine
+    provenance: dict[str, Any]
     pil_step_instructions: dict[str, Any]  # the pil engine only
 
 

@@ -61,6 +61,8 @@ def build_pil(package: Path, prefix: str, c_name: str, n: int, work: Path) -> Pa
 class PilStep:
     """The target in the loop (a context manager: it starts and stops QEMU)."""
 
+    engine = "pil"  # what a run's provenance names
+
     def __init__(self, elf: Path, n: int):
         self.elf, self.n = elf, n
         self.instructions: list[int] = []
@@ -130,6 +132,8 @@ class PilStep:
 
 class HostStep:
     """The same float32 step compiled for the host (the comparison for :class:`PilStep`)."""
+
+    engine = "host-f32"
 
     def __init__(self, package: Path, prefix: str, c_name: str, n: int, n_params: int, n_state: int, work: Path):
         lib = ctypes.CDLL(str(compile_shared(package, work)))
