@@ -125,7 +125,8 @@ def run_engine(
 
     gains = study.experiment_gains(plant)
     ctl = study.controller(controller, model, gains=gains)
-    return run_in_c(study, ctl, step_package(study, ctl), trajectory, scaling, config, plant, gains=gains)
+    request = RunRequest(controller, trajectory, model, model_scale, config, gains, scaling, plant)
+    return run_in_c(study, ctl, step_package(study, ctl), request)
 
 
 def study(robot: Robot, gains: Gains | None = None, derived: DerivedModel | None = None) -> Study:

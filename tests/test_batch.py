@@ -130,9 +130,11 @@ def test_the_loop_in_c_computes_what_the_python_loop_computes(sprinta_study, pro
         python = sprinta_study.run(
             spec.request(_gains(spec)), keep=False, stepper=CStep(load_package(package), "sprinta", ctl)
         )
-        assert in_c.pop("provenance")["engine"] == "c"
+        c_prov = in_c.pop("provenance")
         py = json.loads(json.dumps(python.metrics))
-        assert py.pop("provenance")["engine"] == "python loop, generated double step"
+        py_prov = py.pop("provenance")
+        assert c_prov.pop("engine") == "c" and py_prov.pop("engine") == "python loop, generated double step"
+        assert c_prov == py_prov  # the same plant, scaling, gains, model scale, step and seed recorded
         assert json.dumps(in_c, sort_keys=True) == json.dumps(py, sort_keys=True)
 
 

@@ -185,7 +185,7 @@ def execute(spec: RunSpec, package: dict[str, bytes] | None = None) -> dict[str,
         if package is None:
             raise ValueError("a C-engine run needs its package's source")
         ctl = study.controller(spec.controller, spec.model, spec.model_scale, gains)
-        res = run_in_c(study, ctl, package, spec.test, spec.time_scaling, spec.config, spec.plant, spec.seed, gains)
+        res = run_in_c(study, ctl, package, spec.request(gains))
     elif spec.engine is Engine.PYTHON:
         res = study.run(spec.request(gains), keep=False)
     else:

@@ -71,31 +71,21 @@ class CStep:
         return tau, z
 
 
-def run_in_c(
-    study: Any,
-    controller: Controller,
-    package: dict[str, bytes],
-    test: str,
-    time_scaling: str | None,
-    config: Any,
-    plant_profile: Any,
-    seed: int = 0,
-    gains: Any = None,
-) -> Any:
+def run_in_c(study: Any, controller: Controller, package: dict[str, bytes], request: Any) -> Any:
     """One run with the whole loop in C (the one sample loop, sim/profile_loop.py): ``controller``'s
-    generated double step from ``package`` on the study's plant of ``plant_profile`` (the rigid one
-    when ideal); the numbers of the Python loop stepping the same C, without Python per sample."""
+    generated double step from ``package`` on the study's plant of ``request`` (an
+    analysis.study.RunRequest, as :meth:`Study.run` takes; the rigid plant when ideal); the numbers of
+    the Python loop stepping the same C, without Python per sample."""
+    from modelgen.analysis.study import run_provenance
+    from modelgen.description.plant_file import IDEAL
     from modelgen.sim.profile_loop import loop_library, run_profile_loop
 
-    plant = study.plant(plant_profile, config.plant_dt)
+    profile = request.plant or IDEAL
+    plant = study.plant(profile, request.config.plant_dt)
     run = loop_library(package, study.robot.name, controller, plant)
-    traj = study.trajectory(test, time_scaling)
-    res = run_profile_loop(run, study.robot, controller, traj, config, plant, None, seed, study.chain)
-    res.metrics["plant"] = plant_profile.name
-    from modelgen.analysis.study import RunRequest, run_provenance
-
-    request = RunRequest(controller.name, test, controller.model or "simplified", 1.0, config, seed=seed)
-    res.metrics["provenance"] = run_provenance(
-        request, gains or study.default_gains, traj.time_scaling, plant_profile.name, "c"
-    )
+    traj = study.trajectory(request.test, request.time_scaling)
+    res = run_profile_loop(run, study.robot, controller, traj, request.config, plant, None, request.seed, study.chain)
+    res.metrics["plant"] = profile.name
+    gains = request.gains or study.default_gains
+    res.metrics["provenance"] = run_provenance(request, gains, traj.time_scaling, profile.name, "c")
     return res
