@@ -140,10 +140,12 @@ def simulate_stage(study: Study, progress: Progress) -> list[ComparisonRow] | No
         return None
     sc = study.study_plan.scaling_comparison
     extra = len(sc.scalings) * len(study.study_plan.tests) if sc else 0
-    total = len(plan) + extra
+    total = len(plan) + extra + study.footing_runs()
     with progress.stage(f"simulate the tests ({total} closed-loop runs)", total=total):
         rows = study.comparison(progress=lambda *a: progress.advance())
-        study.scaling_comparison(progress=lambda *a: progress.advance())  # memoised for the report
+        # memoised for the report: the demands' time scalings, and the comparison's other footing
+        study.scaling_comparison(progress=lambda *a: progress.advance())
+        study.footing_comparison(progress=lambda *a: progress.advance())
         return rows
 
 
@@ -352,7 +354,11 @@ def _headline(
         worst = max(max(r.total["rms_pct_limit"]) for r in eq96)
         h["eq96 model error on the tests"] = f"up to {worst:.1f} % of the torque limit (RMS)"
     if rows:
-        h["simulated plant"] = str(rows[0]["metrics"].get("plant", "ideal"))
+        ws = sorted({w for r in rows if (w := r["metrics"].get("provenance", {}).get("bandwidth_rad_s")) is not None})
+        h["simulated plant"] = (
+            f"{rows[0]['metrics'].get('plant', 'ideal')}, {rows[0].get('footing', 'own')} footing (feedback "
+            f"bandwidth {', '.join(f'{w:.2f}' for w in ws) or '-'} rad/s)"
+        )
     # the last measured test: PID against the last comparison controller with the full model
     measured = [r for r in rows or [] if r["thesis"] is not None]
     if rows and not measured:  # the robot's own tests: every compared run's largest error on the last

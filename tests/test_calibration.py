@@ -76,6 +76,10 @@ def test_fair_tuning_picks_the_best_feasible_bandwidth(sprinta, sprinta_study, t
             max(m["abs_error_max_counts"]) <= 20_000 and np.all(np.array(m["chattering_Nm_per_s"]) <= 50.0 * limits)
             for m in ms
         )
+        # every candidate's recorded chattering, the score the rankings under other limits read
+        (cand,) = [c for c in row["all_candidates"] if c["omega"] == w]
+        ratio = max(float(np.max(np.array(m["chattering_Nm_per_s"]) / limits)) for m in ms)
+        assert cand["chatter_ratio"] == pytest.approx(ratio, abs=0.006) and cand["J"] == pytest.approx(J[w], abs=0.06)
     assert row["feasible_omegas"] == [w for w in grid if feasible[w]]
     assert row["omega"] == min((w for w in grid if feasible[w]), key=J.get)
     assert row["J"] == pytest.approx(J[row["omega"]], abs=0.5)
@@ -182,3 +186,27 @@ def test_every_ordering_is_counted_per_measure():
     pairs = orderings({"a": a, "b": b})
     assert ordering_counts(pairs) == {"|E|max": (1, 2), "integral |E|": (2, 2), "Cartesian deviation": (0, 1)}
     assert ordering_text(pairs) == "|E|max 1 of 2, integral |E| 2 of 2, Cartesian deviation 0 of 1"
+
+
+def test_rankings_under_other_chattering_limits_read_the_same_candidates():
+    """Issue 23: the choice under x0.5, x1, x2 and no chattering limit, and the excluded candidates, from
+    recorded scores (hand-checked on three laws)."""
+    from modelgen.analysis.tuning import excluded_by_limit, ranking_under
+
+    def cand(w, J, ratio, err=1000.0):
+        return {"omega": w, "factor": 1.0, "J": J, "chatter_ratio": ratio, "error_max": err}
+
+    rows = [
+        {"controller": "pid", "model": "simplified", "all_candidates": [cand(40, 500, 51.0), cand(20, 900, 10.0)]},
+        {"controller": "c1", "model": "simplified", "all_candidates": [cand(40, 600, 30.0), cand(80, 550, 120.0)]},
+        {"controller": "c2", "model": "simplified", "all_candidates": [cand(40, 100, 200.0, err=30_000)]},
+    ]
+    order = lambda limit: [
+        (x["controller"], x["candidate"] and x["candidate"]["J"]) for x in ranking_under(rows, limit)
+    ]  # noqa: E731
+    assert order(50.0) == [("c1", 600), ("pid", 900), ("c2", None)]
+    assert order(25.0) == [("pid", 900), ("c1", None), ("c2", None)]
+    assert order(100.0) == [("pid", 500), ("c1", 600), ("c2", None)]
+    assert order(None) == [("pid", 500), ("c1", 550), ("c2", None)]  # |E| beyond 20 000 stays out
+    excluded = excluded_by_limit(rows, 50.0)
+    assert sorted((c["controller"], c["J"]) for c in excluded) == [("c1", 550), ("pid", 500)]

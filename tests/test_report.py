@@ -194,3 +194,47 @@ def test_report_command_for_the_planar_arm_without_budgets(tmp_path):
     # the chapter-5 finding the report shows: fixed bounds chatter far more than indexed ones
     chat = {r["controller"]: max(r["metrics"]["chattering_Nm_per_s"]) for r in data["simulations"]}
     assert chat["vsc_fixed"] > 15 * chat["vsc_indexed"]
+
+
+def test_primary_comparison_runs_every_law_at_one_shared_bandwidth(report, sprinta_study):
+    """Issue 23: the report's primary tables are the equal-footing comparison (every law at the study
+    file's experiment bandwidth by its own tuning rule); the prediction is also shown at each law's own
+    gains, and the report says which orderings change between the two."""
+    data = report["data"]
+    w = sprinta_study.study_plan.experiment.bandwidth
+    assert w is not None
+    rows = data["simulations"]
+    assert rows and {r["footing"] for r in rows} == {"shared"}
+    assert {r["metrics"]["provenance"]["bandwidth_rad_s"] for r in rows} == {round(w, 4)}
+    pred = data["prediction"]
+    assert pred["primary"] == "shared" and set(pred["footings"]) == {"shared", "own"}
+    own_w = pred["footings"]["own"]["bandwidth_rad_s"]
+    data_file_w = (
+        2
+        * sprinta_study.default_gains.table("controller1")["kp"][0]
+        / (sprinta_study.default_gains.table("controller1")["kd"][0])
+    )
+    assert own_w["controller1 (simplified)"] == pytest.approx(data_file_w, abs=1e-4) and abs(data_file_w - w) > 1
+    # the other footing's runs are what `simulate --footing own` prints
+    other = next(
+        r
+        for r in data["simulations_other_footing"]
+        if (r["test"], r["controller"], r["model"]) == ("circle", "controller1", "simplified")
+    )
+    printed = {}
+    for line in _cli(
+        "simulate", "sprinta", "--controller", "controller1", "--trajectory", "circle", "--footing", "own"
+    ).splitlines():
+        key, value = line.split(None, 1)
+        if key in ("abs_error_max_counts", "abs_error_integral_counts_s"):
+            printed[key] = json.loads(value)
+    assert printed and all(other["metrics"][k] == v for k, v in printed.items())
+    # the primary table's header names its footing, and the report answers whether the ordering depends on it
+    changed = pred["changed_with_footing"]
+    assert "every law at one shared bandwidth (shared footing" in report["md"]
+    verdict = "Does the ordering depend on the footing?"
+    assert verdict in report["md"]
+    if changed:
+        assert f"Yes: {len(changed)} of the {pred['footings']['shared']['compared']}" in report["md"]
+    else:
+        assert "No: every simulated ordering" in report["md"]

@@ -135,3 +135,36 @@ def test_defaults_visit_every_zone_and_both_sides_of_psi(sprinta_study, test, co
         assert all(share > 0 for share in motor), occ["zone_pct"]
         assert sum(motor) == pytest.approx(100, abs=0.2)
     assert 0 < occ["inside_psi_pct"] < 100, occ
+
+
+@pytest.mark.parametrize("controller", ["controller1", "controller2"])
+def test_eq97_adds_no_gravity_unless_the_table_asks(sprinta, sprinta_study, controller):
+    """Issue 23: eq. 97 has no G^. By default (model_gravity = "as_printed") the full-model zone law's
+    torque is the same with and without the model's gravity; "full_model" adds exactly G(q) (the
+    generated gravity function, an independent evaluation) at random states, before saturation."""
+    rng = np.random.default_rng(3)
+    build = lambda gravity: build_controller(  # noqa: E731
+        sprinta,
+        controller,
+        sprinta_study.specs,
+        sprinta_study.family,
+        sprinta_study.default_gains.with_table(
+            controller, {**sprinta_study.default_gains.table(controller), "model_gravity": gravity}
+        ),
+        model="full",
+    )
+    default = build_controller(
+        sprinta, controller, sprinta_study.specs, sprinta_study.family, sprinta_study.default_gains, model="full"
+    )
+    printed, with_g = build("as_printed"), build("full_model")
+    G = next(s for s in sprinta_study.specs if s.name == "gravity").function
+    for _ in range(20):
+        q, qd, q_d, qd_d, qdd_d = (rng.uniform(-0.5, 0.5, 3) for _ in range(5))
+        z = rng.uniform(-1e-3, 1e-3, 3)
+        raw = [
+            np.array(c.step(q, qd, q_d, qd_d, qdd_d, z, c.parameters)[2]).ravel() for c in (default, printed, with_g)
+        ]
+        np.testing.assert_array_equal(raw[0], raw[1])
+        np.testing.assert_allclose(raw[2] - raw[1], np.array(G(q)).ravel(), rtol=1e-9, atol=1e-9)
+    with pytest.raises(DescriptionError, match=rf"{controller}\.model_gravity.*as_printed, full_model"):
+        build("exact")

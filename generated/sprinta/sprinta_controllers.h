@@ -736,7 +736,7 @@ int sprinta_controller1_simplified_step_f32(const sprinta_controller1_simplified
 
 /*
  * sprinta_controller1_full: SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; sample period 0.0015 s.
- *   cost of _step: 390 arithmetic, 2 cos, 2 sin, 3 sqrt, 67 compare/select/abs
+ *   cost of _step: 379 arithmetic, 2 cos, 2 sin, 3 sqrt, 67 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -864,7 +864,7 @@ int sprinta_controller2_simplified_step_f32(const sprinta_controller2_simplified
 
 /*
  * sprinta_controller2_full: SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); sample period 0.0015 s.
- *   cost of _step: 447 arithmetic, 2 cos, 2 sin, 3 sqrt, 41 compare/select/abs
+ *   cost of _step: 436 arithmetic, 2 cos, 2 sin, 3 sqrt, 41 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */

@@ -24,8 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from modelgen.analysis.study import RunRequest, Study
+from modelgen.analysis.study import Footing, RunRequest, Study
 from modelgen.analysis.tuning import rule_table
+from modelgen.control import spec
 from modelgen.description import Gains
 from modelgen.description.plant_file import CalibrationPlan, FitParameter, Friction, PlantProfile
 from modelgen.errors import ModelgenError
@@ -308,10 +309,14 @@ class Prediction:
     time_scaling: str
     entries: dict[str, list[Entry]]  # controller -> entries (the calibrated controller's included)
     orderings: list[Ordering]  # of every measured number, on the robot and in the prediction
+    footing: str = "own"  # "shared": every law at the calibrated bandwidth; "own": each at its own gains
+    bandwidths: dict[str, float | None] = field(default_factory=dict)  # rad/s, per controller
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "time_scaling": self.time_scaling,
+            "footing": self.footing,
+            "bandwidth_rad_s": self.bandwidths,
             "entries": {c: [e.__dict__ | {"ratio": e.ratio} for e in es] for c, es in self.entries.items()},
             "orderings": [
                 {"claim": o.label, "thesis": o.thesis_below, "prediction": o.simulated_below} for o in self.orderings
@@ -403,21 +408,44 @@ def entries_from_rows(rows: list[dict[str, Any]]) -> dict[str, list[Entry]]:
     return out
 
 
+def shared_bandwidth(calibration: Calibration) -> float:
+    """The calibrated controller's feedback bandwidth (rad/s), read back through its tuning rule: the
+    bandwidth every law runs at in the equal-footing prediction."""
+    name = calibration.plan.controller
+    w = spec(name).tuning.bandwidth(calibration.gains.table(name))
+    if w is None:
+        raise ModelgenError(f"calibration: the {name} table has no bandwidth to share")
+    return w
+
+
 def predict(
     study: Study,
     calibration: Calibration,
     controllers: tuple[str, ...] | None = None,
     tests: tuple[str, ...] | None = None,
+    footing: Footing = "shared",
 ) -> Prediction:
-    """Run the plan's other controllers (simplified model, data-file gains) on the calibrated plant."""
+    """Run the plan's other controllers (simplified model) on the calibrated plant, without refitting:
+    with footing "shared", each at the calibrated controller's bandwidth by its own tuning rule (the
+    data file's other fields kept); with "own", at the data file's gains."""
     plan = calibration.plan
     names = controllers or plan.predict
     entries = {plan.controller: calibration.best.entries}
+    gains = calibration.gains
+    w = shared_bandwidth(calibration)
+    if footing == "shared":
+        tables = {c: study.rule_table(c, w, 1.0, gains.table(c)) for c in names}
+        gains = gains.with_tables(tables, note=f"every law at the shared bandwidth w = {w:.4g} rad/s")
+    bandwidths = {c: spec(c).tuning.bandwidth(gains.table(c)) for c in (plan.controller, *names)}
     for c in names:
-        entries[c] = column(
-            study, c, calibration.profile, calibration.gains, calibration.best.time_scaling, "simplified", tests
-        )
-    return Prediction(calibration.best.time_scaling, entries, orderings(entries))
+        entries[c] = column(study, c, calibration.profile, gains, calibration.best.time_scaling, "simplified", tests)
+    return Prediction(calibration.best.time_scaling, entries, orderings(entries), footing, bandwidths)
+
+
+def footing_changes(a: Prediction, b: Prediction) -> list[str]:
+    """The orderings whose simulated direction differs between two predictions (two footings)."""
+    other = {o.label: o.simulated_below for o in b.orderings}
+    return [o.label for o in a.orderings if o.label in other and other[o.label] != o.simulated_below]
 
 
 __all__ = [
@@ -430,9 +458,11 @@ __all__ = [
     "calibrate",
     "column",
     "entries_from_rows",
+    "footing_changes",
     "misfit",
     "ordering_counts",
     "ordering_text",
     "orderings",
     "predict",
+    "shared_bandwidth",
 ]

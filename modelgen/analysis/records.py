@@ -47,9 +47,39 @@ class FairtuneRow(_Fields):
         return self
 
 
+class Candidate(_Fields):
+    omega: float
+    factor: float
+    J: float
+    chatter_ratio: float
+    error_max: float
+
+
+class RankedLaw(_Fields):
+    controller: str
+    model: str
+    candidate: Candidate | None
+
+
+class Ranking(_Fields):
+    factor: float | None  # of the chattering limit; None: no limit
+    limit: float | None
+    ranking: list[RankedLaw]
+
+
+class ExcludedCandidate(Candidate):
+    controller: str
+    model: str
+
+
 class FairtuneBody(_Fields):
     tests: list[str]
     rows: list[FairtuneRow]
+    # recorded since issue 23 (an older record has none: the report says so)
+    chatter_limit: float | None = None
+    chatter_basis: str = ""
+    rankings: list[Ranking] = []
+    excluded_by_limit: list[ExcludedCandidate] = []
 
 
 class MonteCarloDraws(_Fields):

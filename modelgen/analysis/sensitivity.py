@@ -1,7 +1,8 @@
-"""Sensitivity of a zone controller to Delta, Gamma and the Psi radius (the thesis's further work).
+"""Sensitivity of a zone controller to Delta, Gamma and the Psi radius (the thesis's further work),
+and Controller 2's transition band (ours: the thesis gives the transitions' direction, not their width).
 
-Each parameter is scaled by each factor, one at a time (the others at the data file's values;
-for Controller 2 Circles 1 and 2 scale with the Psi radius), and the controller runs every test
+Each parameter the controller's table has is scaled by each factor, one at a time (the others at the
+data file's values; for Controller 2 Circles 1 and 2 scale with the Psi radius), and the controller runs every test
 on the study plant with the experiment's time scaling: a batch of independent runs
 (:mod:`modelgen.analysis.batch`, serial or on Dask, stored and resumable).
 """
@@ -21,6 +22,7 @@ PARAMETERS = {
     "delta": ("delta",),
     "gamma": ("gamma",),
     "psi_radius": ("psi_radius", "psi_inner", "psi_outer"),
+    "band": ("band",),
 }
 
 
@@ -37,6 +39,8 @@ def sensitivity(
     base = study.experiment_gains(plant)
     planned = []
     for name, fields in PARAMETERS.items():
+        if fields[0] not in base.table(controller):
+            continue
         for factor in factors:
             table = scaled_fields(base.table(controller), fields, factor)
             gains = base.with_table(controller, table, note=f"{name} x{factor}")

@@ -3,14 +3,15 @@ names (for the SPRINTA, the thesis's tables 2-4 beside the real robot's measurem
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, NotRequired, TypedDict
+from typing import Any, Literal, NotRequired, TypedDict
 
 import numpy as np
 
-from modelgen.control import Controller, build_controller
+from modelgen.control import Controller, build_controller, registry, spec
 from modelgen.description import Feedforward, Gains, Robot, StudyPlan, load_gains, load_study
 from modelgen.description.plant_file import PlantFile, PlantProfile, load_plant
 from modelgen.model.bundle import DerivedModel
@@ -23,6 +24,8 @@ from modelgen.sim.simulation import RunMetrics, SimulationConfig, SimulationResu
 from modelgen.sim.trajectory import Trajectory, make_trajectory
 
 Progress = Callable[[str, str, str | None], None]
+Footing = Literal["shared", "own"]
+FOOTINGS: tuple[Footing, ...] = ("shared", "own")
 
 
 @dataclass(frozen=True)
@@ -48,6 +51,7 @@ class ComparisonRow(TypedDict):
     metrics: RunMetrics
     thesis: dict[str, Any] | None  # the real robot's numbers for this run, where the study file has them
     model_scale: NotRequired[float]  # recorded for a robot without measurements
+    footing: NotRequired[str]  # "shared" (every law at one bandwidth) or "own" (each law's own gains)
 
 
 @dataclass(frozen=True)
@@ -68,12 +72,15 @@ class RunRequest:
 
 def run_provenance(request: RunRequest, gains: Gains, time_scaling: str, plant: str, engine: str) -> dict[str, Any]:
     """What a run ran, as every record states it: the plant profile, the demand's time scaling, the
-    gains file and its content hash, the model scale, the plant step, the noise seed, the engine."""
+    gains file and its content hash, the controller's feedback bandwidth read back through its tuning
+    rule (:meth:`TuningRule.bandwidth`), the model scale, the plant step, the noise seed, the engine."""
+    w = spec(request.controller).tuning.bandwidth(gains.tables.get(request.controller, {}))
     return {
         "plant": plant,
         "time_scaling": time_scaling or "(the test's own)",
         "gains": gains.source,
         "gains_sha256": gains.key,
+        "bandwidth_rad_s": None if w is None else round(w, 4),
         "model_scale": request.model_scale,
         "plant_dt_s": request.config.plant_dt,
         "seed": request.seed,
@@ -93,6 +100,9 @@ class Study:
     derived: DerivedModel | None = None  # the model stage's product (derived on first use if not given)
     plants: PlantFile | None = None  # the plant profiles (default: the file beside the description)
     plant_profile: str | None = None  # the comparison's plant (default: the plant file's study profile)
+    # on a calibrated plant: "shared" runs every law at the study file's experiment bandwidth (equal
+    # footing, the default); "own" at its own gains (the data file's, with the experiment's tables)
+    footing: Footing = "shared"
     _runs: dict[tuple, SimulationResult] = field(default_factory=dict, init=False, repr=False)
     _plants: dict[tuple, Plant] = field(default_factory=dict, init=False, repr=False)
     _rigid: dict[float, RigidPlant] = field(default_factory=dict, init=False, repr=False)
@@ -110,15 +120,36 @@ class Study:
             self.plants = load_plant(self.robot)
         return self.plants
 
-    def experiment_gains(self, plant: PlantProfile | None) -> Gains:
-        """The gains a comparison on ``plant`` runs: the data file's, with the study file's experiment
-        gains (fitted by the calibration) on a plant that is not the ideal one."""
+    def experiment_gains(self, plant: PlantProfile | None, footing: Footing | None = None) -> Gains:
+        """The gains a comparison on ``plant`` runs. On the ideal plant, the data file's. On another:
+        with footing "shared" (the study's default) and an experiment bandwidth, every law's gains by
+        its tuning rule at that one bandwidth (the data file's other fields kept); with "own", the data
+        file's, with the study file's experiment gains (fitted by the calibration)."""
         gains = self.default_gains
         if plant is None or plant.is_ideal:
             return gains
+        w = self.study_plan.experiment.bandwidth
+        if self.applied_footing(plant, footing) == "shared":
+            assert w is not None
+            laws = registry()
+            tables = {n: self.rule_table(n, w, 1.0, gains.table(n)) for n in gains.controllers if n in laws}
+            return gains.with_tables(tables, note=f"every law at the shared bandwidth w = {w:.4g} rad/s")
         for name, table in self.study_plan.experiment.gains.items():
             gains = gains.with_table(name, {**gains.table(name), **table}, note="experiment")
         return gains
+
+    def applied_footing(self, plant: PlantProfile | None, footing: Footing | None = None) -> Footing:
+        """The footing :meth:`experiment_gains` applies on ``plant``: "shared" only on a non-ideal plant
+        of a study file with an experiment bandwidth; otherwise each law's own gains."""
+        shared = plant is not None and not plant.is_ideal and self.study_plan.experiment.bandwidth is not None
+        return "shared" if shared and (footing or self.footing) == "shared" else "own"
+
+    def rule_table(self, name: str, omega: float, scale: float, base: dict) -> dict:
+        """Law ``name``'s data table at bandwidth ``omega`` and bound scale ``scale`` by its tuning rule
+        on the eq. 96 average inertia (:meth:`TuningRule.table`); other fields kept from ``base``."""
+        mass = self.family["eq96"].mass
+        assert mass is not None, "eq. 96 has a constant M"
+        return spec(name).tuning.table(np.diag(mass).tolist(), omega, scale, base)
 
     def experiment_scaling(self, plant: PlantProfile | None) -> str | None:
         """The time scaling a comparison on ``plant`` runs (the calibration's choice on a non-ideal plant)."""
@@ -212,10 +243,17 @@ class Study:
         if plant is not None and plant.is_ideal and r.theta is None:
             plant = None  # the rigid plant: the generated forward dynamics
         traj = self.trajectory(r.test, r.time_scaling)
-        key = (r.controller, r.test, r.model, r.model_scale, r.config, gains.key, traj.time_scaling, plant, r.theta,
+        # a run depends on its law's table only (the other tables and the file's name do not enter it)
+        table = Gains("", {r.controller: gains.tables.get(r.controller)}).key
+        key = (r.controller, r.test, r.model, r.model_scale, r.config, table, traj.time_scaling, plant, r.theta,
                r.seed)  # fmt: skip
         if key in self._runs and stepper is None:
-            return self._runs[key]
+            hit = self._runs[key]
+            if hit.metrics["provenance"]["gains_sha256"] == gains.key:
+                return hit
+            # the same run under another file's name: its own provenance, the shared arrays
+            provenance = run_provenance(r, gains, traj.time_scaling, hit.metrics["plant"], "python")
+            return dataclasses.replace(hit, metrics={**hit.metrics, "provenance": provenance})
         ctl = self.controller(r.controller, r.model, r.model_scale, gains)
         sim_plant = self.plant(plant, r.config.plant_dt)
         theta = None if r.theta is None else np.array(r.theta)
@@ -241,7 +279,7 @@ class Study:
         cfg = self.comparison_config
         return [PlannedRun(t, r.controller, r.model, plan.model_scale, cfg) for t in plan.tests for r in plan.runs]
 
-    def _planned_run(self, p: PlannedRun) -> SimulationResult:
+    def _planned_run(self, p: PlannedRun, footing: Footing | None = None) -> SimulationResult:
         """A comparison run on the study plant, with the experiment's gains and time scaling there."""
         plant = self.study_plant
         return self.run(
@@ -251,18 +289,24 @@ class Study:
                 p.feedforward,
                 p.model_scale,
                 p.config,
-                self.experiment_gains(plant),
+                self.experiment_gains(plant, footing),
                 self.experiment_scaling(plant),
                 plant,
             )  # fmt: skip
         )
 
-    def comparison(self, progress: Progress | None = None) -> list[ComparisonRow]:
-        """One row per planned run with its metrics and, where the real robot was measured, its numbers."""
+    def comparison(
+        self, progress: Progress | None = None, footing: Footing | None = None, full_model: bool = True
+    ) -> list[ComparisonRow]:
+        """One row per planned run with its metrics and, where the real robot was measured, its numbers
+        (``footing``: the study's unless given; without the full-model runs unless ``full_model``)."""
         plan = self.study_plan
         rows: list[ComparisonRow] = []
+        applied = self.applied_footing(self.study_plant, footing)
         for p in self.comparison_plan():
-            res = self._planned_run(p)
+            if not full_model and p.model is Feedforward.FULL:
+                continue
+            res = self._planned_run(p, footing)
             if plan.has_measurements:
                 measured = plan.measured[p.test]
                 rows.append(
@@ -272,6 +316,7 @@ class Study:
                         "model": p.model,
                         "metrics": res.metrics,
                         "thesis": {k: measured[k][p.controller] for k in ("max", "integral", "cartesian")},
+                        "footing": applied,
                     }
                 )
             else:
@@ -283,11 +328,29 @@ class Study:
                         "model_scale": p.model_scale,
                         "metrics": res.metrics,
                         "thesis": None,
+                        "footing": applied,
                     }
                 )
             if progress:
                 progress(p.test, p.controller, p.model)
         return rows
+
+    def footing_comparison(self, progress: Progress | None = None) -> list[ComparisonRow]:
+        """The measured comparison's runs under the other footing, where a calibration predicts (no
+        full-model runs): each law at its own gains beside the primary comparison's shared bandwidth
+        (or the reverse). Empty on the ideal plant and without an experiment bandwidth."""
+        plant = self.study_plant
+        if plant.is_ideal or self.study_plan.experiment.bandwidth is None or not self.study_plan.has_measurements:
+            return []
+        other: Footing = "own" if self.applied_footing(plant) == "shared" else "shared"
+        return self.comparison(progress, footing=other, full_model=False)
+
+    def footing_runs(self) -> int:
+        """How many runs :meth:`footing_comparison` makes (for a progress bar)."""
+        plant = self.study_plant
+        if plant.is_ideal or self.study_plan.experiment.bandwidth is None or not self.study_plan.has_measurements:
+            return 0
+        return sum(p.model is not Feedforward.FULL for p in self.comparison_plan())
 
     def scaling_comparison(self, progress: Progress | None = None) -> list[dict[str, Any]]:
         """The study file's controller on every test under each time scaling (none: no rows)."""
@@ -343,6 +406,19 @@ class Study:
 
 def format_tables(rows: list[ComparisonRow]) -> str:
     out = []
+    if rows:
+        prov = rows[0]["metrics"].get("provenance", {})
+        ws = {
+            Feedforward.parse(r["model"]).label(r["controller"]): r["metrics"]
+            .get("provenance", {})
+            .get("bandwidth_rad_s")
+            for r in rows
+        }
+        out.append(
+            f"plant {prov.get('plant')}, time scaling {prov.get('time_scaling')}, {rows[0].get('footing', 'own')} "
+            "footing; feedback bandwidth w (rad/s, 2 kp / kd or lambda): "
+            + ", ".join(f"{k} {'-' if w is None else f'{w:.2f}'}" for k, w in ws.items())
+        )
     for test in dict.fromkeys(r["test"] for r in rows):
         out.append(f"\n{test}: |E|max (counts) and integral |E| dt (counts s) per motor, max Cartesian deviation (mm)")
         out.append(

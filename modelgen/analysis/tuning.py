@@ -29,10 +29,23 @@ from typing import Any
 import numpy as np
 
 from modelgen.analysis.study import RunRequest, Study
-from modelgen.control import TuningRule, spec
+from modelgen.control import spec
 from modelgen.sim.simulation import SimulationConfig
 
 GOLDEN = (math.sqrt(5) - 1) / 2
+
+# Why 50: the thesis states no limit and reports that its controllers' high-frequency torque caused no
+# vibration. The number is ours; its meaning is what a drive would have to follow: the total variation
+# per second of a full-scale torque sine at f is 4 f tau_max, so 50 tau_max/s is a full-scale torque
+# oscillation at 12.5 Hz, or one of +-10 % of the limit at 125 Hz. The rankings are shown under it
+# x0.5, x1, x2 and without it (ranking_under), so that a reader sees what the choice depends on.
+CHATTER_LIMIT = 50.0
+CHATTER_BASIS = (
+    "ours, not the thesis's (it reports no vibration from the controllers' high-frequency torque): 50 torque "
+    "limits per second of torque total variation, what a full-scale torque sine at 12.5 Hz (4 f tau_max) or a "
+    "+-10 % one at 125 Hz demands of the drive"
+)
+LIMIT_FACTORS: tuple[float | None, ...] = (0.5, 1.0, 2.0, None)  # None: no chattering limit
 
 
 @dataclass
@@ -49,34 +62,8 @@ class TuningResult:
 
 def rule_table(study: Study, name: str, omega: float, scale: float, base: dict) -> dict:
     """The data table of controller ``name`` at bandwidth ``omega`` and bound scale ``scale``, by its
-    law's tuning rule; fields the rule does not set are kept from ``base``."""
-    mass = study.family["eq96"].mass
-    assert mass is not None, "eq. 96 has a constant M"
-    M = np.diag(mass)
-    w = omega
-    t = dict(base)
-    rule = spec(name).tuning
-    if rule is TuningRule.JOINT_PD:
-        t.update(kp=list(M * w**2), kd=list(2 * M * w))
-        if "ki" in base:
-            t["ki"] = list(M * w**3 / 4)
-    elif rule is TuningRule.OUTER_LOOP:
-        n = len(M)
-        t.update(kp=[w**2] * n, kd=[2 * w] * n, ki=[w**3 / 8] * n)
-    else:
-        t["lam"] = [w] * len(M)
-        if "k1" in base:
-            t.update(k1=list(M * w**2), k2=list(2 * M * w))
-        if "ki" in base:
-            t["ki"] = list(M * w**3 / 4)
-        if "k" in base:
-            t["k"] = [float(x) * scale for x in base["k"]]
-        if "kr" in base:
-            t["kr"] = list(2 * M * w)
-    return {
-        k: ([float(x) if isinstance(x, (int, float)) else x for x in v] if isinstance(v, list) else v)
-        for k, v in t.items()
-    }
+    law's tuning rule on the eq. 96 average inertia; fields the rule does not set are kept from ``base``."""
+    return study.rule_table(name, omega, scale, base)
 
 
 def _golden(f: Callable[[float], float], lo: float, hi: float, budget: int) -> tuple[float, float]:
@@ -106,7 +93,7 @@ def tune(
     budget: int = 8,
     omega_range: tuple[float, float] = (10.0, 80.0),
     scale_range: tuple[float, float] = (0.25, 4.0),
-    chatter_limit: float = 50.0,
+    chatter_limit: float = CHATTER_LIMIT,
     config: SimulationConfig = SimulationConfig(),
 ) -> TuningResult:
     """Search the gains of controller ``name`` on the study's gains (see the module's doc); ``tests``
@@ -188,7 +175,7 @@ def fair_tuning(
     store: Any,
     client: Any = None,
     grid: tuple[float, ...] = (10.0, 13.6, 18.4, 25.0, 33.9, 46.0, 62.5, 76.54),
-    chatter_limit: float = 50.0,
+    chatter_limit: float = CHATTER_LIMIT,
     progress: Callable[[int, int], None] | None = None,
     second_factors: tuple[float, ...] = SECOND_FACTORS,
 ) -> list[dict[str, Any]]:
@@ -207,7 +194,6 @@ def fair_tuning(
     below 20 000 counts and every motor's chattering below ``chatter_limit`` torque limits per
     second."""
     from modelgen.analysis.batch import run_batch, run_spec
-    from modelgen.control import spec
 
     gains = study.default_gains
     tests = study.study_plan.tests
@@ -233,6 +219,9 @@ def fair_tuning(
             cell["J"] += J
             cell["feasible"] = cell["feasible"] and ok
             cell["tests"][test] = {"max": m["abs_error_max_counts"], "integral": m["abs_error_integral_counts_s"]}
+            ratio = float(np.max(np.array(m["chattering_Nm_per_s"]) / limits))
+            cell["chatter_ratio"] = max(cell.get("chatter_ratio", 0.0), ratio)
+            cell["error_max"] = max(cell.get("error_max", 0.0), float(max(m["abs_error_max_counts"])))
 
     evaluate([(law, w, 1.0) for law in laws for w in grid])
     second = []
@@ -265,6 +254,50 @@ def fair_tuning(
                 "feasible_candidates": len(feasible),
                 "table": None if best is None else best["table"],
                 "tests": None if best is None else best["tests"],
+                # every candidate's score and limits, so that the choice under another chattering limit
+                # can be read off the same runs (:func:`ranking_under`)
+                "all_candidates": [
+                    {
+                        "omega": c["omega"],
+                        "factor": c["factor"],
+                        "J": round(c["J"], 1),
+                        "chatter_ratio": round(c["chatter_ratio"], 2),
+                        "error_max": round(c["error_max"], 1),
+                    }
+                    for c in cells.values()
+                ],
             }
         )
     return rows
+
+
+def ranking_under(rows: list[dict[str, Any]], chatter_limit: float | None) -> list[dict[str, Any]]:
+    """Each law's best candidate (smallest J) among the same evaluated candidates with |E| within 20 000
+    counts and chattering within ``chatter_limit`` torque limits per second (None: no chattering
+    limit), best first; a law with none feasible last, with candidate None. The candidates are those
+    the search evaluated under its own limit: its second stage is not re-run."""
+    out = []
+    for r in rows:
+        ok = [
+            c
+            for c in r.get("all_candidates", [])
+            if c["error_max"] <= 20_000 and (chatter_limit is None or c["chatter_ratio"] <= chatter_limit)
+        ]
+        out.append(
+            {
+                "controller": r["controller"],
+                "model": r["model"],
+                "candidate": min(ok, key=lambda c: c["J"]) if ok else None,
+            }
+        )
+    return sorted(out, key=lambda x: (x["candidate"] is None, x["candidate"]["J"] if x["candidate"] else 0.0))
+
+
+def excluded_by_limit(rows: list[dict[str, Any]], chatter_limit: float) -> list[dict[str, Any]]:
+    """Every candidate within 20 000 counts that the chattering limit excluded, with its score."""
+    return [
+        {"controller": r["controller"], "model": r["model"], **c}
+        for r in rows
+        for c in r.get("all_candidates", [])
+        if c["error_max"] <= 20_000 and c["chatter_ratio"] > chatter_limit
+    ]

@@ -15,7 +15,10 @@ from modelgen.errors import ModelgenError, one_line
 
 # modelgen.description.TIME_SCALINGS, restated so that --help imports no stage (tests/test_cli_errors.py checks)
 _TIME_SCALINGS = ("constant_speed", "trapezoidal", "quintic")
-_SCALING_HELP = "the demand's time scaling (default: the study file's, constant_speed for the SPRINTA)"
+_SCALING_HELP = (
+    "the demand's time scaling (default: on a calibrated plant the study file's [experiment] one, otherwise "
+    "its [trajectory] one{builtin})"
+)
 
 if TYPE_CHECKING:
     from modelgen.analysis.study import Study
@@ -35,6 +38,59 @@ class _ControllerOption(click.Option):
 
         self.help = f"the control law, one of: {help_text()}"
         return super().get_help_record(ctx)
+
+
+def builtin_defaults() -> dict[str, str]:
+    """What the built-in SPRINTA's data files make the defaults (read from them, for help texts): its
+    study plant, the time scalings there and on the ideal plant, and its comparison's footing."""
+    from modelgen.description import load_robot, load_study
+    from modelgen.description.plant_file import load_plant
+
+    robot = load_robot("sprinta")
+    study, plant = load_study(robot), load_plant(robot).profile(None)
+    exp = study.experiment
+    return {
+        "plant": plant.name,
+        "scaling": (exp.time_scaling if not plant.is_ideal and exp.time_scaling else None)
+        or study.trajectory.time_scaling,
+        "ideal_scaling": study.trajectory.time_scaling,
+        "bandwidth": "-" if exp.bandwidth is None else f"{exp.bandwidth:.4g}",
+    }
+
+
+class _ScalingOption(click.Option):
+    """--time-scaling: its help states the built-in robot's actual defaults, read when help is shown."""
+
+    def get_help_record(self, ctx: click.Context) -> tuple[str, str] | None:
+        d = builtin_defaults()
+        self.help = _SCALING_HELP.format(
+            builtin=f"; for the SPRINTA {d['scaling']} on its study plant `{d['plant']}`, {d['ideal_scaling']} "
+            "on the ideal one"
+        )
+        return super().get_help_record(ctx)
+
+
+class _FootingOption(click.Option):
+    """--footing: its help states the built-in robot's shared bandwidth, read when help is shown."""
+
+    def get_help_record(self, ctx: click.Context) -> tuple[str, str] | None:
+        d = builtin_defaults()
+        self.help = (
+            "on a calibrated plant, shared: every law's gains by its tuning rule at the study file's [experiment] "
+            f"bandwidth (equal footing; {d['bandwidth']} rad/s for the SPRINTA); own: each law's own gains (the "
+            "data file's with the [experiment] tables)"
+        )
+        return super().get_help_record(ctx)
+
+
+def footing_option(f: Callable[..., Any]) -> Callable[..., Any]:
+    return click.option(
+        "--footing", type=click.Choice(["shared", "own"]), default="shared", show_default=True, cls=_FootingOption
+    )(f)
+
+
+def time_scaling_option(f: Callable[..., Any]) -> Callable[..., Any]:
+    return click.option("--time-scaling", type=click.Choice(_TIME_SCALINGS), default=None, cls=_ScalingOption)(f)
 
 
 class _Group(click.Group):

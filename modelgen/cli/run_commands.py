@@ -8,14 +8,15 @@ import math
 import click
 
 from modelgen.cli.common import (
-    _SCALING_HELP,
     _TIME_SCALINGS,
     _ControllerOption,
     _law,
     _robot,
+    footing_option,
     gains_option,
     main,
     robot_argument,
+    time_scaling_option,
 )
 from modelgen.errors import ModelgenError
 from modelgen.sim.engines import Engine
@@ -25,7 +26,12 @@ from modelgen.sim.engines import Engine
 @robot_argument
 @click.argument("name", metavar="NAME")
 @click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="CSV file (default: stdout)")
-@click.option("--time-scaling", type=click.Choice(_TIME_SCALINGS), default=None, help=_SCALING_HELP)
+@click.option(
+    "--time-scaling",
+    type=click.Choice(_TIME_SCALINGS),
+    default=None,
+    help="the demand's time scaling (default: the study file's [trajectory] one)",
+)
 def trajectory(robot: str, name: str, out_file: str | None, time_scaling: str | None) -> None:
     """Write the demand of test NAME for ROBOT as CSV.
 
@@ -73,7 +79,8 @@ def trajectory(robot: str, name: str, out_file: str | None, time_scaling: str | 
 )
 @gains_option()
 @click.option("--ideal", is_flag=True, help="no encoder or command quantisation, true velocity")
-@click.option("--time-scaling", type=click.Choice(_TIME_SCALINGS), default=None, help=_SCALING_HELP)
+@time_scaling_option
+@footing_option
 @click.option(
     "--plant",
     "plant_name",
@@ -105,6 +112,7 @@ def simulate(
     gains: str | None,
     ideal: bool,
     time_scaling: str | None,
+    footing: str,
     plant_name: str | None,
     engine: str,
     out_dir: str | None,
@@ -120,7 +128,7 @@ def simulate(
         raise ModelgenError(f"--model-scale: must be a finite number in (0, 10] (got {model_scale})")
     config = SimulationConfig(quantise_encoder=not ideal, quantise_command=not ideal)
     r = _robot(robot)
-    study = Study(r, load_gains(r, gains))
+    study = Study(r, load_gains(r, gains), footing="own" if footing == "own" else "shared")
     plant = study.plant_file.profile(plant_name)
     res = run_engine(
         study, controller, traj, Engine(engine), model, model_scale, config, plant, time_scaling, gains is not None
@@ -129,7 +137,8 @@ def simulate(
     p = m.get("provenance", {})
     click.echo(
         f"{'ran':30s} plant {p.get('plant')}, time scaling {p.get('time_scaling')}, engine {p.get('engine')}, "
-        f"gains {p.get('gains')} (sha256 {str(p.get('gains_sha256'))[:12]}), model scale {p.get('model_scale')}"
+        f"gains {p.get('gains')} (sha256 {str(p.get('gains_sha256'))[:12]}), bandwidth "
+        f"{p.get('bandwidth_rad_s')} rad/s, model scale {p.get('model_scale')}"
     )
     if "pil_step_instructions" in m:
         p = m["pil_step_instructions"]

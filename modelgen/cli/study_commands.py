@@ -13,6 +13,7 @@ from modelgen.cli.common import (
     _record_option,
     _robot,
     batch_options,
+    footing_option,
     main,
     robot_argument,
 )
@@ -24,12 +25,13 @@ from modelgen.sim.engines import BATCH_ENGINES, Engine
 @robot_argument
 @click.option("--json", "as_json", is_flag=True, help="print the rows as JSON")
 @click.option("--plant", "plant_name", default=None, help="plant profile (default: the plant file's study profile)")
-def tables(robot: str, as_json: bool, plant_name: str | None) -> None:
+@footing_option
+def tables(robot: str, as_json: bool, plant_name: str | None, footing: str) -> None:
     """The thesis's tables 2-4 in simulation (PID, Controller 1 and 2, simplified and full model)
     beside its real-robot numbers (the robot's study file names the runs and the measurements)."""
     from modelgen.analysis.study import Study, format_tables
 
-    study = Study(_robot(robot), plant_profile=plant_name)
+    study = Study(_robot(robot), plant_profile=plant_name, footing="own" if footing == "own" else "shared")
     _ = study.study_plant  # an unknown profile is one line naming the known ones
     rows = study.thesis_tables(progress=lambda t, c, m: click.echo(f"  simulated {t} / {c} ({m or '-'})", err=True))
     click.echo(json.dumps(rows, indent=2) if as_json else format_tables(rows))
@@ -120,7 +122,7 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
     import tomli_w
 
     from modelgen.analysis.calibration import calibrate as run_calibration
-    from modelgen.analysis.calibration import ordering_text, predict
+    from modelgen.analysis.calibration import footing_changes, ordering_text, predict, shared_bandwidth
     from modelgen.analysis.study import Study
     from modelgen.description.plant_file import profile_table
 
@@ -135,33 +137,54 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
     cal = run_calibration(
         study, plan, progress=lambda sc, k, J: click.echo(f"  {sc}: evaluation {k}, J = {J:.4f}", err=True)
     )
-    pred = predict(study, cal)
+    preds = {footing: predict(study, cal, footing=footing) for footing in ("shared", "own")}
     click.echo(f"fitted {len(plan.parameters)} parameters on {cal.numbers} numbers ({plan.controller} column)")
     for f in cal.fits:
         values = ", ".join(f"{k} = {v:.4g}" for k, v in f.values.items())
         click.echo(f"  {f.time_scaling:15s} J = {f.cost:.4f} ({len(f.evaluations)} evaluations): {values}")
     click.echo(f"chosen: {cal.best.time_scaling}")
-    for name, entries in pred.entries.items():
-        click.echo(f"{name}: simulated / measured")
-        for e in entries:
-            click.echo(f"  {e.label:28s} {e.simulated:10.1f} / {e.measured:8.0f} = {e.ratio:5.2f}")
-    kept = sum(o.kept for o in pred.orderings)
+    for footing, pred in preds.items():
+        ws = ", ".join(f"{c} {w:.2f}" for c, w in pred.bandwidths.items() if w is not None)
+        click.echo(f"prediction, {footing} footing (bandwidth rad/s: {ws})")
+        for name, entries in pred.entries.items():
+            click.echo(f"{name}: simulated / measured")
+            for e in entries:
+                click.echo(f"  {e.label:28s} {e.simulated:10.1f} / {e.measured:8.0f} = {e.ratio:5.2f}")
+        kept = sum(o.kept for o in pred.orderings)
+        click.echo(
+            f"orderings of the thesis's numbers the {footing}-footing prediction keeps: {kept} of "
+            f"{len(pred.orderings)} ({ordering_text(pred.orderings)})"
+        )
+    changed = footing_changes(preds["shared"], preds["own"])
     click.echo(
-        f"orderings of the thesis's numbers the prediction keeps: {kept} of {len(pred.orderings)} "
-        f"({ordering_text(pred.orderings)})"
+        f"orderings that change with the footing: {len(changed)} of {len(preds['shared'].orderings)}"
+        + (": " + "; ".join(changed) if changed else "")
     )
     table = {"profiles": {"calibrated": profile_table(cal.profile)}}
     click.echo("\n# plant file:\n" + tomli_w.dumps(table))
     if plan.controller in {p for p in ("pid",)} and any(p.kind == "pid_bandwidth" for p in plan.parameters):
         click.echo(
-            "# study file:\n" + tomli_w.dumps({"experiment_gains": {plan.controller: cal.gains.table(plan.controller)}})
+            "# study file:\n"
+            + tomli_w.dumps(
+                {
+                    "experiment": {
+                        "bandwidth": shared_bandwidth(cal),
+                        "gains": {plan.controller: cal.gains.table(plan.controller)},
+                    }
+                }
+            )
         )
     if json_out:
         from pathlib import Path
 
         from modelgen.fileio import write_file_atomically
 
-        data = {"calibration": cal.to_dict(), "prediction": pred.to_dict(), "profile": profile_table(cal.profile)}
+        data = {
+            "calibration": cal.to_dict(),
+            "prediction": {f: pr.to_dict() for f, pr in preds.items()},
+            "changed_with_footing": changed,
+            "profile": profile_table(cal.profile),
+        }
         write_file_atomically(json.dumps(data, indent=2) + "\n", Path(json_out))
         click.echo(f"wrote {json_out}")
 
@@ -345,11 +368,27 @@ def sensitivity(
 @main.command()
 @robot_argument
 @click.option("--plant", "plant_name", default=None, help="plant profile (default: the plant file's study profile)")
+@click.option(
+    "--controller",
+    "names",
+    multiple=True,
+    help="NAME or NAME:MODEL to tune (default: every law of the data file with each of its models)",
+)
+@click.option(
+    "--chatter-limit",
+    type=click.FloatRange(min=0.1, max=1e4),
+    default=50.0,
+    show_default=True,
+    help="torque total variation per second a candidate may reach, in torque limits per second (ours; the "
+    "rankings are also printed under half, twice and without it)",
+)
 @batch_options
 @_record_option("fairtune")
 def fairtune(
     robot: str,
     plant_name: str | None,
+    names: tuple[str, ...],
+    chatter_limit: float,
     workers: int | None,
     scheduler: str | None,
     store_dir: str | None,
@@ -359,20 +398,25 @@ def fairtune(
     each: its rule's gains at 8 bandwidths up to the data file's w, then 4 scales of its second axis
     (fixed bounds, adaptation rate, or the zone sizes Gamma, Delta and Psi) at the best one, or 4
     bandwidths around it for a law without one; the best feasible by summed integral |E| (two Dask
-    batches)."""
+    batches). Then the ranking under the chattering limit x0.5, x1, x2 and without it, from the same
+    candidates, and every candidate the limit excluded with its score."""
 
     from modelgen.analysis.batch import batch_session
     from modelgen.analysis.records import record, write_record
     from modelgen.analysis.study import Study
-    from modelgen.analysis.tuning import fair_tuning
+    from modelgen.analysis.tuning import CHATTER_BASIS, LIMIT_FACTORS, excluded_by_limit, fair_tuning, ranking_under
     from modelgen.control import registry
 
     study = Study(_robot(robot), plant_profile=plant_name)
     plant = study.study_plant
     gains = study.default_gains
-    laws = [(n, m or "simplified") for n, law in registry().items() if n in gains for m in law.models]
+    laws = (
+        _controller_models(study, names)
+        if names
+        else [(n, m or "simplified") for n, law in registry().items() if n in gains for m in law.models]
+    )
     with batch_session(workers, scheduler, store_dir) as (store, client):
-        rows = fair_tuning(study, laws, plant, store, client)
+        rows = fair_tuning(study, laws, plant, store, client, chatter_limit=chatter_limit)
     tests = study.study_plan.tests
     click.echo(f"plant {plant.name}; J = summed integral |E| (counts s); |E|max per test (largest motor)")
     for r in sorted(rows, key=lambda r: (r["J"] is None, r["J"] or 0.0)):
@@ -385,5 +429,33 @@ def fairtune(
             f"{r['controller']:18s} {r['model']:10s} w = {r['omega']:6.2f} {axis} J = {r['J']:9.1f}  {worst}"
             f"  ({r['feasible_candidates']}/{r['candidates']} feasible)"
         )
-    body = {"tests": list(tests), "rows": rows}
+    click.echo(f"chattering limit {chatter_limit:g} torque limits per second: {CHATTER_BASIS}")
+    rankings = []
+    for factor in LIMIT_FACTORS:
+        limit = None if factor is None else factor * chatter_limit
+        ranked = ranking_under(rows, limit)
+        rankings.append({"factor": factor, "limit": limit, "ranking": ranked})
+        click.echo(
+            f"ranking, {'no chattering limit' if limit is None else f'limit x{factor:g} ({limit:g})'}: "
+            + ", ".join(
+                f"{x['controller']}:{x['model']} "
+                + (f"{x['candidate']['J']:.0f}" if x["candidate"] else "none feasible")
+                for x in ranked
+            )
+        )
+    excluded = excluded_by_limit(rows, chatter_limit)
+    click.echo(f"candidates the limit excluded ({len(excluded)}; J counts s, chattering in torque limits/s):")
+    for c in sorted(excluded, key=lambda c: c["J"]):
+        click.echo(
+            f"  {c['controller']}:{c['model']} w = {c['omega']:.2f} x{c['factor']:g}: J = {c['J']:.0f}, "
+            f"chattering {c['chatter_ratio']:.1f}"
+        )
+    body = {
+        "tests": list(tests),
+        "rows": rows,
+        "chatter_limit": chatter_limit,
+        "chatter_basis": CHATTER_BASIS,
+        "rankings": rankings,
+        "excluded_by_limit": excluded,
+    }
     click.echo(f"wrote {write_record(record('fairtune', study, plant.name, body), out_file)}")

@@ -285,7 +285,7 @@ class SlidingMode:
 
     bound: Callable[[LawContext, Any, Any, Any], Any]  # (ctx, theta~, theta~', S) -> K per joint
     switch: Callable[[LawContext, Any], Any]  # (ctx, S) -> sgn(S) or a boundary-layer saturation
-    gravity_with_simplified: bool = True  # eq. 97 has no G^: its simplified model has none
+    has_gravity: bool = True  # eq. 86/92/95 have G^; eq. 97 (the zone laws) none, unless model_gravity asks
     integral: bool = False  # adds the integral action (eq. 94-95, 97)
 
     def __call__(self, ctx: LawContext) -> LawOutput:
@@ -297,8 +297,10 @@ class SlidingMode:
         e = -ctx.qd_d + lam * th  # eq. 69
         edot = -ctx.qdd_d + lam * thd  # eq. 70
         base = -ca.mtimes(ff.mass(ctx.q), edot) - ca.mtimes(ff.coriolis_matrix(ctx.q, ctx.qd), e)
-        if ff.name == "full" or self.gravity_with_simplified:
-            base = base + ff.gravity(ctx.q)  # eq. 86/92/95 have G^
+        if self.has_gravity or (
+            ff.name == "full" and ctx.table.get("model_gravity", _ZONE_DEFAULTS["model_gravity"]) == "full_model"
+        ):
+            base = base + ff.gravity(ctx.q)  # eq. 86/92/95 have G^; eq. 97 has none unless the table asks
         tau = base - self.bound(ctx, th, thd, S) * self.switch(ctx, S)
         if self.integral:
             tau = tau + ctx.integral  # - K_I int theta~ dt = + K_I int E dt
@@ -378,7 +380,15 @@ PSI_PLACEMENTS = {
     "from the description's input offsets",
     "literal": "centre at figure 35's counts (psi_centre_a, psi_centre_b) in this model's motor coordinates",
 }
-_ZONE_DEFAULTS = {"zone_measure": "sliding_variable", "psi_placement": "drive_mid_travel"}
+MODEL_GRAVITY = {
+    "as_printed": "eq. 97 as printed: no G^ with either feedforward model (the integral action carries gravity)",
+    "full_model": "G^ added with the full model (modelgen's earlier default; a deviation from eq. 97)",
+}
+_ZONE_DEFAULTS = {
+    "zone_measure": "sliding_variable",
+    "psi_placement": "drive_mid_travel",
+    "model_gravity": "as_printed",
+}
 
 
 @dataclass(frozen=True)
@@ -387,6 +397,7 @@ class ZoneOptions:
 
     measure: str
     placement: str
+    gravity: str  # MODEL_GRAVITY's key
     coordinates: ZoneCoordinates
     literal_centre: tuple[float, float]  # counts, figure 35
     mid_travel_centre: tuple[float, float] | None  # counts; None if a coordinate is not a drive's input
@@ -419,7 +430,11 @@ def drive_mid_travel(robot: Robot, coords: ZoneCoordinates) -> tuple[float, floa
 def zone_options(robot: Robot, table: dict, source: str, controller: str) -> ZoneOptions:
     coords = zone_coordinates(robot, table, source, controller)
     chosen = {}
-    for key, allowed in (("zone_measure", ZONE_MEASURES), ("psi_placement", PSI_PLACEMENTS)):
+    for key, allowed in (
+        ("zone_measure", ZONE_MEASURES),
+        ("psi_placement", PSI_PLACEMENTS),
+        ("model_gravity", MODEL_GRAVITY),
+    ):
         value = table.get(key, _ZONE_DEFAULTS[key])
         if not isinstance(value, str) or value not in allowed:
             raise DescriptionError(
@@ -435,7 +450,7 @@ def zone_options(robot: Robot, table: dict, source: str, controller: str) -> Zon
             f"({' and '.join(coords.labels)} are not); use literal",
         )
     literal = (float(table.get("psi_centre_a", 0.0)), float(table.get("psi_centre_b", 0.0)))
-    return ZoneOptions(chosen["zone_measure"], chosen["psi_placement"], coords, literal, mid)
+    return ZoneOptions(chosen["zone_measure"], chosen["psi_placement"], chosen["model_gravity"], coords, literal, mid)
 
 
 def _zone_coordinates(ctx: LawContext) -> tuple[Any, Any]:
@@ -634,7 +649,7 @@ register(
         "controller1",
         "zones Delta, Gamma and the circle Psi, switched (the SPRINTA's Controller 1, eq. 97-98)",
         (_LAM, _K1, _K2, _KI, _WINDUP, *_ZONES, *_PSI),
-        SlidingMode(_zone_bound(True), _sign, gravity_with_simplified=False, integral=True),
+        SlidingMode(_zone_bound(True), _sign, has_gravity=False, integral=True),
         State.INTEGRATOR,
         feedforward=True,
         zone_regions=_zone_regions(True),
@@ -657,7 +672,7 @@ register(
             Parameter("psi_inner", "counts", False),
             Parameter("psi_outer", "counts", False),
         ),
-        SlidingMode(_zone_bound(False), _sign, gravity_with_simplified=False, integral=True),
+        SlidingMode(_zone_bound(False), _sign, has_gravity=False, integral=True),
         State.INTEGRATOR,
         feedforward=True,
         zone_regions=_zone_regions(False),
@@ -666,7 +681,7 @@ register(
 )
 
 # fields of a data table that are not gains
-_ZONE_DATA = ("psi_coordinates", "zone_measure", "psi_placement")
+_ZONE_DATA = ("psi_coordinates", "zone_measure", "psi_placement", "model_gravity")
 
 
 # a gain the float32 build can hold with room to spare (float's largest is 3.4e38)
@@ -703,6 +718,10 @@ def _law_table(law: ControllerSpec, n: int | None, documented: bool = False) -> 
             "psi_placement": (
                 Literal[tuple(PSI_PLACEMENTS)],
                 Field("drive_mid_travel", description="; ".join(f"{k}: {v}" for k, v in PSI_PLACEMENTS.items())),
+            ),
+            "model_gravity": (
+                Literal[tuple(MODEL_GRAVITY)],
+                Field("as_printed", description="; ".join(f"{k}: {v}" for k, v in MODEL_GRAVITY.items())),
             ),
         }
     elif law.zones:  # read by zone_options, which checks them

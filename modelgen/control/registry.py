@@ -7,7 +7,7 @@ Everything that depends on which law a controller runs reads its spec: the CasAD
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING
@@ -32,6 +32,45 @@ class TuningRule(Enum):
     JOINT_PD = "kp = M w^2, kd = 2 M w, ki = M w^3 / 4"
     OUTER_LOOP = "kp = w^2, kd = 2 w, ki = w^3 / 8"
     SLIDING = "lambda = w, k1 = M w^2, k2 = 2 M w, ki = M w^3 / 4, fixed k scaled by s"
+
+    def table(self, inertia: Sequence[float], omega: float, scale: float, base: dict) -> dict:
+        """A law's data table at bandwidth ``omega`` and bound scale ``scale`` on the motors' average
+        inertias ``inertia`` (the eq. 96 diagonal); fields the rule does not set are kept from ``base``."""
+        M = [float(m) for m in inertia]
+        w = float(omega)
+        t = dict(base)
+        if self is TuningRule.JOINT_PD:
+            t.update(kp=[m * w**2 for m in M], kd=[2 * m * w for m in M])
+            if "ki" in base:
+                t["ki"] = [m * w**3 / 4 for m in M]
+        elif self is TuningRule.OUTER_LOOP:
+            n = len(M)
+            t.update(kp=[w**2] * n, kd=[2 * w] * n, ki=[w**3 / 8] * n)
+        else:
+            t["lam"] = [w] * len(M)
+            if "k1" in base:
+                t.update(k1=[m * w**2 for m in M], k2=[2 * m * w for m in M])
+            if "ki" in base:
+                t["ki"] = [m * w**3 / 4 for m in M]
+            if "k" in base:
+                t["k"] = [float(x) * scale for x in base["k"]]
+            if "kr" in base:
+                t["kr"] = [2 * m * w for m in M]
+        return {
+            k: ([float(x) if isinstance(x, (int, float)) else x for x in v] if isinstance(v, list) else v)
+            for k, v in t.items()
+        }
+
+    def bandwidth(self, table: dict) -> float | None:
+        """The feedback bandwidth w (rad/s) of a data table read back through this rule: 2 kp / kd for
+        the PD rules (w for any M, and the natural frequency of a critically damped loop), lambda for
+        the sliding laws; the first motor's, or None if the table does not have the fields."""
+        try:
+            if self is TuningRule.SLIDING:
+                return float(table["lam"][0])
+            return float(2.0 * table["kp"][0] / table["kd"][0])
+        except (KeyError, IndexError, TypeError, ZeroDivisionError):
+            return None
 
 
 @dataclass(frozen=True)

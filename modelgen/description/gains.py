@@ -48,6 +48,10 @@ class Gains:
         """The same data with one controller's table replaced (tuning candidates)."""
         return Gains(f"{self.source} [{note} {name}]", {**self.tables, name: dict(table)})
 
+    def with_tables(self, tables: dict[str, dict[str, Any]], note: str) -> Gains:
+        """The same data with several tables replaced, noted once (a comparison's shared bandwidth)."""
+        return Gains(f"{self.source} [{note}]", {**self.tables, **{k: dict(v) for k, v in tables.items()}})
+
 
 def parse_gains(text: str, source: str) -> Gains:
     try:

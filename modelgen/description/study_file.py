@@ -55,6 +55,8 @@ class ScalingComparison:
 class Experiment:
     time_scaling: str | None = None  # None: the [trajectory] table's
     gains: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # the shared feedback bandwidth (rad/s) of the equal-footing comparison; None: each law's own gains
+    bandwidth: float | None = None
 
 
 @dataclass(frozen=True)
@@ -144,6 +146,10 @@ class ExperimentTable(StrictModel):
     """The demands' time scaling (default: [trajectory]'s)."""
     gains: dict[str, dict[str, Any]] = {}
     """Controller tables that replace the data file's in these runs."""
+    bandwidth: Annotated[float, Field(gt=0.0, le=1e4, allow_inf_nan=False)] | None = None
+    """The shared feedback bandwidth (rad/s) of the primary comparison: every compared law's gains by
+    its tuning rule at this bandwidth (equal footing); the calibration's. Leave out to run each law
+    at its own gains (the data file's, with `gains` above)."""
     note: Any = None
     """Free text."""
 
@@ -213,7 +219,7 @@ def parse_study(text: str, source: str) -> StudyPlan:
         None
         if sc is None
         else ScalingComparison(sc.controller, Feedforward.parse(sc.model or None), tuple(dict.fromkeys(sc.scalings))),
-        Experiment(f.experiment.time_scaling, dict(f.experiment.gains)),
+        Experiment(f.experiment.time_scaling, dict(f.experiment.gains), f.experiment.bandwidth),
     )
 
 

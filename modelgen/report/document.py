@@ -19,6 +19,7 @@ import subprocess
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import jinja2
 import numpy as np
@@ -365,15 +366,66 @@ def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows
     return sec
 
 
+FOOTING_TEXT = {
+    "shared": "every law at one shared bandwidth",
+    "own": "each law at its own gains",
+}
+
+
+def _bandwidths(rows) -> dict[str, float | None]:
+    """Each run's feedback bandwidth as its provenance records it, per controller label."""
+    return {_label(r): r["metrics"].get("provenance", {}).get("bandwidth_rad_s") for r in rows}
+
+
+def _w(x) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def prediction_summary(study, rows) -> dict[str, Any] | None:
+    """The calibration's prediction under both footings: each controller's bandwidth, the orderings of
+    the thesis's numbers each keeps (per measure), and the orderings that change with the footing.
+    None without measurements on a non-ideal plant."""
+    from modelgen.analysis.calibration import entries_from_rows, ordering_counts, orderings
+
+    measured = [r for r in rows if r["thesis"] and Feedforward.parse(r["model"]) is not Feedforward.FULL]
+    if study.study_plant.is_ideal or not measured:
+        return None
+    by_footing = {measured[0].get("footing", "own"): measured}
+    other = study.footing_comparison()
+    if other:
+        by_footing[other[0].get("footing", "own")] = other
+    out: dict[str, Any] = {"primary": measured[0].get("footing", "own"), "footings": {}}
+    pairs = {}
+    for footing, rs in by_footing.items():
+        pairs[footing] = orderings(entries_from_rows(rs))
+        out["footings"][footing] = {
+            "bandwidth_rad_s": _bandwidths(rs),
+            "gains": sorted({r["metrics"].get("provenance", {}).get("gains", "") for r in rs}),
+            "kept": sum(o.kept for o in pairs[footing]),
+            "compared": len(pairs[footing]),
+            "ordering_counts": {k: {"kept": a, "compared": n} for k, (a, n) in ordering_counts(pairs[footing]).items()},
+        }
+    if len(pairs) == 2:
+        first, second = (list(pairs.values())[i] for i in (0, 1))
+        other_by = {o.label: o for o in second}
+        out["changed_with_footing"] = [
+            o.label for o in first if o.label in other_by and other_by[o.label].simulated_below != o.simulated_below
+        ]
+    return out
+
+
 def _calibration_section(robot, study, rows) -> Section | None:
     """The calibrated plant: the fitted controller's entries and the others' (a prediction) as
-    simulated / measured, and which of the thesis's pairwise orderings the simulation keeps."""
+    simulated / measured, and which of the thesis's pairwise orderings the simulation keeps, under
+    the primary comparison's footing and the other one."""
     from modelgen.analysis.calibration import ORDERING_METRICS, entries_from_rows, ordering_text, orderings
 
     plant = study.study_plant
     measured = [r for r in rows if r["thesis"] and Feedforward.parse(r["model"]) is not Feedforward.FULL]
     if plant.is_ideal or not measured:
         return None
+    summary = prediction_summary(study, rows)
+    assert summary is not None
     calib = study.plant_file.calibration
     fitted = calib.controller if calib else None
     sec = Section("Calibrated plant: the fit and the prediction")
@@ -385,41 +437,65 @@ def _calibration_section(robot, study, rows) -> Section | None:
             if fitted
             else ""
         )
-        + "Each entry is simulated / measured (1 = the real robot's number)."
+        + "Each entry is simulated / measured (1 = the real robot's number). The prediction is shown under "
+        "two footings: every law at the calibrated controller's bandwidth by its own tuning rule (the primary "
+        "comparison, equal footing), and each law at its own gains (Controllers 1 and 2 at the data file's, "
+        "tuned on the rigid plant)."
     )
     motors = robot.motor_names
-    entries = entries_from_rows(measured)
-    names = list(entries)
-    by = {c: {(e.test, e.metric, e.motor): e for e in es} for c, es in entries.items()}
-    table = []
-    for test in dict.fromkeys(r["test"] for r in measured):
-        keys = [
-            (label, (test, metric, i), m)
-            for label, metric in (("|E|max", "max"), ("int |E|", "integral"))
-            for i, m in enumerate(motors)
-        ]
-        for label, key, m in keys + [("mm", (test, "cartesian", None), "-")]:
-            cells = [f"{by[c][key].ratio:.2f}" if key in by[c] else "-" for c in names]
-            table.append([test, label, m, *cells])
-    sec.tables.append(
-        Table(
-            ["test", "measure", "motor", *[c + (" (fitted)" if c == fitted else "") for c in names]],
-            table,
-            "simulated / measured, per entry",
+    sets = {summary["primary"]: measured}
+    other = study.footing_comparison()
+    if other:
+        sets[other[0].get("footing", "own")] = other
+    for footing, rs in sets.items():
+        entries = entries_from_rows(rs)
+        names = list(entries)
+        ws = summary["footings"][footing]["bandwidth_rad_s"]
+        by = {c: {(e.test, e.metric, e.motor): e for e in es} for c, es in entries.items()}
+        table = []
+        for test in dict.fromkeys(r["test"] for r in rs):
+            keys = [
+                (label, (test, metric, i), m)
+                for label, metric in (("|E|max", "max"), ("int |E|", "integral"))
+                for i, m in enumerate(motors)
+            ]
+            for label, key, m in keys + [("mm", (test, "cartesian", None), "-")]:
+                cells = [f"{by[c][key].ratio:.2f}" if key in by[c] else "-" for c in names]
+                table.append([test, label, m, *cells])
+        w_of = {r["controller"]: ws.get(_label(r)) for r in rs}
+        heads = [c + (" (fitted)" if c == fitted else "") + f", w {_w(w_of.get(c))}" for c in names]
+        sec.tables.append(
+            Table(
+                ["test", "measure", "motor", *heads],
+                table,
+                f"simulated / measured, per entry: {FOOTING_TEXT[footing]} ({footing} footing"
+                + (", the primary comparison" if footing == summary["primary"] else "")
+                + "; w in rad/s)",
+            )
         )
-    )
-    pairs = orderings(entries)
-    claims = [
-        f"{o.test} {ORDERING_METRICS[o.metric]} {motors[o.motor] if o.motor is not None else 'mm'}: the thesis "
-        f"has {o.a} {'<' if o.thesis_below else '>'} {o.b}"
-        for o in pairs
-        if not o.kept
-    ]
-    sec.text.append(
-        f"Orderings (each pair of controllers per test, per motor and the Cartesian deviation): the "
-        f"simulation keeps {sum(o.kept for o in pairs)} of the thesis's {len(pairs)}: {ordering_text(pairs)}."
-        + (" Reversed: " + "; ".join(claims) + "." if claims else "")
-    )
+        pairs = orderings(entries)
+        claims = [
+            f"{o.test} {ORDERING_METRICS[o.metric]} {motors[o.motor] if o.motor is not None else 'mm'}: the thesis "
+            f"has {o.a} {'<' if o.thesis_below else '>'} {o.b}"
+            for o in pairs
+            if not o.kept
+        ]
+        sec.text.append(
+            f"Orderings, {FOOTING_TEXT[footing]} (each pair of controllers per test, per motor and the Cartesian "
+            f"deviation): the simulation keeps {sum(o.kept for o in pairs)} of the thesis's {len(pairs)}: "
+            f"{ordering_text(pairs)}." + (" Reversed: " + "; ".join(claims) + "." if claims else "")
+        )
+    changed = summary.get("changed_with_footing")
+    if changed is not None:
+        sec.text.append(
+            "**Does the ordering depend on the footing?** "
+            + (
+                f"Yes: {len(changed)} of the {summary['footings'][summary['primary']]['compared']} simulated "
+                f"orderings change between the two footings ({'; '.join(changed)})."
+                if changed
+                else "No: every simulated ordering is the same under both footings."
+            )
+        )
     return sec
 
 
@@ -438,6 +514,19 @@ def _controller_sections(robot, study, rows: list[ComparisonRow]) -> list[Sectio
     if plan.description:
         sec.text.append(plan.description)
     tests = list(dict.fromkeys(r["test"] for r in rows))
+    footing = rows[0].get("footing", "own")
+    gains = {(_label(r), r["metrics"].get("provenance", {}).get("gains", "")) for r in rows}
+    sec.text.append(
+        f"Gains: {FOOTING_TEXT[footing]} ({footing} footing); each run's feedback bandwidth w read back "
+        "through its law's tuning rule (2 kp / kd, or lambda) and its gains source:"
+    )
+    sec.tables.append(
+        Table(
+            ["run", "w (rad/s)", "gains"],
+            [[label, _w(_bandwidths(rows).get(label)), source] for label, source in sorted(gains)],
+            "what each compared run's gains are",
+        )
+    )
     for test in tests:
         sec.tables += _test_tables(robot, study, test, [r for r in rows if r["test"] == test])
     scaling = study.scaling_comparison()
@@ -711,6 +800,52 @@ def _fairtune_section(robot, rec, budgets=None) -> Section:
             + [f"{t} |E|max" for t in tests],
             table,
             "best feasible candidate per law; |E|max is the largest motor's, counts",
+        )
+    )
+    if not rec.get("rankings"):
+        sec.text.append(
+            "This record predates the chattering-limit sensitivity: rerun `modelgen fairtune` for the rankings "
+            "under other limits (not shown)."
+        )
+        return sec
+    sec.text.append(
+        f"**The chattering limit** ({rec['chatter_limit']:g} torque limits per second) is {rec['chatter_basis']}. "
+        "The ranking under half, twice and without it, read off the same evaluated candidates (the second "
+        "stage is not re-run under another limit):"
+    )
+    labels = ["no limit" if g["limit"] is None else f"x{g['factor']:g} ({g['limit']:g}/s)" for g in rec["rankings"]]
+    depth = max(len(g["ranking"]) for g in rec["rankings"])
+
+    def cell(x) -> str:
+        c = x["candidate"]
+        return f"{x['controller']}:{x['model']} " + ("none feasible" if c is None else f"{c['J']:.0f}")
+
+    sec.tables.append(
+        Table(
+            ["rank", *labels],
+            [
+                [str(i + 1), *[cell(g["ranking"][i]) if i < len(g["ranking"]) else "-" for g in rec["rankings"]]]
+                for i in range(depth)
+            ],
+            "law:model and its best J (counts s) under each chattering limit, best first",
+        )
+    )
+    excluded = sorted(rec["excluded_by_limit"], key=lambda c: c["J"])
+    sec.tables.append(
+        Table(
+            ["law", "model", "w (rad/s)", "factor", "J (counts s)", "chattering (torque limits/s)"],
+            [
+                [
+                    c["controller"],
+                    c["model"],
+                    f"{c['omega']:.2f}",
+                    f"x{c['factor']:g}",
+                    f"{c['J']:.0f}",
+                    f"{c['chatter_ratio']:.1f}",
+                ]  # fmt: skip
+                for c in excluded
+            ],
+            f"every candidate within 20 000 counts that the chattering limit excluded ({len(excluded)})",
         )
     )
     return sec
@@ -1015,8 +1150,15 @@ def build_report(
     data = {
         "provenance": prov,
         "accuracy": accuracy.to_dict(),
-        "simulations": [{k: r[k] for k in ("test", "controller", "model", "metrics", "thesis")} for r in rows or []],
+        "simulations": [
+            {k: r.get(k) for k in ("test", "controller", "model", "footing", "metrics", "thesis")} for r in rows or []
+        ],
         "time_scaling_comparison": study.scaling_comparison() if rows else [],
+        "prediction": prediction_summary(study, rows) if rows else None,
+        "simulations_other_footing": [
+            {k: r.get(k) for k in ("test", "controller", "model", "footing", "metrics", "thesis")}
+            for r in (study.footing_comparison() if rows else [])
+        ],
         "budgets": None if budgets is None else json.loads(budgets.to_json()),
         "studies": {k: {"path": r["path"], "plant": r["plant"]} for k, r in studies[0].items()},
     }
