@@ -64,3 +64,42 @@ def test_tune_arguments_are_one_line_errors(tmp_path, args, words):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0], lines
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "controller,key,value,words",
+    [
+        ("controller2", "psi_radius", -60000.0, "must be > 0"),
+        ("controller2", "psi_inner", 80000.0, "psi_inner (80000.0) must be below psi_outer"),
+        ("controller2", "psi_inner", 70000.0, "psi_radius (60000.0) must lie between"),
+        ("controller2", "band", [1.5, 0.3, 0.3], "must be <= 1"),
+        ("controller2", "band", [0.0, 0.3, 0.3], "must be > 0"),
+        ("controller1", "k1_zone2", [1.2, 0.8, 0.8], "must be <= 1"),
+        ("controller1", "gamma", [0.0, 0.0, 0.0], "must be > 0"),
+        ("controller1", "delta", [0.0, 0.05, 0.05], "must be > 0"),
+        ("controller1", "psi_k1_divisor", [0.5, 2.0, 2.0], "must be >= 1"),
+        ("adaptive", "gamma", -0.5, "must be >= 0"),
+    ],
+)
+def test_zone_and_adaptation_values_outside_their_meaning_are_one_line_errors(
+    sprinta, sprinta_study, controller, key, value, words
+):
+    """Issue 24: values a zone law or the adaptive law would accept and then compute nonsense with
+    (a negative Psi radius, circles out of order, a band above 1, a factor above 1, a zero zone)."""
+    from modelgen.control.laws import check_gains
+
+    gains = sprinta_study.default_gains
+    bad = Gains("bad.controllers.toml", {**gains.tables, controller: dict(gains.table(controller), **{key: value})})
+    with pytest.raises(DescriptionError) as info:
+        check_gains(sprinta, bad)
+    msg = str(info.value)
+    assert msg.startswith("bad.controllers.toml: ") and controller in msg and words in msg, msg
+    assert "\n" not in msg
+
+
+def test_a_law_entry_that_is_not_a_table_is_refused(sprinta, sprinta_study):
+    from modelgen.control.laws import check_gains
+
+    bad = Gains("bad.controllers.toml", {**sprinta_study.default_gains.tables, "controller1": [1, 2, 3]})
+    with pytest.raises(DescriptionError, match=r"bad.controllers.toml: controller1: must be a table"):
+        check_gains(sprinta, bad)

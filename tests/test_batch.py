@@ -157,3 +157,38 @@ def test_a_coarser_plant_step_is_checked_before_a_monte_carlo_uses_it(sprinta_st
     check = summary["step_check"]
     assert summary["plant_dt_s"] == 5e-5 and check["runs"] == 4
     assert check["largest_relative_change"] < check["tolerance"]
+
+
+def test_a_changed_demand_is_a_new_key_and_a_bad_stored_result_is_recomputed(sprinta, sprinta_study, serial, tmp_path):
+    """Issue 24: the store's key holds the demand itself, so a study file whose [trajectory] hold
+    changed gets new runs, not the old ones; an empty, truncated or tampered stored result is not a
+    result: the batch recomputes it (the same metrics) instead of failing."""
+    import dataclasses
+
+    from modelgen.analysis.study import Study
+
+    spec = _specs(sprinta_study, [0])[0]
+    plan = sprinta_study.study_plan
+    longer = dataclasses.replace(plan, trajectory=dataclasses.replace(plan.trajectory, hold=plan.trajectory.hold + 2.0))
+    other = Study(sprinta, plan=longer, derived=sprinta_study.derived)
+    # the hold follows a point-to-point move (the circle is cyclic: its demand, and key, stay)
+    assert (
+        run_spec(other, "pid", "straight_line", PLANT).key != run_spec(sprinta_study, "pid", "straight_line", PLANT).key
+    )
+    assert run_spec(other, "pid", "circle", PLANT, seed=0).key == spec.key
+    store = ResultStore(tmp_path)
+    run_batch([spec], store)
+    path = store.path(spec.key)
+    good = path.read_text()
+    for broken in (
+        "",
+        good[: len(good) // 2],
+        good.replace('"abs_error_max_counts": [', '"abs_error_max_counts": [1, '),
+    ):
+        path.write_text(broken)
+        assert not store.has(spec.key)
+        report = run_batch([spec], store)
+        assert report.ran == 1 and json.dumps(report.results[0], sort_keys=True) == json.dumps(
+            serial[0], sort_keys=True
+        )
+    assert not list(tmp_path.glob(".tmp-*"))

@@ -195,12 +195,22 @@ def test_encoder_and_command_helpers(setup):
     f(counts, q)
     assert list(q) == pytest.approx([2 * np.pi] * robot.n, rel=1e-15)  # one revolution of every motor
     g = lib[f"{robot.name}_torque_to_command"]
+    g.restype = ctypes.c_int
     n = robot.n
-    tau = np.array([robot.torque_limits[0] * 0.5] + [1e9] * (n - 2) + [np.nan])
-    cmd = (ctypes.c_int * n)()
-    g(np.ascontiguousarray(tau).ctypes.data_as(ctypes.POINTER(ctypes.c_double)), cmd)
     fs = robot.data.robot.command_full_scale
-    assert cmd[0] == round(fs / 2) and cmd[n - 1] == 0 and all(cmd[i] == fs for i in range(1, n - 1))
+
+    def command(tau):
+        cmd = (ctypes.c_int * n)(*([7] * n))
+        status = g(np.ascontiguousarray(tau, dtype=float).ctypes.data_as(ctypes.POINTER(ctypes.c_double)), cmd)
+        return status, list(cmd)
+
+    # finite torques: scaled, rounded, saturated at the full scale; status OK
+    status, cmd = command([robot.torque_limits[0] * 0.5] + [1e9] * (n - 2) + [-1e300])
+    assert status == 0 and cmd[0] == round(fs / 2) and cmd[n - 1] == -fs and all(c == fs for c in cmd[1 : n - 1])
+    # issue 24: a non-finite torque is never full torque: status ERR_NONFINITE_INPUT, every command zero
+    for bad in (np.nan, np.inf, -np.inf):
+        status, cmd = command([1.0] * (n - 1) + [bad])
+        assert status == 1 and cmd == [0] * n, (bad, status, cmd)
 
 
 @pytest.mark.parametrize("precision,huge", [("double", 1e200), ("float", 1e20)])
@@ -334,4 +344,61 @@ def test_every_function_and_step_at_huge_inputs_under_asan_and_ubsan(setup, tmp_
     MEASURED.append(
         f"{robot.name}: {expected} functions and steps at huge inputs under ASan+UBSan: "
         f"{sum(s == '2' for s in statuses.values())} report an overflow, none misbehave"
+    )
+
+
+def test_torque_to_command_is_defined_behaviour_at_special_values(tmp_path):
+    """Issue 24: the committed SPRINTA package's conversion under UBSan (-fno-sanitize-recover) at
+    zero, subnormal, the limit, huge, DBL_MAX, +/-Inf and NaN in both precisions: no undefined
+    behaviour (an out-of-range float-to-int cast would abort), and OK exactly for finite torques."""
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc not installed")
+    pkg = Path(__file__).parent.parent / "generated" / "sprinta"
+    main = tmp_path / "main.c"
+    main.write_text(
+        '#include <math.h>\n#include <float.h>\n#include <stdio.h>\n#include "sprinta_controllers.h"\n'
+        "int main(void) {\n"
+        "  const double v[] = {0.0, -0.0, 1e-310, 39.0, -39.0, 1e9, -1e9, 1e300, -1e300, DBL_MAX, -DBL_MAX,"
+        " INFINITY, -INFINITY, NAN};\n"
+        "  int n = sizeof v / sizeof v[0], i, j, bad = 0;\n"
+        "  for (i = 0; i < n; ++i) for (j = 0; j < n; ++j) {\n"
+        "    double t[3] = {v[i], v[j], 1.0}; float f[3] = {(float)v[i], (float)v[j], 1.0f}; int c[3], cf[3];\n"
+        "    int s = sprinta_torque_to_command(t, c), sf = sprinta_torque_to_command_f32(f, cf);\n"
+        "    int ok = isfinite(v[i]) && isfinite(v[j]), okf = isfinite(f[0]) && isfinite(f[1]);\n"
+        "    if ((s == 0) != ok || (!ok && (c[0] | c[1] | c[2]))) bad++;\n"
+        "    if ((sf == 0) != okf || (!okf && (cf[0] | cf[1] | cf[2]))) bad++;\n"
+        "    if (ok && (c[0] < -2047 || c[0] > 2047)) bad++;\n"
+        '  }\n  printf("%d\\n", bad);\n  return bad != 0;\n}\n'
+    )
+    exe = tmp_path / "ubsan"
+    sources = [
+        str(pkg / f) for f in ("sprinta_controllers.c", "sprinta_controllers_f32.c", "sprinta.c", "sprinta_f32.c")
+    ]
+    build = subprocess.run(
+        [
+            "gcc",
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-fsanitize=undefined",
+            "-fno-sanitize-recover=all",
+            f"-I{pkg}",
+            str(main),
+            *sources,
+            "-lm",
+            "-o",
+            str(exe),
+        ],  # fmt: skip
+        capture_output=True,
+        text=True,
+    )
+    assert build.returncode == 0, build.stderr
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0 and run.stdout.strip() == "0" and "runtime error" not in run.stderr, (
+        run.stdout + run.stderr
     )

@@ -146,6 +146,30 @@ CASES = [
         "motors[0] (q1).torque_limit",
         "must be positive",
     ),
+    (  # issue 24: names that would break the package's own build
+        "cmake-reserved-name",
+        lambda d: d["robot"].update(name="test"),
+        "robot.name",
+        "reserved by CMake",
+    ),
+    (
+        "case-folded-motor-names",
+        lambda d: d["motors"][1].update(name="Q1"),
+        "motors[1] (q1).name",
+        "ignoring case",
+    ),
+    (  # issue 24: integers the generated C cannot hold (an int command, long counts)
+        "huge-command-scale",
+        lambda d: d["robot"].update(command_full_scale=10**12),
+        "robot.command_full_scale",
+        "must be in [1, 16,777,216] (got 1000000000000)",
+    ),
+    (
+        "bigint-encoder",
+        lambda d: d["robot"].update(encoder_counts_per_rev=10**400),
+        "robot.encoder_counts_per_rev",
+        "an integer of 401 digits",
+    ),
     (
         "bad-branch",
         lambda d: trans(d, "elbow").update(branch_deg=[-90.0, 90.0]),

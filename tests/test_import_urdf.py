@@ -213,3 +213,42 @@ def test_model_only_import_writes_what_the_model_needs(tmp_path):
     assert robot.n == chain.n == 6
     np.testing.assert_array_equal(robot.torque_limits, [j.effort for j in chain.joints])
     assert robot.data.simplified is None and robot.data.robot.encoder_counts_per_rev is None
+
+
+def test_forty_character_joint_names_import_compile_and_equal_pinocchio(tmp_path):
+    """Issue 24: joint names too long for JOINT_motor (31 characters) are shortened to a head and a
+    stable hash; the TOML, and through it the package, says which URDF joint each motor drives; the
+    package compiles and equals Pinocchio; a user's file beside the output is never touched."""
+    urdf = tmp_path / "finger.urdf"
+    long = [f"finger_{i}_very_long_joint_name_for_test_x" for i in (1, 2, 3)]
+    assert all(len(n) == 40 for n in long)
+    links = "".join(
+        f'<link name="l{i}"><inertial><mass value="{0.3 * i}"/><origin xyz="0.05 0.01 0"/>'
+        f'<inertia ixx="0.001" iyy="0.002" izz="0.003" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+        for i in (1, 2, 3)
+    )
+    joints = "".join(
+        f'<joint name="{n}" type="revolute"><parent link="l{i - 1}"/><child link="l{i}"/>'
+        f'<origin xyz="0.1 0 0.02" rpy="0.3 0 0"/><axis xyz="0 1 0"/>'
+        f'<limit lower="-1.5" upper="1.5" effort="2" velocity="5"/></joint>'
+        for i, n in zip((1, 2, 3), long)
+    )
+    urdf.write_text(f'<robot name="finger"><link name="l0"/>{links}{joints}</robot>')
+    mine = tmp_path / ".finger.import.toml"  # the name an earlier version probed with
+    mine.write_text("# mine\n")
+    toml = tmp_path / "finger.toml"
+    proc = _cli("import-urdf", str(urdf), "--out", str(toml))
+    assert proc.returncode == 0, proc.stderr
+    assert mine.read_text() == "# mine\n"
+    robot = load_robot(str(toml))
+    assert all(len(m) <= 31 for m in robot.motor_names) and len(set(robot.joint_names)) == 3
+    text = toml.read_text()
+    assert all(f"URDF joint {n}" in text for n in long)  # the map, in the description
+    pkg = tmp_path / "pkg"
+    proc = _cli("generate", str(toml), "--out", str(pkg), "--precision", "double")
+    assert proc.returncode == 0, proc.stderr
+    assert all(f"URDF joint {n}" in (pkg / "manifest.json").read_text() for n in long)  # and in the package
+    lib = CLibrary(compile_shared(pkg, tmp_path / "build"), pkg / "manifest.json")
+    chain = load_chain(urdf, snap_rad=0.0)
+    worst = compare(chain, pinocchio_chain(urdf, chain), lib, 100, seed=4)
+    assert all(v < 1e-12 for k, v in worst.items() if k != "skew"), worst

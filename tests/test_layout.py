@@ -119,8 +119,23 @@ def installed_wheel(tmp_path_factory):
     wheels = list(dist.glob("modelgen-*.whl"))
     assert len(wheels) == 1, wheels
     env_dir = tmp / "venv"
-    venv.EnvBuilder(system_site_packages=True, with_pip=False).create(env_dir)
+    # the environment sees the packages of the interpreter running the tests, whichever it is (the
+    # system's as root in CI, a user's venv whose base interpreter has no CasADi): its site folders go
+    # on a .pth, after the venv's own (which gets the wheel); the repository itself is not one of them
+    venv.EnvBuilder(system_site_packages=False, with_pip=False).create(env_dir)
     python = env_dir / "bin" / "python"
+    own = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    running = [
+        p
+        for p in sys.path
+        if Path(p).name in ("site-packages", "dist-packages") and Path(p).resolve() != ROOT.resolve()
+    ]
+    (Path(own) / "running_interpreter.pth").write_text("".join(f"{p}\n" for p in running))
     proc = subprocess.run(
         [
             sys.executable,

@@ -238,3 +238,34 @@ def test_primary_comparison_runs_every_law_at_one_shared_bandwidth(report, sprin
         assert f"Yes: {len(changed)} of the {pred['footings']['shared']['compared']}" in report["md"]
     else:
         assert "No: every simulated ordering" in report["md"]
+
+
+def test_no_user_text_becomes_html_in_either_page():
+    """Issue 24: a hostile robot title, section text, table cell, caption and description path reach
+    the HTML escaped and the Markdown with every tag-opening '<' neutralised."""
+    from modelgen.report.document import Report, Section, Table
+
+    evil = "<img src=x onerror=alert(7)>"
+    prov = {
+        "date_utc": "now",
+        "generator": "modelgen",
+        "description": f"/tmp/{evil}/arm.toml",
+        "description_sha256": "0" * 64,
+    }
+    report = Report(
+        f"modelgen report: {evil}",
+        [
+            Section(
+                f"title {evil}",
+                text=[f"text {evil} and `code {evil}` and a < b"],
+                tables=[Table([evil], [[evil]], evil)],
+            )
+        ],
+        {"provenance": prov},
+        cites_thesis=False,
+    )
+    files = report.files()
+    html, md = files["report.html"].decode(), files["report.md"].decode()
+    assert "<img" not in html and "onerror=alert(7)&gt;" in html and "&lt;img" in html
+    assert "<img" not in md and md.count("&lt;img") >= 6
+    assert "a < b" in md  # a comparison stays readable

@@ -245,6 +245,28 @@ def _joint(name, parent, child, kind="revolute", extra="") -> str:
         (_robot(LINK.format("a", 1), _joint("j", "base", "zz")), r"joint\[j\]: names link 'zz'"),
         (_robot(LINK.format("a", 1), _joint("j", "base", "a", extra='<mimic joint="k"/>')), r"joint\[j\]\.mimic"),
         ("<robot", r"\(file\): is not a readable URDF"),
+        # issue 24: what urdfdom refuses, and entities (XXE, billion laughs) never read
+        (_robot(LINK.format("a", 1), LINK.format("a", 2), _joint("j", "base", "a")), r"link\[a\]: is defined twice"),
+        (
+            _robot(LINK.format("a", 1), LINK.format("b", 1), _joint("j", "base", "a"), _joint("j", "a", "b")),
+            r"joint\[j\]: is defined twice",
+        ),
+        (
+            _robot(
+                LINK.format("a", 1),
+                _joint("j", "base", "a", extra='<limit lower="1.0" upper="-1.0" effort="1" velocity="1"/>'),
+            ),
+            r"joint\[j\]\.limit: lower 1.0 is above upper -1.0",
+        ),
+        (
+            '<?xml version="1.0"?><!DOCTYPE r [<!ENTITY % x SYSTEM "file:///etc/passwd"> %x;]>' + _robot(),
+            r"\(file\): declares a DOCTYPE or an ENTITY",
+        ),
+        (
+            '<!DOCTYPE r [<!ENTITY a "aaaaaaaaaa"><!ENTITY b "&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;">]>'
+            + _robot('<link name="&b;"/>'),
+            r"\(file\): declares a DOCTYPE or an ENTITY",
+        ),
     ],
 )
 def test_bad_urdf_is_a_one_line_error(text, message):

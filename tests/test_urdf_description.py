@@ -114,3 +114,25 @@ def test_a_missing_urdf_names_the_urdf_file(tmp_path):
     proc = _cli("derive", str(toml))
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "gone.urdf: (file): cannot be read" in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize(
+    "file",
+    ["package://../outside/arm.urdf", "package://pkg/../outside/arm.urdf", "package://pkg/link/arm.urdf"],
+    ids=["dotdot-package", "dotdot-in-path", "symlink-out"],
+)
+def test_package_paths_stay_inside_their_package(tmp_path, monkeypatch, file):
+    """Issue 24: package:// resolves only inside a package of ROS_PACKAGE_PATH: no '..' and no symlink
+    leaves it; the refusal is one line naming the description and the field."""
+    root = tmp_path / "ros"
+    (root / "pkg").mkdir(parents=True)
+    (root / "outside").mkdir()
+    shutil.copy(robots_folder() / UR5, root / "outside" / "arm.urdf")
+    (root / "pkg" / "link").symlink_to(root / "outside")
+    monkeypatch.setenv("ROS_PACKAGE_PATH", str(root))
+    toml = tmp_path / "arm.toml"
+    toml.write_text(tomli_w.dumps({"robot": {"name": "arm", "gravity": 9.81}, "urdf": {"file": file}}))
+    with pytest.raises(DescriptionError) as info:
+        load_robot(str(toml))
+    assert info.value.file == str(toml) and info.value.field == "urdf.file", info.value
+    assert "outside package" in info.value.problem or "needs a package name" in info.value.problem, info.value

@@ -33,22 +33,27 @@ void planar2_counts_to_position(const long counts[2], real_t q[2])
   }
 }
 
-void planar2_torque_to_command(const real_t tau[2], int command[2])
+int planar2_torque_to_command(const real_t tau[2], int command[2])
 {
   int i;
+  if (!all_finite(tau, 2)) {
+    /* a bad torque must not become full torque: every command zero, and say so */
+    for (i = 0; i < 2; ++i) {
+      command[i] = 0;
+    }
+    return PLANAR2_ERR_NONFINITE_INPUT;
+  }
   for (i = 0; i < 2; ++i) {
     real_t c = round(tau[i] / torque_limit[i] * 2047.0);
-    if (isnan(c)) {
-      c = 0.0;
-    }
-    if (c > 2047.0) {
+    if (!(c <= 2047.0)) {
       c = 2047.0;
     }
-    if (c < -2047.0) {
+    if (!(c >= -2047.0)) {
       c = -2047.0;
     }
     command[i] = (int)c;
   }
+  return PLANAR2_OK;
 }
 
 /* independent-joint PID (eq. 33); 22 arithmetic, 10 compare/select/abs */

@@ -30,9 +30,10 @@ extern "C" {
 /* encoder counts to motor positions, each in its motor's unit (rad, rad) */
 void planar2_counts_to_position(const long counts[2], double q[2]);
 void planar2_counts_to_position_f32(const long counts[2], float q[2]);
-/* torques (N m) to drive commands: round(tau / limit * full scale), clamped to +/- full scale */
-void planar2_torque_to_command(const double tau[2], int command[2]);
-void planar2_torque_to_command_f32(const float tau[2], int command[2]);
+/* torques (N m) to drive commands: round(tau / limit * full scale), clamped to +/- full scale;
+ * PLANAR2_OK, or PLANAR2_ERR_NONFINITE_INPUT with every command zero if a torque is NaN or +/-Inf */
+int planar2_torque_to_command(const double tau[2], int command[2]);
+int planar2_torque_to_command_f32(const float tau[2], int command[2]);
 
 /*
  * planar2_pid: independent-joint PID (eq. 33); sample period 0.0002 s.

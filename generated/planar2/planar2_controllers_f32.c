@@ -34,22 +34,27 @@ void planar2_counts_to_position_f32(const long counts[2], real_t q[2])
   }
 }
 
-void planar2_torque_to_command_f32(const real_t tau[2], int command[2])
+int planar2_torque_to_command_f32(const real_t tau[2], int command[2])
 {
   int i;
+  if (!all_finite(tau, 2)) {
+    /* a bad torque must not become full torque: every command zero, and say so */
+    for (i = 0; i < 2; ++i) {
+      command[i] = 0;
+    }
+    return PLANAR2_ERR_NONFINITE_INPUT;
+  }
   for (i = 0; i < 2; ++i) {
     real_t c = roundf(tau[i] / torque_limit[i] * 2047.0f);
-    if (isnan(c)) {
-      c = 0.0f;
-    }
-    if (c > 2047.0f) {
+    if (!(c <= 2047.0f)) {
       c = 2047.0f;
     }
-    if (c < -2047.0f) {
+    if (!(c >= -2047.0f)) {
       c = -2047.0f;
     }
     command[i] = (int)c;
   }
+  return PLANAR2_OK;
 }
 
 /* independent-joint PID (eq. 33); 22 arithmetic, 10 compare/select/abs */

@@ -34,9 +34,9 @@ extern "C" {
 #define SPRINTA_ERR_NONFINITE_RESULT 2
 
 #define SPRINTA_N_MOTORS 3
-#define SPRINTA_TORQUE_LIMIT_Q1 39.0 /* N m */
-#define SPRINTA_TORQUE_LIMIT_Q2 39.0 /* N m */
-#define SPRINTA_TORQUE_LIMIT_Q3 10.0 /* N m */
+#define SPRINTA_TORQUE_LIMIT_Q1 39.0 /* N m; waist motor, NSK Megatorque RS0608FN003 */
+#define SPRINTA_TORQUE_LIMIT_Q2 39.0 /* N m; shoulder motor, NSK Megatorque RS0608FN003 */
+#define SPRINTA_TORQUE_LIMIT_Q3 10.0 /* N m; elbow motor, NSK Megatorque RS0408FN003 */
 #define SPRINTA_COUNTS_PER_REV 614400
 #define SPRINTA_COMMAND_FULL_SCALE 2047
 

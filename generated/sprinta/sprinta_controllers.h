@@ -30,9 +30,10 @@ extern "C" {
 /* encoder counts to motor positions, each in its motor's unit (rad, rad, rad) */
 void sprinta_counts_to_position(const long counts[3], double q[3]);
 void sprinta_counts_to_position_f32(const long counts[3], float q[3]);
-/* torques (N m) to drive commands: round(tau / limit * full scale), clamped to +/- full scale */
-void sprinta_torque_to_command(const double tau[3], int command[3]);
-void sprinta_torque_to_command_f32(const float tau[3], int command[3]);
+/* torques (N m) to drive commands: round(tau / limit * full scale), clamped to +/- full scale;
+ * SPRINTA_OK, or SPRINTA_ERR_NONFINITE_INPUT with every command zero if a torque is NaN or +/-Inf */
+int sprinta_torque_to_command(const double tau[3], int command[3]);
+int sprinta_torque_to_command_f32(const float tau[3], int command[3]);
 
 /*
  * sprinta_pid: independent-joint PID (eq. 33), 1 ms sampling; sample period 0.001 s.

@@ -34,22 +34,27 @@ void sprinta_counts_to_position_f32(const long counts[3], real_t q[3])
   }
 }
 
-void sprinta_torque_to_command_f32(const real_t tau[3], int command[3])
+int sprinta_torque_to_command_f32(const real_t tau[3], int command[3])
 {
   int i;
+  if (!all_finite(tau, 3)) {
+    /* a bad torque must not become full torque: every command zero, and say so */
+    for (i = 0; i < 3; ++i) {
+      command[i] = 0;
+    }
+    return SPRINTA_ERR_NONFINITE_INPUT;
+  }
   for (i = 0; i < 3; ++i) {
     real_t c = roundf(tau[i] / torque_limit[i] * 2047.0f);
-    if (isnan(c)) {
-      c = 0.0f;
-    }
-    if (c > 2047.0f) {
+    if (!(c <= 2047.0f)) {
       c = 2047.0f;
     }
-    if (c < -2047.0f) {
+    if (!(c >= -2047.0f)) {
       c = -2047.0f;
     }
     command[i] = (int)c;
   }
+  return SPRINTA_OK;
 }
 
 /* independent-joint PID (eq. 33), 1 ms sampling; 33 arithmetic, 15 compare/select/abs */

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from modelgen.description import Gains
 from modelgen.description.plant_file import PlantProfile, profile_table
 from modelgen.fileio import cache_root
@@ -48,6 +50,9 @@ class RunSpec:
     model_scale: float = 1.0
     config: SimulationConfig = SimulationConfig()
     engine: Engine = Engine.PYTHON  # BATCH_ENGINES: the CasADi step in Python, or the whole loop in C
+    # the demand itself (sha256 of its samples): the study file's [trajectory] options, a CSV test's
+    # content and the code that makes them, all at once; a worker checks it before running
+    demand_sha: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "engine", Engine.parse(self.engine))  # a name as written or stored
@@ -72,7 +77,8 @@ class RunSpec:
             "seed": self.seed,
             "model_scale": self.model_scale,
             "config": dataclasses.asdict(self.config),
-            "version": 1,  # bump when what a run computes changes
+            "demand": self.demand_sha,
+            "version": 2,  # bump when what a run computes changes (2: the demand's hash joined the key)
         }
         if self.engine is not Engine.PYTHON:  # keys of Python-engine runs stay those stored before engines
             content["engine"] = self.engine.value
@@ -99,13 +105,14 @@ def run_spec(
     source = study.robot.source
     robot = source.builtin if source.builtin is not None else str(source.path)
     engine = Engine.parse(engine)
+    scaling = time_scaling or study.study_plan.trajectory.time_scaling
     return RunSpec(
         robot,
         study.robot.hash,
         controller,
         model,
         test,
-        time_scaling or study.study_plan.trajectory.time_scaling,
+        scaling,
         gains.source,
         json.dumps(gains.table(controller), sort_keys=True),
         plant,
@@ -113,7 +120,16 @@ def run_spec(
         study.study_plan.model_scale,
         config or study.comparison_config,
         engine,
+        demand_hash(study.trajectory(test, scaling)),
     )
+
+
+def demand_hash(traj: Any) -> str:
+    """What a run tracks, as data: the demand's times, positions, velocities and accelerations."""
+    h = hashlib.sha256()
+    for a in (traj.t, traj.q, traj.qd, traj.qdd):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    return h.hexdigest()[:24]
 
 
 class ResultStore:
@@ -127,19 +143,43 @@ class ResultStore:
         return self.folder / f"{key}.json"
 
     def has(self, key: str) -> bool:
-        return self.path(key).is_file()
+        """A whole stored result: an empty, truncated or tampered file (no checksum match) is not one,
+        and is recomputed (:meth:`get` says why)."""
+        return self._read(key) is not None
+
+    def _read(self, key: str) -> dict[str, Any] | None:
+        try:
+            stored = json.loads(self.path(key).read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            return None
+        if not isinstance(stored, dict) or set(stored) != {"sha256", "metrics"}:
+            return None
+        if stored["sha256"] != _checksum(stored["metrics"]):
+            return None
+        return stored["metrics"]
 
     def get(self, key: str) -> dict[str, Any]:
-        return json.loads(self.path(key).read_text())
+        metrics = self._read(key)
+        if metrics is None:
+            raise ValueError(f"{self.path(key)}: not a whole stored result (missing, truncated or changed)")
+        return metrics
 
     def put(self, key: str, metrics: dict[str, Any]) -> None:
         fd, tmp = tempfile.mkstemp(dir=self.folder, prefix=".tmp-", suffix=".json")
-        with os.fdopen(fd, "w") as f:
-            json.dump(metrics, f, sort_keys=True)
-        os.replace(tmp, self.path(key))  # atomic: a reader sees a whole result or none
+        try:
+            with os.fdopen(fd, "w") as f:
+                json.dump({"sha256": _checksum(metrics), "metrics": metrics}, f, sort_keys=True)
+            os.replace(tmp, self.path(key))  # atomic: a reader sees a whole result or none
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)  # a full disk or an interrupt leaves no temporary behind
+            raise
 
     def keys(self) -> set[str]:
         return {p.stem for p in self.folder.glob("*.json")}
+
+
+def _checksum(metrics: Any) -> str:
+    return hashlib.sha256(json.dumps(metrics, sort_keys=True).encode()).hexdigest()
 
 
 _STUDIES: dict[tuple[str, str], Any] = {}  # per process: the model stages of each robot, built once
@@ -179,6 +219,8 @@ def execute(spec: RunSpec, package: dict[str, bytes] | None = None) -> dict[str,
     source of the generated step a C-engine run compiles (once per content) and steps."""
     study = _study(spec)
     gains = _gains(spec)
+    if spec.demand_sha and demand_hash(study.trajectory(spec.test, spec.time_scaling)) != spec.demand_sha:
+        raise RuntimeError(f"{spec.robot}: the study's demand for {spec.test} changed since the batch was planned")
     if spec.engine is Engine.C:
         from modelgen.analysis.c_engine import run_in_c
 
@@ -268,13 +310,24 @@ def batch_session(
             client.close()
 
 
+SCHEDULER_TIMEOUT_S = 10
+
+
 def local_client(workers: int | None = None, scheduler: str | None = None) -> Any:
     """A client of the cluster at ``scheduler``, or of an in-process LocalCluster of ``workers``
     processes (default: one per core), one thread each (a run is single-threaded)."""
     from distributed import Client, LocalCluster
 
     if scheduler:
-        return Client(scheduler)
+        try:
+            return Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
+        except (OSError, TimeoutError, ValueError, TypeError) as exc:
+            from modelgen.errors import ModelgenError
+
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise ModelgenError(
+                f"--scheduler {scheduler}: no Dask scheduler answered within {SCHEDULER_TIMEOUT_S} s ({reason})"
+            ) from None
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
     return Client(cluster)

@@ -146,6 +146,8 @@ class Fitter:
     apply_gains: Callable[[Study, str, float, Gains], dict] | None = None
     needs: Callable[[PlantProfile], Any] | None = None  # the start profile's element it scales
     needs_what: str = ""
+    # the value a calibrated profile and gains hold (the inverse of apply): (p, profile, start, gains, ctl)
+    read: Callable[[FitParameter, PlantProfile, PlantProfile, Gains, str], float] | None = None
 
 
 # one entry per kind the plant file may name (the keys are plant_file.FIT_KINDS', tested)
@@ -155,29 +157,47 @@ FITTERS: dict[str, Fitter] = {
             start.friction.coulomb[p.motor] if start.friction and p.motor is not None else p.lower
         ),
         _set_coulomb,
+        read=lambda p, prof, start, gains, ctl: prof.friction.coulomb[p.motor] if prof.friction else 0.0,  # type: ignore[index]
     ),
     "viscous_scale": Fitter(
-        lambda p, start, study, ctl: 1.0, _set_viscous_scale, needs=lambda s: s.friction, needs_what="friction"
+        lambda p, start, study, ctl: 1.0,
+        _set_viscous_scale,
+        needs=lambda s: s.friction,
+        needs_what="friction",
+        read=lambda p, prof, start, gains, ctl: _viscous_scale(prof, start),
     ),
     "amplifier_bandwidth_hz": Fitter(
         lambda p, start, study, ctl: start.amplifier_bandwidth_hz or p.upper,
         lambda profile, start, p, v, n: profile.with_values(amplifier_bandwidth_hz=v),
         needs=lambda s: s.amplifier_bandwidth_hz,
         needs_what="an amplifier",
+        read=lambda p, prof, start, gains, ctl: float(prof.amplifier_bandwidth_hz or p.upper),
     ),
     "delay_fraction": Fitter(
         lambda p, start, study, ctl: start.delay_fraction,
         lambda profile, start, p, v, n: profile.with_values(delay_fraction=v),
+        read=lambda p, prof, start, gains, ctl: float(prof.delay_fraction),
     ),
     "torque_drop": Fitter(
         lambda p, start, study, ctl: start.torque_drop_at_velocity_limit,
         lambda profile, start, p, v, n: profile.with_values(torque_drop_at_velocity_limit=v),
+        read=lambda p, prof, start, gains, ctl: float(prof.torque_drop_at_velocity_limit),
     ),
     "pid_bandwidth": Fitter(
         _pid_bandwidth_start,
         apply_gains=lambda study, ctl, v, gains: rule_table(study, ctl, v, 1.0, gains.table(ctl)),
+        read=lambda p, prof, start, gains, ctl: float(spec(ctl).tuning.bandwidth(gains.table(ctl)) or p.upper),
     ),
 }
+
+
+def _viscous_scale(profile: PlantProfile, start: PlantProfile) -> float:
+    """The one scale between a profile's viscous friction and the start profile's."""
+    assert profile.friction is not None and start.friction is not None
+    ratios = [v / v0 for v, v0 in zip(profile.friction.viscous, start.friction.viscous) if v0 > 0]
+    if not ratios or max(ratios) - min(ratios) > 1e-9 * max(ratios):
+        raise ModelgenError("calibration: the profile's viscous friction is not one scale of the start profile's")
+    return float(ratios[0])
 
 
 class _Box:
@@ -448,6 +468,145 @@ def footing_changes(a: Prediction, b: Prediction) -> list[str]:
     return [o.label for o in a.orderings if o.label in other and other[o.label] != o.simulated_below]
 
 
+def fitted_values(study: Study, plan: CalibrationPlan, profile: PlantProfile, gains: Gains) -> list[float]:
+    """The plan's parameters as a calibrated profile and gains hold them (the inverse of :func:`apply`)."""
+    start = study.plant_file.profile(plan.start_profile)
+    out = []
+    for p in plan.parameters:
+        read = FITTERS[p.kind].read
+        assert read is not None, f"every fit kind reads its value back ({p.kind})"
+        out.append(read(p, profile, start, gains, plan.controller))
+    return out
+
+
+def residual_function(
+    study: Study, plan: CalibrationPlan, time_scaling: str, tests: tuple[str, ...] | None = None
+) -> Callable[[np.ndarray], np.ndarray]:
+    """u (the search's unit box) -> the log errors log(simulated / measured) of the plan's column."""
+    start = study.plant_file.profile(plan.start_profile)
+    box = _Box(plan.parameters)
+
+    def residuals(u: np.ndarray) -> np.ndarray:
+        profile, gains = apply(study, start, study.default_gains, plan.controller, plan.parameters, box.to_value(u))
+        entries = column(study, plan.controller, profile, gains, time_scaling, None, tests)
+        return np.array([math.log(max(e.simulated, 1e-9) / e.measured) for e in entries])
+
+    return residuals
+
+
+def prediction_function(
+    study: Study,
+    plan: CalibrationPlan,
+    time_scaling: str,
+    controllers: tuple[str, ...],
+    footing: Footing,
+    tests: tuple[str, ...] | None = None,
+) -> tuple[Callable[[np.ndarray], np.ndarray], list[str]]:
+    """u -> every predicted entry of ``controllers`` (simplified model) on the plant and gains at u,
+    under ``footing`` (shared: each at the calibrated controller's bandwidth u gives); and the labels."""
+    start = study.plant_file.profile(plan.start_profile)
+    box = _Box(plan.parameters)
+    labels: list[str] = []
+
+    def predictions(u: np.ndarray) -> np.ndarray:
+        profile, gains = apply(study, start, study.default_gains, plan.controller, plan.parameters, box.to_value(u))
+        if footing == "shared":
+            w = spec(plan.controller).tuning.bandwidth(gains.table(plan.controller))
+            assert w is not None
+            gains = gains.with_tables(
+                {c: study.rule_table(c, w, 1.0, gains.table(c)) for c in controllers}, note=f"shared w = {w:.4g}"
+            )
+        out = []
+        labels.clear()
+        for c in controllers:
+            for e in column(study, c, profile, gains, time_scaling, "simplified", tests):
+                out.append(e.simulated)
+                labels.append(f"{c} {e.label}")
+        return np.array(out)
+
+    return predictions, labels
+
+
+@dataclass
+class CalibrationUncertainty:
+    """A calibrated plant's parameter intervals and its predictions' intervals (linearised; see
+    :mod:`modelgen.analysis.uncertainty`), and which of the thesis's orderings the intervals decide."""
+
+    fit: Any  # FitUncertainty
+    footing: str
+    predictions: list[Any]  # PredictionInterval
+    orderings: list[dict[str, Any]]  # label, thesis_below, predicted_below, decided, kept
+    evaluations: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "fit": self.fit.to_dict(),
+            "undetermined": self.fit.undetermined,
+            "footing": self.footing,
+            "predictions": [p.to_dict() for p in self.predictions],
+            "orderings": self.orderings,
+            "evaluations": self.evaluations,
+        }
+
+
+def calibration_uncertainty(
+    study: Study,
+    plan: CalibrationPlan,
+    profile: PlantProfile,
+    gains: Gains,
+    time_scaling: str,
+    footing: Footing = "shared",
+    step: float = 0.02,
+    tests: tuple[str, ...] | None = None,
+) -> CalibrationUncertainty:
+    """The linearised intervals of the plan's parameters at a calibrated ``profile`` and ``gains``, and
+    of the predicted controllers' entries propagated from them; an ordering of two controllers on an
+    entry counts as decided when its interval excludes a tie."""
+    from modelgen.analysis.uncertainty import fit_uncertainty, ordering_decided, prediction_intervals
+
+    box = _Box(plan.parameters)
+    u = box.to_unit(fitted_values(study, plan, profile, gains))
+    fit = fit_uncertainty(
+        residual_function(study, plan, time_scaling, tests), u, [p.label for p in plan.parameters], box.to_value, step
+    )
+    controllers = (plan.controller, *plan.predict)
+    f, labels = prediction_function(study, plan, time_scaling, controllers, footing, tests)
+    intervals, G, y, spent = prediction_intervals(f, labels, fit, step)
+    measured = {}
+    plan_s = study.study_plan
+    for test in tests or plan_s.tests:
+        m = plan_s.measured[test]
+        for c in controllers:
+            for i, x in enumerate(m["max"][c]):
+                measured[f"{c} {test} max q{i + 1}"] = float(x)
+            for i, x in enumerate(m["integral"][c]):
+                measured[f"{c} {test} integral q{i + 1}"] = float(x)
+            measured[f"{c} {test} cartesian"] = float(m["cartesian"][c])
+    index = {label: k for k, label in enumerate(labels)}
+    pairs = []
+    for a_i, a in enumerate(controllers):
+        for b in controllers[a_i + 1 :]:
+            for label in labels:
+                if not label.startswith(a + " "):
+                    continue
+                entry = label[len(a) + 1 :]
+                ka, kb = index[label], index.get(f"{b} {entry}")
+                if kb is None:
+                    continue
+                thesis = measured[f"{a} {entry}"] < measured[f"{b} {entry}"]
+                predicted = bool(y[ka] < y[kb])
+                pairs.append(
+                    {
+                        "label": f"{entry}: {a} < {b}",
+                        "thesis_below": thesis,
+                        "predicted_below": predicted,
+                        "kept": thesis == predicted,
+                        "decided": ordering_decided(G[ka], G[kb], float(y[ka]), float(y[kb]), fit.covariance),
+                    }
+                )
+    return CalibrationUncertainty(fit, footing, intervals, pairs, fit.evaluations + spent)
+
+
 __all__ = [
     "Calibration",
     "Entry",
@@ -456,6 +615,8 @@ __all__ = [
     "Prediction",
     "apply",
     "calibrate",
+    "calibration_uncertainty",
+    "fitted_values",
     "column",
     "entries_from_rows",
     "footing_changes",
@@ -464,5 +625,7 @@ __all__ = [
     "ordering_text",
     "orderings",
     "predict",
+    "prediction_function",
+    "residual_function",
     "shared_bandwidth",
 ]

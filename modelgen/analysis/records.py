@@ -125,7 +125,14 @@ class SensitivityTest(_Fields):
 class SensitivityRow(_Fields):
     parameter: str
     factor: float
-    tests: dict[str, SensitivityTest]
+    tests: dict[str, SensitivityTest] = {}
+    skipped: str | None = None  # why a scaled value was not run (outside its range)
+
+    @model_validator(mode="after")
+    def _run_or_skipped(self) -> SensitivityRow:
+        if bool(self.tests) == (self.skipped is not None):
+            raise ValueError("a row has either its tests or why it was skipped")
+        return self
 
 
 class SensitivityBody(_Fields):

@@ -34,16 +34,27 @@ def sensitivity(
     client: Any = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """One row per (parameter, factor): the summed integral |E| and the largest |E|max per test."""
+    """One row per (parameter, factor): the summed integral |E| and the largest |E|max per test; a
+    scaled value the law's table refuses (Controller 2's band above 1) is a row with ``skipped``
+    saying why, and no runs."""
+    from modelgen.control.laws import check_gains
+    from modelgen.errors import DescriptionError
+
     plant = study.study_plant
     base = study.experiment_gains(plant)
     planned = []
+    skipped = []
     for name, fields in PARAMETERS.items():
         if fields[0] not in base.table(controller):
             continue
         for factor in factors:
             table = scaled_fields(base.table(controller), fields, factor)
             gains = base.with_table(controller, table, note=f"{name} x{factor}")
+            try:
+                check_gains(study.robot, gains)
+            except DescriptionError as exc:
+                skipped.append({"parameter": name, "factor": factor, "skipped": str(exc).split(": ", 1)[-1]})
+                continue
             for test in study.study_plan.tests:
                 planned.append(((name, factor, test), run_spec(study, controller, test, plant, gains=gains)))
     report = run_batch([s for _, s in planned], store, client, progress)
@@ -55,7 +66,7 @@ def sensitivity(
             "max": round(float(max(m["abs_error_max_counts"])), 1),
             "chattering_max": round(float(max(m["chattering_Nm_per_s"])), 1),
         }
-    return list(rows.values())
+    return list(rows.values()) + skipped
 
 
 __all__ = ["PARAMETERS", "sensitivity"]

@@ -229,5 +229,23 @@ def batch_options(f: Callable[..., Any]) -> Callable[..., Any]:
         "--scheduler", default=None, help="address of an existing Dask scheduler (instead of a LocalCluster)"
     )(f)
     return click.option(
-        "--workers", type=int, default=None, help="LocalCluster worker processes (default: one per core; 0: serial)"
+        "--workers",
+        type=click.IntRange(0, MAX_WORKERS),
+        default=None,
+        help=f"LocalCluster worker processes (default: one per core; 0: serial; at most {MAX_WORKERS}, and at most "
+        "4 per core)",
+        callback=_bounded_workers,
     )(f)
+
+
+MAX_WORKERS = 256  # a LocalCluster of more processes than this is a mistake, not a study
+
+
+def _bounded_workers(ctx: click.Context, param: click.Parameter, value: int | None) -> int | None:
+    """More worker processes than 4 per core only queue behind each other (and each holds a model)."""
+    import os
+
+    cores = os.cpu_count() or 1
+    if value is not None and value > 4 * cores:
+        raise click.BadParameter(f"{value} workers on {cores} cores: at most {4 * cores} (4 per core)")
+    return value

@@ -145,7 +145,7 @@ def import_urdf(
     joints of quarter-turn frames, Newton-Euler otherwise)."""
     from pathlib import Path
 
-    from modelgen.description import load_robot
+    from modelgen.description.robot import RobotSource, parse_robot
     from modelgen.description.urdf import SNAP_RAD, c_identifier, load_chain
     from modelgen.description.urdf_toml import description_toml, written_by_import
     from modelgen.fileio import write_file_atomically
@@ -159,13 +159,9 @@ def import_urdf(
     out = Path(out_file)
     if out.exists() and not (out.is_file() and written_by_import(out.read_text(errors="replace"))):
         raise ModelgenError(f"{out}: exists and was not written by modelgen import-urdf; not overwritten")
-    # checked as a description before it takes the file's place: nothing invalid is left behind
-    probe = out.with_name(f".{out.stem}.import.toml")
-    write_file_atomically(text, probe)
-    try:
-        robot = load_robot(str(probe))
-    finally:
-        probe.unlink(missing_ok=True)
+    # checked as a description, in memory and under the name it will have, before it takes the file's
+    # place: nothing invalid is left behind, no other file is touched, and an error names the --out file
+    robot = parse_robot(text.encode(), RobotSource(path=out))
     write_file_atomically(text, out)
     click.echo(
         f"{robot.name}: {robot.n} joints ({', '.join(robot.joint_names)}) from {chain.base} to {chain.tip}; wrote {out}"

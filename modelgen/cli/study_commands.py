@@ -124,6 +124,7 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
     from modelgen.analysis.calibration import calibrate as run_calibration
     from modelgen.analysis.calibration import footing_changes, ordering_text, predict, shared_bandwidth
     from modelgen.analysis.study import Study
+    from modelgen.analysis.uncertainty import paired_difference
     from modelgen.description.plant_file import profile_table
 
     study = Study(_robot(robot))
@@ -154,6 +155,15 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
         click.echo(
             f"orderings of the thesis's numbers the {footing}-footing prediction keeps: {kept} of "
             f"{len(pred.orderings)} ({ordering_text(pred.orderings)})"
+        )
+    best_r = [math.log(max(e.simulated, 1e-9) / e.measured) for e in cal.best.entries]
+    for f in cal.fits:
+        if f is cal.best:
+            continue
+        d, se = paired_difference([math.log(max(e.simulated, 1e-9) / e.measured) for e in f.entries], best_r)
+        click.echo(
+            f"time scaling {f.time_scaling} against {cal.best.time_scaling}: J differs by {d:+.4f} +- {se:.4f} "
+            f"(paired over the entries): " + ("decided by the data" if d > 2 * se else "NOT decided by the data")
         )
     changed = footing_changes(preds["shared"], preds["own"])
     click.echo(
@@ -186,6 +196,66 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
             "profile": profile_table(cal.profile),
         }
         write_file_atomically(json.dumps(data, indent=2) + "\n", Path(json_out))
+        click.echo(f"wrote {json_out}")
+
+
+@main.command()
+@robot_argument
+@click.option("--profile", "profile_name", default="calibrated", show_default=True, help="the calibrated plant profile")
+@footing_option
+@click.option(
+    "--step",
+    type=click.FloatRange(min=1e-4, max=0.2),
+    default=0.02,
+    show_default=True,
+    help="finite-difference step in the search's unit box",
+)
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="write the results as JSON")
+def uncertainty(robot: str, profile_name: str, footing: str, step: float, json_out: str | None) -> None:
+    """How well ROBOT's calibration determines its parameters, and the predictions' intervals: the
+    fitted column's log errors linearised at the calibrated profile (central differences), each
+    parameter's 95 % interval and whether the column determines it, then every predicted entry's
+    interval and which of the thesis's orderings the intervals decide. Runs 2 x (parameters) + 1
+    columns of the fitted controller and as many of each predicted one."""
+    from modelgen.analysis.calibration import calibration_uncertainty
+    from modelgen.analysis.study import Study
+
+    study = Study(_robot(robot), footing="own" if footing == "own" else "shared")
+    plan = study.plant_file.calibration
+    if plan is None:
+        raise ModelgenError(f"{study.plant_file.source}: no [calibration] table")
+    if not study.study_plan.has_measurements:
+        raise ModelgenError(f"{study.study_plan.source}: no measurements of the real robot")
+    profile = study.plant_file.profile(profile_name)
+    gains = study.experiment_gains(profile, "own")
+    scaling = study.experiment_scaling(profile) or study.study_plan.trajectory.time_scaling
+    res = calibration_uncertainty(study, plan, profile, gains, scaling, "own" if footing == "own" else "shared", step)
+    fit = res.fit
+    click.echo(
+        f"plant {profile.name}, time scaling {scaling}: {fit.numbers} numbers, residual sd {fit.residual_sd:.3f} "
+        f"(log), gradient |A^T r| / N = {fit.gradient_norm:.2e} in the unit box, singular values "
+        + ", ".join(f"{x:.3g}" for x in fit.singular_values)
+    )
+    for p in fit.parameters:
+        click.echo(
+            f"  {p.label:24s} {p.value:10.4g}  95 % [{p.low:.4g}, {p.high:.4g}]  "
+            + ("determined" if p.determined else "NOT determined by the fitted column")
+        )
+    click.echo(f"predictions ({res.footing} footing), 95 % intervals:")
+    for q in res.predictions:
+        click.echo(f"  {q.label:40s} {q.value:10.1f}  [{q.low:.1f}, {q.high:.1f}]")
+    decided = [o for o in res.orderings if o["decided"]]
+    click.echo(
+        f"orderings: {sum(o['kept'] for o in res.orderings)} of {len(res.orderings)} kept; the intervals decide "
+        f"{len(decided)}, of which {sum(o['kept'] for o in decided)} kept"
+    )
+    click.echo(f"{res.evaluations} column evaluations")
+    if json_out:
+        from pathlib import Path
+
+        from modelgen.fileio import write_file_atomically
+
+        write_file_atomically(json.dumps(res.to_dict(), indent=2) + "\n", Path(json_out))
         click.echo(f"wrote {json_out}")
 
 
@@ -359,6 +429,9 @@ def sensitivity(
     click.echo(f"{controller}: summed integral |E| (counts s) per test; largest |E|max (counts)")
     click.echo(f"{'parameter':12s} {'factor':>7s} " + " ".join(f"{t:>26s}" for t in tests))
     for r in rows:
+        if "skipped" in r:
+            click.echo(f"{r['parameter']:12s} {r['factor']:>7g} not run: {r['skipped']}")
+            continue
         cells = " ".join(f"{r['tests'][t]['integral_sum']:>12.0f} {r['tests'][t]['max']:>13.0f}" for t in tests)
         click.echo(f"{r['parameter']:12s} {r['factor']:>7g} {cells}")
     body = {"controller": controller, "factors": list(scales), "rows": rows}

@@ -41,7 +41,7 @@ def _controllers_readme(robot: Robot, entries: list[dict]) -> str:
         f"{example}_reset(&st);",
         "/* every sample period: measured q (rad), qd (rad/s), demand q_d, qd_d, qdd_d */",
         f"if ({example}_step(&par, &st, q, qd, q_d, qd_d, qdd_d, tau) == {p.upper()}_OK)",
-        f"    {p}_torque_to_command(tau, command);   /* +/- {robot.command_full_scale} drive commands */",
+        f"    {p}_torque_to_command(tau, command);   /* +/- {robot.command_full_scale} drive commands; 0 = OK */",
         "```",
         "",
         "| controller | computes | sample period | cost of `_step` |",

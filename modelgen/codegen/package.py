@@ -187,7 +187,12 @@ def robot_subject(robot: Robot, route: str) -> PackageSubject:
             else ""
         ),
         motors=[
-            {"name": m.name, "limit": repr(float(m.torque_limit)), "unit": robot.motor_units(i).torque}
+            {
+                "name": m.name,
+                "limit": repr(float(m.torque_limit)),
+                "unit": robot.motor_units(i).torque,
+                "description": m.description,
+            }
             for i, m in enumerate(robot.data.motors)
         ],
         counts_per_rev=robot.data.robot.encoder_counts_per_rev,
@@ -348,6 +353,8 @@ def render_model_package(
         "route": subject.route,
         "units": subject.units,
         "status_codes": {"OK": 0, "ERR_NONFINITE_INPUT": 1, "ERR_NONFINITE_RESULT": 2},
+        # each motor's C name, torque limit and what it drives (an imported URDF's joint, by its own name)
+        "motors": subject.motors,
         "functions": [
             {
                 "name": f.c_name,

@@ -27,7 +27,7 @@ from typing import Annotated, Any, Literal
 
 import casadi as ca
 import numpy as np
-from pydantic import Field, ValidationError, create_model
+from pydantic import Field, ValidationError, create_model, model_validator
 
 from modelgen.control.registry import ControllerSpec, Parameter, State, TuningRule, register, registry, spec
 from modelgen.description import Gains, Robot
@@ -537,16 +537,16 @@ _LAM = Parameter("lam", "1/s")
 _K1 = Parameter("k1", "N m/rad")
 _K2 = Parameter("k2", "N m s/rad")
 _ZONES = (
-    Parameter("gamma", "rad"),
-    Parameter("delta", "rad/s (the zone measure of S)"),
-    Parameter("k1_zone2", "factor"),
-    Parameter("k1_zone1", "factor"),
-    Parameter("k2_zone3", "factor"),
-    Parameter("psi_k1_divisor", "divisor"),
-    Parameter("psi_k2_divisor", "divisor"),
+    Parameter("gamma", "rad", minimum=0.0, exclusive_minimum=True),
+    Parameter("delta", "rad/s (the zone measure of S)", minimum=0.0, exclusive_minimum=True),
+    Parameter("k1_zone2", "factor", maximum=1.0),
+    Parameter("k1_zone1", "factor", maximum=1.0),
+    Parameter("k2_zone3", "factor", maximum=1.0),
+    Parameter("psi_k1_divisor", "divisor", minimum=1.0),
+    Parameter("psi_k2_divisor", "divisor", minimum=1.0),
 )
 _PSI = (
-    Parameter("psi_radius", "counts", per_motor=False),
+    Parameter("psi_radius", "counts", per_motor=False, minimum=0.0, exclusive_minimum=True),
     Parameter(
         "psi_centre_a", "counts, first Psi coordinate (the data file's literal value; the placement decides)", False
     ),
@@ -618,7 +618,11 @@ register(
     ControllerSpec(
         "adaptive",
         "Slotine-Li adaptive law (eq. 35-38)",
-        (_LAM, Parameter("kr", "N m s/rad"), Parameter("gamma", "1/s (relative adaptation rate)", per_motor=False)),
+        (
+            _LAM,
+            Parameter("kr", "N m s/rad"),
+            Parameter("gamma", "1/s (relative adaptation rate)", per_motor=False, minimum=0.0),
+        ),
         _adaptive,
         State.ADAPTIVE,
         feedforward=True,
@@ -667,10 +671,10 @@ register(
             _KI,
             _WINDUP,
             *_ZONES,
-            Parameter("band", "fraction of each zone limit"),
+            Parameter("band", "fraction of each zone limit", minimum=0.0, maximum=1.0, exclusive_minimum=True),
             *_PSI,
-            Parameter("psi_inner", "counts", False),
-            Parameter("psi_outer", "counts", False),
+            Parameter("psi_inner", "counts", False, minimum=0.0, exclusive_minimum=True),
+            Parameter("psi_outer", "counts", False, minimum=0.0, exclusive_minimum=True),
         ),
         SlidingMode(_zone_bound(False), _sign, has_gravity=False, integral=True),
         State.INTEGRATOR,
@@ -695,12 +699,21 @@ def _law_table(law: ControllerSpec, n: int | None, documented: bool = False) -> 
     """One law's table for ``n`` motors (None: any number, for the format's documentation, where the
     zone data is typed too; validation leaves it to zone_options, whose errors name the motors)."""
     length = Field(min_length=n, max_length=n) if n is not None else Field(min_length=1)
+
+    def value_type(p: Parameter) -> Any:
+        base = Gain if p.per_motor else Scalar
+        if p.minimum is None and p.maximum is None:
+            return base
+        lower = p.minimum if p.minimum is not None and not p.exclusive_minimum else None
+        above = p.minimum if p.minimum is not None and p.exclusive_minimum else None
+        return Annotated[base, Field(ge=lower, gt=above, le=p.maximum)]
+
     fields: dict[str, Any] = {
-        p.name: (Annotated[list[Gain], length], Field(description=f"{p.unit}, one per motor"))
+        p.name: (Annotated[list[value_type(p)], length], Field(description=f"{p.unit}, one per motor"))  # type: ignore[misc]
         for p in law.parameters
         if p.per_motor
     }
-    fields |= {p.name: (Scalar, Field(description=p.unit)) for p in law.parameters if not p.per_motor}
+    fields |= {p.name: (value_type(p), Field(description=p.unit)) for p in law.parameters if not p.per_motor}
     fields |= {
         "sample_period": (Period, Field(DEFAULT_SAMPLE_PERIOD, description="The step's sample period, s.")),
         "doc": (str, Field("", description="Free text for the generated header (filtered into a comment).")),
@@ -726,7 +739,21 @@ def _law_table(law: ControllerSpec, n: int | None, documented: bool = False) -> 
         }
     elif law.zones:  # read by zone_options, which checks them
         fields |= {key: (Any, None) for key in _ZONE_DATA}
-    return create_model(f"{law.name}_gains", __base__=StrictModel, __doc__=f"[{law.name}]: {law.summary}.", **fields)
+    model = create_model(f"{law.name}_gains", __base__=_LawTable, __doc__=f"[{law.name}]: {law.summary}.", **fields)
+    return model
+
+
+class _LawTable(StrictModel):
+    """A law's table: the checks across fields (Controller 2's transition circles around the Psi radius)."""
+
+    @model_validator(mode="after")
+    def _circles_in_order(self) -> _LawTable:
+        inner, radius, outer = (getattr(self, k, None) for k in ("psi_inner", "psi_radius", "psi_outer"))
+        if inner is not None and outer is not None and not inner < outer:
+            raise ValueError(f"psi_inner ({inner}) must be below psi_outer ({outer})")
+        if inner is not None and radius is not None and outer is not None and not inner <= radius <= outer:
+            raise ValueError(f"psi_radius ({radius}) must lie between psi_inner ({inner}) and psi_outer ({outer})")
+        return self
 
 
 @functools.cache
@@ -903,6 +930,11 @@ def check_gains(robot: Robot, gains: Gains) -> None:
             needed.append("simplified")  # a model-free law (PID, PD) needs no simplified models
         for field in needed:
             getattr(robot, field)  # the description's one-line error where it is missing
+    for name, value in gains.tables.items():
+        if name in known and not isinstance(value, dict):
+            raise DescriptionError(
+                gains.source, name, f"must be a table of the law's fields (got {type(value).__name__})"
+            )
     for name in gains.controllers:
         law = known.get(name)
         if law is None:

@@ -80,6 +80,11 @@ class Parameter:
     name: str
     unit: str
     per_motor: bool = True  # a list of one value per motor; otherwise one scalar
+    # the values that mean something (checked when a data file is read); None: the type's own range
+    # (a gain >= 0, a scalar any finite number), exclusive: the minimum itself is refused
+    minimum: float | None = None
+    maximum: float | None = None
+    exclusive_minimum: bool = False
 
 
 @dataclass(frozen=True)

@@ -549,13 +549,22 @@ def resolve_urdf_path(file: str, source: RobotSource, where: str) -> Path:
 
     if file.startswith("package://"):
         package, _, rest = file[len("package://") :].partition("/")
+        if not package or package in (".", "..") or "/" in package or "\\" in package:
+            raise DescriptionError(where, "urdf.file", f"{file!r}: package:// needs a package name")
         roots = [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
         for root in roots:
-            for candidate in (root / package / rest, root / rest) if root.name == package else (root / package / rest,):
-                if candidate.is_file():
-                    return candidate
+            for top in (root / package, root) if root.name == package else (root / package,):
+                candidate = top / rest
+                if not candidate.is_file():
+                    continue
+                # inside the package, with every link resolved: no '..' or symlink leaves it
+                if not candidate.resolve().is_relative_to(top.resolve()):
+                    raise DescriptionError(
+                        where, "urdf.file", f"{file!r} resolves to {candidate.resolve()}, outside package {package!r}"
+                    )
+                return candidate
         raise DescriptionError(
-            where, "urdf.file", f"package {package!r} not found in ROS_PACKAGE_PATH ({len(roots)} folders)"
+            where, "urdf.file", f"{file!r}: package {package!r} not found in ROS_PACKAGE_PATH ({len(roots)} folders)"
         )
     base = source.path.parent if source.path is not None else Path.cwd()
     return base / file
@@ -704,11 +713,11 @@ def _finite(values, file, field, what="value"):
     return arr
 
 
-def _unique(names, file, section):
+def _unique(names, file, section, problem="duplicate name"):
     seen = set()
     for i, name in enumerate(names):
         if name in seen:
-            raise DescriptionError(file, f"{section}[{i}] ({name}).name", "duplicate name")
+            raise DescriptionError(file, f"{section}[{i}] ({name}).name", problem)
         seen.add(name)
 
 
@@ -741,22 +750,40 @@ def c_identifier_problem(name: str) -> str | None:
     return None
 
 
+# names the package's build files give meaning to: CMake's reserved targets (the package's library is
+# a target named after the robot), the C and maths libraries (-lc, -lm) and the Makefile's own targets
+RESERVED_ROBOT_NAMES = frozenset(
+    "all help install preinstall clean edit_cache rebuild_cache test package package_source zero_check "
+    "run_tests list_install_components install_local install_strip depend c m firmware bench".split()
+)
+
+
 def _check_semantics(d: DescriptionFile, f: str) -> None:
     r = d.robot
     if not re.fullmatch(r"[a-z][a-z0-9_]{0,30}", r.name):
         raise DescriptionError(
             f, "robot.name", f"must be a lower-case C identifier (it prefixes the generated API), got {r.name!r}"
         )
+    if r.name in RESERVED_ROBOT_NAMES or r.name.startswith("cmake"):
+        raise DescriptionError(
+            f, "robot.name", f"{r.name!r} is reserved by CMake, make or the C libraries the package links; rename it"
+        )
     if not (math.isfinite(r.gravity) and 0.0 <= r.gravity <= 100.0):
         raise DescriptionError(f, "robot.gravity", f"must be in [0, 100] m/s^2 (got {r.gravity})")
     if not (math.isfinite(r.base_height) and abs(r.base_height) <= MAX_LENGTH_M):
         raise DescriptionError(f, "robot.base_height", f"not a plausible length in metres (got {r.base_height})")
-    if r.encoder_counts_per_rev is not None and r.encoder_counts_per_rev <= 0:
-        raise DescriptionError(f, "robot.encoder_counts_per_rev", "must be positive")
-    if r.command_full_scale is not None and r.command_full_scale <= 0:
-        raise DescriptionError(f, "robot.command_full_scale", "must be positive")
-    if r.encoder_counts_per_m is not None and r.encoder_counts_per_m <= 0:
-        raise DescriptionError(f, "robot.encoder_counts_per_m", "must be positive")
+    # integers the generated C holds exactly: counts in a long (32 bits at least), the command in an
+    # int, exact in float32 so that round(tau / limit * full scale) never casts beyond INT_MAX
+    for key, most in (
+        ("encoder_counts_per_rev", MAX_ENCODER_COUNTS),
+        ("encoder_counts_per_m", MAX_ENCODER_COUNTS),
+        ("command_full_scale", MAX_COMMAND_FULL_SCALE),
+    ):
+        value = getattr(r, key)
+        if value is not None and not 0 < value <= most:
+            digits = str(value)
+            shown = digits if len(digits) <= 16 else f"an integer of {len(digits.lstrip('-'))} digits"
+            raise DescriptionError(f, f"robot.{key}", f"must be in [1, {most:,}] (got {shown})")
 
     named: list[tuple[str, list[str]]] = [
         ("joints", [j.name for j in d.joints]),
@@ -767,18 +794,23 @@ def _check_semantics(d: DescriptionFile, f: str) -> None:
             problem = c_identifier_problem(name)
             if problem:
                 raise DescriptionError(f, f"{section}[{i}].name", f"{problem}: it names C symbols and comments")
-    _unique([j.name for j in d.joints], f, "joints")
-    _unique([m.name for m in d.motors], f, "motors")
+    # upper-cased in the header's macros (ROBOT_TORQUE_LIMIT_Q1): distinct after case folding too
+    _unique(
+        [j.name.casefold() for j in d.joints], f, "joints", "duplicate name (ignoring case: the C macros upper-case it)"
+    )
+    _unique(
+        [m.name.casefold() for m in d.motors], f, "motors", "duplicate name (ignoring case: the C macros upper-case it)"
+    )
     _unique([fr.name for fr in d.frames], f, "frames")
     _unique([b.name for b in d.bodies], f, "bodies")
     if not d.joints:
         raise DescriptionError(f, "joints", "at least one joint is needed")
     if len(d.motors) != len(d.joints):
         raise DescriptionError(f, "motors", f"{len(d.motors)} motors for {len(d.joints)} joints; need one each")
-    joints = {j.name for j in d.joints}
-    motors = {m.name for m in d.motors}
+    joints = {j.name.casefold() for j in d.joints}
+    motors = {m.name.casefold() for m in d.motors}
     if joints & motors:
-        raise DescriptionError(f, "motors", f"names shared with joints: {sorted(joints & motors)}")
+        raise DescriptionError(f, "motors", f"names shared with joints (ignoring case): {sorted(joints & motors)}")
 
     for i, j in enumerate(d.joints):
         where = f"joints[{i}] ({j.name})"
@@ -803,8 +835,10 @@ def _check_semantics(d: DescriptionFile, f: str) -> None:
             )
         for key in ("encoder_counts_per_rev", "encoder_counts_per_m"):
             value = getattr(m, key)
-            if value is not None and value <= 0:
-                raise DescriptionError(f, f"{where}.{key}", f"must be positive (got {value})")
+            if value is not None and not 0 < value <= MAX_ENCODER_COUNTS:
+                digits = str(value)
+                shown = digits if len(digits) <= 16 else f"an integer of {len(digits.lstrip('-'))} digits"
+                raise DescriptionError(f, f"{where}.{key}", f"must be in [1, {MAX_ENCODER_COUNTS:,}] (got {shown})")
         for key, hi in (("rotor_inertia", 1e3), ("viscous_friction", 1e6), ("coulomb_friction", 1e7)):
             value = getattr(m, key)
             if not (math.isfinite(value) and 0.0 <= value <= hi):
@@ -1020,6 +1054,8 @@ def sample_kind(options: SimplifiedOptions, n: int) -> str:
 MAX_GRAVITY_HARMONICS = 8
 # members of the simplified family with a constant M and constant Coriolis coefficients (model/simplified.py)
 CONTROLLER_MODELS = ("eq96", "eq96_gravity", "eq96_gravity_fit")
+MAX_ENCODER_COUNTS = 2**31 - 1  # counts per revolution or metre: a C long holds a turn's worth
+MAX_COMMAND_FULL_SCALE = 2**24  # exact in float32, well inside an int
 
 
 def _check_simplified(d, f):

@@ -225,6 +225,9 @@ def _parse(text: str, source: str) -> Any:
     import urdf_parser_py.xml_reflection.core as core
     from urdf_parser_py.urdf import URDF
 
+    if re.search(r"<!\s*(DOCTYPE|ENTITY)", text, flags=re.IGNORECASE):
+        # entities (external, parameter, or nested to blow up) are never resolved: refused outright
+        raise DescriptionError(source, "(file)", "declares a DOCTYPE or an ENTITY, which modelgen does not read")
     messages: list[str] = []
     previous = core.on_error
     core.on_error = messages.append  # the parser prints what it ignores (e.g. unknown attributes)
@@ -257,6 +260,14 @@ def parse_chain(
 ) -> Chain:
     urdf = _parse(text, source)
     r = _Reader(source, snap_rad)
+    for kind, items in (("link", urdf.links), ("joint", urdf.joints)):
+        seen: set[str] = set()
+        for item in items:
+            if item.name in seen:
+                raise r.error(
+                    f"{kind}[{item.name}]", f"is defined twice (a {kind} name must be unique, as urdfdom requires)"
+                )
+            seen.add(item.name)
     links = {link.name: link for link in urdf.links}
     if not links:
         raise r.error("(file)", "has no links")
@@ -350,6 +361,14 @@ def parse_chain(
         if abs(norm - 1.0) > 1e-9:
             r.notes.append(f"joint[{j.name}].axis: normalised (its length was {norm:.6g})")
         lim = j.limit
+        if (
+            lim is not None
+            and j.type != "continuous"
+            and lim.lower is not None
+            and lim.upper is not None
+            and float(lim.lower) > float(lim.upper)
+        ):
+            raise r.error(f"joint[{j.name}].limit", f"lower {lim.lower} is above upper {lim.upper}")
         joints.append(
             ChainJoint(
                 j.name,

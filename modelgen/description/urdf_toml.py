@@ -26,6 +26,21 @@ ENCODER_COUNTS = 4096
 COMMAND_FULL_SCALE = 2047
 
 
+JOINT_NAME_MAX = 31 - len("_motor")  # a joint's motor is JOINT_motor, a C identifier of at most 31
+
+
+def fitted_name(name: str, limit: int = JOINT_NAME_MAX) -> str:
+    """``name`` within ``limit`` characters: itself if it fits, else its head and a stable hash of the
+    whole name (sha256, 6 hex digits), so that two long names stay distinct and the map is the same
+    on every import."""
+    import hashlib
+
+    if len(name) <= limit:
+        return name
+    digest = hashlib.sha256(name.encode()).hexdigest()[:6]
+    return f"{name[: limit - 7].rstrip('_')}_{digest}"
+
+
 def _unique(names: list[str]) -> list[str]:
     out: list[str] = []
     for n in names:
@@ -48,7 +63,7 @@ def description_data(chain: Chain, name: str) -> tuple[dict, list[str], list[str
     joints whose limits were not stated and those without a range."""
     if c_identifier(name) != name or name != name.lower():
         raise ModelgenError(f"--name: must be a lower-case C identifier (got {name!r})")
-    joints = _unique([c_identifier(j.name, "joint").lower() for j in chain.joints])
+    joints = _unique([fitted_name(c_identifier(j.name, "joint").lower()) for j in chain.joints])
     frames = _unique([f"{j}_link" for j in joints])
     bodies = _unique([c_identifier(b.links[0] if b.links else f, "body").lower() + "_body" for b, f in
                       zip(chain.bodies, frames)])  # fmt: skip

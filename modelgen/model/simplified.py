@@ -140,6 +140,8 @@ def gravity_basis(terms: tuple[GravityTerm, ...] | list[GravityTerm], u: Any, co
 def basis_matrix(terms: tuple[GravityTerm, ...] | list[GravityTerm], u: np.ndarray) -> np.ndarray:
     """The terms at input angles ``u`` (..., inputs), stacked in the last axis (..., terms)."""
     u = np.asarray(u, dtype=float)
+    if not terms:  # a robot whose gravity is identically zero: a fit of no terms
+        return np.zeros((*u.shape[:-1], 0))
     parts = gravity_basis(terms, np.moveaxis(u, -1, 0), np.cos, np.sin)
     return np.stack([np.ones(u.shape[:-1]) if x is None else x for x in parts], axis=-1)
 
@@ -184,6 +186,8 @@ def fit_gravity(model: DynamicsModel, ref: Reference) -> GravityFit:
 
     def solve(terms: list[GravityTerm]) -> tuple[np.ndarray, np.ndarray]:
         A = basis_matrix(terms, u)
+        if not terms:
+            return A, np.zeros((0, G.shape[1]))
         return A, np.linalg.lstsq(A, G, rcond=None)[0]
 
     A, coef = solve(terms)

@@ -900,8 +900,11 @@ def _montecarlo_section(robot, rec, budgets=None) -> Section:
 def _sensitivity_section(robot, rec, budgets=None) -> Section:
     from modelgen.report import plots
 
-    sec = Section(f"Sensitivity of {rec['controller']} to Delta, Gamma and the Psi radius")
-    tests = list(rec["rows"][0]["tests"]) if rec["rows"] else []
+    sec = Section(f"Sensitivity of {rec['controller']} to its zone values")
+    skipped = [r for r in rec["rows"] if "skipped" in r]
+    rows = [r for r in rec["rows"] if "skipped" not in r]
+    rec = {**rec, "rows": rows}
+    tests = list(rows[0]["tests"]) if rows else []
     sec.text.append(
         f"From {rec['path']} (`modelgen sensitivity`, plant `{rec['plant']}`): each parameter scaled alone by "
         + ", ".join(f"{f:g}" for f in rec["factors"])
@@ -921,6 +924,12 @@ def _sensitivity_section(robot, rec, budgets=None) -> Section:
     sec.figures.append(
         Figure("sensitivity.png", "Errors against each parameter's scale", plots.sensitivity_lines(rec["rows"], tests))
     )
+    if skipped:
+        sec.text.append(
+            "Not run (outside the parameter's range): "
+            + "; ".join(f"{r['parameter']} x{r['factor']:g} ({r['skipped']})" for r in skipped)
+            + "."
+        )
     return sec
 
 
@@ -1082,12 +1091,17 @@ class Report:
     cites_thesis: bool = True  # False: every text without the thesis's citations (another robot's report)
 
     def files(self) -> dict[str, bytes]:
-        env = environment("report", autoescape=jinja2.select_autoescape(["html"]))
-        env.filters["code"] = _code_spans
+        # every value escaped in the page (the templates are named *.html.j2, which an extension-based
+        # autoescape would miss); in the Markdown, anything that would open an HTML tag is neutralised
+        html = environment("report", autoescape=True)
+        html.filters["code"] = _code_spans
+        md = environment("report")
+        md.finalize = _markdown_safe
+        md.filters["code"] = _markdown_safe
         ctx = {"title": self.title, "sections": self.sections, "provenance": self.data["provenance"]}
         texts = {
-            "report.md": env.get_template("report.md.j2").render(ctx),
-            "report.html": env.get_template("report.html.j2").render(ctx),
+            "report.md": md.get_template("report.md.j2").render(ctx),
+            "report.html": html.get_template("report.html.j2").render(ctx),
             "report.json": json.dumps(self.data, indent=2, sort_keys=True, default=_json_default) + "\n",
         }
         out = {name: cited(text, self.cites_thesis).encode() for name, text in texts.items()}
@@ -1095,6 +1109,17 @@ class Report:
             for f in s.figures:
                 out[f"figures/{f.name}"] = f.png
         return out
+
+
+def _markdown_safe(value: Any) -> Any:
+    """A value for the Markdown page: a ``<`` that could open an HTML tag, comment or declaration
+    (followed by a letter, ``/``, ``!`` or ``?``) and every ``&`` become entities, so no text the user
+    wrote (a title, a path, a file name) becomes HTML where the Markdown is rendered."""
+    import re
+
+    if not isinstance(value, str):
+        return value
+    return re.sub(r"<(?=[A-Za-z/!?])", "&lt;", value.replace("&", "&amp;"))
 
 
 def _code_spans(text: str):

@@ -165,7 +165,11 @@ int main(void)
       stop(status, k);
       return 1;
     }
-    planar2_torque_to_command_f32(tau, command);
+    status = planar2_torque_to_command_f32(tau, command);
+    if (status != PLANAR2_OK) {
+      stop(status, k);
+      return 1;
+    }
     planar2_write_command(command);
     if (overruns != 0u || tick_pending) {
       stop(FIRMWARE_OVERRUN, k);

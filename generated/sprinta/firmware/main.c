@@ -169,7 +169,11 @@ int main(void)
       stop(status, k);
       return 1;
     }
-    sprinta_torque_to_command_f32(tau, command);
+    status = sprinta_torque_to_command_f32(tau, command);
+    if (status != SPRINTA_OK) {
+      stop(status, k);
+      return 1;
+    }
     sprinta_write_command(command);
     if (overruns != 0u || tick_pending) {
       stop(FIRMWARE_OVERRUN, k);

@@ -1,0 +1,82 @@
+"""The calibration's linearised intervals (issue 23): the covariance against the closed form of linear
+least squares, coverage of known truths over random draws, a parameter the data cannot see, and the
+SPRINTA's calibrated profile read back into the fitted parameters."""
+
+import math
+
+import numpy as np
+import pytest
+
+from modelgen.analysis.uncertainty import fit_uncertainty, ordering_decided, paired_difference
+
+
+def _linear_problem(rng, n=21, p=3, sigma=0.02):
+    X = rng.normal(size=(n, p))
+    truth = rng.uniform(0.35, 0.65, p)
+    y = X @ truth + sigma * rng.normal(size=n)
+    fit = np.linalg.lstsq(X, y, rcond=None)[0]
+    return X, y, truth, fit
+
+
+def test_covariance_is_linear_least_squares_closed_form():
+    rng = np.random.default_rng(0)
+    X, y, truth, fit = _linear_problem(rng)
+    res = fit_uncertainty(lambda u: X @ u - y, fit, ["a", "b", "c"], lambda u: list(u))
+    r = X @ fit - y
+    s2 = r @ r / (len(y) - 3)
+    np.testing.assert_allclose(res.covariance, s2 * np.linalg.inv(X.T @ X), rtol=1e-8)
+    assert res.gradient_norm < 1e-10  # the least-squares solution is stationary
+    assert res.residual_sd == pytest.approx(math.sqrt(s2))
+
+
+def test_intervals_cover_known_truths_in_at_least_90_percent_of_draws():
+    """Coverage measured over 200 draws of a 3-parameter problem with 21 noisy numbers (the
+    calibration's shape): each 95 % interval should hold its truth about 95 % of the time."""
+    rng = np.random.default_rng(1)
+    hits, total = 0, 0
+    for _ in range(200):
+        X, y, truth, fit = _linear_problem(rng)
+        res = fit_uncertainty(lambda u, X=X, y=y: X @ u - y, fit, ["a", "b", "c"], lambda u: list(u))
+        for p, t in zip(res.parameters, truth):
+            hits += p.low <= t <= p.high
+            total += 1
+    assert hits / total >= 0.90, hits / total
+
+
+def test_a_parameter_the_residuals_do_not_see_is_not_determined():
+    rng = np.random.default_rng(2)
+    X, y, truth, fit = _linear_problem(rng, p=2)
+    f = lambda u: X @ u[:2] - y  # noqa: E731  (u[2] moves nothing)
+    res = fit_uncertainty(f, np.array([*fit, 0.5]), ["a", "b", "blind"], lambda u: list(u))
+    assert [p.determined for p in res.parameters] == [True, True, False]
+    assert res.undetermined == ["blind"]
+    assert res.parameters[2].low == 0.0 and res.parameters[2].high == 1.0
+
+
+def test_ordering_and_paired_difference_closed_forms():
+    cov = np.diag([0.01, 0.04])
+    ga, gb = np.array([1.0, 0.0]), np.array([0.0, 1.0])
+    # log(a / b) = log(1 / 2) = -0.693, sd sqrt(0.05) = 0.224: decided
+    assert ordering_decided(ga, gb, 1.0, 2.0, cov)
+    assert not ordering_decided(ga, gb, 1.0, 1.2, cov)  # log 1/1.2 = -0.18 < 1.96 * 0.224
+    d, se = paired_difference([1.0, 2.0, 3.0], [1.0, 1.0, 1.0])
+    assert d == pytest.approx((0 + 3 + 8) / 3) and se == pytest.approx(np.std([0, 3, 8], ddof=1) / math.sqrt(3))
+
+
+def test_the_calibrated_profile_reads_back_into_its_fitted_values(sprinta_study):
+    """fitted_values inverts apply: applying the values read from the SPRINTA's calibrated profile and
+    experiment gains to the start profile gives that profile and the experiment's PID table."""
+    from modelgen.analysis.calibration import apply, fitted_values
+
+    study = sprinta_study
+    plan = study.plant_file.calibration
+    calibrated = study.plant_file.profile("calibrated")
+    gains = study.experiment_gains(calibrated, "own")
+    values = fitted_values(study, plan, calibrated, gains)
+    start = study.plant_file.profile(plan.start_profile)
+    profile, fitted_gains = apply(study, start, study.default_gains, plan.controller, plan.parameters, values)
+    assert profile.friction == calibrated.friction
+    assert profile.amplifier_bandwidth_hz == pytest.approx(calibrated.amplifier_bandwidth_hz, rel=1e-12)
+    assert profile.delay_fraction == calibrated.delay_fraction
+    for k, v in study.study_plan.experiment.gains["pid"].items():
+        np.testing.assert_allclose(fitted_gains.table("pid")[k], v, rtol=1e-12)
