@@ -10,7 +10,7 @@ Each function is one stage of the pipeline and takes the objects the earlier one
     files = api.generate(derived, gains)            # the firmware package, file name -> bytes
     api.write_package(files, "out/sprinta")
     result = api.simulate(derived, gains, "controller2", "straight_line")
-    print(result.metrics["abs_error_max_counts"])
+    print(result.metrics["abs_error_max_counts"])  # result.metrics["provenance"]: what ran
 
 :class:`~modelgen.analysis.study.Study` memoises runs over many controllers and tests, and
 :mod:`modelgen.pipeline` runs every stage as `modelgen build` does.
@@ -23,15 +23,13 @@ from pathlib import Path
 from modelgen.analysis.study import RunRequest, Study
 from modelgen.codegen import PRECISIONS, package_files
 from modelgen.codegen import write_package as _write_package
-from modelgen.control import Controller, build_controller, build_controllers, registry
+from modelgen.control import Controller, build_controllers, registry
 from modelgen.description import Gains, Robot, load_gains, load_robot, load_study
 from modelgen.description.plant_file import PlantProfile
 from modelgen.errors import ModelgenError
 from modelgen.model.bundle import DerivedModel
 from modelgen.sim.engines import GENERATED_F32, Engine
 from modelgen.sim.simulation import SimulationConfig, SimulationResult
-from modelgen.sim.simulation import simulate as _simulate
-from modelgen.sim.trajectory import make_trajectory
 
 
 def derive(robot: Robot) -> DerivedModel:
@@ -71,23 +69,21 @@ def simulate(
     model: str = "simplified",
     model_scale: float = 1.0,
     config: SimulationConfig | None = None,
+    plant: str | None = None,
+    time_scaling: str | None = None,
+    footing: str = "shared",
 ) -> SimulationResult:
-    """One closed-loop run of the Python reference loop (full-model plant, what firmware sees)."""
-    robot = derived.robot
-    ctl = build_controller(
-        robot,
-        controller,
-        derived.specs,
-        derived.family,
-        gains,
-        model=model,
-        model_scale=model_scale,
-        symbolic_model=derived.model,
-    )
-    options = load_study(robot).trajectory  # the time scaling of the robot's study file
-    return _simulate(
-        robot, derived.specs, ctl, make_trajectory(robot, trajectory, options), config or SimulationConfig()
-    )
+    """One closed-loop run of the Python reference loop with ``modelgen simulate``'s defaults: the
+    robot's study plant (``plant="ideal"``: the rigid model), on a calibrated plant the study file's
+    experiment time scaling and footing (``footing="own"``: each law's own gains), ``gains`` as the
+    robot's data file. ``result.metrics["provenance"]`` says what ran (plant, time scaling, gains,
+    bandwidth, engine)."""
+    study = Study(derived.robot, gains, derived=derived, footing="own" if footing == "own" else "shared")
+    profile = study.plant_file.profile(plant)
+    return run_engine(
+        study, controller, trajectory, Engine.PYTHON, model, model_scale, config or SimulationConfig(), profile,
+        time_scaling,
+    )  # fmt: skip
 
 
 def run_engine(

@@ -138,15 +138,13 @@ def simulate_stage(study: Study, progress: Progress) -> list[ComparisonRow] | No
     plan = study.comparison_plan()
     if not plan or study.gains is None:
         return None
-    sc = study.study_plan.scaling_comparison
-    extra = len(sc.scalings) * len(study.study_plan.tests) if sc else 0
-    total = len(plan) + extra + study.footing_runs()
-    with progress.stage(f"simulate the tests ({total} closed-loop runs)", total=total):
-        rows = study.comparison(progress=lambda *a: progress.advance())
-        # memoised for the report: the demands' time scalings, and the comparison's other footing
-        study.scaling_comparison(progress=lambda *a: progress.advance())
-        study.footing_comparison(progress=lambda *a: progress.advance())
-        return rows
+    requests = study.build_requests()
+    total = len(requests)
+    with progress.stage(f"simulate the tests ({total} closed-loop runs, one process per core)", total=total):
+        # every run the tables and the report read, in parallel and memoised: the comparison, the
+        # demands' time scalings and the comparison under the other footing
+        study.prefetch(requests, progress=progress.advance)
+        return study.comparison()
 
 
 def accuracy_stage(study: Study) -> AccuracyReport:

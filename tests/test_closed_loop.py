@@ -155,3 +155,23 @@ def test_simulate_bad_controller_is_one_line(tmp_path):
         text=True,
     )
     assert proc.returncode == 2 and "unknown controller 'lqr'" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_parallel_prefetch_gives_the_serial_loop_bit_for_bit(sprinta, sprinta_study):
+    """Issue 25: the build's runs in forked processes (Study.prefetch) are the serial loop's runs,
+    arrays and metrics bit for bit, memoised as run() memoises them (a second prefetch runs none)."""
+    plant = sprinta_study.study_plant
+    requests = [
+        RunRequest("pid", "circle", plant=plant, time_scaling="trapezoidal"),
+        RunRequest("controller2", "straight_line", plant=plant),
+        RunRequest("pid", "straight_line"),  # the ideal plant
+    ]
+    serial = [sprinta_study.run(r, keep=False) for r in requests]
+    study = Study(sprinta, derived=sprinta_study.derived)
+    assert study.prefetch(requests, workers=2) == 3
+    assert study.prefetch(requests, workers=2) == 0
+    for r, s in zip(requests, serial):
+        p = study.run(r)
+        for name in ("t", "q", "qd", "tau", "q_measured"):
+            np.testing.assert_array_equal(getattr(p, name), getattr(s, name))
+        assert json.dumps(p.metrics, sort_keys=True) == json.dumps(s.metrics, sort_keys=True)

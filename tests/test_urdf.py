@@ -306,3 +306,48 @@ def test_cli_writes_a_package_and_refuses_bad_files_without_a_traceback(tmp_path
     assert res.returncode == 2 and "Traceback" not in res.stderr  # 2: bad input, as for a TOML description
     assert f"{bad}: link[a].inertial.mass: must be > 0 kg" in res.stderr
     assert not (tmp_path / "none").exists()
+
+
+@pytest.mark.parametrize(
+    "rpy", ["0.3 0.5 0.0", "3.141592653589793 0 0", "1.5707963267948966 0 0"], ids=["tilted", "inverted", "sideways"]
+)
+def test_gravity_is_the_roots_for_a_base_link_that_is_not_upright(rpy, tmp_path):
+    """Issue 24: a chain taken from a --base link turned against the URDF's root gets the root's
+    gravity (carried into the base's frame), and says so in a note: G equals Pinocchio's model of the
+    whole URDF to 1e-12, as do M and C."""
+    links = "".join(
+        f'<link name="l{i}"><inertial><mass value="{1.0 + i}"/><origin xyz="0.1 0.02 0.01"/>'
+        f'<inertia ixx="0.01" iyy="0.02" izz="0.015" ixy="0.001" ixz="0" iyz="0"/></inertial></link>'
+        for i in (1, 2, 3)
+    )
+    joints = "".join(
+        f'<joint name="j{i}" type="revolute"><parent link="{"base_link" if i == 1 else f"l{i - 1}"}"/>'
+        f'<child link="l{i}"/><origin xyz="0.2 0 0.05" rpy="0.1 0.2 0"/><axis xyz="{axis}"/>'
+        f'<limit lower="-2" upper="2" effort="10" velocity="3"/></joint>'
+        for i, axis in zip((1, 2, 3), ("0 0 1", "0 1 0", "1 0 0"))
+    )
+    text = (
+        '<robot name="tilted"><link name="world"/><link name="base_link"/>'
+        f'<joint name="mount" type="fixed"><parent link="world"/><child link="base_link"/>'
+        f'<origin xyz="0 0 0.5" rpy="{rpy}"/></joint>{links}{joints}</robot>'
+    )
+    chain = parse_chain(text, "tilted.urdf", base="base_link", snap_rad=0.0)
+    assert any("not aligned with the URDF's root world" in n for n in chain.notes), chain.notes
+    model = pinocchio_chain(text, chain, from_text=True)
+    worst = compare(chain, model, generated_library(chain, tmp_path), 200, seed=9)
+    assert worst["gravity"] < 1e-12 and all(v < 1e-12 for k, v in worst.items() if k != "skew"), worst
+    # and through import-urdf's TOML description, the motor-space route
+    urdf = tmp_path / "tilted.urdf"
+    urdf.write_text(text)
+    toml, pkg = tmp_path / "tilted.toml", tmp_path / "imported"
+    for args in (
+        ["import-urdf", str(urdf), "--base", "base_link", "--no-snap", "--out", str(toml)],
+        ["generate", str(toml), "--out", str(pkg), "--precision", "double"],
+    ):
+        proc = subprocess.run(
+            [sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, timeout=600
+        )
+        assert proc.returncode == 0, proc.stderr
+    lib = CLibrary(compile_shared(pkg, tmp_path / "imported_build"), pkg / "manifest.json")
+    worst = compare(chain, model, lib, 100, seed=10)
+    assert worst["gravity"] < 1e-12 and all(v < 1e-12 for k, v in worst.items() if k != "skew"), worst

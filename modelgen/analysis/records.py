@@ -172,14 +172,22 @@ def default_folder(robot_name: str) -> Path:
 
 
 def record(kind: str, study: Any, plant: str, body: dict[str, Any]) -> dict[str, Any]:
-    """A study's result as stored: its kind, the description and plant it ran on, and ``body``."""
+    """A study's result as stored: its kind, the description and plant it ran on, what its runs'
+    gains were (the footing, the shared bandwidth, the time scaling on that plant), and ``body``."""
     assert kind in KINDS, kind
+    profile = study.plant_file.profile(plant) if plant in study.plant_file.profiles else None
     return {
         "format": FORMAT,
         "kind": kind,
         "robot": study.robot.name,
         "description_hash": study.robot.hash,
         "plant": plant,
+        "runs": {
+            "footing": study.applied_footing(profile),
+            "shared_bandwidth_rad_s": study.study_plan.experiment.bandwidth,
+            "time_scaling": study.experiment_scaling(profile) or study.study_plan.trajectory.time_scaling,
+            "gains": study.default_gains.source,
+        },
         **body,
     }
 

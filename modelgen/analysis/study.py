@@ -244,9 +244,7 @@ class Study:
             plant = None  # the rigid plant: the generated forward dynamics
         traj = self.trajectory(r.test, r.time_scaling)
         # a run depends on its law's table only (the other tables and the file's name do not enter it)
-        table = Gains("", {r.controller: gains.tables.get(r.controller)}).key
-        key = (r.controller, r.test, r.model, r.model_scale, r.config, table, traj.time_scaling, plant, r.theta,
-               r.seed)  # fmt: skip
+        key = self._key(r)
         if key in self._runs and stepper is None:
             hit = self._runs[key]
             if hit.metrics["provenance"]["gains_sha256"] == gains.key:
@@ -265,6 +263,56 @@ class Study:
             self._runs[key] = res
         return res
 
+    def _key(self, r: RunRequest) -> tuple:
+        gains = r.gains or self.default_gains
+        plant = None if r.plant is not None and r.plant.is_ideal and r.theta is None else r.plant
+        traj = self.trajectory(r.test, r.time_scaling)
+        table = Gains("", {r.controller: gains.tables.get(r.controller)}).key
+        return (r.controller, r.test, r.model, r.model_scale, r.config, table, traj.time_scaling, plant, r.theta,
+                r.seed)  # fmt: skip
+
+    def prefetch(
+        self, requests: list[RunRequest], workers: int | None = None, progress: Callable[[], None] | None = None
+    ) -> int:
+        """Run the requests not yet memoised in ``workers`` forked processes (default: one per core),
+        and memoise them as :meth:`run` would: each child runs the same code on a copy of this study,
+        so the results are those of the serial loop, bit for bit (tests/test_closed_loop.py). Serial
+        where fork is not available or one worker is asked for. Returns the runs computed."""
+        import multiprocessing as mp
+        import os
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        tick = progress or (lambda: None)
+        todo: dict[tuple, RunRequest] = {}
+        for r in requests:
+            k = self._key(r)
+            if k not in self._runs and k not in todo:
+                todo[k] = r
+        for _ in range(len(requests) - len(todo)):
+            tick()  # memoised already, or the same run twice
+        n = min(workers or os.cpu_count() or 1, len(todo))
+        if n <= 1 or "fork" not in mp.get_all_start_methods():
+            for r in todo.values():
+                self.run(r)
+                tick()
+            return len(todo)
+        for r in todo.values():  # what the children share: the trajectories and the compiled plants
+            self.trajectory(r.test, r.time_scaling)
+            self.plant(
+                None if r.plant is None or (r.plant.is_ideal and r.theta is None) else r.plant, r.config.plant_dt
+            )
+        global _FORKED
+        _FORKED = self
+        try:
+            with ProcessPoolExecutor(n, mp_context=mp.get_context("fork")) as pool:
+                futures = {pool.submit(_run_forked, r): k for k, r in todo.items()}
+                for fut in as_completed(futures):
+                    self._runs[futures[fut]] = fut.result()
+                    tick()
+        finally:
+            _FORKED = None
+        return len(todo)
+
     @property
     def comparison_config(self) -> SimulationConfig:
         """The simulation settings of the study file's runs (sensing, stored samples)."""
@@ -279,21 +327,33 @@ class Study:
         cfg = self.comparison_config
         return [PlannedRun(t, r.controller, r.model, plan.model_scale, cfg) for t in plan.tests for r in plan.runs]
 
-    def _planned_run(self, p: PlannedRun, footing: Footing | None = None) -> SimulationResult:
+    def _planned_request(self, p: PlannedRun, footing: Footing | None = None) -> RunRequest:
         """A comparison run on the study plant, with the experiment's gains and time scaling there."""
         plant = self.study_plant
-        return self.run(
-            RunRequest(
-                p.controller,
-                p.test,
-                p.feedforward,
-                p.model_scale,
-                p.config,
-                self.experiment_gains(plant, footing),
-                self.experiment_scaling(plant),
-                plant,
-            )  # fmt: skip
-        )
+        return RunRequest(p.controller, p.test, p.feedforward, p.model_scale, p.config,
+                          self.experiment_gains(plant, footing), self.experiment_scaling(plant), plant)  # fmt: skip
+
+    def _planned_run(self, p: PlannedRun, footing: Footing | None = None) -> SimulationResult:
+        return self.run(self._planned_request(p, footing))
+
+    def _scaling_request(self, scaling: str, test: str) -> RunRequest:
+        sc = self.study_plan.scaling_comparison
+        assert sc is not None
+        return RunRequest(sc.controller, test, sc.model.build_model, self.study_plan.model_scale,
+                          self.comparison_config, self.experiment_gains(self.study_plant), scaling,
+                          self.study_plant)  # fmt: skip
+
+    def build_requests(self) -> list[RunRequest]:
+        """Every run the build's tables and report read: the comparison, the time-scaling comparison
+        and the comparison under the other footing (for :meth:`prefetch`)."""
+        out = [self._planned_request(p) for p in self.comparison_plan()]
+        sc = self.study_plan.scaling_comparison
+        if sc is not None:
+            out += [self._scaling_request(s, t) for s in sc.scalings for t in self.study_plan.tests]
+        if self.footing_runs():
+            other: Footing = "own" if self.applied_footing(self.study_plant) == "shared" else "shared"
+            out += [self._planned_request(p, other) for p in self.comparison_plan() if p.model is not Feedforward.FULL]
+        return out
 
     def comparison(
         self, progress: Progress | None = None, footing: Footing | None = None, full_model: bool = True
@@ -358,22 +418,10 @@ class Study:
         sc = plan.scaling_comparison
         if sc is None:
             return []
-        config = self.comparison_config
         rows = []
         for scaling in sc.scalings:
             for test in plan.tests:
-                res = self.run(
-                    RunRequest(
-                        sc.controller,
-                        test,
-                        sc.model.build_model,
-                        plan.model_scale,
-                        config,
-                        self.experiment_gains(self.study_plant),
-                        scaling,
-                        self.study_plant,
-                    )  # fmt: skip
-                )
+                res = self.run(self._scaling_request(scaling, test))
                 rows.append(
                     {
                         "time_scaling": scaling,
@@ -402,6 +450,14 @@ class Study:
 
             raise ModelgenError(f"{self.study_plan.source}: no measurements of the real robot to compare with")
         return self.comparison(progress)
+
+
+_FORKED: Study | None = None  # the study a forked child of Study.prefetch runs on (set before the fork)
+
+
+def _run_forked(request: RunRequest) -> SimulationResult:
+    assert _FORKED is not None, "prefetch sets the study before it forks"
+    return _FORKED.run(request, keep=False)
 
 
 def format_tables(rows: list[ComparisonRow]) -> str:

@@ -345,7 +345,23 @@ def parse_chain(
 
     joints: list[ChainJoint] = []
     bodies: list[ChainBody] = []
-    R_acc, p_acc = np.eye(3), np.zeros(3)  # pose of the current link in the last moving frame
+    # gravity is the URDF root's -z: a base link below the root is turned by the joints above it (at
+    # their zero), so the chain is expressed in a frame at the base link's origin with the root's axes
+    R_world = np.eye(3)
+    link = base
+    while link in parent_joint:
+        above = parent_joint[link]
+        R_above, _ = r.pose(f"joint[{above.name}].origin", above.origin)
+        R_world = R_above @ R_world
+        link = above.parent
+    if not np.allclose(R_world, np.eye(3), atol=1e-15, rtol=0.0):
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(R_world[2, 2])))))
+        r.notes.append(
+            f"--base {base}: not aligned with the URDF's root {link} (its z axis is {tilt:.1f} deg from the root's); "
+            f"the chain is expressed in a frame at {base}'s origin with the root's axes, so that gravity is the "
+            "root's -z"
+        )
+    R_acc, p_acc = R_world, np.zeros(3)  # pose of the current link in the last moving frame (the base's first)
     subtree_of_chain_link = {}
     for j in path_joints:
         # links fixed to the previous frame along the way, with their off-chain subtrees

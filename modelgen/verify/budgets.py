@@ -549,21 +549,30 @@ def measure(
         say("rendering the measurement harness")
         sweep = sweep_inputs(robot, t.sweep_count, t.seed)
         harness = harness_source(robot.name, manifest, sweep, t.sweep_count)
-        say("counting Cortex-M4 instructions under qemu-system-arm")
-        m4, calibration, flash, problems = measure_m4(package, harness, tmp / "m4")
-        estimates: dict[str, list] = {}
-        rows_traced: list[int] = []
-        if m4:
-            say("estimating Cortex-M4 cycles from instruction traces")
-            rows_traced = traced_rows(m4)
-            estimates, cycle_problems = measure_cycles(
-                package, manifest, sweep, rows_traced, tmp / "cycles", t.flash_wait_states
+        from concurrent.futures import ThreadPoolExecutor
+
+        def target_counts() -> tuple[dict, int | None, dict, list[str], dict[str, list], list[int]]:
+            m4, calibration, flash, problems = measure_m4(package, harness, tmp / "m4")
+            estimates: dict[str, list] = {}
+            rows_traced: list[int] = []
+            if m4:
+                rows_traced = traced_rows(m4)
+                estimates, cycle_problems = measure_cycles(
+                    package, manifest, sweep, rows_traced, tmp / "cycles", t.flash_wait_states
+                )
+                problems = problems + cycle_problems
+            return m4, calibration, flash, problems, estimates, rows_traced
+
+        # the deterministic counts side by side (QEMU, then its traces; callgrind): separate processes
+        # whose counts do not depend on what else runs; the wall-clock bench afterwards, alone
+        say("counting Cortex-M4 instructions and cycles under qemu-system-arm, host instructions under callgrind")
+        with ThreadPoolExecutor(2) as pool:
+            on_target = pool.submit(target_counts)
+            on_host = pool.submit(
+                measure_host, package, harness, tmp / "host", [e[1]["name"] for e in entries], t.sweep_count
             )
-            problems += cycle_problems
-        say("counting host instructions under callgrind")
-        host, host_problems = measure_host(
-            package, harness, tmp / "host", [e[1]["name"] for e in entries], t.sweep_count
-        )
+            m4, calibration, flash, problems, estimates, rows_traced = on_target.result()
+            host, host_problems = on_host.result()
         problems += host_problems
         ns = {}
         if with_ns:
