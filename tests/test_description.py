@@ -146,6 +146,24 @@ CASES = [
         "motors[0] (q1).torque_limit",
         "must be positive",
     ),
+    (  # issue 24: physically meaningless, and bounded work
+        "microscopic-mass",
+        lambda d: body(d, "forearm").update(mass=1e-300),
+        "bodies[0] (forearm).mass",
+        "from 1e-09 to 1e6",
+    ),
+    (
+        "absurd-fixed-rotation",
+        lambda d: d["frames"][0].update(fixed_rotation=[["x", 1e308]]),
+        "frames[0] (torso).fixed_rotation[0]",
+        "in [-360, 360]",
+    ),
+    (
+        "a-thousand-joints",
+        lambda d: d.update(joints=[{"name": f"j{i}", "range_deg": [-90.0, 90.0]} for i in range(1000)]),
+        "joints",
+        "at most 32 joints",
+    ),
     (  # issue 24: names that would break the package's own build
         "cmake-reserved-name",
         lambda d: d["robot"].update(name="test"),

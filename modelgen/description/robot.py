@@ -465,8 +465,10 @@ def rotation_matrix(spec: Any, file: str, field: str) -> np.ndarray:
         for idx, (axis, deg) in enumerate(spec):
             if axis not in ("x", "y", "z"):
                 raise DescriptionError(file, f"{field}[{idx}]", f"axis must be x, y or z, not {axis!r}")
-            if isinstance(deg, str) or not math.isfinite(deg):
-                raise DescriptionError(file, f"{field}[{idx}]", "angle must be a finite number of degrees")
+            if isinstance(deg, str) or not math.isfinite(deg) or abs(deg) > 360.0:
+                raise DescriptionError(
+                    file, f"{field}[{idx}]", f"angle must be a number of degrees in [-360, 360] (got {deg!r})"
+                )
             r = r @ elementary_rotation(axis, float(deg))
         return r
     m = np.array(spec, dtype=object)
@@ -805,6 +807,10 @@ def _check_semantics(d: DescriptionFile, f: str) -> None:
     _unique([b.name for b in d.bodies], f, "bodies")
     if not d.joints:
         raise DescriptionError(f, "joints", "at least one joint is needed")
+    if len(d.joints) > MAX_JOINTS:
+        raise DescriptionError(
+            f, "joints", f"{len(d.joints)} joints: modelgen derives serial chains of at most {MAX_JOINTS} joints"
+        )
     if len(d.motors) != len(d.joints):
         raise DescriptionError(f, "motors", f"{len(d.motors)} motors for {len(d.joints)} joints; need one each")
     joints = {j.name.casefold() for j in d.joints}
@@ -1005,8 +1011,12 @@ def _check_bodies(d, f):
         where = f"bodies[{i}] ({b.name})"
         if b.frame not in frames:
             raise DescriptionError(f, f"{where}.frame", f"unknown frame {b.frame!r}")
-        if not (math.isfinite(b.mass) and 0 < b.mass <= 1e6):
-            raise DescriptionError(f, f"{where}.mass", f"must be positive, in kg, at most 1e6 (got {b.mass})")
+        if not (math.isfinite(b.mass) and MIN_MASS_KG <= b.mass <= 1e6):
+            raise DescriptionError(
+                f,
+                f"{where}.mass",
+                f"must be positive, in kg, from {MIN_MASS_KG:g} to 1e6 (got {b.mass})",
+            )
         c = _finite(b.cog, f, f"{where}.cog", "COG")
         if c.shape != (3,):
             raise DescriptionError(f, f"{where}.cog", "must have 3 components (m)")
@@ -1054,6 +1064,10 @@ def sample_kind(options: SimplifiedOptions, n: int) -> str:
 MAX_GRAVITY_HARMONICS = 8
 # members of the simplified family with a constant M and constant Coriolis coefficients (model/simplified.py)
 CONTROLLER_MODELS = ("eq96", "eq96_gravity", "eq96_gravity_fit")
+# a bound on the work one description can ask for: the derivation's cost grows steeply with the
+# joints (a 7-joint arm takes seconds by Newton-Euler), and a 1,000-joint file would run for hours
+MAX_JOINTS = 32
+MIN_MASS_KG = 1e-9  # a microgram: below it a body's inertia is rounding, not a body
 MAX_ENCODER_COUNTS = 2**31 - 1  # counts per revolution or metre: a C long holds a turn's worth
 MAX_COMMAND_FULL_SCALE = 2**24  # exact in float32, well inside an int
 

@@ -32,7 +32,10 @@ import numpy as np
 from modelgen.errors import DescriptionError
 
 MOVING = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
-SNAP_RAD = 1e-6
+# an rpy angle within this of a nonzero multiple of a quarter turn is taken as that multiple: a URDF
+# prints pi/2 to 11-17 digits (UR5's 1.57079632679 is 4.9e-12 off), so 1e-9 catches the printing and
+# never a deliberate angle; an angle near zero is left as written (so101's -5.24e-8 rad pitch is one)
+SNAP_RAD = 1e-9
 
 
 @dataclass(frozen=True)
@@ -99,7 +102,7 @@ def matrix3(m: Any) -> tuple[tuple[float, float, float], ...]:
 
 def _snap(angle: float, tol: float) -> tuple[float, bool]:
     k = round(angle / (math.pi / 2))
-    if tol > 0 and abs(angle - k * math.pi / 2) <= tol and angle != k * math.pi / 2:
+    if tol > 0 and k != 0 and abs(angle - k * math.pi / 2) <= tol and angle != k * math.pi / 2:
         return k * math.pi / 2, True
     return angle, False
 
@@ -151,6 +154,7 @@ class _Reader:
     def __init__(self, source: str, snap_rad: float):
         self.source, self.snap_rad = source, snap_rad
         self.notes: list[str] = []
+        self.largest_snap = 0.0  # rad: the largest angle a snap moved
 
     def error(self, where: str, problem: str) -> DescriptionError:
         return DescriptionError(self.source, where, problem)
@@ -176,7 +180,9 @@ class _Reader:
         for k, a in enumerate(rpy):
             rpy[k], did = _snap(float(a), self.snap_rad)
             if did:
-                snapped.append(f"{('roll', 'pitch', 'yaw')[k]} {float(a)!r} -> {float(rpy[k])!r}")
+                moved = abs(float(rpy[k]) - float(a))
+                self.largest_snap = max(self.largest_snap, moved)
+                snapped.append(f"{('roll', 'pitch', 'yaw')[k]} {float(a)!r} -> {float(rpy[k])!r} ({moved:.2g} rad)")
         if snapped:
             self.notes.append(f"{where}.rpy: snapped to a quarter turn: {', '.join(snapped)}")
         return rpy_matrix((rpy[0], rpy[1], rpy[2])), xyz
@@ -320,6 +326,10 @@ def parse_chain(
     path_joints.reverse()
     on_chain = {base} | {j.child for j in path_joints}
     moving = [j for j in path_joints if j.type in MOVING]
+    from modelgen.description.robot import MAX_JOINTS
+
+    if len(moving) > MAX_JOINTS:
+        raise r.error("--tip", f"{len(moving)} moving joints from {base!r} to {tip!r}: at most {MAX_JOINTS}")
     if not moving:
         raise r.error("--tip", f"no moving joint between {base!r} and {tip!r}")
     for j in moving:
@@ -434,6 +444,11 @@ def parse_chain(
         )
     if dropped:
         r.notes.append(f"fixed to the base (no dynamics): {', '.join(dropped)}")
+    if r.largest_snap:
+        r.notes.append(
+            f"snapping moved rpy angles by at most {r.largest_snap:.2g} rad (tolerance {snap_rad:g}; --no-snap "
+            "keeps every angle as written)"
+        )
     reductions = _reductions(urdf, [j.name for j in moving], r)
     digest = hashlib.sha256(f"{text}\0base={base}\0tip={tip}\0snap={snap_rad!r}".encode()).hexdigest()
     return Chain(
