@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from click.testing import CliRunner
 
@@ -54,3 +56,42 @@ def test_click_usage_errors_are_one_line(args, words):
     assert result.exit_code == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("modelgen") and ": error: " in lines[0] and words in lines[0], lines
+
+
+def test_special_files_are_refused_not_read(tmp_path):
+    """Issue 24: a FIFO as ROBOT would block for ever and a folder where a data file belongs was taken
+    as "no data"; both are one-line errors naming the path."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    fifo = tmp_path / "arm.toml"
+    os.mkfifo(fifo)
+    proc = subprocess.run(
+        [sys.executable, "-m", "modelgen.cli", "derive", str(fifo)], capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 2 and "not a regular file" in proc.stderr and "Traceback" not in proc.stderr
+    robots = Path(__file__).parent / "robots"
+    shutil.copy(robots / "beltarm.toml", tmp_path / "beltarm.toml")
+    (tmp_path / "beltarm.controllers.toml").mkdir()
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "modelgen.cli",
+            "simulate",
+            str(tmp_path / "beltarm.toml"),
+            "--controller",
+            "pid",
+            "--trajectory",
+            "joint_sweep",
+        ],  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert (
+        proc.stderr.strip().splitlines()[-1].endswith("beltarm.controllers.toml: (file): is a folder; give a TOML file")
+    )

@@ -11,7 +11,7 @@ from typing import Annotated, Any
 from pydantic import Field, ValidationError
 
 from modelgen.description.formats import Format, register_format
-from modelgen.description.robot import Robot, data_file, read_data_file
+from modelgen.description.robot import Robot, data_file, data_file_present, read_data_file
 from modelgen.description.schema import StrictModel, validation_error
 from modelgen.errors import DescriptionError, did_you_mean
 
@@ -118,7 +118,7 @@ def _parsed(data: Any, label: str) -> BudgetFile:
 def load_budgets(robot: Robot, path: str | Path | None = None) -> Budgets:
     """The robot's budget data file: given, built-in, or beside the description file."""
     label, where = data_file(robot, "budgets", path)
-    if not where.is_file():
+    if path is None and not data_file_present(label, where):
         target = generic_target()
         return Budgets(
             f"{label} (absent: nothing gated; {GENERIC_TARGET_NAME}: {target.clock_hz / 1e6:g} MHz, "

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from modelgen.description.robot import Robot, data_file, read_data_file
+from modelgen.description.robot import Robot, data_file, data_file_present, read_data_file
 from modelgen.errors import DescriptionError
 
 
@@ -63,11 +63,11 @@ def parse_gains(text: str, source: str) -> Gains:
 def load_gains(robot: Robot, path: str | Path | None = None) -> Gains:
     """The controller data file ``path``, or the one that goes with the robot's description."""
     source, where = data_file(robot, "controllers", path)
-    if path is None and not where.is_file():
+    if path is None and not data_file_present(source, where):
         raise DescriptionError(source, "(file)", f"no controller data for robot {robot.name!r}")
     return parse_gains(read_data_file(source, where), source)
 
 
 def has_gains(robot: Robot) -> bool:
     """Whether the robot's description comes with a controller data file."""
-    return robot.source.companion("controllers")[1].is_file()
+    return data_file_present(*robot.source.companion("controllers"))

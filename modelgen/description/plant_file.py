@@ -30,7 +30,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, ValidationError
 
 from modelgen.description.formats import Format, register_format
-from modelgen.description.robot import Robot, data_file, read_data_file
+from modelgen.description.robot import Robot, data_file, data_file_present, read_data_file
 from modelgen.description.schema import StrictModel, validation_error
 from modelgen.description.study_file import TimeScaling
 from modelgen.errors import DescriptionError, did_you_mean
@@ -399,7 +399,7 @@ def profile_table(p: PlantProfile) -> dict[str, Any]:
 def load_plant(robot: Robot, path: str | Path | None = None) -> PlantFile:
     """The plant file ``path``, or the one beside the robot's description (absent: only ``ideal``)."""
     source, where = data_file(robot, "plant", path)
-    if path is None and not where.is_file():
+    if path is None and not data_file_present(source, where):
         return PlantFile(f"{source} (absent: the ideal plant only)", {"ideal": IDEAL}, "ideal")
     return parse_plant(read_data_file(source, where), source, robot.n, len(robot.data.bodies))
 

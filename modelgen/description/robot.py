@@ -488,6 +488,7 @@ def resolve_robot_path(name_or_path: str | Path) -> tuple[RobotSource, bytes]:
         return RobotSource(builtin=text), res.read_bytes()
     path = Path(text)
     try:
+        _regular_file(path, str(path))
         return RobotSource(path=path), path.read_bytes()
     except FileNotFoundError:
         known = ", ".join(BUILTIN_ROBOTS)
@@ -516,9 +517,37 @@ def number_field(source: str, where: str, value: Any, lo: float, hi: float, unit
     return float(value)
 
 
+MAX_INPUT_BYTES = 64 * 2**20  # no description or data file is this big; /dev/zero would be endless
+
+
+def _regular_file(path: Path, label: str) -> None:
+    """A FIFO, a device or a folder is not a file to read (reading a FIFO would block for ever)."""
+    import stat
+
+    mode = path.stat().st_mode  # FileNotFoundError for the caller's message
+    if not stat.S_ISREG(mode):
+        kind = "a folder" if stat.S_ISDIR(mode) else "not a regular file (a FIFO, socket or device)"
+        raise DescriptionError(label, "(file)", f"is {kind}; give a TOML file")
+    if path.stat().st_size > MAX_INPUT_BYTES:
+        raise DescriptionError(label, "(file)", f"is larger than {MAX_INPUT_BYTES // 2**20} MB: not a data file")
+
+
+def data_file_present(label: str, where: Path | Traversable) -> bool:
+    """Whether a data file is there: absent is False; a folder, FIFO or device in its place is an
+    error (never silently "no data")."""
+    if not isinstance(where, Path):
+        return where.is_file()
+    if not where.exists():
+        return False
+    _regular_file(where, label)
+    return True
+
+
 def read_data_file(label: str, where: Path | Traversable) -> str:
     """A data file's text; an unreadable or non-UTF-8 file is a one-line error naming it."""
     try:
+        if isinstance(where, Path):
+            _regular_file(where, label)
         blob = where.read_bytes()
     except OSError as exc:
         raise DescriptionError(label, "(file)", f"cannot be read: {exc.strerror or exc}") from None

@@ -13,7 +13,7 @@ from pydantic import Field, ValidationError
 
 from modelgen.description.feedforward import Feedforward
 from modelgen.description.formats import Format, register_format
-from modelgen.description.robot import Robot, data_file, read_data_file
+from modelgen.description.robot import Robot, data_file, data_file_present, read_data_file
 from modelgen.description.schema import StrictModel, validation_error
 from modelgen.errors import DescriptionError
 
@@ -226,7 +226,7 @@ def parse_study(text: str, source: str) -> StudyPlan:
 def load_study(robot: Robot, path: str | Path | None = None) -> StudyPlan:
     """The study file ``path``, or the one that goes with the robot's description (none: no tests)."""
     source, where = data_file(robot, "study", path)
-    if path is None and not where.is_file():
+    if path is None and not data_file_present(source, where):
         return StudyPlan(f"{source} (absent: no tests)")
     return parse_study(read_data_file(source, where), source)
 
