@@ -209,11 +209,9 @@ def test_primary_comparison_runs_every_law_at_one_shared_bandwidth(report, sprin
     pred = data["prediction"]
     assert pred["primary"] == "shared" and set(pred["footings"]) == {"shared", "own"}
     own_w = pred["footings"]["own"]["bandwidth_rad_s"]
-    data_file_w = (
-        2
-        * sprinta_study.default_gains.table("controller1")["kp"][0]
-        / (sprinta_study.default_gains.table("controller1")["kd"][0])
-    )
+    from modelgen.control import spec
+
+    data_file_w = spec("controller1").tuning.bandwidth(sprinta_study.default_gains.table("controller1"))
     assert own_w["controller1 (simplified)"] == pytest.approx(data_file_w, abs=1e-4) and abs(data_file_w - w) > 1
     # the other footing's runs are what `simulate --footing own` prints
     other = next(

@@ -18,7 +18,7 @@ measured, with the orderings the thesis's numbers show and whether the predictio
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -408,7 +408,7 @@ def ordering_text(pairs: list[Ordering]) -> str:
     return ", ".join(f"{label} {k} of {n}" for label, (k, n) in ordering_counts(pairs).items())
 
 
-def entries_from_rows(rows: list[dict[str, Any]]) -> dict[str, list[Entry]]:
+def entries_from_rows(rows: Sequence[Mapping[str, Any]]) -> dict[str, list[Entry]]:
     """A comparison's measured rows (:meth:`Study.comparison`) as entries per controller."""
     out: dict[str, list[Entry]] = {}
     for r in rows:

@@ -381,7 +381,7 @@ def _w(x) -> str:
     return "-" if x is None else f"{x:.2f}"
 
 
-def prediction_summary(study, rows) -> dict[str, Any] | None:
+def prediction_summary(study: Study, rows: list[ComparisonRow]) -> dict[str, Any] | None:
     """The calibration's prediction under both footings: each controller's bandwidth, the orderings of
     the thesis's numbers each keeps (per measure), and the orderings that change with the footing.
     None without measurements on a non-ideal plant."""
