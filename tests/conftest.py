@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from modelgen.description import load_robot
@@ -86,8 +88,11 @@ def pytest_terminal_summary(terminalreporter, config):
 
 
 @pytest.fixture(scope="session")
-def sprinta_build(tmp_path_factory):
-    """`modelgen build sprinta` run once, as a user runs it (a fresh process in an empty folder)."""
+def sprinta_build(tmp_path_factory, worker_id):
+    """`modelgen build sprinta` run once per test run, as a user runs it (a fresh process in an empty
+    folder). Under pytest-xdist the first worker that needs it builds it, under a lock in the run's
+    shared temporary folder, and the others read the same folder (its tests only read it)."""
+    import fcntl
     import subprocess
     import sys
 
@@ -95,12 +100,29 @@ def sprinta_build(tmp_path_factory):
 
     for tool in ("arm-none-eabi-gcc", "qemu-system-arm", "valgrind"):
         need(tool)
-    cwd = tmp_path_factory.mktemp("user")
-    proc = subprocess.run(
-        [sys.executable, "-m", "modelgen.cli", "build", "sprinta"],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=1800,
-    )
+
+    def build(cwd):
+        return subprocess.run(
+            [sys.executable, "-m", "modelgen.cli", "build", "sprinta"],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+            timeout=1800,
+        )
+
+    if worker_id == "master":  # not under xdist
+        cwd = tmp_path_factory.mktemp("user")
+        return {"proc": build(cwd), "out": cwd / "build" / "sprinta", "cwd": cwd}
+    shared = tmp_path_factory.getbasetemp().parent  # one folder for every worker of this run
+    cwd = shared / "sprinta_build"
+    record = shared / "sprinta_build.json"
+    with open(shared / "sprinta_build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not record.exists():
+            cwd.mkdir(exist_ok=True)
+            proc = build(cwd)
+            record.write_text(json.dumps({"args": proc.args, "returncode": proc.returncode, "stdout": proc.stdout,
+                                          "stderr": proc.stderr}))  # fmt: skip
+        data = json.loads(record.read_text())
+    proc = subprocess.CompletedProcess(data["args"], data["returncode"], data["stdout"], data["stderr"])
     return {"proc": proc, "out": cwd / "build" / "sprinta", "cwd": cwd}

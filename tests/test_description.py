@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tomllib
@@ -335,8 +336,17 @@ def test_missing_file(tmp_path):
 def test_unreadable_file(tmp_path):
     path = tmp_path / "dir.toml"
     path.mkdir()
-    with pytest.raises(DescriptionError, match="cannot be read"):
+    with pytest.raises(DescriptionError, match="dir.toml: \\(file\\): is a folder; give a TOML file"):
         load_robot(path)
+    locked = tmp_path / "locked.toml"
+    locked.write_text("[robot]\n")
+    locked.chmod(0)
+    try:
+        if not os.access(locked, os.R_OK):  # root reads a mode-0 file anyway: then only the folder is checked
+            with pytest.raises(DescriptionError, match="cannot be read"):
+                load_robot(locked)
+    finally:
+        locked.chmod(0o644)
 
 
 def test_builtin_robots_load_and_round_trip_through_a_file(tmp_path, sprinta):

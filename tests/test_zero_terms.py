@@ -46,8 +46,8 @@ def test_a_zero_gravity_arm_through_derive_generate_and_build(tmp_path):
     _modelgen("generate", FLATARM.name, "--out", "pkg", cwd=tmp_path)
     make = subprocess.run(["make", "-C", str(tmp_path / "pkg")], capture_output=True, text=True, timeout=300)
     assert make.returncode == 0, make.stdout + make.stderr
-    _modelgen("init", FLATARM.name, cwd=tmp_path)
-    _modelgen("build", FLATARM.name, cwd=tmp_path)
+    _modelgen("init", FLATARM.name, "--no-budgets", cwd=tmp_path)  # the budgets are not what is tested here
+    _modelgen("build", FLATARM.name, "--no-budgets", cwd=tmp_path)
     summary = json.loads((tmp_path / "build" / "flatarm" / "summary.json").read_text())
     assert summary["passed"], summary
     metrics = json.loads(
