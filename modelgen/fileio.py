@@ -7,7 +7,6 @@ import json
 import os
 import shutil
 import tempfile
-import time
 from pathlib import Path
 
 from modelgen.errors import ModelgenError
@@ -42,7 +41,6 @@ def write_file_atomically(text: str, path: Path) -> None:
 
 MARKER = ".modelgen-output"
 MARKER_TEXT = b"This folder was written by modelgen, which may replace it whole; nothing else in it is kept.\n"
-STALE_AFTER_S = 3600.0  # a temporary sibling this old belongs to a run that was killed
 
 
 def written_by_modelgen(folder: Path) -> bool:
@@ -70,36 +68,43 @@ def written_by_modelgen(folder: Path) -> bool:
     return False
 
 
-def clean_stale_siblings(target: Path, age_s: float = STALE_AFTER_S) -> list[Path]:
-    """Remove modelgen's own temporary siblings of ``target`` left by a killed run (by name and age)."""
-    removed: list[Path] = []
-    now = time.time()
+def _fault(step: str) -> None:
+    """A fault-injection point for the tests of the swap (MODELGEN_FAULT=swap:STEP:kill|interrupt)."""
+    spec = os.environ.get("MODELGEN_FAULT", "")
+    if spec.startswith(f"swap:{step}:"):
+        if spec.endswith(":kill"):
+            os._exit(137)  # as SIGKILL would: no finally, no cleanup
+        raise KeyboardInterrupt
+
+
+def _journal(target: Path) -> Path:
+    return target.parent / f".{target.name}.modelgen-swap"
+
+
+def recover_swap(target: Path) -> None:
+    """Finish or undo a swap of ``target`` that a killed run left half done, from its journal (the
+    two sibling names, written before the first rename): ``target`` ends with the old content or the
+    new one, never neither, and the siblings the journal names are removed."""
+    journal = _journal(target)
     try:
-        siblings = list(target.parent.glob(f".{target.name}.modelgen-*"))
-    except OSError:
-        return removed
-    for s in siblings:
-        try:
-            if s.is_dir() and not s.is_symlink() and now - s.stat().st_mtime > age_s:
-                shutil.rmtree(s)
-                removed.append(s)
-        except OSError:
-            pass
-    return removed
-
-
-def clean_stale_temporaries(age_s: float = 24 * 3600.0) -> list[Path]:
-    """Remove modelgen's own folders in the system temporary folder (``modelgen-*``) older than a day."""
-    removed: list[Path] = []
-    now = time.time()
-    for s in Path(tempfile.gettempdir()).glob("modelgen-*"):
-        try:
-            if s.is_dir() and not s.is_symlink() and s.stat().st_uid == os.getuid() and now - s.stat().st_mtime > age_s:
-                shutil.rmtree(s)
-                removed.append(s)
-        except OSError:
-            pass
-    return removed
+        entry = json.loads(journal.read_text())
+        new, old = target.parent / entry["new"], target.parent / entry["old"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return
+    for name in (new, old):  # only siblings of modelgen's own naming, as the journal says
+        if name.parent != target.parent or not name.name.startswith(f".{target.name}.modelgen-"):
+            return
+    if not target.exists():
+        # the old content if the swap had moved it aside, else the new one (the journal is written
+        # only once every new file is: a folder it names is whole)
+        for candidate in (old, new):
+            if candidate.is_dir() and not candidate.is_symlink():
+                os.replace(candidate, target)
+                break
+    for leftover in (new, old):
+        if leftover.is_dir() and not leftover.is_symlink():
+            shutil.rmtree(leftover, ignore_errors=True)
+    journal.unlink(missing_ok=True)
 
 
 def write_tree_atomically(files: dict[str, bytes], out_dir: Path) -> None:
@@ -122,12 +127,13 @@ def write_tree_atomically(files: dict[str, bytes], out_dir: Path) -> None:
             f"{given}: is a folder modelgen did not write (no {MARKER} marker); refusing to "
             f"replace it: give a new or empty folder"
         )
-    clean_stale_siblings(target)
+    recover_swap(target)  # a killed run's half-done swap of this folder, from its journal
     old = None
     try:
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.modelgen-new-", dir=parent))
     except OSError as exc:
         raise ModelgenError(f"{given}: cannot write there: {exc.strerror or exc}") from None
+    journal = _journal(target)
     try:
         for name, data in sorted({**files, MARKER: MARKER_TEXT}.items()):
             path = tmp / name
@@ -137,15 +143,26 @@ def write_tree_atomically(files: dict[str, bytes], out_dir: Path) -> None:
         os.chmod(tmp, 0o755)
         if target.exists():
             old = parent / f".{target.name}.modelgen-old-{os.getpid()}"
+        # the journal first: a run killed between the two renames is finished by the next one
+        write_file_atomically(json.dumps({"new": tmp.name, "old": (old or tmp).name}), journal)
+        _fault("journal")
+        if old is not None:
             os.replace(target, old)
+        _fault("renamed_old")
         os.replace(tmp, target)
-    except OSError as exc:
-        if old is not None and not target.exists():
+        _fault("renamed_new")
+    except BaseException as exc:
+        # an error or an interrupt between the renames: the old content goes back in place
+        if old is not None and not target.exists() and old.exists():
             os.replace(old, target)
             old = None
-        raise ModelgenError(f"{given}: could not write: {exc.strerror or exc}") from None
+        if isinstance(exc, OSError):
+            raise ModelgenError(f"{given}: could not write: {exc.strerror or exc}") from None
+        raise
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None:
+        if old is not None and target.exists():
             shutil.rmtree(old, ignore_errors=True)
+        if target.exists() and not tmp.exists() and (old is None or not old.exists()):
+            journal.unlink(missing_ok=True)

@@ -1,8 +1,9 @@
 """`--out` never destroys what modelgen did not write: a user's folder, a folder of other packages, a
-symbolic link, an unwritable or over-long path; modelgen's own stale temporaries are cleaned."""
+symbolic link, an unwritable or over-long path; only the siblings modelgen's own swap journal names are removed."""
 
 from __future__ import annotations
 
+import json
 import os
 import time
 
@@ -10,7 +11,7 @@ import pytest
 from click.testing import CliRunner
 
 from modelgen.cli import main
-from modelgen.fileio import MARKER, clean_stale_siblings, written_by_modelgen
+from modelgen.fileio import MARKER, written_by_modelgen
 
 
 def _generate(out) -> object:
@@ -105,23 +106,24 @@ def test_a_build_into_a_users_folder_is_refused_before_any_work(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["thesis.pdf"]
 
 
-def test_stale_temporaries_of_a_killed_run_are_removed(tmp_path):
+def test_only_the_siblings_a_journal_names_are_removed(tmp_path):
+    """Issue 24: modelgen removes what it can prove it wrote: the siblings its own swap journal names
+    (a killed run's), never a folder because of its name or age (a user's `.pkg.modelgen-old-12345`
+    backup or `.pkg.backup` stays)."""
+    from modelgen.fileio import write_tree_atomically
+
     target = tmp_path / "pkg"
-    stale = tmp_path / ".pkg.modelgen-old-12345"
-    fresh = tmp_path / ".pkg.modelgen-new-abcd"
-    users = tmp_path / ".pkg.backup"
-    for d in (stale, fresh, users):
+    assert _generate(target).exit_code == 0
+    users = [tmp_path / ".pkg.modelgen-old-12345", tmp_path / ".pkg.backup"]
+    killed = tmp_path / ".pkg.modelgen-new-abcd"
+    for d in (*users, killed):
         d.mkdir()
         (d / "f").write_text("x")
-    old = time.time() - 7200
-    os.utime(stale, (old, old))
-    os.utime(users, (old, old))
-    assert clean_stale_siblings(target) == [stale]
-    assert not stale.exists() and fresh.exists() and users.exists()
-    # and a write cleans them too
-    os.utime(fresh, (old, old))
-    assert _generate(target).exit_code == 0
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".pkg.backup", "pkg"]
+        old = time.time() - 7 * 86400
+        os.utime(d, (old, old))
+    (tmp_path / ".pkg.modelgen-swap").write_text(json.dumps({"new": killed.name, "old": killed.name}))
+    write_tree_atomically({"a.txt": b"x"}, target)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([u.name for u in users] + ["pkg"])
 
 
 @pytest.mark.parametrize("command", [["trajectory", "planar2", "chapter5"], ["accuracy", "planar2"]])

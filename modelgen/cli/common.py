@@ -131,9 +131,6 @@ def main(ctx: click.Context, debug: bool, strict: bool) -> None:
     Start with `modelgen build sprinta` (every stage on the built-in SPRINTA); `modelgen COMMAND --help`
     says what each command does.
     """
-    from modelgen.fileio import clean_stale_temporaries
-
-    clean_stale_temporaries()  # folders of earlier runs that were killed (modelgen-*, older than a day)
     ctx.obj = {"strict": strict}
 
 
