@@ -100,3 +100,42 @@ def test_a_study_names_a_csv_and_a_bad_one_fails_before_any_work(beltarm, tmp_pa
     (tmp_path / "beltarm.study.toml").write_text('tests = ["joint_swep"]\n')
     with pytest.raises(DescriptionError, match="did you mean 'joint_sweep'"):
         load_inputs(beltarm)
+
+
+def test_an_unknown_study_test_names_the_study_file_in_every_command(tmp_path):
+    """Issue 24: montecarlo (like build) reads the study file's tests and refuses an unknown one in one
+    line naming the file, before any run."""
+    import shutil
+    import subprocess
+    import sys
+
+    shutil.copy(Path(__file__).parent / "robots" / "beltarm.toml", tmp_path / "beltarm.toml")
+    (tmp_path / "beltarm.study.toml").write_text('tests = ["joint_sweep", "nonsense"]\n')
+    (tmp_path / "beltarm.controllers.toml").write_text(
+        "[pid]\nkp = [10.0, 5.0]\nkd = [1.0, 0.5]\nki = [1.0, 0.5]\nwindup = [0.4, 0.2]\n"
+    )
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "modelgen.cli",
+            "montecarlo",
+            "beltarm.toml",
+            "--runs",
+            "2",
+            "--workers",
+            "0",
+            "--controller",
+            "pid",
+        ],  # fmt: skip
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert (
+        proc.stderr.strip()
+        .splitlines()[-1]
+        .startswith("modelgen: error: beltarm.study.toml: tests: 'nonsense' is not a built-in test")
+    ), proc.stderr

@@ -21,7 +21,7 @@ from modelgen.model.simplified import SimplifiedModel
 from modelgen.model.spec import FunctionSpec
 from modelgen.sim.plant import Plant, RigidPlant, SimulatedPlant
 from modelgen.sim.simulation import RunMetrics, SimulationConfig, SimulationResult, Stepper, simulate
-from modelgen.sim.trajectory import Trajectory, make_trajectory
+from modelgen.sim.trajectory import Trajectory, check_tests, make_trajectory
 
 Progress = Callable[[str, str, str | None], None]
 Footing = Literal["shared", "own"]
@@ -110,8 +110,12 @@ class Study:
 
     @property
     def study_plan(self) -> StudyPlan:
+        """The robot's study file, its tests checked against the robot when read (a one-line error
+        naming the file for a test that cannot run, for every command that reads it)."""
         if self.plan is None:
-            self.plan = load_study(self.robot)
+            plan = load_study(self.robot)
+            check_tests(self.robot, plan.tests, plan.source)
+            self.plan = plan
         return self.plan
 
     @property

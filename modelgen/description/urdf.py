@@ -350,7 +350,11 @@ def parse_chain(
                 continue
             Rj, pj = r.pose(f"joint[{j.name}].origin", j.origin)
             if j.type in MOVING:
-                r.notes.append(f"joint[{j.name}]: off the chain; locked at zero and its links merged into the chain")
+                r.notes.append(
+                    f"joint[{j.name}]: off the chain; locked at zero and its links merged into the chain"
+                    if read
+                    else f"joint[{j.name}]: off the chain, below a link fixed to the base; dropped with it"
+                )
             subtree(j.child, R @ Rj, R @ pj + p, out, read)
 
     joints: list[ChainJoint] = []

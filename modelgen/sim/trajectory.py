@@ -446,7 +446,7 @@ def check_tests(robot: Robot, names: tuple[str, ...], source: str) -> None:
         spec = TESTS.get(name)
         problem = "is not a built-in test" + did_you_mean(name, TESTS) if spec is None else spec.problem(robot)
         if problem is not None:
-            raise DescriptionError(source, "tests", f"{name!r} {problem} (built in: {', '.join(TESTS)}; or NAME.csv)")
+            raise DescriptionError(source, "tests", f"{name!r} {problem}; a test may also be a CSV file, NAME.csv")
 
 
 def make_trajectory(robot: Robot, name: str, options: TrajectoryOptions | None = None) -> Trajectory:
