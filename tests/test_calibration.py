@@ -210,3 +210,53 @@ def test_rankings_under_other_chattering_limits_read_the_same_candidates():
     assert order(None) == [("pid", 500), ("c1", 550), ("c2", None)]  # |E| beyond 20 000 stays out
     excluded = excluded_by_limit(rows, 50.0)
     assert sorted((c["controller"], c["J"]) for c in excluded) == [("c1", 550), ("pid", 500)]
+
+
+def test_least_squares_calibration_converges_to_a_given_plant_inside_its_physical_bounds(sprinta, sprinta_study):
+    """Issue 23: the bounded, restarted least-squares search recovers a plant it is given (the circle's
+    PID column simulated there), says it converged, keeps the viscous scale inside the physical bound
+    (viscous torque at the circle's peak speeds at most 30 % of each limit) and records its trace."""
+    from modelgen.analysis.calibration import viscous_bounded
+
+    start = sprinta_study.plant_file.profile("realistic")
+    truth = {"coulomb": 1.6, "scale": 2.5}
+    c = list(start.friction.coulomb)
+    c[1] = truth["coulomb"]
+    given = start.with_values(
+        friction=dataclasses.replace(
+            start.friction, coulomb=tuple(c), viscous=tuple(truth["scale"] * v for v in start.friction.viscous)
+        )
+    )
+    entries = column(sprinta_study, "pid", given, sprinta_study.default_gains, "constant_speed", None, ("circle",))
+    measured = {
+        "circle": {
+            "max": {"pid": [e.simulated for e in entries if e.metric == "max"]},
+            "integral": {"pid": [e.simulated for e in entries if e.metric == "integral"]},
+            "cartesian": {"pid": next(e.simulated for e in entries if e.metric == "cartesian")},
+        }
+    }
+    plan = dataclasses.replace(sprinta_study.study_plan, tests=("circle",), measured=measured)
+    study = Study(sprinta, plan=plan, derived=sprinta_study.derived)
+    fit_plan = CalibrationPlan(
+        "realistic",
+        (FitParameter("coulomb", 0.05, 5.0, motor=1), FitParameter("viscous_scale", 0.1, 100.0)),
+        budget=60,
+        controller="pid",
+        time_scalings=("constant_speed",),
+        method="least_squares",
+        starts=1,
+        tolerance=1e-4,
+        viscous_share=0.3,
+    )
+    (_, viscous) = viscous_bounded(study, fit_plan, fit_plan.parameters, start, "constant_speed", ("circle",))
+    assert truth["scale"] < viscous.upper < 100.0  # the physical bound binds the range, not the truth
+    cal = calibrate(study, fit_plan, tests=("circle",))
+    fit = cal.best
+    assert fit.method == "least_squares" and fit.converged, fit.starts
+    assert fit.bounds["viscous_scale"][1] == pytest.approx(viscous.upper)
+    assert fit.values["coulomb[1]"] == pytest.approx(truth["coulomb"], rel=0.05), fit.values
+    assert fit.values["viscous_scale"] == pytest.approx(truth["scale"], rel=0.05), fit.values
+    assert fit.cost < 1e-3 and len(fit.evaluations) == sum(s["evaluations"] for s in fit.starts)
+    trace = cal.to_dict()["fits"][0]["trace"]  # every evaluation's J, the chosen point's among them
+    assert len(trace) == len(fit.evaluations) and any(abs(t - fit.cost) < 1e-12 for t in trace)
+    assert trace[0] > 100 * fit.cost  # it started far from the truth

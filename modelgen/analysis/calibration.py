@@ -17,6 +17,7 @@ measured, with the orderings the thesis's numbers show and whether the predictio
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -56,6 +57,11 @@ class Fit:
     cost: float
     entries: list[Entry]
     evaluations: list[tuple[list[float], float]] = field(default_factory=list)
+    method: str = "nelder_mead"
+    converged: bool | None = None  # least_squares: the best start met the tolerance (None: not asked)
+    starts: list[dict[str, Any]] = field(default_factory=list)  # per start: J, evaluations, status
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)  # each parameter's search range
+    at_bound: list[str] = field(default_factory=list)  # parameters the fit left at a bound of their range
 
 
 @dataclass
@@ -74,6 +80,12 @@ class Calibration:
                 "values": f.values,
                 "cost": f.cost,
                 "evaluations": len(f.evaluations),
+                "method": f.method,
+                "converged": f.converged,
+                "starts": f.starts,
+                "bounds": f.bounds,
+                "at_bound": f.at_bound,
+                "trace": [j for _, j in f.evaluations],
                 "entries": [e.__dict__ | {"ratio": e.ratio} for e in f.entries],
             }
 
@@ -226,6 +238,24 @@ class _Box:
         return np.array(out)
 
 
+def column_requests(
+    study: Study,
+    controller: str,
+    profile: PlantProfile,
+    gains: Gains,
+    time_scaling: str,
+    model: str | None,
+    tests: tuple[str, ...] | None = None,
+) -> list[RunRequest]:
+    """The runs of :func:`column`, one per test (to run them in parallel first: Study.prefetch)."""
+    plan = study.study_plan
+    config = study.comparison_config
+    return [
+        RunRequest(controller, test, model or "simplified", plan.model_scale, config, gains, time_scaling, profile)
+        for test in tests or plan.tests
+    ]
+
+
 def column(
     study: Study,
     controller: str,
@@ -237,12 +267,11 @@ def column(
 ) -> list[Entry]:
     """The controller's simulated entries beside the measured ones, test by test."""
     plan = study.study_plan
-    config = study.comparison_config
     entries = []
-    for test in tests or plan.tests:
+    for test, request in zip(
+        tests or plan.tests, column_requests(study, controller, profile, gains, time_scaling, model, tests)
+    ):
         measured = plan.measured[test]
-        request = RunRequest(controller, test, model or "simplified", plan.model_scale, config, gains, time_scaling,
-                             profile)  # fmt: skip
         m = study.run(request, keep=False).metrics
         for i, (s, t) in enumerate(zip(m["abs_error_max_counts"], measured["max"][controller])):
             entries.append(Entry(test, "max", i, float(s), float(t)))
@@ -286,23 +315,28 @@ def calibrate(
         raise ModelgenError(
             f"calibration: {len(params)} parameters for {numbers} numbers (at most one third as many parameters)"
         )
-    box = _Box(params)
     fits = []
     for scaling in plan.time_scalings:
+        bounded = viscous_bounded(study, plan, params, start, scaling, tests)
+        if plan.method == "least_squares":
+            fits.append(_least_squares_fit(study, plan, bounded, start, gains0, scaling, tests, progress))
+            continue
+        box = _Box(bounded)
         evaluations: list[tuple[list[float], float]] = []
 
-        def cost(u: np.ndarray, scaling: str = scaling, evaluations=evaluations) -> float:
+        def cost(u: np.ndarray, scaling: str = scaling, evaluations=evaluations, box=box, bounded=bounded) -> float:
             values = box.to_value(u)
-            profile, gains = apply(study, start, gains0, plan.controller, params, values)
+            profile, gains = apply(study, start, gains0, plan.controller, bounded, values)
             J = misfit(column(study, plan.controller, profile, gains, scaling, None, tests))
             evaluations.append((values, J))
             if progress:
                 progress(scaling, len(evaluations), J)
             return J
 
-        u0 = box.to_unit([_start_value(p, start, study, plan.controller) for p in params])
+        u0 = box.to_unit([_start_value(p, start, study, plan.controller) for p in bounded])
         simplex = [u0] + [
-            np.clip(u0 + 0.25 * np.eye(len(params))[i] * (1 if u0[i] < 0.75 else -1), 0, 1) for i in range(len(params))
+            np.clip(u0 + 0.25 * np.eye(len(bounded))[i] * (1 if u0[i] < 0.75 else -1), 0, 1)
+            for i in range(len(bounded))
         ]
         minimize(
             cost,
@@ -311,9 +345,19 @@ def calibrate(
             options={"maxfev": plan.budget - 0, "initial_simplex": np.array(simplex), "xatol": 1e-3, "fatol": 1e-5},
         )
         best_values, best_J = min(evaluations, key=lambda e: e[1])
-        profile, gains = apply(study, start, gains0, plan.controller, params, best_values)
+        profile, gains = apply(study, start, gains0, plan.controller, bounded, best_values)
         entries = column(study, plan.controller, profile, gains, scaling, None, tests)
-        fits.append(Fit(scaling, {p.label: v for p, v in zip(params, best_values)}, best_J, entries, evaluations))
+        fits.append(
+            Fit(
+                scaling,
+                {p.label: v for p, v in zip(bounded, best_values)},
+                best_J,
+                entries,
+                evaluations,
+                bounds={p.label: (p.lower, p.upper) for p in bounded},
+                at_bound=_at_bound(bounded, best_values),
+            )
+        )
     best = min(fits, key=lambda f: f.cost)
     profile, gains = apply(study, start, gains0, plan.controller, params, list(best.values.values()))
     profile = profile.with_values(
@@ -322,6 +366,149 @@ def calibrate(
         f"J = {best.cost:.4f}",
     )
     return Calibration(plan, fits, best, profile, gains, numbers)
+
+
+def viscous_bounded(
+    study: Study,
+    plan: CalibrationPlan,
+    params: tuple[FitParameter, ...],
+    start: PlantProfile,
+    scaling: str,
+    tests: tuple[str, ...] | None = None,
+) -> tuple[FitParameter, ...]:
+    """The plan's parameters with a viscous scale's upper bound lowered to the physical one, where the
+    plan states ``viscous_share``: the start profile's viscous friction times the scale, at each motor's
+    peak speed over the tests (under ``scaling``), takes at most that share of its torque limit."""
+    if plan.viscous_share is None or start.friction is None:
+        return params
+    peak = np.zeros(study.robot.n)
+    for test in tests or study.study_plan.tests:
+        peak = np.maximum(peak, np.max(np.abs(study.trajectory(test, scaling).qd), axis=0))
+    torque = np.array(start.friction.viscous) * peak
+    limits = study.robot.torque_limits
+    scales = [plan.viscous_share * lim / t for lim, t in zip(limits, torque) if t > 0]
+    if not scales:
+        return params
+    most = float(min(scales))
+    out = []
+    for p in params:
+        if p.kind == "viscous_scale" and most < p.upper:
+            if most <= p.lower:
+                raise ModelgenError(
+                    f"calibration: viscous_share {plan.viscous_share:g} allows a viscous scale of at most {most:.3g}, "
+                    f"below its lower bound {p.lower:g}"
+                )
+            p = dataclasses.replace(p, upper=most)
+        out.append(p)
+    return tuple(out)
+
+
+def _at_bound(params: tuple[FitParameter, ...], values: list[float]) -> list[str]:
+    """The parameters within 1 % of their search range from either end (in the search's coordinates)."""
+    u = _Box(params).to_unit(values)
+    return [p.label for p, x in zip(params, u) if x < 0.01 or x > 0.99]
+
+
+def _least_squares_fit(
+    study: Study,
+    plan: CalibrationPlan,
+    params: tuple[FitParameter, ...],
+    start: PlantProfile,
+    gains0: Gains,
+    scaling: str,
+    tests: tuple[str, ...] | None,
+    progress: Callable[[str, int, float], None] | None,
+) -> Fit:
+    """A bounded trust-region least-squares fit of the log errors (SciPy's TRF in the unit box),
+    restarted from ``plan.starts`` points (the start profile's, then seeded random ones), each run to
+    ``plan.tolerance`` on J, the step and the gradient, or to its share of the budget; the Jacobian by
+    forward differences, its columns' closed-loop runs in parallel (Study.prefetch)."""
+    from scipy.optimize import least_squares
+
+    box = _Box(params)
+    evaluations: list[tuple[list[float], float]] = []
+    seen: dict[bytes, np.ndarray] = {}
+
+    def residuals_at(points: list[np.ndarray]) -> list[np.ndarray]:
+        todo = [u for u in points if u.tobytes() not in seen]
+        setups = []
+        for u in todo:
+            values = box.to_value(u)
+            profile, gains = apply(study, start, gains0, plan.controller, params, values)
+            setups.append((u, values, profile, gains))
+        requests = [
+            r
+            for _, _, profile, gains in setups
+            for r in column_requests(study, plan.controller, profile, gains, scaling, None, tests)
+        ]
+        study.prefetch(requests)
+        try:
+            for u, values, profile, gains in setups:
+                entries = column(study, plan.controller, profile, gains, scaling, None, tests)
+                r = np.array([math.log(max(e.simulated, 1e-9) / e.measured) for e in entries])
+                seen[u.tobytes()] = r
+                evaluations.append((values, float(np.mean(r**2))))
+                if progress:
+                    progress(scaling, len(evaluations), evaluations[-1][1])
+        finally:
+            study.forget(requests)
+        return [seen[u.tobytes()] for u in points]
+
+    step = 0.01  # of the unit box, forward differences (backward at the upper bound)
+
+    def fun(u: np.ndarray) -> np.ndarray:
+        return residuals_at([np.clip(u, 0.0, 1.0)])[0]
+
+    def jac(u: np.ndarray) -> np.ndarray:
+        u = np.clip(u, 0.0, 1.0)
+        hs = [step if u[i] + step <= 1.0 else -step for i in range(len(u))]
+        points = [u + h * np.eye(len(u))[i] for i, h in enumerate(hs)]
+        r0, *rs = residuals_at([u, *points])
+        return np.column_stack([(r - r0) / h for r, h in zip(rs, hs)])
+
+    rng = np.random.default_rng(0)
+    u_start = box.to_unit([_start_value(p, start, study, plan.controller) for p in params])
+    points = [u_start] + [rng.uniform(0.05, 0.95, len(params)) for _ in range(plan.starts - 1)]
+    per_start = max(2, plan.budget // (plan.starts * (len(params) + 1)))  # iterations: 1 + p runs of the column
+    starts = []
+    best: tuple[float, np.ndarray, bool] | None = None
+    for k, u0 in enumerate(points):
+        before = len(evaluations)
+        res = least_squares(
+            fun, u0, jac=jac, bounds=(0.0, 1.0), method="trf", ftol=plan.tolerance, xtol=plan.tolerance,
+            gtol=plan.tolerance, max_nfev=per_start,
+        )  # fmt: skip
+        J = float(np.mean(res.fun**2))
+        converged = bool(res.status > 0)
+        starts.append(
+            {
+                "start": k,
+                "J": J,
+                "evaluations": len(evaluations) - before,
+                "status": int(res.status),
+                "message": str(res.message),
+                "converged": converged,
+                "values": box.to_value(res.x),
+            }  # fmt: skip
+        )
+        if best is None or J < best[0]:
+            best = (J, res.x, converged)
+    assert best is not None
+    values = box.to_value(best[1])
+    profile, gains = apply(study, start, gains0, plan.controller, params, values)
+    entries = column(study, plan.controller, profile, gains, scaling, None, tests)
+    return Fit(
+        scaling,
+        {p.label: v for p, v in zip(params, values)},
+        best[0],
+        entries,
+        evaluations,
+        method="least_squares",
+        converged=best[2],
+        starts=starts,
+        bounds={p.label: (p.lower, p.upper) for p in params},
+        at_bound=_at_bound(params, values),
+    )
 
 
 @dataclass

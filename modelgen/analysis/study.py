@@ -317,6 +317,11 @@ class Study:
             _FORKED = None
         return len(todo)
 
+    def forget(self, requests: list[RunRequest]) -> None:
+        """Drop the memoised runs of ``requests`` (a search's candidates, once scored)."""
+        for r in requests:
+            self._runs.pop(self._key(r), None)
+
     @property
     def comparison_config(self) -> SimulationConfig:
         """The simulation settings of the study file's runs (sensing, stored samples)."""

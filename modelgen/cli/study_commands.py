@@ -142,7 +142,18 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
     click.echo(f"fitted {len(plan.parameters)} parameters on {cal.numbers} numbers ({plan.controller} column)")
     for f in cal.fits:
         values = ", ".join(f"{k} = {v:.4g}" for k, v in f.values.items())
-        click.echo(f"  {f.time_scaling:15s} J = {f.cost:.4f} ({len(f.evaluations)} evaluations): {values}")
+        state = (
+            ""
+            if f.converged is None
+            else ("converged" if f.converged else "NOT converged within the budget")
+            + f" (best of {len(f.starts)} starts: "
+            + ", ".join(f"J {st['J']:.4f}" for st in f.starts)
+            + ")"
+        )
+        click.echo(
+            f"  {f.time_scaling:15s} J = {f.cost:.4f} ({len(f.evaluations)} evaluations, {f.method}) {state}: {values}"
+            + (f"; at a bound of its range: {', '.join(f.at_bound)}" if f.at_bound else "")
+        )
     click.echo(f"chosen: {cal.best.time_scaling}")
     for footing, pred in preds.items():
         ws = ", ".join(f"{c} {w:.2f}" for c, w in pred.bandwidths.items() if w is not None)

@@ -108,6 +108,10 @@ class CalibrationPlan:
     controller: str = "pid"
     time_scalings: tuple[str, ...] = ("constant_speed",)
     predict: tuple[str, ...] = ()  # controllers predicted on the calibrated plant (simplified model)
+    method: str = "nelder_mead"  # or "least_squares": bounded trust-region, restarted, to a tolerance
+    starts: int = 1  # least_squares: the start profile's point, then seeded random points of the box
+    tolerance: float = 1e-3  # least_squares: relative change of J and of the step that ends a start
+    viscous_share: float | None = None  # viscous friction at the tests' peak speeds, at most this share of the limit
 
 
 @dataclass(frozen=True)
@@ -252,6 +256,18 @@ class CalibrationTable(StrictModel):
     """The time scalings fitted (the best is kept)."""
     predict: list[str] = []
     """Laws predicted on the fitted plant."""
+    method: Literal["nelder_mead", "least_squares"] = "nelder_mead"
+    """nelder_mead: a simplex search from the start profile, `budget` evaluations; least_squares: a
+    bounded trust-region search on the log errors (SciPy's TRF, the Jacobian's columns run in
+    parallel), restarted from `starts` points, each run to `tolerance` or the budget."""
+    starts: Annotated[int, Field(ge=1, le=20)] = 1
+    """least_squares: the start profile's point, then seeded random points of the search box."""
+    tolerance: Annotated[float, Field(gt=0.0, le=0.1, allow_inf_nan=False)] = 1e-3
+    """least_squares: a start ends when J or the step changes by less than this, relatively."""
+    viscous_share: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] | None = None
+    """A physical bound on a viscous_scale parameter: the viscous friction torque at the tests' peak
+    motor speeds takes at most this share of each motor's torque limit (a fit at the bound is
+    reported as such)."""
 
 
 class PlantFileTable(StrictModel):
@@ -360,7 +376,16 @@ def _calibration(source: str, c: CalibrationTable, profiles: dict[str, PlantProf
             source, f"{w}.budget", f"must be an integer in [{len(params) + 1}, 10000] (got {c.budget!r})"
         )
     return CalibrationPlan(
-        c.start_profile, tuple(params), c.budget, c.controller, tuple(dict.fromkeys(c.time_scalings)), tuple(c.predict)
+        c.start_profile,
+        tuple(params),
+        c.budget,
+        c.controller,
+        tuple(dict.fromkeys(c.time_scalings)),
+        tuple(c.predict),
+        c.method,
+        c.starts,
+        c.tolerance,
+        c.viscous_share,
     )
 
 
