@@ -12,6 +12,20 @@ from modelgen.analysis.study import RunRequest, Study
 from modelgen.description.plant_file import CalibrationPlan, FitParameter
 
 
+def _measured_on(sprinta, sprinta_study, given):
+    """A study whose "measurements" are the PID column of the circle simulated on the plant ``given``."""
+    entries = column(sprinta_study, "pid", given, sprinta_study.default_gains, "constant_speed", None, ("circle",))
+    measured = {
+        "circle": {
+            "max": {"pid": [e.simulated for e in entries if e.metric == "max"]},
+            "integral": {"pid": [e.simulated for e in entries if e.metric == "integral"]},
+            "cartesian": {"pid": next(e.simulated for e in entries if e.metric == "cartesian")},
+        }
+    }
+    plan = dataclasses.replace(sprinta_study.study_plan, tests=("circle",), measured=measured)
+    return Study(sprinta, plan=plan, derived=sprinta_study.derived)
+
+
 def test_calibration_recovers_a_given_plant(sprinta, sprinta_study):
     rng = np.random.default_rng(12)
     start = sprinta_study.plant_file.profile("realistic")
@@ -21,17 +35,7 @@ def test_calibration_recovers_a_given_plant(sprinta, sprinta_study):
     given = start.with_values(
         friction=dataclasses.replace(start.friction, coulomb=tuple(c)), delay_fraction=truth["delay"]
     )
-    gains = sprinta_study.default_gains
-    entries = column(sprinta_study, "pid", given, gains, "constant_speed", None, ("circle",))
-    measured = {
-        "circle": {
-            "max": {"pid": [e.simulated for e in entries if e.metric == "max"]},
-            "integral": {"pid": [e.simulated for e in entries if e.metric == "integral"]},
-            "cartesian": {"pid": next(e.simulated for e in entries if e.metric == "cartesian")},
-        }
-    }
-    plan = dataclasses.replace(sprinta_study.study_plan, tests=("circle",), measured=measured)
-    study = Study(sprinta, plan=plan, derived=sprinta_study.derived)
+    study = _measured_on(sprinta, sprinta_study, given)
     fit_plan = CalibrationPlan(
         "realistic",
         (FitParameter("coulomb", 0.05, 5.0, motor=1), FitParameter("delay_fraction", 0.0, 1.0)),
@@ -227,16 +231,7 @@ def test_least_squares_calibration_converges_to_a_given_plant_inside_its_physica
             start.friction, coulomb=tuple(c), viscous=tuple(truth["scale"] * v for v in start.friction.viscous)
         )
     )
-    entries = column(sprinta_study, "pid", given, sprinta_study.default_gains, "constant_speed", None, ("circle",))
-    measured = {
-        "circle": {
-            "max": {"pid": [e.simulated for e in entries if e.metric == "max"]},
-            "integral": {"pid": [e.simulated for e in entries if e.metric == "integral"]},
-            "cartesian": {"pid": next(e.simulated for e in entries if e.metric == "cartesian")},
-        }
-    }
-    plan = dataclasses.replace(sprinta_study.study_plan, tests=("circle",), measured=measured)
-    study = Study(sprinta, plan=plan, derived=sprinta_study.derived)
+    study = _measured_on(sprinta, sprinta_study, given)
     fit_plan = CalibrationPlan(
         "realistic",
         (FitParameter("coulomb", 0.05, 5.0, motor=1), FitParameter("viscous_scale", 0.1, 100.0)),

@@ -290,7 +290,12 @@ def column(
 
 
 def misfit(entries: list[Entry]) -> float:
-    return float(np.mean([math.log(max(e.simulated, 1e-9) / e.measured) ** 2 for e in entries]))
+    return float(np.mean(log_errors(entries) ** 2))
+
+
+def log_errors(entries: list[Entry]) -> np.ndarray:
+    """Each entry's log(simulated / measured): the residuals whose mean square is the misfit J."""
+    return np.array([math.log(max(e.simulated, 1e-9) / e.measured) for e in entries])
 
 
 def calibrate(
@@ -445,7 +450,7 @@ def _least_squares_fit(
         try:
             for u, values, profile, gains in setups:
                 entries = column(study, plan.controller, profile, gains, scaling, None, tests)
-                r = np.array([math.log(max(e.simulated, 1e-9) / e.measured) for e in entries])
+                r = log_errors(entries)
                 seen[u.tobytes()] = r
                 evaluations.append((values, float(np.mean(r**2))))
                 if progress:
@@ -641,8 +646,7 @@ def predict(
     gains = calibration.gains
     w = shared_bandwidth(calibration)
     if footing == "shared":
-        tables = {c: study.rule_table(c, w, 1.0, gains.table(c)) for c in names}
-        gains = gains.with_tables(tables, note=f"every law at the shared bandwidth w = {w:.4g} rad/s")
+        gains = study.shared_gains(gains, w, list(names))
     bandwidths = {c: spec(c).tuning.bandwidth(gains.table(c)) for c in (plan.controller, *names)}
     for c in names:
         entries[c] = column(study, c, calibration.profile, gains, calibration.best.time_scaling, "simplified", tests)
@@ -676,7 +680,7 @@ def residual_function(
     def residuals(u: np.ndarray) -> np.ndarray:
         profile, gains = apply(study, start, study.default_gains, plan.controller, plan.parameters, box.to_value(u))
         entries = column(study, plan.controller, profile, gains, time_scaling, None, tests)
-        return np.array([math.log(max(e.simulated, 1e-9) / e.measured) for e in entries])
+        return log_errors(entries)
 
     return residuals
 
@@ -700,9 +704,7 @@ def prediction_function(
         if footing == "shared":
             w = spec(plan.controller).tuning.bandwidth(gains.table(plan.controller))
             assert w is not None
-            gains = gains.with_tables(
-                {c: study.rule_table(c, w, 1.0, gains.table(c)) for c in controllers}, note=f"shared w = {w:.4g}"
-            )
+            gains = study.shared_gains(gains, w, list(controllers))
         out = []
         labels.clear()
         for c in controllers:
@@ -807,6 +809,7 @@ __all__ = [
     "column",
     "entries_from_rows",
     "footing_changes",
+    "log_errors",
     "misfit",
     "ordering_counts",
     "ordering_text",

@@ -136,8 +136,7 @@ class Study:
         if self.applied_footing(plant, footing) == "shared":
             assert w is not None
             laws = registry()
-            tables = {n: self.rule_table(n, w, 1.0, gains.table(n)) for n in gains.controllers if n in laws}
-            return gains.with_tables(tables, note=f"every law at the shared bandwidth w = {w:.4g} rad/s")
+            return self.shared_gains(gains, w, [n for n in gains.controllers if n in laws])
         for name, table in self.study_plan.experiment.gains.items():
             gains = gains.with_table(name, {**gains.table(name), **table}, note="experiment")
         return gains
@@ -147,6 +146,12 @@ class Study:
         of a study file with an experiment bandwidth; otherwise each law's own gains."""
         shared = plant is not None and not plant.is_ideal and self.study_plan.experiment.bandwidth is not None
         return "shared" if shared and (footing or self.footing) == "shared" else "own"
+
+    def shared_gains(self, gains: Gains, omega: float, names: list[str]) -> Gains:
+        """``gains`` with the tables of ``names`` by their laws' tuning rules at one bandwidth ``omega``
+        (bound scale 1, the other fields kept): the equal-footing comparison's gains."""
+        tables = {n: self.rule_table(n, omega, 1.0, gains.table(n)) for n in names}
+        return gains.with_tables(tables, note=f"every law at the shared bandwidth w = {omega:.4g} rad/s")
 
     def rule_table(self, name: str, omega: float, scale: float, base: dict) -> dict:
         """Law ``name``'s data table at bandwidth ``omega`` and bound scale ``scale`` by its tuning rule
@@ -359,8 +364,8 @@ class Study:
         sc = self.study_plan.scaling_comparison
         if sc is not None:
             out += [self._scaling_request(s, t) for s in sc.scalings for t in self.study_plan.tests]
-        if self.footing_runs():
-            other: Footing = "own" if self.applied_footing(self.study_plant) == "shared" else "shared"
+        other = self._other_footing()
+        if other is not None:
             out += [self._planned_request(p, other) for p in self.comparison_plan() if p.model is not Feedforward.FULL]
         return out
 
@@ -408,18 +413,16 @@ class Study:
         """The measured comparison's runs under the other footing, where a calibration predicts (no
         full-model runs): each law at its own gains beside the primary comparison's shared bandwidth
         (or the reverse). Empty on the ideal plant and without an experiment bandwidth."""
-        plant = self.study_plant
-        if plant.is_ideal or self.study_plan.experiment.bandwidth is None or not self.study_plan.has_measurements:
-            return []
-        other: Footing = "own" if self.applied_footing(plant) == "shared" else "shared"
-        return self.comparison(progress, footing=other, full_model=False)
+        other = self._other_footing()
+        return [] if other is None else self.comparison(progress, footing=other, full_model=False)
 
-    def footing_runs(self) -> int:
-        """How many runs :meth:`footing_comparison` makes (for a progress bar)."""
+    def _other_footing(self) -> Footing | None:
+        """The footing the comparison is also run under, where a calibration predicts: the one the
+        study does not apply; None on the ideal plant, without an experiment bandwidth or measurements."""
         plant = self.study_plant
         if plant.is_ideal or self.study_plan.experiment.bandwidth is None or not self.study_plan.has_measurements:
-            return 0
-        return sum(p.model is not Feedforward.FULL for p in self.comparison_plan())
+            return None
+        return "own" if self.applied_footing(plant) == "shared" else "shared"
 
     def scaling_comparison(self, progress: Progress | None = None) -> list[dict[str, Any]]:
         """The study file's controller on every test under each time scaling (none: no rows)."""

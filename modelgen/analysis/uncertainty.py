@@ -182,7 +182,7 @@ def ordering_decided(ga: np.ndarray, gb: np.ndarray, ya: float, yb: float, cov: 
     return abs(d) > Z95 * sd
 
 
-def paired_difference(ra: Sequence[float], rb: Sequence[float]) -> tuple[float, float]:
+def paired_difference(ra: Sequence[float] | np.ndarray, rb: Sequence[float] | np.ndarray) -> tuple[float, float]:
     """The difference of two fits' misfits J = mean r^2 on the same entries, and its standard error
     (the entries paired: the mean of r_a^2 - r_b^2 and its spread over sqrt N)."""
     d = np.asarray(ra, dtype=float) ** 2 - np.asarray(rb, dtype=float) ** 2

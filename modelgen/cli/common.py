@@ -4,6 +4,7 @@ non-zero exit, never a traceback."""
 
 from __future__ import annotations
 
+import functools
 import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -40,6 +41,7 @@ class _ControllerOption(click.Option):
         return super().get_help_record(ctx)
 
 
+@functools.cache  # read once per process: a command's help asks for it once per option
 def builtin_defaults() -> dict[str, str]:
     """What the built-in SPRINTA's data files make the defaults (read from them, for help texts): its
     study plant, the time scalings there and on the ideal plant, and its comparison's footing."""

@@ -122,7 +122,7 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
     import tomli_w
 
     from modelgen.analysis.calibration import calibrate as run_calibration
-    from modelgen.analysis.calibration import footing_changes, ordering_text, predict, shared_bandwidth
+    from modelgen.analysis.calibration import footing_changes, log_errors, ordering_text, predict, shared_bandwidth
     from modelgen.analysis.study import Study
     from modelgen.analysis.uncertainty import paired_difference
     from modelgen.description.plant_file import profile_table
@@ -167,11 +167,11 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
             f"orderings of the thesis's numbers the {footing}-footing prediction keeps: {kept} of "
             f"{len(pred.orderings)} ({ordering_text(pred.orderings)})"
         )
-    best_r = [math.log(max(e.simulated, 1e-9) / e.measured) for e in cal.best.entries]
+    best_r = log_errors(cal.best.entries)
     for f in cal.fits:
         if f is cal.best:
             continue
-        d, se = paired_difference([math.log(max(e.simulated, 1e-9) / e.measured) for e in f.entries], best_r)
+        d, se = paired_difference(log_errors(f.entries), best_r)
         click.echo(
             f"time scaling {f.time_scaling} against {cal.best.time_scaling}: J differs by {d:+.4f} +- {se:.4f} "
             f"(paired over the entries): " + ("decided by the data" if d > 2 * se else "NOT decided by the data")

@@ -524,11 +524,11 @@ def _regular_file(path: Path, label: str) -> None:
     """A FIFO, a device or a folder is not a file to read (reading a FIFO would block for ever)."""
     import stat
 
-    mode = path.stat().st_mode  # FileNotFoundError for the caller's message
-    if not stat.S_ISREG(mode):
-        kind = "a folder" if stat.S_ISDIR(mode) else "not a regular file (a FIFO, socket or device)"
+    info = path.stat()  # FileNotFoundError for the caller's message
+    if not stat.S_ISREG(info.st_mode):
+        kind = "a folder" if stat.S_ISDIR(info.st_mode) else "not a regular file (a FIFO, socket or device)"
         raise DescriptionError(label, "(file)", f"is {kind}; give a TOML file")
-    if path.stat().st_size > MAX_INPUT_BYTES:
+    if info.st_size > MAX_INPUT_BYTES:
         raise DescriptionError(label, "(file)", f"is larger than {MAX_INPUT_BYTES // 2**20} MB: not a data file")
 
 
