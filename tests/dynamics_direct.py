@@ -58,7 +58,7 @@ def derive_direct(robot: Robot) -> DirectModel:
         sub[a.s], sub[a.c] = sp.sin(theta), sp.cos(theta)
     for j, a in enumerate(chain.motors.values()):
         sub[a.s], sub[a.c] = sp.sin(q[j]), sp.cos(q[j])
-    g = exact(robot.data.robot.gravity)
+    g = sp.Matrix([exact(x) for x in robot.data.robot.gravity_vector])  # m/s^2 in the base frame
 
     def dt(expr):
         return sum(sp.diff(expr, q[j]) * qd[j] for j in range(n))
@@ -78,7 +78,7 @@ def derive_direct(robot: Robot) -> DirectModel:
         omega = sp.Matrix([W[2, 1], W[0, 2], W[1, 0]])
         m = exact(body.mass)
         T += sp.Rational(1, 2) * m * (v.T * v)[0, 0] + sp.Rational(1, 2) * (omega.T * R * I_frame * R.T * omega)[0, 0]
-        V += m * g * p_cog[2]
+        V -= m * (g.T * p_cog)[0, 0]
     M = sp.Matrix(n, n, lambda i, j: sp.diff(T, qd[i], qd[j]))
     p = sp.Matrix([sp.diff(T, qd[i]) for i in range(n)])
     # d/dt dT/dq' = M q'' + sum_k d(dT/dq')/dq_k q'_k

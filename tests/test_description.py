@@ -61,6 +61,9 @@ CASES = [
     ),
     ("cog-in-mm", lambda d: body(d, "humerus").update(cog=[120.0, 0.0, 0.0]), "bodies[1] (humerus).cog", "millimetres"),
     ("negative-gravity", _set(["robot", "gravity"], -9.81), "robot.gravity", "[0, 100]"),
+    ("gravity-of-two", _set(["robot", "gravity"], [0.0, -9.81]), "robot.gravity", "[gx, gy, gz]"),
+    ("gravity-too-large", _set(["robot", "gravity"], [0.0, 300.0, 0.0]), "robot.gravity", "at most 100"),
+    ("gravity-not-finite", _set(["robot", "gravity"], [0.0, float("nan"), 0.0]), "robot.gravity", "finite"),
     ("zero-mass", lambda d: body(d, "forearm").update(mass=0.0), "bodies[0] (forearm).mass", "must be positive"),
     ("negative-mass", lambda d: body(d, "forearm").update(mass=-1.0), "bodies[0] (forearm).mass", "must be positive"),
     (

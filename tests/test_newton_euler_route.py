@@ -53,10 +53,20 @@ def with_route(d: dict, route: str, name: str):
 
 def _descriptions():
     geared = tomllib.loads(tomli_w.dumps(geared_planar2().data.model_dump(exclude_none=True)))
-    return {"planar2": builtin("planar2"), "geared2": geared, "sprinta_links": sprinta_links()}
+    # gravity stated as a vector in the base frame (issue 24): a wall-mounted and a tilted arm
+    wall = {**builtin("planar2"), "robot": {**builtin("planar2")["robot"], "gravity": [-9.81, 0.0, 0.0]}}
+    tilted = sprinta_links()
+    tilted["robot"]["gravity"] = [2.0, -3.0, -9.0]
+    return {
+        "planar2": builtin("planar2"),
+        "geared2": geared,
+        "sprinta_links": sprinta_links(),
+        "planar2_wall": wall,
+        "sprinta_links_tilted": tilted,
+    }
 
 
-@pytest.mark.parametrize("name", ["planar2", "geared2", "sprinta_links"])
+@pytest.mark.parametrize("name", ["planar2", "geared2", "sprinta_links", "planar2_wall", "sprinta_links_tilted"])
 def test_newton_euler_route_equals_the_lagrangian_route(name):
     d = _descriptions()[name]
     lag, ne = derive_model(with_route(d, "lagrange", name)), derive_model(with_route(d, "newton_euler", name))
@@ -194,3 +204,27 @@ def test_a_prismatic_joint_takes_the_newton_euler_route_and_lagrange_refuses_it(
         assert abs(M[0, 0] - want) < 1e-12 * want and abs(M[1, 1] - 10.0) < 1e-12
         G = ref.gravity(q)
         assert abs(G[1] - 10 * 9.81 * np.sin(0.4)) < 1e-12 * 100  # the slide holds m2 g sin(theta1)
+
+
+def test_gravity_as_the_vector_0_0_minus_g_is_the_number_g_with_the_drive_bodies():
+    """The Lagrangian route with the SPRINTA's drive bodies (which Newton-Euler cannot take): gravity
+    written [0, 0, -9.81] gives the model of 9.81, and [0, -9.81, 0] a different one with the same
+    mass matrix whose potential energy is the bodies' -m g.p (here along -y instead of -z)."""
+    d = builtin("sprinta")
+    number = derive_model(with_route(d, "lagrange", "sprinta"))
+    as_vector = derive_model(with_route({**d, "robot": {**d["robot"], "gravity": [0.0, 0.0, -9.81]}}, "lagrange", "s"))
+    wall = derive_model(with_route({**d, "robot": {**d["robot"], "gravity": [0.0, -9.81, 0.0]}}, "lagrange", "s"))
+    q, qd, qdd = random_motor_states(number.robot, 200, seed=7, near_dead_points=0.1)
+    for fn, a in (("inverse_dynamics", (q, qd, qdd)), ("gravity", (q,)), ("potential_energy", (q,))):
+        want, got = getattr(number.reference, fn)(*a), getattr(as_vector.reference, fn)(*a)
+        assert float(np.max(np.abs(got - want)) / np.max(np.abs(want))) < 1e-12, fn
+    np.testing.assert_allclose(wall.reference.mass_matrix(q), number.reference.mass_matrix(q), rtol=1e-12, atol=0)
+    G_wall, G = wall.reference.gravity(q), number.reference.gravity(q)
+    assert float(np.max(np.abs(G_wall - G))) > 0.1 * float(np.max(np.abs(G)))
+    # G = dV/dq: the wall model's gravity is the gradient of its own potential energy
+    h, k = 1e-6, 3
+    for j in range(number.n):
+        e = np.zeros(number.n)
+        e[j] = h
+        dV = (wall.reference.potential_energy(q[:k] + e) - wall.reference.potential_energy(q[:k] - e)) / (2 * h)
+        np.testing.assert_allclose(dV, G_wall[:k, j], rtol=1e-6, atol=1e-6 * float(np.max(np.abs(G_wall))))

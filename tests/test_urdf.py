@@ -8,6 +8,7 @@ import importlib.metadata
 import json
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -351,3 +352,69 @@ def test_gravity_is_the_roots_for_a_base_link_that_is_not_upright(rpy, tmp_path)
     lib = CLibrary(compile_shared(pkg, tmp_path / "imported_build"), pkg / "manifest.json")
     worst = compare(chain, model, lib, 100, seed=10)
     assert worst["gravity"] < 1e-12 and all(v < 1e-12 for k, v in worst.items() if k != "skew"), worst
+
+
+@pytest.mark.parametrize(
+    "gravity, rpy, route",
+    [((0.0, -9.81, 0.0), "0 0 0", "Lagrange"), ((3.0, -4.0, -8.0), "0.1 0.2 0", "recursive Newton-Euler")],
+    ids=["wall-lagrange", "tilted-newton-euler"],
+)
+def test_a_stated_gravity_vector_equals_pinocchio_on_both_routes(gravity, rpy, route, tmp_path):
+    """Issue 24: --gravity X,Y,Z (m/s^2 in the URDF root's frame) for an arm mounted on a wall or
+    tilted: the URDF route's C and import-urdf's description (which states the vector, and is derived
+    by the Lagrangian route for quarter-turn frames, by Newton-Euler otherwise) equal Pinocchio's
+    model with that gravity to 1e-12."""
+    links = "".join(
+        f'<link name="l{i}"><inertial><mass value="{1.0 + i}"/><origin xyz="0.1 0.02 0.01"/>'
+        f'<inertia ixx="0.01" iyy="0.02" izz="0.015" ixy="0.001" ixz="0" iyz="0"/></inertial></link>'
+        for i in (1, 2, 3)
+    )
+    joints = "".join(
+        f'<joint name="j{i}" type="revolute"><parent link="{"base_link" if i == 1 else f"l{i - 1}"}"/>'
+        f'<child link="l{i}"/><origin xyz="0.2 0 0.05" rpy="{rpy}"/><axis xyz="{axis}"/>'
+        f'<limit lower="-2" upper="2" effort="10" velocity="3"/></joint>'
+        for i, axis in zip((1, 2, 3), ("0 0 1", "0 1 0", "1 0 0"))
+    )
+    text = f'<robot name="mounted"><link name="base_link"/>{links}{joints}</robot>'
+    chain = parse_chain(text, "mounted.urdf", snap_rad=0.0, gravity=gravity)
+    assert chain.gravity == gravity and any("gravity" in n for n in chain.notes), chain.notes
+    model = pinocchio_chain(text, chain, from_text=True)
+    model.gravity.linear[:] = gravity
+    worst = compare(chain, model, generated_library(chain, tmp_path), 100, seed=11)
+    assert worst["gravity"] < 1e-12 and all(v < 1e-12 for k, v in worst.items() if k != "skew"), worst
+    # the standard gravity would be far off: the comparison sees the vector
+    upright = pinocchio_chain(text, chain, from_text=True)
+    assert compare(chain, upright, generated_library(chain, tmp_path / "again"), 5, seed=11)["gravity"] > 0.1
+
+    urdf = tmp_path / "mounted.urdf"
+    urdf.write_text(text)
+    toml, pkg = tmp_path / "mounted.toml", tmp_path / "imported"
+    flag = "--gravity=" + ",".join(repr(v) for v in gravity)
+    for args in (
+        ["import-urdf", str(urdf), flag, "--no-snap", "--out", str(toml)],
+        ["generate", str(toml), "--out", str(pkg), "--precision", "double"],
+    ):
+        proc = subprocess.run(
+            [sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, timeout=600
+        )
+        assert proc.returncode == 0, proc.stderr
+    written = toml.read_text()
+    assert tomllib.loads(written)["robot"]["gravity"] == list(gravity) and flag in written, written[:1500]
+    lib = CLibrary(compile_shared(pkg, tmp_path / "imported_build"), pkg / "manifest.json")
+    assert lib.manifest["route"].startswith(route), lib.manifest["route"]  # which route derived it
+    worst = compare(chain, model, lib, 100, seed=12)
+    assert worst["gravity"] < 1e-12 and all(v < 1e-12 for k, v in worst.items() if k != "skew"), worst
+
+
+@pytest.mark.parametrize("value", ["1,2", "a,b,c", "0,0,-1e3", "nan,0,0"])
+def test_a_bad_gravity_vector_is_one_line(value, tmp_path):
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(_robot(LINK.format("a", 1), _joint("j", "base", "a")))
+    res = subprocess.run(
+        [sys.executable, "-m", "modelgen", "urdf", str(urdf), f"--gravity={value}", "--out", str(tmp_path / "pkg")],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 2 and "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert "--gravity" in res.stderr, res.stderr
+    assert not (tmp_path / "pkg").exists()

@@ -107,13 +107,38 @@ def generate(robot: str, out_dir: str | None, precision: str, gains: str | None,
     click.echo(f"{inputs.robot.name}: wrote {len(files)} files to {out}: {', '.join(files)}")
 
 
+def _gravity(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[float, float, float]:
+    from modelgen.description.urdf import STANDARD_GRAVITY
+
+    if value is None:
+        return STANDARD_GRAVITY
+    try:
+        gx, gy, gz = (float(v) for v in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"must be three numbers x,y,z in m/s^2 (got {value!r})") from None
+    return (gx, gy, gz)
+
+
+gravity_option = click.option(
+    "--gravity",
+    metavar="X,Y,Z",
+    default=None,
+    callback=_gravity,
+    help="gravity in m/s^2 in the URDF root's frame (default 0,0,-9.81: the root upright), e.g. 0,-9.81,0 for "
+    "an arm mounted on a wall",
+)
+
+
 def _urdf_command(command: str, urdf_file: str, chain: Any, name: str | None, **flags: bool) -> str:
     """The command line that writes the same output again (the URDF by its file name only)."""
     import shlex
     from pathlib import Path
 
+    from modelgen.description.urdf import STANDARD_GRAVITY
+
     args = [Path(urdf_file).name] + [f"--{k}={v}" for k, v in (("base", chain.base), ("tip", chain.tip)) if v]
     args += [f"--name={name}"] if name else []
+    args += [] if chain.gravity == STANDARD_GRAVITY else ["--gravity=" + ",".join(repr(v) for v in chain.gravity)]
     args += [f"--{flag.replace('_', '-')}" for flag, on in flags.items() if on]
     return f"modelgen {command} " + " ".join(shlex.quote(a) for a in args)
 
@@ -128,6 +153,7 @@ def _urdf_command(command: str, urdf_file: str, chain: Any, name: str | None, **
 @click.option(
     "--model-only", is_flag=True, help="write only what the model needs (no motors, encoder or simplified section)"
 )
+@gravity_option
 def import_urdf(
     urdf_file: str,
     base: str | None,
@@ -136,6 +162,7 @@ def import_urdf(
     out_file: str,
     no_snap: bool,
     model_only: bool,
+    gravity: tuple[float, float, float],
 ) -> None:
     """Write a TOML description of a serial chain in a URDF (revolute and prismatic joints): frames, bodies and joint
     limits from the URDF; motors as direct drives, or linear transmissions of its SimpleTransmission
@@ -150,7 +177,7 @@ def import_urdf(
     from modelgen.description.urdf_toml import description_toml, written_by_import
     from modelgen.fileio import write_file_atomically
 
-    chain = load_chain(urdf_file, base, tip, 0.0 if no_snap else SNAP_RAD)
+    chain = load_chain(urdf_file, base, tip, 0.0 if no_snap else SNAP_RAD, gravity)
     for note in chain.notes:
         click.echo(f"note: {note}", err=True)
     name = name or c_identifier(chain.name).lower()
@@ -180,6 +207,7 @@ def import_urdf(
 )
 @precision_option
 @click.option("--no-snap", is_flag=True, help="keep rpy angles near a quarter turn as written")
+@gravity_option
 def urdf(
     urdf_file: str,
     base: str | None,
@@ -188,6 +216,7 @@ def urdf(
     out_dir: str | None,
     precision: str,
     no_snap: bool,
+    gravity: tuple[float, float, float],
 ) -> None:
     """Generate the joint-space model package of a serial chain in a URDF: inverse dynamics, mass
     matrix, Coriolis matrix and gravity by the recursive Newton-Euler route (no motors, no
@@ -202,7 +231,7 @@ def urdf(
 
     if prefix is not None and c_identifier(prefix) != prefix:
         raise ModelgenError(f"--name: must be a C identifier (letters, digits, _; got {prefix!r})")
-    chain = load_chain(urdf_file, base, tip, 0.0 if no_snap else SNAP_RAD)
+    chain = load_chain(urdf_file, base, tip, 0.0 if no_snap else SNAP_RAD, gravity)
     for note in chain.notes:
         click.echo(f"note: {note}", err=True)
     subject = chain_subject(chain, _urdf_command("urdf", urdf_file, chain, name=prefix, no_snap=no_snap), prefix)

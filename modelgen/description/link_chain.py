@@ -98,6 +98,6 @@ def link_chain(robot: Robot) -> LinkChain:
         order[-1].name,
         tuple(chain_joints),
         tuple(bodies),
-        gravity=(0.0, 0.0, -float(d.robot.gravity)),
+        gravity=d.robot.gravity_vector,
     )
     return LinkChain(chain, A)

@@ -45,8 +45,9 @@ class RobotInfo(_Strict):
     """The robot's name: a C identifier, the prefix of every generated symbol."""
     title: str = ""
     """Free text for headers and reports (printed only into comments, filtered)."""
-    gravity: float
-    """Gravitational acceleration along the base's -Z, m/s^2 (0: a horizontal arm)."""
+    gravity: float | Vector3
+    """Gravitational acceleration, m/s^2: a number g for g along the base's -Z (0: a horizontal arm), or the
+    vector [gx, gy, gz] in the base frame for a base that is not upright (a wall- or ceiling-mounted arm)."""
     base_height: float = 0.0
     """Height of the base frame above the floor, m (reports only)."""
     encoder_counts_per_rev: int | None = None
@@ -57,6 +58,23 @@ class RobotInfo(_Strict):
     """Drive command at the torque limit (commands are round(tau / limit * full scale))."""
     derivation: Literal["auto", "lagrange", "newton_euler"] = "auto"
     """The derivation route: auto (README, "What a model needs"), or a forced one."""
+
+    @property
+    def gravity_vector(self) -> tuple[float, float, float]:
+        """Gravity in the base frame, m/s^2."""
+        if isinstance(self.gravity, list):
+            gx, gy, gz = (float(v) for v in self.gravity)
+            return (gx, gy, gz)
+        return (0.0, 0.0, -float(self.gravity))
+
+    @property
+    def gravity_scaled(self) -> tuple[float, tuple[float, float, float]]:
+        """(s, d) with gravity = s d, for a route that keeps g a symbol: s is the magnitude of a
+        number gravity (d = -Z, so that its models are written as before vectors were allowed), 1
+        of a vector (d its components, each a short decimal as the file gives it)."""
+        if isinstance(self.gravity, list):
+            return 1.0, self.gravity_vector
+        return float(self.gravity), (0.0, 0.0, -1.0)
 
 
 class Joint(_Strict):
@@ -799,7 +817,13 @@ def _check_semantics(d: DescriptionFile, f: str) -> None:
         raise DescriptionError(
             f, "robot.name", f"{r.name!r} is reserved by CMake, make or the C libraries the package links; rename it"
         )
-    if not (math.isfinite(r.gravity) and 0.0 <= r.gravity <= 100.0):
+    if isinstance(r.gravity, list):
+        g = _finite(r.gravity, f, "robot.gravity", "gravity")
+        if g.shape != (3,) or not float(np.linalg.norm(g)) <= 100.0:
+            raise DescriptionError(
+                f, "robot.gravity", f"must be [gx, gy, gz] in m/s^2 with a magnitude of at most 100 (got {r.gravity})"
+            )
+    elif not (math.isfinite(r.gravity) and 0.0 <= r.gravity <= 100.0):
         raise DescriptionError(f, "robot.gravity", f"must be in [0, 100] m/s^2 (got {r.gravity})")
     if not (math.isfinite(r.base_height) and abs(r.base_height) <= MAX_LENGTH_M):
         raise DescriptionError(f, "robot.base_height", f"not a plausible length in metres (got {r.base_height})")

@@ -249,21 +249,41 @@ def _parse(text: str, source: str) -> Any:
         core.on_error = previous
 
 
-def load_chain(path: str | Path, base: str | None = None, tip: str | None = None, snap_rad: float = SNAP_RAD) -> Chain:
+STANDARD_GRAVITY = (0.0, 0.0, -9.81)  # m/s^2 in the URDF root's frame: a URDF states none
+
+
+def load_chain(
+    path: str | Path,
+    base: str | None = None,
+    tip: str | None = None,
+    snap_rad: float = SNAP_RAD,
+    gravity: tuple[float, float, float] = STANDARD_GRAVITY,
+) -> Chain:
     """The chain of the URDF at ``path`` from link ``base`` (default: the root) to link ``tip``
-    (default: the only leaf below the base reached through moving joints)."""
+    (default: the only leaf below the base reached through moving joints), under ``gravity`` (m/s^2
+    in the URDF root's frame)."""
     path = Path(path)
     source = str(path)
     try:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise DescriptionError(source, "(file)", f"cannot be read: {getattr(exc, 'strerror', None) or exc}") from None
-    return parse_chain(text, source, base, tip, snap_rad)
+    return parse_chain(text, source, base, tip, snap_rad, gravity)
 
 
 def parse_chain(
-    text: str, source: str, base: str | None = None, tip: str | None = None, snap_rad: float = SNAP_RAD
+    text: str,
+    source: str,
+    base: str | None = None,
+    tip: str | None = None,
+    snap_rad: float = SNAP_RAD,
+    gravity: tuple[float, float, float] = STANDARD_GRAVITY,
 ) -> Chain:
+    gx, gy, gz = (float(v) for v in gravity)
+    if not (all(math.isfinite(v) for v in (gx, gy, gz)) and math.hypot(gx, gy, gz) <= 100.0):
+        raise DescriptionError(
+            source, "--gravity", f"must be 3 finite numbers of at most 100 m/s^2 in all (got {gravity})"
+        )
     urdf = _parse(text, source)
     r = _Reader(source, snap_rad)
     for kind, items in (("link", urdf.links), ("joint", urdf.joints)):
@@ -454,7 +474,11 @@ def parse_chain(
             "keeps every angle as written)"
         )
     reductions = _reductions(urdf, [j.name for j in moving], r)
-    digest = hashlib.sha256(f"{text}\0base={base}\0tip={tip}\0snap={snap_rad!r}".encode()).hexdigest()
+    if (gx, gy, gz) != STANDARD_GRAVITY:
+        r.notes.append(f"gravity ({gx:g}, {gy:g}, {gz:g}) m/s^2 in the root's frame, as given (not 9.81 along its -z)")
+    # the standard gravity keeps the hash chains had before gravity could be given
+    given = "" if (gx, gy, gz) == STANDARD_GRAVITY else f"\0gravity={(gx, gy, gz)!r}"
+    digest = hashlib.sha256(f"{text}\0base={base}\0tip={tip}\0snap={snap_rad!r}{given}".encode()).hexdigest()
     return Chain(
         urdf.name or "robot",
         source,
@@ -463,6 +487,7 @@ def parse_chain(
         tuple(joints),
         tuple(bodies),
         hash=digest,
+        gravity=(gx, gy, gz),
         reductions=reductions,
         notes=tuple(r.notes),
     )

@@ -67,16 +67,16 @@ def description_data(chain: Chain, name: str) -> tuple[dict, list[str], list[str
     frames = _unique([f"{j}_link" for j in joints])
     bodies = _unique([c_identifier(b.links[0] if b.links else f, "body").lower() + "_body" for b, f in
                       zip(chain.bodies, frames)])  # fmt: skip
-    g = -chain.gravity[2]
-    if chain.gravity[0] or chain.gravity[1] or g <= 0:
-        raise ModelgenError(f"{chain.source}: gravity must point along -z of the base (got {chain.gravity})")
+    # a number where gravity is the base's -z (as a hand-written description states it), else the vector
+    upright = not (chain.gravity[0] or chain.gravity[1]) and chain.gravity[2] <= 0
+    gravity: float | list[float] = abs(chain.gravity[2]) if upright else list(chain.gravity)
     flagged: list[str] = []
     unbounded: list[str] = []
     data: dict = {
         "robot": {
             "name": name,
             "title": f"{chain.name}, {chain.base} to {chain.tip} (from {PurePath(chain.source).name})",
-            "gravity": g,
+            "gravity": gravity,
             "encoder_counts_per_rev": ENCODER_COUNTS,
             "command_full_scale": COMMAND_FULL_SCALE,
         },

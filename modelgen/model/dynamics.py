@@ -67,21 +67,32 @@ class LagrangianPart:
     V: sp.Expr
 
 
-def _body_energy(frame, params, g):
+def _body_energy(frame, params, g, direction):
     m, mx, my, mz, ixx, ixy, ixz, iyy, iyz, izz = params
     mc = sp.Matrix([mx, my, mz])
     I_o = sp.Matrix([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
     w = (frame.R.T * frame.omega).applyfunc(sp.expand)  # body-frame angular velocity
     v = (frame.R.T * frame.v).applyfunc(sp.expand)  # body-frame origin velocity
     T = sp.Rational(1, 2) * m * (v.T * v)[0, 0] + (v.T * w.cross(mc))[0, 0] + sp.Rational(1, 2) * (w.T * I_o * w)[0, 0]
-    V = g * (m * frame.p[2] + (frame.R * mc)[2])
+    # V = -m g.(p + R c) with gravity g d: only d's nonzero components, so that gravity along -Z
+    # gives g (m p_z + (R m c)_z) as written before a direction was allowed
+    Rmc = frame.R * mc
+    V = g * sp.Add(*(-d * (m * frame.p[k] + Rmc[k]) for k, d in enumerate(direction) if d != 0))
     return sp.expand(T), sp.expand(V)
 
 
-def lagrangian_part(frames: Any, bodies: Any, angles: list[AngleSymbols], g: Any, param_symbols: Any) -> LagrangianPart:
+def lagrangian_part(
+    frames: Any,
+    bodies: Any,
+    angles: list[AngleSymbols],
+    g: Any,
+    param_symbols: Any,
+    direction: tuple[sp.Expr, ...] = (sp.Integer(0), sp.Integer(0), sp.Integer(-1)),
+) -> LagrangianPart:
+    """The Lagrangian of ``bodies`` in the joint (or motor) angles, with gravity ``g`` along ``direction``."""
     T, V = sp.Integer(0), sp.Integer(0)
     for body in bodies:
-        t, v = _body_energy(frames[body.frame], param_symbols[body.name], g)
+        t, v = _body_energy(frames[body.frame], param_symbols[body.name], g, direction)
         T, V = T + t, V + v
     T, V = reduce_pythagoras(T, angles), reduce_pythagoras(V, angles)
     rates = [a.rate for a in angles]
@@ -261,7 +272,7 @@ class Model:
     @cached_property
     def values(self) -> dict[sp.Symbol, sp.Expr]:
         v = dict(self.param_values)
-        v[self.g] = exact(self.robot.data.robot.gravity)
+        v[self.g] = exact(self.robot.data.robot.gravity_scaled[0])
         return v
 
     def numeric(self, expr: Any) -> Any:
@@ -285,7 +296,7 @@ class Model:
     def regressor(self) -> sp.Matrix:
         """Y(q, q', q'') with tau = Y delta (eq. 20); gravity substituted, parameters free."""
         m = self.motor_symbolic
-        tau = m.flatten(m.tau).xreplace({self.g: exact(self.robot.data.robot.gravity)})
+        tau = m.flatten(m.tau).xreplace({self.g: exact(self.robot.data.robot.gravity_scaled[0])})
         return linear_jacobian(tau.applyfunc(sp.expand), self.parameter_vector)
 
 
@@ -312,6 +323,7 @@ def derive_symbolic(robot: Robot) -> Model:
     chain = KinematicChain(robot)
     timings["kinematics"] = time.perf_counter() - t0
     g = sp.Symbol("g", positive=True)
+    direction = tuple(exact(d) for d in robot.data.robot.gravity_scaled[1])
     param_symbols, param_values = {}, {}
     for body in robot.data.bodies:
         syms = [sp.Symbol(f"{p}_{body.name}", real=True) for p in PARAMETER_NAMES]
@@ -320,9 +332,9 @@ def derive_symbolic(robot: Robot) -> Model:
     link_bodies = [b for b in robot.data.bodies if chain.frames[b.frame].moved_by == "joints"]
     drive_bodies = [b for b in robot.data.bodies if chain.frames[b.frame].moved_by == "motors"]
     t0 = time.perf_counter()
-    jp = lagrangian_part(chain.frames, link_bodies, list(chain.joints.values()), g, param_symbols)
+    jp = lagrangian_part(chain.frames, link_bodies, list(chain.joints.values()), g, param_symbols, direction)
     dp = (
-        lagrangian_part(chain.frames, drive_bodies, list(chain.motors.values()), g, param_symbols)
+        lagrangian_part(chain.frames, drive_bodies, list(chain.motors.values()), g, param_symbols, direction)
         if drive_bodies
         else None
     )

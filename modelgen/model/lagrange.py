@@ -122,7 +122,7 @@ def lagrangian_regressor(model: Model) -> tuple[ca.Function, np.ndarray, list[st
     n = m.n
     v = [sp.Symbol(f"v{i}", real=True) for i in range(n)]
     expr = mm.flatten(mm.M) * sp.Matrix(mm.qdd) + mm.flatten(mm.C) * sp.Matrix(v) + mm.flatten(mm.G)
-    expr = expr.xreplace({m.g: exact(m.robot.data.robot.gravity)}).applyfunc(sp.expand)
+    expr = expr.xreplace({m.g: exact(m.robot.data.robot.gravity_scaled[0])}).applyfunc(sp.expand)
     delta = m.parameter_vector
     Y = linear_jacobian(expr, delta)
     keep = [j for j in range(len(delta)) if any(Y[i, j] != 0 for i in range(n))]
