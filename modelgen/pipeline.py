@@ -38,7 +38,7 @@ from modelgen.description import (
     load_study,
 )
 from modelgen.errors import ModelgenError
-from modelgen.fileio import written_by_modelgen
+from modelgen.fileio import foreign_content
 from modelgen.model.ops import format_calls
 from modelgen.report import Report, build_report
 from modelgen.sim.trajectory import check_tests
@@ -313,9 +313,11 @@ def check_writable(out: Path) -> None:
     """Refuse an output folder that cannot be written or that modelgen did not write, before any work."""
     if out.exists() and not out.is_dir():
         raise ModelgenError(f"{out}: exists and is not a folder")
-    if out.is_dir() and not written_by_modelgen(out):
+    why = foreign_content(out) if out.is_dir() else None
+    if why is not None:
         raise ModelgenError(
-            f"{out}: is a folder modelgen did not write; refusing to replace it: give a new or empty folder"
+            f"{out}: modelgen did not write this folder as it is ({why}); refusing to replace it: "
+            "give a new or empty folder"
         )
     parent = out.resolve().parent
     try:
@@ -381,9 +383,12 @@ def _headline(
 
 
 def write_build(res: BuildResult) -> None:
-    from modelgen.fileio import write_tree_atomically
+    from modelgen.analysis.records import STUDIES_FOLDER
+    from modelgen.fileio import PACKAGE_PRODUCTS, write_tree_atomically
 
-    write_tree_atomically(res.files, res.out)
+    # the package's build products under c/, and the stored study records carried from build to build
+    products = PACKAGE_PRODUCTS + tuple(f"c/{p}" for p in PACKAGE_PRODUCTS)
+    write_tree_atomically(res.files, res.out, products=products, keep=(STUDIES_FOLDER,))
 
 
 __all__ = ["BuildResult", "Check", "Inputs", "build", "check_writable", "load_inputs", "report_only", "write_build"]

@@ -14,8 +14,9 @@ four formats before the first simulation, so this writes commented files that wo
 - a budget file from this robot's generated code measured on the generic Cortex-M4F target, with
   a stated margin.
 
-A file that exists is kept; ``force`` replaces only files this command wrote (they open with
-:data:`WRITTEN_BY`). Nothing is written unless every file could be made.
+A file that exists is kept; ``force`` replaces only files modelgen wrote and nobody changed since
+(the sidecar of :func:`modelgen.fileio.write_file_atomically` records their content; they also open
+with :data:`WRITTEN_BY` for the reader). Nothing is written unless every file could be made.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from modelgen.control import TuningRule, registry
 from modelgen.description import Robot
 from modelgen.description.citations import cited
 from modelgen.errors import ModelgenError
-from modelgen.fileio import write_file_atomically
+from modelgen.fileio import file_written_by_modelgen, write_file_atomically
 from modelgen.model.bundle import DerivedModel
 from modelgen.model.sampling import random_motor_states
 
@@ -254,15 +255,10 @@ def _kind_path(robot: Robot, kind: str) -> Path:
 
 def _writable(path: Path, force: bool) -> str | None:
     """Why ``path`` is kept (None: it may be written)."""
-    if not path.exists():
+    if not path.exists() and not path.is_symlink():
         return None
-    try:
-        first = path.read_text(errors="replace").splitlines()[:1]
-    except OSError as exc:
-        return f"cannot be read ({exc.strerror})"
-    ours = bool(first) and first[0].startswith(WRITTEN_BY)
-    if not ours:
-        return "exists and modelgen init did not write it"
+    if not file_written_by_modelgen(path.resolve()):
+        return "exists and modelgen did not write it (or it was changed since)"
     if not force:
         return "exists (written by modelgen init; --force replaces it)"
     return None

@@ -86,7 +86,7 @@ def test_a_file_it_did_not_write_is_not_overwritten(tmp_path):
     out = tmp_path / "mine.toml"
     out.write_text("# my own description\n")
     proc = _cli("import-urdf", str(robots_folder() / REAL["double_pendulum"][0]), "--out", str(out))
-    assert proc.returncode == 2 and "not written by modelgen import-urdf; not overwritten" in proc.stderr
+    assert proc.returncode == 2 and "was not written by modelgen (or was changed since); not overwritten" in proc.stderr
     assert out.read_text() == "# my own description\n"
     # its own output it replaces
     again = tmp_path / "dp.toml"

@@ -46,14 +46,120 @@ def test_a_folder_holding_other_packages_is_refused(tmp_path):
     assert after == before
 
 
-def test_modelgen_replaces_what_it_wrote(tmp_path):
+def test_modelgen_replaces_what_it_wrote_and_nothing_edited_or_added(tmp_path):
+    """Issue 24: a folder is modelgen's only while it holds what its marker lists (each file's
+    SHA-256) and what the package's own build makes: an edited or an added file stops the
+    replacement, naming the file; a removed one does not."""
     out = tmp_path / "pkg"
     assert _generate(out).exit_code == 0
     assert (out / MARKER).is_file() and written_by_modelgen(out)
-    (out / "planar2.c").write_text("stale")
+    listed = json.loads((out / MARKER).read_text())["files"]
+    present = [p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file() and p.name != MARKER]
+    assert sorted(listed) == sorted(present)
+    (out / "planar2.c").write_text("my fix")
+    _one_line_error(_generate(out), str(out), "planar2.c was changed since modelgen wrote it")
+    assert (out / "planar2.c").read_text() == "my fix"
+    (out / "planar2.c").unlink()
+    (out / "planar2.o").write_bytes(b"\x7fELF")  # what its Makefile and a CMake build inside it make
+    (out / "build").mkdir()
+    (out / "build" / "CMakeCache.txt").write_text("x")
     assert _generate(out).exit_code == 0
-    assert (out / "planar2.c").read_text() != "stale"
+    assert (out / "planar2.c").read_text() != "my fix"
+    assert not (out / "planar2.o").exists() and not (out / "build").exists()
+    (out / "mine.txt").write_text("my notes")
+    _one_line_error(_generate(out), str(out), "mine.txt was not written by modelgen")
+    assert (out / "mine.txt").read_text() == "my notes"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pkg"]
+
+
+def test_a_marker_copied_from_elsewhere_does_not_make_a_folder_modelgens(tmp_path):
+    out = tmp_path / "pkg"
+    assert _generate(out).exit_code == 0
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / MARKER).write_bytes((out / MARKER).read_bytes())
+    (mine / "planar2.c").write_text("mine, of a listed name")
+    (mine / "notes.txt").write_text("mine")
+    _one_line_error(_generate(mine), str(mine), "was not written by modelgen")  # notes.txt, planar2.c changed
+    assert (mine / "notes.txt").read_text() == "mine" and (mine / "planar2.c").read_text() == "mine, of a listed name"
+    (mine / "notes.txt").unlink()
+    _one_line_error(_generate(mine), str(mine), "planar2.c was changed since modelgen wrote it")
+
+
+def test_a_folder_modelgen_wrote_inside_another_is_judged_by_its_own_marker(tmp_path):
+    """`modelgen report` into a build's report/ (listed in the build's marker), then the build again:
+    both are replaced; a user's file in the inner folder stops both."""
+    from modelgen.fileio import foreign_content, write_tree_atomically
+
+    outer = tmp_path / "build"
+    write_tree_atomically({"summary.json": b"{}", "report/report.md": b"old"}, outer)
+    assert foreign_content(outer / "report") is None  # by the build's marker
+    write_tree_atomically({"report.md": b"new", "report.html": b"<p>"}, outer / "report")
+    assert foreign_content(outer) is None and foreign_content(outer / "report") is None
+    (outer / "report" / "mine.txt").write_text("x")
+    assert foreign_content(outer) == "report/: mine.txt was not written by modelgen"
+    (outer / "report" / "mine.txt").unlink()
+    write_tree_atomically({"summary.json": b"{}", "report/report.md": b"again"}, outer)
+    (outer / "report" / "mine.txt").write_text("x")
+    assert foreign_content(outer / "report").startswith("mine.txt was not written by modelgen (listed in ")
+
+
+def test_stored_study_records_are_carried_over_a_rebuild(tmp_path):
+    from modelgen.fileio import foreign_content, write_file_atomically, write_tree_atomically
+
+    out = tmp_path / "build"
+    write_tree_atomically({"summary.json": b"1"}, out, keep=("studies",))
+    write_file_atomically('{"kind": "montecarlo"}', out / "studies" / "montecarlo.json")
+    assert foreign_content(out) is None
+    write_tree_atomically({"summary.json": b"2"}, out, keep=("studies",))
+    assert (out / "summary.json").read_bytes() == b"2"
+    assert (out / "studies" / "montecarlo.json").read_text() == '{"kind": "montecarlo"}'
+
+
+def test_json_fields_naming_modelgen_do_not_make_a_folder_modelgens(tmp_path):
+    """Issue 24: a user's folder whose summary.json says "generator": "modelgen" was replaced; only
+    modelgen's marker counts (and the fixed marker text of releases before the listing)."""
+    build = tmp_path / "build"
+    build.mkdir()
+    (build / "summary.json").write_text(json.dumps({"generator": "modelgen 0.1.0", "passed": True}))
+    report = tmp_path / "report"
+    report.mkdir()
+    (report / "report.json").write_text(json.dumps({"provenance": {"generator": "modelgen 0.1.0"}}))
+    legacy = tmp_path / "legacy"
+    legacy.mkdir()
+    (legacy / "summary.json").write_text("{}")
+    (legacy / MARKER).write_bytes(
+        b"This folder was written by modelgen, which may replace it whole; nothing else in it is kept.\n"
+    )
+    assert not written_by_modelgen(build) and not written_by_modelgen(report) and written_by_modelgen(legacy)
+
+
+def test_a_single_output_file_is_replaced_only_while_it_is_what_modelgen_wrote(tmp_path, monkeypatch):
+    """--out FILE follows the folders' rule: replaced only if modelgen wrote it and nobody changed it
+    (its sidecar records the content); a symbolic link is followed; the temporary file has a fresh
+    exclusive name, so a link planted at a predictable one is never written through."""
+    monkeypatch.chdir(tmp_path)
+    run = lambda: CliRunner().invoke(main, ["trajectory", "planar2", "chapter5", "--out", "t.csv"])  # noqa: E731
+    assert run().exit_code == 0
+    first = (tmp_path / "t.csv").read_bytes()
+    assert run().exit_code == 0 and (tmp_path / "t.csv").read_bytes() == first
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep")
+    (tmp_path / ".t.csv.tmp").symlink_to(victim)  # the name the writer used before
+    (tmp_path / "t.csv").write_text("edited by me")
+    _one_line_error(run(), "t.csv", "modelgen did not write it")
+    assert (tmp_path / "t.csv").read_text() == "edited by me" and victim.read_text() == "keep"
+    (tmp_path / "t.csv").unlink()
+    (tmp_path / "mine.csv").write_text("mine")
+    (tmp_path / "t.csv").symlink_to(tmp_path / "mine.csv")
+    _one_line_error(run(), "t.csv", "modelgen did not write it")
+    (tmp_path / "t.csv").unlink()
+    (tmp_path / "real.csv").unlink(missing_ok=True)
+    (tmp_path / "link.csv").symlink_to(tmp_path / "real.csv")
+    assert CliRunner().invoke(main, ["trajectory", "planar2", "chapter5", "--out", "link.csv"]).exit_code == 0
+    assert (tmp_path / "link.csv").is_symlink() and (tmp_path / "real.csv").read_bytes() == first
+    (tmp_path / ".t.csv.tmp").unlink()
+    assert victim.read_text() == "keep" and not list(tmp_path.glob("*.tmp")) and not list(tmp_path.glob(".*.tmp"))
 
 
 def test_a_symbolic_link_is_followed_not_replaced(tmp_path):
@@ -134,17 +240,21 @@ def test_read_only_commands_write_nothing(tmp_path, command, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_build_or_report_of_an_earlier_modelgen_is_recognised(tmp_path):
-    """Folders written before the marker existed name modelgen in their summary or report."""
-    import json
+def test_a_single_file_written_into_a_folder_modelgen_wrote_is_recorded_in_its_marker(tmp_path):
+    """`modelgen budget` writes build/ROBOT/budgets.json into the build's folder: the build's marker
+    records the new content (no sidecar), so the next build still replaces the folder; a user's edit
+    of that file stops both."""
+    from modelgen.fileio import foreign_content, write_file_atomically, write_tree_atomically
 
-    build = tmp_path / "build"
-    build.mkdir()
-    (build / "summary.json").write_text(json.dumps({"generator": "modelgen 0.1.0", "passed": True}))
-    report = tmp_path / "report"
-    report.mkdir()
-    (report / "report.json").write_text(json.dumps({"provenance": {"generator": "modelgen 0.1.0"}}))
-    other = tmp_path / "other"
-    other.mkdir()
-    (other / "summary.json").write_text(json.dumps({"generator": "someone else"}))
-    assert written_by_modelgen(build) and written_by_modelgen(report) and not written_by_modelgen(other)
+    out = tmp_path / "build"
+    write_tree_atomically({"summary.json": b"{}", "budgets.json": b"old"}, out)
+    write_file_atomically("new", out / "budgets.json")
+    write_file_atomically("added", out / "extra.json")
+    assert foreign_content(out) is None and not list(out.glob(".*.modelgen"))
+    listed = json.loads((out / MARKER).read_text())["files"]
+    assert set(listed) == {"summary.json", "budgets.json", "extra.json"}
+    (out / "budgets.json").write_text("mine")
+    assert foreign_content(out) == "budgets.json was changed since modelgen wrote it"
+    with pytest.raises(Exception, match="modelgen did not write it"):
+        write_file_atomically("again", out / "budgets.json")
+    assert (out / "budgets.json").read_text() == "mine"

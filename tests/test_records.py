@@ -68,7 +68,7 @@ def test_rows_with_a_missing_field_are_a_one_line_error(sprinta, mc_record, tmp_
 def test_a_file_that_is_not_a_record_is_never_replaced(mc_record, tmp_path):
     mine = tmp_path / "montecarlo.json"
     mine.write_text('{"my": "notes"}')
-    with pytest.raises(ModelgenError, match="is not a modelgen montecarlo record; refusing to replace it"):
+    with pytest.raises(ModelgenError, match="modelgen did not write it"):
         write_record(mc_record, mine)
     assert mine.read_text() == '{"my": "notes"}'
 

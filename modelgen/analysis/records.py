@@ -167,8 +167,11 @@ BODIES: dict[str, type[_Fields]] = {
 FORMAT = 1
 
 
+STUDIES_FOLDER = "studies"  # inside the build folder: a build carries it over
+
+
 def default_folder(robot_name: str) -> Path:
-    return Path("build") / robot_name / "studies"
+    return Path("build") / robot_name / STUDIES_FOLDER
 
 
 def record(kind: str, study: Any, plant: str, body: dict[str, Any]) -> dict[str, Any]:
@@ -194,18 +197,10 @@ def record(kind: str, study: Any, plant: str, body: dict[str, Any]) -> dict[str,
 
 def write_record(rec: dict[str, Any], path: Path | str | None = None) -> Path:
     """Store ``rec`` at ``path`` (default: its kind's file in :func:`default_folder`), replacing only a
-    file that is itself a modelgen record of the same kind."""
+    file modelgen wrote there and nobody changed since (:func:`modelgen.fileio.write_file_atomically`)."""
     from modelgen.fileio import write_file_atomically
 
     path = Path(path) if path is not None else default_folder(rec["robot"]) / f"{rec['kind']}.json"
-    if path.exists():
-        try:
-            old = json.loads(path.read_bytes())
-            ours = isinstance(old, dict) and old.get("kind") == rec["kind"] and "description_hash" in old
-        except (OSError, ValueError):
-            ours = False
-        if not ours:
-            raise ModelgenError(f"{path}: exists and is not a modelgen {rec['kind']} record; refusing to replace it")
     write_file_atomically(json.dumps(rec, indent=2) + "\n", path)
     return path
 

@@ -269,7 +269,11 @@ def budget(
     help="a CSV trajectory the study runs beside joint_sweep (repeatable)",
 )
 @click.option("--no-budgets", is_flag=True, help="write no budget file (it measures the generated code under QEMU)")
-@click.option("--force", is_flag=True, help="replace the files an earlier `modelgen init` wrote (never others)")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="replace the files an earlier `modelgen init` wrote and nobody changed since (never others)",
+)
 def init(
     robot: str, bandwidth: float, sample_period: float, trajectories: tuple[str, ...], no_budgets: bool, force: bool
 ) -> None:

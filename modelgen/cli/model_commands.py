@@ -174,8 +174,8 @@ def import_urdf(
 
     from modelgen.description.robot import RobotSource, parse_robot
     from modelgen.description.urdf import SNAP_RAD, c_identifier, load_chain
-    from modelgen.description.urdf_toml import description_toml, written_by_import
-    from modelgen.fileio import write_file_atomically
+    from modelgen.description.urdf_toml import description_toml
+    from modelgen.fileio import file_written_by_modelgen, write_file_atomically
 
     chain = load_chain(urdf_file, base, tip, 0.0 if no_snap else SNAP_RAD, gravity)
     for note in chain.notes:
@@ -184,8 +184,8 @@ def import_urdf(
     command = _urdf_command("import-urdf", urdf_file, chain, name=name, no_snap=no_snap, model_only=model_only)
     text = description_toml(chain, name, command, model_only)
     out = Path(out_file)
-    if out.exists() and not (out.is_file() and written_by_import(out.read_text(errors="replace"))):
-        raise ModelgenError(f"{out}: exists and was not written by modelgen import-urdf; not overwritten")
+    if (out.exists() or out.is_symlink()) and not file_written_by_modelgen(out.resolve()):
+        raise ModelgenError(f"{out}: exists and was not written by modelgen (or was changed since); not overwritten")
     # checked as a description, in memory and under the name it will have, before it takes the file's
     # place: nothing invalid is left behind, no other file is touched, and an error names the --out file
     robot = parse_robot(text.encode(), RobotSource(path=out))

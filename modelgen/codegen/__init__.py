@@ -17,7 +17,7 @@ from modelgen.codegen.package import (
 from modelgen.control import Controller
 from modelgen.description import Robot
 from modelgen.description.citations import without_citations
-from modelgen.fileio import write_tree_atomically
+from modelgen.fileio import PACKAGE_PRODUCTS, write_tree_atomically
 from modelgen.model.spec import FunctionSpec
 
 PRECISIONS = {"double": ("double",), "float": ("float",), "both": ("double", "float")}
@@ -101,5 +101,5 @@ def uncited_files(files: dict[str, bytes]) -> dict[str, bytes]:
 
 def write_package(files: dict[str, bytes], out_dir: Path) -> Path:
     out = Path(out_dir)
-    write_tree_atomically(files, out)
+    write_tree_atomically(files, out, products=PACKAGE_PRODUCTS)  # what its Makefile makes in place goes with it
     return out

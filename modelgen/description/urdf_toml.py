@@ -214,7 +214,3 @@ def _file_text(command: str, intro: list[str], chain: Chain, unbounded: list[str
         "",
     ]
     return "\n".join(lines) + tomli_w.dumps(data)
-
-
-def written_by_import(text: str) -> bool:
-    return text.startswith(HEADER)
