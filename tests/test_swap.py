@@ -64,3 +64,25 @@ def test_a_killed_first_write_is_completed_or_absent(tmp_path):
 
     recover_swap(out)
     assert _content(out) == "first" and sorted(p.name for p in tmp_path.iterdir()) == ["fresh"]
+
+
+@pytest.mark.parametrize("step", ["journal", "renamed_new"])
+def test_ctrl_c_during_a_command_is_one_line_and_the_exit_of_sigint(tmp_path, step):
+    """Issue 24: Ctrl-C while `generate` swaps its folder printed click's "Aborted!" and exited 1
+    although the package had been installed. Now: one line, exit 130, and the folder is the old
+    package (interrupted before the swap) or the new one (after it), whole."""
+    out = tmp_path / "pkg"
+    cmd = [sys.executable, "-m", "modelgen", "generate", "planar2", "--out", str(out)]
+    assert subprocess.run(cmd, capture_output=True).returncode == 0
+    manifest = (out / "manifest.json").read_bytes()
+    (out / "manifest.json").unlink()  # so the old folder is told apart from a new one
+    env = {**os.environ, "MODELGEN_FAULT": f"swap:{step}:interrupt"}
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 130, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert lines[-1].startswith("modelgen: interrupted;") and "Aborted" not in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr and len([x for x in lines if x.startswith("modelgen:")]) == 1
+    assert (out / "manifest.json").exists() == (step == "renamed_new")
+    if step == "renamed_new":
+        assert (out / "manifest.json").read_bytes() == manifest
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pkg"]

@@ -108,7 +108,16 @@ class _Group(click.Group):
             where = f"modelgen {exc.ctx.info_name}" if exc.ctx is not None and exc.ctx.parent else "modelgen"
             click.echo(f"{where}: error: {one_line(exc.format_message())} (see --help)", err=True)
             sys.exit(2)
-        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit, KeyboardInterrupt):
+        except (KeyboardInterrupt, click.exceptions.Abort):
+            # one line and the shell's exit for SIGINT, not click's "Aborted!" and 1: every output is
+            # swapped in whole, so what was being written is either in place whole or not at all
+            click.echo(
+                "modelgen: interrupted; no output is half-written (each is its old content, or its new one if "
+                "it was already in place)",
+                err=True,
+            )
+            sys.exit(130)
+        except (click.exceptions.Exit, click.ClickException, SystemExit):
             raise
         except Exception as exc:  # noqa: BLE001  (the one place that turns a bug into a clean exit)
             if ctx.params.get("debug"):
