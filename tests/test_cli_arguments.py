@@ -1,0 +1,43 @@
+"""Issue 24: a bad batch argument is one line and exit 2 — a worker count beyond the stated bound, a
+scheduler that does not answer within the stated timeout, an address that is not one — and nothing is
+started or written."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+
+from modelgen.analysis.batch import SCHEDULER_TIMEOUT_S
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--workers", "1000"], ["--workers", "0<=x<=256"]),
+        (["--workers", "-1"], ["--workers", "0<=x<=256"]),
+        (["--scheduler", "tcp://127.0.0.1:9"], ["--scheduler tcp://127.0.0.1:9", f"within {SCHEDULER_TIMEOUT_S} s"]),
+        (["--scheduler", "garbage::://x"], ["--scheduler garbage::://x", "unknown address scheme"]),
+    ],
+    ids=["too-many-workers", "negative-workers", "closed-port", "garbage-address"],
+)
+def test_a_bad_batch_argument_is_one_line(args, words, tmp_path):
+    out = tmp_path / "mc.json"
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-m", "modelgen", "montecarlo", "sprinta", "--runs", "2", "--out", str(out), *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    took = time.perf_counter() - t0
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    # the stated timeout, with room for the interpreter's start and the study's checks
+    assert took < SCHEDULER_TIMEOUT_S + 30, took
+    assert not out.exists() and list(tmp_path.iterdir()) == []
