@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from modelgen.errors import ModelgenError
 from modelgen.model.ops import CHEAP_OPS, SELECT_OPS, TRANSCENDENTAL_OPS, OpCount, count_casadi_operations
 
 # straight-line C for the operations that need no library call
@@ -46,6 +47,16 @@ class CTarget:
     def literal(self, value: float) -> str:
         if not math.isfinite(value):
             raise ValueError(f"non-finite constant {value} in generated code")
+        if self.precision == "float":
+            if abs(value) > FLT_MAX:
+                raise ModelgenError(
+                    f"a constant of the float32 code, {value:.6g}, is beyond float's range: the description's or "
+                    "the gains' magnitudes are not representable in single precision"
+                )
+            if abs(value) < FLT_MIN:
+                # below float's normal range (a fitted coefficient of 1e-57): zero, as the float
+                # build would round it, and what a strict compiler accepts ("truncated to zero")
+                value = 0.0
         text = repr(float(value))
         if "e" not in text and "." not in text:
             text += ".0"
@@ -56,6 +67,9 @@ class CTarget:
             return f"modelgen_{name}f"
         return name + self.libm_suffix
 
+
+FLT_MAX = 3.4028234663852886e38
+FLT_MIN = 1.1754943508222875e-38  # the smallest normal float
 
 # The float kernel's stated range and absolute error bound (tests/test_trig.py sweeps the range;
 # measured worst 9.3e-8). Arguments beyond the range, and NaN, go to libm's sinf/cosf.

@@ -866,10 +866,12 @@ def _check_semantics(d: DescriptionFile, f: str) -> None:
         )
     if len(d.motors) != len(d.joints):
         raise DescriptionError(f, "motors", f"{len(d.motors)} motors for {len(d.joints)} joints; need one each")
-    joints = {j.name.casefold() for j in d.joints}
-    motors = {m.name.casefold() for m in d.motors}
-    if joints & motors:
-        raise DescriptionError(f, "motors", f"names shared with joints (ignoring case): {sorted(joints & motors)}")
+    joints = {j.name for j in d.joints}
+    motors = {m.name for m in d.motors}
+    # the C macros are upper case: names must differ after case folding (references stay exact)
+    shared = {n.casefold() for n in joints} & {n.casefold() for n in motors}
+    if shared:
+        raise DescriptionError(f, "motors", f"names shared with joints (ignoring case): {sorted(shared)}")
 
     for i, j in enumerate(d.joints):
         where = f"joints[{i}] ({j.name})"
