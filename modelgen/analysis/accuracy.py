@@ -17,9 +17,12 @@ MODELLING.md decision 10 leaves the eq. 96 sparsity pattern and the averaging sa
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from modelgen.description import Robot, TrajectoryOptions
 from modelgen.model.interfaces import DynamicsModel, Reference
@@ -84,6 +87,39 @@ class AccuracyRow:
     inertia: dict
     coriolis: dict
     gravity: dict
+
+
+class _MemoizedReference:
+    """The full model's numeric reference with its mass matrix, Coriolis and gravity kept per input:
+    the assessment asks for the same terms on the same states once per simplified model and per
+    refit (45 times on 3 cases and one sample); each is computed once. Results are read-only, so
+    that a caller changing one in place fails instead of changing the next caller's."""
+
+    def __init__(self, ref: Reference) -> None:
+        self._ref = ref
+        self._memo: dict[tuple, np.ndarray] = {}
+        self.n = ref.n
+
+    def _call(self, name: str, *arrays: ArrayLike) -> np.ndarray:
+        blobs = [np.ascontiguousarray(a, dtype=float) for a in arrays]
+        key = (name, *((b.shape, hashlib.sha1(b.tobytes()).digest()) for b in blobs))
+        if key not in self._memo:
+            out = np.asarray(getattr(self._ref, name)(*blobs))
+            out.setflags(write=False)
+            self._memo[key] = out
+        return self._memo[key]
+
+    def mass_matrix(self, q: ArrayLike) -> np.ndarray:
+        return self._call("mass_matrix", q)
+
+    def coriolis(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
+        return self._call("coriolis", q, qd)
+
+    def gravity(self, q: ArrayLike) -> np.ndarray:
+        return self._call("gravity", q)
+
+    def __getattr__(self, name: str) -> Any:  # every other term, as the reference computes it
+        return getattr(self._ref, name)
 
 
 def model_errors(ref: Reference, simp: SimplifiedModel, case: Case, limits: np.ndarray) -> AccuracyRow:
@@ -206,7 +242,7 @@ def assess(
     the workspace (or on the given ``cases``)."""
     robot = model.robot
     cases = cases or evaluation_cases(robot, tests, options=options)
-    ref = model.reference
+    ref: Reference = _MemoizedReference(model.reference)
     limits = robot.torque_limits
     rows = [model_errors(ref, simp, c, limits) for simp in family.values() for c in cases]
     study = pattern_sample_study(model, cases, ref) if with_study and family else []
