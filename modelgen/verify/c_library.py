@@ -14,11 +14,15 @@ factor 2 covers the others). Inputs are given to both sides already rounded to f
 from __future__ import annotations
 
 import ctypes
+import functools
+import hashlib
 import json
 import os
+import shutil
 import subprocess
 import tempfile
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -199,16 +203,74 @@ def cached_shared_library(sources: dict[str, bytes], kind: str) -> Path:
     return lib
 
 
+OBJECT_CACHE_FILES = 400  # compiled objects kept in cache_root()/objects, the oldest removed beyond
+
+
+@functools.lru_cache(maxsize=8)
+def _compiler_identity(cc: str) -> str:
+    """The compiler a cached object was made by: its resolved path and its version line."""
+    path = shutil.which(cc) or cc
+    try:
+        version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise ModelgenError(f"{cc}: cannot run the C compiler ({exc})") from None
+    return f"{os.path.realpath(path)}\0{version.splitlines()[0] if version else ''}"
+
+
+def _object(cc: str, flags: list[str], source: Path, headers: bytes) -> Path:
+    """``source`` compiled with ``flags`` into an object in cache_root()/objects, named by the hash of
+    everything that determines it (compiler, flags, the source and every header beside it), so the
+    same package compiled again by any test or command reuses it; written under a temporary name
+    and renamed, so a concurrent process sees a whole object or none."""
+    blob = source.read_bytes()
+    key = hashlib.sha256(
+        "\0".join([_compiler_identity(cc), *flags, source.name]).encode() + b"\0" + headers + b"\0" + blob
+    ).hexdigest()[:32]
+    folder = cache_root() / "objects"
+    obj = folder / f"{key}.o"
+    if obj.exists():
+        os.utime(obj)  # recently used: kept by the pruning below
+        return obj
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{key}-", suffix=".o")
+    os.close(fd)
+    try:
+        proc = subprocess.run([cc, *flags, "-c", str(source), "-o", tmp], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise ModelgenError(f"compiling {source} failed: {proc.stderr.strip()}")
+        os.replace(tmp, obj)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+    return obj
+
+
+def _prune_objects() -> None:
+    folder = cache_root() / "objects"
+    try:
+        objects = sorted(folder.glob("*.o"), key=lambda p: p.stat().st_mtime)
+    except OSError:
+        return
+    for old in objects[:-OBJECT_CACHE_FILES]:
+        old.unlink(missing_ok=True)
+
+
 def compile_shared(folder: Path, build_dir: Path, cc: str = "gcc", extra: tuple[str, ...] = ()) -> Path:
-    """Build the package's sources into one shared library for ctypes."""
+    """Build the package's sources into one shared library for ctypes: each source compiled on its
+    own core (or reused from the object cache: the same bytes, headers, flags and compiler), then
+    linked."""
     folder, build_dir = Path(folder), Path(build_dir)
     build_dir.mkdir(parents=True, exist_ok=True)
-    sources = sorted(str(p) for p in folder.glob("*.c") if p.name != "bench_main.c")
+    sources = sorted(p for p in folder.glob("*.c") if p.name != "bench_main.c")
+    headers = b"".join(p.name.encode() + b"\0" + p.read_bytes() + b"\0" for p in sorted(folder.glob("*.h")))
+    flags = ["-std=c99", "-O2", "-fPIC", *extra]
+    with ThreadPoolExecutor(max_workers=max(1, min(len(sources), os.cpu_count() or 1))) as pool:
+        objects = list(pool.map(lambda src: _object(cc, flags, src, headers), sources))
     out = build_dir / f"lib{folder.name}_{abs(hash(extra)) % 10**8}.so"
-    cmd = [cc, "-std=c99", "-O2", "-shared", "-fPIC", *extra, *sources, "-o", str(out), "-lm"]
+    cmd = [cc, "-shared", "-fPIC", *extra, *(str(o) for o in objects), "-o", str(out), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
-        raise ModelgenError(f"compiling {folder} failed: {proc.stderr.strip()}")
+        raise ModelgenError(f"linking {folder} failed: {proc.stderr.strip()}")
+    _prune_objects()
     return out
 
 
