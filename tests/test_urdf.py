@@ -150,6 +150,21 @@ def test_snapped_quarter_turns_change_the_model_only_at_rounding_level(tmp_path)
     assert max(worst.values()) < 1e-10, worst
     ops = [chain_functions(c)[0].function.n_instructions() for c in (raw, snapped)]
     assert ops[1] < ops[0], ops
+    # issue 24: the change is computed and stated; it is of the order of the angle moved, and of what
+    # Pinocchio (reading the unsnapped URDF) sees against the snapped C above
+    from modelgen.model.rnea import snap_change
+
+    change = snap_change(snapped, raw)
+    assert 0.1 * snapped.largest_snap < change < 10 * snapped.largest_snap, (change, snapped.largest_snap)
+    assert 0.1 * max(worst.values()) < change < 10 * max(worst.values()), (change, worst)
+    proc = subprocess.run(
+        [sys.executable, "-m", "modelgen", "urdf", str(urdf), "--tip", "tool0", "--out", str(tmp_path / "cli")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert f"note: the snap changed the model by at most {change:.2g} relative" in proc.stderr, proc.stderr
 
 
 # ---------------------------------------------------------------------------- random chains

@@ -129,6 +129,24 @@ gravity_option = click.option(
 )
 
 
+def _with_snap_change(chain: Any, urdf_file: str, base: str | None, tip: str | None, gravity: Any) -> Any:
+    """``chain`` with a note of the model change its snap made, computed against the unsnapped chain."""
+    import dataclasses
+
+    from modelgen.description.urdf import load_chain
+    from modelgen.model.rnea import snap_change
+
+    if not chain.largest_snap:
+        return chain
+    states = 200
+    change = snap_change(chain, load_chain(urdf_file, base, tip, 0.0, gravity), states)
+    note = (
+        f"the snap changed the model by at most {change:.2g} relative (the inverse dynamics and the mass matrix "
+        f"at {states} random states, against --no-snap)"
+    )
+    return dataclasses.replace(chain, notes=(*chain.notes, note))
+
+
 def _urdf_command(command: str, urdf_file: str, chain: Any, name: str | None, **flags: bool) -> str:
     """The command line that writes the same output again (the URDF by its file name only)."""
     import shlex
@@ -177,7 +195,8 @@ def import_urdf(
     from modelgen.description.urdf_toml import description_toml
     from modelgen.fileio import file_written_by_modelgen, write_file_atomically
 
-    chain = load_chain(urdf_file, base, tip, 0.0 if no_snap else SNAP_RAD, gravity)
+    chain = _with_snap_change(load_chain(urdf_file, base, tip, 0.0 if no_snap else SNAP_RAD, gravity), urdf_file,
+                              base, tip, gravity)  # fmt: skip
     for note in chain.notes:
         click.echo(f"note: {note}", err=True)
     name = name or c_identifier(chain.name).lower()
@@ -231,7 +250,8 @@ def urdf(
 
     if prefix is not None and c_identifier(prefix) != prefix:
         raise ModelgenError(f"--name: must be a C identifier (letters, digits, _; got {prefix!r})")
-    chain = load_chain(urdf_file, base, tip, 0.0 if no_snap else SNAP_RAD, gravity)
+    chain = _with_snap_change(load_chain(urdf_file, base, tip, 0.0 if no_snap else SNAP_RAD, gravity), urdf_file,
+                              base, tip, gravity)  # fmt: skip
     for note in chain.notes:
         click.echo(f"note: {note}", err=True)
     subject = chain_subject(chain, _urdf_command("urdf", urdf_file, chain, name=prefix, no_snap=no_snap), prefix)

@@ -78,6 +78,7 @@ class Chain:
     # None where the URDF states none; empty for a chain that is not from a URDF
     reductions: tuple[float | None, ...] = ()
     notes: tuple[str, ...] = field(default=(), compare=False)  # snaps, merges, dropped links
+    largest_snap: float = field(default=0.0, compare=False)  # rad: the largest rpy angle the snap moved
 
     @property
     def n(self) -> int:
@@ -490,6 +491,7 @@ def parse_chain(
         gravity=(gx, gy, gz),
         reductions=reductions,
         notes=tuple(r.notes),
+        largest_snap=r.largest_snap,
     )
 
 

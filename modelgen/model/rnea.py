@@ -262,6 +262,28 @@ def chain_functions(chain: Chain) -> list[FunctionSpec]:
     return model_functions(chain_expressions(chain), None, joint_space(joints))
 
 
+def snap_change(snapped: Chain, unsnapped: Chain, states: int = 200, seed: int = 0) -> float:
+    """The largest change the quarter-turn snap made to the model, computed: over ``states`` random
+    states within the joints' ranges, the largest difference of the inverse dynamics and of the mass
+    matrix between the snapped and the unsnapped chain, relative to the unsnapped one's largest value."""
+    n = snapped.n
+    rng = np.random.default_rng(seed)
+    lo = np.array([j.lower if j.lower is not None else -np.pi for j in snapped.joints])
+    hi = np.array([j.upper if j.upper is not None else np.pi for j in snapped.joints])
+    q = rng.uniform(lo, hi, (states, n)).T
+    qd, qdd = rng.uniform(-2.0, 2.0, (n, states)), rng.uniform(-5.0, 5.0, (n, states))
+    worst = 0.0
+    for chain_of in (lambda e: (e.tau, [e.q, e.qd, e.qdd], [q, qd, qdd]), lambda e: (e.M, [e.q], [q])):
+        values = []
+        for chain in (snapped, unsnapped):
+            out, symbols, args = chain_of(chain_expressions(chain))
+            f = ca.Function("f", symbols, [ca.vec(out)]).map(states)
+            values.append(np.array(f(*args)))
+        scale = float(np.max(np.abs(values[1])))
+        worst = max(worst, float(np.max(np.abs(values[0] - values[1]))) / max(scale, 1e-300))
+    return worst
+
+
 __all__ = [
     "ROUTE",
     "axis_rotation",
@@ -273,4 +295,5 @@ __all__ = [
     "newton_euler",
     "numeric_matrix",
     "smallest",
+    "snap_change",
 ]
