@@ -12,6 +12,7 @@ import re
 import subprocess
 import sys
 import tomllib
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
@@ -267,3 +268,28 @@ def test_a_budget_check_without_limits_says_not_gated():
     failed = report({"m4_instructions": "FAIL (700 > 600)"})
     failed.problems.append("inverse_dynamics: m4_instructions over")
     assert not failed.passed and failed.verdict_text().startswith("BUDGET CHECK FAILED")
+
+
+def test_a_second_measurement_of_the_same_package_reuses_the_counts_and_says_so(tools, planar2, tmp_path, monkeypatch):
+    """Issue 25: the deterministic counts (QEMU, callgrind) of a package are stored under the hash of
+    everything they depend on; measuring the same package again reads them back (equal, and the
+    report says they were reused), and any change to the package measures again."""
+    import shutil
+
+    from modelgen.verify.budgets import _counts_key
+
+    monkeypatch.setenv("MODELGEN_CACHE", str(tmp_path / "cache"))
+    first = measure(planar2, GENERATED / "planar2", with_ns=False)
+    second = measure(planar2, GENERATED / "planar2", with_ns=False)
+    assert first.method["counts"].startswith("measured in this run")
+    assert second.method["counts"].startswith("reused from an earlier measurement")
+    assert [asdict(r) for r in first.rows] == [
+        asdict(r) for r in second.rows
+    ] and first.calibration == second.calibration
+    pkg = tmp_path / "pkg"
+    shutil.copytree(GENERATED / "planar2", pkg)
+    harness, target, tools_seen = "h", {"t": 1}, {"gcc": "x"}
+    key = _counts_key(pkg, harness, target, tools_seen)
+    (pkg / "planar2.c").write_text((pkg / "planar2.c").read_text() + "\n/* a changed byte */\n")
+    assert _counts_key(pkg, harness, target, tools_seen) != key
+    assert _counts_key(pkg, harness, target, {"gcc": "y"}) != _counts_key(pkg, harness, target, tools_seen)

@@ -21,7 +21,10 @@ description file); a measure without a budget is reported and not gated.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
+import pickle
 import re
 import shutil
 import subprocess
@@ -544,11 +547,14 @@ def measure(
         ("controller", c) for c in manifest.get("controllers", [])
     ]
     say = progress or (lambda msg: None)
+    tools = _tool_versions()
     with tempfile.TemporaryDirectory(prefix="modelgen-budget-") as tmp_name:
         tmp = Path(tmp_name)
         say("rendering the measurement harness")
         sweep = sweep_inputs(robot, t.sweep_count, t.seed)
         harness = harness_source(robot.name, manifest, sweep, t.sweep_count)
+        key = _counts_key(package, harness, asdict(t), tools)
+        stored = _stored_counts(key)
         from concurrent.futures import ThreadPoolExecutor
 
         def target_counts() -> tuple[dict, int | None, dict, list[str], dict[str, list], list[int]]:
@@ -565,15 +571,21 @@ def measure(
 
         # the deterministic counts side by side (QEMU, then its traces; callgrind): separate processes
         # whose counts do not depend on what else runs; the wall-clock bench afterwards, alone
-        say("counting Cortex-M4 instructions and cycles under qemu-system-arm, host instructions under callgrind")
-        with ThreadPoolExecutor(2) as pool:
-            on_target = pool.submit(target_counts)
-            on_host = pool.submit(
-                measure_host, package, harness, tmp / "host", [e[1]["name"] for e in entries], t.sweep_count
-            )
-            m4, calibration, flash, problems, estimates, rows_traced = on_target.result()
-            host, host_problems = on_host.result()
-        problems += host_problems
+        if stored is not None:
+            say(f"reusing the counts measured for this package, harness and tools (cache {key[:12]})")
+            m4, calibration, flash, problems, estimates, rows_traced, host, host_problems = stored
+        else:
+            say("counting Cortex-M4 instructions and cycles under qemu-system-arm, host instructions under callgrind")
+            with ThreadPoolExecutor(2) as pool:
+                on_target = pool.submit(target_counts)
+                on_host = pool.submit(
+                    measure_host, package, harness, tmp / "host", [e[1]["name"] for e in entries], t.sweep_count
+                )
+                m4, calibration, flash, problems, estimates, rows_traced = on_target.result()
+                host, host_problems = on_host.result()
+            if m4 and host and not problems and not host_problems:  # only a whole, clean measurement is kept
+                _store_counts(key, (m4, calibration, flash, problems, estimates, rows_traced, host, host_problems))
+        problems = problems + host_problems
         ns = {}
         if with_ns:
             say("timing the bench main")
@@ -645,8 +657,65 @@ def measure(
         f"(modelgen.verify.cycles), zero-wait-state memory, worst over {len(rows_traced)} traced inputs "
         f"(each function's instruction-worst and the sweep's first {TRACED_FIRST})",
     }
-    method["tools"] = _tool_versions()
+    method["tools"] = tools
+    # the deterministic counts depend only on what the key hashes: a second measurement of the same
+    # package with the same harness and tools is read back, and the report says so
+    method["counts"] = (
+        f"reused from an earlier measurement of the same package, harness and tools (cache {key[:12]})"
+        if stored is not None
+        else f"measured in this run (cache {key[:12]})"
+    )
     return BudgetReport(robot.name, str(package), budgets.source, asdict(t), method, calibration, rows, problems)
+
+
+def _counts_key(package: Path, harness: str, target: dict, tools: dict[str, str]) -> str:
+    """The hash of everything the deterministic counts depend on: every file of the package, the
+    rendered harness, the target's settings, the tools' versions, and the measuring code and the
+    harness files it ships (this module, the cycle model, templates/m4)."""
+    from modelgen.verify import cycles
+
+    h = hashlib.sha256()
+    for path in sorted(p for p in package.rglob("*") if p.is_file()):
+        h.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    h.update(harness.encode() + b"\0" + json.dumps([target, tools], sort_keys=True, default=str).encode())
+    for source in (Path(__file__), Path(cycles.__file__)):
+        h.update(source.read_bytes())
+    for name in ("budget_main.c.j2", "link.ld", "startup.c"):
+        h.update(resource("m4", name).read_bytes())
+    return h.hexdigest()
+
+
+def _counts_path(key: str) -> Path:
+    from modelgen.fileio import cache_root
+
+    return cache_root() / "budget-counts" / f"{key}.pickle"
+
+
+def _stored_counts(key: str) -> tuple | None:
+    """The counts stored under ``key``, or None (absent, or unreadable: then measured again)."""
+    try:
+        with open(_counts_path(key), "rb") as f:
+            data = pickle.load(f)
+        return data if isinstance(data, tuple) and len(data) == 8 else None
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError):
+        return None
+
+
+def _store_counts(key: str, counts: tuple) -> None:
+    path = _counts_path(key)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{key[:12]}-", suffix=".pickle")
+    except OSError:
+        return  # a cache that cannot be written costs the next run a measurement, nothing else
+    try:
+        with os.fdopen(fd, "wb") as f:
+            pickle.dump(counts, f)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+    finally:
+        Path(tmp).unlink(missing_ok=True)
 
 
 def _tool_versions() -> dict[str, str]:
