@@ -18,9 +18,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT.parent / "tests"))
 
+from test_import_urdf import compare_through_gears  # noqa: E402
 from test_urdf import compare, generated_library, pinocchio_chain, robots_folder  # noqa: E402
 
 from modelgen.description.urdf import load_chain  # noqa: E402
@@ -62,17 +65,25 @@ def _toml_route(urdf: Path, base: str | None, tip: str | None, work: Path, chain
             return None, proc.stderr.strip().splitlines()[-1][:160]
     lib = CLibrary(compile_shared(pkg, work / "imported_build"), pkg / "manifest.json")
     route = "Lagrange" if lib.manifest["route"].startswith("Lagrange") else "Newton-Euler"
-    return (route, compare(chain, model, lib, states, seed=2)), None
+    gears = np.array([r if r is not None else 1.0 for r in chain.reductions] or [1.0] * chain.n)
+    if np.all(gears == 1.0):
+        return (route, compare(chain, model, lib, states, seed=2)), None
+    # SimpleTransmission reductions: motor-space C against Pinocchio carried through the gears
+    worst = compare_through_gears(chain, model, lib, "arm", gears, states, seed=2)
+    return (f"{route}, behind gears {sorted(set(gears.tolist()))}", {"skew": float("nan"), **worst}), None
 
 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--states", type=int, default=200)
+    parser.add_argument("--only", nargs="*", default=None, help="names of the arms to run (default: all)")
     opts = parser.parse_args(argv)
     robots = robots_folder()
     header = "| arm | joints | route | " + " | ".join(FUNCTIONS) + " | time (s) |"
     lines = [header, "|" + "---|" * (len(FUNCTIONS) + 4)]
     for name, rel, base, tip in ARMS:
+        if opts.only and not any(o.lower() in name.lower() for o in opts.only):
+            continue
         urdf = robots / rel
         with tempfile.TemporaryDirectory(prefix="modelgen-erd-") as tmp:
             work = Path(tmp)
@@ -100,7 +111,8 @@ def main(argv: list[str]) -> int:
         print(lines[-2] if result is not None else lines[-1], flush=True)
     print()
     print(f"worst relative error per function over {opts.states} random states against Pinocchio "
-          "(skew: |S + S^T| of Mdot - 2C relative to Mdot); time: chain to compiled package")  # fmt: skip
+          "(skew: |S + S^T| of Mdot - 2C relative to Mdot, not computed through gears); time: chain to "
+          "compiled package")  # fmt: skip
     print("\n".join(lines))
     return 0
 

@@ -16,7 +16,7 @@ from modelgen.description.urdf import load_chain
 from modelgen.verify.c_library import CLibrary, compile_shared
 
 pin = pytest.importorskip("pinocchio")
-from test_urdf import REAL, compare, pinocchio_chain, robots_folder  # noqa: E402
+from test_urdf import REAL, compare, pinocchio_chain, robots_folder, to_pinocchio  # noqa: E402
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
@@ -121,16 +121,19 @@ def compare_through_gears(chain, model, lib: CLibrary, prefix: str, N: np.ndarra
     worst = dict.fromkeys(("inverse_dynamics", "mass_matrix", "coriolis_qd", "gravity"), 0.0)
     J = np.diag(1.0 / N)
     for _ in range(states):
-        theta = rng.uniform([j.lower for j in chain.joints], [j.upper for j in chain.joints])
+        theta = rng.uniform(  # a continuous joint has no limits: a turn either way
+            [j.lower if j.lower is not None else -np.pi for j in chain.joints],
+            [j.upper if j.upper is not None else np.pi for j in chain.joints],
+        )
         thd, thdd = rng.uniform(-2, 2, n), rng.uniform(-5, 5, n)
         q, qd, qdd = N * theta, N * thd, N * thdd
         call = lambda name, *x: lib.call(f"{prefix}_{name}", "double", *x)[1][0]  # noqa: E731
-        M = J @ pin.crba(model, data, theta) @ J
+        M = J @ pin.crba(model, data, to_pinocchio(model, theta)) @ J
         expected = {
-            "inverse_dynamics": pin.rnea(model, data, theta, thd, thdd) / N,
+            "inverse_dynamics": pin.rnea(model, data, to_pinocchio(model, theta), thd, thdd) / N,
             "mass_matrix": np.triu(M) + np.triu(M, 1).T,
-            "gravity": pin.computeGeneralizedGravity(model, data, theta) / N,
-            "coriolis_qd": pin.nonLinearEffects(still, still_data, theta, thd) / N,
+            "gravity": pin.computeGeneralizedGravity(model, data, to_pinocchio(model, theta)) / N,
+            "coriolis_qd": pin.nonLinearEffects(still, still_data, to_pinocchio(model, theta), thd) / N,
         }
         got = {
             "inverse_dynamics": call("inverse_dynamics", q, qd, qdd),
