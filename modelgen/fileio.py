@@ -155,13 +155,13 @@ def foreign_content(folder: Path) -> str | None:
     """Why modelgen may not replace ``folder`` (None: it may): the first file in it that its marker
     (or the marker of a folder modelgen wrote around it: a build's report/) does not list with that
     content, or the reason there is no valid marker. An empty folder is free."""
+    folder = Path(folder).absolute()
     try:
         present = sorted(p for p in folder.rglob("*") if p.is_file() or p.is_symlink())
         if not present and not any(folder.iterdir()):
             return None
     except OSError as exc:
         return f"cannot be read ({exc.strerror or exc})"
-    folder = folder.absolute()
     for root in (folder, *list(folder.parents)[:MAX_MARKER_DEPTH]):
         if (root / MARKER).is_file():
             why = _unlisted(root, present, folder)

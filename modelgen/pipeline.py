@@ -382,6 +382,102 @@ def _headline(
     return h
 
 
+BUILDS_KEPT = 4  # whole builds kept in cache_root()/builds, the oldest removed beyond
+
+
+def build_key(inputs: Inputs, out: Path, budgets: bool) -> dict[str, Any]:
+    """Everything a build's files depend on, each named: the description (with its URDF), every data
+    file beside it and the ones given, the stored study records, the output folder, modelgen's own
+    code and templates, the Python packages and the compilers and emulators it runs. Two builds with
+    equal keys compute the same files (the bench's wall-clock ns aside)."""
+    import hashlib
+    import importlib.metadata
+    import sys
+
+    import modelgen
+    import modelgen.templates
+    from modelgen.verify.budgets import tool_versions
+
+    def tree(folder: Path) -> str:
+        h = hashlib.sha256()
+        for f in sorted(x for x in folder.rglob("*") if x.is_file() and "__pycache__" not in x.parts):
+            h.update(f.relative_to(folder).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+        return h.hexdigest()
+
+    def data_file(kind: str) -> str | None:
+        _, where = inputs.robot.source.companion(kind)
+        try:
+            return hashlib.sha256(where.read_bytes()).hexdigest()
+        except OSError:
+            return None
+
+    packages = ("casadi", "sympy", "numpy", "scipy", "matplotlib", "jinja2", "pydantic")
+    return {
+        "description": inputs.robot.hash,
+        "source": str(inputs.robot.source),
+        "data_files": {k: data_file(k) for k in ("controllers", "study", "plant", "budgets")},
+        "gains": None if inputs.gains is None else [inputs.gains.source, inputs.gains.key],
+        "budgets": repr(inputs.budgets) if budgets else None,
+        "study": repr(inputs.plan),
+        "studies": hashlib.sha256(json.dumps(inputs.studies, sort_keys=True, default=str).encode()).hexdigest(),
+        "out": str(Path(out).absolute()),
+        "modelgen": [__version__, tree(Path(modelgen.__file__).parent), tree(Path(modelgen.templates.__file__).parent)],
+        "python": sys.version,
+        "packages": {name: importlib.metadata.version(name) for name in packages},
+        "tools": tool_versions(),
+    }
+
+
+def _build_cache(key: dict[str, Any]) -> Path:
+    import hashlib
+
+    from modelgen.fileio import cache_root
+
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()
+    return cache_root() / "builds" / f"{digest}.pickle"
+
+
+def stored_build(key: dict[str, Any], out: Path) -> BuildResult | None:
+    """The build of equal inputs stored by an earlier run, or None (absent or unreadable)."""
+    import pickle
+
+    try:
+        with open(_build_cache(key), "rb") as f:
+            stored = pickle.load(f)
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError):
+        return None
+    if not isinstance(stored, BuildResult) or not stored.passed:
+        return None
+    stored.out = Path(out)
+    return stored
+
+
+def store_build(key: dict[str, Any], res: BuildResult) -> None:
+    """Keep a passed build for the next run of equal inputs (a failed one is always run again)."""
+    import os
+    import pickle
+
+    if not res.passed:
+        return
+    path = _build_cache(key)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".build-", suffix=".pickle")
+    except OSError:
+        return
+    try:
+        with os.fdopen(fd, "wb") as f:
+            pickle.dump(res, f)
+        os.replace(tmp, path)
+        kept = sorted(path.parent.glob("*.pickle"), key=lambda p: p.stat().st_mtime)
+        for old in kept[:-BUILDS_KEPT]:
+            old.unlink(missing_ok=True)
+    except OSError:
+        pass
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
 def write_build(res: BuildResult) -> None:
     from modelgen.analysis.records import STUDIES_FOLDER
     from modelgen.fileio import PACKAGE_PRODUCTS, write_tree_atomically
@@ -391,4 +487,16 @@ def write_build(res: BuildResult) -> None:
     write_tree_atomically(res.files, res.out, products=products, keep=(STUDIES_FOLDER,))
 
 
-__all__ = ["BuildResult", "Check", "Inputs", "build", "check_writable", "load_inputs", "report_only", "write_build"]
+__all__ = [
+    "BuildResult",
+    "Check",
+    "Inputs",
+    "build",
+    "build_key",
+    "check_writable",
+    "load_inputs",
+    "report_only",
+    "store_build",
+    "stored_build",
+    "write_build",
+]

@@ -258,3 +258,12 @@ def test_a_single_file_written_into_a_folder_modelgen_wrote_is_recorded_in_its_m
     with pytest.raises(Exception, match="modelgen did not write it"):
         write_file_atomically("again", out / "budgets.json")
     assert (out / "budgets.json").read_text() == "mine"
+
+
+def test_a_relative_out_folder_is_replaced_too(tmp_path, monkeypatch):
+    """`modelgen build sprinta` twice writes build/sprinta, a relative folder, twice."""
+    monkeypatch.chdir(tmp_path)
+    assert _generate("pkg").exit_code == 0
+    result = _generate("pkg")
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pkg"]

@@ -82,20 +82,39 @@ class _RichStages:
 )
 @gains_option("the robot's own; a description file without one builds the model only")
 @click.option("--no-budgets", is_flag=True, help="leave the timing budgets out (no QEMU or valgrind needed)")
-def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool) -> None:
+@click.option(
+    "--no-cache",
+    is_flag=True,
+    help="run every stage even when an earlier build had the same inputs, code and tools (default: reuse it)",
+)
+def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool, no_cache: bool) -> None:
     from pathlib import Path
 
     from rich.console import Console
     from rich.table import Table
 
     from modelgen.pipeline import build as run_build
-    from modelgen.pipeline import load_inputs, write_build
+    from modelgen.pipeline import build_key, check_writable, load_inputs, store_build, stored_build, write_build
 
     inputs = load_inputs(_robot(robot), gains)  # bad data files fail here, before anything is computed
     r = inputs.robot
     out = Path(out_dir) if out_dir else Path("build") / r.name
-    with _RichStages() as stages:
-        res = run_build(inputs, out, stages, budgets=not no_budgets)
+    import time
+
+    started = time.perf_counter()
+    key = build_key(inputs, out, budgets=not no_budgets)
+    res = None if no_cache else stored_build(key, out)
+    reused = res is not None
+    if res is not None:
+        check_writable(out)
+        click.echo(
+            "reusing the build of identical inputs (description, data files, study records, output folder, "
+            "modelgen's code, Python packages and tools: all equal; --no-cache runs every stage)"
+        )
+    else:
+        with _RichStages() as stages:
+            res = run_build(inputs, out, stages, budgets=not no_budgets)
+        store_build(key, res)
     write_build(res)
     con = Console(width=120)
     table = Table(title=f"modelgen build {r.name}: checks", show_lines=False)
@@ -113,7 +132,11 @@ def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool) 
         f"wrote {out}/: c/ ({sum(1 for k in res.files if k.startswith('c/'))} files), "
         f"report/report.html, report/report.md, {budgets_json}accuracy.json, "
         f"simulations/ ({sum(1 for k in res.files if k.startswith('simulations/'))} runs), summary.json "
-        f"in {res.timings['total']:.0f} s"
+        + (
+            f"in {time.perf_counter() - started:.1f} s, reused (computed in {res.timings['total']:.0f} s)"
+            if reused
+            else f"in {res.timings['total']:.0f} s"
+        )
     )
     if not res.passed:
         con.print("[red]build FAILED: a check did not pass (see above)")

@@ -547,7 +547,7 @@ def measure(
         ("controller", c) for c in manifest.get("controllers", [])
     ]
     say = progress or (lambda msg: None)
-    tools = _tool_versions()
+    tools = tool_versions()
     with tempfile.TemporaryDirectory(prefix="modelgen-budget-") as tmp_name:
         tmp = Path(tmp_name)
         say("rendering the measurement harness")
@@ -718,7 +718,7 @@ def _store_counts(key: str, counts: tuple) -> None:
         Path(tmp).unlink(missing_ok=True)
 
 
-def _tool_versions() -> dict[str, str]:
+def tool_versions() -> dict[str, str]:
     out = {}
     for tool in ("arm-none-eabi-gcc", "qemu-system-arm", "gcc", "valgrind"):
         path = _tool(tool)
