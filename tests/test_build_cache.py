@@ -37,6 +37,12 @@ def test_a_second_build_of_identical_inputs_is_reused_and_says_so(tmp_path, monk
     shutil.copy(FLATARM, tmp_path / "flatarm.toml")
     first = _build(tmp_path)
     assert "reusing the build" not in first.stdout
+    # issue 26: in a log (stderr not a terminal) each stage is one line at its start and one at its end
+    lines = first.stderr.splitlines()
+    starts = [x[len("start ") :] for x in lines if x.startswith("start ")]
+    ends = [x[len("done  ") :].rsplit(" in ", 1)[0] for x in lines if x.startswith("done  ")]
+    assert starts and starts == [e.split(" (")[0] for e in ends], lines
+    assert "derive the symbolic model" in starts and all(x.endswith(" s") for x in lines if x.startswith("done  "))
     written = _files(tmp_path / "out")
     t0 = time.perf_counter()
     second = _build(tmp_path)

@@ -17,37 +17,61 @@ from modelgen.cli.common import (
 
 
 class _RichStages:
-    """Live status per stage on stderr: a spinner and elapsed time, a bar where the stage counts."""
+    """Progress per stage on stderr: on a terminal a live spinner and elapsed time (a bar where the
+    stage counts); in a log (output not a terminal) one line when a stage starts and one when it
+    ends, with its time, each written at once."""
 
     def __init__(self):
         from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
         self.console = Console(stderr=True)
-        if not self.console.is_terminal:  # a log: the final state of each stage, not truncated
-            self.console = Console(stderr=True, width=120)
-        self.progress = Progress(
-            SpinnerColumn(finished_text="[green]done"),
-            TextColumn("{task.description}"),
-            BarColumn(bar_width=24),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            console=self.console,
+        self.live = self.console.is_terminal
+        self.progress = (
+            Progress(
+                SpinnerColumn(finished_text="[green]done"),
+                TextColumn("{task.description}"),
+                BarColumn(bar_width=24),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                console=self.console,
+            )
+            if self.live
+            else None
         )
         self._task = None
+        self._counted = (0, None)
 
     def __enter__(self):
-        self.progress.start()
+        if self.progress is not None:
+            self.progress.start()
         return self
 
     def __exit__(self, *exc):
-        self.progress.stop()
+        if self.progress is not None:
+            self.progress.stop()
+
+    def _line(self, text: str) -> None:
+        click.echo(text, err=True)
+        sys.stderr.flush()
 
     def stage(self, name, total=None):
+        import time
         from contextlib import contextmanager
 
         @contextmanager
         def run():
+            if self.progress is None:
+                started = time.perf_counter()
+                self._counted = (0, total)
+                self._line(f"start {name}")
+                try:
+                    yield
+                finally:
+                    done, of = self._counted
+                    count = f" ({done} of {of})" if of else ""
+                    self._line(f"done  {name}{count} in {time.perf_counter() - started:.1f} s")
+                return
             self._task = self.progress.add_task(name, total=total)
             try:
                 yield
@@ -58,7 +82,10 @@ class _RichStages:
         return run()
 
     def advance(self):
-        if self._task is not None:  # advance outside a stage: nothing to move
+        if self.progress is None:
+            done, of = self._counted
+            self._counted = (done + 1, of)
+        elif self._task is not None:  # advance outside a stage: nothing to move
             self.progress.advance(self._task)
 
 
