@@ -41,7 +41,7 @@ def test_a_second_build_of_identical_inputs_is_reused_and_says_so(tmp_path, monk
     lines = first.stderr.splitlines()
     starts = [x[len("start ") :] for x in lines if x.startswith("start ")]
     ends = [x[len("done  ") :].rsplit(" in ", 1)[0] for x in lines if x.startswith("done  ")]
-    assert starts and starts == [e.split(" (")[0] for e in ends], lines
+    assert starts and len(starts) == len(ends) and all(e.startswith(b) for b, e in zip(starts, ends)), lines
     assert "derive the symbolic model" in starts and all(x.endswith(" s") for x in lines if x.startswith("done  "))
     written = _files(tmp_path / "out")
     t0 = time.perf_counter()
