@@ -59,6 +59,7 @@ def test_budget(report, name, measure_name, limit):
         "arithmetic": row.arithmetic,
         "transcendental": row.transcendental,
         "m4_instructions": row.m4_max,
+        "m4_cycles": row.m4_cycles,
         "host_instructions": row.host_instructions,
     }[measure_name]
     MEASURED.append(f"sprinta {name}: {measure_name} = {value} (budget {limit})")
@@ -221,8 +222,8 @@ def test_a_budget_that_is_exceeded_fails_the_command(tools, tmp_path):
         ("[target]\nclock_hz = 1\n", "target.flash_wait_states"),
         ("[target]\nclock_hz = 1\ncycles_per_instruction = 1.3\n", "target.cycles_per_instruction"),
         (
-            (BUILTIN_DIR / "sprinta.budgets.toml").read_text() + "\n[functions.extra]\nm4_cycles = 3\n",
-            "functions.extra.m4_cycles",
+            (BUILTIN_DIR / "sprinta.budgets.toml").read_text() + "\n[functions.extra]\nm4_seconds = 3\n",
+            "functions.extra.m4_seconds",
         ),
         (
             (BUILTIN_DIR / "sprinta.budgets.toml").read_text() + "\n[functions.extra]\narithmetic = -1\n",
@@ -293,3 +294,21 @@ def test_a_second_measurement_of_the_same_package_reuses_the_counts_and_says_so(
     (pkg / "planar2.c").write_text((pkg / "planar2.c").read_text() + "\n/* a changed byte */\n")
     assert _counts_key(pkg, harness, target, tools_seen) != key
     assert _counts_key(pkg, harness, target, {"gcc": "y"}) != _counts_key(pkg, harness, target, tools_seen)
+
+
+def test_the_estimated_cycles_are_gated_like_the_instructions(tools, planar2, tmp_path):
+    """Issue 25: a budget file's m4_cycles limit is a gate: the committed limits pass, and a limit
+    one cycle below the estimate fails that row with a verdict naming the measure."""
+    budgets = load_budgets(planar2)
+    name = next(n for n, limits in budgets.limits.items() if "m4_cycles" in limits)
+    report = measure(planar2, GENERATED / "planar2", budgets, with_ns=False)
+    row = report.row(name)
+    assert row.verdicts["m4_cycles"] == "pass" and row.m4_cycles is not None
+    limit = budgets.limits[name]["m4_cycles"]
+    text = (BUILTIN_DIR / "planar2.budgets.toml").read_text()
+    section = text.index(f"[functions.{name}]" if f"[functions.{name}]" in text else f"[controllers.{name}]")
+    at = text.index(f"m4_cycles = {limit}", section)
+    tight = tmp_path / "planar2.budgets.toml"
+    tight.write_text(text[:at] + f"m4_cycles = {row.m4_cycles - 1}" + text[at + len(f"m4_cycles = {limit}") :])
+    failing = measure(planar2, GENERATED / "planar2", load_budgets(planar2, tight), with_ns=False)
+    assert failing.row(name).verdicts["m4_cycles"].startswith("FAIL") and not failing.passed

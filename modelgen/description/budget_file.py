@@ -15,7 +15,7 @@ from modelgen.description.robot import Robot, data_file, data_file_present, read
 from modelgen.description.schema import StrictModel, validation_error
 from modelgen.errors import DescriptionError, did_you_mean
 
-MEASURES = ("arithmetic", "transcendental", "m4_instructions", "host_instructions")
+MEASURES = ("arithmetic", "transcendental", "m4_instructions", "m4_cycles", "host_instructions")
 
 
 @dataclass(frozen=True)
@@ -77,6 +77,9 @@ class Limits(StrictModel):
     """Transcendental calls (sin, cos, sqrt, ...) of the printed code."""
     m4_instructions: NonNegative | None = None
     """Cortex-M4F instructions of the float32 build, worst case over the sweep."""
+    m4_cycles: NonNegative | None = None
+    """Estimated Cortex-M4 cycles of the float32 build at zero wait states (the reference manual's
+    timings over QEMU's executed-instruction trace), worst over the traced inputs: deterministic."""
     host_instructions: NonNegative | None = None
     """Host instructions under callgrind, mean over the sweep (regression tracking)."""
 

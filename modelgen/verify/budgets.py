@@ -244,8 +244,9 @@ class BudgetReport:
 
 HEADER = """# Timing budgets of the {robot} package (checked by `modelgen budget {robot}`, `modelgen build`
 # and tests/test_budgets.py). Limits are maxima per call: arithmetic operations and transcendental
-# calls of the printed code, Cortex-M4F instructions of the float32 build (worst case over the
-# sweep) and host instructions under callgrind (mean over the sweep, regression tracking).
+# calls of the printed code, Cortex-M4F instructions and estimated cycles (zero wait states) of the
+# float32 build (worst case over the sweep; the cycles over the traced inputs) and host instructions
+# under callgrind (mean over the sweep, regression tracking).
 #
 # Written by `modelgen budget {robot} --write-budgets FILE`: the measured counts plus {m4:g} % (M4)
 # and {host:g} % (host: glibc picks its libm code path by the CPU, so host counts may differ between
@@ -272,6 +273,8 @@ def tightened_budgets(report: BudgetReport, m4_margin: float = 0.03, host_margin
             lines += [f"[{section}.{r.name}]", f"arithmetic = {r.arithmetic}", f"transcendental = {r.transcendental}"]
             if r.m4_max is not None:
                 lines.append(f"m4_instructions = {math.ceil(r.m4_max * (1 + m4_margin))}  # measured {r.m4_max}")
+            if r.m4_cycles is not None:
+                lines.append(f"m4_cycles = {math.ceil(r.m4_cycles * (1 + m4_margin))}  # estimated {r.m4_cycles}")
             if r.host_instructions is not None:
                 lines.append(
                     f"host_instructions = {math.ceil(r.host_instructions * (1 + host_margin))}  "
@@ -640,6 +643,7 @@ def measure(
             "arithmetic": r.arithmetic,
             "transcendental": r.transcendental,
             "m4_instructions": r.m4_max,
+            "m4_cycles": r.m4_cycles,
             "host_instructions": r.host_instructions,
         }
         for k, limit in r.limits.items():
