@@ -10,6 +10,44 @@ from modelgen.description import load_robot
 from modelgen.model.lagrange import derive
 from modelgen.model.reference import ReferenceModel
 
+# test markers (pyproject.toml's [tool.pytest.ini_options] markers), from the durations CI prints:
+# node-id prefixes and fixtures over 15 s on 2 cores, and the modules that need QEMU, Dask or gate budgets
+SLOW_TESTS = (
+    "tests/test_accepted_inputs_build.py::test_every_accepted_input_builds",
+    "tests/test_calibration.py::",
+    "tests/test_controller_c.py::test_float_controllers_within_derived_bound",
+    "tests/test_controller_c.py::test_double_controllers_match_casadi",
+    "tests/test_hostile_text.py::test_random_text_compiles",
+    "tests/test_import_urdf.py::test_imported_description_generates_c_equal_to_pinocchio",
+    "tests/test_n_joints.py::test_every_law_for_a_six_joint_arm",
+    "tests/test_own_robot.py::",
+    "tests/test_pil.py::",
+    "tests/test_records.py::test_report_shows_the_pil_instruction_counts",
+    "tests/test_report.py::",
+    "tests/test_zero_terms.py::test_a_zero_gravity_arm_through_derive_generate_and_build",
+    "tests/test_closed_loop_c.py::",
+    "tests/test_codegen.py::test_double_matches_reference_at_10000_states",
+)
+SLOW_FIXTURES = {"sprinta_build", "sprinta_direct_model", "chapter5", "sprinta_direct_free", "builds"}
+MODULE_MARKERS = {
+    "qemu": ("test_budgets", "test_cycles", "test_firmware", "test_pil", "test_records"),
+    "dask": ("test_batch", "test_cli_arguments", "test_user_trajectory"),
+    "gates": ("test_budgets",),
+}
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects by them
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        module = item.nodeid.split("::")[0].rsplit("/", 1)[-1].removesuffix(".py")
+        if item.nodeid.startswith(SLOW_TESTS) or SLOW_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
+        for marker, modules in MODULE_MARKERS.items():
+            if module in modules:
+                item.add_marker(getattr(pytest.mark, marker))
+    # slow first (stable otherwise): the workers' queues end with short tests, not a long one
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
 
 @pytest.fixture(scope="session")
 def sprinta():
