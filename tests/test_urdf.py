@@ -324,13 +324,8 @@ def test_cli_writes_a_package_and_refuses_bad_files_without_a_traceback(tmp_path
     assert not (tmp_path / "none").exists()
 
 
-@pytest.mark.parametrize(
-    "rpy", ["0.3 0.5 0.0", "3.141592653589793 0 0", "1.5707963267948966 0 0"], ids=["tilted", "inverted", "sideways"]
-)
-def test_gravity_is_the_roots_for_a_base_link_that_is_not_upright(rpy, tmp_path):
-    """Issue 24: a chain taken from a --base link turned against the URDF's root gets the root's
-    gravity (carried into the base's frame), and says so in a note: G equals Pinocchio's model of the
-    whole URDF to 1e-12, as do M and C."""
+def _three_link_chain(rpy: str) -> tuple[str, str]:
+    """The links and joints of a 3-joint chain below base_link (axes z, y, x; each joint's origin at ``rpy``)."""
     links = "".join(
         f'<link name="l{i}"><inertial><mass value="{1.0 + i}"/><origin xyz="0.1 0.02 0.01"/>'
         f'<inertia ixx="0.01" iyy="0.02" izz="0.015" ixy="0.001" ixz="0" iyz="0"/></inertial></link>'
@@ -338,10 +333,21 @@ def test_gravity_is_the_roots_for_a_base_link_that_is_not_upright(rpy, tmp_path)
     )
     joints = "".join(
         f'<joint name="j{i}" type="revolute"><parent link="{"base_link" if i == 1 else f"l{i - 1}"}"/>'
-        f'<child link="l{i}"/><origin xyz="0.2 0 0.05" rpy="0.1 0.2 0"/><axis xyz="{axis}"/>'
+        f'<child link="l{i}"/><origin xyz="0.2 0 0.05" rpy="{rpy}"/><axis xyz="{axis}"/>'
         f'<limit lower="-2" upper="2" effort="10" velocity="3"/></joint>'
         for i, axis in zip((1, 2, 3), ("0 0 1", "0 1 0", "1 0 0"))
     )
+    return links, joints
+
+
+@pytest.mark.parametrize(
+    "rpy", ["0.3 0.5 0.0", "3.141592653589793 0 0", "1.5707963267948966 0 0"], ids=["tilted", "inverted", "sideways"]
+)
+def test_gravity_is_the_roots_for_a_base_link_that_is_not_upright(rpy, tmp_path):
+    """Issue 24: a chain taken from a --base link turned against the URDF's root gets the root's
+    gravity (carried into the base's frame), and says so in a note: G equals Pinocchio's model of the
+    whole URDF to 1e-12, as do M and C."""
+    links, joints = _three_link_chain("0.1 0.2 0")
     text = (
         '<robot name="tilted"><link name="world"/><link name="base_link"/>'
         f'<joint name="mount" type="fixed"><parent link="world"/><child link="base_link"/>'
@@ -379,17 +385,7 @@ def test_a_stated_gravity_vector_equals_pinocchio_on_both_routes(gravity, rpy, r
     tilted: the URDF route's C and import-urdf's description (which states the vector, and is derived
     by the Lagrangian route for quarter-turn frames, by Newton-Euler otherwise) equal Pinocchio's
     model with that gravity to 1e-12."""
-    links = "".join(
-        f'<link name="l{i}"><inertial><mass value="{1.0 + i}"/><origin xyz="0.1 0.02 0.01"/>'
-        f'<inertia ixx="0.01" iyy="0.02" izz="0.015" ixy="0.001" ixz="0" iyz="0"/></inertial></link>'
-        for i in (1, 2, 3)
-    )
-    joints = "".join(
-        f'<joint name="j{i}" type="revolute"><parent link="{"base_link" if i == 1 else f"l{i - 1}"}"/>'
-        f'<child link="l{i}"/><origin xyz="0.2 0 0.05" rpy="{rpy}"/><axis xyz="{axis}"/>'
-        f'<limit lower="-2" upper="2" effort="10" velocity="3"/></joint>'
-        for i, axis in zip((1, 2, 3), ("0 0 1", "0 1 0", "1 0 0"))
-    )
+    links, joints = _three_link_chain(rpy)
     text = f'<robot name="mounted"><link name="base_link"/>{links}{joints}</robot>'
     chain = parse_chain(text, "mounted.urdf", snap_rad=0.0, gravity=gravity)
     assert chain.gravity == gravity and any("gravity" in n for n in chain.notes), chain.notes
