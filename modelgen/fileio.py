@@ -56,14 +56,21 @@ def _enclosing_marker(path: Path) -> tuple[Path, dict] | None:
     for root in list(path.parents)[: MAX_MARKER_DEPTH + 1]:
         if (root / MARKER).is_file():
             try:
-                entry = json.loads((root / MARKER).read_bytes())
-                kept = [str(k) for k in entry["kept"]]
-                dict(entry["files"])
+                entry = _marker_entry((root / MARKER).read_bytes())
             except (OSError, ValueError, KeyError, TypeError):
                 return None
             rel = path.relative_to(root).as_posix()
-            return None if any(rel.startswith(f"{k}/") for k in kept) else (root, entry)
+            return None if any(rel.startswith(f"{k}/") for k in entry["kept"]) else (root, entry)
     return None
+
+
+def _marker_entry(raw: bytes) -> dict:
+    """A listing marker's fields, checked (ValueError, KeyError or TypeError for anything else)."""
+    entry = json.loads(raw)
+    entry["files"] = dict(entry["files"])
+    entry["products"] = [str(p) for p in entry["products"]]
+    entry["kept"] = [str(k) for k in entry["kept"]]
+    return entry
 
 
 def _hashes(listed: object) -> list[str]:
@@ -182,9 +189,8 @@ def _unlisted(root: Path, present: list[Path], folder: Path) -> str | None:
     if raw == _LEGACY_MARKER_TEXT:
         return None
     try:
-        entry = json.loads(raw)
-        listed, products = dict(entry["files"]), [str(p) for p in entry["products"]]
-        kept = [str(k) for k in entry["kept"]]
+        entry = _marker_entry(raw)
+        listed, products, kept = entry["files"], entry["products"], entry["kept"]
     except (ValueError, KeyError, TypeError):
         return f"its {MARKER} is not a marker modelgen wrote"
     # a folder modelgen wrote inside this one (`modelgen report` into a build's report/) has its own marker
