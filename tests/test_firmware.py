@@ -40,7 +40,9 @@ def _run(pkg: Path, defines: str = "", controller: str | None = None) -> str:
     if controller:
         args.append(f"FIRMWARE_CONTROLLER={controller}")
     subprocess.run(args, check=True, capture_output=True, text=True)
-    # 8 ns of virtual time per instruction (125 MIPS, near a 168 MHz part at 1.3 cycles each)
+    # 8 ns of virtual time per instruction (125 MIPS, near a 168 MHz part at 1.3 cycles each);
+    # sleep=off: on wfi the virtual clock jumps to the next SysTick instead of following the host's
+    # clock, which on a loaded host overshot a period and made the overrun check fire at random
     proc = subprocess.run(
         [
             qemu,
@@ -56,7 +58,7 @@ def _run(pkg: Path, defines: str = "", controller: str | None = None) -> str:
             "-semihosting-config",
             "enable=on,target=native",
             "-icount",
-            "shift=3",
+            "shift=3,sleep=off",
             "-kernel",
             str(pkg / "firmware" / "firmware.elf"),
         ],
