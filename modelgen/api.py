@@ -47,7 +47,7 @@ def generate(
     derived: DerivedModel, gains: Gains | None = None, precision: str = "both", trig: str = "kernel"
 ) -> dict[str, bytes]:
     """The firmware package's files: the model functions and, with ``gains``, the controllers
-    (``trig``: the float build's sin and cos, "kernel" or "libm")."""
+    (``trig``: sin and cos of both builds, "kernel" or "libm")."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
     if trig not in ("kernel", "libm"):

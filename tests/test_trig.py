@@ -1,5 +1,5 @@
-"""The float32 sin/cos kernel of the generated packages: its stated absolute error bound over its
-whole range (a dense sweep, the range ends, multiples of pi/4), libm beyond the range and for NaN,
+"""The float32 and double sin/cos kernels of the generated packages: each one's stated absolute
+error bound over its whole range (a dense sweep, the range ends, multiples of pi/4), libm beyond the range and for NaN,
 and sqrtf as one vsqrt.f32 on the Cortex-M4F."""
 
 from __future__ import annotations
@@ -13,30 +13,34 @@ import pytest
 from codegen_support import CORTEX_M4F, GENERATED, STRICT, need
 
 from modelgen.codegen.package import _environment
-from modelgen.codegen.printer import TRIG_ABS_ERROR_F32, TRIG_RANGE_F32
+from modelgen.codegen.printer import TRIG_ABS_ERROR_F32, TRIG_ABS_ERROR_F64, TRIG_RANGE_F32, TRIG_RANGE_F64
 
 SWEEP = """#include <math.h>
 {kernel}
-void sweep(const float *x, float *s, float *c, float *s2, float *c2, float *ls, float *lc, long n)
+void sweep(const {real} *x, {real} *s, {real} *c, {real} *s2, {real} *c2, {real} *ls, {real} *lc, long n)
 {{
   long i;
   for (i = 0; i < n; ++i) {{
-    s[i] = modelgen_sinf(x[i]);
-    c[i] = modelgen_cosf(x[i]);
-    modelgen_sincosf(x[i], &s2[i], &c2[i]);
-    ls[i] = sinf(x[i]);
-    lc[i] = cosf(x[i]);
+    s[i] = modelgen_sin{sfx}(x[i]);
+    c[i] = modelgen_cos{sfx}(x[i]);
+    modelgen_sincos{sfx}(x[i], &s2[i], &c2[i]);
+    ls[i] = sin{sfx}(x[i]);
+    lc[i] = cos{sfx}(x[i]);
   }}
 }}
 """
 
 
-@pytest.fixture(scope="module")
-def kernel(tmp_path_factory):
-    """The kernel exactly as the packages include it, compiled with the packages' strict flags."""
-    folder = tmp_path_factory.mktemp("trig")
-    text = _environment().get_template("trig_f32.c.j2").render()
-    (folder / "sweep.c").write_text(SWEEP.format(kernel=text))
+def _compiled_kernel(folder, precision: str):
+    """A kernel exactly as the packages include it, compiled with the packages' strict flags; a
+    function of an array of arguments returning (sin, cos, sincos's sin, sincos's cos, libm sin,
+    libm cos)."""
+    real, sfx, ctype, dtype = {
+        "float": ("float", "f", ctypes.c_float, np.float32),
+        "double": ("double", "", ctypes.c_double, np.float64),
+    }[precision]
+    text = _environment().get_template(f"trig_{'f32' if precision == 'float' else 'f64'}.c.j2").render()
+    (folder / "sweep.c").write_text(SWEEP.format(kernel=text, real=real, sfx=sfx))
     cmd = [
         "gcc",
         *STRICT,
@@ -53,28 +57,45 @@ def kernel(tmp_path_factory):
     lib = ctypes.CDLL(str(folder / "libsweep.so"))
 
     def run(x: np.ndarray) -> list[np.ndarray]:
-        x = np.ascontiguousarray(x, dtype=np.float32)
+        x = np.ascontiguousarray(x, dtype=dtype)
         outs = [np.empty_like(x) for _ in range(6)]
-        ptr = ctypes.POINTER(ctypes.c_float)
+        ptr = ctypes.POINTER(ctype)
         lib.sweep(x.ctypes.data_as(ptr), *[o.ctypes.data_as(ptr) for o in outs], ctypes.c_long(len(x)))
         return outs
 
     return run
 
 
-def test_error_bound_over_the_whole_range(kernel):
-    R = TRIG_RANGE_F32
+@pytest.fixture(scope="module")
+def kernel(tmp_path_factory):
+    return _compiled_kernel(tmp_path_factory.mktemp("trig"), "float")
+
+
+@pytest.fixture(scope="module")
+def kernel_f64(tmp_path_factory):
+    return _compiled_kernel(tmp_path_factory.mktemp("trig64"), "double")
+
+
+def _sweep_points(R: float, n_random: int) -> np.ndarray:
+    """Uniform and evenly spaced points over [-R, R], points around every multiple of pi/4 (where
+    the reduction switches quadrant and polynomial), the range ends and signed zeros."""
     rng = np.random.default_rng(0)
     k = np.arange(-int(R / (np.pi / 4)), int(R / (np.pi / 4)) + 1)
     near = ((k * np.pi / 4)[:, None] + np.linspace(-1e-4, 1e-4, 41)[None, :]).ravel()
-    x = np.concatenate(
+    return np.concatenate(
         [
-            rng.uniform(-R, R, 1 << 22),
-            np.linspace(-R, R, 1 << 21),
+            rng.uniform(-R, R, n_random),
+            np.linspace(-R, R, n_random // 2),
             near[np.abs(near) <= R],
-            [-R, R, np.nextafter(np.float32(R), np.float32(0)), 0.0, -0.0, 1e-30, -1e-30],
+            [-R, R, np.nextafter(R, 0.0), -np.nextafter(R, 0.0), 0.0, -0.0, 1e-300, -1e-300],
         ]
-    ).astype(np.float32)
+    )
+
+
+def test_error_bound_over_the_whole_range(kernel):
+    R = TRIG_RANGE_F32
+    x = _sweep_points(R, 1 << 22).astype(np.float32)
+    x = np.concatenate([x, [np.nextafter(np.float32(R), np.float32(0)), np.float32(1e-30)]]).astype(np.float32)
     s, c, s2, c2, _, _ = kernel(x)
     xd = x.astype(float)
     err_s, err_c = np.abs(s - np.sin(xd)), np.abs(c - np.cos(xd))
@@ -82,6 +103,28 @@ def test_error_bound_over_the_whole_range(kernel):
     assert err_c.max() <= TRIG_ABS_ERROR_F32, (err_c.max(), xd[err_c.argmax()])
     np.testing.assert_array_equal(s2, s)  # the paired kernel is the same computation
     np.testing.assert_array_equal(c2, c)
+
+
+def test_double_kernel_error_bound_over_the_whole_range(kernel_f64):
+    """Against x87 extended precision's sinl/cosl (64-bit significand): their own error, near
+    1e-19, is far below the bound checked."""
+    if np.finfo(np.longdouble).nmant < 63:
+        pytest.skip("no extended-precision long double to compare with on this machine")
+    x = _sweep_points(TRIG_RANGE_F64, 1 << 21)
+    s, c, s2, c2, ls, lc = kernel_f64(x)
+    xl = x.astype(np.longdouble)
+    err_s = np.abs(s.astype(np.longdouble) - np.sin(xl)).astype(float)
+    err_c = np.abs(c.astype(np.longdouble) - np.cos(xl)).astype(float)
+    assert err_s.max() <= TRIG_ABS_ERROR_F64, (err_s.max(), x[err_s.argmax()])
+    assert err_c.max() <= TRIG_ABS_ERROR_F64, (err_c.max(), x[err_c.argmax()])
+    np.testing.assert_array_equal(s2, s)
+    np.testing.assert_array_equal(c2, c)
+    # no worse than libm's own rounding by more than the bound (libm is within one ulp here)
+    assert np.abs(s - ls).max() <= 2 * TRIG_ABS_ERROR_F64 and np.abs(c - lc).max() <= 2 * TRIG_ABS_ERROR_F64
+    MEASURED_F64["sin"], MEASURED_F64["cos"] = float(err_s.max()), float(err_c.max())
+
+
+MEASURED_F64: dict[str, float] = {}
 
 
 def test_beyond_the_range_and_nan_is_libm(kernel):
@@ -93,6 +136,14 @@ def test_beyond_the_range_and_nan_is_libm(kernel):
     s, c, s2, c2, ls, lc = kernel(x)
     for got, want in ((s, ls), (c, lc), (s2, ls), (c2, lc)):
         np.testing.assert_array_equal(got, want)  # NaN == NaN here: a non-finite input stays non-finite
+
+
+def test_double_kernel_beyond_the_range_and_nan_is_libm(kernel_f64):
+    R = TRIG_RANGE_F64
+    x = np.array([np.nextafter(R, np.inf), -np.nextafter(R, np.inf), 1e4, -3e17, np.nan, np.inf])
+    s, c, s2, c2, ls, lc = kernel_f64(x)
+    for got, want in ((s, ls), (c, lc), (s2, ls), (c2, lc)):
+        np.testing.assert_array_equal(got, want)
 
 
 def test_sqrtf_is_one_vsqrt_on_the_cortex_m4f(tmp_path):

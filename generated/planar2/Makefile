@@ -16,13 +16,13 @@ OBJS = planar2.o planar2_f32.o planar2_controllers.o planar2_controllers_f32.o
 libplanar2.a: $(OBJS)
 	$(AR) rcs $@ $(OBJS)
 
-planar2.o: planar2.c planar2.h
+planar2.o: planar2.c planar2.h planar2_trig_f64.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -c planar2.c -o planar2.o
 
 planar2_f32.o: planar2_f32.c planar2.h planar2_trig_f32.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -Wfloat-conversion -c planar2_f32.c -o planar2_f32.o
 
-planar2_controllers.o: planar2_controllers.c planar2.h
+planar2_controllers.o: planar2_controllers.c planar2.h planar2_trig_f64.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -c planar2_controllers.c -o planar2_controllers.o
 
 planar2_controllers_f32.o: planar2_controllers_f32.c planar2.h planar2_trig_f32.h

@@ -6,6 +6,7 @@
 #include <math.h>
 
 #include "planar2.h"
+#include "planar2_trig_f64.h"
 
 typedef double real_t;
 
@@ -35,15 +36,18 @@ static void kernel_inverse_dynamics(const double *q, const double *qd, const dou
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 196.2;
   w1 = q[0];
-  w2 = cos(w1);
+  modelgen_sincos(w1, &sc0_s, &sc0_c);
+  w2 = sc0_c;
   w0 = w0 * w2;
   w3 = qdd[0];
   w4 = 18.5;
   w5 = 10.0;
   w6 = q[1];
-  w7 = cos(w6);
+  modelgen_sincos(w6, &sc1_s, &sc1_c);
+  w7 = sc1_c;
   w5 = w5 * w7;
   w4 = w4 + w5;
   w4 = w3 * w4;
@@ -56,14 +60,14 @@ static void kernel_inverse_dynamics(const double *q, const double *qd, const dou
   w10 = w4 * w9;
   w0 = w0 + w10;
   w10 = -5.0;
-  w6 = sin(w6);
+  w6 = sc1_s;
   w11 = qd[1];
   w12 = w11 * w11;
   w12 = w6 * w12;
   w10 = w10 * w12;
   w0 = w0 + w10;
   w10 = -49.05;
-  w1 = sin(w1);
+  w1 = sc0_s;
   w1 = w1 * w6;
   w10 = w10 * w1;
   w0 = w0 + w10;
@@ -123,7 +127,7 @@ static void kernel_mass_matrix(const double *q, double *res_M)
   w0 = 18.5;
   w1 = 10.0;
   w2 = q[1];
-  w2 = cos(w2);
+  w2 = modelgen_cos(w2);
   w1 = w1 * w2;
   w0 = w0 + w1;
   res_M[0] = w0;
@@ -166,7 +170,7 @@ static void kernel_coriolis(const double *q, const double *qd, double *res_c)
   double w0, w1, w2, w3, w4;
   w0 = -5.0;
   w1 = q[1];
-  w1 = sin(w1);
+  w1 = modelgen_sin(w1);
   w2 = qd[1];
   w3 = w2 * w2;
   w3 = w1 * w3;
@@ -217,7 +221,7 @@ static void kernel_coriolis_matrix(const double *q, const double *qd, double *re
   w0 = -5.0;
   w1 = qd[1];
   w2 = q[1];
-  w2 = sin(w2);
+  w2 = modelgen_sin(w2);
   w1 = w1 * w2;
   w1 = w0 * w1;
   res_C[0] = w1;
@@ -262,19 +266,22 @@ int planar2_coriolis_matrix(const double q[2], const double qd[2], double C[4])
 static void kernel_gravity(const double *q, double *res_g)
 {
   double w0, w1, w2, w3, w4, w5;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 196.2;
   w1 = q[0];
-  w2 = cos(w1);
+  modelgen_sincos(w1, &sc0_s, &sc0_c);
+  w2 = sc0_c;
   w0 = w0 * w2;
   w3 = -49.05;
-  w1 = sin(w1);
+  w1 = sc0_s;
   w4 = q[1];
-  w5 = sin(w4);
+  modelgen_sincos(w4, &sc1_s, &sc1_c);
+  w5 = sc1_s;
   w1 = w1 * w5;
   w3 = w3 * w1;
   w0 = w0 + w3;
   w1 = 49.05;
-  w4 = cos(w4);
+  w4 = sc1_c;
   w2 = w2 * w4;
   w1 = w1 * w2;
   w0 = w0 + w1;
@@ -311,11 +318,13 @@ int planar2_gravity(const double q[2], double g[2])
 static void kernel_forward_dynamics(const double *q, const double *qd, const double *tau, double *res_qdd)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0;
   w0 = tau[0];
   w1 = -5.0;
   w2 = q[1];
-  w3 = sin(w2);
+  modelgen_sincos(w2, &sc0_s, &sc0_c);
+  w3 = sc0_s;
   w4 = qd[1];
   w5 = w4 * w4;
   w5 = w3 * w5;
@@ -329,15 +338,16 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   w0 = w0 - w1;
   w1 = 196.2;
   w5 = q[0];
-  w4 = cos(w5);
+  modelgen_sincos(w5, &sc1_s, &sc1_c);
+  w4 = sc1_c;
   w1 = w1 * w4;
   w7 = -49.05;
-  w5 = sin(w5);
+  w5 = sc1_s;
   w5 = w5 * w3;
   w7 = w7 * w5;
   w1 = w1 + w7;
   w5 = 49.05;
-  w2 = cos(w2);
+  w2 = sc0_c;
   w4 = w4 * w2;
   w5 = w5 * w4;
   w1 = w1 + w5;
@@ -402,14 +412,17 @@ int planar2_forward_dynamics(const double q[2], const double qd[2], const double
 static void kernel_transmission(const double *q, double *res_theta, double *res_J)
 {
   double w0, w1;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = q[0];
-  w1 = sin(w0);
-  w0 = cos(w0);
+  modelgen_sincos(w0, &sc0_s, &sc0_c);
+  w1 = sc0_s;
+  w0 = sc0_c;
   w1 = atan2(w1, w0);
   res_theta[0] = w1;
   w1 = q[1];
-  w0 = sin(w1);
-  w1 = cos(w1);
+  modelgen_sincos(w1, &sc1_s, &sc1_c);
+  w0 = sc1_s;
+  w1 = sc1_c;
   w0 = atan2(w0, w1);
   res_theta[1] = w0;
   w0 = 1.0;
@@ -458,14 +471,17 @@ int planar2_transmission(const double q[2], double theta[2], double J[4])
 static void kernel_forward_kinematics(const double *q, double *res_p)
 {
   double w0, w1, w2, w3, w4, w5;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = q[0];
-  w1 = cos(w0);
+  modelgen_sincos(w0, &sc0_s, &sc0_c);
+  w1 = sc0_c;
   w2 = q[1];
-  w3 = cos(w2);
+  modelgen_sincos(w2, &sc1_s, &sc1_c);
+  w3 = sc1_c;
   w4 = w1 * w3;
   w4 = w1 + w4;
-  w0 = sin(w0);
-  w2 = sin(w2);
+  w0 = sc0_s;
+  w2 = sc1_s;
   w5 = w0 * w2;
   w4 = w4 - w5;
   res_p[0] = w4;
@@ -506,13 +522,16 @@ int planar2_forward_kinematics(const double q[2], double p[3])
 static void kernel_end_pose(const double *q, double *res_R, double *res_p)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = q[0];
-  w1 = cos(w0);
+  modelgen_sincos(w0, &sc0_s, &sc0_c);
+  w1 = sc0_c;
   w2 = q[1];
-  w3 = cos(w2);
+  modelgen_sincos(w2, &sc1_s, &sc1_c);
+  w3 = sc1_c;
   w4 = w1 * w3;
-  w5 = sin(w0);
-  w6 = sin(w2);
+  w5 = sc0_s;
+  w6 = sc1_s;
   w7 = w5 * w6;
   w4 = w4 - w7;
   res_R[0] = w4;
@@ -531,12 +550,12 @@ static void kernel_end_pose(const double *q, double *res_R, double *res_p)
   res_R[6] = w1;
   res_R[7] = w4;
   res_R[8] = w5;
-  w4 = cos(w0);
-  w1 = cos(w2);
+  w4 = modelgen_cos(w0);
+  w1 = modelgen_cos(w2);
   w3 = w4 * w1;
   w3 = w4 + w3;
-  w0 = sin(w0);
-  w2 = sin(w2);
+  w0 = modelgen_sin(w0);
+  w2 = modelgen_sin(w2);
   w6 = w0 * w2;
   w3 = w3 - w6;
   res_p[0] = w3;
@@ -586,23 +605,26 @@ int planar2_end_pose(const double q[2], double R[9], double p[3])
 static void kernel_end_jacobian(const double *q, double *res_J)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = q[0];
-  w1 = sin(w0);
+  modelgen_sincos(w0, &sc0_s, &sc0_c);
+  w1 = sc0_s;
   w2 = q[1];
-  w3 = cos(w2);
+  modelgen_sincos(w2, &sc1_s, &sc1_c);
+  w3 = sc1_c;
   w4 = w3 * w1;
   w4 = w1 + w4;
-  w5 = sin(w2);
-  w6 = cos(w0);
+  w5 = sc1_s;
+  w6 = sc0_c;
   w7 = w5 * w6;
   w4 = w4 + w7;
   w4 = -w4;
   res_J[0] = w4;
-  w4 = cos(w0);
-  w7 = sin(w2);
+  w4 = modelgen_cos(w0);
+  w7 = modelgen_sin(w2);
   w8 = w4 * w7;
-  w9 = sin(w0);
-  w10 = cos(w2);
+  w9 = modelgen_sin(w0);
+  w10 = modelgen_cos(w2);
   w11 = w9 * w10;
   w8 = w8 + w11;
   w8 = -w8;
@@ -621,16 +643,16 @@ static void kernel_end_jacobian(const double *q, double *res_J)
   res_J[5] = w4;
   res_J[6] = w8;
   res_J[7] = w8;
-  w4 = cos(w2);
-  w9 = sin(w0);
+  w4 = modelgen_cos(w2);
+  w9 = modelgen_sin(w0);
   w7 = w4 * w9;
-  w10 = sin(w2);
-  w5 = cos(w0);
+  w10 = modelgen_sin(w2);
+  w5 = modelgen_cos(w0);
   w3 = w10 * w5;
   w7 = w7 + w3;
-  w3 = cos(w0);
+  w3 = modelgen_cos(w0);
   w6 = w3 * w10;
-  w0 = sin(w0);
+  w0 = modelgen_sin(w0);
   w1 = w4 * w0;
   w6 = w6 + w1;
   w7 = w7 * w6;
@@ -644,9 +666,9 @@ static void kernel_end_jacobian(const double *q, double *res_J)
   w7 = w7 + w5;
   w7 = -w7;
   res_J[8] = w7;
-  w7 = sin(w2);
+  w7 = modelgen_sin(w2);
   w5 = w3 * w7;
-  w2 = cos(w2);
+  w2 = modelgen_cos(w2);
   w10 = w0 * w2;
   w5 = w5 + w10;
   w5 = w5 * w6;
@@ -690,46 +712,49 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = qd[0];
   w1 = q[0];
-  w2 = cos(w1);
+  modelgen_sincos(w1, &sc0_s, &sc0_c);
+  w2 = sc0_c;
   w2 = w2 * w0;
   w3 = q[1];
-  w4 = cos(w3);
+  modelgen_sincos(w3, &sc1_s, &sc1_c);
+  w4 = sc1_c;
   w5 = w4 * w2;
-  w6 = sin(w1);
-  w7 = sin(w3);
+  w6 = sc0_s;
+  w7 = sc1_s;
   w8 = qd[1];
   w7 = w7 * w8;
   w9 = w6 * w7;
   w5 = w5 - w9;
   w5 = w2 + w5;
-  w9 = cos(w1);
-  w10 = cos(w3);
+  w9 = modelgen_cos(w1);
+  w10 = modelgen_cos(w3);
   w10 = w10 * w8;
   w11 = w9 * w10;
-  w12 = sin(w3);
-  w13 = sin(w1);
+  w12 = modelgen_sin(w3);
+  w13 = modelgen_sin(w1);
   w13 = w13 * w0;
   w14 = w12 * w13;
   w11 = w11 - w14;
   w5 = w5 + w11;
   w5 = w0 * w5;
-  w11 = cos(w1);
-  w14 = cos(w3);
+  w11 = modelgen_cos(w1);
+  w14 = modelgen_cos(w3);
   w14 = w14 * w8;
   w15 = w11 * w14;
-  w16 = sin(w3);
-  w17 = sin(w1);
+  w16 = modelgen_sin(w3);
+  w17 = modelgen_sin(w1);
   w17 = w17 * w0;
   w18 = w16 * w17;
   w15 = w15 - w18;
-  w18 = cos(w3);
-  w19 = cos(w1);
+  w18 = modelgen_cos(w3);
+  w19 = modelgen_cos(w1);
   w19 = w19 * w0;
   w20 = w18 * w19;
-  w21 = sin(w1);
-  w22 = sin(w3);
+  w21 = modelgen_sin(w1);
+  w22 = modelgen_sin(w3);
   w22 = w22 * w8;
   w23 = w21 * w22;
   w20 = w20 - w23;
@@ -761,26 +786,26 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w6 = -w6;
   res_a[2] = w6;
   res_a[3] = w5;
-  w6 = cos(w1);
-  w18 = sin(w3);
+  w6 = modelgen_cos(w1);
+  w18 = modelgen_sin(w3);
   w16 = w6 * w18;
-  w21 = cos(w3);
-  w14 = sin(w1);
+  w21 = modelgen_cos(w3);
+  w14 = modelgen_sin(w1);
   w19 = w21 * w14;
   w16 = w16 + w19;
-  w19 = cos(w1);
+  w19 = modelgen_cos(w1);
   w19 = w19 * w0;
   w11 = w21 * w19;
-  w22 = sin(w1);
-  w17 = sin(w3);
+  w22 = modelgen_sin(w1);
+  w17 = modelgen_sin(w3);
   w17 = w17 * w8;
   w9 = w22 * w17;
   w11 = w11 - w9;
-  w9 = cos(w1);
-  w4 = cos(w3);
+  w9 = modelgen_cos(w1);
+  w4 = modelgen_cos(w3);
   w4 = w4 * w8;
   w13 = w9 * w4;
-  w7 = sin(w1);
+  w7 = modelgen_sin(w1);
   w7 = w7 * w0;
   w12 = w18 * w7;
   w13 = w13 - w12;
@@ -790,11 +815,11 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w12 = w18 * w9;
   w13 = w13 + w12;
   w12 = w6 * w4;
-  w2 = sin(w1);
+  w2 = modelgen_sin(w1);
   w2 = w2 * w0;
   w10 = w18 * w2;
   w12 = w12 - w10;
-  w1 = cos(w1);
+  w1 = modelgen_cos(w1);
   w1 = w1 * w0;
   w10 = w21 * w1;
   w15 = w14 * w17;
@@ -827,15 +852,15 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w10 = w10 + w9;
   w11 = w11 - w10;
   w0 = w0 * w11;
-  w11 = cos(w3);
+  w11 = modelgen_cos(w3);
   w11 = w11 * w8;
   w10 = w6 * w11;
-  w9 = sin(w3);
+  w9 = modelgen_sin(w3);
   w18 = w9 * w2;
   w10 = w10 - w18;
-  w18 = cos(w3);
+  w18 = modelgen_cos(w3);
   w4 = w18 * w1;
-  w3 = sin(w3);
+  w3 = modelgen_sin(w3);
   w3 = w3 * w8;
   w17 = w14 * w3;
   w4 = w4 - w17;
@@ -956,6 +981,7 @@ int planar2_simplified_eq96_inverse_dynamics(const double q[2], const double qd[
 static void kernel_simplified_eq96_gravity_inverse_dynamics(const double *q, const double *qd, const double *qdd, double *res_tau)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 17.73076923;
   w1 = qdd[0];
   w0 = w0 * w1;
@@ -975,17 +1001,19 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const double *q, con
   w0 = w0 + w4;
   w4 = 196.2;
   w5 = q[0];
-  w7 = cos(w5);
+  modelgen_sincos(w5, &sc0_s, &sc0_c);
+  w7 = sc0_c;
   w4 = w4 * w7;
   w8 = -49.05;
-  w5 = sin(w5);
+  w5 = sc0_s;
   w9 = q[1];
-  w10 = sin(w9);
+  modelgen_sincos(w9, &sc1_s, &sc1_c);
+  w10 = sc1_s;
   w5 = w5 * w10;
   w8 = w8 * w5;
   w4 = w4 + w8;
   w5 = 49.05;
-  w9 = cos(w9);
+  w9 = sc1_c;
   w7 = w7 * w9;
   w5 = w5 * w7;
   w4 = w4 + w5;
@@ -1034,6 +1062,7 @@ int planar2_simplified_eq96_gravity_inverse_dynamics(const double q[2], const do
 static void kernel_simplified_eq96_gravity_fit_inverse_dynamics(const double *q, const double *qd, const double *qdd, double *res_tau)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 17.73076923;
   w1 = qdd[0];
   w0 = w0 * w1;
@@ -1053,17 +1082,19 @@ static void kernel_simplified_eq96_gravity_fit_inverse_dynamics(const double *q,
   w0 = w0 + w4;
   w4 = 196.2;
   w5 = q[0];
-  w7 = cos(w5);
+  modelgen_sincos(w5, &sc0_s, &sc0_c);
+  w7 = sc0_c;
   w4 = w4 * w7;
   w8 = 49.05;
   w9 = q[1];
-  w10 = cos(w9);
+  modelgen_sincos(w9, &sc1_s, &sc1_c);
+  w10 = sc1_c;
   w10 = w7 * w10;
   w11 = w8 * w10;
   w4 = w4 + w11;
   w11 = -49.05;
-  w5 = sin(w5);
-  w9 = sin(w9);
+  w5 = sc0_s;
+  w9 = sc1_s;
   w5 = w5 * w9;
   w9 = w11 * w5;
   w4 = w4 + w9;
@@ -1119,19 +1150,22 @@ static void kernel_simplified_gravity_fit_inverse_dynamics(const double *q, cons
   (void)qd;
   (void)qdd;
   double w0, w1, w2, w3, w4, w5, w6;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 196.2;
   w1 = q[0];
-  w2 = cos(w1);
+  modelgen_sincos(w1, &sc0_s, &sc0_c);
+  w2 = sc0_c;
   w0 = w0 * w2;
   w3 = 49.05;
   w4 = q[1];
-  w5 = cos(w4);
+  modelgen_sincos(w4, &sc1_s, &sc1_c);
+  w5 = sc1_c;
   w5 = w2 * w5;
   w6 = w3 * w5;
   w0 = w0 + w6;
   w6 = -49.05;
-  w1 = sin(w1);
-  w4 = sin(w4);
+  w1 = sc0_s;
+  w4 = sc1_s;
   w1 = w1 * w4;
   w4 = w6 * w1;
   w0 = w0 + w4;
@@ -1291,11 +1325,13 @@ int planar2_simplified_constant_mc_inverse_dynamics(const double q[2], const dou
 static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q, const double *qd, const double *qdd, double *res_tau)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9;
+  double sc0_s, sc0_c;
   w0 = qdd[0];
   w1 = 18.5;
   w2 = 10.0;
   w3 = q[1];
-  w4 = cos(w3);
+  modelgen_sincos(w3, &sc0_s, &sc0_c);
+  w4 = sc0_c;
   w2 = w2 * w4;
   w1 = w1 + w2;
   w1 = w0 * w1;
@@ -1307,7 +1343,7 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q
   w7 = w2 * w4;
   w1 = w1 + w7;
   w7 = -5.0;
-  w3 = sin(w3);
+  w3 = sc0_s;
   w8 = qd[1];
   w9 = w8 * w8;
   w9 = w3 * w9;

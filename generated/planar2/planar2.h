@@ -18,6 +18,8 @@
  * The _f32 functions compute in single precision throughout (sqrtf, float literals). Their sin
  * and cos are a bounded-range kernel: absolute error <= 1.5e-07 for |x| <= 256.0 rad,
  * libm's sinf/cosf beyond (see planar2_trig_f32.h).
+ * The double functions' sin and cos are a bounded-range kernel too: absolute error <=
+ * 2.5e-16 for |x| <= 256.0 rad, libm's sin/cos beyond (see planar2_trig_f64.h).
  *
  * Cost is stated per call as operations of the straight-line code: arithmetic (+ - * / and
  * negation) and calls to transcendental functions; it is the same for double and float.

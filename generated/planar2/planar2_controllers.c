@@ -5,6 +5,7 @@
 #include <math.h>
 
 #include "planar2_controllers.h"
+#include "planar2_trig_f64.h"
 
 typedef double real_t;
 
@@ -191,6 +192,7 @@ static void kernel_pd_gravity_simplified(const double *q, const double *qd, cons
 {
   (void)qdd_d;
   double w0, w1, w2, w3, w4, w5, w6, w7, w8;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = params->kp[0];
@@ -205,17 +207,19 @@ static void kernel_pd_gravity_simplified(const double *q, const double *qd, cons
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = 196.2;
-  w5 = cos(w4);
+  modelgen_sincos(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w6 = -49.05;
-  w4 = sin(w4);
+  w4 = sc0_s;
   w7 = q[1];
-  w8 = sin(w7);
+  modelgen_sincos(w7, &sc1_s, &sc1_c);
+  w8 = sc1_s;
   w4 = w4 * w8;
   w6 = w6 * w4;
   w3 = w3 + w6;
   w4 = 49.05;
-  w8 = cos(w7);
+  w8 = sc1_c;
   w5 = w5 * w8;
   w4 = w4 * w5;
   w3 = w3 + w4;
@@ -306,6 +310,7 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
 {
   (void)qdd_d;
   double w0, w1, w2, w3, w4, w5, w6, w7, w8;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = params->kp[0];
@@ -320,17 +325,19 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = 196.2;
-  w5 = cos(w4);
+  modelgen_sincos(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w6 = -49.05;
-  w4 = sin(w4);
+  w4 = sc0_s;
   w7 = q[1];
-  w8 = sin(w7);
+  modelgen_sincos(w7, &sc1_s, &sc1_c);
+  w8 = sc1_s;
   w4 = w4 * w8;
   w6 = w6 * w4;
   w3 = w3 + w6;
   w4 = 49.05;
-  w8 = cos(w7);
+  w8 = sc1_c;
   w5 = w5 * w8;
   w4 = w4 * w5;
   w3 = w3 + w4;
@@ -421,6 +428,7 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = 17.73076923;
@@ -491,16 +499,18 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w9 = w9 + w11;
   w2 = w2 + w9;
   w9 = 196.2;
-  w11 = cos(w7);
+  modelgen_sincos(w7, &sc0_s, &sc0_c);
+  w11 = sc0_c;
   w9 = w9 * w11;
   w13 = -49.05;
-  w7 = sin(w7);
-  w16 = sin(w14);
+  w7 = sc0_s;
+  modelgen_sincos(w14, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w7 = w7 * w16;
   w13 = w13 * w7;
   w9 = w9 + w13;
   w7 = 49.05;
-  w14 = cos(w14);
+  w14 = sc1_c;
   w11 = w11 * w14;
   w7 = w7 * w11;
   w9 = w9 + w7;
@@ -595,12 +605,14 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = 18.5;
   w3 = 10.0;
   w4 = q[1];
-  w5 = cos(w4);
+  modelgen_sincos(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
@@ -662,7 +674,7 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w15 = w13 * w7;
   w2 = w2 + w15;
   w15 = -5.0;
-  w4 = sin(w4);
+  w4 = sc0_s;
   w11 = w17 * w4;
   w11 = w15 * w11;
   w19 = w11 * w8;
@@ -673,10 +685,11 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w19 = w19 + w15;
   w2 = w2 + w19;
   w19 = 196.2;
-  w15 = cos(w9);
+  modelgen_sincos(w9, &sc1_s, &sc1_c);
+  w15 = sc1_c;
   w19 = w19 * w15;
   w17 = -49.05;
-  w9 = sin(w9);
+  w9 = sc1_s;
   w9 = w9 * w4;
   w17 = w17 * w9;
   w19 = w19 + w17;
@@ -773,6 +786,7 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = 17.73076923;
@@ -815,16 +829,18 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w15 = w15 + w14;
   w2 = w2 + w15;
   w15 = 196.2;
-  w14 = cos(w17);
+  modelgen_sincos(w17, &sc0_s, &sc0_c);
+  w14 = sc0_c;
   w15 = w15 * w14;
   w11 = -49.05;
-  w17 = sin(w17);
-  w16 = sin(w12);
+  w17 = sc0_s;
+  modelgen_sincos(w12, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w17 = w17 * w16;
   w11 = w11 * w17;
   w15 = w15 + w11;
   w17 = 49.05;
-  w12 = cos(w12);
+  w12 = sc1_c;
   w14 = w14 * w12;
   w17 = w17 * w14;
   w15 = w15 + w17;
@@ -925,12 +941,14 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = 18.5;
   w3 = 10.0;
   w4 = q[1];
-  w5 = cos(w4);
+  modelgen_sincos(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
@@ -955,7 +973,7 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w18 = w12 * w13;
   w2 = w2 + w18;
   w18 = -5.0;
-  w19 = sin(w4);
+  w19 = sc0_s;
   w16 = w16 * w19;
   w16 = w18 * w16;
   w20 = q_d[0];
@@ -975,10 +993,11 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w20 = w20 + w18;
   w2 = w2 + w20;
   w20 = 196.2;
-  w18 = cos(w21);
+  modelgen_sincos(w21, &sc1_s, &sc1_c);
+  w18 = sc1_c;
   w20 = w20 * w18;
   w15 = -49.05;
-  w21 = sin(w21);
+  w21 = sc1_s;
   w21 = w21 * w19;
   w15 = w15 * w21;
   w20 = w20 + w15;
@@ -1081,6 +1100,7 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = 17.73076923;
@@ -1123,16 +1143,18 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w15 = w15 + w14;
   w2 = w2 + w15;
   w15 = 196.2;
-  w14 = cos(w17);
+  modelgen_sincos(w17, &sc0_s, &sc0_c);
+  w14 = sc0_c;
   w15 = w15 * w14;
   w11 = -49.05;
-  w17 = sin(w17);
-  w16 = sin(w12);
+  w17 = sc0_s;
+  modelgen_sincos(w12, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w17 = w17 * w16;
   w11 = w11 * w17;
   w15 = w15 + w11;
   w17 = 49.05;
-  w12 = cos(w12);
+  w12 = sc1_c;
   w14 = w14 * w12;
   w17 = w17 * w14;
   w15 = w15 + w17;
@@ -1244,12 +1266,14 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = 18.5;
   w3 = 10.0;
   w4 = q[1];
-  w5 = cos(w4);
+  modelgen_sincos(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
@@ -1274,7 +1298,7 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w18 = w12 * w13;
   w2 = w2 + w18;
   w18 = -5.0;
-  w19 = sin(w4);
+  w19 = sc0_s;
   w16 = w16 * w19;
   w16 = w18 * w16;
   w20 = q_d[0];
@@ -1294,10 +1318,11 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w20 = w20 + w18;
   w2 = w2 + w20;
   w20 = 196.2;
-  w18 = cos(w21);
+  modelgen_sincos(w21, &sc1_s, &sc1_c);
+  w18 = sc1_c;
   w20 = w20 * w18;
   w15 = -49.05;
-  w21 = sin(w21);
+  w21 = sc1_s;
   w21 = w21 * w19;
   w15 = w15 * w21;
   w20 = w20 + w15;
@@ -1411,6 +1436,7 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = 17.73076923;
@@ -1453,16 +1479,18 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w15 = w15 + w14;
   w2 = w2 + w15;
   w15 = 196.2;
-  w14 = cos(w17);
+  modelgen_sincos(w17, &sc0_s, &sc0_c);
+  w14 = sc0_c;
   w15 = w15 * w14;
   w11 = -49.05;
-  w17 = sin(w17);
-  w19 = sin(w12);
+  w17 = sc0_s;
+  modelgen_sincos(w12, &sc1_s, &sc1_c);
+  w19 = sc1_s;
   w17 = w17 * w19;
   w11 = w11 * w17;
   w15 = w15 + w11;
   w17 = 49.05;
-  w12 = cos(w12);
+  w12 = sc1_c;
   w14 = w14 * w12;
   w17 = w17 * w14;
   w15 = w15 + w17;
@@ -1585,12 +1613,14 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = 18.5;
   w3 = 10.0;
   w4 = q[1];
-  w5 = cos(w4);
+  modelgen_sincos(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
@@ -1615,7 +1645,7 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w18 = w12 * w13;
   w2 = w2 + w18;
   w18 = -5.0;
-  w19 = sin(w4);
+  w19 = sc0_s;
   w16 = w16 * w19;
   w16 = w18 * w16;
   w20 = q_d[0];
@@ -1635,10 +1665,11 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w22 = w22 + w18;
   w2 = w2 + w22;
   w22 = 196.2;
-  w18 = cos(w21);
+  modelgen_sincos(w21, &sc1_s, &sc1_c);
+  w18 = sc1_c;
   w22 = w22 * w18;
   w15 = -49.05;
-  w21 = sin(w21);
+  w21 = sc1_s;
   w21 = w21 * w19;
   w15 = w15 * w21;
   w22 = w22 + w15;
@@ -1763,6 +1794,7 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = qdd_d[0];
@@ -1811,16 +1843,18 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w17 = w17 * w18;
   w7 = w7 - w17;
   w17 = 196.2;
-  w19 = cos(w15);
+  modelgen_sincos(w15, &sc0_s, &sc0_c);
+  w19 = sc0_c;
   w17 = w17 * w19;
   w20 = -49.05;
-  w15 = sin(w15);
-  w21 = sin(w16);
+  w15 = sc0_s;
+  modelgen_sincos(w16, &sc1_s, &sc1_c);
+  w21 = sc1_s;
   w15 = w15 * w21;
   w20 = w20 * w15;
   w17 = w17 + w20;
   w15 = 49.05;
-  w16 = cos(w16);
+  w16 = sc1_c;
   w19 = w19 * w16;
   w15 = w15 * w19;
   w17 = w17 + w15;
@@ -1961,16 +1995,18 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25, w26, w27, w28, w29, w30;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = 9.81;
   w3 = q[0];
-  w4 = cos(w3);
+  modelgen_sincos(w3, &sc0_s, &sc0_c);
+  w4 = sc0_c;
   w5 = w2 * w4;
   w6 = z[0];
   w7 = w5 * w6;
   w8 = -9.81;
-  w9 = sin(w3);
+  w9 = sc0_s;
   w10 = w8 * w9;
   w11 = z[1];
   w12 = w10 * w11;
@@ -1990,7 +2026,8 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w19 = w17 * w18;
   w7 = w7 + w19;
   w19 = q[1];
-  w20 = cos(w19);
+  modelgen_sincos(w19, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = qdd_d[1];
   w22 = params->lam[1];
   w23 = qd_d[1];
@@ -2002,7 +2039,7 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w26 = w20 * w12;
   w27 = w26 + w26;
   w25 = w25 + w27;
-  w27 = sin(w19);
+  w27 = sc1_s;
   w28 = w9 * w27;
   w28 = w8 * w28;
   w25 = w25 + w28;
@@ -2202,6 +2239,7 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = 17.73076923;
@@ -2244,16 +2282,18 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w15 = w15 + w14;
   w2 = w2 + w15;
   w15 = 196.2;
-  w14 = cos(w17);
+  modelgen_sincos(w17, &sc0_s, &sc0_c);
+  w14 = sc0_c;
   w15 = w15 * w14;
   w11 = -49.05;
-  w17 = sin(w17);
-  w19 = sin(w12);
+  w17 = sc0_s;
+  modelgen_sincos(w12, &sc1_s, &sc1_c);
+  w19 = sc1_s;
   w17 = w17 * w19;
   w11 = w11 * w17;
   w15 = w15 + w11;
   w17 = 49.05;
-  w12 = cos(w12);
+  w12 = sc1_c;
   w14 = w14 * w12;
   w17 = w17 * w14;
   w15 = w15 + w17;
@@ -2369,12 +2409,14 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = 18.5;
   w3 = 10.0;
   w4 = q[1];
-  w5 = cos(w4);
+  modelgen_sincos(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
@@ -2399,7 +2441,7 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w18 = w12 * w13;
   w2 = w2 + w18;
   w18 = -5.0;
-  w19 = sin(w4);
+  w19 = sc0_s;
   w16 = w16 * w19;
   w16 = w18 * w16;
   w20 = q_d[0];
@@ -2419,10 +2461,11 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w22 = w22 + w18;
   w2 = w2 + w22;
   w22 = 196.2;
-  w18 = cos(w21);
+  modelgen_sincos(w21, &sc1_s, &sc1_c);
+  w18 = sc1_c;
   w22 = w22 * w18;
   w15 = -49.05;
-  w21 = sin(w21);
+  w21 = sc1_s;
   w21 = w21 * w19;
   w15 = w15 * w21;
   w22 = w22 + w15;
@@ -2540,6 +2583,7 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = 17.73076923;
@@ -2582,16 +2626,18 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w15 = w15 + w14;
   w2 = w2 + w15;
   w15 = 196.2;
-  w14 = cos(w17);
+  modelgen_sincos(w17, &sc0_s, &sc0_c);
+  w14 = sc0_c;
   w15 = w15 * w14;
   w11 = -49.05;
-  w17 = sin(w17);
-  w19 = sin(w12);
+  w17 = sc0_s;
+  modelgen_sincos(w12, &sc1_s, &sc1_c);
+  w19 = sc1_s;
   w17 = w17 * w19;
   w11 = w11 * w17;
   w15 = w15 + w11;
   w17 = 49.05;
-  w12 = cos(w12);
+  w12 = sc1_c;
   w14 = w14 * w12;
   w17 = w17 * w14;
   w15 = w15 + w17;
@@ -2739,12 +2785,14 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 1000.0;
   w1 = -1000.0;
   w2 = 18.5;
   w3 = 10.0;
   w4 = q[1];
-  w5 = cos(w4);
+  modelgen_sincos(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w3 = w3 * w5;
   w2 = w2 + w3;
   w3 = qdd_d[0];
@@ -2769,7 +2817,7 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w18 = w12 * w13;
   w2 = w2 + w18;
   w18 = -5.0;
-  w19 = sin(w4);
+  w19 = sc0_s;
   w16 = w16 * w19;
   w16 = w18 * w16;
   w20 = q_d[0];
@@ -2789,10 +2837,11 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w22 = w22 + w18;
   w2 = w2 + w22;
   w22 = 196.2;
-  w18 = cos(w21);
+  modelgen_sincos(w21, &sc1_s, &sc1_c);
+  w18 = sc1_c;
   w22 = w22 * w18;
   w15 = -49.05;
-  w21 = sin(w21);
+  w21 = sc1_s;
   w21 = w21 * w19;
   w15 = w15 * w21;
   w22 = w22 + w15;

@@ -16,13 +16,13 @@ OBJS = sprinta.o sprinta_f32.o sprinta_controllers.o sprinta_controllers_f32.o
 libsprinta.a: $(OBJS)
 	$(AR) rcs $@ $(OBJS)
 
-sprinta.o: sprinta.c sprinta.h
+sprinta.o: sprinta.c sprinta.h sprinta_trig_f64.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -c sprinta.c -o sprinta.o
 
 sprinta_f32.o: sprinta_f32.c sprinta.h sprinta_trig_f32.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -Wfloat-conversion -c sprinta_f32.c -o sprinta_f32.o
 
-sprinta_controllers.o: sprinta_controllers.c sprinta.h
+sprinta_controllers.o: sprinta_controllers.c sprinta.h sprinta_trig_f64.h
 	$(CC) $(CFLAGS) $(ARCHFLAGS) -c sprinta_controllers.c -o sprinta_controllers.o
 
 sprinta_controllers_f32.o: sprinta_controllers_f32.c sprinta.h sprinta_trig_f32.h

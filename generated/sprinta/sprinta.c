@@ -6,6 +6,7 @@
 #include <math.h>
 
 #include "sprinta.h"
+#include "sprinta_trig_f64.h"
 
 typedef double real_t;
 
@@ -36,6 +37,7 @@ static void kernel_inverse_dynamics(const double *q, const double *qd, const dou
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3;
   w0 = qdd[0];
   w1 = 0.41420048195;
@@ -48,7 +50,8 @@ static void kernel_inverse_dynamics(const double *q, const double *qd, const dou
   w8 = q[0];
   w7 = w7 - w8;
   w6 = w6 + w7;
-  w7 = cos(w6);
+  modelgen_sincos(w6, &sc0_s, &sc0_c);
+  w7 = sc0_c;
   w9 = w7 * w7;
   w5 = w5 * w9;
   w5 = w4 + w5;
@@ -69,7 +72,8 @@ static void kernel_inverse_dynamics(const double *q, const double *qd, const dou
   w17 = q[2];
   w17 = w17 - w8;
   w16 = w16 + w17;
-  w17 = cos(w16);
+  modelgen_sincos(w16, &sc1_s, &sc1_c);
+  w17 = sc1_c;
   w8 = w17 * w17;
   w15 = w15 * w8;
   w15 = w4 + w15;
@@ -112,7 +116,7 @@ static void kernel_inverse_dynamics(const double *q, const double *qd, const dou
   w1 = w0 * w1;
   w23 = qd[0];
   w25 = 1.4281480067421144;
-  w16 = sin(w16);
+  w16 = sc1_s;
   w15 = w16 / w15;
   w15 = w25 * w15;
   w26 = qd[2];
@@ -134,7 +138,7 @@ static void kernel_inverse_dynamics(const double *q, const double *qd, const dou
   w28 = w28 * w30;
   w1 = w1 + w28;
   w28 = 0.9999999999999999;
-  w6 = sin(w6);
+  w6 = sc0_s;
   w5 = w6 / w5;
   w5 = w28 * w5;
   w30 = qd[1];
@@ -326,6 +330,7 @@ static void kernel_mass_matrix(const double *q, double *res_M)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1;
   w0 = 0.41420048195;
   w1 = 0.633888;
@@ -337,7 +342,8 @@ static void kernel_mass_matrix(const double *q, double *res_M)
   w7 = q[0];
   w6 = w6 - w7;
   w5 = w5 + w6;
-  w6 = cos(w5);
+  modelgen_sincos(w5, &sc0_s, &sc0_c);
+  w6 = sc0_c;
   w8 = w6 * w6;
   w4 = w4 * w8;
   w4 = w3 + w4;
@@ -358,7 +364,8 @@ static void kernel_mass_matrix(const double *q, double *res_M)
   w12 = q[2];
   w12 = w12 - w7;
   w11 = w11 + w12;
-  w12 = cos(w11);
+  modelgen_sincos(w11, &sc1_s, &sc1_c);
+  w12 = sc1_c;
   w7 = w12 * w12;
   w10 = w10 * w7;
   w3 = w3 + w10;
@@ -373,13 +380,13 @@ static void kernel_mass_matrix(const double *q, double *res_M)
   w1 = w1 * w7;
   w0 = w0 + w1;
   w1 = 1.4281480067421144;
-  w11 = sin(w11);
+  w11 = sc1_s;
   w11 = w11 / w3;
   w1 = w1 * w11;
   w3 = -0.011712016013092215;
   w3 = w3 * w11;
   w11 = 0.9999999999999999;
-  w5 = sin(w5);
+  w5 = sc0_s;
   w5 = w5 / w4;
   w11 = w11 * w5;
   w4 = -0.0002142;
@@ -489,6 +496,7 @@ static void kernel_coriolis(const double *q, const double *qd, double *res_c)
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3;
   w0 = qd[0];
   w1 = 1.4281480067421144;
@@ -497,10 +505,11 @@ static void kernel_coriolis(const double *q, const double *qd, double *res_c)
   w4 = q[0];
   w3 = w3 - w4;
   w2 = w2 + w3;
-  w3 = sin(w2);
+  modelgen_sincos(w2, &sc0_s, &sc0_c);
+  w3 = sc0_s;
   w5 = 1.0;
   w6 = 2.0396067291614743;
-  w2 = cos(w2);
+  w2 = sc0_c;
   w7 = w2 * w2;
   w6 = w6 * w7;
   w6 = w5 + w6;
@@ -539,7 +548,8 @@ static void kernel_coriolis(const double *q, const double *qd, double *res_c)
   w21 = q[1];
   w21 = w21 - w4;
   w20 = w20 + w21;
-  w21 = cos(w20);
+  modelgen_sincos(w20, &sc1_s, &sc1_c);
+  w21 = sc1_c;
   w4 = w21 * w21;
   w19 = w19 * w4;
   w19 = w5 + w19;
@@ -573,7 +583,7 @@ static void kernel_coriolis(const double *q, const double *qd, double *res_c)
   w25 = w25 + w29;
   w25 = w13 * w25;
   w29 = 0.9999999999999999;
-  w20 = sin(w20);
+  w20 = sc1_s;
   w19 = w20 / w19;
   w19 = w29 * w19;
   w6 = qd[1];
@@ -740,6 +750,7 @@ static void kernel_coriolis_matrix(const double *q, const double *qd, double *re
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
   double w36, w37, w38, w39, w40, w41, w42, w43, w44;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3;
   w0 = 0.061;
   w1 = 0.9999999999999999;
@@ -748,10 +759,11 @@ static void kernel_coriolis_matrix(const double *q, const double *qd, double *re
   w4 = q[0];
   w3 = w3 - w4;
   w2 = w2 + w3;
-  w3 = sin(w2);
+  modelgen_sincos(w2, &sc0_s, &sc0_c);
+  w3 = sc0_s;
   w5 = 1.0;
   w6 = 0.9999999999999998;
-  w2 = cos(w2);
+  w2 = sc0_c;
   w7 = w2 * w2;
   w6 = w6 * w7;
   w6 = w5 + w6;
@@ -768,9 +780,10 @@ static void kernel_coriolis_matrix(const double *q, const double *qd, double *re
   w17 = q[2];
   w17 = w17 - w4;
   w16 = w16 + w17;
-  w17 = sin(w16);
+  modelgen_sincos(w16, &sc1_s, &sc1_c);
+  w17 = sc1_s;
   w4 = 2.0396067291614743;
-  w16 = cos(w16);
+  w16 = sc1_c;
   w18 = w16 * w16;
   w4 = w4 * w18;
   w4 = w5 + w4;
@@ -1074,6 +1087,7 @@ int sprinta_coriolis_matrix(const double q[3], const double qd[3], double C[9])
 static void kernel_gravity(const double *q, double *res_g)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1;
   w0 = -7.950024;
   w1 = 0.7071067811865476;
@@ -1084,7 +1098,8 @@ static void kernel_gravity(const double *q, double *res_g)
   w6 = q[0];
   w5 = w5 - w6;
   w4 = w4 + w5;
-  w5 = cos(w4);
+  modelgen_sincos(w4, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w7 = w5 * w5;
   w3 = w3 * w7;
   w3 = w2 + w3;
@@ -1096,7 +1111,7 @@ static void kernel_gravity(const double *q, double *res_g)
   w8 = w8 * w5;
   w1 = w1 + w8;
   w8 = 0.9999999999999999;
-  w4 = sin(w4);
+  w4 = sc0_s;
   w4 = w4 / w3;
   w8 = w8 * w4;
   w1 = w1 * w8;
@@ -1106,9 +1121,10 @@ static void kernel_gravity(const double *q, double *res_g)
   w3 = q[2];
   w3 = w3 - w6;
   w4 = w4 + w3;
-  w3 = sin(w4);
+  modelgen_sincos(w4, &sc1_s, &sc1_c);
+  w3 = sc1_s;
   w6 = 2.0396067291614743;
-  w4 = cos(w4);
+  w4 = sc1_c;
   w5 = w4 * w4;
   w6 = w6 * w5;
   w2 = w2 + w6;
@@ -1172,6 +1188,7 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
   double w36, w37, w38, w39, w40, w41;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3, r4, r5;
   w0 = tau[0];
   w1 = qd[0];
@@ -1181,10 +1198,11 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   w5 = q[0];
   w4 = w4 - w5;
   w3 = w3 + w4;
-  w4 = sin(w3);
+  modelgen_sincos(w3, &sc0_s, &sc0_c);
+  w4 = sc0_s;
   w6 = 1.0;
   w7 = 2.0396067291614743;
-  w3 = cos(w3);
+  w3 = sc0_c;
   w8 = w3 * w3;
   w7 = w7 * w8;
   w7 = w6 + w7;
@@ -1223,7 +1241,8 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   w23 = q[1];
   w23 = w23 - w5;
   w22 = w22 + w23;
-  w23 = cos(w22);
+  modelgen_sincos(w22, &sc1_s, &sc1_c);
+  w23 = sc1_c;
   w5 = w23 * w23;
   w21 = w21 * w5;
   w21 = w6 + w21;
@@ -1257,7 +1276,7 @@ static void kernel_forward_dynamics(const double *q, const double *qd, const dou
   w29 = w29 + w34;
   w29 = w15 * w29;
   w34 = 0.9999999999999999;
-  w22 = sin(w22);
+  w22 = sc1_s;
   w21 = w22 / w21;
   w35 = w34 * w21;
   w36 = qd[1];
@@ -1519,10 +1538,12 @@ static void kernel_transmission(const double *q, double *res_theta, double *res_
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12;
+  double sc0_s, sc0_c, sc1_s, sc1_c, sc2_s, sc2_c;
   double r0, r1, r2, r3;
   w0 = q[0];
-  w1 = sin(w0);
-  w2 = cos(w0);
+  modelgen_sincos(w0, &sc0_s, &sc0_c);
+  w1 = sc0_s;
+  w2 = sc0_c;
   w1 = atan2(w1, w2);
   res_theta[0] = w1;
   w1 = 0.7071067811865475;
@@ -1532,7 +1553,7 @@ static void kernel_transmission(const double *q, double *res_theta, double *res_
   w5 = q[1];
   w6 = w5 - w0;
   w6 = w4 + w6;
-  w6 = cos(w6);
+  w6 = modelgen_cos(w6);
   w7 = w6 * w6;
   w7 = w3 * w7;
   w7 = w2 + w7;
@@ -1546,7 +1567,7 @@ static void kernel_transmission(const double *q, double *res_theta, double *res_
   w8 = 0.7071067811865476;
   w6 = w5 - w0;
   w6 = w4 + w6;
-  w6 = cos(w6);
+  w6 = modelgen_cos(w6);
   w7 = w6 * w6;
   w7 = w3 * w7;
   w7 = w2 + w7;
@@ -1565,7 +1586,7 @@ static void kernel_transmission(const double *q, double *res_theta, double *res_
   w6 = q[2];
   w7 = w6 - w0;
   w7 = w9 + w7;
-  w7 = cos(w7);
+  w7 = modelgen_cos(w7);
   w10 = w7 * w7;
   w10 = w8 * w10;
   w10 = w2 + w10;
@@ -1579,7 +1600,7 @@ static void kernel_transmission(const double *q, double *res_theta, double *res_
   w11 = 0.42261826174069944;
   w7 = w6 - w0;
   w7 = w9 + w7;
-  w7 = cos(w7);
+  w7 = modelgen_cos(w7);
   w10 = w7 * w7;
   w10 = w8 * w10;
   w10 = w2 + w10;
@@ -1599,8 +1620,9 @@ static void kernel_transmission(const double *q, double *res_theta, double *res_
   w11 = 0.9999999999999999;
   w5 = w5 - w0;
   w4 = w4 + w5;
-  w5 = sin(w4);
-  w4 = cos(w4);
+  modelgen_sincos(w4, &sc1_s, &sc1_c);
+  w5 = sc1_s;
+  w4 = sc1_c;
   w4 = w4 * w4;
   w3 = w3 * w4;
   w3 = w2 + w3;
@@ -1613,8 +1635,9 @@ static void kernel_transmission(const double *q, double *res_theta, double *res_
   w11 = 1.4281480067421144;
   w6 = w6 - w0;
   w9 = w9 + w6;
-  w6 = sin(w9);
-  w9 = cos(w9);
+  modelgen_sincos(w9, &sc2_s, &sc2_c);
+  w6 = sc2_s;
+  w9 = sc2_c;
   w9 = w9 * w9;
   w8 = w8 * w9;
   w2 = w2 + w8;
@@ -1665,6 +1688,7 @@ static void kernel_forward_kinematics(const double *q, double *res_p)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12;
+  double sc0_s, sc0_c;
   double r0, r1;
   w0 = 0.4;
   w1 = 0.7071067811865476;
@@ -1675,7 +1699,7 @@ static void kernel_forward_kinematics(const double *q, double *res_p)
   w6 = q[0];
   w5 = w5 - w6;
   w4 = w4 + w5;
-  w4 = cos(w4);
+  w4 = modelgen_cos(w4);
   w5 = w4 * w4;
   w3 = w3 * w5;
   w3 = w2 + w3;
@@ -1686,7 +1710,8 @@ static void kernel_forward_kinematics(const double *q, double *res_p)
   w4 = w4 * r0;
   w5 = w5 * w4;
   w1 = w1 + w5;
-  w5 = cos(w6);
+  modelgen_sincos(w6, &sc0_s, &sc0_c);
+  w5 = sc0_c;
   w7 = w1 * w5;
   w7 = w0 * w7;
   w8 = 0.3;
@@ -1696,7 +1721,7 @@ static void kernel_forward_kinematics(const double *q, double *res_p)
   w12 = q[2];
   w12 = w12 - w6;
   w11 = w11 + w12;
-  w11 = cos(w11);
+  w11 = modelgen_cos(w11);
   w12 = w11 * w11;
   w10 = w10 * w12;
   w2 = w2 + w10;
@@ -1723,7 +1748,7 @@ static void kernel_forward_kinematics(const double *q, double *res_p)
   w5 = w8 * w5;
   w7 = w7 + w5;
   res_p[0] = w7;
-  w6 = sin(w6);
+  w6 = sc0_s;
   w1 = w1 * w6;
   w1 = w0 * w1;
   w7 = w9 * w6;
@@ -1779,6 +1804,7 @@ static void kernel_end_pose(const double *q, double *res_R, double *res_p)
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
+  double sc0_s, sc0_c;
   double r0, r1, r2, r3;
   w0 = 0.42261826174069944;
   w1 = 1.0;
@@ -1788,7 +1814,7 @@ static void kernel_end_pose(const double *q, double *res_R, double *res_p)
   w5 = q[0];
   w6 = w4 - w5;
   w6 = w3 + w6;
-  w6 = cos(w6);
+  w6 = modelgen_cos(w6);
   w7 = w6 * w6;
   w7 = w2 * w7;
   w7 = w1 + w7;
@@ -1799,7 +1825,8 @@ static void kernel_end_pose(const double *q, double *res_R, double *res_p)
   w6 = w6 * r0;
   w10 = w9 * w6;
   w8 = w8 + w10;
-  w10 = cos(w5);
+  modelgen_sincos(w5, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w8 * w10;
   w12 = 0.7071067811865476;
   w13 = 0.9999999999999998;
@@ -1807,7 +1834,7 @@ static void kernel_end_pose(const double *q, double *res_R, double *res_p)
   w15 = q[1];
   w16 = w15 - w5;
   w16 = w14 + w16;
-  w16 = cos(w16);
+  w16 = modelgen_cos(w16);
   w17 = w16 * w16;
   w17 = w13 * w17;
   w17 = w1 + w17;
@@ -1842,7 +1869,7 @@ static void kernel_end_pose(const double *q, double *res_R, double *res_p)
   w6 = w6 + w16;
   w6 = -w6;
   res_R[1] = w6;
-  w6 = sin(w5);
+  w6 = sc0_s;
   res_R[2] = w6;
   w16 = w8 * w6;
   w16 = w16 * w18;
@@ -1872,7 +1899,7 @@ static void kernel_end_pose(const double *q, double *res_R, double *res_p)
   w18 = 0.4;
   w15 = w15 - w5;
   w14 = w14 + w15;
-  w14 = cos(w14);
+  w14 = modelgen_cos(w14);
   w15 = w14 * w14;
   w13 = w13 * w15;
   w13 = w1 + w13;
@@ -1882,13 +1909,13 @@ static void kernel_end_pose(const double *q, double *res_R, double *res_p)
   w14 = w14 * r2;
   w19 = w19 * w14;
   w12 = w12 + w19;
-  w19 = cos(w5);
+  w19 = modelgen_cos(w5);
   w15 = w12 * w19;
   w15 = w18 * w15;
   w8 = 0.3;
   w4 = w4 - w5;
   w3 = w3 + w4;
-  w3 = cos(w3);
+  w3 = modelgen_cos(w3);
   w4 = w3 * w3;
   w2 = w2 * w4;
   w1 = w1 + w2;
@@ -1912,7 +1939,7 @@ static void kernel_end_pose(const double *q, double *res_R, double *res_p)
   w19 = w8 * w19;
   w15 = w15 + w19;
   res_p[0] = w15;
-  w5 = sin(w5);
+  w5 = modelgen_sin(w5);
   w12 = w12 * w5;
   w12 = w18 * w12;
   w15 = w0 * w5;
@@ -1979,19 +2006,22 @@ static void kernel_end_jacobian(const double *q, double *res_J)
   double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34, w35;
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48;
+  double sc0_s, sc0_c, sc1_s, sc1_c, sc2_s, sc2_c, sc3_s, sc3_c, sc4_s, sc4_c;
   double r0, r1, r2, r3, r4, r5, r6, r7;
   w0 = 0.4;
   w1 = q[0];
-  w2 = cos(w1);
+  modelgen_sincos(w1, &sc0_s, &sc0_c);
+  w2 = sc0_c;
   w3 = 0.7071067811865474;
   w4 = 0.03490658503988659;
   w5 = q[1];
   w6 = w5 - w1;
   w6 = w4 + w6;
-  w7 = sin(w6);
+  modelgen_sincos(w6, &sc1_s, &sc1_c);
+  w7 = sc1_s;
   w8 = 1.0;
   w9 = 0.9999999999999998;
-  w6 = cos(w6);
+  w6 = sc1_c;
   w10 = w6 * w6;
   w10 = w9 * w10;
   w10 = w8 + w10;
@@ -2017,7 +2047,7 @@ static void kernel_end_jacobian(const double *q, double *res_J)
   w20 = w2 * w16;
   w21 = w3 * w12;
   w18 = w18 + w21;
-  w21 = sin(w1);
+  w21 = sc0_s;
   w22 = w18 * w21;
   w20 = w20 - w22;
   w20 = w0 * w20;
@@ -2028,9 +2058,10 @@ static void kernel_end_jacobian(const double *q, double *res_J)
   w26 = q[2];
   w27 = w26 - w1;
   w27 = w25 + w27;
-  w28 = sin(w27);
+  modelgen_sincos(w27, &sc2_s, &sc2_c);
+  w28 = sc2_s;
   w29 = 2.0396067291614743;
-  w27 = cos(w27);
+  w27 = sc2_c;
   w30 = w27 * w27;
   w30 = w29 * w30;
   w30 = w8 + w30;
@@ -2128,9 +2159,9 @@ static void kernel_end_jacobian(const double *q, double *res_J)
   w2 = w22 * w2;
   w28 = w28 + w2;
   res_J[2] = w28;
-  w28 = sin(w1);
+  w28 = modelgen_sin(w1);
   w16 = w28 * w16;
-  w2 = cos(w1);
+  w2 = modelgen_cos(w1);
   w18 = w18 * w2;
   w16 = w16 + w18;
   w16 = w0 * w16;
@@ -2210,7 +2241,8 @@ static void kernel_end_jacobian(const double *q, double *res_J)
   res_J[8] = w23;
   w5 = w5 - w1;
   w4 = w4 + w5;
-  w5 = cos(w4);
+  modelgen_sincos(w4, &sc3_s, &sc3_c);
+  w5 = sc3_c;
   w23 = w5 * w5;
   w23 = w9 * w23;
   w23 = w8 + w23;
@@ -2223,8 +2255,9 @@ static void kernel_end_jacobian(const double *q, double *res_J)
   w30 = w46 * w46;
   w26 = w26 - w1;
   w25 = w25 + w26;
-  w26 = sin(w25);
-  w25 = cos(w25);
+  modelgen_sincos(w25, &sc4_s, &sc4_c);
+  w26 = sc4_s;
+  w25 = sc4_c;
   w33 = w25 * w25;
   w33 = w29 * w33;
   w8 = w8 + w33;
@@ -2250,7 +2283,7 @@ static void kernel_end_jacobian(const double *q, double *res_J)
   w31 = w19 * w27;
   w28 = w28 + w31;
   w46 = w46 + w46;
-  w4 = sin(w4);
+  w4 = sc3_s;
   w31 = w4 * r4;
   w14 = w22 * r4;
   w5 = w5 + w5;
@@ -2285,7 +2318,7 @@ static void kernel_end_jacobian(const double *q, double *res_J)
   w37 = w37 * r5;
   w27 = w24 * w27;
   w27 = w37 + w27;
-  w35 = sin(w1);
+  w35 = modelgen_sin(w1);
   w34 = w27 * w35;
   w16 = w34 * w30;
   w36 = w27 * w35;
@@ -2357,9 +2390,9 @@ static void kernel_end_jacobian(const double *q, double *res_J)
   w24 = w24 * w18;
   w19 = w19 - w24;
   res_J[11] = w19;
-  w19 = cos(w1);
+  w19 = modelgen_cos(w1);
   w24 = w19 * w33;
-  w18 = sin(w1);
+  w18 = modelgen_sin(w1);
   w0 = w27 * w18;
   w24 = w24 - w0;
   w24 = w30 * w24;
@@ -2424,7 +2457,7 @@ static void kernel_end_jacobian(const double *q, double *res_J)
   w24 = w24 - w29;
   res_J[14] = w24;
   w24 = w35 * w33;
-  w1 = cos(w1);
+  w1 = modelgen_cos(w1);
   w29 = w27 * w1;
   w24 = w24 + w29;
   w24 = w30 * w24;
@@ -2522,34 +2555,37 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69, w70, w71;
   double w72, w73, w74, w75, w76, w77, w78, w79, w80, w81, w82, w83;
+  double sc0_s, sc0_c, sc1_s, sc1_c, sc2_s, sc2_c, sc3_s, sc3_c, sc4_s, sc4_c;
   double r0, r1, r2, r3, r4, r5, r6, r7;
   w0 = qd[0];
   w1 = 0.4;
   w2 = q[0];
-  w3 = cos(w2);
+  modelgen_sincos(w2, &sc0_s, &sc0_c);
+  w3 = sc0_c;
   w4 = 0.7071067811865474;
   w5 = 0.03490658503988659;
   w6 = q[1];
   w7 = w6 - w2;
   w7 = w5 + w7;
-  w8 = cos(w7);
+  modelgen_sincos(w7, &sc1_s, &sc1_c);
+  w8 = sc1_c;
   w9 = qd[1];
   w10 = w9 - w0;
   w8 = w8 * w10;
   w11 = 1.0;
   w12 = 0.9999999999999998;
-  w13 = cos(w7);
+  w13 = modelgen_cos(w7);
   w14 = w13 * w13;
   w14 = w12 * w14;
   w14 = w11 + w14;
   w14 = sqrt(w14);
   r0 = 1.0 / w14;
   w15 = w8 * r0;
-  w16 = sin(w7);
+  w16 = sc1_s;
   w17 = w16 * r0;
   w18 = w17 * r0;
   w19 = w13 + w13;
-  w7 = sin(w7);
+  w7 = modelgen_sin(w7);
   w7 = w7 * w10;
   w19 = w19 * w7;
   w19 = w12 * w19;
@@ -2609,17 +2645,17 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w33 = w4 * w17;
   w34 = w31 * w10;
   w33 = w33 - w34;
-  w34 = sin(w2);
+  w34 = sc0_s;
   w34 = w34 * w0;
   w35 = w33 * w34;
   w32 = w32 - w35;
-  w35 = sin(w2);
+  w35 = modelgen_sin(w2);
   w36 = w4 * w21;
   w29 = w29 + w36;
   w36 = w35 * w29;
   w37 = w4 * w13;
   w28 = w28 + w37;
-  w37 = cos(w2);
+  w37 = modelgen_cos(w2);
   w37 = w37 * w0;
   w38 = w28 * w37;
   w36 = w36 + w38;
@@ -2631,9 +2667,10 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w40 = q[2];
   w41 = w40 - w2;
   w41 = w39 + w41;
-  w42 = sin(w41);
+  modelgen_sincos(w41, &sc2_s, &sc2_c);
+  w42 = sc2_s;
   w43 = 2.0396067291614743;
-  w44 = cos(w41);
+  w44 = sc2_c;
   w45 = w44 * w44;
   w45 = w43 * w45;
   w45 = w11 + w45;
@@ -2665,14 +2702,14 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w59 = w59 * w29;
   w57 = w57 * w59;
   w60 = w28 * w28;
-  w61 = cos(w41);
+  w61 = modelgen_cos(w41);
   w62 = qd[2];
   w63 = w62 - w0;
   w61 = w61 * w63;
   w64 = w61 * r2;
   w46 = w46 * r2;
   w44 = w44 + w44;
-  w41 = sin(w41);
+  w41 = modelgen_sin(w41);
   w41 = w41 * w63;
   w44 = w44 * w41;
   w44 = w43 * w44;
@@ -2909,15 +2946,15 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w22 = w62 * w22;
   w32 = w32 + w22;
   res_a[0] = w32;
-  w32 = cos(w2);
+  w32 = modelgen_cos(w2);
   w32 = w32 * w0;
   w33 = w33 * w32;
-  w22 = sin(w2);
+  w22 = modelgen_sin(w2);
   w24 = w22 * w24;
   w33 = w33 + w24;
-  w24 = cos(w2);
+  w24 = modelgen_cos(w2);
   w29 = w24 * w29;
-  w61 = sin(w2);
+  w61 = modelgen_sin(w2);
   w61 = w61 * w0;
   w28 = w28 * w61;
   w29 = w29 - w28;
@@ -3083,7 +3120,8 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   res_a[2] = w15;
   w40 = w40 - w2;
   w39 = w39 + w40;
-  w40 = cos(w39);
+  modelgen_sincos(w39, &sc3_s, &sc3_c);
+  w40 = sc3_c;
   w15 = w40 * w40;
   w15 = w43 * w15;
   w15 = w11 + w15;
@@ -3093,11 +3131,12 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w59 = w40 * r4;
   w36 = w38 * w59;
   w36 = w54 + w36;
-  w1 = sin(w2);
+  w1 = modelgen_sin(w2);
   w80 = w36 * w1;
   w6 = w6 - w2;
   w5 = w5 + w6;
-  w6 = cos(w5);
+  modelgen_sincos(w5, &sc4_s, &sc4_c);
+  w6 = sc4_c;
   w8 = w6 * w6;
   w8 = w12 * w8;
   w11 = w11 + w8;
@@ -3116,7 +3155,7 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w32 = w42 * w42;
   w82 = w35 * w32;
   w63 = w63 + w82;
-  w82 = sin(w39);
+  w82 = sc3_s;
   w23 = w82 * r4;
   w55 = w59 * r4;
   w71 = w40 + w40;
@@ -3135,7 +3174,7 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w81 = w78 + w78;
   w17 = w26 * r5;
   w64 = w6 + w6;
-  w22 = sin(w5);
+  w22 = sc4_s;
   w70 = w9 - w0;
   w22 = w22 * w70;
   w64 = w64 * w22;
@@ -3151,13 +3190,13 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w47 = w17 + w47;
   w81 = w81 * w47;
   w46 = w57 * w81;
-  w50 = cos(w39);
+  w50 = modelgen_cos(w39);
   w66 = w62 - w0;
   w50 = w50 * w66;
   w45 = w50 * r4;
   w23 = w23 * r4;
   w40 = w40 + w40;
-  w39 = sin(w39);
+  w39 = modelgen_sin(w39);
   w39 = w39 * w66;
   w40 = w40 * w39;
   w40 = w43 * w40;
@@ -3203,7 +3242,7 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w29 = w60 * w44;
   w46 = w46 + w29;
   w78 = w78 + w78;
-  w29 = sin(w5);
+  w29 = modelgen_sin(w5);
   w53 = w29 * r5;
   w8 = w8 * r5;
   w6 = w6 + w6;
@@ -3226,7 +3265,7 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w31 = w31 + w59;
   w47 = w47 + w47;
   w3 = w3 * w47;
-  w5 = cos(w5);
+  w5 = modelgen_cos(w5);
   w5 = w5 * w70;
   w70 = w5 * r5;
   w53 = w53 * r5;
@@ -3312,7 +3351,7 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w23 = w38 * w23;
   w23 = w41 + w23;
   w70 = w1 * w23;
-  w24 = cos(w2);
+  w24 = modelgen_cos(w2);
   w24 = w24 * w0;
   w56 = w36 * w24;
   w70 = w70 + w56;
@@ -3532,19 +3571,19 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w46 = w31 * w60;
   w63 = w31 * w32;
   w46 = w46 + w63;
-  w63 = cos(w2);
+  w63 = modelgen_cos(w2);
   w7 = w63 * w74;
-  w42 = sin(w2);
+  w42 = modelgen_sin(w2);
   w73 = w36 * w42;
   w7 = w7 - w73;
   w73 = w7 * w81;
   w38 = w63 * w45;
-  w66 = sin(w2);
+  w66 = modelgen_sin(w2);
   w66 = w66 * w0;
   w54 = w74 * w66;
   w38 = w38 - w54;
   w54 = w42 * w23;
-  w43 = cos(w2);
+  w43 = modelgen_cos(w2);
   w43 = w43 * w0;
   w41 = w36 * w43;
   w54 = w54 + w41;
@@ -3742,7 +3781,7 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w46 = w21 * w32;
   w73 = w73 + w46;
   w46 = w1 * w74;
-  w7 = cos(w2);
+  w7 = modelgen_cos(w2);
   w50 = w36 * w7;
   w46 = w46 + w50;
   w50 = w46 * w81;
@@ -3750,7 +3789,7 @@ static void kernel_end_jacobian_dot_qd(const double *q, const double *qd, double
   w52 = w1 * w45;
   w15 = w15 + w52;
   w52 = w7 * w23;
-  w2 = sin(w2);
+  w2 = modelgen_sin(w2);
   w2 = w2 * w0;
   w54 = w36 * w2;
   w52 = w52 - w54;
@@ -4034,6 +4073,7 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const double *q, con
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1;
   w0 = 0.1342582077;
   w1 = qd[0];
@@ -4061,7 +4101,8 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const double *q, con
   w12 = q[0];
   w11 = w11 - w12;
   w10 = w10 + w11;
-  w11 = cos(w10);
+  modelgen_sincos(w10, &sc0_s, &sc0_c);
+  w11 = sc0_c;
   w13 = w11 * w11;
   w9 = w9 * w13;
   w9 = w8 + w9;
@@ -4073,7 +4114,7 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const double *q, con
   w14 = w14 * w11;
   w7 = w7 + w14;
   w14 = 0.9999999999999999;
-  w10 = sin(w10);
+  w10 = sc0_s;
   w10 = w10 / w9;
   w14 = w14 * w10;
   w7 = w7 * w14;
@@ -4083,9 +4124,10 @@ static void kernel_simplified_eq96_gravity_inverse_dynamics(const double *q, con
   w9 = q[2];
   w9 = w9 - w12;
   w10 = w10 + w9;
-  w9 = sin(w10);
+  modelgen_sincos(w10, &sc1_s, &sc1_c);
+  w9 = sc1_s;
   w12 = 2.0396067291614743;
-  w10 = cos(w10);
+  w10 = sc1_c;
   w11 = w10 * w10;
   w12 = w12 * w11;
   w8 = w8 + w12;
@@ -4170,6 +4212,7 @@ static void kernel_simplified_eq96_gravity_fit_inverse_dynamics(const double *q,
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 0.1342582077;
   w1 = qd[0];
   w1 = w1 * w1;
@@ -4194,11 +4237,12 @@ static void kernel_simplified_eq96_gravity_fit_inverse_dynamics(const double *q,
   w8 = w8 - w9;
   w10 = 0.03490658503988659;
   w8 = w8 + w10;
-  w10 = cos(w8);
+  modelgen_sincos(w8, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w7 = w7 * w10;
   w5 = w5 + w7;
   w7 = -19.95592272;
-  w8 = sin(w8);
+  w8 = sc0_s;
   w7 = w7 * w8;
   w5 = w5 + w7;
   w7 = -8.656089989;
@@ -4229,11 +4273,12 @@ static void kernel_simplified_eq96_gravity_fit_inverse_dynamics(const double *q,
   w15 = w15 - w9;
   w9 = 0.13962634015954636;
   w15 = w15 + w9;
-  w9 = cos(w15);
+  modelgen_sincos(w15, &sc1_s, &sc1_c);
+  w9 = sc1_c;
   w7 = w7 * w9;
   w5 = w5 + w7;
   w7 = -0.9578796741;
-  w15 = sin(w15);
+  w15 = sc1_s;
   w7 = w7 * w15;
   w5 = w5 + w7;
   w7 = 0.4876527237;
@@ -4392,6 +4437,7 @@ static void kernel_simplified_gravity_fit_inverse_dynamics(const double *q, cons
   (void)qdd;
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   w0 = 8.905646057;
   w1 = -2.560776442;
   w2 = q[1];
@@ -4399,11 +4445,12 @@ static void kernel_simplified_gravity_fit_inverse_dynamics(const double *q, cons
   w2 = w2 - w3;
   w4 = 0.03490658503988659;
   w2 = w2 + w4;
-  w4 = cos(w2);
+  modelgen_sincos(w2, &sc0_s, &sc0_c);
+  w4 = sc0_c;
   w1 = w1 * w4;
   w0 = w0 + w1;
   w1 = -19.95592272;
-  w2 = sin(w2);
+  w2 = sc0_s;
   w1 = w1 * w2;
   w0 = w0 + w1;
   w1 = -8.656089989;
@@ -4434,11 +4481,12 @@ static void kernel_simplified_gravity_fit_inverse_dynamics(const double *q, cons
   w9 = w9 - w3;
   w3 = 0.13962634015954636;
   w9 = w9 + w3;
-  w3 = cos(w9);
+  modelgen_sincos(w9, &sc1_s, &sc1_c);
+  w3 = sc1_c;
   w1 = w1 * w3;
   w0 = w0 + w1;
   w1 = -0.9578796741;
-  w9 = sin(w9);
+  w9 = sc1_s;
   w1 = w1 * w9;
   w0 = w0 + w1;
   w1 = 0.4876527237;
@@ -4760,6 +4808,7 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25, w26, w27, w28, w29, w30, w31, w32, w33;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3;
   w0 = qdd[0];
   w1 = 0.41420048195;
@@ -4772,7 +4821,8 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q
   w8 = q[0];
   w7 = w7 - w8;
   w6 = w6 + w7;
-  w7 = cos(w6);
+  modelgen_sincos(w6, &sc0_s, &sc0_c);
+  w7 = sc0_c;
   w9 = w7 * w7;
   w5 = w5 * w9;
   w5 = w4 + w5;
@@ -4793,7 +4843,8 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q
   w17 = q[2];
   w17 = w17 - w8;
   w16 = w16 + w17;
-  w17 = cos(w16);
+  modelgen_sincos(w16, &sc1_s, &sc1_c);
+  w17 = sc1_c;
   w8 = w17 * w17;
   w15 = w15 * w8;
   w15 = w4 + w15;
@@ -4836,7 +4887,7 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q
   w1 = w0 * w1;
   w23 = qd[0];
   w12 = 1.4281480067421144;
-  w16 = sin(w16);
+  w16 = sc1_s;
   w15 = w16 / w15;
   w15 = w12 * w15;
   w25 = qd[2];
@@ -4858,7 +4909,7 @@ static void kernel_simplified_full_m_no_gravity_inverse_dynamics(const double *q
   w27 = w27 * w29;
   w1 = w1 + w27;
   w27 = 0.9999999999999999;
-  w6 = sin(w6);
+  w6 = sc0_s;
   w5 = w6 / w5;
   w5 = w27 * w5;
   w29 = qd[1];

@@ -5,6 +5,7 @@
 #include <math.h>
 
 #include "sprinta_controllers.h"
+#include "sprinta_trig_f64.h"
 
 typedef double real_t;
 
@@ -227,6 +228,7 @@ static void kernel_pd_gravity_simplified(const double *q, const double *qd, cons
   (void)qdd_d;
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
@@ -249,7 +251,8 @@ static void kernel_pd_gravity_simplified(const double *q, const double *qd, cons
   w9 = q[1];
   w10 = w9 - w4;
   w8 = w8 + w10;
-  w10 = cos(w8);
+  modelgen_sincos(w8, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w7 = w7 * w11;
   w7 = w6 + w7;
@@ -261,7 +264,7 @@ static void kernel_pd_gravity_simplified(const double *q, const double *qd, cons
   w12 = w12 * w10;
   w5 = w5 + w12;
   w12 = 0.9999999999999999;
-  w8 = sin(w8);
+  w8 = sc0_s;
   w8 = w8 / w7;
   w12 = w12 * w8;
   w5 = w5 * w12;
@@ -271,9 +274,10 @@ static void kernel_pd_gravity_simplified(const double *q, const double *qd, cons
   w7 = q[2];
   w4 = w7 - w4;
   w8 = w8 + w4;
-  w4 = sin(w8);
+  modelgen_sincos(w8, &sc1_s, &sc1_c);
+  w4 = sc1_s;
   w10 = 2.0396067291614743;
-  w8 = cos(w8);
+  w8 = sc1_c;
   w11 = w8 * w8;
   w10 = w10 * w11;
   w6 = w6 + w10;
@@ -407,6 +411,7 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
   (void)qdd_d;
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
@@ -429,7 +434,8 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
   w9 = q[1];
   w10 = w9 - w4;
   w8 = w8 + w10;
-  w10 = cos(w8);
+  modelgen_sincos(w8, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w7 = w7 * w11;
   w7 = w6 + w7;
@@ -441,7 +447,7 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
   w12 = w12 * w10;
   w5 = w5 + w12;
   w12 = 0.9999999999999999;
-  w8 = sin(w8);
+  w8 = sc0_s;
   w8 = w8 / w7;
   w12 = w12 * w8;
   w5 = w5 * w12;
@@ -451,9 +457,10 @@ static void kernel_pd_gravity_full(const double *q, const double *qd, const doub
   w7 = q[2];
   w4 = w7 - w4;
   w8 = w8 + w4;
-  w4 = sin(w8);
+  modelgen_sincos(w8, &sc1_s, &sc1_c);
+  w4 = sc1_s;
   w10 = 2.0396067291614743;
-  w8 = cos(w8);
+  w8 = sc1_c;
   w11 = w8 * w8;
   w10 = w10 * w11;
   w6 = w6 + w10;
@@ -586,6 +593,7 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
@@ -661,7 +669,8 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w18 = 0.03490658503988659;
   w14 = w14 - w7;
   w18 = w18 + w14;
-  w14 = cos(w18);
+  modelgen_sincos(w18, &sc0_s, &sc0_c);
+  w14 = sc0_c;
   w19 = w14 * w14;
   w5 = w5 * w19;
   w5 = w17 + w5;
@@ -673,7 +682,7 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w20 = w20 * w14;
   w16 = w16 + w20;
   w20 = 0.9999999999999999;
-  w18 = sin(w18);
+  w18 = sc0_s;
   w18 = w18 / w5;
   w20 = w20 * w18;
   w16 = w16 * w20;
@@ -683,9 +692,10 @@ static void kernel_computed_torque_simplified(const double *q, const double *qd,
   w5 = q[2];
   w7 = w5 - w7;
   w18 = w18 + w7;
-  w7 = sin(w18);
+  modelgen_sincos(w18, &sc1_s, &sc1_c);
+  w7 = sc1_s;
   w14 = 2.0396067291614743;
-  w18 = cos(w18);
+  w18 = sc1_c;
   w19 = w18 * w18;
   w14 = w14 * w19;
   w17 = w17 + w14;
@@ -853,6 +863,7 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
@@ -866,7 +877,8 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w10 = cos(w7);
+  modelgen_sincos(w7, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w6 = w6 * w11;
   w6 = w5 + w6;
@@ -887,7 +899,8 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w19 = q[2];
   w20 = w19 - w9;
   w18 = w18 + w20;
-  w20 = cos(w18);
+  modelgen_sincos(w18, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w17 = w17 * w21;
   w17 = w5 + w17;
@@ -902,13 +915,13 @@ static void kernel_computed_torque_full(const double *q, const double *qd, const
   w25 = w15 * w23;
   w2 = w2 + w25;
   w25 = 1.4281480067421144;
-  w18 = sin(w18);
+  w18 = sc1_s;
   w17 = w18 / w17;
   w26 = w25 * w17;
   w27 = -0.011712016013092215;
   w27 = w27 * w17;
   w17 = 0.9999999999999999;
-  w7 = sin(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w28 = w17 * w6;
   w29 = -0.0002142;
@@ -1377,6 +1390,7 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
@@ -1424,7 +1438,8 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w20 = 0.03490658503988659;
   w18 = w18 - w16;
   w20 = w20 + w18;
-  w18 = cos(w20);
+  modelgen_sincos(w20, &sc0_s, &sc0_c);
+  w18 = sc0_c;
   w21 = w18 * w18;
   w19 = w19 * w21;
   w19 = w17 + w19;
@@ -1436,7 +1451,7 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w22 = w22 * w18;
   w15 = w15 + w22;
   w22 = 0.9999999999999999;
-  w20 = sin(w20);
+  w20 = sc0_s;
   w20 = w20 / w19;
   w22 = w22 * w20;
   w15 = w15 * w22;
@@ -1446,9 +1461,10 @@ static void kernel_vsc_fixed_simplified(const double *q, const double *qd, const
   w19 = q[2];
   w16 = w19 - w16;
   w20 = w20 + w16;
-  w16 = sin(w20);
+  modelgen_sincos(w20, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w18 = 2.0396067291614743;
-  w20 = cos(w20);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w18 = w18 * w21;
   w17 = w17 + w18;
@@ -1612,6 +1628,7 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
@@ -1625,7 +1642,8 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w10 = cos(w7);
+  modelgen_sincos(w7, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w6 = w6 * w11;
   w6 = w5 + w6;
@@ -1646,7 +1664,8 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w19 = q[2];
   w20 = w19 - w9;
   w18 = w18 + w20;
-  w20 = cos(w18);
+  modelgen_sincos(w18, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w17 = w17 * w21;
   w17 = w5 + w17;
@@ -1661,13 +1680,13 @@ static void kernel_vsc_fixed_full(const double *q, const double *qd, const doubl
   w25 = w15 * w23;
   w2 = w2 + w25;
   w25 = 1.4281480067421144;
-  w18 = sin(w18);
+  w18 = sc1_s;
   w17 = w18 / w17;
   w26 = w25 * w17;
   w27 = -0.011712016013092215;
   w27 = w27 * w17;
   w17 = 0.9999999999999999;
-  w7 = sin(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w28 = w17 * w6;
   w29 = -0.0002142;
@@ -2104,6 +2123,7 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
 {
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
@@ -2151,7 +2171,8 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w20 = 0.03490658503988659;
   w18 = w18 - w16;
   w20 = w20 + w18;
-  w18 = cos(w20);
+  modelgen_sincos(w20, &sc0_s, &sc0_c);
+  w18 = sc0_c;
   w21 = w18 * w18;
   w19 = w19 * w21;
   w19 = w17 + w19;
@@ -2163,7 +2184,7 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w22 = w22 * w18;
   w15 = w15 + w22;
   w22 = 0.9999999999999999;
-  w20 = sin(w20);
+  w20 = sc0_s;
   w20 = w20 / w19;
   w22 = w22 * w20;
   w15 = w15 * w22;
@@ -2173,9 +2194,10 @@ static void kernel_slotine_boundary_simplified(const double *q, const double *qd
   w19 = q[2];
   w16 = w19 - w16;
   w20 = w20 + w16;
-  w16 = sin(w20);
+  modelgen_sincos(w20, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w18 = 2.0396067291614743;
-  w20 = cos(w20);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w18 = w18 * w21;
   w18 = w17 + w18;
@@ -2353,6 +2375,7 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
@@ -2366,7 +2389,8 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w10 = cos(w7);
+  modelgen_sincos(w7, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w6 = w6 * w11;
   w6 = w5 + w6;
@@ -2387,7 +2411,8 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w19 = q[2];
   w20 = w19 - w9;
   w18 = w18 + w20;
-  w20 = cos(w18);
+  modelgen_sincos(w18, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w17 = w17 * w21;
   w17 = w5 + w17;
@@ -2402,13 +2427,13 @@ static void kernel_slotine_boundary_full(const double *q, const double *qd, cons
   w25 = w15 * w23;
   w2 = w2 + w25;
   w25 = 1.4281480067421144;
-  w18 = sin(w18);
+  w18 = sc1_s;
   w17 = w18 / w17;
   w26 = w25 * w17;
   w27 = -0.011712016013092215;
   w27 = w27 * w17;
   w17 = 0.9999999999999999;
-  w7 = sin(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w28 = w17 * w6;
   w29 = -0.0002142;
@@ -2860,6 +2885,7 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
@@ -2907,7 +2933,8 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w22 = 0.03490658503988659;
   w19 = w19 - w16;
   w22 = w22 + w19;
-  w19 = cos(w22);
+  modelgen_sincos(w22, &sc0_s, &sc0_c);
+  w19 = sc0_c;
   w23 = w19 * w19;
   w21 = w21 * w23;
   w21 = w20 + w21;
@@ -2919,7 +2946,7 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w24 = w24 * w19;
   w17 = w17 + w24;
   w24 = 0.9999999999999999;
-  w22 = sin(w22);
+  w22 = sc0_s;
   w22 = w22 / w21;
   w24 = w24 * w22;
   w17 = w17 * w24;
@@ -2929,9 +2956,10 @@ static void kernel_slotine_yeung_simplified(const double *q, const double *qd, c
   w21 = q[2];
   w16 = w21 - w16;
   w22 = w22 + w16;
-  w16 = sin(w22);
+  modelgen_sincos(w22, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w19 = 2.0396067291614743;
-  w22 = cos(w22);
+  w22 = sc1_c;
   w23 = w22 * w22;
   w19 = w19 * w23;
   w19 = w20 + w19;
@@ -3125,6 +3153,7 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
@@ -3138,7 +3167,8 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w10 = cos(w7);
+  modelgen_sincos(w7, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w6 = w6 * w11;
   w6 = w5 + w6;
@@ -3159,7 +3189,8 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w19 = q[2];
   w20 = w19 - w9;
   w18 = w18 + w20;
-  w20 = cos(w18);
+  modelgen_sincos(w18, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w17 = w17 * w21;
   w17 = w5 + w17;
@@ -3174,13 +3205,13 @@ static void kernel_slotine_yeung_full(const double *q, const double *qd, const d
   w25 = w15 * w23;
   w2 = w2 + w25;
   w25 = 1.4281480067421144;
-  w18 = sin(w18);
+  w18 = sc1_s;
   w17 = w18 / w17;
   w26 = w25 * w17;
   w27 = -0.011712016013092215;
   w27 = w27 * w17;
   w17 = 0.9999999999999999;
-  w7 = sin(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w28 = w17 * w6;
   w29 = -0.0002142;
@@ -3648,6 +3679,7 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24, w25;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
@@ -3699,7 +3731,8 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w20 = 0.03490658503988659;
   w16 = w16 - w14;
   w20 = w20 + w16;
-  w16 = cos(w20);
+  modelgen_sincos(w20, &sc0_s, &sc0_c);
+  w16 = sc0_c;
   w21 = w16 * w16;
   w19 = w19 * w21;
   w19 = w18 + w19;
@@ -3711,7 +3744,7 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w22 = w22 * w16;
   w4 = w4 + w22;
   w22 = 0.9999999999999999;
-  w20 = sin(w20);
+  w20 = sc0_s;
   w20 = w20 / w19;
   w22 = w22 * w20;
   w4 = w4 * w22;
@@ -3721,9 +3754,10 @@ static void kernel_adaptive_simplified(const double *q, const double *qd, const 
   w19 = q[2];
   w14 = w19 - w14;
   w20 = w20 + w14;
-  w14 = sin(w20);
+  modelgen_sincos(w20, &sc1_s, &sc1_c);
+  w14 = sc1_s;
   w16 = 2.0396067291614743;
-  w20 = cos(w20);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w16 = w16 * w21;
   w18 = w18 + w16;
@@ -3952,6 +3986,7 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   double w144, w145, w146, w147, w148, w149, w150, w151, w152, w153, w154, w155;
   double w156, w157, w158, w159, w160, w161, w162, w163, w164, w165, w166, w167;
   double w168, w169, w170, w171, w172, w173;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
@@ -3964,7 +3999,8 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w8 = q[0];
   w9 = w7 - w8;
   w6 = w6 + w9;
-  w9 = cos(w6);
+  modelgen_sincos(w6, &sc0_s, &sc0_c);
+  w9 = sc0_c;
   w10 = w9 * w9;
   w5 = w5 * w10;
   w5 = w4 + w5;
@@ -3976,7 +4012,7 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w12 = w12 * w13;
   w3 = w3 + w12;
   w12 = 0.9999999999999999;
-  w6 = sin(w6);
+  w6 = sc0_s;
   w5 = w6 / w5;
   w5 = w12 * w5;
   w14 = w3 * w5;
@@ -4082,7 +4118,8 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w42 = q[2];
   w8 = w42 - w8;
   w41 = w41 + w8;
-  w8 = cos(w41);
+  modelgen_sincos(w41, &sc1_s, &sc1_c);
+  w8 = sc1_c;
   w43 = w8 * w8;
   w40 = w40 * w43;
   w40 = w4 + w40;
@@ -4094,7 +4131,7 @@ static void kernel_adaptive_full(const double *q, const double *qd, const double
   w45 = w45 * w46;
   w39 = w39 + w45;
   w45 = 1.4281480067421144;
-  w41 = sin(w41);
+  w41 = sc1_s;
   w40 = w41 / w40;
   w40 = w45 * w40;
   w47 = w39 * w40;
@@ -5336,6 +5373,7 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
@@ -5383,7 +5421,8 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w22 = 0.03490658503988659;
   w19 = w19 - w16;
   w22 = w22 + w19;
-  w19 = cos(w22);
+  modelgen_sincos(w22, &sc0_s, &sc0_c);
+  w19 = sc0_c;
   w23 = w19 * w19;
   w21 = w21 * w23;
   w21 = w20 + w21;
@@ -5395,7 +5434,7 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w24 = w24 * w19;
   w17 = w17 + w24;
   w24 = 0.9999999999999999;
-  w22 = sin(w22);
+  w22 = sc0_s;
   w22 = w22 / w21;
   w24 = w24 * w22;
   w17 = w17 * w24;
@@ -5405,9 +5444,10 @@ static void kernel_vsc_indexed_simplified(const double *q, const double *qd, con
   w21 = q[2];
   w16 = w21 - w16;
   w22 = w22 + w16;
-  w16 = sin(w22);
+  modelgen_sincos(w22, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w19 = 2.0396067291614743;
-  w22 = cos(w22);
+  w22 = sc1_c;
   w23 = w22 * w22;
   w19 = w19 * w23;
   w20 = w20 + w19;
@@ -5593,6 +5633,7 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
@@ -5606,7 +5647,8 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w10 = cos(w7);
+  modelgen_sincos(w7, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w6 = w6 * w11;
   w6 = w5 + w6;
@@ -5627,7 +5669,8 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w19 = q[2];
   w20 = w19 - w9;
   w18 = w18 + w20;
-  w20 = cos(w18);
+  modelgen_sincos(w18, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w17 = w17 * w21;
   w17 = w5 + w17;
@@ -5642,13 +5685,13 @@ static void kernel_vsc_indexed_full(const double *q, const double *qd, const dou
   w25 = w15 * w23;
   w2 = w2 + w25;
   w25 = 1.4281480067421144;
-  w18 = sin(w18);
+  w18 = sc1_s;
   w17 = w18 / w17;
   w26 = w25 * w17;
   w27 = -0.011712016013092215;
   w27 = w27 * w17;
   w17 = 0.9999999999999999;
-  w7 = sin(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w28 = w17 * w6;
   w29 = -0.0002142;
@@ -6108,6 +6151,7 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11;
   double w12, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22, w23;
   double w24;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1;
   w0 = 39.0;
   w1 = -39.0;
@@ -6155,7 +6199,8 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w22 = 0.03490658503988659;
   w19 = w19 - w16;
   w22 = w22 + w19;
-  w19 = cos(w22);
+  modelgen_sincos(w22, &sc0_s, &sc0_c);
+  w19 = sc0_c;
   w23 = w19 * w19;
   w21 = w21 * w23;
   w21 = w20 + w21;
@@ -6167,7 +6212,7 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w24 = w24 * w19;
   w17 = w17 + w24;
   w24 = 0.9999999999999999;
-  w22 = sin(w22);
+  w22 = sc0_s;
   w22 = w22 / w21;
   w24 = w24 * w22;
   w17 = w17 * w24;
@@ -6177,9 +6222,10 @@ static void kernel_vsc_integral_simplified(const double *q, const double *qd, co
   w21 = q[2];
   w16 = w21 - w16;
   w22 = w22 + w16;
-  w16 = sin(w22);
+  modelgen_sincos(w22, &sc1_s, &sc1_c);
+  w16 = sc1_s;
   w19 = 2.0396067291614743;
-  w22 = cos(w22);
+  w22 = sc1_c;
   w23 = w22 * w22;
   w19 = w19 * w23;
   w20 = w20 + w19;
@@ -6412,6 +6458,7 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
@@ -6425,7 +6472,8 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w10 = cos(w7);
+  modelgen_sincos(w7, &sc0_s, &sc0_c);
+  w10 = sc0_c;
   w11 = w10 * w10;
   w6 = w6 * w11;
   w6 = w5 + w6;
@@ -6446,7 +6494,8 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w19 = q[2];
   w20 = w19 - w9;
   w18 = w18 + w20;
-  w20 = cos(w18);
+  modelgen_sincos(w18, &sc1_s, &sc1_c);
+  w20 = sc1_c;
   w21 = w20 * w20;
   w17 = w17 * w21;
   w17 = w5 + w17;
@@ -6461,13 +6510,13 @@ static void kernel_vsc_integral_full(const double *q, const double *qd, const do
   w25 = w15 * w23;
   w2 = w2 + w25;
   w25 = 1.4281480067421144;
-  w18 = sin(w18);
+  w18 = sc1_s;
   w17 = w18 / w17;
   w26 = w25 * w17;
   w27 = -0.011712016013092215;
   w27 = w27 * w17;
   w17 = 0.9999999999999999;
-  w7 = sin(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w28 = w17 * w6;
   w29 = -0.0002142;
@@ -7362,6 +7411,7 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
@@ -7375,7 +7425,8 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w11 = cos(w7);
+  modelgen_sincos(w7, &sc0_s, &sc0_c);
+  w11 = sc0_c;
   w12 = w11 * w11;
   w6 = w6 * w12;
   w6 = w5 + w6;
@@ -7396,7 +7447,8 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w20 = q[2];
   w21 = w20 - w9;
   w19 = w19 + w21;
-  w22 = cos(w19);
+  modelgen_sincos(w19, &sc1_s, &sc1_c);
+  w22 = sc1_c;
   w23 = w22 * w22;
   w18 = w18 * w23;
   w18 = w5 + w18;
@@ -7411,13 +7463,13 @@ static void kernel_controller1_full(const double *q, const double *qd, const dou
   w27 = w16 * w25;
   w2 = w2 + w27;
   w27 = 1.4281480067421144;
-  w19 = sin(w19);
+  w19 = sc1_s;
   w18 = w19 / w18;
   w28 = w27 * w18;
   w29 = -0.011712016013092215;
   w29 = w29 * w18;
   w18 = 0.9999999999999999;
-  w7 = sin(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w30 = w18 * w6;
   w31 = -0.0002142;
@@ -8484,6 +8536,7 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   double w36, w37, w38, w39, w40, w41, w42, w43, w44, w45, w46, w47;
   double w48, w49, w50, w51, w52, w53, w54, w55, w56, w57, w58, w59;
   double w60, w61, w62, w63, w64, w65, w66, w67, w68, w69;
+  double sc0_s, sc0_c, sc1_s, sc1_c;
   double r0, r1, r2, r3;
   w0 = 39.0;
   w1 = -39.0;
@@ -8497,7 +8550,8 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w9 = q[0];
   w10 = w8 - w9;
   w7 = w7 + w10;
-  w11 = cos(w7);
+  modelgen_sincos(w7, &sc0_s, &sc0_c);
+  w11 = sc0_c;
   w12 = w11 * w11;
   w6 = w6 * w12;
   w6 = w5 + w6;
@@ -8518,7 +8572,8 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w20 = q[2];
   w21 = w20 - w9;
   w19 = w19 + w21;
-  w22 = cos(w19);
+  modelgen_sincos(w19, &sc1_s, &sc1_c);
+  w22 = sc1_c;
   w23 = w22 * w22;
   w18 = w18 * w23;
   w18 = w5 + w18;
@@ -8533,13 +8588,13 @@ static void kernel_controller2_full(const double *q, const double *qd, const dou
   w27 = w16 * w25;
   w2 = w2 + w27;
   w27 = 1.4281480067421144;
-  w19 = sin(w19);
+  w19 = sc1_s;
   w18 = w19 / w18;
   w28 = w27 * w18;
   w29 = -0.011712016013092215;
   w29 = w29 * w18;
   w18 = 0.9999999999999999;
-  w7 = sin(w7);
+  w7 = sc0_s;
   w6 = w7 / w6;
   w30 = w18 * w6;
   w31 = -0.0002142;

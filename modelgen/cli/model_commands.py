@@ -81,7 +81,7 @@ def derive(robot: str, as_json: bool) -> None:
     type=click.Choice(["kernel", "libm"]),
     default="kernel",
     show_default=True,
-    help="the float build's sin and cos: the bounded-range kernel or libm's sinf/cosf",
+    help="sin and cos of both builds: the bounded-range kernels or libm's sin/cos and sinf/cosf",
 )
 def generate(robot: str, out_dir: str | None, precision: str, gains: str | None, trig: str) -> None:
     """Generate the firmware C package of ROBOT's model (and its controllers, with controller data).

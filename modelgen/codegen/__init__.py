@@ -70,7 +70,7 @@ def package_files(
 ) -> dict[str, bytes]:
     """Every file of the robot's firmware package, in memory (name -> bytes): the model functions
     ``specs`` and the ``controllers`` (built from the data file ``gains_source``) printed to C; the
-    float build's sin and cos by the bounded-range kernel or (``trig="libm"``) libm's."""
+    sin and cos of both builds by the bounded-range kernels or (``trig="libm"``) libm's."""
     config = PackageConfig(PRECISIONS[precision], trig)
     firmware = firmware_example(robot, controllers or [], config)
     subject = robot_subject(robot, next((s.route for s in specs if s.name == "inverse_dynamics"), ""))

@@ -16,7 +16,16 @@ import numpy as np
 import sympy
 
 from modelgen import __version__
-from modelgen.codegen.printer import FLOAT_LIBM, TARGETS, TRIG_ABS_ERROR_F32, TRIG_RANGE_F32, CTarget, print_function
+from modelgen.codegen.printer import (
+    LIBM_TARGETS,
+    TARGETS,
+    TRIG_ABS_ERROR_F32,
+    TRIG_ABS_ERROR_F64,
+    TRIG_RANGE_F32,
+    TRIG_RANGE_F64,
+    CTarget,
+    print_function,
+)
 from modelgen.control import Controller
 from modelgen.description import Robot
 from modelgen.description.urdf import Chain, c_identifier
@@ -28,9 +37,14 @@ from modelgen.templates import environment, resource
 
 
 def _environment():
-    """The C templates, with the float trig kernel's stated range and error bound."""
+    """The C templates, with the trig kernels' stated ranges and error bounds."""
     env = environment("c")
-    env.globals.update(trig_range=repr(TRIG_RANGE_F32), trig_error=f"{TRIG_ABS_ERROR_F32:g}")
+    env.globals.update(
+        trig_range=repr(TRIG_RANGE_F32),
+        trig_error=f"{TRIG_ABS_ERROR_F32:g}",
+        trig_range_f64=repr(TRIG_RANGE_F64),
+        trig_error_f64=f"{TRIG_ABS_ERROR_F64:g}",
+    )
     return env
 
 
@@ -39,11 +53,10 @@ class PackageConfig:
     """What to generate for one robot."""
 
     precisions: tuple[str, ...] = ("double", "float")
-    trig: str = "kernel"  # the float build's sin and cos: "kernel" (bounded range) or "libm"
+    trig: str = "kernel"  # sin and cos of both builds: "kernel" (bounded range) or "libm"
 
     def targets(self) -> list[CTarget]:
-        float_target = FLOAT_LIBM if self.trig == "libm" else TARGETS["float"]
-        return [float_target if p == "float" else TARGETS[p] for p in self.precisions]
+        return [(LIBM_TARGETS if self.trig == "libm" else TARGETS)[p] for p in self.precisions]
 
 
 @dataclass
@@ -324,12 +337,15 @@ def render_model_package(
         max_out=max(p.size for f in functions for p in f.outputs),
         libm_double="sin, cos, sqrt, atan2",
         libm_float="sinf, cosf, sqrtf, atan2f",
-        trig_float_kernel=any(t.trig_kernel for t in targets),
+        trig_float_kernel=any(t.trig_kernel and t.precision == "float" for t in targets),
+        trig_double_kernel=any(t.trig_kernel and t.precision == "double" for t in targets),
         firmware=firmware,
     )
     files = {f"{prefix}.h": env.get_template("robot.h.j2").render(ctx)}
     if ctx["trig_float_kernel"]:
         files[f"{prefix}_trig_f32.h"] = env.get_template("trig_f32.h.j2").render(ctx)
+    if ctx["trig_double_kernel"]:
+        files[f"{prefix}_trig_f64.h"] = env.get_template("trig_f64.h.j2").render(ctx)
     for t in targets:
         files[f"{prefix}{t.suffix}.c"] = env.get_template("robot.c.j2").render(ctx, target=t)
     if "double" in config.precisions:

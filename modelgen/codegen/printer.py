@@ -41,8 +41,14 @@ class CTarget:
     suffix: str  # API function suffix
     literal_suffix: str
     libm_suffix: str  # "" for sin, "f" for sinf
-    # sin and cos by the package's bounded-range kernel (templates/c/trig_f32.c.j2) instead of libm
+    # sin and cos by the package's bounded-range kernel (templates/c/trig_f32.c.j2, trig_f64.c.j2)
+    # instead of libm
     trig_kernel: bool = False
+
+    @property
+    def trig_header_tag(self) -> str:
+        """The kernel header's name part: ``{prefix}_trig_{tag}.h``."""
+        return "f32" if self.precision == "float" else "f64"
 
     def literal(self, value: float) -> str:
         if not math.isfinite(value):
@@ -63,23 +69,28 @@ class CTarget:
         return text + self.literal_suffix
 
     def fn(self, name: str) -> str:
-        if self.trig_kernel and name in ("sin", "cos"):
-            return f"modelgen_{name}f"
+        if self.trig_kernel and name in ("sin", "cos", "sincos"):
+            return f"modelgen_{name}{self.libm_suffix}"
         return name + self.libm_suffix
 
 
 FLT_MAX = 3.4028234663852886e38
 FLT_MIN = 1.1754943508222875e-38  # the smallest normal float
 
-# The float kernel's stated range and absolute error bound (tests/test_trig.py sweeps the range;
-# measured worst 9.3e-8). Arguments beyond the range, and NaN, go to libm's sinf/cosf.
+# The kernels' stated ranges and absolute error bounds (tests/test_trig.py sweeps each range;
+# measured worst 9.3e-8 for float, 1.19e-16 for double against x87 sinl/cosl). Arguments beyond
+# the range, and NaN, go to libm.
 TRIG_RANGE_F32 = 256.0
 TRIG_ABS_ERROR_F32 = 1.5e-7
+TRIG_RANGE_F64 = 256.0
+TRIG_ABS_ERROR_F64 = 2.5e-16
 
-DOUBLE = CTarget("double", "double", "", "", "")
+DOUBLE = CTarget("double", "double", "", "", "", trig_kernel=True)
+DOUBLE_LIBM = CTarget("double", "double", "", "", "")
 FLOAT = CTarget("float", "float", "_f32", "f", "f", trig_kernel=True)
 FLOAT_LIBM = CTarget("float", "float", "_f32", "f", "f")
 TARGETS = {"double": DOUBLE, "float": FLOAT}
+LIBM_TARGETS = {"double": DOUBLE_LIBM, "float": FLOAT_LIBM}
 
 
 @dataclass
@@ -189,7 +200,7 @@ def print_function(
             j = pairs[k]
             if j not in paired_done:
                 paired_done.add(j)
-                lines.append(f"modelgen_sincosf(w{i[0]}, &sc{j}_s, &sc{j}_c);")
+                lines.append(f"{target.fn('sincos')}(w{i[0]}, &sc{j}_s, &sc{j}_c);")
             lines.append(f"w{o[0]} = sc{j}_{'s' if op == ca.OP_SIN else 'c'};")
             continue
         if k in recips:

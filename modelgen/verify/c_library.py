@@ -123,11 +123,13 @@ def rounding_error_bound(
 
     Each rounded operation is perturbed by (1 + e), |e| <= u (libm calls 2u); with
     ``trig_abs_error`` set (default for float32: the package's sin/cos kernel, whose error bound is
-    absolute), sin and cos are perturbed by + e instead, |e| <= that bound."""
-    if trig_abs_error is None and unit_roundoff == UNIT_ROUNDOFF_F32:
-        from modelgen.codegen.printer import TRIG_ABS_ERROR_F32
+    absolute; the double build's kernel likewise), sin and cos are perturbed by + e instead,
+    |e| <= that bound."""
+    if trig_abs_error is None:
+        from modelgen.codegen.printer import TRIG_ABS_ERROR_F32, TRIG_ABS_ERROR_F64
 
-        trig_abs_error = TRIG_ABS_ERROR_F32
+        kernel_bounds = {UNIT_ROUNDOFF_F32: TRIG_ABS_ERROR_F32, UNIT_ROUNDOFF_F64: TRIG_ABS_ERROR_F64}
+        trig_abs_error = kernel_bounds.get(unit_roundoff)
     from modelgen.codegen.printer import shared_reciprocals
 
     recips = shared_reciprocals(f)  # printed as one rounded reciprocal and a rounded multiply each
