@@ -28,7 +28,7 @@ SLOW_TESTS = (
     "tests/test_closed_loop_c.py::",
     "tests/test_codegen.py::test_double_matches_reference_at_10000_states",
 )
-SLOW_FIXTURES = {"sprinta_build", "sprinta_direct_model", "chapter5", "sprinta_direct_free", "builds"}
+SLOW_FIXTURES = {"sprinta_build", "sprinta_direct_model", "chapter5", "builds"}
 MODULE_MARKERS = {
     "qemu": ("test_budgets", "test_cycles", "test_firmware", "test_pil", "test_records"),
     "dask": ("test_batch", "test_cli_arguments", "test_user_trajectory"),
@@ -125,12 +125,50 @@ def pytest_terminal_summary(terminalreporter, config):
             terminalreporter.write_line(line)
 
 
+def once_per_run(tmp_path_factory, worker_id, name, compute, encode, decode):
+    """``compute()`` done once per test run: under pytest-xdist the first worker that needs it does
+    it, under a lock in the run's shared temporary folder, and stores ``encode(result)`` (bytes)
+    there; every worker returns ``decode`` of those bytes. Without xdist, ``compute()`` itself."""
+    import fcntl
+
+    if worker_id == "master":
+        return compute()
+    shared = tmp_path_factory.getbasetemp().parent  # one folder for every worker of this run
+    record = shared / f"{name}.stored"
+    with open(shared / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not record.exists():
+            data = encode(compute())
+            tmp = record.with_suffix(".partial")
+            tmp.write_bytes(data)
+            tmp.replace(record)
+        return decode(record.read_bytes())
+
+
+@pytest.fixture(scope="session")
+def sprinta_direct_model(sprinta, tmp_path_factory, worker_id):
+    """The direct motor-coordinate Lagrangian of the SPRINTA (tests/dynamics_direct.py, the
+    independent route; about a minute), derived once per run and shared by every worker."""
+    import pickle
+
+    from dynamics_direct import derive_direct
+
+    return once_per_run(
+        tmp_path_factory, worker_id, "sprinta_direct_model", lambda: derive_direct(sprinta), pickle.dumps, pickle.loads
+    )
+
+
+@pytest.fixture(scope="session")
+def sprinta_direct(sprinta_direct_model):
+    """Its M, C q', G, T and V as one NumPy function of (q, qd, qdd)."""
+    return sprinta_direct_model.lambdify()
+
+
 @pytest.fixture(scope="session")
 def sprinta_build(tmp_path_factory, worker_id):
     """`modelgen build sprinta` run once per test run, as a user runs it (a fresh process in an empty
-    folder). Under pytest-xdist the first worker that needs it builds it, under a lock in the run's
-    shared temporary folder, and the others read the same folder (its tests only read it)."""
-    import fcntl
+    folder). Under pytest-xdist the first worker that needs it builds it (once_per_run), and the
+    others read the same folder (its tests only read it)."""
     import subprocess
     import sys
 
@@ -138,8 +176,13 @@ def sprinta_build(tmp_path_factory, worker_id):
 
     for tool in ("arm-none-eabi-gcc", "qemu-system-arm", "valgrind"):
         need(tool)
+    if worker_id == "master":
+        cwd = tmp_path_factory.mktemp("user")
+    else:
+        cwd = tmp_path_factory.getbasetemp().parent / "sprinta_build"
 
-    def build(cwd):
+    def build():
+        cwd.mkdir(exist_ok=True)
         return subprocess.run(
             [sys.executable, "-m", "modelgen.cli", "build", "sprinta"],
             cwd=cwd,
@@ -148,19 +191,14 @@ def sprinta_build(tmp_path_factory, worker_id):
             timeout=1800,
         )
 
-    if worker_id == "master":  # not under xdist
-        cwd = tmp_path_factory.mktemp("user")
-        return {"proc": build(cwd), "out": cwd / "build" / "sprinta", "cwd": cwd}
-    shared = tmp_path_factory.getbasetemp().parent  # one folder for every worker of this run
-    cwd = shared / "sprinta_build"
-    record = shared / "sprinta_build.json"
-    with open(shared / "sprinta_build.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not record.exists():
-            cwd.mkdir(exist_ok=True)
-            proc = build(cwd)
-            record.write_text(json.dumps({"args": proc.args, "returncode": proc.returncode, "stdout": proc.stdout,
-                                          "stderr": proc.stderr}))  # fmt: skip
-        data = json.loads(record.read_text())
-    proc = subprocess.CompletedProcess(data["args"], data["returncode"], data["stdout"], data["stderr"])
+    def encode(proc):
+        return json.dumps(
+            {"args": proc.args, "returncode": proc.returncode, "stdout": proc.stdout, "stderr": proc.stderr}
+        ).encode()
+
+    def decode(data):
+        d = json.loads(data)
+        return subprocess.CompletedProcess(d["args"], d["returncode"], d["stdout"], d["stderr"])
+
+    proc = once_per_run(tmp_path_factory, worker_id, "sprinta_build", build, encode, decode)
     return {"proc": proc, "out": cwd / "build" / "sprinta", "cwd": cwd}

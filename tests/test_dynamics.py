@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
-import pytest
 import sympy as sp
-from dynamics_direct import derive_direct
 
 from modelgen.model.catalogue import model_functions
 from modelgen.model.lagrange import derive
@@ -73,16 +71,6 @@ def test_planar2_matches_closed_form_numerically(planar2, planar2_ref):
 # ---------------------------------------------------------------------------------------------
 # SPRINTA: efficient route against the direct motor-coordinate Lagrangian
 # ---------------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def sprinta_direct_model(sprinta):
-    return derive_direct(sprinta)
-
-
-@pytest.fixture(scope="module")
-def sprinta_direct(sprinta_direct_model):
-    return sprinta_direct_model.lambdify()
-
-
 def _rel(a, b):
     return np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
 

@@ -31,20 +31,13 @@ def test_eq96_sparsity(family):
     assert rows == [(0, 0, 0), (0, 1, 1), (1, 0, 0), (1, 1, 1), (2, 2, 2)]
 
 
-def test_constant_mass_is_the_average_over_the_stated_sample(sprinta, sprinta_model, family, sprinta_direct_free):
+def test_constant_mass_is_the_average_over_the_stated_sample(sprinta, sprinta_model, family, sprinta_direct):
     """Recomputed by the direct motor-coordinate Lagrangian on the same grid (independent route)."""
     q = workspace_grid(sprinta, sprinta.data.simplified.grid_points)
-    M_direct = np.mean([np.array(sprinta_direct_free(*qi, 0, 0, 0, 0, 0, 0)[0], float) for qi in q], axis=0)
+    M_direct = np.mean([np.array(sprinta_direct(*qi, 0, 0, 0, 0, 0, 0)[0], float) for qi in q], axis=0)
     np.testing.assert_allclose(family["constant_m"].mass, M_direct, rtol=ROUNDING + 1e-13)
     mask = np.array([[1, 1, 0], [1, 1, 0], [0, 0, 1]])
     np.testing.assert_allclose(family["eq96"].mass, M_direct * mask, rtol=ROUNDING + 1e-13)
-
-
-@pytest.fixture(scope="module")
-def sprinta_direct_free(sprinta):
-    from dynamics_direct import derive_direct
-
-    return derive_direct(sprinta).lambdify()
 
 
 def test_coriolis_coefficients_are_least_squares_optimal(sprinta, sprinta_model, sprinta_ref, family):
