@@ -20,12 +20,22 @@ from modelgen.sim.trajectory import make_trajectory
 
 @pytest.fixture(scope="module")
 def chapter5(planar2):
-    """Chapter 5: 2-DOF arm, full model with all kinetic parameters 20 % off, 0.2 ms torque update."""
+    """Chapter 5: 2-DOF arm, full model with all kinetic parameters 20 % off, 0.2 ms torque update.
+
+    Run on the C engine (the generated double step in the sample loop in C): 20 000 samples a run
+    take 13-17 s each in the Python loop and about 1 s in C. The C loop computes what the Python
+    loop computes with the same step (tests/test_batch.py); against the CasADi step it agrees to
+    rounding: vsc_fixed's chattering equal to the last digit, vsc_integral's 6 946 against 6 928 N m/s
+    (the integral accumulates the last-bit differences)."""
+    from modelgen.analysis.c_engine import run_in_c, step_package
+
     st = Study(planar2)
     cfg = SimulationConfig(quantise_encoder=False, quantise_command=False, decimation=20)
     out = {}
     for c in ("vsc_fixed", "vsc_indexed", "vsc_integral", "slotine_boundary", "slotine_yeung"):
-        res = st.run(RunRequest(c, "chapter5", "full", 1.2, cfg))
+        ctl = st.controller(c, "full", 1.2)
+        res = run_in_c(st, ctl, step_package(st, ctl), RunRequest(c, "chapter5", "full", 1.2, cfg))
+        assert res.metrics["provenance"]["engine"] == "c"
         hold = res.t > 3.5  # the last 0.5 s: regulation at rest
         E = res.q_demand - res.q
         out[c] = {
@@ -48,7 +58,7 @@ def test_chapter5_indexed_bounds_leave_an_offset(chapter5):
 
 
 def test_chapter5_integral_removes_offset_without_chattering(chapter5):
-    # measured: final |E| 6e-7 / 4.6e-6 rad; chattering 6 928 / 5 224 N m/s (fixed: 393 613 / 101 877)
+    # measured (C engine): final |E| 6.4e-7 / 4.8e-6 rad; chattering 6 946 / 5 227 N m/s (fixed: 393 613 / 101 877)
     assert np.all(chapter5["vsc_integral"]["final"] < 1e-4)
     assert np.all(chapter5["vsc_integral"]["final"] < chapter5["vsc_indexed"]["offset"] / 50)
     assert np.all(chapter5["vsc_integral"]["chatter"] < chapter5["vsc_fixed"]["chatter"] / 15)
