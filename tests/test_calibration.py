@@ -10,6 +10,15 @@ import pytest
 from modelgen.analysis.calibration import calibrate, column, misfit
 from modelgen.analysis.study import RunRequest, Study
 from modelgen.description.plant_file import CalibrationPlan, FitParameter
+from modelgen.sim.engines import Engine
+
+
+@pytest.fixture(scope="module")
+def sprinta_study(sprinta, sprinta_study):
+    """The SPRINTA's study on the C engine (the generated double step in the loop in C: a circle on
+    the realistic plant in 0.4 s against 1.3 s and more in the Python loop). The engines compute the
+    same numbers to rounding (tests/test_batch.py); what these tests check is the search."""
+    return Study(sprinta, derived=sprinta_study.derived, engine=Engine.C)
 
 
 def _measured_on(sprinta, sprinta_study, given):
@@ -23,7 +32,7 @@ def _measured_on(sprinta, sprinta_study, given):
         }
     }
     plan = dataclasses.replace(sprinta_study.study_plan, tests=("circle",), measured=measured)
-    return Study(sprinta, plan=plan, derived=sprinta_study.derived)
+    return Study(sprinta, plan=plan, derived=sprinta_study.derived, engine=Engine.C)
 
 
 def test_calibration_recovers_a_given_plant(sprinta, sprinta_study):
@@ -167,7 +176,9 @@ def test_held_out_measurements_change_nothing_the_calibration_chooses(sprinta, s
     )
     runs = []
     for measured in (plan.measured, perturbed):
-        study = Study(sprinta, plan=dataclasses.replace(plan, measured=measured), derived=sprinta_study.derived)
+        study = Study(
+            sprinta, plan=dataclasses.replace(plan, measured=measured), derived=sprinta_study.derived, engine=Engine.C
+        )
         runs.append(calibrate(study, fit_plan, tests=("circle",)))
     a, b = runs
     assert a.best.time_scaling == b.best.time_scaling

@@ -96,15 +96,16 @@ def run_spec(
     gains: Gains | None = None,
     seed: int = 0,
     config: SimulationConfig | None = None,
-    engine: Engine = Engine.PYTHON,
+    engine: Engine | str | None = None,
 ) -> RunSpec:
     """A spec from a :class:`~modelgen.analysis.study.Study`'s robot and data files; the gains and the
-    time scaling default to the experiment's on a calibrated plant (as the study's comparison runs)."""
+    time scaling default to the experiment's on a calibrated plant (as the study's comparison runs),
+    the engine to the study's."""
     gains = gains or study.experiment_gains(plant)
     time_scaling = time_scaling or study.experiment_scaling(plant)
     source = study.robot.source
     robot = source.builtin if source.builtin is not None else str(source.path)
-    engine = Engine.parse(engine)
+    engine = Engine.parse(engine) if engine is not None else getattr(study, "engine", Engine.PYTHON)
     scaling = time_scaling or study.study_plan.trajectory.time_scaling
     return RunSpec(
         robot,

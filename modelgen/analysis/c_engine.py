@@ -84,7 +84,8 @@ def run_in_c(study: Any, controller: Controller, package: dict[str, bytes], requ
     plant = study.plant(profile, request.config.plant_dt)
     run = loop_library(package, study.robot.name, controller, plant)
     traj = study.trajectory(request.test, request.time_scaling)
-    res = run_profile_loop(run, study.robot, controller, traj, request.config, plant, None, request.seed, study.chain)
+    theta = None if request.theta is None else np.array(request.theta)
+    res = run_profile_loop(run, study.robot, controller, traj, request.config, plant, theta, request.seed, study.chain)
     res.metrics["plant"] = profile.name
     gains = request.gains or study.default_gains
     res.metrics["provenance"] = run_provenance(request, gains, traj.time_scaling, profile.name, "c")

@@ -19,6 +19,7 @@ from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.kinematics import KinematicChain
 from modelgen.model.simplified import SimplifiedModel
 from modelgen.model.spec import FunctionSpec
+from modelgen.sim.engines import Engine
 from modelgen.sim.plant import Plant, RigidPlant, SimulatedPlant
 from modelgen.sim.simulation import RunMetrics, SimulationConfig, SimulationResult, Stepper, simulate
 from modelgen.sim.trajectory import Trajectory, check_tests, make_trajectory
@@ -103,7 +104,11 @@ class Study:
     # on a calibrated plant: "shared" runs every law at the study file's experiment bandwidth (equal
     # footing, the default); "own" at its own gains (the data file's, with the experiment's tables)
     footing: Footing = "shared"
+    # what computes a run without a stepper: the Python loop with the CasADi step, or the whole loop
+    # in C with the generated double step (Engine.C: the same numbers to rounding, several times faster)
+    engine: Engine = Engine.PYTHON
     _runs: dict[tuple, SimulationResult] = field(default_factory=dict, init=False, repr=False)
+    _step_packages: dict[tuple, dict[str, bytes]] = field(default_factory=dict, init=False, repr=False)
     _plants: dict[tuple, Plant] = field(default_factory=dict, init=False, repr=False)
     _rigid: dict[float, RigidPlant] = field(default_factory=dict, init=False, repr=False)
     _trajectories: dict[tuple[str, str], Trajectory] = field(default_factory=dict, init=False, repr=False)
@@ -259,15 +264,26 @@ class Study:
             if hit.metrics["provenance"]["gains_sha256"] == gains.key:
                 return hit
             # the same run under another file's name: its own provenance, the shared arrays
-            provenance = run_provenance(r, gains, traj.time_scaling, hit.metrics["plant"], "python")
+            engine = hit.metrics["provenance"]["engine"]
+            provenance = run_provenance(r, gains, traj.time_scaling, hit.metrics["plant"], engine)
             return dataclasses.replace(hit, metrics={**hit.metrics, "provenance": provenance})
         ctl = self.controller(r.controller, r.model, r.model_scale, gains)
-        sim_plant = self.plant(plant, r.config.plant_dt)
-        theta = None if r.theta is None else np.array(r.theta)
-        res = simulate(self.robot, self.specs, ctl, traj, r.config, self.chain, sim_plant, theta, r.seed, stepper)
-        res.metrics["plant"] = plant.name if plant is not None else "ideal"
-        engine = "python" if stepper is None else str(getattr(stepper, "engine", type(stepper).__name__))
-        res.metrics["provenance"] = run_provenance(r, gains, traj.time_scaling, res.metrics["plant"], engine)
+        if self.engine is Engine.C and stepper is None:
+            from modelgen.analysis.c_engine import run_in_c, step_package
+
+            # the package's source depends on the law, its model and scale, not on the run's gains
+            # (they go into the step's parameter struct at run time)
+            pkey = (r.controller, r.model, r.model_scale)
+            if pkey not in self._step_packages:
+                self._step_packages[pkey] = step_package(self, ctl)
+            res = run_in_c(self, ctl, self._step_packages[pkey], dataclasses.replace(r, gains=gains, plant=plant))
+        else:
+            sim_plant = self.plant(plant, r.config.plant_dt)
+            theta = None if r.theta is None else np.array(r.theta)
+            res = simulate(self.robot, self.specs, ctl, traj, r.config, self.chain, sim_plant, theta, r.seed, stepper)
+            res.metrics["plant"] = plant.name if plant is not None else "ideal"
+            engine = "python" if stepper is None else str(getattr(stepper, "engine", type(stepper).__name__))
+            res.metrics["provenance"] = run_provenance(r, gains, traj.time_scaling, res.metrics["plant"], engine)
         if keep and stepper is None:
             self._runs[key] = res
         return res
