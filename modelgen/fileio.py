@@ -19,6 +19,62 @@ def cache_root() -> Path:
     return Path(os.environ.get("MODELGEN_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "modelgen"))
 
 
+def stored_value(kind: str, key: str) -> object | None:
+    """What :func:`store_value` kept under ``cache_root()/kind/key``, or None (absent, or unreadable:
+    the caller computes it again)."""
+    import pickle
+
+    try:
+        with open(cache_root() / kind / f"{key}.pickle", "rb") as f:
+            return pickle.load(f)
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError, ImportError):
+        return None
+
+
+def store_value(kind: str, key: str, value: object, kept: int | None = None) -> None:
+    """Keep ``value`` for the next run under ``cache_root()/kind/key`` (written whole or not at all;
+    a cache that cannot be written costs the next run the computation, nothing else); with ``kept``,
+    only that many of the kind's newest values stay."""
+    import pickle
+
+    folder = cache_root() / kind
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{key[:12]}-", suffix=".pickle")
+    except OSError:
+        return
+    try:
+        with os.fdopen(fd, "wb") as f:
+            pickle.dump(value, f)
+        os.replace(tmp, folder / f"{key}.pickle")
+        if kept is not None:
+            for old in sorted(folder.glob("*.pickle"), key=lambda p: p.stat().st_mtime)[:-kept]:
+                old.unlink(missing_ok=True)
+    except OSError:
+        pass
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def code_fingerprint() -> str:
+    """SHA-256 of modelgen's own code and templates (cached per process): part of the key of every
+    stored result, so that a changed modelgen never reuses what an older one computed."""
+    global _FINGERPRINT
+    if _FINGERPRINT is None:
+        import modelgen
+        import modelgen.templates
+
+        h = hashlib.sha256()
+        for root in (Path(modelgen.__file__).parent, Path(modelgen.templates.__file__).parent):
+            for f in sorted(x for x in root.rglob("*") if x.is_file() and "__pycache__" not in x.parts):
+                h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+        _FINGERPRINT = h.hexdigest()
+    return _FINGERPRINT
+
+
+_FINGERPRINT: str | None = None
+
+
 def content_hash(files: dict[str, bytes]) -> str:
     """SHA-256 of a set of named files (names and bytes, in name order)."""
     h = hashlib.sha256()

@@ -41,6 +41,7 @@ from modelgen.errors import ModelgenError
 from modelgen.fileio import foreign_content
 from modelgen.model.ops import format_calls
 from modelgen.report import Report, build_report
+from modelgen.sim.engines import Engine
 from modelgen.sim.trajectory import check_tests
 from modelgen.verify.budgets import BudgetReport, measure
 from modelgen.verify.package import Check, verify_package
@@ -75,7 +76,7 @@ class Inputs:
     studies: tuple[dict[str, dict[str, Any]], list[str]] = ({}, [])
 
     def study(self) -> Study:
-        return Study(self.robot, self.gains, self.plan)
+        return Study(self.robot, self.gains, self.plan, engine=Engine.C)
 
 
 def load_inputs(
@@ -394,15 +395,8 @@ def build_key(inputs: Inputs, out: Path, budgets: bool) -> dict[str, Any]:
     import importlib.metadata
     import sys
 
-    import modelgen
-    import modelgen.templates
+    from modelgen.fileio import code_fingerprint
     from modelgen.verify.budgets import tool_versions
-
-    def tree(folder: Path) -> str:
-        h = hashlib.sha256()
-        for f in sorted(x for x in folder.rglob("*") if x.is_file() and "__pycache__" not in x.parts):
-            h.update(f.relative_to(folder).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
-        return h.hexdigest()
 
     def data_file(kind: str) -> str | None:
         _, where = inputs.robot.source.companion(kind)
@@ -421,31 +415,24 @@ def build_key(inputs: Inputs, out: Path, budgets: bool) -> dict[str, Any]:
         "study": repr(inputs.plan),
         "studies": hashlib.sha256(json.dumps(inputs.studies, sort_keys=True, default=str).encode()).hexdigest(),
         "out": str(Path(out).absolute()),
-        "modelgen": [__version__, tree(Path(modelgen.__file__).parent), tree(Path(modelgen.templates.__file__).parent)],
+        "modelgen": [__version__, code_fingerprint()],
         "python": sys.version,
         "packages": {name: importlib.metadata.version(name) for name in packages},
         "tools": tool_versions(),
     }
 
 
-def _build_cache(key: dict[str, Any]) -> Path:
+def _build_digest(key: dict[str, Any]) -> str:
     import hashlib
 
-    from modelgen.fileio import cache_root
-
-    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()
-    return cache_root() / "builds" / f"{digest}.pickle"
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()
 
 
 def stored_build(key: dict[str, Any], out: Path) -> BuildResult | None:
     """The build of equal inputs stored by an earlier run, or None (absent or unreadable)."""
-    import pickle
+    from modelgen.fileio import stored_value
 
-    try:
-        with open(_build_cache(key), "rb") as f:
-            stored = pickle.load(f)
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError):
-        return None
+    stored = stored_value("builds", _build_digest(key))
     if not isinstance(stored, BuildResult) or not stored.passed:
         return None
     stored.out = Path(out)
@@ -454,28 +441,10 @@ def stored_build(key: dict[str, Any], out: Path) -> BuildResult | None:
 
 def store_build(key: dict[str, Any], res: BuildResult) -> None:
     """Keep a passed build for the next run of equal inputs (a failed one is always run again)."""
-    import os
-    import pickle
+    from modelgen.fileio import store_value
 
-    if not res.passed:
-        return
-    path = _build_cache(key)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".build-", suffix=".pickle")
-    except OSError:
-        return
-    try:
-        with os.fdopen(fd, "wb") as f:
-            pickle.dump(res, f)
-        os.replace(tmp, path)
-        kept = sorted(path.parent.glob("*.pickle"), key=lambda p: p.stat().st_mtime)
-        for old in kept[:-BUILDS_KEPT]:
-            old.unlink(missing_ok=True)
-    except OSError:
-        pass
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    if res.passed:
+        store_value("builds", _build_digest(key), res, kept=BUILDS_KEPT)
 
 
 def write_build(res: BuildResult) -> None:

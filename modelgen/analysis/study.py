@@ -12,7 +12,7 @@ from typing import Any, Literal, NotRequired, TypedDict
 import numpy as np
 
 from modelgen.control import Controller, build_controller, registry, spec
-from modelgen.description import Feedforward, Gains, Robot, StudyPlan, load_gains, load_study
+from modelgen.description import Feedforward, Gains, Robot, StudyPlan, TrajectoryOptions, load_gains, load_study
 from modelgen.description.plant_file import PlantFile, PlantProfile, load_plant
 from modelgen.model.bundle import DerivedModel
 from modelgen.model.interfaces import DynamicsModel
@@ -225,13 +225,17 @@ class Study:
 
     def trajectory(self, name: str, time_scaling: str | None = None) -> Trajectory:
         """The test ``name`` timed as the study file says (or with another ``time_scaling``)."""
-        options = self.study_plan.trajectory
-        if time_scaling is not None:
-            options = options.with_scaling(time_scaling)
-        key = (name, options.time_scaling)
+        key = self._trajectory_key(name, time_scaling)
         if key not in self._trajectories:
-            self._trajectories[key] = make_trajectory(self.robot, name, options)
+            self._trajectories[key] = make_trajectory(self.robot, name, self._trajectory_options(time_scaling))
         return self._trajectories[key]
+
+    def _trajectory_options(self, time_scaling: str | None) -> TrajectoryOptions:
+        options = self.study_plan.trajectory
+        return options if time_scaling is None else options.with_scaling(time_scaling)
+
+    def _trajectory_key(self, name: str, time_scaling: str | None) -> tuple[str, str]:
+        return (name, self._trajectory_options(time_scaling).time_scaling)
 
     def controller(
         self, name: str, model: str = "simplified", model_scale: float = 1.0, gains: Gains | None = None
@@ -308,6 +312,21 @@ class Study:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         tick = progress or (lambda: None)
+        parallel = (workers or os.cpu_count() or 1) > 1 and "fork" in mp.get_all_start_methods()
+        demands = {self._trajectory_key(r.test, r.time_scaling): (r.test, r.time_scaling) for r in requests}
+        missing = [d for k, d in demands.items() if k not in self._trajectories]
+        global _FORKED
+        if parallel and len(missing) > 1:
+            # the demands first, in parallel too: each one's inverse kinematics is seconds of Python
+            _FORKED = self
+            try:
+                with ProcessPoolExecutor(
+                    min(workers or os.cpu_count() or 1, len(missing)), mp_context=mp.get_context("fork")
+                ) as pool:
+                    for (name, scaling), traj in zip(missing, pool.map(_trajectory_forked, missing)):
+                        self._trajectories[self._trajectory_key(name, scaling)] = traj
+            finally:
+                _FORKED = None
         todo: dict[tuple, RunRequest] = {}
         for r in requests:
             k = self._key(r)
@@ -326,7 +345,6 @@ class Study:
             self.plant(
                 None if r.plant is None or (r.plant.is_ideal and r.theta is None) else r.plant, r.config.plant_dt
             )
-        global _FORKED
         _FORKED = self
         try:
             with ProcessPoolExecutor(n, mp_context=mp.get_context("fork")) as pool:
@@ -481,6 +499,11 @@ class Study:
 
 
 _FORKED: Study | None = None  # the study a forked child of Study.prefetch runs on (set before the fork)
+
+
+def _trajectory_forked(demand: tuple[str, str | None]) -> Trajectory:
+    assert _FORKED is not None, "prefetch sets the study before it forks"
+    return _FORKED.trajectory(*demand)
 
 
 def _run_forked(request: RunRequest) -> SimulationResult:

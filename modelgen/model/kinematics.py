@@ -126,8 +126,13 @@ class KinematicChain:
         """The arguments of the lambdified functions: sin and cos of each joint angle, a prismatic
         joint's position in place of its sine and 1 for its cosine (so d_dangle is d/dposition)."""
         sliding = np.array(self.robot.prismatic)
-        s = np.where(sliding, theta, np.sin(theta))
-        c = np.where(sliding, 1.0, np.cos(theta))
+        s, c = np.sin(theta), np.cos(theta)
+        if sliding.any():
+            s, c = np.where(sliding, theta, s), np.where(sliding, 1.0, c)
+        if s.ndim == 1:
+            # one state (inverse kinematics' Newton steps, thousands a demand): the same values as
+            # Python floats, which the lambdified arithmetic takes at a tenth of NumPy scalars' cost
+            return [*s.tolist(), *c.tolist()]
         return [*np.moveaxis(s, -1, 0), *np.moveaxis(c, -1, 0)]
 
     def _call_trig(self, fn, theta):

@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike
 
 from modelgen.description import Robot, TrajectoryOptions
 from modelgen.errors import DescriptionError, ModelgenError, OutOfRangeError, did_you_mean
+from modelgen.fileio import code_fingerprint, store_value, stored_value
 from modelgen.model.kinematics import KinematicChain
 from modelgen.model.transmission import Transmissions
 from modelgen.model.trigpoly import d_dangle
@@ -464,4 +465,23 @@ def make_trajectory(robot: Robot, name: str, options: TrajectoryOptions | None =
     problem = spec.problem(robot)
     if problem is not None:
         raise ModelgenError(f"trajectory {name!r} {problem}")
-    return spec.build(robot, options)
+    # a demand is a pure function of the description, the test, its options and modelgen's code; its
+    # inverse kinematics takes seconds point by point, and every process of a study, a build or a
+    # test run needs the same few: kept in the cache root by the hash of what determines it
+    key = _demand_key(robot, name, options)
+    stored = stored_value("trajectories", key)
+    if isinstance(stored, Trajectory) and stored.robot == robot.name:
+        return stored
+    traj = spec.build(robot, options)
+    store_value("trajectories", key, traj, kept=TRAJECTORIES_KEPT)
+    return traj
+
+
+TRAJECTORIES_KEPT = 200  # demands in the cache root, the newest kept (a few hundred kB each)
+
+
+def _demand_key(robot: Robot, name: str, options: TrajectoryOptions | None) -> str:
+    import hashlib
+
+    parts = [robot.data.model_dump_json(), name, repr(options), code_fingerprint(), np.__version__, sp.__version__]
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()

@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import pickle
 import re
 import shutil
 import subprocess
@@ -689,37 +687,18 @@ def _counts_key(package: Path, harness: str, target: dict, tools: dict[str, str]
     return h.hexdigest()
 
 
-def _counts_path(key: str) -> Path:
-    from modelgen.fileio import cache_root
-
-    return cache_root() / "budget-counts" / f"{key}.pickle"
-
-
 def _stored_counts(key: str) -> tuple | None:
     """The counts stored under ``key``, or None (absent, or unreadable: then measured again)."""
-    try:
-        with open(_counts_path(key), "rb") as f:
-            data = pickle.load(f)
-        return data if isinstance(data, tuple) and len(data) == 8 else None
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError):
-        return None
+    from modelgen.fileio import stored_value
+
+    data = stored_value("budget-counts", key)
+    return data if isinstance(data, tuple) and len(data) == 8 else None
 
 
 def _store_counts(key: str, counts: tuple) -> None:
-    path = _counts_path(key)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{key[:12]}-", suffix=".pickle")
-    except OSError:
-        return  # a cache that cannot be written costs the next run a measurement, nothing else
-    try:
-        with os.fdopen(fd, "wb") as f:
-            pickle.dump(counts, f)
-        os.replace(tmp, path)
-    except OSError:
-        pass
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    from modelgen.fileio import store_value
+
+    store_value("budget-counts", key, counts)
 
 
 def tool_versions() -> dict[str, str]:
