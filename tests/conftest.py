@@ -45,8 +45,6 @@ def pytest_collection_modifyitems(config, items):
         for marker, modules in MODULE_MARKERS.items():
             if module in modules:
                 item.add_marker(getattr(pytest.mark, marker))
-    # slow first (stable otherwise): the workers' queues end with short tests, not a long one
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 @pytest.fixture(scope="session")
