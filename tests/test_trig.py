@@ -121,10 +121,6 @@ def test_double_kernel_error_bound_over_the_whole_range(kernel_f64):
     np.testing.assert_array_equal(c2, c)
     # no worse than libm's own rounding by more than the bound (libm is within one ulp here)
     assert np.abs(s - ls).max() <= 2 * TRIG_ABS_ERROR_F64 and np.abs(c - lc).max() <= 2 * TRIG_ABS_ERROR_F64
-    MEASURED_F64["sin"], MEASURED_F64["cos"] = float(err_s.max()), float(err_c.max())
-
-
-MEASURED_F64: dict[str, float] = {}
 
 
 def test_beyond_the_range_and_nan_is_libm(kernel):
