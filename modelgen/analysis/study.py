@@ -19,7 +19,6 @@ from modelgen.model.interfaces import DynamicsModel
 from modelgen.model.kinematics import KinematicChain
 from modelgen.model.simplified import SimplifiedModel
 from modelgen.model.spec import FunctionSpec
-from modelgen.parallel import forked_map
 from modelgen.sim.engines import Engine
 from modelgen.sim.plant import Plant, RigidPlant, SimulatedPlant
 from modelgen.sim.simulation import RunMetrics, SimulationConfig, SimulationResult, Stepper, simulate
@@ -313,11 +312,21 @@ class Study:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         tick = progress or (lambda: None)
+        parallel = (workers or os.cpu_count() or 1) > 1 and "fork" in mp.get_all_start_methods()
         demands = {self._trajectory_key(r.test, r.time_scaling): (r.test, r.time_scaling) for r in requests}
         missing = [d for k, d in demands.items() if k not in self._trajectories]
-        # the demands first, in parallel too: each one's inverse kinematics is seconds of Python
-        for (name, scaling), traj in zip(missing, forked_map(lambda d: self.trajectory(*d), missing, workers)):
-            self._trajectories[self._trajectory_key(name, scaling)] = traj
+        global _FORKED
+        if parallel and len(missing) > 1:
+            # the demands first, in parallel too: each one's inverse kinematics is seconds of Python
+            _FORKED = self
+            try:
+                with ProcessPoolExecutor(
+                    min(workers or os.cpu_count() or 1, len(missing)), mp_context=mp.get_context("fork")
+                ) as pool:
+                    for (name, scaling), traj in zip(missing, pool.map(_trajectory_forked, missing)):
+                        self._trajectories[self._trajectory_key(name, scaling)] = traj
+            finally:
+                _FORKED = None
         todo: dict[tuple, RunRequest] = {}
         for r in requests:
             k = self._key(r)
@@ -336,7 +345,6 @@ class Study:
             self.plant(
                 None if r.plant is None or (r.plant.is_ideal and r.theta is None) else r.plant, r.config.plant_dt
             )
-        global _FORKED
         _FORKED = self
         try:
             with ProcessPoolExecutor(n, mp_context=mp.get_context("fork")) as pool:
@@ -491,6 +499,11 @@ class Study:
 
 
 _FORKED: Study | None = None  # the study a forked child of Study.prefetch runs on (set before the fork)
+
+
+def _trajectory_forked(demand: tuple[str, str | None]) -> Trajectory:
+    assert _FORKED is not None, "prefetch sets the study before it forks"
+    return _FORKED.trajectory(*demand)
 
 
 def _run_forked(request: RunRequest) -> SimulationResult:

@@ -30,7 +30,6 @@ from modelgen.analysis.study import ComparisonRow, Study
 from modelgen.control import registry, run_label
 from modelgen.description import Feedforward, Robot
 from modelgen.description.citations import cited
-from modelgen.parallel import forked_map
 from modelgen.templates import environment
 from modelgen.verify.budgets import BudgetReport
 
@@ -537,6 +536,34 @@ def _controller_sections(robot, study, rows: list[ComparisonRow]) -> list[Sectio
     # each test's figures in a forked process of its own (one per core): drawing and encoding them is
     # most of the report's time, and a child reads the parent's memoised runs
     return [sec] + forked_map(lambda test: _test_figures(robot, study, rows, test, zoned, zones, psi, coords), tests)
+
+
+_FORKED_JOB: Callable[[Any], Any] | None = None  # what a forked child of forked_map calls
+
+
+def _forked_call(item: Any) -> Any:
+    assert _FORKED_JOB is not None, "forked_map sets the job before it forks"
+    return _FORKED_JOB(item)
+
+
+def forked_map(fn: Callable[[Any], Any], items: list) -> list:
+    """``[fn(x) for x in items]``, the items spread over forked processes (one per core); serial where
+    fork is missing or there is one core or one item. The same results: each child runs the same code
+    on a copy of this process."""
+    import multiprocessing as mp
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    global _FORKED_JOB
+    n = min(os.cpu_count() or 1, len(items))
+    if n <= 1 or "fork" not in mp.get_all_start_methods():
+        return [fn(x) for x in items]
+    _FORKED_JOB = fn
+    try:
+        with ProcessPoolExecutor(n, mp_context=mp.get_context("fork")) as pool:
+            return list(pool.map(_forked_call, items))
+    finally:
+        _FORKED_JOB = None
 
 
 def _test_tables(robot, study, test: str, runs: list[ComparisonRow]) -> list[Table]:
