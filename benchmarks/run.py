@@ -1,11 +1,13 @@
 """Every benchmark, one table: each speed or size measure beside its baseline in the same run.
 
-Usage: python benchmarks/run.py [--quick]
+Usage: python benchmarks/run.py [--quick] [--suite]
 
-Rows come from benchmarks/derive.py, codegen.py and simulate.py (each also runnable alone for
-its detail), the deterministic counts of `modelgen budget` and a cold `modelgen build sprinta`.
-Wall-clock figures are this machine's and vary from run to run; instruction counts do not.
---quick leaves out the end-to-end build (about a minute).
+Rows come from benchmarks/derive.py, codegen.py, simulate.py and m4_peers.py (each also runnable
+alone for its detail), the deterministic counts of `modelgen budget`, a `modelgen build sprinta`
+into an empty folder and again into the same folder. Wall-clock figures are this machine's and
+vary from run to run; instruction counts do not.
+--quick leaves out the two builds (about two minutes); --suite adds the test suite's wall time
+(`pytest -q -n auto`, about half an hour on 2 cores).
 """
 
 from __future__ import annotations
@@ -22,10 +24,11 @@ sys.path.insert(0, str(ROOT))
 
 import codegen as codegen_bench  # noqa: E402
 import derive as derive_bench  # noqa: E402
+import m4_peers  # noqa: E402
 import simulate as simulate_bench  # noqa: E402
 
 
-def rows(quick: bool) -> list[tuple]:
+def rows(quick: bool, suite: bool = False) -> list[tuple]:
     """(benchmark, measure, value, unit, baseline or None, target or None)."""
     out = []
     for robot in ("sprinta", "planar2"):
@@ -132,27 +135,55 @@ def rows(quick: bool) -> list[tuple]:
         r = rep.row(name)
         base = ("full inverse dynamics", rep.row("inverse_dynamics").m4_max) if name.startswith("simplified") else None
         out.append(("budget", f"{name}: Cortex-M4F instructions, worst", r.m4_max, "instructions", base, target))
+    for name, target in (("inverse_dynamics", "<= 600"), ("controller2_full", "<= 1400")):
+        out.append(
+            ("budget", f"{name}: Cortex-M4F est. cycles, worst", rep.row(name).m4_cycles, "cycles", None, target)
+        )
     r = rep.row("inverse_dynamics")
     out.append(
         ("budget", "inverse_dynamics: host instructions (callgrind)", r.host_instructions, "instructions", None, None)
     )
+    peers = m4_peers.measure("sprinta")["counts"]
+    for name in ("inverse_dynamics", "forward_dynamics"):
+        ours_insn, ours_cyc = peers["modelgen"][name]
+        for peer, label in (("casadi_float", "CasADi float C"), ("sympy_rewritten", "SymPy cse + C99")):
+            insn, cyc = peers[peer][name]
+            out.append(
+                (
+                    "m4 peers",
+                    f"{name}: M4F instructions, ours vs {label}",
+                    ours_insn,
+                    "instructions",
+                    (label, insn),
+                    None,
+                )
+            )
+            out.append(
+                ("m4 peers", f"{name}: M4F est. cycles, ours vs {label}", ours_cyc, "cycles", (label, cyc), None)
+            )
     if not quick:
         with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            subprocess.run(
-                [sys.executable, "-m", "modelgen.cli", "build", "sprinta", "--out", str(Path(tmp) / "b")],
-                check=True,
-                capture_output=True,
-            )
-            out.append(("build", "modelgen build sprinta, end to end", time.perf_counter() - t0, "s", None, None))
+            for what in ("into an empty folder", "again, nothing changed"):
+                t0 = time.perf_counter()
+                subprocess.run(
+                    [sys.executable, "-m", "modelgen.cli", "build", "sprinta", "--out", str(Path(tmp) / "b")],
+                    check=True,
+                    capture_output=True,
+                )
+                out.append(("build", f"modelgen build sprinta, {what}", time.perf_counter() - t0, "s", None, None))
+    if suite:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "auto"], cwd=ROOT.parent, check=False)
+        out.append(("suite", "pytest -q -n auto, whole suite", time.perf_counter() - t0, "s", None, "<= 720 s"))
     return out
 
 
 def main(argv):
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="leave out the end-to-end build")
+    ap.add_argument("--quick", action="store_true", help="leave out the two builds")
+    ap.add_argument("--suite", action="store_true", help="add the whole test suite's wall time")
     args = ap.parse_args(argv)
-    table = rows(args.quick)
+    table = rows(args.quick, args.suite)
     head = (
         f"| {'benchmark':9s} | {'measure':60s} | {'value':>12s} | {'unit':18s} | {'baseline (same run)':32s} | "
         f"{'ratio':>7s} | {'target':8s} |"

@@ -366,15 +366,18 @@ def cross_compile_harness(
     return elf, (proc.stderr.strip()[:2000] if proc.returncode != 0 else None)
 
 
-def measure_m4(package: Path, harness: str, work: Path) -> tuple[dict, int | None, dict, list[str]]:
-    """Cross-compile the float32 sources with the harness and count instructions under QEMU."""
+def measure_m4(
+    package: Path, harness: str, work: Path, flags: tuple[str, ...] = ()
+) -> tuple[dict, int | None, dict, list[str]]:
+    """Cross-compile the float32 sources with the harness (and ``flags`` beside the target's) and
+    count instructions under QEMU."""
     problems = []
     cc, qemu = _tool("arm-none-eabi-gcc"), _tool("qemu-system-arm")
     if cc is None:
         return {}, None, {}, ["arm-none-eabi-gcc not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)"]
     if qemu is None:
         return {}, None, {}, ["qemu-system-arm not found (Debian: qemu-system-arm)"]
-    elf, error = cross_compile_harness(cc, package, harness, "budget_main.c", work, ("-DMODELGEN_M4",))
+    elf, error = cross_compile_harness(cc, package, harness, "budget_main.c", work, ("-DMODELGEN_M4", *flags))
     if error:
         return {}, None, {}, [f"cross-compiling the M4 harness failed: {error}"]
     proc, out = run_semihosting(qemu, elf, work / "semihosting.txt", ("-icount", f"shift={ICOUNT_SHIFT}"))
@@ -410,7 +413,13 @@ def traced_rows(m4: dict) -> list[int]:
 
 
 def measure_cycles(
-    package: Path, manifest: dict, sweep: dict[str, np.ndarray], rows: list[int], work: Path, wait_states: int
+    package: Path,
+    manifest: dict,
+    sweep: dict[str, np.ndarray],
+    rows: list[int],
+    work: Path,
+    wait_states: int,
+    flags: tuple[str, ...] = (),
 ) -> tuple[dict[str, list], list[str]]:
     """Estimated Cortex-M4 cycles of every call of the budget harness run on the sweep rows
     ``rows``: entry C name -> one Estimate per row, in order (modelgen.verify.cycles)."""
@@ -421,7 +430,7 @@ def measure_cycles(
         return {}, []  # measure_m4 has said so
     sub = {k: v[rows] for k, v in sweep.items()}
     harness = harness_source(manifest["robot"], manifest, sub, len(rows))
-    elf, error = cross_compile_harness(cc, package, harness, "budget_main.c", work, ("-DMODELGEN_M4",))
+    elf, error = cross_compile_harness(cc, package, harness, "budget_main.c", work, ("-DMODELGEN_M4", *flags))
     if error:
         return {}, [f"cross-compiling the cycle-trace harness failed: {error}"]
     log = work / "trace.log"
