@@ -57,7 +57,7 @@ class RobotInfo(_Strict):
     command_full_scale: int | None = None
     """Drive command at the torque limit (commands are round(tau / limit * full scale))."""
     derivation: Literal["auto", "lagrange", "newton_euler"] = "auto"
-    """The derivation route: auto (README, "What a model needs"), or a forced one."""
+    """The derivation route: auto (docs/tutorials/own-robot.md, "What a model needs"), or a forced one."""
 
     @property
     def gravity_vector(self) -> tuple[float, float, float]:
