@@ -19,6 +19,7 @@ markdown_extensions:
   - toc:
       permalink: true
   - mkdocs-click
+  - pymdownx.highlight
   - pymdownx.superfences
 plugins:
   - search
@@ -40,7 +41,8 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Tutorials:
-      - Your own robot: tutorials/own-robot.md
+      - Your own arm from scratch: tutorials/belt-arm.md
+      - Robot descriptions: tutorials/own-robot.md
       - An arm from a URDF: tutorials/urdf.md
   - Explanations:
       - Derivation and its checks: explanations/derivation.md
@@ -57,6 +59,8 @@ nav:
   - Reference:
       - Command line: reference/cli.md
       - Python API: reference/api.md
+      - C API of the SPRINTA package: reference/c-api-sprinta.md
+      - C API of the planar2 package: reference/c-api-planar2.md
       - Input formats:
           - Description (ROBOT.toml): formats/description.md
           - Controllers (ROBOT.controllers.toml): formats/controllers.md

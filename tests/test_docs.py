@@ -81,6 +81,25 @@ def test_api_reference_documents_every_public_function(site):
     assert not [n for n in public if n not in text]
 
 
+@pytest.mark.parametrize("robot", ["sprinta", "planar2"])
+def test_c_api_page_is_the_committed_manifest(robot, site):
+    """The page is what scripts/update-formats writes from the committed package's manifest, and
+    the built site names every function (both precisions) and controller of it."""
+    import json
+
+    from modelgen.codegen.api_reference import c_api_markdown
+
+    manifest = json.loads((ROOT / "generated" / robot / "manifest.json").read_text())
+    page = ROOT / "docs" / "reference" / f"c-api-{robot}.md"
+    assert page.read_text() == c_api_markdown(manifest, f"generated/{robot}"), "run scripts/update-formats"
+    text = _text(site / "reference" / f"c-api-{robot}" / "index.html")
+    names = [f["name"] for f in manifest["functions"]] + [f["name"] + "_f32" for f in manifest["functions"]]
+    names += [c["name"] for c in manifest.get("controllers", [])]
+    assert names and not [n for n in names if n not in text]
+    for f in manifest["functions"]:
+        assert all(sig in text for sig in f["signatures"].values()), f["name"]
+
+
 def test_readme_is_the_short_front_door():
     readme = (ROOT / "README.md").read_text()
     assert len(readme.splitlines()) <= 150

@@ -2,12 +2,15 @@
 documented formats (tests/robots: a 2-link arm behind belts of 10 and 6, and a SCARA from a URDF
 with a linear quill measured in counts per metre), `modelgen init`, `modelgen build`, `modelgen
 simulate` on joint_sweep and on a CSV trajectory, the report and the firmware build. No file of the
-SPRINTA or planar2 is read."""
+SPRINTA or planar2 is read. The belt arm is the tutorial docs/tutorials/belt-arm.md, run as written:
+its files and its commands are read from the page (issue 26)."""
 
 from __future__ import annotations
 
 import csv
 import json
+import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -18,6 +21,7 @@ import pytest
 from modelgen.description.citations import CITATION
 
 ROBOTS = Path(__file__).parent / "robots"
+TUTORIAL = Path(__file__).resolve().parents[1] / "docs" / "tutorials" / "belt-arm.md"
 
 # what PID reaches on joint_sweep with the starter's gains on the starter's realistic plant,
 # measured when this test was written (2026-12-17), with room for the noise seed: a regression
@@ -40,18 +44,48 @@ def _modelgen(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return proc
 
 
+def tutorial() -> tuple[dict[str, str], list[list[str]]]:
+    """The belt-arm tutorial's files (its titled code blocks, those of one title joined in order)
+    and its commands (every line of its sh blocks)."""
+    page = TUTORIAL.read_text()
+    files: dict[str, list[str]] = {}
+    for title, text in re.findall(r'```\w+ title="([^"]+)"\n(.*?)\n```', page, re.S):
+        files.setdefault(title, []).append(text)
+    blocks = re.findall(r"```sh\n(.*?)\n```", page, re.S)
+    commands = [shlex.split(line) for block in blocks for line in block.splitlines()]
+    return {k: "\n\n".join(v) + "\n" for k, v in files.items()}, commands
+
+
+def test_tutorial_is_the_belt_arm_of_the_tests():
+    """The tutorial's description is tests/robots/beltarm.toml (which test_starter also reads) less
+    its header comment, its CSV the move the SCARA's twin uses, and every command is modelgen's."""
+    files, commands = tutorial()
+    assert files["beltarm.toml"] == (ROBOTS / "beltarm.toml").read_text().split("\n", 3)[3]
+    assert files["moves.csv"] == MOVES["beltarm"]
+    assert commands and all(c[0] == "modelgen" for c in commands)
+    assert [c[1] for c in commands] == ["init", "build", "simulate", "simulate"]
+
+
 @pytest.mark.parametrize("name", list(CASES))
 def test_own_robot_from_description_to_firmware_and_report(name, tmp_path):
     case = CASES[name]
-    for f in case["files"]:
-        shutil.copy(ROBOTS / f, tmp_path / f)
-    (tmp_path / "moves.csv").write_text(MOVES[name])
     toml = f"{name}.toml"
-    init = _modelgen("init", toml, "--trajectory", "moves.csv", cwd=tmp_path)
+    if name == "beltarm":  # the tutorial, as written
+        files, commands = tutorial()
+        for f, text in files.items():
+            (tmp_path / f).write_text(text)
+        results = [_modelgen(*c[1:], cwd=tmp_path) for c in commands]
+        init, build = results[0], results[1]
+        out = tmp_path / "build" / name
+    else:
+        for f in case["files"]:
+            shutil.copy(ROBOTS / f, tmp_path / f)
+        (tmp_path / "moves.csv").write_text(MOVES[name])
+        init = _modelgen("init", toml, "--trajectory", "moves.csv", cwd=tmp_path)
+        build = _modelgen("build", toml, "--out", "out", cwd=tmp_path)
+        out = tmp_path / "out"
     assert f"wrote {name}.controllers.toml" in init.stdout and f"wrote {name}.budgets.toml" in init.stdout
-    build = _modelgen("build", toml, "--out", "out", cwd=tmp_path)
     assert "build passed" in build.stdout
-    out = tmp_path / "out"
     summary = json.loads((out / "summary.json").read_text())
     assert all(c["passed"] is not False for c in summary["checks"]), summary["checks"]
     budget = next(c for c in summary["checks"] if c["name"] == "timing budgets")
@@ -60,9 +94,12 @@ def test_own_robot_from_description_to_firmware_and_report(name, tmp_path):
     runs = {json.loads(p.read_text())["trajectory"] for p in (out / "simulations").glob("*.json")}
     assert runs == {"joint_sweep", "moves.csv"}, runs
 
-    # simulate: PID on the sweep and on the CSV, on the starter's realistic plant
-    for test in ("joint_sweep", "moves.csv"):
-        _modelgen("simulate", toml, "--controller", "pid", "--trajectory", test, "--out", f"sim_{test}", cwd=tmp_path)
+    # simulate: PID on the sweep and on the CSV, on the starter's realistic plant (the tutorial's
+    # last two commands)
+    if name != "beltarm":
+        for test in ("joint_sweep", "moves.csv"):
+            args = ("simulate", toml, "--controller", "pid", "--trajectory", test, "--out", f"sim_{test}")
+            _modelgen(*args, cwd=tmp_path)
     metrics = json.loads((tmp_path / "sim_joint_sweep" / "metrics.json").read_text())
     print(f"{name}: PID on joint_sweep |E|max {metrics['abs_error_max_counts']} counts = "
           f"{metrics['abs_error_max']} {metrics['position_units']}")  # fmt: skip
