@@ -121,6 +121,12 @@ def test_own_robot_from_description_to_firmware_and_report(name, tmp_path):
     else:
         assert "q1[rad]" in header and "tau2[N m]" in header
 
+    # the report's figures for a robot without thesis data: no label drawn over another
+    from modelgen.report.plots import png_overlaps
+
+    figures = sorted((out / "report" / "figures").glob("*.png"))
+    assert figures and {p.name: png_overlaps(p.read_bytes()) for p in figures} == {p.name: [] for p in figures}
+
     # nothing of the thesis or the SPRINTA in this robot's package or report
     for path in [*(out / "c").rglob("*"), out / "report" / "report.md", out / "report" / "report.html"]:
         if path.is_file() and path.suffix in ("", ".c", ".h", ".md", ".html", ".json", ".txt"):

@@ -144,6 +144,32 @@ def test_every_figure_exists_and_is_a_real_picture(report):
         assert name in names
 
 
+def test_no_figure_has_overlapping_labels(report):
+    """Every figure of the build's report was checked as it was drawn: no two drawn texts (titles,
+    axis, tick and legend labels) overlap (modelgen.report.plots.text_overlaps, recorded in the PNG)."""
+    from modelgen.report.plots import png_overlaps
+
+    figures = sorted((report["folder"] / "figures").glob("*.png"))
+    assert len(figures) >= 20
+    assert {p.name: png_overlaps(p.read_bytes()) for p in figures if png_overlaps(p.read_bytes())} == {}
+
+
+def test_the_overlap_check_finds_overlaps_and_ignores_undrawn_ticks():
+    import matplotlib.pyplot as plt
+
+    from modelgen.report.plots import _png, png_overlaps, text_overlaps
+
+    fig, ax = plt.subplots(figsize=(4, 3))
+    ax.plot([0, 1], [0, 1e5])  # the locator's ticks beyond the view keep labels that are not drawn
+    ax.set_ylabel("torque (N m)")
+    assert text_overlaps(fig) == []
+    ax.text(0.5, 5e4, "a label")
+    ax.text(0.52, 5e4, "another label")
+    found = text_overlaps(fig)
+    assert found == ["a label | another label"]
+    assert png_overlaps(_png(fig)) == found
+
+
 def test_html_is_self_contained_with_the_same_figures(report):
     html = report["html"]
     srcs = re.findall(r'<img src="([^"]+)"', html)
@@ -191,6 +217,9 @@ def test_report_command_for_the_planar_arm_without_budgets(tmp_path):
     figures = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert "chapter5_phase.png" in figures and "transmission_law.png" not in figures  # no gimbal drives
     assert all((out / "figures" / f).stat().st_size > 10_000 for f in figures)
+    from modelgen.report.plots import png_overlaps
+
+    assert {f: png_overlaps((out / "figures" / f).read_bytes()) for f in figures} == {f: [] for f in figures}
     # the chapter-5 finding the report shows: fixed bounds chatter far more than indexed ones
     chat = {r["controller"]: max(r["metrics"]["chattering_Nm_per_s"]) for r in data["simulations"]}
     assert chat["vsc_fixed"] > 15 * chat["vsc_indexed"]

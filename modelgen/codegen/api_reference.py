@@ -36,8 +36,7 @@ def c_api_markdown(manifest: dict[str, Any], package: str) -> str:
         "",
         "## Status codes",
         "",
-        "Every function and controller step returns one of these; on any code but OK every output is "
-        "zero, never NaN.",
+        "Every function and controller step returns one of these; on any code but OK every output is zero, never NaN.",
         "",
         "| code | value |",
         "|---|---|",
@@ -84,4 +83,3 @@ def c_api_markdown(manifest: dict[str, Any], package: str) -> str:
                 "",
             ]
     return "\n".join(lines).rstrip("\n") + "\n"
-

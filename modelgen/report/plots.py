@@ -7,6 +7,7 @@ the accuracy report and the budget report they are given.
 from __future__ import annotations
 
 import io
+import textwrap
 from typing import Any
 
 import matplotlib
@@ -24,14 +25,69 @@ Runs = list[tuple[str, SimulationResult]]  # (label, simulation) per controller
 
 
 DPI = 90
-COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]
+# Okabe and Ito's colour-blind-safe palette (yellow last: faint on white), with one marker per
+# colour so that no two series share both
+COLOURS = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000", "#F0E442"]
+MARKERS = ["o", "s", "^", "D", "v", "P", "X", "h"]
+
+
+OVERLAPS_KEY = "modelgen text overlaps"  # the PNG text chunk that lists a figure's overlapping labels
+
+
+def _drawn_texts(fig) -> list:
+    """Every text the figure draws: titles, axis and legend labels, annotations and the tick labels
+    of ticks inside the view (matplotlib keeps labels of ticks it does not draw)."""
+    from matplotlib.text import Text
+
+    ticks = {}
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            lo, hi = sorted(axis.get_view_interval())
+            eps = 1e-9 * max(abs(lo), abs(hi), 1.0)
+            for tick in [*axis.get_major_ticks(), *axis.get_minor_ticks()]:
+                inside = lo - eps <= tick.get_loc() <= hi + eps
+                for label in (tick.label1, tick.label2):
+                    ticks[id(label)] = inside and tick.get_visible()
+    return [
+        t
+        for t in fig.findobj(Text)
+        if t.get_visible() and t.get_text().strip() and ticks.get(id(t), True) and t.get_alpha() != 0
+    ]
+
+
+def text_overlaps(fig) -> list[str]:
+    """Pairs of drawn texts whose boxes overlap by more than a pixel each way, as "a | b"."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    boxes = [(t.get_text(), t.get_window_extent(renderer)) for t in _drawn_texts(fig)]
+    out = []
+    for i, (a, ba) in enumerate(boxes):
+        for b, bb in boxes[i + 1 :]:
+            dx = min(ba.x1, bb.x1) - max(ba.x0, bb.x0)
+            dy = min(ba.y1, bb.y1) - max(ba.y0, bb.y0)
+            if dx > 1 and dy > 1:
+                out.append(f"{a} | {b}")
+    return out
 
 
 def _png(fig) -> bytes:
+    # a figure whose labels overlap says so in its own file (report.json lists it; tests fail on it)
+    metadata = {"Software": None}
+    overlaps = text_overlaps(fig)
+    if overlaps:
+        metadata[OVERLAPS_KEY] = "; ".join(overlaps)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight", metadata={"Software": None})
+    fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight", metadata=metadata)
     plt.close(fig)
     return buf.getvalue()
+
+
+def png_overlaps(png: bytes) -> list[str]:
+    """The overlapping labels a figure of this module recorded in its PNG (none: [])."""
+    from PIL import Image
+
+    text = Image.open(io.BytesIO(png)).info.get(OVERLAPS_KEY, "")
+    return [x for x in text.split("; ") if x]
 
 
 def pct_norm(stats: dict, key: str = "rms_pct_limit") -> float:
@@ -72,8 +128,12 @@ def accuracy_bars(acc: AccuracyReport, motor_names: list[str]) -> bytes:
 def term_contributions(acc: AccuracyReport) -> bytes:
     cases = [c["name"] for c in acc.cases]
     models = list(acc.models)
-    fig, axes = plt.subplots(1, len(models), figsize=(4 * len(models), 3.6), sharey=True)
-    axes = np.atleast_1d(axes)
+    ncols = min(len(models), 4)
+    nrows = -(-len(models) // ncols)
+    fig, grid = plt.subplots(nrows, ncols, figsize=(3.6 * ncols, 3.2 * nrows), sharey=True, squeeze=False)
+    for ax in grid.flat[len(models) :]:
+        ax.set_visible(False)
+    axes = grid.flat[: len(models)]
     terms = ("inertia", "coriolis", "gravity")
     width = 0.8 / len(terms)
     for ax, model in zip(axes, models):
@@ -81,12 +141,14 @@ def term_contributions(acc: AccuracyReport) -> bytes:
         for t, term in enumerate(terms):
             vals = [pct_norm(getattr(acc.row(model, c), term)) for c in cases]
             ax.bar(x + (t - 1) * width, vals, width, label=term, color=COLOURS[t])
-        ax.set_xticks(x, cases, rotation=20)
+        ax.set_xticks(x, [c.replace("_", "\n") for c in cases], fontsize=8)
         ax.set_title(model)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].set_ylabel("RMS error per term, % of limit (RMS over motors)")
+    for row in grid:
+        row[0].set_ylabel("RMS error per term,\n% of limit (RMS over motors)")
     axes[0].legend(fontsize=8)
-    fig.suptitle("Which term contributes what: (M_s - M) qdd, c_s - C qd, -G", y=1.03)
+    fig.suptitle("Which term contributes what: (M_s - M) qdd, c_s - C qd, -G")
+    fig.tight_layout()
     return _png(fig)
 
 
@@ -100,15 +162,16 @@ def cost_tradeoff(points: list[tuple], front: tuple[list[int], list[int]] = ([],
     ):
         xs = [p[2] if p[2] is not None else p[1] for p in points]
         for k, p in enumerate(points):
-            mark = "*" if k in on else "o"
             ax.scatter(
                 [xs[k]],
                 [p[idx]],
-                s=110 if k in on else 50,
-                marker=mark,
+                s=110 if k in on else 55,
+                marker=MARKERS[k % len(MARKERS)],
                 color=COLOURS[k % len(COLOURS)],
+                edgecolors="black" if k in on else "none",
+                linewidths=1.2,
                 zorder=3,
-                label=f"{p[0]} ({p[1]} ops)",
+                label=f"{p[0]} ({p[1]} ops)" + (", on the front" if k in on else ""),
             )
         if on:
             ax.plot(
@@ -131,7 +194,7 @@ def cost_tradeoff(points: list[tuple], front: tuple[list[int], list[int]] = ([],
         ax.set_ylabel("RMS torque error, % of limit (RMS over motors)")
         ax.set_title(title)
         ax.grid(alpha=0.3)
-    fig.suptitle("Cost against accuracy of each inverse-dynamics model (stars: the Pareto front)", y=1.03)
+    fig.suptitle("Cost against accuracy of each inverse-dynamics model (black edges: the Pareto front)", y=1.03)
     return _png(fig)
 
 
@@ -190,7 +253,7 @@ def pattern_study(acc: AccuracyReport) -> bytes:
                 else:
                     vals.append(pct_norm(row.errors["workspace"]))
             ax.bar(x + (k - (len(samples) - 1) / 2) * width, vals, width, label=f"fitted on {sample}", color=COLOURS[k])
-        ax.set_xticks(x, patterns, rotation=15, fontsize=8)
+        ax.set_xticks(x, [textwrap.fill(p, 14) for p in patterns], fontsize=8)
         ax.set_ylabel("RMS torque error, % of limit")
         ax.set_title("evaluated " + ("on the test trajectories" if which == "tests" else "on the workspace sample"))
         ax.grid(axis="y", alpha=0.3)
@@ -352,12 +415,16 @@ def end_point_path(test: str, demand_mm: np.ndarray, paths_mm: list[tuple[str, n
     ax.plot(demand_mm[:, 0], demand_mm[:, 1], demand_mm[:, 2], "k--", lw=1.2, label="demand")
     for j, (label, p) in enumerate(paths_mm):
         ax.plot(p[:, 0], p[:, 1], p[:, 2], color=COLOURS[j], lw=0.8, label=label)
-    ax.set_xlabel("X (mm)")
-    ax.set_ylabel("Y (mm)")
-    ax.set_zlabel("Z (mm)")
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):  # fewer ticks: a 3D panel's tick labels crowd
+        axis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
+    # mplot3d puts axis labels on the tick labels unless padded
+    ax.set_xlabel("X (mm)", labelpad=12)
+    ax.set_ylabel("Y (mm)", labelpad=14)
+    ax.set_zlabel("Z (mm)", labelpad=14)
     ax.set_title("3D")
     fig.axes[0].legend(fontsize=7)
-    fig.suptitle(f"{test}: end point path against the demand")
+    fig.suptitle(f"{test}: end point path against the demand", y=1.02)
+    fig.subplots_adjust(wspace=0.35)
     return _png(fig)
 
 
@@ -405,6 +472,7 @@ def motor_demands(tests: list[tuple], motor_names: list[str], limits: np.ndarray
     fig.suptitle(
         "What the tests ask of each motor: full-model torque and motor speed along the demand (dotted: limits)"
     )
+    fig.tight_layout()
     return _png(fig)
 
 
