@@ -72,7 +72,7 @@ def text_overlaps(fig) -> list[str]:
 
 def _png(fig) -> bytes:
     # a figure whose labels overlap says so in its own file (report.json lists it; tests fail on it)
-    metadata = {"Software": None}
+    metadata: dict[str, str | None] = {"Software": None}
     overlaps = text_overlaps(fig)
     if overlaps:
         metadata[OVERLAPS_KEY] = "; ".join(overlaps)
