@@ -164,6 +164,7 @@ def report_stage(
     rows: list[ComparisonRow] | None,
     budgets: BudgetReport | None,
     budget_problem: str | None = None,
+    checks: list[Check] | None = None,
 ) -> Report:
     return build_report(
         inputs.robot,
@@ -174,6 +175,7 @@ def report_stage(
         budget_problem,
         inputs.gains.source if inputs.gains else None,
         studies=inputs.studies,
+        checks=checks,
     )
 
 
@@ -275,7 +277,7 @@ def build(inputs: Inputs, out: Path, progress: Progress | None = None, budgets: 
 
     with p.stage("write the report (HTML, Markdown, figures)"):
         t0 = time.perf_counter()
-        report = report_stage(inputs, study, accuracy, rows, report_budgets)
+        report = report_stage(inputs, study, accuracy, rows, report_budgets, checks=res.checks)
         res.files.update({f"report/{k}": v for k, v in report.files().items()})
         res.timings["report"] = time.perf_counter() - t0
 

@@ -121,6 +121,12 @@ def test_own_robot_from_description_to_firmware_and_report(name, tmp_path):
     else:
         assert "q1[rad]" in header and "tau2[N m]" in header
 
+    # a robot without thesis data: every table of its report has rows, every section has content
+    page = (out / "report" / "report.html").read_text()
+    empty = [t[:120] for t in re.findall(r"<table.*?</table>", page, re.S) if t.count("<tr>") < 2]
+    assert empty == []
+    bodies = re.split(r"<h[23] id=", page)[1:]
+    assert [b[:80] for b in bodies if not re.search(r"<(p|table|figure)[ >]", b)] == []
     # the report's figures for a robot without thesis data: no label drawn over another
     from modelgen.report.plots import png_overlaps
 

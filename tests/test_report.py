@@ -7,6 +7,7 @@ import json
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -296,3 +297,71 @@ def test_no_user_text_becomes_html_in_either_page():
     assert "<img" not in html and "onerror=alert(7)&gt;" in html and "&lt;img" in html
     assert "<img" not in md and md.count("&lt;img") >= 6
     assert "a < b" in md  # a comparison stays readable
+
+
+CHROMIUM_FLAGS = [  # this machine's closed network refuses Chromium's background connections
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def test_report_in_a_real_browser(report, tmp_path):
+    """The HTML report in headless Chromium (Debian's, driven by Playwright: no browser download):
+    no console error, every figure decoded, the summary's checks visible without scrolling at
+    1400 x 900, and in print layout on an A4 page no table wider than the page. The screenshot is
+    kept (MODELGEN_TEST_ARTIFACTS, else the test's temporary folder)."""
+    import importlib.util
+    import os
+
+    from codegen_support import need
+
+    import shutil
+
+    chromium = shutil.which(need("chromium"))
+    assert chromium is not None
+    if importlib.util.find_spec("playwright") is None:
+        if os.environ.get("CI"):
+            pytest.fail("playwright is not installed: the test extra must install it")
+        pytest.skip("playwright is not installed (pip install -e '.[test]')")
+    from playwright.sync_api import sync_playwright
+
+    artefacts = Path(os.environ.get("MODELGEN_TEST_ARTIFACTS", tmp_path))
+    artefacts.mkdir(parents=True, exist_ok=True)
+    url = (report["folder"] / "report.html").resolve().as_uri()
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS, timeout=120_000)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            errors: list[str] = []
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(url, wait_until="load")
+            images = page.evaluate(
+                "() => Array.from(document.images).map(i => [i.alt, i.complete && i.naturalWidth > 0])"
+            )
+            assert len(images) >= 20 and all(ok for _, ok in images), [a for a, ok in images if not ok]
+            summary = page.evaluate(
+                """() => { const h = Array.from(document.querySelectorAll('h2')).find(e => e.textContent === 'Summary');
+                           const p = h.nextElementSibling; return [h.getBoundingClientRect().top,
+                           p.textContent, p.getBoundingClientRect().bottom]; }"""
+            )
+            assert summary[1].startswith("Checks.") and summary[2] < 900, summary
+            page.screenshot(path=str(artefacts / "report.png"))
+            print(f"screenshot: {artefacts / 'report.png'}")
+            # A4 portrait, 15 mm margins: 180 mm of 96 dpi CSS pixels
+            page.set_viewport_size({"width": 680, "height": 1000})
+            page.emulate_media(media="print")
+            too_wide = page.evaluate(
+                """() => Array.from(document.querySelectorAll('table')).filter(
+                       t => t.getBoundingClientRect().right > document.documentElement.clientWidth + 1
+                   ).map(t => t.rows[0].textContent.slice(0, 60))"""
+            )
+            assert too_wide == []
+            assert errors == []
+        finally:
+            browser.close()

@@ -149,8 +149,8 @@ def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool, 
     table.add_column("result")
     table.add_column("detail")
     for c in res.checks:
-        unchecked = "skipped" if c.gated else "not gated"
-        table.add_row(c.name, {True: "[green]pass", False: "[red]FAIL", None: unchecked}[c.passed], c.detail)
+        colour = {"pass": "[green]", "FAIL": "[red]"}.get(c.verdict, "")
+        table.add_row(c.name, colour + c.verdict, c.detail)
     con.print(table)
     for k, v in res.headline.items():
         con.print(f"  {k}: {v}")

@@ -32,6 +32,7 @@ from modelgen.description import Feedforward, Robot
 from modelgen.description.citations import cited
 from modelgen.templates import environment
 from modelgen.verify.budgets import BudgetReport
+from modelgen.verify.package import Check
 
 
 @dataclass
@@ -39,6 +40,7 @@ class Table:
     header: list[str]
     rows: list[list[str]]
     caption: str = ""
+    text: bool = False  # cells of words, aligned left (numbers align right)
 
 
 @dataclass
@@ -255,6 +257,23 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
     return sec
 
 
+def _verification_section(checks: list[Check] | None) -> Section | None:
+    """The build's checks, each with what it compared, its tolerance and its worst case."""
+    if checks is None:
+        return None
+    header = ["check", "result", "what was compared, the worst case and the limit"]
+    return Section(
+        "Verification",
+        text=[
+            "What `modelgen build` checked before writing this report: the generated C against the "
+            "CasADi functions it was printed from and against the independent reference, the float32 "
+            "build against its derived rounding bound, every controller step, the simulated torques "
+            'and the timing budgets. A check with nothing to compare with says "not gated", never pass.'
+        ],
+        tables=[Table(header, [[c.name, c.verdict, c.detail] for c in checks], text=True)],
+    )
+
+
 def _fronts(points: list[tuple]) -> tuple[list[int], list[int]]:
     """The Pareto fronts (M4 instructions, or operations where not measured, against error) of the
     cost table's points, on the tests and on the workspace."""
@@ -264,11 +283,26 @@ def _fronts(points: list[tuple]) -> tuple[list[int], list[int]]:
     return pareto_front(list(zip(cost, [p[3] for p in points]))), pareto_front(list(zip(cost, [p[4] for p in points])))
 
 
-def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows) -> Section:
-    """One screen of findings, each computed from the same objects as the detailed sections below."""
+def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows, checks=None) -> Section:
+    """One screen of findings, each computed from the same objects as the detailed sections below;
+    first the build's checks (``checks``: None when the report is drawn alone, without verifying)."""
     from modelgen.report import plots
 
     sec = Section("Summary")
+    if checks is None:
+        sec.text.append(
+            "**Checks.** Not run: `modelgen report` draws the report from the model and the simulations "
+            "without compiling or verifying the C; `modelgen build` runs the checks and lists them here."
+        )
+    else:
+        counts = {v: sum(c.verdict == v for c in checks) for v in ("pass", "FAIL", "not gated", "skipped")}
+        failed = [c.name for c in checks if c.verdict == "FAIL"]
+        sec.text.append(
+            f"**Checks.** {counts['pass']} of {len(checks)} passed, {counts['FAIL']} failed"
+            + (f" ({', '.join(failed)})" if failed else "")
+            + "".join(f", {n} {v}" for v, n in counts.items() if v in ("not gated", "skipped") and n)
+            + "; each comparison, its tolerance and its worst case are under Verification."
+        )
     tests = [c["name"] for c in acc.cases if c["name"] != WORKSPACE]
     points = []
     for name in ["full"] + list(acc.models):
@@ -359,7 +393,11 @@ def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows
         sec.text.append(
             f"**Time scaling.** {_label(scaling[0])}'s integral |E| summed over the tests and motors: "
             + "; ".join(f"{k} {v:.0f} counts s" for k, v in totals.items())
-            + " (the default is the first)."
+            + (
+                f" (the comparison runs {used})."
+                if (used := (rows[0]["metrics"].get("provenance") or {}).get("time_scaling"))
+                else "."
+            )
         )
     if budgets is not None:
         sec.text.append("**Budgets.** " + budgets.verdict_text())
@@ -1180,14 +1218,17 @@ def build_report(
     gains_source: str | None = None,
     progress: Callable[[str], None] | None = None,
     studies: tuple[dict, list[str]] = ({}, []),
+    checks: list[Check] | None = None,
 ) -> Report:
-    """Sections from the given results; figures drawn from them (``progress`` is told each section)."""
+    """Sections from the given results; figures drawn from them (``progress`` is told each section);
+    ``checks``: the build's verification, shown first (None: the report alone, nothing verified)."""
     say = progress or (lambda msg: None)
     specs_ops = {s.name: _ops_of(s) for s in study.specs}
     prov = provenance(robot, gains_source, budgets.budgets_source if budgets else None)
     say("model accuracy figures")
     sections = [
-        _summary_section(robot, accuracy, budgets, specs_ops, study, rows),
+        _summary_section(robot, accuracy, budgets, specs_ops, study, rows, checks),
+        *([verification] if (verification := _verification_section(checks)) else []),
         _accuracy_section(robot, accuracy, budgets, specs_ops),
     ]
     if rows:
@@ -1204,6 +1245,7 @@ def build_report(
     sections.append(_provenance_section(prov))
     data = {
         "provenance": prov,
+        "checks": None if checks is None else [{**c.__dict__, "verdict": c.verdict} for c in checks],
         "accuracy": accuracy.to_dict(),
         "simulations": [
             {k: r.get(k) for k in ("test", "controller", "model", "footing", "metrics", "thesis")} for r in rows or []

@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 Runs = list[tuple[str, SimulationResult]]  # (label, simulation) per controller
 
 
-DPI = 90
+DPI = 120  # figures are shown at the page width (1200 px): sharp, legible at 100 % zoom
 # Okabe and Ito's colour-blind-safe palette (yellow last: faint on white), with one marker per
 # colour so that no two series share both
 COLOURS = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000", "#F0E442"]

@@ -24,6 +24,13 @@ class Check:
     detail: str
     gated: bool = True  # False: it ran but had nothing to compare with (reported, never "pass")
 
+    @property
+    def verdict(self) -> str:
+        """ "pass", "FAIL", "skipped" (not run) or "not gated" (ran with nothing to compare with)."""
+        if self.passed is None:
+            return "skipped" if self.gated else "not gated"
+        return "pass" if self.passed else "FAIL"
+
 
 def verify_package(
     package: Path,
