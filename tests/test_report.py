@@ -317,10 +317,9 @@ def test_report_in_a_real_browser(report, tmp_path):
     kept (MODELGEN_TEST_ARTIFACTS, else the test's temporary folder)."""
     import importlib.util
     import os
+    import shutil
 
     from codegen_support import need
-
-    import shutil
 
     chromium = shutil.which(need("chromium"))
     assert chromium is not None
