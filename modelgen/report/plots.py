@@ -12,6 +12,7 @@ from typing import Any
 
 import matplotlib
 import matplotlib.ticker
+from matplotlib.figure import Figure
 
 from modelgen.analysis.accuracy import AccuracyReport
 from modelgen.control import ZoneCoordinates
@@ -55,11 +56,10 @@ def _drawn_texts(fig) -> list:
     ]
 
 
-def text_overlaps(fig) -> list[str]:
+def text_overlaps(fig: Figure) -> list[str]:
     """Pairs of drawn texts whose boxes overlap by more than a pixel each way, as "a | b"."""
-    fig.canvas.draw()
-    renderer = fig.canvas.get_renderer()
-    boxes = [(t.get_text(), t.get_window_extent(renderer)) for t in _drawn_texts(fig)]
+    fig.canvas.draw()  # lays out the texts; each box is then measured with the figure's renderer
+    boxes = [(t.get_text(), t.get_window_extent()) for t in _drawn_texts(fig)]
     out = []
     for i, (a, ba) in enumerate(boxes):
         for b, bb in boxes[i + 1 :]:
