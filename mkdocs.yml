@@ -45,6 +45,7 @@ nav:
       - Robot descriptions: tutorials/own-robot.md
       - An arm from a URDF: tutorials/urdf.md
   - Explanations:
+      - Modelling notes (the SPRINTA's data and decisions): explanations/modelling-notes.md
       - Derivation and its checks: explanations/derivation.md
       - Generated C: explanations/generated-c.md
       - Timing budgets: explanations/budgets.md

@@ -1,4 +1,4 @@
-"""The selectable modelling variants of MODELLING.md section 2 change the model as described."""
+"""The selectable modelling variants of modelling notes, section 2 change the model as described."""
 
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ def test_drive_inertia_cog_only(sprinta, sprinta_ref, states):
     diff = sprinta_ref.mass_matrix(q) - _mass(sprinta.with_variants(drive_inertia="cog_only"), q)
     md2_h = HUMERUS_DRIVE["mass"] * HUMERUS_DRIVE["offset"] ** 2
     md2_f = FOREARM_DRIVE["mass"] * FOREARM_DRIVE["offset"] ** 2
-    assert md2_f == pytest.approx(0.0001836)  # three times the drive's own 0.00006, as MODELLING.md says
+    assert md2_f == pytest.approx(0.0001836)  # 3 x the drive's own 0.00006 (modelling notes, decision 4)
     expected = np.diag([0.0, md2_h, md2_f])
     np.testing.assert_allclose(diff, np.broadcast_to(expected, diff.shape), atol=1e-14)
 

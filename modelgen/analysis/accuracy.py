@@ -11,7 +11,7 @@ torque error tau_simplified - tau_full is split exactly into
 
 and summarised per motor as RMS and max, in N m and as % of the motor's torque limit.
 
-MODELLING.md decision 10 leaves the eq. 96 sparsity pattern and the averaging sample selectable;
+modelling notes, decision 10 leaves the eq. 96 sparsity pattern and the averaging sample selectable;
 :func:`pattern_sample_study` refits eq. 96 for each combination and reports its error.
 """
 
@@ -175,7 +175,7 @@ class AccuracyReport:
             )
         out.append("")
         out.append(
-            "eq. 96 refitted per sparsity pattern and averaging sample (MODELLING.md decision 10): "
+            "eq. 96 refitted per sparsity pattern and averaging sample (modelling notes, decision 10): "
             "RMS torque error per motor (N m)"
         )
         cases = [c["name"] for c in self.cases]

@@ -181,7 +181,7 @@ def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool, 
 def accuracy(robot: str, as_json: bool) -> None:
     """Torque error of each simplified model against the full model: per test trajectory and over a
     workspace sample, split into inertia, Coriolis and gravity terms, and the eq. 96 sparsity-pattern
-    and averaging-sample study (MODELLING.md decision 10)."""
+    and averaging-sample study (modelling notes, decision 10)."""
     from modelgen.pipeline import accuracy_stage, load_inputs
 
     acc = accuracy_stage(load_inputs(_robot(robot)).study())

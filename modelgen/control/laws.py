@@ -366,14 +366,14 @@ def zone_coordinates(robot: Robot, table: dict, source: str, controller: str) ->
     return ZoneCoordinates((terms[0], terms[1]), (labels[0], labels[1]))
 
 
-# How S is compared with Delta (MODELLING.md section 6): the thesis explains eq. 98 with
+# How S is compared with Delta (modelling notes, section 6): the thesis explains eq. 98 with
 # "zone2, i.e. |theta~_i| < Gamma_i and |S_i| > Delta_i"; its figure 33 speaks of lines "distant
 # from the sliding surface by the length Delta", a phase-plane distance.
 ZONE_MEASURES = {
     "sliding_variable": "|S_i| against Delta_i (the thesis's statement of the zones under eq. 98)",
     "phase_plane_distance": "|S_i| / sqrt(1 + lambda_i^2) against Delta_i (figure 33's distance from S = 0)",
 }
-# Where the Psi circle's centre is (MODELLING.md section 6): figure 35's counts are read in the
+# Where the Psi circle's centre is (modelling notes, section 6): figure 35's counts are read in the
 # thesis's resolver zero, which need not be this model's motor-angle zero.
 PSI_PLACEMENTS = {
     "drive_mid_travel": "centre at the gimbal inputs' mid-travel (the middle of each drive's branch), "

@@ -11,9 +11,10 @@ from __future__ import annotations
 import re
 
 # a parenthetical that cites: "(eq. 33)", "(eq. 27-30)", "(thesis chapters 5-6)",
-# "(MODELLING.md decision 10)", "(figures 57-58)", "(thesis eq. 96 and the rigid-average family)"
+# "(modelling notes, decision 10)", "(figures 57-58)", "(thesis eq. 96 and the rigid-average family)"
 _CITING_PARENTHETICAL = re.compile(
-    r"\s*\((?:[^()]*?\b(?:eqs?\.|thesis|MODELLING\.md|decision \d+|figures? \d+|table \d+|section \d)[^()]*)\)",
+    r"\s*\((?:[^()]*?\b(?:eqs?\.|thesis|MODELLING\.md|modelling notes|decision \d+|figures? \d+|table \d+|section \d)"
+    r"[^()]*)\)",
     re.IGNORECASE,
 )
 # "thesis eq. 96: " or "eq. 96: " leading a definition

@@ -212,7 +212,7 @@ class Body(_Strict):
 
 
 class Variants(_Strict):
-    """[variants]: modelling choices where the thesis is ambiguous (MODELLING.md section 2)."""
+    """[variants]: modelling choices where the thesis is ambiguous (modelling notes, section 2)."""
 
     drive_velocity: Literal["motor_shaft", "relative_to_waist"] = "motor_shaft"
     """How a drive body's angular velocity is taken."""

@@ -1,6 +1,6 @@
 """Simplified models (thesis eq. 96 and a "rigid-average" family), fitted to the full model.
 
-MODELLING.md decision 10: the thesis gives the form of its controller-board model but not its
+modelling notes, decision 10: the thesis gives the form of its controller-board model but not its
 constants. They are computed here from the full model over a stated sample:
 
 * constant inertia entries: the average of M(q) over the sample, kept only on the sparsity

@@ -248,7 +248,7 @@ def _accuracy_section(robot, acc: AccuracyReport, budgets, specs_ops) -> Section
             Table(
                 ["sparsity pattern", "fitted on"] + [f"RMS {c['name']} (N m, worst motor)" for c in acc.cases],
                 study_rows,
-                "eq. 96 refitted for each sparsity pattern and averaging sample (MODELLING.md decision 10)",
+                "eq. 96 refitted for each sparsity pattern and averaging sample (modelling notes, decision 10)",
             )
         )
         sec.figures.append(
@@ -697,7 +697,7 @@ def _scaling_table(sec: Section, robot, scaling: list[dict]) -> None:
     """How much the time scaling matters: the study file's controller under each scaling."""
     motors = robot.motor_names
     sec.text.append(
-        "How much the time scaling matters (MODELLING.md section 3): the same controller on every test "
+        "How much the time scaling matters (modelling notes, section 3): the same controller on every test "
         "under each time scaling of the straight segments; the circle runs at a constant rate under all three."
     )
     sec.tables.append(
@@ -1087,7 +1087,7 @@ def _transmission_section(robot, study) -> Section:
     if drives:
         sec.text.append(
             "Gimbal drives: theta = offset + atan(sign tan(gradient) cos u); the bold part of each "
-            "curve is the branch the model uses (MODELLING.md decision 8)."
+            "curve is the branch the model uses (modelling notes, decision 8)."
         )
         sec.figures.append(
             Figure(

@@ -304,7 +304,7 @@ def _scaling_text(options: TrajectoryOptions) -> str:
 def sprinta_test(
     robot: Robot, name: str, options: TrajectoryOptions | None = None, dt: float = DEMAND_PERIOD, cycles: int = 2
 ) -> Trajectory:
-    """One of the three SPRINTA tests of MODELLING.md section 3 (coordinates in mm there)."""
+    """One of the three SPRINTA tests of modelling notes, section 3 (coordinates in mm there)."""
     options = options or TrajectoryOptions()
     scaling = _scaling_text(options)
     motion_end = None
