@@ -18,14 +18,19 @@ def mc_record(sprinta_study, tmp_path_factory):
     return record("montecarlo", sprinta_study, sprinta_study.study_plant.name, summary)
 
 
-def test_report_shows_the_stored_monte_carlo(sprinta, mc_record, tmp_path):
+def test_report_shows_the_stored_monte_carlo(sprinta, sprinta_study, mc_record, tmp_path):
     path = write_record(mc_record, tmp_path / "montecarlo.json")
     records, notes = read_records(tmp_path, sprinta.hash)
     assert notes == [] and set(records) == {"montecarlo"}
     (sec,) = _study_sections(sprinta, records, notes)
     (row,) = mc_record["rows"]
     (cells,) = sec.tables[0].rows
-    assert cells[2] == "2" and cells[3] == "/".join(f"{x:.0f}" for x in row["max_percentiles"]["50"])
+    assert cells[3] == "2" and cells[4] == "/".join(f"{x:.0f}" for x in row["max_percentiles"]["50"])
+    # each controller's bandwidth, read back from the gains its runs had: on the calibrated plant
+    # every law runs at the study's one shared bandwidth
+    shared = sprinta_study.study_plan.experiment.bandwidth
+    assert mc_record["runs"]["footing"] == "shared" and row["bandwidth_rad_s"] == pytest.approx(shared, rel=1e-4)
+    assert cells[2] == f"{shared:.2f}" and f"shared bandwidth of {shared:.2f} rad/s" in sec.text[0]
     assert sec.figures[0].png.startswith(b"\x89PNG")
     assert str(path) in sec.text[0]
 

@@ -10,6 +10,7 @@ about the COG kept), and a fresh encoder-noise seed. Each draw runs every contro
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -18,6 +19,7 @@ import numpy as np
 
 from modelgen.analysis.batch import ResultStore, RunSpec, run_batch, run_spec
 from modelgen.analysis.study import Study
+from modelgen.control import spec as law_spec
 from modelgen.description.plant_file import Friction, PlantProfile
 from modelgen.sim.engines import Engine
 from modelgen.sim.simulation import SimulationConfig
@@ -153,12 +155,17 @@ def step_check(
 
 def summarise(planned: list[tuple[int, RunSpec]], results: list[dict[str, Any]], draws: Draws) -> list[dict]:
     """Per controller and test: percentiles of |E|max and integral |E| per motor, and the share of
-    runs that reached a torque limit or left the error bound."""
+    runs that reached a torque limit or left the error bound; with the controller's feedback
+    bandwidth read back from the gains its runs had (the same for every draw) and their source."""
     groups: dict[tuple[str, str, str], list[dict]] = {}
-    for (_, spec), m in zip(planned, results):
-        groups.setdefault((spec.controller, spec.model, spec.test), []).append(m)
+    gains_of: dict[tuple[str, str, str], RunSpec] = {}
+    for (_, run), m in zip(planned, results):
+        groups.setdefault((run.controller, run.model, run.test), []).append(m)
+        gains_of.setdefault((run.controller, run.model, run.test), run)
     rows = []
     for (controller, model, test), ms in groups.items():
+        run = gains_of[(controller, model, test)]
+        w = law_spec(controller).tuning.bandwidth(json.loads(run.gains_table))
         emax = np.array([m["abs_error_max_counts"] for m in ms])
         eint = np.array([m["abs_error_integral_counts_s"] for m in ms])
         sat = np.array([max(m["torque_saturation_pct"]) > 0 for m in ms])
@@ -169,6 +176,8 @@ def summarise(planned: list[tuple[int, RunSpec]], results: list[dict[str, Any]],
                 "model": model,
                 "test": test,
                 "runs": len(ms),
+                "bandwidth_rad_s": None if w is None else round(w, 4),
+                "gains": run.gains_source,
                 "max_percentiles": {str(p): np.percentile(emax, p, axis=0).round(1).tolist() for p in (5, 50, 95)},
                 "integral_percentiles": {str(p): np.percentile(eint, p, axis=0).round(2).tolist() for p in (5, 50, 95)},
                 "max_samples": emax.round(1).tolist(),

@@ -361,7 +361,9 @@ def montecarlo(
         med = row["max_percentiles"]["50"]
         p95 = row["max_percentiles"]["95"]
         click.echo(
-            f"{row['test']:14s} {row['controller']:12s} {row['model']:10s} |E|max median "
+            f"{row['test']:14s} {row['controller']:12s} {row['model']:10s} "
+            + ("" if row["bandwidth_rad_s"] is None else f"w {row['bandwidth_rad_s']:.1f} rad/s ")
+            + "|E|max median "
             + "/".join(f"{x:.0f}" for x in med)
             + " p95 "
             + "/".join(f"{x:.0f}" for x in p95)

@@ -930,7 +930,7 @@ def _montecarlo_section(robot, rec, budgets=None) -> Section:
         f"payload U(0, {d['payload_kg']:g}) kg, friction x U({1 - d['friction_spread']:g}, "
         f"{1 + d['friction_spread']:g}) per motor, COG U(-{1000 * d.get('cog_spread_m', 0.0):g}, "
         f"{1000 * d.get('cog_spread_m', 0.0):g}) mm per axis and body, an encoder-noise seed per draw. "
-        f"Runs beyond {d['error_bound_counts']:.0f} counts have left the workspace."
+        f"Runs beyond {d['error_bound_counts']:.0f} counts have left the workspace." + _record_footing(rec)
     )
     table = []
     for r in rec["rows"]:
@@ -938,6 +938,7 @@ def _montecarlo_section(robot, rec, budgets=None) -> Section:
             [
                 r["test"],
                 f"{r['controller']} ({r['model']})",
+                _w(r.get("bandwidth_rad_s")),
                 str(r["runs"]),
                 "/".join(_counts(x) for x in r["max_percentiles"]["50"]),
                 "/".join(_counts(x) for x in r["max_percentiles"]["95"]),
@@ -949,7 +950,8 @@ def _montecarlo_section(robot, rec, budgets=None) -> Section:
         )
     sec.tables.append(
         Table(
-            ["test", "controller", "runs", "|E|max median", "|E|max 95th pct", "int |E| median"]
+            ["test", "controller", "feedback bandwidth (rad/s)", "runs", "|E|max median", "|E|max 95th pct"]
+            + ["int |E| median"]
             + ["runs at a torque limit", "median share of samples saturated", "beyond the bound"],
             table,
             "per motor, counts and counts s",
@@ -963,6 +965,20 @@ def _montecarlo_section(robot, rec, budgets=None) -> Section:
         )
     )
     return sec
+
+
+def _record_footing(rec: dict) -> str:
+    """What a stored study's runs were tuned at, from its record (none stated: an older record)."""
+    runs = rec.get("runs")
+    if not runs:
+        return " The record does not state its runs' footing (written before modelgen recorded it)."
+    shared = (
+        f" at one shared bandwidth of {_w(runs['shared_bandwidth_rad_s'])} rad/s" if runs["footing"] == "shared" else ""
+    )
+    return (
+        f" Runs: {runs['footing']} footing{shared}, {runs['time_scaling']} time scaling, gains from "
+        f"{runs['gains']}; each controller's feedback bandwidth is in the table."
+    )
 
 
 def _sensitivity_section(robot, rec, budgets=None) -> Section:
