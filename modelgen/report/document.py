@@ -967,8 +967,9 @@ def _montecarlo_section(robot, rec, budgets=None) -> Section:
     return sec
 
 
-def _record_footing(rec: dict) -> str:
-    """What a stored study's runs were tuned at, from its record (none stated: an older record)."""
+def _record_footing(rec: dict, per_row: bool = False) -> str:
+    """What a stored study's runs were tuned at, from its record (none stated: an older record);
+    ``per_row``: its table states each controller's bandwidth."""
     runs = rec.get("runs")
     if not runs:
         return " The record does not state its runs' footing (written before modelgen recorded it)."
@@ -977,7 +978,7 @@ def _record_footing(rec: dict) -> str:
     )
     return (
         f" Runs: {runs['footing']} footing{shared}, {runs['time_scaling']} time scaling, gains from "
-        f"{runs['gains']}; each controller's feedback bandwidth is in the table."
+        f"{runs['gains']}" + ("; each controller's feedback bandwidth is in the table." if per_row else ".")
     )
 
 
@@ -993,6 +994,7 @@ def _sensitivity_section(robot, rec, budgets=None) -> Section:
         f"From {rec['path']} (`modelgen sensitivity`, plant `{rec['plant']}`): each parameter scaled alone by "
         + ", ".join(f"{f:g}" for f in rec["factors"])
         + " (the Psi circles scale with the radius), every test run on the study plant."
+        + _record_footing(rec)
     )
     sec.tables.append(
         Table(
@@ -1026,6 +1028,7 @@ def _pil_section(robot, rec, budgets=None) -> Section:
         f"From {rec['path']} (`modelgen pil`, plant `{rec['plant']}`): the float32 step on a Cortex-M4F under "
         "QEMU in closed loop with the plant, each sample's instructions counted on the target. "
         + ("Dashed: the budget sweep's worst case of the same step." if sweep else "The budget sweep was not measured.")
+        + _record_footing(rec)
     )
     sec.tables.append(
         Table(
