@@ -407,7 +407,7 @@ def build_key(inputs: Inputs, out: Path, budgets: bool) -> dict[str, Any]:
         except OSError:
             return None
 
-    packages = ("casadi", "sympy", "numpy", "scipy", "matplotlib", "jinja2", "pydantic")
+    packages = ("casadi", "sympy", "numpy", "scipy", "matplotlib", "plotly", "jinja2", "pydantic")
     return {
         "description": inputs.robot.hash,
         "source": str(inputs.robot.source),

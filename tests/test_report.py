@@ -179,7 +179,11 @@ def test_html_is_self_contained_with_the_same_figures(report):
     for src in srcs:
         assert src.startswith("data:image/png;base64,")
         assert base64.b64decode(src.split(",", 1)[1]) in files
-    assert "http://" not in html and "https://" not in html and "<script" not in html
+    # self-contained: the one library script and the plot calls are inline, nothing is fetched
+    assert not re.search(r"<(script|img|link|iframe)[^>]*\s(src|href)=\"?https?:", html)
+    assert not re.search(r"<script[^>]*\ssrc=", html)
+    plots = re.findall(r'<div class="plot" id="([\w-]+)"></div>', html)
+    assert len(plots) == 3 and html.count("<script>") == 1 + len(plots)
 
 
 def test_report_states_its_provenance(report, sprinta):
@@ -271,7 +275,7 @@ def test_primary_comparison_runs_every_law_at_one_shared_bandwidth(report, sprin
 def test_no_user_text_becomes_html_in_either_page():
     """Issue 24: a hostile robot title, section text, table cell, caption and description path reach
     the HTML escaped and the Markdown with every tag-opening '<' neutralised."""
-    from modelgen.report.document import Report, Section, Table
+    from modelgen.report.document import Interactive, Report, Section, Table
 
     evil = "<img src=x onerror=alert(7)>"
     prov = {
@@ -287,6 +291,9 @@ def test_no_user_text_becomes_html_in_either_page():
                 f"title {evil}",
                 text=[f"text {evil} and `code {evil}` and a < b"],
                 tables=[Table([evil], [[evil]], evil)],
+                interactive=[
+                    Interactive(f'x"{evil}', evil, {"data": [{"name": f"</script>{evil}<!--"}], "layout": {}})
+                ],
             )
         ],
         {"provenance": prov},
@@ -295,6 +302,9 @@ def test_no_user_text_becomes_html_in_either_page():
     files = report.files()
     html, md = files["report.html"].decode(), files["report.md"].decode()
     assert "<img" not in html and "onerror=alert(7)&gt;" in html and "&lt;img" in html
+    # a plot's data and id stay inside its script: no "</script>" or "<!--" of the user's, no quote
+    assert html.count("</script>") == 2 and "<!--" not in html.split("<body>", 1)[1]
+    assert 'id="plot-x__img_src_x_onerror_alert_7__"' in html
     assert "<img" not in md and md.count("&lt;img") >= 6
     assert "a < b" in md  # a comparison stays readable
 
@@ -344,6 +354,12 @@ def test_report_in_a_real_browser(report, tmp_path):
                 "() => Array.from(document.images).map(i => [i.alt, i.complete && i.naturalWidth > 0])"
             )
             assert len(images) >= 20 and all(ok for _, ok in images), [a for a, ok in images if not ok]
+            # every interactive figure drawn by the embedded Plotly: its panels and one trace per run and motor
+            plots = page.evaluate(
+                """() => Array.from(document.querySelectorAll('div.plot')).map(d => [d.id,
+                       d.querySelectorAll('svg.main-svg').length, d.querySelectorAll('.scatterlayer .trace').length])"""
+            )
+            assert len(plots) == 3 and all(svgs > 0 and traces == 9 for _, svgs, traces in plots), plots
             summary = page.evaluate(
                 """() => { const h = Array.from(document.querySelectorAll('h2')).find(e => e.textContent === 'Summary');
                            const p = h.nextElementSibling; return [h.getBoundingClientRect().top,

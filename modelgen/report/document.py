@@ -15,6 +15,7 @@ import datetime as _dt
 import json
 import math
 import platform
+import re
 import subprocess
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -55,12 +56,33 @@ class Figure:
 
 
 @dataclass
+class Interactive:
+    """A figure the HTML page draws with Plotly (its JavaScript embedded once, no network), for a
+    reader to zoom and read values off; the Markdown page has the PNG of the same data."""
+
+    name: str  # unique in the page
+    caption: str
+    spec: dict  # Plotly's {"data": [...], "layout": {...}}
+
+    @property
+    def element_id(self) -> str:
+        # a test's name is the user's (a CSV file name): only id-safe characters reach the page
+        return "plot-" + re.sub(r"[^A-Za-z0-9_-]", "_", self.name)
+
+    @property
+    def spec_json(self) -> str:
+        # inside a <script>: no "</" or "<!--" may close or comment it out (user text is in the names)
+        return json.dumps(self.spec, separators=(",", ":")).replace("<", "\\u003c")
+
+
+@dataclass
 class Section:
     title: str
     level: int = 2
     text: list[str] = field(default_factory=list)
     tables: list[Table] = field(default_factory=list)
     figures: list[Figure] = field(default_factory=list)
+    interactive: list[Interactive] = field(default_factory=list)
 
 
 def _v(x) -> str:
@@ -775,6 +797,14 @@ def _test_figures(robot, study, rows: list[ComparisonRow], test: str, zoned, zon
     tr = study.trajectory(test, study.experiment_scaling(study.study_plant))
     s = Section(f"Test `{test}`", level=3)
     s.text.append(tr.description)
+    s.interactive.append(
+        Interactive(
+            f"{test}_errors",
+            "Position errors (encoder counts), interactive: drag to zoom, double-click to reset, click a "
+            "legend entry to hide a controller",
+            plots.position_errors_spec(test, runs, robot.motor_names, cpr),
+        )
+    )
     figs = [
         Figure(
             f"{test}_motors.png",
@@ -1185,17 +1215,36 @@ class Report:
         md = environment("report")
         md.finalize = _markdown_safe
         md.filters["code"] = _markdown_safe
-        ctx = {"title": self.title, "sections": self.sections, "provenance": self.data["provenance"]}
+        interactive = any(s.interactive for s in self.sections)
+        ctx = {
+            "title": self.title,
+            "sections": self.sections,
+            "provenance": self.data["provenance"],
+            "plotly": interactive,
+        }
         texts = {
             "report.md": md.get_template("report.md.j2").render(ctx),
             "report.html": html.get_template("report.html.j2").render(ctx),
             "report.json": json.dumps(self.data, indent=2, sort_keys=True, default=_json_default) + "\n",
         }
         out = {name: cited(text, self.cites_thesis).encode() for name, text in texts.items()}
+        if interactive:  # the library goes in after the citation filter, which must not touch its code
+            out["report.html"] = out["report.html"].replace(PLOTLY_SLOT.encode(), _plotly_js().encode(), 1)
         for s in self.sections:
             for f in s.figures:
                 out[f"figures/{f.name}"] = f.png
         return out
+
+
+PLOTLY_SLOT = "/* modelgen: plotly.js */"
+
+
+def _plotly_js() -> str:
+    import plotly.offline
+
+    js: str = plotly.offline.get_plotlyjs()
+    assert "</script" not in js.lower()
+    return js
 
 
 def _markdown_safe(value: Any) -> Any:

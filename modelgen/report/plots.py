@@ -301,6 +301,45 @@ def position_errors(test: str, runs: Runs, motor_names: list[str], cpr: np.ndarr
     return _png(fig)
 
 
+INTERACTIVE_POINTS = 2000  # per trace at most: a page of three tests stays a few MB
+
+
+def position_errors_spec(test: str, runs: Runs, motor_names: list[str], cpr: np.ndarray) -> dict[str, Any]:
+    """The data of :func:`position_errors` as a Plotly figure (one stacked panel per motor, one trace
+    per run and motor, every k-th sample so a trace has at most INTERACTIVE_POINTS)."""
+    n = len(motor_names)
+    data = []
+    for k, (label, res) in enumerate(runs):
+        step = max(1, -(-len(res.t) // INTERACTIVE_POINTS))
+        for i in range(n):
+            e = (res.q_demand[::step, i] - res.q[::step, i]) * cpr[i]
+            data.append(
+                {
+                    "type": "scattergl" if len(e) > 5000 else "scatter",
+                    "mode": "lines",
+                    "x": np.round(res.t[::step], 5).tolist(),
+                    "y": np.round(e, 2).tolist(),
+                    "name": label,
+                    "legendgroup": label,
+                    "showlegend": i == 0,
+                    "line": {"color": COLOURS[k % len(COLOURS)], "width": 1.2},
+                    "xaxis": "x",
+                    "yaxis": "y" if i == 0 else f"y{i + 1}",
+                }
+            )
+    layout: dict[str, Any] = {
+        "title": {"text": f"{test}: position error E = q_d - q"},
+        "height": 220 * n + 80,
+        "margin": {"l": 70, "r": 20, "t": 50, "b": 40},
+        "grid": {"rows": n, "columns": 1, "pattern": "coupled"},
+        "xaxis": {"title": {"text": "t (s)"}},
+        "legend": {"orientation": "h", "y": -0.08},
+    }
+    for i, m in enumerate(motor_names):
+        layout["yaxis" if i == 0 else f"yaxis{i + 1}"] = {"title": {"text": f"{m} (counts)"}}
+    return {"data": data, "layout": layout}
+
+
 def torque_demands(test: str, runs: Runs, motor_names: list[str], limits: np.ndarray, units: list[str]) -> bytes:
     """``units``: each motor's torque unit (N m, or N for a linear motor)."""
     n = len(motor_names)
