@@ -25,6 +25,7 @@ sys.path.insert(0, str(ROOT))
 import codegen as codegen_bench  # noqa: E402
 import derive as derive_bench  # noqa: E402
 import m4_peers  # noqa: E402
+import report as report_bench  # noqa: E402
 import simulate as simulate_bench  # noqa: E402
 
 
@@ -171,6 +172,21 @@ def rows(quick: bool, suite: bool = False) -> list[tuple]:
                     capture_output=True,
                 )
                 out.append(("build", f"modelgen build sprinta, {what}", time.perf_counter() - t0, "s", None, None))
+    if not quick:
+        rep = report_bench.measure("sprinta")
+        out.append(("report", "modelgen report sprinta", rep["report_s"], "s", None, None))
+        out.append(
+            (
+                "report",
+                "report.html size (27 PNG figures, plotly.js, 3 interactive plots)",
+                rep["html_mb"],
+                "MB",
+                None,
+                None,
+            )
+        )
+        out.append(("report", "Chromium: first contentful paint", rep["first_contentful_paint_ms"], "ms", None, None))
+        out.append(("report", "Chromium: every Plotly figure drawn", rep["plots_drawn_ms"], "ms", None, None))
     if suite:
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "auto"], cwd=ROOT.parent, check=False)

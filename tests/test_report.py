@@ -183,7 +183,7 @@ def test_html_is_self_contained_with_the_same_figures(report):
     assert not re.search(r"<(script|img|link|iframe)[^>]*\s(src|href)=\"?https?:", html)
     assert not re.search(r"<script[^>]*\ssrc=", html)
     plots = re.findall(r'<div class="plot" id="([\w-]+)"></div>', html)
-    assert len(plots) == 3 and html.count("<script>") == 1 + len(plots)
+    assert len(plots) == 3 and html.count("<script>") == 2  # the library, then the plots' data
 
 
 def test_report_states_its_provenance(report, sprinta):
@@ -303,7 +303,7 @@ def test_no_user_text_becomes_html_in_either_page():
     html, md = files["report.html"].decode(), files["report.md"].decode()
     assert "<img" not in html and "onerror=alert(7)&gt;" in html and "&lt;img" in html
     # a plot's data and id stay inside its script: no "</script>" or "<!--" of the user's, no quote
-    assert html.count("</script>") == 2 and "<!--" not in html.split("<body>", 1)[1]
+    assert html.count("</script>") == 2 and html.split("<body>", 1)[1].count("<!--") == 1  # the template's
     assert 'id="plot-x__img_src_x_onerror_alert_7__"' in html
     assert "<img" not in md and md.count("&lt;img") >= 6
     assert "a < b" in md  # a comparison stays readable
