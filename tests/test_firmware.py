@@ -14,6 +14,7 @@ import pytest
 from codegen_support import GENERATED, need
 
 HOOKS = Path(__file__).parent / "data" / "firmware_hooks.c"
+TUTORIAL = Path(__file__).resolve().parents[1] / "docs" / "tutorials" / "firmware-qemu.md"
 QEMU_HZ = 25_000_000  # the mps2-an386's SysTick clock in QEMU
 
 
@@ -112,3 +113,32 @@ def test_cmake_builds_the_example(tmp_path):
     )
     subprocess.run([cmake, "--build", str(build)], check=True, capture_output=True)
     assert (build / "sprinta_firmware").is_file()
+
+
+def test_the_tutorial_runs_as_written(tmp_path):
+    """docs/tutorials/firmware-qemu.md: its board file is the hooks these tests use, and its
+    commands, run in an empty folder, build the example and close the loop under QEMU."""
+    import shlex
+    import sys
+
+    need("arm-none-eabi-gcc")
+    need("qemu-system-arm")
+    page = TUTORIAL.read_text()
+    blocks: dict[str, list[str]] = {}
+    for title, text in re.findall(r'```\w+ title="([^"]+)"\n(.*?)\n```', page, re.S):
+        blocks.setdefault(title, []).append(text)
+    board = "\n\n".join(blocks["board_sim.c"]) + "\n"
+    assert board == HOOKS.read_text()
+    (tmp_path / "board_sim.c").write_text(board)
+    commands = [shlex.split(line) for b in re.findall(r"```sh\n(.*?)\n```", page, re.S) for line in b.splitlines()]
+    assert [c[0] for c in commands] == ["modelgen", "make", "qemu-system-arm"]
+    out = ""
+    for c in commands:
+        argv = [sys.executable, "-m", "modelgen.cli", *c[1:]] if c[0] == "modelgen" else c
+        proc = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, (c, proc.stdout[-2000:], proc.stderr[-2000:])
+        out = proc.stdout + proc.stderr
+    m = re.search(r"samples 300 error_at_150_urad (-?\d+) error_end_urad (-?\d+) max_command (\d+)", out)
+    assert m, out
+    at_ramp_end, at_end, max_command = map(int, m.groups())
+    assert at_end < 0.25 * at_ramp_end and 0 < max_command <= 2047
