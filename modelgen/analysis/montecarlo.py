@@ -157,14 +157,11 @@ def summarise(planned: list[tuple[int, RunSpec]], results: list[dict[str, Any]],
     """Per controller and test: percentiles of |E|max and integral |E| per motor, and the share of
     runs that reached a torque limit or left the error bound; with the controller's feedback
     bandwidth read back from the gains its runs had (the same for every draw) and their source."""
-    groups: dict[tuple[str, str, str], list[dict]] = {}
-    gains_of: dict[tuple[str, str, str], RunSpec] = {}
+    groups: dict[tuple[str, str, str], tuple[RunSpec, list[dict]]] = {}
     for (_, run), m in zip(planned, results):
-        groups.setdefault((run.controller, run.model, run.test), []).append(m)
-        gains_of.setdefault((run.controller, run.model, run.test), run)
+        groups.setdefault((run.controller, run.model, run.test), (run, []))[1].append(m)
     rows = []
-    for (controller, model, test), ms in groups.items():
-        run = gains_of[(controller, model, test)]
+    for (controller, model, test), (run, ms) in groups.items():
         w = law_spec(controller).tuning.bandwidth(json.loads(run.gains_table))
         emax = np.array([m["abs_error_max_counts"] for m in ms])
         eint = np.array([m["abs_error_integral_counts_s"] for m in ms])

@@ -122,6 +122,7 @@ def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool, 
 
     from modelgen.pipeline import build as run_build
     from modelgen.pipeline import build_key, check_writable, load_inputs, store_build, stored_build, write_build
+    from modelgen.verify.package import unchecked_text, verdict_counts
 
     inputs = load_inputs(_robot(robot), gains)  # bad data files fail here, before anything is computed
     r = inputs.robot
@@ -168,11 +169,11 @@ def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool, 
     if not res.passed:
         con.print("[red]build FAILED: a check did not pass (see above)")
         sys.exit(1)
-    passed = sum(c.passed is True for c in res.checks)
-    ungated = sum(c.passed is None and not c.gated for c in res.checks)
-    skipped = sum(c.passed is None and c.gated for c in res.checks)
-    rest = "".join(f", {k} {w}" for k, w in ((ungated, "not gated"), (skipped, "skipped")) if k)
-    con.print(f"[green]build passed: {passed} of {len(res.checks)} checks passed, none failed{rest}")
+    counts = verdict_counts(res.checks)
+    con.print(
+        f"[green]build passed: {counts['pass']} of {len(res.checks)} checks passed, none failed"
+        + unchecked_text(counts)
+    )
 
 
 @main.command()

@@ -33,7 +33,7 @@ from modelgen.description import Feedforward, Robot
 from modelgen.description.citations import cited
 from modelgen.templates import environment
 from modelgen.verify.budgets import BudgetReport
-from modelgen.verify.package import Check
+from modelgen.verify.package import Check, unchecked_text, verdict_counts
 
 
 @dataclass
@@ -317,12 +317,12 @@ def _summary_section(robot, acc: AccuracyReport, budgets, specs_ops, study, rows
             "without compiling or verifying the C; `modelgen build` runs the checks and lists them here."
         )
     else:
-        counts = {v: sum(c.verdict == v for c in checks) for v in ("pass", "FAIL", "not gated", "skipped")}
+        counts = verdict_counts(checks)
         failed = [c.name for c in checks if c.verdict == "FAIL"]
         sec.text.append(
             f"**Checks.** {counts['pass']} of {len(checks)} passed, {counts['FAIL']} failed"
             + (f" ({', '.join(failed)})" if failed else "")
-            + "".join(f", {n} {v}" for v, n in counts.items() if v in ("not gated", "skipped") and n)
+            + unchecked_text(counts)
             + "; each comparison, its tolerance and its worst case are under Verification."
         )
     tests = [c["name"] for c in acc.cases if c["name"] != WORKSPACE]
@@ -1221,6 +1221,7 @@ class Report:
             "sections": self.sections,
             "provenance": self.data["provenance"],
             "plotly": interactive,
+            "plotly_slot": PLOTLY_SLOT,
         }
         texts = {
             "report.md": md.get_template("report.md.j2").render(ctx),

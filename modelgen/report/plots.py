@@ -58,7 +58,7 @@ def _drawn_texts(fig) -> list:
 
 def text_overlaps(fig: Figure) -> list[str]:
     """Pairs of drawn texts whose boxes overlap by more than a pixel each way, as "a | b"."""
-    fig.canvas.draw()  # lays out the texts; each box is then measured with the figure's renderer
+    fig.draw_without_rendering()  # lays the texts out (no raster: savefig draws the pixels once)
     boxes = [(t.get_text(), t.get_window_extent()) for t in _drawn_texts(fig)]
     out = []
     for i, (a, ba) in enumerate(boxes):
@@ -71,7 +71,7 @@ def text_overlaps(fig: Figure) -> list[str]:
 
 
 def _png(fig) -> bytes:
-    # a figure whose labels overlap says so in its own file (report.json lists it; tests fail on it)
+    # a figure whose labels overlap says so in its own file (png_overlaps reads it; tests fail on it)
     metadata: dict[str, str | None] = {"Software": None}
     overlaps = text_overlaps(fig)
     if overlaps:
@@ -291,12 +291,18 @@ def motor_tracking(test: str, runs: Runs, motor_names: list[str], units: list[st
     return _png(fig)
 
 
+def error_counts(res: SimulationResult, cpr: np.ndarray) -> np.ndarray:
+    """E = q_d - q per sample and motor, in encoder counts."""
+    return (res.q_demand - res.q) * cpr
+
+
 def position_errors(test: str, runs: Runs, motor_names: list[str], cpr: np.ndarray) -> bytes:
     n = len(motor_names)
     fig, axes = _runs_axes(n, f"{test}: position error E = q_d - q", [f"{m} (counts)" for m in motor_names])
+    errors = [error_counts(res, cpr) for _, res in runs]
     for i, ax in enumerate(axes):
         for k, (label, res) in enumerate(runs):
-            ax.plot(res.t, (res.q_demand[:, i] - res.q[:, i]) * cpr[i], color=COLOURS[k], lw=0.8, label=label)
+            ax.plot(res.t, errors[k][:, i], color=COLOURS[k], lw=0.8, label=label)
     axes[0].legend(fontsize=7, ncol=len(runs))
     return _png(fig)
 
@@ -311,14 +317,15 @@ def position_errors_spec(test: str, runs: Runs, motor_names: list[str], cpr: np.
     data = []
     for k, (label, res) in enumerate(runs):
         step = max(1, -(-len(res.t) // INTERACTIVE_POINTS))
+        t = np.round(res.t[::step], 5).tolist()
+        errors = error_counts(res, cpr)[::step]
         for i in range(n):
-            e = (res.q_demand[::step, i] - res.q[::step, i]) * cpr[i]
             data.append(
                 {
-                    "type": "scattergl" if len(e) > 5000 else "scatter",
+                    "type": "scatter",
                     "mode": "lines",
-                    "x": np.round(res.t[::step], 5).tolist(),
-                    "y": np.round(e, 2).tolist(),
+                    "x": t,
+                    "y": np.round(errors[:, i], 2).tolist(),
                     "name": label,
                     "legendgroup": label,
                     "showlegend": i == 0,

@@ -32,6 +32,19 @@ class Check:
         return "pass" if self.passed else "FAIL"
 
 
+VERDICTS = ("pass", "FAIL", "not gated", "skipped")
+
+
+def verdict_counts(checks: list[Check]) -> dict[str, int]:
+    """How many checks have each verdict, in VERDICTS order."""
+    return {v: sum(c.verdict == v for c in checks) for v in VERDICTS}
+
+
+def unchecked_text(counts: dict[str, int]) -> str:
+    """ ", 1 not gated, 2 skipped": the checks that did not pass or fail, for a summary line."""
+    return "".join(f", {counts[v]} {v}" for v in ("not gated", "skipped") if counts[v])
+
+
 def verify_package(
     package: Path,
     robot: Robot,
