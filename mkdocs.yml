@@ -69,3 +69,4 @@ nav:
           - Study (ROBOT.study.toml): formats/study.md
           - Plant (ROBOT.plant.toml): formats/plant.md
           - Budgets (ROBOT.budgets.toml): formats/budgets.md
+          - Firmware target (targets/NAME.toml): formats/target.md

@@ -13,7 +13,7 @@ Each function is the CasADi graph modelgen prints its C from (``DerivedModel.spe
   types (``sinf``, ``f`` literals), the SymPyBotics-style flow; once as printed (``powf(x, 2)``)
   and once after SymPy's own rewritings (``create_expand_pow_optimization(4)``, ``optims_c99``).
 All are cross-compiled with the package's flags (modelgen.verify.budgets.M4_FLAGS), called through
-identical wrappers by the budget harness (templates/m4/budget_main.c.j2) over the same float32
+identical wrappers by the budget harness (templates/bare_metal/budget_main.c.j2) over the same float32
 sweep, counted exactly under QEMU -icount and traced for estimated cycles (modelgen.verify.cycles).
 The peers' sin and cos are newlib's sinf/cosf; modelgen's are its bounded-range kernel. Before it
 is counted, each peer is compiled for the host and checked against CasADi's double evaluation.

@@ -24,7 +24,7 @@ from modelgen.analysis.study import RunRequest, Study
 from modelgen.codegen import PRECISIONS, package_files
 from modelgen.codegen import write_package as _write_package
 from modelgen.control import Controller, build_controllers, registry
-from modelgen.description import Gains, Robot, load_gains, load_robot, load_study
+from modelgen.description import DEFAULT_TARGET, Gains, Robot, firmware_target, load_gains, load_robot, load_study
 from modelgen.description.plant_file import PlantProfile
 from modelgen.errors import ModelgenError
 from modelgen.model.bundle import DerivedModel
@@ -44,16 +44,22 @@ def controllers(derived: DerivedModel, gains: Gains) -> list[Controller]:
 
 
 def generate(
-    derived: DerivedModel, gains: Gains | None = None, precision: str = "both", trig: str = "kernel"
+    derived: DerivedModel,
+    gains: Gains | None = None,
+    precision: str = "both",
+    trig: str = "kernel",
+    target: str = DEFAULT_TARGET,
 ) -> dict[str, bytes]:
     """The firmware package's files: the model functions and, with ``gains``, the controllers
-    (``trig``: sin and cos of both builds, "kernel" or "libm")."""
+    (``trig``: sin and cos of both builds, "kernel" or "libm"; ``target``: the processor the
+    firmware example and the build files' cross flags are for)."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}")
     if trig not in ("kernel", "libm"):
         raise ValueError("trig must be kernel or libm")
     ctls = controllers(derived, gains) if gains is not None else []
-    return package_files(derived.robot, derived.specs, ctls, gains.source if gains else None, precision, trig)
+    firmware_target(target)  # a clear error for an unknown name
+    return package_files(derived.robot, derived.specs, ctls, gains.source if gains else None, precision, trig, target)
 
 
 def write_package(files: dict[str, bytes], out_dir: str | Path) -> Path:
@@ -97,14 +103,18 @@ def run_engine(
     plant: PlantProfile | None = None,
     time_scaling: str | None = None,
     gains_given: bool = False,
+    target: str = DEFAULT_TARGET,
 ) -> SimulationResult:
     """One run of ``modelgen simulate``: ``controller`` on ``trajectory`` on ``plant`` (default the
     study's plant profile) by ``engine``, with the experiment's gains and time scaling on a calibrated
-    plant unless the caller gave its own gains (``gains_given``: the study's data file is the user's)."""
+    plant unless the caller gave its own gains (``gains_given``: the study's data file is the user's);
+    the ``pil`` engine runs the step on the firmware ``target``."""
     engine = Engine.parse(engine)
     config = config or SimulationConfig()
     plant = plant or study.plant_file.profile(None)
     scaling = time_scaling or study.experiment_scaling(plant)
+    if target != DEFAULT_TARGET and engine is not Engine.PIL:
+        raise ModelgenError(f"--target {target}: only the pil engine runs on a firmware target (got --engine {engine})")
     if engine is not Engine.PYTHON and (model_scale != 1.0 or gains_given):
         raise ModelgenError(
             f"--engine {engine}: runs the generated controllers, whose gains and model are built in "
@@ -116,7 +126,7 @@ def run_engine(
     if engine in GENERATED_F32:
         from modelgen.analysis.pil import generated_step_run
 
-        return generated_step_run(study, controller, trajectory, engine, model, config, plant, scaling)
+        return generated_step_run(study, controller, trajectory, engine, model, config, plant, scaling, target)
     from modelgen.analysis.c_engine import run_in_c, step_package
 
     gains = study.experiment_gains(plant)

@@ -1,7 +1,8 @@
 """The Jinja2 templates modelgen renders, shipped inside the package as ``modelgen.templates``.
 
-``c/``: the firmware package and the C closed loop; ``m4/``: the Cortex-M4F budget harness (with
-its start-up code and linker script); ``report/``: the report pages.
+``c/``: the firmware package and the C closed loop; ``bare_metal/``: the budget and PIL harnesses
+and the start-up code and linker script rendered from a firmware target's data; ``report/``: the
+report pages.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from importlib.resources.abc import Traversable
 
 import jinja2
 
-KINDS = ("c", "m4", "report")
+KINDS = ("c", "bare_metal", "report")
 
 
 def c_comment_text(value: object) -> str:
@@ -41,5 +42,5 @@ def environment(kind: str, autoescape: bool | Callable[[str | None], bool] = Fal
 
 
 def resource(kind: str, name: str) -> Traversable:
-    """A file shipped beside the templates (the M4 harness's start-up code and linker script)."""
+    """A file shipped beside the templates."""
     return resources.files("modelgen.templates") / kind / name

@@ -22,6 +22,7 @@ SLOW_TESTS = (
     "tests/test_n_joints.py::test_every_law_for_a_six_joint_arm",
     "tests/test_own_robot.py::",
     "tests/test_pil.py::",
+    "tests/test_targets.py::test_pil_of_controller2_on_each_target_equals_the_host_loop",
     "tests/test_records.py::test_report_shows_the_pil_instruction_counts",
     "tests/test_report.py::",
     "tests/test_zero_terms.py::test_a_zero_gravity_arm_through_derive_generate_and_build",
@@ -30,7 +31,7 @@ SLOW_TESTS = (
 )
 SLOW_FIXTURES = {"sprinta_build", "sprinta_direct_model", "chapter5", "builds"}
 MODULE_MARKERS = {
-    "qemu": ("test_budgets", "test_cycles", "test_firmware", "test_pil", "test_records"),
+    "qemu": ("test_budgets", "test_cycles", "test_firmware", "test_pil", "test_records", "test_targets"),
     "dask": ("test_batch", "test_cli_arguments", "test_user_trajectory"),
     "gates": ("test_budgets",),
 }

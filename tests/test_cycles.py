@@ -8,10 +8,10 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from modelgen.templates import resource
 
+from modelgen.codegen.board import linker_script, startup_source
 from modelgen.verify import cycles
-from modelgen.verify.budgets import M4_FLAGS
+from modelgen.verify.budgets import DEFAULT, M4_FLAGS
 
 DATA = Path(__file__).parent / "data"
 
@@ -59,8 +59,8 @@ def kernel_calls(tmp_path_factory):
         pytest.fail("arm-none-eabi-gcc and qemu-system-arm are installed by .ci/run (scripts/install-tools)")
     work = tmp_path_factory.mktemp("kernels")
     (work / "main.c").write_text(MAIN)
-    for f in ("startup.c", "link.ld"):
-        (work / f).write_bytes(resource("m4", f).read_bytes())
+    (work / "startup.c").write_text(startup_source(DEFAULT))
+    (work / "link.ld").write_text(linker_script(DEFAULT))
     elf = work / "kernels.elf"
     subprocess.run(
         [

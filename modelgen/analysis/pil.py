@@ -1,5 +1,5 @@
 """Closed-loop runs whose torques come from the generated float32 C step, on the host
-(``host-f32``) or on a Cortex-M4F under QEMU (``pil``), with the study's plant in Python
+(``host-f32``) or on a firmware target under QEMU (``pil``; the Cortex-M4F by default), with the study's plant in Python
 (:mod:`modelgen.verify.pil` has the two engines). The controller runs with the gains built into
 the package (the data file's), as firmware would."""
 
@@ -13,6 +13,7 @@ import numpy as np
 
 from modelgen.analysis.study import RunRequest, Study
 from modelgen.codegen import package_files, write_package
+from modelgen.description import DEFAULT_TARGET, firmware_target
 from modelgen.sim.engines import GENERATED_F32, Engine
 from modelgen.sim.simulation import SimulationConfig, SimulationResult, Stepper
 from modelgen.verify.pil import HostStep, PilStep, build_pil
@@ -27,9 +28,11 @@ def generated_step_run(
     config: SimulationConfig = SimulationConfig(),
     plant: Any = None,
     time_scaling: str | None = None,
+    target: str = DEFAULT_TARGET,
 ) -> SimulationResult:
-    """One run; with ``engine="pil"`` its metrics gain ``pil_step_instructions`` (max, mean, min and
-    the count of every sample's step, Cortex-M4F instructions)."""
+    """One run; with ``engine="pil"`` on the firmware ``target`` its metrics gain
+    ``pil_step_instructions`` (max, mean, min and the count of every sample's step, the target's
+    instructions) and its provenance names the target."""
     engine = Engine.parse(engine)
     if engine not in GENERATED_F32:
         raise ValueError(f"engine must be one of {', '.join(GENERATED_F32)}")
@@ -46,11 +49,14 @@ def generated_step_run(
         if engine is Engine.HOST_F32:
             host = HostStep(package, robot.name, ctl.c_name, robot.n, len(ctl.parameters), ctl.n_state, Path(tmp) / "h")
             return run(host)
-        elf = build_pil(package, robot.name, ctl.c_name, robot.n, Path(tmp) / "pil")
-        with PilStep(elf, robot.n) as target:
-            res = run(target)
-        counts = np.array(target.instructions)
+        board = firmware_target(target)
+        elf = build_pil(package, robot.name, ctl.c_name, robot.n, Path(tmp) / "pil", board)
+        with PilStep(elf, robot.n, board) as on_target:
+            res = run(on_target)
+        counts = np.array(on_target.instructions)
+        res.metrics["provenance"]["target"] = board.name
         res.metrics["pil_step_instructions"] = {
+            "target": board.name,
             "max": int(counts.max()),
             "mean": round(float(counts.mean()), 1),
             "min": int(counts.min()),
@@ -61,7 +67,11 @@ def generated_step_run(
 
 
 def pil_study(
-    study: Study, controllers: list[tuple[str, str]], tests: tuple[str, ...] | None = None, plant: Any = None
+    study: Study,
+    controllers: list[tuple[str, str]],
+    tests: tuple[str, ...] | None = None,
+    plant: Any = None,
+    target: str = DEFAULT_TARGET,
 ) -> dict[str, Any]:
     """Every controller on every test in the loop with the target: each sample's step instructions
     along the real motion (the body of a ``pil`` study record)."""
@@ -70,7 +80,15 @@ def pil_study(
     for test in tests or study.study_plan.tests:
         for name, model in controllers:
             res = generated_step_run(
-                study, name, test, Engine.PIL, model, study.comparison_config, plant, study.experiment_scaling(plant)
+                study,
+                name,
+                test,
+                Engine.PIL,
+                model,
+                study.comparison_config,
+                plant,
+                study.experiment_scaling(plant),
+                target,
             )
             counts = res.metrics["pil_step_instructions"]
             ctl = study.controller(name, model)
@@ -81,6 +99,7 @@ def pil_study(
                     "model": model,
                     "c_name": ctl.c_name,
                     "sample_period": ctl.sample_period,
+                    "target": target,
                     **counts,
                 }
             )

@@ -13,7 +13,9 @@ from modelgen.cli.common import (
     gains_option,
     main,
     robot_argument,
+    target_option,
 )
+from modelgen.errors import ModelgenError
 
 
 class _RichStages:
@@ -263,8 +265,14 @@ def report(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool,
     default=None,
     help="also write a budget data file tightened to these measurements (+3 % M4, +20 % host)",
 )
+@target_option(allow_all=True, what="measured")
 def budget(
-    robot: str, package_dir: str | None, budgets_file: str | None, out_file: str | None, write_budgets: str | None
+    robot: str,
+    package_dir: str | None,
+    budgets_file: str | None,
+    out_file: str | None,
+    write_budgets: str | None,
+    target: str,
 ) -> None:
     """Measure ROBOT's generated C against its timing budgets and print the table.
 
@@ -272,33 +280,57 @@ def budget(
     Cortex-M4F instructions per call of the float32 build under qemu-system-arm (worst case and
     mean over a sweep of inputs, with microseconds at the stated clock and the share of the
     sample period), host instructions per call under callgrind, and ns per call from the bench
-    main (reported only). Exits 1 when a budget is exceeded or a measure could not be made."""
+    main (reported only). Exits 1 when a budget is exceeded or a measure could not be made.
+
+    Another --target (or all) counts the instructions of every build the target makes on its QEMU
+    machine (cycles where it has a cycle model), written to build/ROBOT/budgets-TARGET.json: reported,
+    not gated; the default target's table is the gated one."""
     import tempfile
     from pathlib import Path
 
     from modelgen import api
+    from modelgen.description import DEFAULT_TARGET, targets
     from modelgen.fileio import write_file_atomically
     from modelgen.pipeline import load_inputs
     from modelgen.verify.budgets import measure
+    from modelgen.verify.target_budgets import measure_targets
 
+    names = list(targets()) if target == "all" else [target]
+    others = [n for n in names if n != DEFAULT_TARGET]
+    if write_budgets and DEFAULT_TARGET not in names:
+        raise ModelgenError(f"--write-budgets: budget files gate the default target ({DEFAULT_TARGET}) only")
+    if out_file and len(names) > 1:
+        raise ModelgenError("--out: one file per target; with --target all the tables go to build/ROBOT/")
     inputs = load_inputs(_robot(robot), budgets_path=budgets_file)
     r, budgets = inputs.robot, inputs.budgets
+    say = lambda msg: click.echo(f"  {msg}", err=True)  # noqa: E731
     with tempfile.TemporaryDirectory(prefix="modelgen-") as tmp:
         if package_dir:
             package = Path(package_dir)
         else:
             package = api.write_package(api.generate(api.derive(r), inputs.gains), Path(tmp) / r.name)
-        report = measure(r, package, budgets, progress=lambda msg: click.echo(f"  {msg}", err=True))
-    click.echo(report.table())
-    out = Path(out_file) if out_file else Path("build") / r.name / "budgets.json"
-    write_file_atomically(report.to_json(), out)
-    click.echo(f"wrote {out}")
-    if write_budgets:
+        report = measure(r, package, budgets, progress=say) if DEFAULT_TARGET in names else None
+        extra = measure_targets(r, package, others, budgets, progress=say)
+    failed = False
+    if report is not None:
+        click.echo(report.table())
+        out = Path(out_file) if out_file else Path("build") / r.name / "budgets.json"
+        write_file_atomically(report.to_json(), out)
+        click.echo(f"wrote {out}")
+        failed = not report.passed
+    for tr in extra:
+        click.echo("")
+        click.echo(tr.table())
+        out = Path(out_file) if out_file else Path("build") / r.name / f"budgets-{tr.target}.json"
+        write_file_atomically(json.dumps(tr.to_dict(), indent=2, sort_keys=True) + "\n", out)
+        click.echo(f"wrote {out}")
+        failed = failed or not tr.passed
+    if write_budgets and report is not None:
         from modelgen.verify.budgets import tightened_budgets
 
         write_file_atomically(tightened_budgets(report, note=budgets.note), Path(write_budgets))
         click.echo(f"wrote {write_budgets}")
-    if not report.passed:
+    if failed:
         sys.exit(1)
 
 
@@ -350,7 +382,14 @@ def init(
         click.echo(f"note: {note}", err=True)
 
 
-FORMAT_NAMES = ("description", "controllers", "study", "plant", "budgets")  # description.formats, restated for --help
+FORMAT_NAMES = (
+    "description",
+    "controllers",
+    "study",
+    "plant",
+    "budgets",
+    "target",
+)  # description.formats, restated for --help
 
 
 @main.command()

@@ -224,6 +224,24 @@ def precision_option(f: Callable[..., Any]) -> Callable[..., Any]:
     )(f)
 
 
+def target_option(
+    allow_all: bool = False, what: str = "the firmware example and build files are for"
+) -> Callable[[Any], Any]:
+    """--target: a firmware target of the registry (modelgen/description/targets), by name."""
+    from modelgen.description import DEFAULT_TARGET, targets
+
+    names = list(targets())
+    listed = "; ".join(f"{n}: {t.table.summary}" for n, t in targets().items())
+    return click.option(
+        "--target",
+        "target",
+        type=click.Choice(names + (["all"] if allow_all else [])),
+        default=DEFAULT_TARGET,
+        show_default=True,
+        help=f"the processor {what}" + (" (all: every target, in parallel)" if allow_all else "") + f" ({listed})",
+    )
+
+
 def batch_options(f: Callable[..., Any]) -> Callable[..., Any]:
     """--workers, --scheduler and --store of a command that runs a batch of closed-loop runs."""
     f = click.option(

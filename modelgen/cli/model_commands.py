@@ -15,6 +15,7 @@ from modelgen.cli.common import (
     main,
     precision_option,
     robot_argument,
+    target_option,
 )
 from modelgen.errors import ModelgenError
 
@@ -83,7 +84,8 @@ def derive(robot: str, as_json: bool) -> None:
     show_default=True,
     help="sin and cos of both builds: the bounded-range kernels or libm's sin/cos and sinf/cosf",
 )
-def generate(robot: str, out_dir: str | None, precision: str, gains: str | None, trig: str) -> None:
+@target_option()
+def generate(robot: str, out_dir: str | None, precision: str, gains: str | None, trig: str, target: str) -> None:
     """Generate the firmware C package of ROBOT's model (and its controllers, with controller data).
 
     Writes ROBOT.h, the double (ROBOT.c) and single-precision (ROBOT_f32.c) sources, a Makefile,
@@ -100,7 +102,7 @@ def generate(robot: str, out_dir: str | None, precision: str, gains: str | None,
 
     _warn(gravity_warnings(derived.model))
     out = api.write_package(
-        api.generate(derived, inputs.gains, precision, trig),
+        api.generate(derived, inputs.gains, precision, trig, target),
         Path(out_dir) if out_dir else Path("generated") / inputs.robot.name,
     )
     files = sorted(p.name for p in out.iterdir())

@@ -16,6 +16,7 @@ from modelgen.cli.common import (
     gains_option,
     main,
     robot_argument,
+    target_option,
     time_scaling_option,
 )
 from modelgen.errors import ModelgenError
@@ -94,8 +95,9 @@ def trajectory(robot: str, name: str, out_file: str | None, time_scaling: str | 
     show_default=True,
     help="the Python reference loop (the CasADi step); the whole loop in C (the generated double step, the same "
     "sample loop and plant); the Python loop with the generated float32 step on the host (host-f32) or on a "
-    "Cortex-M4F under QEMU (pil)",
+    "firmware target under QEMU (pil, --target)",
 )
+@target_option(what="the pil engine runs the step on")
 @click.option(
     "--out",
     "out_dir",
@@ -116,6 +118,7 @@ def simulate(
     plant_name: str | None,
     engine: str,
     out_dir: str | None,
+    target: str,
 ) -> None:
     """Simulate ROBOT tracking a test with a controller; print the metrics the thesis reports."""
     from modelgen.analysis.study import Study
@@ -131,18 +134,32 @@ def simulate(
     study = Study(r, load_gains(r, gains), footing="own" if footing == "own" else "shared")
     plant = study.plant_file.profile(plant_name)
     res = run_engine(
-        study, controller, traj, Engine(engine), model, model_scale, config, plant, time_scaling, gains is not None
+        study,
+        controller,
+        traj,
+        Engine(engine),
+        model,
+        model_scale,
+        config,
+        plant,
+        time_scaling,
+        gains is not None,
+        target,
     )
     m = res.metrics
     p = m.get("provenance", {})
     click.echo(
-        f"{'ran':30s} plant {p.get('plant')}, time scaling {p.get('time_scaling')}, engine {p.get('engine')}, "
+        f"{'ran':30s} plant {p.get('plant')}, time scaling {p.get('time_scaling')}, engine {p.get('engine')}"
+        + (f" on {p['target']}" if "target" in p else "")
+        + ", "
         f"gains {p.get('gains')} (sha256 {str(p.get('gains_sha256'))[:12]}), bandwidth "
         f"{p.get('bandwidth_rad_s')} rad/s, model scale {p.get('model_scale')}"
     )
     if "pil_step_instructions" in m:
         p = m["pil_step_instructions"]
-        click.echo(f"{'Cortex-M4F step instructions':30s} max {p['max']}, mean {p['mean']} over {p['samples']} samples")
+        click.echo(
+            f"{p['target'] + ' step instructions':30s} max {p['max']}, mean {p['mean']} over {p['samples']} samples"
+        )
     for key in (
         "abs_error_max_counts",
         "abs_error_max",  # in each motor's unit:

@@ -16,6 +16,7 @@ from modelgen.cli.common import (
     footing_option,
     main,
     robot_argument,
+    target_option,
 )
 from modelgen.errors import ModelgenError
 from modelgen.sim.engines import BATCH_ENGINES, Engine
@@ -384,9 +385,10 @@ def montecarlo(
 )
 @click.option("--test", "tests", multiple=True, help="a test of the study file, repeatable (default: all)")
 @_record_option("pil")
-def pil(robot: str, names: tuple[str, ...], tests: tuple[str, ...], out_file: str | None) -> None:
-    """Processor in the loop on every test: each controller's float32 step on a Cortex-M4F under QEMU
-    against the study plant, and the instructions of each sample's step along the real motion."""
+@target_option(what="the steps run on")
+def pil(robot: str, names: tuple[str, ...], tests: tuple[str, ...], out_file: str | None, target: str) -> None:
+    """Processor in the loop on every test: each controller's float32 step on a firmware target under
+    QEMU against the study plant, and the instructions of each sample's step along the real motion."""
     from modelgen.analysis.pil import pil_study
     from modelgen.analysis.records import record, write_record
     from modelgen.analysis.study import Study
@@ -396,10 +398,10 @@ def pil(robot: str, names: tuple[str, ...], tests: tuple[str, ...], out_file: st
     for t in tests:
         if t not in study.study_plan.tests:
             raise ModelgenError(f"--test {t}: not a test of the study file ({', '.join(study.study_plan.tests)})")
-    body = pil_study(study, controllers, tuple(tests) or None)
+    body = pil_study(study, controllers, tuple(tests) or None, target=target)
     for r in body["rows"]:
         click.echo(
-            f"{r['test']:14s} {r['controller']:12s} {r['model']:10s} step instructions max {r['max']}, "
+            f"{r['test']:14s} {r['controller']:12s} {r['model']:10s} {target} step instructions max {r['max']}, "
             f"mean {r['mean']}, min {r['min']} over {r['samples']} samples"
         )
     click.echo(f"wrote {write_record(record('pil', study, study.study_plant.name, body), out_file)}")

@@ -15,7 +15,7 @@ from modelgen.codegen.package import (
     robot_subject,
 )
 from modelgen.control import Controller
-from modelgen.description import Robot
+from modelgen.description import DEFAULT_TARGET, Robot
 from modelgen.description.citations import without_citations
 from modelgen.fileio import PACKAGE_PRODUCTS, write_tree_atomically
 from modelgen.model.spec import FunctionSpec
@@ -67,16 +67,18 @@ def package_files(
     gains_source: str | None = None,
     precision: str = "both",
     trig: str = "kernel",
+    target: str = DEFAULT_TARGET,
 ) -> dict[str, bytes]:
     """Every file of the robot's firmware package, in memory (name -> bytes): the model functions
     ``specs`` and the ``controllers`` (built from the data file ``gains_source``) printed to C; the
-    sin and cos of both builds by the bounded-range kernels or (``trig="libm"``) libm's."""
-    config = PackageConfig(PRECISIONS[precision], trig)
+    sin and cos of both builds by the bounded-range kernels or (``trig="libm"``) libm's; the firmware
+    example and the build files' cross flags for the firmware ``target``."""
+    config = PackageConfig(PRECISIONS[precision], trig, target)
     firmware = firmware_example(robot, controllers or [], config)
     subject = robot_subject(robot, next((s.route for s in specs if s.name == "inverse_dynamics"), ""))
     files = render_model_package(subject, specs, config, with_controllers=bool(controllers), firmware=firmware)
     if firmware:
-        files.update(render_firmware(subject, firmware))
+        files.update(render_firmware(subject, firmware, config))
     if controllers:
         ctl_files, ctl_manifest = render_controllers(robot, controllers, gains_source or "(not stated)", config)
         files.update(ctl_files)

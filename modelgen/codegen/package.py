@@ -16,6 +16,7 @@ import numpy as np
 import sympy
 
 from modelgen import __version__
+from modelgen.codegen.board import linker_script, linker_script_name, startup_source
 from modelgen.codegen.printer import (
     LIBM_TARGETS,
     TARGETS,
@@ -27,13 +28,13 @@ from modelgen.codegen.printer import (
     print_function,
 )
 from modelgen.control import Controller
-from modelgen.description import Robot
+from modelgen.description import DEFAULT_TARGET, FirmwareTarget, Robot, firmware_target
 from modelgen.description.urdf import Chain, c_identifier
 from modelgen.model.ops import OpCount, format_calls
 from modelgen.model.rnea import ROUTE
 from modelgen.model.spec import FunctionSpec
 from modelgen.model.transmission import Transmissions
-from modelgen.templates import environment, resource
+from modelgen.templates import environment
 
 
 def _environment():
@@ -54,6 +55,7 @@ class PackageConfig:
 
     precisions: tuple[str, ...] = ("double", "float")
     trig: str = "kernel"  # sin and cos of both builds: "kernel" (bounded range) or "libm"
+    firmware_target: str = DEFAULT_TARGET  # the processor the firmware example and its build files are for
 
     def targets(self) -> list[CTarget]:
         return [(LIBM_TARGETS if self.trig == "libm" else TARGETS)[p] for p in self.precisions]
@@ -270,10 +272,24 @@ def firmware_example(robot: Robot, controllers: list[Controller], config: Packag
     }
 
 
-def render_firmware(sub: PackageSubject, firmware: dict[str, Any]) -> dict[str, bytes]:
-    """The firmware example's files (firmware/...) of the package of ``sub``."""
+def firmware_build(target: FirmwareTarget) -> dict[str, Any]:
+    """What the package's build files and firmware example say of the firmware target."""
+    t = target.table
+    return {
+        "name": target.name,
+        "processor": t.processor,
+        "arch": " ".join(t.arch_flags),
+        "linker_script": linker_script_name(target),
+        "core_hz": t.clock_hz,
+    }
+
+
+def render_firmware(sub: PackageSubject, firmware: dict[str, Any], config: PackageConfig) -> dict[str, bytes]:
+    """The firmware example's files (firmware/...) of the package of ``sub``, for the config's target."""
+    target = firmware_target(config.firmware_target)
     env = _environment()
     ctx = dict(
+        board=firmware_build(target),
         prefix=sub.prefix,
         PREFIX=sub.prefix.upper(),
         title=sub.title,
@@ -285,8 +301,8 @@ def render_firmware(sub: PackageSubject, firmware: dict[str, Any]) -> dict[str, 
     return {
         "firmware/main.c": env.get_template("firmware_main.c.j2").render(ctx).encode(),
         # the start-up code and memory map the budget and PIL harnesses link, shipped as they are
-        "firmware/startup.c": resource("m4", "startup.c").read_bytes(),
-        "firmware/mps2_an386.ld": resource("m4", "link.ld").read_bytes(),
+        "firmware/startup.c": startup_source(target).encode(),
+        f"firmware/{linker_script_name(target)}": linker_script(target).encode(),
     }
 
 
@@ -340,6 +356,7 @@ def render_model_package(
         trig_float_kernel=any(t.trig_kernel and t.precision == "float" for t in targets),
         trig_double_kernel=any(t.trig_kernel and t.precision == "double" for t in targets),
         firmware=firmware,
+        board=firmware_build(firmware_target(config.firmware_target)),
     )
     files = {f"{prefix}.h": env.get_template("robot.h.j2").render(ctx)}
     if ctx["trig_float_kernel"]:

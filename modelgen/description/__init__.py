@@ -9,6 +9,13 @@ CasADi. A description (``<robot>.toml``) may come with a controller data file
 from modelgen.description import plant_file as _plant_file  # noqa: F401  (registers the plant file's format)
 from modelgen.description.budget_file import MEASURES, Budgets, Target, load_budgets
 from modelgen.description.feedforward import Feedforward
+from modelgen.description.firmware_target import (
+    DEFAULT_TARGET,
+    FirmwareTarget,
+    default_target,
+    firmware_target,
+    targets,
+)
 from modelgen.description.gains import Gains, has_gains, load_gains, parse_gains
 from modelgen.description.robot import (
     BUILTIN_ROBOTS,
@@ -33,6 +40,11 @@ from modelgen.description.study_file import (
 )
 
 __all__ = [
+    "DEFAULT_TARGET",
+    "FirmwareTarget",
+    "default_target",
+    "firmware_target",
+    "targets",
     "BUILTIN_ROBOTS",
     "TIME_SCALINGS",
     "MEASURES",

@@ -7,7 +7,7 @@ sources), never from the model:
   (the manifest's counts, made by the printer);
 * Cortex-M4F: instructions per call of the float32 build, cross-compiled with arm-none-eabi-gcc
   and run bare-metal on qemu-system-arm's mps2-an386 with ``-icount``: each call of a sweep of
-  inputs is counted exactly (templates/m4/budget_main.c.j2 says how); the worst case is gated;
+  inputs is counted exactly (templates/bare_metal/budget_main.c.j2 says how); the worst case is gated;
 * Cortex-M4 cycles: the same harness re-run on each function's worst input (and the sweep's first
   few) with every executed instruction logged, the trace priced with the Technical Reference
   Manual's timings (modelgen.verify.cycles), at zero wait states and at the stated flash wait
@@ -34,24 +34,17 @@ from typing import Any
 
 import numpy as np
 
-from modelgen.description import Budgets, Robot, load_budgets
+from modelgen.codegen.board import linker_script, startup_source
+from modelgen.description import Budgets, FirmwareTarget, Robot, default_target, load_budgets
 from modelgen.errors import DescriptionError, ModelgenError
 from modelgen.templates import environment, resource
 from modelgen.verify.cycles import run_semihosting
 
-M4_FLAGS = (
-    "-mcpu=cortex-m4",
-    "-mthumb",
-    "-mfloat-abi=hard",
-    "-mfpu=fpv4-sp-d16",
-    "-O2",
-    "-std=c99",
-    "-fno-math-errno",  # as the package's Makefile and CMake build it
-    "-ffunction-sections",
-    "-fdata-sections",
-)
+DEFAULT = default_target()  # cortex-m4f: what measure() gates
+M4_FLAGS = DEFAULT.flags
 ICOUNT_SHIFT = 10  # 1024 ns of virtual time per instruction: 25.6 SysTick ticks, so rounding is exact
-SYSTICK_HZ = 25_000_000  # mps2-an386 processor clock in QEMU
+SYSTICK_HZ = DEFAULT.table.emulator.systick_hz  # the MPS2 boards' processor clock in QEMU
+REAL = {"float": "float", "double": "double"}
 
 
 # --------------------------------------------------------------------------------------------
@@ -294,9 +287,28 @@ def render_harness(robot: Robot, manifest: dict, count: int, seed: int) -> str:
     return harness_source(robot.name, manifest, sweep_inputs(robot, count, seed), count)
 
 
-def harness_source(prefix: str, manifest: dict, sw: dict[str, np.ndarray], count: int) -> str:
-    """The Cortex-M4F budget main of the package ``prefix`` over the float32 input rows ``sw``."""
-    env = environment("m4")
+def tick_scale(target: FirmwareTarget) -> dict[str, int]:
+    """Nanoseconds per SysTick tick as an exact fraction (62.5 ns at 16 MHz) and per instruction
+    under -icount: what the harnesses convert a tick count to instructions with."""
+    from fractions import Fraction
+
+    ns = Fraction(10**9, target.table.emulator.systick_hz)
+    return {"tick_num": ns.numerator, "tick_den": ns.denominator, "ns_per_insn": 2**ICOUNT_SHIFT}
+
+
+def harness_source(
+    prefix: str,
+    manifest: dict,
+    sw: dict[str, np.ndarray],
+    count: int,
+    target: FirmwareTarget = DEFAULT,
+    precision: str = "float",
+    dump: bool = False,
+) -> str:
+    """The budget main of the package ``prefix`` for ``target``, calling the ``precision`` build
+    over the float32 input rows ``sw`` (the double build gets the same values, widened); with
+    ``dump`` every call's status and outputs are printed as bits (counting unchanged)."""
+    env = environment("bare_metal")
     functions = [
         {"c_name": f["name"], "inputs": [p["name"] for p in f["inputs"]], "outputs": [p["size"] for p in f["outputs"]]}
         for f in manifest["functions"]
@@ -316,14 +328,20 @@ def harness_source(prefix: str, manifest: dict, sw: dict[str, np.ndarray], count
         controllers_header=f"{prefix}_controllers.h",
         version=__version__,
         count=count,
+        processor=target.table.processor,
+        board=target.table.board,
+        real=REAL[precision],
+        real_name="float32" if precision == "float" else "double",
+        suffix=target.source_suffix(precision),
         shift=ICOUNT_SHIFT,
-        systick_hz=SYSTICK_HZ,
-        ns_per_tick=10**9 // SYSTICK_HZ,
-        ns_per_insn=2**ICOUNT_SHIFT,
+        systick_hz=target.table.emulator.systick_hz,
+        **tick_scale(target),
         functions=functions,
         controllers=controllers,
         sweep={k: [[_literal(x) for x in row] for row in v] for k, v in sweep.items()},
         n_outputs=max(len(f["outputs"]) for f in functions),
+        n_joints=len(sw["q"][0]),
+        dump=dump,
         max_output=max(max(f["outputs"]) for f in functions),
     )
     return text
@@ -332,21 +350,37 @@ def harness_source(prefix: str, manifest: dict, sw: dict[str, np.ndarray], count
 _RESULT = re.compile(r"^(function|controller) (\S+) (\d+) (\d+) (\d+) (\d+) (\d+)$")
 
 
+def package_sources(package: Path, precision: str) -> list[str]:
+    """The package's C sources of one precision's build (the model and controllers)."""
+    if precision == "float":
+        return sorted(str(p) for p in Path(package).glob("*_f32.c"))
+    return sorted(
+        str(p) for p in Path(package).glob("*.c") if not p.name.endswith("_f32.c") and p.name != "bench_main.c"
+    )
+
+
 def cross_compile_harness(
-    cc: str, package: Path, harness: str, name: str, work: Path, defines: tuple[str, ...] = ()
+    cc: str,
+    package: Path,
+    harness: str,
+    name: str,
+    work: Path,
+    defines: tuple[str, ...] = (),
+    target: FirmwareTarget = DEFAULT,
+    precision: str = "float",
 ) -> tuple[Path, str | None]:
-    """A bare-metal mps2-an386 ELF of the harness source ``harness`` (written to ``work/name``) with
-    the package's float32 sources, the start-up code and linker script of ``templates/m4``; the
-    compiler's message when it fails."""
+    """A bare-metal ELF for ``target`` of the harness source ``harness`` (written to ``work/name``)
+    with the package's ``precision`` sources and the start-up code and linker script rendered from
+    the target (modelgen.codegen.board); the compiler's message when it fails."""
     work.mkdir(parents=True, exist_ok=True)
     (work / name).write_text(harness)
-    for f in ("startup.c", "link.ld"):
-        (work / f).write_bytes(resource("m4", f).read_bytes())
-    sources = sorted(str(p) for p in Path(package).glob("*_f32.c"))
+    (work / "startup.c").write_text(startup_source(target))
+    (work / "link.ld").write_text(linker_script(target))
+    sources = package_sources(package, precision)
     elf = work / (Path(name).stem.removesuffix("_main") + ".elf")  # budget.elf, pil.elf
     cmd = [
         cc,
-        *M4_FLAGS,
+        *target.flags,
         *defines,
         f"-I{package}",
         str(work / "startup.c"),
@@ -367,27 +401,36 @@ def cross_compile_harness(
 
 
 def measure_m4(
-    package: Path, harness: str, work: Path, flags: tuple[str, ...] = ()
+    package: Path,
+    harness: str,
+    work: Path,
+    flags: tuple[str, ...] = (),
+    target: FirmwareTarget = DEFAULT,
+    precision: str = "float",
 ) -> tuple[dict, int | None, dict, list[str]]:
-    """Cross-compile the float32 sources with the harness (and ``flags`` beside the target's) and
-    count instructions under QEMU."""
+    """Cross-compile the ``precision`` sources with the harness (and ``flags`` beside the target's)
+    for ``target`` and count instructions under QEMU on the target's machine."""
     problems = []
-    cc, qemu = _tool("arm-none-eabi-gcc"), _tool("qemu-system-arm")
+    cc, qemu = _tool(target.table.compiler), _tool("qemu-system-arm")
     if cc is None:
-        return {}, None, {}, ["arm-none-eabi-gcc not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)"]
+        return {}, None, {}, [f"{target.table.compiler} not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)"]
     if qemu is None:
         return {}, None, {}, ["qemu-system-arm not found (Debian: qemu-system-arm)"]
-    elf, error = cross_compile_harness(cc, package, harness, "budget_main.c", work, ("-DMODELGEN_M4", *flags))
+    elf, error = cross_compile_harness(
+        cc, package, harness, "budget_main.c", work, ("-DMODELGEN_M4", *flags), target, precision
+    )
     if error:
-        return {}, None, {}, [f"cross-compiling the M4 harness failed: {error}"]
-    proc, out = run_semihosting(qemu, elf, work / "semihosting.txt", ("-icount", f"shift={ICOUNT_SHIFT}"))
+        return {}, None, {}, [f"cross-compiling the {target.name} harness failed: {error}"]
+    proc, out = run_semihosting(
+        qemu, elf, work / "semihosting.txt", ("-icount", f"shift={ICOUNT_SHIFT}"), machine=target.qemu_machine
+    )
     if "done" not in out.split():
         return (
             {},
             None,
             {},
             [
-                f"the M4 harness did not finish under QEMU (exit {proc.returncode}): "
+                f"the {target.name} harness did not finish under QEMU (exit {proc.returncode}): "
                 f"{(proc.stderr or out).strip()[:500]}"
             ],
         )
@@ -400,7 +443,7 @@ def measure_m4(
         elif line.startswith("calibration "):
             calibration = int(line.split()[1])
     if calibration != 1000:
-        problems.append(f"M4 counting self-check: a 1000-instruction block measured {calibration}")
+        problems.append(f"{target.name} counting self-check: a 1000-instruction block measured {calibration}")
     return results, calibration, _flash_sizes(elf), problems
 
 
@@ -420,6 +463,7 @@ def measure_cycles(
     work: Path,
     wait_states: int,
     flags: tuple[str, ...] = (),
+    target: FirmwareTarget = DEFAULT,
 ) -> tuple[dict[str, list], list[str]]:
     """Estimated Cortex-M4 cycles of every call of the budget harness run on the sweep rows
     ``rows``: entry C name -> one Estimate per row, in order (modelgen.verify.cycles)."""
@@ -429,12 +473,12 @@ def measure_cycles(
     if cc is None or qemu is None:
         return {}, []  # measure_m4 has said so
     sub = {k: v[rows] for k, v in sweep.items()}
-    harness = harness_source(manifest["robot"], manifest, sub, len(rows))
-    elf, error = cross_compile_harness(cc, package, harness, "budget_main.c", work, ("-DMODELGEN_M4", *flags))
+    harness = harness_source(manifest["robot"], manifest, sub, len(rows), target)
+    elf, error = cross_compile_harness(cc, package, harness, "budget_main.c", work, ("-DMODELGEN_M4", *flags), target)
     if error:
         return {}, [f"cross-compiling the cycle-trace harness failed: {error}"]
     log = work / "trace.log"
-    if "done" not in cycles.qemu_trace(elf, log, qemu).split():
+    if "done" not in cycles.qemu_trace(elf, log, qemu, target.qemu_machine).split():
         return {}, ["the cycle-trace harness did not finish under QEMU"]
     names = {f["name"]: f["name"] + "_f32" for f in manifest["functions"]}
     names.update({c["name"]: c["name"] + "_step_f32" for c in manifest.get("controllers", [])})
@@ -682,7 +726,7 @@ def measure(
 def _counts_key(package: Path, harness: str, target: dict, tools: dict[str, str]) -> str:
     """The hash of everything the deterministic counts depend on: every file of the package, the
     rendered harness, the target's settings, the tools' versions, and the measuring code and the
-    harness files it ships (this module, the cycle model, templates/m4)."""
+    harness files it ships (this module, the cycle model, templates/bare_metal)."""
     from modelgen.verify import cycles
 
     h = hashlib.sha256()
@@ -691,8 +735,8 @@ def _counts_key(package: Path, harness: str, target: dict, tools: dict[str, str]
     h.update(harness.encode() + b"\0" + json.dumps([target, tools], sort_keys=True, default=str).encode())
     for source in (Path(__file__), Path(cycles.__file__)):
         h.update(source.read_bytes())
-    for name in ("budget_main.c.j2", "link.ld", "startup.c"):
-        h.update(resource("m4", name).read_bytes())
+    for name in ("budget_main.c.j2", "link.ld.j2", "startup.c.j2"):
+        h.update(resource("bare_metal", name).read_bytes())
     return h.hexdigest()
 
 

@@ -285,14 +285,22 @@ class CallTrace:
         return out
 
 
+MPS2_AN386 = ("-M", "mps2-an386", "-cpu", "cortex-m4")  # the default target's machine (FirmwareTarget.qemu_machine)
+
+
 def run_semihosting(
-    qemu: str, elf: Path, output: Path, options: tuple[str, ...], timeout: float = 600
+    qemu: str,
+    elf: Path,
+    output: Path,
+    options: tuple[str, ...],
+    timeout: float = 600,
+    machine: tuple[str, ...] = MPS2_AN386,
 ) -> tuple[subprocess.CompletedProcess, str]:
-    """Run a bare-metal mps2-an386 ELF under qemu-system-arm with extra ``options``; QEMU's result
-    and the program's semihosting output, which goes through a file chardev (on stdio QEMU drops
-    what is still buffered at exit)."""
+    """Run a bare-metal ELF under qemu-system-arm on ``machine`` (its -M and -cpu) with extra
+    ``options``; QEMU's result and the program's semihosting output, which goes through a file
+    chardev (on stdio QEMU drops what is still buffered at exit)."""
     proc = subprocess.run(
-        [qemu, "-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none", "-serial", "none",
+        [qemu, *machine, "-nographic", "-monitor", "none", "-serial", "none",
          "-chardev", f"file,id=semihosting,path={output}", "-semihosting-config",
          "enable=on,target=native,chardev=semihosting", *options, "-kernel", str(elf)],
         capture_output=True, text=True, timeout=timeout,
@@ -300,8 +308,8 @@ def run_semihosting(
     return proc, (output.read_text() if output.exists() else "")
 
 
-def qemu_trace(elf: Path, log: Path, qemu: str = "qemu-system-arm") -> str:
+def qemu_trace(elf: Path, log: Path, qemu: str = "qemu-system-arm", machine: tuple[str, ...] = MPS2_AN386) -> str:
     """Run a semihosting ELF with one logged translation block per instruction (the trace to
     ``log``); its semihosting output."""
     options = ("-singlestep", "-d", "exec,nochain", "-D", str(log))
-    return run_semihosting(qemu, elf, log.with_suffix(".semihosting.txt"), options)[1]
+    return run_semihosting(qemu, elf, log.with_suffix(".semihosting.txt"), options, machine=machine)[1]

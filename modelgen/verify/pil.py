@@ -1,5 +1,6 @@
-"""Processor-in-the-loop: a generated float32 controller step, cross-compiled for the Cortex-M4F, run
-bare-metal under ``qemu-system-arm -M mps2-an386`` in closed loop with the host's plant.
+"""Processor-in-the-loop: a generated float32 controller step, cross-compiled for a firmware target
+(the Cortex-M4F on ``qemu-system-arm -M mps2-an386`` by default), run bare-metal under QEMU in closed
+loop with the host's plant.
 
 Each sample the host writes the measured positions and velocities and the demand to the target's
 UART0 (QEMU's ``-serial stdio``, a pipe here) as the bits of float32 values; the target runs
@@ -22,9 +23,10 @@ from typing import Any
 
 import numpy as np
 
+from modelgen.description import FirmwareTarget
 from modelgen.errors import ModelgenError
 from modelgen.templates import environment
-from modelgen.verify.budgets import ICOUNT_SHIFT, SYSTICK_HZ, _tool, cross_compile_harness
+from modelgen.verify.budgets import DEFAULT, ICOUNT_SHIFT, _tool, cross_compile_harness, tick_scale
 from modelgen.verify.c_library import compile_shared
 
 
@@ -32,15 +34,21 @@ def _bits(x: np.ndarray) -> list[str]:
     return [f"{b:08x}" for b in np.asarray(x, dtype=np.float32).view(np.uint32)]
 
 
-def build_pil(package: Path, prefix: str, c_name: str, n: int, work: Path) -> Path:
-    """The PIL harness of controller ``c_name`` linked with the package's float32 sources."""
-    cc = _tool("arm-none-eabi-gcc")
+def build_pil(package: Path, prefix: str, c_name: str, n: int, work: Path, target: FirmwareTarget = DEFAULT) -> Path:
+    """The PIL harness of controller ``c_name`` for ``target``, linked with the package's float32 sources."""
+    uart = target.table.emulator.uart_base
+    if uart is None:
+        raise ModelgenError(
+            f"--target {target.name}: no PIL on {target.table.board} (its UART is not the CMSDK UART the "
+            "PIL harness talks to; the target file gives no uart_base)"
+        )
+    cc = _tool(target.table.compiler)
     if cc is None:
-        raise ModelgenError("arm-none-eabi-gcc not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)")
+        raise ModelgenError(f"{target.table.compiler} not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)")
     from modelgen import __version__
 
     text = (
-        environment("m4")
+        environment("bare_metal")
         .get_template("pil_main.c.j2")
         .render(
             prefix=prefix,
@@ -48,11 +56,13 @@ def build_pil(package: Path, prefix: str, c_name: str, n: int, work: Path) -> Pa
             n=n,
             version=__version__,
             shift=ICOUNT_SHIFT,
-            ns_per_tick=10**9 // SYSTICK_HZ,
-            ns_per_insn=2**ICOUNT_SHIFT,
+            processor=target.table.processor,
+            board=target.table.board,
+            uart_base=f"0x{uart:08X}u",
+            **tick_scale(target),
         )
     )
-    elf, error = cross_compile_harness(cc, package, text, "pil_main.c", work)
+    elf, error = cross_compile_harness(cc, package, text, "pil_main.c", work, (), target)
     if error:
         raise ModelgenError(f"cross-compiling the PIL harness failed: {error}")
     return elf
@@ -63,8 +73,8 @@ class PilStep:
 
     engine = "pil"  # what a run's provenance names
 
-    def __init__(self, elf: Path, n: int):
-        self.elf, self.n = elf, n
+    def __init__(self, elf: Path, n: int, target: FirmwareTarget = DEFAULT):
+        self.elf, self.n, self.target = elf, n, target
         self.instructions: list[int] = []
         self.proc: subprocess.Popen[bytes] | None = None
 
@@ -75,10 +85,7 @@ class PilStep:
         self.proc = subprocess.Popen(
             [
                 qemu,
-                "-M",
-                "mps2-an386",
-                "-cpu",
-                "cortex-m4",
+                *self.target.qemu_machine,
                 "-display",
                 "none",
                 "-monitor",

@@ -1,0 +1,181 @@
+"""Firmware targets as data: one file per processor and board (``targets/NAME.toml``), a registry.
+
+A target says how the generated C is built for a processor (compiler flags, FPU and float ABI, the
+precisions worth measuring there), where it runs under emulation (QEMU machine, CPU, the clock
+SysTick counts, the UART the PIL harness talks through), its memory map (the start-up code and
+linker script the budget and PIL harnesses link are rendered from it, ``templates/bare_metal``),
+whether modelgen has a cycle model for it, and a typical part's clock for the share of a sample
+period. ``cortex-m4f`` is the default; everything measured before targets were data ran there.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from functools import cache
+from importlib import resources
+from importlib.resources.abc import Traversable
+from typing import Annotated, Literal
+
+from pydantic import Field, ValidationError
+
+from modelgen.description.formats import Format, register_format
+from modelgen.description.schema import StrictModel, validation_error
+from modelgen.errors import DescriptionError, ModelgenError, did_you_mean
+
+DEFAULT_TARGET = "cortex-m4f"
+COMMON_FLAGS = (
+    "-O2",
+    "-std=c99",
+    "-fno-math-errno",  # as the package's Makefile and CMake build it
+    "-ffunction-sections",
+    "-fdata-sections",
+)
+
+
+class Emulator(StrictModel):
+    """[target.emulator]: where the target runs bare-metal (qemu-system-arm)."""
+
+    machine: str
+    """QEMU machine (`-M`)."""
+    cpu: str
+    """QEMU CPU (`-cpu`)."""
+    systick_hz: Annotated[int, Field(ge=1_000_000, le=1_000_000_000)]
+    """The processor clock SysTick counts on that machine, Hz (the budget harness's self-check of a
+    1,000-instruction block fails if it is wrong)."""
+    uart_base: Annotated[int, Field(ge=0, le=2**32 - 1)] | None = None
+    """Base address of the CMSDK APB UART the PIL harness talks through (absent: no PIL here)."""
+
+
+class Region(StrictModel):
+    """A memory region of the map."""
+
+    origin: Annotated[int, Field(ge=0, le=2**32 - 1)]
+    """Start address."""
+    length_kib: Annotated[int, Field(ge=1, le=4 * 1024 * 1024)]
+    """Size, KiB."""
+
+
+class Memory(StrictModel):
+    """[target.memory]: the memory map the harnesses' linker script is rendered from."""
+
+    note: str
+    """One line on the map, for the linker script's comment."""
+    flash: Region
+    """Code and read-only data (the vector table at its origin)."""
+    ram: Region
+    """Data, bss and the stack (at its top)."""
+
+
+class TargetTable(StrictModel):
+    """[target]: one processor and board."""
+
+    summary: str
+    """One line: processor, FPU, board."""
+    processor: str
+    """The processor as a firmware engineer names it."""
+    board: str
+    """The board (QEMU's machine) the measurements ran on."""
+    arch_flags: list[str]
+    """Compiler flags that select the processor, instruction set, float ABI and FPU."""
+    fpu: Literal["none", "single", "double"]
+    """Floating-point hardware: none (soft-float calls), single or double precision."""
+    precisions: list[Literal["float", "double"]]
+    """The builds measured on this target, first the one budgets gate."""
+    cycle_model: Literal["cortex-m4", "none"]
+    """The timing model that prices an executed-instruction trace, or none (instructions only:
+    never an assumed cycles-per-instruction)."""
+    cycle_model_note: str = ""
+    """Why there is no cycle model (with cycle_model = "none")."""
+    issue_width: Annotated[int, Field(ge=1, le=4)] = 1
+    """Instructions the processor can issue per cycle (the Cortex-M7 dual-issues: 2): without a
+    cycle model, cycles are at least instructions / issue_width, and that bound is all that is said."""
+    clock_hz: Annotated[int, Field(ge=1_000_000, le=10_000_000_000)]
+    """A typical part's core clock, Hz: microseconds and the share of a sample period use it
+    unless the robot's budget file gives its own board's clock."""
+    clock_source: str
+    """The part the clock is that of."""
+    compiler: str = "arm-none-eabi-gcc"
+    """The cross-compiler (on PATH)."""
+    emulator: Emulator
+    memory: Memory
+
+
+class TargetFile(StrictModel):
+    """A firmware target file (``modelgen/description/targets/NAME.toml``)."""
+
+    target: TargetTable
+
+
+@dataclass(frozen=True)
+class FirmwareTarget:
+    """A processor and board generated C is built for and measured on."""
+
+    name: str
+    table: TargetTable
+
+    @property
+    def flags(self) -> tuple[str, ...]:
+        """Every flag the harnesses and the package's firmware build compile with."""
+        return (*self.table.arch_flags, *COMMON_FLAGS)
+
+    @property
+    def qemu_machine(self) -> tuple[str, ...]:
+        e = self.table.emulator
+        return ("-M", e.machine, "-cpu", e.cpu)
+
+    @property
+    def has_cycle_model(self) -> bool:
+        return self.table.cycle_model != "none"
+
+    def source_suffix(self, precision: str) -> str:
+        """The generated sources' suffix of a precision: ``_f32`` for float, none for double."""
+        return "_f32" if precision == "float" else ""
+
+
+def _folder() -> Traversable:
+    return resources.files("modelgen.description") / "targets"
+
+
+@cache
+def targets() -> dict[str, FirmwareTarget]:
+    """Every shipped target by name, the default first."""
+    found: dict[str, FirmwareTarget] = {}
+    for entry in sorted(_folder().iterdir(), key=lambda e: (e.name != f"{DEFAULT_TARGET}.toml", e.name)):
+        if not entry.name.endswith(".toml") or entry.name.startswith("generic_"):
+            continue
+        name = entry.name.removesuffix(".toml")
+        label = f"modelgen/description/targets/{entry.name}"
+        try:
+            data = tomllib.loads(entry.read_text())
+            found[name] = FirmwareTarget(name, TargetFile.model_validate(data).target)
+        except tomllib.TOMLDecodeError as exc:
+            raise DescriptionError(label, "(file)", f"not valid TOML: {exc}") from None
+        except ValidationError as exc:
+            raise validation_error(label, data, exc, TargetFile) from None
+    return found
+
+
+def firmware_target(name: str) -> FirmwareTarget:
+    """The target called ``name``; a clear error naming the known ones otherwise."""
+    known = targets()
+    if name not in known:
+        raise ModelgenError(
+            f"--target: no target {name!r}{did_you_mean(name, list(known))} (known: {', '.join(known)})"
+        )
+    return known[name]
+
+
+def default_target() -> FirmwareTarget:
+    return targets()[DEFAULT_TARGET]
+
+
+register_format(
+    Format(
+        "target",
+        "modelgen/description/targets/NAME.toml",
+        TargetFile,
+        "A firmware target: the processor's compiler flags and FPU, the precisions measured there, "
+        "the QEMU machine it runs on, its memory map and whether a cycle model prices its traces.",
+    )
+)

@@ -1,0 +1,312 @@
+"""Instruction counts of a generated package on every firmware target (modelgen/description/targets).
+
+The same budget harness as the default target's gated measurement (modelgen.verify.budgets),
+rendered for each target and each precision it builds, cross-compiled with the target's flags,
+linked with the start-up code and linker script rendered from its memory map and run on its QEMU
+machine with ``-icount``: each call counted exactly, the 1,000-instruction block as the method's
+self-check. Cycles only where the target has a cycle model (the Cortex-M4's timings); elsewhere the
+table says "not modelled" and gives no assumed cycles per instruction. Microseconds and the share
+of the sample period use the target's typical clock (stated), or the robot's board clock from its
+budget file on the default target.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import tempfile
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from modelgen.description import Budgets, FirmwareTarget, Robot, load_budgets, targets
+from modelgen.errors import ModelgenError
+from modelgen.verify.budgets import (
+    ICOUNT_SHIFT,
+    _counts_key,
+    _store_counts,
+    _stored_counts,
+    harness_source,
+    measure_cycles,
+    measure_m4,
+    package_sources,
+    sweep_inputs,
+    tool_versions,
+    traced_rows,
+)
+
+
+@dataclass
+class TargetRow:
+    kind: str  # function | controller
+    name: str  # short name
+    precision: str  # float | double
+    instructions_min: int
+    instructions_max: int
+    instructions_mean: float
+    worst_input: int
+    flash_bytes: int | None
+    cycles: int | None  # estimated at zero wait states, where the target has a cycle model
+    us: float | None  # cycles at the clock, or None
+    period_s: float | None
+    period_share: float | None  # us / sample period (controllers with a cycle model)
+
+
+@dataclass
+class TargetReport:
+    robot: str
+    target: str
+    summary: str
+    clock_hz: int
+    clock_source: str
+    cycle_model: str  # the model's name, or why there is none
+    method: dict[str, str]
+    calibration: dict[str, int | None]  # precision -> the 1,000-instruction block's count
+    rows: list[TargetRow] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        """Every precision measured and the counting self-check exact (no limits: not gated)."""
+        return not self.problems and all(c == 1000 for c in self.calibration.values())
+
+    def find(self, name: str, precision: str = "float") -> TargetRow | None:
+        return next((r for r in self.rows if r.name == name and r.precision == precision), None)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["passed"] = self.passed
+        return d
+
+    def table(self) -> str:
+        head = (
+            f"{'function / controller step':40s} {'build':6s} {'instr max':>9s} {'mean':>9s} {'cycles':>7s} "
+            f"{'us':>8s} {'% Ts':>6s} {'flash B':>7s}"
+        )
+        lines = [f"{self.target}: {self.summary}", head, "-" * len(head)]
+        fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
+        for r in self.rows:
+            share = None if r.period_share is None else 100 * r.period_share
+            lines.append(
+                f"{r.name:40s} {r.precision:6s} {r.instructions_max:9d} {r.instructions_mean:9.1f} "
+                f"{fmt(r.cycles, 'd'):>7s} {fmt(r.us, '.2f'):>8s} {fmt(share, '.2f'):>6s} {fmt(r.flash_bytes, 'd'):>7s}"
+            )
+        lines.append("")
+        lines.append(f"instructions: {self.method['instructions']}")
+        lines.append(f"cycles: {self.cycle_model}")
+        lines.append(f"us and % Ts at {self.clock_hz / 1e6:g} MHz ({self.clock_source}); not gated on this target")
+        for precision, c in self.calibration.items():
+            lines.append(f"counting self-check ({precision} build): a 1000-instruction block measured {c}")
+        for p in self.problems:
+            lines.append(f"problem: {p}")
+        return "\n".join(lines)
+
+
+def _counts(
+    robot: Robot, package: Path, manifest: dict, target: FirmwareTarget, precision: str, budgets: Budgets, work: Path
+) -> tuple[dict, int | None, dict, list[str], dict[str, list], list[int]]:
+    t = budgets.target
+    sweep = sweep_inputs(robot, t.sweep_count, t.seed)
+    harness = harness_source(robot.name, manifest, sweep, t.sweep_count, target, precision)
+    key = _counts_key(package, harness, {"target": target.table.model_dump(), "precision": precision}, tool_versions())
+    stored = _stored_counts(key)
+    if stored is not None and len(stored) == 8:
+        return stored[:6]
+    m4, calibration, flash, problems = measure_m4(package, harness, work / precision, (), target, precision)
+    estimates: dict[str, list] = {}
+    rows: list[int] = []
+    if m4 and target.has_cycle_model:
+        rows = traced_rows(m4)
+        estimates, cycle_problems = measure_cycles(
+            package, manifest, sweep, rows, work / f"{precision}-cycles", t.flash_wait_states, (), target
+        )
+        problems = problems + cycle_problems
+    if m4 and not problems:
+        _store_counts(key, (m4, calibration, flash, problems, estimates, rows, {}, []))
+    return m4, calibration, flash, problems, estimates, rows
+
+
+def measure_target(
+    robot: Robot,
+    package: Path,
+    target: FirmwareTarget,
+    budgets: Budgets | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> TargetReport:
+    """Instructions (and cycles where modelled) of every function and controller step of the
+    package on ``target``, for each precision the target builds."""
+    budgets = budgets or load_budgets(robot)
+    manifest_path = Path(package) / "manifest.json"
+    if not manifest_path.exists():
+        raise ModelgenError(f"{package}: not a generated package (no manifest.json)")
+    manifest = json.loads(manifest_path.read_text())
+    prefix = manifest["robot"] + "_"
+    tt = target.table
+    default_board = target.name == "cortex-m4f" and "absent" not in budgets.source
+    clock = int(budgets.target.clock_hz) if default_board else tt.clock_hz
+    report = TargetReport(
+        robot.name,
+        target.name,
+        tt.summary,
+        clock,
+        f"{budgets.source}'s board" if default_board else tt.clock_source,
+        "the Cortex-M4 TRM's timings over QEMU's executed-instruction trace (modelgen.verify.cycles), zero wait states"
+        if target.has_cycle_model
+        else f"not modelled: {tt.cycle_model_note}",
+        {
+            "instructions": f"{tt.compiler} {' '.join(target.flags)}, newlib; qemu-system-arm "
+            f"{' '.join(target.qemu_machine)} -icount shift={ICOUNT_SHIFT}, each call counted exactly, minus an "
+            f"empty function of the same prototype; worst over {budgets.target.sweep_count} inputs",
+        },
+        {},
+    )
+    say = progress or (lambda msg: None)
+    entries = [("function", f) for f in manifest["functions"]] + [
+        ("controller", c) for c in manifest.get("controllers", [])
+    ]
+    with tempfile.TemporaryDirectory(prefix=f"modelgen-{target.name}-") as tmp:
+        for precision in tt.precisions:
+            say(f"{target.name}: counting the {precision} build under qemu-system-arm {' '.join(target.qemu_machine)}")
+            m4, calibration, flash, problems, estimates, _ = _counts(
+                robot, Path(package), manifest, target, precision, budgets, Path(tmp)
+            )
+            report.calibration[precision] = calibration
+            report.problems += [f"{precision} build: {p}" for p in problems]
+            suffix = target.source_suffix(precision)
+            for kind, e in entries:
+                m = m4.get(e["name"])
+                if m is None:
+                    continue
+                est = estimates.get(e["name"])
+                cycles = max(x.cycles for x in est) if est else None
+                us = None if cycles is None else round(cycles / clock * 1e6, 3)
+                period = e.get("sample_period_s") if kind == "controller" else None
+                sym = e["name"] + (suffix if kind == "function" else f"_step{suffix}")
+                report.rows.append(
+                    TargetRow(
+                        kind,
+                        e["name"][len(prefix) :],
+                        precision,
+                        m["min"],
+                        m["max"],
+                        round(m["mean"], 2),
+                        m["worst_input"],
+                        flash.get(sym),
+                        cycles,
+                        us,
+                        period,
+                        None if us is None or not period else round(us * 1e-6 / period, 5),
+                    )
+                )
+    return report
+
+
+DUMP_LINE = re.compile(r"^(\S+) ([0-9a-f]{8}) (\d)((?: [0-9a-f]+)*)$")
+
+
+def _dump_lines(text: str) -> dict[tuple[str, int], tuple[int, list[str]]]:
+    out = {}
+    for line in text.splitlines():
+        m = DUMP_LINE.match(line.strip())
+        if m:
+            out[(m.group(1), int(m.group(2), 16))] = (int(m.group(3)), m.group(4).split())
+    return out
+
+
+def _ordered(word: str) -> int:
+    """The bits of an IEEE value (hex) as an integer that orders like the value (-0 == +0)."""
+    bits, top = int(word, 16), 1 << (4 * len(word) - 1)
+    return top - bits if bits & top else top + bits
+
+
+def _ulps(a: tuple[int, list[str]], b: tuple[int, list[str]]) -> int:
+    """Units in the last place between two results, output by output (status differing: huge)."""
+    if a[0] != b[0] or len(a[1]) != len(b[1]):
+        return 2**63
+    return max(abs(_ordered(x) - _ordered(y)) for x, y in zip(a[1], b[1]))
+
+
+@dataclass
+class OutputComparison:
+    """Every call of every function and controller step on the target and on the host, same inputs."""
+
+    target: str
+    precision: str
+    calls: int  # compared (entry, input) pairs
+    identical: int  # status and every output bit equal
+    differing: dict[str, int]  # entry -> calls whose bits differ
+    max_ulps: dict[str, int]  # entry -> the largest difference in units of the last place among them
+    missing: list[str]  # entries the target or the host did not report
+    problems: list[str]
+
+
+def compare_outputs(
+    robot: Robot, package: Path, target: FirmwareTarget, precision: str, count: int, work: Path
+) -> OutputComparison:
+    """Run the budget harness in dump mode on ``target`` under QEMU and on the host (gcc -O2
+    -std=c99, the package's sources of the same precision), over the first ``count`` sweep inputs,
+    and compare every status and output bit for bit."""
+    from modelgen.verify.budgets import _run, _tool, cross_compile_harness
+    from modelgen.verify.cycles import run_semihosting
+
+    manifest = json.loads((Path(package) / "manifest.json").read_text())
+    budgets = load_budgets(robot)
+    sweep = {k: v[:count] for k, v in sweep_inputs(robot, budgets.target.sweep_count, budgets.target.seed).items()}
+    harness = harness_source(robot.name, manifest, sweep, count, target, precision, dump=True)
+    result = OutputComparison(target.name, precision, 0, 0, {}, {}, [], [])
+    cc, qemu = _tool(target.table.compiler), _tool("qemu-system-arm")
+    if cc is None or qemu is None:
+        result.problems.append(f"{target.table.compiler} or qemu-system-arm not found")
+        return result
+    elf, error = cross_compile_harness(
+        cc, package, harness, "budget_main.c", work / "target", ("-DMODELGEN_M4",), target, precision
+    )
+    if error:
+        result.problems.append(f"cross-compiling the dump harness failed: {error}")
+        return result
+    _, on_target = run_semihosting(qemu, elf, work / "target" / "out.txt", (), machine=target.qemu_machine)
+    host_dir = work / "host"
+    host_dir.mkdir(parents=True, exist_ok=True)
+    (host_dir / "main.c").write_text(harness)
+    exe = host_dir / "dump"
+    proc = _run(
+        ["gcc", "-std=c99", "-O2", "-fno-math-errno", f"-I{package}", str(host_dir / "main.c"),
+         *package_sources(package, precision), "-o", str(exe), "-lm"]
+    )  # fmt: skip
+    if proc.returncode != 0:
+        result.problems.append(f"compiling the host dump harness failed: {proc.stderr[:2000]}")
+        return result
+    on_host = _run([str(exe)]).stdout
+    t, h = _dump_lines(on_target), _dump_lines(on_host)
+    entries = {k[0] for k in t} | {k[0] for k in h}
+    result.missing = sorted(e for e in entries if not any(k[0] == e for k in t) or not any(k[0] == e for k in h))
+    for key in sorted(set(t) & set(h)):
+        result.calls += 1
+        if t[key] == h[key]:
+            result.identical += 1
+        else:
+            result.differing[key[0]] = result.differing.get(key[0], 0) + 1
+            result.max_ulps[key[0]] = max(result.max_ulps.get(key[0], 0), _ulps(t[key], h[key]))
+    if not t:
+        result.problems.append(f"the target printed no results: {on_target[:300]!r}")
+    return result
+
+
+def measure_targets(
+    robot: Robot,
+    package: Path,
+    names: list[str],
+    budgets: Budgets | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[TargetReport]:
+    """measure_target on each named target, two QEMU runs at a time (separate processes: the
+    counts do not depend on what else runs)."""
+    known = targets()
+    with ThreadPoolExecutor(2) as pool:
+        futures = [pool.submit(measure_target, robot, package, known[n], budgets, progress) for n in names]
+        return [f.result() for f in futures]
+
+
+__all__ = ["OutputComparison", "TargetReport", "TargetRow", "compare_outputs", "measure_target", "measure_targets"]

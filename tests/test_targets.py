@@ -1,0 +1,222 @@
+"""Firmware targets as data (modelgen/description/targets): for every target, the package cross-compiles
+with strict warnings and its firmware example closes the loop under QEMU, the budget harness counts a
+block of exactly 1,000 instructions as 1,000, every function and controller step computes on the
+target what the host's build of the same precision computes (bit for bit; the one exception is libm's
+double atan2, newlib's against glibc's, within a stated ulp), and PIL of Controller 2 matches the host
+loop wherever the board has the CMSDK UART. The default target's files are the ones committed."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from codegen_support import GENERATED, STRICT, need
+
+from modelgen import api
+from modelgen.cli import main
+from modelgen.codegen.board import linker_script, linker_script_name, startup_source
+from modelgen.description import DEFAULT_TARGET, firmware_target, targets
+from modelgen.errors import ModelgenError
+from modelgen.verify.budgets import package_sources
+from modelgen.verify.target_budgets import compare_outputs, measure_target
+
+HOOKS = Path(__file__).parent / "data" / "firmware_hooks.c"
+NAMES = list(targets())
+# newlib's double atan2 (fdlibm: error below 1 ulp) against glibc's (correctly rounded here) differ by
+# at most 1 ulp; every other result of every target is bit for bit the host's
+ATAN2_ULPS = 1
+
+
+def test_the_registry_holds_the_issue_targets_with_the_m4f_first():
+    assert NAMES[0] == DEFAULT_TARGET == "cortex-m4f"
+    assert {"cortex-m4f", "cortex-m7-dp", "cortex-m33", "cortex-m3", "cortex-m0"} <= set(NAMES)
+    fpus = {n: t.table.fpu for n, t in targets().items()}
+    assert fpus["cortex-m7-dp"] == "double" and fpus["cortex-m3"] == fpus["cortex-m0"] == "none"
+    assert "double" in targets()["cortex-m7-dp"].table.precisions
+    # a cycle model only where one exists; elsewhere the reason, never an assumed CPI
+    for t in targets().values():
+        assert t.has_cycle_model == (t.table.cycle_model == "cortex-m4")
+        assert t.has_cycle_model or t.table.cycle_model_note
+
+
+def test_an_unknown_target_is_a_clear_error():
+    with pytest.raises(ModelgenError, match="cortex-m4f") as err:
+        firmware_target("cortex-m44")
+    assert "did you mean" in str(err.value)
+    result = CliRunner().invoke(main, ["generate", "planar2", "--target", "cortex-m9"])
+    assert result.exit_code == 2 and "cortex-m9" in result.output and "Traceback" not in result.output
+
+
+def test_the_default_targets_board_files_are_the_committed_ones():
+    t = targets()[DEFAULT_TARGET]
+    fw = GENERATED / "sprinta" / "firmware"
+    assert startup_source(t) == (fw / "startup.c").read_text()
+    assert linker_script_name(t) == "mps2_an386.ld"
+    assert linker_script(t) == (fw / "mps2_an386.ld").read_text()
+
+
+@pytest.fixture(scope="module")
+def sprinta_derived(sprinta):
+    return api.derive(sprinta), api.load_gains(sprinta)
+
+
+def _package(derived_gains, name: str, folder: Path) -> Path:
+    derived, gains = derived_gains
+    return api.write_package(api.generate(derived, gains, target=name), folder / name)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_package_for_each_target_cross_compiles_with_strict_warnings(sprinta_derived, tmp_path, name):
+    cc = need("arm-none-eabi-gcc")
+    t = targets()[name]
+    pkg = _package(sprinta_derived, name, tmp_path)
+    if name == DEFAULT_TARGET:  # the default's package is the committed one, byte for byte
+        from codegen_support import tree
+
+        assert tree(pkg) == tree(GENERATED / "sprinta")
+    makefile = (pkg / "Makefile").read_text()
+    assert f"FIRMWARE_ARCH ?= {' '.join(t.table.arch_flags)}" in makefile
+    assert f"firmware/{linker_script_name(t)}" in makefile
+    for precision in t.table.precisions:
+        for src in package_sources(pkg, precision):
+            extra = ["-Wfloat-conversion"] if precision == "float" else []
+            proc = subprocess.run(
+                [cc, *STRICT, *t.flags, *extra, f"-I{pkg}", "-c", src, "-o", str(tmp_path / "x.o")],
+                capture_output=True,
+                text=True,
+            )
+            assert proc.returncode == 0 and not proc.stderr, (name, src, proc.stderr[:2000])
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_firmware_example_closes_the_loop_on_each_target(sprinta_derived, tmp_path, name):
+    need("arm-none-eabi-gcc")
+    qemu = need("qemu-system-arm")
+    t = targets()[name]
+    pkg = _package(sprinta_derived, name, tmp_path)
+    hz = t.table.emulator.systick_hz
+    subprocess.run(
+        ["make", "-s", "-C", str(pkg), "firmware", f"FIRMWARE_EXTRA={HOOKS}", f"CORE_HZ={hz}"],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    proc = subprocess.run(
+        [qemu, *t.qemu_machine, "-nographic", "-monitor", "none", "-serial", "none", "-semihosting-config",
+         "enable=on,target=native", "-icount", "shift=3,sleep=off", "-kernel", str(pkg / "firmware" / "firmware.elf")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    out = proc.stdout + proc.stderr
+    m = re.search(r"samples (\d+) error_at_150_urad (-?\d+) error_end_urad (-?\d+) max_command (\d+)", out)
+    assert m, (name, out)
+    samples, at_ramp_end, at_end, max_command = map(int, m.groups())
+    assert samples == 300 and at_end < 0.25 * at_ramp_end and 0 < max_command <= 2047, (name, m.groups())
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_budget_harness_counts_exactly_on_each_target(planar2, name):
+    need("arm-none-eabi-gcc")
+    need("qemu-system-arm")
+    t = targets()[name]
+    report = measure_target(planar2, GENERATED / "planar2", t)
+    assert report.calibration == {p: 1000 for p in t.table.precisions}, report.problems
+    assert report.passed, report.problems
+    manifest = json.loads((GENERATED / "planar2" / "manifest.json").read_text())
+    n_entries = len(manifest["functions"]) + len(manifest["controllers"])
+    assert len(report.rows) == n_entries * len(t.table.precisions)
+    for r in report.rows:
+        assert 0 < r.instructions_min <= r.instructions_mean <= r.instructions_max
+        assert (r.cycles is not None) == t.has_cycle_model
+    if not t.has_cycle_model:
+        assert "not modelled" in report.table()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_function_computes_on_the_target_what_the_host_computes(sprinta, tmp_path, name):
+    need("arm-none-eabi-gcc")
+    need("qemu-system-arm")
+    t = targets()[name]
+    manifest = json.loads((GENERATED / "sprinta" / "manifest.json").read_text())
+    with_atan2 = {f["name"] for f in manifest["functions"] if f["operations"]["transcendental"].get("atan2")}
+    entries = len(manifest["functions"]) + len(manifest["controllers"])
+    for precision in t.table.precisions:
+        c = compare_outputs(sprinta, GENERATED / "sprinta", t, precision, 16, tmp_path / precision)
+        assert not c.problems and not c.missing, (c.problems, c.missing)
+        outputs = sum(len(f["outputs"]) for f in manifest["functions"]) + len(manifest["controllers"])
+        assert c.calls == 16 * outputs and entries > 30
+        if precision == "float":
+            assert c.identical == c.calls, c.differing
+        else:
+            assert {e.rsplit(".", 1)[0] for e in c.differing} <= with_atan2, c.differing
+            assert max(c.max_ulps.values(), default=0) <= ATAN2_ULPS, c.max_ulps
+
+
+def test_the_comparison_sees_a_one_bit_difference(sprinta, tmp_path, monkeypatch):
+    """The host/target comparison can fail: one output bit flipped in what the target printed is
+    one differing call, one ulp."""
+    need("arm-none-eabi-gcc")
+    need("qemu-system-arm")
+    from modelgen.verify import cycles
+
+    original = cycles.run_semihosting
+
+    def one_bit_off(*args, **kwargs):
+        proc, out = original(*args, **kwargs)
+        lines = out.splitlines()
+        k = next(i for i, ln in enumerate(lines) if ln.startswith("sprinta_inverse_dynamics.0 "))
+        last = lines[k][-1]
+        lines[k] = lines[k][:-1] + format(int(last, 16) ^ 1, "x")
+        return proc, "\n".join(lines) + "\n"
+
+    monkeypatch.setattr(cycles, "run_semihosting", one_bit_off)
+    c = compare_outputs(sprinta, GENERATED / "sprinta", targets()["cortex-m3"], "float", 4, tmp_path)
+    assert c.calls - c.identical == 1
+    assert c.differing == {"sprinta_inverse_dynamics.0": 1} and c.max_ulps == {"sprinta_inverse_dynamics.0": 1}
+
+
+PIL_TARGETS = [n for n, t in targets().items() if t.table.emulator.uart_base is not None and n != DEFAULT_TARGET]
+
+
+@pytest.mark.parametrize("name", PIL_TARGETS)
+def test_pil_of_controller2_on_each_target_equals_the_host_loop(sprinta_study, name):
+    """tests/test_pil.py runs the default target; here every other board with the CMSDK UART."""
+    need("arm-none-eabi-gcc")
+    need("qemu-system-arm")
+    from modelgen.analysis.pil import generated_step_run
+
+    cfg = sprinta_study.comparison_config
+    host = generated_step_run(sprinta_study, "controller2", "straight_line", "host-f32", "simplified", cfg)
+    pil = generated_step_run(sprinta_study, "controller2", "straight_line", "pil", "simplified", cfg, target=name)
+    np.testing.assert_array_equal(pil.tau, host.tau)
+    np.testing.assert_array_equal(pil.q, host.q)
+    counts = pil.metrics.pop("pil_step_instructions")
+    assert counts["target"] == name and pil.metrics["provenance"]["target"] == name
+    assert counts["samples"] > 1000 and 0 < counts["min"] <= counts["max"]
+
+
+def test_a_board_without_the_uart_refuses_pil_clearly(sprinta_study, tmp_path):
+    from modelgen.verify.pil import build_pil
+
+    no_uart = next(t for t in targets().values() if t.table.emulator.uart_base is None)
+    with pytest.raises(ModelgenError, match="no PIL"):
+        build_pil(GENERATED / "sprinta", "sprinta", "controller2_simplified", 3, tmp_path, no_uart)
+
+
+def test_budget_on_another_target_writes_its_table_and_says_not_gated(tmp_path):
+    need("arm-none-eabi-gcc")
+    need("qemu-system-arm")
+    out = tmp_path / "m3.json"
+    result = CliRunner().invoke(
+        main, ["budget", "planar2", "--package", str(GENERATED / "planar2"), "--target", "cortex-m3", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    assert "not gated on this target" in result.output and "not modelled" in result.output
+    data = json.loads(out.read_text())
+    assert data["target"] == "cortex-m3" and data["calibration"] == {"float": 1000} and data["passed"]
+    result = CliRunner().invoke(main, ["budget", "planar2", "--target", "cortex-m3", "--write-budgets", "x.toml"])
+    assert result.exit_code == 2 and "default target" in result.output and not Path("x.toml").exists()
