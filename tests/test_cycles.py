@@ -133,3 +133,59 @@ def test_mnemonics_parse_to_their_base(mnemonic, base):
 def test_an_untimed_instruction_is_an_error_not_a_guess():
     with pytest.raises(cycles.TraceError, match="no timing"):
         cycles.parse_mnemonic("vcvtb.f32.f16x")
+
+
+# Hand counts for the other cycle models (the M0 TRM's table 3-1, the M3 TRM's table 18-1), over
+# tests/data/cycle_kernels_v6m.S: (instructions, cycles)
+HAND_V6 = {
+    "cortex-m0": {
+        "v6_alu": (11, 10 + 3),  # 10 adds, bx lr (3)
+        "v6_loads": (6, 2 + 2 + 2 + 1 + 2 + 3),  # every load and store 2: no pipelining on the M0
+        "v6_mul": (5, 1 + 1 + 1 + 1 + 3),  # movs x2, muls x2 (the single-cycle multiplier), bx lr
+        "v6_loop": (12, 1 + 5 + 4 * 3 + 1 + 3),  # bne taken 4 times (3), once not (1)
+        "v6_call": (4, 3 + 4 + 3 + 5),  # push {r4, lr} 1 + 2, bl 4, the leaf's bx 3, pop {r4, pc} 4 + 1
+    },
+    "cortex-m3": {
+        "v6_alu": (11, 10 + 3),
+        "v6_loads": (6, 2 + 1 + 1 + 1 + 2 + 3),  # the second load and the store after it pipelined
+        "v6_mul": (5, 1 + 1 + 1 + 1 + 3),
+        "v6_loop": (12, 1 + 5 + 4 * 3 + 1 + 3),
+        "v6_call": (4, 3 + 3 + 3 + 5),  # bl 1 + P
+        "v7_mul": (6, 1 + 1 + 2 + 5 + 7 + 3),  # mla 2, umull 5 and umlal 7 (their worst cases)
+    },
+}
+
+
+@pytest.mark.parametrize("name", sorted(HAND_V6))
+def test_the_m0_and_m3_models_equal_the_hand_counts(tmp_path, name):
+    from modelgen.description import targets
+
+    cc, qemu = shutil.which("arm-none-eabi-gcc"), shutil.which("qemu-system-arm")
+    if cc is None or qemu is None:
+        pytest.fail("arm-none-eabi-gcc and qemu-system-arm are installed by .ci/run (scripts/install-tools)")
+    t = targets()[name]
+    assert t.table.cycle_model == name
+    (tmp_path / "main.c").write_text(MAIN)
+    (tmp_path / "startup.c").write_text(startup_source(t))
+    (tmp_path / "link.ld").write_text(linker_script(t))
+    elf = tmp_path / "kernels.elf"
+    subprocess.run(
+        [cc, *t.flags, str(tmp_path / "startup.c"), str(tmp_path / "main.c"), str(DATA / "cycle_kernels_v6m.S"),
+         "-T", str(tmp_path / "link.ld"), "-nostartfiles", "--specs=nosys.specs", "-o", str(elf)],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    assert "done" in cycles.qemu_trace(elf, tmp_path / "trace.log", qemu, t.qemu_machine).split()
+    trace = cycles.CallTrace(elf, HAND_V6[name], ["run_kernels"], model=cycles.TIMING_MODELS[name])
+    got = {
+        c.entry: (c.estimate.instructions, c.estimate.cycles)
+        for c in trace.calls(cycles.trace_addresses(tmp_path / "trace.log"), 0)
+    }
+    assert got == HAND_V6[name]
+
+
+def test_an_instruction_the_processor_lacks_has_no_timing():
+    """The M0 model prices no divide and no FPU instruction: a trace with one is an error."""
+    ins = cycles.Instruction(0, 4, "sdiv", "r0, r1, r2", "sdiv", "div")
+    with pytest.raises(cycles.TraceError, match="cortex-m0"):
+        cycles.estimate([ins], None, 0, {}, cycles.CORTEX_M0)
+    assert cycles.estimate([ins], None, 0, {}, cycles.CORTEX_M3).cycles == 12

@@ -23,6 +23,7 @@ from modelgen.codegen.board import linker_script, linker_script_name, startup_so
 from modelgen.description import DEFAULT_TARGET, firmware_target, targets
 from modelgen.errors import ModelgenError
 from modelgen.verify.budgets import package_sources
+from modelgen.verify.cycles import TIMING_MODELS
 from modelgen.verify.target_budgets import compare_outputs, measure_target
 
 HOOKS = Path(__file__).parent / "data" / "firmware_hooks.c"
@@ -40,7 +41,7 @@ def test_the_registry_holds_the_issue_targets_with_the_m4f_first():
     assert "double" in targets()["cortex-m7-dp"].table.precisions
     # a cycle model only where one exists; elsewhere the reason, never an assumed CPI
     for t in targets().values():
-        assert t.has_cycle_model == (t.table.cycle_model == "cortex-m4")
+        assert t.has_cycle_model == (t.table.cycle_model in TIMING_MODELS)
         assert t.has_cycle_model or t.table.cycle_model_note
 
 
@@ -123,7 +124,9 @@ def test_the_budget_harness_counts_exactly_on_each_target(planar2, name):
     need("arm-none-eabi-gcc")
     need("qemu-system-arm")
     t = targets()[name]
-    report = measure_target(planar2, GENERATED / "planar2", t)
+    # cycles off: a soft-float trace takes minutes (test_cycles checks each cycle model on hand counts,
+    # test_budgets the default target's on the whole package)
+    report = measure_target(planar2, GENERATED / "planar2", t, with_cycles=False)
     assert report.calibration == {p: 1000 for p in t.table.precisions}, report.problems
     assert report.passed, report.problems
     manifest = json.loads((GENERATED / "planar2" / "manifest.json").read_text())
@@ -131,9 +134,8 @@ def test_the_budget_harness_counts_exactly_on_each_target(planar2, name):
     assert len(report.rows) == n_entries * len(t.table.precisions)
     for r in report.rows:
         assert 0 < r.instructions_min <= r.instructions_mean <= r.instructions_max
-        assert (r.cycles is not None) == t.has_cycle_model
-    if not t.has_cycle_model:
-        assert "not modelled" in report.table()
+        assert r.cycles is None
+    assert ("not modelled" if not t.has_cycle_model else "not asked for") in report.table()
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -210,13 +212,12 @@ def test_a_board_without_the_uart_refuses_pil_clearly(sprinta_study, tmp_path):
 def test_budget_on_another_target_writes_its_table_and_says_not_gated(tmp_path):
     need("arm-none-eabi-gcc")
     need("qemu-system-arm")
-    out = tmp_path / "m3.json"
-    result = CliRunner().invoke(
-        main, ["budget", "planar2", "--package", str(GENERATED / "planar2"), "--target", "cortex-m3", "--out", str(out)]
-    )
+    out = tmp_path / "m33.json"
+    args = ["budget", "planar2", "--package", str(GENERATED / "planar2"), "--target", "cortex-m33", "--out", str(out)]
+    result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
     assert "not gated on this target" in result.output and "not modelled" in result.output
     data = json.loads(out.read_text())
-    assert data["target"] == "cortex-m3" and data["calibration"] == {"float": 1000} and data["passed"]
+    assert data["target"] == "cortex-m33" and data["calibration"] == {"float": 1000} and data["passed"]
     result = CliRunner().invoke(main, ["budget", "planar2", "--target", "cortex-m3", "--write-budgets", "x.toml"])
     assert result.exit_code == 2 and "default target" in result.output and not Path("x.toml").exists()

@@ -266,6 +266,14 @@ def report(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool,
     help="also write a budget data file tightened to these measurements (+3 % M4, +20 % host)",
 )
 @target_option(allow_all=True, what="measured")
+@click.option(
+    "--cycles/--no-cycles",
+    "with_cycles",
+    default=True,
+    show_default=True,
+    help="on a target other than the default: also estimate cycles where it has a cycle model (a traced "
+    "soft-float run takes minutes; the counts are kept, so a second run is quick)",
+)
 def budget(
     robot: str,
     package_dir: str | None,
@@ -273,6 +281,7 @@ def budget(
     out_file: str | None,
     write_budgets: str | None,
     target: str,
+    with_cycles: bool,
 ) -> None:
     """Measure ROBOT's generated C against its timing budgets and print the table.
 
@@ -310,7 +319,7 @@ def budget(
         else:
             package = api.write_package(api.generate(api.derive(r), inputs.gains), Path(tmp) / r.name)
         report = measure(r, package, budgets, progress=say) if DEFAULT_TARGET in names else None
-        extra = measure_targets(r, package, others, budgets, progress=say)
+        extra = measure_targets(r, package, others, budgets, progress=say, with_cycles=with_cycles)
     failed = False
     if report is not None:
         click.echo(report.table())

@@ -82,9 +82,9 @@ class TargetTable(StrictModel):
     """Floating-point hardware: none (soft-float calls), single or double precision."""
     precisions: list[Literal["float", "double"]]
     """The builds measured on this target, first the one budgets gate."""
-    cycle_model: Literal["cortex-m4", "none"]
-    """The timing model that prices an executed-instruction trace, or none (instructions only:
-    never an assumed cycles-per-instruction)."""
+    cycle_model: Literal["cortex-m4", "cortex-m3", "cortex-m0", "none"]
+    """The reference manual's timings that price an executed-instruction trace
+    (modelgen.verify.cycles), or none (instructions only: never an assumed cycles-per-instruction)."""
     cycle_model_note: str = ""
     """Why there is no cycle model (with cycle_model = "none")."""
     issue_width: Annotated[int, Field(ge=1, le=4)] = 1

@@ -484,7 +484,8 @@ def measure_cycles(
     names.update({c["name"]: c["name"] + "_step_f32" for c in manifest.get("controllers", [])})
     wrappers = ["main"] + [f"{w}_{k}" for w in ("call", "step") for k in range(1, len(names) + 1)]
     try:
-        trace = cycles.CallTrace(elf, names.values(), wrappers, cc.replace("gcc", "objdump"))
+        model = cycles.TIMING_MODELS[target.table.cycle_model]
+        trace = cycles.CallTrace(elf, names.values(), wrappers, cc.replace("gcc", "objdump"), model)
         calls = trace.calls(cycles.trace_addresses(log), wait_states)
     except cycles.TraceError as exc:
         return {}, [f"cycle estimate: {exc}"]

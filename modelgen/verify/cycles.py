@@ -1,4 +1,9 @@
-"""Cortex-M4 cycles estimated from an executed-instruction trace, instead of an assumed CPI.
+"""Cortex-M cycles estimated from an executed-instruction trace, instead of an assumed CPI.
+
+Three timing models (:class:`TimingModel`): the Cortex-M4's, described below, the M3's (its TRM's
+table 18-1: the M4's integer timings but MLA/MLS 2 cycles and the long multiplies at their worst
+case, 5 and 7; no FPU) and the M0's (its TRM's table 3-1: no load/store pipelining, BL 4, the
+single-cycle multiplier; no IT, divide or FPU). A firmware target names its model, or none.
 
 QEMU counts instructions exactly but models no pipeline. The estimate here takes the instructions
 a call really executed, in order (``qemu-system-arm -singlestep -d exec,nochain``: one logged
@@ -66,6 +71,55 @@ MNEMONICS = {
 CLASSES = {m: kind for kind, names in MNEMONICS.items() for m in names.split()}
 
 FIXED = {"alu": 1, "it": 1, "div": 12, "fpu": 1, "fpu_mac": 3, "fpu_long": 14, "fpu_load": 2, "pair": 3}
+
+
+@dataclass(frozen=True)
+class TimingModel:
+    """One processor's reference-manual timings, as the estimate applies them.
+
+    ``fixed``: cycles per timing class; ``by_mnemonic``: instructions that differ from their class
+    (the M3's multiplies); ``branch``: cycles of a branch before the refill (the M0's BL is 2 + P);
+    ``pipelined_loads``: neighbouring loads and stores overlap (M3, M4), or every one takes 2 (M0);
+    ``split_refill``: the refill of a 32-bit branch target that straddles a word."""
+
+    name: str
+    source: str
+    fixed: dict[str, int]
+    by_mnemonic: dict[str, int]
+    branch: dict[str, int]
+    pipelined_loads: bool
+    split_refill: int
+
+
+CORTEX_M4 = TimingModel(
+    "cortex-m4", "Cortex-M4 TRM (ARM DDI 0439B) tables 3-1 and 7-1", FIXED, {}, {}, True, REFILL_SPLIT
+)
+# Cortex-M3 TRM (ARM DDI 0337H) table 18-1: as the M4 but MLA/MLS 2, the long multiplies their worst
+# case with early termination (UMULL/SMULL 3-5: 5; UMLAL/SMLAL 4-7: 7); no FPU
+CORTEX_M3 = TimingModel(
+    "cortex-m3",
+    "Cortex-M3 TRM (ARM DDI 0337H) table 18-1, long multiplies at their worst case",
+    {k: v for k, v in FIXED.items() if not k.startswith("fpu")},
+    {"mla": 2, "mls": 2, "umull": 5, "smull": 5, "umlal": 7, "smlal": 7},
+    {},
+    True,
+    REFILL_SPLIT,
+)
+# Cortex-M0 TRM (ARM DDI 0432C) table 3-1: data processing 1, MULS 1 (the fast multiplier; the small
+# one takes 32), loads and stores 2 each, LDM/STM/PUSH/POP 1 + N, a taken branch 3 (1 + P with
+# P = 2), BL 4, BX/BLX 3, POP with PC 4 + N, a data-processing write of the PC 3; no IT, divide or FPU
+CORTEX_M0 = TimingModel(
+    "cortex-m0",
+    "Cortex-M0 TRM (ARM DDI 0432C) table 3-1, single-cycle multiplier",
+    {"alu": 1},
+    {},
+    {"bl": 2},
+    False,
+    REFILL,
+)
+TIMING_MODELS = {m.name: m for m in (CORTEX_M4, CORTEX_M3, CORTEX_M0)}
+# classes priced by their own rule (pipelining, register count, refill), not by the fixed table
+STRUCTURAL = {"load", "store", "multiple", "fpu_multiple", "table", "branch"}
 MULTIPLE_SUFFIXES = ("ia", "db", "fd", "ea")
 NO_FLAGS = {"branch", "table", "it", "fpu", "fpu_mac", "fpu_long", "fpu_load", "fpu_multiple", "load", "store"}
 
@@ -192,38 +246,45 @@ class Estimate:
 
 
 def estimate(
-    instructions: list[Instruction], next_address: int | None, wait_states: int, code: dict[int, Instruction]
+    instructions: list[Instruction],
+    next_address: int | None,
+    wait_states: int,
+    code: dict[int, Instruction],
+    model: TimingModel = CORTEX_M4,
 ) -> Estimate:
-    """Cycles of a run of executed instructions; ``next_address`` is where execution went after
-    the last one (its return address), so that a final taken branch is charged its refill; ``code``
-    gives each branch target's width."""
+    """Cycles of a run of executed instructions by ``model``'s timings; ``next_address`` is where
+    execution went after the last one (its return address), so that a final taken branch is charged
+    its refill; ``code`` gives each branch target's width."""
     cycles = refills = literals = 0
     previous: Instruction | None = None
     for k, ins in enumerate(instructions):
         nxt = instructions[k + 1].address if k + 1 < len(instructions) else next_address
         taken = nxt is not None and nxt != ins.address + ins.size
         kind = ins.kind
-        if kind == "unknown":
-            raise TraceError(f"instruction '{ins.mnemonic}' at 0x{ins.address:x} has no timing in the Cortex-M4 model")
+        if kind not in model.fixed and kind not in STRUCTURAL:
+            raise TraceError(
+                f"instruction '{ins.mnemonic}' at 0x{ins.address:x} has no timing in the {model.name} model"
+            )
         if kind in ("load", "store"):
-            c = 1 if previous is not None and previous.kind in ("load", "store") else 2
+            pipelined = model.pipelined_loads and previous is not None and previous.kind in ("load", "store")
+            c = 1 if pipelined else 2
         elif kind in ("multiple", "fpu_multiple"):
             c = 1 + ins.words()
         elif kind == "table":
             c = 2
         elif kind == "branch":
-            c = 1
+            c = model.branch.get(ins.base, 1)
         elif ins.base == "vmov" and ins.operands.count(",") >= 2:
             c = 2  # two core registers to or from two singles or a double
         else:
-            c = FIXED[kind]
+            c = model.by_mnemonic.get(ins.base, model.fixed[kind])
         if nxt is not None and taken:
             if not ins.writes_pc:
                 raise TraceError(f"execution left '{ins.mnemonic}' at 0x{ins.address:x} for 0x{nxt:x} without a branch")
             c += REFILL
             target = code.get(nxt)
             if target is not None and target.size == 4 and nxt % 4 == 2:
-                c += REFILL_SPLIT - REFILL
+                c += model.split_refill - REFILL
             refills += 1
         literals += ins.literal
         cycles += c
@@ -248,8 +309,14 @@ class CallTrace:
     """
 
     def __init__(
-        self, elf: Path, entries: Iterable[str], callers: Iterable[str], objdump: str = "arm-none-eabi-objdump"
+        self,
+        elf: Path,
+        entries: Iterable[str],
+        callers: Iterable[str],
+        objdump: str = "arm-none-eabi-objdump",
+        model: TimingModel = CORTEX_M4,
     ):
+        self.model = model
         self.code, self.symbols = disassemble(elf, objdump)
         missing = [e for e in entries if e not in self.symbols]
         if missing:
@@ -274,7 +341,7 @@ class CallTrace:
                 else:
                     continue
             if self._in_caller(addr):
-                out.append(Call(name, counts.get(name, 0), estimate(current, addr, wait_states, self.code)))
+                out.append(Call(name, counts.get(name, 0), estimate(current, addr, wait_states, self.code, self.model)))
                 counts[name] = counts.get(name, 0) + 1
                 current = None
                 continue

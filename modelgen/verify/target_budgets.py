@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from modelgen.description import Budgets, FirmwareTarget, Robot, load_budgets, targets
+from modelgen.description import DEFAULT_TARGET, Budgets, FirmwareTarget, Robot, load_budgets, targets
 from modelgen.errors import ModelgenError
 from modelgen.verify.budgets import (
     ICOUNT_SHIFT,
@@ -36,6 +36,7 @@ from modelgen.verify.budgets import (
     tool_versions,
     traced_rows,
 )
+from modelgen.verify.cycles import TIMING_MODELS
 
 
 @dataclass
@@ -105,20 +106,30 @@ class TargetReport:
 
 
 def _counts(
-    robot: Robot, package: Path, manifest: dict, target: FirmwareTarget, precision: str, budgets: Budgets, work: Path
+    robot: Robot,
+    package: Path,
+    manifest: dict,
+    target: FirmwareTarget,
+    precision: str,
+    budgets: Budgets,
+    work: Path,
+    with_cycles: bool,
 ) -> tuple[dict, int | None, dict, list[str], dict[str, list], list[int]]:
     t = budgets.target
     sweep = sweep_inputs(robot, t.sweep_count, t.seed)
     harness = harness_source(robot.name, manifest, sweep, t.sweep_count, target, precision)
-    key = _counts_key(package, harness, {"target": target.table.model_dump(), "precision": precision}, tool_versions())
+    settings = {"target": target.table.model_dump(), "precision": precision, "cycles": with_cycles}
+    key = _counts_key(package, harness, settings, tool_versions())
     stored = _stored_counts(key)
     if stored is not None and len(stored) == 8:
         return stored[:6]
     m4, calibration, flash, problems = measure_m4(package, harness, work / precision, (), target, precision)
     estimates: dict[str, list] = {}
     rows: list[int] = []
-    if m4 and target.has_cycle_model:
-        rows = traced_rows(m4)
+    if m4 and target.has_cycle_model and with_cycles:
+        # the default target traces the sweep's first inputs beside each entry's worst (as measure()
+        # does); elsewhere the worst alone: a soft-float trace is 30 times longer
+        rows = traced_rows(m4) if target.name == DEFAULT_TARGET else sorted({r["worst_input"] for r in m4.values()})
         estimates, cycle_problems = measure_cycles(
             package, manifest, sweep, rows, work / f"{precision}-cycles", t.flash_wait_states, (), target
         )
@@ -134,9 +145,10 @@ def measure_target(
     target: FirmwareTarget,
     budgets: Budgets | None = None,
     progress: Callable[[str], None] | None = None,
+    with_cycles: bool = True,
 ) -> TargetReport:
-    """Instructions (and cycles where modelled) of every function and controller step of the
-    package on ``target``, for each precision the target builds."""
+    """Instructions (and cycles where modelled, unless ``with_cycles`` is false) of every function
+    and controller step of the package on ``target``, for each precision the target builds."""
     budgets = budgets or load_budgets(robot)
     manifest_path = Path(package) / "manifest.json"
     if not manifest_path.exists():
@@ -152,9 +164,10 @@ def measure_target(
         tt.summary,
         clock,
         f"{budgets.source}'s board" if default_board else tt.clock_source,
-        "the Cortex-M4 TRM's timings over QEMU's executed-instruction trace (modelgen.verify.cycles), zero wait states"
-        if target.has_cycle_model
-        else f"not modelled: {tt.cycle_model_note}",
+        f"{TIMING_MODELS[tt.cycle_model].source}, over QEMU's executed-instruction trace "
+        "(modelgen.verify.cycles), zero wait states"
+        if target.has_cycle_model and with_cycles
+        else (f"not modelled: {tt.cycle_model_note}" if not target.has_cycle_model else "not asked for"),
         {
             "instructions": f"{tt.compiler} {' '.join(target.flags)}, newlib; qemu-system-arm "
             f"{' '.join(target.qemu_machine)} -icount shift={ICOUNT_SHIFT}, each call counted exactly, minus an "
@@ -170,7 +183,7 @@ def measure_target(
         for precision in tt.precisions:
             say(f"{target.name}: counting the {precision} build under qemu-system-arm {' '.join(target.qemu_machine)}")
             m4, calibration, flash, problems, estimates, _ = _counts(
-                robot, Path(package), manifest, target, precision, budgets, Path(tmp)
+                robot, Path(package), manifest, target, precision, budgets, Path(tmp), with_cycles
             )
             report.calibration[precision] = calibration
             report.problems += [f"{precision} build: {p}" for p in problems]
@@ -300,12 +313,13 @@ def measure_targets(
     names: list[str],
     budgets: Budgets | None = None,
     progress: Callable[[str], None] | None = None,
+    with_cycles: bool = True,
 ) -> list[TargetReport]:
     """measure_target on each named target, two QEMU runs at a time (separate processes: the
     counts do not depend on what else runs)."""
     known = targets()
     with ThreadPoolExecutor(2) as pool:
-        futures = [pool.submit(measure_target, robot, package, known[n], budgets, progress) for n in names]
+        futures = [pool.submit(measure_target, robot, package, known[n], budgets, progress, with_cycles) for n in names]
         return [f.result() for f in futures]
 
 
