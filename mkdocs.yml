@@ -50,6 +50,7 @@ nav:
       - Derivation and its checks: explanations/derivation.md
       - Generated C: explanations/generated-c.md
       - Timing budgets: explanations/budgets.md
+      - Firmware targets: explanations/targets.md
       - Model-accuracy report: explanations/accuracy-report.md
       - Controllers and simulation: explanations/controllers.md
       - Bad input, output folders, faults: faults.md

@@ -45,6 +45,7 @@ from modelgen.sim.engines import Engine
 from modelgen.sim.trajectory import check_tests
 from modelgen.verify.budgets import BudgetReport, measure
 from modelgen.verify.package import Check, verify_package
+from modelgen.verify.target_budgets import TargetReport, measure_targets
 
 
 class Progress(Protocol):
@@ -165,6 +166,7 @@ def report_stage(
     budgets: BudgetReport | None,
     budget_problem: str | None = None,
     checks: list[Check] | None = None,
+    targets: list[TargetReport] | None = None,
 ) -> Report:
     return build_report(
         inputs.robot,
@@ -176,6 +178,7 @@ def report_stage(
         inputs.gains.source if inputs.gains else None,
         studies=inputs.studies,
         checks=checks,
+        targets=targets or [],
     )
 
 
@@ -190,9 +193,16 @@ def _materialise(files: dict[str, bytes], folder: Path) -> Path:
 # ---------------------------------------------------------------------------- the chain
 
 
-def build(inputs: Inputs, out: Path, progress: Progress | None = None, budgets: bool = True) -> BuildResult:
+def build(
+    inputs: Inputs,
+    out: Path,
+    progress: Progress | None = None,
+    budgets: bool = True,
+    targets: tuple[str, ...] = (),
+) -> BuildResult:
     """Run every stage and collect what `modelgen build` writes (nothing is written here);
-    ``budgets=False`` leaves the timing budgets out."""
+    ``budgets=False`` leaves the timing budgets out; ``targets``: firmware targets measured beside
+    the default one (instructions, and cycles where modelled; reported, not gated)."""
     robot = inputs.robot
     p = progress or Silent()
     res = BuildResult(robot.name, Path(out))
@@ -275,9 +285,27 @@ def build(inputs: Inputs, out: Path, progress: Progress | None = None, budgets: 
         else:
             res.checks.append(Check("timing budgets", None, "skipped: --no-budgets"))
 
+        target_reports: list[TargetReport] = []
+        if targets:
+            with p.stage(f"counts on {', '.join(targets)} under QEMU"):
+                t0 = time.perf_counter()
+                target_reports = measure_targets(robot, package, list(targets), inputs.budgets)
+                res.timings["targets"] = time.perf_counter() - t0
+            for tr in target_reports:
+                res.files[f"budgets-{tr.target}.json"] = (json.dumps(tr.to_dict(), indent=2) + "\n").encode()
+                res.checks.append(
+                    Check(
+                        f"counting on {tr.target}",
+                        tr.passed,
+                        f"every function and step measured, the 1,000-instruction block counted as "
+                        f"{', '.join(str(c) for c in tr.calibration.values())}; counts reported, not gated"
+                        + (f"; {'; '.join(tr.problems)}" if tr.problems else ""),
+                    )
+                )
+
     with p.stage("write the report (HTML, Markdown, figures)"):
         t0 = time.perf_counter()
-        report = report_stage(inputs, study, accuracy, rows, report_budgets, checks=res.checks)
+        report = report_stage(inputs, study, accuracy, rows, report_budgets, checks=res.checks, targets=target_reports)
         res.files.update({f"report/{k}": v for k, v in report.files().items()})
         res.timings["report"] = time.perf_counter() - t0
 
@@ -388,7 +416,7 @@ def _headline(
 BUILDS_KEPT = 4  # whole builds kept in cache_root()/builds, the oldest removed beyond
 
 
-def build_key(inputs: Inputs, out: Path, budgets: bool) -> dict[str, Any]:
+def build_key(inputs: Inputs, out: Path, budgets: bool, targets: tuple[str, ...] = ()) -> dict[str, Any]:
     """Everything a build's files depend on, each named: the description (with its URDF), every data
     file beside it and the ones given, the stored study records, the output folder, modelgen's own
     code and templates, the Python packages and the compilers and emulators it runs. Two builds with
@@ -414,6 +442,7 @@ def build_key(inputs: Inputs, out: Path, budgets: bool) -> dict[str, Any]:
         "data_files": {k: data_file(k) for k in ("controllers", "study", "plant", "budgets")},
         "gains": None if inputs.gains is None else [inputs.gains.source, inputs.gains.key],
         "budgets": repr(inputs.budgets) if budgets else None,
+        "targets": list(targets),
         "study": repr(inputs.plan),
         "studies": hashlib.sha256(json.dumps(inputs.studies, sort_keys=True, default=str).encode()).hexdigest(),
         "out": str(Path(out).absolute()),

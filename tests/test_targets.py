@@ -221,3 +221,26 @@ def test_budget_on_another_target_writes_its_table_and_says_not_gated(tmp_path):
     assert data["target"] == "cortex-m33" and data["calibration"] == {"float": 1000} and data["passed"]
     result = CliRunner().invoke(main, ["budget", "planar2", "--target", "cortex-m3", "--write-budgets", "x.toml"])
     assert result.exit_code == 2 and "default target" in result.output and not Path("x.toml").exists()
+
+
+def test_the_report_has_one_column_group_per_target_and_build(planar2):
+    need("arm-none-eabi-gcc")
+    need("qemu-system-arm")
+    from modelgen.report.document import _targets_section
+
+    reports = [
+        measure_target(planar2, GENERATED / "planar2", targets()[n], with_cycles=False)
+        for n in ("cortex-m33", "cortex-m7-dp")
+    ]
+    sec = _targets_section(reports)
+    (table,) = sec.tables
+    groups = ["cortex-m33", "cortex-m7-dp", "cortex-m7-dp double"]
+    assert table.header == ["function / controller step"] + [
+        f"{g} {c}" for g in groups for c in ("instr", "cycles", "% Ts")
+    ]
+    pid = next(r for r in table.rows if r[0] == "pid")
+    m33 = reports[0].find("pid")
+    assert pid[1] == str(m33.instructions_max) and pid[2] == "-" and pid[3].startswith("≥ ")
+    # the bound: instructions at one per cycle (the M33 issues one at a time) over its clock and period
+    assert float(pid[3][2:]) == pytest.approx(100 * m33.instructions_max / 110e6 / m33.period_s, abs=0.006)
+    assert all("self-check float 1000" in t for t in sec.text[1:])

@@ -91,6 +91,15 @@ class _RichStages:
             self.progress.advance(self._task)
 
 
+def _targets() -> tuple[list[str], str]:
+    from modelgen.description import DEFAULT_TARGET, targets
+
+    return list(targets()), DEFAULT_TARGET
+
+
+_TARGET_NAMES, _DEFAULT_TARGET = _targets()
+
+
 @main.command(
     help=f"""Run the whole chain for ROBOT and write C, checks, budgets and the report.
 
@@ -116,7 +125,17 @@ class _RichStages:
     is_flag=True,
     help="run every stage even when an earlier build had the same inputs, code and tools (default: reuse it)",
 )
-def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool, no_cache: bool) -> None:
+@click.option(
+    "--target",
+    "extra_targets",
+    multiple=True,
+    type=click.Choice(_TARGET_NAMES + ["all"]),
+    help="a firmware target to count instructions (and cycles where modelled) on beside the default "
+    f"{_DEFAULT_TARGET}, repeatable (all: every other one); reported, not gated",
+)
+def build(
+    robot: str, out_dir: str | None, gains: str | None, no_budgets: bool, no_cache: bool, extra_targets: tuple[str, ...]
+) -> None:
     from pathlib import Path
 
     from rich.console import Console
@@ -132,7 +151,11 @@ def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool, 
     import time
 
     started = time.perf_counter()
-    key = build_key(inputs, out, budgets=not no_budgets)
+    names = _TARGET_NAMES if "all" in extra_targets else list(extra_targets)
+    chosen = tuple(n for n in dict.fromkeys(names) if n != _DEFAULT_TARGET)
+    if chosen and no_budgets:
+        raise ModelgenError("--target: the counts on other targets are budgets; not with --no-budgets")
+    key = build_key(inputs, out, budgets=not no_budgets, targets=chosen)
     res = None if no_cache else stored_build(key, out)
     reused = res is not None
     if res is not None:
@@ -143,7 +166,7 @@ def build(robot: str, out_dir: str | None, gains: str | None, no_budgets: bool, 
         )
     else:
         with _RichStages() as stages:
-            res = run_build(inputs, out, stages, budgets=not no_budgets)
+            res = run_build(inputs, out, stages, budgets=not no_budgets, targets=chosen)
         store_build(key, res)
     write_build(res)
     con = Console(width=120)

@@ -34,6 +34,7 @@ from modelgen.description.citations import cited
 from modelgen.templates import environment
 from modelgen.verify.budgets import BudgetReport
 from modelgen.verify.package import Check, unchecked_text, verdict_counts
+from modelgen.verify.target_budgets import TargetReport
 
 
 @dataclass
@@ -1193,6 +1194,52 @@ def _budget_section(budgets, problem: str | None) -> Section:
     return sec
 
 
+def _targets_section(reports: list[TargetReport]) -> Section:
+    """One column group per target and build: worst-case instructions, cycles where the target has
+    a cycle model, the share of each controller's sample period at the target's stated clock."""
+    sec = Section("Other firmware targets")
+    sec.text.append(
+        "The same functions and controller steps built for each target and counted under QEMU like "
+        "the default target's (each call exactly, the 1,000-instruction block as the self-check). "
+        "Reported, not gated. % Ts is the step's share of its sample period at the target's clock: from the "
+        "cycles where the target has a cycle model, else a lower bound (≥: instructions / issue width, as no "
+        "instruction issues faster). Per target:"
+    )
+    for r in reports:
+        checks = ", ".join(f"{p} {c}" for p, c in r.calibration.items())
+        sec.text.append(
+            f"**{r.target}**: {r.summary}; cycles: {r.cycle_model}; clock {r.clock_hz / 1e6:g} MHz "
+            f"({r.clock_source}); self-check {checks}" + (f"; problems: {'; '.join(r.problems)}" if r.problems else "")
+        )
+    groups = [(r, p) for r in reports for p in dict.fromkeys(row.precision for row in r.rows)]
+    columns = ["function / controller step"]
+    for r, p in groups:
+        label = r.target if p == "float" else f"{r.target} {p}"
+        columns += [f"{label} instr", f"{label} cycles", f"{label} % Ts"]
+    names = list(dict.fromkeys(row.name for r in reports for row in r.rows))
+    rows = []
+    for name in names:
+        cells = [name]
+        for r, p in groups:
+            row = r.find(name, p)
+            if row is None:
+                share = "-"
+            elif row.period_share is not None:
+                share = f"{100 * row.period_share:.2f}"
+            elif row.period_share_at_least is not None:  # instructions / issue width: a lower bound
+                share = f"≥ {100 * row.period_share_at_least:.2f}"
+            else:
+                share = "-"
+            cells += [
+                "-" if row is None else str(row.instructions_max),
+                "-" if row is None or row.cycles is None else str(row.cycles),
+                share,
+            ]
+        rows.append(cells)
+    sec.tables.append(Table(columns, rows))
+    return sec
+
+
 def _provenance_section(prov: dict) -> Section:
     sec = Section("Provenance")
     rows = [[k, json.dumps(v) if isinstance(v, dict) else str(v)] for k, v in prov.items()]
@@ -1288,9 +1335,11 @@ def build_report(
     progress: Callable[[str], None] | None = None,
     studies: tuple[dict, list[str]] = ({}, []),
     checks: list[Check] | None = None,
+    targets: list[TargetReport] | None = None,
 ) -> Report:
     """Sections from the given results; figures drawn from them (``progress`` is told each section);
-    ``checks``: the build's verification, shown first (None: the report alone, nothing verified)."""
+    ``checks``: the build's verification, shown first (None: the report alone, nothing verified);
+    ``targets``: counts on firmware targets beside the default one (a section when given)."""
     say = progress or (lambda msg: None)
     specs_ops = {s.name: _ops_of(s) for s in study.specs}
     prov = provenance(robot, gains_source, budgets.budgets_source if budgets else None)
@@ -1311,6 +1360,8 @@ def build_report(
     say("transmission figures")
     sections.append(_transmission_section(robot, study))
     sections.append(_budget_section(budgets, budget_problem))
+    if targets:
+        sections.append(_targets_section(targets))
     sections.append(_provenance_section(prov))
     data = {
         "provenance": prov,

@@ -53,6 +53,7 @@ class TargetRow:
     us: float | None  # cycles at the clock, or None
     period_s: float | None
     period_share: float | None  # us / sample period (controllers with a cycle model)
+    period_share_at_least: float | None  # without cycles: instructions / issue width / clock / period
 
 
 @dataclass
@@ -90,6 +91,8 @@ class TargetReport:
         fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
         for r in self.rows:
             share = None if r.period_share is None else 100 * r.period_share
+            if share is None and r.period_share_at_least is not None:
+                share = 100 * r.period_share_at_least  # a lower bound: no cycle model
             lines.append(
                 f"{r.name:40s} {r.precision:6s} {r.instructions_max:9d} {r.instructions_mean:9.1f} "
                 f"{fmt(r.cycles, 'd'):>7s} {fmt(r.us, '.2f'):>8s} {fmt(share, '.2f'):>6s} {fmt(r.flash_bytes, 'd'):>7s}"
@@ -97,7 +100,10 @@ class TargetReport:
         lines.append("")
         lines.append(f"instructions: {self.method['instructions']}")
         lines.append(f"cycles: {self.cycle_model}")
-        lines.append(f"us and % Ts at {self.clock_hz / 1e6:g} MHz ({self.clock_source}); not gated on this target")
+        lines.append(
+            f"us and % Ts at {self.clock_hz / 1e6:g} MHz ({self.clock_source}); without cycles % Ts is a lower "
+            "bound (instructions / issue width); not gated on this target"
+        )
         for precision, c in self.calibration.items():
             lines.append(f"counting self-check ({precision} build): a 1000-instruction block measured {c}")
         for p in self.problems:
@@ -211,6 +217,9 @@ def measure_target(
                         us,
                         period,
                         None if us is None or not period else round(us * 1e-6 / period, 5),
+                        None
+                        if cycles is not None or not period
+                        else round(m["max"] / tt.issue_width / clock / period, 5),
                     )
                 )
     return report
