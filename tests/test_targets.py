@@ -244,3 +244,42 @@ def test_the_report_has_one_column_group_per_target_and_build(planar2):
     # the bound: instructions at one per cycle (the M33 issues one at a time) over its clock and period
     assert float(pid[3][2:]) == pytest.approx(100 * m33.instructions_max / 110e6 / m33.period_s, abs=0.006)
     assert all("self-check float 1000" in t for t in sec.text[1:])
+
+
+def test_budget_files_gate_other_targets_by_name(tmp_path):
+    """--write-budgets with --target all writes [targets.NAME] tables; read back they gate that
+    target, a limit below the measurement fails the command, and a bad table is a clear error."""
+    need("arm-none-eabi-gcc")
+    need("qemu-system-arm")
+    package = str(GENERATED / "planar2")
+    written = tmp_path / "planar2.budgets.toml"
+    args = ["budget", "planar2", "--package", package, "--target", "all", "--no-cycles"]
+    result = CliRunner().invoke(main, [*args, "--write-budgets", str(written), "--out", str(tmp_path / "x")])
+    assert result.exit_code == 2  # --out names one file; with all the tables go to build/ROBOT/
+    with CliRunner().isolated_filesystem(temp_dir=tmp_path):
+        result = CliRunner().invoke(main, [*args, "--write-budgets", str(written)])
+        assert result.exit_code == 0, result.output
+    text = written.read_text()
+    assert '[targets.cortex-m7-dp]\nprecision = "float"' in text and "[targets.cortex-m3.controllers.pid]" in text
+    m3 = ["budget", "planar2", "--package", package, "--target", "cortex-m3", "--no-cycles", "--budgets", str(written)]
+    result = CliRunner().invoke(main, [*m3, "--out", str(tmp_path / "m3.json")])
+    assert result.exit_code == 0 and "limits met" in result.output, result.output
+    measured = int(
+        re.search(r"\[targets\.cortex-m3\.controllers\.pid\]\ninstructions = \d+  # measured (\d+)", text)[1]
+    )
+    tight = text.replace(
+        "[targets.cortex-m3.controllers.pid]\ninstructions = ",
+        f"[targets.cortex-m3.controllers.pid]\ninstructions = {measured - 1}  # was ",
+    )
+    written.write_text(tight)
+    result = CliRunner().invoke(main, [*m3, "--out", str(tmp_path / "m3.json")])
+    assert result.exit_code == 1 and f"FAIL ({measured} > {measured - 1})" in result.output, result.output
+    for bad, field in (
+        ("[targets.cortex-m9]\n", "targets.cortex-m9"),
+        ("[targets.cortex-m33.functions.pid]\ncycles = 5\n", "targets.cortex-m33.functions.pid.cycles"),
+        ('[targets.cortex-m3]\nprecision = "double"\n', "targets.cortex-m3.precision"),
+    ):
+        path = tmp_path / "bad.budgets.toml"
+        path.write_text(text.split("[targets.")[0] + bad)
+        result = CliRunner().invoke(main, [*m3[:-1], str(path)])
+        assert result.exit_code == 2 and field in result.output and "Traceback" not in result.output, result.output

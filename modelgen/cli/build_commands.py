@@ -330,7 +330,10 @@ def budget(
     names = list(targets()) if target == "all" else [target]
     others = [n for n in names if n != DEFAULT_TARGET]
     if write_budgets and DEFAULT_TARGET not in names:
-        raise ModelgenError(f"--write-budgets: budget files gate the default target ({DEFAULT_TARGET}) only")
+        raise ModelgenError(
+            f"--write-budgets: a budget file's tables are the default target's ({DEFAULT_TARGET}); measure it too "
+            "(--target all) to write one with [targets.NAME] tables"
+        )
     if out_file and len(names) > 1:
         raise ModelgenError("--out: one file per target; with --target all the tables go to build/ROBOT/")
     inputs = load_inputs(_robot(robot), budgets_path=budgets_file)
@@ -360,7 +363,7 @@ def budget(
     if write_budgets and report is not None:
         from modelgen.verify.budgets import tightened_budgets
 
-        write_file_atomically(tightened_budgets(report, note=budgets.note), Path(write_budgets))
+        write_file_atomically(tightened_budgets(report, note=budgets.note, others=extra), Path(write_budgets))
         click.echo(f"wrote {write_budgets}")
     if failed:
         sys.exit(1)

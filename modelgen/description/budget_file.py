@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, ValidationError
 
@@ -35,6 +35,8 @@ class Budgets:
     target: Target
     limits: dict[str, dict[str, int]]  # short name (inverse_dynamics, controller2_simplified) -> measure -> max
     note: str = ""  # the file's own comment after the standard header, kept when the file is rewritten
+    # other firmware targets: target -> (short name, precision) -> "instructions" | "cycles" -> max
+    target_limits: dict[str, dict[tuple[str, str], dict[str, int]]] = field(default_factory=dict)
 
 
 def _own_note(text: str) -> str:
@@ -84,6 +86,26 @@ class Limits(StrictModel):
     """Host instructions under callgrind, mean over the sweep (regression tracking)."""
 
 
+class TargetLimits(StrictModel):
+    """The largest counts on another firmware target (worst case over the sweep)."""
+
+    instructions: NonNegative | None = None
+    """Instructions of the target's `precision` build, worst case over the sweep."""
+    cycles: NonNegative | None = None
+    """Estimated cycles at zero wait states (only on a target with a cycle model)."""
+
+
+class OtherTarget(StrictModel):
+    """[targets.NAME]: limits on a firmware target other than the default (modelgen/description/targets)."""
+
+    precision: Literal["float", "double"] = "float"
+    """The build these limits are for (one of the target's precisions)."""
+    functions: dict[str, TargetLimits] = {}
+    """[targets.NAME.functions.FUNCTION]: limits of a model function there."""
+    controllers: dict[str, TargetLimits] = {}
+    """[targets.NAME.controllers.STEP]: limits of a controller step there."""
+
+
 class BudgetFile(StrictModel):
     """A budget file (``ROBOT.budgets.toml``): the target and the limits per generated function."""
 
@@ -92,6 +114,9 @@ class BudgetFile(StrictModel):
     """[functions.NAME]: limits of a model function (inverse_dynamics, mass_matrix, ...)."""
     controllers: dict[str, Limits] = {}
     """[controllers.NAME]: limits of a controller step (pid, controller2_simplified, ...)."""
+    targets: dict[str, OtherTarget] = {}
+    """[targets.NAME]: limits on another firmware target (cortex-m3, ...): `modelgen budget --target`
+    gates them; the tables above are the default target's."""
 
 
 def _limits(table: Limits) -> dict[str, int]:
@@ -136,7 +161,34 @@ def load_budgets(robot: Robot, path: str | Path | None = None) -> Budgets:
         raise DescriptionError(label, "(file)", f"not valid TOML: {exc}") from None
     parsed = _parsed(data, label)
     limits = {name: _limits(t) for section in (parsed.functions, parsed.controllers) for name, t in section.items()}
-    return Budgets(label, _target(parsed.target), limits, _own_note(text))
+    return Budgets(label, _target(parsed.target), limits, _own_note(text), _target_limits(parsed, label))
+
+
+def _target_limits(parsed: BudgetFile, label: str) -> dict[str, dict[tuple[str, str], dict[str, int]]]:
+    from modelgen.description.firmware_target import DEFAULT_TARGET, targets
+
+    known = targets()
+    out: dict[str, dict[tuple[str, str], dict[str, int]]] = {}
+    for name, table in parsed.targets.items():
+        if name not in known or name == DEFAULT_TARGET:
+            why = (
+                "the default target's limits are the [functions] and [controllers] tables"
+                if name == DEFAULT_TARGET
+                else (f"no such firmware target{did_you_mean(name, list(known))} (known: {', '.join(known)})")
+            )
+            raise DescriptionError(label, f"targets.{name}", why)
+        out[name] = {}
+        if table.precision not in known[name].table.precisions:
+            builds = ", ".join(known[name].table.precisions)
+            raise DescriptionError(label, f"targets.{name}.precision", f"{name} builds {builds} only")
+        for kind, section in (("functions", table.functions), ("controllers", table.controllers)):
+            for entry, lim in section.items():
+                if lim.cycles is not None and not known[name].has_cycle_model:
+                    where = f"targets.{name}.{kind}.{entry}.cycles"
+                    raise DescriptionError(label, where, f"{name} has no cycle model")
+                pairs = (("instructions", lim.instructions), ("cycles", lim.cycles))
+                out[name][(entry, table.precision)] = {k: v for k, v in pairs if v is not None}
+    return out
 
 
 GENERIC_TARGET_NAME = "modelgen's generic Cortex-M4F target"

@@ -245,8 +245,16 @@ HEADER = """# Timing budgets of the {robot} package (checked by `modelgen budget
 """
 
 
-def tightened_budgets(report: BudgetReport, m4_margin: float = 0.03, host_margin: float = 0.20, note: str = "") -> str:
-    """A budget data file from a measurement: every measure of every row, with the margins."""
+def tightened_budgets(
+    report: BudgetReport,
+    m4_margin: float = 0.03,
+    host_margin: float = 0.20,
+    note: str = "",
+    others: list[Any] | tuple[Any, ...] = (),
+) -> str:
+    """A budget data file from a measurement: every measure of every row, with the margins; with
+    ``others`` (TargetReports of other firmware targets) their [targets.NAME] tables too, for each
+    target's first precision, with the M4 margin."""
     import math
 
     t = report.target
@@ -272,6 +280,19 @@ def tightened_budgets(report: BudgetReport, m4_margin: float = 0.03, host_margin
                     f"# measured {r.host_instructions:g}"
                 )
             lines.append("")
+    for other in others:
+        precision = next((r.precision for r in other.rows), "float")
+        lines += [f"[targets.{other.target}]", f'precision = "{precision}"', ""]
+        for kind, section in (("function", "functions"), ("controller", "controllers")):
+            for r in (x for x in other.rows if x.kind == kind and x.precision == precision):
+                limit = math.ceil(r.instructions_max * (1 + m4_margin))
+                lines += [
+                    f"[targets.{other.target}.{section}.{r.name}]",
+                    f"instructions = {limit}  # measured {r.instructions_max}",
+                ]
+                if r.cycles is not None:
+                    lines.append(f"cycles = {math.ceil(r.cycles * (1 + m4_margin))}  # estimated {r.cycles}")
+                lines.append("")
     return "\n".join(lines)
 
 

@@ -54,6 +54,15 @@ class TargetRow:
     period_s: float | None
     period_share: float | None  # us / sample period (controllers with a cycle model)
     period_share_at_least: float | None  # without cycles: instructions / issue width / clock / period
+    limits: dict[str, int] = field(default_factory=dict)  # the budget file's [targets.NAME] limits
+    verdicts: dict[str, str] = field(default_factory=dict)  # measure -> "pass" | "FAIL (...)" | "not measured"
+
+
+def _verdict_cell(r: TargetRow) -> str:
+    if not r.verdicts:
+        return "-"
+    bad = [f"{k} {v}" for k, v in r.verdicts.items() if v != "pass"]
+    return "; ".join(bad) if bad else "pass"
 
 
 @dataclass
@@ -71,8 +80,26 @@ class TargetReport:
 
     @property
     def passed(self) -> bool:
-        """Every precision measured and the counting self-check exact (no limits: not gated)."""
-        return not self.problems and all(c == 1000 for c in self.calibration.values())
+        """Every precision measured, the counting self-check exact and every limit of the budget
+        file's [targets.NAME] met (none given: not gated)."""
+        verdicts = (v for r in self.rows for v in r.verdicts.values())
+        return (
+            not self.problems
+            and all(c == 1000 for c in self.calibration.values())
+            and all(v == "pass" for v in verdicts)
+        )
+
+    @property
+    def limits_checked(self) -> int:
+        return sum(len(r.verdicts) for r in self.rows)
+
+    def verdict_text(self) -> str:
+        if self.limits_checked == 0:
+            return f"not gated on this target: the budget file has no [targets.{self.target}] limits"
+        failed = [f"{r.name} ({r.precision}) {k} {v}" for r in self.rows for k, v in r.verdicts.items() if v != "pass"]
+        return f"{self.limits_checked - len(failed)} of {self.limits_checked} limits met" + (
+            f"; BUDGET CHECK FAILED: {'; '.join(failed)}" if failed else ""
+        )
 
     def find(self, name: str, precision: str = "float") -> TargetRow | None:
         return next((r for r in self.rows if r.name == name and r.precision == precision), None)
@@ -85,7 +112,7 @@ class TargetReport:
     def table(self) -> str:
         head = (
             f"{'function / controller step':40s} {'build':6s} {'instr max':>9s} {'mean':>9s} {'cycles':>7s} "
-            f"{'us':>8s} {'% Ts':>6s} {'flash B':>7s}"
+            f"{'us':>8s} {'% Ts':>6s} {'flash B':>7s}  verdict"
         )
         lines = [f"{self.target}: {self.summary}", head, "-" * len(head)]
         fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
@@ -95,15 +122,17 @@ class TargetReport:
                 share = 100 * r.period_share_at_least  # a lower bound: no cycle model
             lines.append(
                 f"{r.name:40s} {r.precision:6s} {r.instructions_max:9d} {r.instructions_mean:9.1f} "
-                f"{fmt(r.cycles, 'd'):>7s} {fmt(r.us, '.2f'):>8s} {fmt(share, '.2f'):>6s} {fmt(r.flash_bytes, 'd'):>7s}"
+                f"{fmt(r.cycles, 'd'):>7s} {fmt(r.us, '.2f'):>8s} {fmt(share, '.2f'):>6s} "
+                f"{fmt(r.flash_bytes, 'd'):>7s}  {_verdict_cell(r)}"
             )
         lines.append("")
         lines.append(f"instructions: {self.method['instructions']}")
         lines.append(f"cycles: {self.cycle_model}")
         lines.append(
             f"us and % Ts at {self.clock_hz / 1e6:g} MHz ({self.clock_source}); without cycles % Ts is a lower "
-            "bound (instructions / issue width); not gated on this target"
+            "bound (instructions / issue width)"
         )
+        lines.append(f"budgets: {self.verdict_text()}")
         for precision, c in self.calibration.items():
             lines.append(f"counting self-check ({precision} build): a 1000-instruction block measured {c}")
         for p in self.problems:
@@ -185,6 +214,7 @@ def measure_target(
     entries = [("function", f) for f in manifest["functions"]] + [
         ("controller", c) for c in manifest.get("controllers", [])
     ]
+    limits = budgets.target_limits.get(target.name, {})
     with tempfile.TemporaryDirectory(prefix=f"modelgen-{target.name}-") as tmp:
         for precision in tt.precisions:
             say(f"{target.name}: counting the {precision} build under qemu-system-arm {' '.join(target.qemu_machine)}")
@@ -222,6 +252,18 @@ def measure_target(
                         else round(m["max"] / tt.issue_width / clock / period, 5),
                     )
                 )
+                row = report.rows[-1]
+                row.limits = dict(limits.get((row.name, precision), {}))
+                measured = {"instructions": row.instructions_max, "cycles": row.cycles}
+                for k, limit in row.limits.items():
+                    v = measured[k]
+                    row.verdicts[k] = (
+                        "not measured" if v is None else ("pass" if v <= limit else f"FAIL ({v} > {limit})")
+                    )
+    unknown = sorted({f"{n} ({p})" for n, p in limits} - {f"{r.name} ({r.precision})" for r in report.rows})
+    report.problems += [
+        f"{budgets.source}: [targets.{target.name}] limit for {u}, which was not measured" for u in unknown
+    ]
     return report
 
 
