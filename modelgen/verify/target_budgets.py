@@ -191,14 +191,15 @@ def measure_target(
     manifest = json.loads(manifest_path.read_text())
     prefix = manifest["robot"] + "_"
     tt = target.table
-    default_board = target.name == "cortex-m4f" and "absent" not in budgets.source
+    # the budget file's [target] is the default target's board (or modelgen's generic M4F without one)
+    default_board = target.name == DEFAULT_TARGET
     clock = int(budgets.target.clock_hz) if default_board else tt.clock_hz
     report = TargetReport(
         robot.name,
         target.name,
         tt.summary,
         clock,
-        f"{budgets.source}'s board" if default_board else tt.clock_source,
+        f"the board of {budgets.source}" if default_board else tt.clock_source,
         f"{TIMING_MODELS[tt.cycle_model].source}, over QEMU's executed-instruction trace "
         "(modelgen.verify.cycles), zero wait states"
         if target.has_cycle_model and with_cycles
