@@ -82,9 +82,7 @@ def run(budget: int, starts: int, scaling: str, viscous_share: float, tolerance:
         "J_standard_error": se,
         "values": fit["values"],
         "at_bound": fit["at_bound"],
-        "orderings": {
-            footing: data["prediction"][footing]["ordering_counts"] for footing in ("shared", "own")
-        },
+        "orderings": {footing: data["prediction"][footing]["ordering_counts"] for footing in ("shared", "own")},
         "bandwidth_rad_s": {footing: data["prediction"][footing]["bandwidth_rad_s"] for footing in ("shared", "own")},
     }
 

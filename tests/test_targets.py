@@ -283,3 +283,50 @@ def test_budget_files_gate_other_targets_by_name(tmp_path):
         path.write_text(text.split("[targets.")[0] + bad)
         result = CliRunner().invoke(main, [*m3[:-1], str(path)])
         assert result.exit_code == 2 and field in result.output and "Traceback" not in result.output, result.output
+
+
+def test_a_target_file_of_ones_own_works_like_a_shipped_one(tmp_path):
+    """--target PATH.toml: a user's board, validated like the shipped files; its text cannot reach C
+    or the build files (each field is held to what it needs), and a bad file is a clear error."""
+    need("arm-none-eabi-gcc")
+    need("qemu-system-arm")
+    shipped = (
+        Path(__file__).resolve().parents[1] / "modelgen" / "description" / "targets" / "cortex-m33.toml"
+    ).read_text()
+    own = tmp_path / "my-board.toml"
+    own.write_text(shipped.replace('processor = "Cortex-M33"', 'processor = "Cortex-M33 (my board)"'))
+    out = tmp_path / "pkg"
+    result = CliRunner().invoke(main, ["generate", "planar2", "--target", str(own), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "the bare-metal Cortex-M33 (my board) example" in (out / "Makefile").read_text()
+    assert (out / "firmware" / "mps2_an505.ld").is_file()
+    result = CliRunner().invoke(
+        main,
+        [
+            "budget",
+            "planar2",
+            "--package",
+            str(GENERATED / "planar2"),
+            "--target",
+            str(own),
+            "--out",
+            str(tmp_path / "b.json"),
+        ],
+    )
+    assert result.exit_code == 0 and "my-board: " in result.output, result.output
+    assert json.loads((tmp_path / "b.json").read_text())["calibration"] == {"float": 1000}
+    for text, field in (
+        (shipped.replace('processor = "Cortex-M33"', 'processor = "M33 */ int evil; /*"'), "target.processor"),
+        (shipped.replace('"-mthumb"', '"-mthumb; rm -rf /"'), "target.arch_flags"),
+        (shipped.replace('board = "mps2-an505"', 'board = "../../etc"'), "target.board"),
+        (shipped.replace("[target.emulator]", "[target.emulatr]"), "target.emulator"),
+    ):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        result = CliRunner().invoke(main, ["generate", "planar2", "--target", str(bad), "--out", str(tmp_path / "no")])
+        assert result.exit_code == 2 and field in result.output and "Traceback" not in result.output, result.output
+        assert not (tmp_path / "no").exists()
+    clash = tmp_path / "cortex-m3.toml"
+    clash.write_text(shipped)
+    result = CliRunner().invoke(main, ["generate", "planar2", "--target", str(clash), "--out", str(tmp_path / "no")])
+    assert result.exit_code == 2 and "shipped target" in result.output

@@ -91,15 +91,6 @@ class _RichStages:
             self.progress.advance(self._task)
 
 
-def _targets() -> tuple[list[str], str]:
-    from modelgen.description import DEFAULT_TARGET, targets
-
-    return list(targets()), DEFAULT_TARGET
-
-
-_TARGET_NAMES, _DEFAULT_TARGET = _targets()
-
-
 @main.command(
     help=f"""Run the whole chain for ROBOT and write C, checks, budgets and the report.
 
@@ -125,17 +116,16 @@ _TARGET_NAMES, _DEFAULT_TARGET = _targets()
     is_flag=True,
     help="run every stage even when an earlier build had the same inputs, code and tools (default: reuse it)",
 )
-@click.option(
-    "--target",
-    "extra_targets",
+@target_option(
+    allow_all=True,
     multiple=True,
-    type=click.Choice(_TARGET_NAMES + ["all"]),
-    help="a firmware target to count instructions (and cycles where modelled) on beside the default "
-    f"{_DEFAULT_TARGET}, repeatable (all: every other one); reported, not gated",
+    what="to count instructions (and cycles where modelled) on beside the default, repeatable; reported, "
+    "gated only by the budget file's [targets.NAME] tables",
 )
 def build(
-    robot: str, out_dir: str | None, gains: str | None, no_budgets: bool, no_cache: bool, extra_targets: tuple[str, ...]
+    robot: str, out_dir: str | None, gains: str | None, no_budgets: bool, no_cache: bool, target: tuple[str, ...]
 ) -> None:
+    extra_targets = target
     from pathlib import Path
 
     from rich.console import Console
@@ -151,8 +141,10 @@ def build(
     import time
 
     started = time.perf_counter()
-    names = _TARGET_NAMES if "all" in extra_targets else list(extra_targets)
-    chosen = tuple(n for n in dict.fromkeys(names) if n != _DEFAULT_TARGET)
+    from modelgen.description import DEFAULT_TARGET, targets
+
+    names = [*(targets() if "all" in extra_targets else ()), *(t for t in extra_targets if t != "all")]
+    chosen = tuple(n for n in dict.fromkeys(names) if n != DEFAULT_TARGET)
     if chosen and no_budgets:
         raise ModelgenError("--target: the counts on other targets are budgets; not with --no-budgets")
     key = build_key(inputs, out, budgets=not no_budgets, targets=chosen)

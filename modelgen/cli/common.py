@@ -224,21 +224,44 @@ def precision_option(f: Callable[..., Any]) -> Callable[..., Any]:
     )(f)
 
 
+class TargetParam(click.ParamType):
+    """A shipped firmware target's name, a user's own target file (NAME.toml), or ``all``."""
+
+    name = "TARGET"
+
+    def __init__(self, allow_all: bool = False):
+        self.allow_all = allow_all
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> str:
+        from modelgen.description import firmware_target
+
+        if self.allow_all and value == "all":
+            return "all"
+        try:
+            firmware_target(str(value))
+        except ModelgenError as exc:
+            self.fail(one_line(str(exc)), param, ctx)
+        return str(value)
+
+
 def target_option(
-    allow_all: bool = False, what: str = "the firmware example and build files are for"
+    allow_all: bool = False, what: str = "the firmware example and build files are for", multiple: bool = False
 ) -> Callable[[Any], Any]:
-    """--target: a firmware target of the registry (modelgen/description/targets), by name."""
+    """--target: a firmware target of the registry (modelgen/description/targets) by name, or the
+    path of a target file of the user's own (NAME.toml, the format of `modelgen schema target`)."""
     from modelgen.description import DEFAULT_TARGET, targets
 
-    names = list(targets())
     listed = "; ".join(f"{n}: {t.table.summary}" for n, t in targets().items())
     return click.option(
         "--target",
         "target",
-        type=click.Choice(names + (["all"] if allow_all else [])),
-        default=DEFAULT_TARGET,
-        show_default=True,
-        help=f"the processor {what}" + (" (all: every target, in parallel)" if allow_all else "") + f" ({listed})",
+        type=TargetParam(allow_all),
+        multiple=multiple,
+        default=() if multiple else DEFAULT_TARGET,
+        show_default=not multiple,
+        help=f"the processor {what}"
+        + (" (all: every shipped target)" if allow_all else "")
+        + f": a shipped target ({listed}) or the path of a target file NAME.toml of your own",
     )
 
 

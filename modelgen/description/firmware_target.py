@@ -10,11 +10,13 @@ period. ``cortex-m4f`` is the default; everything measured before targets were d
 
 from __future__ import annotations
 
+import re
 import tomllib
 from dataclasses import dataclass
 from functools import cache
 from importlib import resources
 from importlib.resources.abc import Traversable
+from pathlib import Path
 from typing import Annotated, Literal
 
 from pydantic import Field, ValidationError
@@ -24,6 +26,11 @@ from modelgen.description.schema import StrictModel, validation_error
 from modelgen.errors import DescriptionError, ModelgenError, did_you_mean
 
 DEFAULT_TARGET = "cortex-m4f"
+# a target file may be a user's own: its text reaches C comments, a linker script, a Makefile and a
+# file name, so each field is held to what it needs (no newline, quote, shell or comment syntax)
+Text = Annotated[str, Field(pattern=r"^[A-Za-z0-9 ().,:;/+_=%-]{1,200}$")]
+Word = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
+Flag = Annotated[str, Field(pattern=r"^-[A-Za-z0-9][A-Za-z0-9=_.+,-]{0,63}$")]
 COMMON_FLAGS = (
     "-O2",
     "-std=c99",
@@ -36,9 +43,9 @@ COMMON_FLAGS = (
 class Emulator(StrictModel):
     """[target.emulator]: where the target runs bare-metal (qemu-system-arm)."""
 
-    machine: str
+    machine: Word
     """QEMU machine (`-M`)."""
-    cpu: str
+    cpu: Word
     """QEMU CPU (`-cpu`)."""
     systick_hz: Annotated[int, Field(ge=1_000_000, le=1_000_000_000)]
     """The processor clock SysTick counts on that machine, Hz (the budget harness's self-check of a
@@ -59,7 +66,7 @@ class Region(StrictModel):
 class Memory(StrictModel):
     """[target.memory]: the memory map the harnesses' linker script is rendered from."""
 
-    note: str
+    note: Text
     """One line on the map, for the linker script's comment."""
     flash: Region
     """Code and read-only data (the vector table at its origin)."""
@@ -70,13 +77,13 @@ class Memory(StrictModel):
 class TargetTable(StrictModel):
     """[target]: one processor and board."""
 
-    summary: str
+    summary: Text
     """One line: processor, FPU, board."""
-    processor: str
+    processor: Text
     """The processor as a firmware engineer names it."""
-    board: str
-    """The board (QEMU's machine) the measurements ran on."""
-    arch_flags: list[str]
+    board: Word
+    """The board (QEMU's machine) the measurements ran on; the package's linker script is named after it."""
+    arch_flags: list[Flag]
     """Compiler flags that select the processor, instruction set, float ABI and FPU."""
     fpu: Literal["none", "single", "double"]
     """Floating-point hardware: none (soft-float calls), single or double precision."""
@@ -85,7 +92,7 @@ class TargetTable(StrictModel):
     cycle_model: Literal["cortex-m4", "cortex-m3", "cortex-m0", "none"]
     """The reference manual's timings that price an executed-instruction trace
     (modelgen.verify.cycles), or none (instructions only: never an assumed cycles-per-instruction)."""
-    cycle_model_note: str = ""
+    cycle_model_note: Annotated[str, Field(pattern=r"^[A-Za-z0-9 ().,:;/+_=%-]{0,200}$")] = ""
     """Why there is no cycle model (with cycle_model = "none")."""
     issue_width: Annotated[int, Field(ge=1, le=4)] = 1
     """Instructions the processor can issue per cycle (the Cortex-M7 dual-issues: 2): without a
@@ -93,9 +100,9 @@ class TargetTable(StrictModel):
     clock_hz: Annotated[int, Field(ge=1_000_000, le=10_000_000_000)]
     """A typical part's core clock, Hz: microseconds and the share of a sample period use it
     unless the robot's budget file gives its own board's clock."""
-    clock_source: str
+    clock_source: Text
     """The part the clock is that of."""
-    compiler: str = "arm-none-eabi-gcc"
+    compiler: Word = "arm-none-eabi-gcc"
     """The cross-compiler (on PATH)."""
     emulator: Emulator
     memory: Memory
@@ -137,6 +144,17 @@ def _folder() -> Traversable:
     return resources.files("modelgen.description") / "targets"
 
 
+def _parse(name: str, text: str, label: str) -> FirmwareTarget:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise DescriptionError(label, "(file)", f"not valid TOML: {exc}") from None
+    try:
+        return FirmwareTarget(name, TargetFile.model_validate(data).target)
+    except ValidationError as exc:
+        raise validation_error(label, data, exc, TargetFile) from None
+
+
 @cache
 def targets() -> dict[str, FirmwareTarget]:
     """Every shipped target by name, the default first."""
@@ -145,23 +163,34 @@ def targets() -> dict[str, FirmwareTarget]:
         if not entry.name.endswith(".toml") or entry.name.startswith("generic_"):
             continue
         name = entry.name.removesuffix(".toml")
-        label = f"modelgen/description/targets/{entry.name}"
-        try:
-            data = tomllib.loads(entry.read_text())
-            found[name] = FirmwareTarget(name, TargetFile.model_validate(data).target)
-        except tomllib.TOMLDecodeError as exc:
-            raise DescriptionError(label, "(file)", f"not valid TOML: {exc}") from None
-        except ValidationError as exc:
-            raise validation_error(label, data, exc, TargetFile) from None
+        found[name] = _parse(name, entry.read_text(), f"modelgen/description/targets/{entry.name}")
     return found
 
 
+def is_target_file(name: str) -> bool:
+    """A --target value that names a user's own target file rather than a shipped target."""
+    return name.endswith(".toml")
+
+
 def firmware_target(name: str) -> FirmwareTarget:
-    """The target called ``name``; a clear error naming the known ones otherwise."""
+    """The shipped target called ``name``, or a user's own target file (a path ending in .toml,
+    named by its stem); a clear error otherwise."""
     known = targets()
+    if is_target_file(name):
+        path = Path(name)
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise DescriptionError(name, "(file)", f"cannot read the target file: {exc}") from None
+        stem = path.name.removesuffix(".toml")
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", stem) or stem in known:
+            why = "not a shipped target's name" if stem in known else "letters, digits, '.', '_' and '-' only"
+            raise DescriptionError(name, "(file name)", f"the target's name is the file's stem: {why}")
+        return _parse(stem, text, name)
     if name not in known:
         raise ModelgenError(
-            f"--target: no target {name!r}{did_you_mean(name, list(known))} (known: {', '.join(known)})"
+            f"--target: no target {name!r}{did_you_mean(name, list(known))} (known: {', '.join(known)}, "
+            "or the path of a target file NAME.toml)"
         )
     return known[name]
 

@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from modelgen.description import DEFAULT_TARGET, Budgets, FirmwareTarget, Robot, load_budgets, targets
+from modelgen.description import DEFAULT_TARGET, Budgets, FirmwareTarget, Robot, firmware_target, load_budgets
 from modelgen.errors import ModelgenError
 from modelgen.verify.budgets import (
     ICOUNT_SHIFT,
@@ -369,9 +369,9 @@ def measure_targets(
 ) -> list[TargetReport]:
     """measure_target on each named target, two QEMU runs at a time (separate processes: the
     counts do not depend on what else runs)."""
-    known = targets()
+    resolved = [firmware_target(n) for n in names]
     with ThreadPoolExecutor(2) as pool:
-        futures = [pool.submit(measure_target, robot, package, known[n], budgets, progress, with_cycles) for n in names]
+        futures = [pool.submit(measure_target, robot, package, t, budgets, progress, with_cycles) for t in resolved]
         return [f.result() for f in futures]
 
 
