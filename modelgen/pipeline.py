@@ -298,7 +298,7 @@ def build(
                         f"counting on {tr.target}",
                         tr.passed,
                         f"every function and step measured, the 1,000-instruction block counted as "
-                        f"{', '.join(str(c) for c in tr.calibration.values())}; counts reported, not gated"
+                        f"{', '.join(str(c) for c in tr.calibration.values())}; {tr.verdict_text()}"
                         + (f"; {'; '.join(tr.problems)}" if tr.problems else ""),
                     )
                 )

@@ -129,6 +129,7 @@ def build(
     from pathlib import Path
 
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     from modelgen.pipeline import build as run_build
@@ -168,7 +169,7 @@ def build(
     table.add_column("detail")
     for c in res.checks:
         colour = {"pass": "[green]", "FAIL": "[red]"}.get(c.verdict, "")
-        table.add_row(c.name, colour + c.verdict, c.detail)
+        table.add_row(escape(c.name), colour + c.verdict, escape(c.detail))  # details hold [brackets], not markup
     con.print(table)
     for k, v in res.headline.items():
         con.print(f"  {k}: {v}")
