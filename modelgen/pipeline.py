@@ -292,7 +292,7 @@ def build(
                 target_reports = measure_targets(robot, package, list(targets), inputs.budgets)
                 res.timings["targets"] = time.perf_counter() - t0
             for tr in target_reports:
-                res.files[f"budgets-{tr.target}.json"] = (json.dumps(tr.to_dict(), indent=2) + "\n").encode()
+                res.files[f"budgets-{tr.target}.json"] = tr.to_json().encode()
                 res.checks.append(
                     Check(
                         f"counting on {tr.target}",

@@ -350,7 +350,7 @@ def budget(
         click.echo("")
         click.echo(tr.table())
         out = Path(out_file) if out_file else Path("build") / r.name / f"budgets-{tr.target}.json"
-        write_file_atomically(json.dumps(tr.to_dict(), indent=2, sort_keys=True) + "\n", out)
+        write_file_atomically(tr.to_json(), out)
         click.echo(f"wrote {out}")
         failed = failed or not tr.passed
     if write_budgets and report is not None:

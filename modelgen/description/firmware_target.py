@@ -28,7 +28,8 @@ from modelgen.errors import DescriptionError, ModelgenError, did_you_mean
 DEFAULT_TARGET = "cortex-m4f"
 # a target file may be a user's own: its text reaches C comments, a linker script, a Makefile and a
 # file name, so each field is held to what it needs (no newline, quote, shell or comment syntax)
-Text = Annotated[str, Field(pattern=r"^[A-Za-z0-9 ().,:;/+_=%-]{1,200}$")]
+TEXT_CHARACTERS = r"A-Za-z0-9 ().,:;/+_=%-"
+Text = Annotated[str, Field(pattern=rf"^[{TEXT_CHARACTERS}]{{1,200}}$")]
 Word = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
 Flag = Annotated[str, Field(pattern=r"^-[A-Za-z0-9][A-Za-z0-9=_.+,-]{0,63}$")]
 COMMON_FLAGS = (
@@ -92,7 +93,7 @@ class TargetTable(StrictModel):
     cycle_model: Literal["cortex-m4", "cortex-m3", "cortex-m0", "none"]
     """The reference manual's timings that price an executed-instruction trace
     (modelgen.verify.cycles), or none (instructions only: never an assumed cycles-per-instruction)."""
-    cycle_model_note: Annotated[str, Field(pattern=r"^[A-Za-z0-9 ().,:;/+_=%-]{0,200}$")] = ""
+    cycle_model_note: Annotated[str, Field(pattern=rf"^[{TEXT_CHARACTERS}]{{0,200}}$")] = ""
     """Why there is no cycle model (with cycle_model = "none")."""
     issue_width: Annotated[int, Field(ge=1, le=4)] = 1
     """Instructions the processor can issue per cycle (the Cortex-M7 dual-issues: 2): without a
@@ -134,10 +135,6 @@ class FirmwareTarget:
     @property
     def has_cycle_model(self) -> bool:
         return self.table.cycle_model != "none"
-
-    def source_suffix(self, precision: str) -> str:
-        """The generated sources' suffix of a precision: ``_f32`` for float, none for double."""
-        return "_f32" if precision == "float" else ""
 
 
 def _folder() -> Traversable:

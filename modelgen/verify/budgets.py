@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from modelgen.codegen.board import linker_script, startup_source
+from modelgen.codegen.printer import TARGETS as BUILDS
 from modelgen.description import Budgets, FirmwareTarget, Robot, default_target, load_budgets
 from modelgen.errors import DescriptionError, ModelgenError
 from modelgen.templates import environment, resource
@@ -44,7 +45,6 @@ DEFAULT = default_target()  # cortex-m4f: what measure() gates
 M4_FLAGS = DEFAULT.flags
 ICOUNT_SHIFT = 10  # 1024 ns of virtual time per instruction: 25.6 SysTick ticks, so rounding is exact
 SYSTICK_HZ = DEFAULT.table.emulator.systick_hz  # the MPS2 boards' processor clock in QEMU
-REAL = {"float": "float", "double": "double"}
 
 
 # --------------------------------------------------------------------------------------------
@@ -202,9 +202,7 @@ class BudgetReport:
         return next((r for r in self.rows if r.name == name), None)
 
     def to_json(self) -> str:
-        d = asdict(self)
-        d["passed"] = self.passed
-        return json.dumps(d, indent=2, sort_keys=True) + "\n"
+        return report_json(self)
 
     def table(self) -> str:
         widths = (36, 5, 5, 7, 7, 8, 6, 6, 6, 6, 7, 8, 7, 7)
@@ -243,6 +241,14 @@ HEADER = """# Timing budgets of the {robot} package (checked by `modelgen budget
 # and {host:g} % (host: glibc picks its libm code path by the CPU, so host counts may differ between
 # machines), so that a regression of the generated code shows. Raise a limit only with a reason.
 """
+
+
+def report_json(report: Any) -> str:
+    """A budget table (BudgetReport, TargetReport) as the JSON file modelgen writes: its fields and
+    whether it passed."""
+    d = asdict(report)
+    d["passed"] = report.passed
+    return json.dumps(d, indent=2, sort_keys=True) + "\n"
 
 
 def tightened_budgets(
@@ -351,9 +357,9 @@ def harness_source(
         count=count,
         processor=target.table.processor,
         board=target.table.board,
-        real=REAL[precision],
+        real=BUILDS[precision].real,
         real_name="float32" if precision == "float" else "double",
-        suffix=target.source_suffix(precision),
+        suffix=BUILDS[precision].suffix,
         shift=ICOUNT_SHIFT,
         systick_hz=target.table.emulator.systick_hz,
         **tick_scale(target),
@@ -373,11 +379,32 @@ _RESULT = re.compile(r"^(function|controller) (\S+) (\d+) (\d+) (\d+) (\d+) (\d+
 
 def package_sources(package: Path, precision: str) -> list[str]:
     """The package's C sources of one precision's build (the model and controllers)."""
+    float_suffix = BUILDS["float"].suffix + ".c"  # the double build's sources have no suffix
     if precision == "float":
-        return sorted(str(p) for p in Path(package).glob("*_f32.c"))
+        return sorted(str(p) for p in Path(package).glob("*" + float_suffix))
     return sorted(
-        str(p) for p in Path(package).glob("*.c") if not p.name.endswith("_f32.c") and p.name != "bench_main.c"
+        str(p) for p in Path(package).glob("*.c") if not p.name.endswith(float_suffix) and p.name != "bench_main.c"
     )
+
+
+def compile_host_harness(
+    package: Path, harness: str, work: Path, exe_name: str, precision: str = "float", flags: tuple[str, ...] = ()
+) -> tuple[Path, str | None]:
+    """The harness built for this machine (gcc -std=c99 -O2 and ``flags``) with the package's
+    ``precision`` sources; the compiler's message when it fails."""
+    work.mkdir(parents=True, exist_ok=True)
+    (work / "host_main.c").write_text(harness)
+    exe = work / exe_name
+    proc = _run(
+        ["gcc", "-std=c99", "-O2", *flags, f"-I{package}", str(work / "host_main.c"),
+         *package_sources(package, precision), "-o", str(exe), "-lm"]
+    )  # fmt: skip
+    return exe, (proc.stderr.strip()[:2000] if proc.returncode != 0 else None)
+
+
+def limit_verdict(value: float | None, limit: int) -> str:
+    """One measure against its budget: "pass", "FAIL (value > limit)" or "not measured"."""
+    return "not measured" if value is None else ("pass" if value <= limit else f"FAIL ({value:g} > {limit})")
 
 
 def cross_compile_harness(
@@ -471,6 +498,32 @@ def measure_m4(
 TRACED_FIRST = 8  # the sweep's first inputs, traced beside each function's instruction-worst one
 
 
+def count_on_target(
+    package: Path,
+    manifest: dict,
+    sweep: dict[str, np.ndarray],
+    harness: str,
+    work: Path,
+    wait_states: int,
+    target: FirmwareTarget = DEFAULT,
+    precision: str = "float",
+    traced: str = "sweep",
+) -> tuple[dict, int | None, dict, list[str], dict[str, list], list[int]]:
+    """Instructions of every call under QEMU (measure_m4), then the cycle estimates of the traced
+    rows where the target has a cycle model: ``traced`` "sweep" (each entry's worst input and the
+    sweep's first TRACED_FIRST), "worst" (the worst alone: a soft-float trace is long) or "none"."""
+    m4, calibration, flash, problems = measure_m4(package, harness, work / "count", (), target, precision)
+    estimates: dict[str, list] = {}
+    rows: list[int] = []
+    if m4 and target.has_cycle_model and traced != "none":
+        rows = traced_rows(m4) if traced == "sweep" else sorted({r["worst_input"] for r in m4.values()})
+        estimates, cycle_problems = measure_cycles(
+            package, manifest, sweep, rows, work / "cycles", wait_states, (), target
+        )
+        problems = problems + cycle_problems
+    return m4, calibration, flash, problems, estimates, rows
+
+
 def traced_rows(m4: dict) -> list[int]:
     """The sweep rows whose calls are traced for cycles: each entry's worst, and the first few."""
     return sorted({r["worst_input"] for r in m4.values()} | set(range(TRACED_FIRST)))
@@ -545,26 +598,9 @@ def measure_host(package: Path, harness: str, work: Path, names: list[str], coun
     valgrind = _tool("valgrind")
     if valgrind is None:
         return {}, ["valgrind not found (Debian: valgrind)"]
-    work.mkdir(parents=True, exist_ok=True)
-    (work / "host_main.c").write_text(harness)
-    sources = sorted(str(p) for p in Path(package).glob("*_f32.c"))
-    exe = work / "host_budget"
-    proc = _run(
-        [
-            "gcc",
-            "-std=c99",
-            "-O2",
-            "-DMODELGEN_HOST",
-            f"-I{package}",
-            str(work / "host_main.c"),
-            *sources,
-            "-o",
-            str(exe),
-            "-lm",
-        ]
-    )
-    if proc.returncode != 0:
-        return {}, [f"compiling the host harness failed: {proc.stderr.strip()[:2000]}"]
+    exe, error = compile_host_harness(package, harness, work, "host_budget", flags=("-DMODELGEN_HOST",))
+    if error:
+        return {}, [f"compiling the host harness failed: {error}"]
     out_file = work / "callgrind.out"
     proc = _run([valgrind, "--tool=callgrind", f"--callgrind-out-file={out_file}", str(exe)], timeout=600)
     if proc.returncode != 0:
@@ -634,16 +670,7 @@ def measure(
         from concurrent.futures import ThreadPoolExecutor
 
         def target_counts() -> tuple[dict, int | None, dict, list[str], dict[str, list], list[int]]:
-            m4, calibration, flash, problems = measure_m4(package, harness, tmp / "m4")
-            estimates: dict[str, list] = {}
-            rows_traced: list[int] = []
-            if m4:
-                rows_traced = traced_rows(m4)
-                estimates, cycle_problems = measure_cycles(
-                    package, manifest, sweep, rows_traced, tmp / "cycles", t.flash_wait_states
-                )
-                problems = problems + cycle_problems
-            return m4, calibration, flash, problems, estimates, rows_traced
+            return count_on_target(package, manifest, sweep, harness, tmp, t.flash_wait_states)
 
         # the deterministic counts side by side (QEMU, then its traces; callgrind): separate processes
         # whose counts do not depend on what else runs; the wall-clock bench afterwards, alone
@@ -721,7 +748,7 @@ def measure(
         }
         for k, limit in r.limits.items():
             v = measured[k]
-            r.verdicts[k] = "not measured" if v is None else ("pass" if v <= limit else f"FAIL ({v:g} > {limit})")
+            r.verdicts[k] = limit_verdict(v, limit)
         rows.append(r)
     unknown = set(budgets.limits) - {r.name for r in rows}
     problems += [f"{budgets.source}: budget for '{u}', which the package does not have" for u in sorted(unknown)]

@@ -17,10 +17,10 @@ import re
 import tempfile
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
+from modelgen.codegen.printer import TARGETS as BUILDS
 from modelgen.description import DEFAULT_TARGET, Budgets, FirmwareTarget, Robot, firmware_target, load_budgets
 from modelgen.errors import ModelgenError
 from modelgen.verify.budgets import (
@@ -28,13 +28,13 @@ from modelgen.verify.budgets import (
     _counts_key,
     _store_counts,
     _stored_counts,
+    compile_host_harness,
+    count_on_target,
     harness_source,
-    measure_cycles,
-    measure_m4,
-    package_sources,
+    limit_verdict,
+    report_json,
     sweep_inputs,
     tool_versions,
-    traced_rows,
 )
 from modelgen.verify.cycles import TIMING_MODELS
 
@@ -104,10 +104,8 @@ class TargetReport:
     def find(self, name: str, precision: str = "float") -> TargetRow | None:
         return next((r for r in self.rows if r.name == name and r.precision == precision), None)
 
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["passed"] = self.passed
-        return d
+    def to_json(self) -> str:
+        return report_json(self)
 
     def table(self) -> str:
         head = (
@@ -156,19 +154,14 @@ def _counts(
     settings = {"target": target.table.model_dump(), "precision": precision, "cycles": with_cycles}
     key = _counts_key(package, harness, settings, tool_versions())
     stored = _stored_counts(key)
-    if stored is not None and len(stored) == 8:
+    if stored is not None:
         return stored[:6]
-    m4, calibration, flash, problems = measure_m4(package, harness, work / precision, (), target, precision)
-    estimates: dict[str, list] = {}
-    rows: list[int] = []
-    if m4 and target.has_cycle_model and with_cycles:
-        # the default target traces the sweep's first inputs beside each entry's worst (as measure()
-        # does); elsewhere the worst alone: a soft-float trace is 30 times longer
-        rows = traced_rows(m4) if target.name == DEFAULT_TARGET else sorted({r["worst_input"] for r in m4.values()})
-        estimates, cycle_problems = measure_cycles(
-            package, manifest, sweep, rows, work / f"{precision}-cycles", t.flash_wait_states, (), target
-        )
-        problems = problems + cycle_problems
+    # the default target traces the sweep's first inputs beside each entry's worst (as measure()
+    # does); elsewhere the worst alone: a soft-float trace is 30 times longer
+    traced = "none" if not with_cycles else ("sweep" if target.name == DEFAULT_TARGET else "worst")
+    m4, calibration, flash, problems, estimates, rows = count_on_target(
+        package, manifest, sweep, harness, work / precision, t.flash_wait_states, target, precision, traced
+    )
     if m4 and not problems:
         _store_counts(key, (m4, calibration, flash, problems, estimates, rows, {}, []))
     return m4, calibration, flash, problems, estimates, rows
@@ -224,7 +217,7 @@ def measure_target(
             )
             report.calibration[precision] = calibration
             report.problems += [f"{precision} build: {p}" for p in problems]
-            suffix = target.source_suffix(precision)
+            suffix = BUILDS[precision].suffix
             for kind, e in entries:
                 m = m4.get(e["name"])
                 if m is None:
@@ -256,11 +249,7 @@ def measure_target(
                 row = report.rows[-1]
                 row.limits = dict(limits.get((row.name, precision), {}))
                 measured = {"instructions": row.instructions_max, "cycles": row.cycles}
-                for k, limit in row.limits.items():
-                    v = measured[k]
-                    row.verdicts[k] = (
-                        "not measured" if v is None else ("pass" if v <= limit else f"FAIL ({v} > {limit})")
-                    )
+                row.verdicts = {k: limit_verdict(measured[k], limit) for k, limit in row.limits.items()}
     unknown = sorted({f"{n} ({p})" for n, p in limits} - {f"{r.name} ({r.precision})" for r in report.rows})
     report.problems += [
         f"{budgets.source}: [targets.{target.name}] limit for {u}, which was not measured" for u in unknown
@@ -314,7 +303,7 @@ def compare_outputs(
     -std=c99, the package's sources of the same precision), over the first ``count`` sweep inputs,
     and compare every status and output bit for bit."""
     from modelgen.verify.budgets import _run, _tool, cross_compile_harness
-    from modelgen.verify.cycles import run_semihosting
+    from modelgen.verify.cycles import run_semihosting  # at call time: a test replaces it
 
     manifest = json.loads((Path(package) / "manifest.json").read_text())
     budgets = load_budgets(robot)
@@ -332,16 +321,9 @@ def compare_outputs(
         result.problems.append(f"cross-compiling the dump harness failed: {error}")
         return result
     _, on_target = run_semihosting(qemu, elf, work / "target" / "out.txt", (), machine=target.qemu_machine)
-    host_dir = work / "host"
-    host_dir.mkdir(parents=True, exist_ok=True)
-    (host_dir / "main.c").write_text(harness)
-    exe = host_dir / "dump"
-    proc = _run(
-        ["gcc", "-std=c99", "-O2", "-fno-math-errno", f"-I{package}", str(host_dir / "main.c"),
-         *package_sources(package, precision), "-o", str(exe), "-lm"]
-    )  # fmt: skip
-    if proc.returncode != 0:
-        result.problems.append(f"compiling the host dump harness failed: {proc.stderr[:2000]}")
+    exe, error = compile_host_harness(package, harness, work / "host", "dump", precision, ("-fno-math-errno",))
+    if error:
+        result.problems.append(f"compiling the host dump harness failed: {error}")
         return result
     on_host = _run([str(exe)]).stdout
     t, h = _dump_lines(on_target), _dump_lines(on_host)
