@@ -53,6 +53,7 @@ nav:
       - Firmware targets: explanations/targets.md
       - Model-accuracy report: explanations/accuracy-report.md
       - Controllers and simulation: explanations/controllers.md
+      - Parameter identification: explanations/identification.md
       - Bad input, output folders, faults: faults.md
       - Layout of the code: explanations/layout.md
   - The SPRINTA case study:
@@ -71,3 +72,4 @@ nav:
           - Plant (ROBOT.plant.toml): formats/plant.md
           - Budgets (ROBOT.budgets.toml): formats/budgets.md
           - Firmware target (targets/NAME.toml): formats/target.md
+          - Description overlay (ROBOT.identified.toml): formats/overlay.md

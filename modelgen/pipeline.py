@@ -75,6 +75,8 @@ class Inputs:
     plan: StudyPlan
     # stored study records by kind, and notes on those left out (analysis/records.py)
     studies: tuple[dict[str, dict[str, Any]], list[str]] = ({}, [])
+    # an overlay's identification and validation records (analysis/identification.py), for the report
+    identification: dict[str, Any] | None = None
 
     def study(self) -> Study:
         return Study(self.robot, self.gains, self.plan, engine=Engine.C)
@@ -89,6 +91,7 @@ def load_inputs(
 ) -> Inputs:
     """The data files that go with ``robot`` (or the given ones) and the stored study records (in
     ``studies_path``, default build/ROBOT/studies); bad files fail here, before any work."""
+    from modelgen.analysis.identification import read_identification_record
     from modelgen.analysis.records import default_folder, read_records
 
     gains = load_gains(robot, gains_path) if gains_path is not None or has_gains(robot) else None
@@ -100,7 +103,7 @@ def load_inputs(
     studies = read_records(folder, robot.hash)
     study = load_study(robot, study_path)
     check_tests(robot, study.tests, study.source)
-    return Inputs(robot, gains, load_budgets(robot, budgets_path), study, studies)
+    return Inputs(robot, gains, load_budgets(robot, budgets_path), study, studies, read_identification_record(robot))
 
 
 @dataclass
@@ -179,6 +182,7 @@ def report_stage(
         studies=inputs.studies,
         checks=checks,
         targets=targets or [],
+        identification=inputs.identification,
     )
 
 
@@ -445,6 +449,7 @@ def build_key(inputs: Inputs, out: Path, budgets: bool, targets: tuple[str, ...]
         "targets": list(targets),
         "study": repr(inputs.plan),
         "studies": hashlib.sha256(json.dumps(inputs.studies, sort_keys=True, default=str).encode()).hexdigest(),
+        "identification": hashlib.sha256(json.dumps(inputs.identification, sort_keys=True).encode()).hexdigest(),
         "out": str(Path(out).absolute()),
         "modelgen": [__version__, code_fingerprint()],
         "python": sys.version,

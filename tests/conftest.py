@@ -18,6 +18,7 @@ SLOW_TESTS = (
     "tests/test_controller_c.py::test_float_controllers_within_derived_bound",
     "tests/test_controller_c.py::test_double_controllers_match_casadi",
     "tests/test_hostile_text.py::test_random_text_compiles",
+    "tests/test_identification.py::test_simulated_identification",
     "tests/test_import_urdf.py::test_imported_description_generates_c_equal_to_pinocchio",
     "tests/test_n_joints.py::test_every_law_for_a_six_joint_arm",
     "tests/test_own_robot.py::",

@@ -417,6 +417,7 @@ FORMAT_NAMES = (
     "plant",
     "budgets",
     "target",
+    "overlay",
 )  # description.formats, restated for --help
 
 

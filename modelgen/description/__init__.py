@@ -6,6 +6,7 @@ CasADi. A description (``<robot>.toml``) may come with a controller data file
 (``.study.toml``: the robot's tests and the real robot's measurements).
 """
 
+from modelgen.description import overlay as _overlay  # noqa: F401  (registers the overlay format)
 from modelgen.description import plant_file as _plant_file  # noqa: F401  (registers the plant file's format)
 from modelgen.description.budget_file import MEASURES, Budgets, Target, load_budgets
 from modelgen.description.feedforward import Feedforward

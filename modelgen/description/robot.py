@@ -22,7 +22,7 @@ from pydantic import Field, ValidationError
 
 from modelgen.description.formats import Format, register_format
 from modelgen.description.schema import StrictModel, validation_error
-from modelgen.errors import DescriptionError, ModelgenError
+from modelgen.errors import DescriptionError, ModelgenError, did_you_mean
 
 BUILTIN_ROBOTS = ("sprinta", "planar2")
 
@@ -302,6 +302,7 @@ class RobotSource:
     builtin: str | None = None
     path: Path | None = None
     variants: str = ""  # "drive_inertia=cog_only": a modelling variant of the loaded description
+    base: RobotSource | None = None  # an overlay's description (description/overlay.py)
 
     def __post_init__(self) -> None:
         if (self.builtin is None) == (self.path is None):
@@ -326,6 +327,8 @@ class RobotSource:
             ) / "robots" / f"{self.builtin}.{kind}.toml"
         path = Path(str(self.path))
         beside = path.with_name(f"{path.stem}.{kind}.toml")
+        if self.base is not None and not beside.exists():  # an overlay's data files are its description's
+            return self.base.companion(kind)
         return str(beside), beside
 
 
@@ -675,6 +678,8 @@ def parse_robot(blob: bytes, source: RobotSource | str) -> Robot:
 
 
 def _parse_raw(raw: dict, source: RobotSource, blob: bytes) -> Robot:
+    if "overlay" in raw:
+        return _parse_overlay(raw, source, blob)
     where = str(source)
     digest = hashlib.sha256(blob).hexdigest()
     chain_notes: list[str] = []
@@ -690,6 +695,75 @@ def _parse_raw(raw: dict, source: RobotSource, blob: bytes) -> Robot:
     data, notes = model_only_defaults(data, where)
     _check_semantics(data, where)
     return Robot(source=source, data=data, hash=digest, notes=tuple(chain_notes) + notes)
+
+
+def _parse_overlay(raw: dict, source: RobotSource, blob: bytes) -> Robot:
+    """A description overlay (description/overlay.py): its description loaded, then its bodies' and
+    motors' numbers put in place by name, and the result validated as any description."""
+    from modelgen.description.overlay import OverlayFile
+
+    where = str(source)
+    try:
+        ov = OverlayFile.model_validate(raw)
+    except ValidationError as exc:
+        raise validation_error(where, raw, exc, OverlayFile) from None
+    ref = ov.overlay.description
+    if ref in BUILTIN_ROBOTS:
+        base_source, base_blob = resolve_robot_path(ref)
+    else:
+        folder = source.path.parent if source.path is not None else Path.cwd()
+        try:
+            base_source, base_blob = resolve_robot_path(folder / ref)
+        except DescriptionError as exc:
+            raise DescriptionError(where, "overlay.description", f"{ref!r}: {exc.problem}") from None
+    base_raw = (
+        tomllib.loads(base_blob.decode("utf-8"))
+        if base_source.path is None or base_source.path.suffix != ".urdf"
+        else None
+    )
+    if base_raw is None or "overlay" in base_raw:
+        raise DescriptionError(
+            where, "overlay.description", f"{ref!r} must be a TOML description (not a URDF or another overlay)"
+        )
+    base_digest = hashlib.sha256(base_blob).hexdigest()
+    chain_notes: list[str] = []
+    if "urdf" in base_raw:
+        base_raw, chain_hash, chain_notes = with_urdf_chain(base_raw, base_source, str(base_source))
+        base_digest = hashlib.sha256((base_digest + chain_hash).encode()).hexdigest()
+    if ov.overlay.description_sha256 is not None and ov.overlay.description_sha256 != base_digest:
+        raise DescriptionError(
+            where, "overlay.description_sha256",
+            f"{ref!r} has changed since the overlay was written (sha256 {base_digest[:12]}..., the overlay "
+            f"was identified on {ov.overlay.description_sha256[:12]}...): identify again",
+        )  # fmt: skip
+    merged: dict[str, Any] = {k: (list(v) if isinstance(v, list) else v) for k, v in base_raw.items()}
+    changes: tuple[tuple[str, list[dict[str, Any]]], ...] = (
+        ("bodies", [b.model_dump() for b in ov.bodies]),
+        ("motors", [m.model_dump() for m in ov.motors]),
+    )
+    for key, items in changes:
+        index = {d.get("name"): k for k, d in enumerate(merged.get(key, [])) if isinstance(d, dict)}
+        for k, item in enumerate(items):
+            if item["name"] not in index:
+                hint = did_you_mean(item["name"], [str(n) for n in index])
+                raise DescriptionError(where, f"{key}[{k}].name", f"{item['name']!r} is not one of {ref}'s {key}{hint}")
+            target = dict(merged[key][index[item["name"]]])
+            target.update({f: v for f, v in item.items() if f != "name" and v is not None})
+            if key == "bodies":
+                target.pop("rotation", None)  # the overlay's inertia is in the frame's axes
+            merged[key][index[item["name"]]] = target
+    if ov.overlay.name is not None:
+        robot_table = merged.get("robot")
+        merged["robot"] = {**(robot_table if isinstance(robot_table, dict) else {}), "name": ov.overlay.name}
+    overlay_source = replace(source, base=base_source)
+    try:
+        data = DescriptionFile.model_validate(merged)
+    except ValidationError as exc:
+        raise validation_error(where, merged, exc, DescriptionFile) from None
+    data, notes = model_only_defaults(data, where)
+    _check_semantics(data, where)
+    digest = hashlib.sha256(blob + base_digest.encode()).hexdigest()
+    return Robot(source=overlay_source, data=data, hash=digest, notes=tuple(chain_notes) + notes)
 
 
 # a model-only description's motors: placeholders, reported, and used only for sampling states and

@@ -1110,6 +1110,74 @@ def _study_sections(robot, records: dict, notes: list[str], budgets=None) -> lis
     return out
 
 
+def _identification_section(robot, rec: dict[str, Any]) -> Section:
+    """The overlay's identification (`modelgen identify`) and, when run, its held-out validation."""
+    from modelgen.report import plots
+
+    def _g(x: float) -> str:
+        return f"{x:.5g}"
+
+    ident = rec["identification"]
+    sec = Section("Parameter identification")
+    filt = ident["filter"]
+    sec.text.append(
+        f"This robot is an overlay: its inertial parameters and motor friction are the physically consistent "
+        f"estimate of `modelgen identify` from `{Path(ident['log']).name}` ({rec['identification_path']}): "
+        f"{ident['samples']} samples after a {filt['cutoff_hz']:g} Hz zero-phase low-pass and decimation; base "
+        f"regressor of rank {ident['rank']}, condition number {ident['condition_number']:.4g}; physical estimate "
+        f"by {ident['physical'].get('solver', 'an SDP')}. Intervals are OLS's ±3 standard deviations."
+    )
+    rows = []
+    ols, wls, phys = ident["ols"]["parameters"], ident["wls"]["parameters"], ident["physical_base"]
+    for b in ident["base_parameters"]:
+        name = b["name"]
+        o = ols[name]
+        rows.append([
+            b["combination"], _g(b["cad"]), _g(o["value"]),
+            f"[{_g(o['value'] - 3 * o['std'])}, {_g(o['value'] + 3 * o['std'])}]",
+            f"{_g(wls[name]['value'])} ± {_g(wls[name]['std'])}", _g(phys[name]),
+        ])  # fmt: skip
+    sec.tables.append(
+        Table(["base parameter", "CAD", "OLS", "OLS ±3σ", "WLS ± σ", "physical"], rows, "Base parameters (SI units)")
+    )
+    val = rec.get("validation")
+    if val is None:
+        sec.text.append(
+            "Not validated: `modelgen validate OVERLAY HELD_OUT.csv` writes the held-out errors shown here."
+        )
+        return sec
+    names = robot.motor_names
+    sec.text.append(
+        f"The second table: the RMS torque error per motor on the held-out log `{Path(val['log']).name}` "
+        f"({rec['validation_path']}), of the description's (CAD) model and of each estimate."
+    )
+    sec.tables.append(
+        Table(
+            ["model", *names],
+            [
+                [
+                    k,
+                    *(
+                        f"{e:.4g} N m ({p:.2f} %)"
+                        for e, p in zip(val["rms_torque_error"][k], val["rms_percent_of_limit"][k])
+                    ),
+                ]
+                for k in val["rms_torque_error"]
+            ],
+            "RMS torque error on the held-out log (% of the torque limit)",
+        )
+    )
+    if val.get("series"):
+        sec.figures.append(
+            Figure(
+                "identification_torques.png",
+                "Held-out log: measured torque against the CAD and identified models",
+                plots.identified_torques(val["series"], names),
+            )  # fmt: skip
+        )
+    return sec
+
+
 def _transmission_section(robot, study) -> Section:
     from modelgen.model.transmission import DirectDrive, GimbalDrive, LinearDrive, Transmissions
     from modelgen.report import plots
@@ -1336,6 +1404,7 @@ def build_report(
     studies: tuple[dict, list[str]] = ({}, []),
     checks: list[Check] | None = None,
     targets: list[TargetReport] | None = None,
+    identification: dict[str, Any] | None = None,
 ) -> Report:
     """Sections from the given results; figures drawn from them (``progress`` is told each section);
     ``checks``: the build's verification, shown first (None: the report alone, nothing verified);
@@ -1357,6 +1426,9 @@ def build_report(
         sections += _controller_sections(robot, study, rows)
     say("stored studies")
     sections += _study_sections(robot, *studies, budgets=budgets)
+    if identification is not None:
+        say("identification")
+        sections.append(_identification_section(robot, identification))
     say("transmission figures")
     sections.append(_transmission_section(robot, study))
     sections.append(_budget_section(budgets, budget_problem))
@@ -1378,6 +1450,7 @@ def build_report(
         ],
         "budgets": None if budgets is None else json.loads(budgets.to_json()),
         "studies": {k: {"path": r["path"], "plant": r["plant"]} for k, r in studies[0].items()},
+        "identification": identification,
     }
     title = f"modelgen report: {robot.data.robot.title or robot.name}"
     return Report(title, sections, data, robot.cites_thesis)

@@ -581,6 +581,23 @@ def sensitivity_lines(rows: list[dict[str, Any]], tests: list[str]) -> bytes:
     return _png(fig)
 
 
+def identified_torques(series: dict[str, list[Any]], motor_names: list[str]) -> bytes:
+    """Measured torque of a held-out log beside the CAD model's and the identified model's, per motor."""
+    t = np.asarray(series["t"])
+    n = len(motor_names)
+    fig, axes = plt.subplots(n, 1, figsize=(8, 1.9 * n + 0.4), sharex=True, squeeze=False)
+    for i, ax in enumerate(axes[:, 0]):
+        ax.plot(t, np.asarray(series["measured"])[:, i], color="0.2", lw=1.2, label="measured")
+        ax.plot(t, np.asarray(series["cad"])[:, i], color=COLOURS[1], lw=0.9, ls="--", label="CAD model")
+        ax.plot(t, np.asarray(series["physical"])[:, i], color=COLOURS[0], lw=0.9, label="identified")
+        ax.set_ylabel(f"{motor_names[i]} (N m)")
+        ax.grid(True, lw=0.3)
+    axes[0, 0].legend(fontsize=7, ncol=3, loc="upper right")
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.tight_layout()
+    return _png(fig)
+
+
 def pil_instructions(rows: list[dict[str, Any]], sweep_worst: dict[str, int]) -> bytes:
     """Each sample's step instructions on the Cortex-M4F along each test, with the budget sweep's
     worst case of the same step (dashed) where it was measured."""

@@ -58,9 +58,9 @@ def _number(text: str, label: str, row: int, column: str) -> float:
     return value
 
 
-def read_csv_trajectory(robot: Robot, path: Path, name: str | None = None) -> Trajectory:
-    """The test in the CSV file ``path`` (the module's doc), named ``name`` (default: the path as
-    given), or a one-line error naming the file, row and column."""
+def csv_rows(path: Path) -> list[list[str]]:
+    """A CSV file's rows without its comment lines (``#``): a header and at least two rows, at most
+    MAX_ROWS, or a one-line error naming the file."""
     label = str(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -73,6 +73,14 @@ def read_csv_trajectory(robot: Robot, path: Path, name: str | None = None) -> Tr
         raise DescriptionError(label, "(file)", "needs a header row and at least two rows of values")
     if len(rows) > MAX_ROWS:
         raise DescriptionError(label, "(file)", f"more than {MAX_ROWS} rows")
+    return rows
+
+
+def read_csv_trajectory(robot: Robot, path: Path, name: str | None = None) -> Trajectory:
+    """The test in the CSV file ``path`` (the module's doc), named ``name`` (default: the path as
+    given), or a one-line error naming the file, row and column."""
+    label = str(path)
+    rows = csv_rows(path)
     header = [h.strip() for h in rows[0]]
     if header[0] != "t":
         raise DescriptionError(label, "row 1, column 1", f"must be t (time in s), got {header[0]!r}")
