@@ -232,10 +232,14 @@ def test_overlay_reads_back_into_the_identified_parameters(one_identification, t
     assert robot.source.companion("controllers")[1] == tmp_path / "planar2.controllers.toml"  # the description's
     back = identification_regressor(api.derive(robot).model)
     assert back.names == ident.regressor.names
+    from modelgen.analysis.identification import insignificant_motor_terms
+
+    zero = insignificant_motor_terms(ident)
+    assert "rotor_inertia_q2" in zero  # the truth has none; its estimate is within 3 sd of 0
     for c, v_back, v in zip(back.columns, back.cad, ident.physical.values):
         if c.kind == "offset":  # a sensor's bias: not a property of the robot, not in the overlay
             continue
-        assert v_back == pytest.approx(v, rel=1e-9, abs=1e-12), c.name
+        assert v_back == (0.0 if c.name in zero else pytest.approx(v, rel=1e-9, abs=1e-12)), c.name
     # and every command takes it: the C is generated from the identified numbers
     result = CliRunner().invoke(main, ["generate", str(path), "--out", str(tmp_path / "gen")])
     assert result.exit_code == 0, result.output

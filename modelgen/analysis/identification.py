@@ -534,6 +534,7 @@ class Identification:
             "wls": self.wls.to_dict(),
             "physical": {**self.physical.to_dict(), "solver": self.solver},
             "physical_base": dict(zip(self.base.names, self.base.values(self.physical.values).tolist())),
+            "written_as_zero": insignificant_motor_terms(self),
             "seconds": self.seconds,
         }
 
@@ -779,6 +780,30 @@ def read_identification_record(robot: Robot) -> dict[str, Any] | None:
 # ------------------------------------------------------------------------------------------ overlay
 
 
+def insignificant_motor_terms(ident: Identification) -> list[str]:
+    """Motor terms the data do not support: a base parameter that is the term alone (no other parameter
+    in its combination) whose OLS estimate is within 3 standard deviations of 0, and any motor term
+    the physically consistent estimate holds at its bound of 0 (below 1e-9 of the motor's torque
+    limit). The overlay writes them as 0, so the generated C carries no friction or rotor inertia the
+    log does not support."""
+    base, ols = ident.base, ident.ols
+    limits = ident.robot.torque_limits
+    out = []
+    for r, j in enumerate(base.base):
+        col = base.columns[j]
+        alone = not np.any(base.K[r]) if base.K.size else True
+        if col.motor is not None and col.kind != "offset" and alone and ols.std is not None:
+            if abs(ols.values[r]) < 3 * ols.std[r]:
+                out.append(col.name)
+    for k, col in enumerate(ident.regressor.columns):
+        at_bound = (
+            col.motor is not None and col.kind != "offset" and ident.physical.values[k] <= 1e-9 * limits[col.motor]
+        )
+        if at_bound and col.name not in out:
+            out.append(col.name)
+    return out
+
+
 def overlay_text(ident: Identification, description: str, name: str | None = None) -> str:
     """The physically consistent estimate as a description overlay (description/overlay.py) of
     ``description`` (what the overlay names: a built-in robot or a path relative to the overlay)."""
@@ -810,9 +835,11 @@ def overlay_text(ident: Identification, description: str, name: str | None = Non
         I_c = np.array([[Ixx, Ixy, Ixz], [Ixy, Iyy, Iyz], [Ixz, Iyz, Izz]]) - shift
         bodies.append({"name": body.name, "mass": mass, "cog": [float(x) for x in c], "inertia": I_c.tolist()})
     by_motor: dict[int, dict[str, Any]] = {}
+    zero = set(insignificant_motor_terms(ident))
     for col, v in zip(ident.regressor.columns, ident.physical.values):
         if col.motor is not None and col.kind != "offset":
-            by_motor.setdefault(col.motor, {"name": robot.motor_names[col.motor]})[col.kind] = max(float(v), 0.0)
+            value = 0.0 if col.name in zero else max(float(v), 0.0)
+            by_motor.setdefault(col.motor, {"name": robot.motor_names[col.motor]})[col.kind] = value
     motors = []
     for i, terms in sorted(by_motor.items()):
         if "coulomb_friction" in terms:
@@ -833,6 +860,7 @@ __all__ = [
     "design_excitation",
     "from_dict",
     "identify",
+    "insignificant_motor_terms",
     "overlay_text",
     "prepare",
     "perturbed_parameters",

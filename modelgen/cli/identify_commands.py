@@ -79,9 +79,10 @@ def excite(
 @click.option("--name", default=None, help="the robot's name with the overlay (default: the description's)")
 @click.option("--cutoff", type=click.FloatRange(0.1, 1000.0), default=10.0, show_default=True,
               help="zero-phase low-pass cut-off (Hz) for positions, regressor and torques")  # fmt: skip
-@click.option("--torque-delay", type=click.FloatRange(0.0, 1.0), default=0.0, show_default=True,
-              help="how long after its time stamp a logged torque acts (s): half the sample period for a "
-              "command the drive holds over the sample")  # fmt: skip
+@click.option("--torque-delay", type=click.FloatRange(-1.0, 1.0), default=0.0, show_default=True,
+              help="how long the logged torque lags the logged positions (s): half the sample period for a "
+              "command the drive holds over each sample, and for `modelgen simulate`'s timeseries.csv, "
+              "whose measured positions are held over each sample")  # fmt: skip
 @click.option("--min-speed-share", type=click.FloatRange(0.0, 0.9), default=0.1, show_default=True,
               help="a motor's samples below this share of its velocity limit are not used (Coulomb friction "
               "turns sign there)")  # fmt: skip
@@ -130,6 +131,11 @@ def identify(
         )
     click.echo("residual RMS per motor (N m): OLS " + ", ".join(f"{v:.4g}" for v in ident.ols.residual_rms)
                + "; physical " + ", ".join(f"{v:.4g}" for v in ident.physical.residual_rms))  # fmt: skip
+    from modelgen.analysis.identification import insignificant_motor_terms
+
+    zero = insignificant_motor_terms(ident)
+    if zero:
+        click.echo("written as 0 (not supported by the log: |OLS| < 3 sd, or held at 0): " + ", ".join(zero))
     _write(overlay_text(ident, description, name), out)
     _write(json.dumps(ident.to_dict(), indent=2) + "\n", out.with_suffix(".json"))
     if not no_c:
@@ -143,6 +149,12 @@ def identify(
         folder = out.parent / f"{r.name}_base_regressor"
         write_package(files, folder)
         click.echo(f"wrote {folder}/ (the base regressor in C: {r.name}_base_regressor, double and float)")
+    budgets = out.with_name(f"{out.stem}.budgets.toml")
+    click.echo(
+        f"next: modelgen validate {out} HELD_OUT.csv; identified friction and rotor inertia add terms to the "
+        f"generated C, so the description's timing budgets may no longer hold: modelgen budget {out} "
+        f"--write-budgets {budgets} measures them for the overlay"
+    )
 
 
 @main.command()
