@@ -78,8 +78,64 @@ def run(name: str) -> dict:
     }
 
 
+def run_ur5() -> dict:
+    """The UR5 through its URDF (example-robot-data): no controller data, so its 60 s, 1 kHz log is
+    open loop: the designed motion's positions quantised to the description's encoder, the torque of
+    the perturbed model plus 0.2 % of the limit of noise."""
+    import importlib.metadata
+    import tempfile
+    from pathlib import Path
+
+    from modelgen.analysis.identification import MotionLog
+
+    dist = importlib.metadata.distribution("example-robot-data")
+    urdf = (
+        Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
+        / "ur_description/urdf/ur5_robot.urdf"
+    )
+    folder = Path(tempfile.mkdtemp())
+    (folder / "ur5.toml").write_text(f'[robot]\nname = "ur5"\ngravity = 9.81\n[urdf]\nfile = "{urdf}"\ntip = "tool0"\n')
+    robot = api.load_robot(folder / "ur5.toml")
+    model = api.derive(robot).model
+    t0 = time.perf_counter()
+    design = design_excitation(model, ExcitationOptions(period_s=10.0, starts=1, samples=100))
+    reg = identification_regressor(model)
+    truth = perturbed_parameters(robot, np.random.default_rng(100))
+    delta = np.array([truth.get(c.name, v) for c, v in zip(reg.columns, reg.cad)])
+    rng = np.random.default_rng(0)
+    t = np.arange(0.0, 60.0, 1e-3)
+    q, qd, qdd = design.trajectory.evaluate(t)
+    tau = (reg.evaluate(q, qd, qdd) @ delta).reshape(-1, robot.n)
+    tau += rng.normal(size=tau.shape) * 0.002 * robot.torque_limits
+    cpr = robot.counts_per_unit
+    log = MotionLog("open-loop UR5 log", t, np.round(q * cpr) / cpr, tau)
+    t1 = time.perf_counter()
+    ident = identify(model, log, FilterOptions(cutoff_hz=10.0), reg=reg)
+    t2 = time.perf_counter()
+    held_q, held_qd, held_qdd = design_excitation(
+        model, ExcitationOptions(starts=1, seed=7, harmonics=3)
+    ).trajectory.evaluate(t[:20000])
+    held_tau = (reg.evaluate(held_q, held_qd, held_qdd) @ delta).reshape(-1, robot.n)
+    check = validate(ident, MotionLog("held out", t[:20000], np.round(held_q * cpr) / cpr, held_tau))
+    return {
+        "robot": "ur5 (URDF, open-loop log)",
+        "design_seconds": design.seconds,
+        "condition_number": design.condition,
+        "random_condition_number_median": design.random_condition,
+        "log_rows": len(t),
+        "log_rate_hz": 1000.0,
+        "identify_seconds": t2 - t1,
+        "identify_parts": ident.seconds,
+        "rank": ident.base.rank,
+        "columns": len(reg.columns),
+        "held_out_rms_Nm": {k: v.tolist() for k, v in check.rms.items()},
+        "held_out_percent_of_limit": {k: check.percent(k).tolist() for k in check.rms},
+        "total_seconds": time.perf_counter() - t0,
+    }
+
+
 if __name__ == "__main__":
-    rows = [run(name) for name in ("planar2", "sprinta")]
+    rows = [run(name) for name in ("planar2", "sprinta")] + [run_ur5()]
     for r in rows:
         print(json.dumps(r, indent=1))
     if "--json" in sys.argv:

@@ -58,6 +58,17 @@ def test_base_parameters_count_is_the_rank_and_reproduce_the_full_regressor(name
     assert len(base.combinations()) == base.rank
 
 
+def test_compiled_regressor_computes_what_casadi_does(planar2_model):
+    from modelgen.analysis.identification import compiled_regressor
+
+    reg = identification_regressor(planar2_model)
+    fast = compiled_regressor(reg)
+    assert fast.function is not reg.function  # gcc is on every machine the suite runs on
+    q, qd, qdd = random_motor_states(planar2_model.robot, 64, seed=8)
+    a, b = reg.evaluate(q, qd, qdd), fast.evaluate(q, qd, qdd)
+    assert np.max(np.abs(a - b)) <= 1e-13 * np.max(np.abs(a))
+
+
 def test_planar2_base_parameters_are_the_textbook_combinations():
     """A direct-drive two-link arm in a vertical plane: link 2's mass moves link 1 only through the
     first moment m2 L1 (L1 = 1 m) and the inertia m2 L1^2 about joint 1 (with the rotor's I_r1)."""
@@ -317,6 +328,26 @@ def test_identify_and_validate_commands(one_identification, tmp_path):
     from modelgen.report.plots import png_overlaps
 
     assert png_overlaps((tmp_path / "rep" / "figures" / "identification_torques.png").read_bytes()) == []
+    # logged velocities and accelerations are read and used (here: differences of the log's positions,
+    # so the estimates stay close to those that differentiate the filtered positions)
+    names = study.robot.motor_names
+    qd_log = np.gradient(log.q, log.t, axis=0)
+    qdd_log = np.gradient(qd_log, log.t, axis=0)
+    head = ["t", *names, *(f"{m}.tau" for m in names), *(f"{m}.vel" for m in names), *(f"{m}.acc" for m in names)]
+    lines = [",".join(head)] + [
+        ",".join(f"{v:.12g}" for v in (log.t[k], *log.q[k], *log.tau[k], *qd_log[k], *qdd_log[k]))
+        for k in range(len(log.t))
+    ]
+    vel_path = tmp_path / "with_vel.csv"
+    vel_path.write_text("\n".join(lines) + "\n")
+    with_vel = read_log(study.robot, vel_path)
+    assert with_vel.qd is not None and np.allclose(with_vel.qdd, qdd_log, rtol=1e-10, atol=1e-9)
+    a, b = identify(study.model, with_vel), identify(study.model, read_log(study.robot, log_path))
+    assert np.all(np.abs(a.ols.values - b.ols.values) <= 5 * b.ols.std + 1e-3 * np.abs(b.ols.values))
+    bad_vel = tmp_path / "vel.csv"
+    bad_vel.write_text("t,q1,q2,q1.tau,q2.tau,q1.vel\n0,0,0,0,0,0\n0.001,0,0,0,0,0\n0.002,0,0,0,0,0\n")
+    with pytest.raises(DescriptionError, match="give a vel column for every motor"):
+        read_log(study.robot, bad_vel)
     # read_log takes what it wrote
     back = read_log(study.robot, log_path)
     assert np.allclose(back.q, log.q, rtol=1e-11) and np.allclose(back.tau, log.tau, rtol=1e-11)
