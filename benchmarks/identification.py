@@ -80,8 +80,8 @@ def run(name: str) -> dict:
 
 def run_ur5() -> dict:
     """The UR5 through its URDF (example-robot-data): no controller data, so its 60 s, 1 kHz log is
-    open loop: the designed motion's positions quantised to the description's encoder, the torque of
-    the perturbed model plus 0.2 % of the limit of noise."""
+    open loop: the designed motion's positions quantised to a 20-bit encoder (assumed: the URDF states
+    none), the torque of the perturbed model plus 0.2 % of the limit of noise."""
     import importlib.metadata
     import tempfile
     from pathlib import Path
@@ -94,7 +94,7 @@ def run_ur5() -> dict:
         / "ur_description/urdf/ur5_robot.urdf"
     )
     folder = Path(tempfile.mkdtemp())
-    (folder / "ur5.toml").write_text(f'[robot]\nname = "ur5"\ngravity = 9.81\n[urdf]\nfile = "{urdf}"\ntip = "tool0"\n')
+    (folder / "ur5.toml").write_text(f'[robot]\nname = "ur5"\ngravity = 9.81\nencoder_counts_per_rev = 1048576\n[urdf]\nfile = "{urdf}"\ntip = "tool0"\n')
     robot = api.load_robot(folder / "ur5.toml")
     model = api.derive(robot).model
     t0 = time.perf_counter()
