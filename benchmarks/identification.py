@@ -94,7 +94,9 @@ def run_ur5() -> dict:
         / "ur_description/urdf/ur5_robot.urdf"
     )
     folder = Path(tempfile.mkdtemp())
-    (folder / "ur5.toml").write_text(f'[robot]\nname = "ur5"\ngravity = 9.81\nencoder_counts_per_rev = 1048576\n[urdf]\nfile = "{urdf}"\ntip = "tool0"\n')
+    (folder / "ur5.toml").write_text(
+        f'[robot]\nname = "ur5"\ngravity = 9.81\nencoder_counts_per_rev = 1048576\n[urdf]\nfile = "{urdf}"\ntip = "tool0"\n'
+    )
     robot = api.load_robot(folder / "ur5.toml")
     model = api.derive(robot).model
     t0 = time.perf_counter()
