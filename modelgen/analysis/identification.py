@@ -610,7 +610,7 @@ def physical_estimate(
     y: np.ndarray,
     motors: np.ndarray,
     weights: np.ndarray,
-    pull: float = 1e-6,
+    pull: float = 1e-9,  # 1e-6 biased a weakly excited direction: the SPRINTA's motor 1 held out 35 % worse than OLS
 ) -> tuple[Estimate, str]:
     """The physically consistent estimate (the module's doc) as an SDP: every body's ten parameters
     free (those the regressor lacks stay at the CAD values through the pull), pseudo-inertia PSD,
