@@ -276,6 +276,10 @@ def test_overlay_errors_name_the_file_and_field(tmp_path):
     negative = _overlay(tmp_path, base + '[[motors]]\nname = "q1"\nviscous_friction = "a lot"\n')
     with pytest.raises(DescriptionError):
         load_robot(negative)
+    (tmp_path / "broken.toml").write_text("[robot\n")
+    broken = _overlay(tmp_path, '[overlay]\ndescription = "broken.toml"\n')
+    with pytest.raises(DescriptionError, match="is not valid TOML"):  # one line naming the file, no traceback
+        load_robot(broken)
     with pytest.raises(DescriptionError):  # an overlay is not parsed from bytes without its folder's description
         parse_robot(b'[overlay]\ndescription = "../../etc/passwd"\n', str(tmp_path / "x.toml"))
 

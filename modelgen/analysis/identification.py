@@ -522,6 +522,7 @@ class Estimate:
     values: np.ndarray
     std: np.ndarray | None  # per parameter; None where the method gives none
     residual_rms: np.ndarray  # per motor, on the identification log
+    full: dict[str, np.ndarray] | None = None  # physical: every body's ten parameters, by body
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -662,8 +663,8 @@ def physical_estimate(
     if prob.status not in ("optimal", "optimal_inaccurate") or delta.value is None:
         raise ModelgenError(f"the physically consistent estimate did not solve: {prob.status}")
     values = np.array(delta.value, dtype=float)
-    est = Estimate("physical", reg.names, values, None, _per_motor_rms(y - W @ values, motors, n))
-    est.full = {b: np.array(d[b].value, dtype=float) for b in bodies}  # type: ignore[attr-defined]
+    full = {b: np.array(d[b].value, dtype=float) for b in bodies}
+    est = Estimate("physical", reg.names, values, None, _per_motor_rms(y - W @ values, motors, n), full)
     return est, f"Clarabel {prob.status} via cvxpy {cp.__version__}"
 
 
@@ -825,7 +826,7 @@ def insignificant_motor_terms(ident: Identification) -> list[str]:
     out = []
     for r, j in enumerate(base.base):
         col = base.columns[j]
-        alone = not np.any(base.K[r]) if base.K.size else True
+        alone = not np.any(base.K[r])  # an empty row (every column a base one) is alone too
         if col.motor is not None and col.kind != "offset" and alone and ols.std is not None:
             if abs(ols.values[r]) < 3 * ols.std[r]:
                 out.append(col.name)
@@ -846,7 +847,9 @@ def overlay_text(ident: Identification, description: str, name: str | None = Non
     from modelgen.description import rotation_matrix
 
     robot = ident.robot
-    full = ident.physical.full  # type: ignore[attr-defined]
+    full = ident.physical.full
+    if full is None:
+        raise ModelgenError("an overlay is written from a physically consistent estimate computed here, not read back")
     fixed_h = _cog_only(robot)
     info: dict[str, Any] = {"description": description}
     if name:

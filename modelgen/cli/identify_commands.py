@@ -167,14 +167,15 @@ def validate(overlay: str, log: str, json_out: str | None) -> None:
     beside it), per motor as RMS and % of the torque limit; written beside the overlay as
     OVERLAY.validation.json, which the report of `modelgen build OVERLAY` shows."""
     from modelgen import api
-    from modelgen.analysis.identification import from_dict, read_log, validate
+    from modelgen.analysis.identification import from_dict, read_log, record_paths, validate
     from modelgen.description import RobotSource
 
     r = _robot(overlay)
     base: RobotSource | None = r.source.base
-    if base is None or r.source.path is None:
+    paths = record_paths(r)
+    if base is None or paths is None:
         raise ModelgenError(f"{overlay}: not an overlay (modelgen identify writes one)")
-    record = Path(r.source.path).with_suffix(".json")
+    record, validation_record = paths
     try:
         data = json.loads(record.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
@@ -182,11 +183,12 @@ def validate(overlay: str, log: str, json_out: str | None) -> None:
     cad = api.derive(api.load_robot(base.argument if base.builtin else str(base.path))).model
     ident = from_dict(cad, data, str(record))
     v = validate(ident, read_log(cad.robot, log))
-    _write(json.dumps(v.to_dict(), indent=2) + "\n", Path(r.source.path).with_suffix(".validation.json"))
+    text = json.dumps(v.to_dict(), indent=2) + "\n"
+    _write(text, validation_record)
     click.echo(f"held-out log {log}: RMS torque error per motor ({', '.join(cad.robot.motor_names)})")
     for k in v.rms:
         click.echo(
             f"  {k:<9} " + ", ".join(f"{e:.4g} N m ({p:.2f} % of limit)" for e, p in zip(v.rms[k], v.percent(k)))
         )
     if json_out:
-        _write(json.dumps(v.to_dict(), indent=2) + "\n", Path(json_out))
+        _write(text, Path(json_out))

@@ -665,16 +665,19 @@ def with_urdf_chain(raw: dict, source: RobotSource, where: str) -> tuple[dict, s
 def parse_robot(blob: bytes, source: RobotSource | str) -> Robot:
     if isinstance(source, str):
         source = RobotSource(path=Path(source))
-    where = str(source)
+    return _parse_raw(_toml(blob, str(source)), source, blob)
+
+
+def _toml(blob: bytes, where: str) -> dict:
+    """A description file's TOML, or a one-line error naming the file."""
     try:
-        raw = tomllib.loads(blob.decode("utf-8"))
+        return tomllib.loads(blob.decode("utf-8"))
     except UnicodeDecodeError:
         raise DescriptionError(where, "(file)", "is not UTF-8 text, so not a TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise DescriptionError(where, "(file)", f"is not valid TOML: {exc}") from None
     except RecursionError:
         raise DescriptionError(where, "(file)", "nests arrays or tables too deeply to be a description") from None
-    return _parse_raw(raw, source, blob)
 
 
 def _parse_raw(raw: dict, source: RobotSource, blob: bytes) -> Robot:
@@ -717,9 +720,7 @@ def _parse_overlay(raw: dict, source: RobotSource, blob: bytes) -> Robot:
         except DescriptionError as exc:
             raise DescriptionError(where, "overlay.description", f"{ref!r}: {exc.problem}") from None
     base_raw = (
-        tomllib.loads(base_blob.decode("utf-8"))
-        if base_source.path is None or base_source.path.suffix != ".urdf"
-        else None
+        _toml(base_blob, str(base_source)) if base_source.path is None or base_source.path.suffix != ".urdf" else None
     )
     if base_raw is None or "overlay" in base_raw:
         raise DescriptionError(
