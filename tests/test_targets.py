@@ -181,12 +181,13 @@ def test_the_comparison_sees_a_one_bit_difference(sprinta, tmp_path, monkeypatch
     assert c.differing == {"sprinta_inverse_dynamics.0": 1} and c.max_ulps == {"sprinta_inverse_dynamics.0": 1}
 
 
-PIL_TARGETS = [n for n, t in targets().items() if t.table.emulator.uart_base is not None and n != DEFAULT_TARGET]
+PIL_TARGETS = [n for n in targets() if n != DEFAULT_TARGET]
 
 
 @pytest.mark.parametrize("name", PIL_TARGETS)
 def test_pil_of_controller2_on_each_target_equals_the_host_loop(sprinta_study, name):
-    """tests/test_pil.py runs the default target; here every other board with the CMSDK UART."""
+    """tests/test_pil.py runs the default target; here every other board, the soft-float micro:bit
+    (whose UART is not the CMSDK one: the harness talks through semihosting) included."""
     need("arm-none-eabi-gcc")
     need("qemu-system-arm")
     from modelgen.analysis.pil import generated_step_run
@@ -199,14 +200,6 @@ def test_pil_of_controller2_on_each_target_equals_the_host_loop(sprinta_study, n
     counts = pil.metrics.pop("pil_step_instructions")
     assert counts["target"] == name and pil.metrics["provenance"]["target"] == name
     assert counts["samples"] > 1000 and 0 < counts["min"] <= counts["max"]
-
-
-def test_a_board_without_the_uart_refuses_pil_clearly(sprinta_study, tmp_path):
-    from modelgen.verify.pil import build_pil
-
-    no_uart = next(t for t in targets().values() if t.table.emulator.uart_base is None)
-    with pytest.raises(ModelgenError, match="no PIL"):
-        build_pil(GENERATED / "sprinta", "sprinta", "controller2_simplified", 3, tmp_path, no_uart)
 
 
 def test_budget_on_another_target_writes_its_table_and_says_not_gated(tmp_path):

@@ -51,8 +51,6 @@ class Emulator(StrictModel):
     systick_hz: Annotated[int, Field(ge=1_000_000, le=1_000_000_000)]
     """The processor clock SysTick counts on that machine, Hz (the budget harness's self-check of a
     1,000-instruction block fails if it is wrong)."""
-    uart_base: Annotated[int, Field(ge=0, le=2**32 - 1)] | None = None
-    """Base address of the CMSDK APB UART the PIL harness talks through (absent: no PIL here)."""
 
 
 class Region(StrictModel):

@@ -3,7 +3,7 @@
 loop with the host's plant.
 
 Each sample the host writes the measured positions and velocities and the demand to the target's
-UART0 (QEMU's ``-serial stdio``, a pipe here) as the bits of float32 values; the target runs
+semihosting console (QEMU's stdio, a pipe here) as the bits of float32 values; the target runs
 ``<prefix>_<controller>_step_f32`` and answers with its status, the torques' bits and the step's
 instruction count (SysTick under ``-icount``, as in the budget harness). :class:`HostStep` calls the
 same float32 source compiled for the host, through ctypes, for the comparison: both are IEEE single
@@ -36,12 +36,6 @@ def _bits(x: np.ndarray) -> list[str]:
 
 def build_pil(package: Path, prefix: str, c_name: str, n: int, work: Path, target: FirmwareTarget = DEFAULT) -> Path:
     """The PIL harness of controller ``c_name`` for ``target``, linked with the package's float32 sources."""
-    uart = target.table.emulator.uart_base
-    if uart is None:
-        raise ModelgenError(
-            f"--target {target.name}: no PIL on {target.table.board} (its UART is not the CMSDK UART the "
-            "PIL harness talks to; the target file gives no uart_base)"
-        )
     cc = _tool(target.table.compiler)
     if cc is None:
         raise ModelgenError(f"{target.table.compiler} not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)")
@@ -58,7 +52,6 @@ def build_pil(package: Path, prefix: str, c_name: str, n: int, work: Path, targe
             shift=ICOUNT_SHIFT,
             processor=target.table.processor,
             board=target.table.board,
-            uart_base=f"0x{uart:08X}u",
             **tick_scale(target),
         )
     )
@@ -91,7 +84,9 @@ class PilStep:
                 "-monitor",
                 "none",
                 "-serial",
-                "stdio",
+                "none",
+                "-semihosting-config",  # its console is QEMU's stdin and stdout (through a chardev, output is lost)
+                "enable=on,target=native",
                 "-icount",
                 f"shift={ICOUNT_SHIFT}",
                 "-kernel",
@@ -106,7 +101,7 @@ class PilStep:
 
     def __exit__(self, *exc: Any) -> None:
         if self.proc is not None:
-            try:
+            try:  # 'q': the target leaves its loop and stops QEMU (semihosting SYS_EXIT)
                 assert self.proc.stdin is not None
                 self.proc.stdin.write(b"q")
                 self.proc.wait(timeout=10)
