@@ -81,10 +81,13 @@ def planar2_ref(planar2_model):
 
 @pytest.fixture(scope="session")
 def sprinta_study(sprinta):
-    """The SPRINTA's study: its model stages derived once, its runs memoised, shared by every module."""
+    """The SPRINTA's study: its model stages derived once, its runs memoised, shared by every module.
+    Its runs are the whole loop in C, as `modelgen build`'s (the same numbers to rounding as the
+    Python loop, which tests/test_closed_loop_c.py and test_batch.py compare, several times faster)."""
     from modelgen.analysis.study import Study
+    from modelgen.sim.engines import Engine
 
-    return Study(sprinta)
+    return Study(sprinta, engine=Engine.C)
 
 
 def measured_lines() -> list[str]:

@@ -14,8 +14,13 @@ distributed = pytest.importorskip("distributed")
 PLANT = PlantProfile("noisy", encoder_noise_counts=2.0, delay_fraction=0.5)
 
 
+# the store, the cluster and the resumption do not depend on what computes a run: these tests run
+# the loop in C (the circle in 0.3 s, not 2.5); the engines' agreement is tested below
+ENGINE = "c"
+
+
 def _specs(study, seeds):
-    return [run_spec(study, "pid", "circle", PLANT, seed=s) for s in seeds]
+    return [run_spec(study, "pid", "circle", PLANT, seed=s, engine=ENGINE) for s in seeds]
 
 
 @pytest.fixture(scope="module")
@@ -56,11 +61,14 @@ def test_interrupted_study_resumes_from_its_store(sprinta_study, serial, tmp_pat
 def test_killed_worker_loses_and_duplicates_nothing(sprinta_study, serial, cluster, tmp_path):
     from distributed import as_completed
 
-    from modelgen.analysis.batch import execute_and_store
+    from modelgen.analysis.batch import execute_and_store, step_package
 
     store = ResultStore(tmp_path)
     specs = _specs(sprinta_study, range(4))
-    futures = [cluster.submit(execute_and_store, s, str(store.folder), key=f"kill-{s.key}", pure=False) for s in specs]
+    package = step_package(specs[0])  # one law: one package for the four seeds
+    futures = [
+        cluster.submit(execute_and_store, s, str(store.folder), package, key=f"kill-{s.key}", pure=False) for s in specs
+    ]
     done = as_completed(futures)
     next(done).result()  # one run is stored; kill a worker while the others run
     victim = next(iter(cluster.scheduler_info()["workers"]))
@@ -100,7 +108,12 @@ def test_generated_c_engine_runs_as_the_casadi_engine_and_ships_to_workers(
     assert {s.key for s in _c_specs(sprinta_study, (0,), "c")}.isdisjoint(
         {s.key for s in _c_specs(sprinta_study, (0,), "python")}
     )
-    assert _specs(sprinta_study, [0])[0].key == run_spec(sprinta_study, "pid", "circle", PLANT, seed=0).key
+    from modelgen.analysis.study import Study
+
+    python_study = Study(sprinta_study.robot, derived=sprinta_study.derived)  # the Python loop, the default
+    assert run_spec(python_study, "pid", "circle", PLANT, seed=0).key == (
+        run_spec(sprinta_study, "pid", "circle", PLANT, seed=0, engine="python").key
+    )
 
 
 TORSION = PlantProfile(
@@ -175,7 +188,7 @@ def test_a_changed_demand_is_a_new_key_and_a_bad_stored_result_is_recomputed(spr
     assert (
         run_spec(other, "pid", "straight_line", PLANT).key != run_spec(sprinta_study, "pid", "straight_line", PLANT).key
     )
-    assert run_spec(other, "pid", "circle", PLANT, seed=0).key == spec.key
+    assert run_spec(other, "pid", "circle", PLANT, seed=0, engine=ENGINE).key == spec.key
     store = ResultStore(tmp_path)
     run_batch([spec], store)
     path = store.path(spec.key)

@@ -177,7 +177,7 @@ def test_parallel_prefetch_gives_the_serial_loop_bit_for_bit(sprinta, sprinta_st
         RunRequest("pid", "straight_line"),  # the ideal plant
     ]
     serial = [sprinta_study.run(r, keep=False) for r in requests]
-    study = Study(sprinta, derived=sprinta_study.derived)
+    study = Study(sprinta, derived=sprinta_study.derived, engine=sprinta_study.engine)
     assert study.prefetch(requests, workers=2) == 3
     assert study.prefetch(requests, workers=2) == 0
     for r, s in zip(requests, serial):

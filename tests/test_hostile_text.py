@@ -21,7 +21,10 @@ from modelgen.description import Gains, load_gains, parse_robot
 from modelgen.description.robot import c_identifier_problem
 from modelgen.errors import DescriptionError
 
-STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O1"]
+# no optimisation: what is checked is that the text stays in comments (the package parses, compiles
+# and exports the clean package's symbols); the optimised build's warnings are test_codegen's, on
+# the same code with other comments (-O0 halves the compile of the 40 packages this module builds)
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O0"]
 NASTY = [
     "evil */\n#error injected\n/*",
     "q3 */ int evil; /*",
