@@ -44,6 +44,7 @@ nav:
       - Your own arm from scratch: tutorials/belt-arm.md
       - Robot descriptions: tutorials/own-robot.md
       - An arm from a URDF: tutorials/urdf.md
+      - Adding a controller law: tutorials/controller-law.md
       - The firmware example under QEMU: tutorials/firmware-qemu.md
   - Explanations:
       - Modelling notes (the SPRINTA's data and decisions): explanations/modelling-notes.md

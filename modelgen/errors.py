@@ -41,6 +41,11 @@ class DescriptionError(ModelgenError):
         self.problem = problem
         super().__init__(f"{file}: {field}: {problem}")
 
+    def __reduce__(self) -> tuple[type, tuple[str, str, str]]:
+        # picklable, so that one raised in a worker process (the build's runs, a Dask batch)
+        # reaches the user as itself, not as a broken process pool
+        return (type(self), (self.file, self.field, self.problem))
+
 
 class OutOfRangeError(ModelgenError):
     """A joint, motor or Cartesian value lies outside what the robot can reach."""

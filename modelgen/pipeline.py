@@ -254,11 +254,16 @@ def build(
                     not over,
                     f"{len(rows)} runs, peak torque <= limit + 1e-9 N m (the loop saturates the command)"
                     + (f"; over: {[r['controller'] for r in over]}" if over else "")
-                    + f"; at the limit: up to {share:g} % of samples ({where})",
+                    + f"; at the limit: up to {share:g} % of samples ({where})"
+                    + (f"; {study.left_out()}" if study.left_out() else ""),
                 )
             )
         else:
-            why = "no controller data file (--gains)" if not controllers else f"no tests in {inputs.plan.source}"
+            why = (
+                "no controller data file (--gains)"
+                if not controllers
+                else (study.left_out() or f"no tests in {inputs.plan.source}")
+            )
             res.checks.append(Check("reference simulations", None, f"skipped: {why}"))
 
         with p.stage("model accuracy of the simplified models"):

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import re
+import shlex
 import shutil
 from pathlib import Path
 
@@ -37,6 +39,18 @@ def tree(folder: Path) -> dict[str, bytes]:
         for p in sorted(folder.rglob("*"))
         if p.is_file() and p.name != MARKER
     }
+
+
+def tutorial_page(page: Path) -> tuple[dict[str, str], list[list[str]]]:
+    """A tutorial's files (its titled code blocks, those of one title joined in order) and its
+    commands (every line of its sh blocks, split as a shell would)."""
+    text = page.read_text()
+    files: dict[str, list[str]] = {}
+    for title, body in re.findall(r'```\w+ title="([^"]+)"\n(.*?)\n```', text, re.S):
+        files.setdefault(title, []).append(body)
+    blocks = re.findall(r"```sh\n(.*?)\n```", text, re.S)
+    commands = [shlex.split(line) for block in blocks for line in block.splitlines()]
+    return {k: "\n\n".join(v) + "\n" for k, v in files.items()}, commands
 
 
 def need(tool: str):

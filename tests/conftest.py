@@ -28,6 +28,7 @@ SLOW_TESTS = (
     "tests/test_report.py::",
     "tests/test_zero_terms.py::test_a_zero_gravity_arm_through_derive_generate_and_build",
     "tests/test_closed_loop_c.py::",
+    "tests/test_controller_law.py::test_the_tutorial_law",
     "tests/test_codegen.py::test_double_matches_reference_at_10000_states",
 )
 SLOW_FIXTURES = {"sprinta_build", "sprinta_direct_model", "chapter5", "builds"}

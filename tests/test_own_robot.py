@@ -10,13 +10,13 @@ from __future__ import annotations
 import csv
 import json
 import re
-import shlex
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from codegen_support import tutorial_page
 
 from modelgen.description.citations import CITATION
 
@@ -45,15 +45,7 @@ def _modelgen(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 
 def tutorial() -> tuple[dict[str, str], list[list[str]]]:
-    """The belt-arm tutorial's files (its titled code blocks, those of one title joined in order)
-    and its commands (every line of its sh blocks)."""
-    page = TUTORIAL.read_text()
-    files: dict[str, list[str]] = {}
-    for title, text in re.findall(r'```\w+ title="([^"]+)"\n(.*?)\n```', page, re.S):
-        files.setdefault(title, []).append(text)
-    blocks = re.findall(r"```sh\n(.*?)\n```", page, re.S)
-    commands = [shlex.split(line) for block in blocks for line in block.splitlines()]
-    return {k: "\n\n".join(v) + "\n" for k, v in files.items()}, commands
+    return tutorial_page(TUTORIAL)
 
 
 def test_tutorial_is_the_belt_arm_of_the_tests():

@@ -12,7 +12,16 @@ from typing import Any, Literal, NotRequired, TypedDict
 import numpy as np
 
 from modelgen.control import Controller, build_controller, registry, spec
-from modelgen.description import Feedforward, Gains, Robot, StudyPlan, TrajectoryOptions, load_gains, load_study
+from modelgen.description import (
+    Feedforward,
+    Gains,
+    Robot,
+    StudyPlan,
+    TrajectoryOptions,
+    has_gains,
+    load_gains,
+    load_study,
+)
 from modelgen.description.plant_file import PlantFile, PlantProfile, load_plant
 from modelgen.model.bundle import DerivedModel
 from modelgen.model.interfaces import DynamicsModel
@@ -370,10 +379,40 @@ class Study:
         )
 
     def comparison_plan(self) -> list[PlannedRun]:
-        """The runs of the robot's controller comparison (its study file), test by test."""
+        """The runs of the robot's controller comparison (its study file), test by test; a run of a
+        law the controller data file has no gains for is left out (:meth:`left_out`)."""
         plan = self.study_plan
         cfg = self.comparison_config
-        return [PlannedRun(t, r.controller, r.model, plan.model_scale, cfg) for t in plan.tests for r in plan.runs]
+        return [
+            PlannedRun(t, r.controller, r.model, plan.model_scale, cfg)
+            for t in plan.tests
+            for r in plan.runs
+            if self._plans(r.controller)
+        ]
+
+    def _plans(self, controller: str) -> bool:
+        """The study file's run of ``controller`` is made: the data file has its gains (or, with no
+        data file, the question is not asked)."""
+        gains = self._gains_if_any()
+        return gains is None or controller in gains
+
+    def _gains_if_any(self) -> Gains | None:
+        return self.default_gains if self.gains is not None or has_gains(self.robot) else None
+
+    def left_out(self) -> str | None:
+        """What of the study file's comparison the data file's gains leave out (a data file of one's
+        own, --gains, with other laws than the robot's), in one sentence; None: nothing."""
+        plan = self.study_plan
+        gains = self._gains_if_any()
+        if gains is None:
+            return None
+        missing = list(dict.fromkeys(r.controller for r in plan.runs if r.controller not in gains))
+        sc = plan.scaling_comparison
+        if sc is not None and sc.controller not in gains and sc.controller not in missing:
+            missing.append(sc.controller)
+        if not missing:
+            return None
+        return f"{plan.source} runs {', '.join(missing)}, which {gains.source} has no gains for: left out"
 
     def _planned_request(self, p: PlannedRun, footing: Footing | None = None) -> RunRequest:
         """A comparison run on the study plant, with the experiment's gains and time scaling there."""
@@ -396,7 +435,7 @@ class Study:
         and the comparison under the other footing (for :meth:`prefetch`)."""
         out = [self._planned_request(p) for p in self.comparison_plan()]
         sc = self.study_plan.scaling_comparison
-        if sc is not None:
+        if sc is not None and self._plans(sc.controller):
             out += [self._scaling_request(s, t) for s in sc.scalings for t in self.study_plan.tests]
         other = self._other_footing()
         if other is not None:
@@ -462,7 +501,7 @@ class Study:
         """The study file's controller on every test under each time scaling (none: no rows)."""
         plan = self.study_plan
         sc = plan.scaling_comparison
-        if sc is None:
+        if sc is None or not self._plans(sc.controller):
             return []
         rows = []
         for scaling in sc.scalings:

@@ -7,6 +7,7 @@ Everything that depends on which law a controller runs reads its spec: the CasAD
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -135,19 +136,46 @@ class ControllerSpec:
 
 
 _REGISTRY: dict[str, ControllerSpec] = {}
+_PLUGINS_LOADED = False
+PLUGIN_GROUP = "modelgen.laws"  # entry points: modules that register laws when imported
+# a law's and a parameter's name become C identifiers (struct fields, function names) and TOML keys
+_NAME = re.compile(r"[a-z][a-z0-9_]{0,39}")
 
 
 def register(spec: ControllerSpec) -> ControllerSpec:
+    """Add a law (the thesis's in modelgen.control.laws; others from a plugin module, see
+    :data:`PLUGIN_GROUP`). Its name and its parameters' names must be lower-case C identifiers,
+    because they name the C API's functions and struct fields and the data file's keys."""
+    for what, name in [("controller", spec.name), *((f"{spec.name}: parameter", p.name) for p in spec.parameters)]:
+        if not _NAME.fullmatch(name):
+            raise ModelgenError(f"{what} name {name!r}: not a lower-case identifier ([a-z][a-z0-9_]*, at most 40)")
+    names = [p.name for p in spec.parameters]
+    if len(set(names)) != len(names) or {"doc", "sample_period"} & set(names):
+        raise ModelgenError(f"controller {spec.name!r}: parameter names repeat or take doc/sample_period: {names}")
     if spec.name in _REGISTRY:
-        raise ValueError(f"controller {spec.name!r} registered twice")
+        raise ModelgenError(f"controller {spec.name!r} registered twice")
     _REGISTRY[spec.name] = spec
     return spec
 
 
 def registry() -> dict[str, ControllerSpec]:
-    """Every registered law, in registration order (the order of the C package)."""
+    """Every registered law, in registration order (the order of the C package): the thesis's, then
+    those of the installed plugins (entry points of the group ``modelgen.laws``, each a module that
+    calls :func:`register` when imported), so that every command sees a plugin's laws."""
+    global _PLUGINS_LOADED
     from modelgen.control import laws  # noqa: F401  (registers the thesis's laws)
 
+    if not _PLUGINS_LOADED:
+        _PLUGINS_LOADED = True
+        from importlib.metadata import entry_points
+
+        for ep in sorted(entry_points(group=PLUGIN_GROUP), key=lambda e: e.name):
+            try:
+                ep.load()
+            except ModelgenError as exc:
+                raise ModelgenError(f"law plugin {ep.name} ({ep.value}): {exc}") from None
+            except Exception as exc:  # noqa: BLE001 - a plugin's own failure, reported in one line
+                raise ModelgenError(f"law plugin {ep.name} ({ep.value}) failed to import: {exc!r}") from None
     return dict(_REGISTRY)
 
 
