@@ -45,6 +45,7 @@ nav:
       - Robot descriptions: tutorials/own-robot.md
       - An arm from a URDF: tutorials/urdf.md
       - Adding a controller law: tutorials/controller-law.md
+      - A study on a Dask cluster: tutorials/dask-cluster.md
       - The firmware example under QEMU: tutorials/firmware-qemu.md
   - Explanations:
       - Modelling notes (the SPRINTA's data and decisions): explanations/modelling-notes.md

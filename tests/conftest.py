@@ -29,12 +29,13 @@ SLOW_TESTS = (
     "tests/test_zero_terms.py::test_a_zero_gravity_arm_through_derive_generate_and_build",
     "tests/test_closed_loop_c.py::",
     "tests/test_controller_law.py::test_the_tutorial_law",
+    "tests/test_dask_tutorial.py::",
     "tests/test_codegen.py::test_double_matches_reference_at_10000_states",
 )
 SLOW_FIXTURES = {"sprinta_build", "sprinta_direct_model", "chapter5", "builds"}
 MODULE_MARKERS = {
     "qemu": ("test_budgets", "test_cycles", "test_firmware", "test_pil", "test_records", "test_targets"),
-    "dask": ("test_batch", "test_cli_arguments", "test_user_trajectory"),
+    "dask": ("test_batch", "test_cli_arguments", "test_dask_tutorial", "test_user_trajectory"),
     "gates": ("test_budgets",),
 }
 

@@ -30,6 +30,7 @@ import numpy as np
 
 from modelgen.description import Gains
 from modelgen.description.plant_file import PlantProfile, profile_table
+from modelgen.errors import ModelgenError
 from modelgen.fileio import cache_root
 from modelgen.sim.engines import BATCH_ENGINES, Engine
 from modelgen.sim.simulation import SimulationConfig
@@ -283,7 +284,13 @@ def run_batch(
         shipped = {key: client.scatter([files], broadcast=True)[0] for key, files in packages.items()}
         futures = [
             client.submit(
-                execute_and_store, s, str(store.folder), shipped.get(package_key(s)), key=f"run-{k}", pure=True
+                # absolute: a worker's working folder is not the client's
+                execute_and_store,
+                s,
+                str(store.folder.absolute()),
+                shipped.get(package_key(s)),
+                key=f"run-{k}",
+                pure=True,
             )
             for k, s in todo.items()
         ]
@@ -292,6 +299,13 @@ def run_batch(
             done += 1
             if progress:
                 progress(done, len(todo))
+        unseen = [k for k in todo if not store.has(k)]
+        if unseen:
+            raise ModelgenError(
+                f"--store {store.folder}: the workers stored {len(unseen)} of {len(todo)} runs where this "
+                "machine does not see them: the store must be a folder every worker sees at the same path "
+                "(a shared file system)"
+            )
     return BatchReport([store.get(s.key) for s in specs], len(todo), reused)
 
 

@@ -1007,9 +1007,10 @@ def _record_footing(rec: dict, per_row: bool = False) -> str:
     shared = (
         f" at one shared bandwidth of {_w(runs['shared_bandwidth_rad_s'])} rad/s" if runs["footing"] == "shared" else ""
     )
+    engine = f", engine {rec['engine']}" if rec.get("engine") else ""
     return (
         f" Runs: {runs['footing']} footing{shared}, {runs['time_scaling']} time scaling, gains from "
-        f"{runs['gains']}" + ("; each controller's feedback bandwidth is in the table." if per_row else ".")
+        f"{runs['gains']}{engine}" + ("; each controller's feedback bandwidth is in the table." if per_row else ".")
     )
 
 
