@@ -30,6 +30,7 @@ SLOW_TESTS = (
     "tests/test_closed_loop_c.py::",
     "tests/test_controller_law.py::test_the_tutorial_law",
     "tests/test_dask_tutorial.py::",
+    "tests/test_urdf_tutorial.py::",
     "tests/test_codegen.py::test_double_matches_reference_at_10000_states",
 )
 SLOW_FIXTURES = {"sprinta_build", "sprinta_direct_model", "chapter5", "builds"}
