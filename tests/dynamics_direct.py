@@ -79,8 +79,10 @@ def derive_direct(robot: Robot) -> DirectModel:
         m = exact(body.mass)
         T += sp.Rational(1, 2) * m * (v.T * v)[0, 0] + sp.Rational(1, 2) * (omega.T * R * I_frame * R.T * omega)[0, 0]
         V -= m * (g.T * p_cog)[0, 0]
-    M = sp.Matrix(n, n, lambda i, j: sp.diff(T, qd[i], qd[j]))
     p = sp.Matrix([sp.diff(T, qd[i]) for i in range(n)])
+    # from p, not diff(T, qd_i, qd_j): SymPy's derivative in two variables at once runs factor_terms
+    # over the whole expression (a third of this function's time); the derivative is the same
+    M = sp.Matrix(n, n, lambda i, j: sp.diff(p[i], qd[j]))
     # d/dt dT/dq' = M q'' + sum_k d(dT/dq')/dq_k q'_k
     coriolis = sp.Matrix([dt(p[i]) - sp.diff(T, q[i]) for i in range(n)])
     G = sp.Matrix([sp.diff(V, q[i]) for i in range(n)])

@@ -98,15 +98,14 @@ def test_double_controllers_match_casadi_at_10000_inputs(setup):
         batch = ctl.step.map(len(q))
         zz = _state(ctl, z)
         tau_ref, z_ref = (np.array(x).T for x in batch(q.T, qd.T, q_d.T, qd_d.T, qdd_d.T, zz.T, ctl.parameters)[:2])
-        err = 0.0
+        taus, z_next = np.empty_like(tau_ref), np.empty((len(q), c.n_state))
         for k in range(len(q)):
-            status, tau, zn = c.step(zz[k], q[k], qd[k], q_d[k], qd_d[k], qdd_d[k])
-            assert status == 0
-            scale = max(np.max(np.abs(tau_ref[k])), 1e-300)
-            err = max(err, np.max(np.abs(tau - tau_ref[k])) / scale)
-            if ctl.n_state:
-                np.testing.assert_allclose(zn, z_ref[k], rtol=1e-13, atol=1e-16)
-        worst[name] = err
+            status, taus[k], z_next[k] = c.step(zz[k], q[k], qd[k], q_d[k], qd_d[k], qdd_d[k])
+            assert status == 0, (name, k)
+        scale = np.maximum(np.max(np.abs(tau_ref), axis=1), 1e-300)
+        worst[name] = float(np.max(np.max(np.abs(taus - tau_ref), axis=1) / scale))
+        if ctl.n_state:
+            np.testing.assert_allclose(z_next, z_ref, rtol=1e-13, atol=1e-16)
     assert max(worst.values()) < 1e-12, worst
 
 
@@ -125,27 +124,31 @@ def test_float_controllers_within_derived_bound(setup):
         name = _cname(robot, ctl)
         c = CController(lib, name, manifest[name], "float")
         p32 = np.array(ctl.parameters, dtype=np.float32).astype(np.float64)
-        bound_fn = rounding_error_bound(ctl.step)
+        # the CasADi step and its bound over all the states at once (map: the same kernel per state)
+        step, bound_fn = ctl.step.map(count), rounding_error_bound(ctl.step).map(count)
         zz = _state(ctl, z).astype(np.float32).astype(np.float64)
-        excluded = 0
+        args = [q, qd, q_d, qd_d, qdd_d, zz]
+
+        def torques(a, step=step, p32=p32):
+            return np.array(step(*[x.T for x in a], p32)[0]).T  # (count, n)
+
+        ref = torques(args)
+        # the bound covers (tau, z_next) stacked; tau is the first n entries
+        bound = np.array(bound_fn(*[x.T for x in args], p32)).T[:, : robot.n] + np.abs(ref) * UNIT_ROUNDOFF_F32
+        near_switch = np.zeros(count, dtype=bool)
+        for _ in range(3):
+            d = [a * 1e-7 * rng.standard_normal(a.shape) for a in args]
+            plus = torques([a + e for a, e in zip(args, d)])
+            minus = torques([a - e for a, e in zip(args, d)])
+            scale = np.maximum(1.0, np.max(np.abs(ref), axis=1))
+            near_switch |= np.max(np.abs(plus + minus - 2 * ref), axis=1) > 1e-7 * scale
+        excluded = int(near_switch.sum())
         for k in range(count):
-            args = [q[k], qd[k], q_d[k], qd_d[k], qdd_d[k], zz[k]]
-            ref = np.array(ctl.step(*args, p32)[0]).ravel()
-            # the bound covers (tau, z_next) stacked; tau is the first n entries
-            bound = np.array(bound_fn(*args, p32)).ravel()[: robot.n] + np.abs(ref) * UNIT_ROUNDOFF_F32
-            near_switch = False
-            for _ in range(3):
-                d = [a * 1e-7 * rng.standard_normal(a.shape) for a in args]
-                plus = np.array(ctl.step(*[a + e for a, e in zip(args, d)], p32)[0]).ravel()
-                minus = np.array(ctl.step(*[a - e for a, e in zip(args, d)], p32)[0]).ravel()
-                if np.max(np.abs(plus + minus - 2 * ref)) > 1e-7 * max(1.0, np.max(np.abs(ref))):
-                    near_switch = True
-            status, tau, _ = c.step(zz[k], *args[:5])
+            status, tau, _ = c.step(zz[k], *(a[k] for a in args[:5]))
             assert status == 0
-            if near_switch:
-                excluded += 1
+            if near_switch[k]:
                 continue
-            assert np.all(np.abs(tau - ref) <= bound + 1e-30), (name, k, np.max(np.abs(tau - ref) / bound))
+            assert np.all(np.abs(tau - ref[k]) <= bound[k] + 1e-30), (name, k, np.max(np.abs(tau - ref[k]) / bound[k]))
         assert excluded <= 0.02 * count, (name, excluded)
 
 
