@@ -116,9 +116,13 @@ def test_a_broken_law_plugin_is_one_line_naming_it(tmp_path):
         ("ok_law", ("kp", "kp"), "parameter names repeat"),
         ("ok_law", ("sample_period",), "parameter names repeat or take doc/sample_period"),
         ("pid", ("kp",), "registered twice"),
+        ("controller2_full", ("kp",), "its C name controller2_full is controller2's"),
     ],
 )
 def test_a_law_name_that_cannot_be_c_or_a_data_key_is_refused(name, params, problem):
+    from modelgen.control.registry import registry
+
+    registry()  # the thesis's laws first, as every command has them
     law = ControllerSpec(name, "a law", tuple(Parameter(p, "N m/rad") for p in params), lambda ctx: None)
     with pytest.raises(ModelgenError, match=problem):
         register(law)

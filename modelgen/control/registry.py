@@ -154,6 +154,10 @@ def register(spec: ControllerSpec) -> ControllerSpec:
         raise ModelgenError(f"controller {spec.name!r}: parameter names repeat or take doc/sample_period: {names}")
     if spec.name in _REGISTRY:
         raise ModelgenError(f"controller {spec.name!r} registered twice")
+    taken = {law.c_name(m): law.name for law in _REGISTRY.values() for m in law.models}
+    clash = [c for c in (spec.c_name(m) for m in spec.models) if c in taken]
+    if clash:
+        raise ModelgenError(f"controller {spec.name!r}: its C name {clash[0]} is {taken[clash[0]]}'s")
     _REGISTRY[spec.name] = spec
     return spec
 
