@@ -41,6 +41,14 @@ def tree(folder: Path) -> dict[str, bytes]:
     }
 
 
+# extra flags for the generated C in tests that compare its numbers with an independent reference
+# (Pinocchio, the SymPy model) to a tolerance: unoptimised, it compiles the recursions' large
+# functions up to 8 times faster (the UR5's package: 4 s at -O0, 32 s at -O2), and the optimiser
+# is not what those tests check. The shipped -O2 build is checked by test_codegen, test_controller_c
+# and every `modelgen build`'s verify stage.
+REFERENCE_BUILD = ("-O0",)
+
+
 def tutorial_page(page: Path) -> tuple[dict[str, str], list[list[str]]]:
     """A tutorial's files (its titled code blocks, those of one title joined in order) and its
     commands (every line of its sh blocks, split as a shell would)."""

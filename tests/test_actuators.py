@@ -12,6 +12,7 @@ import casadi as ca
 import numpy as np
 import pytest
 import tomli_w
+from codegen_support import REFERENCE_BUILD
 
 from modelgen.api import derive
 from modelgen.codegen import package_files
@@ -38,7 +39,7 @@ def _package(derived, folder):
     for name, blob in files.items():
         (pkg / name).parent.mkdir(parents=True, exist_ok=True)
         (pkg / name).write_bytes(blob)
-    return CLibrary(compile_shared(pkg, folder / "build"), pkg / "manifest.json")
+    return CLibrary(compile_shared(pkg, folder / "build", extra=REFERENCE_BUILD), pkg / "manifest.json")
 
 
 def _ur5_with_motors(tmp_path, monkeypatch, friction: bool):

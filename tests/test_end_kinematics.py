@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from codegen_support import REFERENCE_BUILD
 
 from modelgen.codegen import package_files
 from modelgen.description import load_robot
@@ -32,7 +33,7 @@ def _library(derived: DerivedModel, folder: Path) -> CLibrary:
     for name, blob in files.items():
         (pkg / name).parent.mkdir(parents=True, exist_ok=True)
         (pkg / name).write_bytes(blob)
-    return CLibrary(compile_shared(pkg, folder / "build"), pkg / "manifest.json")
+    return CLibrary(compile_shared(pkg, folder / "build", extra=REFERENCE_BUILD), pkg / "manifest.json")
 
 
 def _pinocchio_end_frame(model, data, theta, thd):

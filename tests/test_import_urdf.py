@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from codegen_support import REFERENCE_BUILD
 
 from modelgen.description import load_robot
 from modelgen.description.urdf import load_chain
@@ -41,7 +42,7 @@ def test_imported_description_generates_c_equal_to_pinocchio(robot, tip, joints,
         pkg = tmp_path / f"pkg_{snap}"
         proc = _cli("generate", str(toml), "--out", str(pkg), "--precision", "double")
         assert proc.returncode == 0, proc.stderr
-        lib = CLibrary(compile_shared(pkg, tmp_path / f"build_{snap}"), pkg / "manifest.json")
+        lib = CLibrary(compile_shared(pkg, tmp_path / f"build_{snap}", extra=REFERENCE_BUILD), pkg / "manifest.json")
         quarter_turns = snap or robot == "double_pendulum"  # its origins have no rotation at all
         assert lib.manifest["route"].startswith("Lagrange" if quarter_turns else "recursive Newton-Euler")
         worst = compare(chain, model, lib, 200, seed=joints)
@@ -177,7 +178,7 @@ def test_simple_transmission_reductions_become_linear_transmissions_in_motor_spa
     pkg = tmp_path / "pkg"
     proc = _cli("generate", str(toml), "--out", str(pkg), "--precision", "double")
     assert proc.returncode == 0, proc.stderr
-    lib = CLibrary(compile_shared(pkg, tmp_path / "build"), pkg / "manifest.json")
+    lib = CLibrary(compile_shared(pkg, tmp_path / "build", extra=REFERENCE_BUILD), pkg / "manifest.json")
     worst = compare_through_gears(chain, pinocchio_chain(urdf, chain), lib, "ur5g", N, 200, seed=7)
     print(
         f"UR5 to joint {joints} through reductions {GEARS[:joints]}, motor-space C vs Pinocchio through the gears, "
@@ -251,7 +252,7 @@ def test_forty_character_joint_names_import_compile_and_equal_pinocchio(tmp_path
     proc = _cli("generate", str(toml), "--out", str(pkg), "--precision", "double")
     assert proc.returncode == 0, proc.stderr
     assert all(f"URDF joint {n}" in (pkg / "manifest.json").read_text() for n in long)  # and in the package
-    lib = CLibrary(compile_shared(pkg, tmp_path / "build"), pkg / "manifest.json")
+    lib = CLibrary(compile_shared(pkg, tmp_path / "build", extra=REFERENCE_BUILD), pkg / "manifest.json")
     chain = load_chain(urdf, snap_rad=0.0)
     worst = compare(chain, pinocchio_chain(urdf, chain), lib, 100, seed=4)
     assert all(v < 1e-12 for k, v in worst.items() if k != "skew"), worst

@@ -15,6 +15,7 @@ from importlib import resources
 import numpy as np
 import pytest
 import tomli_w
+from codegen_support import REFERENCE_BUILD
 
 from modelgen.description import load_robot, parse_robot
 from modelgen.description.urdf import load_chain, parse_chain
@@ -124,7 +125,7 @@ def _import_and_generate(urdf, tmp_path, name: str, *extra: str) -> CLibrary:
     pkg = tmp_path / f"{name}_pkg"
     proc = _cli("generate", str(toml), "--out", str(pkg), "--precision", "double")
     assert proc.returncode == 0, proc.stderr
-    return CLibrary(compile_shared(pkg, tmp_path / f"{name}_build"), pkg / "manifest.json")
+    return CLibrary(compile_shared(pkg, tmp_path / f"{name}_build", extra=REFERENCE_BUILD), pkg / "manifest.json")
 
 
 @pytest.mark.parametrize("robot", ["ur5", "panda"])

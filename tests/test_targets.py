@@ -249,9 +249,12 @@ def test_budget_files_gate_other_targets_by_name(tmp_path):
     args = ["budget", "planar2", "--package", package, "--target", "all", "--no-cycles"]
     result = CliRunner().invoke(main, [*args, "--write-budgets", str(written), "--out", str(tmp_path / "x")])
     assert result.exit_code == 2  # --out names one file; with all the tables go to build/ROBOT/
-    with CliRunner().isolated_filesystem(temp_dir=tmp_path):
+    here = tmp_path / "cwd"  # build/ROBOT/ is written relative to the working folder
+    here.mkdir()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(here)
         result = CliRunner().invoke(main, [*args, "--write-budgets", str(written)])
-        assert result.exit_code == 0, result.output
+    assert result.exit_code == 0, result.output
     text = written.read_text()
     assert '[targets.cortex-m7-dp]\nprecision = "float"' in text and "[targets.cortex-m3.controllers.pid]" in text
     m3 = ["budget", "planar2", "--package", package, "--target", "cortex-m3", "--no-cycles", "--budgets", str(written)]

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from codegen_support import REFERENCE_BUILD
 
 from modelgen.codegen import PRECISIONS
 from modelgen.codegen.package import PackageConfig, chain_subject, render_model_package
@@ -55,7 +56,7 @@ def generated_library(chain, folder: Path) -> CLibrary:
     pkg.mkdir(parents=True)
     for name, data in files.items():
         (pkg / name).write_bytes(data)
-    return CLibrary(compile_shared(pkg, folder / "build"), pkg / "manifest.json")
+    return CLibrary(compile_shared(pkg, folder / "build", extra=REFERENCE_BUILD), pkg / "manifest.json")
 
 
 def to_pinocchio(model, q: np.ndarray) -> np.ndarray:
@@ -370,7 +371,7 @@ def test_gravity_is_the_roots_for_a_base_link_that_is_not_upright(rpy, tmp_path)
             [sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, timeout=600
         )
         assert proc.returncode == 0, proc.stderr
-    lib = CLibrary(compile_shared(pkg, tmp_path / "imported_build"), pkg / "manifest.json")
+    lib = CLibrary(compile_shared(pkg, tmp_path / "imported_build", extra=REFERENCE_BUILD), pkg / "manifest.json")
     worst = compare(chain, model, lib, 100, seed=10)
     assert worst["gravity"] < 1e-12 and all(v < 1e-12 for k, v in worst.items() if k != "skew"), worst
 
@@ -411,7 +412,7 @@ def test_a_stated_gravity_vector_equals_pinocchio_on_both_routes(gravity, rpy, r
         assert proc.returncode == 0, proc.stderr
     written = toml.read_text()
     assert tomllib.loads(written)["robot"]["gravity"] == list(gravity) and flag in written, written[:1500]
-    lib = CLibrary(compile_shared(pkg, tmp_path / "imported_build"), pkg / "manifest.json")
+    lib = CLibrary(compile_shared(pkg, tmp_path / "imported_build", extra=REFERENCE_BUILD), pkg / "manifest.json")
     assert lib.manifest["route"].startswith(route), lib.manifest["route"]  # which route derived it
     worst = compare(chain, model, lib, 100, seed=12)
     assert worst["gravity"] < 1e-12 and all(v < 1e-12 for k, v in worst.items() if k != "skew"), worst

@@ -12,6 +12,7 @@ import sys
 import numpy as np
 import pytest
 import tomli_w
+from codegen_support import REFERENCE_BUILD
 
 from modelgen.description import load_robot
 from modelgen.description.urdf import load_chain
@@ -76,7 +77,7 @@ def test_motors_and_gears_beside_the_urdf_equal_pinocchio_through_the_gears(tmp_
     pkg = tmp_path / "pkg"
     proc = _cli("generate", str(toml), "--out", str(pkg), "--precision", "double")
     assert proc.returncode == 0, proc.stderr
-    lib = CLibrary(compile_shared(pkg, tmp_path / "build"), pkg / "manifest.json")
+    lib = CLibrary(compile_shared(pkg, tmp_path / "build", extra=REFERENCE_BUILD), pkg / "manifest.json")
     worst = compare_through_gears(chain, pinocchio_chain(robots_folder() / UR5, chain), lib, "arm", np.array(GEARS),
                                   300, seed=11)  # fmt: skip
     print(f"UR5 URDF with gears declared beside it vs Pinocchio through the gears at 300 states: {worst}")

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from codegen_support import tutorial_page
+from codegen_support import REFERENCE_BUILD, tutorial_page
 
 from modelgen.description.urdf import load_chain
 from modelgen.verify.c_library import CLibrary, compile_shared
@@ -44,7 +44,7 @@ def test_the_urdf_walk_through_runs_as_written(tmp_path):
     urdf = tmp_path / "arm3.urdf"
     chain = load_chain(urdf)
     pkg = tmp_path / "arm3_pkg"
-    lib = CLibrary(compile_shared(pkg, tmp_path / "lib"), pkg / "manifest.json")
+    lib = CLibrary(compile_shared(pkg, tmp_path / "lib", extra=REFERENCE_BUILD), pkg / "manifest.json")
     worst = compare(chain, pinocchio_chain(urdf, chain), lib, 200, seed=3)
     print("arm3.urdf: modelgen urdf vs Pinocchio, worst relative error at 200 states:", worst)
     assert all(v < 1e-12 for k, v in worst.items() if k != "skew"), worst
