@@ -129,7 +129,8 @@ def test_every_figure_exists_and_is_a_real_picture(report):
         rgb = img[..., :3].reshape(-1, 3)
         ink = np.mean(np.any(rgb < 0.9, axis=1))
         assert ink > 0.02, (name, ink)  # not blank
-        assert len(np.unique((rgb * 255).astype(int), axis=0)) > 50, name  # lines, text, colours
+        packed = (rgb * 255).astype(np.int64) @ np.array([65536, 256, 1])  # one integer per colour: a 1-D unique
+        assert len(np.unique(packed)) > 50, name  # lines, text, colours
     # what the report promises for each test
     for test in ("straight_line", "goalpost", "circle"):
         for kind in ("motors", "errors", "torques", "phase", "psi", "path"):
