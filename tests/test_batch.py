@@ -205,3 +205,23 @@ def test_a_changed_demand_is_a_new_key_and_a_bad_stored_result_is_recomputed(spr
             serial[0], sort_keys=True
         )
     assert not list(tmp_path.glob(".tmp-*"))
+
+
+def test_montecarlo_takes_its_default_laws_from_the_robots_study_file(sprinta_study, tmp_path):
+    """No law names written into the command: the SPRINTA's default is its study file's laws with
+    the simplified model (pid, controller1, controller2, as before), planar2's its own four sliding
+    laws, so `modelgen montecarlo planar2` runs without --controller."""
+    from click.testing import CliRunner
+
+    from modelgen.cli import main
+    from modelgen.cli.study_commands import board_laws
+
+    assert board_laws(sprinta_study) == ("pid", "controller1:simplified", "controller2:simplified")
+    out = tmp_path / "mc.json"
+    args = ["montecarlo", "planar2", "--runs", "1", "--workers", "0", "--store", str(tmp_path / "runs")]
+    result = CliRunner().invoke(main, [*args, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    rows = json.loads(out.read_text())["rows"]
+    assert {(r["controller"], r["model"]) for r in rows} == {
+        (law, "simplified") for law in ("vsc_fixed", "vsc_indexed", "vsc_integral", "slotine_boundary")
+    }

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from typing import TYPE_CHECKING
 
 import click
 
@@ -20,6 +21,9 @@ from modelgen.cli.common import (
 )
 from modelgen.errors import ModelgenError
 from modelgen.sim.engines import BATCH_ENGINES, Engine
+
+if TYPE_CHECKING:
+    from modelgen.analysis.study import Study
 
 
 @main.command()
@@ -278,7 +282,8 @@ def uncertainty(robot: str, profile_name: str, footing: str, step: float, json_o
     "--controller",
     "names",
     multiple=True,
-    help="NAME or NAME:MODEL (default: pid, controller1:simplified, controller2:simplified)",
+    help="NAME or NAME:MODEL, repeatable (default: the study file's comparison laws, each with its simplified "
+    "model where it has one)",
 )
 @click.option("--seed", type=int, default=0, show_default=True)
 @batch_options
@@ -327,7 +332,7 @@ def montecarlo(
     if plant_dt is not None and not 1e-7 <= plant_dt <= 1e-3:
         raise ModelgenError(f"--plant-dt: must be in [1e-7, 1e-3] s (got {plant_dt})")
     study = Study(_robot(robot))
-    controllers = _controller_models(study, names or ("pid", "controller1:simplified", "controller2:simplified"))
+    controllers = _controller_models(study, names or board_laws(study))
     with (
         batch_session(workers, scheduler, store_dir) as (store, client),
         Progress(
@@ -373,6 +378,22 @@ def montecarlo(
             + f"  beyond bound {row['beyond_error_bound_pct']:.0f} %"
         )
     click.echo(f"wrote {write_record(record('montecarlo', study, study.study_plant.name, summary), out_file)}")
+
+
+def board_laws(study: Study) -> tuple[str, ...]:
+    """montecarlo's default laws, from the robot's data: its study file's comparison laws, each once,
+    with its simplified model where it has one (the model a controller board affords). The
+    SPRINTA's: pid, controller1:simplified, controller2:simplified."""
+    from modelgen.control import spec
+
+    names: list[str] = []
+    for r in study.study_plan.runs:
+        name = f"{r.controller}:simplified" if spec(r.controller).feedforward else r.controller
+        if name not in names:
+            names.append(name)
+    if not names:
+        raise ModelgenError(f"{study.study_plan.source}: no comparison runs to take the laws from: give --controller")
+    return tuple(names)
 
 
 @main.command()
