@@ -245,6 +245,7 @@ def build(
                 res.files[f"simulations/{key}.json"] = (json.dumps(r["metrics"], indent=2) + "\n").encode()
             limits = robot.torque_limits
             over = [r for r in rows if np.any(np.array(r["metrics"]["peak_torque_Nm"]) > limits + 1e-9)]
+            left_out = study.left_out()
             share, where = max(
                 (max(r["metrics"]["torque_saturation_pct"]), f"{r['test']} {_row_label(r)}") for r in rows
             )
@@ -255,7 +256,7 @@ def build(
                     f"{len(rows)} runs, peak torque <= limit + 1e-9 N m (the loop saturates the command)"
                     + (f"; over: {[r['controller'] for r in over]}" if over else "")
                     + f"; at the limit: up to {share:g} % of samples ({where})"
-                    + (f"; {study.left_out()}" if study.left_out() else ""),
+                    + (f"; {left_out}" if left_out else ""),
                 )
             )
         else:

@@ -406,10 +406,9 @@ class Study:
         gains = self._gains_if_any()
         if gains is None:
             return None
-        missing = list(dict.fromkeys(r.controller for r in plan.runs if r.controller not in gains))
         sc = plan.scaling_comparison
-        if sc is not None and sc.controller not in gains and sc.controller not in missing:
-            missing.append(sc.controller)
+        laws = [r.controller for r in plan.runs] + ([sc.controller] if sc is not None else [])
+        missing = list(dict.fromkeys(law for law in laws if law not in gains))
         if not missing:
             return None
         return f"{plan.source} runs {', '.join(missing)}, which {gains.source} has no gains for: left out"
