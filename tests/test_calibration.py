@@ -266,3 +266,24 @@ def test_least_squares_calibration_converges_to_a_given_plant_inside_its_physica
     trace = cal.to_dict()["fits"][0]["trace"]  # every evaluation's J, the chosen point's among them
     assert len(trace) == len(fit.evaluations) and any(abs(t - fit.cost) < 1e-12 for t in trace)
     assert trace[0] > 100 * fit.cost  # it started far from the truth
+
+
+def test_the_time_scaling_is_the_study_files_unless_the_data_decide():
+    """Issue 23: a lower J chooses another time scaling only when the paired difference over the entries
+    exceeds two standard errors; otherwise the study file's stands, and the reason says which."""
+    from modelgen.analysis.calibration import Entry, Fit, choose_time_scaling
+
+    def fit(scaling, ratios):
+        entries = [Entry("t", "max", i, r, 1.0) for i, r in enumerate(ratios)]
+        return Fit(scaling, {}, float(np.mean(np.log(ratios) ** 2)), entries)
+
+    home = fit("constant_speed", [2.0, 0.5, 1.5, 0.7, 1.8, 0.6])
+    slightly = fit("quintic", [1.9, 0.55, 1.7, 0.8, 1.6, 0.6])  # lower J, but not everywhere
+    clearly = fit("trapezoidal", [1.1, 0.9, 1.05, 0.95, 1.1, 0.92])  # lower on every entry
+    assert slightly.cost < home.cost and clearly.cost < slightly.cost
+    chosen, why = choose_time_scaling([home, slightly], "constant_speed")
+    assert chosen is home and "do not decide" in why
+    chosen, why = choose_time_scaling([home, slightly, clearly], "constant_speed")
+    assert chosen is clearly and "more than two standard errors" in why
+    chosen, why = choose_time_scaling([slightly, clearly], "constant_speed")
+    assert chosen is clearly and "not fitted" in why

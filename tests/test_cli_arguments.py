@@ -41,3 +41,21 @@ def test_a_bad_batch_argument_is_one_line(args, words, tmp_path):
     # the stated timeout, with room for the interpreter's start and the study's checks
     assert took < SCHEDULER_TIMEOUT_S + 30, took
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_study_defaults_come_from_the_robots_data(tmp_path):
+    """Issue 26: sensitivity's default law is the study file's last zone law, not a SPRINTA name: on
+    planar2 (no zone law compared) it is a one-line error saying so; a law that is no zone law names
+    the registry's zone laws; the vibration study of a robot without a [vibration] table says so."""
+    runs = [
+        (["sensitivity", "planar2"], "no zone law among the comparison runs: give --controller"),
+        (["sensitivity", "planar2", "--controller", "pid"], "--controller pid: not a zone controller (controller1"),
+        (["vibration", "planar2"], "no [vibration] table"),
+    ]
+    for args, words in runs:
+        proc = subprocess.run(
+            [sys.executable, "-m", "modelgen", *args], capture_output=True, text=True, timeout=120, cwd=tmp_path
+        )
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode != 0 and len(lines) == 1 and words in lines[0], (args, proc.stderr)
+    assert list(tmp_path.iterdir()) == []

@@ -72,6 +72,7 @@ class Calibration:
     profile: PlantProfile  # the calibrated plant
     gains: Gains  # the data file's gains with the calibrated controller's, if its gains were fitted
     numbers: int  # fitted numbers (entries)
+    choice: str = ""  # why best's time scaling was chosen (choose_time_scaling)
 
     def to_dict(self) -> dict[str, Any]:
         def fit(f: Fit) -> dict[str, Any]:
@@ -96,6 +97,7 @@ class Calibration:
             "budget": self.plan.budget,
             "fits": [fit(f) for f in self.fits],
             "chosen_time_scaling": self.best.time_scaling,
+            "chosen_because": self.choice,
         }
 
 
@@ -114,7 +116,7 @@ def apply(
         if fit.needs is not None and fit.needs(start) is None:
             raise ModelgenError(f"calibration: {p.label} needs {fit.needs_what} in the start profile")
         if fit.apply_profile is not None:
-            profile = fit.apply_profile(profile, start, p, float(v), study.robot.n)
+            profile = fit.apply_profile(profile, start, p, float(v), study)
         if fit.apply_gains is not None:
             table = fit.apply_gains(study, controller, float(v), gains)
     if table is not None:
@@ -126,7 +128,8 @@ def _start_value(p: FitParameter, start: PlantProfile, study: Study, controller:
     return FITTERS[p.kind].start_value(p, start, study, controller)
 
 
-def _set_coulomb(profile: PlantProfile, start: PlantProfile, p: FitParameter, v: float, n: int) -> PlantProfile:
+def _set_coulomb(profile: PlantProfile, start: PlantProfile, p: FitParameter, v: float, study: Study) -> PlantProfile:
+    n = study.robot.n
     f = profile.friction or Friction(tuple([0.0] * n), tuple([0.0] * n))
     c = list(f.coulomb)
     assert p.motor is not None, "a coulomb parameter names its motor (checked when read)"
@@ -134,7 +137,9 @@ def _set_coulomb(profile: PlantProfile, start: PlantProfile, p: FitParameter, v:
     return profile.with_values(friction=Friction(tuple(c), f.viscous, f.smoothing))
 
 
-def _set_viscous_scale(profile: PlantProfile, start: PlantProfile, p: FitParameter, v: float, n: int) -> PlantProfile:
+def _set_viscous_scale(
+    profile: PlantProfile, start: PlantProfile, p: FitParameter, v: float, study: Study
+) -> PlantProfile:
     f0 = start.friction
     assert f0 is not None  # Fitter.needs
     f = profile.friction or f0
@@ -154,12 +159,23 @@ class Fitter:
     """How a calibration parameter kind (plant_file.FIT_KINDS) sets its value and where it starts."""
 
     start_value: Callable[[FitParameter, PlantProfile, Study, str], float]
-    apply_profile: Callable[[PlantProfile, PlantProfile, FitParameter, float, int], PlantProfile] | None = None
+    apply_profile: Callable[[PlantProfile, PlantProfile, FitParameter, float, Study], PlantProfile] | None = None
     apply_gains: Callable[[Study, str, float, Gains], dict] | None = None
     needs: Callable[[PlantProfile], Any] | None = None  # the start profile's element it scales
     needs_what: str = ""
-    # the value a calibrated profile and gains hold (the inverse of apply): (p, profile, start, gains, ctl)
-    read: Callable[[FitParameter, PlantProfile, PlantProfile, Gains, str], float] | None = None
+    # the value a calibrated profile and gains hold (the inverse of apply): (p, profile, start, gains, ctl, study)
+    read: Callable[[FitParameter, PlantProfile, PlantProfile, Gains, str, Study], float] | None = None
+
+
+def _mode_fitter(which: int, field: str) -> Fitter:
+    """A drive's torsional mode's frequency (which 0) or damping ratio (1), the other kept."""
+    return Fitter(
+        lambda p, start, study, ctl: _mode(start, study, p)[which],
+        lambda profile, start, p, v, study: _set_mode(profile, study, p, **{field: v}),
+        needs=lambda s: s.torsion,
+        needs_what="a torsion element",
+        read=lambda p, prof, start, gains, ctl, study: _mode(prof, study, p)[which],
+    )
 
 
 # one entry per kind the plant file may name (the keys are plant_file.FIT_KINDS', tested)
@@ -169,38 +185,89 @@ FITTERS: dict[str, Fitter] = {
             start.friction.coulomb[p.motor] if start.friction and p.motor is not None else p.lower
         ),
         _set_coulomb,
-        read=lambda p, prof, start, gains, ctl: prof.friction.coulomb[p.motor] if prof.friction else 0.0,  # type: ignore[index]
+        read=lambda p, prof, start, gains, ctl, study: prof.friction.coulomb[p.motor] if prof.friction else 0.0,  # type: ignore[index]
     ),
     "viscous_scale": Fitter(
         lambda p, start, study, ctl: 1.0,
         _set_viscous_scale,
         needs=lambda s: s.friction,
         needs_what="friction",
-        read=lambda p, prof, start, gains, ctl: _viscous_scale(prof, start),
+        read=lambda p, prof, start, gains, ctl, study: _viscous_scale(prof, start),
     ),
     "amplifier_bandwidth_hz": Fitter(
         lambda p, start, study, ctl: start.amplifier_bandwidth_hz or p.upper,
-        lambda profile, start, p, v, n: profile.with_values(amplifier_bandwidth_hz=v),
+        lambda profile, start, p, v, study: profile.with_values(amplifier_bandwidth_hz=v),
         needs=lambda s: s.amplifier_bandwidth_hz,
         needs_what="an amplifier",
-        read=lambda p, prof, start, gains, ctl: float(prof.amplifier_bandwidth_hz or p.upper),
+        read=lambda p, prof, start, gains, ctl, study: float(prof.amplifier_bandwidth_hz or p.upper),
     ),
     "delay_fraction": Fitter(
         lambda p, start, study, ctl: start.delay_fraction,
-        lambda profile, start, p, v, n: profile.with_values(delay_fraction=v),
-        read=lambda p, prof, start, gains, ctl: float(prof.delay_fraction),
+        lambda profile, start, p, v, study: profile.with_values(delay_fraction=v),
+        read=lambda p, prof, start, gains, ctl, study: float(prof.delay_fraction),
     ),
     "torque_drop": Fitter(
         lambda p, start, study, ctl: start.torque_drop_at_velocity_limit,
-        lambda profile, start, p, v, n: profile.with_values(torque_drop_at_velocity_limit=v),
-        read=lambda p, prof, start, gains, ctl: float(prof.torque_drop_at_velocity_limit),
+        lambda profile, start, p, v, study: profile.with_values(torque_drop_at_velocity_limit=v),
+        read=lambda p, prof, start, gains, ctl, study: float(prof.torque_drop_at_velocity_limit),
     ),
+    "torsion_frequency_hz": _mode_fitter(0, "frequency_hz"),
+    "torsion_damping_ratio": _mode_fitter(1, "damping_ratio"),
     "pid_bandwidth": Fitter(
         _pid_bandwidth_start,
         apply_gains=lambda study, ctl, v, gains: rule_table(study, ctl, v, 1.0, gains.table(ctl)),
-        read=lambda p, prof, start, gains, ctl: float(spec(ctl).tuning.bandwidth(gains.table(ctl)) or p.upper),
+        read=lambda p, prof, start, gains, ctl, study: float(spec(ctl).tuning.bandwidth(gains.table(ctl)) or p.upper),
     ),
 }
+
+
+def arm_inertia(study: Study) -> np.ndarray:
+    """Each motor coordinate's arm inertia as the tuning rule takes it: the simplified model's constant
+    diagonal M (eq. 96), kg m^2 (kg for a linear motor)."""
+    mass = study.family["eq96"].mass
+    assert mass is not None
+    return np.diag(np.asarray(mass, dtype=float)).copy()
+
+
+def mode_of(stiffness: float, damping: float, rotor: float, arm: float) -> tuple[float, float]:
+    """A drive's torsional mode, rotor and arm free on the spring: its frequency (Hz) and damping ratio."""
+    reduced = rotor * arm / (rotor + arm)
+    return math.sqrt(stiffness / reduced) / (2 * math.pi), damping / (2 * math.sqrt(stiffness * reduced))
+
+
+def mode_spring(frequency_hz: float, damping_ratio: float, rotor: float, arm: float) -> tuple[float, float]:
+    """The spring and damper (N m/rad, N m s/rad) that give a drive's mode this frequency and damping
+    ratio (the inverse of mode_of)."""
+    reduced = rotor * arm / (rotor + arm)
+    stiffness = reduced * (2 * math.pi * frequency_hz) ** 2
+    return stiffness, 2 * damping_ratio * math.sqrt(stiffness * reduced)
+
+
+def _mode(profile: PlantProfile, study: Study, p: FitParameter) -> tuple[float, float]:
+    t = profile.torsion
+    assert t is not None and p.motor is not None  # Fitter.needs; a per-motor kind (checked when read)
+    arm = arm_inertia(study)[p.motor]
+    return mode_of(t.stiffness[p.motor], t.damping[p.motor], t.motor_inertia[p.motor], arm)
+
+
+def _set_mode(
+    profile: PlantProfile,
+    study: Study,
+    p: FitParameter,
+    frequency_hz: float | None = None,
+    damping_ratio: float | None = None,
+) -> PlantProfile:
+    """One drive's mode set to a frequency or a damping ratio, the other kept."""
+    t = profile.torsion
+    assert t is not None and p.motor is not None
+    arm = arm_inertia(study)
+    f, z = _mode(profile, study, p)
+    f = frequency_hz if frequency_hz is not None else f
+    z = damping_ratio if damping_ratio is not None else z
+    k, c = mode_spring(f, z, t.motor_inertia[p.motor], arm[p.motor])
+    stiffness, damping = list(t.stiffness), list(t.damping)
+    stiffness[p.motor], damping[p.motor] = k, c
+    return profile.with_values(torsion=dataclasses.replace(t, stiffness=tuple(stiffness), damping=tuple(damping)))
 
 
 def _viscous_scale(profile: PlantProfile, start: PlantProfile) -> float:
@@ -303,8 +370,12 @@ def calibrate(
     plan: CalibrationPlan | None = None,
     progress: Callable[[str, int, float], None] | None = None,
     tests: tuple[str, ...] | None = None,
+    start: PlantProfile | None = None,
+    gains: Gains | None = None,
 ) -> Calibration:
-    """Fit the plan's parameters on its controller's column for each time scaling; keep the best."""
+    """Fit the plan's parameters on its controller's column for each time scaling and keep the one
+    the data decide (:func:`choose_time_scaling`). The fit starts from the plan's start profile and
+    the data file's gains unless given others."""
     from scipy.optimize import minimize
 
     plan = plan or study.plant_file.calibration
@@ -312,8 +383,8 @@ def calibrate(
         raise ModelgenError(f"{study.plant_file.source}: no [calibration] table")
     if not study.study_plan.has_measurements:
         raise ModelgenError(f"{study.study_plan.source}: no measurements of the real robot to calibrate on")
-    start = study.plant_file.profile(plan.start_profile)
-    gains0 = study.default_gains
+    start = start or study.plant_file.profile(plan.start_profile)
+    gains0 = gains or study.default_gains
     params = plan.parameters
     numbers = len(tests or study.study_plan.tests) * (2 * study.robot.n + 1)
     if 3 * len(params) > numbers:
@@ -363,14 +434,36 @@ def calibrate(
                 at_bound=_at_bound(bounded, best_values),
             )
         )
-    best = min(fits, key=lambda f: f.cost)
+    best, choice = choose_time_scaling(fits, study.study_plan.trajectory.time_scaling)
     profile, gains = apply(study, start, gains0, plan.controller, params, list(best.values.values()))
     profile = profile.with_values(
         name="calibrated",
         note=f"fitted on the {plan.controller} column of the thesis's tables ({best.time_scaling} demands), "
         f"J = {best.cost:.4f}",
     )
-    return Calibration(plan, fits, best, profile, gains, numbers)
+    return Calibration(plan, fits, best, profile, gains, numbers, choice)
+
+
+def choose_time_scaling(fits: list[Fit], default: str) -> tuple[Fit, str]:
+    """The fit whose time scaling the data decide, and why: the lowest J's, where it is below the study
+    file's time scaling's by more than two standard errors of the paired difference over the entries;
+    otherwise the study file's (the thesis prints none, so the literal reading stands until the data
+    say otherwise). Without a fit for the study file's scaling, the lowest J's."""
+    from modelgen.analysis.uncertainty import paired_difference
+
+    lowest = min(fits, key=lambda f: f.cost)
+    home = next((f for f in fits if f.time_scaling == default), None)
+    if home is None:
+        return lowest, f"lowest J ({default}, the study file's time scaling, was not fitted)"
+    if lowest is home:
+        return home, "lowest J, and the study file's time scaling"
+    d, se = paired_difference(log_errors(home.entries), log_errors(lowest.entries))
+    if d > 2 * se:
+        return lowest, f"lowest J, below {default}'s by {d:.4f} +- {se:.4f} (more than two standard errors)"
+    return home, (
+        f"the study file's time scaling: {lowest.time_scaling}'s J is lower by {d:.4f} +- {se:.4f}, "
+        "not more than two standard errors, so the data do not decide"
+    )
 
 
 def viscous_bounded(
@@ -666,7 +759,7 @@ def fitted_values(study: Study, plan: CalibrationPlan, profile: PlantProfile, ga
     for p in plan.parameters:
         read = FITTERS[p.kind].read
         assert read is not None, f"every fit kind reads its value back ({p.kind})"
-        out.append(read(p, profile, start, gains, plan.controller))
+        out.append(read(p, profile, start, gains, plan.controller, study))
     return out
 
 

@@ -1,4 +1,4 @@
-"""Stored study results: what `modelgen fairtune`, `montecarlo`, `sensitivity` and `pil` write, and
+"""Stored study results: what `modelgen fairtune`, `montecarlo`, `sensitivity`, `vibration` and `pil` write, and
 what the report reads back.
 
 Each is one JSON record naming its kind, the description (by hash) and the plant profile it ran on,
@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
 from modelgen.errors import ModelgenError
 
-KINDS = ("fairtune", "montecarlo", "sensitivity", "pil")
+KINDS = ("fairtune", "montecarlo", "sensitivity", "vibration", "pil")
 
 
 class _Fields(BaseModel):
@@ -156,12 +156,41 @@ class PilBody(_Fields):
     rows: list[PilRow]
 
 
+class VibrationPoint(_Fields):
+    frequency_hz: float
+    fitted_cost: float
+    ratio: dict[str, float]
+
+
+class VibrationFit(_Fields):
+    frequencies_hz: list[float]
+    damping_ratios: list[float]
+    cost: float
+    cost_without_modes: float
+    improvement: float
+    improvement_se: float
+    decided_by_the_data: bool
+    converged: bool | None
+    evaluations: int
+
+
+class VibrationBody(_Fields):
+    fit: VibrationFit
+    sweep_motor: int
+    ratio_of: list[str]
+    measured_ratio: dict[str, float]
+    verdict: str
+    summary: list[str]
+    rows: list[VibrationPoint]  # the sweep
+
+
 # what the report reads of each kind's record, checked when it is read (so a section never meets a
 # missing or mistyped field: the report catches no error of its own)
 BODIES: dict[str, type[_Fields]] = {
     "fairtune": FairtuneBody,
     "montecarlo": MonteCarloBody,
     "sensitivity": SensitivityBody,
+    "vibration": VibrationBody,
     "pil": PilBody,
 }
 FORMAT = 1
@@ -191,6 +220,7 @@ def record(kind: str, study: Any, plant: str, body: dict[str, Any]) -> dict[str,
             "time_scaling": study.experiment_scaling(profile) or study.study_plan.trajectory.time_scaling,
             "gains": study.default_gains.source,
         },
+        "engine": study.engine.value,  # the study's runs' (a batch study's body states its own)
         **body,
     }
 

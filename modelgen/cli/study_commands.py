@@ -1,4 +1,4 @@
-"""Studies over many runs: tables, tune, calibrate, montecarlo, pil, sensitivity, fairtune."""
+"""Studies over many runs: tables, tune, calibrate, vibration, uncertainty, montecarlo, pil, sensitivity, fairtune."""
 
 from __future__ import annotations
 
@@ -159,7 +159,7 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
             f"  {f.time_scaling:15s} J = {f.cost:.4f} ({len(f.evaluations)} evaluations, {f.method}) {state}: {values}"
             + (f"; at a bound of its range: {', '.join(f.at_bound)}" if f.at_bound else "")
         )
-    click.echo(f"chosen: {cal.best.time_scaling}")
+    click.echo(f"chosen: {cal.best.time_scaling} ({cal.choice})")
     for footing, pred in preds.items():
         ws = ", ".join(f"{c} {w:.2f}" for c, w in pred.bandwidths.items() if w is not None)
         click.echo(f"prediction, {footing} footing (bandwidth rad/s: {ws})")
@@ -213,6 +213,47 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
         }
         write_file_atomically(json.dumps(data, indent=2) + "\n", Path(json_out))
         click.echo(f"wrote {json_out}")
+
+
+@main.command()
+@robot_argument
+@click.option("--budget", type=int, default=None, help="evaluations of the fitted column (default: the plant file's)")
+@_record_option("vibration")
+def vibration(robot: str, budget: int | None, out_file: str | None) -> None:
+    """A structural mode per drive on ROBOT's study plant (its plant file's [vibration]): each drive's
+    torsional mode frequency and damping ratio fitted on the calibrated controller's measured column
+    alone, then one drive's mode frequency swept with every law of the comparison run at each step.
+    Prints the fit, whether the data ask for the modes, and per frequency the fitted column's J and
+    the two zone laws' |E|max ratio on the swept motor beside the measured one."""
+    import dataclasses
+
+    from modelgen.analysis.records import record, write_record
+    from modelgen.analysis.study import Study
+    from modelgen.analysis.vibration import fit_modes, measured_ratio, mode_sweep, vibration_body
+
+    study = Study(_robot(robot))
+    plan = study.plant_file.vibration
+    if plan is None:
+        raise ModelgenError(f"{study.plant_file.source}: no [vibration] table to run")
+    if budget is not None:
+        if not 2 <= budget <= 10_000:
+            raise ModelgenError(f"--budget: must be in [2, 10000] (got {budget})")
+        plan = dataclasses.replace(plan, budget=budget)
+    calibration = study.plant_file.calibration
+    assert calibration is not None  # fit_modes says so first
+    fitted = fit_modes(
+        study, plan, progress=lambda sc, k, J: click.echo(f"  modes: evaluation {k}, J = {J:.4f}", err=True)
+    )
+    laws = tuple(dict.fromkeys((calibration.controller, *calibration.predict)))
+    ratio_of = (calibration.predict[0], calibration.predict[-1]) if len(calibration.predict) >= 2 else None
+    if ratio_of is None:
+        raise ModelgenError(f"{study.plant_file.source}: [calibration] predict names fewer than two laws to compare")
+    points = mode_sweep(study, plan, fitted, laws, ratio_of)
+    measured = measured_ratio(study, plan.sweep_motor, ratio_of)
+    body = vibration_body(study, plan, fitted, points, ratio_of, measured)
+    for line in body["summary"]:
+        click.echo(line)
+    click.echo(f"wrote {write_record(record('vibration', study, study.study_plant.name, body), out_file)}")
 
 
 @main.command()
@@ -402,7 +443,8 @@ def board_laws(study: Study) -> tuple[str, ...]:
     "--controller",
     "names",
     multiple=True,
-    help="NAME[:MODEL], repeatable (default: controller2:simplified, controller2:full, pid)",
+    help="NAME[:MODEL], repeatable (default: the study file's comparison laws, each with its simplified model "
+    "where it has one, as montecarlo's)",
 )
 @click.option("--test", "tests", multiple=True, help="a test of the study file, repeatable (default: all)")
 @_record_option("pil")
@@ -415,7 +457,7 @@ def pil(robot: str, names: tuple[str, ...], tests: tuple[str, ...], out_file: st
     from modelgen.analysis.study import Study
 
     study = Study(_robot(robot))
-    controllers = _controller_models(study, names or ("controller2:simplified", "controller2:full", "pid"))
+    controllers = _controller_models(study, names or board_laws(study))
     for t in tests:
         if t not in study.study_plan.tests:
             raise ModelgenError(f"--test {t}: not a test of the study file ({', '.join(study.study_plan.tests)})")
@@ -430,13 +472,17 @@ def pil(robot: str, names: tuple[str, ...], tests: tuple[str, ...], out_file: st
 
 @main.command()
 @robot_argument
-@click.option("--controller", default="controller2", show_default=True, help="a zone controller")
+@click.option(
+    "--controller",
+    default=None,
+    help="a zone controller (default: the last zone law of the study file's comparison runs)",
+)
 @click.option("--factors", default="0.25,0.5,1,2,4", show_default=True, help="scales of each parameter")
 @batch_options
 @_record_option("sensitivity")
 def sensitivity(
     robot: str,
-    controller: str,
+    controller: str | None,
     factors: str,
     workers: int | None,
     scheduler: str | None,
@@ -449,9 +495,11 @@ def sensitivity(
     from modelgen.analysis.records import record, write_record
     from modelgen.analysis.sensitivity import sensitivity as run_sensitivity
     from modelgen.analysis.study import Study
+    from modelgen.control import registry
 
-    if not _law(controller).zones:
-        raise ModelgenError(f"--controller {controller}: not a zone controller (controller1, controller2)")
+    zone_laws = [name for name, law in registry().items() if law.zones]
+    if controller is not None and not _law(controller).zones:
+        raise ModelgenError(f"--controller {controller}: not a zone controller ({', '.join(zone_laws)})")
     try:
         scales = tuple(float(x) for x in factors.split(","))
     except ValueError:
@@ -459,6 +507,14 @@ def sensitivity(
     if not scales or not all(math.isfinite(x) and 0.01 <= x <= 100 for x in scales):
         raise ModelgenError(f"--factors: each must be in [0.01, 100] (got {factors!r})")
     study = Study(_robot(robot))
+    if controller is None:
+        compared = [r.controller for r in study.study_plan.runs if r.controller in zone_laws]
+        if not compared:
+            raise ModelgenError(
+                f"{study.study_plan.source}: no zone law among the comparison runs: give --controller "
+                f"({', '.join(zone_laws)})"
+            )
+        controller = compared[-1]
     with batch_session(workers, scheduler, store_dir) as (store, client):
         rows = run_sensitivity(study, controller, scales, store, client)
     tests = study.study_plan.tests

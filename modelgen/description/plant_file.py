@@ -81,9 +81,15 @@ FIT_KINDS = {
     "amplifier_bandwidth_hz": "current-loop bandwidth (Hz)",
     "delay_fraction": "command delay (fraction of a sample)",
     "torque_drop": "torque lost at the velocity limit (fraction)",
+    "torsion_frequency_hz": "one drive's torsional mode frequency (Hz), rotor and arm free on the spring, the arm's "
+    "inertia the simplified model's constant M_ii (the tuning rule's); its damping ratio kept",
+    "torsion_damping_ratio": "one drive's torsional mode damping ratio (its frequency kept)",
     "pid_bandwidth": "the PID gains by their tuning rule from a bandwidth w (rad/s), capped by the data "
     "file's w (where the tuning search stopped on the rigid plant)",
 }
+
+
+PER_MOTOR_KINDS = frozenset({"coulomb", "torsion_frequency_hz", "torsion_damping_ratio"})
 
 
 @dataclass(frozen=True)
@@ -115,11 +121,29 @@ class CalibrationPlan:
 
 
 @dataclass(frozen=True)
+class VibrationPlan:
+    """A torsional mode per drive added to the study profile, fitted on the calibrated controller's
+    column alone (everything else of the profile kept), then one drive's mode frequency swept."""
+
+    rotor_inertia: tuple[float, ...]  # kg m^2 per motor rotor, on its side of the spring
+    start_frequency_hz: float
+    start_damping_ratio: float
+    frequency_hz: tuple[float, float]  # the fit's search range
+    damping_ratio: tuple[float, float]
+    sweep_motor: int  # 0-based
+    sweep_hz: tuple[float, ...]
+    budget: int = 120
+    starts: int = 1
+    tolerance: float = 1e-3
+
+
+@dataclass(frozen=True)
 class PlantFile:
     source: str
     profiles: dict[str, PlantProfile] = field(default_factory=dict)
     study_profile: str = "ideal"
     calibration: CalibrationPlan | None = None
+    vibration: VibrationPlan | None = None
 
     def profile(self, name: str | None = None) -> PlantProfile:
         """The named profile (default: the one controller studies use); an unknown name is an error."""
@@ -134,8 +158,9 @@ IDEAL = PlantProfile("ideal", note="the rigid model: no friction, lag, delay, fl
 
 
 FitKind = Literal[
-    "coulomb", "viscous_scale", "amplifier_bandwidth_hz", "delay_fraction", "torque_drop", "pid_bandwidth"
-]
+    "coulomb", "viscous_scale", "amplifier_bandwidth_hz", "delay_fraction", "torque_drop", "torsion_frequency_hz",
+    "torsion_damping_ratio", "pid_bandwidth",
+]  # fmt: skip
 
 # the plant file's numbers and their ranges
 Torque = Annotated[float, Field(ge=0.0, le=1e3, allow_inf_nan=False)]  # N m, or N m s/rad
@@ -238,7 +263,7 @@ class FitParameterTable(StrictModel):
     upper: Bound
     """Its upper bound."""
     motor: int | None = None
-    """The motor, 1-based (coulomb only)."""
+    """The motor, 1-based (coulomb and the torsion kinds only)."""
 
 
 class CalibrationTable(StrictModel):
@@ -270,6 +295,35 @@ class CalibrationTable(StrictModel):
     reported as such)."""
 
 
+class VibrationTable(StrictModel):
+    """[vibration]: a torsional mode per drive fitted on the calibrated controller's column, then swept
+    (`modelgen vibration`)."""
+
+    rotor_inertia: list[RotorInertia]
+    """Per motor, the rotor's inertia on its side of the spring, kg m^2 (kg for a linear motor)."""
+    start_frequency_hz: Bandwidth
+    """Every mode's frequency where the fit starts, Hz (rotor and arm free on the spring, the arm's
+    inertia the simplified model's constant M_ii)."""
+    start_damping_ratio: Annotated[float, Field(gt=0.0, le=2.0, allow_inf_nan=False)]
+    """Every mode's damping ratio where the fit starts."""
+    frequency_hz: Annotated[list[Bandwidth], Field(min_length=2, max_length=2)]
+    """The fit's range of each mode frequency, [lower, upper], Hz."""
+    damping_ratio: Annotated[
+        list[Annotated[float, Field(gt=0.0, le=2.0, allow_inf_nan=False)]], Field(min_length=2, max_length=2)
+    ]
+    """The fit's range of each damping ratio, [lower, upper]."""
+    sweep_motor: int
+    """The motor (1-based) whose mode frequency the sweep varies, the others at their fitted modes."""
+    sweep_hz: Annotated[list[Bandwidth], Field(min_length=1, max_length=40)]
+    """The swept frequencies, Hz."""
+    budget: Annotated[int, Field(ge=2, le=10_000)] = 120
+    """Closed-loop evaluations of the fitted column."""
+    starts: Annotated[int, Field(ge=1, le=20)] = 1
+    """Least-squares starts: the start values, then seeded random points of the search box."""
+    tolerance: Annotated[float, Field(gt=0.0, le=0.1, allow_inf_nan=False)] = 1e-3
+    """A start ends when J or the step changes by less than this, relatively."""
+
+
 class PlantFileTable(StrictModel):
     """A plant file (``ROBOT.plant.toml``): the plants controllers are simulated on. ``ideal`` (the
     rigid model) is built in."""
@@ -279,6 +333,33 @@ class PlantFileTable(StrictModel):
     study_profile: str = "ideal"
     """The profile controller studies and `modelgen build` use."""
     calibration: CalibrationTable | None = None
+    vibration: VibrationTable | None = None
+
+
+def _vibration(source: str, v: VibrationTable, n: int) -> VibrationPlan:
+    w = "vibration"
+    for name in ("frequency_hz", "damping_ratio"):
+        lower, upper = getattr(v, name)
+        if not upper > lower:
+            raise DescriptionError(source, f"{w}.{name}", f"the upper bound must be above the lower ({lower:g})")
+    if not v.frequency_hz[0] <= v.start_frequency_hz <= v.frequency_hz[1]:
+        raise DescriptionError(source, f"{w}.start_frequency_hz", "must lie in frequency_hz")
+    if not v.damping_ratio[0] <= v.start_damping_ratio <= v.damping_ratio[1]:
+        raise DescriptionError(source, f"{w}.start_damping_ratio", "must lie in damping_ratio")
+    if not 1 <= v.sweep_motor <= n:
+        raise DescriptionError(source, f"{w}.sweep_motor", f"must be a motor number in [1, {n}] (got {v.sweep_motor})")
+    return VibrationPlan(
+        _per_motor(source, f"{w}.rotor_inertia", v.rotor_inertia, n),
+        float(v.start_frequency_hz),
+        float(v.start_damping_ratio),
+        (float(v.frequency_hz[0]), float(v.frequency_hz[1])),
+        (float(v.damping_ratio[0]), float(v.damping_ratio[1])),
+        v.sweep_motor - 1,
+        tuple(float(f) for f in v.sweep_hz),
+        v.budget,
+        v.starts,
+        v.tolerance,
+    )
 
 
 def _per_motor(source: str, where: str, values: list[float], n: int) -> tuple[float, ...]:
@@ -354,7 +435,8 @@ def parse_plant(text: str, source: str, n: int, bodies: int | None = None) -> Pl
     if f.study_profile not in profiles:
         raise DescriptionError(source, "study_profile", f"names no profile (known: {', '.join(profiles)})")
     plan = _calibration(source, f.calibration, profiles, n) if f.calibration is not None else None
-    return PlantFile(source, profiles, f.study_profile, plan)
+    vibration = _vibration(source, f.vibration, n) if f.vibration is not None else None
+    return PlantFile(source, profiles, f.study_profile, plan, vibration)
 
 
 def _calibration(source: str, c: CalibrationTable, profiles: dict[str, PlantProfile], n: int) -> CalibrationPlan:
@@ -366,8 +448,12 @@ def _calibration(source: str, c: CalibrationTable, profiles: dict[str, PlantProf
         where = f"{w}.parameters[{i}]"
         if not p.upper > p.lower:
             raise DescriptionError(source, f"{where}.upper", f"must be above lower ({p.lower:g})")
-        if (p.kind == "coulomb") != (p.motor is not None):
-            raise DescriptionError(source, f"{where}.motor", "a motor index (1-based) for coulomb, none otherwise")
+        if (p.kind in PER_MOTOR_KINDS) != (p.motor is not None):
+            raise DescriptionError(
+                source,
+                f"{where}.motor",
+                f"a motor index (1-based) for {', '.join(sorted(PER_MOTOR_KINDS))}, none otherwise",
+            )
         if p.motor is not None and not 1 <= p.motor <= n:
             raise DescriptionError(source, f"{where}.motor", f"must be a motor number in [1, {n}] (got {p.motor!r})")
         params.append(FitParameter(p.kind, float(p.lower), float(p.upper), None if p.motor is None else p.motor - 1))

@@ -1051,6 +1051,48 @@ def _sensitivity_section(robot, rec, budgets=None) -> Section:
     return sec
 
 
+def _vibration_section(robot, rec, budgets=None) -> Section:
+    from modelgen.report import plots
+
+    fit = rec["fit"]
+    a, b = rec["ratio_of"]
+    m = rec["sweep_motor"]
+    sec = Section("A structural mode per drive: fitted, then swept")
+    modes = ", ".join(
+        f"q{i + 1} {f:.3g} Hz (damping ratio {z:.2g})"
+        for i, (f, z) in enumerate(zip(fit["frequencies_hz"], fit["damping_ratios"]))
+    )
+    sec.text.append(
+        f"From {rec['path']} (`modelgen vibration`, plant `{rec['plant']}` with a torsional mode per drive): "
+        f"each drive's mode frequency and damping ratio fitted on the calibrated controller's measured column "
+        f"alone, {fit['evaluations']} evaluations, "
+        + ("converged" if fit["converged"] else "not converged within the budget")
+        + f": {modes}. J {fit['cost']:.4f} with the modes against {fit['cost_without_modes']:.4f} without, lower by "
+        f"{fit['improvement']:.4f} +- {fit['improvement_se']:.4f}: "
+        + (
+            "the measured column asks for the modes."
+            if fit["decided_by_the_data"]
+            else "the measured column does not ask for them (not more than two standard errors)."
+        )  # fmt: skip
+        + _record_footing(rec)
+    )
+    tests = list(rec["measured_ratio"])
+    sec.tables.append(
+        Table(
+            ["q" + str(m) + " mode (Hz)", "J of the fitted column", *[f"{t} {b}/{a}" for t in tests]],
+            [
+                [f"{p['frequency_hz']:g}", f"{p['fitted_cost']:.4f}"] + [f"{p['ratio'][t]:.2f}" for t in tests]
+                for p in rec["rows"]
+            ]  # fmt: skip
+            + [["measured", "-"] + [f"{rec['measured_ratio'][t]:.2f}" for t in tests]],
+            f"|E|max of {b} over {a} on q{m} at each mode frequency, the other drives at their fitted modes",
+        )
+    )
+    sec.text.append(rec["verdict"])
+    sec.figures.append(Figure("mode_sweep.png", f"{b}/{a} against q{m}'s mode frequency", plots.mode_sweep_lines(rec)))
+    return sec
+
+
 def _pil_section(robot, rec, budgets=None) -> Section:
     from modelgen.report import plots
 
@@ -1090,6 +1132,7 @@ STUDY_SECTIONS = {
     "fairtune": _fairtune_section,
     "montecarlo": _montecarlo_section,
     "sensitivity": _sensitivity_section,
+    "vibration": _vibration_section,
     "pil": _pil_section,
 }
 
@@ -1104,8 +1147,8 @@ def _study_sections(robot, records: dict, notes: list[str], budgets=None) -> lis
     if notes or not out:
         sec = Section("Stored studies")
         sec.text += notes or [
-            "No stored studies: `modelgen fairtune`, `montecarlo`, `sensitivity` and `pil` write their records "
-            "to build/ROBOT/studies, and the report shows them."
+            "No stored studies: `modelgen fairtune`, `montecarlo`, `sensitivity`, `vibration` and `pil` write their "
+            "records to build/ROBOT/studies, and the report shows them."
         ]
         out.append(sec)
     return out

@@ -581,6 +581,32 @@ def sensitivity_lines(rows: list[dict[str, Any]], tests: list[str]) -> bytes:
     return _png(fig)
 
 
+def mode_sweep_lines(body: dict[str, Any]) -> bytes:
+    """A vibration study's sweep: per test the two laws' |E|max ratio on the swept motor against the
+    mode frequency, the measured ratio dashed; beside it the fitted controller's J (log-log)."""
+    sweep = body["rows"]
+    x = [p["frequency_hz"] for p in sweep]
+    a, b = body["ratio_of"]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.0))
+    for k, test in enumerate(body["measured_ratio"]):
+        colour = COLOURS[k % len(COLOURS)]
+        axes[0].plot(x, [p["ratio"][test] for p in sweep], "o-", color=colour, label=test)
+        axes[0].axhline(body["measured_ratio"][test], color=colour, lw=0.8, ls="--")
+    axes[0].set_ylabel(f"{b} / {a} |E|max, q{body['sweep_motor']}")
+    axes[0].set_ylim(0.0, max(1.2, *(p["ratio"][t] for p in sweep for t in body["measured_ratio"])) * 1.05)
+    axes[0].legend(fontsize=7, title="simulated (dashed: measured)", title_fontsize=7)
+    axes[1].plot(x, [p["fitted_cost"] for p in sweep], "o-", color="0.3")
+    axes[1].axhline(body["fit"]["cost_without_modes"], color="0.3", lw=0.8, ls="--")
+    axes[1].set_yscale("log")
+    axes[1].set_ylabel("J of the fitted column (dashed: no mode)")
+    for ax in axes:
+        ax.set_xscale("log")
+        ax.set_xlabel(f"q{body['sweep_motor']} mode frequency (Hz)")
+        ax.grid(True, which="both", lw=0.3)
+    fig.tight_layout()
+    return _png(fig)
+
+
 def identified_torques(series: dict[str, list[Any]], motor_names: list[str]) -> bytes:
     """Measured torque of a held-out log beside the CAD model's and the identified model's, per motor."""
     t = np.asarray(series["t"])
