@@ -73,11 +73,16 @@ def text_overlaps(fig: Figure) -> list[str]:
 def _png(fig) -> bytes:
     # a figure whose labels overlap says so in its own file (png_overlaps reads it; tests fail on it)
     metadata: dict[str, str | None] = {"Software": None}
+    # laid out once, at the saved resolution: the overlap check's layout gives the tight box too, so
+    # savefig draws only the pixels (bbox_inches="tight" would lay the figure out twice more; the
+    # bytes are the same)
+    fig.set_dpi(DPI)
     overlaps = text_overlaps(fig)
     if overlaps:
         metadata[OVERLAPS_KEY] = "; ".join(overlaps)
+    bbox = fig.get_tightbbox(fig.canvas.get_renderer()).padded(matplotlib.rcParams["savefig.pad_inches"])
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight", metadata=metadata)
+    fig.savefig(buf, format="png", dpi=DPI, bbox_inches=bbox, metadata=metadata)
     plt.close(fig)
     return buf.getvalue()
 
@@ -594,13 +599,14 @@ def mode_sweep_lines(body: dict[str, Any]) -> bytes:
         axes[0].axhline(body["measured_ratio"][test], color=colour, lw=0.8, ls="--")
     axes[0].set_ylabel(f"{b} / {a} |E|max, q{body['sweep_motor']}")
     axes[0].set_ylim(0.0, max(1.2, *(p["ratio"][t] for p in sweep for t in body["measured_ratio"])) * 1.05)
-    axes[0].legend(fontsize=7, title="simulated (dashed: measured)", title_fontsize=7)
+    axes[0].legend(fontsize=7, title="simulated (dashed: measured)", title_fontsize=7, loc="center right")
     axes[1].plot(x, [p["fitted_cost"] for p in sweep], "o-", color="0.3")
     axes[1].axhline(body["fit"]["cost_without_modes"], color="0.3", lw=0.8, ls="--")
-    axes[1].set_yscale("log")
-    axes[1].set_ylabel("J of the fitted column (dashed: no mode)")
+    axes[1].set_ylabel("J of the fitted column\n(dashed: without a mode)")
     for ax in axes:
         ax.set_xscale("log")
+        ax.set_xticks(x, [f"{f:g}" for f in x])
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel(f"q{body['sweep_motor']} mode frequency (Hz)")
         ax.grid(True, which="both", lw=0.3)
     fig.tight_layout()
