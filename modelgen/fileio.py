@@ -214,10 +214,13 @@ def _marker_bytes(entry: dict) -> bytes:
     return (json.dumps(entry, indent=1) + "\n").encode()
 
 
-def foreign_content(folder: Path) -> str | None:
+def foreign_content(folder: Path, keep: tuple[str, ...] = ()) -> str | None:
     """Why modelgen may not replace ``folder`` (None: it may): the first file in it that its marker
     (or the marker of a folder modelgen wrote around it: a build's report/) does not list with that
-    content, or the reason there is no valid marker. An empty folder is free."""
+    content, or the reason there is no valid marker. An empty folder is free, and so is a folder
+    without a marker that holds only the subfolders ``keep`` names (carried over: a build's stored
+    study records, written before the first build) with files modelgen wrote there and their
+    sidecars."""
     folder = Path(folder).absolute()
     try:
         present = sorted(p for p in folder.rglob("*") if p.is_file() or p.is_symlink())
@@ -229,7 +232,21 @@ def foreign_content(folder: Path) -> str | None:
         if (root / MARKER).is_file():
             why = _unlisted(root, present, folder)
             return why if root == folder or why is None else f"{why} (listed in {root / MARKER})"
+    if keep and present and all(_kept_single_file(folder, p, keep) for p in present):
+        return None
     return f"has no {MARKER} marker"
+
+
+def _kept_single_file(folder: Path, path: Path, keep: tuple[str, ...]) -> bool:
+    """Whether ``path`` lies in one of the carried-over subfolders ``keep`` and is a file modelgen
+    wrote there as a single file (its sidecar lists its content) or such a file's sidecar."""
+    rel = path.relative_to(folder).as_posix()
+    if path.is_symlink() or not any(rel.startswith(f"{k}/") for k in keep):
+        return False
+    name = path.name
+    if name.startswith(".") and name.endswith(".modelgen"):
+        return (path.parent / name[1 : -len(".modelgen")]).is_file()
+    return file_written_by_modelgen(path)
 
 
 MAX_MARKER_DEPTH = 4  # how far up an enclosing marker is looked for
@@ -340,7 +357,7 @@ def write_tree_atomically(
         raise ModelgenError(f"{given}: cannot create the folder: {exc.strerror or exc}") from None
     if target.exists() and not target.is_dir():
         raise ModelgenError(f"{given}: exists and is not a folder")
-    why = foreign_content(target) if target.exists() else None
+    why = foreign_content(target, keep) if target.exists() else None
     if why is not None:
         raise ModelgenError(
             f"{given}: modelgen did not write this folder as it is ({why}); refusing to replace it: "

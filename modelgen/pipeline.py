@@ -210,7 +210,9 @@ def build(
     robot = inputs.robot
     p = progress or Silent()
     res = BuildResult(robot.name, Path(out))
-    check_writable(res.out)  # fail before a minute of work, not after
+    from modelgen.analysis.records import STUDIES_FOLDER
+
+    check_writable(res.out, (STUDIES_FOLDER,))  # fail before a minute of work, not after
     t_all = time.perf_counter()
     study = inputs.study()
 
@@ -350,11 +352,12 @@ def report_only(inputs: Inputs, progress: Progress | None = None, with_budgets: 
         return report_stage(inputs, study, accuracy, rows, budgets, problem).files()
 
 
-def check_writable(out: Path) -> None:
-    """Refuse an output folder that cannot be written or that modelgen did not write, before any work."""
+def check_writable(out: Path, keep: tuple[str, ...] = ()) -> None:
+    """Refuse an output folder that cannot be written or that modelgen did not write, before any work
+    (``keep``: the subfolders the write carries over)."""
     if out.exists() and not out.is_dir():
         raise ModelgenError(f"{out}: exists and is not a folder")
-    why = foreign_content(out) if out.is_dir() else None
+    why = foreign_content(out, keep) if out.is_dir() else None
     if why is not None:
         raise ModelgenError(
             f"{out}: modelgen did not write this folder as it is ({why}); refusing to replace it: "

@@ -267,3 +267,24 @@ def test_a_relative_out_folder_is_replaced_too(tmp_path, monkeypatch):
     result = _generate("pkg")
     assert result.exit_code == 0, result.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pkg"]
+
+
+def test_study_records_written_before_the_first_build_do_not_block_it(tmp_path):
+    """A study command run before any build writes build/ROBOT/studies/KIND.json (with its sidecar)
+    into a folder with no marker: the build takes the folder and carries the records over; a user's
+    file beside them, or a record edited since, still blocks it."""
+    from modelgen.fileio import foreign_content, write_file_atomically, write_tree_atomically
+
+    out = tmp_path / "build"
+    write_file_atomically('{"kind": "fairtune"}', out / "studies" / "fairtune.json")
+    assert foreign_content(out) is not None  # without the carried-over folder named: no marker
+    assert foreign_content(out, ("studies",)) is None
+    (out / "mine.txt").write_text("x")
+    assert "has no .modelgen-output marker" in foreign_content(out, ("studies",))
+    (out / "mine.txt").unlink()
+    (out / "studies" / "fairtune.json").write_text('{"kind": "edited"}')
+    assert "marker" in foreign_content(out, ("studies",))
+    (out / "studies" / "fairtune.json").write_text('{"kind": "fairtune"}')
+    write_tree_atomically({"summary.json": b"1"}, out, keep=("studies",))
+    assert (out / "studies" / "fairtune.json").read_text() == '{"kind": "fairtune"}'
+    assert foreign_content(out) is None and (out / "summary.json").read_bytes() == b"1"

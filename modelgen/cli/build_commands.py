@@ -152,7 +152,9 @@ def build(
     res = None if no_cache else stored_build(key, out)
     reused = res is not None
     if res is not None:
-        check_writable(out)
+        from modelgen.analysis.records import STUDIES_FOLDER
+
+        check_writable(out, (STUDIES_FOLDER,))
         click.echo(
             "reusing the build of identical inputs (description, data files, study records, output folder, "
             "modelgen's code, Python packages and tools: all equal; --no-cache runs every stage)"

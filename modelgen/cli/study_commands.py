@@ -222,9 +222,10 @@ def calibrate(robot: str, budget: int | None, json_out: str | None) -> None:
 def vibration(robot: str, budget: int | None, out_file: str | None) -> None:
     """A structural mode per drive on ROBOT's study plant (its plant file's [vibration]): each drive's
     torsional mode frequency and damping ratio fitted on the calibrated controller's measured column
-    alone, then one drive's mode frequency swept with every law of the comparison run at each step.
-    Prints the fit, whether the data ask for the modes, and per frequency the fitted column's J and
-    the two zone laws' |E|max ratio on the swept motor beside the measured one."""
+    alone, then one drive's mode frequency swept, the calibration's fitted and predicted laws run at
+    each step. Prints the fit, whether the data ask for the modes, and per frequency the fitted
+    column's J and the last predicted law's |E|max over the first's on the swept motor beside the
+    measured ratio."""
     import dataclasses
 
     from modelgen.analysis.records import record, write_record
