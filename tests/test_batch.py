@@ -152,10 +152,11 @@ def test_the_loop_in_c_computes_what_the_python_loop_computes(sprinta_study, pro
 
 
 def test_a_coarser_plant_step_is_checked_before_a_monte_carlo_uses_it(sprinta_study, tmp_path):
-    """--plant-dt: the recorded times stay those of the study's step (decimation scaled); a step
-    that changes a metric by more than 1 % on the study plant or the stiffest draw is refused, one
-    that does not is used and its check goes into the record (Controller 2 on the straight line: 2.5 %
-    at 5e-4 s, 0.09 % at 5e-5 s)."""
+    """--plant-dt: the recorded times stay those of the study's step (decimation scaled); a step at
+    which the plant diverges is refused, saying so; one that changes a metric by more than 1 % on
+    the study plant or the stiffest draw is refused; one that does not is used and its check goes
+    into the record (Controller 2 on the straight line, the calibrated plant's 1.9 kHz current loop:
+    5e-4 s diverges, 2e-4 s changes its integral |E| by 12 %, 5e-5 s by 0.23 %)."""
     from modelgen.analysis.montecarlo import Draws, monte_carlo, with_plant_step
     from modelgen.errors import ModelgenError
 
@@ -164,8 +165,10 @@ def test_a_coarser_plant_step_is_checked_before_a_monte_carlo_uses_it(sprinta_st
     assert cfg.plant_dt * cfg.decimation == pytest.approx(base.plant_dt * base.decimation)
     store = ResultStore(tmp_path)
     args = (sprinta_study, [("controller2", "simplified")], Draws(1, seed=4), store)
-    with pytest.raises(ModelgenError, match="--plant-dt 0.0005: changes"):
+    with pytest.raises(ModelgenError, match=r"--plant-dt 0.0005: a check run failed at that step .*non-finite"):
         monte_carlo(*args, tests=("straight_line",), engine="c", plant_dt=5e-4)
+    with pytest.raises(ModelgenError, match=r"--plant-dt 0.0002: changes .* by 12\.\d+ %"):
+        monte_carlo(*args, tests=("straight_line",), engine="c", plant_dt=2e-4)
     summary = monte_carlo(*args, tests=("straight_line",), engine="c", plant_dt=5e-5)
     check = summary["step_check"]
     assert summary["plant_dt_s"] == 5e-5 and check["runs"] == 4

@@ -186,7 +186,8 @@ def simulated_identifications(sprinta_study):
 
 def test_simulated_identification(simulated_identifications):
     """The base parameters within their 3-sigma intervals in at least 90 % of the seeds (each
-    parameter; measured 95-100 %), friction within 10 % (measured 1.4 % at worst), the held-out torque
+    parameter; measured 95-100 %), friction within 10 % or 0.1 % of its motor's limit, whichever is
+    larger (measured 1.4 % at worst on a plant with every term far from zero), the held-out torque
     error at least 100 times below the CAD model's (which has no friction), and the physically
     consistent estimate within its constraints and no more than 10 % worse than least squares on the
     held-out log (measured 4 % at worst)."""
@@ -194,10 +195,16 @@ def test_simulated_identification(simulated_identifications):
     inside = np.array([np.abs(ident.ols.values - beta) <= 3 * ident.ols.std for _, beta, ident, _ in runs])
     per_parameter = inside.mean(axis=0)
     assert np.all(per_parameter >= 0.9), "; ".join(f"{n} {p:.2f}" for n, p in zip(base.names, per_parameter))
+    # a fitted friction may be zero (the calibrated profile's waist and elbow Coulomb terms are), where
+    # a relative error means nothing: there the error is judged against 0.1 % of the motor's limit
+    limits, columns = reg.robot.torque_limits, {c.name: c for c in reg.columns}
     for _, beta, ident, check in runs:
         for k, name in enumerate(base.names):
             if name.startswith(("viscous_friction", "coulomb_friction")):
-                assert abs(ident.ols.values[k] - beta[k]) <= 0.1 * abs(beta[k]), (name, ident.ols.values[k], beta[k])
+                floor = 1e-3 * limits[columns[name].motor]
+                assert abs(ident.ols.values[k] - beta[k]) <= max(0.1 * abs(beta[k]), floor), (
+                    name, ident.ols.values[k], beta[k]
+                )  # fmt: skip
         assert np.all(check.rms["ols"] * 100 < check.rms["cad"]), check.rms  # measured: at least 375 times
         assert np.all(check.rms["physical"] <= 1.1 * check.rms["ols"]), check.rms
         for body, p in ident.physical.full.items():

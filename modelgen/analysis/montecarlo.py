@@ -21,6 +21,7 @@ from modelgen.analysis.batch import ResultStore, RunSpec, run_batch, run_spec
 from modelgen.analysis.study import Study
 from modelgen.control import spec as law_spec
 from modelgen.description.plant_file import Friction, PlantProfile
+from modelgen.errors import ModelgenError
 from modelgen.sim.engines import Engine
 from modelgen.sim.simulation import SimulationConfig
 
@@ -134,7 +135,15 @@ def step_check(
                     run_spec(study, name, test, profile, model=model, engine=engine, config=c) for c in (fine, coarse)
                 )
                 pairs.append((profile.name, name, model, test, a, b))
-    results = run_batch([s for p in pairs for s in p[4:]], store, client).results
+    fine_results = run_batch([p[4] for p in pairs], store, client).results
+    try:
+        coarse_results = run_batch([p[5] for p in pairs], store, client).results
+    except ModelgenError as exc:
+        raise ModelgenError(
+            f"--plant-dt {plant_dt:g}: a check run failed at that step ({exc}), where the study's {fine.plant_dt:g} s "
+            "ran; refused"
+        ) from None
+    results = [r for pair in zip(fine_results, coarse_results) for r in pair]
     worst, where = 0.0, ""
     for k, (label, name, model, test, _, _) in enumerate(pairs):
         ra, rb = results[2 * k], results[2 * k + 1]
@@ -207,8 +216,6 @@ def monte_carlo(
     if plant_dt is not None and plant_dt != study.comparison_config.plant_dt:
         check = step_check(study, controllers, draws, plant_dt, store, client, tests, engine)
         if check["largest_relative_change"] > STEP_TOLERANCE:
-            from modelgen.errors import ModelgenError
-
             raise ModelgenError(
                 f"--plant-dt {plant_dt:g}: changes {check['where']} by {100 * check['largest_relative_change']:.2f} % "
                 f"against {check['reference_dt_s']:g} s (tolerance {100 * STEP_TOLERANCE:g} %); use a smaller step"

@@ -117,7 +117,11 @@ def run_profile_loop(
         out.ctypes.data_as(_DOUBLE_P),
     )
     if rows < 0:
-        why = "a controller error" if rows == -1 else "out of memory"
+        why = {
+            -1: "a controller error",
+            -3: f"the plant's state became non-finite: its RK4 step of {config.plant_dt:g} s is too coarse for "
+            "the plant's stiffest element, or the closed loop diverged",
+        }.get(rows, "out of memory")
         raise ModelgenError(f"{controller.c_name}: the C loop stopped ({why})")
     out = out[:rows]
     sub = range(0, steps, config.decimation)
