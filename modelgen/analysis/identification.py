@@ -29,6 +29,7 @@ import json
 import math
 import shutil
 import time
+from collections import OrderedDict
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -185,14 +186,26 @@ class ExcitationProblem:
         end_point: Any = e.end_point
         self._end = ca.Function("end_point", [e.q], [end_point]).map(options.samples, "serial")
         self.evaluations = 0
+        # SLSQP asks for the objective and the constraints at the same points (and its finite
+        # differences perturb both the same way): the regressor of the last few points is kept
+        self._recent: OrderedDict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
 
     def trajectory(self, x: np.ndarray) -> FourierTrajectory:
         c, a, b = _coefficients(x, self.n, self.H)
         return FourierTrajectory(self.options.period_s, c, a, b)
 
     def _states(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        key = np.asarray(x, dtype=float).tobytes()
+        hit = self._recent.get(key)
+        if hit is not None:
+            self._recent.move_to_end(key)
+            return hit
         q, qd, qdd = self.trajectory(x).evaluate(self.t)
-        return q, qd, qdd, self.reg.evaluate(q, qd, qdd)
+        states = (q, qd, qdd, self.reg.evaluate(q, qd, qdd))
+        self._recent[key] = states
+        if len(self._recent) > 2 * np.size(x) + 4:  # one finite-difference sweep and its centre
+            self._recent.popitem(last=False)
+        return states
 
     def condition(self, x: np.ndarray) -> float:
         self.evaluations += 1
@@ -487,13 +500,10 @@ def simulated_log(
     traj = Trajectory(
         "excitation", robot.name, t, q, qd, qdd, np.zeros((len(t), 3)), trajectory.period_s, 0.0, trajectory.describe()
     )
-    plant = Plant(robot, study.model, profile, logging.plant_dt)
-    theta = np.array(plant.parameters(), dtype=float)
-    _, _, names = plant._regressor
-    offset = sum(size for part, size in plant.parameter_layout if part != "inertial")
-    for k, name in enumerate(names):
-        if name in truth:
-            theta[offset + k] = truth[name]
+    plant = study.plant(profile, logging.plant_dt)  # the study's, compiled once
+    if not isinstance(plant, Plant):  # the ideal profile's rigid plant has no parameters to set
+        plant = Plant(robot, study.model, profile, logging.plant_dt)
+    theta = plant.parameters_with(truth)
     ctl = study.controller(logging.controller, "full")
     config = SimulationConfig(plant_dt=logging.plant_dt, decimation=int(round(ctl.sample_period / logging.plant_dt)))
     if shutil.which("gcc") or shutil.which("cc"):  # the whole loop in C: the same numbers, no Python per sample

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -144,6 +144,18 @@ class Plant(SteppedPlant):
     @cached_property
     def _regressor(self) -> tuple[ca.Function, np.ndarray, list[str]]:
         return regressor_full(self.model)
+
+    def parameters_with(self, inertial: Mapping[str, float], profile: PlantProfile | None = None) -> np.ndarray:
+        """The profile's parameters (:meth:`parameters`) with the named inertial ones (the regressor's
+        column names: ``m_link2``, ``Izz_torso``, ...) set to these values, the others kept: another
+        mass distribution of the same robot on this plant."""
+        theta = np.array(self.parameters(profile), dtype=float)
+        _, _, names = self._regressor
+        offset = sum(size for part, size in self.parameter_layout if part != "inertial")  # inertial last
+        for k, name in enumerate(names):
+            if name in inertial:
+                theta[offset + k] = inertial[name]
+        return theta
 
     def inertial_parameters(self, profile: PlantProfile | None = None) -> np.ndarray:
         """delta (the regressor's parameters) of the profile: every body scaled, plus the payload."""
