@@ -260,11 +260,11 @@ def _set_mode(
     """One drive's mode set to a frequency or a damping ratio, the other kept."""
     t = profile.torsion
     assert t is not None and p.motor is not None
-    arm = arm_inertia(study)
-    f, z = _mode(profile, study, p)
+    i, arm = p.motor, arm_inertia(study)[p.motor]
+    f, z = mode_of(t.stiffness[i], t.damping[i], t.motor_inertia[i], arm)
     f = frequency_hz if frequency_hz is not None else f
     z = damping_ratio if damping_ratio is not None else z
-    k, c = mode_spring(f, z, t.motor_inertia[p.motor], arm[p.motor])
+    k, c = mode_spring(f, z, t.motor_inertia[i], arm)
     stiffness, damping = list(t.stiffness), list(t.damping)
     stiffness[p.motor], damping[p.motor] = k, c
     return profile.with_values(torsion=dataclasses.replace(t, stiffness=tuple(stiffness), damping=tuple(damping)))

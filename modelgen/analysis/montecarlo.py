@@ -143,10 +143,8 @@ def step_check(
             f"--plant-dt {plant_dt:g}: a check run failed at that step ({exc}), where the study's {fine.plant_dt:g} s "
             "ran; refused"
         ) from None
-    results = [r for pair in zip(fine_results, coarse_results) for r in pair]
     worst, where = 0.0, ""
-    for k, (label, name, model, test, _, _) in enumerate(pairs):
-        ra, rb = results[2 * k], results[2 * k + 1]
+    for (label, name, model, test, _, _), ra, rb in zip(pairs, fine_results, coarse_results):
         for key in ("abs_error_max_counts", "abs_error_integral_counts_s"):
             for x, y in zip(ra[key], rb[key]):
                 change = abs(y - x) / max(abs(x), 1.0)

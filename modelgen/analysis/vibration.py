@@ -24,8 +24,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from modelgen.analysis.calibration import (
     Calibration,
     Entry,
@@ -34,6 +32,7 @@ from modelgen.analysis.calibration import (
     column,
     column_requests,
     log_errors,
+    misfit,
     mode_spring,
 )
 from modelgen.analysis.study import Study
@@ -128,7 +127,7 @@ def fit_modes(study: Study, plan: VibrationPlan, progress: Callable[[str, int, f
     return ModeFit(
         cal,
         base_entries,
-        float(np.mean(log_errors(base_entries) ** 2)),
+        misfit(base_entries),
         d,
         se,
         [values[f"torsion_frequency_hz[{i}]"] for i in range(n)],
@@ -158,30 +157,28 @@ def mode_sweep(
     assert calibration is not None
     base = study.plant_file.profile()
     scaling = fitted.calibration.best.time_scaling
-    own = study.experiment_gains(base, "own")
+    fitted_law = calibration.controller
+    # the fitted law at its fitted gains, the others at the study's footing (as the prediction)
     shared = study.experiment_gains(base)
+    gains = {fitted_law: study.experiment_gains(base, "own")} | {c: shared for c in laws if c != fitted_law}
     m = plan.sweep_motor
     plants = []
     for f in plan.sweep_hz:
         freqs = list(fitted.frequencies)
         freqs[m] = f
         plants.append((f, with_modes(study, base, plan, freqs, fitted.ratios)))
-    names = (calibration.controller, *[c for c in laws if c != calibration.controller])
     requests = [
         r
         for _, profile in plants
-        for c in names
-        for r in column_requests(study, c, profile, own if c == calibration.controller else shared, scaling, None)
+        for c, g in gains.items()
+        for r in column_requests(study, c, profile, g, scaling, None)
     ]
     study.prefetch(requests)
     points = []
     try:
         for f, profile in plants:
-            entries = {
-                c: column(study, c, profile, own if c == calibration.controller else shared, scaling, None)
-                for c in names
-            }
-            point = SweepPoint(f, float(np.mean(log_errors(entries[calibration.controller]) ** 2)), entries)
+            entries = {c: column(study, c, profile, g, scaling, None) for c, g in gains.items()}
+            point = SweepPoint(f, misfit(entries[fitted_law]), entries)
             a, b = ratio_of
             for test in study.study_plan.tests:
                 ea, eb = (

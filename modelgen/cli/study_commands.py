@@ -245,7 +245,7 @@ def vibration(robot: str, budget: int | None, out_file: str | None) -> None:
     fitted = fit_modes(
         study, plan, progress=lambda sc, k, J: click.echo(f"  modes: evaluation {k}, J = {J:.4f}", err=True)
     )
-    laws = tuple(dict.fromkeys((calibration.controller, *calibration.predict)))
+    laws = (calibration.controller, *calibration.predict)
     ratio_of = (calibration.predict[0], calibration.predict[-1]) if len(calibration.predict) >= 2 else None
     if ratio_of is None:
         raise ModelgenError(f"{study.plant_file.source}: [calibration] predict names fewer than two laws to compare")

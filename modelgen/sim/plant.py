@@ -150,11 +150,10 @@ class Plant(SteppedPlant):
         column names: ``m_link2``, ``Izz_torso``, ...) set to these values, the others kept: another
         mass distribution of the same robot on this plant."""
         theta = np.array(self.parameters(profile), dtype=float)
-        _, _, names = self._regressor
-        offset = sum(size for part, size in self.parameter_layout if part != "inertial")  # inertial last
-        for k, name in enumerate(names):
+        delta = self.named(theta)["inertial"]  # a view into theta
+        for k, name in enumerate(self._regressor[2]):
             if name in inertial:
-                theta[offset + k] = inertial[name]
+                delta[k] = inertial[name]
         return theta
 
     def inertial_parameters(self, profile: PlantProfile | None = None) -> np.ndarray:
