@@ -1,15 +1,16 @@
 """How often the calibration's 95 % parameter intervals cover the truth (issue 23): a coverage
-experiment of the linearised intervals (modelgen/analysis/uncertainty.py) on plants we know.
+experiment of the calibration's intervals (modelgen/analysis/uncertainty.py: profile by default, or
+linearised) on plants we know.
 
 Per draw: a "true" plant (the SPRINTA's realistic profile with the plan's parameters drawn uniformly
 in the middle 60 % of their search box), the PID column of the chosen tests simulated on it, each
 number multiplied by exp(sigma * N(0, 1)) (the measurement error the intervals must account for;
 the thesis's numbers carry none, so sigma is ours), then the calibration's bounded least squares
-from the realistic profile, and the linearised intervals at its fit. A parameter's interval covers
+from the realistic profile, and the intervals at its fit (--method profile or linearised). A parameter's interval covers
 when the true value lies inside it. Nothing is tuned on the outcome: the draws are seeded, the plan
 fixed below.
 
-Usage: python benchmarks/calibration_coverage.py [--draws 20] [--sigma 0.1] [--tests circle]
+Usage: python benchmarks/calibration_coverage.py [--draws 20] [--sigma 0.1] [--tests circle] [--method profile]
 """
 
 from __future__ import annotations
@@ -26,10 +27,18 @@ import numpy as np
 PARAMETERS = (("coulomb", 0.05, 5.0, 1), ("viscous_scale", 0.1, 10.0, None))
 
 
-def run(draws: int, sigma: float, tests: tuple[str, ...], seed: int) -> dict:
-    from modelgen.analysis.calibration import _Box, apply, calibrate, column, fitted_values, residual_function
+def run(draws: int, sigma: float, tests: tuple[str, ...], seed: int, method: str = "profile") -> dict:
+    from modelgen.analysis.calibration import (
+        _Box,
+        apply,
+        calibrate,
+        column,
+        column_residuals,
+        fitted_values,
+        residual_function,
+    )
     from modelgen.analysis.study import Study
-    from modelgen.analysis.uncertainty import fit_uncertainty
+    from modelgen.analysis.uncertainty import fit_uncertainty, profile_intervals
     from modelgen.description import load_robot
     from modelgen.description.plant_file import CalibrationPlan, FitParameter
     from modelgen.sim.engines import Engine
@@ -63,9 +72,12 @@ def run(draws: int, sigma: float, tests: tuple[str, ...], seed: int) -> dict:
         study = Study(robot, plan=study_plan, derived=base.derived, engine=Engine.C)
         cal = calibrate(study, plan, tests=tests)
         u = box.to_unit(fitted_values(study, plan, cal.profile, cal.gains))
-        fit = fit_uncertainty(
-            residual_function(study, plan, "constant_speed", tests), u, [p.label for p in params], box.to_value
-        )
+        labels = [p.label for p in params]
+        if method == "profile":
+            many = column_residuals(study, "pid", params, start, study.default_gains, "constant_speed", tests)
+            fit = profile_intervals(many, u, labels, box.to_value)
+        else:
+            fit = fit_uncertainty(residual_function(study, plan, "constant_speed", tests), u, labels, box.to_value)
         covered = [p.low <= t <= p.high for p, t in zip(fit.parameters, truth)]
         rows.append(
             {
@@ -88,6 +100,7 @@ def run(draws: int, sigma: float, tests: tuple[str, ...], seed: int) -> dict:
             "sigma": sigma,
             "tests": list(tests),
             "seed": seed,
+            "method": method,
             "parameters": [p.label for p in params],
         },
         "wall_s": round(time.perf_counter() - t0, 1),
@@ -104,8 +117,9 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--sigma", type=float, default=0.1)
     ap.add_argument("--tests", default="circle")
     ap.add_argument("--seed", type=int, default=23)
+    ap.add_argument("--method", choices=("profile", "linearised"), default="profile")
     a = ap.parse_args(argv[1:])
-    res = run(a.draws, a.sigma, tuple(a.tests.split(",")), a.seed)
+    res = run(a.draws, a.sigma, tuple(a.tests.split(",")), a.seed, a.method)
     print(json.dumps(res, indent=2))
     return 0
 

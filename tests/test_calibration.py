@@ -287,3 +287,58 @@ def test_the_time_scaling_is_the_study_files_unless_the_data_decide():
     assert chosen is clearly and "more than two standard errors" in why
     chosen, why = choose_time_scaling([slightly, clearly], "constant_speed")
     assert chosen is clearly and "not fitted" in why
+
+
+def test_profile_uncertainty_of_the_measured_column_is_consistent_with_direct_runs(sprinta_study):
+    """The profile method wired to the closed loop: one parameter (the shoulder's Coulomb friction)
+    profiled on the real circle column at the calibrated plant. Its RSS at the fit is 7 x the column's
+    J there, every profile point's RSS is the misfit of a direct run at that point, and the predicted
+    entries at a profile point are those of Controllers 1 and 2 run directly on that point's plant."""
+    from modelgen.analysis.calibration import (
+        _Box,
+        apply,
+        calibration_uncertainty,
+        fitted_values,
+        log_errors,
+    )
+    from modelgen.control import spec
+
+    study = sprinta_study
+    plan = dataclasses.replace(study.plant_file.calibration, parameters=(FitParameter("coulomb", 0.0, 10.0, motor=1),))
+    profile = study.plant_file.profile("calibrated")
+    gains = study.experiment_gains(profile, "own")
+    res = calibration_uncertainty(study, plan, profile, gains, "constant_speed", step=0.3, tests=("circle",))
+    fit = res.fit
+    assert res.method == "profile" and fit.numbers == 7
+    start = study.plant_file.profile(plan.start_profile)
+
+    def direct(u):
+        p, g = apply(study, start, study.default_gains, "pid", plan.parameters, _Box(plan.parameters).to_value(u))
+        return log_errors(column(study, "pid", p, g, "constant_speed", None, ("circle",)))
+
+    for q in fit.points:
+        r = direct(q.unit)
+        assert q.rss == pytest.approx(float(r @ r), rel=1e-12)
+    assert fit.points[0].unit == pytest.approx(
+        _Box(plan.parameters).to_unit(fitted_values(study, plan, profile, gains))
+    )
+    (p,) = fit.parameters
+    assert p.low <= p.value <= p.high
+    assert len(fit.points) >= 3  # both directions explored
+    inside = [q for q in fit.accepted if q.parameter == 0]
+    assert inside, "the shoulder's Coulomb friction is not determined by the circle alone: points pass"
+    p_in, g_in = apply(
+        study, start, study.default_gains, "pid", plan.parameters, _Box(plan.parameters).to_value(inside[-1].unit)
+    )
+    w = spec("pid").tuning.bandwidth(g_in.table("pid"))
+    shared = study.shared_gains(g_in, w, ["pid", *plan.predict])
+    direct_y = [
+        e.simulated
+        for c in ("pid", *plan.predict)
+        for e in column(study, c, p_in, shared, "constant_speed", "simplified", ("circle",))
+    ]
+    assert len(direct_y) == len(res.predictions)
+    for q, y in zip(res.predictions, direct_y):
+        assert q.low <= y <= q.high
+    for q in res.predictions:
+        assert q.low <= q.value <= q.high

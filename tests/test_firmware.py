@@ -131,14 +131,18 @@ def test_the_tutorial_runs_as_written(tmp_path):
     assert board == HOOKS.read_text()
     (tmp_path / "board_sim.c").write_text(board)
     commands = [shlex.split(line) for b in re.findall(r"```sh\n(.*?)\n```", page, re.S) for line in b.splitlines()]
-    assert [c[0] for c in commands] == ["modelgen", "make", "qemu-system-arm"]
-    out = ""
+    # the M4F's example, then the same board file on the soft-float Cortex-M0 (section 4)
+    assert [c[0] for c in commands] == ["modelgen", "make", "qemu-system-arm"] * 2
+    runs = []
     for c in commands:
         argv = [sys.executable, "-m", "modelgen.cli", *c[1:]] if c[0] == "modelgen" else c
         proc = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, (c, proc.stdout[-2000:], proc.stderr[-2000:])
-        out = proc.stdout + proc.stderr
-    m = re.search(r"samples 300 error_at_150_urad (-?\d+) error_end_urad (-?\d+) max_command (\d+)", out)
-    assert m, out
-    at_ramp_end, at_end, max_command = map(int, m.groups())
-    assert at_end < 0.25 * at_ramp_end and 0 < max_command <= 2047
+        if c[0] == "qemu-system-arm":
+            runs.append(proc.stdout + proc.stderr)
+    assert "-mcpu=cortex-m0" in (tmp_path / "sprinta_m0" / "Makefile").read_text()
+    for out in runs:
+        m = re.search(r"samples 300 error_at_150_urad (-?\d+) error_end_urad (-?\d+) max_command (\d+)", out)
+        assert m, out
+        at_ramp_end, at_end, max_command = map(int, m.groups())
+        assert at_end < 0.25 * at_ramp_end and 0 < max_command <= 2047

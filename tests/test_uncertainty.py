@@ -80,3 +80,79 @@ def test_the_calibrated_profile_reads_back_into_its_fitted_values(sprinta_study)
     assert profile.delay_fraction == calibrated.delay_fraction
     for k, v in study.study_plan.experiment.gains["pid"].items():
         np.testing.assert_allclose(fitted_gains.table("pid")[k], v, rtol=1e-12)
+
+
+def _batch(f):
+    return lambda points: [f(u) for u in points]
+
+
+def test_profile_interval_of_linear_least_squares_is_the_t_interval():
+    """For a linear model the profile is a parabola and the F-threshold interval is exactly
+    t-hat +- t(0.975; N - p) sd: a closed form the profile (refits, threshold, interpolation) must hit."""
+    from scipy.stats import t as student
+
+    from modelgen.analysis.uncertainty import profile_intervals
+
+    rng = np.random.default_rng(3)
+    X, y, truth, fit = _linear_problem(rng)
+    f = lambda u: X @ u - y  # noqa: E731
+    lin = fit_uncertainty(f, fit, ["a", "b", "c"], lambda u: list(u))
+    prof = profile_intervals(_batch(f), fit, ["a", "b", "c"], lambda u: list(u), step=0.02, iterations=20)
+    q = student.ppf(0.975, len(y) - 3)
+    for k, p in enumerate(prof.parameters):
+        sd = math.sqrt(lin.covariance[k, k])
+        assert p.low == pytest.approx(fit[k] - q * sd, abs=1e-6)
+        assert p.high == pytest.approx(fit[k] + q * sd, abs=1e-6)
+    assert not prof.better_fit_found and prof.rss_min == pytest.approx(prof.rss_fit)
+
+
+def test_profile_intervals_cover_a_nonlinear_models_truth_in_at_least_90_percent_of_draws():
+    """y = a exp(-b x) with log-normal noise, fitted in log space (the calibration's form): 200 draws,
+    each 95 % profile interval should hold its truth about 95 % of the time."""
+    from scipy.optimize import least_squares
+
+    from modelgen.analysis.uncertainty import profile_intervals
+
+    rng = np.random.default_rng(4)
+    x = np.linspace(0.0, 3.0, 7)  # seven numbers, as the coverage benchmark's circle column
+    hits, total = 0, 0
+    for _ in range(200):
+        truth = rng.uniform(0.3, 0.7, 2)
+        measured = np.exp(np.log(1 + truth[0]) - 2 * truth[1] * x + 0.1 * rng.standard_normal(len(x)))
+        f = lambda u, m=measured: np.log(1 + u[0]) - 2 * u[1] * x - np.log(m)  # noqa: E731
+        fit = least_squares(f, [0.5, 0.5], bounds=(0, 1)).x
+        prof = profile_intervals(_batch(f), fit, ["a", "b"], lambda u: list(u), step=0.05)
+        for p, t in zip(prof.parameters, truth):
+            hits += p.low <= t <= p.high
+            total += 1
+    assert hits / total >= 0.90, hits / total
+
+
+def test_profile_of_a_parameter_the_residuals_do_not_see_spans_its_box_and_finds_a_better_fit():
+    from modelgen.analysis.uncertainty import profile_intervals
+
+    rng = np.random.default_rng(5)
+    X, y, truth, fit = _linear_problem(rng, p=2)
+    f = lambda u: X @ u[:2] - y  # noqa: E731
+    start = np.array([fit[0] + 0.05, fit[1], 0.5])  # off the optimum in a: the profile of the others finds it
+    prof = profile_intervals(_batch(f), start, ["a", "b", "blind"], lambda u: list(u), step=0.1)
+    assert [p.determined for p in prof.parameters] == [True, True, False]
+    assert prof.parameters[2].low == 0.0 and prof.parameters[2].high == 1.0
+    assert prof.better_fit_found and prof.rss_min < prof.rss_fit
+
+
+def test_profile_predictions_are_envelopes_over_the_accepted_points():
+    from modelgen.analysis.uncertainty import profile_intervals, profile_ordering_decided, profile_predictions
+
+    rng = np.random.default_rng(6)
+    X, y, truth, fit = _linear_problem(rng, p=2)
+    f = lambda u: X @ u - y  # noqa: E731
+    prof = profile_intervals(_batch(f), fit, ["a", "b"], lambda u: list(u), step=0.05)
+    pred = lambda u: np.array([u[0], u[0] + 10.0, u[1]])  # noqa: E731
+    out, Y, spent = profile_predictions(_batch(pred), ["a", "a+10", "b"], prof)
+    assert spent == len(Y) == 1 + sum(q.parameter >= 0 for q in prof.accepted)
+    assert out[0].value == pytest.approx(fit[0])
+    # a's envelope lies inside its own profile interval (the accepted points' hull, before interpolation)
+    assert prof.parameters[0].low <= out[0].low <= out[0].value <= out[0].high <= prof.parameters[0].high
+    assert profile_ordering_decided(Y, 0, 1)  # a < a + 10 everywhere
+    assert not profile_ordering_decided(Y, 0, 0)

@@ -21,7 +21,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -31,6 +31,8 @@ from modelgen.control import spec
 from modelgen.description import Gains
 from modelgen.description.plant_file import CalibrationPlan, FitParameter, Friction, PlantProfile
 from modelgen.errors import ModelgenError
+
+UncertaintyMethod = Literal["profile", "linearised"]
 
 
 @dataclass
@@ -507,6 +509,48 @@ def _at_bound(params: tuple[FitParameter, ...], values: list[float]) -> list[str
     return [p.label for p, x in zip(params, u) if x < 0.01 or x > 0.99]
 
 
+def column_residuals(
+    study: Study,
+    controller: str,
+    params: tuple[FitParameter, ...],
+    start: PlantProfile,
+    gains0: Gains,
+    scaling: str,
+    tests: tuple[str, ...] | None,
+    on_evaluation: Callable[[list[float], np.ndarray], None] | None = None,
+) -> Callable[[list[np.ndarray]], list[np.ndarray]]:
+    """unit-box points -> the controller's log errors at each, the points not seen before run in
+    parallel (Study.prefetch) and remembered, so a search asking twice for a point runs it once;
+    ``on_evaluation(values, residuals)`` is called once per new point."""
+    box = _Box(params)
+    seen: dict[bytes, np.ndarray] = {}
+
+    def residuals_at(points: list[np.ndarray]) -> list[np.ndarray]:
+        todo = list({u.tobytes(): u for u in points if u.tobytes() not in seen}.values())
+        setups = []
+        for u in todo:
+            values = box.to_value(u)
+            profile, gains = apply(study, start, gains0, controller, params, values)
+            setups.append((u, values, profile, gains))
+        requests = [
+            r
+            for _, _, profile, gains in setups
+            for r in column_requests(study, controller, profile, gains, scaling, None, tests)
+        ]
+        study.prefetch(requests)
+        try:
+            for u, values, profile, gains in setups:
+                r = log_errors(column(study, controller, profile, gains, scaling, None, tests))
+                seen[u.tobytes()] = r
+                if on_evaluation:
+                    on_evaluation(values, r)
+        finally:
+            study.forget(requests)
+        return [seen[u.tobytes()] for u in points]
+
+    return residuals_at
+
+
 def _least_squares_fit(
     study: Study,
     plan: CalibrationPlan,
@@ -523,34 +567,17 @@ def _least_squares_fit(
     forward differences, its columns' closed-loop runs in parallel (Study.prefetch)."""
     from scipy.optimize import least_squares
 
+    from modelgen.analysis.uncertainty import forward_jacobian
+
     box = _Box(params)
     evaluations: list[tuple[list[float], float]] = []
-    seen: dict[bytes, np.ndarray] = {}
 
-    def residuals_at(points: list[np.ndarray]) -> list[np.ndarray]:
-        todo = [u for u in points if u.tobytes() not in seen]
-        setups = []
-        for u in todo:
-            values = box.to_value(u)
-            profile, gains = apply(study, start, gains0, plan.controller, params, values)
-            setups.append((u, values, profile, gains))
-        requests = [
-            r
-            for _, _, profile, gains in setups
-            for r in column_requests(study, plan.controller, profile, gains, scaling, None, tests)
-        ]
-        study.prefetch(requests)
-        try:
-            for u, values, profile, gains in setups:
-                entries = column(study, plan.controller, profile, gains, scaling, None, tests)
-                r = log_errors(entries)
-                seen[u.tobytes()] = r
-                evaluations.append((values, float(np.mean(r**2))))
-                if progress:
-                    progress(scaling, len(evaluations), evaluations[-1][1])
-        finally:
-            study.forget(requests)
-        return [seen[u.tobytes()] for u in points]
+    def record(values: list[float], r: np.ndarray) -> None:
+        evaluations.append((values, float(np.mean(r**2))))
+        if progress:
+            progress(scaling, len(evaluations), evaluations[-1][1])
+
+    residuals_at = column_residuals(study, plan.controller, params, start, gains0, scaling, tests, record)
 
     step = 0.01  # of the unit box, forward differences (backward at the upper bound)
 
@@ -558,11 +585,7 @@ def _least_squares_fit(
         return residuals_at([np.clip(u, 0.0, 1.0)])[0]
 
     def jac(u: np.ndarray) -> np.ndarray:
-        u = np.clip(u, 0.0, 1.0)
-        hs = [step if u[i] + step <= 1.0 else -step for i in range(len(u))]
-        points = [u + h * np.eye(len(u))[i] for i, h in enumerate(hs)]
-        r0, *rs = residuals_at([u, *points])
-        return np.column_stack([(r - r0) / h for r, h in zip(rs, hs)])
+        return forward_jacobian(residuals_at, u, step)
 
     rng = np.random.default_rng(0)
     u_start = box.to_unit([_start_value(p, start, study, plan.controller) for p in params])
@@ -785,43 +808,63 @@ def prediction_function(
     controllers: tuple[str, ...],
     footing: Footing,
     tests: tuple[str, ...] | None = None,
-) -> tuple[Callable[[np.ndarray], np.ndarray], list[str]]:
-    """u -> every predicted entry of ``controllers`` (simplified model) on the plant and gains at u,
-    under ``footing`` (shared: each at the calibrated controller's bandwidth u gives); and the labels."""
+) -> tuple[Callable[[list[np.ndarray]], list[np.ndarray]], list[str]]:
+    """unit-box points -> every predicted entry of ``controllers`` (simplified model) on the plant and
+    gains at each point, under ``footing`` (shared: each at the calibrated controller's bandwidth the
+    point gives), the points' runs in parallel (Study.prefetch); and the labels."""
     start = study.plant_file.profile(plan.start_profile)
     box = _Box(plan.parameters)
     labels: list[str] = []
 
-    def predictions(u: np.ndarray) -> np.ndarray:
+    def setup(u: np.ndarray) -> tuple[PlantProfile, Gains]:
         profile, gains = apply(study, start, study.default_gains, plan.controller, plan.parameters, box.to_value(u))
         if footing == "shared":
             w = spec(plan.controller).tuning.bandwidth(gains.table(plan.controller))
             assert w is not None
             gains = study.shared_gains(gains, w, list(controllers))
-        out = []
-        labels.clear()
-        for c in controllers:
-            for e in column(study, c, profile, gains, time_scaling, "simplified", tests):
-                out.append(e.simulated)
-                labels.append(f"{c} {e.label}")
-        return np.array(out)
+        return profile, gains
+
+    def predictions(points: list[np.ndarray]) -> list[np.ndarray]:
+        setups = [setup(u) for u in points]
+        requests = [
+            r
+            for profile, gains in setups
+            for c in controllers
+            for r in column_requests(study, c, profile, gains, time_scaling, "simplified", tests)
+        ]
+        study.prefetch(requests)
+        rows = []
+        try:
+            for profile, gains in setups:
+                out = []
+                labels.clear()
+                for c in controllers:
+                    for e in column(study, c, profile, gains, time_scaling, "simplified", tests):
+                        out.append(e.simulated)
+                        labels.append(f"{c} {e.label}")
+                rows.append(np.array(out))
+        finally:
+            study.forget(requests)
+        return rows
 
     return predictions, labels
 
 
 @dataclass
 class CalibrationUncertainty:
-    """A calibrated plant's parameter intervals and its predictions' intervals (linearised; see
-    :mod:`modelgen.analysis.uncertainty`), and which of the thesis's orderings the intervals decide."""
+    """A calibrated plant's parameter intervals and its predictions' intervals (profile or
+    linearised; see :mod:`modelgen.analysis.uncertainty`), and which of the thesis's orderings the intervals decide."""
 
     fit: Any  # FitUncertainty
     footing: str
     predictions: list[Any]  # PredictionInterval
     orderings: list[dict[str, Any]]  # label, thesis_below, predicted_below, decided, kept
     evaluations: int
+    method: str = "linearised"
 
     def to_dict(self) -> dict[str, Any]:
         return {
+            "method": self.method,
             "fit": self.fit.to_dict(),
             "undetermined": self.fit.undetermined,
             "footing": self.footing,
@@ -838,22 +881,40 @@ def calibration_uncertainty(
     gains: Gains,
     time_scaling: str,
     footing: Footing = "shared",
-    step: float = 0.02,
+    step: float | None = None,
     tests: tuple[str, ...] | None = None,
+    method: UncertaintyMethod = "profile",
+    progress: Callable[[str], None] | None = None,
 ) -> CalibrationUncertainty:
-    """The linearised intervals of the plan's parameters at a calibrated ``profile`` and ``gains``, and
-    of the predicted controllers' entries propagated from them; an ordering of two controllers on an
-    entry counts as decided when its interval excludes a tie."""
-    from modelgen.analysis.uncertainty import fit_uncertainty, ordering_decided, prediction_intervals
+    """The 95 % intervals of the plan's parameters at a calibrated ``profile`` and ``gains``, and of
+    the predicted controllers' entries propagated from them, by ``method``: ``profile`` (each
+    parameter held on a grid of ``step`` of its box and the others refitted; predictions enveloped
+    over the profile points inside) or ``linearised`` (central differences of ``step``; the delta
+    method). An ordering of two controllers on an entry counts as decided when it holds across the
+    intervals (see :mod:`modelgen.analysis.uncertainty`)."""
+    from modelgen.analysis import uncertainty as unc
 
     box = _Box(plan.parameters)
     u = box.to_unit(fitted_values(study, plan, profile, gains))
-    fit = fit_uncertainty(
-        residual_function(study, plan, time_scaling, tests), u, [p.label for p in plan.parameters], box.to_value, step
-    )
+    labels_p = [p.label for p in plan.parameters]
     controllers = (plan.controller, *plan.predict)
     f, labels = prediction_function(study, plan, time_scaling, controllers, footing, tests)
-    intervals, G, y, spent = prediction_intervals(f, labels, fit, step)
+    fit: Any
+    if method == "profile":
+        residuals_many = column_residuals(
+            study, plan.controller, plan.parameters, study.plant_file.profile(plan.start_profile),
+            study.default_gains, time_scaling, tests,
+        )  # fmt: skip
+        fit = unc.profile_intervals(residuals_many, u, labels_p, box.to_value, step or 0.1, progress=progress)
+        intervals, Y, spent = unc.profile_predictions(f, labels, fit)
+        y = Y[0]
+        decided = lambda ka, kb: unc.profile_ordering_decided(Y, ka, kb)  # noqa: E731
+    else:
+        fit = unc.fit_uncertainty(
+            residual_function(study, plan, time_scaling, tests), u, labels_p, box.to_value, step or 0.02
+        )
+        intervals, G, y, spent = unc.prediction_intervals(lambda x: f([x])[0], labels, fit, step or 0.02)
+        decided = lambda ka, kb: unc.ordering_decided(G[ka], G[kb], float(y[ka]), float(y[kb]), fit.covariance)  # noqa: E731
     measured = {}
     plan_s = study.study_plan
     for test in tests or plan_s.tests:
@@ -883,10 +944,10 @@ def calibration_uncertainty(
                         "thesis_below": thesis,
                         "predicted_below": predicted,
                         "kept": thesis == predicted,
-                        "decided": ordering_decided(G[ka], G[kb], float(y[ka]), float(y[kb]), fit.covariance),
+                        "decided": decided(ka, kb),
                     }
                 )
-    return CalibrationUncertainty(fit, footing, intervals, pairs, fit.evaluations + spent)
+    return CalibrationUncertainty(fit, footing, intervals, pairs, fit.evaluations + spent, method)
 
 
 __all__ = [

@@ -21,6 +21,20 @@ g_a - g_b) excludes zero.
 
 These are linearised intervals: they are as good as the linearisation over the interval, and the
 entries are treated as independent with one spread s (the thesis's numbers carry no error bars).
+
+Profile intervals (:func:`profile_intervals`) do without the linearisation. Parameter i is held at
+points t of its box, stepping outwards from the fit, and the others refitted at each (bounded
+least squares, warm-started from the previous point); the profile RSS_i(t) = min |r|^2 is compared
+with the likelihood-ratio threshold of a fit whose spread is estimated from its own residuals,
+
+    RSS_i(t) <= RSS_min (1 + F(0.95; 1, N - p) / (N - p)),
+
+and the interval is every t that passes, the ends interpolated linearly between the last point
+that passes and the first that fails (or the box's bound if none fails). RSS_min is the lowest
+RSS seen anywhere, so a profile that finds a better fit than the fit's says so and moves the
+threshold. A prediction's interval is the envelope of its values over the profile points that pass
+(the confidence region along the profile paths: an inner estimate of the region's projection),
+and an ordering is decided when every such point keeps it.
 """
 
 from __future__ import annotations
@@ -47,7 +61,8 @@ class ParameterInterval:
     determined: bool
 
     def to_dict(self) -> dict[str, Any]:
-        return self.__dict__.copy()
+        # a profile interval has no standard deviation: null, not NaN, in JSON
+        return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in self.__dict__.items()}
 
 
 @dataclass
@@ -151,7 +166,8 @@ class PredictionInterval:
     sd_log: float
 
     def to_dict(self) -> dict[str, Any]:
-        return self.__dict__.copy()
+        # a profile interval has no standard deviation: null, not NaN, in JSON
+        return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in self.__dict__.items()}
 
 
 def prediction_intervals(
@@ -189,13 +205,229 @@ def paired_difference(ra: Sequence[float] | np.ndarray, rb: Sequence[float] | np
     return float(d.mean()), float(d.std(ddof=1) / math.sqrt(len(d)))
 
 
+@dataclass
+class ProfilePoint:
+    """One point of a profile: parameter ``parameter`` held at ``unit[parameter]``, the others
+    refitted (``parameter`` is -1 for the fit itself)."""
+
+    parameter: int
+    unit: np.ndarray
+    rss: float
+    converged: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"parameter": self.parameter, "unit": self.unit.tolist(), "rss": self.rss, "converged": self.converged}
+
+
+@dataclass
+class ProfileUncertainty:
+    """A fit's profile intervals (see the module's docstring)."""
+
+    parameters: list[ParameterInterval]
+    residual_sd: float  # s at the lowest RSS seen
+    numbers: int  # N
+    rss_fit: float
+    rss_min: float
+    threshold: float
+    points: list[ProfilePoint]
+    evaluations: int  # residual evaluations spent (refits' finite differences included)
+    step: float
+    unit: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+
+    @property
+    def better_fit_found(self) -> bool:
+        return self.rss_min < self.rss_fit * (1 - 1e-9)
+
+    @property
+    def accepted(self) -> list[ProfilePoint]:
+        return [q for q in self.points if q.rss <= self.threshold]
+
+    @property
+    def undetermined(self) -> list[str]:
+        return [p.label for p in self.parameters if not p.determined]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "method": "profile",
+            "parameters": [p.to_dict() for p in self.parameters],
+            "residual_sd": self.residual_sd,
+            "numbers": self.numbers,
+            "rss_fit": self.rss_fit,
+            "rss_min": self.rss_min,
+            "better_fit_found": self.better_fit_found,
+            "threshold": self.threshold,
+            "step_unit_box": self.step,
+            "points": [q.to_dict() for q in self.points],
+            "evaluations": self.evaluations,
+        }
+
+
+def forward_jacobian(
+    residuals_many: Callable[[list[np.ndarray]], list[np.ndarray]],
+    v: np.ndarray,
+    step: float,
+    embed: Callable[[np.ndarray], np.ndarray] = lambda v: v,
+) -> np.ndarray:
+    """dr/dv by forward differences in the unit box (backward at the upper bound), the 1 + len(v)
+    points evaluated as one batch; ``embed`` maps v to the point the residuals take."""
+    v = np.clip(v, 0.0, 1.0)
+    hs = [step if v[k] + step <= 1.0 else -step for k in range(len(v))]
+    r0, *rs = residuals_many([embed(v), *(embed(v + h * np.eye(len(v))[k]) for k, h in enumerate(hs))])
+    return np.column_stack([(r - r0) / h for r, h in zip(rs, hs)])
+
+
+def _refit(
+    residuals_many: Callable[[list[np.ndarray]], list[np.ndarray]],
+    u: np.ndarray,
+    held: int,
+    iterations: int,
+    diff_step: float,
+    tolerance: float,
+) -> tuple[np.ndarray, float, bool]:
+    """The other parameters refitted with parameter ``held`` fixed at u[held] (SciPy's bounded TRF,
+    forward differences evaluated as one batch); the point, its RSS and whether TRF converged."""
+    from scipy.optimize import least_squares
+
+    free = [k for k in range(len(u)) if k != held]
+
+    def full(v: np.ndarray) -> np.ndarray:
+        x = u.copy()
+        x[free] = np.clip(v, 0.0, 1.0)
+        return x
+
+    if not free:
+        r = residuals_many([u])[0]
+        return u, float(r @ r), True
+
+    def fun(v: np.ndarray) -> np.ndarray:
+        return residuals_many([full(v)])[0]
+
+    def jac(v: np.ndarray) -> np.ndarray:
+        return forward_jacobian(residuals_many, v, diff_step, full)
+
+    res = least_squares(
+        fun, u[free], jac=jac, bounds=(0.0, 1.0), method="trf", ftol=tolerance, xtol=tolerance, gtol=tolerance,
+        max_nfev=iterations,
+    )  # fmt: skip
+    x = full(res.x)
+    r = residuals_many([x])[0]
+    return x, float(r @ r), bool(res.status > 0)
+
+
+def profile_threshold(rss_min: float, numbers: int, parameters: int, level: float = 0.95) -> float:
+    """The RSS a profile may reach inside the ``level`` interval (likelihood ratio, F form)."""
+    from scipy.stats import f
+
+    dof = numbers - parameters
+    return rss_min * (1.0 + float(f.ppf(level, 1, dof)) / dof)
+
+
+def profile_intervals(
+    residuals_many: Callable[[list[np.ndarray]], list[np.ndarray]],
+    unit: np.ndarray,
+    labels: Sequence[str],
+    to_value: Callable[[np.ndarray], list[float]],
+    step: float = 0.1,
+    iterations: int = 4,
+    diff_step: float = 0.01,
+    tolerance: float = 1e-3,
+    progress: Callable[[str], None] | None = None,
+) -> ProfileUncertainty:
+    """Each parameter's 95 % profile interval around the fit ``unit`` (unit-box coordinates).
+    ``residuals_many`` evaluates a batch of points (so a refit's finite differences run together);
+    ``step`` is the profile's spacing in the unit box, ``iterations`` the TRF evaluations per refit."""
+    calls = 0
+
+    def counted(points: list[np.ndarray]) -> list[np.ndarray]:
+        nonlocal calls
+        calls += len(points)
+        return residuals_many(points)
+
+    u0 = np.clip(np.asarray(unit, dtype=float), 0.0, 1.0)
+    r0 = np.asarray(counted([u0])[0], dtype=float)
+    n, p = len(r0), len(u0)
+    if n <= p:
+        raise ValueError(f"{n} residuals for {p} parameters: no spread left to estimate")
+    rss0 = float(r0 @ r0)
+    points = [ProfilePoint(-1, u0, rss0, True)]
+    for i in range(p):
+        for direction in (-1.0, 1.0):
+            u, t = u0.copy(), float(u0[i])
+            while t > 0.0 if direction < 0 else t < 1.0:
+                t = float(np.clip(t + direction * step, 0.0, 1.0))
+                u = u.copy()
+                u[i] = t
+                u, rss, ok = _refit(counted, u, i, iterations, diff_step, tolerance)
+                points.append(ProfilePoint(i, u, rss, ok))
+                if progress:
+                    progress(f"{labels[i]} at {t:.2f} of its box: RSS {rss:.4g}")
+                if rss > profile_threshold(min(q.rss for q in points), n, p):
+                    break
+    rss_min = min(q.rss for q in points)
+    threshold = profile_threshold(rss_min, n, p)
+    values = to_value(u0)
+    out = []
+    for i, label in enumerate(labels):
+        passing = [float(q.unit[i]) for q in points if q.rss <= threshold]
+        lo_u, hi_u = (min(passing), max(passing)) if passing else (float(u0[i]), float(u0[i]))
+        # the ends: between the last passing point of i's own profile and the first failing one,
+        # interpolated in sqrt(RSS - RSS_min), which is linear in t where the profile is quadratic
+        own = sorted([q for q in points if q.parameter in (i, -1)], key=lambda q: float(q.unit[i]))
+        g = lambda q: math.sqrt(max(q.rss - rss_min, 0.0))  # noqa: E731
+        g_max = math.sqrt(threshold - rss_min)
+        for a, b in zip(own, own[1:]):
+            ta, tb = float(a.unit[i]), float(b.unit[i])
+            if a.rss <= threshold < b.rss and ta == hi_u:
+                hi_u = ta + (g_max - g(a)) / (g(b) - g(a)) * (tb - ta)
+            if b.rss <= threshold < a.rss and tb == lo_u:
+                lo_u = tb - (g_max - g(b)) / (g(a) - g(b)) * (tb - ta)
+        lo_x, hi_x = u0.copy(), u0.copy()
+        lo_x[i], hi_x[i] = lo_u, hi_u
+        out.append(
+            ParameterInterval(
+                label, values[i], to_value(lo_x)[i], to_value(hi_x)[i], math.nan, bool(hi_u - lo_u < DETERMINED_SPAN)
+            )
+        )
+    return ProfileUncertainty(out, math.sqrt(rss_min / (n - p)), n, rss0, rss_min, threshold, points, calls, step, u0)
+
+
+def profile_predictions(
+    predictions_many: Callable[[list[np.ndarray]], list[np.ndarray]],
+    labels: Sequence[str],
+    fit: ProfileUncertainty,
+) -> tuple[list[PredictionInterval], np.ndarray, int]:
+    """Each prediction's interval as its envelope over the profile points inside the threshold, and
+    the predictions at every such point (rows; the fit's first), for :func:`profile_ordering_decided`;
+    also the evaluations spent."""
+    inside = [fit.unit] + [q.unit for q in fit.accepted if q.parameter >= 0]
+    Y = np.array([np.asarray(y, dtype=float) for y in predictions_many(inside)])
+    out = [
+        PredictionInterval(label, float(Y[0, k]), float(Y[:, k].min()), float(Y[:, k].max()), math.nan)
+        for k, label in enumerate(labels)
+    ]
+    return out, Y, len(inside)
+
+
+def profile_ordering_decided(Y: np.ndarray, a: int, b: int) -> bool:
+    """Whether prediction a stays on one side of prediction b at every profile point inside."""
+    d = Y[:, a] - Y[:, b]
+    return bool(np.all(d < 0) or np.all(d > 0))
+
+
 __all__ = [
     "FitUncertainty",
     "ParameterInterval",
     "PredictionInterval",
+    "ProfilePoint",
+    "ProfileUncertainty",
     "fit_uncertainty",
+    "forward_jacobian",
     "jacobian",
     "ordering_decided",
     "paired_difference",
     "prediction_intervals",
+    "profile_intervals",
+    "profile_ordering_decided",
+    "profile_predictions",
+    "profile_threshold",
 ]

@@ -262,19 +262,30 @@ def vibration(robot: str, budget: int | None, out_file: str | None) -> None:
 @click.option("--profile", "profile_name", default="calibrated", show_default=True, help="the calibrated plant profile")
 @footing_option
 @click.option(
-    "--step",
-    type=click.FloatRange(min=1e-4, max=0.2),
-    default=0.02,
+    "--method",
+    type=click.Choice(["profile", "linearised"]),
+    default="profile",
     show_default=True,
-    help="finite-difference step in the search's unit box",
+    help="profile: each parameter held on a grid and the others refitted, the likelihood-ratio threshold "
+    "(refits: minutes to an hour); linearised: central differences at the fit and the delta method (a few "
+    "minutes; too narrow where the misfit is not quadratic)",
+)
+@click.option(
+    "--step",
+    type=click.FloatRange(min=1e-4, max=0.5),
+    default=None,
+    help="in the search's unit box: the profile's grid spacing (default 0.1) or the linearisation's "
+    "finite-difference step (default 0.02)",
 )
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="write the results as JSON")
-def uncertainty(robot: str, profile_name: str, footing: str, step: float, json_out: str | None) -> None:
-    """How well ROBOT's calibration determines its parameters, and the predictions' intervals: the
-    fitted column's log errors linearised at the calibrated profile (central differences), each
-    parameter's 95 % interval and whether the column determines it, then every predicted entry's
-    interval and which of the thesis's orderings the intervals decide. Runs 2 x (parameters) + 1
-    columns of the fitted controller and as many of each predicted one."""
+def uncertainty(
+    robot: str, profile_name: str, footing: str, method: str, step: float | None, json_out: str | None
+) -> None:
+    """How well ROBOT's calibration determines its parameters, and the predictions' intervals: each
+    parameter's 95 % interval at the calibrated profile and whether the fitted column determines it,
+    then every predicted entry's interval and which of the thesis's orderings the intervals decide.
+    With --method profile (the default) each parameter is held at points of its range and the others
+    refitted; with --method linearised the column's log errors are linearised at the fit."""
     from modelgen.analysis.calibration import calibration_uncertainty
     from modelgen.analysis.study import Study
 
@@ -287,13 +298,25 @@ def uncertainty(robot: str, profile_name: str, footing: str, step: float, json_o
     profile = study.plant_file.profile(profile_name)
     gains = study.experiment_gains(profile, "own")
     scaling = study.experiment_scaling(profile) or study.study_plan.trajectory.time_scaling
-    res = calibration_uncertainty(study, plan, profile, gains, scaling, "own" if footing == "own" else "shared", step)
+    res = calibration_uncertainty(
+        study, plan, profile, gains, scaling, "own" if footing == "own" else "shared", step,
+        method="profile" if method == "profile" else "linearised",
+        progress=lambda line: click.echo(f"  profile: {line}", err=True),
+    )  # fmt: skip
     fit = res.fit
-    click.echo(
-        f"plant {profile.name}, time scaling {scaling}: {fit.numbers} numbers, residual sd {fit.residual_sd:.3f} "
-        f"(log), gradient |A^T r| / N = {fit.gradient_norm:.2e} in the unit box, singular values "
-        + ", ".join(f"{x:.3g}" for x in fit.singular_values)
-    )
+    if method == "profile":
+        click.echo(
+            f"plant {profile.name}, time scaling {scaling}: {fit.numbers} numbers, profile intervals on a grid of "
+            f"{fit.step:g} of each range; RSS at the fit {fit.rss_fit:.4g}, lowest seen {fit.rss_min:.4g}"
+            + (" (the profiles found a better fit than the calibration's)" if fit.better_fit_found else "")
+            + f", threshold {fit.threshold:.4g}; residual sd {fit.residual_sd:.3f} (log)"
+        )
+    else:
+        click.echo(
+            f"plant {profile.name}, time scaling {scaling}: {fit.numbers} numbers, residual sd {fit.residual_sd:.3f} "
+            f"(log), gradient |A^T r| / N = {fit.gradient_norm:.2e} in the unit box, singular values "
+            + ", ".join(f"{x:.3g}" for x in fit.singular_values)
+        )
     for p in fit.parameters:
         click.echo(
             f"  {p.label:24s} {p.value:10.4g}  95 % [{p.low:.4g}, {p.high:.4g}]  "
