@@ -2,12 +2,14 @@
 least squares, coverage of known truths over random draws, a parameter the data cannot see, and the
 SPRINTA's calibrated profile read back into the fitted parameters."""
 
+import json
 import math
 
 import numpy as np
 import pytest
 
 from modelgen.analysis.uncertainty import fit_uncertainty, ordering_decided, paired_difference
+from modelgen.errors import ModelgenError
 
 
 def _linear_problem(rng, n=21, p=3, sigma=0.02):
@@ -156,3 +158,43 @@ def test_profile_predictions_are_envelopes_over_the_accepted_points():
     assert prof.parameters[0].low <= out[0].low <= out[0].value <= out[0].high <= prof.parameters[0].high
     assert profile_ordering_decided(Y, 0, 1)  # a < a + 10 everywhere
     assert not profile_ordering_decided(Y, 0, 0)
+
+
+def test_the_report_shows_a_stored_uncertainty_study(sprinta, sprinta_study, tmp_path):
+    """The record is written, read back checked, and the report's section tabulates each parameter's
+    interval and each entry's per controller, and counts the orderings the intervals decide."""
+    from modelgen.analysis.calibration import CalibrationUncertainty
+    from modelgen.analysis.records import read_records, record, write_record
+    from modelgen.analysis.uncertainty import PredictionInterval, profile_intervals
+    from modelgen.report.document import _study_sections
+
+    rng = np.random.default_rng(7)
+    X, y, truth, fit = _linear_problem(rng, p=2)
+    prof = profile_intervals(_batch(lambda u: X @ u - y), fit, ["coulomb[1]", "viscous_scale"], lambda u: list(u))
+    rows = [
+        PredictionInterval(f"{c} circle max q1", v, v / 2, v * 2, math.nan)
+        for c, v in (("pid", 100.0), ("controller1", 80.0), ("controller2", 90.0))
+    ]
+    pairs = [
+        {"label": "circle max q1: pid < controller1", "thesis_below": False, "predicted_below": False,
+         "kept": True, "decided": True},
+        {"label": "circle max q1: controller1 < controller2", "thesis_below": False, "predicted_below": True,
+         "kept": False, "decided": False},
+    ]  # fmt: skip
+    res = CalibrationUncertainty(prof, "shared", rows, pairs, 12, "profile", ("pid", "controller1", "controller2"))
+    write_record(record("uncertainty", sprinta_study, "calibrated", res.to_dict()), tmp_path / "uncertainty.json")
+    records, notes = read_records(tmp_path, sprinta.hash)
+    (sec,) = _study_sections(sprinta, records, notes)
+    params, entries = sec.tables
+    assert [r[0] for r in params.rows] == ["coulomb[1]", "viscous_scale"]
+    assert params.rows[0][2] == f"{prof.parameters[0].low:.4g} to {prof.parameters[0].high:.4g}"
+    assert entries.header == ["entry", "pid", "controller1", "controller2"]
+    assert entries.rows == [["circle max q1", "100 (50 to 200)", "80 (40 to 160)", "90 (45 to 180)"]]
+    assert "profile intervals" in sec.text[0] and "12 column evaluations" in sec.text[0]
+    assert "the intervals decide 1, of which 1 are as on the robot" in sec.text[1]
+    # a record missing what the section reads is refused when read, naming the field
+    bad = json.loads((tmp_path / "uncertainty.json").read_text())
+    del bad["fit"]["parameters"]
+    (tmp_path / "uncertainty.json").write_text(json.dumps(bad))
+    with pytest.raises(ModelgenError, match="fit.parameters"):
+        read_records(tmp_path, sprinta.hash)

@@ -861,14 +861,17 @@ class CalibrationUncertainty:
     orderings: list[dict[str, Any]]  # label, thesis_below, predicted_below, decided, kept
     evaluations: int
     method: str = "linearised"
+    controllers: tuple[str, ...] = ()  # the fitted one first, then the predicted ones
 
     def to_dict(self) -> dict[str, Any]:
+        """The study record's body (kind "uncertainty"): ``rows`` are the predicted entries' intervals."""
         return {
             "method": self.method,
             "fit": self.fit.to_dict(),
             "undetermined": self.fit.undetermined,
             "footing": self.footing,
-            "predictions": [p.to_dict() for p in self.predictions],
+            "controllers": list(self.controllers),
+            "rows": [p.to_dict() for p in self.predictions],
             "orderings": self.orderings,
             "evaluations": self.evaluations,
         }
@@ -947,7 +950,7 @@ def calibration_uncertainty(
                         "decided": decided(ka, kb),
                     }
                 )
-    return CalibrationUncertainty(fit, footing, intervals, pairs, fit.evaluations + spent, method)
+    return CalibrationUncertainty(fit, footing, intervals, pairs, fit.evaluations + spent, method, controllers)
 
 
 __all__ = [

@@ -1,4 +1,5 @@
-"""Stored study results: what `modelgen fairtune`, `montecarlo`, `sensitivity`, `vibration` and `pil` write, and
+"""Stored study results: what `modelgen fairtune`, `montecarlo`, `sensitivity`, `vibration`, `uncertainty` and
+`pil` write, and
 what the report reads back.
 
 Each is one JSON record naming its kind, the description (by hash) and the plant profile it ran on,
@@ -17,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
 from modelgen.errors import ModelgenError
 
-KINDS = ("fairtune", "montecarlo", "sensitivity", "vibration", "pil")
+KINDS = ("fairtune", "montecarlo", "sensitivity", "vibration", "uncertainty", "pil")
 
 
 class _Fields(BaseModel):
@@ -184,6 +185,45 @@ class VibrationBody(_Fields):
     rows: list[VibrationPoint]  # the sweep
 
 
+class ParameterRow(_Fields):
+    label: str
+    value: float
+    low: float
+    high: float
+    determined: bool
+
+
+class UncertaintyFit(_Fields):
+    parameters: list[ParameterRow]
+    residual_sd: float
+    numbers: int
+
+
+class PredictionRow(_Fields):
+    label: str
+    value: float
+    low: float
+    high: float
+
+
+class OrderingRow(_Fields):
+    label: str
+    thesis_below: bool
+    predicted_below: bool
+    kept: bool
+    decided: bool
+
+
+class UncertaintyBody(_Fields):
+    method: str
+    footing: str
+    fit: UncertaintyFit
+    rows: list[PredictionRow]  # every predicted entry's interval
+    orderings: list[OrderingRow]
+    evaluations: int
+    controllers: list[str]
+
+
 # what the report reads of each kind's record, checked when it is read (so a section never meets a
 # missing or mistyped field: the report catches no error of its own)
 BODIES: dict[str, type[_Fields]] = {
@@ -191,6 +231,7 @@ BODIES: dict[str, type[_Fields]] = {
     "montecarlo": MonteCarloBody,
     "sensitivity": SensitivityBody,
     "vibration": VibrationBody,
+    "uncertainty": UncertaintyBody,
     "pil": PilBody,
 }
 FORMAT = 1

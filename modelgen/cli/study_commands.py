@@ -277,9 +277,9 @@ def vibration(robot: str, budget: int | None, out_file: str | None) -> None:
     help="in the search's unit box: the profile's grid spacing (default 0.1) or the linearisation's "
     "finite-difference step (default 0.02)",
 )
-@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="write the results as JSON")
+@_record_option("uncertainty")
 def uncertainty(
-    robot: str, profile_name: str, footing: str, method: str, step: float | None, json_out: str | None
+    robot: str, profile_name: str, footing: str, method: str, step: float | None, out_file: str | None
 ) -> None:
     """How well ROBOT's calibration determines its parameters, and the predictions' intervals: each
     parameter's 95 % interval at the calibrated profile and whether the fitted column determines it,
@@ -287,6 +287,7 @@ def uncertainty(
     With --method profile (the default) each parameter is held at points of its range and the others
     refitted; with --method linearised the column's log errors are linearised at the fit."""
     from modelgen.analysis.calibration import calibration_uncertainty
+    from modelgen.analysis.records import record, write_record
     from modelgen.analysis.study import Study
 
     study = Study(_robot(robot), footing="own" if footing == "own" else "shared")
@@ -331,13 +332,7 @@ def uncertainty(
         f"{len(decided)}, of which {sum(o['kept'] for o in decided)} kept"
     )
     click.echo(f"{res.evaluations} column evaluations")
-    if json_out:
-        from pathlib import Path
-
-        from modelgen.fileio import write_file_atomically
-
-        write_file_atomically(json.dumps(res.to_dict(), indent=2) + "\n", Path(json_out))
-        click.echo(f"wrote {json_out}")
+    click.echo(f"wrote {write_record(record('uncertainty', study, profile.name, res.to_dict()), out_file)}")
 
 
 @main.command()

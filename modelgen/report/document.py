@@ -1093,6 +1093,74 @@ def _vibration_section(robot, rec, budgets=None) -> Section:
     return sec
 
 
+def _uncertainty_section(robot, rec, budgets=None) -> Section:
+    fit = rec["fit"]
+    controllers = rec["controllers"]
+    sec = Section("How far the measured column determines the plant, and the prediction's intervals")
+    if rec["method"] == "profile":
+        how = (
+            f"profile intervals: each parameter held at points {fit['step_unit_box']:g} of its search range apart and "
+            f"the others refitted, kept while the misfit stays under the likelihood-ratio threshold (RSS "
+            f"{fit['threshold']:.4g}; lowest seen {fit['rss_min']:.4g}, at the calibration's fit {fit['rss_fit']:.4g}"
+            + ("; the profiles found a better fit than the calibration's" if fit["better_fit_found"] else "")
+            + "); a prediction's interval is its range over the profile points inside"
+        )
+    else:
+        how = (
+            "linearised intervals: the log errors' Jacobian at the fit and the delta method (too narrow where the "
+            "misfit is not quadratic)"
+        )
+    sec.text.append(
+        f"From {rec['path']} (`modelgen uncertainty`, plant `{rec['plant']}`): 95 % intervals of the calibrated "
+        f"parameters from the {fit['numbers']} measured numbers of {controllers[0]}, {how}; residual sd "
+        f"{fit['residual_sd']:.3f} (log), {rec['evaluations']} column evaluations." + _record_footing(rec)
+    )
+    sec.tables.append(
+        Table(
+            ["parameter", "fitted", "95 % interval", "determined by the column"],
+            [
+                [
+                    p["label"],
+                    f"{p['value']:.4g}",
+                    f"{p['low']:.4g} to {p['high']:.4g}",
+                    "yes" if p["determined"] else "no",
+                ]
+                for p in fit["parameters"]
+            ],
+            "A parameter is determined when its interval spans less than half of its search range",
+        )
+    )
+    by_entry: dict[str, dict[str, dict]] = {}
+    for row in rec["rows"]:
+        c, entry = row["label"].split(" ", 1)
+        by_entry.setdefault(entry, {})[c] = row
+    sec.tables.append(
+        Table(
+            ["entry", *controllers],
+            [
+                [
+                    entry,
+                    *(
+                        f"{r[c]['value']:.4g} ({r[c]['low']:.4g} to {r[c]['high']:.4g})" if c in r else "-"
+                        for c in controllers
+                    ),
+                ]
+                for entry, r in by_entry.items()
+            ],
+            f"Each simulated entry with its 95 % interval, {rec['footing']} footing",
+        )
+    )
+    pairs = rec["orderings"]
+    decided = [o for o in pairs if o["decided"]]
+    sec.text.append(
+        f"Of the {len(pairs)} orderings of two controllers on one entry, {sum(o['kept'] for o in pairs)} are as on "
+        f"the robot at the fitted plant; the intervals decide {len(decided)}, of which "
+        f"{sum(o['kept'] for o in decided)} are as on the robot"
+        + (": the calibration leaves the prediction's orderings open." if not decided else ".")
+    )
+    return sec
+
+
 def _pil_section(robot, rec, budgets=None) -> Section:
     from modelgen.report import plots
 
@@ -1133,6 +1201,7 @@ STUDY_SECTIONS = {
     "montecarlo": _montecarlo_section,
     "sensitivity": _sensitivity_section,
     "vibration": _vibration_section,
+    "uncertainty": _uncertainty_section,
     "pil": _pil_section,
 }
 
@@ -1147,7 +1216,8 @@ def _study_sections(robot, records: dict, notes: list[str], budgets=None) -> lis
     if notes or not out:
         sec = Section("Stored studies")
         sec.text += notes or [
-            "No stored studies: `modelgen fairtune`, `montecarlo`, `sensitivity`, `vibration` and `pil` write their "
+            "No stored studies: `modelgen fairtune`, `montecarlo`, `sensitivity`, `vibration`, `uncertainty` and `pil` "
+            "write their "
             "records to build/ROBOT/studies, and the report shows them."
         ]
         out.append(sec)
