@@ -393,17 +393,19 @@ class Study:
     def _plans(self, controller: str) -> bool:
         """The study file's run of ``controller`` is made: the data file has its gains (or, with no
         data file, the question is not asked)."""
-        gains = self._gains_if_any()
+        gains = self._gains_if_any
         return gains is None or controller in gains
 
+    @cached_property
     def _gains_if_any(self) -> Gains | None:
+        # a file lookup, asked once per planned run otherwise
         return self.default_gains if self.gains is not None or has_gains(self.robot) else None
 
     def left_out(self) -> str | None:
         """What of the study file's comparison the data file's gains leave out (a data file of one's
         own, --gains, with other laws than the robot's), in one sentence; None: nothing."""
         plan = self.study_plan
-        gains = self._gains_if_any()
+        gains = self._gains_if_any
         if gains is None:
             return None
         sc = plan.scaling_comparison
