@@ -342,3 +342,23 @@ def test_profile_uncertainty_of_the_measured_column_is_consistent_with_direct_ru
         assert q.low <= y <= q.high
     for q in res.predictions:
         assert q.low <= q.value <= q.high
+
+
+def test_the_uncertainty_searches_the_calibrations_box(sprinta_study):
+    """The viscous scale's physical bound (the plan's viscous_share, here from the circle's peak
+    speeds) bounds its interval as it bounds the fit: the plan's own box reaches 100, the interval
+    stays inside the bound (on the old, unbounded box it ran to 100)."""
+    from modelgen.analysis.calibration import calibration_uncertainty, viscous_bounded
+
+    study = sprinta_study
+    full = study.plant_file.calibration
+    plan = dataclasses.replace(full, parameters=tuple(p for p in full.parameters if p.kind == "viscous_scale"))
+    start = study.plant_file.profile(plan.start_profile)
+    (bounded,) = viscous_bounded(study, plan, plan.parameters, start, "constant_speed", ("circle",))
+    assert bounded.upper < 0.1 * plan.parameters[0].upper
+    profile = study.plant_file.profile("calibrated")
+    gains = study.experiment_gains(profile, "own")
+    res = calibration_uncertainty(study, plan, profile, gains, "constant_speed", tests=("circle",), method="linearised")
+    (p,) = res.fit.parameters
+    assert p.value == pytest.approx(4.0823, rel=1e-4)  # the calibrated profile's
+    assert bounded.lower <= p.low <= p.value <= p.high <= bounded.upper * (1 + 1e-9)

@@ -46,11 +46,13 @@ def test_a_bad_batch_argument_is_one_line(args, words, tmp_path):
 def test_study_defaults_come_from_the_robots_data(tmp_path):
     """Issue 26: sensitivity's default law is the study file's last zone law, not a SPRINTA name: on
     planar2 (no zone law compared) it is a one-line error saying so; a law that is no zone law names
-    the registry's zone laws; the vibration study of a robot without a [vibration] table says so."""
+    the registry's zone laws; the vibration study of a robot without a [vibration] table says so, and
+    the uncertainty of one without a [calibration] table."""
     runs = [
         (["sensitivity", "planar2"], "no zone law among the comparison runs: give --controller"),
         (["sensitivity", "planar2", "--controller", "pid"], "--controller pid: not a zone controller (controller1"),
         (["vibration", "planar2"], "no [vibration] table"),
+        (["uncertainty", "planar2"], "no [calibration] table"),
     ]
     for args, words in runs:
         proc = subprocess.run(

@@ -890,13 +890,19 @@ def calibration_uncertainty(
     progress: Callable[[str], None] | None = None,
 ) -> CalibrationUncertainty:
     """The 95 % intervals of the plan's parameters at a calibrated ``profile`` and ``gains``, and of
-    the predicted controllers' entries propagated from them, by ``method``: ``profile`` (each
+    the predicted controllers' entries propagated from them, in the calibration's search box (the
+    viscous scale's physical bound included), by ``method``: ``profile`` (each
     parameter held on a grid of ``step`` of its box and the others refitted; predictions enveloped
     over the profile points inside) or ``linearised`` (central differences of ``step``; the delta
     method). An ordering of two controllers on an entry counts as decided when it holds across the
     intervals (see :mod:`modelgen.analysis.uncertainty`)."""
     from modelgen.analysis import uncertainty as unc
 
+    # the search box the calibration fitted in: the viscous scale bounded physically as there
+    start = study.plant_file.profile(plan.start_profile)
+    plan = dataclasses.replace(
+        plan, parameters=viscous_bounded(study, plan, plan.parameters, start, time_scaling, tests)
+    )
     box = _Box(plan.parameters)
     u = box.to_unit(fitted_values(study, plan, profile, gains))
     labels_p = [p.label for p in plan.parameters]
@@ -905,9 +911,8 @@ def calibration_uncertainty(
     fit: Any
     if method == "profile":
         residuals_many = column_residuals(
-            study, plan.controller, plan.parameters, study.plant_file.profile(plan.start_profile),
-            study.default_gains, time_scaling, tests,
-        )  # fmt: skip
+            study, plan.controller, plan.parameters, start, study.default_gains, time_scaling, tests
+        )
         fit = unc.profile_intervals(residuals_many, u, labels_p, box.to_value, step or 0.1, progress=progress)
         intervals, Y, spent = unc.profile_predictions(f, labels, fit)
         y = Y[0]
