@@ -49,6 +49,7 @@ import numpy as np
 Z95 = 1.959963984540054  # the standard normal's 97.5th percentile
 DETERMINED_SPAN = 0.5  # of the unit box: a 95 % interval narrower than this determines the parameter
 SINGULAR_CUTOFF = 1e-8  # relative to the largest singular value
+BETTER_FIT = 1e-3  # a profile's RSS this far (relative) below the fit's: the fit was not the minimum
 
 
 @dataclass
@@ -236,7 +237,9 @@ class ProfileUncertainty:
 
     @property
     def better_fit_found(self) -> bool:
-        return self.rss_min < self.rss_fit * (1 - 1e-9)
+        """A profile point fits better than the fit by more than BETTER_FIT of its RSS (less is the
+        refits' own noise: the calibration stops on a relative change of 1e-3)."""
+        return self.rss_min < self.rss_fit * (1 - BETTER_FIT)
 
     @property
     def accepted(self) -> list[ProfilePoint]:

@@ -308,8 +308,9 @@ def uncertainty(
     if method == "profile":
         click.echo(
             f"plant {profile.name}, time scaling {scaling}: {fit.numbers} numbers, profile intervals on a grid of "
-            f"{fit.step:g} of each range; RSS at the fit {fit.rss_fit:.4g}, lowest seen {fit.rss_min:.4g}"
-            + (" (the profiles found a better fit than the calibration's)" if fit.better_fit_found else "")
+            f"{fit.step:g} of each range; RSS at the fit {fit.rss_fit:.4g}, lowest seen {fit.rss_min:.4g} "
+            f"({100 * (1 - fit.rss_min / fit.rss_fit):.2g} % below)"
+            + (": the profiles found a better fit than the calibration's" if fit.better_fit_found else "")
             + f", threshold {fit.threshold:.4g}; residual sd {fit.residual_sd:.3f} (log)"
         )
     else:
