@@ -231,7 +231,7 @@ class ProfileUncertainty:
     rss_min: float
     threshold: float
     points: list[ProfilePoint]
-    evaluations: int  # residual evaluations spent (refits' finite differences included)
+    evaluations: int  # distinct points whose residuals were evaluated (refits' finite differences included)
     step: float
     unit: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
 
@@ -339,11 +339,10 @@ def profile_intervals(
     """Each parameter's 95 % profile interval around the fit ``unit`` (unit-box coordinates).
     ``residuals_many`` evaluates a batch of points (so a refit's finite differences run together);
     ``step`` is the profile's spacing in the unit box, ``iterations`` the TRF evaluations per refit."""
-    calls = 0
+    asked: set[bytes] = set()  # the points evaluated (a refit asks for some twice: the memo answers)
 
     def counted(points: list[np.ndarray]) -> list[np.ndarray]:
-        nonlocal calls
-        calls += len(points)
+        asked.update(np.asarray(u, dtype=float).tobytes() for u in points)
         return residuals_many(points)
 
     u0 = np.clip(np.asarray(unit, dtype=float), 0.0, 1.0)
@@ -391,7 +390,9 @@ def profile_intervals(
                 label, values[i], to_value(lo_x)[i], to_value(hi_x)[i], math.nan, bool(hi_u - lo_u < DETERMINED_SPAN)
             )
         )
-    return ProfileUncertainty(out, math.sqrt(rss_min / (n - p)), n, rss0, rss_min, threshold, points, calls, step, u0)
+    return ProfileUncertainty(
+        out, math.sqrt(rss_min / (n - p)), n, rss0, rss_min, threshold, points, len(asked), step, u0
+    )
 
 
 def profile_predictions(
