@@ -789,16 +789,13 @@ def fitted_values(study: Study, plan: CalibrationPlan, profile: PlantProfile, ga
 def residual_function(
     study: Study, plan: CalibrationPlan, time_scaling: str, tests: tuple[str, ...] | None = None
 ) -> Callable[[np.ndarray], np.ndarray]:
-    """u (the search's unit box) -> the log errors log(simulated / measured) of the plan's column."""
-    start = study.plant_file.profile(plan.start_profile)
-    box = _Box(plan.parameters)
-
-    def residuals(u: np.ndarray) -> np.ndarray:
-        profile, gains = apply(study, start, study.default_gains, plan.controller, plan.parameters, box.to_value(u))
-        entries = column(study, plan.controller, profile, gains, time_scaling, None, tests)
-        return log_errors(entries)
-
-    return residuals
+    """u (the search's unit box) -> the log errors log(simulated / measured) of the plan's column, one
+    point at a time (:func:`column_residuals`, from the plan's start profile and the study's gains)."""
+    many = column_residuals(
+        study, plan.controller, plan.parameters, study.plant_file.profile(plan.start_profile), study.default_gains,
+        time_scaling, tests,
+    )  # fmt: skip
+    return lambda u: many([np.asarray(u, dtype=float)])[0]
 
 
 def prediction_function(
