@@ -48,7 +48,7 @@ extern "C" {
  *   in  qd   [3] rad/s: motor shaft velocities
  *   in  qdd  [3] rad/s^2: motor shaft accelerations
  *   out tau  [3] N m: motor torques
- *   cost: 187 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 312 B (double), 156 B (float)
+ *   cost: 167 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 320 B (double), 160 B (float)
  */
 int sprinta_inverse_dynamics(const double q[3], const double qd[3], const double qdd[3], double tau[3]);
 int sprinta_inverse_dynamics_f32(const float q[3], const float qd[3], const float qdd[3], float tau[3]);
@@ -67,7 +67,7 @@ int sprinta_mass_matrix_f32(const float q[3], float M[9]);
  *   in  q    [3] rad: motor shaft angles
  *   in  qd   [3] rad/s: motor shaft velocities
  *   out c    [3] N m: Coriolis and centripetal torques C(q, qd) qd
- *   cost: 159 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 296 B (double), 148 B (float)
+ *   cost: 139 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 304 B (double), 152 B (float)
  */
 int sprinta_coriolis(const double q[3], const double qd[3], double c[3]);
 int sprinta_coriolis_f32(const float q[3], const float qd[3], float c[3]);
@@ -77,7 +77,7 @@ int sprinta_coriolis_f32(const float q[3], const float qd[3], float c[3]);
  *   in  q    [3] rad: motor shaft angles
  *   in  qd   [3] rad/s: motor shaft velocities
  *   out C    [9] N m s: Christoffel-symbol C matrix, row-major
- *   cost: 236 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 432 B (double), 216 B (float)
+ *   cost: 216 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 440 B (double), 220 B (float)
  */
 int sprinta_coriolis_matrix(const double q[3], const double qd[3], double C[9]);
 int sprinta_coriolis_matrix_f32(const float q[3], const float qd[3], float C[9]);
@@ -97,7 +97,7 @@ int sprinta_gravity_f32(const float q[3], float g[3]);
  *   in  qd   [3] rad/s: motor shaft velocities
  *   in  tau  [3] N m: motor torques
  *   out qdd  [3] rad/s^2: motor shaft accelerations
- *   cost: 239 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 360 B (double), 180 B (float)
+ *   cost: 219 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 368 B (double), 184 B (float)
  */
 int sprinta_forward_dynamics(const double q[3], const double qd[3], const double tau[3], double qdd[3]);
 int sprinta_forward_dynamics_f32(const float q[3], const float qd[3], const float tau[3], float qdd[3]);
@@ -135,7 +135,7 @@ int sprinta_end_pose_f32(const float q[3], float R[9], float p[3]);
  * sprinta_end_jacobian: the end frame's geometric Jacobian in the base frame (linear velocity of the end point, angular velocity of the frame).
  *   in  q    [3] rad: motor shaft angles
  *   out J    [18] m or rad per motor unit: geometric Jacobian [v; omega] = J qd in the base frame, row-major (rows: vx, vy, vz, wx, wy, wz)
- *   cost: 450 arithmetic, 8 cos, 8 sin, 4 sqrt; stack 536 B (double), 268 B (float)
+ *   cost: 450 arithmetic, 8 cos, 8 sin, 4 sqrt; stack 528 B (double), 264 B (float)
  */
 int sprinta_end_jacobian(const double q[3], double J[18]);
 int sprinta_end_jacobian_f32(const float q[3], float J[18]);
@@ -145,7 +145,7 @@ int sprinta_end_jacobian_f32(const float q[3], float J[18]);
  *   in  q    [3] rad: motor shaft angles
  *   in  qd   [3] rad/s: motor shaft velocities
  *   out a    [6] m/s^2, rad/s^2: J'(q, qd) qd: [a; alpha] of the end frame at qdd = 0
- *   cost: 1345 arithmetic, 16 cos, 16 sin, 4 sqrt; stack 720 B (double), 360 B (float)
+ *   cost: 1289 arithmetic, 16 cos, 16 sin, 4 sqrt; stack 696 B (double), 348 B (float)
  */
 int sprinta_end_jacobian_dot_qd(const double q[3], const double qd[3], double a[6]);
 int sprinta_end_jacobian_dot_qd_f32(const float q[3], const float qd[3], float a[6]);
@@ -222,7 +222,7 @@ int sprinta_simplified_constant_mc_inverse_dynamics_f32(const float q[3], const 
  *   in  qd   [3] rad/s: motor shaft velocities
  *   in  qdd  [3] rad/s^2: motor shaft accelerations
  *   out tau  [3] N m: motor torques
- *   cost: 181 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 296 B (double), 148 B (float)
+ *   cost: 161 arithmetic, 2 cos, 2 sin, 2 sqrt; stack 304 B (double), 152 B (float)
  */
 int sprinta_simplified_full_m_no_gravity_inverse_dynamics(const double q[3], const double qd[3], const double qdd[3], double tau[3]);
 int sprinta_simplified_full_m_no_gravity_inverse_dynamics_f32(const float q[3], const float qd[3], const float qdd[3], float tau[3]);

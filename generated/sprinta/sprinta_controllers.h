@@ -185,7 +185,7 @@ int sprinta_computed_torque_simplified_step_f32(const sprinta_computed_torque_si
 
 /*
  * sprinta_computed_torque_full: computed torque with a PID outer loop (eq. 27, 30); sample period 0.0015 s.
- *   cost of _step: 329 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _step: 311 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
  */
 typedef struct {
   double kp[3]; /* N m/rad */
@@ -259,7 +259,7 @@ int sprinta_vsc_fixed_simplified_step_f32(const sprinta_vsc_fixed_simplified_par
 
 /*
  * sprinta_vsc_fixed_full: proposed VSC with fixed bounds (eq. 86); sample period 0.0015 s.
- *   cost of _step: 323 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs
+ *   cost of _step: 305 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -331,7 +331,7 @@ int sprinta_slotine_boundary_simplified_step_f32(const sprinta_slotine_boundary_
 
 /*
  * sprinta_slotine_boundary_full: Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); sample period 0.0015 s.
- *   cost of _step: 326 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs
+ *   cost of _step: 308 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -407,7 +407,7 @@ int sprinta_slotine_yeung_simplified_step_f32(const sprinta_slotine_yeung_simpli
 
 /*
  * sprinta_slotine_yeung_full: Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); sample period 0.0015 s.
- *   cost of _step: 332 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _step: 314 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -483,7 +483,7 @@ int sprinta_adaptive_simplified_step_f32(const sprinta_adaptive_simplified_param
 
 /*
  * sprinta_adaptive_full: adaptive controller (eq. 35-38, Slotine-Li form); sample period 0.0015 s.
- *   cost of _step: 1155 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
+ *   cost of _step: 1137 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -557,7 +557,7 @@ int sprinta_vsc_indexed_simplified_step_f32(const sprinta_vsc_indexed_simplified
 
 /*
  * sprinta_vsc_indexed_full: proposed VSC with error-indexed bounds (eq. 92-93); sample period 0.0015 s.
- *   cost of _step: 332 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _step: 314 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -635,7 +635,7 @@ int sprinta_vsc_integral_simplified_step_f32(const sprinta_vsc_integral_simplifi
 
 /*
  * sprinta_vsc_integral_full: proposed VSC with error-indexed bounds and integral action (eq. 95); sample period 0.0015 s.
- *   cost of _step: 350 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs
+ *   cost of _step: 332 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -737,7 +737,7 @@ int sprinta_controller1_simplified_step_f32(const sprinta_controller1_simplified
 
 /*
  * sprinta_controller1_full: SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; sample period 0.0015 s.
- *   cost of _step: 379 arithmetic, 2 cos, 2 sin, 3 sqrt, 67 compare/select/abs
+ *   cost of _step: 361 arithmetic, 2 cos, 2 sin, 3 sqrt, 67 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -865,7 +865,7 @@ int sprinta_controller2_simplified_step_f32(const sprinta_controller2_simplified
 
 /*
  * sprinta_controller2_full: SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); sample period 0.0015 s.
- *   cost of _step: 436 arithmetic, 2 cos, 2 sin, 3 sqrt, 41 compare/select/abs
+ *   cost of _step: 418 arithmetic, 2 cos, 2 sin, 3 sqrt, 41 compare/select/abs
  */
 typedef struct {
   double lam[3]; /* 1/s */

@@ -376,7 +376,13 @@ def primitive_definitions(model: Model, include_all: bool = False) -> list[tuple
         su, cu = sp.Symbol(f"su_{a.name}", real=True), sp.Symbol(f"cu_{a.name}", real=True)
         v = it.law.trig_argument(u)
         out += [(su, sp.sin(v)), (cu, sp.cos(v))]
-        forms = it.law.closed_form(su, cu)
+        # the law's auxiliary values (a gimbal drive's 1/(1 + k^2 cos^2 u)) are assignments of their
+        # own, so that their powers are products of one value, not divisions the expansion rebuilds
+        aux = []
+        for j, value in enumerate(it.law.auxiliaries(su, cu)):
+            aux.append(sp.Symbol(f"aux{j}_{a.name}", real=True))
+            out.append((aux[-1], value))
+        forms = it.law.closed_form(su, cu, aux)
         for sym, val in zip((mm.prim.s[i], mm.prim.c[i], mm.prim.r[i], mm.prim.dr[i]), forms):
             if isinstance(sym, sp.Symbol) and sym in used:
                 out.append((sym, val))

@@ -117,8 +117,10 @@ class NewtonEulerModel:
             if law.input_scale != 1.0:
                 u = u * law.input_scale
             su_sym, cu_sym = sp.Symbol("su", real=True), sp.Symbol("cu", real=True)
-            tr = Translator({su_sym: ca.sin(u), cu_sym: ca.cos(u)})
-            si, ci, ri, dri = (tr(sp.sympify(e)) for e in law.closed_form(su_sym, cu_sym))
+            aux_values = law.auxiliaries(su_sym, cu_sym)
+            aux = [sp.Symbol(f"aux{j}", real=True) for j in range(len(aux_values))]
+            tr = Translator({su_sym: ca.sin(u), cu_sym: ca.cos(u)}, list(zip(aux, aux_values)))
+            si, ci, ri, dri = (tr(sp.sympify(e)) for e in law.closed_form(su_sym, cu_sym, aux))
             slide.append(u if self.robot.prismatic[i] else ca.SX(0.0))  # a prismatic joint's position (m)
             s.append(si)
             c.append(ci)

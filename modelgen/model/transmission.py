@@ -79,20 +79,28 @@ class GimbalDrive:
         return (k_turn + 1) * math.pi - base
 
     # symbolic forms ---------------------------------------------------------------------------
-    def closed_form(self, su: Any, cu: Any) -> Any:
+    def auxiliaries(self, su: Any, cu: Any) -> list[Any]:
+        """The one value the closed form is written in: 1/(1 + k^2 cos^2 u) (= cos^2 a below)."""
+        return [1 / (1 + sp.Float(self.k, 17) ** 2 * cu**2)]
+
+    def closed_form(self, su: Any, cu: Any, aux: list[Any] | None = None) -> Any:
         """(sin theta, cos theta, r, r') from sin(u), cos(u) with one sqrt and no atan/tan.
 
         With a = atan(sign k cos u): cos a = 1/sqrt(1 + k^2 cos^2 u) and sin a = sign k cos u cos a.
+        Everything is written in e = 1/(1 + k^2 cos^2 u): cos a = sqrt(e), r and r' are polynomials
+        in e. Given ``aux`` (a symbol standing for :meth:`auxiliaries`), the law costs one division
+        and, where sin or cos theta is used, one square root; dividing by 1 + k^2 cos^2 u, its square
+        and its root separately would cost three divisions (14 Cortex-M4F cycles each, a multiply 1).
         """
         k = sp.Float(self.k, 17)
         so, co = sp.Float(math.sin(self.output_offset), 17), sp.Float(math.cos(self.output_offset), 17)
-        d = 1 + k**2 * cu**2
-        ca = 1 / sp.sqrt(d)
+        e = (aux or self.auxiliaries(su, cu))[0]
+        ca = sp.sqrt(e)
         sa = self.sign * k * cu * ca
         s_theta = so * ca + co * sa
         c_theta = co * ca - so * sa
-        r = -self.sign * k * su / d
-        dr = -self.sign * k * cu * (d + 2 * k**2 * su**2) / d**2
+        r = -self.sign * k * su * e
+        dr = -self.sign * k * cu * (e + 2 * k**2 * su**2 * e**2)
         return s_theta, c_theta, r, dr
 
     def trig_argument(self, u: Any) -> Any:
@@ -124,7 +132,10 @@ class DirectDrive:
     def inverse(self, theta: ArrayLike, what: str = "joint angle") -> Any:
         return np.asarray(theta, dtype=float) - self.output_offset
 
-    def closed_form(self, su: Any, cu: Any) -> Any:
+    def auxiliaries(self, su: Any, cu: Any) -> list[Any]:
+        return []
+
+    def closed_form(self, su: Any, cu: Any, aux: list[Any] | None = None) -> Any:
         so, co = math.sin(self.output_offset), math.cos(self.output_offset)
         if self.output_offset == 0.0:
             return su, cu, sp.Integer(1), sp.Integer(0)
@@ -170,7 +181,10 @@ class LinearDrive:
     def inverse(self, theta: ArrayLike, what: str = "joint angle") -> Any:
         return (np.asarray(theta, dtype=float) - self.output_offset) * self.reduction
 
-    def closed_form(self, su: Any, cu: Any) -> Any:
+    def auxiliaries(self, su: Any, cu: Any) -> list[Any]:
+        return []
+
+    def closed_form(self, su: Any, cu: Any, aux: list[Any] | None = None) -> Any:
         """(sin theta, cos theta, r, r') from the sin and cos of ``trig_argument(u)`` = u / reduction."""
         s, c, _, _ = DirectDrive(self.output_offset).closed_form(su, cu)
         return s, c, self.constant_ratio, sp.Integer(0)
