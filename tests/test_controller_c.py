@@ -34,6 +34,8 @@ def setup(request, tmp_path_factory):
 
 def _struct(manifest_entry, ctype):
     fields = [(p["name"], ctype * p["size"] if p["size"] > 1 else ctype) for p in manifest_entry["parameters"]]
+    if manifest_entry["derived_size"]:
+        fields.append(("derived", ctype * manifest_entry["derived_size"]))
     return type("Params", (ctypes.Structure,), {"_fields_": fields})
 
 
@@ -125,7 +127,10 @@ def test_float_controllers_within_derived_bound(setup):
         c = CController(lib, name, manifest[name], "float")
         p32 = np.array(ctl.parameters, dtype=np.float32).astype(np.float64)
         # the CasADi step and its bound over all the states at once (map: the same kernel per state)
-        step, bound_fn = ctl.step.map(count), rounding_error_bound(ctl.step).map(count)
+        step, bound_fn = (
+            ctl.step.map(count),
+            rounding_error_bound(ctl.step, parameters=ctl.step.index_in("p")).map(count),
+        )
         zz = _state(ctl, z).astype(np.float32).astype(np.float64)
         args = [q, qd, q_d, qd_d, qdd_d, zz]
 
@@ -169,6 +174,15 @@ def test_nonfinite_inputs_give_error_zero_torque_and_keep_state(setup):
                     np.testing.assert_allclose(zn[: len(z)], z.astype(c.dtype), rtol=0)
 
 
+def _set_last(params, entry, value):
+    last = entry["parameters"][-1]
+    field = getattr(params, last["name"])
+    if last["size"] > 1:
+        field[last["size"] - 1] = value
+    else:
+        setattr(params, last["name"], value)
+
+
 def test_check_rejects_a_nonfinite_parameter_and_accepts_init(setup):
     robot, controllers, lib, manifest = setup
     for ctl in controllers:
@@ -176,17 +190,42 @@ def test_check_rejects_a_nonfinite_parameter_and_accepts_init(setup):
         for precision, sfx in (("double", ""), ("float", "_f32")):
             c = CController(lib, name, manifest[name], precision)
             check = getattr(lib, f"{name}_check{sfx}")
-            check.restype = ctypes.c_int
+            prepare = getattr(lib, f"{name}_prepare{sfx}")
+            check.restype = prepare.restype = ctypes.c_int
             assert check(ctypes.byref(c.params)) == 0, name
-            last = manifest[name]["parameters"][-1]
             for bad in (np.nan, np.inf):
                 broken = c.Params.from_buffer_copy(c.params)
-                field = getattr(broken, last["name"])
-                if last["size"] > 1:
-                    field[last["size"] - 1] = bad
-                else:
-                    setattr(broken, last["name"], bad)
-                assert check(ctypes.byref(broken)) == 1, (name, last["name"])
+                _set_last(broken, manifest[name], bad)
+                assert check(ctypes.byref(broken)) == 1, name
+                assert prepare(ctypes.byref(broken)) == 1, name
+
+
+def test_prepare_hoists_what_the_gains_alone_decide_and_check_sees_a_stale_struct(setup):
+    """The step reads the struct's derived values (the zone laws' band reciprocals, the windup
+    limits); a changed gain without _prepare is ERR_STALE_PARAMETERS (3) from _check, and after
+    _prepare the step is the CasADi step at the new gains (the step's own test, 1e-12, above)."""
+    robot, controllers, lib, manifest = setup
+    hoisting = {_cname(robot, ctl): manifest[_cname(robot, ctl)]["derived_size"] for ctl in controllers}
+    if robot.name == "sprinta":  # Controller 2's band reciprocals and windup limits, 10 divisions
+        assert hoisting["sprinta_controller2_full"] >= 10, hoisting
+    vec = [np.ascontiguousarray(x[0]) for x in _inputs(robot, 1, 31)]
+    q, qd, q_d, qd_d, qdd_d, z = vec
+    for ctl in controllers:
+        name = _cname(robot, ctl)
+        entry = manifest[name]
+        c = CController(lib, name, entry, "double")
+        check, prepare = getattr(lib, f"{name}_check"), getattr(lib, f"{name}_prepare")
+        check.restype = prepare.restype = ctypes.c_int
+        p = np.array(ctl.parameters, dtype=float).ravel()
+        p = p * np.linspace(1.1, 1.3, len(p))  # every gain, factor and count, each its own way: still valid
+        ctypes.memmove(ctypes.byref(c.params), p.ctypes.data, p.nbytes)  # the fields, not `derived`
+        assert check(ctypes.byref(c.params)) == (3 if entry["derived_size"] else 0), name
+        assert prepare(ctypes.byref(c.params)) == 0 and check(ctypes.byref(c.params)) == 0, name
+        zs = _state(ctl, z[None, :])[0]
+        status, tau, _ = c.step(zs, q, qd, q_d, qd_d, qdd_d)
+        ref = np.array(ctl.step(q, qd, q_d, qd_d, qdd_d, zs, p)[0]).ravel()
+        assert status == 0
+        np.testing.assert_allclose(tau, ref, rtol=1e-12, atol=1e-12 * max(1.0, np.max(np.abs(ref))))
 
 
 def test_encoder_and_command_helpers(setup):

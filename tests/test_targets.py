@@ -28,8 +28,9 @@ from modelgen.verify.target_budgets import compare_outputs, measure_target
 
 HOOKS = Path(__file__).parent / "data" / "firmware_hooks.c"
 NAMES = list(targets())
-# newlib's double atan2 (fdlibm: error below 1 ulp) against glibc's (correctly rounded here) differ by
-# at most 1 ulp; every other result of every target is bit for bit the host's
+# newlib's atan2 and atan2f (fdlibm: error below 1 ulp) against glibc's differ by at most 1 ulp (the
+# SPRINTA's float joint angles at 1 of 16 inputs, since their closed form takes sqrt(1/d)); every
+# other result of every target is bit for bit the host's
 ATAN2_ULPS = 1
 
 
@@ -151,11 +152,8 @@ def test_every_function_computes_on_the_target_what_the_host_computes(sprinta, t
         assert not c.problems and not c.missing, (c.problems, c.missing)
         outputs = sum(len(f["outputs"]) for f in manifest["functions"]) + len(manifest["controllers"])
         assert c.calls == 16 * outputs and entries > 30
-        if precision == "float":
-            assert c.identical == c.calls, c.differing
-        else:
-            assert {e.rsplit(".", 1)[0] for e in c.differing} <= with_atan2, c.differing
-            assert max(c.max_ulps.values(), default=0) <= ATAN2_ULPS, c.max_ulps
+        assert {e.rsplit(".", 1)[0] for e in c.differing} <= with_atan2, (precision, c.differing)
+        assert max(c.max_ulps.values(), default=0) <= ATAN2_ULPS, (precision, c.max_ulps)
 
 
 def test_the_comparison_sees_a_one_bit_difference(sprinta, tmp_path, monkeypatch):

@@ -13,15 +13,23 @@
  * saturated torque or the next state: an overflow from finite but huge inputs) makes it return
  * PLANAR2_ERR_NONFINITE_RESULT, as the model functions do; either way with zero torque and
  * the state unchanged. Parameters are not re-checked every sample (that was a quarter of a step's
- * Cortex-M4 instructions): `_init` sets finite values and `_check` returns PLANAR2_OK only
- * if every parameter is finite; call it after changing a parameter. Nothing allocates;
- * everything is reentrant (all state is in the caller's structs).
+ * Cortex-M4 instructions), and what the step computes from them alone is computed once:
+ * `_prepare` returns PLANAR2_OK only if every parameter is finite, and then writes the
+ * struct's `derived` values (such as the reciprocals of the zone bands, which the step would
+ * otherwise divide by every sample); `_init` sets the data file's values and prepares them. Call
+ * `_prepare` after changing a parameter: the step reads `derived` as it finds it. `_check`
+ * changes nothing: PLANAR2_OK when every parameter is finite and `derived` is that of the
+ * current parameters, PLANAR2_ERR_STALE_PARAMETERS when a parameter changed since the last
+ * `_prepare`. Nothing allocates; everything is reentrant (all state is in the caller's structs).
  * `_simplified` controllers use the eq. 96 model as feedforward, `_full` ones the full model.
  */
 #ifndef PLANAR2_CONTROLLERS_H
 #define PLANAR2_CONTROLLERS_H
 
 #include "planar2.h"
+
+/* a controller's parameters changed since its _prepare (returned by _check) */
+#define PLANAR2_ERR_STALE_PARAMETERS 3
 
 #ifdef __cplusplus
 extern "C" {
@@ -37,13 +45,15 @@ int planar2_torque_to_command_f32(const float tau[2], int command[2]);
 
 /*
  * planar2_pid: independent-joint PID (eq. 33); sample period 0.0002 s.
- *   cost of _step: 22 arithmetic, 10 compare/select/abs
+ *   cost of _step: 18 arithmetic, 8 compare/select/abs
+ *   cost of _prepare: 4 arithmetic, 2 compare/select/abs (4 derived values)
  */
 typedef struct {
   double kp[2]; /* N m/rad */
   double kd[2]; /* N m s/rad */
   double ki[2]; /* N m/(rad s) */
   double windup[2]; /* N m (bound on |ki z|) */
+  double derived[4]; /* written by _prepare from the fields above; not to be set */
 } planar2_pid_params;
 
 typedef struct {
@@ -51,6 +61,7 @@ typedef struct {
 } planar2_pid_state;
 
 void planar2_pid_init(planar2_pid_params *params);
+int planar2_pid_prepare(planar2_pid_params *params);
 int planar2_pid_check(const planar2_pid_params *params);
 void planar2_pid_reset(planar2_pid_state *state);
 int planar2_pid_step(const planar2_pid_params *params, planar2_pid_state *state,
@@ -61,6 +72,7 @@ typedef struct {
   float kd[2]; /* N m s/rad */
   float ki[2]; /* N m/(rad s) */
   float windup[2]; /* N m (bound on |ki z|) */
+  float derived[4]; /* written by _prepare from the fields above; not to be set */
 } planar2_pid_params_f32;
 
 typedef struct {
@@ -68,6 +80,7 @@ typedef struct {
 } planar2_pid_state_f32;
 
 void planar2_pid_init_f32(planar2_pid_params_f32 *params);
+int planar2_pid_prepare_f32(planar2_pid_params_f32 *params);
 int planar2_pid_check_f32(const planar2_pid_params_f32 *params);
 void planar2_pid_reset_f32(planar2_pid_state_f32 *state);
 int planar2_pid_step_f32(const planar2_pid_params_f32 *params, planar2_pid_state_f32 *state,
@@ -77,6 +90,7 @@ int planar2_pid_step_f32(const planar2_pid_params_f32 *params, planar2_pid_state
 /*
  * planar2_pd_gravity_simplified: PD plus gravity compensation (eq. 34); sample period 0.0002 s.
  *   cost of _step: 20 arithmetic, 2 cos, 2 sin, 4 compare/select/abs
+ *   cost of _prepare: nothing
  */
 typedef struct {
   double kp[2]; /* N m/rad */
@@ -88,6 +102,7 @@ typedef struct {
 } planar2_pd_gravity_simplified_state;
 
 void planar2_pd_gravity_simplified_init(planar2_pd_gravity_simplified_params *params);
+int planar2_pd_gravity_simplified_prepare(planar2_pd_gravity_simplified_params *params);
 int planar2_pd_gravity_simplified_check(const planar2_pd_gravity_simplified_params *params);
 void planar2_pd_gravity_simplified_reset(planar2_pd_gravity_simplified_state *state);
 int planar2_pd_gravity_simplified_step(const planar2_pd_gravity_simplified_params *params, planar2_pd_gravity_simplified_state *state,
@@ -103,6 +118,7 @@ typedef struct {
 } planar2_pd_gravity_simplified_state_f32;
 
 void planar2_pd_gravity_simplified_init_f32(planar2_pd_gravity_simplified_params_f32 *params);
+int planar2_pd_gravity_simplified_prepare_f32(planar2_pd_gravity_simplified_params_f32 *params);
 int planar2_pd_gravity_simplified_check_f32(const planar2_pd_gravity_simplified_params_f32 *params);
 void planar2_pd_gravity_simplified_reset_f32(planar2_pd_gravity_simplified_state_f32 *state);
 int planar2_pd_gravity_simplified_step_f32(const planar2_pd_gravity_simplified_params_f32 *params, planar2_pd_gravity_simplified_state_f32 *state,
@@ -112,6 +128,7 @@ int planar2_pd_gravity_simplified_step_f32(const planar2_pd_gravity_simplified_p
 /*
  * planar2_pd_gravity_full: PD plus gravity compensation (eq. 34); sample period 0.0002 s.
  *   cost of _step: 20 arithmetic, 2 cos, 2 sin, 4 compare/select/abs
+ *   cost of _prepare: nothing
  */
 typedef struct {
   double kp[2]; /* N m/rad */
@@ -123,6 +140,7 @@ typedef struct {
 } planar2_pd_gravity_full_state;
 
 void planar2_pd_gravity_full_init(planar2_pd_gravity_full_params *params);
+int planar2_pd_gravity_full_prepare(planar2_pd_gravity_full_params *params);
 int planar2_pd_gravity_full_check(const planar2_pd_gravity_full_params *params);
 void planar2_pd_gravity_full_reset(planar2_pd_gravity_full_state *state);
 int planar2_pd_gravity_full_step(const planar2_pd_gravity_full_params *params, planar2_pd_gravity_full_state *state,
@@ -138,6 +156,7 @@ typedef struct {
 } planar2_pd_gravity_full_state_f32;
 
 void planar2_pd_gravity_full_init_f32(planar2_pd_gravity_full_params_f32 *params);
+int planar2_pd_gravity_full_prepare_f32(planar2_pd_gravity_full_params_f32 *params);
 int planar2_pd_gravity_full_check_f32(const planar2_pd_gravity_full_params_f32 *params);
 void planar2_pd_gravity_full_reset_f32(planar2_pd_gravity_full_state_f32 *state);
 int planar2_pd_gravity_full_step_f32(const planar2_pd_gravity_full_params_f32 *params, planar2_pd_gravity_full_state_f32 *state,
@@ -146,13 +165,15 @@ int planar2_pd_gravity_full_step_f32(const planar2_pd_gravity_full_params_f32 *p
 
 /*
  * planar2_computed_torque_simplified: computed torque with a PID outer loop (eq. 27, 30); sample period 0.0002 s.
- *   cost of _step: 51 arithmetic, 2 cos, 2 sin, 10 compare/select/abs
+ *   cost of _step: 47 arithmetic, 2 cos, 2 sin, 8 compare/select/abs
+ *   cost of _prepare: 4 arithmetic, 2 compare/select/abs (4 derived values)
  */
 typedef struct {
   double kp[2]; /* N m/rad */
   double kd[2]; /* N m s/rad */
   double ki[2]; /* N m/(rad s) */
   double windup[2]; /* N m (bound on |ki z|) */
+  double derived[4]; /* written by _prepare from the fields above; not to be set */
 } planar2_computed_torque_simplified_params;
 
 typedef struct {
@@ -160,6 +181,7 @@ typedef struct {
 } planar2_computed_torque_simplified_state;
 
 void planar2_computed_torque_simplified_init(planar2_computed_torque_simplified_params *params);
+int planar2_computed_torque_simplified_prepare(planar2_computed_torque_simplified_params *params);
 int planar2_computed_torque_simplified_check(const planar2_computed_torque_simplified_params *params);
 void planar2_computed_torque_simplified_reset(planar2_computed_torque_simplified_state *state);
 int planar2_computed_torque_simplified_step(const planar2_computed_torque_simplified_params *params, planar2_computed_torque_simplified_state *state,
@@ -170,6 +192,7 @@ typedef struct {
   float kd[2]; /* N m s/rad */
   float ki[2]; /* N m/(rad s) */
   float windup[2]; /* N m (bound on |ki z|) */
+  float derived[4]; /* written by _prepare from the fields above; not to be set */
 } planar2_computed_torque_simplified_params_f32;
 
 typedef struct {
@@ -177,6 +200,7 @@ typedef struct {
 } planar2_computed_torque_simplified_state_f32;
 
 void planar2_computed_torque_simplified_init_f32(planar2_computed_torque_simplified_params_f32 *params);
+int planar2_computed_torque_simplified_prepare_f32(planar2_computed_torque_simplified_params_f32 *params);
 int planar2_computed_torque_simplified_check_f32(const planar2_computed_torque_simplified_params_f32 *params);
 void planar2_computed_torque_simplified_reset_f32(planar2_computed_torque_simplified_state_f32 *state);
 int planar2_computed_torque_simplified_step_f32(const planar2_computed_torque_simplified_params_f32 *params, planar2_computed_torque_simplified_state_f32 *state,
@@ -185,13 +209,15 @@ int planar2_computed_torque_simplified_step_f32(const planar2_computed_torque_si
 
 /*
  * planar2_computed_torque_full: computed torque with a PID outer loop (eq. 27, 30); sample period 0.0002 s.
- *   cost of _step: 56 arithmetic, 2 cos, 2 sin, 10 compare/select/abs
+ *   cost of _step: 52 arithmetic, 2 cos, 2 sin, 8 compare/select/abs
+ *   cost of _prepare: 4 arithmetic, 2 compare/select/abs (4 derived values)
  */
 typedef struct {
   double kp[2]; /* N m/rad */
   double kd[2]; /* N m s/rad */
   double ki[2]; /* N m/(rad s) */
   double windup[2]; /* N m (bound on |ki z|) */
+  double derived[4]; /* written by _prepare from the fields above; not to be set */
 } planar2_computed_torque_full_params;
 
 typedef struct {
@@ -199,6 +225,7 @@ typedef struct {
 } planar2_computed_torque_full_state;
 
 void planar2_computed_torque_full_init(planar2_computed_torque_full_params *params);
+int planar2_computed_torque_full_prepare(planar2_computed_torque_full_params *params);
 int planar2_computed_torque_full_check(const planar2_computed_torque_full_params *params);
 void planar2_computed_torque_full_reset(planar2_computed_torque_full_state *state);
 int planar2_computed_torque_full_step(const planar2_computed_torque_full_params *params, planar2_computed_torque_full_state *state,
@@ -209,6 +236,7 @@ typedef struct {
   float kd[2]; /* N m s/rad */
   float ki[2]; /* N m/(rad s) */
   float windup[2]; /* N m (bound on |ki z|) */
+  float derived[4]; /* written by _prepare from the fields above; not to be set */
 } planar2_computed_torque_full_params_f32;
 
 typedef struct {
@@ -216,6 +244,7 @@ typedef struct {
 } planar2_computed_torque_full_state_f32;
 
 void planar2_computed_torque_full_init_f32(planar2_computed_torque_full_params_f32 *params);
+int planar2_computed_torque_full_prepare_f32(planar2_computed_torque_full_params_f32 *params);
 int planar2_computed_torque_full_check_f32(const planar2_computed_torque_full_params_f32 *params);
 void planar2_computed_torque_full_reset_f32(planar2_computed_torque_full_state_f32 *state);
 int planar2_computed_torque_full_step_f32(const planar2_computed_torque_full_params_f32 *params, planar2_computed_torque_full_state_f32 *state,
@@ -225,6 +254,7 @@ int planar2_computed_torque_full_step_f32(const planar2_computed_torque_full_par
 /*
  * planar2_vsc_fixed_simplified: proposed VSC with fixed bounds (eq. 86); sample period 0.0002 s.
  *   cost of _step: 47 arithmetic, 2 cos, 2 sin, 6 compare/select/abs
+ *   cost of _prepare: nothing
  */
 typedef struct {
   double lam[2]; /* 1/s */
@@ -236,6 +266,7 @@ typedef struct {
 } planar2_vsc_fixed_simplified_state;
 
 void planar2_vsc_fixed_simplified_init(planar2_vsc_fixed_simplified_params *params);
+int planar2_vsc_fixed_simplified_prepare(planar2_vsc_fixed_simplified_params *params);
 int planar2_vsc_fixed_simplified_check(const planar2_vsc_fixed_simplified_params *params);
 void planar2_vsc_fixed_simplified_reset(planar2_vsc_fixed_simplified_state *state);
 int planar2_vsc_fixed_simplified_step(const planar2_vsc_fixed_simplified_params *params, planar2_vsc_fixed_simplified_state *state,
@@ -251,6 +282,7 @@ typedef struct {
 } planar2_vsc_fixed_simplified_state_f32;
 
 void planar2_vsc_fixed_simplified_init_f32(planar2_vsc_fixed_simplified_params_f32 *params);
+int planar2_vsc_fixed_simplified_prepare_f32(planar2_vsc_fixed_simplified_params_f32 *params);
 int planar2_vsc_fixed_simplified_check_f32(const planar2_vsc_fixed_simplified_params_f32 *params);
 void planar2_vsc_fixed_simplified_reset_f32(planar2_vsc_fixed_simplified_state_f32 *state);
 int planar2_vsc_fixed_simplified_step_f32(const planar2_vsc_fixed_simplified_params_f32 *params, planar2_vsc_fixed_simplified_state_f32 *state,
@@ -260,6 +292,7 @@ int planar2_vsc_fixed_simplified_step_f32(const planar2_vsc_fixed_simplified_par
 /*
  * planar2_vsc_fixed_full: proposed VSC with fixed bounds (eq. 86); sample period 0.0002 s.
  *   cost of _step: 52 arithmetic, 2 cos, 2 sin, 6 compare/select/abs
+ *   cost of _prepare: nothing
  */
 typedef struct {
   double lam[2]; /* 1/s */
@@ -271,6 +304,7 @@ typedef struct {
 } planar2_vsc_fixed_full_state;
 
 void planar2_vsc_fixed_full_init(planar2_vsc_fixed_full_params *params);
+int planar2_vsc_fixed_full_prepare(planar2_vsc_fixed_full_params *params);
 int planar2_vsc_fixed_full_check(const planar2_vsc_fixed_full_params *params);
 void planar2_vsc_fixed_full_reset(planar2_vsc_fixed_full_state *state);
 int planar2_vsc_fixed_full_step(const planar2_vsc_fixed_full_params *params, planar2_vsc_fixed_full_state *state,
@@ -286,6 +320,7 @@ typedef struct {
 } planar2_vsc_fixed_full_state_f32;
 
 void planar2_vsc_fixed_full_init_f32(planar2_vsc_fixed_full_params_f32 *params);
+int planar2_vsc_fixed_full_prepare_f32(planar2_vsc_fixed_full_params_f32 *params);
 int planar2_vsc_fixed_full_check_f32(const planar2_vsc_fixed_full_params_f32 *params);
 void planar2_vsc_fixed_full_reset_f32(planar2_vsc_fixed_full_state_f32 *state);
 int planar2_vsc_fixed_full_step_f32(const planar2_vsc_fixed_full_params_f32 *params, planar2_vsc_fixed_full_state_f32 *state,
@@ -295,11 +330,13 @@ int planar2_vsc_fixed_full_step_f32(const planar2_vsc_fixed_full_params_f32 *par
 /*
  * planar2_slotine_boundary_simplified: Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); sample period 0.0002 s.
  *   cost of _step: 49 arithmetic, 2 cos, 2 sin, 8 compare/select/abs
+ *   cost of _prepare: 2 arithmetic (2 derived values)
  */
 typedef struct {
   double lam[2]; /* 1/s */
   double k[2]; /* N m */
   double phi[2]; /* rad/s (boundary layer) */
+  double derived[2]; /* written by _prepare from the fields above; not to be set */
 } planar2_slotine_boundary_simplified_params;
 
 typedef struct {
@@ -307,6 +344,7 @@ typedef struct {
 } planar2_slotine_boundary_simplified_state;
 
 void planar2_slotine_boundary_simplified_init(planar2_slotine_boundary_simplified_params *params);
+int planar2_slotine_boundary_simplified_prepare(planar2_slotine_boundary_simplified_params *params);
 int planar2_slotine_boundary_simplified_check(const planar2_slotine_boundary_simplified_params *params);
 void planar2_slotine_boundary_simplified_reset(planar2_slotine_boundary_simplified_state *state);
 int planar2_slotine_boundary_simplified_step(const planar2_slotine_boundary_simplified_params *params, planar2_slotine_boundary_simplified_state *state,
@@ -316,6 +354,7 @@ typedef struct {
   float lam[2]; /* 1/s */
   float k[2]; /* N m */
   float phi[2]; /* rad/s (boundary layer) */
+  float derived[2]; /* written by _prepare from the fields above; not to be set */
 } planar2_slotine_boundary_simplified_params_f32;
 
 typedef struct {
@@ -323,6 +362,7 @@ typedef struct {
 } planar2_slotine_boundary_simplified_state_f32;
 
 void planar2_slotine_boundary_simplified_init_f32(planar2_slotine_boundary_simplified_params_f32 *params);
+int planar2_slotine_boundary_simplified_prepare_f32(planar2_slotine_boundary_simplified_params_f32 *params);
 int planar2_slotine_boundary_simplified_check_f32(const planar2_slotine_boundary_simplified_params_f32 *params);
 void planar2_slotine_boundary_simplified_reset_f32(planar2_slotine_boundary_simplified_state_f32 *state);
 int planar2_slotine_boundary_simplified_step_f32(const planar2_slotine_boundary_simplified_params_f32 *params, planar2_slotine_boundary_simplified_state_f32 *state,
@@ -332,11 +372,13 @@ int planar2_slotine_boundary_simplified_step_f32(const planar2_slotine_boundary_
 /*
  * planar2_slotine_boundary_full: Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); sample period 0.0002 s.
  *   cost of _step: 54 arithmetic, 2 cos, 2 sin, 8 compare/select/abs
+ *   cost of _prepare: 2 arithmetic (2 derived values)
  */
 typedef struct {
   double lam[2]; /* 1/s */
   double k[2]; /* N m */
   double phi[2]; /* rad/s (boundary layer) */
+  double derived[2]; /* written by _prepare from the fields above; not to be set */
 } planar2_slotine_boundary_full_params;
 
 typedef struct {
@@ -344,6 +386,7 @@ typedef struct {
 } planar2_slotine_boundary_full_state;
 
 void planar2_slotine_boundary_full_init(planar2_slotine_boundary_full_params *params);
+int planar2_slotine_boundary_full_prepare(planar2_slotine_boundary_full_params *params);
 int planar2_slotine_boundary_full_check(const planar2_slotine_boundary_full_params *params);
 void planar2_slotine_boundary_full_reset(planar2_slotine_boundary_full_state *state);
 int planar2_slotine_boundary_full_step(const planar2_slotine_boundary_full_params *params, planar2_slotine_boundary_full_state *state,
@@ -353,6 +396,7 @@ typedef struct {
   float lam[2]; /* 1/s */
   float k[2]; /* N m */
   float phi[2]; /* rad/s (boundary layer) */
+  float derived[2]; /* written by _prepare from the fields above; not to be set */
 } planar2_slotine_boundary_full_params_f32;
 
 typedef struct {
@@ -360,6 +404,7 @@ typedef struct {
 } planar2_slotine_boundary_full_state_f32;
 
 void planar2_slotine_boundary_full_init_f32(planar2_slotine_boundary_full_params_f32 *params);
+int planar2_slotine_boundary_full_prepare_f32(planar2_slotine_boundary_full_params_f32 *params);
 int planar2_slotine_boundary_full_check_f32(const planar2_slotine_boundary_full_params_f32 *params);
 void planar2_slotine_boundary_full_reset_f32(planar2_slotine_boundary_full_state_f32 *state);
 int planar2_slotine_boundary_full_step_f32(const planar2_slotine_boundary_full_params_f32 *params, planar2_slotine_boundary_full_state_f32 *state,
@@ -369,12 +414,14 @@ int planar2_slotine_boundary_full_step_f32(const planar2_slotine_boundary_full_p
 /*
  * planar2_slotine_yeung_simplified: Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); sample period 0.0002 s.
  *   cost of _step: 53 arithmetic, 2 cos, 2 sin, 10 compare/select/abs
+ *   cost of _prepare: 2 arithmetic (2 derived values)
  */
 typedef struct {
   double lam[2]; /* 1/s */
   double k[2]; /* N m */
   double a[2]; /* rad/s */
   double b[2]; /* 1/s */
+  double derived[2]; /* written by _prepare from the fields above; not to be set */
 } planar2_slotine_yeung_simplified_params;
 
 typedef struct {
@@ -382,6 +429,7 @@ typedef struct {
 } planar2_slotine_yeung_simplified_state;
 
 void planar2_slotine_yeung_simplified_init(planar2_slotine_yeung_simplified_params *params);
+int planar2_slotine_yeung_simplified_prepare(planar2_slotine_yeung_simplified_params *params);
 int planar2_slotine_yeung_simplified_check(const planar2_slotine_yeung_simplified_params *params);
 void planar2_slotine_yeung_simplified_reset(planar2_slotine_yeung_simplified_state *state);
 int planar2_slotine_yeung_simplified_step(const planar2_slotine_yeung_simplified_params *params, planar2_slotine_yeung_simplified_state *state,
@@ -392,6 +440,7 @@ typedef struct {
   float k[2]; /* N m */
   float a[2]; /* rad/s */
   float b[2]; /* 1/s */
+  float derived[2]; /* written by _prepare from the fields above; not to be set */
 } planar2_slotine_yeung_simplified_params_f32;
 
 typedef struct {
@@ -399,6 +448,7 @@ typedef struct {
 } planar2_slotine_yeung_simplified_state_f32;
 
 void planar2_slotine_yeung_simplified_init_f32(planar2_slotine_yeung_simplified_params_f32 *params);
+int planar2_slotine_yeung_simplified_prepare_f32(planar2_slotine_yeung_simplified_params_f32 *params);
 int planar2_slotine_yeung_simplified_check_f32(const planar2_slotine_yeung_simplified_params_f32 *params);
 void planar2_slotine_yeung_simplified_reset_f32(planar2_slotine_yeung_simplified_state_f32 *state);
 int planar2_slotine_yeung_simplified_step_f32(const planar2_slotine_yeung_simplified_params_f32 *params, planar2_slotine_yeung_simplified_state_f32 *state,
@@ -408,12 +458,14 @@ int planar2_slotine_yeung_simplified_step_f32(const planar2_slotine_yeung_simpli
 /*
  * planar2_slotine_yeung_full: Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); sample period 0.0002 s.
  *   cost of _step: 58 arithmetic, 2 cos, 2 sin, 10 compare/select/abs
+ *   cost of _prepare: 2 arithmetic (2 derived values)
  */
 typedef struct {
   double lam[2]; /* 1/s */
   double k[2]; /* N m */
   double a[2]; /* rad/s */
   double b[2]; /* 1/s */
+  double derived[2]; /* written by _prepare from the fields above; not to be set */
 } planar2_slotine_yeung_full_params;
 
 typedef struct {
@@ -421,6 +473,7 @@ typedef struct {
 } planar2_slotine_yeung_full_state;
 
 void planar2_slotine_yeung_full_init(planar2_slotine_yeung_full_params *params);
+int planar2_slotine_yeung_full_prepare(planar2_slotine_yeung_full_params *params);
 int planar2_slotine_yeung_full_check(const planar2_slotine_yeung_full_params *params);
 void planar2_slotine_yeung_full_reset(planar2_slotine_yeung_full_state *state);
 int planar2_slotine_yeung_full_step(const planar2_slotine_yeung_full_params *params, planar2_slotine_yeung_full_state *state,
@@ -431,6 +484,7 @@ typedef struct {
   float k[2]; /* N m */
   float a[2]; /* rad/s */
   float b[2]; /* 1/s */
+  float derived[2]; /* written by _prepare from the fields above; not to be set */
 } planar2_slotine_yeung_full_params_f32;
 
 typedef struct {
@@ -438,6 +492,7 @@ typedef struct {
 } planar2_slotine_yeung_full_state_f32;
 
 void planar2_slotine_yeung_full_init_f32(planar2_slotine_yeung_full_params_f32 *params);
+int planar2_slotine_yeung_full_prepare_f32(planar2_slotine_yeung_full_params_f32 *params);
 int planar2_slotine_yeung_full_check_f32(const planar2_slotine_yeung_full_params_f32 *params);
 void planar2_slotine_yeung_full_reset_f32(planar2_slotine_yeung_full_state_f32 *state);
 int planar2_slotine_yeung_full_step_f32(const planar2_slotine_yeung_full_params_f32 *params, planar2_slotine_yeung_full_state_f32 *state,
@@ -446,12 +501,14 @@ int planar2_slotine_yeung_full_step_f32(const planar2_slotine_yeung_full_params_
 
 /*
  * planar2_adaptive_simplified: adaptive controller (eq. 35-38, Slotine-Li form); sample period 0.0002 s.
- *   cost of _step: 72 arithmetic, 2 cos, 2 sin, 4 compare/select/abs
+ *   cost of _step: 66 arithmetic, 2 cos, 2 sin, 4 compare/select/abs
+ *   cost of _prepare: 6 arithmetic (6 derived values)
  */
 typedef struct {
   double lam[2]; /* 1/s */
   double kr[2]; /* N m s/rad */
   double gamma; /* 1/s (relative adaptation rate) */
+  double derived[6]; /* written by _prepare from the fields above; not to be set */
 } planar2_adaptive_simplified_params;
 
 typedef struct {
@@ -459,6 +516,7 @@ typedef struct {
 } planar2_adaptive_simplified_state;
 
 void planar2_adaptive_simplified_init(planar2_adaptive_simplified_params *params);
+int planar2_adaptive_simplified_prepare(planar2_adaptive_simplified_params *params);
 int planar2_adaptive_simplified_check(const planar2_adaptive_simplified_params *params);
 void planar2_adaptive_simplified_reset(planar2_adaptive_simplified_state *state);
 int planar2_adaptive_simplified_step(const planar2_adaptive_simplified_params *params, planar2_adaptive_simplified_state *state,
@@ -468,6 +526,7 @@ typedef struct {
   float lam[2]; /* 1/s */
   float kr[2]; /* N m s/rad */
   float gamma; /* 1/s (relative adaptation rate) */
+  float derived[6]; /* written by _prepare from the fields above; not to be set */
 } planar2_adaptive_simplified_params_f32;
 
 typedef struct {
@@ -475,6 +534,7 @@ typedef struct {
 } planar2_adaptive_simplified_state_f32;
 
 void planar2_adaptive_simplified_init_f32(planar2_adaptive_simplified_params_f32 *params);
+int planar2_adaptive_simplified_prepare_f32(planar2_adaptive_simplified_params_f32 *params);
 int planar2_adaptive_simplified_check_f32(const planar2_adaptive_simplified_params_f32 *params);
 void planar2_adaptive_simplified_reset_f32(planar2_adaptive_simplified_state_f32 *state);
 int planar2_adaptive_simplified_step_f32(const planar2_adaptive_simplified_params_f32 *params, planar2_adaptive_simplified_state_f32 *state,
@@ -483,12 +543,14 @@ int planar2_adaptive_simplified_step_f32(const planar2_adaptive_simplified_param
 
 /*
  * planar2_adaptive_full: adaptive controller (eq. 35-38, Slotine-Li form); sample period 0.0002 s.
- *   cost of _step: 115 arithmetic, 2 cos, 2 sin, 4 compare/select/abs
+ *   cost of _step: 110 arithmetic, 2 cos, 2 sin, 4 compare/select/abs
+ *   cost of _prepare: 5 arithmetic (5 derived values)
  */
 typedef struct {
   double lam[2]; /* 1/s */
   double kr[2]; /* N m s/rad */
   double gamma; /* 1/s (relative adaptation rate) */
+  double derived[5]; /* written by _prepare from the fields above; not to be set */
 } planar2_adaptive_full_params;
 
 typedef struct {
@@ -496,6 +558,7 @@ typedef struct {
 } planar2_adaptive_full_state;
 
 void planar2_adaptive_full_init(planar2_adaptive_full_params *params);
+int planar2_adaptive_full_prepare(planar2_adaptive_full_params *params);
 int planar2_adaptive_full_check(const planar2_adaptive_full_params *params);
 void planar2_adaptive_full_reset(planar2_adaptive_full_state *state);
 int planar2_adaptive_full_step(const planar2_adaptive_full_params *params, planar2_adaptive_full_state *state,
@@ -505,6 +568,7 @@ typedef struct {
   float lam[2]; /* 1/s */
   float kr[2]; /* N m s/rad */
   float gamma; /* 1/s (relative adaptation rate) */
+  float derived[5]; /* written by _prepare from the fields above; not to be set */
 } planar2_adaptive_full_params_f32;
 
 typedef struct {
@@ -512,6 +576,7 @@ typedef struct {
 } planar2_adaptive_full_state_f32;
 
 void planar2_adaptive_full_init_f32(planar2_adaptive_full_params_f32 *params);
+int planar2_adaptive_full_prepare_f32(planar2_adaptive_full_params_f32 *params);
 int planar2_adaptive_full_check_f32(const planar2_adaptive_full_params_f32 *params);
 void planar2_adaptive_full_reset_f32(planar2_adaptive_full_state_f32 *state);
 int planar2_adaptive_full_step_f32(const planar2_adaptive_full_params_f32 *params, planar2_adaptive_full_state_f32 *state,
@@ -521,6 +586,7 @@ int planar2_adaptive_full_step_f32(const planar2_adaptive_full_params_f32 *param
 /*
  * planar2_vsc_indexed_simplified: proposed VSC with error-indexed bounds (eq. 92-93); sample period 0.0002 s.
  *   cost of _step: 53 arithmetic, 2 cos, 2 sin, 10 compare/select/abs
+ *   cost of _prepare: nothing
  */
 typedef struct {
   double lam[2]; /* 1/s */
@@ -533,6 +599,7 @@ typedef struct {
 } planar2_vsc_indexed_simplified_state;
 
 void planar2_vsc_indexed_simplified_init(planar2_vsc_indexed_simplified_params *params);
+int planar2_vsc_indexed_simplified_prepare(planar2_vsc_indexed_simplified_params *params);
 int planar2_vsc_indexed_simplified_check(const planar2_vsc_indexed_simplified_params *params);
 void planar2_vsc_indexed_simplified_reset(planar2_vsc_indexed_simplified_state *state);
 int planar2_vsc_indexed_simplified_step(const planar2_vsc_indexed_simplified_params *params, planar2_vsc_indexed_simplified_state *state,
@@ -549,6 +616,7 @@ typedef struct {
 } planar2_vsc_indexed_simplified_state_f32;
 
 void planar2_vsc_indexed_simplified_init_f32(planar2_vsc_indexed_simplified_params_f32 *params);
+int planar2_vsc_indexed_simplified_prepare_f32(planar2_vsc_indexed_simplified_params_f32 *params);
 int planar2_vsc_indexed_simplified_check_f32(const planar2_vsc_indexed_simplified_params_f32 *params);
 void planar2_vsc_indexed_simplified_reset_f32(planar2_vsc_indexed_simplified_state_f32 *state);
 int planar2_vsc_indexed_simplified_step_f32(const planar2_vsc_indexed_simplified_params_f32 *params, planar2_vsc_indexed_simplified_state_f32 *state,
@@ -558,6 +626,7 @@ int planar2_vsc_indexed_simplified_step_f32(const planar2_vsc_indexed_simplified
 /*
  * planar2_vsc_indexed_full: proposed VSC with error-indexed bounds (eq. 92-93); sample period 0.0002 s.
  *   cost of _step: 58 arithmetic, 2 cos, 2 sin, 10 compare/select/abs
+ *   cost of _prepare: nothing
  */
 typedef struct {
   double lam[2]; /* 1/s */
@@ -570,6 +639,7 @@ typedef struct {
 } planar2_vsc_indexed_full_state;
 
 void planar2_vsc_indexed_full_init(planar2_vsc_indexed_full_params *params);
+int planar2_vsc_indexed_full_prepare(planar2_vsc_indexed_full_params *params);
 int planar2_vsc_indexed_full_check(const planar2_vsc_indexed_full_params *params);
 void planar2_vsc_indexed_full_reset(planar2_vsc_indexed_full_state *state);
 int planar2_vsc_indexed_full_step(const planar2_vsc_indexed_full_params *params, planar2_vsc_indexed_full_state *state,
@@ -586,6 +656,7 @@ typedef struct {
 } planar2_vsc_indexed_full_state_f32;
 
 void planar2_vsc_indexed_full_init_f32(planar2_vsc_indexed_full_params_f32 *params);
+int planar2_vsc_indexed_full_prepare_f32(planar2_vsc_indexed_full_params_f32 *params);
 int planar2_vsc_indexed_full_check_f32(const planar2_vsc_indexed_full_params_f32 *params);
 void planar2_vsc_indexed_full_reset_f32(planar2_vsc_indexed_full_state_f32 *state);
 int planar2_vsc_indexed_full_step_f32(const planar2_vsc_indexed_full_params_f32 *params, planar2_vsc_indexed_full_state_f32 *state,
@@ -594,7 +665,8 @@ int planar2_vsc_indexed_full_step_f32(const planar2_vsc_indexed_full_params_f32 
 
 /*
  * planar2_vsc_integral_simplified: proposed VSC with error-indexed bounds and integral action (eq. 95); sample period 0.0002 s.
- *   cost of _step: 65 arithmetic, 2 cos, 2 sin, 16 compare/select/abs
+ *   cost of _step: 61 arithmetic, 2 cos, 2 sin, 14 compare/select/abs
+ *   cost of _prepare: 4 arithmetic, 2 compare/select/abs (4 derived values)
  */
 typedef struct {
   double lam[2]; /* 1/s */
@@ -602,6 +674,7 @@ typedef struct {
   double k2[2]; /* N m s/rad */
   double ki[2]; /* N m/(rad s) */
   double windup[2]; /* N m (bound on |ki z|) */
+  double derived[4]; /* written by _prepare from the fields above; not to be set */
 } planar2_vsc_integral_simplified_params;
 
 typedef struct {
@@ -609,6 +682,7 @@ typedef struct {
 } planar2_vsc_integral_simplified_state;
 
 void planar2_vsc_integral_simplified_init(planar2_vsc_integral_simplified_params *params);
+int planar2_vsc_integral_simplified_prepare(planar2_vsc_integral_simplified_params *params);
 int planar2_vsc_integral_simplified_check(const planar2_vsc_integral_simplified_params *params);
 void planar2_vsc_integral_simplified_reset(planar2_vsc_integral_simplified_state *state);
 int planar2_vsc_integral_simplified_step(const planar2_vsc_integral_simplified_params *params, planar2_vsc_integral_simplified_state *state,
@@ -620,6 +694,7 @@ typedef struct {
   float k2[2]; /* N m s/rad */
   float ki[2]; /* N m/(rad s) */
   float windup[2]; /* N m (bound on |ki z|) */
+  float derived[4]; /* written by _prepare from the fields above; not to be set */
 } planar2_vsc_integral_simplified_params_f32;
 
 typedef struct {
@@ -627,6 +702,7 @@ typedef struct {
 } planar2_vsc_integral_simplified_state_f32;
 
 void planar2_vsc_integral_simplified_init_f32(planar2_vsc_integral_simplified_params_f32 *params);
+int planar2_vsc_integral_simplified_prepare_f32(planar2_vsc_integral_simplified_params_f32 *params);
 int planar2_vsc_integral_simplified_check_f32(const planar2_vsc_integral_simplified_params_f32 *params);
 void planar2_vsc_integral_simplified_reset_f32(planar2_vsc_integral_simplified_state_f32 *state);
 int planar2_vsc_integral_simplified_step_f32(const planar2_vsc_integral_simplified_params_f32 *params, planar2_vsc_integral_simplified_state_f32 *state,
@@ -635,7 +711,8 @@ int planar2_vsc_integral_simplified_step_f32(const planar2_vsc_integral_simplifi
 
 /*
  * planar2_vsc_integral_full: proposed VSC with error-indexed bounds and integral action (eq. 95); sample period 0.0002 s.
- *   cost of _step: 70 arithmetic, 2 cos, 2 sin, 16 compare/select/abs
+ *   cost of _step: 66 arithmetic, 2 cos, 2 sin, 14 compare/select/abs
+ *   cost of _prepare: 4 arithmetic, 2 compare/select/abs (4 derived values)
  */
 typedef struct {
   double lam[2]; /* 1/s */
@@ -643,6 +720,7 @@ typedef struct {
   double k2[2]; /* N m s/rad */
   double ki[2]; /* N m/(rad s) */
   double windup[2]; /* N m (bound on |ki z|) */
+  double derived[4]; /* written by _prepare from the fields above; not to be set */
 } planar2_vsc_integral_full_params;
 
 typedef struct {
@@ -650,6 +728,7 @@ typedef struct {
 } planar2_vsc_integral_full_state;
 
 void planar2_vsc_integral_full_init(planar2_vsc_integral_full_params *params);
+int planar2_vsc_integral_full_prepare(planar2_vsc_integral_full_params *params);
 int planar2_vsc_integral_full_check(const planar2_vsc_integral_full_params *params);
 void planar2_vsc_integral_full_reset(planar2_vsc_integral_full_state *state);
 int planar2_vsc_integral_full_step(const planar2_vsc_integral_full_params *params, planar2_vsc_integral_full_state *state,
@@ -661,6 +740,7 @@ typedef struct {
   float k2[2]; /* N m s/rad */
   float ki[2]; /* N m/(rad s) */
   float windup[2]; /* N m (bound on |ki z|) */
+  float derived[4]; /* written by _prepare from the fields above; not to be set */
 } planar2_vsc_integral_full_params_f32;
 
 typedef struct {
@@ -668,6 +748,7 @@ typedef struct {
 } planar2_vsc_integral_full_state_f32;
 
 void planar2_vsc_integral_full_init_f32(planar2_vsc_integral_full_params_f32 *params);
+int planar2_vsc_integral_full_prepare_f32(planar2_vsc_integral_full_params_f32 *params);
 int planar2_vsc_integral_full_check_f32(const planar2_vsc_integral_full_params_f32 *params);
 void planar2_vsc_integral_full_reset_f32(planar2_vsc_integral_full_state_f32 *state);
 int planar2_vsc_integral_full_step_f32(const planar2_vsc_integral_full_params_f32 *params, planar2_vsc_integral_full_state_f32 *state,

@@ -13,15 +13,23 @@
  * saturated torque or the next state: an overflow from finite but huge inputs) makes it return
  * SPRINTA_ERR_NONFINITE_RESULT, as the model functions do; either way with zero torque and
  * the state unchanged. Parameters are not re-checked every sample (that was a quarter of a step's
- * Cortex-M4 instructions): `_init` sets finite values and `_check` returns SPRINTA_OK only
- * if every parameter is finite; call it after changing a parameter. Nothing allocates;
- * everything is reentrant (all state is in the caller's structs).
+ * Cortex-M4 instructions), and what the step computes from them alone is computed once:
+ * `_prepare` returns SPRINTA_OK only if every parameter is finite, and then writes the
+ * struct's `derived` values (such as the reciprocals of the zone bands, which the step would
+ * otherwise divide by every sample); `_init` sets the data file's values and prepares them. Call
+ * `_prepare` after changing a parameter: the step reads `derived` as it finds it. `_check`
+ * changes nothing: SPRINTA_OK when every parameter is finite and `derived` is that of the
+ * current parameters, SPRINTA_ERR_STALE_PARAMETERS when a parameter changed since the last
+ * `_prepare`. Nothing allocates; everything is reentrant (all state is in the caller's structs).
  * `_simplified` controllers use the eq. 96 model as feedforward, `_full` ones the full model.
  */
 #ifndef SPRINTA_CONTROLLERS_H
 #define SPRINTA_CONTROLLERS_H
 
 #include "sprinta.h"
+
+/* a controller's parameters changed since its _prepare (returned by _check) */
+#define SPRINTA_ERR_STALE_PARAMETERS 3
 
 #ifdef __cplusplus
 extern "C" {
@@ -37,13 +45,15 @@ int sprinta_torque_to_command_f32(const float tau[3], int command[3]);
 
 /*
  * sprinta_pid: independent-joint PID (eq. 33), 1 ms sampling; sample period 0.001 s.
- *   cost of _step: 33 arithmetic, 15 compare/select/abs
+ *   cost of _step: 27 arithmetic, 12 compare/select/abs
+ *   cost of _prepare: 6 arithmetic, 3 compare/select/abs (6 derived values)
  */
 typedef struct {
   double kp[3]; /* N m/rad */
   double kd[3]; /* N m s/rad */
   double ki[3]; /* N m/(rad s) */
   double windup[3]; /* N m (bound on |ki z|) */
+  double derived[6]; /* written by _prepare from the fields above; not to be set */
 } sprinta_pid_params;
 
 typedef struct {
@@ -51,6 +61,7 @@ typedef struct {
 } sprinta_pid_state;
 
 void sprinta_pid_init(sprinta_pid_params *params);
+int sprinta_pid_prepare(sprinta_pid_params *params);
 int sprinta_pid_check(const sprinta_pid_params *params);
 void sprinta_pid_reset(sprinta_pid_state *state);
 int sprinta_pid_step(const sprinta_pid_params *params, sprinta_pid_state *state,
@@ -61,6 +72,7 @@ typedef struct {
   float kd[3]; /* N m s/rad */
   float ki[3]; /* N m/(rad s) */
   float windup[3]; /* N m (bound on |ki z|) */
+  float derived[6]; /* written by _prepare from the fields above; not to be set */
 } sprinta_pid_params_f32;
 
 typedef struct {
@@ -68,6 +80,7 @@ typedef struct {
 } sprinta_pid_state_f32;
 
 void sprinta_pid_init_f32(sprinta_pid_params_f32 *params);
+int sprinta_pid_prepare_f32(sprinta_pid_params_f32 *params);
 int sprinta_pid_check_f32(const sprinta_pid_params_f32 *params);
 void sprinta_pid_reset_f32(sprinta_pid_state_f32 *state);
 int sprinta_pid_step_f32(const sprinta_pid_params_f32 *params, sprinta_pid_state_f32 *state,
@@ -77,6 +90,7 @@ int sprinta_pid_step_f32(const sprinta_pid_params_f32 *params, sprinta_pid_state
 /*
  * sprinta_pd_gravity_simplified: PD plus gravity compensation (eq. 34); sample period 0.001 s.
  *   cost of _step: 53 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
+ *   cost of _prepare: nothing
  */
 typedef struct {
   double kp[3]; /* N m/rad */
@@ -88,6 +102,7 @@ typedef struct {
 } sprinta_pd_gravity_simplified_state;
 
 void sprinta_pd_gravity_simplified_init(sprinta_pd_gravity_simplified_params *params);
+int sprinta_pd_gravity_simplified_prepare(sprinta_pd_gravity_simplified_params *params);
 int sprinta_pd_gravity_simplified_check(const sprinta_pd_gravity_simplified_params *params);
 void sprinta_pd_gravity_simplified_reset(sprinta_pd_gravity_simplified_state *state);
 int sprinta_pd_gravity_simplified_step(const sprinta_pd_gravity_simplified_params *params, sprinta_pd_gravity_simplified_state *state,
@@ -103,6 +118,7 @@ typedef struct {
 } sprinta_pd_gravity_simplified_state_f32;
 
 void sprinta_pd_gravity_simplified_init_f32(sprinta_pd_gravity_simplified_params_f32 *params);
+int sprinta_pd_gravity_simplified_prepare_f32(sprinta_pd_gravity_simplified_params_f32 *params);
 int sprinta_pd_gravity_simplified_check_f32(const sprinta_pd_gravity_simplified_params_f32 *params);
 void sprinta_pd_gravity_simplified_reset_f32(sprinta_pd_gravity_simplified_state_f32 *state);
 int sprinta_pd_gravity_simplified_step_f32(const sprinta_pd_gravity_simplified_params_f32 *params, sprinta_pd_gravity_simplified_state_f32 *state,
@@ -112,6 +128,7 @@ int sprinta_pd_gravity_simplified_step_f32(const sprinta_pd_gravity_simplified_p
 /*
  * sprinta_pd_gravity_full: PD plus gravity compensation (eq. 34); sample period 0.001 s.
  *   cost of _step: 53 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
+ *   cost of _prepare: nothing
  */
 typedef struct {
   double kp[3]; /* N m/rad */
@@ -123,6 +140,7 @@ typedef struct {
 } sprinta_pd_gravity_full_state;
 
 void sprinta_pd_gravity_full_init(sprinta_pd_gravity_full_params *params);
+int sprinta_pd_gravity_full_prepare(sprinta_pd_gravity_full_params *params);
 int sprinta_pd_gravity_full_check(const sprinta_pd_gravity_full_params *params);
 void sprinta_pd_gravity_full_reset(sprinta_pd_gravity_full_state *state);
 int sprinta_pd_gravity_full_step(const sprinta_pd_gravity_full_params *params, sprinta_pd_gravity_full_state *state,
@@ -138,6 +156,7 @@ typedef struct {
 } sprinta_pd_gravity_full_state_f32;
 
 void sprinta_pd_gravity_full_init_f32(sprinta_pd_gravity_full_params_f32 *params);
+int sprinta_pd_gravity_full_prepare_f32(sprinta_pd_gravity_full_params_f32 *params);
 int sprinta_pd_gravity_full_check_f32(const sprinta_pd_gravity_full_params_f32 *params);
 void sprinta_pd_gravity_full_reset_f32(sprinta_pd_gravity_full_state_f32 *state);
 int sprinta_pd_gravity_full_step_f32(const sprinta_pd_gravity_full_params_f32 *params, sprinta_pd_gravity_full_state_f32 *state,
@@ -146,13 +165,15 @@ int sprinta_pd_gravity_full_step_f32(const sprinta_pd_gravity_full_params_f32 *p
 
 /*
  * sprinta_computed_torque_simplified: computed torque with a PID outer loop (eq. 27, 30); sample period 0.0015 s.
- *   cost of _step: 96 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _step: 90 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs
+ *   cost of _prepare: 6 arithmetic, 3 compare/select/abs (6 derived values)
  */
 typedef struct {
   double kp[3]; /* N m/rad */
   double kd[3]; /* N m s/rad */
   double ki[3]; /* N m/(rad s) */
   double windup[3]; /* N m (bound on |ki z|) */
+  double derived[6]; /* written by _prepare from the fields above; not to be set */
 } sprinta_computed_torque_simplified_params;
 
 typedef struct {
@@ -160,6 +181,7 @@ typedef struct {
 } sprinta_computed_torque_simplified_state;
 
 void sprinta_computed_torque_simplified_init(sprinta_computed_torque_simplified_params *params);
+int sprinta_computed_torque_simplified_prepare(sprinta_computed_torque_simplified_params *params);
 int sprinta_computed_torque_simplified_check(const sprinta_computed_torque_simplified_params *params);
 void sprinta_computed_torque_simplified_reset(sprinta_computed_torque_simplified_state *state);
 int sprinta_computed_torque_simplified_step(const sprinta_computed_torque_simplified_params *params, sprinta_computed_torque_simplified_state *state,
@@ -170,6 +192,7 @@ typedef struct {
   float kd[3]; /* N m s/rad */
   float ki[3]; /* N m/(rad s) */
   float windup[3]; /* N m (bound on |ki z|) */
+  float derived[6]; /* written by _prepare from the fields above; not to be set */
 } sprinta_computed_torque_simplified_params_f32;
 
 typedef struct {
@@ -177,6 +200,7 @@ typedef struct {
 } sprinta_computed_torque_simplified_state_f32;
 
 void sprinta_computed_torque_simplified_init_f32(sprinta_computed_torque_simplified_params_f32 *params);
+int sprinta_computed_torque_simplified_prepare_f32(sprinta_computed_torque_simplified_params_f32 *params);
 int sprinta_computed_torque_simplified_check_f32(const sprinta_computed_torque_simplified_params_f32 *params);
 void sprinta_computed_torque_simplified_reset_f32(sprinta_computed_torque_simplified_state_f32 *state);
 int sprinta_computed_torque_simplified_step_f32(const sprinta_computed_torque_simplified_params_f32 *params, sprinta_computed_torque_simplified_state_f32 *state,
@@ -185,13 +209,15 @@ int sprinta_computed_torque_simplified_step_f32(const sprinta_computed_torque_si
 
 /*
  * sprinta_computed_torque_full: computed torque with a PID outer loop (eq. 27, 30); sample period 0.0015 s.
- *   cost of _step: 311 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _step: 305 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs
+ *   cost of _prepare: 6 arithmetic, 3 compare/select/abs (6 derived values)
  */
 typedef struct {
   double kp[3]; /* N m/rad */
   double kd[3]; /* N m s/rad */
   double ki[3]; /* N m/(rad s) */
   double windup[3]; /* N m (bound on |ki z|) */
+  double derived[6]; /* written by _prepare from the fields above; not to be set */
 } sprinta_computed_torque_full_params;
 
 typedef struct {
@@ -199,6 +225,7 @@ typedef struct {
 } sprinta_computed_torque_full_state;
 
 void sprinta_computed_torque_full_init(sprinta_computed_torque_full_params *params);
+int sprinta_computed_torque_full_prepare(sprinta_computed_torque_full_params *params);
 int sprinta_computed_torque_full_check(const sprinta_computed_torque_full_params *params);
 void sprinta_computed_torque_full_reset(sprinta_computed_torque_full_state *state);
 int sprinta_computed_torque_full_step(const sprinta_computed_torque_full_params *params, sprinta_computed_torque_full_state *state,
@@ -209,6 +236,7 @@ typedef struct {
   float kd[3]; /* N m s/rad */
   float ki[3]; /* N m/(rad s) */
   float windup[3]; /* N m (bound on |ki z|) */
+  float derived[6]; /* written by _prepare from the fields above; not to be set */
 } sprinta_computed_torque_full_params_f32;
 
 typedef struct {
@@ -216,6 +244,7 @@ typedef struct {
 } sprinta_computed_torque_full_state_f32;
 
 void sprinta_computed_torque_full_init_f32(sprinta_computed_torque_full_params_f32 *params);
+int sprinta_computed_torque_full_prepare_f32(sprinta_computed_torque_full_params_f32 *params);
 int sprinta_computed_torque_full_check_f32(const sprinta_computed_torque_full_params_f32 *params);
 void sprinta_computed_torque_full_reset_f32(sprinta_computed_torque_full_state_f32 *state);
 int sprinta_computed_torque_full_step_f32(const sprinta_computed_torque_full_params_f32 *params, sprinta_computed_torque_full_state_f32 *state,
@@ -225,6 +254,7 @@ int sprinta_computed_torque_full_step_f32(const sprinta_computed_torque_full_par
 /*
  * sprinta_vsc_fixed_simplified: proposed VSC with fixed bounds (eq. 86); sample period 0.0015 s.
  *   cost of _step: 90 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs
+ *   cost of _prepare: nothing
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -236,6 +266,7 @@ typedef struct {
 } sprinta_vsc_fixed_simplified_state;
 
 void sprinta_vsc_fixed_simplified_init(sprinta_vsc_fixed_simplified_params *params);
+int sprinta_vsc_fixed_simplified_prepare(sprinta_vsc_fixed_simplified_params *params);
 int sprinta_vsc_fixed_simplified_check(const sprinta_vsc_fixed_simplified_params *params);
 void sprinta_vsc_fixed_simplified_reset(sprinta_vsc_fixed_simplified_state *state);
 int sprinta_vsc_fixed_simplified_step(const sprinta_vsc_fixed_simplified_params *params, sprinta_vsc_fixed_simplified_state *state,
@@ -251,6 +282,7 @@ typedef struct {
 } sprinta_vsc_fixed_simplified_state_f32;
 
 void sprinta_vsc_fixed_simplified_init_f32(sprinta_vsc_fixed_simplified_params_f32 *params);
+int sprinta_vsc_fixed_simplified_prepare_f32(sprinta_vsc_fixed_simplified_params_f32 *params);
 int sprinta_vsc_fixed_simplified_check_f32(const sprinta_vsc_fixed_simplified_params_f32 *params);
 void sprinta_vsc_fixed_simplified_reset_f32(sprinta_vsc_fixed_simplified_state_f32 *state);
 int sprinta_vsc_fixed_simplified_step_f32(const sprinta_vsc_fixed_simplified_params_f32 *params, sprinta_vsc_fixed_simplified_state_f32 *state,
@@ -260,6 +292,7 @@ int sprinta_vsc_fixed_simplified_step_f32(const sprinta_vsc_fixed_simplified_par
 /*
  * sprinta_vsc_fixed_full: proposed VSC with fixed bounds (eq. 86); sample period 0.0015 s.
  *   cost of _step: 305 arithmetic, 2 cos, 2 sin, 2 sqrt, 9 compare/select/abs
+ *   cost of _prepare: nothing
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -271,6 +304,7 @@ typedef struct {
 } sprinta_vsc_fixed_full_state;
 
 void sprinta_vsc_fixed_full_init(sprinta_vsc_fixed_full_params *params);
+int sprinta_vsc_fixed_full_prepare(sprinta_vsc_fixed_full_params *params);
 int sprinta_vsc_fixed_full_check(const sprinta_vsc_fixed_full_params *params);
 void sprinta_vsc_fixed_full_reset(sprinta_vsc_fixed_full_state *state);
 int sprinta_vsc_fixed_full_step(const sprinta_vsc_fixed_full_params *params, sprinta_vsc_fixed_full_state *state,
@@ -286,6 +320,7 @@ typedef struct {
 } sprinta_vsc_fixed_full_state_f32;
 
 void sprinta_vsc_fixed_full_init_f32(sprinta_vsc_fixed_full_params_f32 *params);
+int sprinta_vsc_fixed_full_prepare_f32(sprinta_vsc_fixed_full_params_f32 *params);
 int sprinta_vsc_fixed_full_check_f32(const sprinta_vsc_fixed_full_params_f32 *params);
 void sprinta_vsc_fixed_full_reset_f32(sprinta_vsc_fixed_full_state_f32 *state);
 int sprinta_vsc_fixed_full_step_f32(const sprinta_vsc_fixed_full_params_f32 *params, sprinta_vsc_fixed_full_state_f32 *state,
@@ -295,11 +330,13 @@ int sprinta_vsc_fixed_full_step_f32(const sprinta_vsc_fixed_full_params_f32 *par
 /*
  * sprinta_slotine_boundary_simplified: Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); sample period 0.0015 s.
  *   cost of _step: 93 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs
+ *   cost of _prepare: 3 arithmetic (3 derived values)
  */
 typedef struct {
   double lam[3]; /* 1/s */
   double k[3]; /* N m */
   double phi[3]; /* rad/s (boundary layer) */
+  double derived[3]; /* written by _prepare from the fields above; not to be set */
 } sprinta_slotine_boundary_simplified_params;
 
 typedef struct {
@@ -307,6 +344,7 @@ typedef struct {
 } sprinta_slotine_boundary_simplified_state;
 
 void sprinta_slotine_boundary_simplified_init(sprinta_slotine_boundary_simplified_params *params);
+int sprinta_slotine_boundary_simplified_prepare(sprinta_slotine_boundary_simplified_params *params);
 int sprinta_slotine_boundary_simplified_check(const sprinta_slotine_boundary_simplified_params *params);
 void sprinta_slotine_boundary_simplified_reset(sprinta_slotine_boundary_simplified_state *state);
 int sprinta_slotine_boundary_simplified_step(const sprinta_slotine_boundary_simplified_params *params, sprinta_slotine_boundary_simplified_state *state,
@@ -316,6 +354,7 @@ typedef struct {
   float lam[3]; /* 1/s */
   float k[3]; /* N m */
   float phi[3]; /* rad/s (boundary layer) */
+  float derived[3]; /* written by _prepare from the fields above; not to be set */
 } sprinta_slotine_boundary_simplified_params_f32;
 
 typedef struct {
@@ -323,6 +362,7 @@ typedef struct {
 } sprinta_slotine_boundary_simplified_state_f32;
 
 void sprinta_slotine_boundary_simplified_init_f32(sprinta_slotine_boundary_simplified_params_f32 *params);
+int sprinta_slotine_boundary_simplified_prepare_f32(sprinta_slotine_boundary_simplified_params_f32 *params);
 int sprinta_slotine_boundary_simplified_check_f32(const sprinta_slotine_boundary_simplified_params_f32 *params);
 void sprinta_slotine_boundary_simplified_reset_f32(sprinta_slotine_boundary_simplified_state_f32 *state);
 int sprinta_slotine_boundary_simplified_step_f32(const sprinta_slotine_boundary_simplified_params_f32 *params, sprinta_slotine_boundary_simplified_state_f32 *state,
@@ -332,11 +372,13 @@ int sprinta_slotine_boundary_simplified_step_f32(const sprinta_slotine_boundary_
 /*
  * sprinta_slotine_boundary_full: Slotine's sliding controller (eq. 53, 57) with a boundary layer (eq. 47-48); sample period 0.0015 s.
  *   cost of _step: 308 arithmetic, 2 cos, 2 sin, 2 sqrt, 12 compare/select/abs
+ *   cost of _prepare: 3 arithmetic (3 derived values)
  */
 typedef struct {
   double lam[3]; /* 1/s */
   double k[3]; /* N m */
   double phi[3]; /* rad/s (boundary layer) */
+  double derived[3]; /* written by _prepare from the fields above; not to be set */
 } sprinta_slotine_boundary_full_params;
 
 typedef struct {
@@ -344,6 +386,7 @@ typedef struct {
 } sprinta_slotine_boundary_full_state;
 
 void sprinta_slotine_boundary_full_init(sprinta_slotine_boundary_full_params *params);
+int sprinta_slotine_boundary_full_prepare(sprinta_slotine_boundary_full_params *params);
 int sprinta_slotine_boundary_full_check(const sprinta_slotine_boundary_full_params *params);
 void sprinta_slotine_boundary_full_reset(sprinta_slotine_boundary_full_state *state);
 int sprinta_slotine_boundary_full_step(const sprinta_slotine_boundary_full_params *params, sprinta_slotine_boundary_full_state *state,
@@ -353,6 +396,7 @@ typedef struct {
   float lam[3]; /* 1/s */
   float k[3]; /* N m */
   float phi[3]; /* rad/s (boundary layer) */
+  float derived[3]; /* written by _prepare from the fields above; not to be set */
 } sprinta_slotine_boundary_full_params_f32;
 
 typedef struct {
@@ -360,6 +404,7 @@ typedef struct {
 } sprinta_slotine_boundary_full_state_f32;
 
 void sprinta_slotine_boundary_full_init_f32(sprinta_slotine_boundary_full_params_f32 *params);
+int sprinta_slotine_boundary_full_prepare_f32(sprinta_slotine_boundary_full_params_f32 *params);
 int sprinta_slotine_boundary_full_check_f32(const sprinta_slotine_boundary_full_params_f32 *params);
 void sprinta_slotine_boundary_full_reset_f32(sprinta_slotine_boundary_full_state_f32 *state);
 int sprinta_slotine_boundary_full_step_f32(const sprinta_slotine_boundary_full_params_f32 *params, sprinta_slotine_boundary_full_state_f32 *state,
@@ -369,12 +414,14 @@ int sprinta_slotine_boundary_full_step_f32(const sprinta_slotine_boundary_full_p
 /*
  * sprinta_slotine_yeung_simplified: Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); sample period 0.0015 s.
  *   cost of _step: 99 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _prepare: 3 arithmetic (3 derived values)
  */
 typedef struct {
   double lam[3]; /* 1/s */
   double k[3]; /* N m */
   double a[3]; /* rad/s */
   double b[3]; /* 1/s */
+  double derived[3]; /* written by _prepare from the fields above; not to be set */
 } sprinta_slotine_yeung_simplified_params;
 
 typedef struct {
@@ -382,6 +429,7 @@ typedef struct {
 } sprinta_slotine_yeung_simplified_state;
 
 void sprinta_slotine_yeung_simplified_init(sprinta_slotine_yeung_simplified_params *params);
+int sprinta_slotine_yeung_simplified_prepare(sprinta_slotine_yeung_simplified_params *params);
 int sprinta_slotine_yeung_simplified_check(const sprinta_slotine_yeung_simplified_params *params);
 void sprinta_slotine_yeung_simplified_reset(sprinta_slotine_yeung_simplified_state *state);
 int sprinta_slotine_yeung_simplified_step(const sprinta_slotine_yeung_simplified_params *params, sprinta_slotine_yeung_simplified_state *state,
@@ -392,6 +440,7 @@ typedef struct {
   float k[3]; /* N m */
   float a[3]; /* rad/s */
   float b[3]; /* 1/s */
+  float derived[3]; /* written by _prepare from the fields above; not to be set */
 } sprinta_slotine_yeung_simplified_params_f32;
 
 typedef struct {
@@ -399,6 +448,7 @@ typedef struct {
 } sprinta_slotine_yeung_simplified_state_f32;
 
 void sprinta_slotine_yeung_simplified_init_f32(sprinta_slotine_yeung_simplified_params_f32 *params);
+int sprinta_slotine_yeung_simplified_prepare_f32(sprinta_slotine_yeung_simplified_params_f32 *params);
 int sprinta_slotine_yeung_simplified_check_f32(const sprinta_slotine_yeung_simplified_params_f32 *params);
 void sprinta_slotine_yeung_simplified_reset_f32(sprinta_slotine_yeung_simplified_state_f32 *state);
 int sprinta_slotine_yeung_simplified_step_f32(const sprinta_slotine_yeung_simplified_params_f32 *params, sprinta_slotine_yeung_simplified_state_f32 *state,
@@ -408,12 +458,14 @@ int sprinta_slotine_yeung_simplified_step_f32(const sprinta_slotine_yeung_simpli
 /*
  * sprinta_slotine_yeung_full: Slotine's sliding controller with Yeung's error-dependent layer Phi = a + |E| / b (eq. 49); sample period 0.0015 s.
  *   cost of _step: 314 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _prepare: 3 arithmetic (3 derived values)
  */
 typedef struct {
   double lam[3]; /* 1/s */
   double k[3]; /* N m */
   double a[3]; /* rad/s */
   double b[3]; /* 1/s */
+  double derived[3]; /* written by _prepare from the fields above; not to be set */
 } sprinta_slotine_yeung_full_params;
 
 typedef struct {
@@ -421,6 +473,7 @@ typedef struct {
 } sprinta_slotine_yeung_full_state;
 
 void sprinta_slotine_yeung_full_init(sprinta_slotine_yeung_full_params *params);
+int sprinta_slotine_yeung_full_prepare(sprinta_slotine_yeung_full_params *params);
 int sprinta_slotine_yeung_full_check(const sprinta_slotine_yeung_full_params *params);
 void sprinta_slotine_yeung_full_reset(sprinta_slotine_yeung_full_state *state);
 int sprinta_slotine_yeung_full_step(const sprinta_slotine_yeung_full_params *params, sprinta_slotine_yeung_full_state *state,
@@ -431,6 +484,7 @@ typedef struct {
   float k[3]; /* N m */
   float a[3]; /* rad/s */
   float b[3]; /* 1/s */
+  float derived[3]; /* written by _prepare from the fields above; not to be set */
 } sprinta_slotine_yeung_full_params_f32;
 
 typedef struct {
@@ -438,6 +492,7 @@ typedef struct {
 } sprinta_slotine_yeung_full_state_f32;
 
 void sprinta_slotine_yeung_full_init_f32(sprinta_slotine_yeung_full_params_f32 *params);
+int sprinta_slotine_yeung_full_prepare_f32(sprinta_slotine_yeung_full_params_f32 *params);
 int sprinta_slotine_yeung_full_check_f32(const sprinta_slotine_yeung_full_params_f32 *params);
 void sprinta_slotine_yeung_full_reset_f32(sprinta_slotine_yeung_full_state_f32 *state);
 int sprinta_slotine_yeung_full_step_f32(const sprinta_slotine_yeung_full_params_f32 *params, sprinta_slotine_yeung_full_state_f32 *state,
@@ -446,12 +501,14 @@ int sprinta_slotine_yeung_full_step_f32(const sprinta_slotine_yeung_full_params_
 
 /*
  * sprinta_adaptive_simplified: adaptive controller (eq. 35-38, Slotine-Li form); sample period 0.0015 s.
- *   cost of _step: 123 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
+ *   cost of _step: 114 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
+ *   cost of _prepare: 9 arithmetic (9 derived values)
  */
 typedef struct {
   double lam[3]; /* 1/s */
   double kr[3]; /* N m s/rad */
   double gamma; /* 1/s (relative adaptation rate) */
+  double derived[9]; /* written by _prepare from the fields above; not to be set */
 } sprinta_adaptive_simplified_params;
 
 typedef struct {
@@ -459,6 +516,7 @@ typedef struct {
 } sprinta_adaptive_simplified_state;
 
 void sprinta_adaptive_simplified_init(sprinta_adaptive_simplified_params *params);
+int sprinta_adaptive_simplified_prepare(sprinta_adaptive_simplified_params *params);
 int sprinta_adaptive_simplified_check(const sprinta_adaptive_simplified_params *params);
 void sprinta_adaptive_simplified_reset(sprinta_adaptive_simplified_state *state);
 int sprinta_adaptive_simplified_step(const sprinta_adaptive_simplified_params *params, sprinta_adaptive_simplified_state *state,
@@ -468,6 +526,7 @@ typedef struct {
   float lam[3]; /* 1/s */
   float kr[3]; /* N m s/rad */
   float gamma; /* 1/s (relative adaptation rate) */
+  float derived[9]; /* written by _prepare from the fields above; not to be set */
 } sprinta_adaptive_simplified_params_f32;
 
 typedef struct {
@@ -475,6 +534,7 @@ typedef struct {
 } sprinta_adaptive_simplified_state_f32;
 
 void sprinta_adaptive_simplified_init_f32(sprinta_adaptive_simplified_params_f32 *params);
+int sprinta_adaptive_simplified_prepare_f32(sprinta_adaptive_simplified_params_f32 *params);
 int sprinta_adaptive_simplified_check_f32(const sprinta_adaptive_simplified_params_f32 *params);
 void sprinta_adaptive_simplified_reset_f32(sprinta_adaptive_simplified_state_f32 *state);
 int sprinta_adaptive_simplified_step_f32(const sprinta_adaptive_simplified_params_f32 *params, sprinta_adaptive_simplified_state_f32 *state,
@@ -483,12 +543,14 @@ int sprinta_adaptive_simplified_step_f32(const sprinta_adaptive_simplified_param
 
 /*
  * sprinta_adaptive_full: adaptive controller (eq. 35-38, Slotine-Li form); sample period 0.0015 s.
- *   cost of _step: 1137 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
+ *   cost of _step: 1121 arithmetic, 2 cos, 2 sin, 2 sqrt, 6 compare/select/abs
+ *   cost of _prepare: 16 arithmetic (16 derived values)
  */
 typedef struct {
   double lam[3]; /* 1/s */
   double kr[3]; /* N m s/rad */
   double gamma; /* 1/s (relative adaptation rate) */
+  double derived[16]; /* written by _prepare from the fields above; not to be set */
 } sprinta_adaptive_full_params;
 
 typedef struct {
@@ -496,6 +558,7 @@ typedef struct {
 } sprinta_adaptive_full_state;
 
 void sprinta_adaptive_full_init(sprinta_adaptive_full_params *params);
+int sprinta_adaptive_full_prepare(sprinta_adaptive_full_params *params);
 int sprinta_adaptive_full_check(const sprinta_adaptive_full_params *params);
 void sprinta_adaptive_full_reset(sprinta_adaptive_full_state *state);
 int sprinta_adaptive_full_step(const sprinta_adaptive_full_params *params, sprinta_adaptive_full_state *state,
@@ -505,6 +568,7 @@ typedef struct {
   float lam[3]; /* 1/s */
   float kr[3]; /* N m s/rad */
   float gamma; /* 1/s (relative adaptation rate) */
+  float derived[16]; /* written by _prepare from the fields above; not to be set */
 } sprinta_adaptive_full_params_f32;
 
 typedef struct {
@@ -512,6 +576,7 @@ typedef struct {
 } sprinta_adaptive_full_state_f32;
 
 void sprinta_adaptive_full_init_f32(sprinta_adaptive_full_params_f32 *params);
+int sprinta_adaptive_full_prepare_f32(sprinta_adaptive_full_params_f32 *params);
 int sprinta_adaptive_full_check_f32(const sprinta_adaptive_full_params_f32 *params);
 void sprinta_adaptive_full_reset_f32(sprinta_adaptive_full_state_f32 *state);
 int sprinta_adaptive_full_step_f32(const sprinta_adaptive_full_params_f32 *params, sprinta_adaptive_full_state_f32 *state,
@@ -521,6 +586,7 @@ int sprinta_adaptive_full_step_f32(const sprinta_adaptive_full_params_f32 *param
 /*
  * sprinta_vsc_indexed_simplified: proposed VSC with error-indexed bounds (eq. 92-93); sample period 0.0015 s.
  *   cost of _step: 99 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _prepare: nothing
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -533,6 +599,7 @@ typedef struct {
 } sprinta_vsc_indexed_simplified_state;
 
 void sprinta_vsc_indexed_simplified_init(sprinta_vsc_indexed_simplified_params *params);
+int sprinta_vsc_indexed_simplified_prepare(sprinta_vsc_indexed_simplified_params *params);
 int sprinta_vsc_indexed_simplified_check(const sprinta_vsc_indexed_simplified_params *params);
 void sprinta_vsc_indexed_simplified_reset(sprinta_vsc_indexed_simplified_state *state);
 int sprinta_vsc_indexed_simplified_step(const sprinta_vsc_indexed_simplified_params *params, sprinta_vsc_indexed_simplified_state *state,
@@ -549,6 +616,7 @@ typedef struct {
 } sprinta_vsc_indexed_simplified_state_f32;
 
 void sprinta_vsc_indexed_simplified_init_f32(sprinta_vsc_indexed_simplified_params_f32 *params);
+int sprinta_vsc_indexed_simplified_prepare_f32(sprinta_vsc_indexed_simplified_params_f32 *params);
 int sprinta_vsc_indexed_simplified_check_f32(const sprinta_vsc_indexed_simplified_params_f32 *params);
 void sprinta_vsc_indexed_simplified_reset_f32(sprinta_vsc_indexed_simplified_state_f32 *state);
 int sprinta_vsc_indexed_simplified_step_f32(const sprinta_vsc_indexed_simplified_params_f32 *params, sprinta_vsc_indexed_simplified_state_f32 *state,
@@ -558,6 +626,7 @@ int sprinta_vsc_indexed_simplified_step_f32(const sprinta_vsc_indexed_simplified
 /*
  * sprinta_vsc_indexed_full: proposed VSC with error-indexed bounds (eq. 92-93); sample period 0.0015 s.
  *   cost of _step: 314 arithmetic, 2 cos, 2 sin, 2 sqrt, 15 compare/select/abs
+ *   cost of _prepare: nothing
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -570,6 +639,7 @@ typedef struct {
 } sprinta_vsc_indexed_full_state;
 
 void sprinta_vsc_indexed_full_init(sprinta_vsc_indexed_full_params *params);
+int sprinta_vsc_indexed_full_prepare(sprinta_vsc_indexed_full_params *params);
 int sprinta_vsc_indexed_full_check(const sprinta_vsc_indexed_full_params *params);
 void sprinta_vsc_indexed_full_reset(sprinta_vsc_indexed_full_state *state);
 int sprinta_vsc_indexed_full_step(const sprinta_vsc_indexed_full_params *params, sprinta_vsc_indexed_full_state *state,
@@ -586,6 +656,7 @@ typedef struct {
 } sprinta_vsc_indexed_full_state_f32;
 
 void sprinta_vsc_indexed_full_init_f32(sprinta_vsc_indexed_full_params_f32 *params);
+int sprinta_vsc_indexed_full_prepare_f32(sprinta_vsc_indexed_full_params_f32 *params);
 int sprinta_vsc_indexed_full_check_f32(const sprinta_vsc_indexed_full_params_f32 *params);
 void sprinta_vsc_indexed_full_reset_f32(sprinta_vsc_indexed_full_state_f32 *state);
 int sprinta_vsc_indexed_full_step_f32(const sprinta_vsc_indexed_full_params_f32 *params, sprinta_vsc_indexed_full_state_f32 *state,
@@ -594,7 +665,8 @@ int sprinta_vsc_indexed_full_step_f32(const sprinta_vsc_indexed_full_params_f32 
 
 /*
  * sprinta_vsc_integral_simplified: proposed VSC with error-indexed bounds and integral action (eq. 95); sample period 0.0015 s.
- *   cost of _step: 117 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs
+ *   cost of _step: 111 arithmetic, 2 cos, 2 sin, 2 sqrt, 21 compare/select/abs
+ *   cost of _prepare: 6 arithmetic, 3 compare/select/abs (6 derived values)
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -602,6 +674,7 @@ typedef struct {
   double k2[3]; /* N m s/rad */
   double ki[3]; /* N m/(rad s) */
   double windup[3]; /* N m (bound on |ki z|) */
+  double derived[6]; /* written by _prepare from the fields above; not to be set */
 } sprinta_vsc_integral_simplified_params;
 
 typedef struct {
@@ -609,6 +682,7 @@ typedef struct {
 } sprinta_vsc_integral_simplified_state;
 
 void sprinta_vsc_integral_simplified_init(sprinta_vsc_integral_simplified_params *params);
+int sprinta_vsc_integral_simplified_prepare(sprinta_vsc_integral_simplified_params *params);
 int sprinta_vsc_integral_simplified_check(const sprinta_vsc_integral_simplified_params *params);
 void sprinta_vsc_integral_simplified_reset(sprinta_vsc_integral_simplified_state *state);
 int sprinta_vsc_integral_simplified_step(const sprinta_vsc_integral_simplified_params *params, sprinta_vsc_integral_simplified_state *state,
@@ -620,6 +694,7 @@ typedef struct {
   float k2[3]; /* N m s/rad */
   float ki[3]; /* N m/(rad s) */
   float windup[3]; /* N m (bound on |ki z|) */
+  float derived[6]; /* written by _prepare from the fields above; not to be set */
 } sprinta_vsc_integral_simplified_params_f32;
 
 typedef struct {
@@ -627,6 +702,7 @@ typedef struct {
 } sprinta_vsc_integral_simplified_state_f32;
 
 void sprinta_vsc_integral_simplified_init_f32(sprinta_vsc_integral_simplified_params_f32 *params);
+int sprinta_vsc_integral_simplified_prepare_f32(sprinta_vsc_integral_simplified_params_f32 *params);
 int sprinta_vsc_integral_simplified_check_f32(const sprinta_vsc_integral_simplified_params_f32 *params);
 void sprinta_vsc_integral_simplified_reset_f32(sprinta_vsc_integral_simplified_state_f32 *state);
 int sprinta_vsc_integral_simplified_step_f32(const sprinta_vsc_integral_simplified_params_f32 *params, sprinta_vsc_integral_simplified_state_f32 *state,
@@ -635,7 +711,8 @@ int sprinta_vsc_integral_simplified_step_f32(const sprinta_vsc_integral_simplifi
 
 /*
  * sprinta_vsc_integral_full: proposed VSC with error-indexed bounds and integral action (eq. 95); sample period 0.0015 s.
- *   cost of _step: 332 arithmetic, 2 cos, 2 sin, 2 sqrt, 24 compare/select/abs
+ *   cost of _step: 326 arithmetic, 2 cos, 2 sin, 2 sqrt, 21 compare/select/abs
+ *   cost of _prepare: 6 arithmetic, 3 compare/select/abs (6 derived values)
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -643,6 +720,7 @@ typedef struct {
   double k2[3]; /* N m s/rad */
   double ki[3]; /* N m/(rad s) */
   double windup[3]; /* N m (bound on |ki z|) */
+  double derived[6]; /* written by _prepare from the fields above; not to be set */
 } sprinta_vsc_integral_full_params;
 
 typedef struct {
@@ -650,6 +728,7 @@ typedef struct {
 } sprinta_vsc_integral_full_state;
 
 void sprinta_vsc_integral_full_init(sprinta_vsc_integral_full_params *params);
+int sprinta_vsc_integral_full_prepare(sprinta_vsc_integral_full_params *params);
 int sprinta_vsc_integral_full_check(const sprinta_vsc_integral_full_params *params);
 void sprinta_vsc_integral_full_reset(sprinta_vsc_integral_full_state *state);
 int sprinta_vsc_integral_full_step(const sprinta_vsc_integral_full_params *params, sprinta_vsc_integral_full_state *state,
@@ -661,6 +740,7 @@ typedef struct {
   float k2[3]; /* N m s/rad */
   float ki[3]; /* N m/(rad s) */
   float windup[3]; /* N m (bound on |ki z|) */
+  float derived[6]; /* written by _prepare from the fields above; not to be set */
 } sprinta_vsc_integral_full_params_f32;
 
 typedef struct {
@@ -668,6 +748,7 @@ typedef struct {
 } sprinta_vsc_integral_full_state_f32;
 
 void sprinta_vsc_integral_full_init_f32(sprinta_vsc_integral_full_params_f32 *params);
+int sprinta_vsc_integral_full_prepare_f32(sprinta_vsc_integral_full_params_f32 *params);
 int sprinta_vsc_integral_full_check_f32(const sprinta_vsc_integral_full_params_f32 *params);
 void sprinta_vsc_integral_full_reset_f32(sprinta_vsc_integral_full_state_f32 *state);
 int sprinta_vsc_integral_full_step_f32(const sprinta_vsc_integral_full_params_f32 *params, sprinta_vsc_integral_full_state_f32 *state,
@@ -676,7 +757,8 @@ int sprinta_vsc_integral_full_step_f32(const sprinta_vsc_integral_full_params_f3
 
 /*
  * sprinta_controller1_simplified: SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; sample period 0.0015 s.
- *   cost of _step: 121 arithmetic, 1 sqrt, 67 compare/select/abs
+ *   cost of _step: 109 arithmetic, 1 sqrt, 64 compare/select/abs
+ *   cost of _prepare: 12 arithmetic, 3 compare/select/abs (12 derived values)
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -694,6 +776,7 @@ typedef struct {
   double psi_radius; /* counts */
   double psi_centre_a; /* counts, first Psi coordinate (the data file's literal value; the placement decides) */
   double psi_centre_b; /* counts, second Psi coordinate */
+  double derived[12]; /* written by _prepare from the fields above; not to be set */
 } sprinta_controller1_simplified_params;
 
 typedef struct {
@@ -701,6 +784,7 @@ typedef struct {
 } sprinta_controller1_simplified_state;
 
 void sprinta_controller1_simplified_init(sprinta_controller1_simplified_params *params);
+int sprinta_controller1_simplified_prepare(sprinta_controller1_simplified_params *params);
 int sprinta_controller1_simplified_check(const sprinta_controller1_simplified_params *params);
 void sprinta_controller1_simplified_reset(sprinta_controller1_simplified_state *state);
 int sprinta_controller1_simplified_step(const sprinta_controller1_simplified_params *params, sprinta_controller1_simplified_state *state,
@@ -722,6 +806,7 @@ typedef struct {
   float psi_radius; /* counts */
   float psi_centre_a; /* counts, first Psi coordinate (the data file's literal value; the placement decides) */
   float psi_centre_b; /* counts, second Psi coordinate */
+  float derived[12]; /* written by _prepare from the fields above; not to be set */
 } sprinta_controller1_simplified_params_f32;
 
 typedef struct {
@@ -729,6 +814,7 @@ typedef struct {
 } sprinta_controller1_simplified_state_f32;
 
 void sprinta_controller1_simplified_init_f32(sprinta_controller1_simplified_params_f32 *params);
+int sprinta_controller1_simplified_prepare_f32(sprinta_controller1_simplified_params_f32 *params);
 int sprinta_controller1_simplified_check_f32(const sprinta_controller1_simplified_params_f32 *params);
 void sprinta_controller1_simplified_reset_f32(sprinta_controller1_simplified_state_f32 *state);
 int sprinta_controller1_simplified_step_f32(const sprinta_controller1_simplified_params_f32 *params, sprinta_controller1_simplified_state_f32 *state,
@@ -737,7 +823,8 @@ int sprinta_controller1_simplified_step_f32(const sprinta_controller1_simplified
 
 /*
  * sprinta_controller1_full: SPRINTA Controller 1 (eq. 97-98): zones Delta, Gamma and the circle Psi, switched; sample period 0.0015 s.
- *   cost of _step: 361 arithmetic, 2 cos, 2 sin, 3 sqrt, 67 compare/select/abs
+ *   cost of _step: 349 arithmetic, 2 cos, 2 sin, 3 sqrt, 64 compare/select/abs
+ *   cost of _prepare: 12 arithmetic, 3 compare/select/abs (12 derived values)
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -755,6 +842,7 @@ typedef struct {
   double psi_radius; /* counts */
   double psi_centre_a; /* counts, first Psi coordinate (the data file's literal value; the placement decides) */
   double psi_centre_b; /* counts, second Psi coordinate */
+  double derived[12]; /* written by _prepare from the fields above; not to be set */
 } sprinta_controller1_full_params;
 
 typedef struct {
@@ -762,6 +850,7 @@ typedef struct {
 } sprinta_controller1_full_state;
 
 void sprinta_controller1_full_init(sprinta_controller1_full_params *params);
+int sprinta_controller1_full_prepare(sprinta_controller1_full_params *params);
 int sprinta_controller1_full_check(const sprinta_controller1_full_params *params);
 void sprinta_controller1_full_reset(sprinta_controller1_full_state *state);
 int sprinta_controller1_full_step(const sprinta_controller1_full_params *params, sprinta_controller1_full_state *state,
@@ -783,6 +872,7 @@ typedef struct {
   float psi_radius; /* counts */
   float psi_centre_a; /* counts, first Psi coordinate (the data file's literal value; the placement decides) */
   float psi_centre_b; /* counts, second Psi coordinate */
+  float derived[12]; /* written by _prepare from the fields above; not to be set */
 } sprinta_controller1_full_params_f32;
 
 typedef struct {
@@ -790,6 +880,7 @@ typedef struct {
 } sprinta_controller1_full_state_f32;
 
 void sprinta_controller1_full_init_f32(sprinta_controller1_full_params_f32 *params);
+int sprinta_controller1_full_prepare_f32(sprinta_controller1_full_params_f32 *params);
 int sprinta_controller1_full_check_f32(const sprinta_controller1_full_params_f32 *params);
 void sprinta_controller1_full_reset_f32(sprinta_controller1_full_state_f32 *state);
 int sprinta_controller1_full_step_f32(const sprinta_controller1_full_params_f32 *params, sprinta_controller1_full_state_f32 *state,
@@ -798,7 +889,8 @@ int sprinta_controller1_full_step_f32(const sprinta_controller1_full_params_f32 
 
 /*
  * sprinta_controller2_simplified: SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); sample period 0.0015 s.
- *   cost of _step: 178 arithmetic, 1 sqrt, 41 compare/select/abs
+ *   cost of _step: 144 arithmetic, 1 sqrt, 38 compare/select/abs
+ *   cost of _prepare: 41 arithmetic, 3 compare/select/abs (28 derived values)
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -819,6 +911,7 @@ typedef struct {
   double psi_centre_b; /* counts, second Psi coordinate */
   double psi_inner; /* counts */
   double psi_outer; /* counts */
+  double derived[28]; /* written by _prepare from the fields above; not to be set */
 } sprinta_controller2_simplified_params;
 
 typedef struct {
@@ -826,6 +919,7 @@ typedef struct {
 } sprinta_controller2_simplified_state;
 
 void sprinta_controller2_simplified_init(sprinta_controller2_simplified_params *params);
+int sprinta_controller2_simplified_prepare(sprinta_controller2_simplified_params *params);
 int sprinta_controller2_simplified_check(const sprinta_controller2_simplified_params *params);
 void sprinta_controller2_simplified_reset(sprinta_controller2_simplified_state *state);
 int sprinta_controller2_simplified_step(const sprinta_controller2_simplified_params *params, sprinta_controller2_simplified_state *state,
@@ -850,6 +944,7 @@ typedef struct {
   float psi_centre_b; /* counts, second Psi coordinate */
   float psi_inner; /* counts */
   float psi_outer; /* counts */
+  float derived[28]; /* written by _prepare from the fields above; not to be set */
 } sprinta_controller2_simplified_params_f32;
 
 typedef struct {
@@ -857,6 +952,7 @@ typedef struct {
 } sprinta_controller2_simplified_state_f32;
 
 void sprinta_controller2_simplified_init_f32(sprinta_controller2_simplified_params_f32 *params);
+int sprinta_controller2_simplified_prepare_f32(sprinta_controller2_simplified_params_f32 *params);
 int sprinta_controller2_simplified_check_f32(const sprinta_controller2_simplified_params_f32 *params);
 void sprinta_controller2_simplified_reset_f32(sprinta_controller2_simplified_state_f32 *state);
 int sprinta_controller2_simplified_step_f32(const sprinta_controller2_simplified_params_f32 *params, sprinta_controller2_simplified_state_f32 *state,
@@ -865,7 +961,8 @@ int sprinta_controller2_simplified_step_f32(const sprinta_controller2_simplified
 
 /*
  * sprinta_controller2_full: SPRINTA Controller 2: Controller 1 with gradual transitions (figures 57-58); sample period 0.0015 s.
- *   cost of _step: 418 arithmetic, 2 cos, 2 sin, 3 sqrt, 41 compare/select/abs
+ *   cost of _step: 384 arithmetic, 2 cos, 2 sin, 3 sqrt, 38 compare/select/abs
+ *   cost of _prepare: 41 arithmetic, 3 compare/select/abs (28 derived values)
  */
 typedef struct {
   double lam[3]; /* 1/s */
@@ -886,6 +983,7 @@ typedef struct {
   double psi_centre_b; /* counts, second Psi coordinate */
   double psi_inner; /* counts */
   double psi_outer; /* counts */
+  double derived[28]; /* written by _prepare from the fields above; not to be set */
 } sprinta_controller2_full_params;
 
 typedef struct {
@@ -893,6 +991,7 @@ typedef struct {
 } sprinta_controller2_full_state;
 
 void sprinta_controller2_full_init(sprinta_controller2_full_params *params);
+int sprinta_controller2_full_prepare(sprinta_controller2_full_params *params);
 int sprinta_controller2_full_check(const sprinta_controller2_full_params *params);
 void sprinta_controller2_full_reset(sprinta_controller2_full_state *state);
 int sprinta_controller2_full_step(const sprinta_controller2_full_params *params, sprinta_controller2_full_state *state,
@@ -917,6 +1016,7 @@ typedef struct {
   float psi_centre_b; /* counts, second Psi coordinate */
   float psi_inner; /* counts */
   float psi_outer; /* counts */
+  float derived[28]; /* written by _prepare from the fields above; not to be set */
 } sprinta_controller2_full_params_f32;
 
 typedef struct {
@@ -924,6 +1024,7 @@ typedef struct {
 } sprinta_controller2_full_state_f32;
 
 void sprinta_controller2_full_init_f32(sprinta_controller2_full_params_f32 *params);
+int sprinta_controller2_full_prepare_f32(sprinta_controller2_full_params_f32 *params);
 int sprinta_controller2_full_check_f32(const sprinta_controller2_full_params_f32 *params);
 void sprinta_controller2_full_reset_f32(sprinta_controller2_full_state_f32 *state);
 int sprinta_controller2_full_step_f32(const sprinta_controller2_full_params_f32 *params, sprinta_controller2_full_state_f32 *state,

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from modelgen.codegen import package_files
+from modelgen.codegen.package import derived_size
 from modelgen.control import Controller
 from modelgen.errors import ModelgenError
 from modelgen.verify.c_library import cached_shared_library
@@ -50,10 +51,11 @@ class CStep:
         self._step = getattr(lib, f"{name}_step")
         self._step.restype = ctypes.c_int
         values = np.asarray(controller.parameters, dtype=float).ravel()
-        self.params = (ctypes.c_double * len(values))(*values)
-        check = getattr(lib, f"{name}_check")
-        check.restype = ctypes.c_int
-        if check(self.params) != 0:
+        # the fields, then room for the values _prepare derives from them
+        self.params = (ctypes.c_double * (len(values) + derived_size(controller)))(*values)
+        prepare = getattr(lib, f"{name}_prepare")
+        prepare.restype = ctypes.c_int
+        if prepare(self.params) != 0:
             raise ModelgenError(f"{controller.c_name}: the generated check refuses the run's parameters")
         self.state = (ctypes.c_double * max(controller.n_state, 1))()
         getattr(lib, f"{name}_reset")(self.state)

@@ -13,6 +13,7 @@ import numpy as np
 
 from modelgen.analysis.study import RunRequest, Study
 from modelgen.codegen import package_files, write_package
+from modelgen.codegen.package import derived_size
 from modelgen.description import DEFAULT_TARGET, firmware_target
 from modelgen.sim.engines import GENERATED_F32, Engine
 from modelgen.sim.simulation import SimulationConfig, SimulationResult, Stepper
@@ -47,7 +48,15 @@ def generated_step_run(
             return study.run(request, keep=False, stepper=stepper)
 
         if engine is Engine.HOST_F32:
-            host = HostStep(package, robot.name, ctl.c_name, robot.n, len(ctl.parameters), ctl.n_state, Path(tmp) / "h")
+            host = HostStep(
+                package,
+                robot.name,
+                ctl.c_name,
+                robot.n,
+                len(ctl.parameters) + derived_size(ctl),
+                ctl.n_state,
+                Path(tmp) / "h",
+            )
             return run(host)
         board = firmware_target(target)
         elf = build_pil(package, robot.name, ctl.c_name, robot.n, Path(tmp) / "pil", board)

@@ -31,8 +31,9 @@ def _controllers_readme(robot: Robot, entries: list[dict]) -> str:
         "## Controllers",
         "",
         f"`{p}_controllers.h` declares, per controller, a parameter struct, a state struct and",
-        "`_init` (the data file's gains), `_check` (every parameter finite: call it after changing one),",
-        "`_reset` and `_step`; `_f32` twins compute in float:",
+        "`_init` (the data file's gains, prepared), `_prepare` (checks every parameter is finite and",
+        "computes what the step needs of the gains alone: call it after changing one), `_check`",
+        "(finite and prepared?), `_reset` and `_step`; `_f32` twins compute in float:",
         "",
         "```c",
         f"{example}_params par;",
@@ -84,6 +85,7 @@ def package_files(
         files.update(ctl_files)
         manifest = json.loads(files["manifest.json"])
         manifest["controllers"] = ctl_manifest
+        manifest["status_codes"]["ERR_STALE_PARAMETERS"] = 3  # _check of a changed, unprepared struct
         files["manifest.json"] = (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode()
         files["README.md"] += _controllers_readme(robot, ctl_manifest).encode()
     return files if robot.cites_thesis else uncited_files(files)

@@ -62,7 +62,9 @@ def c_api_markdown(manifest: dict[str, Any], package: str) -> str:
             "## Controllers",
             "",
             "Each controller `NAME` has `NAME_params` (its gains, set by `NAME_init` to the data file's "
-            "values and checked by `NAME_check`), `NAME_state` (cleared by `NAME_reset`) and one step per "
+            "values; `NAME_prepare` checks them and writes the struct's `derived` values, what the step "
+            "needs of the gains alone: call it after changing a gain; `NAME_check` says whether they are "
+            "finite and prepared), `NAME_state` (cleared by `NAME_reset`) and one step per "
             "sample, `int NAME_step(const NAME_params *params, NAME_state *state, q, qd, q_d, qd_d, "
             "qdd_d, tau)`: measured and demanded motor angles and rates, the demanded acceleration, "
             "the saturated torque out.",
@@ -79,7 +81,12 @@ def c_api_markdown(manifest: dict[str, Any], package: str) -> str:
                 "|---|---|---|",
                 *_ports(c["parameters"]),
                 "",
-                f"Cost per step: {_cost(c['operations'])}.",
+                f"Cost per step: {_cost(c['operations'])}"
+                + (
+                    f"; of `_prepare`: {_cost(c['prepare_operations'])}, {c['derived_size']} derived values."
+                    if c.get("derived_size")
+                    else "."
+                ),
                 "",
             ]
     return "\n".join(lines).rstrip("\n") + "\n"

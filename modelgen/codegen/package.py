@@ -25,7 +25,9 @@ from modelgen.codegen.printer import (
     TRIG_RANGE_F32,
     TRIG_RANGE_F64,
     CTarget,
+    parameter_hoisting,
     print_function,
+    print_preparation,
 )
 from modelgen.control import Controller
 from modelgen.description import DEFAULT_TARGET, FirmwareTarget, Robot, firmware_target
@@ -420,10 +422,23 @@ class RenderedController:
     op_count: OpCount
     state_init: list[float]
     state_doc: str
+    n_derived: int  # values of the gains alone the step reads (written by _prepare)
+    prepare_body: dict[str, str]
+    prepare_count: OpCount | None
 
     @property
     def ops(self) -> str:
         return self.op_count.summary()
+
+    @property
+    def prepare_ops(self) -> str:
+        return self.prepare_count.summary() if self.prepare_count else "nothing"
+
+
+def derived_size(ctl: Controller) -> int:
+    """How many values the controller's ``_prepare`` derives from its gains (the parameter struct's
+    ``derived`` array, after its fields)."""
+    return len(parameter_hoisting(ctl.step, ctl.step.index_in("p")).derived)
 
 
 def render_controller(ctl: Controller, prefix: str, targets: list[CTarget], n: int) -> RenderedController:
@@ -456,14 +471,22 @@ def render_controller(ctl: Controller, prefix: str, targets: list[CTarget], n: i
         for fl in fields
         for i in range(int(fl["size"]))
     ]
-    p_index = args.index("p")
-    ksig, body = {}, {}
-    ops = None
+    p_index = args.index("p")  # the parameter vector (control/laws.py names it)
+    # what the step computes from the gains alone moves to _prepare (run when they change)
+    hoisting = parameter_hoisting(f, p_index)
+    ksig, body, prepare = {}, {}, {}
+    ops = prepare_ops = None
     for t in targets:
         decl = f"const {prefix}_{name}_params{t.suffix} *params"
-        printed = print_function(f, f"kernel_{name}", t, args, res, inputs_as={p_index: (decl, p_elements)})
+        printed = print_function(
+            f, f"kernel_{name}", t, args, res, inputs_as={p_index: (decl, p_elements)}, hoisting=hoisting
+        )
         ksig[t.precision], body[t.precision] = printed.signature, "\n".join(printed.body)
         ops = printed.ops
+        if hoisting.derived:
+            prep = print_preparation(f, f"derive_{name}", t, hoisting, p_index, (decl, p_elements))
+            prepare[t.precision] = "\n".join(prep.body)
+            prepare_ops = prep.ops
     state_init = [float(v) for v in ctl.state_init] if ctl.state_init is not None else []
     state_doc = law.state.value
     assert ops is not None, "a package has at least one target"
@@ -480,6 +503,9 @@ def render_controller(ctl: Controller, prefix: str, targets: list[CTarget], n: i
         ops,
         state_init,
         state_doc,
+        len(hoisting.derived),
+        prepare,
+        prepare_ops,
     )
 
 
@@ -512,7 +538,9 @@ def render_controllers(
             "sample_period_s": float(c.sample_period),
             "parameters": [{"name": fl["name"], "size": fl["size"], "unit": fl["unit"]} for fl in c.fields],
             "state_size": c.n_state_c,
+            "derived_size": c.n_derived,
             "operations": c.op_count.as_dict(),
+            **({"prepare_operations": c.prepare_count.as_dict()} if c.prepare_count else {}),
         }
         for c in rendered
     ]

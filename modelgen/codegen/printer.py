@@ -11,6 +11,7 @@ double literals, which on a Cortex-M4F means software double arithmetic. Each ta
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -101,19 +102,28 @@ class PrintedFunction:
     ops: OpCount
 
 
-def _sin_cos_pairs(f: ca.Function) -> dict[int, int]:
-    """Instruction index -> pair number, for each sin and cos of the same value (the same work slot
-    between two writes to it: CasADi reuses slots, so the slot alone does not name a value)."""
-    version: dict[int, int] = {}
-    seen: dict[tuple[int, int], dict[int, int]] = {}  # (slot, version) -> op -> instruction
+def producers(f: ca.Function) -> list[list[int]]:
+    """For each instruction, the instructions whose results it reads. CasADi reuses work slots, so
+    a slot alone does not name a value; the instruction that last wrote it does."""
+    last: dict[int, int] = {}
+    out: list[list[int]] = []
     for k in range(f.n_instructions()):
         op = f.instruction_id(k)
-        if op in (ca.OP_SIN, ca.OP_COS):
-            a = f.instruction_input(k)[0]
-            seen.setdefault((a, version.get(a, 0)), {}).setdefault(op, k)
+        out.append([] if op in (ca.OP_INPUT, ca.OP_CONST) else [last[s] for s in f.instruction_input(k)])
         if op != ca.OP_OUTPUT:
-            for o in f.instruction_output(k)[:1]:
-                version[o] = version.get(o, 0) + 1
+            last[f.instruction_output(k)[0]] = k
+    return out
+
+
+def _sin_cos_pairs(f: ca.Function, among: set[int] | None = None) -> dict[int, int]:
+    """Instruction index -> pair number, for each sin and cos of the same value (of the
+    instructions ``among``, default all)."""
+    reads = producers(f)
+    seen: dict[int, dict[int, int]] = {}  # argument's producer -> op -> instruction
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        if op in (ca.OP_SIN, ca.OP_COS) and (among is None or k in among):
+            seen.setdefault(reads[k][0], {}).setdefault(op, k)
     out: dict[int, int] = {}
     for ops in seen.values():
         if ca.OP_SIN in ops and ca.OP_COS in ops:
@@ -123,22 +133,72 @@ def _sin_cos_pairs(f: ca.Function) -> dict[int, int]:
     return out
 
 
-def shared_reciprocals(f: ca.Function) -> dict[int, int]:
+@dataclass(frozen=True)
+class Hoisting:
+    """The part of a function computed from one input alone (a controller's parameters), moved out
+    of the function into a preparation run once per change of that input.
+
+    ``hoisted``: the instructions the preparation computes instead; ``derived``: its results, in
+    order, each (instruction, "value" or "reciprocal"): a value the function reads, or the
+    reciprocal of a denominator it divides by (so the function multiplies instead of dividing:
+    a division is 14 Cortex-M4F cycles, a multiply 1)."""
+
+    hoisted: frozenset[int]
+    derived: tuple[tuple[int, str], ...]
+    reciprocal_of: dict[int, int]  # a division the function now multiplies -> its derived index
+
+    @property
+    def slot(self) -> dict[tuple[int, str], int]:
+        return {d: j for j, d in enumerate(self.derived)}
+
+
+NO_HOISTING = Hoisting(frozenset(), (), {})
+
+
+def parameter_hoisting(f: ca.Function, parameters: int | None) -> Hoisting:
+    """What of ``f`` depends on input ``parameters`` (and constants) alone; nothing if None."""
+    if parameters is None:
+        return NO_HOISTING
+    reads = producers(f)
+    n = f.n_instructions()
+    kind: list[str] = []  # "const", "param" or "state" (anything else)
+    for k in range(n):
+        op = f.instruction_id(k)
+        if op == ca.OP_CONST:
+            kind.append("const")
+        elif op == ca.OP_INPUT:
+            kind.append("param" if f.instruction_input(k)[0] == parameters else "state")
+        else:
+            ks = {kind[r] for r in reads[k]}
+            kind.append("state" if "state" in ks or op == ca.OP_OUTPUT else "param" if "param" in ks else "const")
+    hoisted = {k for k in range(n) if kind[k] == "param" and f.instruction_id(k) != ca.OP_INPUT}
+    # a state value divided by a parameter value: the preparation inverts the denominator
+    divides = {k: reads[k][1] for k in range(n) if f.instruction_id(k) == ca.OP_DIV and kind[k] == "state"}
+    divides = {k: d for k, d in divides.items() if kind[d] == "param"}
+    used: set[int] = set()  # parameter values the function still reads
+    for k in range(n):
+        if k in hoisted:
+            continue
+        for pos, r in enumerate(reads[k]):
+            if kind[r] == "param" and not (k in divides and pos == 1):
+                used.add(r)
+    need = sorted({(r, "value") for r in used if r in hoisted} | {(d, "reciprocal") for d in divides.values()})
+    derived = tuple(need)
+    slot = {d: j for j, d in enumerate(derived)}
+    return Hoisting(frozenset(hoisted), derived, {k: slot[(d, "reciprocal")] for k, d in divides.items()})
+
+
+def shared_reciprocals(f: ca.Function, hoisting: Hoisting = NO_HOISTING) -> dict[int, int]:
     """Instruction index -> group number, for each division (or reciprocal) by a value that two or
     more of them divide by. The printed code computes that reciprocal once and multiplies: CasADi
     folds x * (1/y) back into x / y, and a division costs 14 cycles on a Cortex-M4F, a multiply 1.
-    (The same value is the same work slot between two writes to it, as in _sin_cos_pairs.)"""
-    version: dict[int, int] = {}
-    uses: dict[tuple[int, int], list[int]] = {}
+    Divisions by a hoisted parameter value are left out: their reciprocal is a derived value."""
+    reads = producers(f)
+    uses: dict[int, list[int]] = {}
     for k in range(f.n_instructions()):
         op = f.instruction_id(k)
-        if op in (ca.OP_DIV, ca.OP_INV):
-            i = f.instruction_input(k)
-            den = i[1] if op == ca.OP_DIV else i[0]
-            uses.setdefault((den, version.get(den, 0)), []).append(k)
-        if op != ca.OP_OUTPUT:
-            for o in f.instruction_output(k)[:1]:
-                version[o] = version.get(o, 0) + 1
+        if op in (ca.OP_DIV, ca.OP_INV) and k not in hoisting.hoisted and k not in hoisting.reciprocal_of:
+            uses.setdefault(reads[k][1] if op == ca.OP_DIV else reads[k][0], []).append(k)
     out: dict[int, int] = {}
     for ks in uses.values():
         if len(ks) > 1:
@@ -147,12 +207,68 @@ def shared_reciprocals(f: ca.Function) -> dict[int, int]:
     return out
 
 
-def shared_reciprocal_count(f: ca.Function, shared: dict[int, int]) -> OpCount:
-    """The operations of ``f`` as printed with ``shared``: one reciprocal per group; each division
-    becomes a multiply, each plain reciprocal a copy."""
-    count = count_casadi_operations(f)
+def shared_reciprocal_count(
+    f: ca.Function, shared: dict[int, int], among: Iterable[int] | None = None, reciprocals: int = 0
+) -> OpCount:
+    """The operations of ``f``'s instructions ``among`` (default all) as printed with ``shared``: one
+    reciprocal per group; each division becomes a multiply, each plain reciprocal a copy; plus
+    ``reciprocals`` divisions computed on top (a preparation's inverted denominators)."""
+    count = count_casadi_operations(f, among)
     count.arithmetic += len(set(shared.values())) - sum(f.instruction_id(k) == ca.OP_INV for k in shared)
+    count.arithmetic += reciprocals
     return count
+
+
+def _rhs(f: ca.Function, k: int, target: CTarget) -> str:
+    """The C expression of instruction ``k``, an arithmetic or library operation, in work slots."""
+    op = f.instruction_id(k)
+    i = f.instruction_input(k)
+    a = f"w{i[0]}" if len(i) > 0 else None
+    b = f"w{i[1]}" if len(i) > 1 else None
+    zero, one = target.literal(0.0), target.literal(1.0)
+    if op == ca.OP_CONST:
+        return target.literal(f.instruction_constant(k))
+    if op in INFIX:
+        return INFIX[op].format(a=a, b=b, one=one)
+    if op in (
+        ca.OP_SIN,
+        ca.OP_COS,
+        ca.OP_SQRT,
+        ca.OP_TAN,
+        ca.OP_ATAN,
+        ca.OP_EXP,
+        ca.OP_LOG,
+        ca.OP_TANH,
+        ca.OP_ASIN,
+        ca.OP_ACOS,
+        ca.OP_FABS,
+        ca.OP_FLOOR,
+        ca.OP_CEIL,
+    ):
+        return f"{target.fn(TRANSCENDENTAL_OPS.get(op) or CHEAP_OPS[op])}({a})"
+    if op in (ca.OP_FMIN, ca.OP_FMAX):
+        # A select, not the libm call: newlib's fminf/fmaxf classify both operands (about 40
+        # Cortex-M4 instructions a call, 29 calls in Controller 2). Equal to fmin/fmax for every
+        # non-NaN operand; inputs are checked finite and a non-finite result is reported.
+        return f"({a} {'<' if op == ca.OP_FMIN else '>'} {b}) ? {a} : {b}"
+    if op in (ca.OP_ATAN2, ca.OP_COPYSIGN, ca.OP_POW, ca.OP_CONSTPOW):
+        fname = {ca.OP_ATAN2: "atan2", ca.OP_COPYSIGN: "copysign", ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow"}[op]
+        return f"{target.fn(fname)}({a}, {b})"
+    if op == ca.OP_SIGN:
+        return f"({a} > {zero}) ? {one} : (({a} < {zero}) ? -{one} : {zero})"
+    if op == ca.OP_IF_ELSE_ZERO:
+        return f"({a} != {zero}) ? {b} : {zero}"
+    if op == ca.OP_NOT:
+        return f"({a} == {zero}) ? {one} : {zero}"
+    if op in SELECT_OPS:
+        if op in (ca.OP_AND, ca.OP_OR):
+            return f"(({a} != {zero}) {SELECT_OPS[op]} ({b} != {zero})) ? {one} : {zero}"
+        return f"({a} {SELECT_OPS[op]} {b}) ? {one} : {zero}"
+    raise NotImplementedError(f"CasADi operation {op} has no C printing")
+
+
+def _declarations(real: str, names: list[str]) -> list[str]:
+    return [f"{real} {', '.join(names[start : start + 12])};" for start in range(0, len(names), 12)]
 
 
 def print_function(
@@ -163,38 +279,53 @@ def print_function(
     res_names: list[str],
     indent: str = "  ",
     inputs_as: dict[int, tuple[str, list[str]]] | None = None,
+    hoisting: Hoisting = NO_HOISTING,
+    derived_as: str = "params->derived",
 ) -> PrintedFunction:
     """Print ``f`` as a static C function ``name(const real *arg..., real *res...)``.
 
     ``inputs_as`` maps an input's index to (C parameter declaration, C expression of each element):
     a controller's parameter vector is read straight from the caller's struct fields instead of
-    being copied into an array first.
+    being copied into an array first. With a ``hoisting``, the hoisted instructions are not
+    printed: their results the function reads, and the reciprocals it multiplies by, are the
+    elements of the array ``derived_as`` (written by :func:`print_preparation`).
     """
     inputs_as = inputs_as or {}
     sparse = [j for j in range(f.n_out()) if not f.sparsity_out(j).is_dense()]
     if sparse:  # the C writes output elements by position: a sparse output would be misplaced
         raise ValueError(f"{name}: output {sparse[0]} is sparse; make it dense before printing")
     real = target.real
-    n_w = f.sz_w()
-    lines = []
-    if n_w:
-        names = [f"w{i}" for i in range(n_w)]
-        for start in range(0, n_w, 12):
-            lines.append(f"{real} {', '.join(names[start : start + 12])};")
+    one = target.literal(1.0)
+    slot = hoisting.slot
+    reads = producers(f)
+    among = [k for k in range(f.n_instructions()) if k not in hoisting.hoisted]
+    read_here = {r for k in among for pos, r in enumerate(reads[k]) if not (k in hoisting.reciprocal_of and pos == 1)}
+    # a parameter the step no longer reads (only the preparation did) is not loaded
+    among = [k for k in among if f.instruction_id(k) != ca.OP_INPUT or k in read_here]
+    among += [k for k in hoisting.hoisted if (k, "value") in slot]
+    among.sort()
+    printed = set(among)
+    written = sorted({f.instruction_output(k)[0] for k in among if f.instruction_id(k) != ca.OP_OUTPUT})
+    lines = _declarations(real, [f"w{i}" for i in written])
     used_inputs = set()
-    zero, one = target.literal(0.0), target.literal(1.0)
-    pairs = _sin_cos_pairs(f) if target.trig_kernel else {}
+    pairs = _sin_cos_pairs(f, printed - hoisting.hoisted) if target.trig_kernel else {}
     if pairs:
         lines.append(f"{real} {', '.join(f'sc{j}_s, sc{j}_c' for j in sorted(set(pairs.values())))};")
     paired_done: set[int] = set()
-    recips = shared_reciprocals(f)
+    recips = shared_reciprocals(f, hoisting)
     if recips:
         lines.append(f"{real} {', '.join(f'r{j}' for j in sorted(set(recips.values())))};")
     recip_done: set[int] = set()
-    for k in range(f.n_instructions()):
+    for k in among:
         op = f.instruction_id(k)
         i = f.instruction_input(k)
         o = f.instruction_output(k)
+        if k in hoisting.hoisted:
+            lines.append(f"w{o[0]} = {derived_as}[{slot[(k, 'value')]}];")
+            continue
+        if k in hoisting.reciprocal_of:
+            lines.append(f"w{o[0]} = w{i[0]} * {derived_as}[{hoisting.reciprocal_of[k]}];")
+            continue
         if k in pairs:
             # sin and cos of one value: one argument reduction for both (the kernel's sincos)
             j = pairs[k]
@@ -219,55 +350,71 @@ def print_function(
         if op == ca.OP_OUTPUT:
             lines.append(f"{res_names[o[0]]}[{o[1]}] = w{i[0]};")
             continue
-        w = f"w{o[0]}"
-        a = f"w{i[0]}" if len(i) > 0 else None
-        b = f"w{i[1]}" if len(i) > 1 else None
-        if op == ca.OP_CONST:
-            rhs = target.literal(f.instruction_constant(k))
-        elif op in INFIX:
-            rhs = INFIX[op].format(a=a, b=b, one=one)
-        elif op in (
-            ca.OP_SIN,
-            ca.OP_COS,
-            ca.OP_SQRT,
-            ca.OP_TAN,
-            ca.OP_ATAN,
-            ca.OP_EXP,
-            ca.OP_LOG,
-            ca.OP_TANH,
-            ca.OP_ASIN,
-            ca.OP_ACOS,
-            ca.OP_FABS,
-            ca.OP_FLOOR,
-            ca.OP_CEIL,
-        ):
-            rhs = f"{target.fn(TRANSCENDENTAL_OPS.get(op) or CHEAP_OPS[op])}({a})"
-        elif op in (ca.OP_FMIN, ca.OP_FMAX):
-            # A select, not the libm call: newlib's fminf/fmaxf classify both operands (about 40
-            # Cortex-M4 instructions a call, 29 calls in Controller 2). Equal to fmin/fmax for every
-            # non-NaN operand; inputs are checked finite and a non-finite result is reported.
-            rhs = f"({a} {'<' if op == ca.OP_FMIN else '>'} {b}) ? {a} : {b}"
-        elif op in (ca.OP_ATAN2, ca.OP_COPYSIGN, ca.OP_POW, ca.OP_CONSTPOW):
-            fname = {ca.OP_ATAN2: "atan2", ca.OP_COPYSIGN: "copysign", ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow"}[op]
-            rhs = f"{target.fn(fname)}({a}, {b})"
-        elif op == ca.OP_SIGN:
-            rhs = f"({a} > {zero}) ? {one} : (({a} < {zero}) ? -{one} : {zero})"
-        elif op == ca.OP_IF_ELSE_ZERO:
-            rhs = f"({a} != {zero}) ? {b} : {zero}"
-        elif op == ca.OP_NOT:
-            rhs = f"({a} == {zero}) ? {one} : {zero}"
-        elif op in SELECT_OPS:
-            if op in (ca.OP_AND, ca.OP_OR):
-                rhs = f"(({a} != {zero}) {SELECT_OPS[op]} ({b} != {zero})) ? {one} : {zero}"
-            else:
-                rhs = f"({a} {SELECT_OPS[op]} {b}) ? {one} : {zero}"
-        else:
-            raise NotImplementedError(f"CasADi operation {op} has no C printing")
-        lines.append(f"{w} = {rhs};")
+        lines.append(f"w{o[0]} = {_rhs(f, k, target)};")
+    if hoisting.derived:
+        used_inputs |= set(inputs_as)  # the derived values are read through the parameter struct
     # An input the computation does not read (e.g. q in a constant-inertia model) is still part
     # of the uniform API; say so to the compiler instead of silencing the warning globally.
     unused = [arg_names[j] for j in range(f.n_in()) if j not in used_inputs]
     lines = [f"(void){u};" for u in unused] + lines
     params = [inputs_as[j][0] if j in inputs_as else f"const {real} *{arg_names[j]}" for j in range(f.n_in())]
     params += [f"{real} *{res_names[j]}" for j in range(f.n_out())]
-    return PrintedFunction(name, ", ".join(params), [indent + ln for ln in lines], shared_reciprocal_count(f, recips))
+    count = shared_reciprocal_count(f, recips, set(k for k in range(f.n_instructions()) if k not in hoisting.hoisted))
+    return PrintedFunction(name, ", ".join(params), [indent + ln for ln in lines], count)
+
+
+def print_preparation(
+    f: ca.Function,
+    name: str,
+    target: CTarget,
+    hoisting: Hoisting,
+    parameters: int,
+    parameter_as: tuple[str, list[str]],
+    derived_name: str = "derived",
+    indent: str = "  ",
+) -> PrintedFunction:
+    """Print the hoisted part of ``f`` as ``name(parameter declaration, real *derived)``: each
+    derived value, or the reciprocal of each derived denominator, in the order of
+    ``hoisting.derived``."""
+    real = target.real
+    one = target.literal(1.0)
+    reads = producers(f)
+    need: set[int] = set()
+    stack = [k for k, _ in hoisting.derived]
+    while stack:
+        k = stack.pop()
+        if k not in need:
+            need.add(k)
+            stack.extend(reads[k])
+    among = sorted(need)
+    written = sorted({f.instruction_output(k)[0] for k in among})
+    lines = _declarations(real, [f"w{i}" for i in written])
+    pairs = _sin_cos_pairs(f, need) if target.trig_kernel else {}
+    if pairs:
+        lines.append(f"{real} {', '.join(f'sc{j}_s, sc{j}_c' for j in sorted(set(pairs.values())))};")
+    paired_done: set[int] = set()
+    writes: dict[int, list[tuple[int, str]]] = {}
+    for j, (k, what) in enumerate(hoisting.derived):
+        writes.setdefault(k, []).append((j, what))
+    for k in among:
+        op = f.instruction_id(k)
+        i = f.instruction_input(k)
+        o = f.instruction_output(k)[0]
+        if op == ca.OP_INPUT:
+            if i[0] != parameters:
+                raise ValueError(f"{name}: a hoisted instruction reads input {i[0]}, not the parameters")
+            lines.append(f"w{o} = {parameter_as[1][i[1]]};")
+        elif k in pairs:
+            j = pairs[k]
+            if j not in paired_done:
+                paired_done.add(j)
+                lines.append(f"{target.fn('sincos')}(w{i[0]}, &sc{j}_s, &sc{j}_c);")
+            lines.append(f"w{o} = sc{j}_{'s' if op == ca.OP_SIN else 'c'};")
+        else:
+            lines.append(f"w{o} = {_rhs(f, k, target)};")
+        for j, what in writes.get(k, []):
+            lines.append(f"{derived_name}[{j}] = {f'w{o}' if what == 'value' else f'{one} / w{o}'};")
+    n_recip = sum(what == "reciprocal" for _, what in hoisting.derived)
+    count = shared_reciprocal_count(f, {}, hoisting.hoisted, reciprocals=n_recip)
+    signature = f"{parameter_as[0]}, {real} *{derived_name}"
+    return PrintedFunction(name, signature, [indent + ln for ln in lines], count)

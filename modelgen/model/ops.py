@@ -3,6 +3,7 @@ a SymPy expression as written (the derivation's summary), with one way of writin
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -75,10 +76,11 @@ class OpCount:
         return ", ".join(parts)
 
 
-def count_casadi_operations(f: ca.Function) -> OpCount:
-    """Operations of a CasADi function's instruction list: what its printed C executes."""
+def count_casadi_operations(f: ca.Function, among: Iterable[int] | None = None) -> OpCount:
+    """Operations of a CasADi function's instruction list (or of its instructions ``among``): what
+    its printed C executes."""
     count = OpCount()
-    for k in range(f.n_instructions()):
+    for k in range(f.n_instructions()) if among is None else sorted(among):
         op = f.instruction_id(k)
         if op in ARITHMETIC_OPS:
             count.arithmetic += 1

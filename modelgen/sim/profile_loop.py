@@ -47,6 +47,7 @@ def loop_library(package: dict[str, bytes], prefix: str, controller: Controller,
         .render(
             prefix=prefix,
             controller=controller.c_name,
+            n_params=len(np.asarray(controller.parameters).ravel()),
             n=robot.n,
             nx=plant.layout.size,
             modelgen_version=__version__,

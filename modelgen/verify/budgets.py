@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -39,6 +40,7 @@ from modelgen.codegen.printer import TARGETS as BUILDS
 from modelgen.description import Budgets, FirmwareTarget, Robot, default_target, load_budgets
 from modelgen.errors import DescriptionError, ModelgenError
 from modelgen.templates import environment, resource
+from modelgen.verify.c_library import compile_objects
 from modelgen.verify.cycles import run_semihosting
 
 DEFAULT = default_target()  # cortex-m4f: what measure() gates
@@ -395,9 +397,15 @@ def compile_host_harness(
     work.mkdir(parents=True, exist_ok=True)
     (work / "host_main.c").write_text(harness)
     exe = work / exe_name
+    try:  # the package's objects are the same for every harness: compiled once (object cache)
+        objects = compile_objects(
+            "gcc", ["-std=c99", "-O2", *flags], [Path(s) for s in package_sources(package, precision)]
+        )
+    except ModelgenError as exc:
+        return exe, str(exc)[:2000]
     proc = _run(
         ["gcc", "-std=c99", "-O2", *flags, f"-I{package}", str(work / "host_main.c"),
-         *package_sources(package, precision), "-o", str(exe), "-lm"]
+         *(str(o) for o in objects), "-o", str(exe), "-lm"]
     )  # fmt: skip
     return exe, (proc.stderr.strip()[:2000] if proc.returncode != 0 else None)
 
@@ -424,8 +432,11 @@ def cross_compile_harness(
     (work / name).write_text(harness)
     (work / "startup.c").write_text(startup_source(target))
     (work / "link.ld").write_text(linker_script(target))
-    sources = package_sources(package, precision)
     elf = work / (Path(name).stem.removesuffix("_main") + ".elf")  # budget.elf, pil.elf
+    try:  # the package's objects are the same for every harness: compiled once (object cache)
+        objects = compile_objects(cc, [*target.flags, *defines], [Path(s) for s in package_sources(package, precision)])
+    except ModelgenError as exc:
+        return elf, str(exc)[:2000]
     cmd = [
         cc,
         *target.flags,
@@ -433,7 +444,7 @@ def cross_compile_harness(
         f"-I{package}",
         str(work / "startup.c"),
         str(work / name),
-        *sources,
+        *(str(o) for o in objects),
         "-T",
         str(work / "link.ld"),
         "-nostartfiles",
@@ -619,13 +630,23 @@ def measure_host(package: Path, harness: str, work: Path, names: list[str], coun
     return res, []
 
 
-def measure_ns(package: Path, work: Path, cflags: str | None = None) -> dict[str, tuple[float, float]]:
-    """The package's own bench main (wall-clock: reported, never gated), built with the package's
-    CFLAGS or ``cflags``."""
+def build_bench(package: Path, work: Path, cflags: str | None = None) -> Path | None:
+    """The package's own bench main built by its Makefile (with its CFLAGS or ``cflags``), in a copy
+    of the package under ``work``; None when make fails."""
     dst = work / ("bench" if cflags is None else f"bench_{abs(hash(cflags)) % 10**6}")
     shutil.copytree(package, dst)
-    proc = _run(["make", "-s", "bench", *([] if cflags is None else [f"CFLAGS={cflags}"])], cwd=dst)
-    if proc.returncode != 0:
+    jobs = f"-j{os.cpu_count() or 1}"
+    proc = _run(["make", "-s", jobs, "bench", *([] if cflags is None else [f"CFLAGS={cflags}"])], cwd=dst)
+    return dst if proc.returncode == 0 else None
+
+
+def measure_ns(
+    package: Path, work: Path, cflags: str | None = None, built: Path | None = None
+) -> dict[str, tuple[float, float]]:
+    """The package's own bench main (wall-clock: reported, never gated), built with the package's
+    CFLAGS or ``cflags`` (or ``built`` by :func:`build_bench` already)."""
+    dst = built or build_bench(package, work, cflags)
+    if dst is None:
         return {}
     proc = _run(["./bench"], cwd=dst)
     ns = {}
@@ -672,27 +693,30 @@ def measure(
         def target_counts() -> tuple[dict, int | None, dict, list[str], dict[str, list], list[int]]:
             return count_on_target(package, manifest, sweep, harness, tmp, t.flash_wait_states)
 
-        # the deterministic counts side by side (QEMU, then its traces; callgrind): separate processes
-        # whose counts do not depend on what else runs; the wall-clock bench afterwards, alone
-        if stored is not None:
-            say(f"reusing the counts measured for this package, harness and tools (cache {key[:12]})")
-            m4, calibration, flash, problems, estimates, rows_traced, host, host_problems = stored
-        else:
-            say("counting Cortex-M4 instructions and cycles under qemu-system-arm, host instructions under callgrind")
-            with ThreadPoolExecutor(2) as pool:
+        # the deterministic counts side by side (QEMU, then its traces; callgrind) and the bench's
+        # build: separate processes whose counts do not depend on what else runs; the wall-clock
+        # bench afterwards, alone
+        with ThreadPoolExecutor(3) as pool:
+            bench = pool.submit(build_bench, package, tmp) if with_ns else None
+            if stored is not None:
+                say(f"reusing the counts measured for this package, harness and tools (cache {key[:12]})")
+                m4, calibration, flash, problems, estimates, rows_traced, host, host_problems = stored
+            else:
+                say("counting Cortex-M4 instructions and cycles under QEMU, host instructions under callgrind")
                 on_target = pool.submit(target_counts)
                 on_host = pool.submit(
                     measure_host, package, harness, tmp / "host", [e[1]["name"] for e in entries], t.sweep_count
                 )
                 m4, calibration, flash, problems, estimates, rows_traced = on_target.result()
                 host, host_problems = on_host.result()
-            if m4 and host and not problems and not host_problems:  # only a whole, clean measurement is kept
-                _store_counts(key, (m4, calibration, flash, problems, estimates, rows_traced, host, host_problems))
+                if m4 and host and not problems and not host_problems:  # only a whole, clean measurement is kept
+                    _store_counts(key, (m4, calibration, flash, problems, estimates, rows_traced, host, host_problems))
+            built = bench.result() if bench else None
         problems = problems + host_problems
         ns = {}
         if with_ns:
             say("timing the bench main")
-            ns = measure_ns(package, tmp)
+            ns = measure_ns(package, tmp, built=built) if built else {}
     rows = []
     for kind, e in entries:
         ops = e["operations"]

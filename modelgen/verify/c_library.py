@@ -18,6 +18,7 @@ import functools
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -117,23 +118,31 @@ _BINARY: dict[int, Callable[[Any, Any], Any]] = {
 
 
 def rounding_error_bound(
-    f: ca.Function, unit_roundoff: float = UNIT_ROUNDOFF_F32, trig_abs_error: float | None = None
+    f: ca.Function,
+    unit_roundoff: float = UNIT_ROUNDOFF_F32,
+    trig_abs_error: float | None = None,
+    parameters: int | None = None,
 ) -> ca.Function:
     """A function of f's inputs returning the first-order rounding error bound of each output.
 
     Each rounded operation is perturbed by (1 + e), |e| <= u (libm calls 2u); with
     ``trig_abs_error`` set (default for float32: the package's sin/cos kernel, whose error bound is
     absolute; the double build's kernel likewise), sin and cos are perturbed by + e instead,
-    |e| <= that bound."""
+    |e| <= that bound. ``parameters``: the input a controller's preparation hoists (see
+    codegen.printer.parameter_hoisting): a division by a value of it alone is printed as a multiply
+    by its rounded reciprocal, and bounded so."""
     if trig_abs_error is None:
         from modelgen.codegen.printer import TRIG_ABS_ERROR_F32, TRIG_ABS_ERROR_F64
 
         kernel_bounds = {UNIT_ROUNDOFF_F32: TRIG_ABS_ERROR_F32, UNIT_ROUNDOFF_F64: TRIG_ABS_ERROR_F64}
         trig_abs_error = kernel_bounds.get(unit_roundoff)
-    from modelgen.codegen.printer import shared_reciprocals
+    from modelgen.codegen.printer import parameter_hoisting, shared_reciprocals
 
-    recips = shared_reciprocals(f)  # printed as one rounded reciprocal and a rounded multiply each
-    recip_values: dict[int, Any] = {}
+    hoisting = parameter_hoisting(f, parameters)
+    # printed as one rounded reciprocal and a rounded multiply each
+    recips: dict[int, Any] = dict(shared_reciprocals(f, hoisting))
+    recips.update({k: ("derived", j) for k, j in hoisting.reciprocal_of.items()})
+    recip_values: dict[Any, Any] = {}
     ins = [ca.SX.sym(f.name_in(j), f.size1_in(j)) for j in range(f.n_in())]
     w: list[Any] = [None] * f.sz_w()
     eps, weights = [], []
@@ -223,7 +232,8 @@ def _object(cc: str, flags: list[str], source: Path, headers: bytes) -> Path:
     """``source`` compiled with ``flags`` into an object in cache_root()/objects, named by the hash of
     everything that determines it (compiler, flags, the source and every header beside it), so the
     same package compiled again by any test or command reuses it; written under a temporary name
-    and renamed, so a concurrent process sees a whole object or none."""
+    and renamed, so a concurrent process sees a whole object or none. The source's folder is on the
+    include path (a forced ``-include`` of a header beside it), its headers' bytes in the name."""
     blob = source.read_bytes()
     key = hashlib.sha256(
         "\0".join([_compiler_identity(cc), *flags, source.name]).encode() + b"\0" + headers + b"\0" + blob
@@ -237,7 +247,8 @@ def _object(cc: str, flags: list[str], source: Path, headers: bytes) -> Path:
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{key}-", suffix=".o")
     os.close(fd)
     try:
-        proc = subprocess.run([cc, *flags, "-c", str(source), "-o", tmp], capture_output=True, text=True)
+        cmd = [cc, *flags, f"-I{source.parent}", "-c", str(source), "-o", tmp]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
             raise ModelgenError(f"compiling {source} failed: {proc.stderr.strip()}")
         os.replace(tmp, obj)
@@ -256,6 +267,42 @@ def _prune_objects() -> None:
         old.unlink(missing_ok=True)
 
 
+_LOCAL_INCLUDE = re.compile(rb'^[ \t]*#[ \t]*include[ \t]*"([^"]+)"', re.MULTILINE)
+
+
+def local_headers(source: Path, forced: tuple[str, ...] = ()) -> bytes:
+    """The headers beside ``source`` that it includes, directly or through one another (``#include
+    "name"``, and the ``forced`` ones of ``-include``), each as name and bytes: what an object of it
+    depends on besides its own bytes. A package's model source does not depend on its controllers'
+    header, so the same model compiled in two packages is one object."""
+    folder = source.parent
+    seen: dict[str, bytes] = {}
+    stack = [*forced, *(m.decode() for m in _LOCAL_INCLUDE.findall(source.read_bytes()))]
+    while stack:
+        name = stack.pop()
+        path = folder / name
+        if name in seen or not path.is_file():
+            continue
+        seen[name] = path.read_bytes()
+        stack.extend(m.decode() for m in _LOCAL_INCLUDE.findall(seen[name]))
+    return b"".join(n.encode() + b"\0" + seen[n] + b"\0" for n in sorted(seen))
+
+
+def compile_objects(cc: str, flags: list[str], sources: list[Path]) -> list[Path]:
+    """Each source compiled on its own core, or reused from the object cache (:func:`_object`: the
+    same bytes, the headers it includes, flags and compiler); ModelgenError with the compiler's
+    message when one fails."""
+    forced = tuple(flags[i + 1] for i, f in enumerate(flags[:-1]) if f == "-include")
+
+    def one(src: Path) -> Path:
+        return _object(cc, flags, Path(src), local_headers(Path(src), forced))
+
+    with ThreadPoolExecutor(max_workers=max(1, min(len(sources), os.cpu_count() or 1))) as pool:
+        objects = list(pool.map(one, sources))
+    _prune_objects()
+    return objects
+
+
 def compile_shared(folder: Path, build_dir: Path, cc: str = "gcc", extra: tuple[str, ...] = ()) -> Path:
     """Build the package's sources into one shared library for ctypes: each source compiled on its
     own core (or reused from the object cache: the same bytes, headers, flags and compiler), then
@@ -263,16 +310,12 @@ def compile_shared(folder: Path, build_dir: Path, cc: str = "gcc", extra: tuple[
     folder, build_dir = Path(folder), Path(build_dir)
     build_dir.mkdir(parents=True, exist_ok=True)
     sources = sorted(p for p in folder.glob("*.c") if p.name != "bench_main.c")
-    headers = b"".join(p.name.encode() + b"\0" + p.read_bytes() + b"\0" for p in sorted(folder.glob("*.h")))
-    flags = ["-std=c99", "-O2", "-fPIC", *extra]
-    with ThreadPoolExecutor(max_workers=max(1, min(len(sources), os.cpu_count() or 1))) as pool:
-        objects = list(pool.map(lambda src: _object(cc, flags, src, headers), sources))
+    objects = compile_objects(cc, ["-std=c99", "-O2", "-fPIC", *extra], sources)
     out = build_dir / f"lib{folder.name}_{abs(hash(extra)) % 10**8}.so"
     cmd = [cc, "-shared", "-fPIC", *extra, *(str(o) for o in objects), "-o", str(out), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise ModelgenError(f"linking {folder} failed: {proc.stderr.strip()}")
-    _prune_objects()
     return out
 
 
