@@ -147,6 +147,31 @@ def test_cyclic_tests_repeat(sprinta):
         np.testing.assert_allclose(tr.q[k : 2 * k], tr.q[:k], atol=1e-9)
 
 
+def test_all_points_at_once_are_the_point_by_point_demand(sprinta, sprinta_traj):
+    """The path's inverse kinematics (every 32nd point from the one before, the rest by Newton's
+    method on all of them at once) against the point-by-point solution, each from the previous
+    point's: the same branch everywhere, the same demand to the IK's own tolerance."""
+    conv = CartesianToMotor(sprinta)
+    t, p = sprinta_traj.t, sprinta_traj.point
+    v, a = np.gradient(p, t, axis=0), np.zeros_like(p)  # any rates: the same linear maps both ways
+    fast = conv.convert(t, p, v, a)
+    slow = conv._convert_point_by_point(t, p, v, a)
+    for x, y in zip(fast, slow):
+        assert np.max(np.abs(x - y)) <= 1e-11 * max(1.0, np.max(np.abs(y)))
+
+
+def test_a_path_the_batch_cannot_take_is_solved_point_by_point(sprinta):
+    """A jump of the path (here: its second point far along) makes the batch give up, and the point-
+    by-point solution, not a wrong branch, is the answer."""
+    conv = CartesianToMotor(sprinta)
+    p = np.array([[0.65, 0.0, -0.1], [0.0, 0.55, -0.1], [0.0, 0.55, -0.1]])
+    assert conv.chain.inverse_kinematics_path(p) is None
+    t = np.array([0.0, 0.1, 0.2])
+    got = conv.convert(t, p, np.zeros_like(p), np.zeros_like(p))
+    want = conv._convert_point_by_point(t, p, np.zeros_like(p), np.zeros_like(p))
+    assert all(np.array_equal(x, y) for x, y in zip(got, want))
+
+
 def test_unreachable_demand_names_time_and_point(sprinta):
     conv = CartesianToMotor(sprinta)
     t = np.array([0.0, 0.1])

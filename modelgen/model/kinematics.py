@@ -269,6 +269,83 @@ class KinematicChain:
         ref = np.asarray(near, dtype=float) if near is not None else np.mean(rng, axis=1)
         return min(found, key=lambda t: float(np.linalg.norm(t - ref)))
 
+    @cached_property
+    def _end_point_entries_fn(self):
+        """The end point and its Jacobian's entries as one flat list (each a scalar or an array)."""
+        jac = sp.Matrix.hstack(*[self.end_point.applyfunc(lambda e, a=a: d_dangle(e, a)) for a in self.joints.values()])
+        return sp.lambdify(self._trig_args(), [*self.end_point, *jac], modules="numpy", cse=True)
+
+    def end_points_and_jacobians(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """End points (m, 3) and Jacobians (m, 3, n) of many joint-angle rows (m, n) at once."""
+        theta = np.asarray(theta, dtype=float)
+        m, n = theta.shape
+        flat = self._end_point_entries_fn(*self._trig_values(theta))
+        out = np.stack([np.broadcast_to(np.asarray(e, dtype=float), m) for e in flat], axis=1)
+        return out[:, :3], out[:, 3:].reshape(m, 3, n)
+
+    def _newton_rows(
+        self, targets: np.ndarray, theta0: np.ndarray, iterations: int = 60
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_newton` on many rows at once, each row stepping until its own error is below
+        1e-13; the rows' final errors."""
+        theta = np.array(theta0, dtype=float)
+        n = theta.shape[1]
+        active = np.arange(len(theta))
+        for _ in range(iterations):
+            if not len(active):
+                break
+            p, jm = self.end_points_and_jacobians(theta[active])
+            err = p - targets[active]
+            norm = np.linalg.norm(err, axis=1)
+            go = norm >= 1e-13
+            active, err, norm, jm = active[go], err[go], norm[go], jm[go]
+            lam = 1e-12 + 1e-3 * np.minimum(1.0, norm)
+            jt = np.swapaxes(jm, 1, 2)
+            a = jt @ jm + lam[:, None, None] * np.eye(n)
+            theta[active] -= np.linalg.solve(a, (jt @ err[..., None]))[..., 0]
+        p, _ = self.end_points_and_jacobians(theta)
+        return theta, np.linalg.norm(p - targets, axis=1)
+
+    def inverse_kinematics_path(self, points: ArrayLike, every: int = 32, tol: float = 1e-10) -> np.ndarray | None:
+        """Joint angles (m, n) along a path of end points (m, 3), as :meth:`inverse_kinematics` point
+        after point from the previous solution would give them: every ``every``-th point so, the
+        points between by Newton's method on all of them at once from the angles interpolated
+        between those. None when any point is not reached, leaves the joint ranges or jumps by 0.5
+        rad or more from the one before (the caller then solves point by point, whose errors name
+        the point)."""
+        points = np.asarray(points, dtype=float)
+        m = len(points)
+        anchors = sorted(set(range(0, m, every)) | {m - 1})
+        solved, prev = [], None
+        try:
+            for k in anchors:
+                prev = self.inverse_kinematics(points[k], near=prev, tol=tol)
+                solved.append(prev)
+        except OutOfRangeError:
+            return None
+        seeds = np.stack([np.interp(np.arange(m), anchors, col) for col in np.array(solved).T], axis=1)
+        inner = np.setdiff1d(np.arange(m), anchors)
+        theta = seeds.copy()
+        if len(inner):
+            theta[inner], residual = self._newton_rows(points[inner], seeds[inner])
+            if not np.all(residual < tol):
+                return None
+            theta[inner] = self._wrap_rows_into_range(theta[inner])
+        rng = self.robot.joint_ranges
+        inside = np.all((theta >= rng[:, 0] - 1e-9) & (theta <= rng[:, 1] + 1e-9))
+        if not inside or np.any(np.linalg.norm(np.diff(theta, axis=0), axis=1) >= 0.5):
+            return None
+        return theta
+
+    def _wrap_rows_into_range(self, theta: np.ndarray) -> np.ndarray:
+        rng = self.robot.joint_ranges
+        out = theta.copy()
+        for i in range(out.shape[1]):
+            if not self.robot.prismatic[i] and rng[i, 1] - rng[i, 0] >= 2 * math.pi - 1e-12:
+                lo = rng[i, 0]
+                out[:, i] = lo + (out[:, i] - lo) % (2 * math.pi)
+        return out
+
     def motor_angles_for_point(self, point: ArrayLike, near_motor: ArrayLike | None = None) -> np.ndarray:
         near = None if near_motor is None else self.transmissions.joint_angles(near_motor)
         theta = self.inverse_kinematics(point, near=near)

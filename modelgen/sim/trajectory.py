@@ -220,9 +220,51 @@ class CartesianToMotor:
             for k, b in enumerate(joints):
                 acc += jac[j].applyfunc(lambda e, b=b: d_dangle(e, b)) * thd[j] * thd[k]
         args = [a.s for a in joints] + [a.c for a in joints] + thd
-        return sp.lambdify(args, acc, "numpy")
+        return sp.lambdify(args, list(acc), "numpy")  # entries: scalars, or arrays over many points
 
     def convert(
+        self, t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Motor positions, rates and accelerations along the demand: all points at once (the
+        inverse kinematics of :meth:`KinematicChain.inverse_kinematics_path`), or point by point
+        when that path has a problem, so that the error names the first point that has it."""
+        theta = self.chain.inverse_kinematics_path(p)
+        if theta is not None:
+            try:
+                q = self.trans.motor_angles(theta)
+            except OutOfRangeError:
+                theta = None
+        if theta is None:
+            return self._convert_point_by_point(t, p, v, a)
+        _, J = self.chain.end_points_and_jacobians(theta)
+        pinv = np.linalg.pinv(J)  # the least-squares solutions, as lstsq's point by point
+        thd = (pinv @ v[..., None])[..., 0]
+        entries = self._quadratic_term(*np.sin(theta).T, *np.cos(theta).T, *thd.T)
+        quad = np.stack([np.broadcast_to(np.asarray(x, dtype=float), len(t)) for x in entries], axis=1)
+        thdd = (pinv @ (a - quad)[..., None])[..., 0]
+        r = self.trans.ratios(q)
+        dr = self.trans.ratio_derivatives(q)
+        dead = np.flatnonzero(np.any(np.abs(r) < 1e-9, axis=1))
+        if len(dead):
+            raise OutOfRangeError(f"demand at t = {t[dead[0]]:.4f} s passes a transmission dead point")
+        ud = thd / r
+        udd = (thdd - dr * ud**2) / r
+        B_inv = np.linalg.inv(self.trans.B)
+        qd, qdd = ud @ B_inv.T, udd @ B_inv.T
+        self._check_velocities(t, qd)
+        return q, qd, qdd
+
+    def _check_velocities(self, t: np.ndarray, qd: np.ndarray) -> None:
+        limits = self.robot.velocity_limits
+        over = np.flatnonzero(np.any(np.abs(qd) > limits, axis=1))
+        if len(over):
+            k = over[0]
+            raise OutOfRangeError(
+                f"demand at t = {t[k]:.4f} s needs motor velocities {np.round(qd[k], 2).tolist()} "
+                f"rad/s, beyond the motors' {limits.tolist()}"
+            )
+
+    def _convert_point_by_point(
         self, t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = self.robot.n
@@ -250,14 +292,7 @@ class CartesianToMotor:
             udd = (thdd - dr * ud**2) / r
             q[k], qd[k], qdd[k] = qk, B_inv @ ud, B_inv @ udd
             theta_prev = theta
-        limits = self.robot.velocity_limits
-        over = np.flatnonzero(np.any(np.abs(qd) > limits, axis=1))
-        if len(over):
-            k = over[0]
-            raise OutOfRangeError(
-                f"demand at t = {t[k]:.4f} s needs motor velocities {np.round(qd[k], 2).tolist()} "
-                f"rad/s, beyond the motors' {limits.tolist()}"
-            )
+        self._check_velocities(t, qd)
         return q, qd, qdd
 
 
