@@ -78,6 +78,50 @@ def test_planar2_base_parameters_are_the_textbook_combinations():
     assert any(c.startswith(("rotor_inertia_q1", "Izz_link1")) and "m_link2" in c for c in combos), combos
 
 
+def _evaluate_combination(text: str, env: dict[str, float]) -> float:
+    """A combination's text read back: terms joined by + and -, factors by spaces, "/ x" divides,
+    "x^2" squares; names from ``env``, anything else a number."""
+    total, sign, term, divide = 0.0, 1.0, 1.0, False
+    for tok in text.split():
+        if tok in ("+", "-"):
+            total, sign, term = total + sign * term, 1.0 if tok == "+" else -1.0, 1.0
+            continue
+        if tok == "/":
+            divide = True
+            continue
+        name, _, power = tok.partition("^")
+        v = (env[name] if name in env else float(name)) ** (int(power) if power else 1)
+        term, divide = (term / v if divide else term * v), False
+    return total + sign * term
+
+
+@pytest.mark.parametrize("robot_name", ["planar2", "sprinta"])
+def test_combinations_in_the_descriptions_lengths_are_the_numeric_ones(robot_name):
+    """Each coefficient written in the description's lengths (where one product of them fits, of the
+    dimension the units leave) evaluates, read back by SymPy, to the numeric combination's value."""
+    from modelgen.model.base_parameters import description_lengths
+
+    robot = load_robot(robot_name)
+    reg = identification_regressor(api.derive(robot).model)
+    base = base_parameters(reg)
+    lengths = description_lengths(robot)
+    symbolic = base.symbolic_combinations(lengths)
+    rng = np.random.default_rng(4)
+    delta = rng.normal(size=len(reg.cad))
+    values = dict(zip(reg.names, delta))
+    beta = base.values(delta)
+    written = 0
+    for text, b in zip(symbolic, beta):
+        assert _evaluate_combination(text, {**lengths, **values}) == pytest.approx(b, rel=1e-8, abs=1e-12), text
+        written += any(n in text for n in lengths)
+    if robot_name == "planar2":  # the textbook pair, L1 = link2.x = 1 m
+        assert "mx_link1 + link2.x m_link2" in symbolic
+        assert any("link2.x^2 m_link2" in t and "Izz_link1" in t for t in symbolic), symbolic
+    else:  # the forearm's 0.4 m: its first moment, its inertia about the shoulder, mz over the length
+        assert "mx_humerus + forearm.x m_forearm" in symbolic
+        assert written >= 6, symbolic
+
+
 def _robots_folder() -> Path:
     dist = importlib.metadata.distribution("example-robot-data")
     return Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))

@@ -43,6 +43,7 @@ from modelgen.model.base_parameters import (
     BaseParameters,
     IdentificationRegressor,
     base_parameters,
+    description_lengths,
     identification_regressor,
 )
 from modelgen.model.dynamics import PARAMETER_NAMES, body_parameters
@@ -571,8 +572,13 @@ class Identification:
             "rank": self.base.rank,
             "rank_tolerance": self.base.tolerance,
             "base_parameters": [
-                {"name": name, "combination": comb, "cad": float(c)}
-                for name, comb, c in zip(self.base.names, self.base.combinations(), self.cad_base)
+                {"name": name, "combination": comb, "in_lengths": sym, "cad": float(c)}
+                for name, comb, sym, c in zip(
+                    self.base.names,
+                    self.base.combinations(),
+                    self.base.symbolic_combinations(description_lengths(self.robot)),
+                    self.cad_base,
+                )
             ],
             "condition_number": self.condition,
             "ols": self.ols.to_dict(),

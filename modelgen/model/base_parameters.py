@@ -15,7 +15,9 @@ and every other column is a fixed combination of them, so
     beta = delta_base + K delta_rest,   W delta = W_base beta   at every state.
 
 K's entries are numbers (functions of the description's lengths and transmission data), written as
-combinations of the standard parameters' names (:meth:`BaseParameters.combinations`).
+combinations of the standard parameters' names (:meth:`BaseParameters.combinations`), and where a
+coefficient is a product of the description's lengths of the dimension the units ask for, in those
+lengths (:meth:`BaseParameters.symbolic_combinations`: Izz_link1 + link2.x^2 m_link2).
 """
 
 from __future__ import annotations
@@ -195,9 +197,89 @@ class BaseParameters:
             out.append(" ".join(terms))
         return out
 
+    def symbolic_combinations(self, lengths: dict[str, float], digits: int = 6) -> list[str]:
+        """:meth:`combinations` with each coefficient written in the description's ``lengths`` (name
+        -> m, e.g. :func:`description_lengths`) where one expression fits it: k a, k a b, k a^2,
+        k / a, k a / b ... with k in 1..4 and at most two length factors, of the length dimension the
+        two parameters' units leave for it (Izz_link1 + l^2 m_link2, mx_link1 + l m_link2), equal to
+        the coefficient to 1e-9 relative, and the only such expression of its value. Any other
+        coefficient (a transmission's ratio, a fixed rotation's cosine, or two equal lengths that
+        fit alike) stays a number."""
+        out = []
+        for r, j in enumerate(self.base):
+            terms = [self.columns[j].name]
+            for c, k in enumerate(self.rest):
+                coef = float(self.K[r, c])
+                if abs(coef) < 1e-12:
+                    continue
+                sign = "-" if coef < 0 else "+"
+                power = _length_power(self.columns[j], self.columns[k])
+                fit = _in_lengths(abs(coef), power, lengths) if power is not None else None
+                up, down = fit if fit else (f"{abs(coef):.{digits}g}", "")
+                terms.append(f"{sign} {up + ' ' if up else ''}{self.columns[k].name}{down}")
+            out.append(" ".join(terms))
+        return out
+
     def unidentifiable(self) -> list[str]:
         """Parameters that move nothing on their own: they appear only inside others' combinations."""
         return [self.columns[k].name for k in self.rest]
+
+
+# (mass, length, time) exponents of each column kind's unit
+_DIMENSIONS = {
+    "m": (1, 0, 0),
+    "mx": (1, 1, 0),
+    "my": (1, 1, 0),
+    "mz": (1, 1, 0),
+    "rotor_inertia": (1, 2, 0),
+    "viscous_friction": (1, 2, -1),
+    "coulomb_friction": (1, 2, -2),
+    "offset": (1, 2, -2),
+}
+
+
+def _length_power(base: Column, rest: Column) -> int | None:
+    """The length dimension of the coefficient of ``rest`` in ``base``'s combination; None when mass
+    or time do not cancel (no product of lengths can be the coefficient)."""
+    a, b = (_DIMENSIONS.get(c.kind, (1, 2, 0)) for c in (base, rest))
+    return a[1] - b[1] if a[0] == b[0] and a[2] == b[2] else None
+
+
+def _in_lengths(value: float, power: int, lengths: dict[str, float]) -> tuple[str, str] | None:
+    """The one expression k * (product of at most two of ``lengths``, each to the power +-1 or +-2,
+    of total power ``power``) equal to ``value`` (1e-9 relative), k in 1..4, as the text before the
+    parameter's name and after it ("2 a", " / b"); None if none or several."""
+    names = sorted(lengths)
+    monomials: list[tuple[dict[str, int], float]] = [({}, 1.0)]
+    for i, a in enumerate(names):
+        for ea in (-2, -1, 1, 2):
+            monomials.append(({a: ea}, lengths[a] ** ea))
+            for b in names[i + 1 :]:
+                for eb in (-1, 1):
+                    if abs(ea) == 1:
+                        monomials.append(({a: ea, b: eb}, lengths[a] ** ea * lengths[b] ** eb))
+    fits = set()
+    for powers, v in monomials:
+        if sum(powers.values()) != power:
+            continue
+        for k in (1, 2, 3, 4):
+            if abs(k * v - value) <= 1e-9 * value:
+                fits.add(_monomial_text(k, powers))
+    return fits.pop() if len(fits) == 1 else None
+
+
+def _monomial_text(k: int, powers: dict[str, int]) -> tuple[str, str]:
+    up = [n + ("^2" if e == 2 else "") for n, e in sorted(powers.items()) if e > 0]
+    down = [n + ("^2" if e == -2 else "") for n, e in sorted(powers.items()) if e < 0]
+    return " ".join(([str(k)] if k != 1 else []) + up), "".join(f" / {d}" for d in down)
+
+
+def description_lengths(robot: Robot) -> dict[str, float]:
+    """The description's frame translations that are not zero, named ``frame.x`` (y, z): the
+    lengths a base parameter's coefficients are products of."""
+    return {
+        f"{f.name}.{axis}": float(v) for f in robot.data.frames for axis, v in zip("xyz", f.translation) if v != 0.0
+    }
 
 
 def base_parameters(

@@ -1247,7 +1247,7 @@ def _identification_section(robot, rec: dict[str, Any]) -> Section:
         name = b["name"]
         o = ols[name]
         rows.append([
-            b["combination"], _g(b["cad"]), _g(o["value"]),
+            b.get("in_lengths", b["combination"]), _g(b["cad"]), _g(o["value"]),
             f"[{_g(o['value'] - 3 * o['std'])}, {_g(o['value'] + 3 * o['std'])}]",
             f"{_g(wls[name]['value'])} ± {_g(wls[name]['std'])}", _g(phys[name]),
         ])  # fmt: skip
