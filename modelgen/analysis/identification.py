@@ -391,8 +391,13 @@ def read_log(robot: Robot, path: str | Path) -> MotionLog:
 
 @dataclass(frozen=True)
 class FilterOptions:
-    cutoff_hz: float = 10.0
+    cutoff_hz: float = 10.0  # the parallel low-pass of W and tau (and the decimation's)
     order: int = 4
+    # the low-pass of the positions before differentiation; default 4 x cutoff_hz (at most 0.8 x the
+    # log's Nyquist): W is nonlinear in q, so W of positions filtered at the parallel cut-off is not the
+    # parallel-filtered W when the motion has content near it (a closed loop of 12 Hz bandwidth logged
+    # through 10 Hz biased the SPRINTA shoulder drive's inertia by 4 standard deviations)
+    differentiation_cutoff_hz: float | None = None
     decimate_to_hz: float | None = None  # default twice the cut-off
     trim_s: float | None = None  # dropped at each end; default 3 / cutoff
     # the logged torque acts this long after its time stamp: half a sample for a command the drive holds
@@ -405,8 +410,9 @@ class FilterOptions:
 def prepare(
     reg: IdentificationRegressor, log: MotionLog, options: FilterOptions = FilterOptions()
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(t, W, tau, qd) of a log: positions through the zero-phase low-pass, velocities and accelerations
-    by central differences of the filtered positions (or the logged ones, through the same filter),
+    """(t, W, tau, qd) of a log: positions through a zero-phase low-pass (``differentiation_cutoff_hz``),
+    velocities and accelerations by central differences of the filtered positions (or the logged ones,
+    through the same filter),
     the regressor W of those states; then W's columns and the torques through the same filter
     (Gautier's parallel filtering: both sides of tau = W delta see the same attenuation, so a sharp
     Coulomb term is not compared with a smoothed torque), the edges trimmed, and every ``step``-th
@@ -420,9 +426,16 @@ def prepare(
             f"{log.label}: the cut-off {options.cutoff_hz:g} Hz must be below the log's Nyquist {nyquist:g} Hz"
         )
     sos = butter(options.order, options.cutoff_hz / nyquist, output="sos")
-    q = sosfiltfilt(sos, log.q, axis=0)
-    qd = sosfiltfilt(sos, log.qd, axis=0) if log.qd is not None else np.gradient(q, dt, axis=0)
-    qdd = sosfiltfilt(sos, log.qdd, axis=0) if log.qdd is not None else np.gradient(qd, dt, axis=0)
+    f_diff = options.differentiation_cutoff_hz or min(4.0 * options.cutoff_hz, 0.8 * nyquist)
+    if not options.cutoff_hz <= f_diff < nyquist:
+        raise ModelgenError(
+            f"{log.label}: the differentiation cut-off {f_diff:g} Hz must lie between the cut-off "
+            f"{options.cutoff_hz:g} Hz and the log's Nyquist {nyquist:g} Hz"
+        )
+    sos_diff = butter(options.order, f_diff / nyquist, output="sos")
+    q = sosfiltfilt(sos_diff, log.q, axis=0)
+    qd = sosfiltfilt(sos_diff, log.qd, axis=0) if log.qd is not None else np.gradient(q, dt, axis=0)
+    qdd = sosfiltfilt(sos_diff, log.qdd, axis=0) if log.qdd is not None else np.gradient(qd, dt, axis=0)
     n, p = log.q.shape[1], len(reg.columns)
     W = sosfiltfilt(sos, reg.evaluate(q, qd, qdd).reshape(len(log.t), n, p), axis=0)
     tau = sosfiltfilt(sos, log.tau, axis=0)

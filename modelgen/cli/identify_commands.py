@@ -78,7 +78,10 @@ def excite(
               "working folder for a built-in robot)")  # fmt: skip
 @click.option("--name", default=None, help="the robot's name with the overlay (default: the description's)")
 @click.option("--cutoff", type=click.FloatRange(0.1, 1000.0), default=10.0, show_default=True,
-              help="zero-phase low-pass cut-off (Hz) for positions, regressor and torques")  # fmt: skip
+              help="zero-phase low-pass cut-off (Hz) of the regressor, the torques and the decimation")  # fmt: skip
+@click.option("--differentiation-cutoff", type=click.FloatRange(0.1, 10000.0), default=None,
+              help="the positions' low-pass before differentiation (Hz; default 4 x --cutoff, at most 0.8 x "
+              "the log's Nyquist): above the motion's content, the loop's bandwidth included")  # fmt: skip
 @click.option("--torque-delay", type=click.FloatRange(-1.0, 1.0), default=0.0, show_default=True,
               help="how long the logged torque lags the logged positions (s): half the sample period for a "
               "command the drive holds over each sample, and for `modelgen simulate`'s timeseries.csv, "
@@ -88,8 +91,8 @@ def excite(
               "turns sign there)")  # fmt: skip
 @click.option("--no-c", is_flag=True, help="do not write the base regressor's C package")
 def identify(
-    robot: str, log: str, out_file: str | None, name: str | None, cutoff: float, torque_delay: float,
-    min_speed_share: float, no_c: bool,
+    robot: str, log: str, out_file: str | None, name: str | None, cutoff: float,
+    differentiation_cutoff: float | None, torque_delay: float, min_speed_share: float, no_c: bool,
 ) -> None:  # fmt: skip
     """Identify ROBOT's dynamic parameters from LOG.csv.
 
@@ -104,7 +107,12 @@ def identify(
     r = model.robot
     if r.source.base is not None:
         raise ModelgenError(f"{r.source}: identify from the description itself, not from an overlay")
-    options = FilterOptions(cutoff_hz=cutoff, torque_delay_s=torque_delay, min_speed_share=min_speed_share)
+    options = FilterOptions(
+        cutoff_hz=cutoff,
+        torque_delay_s=torque_delay,
+        min_speed_share=min_speed_share,
+        differentiation_cutoff_hz=differentiation_cutoff,
+    )
     ident = identify(model, read_log(r, log), options)
     if out_file is None:
         folder = r.source.path.parent if r.source.path is not None else Path.cwd()
