@@ -5,6 +5,7 @@ seeds, the physically consistent estimate's constraints, the overlay read back, 
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.metadata
 import json
 from pathlib import Path
@@ -225,10 +226,8 @@ def simulated_identifications(sprinta_study):
         log = simulated_log(study, design.trajectory, profile, truth, seed)
         ident = identify(model, log, options, reg=reg)
         held = simulated_log(study, held_out.trajectory, profile, truth, seed + 1000, SimulatedLogging(periods=1))
-        # the same run without the torque noise: what that noise alone leaves after the filtering
-        clean = simulated_log(
-            study, held_out.trajectory, profile, truth, seed + 1000, SimulatedLogging(periods=1, torque_noise_share=0)
-        )
+        # the torque the drive applied: what the log's torque noise alone leaves after the filtering
+        clean = dataclasses.replace(held, tau=held.tau_applied)
         tau_noisy, tau_clean = (prepare(reg, x, options)[2] for x in (held, clean))
         floor = np.sqrt(np.mean((tau_noisy - tau_clean) ** 2, axis=0))
         out.append((true_full, base.values(true_full), ident, validate(ident, held), floor))

@@ -316,6 +316,8 @@ class MotionLog:
     tau: np.ndarray
     qd: np.ndarray | None = None  # logged velocities (else differentiated from the filtered positions)
     qdd: np.ndarray | None = None  # logged accelerations (else differentiated)
+    # a simulated log's torque before its measurement noise (None for a measured one)
+    tau_applied: np.ndarray | None = None
 
     def csv(self, robot: Robot) -> str:
         names = robot.motor_names
@@ -533,7 +535,8 @@ def simulated_log(
     t_log, q_log, tau_log = res.t[rows], res.q_measured[rows], res.tau[rows]
     rng = np.random.default_rng(10_000 + seed)
     noise = rng.normal(size=tau_log.shape) * logging.torque_noise_share * robot.torque_limits
-    return MotionLog(f"simulated {trajectory.describe()}, seed {seed}", t_log, q_log, tau_log + noise)
+    label = f"simulated {trajectory.describe()}, seed {seed}"
+    return MotionLog(label, t_log, q_log, tau_log + noise, tau_applied=tau_log)
 
 
 # -------------------------------------------------------------------------------------- estimates
