@@ -56,7 +56,9 @@ class CStep:
         prepare = getattr(lib, f"{name}_prepare")
         prepare.restype = ctypes.c_int
         if prepare(self.params) != 0:
-            raise ModelgenError(f"{controller.c_name}: the generated check refuses the run's parameters")
+            raise ModelgenError(
+                f"{controller.c_name}: the generated _prepare refuses the run's parameters (not finite)"
+            )
         self.state = (ctypes.c_double * max(controller.n_state, 1))()
         getattr(lib, f"{name}_reset")(self.state)
 
