@@ -61,3 +61,20 @@ def test_study_defaults_come_from_the_robots_data(tmp_path):
         lines = proc.stderr.strip().splitlines()
         assert proc.returncode != 0 and len(lines) == 1 and words in lines[0], (args, proc.stderr)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path):
+    """`modelgen generate planar2 | head -0`: stdout's reader is gone before the summary line; the
+    command stops with the shell's SIGPIPE status and no "internal error", its files in place."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "modelgen.cli", "generate", "planar2", "--out", str(tmp_path / "p")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # before the child's first write: it takes a second to import
+    err = proc.stderr.read()
+    assert proc.wait(timeout=300) == 141, err
+    assert "error" not in err, err
+    assert (tmp_path / "p" / "planar2.h").is_file()

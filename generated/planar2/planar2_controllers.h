@@ -15,8 +15,8 @@
  * the state unchanged. Parameters are not re-checked every sample (that was a quarter of a step's
  * Cortex-M4 instructions), and what the step computes from them alone is computed once:
  * `_prepare` returns PLANAR2_OK only if every parameter is finite, and then writes the
- * struct's `derived` values (such as the reciprocals of the zone bands, which the step would
- * otherwise divide by every sample); `_init` sets the data file's values and prepares them. Call
+ * struct's `derived` values (such as the reciprocals of gains the step would otherwise divide by
+ * every sample); `_init` sets the data file's values and prepares them. Call
  * `_prepare` after changing a parameter: the step reads `derived` as it finds it. `_check`
  * changes nothing: PLANAR2_OK when every parameter is finite and `derived` is that of the
  * current parameters, PLANAR2_ERR_STALE_PARAMETERS when a parameter changed since the last

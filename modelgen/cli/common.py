@@ -5,6 +5,7 @@ non-zero exit, never a traceback."""
 from __future__ import annotations
 
 import functools
+import os
 import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -117,6 +118,11 @@ class _Group(click.Group):
                 err=True,
             )
             sys.exit(130)
+        except BrokenPipeError:
+            # whoever read stdout went away (`modelgen ... | head`): stop as a pipe's writer does, with
+            # no message and the shell's status for SIGPIPE (what was written is in place whole)
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            sys.exit(141)
         except (click.exceptions.Exit, click.ClickException, SystemExit):
             raise
         except Exception as exc:  # noqa: BLE001  (the one place that turns a bug into a clean exit)
