@@ -267,6 +267,14 @@ def _rhs(f: ca.Function, k: int, target: CTarget) -> str:
     raise NotImplementedError(f"CasADi operation {op} has no C printing")
 
 
+def _paired(target: CTarget, j: int, op: int, arg: int, out: int, done: set[int]) -> list[str]:
+    """Pair ``j``'s sin or cos into work slot ``out``: sin and cos of one value are one argument
+    reduction for both (the kernel's sincos), printed at the first of them."""
+    lines = [] if j in done else [f"{target.fn('sincos')}(w{arg}, &sc{j}_s, &sc{j}_c);"]
+    done.add(j)
+    return [*lines, f"w{out} = sc{j}_{'s' if op == ca.OP_SIN else 'c'};"]
+
+
 def _declarations(real: str, names: list[str]) -> list[str]:
     return [f"{real} {', '.join(names[start : start + 12])};" for start in range(0, len(names), 12)]
 
@@ -327,12 +335,7 @@ def print_function(
             lines.append(f"w{o[0]} = w{i[0]} * {derived_as}[{hoisting.reciprocal_of[k]}];")
             continue
         if k in pairs:
-            # sin and cos of one value: one argument reduction for both (the kernel's sincos)
-            j = pairs[k]
-            if j not in paired_done:
-                paired_done.add(j)
-                lines.append(f"{target.fn('sincos')}(w{i[0]}, &sc{j}_s, &sc{j}_c);")
-            lines.append(f"w{o[0]} = sc{j}_{'s' if op == ca.OP_SIN else 'c'};")
+            lines += _paired(target, pairs[k], op, i[0], o[0], paired_done)
             continue
         if k in recips:
             j = recips[k]
@@ -405,11 +408,7 @@ def print_preparation(
                 raise ValueError(f"{name}: a hoisted instruction reads input {i[0]}, not the parameters")
             lines.append(f"w{o} = {parameter_as[1][i[1]]};")
         elif k in pairs:
-            j = pairs[k]
-            if j not in paired_done:
-                paired_done.add(j)
-                lines.append(f"{target.fn('sincos')}(w{i[0]}, &sc{j}_s, &sc{j}_c);")
-            lines.append(f"w{o} = sc{j}_{'s' if op == ca.OP_SIN else 'c'};")
+            lines += _paired(target, pairs[k], op, i[0], o, paired_done)
         else:
             lines.append(f"w{o} = {_rhs(f, k, target)};")
         for j, what in writes.get(k, []):

@@ -22,6 +22,7 @@ lengths (:meth:`BaseParameters.symbolic_combinations`: Izz_link1 + link2.x^2 m_l
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -183,8 +184,10 @@ class BaseParameters:
         """The base regressor: W's base columns."""
         return W[:, list(self.base)]
 
-    def combinations(self, digits: int = 6) -> list[str]:
-        """Each base parameter as a combination of standard parameters, e.g. ``Izz_link1 + 1 m_link2``."""
+    def _written(self, coefficient: Callable[[Column, Column, float], tuple[str, str]]) -> list[str]:
+        """Each base parameter as its column's name and each other column's with its coefficient,
+        ``coefficient(base column, other column, |K entry|)`` giving the text before and after the
+        other column's name."""
         out = []
         for r, j in enumerate(self.base):
             terms = [self.columns[j].name]
@@ -192,10 +195,14 @@ class BaseParameters:
                 coef = float(self.K[r, c])
                 if abs(coef) < 1e-12:
                     continue
-                sign = "-" if coef < 0 else "+"
-                terms.append(f"{sign} {abs(coef):.{digits}g} {self.columns[k].name}")
+                up, down = coefficient(self.columns[j], self.columns[k], abs(coef))
+                terms.append(f"{'-' if coef < 0 else '+'} {up + ' ' if up else ''}{self.columns[k].name}{down}")
             out.append(" ".join(terms))
         return out
+
+    def combinations(self, digits: int = 6) -> list[str]:
+        """Each base parameter as a combination of standard parameters, e.g. ``Izz_link1 + 1 m_link2``."""
+        return self._written(lambda base, other, value: (f"{value:.{digits}g}", ""))
 
     def symbolic_combinations(self, lengths: dict[str, float], digits: int = 6) -> list[str]:
         """:meth:`combinations` with each coefficient written in the description's ``lengths`` (name
@@ -205,20 +212,13 @@ class BaseParameters:
         the coefficient to 1e-9 relative, and the only such expression of its value. Any other
         coefficient (a transmission's ratio, a fixed rotation's cosine, or two equal lengths that
         fit alike) stays a number."""
-        out = []
-        for r, j in enumerate(self.base):
-            terms = [self.columns[j].name]
-            for c, k in enumerate(self.rest):
-                coef = float(self.K[r, c])
-                if abs(coef) < 1e-12:
-                    continue
-                sign = "-" if coef < 0 else "+"
-                power = _length_power(self.columns[j], self.columns[k])
-                fit = _in_lengths(abs(coef), power, lengths) if power is not None else None
-                up, down = fit if fit else (f"{abs(coef):.{digits}g}", "")
-                terms.append(f"{sign} {up + ' ' if up else ''}{self.columns[k].name}{down}")
-            out.append(" ".join(terms))
-        return out
+
+        def coefficient(base: Column, other: Column, value: float) -> tuple[str, str]:
+            power = _length_power(base, other)
+            fit = _in_lengths(value, power, lengths) if power is not None else None
+            return fit or (f"{value:.{digits}g}", "")
+
+        return self._written(coefficient)
 
     def unidentifiable(self) -> list[str]:
         """Parameters that move nothing on their own: they appear only inside others' combinations."""
