@@ -115,6 +115,7 @@ def test_a_broken_law_plugin_is_one_line_naming_it(tmp_path):
         ("ok_law", ("kp", "k p"), "not a lower-case identifier"),
         ("ok_law", ("kp", "kp"), "parameter names repeat"),
         ("ok_law", ("sample_period",), "parameter names repeat or take doc/sample_period"),
+        ("ok_law", ("kp", "derived"), "take doc/sample_period/derived"),
         ("pid", ("kp",), "registered twice"),
         ("controller2_full", ("kp",), "its C name controller2_full is controller2's"),
     ],

@@ -150,8 +150,12 @@ def register(spec: ControllerSpec) -> ControllerSpec:
         if not _NAME.fullmatch(name):
             raise ModelgenError(f"{what} name {name!r}: not a lower-case identifier ([a-z][a-z0-9_]*, at most 40)")
     names = [p.name for p in spec.parameters]
-    if len(set(names)) != len(names) or {"doc", "sample_period"} & set(names):
-        raise ModelgenError(f"controller {spec.name!r}: parameter names repeat or take doc/sample_period: {names}")
+    # doc and sample_period are the data file's keys of a law, derived the parameter struct's array of
+    # values _prepare computes
+    if len(set(names)) != len(names) or {"doc", "sample_period", "derived"} & set(names):
+        raise ModelgenError(
+            f"controller {spec.name!r}: parameter names repeat or take doc/sample_period/derived: {names}"
+        )
     if spec.name in _REGISTRY:
         raise ModelgenError(f"controller {spec.name!r} registered twice")
     taken = {law.c_name(m): law.name for law in _REGISTRY.values() for m in law.models}
