@@ -225,36 +225,63 @@ class CartesianToMotor:
     def convert(
         self, t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Motor positions, rates and accelerations along the demand: all points at once (the
-        inverse kinematics of :meth:`KinematicChain.inverse_kinematics_path`), or point by point
-        when that path has a problem, so that the error names the first point that has it."""
+        """Motor positions, rates and accelerations along the demand: the joint angles of all points
+        at once (the inverse kinematics of :meth:`KinematicChain.inverse_kinematics_path`), or point
+        by point when that path has a problem, so that the error names the first point that has it."""
         theta = self.chain.inverse_kinematics_path(p)
-        if theta is not None:
-            try:
-                q = self.trans.motor_angles(theta)
-            except OutOfRangeError:
-                theta = None
-        if theta is None:
+        try:
+            q = None if theta is None else self.trans.motor_angles(theta)
+        except OutOfRangeError:
+            q = None
+        if theta is None or q is None:
             return self._convert_point_by_point(t, p, v, a)
+        return self._rates(t, theta, q, v, a)
+
+    def _convert_point_by_point(
+        self, t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`convert` with each point's joint angles from the previous point's: an unreachable
+        point or a transmission dead point is an error naming its time (and point)."""
+        theta = np.zeros((len(t), self.robot.n))
+        q = np.zeros_like(theta)
+        theta_prev = None
+        for k in range(len(t)):
+            try:
+                theta[k] = self.chain.inverse_kinematics(p[k], near=theta_prev)
+                q[k] = self.trans.motor_angles(theta[k])
+            except OutOfRangeError as exc:
+                mm = np.round(p[k] * 1000, 2).tolist()
+                raise OutOfRangeError(f"demand at t = {t[k]:.4f} s, point {mm} mm: {exc}") from None
+            self._dead_point(t[k : k + 1], q[k : k + 1])
+            theta_prev = theta[k]
+        return self._rates(t, theta, q, v, a)
+
+    def _dead_point(self, t: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """The transmission ratios at ``q``; an error at the first time one of them vanishes."""
+        r = self.trans.ratios(q)
+        dead = np.flatnonzero(np.any(np.abs(r) < 1e-9, axis=1))
+        if len(dead):
+            raise OutOfRangeError(f"demand at t = {t[dead[0]]:.4f} s passes a transmission dead point")
+        return r
+
+    def _rates(
+        self, t: np.ndarray, theta: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Motor rates and accelerations along joint angles ``theta`` (motor angles ``q``) from the
+        end point's velocity ``v`` and acceleration ``a``: least squares through the end point's
+        Jacobian, then through the transmissions."""
         _, J = self.chain.end_points_and_jacobians(theta)
-        pinv = np.linalg.pinv(J)  # the least-squares solutions, as lstsq's point by point
+        pinv = np.linalg.pinv(J)  # the least-squares solutions, row by row
         thd = (pinv @ v[..., None])[..., 0]
         entries = self._quadratic_term(*np.sin(theta).T, *np.cos(theta).T, *thd.T)
         quad = np.stack([np.broadcast_to(np.asarray(x, dtype=float), len(t)) for x in entries], axis=1)
         thdd = (pinv @ (a - quad)[..., None])[..., 0]
-        r = self.trans.ratios(q)
+        r = self._dead_point(t, q)
         dr = self.trans.ratio_derivatives(q)
-        dead = np.flatnonzero(np.any(np.abs(r) < 1e-9, axis=1))
-        if len(dead):
-            raise OutOfRangeError(f"demand at t = {t[dead[0]]:.4f} s passes a transmission dead point")
         ud = thd / r
         udd = (thdd - dr * ud**2) / r
         B_inv = np.linalg.inv(self.trans.B)
         qd, qdd = ud @ B_inv.T, udd @ B_inv.T
-        self._check_velocities(t, qd)
-        return q, qd, qdd
-
-    def _check_velocities(self, t: np.ndarray, qd: np.ndarray) -> None:
         limits = self.robot.velocity_limits
         over = np.flatnonzero(np.any(np.abs(qd) > limits, axis=1))
         if len(over):
@@ -263,36 +290,6 @@ class CartesianToMotor:
                 f"demand at t = {t[k]:.4f} s needs motor velocities {np.round(qd[k], 2).tolist()} "
                 f"rad/s, beyond the motors' {limits.tolist()}"
             )
-
-    def _convert_point_by_point(
-        self, t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        n = self.robot.n
-        q = np.zeros((len(t), n))
-        qd = np.zeros_like(q)
-        qdd = np.zeros_like(q)
-        theta_prev = None
-        B_inv = np.linalg.inv(self.trans.B)
-        for k in range(len(t)):
-            try:
-                theta = self.chain.inverse_kinematics(p[k], near=theta_prev)
-                qk = self.trans.motor_angles(theta)
-            except OutOfRangeError as exc:
-                mm = np.round(p[k] * 1000, 2).tolist()
-                raise OutOfRangeError(f"demand at t = {t[k]:.4f} s, point {mm} mm: {exc}") from None
-            J = self.chain.end_point_jacobian(theta)
-            thd = np.linalg.lstsq(J, v[k], rcond=None)[0]
-            quad = np.array(self._quadratic_term(*np.sin(theta), *np.cos(theta), *thd), dtype=float).ravel()
-            thdd = np.linalg.lstsq(J, a[k] - quad, rcond=None)[0]
-            r = self.trans.ratios(qk)
-            dr = self.trans.ratio_derivatives(qk)
-            if np.any(np.abs(r) < 1e-9):
-                raise OutOfRangeError(f"demand at t = {t[k]:.4f} s passes a transmission dead point")
-            ud = thd / r
-            udd = (thdd - dr * ud**2) / r
-            q[k], qd[k], qdd[k] = qk, B_inv @ ud, B_inv @ udd
-            theta_prev = theta
-        self._check_velocities(t, qd)
         return q, qd, qdd
 
 
