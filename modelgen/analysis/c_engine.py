@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from modelgen.codegen import package_files
-from modelgen.codegen.package import derived_size
+from modelgen.codegen.package import parameter_struct_size
 from modelgen.control import Controller
 from modelgen.errors import ModelgenError
 from modelgen.verify.c_library import cached_shared_library
@@ -52,7 +52,7 @@ class CStep:
         self._step.restype = ctypes.c_int
         values = np.asarray(controller.parameters, dtype=float).ravel()
         # the fields, then room for the values _prepare derives from them
-        self.params = (ctypes.c_double * (len(values) + derived_size(controller)))(*values)
+        self.params = (ctypes.c_double * parameter_struct_size(controller))(*values)
         prepare = getattr(lib, f"{name}_prepare")
         prepare.restype = ctypes.c_int
         if prepare(self.params) != 0:

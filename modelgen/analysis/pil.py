@@ -13,7 +13,7 @@ import numpy as np
 
 from modelgen.analysis.study import RunRequest, Study
 from modelgen.codegen import package_files, write_package
-from modelgen.codegen.package import derived_size
+from modelgen.codegen.package import parameter_struct_size
 from modelgen.description import DEFAULT_TARGET, firmware_target
 from modelgen.sim.engines import GENERATED_F32, Engine
 from modelgen.sim.simulation import SimulationConfig, SimulationResult, Stepper
@@ -49,13 +49,7 @@ def generated_step_run(
 
         if engine is Engine.HOST_F32:
             host = HostStep(
-                package,
-                robot.name,
-                ctl.c_name,
-                robot.n,
-                len(ctl.parameters) + derived_size(ctl),
-                ctl.n_state,
-                Path(tmp) / "h",
+                package, robot.name, ctl.c_name, robot.n, parameter_struct_size(ctl), ctl.n_state, Path(tmp) / "h"
             )
             return run(host)
         board = firmware_target(target)

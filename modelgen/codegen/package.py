@@ -435,10 +435,10 @@ class RenderedController:
         return self.prepare_count.summary() if self.prepare_count else "nothing"
 
 
-def derived_size(ctl: Controller) -> int:
-    """How many values the controller's ``_prepare`` derives from its gains (the parameter struct's
-    ``derived`` array, after its fields)."""
-    return len(parameter_hoisting(ctl.step, ctl.step.index_in("p")).derived)
+def parameter_struct_size(ctl: Controller) -> int:
+    """How many reals the controller's parameter struct holds: its fields (the parameter vector, in
+    order), then the values ``_prepare`` derives from them (its ``derived`` array)."""
+    return len(np.asarray(ctl.parameters).ravel()) + len(parameter_hoisting(ctl.step, ctl.step.index_in("p")).derived)
 
 
 def render_controller(ctl: Controller, prefix: str, targets: list[CTarget], n: int) -> RenderedController:

@@ -230,10 +230,10 @@ def _compiler_identity(cc: str) -> str:
 
 def _object(cc: str, flags: list[str], source: Path, headers: bytes) -> Path:
     """``source`` compiled with ``flags`` into an object in cache_root()/objects, named by the hash of
-    everything that determines it (compiler, flags, the source and every header beside it), so the
+    everything that determines it (compiler, flags, the source and the ``headers`` it includes), so the
     same package compiled again by any test or command reuses it; written under a temporary name
     and renamed, so a concurrent process sees a whole object or none. The source's folder is on the
-    include path (a forced ``-include`` of a header beside it), its headers' bytes in the name."""
+    include path (a forced ``-include`` of a header beside it)."""
     blob = source.read_bytes()
     key = hashlib.sha256(
         "\0".join([_compiler_identity(cc), *flags, source.name]).encode() + b"\0" + headers + b"\0" + blob

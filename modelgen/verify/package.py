@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from modelgen.codegen.package import derived_size
+from modelgen.codegen.package import parameter_struct_size
 from modelgen.control import Controller
 from modelgen.description import Robot
 from modelgen.model.interfaces import DynamicsModel
@@ -120,7 +120,7 @@ def verify_package(
                 cname = f"{robot.name}_{ctl.c_name}"
                 step = getattr(lib.lib, cname + "_step")
                 init = getattr(lib.lib, cname + "_init")
-                n_par = len(ctl.parameters) + derived_size(ctl)
+                n_par = parameter_struct_size(ctl)
                 n_z = max(ctl.n_state, 1)
                 params = (ctypes.c_double * n_par)()
                 init(params)
