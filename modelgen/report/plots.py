@@ -11,6 +11,7 @@ import textwrap
 from typing import Any
 
 import matplotlib
+import matplotlib.colors
 import matplotlib.ticker
 from matplotlib.figure import Figure
 
@@ -58,8 +59,16 @@ def _drawn_texts(fig) -> list:
 
 def text_overlaps(fig: Figure) -> list[str]:
     """Pairs of drawn texts whose boxes overlap by more than a pixel each way, as "a | b"."""
-    fig.draw_without_rendering()  # lays the texts out (no raster: savefig draws the pixels once)
-    boxes = [(t.get_text(), t.get_window_extent()) for t in _drawn_texts(fig)]
+    fig.draw_without_rendering()  # lays the texts out
+    return _laid_out_overlaps(fig)
+
+
+def _laid_out_overlaps(fig: Figure) -> list[str]:
+    """text_overlaps of the figure as its last draw laid it out."""
+    return _overlapping([(t.get_text(), t.get_window_extent()) for t in _drawn_texts(fig)])
+
+
+def _overlapping(boxes: list) -> list[str]:
     out = []
     for i, (a, ba) in enumerate(boxes):
         for b, bb in boxes[i + 1 :]:
@@ -71,18 +80,40 @@ def text_overlaps(fig: Figure) -> list[str]:
 
 
 def _png(fig) -> bytes:
-    # a figure whose labels overlap says so in its own file (png_overlaps reads it; tests fail on it)
-    metadata: dict[str, str | None] = {"Software": None}
-    # laid out once, at the saved resolution: the overlap check's layout gives the tight box too, so
-    # savefig draws only the pixels (bbox_inches="tight" would lay the figure out twice more; the
-    # bytes are the same)
+    """The figure as PNG bytes, cropped to what it draws (plus savefig's padding), its overlapping
+    labels recorded in a text chunk (png_overlaps reads it; tests fail on it) and no software
+    version in it (the bytes depend on the pixels alone)."""
+    from PIL import Image, PngImagePlugin
+
+    # One raster draw at the saved resolution serves the overlap check, the crop and the pixels.
+    # The overlap check's layout, the tight box's and savefig's draw were three passes: a figure
+    # of four axes took 1.2-1.4 s that way, 0.7 s this way (2026-12-18).
     fig.set_dpi(DPI)
-    overlaps = text_overlaps(fig)
-    if overlaps:
-        metadata[OVERLAPS_KEY] = "; ".join(overlaps)
-    bbox = fig.get_tightbbox(fig.canvas.get_renderer()).padded(matplotlib.rcParams["savefig.pad_inches"])
+    fig.canvas.draw()
+    boxes = [(t.get_text(), t.get_window_extent()) for t in _drawn_texts(fig)]
+    overlaps = _overlapping(boxes)
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    height, width = rgba.shape[:2]
+    pad = matplotlib.rcParams["savefig.pad_inches"]
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, bbox_inches=bbox, metadata=metadata)
+    if all(0 <= b.x0 and b.x1 <= width and 0 <= b.y0 and b.y1 <= height for _, b in boxes):
+        background = np.round(np.asarray(matplotlib.colors.to_rgba(fig.get_facecolor())) * 255).astype(np.uint8)
+        drawn = np.any(rgba != background, axis=2)
+        rows, cols = np.flatnonzero(drawn.any(axis=1)), np.flatnonzero(drawn.any(axis=0))
+        if rows.size == 0:  # nothing drawn: the whole canvas
+            rows, cols = np.array([0, height - 1]), np.array([0, width - 1])
+        margin = int(round(pad * DPI))
+        top, bottom = max(rows[0] - margin, 0), min(rows[-1] + 1 + margin, height)
+        left, right = max(cols[0] - margin, 0), min(cols[-1] + 1 + margin, width)
+        info = PngImagePlugin.PngInfo()
+        if overlaps:
+            info.add_text(OVERLAPS_KEY, "; ".join(overlaps))
+        Image.fromarray(rgba[top:bottom, left:right]).save(buf, format="png", pnginfo=info, dpi=(DPI, DPI))
+    else:  # a label drawn outside the canvas (a legend below the axes): savefig widens the canvas
+        metadata: dict[str, str | None] = {"Software": None}
+        if overlaps:
+            metadata[OVERLAPS_KEY] = "; ".join(overlaps)
+        fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight", pad_inches=pad, metadata=metadata)
     plt.close(fig)
     return buf.getvalue()
 
