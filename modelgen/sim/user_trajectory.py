@@ -22,7 +22,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 from modelgen.description import Robot
 from modelgen.errors import DescriptionError, did_you_mean
@@ -137,6 +136,10 @@ def read_csv_trajectory(robot: Robot, path: Path, name: str | None = None) -> Tr
     velocities = [f"{k}.vel" in col for k in known]
     if any(velocities) and not all(velocities):
         raise DescriptionError(label, "row 1", "give a velocity column for every position or for none")
+    # imported here: scipy.interpolate takes 0.4 s to import, and every command that names a test
+    # imports this module (to tell a file from a built-in test) without reading a CSV
+    from scipy.interpolate import CubicHermiteSpline, CubicSpline
+
     if all(velocities):
         vel = np.stack([col[f"{k}.vel"] for k in known], axis=1)
         spline = CubicHermiteSpline(t, pos, vel, axis=0)
