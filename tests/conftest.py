@@ -33,7 +33,7 @@ SLOW_TESTS = (
     "tests/test_urdf_tutorial.py::",
     "tests/test_codegen.py::test_double_matches_reference_at_10000_states",
 )
-SLOW_FIXTURES = {"sprinta_build", "sprinta_direct_model", "chapter5", "builds"}
+SLOW_FIXTURES = {"sprinta_build", "chapter5", "builds"}
 MODULE_MARKERS = {
     "qemu": ("test_budgets", "test_cycles", "test_firmware", "test_pil", "test_records", "test_targets"),
     "dask": ("test_batch", "test_cli_arguments", "test_dask_tutorial", "test_user_trajectory"),
@@ -152,22 +152,12 @@ def once_per_run(tmp_path_factory, worker_id, name, compute, encode, decode):
 
 
 @pytest.fixture(scope="session")
-def sprinta_direct_model(sprinta, tmp_path_factory, worker_id):
+def sprinta_direct_model(sprinta):
     """The direct motor-coordinate Lagrangian of the SPRINTA (tests/dynamics_direct.py, the
-    independent route; about a minute), derived once per run and shared by every worker."""
-    import pickle
-
+    independent route)."""
     from dynamics_direct import derive_direct
 
-    return once_per_run(
-        tmp_path_factory, worker_id, "sprinta_direct_model", lambda: derive_direct(sprinta), pickle.dumps, pickle.loads
-    )
-
-
-@pytest.fixture(scope="session")
-def sprinta_direct(sprinta_direct_model):
-    """Its M, C q', G, T and V as one NumPy function of (q, qd, qdd)."""
-    return sprinta_direct_model.lambdify()
+    return derive_direct(sprinta)
 
 
 @pytest.fixture(scope="session")

@@ -75,7 +75,7 @@ def _rel(a, b):
     return np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
 
 
-def test_efficient_route_matches_direct_lagrangian(sprinta, sprinta_ref, sprinta_direct):
+def test_efficient_route_matches_direct_lagrangian(sprinta, sprinta_ref, sprinta_direct_model):
     # 1,000 states; 25 % of them within 0.01 rad of a transmission dead point
     q, qd, qdd = random_motor_states(sprinta, 1000, seed=11, near_dead_points=0.25)
     M = sprinta_ref.mass_matrix(q)
@@ -83,10 +83,7 @@ def test_efficient_route_matches_direct_lagrangian(sprinta, sprinta_ref, sprinta
     G = sprinta_ref.gravity(q)
     tau = sprinta_ref.inverse_dynamics(q, qd, qdd)
     worst = {"M": 0.0, "c": 0.0, "G": 0.0, "tau": 0.0}
-    for i in range(len(q)):
-        Md, cd, Gd, _, _ = sprinta_direct(*q[i], *qd[i], *qdd[i])
-        Md = np.array(Md, float)
-        cd, Gd = np.array(cd, float).ravel(), np.array(Gd, float).ravel()
+    for i, (Md, cd, Gd, _, _) in enumerate(zip(*sprinta_direct_model.evaluate(q, qd, qdd))):
         worst["M"] = max(worst["M"], _rel(M[i], Md))
         worst["c"] = max(worst["c"], _rel(c[i], cd))
         worst["G"] = max(worst["G"], _rel(G[i], Gd))
@@ -105,30 +102,18 @@ def test_mass_matrix_symmetric_positive_definite(sprinta, planar2, sprinta_ref, 
 def test_mdot_minus_2c_is_skew_symmetric(sprinta, sprinta_ref, sprinta_model, sprinta_direct_model):
     q, qd, _ = random_motor_states(sprinta, 500, seed=6, near_dead_points=0.2)
     C = sprinta_ref.coriolis_matrix(q, qd)
-    # Mdot from the symbolic derivative of M along q' (not finite differences)
+    # Mdot by differentiating the direct route's M along q' (not finite differences)
     mm = sprinta_model.motor
-    Mdot = _symbolic_mdot(sprinta_direct_model)
-    W = Mdot(q, qd) - 2 * C
+    Mdot = sprinta_direct_model.mass_matrix_rate(q, qd)
+    W = Mdot - 2 * C
     x = np.random.default_rng(7).normal(size=q.shape)
     quad = np.einsum("ni,nij,nj->n", x, W, x)
-    scale = np.einsum("ni,nij,nj->n", np.abs(x), np.abs(Mdot(q, qd)) + 2 * np.abs(C), np.abs(x))
+    scale = np.einsum("ni,nij,nj->n", np.abs(x), np.abs(Mdot) + 2 * np.abs(C), np.abs(x))
     assert np.max(np.abs(quad) / scale) < 1e-9
     assert np.max(np.abs(W + np.swapaxes(W, -1, -2))) < 1e-9 * np.max(np.abs(W))
     # C q' from the matrix equals the Coriolis vector
     np.testing.assert_allclose(np.einsum("nij,nj->ni", C, qd), sprinta_ref.coriolis(q, qd), rtol=1e-10, atol=1e-10)
     assert mm.C.shape == (3, 3)
-
-
-def _symbolic_mdot(d):
-    """dM/dt through the literal transmission laws, by SymPy differentiation in motor angles."""
-    n = len(d.q)
-    Mdot = d.M.applyfunc(lambda e: sum(sp.diff(e, d.q[k]) * d.qd[k] for k in range(n)))
-    fn = sp.lambdify(d.q + d.qd, Mdot, "numpy", cse=True)
-
-    def call(q, qd):
-        return np.stack([np.array(fn(*q[i], *qd[i]), float) for i in range(len(q))])
-
-    return call
 
 
 def test_energy_is_conserved_along_zero_torque_motion(sprinta, sprinta_model):

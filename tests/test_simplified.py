@@ -31,10 +31,10 @@ def test_eq96_sparsity(family):
     assert rows == [(0, 0, 0), (0, 1, 1), (1, 0, 0), (1, 1, 1), (2, 2, 2)]
 
 
-def test_constant_mass_is_the_average_over_the_stated_sample(sprinta, sprinta_model, family, sprinta_direct):
+def test_constant_mass_is_the_average_over_the_stated_sample(sprinta, sprinta_model, family, sprinta_direct_model):
     """Recomputed by the direct motor-coordinate Lagrangian on the same grid (independent route)."""
     q = workspace_grid(sprinta, sprinta.data.simplified.grid_points)
-    M_direct = np.mean([np.array(sprinta_direct(*qi, 0, 0, 0, 0, 0, 0)[0], float) for qi in q], axis=0)
+    M_direct = np.mean(sprinta_direct_model.evaluate(q, np.zeros_like(q), np.zeros_like(q))[0], axis=0)
     np.testing.assert_allclose(family["constant_m"].mass, M_direct, rtol=ROUNDING + 1e-13)
     mask = np.array([[1, 1, 0], [1, 1, 0], [0, 0, 1]])
     np.testing.assert_allclose(family["eq96"].mass, M_direct * mask, rtol=ROUNDING + 1e-13)
