@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+from cli_support import run_modelgen
 
 from modelgen.analysis.study import RunRequest, Study, format_tables
 from modelgen.control import registry
@@ -117,23 +118,7 @@ def test_thesis_tables_in_simulation(sprinta_study, capsys):
 
 def test_simulate_command_writes_metrics_and_timeseries(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "modelgen.cli",
-            "simulate",
-            "sprinta",
-            "--controller",
-            "pid",
-            "--trajectory",
-            "circle",
-            "--out",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-    )
+    proc = run_modelgen("simulate", "sprinta", "--controller", "pid", "--trajectory", "circle", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["controller"] == "pid" and len(metrics["abs_error_max_counts"]) == 3

@@ -5,11 +5,11 @@ Pinocchio reading the URDF itself; its refusals leave nothing behind."""
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_support import run_modelgen
 from codegen_support import REFERENCE_BUILD
 
 from modelgen.description import load_robot
@@ -21,7 +21,7 @@ from test_urdf import REAL, compare, pinocchio_chain, robots_folder, to_pinocchi
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, timeout=600)
+    return run_modelgen(*args, timeout=600)
 
 
 @pytest.mark.parametrize("robot,tip,joints", [("double_pendulum", None, 2), ("ur5", "forearm_link", 3)])

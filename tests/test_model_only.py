@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import tomllib
 from importlib import resources
 
 import numpy as np
 import pytest
 import tomli_w
+from cli_support import run_modelgen
 
 from modelgen.description import parse_robot
 from modelgen.errors import DescriptionError
@@ -35,9 +35,7 @@ def model_only(d: dict) -> dict:
 
 
 def _cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, timeout=600, cwd=cwd
-    )
+    return run_modelgen(*args, timeout=600, cwd=cwd)
 
 
 def test_the_model_only_description_derives_the_full_descriptions_model(planar2):

@@ -8,13 +8,13 @@ generate` and the compiled C."""
 from __future__ import annotations
 
 import subprocess
-import sys
 import tomllib
 from importlib import resources
 
 import numpy as np
 import pytest
 import tomli_w
+from cli_support import run_modelgen
 from codegen_support import REFERENCE_BUILD
 
 from modelgen.description import load_robot, parse_robot
@@ -115,7 +115,7 @@ def test_the_newton_euler_route_refuses_drive_bodies():
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, timeout=900)
+    return run_modelgen(*args, timeout=900)
 
 
 def _import_and_generate(urdf, tmp_path, name: str, *extra: str) -> CLibrary:

@@ -12,10 +12,10 @@ import json
 import re
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from cli_support import run_modelgen
 from codegen_support import tutorial_page
 
 from modelgen.description.citations import CITATION
@@ -37,9 +37,7 @@ MOVES = {
 
 
 def _modelgen(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    proc = subprocess.run(
-        [sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, timeout=900, cwd=cwd
-    )
+    proc = run_modelgen(*args, timeout=900, cwd=cwd)
     assert proc.returncode == 0, f"modelgen {' '.join(args)}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     return proc
 

@@ -11,12 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_support import run_modelgen
 
 
 def _cli(*args, cwd=None):
-    proc = subprocess.run(
-        [sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=900
-    )
+    proc = run_modelgen(*args, cwd=cwd, timeout=900)
     assert proc.returncode == 0, proc.stderr
     return proc.stdout
 

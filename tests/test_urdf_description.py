@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 import pytest
 import tomli_w
+from cli_support import run_modelgen
 from codegen_support import REFERENCE_BUILD
 
 from modelgen.description import load_robot
@@ -27,9 +27,7 @@ UR5 = REAL["ur5"][0]
 
 
 def _cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, timeout=600, cwd=cwd
-    )
+    return run_modelgen(*args, timeout=600, cwd=cwd)
 
 
 def test_the_urdf_itself_is_the_model_only_description_import_urdf_writes(tmp_path):

@@ -5,11 +5,10 @@ verified build and a simulation (issue 26)."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from cli_support import run_modelgen
 from codegen_support import REFERENCE_BUILD, tutorial_page
 
 from modelgen.description.urdf import load_chain
@@ -34,9 +33,7 @@ def test_the_urdf_walk_through_runs_as_written(tmp_path):
     ]
     out = []
     for c in commands:
-        proc = subprocess.run(
-            [sys.executable, "-m", "modelgen.cli", *c[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=900
-        )
+        proc = run_modelgen(*c[1:], cwd=tmp_path, timeout=900)
         assert proc.returncode == 0, f"{c}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
         out.append(proc)
 

@@ -8,10 +8,10 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
+from cli_support import run_modelgen
 
 from modelgen.description import load_robot
 from modelgen.model.bundle import DerivedModel
@@ -20,9 +20,7 @@ FLATARM = Path(__file__).parent / "robots" / "flatarm.toml"
 
 
 def _modelgen(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    proc = subprocess.run(
-        [sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, timeout=900, cwd=cwd
-    )
+    proc = run_modelgen(*args, timeout=900, cwd=cwd)
     assert proc.returncode == 0, f"modelgen {' '.join(args)}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     return proc
 
