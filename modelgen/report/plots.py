@@ -85,8 +85,9 @@ def _png(fig) -> bytes:
     version in it (the bytes depend on the pixels alone)."""
     from PIL import Image, PngImagePlugin
 
-    # One raster draw at the saved resolution serves the overlap check, the crop and the pixels.
-    # The overlap check's layout, the tight box's and savefig's draw were three passes: a figure
+    # One raster draw at the saved resolution serves the overlap check, the crop and the pixels
+    # (a figure with a text outside its canvas adds a layout pass and a second draw). The overlap
+    # check's layout, the tight box's and savefig's draw were three passes for every figure: one
     # of four axes took 1.2-1.4 s that way, 0.7 s this way (2026-12-18).
     fig.set_dpi(DPI)
     fig.canvas.draw()
@@ -95,8 +96,14 @@ def _png(fig) -> bytes:
     rgba = np.asarray(fig.canvas.buffer_rgba())
     height, width = rgba.shape[:2]
     pad = matplotlib.rcParams["savefig.pad_inches"]
+    # a text outside the canvas (a title above it, a legend below it) makes matplotlib's tight box
+    # the judge: it knows which texts take part in the layout (an mplot3d tick label far outside a
+    # degenerate axis does not)
+    outside = not all(b.x0 >= 0 and b.x1 <= width and b.y0 >= 0 and b.y1 <= height for _, b in boxes)
+    box = fig.get_tightbbox(fig.canvas.get_renderer()).padded(pad) if outside else None
     buf = io.BytesIO()
-    if all(0 <= b.x0 and b.x1 <= width and 0 <= b.y0 and b.y1 <= height for _, b in boxes):
+    if box is None or (box.x0 >= 0 and box.y0 >= 0 and box.x1 * DPI <= width and box.y1 * DPI <= height):
+        # the pixels unlike the background, plus savefig's padding
         background = np.round(np.asarray(matplotlib.colors.to_rgba(fig.get_facecolor())) * 255).astype(np.uint8)
         drawn = np.any(rgba != background, axis=2)
         rows, cols = np.flatnonzero(drawn.any(axis=1)), np.flatnonzero(drawn.any(axis=0))
@@ -109,11 +116,11 @@ def _png(fig) -> bytes:
         if overlaps:
             info.add_text(OVERLAPS_KEY, "; ".join(overlaps))
         Image.fromarray(rgba[top:bottom, left:right]).save(buf, format="png", pnginfo=info, dpi=(DPI, DPI))
-    else:  # a label drawn outside the canvas (a legend below the axes): savefig widens the canvas
+    else:  # savefig draws the figure again on a canvas that holds the tight box
         metadata: dict[str, str | None] = {"Software": None}
         if overlaps:
             metadata[OVERLAPS_KEY] = "; ".join(overlaps)
-        fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight", pad_inches=pad, metadata=metadata)
+        fig.savefig(buf, format="png", dpi=DPI, bbox_inches=box, metadata=metadata)
     plt.close(fig)
     return buf.getvalue()
 
