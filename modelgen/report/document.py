@@ -19,6 +19,7 @@ import re
 import subprocess
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -568,8 +569,8 @@ def _label(row) -> str:
     return run_label(row["controller"], row["model"])
 
 
-def _controller_sections(robot, study, rows: list[ComparisonRow]) -> list[Section]:
-    """The simulated tables, then one section of figures per test."""
+def _controller_sections(robot, study, rows: list[ComparisonRow]) -> tuple[Section, list[Callable[[], Section]]]:
+    """The simulated tables, and the drawing of one section of figures per test."""
     plan = study.study_plan
     sec = Section("Controllers: simulated tables")
     if plan.description:
@@ -594,9 +595,7 @@ def _controller_sections(robot, study, rows: list[ComparisonRow]) -> list[Sectio
     if scaling:
         _scaling_table(sec, robot, scaling)
     zoned, zones, psi, coords = _zone_drawing(robot, study)
-    # each test's figures in a forked process of its own (one per core): drawing and encoding them is
-    # most of the report's time, and a child reads the parent's memoised runs
-    return [sec] + forked_map(lambda test: _test_figures(robot, study, rows, test, zoned, zones, psi, coords), tests)
+    return sec, [partial(_test_figures, robot, study, rows, test, zoned, zones, psi, coords) for test in tests]
 
 
 _FORKED_JOB: Callable[[Any], Any] | None = None  # what a forked child of forked_map calls
@@ -1526,25 +1525,35 @@ def build_report(
     say = progress or (lambda msg: None)
     specs_ops = {s.name: _ops_of(s) for s in study.specs}
     prov = provenance(robot, gains_source, budgets.budgets_source if budgets else None)
-    say("model accuracy figures")
+    say("summary and tables")
     sections = [
         _summary_section(robot, accuracy, budgets, specs_ops, study, rows, checks),
         *([verification] if (verification := _verification_section(checks)) else []),
-        _accuracy_section(robot, accuracy, budgets, specs_ops),
     ]
+    # the sections of figures are drawn in forked processes (one per core), in the page's order:
+    # drawing and encoding figures is most of the report's time, and a child reads the parent's
+    # memoised runs
+    accuracy_at = len(sections)
+    drawings: list[Callable[[], Section]] = [partial(_accuracy_section, robot, accuracy, budgets, specs_ops)]
     if rows:
-        say("controller figures")
         calibrated = _calibration_section(robot, study, rows)
         if calibrated is not None:
             sections.append(calibrated)
-        sections += _controller_sections(robot, study, rows)
+        tables, per_test = _controller_sections(robot, study, rows)
+        sections.append(tables)
+        drawings += per_test
+    tests_at = len(sections)
+    drawings.append(partial(_transmission_section, robot, study))
+    say(f"figures of {len(drawings)} sections")
+    drawn = forked_map(lambda k: drawings[k](), list(range(len(drawings))))
+    sections[tests_at:tests_at] = drawn[1:-1]
+    sections.insert(accuracy_at, drawn[0])
     say("stored studies")
     sections += _study_sections(robot, *studies, budgets=budgets)
     if identification is not None:
         say("identification")
         sections.append(_identification_section(robot, identification))
-    say("transmission figures")
-    sections.append(_transmission_section(robot, study))
+    sections.append(drawn[-1])
     sections.append(_budget_section(budgets, budget_problem))
     if targets:
         sections.append(_targets_section(targets))
