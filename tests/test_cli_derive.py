@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
+
+from cli_support import run_modelgen
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True)
+    return run_modelgen(*args)
 
 
 def test_derive_json_summary():

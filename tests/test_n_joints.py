@@ -6,12 +6,11 @@ parameter regressor of the Newton-Euler route against the Lagrangian one."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import tomli_w
+from cli_support import run_modelgen
 
 from modelgen.control import regressor_full
 from modelgen.description import load_robot
@@ -106,10 +105,9 @@ def test_every_law_for_a_six_joint_arm_builds_verifies_and_tracks(tmp_path):
     rigid model with ideal sensing computed torque with the exact model tracks the sweep to the
     encoder's resolution while PID, with no model, lags by more."""
     toml = tmp_path / "ur5.toml"
-    proc = subprocess.run(
-        [sys.executable, "-m", "modelgen.cli", "import-urdf", str(robots_folder() / REAL["ur5"][0]), "--out", str(toml),
-         "--name", "ur5", "--tip", "wrist_3_link"], capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+    urdf = robots_folder() / REAL["ur5"][0]
+    args = ("import-urdf", str(urdf), "--out", str(toml), "--name", "ur5", "--tip", "wrist_3_link")
+    proc = run_modelgen(*args, timeout=300)
     assert proc.returncode == 0, proc.stderr
     robot = load_robot(str(toml))
     (tmp_path / "ur5.controllers.toml").write_text(tomli_w.dumps(_ur5_controllers(robot)))
@@ -126,10 +124,7 @@ def test_every_law_for_a_six_joint_arm_builds_verifies_and_tracks(tmp_path):
             }
         )
     )
-    proc = subprocess.run(
-        [sys.executable, "-m", "modelgen.cli", "build", "ur5.toml", "--out", "out", "--no-budgets"],
-        capture_output=True, text=True, timeout=1200, cwd=tmp_path,
-    )  # fmt: skip
+    proc = run_modelgen("build", "ur5.toml", "--out", "out", "--no-budgets", timeout=1200, cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     checks = {c["name"]: c for c in summary["checks"]}

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_support import run_modelgen
 from codegen_support import REFERENCE_BUILD
 
 from modelgen.codegen import PRECISIONS
@@ -367,9 +368,7 @@ def test_gravity_is_the_roots_for_a_base_link_that_is_not_upright(rpy, tmp_path)
         ["import-urdf", str(urdf), "--base", "base_link", "--no-snap", "--out", str(toml)],
         ["generate", str(toml), "--out", str(pkg), "--precision", "double"],
     ):
-        proc = subprocess.run(
-            [sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, timeout=600
-        )
+        proc = run_modelgen(*args, timeout=600)
         assert proc.returncode == 0, proc.stderr
     lib = CLibrary(compile_shared(pkg, tmp_path / "imported_build", extra=REFERENCE_BUILD), pkg / "manifest.json")
     worst = compare(chain, model, lib, 100, seed=10)
@@ -406,9 +405,7 @@ def test_a_stated_gravity_vector_equals_pinocchio_on_both_routes(gravity, rpy, r
         ["import-urdf", str(urdf), flag, "--no-snap", "--out", str(toml)],
         ["generate", str(toml), "--out", str(pkg), "--precision", "double"],
     ):
-        proc = subprocess.run(
-            [sys.executable, "-m", "modelgen.cli", *args], capture_output=True, text=True, timeout=600
-        )
+        proc = run_modelgen(*args, timeout=600)
         assert proc.returncode == 0, proc.stderr
     written = toml.read_text()
     assert tomllib.loads(written)["robot"]["gravity"] == list(gravity) and flag in written, written[:1500]
@@ -422,11 +419,7 @@ def test_a_stated_gravity_vector_equals_pinocchio_on_both_routes(gravity, rpy, r
 def test_a_bad_gravity_vector_is_one_line(value, tmp_path):
     urdf = tmp_path / "arm.urdf"
     urdf.write_text(_robot(LINK.format("a", 1), _joint("j", "base", "a")))
-    res = subprocess.run(
-        [sys.executable, "-m", "modelgen", "urdf", str(urdf), f"--gravity={value}", "--out", str(tmp_path / "pkg")],
-        capture_output=True,
-        text=True,
-    )
+    res = run_modelgen("urdf", str(urdf), f"--gravity={value}", "--out", str(tmp_path / "pkg"))
     assert res.returncode == 2 and "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert "--gravity" in res.stderr, res.stderr
     assert not (tmp_path / "pkg").exists()
