@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -11,7 +12,8 @@ from modelgen.model.lagrange import derive
 from modelgen.model.reference import ReferenceModel
 
 # test markers (pyproject.toml's [tool.pytest.ini_options] markers), from the durations CI prints:
-# node-id prefixes and fixtures over 15 s on 2 cores, and the modules that need QEMU, Dask or gate budgets
+# node-id prefixes of tests and fixtures over 15 s on 2 cores (written by hand) and the modules that
+# need QEMU, Dask or gate budgets
 SLOW_TESTS = (
     "tests/test_accepted_inputs_build.py::test_every_accepted_input_builds",
     "tests/test_calibration.py::",
@@ -33,7 +35,15 @@ SLOW_TESTS = (
     "tests/test_urdf_tutorial.py::",
     "tests/test_codegen.py::test_double_matches_reference_at_10000_states",
 )
-SLOW_FIXTURES = {"sprinta_build", "chapter5", "builds"}
+# and every test over 3 s in a measured run (tests/slow_tests.txt, written by scripts/slow-tests)
+SLOW_TESTS += tuple(
+    line for line in (Path(__file__).parent / "slow_tests.txt").read_text().splitlines() if not line.startswith("#")
+)
+# fixtures over 3 s: whichever test sets one up first pays for it
+SLOW_FIXTURES = {
+    "sprinta_build", "chapter5", "builds", "installed_wheel", "site", "cluster", "mc_record", "one_identification",
+    "setup", "report", "serial",
+}  # fmt: skip
 MODULE_MARKERS = {
     "qemu": ("test_budgets", "test_cycles", "test_firmware", "test_pil", "test_records", "test_targets"),
     "dask": ("test_batch", "test_cli_arguments", "test_dask_tutorial", "test_user_trajectory"),
