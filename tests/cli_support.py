@@ -91,3 +91,11 @@ def run_modelgen(
             raise subprocess.TimeoutExpired(["modelgen", *args], timeout)
         read = [Path(p).read_text(errors="replace") for p in (out, err)]
     return subprocess.CompletedProcess(["modelgen", *args], child.exitcode, read[0], read[1])
+
+
+def modelgen_succeeds(*args: str, cwd: str | Path | None = None, timeout: float = 900) -> subprocess.CompletedProcess:
+    """:func:`run_modelgen` that must exit 0; the failure shows the command and the ends of its
+    standard output and error."""
+    proc = run_modelgen(*args, cwd=cwd, timeout=timeout)
+    assert proc.returncode == 0, f"modelgen {' '.join(args)}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    return proc

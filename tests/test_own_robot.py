@@ -15,7 +15,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from cli_support import run_modelgen
+from cli_support import modelgen_succeeds
 from codegen_support import tutorial_page
 
 from modelgen.description.citations import CITATION
@@ -34,12 +34,6 @@ MOVES = {
     "beltarm": "t,shoulder,elbow\n0,0,0\n0.6,0.4,-0.3\n1.2,0.2,0.2\n1.8,0,0\n",
     "scara": "t,j1,j2,z,roll\n0,0,0,0.05,0\n0.8,0.5,-0.4,0.15,1.0\n1.6,0,0,0.05,0\n",
 }
-
-
-def _modelgen(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    proc = run_modelgen(*args, timeout=900, cwd=cwd)
-    assert proc.returncode == 0, f"modelgen {' '.join(args)}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-    return proc
 
 
 def tutorial() -> tuple[dict[str, str], list[list[str]]]:
@@ -64,15 +58,15 @@ def test_own_robot_from_description_to_firmware_and_report(name, tmp_path):
         files, commands = tutorial()
         for f, text in files.items():
             (tmp_path / f).write_text(text)
-        results = [_modelgen(*c[1:], cwd=tmp_path) for c in commands]
+        results = [modelgen_succeeds(*c[1:], cwd=tmp_path) for c in commands]
         init, build = results[0], results[1]
         out = tmp_path / "build" / name
     else:
         for f in case["files"]:
             shutil.copy(ROBOTS / f, tmp_path / f)
         (tmp_path / "moves.csv").write_text(MOVES[name])
-        init = _modelgen("init", toml, "--trajectory", "moves.csv", cwd=tmp_path)
-        build = _modelgen("build", toml, "--out", "out", cwd=tmp_path)
+        init = modelgen_succeeds("init", toml, "--trajectory", "moves.csv", cwd=tmp_path)
+        build = modelgen_succeeds("build", toml, "--out", "out", cwd=tmp_path)
         out = tmp_path / "out"
     assert f"wrote {name}.controllers.toml" in init.stdout and f"wrote {name}.budgets.toml" in init.stdout
     assert "build passed" in build.stdout
@@ -89,7 +83,7 @@ def test_own_robot_from_description_to_firmware_and_report(name, tmp_path):
     if name != "beltarm":
         for test in ("joint_sweep", "moves.csv"):
             args = ("simulate", toml, "--controller", "pid", "--trajectory", test, "--out", f"sim_{test}")
-            _modelgen(*args, cwd=tmp_path)
+            modelgen_succeeds(*args, cwd=tmp_path)
     metrics = json.loads((tmp_path / "sim_joint_sweep" / "metrics.json").read_text())
     print(f"{name}: PID on joint_sweep |E|max {metrics['abs_error_max_counts']} counts = "
           f"{metrics['abs_error_max']} {metrics['position_units']}")  # fmt: skip

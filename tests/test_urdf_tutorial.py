@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 import pytest
-from cli_support import run_modelgen
+from cli_support import modelgen_succeeds
 from codegen_support import REFERENCE_BUILD, tutorial_page
 
 from modelgen.description.urdf import load_chain
@@ -33,9 +33,7 @@ def test_the_urdf_walk_through_runs_as_written(tmp_path):
     ]
     out = []
     for c in commands:
-        proc = run_modelgen(*c[1:], cwd=tmp_path, timeout=900)
-        assert proc.returncode == 0, f"{c}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-        out.append(proc)
+        out.append(modelgen_succeeds(*c[1:], cwd=tmp_path))
 
     # the package of `modelgen urdf` against Pinocchio's algorithms on the same URDF
     urdf = tmp_path / "arm3.urdf"

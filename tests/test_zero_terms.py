@@ -11,18 +11,12 @@ import subprocess
 from pathlib import Path
 
 import numpy as np
-from cli_support import run_modelgen
+from cli_support import modelgen_succeeds
 
 from modelgen.description import load_robot
 from modelgen.model.bundle import DerivedModel
 
 FLATARM = Path(__file__).parent / "robots" / "flatarm.toml"
-
-
-def _modelgen(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    proc = run_modelgen(*args, timeout=900, cwd=cwd)
-    assert proc.returncode == 0, f"modelgen {' '.join(args)}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-    return proc
 
 
 def test_a_zero_gravity_arm_derives_with_an_empty_gravity_fit():
@@ -39,13 +33,13 @@ def test_a_zero_gravity_arm_derives_with_an_empty_gravity_fit():
 
 def test_a_zero_gravity_arm_through_derive_generate_and_build(tmp_path):
     shutil.copy(FLATARM, tmp_path / FLATARM.name)
-    out = _modelgen("derive", FLATARM.name, cwd=tmp_path).stdout
+    out = modelgen_succeeds("derive", FLATARM.name, cwd=tmp_path).stdout
     assert "regressor Y" in out
-    _modelgen("generate", FLATARM.name, "--out", "pkg", cwd=tmp_path)
+    modelgen_succeeds("generate", FLATARM.name, "--out", "pkg", cwd=tmp_path)
     make = subprocess.run(["make", "-C", str(tmp_path / "pkg")], capture_output=True, text=True, timeout=300)
     assert make.returncode == 0, make.stdout + make.stderr
-    _modelgen("init", FLATARM.name, "--no-budgets", cwd=tmp_path)  # the budgets are not what is tested here
-    _modelgen("build", FLATARM.name, "--no-budgets", cwd=tmp_path)
+    modelgen_succeeds("init", FLATARM.name, "--no-budgets", cwd=tmp_path)  # the budgets are not what is tested here
+    modelgen_succeeds("build", FLATARM.name, "--no-budgets", cwd=tmp_path)
     summary = json.loads((tmp_path / "build" / "flatarm" / "summary.json").read_text())
     assert summary["passed"], summary
     metrics = json.loads(
