@@ -150,8 +150,8 @@ def register(spec: ControllerSpec) -> ControllerSpec:
         if not _NAME.fullmatch(name):
             raise ModelgenError(f"{what} name {name!r}: not a lower-case identifier ([a-z][a-z0-9_]*, at most 40)")
     names = [p.name for p in spec.parameters]
-    # doc and sample_period are the data file's keys of a law, derived the parameter struct's array of
-    # values _prepare computes
+    # doc and sample_period are a law's own keys in the data file, and derived is the parameter
+    # struct's array of the values _prepare computes
     if len(set(names)) != len(names) or {"doc", "sample_period", "derived"} & set(names):
         raise ModelgenError(
             f"controller {spec.name!r}: parameter names repeat or take doc/sample_period/derived: {names}"

@@ -60,12 +60,12 @@ def _drawn_texts(fig) -> list:
 def text_overlaps(fig: Figure) -> list[str]:
     """Pairs of drawn texts whose boxes overlap by more than a pixel each way, as "a | b"."""
     fig.draw_without_rendering()  # lays the texts out
-    return _laid_out_overlaps(fig)
+    return _overlapping(_text_boxes(fig))
 
 
-def _laid_out_overlaps(fig: Figure) -> list[str]:
-    """text_overlaps of the figure as its last draw laid it out."""
-    return _overlapping([(t.get_text(), t.get_window_extent()) for t in _drawn_texts(fig)])
+def _text_boxes(fig: Figure) -> list:
+    """(text, display box) of every drawn text, as the figure's last draw laid it out."""
+    return [(t.get_text(), t.get_window_extent()) for t in _drawn_texts(fig)]
 
 
 def _overlapping(boxes: list) -> list[str]:
@@ -91,7 +91,7 @@ def _png(fig) -> bytes:
     # of four axes took 1.2-1.4 s that way, 0.7 s this way (2026-12-18).
     fig.set_dpi(DPI)
     fig.canvas.draw()
-    boxes = [(t.get_text(), t.get_window_extent()) for t in _drawn_texts(fig)]
+    boxes = _text_boxes(fig)
     overlaps = _overlapping(boxes)
     rgba = np.asarray(fig.canvas.buffer_rgba())
     height, width = rgba.shape[:2]
