@@ -31,10 +31,10 @@ void sweep(const {real} *x, {real} *s, {real} *c, {real} *s2, {real} *c2, {real}
 """
 
 
-def _compiled_kernel(folder, precision: str):
-    """A kernel exactly as the packages include it, compiled with the packages' strict flags; a
-    function of an array of arguments returning (sin, cos, sincos's sin, sincos's cos, libm sin,
-    libm cos)."""
+def _compiled_kernel(folder, precision: str, extra: tuple[str, ...] = ()):
+    """A kernel exactly as the packages include it, compiled with the packages' strict flags (and
+    ``extra``); a function of an array of arguments returning (sin, cos, sincos's sin, sincos's
+    cos, libm sin, libm cos)."""
     real, sfx, ctype, dtype = {
         "float": ("float", "f", ctypes.c_float, np.float32),
         "double": ("double", "", ctypes.c_double, np.float64),
@@ -46,6 +46,7 @@ def _compiled_kernel(folder, precision: str):
         *STRICT,
         "-Wfloat-conversion",
         "-fno-math-errno",
+        *extra,
         "-shared",
         "-fPIC",
         str(folder / "sweep.c"),
@@ -121,6 +122,22 @@ def test_double_kernel_error_bound_over_the_whole_range(kernel_f64):
     np.testing.assert_array_equal(c2, c)
     # no worse than libm's own rounding by more than the bound (libm is within one ulp here)
     assert np.abs(s - ls).max() <= 2 * TRIG_ABS_ERROR_F64 and np.abs(c - lc).max() <= 2 * TRIG_ABS_ERROR_F64
+
+
+def test_double_kernel_under_fast_math_keeps_its_reduction(tmp_path):
+    """The double kernel rounds k by adding and removing 1.5 * 2^52, which -ffast-math folds to
+    nothing (gcc 12: k = 1 / (pi/2) for x = 1); a firmware build with -ffast-math or -Ofast takes
+    the conversion path instead. Without the guard x = 1 is reduced by 0.64 * pi/2: sin off by 0.8."""
+    if np.finfo(np.longdouble).nmant < 63:
+        pytest.skip("no extended-precision long double to compare with on this machine")
+    kernel_fast = _compiled_kernel(tmp_path, "double", ("-ffast-math",))
+    x = _sweep_points(TRIG_RANGE_F64, 1 << 18)
+    s, c, s2, c2, _, _ = kernel_fast(x)
+    xl = x.astype(np.longdouble)
+    # not the stated bound: -ffast-math also re-associates the two-part reduction's x - k*p1 - k*p2
+    # (measured 2.4e-14 over the range); what is checked is that no argument is mis-reduced
+    for got, want in ((s, np.sin(xl)), (s2, np.sin(xl)), (c, np.cos(xl)), (c2, np.cos(xl))):
+        assert np.abs(got.astype(np.longdouble) - want).astype(float).max() <= 1e-13
 
 
 def test_beyond_the_range_and_nan_is_libm(kernel):

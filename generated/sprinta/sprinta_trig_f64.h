@@ -13,10 +13,20 @@
  * k * part and x less it are exact for |k| < 2^20), then fdlibm's minimax polynomials on
  * [-pi/4, pi/4] in musl's evaluation order. Absolute error at most 2.5e-16 over the range
  * (a dense sweep in the tests). Beyond it, and for NaN, libm's sin and cos. */
+#include <float.h>
+
 static inline double trig64_reduce(double x, int *quadrant)
 {
+#if defined(__FAST_MATH__) || !defined(FLT_EVAL_METHOD) || FLT_EVAL_METHOD != 0
+  /* where (a + c) - c may be folded to a, or evaluated in a wider type: by conversions */
   double k = x * 0.63661977236758134308;
   k = (k >= 0.0) ? (double)(long)(k + 0.5) : -(double)(long)(0.5 - k);
+#else
+  /* k rounded to the nearest integer by adding and removing 1.5 * 2^52, at which doubles are
+   * integers (musl's __rem_pio2): no conversion pair or branch on the sin/cos's critical path
+   * (the SPRINTA inverse dynamics 132 -> 120 ns on the host) */
+  double k = (x * 0.63661977236758134308 + 6755399441055744.0) - 6755399441055744.0;
+#endif
   *quadrant = (int)((long)k & 3);
   return (x - k * 1.57079632673412561417e+00) - k * 6.07710050650619224932e-11;
 }
