@@ -60,6 +60,10 @@ def pytest_collection_modifyitems(config, items):
         for marker, modules in MODULE_MARKERS.items():
             if module in modules:
                 item.add_marker(getattr(pytest.mark, marker))
+    # the slow tests first (each module's in its order): pytest-xdist's work stealing hands each
+    # worker a contiguous share of this list and an idle worker takes from the end of another's, so
+    # the run ends on short tests instead of a worker alone on a 100 s one
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 @pytest.fixture(scope="session")
@@ -129,7 +133,40 @@ def pytest_sessionfinish(session):
             (base / "measured.txt").write_text("\n".join(lines) + "\n")
 
 
+# under pytest-xdist, what each worker ran (seconds of setup, call and teardown) and when its last
+# result came, from the start of the run: a worker done well before the end is idle time the
+# scheduling left (printed at the end of a -n run)
+WORKER_USE: dict[str, list[float]] = {}
+RUN_START: list[float] = []
+
+
+def pytest_sessionstart(session):
+    import time
+
+    RUN_START.append(time.monotonic())
+
+
+def pytest_runtest_logreport(report):
+    import time
+
+    node = getattr(report, "node", None)  # the controller's record of the worker that ran it
+    if node is None or not RUN_START:
+        return
+    use = WORKER_USE.setdefault(node.gateway.id, [0.0, 0.0])
+    use[0] += report.duration
+    use[1] = time.monotonic() - RUN_START[0]
+
+
 def pytest_terminal_summary(terminalreporter, config):
+    if WORKER_USE:
+        import time
+
+        wall = time.monotonic() - RUN_START[0]
+        terminalreporter.section("workers")
+        for wid, (busy, last) in sorted(WORKER_USE.items()):
+            terminalreporter.write_line(
+                f"{wid}: {busy:.0f} s in tests, its last result at {last:.0f} s of the run's {wall:.0f} s"
+            )
     lines = measured_lines()
     if not hasattr(config, "workerinput"):
         base = config._tmp_path_factory.getbasetemp()
