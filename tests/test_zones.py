@@ -168,3 +168,23 @@ def test_eq97_adds_no_gravity_unless_the_table_asks(sprinta, sprinta_study, cont
         np.testing.assert_allclose(raw[2] - raw[1], np.array(G(q)).ravel(), rtol=1e-9, atol=1e-9)
     with pytest.raises(DescriptionError, match=rf"{controller}\.model_gravity.*as_printed, full_model"):
         build("exact")
+
+
+def test_a_study_steps_each_tables_own_c_package(sprinta):
+    """The C engine keeps one generated package per law's step function: a table whose options
+    change the step (here the zone measure) gets its own, so a study that ran the defaults first
+    runs the other table's code on it, as a study that never saw the defaults does (it once reused
+    the first package it made for the law: other code, on a parameter struct that may differ in size)."""
+    from modelgen.analysis.study import Study
+    from modelgen.sim.engines import Engine
+
+    shared, fresh = Study(sprinta, engine=Engine.C), Study(sprinta, engine=Engine.C)
+    gains = shared.default_gains
+    other = gains.with_table("controller1", {**gains.table("controller1"), "zone_measure": "phase_plane_distance"})
+    request = RunRequest("controller1", "straight_line", "simplified")
+    default = shared.run(request).metrics
+    on_shared = shared.run(RunRequest("controller1", "straight_line", "simplified", gains=other)).metrics
+    alone = fresh.run(RunRequest("controller1", "straight_line", "simplified", gains=other)).metrics
+    assert on_shared == alone
+    assert on_shared["zone_occupancy"]["zone_measure"] == "phase_plane_distance"
+    assert default["zone_occupancy"] != on_shared["zone_occupancy"]  # the tables' code differs in effect

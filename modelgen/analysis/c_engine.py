@@ -11,6 +11,7 @@ gain set of a tuning or Monte Carlo study.
 from __future__ import annotations
 
 import ctypes
+import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,16 @@ def step_package(study: Any, controller: Controller) -> dict[str, bytes]:
     """The package source of one controller (its law and feedforward model) and the model functions,
     double precision: what a worker compiles."""
     return package_files(study.robot, study.specs, [controller], study.default_gains.source, "double")
+
+
+def step_signature(controller: Controller) -> str:
+    """What of ``controller`` its generated package depends on beyond the study's robot and its
+    law's name: the step function (and the zone map) as CasADi serialises them, the parameters'
+    names and the sample period; not the parameters' values. Equal signatures, equal packages."""
+    parts = [controller.step.serialize(), "\0".join(controller.parameter_names), repr(controller.sample_period)]
+    if controller.zone_map is not None:
+        parts.append(controller.zone_map.serialize())
+    return hashlib.sha256("\0\0".join(parts).encode()).hexdigest()
 
 
 def load_package(files: dict[str, bytes]) -> ctypes.CDLL:

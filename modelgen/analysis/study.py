@@ -282,11 +282,13 @@ class Study:
             return dataclasses.replace(hit, metrics={**hit.metrics, "provenance": provenance})
         ctl = self.controller(r.controller, r.model, r.model_scale, gains)
         if self.engine is Engine.C and stepper is None:
-            from modelgen.analysis.c_engine import run_in_c, step_package
+            from modelgen.analysis.c_engine import run_in_c, step_package, step_signature
 
-            # the package's source depends on the law, its model and scale, not on the run's gains
-            # (they go into the step's parameter struct at run time)
-            pkey = (r.controller, r.model, r.model_scale)
+            # the package's source is the law's step function: its gains' values go into the step's
+            # parameter struct at run time, but a table's options (a zone measure, a Psi placement)
+            # change the function, and a package of another table's function would run other code
+            # on a parameter struct of another size
+            pkey = (r.controller, r.model, r.model_scale, step_signature(ctl))
             if pkey not in self._step_packages:
                 self._step_packages[pkey] = step_package(self, ctl)
             res = run_in_c(self, ctl, self._step_packages[pkey], dataclasses.replace(r, gains=gains, plant=plant))
