@@ -60,10 +60,6 @@ def pytest_collection_modifyitems(config, items):
         for marker, modules in MODULE_MARKERS.items():
             if module in modules:
                 item.add_marker(getattr(pytest.mark, marker))
-    # the slow tests first (each module's in its order): pytest-xdist's work stealing hands each
-    # worker a contiguous share of this list and an idle worker takes from the end of another's, so
-    # the run ends on short tests instead of a worker alone on a 100 s one
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 @pytest.fixture(scope="session")
