@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import pytest
@@ -133,31 +134,21 @@ def pytest_sessionfinish(session):
 # result came, from the start of the run: a worker done well before the end is idle time the
 # scheduling left (printed at the end of a -n run)
 WORKER_USE: dict[str, list[float]] = {}
-RUN_START: list[float] = []
-
-
-def pytest_sessionstart(session):
-    import time
-
-    RUN_START.append(time.monotonic())
+RUN_START = time.monotonic()  # this module is imported as the run starts
 
 
 def pytest_runtest_logreport(report):
-    import time
-
     node = getattr(report, "node", None)  # the controller's record of the worker that ran it
-    if node is None or not RUN_START:
+    if node is None:
         return
     use = WORKER_USE.setdefault(node.gateway.id, [0.0, 0.0])
     use[0] += report.duration
-    use[1] = time.monotonic() - RUN_START[0]
+    use[1] = time.monotonic() - RUN_START
 
 
 def pytest_terminal_summary(terminalreporter, config):
     if WORKER_USE:
-        import time
-
-        wall = time.monotonic() - RUN_START[0]
+        wall = time.monotonic() - RUN_START
         terminalreporter.section("workers")
         for wid, (busy, last) in sorted(WORKER_USE.items()):
             terminalreporter.write_line(

@@ -11,7 +11,6 @@ gain set of a tuning or Monte Carlo study.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +20,7 @@ from modelgen.codegen import package_files
 from modelgen.codegen.package import parameter_struct_size
 from modelgen.control import Controller
 from modelgen.errors import ModelgenError
+from modelgen.fileio import content_hash
 from modelgen.verify.c_library import cached_shared_library
 
 _LOADED: dict[Path, ctypes.CDLL] = {}  # per process: library -> loaded
@@ -36,10 +36,13 @@ def step_signature(controller: Controller) -> str:
     """What of ``controller`` its generated package depends on beyond the study's robot and its
     law's name: the step function (and the zone map) as CasADi serialises them, the parameters'
     names and the sample period; not the parameters' values. Equal signatures, equal packages."""
-    parts = [controller.step.serialize(), "\0".join(controller.parameter_names), repr(controller.sample_period)]
-    if controller.zone_map is not None:
-        parts.append(controller.zone_map.serialize())
-    return hashlib.sha256("\0\0".join(parts).encode()).hexdigest()
+    parts = {
+        "step": controller.step.serialize(),
+        "parameter_names": "\0".join(controller.parameter_names),
+        "sample_period": repr(controller.sample_period),
+        "zone_map": "" if controller.zone_map is None else controller.zone_map.serialize(),
+    }
+    return content_hash({name: text.encode() for name, text in parts.items()})
 
 
 def load_package(files: dict[str, bytes]) -> ctypes.CDLL:
