@@ -83,6 +83,41 @@ def planar2_model(planar2):
     return derive(planar2)
 
 
+def subnormals_lost() -> str | None:
+    """What of IEEE subnormal arithmetic this thread has lost, or None: a shared library linked with
+    -ffast-math (gcc 12 adds crtfastmath.o even to -shared) sets the loading thread's
+    denormals-are-zero and flush-to-zero bits when it is loaded, for the rest of the process."""
+    import numpy as np
+
+    lost = []
+    if not np.array([5e-324])[0] > 0:
+        lost.append("denormals-are-zero")
+    if (np.array([2.2250738585072014e-308]) / np.array([2.0]))[0] == 0:
+        lost.append("flush-to-zero")
+    return " and ".join(lost) or None
+
+
+FP_MODE_LOST_AFTER: list[str] = []  # the first test of this process after which subnormals_lost()
+
+
+@pytest.fixture(autouse=True)
+def floating_point_mode_kept(request):
+    """Every test leaves the process's floating-point mode as it found it. With denormals-are-zero
+    set, scipy's k-d tree split at nextafter(0) = 5e-324 and recursed until the stack overflowed,
+    killing an xdist worker tests later (ci46 and the CI run of 9ea12e0); this names the test
+    instead."""
+    yield
+    lost = subnormals_lost()
+    if lost:
+        if not FP_MODE_LOST_AFTER:
+            FP_MODE_LOST_AFTER.append(request.node.nodeid)
+            pytest.fail(
+                f"this test (or a fixture it set up) left {lost} set in the process (a library built "
+                "with -ffast-math loaded with ctypes?): every later test in it computes differently"
+            )
+        pytest.fail(f"{lost} set since {FP_MODE_LOST_AFTER[0]}")
+
+
 @pytest.fixture(scope="session")
 def sprinta_ref(sprinta_model):
     return ReferenceModel(sprinta_model)

@@ -170,3 +170,35 @@ def test_parallel_prefetch_gives_the_serial_loop_bit_for_bit(sprinta, sprinta_st
         for name in ("t", "q", "qd", "tau", "q_measured"):
             np.testing.assert_array_equal(getattr(p, name), getattr(s, name))
         assert json.dumps(p.metrics, sort_keys=True) == json.dumps(s.metrics, sort_keys=True)
+
+
+FTZ_DAZ_SCRIPT = r"""
+import ctypes, sys
+import numpy as np
+from modelgen.sim.simulation import nearest_distances
+
+# the straight line's shape: 1,000 points along x and y, then its end point held 1,001 times, at x = 0
+line = np.linspace([0.65, 0.0, -0.1], [0.0, 0.55, -0.1], 1000)
+path = np.vstack([line, np.repeat(line[-1:], 1001, axis=0)])
+points = path[::3] + np.random.default_rng(5).normal(0.0, 1e-3, (len(path[::3]), 3))
+tree = nearest_distances(points, path)
+ctypes.CDLL(sys.argv[1])
+assert not np.array([5e-324])[0] > 0, "the library did not set denormals-are-zero"
+print(np.array_equal(nearest_distances(points, path), tree))
+"""
+
+
+def test_cartesian_deviation_in_a_process_with_denormals_are_zero(tmp_path):
+    """A process that loaded a library built with -ffast-math (denormals-are-zero and flush-to-zero
+    set for it) still gets the Cartesian deviation, bit for bit the k-d tree's: on the straight
+    line's path, whose held end point has x = 0 exactly, scipy's tree build split at nextafter(0)
+    and recursed until the stack overflowed (how a CI worker died)."""
+    from codegen_support import need
+
+    (tmp_path / "fast.c").write_text("double twice(double x) { return 2 * x; }\n")
+    lib = tmp_path / "libfast.so"
+    cmd = [need("gcc"), "-O2", "-ffast-math", "-shared", "-fPIC", str(tmp_path / "fast.c"), "-o", str(lib)]
+    subprocess.run(cmd, check=True)
+    proc = subprocess.run([sys.executable, "-c", FTZ_DAZ_SCRIPT, str(lib)], capture_output=True, text=True)
+    assert proc.returncode == 0, (proc.returncode, proc.stderr[-2000:])
+    assert proc.stdout.split() == ["True"], proc.stdout

@@ -41,21 +41,15 @@ def _compiled_kernel(folder, precision: str, extra: tuple[str, ...] = ()):
     }[precision]
     text = _environment().get_template(f"trig_{'f32' if precision == 'float' else 'f64'}.c.j2").render()
     (folder / "sweep.c").write_text(SWEEP.format(kernel=text, real=real, sfx=sfx))
-    cmd = [
-        "gcc",
-        *STRICT,
-        "-Wfloat-conversion",
-        "-fno-math-errno",
-        *extra,
-        "-shared",
-        "-fPIC",
-        str(folder / "sweep.c"),
-        "-o",
-        str(folder / "libsweep.so"),
-        "-lm",
-    ]
-    subprocess.run(cmd, check=True, capture_output=True, text=True)
-    lib = ctypes.CDLL(str(folder / "libsweep.so"))
+    obj, lib_path = folder / "sweep.o", folder / "libsweep.so"
+    compile_cmd = ["gcc", *STRICT, "-Wfloat-conversion", "-fno-math-errno", *extra, "-fPIC", "-c"]
+    subprocess.run([*compile_cmd, str(folder / "sweep.c"), "-o", str(obj)], check=True, capture_output=True, text=True)
+    # linked without ``extra``: gcc 12 links crtfastmath.o into a -ffast-math shared library, whose
+    # constructor sets the loading thread's flush-to-zero and denormals-are-zero bits for the rest of
+    # the process (ci46 and the CI run of 9ea12e0: scipy's k-d tree, splitting at the subnormal
+    # nextafter(0), then recursed until the worker's stack overflowed in a later test)
+    subprocess.run(["gcc", "-shared", str(obj), "-o", str(lib_path), "-lm"], check=True, capture_output=True, text=True)
+    lib = ctypes.CDLL(str(lib_path))
 
     def run(x: np.ndarray) -> list[np.ndarray]:
         x = np.ascontiguousarray(x, dtype=dtype)

@@ -265,6 +265,16 @@ def nearest_distances(points: np.ndarray, path: np.ndarray, candidates: int = 4)
     without its m x n array: a few candidates cover ties within rounding)."""
     from scipy.spatial import cKDTree
 
+    if not np.array([5e-324])[0] > 0:
+        # denormals-are-zero is set in this thread (a library built with -ffast-math was loaded):
+        # scipy's tree splits a coordinate's exact zeros at nextafter(0), which then compares as 0,
+        # and its build recurses until the stack overflows. Every pair instead, a block at a time
+        return np.concatenate(
+            [
+                np.sqrt(((block[:, None, :] - path[None, :, :]) ** 2).sum(axis=2).min(axis=1))
+                for block in np.array_split(points, max(1, len(points) * len(path) // 1_000_000))
+            ]
+        )
     k = min(candidates, len(path))
     _, idx = cKDTree(path).query(points, k=k)
     idx = np.asarray(idx).reshape(len(points), k)
