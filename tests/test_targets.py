@@ -3,7 +3,7 @@ with strict warnings and its firmware example closes the loop under QEMU, the bu
 block of exactly 1,000 instructions as 1,000, every function and controller step computes on the
 target what the host's build of the same precision computes (bit for bit; the one exception is libm's
 double atan2, newlib's against glibc's, within a stated ulp), and PIL of Controller 2 matches the host
-loop wherever the board has the CMSDK UART. The default target's files are the ones committed."""
+loop on every board (the Arm M profile's and RISC-V's). The default target's files are the ones committed."""
 
 from __future__ import annotations
 
@@ -34,9 +34,16 @@ NAMES = list(targets())
 ATAN2_ULPS = 1
 
 
+def need_tools(t):
+    """The target's cross-compiler and emulator (skipped without them on a developer's machine)."""
+    return need(t.table.compiler), need(t.qemu)
+
+
 def test_the_registry_holds_the_issue_targets_with_the_m4f_first():
     assert NAMES[0] == DEFAULT_TARGET == "cortex-m4f"
-    assert {"cortex-m4f", "cortex-m7-dp", "cortex-m33", "cortex-m3", "cortex-m0"} <= set(NAMES)
+    assert {"cortex-m4f", "cortex-m7-dp", "cortex-m33", "cortex-m3", "cortex-m0", "riscv32-imafc"} <= set(NAMES)
+    rv = targets()["riscv32-imafc"]
+    assert rv.is_riscv and rv.qemu == "qemu-system-riscv32" and rv.tool("nm") == "riscv64-unknown-elf-nm"
     fpus = {n: t.table.fpu for n, t in targets().items()}
     assert fpus["cortex-m7-dp"] == "double" and fpus["cortex-m3"] == fpus["cortex-m0"] == "none"
     assert "double" in targets()["cortex-m7-dp"].table.precisions
@@ -74,15 +81,15 @@ def _package(derived_gains, name: str, folder: Path) -> Path:
 
 @pytest.mark.parametrize("name", NAMES)
 def test_the_package_for_each_target_cross_compiles_with_strict_warnings(sprinta_derived, tmp_path, name):
-    cc = need("arm-none-eabi-gcc")
     t = targets()[name]
+    cc = need(t.table.compiler)
     pkg = _package(sprinta_derived, name, tmp_path)
     if name == DEFAULT_TARGET:  # the default's package is the committed one, byte for byte
         from codegen_support import tree
 
         assert tree(pkg) == tree(GENERATED / "sprinta")
     makefile = (pkg / "Makefile").read_text()
-    assert f"FIRMWARE_ARCH ?= {' '.join(t.table.arch_flags)}" in makefile
+    assert f"FIRMWARE_ARCH ?= {' '.join(t.processor_flags)}" in makefile and f"FIRMWARE_CC ?= {cc}" in makefile
     assert f"firmware/{linker_script_name(t)}" in makefile
     for precision in t.table.precisions:
         for src in package_sources(pkg, precision):
@@ -97,13 +104,14 @@ def test_the_package_for_each_target_cross_compiles_with_strict_warnings(sprinta
 
 @pytest.mark.parametrize("name", NAMES)
 def test_the_firmware_example_closes_the_loop_on_each_target(sprinta_derived, tmp_path, name):
-    need("arm-none-eabi-gcc")
-    qemu = need("qemu-system-arm")
     t = targets()[name]
+    _, qemu = need_tools(t)
     pkg = _package(sprinta_derived, name, tmp_path)
-    hz = t.table.emulator.systick_hz
+    # what paces the samples on QEMU's board: SysTick counts the processor clock, RISC-V's machine
+    # timer its own rate
+    clock = f"TIMER_HZ={t.table.emulator.timer_hz}" if t.is_riscv else f"CORE_HZ={t.table.emulator.systick_hz}"
     subprocess.run(
-        ["make", "-s", "-C", str(pkg), "firmware", f"FIRMWARE_EXTRA={HOOKS}", f"CORE_HZ={hz}"],
+        ["make", "-s", "-C", str(pkg), "firmware", f"FIRMWARE_EXTRA={HOOKS}", clock],
         check=True,
         capture_output=True,
         text=True,
@@ -122,9 +130,8 @@ def test_the_firmware_example_closes_the_loop_on_each_target(sprinta_derived, tm
 
 @pytest.mark.parametrize("name", NAMES)
 def test_the_budget_harness_counts_exactly_on_each_target(planar2, name):
-    need("arm-none-eabi-gcc")
-    need("qemu-system-arm")
     t = targets()[name]
+    need_tools(t)
     # cycles off: a soft-float trace takes minutes (test_cycles checks each cycle model on hand counts,
     # test_budgets the default target's on the whole package)
     report = measure_target(planar2, GENERATED / "planar2", t, with_cycles=False)
@@ -141,9 +148,8 @@ def test_the_budget_harness_counts_exactly_on_each_target(planar2, name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_every_function_computes_on_the_target_what_the_host_computes(sprinta, tmp_path, name):
-    need("arm-none-eabi-gcc")
-    need("qemu-system-arm")
     t = targets()[name]
+    need_tools(t)
     manifest = json.loads((GENERATED / "sprinta" / "manifest.json").read_text())
     with_atan2 = {f["name"] for f in manifest["functions"] if f["operations"]["transcendental"].get("atan2")}
     entries = len(manifest["functions"]) + len(manifest["controllers"])
@@ -186,8 +192,7 @@ PIL_TARGETS = [n for n in targets() if n != DEFAULT_TARGET]
 def test_pil_of_controller2_on_each_target_equals_the_host_loop(sprinta_study, name):
     """tests/test_pil.py runs the default target; here every other board, the soft-float micro:bit
     (whose UART is not the CMSDK one: the harness talks through semihosting) included."""
-    need("arm-none-eabi-gcc")
-    need("qemu-system-arm")
+    need_tools(targets()[name])
     from modelgen.analysis.pil import generated_step_run
 
     cfg = sprinta_study.comparison_config
@@ -240,8 +245,8 @@ def test_the_report_has_one_column_group_per_target_and_build(planar2):
 def test_budget_files_gate_other_targets_by_name(tmp_path):
     """--write-budgets with --target all writes [targets.NAME] tables; read back they gate that
     target, a limit below the measurement fails the command, and a bad table is a clear error."""
-    need("arm-none-eabi-gcc")
-    need("qemu-system-arm")
+    for t in targets().values():  # --target all: every one
+        need_tools(t)
     package = str(GENERATED / "planar2")
     written = tmp_path / "planar2.budgets.toml"
     args = ["budget", "planar2", "--package", package, "--target", "all", "--no-cycles"]
@@ -324,3 +329,21 @@ def test_a_target_file_of_ones_own_works_like_a_shipped_one(tmp_path):
     clash.write_text(shipped)
     result = CliRunner().invoke(main, ["generate", "planar2", "--target", str(clash), "--out", str(tmp_path / "no")])
     assert result.exit_code == 2 and "shipped target" in result.output
+
+
+def test_a_riscv32_target_file_needs_its_timer_and_no_cortex_cycle_model(tmp_path):
+    """What the RISC-V code paths need is checked when the file is read, naming the field."""
+    from modelgen.errors import DescriptionError
+
+    shipped = (
+        Path(__file__).resolve().parents[1] / "modelgen" / "description" / "targets" / "riscv32-imafc.toml"
+    ).read_text()
+    for old, new, field in (
+        ("timer_hz = 10_000_000", "", "timer_hz"),
+        ('cycle_model = "none"', 'cycle_model = "cortex-m4"', "cycle_model"),
+        ('architecture = "riscv32"', 'architecture = "riscv64"', "target.architecture"),
+    ):
+        own = tmp_path / "my-rv.toml"
+        own.write_text(shipped.replace(old, new))
+        with pytest.raises(DescriptionError, match=field):
+            firmware_target(str(own))

@@ -14,12 +14,18 @@ def _length(kib: int) -> str:
     return f"{kib // 1024}M" if kib % 1024 == 0 else f"{kib}K"
 
 
+# each architecture's start-up code and linker script (the Arm M profile's keep their first names)
+STARTUP_TEMPLATES = {"arm-m": "startup.c.j2", "riscv32": "startup_riscv32.c.j2"}
+LINKER_TEMPLATES = {"arm-m": "link.ld.j2", "riscv32": "link_riscv32.ld.j2"}
+
+
 def startup_source(target: FirmwareTarget) -> str:
-    """Vector table, .data copy, .bss zeroing, the FPU enabled where there is one, then main."""
+    """Vector table (Arm) or trap vector (RISC-V), .data copy, .bss zeroing, the FPU enabled where
+    there is one, then main."""
     t = target.table
     return (
         environment("bare_metal")
-        .get_template("startup.c.j2")
+        .get_template(STARTUP_TEMPLATES[t.architecture])
         .render(board=t.board, processor=t.processor, fpu=t.fpu != "none")
     )
 
@@ -30,7 +36,7 @@ def linker_script(target: FirmwareTarget) -> str:
     m = t.memory
     return (
         environment("bare_metal")
-        .get_template("link.ld.j2")
+        .get_template(LINKER_TEMPLATES[t.architecture])
         .render(
             board=t.board,
             memory_note=m.note,

@@ -280,9 +280,15 @@ def firmware_build(target: FirmwareTarget) -> dict[str, Any]:
     return {
         "name": target.name,
         "processor": t.processor,
-        "arch": " ".join(t.arch_flags),
+        # the C library's flags with the processor's (picolibc's specs on RISC-V; none on Arm)
+        "arch": " ".join(target.processor_flags),
         "linker_script": linker_script_name(target),
-        "core_hz": t.clock_hz,
+        "compiler": t.compiler,
+        "link": " ".join(target.link_flags),
+        "riscv": target.is_riscv,
+        # what paces the samples: SysTick counts the core clock; RISC-V's machine timer its own rate
+        "clock_macro": "TIMER_HZ" if target.is_riscv else "CORE_HZ",
+        "core_hz": t.emulator.timer_hz if target.is_riscv else t.clock_hz,
     }
 
 

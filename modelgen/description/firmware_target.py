@@ -19,7 +19,7 @@ from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field, ValidationError
+from pydantic import Field, ValidationError, model_validator
 
 from modelgen.description.formats import Format, register_format
 from modelgen.description.schema import StrictModel, validation_error
@@ -32,6 +32,17 @@ TEXT_CHARACTERS = r"A-Za-z0-9 ().,:;/+_=%-"
 Text = Annotated[str, Field(pattern=rf"^[{TEXT_CHARACTERS}]{{1,200}}$")]
 Word = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
 Flag = Annotated[str, Field(pattern=r"^-[A-Za-z0-9][A-Za-z0-9=_.+,-]{0,63}$")]
+# picolibc's headers and libraries come through its specs file, at compile and link time alike
+LIBC_FLAGS = {"arm-m": (), "riscv32": ("--specs=picolibc.specs",)}
+LINK_FLAGS = {
+    "arm-m": ("-nostartfiles", "--specs=nano.specs", "--specs=nosys.specs"),
+    "riscv32": ("-nostartfiles",),
+}
+# where Debian has each architecture's tools (for the "not found" messages)
+TOOL_PACKAGES = {
+    "arm-m": ("gcc-arm-none-eabi libnewlib-arm-none-eabi", "qemu-system-arm"),
+    "riscv32": ("gcc-riscv64-unknown-elf picolibc-riscv64-unknown-elf", "qemu-system-misc"),
+}
 COMMON_FLAGS = (
     "-O2",
     "-std=c99",
@@ -42,15 +53,22 @@ COMMON_FLAGS = (
 
 
 class Emulator(StrictModel):
-    """[target.emulator]: where the target runs bare-metal (qemu-system-arm)."""
+    """[target.emulator]: where the target runs bare-metal (qemu-system-arm, qemu-system-riscv32)."""
 
+    binary: Word = "qemu-system-arm"
+    """The QEMU system emulator (on PATH)."""
     machine: Word
     """QEMU machine (`-M`)."""
     cpu: Word
     """QEMU CPU (`-cpu`)."""
     systick_hz: Annotated[int, Field(ge=1_000_000, le=1_000_000_000)]
-    """The processor clock SysTick counts on that machine, Hz (the budget harness's self-check of a
-    1,000-instruction block fails if it is wrong)."""
+    """The clock the harnesses' counter counts on that machine, Hz: on Arm the processor clock SysTick
+    counts; on RISC-V the `instret` counter, which QEMU advances by one per nanosecond of virtual
+    time under -icount (1_000_000_000). The budget harness's self-check of a 1,000-instruction
+    block fails if it is wrong."""
+    timer_hz: Annotated[int, Field(ge=1_000, le=1_000_000_000)] | None = None
+    """RISC-V: the machine timer's (`mtime`'s) rate, Hz, which paces the firmware example's samples
+    (QEMU's virt board: 10 MHz). Arm's SysTick counts the processor clock instead."""
 
 
 class Region(StrictModel):
@@ -84,6 +102,11 @@ class TargetTable(StrictModel):
     """The board (QEMU's machine) the measurements ran on; the package's linker script is named after it."""
     arch_flags: list[Flag]
     """Compiler flags that select the processor, instruction set, float ABI and FPU."""
+    architecture: Literal["arm-m", "riscv32"] = "arm-m"
+    """The instruction set family, which picks the start-up code, linker script, counter and
+    semihosting call of the harnesses and the firmware example's timer (templates/bare_metal):
+    Arm M profile (vector table, SysTick, `bkpt 0xab`) or 32-bit RISC-V (machine mode, `instret`, the
+    machine timer, `ebreak` semihosting)."""
     fpu: Literal["none", "single", "double"]
     """Floating-point hardware: none (soft-float calls), single or double precision."""
     precisions: list[Literal["float", "double"]]
@@ -106,6 +129,15 @@ class TargetTable(StrictModel):
     emulator: Emulator
     memory: Memory
 
+    @model_validator(mode="after")
+    def _architecture_fits(self) -> TargetTable:
+        if self.architecture == "riscv32":
+            if self.emulator.timer_hz is None:
+                raise ValueError("a riscv32 target needs emulator.timer_hz (the machine timer's rate)")
+            if self.cycle_model != "none":
+                raise ValueError('the cycle models are Cortex-M ones: a riscv32 target has cycle_model = "none"')
+        return self
+
 
 class TargetFile(StrictModel):
     """A firmware target file (``modelgen/description/targets/NAME.toml``)."""
@@ -121,14 +153,45 @@ class FirmwareTarget:
     table: TargetTable
 
     @property
+    def processor_flags(self) -> tuple[str, ...]:
+        """The C library's flags (picolibc's specs on RISC-V, none on Arm), then the processor's."""
+        return (*LIBC_FLAGS[self.table.architecture], *self.table.arch_flags)
+
+    @property
     def flags(self) -> tuple[str, ...]:
         """Every flag the harnesses and the package's firmware build compile with."""
-        return (*self.table.arch_flags, *COMMON_FLAGS)
+        return (*self.processor_flags, *COMMON_FLAGS)
+
+    @property
+    def link_flags(self) -> tuple[str, ...]:
+        """What a bare-metal link adds: no start files (the rendered start-up code is linked) and
+        the C library's specs (newlib-nano without system calls on Arm, picolibc on RISC-V)."""
+        return LINK_FLAGS[self.table.architecture]
+
+    @property
+    def is_riscv(self) -> bool:
+        return self.table.architecture == "riscv32"
 
     @property
     def qemu_machine(self) -> tuple[str, ...]:
         e = self.table.emulator
-        return ("-M", e.machine, "-cpu", e.cpu)
+        # RISC-V: the ELF runs in machine mode from reset, without the default OpenSBI firmware
+        return ("-M", e.machine, "-cpu", e.cpu, *(("-bios", "none") if self.is_riscv else ()))
+
+    @property
+    def qemu(self) -> str:
+        return self.table.emulator.binary
+
+    def missing(self, which: str) -> str:
+        """The message for a missing cross-compiler (``which`` = "compiler") or emulator ("emulator")."""
+        compiler, emulator = TOOL_PACKAGES[self.table.architecture]
+        if which == "compiler":
+            return f"{self.table.compiler} not found (Debian: {compiler})"
+        return f"{self.qemu} not found (Debian: {emulator})"
+
+    def tool(self, name: str) -> str:
+        """A binutils program of the cross toolchain (``nm``, ``objdump``), named as its compiler is."""
+        return self.table.compiler.removesuffix("gcc") + name
 
     @property
     def has_cycle_model(self) -> bool:

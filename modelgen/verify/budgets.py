@@ -364,6 +364,8 @@ def harness_source(
         suffix=BUILDS[precision].suffix,
         shift=ICOUNT_SHIFT,
         systick_hz=target.table.emulator.systick_hz,
+        riscv=target.is_riscv,
+        qemu=target.qemu,
         **tick_scale(target),
         functions=functions,
         controllers=controllers,
@@ -447,9 +449,7 @@ def cross_compile_harness(
         *(str(o) for o in objects),
         "-T",
         str(work / "link.ld"),
-        "-nostartfiles",
-        "--specs=nano.specs",
-        "--specs=nosys.specs",
+        *target.link_flags,
         "-Wl,--gc-sections",
         "-lm",
         "-o",
@@ -470,11 +470,11 @@ def measure_m4(
     """Cross-compile the ``precision`` sources with the harness (and ``flags`` beside the target's)
     for ``target`` and count instructions under QEMU on the target's machine."""
     problems = []
-    cc, qemu = _tool(target.table.compiler), _tool("qemu-system-arm")
+    cc, qemu = _tool(target.table.compiler), _tool(target.qemu)
     if cc is None:
-        return {}, None, {}, [f"{target.table.compiler} not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)"]
+        return {}, None, {}, [target.missing("compiler")]
     if qemu is None:
-        return {}, None, {}, ["qemu-system-arm not found (Debian: qemu-system-arm)"]
+        return {}, None, {}, [target.missing("emulator")]
     elf, error = cross_compile_harness(
         cc, package, harness, "budget_main.c", work, ("-DMODELGEN_M4", *flags), target, precision
     )
@@ -503,7 +503,7 @@ def measure_m4(
             calibration = int(line.split()[1])
     if calibration != 1000:
         problems.append(f"{target.name} counting self-check: a 1000-instruction block measured {calibration}")
-    return results, calibration, _flash_sizes(elf), problems
+    return results, calibration, _flash_sizes(elf, target), problems
 
 
 TRACED_FIRST = 8  # the sweep's first inputs, traced beside each function's instruction-worst one
@@ -554,7 +554,7 @@ def measure_cycles(
     ``rows``: entry C name -> one Estimate per row, in order (modelgen.verify.cycles)."""
     from modelgen.verify import cycles
 
-    cc, qemu = _tool("arm-none-eabi-gcc"), _tool("qemu-system-arm")
+    cc, qemu = _tool(target.table.compiler), _tool(target.qemu)
     if cc is None or qemu is None:
         return {}, []  # measure_m4 has said so
     sub = {k: v[rows] for k, v in sweep.items()}
@@ -570,7 +570,7 @@ def measure_cycles(
     wrappers = ["main"] + [f"{w}_{k}" for w in ("call", "step") for k in range(1, len(names) + 1)]
     try:
         model = cycles.TIMING_MODELS[target.table.cycle_model]
-        trace = cycles.CallTrace(elf, names.values(), wrappers, cc.replace("gcc", "objdump"), model)
+        trace = cycles.CallTrace(elf, names.values(), wrappers, target.tool("objdump"), model)
         calls = trace.calls(cycles.trace_addresses(log), wait_states)
     except cycles.TraceError as exc:
         return {}, [f"cycle estimate: {exc}"]
@@ -588,8 +588,8 @@ def measure_cycles(
     return by_entry, problems
 
 
-def _flash_sizes(elf: Path) -> dict[str, int]:
-    nm = _tool("arm-none-eabi-nm")
+def _flash_sizes(elf: Path, target: FirmwareTarget) -> dict[str, int]:
+    nm = _tool(target.tool("nm"))
     return symbol_sizes(elf, nm) if nm else {}
 
 

@@ -38,7 +38,7 @@ def build_pil(package: Path, prefix: str, c_name: str, n: int, work: Path, targe
     """The PIL harness of controller ``c_name`` for ``target``, linked with the package's float32 sources."""
     cc = _tool(target.table.compiler)
     if cc is None:
-        raise ModelgenError(f"{target.table.compiler} not found (Debian: gcc-arm-none-eabi libnewlib-arm-none-eabi)")
+        raise ModelgenError(target.missing("compiler"))
     from modelgen import __version__
 
     text = (
@@ -52,6 +52,8 @@ def build_pil(package: Path, prefix: str, c_name: str, n: int, work: Path, targe
             shift=ICOUNT_SHIFT,
             processor=target.table.processor,
             board=target.table.board,
+            riscv=target.is_riscv,
+            qemu=target.qemu,
             **tick_scale(target),
         )
     )
@@ -72,9 +74,9 @@ class PilStep:
         self.proc: subprocess.Popen[bytes] | None = None
 
     def __enter__(self) -> PilStep:
-        qemu = _tool("qemu-system-arm")
+        qemu = _tool(self.target.qemu)
         if qemu is None:
-            raise ModelgenError("qemu-system-arm not found (Debian: qemu-system-arm)")
+            raise ModelgenError(self.target.missing("emulator"))
         self.proc = subprocess.Popen(
             [
                 qemu,

@@ -38,6 +38,8 @@ from modelgen.verify.budgets import (
 )
 from modelgen.verify.cycles import TIMING_MODELS
 
+LIBC = {"arm-m": "newlib", "riscv32": "picolibc"}  # the C library (libm) each architecture links
+
 
 @dataclass
 class TargetRow:
@@ -198,7 +200,7 @@ def measure_target(
         if target.has_cycle_model and with_cycles
         else (f"not modelled: {tt.cycle_model_note}" if not target.has_cycle_model else "not asked for"),
         {
-            "instructions": f"{tt.compiler} {' '.join(target.flags)}, newlib; qemu-system-arm "
+            "instructions": f"{tt.compiler} {' '.join(target.flags)}, {LIBC[tt.architecture]}; {target.qemu} "
             f"{' '.join(target.qemu_machine)} -icount shift={ICOUNT_SHIFT}, each call counted exactly, minus an "
             f"empty function of the same prototype; worst over {budgets.target.sweep_count} inputs",
         },
@@ -211,7 +213,7 @@ def measure_target(
     limits = budgets.target_limits.get(target.name, {})
     with tempfile.TemporaryDirectory(prefix=f"modelgen-{target.name}-") as tmp:
         for precision in tt.precisions:
-            say(f"{target.name}: counting the {precision} build under qemu-system-arm {' '.join(target.qemu_machine)}")
+            say(f"{target.name}: counting the {precision} build under {target.qemu} {' '.join(target.qemu_machine)}")
             m4, calibration, flash, problems, estimates, _ = _counts(
                 robot, Path(package), manifest, target, precision, budgets, Path(tmp), with_cycles
             )
@@ -310,9 +312,9 @@ def compare_outputs(
     sweep = {k: v[:count] for k, v in sweep_inputs(robot, budgets.target.sweep_count, budgets.target.seed).items()}
     harness = harness_source(robot.name, manifest, sweep, count, target, precision, dump=True)
     result = OutputComparison(target.name, precision, 0, 0, {}, {}, [], [])
-    cc, qemu = _tool(target.table.compiler), _tool("qemu-system-arm")
+    cc, qemu = _tool(target.table.compiler), _tool(target.qemu)
     if cc is None or qemu is None:
-        result.problems.append(f"{target.table.compiler} or qemu-system-arm not found")
+        result.problems.append(target.missing("compiler" if cc is None else "emulator"))
         return result
     elf, error = cross_compile_harness(
         cc, package, harness, "budget_main.c", work / "target", ("-DMODELGEN_M4",), target, precision

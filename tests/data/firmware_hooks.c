@@ -19,6 +19,16 @@ static int last_command[N];
 static int max_command;
 static float first_error = -1.0f, last_error;
 
+#if defined(__riscv)
+static int semihost(int op, const void *arg)
+{
+  register int a0 __asm__("a0") = op;
+  register const void *a1 __asm__("a1") = arg;
+  __asm volatile(".option push\n .balign 16\n .option norvc\n slli x0, x0, 0x1f\n ebreak\n srai x0, x0, 7\n .option pop"
+                 : "+r"(a0) : "r"(a1) : "memory");
+  return a0;
+}
+#else
 static int semihost(int op, const void *arg)
 {
   register int r0 __asm__("r0") = op;
@@ -26,6 +36,7 @@ static int semihost(int op, const void *arg)
   __asm volatile("bkpt 0xab" : "+r"(r0) : "r"(r1) : "memory");
   return r0;
 }
+#endif
 
 static void put(const char *s) { semihost(0x04, s); }
 
