@@ -182,12 +182,15 @@ class FirmwareTarget:
     def qemu(self) -> str:
         return self.table.emulator.binary
 
-    def missing(self, which: str) -> str:
-        """The message for a missing cross-compiler (``which`` = "compiler") or emulator ("emulator")."""
-        compiler, emulator = TOOL_PACKAGES[self.table.architecture]
-        if which == "compiler":
-            return f"{self.table.compiler} not found (Debian: {compiler})"
-        return f"{self.qemu} not found (Debian: {emulator})"
+    @property
+    def compiler_missing(self) -> str:
+        """What to say when the cross-compiler is not on PATH."""
+        return f"{self.table.compiler} not found (Debian: {TOOL_PACKAGES[self.table.architecture][0]})"
+
+    @property
+    def emulator_missing(self) -> str:
+        """What to say when the emulator is not on PATH."""
+        return f"{self.qemu} not found (Debian: {TOOL_PACKAGES[self.table.architecture][1]})"
 
     def tool(self, name: str) -> str:
         """A binutils program of the cross toolchain (``nm``, ``objdump``), named as its compiler is."""

@@ -472,9 +472,9 @@ def measure_m4(
     problems = []
     cc, qemu = _tool(target.table.compiler), _tool(target.qemu)
     if cc is None:
-        return {}, None, {}, [target.missing("compiler")]
+        return {}, None, {}, [target.compiler_missing]
     if qemu is None:
-        return {}, None, {}, [target.missing("emulator")]
+        return {}, None, {}, [target.emulator_missing]
     elf, error = cross_compile_harness(
         cc, package, harness, "budget_main.c", work, ("-DMODELGEN_M4", *flags), target, precision
     )

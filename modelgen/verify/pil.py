@@ -38,7 +38,7 @@ def build_pil(package: Path, prefix: str, c_name: str, n: int, work: Path, targe
     """The PIL harness of controller ``c_name`` for ``target``, linked with the package's float32 sources."""
     cc = _tool(target.table.compiler)
     if cc is None:
-        raise ModelgenError(target.missing("compiler"))
+        raise ModelgenError(target.compiler_missing)
     from modelgen import __version__
 
     text = (
@@ -76,7 +76,7 @@ class PilStep:
     def __enter__(self) -> PilStep:
         qemu = _tool(self.target.qemu)
         if qemu is None:
-            raise ModelgenError(self.target.missing("emulator"))
+            raise ModelgenError(self.target.emulator_missing)
         self.proc = subprocess.Popen(
             [
                 qemu,

@@ -314,7 +314,7 @@ def compare_outputs(
     result = OutputComparison(target.name, precision, 0, 0, {}, {}, [], [])
     cc, qemu = _tool(target.table.compiler), _tool(target.qemu)
     if cc is None or qemu is None:
-        result.problems.append(target.missing("compiler" if cc is None else "emulator"))
+        result.problems.append(target.compiler_missing if cc is None else target.emulator_missing)
         return result
     elf, error = cross_compile_harness(
         cc, package, harness, "budget_main.c", work / "target", ("-DMODELGEN_M4",), target, precision
